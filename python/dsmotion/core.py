@@ -1,0 +1,47 @@
+"""The Rust real-time core, re-exported: every model class evaluated by ``dsmotion._core``.
+
+All classes are immutable; parameters are validated and precomputed once, at construction.
+See ``docs/math.md`` for the exact mathematics and ``docs/model-format.md`` for the file format.
+"""
+
+from __future__ import annotations
+
+from dsmotion._core import (
+    INVERTIBILITY_BOUND,
+    SCHEMA_VERSION,
+    DiffeomorphicDS,
+    DynamicalSystem,
+    GaussianProcess,
+    GMRModel,
+    LinearDS,
+    LMDSModel,
+    LocalTranslation,
+    SEDSModel,
+    SpeedModulatedDS,
+    TranslationChain,
+    load_model,
+    logistic_start,
+    matrix_from_angle,
+    matrix_from_compact_axis_angle,
+    model_from_json,
+)
+
+__all__ = [
+    "INVERTIBILITY_BOUND",
+    "SCHEMA_VERSION",
+    "DiffeomorphicDS",
+    "DynamicalSystem",
+    "GaussianProcess",
+    "GMRModel",
+    "LinearDS",
+    "LMDSModel",
+    "LocalTranslation",
+    "SEDSModel",
+    "SpeedModulatedDS",
+    "TranslationChain",
+    "load_model",
+    "logistic_start",
+    "matrix_from_angle",
+    "matrix_from_compact_axis_angle",
+    "model_from_json",
+]

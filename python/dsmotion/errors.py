@@ -1,0 +1,71 @@
+"""Exception classes of dsmotion.
+
+Every error the package raises on bad input is one of these.  They are plain
+Python classes; the compiled core (``dsmotion._core``) imports them from here
+and raises the same classes, so one ``except`` clause catches an error whether
+it came from Rust or from Python.
+
+Hierarchy::
+
+    DsmotionError
+    ├── InvalidParameterError   (also ValueError)  a model parameter is wrong
+    ├── InvalidInputError       (also ValueError, TypeError)  a call argument is wrong
+    ├── ModelFileError          (also ValueError)  a model file is missing, truncated, corrupt or unstable
+    ├── DemonstrationError      (also ValueError)  demonstration data is unusable
+    ├── ConvergenceError        (also RuntimeError) a numerical solve did not converge
+    ├── NotFittedError          (also RuntimeError) a learner was used before ``fit``
+    └── SafetyStop              (also RuntimeError) the robot loop stopped the arm
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "DsmotionError",
+    "InvalidParameterError",
+    "InvalidInputError",
+    "ModelFileError",
+    "DemonstrationError",
+    "ConvergenceError",
+    "NotFittedError",
+    "SafetyStop",
+]
+
+
+class DsmotionError(Exception):
+    """Base class of every exception raised by dsmotion."""
+
+
+class InvalidParameterError(DsmotionError, ValueError):
+    """A model parameter has the wrong shape, a non-finite value, or violates a
+    constraint (SPD covariance, stable A_k, invertibility bound, ...).
+
+    The message names the parameter and says what was wrong.
+    """
+
+
+class InvalidInputError(DsmotionError, ValueError, TypeError):
+    """An argument of a call (a query point, a batch of points, a path) has the
+    wrong shape, dtype, or contains NaN/Inf."""
+
+
+class ModelFileError(DsmotionError, ValueError):
+    """A model file (or JSON string) cannot be read: missing, truncated, not
+    JSON, unknown schema version, or its parameters fail validation."""
+
+
+class DemonstrationError(DsmotionError, ValueError):
+    """A demonstration set cannot be used; the message names the demonstration
+    (by index or label) and the problem."""
+
+
+class ConvergenceError(DsmotionError, RuntimeError):
+    """A numerical solve (a Newton inverse, an optimiser) did not reach its
+    tolerance."""
+
+
+class NotFittedError(DsmotionError, RuntimeError):
+    """A learner was asked for its model before ``fit`` was called."""
+
+
+class SafetyStop(DsmotionError, RuntimeError):
+    """The control loop stopped the arm (NaN command, limit violation, ...)."""

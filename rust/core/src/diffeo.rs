@@ -1,0 +1,162 @@
+//! The diffeomorphic DS `f(x) = −S⁻¹ J_Φ(Φ⁻¹(z)) B Φ⁻¹(z)`, `z = S (x − x*)`
+//! (Ahonen 2018, Remark 3.31, Eq. 3.32; Perrin & Schlehüser-Caissier 2016).
+//!
+//! The base DS is `ẏ = −B y` with `B + Bᵀ ≻ 0`; `V(x) = ½‖Φ⁻¹(S(x − x*))‖²` is a Lyapunov
+//! function (`dV/dt = −yᵀ B y`), so the DS is globally asymptotically stable (Theorem 3.30).
+
+use crate::check;
+use crate::error::{CoreError, Result};
+use crate::field::VectorField;
+use crate::translation::{Chain, ChainSpec};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of a diffeomorphic DS as stored in a model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiffeoSpec {
+    pub chain: ChainSpec,
+    pub goal: Vec<f64>,
+    /// `S` (row-major rows); `None` is the identity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scaling: Option<Vec<Vec<f64>>>,
+    /// `B` of the base `ẏ = −B y`; `None` is the identity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<Vec<Vec<f64>>>,
+}
+
+#[derive(Debug, Clone)]
+pub struct DiffeoDs {
+    d: usize,
+    chain: Chain,
+    goal: Vec<f64>,
+    scaling: Option<Vec<f64>>,
+    scaling_inv: Option<Vec<f64>>,
+    base: Option<Vec<f64>>,
+}
+
+impl DiffeoDs {
+    pub fn new(spec: &DiffeoSpec) -> Result<Self> {
+        let d = spec.goal.len();
+        if d == 0 {
+            return Err(CoreError::param("goal", "is empty (dimension must be at least 1)"));
+        }
+        check::finite("goal", &spec.goal)?;
+        let chain = Chain::new(&spec.chain, d).map_err(|e| e.within("chain"))?;
+        let (scaling, scaling_inv) = match &spec.scaling {
+            None => (None, None),
+            Some(rows) => {
+                let s = check::square("scaling", rows, d)?;
+                if check::is_identity(d, &s) {
+                    (None, None)
+                } else {
+                    let inv = check::inverse("scaling", d, &s)?;
+                    (Some(s), Some(inv))
+                }
+            }
+        };
+        let base = match &spec.base {
+            None => None,
+            Some(rows) => {
+                let b = check::square("base", rows, d)?;
+                let neg: Vec<f64> = b.iter().map(|v| -v).collect();
+                check::negative_definite("base", d, &neg).map_err(|_| {
+                    CoreError::param("base", "B + Bᵀ is not positive definite, so the base DS ẏ = −B y is not stable")
+                })?;
+                if check::is_identity(d, &b) {
+                    None
+                } else {
+                    Some(b)
+                }
+            }
+        };
+        Ok(DiffeoDs { d, chain, goal: spec.goal.clone(), scaling, scaling_inv, base })
+    }
+
+    pub fn spec(&self) -> DiffeoSpec {
+        let d = self.d;
+        DiffeoSpec {
+            chain: self.chain.spec(),
+            goal: self.goal.clone(),
+            scaling: self.scaling.as_ref().map(|s| check::rows_of(d, d, s)),
+            base: self.base.as_ref().map(|b| check::rows_of(d, d, b)),
+        }
+    }
+    pub fn chain(&self) -> &Chain {
+        &self.chain
+    }
+    pub fn goal(&self) -> &[f64] {
+        &self.goal
+    }
+
+    /// `z = S (x − x*)` into `z`.
+    #[inline(always)]
+    fn to_latent(&self, x: &[f64], z: &mut [f64], tmp: &mut [f64]) {
+        match &self.scaling {
+            None => {
+                for i in 0..self.d {
+                    z[i] = x[i] - self.goal[i];
+                }
+            }
+            Some(s) => {
+                for i in 0..self.d {
+                    tmp[i] = x[i] - self.goal[i];
+                }
+                check::matvec(self.d, self.d, s, tmp, z);
+            }
+        }
+    }
+
+    /// `y = Φ⁻¹(S (x − x*))`, the point of the base system. Scratch: `2d`.
+    pub fn latent_into(&self, x: &[f64], y: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        let (z, tmp) = scratch.split_at_mut(self.d);
+        self.to_latent(x, z, tmp);
+        self.chain.inverse_into(z, y)
+    }
+
+    /// `V(x) = ½‖Φ⁻¹(S(x − x*))‖²`.
+    pub fn lyapunov(&self, x: &[f64], scratch: &mut [f64]) -> Result<f64> {
+        let (y, rest) = scratch.split_at_mut(self.d);
+        self.latent_into(x, y, rest)?;
+        Ok(0.5 * check::dot(y, y))
+    }
+}
+
+impl VectorField for DiffeoDs {
+    fn dim(&self) -> usize {
+        self.d
+    }
+    fn scratch_len(&self) -> usize {
+        3 * self.d
+    }
+    #[inline]
+    fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        let d = self.d;
+        let (y, rest) = scratch.split_at_mut(d);
+        let (w, tmp) = rest.split_at_mut(d);
+        let tmp = &mut tmp[..d];
+        // y = Φ⁻¹(S(x − x*)) (w holds z for the moment).
+        self.to_latent(x, w, tmp);
+        self.chain.inverse_into(w, y)?;
+        // w = −B y, then w ← J_Φ(y) w while re-walking the chain forward.
+        match &self.base {
+            None => {
+                for i in 0..d {
+                    w[i] = -y[i];
+                }
+            }
+            Some(b) => {
+                check::matvec(d, d, b, y, w);
+                for v in w.iter_mut() {
+                    *v = -*v;
+                }
+            }
+        }
+        self.chain.jvp_in_place(y, w);
+        match &self.scaling_inv {
+            None => out.copy_from_slice(w),
+            Some(si) => check::matvec(d, d, si, w, out),
+        }
+        Ok(())
+    }
+}
+

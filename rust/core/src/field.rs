@@ -1,0 +1,87 @@
+//! The one interface every evaluator implements.
+
+use crate::error::{CoreError, Result};
+
+/// An autonomous vector field `ẋ = f(x)` on `R^d`.
+///
+/// `eval` is the allocation-free single-point path: the caller provides the output (length
+/// `dim()`) and a scratch buffer of at least `scratch_len()` values, which the evaluator uses for
+/// every intermediate quantity. [`Workspace`] owns such a buffer.
+pub trait VectorField {
+    /// State dimension `d`.
+    fn dim(&self) -> usize;
+    /// Number of `f64` scratch slots `eval` needs.
+    fn scratch_len(&self) -> usize;
+    /// `out = f(x)` with no checks of `x` (the callers below do them).
+    fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()>;
+
+    /// `out = f(x)`, checking the lengths, that `x` is finite and that the result is finite.
+    fn velocity_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        let d = self.dim();
+        if x.len() != d {
+            return Err(CoreError::input("x", format!("has length {}, expected {d}", x.len())));
+        }
+        if out.len() != d {
+            return Err(CoreError::input("out", format!("has length {}, expected {d}", out.len())));
+        }
+        if scratch.len() < self.scratch_len() {
+            return Err(CoreError::input("scratch", format!("has length {}, needs {}", scratch.len(), self.scratch_len())));
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(CoreError::input("x", format!("entry {i} is {} (must be finite)", x[i])));
+        }
+        self.eval(x, out, scratch)?;
+        if out.iter().any(|v| !v.is_finite()) {
+            return Err(CoreError::input("x", "the velocity overflows at this point (a non-finite result)"));
+        }
+        Ok(())
+    }
+
+    /// `f` at every row of the row-major `(n, d)` array `xs`, written to `out` (same shape).
+    /// One scratch buffer is allocated for the whole batch. On error, the failing row is named.
+    fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
+        let d = self.dim();
+        if d == 0 || xs.len() % d != 0 {
+            return Err(CoreError::input("xs", format!("length {} is not a multiple of the dimension {d}", xs.len())));
+        }
+        if out.len() != xs.len() {
+            return Err(CoreError::input("out", format!("has length {}, expected {}", out.len(), xs.len())));
+        }
+        let mut scratch = vec![0.0; self.scratch_len()];
+        for (i, (x, o)) in xs.chunks_exact(d).zip(out.chunks_exact_mut(d)).enumerate() {
+            self.velocity_into(x, o, &mut scratch).map_err(|e| match e {
+                CoreError::InvalidInput { name, reason } => CoreError::input(format!("{name}[{i}]"), reason),
+                other => other,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Allocating convenience: `f(x)` as a new vector.
+    fn velocity(&self, x: &[f64]) -> Result<Vec<f64>> {
+        let mut out = vec![0.0; self.dim()];
+        let mut scratch = vec![0.0; self.scratch_len()];
+        self.velocity_into(x, &mut out, &mut scratch)?;
+        Ok(out)
+    }
+}
+
+/// A scratch buffer sized for one model: the Pinocchio-style "data" beside the immutable "model".
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    scratch: Vec<f64>,
+}
+
+impl Workspace {
+    pub fn for_field<F: VectorField + ?Sized>(field: &F) -> Self {
+        Workspace { scratch: vec![0.0; field.scratch_len()] }
+    }
+    /// `out = f(x)`; allocation-free.
+    #[inline]
+    pub fn velocity<F: VectorField + ?Sized>(&mut self, field: &F, x: &[f64], out: &mut [f64]) -> Result<()> {
+        field.velocity_into(x, out, &mut self.scratch)
+    }
+    pub fn scratch_mut(&mut self) -> &mut [f64] {
+        &mut self.scratch
+    }
+}

@@ -1,0 +1,414 @@
+//! Gaussian mixture regression (GMR) and SEDS.
+//!
+//! `f(x) = Σ_k h_k(x) (A_k (x − c) + b_k)` with responsibilities `h_k` computed by log-sum-exp
+//! from precomputed Cholesky factors and log-determinants (Ahonen 2018, Def. 3.10 and
+//! Eq. 3.5–3.6; Khansari-Zadeh & Billard, IEEE T-RO 27(5), 2011). For a general GMR `c = 0`; for
+//! SEDS `c = x*`, `b_k = 0` and every `A_k + A_kᵀ ≺ 0`, so `V(x) = ½‖x − x*‖²` proves global
+//! asymptotic stability (Theorem 3.7).
+
+use crate::check;
+use crate::error::{CoreError, Result};
+use crate::field::VectorField;
+use serde::{Deserialize, Serialize};
+
+const LOG_2PI: f64 = 1.837_877_066_409_345_5;
+/// `exp(x) == 0.0` in f64 below this; such components are skipped exactly.
+const EXP_UNDERFLOW: f64 = -746.0;
+
+/// Parameters of a general GMR model as stored in a model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GmrSpec {
+    pub priors: Vec<f64>,
+    pub means: Vec<Vec<f64>>,
+    pub covariances: Vec<Vec<Vec<f64>>>,
+    pub slopes: Vec<Vec<Vec<f64>>>,
+    pub offsets: Vec<Vec<f64>>,
+}
+
+/// Parameters of a SEDS model as stored in a model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SedsSpec {
+    pub priors: Vec<f64>,
+    pub means: Vec<Vec<f64>>,
+    pub covariances: Vec<Vec<Vec<f64>>>,
+    pub a: Vec<Vec<Vec<f64>>>,
+    pub goal: Vec<f64>,
+}
+
+/// The mixture shared by GMR and SEDS: input Gaussians plus one affine expert per component.
+#[derive(Debug, Clone)]
+pub struct Mixture {
+    k: usize,
+    d: usize,
+    m: usize,
+    priors_raw: Vec<f64>,
+    means: Vec<f64>,
+    covariances: Vec<f64>,
+    slopes: Vec<f64>,
+    offsets: Vec<f64>,
+    center: Vec<f64>,
+    // precomputed
+    chol: Vec<f64>,
+    inv_diag: Vec<f64>,
+    log_const: Vec<f64>,
+}
+
+impl Mixture {
+    fn build(
+        priors: &[f64],
+        means: &[Vec<f64>],
+        covariances: &[Vec<Vec<f64>>],
+        slopes: &[Vec<Vec<f64>>],
+        offsets: Option<&[Vec<f64>]>,
+        center: Option<&[f64]>,
+        slopes_name: &str,
+    ) -> Result<Self> {
+        let k = priors.len();
+        if k == 0 {
+            return Err(CoreError::param("priors", "is empty (need at least one component)"));
+        }
+        check::finite("priors", priors)?;
+        if let Some(i) = priors.iter().position(|p| !(*p > 0.0)) {
+            return Err(CoreError::param("priors", format!("entry {i} is {} (priors must be positive)", priors[i])));
+        }
+        check::length("means", means.len(), k, "one mean per prior")?;
+        let d = means[0].len();
+        if d == 0 {
+            return Err(CoreError::param("means", "has zero columns (dimension must be at least 1)"));
+        }
+        let means_flat = check::flatten_rows("means", means, d)?;
+        check::length("covariances", covariances.len(), k, "one covariance per prior")?;
+        check::length(slopes_name, slopes.len(), k, "one matrix per prior")?;
+        let m = slopes[0].len();
+        if m == 0 {
+            return Err(CoreError::param(slopes_name, "has zero rows (output dimension must be at least 1)"));
+        }
+        let mut cov_flat = Vec::with_capacity(k * d * d);
+        let mut chol = Vec::with_capacity(k * d * d);
+        let mut inv_diag = Vec::with_capacity(k * d);
+        let mut log_const = Vec::with_capacity(k);
+        let psum: f64 = priors.iter().sum();
+        let mut slopes_flat = Vec::with_capacity(k * m * d);
+        for c in 0..k {
+            let name = format!("covariances[{c}]");
+            let cov = check::square(&name, &covariances[c], d)?;
+            let (l, logdet) = check::cholesky(&name, d, &cov)?;
+            for i in 0..d {
+                inv_diag.push(1.0 / l[i * d + i]);
+            }
+            log_const.push((priors[c] / psum).ln() - 0.5 * (d as f64 * LOG_2PI + logdet));
+            cov_flat.extend_from_slice(&cov);
+            chol.extend_from_slice(&l);
+            let sname = format!("{slopes_name}[{c}]");
+            if slopes[c].len() != m {
+                return Err(CoreError::param(sname, format!("has {} rows, expected {m}", slopes[c].len())));
+            }
+            slopes_flat.extend(check::flatten_rows(&sname, &slopes[c], d)?);
+        }
+        let offsets_flat = match offsets {
+            Some(o) => {
+                check::length("offsets", o.len(), k, "one offset per prior")?;
+                check::flatten_rows("offsets", o, m)?
+            }
+            None => vec![0.0; k * m],
+        };
+        let center = match center {
+            Some(c) => {
+                check::length("goal", c.len(), d, "the dimension of the means")?;
+                check::finite("goal", c)?;
+                c.to_vec()
+            }
+            None => vec![0.0; d],
+        };
+        Ok(Mixture {
+            k,
+            d,
+            m,
+            priors_raw: priors.to_vec(),
+            means: means_flat,
+            covariances: cov_flat,
+            slopes: slopes_flat,
+            offsets: offsets_flat,
+            center,
+            chol,
+            inv_diag,
+            log_const,
+        })
+    }
+
+    pub fn n_components(&self) -> usize {
+        self.k
+    }
+    pub fn input_dim(&self) -> usize {
+        self.d
+    }
+    pub fn output_dim(&self) -> usize {
+        self.m
+    }
+    pub fn slopes(&self) -> &[f64] {
+        &self.slopes
+    }
+
+    /// Scratch: `K` log-weights + `d` whitened residual + `m` expert output.
+    pub fn scratch_len(&self) -> usize {
+        self.k + self.d + self.m
+    }
+
+    /// Log-weights `log π_k + log N(x | μ_k, Σ_k)` into `logw`; returns their maximum.
+    #[inline(always)]
+    fn log_weights(&self, x: &[f64], logw: &mut [f64], z: &mut [f64]) -> f64 {
+        let d = self.d;
+        let mut max = f64::NEG_INFINITY;
+        for c in 0..self.k {
+            let mu = &self.means[c * d..(c + 1) * d];
+            let l = &self.chol[c * d * d..(c + 1) * d * d];
+            let inv = &self.inv_diag[c * d..(c + 1) * d];
+            let mut q = 0.0;
+            for i in 0..d {
+                let mut s = x[i] - mu[i];
+                let row = &l[i * d..i * d + i];
+                for j in 0..i {
+                    s -= row[j] * z[j];
+                }
+                let zi = s * inv[i];
+                z[i] = zi;
+                q += zi * zi;
+            }
+            let lw = self.log_const[c] - 0.5 * q;
+            logw[c] = lw;
+            if lw > max {
+                max = lw;
+            }
+        }
+        max
+    }
+
+    /// Expert `c`: `y = A_c (x − center) + b_c`.
+    #[inline(always)]
+    fn expert(&self, c: usize, x: &[f64], y: &mut [f64]) {
+        let (d, m) = (self.d, self.m);
+        let a = &self.slopes[c * m * d..(c + 1) * m * d];
+        let b = &self.offsets[c * m..(c + 1) * m];
+        for i in 0..m {
+            let row = &a[i * d..(i + 1) * d];
+            let mut s = b[i];
+            for j in 0..d {
+                s += row[j] * (x[j] - self.center[j]);
+            }
+            y[i] = s;
+        }
+    }
+
+    /// Posterior responsibilities `h_k(x)` (log-sum-exp), written to `h` (length `K`).
+    pub fn responsibilities(&self, x: &[f64], h: &mut [f64], z: &mut [f64]) {
+        let max = self.log_weights(x, h, z);
+        let mut sum = 0.0;
+        for w in h.iter_mut() {
+            let t = *w - max;
+            *w = if t < EXP_UNDERFLOW { 0.0 } else { t.exp() };
+            sum += *w;
+        }
+        for w in h.iter_mut() {
+            *w /= sum;
+        }
+    }
+
+    /// `out = Σ_k h_k(x) (A_k (x − c) + b_k)`, allocation-free.
+    #[inline]
+    pub fn mean_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        let (logw, rest) = scratch.split_at_mut(self.k);
+        let (z, rest) = rest.split_at_mut(self.d);
+        let y = &mut rest[..self.m];
+        let max = self.log_weights(x, logw, z);
+        out[..self.m].fill(0.0);
+        let mut sum = 0.0;
+        for c in 0..self.k {
+            let t = logw[c] - max;
+            if t < EXP_UNDERFLOW {
+                continue;
+            }
+            let w = t.exp();
+            sum += w;
+            self.expert(c, x, y);
+            for i in 0..self.m {
+                out[i] += w * y[i];
+            }
+        }
+        let inv = 1.0 / sum;
+        for v in out[..self.m].iter_mut() {
+            *v *= inv;
+        }
+    }
+
+    /// Scratch for [`Mixture::jacobian_into`].
+    pub fn jacobian_scratch_len(&self) -> usize {
+        self.k + self.d + self.k * self.d + self.k * self.m + self.m + self.d
+    }
+
+    /// `∂f/∂x` (row-major `m x d`): `Σ h_k A_k + Σ h_k (y_k − f)(g_k − ḡ)ᵀ`, `g_k = −Σ_k⁻¹(x − μ_k)`.
+    pub fn jacobian_into(&self, x: &[f64], jac: &mut [f64], scratch: &mut [f64]) {
+        let (d, m, k) = (self.d, self.m, self.k);
+        let (h, rest) = scratch.split_at_mut(k);
+        let (z, rest) = rest.split_at_mut(d);
+        let (g, rest) = rest.split_at_mut(k * d);
+        let (y, rest) = rest.split_at_mut(k * m);
+        let (f, rest) = rest.split_at_mut(m);
+        let gbar = &mut rest[..d];
+        self.responsibilities(x, h, z);
+        f.fill(0.0);
+        gbar.fill(0.0);
+        for c in 0..k {
+            // whitened residual z = L⁻¹(x − μ), then g = −L⁻ᵀ z.
+            let mu = &self.means[c * d..(c + 1) * d];
+            let l = &self.chol[c * d * d..(c + 1) * d * d];
+            let inv = &self.inv_diag[c * d..(c + 1) * d];
+            for i in 0..d {
+                let mut s = x[i] - mu[i];
+                for j in 0..i {
+                    s -= l[i * d + j] * z[j];
+                }
+                z[i] = s * inv[i];
+            }
+            let gc = &mut g[c * d..(c + 1) * d];
+            for i in (0..d).rev() {
+                let mut s = z[i];
+                for j in i + 1..d {
+                    s -= l[j * d + i] * gc[j];
+                }
+                gc[i] = s * inv[i];
+            }
+            for v in gc.iter_mut() {
+                *v = -*v;
+            }
+            let yc = &mut y[c * m..(c + 1) * m];
+            self.expert(c, x, yc);
+            for i in 0..m {
+                f[i] += h[c] * yc[i];
+            }
+            for i in 0..d {
+                gbar[i] += h[c] * gc[i];
+            }
+        }
+        jac[..m * d].fill(0.0);
+        for c in 0..k {
+            if h[c] == 0.0 {
+                continue;
+            }
+            let a = &self.slopes[c * m * d..(c + 1) * m * d];
+            for i in 0..m {
+                let dy = y[c * m + i] - f[i];
+                for j in 0..d {
+                    jac[i * d + j] += h[c] * (a[i * d + j] + dy * (g[c * d + j] - gbar[j]));
+                }
+            }
+        }
+    }
+
+    fn gmr_spec(&self) -> GmrSpec {
+        let (k, d, m) = (self.k, self.d, self.m);
+        GmrSpec {
+            priors: self.priors_raw.clone(),
+            means: check::rows_of(k, d, &self.means),
+            covariances: (0..k).map(|c| check::rows_of(d, d, &self.covariances[c * d * d..])).collect(),
+            slopes: (0..k).map(|c| check::rows_of(m, d, &self.slopes[c * m * d..])).collect(),
+            offsets: check::rows_of(k, m, &self.offsets),
+        }
+    }
+}
+
+/// A general (possibly unstable) GMR model `f(x) = Σ h_k (A_k x + b_k)`; output dimension `m`
+/// may differ from `d` (e.g. a scalar speed profile).
+#[derive(Debug, Clone)]
+pub struct Gmr {
+    mix: Mixture,
+}
+
+impl Gmr {
+    pub fn new(spec: &GmrSpec) -> Result<Self> {
+        let mix = Mixture::build(&spec.priors, &spec.means, &spec.covariances, &spec.slopes, Some(&spec.offsets), None, "slopes")?;
+        Ok(Gmr { mix })
+    }
+    pub fn spec(&self) -> GmrSpec {
+        self.mix.gmr_spec()
+    }
+    pub fn mixture(&self) -> &Mixture {
+        &self.mix
+    }
+    pub fn output_dim(&self) -> usize {
+        self.mix.m
+    }
+    /// Mean of the output (length `m`) at `x`.
+    #[inline]
+    pub fn predict_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        self.mix.mean_into(x, out, scratch)
+    }
+}
+
+impl VectorField for Gmr {
+    fn dim(&self) -> usize {
+        self.mix.d
+    }
+    fn scratch_len(&self) -> usize {
+        self.mix.scratch_len()
+    }
+    fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        if self.mix.m != self.mix.d {
+            return Err(CoreError::input(
+                "model",
+                format!("this GMR maps R^{} to R^{}, so it is not a vector field; use predict", self.mix.d, self.mix.m),
+            ));
+        }
+        self.mix.mean_into(x, out, scratch);
+        Ok(())
+    }
+}
+
+/// SEDS: `f(x) = Σ_k h_k(x) A_k (x − x*)` with every `A_k + A_kᵀ ≺ 0` (Def. 3.10).
+#[derive(Debug, Clone)]
+pub struct Seds {
+    mix: Mixture,
+}
+
+impl Seds {
+    pub fn new(spec: &SedsSpec) -> Result<Self> {
+        let mix = Mixture::build(&spec.priors, &spec.means, &spec.covariances, &spec.a, None, Some(&spec.goal), "a")?;
+        if mix.m != mix.d {
+            return Err(CoreError::param("a", format!("matrices are {}x{}, expected square {}x{}", mix.m, mix.d, mix.d, mix.d)));
+        }
+        let d = mix.d;
+        for c in 0..mix.k {
+            check::negative_definite(&format!("a[{c}]"), d, &mix.slopes[c * d * d..(c + 1) * d * d])?;
+        }
+        Ok(Seds { mix })
+    }
+    pub fn spec(&self) -> SedsSpec {
+        let g = self.mix.gmr_spec();
+        SedsSpec { priors: g.priors, means: g.means, covariances: g.covariances, a: g.slopes, goal: self.mix.center.clone() }
+    }
+    pub fn goal(&self) -> &[f64] {
+        &self.mix.center
+    }
+    pub fn mixture(&self) -> &Mixture {
+        &self.mix
+    }
+    /// `V(x) = ½‖x − x*‖²`.
+    pub fn lyapunov(&self, x: &[f64]) -> f64 {
+        0.5 * x.iter().zip(&self.mix.center).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()
+    }
+}
+
+impl VectorField for Seds {
+    fn dim(&self) -> usize {
+        self.mix.d
+    }
+    fn scratch_len(&self) -> usize {
+        self.mix.scratch_len()
+    }
+    #[inline]
+    fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        self.mix.mean_into(x, out, scratch);
+        Ok(())
+    }
+}

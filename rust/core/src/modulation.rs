@@ -1,0 +1,198 @@
+//! Speed modulation `g(x) = μ(x) f(x)/(‖f(x)‖ + ε)` (Ahonen 2018, Def. 2.18, Theorem 2.21) and the
+//! logistic soft start `s(t) = m/(1 + e^{−k(t − t₀)})` (Eq. 2.24).
+
+use crate::check;
+use crate::error::{CoreError, Result};
+use crate::field::VectorField;
+use crate::gmm::{Gmr, GmrSpec};
+use crate::gp::{Gp, GpSpec};
+use crate::model::{DsModel, ModelSpec};
+use serde::{Deserialize, Serialize};
+
+/// Where `μ_raw(x)` comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SpeedSpec {
+    Constant { value: f64 },
+    Gp { gp: GpSpec },
+    Gmr { gmr: GmrSpec },
+}
+
+#[derive(Debug, Clone)]
+pub enum SpeedSource {
+    Constant(f64),
+    Gp(Gp),
+    Gmr(Gmr),
+}
+
+impl SpeedSource {
+    pub fn from_spec(spec: &SpeedSpec, dim: usize) -> Result<Self> {
+        let src = match spec {
+            SpeedSpec::Constant { value } => {
+                if !(*value > 0.0) || !value.is_finite() {
+                    return Err(CoreError::param("speed", format!("is {value} (a constant speed must be positive and finite)")));
+                }
+                SpeedSource::Constant(*value)
+            }
+            SpeedSpec::Gp { gp } => SpeedSource::Gp(Gp::new(gp).map_err(|e| e.within("speed"))?),
+            SpeedSpec::Gmr { gmr } => SpeedSource::Gmr(Gmr::new(gmr).map_err(|e| e.within("speed"))?),
+        };
+        let d_in = match &src {
+            SpeedSource::Constant(_) => dim,
+            SpeedSource::Gp(g) => g.input_dim(),
+            SpeedSource::Gmr(g) => g.dim(),
+        };
+        if d_in != dim {
+            return Err(CoreError::param("speed", format!("takes inputs of dimension {d_in}, but the base has dimension {dim}")));
+        }
+        Ok(src)
+    }
+    pub fn spec(&self) -> SpeedSpec {
+        match self {
+            SpeedSource::Constant(v) => SpeedSpec::Constant { value: *v },
+            SpeedSource::Gp(g) => SpeedSpec::Gp { gp: g.spec().clone() },
+            SpeedSource::Gmr(g) => SpeedSpec::Gmr { gmr: g.spec() },
+        }
+    }
+    fn scratch_len(&self) -> usize {
+        match self {
+            SpeedSource::Constant(_) => 0,
+            SpeedSource::Gp(g) => g.output_dim() + g.scratch_len(),
+            SpeedSource::Gmr(g) => g.output_dim() + g.scratch_len(),
+        }
+    }
+    /// `μ_raw(x)` (first output of a GP/GMR).
+    #[inline(always)]
+    fn eval(&self, x: &[f64], scratch: &mut [f64]) -> f64 {
+        match self {
+            SpeedSource::Constant(v) => *v,
+            SpeedSource::Gp(g) => {
+                let (o, rest) = scratch.split_at_mut(g.output_dim());
+                g.predict_into(x, o, rest);
+                o[0]
+            }
+            SpeedSource::Gmr(g) => {
+                let (o, rest) = scratch.split_at_mut(g.output_dim());
+                g.predict_into(x, o, rest);
+                o[0]
+            }
+        }
+    }
+}
+
+fn default_floor() -> f64 {
+    1e-3
+}
+fn default_epsilon() -> f64 {
+    1e-6
+}
+
+/// Parameters of a speed-modulated DS as stored in a model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeedModulatedSpec {
+    pub base: Box<ModelSpec>,
+    pub speed: SpeedSpec,
+    pub goal: Vec<f64>,
+    #[serde(default = "default_floor")]
+    pub floor: f64,
+    #[serde(default = "default_epsilon")]
+    pub epsilon: f64,
+    #[serde(default)]
+    pub brake_radius: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct SpeedModulated {
+    d: usize,
+    base: Box<DsModel>,
+    speed: SpeedSource,
+    goal: Vec<f64>,
+    floor: f64,
+    epsilon: f64,
+    brake_radius: f64,
+}
+
+impl SpeedModulated {
+    pub fn from_spec(spec: &SpeedModulatedSpec) -> Result<Self> {
+        let base = DsModel::from_spec(&spec.base).map_err(|e| e.within("base"))?;
+        let speed = SpeedSource::from_spec(&spec.speed, base.dim())?;
+        SpeedModulated::new(base, speed, spec.goal.clone(), spec.floor, spec.epsilon, spec.brake_radius)
+    }
+    pub fn new(base: DsModel, speed: SpeedSource, goal: Vec<f64>, floor: f64, epsilon: f64, brake_radius: f64) -> Result<Self> {
+        let d = base.dim();
+        check::length("goal", goal.len(), d, "the dimension of the base")?;
+        check::finite("goal", &goal)?;
+        if !(floor > 0.0) || !floor.is_finite() {
+            return Err(CoreError::param("floor", format!("is {floor} (must be positive: μ > 0 keeps the base's Lyapunov function, Theorem 2.21)")));
+        }
+        if !(epsilon > 0.0) || !epsilon.is_finite() {
+            return Err(CoreError::param("epsilon", format!("is {epsilon} (must be positive and finite)")));
+        }
+        if !(brake_radius >= 0.0) || !brake_radius.is_finite() {
+            return Err(CoreError::param("brake_radius", format!("is {brake_radius} (must be finite and >= 0)")));
+        }
+        Ok(SpeedModulated { d, base: Box::new(base), speed, goal, floor, epsilon, brake_radius })
+    }
+    pub fn spec(&self) -> SpeedModulatedSpec {
+        SpeedModulatedSpec {
+            base: Box::new(self.base.spec()),
+            speed: self.speed.spec(),
+            goal: self.goal.clone(),
+            floor: self.floor,
+            epsilon: self.epsilon,
+            brake_radius: self.brake_radius,
+        }
+    }
+    pub fn base(&self) -> &DsModel {
+        &self.base
+    }
+    pub fn goal(&self) -> &[f64] {
+        &self.goal
+    }
+    /// `μ(x) = max(μ_raw(x), floor) · tanh(‖x − x*‖/r_b)`.
+    #[inline(always)]
+    fn mu(&self, x: &[f64], scratch: &mut [f64]) -> f64 {
+        let raw = self.speed.eval(x, scratch).max(self.floor);
+        if self.brake_radius > 0.0 {
+            let mut r2 = 0.0;
+            for i in 0..self.d {
+                let t = x[i] - self.goal[i];
+                r2 += t * t;
+            }
+            raw * (r2.sqrt() / self.brake_radius).tanh()
+        } else {
+            raw
+        }
+    }
+    /// Speed `μ(x)` at one point. Scratch: `scratch_len()`.
+    pub fn speed_at(&self, x: &[f64], scratch: &mut [f64]) -> f64 {
+        self.mu(x, scratch)
+    }
+}
+
+impl VectorField for SpeedModulated {
+    fn dim(&self) -> usize {
+        self.d
+    }
+    fn scratch_len(&self) -> usize {
+        self.d + self.base.scratch_len().max(self.speed.scratch_len())
+    }
+    #[inline]
+    fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        let (fb, rest) = scratch.split_at_mut(self.d);
+        self.base.eval(x, fb, rest)?;
+        let mu = self.mu(x, rest);
+        let scale = mu / (check::norm(fb) + self.epsilon);
+        for i in 0..self.d {
+            out[i] = scale * fb[i];
+        }
+        Ok(())
+    }
+}
+
+/// Logistic soft start (2.24): `m / (1 + exp(−k (t − t₀)))`.
+#[inline]
+pub fn logistic_start(t: f64, m: f64, k: f64, t0: f64) -> f64 {
+    m / (1.0 + (-k * (t - t0)).exp())
+}

@@ -1,0 +1,363 @@
+//! Local translations and their chains (Ahonen 2018, Def. 3.33–3.39, Eq. 3.34–3.50; Perrin &
+//! Schlehüser-Caissier, "Fast diffeomorphic matching to learn globally asymptotically stable
+//! nonlinear dynamical systems", Systems & Control Letters 96, 2016).
+//!
+//! `ψ(x) = x + k(x) v`, `k(x) = exp(−ρ²‖x − p‖²)`, invertible when `ρ‖v‖ < e^{1/2}/√2` (3.43).
+//! The inverse is `x + r v` where `r ∈ [−1, 0)` solves `h(r) = r + k(x + r v) = 0` (3.45); the
+//! root is found by Newton (3.46) safeguarded by a bracket with a bisection fallback.
+
+use crate::check;
+use crate::error::{CoreError, Result};
+use serde::{Deserialize, Serialize};
+
+/// The invertibility bound `e^{1/2}/√2` of Eq. 3.43.
+pub const INVERTIBILITY_BOUND: f64 = 1.165_821_990_798_562_2;
+const MAX_ITER: usize = 100;
+const STEP_TOL: f64 = 1e-13;
+const RESIDUAL_TOL: f64 = 1e-12;
+const EXP_UNDERFLOW: f64 = 746.0;
+
+/// Solve `h(r) = r + exp(−ρ²(a + 2 r b + r² c)) = 0` on `[−1, 0]`, where `a = ‖x − p‖²`,
+/// `b = (x − p)·v`, `c = ‖v‖²`. Newton from `r₀ = −k(x)`; a step that leaves the bracket or has
+/// a non-positive derivative is replaced by bisection.
+#[inline]
+pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
+    let e0 = rho2 * a;
+    if e0 > EXP_UNDERFLOW {
+        // k(x) == 0 in f64: the root is 0 to the last bit.
+        return Ok(0.0);
+    }
+    let (mut lo, mut hi) = (-1.0f64, 0.0f64);
+    let mut r = -(-e0).exp();
+    for _ in 0..MAX_ITER {
+        let q = (a + r * (2.0 * b + r * c)).max(0.0);
+        let kr = (-rho2 * q).exp();
+        let h = r + kr;
+        if h > 0.0 {
+            hi = r;
+        } else if h < 0.0 {
+            lo = r;
+        } else {
+            return Ok(r);
+        }
+        let hp = 1.0 - 2.0 * rho2 * (b + r * c) * kr;
+        let newton = r - h / hp;
+        let next = if hp > 0.0 && newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+        if (next - r).abs() <= STEP_TOL {
+            let q = (a + next * (2.0 * b + next * c)).max(0.0);
+            let res = next + (-rho2 * q).exp();
+            if res.abs() <= RESIDUAL_TOL {
+                return Ok(next);
+            }
+            return Err(CoreError::Convergence {
+                what: "local translation inverse".into(),
+                reason: format!("residual {res:.3e} after the step became smaller than {STEP_TOL:e}"),
+            });
+        }
+        r = next;
+    }
+    Err(CoreError::Convergence {
+        what: "local translation inverse".into(),
+        reason: format!("no root to {STEP_TOL:e} within {MAX_ITER} iterations (bracket [{lo}, {hi}])"),
+    })
+}
+
+/// Parameters of one local translation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TranslationSpec {
+    pub center: Vec<f64>,
+    pub vector: Vec<f64>,
+    pub rho: f64,
+}
+
+/// Parameters of a chain `Φ = ψ_K ∘ … ∘ ψ_1` (row `j` of each array is translation `j + 1`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainSpec {
+    pub centers: Vec<Vec<f64>>,
+    pub vectors: Vec<Vec<f64>>,
+    pub rhos: Vec<f64>,
+}
+
+/// A chain of local translations, stored as flat arrays (translation-major) for cache locality.
+/// An empty chain is the identity.
+#[derive(Debug, Clone)]
+pub struct Chain {
+    d: usize,
+    k: usize,
+    centers: Vec<f64>,
+    vectors: Vec<f64>,
+    rhos: Vec<f64>,
+    rho2: Vec<f64>,
+    vv: Vec<f64>,
+}
+
+fn check_bound(name: &str, rho: f64, v: &[f64]) -> Result<()> {
+    if !(rho > 0.0) || !rho.is_finite() {
+        return Err(CoreError::param(name, format!("rho = {rho} (must be positive and finite)")));
+    }
+    let prod = rho * check::norm(v);
+    if !(prod < INVERTIBILITY_BOUND) {
+        return Err(CoreError::param(
+            name,
+            format!("rho*|v| = {prod:.6} violates the invertibility bound rho*|v| < e^(1/2)/sqrt(2) = {INVERTIBILITY_BOUND:.6} (Eq. 3.43)"),
+        ));
+    }
+    Ok(())
+}
+
+impl Chain {
+    /// Build from a spec; `dim` is required so that an empty chain still has a dimension.
+    pub fn new(spec: &ChainSpec, dim: usize) -> Result<Self> {
+        let k = spec.rhos.len();
+        if dim == 0 {
+            return Err(CoreError::param("dim", "must be at least 1"));
+        }
+        check::length("centers", spec.centers.len(), k, "one center per rho")?;
+        check::length("vectors", spec.vectors.len(), k, "one vector per rho")?;
+        let centers = check::flatten_rows("centers", &spec.centers, dim)?;
+        let vectors = check::flatten_rows("vectors", &spec.vectors, dim)?;
+        check::finite("rhos", &spec.rhos)?;
+        for j in 0..k {
+            check_bound(&format!("translation {j}"), spec.rhos[j], &vectors[j * dim..(j + 1) * dim])?;
+        }
+        let rho2 = spec.rhos.iter().map(|r| r * r).collect();
+        let vv = (0..k).map(|j| check::dot(&vectors[j * dim..(j + 1) * dim], &vectors[j * dim..(j + 1) * dim])).collect();
+        Ok(Chain { d: dim, k, centers, vectors, rhos: spec.rhos.clone(), rho2, vv })
+    }
+
+    pub fn from_translation(t: &TranslationSpec) -> Result<Self> {
+        let d = t.center.len();
+        check::length("vector", t.vector.len(), d, "the length of center")?;
+        let spec = ChainSpec { centers: vec![t.center.clone()], vectors: vec![t.vector.clone()], rhos: vec![t.rho] };
+        Chain::new(&spec, d).map_err(|e| match e {
+            CoreError::InvalidParameter { name, reason } => {
+                let name = match name.as_str() {
+                    "centers" | "centers[0]" => "center".to_string(),
+                    "vectors" | "vectors[0]" => "vector".to_string(),
+                    "rhos" | "translation 0" => "rho".to_string(),
+                    _ => name,
+                };
+                CoreError::InvalidParameter { name, reason }
+            }
+            other => other,
+        })
+    }
+
+    pub fn spec(&self) -> ChainSpec {
+        ChainSpec {
+            centers: check::rows_of(self.k, self.d, &self.centers),
+            vectors: check::rows_of(self.k, self.d, &self.vectors),
+            rhos: self.rhos.clone(),
+        }
+    }
+    pub fn dim(&self) -> usize {
+        self.d
+    }
+    pub fn len(&self) -> usize {
+        self.k
+    }
+    pub fn is_empty(&self) -> bool {
+        self.k == 0
+    }
+    /// Largest `ρ_j‖v_j‖` over the chain (0 for an empty chain).
+    pub fn max_bound_ratio(&self) -> f64 {
+        (0..self.k).map(|j| self.rhos[j] * self.vv[j].sqrt()).fold(0.0, f64::max)
+    }
+
+    #[inline(always)]
+    fn kernel_at(&self, j: usize, y: &[f64]) -> f64 {
+        let p = &self.centers[j * self.d..(j + 1) * self.d];
+        let mut a = 0.0;
+        for i in 0..self.d {
+            let t = y[i] - p[i];
+            a += t * t;
+        }
+        let e = self.rho2[j] * a;
+        if e > EXP_UNDERFLOW {
+            0.0
+        } else {
+            (-e).exp()
+        }
+    }
+
+    /// `y ← ψ_j(y)` in place.
+    #[inline(always)]
+    fn apply(&self, j: usize, y: &mut [f64]) {
+        let kk = self.kernel_at(j, y);
+        if kk != 0.0 {
+            let v = &self.vectors[j * self.d..(j + 1) * self.d];
+            for i in 0..self.d {
+                y[i] += kk * v[i];
+            }
+        }
+    }
+
+    /// `y ← ψ_j⁻¹(y)` in place.
+    #[inline(always)]
+    pub fn inverse_step(&self, j: usize, y: &mut [f64]) -> Result<()> {
+        let d = self.d;
+        let p = &self.centers[j * d..(j + 1) * d];
+        let v = &self.vectors[j * d..(j + 1) * d];
+        let (mut a, mut b) = (0.0, 0.0);
+        for i in 0..d {
+            let t = y[i] - p[i];
+            a += t * t;
+            b += t * v[i];
+        }
+        let r = inverse_coefficient(a, b, self.vv[j], self.rho2[j])?;
+        if r != 0.0 {
+            for i in 0..d {
+                y[i] += r * v[i];
+            }
+        }
+        Ok(())
+    }
+
+    /// `out = Φ(x)`.
+    pub fn forward_into(&self, x: &[f64], out: &mut [f64]) {
+        out.copy_from_slice(x);
+        for j in 0..self.k {
+            self.apply(j, out);
+        }
+    }
+
+    /// `out = Φ⁻¹(x)` (3.35), inverting the translations in reverse order.
+    pub fn inverse_into(&self, x: &[f64], out: &mut [f64]) -> Result<()> {
+        out.copy_from_slice(x);
+        for j in (0..self.k).rev() {
+            self.inverse_step(j, out)?;
+        }
+        Ok(())
+    }
+
+    /// Given `y = y_0`, walk the chain forward applying each `J_ψj(y_{j−1})` to `w` (in place), so
+    /// `w ← J_Φ(y_0) w` in `O(K d)`; `y` ends as `Φ(y_0)`.
+    #[inline]
+    pub fn jvp_in_place(&self, y: &mut [f64], w: &mut [f64]) {
+        let d = self.d;
+        for j in 0..self.k {
+            let p = &self.centers[j * d..(j + 1) * d];
+            let v = &self.vectors[j * d..(j + 1) * d];
+            let (mut a, mut dw) = (0.0, 0.0);
+            for i in 0..d {
+                let t = y[i] - p[i];
+                a += t * t;
+                dw += t * w[i];
+            }
+            let e = self.rho2[j] * a;
+            if e > EXP_UNDERFLOW {
+                continue;
+            }
+            let kk = (-e).exp();
+            let s = -2.0 * self.rho2[j] * kk * dw;
+            for i in 0..d {
+                w[i] += s * v[i];
+                y[i] += kk * v[i];
+            }
+        }
+    }
+
+    /// Full Jacobian `J_Φ(x)` (row-major `d x d`) by the product (3.38). Scratch: `2d`.
+    pub fn jacobian_into(&self, x: &[f64], jac: &mut [f64], scratch: &mut [f64]) {
+        let d = self.d;
+        let (y, rest) = scratch.split_at_mut(d);
+        let row = &mut rest[..d];
+        y.copy_from_slice(x);
+        jac[..d * d].fill(0.0);
+        for i in 0..d {
+            jac[i * d + i] = 1.0;
+        }
+        for j in 0..self.k {
+            let p = &self.centers[j * d..(j + 1) * d];
+            let v = &self.vectors[j * d..(j + 1) * d];
+            let kk = self.kernel_at(j, y);
+            if kk != 0.0 {
+                // row = (y − p)ᵀ J;  J ← J − 2ρ²k v rowᵀ
+                for c in 0..d {
+                    let mut s = 0.0;
+                    for i in 0..d {
+                        s += (y[i] - p[i]) * jac[i * d + c];
+                    }
+                    row[c] = s;
+                }
+                let s = -2.0 * self.rho2[j] * kk;
+                for i in 0..d {
+                    for c in 0..d {
+                        jac[i * d + c] += s * v[i] * row[c];
+                    }
+                }
+                for i in 0..d {
+                    y[i] += kk * v[i];
+                }
+            }
+        }
+    }
+
+    /// `det J_Φ(x) = Π_j (1 − 2ρ_j² k_j(y_{j−1}) v_jᵀ(y_{j−1} − p_j))`. Scratch: `d`.
+    pub fn jacobian_determinant(&self, x: &[f64], scratch: &mut [f64]) -> f64 {
+        let d = self.d;
+        let y = &mut scratch[..d];
+        y.copy_from_slice(x);
+        let mut det = 1.0;
+        for j in 0..self.k {
+            let p = &self.centers[j * d..(j + 1) * d];
+            let v = &self.vectors[j * d..(j + 1) * d];
+            let kk = self.kernel_at(j, y);
+            let mut b = 0.0;
+            for i in 0..d {
+                b += v[i] * (y[i] - p[i]);
+            }
+            det *= 1.0 - 2.0 * self.rho2[j] * kk * b;
+            for i in 0..d {
+                y[i] += kk * v[i];
+            }
+        }
+        det
+    }
+}
+
+/// One local translation: a chain of length one with its own name in the API.
+#[derive(Debug, Clone)]
+pub struct LocalTranslation {
+    chain: Chain,
+}
+
+impl LocalTranslation {
+    pub fn new(spec: &TranslationSpec) -> Result<Self> {
+        Ok(LocalTranslation { chain: Chain::from_translation(spec)? })
+    }
+    pub fn spec(&self) -> TranslationSpec {
+        let s = self.chain.spec();
+        TranslationSpec { center: s.centers[0].clone(), vector: s.vectors[0].clone(), rho: s.rhos[0] }
+    }
+    pub fn as_chain(&self) -> &Chain {
+        &self.chain
+    }
+    pub fn dim(&self) -> usize {
+        self.chain.d
+    }
+    /// `k(x) = exp(−ρ²‖x − p‖²)`.
+    pub fn kernel(&self, x: &[f64]) -> f64 {
+        self.chain.kernel_at(0, x)
+    }
+    pub fn forward_into(&self, x: &[f64], out: &mut [f64]) {
+        self.chain.forward_into(x, out)
+    }
+    pub fn inverse_into(&self, x: &[f64], out: &mut [f64]) -> Result<()> {
+        self.chain.inverse_into(x, out)
+    }
+    /// `J_ψ(x) = I − 2ρ²k(x) v (x − p)ᵀ` (3.42), row-major.
+    pub fn jacobian_into(&self, x: &[f64], jac: &mut [f64]) {
+        let d = self.chain.d;
+        let p = &self.chain.centers[..d];
+        let v = &self.chain.vectors[..d];
+        let s = -2.0 * self.chain.rho2[0] * self.kernel(x);
+        for i in 0..d {
+            for c in 0..d {
+                jac[i * d + c] = if i == c { 1.0 } else { 0.0 } + s * v[i] * (x[c] - p[c]);
+            }
+        }
+    }
+}

@@ -1,0 +1,142 @@
+//! Array conversion and error mapping: the only places where Python values meet core types.
+
+use dsmotion_core::CoreError;
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyAnyMethods;
+
+pyo3::import_exception!(dsmotion.errors, InvalidParameterError);
+pyo3::import_exception!(dsmotion.errors, InvalidInputError);
+pyo3::import_exception!(dsmotion.errors, ModelFileError);
+pyo3::import_exception!(dsmotion.errors, ConvergenceError);
+
+/// One Python exception class per core error kind.
+pub fn to_py(e: CoreError) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        CoreError::InvalidParameter { .. } => InvalidParameterError::new_err(msg),
+        CoreError::InvalidInput { .. } => InvalidInputError::new_err(msg),
+        CoreError::ModelFile { .. } => ModelFileError::new_err(msg),
+        CoreError::Convergence { .. } => ConvergenceError::new_err(msg),
+    }
+}
+
+pub trait IntoPyResult<T> {
+    fn py(self) -> PyResult<T>;
+}
+impl<T> IntoPyResult<T> for Result<T, CoreError> {
+    #[inline]
+    fn py(self) -> PyResult<T> {
+        self.map_err(to_py)
+    }
+}
+
+/// Which error class bad array arguments raise: parameters at construction, inputs at call time.
+#[derive(Clone, Copy)]
+pub enum Role {
+    Parameter,
+    Input,
+}
+
+fn fail(role: Role, name: &str, reason: String) -> PyErr {
+    match role {
+        Role::Parameter => InvalidParameterError::new_err(format!("invalid parameter `{name}`: {reason}")),
+        Role::Input => InvalidInputError::new_err(format!("invalid input `{name}`: {reason}")),
+    }
+}
+
+/// A float64 array with its shape, from anything NumPy can turn into an array of real numbers.
+/// Booleans, complex numbers, strings and objects are rejected rather than coerced.
+pub fn array_f64<'py>(obj: &Bound<'py, PyAny>, name: &str, role: Role) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        return Ok(a.clone());
+    }
+    let py = obj.py();
+    let np = py.import("numpy")?;
+    let arr = np.call_method1("asarray", (obj,)).map_err(|e| fail(role, name, format!("cannot be converted to an array ({e})")))?;
+    let kind: String = arr.getattr("dtype")?.getattr("kind")?.extract()?;
+    if !matches!(kind.as_str(), "f" | "i" | "u") {
+        let dtype = arr.getattr("dtype")?.str()?.to_string();
+        return Err(fail(role, name, format!("has dtype {dtype}; expected real numbers (float64)")));
+    }
+    let arr = arr.call_method1("astype", ("float64",))?;
+    Ok(arr.cast_into::<PyArrayDyn<f64>>()?)
+}
+
+/// Data (row-major) and shape of an array argument, checking its number of dimensions.
+pub fn array_data(obj: &Bound<'_, PyAny>, name: &str, ndim: usize, role: Role) -> PyResult<(Vec<usize>, Vec<f64>)> {
+    let a = array_f64(obj, name, role)?;
+    if a.ndim() != ndim {
+        return Err(fail(role, name, format!("has {} dimension(s) (shape {:?}), expected {ndim}", a.ndim(), a.shape())));
+    }
+    let shape = a.shape().to_vec();
+    let ro = a.readonly();
+    let data: Vec<f64> = match ro.as_slice() {
+        Ok(s) => s.to_vec(),
+        Err(_) => ro.as_array().iter().cloned().collect(),
+    };
+    Ok((shape, data))
+}
+
+pub fn vec1(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
+    Ok(array_data(obj, name, 1, Role::Parameter)?.1)
+}
+
+pub fn vec2(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<f64>>> {
+    let (shape, data) = array_data(obj, name, 2, Role::Parameter)?;
+    let cols = shape[1];
+    Ok((0..shape[0]).map(|i| data[i * cols..(i + 1) * cols].to_vec()).collect())
+}
+
+pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<Vec<f64>>>> {
+    let (shape, data) = array_data(obj, name, 3, Role::Parameter)?;
+    let (b, r, c) = (shape[0], shape[1], shape[2]);
+    Ok((0..b).map(|k| (0..r).map(|i| data[(k * r + i) * c..(k * r + i + 1) * c].to_vec()).collect()).collect())
+}
+
+pub fn scalar(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
+    if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(fail(Role::Parameter, name, "is a bool; expected a real number".into()));
+    }
+    obj.extract::<f64>().map_err(|_| fail(Role::Parameter, name, format!("is {}; expected a real number", obj.repr().map(|r| r.to_string()).unwrap_or_default())))
+}
+
+/// Call `f` with a contiguous `&[f64]` view of a 1-D point of length `d`, without copying when
+/// the argument already is a contiguous float64 array.
+#[inline]
+pub fn with_point<R>(obj: &Bound<'_, PyAny>, name: &str, d: usize, f: impl FnOnce(&[f64]) -> PyResult<R>) -> PyResult<R> {
+    if let Ok(a) = obj.cast::<PyArray1<f64>>() {
+        let ro = a.readonly();
+        if let Ok(s) = ro.as_slice() {
+            if s.len() != d {
+                return Err(fail(Role::Input, name, format!("has length {}, expected {d}", s.len())));
+            }
+            return f(s);
+        }
+    }
+    let (shape, data) = array_data(obj, name, 1, Role::Input)?;
+    if shape[0] != d {
+        return Err(fail(Role::Input, name, format!("has length {}, expected {d}", shape[0])));
+    }
+    f(&data)
+}
+
+/// A batch of points as contiguous row-major data, checking shape `(n, d)`.
+pub fn batch_data(obj: &Bound<'_, PyAny>, name: &str, d: usize) -> PyResult<(usize, Vec<f64>)> {
+    let (shape, data) = array_data(obj, name, 2, Role::Input)?;
+    if shape[1] != d {
+        return Err(fail(Role::Input, name, format!("has shape {shape:?}, expected (n, {d})")));
+    }
+    if shape[0] == 0 {
+        return Err(fail(Role::Input, name, "is empty (shape (0, d)); pass at least one point".into()));
+    }
+    Ok((shape[0], data))
+}
+
+pub fn input_error(name: &str, reason: impl Into<String>) -> PyErr {
+    fail(Role::Input, name, reason.into())
+}
+
+pub fn param_error(name: &str, reason: impl Into<String>) -> PyErr {
+    fail(Role::Parameter, name, reason.into())
+}

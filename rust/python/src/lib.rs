@@ -1,0 +1,32 @@
+//! `dsmotion._core`: thin PyO3 bindings of `dsmotion-core`. No numerics live here: every
+//! function converts its arguments, calls the core, and maps core errors to the exception classes
+//! of `dsmotion.errors`.
+
+mod components;
+mod convert;
+mod models;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<models::DynamicalSystem>()?;
+    m.add_class::<models::LinearDS>()?;
+    m.add_class::<models::GMRModel>()?;
+    m.add_class::<models::SEDSModel>()?;
+    m.add_class::<models::DiffeomorphicDS>()?;
+    m.add_class::<models::LMDSModel>()?;
+    m.add_class::<models::SpeedModulatedDS>()?;
+    m.add_class::<components::LocalTranslation>()?;
+    m.add_class::<components::TranslationChain>()?;
+    m.add_class::<components::GaussianProcess>()?;
+    m.add_function(wrap_pyfunction!(models::load_model, m)?)?;
+    m.add_function(wrap_pyfunction!(models::model_from_json, m)?)?;
+    m.add_function(wrap_pyfunction!(components::matrix_from_angle, m)?)?;
+    m.add_function(wrap_pyfunction!(components::matrix_from_compact_axis_angle, m)?)?;
+    m.add_function(wrap_pyfunction!(components::logistic_start, m)?)?;
+    m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
+    m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,625 @@
+//! `DynamicalSystem` and its subclasses: one Python class per core model type.
+
+use crate::components::{GaussianProcess, TranslationChain};
+use crate::convert::{self, input_error, scalar, vec1, vec2, vec3, with_point, IntoPyResult};
+use dsmotion_core::{
+    model::ModelSpec, ChainSpec, DiffeoDs, DiffeoSpec, DsModel, Gmr, GmrSpec, LinearDs, LinearSpec, Lmds, LmdsOptions,
+    ModulationKind, Seds, SedsSpec, SpeedModulated, SpeedSource, VectorField,
+};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::PyClassInitializer;
+use std::sync::{Arc, Mutex};
+
+/// Output buffer on the stack for points up to this dimension.
+const STACK_DIM: usize = 16;
+
+/// Base class of every model evaluated by the Rust core. Not constructible itself: build one of
+/// its subclasses or load a model file with `dsmotion.load_model`.
+#[pyclass(subclass, frozen, module = "dsmotion._core")]
+pub struct DynamicalSystem {
+    pub model: Arc<DsModel>,
+    scratch: Mutex<Vec<f64>>,
+}
+
+impl DynamicalSystem {
+    pub fn new(model: DsModel) -> Self {
+        let n = model.scratch_len().max(model.lyapunov_scratch_len());
+        DynamicalSystem { model: Arc::new(model), scratch: Mutex::new(vec![0.0; n]) }
+    }
+
+    /// Run `f` with the object's scratch buffer (or a fresh one if another thread holds it).
+    #[inline]
+    fn with_scratch<R>(&self, f: impl FnOnce(&mut [f64]) -> R) -> R {
+        match self.scratch.try_lock() {
+            Ok(mut s) => f(&mut s),
+            Err(_) => {
+                let mut s = vec![0.0; self.model.scratch_len().max(self.model.lyapunov_scratch_len())];
+                f(&mut s)
+            }
+        }
+    }
+
+    fn batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let d = self.model.dim();
+        let (n, data) = convert::batch_data(xs, "xs", d)?;
+        let model = self.model.clone();
+        let out = py
+            .detach(move || {
+                let mut out = vec![0.0; n * d];
+                model.velocity_batch(&data, &mut out).map(|_| out)
+            })
+            .py()?;
+        PyArray1::from_vec(py, out).reshape([n, d])
+    }
+}
+
+/// Wrap a core model in the Python class of its type.
+pub fn wrap(py: Python<'_>, model: DsModel) -> PyResult<Py<PyAny>> {
+    let kind = model.type_name();
+    let base = PyClassInitializer::from(DynamicalSystem::new(model));
+    let obj: Py<PyAny> = match kind {
+        "linear" => Py::new(py, base.add_subclass(LinearDS))?.into_any(),
+        "gmr" => Py::new(py, base.add_subclass(GMRModel))?.into_any(),
+        "seds" => Py::new(py, base.add_subclass(SEDSModel))?.into_any(),
+        "diffeomorphic" => Py::new(py, base.add_subclass(DiffeomorphicDS))?.into_any(),
+        "lmds" => Py::new(py, base.add_subclass(LMDSModel))?.into_any(),
+        _ => Py::new(py, base.add_subclass(SpeedModulatedDS))?.into_any(),
+    };
+    Ok(obj)
+}
+
+/// The core model inside any `DynamicalSystem` argument.
+pub fn model_of(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<DsModel> {
+    let ds = obj
+        .cast::<DynamicalSystem>()
+        .map_err(|_| convert::param_error(name, format!("must be a dsmotion model (a DynamicalSystem), got {}", type_name(obj))))?;
+    Ok((*ds.get().model).clone())
+}
+
+fn type_name(obj: &Bound<'_, PyAny>) -> String {
+    obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+fn metadata_value(py: Python<'_>, metadata: Option<&Bound<'_, PyAny>>) -> PyResult<serde_json::Value> {
+    match metadata {
+        None => Ok(serde_json::Value::Null),
+        Some(m) if m.is_none() => Ok(serde_json::Value::Null),
+        Some(m) => {
+            let text: String = py.import("json")?.call_method1("dumps", (m,))?.extract()?;
+            serde_json::from_str(&text).map_err(|e| convert::param_error("metadata", format!("is not JSON-serialisable ({e})")))
+        }
+    }
+}
+
+fn spec_to_py<'py>(py: Python<'py>, spec: &ModelSpec) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(spec).map_err(|e| convert::param_error("model", e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+#[pymethods]
+impl DynamicalSystem {
+    /// State dimension d.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.model.dim()
+    }
+    /// The model type: "linear", "gmr", "seds", "diffeomorphic", "lmds" or "speed_modulated".
+    #[getter]
+    fn kind(&self) -> &'static str {
+        self.model.type_name()
+    }
+    /// The equilibrium x* (None for a general GMR).
+    #[getter]
+    fn goal<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.model.goal().map(|g| PyArray1::from_slice(py, g))
+    }
+    /// The parameters as a plain dict (the `model` part of the model file).
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        spec_to_py(py, &self.model.spec())
+    }
+
+    /// f(x) at one point x of shape (d,); returns shape (d,).
+    fn velocity<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let d = self.model.dim();
+        let mut buf = [0.0f64; STACK_DIM];
+        let mut heap;
+        let out: &mut [f64] = if d <= STACK_DIM {
+            &mut buf[..d]
+        } else {
+            heap = vec![0.0; d];
+            &mut heap
+        };
+        with_point(x, "x", d, |x| self.with_scratch(|s| self.model.velocity_into(x, out, s)).py())?;
+        Ok(PyArray1::from_slice(py, out))
+    }
+
+    /// f(x) written into `out` (a writable float64 array of shape (d,)); allocates nothing.
+    fn velocity_into(&self, x: &Bound<'_, PyAny>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let d = self.model.dim();
+        let arr = out
+            .cast::<PyArray1<f64>>()
+            .map_err(|_| input_error("out", "must be a float64 NumPy array of shape (d,)"))?;
+        let mut rw = arr.try_readwrite().map_err(|_| input_error("out", "is not writable (or is borrowed)"))?;
+        let o = rw.as_slice_mut().map_err(|_| input_error("out", "must be contiguous"))?;
+        if o.len() != d {
+            return Err(input_error("out", format!("has length {}, expected {d}", o.len())));
+        }
+        with_point(x, "x", d, |x| self.with_scratch(|s| self.model.velocity_into(x, o, s)).py())
+    }
+
+    /// f at every row of xs, shape (n, d); returns shape (n, d). Releases the GIL.
+    fn velocity_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.batch(py, xs)
+    }
+
+    /// f(x): a point (d,) gives (d,), a batch (n, d) gives (n, d).
+    fn __call__<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let ndim: usize = match x.cast::<numpy::PyUntypedArray>() {
+            Ok(a) => numpy::PyUntypedArrayMethods::ndim(a),
+            Err(_) => py.import("numpy")?.call_method1("ndim", (x,))?.extract()?,
+        };
+        match ndim {
+            1 => Ok(self.velocity(py, x)?.into_any()),
+            2 => Ok(self.batch(py, x)?.into_any()),
+            n => Err(input_error("x", format!("has {n} dimensions; expected a point (d,) or a batch (n, d)"))),
+        }
+    }
+
+    /// The model's Lyapunov function V(x) (linear and SEDS: ½‖x − x*‖²; diffeomorphic:
+    /// ½‖Φ⁻¹(S(x − x*))‖²; speed modulation: its base's). None where the model has none.
+    fn lyapunov(&self, x: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
+        let d = self.model.dim();
+        with_point(x, "x", d, |x| {
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+            }
+            self.with_scratch(|s| self.model.lyapunov(x, s)).py()
+        })
+    }
+
+    /// V at every row of xs (n, d); returns (n,), or None where the model has no Lyapunov function.
+    fn lyapunov_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+        let d = self.model.dim();
+        let (n, data) = convert::batch_data(xs, "xs", d)?;
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(input_error("xs", format!("entry {} of row {} is not finite", i % d, i / d)));
+        }
+        let model = self.model.clone();
+        let res = py
+            .detach(move || -> Result<Option<Vec<f64>>, dsmotion_core::CoreError> {
+                let mut s = vec![0.0; model.lyapunov_scratch_len()];
+                let mut out = Vec::with_capacity(n);
+                for x in data.chunks_exact(d) {
+                    match model.lyapunov(x, &mut s)? {
+                        Some(v) => out.push(v),
+                        None => return Ok(None),
+                    }
+                }
+                Ok(Some(out))
+            })
+            .py()?;
+        Ok(res.map(|v| PyArray1::from_vec(py, v)))
+    }
+
+    /// The model file document as a JSON string.
+    #[pyo3(signature = (metadata=None))]
+    fn to_json(&self, py: Python<'_>, metadata: Option<&Bound<'_, PyAny>>) -> PyResult<String> {
+        self.model.to_json(metadata_value(py, metadata)?).py()
+    }
+
+    /// Write the model file atomically (temporary file + rename). `metadata`: any JSON-serialisable
+    /// object stored beside the parameters.
+    #[pyo3(signature = (path, metadata=None))]
+    fn save(&self, py: Python<'_>, path: std::path::PathBuf, metadata: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+        let meta = metadata_value(py, metadata)?;
+        let model = self.model.clone();
+        py.detach(move || model.save(&path, meta)).py()
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        let f = py.import("dsmotion._core")?.getattr("model_from_json")?;
+        Ok((f, (self.model.to_json(serde_json::Value::Null).py()?,)))
+    }
+
+    fn __repr__(&self) -> String {
+        let extra = match &*self.model {
+            DsModel::Seds(m) => format!(", n_components={}", m.mixture().n_components()),
+            DsModel::Gmr(m) => format!(", n_components={}", m.mixture().n_components()),
+            DsModel::Diffeomorphic(m) => format!(", n_translations={}", m.chain().len()),
+            DsModel::Lmds(m) => format!(", base={}, gp_points={}", m.base().type_name(), m.gp().n_points()),
+            DsModel::SpeedModulated(m) => format!(", base={}", m.base().type_name()),
+            DsModel::Linear(_) => String::new(),
+        };
+        format!("<dsmotion {} model, dim={}{}>", self.model.type_name(), self.model.dim(), extra)
+    }
+}
+
+fn params_get<'py>(slf: &Bound<'py, PyAny>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+    let p = slf.getattr("params")?;
+    let np = slf.py().import("numpy")?;
+    np.call_method1("asarray", (p.get_item(key)?, "float64"))
+}
+
+/// Linear DS f(x) = A (x − x*), with A + Aᵀ negative definite.
+#[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
+pub struct LinearDS;
+
+#[pymethods]
+impl LinearDS {
+    #[new]
+    fn new(a: &Bound<'_, PyAny>, goal: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
+        let spec = LinearSpec { a: vec2(a, "a")?, goal: vec1(goal, "goal")? };
+        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Linear(LinearDs::new(&spec).py()?))).add_subclass(LinearDS))
+    }
+    #[getter]
+    fn a<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        params_get(slf.as_any(), "a")
+    }
+    /// ∂f/∂x = A.
+    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let py = slf.py();
+        let base = slf.as_super().get();
+        let DsModel::Linear(m) = &*base.model else { unreachable!() };
+        let d = m.dim();
+        with_point(x, "x", d, |_| Ok(()))?;
+        PyArray1::from_slice(py, m.matrix()).reshape([d, d])
+    }
+}
+
+fn mixture_jacobian<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (d, m) = (mix.input_dim(), mix.output_dim());
+    let mut jac = vec![0.0; m * d];
+    let mut s = vec![0.0; mix.jacobian_scratch_len()];
+    with_point(x, "x", d, |x| {
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+        }
+        mix.jacobian_into(x, &mut jac, &mut s);
+        Ok(())
+    })?;
+    PyArray1::from_vec(py, jac).reshape([m, d])
+}
+
+fn mixture_responsibilities<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let d = mix.input_dim();
+    let mut h = vec![0.0; mix.n_components()];
+    let mut z = vec![0.0; d];
+    with_point(x, "x", d, |x| {
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+        }
+        mix.responsibilities(x, &mut h, &mut z);
+        Ok(())
+    })?;
+    Ok(PyArray1::from_vec(py, h))
+}
+
+/// General Gaussian mixture regression f(x) = Σ h_k(x) (A_k x + b_k) (no stability guarantee).
+/// `slopes` (K, m, d) and `offsets` (K, m); m may differ from d (then use `predict`).
+#[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
+pub struct GMRModel;
+
+#[pymethods]
+impl GMRModel {
+    #[new]
+    fn new(
+        priors: &Bound<'_, PyAny>,
+        means: &Bound<'_, PyAny>,
+        covariances: &Bound<'_, PyAny>,
+        slopes: &Bound<'_, PyAny>,
+        offsets: &Bound<'_, PyAny>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let spec = GmrSpec {
+            priors: vec1(priors, "priors")?,
+            means: vec2(means, "means")?,
+            covariances: vec3(covariances, "covariances")?,
+            slopes: vec3(slopes, "slopes")?,
+            offsets: vec2(offsets, "offsets")?,
+        };
+        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Gmr(Gmr::new(&spec).py()?))).add_subclass(GMRModel))
+    }
+    #[getter]
+    fn n_components(slf: &Bound<'_, Self>) -> usize {
+        let base = slf.as_super().get();
+        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
+        m.mixture().n_components()
+    }
+    #[getter]
+    fn output_dim(slf: &Bound<'_, Self>) -> usize {
+        let base = slf.as_super().get();
+        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
+        m.output_dim()
+    }
+    /// Posterior mean (m,) at x (d,), for any output dimension m.
+    fn predict<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let py = slf.py();
+        let base = slf.as_super().get();
+        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
+        let mut out = vec![0.0; m.output_dim()];
+        let mut s = vec![0.0; m.scratch_len()];
+        with_point(x, "x", m.dim(), |x| {
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+            }
+            m.predict_into(x, &mut out, &mut s);
+            Ok(())
+        })?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+    /// Posterior responsibilities h_k(x), shape (K,).
+    fn responsibilities<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let base = slf.as_super().get();
+        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
+        mixture_responsibilities(slf.py(), m.mixture(), x)
+    }
+    /// ∂f/∂x, shape (m, d).
+    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let base = slf.as_super().get();
+        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
+        mixture_jacobian(slf.py(), m.mixture(), x)
+    }
+}
+
+/// SEDS: f(x) = Σ h_k(x) A_k (x − x*) with every A_k + A_kᵀ negative definite (globally
+/// asymptotically stable, V(x) = ½‖x − x*‖²).
+#[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
+pub struct SEDSModel;
+
+#[pymethods]
+impl SEDSModel {
+    #[new]
+    fn new(
+        priors: &Bound<'_, PyAny>,
+        means: &Bound<'_, PyAny>,
+        covariances: &Bound<'_, PyAny>,
+        a: &Bound<'_, PyAny>,
+        goal: &Bound<'_, PyAny>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let spec = SedsSpec {
+            priors: vec1(priors, "priors")?,
+            means: vec2(means, "means")?,
+            covariances: vec3(covariances, "covariances")?,
+            a: vec3(a, "a")?,
+            goal: vec1(goal, "goal")?,
+        };
+        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Seds(Seds::new(&spec).py()?))).add_subclass(SEDSModel))
+    }
+    #[getter]
+    fn n_components(slf: &Bound<'_, Self>) -> usize {
+        let base = slf.as_super().get();
+        let DsModel::Seds(m) = &*base.model else { unreachable!() };
+        m.mixture().n_components()
+    }
+    #[getter]
+    fn priors<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        params_get(slf.as_any(), "priors")
+    }
+    #[getter]
+    fn means<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        params_get(slf.as_any(), "means")
+    }
+    #[getter]
+    fn covariances<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        params_get(slf.as_any(), "covariances")
+    }
+    #[getter]
+    fn a<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        params_get(slf.as_any(), "a")
+    }
+    /// Posterior responsibilities h_k(x), shape (K,).
+    fn responsibilities<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let base = slf.as_super().get();
+        let DsModel::Seds(m) = &*base.model else { unreachable!() };
+        mixture_responsibilities(slf.py(), m.mixture(), x)
+    }
+    /// ∂f/∂x, shape (d, d).
+    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let base = slf.as_super().get();
+        let DsModel::Seds(m) = &*base.model else { unreachable!() };
+        mixture_jacobian(slf.py(), m.mixture(), x)
+    }
+}
+
+/// Diffeomorphic DS f(x) = −S⁻¹ J_Φ(y) B y, y = Φ⁻¹(S (x − x*)) (Ahonen 2018, Eq. 3.32).
+#[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
+pub struct DiffeomorphicDS;
+
+#[pymethods]
+impl DiffeomorphicDS {
+    #[new]
+    #[pyo3(signature = (chain, goal, scaling=None, base=None))]
+    fn new(
+        chain: &Bound<'_, PyAny>,
+        goal: &Bound<'_, PyAny>,
+        scaling: Option<&Bound<'_, PyAny>>,
+        base: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let chain_spec: ChainSpec = match chain.cast::<TranslationChain>() {
+            Ok(c) => c.get().chain.spec(),
+            Err(_) => return Err(convert::param_error("chain", format!("must be a TranslationChain, got {}", type_name(chain)))),
+        };
+        let spec = DiffeoSpec {
+            chain: chain_spec,
+            goal: vec1(goal, "goal")?,
+            scaling: scaling.filter(|s| !s.is_none()).map(|s| vec2(s, "scaling")).transpose()?,
+            base: base.filter(|s| !s.is_none()).map(|s| vec2(s, "base")).transpose()?,
+        };
+        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Diffeomorphic(DiffeoDs::new(&spec).py()?))).add_subclass(DiffeomorphicDS))
+    }
+    /// The chain Φ.
+    #[getter]
+    fn chain(slf: &Bound<'_, Self>) -> PyResult<TranslationChain> {
+        let base = slf.as_super().get();
+        let DsModel::Diffeomorphic(m) = &*base.model else { unreachable!() };
+        Ok(TranslationChain { chain: m.chain().clone() })
+    }
+    /// y = Φ⁻¹(S (x − x*)), the state of the base system ẏ = −B y.
+    fn latent<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let base = slf.as_super().get();
+        let DsModel::Diffeomorphic(m) = &*base.model else { unreachable!() };
+        let d = m.dim();
+        let mut y = vec![0.0; d];
+        let mut s = vec![0.0; 2 * d];
+        with_point(x, "x", d, |x| {
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+            }
+            m.latent_into(x, &mut y, &mut s).py()
+        })?;
+        Ok(PyArray1::from_vec(slf.py(), y))
+    }
+}
+
+/// LMDS: ẋ = (1 + κ̃(x)) R(x) f(x) over any base model (Ahonen 2018, Sec. 3.3).
+#[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
+pub struct LMDSModel;
+
+#[pymethods]
+impl LMDSModel {
+    #[new]
+    #[pyo3(signature = (base, gp, kind, goal=None, goal_radius=0.0, blend_width=0.0, kappa_min=-0.9, kappa_max=None))]
+    fn new(
+        base: &Bound<'_, PyAny>,
+        gp: &Bound<'_, PyAny>,
+        kind: &str,
+        goal: Option<&Bound<'_, PyAny>>,
+        goal_radius: f64,
+        blend_width: f64,
+        kappa_min: f64,
+        kappa_max: Option<f64>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let base_model = model_of(base, "base")?;
+        let gp = gp
+            .cast::<GaussianProcess>()
+            .map_err(|_| convert::param_error("gp", format!("must be a GaussianProcess, got {}", type_name(gp))))?
+            .get()
+            .gp
+            .clone();
+        let kind = ModulationKind::parse(kind).py()?;
+        let goal = match goal.filter(|g| !g.is_none()) {
+            Some(g) => vec1(g, "goal")?,
+            None => base_model
+                .goal()
+                .ok_or_else(|| convert::param_error("goal", "is required: the base model has no goal"))?
+                .to_vec(),
+        };
+        let opts = LmdsOptions { kind, goal, goal_radius, blend_width, kappa_min, kappa_max };
+        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Lmds(Lmds::new(base_model, gp, opts).py()?))).add_subclass(LMDSModel))
+    }
+    /// The base model (a copy).
+    #[getter]
+    fn base(slf: &Bound<'_, Self>) -> PyResult<Py<PyAny>> {
+        let base = slf.as_super().get();
+        let DsModel::Lmds(m) = &*base.model else { unreachable!() };
+        wrap(slf.py(), m.base().clone())
+    }
+    /// The modulation GP.
+    #[getter]
+    fn gp(slf: &Bound<'_, Self>) -> GaussianProcess {
+        let base = slf.as_super().get();
+        let DsModel::Lmds(m) = &*base.model else { unreachable!() };
+        GaussianProcess { gp: m.gp().clone() }
+    }
+    /// The modulation matrix M(x) = (1 + κ̃(x)) R(x), shape (d, d).
+    fn modulation<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let base = slf.as_super().get();
+        let DsModel::Lmds(m) = &*base.model else { unreachable!() };
+        let d = m.dim();
+        let mut mm = vec![0.0; d * d];
+        let mut s = vec![0.0; m.modulation_scratch_len()];
+        with_point(x, "x", d, |x| {
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+            }
+            m.modulation_into(x, &mut mm, &mut s);
+            Ok(())
+        })?;
+        PyArray1::from_vec(slf.py(), mm).reshape([d, d])
+    }
+}
+
+/// Speed modulation g(x) = μ(x) f(x)/(‖f(x)‖ + ε) (Ahonen 2018, Def. 2.18). `speed`: a positive
+/// float, a GaussianProcess or a GMRModel (first output is μ_raw).
+#[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
+pub struct SpeedModulatedDS;
+
+#[pymethods]
+impl SpeedModulatedDS {
+    #[new]
+    #[pyo3(signature = (base, speed, goal=None, floor=1e-3, epsilon=1e-6, brake_radius=0.0))]
+    fn new(
+        base: &Bound<'_, PyAny>,
+        speed: &Bound<'_, PyAny>,
+        goal: Option<&Bound<'_, PyAny>>,
+        floor: f64,
+        epsilon: f64,
+        brake_radius: f64,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let base_model = model_of(base, "base")?;
+        let d = base_model.dim();
+        let source = if let Ok(g) = speed.cast::<GaussianProcess>() {
+            let gp = g.get().gp.clone();
+            SpeedSource::from_spec(&dsmotion_core::SpeedSpec::Gp { gp: gp.spec().clone() }, d).py()?
+        } else if let Ok(ds) = speed.cast::<DynamicalSystem>() {
+            match &*ds.get().model {
+                DsModel::Gmr(g) => SpeedSource::from_spec(&dsmotion_core::SpeedSpec::Gmr { gmr: g.spec() }, d).py()?,
+                other => return Err(convert::param_error("speed", format!("a model used as speed must be a GMRModel, got a {} model", other.type_name()))),
+            }
+        } else {
+            SpeedSource::from_spec(&dsmotion_core::SpeedSpec::Constant { value: scalar(speed, "speed")? }, d).py()?
+        };
+        let goal = match goal.filter(|g| !g.is_none()) {
+            Some(g) => vec1(g, "goal")?,
+            None => base_model
+                .goal()
+                .ok_or_else(|| convert::param_error("goal", "is required: the base model has no goal"))?
+                .to_vec(),
+        };
+        let m = SpeedModulated::new(base_model, source, goal, floor, epsilon, brake_radius).py()?;
+        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::SpeedModulated(m))).add_subclass(SpeedModulatedDS))
+    }
+    /// The base model (a copy).
+    #[getter]
+    fn base(slf: &Bound<'_, Self>) -> PyResult<Py<PyAny>> {
+        let base = slf.as_super().get();
+        let DsModel::SpeedModulated(m) = &*base.model else { unreachable!() };
+        wrap(slf.py(), m.base().clone())
+    }
+    /// μ(x), the commanded speed at x.
+    fn speed(slf: &Bound<'_, Self>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let base = slf.as_super().get();
+        let DsModel::SpeedModulated(m) = &*base.model else { unreachable!() };
+        let mut s = vec![0.0; m.scratch_len()];
+        with_point(x, "x", m.dim(), |x| {
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+            }
+            Ok(m.speed_at(x, &mut s))
+        })
+    }
+}
+
+/// Parse a model document (JSON text) into the model's class.
+#[pyfunction]
+pub fn model_from_json(py: Python<'_>, text: &str) -> PyResult<Py<PyAny>> {
+    let (m, _) = DsModel::from_json(text).py()?;
+    wrap(py, m)
+}
+
+/// Load a model file written by `save`; returns (model, metadata) if `with_metadata`, else the model.
+#[pyfunction]
+#[pyo3(signature = (path, with_metadata=false))]
+pub fn load_model(py: Python<'_>, path: std::path::PathBuf, with_metadata: bool) -> PyResult<Py<PyAny>> {
+    let (m, meta) = py.detach(move || DsModel::load(&path)).py()?;
+    let obj = wrap(py, m)?;
+    if with_metadata {
+        let text = serde_json::to_string(&meta).map_err(|e| convert::param_error("metadata", e.to_string()))?;
+        let meta_py = py.import("json")?.call_method1("loads", (text,))?;
+        let t = pyo3::types::PyTuple::new(py, [obj.bind(py).clone(), meta_py])?;
+        Ok(t.into_any().unbind())
+    } else {
+        Ok(obj)
+    }
+}
