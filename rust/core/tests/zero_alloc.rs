@@ -1,0 +1,48 @@
+//! The single-point path allocates nothing: a counting global allocator proves it.
+#![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition; test-only.
+
+mod common;
+use common::*;
+use dsmotion_core::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn single_point_evaluation_allocates_nothing() {
+    let mut rng = Rng::new(14);
+    let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, 7, 3)).unwrap());
+    let diffeo = DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_chain(&mut rng, 150, 3, 0.9), goal: vec![0.0; 3], scaling: Some(vec![vec![2.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]]), base: None }).unwrap());
+    let lmds = DsModel::Lmds(Lmds::new(seds.clone(), Gp::new(&random_gp(&mut rng, 200, 3, 4)).unwrap(), LmdsOptions { kind: ModulationKind::AxisAngle, goal: vec![0.0; 3], goal_radius: 0.1, blend_width: 0.1, kappa_min: -0.9, kappa_max: None }).unwrap());
+    let sm = DsModel::SpeedModulated(SpeedModulated::new(lmds.clone(), SpeedSource::Gp(Gp::new(&random_gp(&mut rng, 50, 3, 1)).unwrap()), vec![0.0; 3], 1e-3, 1e-6, 0.1).unwrap());
+    for model in [&seds, &diffeo, &lmds, &sm] {
+        let mut ws = Workspace::for_field(model);
+        let xs: Vec<Vec<f64>> = (0..100).map(|_| rng.vec(3, 1.0)).collect();
+        let mut out = [0.0; 3];
+        let before = ALLOCS.load(Ordering::SeqCst);
+        for x in &xs {
+            ws.velocity(model, x, &mut out).unwrap();
+        }
+        let after = ALLOCS.load(Ordering::SeqCst);
+        assert_eq!(after - before, 0, "{} allocated {} times", model.type_name(), after - before);
+    }
+}
