@@ -126,18 +126,19 @@ impl VectorField for DiffeoDs {
         self.d
     }
     fn scratch_len(&self) -> usize {
-        3 * self.d
+        3 * self.d + self.chain.len()
     }
     #[inline]
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         let d = self.d;
         let (y, rest) = scratch.split_at_mut(d);
-        let (w, tmp) = rest.split_at_mut(d);
-        let tmp = &mut tmp[..d];
+        let (w, rest) = rest.split_at_mut(d);
+        let (tmp, coef) = rest.split_at_mut(d);
         // y = Φ⁻¹(S(x − x*)) (w holds z for the moment).
         self.to_latent(x, w, tmp);
-        self.chain.inverse_into(w, y)?;
-        // w = −B y, then w ← J_Φ(y) w while re-walking the chain forward.
+        self.chain.inverse_recording(w, y, coef)?;
+        // w = −B y, then w ← J_Φ(y) w while re-walking the chain forward with the recorded
+        // kernel values k_j(y_{j−1}) = −r_j (no exponential evaluated on the way back).
         match &self.base {
             None => {
                 for i in 0..d {
@@ -151,7 +152,7 @@ impl VectorField for DiffeoDs {
                 }
             }
         }
-        self.chain.jvp_in_place(y, w);
+        self.chain.jvp_recorded(y, w, coef);
         match &self.scaling_inv {
             None => out.copy_from_slice(w),
             Some(si) => check::matvec(d, d, si, w, out),

@@ -215,9 +215,72 @@ impl Mixture {
         }
     }
 
-    /// `out = Σ_k h_k(x) (A_k (x − c) + b_k)`, allocation-free.
+    /// `out = Σ_k h_k(x) (A_k (x − c) + b_k)`, allocation-free. Dimensions 2 and 3 take a
+    /// path with the loops unrolled at compile time; the arithmetic is the same.
     #[inline]
     pub fn mean_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        match (self.d, self.m) {
+            (2, 2) => self.mean_fixed::<2>(x, out, scratch),
+            (3, 3) => self.mean_fixed::<3>(x, out, scratch),
+            _ => self.mean_general(x, out, scratch),
+        }
+    }
+
+    #[inline(always)]
+    fn mean_fixed<const D: usize>(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        let x: &[f64; D] = x[..D].try_into().unwrap();
+        let mut e = [0.0; D];
+        for i in 0..D {
+            e[i] = x[i] - self.center[i];
+        }
+        let logw = &mut scratch[..self.k];
+        let mut max = f64::NEG_INFINITY;
+        for (c, ((mu, l), (inv, lw))) in self
+            .means
+            .chunks_exact(D)
+            .zip(self.chol.chunks_exact(D * D))
+            .zip(self.inv_diag.chunks_exact(D).zip(logw.iter_mut()))
+            .enumerate()
+        {
+            let mut z = [0.0; D];
+            let mut q = 0.0;
+            for i in 0..D {
+                let mut t = x[i] - mu[i];
+                for j in 0..i {
+                    t -= l[i * D + j] * z[j];
+                }
+                z[i] = t * inv[i];
+                q += z[i] * z[i];
+            }
+            *lw = self.log_const[c] - 0.5 * q;
+            if *lw > max {
+                max = *lw;
+            }
+        }
+        let mut acc = [0.0; D];
+        let mut sum = 0.0;
+        for ((lw, a), b) in logw.iter().zip(self.slopes.chunks_exact(D * D)).zip(self.offsets.chunks_exact(D)) {
+            let t = lw - max;
+            if t < EXP_UNDERFLOW {
+                continue;
+            }
+            let w = t.exp();
+            sum += w;
+            for i in 0..D {
+                let mut y = b[i];
+                for j in 0..D {
+                    y += a[i * D + j] * e[j];
+                }
+                acc[i] += w * y;
+            }
+        }
+        let inv = 1.0 / sum;
+        for i in 0..D {
+            out[i] = acc[i] * inv;
+        }
+    }
+
+    fn mean_general(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         let (logw, rest) = scratch.split_at_mut(self.k);
         let (z, rest) = rest.split_at_mut(self.d);
         let y = &mut rest[..self.m];

@@ -132,9 +132,44 @@ impl Gp {
         self.d
     }
 
-    /// Posterior mean (length `m`) at `x`, allocation-free.
+    /// Posterior mean (length `m`) at `x`, allocation-free. Input dimensions 2 and 3 take a
+    /// path with the loops unrolled at compile time; the arithmetic is the same.
     #[inline]
     pub fn predict_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        match self.d {
+            2 => self.predict_fixed::<2>(x, out),
+            3 => self.predict_fixed::<3>(x, out),
+            _ => self.predict_general(x, out, scratch),
+        }
+    }
+
+    #[inline(always)]
+    fn predict_fixed<const D: usize>(&self, x: &[f64], out: &mut [f64]) {
+        let m = self.m;
+        let mut xs = [0.0; D];
+        for i in 0..D {
+            xs[i] = x[i] * self.inv_ell[i];
+        }
+        let out = &mut out[..m];
+        out.fill(0.0);
+        for (row, a) in self.scaled.chunks_exact(D).zip(self.alpha_sf2.chunks_exact(m)) {
+            let mut q = 0.0;
+            for i in 0..D {
+                let t = xs[i] - row[i];
+                q += t * t;
+            }
+            let e = 0.5 * q;
+            if e > EXP_UNDERFLOW {
+                continue;
+            }
+            let kv = (-e).exp();
+            for (o, ac) in out.iter_mut().zip(a) {
+                *o += kv * ac;
+            }
+        }
+    }
+
+    fn predict_general(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         let (d, m) = (self.d, self.m);
         let xs = &mut scratch[..d];
         for i in 0..d {

@@ -28,6 +28,7 @@ pub mod model;
 pub mod modulation;
 pub mod rollout;
 pub mod rotation;
+pub mod testing;
 pub mod translation;
 
 pub use diffeo::{DiffeoDs, DiffeoSpec};

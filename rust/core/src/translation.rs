@@ -11,15 +11,29 @@ use crate::error::{CoreError, Result};
 use serde::{Deserialize, Serialize};
 
 /// The invertibility bound `e^{1/2}/√2` of Eq. 3.43.
-pub const INVERTIBILITY_BOUND: f64 = 1.165_821_990_798_562_2;
+pub const INVERTIBILITY_BOUND: f64 = 1.165_821_990_798_562;
 const MAX_ITER: usize = 100;
 const STEP_TOL: f64 = 1e-13;
 const RESIDUAL_TOL: f64 = 1e-12;
 const EXP_UNDERFLOW: f64 = 746.0;
 
+/// Below this kernel value the root is `−k(x)` to full precision (the correction is `O(k²)`).
+const SMALL_KERNEL: f64 = 1e-17;
+/// A Halley step shorter than this is the last one: Halley's iteration converges cubically, so
+/// the error after it is `O(step³)`, far below 1e-12.
+const FINAL_STEP: f64 = 1e-5;
+/// Below this kernel value one Halley step from `r = 0` is final: `r* = −k − 2ρ²b k² + O(k³)` and
+/// the step matches the first two terms, so its error is below `(2ρ²b)² k³ ≈ 1e-13` here.
+const ONE_STEP_KERNEL: f64 = 1e-5;
+
 /// Solve `h(r) = r + exp(−ρ²(a + 2 r b + r² c)) = 0` on `[−1, 0]`, where `a = ‖x − p‖²`,
-/// `b = (x − p)·v`, `c = ‖v‖²`. Newton from `r₀ = −k(x)`; a step that leaves the bracket or has
-/// a non-positive derivative is replaced by bisection.
+/// `b = (x − p)·v`, `c = ‖v‖²` (Eq. 3.45). Halley's iteration (Newton's method (3.46) with the
+/// second derivative, cubically convergent; `h'' = k ((2ρ²(b + r c))² − 2ρ²c)`) starts from
+/// `r = 0`; a step that leaves the bracket `[lo, hi]` (kept from the sign of `h`) falls back to
+/// Newton, and a Newton step that leaves it to bisection, so the iteration always converges. It
+/// stops after a Halley step shorter than 1e-5 (the error is then `O(1e-15)`); if it has to
+/// bisect, it stops when the bracket is narrower than 1e-13 and reports an error unless the
+/// residual is below 1e-12.
 #[inline]
 pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
     let e0 = rho2 * a;
@@ -27,11 +41,14 @@ pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
         // k(x) == 0 in f64: the root is 0 to the last bit.
         return Ok(0.0);
     }
+    let k0 = (-e0).exp();
+    if k0 < SMALL_KERNEL {
+        return Ok(-k0);
+    }
+    let two_rho2 = 2.0 * rho2;
     let (mut lo, mut hi) = (-1.0f64, 0.0f64);
-    let mut r = -(-e0).exp();
+    let (mut r, mut kr) = (0.0f64, k0);
     for _ in 0..MAX_ITER {
-        let q = (a + r * (2.0 * b + r * c)).max(0.0);
-        let kr = (-rho2 * q).exp();
         let h = r + kr;
         if h > 0.0 {
             hi = r;
@@ -40,25 +57,32 @@ pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
         } else {
             return Ok(r);
         }
-        let hp = 1.0 - 2.0 * rho2 * (b + r * c) * kr;
-        let newton = r - h / hp;
-        let next = if hp > 0.0 && newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
-        if (next - r).abs() <= STEP_TOL {
-            let q = (a + next * (2.0 * b + next * c)).max(0.0);
-            let res = next + (-rho2 * q).exp();
-            if res.abs() <= RESIDUAL_TOL {
-                return Ok(next);
+        let g = two_rho2 * (b + r * c);
+        let hp = 1.0 - g * kr;
+        let hpp = kr * (g * g - two_rho2 * c);
+        let halley = r - 2.0 * h * hp / (2.0 * hp * hp - h * hpp);
+        if hp > 0.0 && halley > lo && halley < hi {
+            let step = (halley - r).abs();
+            if step <= FINAL_STEP || (r == 0.0 && k0 < ONE_STEP_KERNEL) {
+                return Ok(halley);
             }
-            return Err(CoreError::Convergence {
-                what: "local translation inverse".into(),
-                reason: format!("residual {res:.3e} after the step became smaller than {STEP_TOL:e}"),
-            });
+            r = halley;
+        } else {
+            let newton = r - h / hp;
+            r = if hp > 0.0 && newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+            if hi - lo <= STEP_TOL {
+                break;
+            }
         }
-        r = next;
+        kr = (-rho2 * (a + r * (2.0 * b + r * c)).max(0.0)).exp();
+    }
+    let res = r + (-rho2 * (a + r * (2.0 * b + r * c)).max(0.0)).exp();
+    if res.abs() <= RESIDUAL_TOL {
+        return Ok(r);
     }
     Err(CoreError::Convergence {
         what: "local translation inverse".into(),
-        reason: format!("no root to {STEP_TOL:e} within {MAX_ITER} iterations (bracket [{lo}, {hi}])"),
+        reason: format!("no root to {RESIDUAL_TOL:e} within {MAX_ITER} iterations (bracket [{lo}, {hi}])"),
     })
 }
 
@@ -194,9 +218,9 @@ impl Chain {
         }
     }
 
-    /// `y ← ψ_j⁻¹(y)` in place.
+    /// `y ← ψ_j⁻¹(y)` in place; returns the coefficient `r` (so `k_j(ψ_j⁻¹(y)) = −r`).
     #[inline(always)]
-    pub fn inverse_step(&self, j: usize, y: &mut [f64]) -> Result<()> {
+    pub fn inverse_step(&self, j: usize, y: &mut [f64]) -> Result<f64> {
         let d = self.d;
         let p = &self.centers[j * d..(j + 1) * d];
         let v = &self.vectors[j * d..(j + 1) * d];
@@ -212,7 +236,7 @@ impl Chain {
                 y[i] += r * v[i];
             }
         }
-        Ok(())
+        Ok(r)
     }
 
     /// `out = Φ(x)`.
@@ -230,6 +254,41 @@ impl Chain {
             self.inverse_step(j, out)?;
         }
         Ok(())
+    }
+
+    /// `out = Φ⁻¹(x)`, recording each translation's coefficient: `coef[j] = k_j(y_{j−1})`, the
+    /// kernel value of translation `j` at its own input on the way forward from `out`.
+    #[inline]
+    pub fn inverse_recording(&self, x: &[f64], out: &mut [f64], coef: &mut [f64]) -> Result<()> {
+        out.copy_from_slice(x);
+        for j in (0..self.k).rev() {
+            coef[j] = -self.inverse_step(j, out)?;
+        }
+        Ok(())
+    }
+
+    /// [`Chain::jvp_in_place`] with the kernel values known from [`Chain::inverse_recording`]
+    /// (no exponential is evaluated): `w ← J_Φ(y_0) w`, `y ← Φ(y_0)`.
+    #[inline]
+    pub fn jvp_recorded(&self, y: &mut [f64], w: &mut [f64], coef: &[f64]) {
+        let d = self.d;
+        for j in 0..self.k {
+            let kk = coef[j];
+            if kk == 0.0 {
+                continue;
+            }
+            let p = &self.centers[j * d..(j + 1) * d];
+            let v = &self.vectors[j * d..(j + 1) * d];
+            let mut dw = 0.0;
+            for i in 0..d {
+                dw += (y[i] - p[i]) * w[i];
+            }
+            let s = -2.0 * self.rho2[j] * kk * dw;
+            for i in 0..d {
+                w[i] += s * v[i];
+                y[i] += kk * v[i];
+            }
+        }
     }
 
     /// Given `y = y_0`, walk the chain forward applying each `J_ψj(y_{j−1})` to `w` (in place), so

@@ -1,7 +1,6 @@
 //! Properties of every evaluator, checked without Python.
 
-mod common;
-use common::*;
+use dsmotion_core::testing::*;
 use dsmotion_core::*;
 
 #[test]

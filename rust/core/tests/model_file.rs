@@ -1,7 +1,6 @@
 //! The JSON model file: round trips, and rejection of bad files.
 
-mod common;
-use common::*;
+use dsmotion_core::testing::*;
 use dsmotion_core::*;
 
 fn composite(rng: &mut Rng) -> DsModel {

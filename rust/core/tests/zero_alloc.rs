@@ -1,8 +1,7 @@
 //! The single-point path allocates nothing: a counting global allocator proves it.
 #![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition; test-only.
 
-mod common;
-use common::*;
+use dsmotion_core::testing::*;
 use dsmotion_core::*;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};

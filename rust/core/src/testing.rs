@@ -1,7 +1,7 @@
-//! Shared helpers for the core's integration tests: a tiny deterministic PRNG and model builders.
-#![allow(dead_code)]
+//! Deterministic random models and points for tests, benchmarks and examples: a tiny xorshift
+//! PRNG (no dependency) and builders of valid random specs.
 
-use dsmotion_core::*;
+use crate::{ChainSpec, GpSpec, SedsSpec, INVERTIBILITY_BOUND};
 
 pub struct Rng(u64);
 impl Rng {

@@ -1,0 +1,90 @@
+"""Small argument checks shared by the reference modules (private).
+
+These helpers only coerce and validate shapes; they contain no mathematics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dsmotion.errors import InvalidInputError, InvalidParameterError
+
+__all__ = [
+    "param_array",
+    "point",
+    "points",
+    "check_spd_cholesky",
+    "max_sym_eig",
+]
+
+
+def param_array(value, name, shape=None, ndim=None):
+    """Return ``value`` as a finite float64 array, checking its shape.
+
+    ``shape`` may contain ``None`` for a free axis.  Raises
+    :class:`InvalidParameterError` naming ``name``.
+    """
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name}: not a numeric array ({exc})") from None
+    if ndim is not None and arr.ndim != ndim:
+        raise InvalidParameterError(f"{name}: expected {ndim} dimensions, got shape {arr.shape}")
+    if shape is not None:
+        if arr.ndim != len(shape) or any(
+            s is not None and s != a for s, a in zip(shape, arr.shape)
+        ):
+            want = tuple("*" if s is None else s for s in shape)
+            raise InvalidParameterError(f"{name}: expected shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(f"{name}: contains NaN or Inf")
+    return arr
+
+
+def point(x, dim, name="x"):
+    """Coerce one query point to a finite float64 array of shape ``(dim,)``."""
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name}: not a numeric array ({exc})") from None
+    if arr.shape != (dim,):
+        raise InvalidInputError(f"{name}: expected shape ({dim},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"{name}: contains NaN or Inf")
+    return arr
+
+
+def points(X, dim, name="X"):
+    """Coerce a batch of query points to a finite float64 array ``(n, dim)``."""
+    try:
+        arr = np.asarray(X, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name}: not a numeric array ({exc})") from None
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise InvalidInputError(f"{name}: expected shape (n, {dim}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"{name}: contains NaN or Inf")
+    return arr
+
+
+def check_spd_cholesky(sigma, name, symmetry_rtol=1e-8):
+    """Lower Cholesky factor of a symmetric positive-definite matrix.
+
+    Symmetry is checked to ``symmetry_rtol`` relative to the largest entry;
+    positive definiteness by the factorisation itself.  Raises
+    :class:`InvalidParameterError`.
+    """
+    from scipy.linalg import LinAlgError, cholesky
+
+    scale = np.max(np.abs(sigma)) if sigma.size else 0.0
+    if np.max(np.abs(sigma - sigma.T), initial=0.0) > symmetry_rtol * scale:
+        raise InvalidParameterError(f"{name}: not symmetric")
+    try:
+        return cholesky(sigma, lower=True)
+    except LinAlgError:
+        raise InvalidParameterError(f"{name}: not positive definite") from None
+
+
+def max_sym_eig(a):
+    """Largest eigenvalue of the symmetric part ``(A + Aᵀ)/2``."""
+    return float(np.max(np.linalg.eigvalsh(0.5 * (a + a.T))))
