@@ -16,42 +16,8 @@ from scipy.linalg import expm
 from scipy.stats import multivariate_normal
 
 
-def _import_pure_python_parts():
-    """Import ``dsmotion.errors`` and ``dsmotion.reference`` even when the compiled
-    core is not built.
-
-    The reference is pure Python, but ``dsmotion/__init__.py`` imports
-    ``dsmotion._core``.  When (and only when) that extension is missing, the two
-    pure-Python subpackages are loaded under a bare stand-in for the parent
-    package, which is removed again afterwards so that any other importer of
-    ``dsmotion`` still sees the genuine error.
-    """
-    try:
-        import dsmotion  # noqa: F401
-        return
-    except ModuleNotFoundError as exc:
-        if exc.name != "dsmotion._core":
-            raise
-    import importlib
-    import importlib.util
-    import sys
-    import types
-
-    spec = importlib.util.find_spec("dsmotion")
-    stub = types.ModuleType("dsmotion")
-    stub.__path__ = list(spec.submodule_search_locations)
-    sys.modules["dsmotion"] = stub
-    try:
-        importlib.import_module("dsmotion.errors")
-        importlib.import_module("dsmotion.reference")
-    finally:
-        sys.modules.pop("dsmotion", None)
-
-
-_import_pure_python_parts()
-
-from dsmotion.errors import InvalidInputError, InvalidParameterError  # noqa: E402
-from dsmotion.reference import (  # noqa: E402
+from dsmotion.errors import InvalidInputError, InvalidParameterError
+from dsmotion.reference import (
     INVERTIBILITY_BOUND,
     SERIES_THRESHOLD,
     DiffeomorphicDS,
@@ -69,7 +35,7 @@ from dsmotion.reference import (  # noqa: E402
     skew,
     smoothstep,
 )
-from dsmotion.reference.rotation import _rodrigues_coefficients  # noqa: E402
+from dsmotion.reference.rotation import _rodrigues_coefficients
 
 SETTINGS = settings(max_examples=25, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])

@@ -41,6 +41,11 @@ impl DiffeoDs {
             return Err(CoreError::param("goal", "is empty (dimension must be at least 1)"));
         }
         check::finite("goal", &spec.goal)?;
+        if let Some(c) = spec.chain.centers.first() {
+            if c.len() != d {
+                return Err(CoreError::param("goal", format!("has length {d}, but the chain acts on dimension {}", c.len())));
+            }
+        }
         let chain = Chain::new(&spec.chain, d).map_err(|e| e.within("chain"))?;
         let (scaling, scaling_inv) = match &spec.scaling {
             None => (None, None),

@@ -86,7 +86,11 @@ fn metadata_value(py: Python<'_>, metadata: Option<&Bound<'_, PyAny>>) -> PyResu
         None => Ok(serde_json::Value::Null),
         Some(m) if m.is_none() => Ok(serde_json::Value::Null),
         Some(m) => {
-            let text: String = py.import("json")?.call_method1("dumps", (m,))?.extract()?;
+            let text: String = py
+                .import("json")?
+                .call_method1("dumps", (m,))
+                .map_err(|e| convert::param_error("metadata", format!("is not JSON-serialisable ({e})")))?
+                .extract()?;
             serde_json::from_str(&text).map_err(|e| convert::param_error("metadata", format!("is not JSON-serialisable ({e})")))
         }
     }
@@ -479,7 +483,10 @@ pub struct LMDSModel;
 #[pymethods]
 impl LMDSModel {
     #[new]
-    #[pyo3(signature = (base, gp, kind, goal=None, goal_radius=0.0, blend_width=0.0, kappa_min=-0.9, kappa_max=None))]
+    #[pyo3(
+        signature = (base, gp, kind, goal=None, goal_radius=0.0, blend_width=0.0, kappa_min=-0.9, kappa_max=None),
+        text_signature = "(base, gp, kind, goal=None, goal_radius=0.0, blend_width=0.0, kappa_min=-0.9, kappa_max=None)"
+    )]
     fn new(
         base: &Bound<'_, PyAny>,
         gp: &Bound<'_, PyAny>,

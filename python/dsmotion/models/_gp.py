@@ -1,0 +1,301 @@
+"""Gaussian-process training helpers for LMDS (private).
+
+Zero-mean GP regression with one squared-exponential kernel shared by ``m`` outputs (Rasmussen &
+Williams, *Gaussian Processes for Machine Learning*, MIT Press 2006, Ch. 2 and 5):
+
+    k(x, x') = σ_f² exp(−½ Σ_i ((x_i − x'_i)/ℓ_i)²),     K_y = K + σ_n² I.
+
+The outputs are independent given the kernel, so the log marginal likelihood of ``Y`` (N, m) is the
+sum of ``m`` single-output terms (R&W Eq. 2.30) and its gradient with respect to a kernel
+hyperparameter θ_j is (R&W Eq. 5.9, summed over the outputs)
+
+    log p(Y | X, θ)   = −½ tr(Yᵀ K_y⁻¹ Y) − (m/2) log det K_y − (N m/2) log 2π
+    ∂ log p / ∂θ_j    = ½ tr((A Aᵀ − m K_y⁻¹) ∂K_y/∂θ_j),     A = K_y⁻¹ Y.
+
+Hyperparameters are optimised in log space, ``θ = (log ℓ_1..log ℓ_d, log σ_f², log σ_n²)``:
+
+    ∂K_y/∂log ℓ_i   = K ⊙ D_i,  (D_i)_ab = (x_ai − x_bi)² / ℓ_i²
+    ∂K_y/∂log σ_f²  = K
+    ∂K_y/∂log σ_n²  = σ_n² I
+
+:class:`SequentialGP` keeps the posterior mean at a fixed set of candidate points current while
+training points are added one at a time (the rank-one Cholesky extension; R&W Sec. 2.2 and
+Csató & Opper, "Sparse on-line Gaussian processes", *Neural Computation* 14(3), 2002), which is what
+the error-driven sparse data selection of LMDS (Kronander, Khansari & Billard, IROS 2015) needs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
+from scipy.optimize import minimize
+
+from dsmotion.errors import ConvergenceError, InvalidParameterError
+
+__all__ = [
+    "Hyperparameters",
+    "SequentialGP",
+    "fit_hyperparameters",
+    "log_marginal_likelihood",
+    "se_kernel",
+]
+
+
+@dataclass(frozen=True)
+class Hyperparameters:
+    """Hyperparameters of the shared squared-exponential kernel.
+
+    Attributes
+    ----------
+    length_scales : ndarray, shape (d,)
+    signal_variance : float
+        σ_f².
+    noise_variance : float
+        σ_n².
+    """
+
+    length_scales: np.ndarray
+    signal_variance: float
+    noise_variance: float
+
+    def to_theta(self) -> np.ndarray:
+        """``(log ℓ, log σ_f², log σ_n²)``, shape (d + 2,)."""
+        return np.concatenate([np.log(self.length_scales), [math.log(self.signal_variance), math.log(self.noise_variance)]])
+
+    @classmethod
+    def from_theta(cls, theta: np.ndarray) -> Hyperparameters:
+        theta = np.asarray(theta, dtype=np.float64)
+        return cls(np.exp(theta[:-2]), float(np.exp(theta[-2])), float(np.exp(theta[-1])))
+
+    def as_dict(self) -> dict:
+        return {
+            "length_scales": [float(v) for v in self.length_scales],
+            "signal_variance": float(self.signal_variance),
+            "noise_variance": float(self.noise_variance),
+        }
+
+
+def se_kernel(A: np.ndarray, B: np.ndarray, length_scales: np.ndarray, signal_variance: float) -> np.ndarray:
+    """``k(a, b)`` for every pair of rows, (p, d) × (q, d) → (p, q)."""
+    As = A / length_scales
+    Bs = B / length_scales
+    d2 = np.sum(As * As, axis=1)[:, None] + np.sum(Bs * Bs, axis=1)[None, :] - 2.0 * (As @ Bs.T)
+    np.maximum(d2, 0.0, out=d2)
+    return signal_variance * np.exp(-0.5 * d2)
+
+
+def log_marginal_likelihood(theta, X, Y, with_gradient: bool = True):
+    """Log marginal likelihood of a zero-mean GP with a shared SE kernel, and its gradient.
+
+    Parameters
+    ----------
+    theta : array_like, shape (d + 2,)
+        ``(log ℓ_1, …, log ℓ_d, log σ_f², log σ_n²)``.
+    X : ndarray, shape (N, d)
+    Y : ndarray, shape (N, m)
+        One column per output; all share the kernel (R&W Eq. 2.30 summed over the columns).
+    with_gradient : bool
+
+    Returns
+    -------
+    float, or (float, ndarray of shape (d + 2,))
+        ``log p(Y | X, θ)`` and ``∂ log p / ∂θ`` (R&W Eq. 5.9 summed over the outputs). ``-inf``
+        (and a zero gradient) when ``K_y`` is numerically not positive definite.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    X = np.asarray(X, dtype=np.float64)
+    Y = np.asarray(Y, dtype=np.float64)
+    if Y.ndim == 1:
+        Y = Y[:, None]
+    N, d = X.shape
+    m = Y.shape[1]
+    ell = np.exp(theta[:d])
+    sf2 = math.exp(theta[d])
+    sn2 = math.exp(theta[d + 1])
+    Xs = X / ell
+    D = (Xs[:, None, :] - Xs[None, :, :]) ** 2  # (N, N, d): (x_ai − x_bi)² / ℓ_i²
+    K = sf2 * np.exp(-0.5 * np.sum(D, axis=-1))
+    Ky = K + sn2 * np.eye(N)
+    try:
+        L = cholesky(Ky, lower=True, check_finite=False)
+    except LinAlgError:
+        return (-np.inf, np.zeros(d + 2)) if with_gradient else -np.inf
+    A = cho_solve((L, True), Y, check_finite=False)  # (N, m)
+    logdet = 2.0 * np.sum(np.log(np.diag(L)))
+    lml = -0.5 * float(np.sum(Y * A)) - 0.5 * m * logdet - 0.5 * N * m * math.log(2.0 * math.pi)
+    if not with_gradient:
+        return lml
+    Kinv = cho_solve((L, True), np.eye(N), check_finite=False)
+    W = A @ A.T - m * Kinv  # symmetric (N, N)
+    WK = W * K
+    grad = np.empty(d + 2)
+    grad[:d] = 0.5 * np.einsum("ab,abi->i", WK, D)
+    grad[d] = 0.5 * float(np.sum(WK))
+    grad[d + 1] = 0.5 * sn2 * float(np.trace(W))
+    return lml, grad
+
+
+def fit_hyperparameters(
+    X: np.ndarray,
+    Y: np.ndarray,
+    initial: Hyperparameters,
+    bounds: list[tuple[float, float]],
+    free: np.ndarray | None = None,
+    max_iter: int = 100,
+) -> tuple[Hyperparameters, dict]:
+    """Maximise the log marginal likelihood over the free log-hyperparameters (L-BFGS-B).
+
+    Parameters
+    ----------
+    X : ndarray, shape (N, d)
+    Y : ndarray, shape (N, m)
+    initial : Hyperparameters
+        Start (and the value of every parameter that is not free).
+    bounds : list of (low, high), length d + 2
+        Bounds in log space, in the order of :meth:`Hyperparameters.to_theta`.
+    free : ndarray of bool, shape (d + 2,), optional
+        Which entries of θ are optimised (default: all).
+    max_iter : int
+
+    Returns
+    -------
+    (Hyperparameters, dict)
+        The optimum and a JSON-able record (``lml``, ``lml_initial``, ``n_iterations``,
+        ``n_evaluations``, ``success``, ``message``).
+    """
+    theta0 = initial.to_theta()
+    n_theta = theta0.size
+    free = np.ones(n_theta, dtype=bool) if free is None else np.asarray(free, dtype=bool)
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
+    theta0 = np.where(free, np.clip(theta0, lo, hi), theta0)
+    lml0 = log_marginal_likelihood(theta0, X, Y, with_gradient=False)
+    if not np.any(free):
+        return initial, {"lml": float(lml0), "lml_initial": float(lml0), "n_iterations": 0,
+                         "n_evaluations": 1, "success": True, "message": "all hyperparameters fixed"}
+
+    def objective(z):
+        theta = theta0.copy()
+        theta[free] = z
+        val, g = log_marginal_likelihood(theta, X, Y)
+        if not np.isfinite(val):
+            return 1e300, np.zeros(z.size)
+        return -val, -g[free]
+
+    res = minimize(
+        objective,
+        theta0[free],
+        jac=True,
+        method="L-BFGS-B",
+        bounds=list(zip(lo[free], hi[free])),
+        options={"maxiter": int(max_iter)},
+    )
+    theta = theta0.copy()
+    theta[free] = res.x
+    lml = -float(res.fun)
+    if not np.isfinite(lml) or lml >= 1e299 or lml < -1e299:
+        raise ConvergenceError("GP hyperparameter fit: the marginal likelihood is not finite at the optimum")
+    if lml < lml0:  # L-BFGS-B never returns worse than its start, but be explicit
+        theta, lml = theta0, float(lml0)
+    info = {
+        "lml": lml,
+        "lml_initial": float(lml0),
+        "n_iterations": int(res.nit),
+        "n_evaluations": int(res.nfev),
+        "success": bool(res.success),
+        "message": str(res.message),
+    }
+    return Hyperparameters.from_theta(theta), info
+
+
+class SequentialGP:
+    """A GP posterior mean kept current at fixed candidate points while training points are added.
+
+    With active inputs ``X_A`` (n, d), ``K_y = L Lᵀ``, ``V = L⁻¹ K(X_A, C)`` (n, P) for the candidate
+    points ``C`` (P, d) and ``β = L⁻¹ Y_A`` (n, m), the posterior mean at the candidates is
+    ``Vᵀ β`` (R&W Eq. 2.25). Adding the candidate ``c_j`` with target ``y_j`` appends the row
+    ``(v_jᵀ, l)`` to ``L`` with ``v_j = V[:, j]``, ``l² = σ_f² + σ_n² − ‖v_j‖²``, the entry
+    ``(y_j − μ(c_j))/l`` to ``β`` and the row ``(k(c_j, C) − v_jᵀ V)/l`` to ``V``; each addition
+    costs O(n P).
+
+    Parameters
+    ----------
+    candidates : ndarray, shape (P, d)
+    hyper : Hyperparameters
+    capacity : int
+        Largest number of active points.
+    m : int
+        Number of outputs.
+    """
+
+    def __init__(self, candidates: np.ndarray, hyper: Hyperparameters, capacity: int, m: int) -> None:
+        self.C = np.ascontiguousarray(candidates, dtype=np.float64)
+        self.h = hyper
+        P, d = self.C.shape
+        self.capacity = int(capacity)
+        self.m = int(m)
+        self.X = np.empty((self.capacity, d))
+        self.Y = np.empty((self.capacity, self.m))
+        self.L = np.zeros((self.capacity, self.capacity))
+        self.V = np.empty((self.capacity, P))
+        self.beta = np.empty((self.capacity, self.m))
+        self.mean = np.zeros((P, self.m))
+        self.n = 0
+
+    def start_with(self, X: np.ndarray, Y: np.ndarray) -> None:
+        """Initialise the active set with ``X`` (n, d), ``Y`` (n, m) in one factorisation."""
+        n = X.shape[0]
+        if n > self.capacity:
+            raise InvalidParameterError(f"max_points: {n} existing points exceed the cap {self.capacity}")
+        if n == 0:
+            return
+        h = self.h
+        Ky = se_kernel(X, X, h.length_scales, h.signal_variance) + h.noise_variance * np.eye(n)
+        try:
+            L = cholesky(Ky, lower=True)
+        except LinAlgError:
+            raise InvalidParameterError(
+                "noise_variance: K + σ_n² I of the existing GP points is not positive definite"
+            ) from None
+        self.X[:n] = X
+        self.Y[:n] = Y
+        self.L[:n, :n] = L
+        self.V[:n] = solve_triangular(L, se_kernel(X, self.C, h.length_scales, h.signal_variance), lower=True)
+        self.beta[:n] = solve_triangular(L, Y, lower=True)
+        self.mean = self.V[:n].T @ self.beta[:n]
+        self.n = n
+
+    @property
+    def full(self) -> bool:
+        return self.n >= self.capacity
+
+    def add(self, j: int, y: np.ndarray) -> bool:
+        """Add candidate ``j`` with target ``y`` (m,). Returns False (and adds nothing) if the new
+        pivot is not positive (the point duplicates the active set at zero noise)."""
+        n = self.n
+        h = self.h
+        v = self.V[:n, j]
+        l2 = h.signal_variance + h.noise_variance - float(v @ v)
+        if not l2 > 1e-12 * (h.signal_variance + h.noise_variance):
+            return False
+        l = math.sqrt(l2)
+        c = self.C[j]
+        krow = h.signal_variance * np.exp(-0.5 * np.sum(((self.C - c) / h.length_scales) ** 2, axis=1))
+        new_v = (krow - v @ self.V[:n]) / l
+        b = (np.asarray(y, dtype=np.float64) - self.mean[j]) / l
+        self.L[n, :n] = v
+        self.L[n, n] = l
+        self.V[n] = new_v
+        self.beta[n] = b
+        self.X[n] = c
+        self.Y[n] = y
+        self.mean += np.outer(new_v, b)
+        self.n = n + 1
+        return True
+
+    def active(self) -> tuple[np.ndarray, np.ndarray]:
+        """The active inputs (n, d) and outputs (n, m) (copies)."""
+        return self.X[: self.n].copy(), self.Y[: self.n].copy()
