@@ -57,6 +57,45 @@ pub trait VectorField {
         Ok(())
     }
 
+    /// [`VectorField::velocity_batch`] split over `threads` scoped threads (contiguous blocks of
+    /// rows, one scratch buffer per thread). Batches under 2048 rows stay on the calling thread.
+    fn velocity_batch_parallel(&self, xs: &[f64], out: &mut [f64], threads: usize) -> Result<()>
+    where
+        Self: Sync,
+    {
+        let d = self.dim();
+        let n = xs.len().checked_div(d).unwrap_or(0);
+        let threads = threads.clamp(1, (n / 1024).max(1));
+        if threads == 1 || xs.len() % d != 0 || out.len() != xs.len() {
+            return self.velocity_batch(xs, out);
+        }
+        let rows = n.div_ceil(threads);
+        let results: Vec<Result<()>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = xs
+                .chunks(rows * d)
+                .zip(out.chunks_mut(rows * d))
+                .enumerate()
+                .map(|(t, (xc, oc))| {
+                    scope.spawn(move || {
+                        self.velocity_batch(xc, oc).map_err(|e| match e {
+                            CoreError::InvalidInput { name, reason } => {
+                                // re-base the row index of the failing point on the whole batch
+                                let name = match name.strip_prefix("x[").and_then(|r| r.strip_suffix(']')).and_then(|r| r.parse::<usize>().ok()) {
+                                    Some(i) => format!("x[{}]", i + t * rows),
+                                    None => name,
+                                };
+                                CoreError::InvalidInput { name, reason }
+                            }
+                            other => other,
+                        })
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(CoreError::input("xs", "a worker thread panicked")))).collect()
+        });
+        results.into_iter().collect()
+    }
+
     /// Allocating convenience: `f(x)` as a new vector.
     fn velocity(&self, x: &[f64]) -> Result<Vec<f64>> {
         let mut out = vec![0.0; self.dim()];

@@ -305,3 +305,21 @@ fn speed_modulation_has_the_requested_speed_and_keeps_direction() {
     assert!(SpeedModulated::new(base.clone(), SpeedSource::Constant(0.25), vec![1.0, 1.0], 0.0, 1e-9, 0.0).is_err());
     assert!((logistic_start(0.5, 2.0, 10.0, 0.5) - 1.0).abs() < 1e-15);
 }
+
+#[test]
+fn parallel_batch_equals_serial_batch_and_names_the_failing_row() {
+    let mut rng = Rng::new(15);
+    let m = DsModel::Seds(Seds::new(&random_seds(&mut rng, 5, 3)).unwrap());
+    let xs: Vec<f64> = rng.vec(3 * 5000, 1.0);
+    let mut a = vec![0.0; xs.len()];
+    let mut b = vec![0.0; xs.len()];
+    m.velocity_batch(&xs, &mut a).unwrap();
+    m.velocity_batch_parallel(&xs, &mut b, 3).unwrap();
+    assert_eq!(a, b);
+    let mut bad = xs.clone();
+    bad[3 * 4321 + 1] = f64::NAN;
+    match m.velocity_batch_parallel(&bad, &mut b, 3) {
+        Err(CoreError::InvalidInput { name, .. }) => assert_eq!(name, "x[4321]"),
+        other => panic!("{other:?}"),
+    }
+}

@@ -8,6 +8,18 @@ mod models;
 
 use pyo3::prelude::*;
 
+/// Threads for large batches: `DSMOTION_NUM_THREADS` if set (≥ 1), else the available cores.
+pub(crate) fn batch_threads() -> usize {
+    static THREADS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *THREADS.get_or_init(|| {
+        std::env::var("DSMOTION_NUM_THREADS")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .filter(|&n| n >= 1)
+            .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+    })
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<models::DynamicalSystem>()?;

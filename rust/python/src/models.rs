@@ -47,7 +47,7 @@ impl DynamicalSystem {
         let out = py
             .detach(move || {
                 let mut out = vec![0.0; n * d];
-                model.velocity_batch(&data, &mut out).map(|_| out)
+                model.velocity_batch_parallel(&data, &mut out, crate::batch_threads()).map(|_| out)
             })
             .py()?;
         PyArray1::from_vec(py, out).reshape([n, d])
@@ -220,6 +220,27 @@ impl DynamicalSystem {
         let meta = metadata_value(py, metadata)?;
         let model = self.model.clone();
         py.detach(move || model.save(&path, meta)).py()
+    }
+
+    /// Benchmark helper: mean nanoseconds per single-point evaluation inside Rust (no Python in
+    /// the loop), cycling over the rows of `xs` for `calls` calls. Releases the GIL.
+    #[pyo3(signature = (xs, calls=100_000))]
+    fn _time_velocity_ns(&self, py: Python<'_>, xs: &Bound<'_, PyAny>, calls: usize) -> PyResult<f64> {
+        let d = self.model.dim();
+        let (n, data) = convert::batch_data(xs, "xs", d)?;
+        let model = self.model.clone();
+        py.detach(move || {
+            let mut ws = dsmotion_core::Workspace::for_field(&*model);
+            let mut out = vec![0.0; d];
+            let t = std::time::Instant::now();
+            for i in 0..calls.max(1) {
+                let r = i % n;
+                ws.velocity(&*model, std::hint::black_box(&data[r * d..(r + 1) * d]), &mut out)?;
+                std::hint::black_box(&out);
+            }
+            Ok(t.elapsed().as_secs_f64() * 1e9 / calls.max(1) as f64)
+        })
+        .py()
     }
 
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {

@@ -1,0 +1,136 @@
+"""Rust core vs NumPy reference, side by side in one run.
+
+For each evaluator of the issue's list it prints, as a Markdown table:
+- Rust inside Rust: ns per single-point call with no Python in the loop (``_time_velocity_ns``);
+- Rust from Python: µs per ``model.velocity(x)`` call (the Python call included), and the overhead
+  that the Python call adds over the pure-Rust figure;
+- NumPy reference from Python: µs per ``ref_model.velocity(x)`` call, and the speed-up;
+- a batch of 10 000 points: ms for ``velocity_batch`` on each side, and the speed-up (the core splits
+  large batches over the machine's cores; ``DSMOTION_NUM_THREADS`` sets the number of threads).
+Correctness is asserted first (the two sides agree to 1e-10), so the timings are of the same maths.
+
+Run: ``python benches/core_vs_numpy.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import statistics
+import sys
+import time
+
+import numpy as np
+
+import dsmotion.core as core
+import dsmotion.reference as ref
+
+
+def spd(rng, d):
+    m = rng.normal(size=(d, d))
+    return m @ m.T + 0.1 * np.eye(d)
+
+
+def stable(rng, d):
+    c = rng.normal(size=(d, d))
+    return -spd(rng, d) + (c - c.T)
+
+
+def seds_pair(rng, k, d):
+    p = dict(priors=rng.uniform(0.1, 1, k), means=rng.normal(scale=2, size=(k, d)),
+             covariances=np.stack([spd(rng, d) for _ in range(k)]),
+             a=np.stack([stable(rng, d) for _ in range(k)]), goal=np.zeros(d))
+    return core.SEDSModel(**p), ref.SEDSModel(**p)
+
+
+def diffeo_pair(rng, k, d):
+    v = rng.normal(scale=0.5, size=(k, d))
+    p = dict(centers=rng.normal(size=(k, d)), vectors=v,
+             rhos=0.9 * core.INVERTIBILITY_BOUND / np.linalg.norm(v, axis=1))
+    return (core.DiffeomorphicDS(core.TranslationChain(**p), np.zeros(d)),
+            ref.DiffeomorphicDS(ref.TranslationChain(**p), np.zeros(d)))
+
+
+def lmds_pair(rng, n):
+    sc, sr = seds_pair(rng, 7, 3)
+    g = dict(inputs=rng.normal(size=(n, 3)), outputs=rng.normal(scale=0.3, size=(n, 4)),
+             length_scales=rng.uniform(0.5, 1.5, 3), signal_variance=1.0, noise_variance=1e-2)
+    opts = dict(goal_radius=0.05, blend_width=0.1)
+    return (core.LMDSModel(sc, core.GaussianProcess(**g), "axis_angle", **opts),
+            ref.LMDSModel(sr, ref.GaussianProcess(**g), "axis_angle", **opts))
+
+
+def per_call(fn, xs, repeats):
+    """Median over `repeats` rounds of the mean seconds per call of fn(x) over the rows of xs."""
+    samples = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for x in xs:
+            fn(x)
+        samples.append((time.perf_counter() - t) / len(xs))
+    return statistics.median(samples)
+
+
+def once(fn, arg, repeats, budget_s=20.0):
+    """Median seconds of fn(arg) over up to `repeats` runs (fewer once `budget_s` is spent)."""
+    samples = []
+    start = time.perf_counter()
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn(arg)
+        samples.append(time.perf_counter() - t)
+        if time.perf_counter() - start > budget_s:
+            break
+    return statistics.median(samples)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions (for CI smoke runs)")
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(7)
+    cases = [
+        ("SEDS K=7, d=2", *seds_pair(rng, 7, 2)),
+        ("SEDS K=7, d=3", *seds_pair(rng, 7, 3)),
+        ("chain K=50, d=3", *diffeo_pair(rng, 50, 3)),
+        ("chain K=150, d=3", *diffeo_pair(rng, 150, 3)),
+        ("LMDS N=100 over SEDS, d=3", *lmds_pair(rng, 100)),
+        ("LMDS N=200 over SEDS, d=3", *lmds_pair(rng, 200)),
+    ]
+    n_pts = 200 if args.quick else 1000
+    rep = 3 if args.quick else 7
+    batch_n = 10_000
+    print("| evaluator | Rust in Rust (ns) | Rust from Python (µs) | Python call adds (µs) | NumPy ref (µs) | speed-up, 1 point "
+          "| batch 10k: Rust (ms) | NumPy ref (ms) | speed-up, batch |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    gc.disable()
+    worst = {"point": np.inf, "batch": np.inf, "overhead": 0.0}
+    for name, mc, mr in cases:
+        d = mc.dim
+        X = rng.normal(size=(n_pts, d))
+        B = rng.normal(size=(batch_n, d))
+        # correctness first (on a part of the batch: the NumPy chain inverse is slow)
+        vb = mc.velocity_batch(B[:1000])
+        rb = mr.velocity_batch(B[:1000])
+        err = np.max(np.linalg.norm(vb - rb, axis=1) / np.maximum(np.linalg.norm(rb, axis=1), 1e-300))
+        assert err < 1e-10, f"{name}: Rust and NumPy disagree ({err:.2e})"
+        rust_ns = statistics.median(mc._time_velocity_ns(X, calls=max(20_000, 20 * n_pts)) for _ in range(rep))
+        py_rust = per_call(mc.velocity, X, rep)
+        py_ref = per_call(mr.velocity, X[: max(50, n_pts // 10)], max(2, rep // 2))
+        b_rust = once(mc.velocity_batch, B, rep)
+        b_ref = once(mr.velocity_batch, B, max(2, rep // 2), budget_s=5.0 if args.quick else 20.0)
+        over = py_rust * 1e6 - rust_ns * 1e-3
+        worst["point"] = min(worst["point"], py_ref / py_rust)
+        worst["batch"] = min(worst["batch"], b_ref / b_rust)
+        worst["overhead"] = max(worst["overhead"], over)
+        print(f"| {name} | {rust_ns:.0f} | {py_rust * 1e6:.2f} | {over:.2f} | {py_ref * 1e6:.1f} | {py_ref / py_rust:.0f}× "
+              f"| {b_rust * 1e3:.2f} | {b_ref * 1e3:.1f} | {b_ref / b_rust:.1f}× |")
+    gc.enable()
+    print()
+    print(f"smallest speed-up: {worst['point']:.0f}× for one point (target ≥ 30×), {worst['batch']:.1f}× for a 10k batch "
+          f"(target ≥ 5×); largest Python-call overhead {worst['overhead']:.2f} µs (target ≤ 0.5 µs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

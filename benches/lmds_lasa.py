@@ -1,0 +1,162 @@
+"""LMDS on the LASA handwriting data set, shape by shape, against its base (the "all" protocol).
+
+For every shape the base (``--base``: ``seds``, ``diffeo``, ``linear``, …) is trained on all 7
+demonstrations, LMDS (:class:`dsmotion.models.lmds.LMDS`) is trained over it on the same
+demonstrations, and both are evaluated on them:
+
+* cosine similarity (Ahonen 2018, Algorithm 2) and cumulative error (Algorithm 1, summed over the
+  demos), base → LMDS;
+* convergence from ``--n-starts`` random starts (default 1000) drawn uniformly in the demonstrations'
+  bounding box scaled 1.5× about its centre (the sampling of :func:`dsmotion.metrics.convergence_rate`:
+  same seed, goal tolerance 1 % of the box diagonal, horizon 5× the longest demonstration, 2000 RK4
+  steps). Every start that does not converge is re-run for 10× the horizon and classified as *slow*
+  (reaches the goal then), *stalled* (stops far from the goal: ‖ẋ‖ < 1e-3 of the median demo speed)
+  or *trapped* (still moving, e.g. on a cycle);
+* training time of LMDS (modulation data, hyperparameter fit, data selection, GP) and of the base;
+* evaluation time of one LMDS velocity inside the Rust core (``_time_velocity_ns``, no Python).
+
+Prints a Markdown table and a summary. Use ``OPENBLAS_NUM_THREADS=1`` on a shared machine.
+
+Run: ``python benches/lmds_lasa.py [--shapes Angle,Sshape] [--base seds] [--selection sparse]
+[--n-starts 1000] [--no-speed] [--option key=value ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import math
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from dsmotion import metrics
+from dsmotion.data import lasa_shapes, load_lasa
+from dsmotion.models import make_learner
+from dsmotion.models.lmds import LMDS
+from dsmotion.rollout import rollout_batch
+
+
+def random_starts(demos, n_starts: int, box_scale: float = 1.5, seed: int = 0):
+    """The starts of :func:`dsmotion.metrics.convergence_rate` (same draw, same redraw rule)."""
+    lo, hi = demos.bounding_box()
+    diag = float(np.linalg.norm(hi - lo))
+    tol = 0.01 * diag
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * box_scale * (hi - lo)
+    rng = np.random.default_rng(seed)
+    starts = np.empty((0, demos.dim))
+    while starts.shape[0] < n_starts:
+        need = n_starts - starts.shape[0]
+        cand = centre + half * rng.uniform(-1.0, 1.0, size=(need, demos.dim))
+        cand = cand[np.linalg.norm(cand - demos.goal, axis=1) > tol]
+        starts = np.vstack([starts, cand])
+    return starts, tol
+
+
+def convergence(model, demos, n_starts: int, n_steps: int = 2000):
+    """(rate, {"slow": n, "stalled": n, "trapped": n}) of the random-start test."""
+    X0, tol = random_starts(demos, n_starts)
+    t_max = 5.0 * float(demos.durations().max())
+    _, reached = rollout_batch(model, X0, dt=t_max / n_steps, n_steps=n_steps, method="rk4", goal=demos.goal, tol=tol)
+    why = {"slow": 0, "stalled": 0, "trapped": 0}
+    bad = np.flatnonzero(~reached)
+    if bad.size:
+        P, r2 = rollout_batch(model, X0[bad], dt=t_max / n_steps, n_steps=10 * n_steps, method="rk4",
+                              goal=demos.goal, tol=tol)
+        vref = float(np.median(np.linalg.norm(np.concatenate([tr.velocities for tr in demos]), axis=1)))
+        for k in range(bad.size):
+            if r2[k]:
+                why["slow"] += 1
+            elif np.linalg.norm(model.velocity(P[k, -1])) < 1e-3 * vref:
+                why["stalled"] += 1
+            else:
+                why["trapped"] += 1
+    return float(np.mean(reached)), why
+
+
+def parse_options(items):
+    out = {}
+    for item in items or []:
+        key, _, value = item.partition("=")
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key] = value
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--shapes", default="all", help="comma-separated LASA shape names, or 'all' (30)")
+    ap.add_argument("--base", default="seds", help="base method name (make_learner)")
+    ap.add_argument("--selection", default=None, help="sparse | average | all (default: the learner's)")
+    ap.add_argument("--n-starts", type=int, default=1000)
+    ap.add_argument("--no-speed", action="store_true", help="learn_speed=False")
+    ap.add_argument("--option", action="append", help="extra LMDS option key=value (repeatable)")
+    args = ap.parse_args(argv)
+    shapes = list(lasa_shapes()) if args.shapes == "all" else [s.strip() for s in args.shapes.split(",") if s.strip()]
+    opts = parse_options(args.option)
+    if args.selection:
+        opts["selection"] = args.selection
+    if args.no_speed:
+        opts["learn_speed"] = False
+
+    print(f"LMDS over `{args.base}`, LASA \"all\" protocol, options {opts or 'default'}; "
+          f"{args.n_starts} random starts per shape\n")
+    print("| shape | cos base | cos LMDS | CE base | CE LMDS | conv base | conv LMDS | not converged (slow/stalled/trapped) "
+          "| N | ℓ / diag | LMDS fit (s) | base fit (s) | eval (µs) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for name in shapes:
+        demos = load_lasa(name)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            base = make_learner(args.base).fit(demos)
+        t_base = time.perf_counter() - t0
+        learner = LMDS(base=base, **opts)
+        model = learner.fit(demos)
+        r = learner.result_
+        cos_b, cos_l = metrics.cosine_similarity(base, demos), metrics.cosine_similarity(model, demos)
+        ce_b, ce_l = metrics.cumulative_error(base, demos), metrics.cumulative_error(model, demos)
+        if args.n_starts > 0:
+            conv_b, _ = convergence(base, demos, args.n_starts)
+            conv_l, why = convergence(model, demos, args.n_starts)
+        else:
+            conv_b = conv_l = math.nan
+            why = {"slow": 0, "stalled": 0, "trapped": 0}
+        X, _ = demos.stacked()
+        eval_us = model._time_velocity_ns(X[:: max(1, X.shape[0] // 500)], calls=20000) * 1e-3
+        ell = np.asarray(r.hyperparameters["length_scales"]) / demos.bounding_box_diagonal()
+        n_bad = sum(why.values())
+        why_s = "—" if n_bad == 0 else f"{n_bad} ({why['slow']}/{why['stalled']}/{why['trapped']})"
+        rows.append(dict(shape=name, cos_b=cos_b, cos_l=cos_l, ce_b=ce_b, ce_l=ce_l, conv_b=conv_b, conv_l=conv_l,
+                         why=why, n=r.n_points, fit=r.fit_time_s, base_fit=t_base, eval_us=eval_us))
+        print(f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b:.3f} | {conv_l:.3f} | {why_s} "
+              f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {eval_us:.2f} |",
+              flush=True)
+    n = len(rows)
+    a = {k: np.array([row[k] for row in rows]) for k in ("cos_b", "cos_l", "ce_b", "ce_l", "conv_b", "conv_l", "fit",
+                                                           "base_fit", "eval_us")}
+    print()
+    print(f"- shapes: {n}; mean cosine similarity base {a['cos_b'].mean():.4f} → LMDS {a['cos_l'].mean():.4f}; "
+          f"LMDS raises it on {int(np.sum(a['cos_l'] > a['cos_b']))}/{n} shapes")
+    print(f"- cumulative error lowered on {int(np.sum(a['ce_l'] < a['ce_b']))}/{n} shapes; "
+          f"median ratio LMDS/base {np.median(a['ce_l'] / a['ce_b']):.3f}")
+    if args.n_starts > 0:
+        tot = {k: sum(row["why"][k] for row in rows) for k in ("slow", "stalled", "trapped")}
+        print(f"- convergence: mean base {a['conv_b'].mean():.4f}, LMDS {a['conv_l'].mean():.4f}; "
+              f"min LMDS {a['conv_l'].min():.3f}; LMDS shapes ≥ 0.999: {int(np.sum(a['conv_l'] >= 0.999))}/{n}; "
+              f"not converged in all: {sum(tot.values())} of {n * args.n_starts} "
+              f"(slow {tot['slow']}, stalled {tot['stalled']}, trapped {tot['trapped']})")
+    print(f"- LMDS training: mean {a['fit'].mean():.2f} s, max {a['fit'].max():.2f} s (base training: mean "
+          f"{a['base_fit'].mean():.2f} s, max {a['base_fit'].max():.2f} s)")
+    print(f"- LMDS evaluation in the core: mean {a['eval_us'].mean():.2f} µs, max {a['eval_us'].max():.2f} µs per point")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
