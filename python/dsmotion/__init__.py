@@ -37,9 +37,47 @@ from dsmotion.errors import (
 
 __version__ = "0.1.0"
 
+# Learners and data types are imported on first use, so `import dsmotion` stays light (the
+# real-time path needs only the core).
+_LAZY = {
+    "SEDS": "dsmotion.models.seds",
+    "Diffeomorphic": "dsmotion.models.diffeo",
+    "LMDS": "dsmotion.models.lmds",
+    "LinearBaseline": "dsmotion.models.linear",
+    "make_learner": "dsmotion.models",
+    "available_methods": "dsmotion.models",
+    "Demonstrations": "dsmotion.data",
+    "Trajectory": "dsmotion.data",
+    "load_lasa": "dsmotion.data",
+}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'dsmotion' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 __all__ = [
     "INVERTIBILITY_BOUND",
     "ConvergenceError",
+    "Demonstrations",
+    "Diffeomorphic",
+    "LMDS",
+    "LinearBaseline",
+    "SEDS",
+    "Trajectory",
+    "available_methods",
+    "load_lasa",
+    "make_learner",
     "DemonstrationError",
     "DiffeomorphicDS",
     "DsmotionError",
