@@ -1,0 +1,140 @@
+"""Per-tick cost of the 1 kHz Panda loop: the Rust core vs the NumPy reference evaluator.
+
+    python benches/robot_loop.py            # 10 s simulated runs + 10 s of real-time 1 kHz
+    python benches/robot_loop.py --quick    # 2 s each
+
+For a SEDS model (K = 6, 3-D, built from fixed random parameters) and a linear DS, the same loop
+(state → Pinocchio FK/Jacobian → DS → DLS IK → low-pass → rate limiter → safety checks → servo →
+mj_step) runs with the model evaluated by the Rust core (``velocity_into``, no allocation) and by its
+NumPy twin (``dsmotion.reference.SEDSModel`` with the same parameters, ``velocity(x)``).  Printed in
+µs per tick, median / p99 / max:
+
+* compute  = controller (state, FK, DS, IK, checks) + smoothing (filter, limiter, joint-limit check,
+  servo command) — what runs in the control process;
+* physics  = ``mj_step`` (the simulated robot, not part of a real controller);
+* DS only  = one model evaluation, timed in isolation.
+
+Then a real-time run (1 kHz wall clock, hybrid sleep/busy wait, gc off) counts deadline misses.
+Timings depend on the machine and on its load: run it on an idle machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+
+import numpy as np
+
+import dsmotion
+import dsmotion.reference as ref
+from dsmotion.robot.kinematics import PandaKinematics
+from dsmotion.robot.loop import ControlLoop, LoopConfig
+from dsmotion.robot.panda import Q_HOME, build_panda
+
+
+def seds_parameters(goal, k=6, seed=0):
+    """Fixed random SEDS parameters: A_k = −(B Bᵀ + 0.5 I) + (C − Cᵀ) (stable by construction)."""
+    rng = np.random.default_rng(seed)
+    d = 3
+    priors = rng.uniform(0.5, 1.5, k)
+    means = goal + rng.normal(0, 0.1, (k, d))
+    covs = []
+    for _ in range(k):
+        L = rng.normal(0, 0.05, (d, d)) + 0.05 * np.eye(d)
+        covs.append(L @ L.T + 1e-3 * np.eye(d))
+    a = []
+    for _ in range(k):
+        B = rng.normal(0, 0.7, (d, d))
+        C = rng.normal(0, 0.7, (d, d))
+        a.append(-(B @ B.T + 0.5 * np.eye(d)) + (C - C.T))
+    return priors, means, np.array(covs), np.array(a), goal
+
+
+def ds_call_time(model, x, n=20000):
+    out = np.zeros(3)
+    if hasattr(model, "velocity_into"):
+        f = lambda: model.velocity_into(x, out)  # noqa: E731
+    else:
+        f = lambda: model.velocity(x)  # noqa: E731
+    for _ in range(1000):
+        f()
+    best = []
+    for _ in range(5):
+        t0 = time.perf_counter_ns()
+        for _ in range(n):
+            f()
+        best.append((time.perf_counter_ns() - t0) / n / 1e3)
+    return min(best)
+
+
+def loop_timing(panda, model, duration, realtime=False, rt_priority=None, cpu=None):
+    cfg = LoopConfig(stop_at_goal=False, keep_in_memory=True, rt_priority=rt_priority, cpu=cpu)
+    ControlLoop(panda, model, cfg).run(0.5)  # warm-up
+    res = ControlLoop(panda, model, cfg).run(duration, realtime=realtime)
+    return res
+
+
+def row(name, res, ds_us):
+    t = res.timing
+    return (f"| {name} | {t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} | "
+            f"{t['controller_median_us']:.1f} | {t['smoothing_median_us']:.1f} | {t['physics_median_us']:.1f} | "
+            f"{t['total_median_us']:.1f} | {ds_us:.2f} |")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="2 s runs instead of 10 s")
+    ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--no-realtime", action="store_true")
+    ap.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority of the real-time run (0: none)")
+    ap.add_argument("--cpu", type=int, default=None, help="pin the real-time run to this CPU")
+    args = ap.parse_args(argv)
+    duration = args.duration or (2.0 if args.quick else 10.0)
+
+    panda = build_panda()
+    kin = PandaKinematics(panda)
+    x0 = kin.fk(Q_HOME)[0]
+    goal = x0 + np.array([0.12, 0.22, -0.12])
+    params = seds_parameters(goal)
+    core_seds = dsmotion.SEDSModel(*params)
+    ref_seds = ref.SEDSModel(*params)
+    core_lin = dsmotion.LinearDS(-2.0 * np.eye(3), goal)
+    ref_lin = ref.LinearDS(-2.0 * np.eye(3), goal)
+    xq = x0.copy()
+
+    print(f"# robot loop benchmark ({platform.processor() or platform.machine()}, Python {sys.version.split()[0]}, "
+          f"{duration:g} s simulated runs)\n")
+    print("Per-tick times in µs. compute = controller + smoothing; total adds the physics (mj_step).\n")
+    print("| model | compute median | compute p99 | compute max | controller median | smoothing median | physics median | total median | DS call |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    results = {}
+    for name, model in (("SEDS K=6, Rust core", core_seds), ("SEDS K=6, NumPy reference", ref_seds),
+                        ("linear, Rust core", core_lin), ("linear, NumPy reference", ref_lin)):
+        res = loop_timing(panda, model, duration)
+        results[name] = res
+        print(row(name, res, ds_call_time(model, xq)), flush=True)
+    print()
+    # parity: the two evaluators drive the arm identically
+    a = results["SEDS K=6, Rust core"].recording.q
+    b = results["SEDS K=6, NumPy reference"].recording.q
+    n = min(len(a), len(b))
+    print(f"Max joint-trajectory difference core vs reference: {np.max(np.abs(a[:n] - b[:n])):.2e} rad\n")
+
+    if not args.no_realtime:
+        res = loop_timing(panda, core_seds, duration, realtime=True, rt_priority=args.rt_priority or None, cpu=args.cpu)
+        t = res.timing
+        sched = [e["detail"] for e in res.events if e["event"] == "scheduler"]
+        print(f"## real time, 1 kHz wall clock, SEDS K=6 on the Rust core, {duration:g} s\n")
+        print("| ticks | deadline misses | miss fraction | late commands | lateness median | lateness p99 | lateness max | compute median | compute p99 | compute max |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        print(f"| {t['n_ticks']} | {t['deadline_misses']} | {100 * t['deadline_miss_fraction']:.3f} % | {t['late_commands']} | "
+              f"{t['lateness_median_us']:.1f} | {t['lateness_p99_us']:.1f} | {t['lateness_max_us']:.0f} | "
+              f"{t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} |")
+        print(f"\nwall time {res.wall_time:.3f} s for {res.sim_time:.3f} s simulated; stop: {res.stop_reason}; "
+              f"scheduler: {'; '.join(sched) or 'default (SCHED_OTHER)'}")
+
+
+if __name__ == "__main__":
+    main()

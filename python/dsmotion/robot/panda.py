@@ -1,0 +1,607 @@
+"""The Franka Emika Panda, built at run time for MuJoCo (physics) and Pinocchio (kinematics).
+
+Both models come from the same URDF, the one ``example-robot-data`` ships
+(``panda_description/urdf/panda.urdf`` under ``site-packages/cmeel.prefix/share/example-robot-data/robots``);
+nothing is downloaded and no model file is copied into this repository.
+
+MuJoCo
+    The URDF is loaded through :class:`mujoco.MjSpec` after injecting
+    ``<mujoco><compiler meshdir=… discardvisual="true" strippath="true" balanceinertia="true"
+    fusestatic="false"/></mujoco>`` (``fusestatic="false"`` keeps the ``panda_hand`` body).  The finger
+    joints and their mimic equality are removed (the hand is rigid), and MjSpec adds: armature and
+    damping on the 7 arm joints, 7 actuators ``actuator1..7``, a ``tcp`` site on ``panda_hand`` at
+    z = 0.1034 m (the ``panda_hand_tcp`` frame of the URDF), a floor plane, and a 1 ms time step.
+
+    ``actuation="position"``: joint position servos with the MuJoCo Menagerie Panda's gains
+    (kp = 4500 N m/rad for J1–J4, 2000 for J5–J7; kv = 450 / 200 N m s/rad), force limited to the
+    Panda's torque limits; gravity is compensated by MuJoCo (``gravcomp="1"`` on every body), as the
+    Panda's own controller does.  ``actuation="torque"``: motors (gear 1, ctrl limited to the torque
+    limits); the control loop then computes τ = bias(q, q̇) + K_p (q_d − q) + K_d (q̇_d − q̇) + d·q̇
+    itself (gravity, Coriolis and damping compensation), see :meth:`PandaModel.torque_command`.
+
+Pinocchio
+    ``pin.buildModelFromUrdf`` and :func:`pinocchio.buildReducedModel` locking the two finger joints
+    (at 0), so the model has the 7 arm joints and the frame ``panda_hand_tcp``.
+
+Your own MJCF
+    ``build_panda(mjcf="robot.xml")`` uses your MuJoCo model for the physics and still the URDF for
+    Pinocchio.  Expected names (all changeable by arguments): the 7 arm hinge joints
+    ``panda_joint1`` … ``panda_joint7`` (``joint_names``), contiguous in ``qpos``/``qvel``; a site
+    ``tcp`` at the tool centre point (``tcp_site``); optionally 7 actuators, one per arm joint and in
+    joint order, either position servos (``biastype="affine"``, the default Menagerie style) or motors
+    — without actuators, ours are added.  The TCP pose of the MJCF is compared with Pinocchio's at a
+    few configurations and a mismatch over ``consistency_tol`` raises
+    :class:`~dsmotion.errors.InvalidParameterError`.  (The MuJoCo Menagerie ``franka_emika_panda``
+    uses joint names ``joint1``…``joint7`` and has no ``tcp`` site: pass ``joint_names`` and add a
+    site.)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import site
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsmotion.errors import InvalidInputError, InvalidParameterError
+from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits
+
+try:  # the optional dependencies of dsmotion[sim]
+    import mujoco
+    import pinocchio as pin
+except ImportError as _e:  # pragma: no cover - exercised only without the extras
+    raise ImportError(
+        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]' (mujoco, pin, example-robot-data)"
+    ) from _e
+
+__all__ = [
+    "ARM_JOINTS",
+    "TCP_FRAME",
+    "TCP_OFFSET",
+    "Q_HOME",
+    "DEFAULT_KP",
+    "DEFAULT_KV",
+    "DEFAULT_TORQUE_KP",
+    "DEFAULT_TORQUE_KD",
+    "PandaModel",
+    "panda_description_dir",
+    "panda_urdf_path",
+    "mujoco_spec_from_urdf",
+    "build_mujoco_model",
+    "build_pinocchio_model",
+    "build_panda",
+]
+
+ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
+TCP_FRAME = "panda_hand_tcp"
+#: The TCP is panda_hand + this offset along the hand's z axis [m] (URDF, FCI docs).
+TCP_OFFSET = 0.1034
+#: A comfortable "ready" configuration: the hand points down in front of the robot.
+Q_HOME = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
+Q_HOME.setflags(write=False)
+#: Position-servo gains (MuJoCo Menagerie Panda).
+DEFAULT_KP = np.array([4500.0, 4500.0, 4500.0, 4500.0, 2000.0, 2000.0, 2000.0])
+DEFAULT_KV = np.array([450.0, 450.0, 450.0, 450.0, 200.0, 200.0, 200.0])
+#: Joint impedance gains of the torque mode (those of libfranka's joint impedance example).
+DEFAULT_TORQUE_KP = np.array([600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
+DEFAULT_TORQUE_KD = np.array([50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0])
+_PANDA_REL = Path("share") / "example-robot-data" / "robots" / "panda_description"
+
+
+def panda_description_dir() -> Path:
+    """The ``panda_description`` folder of the installed ``example-robot-data``.
+
+    Looks in ``$DSMOTION_PANDA_DESCRIPTION`` first, then under ``cmeel.prefix`` of every
+    site-packages folder and ``sys.prefix``.
+
+    Raises
+    ------
+    InvalidParameterError
+        When it is not found (install ``example-robot-data``).
+    """
+    env = os.environ.get("DSMOTION_PANDA_DESCRIPTION")
+    candidates: list[Path] = []
+    if env:
+        candidates.append(Path(env))
+    roots: list[str] = []
+    try:
+        roots.extend(site.getsitepackages())
+    except AttributeError:  # pragma: no cover - virtualenv without getsitepackages
+        pass
+    try:
+        roots.append(site.getusersitepackages())
+    except AttributeError:  # pragma: no cover
+        pass
+    roots.extend(p for p in sys.path if p)
+    for r in roots:
+        candidates.append(Path(r) / "cmeel.prefix" / _PANDA_REL)
+    candidates.append(Path(sys.prefix) / _PANDA_REL)
+    for c in candidates:
+        if (c / "urdf" / "panda.urdf").is_file():
+            return c
+    raise InvalidParameterError(
+        "invalid parameter `urdf`: the Panda URDF of example-robot-data was not found "
+        "(pip install example-robot-data, or set DSMOTION_PANDA_DESCRIPTION to its panda_description folder)"
+    )
+
+
+def panda_urdf_path() -> Path:
+    """Path of ``panda_description/urdf/panda.urdf`` (see :func:`panda_description_dir`)."""
+    return panda_description_dir() / "urdf" / "panda.urdf"
+
+
+def _urdf(urdf: Any) -> Path:
+    p = panda_urdf_path() if urdf is None else Path(urdf)
+    if not p.is_file():
+        raise InvalidParameterError(f"invalid parameter `urdf`: no such file {str(p)!r}")
+    return p
+
+
+def _gains(value: Any, default: np.ndarray, name: str) -> np.ndarray:
+    if value is None:
+        return default.copy()
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"invalid parameter `{name}`: not numeric ({value!r})") from None
+    if a.ndim == 0:
+        a = np.full(7, float(a))
+    if a.shape != (7,) or not np.all(np.isfinite(a)) or not np.all(a >= 0):
+        raise InvalidParameterError(f"invalid parameter `{name}`: need 7 finite values >= 0, got {value!r}")
+    return a
+
+
+def mujoco_spec_from_urdf(urdf: Any = None, meshdir: Any = None) -> mujoco.MjSpec:
+    """An :class:`mujoco.MjSpec` of the URDF as MuJoCo parses it (no actuators yet).
+
+    Parameters
+    ----------
+    urdf : path, optional
+        Default: :func:`panda_urdf_path`.
+    meshdir : path, optional
+        Folder with the STL collision meshes; default ``<panda_description>/meshes/collision``.
+    """
+    path = _urdf(urdf)
+    mesh = Path(meshdir) if meshdir is not None else path.parent.parent / "meshes" / "collision"
+    if not mesh.is_dir():
+        raise InvalidParameterError(f"invalid parameter `meshdir`: no such folder {str(mesh)!r}")
+    text = path.read_text()
+    inject = (
+        f'<mujoco><compiler meshdir="{mesh}" discardvisual="true" strippath="true" '
+        'balanceinertia="true" fusestatic="false"/></mujoco>'
+    )
+    text, n = re.subn(r"(<robot\b[^>]*>)", lambda m: m.group(1) + inject, text, count=1)
+    if n != 1:
+        raise InvalidParameterError(f"invalid parameter `urdf`: {str(path)!r} has no <robot> element")
+    return mujoco.MjSpec.from_string(text)
+
+
+def build_mujoco_model(
+    urdf: Any = None,
+    actuation: str = "position",
+    kp: Any = None,
+    kv: Any = None,
+    armature: float = 0.1,
+    damping: float = 1.0,
+    timestep: float = 0.001,
+    floor: bool = True,
+    lights: bool = True,
+) -> tuple[mujoco.MjModel, mujoco.MjSpec]:
+    """Compile the MuJoCo Panda from the URDF (see the module docstring).
+
+    Parameters
+    ----------
+    urdf : path, optional
+    actuation : {"position", "torque"}
+    kp, kv : array_like (7,), optional
+        Position-servo gains (``actuation="position"``); defaults :data:`DEFAULT_KP`, :data:`DEFAULT_KV`.
+    armature : float
+        Rotor inertia added to every arm joint [kg m²].
+    damping : float
+        Viscous joint damping [N m s/rad].
+    timestep : float
+        Physics step [s] (1 ms: one control tick per step).
+    floor : bool
+        Add a floor plane at z = 0.
+    lights : bool
+        Add a light and a camera ``overview`` (for offscreen rendering).
+
+    Returns
+    -------
+    (MjModel, MjSpec)
+    """
+    if actuation not in ("position", "torque"):
+        raise InvalidParameterError(f"invalid parameter `actuation`: {actuation!r} (expected 'position' or 'torque')")
+    kp_ = _gains(kp, DEFAULT_KP, "kp")
+    kv_ = _gains(kv, DEFAULT_KV, "kv")
+    if not (math.isfinite(timestep) and 0 < timestep <= 0.01):
+        raise InvalidParameterError(f"invalid parameter `timestep`: {timestep!r} (need 0 < timestep <= 0.01)")
+    for name, val in (("armature", armature), ("damping", damping)):
+        if not (math.isfinite(val) and val >= 0):
+            raise InvalidParameterError(f"invalid parameter `{name}`: {val!r} (need a finite value >= 0)")
+    spec = mujoco_spec_from_urdf(urdf)
+    for eq in list(spec.equalities):  # the finger mimic constraint
+        spec.delete(eq)
+    for j in list(spec.joints):
+        if j.name in FINGER_JOINTS:
+            spec.delete(j)
+    arm = []
+    for name in ARM_JOINTS:
+        j = spec.joint(name)
+        if j is None:
+            raise InvalidParameterError(f"invalid parameter `urdf`: it has no joint {name!r}")
+        arm.append(j)
+    tau = PANDA_LIMITS.torque
+    for i, j in enumerate(arm):
+        j.armature = float(armature)
+        j.damping = [float(damping), 0.0, 0.0]
+        a = spec.add_actuator()
+        a.name = f"actuator{i + 1}"
+        a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        a.target = j.name
+        if actuation == "position":
+            a.set_to_position(kp=float(kp_[i]), kv=float(kv_[i]))
+            a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            a.forcerange = [-float(tau[i]), float(tau[i])]
+        else:
+            a.set_to_motor()
+            a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            a.ctrlrange = [-float(tau[i]), float(tau[i])]
+    if actuation == "position":
+        for b in spec.bodies:
+            b.gravcomp = 1.0
+    hand = spec.body("panda_hand")
+    if hand is None:
+        raise InvalidParameterError("invalid parameter `urdf`: it has no body 'panda_hand'")
+    s = hand.add_site()
+    s.name = "tcp"
+    s.pos = [0.0, 0.0, TCP_OFFSET]
+    s.size = [0.01, 0.01, 0.01]
+    if floor:
+        g = spec.worldbody.add_geom()
+        g.name = "floor"
+        g.type = mujoco.mjtGeom.mjGEOM_PLANE
+        g.size = [2.0, 2.0, 0.05]
+        g.rgba = [0.75, 0.75, 0.72, 1.0]
+    if lights:
+        li = spec.worldbody.add_light()
+        li.pos = [0.5, -0.5, 2.0]
+        li.dir = [-0.2, 0.2, -1.0]
+        target = spec.worldbody.add_body()  # a static, massless point the camera looks at
+        target.name = "view_target"
+        target.pos = [0.35, 0.0, 0.35]
+        cam = spec.worldbody.add_camera()
+        cam.name = "overview"
+        cam.pos = [1.45, -1.05, 0.95]
+        cam.mode = mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY
+        cam.targetbody = "view_target"
+    spec.option.timestep = float(timestep)
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # stable with stiff servos (as the Menagerie Panda)
+    spec.modelname = "panda_dsmotion"
+    return spec.compile(), spec
+
+
+def build_pinocchio_model(urdf: Any = None) -> pin.Model:
+    """The Pinocchio model of the 7 arm joints (finger joints locked at 0), with frame
+    ``panda_hand_tcp``."""
+    path = _urdf(urdf)
+    full = pin.buildModelFromUrdf(str(path))
+    lock = [full.getJointId(n) for n in FINGER_JOINTS if full.existJointName(n)]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+    if model.nq != 7:
+        raise InvalidParameterError(f"invalid parameter `urdf`: the reduced model has {model.nq} joints, expected 7")
+    if not model.existFrame(TCP_FRAME):
+        raise InvalidParameterError(f"invalid parameter `urdf`: it has no frame {TCP_FRAME!r}")
+    return model
+
+
+@dataclass
+class PandaModel:
+    """The simulated Panda: a MuJoCo model for the physics and a Pinocchio model for the kinematics.
+
+    Attributes
+    ----------
+    mj_model : mujoco.MjModel
+    pin_model : pinocchio.Model
+        7 joints, frame :data:`TCP_FRAME`.
+    actuation : {"position", "torque"}
+    kp, kv : ndarray (7,)
+        Servo gains (position mode) or joint impedance gains (torque mode).
+    damping : ndarray (7,)
+        The MuJoCo joints' viscous damping (compensated by the servo command).
+    qpos_adr, qvel_adr, ctrl_adr : int
+        Start of the 7 arm joints in ``qpos``/``qvel`` and of the 7 actuators in ``ctrl``.
+    tcp_site : int
+        MuJoCo site id of the TCP.
+    tcp_frame : int
+        Pinocchio frame id of the TCP.
+    limits : PandaLimits
+    urdf : Path
+    q_home : ndarray (7,)
+    """
+
+    mj_model: Any
+    pin_model: Any
+    actuation: str
+    kp: np.ndarray
+    kv: np.ndarray
+    damping: np.ndarray
+    qpos_adr: int
+    qvel_adr: int
+    ctrl_adr: int
+    tcp_site: int
+    tcp_frame: int
+    urdf: Path
+    limits: PandaLimits = PANDA_LIMITS
+    q_home: np.ndarray = field(default_factory=lambda: Q_HOME.copy())
+    source: str = "urdf"
+
+    @property
+    def dt(self) -> float:
+        """The physics time step [s]."""
+        return float(self.mj_model.opt.timestep)
+
+    def new_data(self) -> tuple[Any, Any]:
+        """Fresh ``(mujoco.MjData, pinocchio.Data)``."""
+        return mujoco.MjData(self.mj_model), self.pin_model.createData()
+
+    def check_q(self, q: Any, name: str = "q") -> np.ndarray:
+        """``q`` as a float64 array (7,); raises InvalidInputError for a wrong shape or NaN."""
+        try:
+            a = np.array(q, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"{name} must be 7 joint angles, got {q!r}") from None
+        if a.shape != (7,):
+            raise InvalidInputError(f"{name} must have shape (7,), got {np.shape(q)}")
+        if not np.all(np.isfinite(a)):
+            raise InvalidInputError(f"{name} contains NaN or Inf")
+        return a
+
+    def set_state(self, data: Any, q: Any, qd: Any = None) -> None:
+        """Put the MuJoCo arm at ``q`` (7,) with velocity ``qd`` (default 0), the servos holding it
+        there, and recompute the derived quantities (``mj_forward``)."""
+        q = self.check_q(q)
+        qd = np.zeros(7) if qd is None else self.check_q(qd, "qd")
+        data.qpos[self.qpos_adr:self.qpos_adr + 7] = q
+        data.qvel[self.qvel_adr:self.qvel_adr + 7] = qd
+        data.qacc_warmstart[:] = 0.0
+        if self.actuation == "position":
+            data.ctrl[self.ctrl_adr:self.ctrl_adr + 7] = q
+        else:
+            data.ctrl[self.ctrl_adr:self.ctrl_adr + 7] = 0.0
+        mujoco.mj_forward(self.mj_model, data)
+
+    def tcp_pose_mujoco(self, data: Any) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position (3,) and rotation matrix (3, 3) from MuJoCo's last kinematics pass."""
+        return data.site_xpos[self.tcp_site].copy(), data.site_xmat[self.tcp_site].reshape(3, 3).copy()
+
+    def tcp_jacobian_mujoco(self, data: Any) -> np.ndarray:
+        """TCP Jacobian (6, 7) from MuJoCo (``mj_jacSite``: linear rows then angular rows, world
+        frame), needs a kinematics pass (``mj_forward``) on ``data``."""
+        jp = np.zeros((3, self.mj_model.nv))
+        jr = np.zeros((3, self.mj_model.nv))
+        mujoco.mj_jacSite(self.mj_model, data, jp, jr, self.tcp_site)
+        s = slice(self.qvel_adr, self.qvel_adr + 7)
+        return np.vstack([jp[:, s], jr[:, s]])
+
+    def servo_offset(self) -> np.ndarray:
+        """(kv + damping)/kp: the position-servo reference is q_d + offset·q̇_d, so that the servo's
+        force kp(ref − q) − kv q̇ − d q̇ equals kp(q_d − q) + (kv + d)(q̇_d − q̇) (position mode)."""
+        return (self.kv + self.damping) / self.kp
+
+    def torque_command(self, data: Any, q_des: np.ndarray, qd_des: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """τ = bias + K_p (q_d − q) + K_d (q̇_d − q̇) + d q̇, clipped to the torque limits (torque mode).
+
+        ``bias`` is MuJoCo's ``qfrc_bias`` (gravity and Coriolis/centrifugal forces), valid after
+        ``mj_step1`` (or ``mj_forward``) on ``data``.  Writes into ``out`` (7,).
+        """
+        qa, va = self.qpos_adr, self.qvel_adr
+        q = data.qpos[qa:qa + 7]
+        qd = data.qvel[va:va + 7]
+        np.subtract(q_des, q, out=out)
+        out *= self.kp
+        out += self.kv * (qd_des - qd)
+        out += data.qfrc_bias[va:va + 7]
+        out += self.damping * qd
+        np.clip(out, -self.limits.torque, self.limits.torque, out=out)
+        return out
+
+    def info(self) -> dict[str, Any]:
+        """A JSON-able description (for run headers)."""
+        return {
+            "source": self.source,
+            "urdf": str(self.urdf),
+            "actuation": self.actuation,
+            "kp": self.kp.tolist(),
+            "kv": self.kv.tolist(),
+            "damping": self.damping.tolist(),
+            "timestep": self.dt,
+            "nq": int(self.mj_model.nq),
+        }
+
+
+def _contiguous(adrs: list[int], what: str) -> int:
+    if adrs != list(range(adrs[0], adrs[0] + len(adrs))):
+        raise InvalidParameterError(f"invalid parameter `mjcf`: the arm's {what} addresses {adrs} are not contiguous")
+    return adrs[0]
+
+
+def build_panda(
+    urdf: Any = None,
+    mjcf: Any = None,
+    actuation: str = "position",
+    kp: Any = None,
+    kv: Any = None,
+    armature: float = 0.1,
+    damping: float = 1.0,
+    timestep: float = 0.001,
+    joint_names: Any = None,
+    tcp_site: str = "tcp",
+    limits: PandaLimits = PANDA_LIMITS,
+    consistency_tol: float = 1e-4,
+) -> PandaModel:
+    """Build the simulated Panda (MuJoCo + Pinocchio) — see the module docstring.
+
+    Parameters
+    ----------
+    urdf : path, optional
+        The Panda URDF (default: example-robot-data's).  Used for Pinocchio always, and for MuJoCo
+        unless ``mjcf`` is given.
+    mjcf : path, optional
+        Your own MuJoCo model (expected names in the module docstring).
+    actuation : {"position", "torque"}
+        For the URDF-built model; for an MJCF with actuators it is read from them.
+    kp, kv : array_like (7,), optional
+        Position-servo gains (position mode) or joint-impedance gains (torque mode; defaults
+        :data:`DEFAULT_TORQUE_KP`, :data:`DEFAULT_TORQUE_KD`).
+    armature, damping, timestep
+        See :func:`build_mujoco_model` (ignored for an MJCF, whose own values are used).
+    joint_names : sequence of 7 str, optional
+        Arm joint names in the MJCF (default ``panda_joint1..7``).
+    tcp_site : str
+        Name of the TCP site in the MJCF.
+    limits : PandaLimits
+    consistency_tol : float
+        Largest accepted TCP position difference [m] between MuJoCo and Pinocchio (MJCF only).
+
+    Returns
+    -------
+    PandaModel
+    """
+    pin_model = build_pinocchio_model(urdf)
+    names = tuple(joint_names) if joint_names is not None else ARM_JOINTS
+    if len(names) != 7:
+        raise InvalidParameterError(f"invalid parameter `joint_names`: need 7 names, got {len(names)}")
+    if mjcf is None:
+        if joint_names is not None and names != ARM_JOINTS:
+            raise InvalidParameterError("invalid parameter `joint_names`: only for an MJCF model")
+        m, _ = build_mujoco_model(urdf, actuation, kp, kv, armature, damping, timestep)
+        source = "urdf"
+        if actuation == "position":
+            kp_, kv_ = _gains(kp, DEFAULT_KP, "kp"), _gains(kv, DEFAULT_KV, "kv")
+        else:
+            kp_, kv_ = _gains(kp, DEFAULT_TORQUE_KP, "kp"), _gains(kv, DEFAULT_TORQUE_KD, "kv")
+        act = actuation
+    else:
+        path = Path(mjcf)
+        if not path.is_file():
+            raise InvalidParameterError(f"invalid parameter `mjcf`: no such file {str(path)!r}")
+        try:
+            spec = mujoco.MjSpec.from_file(str(path))
+        except Exception as e:  # mujoco raises ValueError with the parser's message
+            raise InvalidParameterError(f"invalid parameter `mjcf`: MuJoCo cannot load {str(path)!r}: {e}") from None
+        source = str(path)
+        act, kp_, kv_ = _mjcf_actuators(spec, names, actuation, kp, kv)
+        m = spec.compile()
+    jids = []
+    for n in names:
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+        if jid < 0:
+            raise InvalidParameterError(f"invalid parameter `mjcf`: no joint named {n!r}")
+        if m.jnt_type[jid] != mujoco.mjtJoint.mjJNT_HINGE:
+            raise InvalidParameterError(f"invalid parameter `mjcf`: joint {n!r} is not a hinge")
+        jids.append(jid)
+    qadr = _contiguous([int(m.jnt_qposadr[j]) for j in jids], "qpos")
+    vadr = _contiguous([int(m.jnt_dofadr[j]) for j in jids], "qvel")
+    aids = []
+    for j in jids:
+        found = [a for a in range(m.nu) if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j]
+        if len(found) != 1:
+            raise InvalidParameterError(
+                f"invalid parameter `mjcf`: joint {m.joint(j).name!r} needs exactly one actuator, has {len(found)}"
+            )
+        aids.append(found[0])
+    cadr = _contiguous(aids, "actuator")
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, tcp_site)
+    if sid < 0:
+        raise InvalidParameterError(f"invalid parameter `tcp_site`: the MuJoCo model has no site {tcp_site!r}")
+    damping_ = np.array([float(m.dof_damping[int(m.jnt_dofadr[j])]) for j in jids])
+    panda = PandaModel(
+        mj_model=m,
+        pin_model=pin_model,
+        actuation=act,
+        kp=kp_,
+        kv=kv_,
+        damping=damping_,
+        qpos_adr=qadr,
+        qvel_adr=vadr,
+        ctrl_adr=cadr,
+        tcp_site=sid,
+        tcp_frame=pin_model.getFrameId(TCP_FRAME),
+        urdf=_urdf(urdf),
+        limits=limits,
+        source=source,
+    )
+    if mjcf is not None:
+        err = _tcp_mismatch(panda)
+        if err > consistency_tol:
+            raise InvalidParameterError(
+                f"invalid parameter `mjcf`: its TCP differs from the URDF's by {err:.3g} m "
+                f"(> consistency_tol = {consistency_tol}); check the joint names, the `{tcp_site}` site and the kinematics"
+            )
+    return panda
+
+
+def _mjcf_actuators(spec: Any, names: tuple[str, ...], actuation: str, kp: Any, kv: Any) -> tuple[str, np.ndarray, np.ndarray]:
+    """Read (or add) the MJCF's arm actuators; returns (actuation, kp, kv)."""
+    acts = {a.target: a for a in spec.actuators if a.trntype == mujoco.mjtTrn.mjTRN_JOINT}
+    if not any(n in acts for n in names):
+        tau = PANDA_LIMITS.torque
+        kp_ = _gains(kp, DEFAULT_KP if actuation == "position" else DEFAULT_TORQUE_KP, "kp")
+        kv_ = _gains(kv, DEFAULT_KV if actuation == "position" else DEFAULT_TORQUE_KD, "kv")
+        for i, n in enumerate(names):
+            a = spec.add_actuator()
+            a.name = f"dsmotion_actuator{i + 1}"
+            a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+            a.target = n
+            if actuation == "position":
+                a.set_to_position(kp=float(kp_[i]), kv=float(kv_[i]))
+                a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+                a.forcerange = [-float(tau[i]), float(tau[i])]
+            else:
+                a.set_to_motor()
+                a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+                a.ctrlrange = [-float(tau[i]), float(tau[i])]
+        return actuation, kp_, kv_
+    missing = [n for n in names if n not in acts]
+    if missing:
+        raise InvalidParameterError(f"invalid parameter `mjcf`: no actuator for joint(s) {missing}")
+    kinds = set()
+    kps, kvs = [], []
+    for n in names:
+        a = acts[n]
+        if a.biastype == mujoco.mjtBias.mjBIAS_AFFINE:
+            kinds.add("position")
+            kps.append(float(a.gainprm[0]))
+            kvs.append(float(-a.biasprm[2]))
+        elif a.biastype == mujoco.mjtBias.mjBIAS_NONE and a.gaintype == mujoco.mjtGain.mjGAIN_FIXED:
+            kinds.add("torque")
+        else:
+            raise InvalidParameterError(f"invalid parameter `mjcf`: the actuator of {n!r} is neither a position servo nor a motor")
+    if len(kinds) != 1:
+        raise InvalidParameterError("invalid parameter `mjcf`: mixed position and torque actuators")
+    act = kinds.pop()
+    if act == "position":
+        return act, np.array(kps), np.array(kvs)
+    return act, _gains(kp, DEFAULT_TORQUE_KP, "kp"), _gains(kv, DEFAULT_TORQUE_KD, "kv")
+
+
+def _tcp_mismatch(panda: PandaModel, n: int = 5, seed: int = 0) -> float:
+    """Largest TCP position difference between MuJoCo and Pinocchio over ``n`` configurations."""
+    rng = np.random.default_rng(seed)
+    d, pd = panda.new_data()
+    lim = panda.limits
+    worst = 0.0
+    for i in range(n):
+        q = Q_HOME.copy() if i == 0 else lim.q_min + (lim.q_max - lim.q_min) * rng.uniform(0.1, 0.9, 7)
+        panda.set_state(d, q)
+        pin.framesForwardKinematics(panda.pin_model, pd, q)
+        worst = max(worst, float(np.linalg.norm(d.site_xpos[panda.tcp_site] - pd.oMf[panda.tcp_frame].translation)))
+    return worst
