@@ -1,0 +1,40 @@
+"""Benchmarks of the learning methods.
+
+:func:`run_lasa_benchmark` runs every LASA shape × method × protocol ("all", "split") in parallel,
+resumably, and writes ``results.json`` (schema ``results.schema.json`` beside this file, documented in
+``docs/benchmark-schema.md``), ``summary.md``, the trained models and per-shape figures.
+"""
+
+from dsmotion.bench.lasa import (
+    ENTRY_NUMBERS,
+    PROTOCOLS,
+    SCHEMA_NAME,
+    SCHEMA_VERSION,
+    check_learner_options,
+    format_value,
+    load_results,
+    measure_query_us,
+    method_means,
+    results_problems,
+    results_schema,
+    run_lasa_benchmark,
+    summary_markdown,
+    validate_results,
+)
+
+__all__ = [
+    "ENTRY_NUMBERS",
+    "PROTOCOLS",
+    "SCHEMA_NAME",
+    "SCHEMA_VERSION",
+    "check_learner_options",
+    "format_value",
+    "load_results",
+    "measure_query_us",
+    "method_means",
+    "results_problems",
+    "results_schema",
+    "run_lasa_benchmark",
+    "summary_markdown",
+    "validate_results",
+]

@@ -1,0 +1,294 @@
+"""Tests of the LASA benchmark (dsmotion.bench): end to end on 2 shapes with the linear baseline and a
+tiny budget, the results schema (jsonschema and the built-in validator), resumability, failures that
+are recorded and not fatal (a learner that raises, one that cannot be built, one that kills its worker
+process), and the summary."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+
+import numpy as np
+import pytest
+
+import dsmotion.models as registry
+from dsmotion.bench import (
+    ENTRY_NUMBERS,
+    load_results,
+    measure_query_us,
+    method_means,
+    results_problems,
+    results_schema,
+    run_lasa_benchmark,
+    validate_results,
+)
+from dsmotion.bench.lasa import _check, summary_markdown
+from dsmotion.data import load_lasa
+from dsmotion.errors import DsmotionError, InvalidInputError, InvalidParameterError
+from dsmotion.metrics import METRIC_NAMES, evaluate
+
+SHAPES = ["Angle", "Sine"]
+STARTS = 8
+
+
+class ExplodingLearner:
+    """A learner whose fit always raises."""
+
+    def __init__(self, message: str = "deliberate failure") -> None:
+        self.message = message
+
+    def fit(self, demonstrations):
+        raise RuntimeError(self.message)
+
+
+class WarningLearner:
+    """The linear baseline, with a warning during fit."""
+
+    def fit(self, demonstrations):
+        import warnings
+
+        from dsmotion.models.linear import LinearBaseline
+
+        warnings.warn("only a few points", UserWarning)
+        return LinearBaseline().fit(demonstrations)
+
+
+class CrashingLearner:
+    """A learner that kills its process (as a segfault in native code would)."""
+
+    def fit(self, demonstrations):
+        os._exit(3)
+
+
+@pytest.fixture(scope="module")
+def bench_dir(tmp_path_factory):
+    """One end-to-end run with a process pool: 2 shapes x linear x both protocols."""
+    out = tmp_path_factory.mktemp("lasa")
+    obj = run_lasa_benchmark(["linear"], SHAPES, out, workers=2, n_starts=STARTS, progress=False, query_calls=200)
+    return out, obj
+
+
+def test_end_to_end_layout_and_numbers(bench_dir):
+    out, obj = bench_dir
+    assert obj["schema"] == "dsmotion-lasa-results" and obj["version"] == 1
+    assert set(obj["results"]) == set(SHAPES)
+    assert obj["run"]["computed"] == 4 and obj["run"]["reused"] == 0
+    for shape in SHAPES:
+        for protocol in ("all", "split"):
+            e = obj["results"][shape]["linear"][protocol]
+            assert e["error"] is None
+            assert set(ENTRY_NUMBERS) <= set(e)
+            assert all(e[n] is not None for n in ENTRY_NUMBERS)
+            assert 0 <= e["cosine_similarity"] <= 1 and 0 <= e["convergence_rate"] <= 1
+            assert e["query_us"] > 0 and e["train_seconds"] >= 0
+            assert (out / e["model"]).is_file()
+            assert (out / "partial" / f"{shape}__linear__{protocol}.json").is_file()
+        assert (out / f"figures/{shape}.png").read_bytes()[:4] == b"\x89PNG"
+        assert obj["figures"][shape] == f"figures/{shape}.png"
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["results"] == obj["results"]
+    assert (out / "summary.md").is_file()
+
+
+def test_metrics_match_direct_evaluation(bench_dir):
+    """The numbers are those of dsmotion.metrics.evaluate on the protocol's test demonstrations."""
+    out, obj = bench_dir
+    import dsmotion as dm
+
+    demos = load_lasa("Sine")
+    for protocol, test_idx in (("all", list(range(7))), ("split", [4, 5, 6])):
+        e = obj["results"]["Sine"]["linear"][protocol]
+        model, meta = dm.load_model(str(out / e["model"]), with_metadata=True)
+        assert meta["method"] == "linear" and meta["protocol"] == protocol and meta["data"] == "lasa:Sine"
+        ref = evaluate(model, demos[test_idx], n_starts=STARTS)
+        for name in METRIC_NAMES:
+            assert e[name] == pytest.approx(ref[name], rel=1e-9, abs=1e-12), name
+    # all and split test on different demonstrations, so they differ
+    assert obj["results"]["Sine"]["linear"]["all"]["swept_error_area"] != obj["results"]["Sine"]["linear"]["split"]["swept_error_area"]
+
+
+def test_results_validate_against_the_schema(bench_dir):
+    out, obj = bench_dir
+    validate_results(obj)  # jsonschema when installed
+    assert results_problems(obj, use_jsonschema=False) == []
+    assert load_results(out / "results.json")["results"] == obj["results"]
+
+
+@pytest.mark.parametrize("use_jsonschema", [False, True])
+def test_schema_catches_violations(bench_dir, use_jsonschema):
+    if use_jsonschema:
+        pytest.importorskip("jsonschema")
+    _, obj = bench_dir
+
+    def broken(edit):
+        o = copy.deepcopy(obj)
+        edit(o)
+        return results_problems(o, use_jsonschema=use_jsonschema)
+
+    entry = lambda o: o["results"]["Angle"]["linear"]["all"]  # noqa: E731
+    assert broken(lambda o: o.pop("config"))
+    assert broken(lambda o: o.update(schema="something-else"))
+    assert broken(lambda o: o.update(version=2))
+    assert broken(lambda o: entry(o).pop("dtw"))
+    assert broken(lambda o: entry(o).update(cosine_similarity=1.5))
+    assert broken(lambda o: entry(o).update(convergence_rate=-0.1))
+    assert broken(lambda o: entry(o).update(vrmse="fast"))
+    assert broken(lambda o: entry(o).update(unexpected=1))
+    assert broken(lambda o: entry(o).update(error="RuntimeError: x"))  # an error with metrics set
+    assert broken(lambda o: o["results"]["Angle"]["linear"].update(loo=entry(o)))  # unknown protocol
+    assert broken(lambda o: o["results"]["Angle"].update(other=o["results"]["Angle"]["linear"]))  # not in config
+    assert broken(lambda o: o["config"].update(n_starts=0))
+    assert not broken(lambda o: entry(o).update(dtw=None, warnings=["dtw is not finite (nan)"]))
+    with pytest.raises(InvalidInputError, match="problem"):
+        validate_results({"schema": "dsmotion-lasa-results"})
+
+
+def test_builtin_validator_knows_every_keyword_of_the_schema():
+    # _check raises DsmotionError on a keyword it does not implement, so walking the schema against
+    # values of every type exercises each sub-schema's keywords.
+    schema = results_schema()
+
+    seen = []
+
+    def walk(node):
+        if not isinstance(node, dict):
+            return
+        seen.append(node)
+        for probe in (None, 1, 0.5, "s", [], {}, True):
+            _check(probe, node, schema, "", [])
+        for key in ("properties", "$defs"):
+            for sub in node.get(key, {}).values():
+                walk(sub)
+        for key in ("items", "additionalProperties", "propertyNames", "if", "then", "else"):
+            walk(node.get(key))
+
+    walk(schema)
+    assert len(seen) > 40
+    with pytest.raises(DsmotionError, match="not supported"):
+        _check(1, {"multipleOf": 2}, schema, "", [])
+
+
+def test_resume_recomputes_nothing(bench_dir):
+    out, obj = bench_dir
+    partials = sorted((out / "partial").glob("*.json"))
+    models = sorted((out / "models").glob("*.json"))
+    stamp = {p: p.stat().st_mtime_ns for p in partials + models + [out / "figures/Angle.png"]}
+    again = run_lasa_benchmark(["linear"], SHAPES, out, workers=2, n_starts=STARTS, progress=False, query_calls=200)
+    assert again["run"]["computed"] == 0 and again["run"]["reused"] == 4
+    assert {p: p.stat().st_mtime_ns for p in stamp} == stamp
+    assert again["results"] == obj["results"]
+    # A different configuration is not mistaken for the finished one.
+    third = run_lasa_benchmark(["linear"], ["Angle"], out, protocols=["all"], workers=1, n_starts=STARTS + 1, progress=False, figures=False, query_calls=200)
+    assert third["run"]["computed"] == 1 and third["results"]["Angle"]["linear"]["all"]["convergence_rate"] is not None
+    # An unreadable partial file is recomputed, not trusted.
+    (out / "partial" / "Angle__linear__all.json").write_text("{ truncated")
+    fourth = run_lasa_benchmark(["linear"], ["Angle"], out, protocols=["all"], workers=1, n_starts=STARTS + 1, progress=False, figures=False, query_calls=200)
+    assert fourth["run"]["computed"] == 1
+
+
+def test_failing_methods_are_recorded_not_fatal(tmp_path):
+    registry.register("exploding", __name__, "ExplodingLearner", {"message": "deliberate failure"})
+    registry.register("unbuildable", "dsmotion.models.linear", "LinearBaseline", {"gain": -1.0})
+    registry.register("warning", __name__, "WarningLearner")
+    try:
+        obj = run_lasa_benchmark(
+            ["linear", "exploding", "unbuildable", "warning"], ["Angle"], tmp_path, protocols=["all"], workers=1,
+            n_starts=STARTS, progress=False, query_calls=100,
+        )
+    finally:
+        registry._REGISTRY.pop("exploding", None)
+        registry._REGISTRY.pop("unbuildable", None)
+        registry._REGISTRY.pop("warning", None)
+    res = obj["results"]["Angle"]
+    assert res["warning"]["all"]["error"] is None
+    assert res["warning"]["all"]["warnings"] == ["UserWarning: only a few points"]
+    assert res["warning"]["all"]["cosine_similarity"] == pytest.approx(res["linear"]["all"]["cosine_similarity"])
+    assert "warnings" not in res["linear"]["all"]
+    assert res["linear"]["all"]["error"] is None and res["linear"]["all"]["cosine_similarity"] is not None
+    assert res["exploding"]["all"]["error"] == "RuntimeError: deliberate failure"
+    assert res["unbuildable"]["all"]["error"].startswith("InvalidParameterError")
+    for m in ("exploding", "unbuildable"):
+        assert all(res[m]["all"][n] is None for n in METRIC_NAMES)
+        assert res[m]["all"]["model"] is None
+    rec = json.loads((tmp_path / "partial" / "Angle__exploding__all.json").read_text())
+    assert "deliberate failure" in rec["traceback"]
+    validate_results(obj)
+    summary = (tmp_path / "summary.md").read_text()
+    assert "Angle · exploding · all: RuntimeError: deliberate failure" in summary
+    assert method_means(obj, "all")["exploding"]["failed"] == 1
+    assert (tmp_path / "figures" / "Angle.png").is_file()  # the figure shows the failed panels too
+
+
+def test_a_crashing_worker_costs_only_its_own_job(tmp_path):
+    """A learner registered at run time reaches the spawned workers; when it kills its worker, the
+    other jobs still finish and the crash is charged to it alone."""
+    registry.register("crashing", __name__, "CrashingLearner")
+    try:
+        obj = run_lasa_benchmark(
+            ["linear", "crashing"], ["Angle"], tmp_path, protocols=["all"], workers=2, n_starts=STARTS,
+            progress=False, figures=False, metrics=["cosine_similarity", "vrmse"], query_calls=100,
+        )
+    finally:
+        registry._REGISTRY.pop("crashing", None)
+    res = obj["results"]["Angle"]
+    assert res["linear"]["all"]["error"] is None and res["linear"]["all"]["cosine_similarity"] > 0.5
+    assert "worker process died" in res["crashing"]["all"]["error"]
+    assert res["linear"]["all"]["dtw"] is None  # not among the requested metrics
+
+
+def test_bad_arguments():
+    with pytest.raises(InvalidParameterError, match="unknown method 'nonexistent'"):
+        run_lasa_benchmark(["nonexistent"], ["Angle"], "unused", progress=False)
+    with pytest.raises(InvalidInputError, match="unknown LASA shape 'Circle'"):
+        run_lasa_benchmark(["linear"], ["Circle"], "unused", progress=False)
+    with pytest.raises(InvalidInputError, match="unknown protocol"):
+        run_lasa_benchmark(["linear"], ["Angle"], "unused", protocols=["loo"], progress=False)
+    with pytest.raises(InvalidInputError, match="n_starts"):
+        run_lasa_benchmark(["linear"], ["Angle"], "unused", n_starts=0, progress=False)
+    with pytest.raises(InvalidParameterError, match="method_options"):
+        run_lasa_benchmark(["linear"], ["Angle"], "unused", method_options={"seds": {}}, progress=False)
+    with pytest.raises(InvalidParameterError, match="takes no option 'gian'; its options: gain"):
+        run_lasa_benchmark(["linear"], ["Angle"], "unused", method_options={"linear": {"gian": 2}}, progress=False)
+    with pytest.raises(InvalidInputError, match="unknown metric"):
+        run_lasa_benchmark(["linear"], ["Angle"], "unused", metrics=["accuracy"], progress=False)
+    registry.register("ghost", "dsmotion.models.no_such_module", "Ghost")
+    try:
+        with pytest.raises(InvalidParameterError, match="not available"):
+            run_lasa_benchmark(["ghost"], ["Angle"], "unused", progress=False)
+    finally:
+        registry._REGISTRY.pop("ghost", None)
+    assert not os.path.exists("unused")
+
+
+def test_shape_names_are_case_insensitive_and_options_reach_the_learner(tmp_path):
+    obj = run_lasa_benchmark(
+        "linear", "angle", tmp_path, protocols="split", workers=1, n_starts=STARTS, progress=False,
+        figures=False, method_options={"linear": {"gain": 3.0}}, metrics=["vrmse"], query_calls=100,
+    )
+    assert list(obj["results"]) == ["Angle"]
+    import dsmotion as dm
+
+    model, meta = dm.load_model(str(tmp_path / obj["results"]["Angle"]["linear"]["split"]["model"]), with_metadata=True)
+    np.testing.assert_allclose(model.params["a"], -3.0 * np.eye(2))
+    assert meta["options"] == {"gain": 3.0} and meta["train_demos"] == [0, 1, 2, 3]
+
+
+def test_measure_query_us():
+    import dsmotion as dm
+
+    us = measure_query_us(dm.LinearDS(-np.eye(2), [0, 0]), np.random.default_rng(0).normal(size=(50, 2)), calls=400)
+    assert 0 < us < 1e4
+    with pytest.raises(InvalidInputError):
+        measure_query_us(dm.LinearDS(-np.eye(2), [0, 0]), np.zeros((0, 2)))
+
+
+def test_summary_markdown_lists_means(bench_dir):
+    _, obj = bench_dir
+    text = summary_markdown(obj)
+    means = method_means(obj, "all")["linear"]
+    mean_cos = np.mean([obj["results"][s]["linear"]["all"]["cosine_similarity"] for s in SHAPES])
+    assert means["cosine_similarity"] == pytest.approx(mean_cos)
+    assert f"| linear | 2/2 | {mean_cos:.4f} |" in text
+    assert "## Mean over shapes — protocol `split`" in text
+    assert "### Sine" in text and "![Sine](figures/Sine.png)" in text
