@@ -27,12 +27,15 @@ the points of the curve (or of the data).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from dsmotion.core import INVERTIBILITY_BOUND, TranslationChain
+from dsmotion.errors import DsmotionError
 
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
@@ -50,6 +53,10 @@ __all__ = [
 ]
 
 _B = INVERTIBILITY_BOUND
+#: ρ outside this range is rejected by the refinement (kernel wider than 1e8 or narrower than 1e-8 data units).
+_RHO_RANGE = (1e-8, 1e8)
+#: Objective value returned for a rejected trial point (the cosine objective lies in [−1, 1] + penalty).
+_REJECTED = 1e6
 
 
 def schedule(spec: tuple[float, float], n: int) -> FloatArray:
@@ -71,6 +78,17 @@ def chain_from_arrays(C: FloatArray, V: FloatArray, R: FloatArray, dim: int) -> 
     if len(R) == 0:
         return TranslationChain(np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0), dim=dim)
     return TranslationChain(np.ascontiguousarray(C), np.ascontiguousarray(V), np.ascontiguousarray(R))
+
+
+_UNIT: dict[int, FloatArray] = {}
+
+
+def _log_grid(lo: float, hi: float, n: int) -> FloatArray:
+    """n log-spaced values from lo to hi (both > 0)."""
+    u = _UNIT.get(n)
+    if u is None:
+        u = _UNIT[n] = np.linspace(0.0, 1.0, n)
+    return lo * np.exp(u * math.log(hi / lo))
 
 
 def best_rho(
@@ -124,11 +142,11 @@ def best_rho(
             return K @ a2 + c * np.einsum("gi,gi->g", K, K)
         return K @ a2 + c * ((K * K) @ weights)
 
-    grid = np.geomspace(lo, rho_max, n_grid)
+    grid = _log_grid(lo, rho_max, n_grid)
     g = gains(grid)
     i = int(np.argmin(g))
     if n_refine > 0:
-        fine = np.geomspace(grid[max(i - 1, 0)], grid[min(i + 1, n_grid - 1)], n_refine)
+        fine = _log_grid(grid[max(i - 1, 0)], grid[min(i + 1, n_grid - 1)], n_refine)
         gf = gains(fine)
         j = int(np.argmin(gf))
         if gf[j] < g[i]:
@@ -173,6 +191,7 @@ def greedy_match(
     rho_min: float = 0.1,
     n_grid: int = 24,
     n_refine: int = 12,
+    rho_cap: float = np.inf,
 ) -> MatchResult:
     r"""Fast diffeomorphic matching (Perrin & Schlehüser-Caissier 2016, Algorithm 1;
     Ahonen 2018, Sec. 3.2.4).
@@ -232,7 +251,7 @@ def greedy_match(
         p = Z[m].copy()
         v = -betas[j] * R[m]
         nv = float(np.sqrt(v @ v))
-        rho_max = mus[j] * _B / nv
+        rho_max = min(mus[j] * _B / nv, rho_cap)
         q = Z - p
         dsq = np.einsum("ij,ij->i", q, q)
         rho, _ = best_rho(R, dsq, v, rho_max, rho_min, n_grid, n_refine)
@@ -242,8 +261,6 @@ def greedy_match(
         e2 = np.einsum("ij,ij->i", R, R)
         C[K], V[K], Rh[K], Mu[K] = p, v, rho, mus[j]
         K += 1
-    else:
-        pass
     max_err[K] = float(np.sqrt(e2.max()))
     rms_err[K] = float(np.sqrt(e2.mean()))
     return MatchResult(
@@ -269,13 +286,15 @@ def zero_correction(
     max_rounds: int = 3,
     n_grid: int = 24,
     n_refine: int = 12,
+    rho: float | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]:
     r"""Append translations until Φ(0) = 0 (Eq. 3.54).
 
     With c = Φ(0) evaluated by the core, the translation p = c, v = −c
     maps c exactly to 0: k(c) = exp(−ρ²‖c − c‖²) = 1, so ψ(c) = c − c = 0 in
-    floating point too.  Its ρ is chosen, under ρ‖c‖ ≤ μB, to disturb the
-    matched curve least (:func:`best_rho` on the curve error).  Φ(0) is
+    floating point too.  Its ρ is ``rho`` when given (capped at μB/‖c‖),
+    otherwise chosen, under ρ‖c‖ ≤ μB, to disturb the matched curve least
+    (:func:`best_rho` on the curve error).  Φ(0) is
     checked again with the core and the step repeated (at most
     ``max_rounds`` times) should it not be 0 to 1e-14.
 
@@ -308,11 +327,14 @@ def zero_correction(
         rho_max = safety * _B / nc
         q = Z - c
         dsq = np.einsum("ij,ij->i", q, q)
-        rho, _ = best_rho(Z - target, dsq, v, rho_max, rho_min, n_grid, n_refine)
-        Z = Z + np.exp(-(rho * rho) * dsq)[:, None] * v
+        if rho is None:
+            rc, _ = best_rho(Z - target, dsq, v, rho_max, rho_min, n_grid, n_refine)
+        else:
+            rc = min(float(rho), rho_max)
+        Z = Z + np.exp(-(rc * rc) * dsq)[:, None] * v
         C = np.vstack([C, c[None, :]])
         V = np.vstack([V, v[None, :]])
-        R = np.concatenate([R, [rho]])
+        R = np.concatenate([R, [rc]])
     c = np.asarray(chain_from_arrays(C, V, R, d).forward(origin), dtype=np.float64)
     return C, V, R, Z, float(np.linalg.norm(c))
 
@@ -320,18 +342,38 @@ def zero_correction(
 # --------------------------------------------------------------------------
 # refinement (Remark 3.51)
 # --------------------------------------------------------------------------
-def _sigmoid(s: FloatArray) -> FloatArray:
-    return 0.5 * (1.0 + np.tanh(0.5 * s))
+def _h(t: FloatArray) -> FloatArray:
+    """tanh(t)/t (1 at t = 0)."""
+    small = t < 1e-4
+    ts = np.where(small, 1.0, t)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.where(small, 1.0 - t * t / 3.0, np.tanh(ts) / ts)
+
+
+def _dh(t: FloatArray) -> FloatArray:
+    """d/dt tanh(t)/t = (1 − tanh²t)/t − tanh(t)/t² (−2t/3 near 0)."""
+    small = t < 1e-4
+    ts = np.where(small, 1.0, t)
+    th = np.tanh(ts)
+    return np.where(small, -2.0 * t / 3.0, (1.0 - th * th) / ts - th / (ts * ts))
 
 
 class CosineObjective:
-    r"""J(θ) = −(1/N) Σ_i cos∠(f(x_i), ẋ_i) + λ ‖Φ(0)‖²  (Ahonen 2018, Eq. 3.52–3.54).
+    r"""J(θ) = −(1/N) Σ_i cos∠(f(x_i), ẋ_i)  (Ahonen 2018, Eq. 3.52), under 3.53 and 3.54.
 
-    Parameters θ of translation j: centre p_j ∈ R^d, vector v_j ∈ R^d and s_j ∈ R,
-    with ρ_j = μ B σ(s_j)/‖v_j‖ (σ the logistic function), so that
-    ρ_j‖v_j‖ = μ B σ(s_j) < μ B holds for every θ (3.53 with margin μ < 1).
-    The constraint f(0) = 0 (3.54) is the penalty λ‖Φ(0)‖²; the caller
-    appends the exact :func:`zero_correction` afterwards.
+    Parameters θ of the free translations j = 1..K: centre p_j ∈ R^d, u_j ∈ R^d
+    and r_j ∈ R, with ρ_j = e^{r_j} and v_j = u_j tanh(t_j)/t_j,
+    t_j = ρ_j‖u_j‖/(μB), so that ρ_j‖v_j‖ = μB tanh(t_j) < μB holds for every θ
+    (3.53 with the margin μ < 1).
+
+    The constraint f(0) = 0 (3.54) holds exactly: the chain evaluated is
+    ψ_c ∘ Φ_K with the correction ψ_c of :func:`zero_correction`, p_c = c(θ),
+    v_c = −c(θ), c(θ) = Φ_K(0), and ρ_c = ρ₀/√(1 + (ρ₀‖c‖/(μ_c B))²), so that
+    ρ_c‖c‖ < μ_c B for every c (ρ₀ is set so that ρ_c equals ``correction_rho``
+    at ``correction_c0``), and the objective is the cosine of the very model the
+    caller builds (:meth:`correction_rho_for`).  Its dependence on θ through c is
+    differentiated too.
+    An optional penalty λ‖Φ_K(0)‖² keeps the correction small.
 
     ``value_and_grad(θ)`` evaluates the data points' latent images
     y_0 = Φ⁻¹(z) with the core (``inverse_batch``), re-walks the chain forward
@@ -348,155 +390,240 @@ class CosineObjective:
     E : ndarray, shape (N, d)
         Unit demonstrated velocity directions in original coordinates.
     scale : ndarray, shape (d,)
-        Diagonal of S (f = −S⁻¹ J_Φ c y, so directions are compared after S⁻¹).
+        The data size s, S = diag(1/s): f = −S⁻¹ J_Φ c y, so directions are compared
+        after multiplying by S⁻¹ = diag(s).
     n_translations : int
+        K, the free translations.
     mu : float
         Safety factor μ < 1 of the reparametrisation.
+    correction_rho : float or None
+        ρ_c of the built-in Φ(0) correction at ‖c‖ = ``correction_c0`` (None: no
+        correction, Φ_K alone).
+    correction_c0 : float
+        ‖Φ_K(0)‖ at which ρ_c = ``correction_rho`` (with ``correction_rho``·c0 < μ_c B).
+    correction_mu : float
+        μ_c of the correction's bound.
     penalty : float
-        λ.
+        λ (>= 0).
     """
 
     def __init__(self, Z: FloatArray, E: FloatArray, scale: FloatArray, n_translations: int, mu: float,
-                 penalty: float) -> None:
+                 correction_rho: float | None = None, correction_c0: float = 0.0, correction_mu: float = 0.95,
+                 penalty: float = 0.0) -> None:
         self.Z = np.ascontiguousarray(Z, dtype=np.float64)
         self.E = np.asarray(E, dtype=np.float64)
-        self.inv_scale = 1.0 / np.asarray(scale, dtype=np.float64)
+        self.s_inv = np.asarray(scale, dtype=np.float64)  # the diagonal of S⁻¹
         self.K = int(n_translations)
         self.d = self.Z.shape[1]
         self.mu = float(mu)
+        self.correction_mu = float(correction_mu)
+        self.rho0: float | None = None
+        if correction_rho is not None:
+            x = float(correction_rho) * float(correction_c0) / (self.correction_mu * _B)
+            self.rho0 = float(correction_rho) / math.sqrt(max(1.0 - x * x, 1e-12))
         self.penalty = float(penalty)
         self.n_evals = 0
+        self.n_rejected = 0
 
     # -- parametrisation ---------------------------------------------------
+    # θ_j = (p_j, u_j, r_j):  ρ_j = e^{r_j},  v_j = h(t_j) u_j,  t_j = ρ_j‖u_j‖/(μB),  h(t) = tanh(t)/t,
+    # so ρ_j‖v_j‖ = μB tanh(t_j) < μB for every θ, and v_j ≈ u_j while the bound is far.
     def pack(self, C: FloatArray, V: FloatArray, R: FloatArray) -> FloatArray:
-        """θ from chain arrays; ρ‖v‖/(μB) is clipped into [1e-6, 1 − 1e-6] first."""
-        ratio = np.clip(R * np.linalg.norm(V, axis=1) / (self.mu * _B), 1e-6, 1.0 - 1e-6)
-        s = np.log(ratio) - np.log1p(-ratio)
-        return np.concatenate([C, V, s[:, None]], axis=1).ravel()
+        """θ from the free translations' arrays (ρ‖v‖/(μB) is clipped to at most 1 − 1e-9 first)."""
+        M = self.mu * _B
+        nv = np.linalg.norm(V, axis=1)
+        ratio = np.minimum(R * nv / M, 1.0 - 1e-9)
+        t = np.arctanh(ratio)
+        nu = t * M / R
+        U = V * np.where(nv > 0, nu / np.where(nv > 0, nv, 1.0), 1.0)[:, None]
+        return np.concatenate([C, U, np.log(R)[:, None]], axis=1).ravel()
 
     def unpack(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """(C, V, ρ, σ(s), ‖v‖) from θ."""
+        """(C, V, ρ, U, t) of the free translations from θ."""
         T = theta.reshape(self.K, 2 * self.d + 1)
         C = T[:, : self.d]
-        V = T[:, self.d : 2 * self.d]
-        sig = _sigmoid(T[:, -1])
-        nv = np.sqrt(np.einsum("ij,ij->i", V, V))
-        nv = np.maximum(nv, 1e-300)
-        R = self.mu * _B * sig / nv
-        return C, V, R, sig, nv
+        U = T[:, self.d : 2 * self.d]
+        with np.errstate(over="ignore"):
+            R = np.exp(T[:, -1])
+        nu = np.sqrt(np.einsum("ij,ij->i", U, U))
+        t = R * nu / (self.mu * _B)
+        V = U * _h(t)[:, None]
+        return C, V, R, U, t
+
+    def correction_rho_for(self, c_norm: float) -> float:
+        """ρ_c = ρ₀/√(1 + (ρ₀‖c‖/(μ_c B))²) of the correction for ‖Φ_K(0)‖ = ``c_norm``."""
+        if self.rho0 is None:
+            raise ValueError("no correction configured")
+        x = self.rho0 * c_norm / (self.correction_mu * _B)
+        return self.rho0 / math.sqrt(1.0 + x * x)
+
+    def full_chain(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(C, V, R) of ψ_c ∘ Φ_K (NumPy c = Φ_K(0)) and the walk of 0 through Φ_K, shape (K + 1, d)."""
+        C, V, R, _, _ = self.unpack(theta)
+        o = _walk_origin(C, V, R)
+        if self.rho0 is None:
+            return C, V, R, o
+        c = o[-1]
+        rc = self.correction_rho_for(float(np.linalg.norm(c)))
+        return (np.vstack([C, c[None, :]]), np.vstack([V, -c[None, :]]), np.concatenate([R, [rc]]), o)
 
     def chain(self, theta: FloatArray) -> TranslationChain:
+        """The core chain of the free translations (without the correction)."""
         C, V, R, _, _ = self.unpack(theta)
         return chain_from_arrays(C, V, R, self.d)
 
     # -- objective -----------------------------------------------------------
     def cosines(self, theta: FloatArray) -> FloatArray:
-        """cos∠(f(x_i), ẋ_i), shape (N,)."""
-        C, V, R, _, _ = self.unpack(theta)
-        Y0 = np.asarray(chain_from_arrays(C, V, R, self.d).inverse_batch(self.Z))
-        W = -Y0
-        Y = Y0
-        for j in range(self.K):
-            q = Y - C[j]
-            k = np.exp(-(R[j] ** 2) * np.einsum("ij,ij->i", q, q))
-            s = np.einsum("ij,ij->i", q, W)
-            W = W - (2.0 * R[j] ** 2 * k * s)[:, None] * V[j]
-            Y = Y + k[:, None] * V[j]
-        U = W * self.inv_scale
-        nu = np.linalg.norm(U, axis=1)
-        return np.einsum("ij,ij->i", U, self.E) / np.maximum(nu, 1e-300)
+        """cos∠(f(x_i), ẋ_i) of the corrected chain, shape (N,)."""
+        C, V, R, _ = self.full_chain(theta)
+        return _chain_cosines(C, V, R, self.Z, self.E, self.s_inv)
+
+    def _valid(self, theta: FloatArray, R: FloatArray) -> bool:
+        return bool(np.all(np.isfinite(theta)) and np.all(R > _RHO_RANGE[0]) and np.all(R < _RHO_RANGE[1]))
 
     def value_and_grad(self, theta: FloatArray) -> tuple[float, FloatArray]:
         """J(θ) and ∂J/∂θ (same layout as θ)."""
         self.n_evals += 1
         K, d = self.K, self.d
-        C, V, R, sig, nv = self.unpack(theta)
-        N = self.Z.shape[0]
-        Y0 = np.asarray(chain_from_arrays(C, V, R, d).inverse_batch(self.Z))
-        # forward walk, storing what the reverse pass needs
-        Ys = np.empty((K + 1, N, d))
-        Ws = np.empty((K + 1, N, d))
-        ks = np.empty((K, N))
-        Ys[0] = Y0
-        Ws[0] = -Y0
-        for j in range(K):
-            q = Ys[j] - C[j]
-            k = np.exp(-(R[j] ** 2) * np.einsum("ij,ij->i", q, q))
-            s = np.einsum("ij,ij->i", q, Ws[j])
-            ks[j] = k
-            Ws[j + 1] = Ws[j] - (2.0 * R[j] ** 2 * k * s)[:, None] * V[j]
-            Ys[j + 1] = Ys[j] + k[:, None] * V[j]
-        U = Ws[K] * self.inv_scale
-        nu = np.maximum(np.linalg.norm(U, axis=1), 1e-300)
-        Uh = U / nu[:, None]
-        cos = np.einsum("ij,ij->i", Uh, self.E)
-        value = -float(cos.mean())
-        # reverse pass 1: through the w recursion (y_{j-1} held fixed)
-        Wb = (-(self.E - cos[:, None] * Uh) / (nu[:, None] * N)) * self.inv_scale
-        gC = np.zeros((K, d))
-        gV = np.zeros((K, d))
-        gR = np.zeros(K)
-        Ye = np.empty((K + 1, N, d))  # explicit adjoints of y_j (from the w recursion)
-        Ye[K] = 0.0
-        for j in range(K - 1, -1, -1):
-            rho2 = R[j] ** 2
-            q = Ys[j] - C[j]
-            a = np.einsum("ij,ij->i", q, q)
-            k = ks[j]
-            alpha = 2.0 * rho2 * k
-            w = Ws[j]
-            s = np.einsum("ij,ij->i", q, w)
-            g = Wb @ V[j]
-            # ȳ^e_{j} (adjoint of y_{j}, the input of translation j+1)
-            ye = -(g * (-2.0 * rho2 * alpha * s))[:, None] * q - (g * alpha)[:, None] * w
-            Ye[j] = ye
-            gV[j] -= (alpha * s) @ Wb
-            gC[j] -= ye.sum(axis=0)
-            gR[j] -= float(np.sum(g * s * 4.0 * R[j] * k * (1.0 - rho2 * a)))
-            Wb = Wb - (alpha * g)[:, None] * q
-        # w_0 = −y_0
-        Yb = Ye[0] - Wb
-        # reverse pass 2: through the implicit inverse steps y_{j} = ψ_{j+1}^{-1}(y_{j+1})
-        for j in range(K):
-            rho2 = R[j] ** 2
-            q = Ys[j] - C[j]
-            a = np.einsum("ij,ij->i", q, q)
-            k = ks[j]
-            alpha = 2.0 * rho2 * k
-            vq = q @ V[j]
-            # λ = J⁻ᵀ ȳ,  Jᵀ = I − α q vᵀ
-            vy = Yb @ V[j]
-            lam = Yb + (alpha * vy / (1.0 - alpha * vq))[:, None] * q
-            vl = lam @ V[j]
-            gV[j] -= k @ lam
-            gC[j] -= (alpha * vl) @ q
-            gR[j] -= float(np.sum(vl * (-2.0 * R[j] * a * k)))
-            if j + 1 < K:
-                Yb = Ye[j + 1] + lam
-        # penalty λ‖Φ(0)‖²
+        theta = np.asarray(theta, dtype=np.float64)
+        _, _, Rf, U, t = self.unpack(theta)
+        C, V, R, o = self.full_chain(theta)
+        # an L-BFGS trial step may leave the representable range (ρ → 0 or ∞) or the
+        # correction's bound: reject it (L-BFGS-B then shortens the step)
+        if not self._valid(theta, R):
+            self.n_rejected += 1
+            return _REJECTED, np.zeros_like(theta)
+        try:
+            value, gC, gV, gR = _chain_value_and_grads(C, V, R, self.Z, self.E, self.s_inv)
+        except DsmotionError:
+            self.n_rejected += 1
+            return _REJECTED, np.zeros_like(theta)
+        # the correction's p_c = c, v_c = −c: c̄ = p̄_c − v̄_c, then back through c = Φ_K(0)
+        ob = np.zeros(d)
+        if self.rho0 is not None:
+            c = o[K]
+            x = self.rho0 * float(np.linalg.norm(c)) / (self.correction_mu * _B)
+            drho_dc = -self.rho0 * (self.rho0 / (self.correction_mu * _B)) ** 2 * (1.0 + x * x) ** -1.5 * c
+            ob += gC[K] - gV[K] + gR[K] * drho_dc
+            gC, gV, gR = gC[:K], gV[:K], gR[:K]
         if self.penalty > 0:
-            o = np.zeros((K + 1, d))
-            ko = np.empty(K)
-            for j in range(K):
-                q = o[j] - C[j]
-                ko[j] = np.exp(-(R[j] ** 2) * (q @ q))
-                o[j + 1] = o[j] + ko[j] * V[j]
             value += self.penalty * float(o[K] @ o[K])
-            ob = 2.0 * self.penalty * o[K]
-            for j in range(K - 1, -1, -1):
-                q = o[j] - C[j]
-                a = float(q @ q)
-                alpha = 2.0 * R[j] ** 2 * ko[j]
-                vo = float(V[j] @ ob)
-                gV[j] += ko[j] * ob
-                gC[j] += alpha * vo * q
-                gR[j] += vo * (-2.0 * R[j] * a * ko[j])
-                ob = ob - alpha * vo * q
-        # chain rule through ρ = μBσ(s)/‖v‖
-        gs = gR * R * (1.0 - sig)
-        gV += (-(gR * R) / (nv * nv))[:, None] * V
-        grad = np.concatenate([gC, gV, gs[:, None]], axis=1).ravel()
+            ob += 2.0 * self.penalty * o[K]
+        if np.any(ob != 0):
+            _origin_adjoint(C[:K], V[:K], R[:K], o, ob, gC, gV, gR)
+        # chain rule through ρ = e^r, v = h(t) u, t = ρ‖u‖/(μB)
+        M = self.mu * _B
+        nu = np.sqrt(np.einsum("ij,ij->i", U, U))
+        dh = _dh(t)
+        uv = np.einsum("ij,ij->i", U, gV)
+        gU = _h(t)[:, None] * gV + (dh * Rf / M * uv / np.where(nu > 0, nu, 1.0))[:, None] * U
+        gRt = gR + dh * nu / M * uv
+        grad = np.concatenate([gC, gU, (gRt * Rf)[:, None]], axis=1).ravel()
         return value, grad
+
+
+def _walk_origin(C: FloatArray, V: FloatArray, R: FloatArray) -> FloatArray:
+    """o_0 = 0, o_j = ψ_j(o_{j−1}); shape (K + 1, d)."""
+    K, d = V.shape
+    o = np.zeros((K + 1, d))
+    for j in range(K):
+        q = o[j] - C[j]
+        o[j + 1] = o[j] + math.exp(-(R[j] ** 2) * float(q @ q)) * V[j]
+    return o
+
+
+def _origin_adjoint(C: FloatArray, V: FloatArray, R: FloatArray, o: FloatArray, ob: FloatArray,
+                    gC: FloatArray, gV: FloatArray, gR: FloatArray) -> None:
+    """Add the reverse-mode gradient of ob·Φ_K(0) to gC, gV, gR (in place); o from :func:`_walk_origin`."""
+    ob = np.array(ob, dtype=np.float64)
+    for j in range(V.shape[0] - 1, -1, -1):
+        q = o[j] - C[j]
+        a = float(q @ q)
+        k = math.exp(-(R[j] ** 2) * a)
+        al = 2.0 * R[j] ** 2 * k
+        vo = float(V[j] @ ob)
+        gV[j] += k * ob
+        gC[j] += al * vo * q
+        gR[j] += vo * (-2.0 * R[j] * a * k)
+        ob = ob - al * vo * q
+
+
+def _chain_cosines(C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray,
+                   s_inv: FloatArray) -> FloatArray:
+    """cos∠(S⁻¹ J_Φ(y)(−y), e_i) at y = Φ⁻¹(z_i), shape (N,)."""
+    Y = np.asarray(chain_from_arrays(C, V, R, Z.shape[1]).inverse_batch(Z))
+    W = -Y
+    for j in range(len(R)):
+        q = Y - C[j]
+        k = np.exp(-(R[j] ** 2) * np.einsum("ij,ij->i", q, q))
+        s = np.einsum("ij,ij->i", q, W)
+        W = W - (2.0 * R[j] ** 2 * k * s)[:, None] * V[j]
+        Y = Y + k[:, None] * V[j]
+    F = W * s_inv
+    nf = np.linalg.norm(F, axis=1)
+    return np.einsum("ij,ij->i", F, E) / np.maximum(nf, 1e-300)
+
+
+def _chain_value_and_grads(C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray,
+                           s_inv: FloatArray) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+    """−mean cos and its gradients with respect to the chain's centres, vectors and ρ."""
+    K, d = V.shape
+    N = Z.shape[0]
+    Y0 = np.asarray(chain_from_arrays(C, V, R, d).inverse_batch(Z))
+    rho2 = R * R
+    # forward walk y_j = ψ_j(y_{j-1}), w_j = J_ψj(y_{j-1}) w_{j-1}; store q, a, s, w
+    Q = np.empty((K, N, d))
+    A = np.empty((K, N))
+    S = np.empty((K, N))
+    Ws = np.empty((K + 1, N, d))
+    Y = Y0
+    W = -Y0
+    Ws[0] = W
+    for j in range(K):
+        q = Y - C[j]
+        Q[j] = q
+        A[j] = a = np.einsum("ij,ij->i", q, q)
+        S[j] = s = np.einsum("ij,ij->i", q, W)
+        k = np.exp(-rho2[j] * a)
+        W = W - (2.0 * rho2[j] * k * s)[:, None] * V[j]
+        Ws[j + 1] = W
+        Y = Y + k[:, None] * V[j]
+    Kk = np.exp(-rho2[:, None] * A)  # (K, N), the same values as in the walk
+    alpha = 2.0 * rho2[:, None] * Kk  # α_j(y_{j-1})
+    F = W * s_inv
+    nf = np.maximum(np.linalg.norm(F, axis=1), 1e-300)
+    Fh = F / nf[:, None]
+    cos = np.einsum("ij,ij->i", Fh, E)
+    value = -float(cos.mean())
+    # reverse pass 1: the w recursion, w_j = w_{j-1} − α_j s_j v_j (y held fixed)
+    Wb = (-(E - cos[:, None] * Fh) / (nf[:, None] * N)) * s_inv
+    Wbs = np.empty((K, N, d))  # adjoint of w_j (output of step j)
+    G = np.empty((K, N))  # v_j · w̄_j
+    for j in range(K - 1, -1, -1):
+        Wbs[j] = Wb
+        G[j] = g = Wb @ V[j]
+        Wb = Wb - (alpha[j] * g)[:, None] * Q[j]
+    Wprev = Ws[:K]  # w_{j-1} for step j
+    # explicit adjoint of y_{j-1} from step j: −g (s ∇α + α w), ∇α = −2ρ² α q
+    ye = (G * 2.0 * rho2[:, None] * alpha * S)[:, :, None] * Q - (G * alpha)[:, :, None] * Wprev
+    gV = -np.einsum("kn,knd->kd", alpha * S, Wbs)
+    gC = -ye.sum(axis=1)
+    gR = -np.sum(G * S * 4.0 * R[:, None] * Kk * (1.0 - rho2[:, None] * A), axis=1)
+    # reverse pass 2: the implicit inverse steps y_{j-1} = ψ_j⁻¹(y_j); λ = J_ψj⁻ᵀ ȳ_{j-1}, Jᵀ = I − α q vᵀ
+    VQ = np.einsum("knd,kd->kn", Q, V)
+    den = 1.0 - alpha * VQ  # det J_ψj > 0
+    Lam = np.empty((K, N, d))
+    Yb = ye[0] - Wb  # w_0 = −y_0
+    for j in range(K):
+        lam = Yb + (alpha[j] * (Yb @ V[j]) / den[j])[:, None] * Q[j]
+        Lam[j] = lam
+        if j + 1 < K:
+            Yb = ye[j + 1] + lam
+    VL = np.einsum("knd,kd->kn", Lam, V)
+    gV -= np.einsum("kn,knd->kd", Kk, Lam)
+    gC -= np.einsum("kn,knd->kd", alpha * VL, Q)
+    gR -= np.sum(VL * (-2.0 * R[:, None] * A * Kk), axis=1)
+    return value, gC, gV, gR
 
 
 # --------------------------------------------------------------------------
@@ -506,13 +633,14 @@ def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0
     r"""Reasons why a curve cannot be the image of a straight line under a
     diffeomorphism Φ with Φ(0) = 0 (or only badly).
 
-    * *doubling back*: two consecutive steps of the curve (resampled to equal
-      arc-length steps h) whose directions make a cosine below
-      ``reversal_cos``;
-    * *self-intersection*: two points whose index differs by more than 3 but
-      which are closer than ``gap``·h (in 2-D, also any pair of non-adjacent
-      segments that cross).  The end point (the goal) is part of the curve, so
-      a curve that passes through the goal before its end is reported too.
+    * *doubling back*: two consecutive chords of w = max(1, n // 64) steps
+      (the curve being resampled to equal arc-length steps h) whose directions
+      make a cosine below ``reversal_cos``; hooks shorter than that are ignored;
+    * *self-intersection*: two points whose index differs by more than
+      max(3, w) but which are closer than ``gap``·h; in 2-D also two segments
+      more than w apart that cross (orientation test on the candidate pairs a k-d tree finds).
+      The end point (the goal) is part of the curve, so a curve that passes
+      through the goal before its end is reported too.
 
     Parameters
     ----------
@@ -532,57 +660,59 @@ def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0
     h = float(np.median(L)) if L.size else 0.0
     if h <= 0:
         return ["the curve does not move"]
-    keep = L > 1e-9 * h
-    U = D[keep] / L[keep, None]
-    if U.shape[0] >= 2:
-        cs = np.einsum("ij,ij->i", U[:-1], U[1:])
-        bad = np.flatnonzero(cs < reversal_cos)
+    # directions of chords spanning w samples (about 1.5 % of the length), so that a hook
+    # smaller than that (e.g. demonstrations arriving at the goal from different sides) is ignored
+    w = max(1, n // 64)
+    Dw = P[w:] - P[:-w]
+    Lw = np.linalg.norm(Dw, axis=1)
+    if Dw.shape[0] > w:
+        ok = (Lw[:-w] > 1e-9 * h) & (Lw[w:] > 1e-9 * h)
+        cs = np.einsum("ij,ij->i", Dw[:-w], Dw[w:]) / np.where(ok, Lw[:-w] * Lw[w:], 1.0)
+        bad = np.flatnonzero(ok & (cs < reversal_cos))
         if bad.size:
             ang = float(np.degrees(np.arccos(np.clip(cs[bad].min(), -1, 1))))
-            out.append(f"it doubles back (a turn of {ang:.0f} degrees near point {int(bad[0]) + 1} of {n})")
-    # near self-intersection (pairwise distances, block-wise to bound memory)
-    sep = 4
+            out.append(f"it doubles back (a turn of {ang:.0f} degrees near point {int(bad[0]) + w} of {n})")
+    tree = cKDTree(P)
     found = None
-    step = 512
-    for i0 in range(0, n, step):
-        blk = P[i0 : i0 + step]
-        d2 = np.sum((blk[:, None, :] - P[None, :, :]) ** 2, axis=2)
-        ii = np.arange(i0, i0 + blk.shape[0])[:, None]
-        jj = np.arange(n)[None, :]
-        d2[np.abs(ii - jj) < sep] = np.inf
-        hit = np.argwhere(d2 < (gap * h) ** 2)
-        if hit.size:
-            found = (int(hit[0, 0]) + i0, int(hit[0, 1]))
-            break
+    pairs = tree.query_pairs(gap * h, output_type="ndarray")
+    if pairs.size:
+        pairs = pairs[np.abs(pairs[:, 0] - pairs[:, 1]) > max(3, w)]
+        if pairs.size:
+            found = (int(pairs[0].min()), int(pairs[0].max()))
     if found is None and d == 2 and n >= 4:
-        found = _segment_crossing_2d(P)
+        found = _segment_crossing_2d(P, tree, 2.0 * float(L.max()), max(2, w + 1))
     if found is not None:
         out.append(f"it self-intersects (points {found[0]} and {found[1]} of {n} meet)")
     return out
 
 
-def _segment_crossing_2d(P: FloatArray) -> tuple[int, int] | None:
-    """First pair (i, j), j > i + 1, of properly crossing segments [P_i, P_i+1], [P_j, P_j+1] (2-D),
-    all pairs at once (orientation tests)."""
-    A, B = P[:-1], P[1:]
-    m = A.shape[0]
+def _segment_crossing_2d(P: FloatArray, tree: cKDTree, radius: float, min_sep: int = 2) -> tuple[int, int] | None:
+    """A pair (i, j), j >= i + min_sep, of properly crossing segments [P_i, P_i+1], [P_j, P_j+1] (2-D).
+
+    Two crossing segments no longer than ``radius``/2 have endpoints within ``radius`` of
+    each other, so only the point pairs the tree finds within it are tested."""
+    m = P.shape[0] - 1
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    if pairs.size == 0:
+        return None
+    cand = []
+    for di in (0, -1):
+        for dj in (0, -1):
+            cand.append(np.column_stack([pairs[:, 0] + di, pairs[:, 1] + dj]))
+    S = np.concatenate(cand)
+    S = np.sort(S, axis=1)
+    S = S[(S[:, 0] >= 0) & (S[:, 1] < m) & (S[:, 1] - S[:, 0] >= min_sep)]
+    if S.size == 0:
+        return None
+    S = np.unique(S, axis=0)
+    a, b = P[S[:, 0]], P[S[:, 0] + 1]
+    c, e = P[S[:, 1]], P[S[:, 1] + 1]
 
     def orient(o: FloatArray, p: FloatArray, r: FloatArray) -> FloatArray:
-        return (p[..., 0] - o[..., 0]) * (r[..., 1] - o[..., 1]) - (p[..., 1] - o[..., 1]) * (r[..., 0] - o[..., 0])
+        return (p[:, 0] - o[:, 0]) * (r[:, 1] - o[:, 1]) - (p[:, 1] - o[:, 1]) * (r[:, 0] - o[:, 0])
 
-    a, b = A[:, None, :], B[:, None, :]
-    c, e = A[None, :, :], B[None, :, :]
     hit = (orient(c, e, a) * orient(c, e, b) < 0) & (orient(a, b, c) * orient(a, b, e) < 0)
-    hit &= np.triu(np.ones((m, m), dtype=bool), k=2)
-    idx = np.argwhere(hit)
-    if idx.size == 0:
+    if not np.any(hit):
         return None
-    return int(idx[0, 0]), int(idx[0, 1])
-
-
-def as_pair(value: Any) -> tuple[float, float]:
-    """A float or a 2-sequence as a (first, last) pair."""
-    if np.ndim(value) == 0:
-        return float(value), float(value)
-    a = np.asarray(value, dtype=np.float64).ravel()
-    return float(a[0]), float(a[1])
+    i = int(np.argmax(hit))
+    return int(S[i, 0]), int(S[i, 1])
