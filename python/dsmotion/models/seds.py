@@ -7,11 +7,19 @@ The model is the Gaussian-mixture regression
 
 (thesis Eq. 3.5–3.6, Def. 3.10), globally asymptotically stable when every
 A_k + A_kᵀ is negative definite (Theorem 3.7, V(x) = ½‖x − x*‖²).  Training
-solves the constrained problem of Def. 3.15 (objective 3.16, constraints 3.18)
-— or, with ``objective="mse"``, the mean-squared-error problem of the SEDS
-paper (T-RO 2011, Eq. 16–17) — by an *unconstrained* parametrisation in which
-every constraint holds by construction (``docs/seds.md`` explains and
-measures the choice), so L-BFGS with analytic gradients can be used.
+minimises one of three objectives under the constraints (3.18):
+
+* ``"likelihood"``: the negative log-likelihood of the joint mixture (Def. 3.15, Eq. 3.16);
+* ``"mse"``: the mean squared velocity error (T-RO 2011, Eq. 16–17);
+* ``"seds_error"`` (default): the paper's evaluation measure ē (T-RO 2011, Eq. 23), smoothed.
+
+The constraints hold by construction of an *unconstrained* parametrisation (below), so
+L-BFGS-B with analytic gradients does the work (``docs/seds.md`` has the measurements behind
+this choice and the defaults).  Two additions keep the *time* to reach the goal bounded, which
+stability alone does not (a component can contract arbitrarily slowly): a penalty on slow
+contraction at points of the bounding box away from the data, and a check after training
+that integrates random starts and, where some are too slow, adds their paths to that penalty
+and optimises further (:class:`SEDS`, ``check_convergence``).
 
 Parametrisation (per component k, goal-centred and normalised coordinates;
 all blocks are free real numbers):
@@ -48,12 +56,15 @@ References
   (Eq. 16–17 the MSE objective; Eq. 23 the error ē).
 * J. Ahonen, *Learning dynamical systems from demonstrations*, MSc thesis,
   2018, Sec. 3.1 (Def. 3.10, 3.15; Eq. 3.2–3.6, 3.16–3.19).
+* S. M. Khansari-Zadeh, A. Billard, "Learning control Lyapunov function to ensure stability
+  of dynamical system-based robot reaching motions", *RAS* 62(6), 2014 (swept error area).
 * D. C. Liu, J. Nocedal, "On the limited memory BFGS method for large scale
   optimization", *Math. Programming* 45, 1989.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -70,7 +81,7 @@ from dsmotion.models._gmm import fit_gmm
 __all__ = ["SEDS", "SEDSResult", "SEDSObjective", "OBJECTIVES", "INITIALISATIONS"]
 
 #: Accepted values of ``objective``.
-OBJECTIVES = ("likelihood", "mse")
+OBJECTIVES = ("likelihood", "mse", "seds_error")
 #: Accepted values of ``init``.
 INITIALISATIONS = ("mixed", "em", "split")
 
@@ -81,7 +92,7 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 # the objective and its gradient
 # ---------------------------------------------------------------------------------------------
 class SEDSObjective:
-    r"""SEDS objective J(θ) and its analytic gradient over the unconstrained parameters θ.
+    r"""SEDS training objective J(θ) and its analytic gradient over the unconstrained parameters θ.
 
     Parameters
     ----------
@@ -89,17 +100,44 @@ class SEDSObjective:
         Positions (goal at 0) and velocities, in the normalised units.
     n_components : int
         K.
-    objective : {"likelihood", "mse"}
-        ``"likelihood"``: J = −(1/n) Σ_i log p(x_i, ẋ_i) (thesis Eq. 3.16).
-        ``"mse"``: J = (1/n) Σ_i ‖f(x_i) − ẋ_i‖² (T-RO 2011, Eq. 16).
+    objective : {"likelihood", "mse", "seds_error"}
+        ``"likelihood"``: J = −Σ_i w_i log p(x_i, ẋ_i), the negative log-likelihood of the
+        joint mixture (thesis Eq. 3.16).
+        ``"mse"``: J = Σ_i w_i ‖f(x_i) − ẋ_i‖² (T-RO 2011, Eq. 16; the paper's factor ½ is
+        dropped, which changes nothing but the scale).
+        ``"seds_error"``: J = Σ_i w_i (√(r(1 − c_i)² + q‖f_i − ẋ_i‖²/‖ẋ_i‖² + τ²) − τ), with
+        c_i = ẋ_iᵀf_i/(‖ẋ_i‖(‖f_i‖ + η)), r = 0.6, q = 0.4: the error measure ē of T-RO 2011,
+        Eq. 23 (:func:`dsmotion.metrics.seds_error`), smoothed by τ at ē = 0.  Points with
+        ẋ_i = 0 get weight 0, as in the metric.
+    weights : ndarray, shape (n,), optional
+        Non-negative point weights w_i (normalised to sum 1); default uniform, w_i = 1/n.
     eps_a, eps_sigma, eps_s : float
         The margins ε_A, ε_Σ, ε_S of the parametrisation (module docstring).
+    tau : float
+        Smoothing τ of ``"seds_error"``.
+    rate_points : ndarray, shape (m, d), optional
+        Points u_j of the convergence regulariser, added to J:
+        R = (μ/m) Σ_j far_j (max(0, λ − ρ_j)/λ)², ρ_j = −u_jᵀf(u_j)/‖u_j‖², the contraction rate
+        of V = ½‖x‖² at u_j (it is >= ε_A by construction; R asks for λ where nothing else is
+        asked).
+    min_rate, rate_weight : float
+        λ and μ of R (both > 0 for R to be used).
+    far : ndarray, shape (m,), optional
+        0/1 mask of the rate points that count (default all).
 
     Notes
     -----
     Layout of θ (component-major inside each block): α (K), μ (K·d), L (K·t), B (K·t),
     C (K·s) and, for the likelihood only, M (K·t), with t = d(d+1)/2, s = d(d−1)/2.
-    The MSE objective does not depend on S_k, so M is not part of its θ.
+    The regression objectives do not depend on S_k, so M is not part of their θ.
+
+    Every Mahalanobis form is evaluated for all points and components by one matrix product:
+    for the likelihood, component k's joint Gaussian over z = [x; ẋ] has mean [μ_k; A_kμ_k] and
+    precision Λ_k = [[P_k + A_kᵀQ_kA_k, −A_kᵀQ_k], [−Q_kA_k, Q_k]] (P = Σ⁻¹, Q = S⁻¹), and
+    (z − m_k)ᵀΛ_k(z − m_k) = Σ_{i≤j} c_{k,ij} z_i z_j − 2(P_kμ_k)ᵀx + μ_kᵀP_kμ_k, because
+    Λ_k m_k = [P_kμ_k; 0].  The products z_i z_j of the data are computed once, so one
+    evaluation is a (K × n_features)·(n_features × n) product plus O(K d³) work, and the
+    backward pass mirrors it.  Its determinant is |Σ_k||S_k| (Schur complement).
     """
 
     def __init__(
@@ -108,49 +146,116 @@ class SEDSObjective:
         V: np.ndarray,
         n_components: int,
         objective: str = "likelihood",
+        weights: np.ndarray | None = None,
         eps_a: float = 1e-2,
         eps_sigma: float = 1e-4,
         eps_s: float = 1e-4,
+        tau: float = 1e-3,
+        rate_points: np.ndarray | None = None,
+        min_rate: float = 0.0,
+        rate_weight: float = 0.0,
+        far: np.ndarray | None = None,
     ) -> None:
+        if objective not in OBJECTIVES:
+            raise InvalidParameterError(f"invalid parameter `objective`: {objective!r} (must be one of {OBJECTIVES})")
         self.X = np.ascontiguousarray(X, dtype=np.float64)
         self.V = np.ascontiguousarray(V, dtype=np.float64)
         self.n, self.d = self.X.shape
         self.K = int(n_components)
         self.objective = objective
-        self.eps_a, self.eps_sigma, self.eps_s = float(eps_a), float(eps_sigma), float(eps_s)
-        d, K = self.d, self.K
+        self.eps_a, self.eps_sigma, self.eps_s, self.tau = float(eps_a), float(eps_sigma), float(eps_s), float(tau)
+        n, d, K = self.n, self.d, self.K
+        self._XT = np.ascontiguousarray(self.X.T)
+        self._VT = np.ascontiguousarray(self.V.T)
+        self._nv = np.sqrt(np.sum(self._VT * self._VT, axis=0))
+        w = np.full(n, 1.0) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n).copy()
+        if objective == "seds_error":
+            w[self._nv == 0] = 0.0
+            self._vhat = self._VT / np.where(self._nv > 0, self._nv, 1.0)
+            self._inv_v2 = np.where(self._nv > 0, 1.0 / np.where(self._nv > 0, self._nv, 1.0) ** 2, 0.0)
+        if not np.sum(w) > 0:
+            raise DemonstrationError("no usable training point (every weight is zero; are all velocities zero?)")
+        self.weights = w / np.sum(w)
+        # --- features: products z_i z_j (i <= j), x, 1 with z = x (regression) or [x; ẋ] (likelihood)
+        Z = np.hstack([self.X, self.V]) if objective == "likelihood" else self.X
+        D = Z.shape[1]
+        self._D = D
+        iu = np.triu_indices(D)
+        self._nq = len(iu[0])
+        self._quad_mult = np.where(iu[0] == iu[1], 1.0, 2.0)
+        self._iu_flat = iu[0] * D + iu[1]
+        sym = np.empty((D, D), dtype=np.intp)
+        sym[iu] = np.arange(self._nq)
+        sym[(iu[1], iu[0])] = np.arange(self._nq)
+        self._sym_idx = sym
+        self._Phi = np.ascontiguousarray(np.vstack([(Z[:, iu[0]] * Z[:, iu[1]]).T, self._XT, np.ones((1, n))]))
+        self._PhiT = np.ascontiguousarray(self._Phi.T)
+        # --- parameter layout
         self._tril = np.tril_indices(d)
         self._stril = np.tril_indices(d, -1)
         t, s = len(self._tril[0]), len(self._stril[0])
-        sizes = [("alpha", K), ("mu", K * d), ("L", K * t), ("B", K * t), ("C", K * s)]
-        if objective == "likelihood":
-            sizes.append(("M", K * t))
+        names = ["L", "B", "C"] + (["M"] if objective == "likelihood" else [])
+        sizes = [("alpha", K), ("mu", K * d)] + [(nm, K * (s if nm == "C" else t)) for nm in names]
         self.slices: dict[str, slice] = {}
         o = 0
         for name, size in sizes:
             self.slices[name] = slice(o, o + size)
             o += size
         self.size = o
+        self._n_tri = len(names)
+        # gather map θ → stacked triangles (n_tri, K, d, d); index `size` is a structural zero
+        gidx = np.full((len(names), K, d, d), o, dtype=np.intp)
+        sidx = []
+        for b, nm in enumerate(names):
+            rows, cols = self._stril if nm == "C" else self._tril
+            base = self.slices[nm].start
+            m = len(rows)
+            for k in range(K):
+                gidx[b, k, rows, cols] = base + k * m + np.arange(m)
+                sidx.append(((b * K + k) * d + rows) * d + cols)
+        self._gidx = gidx
+        self._sidx = np.concatenate(sidx)
+        self._tri_start = self.slices["L"].start
         self._eye = np.eye(d)
+        self._const = 0.5 * D * _LOG_2PI
+        # --- convergence regulariser at the rate points u_j (x-only features)
+        self.min_rate, self.rate_weight = float(min_rate), float(rate_weight)
+        U = None if rate_points is None else np.asarray(rate_points, dtype=np.float64).reshape(-1, d)
+        if U is not None and (U.shape[0] == 0 or not (self.rate_weight > 0 and self.min_rate > 0)):
+            U = None
+        self._U = U
+        iux = np.triu_indices(d)
+        self._nqx = len(iux[0])
+        self._iu_flat_x = iux[0] * d + iux[1]
+        self._quad_mult_x = np.where(iux[0] == iux[1], 1.0, 2.0)
+        symx = np.empty((d, d), dtype=np.intp)
+        symx[iux] = np.arange(self._nqx)
+        symx[(iux[1], iux[0])] = np.arange(self._nqx)
+        self._sym_idx_x = symx
+        if U is not None:
+            self._UT = np.ascontiguousarray(U.T)
+            self._inv_u2 = 1.0 / np.sum(U * U, axis=1)
+            self._far = np.ones(len(U)) if far is None else np.asarray(far, dtype=np.float64).reshape(len(U))
+            self._PhiU = np.ascontiguousarray(np.vstack([(U[:, iux[0]] * U[:, iux[1]]).T, self._UT, np.ones((1, len(U)))]))
+            self._PhiUT = np.ascontiguousarray(self._PhiU.T)
 
     # --- packing -----------------------------------------------------------------------------
-    def _tri(self, theta: np.ndarray, name: str, strict: bool = False) -> np.ndarray:
-        idx = self._stril if strict else self._tril
-        out = np.zeros((self.K, self.d, self.d))
-        out[:, idx[0], idx[1]] = theta[self.slices[name]].reshape(self.K, -1)
-        return out
+    def _tris(self, theta: np.ndarray) -> np.ndarray:
+        return np.append(theta, 0.0)[self._gidx]
 
     def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
-        """The raw blocks of θ as arrays: alpha (K,), mu (K,d), L, B, C, M (K,d,d) (M absent for MSE)."""
+        """The raw blocks of θ as arrays: alpha (K,), mu (K,d), L, B, C, M (K,d,d) (M absent unless likelihood)."""
+        theta = np.asarray(theta, dtype=np.float64)
+        T = self._tris(theta)
         out = {
             "alpha": theta[self.slices["alpha"]].copy(),
             "mu": theta[self.slices["mu"]].reshape(self.K, self.d).copy(),
-            "L": self._tri(theta, "L"),
-            "B": self._tri(theta, "B"),
-            "C": self._tri(theta, "C", strict=True),
+            "L": T[0],
+            "B": T[1],
+            "C": T[2],
         }
-        if "M" in self.slices:
-            out["M"] = self._tri(theta, "M")
+        if self._n_tri == 4:
+            out["M"] = T[3]
         return out
 
     def pack(self, blocks: dict[str, np.ndarray]) -> np.ndarray:
@@ -170,11 +275,9 @@ class SEDSObjective:
         b = self.unpack(theta)
         al = b["alpha"] - np.max(b["alpha"])
         pri = np.exp(al) / np.sum(np.exp(al))
-        sig = b["L"] @ np.swapaxes(b["L"], 1, 2) + self.eps_sigma * self._eye
-        A = -(b["B"] @ np.swapaxes(b["B"], 1, 2) + self.eps_a * self._eye) + (b["C"] - np.swapaxes(b["C"], 1, 2))
-        out = {"priors": pri, "means": b["mu"], "covariances": sig, "a": A}
+        out = {"priors": pri, "means": b["mu"], "covariances": self._gram(b["L"], self.eps_sigma), "a": self._a(b["B"], b["C"])}
         if "M" in b:
-            out["s"] = b["M"] @ np.swapaxes(b["M"], 1, 2) + self.eps_s * self._eye
+            out["s"] = self._gram(b["M"], self.eps_s)
         return out
 
     def blocks_from_parameters(
@@ -193,6 +296,7 @@ class SEDSObjective:
         the feasible set).
         """
         d = self.d
+        a = np.asarray(a, dtype=np.float64)
         sym = 0.5 * (a + np.swapaxes(a, 1, 2))
         skew = 0.5 * (a - np.swapaxes(a, 1, 2))
         blocks = {
@@ -209,105 +313,210 @@ class SEDSObjective:
         return self.pack(blocks)
 
     # --- the objective -------------------------------------------------------------------------
-    def _marginal(self, b: dict[str, np.ndarray]):
-        """log π_k + log N(x_n; μ_k, Σ_k) and what its backward pass needs."""
-        d = self.d
-        al = b["alpha"] - np.max(b["alpha"])
-        log_pri = al - np.log(np.sum(np.exp(al)))
-        L = b["L"]
-        sig = L @ np.swapaxes(L, 1, 2) + self.eps_sigma * self._eye
-        ch = np.linalg.cholesky(sig)
-        ich = np.linalg.inv(ch)
-        logdet = 2.0 * np.sum(np.log(np.diagonal(ch, axis1=1, axis2=2)), axis=1)
-        E = self.X[None, :, :] - b["mu"][:, None, :]  # (K, n, d)
-        Z = np.matmul(E, np.swapaxes(ich, 1, 2))  # rows ch⁻¹ e
-        PE = np.matmul(Z, ich)  # rows Σ⁻¹ e
-        ell = log_pri[:, None] - 0.5 * (d * _LOG_2PI + logdet[:, None] + np.einsum("knd,knd->kn", Z, Z))
-        sig_inv = np.swapaxes(ich, 1, 2) @ ich
-        return ell, (np.exp(log_pri), PE, sig_inv, L)
+    def _gram(self, F: np.ndarray, eps: float) -> np.ndarray:
+        return F @ np.swapaxes(F, 1, 2) + eps * self._eye
 
-    def _marginal_backward(self, W: np.ndarray, cache, grad: np.ndarray) -> None:
-        """Accumulate ∂J/∂(α, μ, L) into ``grad`` given W = ∂J/∂ℓ (K, n)."""
-        pri, PE, sig_inv, L = cache
-        wk = W.sum(axis=1)
-        grad[self.slices["alpha"]] = wk - pri * wk.sum()
-        grad[self.slices["mu"]] = np.einsum("kn,knd->kd", W, PE).reshape(-1)
-        # ∂ℓ/∂Σ = ½(Σ⁻¹eeᵀΣ⁻¹ − Σ⁻¹); ∂J/∂L = 2 G L with G the W-weighted sum
-        G = 0.5 * (np.matmul(np.swapaxes(PE * W[:, :, None], 1, 2), PE) - wk[:, None, None] * sig_inv)
-        gL = 2.0 * G @ L
-        grad[self.slices["L"]] = gL[:, self._tril[0], self._tril[1]].reshape(-1)
-
-    def _a_backward(self, GA: np.ndarray, b: dict[str, np.ndarray], grad: np.ndarray) -> None:
-        """∂J/∂(B, C) from GA = ∂J/∂A (K, d, d)."""
-        gB = -(GA + np.swapaxes(GA, 1, 2)) @ b["B"]
-        gC = GA - np.swapaxes(GA, 1, 2)
-        grad[self.slices["B"]] = gB[:, self._tril[0], self._tril[1]].reshape(-1)
-        grad[self.slices["C"]] = gC[:, self._stril[0], self._stril[1]].reshape(-1)
-
-    def _a(self, b: dict[str, np.ndarray]) -> np.ndarray:
-        B, C = b["B"], b["C"]
-        return -(B @ np.swapaxes(B, 1, 2) + self.eps_a * self._eye) + (C - np.swapaxes(C, 1, 2))
+    def _a(self, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+        return (C - np.swapaxes(C, 1, 2)) - self._gram(B, self.eps_a)
 
     def value_and_grad(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
-        """J(θ) and ∇J(θ), shape (size,)."""
-        b = self.unpack(theta)
-        grad = np.empty(self.size)
+        """J(θ) and ∇J(θ) (shape (size,))."""
+        J, grad, _ = self._evaluate(theta, None)
+        return J, grad
+
+    def value_and_grad_free_a(self, theta: np.ndarray, a: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """J, ∇_θJ and ∂J/∂A (K, d, d) with the slopes A given directly (the B, C blocks of θ are
+        ignored and their gradient entries are meaningless).  For solvers that keep A_k as a free
+        matrix and impose A_k + A_kᵀ ≺ 0 as a constraint (the comparison in ``benches/seds_lasa.py``)."""
+        J, grad, GA = self._evaluate(theta, np.asarray(a, dtype=np.float64))
+        return J, grad, GA
+
+    def _evaluate(self, theta: np.ndarray, a_free: np.ndarray | None):
+        theta = np.asarray(theta, dtype=np.float64)
+        K, d = self.K, self.d
+        T = self._tris(theta)
+        L, B, C = T[0], T[1], T[2]
+        alpha = theta[self.slices["alpha"]]
+        mu = theta[self.slices["mu"]].reshape(K, d)
+        al = alpha - np.max(alpha)
+        pri = np.exp(al)
+        pri /= pri.sum()
+        sig = self._gram(L, self.eps_sigma)
+        P = np.linalg.inv(sig)
+        P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        logdet_x = np.linalg.slogdet(sig)[1]
+        logdet = logdet_x
+        A = self._a(B, C) if a_free is None else a_free
+        Pmu = np.einsum("kij,kj->ki", P, mu)
         if self.objective == "likelihood":
-            return self._likelihood(b, grad), grad
-        return self._mse(b, grad), grad
+            M = T[3]
+            S = self._gram(M, self.eps_s)
+            Q = np.linalg.inv(S)
+            Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
+            logdet = logdet + np.linalg.slogdet(S)[1]
+            QA = Q @ A
+            At = np.swapaxes(A, 1, 2)
+            Lam = np.empty((K, 2 * d, 2 * d))
+            Lam[:, :d, :d] = P + At @ QA
+            Lam[:, :d, d:] = -np.swapaxes(QA, 1, 2)
+            Lam[:, d:, :d] = -QA
+            Lam[:, d:, d:] = Q
+        else:
+            Lam = P
+        coef = np.empty((K, self._Phi.shape[0]))
+        nq = self._nq
+        coef[:, :nq] = Lam.reshape(K, -1)[:, self._iu_flat] * self._quad_mult
+        coef[:, nq : nq + d] = -2.0 * Pmu
+        coef[:, -1] = np.sum(Pmu * mu, axis=1)
+        ell = (np.log(pri) - 0.5 * logdet - self._const)[:, None] - 0.5 * (coef @ self._Phi)
+        mx = np.max(ell, axis=0)
+        ex = np.exp(ell - mx)
+        tot = ex.sum(axis=0)
+        h = ex / tot  # (K, n) posterior of the components
+        if self.objective == "likelihood":
+            J = -float(np.dot(self.weights, mx + np.log(tot)))
+            W = h * (-self.weights)  # ∂J/∂ℓ
+            GA = None
+        else:
+            J, G, GA, W = self._regression_pass(h, A, self._XT, self._loss_mse if self.objective == "mse" else self._loss_error)
+        # --- backward through ℓ
+        wk = W.sum(axis=1)
+        Gc = (-0.5 * W) @ self._PhiT  # ∂J/∂coef
+        GLam = Gc[:, :nq][:, self._sym_idx]  # symmetric gradient w.r.t. Λ
+        Glin = Gc[:, nq : nq + d]
+        G0 = Gc[:, -1]
+        Gxx = GLam[:, :d, :d]
+        GP = Gxx
+        wk_x = wk
+        if self._U is not None:
+            # convergence regulariser: the same mixture at the rate points, x-marginal only
+            coef_u = np.empty((K, self._PhiU.shape[0]))
+            nqx = self._nqx
+            coef_u[:, :nqx] = P.reshape(K, -1)[:, self._iu_flat_x] * self._quad_mult_x
+            coef_u[:, nqx : nqx + d] = coef[:, nq : nq + d]
+            coef_u[:, -1] = coef[:, -1]
+            ell_u = (np.log(pri) - 0.5 * logdet_x)[:, None] - 0.5 * (coef_u @ self._PhiU)
+            ex_u = np.exp(ell_u - np.max(ell_u, axis=0))
+            h_u = ex_u / ex_u.sum(axis=0)
+            Jp, _, GA_u, W_u = self._regression_pass(h_u, A, self._UT, self._loss_rate)
+            J += Jp
+            GA = GA_u if GA is None else GA + GA_u
+            wk_u = W_u.sum(axis=1)
+            wk = wk + wk_u
+            wk_x = wk_x + wk_u
+            Gc_u = (-0.5 * W_u) @ self._PhiUT
+            GP = GP + Gc_u[:, :nqx][:, self._sym_idx_x]
+            Glin = Glin + Gc_u[:, nqx : nqx + d]
+            G0 = G0 + Gc_u[:, -1]
+        g_alpha = wk - pri * wk.sum()
+        GP = GP - (Glin[:, :, None] * mu[:, None, :] + mu[:, :, None] * Glin[:, None, :]) + G0[:, None, None] * (
+            mu[:, :, None] * mu[:, None, :]
+        )
+        g_mu = 2.0 * np.einsum("kij,kj->ki", P, G0[:, None] * mu - Glin)
+        Gsig = (-0.5 * wk_x)[:, None, None] * P - P @ GP @ P
+        g_L = 2.0 * Gsig @ L
+        if self.objective == "likelihood":
+            Gxv = GLam[:, :d, d:]
+            Gvv = GLam[:, d:, d:]
+            GA_l = 2.0 * (QA @ Gxx - Q @ np.swapaxes(Gxv, 1, 2))
+            GA = GA_l if GA is None else GA + GA_l
+            AGxv = A @ Gxv
+            GQ = A @ Gxx @ np.swapaxes(A, 1, 2) - AGxv - np.swapaxes(AGxv, 1, 2) + Gvv
+            GS = (-0.5 * W.sum(axis=1))[:, None, None] * Q - Q @ GQ @ Q
+            g_M = 2.0 * GS @ M
+        assert GA is not None
+        g_B = -(GA + np.swapaxes(GA, 1, 2)) @ B
+        g_C = GA - np.swapaxes(GA, 1, 2)
+        stack = [g_L, g_B, g_C] + ([g_M] if self.objective == "likelihood" else [])
+        grad = np.empty(self.size)
+        grad[self.slices["alpha"]] = g_alpha
+        grad[self.slices["mu"]] = g_mu.reshape(-1)
+        grad[self._tri_start :] = np.stack(stack).reshape(-1)[self._sidx]
+        return J, grad, GA
 
     def __call__(self, theta: np.ndarray) -> float:
         return self.value_and_grad(theta)[0]
 
-    def _likelihood(self, b: dict[str, np.ndarray], grad: np.ndarray) -> float:
-        r"""J = −(1/n) Σ_i log Σ_k π_k N(x_i; μ_k, Σ_k) N(ẋ_i; A_k x_i, S_k)  (thesis 3.16)."""
-        d, n = self.d, self.n
-        ell_x, cache = self._marginal(b)
-        A = self._a(b)
-        M = b["M"]
-        S = M @ np.swapaxes(M, 1, 2) + self.eps_s * self._eye
-        chS = np.linalg.cholesky(S)
-        ichS = np.linalg.inv(chS)
-        logdetS = 2.0 * np.sum(np.log(np.diagonal(chS, axis1=1, axis2=2)), axis=1)
-        R = self.V[None, :, :] - np.matmul(self.X[None, :, :], np.swapaxes(A, 1, 2))  # ẋ − A x
-        Wr = np.matmul(R, np.swapaxes(ichS, 1, 2))
-        QR = np.matmul(Wr, ichS)  # rows S⁻¹ r
-        ell = ell_x - 0.5 * (d * _LOG_2PI + logdetS[:, None] + np.einsum("knd,knd->kn", Wr, Wr))
-        m = np.max(ell, axis=0)
-        ex = np.exp(ell - m)
-        s = ex.sum(axis=0)
-        log_p = m + np.log(s)
-        W = -(ex / s) / n  # ∂J/∂ℓ
-        self._marginal_backward(W, cache, grad)
-        # ∂ℓ/∂A = S⁻¹ r xᵀ
-        GA = np.matmul(np.swapaxes(QR * W[:, :, None], 1, 2), self.X)
-        self._a_backward(GA, b, grad)
-        wk = W.sum(axis=1)
-        S_inv = np.swapaxes(ichS, 1, 2) @ ichS
-        GS = 0.5 * (np.matmul(np.swapaxes(QR * W[:, :, None], 1, 2), QR) - wk[:, None, None] * S_inv)
-        gM = 2.0 * GS @ M
-        grad[self.slices["M"]] = gM[:, self._tril[0], self._tril[1]].reshape(-1)
-        return float(-np.mean(log_p))
+    def velocities(self, theta: np.ndarray) -> np.ndarray:
+        """f(x_i) of the model θ at the training points, shape (n, d) (normalised units),
+        by the straightforward route (Cholesky log-densities, explicit sum over k)."""
+        p = self.parameters(theta)
+        ell = np.log(p["priors"])[:, None] + _log_gauss(self.X, p["means"], p["covariances"])
+        h = np.exp(ell - ell.max(axis=0))
+        h /= h.sum(axis=0)
+        return np.einsum("kn,kij,nj->ni", h, p["a"], self.X)
 
-    def _mse(self, b: dict[str, np.ndarray], grad: np.ndarray) -> float:
-        r"""J = (1/n) Σ_i ‖Σ_k h_k(x_i) A_k x_i − ẋ_i‖²  (T-RO 2011, Eq. 16–17)."""
-        n = self.n
-        ell, cache = self._marginal(b)
-        m = np.max(ell, axis=0)
-        ex = np.exp(ell - m)
-        h = ex / ex.sum(axis=0)  # (K, n)
-        A = self._a(b)
-        Y = np.matmul(self.X[None, :, :], np.swapaxes(A, 1, 2))  # (K, n, d) rows A_k x
-        F = np.einsum("kn,knd->nd", h, Y)
-        Ev = F - self.V
-        J = float(np.sum(Ev * Ev) / n)
-        Ev2 = (2.0 / n) * Ev
-        g = np.einsum("nd,knd->kn", Ev2, Y)  # ∂J/∂h
-        W = h * (g - np.sum(h * g, axis=0))  # through the softmax
-        self._marginal_backward(W, cache, grad)
-        GA = np.matmul(np.swapaxes(h[:, :, None] * Ev2[None, :, :], 1, 2), self.X)
-        self._a_backward(GA, b, grad)
-        return J
+    def log_likelihoods(self, theta: np.ndarray) -> np.ndarray:
+        """log p(x_i, ẋ_i) of the joint mixture (3.2) at the training points, shape (n,), by the
+        straightforward route: Σ_ẋx = AΣ, Σ_ẋẋ = AΣAᵀ + S, μ_ẋ = Aμ (3.3).  Likelihood only."""
+        p = self.parameters(theta)
+        if "s" not in p:
+            raise InvalidParameterError("invalid parameter `objective`: log_likelihoods needs objective='likelihood'")
+        A, Sg, mu = p["a"], p["covariances"], p["means"]
+        K, d = self.K, self.d
+        joint = np.empty((K, 2 * d, 2 * d))
+        joint[:, :d, :d] = Sg
+        joint[:, d:, :d] = A @ Sg
+        joint[:, :d, d:] = np.swapaxes(A @ Sg, 1, 2)
+        joint[:, d:, d:] = A @ Sg @ np.swapaxes(A, 1, 2) + p["s"]
+        m = np.hstack([mu, np.einsum("kij,kj->ki", A, mu)])
+        ell = np.log(p["priors"])[:, None] + _log_gauss(np.hstack([self.X, self.V]), m, joint)
+        mx = ell.max(axis=0)
+        return mx + np.log(np.sum(np.exp(ell - mx), axis=0))
+
+    def _regression_pass(self, h: np.ndarray, A: np.ndarray, XT: np.ndarray, loss):
+        """f = Σ_k h_k A_k x at the columns of XT, a loss of it, and the loss's gradients
+        w.r.t. A (K, d, d) and w.r.t. ℓ (through the softmax h), shape (K, n)."""
+        K, d = self.K, self.d
+        n = XT.shape[1]
+        Zt = np.einsum("kn,dn->kdn", h, XT).reshape(K * d, n)  # rows h_k x_j
+        Amat = np.swapaxes(A, 0, 1).reshape(d, K * d)
+        F = Amat @ Zt  # (d, n) = f(x_n)
+        J, G = loss(F)
+        GA = np.swapaxes((G @ Zt.T).reshape(d, K, d), 0, 1)
+        g = np.einsum("kdn,dn->kn", (Amat.T @ G).reshape(K, d, n), XT)  # ∂J/∂h
+        W = h * (g - np.sum(h * g, axis=0))
+        return J, G, GA, W
+
+    def _loss_rate(self, F: np.ndarray) -> tuple[float, np.ndarray]:
+        r"""Convergence regulariser R = (μ/m) Σ_j far_j (max(0, λ − ρ_j)/λ)² at the rate points u_j,
+        with ρ_j = −u_jᵀf(u_j)/‖u_j‖² the contraction rate of V = ½‖x‖² there."""
+        lam, mu_w = self.min_rate, self.rate_weight
+        m = F.shape[1]
+        rho = -np.sum(self._UT * F, axis=0) * self._inv_u2
+        sl = np.maximum(lam - rho, 0.0) * self._far
+        c = mu_w / (m * lam * lam)
+        return float(c * np.sum(sl * sl)), (2.0 * c * sl * self._inv_u2) * self._UT
+
+    def _loss_mse(self, F: np.ndarray) -> tuple[float, np.ndarray]:
+        E = F - self._VT
+        wE = self.weights * E
+        return float(np.sum(wE * E)), 2.0 * wE
+
+    def _loss_error(self, F: np.ndarray) -> tuple[float, np.ndarray]:
+        r, q, tau, eta = 0.6, 0.4, self.tau, 1e-12
+        nf = np.sqrt(np.sum(F * F, axis=0))
+        den = 1.0 / (nf + eta)
+        vf = np.sum(self._vhat * F, axis=0)
+        one_c = 1.0 - vf * den
+        D = F - self._VT
+        m = np.sum(D * D, axis=0) * self._inv_v2
+        e = np.sqrt(r * one_c * one_c + q * m + tau * tau)
+        # ∂c/∂f = v̂/(‖f‖+η) − (v̂·f) f /(‖f‖ (‖f‖+η)²)
+        dc = self._vhat * den - (vf * den * den / np.maximum(nf, 1e-300)) * F
+        coef = self.weights / e
+        G = coef * (q * self._inv_v2 * D - r * one_c * dc)
+        return float(np.dot(self.weights, e) - tau), G
+
+
+def _log_gauss(X: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """log N(x_n; μ_k, Σ_k), shape (K, n) (straightforward Cholesky form)."""
+    d = X.shape[1]
+    ch = np.linalg.cholesky(covs)
+    E = X[None, :, :] - means[:, None, :]
+    Z = np.linalg.solve(ch, np.swapaxes(E, 1, 2))
+    logdet = 2.0 * np.sum(np.log(np.diagonal(ch, axis1=1, axis2=2)), axis=1)
+    return -0.5 * (d * _LOG_2PI + logdet[:, None] + np.sum(Z * Z, axis=1))
 
 
 def _psd_factor(S: np.ndarray, floor: float) -> np.ndarray:
@@ -401,24 +610,27 @@ class SEDSResult:
     """Training diagnostics of :class:`SEDS` (``learner.result_``)."""
 
     objective: str
-    objective_value: float  #: J of the kept solution, normalised units
+    objective_value: float  #: J of the kept solution (normalised units, regulariser included)
     n_components: int
-    n_iter: int  #: L-BFGS iterations of the kept solution
-    n_evaluations: int  #: objective/gradient evaluations over all restarts
+    n_parameters: int  #: free parameters of the chosen model
+    n_iter: int  #: L-BFGS iterations spent on the kept solution (screening and repairs included)
+    n_evaluations: int  #: objective/gradient evaluations over all restarts and repairs
     n_restarts: int
-    restart_values: list[float]
+    restart_values: list[float]  #: J of every initial guess after screening
     restart_inits: list[str]
     best_restart: int
-    converged: bool  #: L-BFGS-B reported success for the kept solution
+    converged: bool  #: L-BFGS-B reported success on its last run
     message: str
-    train_time_s: float  #: wall time of ``fit``, all restarts (and all K for BIC) included
+    train_time_s: float  #: wall time of ``fit`` (all restarts, all K for BIC, the check)
+    cpu_time_s: float  #: CPU time of ``fit`` in this process
     n_train_points: int
-    subsample: int  #: step of the per-demonstration subsampling
+    subsample: int  #: block length of the subsampling
     position_scale: float  #: s_x
     velocity_scale: float  #: s_v
     bic: dict[int, float] | None = None  #: BIC per K when ``n_components="bic"``
+    #: the internal convergence check: repair rounds used, fraction of its starts that reached the goal
+    convergence_check: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able copy (BIC keys as strings)."""
@@ -428,59 +640,117 @@ class SEDSResult:
         return out
 
 
+def _blas_single_thread() -> contextlib.AbstractContextManager[Any]:
+    """Limit BLAS to one thread while training, when ``threadpoolctl`` is installed.
+
+    SciPy >= 1.15's L-BFGS-B calls BLAS level-1 routines on short vectors every iteration;
+    with a multi-threaded OpenBLAS each call pays a thread wake-up, which made a fit ~10×
+    slower here (scipy/scipy#22438, #23191).  The objective's own arrays are too small to
+    gain from threads either.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def _is_int(v: Any) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def _positive(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not (math.isfinite(v) and v > 0):
-        raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (must be a positive finite number)")
+def _number(name: str, v: Any, positive: bool) -> float:
+    ok = not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, float, np.integer, np.floating))
+    if not (ok and math.isfinite(v) and (v > 0 if positive else v >= 0)):
+        what = "a positive finite number" if positive else "a finite number >= 0"
+        raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (must be {what})")
     return float(v)
+
+
+def _integer(name: str, v: Any, lo: int) -> int:
+    if not _is_int(v) or v < lo:
+        raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (must be an int >= {lo})")
+    return int(v)
 
 
 class SEDS:
     r"""Learn a SEDS model (thesis Def. 3.10) from demonstrations.
 
+    ``SEDS(**options).fit(demos)`` returns a :class:`dsmotion.SEDSModel` (evaluated by the Rust
+    core, which refuses any A_k with A_k + A_kᵀ not negative definite).  Every option has a
+    default tuned on the 26 single-pattern LASA shapes (``docs/seds.md``).
+
     Parameters
     ----------
     n_components : int or "bic"
         Number of Gaussians K (>= 1), or ``"bic"`` to pick K in ``k_range`` by the Bayesian
-        information criterion of the trained SEDS model (likelihood objective:
-        −2 log p(data) + p log n with p = K(1 + 2d + 2d²) − 1; MSE objective, the
-        regression form n·d·log(MSE) + p log n with p = K(1 + 2d + d(d+1)/2) − 1, since
-        the MSE fit does not model ẋ's spread).
-    objective : {"likelihood", "mse"}
-        Negative mean log-likelihood of the joint density (thesis Eq. 3.16) or the mean
-        squared velocity error (T-RO 2011, Eq. 16).
+        information criterion −2 log L + p log n of the trained model.  With
+        ``objective="likelihood"`` L is the joint likelihood and p = K(1 + 2d + 2d²) − 1
+        (thesis 3.19); the regression objectives do not model ẋ's spread, so their L is that of
+        Gaussian residuals, n·d·log(MSE/d) + p log n with p = K(1 + 2d + d(d+1)/2) − 1.
+    objective : {"seds_error", "likelihood", "mse"}
+        ``"likelihood"``: the negative mean log-likelihood of the joint density (thesis Eq. 3.16,
+        Def. 3.15).  ``"mse"``: the mean squared velocity error (T-RO 2011, Eq. 16).
+        ``"seds_error"`` (default): the paper's own error measure ē (T-RO 2011, Eq. 23: direction
+        and *relative* speed error per point), smoothed at 0; it is the only one of the three
+        that reaches ē <= 0.19 on LASA (see ``docs/seds.md``).  All three are minimised under
+        the same constraints (3.18), by construction.
     n_restarts : int
-        Number of initial guesses, each optimised; the lowest objective is kept.
+        Number of initial guesses (the first is the arc-length split unless ``init="em"``).
+        Each is optimised for ``screen_iter`` iterations; the best continues to ``max_iter``.
     max_iter : int
-        L-BFGS iteration cap per restart.
+        L-BFGS iteration cap of the kept solution.
     seed : int
-        Seed of every random choice (EM seeding, split jitter).
+        Seed of every random choice (EM seeding, split jitter, regulariser and check points).
     subsample : int or "auto"
-        Keep every ``subsample``-th point of each demonstration for training.  ``"auto"``:
-        the smallest step that leaves at most ``max_points`` points (LASA: 7 × 1000 points,
-        step 7, 1000 points).
+        Block length ``step`` of the subsampling (``_training_data``): every demonstration is
+        cut into blocks of ``step`` samples, each represented by its middle sample with weight
+        ``step``, except blocks holding a slow sample (below ``slow_fraction`` × the demo's
+        median speed), which are kept whole with weight 1.  ``"auto"``: the smallest step that
+        leaves about ``max_points`` blocks (LASA: 7 × 1000 samples → step 7, ≈ 1200 points).
     init : {"mixed", "em", "split"}
-        Initial guesses.  ``"em"``: EM on the joint [x, ẋ] data (k-means++ seeds), one
-        seed per restart.  ``"split"``: every demonstration cut into K pieces of equal arc
-        length, piece k of all demonstrations giving component k (the thesis's
-        alternative, Sec. 3.1.2); further restarts jitter the cut points.  ``"mixed"``
-        (default): the split first, then EM seeds.
+        Initial guesses.  ``"em"``: EM on the joint [x, ẋ] data (k-means++ seeds, one per
+        restart).  ``"split"``: each demonstration cut into K pieces of equal arc length, piece
+        k of all demonstrations giving component k (the thesis's alternative, Sec. 3.1.2);
+        further restarts jitter the cuts.  ``"mixed"``: the split first, then EM seeds.
+        Component parameters come from weighted moments and a least-squares A_k projected onto
+        the constraint set (:func:`_parameters_from_responsibilities`).
     k_range : (int, int)
         Inclusive range of K searched when ``n_components="bic"``.
     tol : float
-        Relative objective-decrease tolerance of L-BFGS-B (its ``ftol``).
+        ``ftol`` of L-BFGS-B (relative decrease of J).
+    screen_iter : int
+        Iterations each restart gets before the best is chosen.
     max_points : int
         Target of ``subsample="auto"``.
+    slow_fraction : float
+        Threshold of the slow samples kept at full resolution (0 disables).
     eps_a : float
-        ε_A, in normalised units: A_k + A_kᵀ ≼ −2ε_A (s_v/s_x) I in data units, a floor on
-        the contraction rate of V = ½‖x − x*‖².
+        ε_A (normalised units): A_k + A_kᵀ ≼ −2ε_A (s_v/s_x) I in data units, a floor under the
+        contraction rate of V = ½‖x − x*‖² everywhere.
     reg : float
         Covariance ridge of the initialisation (EM and initial guesses), normalised units.
     eps_sigma, eps_s : float
-        ε_Σ and ε_S, floors of Σ_k and S_k (normalised units).
+        ε_Σ and ε_S, floors of Σ_k and S_k (normalised units); they keep every covariance
+        positive definite on collinear or duplicated data.
+    min_rate : float
+        λ of the convergence regulariser, in units of 1/(mean demonstration duration): the
+        contraction rate asked of the model at the rate points (``SEDSObjective``).
+    rate_weight : float
+        μ, the regulariser's weight (0 disables it).
+    n_rate_points : int
+        Rate points drawn uniformly in the 1.5× bounding box (the box of
+        :func:`dsmotion.metrics.convergence_rate`).
+    rate_exclusion : float
+        Rate points closer than this fraction of the box diagonal to a training point or to the
+        goal do not count: near the data the data decide.
+    check_convergence : bool
+        After training, integrate ``n_check`` random starts of the 1.5× box for
+        ``check_horizon`` × the longest demonstration's duration; if some do not reach the goal
+        (1 % of the diagonal), add points of their paths to the regulariser and optimise
+        further (at most ``max_repairs`` rounds of ``repair_iter`` iterations).
+    n_check, check_horizon, max_repairs, repair_iter
+        See ``check_convergence``.
 
     Attributes (after :meth:`fit`)
     ------------------------------
@@ -489,76 +759,104 @@ class SEDS:
     metadata_ : dict
         JSON-able training summary for model files.
 
+    Raises
+    ------
+    InvalidParameterError
+        Any option of the wrong type or out of range (the message names it).
+
     Examples
     --------
     >>> from dsmotion.data import load_lasa
-    >>> model = SEDS(n_components=5).fit(load_lasa("Angle"))      # doctest: +SKIP
+    >>> model = SEDS().fit(load_lasa("Angle"))        # doctest: +SKIP
+    >>> SEDS(n_components=6, objective="likelihood")  # doctest: +ELLIPSIS
+    SEDS(n_components=6, objective='likelihood', ...)
     """
 
     def __init__(
         self,
-        n_components: int | str = 6,
-        objective: str = "likelihood",
-        n_restarts: int = 3,
-        max_iter: int = 500,
+        n_components: int | str = 16,
+        objective: str = "seds_error",
+        n_restarts: int = 2,
+        max_iter: int = 400,
         seed: int = 0,
         subsample: int | str = "auto",
         init: str = "mixed",
-        k_range: tuple[int, int] = (1, 8),
+        k_range: tuple[int, int] = (1, 16),
         tol: float = 1e-9,
+        screen_iter: int = 50,
         max_points: int = 1000,
+        slow_fraction: float = 0.2,
         eps_a: float = 1e-2,
         reg: float = 1e-3,
         eps_sigma: float = 1e-4,
         eps_s: float = 1e-4,
+        min_rate: float = 2.0,
+        rate_weight: float = 1.0,
+        n_rate_points: int = 400,
+        rate_exclusion: float = 0.1,
+        check_convergence: bool = True,
+        n_check: int = 500,
+        check_horizon: float = 4.0,
+        max_repairs: int = 3,
+        repair_iter: int = 150,
     ) -> None:
         if isinstance(n_components, str):
             if n_components != "bic":
                 raise InvalidParameterError(
                     f"invalid parameter `n_components`: {n_components!r} (must be a positive int or 'bic')"
                 )
-        elif not _is_int(n_components) or n_components < 1:
-            raise InvalidParameterError(
-                f"invalid parameter `n_components`: {n_components!r} (must be a positive int or 'bic')"
-            )
+            self.n_components: int | str = "bic"
+        else:
+            if not _is_int(n_components) or n_components < 1:
+                raise InvalidParameterError(
+                    f"invalid parameter `n_components`: {n_components!r} (must be a positive int or 'bic')"
+                )
+            self.n_components = int(n_components)
         if not isinstance(objective, str) or objective not in OBJECTIVES:
             raise InvalidParameterError(f"invalid parameter `objective`: {objective!r} (must be one of {OBJECTIVES})")
         if not isinstance(init, str) or init not in INITIALISATIONS:
             raise InvalidParameterError(f"invalid parameter `init`: {init!r} (must be one of {INITIALISATIONS})")
-        for name, v, lo in (("n_restarts", n_restarts, 1), ("max_iter", max_iter, 1), ("max_points", max_points, 2)):
-            if not _is_int(v) or v < lo:
-                raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (must be an int >= {lo})")
-        if not _is_int(seed) or seed < 0:
-            raise InvalidParameterError(f"invalid parameter `seed`: {seed!r} (must be an int >= 0)")
+        self.objective = objective
+        self.init = init
+        self.n_restarts = _integer("n_restarts", n_restarts, 1)
+        self.max_iter = _integer("max_iter", max_iter, 1)
+        self.screen_iter = _integer("screen_iter", screen_iter, 1)
+        self.max_points = _integer("max_points", max_points, 2)
+        self.seed = _integer("seed", seed, 0)
         if isinstance(subsample, str):
             if subsample != "auto":
                 raise InvalidParameterError(f"invalid parameter `subsample`: {subsample!r} (must be an int >= 1 or 'auto')")
-        elif not _is_int(subsample) or subsample < 1:
-            raise InvalidParameterError(f"invalid parameter `subsample`: {subsample!r} (must be an int >= 1 or 'auto')")
+            self.subsample: int | str = "auto"
+        else:
+            self.subsample = _integer("subsample", subsample, 1)
         try:
             k_lo, k_hi = k_range
         except (TypeError, ValueError):
             raise InvalidParameterError(f"invalid parameter `k_range`: {k_range!r} (must be a pair (k_min, k_max))") from None
         if not (_is_int(k_lo) and _is_int(k_hi) and 1 <= k_lo <= k_hi):
             raise InvalidParameterError(f"invalid parameter `k_range`: {k_range!r} (must be ints with 1 <= k_min <= k_max)")
-        self.n_components = n_components if isinstance(n_components, str) else int(n_components)
-        self.objective = objective
-        self.n_restarts = int(n_restarts)
-        self.max_iter = int(max_iter)
-        self.seed = int(seed)
-        self.subsample = subsample if isinstance(subsample, str) else int(subsample)
-        self.init = init
         self.k_range = (int(k_lo), int(k_hi))
-        self.tol = _positive("tol", tol)
-        self.max_points = int(max_points)
-        self.eps_a = _positive("eps_a", eps_a)
-        self.reg = _positive("reg", reg)
-        self.eps_sigma = _positive("eps_sigma", eps_sigma)
-        self.eps_s = _positive("eps_s", eps_s)
+        self.tol = _number("tol", tol, True)
+        self.slow_fraction = _number("slow_fraction", slow_fraction, False)
+        self.eps_a = _number("eps_a", eps_a, True)
+        self.reg = _number("reg", reg, True)
+        self.eps_sigma = _number("eps_sigma", eps_sigma, True)
+        self.eps_s = _number("eps_s", eps_s, True)
         if self.reg <= max(self.eps_sigma, self.eps_s):
             raise InvalidParameterError(
-                f"invalid parameter `reg`: {reg!r} (must exceed eps_sigma and eps_s so initial covariances clear their floors)"
+                f"invalid parameter `reg`: {reg!r} (must exceed eps_sigma and eps_s, so initial covariances clear their floors)"
             )
+        self.min_rate = _number("min_rate", min_rate, False)
+        self.rate_weight = _number("rate_weight", rate_weight, False)
+        self.n_rate_points = _integer("n_rate_points", n_rate_points, 0)
+        self.rate_exclusion = _number("rate_exclusion", rate_exclusion, False)
+        if not isinstance(check_convergence, (bool, np.bool_)):
+            raise InvalidParameterError(f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)")
+        self.check_convergence = bool(check_convergence)
+        self.n_check = _integer("n_check", n_check, 1)
+        self.check_horizon = _number("check_horizon", check_horizon, True)
+        self.max_repairs = _integer("max_repairs", max_repairs, 0)
+        self.repair_iter = _integer("repair_iter", repair_iter, 1)
 
     def __repr__(self) -> str:
         return (
@@ -583,11 +881,13 @@ class SEDS:
 
     @property
     def metadata_(self) -> dict[str, Any]:
+        """JSON-able training summary (method, options that matter, diagnostics)."""
         r = self.result_
         return {
             "method": "seds",
             "objective": r.objective,
             "n_components": r.n_components,
+            "n_parameters": r.n_parameters,
             "objective_value": r.objective_value,
             "n_iter": r.n_iter,
             "n_restarts": r.n_restarts,
@@ -595,32 +895,43 @@ class SEDS:
             "init": self.init,
             "converged": r.converged,
             "train_time_s": r.train_time_s,
+            "cpu_time_s": r.cpu_time_s,
             "n_train_points": r.n_train_points,
             "subsample": r.subsample,
             "position_scale": r.position_scale,
             "velocity_scale": r.velocity_scale,
             "seed": r.seed,
             "max_iter": self.max_iter,
+            "eps_a": self.eps_a,
             "bic": None if r.bic is None else {str(k): float(v) for k, v in r.bic.items()},
+            "convergence_check": dict(r.convergence_check),
         }
 
     def fit(self, demonstrations: Demonstrations | Trajectory) -> SEDSModel:
         """Train on ``demonstrations`` and return the :class:`~dsmotion.SEDSModel` (also ``self.model_``).
+
+        The model's goal is the demonstrations' goal; training happens in goal-centred,
+        normalised coordinates (module docstring).
 
         Raises
         ------
         InvalidInputError
             ``demonstrations`` is not a Demonstrations or a Trajectory.
         DemonstrationError
-            No motion in the data (all positions equal, or all velocities zero).
+            No motion in the data (every position the same, or every velocity zero).
         InvalidParameterError
-            ``n_components`` (or the whole ``k_range``) asks for more components than the data
+            ``n_components`` (or all of ``k_range``) asks for more components than the data
             support: fewer than 2 distinct training points per component.
         """
-        t0 = time.perf_counter()
+        with _blas_single_thread():
+            return self._fit(demonstrations)
+
+    # --- internals ------------------------------------------------------------------------------
+    def _fit(self, demonstrations: Demonstrations | Trajectory) -> SEDSModel:
+        t0, c0 = time.perf_counter(), time.process_time()
         demos = self._as_demos(demonstrations)
         goal = np.asarray(demos.goal, dtype=np.float64)
-        X, V, segments, step = self._training_data(demos, goal)
+        X, V, W, segments, step = self._training_data(demos, goal)
         n, d = X.shape
         sx = float(np.sqrt(np.mean((X - X.mean(axis=0)) ** 2)))
         sv = float(np.sqrt(np.mean(V**2)))
@@ -629,11 +940,16 @@ class SEDS:
         if not sv > 0:
             raise DemonstrationError("the demonstrations do not move: every training velocity is zero")
         Xn, Vn = X / sx, V / sv
-        segs_n = [s / sx for s in segments]
+        ctx = {
+            "X": Xn,
+            "V": Vn,
+            "w": W,
+            "segs": [seg / sx for seg in segments],
+            "rate": self._rate_points(demos, goal, Xn, sx, sv),
+        }
         n_distinct = int(np.unique(np.round(np.hstack([Xn, Vn]), 12), axis=0).shape[0])
         k_max_data = n_distinct // 2
-        rng_root = np.random.SeedSequence(self.seed)
-
+        ss = np.random.SeedSequence(self.seed)
         bic: dict[int, float] | None = None
         if self.n_components == "bic":
             lo, hi = self.k_range
@@ -644,9 +960,9 @@ class SEDS:
                 )
             hi = min(hi, k_max_data)
             bic = {}
-            best = None
-            for K, ss in zip(range(lo, hi + 1), rng_root.spawn(hi - lo + 1)):
-                fit = self._fit_k(Xn, Vn, segs_n, K, ss)
+            best: tuple[int, dict[str, Any]] | None = None
+            for K, ssk in zip(range(lo, hi + 1), ss.spawn(hi - lo + 1)):
+                fit = self._fit_k(ctx, K, ssk)
                 bic[K] = self._bic(fit, n, d, K)
                 if best is None or bic[K] < bic[best[0]]:
                     best = (K, fit)
@@ -657,41 +973,51 @@ class SEDS:
             if K > k_max_data:
                 raise InvalidParameterError(
                     f"invalid parameter `n_components`: {K} components need at least {2 * K} distinct training points, "
-                    f"the demonstrations give {n_distinct} (subsample step {step}); lower n_components or the subsample step"
+                    f"the demonstrations give {n_distinct} (subsample step {step}); lower n_components or subsample"
                 )
-            fit = self._fit_k(Xn, Vn, segs_n, K, rng_root)
-        params = fit["params"]
-        model = SEDSModel(
+            fit = self._fit_k(ctx, K, ss)
+        model = self._model_from(fit["params"], sx, sv, goal)
+        check: dict[str, Any] = {"rounds": 0, "reached": None, "n_starts": 0}
+        if self.check_convergence:
+            model, check = self._check_and_repair(fit, model, demos, goal, sx, sv)
+        t = 2 * d * (d + 1) // 2 + d * (d - 1) // 2 + (d * (d + 1) // 2 if self.objective == "likelihood" else 0)
+        self._model = model
+        self._result = SEDSResult(
+            objective=self.objective,
+            objective_value=float(fit["value"]),
+            n_components=K,
+            n_parameters=K * (1 + d + t),
+            n_iter=fit["n_iter"],
+            n_evaluations=fit["n_eval"],
+            n_restarts=len(fit["values"]),
+            restart_values=[float(v) for v in fit["values"]],
+            restart_inits=fit["inits"],
+            best_restart=fit["best"],
+            converged=fit["converged"],
+            message=fit["message"],
+            train_time_s=time.perf_counter() - t0,
+            cpu_time_s=time.process_time() - c0,
+            n_train_points=n,
+            subsample=step,
+            position_scale=sx,
+            velocity_scale=sv,
+            bic=bic,
+            convergence_check=check,
+            seed=self.seed,
+        )
+        return model
+
+    @staticmethod
+    def _model_from(params: dict[str, np.ndarray], sx: float, sv: float, goal: np.ndarray) -> SEDSModel:
+        """The core model in data units: μ = s_x μ' + x*, Σ = s_x² Σ', A = (s_v/s_x) A'."""
+        return SEDSModel(
             params["priors"],
             sx * params["means"] + goal,
             sx * sx * params["covariances"],
             (sv / sx) * params["a"],
             goal,
         )
-        self._model = model
-        self._result = SEDSResult(
-            objective=self.objective,
-            objective_value=fit["value"],
-            n_components=K,
-            n_iter=fit["n_iter"],
-            n_evaluations=fit["n_eval"],
-            n_restarts=len(fit["values"]),
-            restart_values=fit["values"],
-            restart_inits=fit["inits"],
-            best_restart=fit["best"],
-            converged=fit["converged"],
-            message=fit["message"],
-            train_time_s=time.perf_counter() - t0,
-            n_train_points=n,
-            subsample=step,
-            position_scale=sx,
-            velocity_scale=sv,
-            bic=bic,
-            seed=self.seed,
-        )
-        return model
 
-    # --- internals ------------------------------------------------------------------------------
     @staticmethod
     def _as_demos(demonstrations: Any) -> Demonstrations:
         if isinstance(demonstrations, Demonstrations):
@@ -703,28 +1029,98 @@ class SEDS:
         )
 
     def _training_data(self, demos: Demonstrations, goal: np.ndarray):
+        """Goal-centred training points with weights that make weighted means estimate the
+        means over all the demonstrations' samples.
+
+        Each demonstration is cut into blocks of ``step`` consecutive samples.  A block holding
+        a *slow* sample (speed below ``slow_fraction`` × the demonstration's median speed: the
+        start from rest, the arrival) is kept whole, each sample with weight 1; any other block
+        is represented by its middle sample with weight equal to the block's length.  The
+        relative error of ē varies fastest at the slow samples, which is where a plain
+        every-``step``-th subsample estimates the full-data objective worst.
+
+        Returns
+        -------
+        X, V : ndarray, shape (n, d)
+        w : ndarray, shape (n,)
+            Weights summing to 1.
+        segments : list of ndarray
+            The kept points of each demonstration, in order (for the split initialisation).
+        step : int
+        """
         total = sum(tr.n_points for tr in demos)
         step = max(1, -(-total // self.max_points)) if self.subsample == "auto" else int(self.subsample)
-        xs, vs, segs = [], [], []
+        xs, vs, ws, segs = [], [], [], []
         for tr in demos:
             P = np.asarray(tr.positions, dtype=np.float64) - goal
-            idx = np.arange(0, P.shape[0], step)
-            xs.append(P[idx])
-            vs.append(np.asarray(tr.velocities, dtype=np.float64)[idx])
-            segs.append(P[idx])
-        X, V = np.concatenate(xs), np.concatenate(vs)
+            Vt = np.asarray(tr.velocities, dtype=np.float64)
+            T = P.shape[0]
+            speed = np.linalg.norm(Vt, axis=1)
+            if self.slow_fraction > 0 and step > 1:
+                slow = speed < self.slow_fraction * float(np.median(speed))
+            else:
+                slow = np.zeros(T, dtype=bool)
+            starts = np.arange(0, T, step)
+            ends = np.minimum(starts + step, T)
+            has_slow = np.add.reduceat(slow.astype(np.int64), starts) > 0
+            idx: list[np.ndarray] = []
+            wts: list[np.ndarray] = []
+            for b0, b1, sl in zip(starts, ends, has_slow):
+                if sl:
+                    idx.append(np.arange(b0, b1))
+                    wts.append(np.ones(b1 - b0))
+                else:
+                    idx.append(np.array([(b0 + b1 - 1) // 2]))
+                    wts.append(np.array([float(b1 - b0)]))
+            ii = np.concatenate(idx)
+            xs.append(P[ii])
+            vs.append(Vt[ii])
+            ws.append(np.concatenate(wts))
+            segs.append(P[ii])
+        X, V, w = np.concatenate(xs), np.concatenate(vs), np.concatenate(ws)
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(V))):
             raise DemonstrationError("the demonstrations contain NaN or Inf positions or velocities")
-        return X, V, segs, step
+        return X, V, w / w.sum(), segs, step
 
-    def _initial_guesses(self, Xn, Vn, segs_n, K, ss: np.random.SeedSequence) -> list[tuple[str, dict[str, np.ndarray]]]:
+    def _box(self, demos: Demonstrations):
+        lo, hi = demos.bounding_box()
+        diag = float(np.linalg.norm(hi - lo))
+        return 0.5 * (lo + hi), 0.75 * (hi - lo), diag
+
+    def _rate_points(self, demos: Demonstrations, goal: np.ndarray, Xn: np.ndarray, sx: float, sv: float):
+        """Rate points of the regulariser (normalised units), λ' (normalised rate) and the mask.
+
+        Uniform in the demonstrations' bounding box scaled 1.5× about its centre; a point counts
+        (mask 1) when it is farther than ``rate_exclusion`` × diagonal from every training point;
+        points that close to the goal are dropped."""
+        duration = float(np.mean(demos.durations()))
+        lam = self.min_rate / duration * sx / sv if duration > 0 else 0.0
+        if self.n_rate_points == 0 or self.rate_weight == 0 or lam == 0:
+            return None, lam, None
+        from scipy.spatial import cKDTree
+
+        centre, half, diag = self._box(demos)
+        half = np.maximum(half, 0.05 * diag)  # a flat box (collinear data) still gets a volume
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7]))
+        U = (centre - goal + half * rng.uniform(-1.0, 1.0, size=(self.n_rate_points, Xn.shape[1]))) / sx
+        excl = max(self.rate_exclusion * diag / sx, 1e-12)
+        keep = np.linalg.norm(U, axis=1) > excl
+        U = U[keep]
+        if U.shape[0] == 0:
+            return None, lam, None
+        far = (cKDTree(Xn).query(U)[0] > excl).astype(np.float64)
+        return U, lam, far
+
+    def _initial_guesses(self, ctx, K: int, ss: np.random.SeedSequence) -> list[tuple[str, dict[str, np.ndarray]]]:
+        Xn, Vn, w = ctx["X"], ctx["V"], ctx["w"]
         margin = 2.0 * self.eps_a
-        fr = _arc_fractions(segs_n)
+        fr = _arc_fractions(ctx["segs"])
         rng = np.random.default_rng(ss)
         out: list[tuple[str, dict[str, np.ndarray]]] = []
         Z = np.hstack([Xn, Vn])
+        wn = w * len(w)  # mean 1
         for r in range(self.n_restarts):
-            use_split = (self.init == "split") or (self.init == "mixed" and r == 0)
+            use_split = self.init == "split" or (self.init == "mixed" and r == 0)
             if use_split:
                 if r == 0:
                     resp = _split_responsibilities(fr, K)
@@ -734,57 +1130,197 @@ class SEDS:
                     cuts = [np.sort(np.clip(base + rng.uniform(-0.4, 0.4, K - 1) / K, 0.0, 1.0)) for _ in fr]
                     resp = _split_responsibilities(fr, K, cuts)
                     name = f"split-jitter{r}"
-                # a part left empty (very short demos) takes a point from the largest part
+                # a part left empty (very short demonstrations) takes a point from the largest one
                 for k in np.flatnonzero(resp.sum(axis=1) == 0):
                     big = int(np.argmax(resp.sum(axis=1)))
                     i = int(np.flatnonzero(resp[big])[0])
                     resp[:, i] = 0.0
                     resp[k, i] = 1.0
             else:
-                g = fit_gmm(Z, K, rng, reg=self.reg, max_iter=100, tol=1e-5)
-                resp = g.responsibilities
+                resp = fit_gmm(Z, K, rng, reg=self.reg, max_iter=100, tol=1e-5).responsibilities
                 name = f"em{r}"
-            out.append((name, _parameters_from_responsibilities(Xn, Vn, resp, self.reg, margin)))
+            out.append((name, _parameters_from_responsibilities(Xn, Vn, resp * wn, self.reg, margin)))
         return out
 
-    def _fit_k(self, Xn, Vn, segs_n, K, ss) -> dict[str, Any]:
-        prob = SEDSObjective(Xn, Vn, K, self.objective, eps_a=self.eps_a, eps_sigma=self.eps_sigma, eps_s=self.eps_s)
-        best: dict[str, Any] | None = None
-        values, inits = [], []
+    def _problem(self, ctx, K: int, rate=None) -> SEDSObjective:
+        U, lam, far = ctx["rate"] if rate is None else rate
+        return SEDSObjective(
+            ctx["X"],
+            ctx["V"],
+            K,
+            self.objective,
+            weights=ctx["w"],
+            eps_a=self.eps_a,
+            eps_sigma=self.eps_sigma,
+            eps_s=self.eps_s,
+            rate_points=U,
+            min_rate=lam,
+            rate_weight=self.rate_weight,
+            far=far,
+        )
+
+    def _minimize(self, prob: SEDSObjective, theta0: np.ndarray, max_iter: int):
+        """L-BFGS-B on θ; a non-finite evaluation is reported as a huge value so the line search backs off."""
+
+        def fun(th: np.ndarray) -> tuple[float, np.ndarray]:
+            J, g = prob.value_and_grad(th)
+            if not (np.isfinite(J) and np.all(np.isfinite(g))):
+                return 1e30, np.zeros_like(th)
+            return J, g
+
+        res = minimize(
+            fun,
+            theta0,
+            jac=True,
+            method="L-BFGS-B",
+            options={"maxiter": int(max_iter), "ftol": self.tol, "gtol": 1e-7, "maxcor": 20},
+        )
+        theta, val = res.x, float(res.fun)
+        if not (val < 1e30 and np.all(np.isfinite(theta))):
+            theta, val = theta0, float(prob(theta0))
+        return theta, val, res
+
+    def _fit_k(self, ctx, K: int, ss: np.random.SeedSequence) -> dict[str, Any]:
+        prob = self._problem(ctx, K)
+        guesses = self._initial_guesses(ctx, K, ss)
+        screen = self.max_iter if len(guesses) == 1 else min(self.screen_iter, self.max_iter)
+        runs = []
         n_eval = 0
-        for r, (name, p0) in enumerate(self._initial_guesses(Xn, Vn, segs_n, K, ss)):
+        for name, p0 in guesses:
             theta0 = prob.blocks_from_parameters(p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"])
-            res = minimize(
-                prob.value_and_grad,
-                theta0,
-                jac=True,
-                method="L-BFGS-B",
-                options={"maxiter": self.max_iter, "ftol": self.tol, "gtol": 1e-6, "maxcor": 20},
-            )
+            theta, val, res = self._minimize(prob, theta0, screen)
             n_eval += int(res.nfev)
-            val = float(res.fun)
-            theta = res.x
-            if not (np.isfinite(val) and np.all(np.isfinite(theta))):  # fall back to the initial guess
-                theta, val = theta0, prob(theta0)
-            values.append(val)
-            inits.append(name)
-            if best is None or val < best["value"]:
-                best = {
-                    "value": val,
-                    "theta": theta,
-                    "n_iter": int(res.nit),
-                    "best": r,
-                    "converged": bool(res.success),
-                    "message": str(res.message),
-                }
-        assert best is not None
-        best.update(values=values, inits=inits, n_eval=n_eval, params=prob.parameters(best["theta"]), problem=prob)
-        return best
+            runs.append((val, theta, res, name))
+        values = [r[0] for r in runs]
+        ib = int(np.argmin(values))
+        val, theta, res, _ = runs[ib]
+        n_iter = int(res.nit)
+        if screen < self.max_iter and not res.success:
+            theta, val, res = self._minimize(prob, theta, self.max_iter - screen)
+            n_eval += int(res.nfev)
+            n_iter += int(res.nit)
+        return {
+            "value": val,
+            "theta": theta,
+            "n_iter": n_iter,
+            "best": ib,
+            "converged": bool(res.success),
+            "message": str(res.message),
+            "values": values,
+            "inits": [r[3] for r in runs],
+            "n_eval": n_eval,
+            "params": prob.parameters(theta),
+            "problem": prob,
+        }
+
+    def _check_and_repair(self, fit, model, demos, goal, sx, sv):
+        """Integrate random starts of the 1.5× bounding box; where some do not reach the goal in
+        time, add points of their paths to the convergence regulariser and optimise further.
+
+        The ``n_check`` starts (uniform in the box of :func:`dsmotion.metrics.convergence_rate`,
+        own seed) are integrated by RK4 with the metric's step (5 × longest duration / 2000)
+        for ``check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of
+        the box diagonal.  A repair round adds 8 points of each failed path as rate points that
+        must contract at rate λ and continues L-BFGS from the current θ for ``repair_iter``
+        iterations.
+        """
+        centre, half, diag = self._box(demos)
+        tol = 0.01 * diag
+        t_long = float(np.max(demos.durations()))
+        dt = 5.0 * t_long / 2000.0
+        n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 11]))
+        starts = centre + half * rng.uniform(-1.0, 1.0, size=(self.n_check, demos.dim))
+        starts = starts[np.linalg.norm(starts - goal, axis=1) > tol]
+        prob: SEDSObjective = fit["problem"]
+        can_repair = prob.min_rate > 0 and self.rate_weight > 0
+        rounds = 0
+        while True:
+            reached, samples = _reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
+            frac = float(np.mean(reached)) if reached.size else 1.0
+            if reached.all() or rounds >= self.max_repairs or not can_repair:
+                break
+            rounds += 1
+            new = (samples.reshape(-1, demos.dim) - goal) / sx
+            new = new[np.linalg.norm(new, axis=1) > tol / sx]
+            d = demos.dim
+            U_old = prob._U if prob._U is not None else np.empty((0, d))
+            far_old = prob._far if prob._U is not None else np.empty(0)
+            prob = SEDSObjective(
+                prob.X,
+                prob.V,
+                prob.K,
+                prob.objective,
+                weights=prob.weights,
+                eps_a=prob.eps_a,
+                eps_sigma=prob.eps_sigma,
+                eps_s=prob.eps_s,
+                rate_points=np.vstack([U_old, new]),
+                min_rate=prob.min_rate,
+                rate_weight=self.rate_weight,
+                far=np.concatenate([far_old, np.ones(len(new))]),
+            )
+            theta, val, res = self._minimize(prob, fit["theta"], self.repair_iter)
+            fit.update(
+                theta=theta,
+                value=val,
+                params=prob.parameters(theta),
+                problem=prob,
+                converged=bool(res.success),
+                message=str(res.message),
+            )
+            fit["n_eval"] += int(res.nfev)
+            fit["n_iter"] += int(res.nit)
+            model = self._model_from(fit["params"], sx, sv, goal)
+        return model, {"rounds": rounds, "reached": frac, "n_starts": int(starts.shape[0])}
 
     def _bic(self, fit: dict[str, Any], n: int, d: int, K: int) -> float:
+        prob: SEDSObjective = fit["problem"]
         if self.objective == "likelihood":
             p = K * (1 + 2 * d + 2 * d * d) - 1
-            return float(2.0 * n * fit["value"] + p * np.log(n))
+            nll = -float(np.dot(prob.weights, prob.log_likelihoods(fit["theta"])))
+            return float(2.0 * n * nll + p * np.log(n))
         p = K * (1 + 2 * d + d * (d + 1) // 2) - 1
-        mse = max(fit["value"] / d, 1e-300)
-        return float(n * d * np.log(mse) + p * np.log(n))
+        F = prob.velocities(fit["theta"])
+        mse = float(np.dot(prob.weights, np.sum((F - prob.V) ** 2, axis=1))) / d
+        return float(n * d * np.log(max(mse, 1e-300)) + p * np.log(n))
+
+
+def _reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
+    """RK4 from every start (rows frozen once within ``tol`` of ``goal``).
+
+    Returns
+    -------
+    reached : ndarray of bool, shape (n,)
+    samples : ndarray, shape (n_failed, n_samples, d)
+        Positions of the failed rows at ``n_samples`` evenly spaced times (the last is the end).
+    """
+    X = np.array(starts, dtype=np.float64, copy=True)
+    n = X.shape[0]
+    reached = np.linalg.norm(X - goal, axis=1) <= tol
+    active = np.flatnonzero(~reached)
+    at = set(np.linspace(0, n_steps, n_samples + 1).astype(int)[1:].tolist())
+    rec = []
+    f = model.velocity_batch
+    for k in range(1, n_steps + 1):
+        if active.size == 0:
+            break
+        Y = X[active]
+        k1 = f(Y)
+        k2 = f(Y + 0.5 * dt * k1)
+        k3 = f(Y + 0.5 * dt * k2)
+        k4 = f(Y + dt * k3)
+        Y = Y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        X[active] = Y
+        hit = np.linalg.norm(Y - goal, axis=1) <= tol
+        reached[active[hit]] = True
+        active = active[~hit]
+        if k in at:
+            rec.append(X.copy())
+    failed = ~reached
+    if not failed.any():
+        return reached, np.empty((0, n_samples, X.shape[1]))
+    while len(rec) < n_samples:
+        rec.append(X.copy())
+    samples = np.stack([r[failed] for r in rec], axis=1)
+    return reached, samples

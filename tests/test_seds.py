@@ -1,0 +1,437 @@
+"""SEDS training (dsmotion.models.seds): objectives and gradients, the parametrisation's
+constraints, scaling, initialisation, LASA quality, degenerate data and rejected options."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+import dsmotion
+from dsmotion.data import Demonstrations, load_lasa
+from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.metrics import convergence_rate, seds_error
+from dsmotion.models import make_learner
+from dsmotion.models._gmm import fit_gmm, gaussian_log_densities
+from dsmotion.models.seds import OBJECTIVES, SEDS, SEDSObjective, _split_responsibilities
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def _problem(d, objective, K=3, n=60, seed=0, with_rate=False):
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n, d))
+    V = -X @ rng.normal(size=(d, d)).T * 0.5 + 0.3 * rng.normal(size=(n, d))
+    kw = {}
+    if with_rate:
+        U = 2.0 * rng.normal(size=(40, d))
+        kw = dict(rate_points=U, min_rate=3.0, rate_weight=0.7, far=(rng.random(40) > 0.3).astype(float))
+    w = rng.random(n) + 0.5
+    return SEDSObjective(X, V, K, objective, weights=w, **kw), rng
+
+
+def _fd_error(prob, theta):
+    """Smallest (over step sizes) max-abs difference between the analytic gradient and central
+    finite differences, relative to the gradient's largest entry."""
+    _, g = prob.value_and_grad(theta)
+    best = np.inf
+    for h in (1e-5, 1e-6, 1e-7):
+        fd = np.empty_like(theta)
+        for i in range(theta.size):
+            e = np.zeros_like(theta)
+            e[i] = h
+            fd[i] = (prob(theta + e) - prob(theta - e)) / (2 * h)
+        best = min(best, float(np.max(np.abs(fd - g)) / np.max(np.abs(g))))
+    return best
+
+
+def line_demos(n=200, start=(4.0, 3.0), dt=0.01):
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return Demonstrations.from_arrays([(1.0 - s) * np.asarray(start)], dt=dt)
+
+
+def synthetic_demos(d, n_demos=4, n_points=250, seed=0):
+    """Demonstrations of a nonlinear stable system in d dimensions: a rotating contraction whose
+    rotation rate depends on the distance to the goal (0)."""
+    rng = np.random.default_rng(seed)
+    S = rng.normal(size=(d, d))
+    S = 0.8 * (S - S.T)
+    dt = 0.02
+    out = []
+    for _ in range(n_demos):
+        x = rng.normal(size=d) * 2.0
+        P = [x]
+        for _ in range(n_points - 1):
+            r = np.linalg.norm(x)
+            x = x + dt * (-x + np.tanh(r) * (S @ x))
+            P.append(x)
+        out.append(np.array(P))
+    return Demonstrations.from_arrays(out, dt=dt, goal=np.zeros(d), goal_tolerance=np.inf)
+
+
+def _assert_stable(model):
+    A = np.asarray(model.a)
+    lam = np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2))
+    assert np.all(lam < 0), lam.max()
+
+
+# ---------------------------------------------------------------------------------------------
+# objectives and gradients
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("d", [2, 3, 7])
+@pytest.mark.parametrize("objective", OBJECTIVES)
+@pytest.mark.parametrize("with_rate", [False, True])
+def test_gradient_matches_central_differences(d, objective, with_rate):
+    prob, rng = _problem(d, objective, with_rate=with_rate, seed=d)
+    theta = 0.5 * rng.normal(size=prob.size)
+    assert _fd_error(prob, theta) < 1e-5
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_free_slope_gradient(objective):
+    """∂J/∂A of the free-A entry point (used by the constrained-solver comparison)."""
+    prob, rng = _problem(3, objective, with_rate=True, seed=11)
+    theta = 0.5 * rng.normal(size=prob.size)
+    A = -np.eye(3) + 0.4 * rng.normal(size=(prob.K, 3, 3))
+    J, _, GA = prob.value_and_grad_free_a(theta, A)
+    assert J == pytest.approx(prob.value_and_grad_free_a(theta, A)[0])
+    fd = np.empty_like(A)
+    h = 1e-6
+    for idx in np.ndindex(A.shape):
+        E = np.zeros_like(A)
+        E[idx] = h
+        fd[idx] = (prob.value_and_grad_free_a(theta, A + E)[0] - prob.value_and_grad_free_a(theta, A - E)[0]) / (2 * h)
+    assert np.max(np.abs(fd - GA)) <= 1e-6 * np.max(np.abs(GA))
+    # with the A of θ itself the two entry points agree
+    A_theta = prob.parameters(theta)["a"]
+    assert prob.value_and_grad_free_a(theta, A_theta)[0] == pytest.approx(prob(theta), rel=1e-12)
+
+
+def test_likelihood_value_matches_the_joint_gaussian_mixture():
+    """J (thesis 3.16) against scipy's multivariate normal of the joint covariance built
+    from (3.3): Σ_ẋx = AΣ, Σ_ẋẋ = AΣAᵀ + S, μ_ẋ = Aμ."""
+    prob, rng = _problem(3, "likelihood", K=4)
+    theta = 0.5 * rng.normal(size=prob.size)
+    p = prob.parameters(theta)
+    Z = np.hstack([prob.X, prob.V])
+    dens = np.zeros(prob.n)
+    for k in range(prob.K):
+        A, S = p["a"][k], p["covariances"][k]
+        cov = np.block([[S, S @ A.T], [A @ S, A @ S @ A.T + p["s"][k]]])
+        mean = np.concatenate([p["means"][k], A @ p["means"][k]])
+        dens += p["priors"][k] * multivariate_normal(mean, cov).pdf(Z)
+    expected = -np.dot(prob.weights, np.log(dens))
+    assert prob(theta) == pytest.approx(expected, rel=1e-10)
+    assert np.allclose(prob.log_likelihoods(theta), np.log(dens), rtol=1e-10)
+
+
+def test_regression_objectives_match_the_core_model():
+    """MSE (T-RO Eq. 16) and the smoothed ē computed through the Rust SEDSModel."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(80, 2)) * 2
+    V = -X + 0.2 * rng.normal(size=(80, 2))
+    for objective in ("mse", "seds_error"):
+        prob = SEDSObjective(X, V, 3, objective, tau=1e-12)
+        theta = 0.4 * rng.normal(size=prob.size)
+        p = prob.parameters(theta)
+        model = dsmotion.SEDSModel(p["priors"], p["means"], p["covariances"], p["a"], np.zeros(2))
+        F = model.velocity_batch(X)
+        assert np.allclose(F, prob.velocities(theta), rtol=1e-10, atol=1e-12)
+        if objective == "mse":
+            assert prob(theta) == pytest.approx(np.mean(np.sum((F - V) ** 2, axis=1)), rel=1e-10)
+        else:
+            demos = Demonstrations.from_arrays([X], velocities_list=[V], dt=0.01, goal_tolerance=np.inf)
+            assert prob(theta) == pytest.approx(seds_error(model, demos), rel=1e-7)
+
+
+def test_convergence_regulariser_value():
+    prob, rng = _problem(2, "mse", with_rate=True)
+    theta = 0.5 * rng.normal(size=prob.size)
+    base = SEDSObjective(prob.X, prob.V, prob.K, "mse", weights=prob.weights)
+    U = prob._U
+    f = _velocities_at(prob, theta, U)
+    rho = -np.sum(U * f, axis=1) / np.sum(U * U, axis=1)
+    slack = np.maximum(prob.min_rate - rho, 0.0) * prob._far
+    expected = prob.rate_weight * np.mean((slack / prob.min_rate) ** 2)
+    assert prob(theta) - base(theta) == pytest.approx(expected, rel=1e-10)
+
+
+def _velocities_at(prob, theta, U):
+    p = prob.parameters(theta)
+    model = dsmotion.SEDSModel(p["priors"], p["means"], p["covariances"], p["a"], np.zeros(prob.d))
+    return model.velocity_batch(U)
+
+
+# ---------------------------------------------------------------------------------------------
+# the parametrisation
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("d", [1, 2, 7])
+def test_every_parameter_vector_is_feasible(d):
+    """Constraints (3.18) hold by construction, even for wild θ, and the core accepts them."""
+    prob = SEDSObjective(np.ones((5, d)), np.ones((5, d)), 4, "likelihood", eps_a=1e-2)
+    rng = np.random.default_rng(d)
+    for scale in (1e-3, 1.0, 30.0):
+        theta = scale * rng.normal(size=prob.size)
+        p = prob.parameters(theta)
+        A = p["a"]
+        assert np.all(np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2)) <= -2e-2 * (1 - 1e-9))
+        assert np.all(np.linalg.eigvalsh(p["covariances"]) >= 1e-4 * (1 - 1e-9))
+        assert np.all(np.linalg.eigvalsh(p["s"]) >= 1e-4 * (1 - 1e-9))
+        assert p["priors"].sum() == pytest.approx(1.0) and np.all(p["priors"] > 0)
+        model = dsmotion.SEDSModel(p["priors"], p["means"], p["covariances"], A, np.zeros(d))
+        assert model.dim == d
+
+
+def test_parameters_round_trip_and_projection():
+    prob = SEDSObjective(np.ones((5, 3)), np.ones((5, 3)), 2, "likelihood")
+    rng = np.random.default_rng(1)
+    theta = rng.normal(size=prob.size)
+    p = prob.parameters(theta)
+    back = prob.parameters(prob.blocks_from_parameters(p["priors"], p["means"], p["covariances"], p["a"], p["s"]))
+    for key in p:
+        assert np.allclose(back[key], p[key], atol=1e-9), key
+    # an unstable A is projected just inside the constraint set
+    A_bad = np.stack([np.eye(3), np.diag([1.0, -2.0, 0.0])])
+    q = prob.parameters(prob.blocks_from_parameters(p["priors"], p["means"], p["covariances"], A_bad, p["s"]))
+    assert np.all(np.linalg.eigvalsh(q["a"] + np.swapaxes(q["a"], 1, 2)) < 0)
+
+
+def test_model_is_mapped_back_to_data_units_exactly():
+    """f_data(x) = s_v f'((x − x*)/s_x) with A = (s_v/s_x)A', μ = s_x μ' + x*, Σ = s_x² Σ'."""
+    demos = load_lasa("Angle").shifted([30.0, -20.0])
+    learner = SEDS(n_components=4, n_restarts=1, max_iter=20, check_convergence=False)
+    model = learner.fit(demos)
+    r = learner.result_
+    assert np.allclose(model.goal, demos.goal)
+    X, _ = demos.stacked()
+    prob = SEDSObjective((X - demos.goal) / r.position_scale, np.zeros_like(X), 4, "mse")
+    # rebuild θ from the model itself in normalised units and compare velocities
+    p_norm = dict(
+        priors=np.asarray(model.priors),
+        means=(np.asarray(model.means) - demos.goal) / r.position_scale,
+        covariances=np.asarray(model.covariances) / r.position_scale**2,
+        a=np.asarray(model.a) * r.position_scale / r.velocity_scale,
+    )
+    theta = prob.blocks_from_parameters(**p_norm)
+    assert np.allclose(model.velocity_batch(X), r.velocity_scale * prob.velocities(theta), rtol=1e-8, atol=1e-9)
+    assert np.allclose(model.velocity(demos.goal), 0.0, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# initialisation
+# ---------------------------------------------------------------------------------------------
+def test_em_matches_sklearn():
+    sklearn_mixture = pytest.importorskip("sklearn.mixture")
+    rng = np.random.default_rng(0)
+    Z = np.vstack([rng.normal(size=(150, 3)) * 0.3 + c for c in ([0, 0, 0], [3, 0, 1], [0, 4, -2])])
+    ours = max((fit_gmm(Z, 3, np.random.default_rng(s), reg=1e-6, max_iter=300, tol=1e-9) for s in range(3)),
+               key=lambda g: g.mean_log_likelihood)
+    ref = sklearn_mixture.GaussianMixture(3, reg_covar=1e-6, n_init=3, random_state=0, tol=1e-9).fit(Z)
+    assert ours.mean_log_likelihood == pytest.approx(ref.score(Z), abs=1e-4)
+    ll = np.log(ours.weights)[:, None] + gaussian_log_densities(Z, ours.means, ours.covariances)
+    assert np.allclose(ours.responsibilities.sum(axis=0), 1.0)
+    assert np.all(np.isfinite(ll))
+
+
+def test_em_survives_duplicated_and_collinear_data():
+    Z = np.repeat(np.c_[np.linspace(0, 1, 10), np.zeros(10)], 5, axis=0)
+    g = fit_gmm(Z, 4, np.random.default_rng(0), reg=1e-3)
+    assert np.all(np.isfinite(g.covariances)) and np.all(np.linalg.eigvalsh(g.covariances) > 0)
+
+
+def test_split_initialisation_cuts_by_arc_length():
+    fr = [np.linspace(0, 1, 9), np.array([0.0, 0.1, 0.9, 1.0])]
+    resp = _split_responsibilities(fr, 3)
+    assert resp.shape == (3, 13) and np.all(resp.sum(axis=0) == 1)
+    assert resp[:, :9].argmax(axis=0).tolist() == [0, 0, 0, 1, 1, 1, 2, 2, 2]
+    assert resp[:, 9:].argmax(axis=0).tolist() == [0, 0, 2, 2]
+
+
+# ---------------------------------------------------------------------------------------------
+# training on LASA
+# ---------------------------------------------------------------------------------------------
+def test_angle_defaults_reach_the_targets():
+    demos = load_lasa("Angle")
+    learner = SEDS(seed=0)
+    model = learner.fit(demos)
+    assert isinstance(model, dsmotion.SEDSModel)
+    _assert_stable(model)
+    assert seds_error(model, demos) <= 0.25
+    assert convergence_rate(model, demos, n_starts=200) == 1.0
+    r = learner.result_
+    assert r.n_components == 16 and r.n_restarts == 2 and len(r.restart_values) == 2
+    assert r.objective_value <= min(r.restart_values) + 1e-12
+    assert r.convergence_check["reached"] == 1.0
+    meta = learner.metadata_
+    assert json.loads(json.dumps(meta)) == meta and meta["method"] == "seds"
+    # the model file round-trips with the metadata
+    again = dsmotion.model_from_json(model.to_json(metadata=meta))
+    assert np.allclose(again.velocity_batch(demos.stacked()[0][:50]), model.velocity_batch(demos.stacked()[0][:50]))
+
+
+@pytest.mark.parametrize("objective", ["likelihood", "mse"])
+def test_paper_objectives_train_and_improve(objective):
+    demos = load_lasa("Sine")
+    learner = SEDS(n_components=5, objective=objective, n_restarts=2, max_iter=120, screen_iter=20)
+    model = learner.fit(demos)
+    _assert_stable(model)
+    r = learner.result_
+    assert np.isfinite(r.objective_value) and r.n_iter > 0
+    assert seds_error(model, demos) < 0.6
+    assert convergence_rate(model, demos, n_starts=100) == 1.0
+
+
+def test_convergence_check_repairs_slow_regions():
+    """Without regulariser points and with a tiny ε_A, some starts on Line do not reach the goal
+    in time; the check finds them and the repair fixes them."""
+    demos = load_lasa("Line")
+    kw = dict(n_components=6, n_restarts=1, max_iter=150, eps_a=1e-3, n_rate_points=0, n_check=200)
+    plain = SEDS(check_convergence=False, **kw).fit(demos)
+    learner = SEDS(**kw)
+    repaired = learner.fit(demos)
+    assert convergence_rate(plain, demos, n_starts=200) < 1.0
+    assert learner.result_.convergence_check["rounds"] >= 1
+    assert convergence_rate(repaired, demos, n_starts=200) == 1.0
+    _assert_stable(repaired)
+
+
+def test_bic_selects_the_argmin():
+    demos = load_lasa("Sine")[0:2]
+    learner = SEDS(n_components="bic", k_range=(1, 3), objective="likelihood", n_restarts=1, max_iter=40,
+                   check_convergence=False)
+    learner.fit(demos)
+    bic = learner.result_.bic
+    assert sorted(bic) == [1, 2, 3]
+    assert learner.result_.n_components == min(bic, key=bic.get)
+    assert json.dumps(learner.metadata_["bic"])
+
+
+def test_registry_and_trajectory_input():
+    demos = load_lasa("Line")
+    model = make_learner("seds", n_components=3, max_iter=30, n_restarts=1).fit(demos[0])
+    _assert_stable(model)
+    assert np.allclose(model.goal, demos[0].end)
+
+
+def test_fixed_seed_is_reproducible():
+    demos = load_lasa("Worm")[0:3]
+    kw = dict(n_components=4, n_restarts=2, max_iter=60, screen_iter=10, seed=5)
+    a, b = SEDS(**kw).fit(demos), SEDS(**kw).fit(demos)
+    assert np.array_equal(np.asarray(a.a), np.asarray(b.a))
+
+
+# ---------------------------------------------------------------------------------------------
+# degenerate data
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_single_straight_demo(objective):
+    demos = line_demos()
+    model = SEDS(n_components=3, objective=objective, max_iter=100).fit(demos)
+    _assert_stable(model)
+    x0 = demos[0].start
+    f = model.velocity(x0)
+    assert np.all(np.isfinite(f)) and np.dot(f, -x0) > 0.9 * np.linalg.norm(f) * np.linalg.norm(x0)
+    assert convergence_rate(model, demos, n_starts=100) == 1.0
+
+
+def test_duplicated_points_and_demos():
+    P = np.repeat(np.linspace(1, 0, 100)[:, None] * np.array([[3.0, -1.0]]), 2, axis=0)
+    demos = Demonstrations.from_arrays([P, P, P], dt=0.01)
+    model = SEDS(n_components=4, max_iter=80).fit(demos)
+    _assert_stable(model)
+    assert seds_error(model, demos) < 0.3
+
+
+def test_too_many_components_is_a_clear_error():
+    demos = line_demos(n=12)
+    with pytest.raises(InvalidParameterError, match="n_components"):
+        SEDS(n_components=50).fit(demos)
+    with pytest.raises(InvalidParameterError, match="k_range"):
+        SEDS(n_components="bic", k_range=(40, 50)).fit(demos)
+    # K that the data just support works
+    _assert_stable(SEDS(n_components=6, max_iter=30).fit(demos))
+
+
+def test_no_motion_is_a_demonstration_error():
+    still = Demonstrations.from_arrays([np.zeros((20, 2))], dt=0.1)
+    with pytest.raises(DemonstrationError):
+        SEDS().fit(still)
+    P = np.linspace(1, 0, 20)[:, None] * np.ones((1, 2))
+    frozen = Demonstrations.from_arrays([P], velocities_list=[np.zeros_like(P)], dt=0.1)
+    with pytest.raises(DemonstrationError):
+        SEDS().fit(frozen)
+
+
+@pytest.mark.parametrize("d", [3, 7])
+def test_higher_dimensions(d):
+    demos = synthetic_demos(d)
+    learner = SEDS(n_components=4, n_restarts=1, max_iter=150)
+    model = learner.fit(demos)
+    assert model.dim == d
+    _assert_stable(model)
+    assert seds_error(model, demos) < 0.3
+    assert convergence_rate(model, demos, n_starts=100) == 1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# rejected options and inputs
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(n_components=0),
+        dict(n_components=-2),
+        dict(n_components=2.5),
+        dict(n_components=True),
+        dict(n_components="auto"),
+        dict(objective="maximum"),
+        dict(objective=None),
+        dict(n_restarts=0),
+        dict(max_iter=0),
+        dict(max_iter=10.0),
+        dict(seed=-1),
+        dict(subsample=0),
+        dict(subsample="every"),
+        dict(subsample=1.5),
+        dict(init="kmeans"),
+        dict(k_range=(0, 3)),
+        dict(k_range=(4, 2)),
+        dict(k_range=5),
+        dict(tol=0.0),
+        dict(tol=float("nan")),
+        dict(eps_a=0.0),
+        dict(eps_a=-1e-3),
+        dict(eps_a=float("inf")),
+        dict(reg=1e-5),
+        dict(eps_sigma="small"),
+        dict(rate_weight=-1.0),
+        dict(min_rate=float("nan")),
+        dict(n_rate_points=-1),
+        dict(slow_fraction=-0.1),
+        dict(check_convergence="yes"),
+        dict(n_check=0),
+        dict(check_horizon=0.0),
+        dict(max_repairs=-1),
+        dict(screen_iter=0),
+    ],
+)
+def test_rejected_options(kwargs):
+    with pytest.raises(InvalidParameterError) as info:
+        SEDS(**kwargs)
+    assert f"`{next(iter(kwargs))}`" in str(info.value)
+
+
+def test_rejected_inputs_and_unfitted_use():
+    learner = SEDS()
+    with pytest.raises(NotFittedError):
+        learner.model_
+    with pytest.raises(NotFittedError):
+        learner.metadata_
+    with pytest.raises(InvalidInputError):
+        learner.fit(np.zeros((10, 2)))
+    with pytest.raises(InvalidParameterError):
+        SEDSObjective(np.zeros((3, 2)), np.zeros((3, 2)), 2, "maximum")
