@@ -18,7 +18,7 @@ demonstrations, and both are evaluated on them:
 Prints a Markdown table and a summary. Use ``OPENBLAS_NUM_THREADS=1`` on a shared machine.
 
 Run: ``python benches/lmds_lasa.py [--shapes Angle,Sshape] [--base seds] [--selection sparse]
-[--n-starts 1000] [--no-speed] [--option key=value ...]``.
+[--n-starts 1000] [--speed] [--no-base-convergence] [--option key=value ...]``.
 """
 
 from __future__ import annotations
@@ -94,15 +94,17 @@ def main(argv=None) -> int:
     ap.add_argument("--base", default="seds", help="base method name (make_learner)")
     ap.add_argument("--selection", default=None, help="sparse | average | all (default: the learner's)")
     ap.add_argument("--n-starts", type=int, default=1000)
-    ap.add_argument("--no-speed", action="store_true", help="learn_speed=False")
+    ap.add_argument("--speed", action="store_true", help="learn_speed=True (also learn the speed factor κ)")
+    ap.add_argument("--no-base-convergence", action="store_true",
+                    help="skip the random-start test of the base (slow bases such as diffeo)")
     ap.add_argument("--option", action="append", help="extra LMDS option key=value (repeatable)")
     args = ap.parse_args(argv)
     shapes = list(lasa_shapes()) if args.shapes == "all" else [s.strip() for s in args.shapes.split(",") if s.strip()]
     opts = parse_options(args.option)
     if args.selection:
         opts["selection"] = args.selection
-    if args.no_speed:
-        opts["learn_speed"] = False
+    if args.speed:
+        opts["learn_speed"] = True
 
     print(f"LMDS over `{args.base}`, LASA \"all\" protocol, options {opts or 'default'}; "
           f"{args.n_starts} random starts per shape\n")
@@ -123,7 +125,7 @@ def main(argv=None) -> int:
         cos_b, cos_l = metrics.cosine_similarity(base, demos), metrics.cosine_similarity(model, demos)
         ce_b, ce_l = metrics.cumulative_error(base, demos), metrics.cumulative_error(model, demos)
         if args.n_starts > 0:
-            conv_b, _ = convergence(base, demos, args.n_starts)
+            conv_b = math.nan if args.no_base_convergence else convergence(base, demos, args.n_starts)[0]
             conv_l, why = convergence(model, demos, args.n_starts)
         else:
             conv_b = conv_l = math.nan
@@ -148,7 +150,7 @@ def main(argv=None) -> int:
           f"median ratio LMDS/base {np.median(a['ce_l'] / a['ce_b']):.3f}")
     if args.n_starts > 0:
         tot = {k: sum(row["why"][k] for row in rows) for k in ("slow", "stalled", "trapped")}
-        print(f"- convergence: mean base {a['conv_b'].mean():.4f}, LMDS {a['conv_l'].mean():.4f}; "
+        print(f"- convergence: mean base {np.mean(a['conv_b']):.4f}, LMDS {a['conv_l'].mean():.4f}; "
               f"min LMDS {a['conv_l'].min():.3f}; LMDS shapes ≥ 0.999: {int(np.sum(a['conv_l'] >= 0.999))}/{n}; "
               f"not converged in all: {sum(tot.values())} of {n * args.n_starts} "
               f"(slow {tot['slow']}, stalled {tot['stalled']}, trapped {tot['trapped']})")

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
+from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
 
 from dsmotion.errors import ConvergenceError, InvalidParameterError
@@ -87,6 +88,48 @@ def se_kernel(A: np.ndarray, B: np.ndarray, length_scales: np.ndarray, signal_va
     return signal_variance * np.exp(-0.5 * d2)
 
 
+def _pairwise_sq_diff(X: np.ndarray) -> np.ndarray:
+    """``(x_ai − x_bi)²`` for every coordinate and pair, (N, d) → (d, N, N)."""
+    return np.stack([(X[:, i, None] - X[None, :, i]) ** 2 for i in range(X.shape[1])])
+
+
+def _lml(theta: np.ndarray, sq: np.ndarray, Y: np.ndarray, with_gradient: bool):
+    """Log marginal likelihood (and gradient) from precomputed squared differences ``sq`` (d, N, N)."""
+    d, N, _ = sq.shape
+    m = Y.shape[1]
+    inv_l2 = np.exp(-2.0 * theta[:d])
+    sf2 = math.exp(theta[d])
+    sn2 = math.exp(theta[d + 1])
+    S = sq[0] * inv_l2[0]  # Σ_i (x_ai − x_bi)² / ℓ_i²
+    for i in range(1, d):
+        S += sq[i] * inv_l2[i]
+    K = np.exp(-0.5 * S)
+    K *= sf2
+    Ky = K.copy()
+    Ky[np.diag_indices(N)] += sn2
+    try:
+        L = cholesky(Ky, lower=True, check_finite=False)
+    except LinAlgError:
+        return (-np.inf, np.zeros(d + 2)) if with_gradient else -np.inf
+    A = cho_solve((L, True), Y, check_finite=False)  # (N, m)
+    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
+    lml = -0.5 * float(np.sum(Y * A)) - 0.5 * m * logdet - 0.5 * N * m * math.log(2.0 * math.pi)
+    if not with_gradient:
+        return lml
+    Kinv, info = dpotri(L, lower=1)  # K_y⁻¹ from its Cholesky factor (lower triangle filled)
+    if info != 0:
+        return -np.inf, np.zeros(d + 2)
+    Kinv = np.tril(Kinv) + np.tril(Kinv, -1).T
+    W = A @ A.T - m * Kinv  # symmetric (N, N)
+    WK = W * K
+    grad = np.empty(d + 2)
+    for i in range(d):  # ½ Σ_ab W_ab K_ab (x_ai − x_bi)²/ℓ_i²
+        grad[i] = 0.5 * inv_l2[i] * float(np.vdot(WK, sq[i]))
+    grad[d] = 0.5 * float(np.sum(WK))
+    grad[d + 1] = 0.5 * sn2 * float(np.trace(W))
+    return lml, grad
+
+
 def log_marginal_likelihood(theta, X, Y, with_gradient: bool = True):
     """Log marginal likelihood of a zero-mean GP with a shared SE kernel, and its gradient.
 
@@ -110,32 +153,7 @@ def log_marginal_likelihood(theta, X, Y, with_gradient: bool = True):
     Y = np.asarray(Y, dtype=np.float64)
     if Y.ndim == 1:
         Y = Y[:, None]
-    N, d = X.shape
-    m = Y.shape[1]
-    ell = np.exp(theta[:d])
-    sf2 = math.exp(theta[d])
-    sn2 = math.exp(theta[d + 1])
-    Xs = X / ell
-    D = (Xs[:, None, :] - Xs[None, :, :]) ** 2  # (N, N, d): (x_ai − x_bi)² / ℓ_i²
-    K = sf2 * np.exp(-0.5 * np.sum(D, axis=-1))
-    Ky = K + sn2 * np.eye(N)
-    try:
-        L = cholesky(Ky, lower=True, check_finite=False)
-    except LinAlgError:
-        return (-np.inf, np.zeros(d + 2)) if with_gradient else -np.inf
-    A = cho_solve((L, True), Y, check_finite=False)  # (N, m)
-    logdet = 2.0 * np.sum(np.log(np.diag(L)))
-    lml = -0.5 * float(np.sum(Y * A)) - 0.5 * m * logdet - 0.5 * N * m * math.log(2.0 * math.pi)
-    if not with_gradient:
-        return lml
-    Kinv = cho_solve((L, True), np.eye(N), check_finite=False)
-    W = A @ A.T - m * Kinv  # symmetric (N, N)
-    WK = W * K
-    grad = np.empty(d + 2)
-    grad[:d] = 0.5 * np.einsum("ab,abi->i", WK, D)
-    grad[d] = 0.5 * float(np.sum(WK))
-    grad[d + 1] = 0.5 * sn2 * float(np.trace(W))
-    return lml, grad
+    return _lml(theta, _pairwise_sq_diff(X), Y, with_gradient)
 
 
 def fit_hyperparameters(
@@ -145,6 +163,7 @@ def fit_hyperparameters(
     bounds: list[tuple[float, float]],
     free: np.ndarray | None = None,
     max_iter: int = 100,
+    noise_ratio_bounds: tuple[float, float] | None = None,
 ) -> tuple[Hyperparameters, dict]:
     """Maximise the log marginal likelihood over the free log-hyperparameters (L-BFGS-B).
 
@@ -159,6 +178,12 @@ def fit_hyperparameters(
     free : ndarray of bool, shape (d + 2,), optional
         Which entries of θ are optimised (default: all).
     max_iter : int
+    noise_ratio_bounds : (low, high), optional
+        When given and both variances are free, the optimiser works on
+        ``(log ℓ, log σ_f², log ρ)`` with ``ρ = σ_n²/σ_f²`` bounded by these (log-space) values
+        instead of the bound on ``log σ_n²``; the posterior mean depends on ``ℓ`` and ``ρ`` only, so
+        this bounds how strongly the GP may smooth. Chain rule:
+        ``∂/∂log σ_f²|_ρ = ∂/∂log σ_f² + ∂/∂log σ_n²``, ``∂/∂log ρ = ∂/∂log σ_n²``.
 
     Returns
     -------
@@ -166,40 +191,63 @@ def fit_hyperparameters(
         The optimum and a JSON-able record (``lml``, ``lml_initial``, ``n_iterations``,
         ``n_evaluations``, ``success``, ``message``).
     """
+    X = np.asarray(X, dtype=np.float64)
+    Y = np.asarray(Y, dtype=np.float64)
+    if Y.ndim == 1:
+        Y = Y[:, None]
     theta0 = initial.to_theta()
     n_theta = theta0.size
     free = np.ones(n_theta, dtype=bool) if free is None else np.asarray(free, dtype=bool)
-    lo = np.array([b[0] for b in bounds])
-    hi = np.array([b[1] for b in bounds])
-    theta0 = np.where(free, np.clip(theta0, lo, hi), theta0)
-    lml0 = log_marginal_likelihood(theta0, X, Y, with_gradient=False)
+    lo = np.array([b[0] for b in bounds], dtype=np.float64)
+    hi = np.array([b[1] for b in bounds], dtype=np.float64)
+    ratio = noise_ratio_bounds is not None and bool(free[-1]) and bool(free[-2])
+    # optimiser coordinates z: θ, or θ with its last entry replaced by log ρ = log σ_n² − log σ_f²
+    z0 = theta0.copy()
+    if ratio:
+        z0[-1] = theta0[-1] - theta0[-2]
+        lo[-1], hi[-1] = noise_ratio_bounds
+    z0 = np.where(free, np.clip(z0, lo, hi), z0)
+
+    def theta_of(z):
+        th = z.copy()
+        if ratio:
+            th[-1] = z[-1] + z[-2]
+        return th
+
+    sq = _pairwise_sq_diff(X)
+    lml0 = _lml(theta_of(z0), sq, Y, False)
     if not np.any(free):
         return initial, {"lml": float(lml0), "lml_initial": float(lml0), "n_iterations": 0,
                          "n_evaluations": 1, "success": True, "message": "all hyperparameters fixed"}
 
-    def objective(z):
-        theta = theta0.copy()
-        theta[free] = z
-        val, g = log_marginal_likelihood(theta, X, Y)
+    def objective(zf):
+        z = z0.copy()
+        z[free] = zf
+        val, g = _lml(theta_of(z), sq, Y, True)
         if not np.isfinite(val):
-            return 1e300, np.zeros(z.size)
+            return 1e300, np.zeros(zf.size)
+        if ratio:
+            g = g.copy()
+            g[-2] += g[-1]
         return -val, -g[free]
 
     res = minimize(
         objective,
-        theta0[free],
+        z0[free],
         jac=True,
         method="L-BFGS-B",
         bounds=list(zip(lo[free], hi[free])),
         options={"maxiter": int(max_iter)},
     )
-    theta = theta0.copy()
-    theta[free] = res.x
+    z = z0.copy()
+    z[free] = res.x
     lml = -float(res.fun)
-    if not np.isfinite(lml) or lml >= 1e299 or lml < -1e299:
-        raise ConvergenceError("GP hyperparameter fit: the marginal likelihood is not finite at the optimum")
-    if lml < lml0:  # L-BFGS-B never returns worse than its start, but be explicit
-        theta, lml = theta0, float(lml0)
+    if not np.isfinite(lml) or abs(lml) >= 1e299:
+        if not np.isfinite(lml0):
+            raise ConvergenceError("GP hyperparameter fit: the marginal likelihood is not finite")
+        z, lml = z0, float(lml0)
+    if lml < lml0:  # L-BFGS-B does not return worse than its start; be explicit anyway
+        z, lml = z0, float(lml0)
     info = {
         "lml": lml,
         "lml_initial": float(lml0),
@@ -208,7 +256,13 @@ def fit_hyperparameters(
         "success": bool(res.success),
         "message": str(res.message),
     }
-    return Hyperparameters.from_theta(theta), info
+    th = np.where(free, theta_of(z), theta0)
+    fitted = Hyperparameters.from_theta(th)
+    # fixed entries keep their exact given values (no exp(log(·)) rounding)
+    ell = np.where(free[:-2], fitted.length_scales, initial.length_scales)
+    sf2 = fitted.signal_variance if free[-2] else initial.signal_variance
+    sn2 = fitted.noise_variance if free[-1] else initial.noise_variance
+    return Hyperparameters(ell, float(sf2), float(sn2)), info
 
 
 class SequentialGP:
@@ -219,7 +273,9 @@ class SequentialGP:
     ``Vᵀ β`` (R&W Eq. 2.25). Adding the candidate ``c_j`` with target ``y_j`` appends the row
     ``(v_jᵀ, l)`` to ``L`` with ``v_j = V[:, j]``, ``l² = σ_f² + σ_n² − ‖v_j‖²``, the entry
     ``(y_j − μ(c_j))/l`` to ``β`` and the row ``(k(c_j, C) − v_jᵀ V)/l`` to ``V``; each addition
-    costs O(n P).
+    costs O(n P). The latent posterior variance at the candidates, ``σ_f² − ‖V[:, j]‖²``, is kept
+    too (``var``): adding ``c_j`` moves the mean there by the fraction ``var_j/(var_j + σ_n²)`` of
+    its residual (the *gain* of the addition).
 
     Parameters
     ----------
@@ -243,6 +299,7 @@ class SequentialGP:
         self.V = np.empty((self.capacity, P))
         self.beta = np.empty((self.capacity, self.m))
         self.mean = np.zeros((P, self.m))
+        self.var = np.full(P, hyper.signal_variance)  # latent posterior variance σ_f² − ‖V[:, j]‖²
         self.n = 0
 
     def start_with(self, X: np.ndarray, Y: np.ndarray) -> None:
@@ -266,6 +323,7 @@ class SequentialGP:
         self.V[:n] = solve_triangular(L, se_kernel(X, self.C, h.length_scales, h.signal_variance), lower=True)
         self.beta[:n] = solve_triangular(L, Y, lower=True)
         self.mean = self.V[:n].T @ self.beta[:n]
+        self.var = h.signal_variance - np.sum(self.V[:n] ** 2, axis=0)
         self.n = n
 
     @property
@@ -293,6 +351,7 @@ class SequentialGP:
         self.X[n] = c
         self.Y[n] = y
         self.mean += np.outer(new_v, b)
+        self.var -= new_v * new_v
         self.n = n + 1
         return True
 
