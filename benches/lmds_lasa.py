@@ -137,7 +137,8 @@ def main(argv=None) -> int:
         why_s = "—" if n_bad == 0 else f"{n_bad} ({why['slow']}/{why['stalled']}/{why['trapped']})"
         rows.append(dict(shape=name, cos_b=cos_b, cos_l=cos_l, ce_b=ce_b, ce_l=ce_l, conv_b=conv_b, conv_l=conv_l,
                          why=why, n=r.n_points, fit=r.fit_time_s, base_fit=t_base, eval_us=eval_us))
-        print(f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b:.3f} | {conv_l:.3f} | {why_s} "
+        conv_b_s = "n/a" if math.isnan(conv_b) else f"{conv_b:.3f}"
+        print(f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b_s} | {conv_l:.3f} | {why_s} "
               f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {eval_us:.2f} |",
               flush=True)
     n = len(rows)
@@ -150,7 +151,8 @@ def main(argv=None) -> int:
           f"median ratio LMDS/base {np.median(a['ce_l'] / a['ce_b']):.3f}")
     if args.n_starts > 0:
         tot = {k: sum(row["why"][k] for row in rows) for k in ("slow", "stalled", "trapped")}
-        print(f"- convergence: mean base {np.mean(a['conv_b']):.4f}, LMDS {a['conv_l'].mean():.4f}; "
+        base_s = "n/a (not run)" if np.all(np.isnan(a["conv_b"])) else f"{np.mean(a['conv_b']):.4f}"
+        print(f"- convergence: mean base {base_s}, LMDS {a['conv_l'].mean():.4f}; "
               f"min LMDS {a['conv_l'].min():.3f}; LMDS shapes ≥ 0.999: {int(np.sum(a['conv_l'] >= 0.999))}/{n}; "
               f"not converged in all: {sum(tot.values())} of {n * args.n_starts} "
               f"(slow {tot['slow']}, stalled {tot['stalled']}, trapped {tot['trapped']})")

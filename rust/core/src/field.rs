@@ -57,15 +57,24 @@ pub trait VectorField {
         Ok(())
     }
 
-    /// [`VectorField::velocity_batch`] split over `threads` scoped threads (contiguous blocks of
-    /// rows, one scratch buffer per thread). Batches under 2048 rows stay on the calling thread.
+    /// A rough cost of one evaluation in nanoseconds, used only to decide whether a batch is
+    /// worth splitting over threads.
+    fn cost_hint_ns(&self) -> f64 {
+        100.0
+    }
+
+    /// [`VectorField::velocity_batch`] split over up to `threads` scoped threads (contiguous blocks
+    /// of rows, one scratch buffer per thread). A thread is added only for every ~2 ms of
+    /// estimated work ([`VectorField::cost_hint_ns`]), so cheap batches stay on the calling thread,
+    /// where spawning would cost more than it saves.
     fn velocity_batch_parallel(&self, xs: &[f64], out: &mut [f64], threads: usize) -> Result<()>
     where
         Self: Sync,
     {
         let d = self.dim();
         let n = xs.len().checked_div(d).unwrap_or(0);
-        let threads = threads.clamp(1, (n / 1024).max(1));
+        let work_ns = n as f64 * self.cost_hint_ns();
+        let threads = threads.clamp(1, ((work_ns / 2e6) as usize).max(1));
         if threads == 1 || xs.len() % d != 0 || out.len() != xs.len() {
             return self.velocity_batch(xs, out);
         }

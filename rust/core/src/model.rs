@@ -161,6 +161,19 @@ impl VectorField for DsModel {
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         dispatch!(self, m => m.eval(x, out, scratch))
     }
+    /// Measured orders of magnitude (see `cargo bench`): ~12 ns per mixture component, ~60 ns per
+    /// translation, ~8 ns per GP point.
+    fn cost_hint_ns(&self) -> f64 {
+        let d = self.dim() as f64;
+        match self {
+            DsModel::Linear(_) => 5.0 + d * d,
+            DsModel::Gmr(m) => 12.0 * m.mixture().n_components() as f64 * d.max(2.0) / 2.0,
+            DsModel::Seds(m) => 12.0 * m.mixture().n_components() as f64 * d.max(2.0) / 2.0,
+            DsModel::Diffeomorphic(m) => 60.0 * m.chain().len() as f64 + 10.0,
+            DsModel::Lmds(m) => m.base().cost_hint_ns() + 8.0 * m.gp().n_points() as f64,
+            DsModel::SpeedModulated(m) => m.base().cost_hint_ns() + 200.0,
+        }
+    }
 }
 
 /// The whole file: `{"format": "dsmotion-model", "schema_version": 1, "model": {...}, "metadata": {...}}`.

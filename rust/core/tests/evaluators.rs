@@ -309,7 +309,9 @@ fn speed_modulation_has_the_requested_speed_and_keeps_direction() {
 #[test]
 fn parallel_batch_equals_serial_batch_and_names_the_failing_row() {
     let mut rng = Rng::new(15);
-    let m = DsModel::Seds(Seds::new(&random_seds(&mut rng, 5, 3)).unwrap());
+    // an expensive model, so that the batch is really split (a cheap one stays on one thread)
+    let m = DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_chain(&mut rng, 40, 3, 0.8), goal: vec![0.0; 3], scaling: None, base: None }).unwrap());
+    assert!(5000.0 * m.cost_hint_ns() / 2e6 >= 2.0);
     let xs: Vec<f64> = rng.vec(3 * 5000, 1.0);
     let mut a = vec![0.0; xs.len()];
     let mut b = vec![0.0; xs.len()];
