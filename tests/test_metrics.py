@@ -29,32 +29,7 @@ from dsmotion.metrics import (
     swept_error_area,
     velocity_rmse,
 )
-
-
-class Linear:
-    """f(x) = A x."""
-
-    def __init__(self, A):
-        self.A = np.asarray(A, dtype=float)
-
-    def velocity(self, x):
-        return self.A @ x
-
-    def velocity_batch(self, X):
-        return X @ self.A.T
-
-
-class Constant:
-    """f(x) = c."""
-
-    def __init__(self, c):
-        self.c = np.asarray(c, dtype=float)
-
-    def velocity(self, x):
-        return self.c.copy()
-
-    def velocity_batch(self, X):
-        return np.tile(self.c, (X.shape[0], 1))
+from tests.fields import Constant, Linear
 
 
 class Scaled:

@@ -16,32 +16,7 @@ from dsmotion.rollout import (
     time_agnostic_rollout_batch,
 )
 from dsmotion.typing import VectorField
-
-
-class Linear:
-    """f(x) = A x."""
-
-    def __init__(self, A):
-        self.A = np.asarray(A, dtype=float)
-
-    def velocity(self, x):
-        return self.A @ x
-
-    def velocity_batch(self, X):
-        return X @ self.A.T
-
-
-class Constant:
-    """f(x) = c."""
-
-    def __init__(self, c):
-        self.c = np.asarray(c, dtype=float)
-
-    def velocity(self, x):
-        return self.c.copy()
-
-    def velocity_batch(self, X):
-        return np.tile(self.c, (X.shape[0], 1))
+from tests.fields import Constant, Linear
 
 
 class Quadratic:

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -47,6 +46,7 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
+from dsmotion._files import atomic_write
 from dsmotion.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -942,19 +942,7 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], dpi: int = 120) -> Pa
         raise InvalidInputError(f"dpi must be an int in [10, 1200], got {dpi!r}")
     folder = p.parent if str(p.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            if fig.canvas is None or not hasattr(fig.canvas, "print_figure"):
-                FigureCanvasAgg(fig)
-            fig.savefig(fh, format="png", dpi=int(dpi))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    if fig.canvas is None or not hasattr(fig.canvas, "print_figure"):
+        FigureCanvasAgg(fig)
+    atomic_write(p, lambda fh: fig.savefig(fh, format="png", dpi=int(dpi)))
     return p

@@ -40,7 +40,6 @@ import os
 import platform
 import statistics
 import sys
-import tempfile
 import time
 import traceback
 import warnings
@@ -53,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion._files import atomic_write_text
 from dsmotion.errors import DsmotionError, InvalidInputError, InvalidParameterError
 from dsmotion.metrics import METRIC_NAMES
 
@@ -133,19 +133,7 @@ def jsonable(x: Any) -> Any:
 
 def _atomic_write_text(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write_text(path, text)
 
 
 def _atomic_write_json(path: Path, obj: Any) -> None:

@@ -56,7 +56,6 @@ import csv
 import io as _io
 import os
 import re
-import tempfile
 import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -66,6 +65,7 @@ import numpy as np
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory, _check_dt
 from dsmotion.data.preprocess import _check_velocity_method, estimate_velocity_array
+from dsmotion._files import atomic_write
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
 __all__ = ["load_csv", "save_csv", "load_npz", "save_npz"]
@@ -90,19 +90,7 @@ def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InvalidInputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write(path, write)
 
 
 def _build(
