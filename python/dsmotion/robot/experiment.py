@@ -102,6 +102,7 @@ def run_experiment(
     seed: int = 0,
     start_spread: float = 0.03,
     downsample: int = 10,
+    trim_rest: bool = True,
     learner_options: dict[str, Any] | None = None,
     demos: Any = None,
     model: Any = None,
@@ -136,6 +137,13 @@ def run_experiment(
         Reproduction starts: demonstration starts + a uniform offset in ±``start_spread`` [m] per axis.
     downsample : int
         1 kHz → 1000/``downsample`` Hz for training and the similarity measures.
+    trim_rest : bool
+        Train on the demonstrations with their resting segments at start and end removed
+        (``dsmotion.data.preprocess.trim_rest``). The teacher paths start and stop at rest, and a
+        model fitted to those near-zero velocities creeps from starts near the demonstrations' starts
+        (measured: one SEDS reproduction of pattern 1 moved 29 mm in 5 s untrimmed; with trimming all 5
+        arrive within 3 mm). Reproduction starts and the similarity measures still use the full
+        demonstrations.
     learner_options : dict, optional
         Options of ``make_learner(method, **options)``.
     demos : list of JointRecording or path, optional
@@ -161,6 +169,7 @@ def run_experiment(
     dict
         The summary (also written to ``out_dir/summary.json``).
     """
+    from dsmotion.data.preprocess import trim_rest as _trim_rest
     from dsmotion.models import make_learner
 
     p = _pattern_number(pattern)
@@ -192,7 +201,7 @@ def run_experiment(
     learner = None
     if model is None:
         learner = make_learner(method, **(learner_options or {}))
-        model = learner.fit(cart)
+        model = learner.fit(_trim_rest(cart) if trim_rest else cart)
     t_train = time.perf_counter() - t0
     learner_info = getattr(learner, "metadata_", None) if learner is not None else None
     try:
