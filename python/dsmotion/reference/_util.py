@@ -41,6 +41,15 @@ def param_array(value, name, shape=None, ndim=None):
     return arr
 
 
+def goal_or_base_goal(goal, base, d):
+    """``goal`` as a (d,) array, defaulting to ``base.goal``; an error if neither is given."""
+    if goal is None:
+        goal = base.goal
+    if goal is None:
+        raise InvalidParameterError("goal: required, the base model has no goal")
+    return param_array(goal, "goal", shape=(d,))
+
+
 def point(x, dim, name="x"):
     """Coerce one query point to a finite float64 array of shape ``(dim,)``."""
     try:

@@ -28,7 +28,7 @@ import numpy as np
 
 from dsmotion.errors import InvalidParameterError
 
-from ._util import param_array, point, points
+from ._util import goal_or_base_goal, param_array, point, points
 from .gp import GaussianProcess
 from .rotation import matrix_from_angle_batch, matrix_from_compact_axis_angle_batch
 
@@ -100,11 +100,7 @@ class LMDSModel:
             kmax = float(param_array(kappa_max, "kappa_max", shape=()))
             if kmax < 0.0:
                 raise InvalidParameterError(f"kappa_max: must be ≥ 0, got {kmax}")
-        if goal is None:
-            goal = base.goal
-        if goal is None:
-            raise InvalidParameterError("goal: required, the base model has no goal")
-        goal = param_array(goal, "goal", shape=(d,))
+        goal = goal_or_base_goal(goal, base, d)
 
         self._base = base
         self._gp = gp

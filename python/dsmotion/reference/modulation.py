@@ -17,7 +17,7 @@ from scipy.special import expit
 
 from dsmotion.errors import InvalidParameterError
 
-from ._util import param_array, point, points
+from ._util import goal_or_base_goal, param_array, point, points
 from .gmm import GMRModel
 from .gp import GaussianProcess
 
@@ -95,11 +95,7 @@ class SpeedModulatedDS:
             raise InvalidParameterError(f"epsilon: must be > 0, got {epsilon}")
         if not r_b >= 0.0:
             raise InvalidParameterError(f"brake_radius: must be ≥ 0, got {r_b}")
-        if goal is None:
-            goal = base.goal
-        if goal is None:
-            raise InvalidParameterError("goal: required, the base model has no goal")
-        goal = param_array(goal, "goal", shape=(d,))
+        goal = goal_or_base_goal(goal, base, d)
         self._base = base
         self._speed = speed
         self._goal = goal
