@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion.errors import ConvergenceError, InvalidInputError, InvalidParameterError
-from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits, _clip
+from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits, _check_q, _clip
 
 _sub, _add, _mul, _abs, _dot = np.subtract, np.add, np.multiply, np.absolute, np.dot
 
@@ -72,17 +72,6 @@ HAND_ROTATION_Z = -math.pi / 4
 for _a in (DH_A, DH_D, DH_ALPHA):
     _a.setflags(write=False)
 
-
-def _check_q(q: Any, name: str = "q") -> np.ndarray:
-    try:
-        a = np.asarray(q, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name} must be 7 joint angles, got {q!r}") from None
-    if a.shape != (7,):
-        raise InvalidInputError(f"{name} must have shape (7,), got {np.shape(q)}")
-    if not np.all(np.isfinite(a)):
-        raise InvalidInputError(f"{name} contains NaN or Inf")
-    return a
 
 
 def _mdh(a: float, d: float, alpha: float, theta: float) -> np.ndarray:

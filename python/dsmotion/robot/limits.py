@@ -69,6 +69,19 @@ CARTESIAN_LIMITS = {
     "rotation_jerk": 12500.0,
 }
 
+def _check_q(q: Any, name: str = "q") -> np.ndarray:
+    """``q`` as a float64 array of 7 joint values; InvalidInputError for a wrong shape or NaN/Inf."""
+    try:
+        a = np.asarray(q, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be 7 joint angles, got {q!r}") from None
+    if a.shape != (7,):
+        raise InvalidInputError(f"{name} must have shape (7,), got {np.shape(q)}")
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError(f"{name} contains NaN or Inf")
+    return a
+
+
 def _minmax_clip(x: np.ndarray, lo: Any, hi: Any, out: np.ndarray) -> np.ndarray:
     np.minimum(x, hi, out)
     return np.maximum(out, lo, out)

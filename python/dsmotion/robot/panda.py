@@ -49,8 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from dsmotion.errors import InvalidInputError, InvalidParameterError
-from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits
+from dsmotion.errors import InvalidParameterError
+from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits, _check_q
 
 try:  # the optional dependencies of dsmotion[sim]
     import mujoco
@@ -353,16 +353,8 @@ class PandaModel:
         return mujoco.MjData(self.mj_model), self.pin_model.createData()
 
     def check_q(self, q: Any, name: str = "q") -> np.ndarray:
-        """``q`` as a float64 array (7,); raises InvalidInputError for a wrong shape or NaN."""
-        try:
-            a = np.array(q, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"{name} must be 7 joint angles, got {q!r}") from None
-        if a.shape != (7,):
-            raise InvalidInputError(f"{name} must have shape (7,), got {np.shape(q)}")
-        if not np.all(np.isfinite(a)):
-            raise InvalidInputError(f"{name} contains NaN or Inf")
-        return a
+        """``q`` as a float64 array (7,) (a copy); raises InvalidInputError for a wrong shape or NaN."""
+        return _check_q(q, name).copy()
 
     def set_state(self, data: Any, q: Any, qd: Any = None) -> None:
         """Put the MuJoCo arm at ``q`` (7,) with velocity ``qd`` (default 0), the servos holding it
