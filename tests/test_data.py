@@ -557,6 +557,11 @@ def test_trim_rest():
     tr = trim_rest(demos, speed_threshold=0.75, reset_time=False)[0]
     assert tr.times[0] == 5.0
     assert trim_rest(demos)[0].n_points == 8  # relative 1 % of max speed: samples 1..8
+    # the start's own threshold drops the acceleration phase (0, 0, .5) but keeps the end (1 %)
+    tr = trim_rest(demos, start_relative_threshold=0.75)[0]
+    np.testing.assert_array_equal(tr.positions[:, 0], [4, 3, 2, 1, 0, 0])
+    with pytest.raises(InvalidInputError, match="start_relative_threshold must be"):
+        trim_rest(demos, start_relative_threshold=float("nan"))
     with pytest.raises(DemonstrationError, match="'rest': no sample moves faster"):
         trim_rest(demos, speed_threshold=10.0)
     with pytest.raises(InvalidInputError, match="speed_threshold must be"):

@@ -744,6 +744,15 @@ class SEDS:
     rate_exclusion : float
         Rate points closer than this fraction of the box diagonal to a training point or to the
         goal do not count: near the data the data decide.
+    n_goal_rate_points, goal_rate_radius : int, float
+        Further rate points about the goal, in random directions at log-uniform distances from
+        0.05 to 1 × ``goal_rate_radius`` × box diagonal (0 points disables them); they always
+        count.  The
+        demonstrations all arrive from about one direction, and nothing else asks for a rate
+        across it: without them, a SEDS model of a simulated-Panda pattern contracted at
+        0.06 s⁻¹ across the approach (ε_A's floor) against 4 s⁻¹ along it, and a reproduction
+        took 13.5 s to close the last 5 mm.  Along the approach the data's rate is far above λ
+        and the hinge is inactive.
     check_convergence : bool
         After training, integrate ``n_check`` random starts of the 1.5× box for
         ``check_horizon`` × the longest demonstration's duration; if some do not reach the goal
@@ -794,6 +803,8 @@ class SEDS:
         rate_weight: float = 1.0,
         n_rate_points: int = 400,
         rate_exclusion: float = 0.1,
+        n_goal_rate_points: int = 64,
+        goal_rate_radius: float = 0.03,
         check_convergence: bool = True,
         n_check: int = 500,
         check_horizon: float = 4.0,
@@ -850,6 +861,8 @@ class SEDS:
         self.rate_weight = _number("rate_weight", rate_weight, False)
         self.n_rate_points = _integer("n_rate_points", n_rate_points, 0)
         self.rate_exclusion = _number("rate_exclusion", rate_exclusion, False)
+        self.n_goal_rate_points = _integer("n_goal_rate_points", n_goal_rate_points, 0)
+        self.goal_rate_radius = _number("goal_rate_radius", goal_rate_radius, True)
         if not isinstance(check_convergence, (bool, np.bool_)):
             raise InvalidParameterError(f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)")
         self.check_convergence = bool(check_convergence)
@@ -1095,7 +1108,7 @@ class SEDS:
         points that close to the goal are dropped."""
         duration = float(np.mean(demos.durations()))
         lam = self.min_rate / duration * sx / sv if duration > 0 else 0.0
-        if self.n_rate_points == 0 or self.rate_weight == 0 or lam == 0:
+        if (self.n_rate_points == 0 and self.n_goal_rate_points == 0) or self.rate_weight == 0 or lam == 0:
             return None, lam, None
         from scipy.spatial import cKDTree
 
@@ -1106,9 +1119,14 @@ class SEDS:
         excl = max(self.rate_exclusion * diag / sx, 1e-12)
         keep = np.linalg.norm(U, axis=1) > excl
         U = U[keep]
+        far = (cKDTree(Xn).query(U)[0] > excl).astype(np.float64) if U.shape[0] else np.zeros(0)
+        if self.n_goal_rate_points:
+            S = rng.standard_normal((self.n_goal_rate_points, Xn.shape[1]))
+            r = self.goal_rate_radius * diag / sx * np.exp(rng.uniform(np.log(0.05), 0.0, S.shape[0]))
+            S *= (r / np.maximum(np.linalg.norm(S, axis=1), 1e-300))[:, None]
+            U, far = np.vstack([U, S]), np.concatenate([far, np.ones(S.shape[0])])
         if U.shape[0] == 0:
             return None, lam, None
-        far = (cKDTree(Xn).query(U)[0] > excl).astype(np.float64)
         return U, lam, far
 
     def _initial_guesses(self, ctx, K: int, ss: np.random.SeedSequence) -> list[tuple[str, dict[str, np.ndarray]]]:

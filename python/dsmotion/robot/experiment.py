@@ -103,6 +103,7 @@ def run_experiment(
     start_spread: float = 0.03,
     downsample: int = 10,
     trim_rest: bool = True,
+    trim_start: float | None = 0.2,
     learner_options: dict[str, Any] | None = None,
     demos: Any = None,
     model: Any = None,
@@ -144,6 +145,13 @@ def run_experiment(
         (measured: one SEDS reproduction of pattern 1 moved 29 mm in 5 s untrimmed; with trimming all 5
         arrive within 3 mm). Reproduction starts and the similarity measures still use the full
         demonstrations.
+    trim_start : float or None
+        With ``trim_rest``: also drop each demonstration's acceleration phase, the samples before
+        its speed first reaches this fraction of its peak (``start_relative_threshold`` of
+        ``trim_rest``; 0.2 drops the first 1.7 % of a minimum-jerk path).  Fitted to those slow
+        samples, SEDS was at 7 mm/s at the nominal start of pattern 2 (demonstrations at up to
+        0.2 m/s), and one LMDS reproduction from there was still 0.58 m from the goal after 10 s;
+        the soft start of the loop does the accelerating instead.  None keeps them.
     learner_options : dict, optional
         Options of ``make_learner(method, **options)``.
     demos : list of JointRecording or path, optional
@@ -201,7 +209,7 @@ def run_experiment(
     learner = None
     if model is None:
         learner = make_learner(method, **(learner_options or {}))
-        model = learner.fit(_trim_rest(cart) if trim_rest else cart)
+        model = learner.fit(_trim_rest(cart, start_relative_threshold=trim_start) if trim_rest else cart)
     t_train = time.perf_counter() - t0
     learner_info = getattr(learner, "metadata_", None) if learner is not None else None
     try:
@@ -277,6 +285,7 @@ def run_experiment(
         "model_kind": getattr(model, "kind", type(model).__name__),
         "record_time_s": t_record,
         "training_time_s": t_train,
+        "trim": {"rest": bool(trim_rest), "start_fraction": trim_start if trim_rest else None},
         "learner": learner_info,
         "measures": measures,
         "runs": runs,
