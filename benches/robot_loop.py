@@ -88,7 +88,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="2 s runs instead of 10 s")
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--no-realtime", action="store_true")
-    ap.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority of the real-time run (0: none)")
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the real-time run (0: none, the default)")
     ap.add_argument("--cpu", type=int, default=None, help="pin the real-time run to this CPU")
     args = ap.parse_args(argv)
     duration = args.duration or (2.0 if args.quick else 10.0)

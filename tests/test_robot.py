@@ -354,6 +354,32 @@ def test_safety_stop_on_workspace_limit(panda, kin):
     _ramp_ok(res)
 
 
+def test_collision_stop_on_the_floor(panda, kin):
+    # with the workspace box and reach sphere opened, only the contact check stands between the
+    # hand and the floor
+    x0 = _x_home(kin)
+    ds = dsmotion.LinearDS(-2.0 * np.eye(3), np.array([x0[0], x0[1], -0.2]))
+    cfg = LoopConfig(soft_start=False, workspace_lo=(-2.0, -2.0, -2.0), workspace_hi=(2.0, 2.0, 2.0), reach=3.0)
+    res = ControlLoop(panda, ds, cfg).run(4.0)
+    assert res.safety_stop and res.stop_reason == "collision"
+    assert "world" in res.stop_detail and "finger" in res.stop_detail
+    assert np.min(res.recording.tcp[:, 2]) > -0.01
+    _ramp_ok(res)
+    # switched off, the same motion goes on into the floor until the workspace check is the only one left
+    res = ControlLoop(panda, ds, LoopConfig(soft_start=False, collision_stop=False)).run(4.0)
+    assert res.stop_reason == "workspace_limit"
+
+
+def test_collision_stop_on_self_contact(panda):
+    # a configuration in which the hand touches link 1 (found by sampling the joint ranges)
+    q_c = np.array([-0.283, 1.015, -1.534, -2.871, -0.544, 0.761, -2.33])
+    ds = dsmotion.LinearDS(-1.0 * np.eye(3), np.array([0.4, 0.0, 0.4]))
+    res = ControlLoop(panda, ds, LoopConfig(soft_start=False)).run(1.0, q0=q_c)
+    assert res.safety_stop and res.stop_reason == "collision"
+    assert "panda_link1" in res.stop_detail and "panda_hand" in res.stop_detail
+    assert res.n_ticks < 50 and any(e["event"] == "stop" for e in res.events)
+
+
 def test_too_many_late_commands_stop(panda, kin):
     x0 = _x_home(kin)
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), x0 + np.array([0.1, 0.1, 0.0]))

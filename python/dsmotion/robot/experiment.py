@@ -162,7 +162,7 @@ def run_experiment(
     panda : PandaModel, optional
     config : LoopConfig, optional
         Loop options of the reproductions (default: thesis-like, soft start on; with ``realtime``
-        the loop asks for SCHED_FIFO priority 50).
+        the loop busy-waits each period, ``LoopConfig(rt_priority=50)`` asks for SCHED_FIFO).
     faults : FaultConfig, optional
     record : bool
         Write ``run_<i>.dsrec`` for each reproduction.
@@ -229,8 +229,8 @@ def run_experiment(
     # 4. reproductions on the arm
     rng = np.random.default_rng(10_000 + 100 * p + seed)
     starts = cart.starts()
-    # real time: ask for SCHED_FIFO (an event records whether it was granted; nothing fails without it)
-    cfg_base = config if config is not None else LoopConfig(rt_priority=50 if realtime else None)
+    # real time: the default loop busy-waits each period (SCHED_FIFO is opt-in through `config`, see loop.py)
+    cfg_base = config if config is not None else LoopConfig()
     runs, tcp_paths, recordings = [], [], []
     for i in range(n_reproductions):
         x0 = starts[i % len(starts)] + rng.uniform(-start_spread, start_spread, 3)

@@ -34,7 +34,15 @@ jerk limits), and the reason is reported (``RunResult.stop_reason``; with ``rais
 
 Clocks: ``realtime=False`` runs as fast as possible in simulated time; ``realtime=True`` keeps a
 1 kHz wall-clock schedule (deadline k = start + k·Δt, ``time.sleep`` until ``spin`` before it, then a
-busy wait on ``time.perf_counter_ns``; the garbage collector is disabled during the run).  Every
+busy wait on ``time.perf_counter_ns``; the garbage collector is disabled during the run).  By
+default (``spin`` = one period) the loop never sleeps: on the 2-vCPU VM of this project, ticks
+that followed a sleep of most of the period computed in 76–93 µs (median; the vCPU halts while
+idle and resumes with cold caches) against 27–39 µs after a busy wait, and 10 s runs missed
+0.04–0.32 % of their deadlines against 0–0.01 %.  SCHED_FIFO (``rt_priority``) is opt-in: on the
+idle VM it made things worse (stalls of 20–48 ms, 0.46–5 % misses, whatever the spin), while with
+two CPU hogs running it kept the misses at 0.18 % where the default loop missed 29 %.  Under
+SCHED_FIFO the loop still sleeps ``rt_min_sleep`` per period, since the kernel throttles a FIFO
+task that never sleeps (``sched_rt_runtime_us``: 95 % of each second by default).  Every
 tick's lateness (start − deadline), controller time, smoothing time and physics time are measured;
 a tick whose command is ready later than ``budget`` after its deadline is a deadline miss.
 
@@ -200,7 +208,11 @@ class LoopConfig:
     max_consecutive_misses : int
         Late commands in a row that stop the arm (Franka: 20).
     spin : float
-        Busy-wait window before each deadline [s] (real time).
+        Busy-wait window before each deadline [s] (real time; module docstring); one period or
+        more: never sleep.
+    rt_min_sleep : float
+        With SCHED_FIFO granted, the least sleep per period [s]: ``spin`` is capped at
+        period − ``rt_min_sleep`` (an event records it).
     reflex_check : bool or None
         Check the executed command's backward-Euler derivatives against the nominal limits every tick
         and stop on a violation; default: on when the limiter cannot guarantee them
@@ -215,6 +227,11 @@ class LoopConfig:
         Raise :class:`~dsmotion.errors.SafetyStop` after a safety stop.
     max_stop_time : float
         Longest ramp to zero [s].
+    collision_stop : bool
+        Stop the arm (``"collision"``) when MuJoCo reports a contact of a robot geom — with
+        another link (self-collision; MuJoCo already ignores parent–child pairs), the floor or
+        any other geom of the scene.  Checked every tick on the state the sensors read (one
+        integer read while there is no contact).
     rt_priority : int or None
         Real-time runs only: run the loop thread under ``SCHED_FIFO`` with this priority (1–99;
         Linux, needs the permission — as libfranka asks for a real-time kernel and priority).  Not
@@ -247,7 +264,8 @@ class LoopConfig:
     settle_time: float = 0.05
     budget: float = 0.001
     max_consecutive_misses: int = 20
-    spin: float = 2e-4
+    spin: float = 1e-3
+    rt_min_sleep: float = 1e-4
     reflex_check: bool | None = None
     record: Any = None
     flush_every: int = 250
@@ -256,6 +274,7 @@ class LoopConfig:
     max_stop_time: float = 2.0
     rt_priority: int | None = None
     cpu: int | None = None
+    collision_stop: bool = True
 
     def __post_init__(self) -> None:
         if self.limiter_side not in ("robot", "pc"):
@@ -264,7 +283,7 @@ class LoopConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0) and not (name == "brake_radius" and v == 0):
                 raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need a positive finite number)")
-        for name in ("settle_time", "spin", "joint_margin"):
+        for name in ("settle_time", "spin", "joint_margin", "rt_min_sleep"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need a finite number >= 0)")
@@ -528,7 +547,8 @@ class RunResult:
     stop_reason : str
         ``"goal_reached"`` or ``"duration"`` (normal ends), or a safety reason: ``"nan_command"``,
         ``"workspace_limit"``, ``"joint_limit"``, ``"limit_violation"`` (reflex),
-        ``"communication_constraints_violation"`` (too many late commands in a row).
+        ``"communication_constraints_violation"`` (too many late commands in a row),
+        ``"collision"`` (a MuJoCo contact: the arm touched itself, the floor or an obstacle).
     safety_stop : bool
     stop_detail : str
     reached_goal : bool
@@ -583,7 +603,8 @@ class RunResult:
         }
 
 
-SAFETY_REASONS = ("nan_command", "workspace_limit", "joint_limit", "limit_violation", "communication_constraints_violation")
+SAFETY_REASONS = ("nan_command", "workspace_limit", "joint_limit", "limit_violation", "communication_constraints_violation",
+                  "collision")
 
 
 # --------------------------------------------------------------------------------------------
@@ -703,6 +724,9 @@ class ControlLoop:
         spin = int(self.config.spin * 1e9)
         gc_was = gc.isenabled()
         sched = self._enter_realtime() if realtime else None
+        if sched is not None and sched[0] is not None and spin > period - int(self.config.rt_min_sleep * 1e9):
+            spin = max(0, period - int(self.config.rt_min_sleep * 1e9))
+            self._event("scheduler", f"spin capped at {spin * 1e-3:.0f} µs under SCHED_FIFO (rt_min_sleep)")
         if realtime:
             gc.collect()  # a full collection can take 0.1 s: only where pauses matter
         gc.disable()
@@ -997,6 +1021,7 @@ class ControlLoop:
         rc0, rc1, rc2 = (float(v) for v in c.reach_center)
         goal0, goal1, goal2 = (float(v) for v in self.goal)
         stop_at_goal = bool(c.stop_at_goal)
+        check_contacts = bool(c.collision_stop)
         reach2 = float(c.reach) ** 2
         qlo = lim.q_min + c.joint_margin
         qhi = lim.q_max - c.joint_margin
@@ -1127,6 +1152,16 @@ class ControlLoop:
                 return True
             return False
 
+        def contact_detail() -> str:
+            parts = []
+            for i in range(min(int(d.ncon), 3)):
+                con = d.contact[i]
+                b1 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[con.geom1])) or f"body {int(m.geom_bodyid[con.geom1])}"
+                b2 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[con.geom2])) or f"body {int(m.geom_bodyid[con.geom2])}"
+                parts.append(f"{b1} – {b2} (depth {max(0.0, -float(con.dist)) * 1e3:.2f} mm)")
+            more = f" and {int(d.ncon) - 3} more" if d.ncon > 3 else ""
+            return "contact " + ", ".join(parts) + more
+
         def joint_limit_detail() -> str:
             jj = int(np.argmax(np.maximum(t7 - qhi, qlo - t7)))
             return (f"joint {jj + 1} would stop at {t7[jj]:.4f} rad, range [{lim.q_min[jj]:.4f}, {lim.q_max[jj]:.4f}] "
@@ -1145,6 +1180,10 @@ class ControlLoop:
                 j = k % nchunk
                 np_add(q, nq_arr[j], q)
                 np_add(qd, nqd_arr[j], qd)
+            if check_contacts and d.ncon and not stopping:
+                trigger("collision", contact_detail(), True, k)
+                stopping = True
+                flags = FLAG_STOPPING
             # 2. kinematics: J, and the TCP pose in the p_view / R_view views
             J = cfj(pm, pdata, q, fid, LWA)
             x[:] = p_view
