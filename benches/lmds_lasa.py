@@ -34,7 +34,6 @@ import numpy as np
 
 from dsmotion import metrics
 from dsmotion.data import lasa_shapes, load_lasa
-from dsmotion.models import make_learner
 from dsmotion.models.lmds import LMDS
 from dsmotion.rollout import rollout_batch
 
@@ -98,30 +97,33 @@ def main(argv=None) -> int:
     ap.add_argument("--no-base-convergence", action="store_true",
                     help="skip the random-start test of the base (slow bases such as diffeo)")
     ap.add_argument("--option", action="append", help="extra LMDS option key=value (repeatable)")
+    ap.add_argument("--base-option", action="append", help="option of the base learner key=value (repeatable)")
     args = ap.parse_args(argv)
     shapes = list(lasa_shapes()) if args.shapes == "all" else [s.strip() for s in args.shapes.split(",") if s.strip()]
     opts = parse_options(args.option)
+    base_opts = parse_options(args.base_option)
     if args.selection:
         opts["selection"] = args.selection
     if args.speed:
         opts["learn_speed"] = True
 
-    print(f"LMDS over `{args.base}`, LASA \"all\" protocol, options {opts or 'default'}; "
+    print(f"LMDS over `{args.base}` (options {base_opts or 'default'}), LASA \"all\" protocol, options {opts or 'default'}; "
           f"{args.n_starts} random starts per shape\n")
     print("| shape | cos base | cos LMDS | CE base | CE LMDS | conv base | conv LMDS | not converged (slow/stalled/trapped) "
-          "| N | ℓ / diag | LMDS fit (s) | base fit (s) | eval (µs) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| N | ℓ / diag | LMDS fit (s) | base fit (s) | base refits | eval (µs) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for name in shapes:
         demos = load_lasa(name)
-        t0 = time.perf_counter()
+        # the base by name, so that LMDS's convergence check may refit it (its time includes the refits)
+        learner = LMDS(base=args.base, base_options=base_opts, **opts)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            base = make_learner(args.base).fit(demos)
-        t_base = time.perf_counter() - t0
-        learner = LMDS(base=base, **opts)
-        model = learner.fit(demos)
+            model = learner.fit(demos)
+        base = learner.base_model_
         r = learner.result_
+        t_base = r.base_fit_time_s
+        repairs = int(r.convergence_check.get("rounds", 0))
         cos_b, cos_l = metrics.cosine_similarity(base, demos), metrics.cosine_similarity(model, demos)
         ce_b, ce_l = metrics.cumulative_error(base, demos), metrics.cumulative_error(model, demos)
         if args.n_starts > 0:
@@ -136,10 +138,10 @@ def main(argv=None) -> int:
         n_bad = sum(why.values())
         why_s = "—" if n_bad == 0 else f"{n_bad} ({why['slow']}/{why['stalled']}/{why['trapped']})"
         rows.append(dict(shape=name, cos_b=cos_b, cos_l=cos_l, ce_b=ce_b, ce_l=ce_l, conv_b=conv_b, conv_l=conv_l,
-                         why=why, n=r.n_points, fit=r.fit_time_s, base_fit=t_base, eval_us=eval_us))
+                         why=why, n=r.n_points, fit=r.fit_time_s, base_fit=t_base, check=r.convergence_check.get("time_s", 0.0), eval_us=eval_us, repairs=repairs))
         conv_b_s = "n/a" if math.isnan(conv_b) else f"{conv_b:.3f}"
         print(f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b_s} | {conv_l:.3f} | {why_s} "
-              f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {eval_us:.2f} |",
+              f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {repairs} | {eval_us:.2f} |",
               flush=True)
     n = len(rows)
     a = {k: np.array([row[k] for row in rows]) for k in ("cos_b", "cos_l", "ce_b", "ce_l", "conv_b", "conv_l", "fit",
@@ -156,6 +158,10 @@ def main(argv=None) -> int:
               f"min LMDS {a['conv_l'].min():.3f}; LMDS shapes ≥ 0.999: {int(np.sum(a['conv_l'] >= 0.999))}/{n}; "
               f"not converged in all: {sum(tot.values())} of {n * args.n_starts} "
               f"(slow {tot['slow']}, stalled {tot['stalled']}, trapped {tot['trapped']})")
+    print(f"- base refitted by LMDS's convergence check on {sum(row['repairs'] > 0 for row in rows)}/{n} shapes "
+          f"({sum(row['repairs'] for row in rows)} rounds)")
+    chk = np.array([row["check"] for row in rows])
+    print(f"- LMDS's convergence check (integration and refits): mean {chk.mean():.2f} s, max {chk.max():.2f} s")
     print(f"- LMDS training: mean {a['fit'].mean():.2f} s, max {a['fit'].max():.2f} s (base training: mean "
           f"{a['base_fit'].mean():.2f} s, max {a['base_fit'].max():.2f} s)")
     print(f"- LMDS evaluation in the core: mean {a['eval_us'].mean():.2f} µs, max {a['eval_us'].max():.2f} µs per point")

@@ -291,6 +291,26 @@ def test_rollouts_converge(sshape):
     assert np.all(np.diff(np.linalg.norm(P - sshape.goal, axis=2), axis=1) <= 1e-12)
 
 
+def test_convergence_check_repairs_the_base_where_the_modulation_steers():
+    """LASA BendedLine over SEDS: the modulation sends 8.5 % of the box starts to a place next to
+    the data where the SEDS base moves at 0.3 mm/s (its own check never goes there). The check
+    finds them, the base is refitted with rate points on their paths, and every start arrives."""
+    demos = load_lasa("BendedLine")
+    plain = LMDS(check_convergence=False).fit(demos)
+    learner = LMDS()
+    model = learner.fit(demos)
+    assert metrics.convergence_rate(plain, demos, n_starts=400) < 0.97
+    check = learner.result_.convergence_check
+    assert check["rounds"] >= 1 and check["reached"] == 1.0 and learner.metadata_["convergence_check"] == check
+    assert learner.base_learner_.extra_rate_points.shape[1] == 2
+    assert metrics.convergence_rate(model, demos, n_starts=400) == 1.0
+    assert metrics.cosine_similarity(model, demos) > metrics.cosine_similarity(learner.base_model_, demos)
+    # a fitted base cannot be refitted: the check only reports
+    fixed = LMDS(base=plain.base)
+    fixed.fit(demos)
+    assert fixed.result_.convergence_check["repaired"] is False and fixed.result_.convergence_check["rounds"] == 0
+
+
 def test_selection_rules_and_caps(angle):
     diag = angle.bounding_box_diagonal()
     X, _ = angle.stacked()
@@ -542,6 +562,10 @@ def test_learned_bases_by_name(base_name, sshape):
         (dict(min_speed=1.0), "min_speed"),
         (dict(max_overshoot=0.5), "max_overshoot"),
         (dict(order="random"), "order"),
+        (dict(check_convergence="yes"), "check_convergence"),
+        (dict(n_check=0), "n_check"),
+        (dict(check_horizon=0.0), "check_horizon"),
+        (dict(max_repairs=-1), "max_repairs"),
         (dict(base="no_such_method"), "method"),
         (dict(base=42), "base"),
         (dict(base=dsmotion.LinearDS(-np.eye(2), np.zeros(2)), base_options={"gain": 2.0}), "base_options"),

@@ -299,6 +299,52 @@ def test_convergence_check_repairs_slow_regions():
     _assert_stable(repaired)
 
 
+def _min_rate_about(model, goal, radius, n=360):
+    """Least contraction rate −(x−x*)ᵀf(x)/‖x−x*‖² on a circle of the given radius about the goal."""
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    X = goal + radius * np.column_stack([np.cos(a), np.sin(a)])
+    E = X - goal
+    return float(np.min(-np.sum(model.velocity_batch(X) * E, axis=1) / radius**2))
+
+
+def test_goal_rate_points_make_the_last_millimetres_fast():
+    """DoubleBendedLine (seed 1): without rate points about the goal, the fit contracts at
+    0.03/s across the direction the demonstrations arrive from, and 28 % of the starts are not
+    within 0.2 % of the diagonal after the metric's horizon; with them (the default) the rate there
+    is above λ/2 and every start arrives."""
+    demos = load_lasa("DoubleBendedLine")
+    lo, hi = demos.bounding_box()
+    diag = float(np.linalg.norm(hi - lo))
+    lam = 2.0 / float(np.mean(demos.durations()))  # λ of the regulariser (min_rate = 2)
+    plain = SEDS(seed=1, n_goal_rate_points=0).fit(demos)
+    model = SEDS(seed=1).fit(demos)
+    for r in (0.002 * diag, 0.01 * diag):
+        assert _min_rate_about(plain, demos.goal, r) < 0.25 * lam
+        assert _min_rate_about(model, demos.goal, r) > 0.5 * lam
+    assert convergence_rate(plain, demos, n_starts=300, tol=0.002 * diag) < 0.9
+    assert convergence_rate(model, demos, n_starts=300, tol=0.002 * diag) == 1.0
+    _assert_stable(model)
+
+
+def test_extra_rate_points_are_used_and_checked():
+    """40 rate points beyond Angle's start, where the plain fit contracts at 0.26–0.32 λ: asked
+    for λ there, the fit contracts faster at all of them."""
+    demos = load_lasa("Angle")
+    kw = dict(n_components=4, n_restarts=1, max_iter=150, check_convergence=False)
+    far = np.array([-45.0, 10.0]) + np.random.default_rng(0).uniform(-2.0, 2.0, (40, 2))
+    plain, learner = SEDS(**kw).fit(demos), SEDS(extra_rate_points=far, **kw)
+    model = learner.fit(demos)
+    assert learner.metadata_["n_extra_rate_points"] == 40
+    lam = 2.0 / float(np.mean(demos.durations()))
+    E = far - demos.goal
+    rate = lambda m: -np.sum(m.velocity_batch(far) * E, axis=1) / np.sum(E * E, axis=1)  # noqa: E731
+    assert rate(plain).max() < 0.4 * lam
+    assert rate(model).min() > 0.4 * lam and np.median(rate(model)) > 0.6 * lam
+    _assert_stable(model)
+    with pytest.raises(InvalidParameterError, match="extra_rate_points.*3-D points for 2-D"):
+        SEDS(extra_rate_points=np.zeros((2, 3)) + 1.0, **kw).fit(demos)
+
+
 def test_bic_selects_the_argmin():
     demos = load_lasa("Sine")[0:2]
     learner = SEDS(n_components="bic", k_range=(1, 3), objective="likelihood", n_restarts=1, max_iter=40,
@@ -411,6 +457,13 @@ def test_higher_dimensions(d):
         dict(rate_weight=-1.0),
         dict(min_rate=float("nan")),
         dict(n_rate_points=-1),
+        dict(n_goal_rate_points=-3),
+        dict(extra_rate_points=[[np.nan, 0.0]]),
+        dict(extra_rate_points="here"),
+        dict(extra_rate_points=np.zeros((0, 2))),
+        dict(n_goal_rate_points=2.5),
+        dict(goal_rate_radius=0.0),
+        dict(goal_rate_radius=float("inf")),
         dict(slow_fraction=-0.1),
         dict(check_convergence="yes"),
         dict(n_check=0),

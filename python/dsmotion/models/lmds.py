@@ -601,6 +601,7 @@ class LMDSResult:
     fit_time_s: float
     n_updates: int = 0
     updates: list = field(default_factory=list)
+    convergence_check: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -676,6 +677,18 @@ class LMDS:
         1.5× the data (4000 fixed random points, 3-D: 8000) exceeds this multiple of the largest
         target angle (+0.05 rad), the noise variance is raised 4× at a time (at most 8 times) until it
         does not. None disables it.
+    check_convergence : bool, default True
+        After fitting, integrate ``n_check`` random starts of the 1.5× bounding box (the box of
+        :func:`dsmotion.metrics.convergence_rate`) by RK4 for ``check_horizon`` × the longest
+        demonstration's duration (tolerance 1 % of the diagonal).  The modulation steers flows
+        into places the base's own check never visits; where the base is slow there (a SEDS base
+        on LASA BendedLine: 0.3 mm/s at 24 mm from the goal, next to the data), LMDS starts
+        stall.  If some starts fail and the base is a method name whose learner takes
+        ``extra_rate_points`` (SEDS), 8 points of each failed path are added to them, and the
+        base and the modulation are fitted again (at most ``max_repairs`` rounds).  The outcome
+        is in ``result_.convergence_check`` and the metadata.
+    n_check, check_horizon, max_repairs : int, float, int, default 200, 4.0, 2
+        See ``check_convergence``.
 
     Attributes (after ``fit``)
     --------------------------
@@ -718,6 +731,10 @@ class LMDS:
         kappa_max: float | None = 3.0,
         min_speed: float = 0.0,
         max_overshoot: float | None = 1.5,
+        check_convergence: bool = True,
+        n_check: int = 200,
+        check_horizon: float = 4.0,
+        max_repairs: int = 2,
     ) -> None:
         if isinstance(base, str):
             from dsmotion.models import method_info
@@ -738,6 +755,12 @@ class LMDS:
             raise InvalidParameterError(f"invalid parameter `learn_speed`: {learn_speed!r} (must be a bool)")
         if not isinstance(optimize, (bool, np.bool_)):
             raise InvalidParameterError(f"invalid parameter `optimize`: {optimize!r} (must be a bool)")
+        if not isinstance(check_convergence, (bool, np.bool_)):
+            raise InvalidParameterError(f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)")
+        self.check_convergence = bool(check_convergence)
+        self.n_check = _count(n_check, "n_check", 1)
+        self.check_horizon = _positive(check_horizon, "check_horizon")
+        self.max_repairs = _count(max_repairs, "max_repairs", 0)
         self.base = base
         self.base_options = dict(base_options or {})
         self.kind = kind
@@ -865,7 +888,47 @@ class LMDS:
         kind = self._kind_for(demos.dim)
         base_model, base_name, base_time = self._fit_base(demos)
         with _single_threaded_blas():
-            return self._fit_modulation(demos, kind, base_model, base_name, base_time)
+            model = self._fit_modulation(demos, kind, base_model, base_name, base_time)
+            check = {"rounds": 0}
+            if self.check_convergence:
+                model, check = self._check_and_repair(demos, kind, model, base_name)
+            self.result_.convergence_check = check
+        return model
+
+    def _check_and_repair(self, demos, kind, model, base_name):
+        """The ``check_convergence`` loop (class docstring)."""
+        from dsmotion.models._convergence import box_starts, reach_goal
+
+        diag = float(demos.bounding_box_diagonal())
+        tol = 0.01 * diag
+        t_long = float(np.max(demos.durations()))
+        dt = 5.0 * t_long / 2000.0
+        n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
+        starts = box_starts(demos, self.n_check, np.random.SeedSequence([0, 13]))
+        goal = np.asarray(model.goal, dtype=np.float64)
+        learner = getattr(self, "base_learner_", None)
+        can_repair = isinstance(self.base, str) and hasattr(learner, "extra_rate_points")
+        extra = [] if not can_repair or learner.extra_rate_points is None else [learner.extra_rate_points]
+        rounds, base_time = 0, self.result_.base_fit_time_s
+        t_check = time.perf_counter()
+        while True:
+            reached, samples = reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
+            frac = float(np.mean(reached)) if reached.size else 1.0
+            if reached.all() or rounds >= self.max_repairs or not can_repair:
+                break
+            rounds += 1
+            pts = samples.reshape(-1, demos.dim)
+            extra.append(pts[np.linalg.norm(pts - goal, axis=1) > tol])
+            from dsmotion.models import make_learner
+
+            t0 = time.perf_counter()
+            learner = make_learner(self.base, **{**self.base_options, "extra_rate_points": np.vstack(extra)})
+            base_model = learner.fit(demos)
+            self.base_learner_ = learner
+            base_time += time.perf_counter() - t0
+            model = self._fit_modulation(demos, kind, base_model, base_name, base_time)
+        return model, {"rounds": rounds, "reached": frac, "n_starts": int(starts.shape[0]),
+                       "repaired": bool(can_repair), "time_s": time.perf_counter() - t_check}
 
     def _fit_modulation(self, demos, kind, base_model, base_name, base_time) -> LMDSModel:
         t0 = time.perf_counter()
@@ -991,6 +1054,7 @@ class LMDS:
             "fit_time_s": r.fit_time_s,
             "base_fit_time_s": r.base_fit_time_s,
             "n_updates": r.n_updates,
+            "convergence_check": dict(r.convergence_check),
             **({"base_metadata": bm} if (bm := self._base_metadata()) is not None else {}),
         }
 

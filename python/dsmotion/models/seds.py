@@ -74,6 +74,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from dsmotion.core import SEDSModel
+from dsmotion.models._convergence import reach_goal
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
 from dsmotion.models._gmm import fit_gmm
@@ -753,6 +754,10 @@ class SEDS:
         0.06 s⁻¹ across the approach (ε_A's floor) against 4 s⁻¹ along it, and a reproduction
         took 13.5 s to close the last 5 mm.  Along the approach the data's rate is far above λ
         and the hinge is inactive.
+    extra_rate_points : array_like of shape (m, d), optional
+        More regulariser points, in data units, that always count: places where a user (or
+        :class:`~dsmotion.models.lmds.LMDS`'s convergence check, which steers flows where the
+        base's own check does not go) found the model slow.
     check_convergence : bool
         After training, integrate ``n_check`` random starts of the 1.5× box for
         ``check_horizon`` × the longest demonstration's duration; if some do not reach the goal
@@ -805,6 +810,7 @@ class SEDS:
         rate_exclusion: float = 0.1,
         n_goal_rate_points: int = 64,
         goal_rate_radius: float = 0.03,
+        extra_rate_points: Any = None,
         check_convergence: bool = True,
         n_check: int = 500,
         check_horizon: float = 4.0,
@@ -863,6 +869,18 @@ class SEDS:
         self.rate_exclusion = _number("rate_exclusion", rate_exclusion, False)
         self.n_goal_rate_points = _integer("n_goal_rate_points", n_goal_rate_points, 0)
         self.goal_rate_radius = _number("goal_rate_radius", goal_rate_radius, True)
+        if extra_rate_points is None:
+            self.extra_rate_points = None
+        else:
+            try:
+                E = np.array(extra_rate_points, dtype=np.float64, ndmin=2)
+            except (TypeError, ValueError):
+                E = None
+            if E is None or E.ndim != 2 or E.shape[0] == 0 or not np.all(np.isfinite(E)):
+                raise InvalidParameterError(
+                    "invalid parameter `extra_rate_points`: expected a non-empty (m, d) array of finite positions"
+                )
+            self.extra_rate_points = E
         if not isinstance(check_convergence, (bool, np.bool_)):
             raise InvalidParameterError(f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)")
         self.check_convergence = bool(check_convergence)
@@ -916,6 +934,9 @@ class SEDS:
             "seed": r.seed,
             "max_iter": self.max_iter,
             "eps_a": self.eps_a,
+            "n_goal_rate_points": self.n_goal_rate_points,
+            "goal_rate_radius": self.goal_rate_radius,
+            "n_extra_rate_points": 0 if self.extra_rate_points is None else int(self.extra_rate_points.shape[0]),
             "bic": None if r.bic is None else {str(k): float(v) for k, v in r.bic.items()},
             "convergence_check": dict(r.convergence_check),
         }
@@ -1108,7 +1129,12 @@ class SEDS:
         points that close to the goal are dropped."""
         duration = float(np.mean(demos.durations()))
         lam = self.min_rate / duration * sx / sv if duration > 0 else 0.0
-        if (self.n_rate_points == 0 and self.n_goal_rate_points == 0) or self.rate_weight == 0 or lam == 0:
+        E = self.extra_rate_points
+        if E is not None and E.shape[1] != Xn.shape[1]:
+            raise InvalidParameterError(
+                f"invalid parameter `extra_rate_points`: {E.shape[1]}-D points for {Xn.shape[1]}-D demonstrations"
+            )
+        if (self.n_rate_points == 0 and self.n_goal_rate_points == 0 and E is None) or self.rate_weight == 0 or lam == 0:
             return None, lam, None
         from scipy.spatial import cKDTree
 
@@ -1125,6 +1151,10 @@ class SEDS:
             r = self.goal_rate_radius * diag / sx * np.exp(rng.uniform(np.log(0.05), 0.0, S.shape[0]))
             S *= (r / np.maximum(np.linalg.norm(S, axis=1), 1e-300))[:, None]
             U, far = np.vstack([U, S]), np.concatenate([far, np.ones(S.shape[0])])
+        if E is not None:
+            En = (E - goal) / sx
+            En = En[np.linalg.norm(En, axis=1) > 1e-12]
+            U, far = np.vstack([U, En]), np.concatenate([far, np.ones(En.shape[0])])
         if U.shape[0] == 0:
             return None, lam, None
         return U, lam, far
@@ -1254,7 +1284,7 @@ class SEDS:
         can_repair = prob.min_rate > 0 and self.rate_weight > 0
         rounds = 0
         while True:
-            reached, samples = _reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
+            reached, samples = reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
             frac = float(np.mean(reached)) if reached.size else 1.0
             if reached.all() or rounds >= self.max_repairs or not can_repair:
                 break
@@ -1304,41 +1334,3 @@ class SEDS:
         return float(n * d * np.log(max(mse, 1e-300)) + p * np.log(n))
 
 
-def _reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
-    """RK4 from every start (rows frozen once within ``tol`` of ``goal``).
-
-    Returns
-    -------
-    reached : ndarray of bool, shape (n,)
-    samples : ndarray, shape (n_failed, n_samples, d)
-        Positions of the failed rows at ``n_samples`` evenly spaced times (the last is the end).
-    """
-    X = np.array(starts, dtype=np.float64, copy=True)
-    n = X.shape[0]
-    reached = np.linalg.norm(X - goal, axis=1) <= tol
-    active = np.flatnonzero(~reached)
-    at = set(np.linspace(0, n_steps, n_samples + 1).astype(int)[1:].tolist())
-    rec = []
-    f = model.velocity_batch
-    for k in range(1, n_steps + 1):
-        if active.size == 0:
-            break
-        Y = X[active]
-        k1 = f(Y)
-        k2 = f(Y + 0.5 * dt * k1)
-        k3 = f(Y + 0.5 * dt * k2)
-        k4 = f(Y + dt * k3)
-        Y = Y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        X[active] = Y
-        hit = np.linalg.norm(Y - goal, axis=1) <= tol
-        reached[active[hit]] = True
-        active = active[~hit]
-        if k in at:
-            rec.append(X.copy())
-    failed = ~reached
-    if not failed.any():
-        return reached, np.empty((0, n_samples, X.shape[1]))
-    while len(rec) < n_samples:
-        rec.append(X.copy())
-    samples = np.stack([r[failed] for r in rec], axis=1)
-    return reached, samples

@@ -1,0 +1,58 @@
+"""Finite-time convergence checks shared by the learners (SEDS's repair, LMDS's base repair)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["reach_goal", "box_starts"]
+
+
+def box_starts(demos, n: int, seed) -> np.ndarray:
+    """``n`` starts uniform in the demonstrations' bounding box scaled 1.5× about its centre (the
+    box of :func:`dsmotion.metrics.convergence_rate`), minus those within 1 % of the diagonal of
+    the goal."""
+    lo, hi = demos.bounding_box()
+    diag = float(np.linalg.norm(hi - lo))
+    rng = np.random.default_rng(seed)
+    S = 0.5 * (lo + hi) + 0.75 * (hi - lo) * rng.uniform(-1.0, 1.0, size=(n, demos.dim))
+    return S[np.linalg.norm(S - demos.goal, axis=1) > 0.01 * diag]
+
+
+def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
+    """RK4 from every start (rows frozen once within ``tol`` of ``goal``).
+
+    Returns
+    -------
+    reached : ndarray of bool, shape (n,)
+    samples : ndarray, shape (n_failed, n_samples, d)
+        Positions of the failed rows at ``n_samples`` evenly spaced times (the last is the end).
+    """
+    X = np.array(starts, dtype=np.float64, copy=True)
+    n = X.shape[0]
+    reached = np.linalg.norm(X - goal, axis=1) <= tol
+    active = np.flatnonzero(~reached)
+    at = set(np.linspace(0, n_steps, n_samples + 1).astype(int)[1:].tolist())
+    rec = []
+    f = model.velocity_batch
+    for k in range(1, n_steps + 1):
+        if active.size == 0:
+            break
+        Y = X[active]
+        k1 = f(Y)
+        k2 = f(Y + 0.5 * dt * k1)
+        k3 = f(Y + 0.5 * dt * k2)
+        k4 = f(Y + dt * k3)
+        Y = Y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        X[active] = Y
+        hit = np.linalg.norm(Y - goal, axis=1) <= tol
+        reached[active[hit]] = True
+        active = active[~hit]
+        if k in at:
+            rec.append(X.copy())
+    failed = ~reached
+    if not failed.any():
+        return reached, np.empty((0, n_samples, X.shape[1]))
+    while len(rec) < n_samples:
+        rec.append(X.copy())
+    samples = np.stack([r[failed] for r in rec], axis=1)
+    return reached, samples
