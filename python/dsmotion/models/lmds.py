@@ -679,8 +679,8 @@ class LMDS:
         does not. None disables it.
     check_convergence : bool, default True
         After fitting, integrate ``n_check`` random starts of the 1.5× bounding box (the box of
-        :func:`dsmotion.metrics.convergence_rate`) by RK4 for ``check_horizon`` × the longest
-        demonstration's duration (tolerance 1 % of the diagonal).  The modulation steers flows
+        :func:`dsmotion.metrics.convergence_rate`) by RK4 (twice the metric's step) for
+        ``check_horizon`` × the longest demonstration's duration (tolerance 1 % of the diagonal).  The modulation steers flows
         into places the base's own check never visits; where the base is slow there (a SEDS base
         on LASA BendedLine: 0.3 mm/s at 24 mm from the goal, next to the data), LMDS starts
         stall.  If some starts fail and the base is a method name whose learner takes
@@ -902,7 +902,7 @@ class LMDS:
         diag = float(demos.bounding_box_diagonal())
         tol = 0.01 * diag
         t_long = float(np.max(demos.durations()))
-        dt = 5.0 * t_long / 2000.0
+        dt = 5.0 * t_long / 1000.0  # twice the metric's step: RK4 still follows these smooth flows
         n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
         starts = box_starts(demos, self.n_check, np.random.SeedSequence([0, 13]))
         goal = np.asarray(model.goal, dtype=np.float64)
