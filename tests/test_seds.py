@@ -326,6 +326,18 @@ def test_goal_rate_points_make_the_last_millimetres_fast():
     _assert_stable(model)
 
 
+def test_check_starts_on_the_faces_find_a_slow_rim():
+    """LShape with the defaults: with interior check starts only, one of the metric's 1000 starts
+    (0.7 mm inside the box's top edge) crept at 0.8 mm/s and missed the horizon; the check's starts
+    on the faces find that strip and every start arrives."""
+    demos = load_lasa("LShape")
+    learner = SEDS()
+    model = learner.fit(demos)
+    assert learner.metadata_["convergence_check"]["n_starts"] >= 700  # 500 inside + 250 on the faces
+    assert convergence_rate(model, demos, n_starts=1000) == 1.0
+    _assert_stable(model)
+
+
 def test_extra_rate_points_are_used_and_checked():
     """40 rate points beyond Angle's start, where the plain fit contracts at 0.26–0.32 λ: asked
     for λ there, the fit contracts faster at all of them."""
