@@ -562,6 +562,8 @@ def test_trim_rest():
     np.testing.assert_array_equal(tr.positions[:, 0], [4, 3, 2, 1, 0, 0])
     with pytest.raises(InvalidInputError, match="start_relative_threshold must be"):
         trim_rest(demos, start_relative_threshold=float("nan"))
+    with pytest.raises(InvalidInputError, match="start_relative_threshold must be at most 1"):
+        trim_rest(demos, start_relative_threshold=1.5)
     with pytest.raises(DemonstrationError, match="'rest': no sample moves faster"):
         trim_rest(demos, speed_threshold=10.0)
     with pytest.raises(InvalidInputError, match="speed_threshold must be"):

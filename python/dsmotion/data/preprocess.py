@@ -376,8 +376,8 @@ def trim_rest(
     reset_time : bool
         Shift each kept segment's times so they start at 0.
     start_relative_threshold : float, optional
-        A separate threshold for the start only, as a fraction of each demonstration's largest
-        speed (the end keeps the other threshold).  It also drops the acceleration phase of a
+        A separate threshold for the start only, as a fraction in [0, 1] of each demonstration's
+        largest speed (the end keeps the other threshold).  It also drops the acceleration phase of a
         demonstration that starts from rest: a model ẋ = f(x) fitted to those slow samples is
         slow where the motion starts (measured on the simulated Panda: a SEDS field at 7 mm/s at
         the starts of a 0.2 m/s pattern), while a robot started with the logistic soft start
@@ -403,6 +403,10 @@ def trim_rest(
         if val is not None and not (isinstance(val, (int, float, np.floating, np.integer)) and np.isfinite(val)
                                     and val >= 0):
             raise InvalidInputError(f"{name} must be a finite number >= 0, got {val!r}")
+    if start_relative_threshold is not None and start_relative_threshold > 1:
+        raise InvalidInputError(
+            f"start_relative_threshold must be at most 1 (a fraction of the peak speed), got {start_relative_threshold!r}"
+        )
     trajs = []
     for tr in demos:
         speed = np.linalg.norm(tr.velocities, axis=1)

@@ -680,8 +680,8 @@ class LMDS:
     check_convergence : bool, default True
         After fitting, integrate ``n_check`` random starts of the 1.5× bounding box (the box of
         :func:`dsmotion.metrics.convergence_rate`) by RK4 (twice the metric's step) for
-        ``check_horizon`` × the longest demonstration's duration (tolerance 1 % of the diagonal).  The modulation steers flows
-        into places the base's own check never visits; where the base is slow there (a SEDS base
+        ``check_horizon`` × the longest demonstration's duration (tolerance 1 % of the diagonal).
+        The modulation steers flows into places the base's own check never visits; where the base is slow there (a SEDS base
         on LASA BendedLine: 0.3 mm/s at 24 mm from the goal, next to the data), LMDS starts
         stall.  If some starts fail and the base is a method name whose learner takes
         ``extra_rate_points`` (SEDS), 8 points of each failed path are added to them, and the

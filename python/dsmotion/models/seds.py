@@ -74,9 +74,9 @@ import numpy as np
 from scipy.optimize import minimize
 
 from dsmotion.core import SEDSModel
-from dsmotion.models._convergence import reach_goal
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.models._convergence import reach_goal
 from dsmotion.models._gmm import fit_gmm
 
 __all__ = ["SEDS", "SEDSResult", "SEDSObjective", "OBJECTIVES", "INITIALISATIONS"]
@@ -748,9 +748,8 @@ class SEDS:
     n_goal_rate_points, goal_rate_radius : int, float
         Further rate points about the goal, in random directions at log-uniform distances from
         0.05 to 1 × ``goal_rate_radius`` × box diagonal (0 points disables them); they always
-        count.  The
-        demonstrations all arrive from about one direction, and nothing else asks for a rate
-        across it: without them, a SEDS model of a simulated-Panda pattern contracted at
+        count.  The demonstrations all arrive from about one direction, and nothing else asks
+        for a rate across it: without them, a SEDS model of a simulated-Panda pattern contracted at
         0.06 s⁻¹ across the approach (ε_A's floor) against 4 s⁻¹ along it, and a reproduction
         took 13.5 s to close the last 5 mm.  Along the approach the data's rate is far above λ
         and the hinge is inactive.
@@ -1266,8 +1265,8 @@ class SEDS:
         time, add points of their paths to the convergence regulariser and optimise further.
 
         The ``n_check`` starts (uniform in the box of :func:`dsmotion.metrics.convergence_rate`,
-        own seed, plus ``n_check // 2`` uniform on the box's faces) are integrated by RK4 with the metric's step (5 × longest duration / 2000)
-        for ``check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of
+        own seed, plus ``n_check // 2`` uniform on the box's faces) are integrated by RK4 with
+        the metric's step (5 × longest duration / 2000) for ``check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of
         the box diagonal.  A repair round adds 8 points of each failed path as rate points that
         must contract at rate λ and continues L-BFGS from the current θ for ``repair_iter``
         iterations.
