@@ -7,14 +7,22 @@ import numpy as np
 __all__ = ["reach_goal", "box_starts"]
 
 
-def box_starts(demos, n: int, seed) -> np.ndarray:
+def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.ndarray:
     """``n`` starts uniform in the demonstrations' bounding box scaled 1.5× about its centre (the
-    box of :func:`dsmotion.metrics.convergence_rate`), minus those within 1 % of the diagonal of
-    the goal."""
+    box of :func:`dsmotion.metrics.convergence_rate`), then ``n_faces`` uniform on that box's
+    faces, both drawn from ``rng``; those within 1 % of the diagonal of the goal are dropped.
+
+    The far field of a learned DS is often slowest at the box's rim, where a small slow region is
+    easy for interior samples to miss (SEDS on LASA LShape: one start of the metric's 1000, 0.7 mm
+    inside the top edge, crept at 0.8 mm/s): the face starts are for that."""
     lo, hi = demos.bounding_box()
     diag = float(np.linalg.norm(hi - lo))
-    rng = np.random.default_rng(seed)
-    S = 0.5 * (lo + hi) + 0.75 * (hi - lo) * rng.uniform(-1.0, 1.0, size=(n, demos.dim))
+    centre, half = 0.5 * (lo + hi), 0.75 * (hi - lo)
+    S = centre + half * rng.uniform(-1.0, 1.0, size=(n, demos.dim))
+    if n_faces:
+        U = rng.uniform(-1.0, 1.0, size=(n_faces, demos.dim))
+        U[np.arange(n_faces), rng.integers(0, demos.dim, n_faces)] = rng.choice([-1.0, 1.0], n_faces)
+        S = np.vstack([S, centre + half * U])
     return S[np.linalg.norm(S - demos.goal, axis=1) > 0.01 * diag]
 
 

@@ -897,6 +897,7 @@ class LMDS:
 
     def _check_and_repair(self, demos, kind, model, base_name):
         """The ``check_convergence`` loop (class docstring)."""
+        from dsmotion.models import make_learner
         from dsmotion.models._convergence import box_starts, reach_goal
 
         diag = float(demos.bounding_box_diagonal())
@@ -904,7 +905,7 @@ class LMDS:
         t_long = float(np.max(demos.durations()))
         dt = 5.0 * t_long / 1000.0  # twice the metric's step: RK4 still follows these smooth flows
         n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
-        starts = box_starts(demos, self.n_check, np.random.SeedSequence([0, 13]))
+        starts = box_starts(demos, self.n_check, np.random.default_rng(np.random.SeedSequence([0, 13])))
         goal = np.asarray(model.goal, dtype=np.float64)
         learner = getattr(self, "base_learner_", None)
         can_repair = isinstance(self.base, str) and hasattr(learner, "extra_rate_points")
@@ -919,8 +920,6 @@ class LMDS:
             rounds += 1
             pts = samples.reshape(-1, demos.dim)
             extra.append(pts[np.linalg.norm(pts - goal, axis=1) > tol])
-            from dsmotion.models import make_learner
-
             t0 = time.perf_counter()
             learner = make_learner(self.base, **{**self.base_options, "extra_rate_points": np.vstack(extra)})
             base_model = learner.fit(demos)

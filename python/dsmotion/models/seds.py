@@ -76,7 +76,7 @@ from scipy.optimize import minimize
 from dsmotion.core import SEDSModel
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
-from dsmotion.models._convergence import reach_goal
+from dsmotion.models._convergence import box_starts, reach_goal
 from dsmotion.models._gmm import fit_gmm
 
 __all__ = ["SEDS", "SEDSResult", "SEDSObjective", "OBJECTIVES", "INITIALISATIONS"]
@@ -1265,26 +1265,19 @@ class SEDS:
         time, add points of their paths to the convergence regulariser and optimise further.
 
         The ``n_check`` starts (uniform in the box of :func:`dsmotion.metrics.convergence_rate`,
-        own seed, plus ``n_check // 2`` uniform on the box's faces) are integrated by RK4 with
-        the metric's step (5 × longest duration / 2000) for ``check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of
-        the box diagonal.  A repair round adds 8 points of each failed path as rate points that
+        own seed, plus ``n_check // 2`` uniform on the box's faces: :func:`box_starts`) are
+        integrated by RK4 with the metric's step (5 × longest duration / 2000) for
+        ``check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of the box
+        diagonal.  A repair round adds 8 points of each failed path as rate points that
         must contract at rate λ and continues L-BFGS from the current θ for ``repair_iter``
         iterations.
         """
-        centre, half, diag = self._box(demos)
-        tol = 0.01 * diag
+        tol = 0.01 * float(demos.bounding_box_diagonal())
         t_long = float(np.max(demos.durations()))
         dt = 5.0 * t_long / 2000.0
         n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, 11]))
-        starts = centre + half * rng.uniform(-1.0, 1.0, size=(self.n_check, demos.dim))
-        # and half as many on the box's faces: the far field is slowest at the box's rim, where a
-        # small slow region is easy for interior samples to miss (LShape: one start of the metric's
-        # 1000, 0.7 mm inside the top edge, crept at 0.8 mm/s)
-        U = rng.uniform(-1.0, 1.0, size=(self.n_check // 2, demos.dim))
-        U[np.arange(U.shape[0]), rng.integers(0, demos.dim, U.shape[0])] = rng.choice([-1.0, 1.0], U.shape[0])
-        starts = np.vstack([starts, centre + half * U])
-        starts = starts[np.linalg.norm(starts - goal, axis=1) > tol]
+        starts = box_starts(demos, self.n_check, rng, n_faces=self.n_check // 2)
         prob: SEDSObjective = fit["problem"]
         can_repair = prob.min_rate > 0 and self.rate_weight > 0
         rounds = 0
