@@ -1,0 +1,217 @@
+"""The independent stability oracle (dsmotion.reference.stability) and the core's load checks.
+
+The oracle must flag every hand-made unstable model file, pass the models the learners
+produce, and agree with the core: whatever the core constructs or loads passes the oracle
+(issue 11, F1, F6, F8 and the size cap).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+import dsmotion as dm
+from dsmotion.data import load_lasa
+from dsmotion.errors import InvalidParameterError, ModelFileError
+from dsmotion.reference.stability import INVERTIBILITY_BOUND, stability_violations
+
+
+def doc(model: dict) -> dict:
+    return {"format": "dsmotion-model", "schema_version": 1, "model": model, "metadata": None}
+
+
+def linear(a, goal=(0.0, 0.0)) -> dict:
+    return {"type": "linear", "a": [list(map(float, r)) for r in a], "goal": list(goal)}
+
+
+def seds(a_list, goal=(0.0, 0.0)) -> dict:
+    k = len(a_list)
+    d = len(goal)
+    return {
+        "type": "seds",
+        "priors": [1.0] * k,
+        "means": [[float(i)] * d for i in range(k)],
+        "covariances": [np.eye(d).tolist()] * k,
+        "a": [np.asarray(a, float).tolist() for a in a_list],
+        "goal": list(goal),
+    }
+
+
+def chain(centers, vectors, rhos) -> dict:
+    return {"centers": centers, "vectors": vectors, "rhos": rhos}
+
+
+def diffeo(ch=None, goal=(0.0, 0.0), scaling=None, base=None) -> dict:
+    m = {"type": "diffeomorphic", "chain": ch or chain([], [], []), "goal": list(goal)}
+    if scaling is not None:
+        m["scaling"] = scaling
+    if base is not None:
+        m["base"] = base
+    return m
+
+
+def gp(d=2, m=1) -> dict:
+    return {
+        "inputs": [[0.5] * d, [1.0] * d],
+        "outputs": [[0.1] * m, [0.2] * m],
+        "length_scales": [1.0] * d,
+        "signal_variance": 1.0,
+        "noise_variance": 1e-4,
+    }
+
+
+def lmds(base, goal=(0.0, 0.0), **kw) -> dict:
+    return {"type": "lmds", "base": base, "gp": gp(2, 1), "kind": "angle", "goal": list(goal), **kw}
+
+
+def speed_mod(base, goal=(0.0, 0.0), **kw) -> dict:
+    return {"type": "speed_modulated", "base": base, "speed": {"type": "constant", "value": 1.0},
+            "goal": list(goal), **kw}
+
+
+STABLE = linear([[-1.0, 2.0], [-2.0, -1.0]])
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. The oracle flags hand-made unstable files, naming the parameter
+# ---------------------------------------------------------------------------------------------
+UNSTABLE = {
+    "linear positive": (linear([[1e308]], goal=[0.0]), "a:"),
+    "linear overflowing sym part": (linear([[1.0, 1e308], [1e308, -1e308]]), "a:"),
+    "linear zero": (linear([[0.0, 0.0], [0.0, 0.0]]), "a:"),
+    "linear skew only": (linear([[0.0, 1.0], [-1.0, 0.0]]), "a:"),
+    "linear marginal": (linear([[-1.0, 0.0], [0.0, 0.0]]), "a:"),
+    "linear nan": (linear([[float("nan"), 0.0], [0.0, -1.0]]), "a:"),
+    "seds one bad component": (seds([-np.eye(2), [[1e308, 0], [0, 1e308]]]), "a[1]"),
+    "seds tiny positive": (seds([np.diag([-1.0, 1e-300])]), "a[0]"),
+    "seds covariance indefinite": (
+        {**seds([-np.eye(2)]), "covariances": [[[1.0, 0.0], [0.0, -1.0]]]}, "covariances[0]"),
+    "seds prior negative": ({**seds([-np.eye(2)]), "priors": [-1.0]}, "priors"),
+    "diffeo base unstable": (diffeo(base=[[-1e308, 0.0], [0.0, -1e308]]), "base"),
+    "diffeo base indefinite": (diffeo(base=[[1.0, 0.0], [0.0, -1.0]]), "base"),
+    "diffeo bound": (diffeo(chain([[3.0, 0.0]], [[1.2, 0.0]], [1.0])), "translation 0"),
+    "diffeo bound underflowing norm": (
+        diffeo(chain([[3.0, 0.0]], [[1e-200, 1e-200]], [1e200])), "translation 0"),
+    "diffeo rho zero": (diffeo(chain([[3.0, 0.0]], [[0.1, 0.0]], [0.0])), "translation 0"),
+    "diffeo phi0": (diffeo(chain([[0.5, 0.0]], [[0.5, 0.0]], [1.0])), "Φ(0)"),
+    "diffeo phi0 small": (diffeo(chain([[3.0, 0.0]], [[0.3, 0.0]], [1.0])), "Φ(0)"),
+    "diffeo singular scaling": (diffeo(scaling=[[1.0, 2.0], [2.0, 4.0]]), "scaling"),
+    "lmds goal": (lmds(STABLE, goal=[1.0, 0.0]), "goal"),
+    "lmds unstable base": (lmds(linear([[1.0, 0.0], [0.0, -1.0]])), "base.a"),
+    "lmds kappa_min": (lmds(STABLE, kappa_min=-1.0), "kappa_min"),
+    "lmds wrong kind": ({**lmds(STABLE), "kind": "axis_angle"}, "kind"),
+    "speed goal": (speed_mod(STABLE, goal=[0.0, 1e-3]), "goal"),
+    "speed floor": (speed_mod(STABLE, floor=0.0), "floor"),
+    "speed epsilon": (speed_mod(STABLE, epsilon=-1.0), "epsilon"),
+    "speed constant": ({**speed_mod(STABLE), "speed": {"type": "constant", "value": 0.0}},
+                       "speed.value"),
+    "speed nested unstable": (speed_mod(lmds(diffeo(base=[[-1.0, 0], [0, 1.0]]))), "base.base.base"),
+    "limited max_speed": ({"type": "speed_limited", "base": STABLE, "max_speed": 0.0}, "max_speed"),
+    "limited unstable base": (
+        {"type": "speed_limited", "base": linear([[1.0, 0], [0, 1.0]]), "max_speed": 1.0}, "base.a"),
+    "unknown type": ({"type": "spline"}, "malformed"),
+    "missing field": ({"type": "linear", "goal": [0.0]}, "malformed"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(UNSTABLE))
+def test_oracle_flags_unstable_files(case):
+    model, needle = UNSTABLE[case]
+    v = stability_violations(doc(model))
+    assert v, case
+    assert any(needle in line for line in v), (case, v)
+
+
+STABLE_DOCS = {
+    "linear": STABLE,
+    "linear huge": linear([[-1e308, 0.0], [0.0, -1e308]]),
+    "linear tiny": linear([[-1e-300, 0.0], [0.0, -1e-300]]),
+    "linear skew dominated": linear([[-1.0, 1e13], [-1e13, -1.0]]),
+    "seds": seds([-np.eye(2), [[-1.0, 5.0], [-5.0, -1.0]]]),
+    "gmr (no claim)": {"type": "gmr", "priors": [1.0], "means": [[0.0, 0.0]],
+                       "covariances": [np.eye(2).tolist()], "slopes": [[[1.0, 0.0], [0.0, 1.0]]],
+                       "offsets": [[1.0, 0.0]]},
+    "diffeo empty": diffeo(),
+    "diffeo far translation": diffeo(chain([[6.5, 0.0]], [[1.0, 0.0]], [1.0])),
+    "diffeo corrected": diffeo(chain([[0.5, 0.0], [0.5 * np.exp(-0.25), 0.0]],
+                                     [[0.5, 0.0], [-0.5 * np.exp(-0.25), 0.0]], [1.0, 1.0])),
+    "diffeo at the bound": diffeo(chain([[40.0, 0.0]], [[INVERTIBILITY_BOUND * 0.999, 0.0]], [1.0]),
+                                  base=[[2.0, 1.0], [-1.0, 2.0]], scaling=[[1e-200, 0], [0, 1e-200]]),
+    "lmds": lmds(STABLE, goal_radius=0.1, blend_width=0.2),
+    "speed": speed_mod(lmds(diffeo()), brake_radius=0.1),
+    "limited": {"type": "speed_limited", "base": speed_mod(STABLE), "max_speed": 0.5},
+}
+
+
+@pytest.mark.parametrize("case", sorted(STABLE_DOCS))
+def test_oracle_passes_stable_files(case):
+    assert stability_violations(doc(STABLE_DOCS[case])) == []
+    # a bare model tree is accepted too
+    assert stability_violations(STABLE_DOCS[case]) == []
+
+
+def test_oracle_never_raises_on_garbage():
+    for junk in [{}, {"model": None}, {"model": {"type": "linear", "a": "x", "goal": [0]}},
+                 {"model": {"type": "seds", "priors": [True]}},
+                 {"model": {"type": "lmds", "base": {"type": "linear"}}},
+                 {"model": {"type": "speed_limited", "base": STABLE, "max_speed": "1"}},
+                 {"model": {"type": "linear", "a": [[1e400]], "goal": [0]}}]:
+        v = stability_violations(junk)
+        assert v and all(isinstance(s, str) for s in v), junk
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. The learners' real models pass the oracle
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def angle():
+    return load_lasa("Angle")
+
+
+@pytest.mark.parametrize("method", ["linear", "seds", "diffeo", "diffeo_learned", "lmds_linear"])
+def test_fitted_models_pass_the_oracle(angle, method):
+    from dsmotion.models.diffeo import Diffeomorphic
+    from dsmotion.models.linear import LinearBaseline
+    from dsmotion.models.lmds import LMDS
+    from dsmotion.models.seds import SEDS
+
+    learner = {
+        "linear": lambda: LinearBaseline(),
+        "seds": lambda: SEDS(),
+        "diffeo": lambda: Diffeomorphic(),
+        "diffeo_learned": lambda: Diffeomorphic(speed="learned"),
+        "lmds_linear": lambda: LMDS(base="linear"),
+    }[method]()
+    model = learner.fit(angle)
+    d = json.loads(model.to_json())
+    assert stability_violations(d) == [], method
+    # and the file loads back
+    dm.model_from_json(json.dumps(d))
+
+
+def test_oracle_module_does_not_import_the_core():
+    import ast
+    import pathlib
+
+    import dsmotion.reference.stability as mod
+
+    tree = ast.parse(pathlib.Path(mod.__file__).read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            names.add(node.module or "")
+    assert names <= {"__future__", "math", "numpy"}, names
+
+
+def test_nested_paths_name_the_parameter():
+    bad = copy.deepcopy(speed_mod(lmds(seds([-np.eye(2), np.eye(2)]))))
+    v = stability_violations(doc(bad))
+    assert any(s.startswith("base.base.a[1]") for s in v), v
+
+
+_ = (InvalidParameterError, ModelFileError)
