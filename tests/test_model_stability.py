@@ -10,10 +10,9 @@ from __future__ import annotations
 import copy
 import json
 
+import dsmotion as dm
 import numpy as np
 import pytest
-
-import dsmotion as dm
 from dsmotion.data import load_lasa
 from dsmotion.errors import InvalidParameterError, ModelFileError
 from dsmotion.reference.stability import INVERTIBILITY_BOUND, stability_violations

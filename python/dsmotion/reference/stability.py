@@ -64,12 +64,12 @@ import math
 import numpy as np
 
 __all__ = [
-    "stability_violations",
-    "EIG_RTOL",
     "COND_RTOL",
-    "PHI0_RTOL",
+    "EIG_RTOL",
     "GOAL_RTOL",
     "INVERTIBILITY_BOUND",
+    "PHI0_RTOL",
+    "stability_violations",
 ]
 
 #: An ND test passes when the rescaled symmetric part's largest eigenvalue is below ``-EIG_RTOL``.
