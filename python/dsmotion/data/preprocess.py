@@ -37,12 +37,13 @@ Splitting
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.signal import savgol_filter
+from scipy.signal import savgol_coeffs, savgol_filter
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError
@@ -61,6 +62,7 @@ __all__ = [
     "smooth_positions",
     "resample",
     "trim_rest",
+    "smoothed_speed_array",
     "train_test_split",
 ]
 
@@ -72,6 +74,9 @@ SPLIT_TRAIN = (0, 1, 2, 3)
 SPLIT_TEST = (4, 5, 6)
 
 _DEFAULT_WINDOW = 15
+#: With ``trim_rest(smoothing=...)``, no threshold is below this many noise standard deviations
+#: of the smoothed speed (times √d, the norm of d noisy coordinates).
+_NOISE_FLOOR = 4.0
 _DEFAULT_POLYORDER = 3
 
 
@@ -351,12 +356,61 @@ def resample(
     return demos.with_trajectories(trajs)
 
 
+def smoothed_speed_array(times: Any, positions: Any, window_fraction: float) -> FloatArray:
+    """Speed ‖ẋ‖ of one trajectory from Savitzky-Golay differentiation over a window of
+    ``window_fraction`` of its duration.
+
+    Parameters
+    ----------
+    times : array_like, shape (T,)
+    positions : array_like, shape (T, d)
+    window_fraction : float
+        Window length as a fraction of the duration (the odd number of samples nearest to it,
+        at least 5 and at most T; polynomial order 3).  A window fixed in *time* rather than in
+        samples measures the same speed at 50 Hz and at 1 kHz, and averages white position noise
+        over more samples the faster the sampling: the noise of the estimate falls as
+        w^(-3/2) (Savitzky & Golay 1964).
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        Trajectories of fewer than 5 samples use finite differences.
+    """
+    return _smoothed_speed(times, positions, window_fraction)[0]
+
+
+def _smoothed_speed(times: Any, positions: Any, window_fraction: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`smoothed_speed_array` and the estimated standard deviation of one coordinate of the
+    smoothed velocity that white position noise causes, per sample: σ_x ‖c‖ / Δt, with c the
+    filter's derivative coefficients at that sample (one-sided near the ends) and σ_x from the median absolute second difference of the positions,
+    σ_x = 1.4826 med|Δ²x| / √6 (the motion's own Δ²x ≈ ẍΔt² is small at these rates)."""
+    t = np.asarray(times, dtype=np.float64)
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    n = t.shape[0]
+    if n < 5:
+        return np.linalg.norm(finite_difference_velocity_array(t, x), axis=1), np.zeros(n)
+    mean_step = float(t[-1] - t[0]) / (n - 1)
+    w = int(round(window_fraction * float(t[-1] - t[0]) / mean_step))
+    w = max(5, min(w, n))
+    if w % 2 == 0:
+        w = w - 1 if w == n else w + 1
+    speed = np.linalg.norm(savgol_velocity_array(t, x, w, 3), axis=1)
+    sigma_x = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
+    gain = np.full(n, float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1))))
+    for k in range(w // 2):  # the end samples' one-sided fits are noisier
+        gain[k] = gain[n - 1 - k] = float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1, pos=k)))
+    return speed, sigma_x * gain / mean_step
+
+
 def trim_rest(
     demos: Demonstrations,
     speed_threshold: float | None = None,
     relative_threshold: float = 0.01,
     reset_time: bool = True,
     start_relative_threshold: float | None = None,
+    smoothing: float | None = None,
 ) -> Demonstrations:
     """Remove resting segments at the start and the end of each demonstration.
 
@@ -383,6 +437,15 @@ def trim_rest(
         the starts of a 0.2 m/s pattern), while a robot started with the logistic soft start
         (Ahonen 2018, Eq. 2.24) does not need them.  Under the minimum-jerk time law a
         threshold of 0.2 removes only the first 1.7 % of the path.
+    smoothing : float, optional
+        Measure the speed for the thresholds (and the peak speed they are relative to) with
+        :func:`smoothed_speed_array` over this fraction of each demonstration's duration instead
+        of from the stored velocities.  For noisy recordings: with 1 % position noise at 1 kHz the
+        stored (15-sample) velocity estimate of a resting arm is as fast as the motion's peak.
+        Every threshold is then also at least 4√d standard deviations of the speed noise that the
+        position noise causes (estimated from the median absolute second difference of the
+        positions), so a noisy rest is recognised as rest.  The kept samples are the original
+        ones either way.
 
     Returns
     -------
@@ -403,15 +466,27 @@ def trim_rest(
         if val is not None and not (isinstance(val, (int, float, np.floating, np.integer)) and np.isfinite(val)
                                     and val >= 0):
             raise InvalidInputError(f"{name} must be a finite number >= 0, got {val!r}")
+    if smoothing is not None and not (
+        isinstance(smoothing, (int, float, np.floating, np.integer)) and 0 < smoothing <= 1
+    ):
+        raise InvalidInputError(
+            f"smoothing must be a fraction of the duration in (0, 1], got {smoothing!r}"
+        )
     if start_relative_threshold is not None and start_relative_threshold > 1:
         raise InvalidInputError(
             f"start_relative_threshold must be at most 1 (a fraction of the peak speed), got {start_relative_threshold!r}"
         )
     trajs = []
     for tr in demos:
-        speed = np.linalg.norm(tr.velocities, axis=1)
+        floor: Any = 0.0
+        if smoothing is None:
+            speed = np.linalg.norm(tr.velocities, axis=1)
+        else:
+            speed, sigma = _smoothed_speed(tr.times, tr.positions, float(smoothing))
+            floor = _NOISE_FLOOR * sigma * math.sqrt(tr.dim)
         thr = float(speed_threshold) if speed_threshold is not None else relative_threshold * float(speed.max())
-        moving = np.flatnonzero(speed >= thr) if thr > 0 else np.arange(tr.n_points)
+        thr_i = np.maximum(thr, floor)
+        moving = np.flatnonzero(speed >= thr_i) if np.any(thr_i > 0) else np.arange(tr.n_points)
         if moving.size == 0 or float(speed.max()) == 0.0:
             raise DemonstrationError(
                 f"demonstration {tr.label!r}: no sample moves faster than the threshold {thr:.6g}"
@@ -419,7 +494,7 @@ def trim_rest(
         lo = max(int(moving[0]) - 1, 0)
         hi = min(int(moving[-1]) + 1, tr.n_points - 1)
         if start_relative_threshold is not None:
-            fast = np.flatnonzero(speed >= float(start_relative_threshold) * float(speed.max()))
+            fast = np.flatnonzero(speed >= np.maximum(float(start_relative_threshold) * float(speed.max()), thr_i))
             lo = max(lo, min(int(fast[0]), hi - 1))
         if hi - lo + 1 < 2:
             raise DemonstrationError(

@@ -1,0 +1,172 @@
+"""The data preparation every learner applies in ``fit``, and the data's two reference scales.
+
+:func:`prepare`
+    1. *Rest trimming* (:func:`dsmotion.data.preprocess.trim_rest` with :data:`TRIM_DEFAULTS`):
+       the resting samples at the end and, at the start, the rest *and* the acceleration phase
+       up to 20 % of the demonstration's peak speed.  A model ẋ = f(x) fitted to the slow samples
+       of a start from rest is slow where the motion starts (issue 10: SEDS reproductions of three
+       minimum-jerk CSV demos barely left their starts); under the minimum-jerk time law
+       (Flash & Hogan 1985) the 20 % threshold removes only the first 1.7 % of the path, the
+       end's 5 % the last 0.2 %.  The speeds are measured on positions smoothed over 5 % of each
+       demonstration's duration (:func:`dsmotion.data.preprocess.smoothed_speed_array`), so the
+       same thresholds work from 50 Hz to 1 kHz and with position noise of 1 % of the extent.
+    2. *Goal jitter*: demonstrations whose ends differ a little (within the set's goal
+       tolerance) are bent onto the common goal x*: demonstration n gets the offset
+       δ_n = x* − x_{n,T} added in proportion to the distance travelled,
+       x ← x + w(t) δ_n with w(t) = ∫₀ᵗ‖ẋ‖ / ∫₀ᵀ‖ẋ‖, and ẋ ← ẋ + ‖ẋ‖ δ_n / ∫₀ᵀ‖ẋ‖ (the
+       derivative of the same correction).  Every demonstration then ends exactly at the goal
+       that the model's equilibrium is put at, its start is unchanged, and a resting sample stays
+       at rest.
+
+Everything is relative (thresholds to each demonstration's peak speed, windows to its duration,
+the correction to its own path), so the preparation commutes with a change of length unit.
+
+:func:`data_scale` is the one length every tolerance and hyperparameter is relative to;
+:func:`peak_speed` the one speed (the speed limit and the acceptance check's speed bound).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dsmotion.data.demonstrations import Demonstrations, Trajectory
+from dsmotion.data.preprocess import smoothed_speed_array
+from dsmotion.data.preprocess import trim_rest as _trim_rest
+from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
+
+__all__ = ["TRIM_DEFAULTS", "SPEED_WINDOW_FRACTION", "PEAK_QUANTILE", "prepare", "data_scale",
+           "peak_speed", "as_demonstrations"]
+
+#: Window of the speed measurements, as a fraction of each demonstration's duration.
+SPEED_WINDOW_FRACTION = 0.1
+#: Options of :func:`dsmotion.data.preprocess.trim_rest` used by ``prepare(demos)``.
+TRIM_DEFAULTS: dict[str, Any] = {
+    "relative_threshold": 0.05,
+    "start_relative_threshold": 0.2,
+    "smoothing": SPEED_WINDOW_FRACTION,
+}
+#: Quantile of each demonstration's smoothed speed taken as its peak speed.
+PEAK_QUANTILE = 0.99
+
+
+def as_demonstrations(demonstrations: Any) -> Demonstrations:
+    """``demonstrations`` as a :class:`Demonstrations` (a single :class:`Trajectory` is wrapped,
+    its end being the goal); anything else is an :class:`InvalidInputError`."""
+    if isinstance(demonstrations, Demonstrations):
+        return demonstrations
+    if isinstance(demonstrations, Trajectory):
+        return Demonstrations([demonstrations])
+    raise InvalidInputError(
+        "invalid argument `demonstrations`: expected a Demonstrations or a Trajectory, got "
+        f"{type(demonstrations).__name__}"
+    )
+
+
+def prepare(demos: Any, *, trim_rest: bool | dict[str, Any] = True) -> Demonstrations:
+    """The default preprocessing of every learner's ``fit`` (module docstring).
+
+    Parameters
+    ----------
+    demos : Demonstrations or Trajectory
+    trim_rest : bool or dict
+        ``True``: trim with :data:`TRIM_DEFAULTS`; ``False``: no trimming; a dict: these options
+        of :func:`dsmotion.data.preprocess.trim_rest` (over the defaults).
+
+    Returns
+    -------
+    Demonstrations
+        Same goal and goal tolerance; every demonstration ends exactly at the goal.
+
+    Raises
+    ------
+    InvalidInputError
+        ``demos`` is not a Demonstrations / Trajectory, or a bad trimming option.
+    InvalidParameterError
+        ``trim_rest`` is not a bool or a dict.
+    DemonstrationError
+        A demonstration that does not move (named in the message).
+    """
+    d = as_demonstrations(demos)
+    if isinstance(trim_rest, dict):
+        opts = {**TRIM_DEFAULTS, **trim_rest}
+    elif isinstance(trim_rest, (bool, np.bool_)):
+        opts = dict(TRIM_DEFAULTS) if trim_rest else None
+    else:
+        raise InvalidParameterError(
+            f"invalid parameter `trim_rest`: {trim_rest!r} (expected True, False or a dict of "
+            "dsmotion.data.preprocess.trim_rest options)"
+        )
+    if opts is not None:
+        try:
+            d = _trim_rest(d, **opts)
+        except TypeError as e:
+            raise InvalidInputError(f"invalid parameter `trim_rest`: {e}") from None
+    return _onto_goal(d)
+
+
+def _onto_goal(demos: Demonstrations) -> Demonstrations:
+    goal = np.asarray(demos.goal, dtype=np.float64)
+    out = []
+    for tr in demos:
+        delta = goal - tr.end
+        if not np.any(delta):
+            out.append(tr)
+            continue
+        sp = np.linalg.norm(tr.velocities, axis=1)
+        steps = 0.5 * (sp[1:] + sp[:-1]) * np.diff(tr.times)
+        total = float(steps.sum())
+        if not total > 0:
+            raise DemonstrationError(
+                f"demonstration {tr.label!r}: its velocities are all zero, it does not move"
+            )
+        w = np.concatenate([[0.0], np.cumsum(steps)]) / total
+        w[-1] = 1.0
+        x = tr.positions + w[:, None] * delta
+        x[-1] = goal
+        v = tr.velocities + (sp / total)[:, None] * delta
+        out.append(tr.replace(positions=x, velocities=v))
+    return demos.with_trajectories(out)
+
+
+def data_scale(demos: Any) -> float:
+    """The data's extent: the largest side of the bounding box of all positions (data units).
+
+    Raises
+    ------
+    DemonstrationError
+        Every position is the same point.
+    """
+    d = as_demonstrations(demos)
+    lo, hi = d.bounding_box()
+    ext = float(np.max(hi - lo))
+    if not ext > 0:
+        raise DemonstrationError("the demonstrations have no extent: every position is the same point")
+    return ext
+
+
+def peak_speed(demos: Any) -> float:
+    """The demonstrations' peak speed (data units / s): the largest over the demonstrations of the
+    :data:`PEAK_QUANTILE` quantile of the speed measured on positions smoothed over
+    :data:`SPEED_WINDOW_FRACTION` of the duration (:func:`~dsmotion.data.preprocess.smoothed_speed_array`).
+
+    Both the smoothing and the quantile make it robust to a single noisy sample; on a noise-free
+    minimum-jerk demonstration it is within 1 % of the true peak (the speed stays above 99 % of
+    its peak for 7 % of the motion).
+
+    Raises
+    ------
+    DemonstrationError
+        No demonstration moves.
+    """
+    d = as_demonstrations(demos)
+    peaks = [
+        float(np.quantile(smoothed_speed_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION),
+                          PEAK_QUANTILE))
+        for tr in d
+    ]
+    p = max(peaks)
+    if not (p > 0 and np.isfinite(p)):
+        raise DemonstrationError("the demonstrations do not move: their peak speed is zero")
+    return p
