@@ -264,3 +264,47 @@ def test_failed_save_keeps_the_previous_file(tmp_path):
 def test_base_class_is_not_constructible():
     with pytest.raises(TypeError):
         dm.DynamicalSystem()
+
+
+# ----------------------------------------------------------------------------- speed limit
+def test_speed_limit_rejects_bad_parameters():
+    for v, reason in [(0.0, "> 0"), (-1.0, "> 0"), (np.nan, "finite"), (np.inf, "finite")]:
+        with pytest.raises(InvalidParameterError, match="`max_speed`") as e:
+            dm.SpeedLimitedDS(seds(), v)
+        assert reason in str(e.value)
+    for v in ("fast", True, [1.0]):
+        with pytest.raises(InvalidParameterError, match="`max_speed`"):
+            dm.SpeedLimitedDS(seds(), v)
+    with pytest.raises(InvalidParameterError, match="`base`"):
+        dm.SpeedLimitedDS(object(), 1.0)
+    gmr_1d = dm.GMRModel([1.0], [[0.0, 0.0]], [I2], [[[1.0, 0.0]]], [[0.0]])  # R^2 -> R^1
+    with pytest.raises(InvalidParameterError, match="`base`.*not a vector field"):
+        dm.SpeedLimitedDS(gmr_1d, 1.0)
+
+
+def test_speed_limited_model_files(tmp_path):
+    m = dm.SpeedLimitedDS(seds(), 0.5)
+    p = tmp_path / "m.json"
+    m.save(p)
+    back = dm.load_model(p)
+    assert type(back) is dm.SpeedLimitedDS and back.max_speed == 0.5
+    assert type(back.base) is dm.SEDSModel
+    doc = json.loads(p.read_text())
+    assert doc["model"]["type"] == "speed_limited" and set(doc["model"]) == {"type", "base", "max_speed"}
+    bad = {
+        "zero": dict(doc["model"], max_speed=0.0),
+        "negative": dict(doc["model"], max_speed=-2.0),
+        "missing": {k: v for k, v in doc["model"].items() if k != "max_speed"},
+        "extra": dict(doc["model"], floor=1.0),
+        "unstable_base": dict(doc["model"], base=dict(doc["model"]["base"], a=[I2.tolist(), I2.tolist()])),
+    }
+    for name, model in bad.items():
+        q = tmp_path / f"{name}.json"
+        q.write_text(json.dumps(dict(doc, model=model)))
+        with pytest.raises(ModelFileError) as e:
+            dm.load_model(q)
+        assert name in str(e.value)
+    q = tmp_path / "huge.json"
+    q.write_text(p.read_text().replace('"max_speed": 0.5', '"max_speed": 1e400'))
+    with pytest.raises(ModelFileError):
+        dm.load_model(q)

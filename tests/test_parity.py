@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 import dsmotion.core as core
 import dsmotion.reference as ref
+import dsmotion.reference.saturation as ref_sat
 
 SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
@@ -305,6 +306,114 @@ def test_speed_modulation_parity(seed, source, brake):
     compare_field(mc, mr, X, f"speed {source}")
 
 
+# ----------------------------------------------------------------------------- speed limit
+def _base_pair(rng, base_kind, d):
+    goal = rng.normal(scale=0.3, size=d)
+    if base_kind == "seds":
+        p = seds_params(rng, 3, d)
+        p["goal"] = goal
+        return both("SEDSModel", **p)
+    if base_kind == "diffeo":
+        p = chain_params(rng, 6, d)
+        cc, cr = both("TranslationChain", **p)
+        return core.DiffeomorphicDS(cc, goal), ref.DiffeomorphicDS(cr, goal)
+    if base_kind == "lmds":
+        _, _, mc, mr = _lmds_pair(rng, "axis_angle", "seds", True, 0.2)
+        return mc, mr
+    return both("LinearDS", stable(rng, d), goal)
+
+
+@SETTINGS
+@given(
+    seed=seeds,
+    base_kind=st.sampled_from(["linear", "seds", "diffeo", "lmds"]),
+    quantile=st.sampled_from([0.0, 0.3, 0.7, 1.0]),
+)
+def test_speed_limit_parity(seed, base_kind, quantile):
+    rng = np.random.default_rng(seed)
+    d = 3
+    bc, br = _base_pair(rng, base_kind, d)
+    goal = np.asarray(bc.goal)
+    X = query_points(rng, d, goal, goal)
+    speeds = np.linalg.norm(bc.velocity_batch(X), axis=1)
+    # a limit below, inside and above the range of the base speeds at the query points
+    v_max = float(np.quantile(speeds, quantile)) * (0.5 if quantile == 0.0 else 1.0) + 1e-9
+    mc = core.SpeedLimitedDS(bc, v_max)
+    mr = ref_sat.SpeedLimitedDS(br, v_max)
+    assert isinstance(mc, core.DynamicalSystem) and mc.kind == "speed_limited"
+    assert mc.max_speed == v_max and mc.dim == d and np.array_equal(mc.goal, goal)
+    compare_field(mc, mr, X, f"speed limit over {base_kind}")
+    for x in X[:6]:
+        assert mc.lyapunov(x) == (None if br.lyapunov(x) is None else pytest.approx(mr.lyapunov(x), rel=1e-10))
+    if base_kind in ("linear", "seds"):
+        for x in X[::5]:
+            assert_close(mc.jacobian(x), mr.jacobian(x), atol=1e-13 * np.abs(mr.jacobian(x)).max(), what="J")
+    else:
+        with pytest.raises(core_errors().InvalidInputError, match="no closed-form Jacobian"):
+            mc.jacobian(X[0])
+
+
+def core_errors():
+    import dsmotion.errors
+
+    return dsmotion.errors
+
+
+def test_speed_limit_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    p = seds_params(rng, 4, 3)
+    m = core.SpeedLimitedDS(core.SEDSModel(**p), 0.5)
+    for x in p["goal"] + rng.normal(scale=2.0, size=(10, 3)):
+        h = 1e-6
+        fd = np.column_stack([(m.velocity(x + h * e) - m.velocity(x - h * e)) / (2 * h) for e in np.eye(3)])
+        assert np.allclose(m.jacobian(x), fd, rtol=1e-5, atol=1e-7)
+
+
+@SETTINGS
+@given(seed=seeds, base_kind=st.sampled_from(["linear", "seds", "diffeo", "lmds"]),
+       v_max=st.floats(1e-6, 1e3))
+def test_speed_never_exceeds_max_speed_and_equals_the_base_where_slower(seed, base_kind, v_max):
+    rng = np.random.default_rng(seed)
+    bc, _ = _base_pair(rng, base_kind, 3)
+    m = core.SpeedLimitedDS(bc, v_max)
+    goal = np.asarray(bc.goal)
+    X = np.vstack([goal + rng.normal(scale=s, size=(30, 3)) for s in (1e-6, 0.1, 1.0, 10.0, 1e4)])
+    F, Fb = m.velocity_batch(X), bc.velocity_batch(X)
+    speed, base_speed = np.linalg.norm(F, axis=1), np.linalg.norm(Fb, axis=1)
+    assert np.all(speed <= v_max * (1 + 1e-14))
+    slower = base_speed <= v_max * (1 - 1e-12)
+    assert np.array_equal(F[slower], Fb[slower])  # bit for bit
+    faster = base_speed > v_max * (1 + 1e-12)
+    assert np.allclose(speed[faster], v_max, rtol=1e-14)
+    # same direction: a positive multiple of the base velocity
+    cos = np.sum(F * Fb, axis=1)[faster] / (speed[faster] * base_speed[faster])
+    assert np.all(cos > 1 - 1e-14)
+    for x in X[::17]:
+        assert np.array_equal(m.velocity(x), F[np.flatnonzero((X == x).all(axis=1))[0]])
+
+
+def test_speed_limit_of_a_huge_base_velocity_does_not_overflow():
+    # ‖f_b‖² overflows (1e300² = inf); the limited velocity is still exact.
+    base = core.LinearDS(np.diag([-1e300, -2e300]), [0.0, 0.0])
+    m = core.SpeedLimitedDS(base, 2.0)
+    v = m.velocity([1.0, 1.0])
+    assert np.allclose(v, -2.0 * np.array([1.0, 2.0]) / np.sqrt(5.0), rtol=1e-15, atol=0)
+    assert np.allclose(ref_sat.SpeedLimitedDS(ref.LinearDS(np.diag([-1e300, -2e300]), [0.0, 0.0]), 2.0)
+                       .velocity([1.0, 1.0]), v, rtol=1e-15)
+
+
+def test_rollouts_accept_a_speed_limited_model():
+    from dsmotion.rollout import rollout, rollout_batch
+
+    goal = np.array([0.45, 0.1, 0.35])
+    m = core.SpeedLimitedDS(core.LinearDS(-4.0 * np.eye(3), goal), 0.2)
+    r = rollout(m, goal + [1.0, -0.5, 0.2], dt=0.01, n_steps=1500)
+    steps = np.linalg.norm(np.diff(r.positions, axis=0), axis=1)
+    assert np.max(steps) <= 0.2 * 0.01 * (1 + 1e-9)
+    b = rollout_batch(m, goal + np.eye(3), dt=0.01, n_steps=1500, goal=goal, tol=1e-3)
+    assert np.all(b.reached)
+
+
 # ----------------------------------------------------------------------------- model files
 def test_save_load_round_trip_is_bit_identical(tmp_path):
     rng = np.random.default_rng(5)
@@ -312,6 +421,7 @@ def test_save_load_round_trip_is_bit_identical(tmp_path):
     speed = core.GaussianProcess(**gp_params(rng, 15, 3, 1))
     model = core.SpeedModulatedDS(lmds, speed, floor=0.01, brake_radius=0.1)
     models = [model, lmds, core.SEDSModel(**seds_params(rng, 7, 2)), core.LinearDS(-np.eye(3), goal)]
+    models.append(core.SpeedLimitedDS(model, 0.3))
     X = rng.normal(size=(500, 3))
     for i, m in enumerate(models):
         path = tmp_path / f"m{i}.json"
@@ -329,9 +439,11 @@ def test_pickle_round_trip_is_bit_identical():
 
     rng = np.random.default_rng(6)
     m = core.SEDSModel(**seds_params(rng, 5, 3))
-    back = pickle.loads(pickle.dumps(m))
     X = rng.normal(size=(100, 3))
-    assert np.array_equal(back.velocity_batch(X), m.velocity_batch(X))
+    for model in (m, core.SpeedLimitedDS(m, 0.2)):
+        back = pickle.loads(pickle.dumps(model))
+        assert type(back) is type(model)
+        assert np.array_equal(back.velocity_batch(X), model.velocity_batch(X))
 
 
 def test_reference_module_is_independent_of_the_core():

@@ -26,6 +26,7 @@ __all__ = [
     "LocalTranslation",
     "SCHEMA_VERSION",
     "SEDSModel",
+    "SpeedLimitedDS",
     "SpeedModulatedDS",
     "TranslationChain",
     "load_model",
@@ -137,6 +138,15 @@ class SpeedModulatedDS(DynamicalSystem):
     @property
     def base(self) -> DynamicalSystem: ...
     def speed(self, x: ArrayLike) -> float: ...
+
+@final
+class SpeedLimitedDS(DynamicalSystem):
+    def __new__(cls, base: DynamicalSystem, max_speed: float) -> SpeedLimitedDS: ...
+    @property
+    def base(self) -> DynamicalSystem: ...
+    @property
+    def max_speed(self) -> float: ...
+    def jacobian(self, x: ArrayLike) -> _F: ...
 
 @final
 class LocalTranslation:

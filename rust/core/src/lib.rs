@@ -14,6 +14,7 @@
 //! | [`rotation`] | 2-D rotation, Rodrigues' formula |
 //! | [`lmds`] | locally modulated DS |
 //! | [`modulation`] | speed modulation, logistic start |
+//! | [`saturation`] | the speed limit `f_b · min(1, v_max/‖f_b‖)` |
 //! | [`model`] | composite models and the JSON model file |
 
 pub mod check;
@@ -28,6 +29,7 @@ pub mod model;
 pub mod modulation;
 pub mod rollout;
 pub mod rotation;
+pub mod saturation;
 pub mod testing;
 pub mod translation;
 
@@ -40,4 +42,5 @@ pub use linear::{LinearDs, LinearSpec};
 pub use lmds::{Lmds, LmdsOptions, LmdsSpec, ModulationKind};
 pub use model::{DsModel, ModelDocument, ModelSpec, FORMAT_NAME, SCHEMA_VERSION};
 pub use modulation::{logistic_start, SpeedModulated, SpeedModulatedSpec, SpeedSource, SpeedSpec};
+pub use saturation::{limit_speed, SpeedLimited, SpeedLimitedSpec};
 pub use translation::{Chain, ChainSpec, LocalTranslation, TranslationSpec, INVERTIBILITY_BOUND};

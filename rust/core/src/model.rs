@@ -13,6 +13,7 @@ use crate::gmm::{Gmr, GmrSpec, Seds, SedsSpec};
 use crate::linear::{LinearDs, LinearSpec};
 use crate::lmds::{Lmds, LmdsSpec};
 use crate::modulation::{SpeedModulated, SpeedModulatedSpec};
+use crate::saturation::{SpeedLimited, SpeedLimitedSpec};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::Path;
@@ -32,6 +33,7 @@ pub enum ModelSpec {
     Diffeomorphic(DiffeoSpec),
     Lmds(LmdsSpec),
     SpeedModulated(SpeedModulatedSpec),
+    SpeedLimited(SpeedLimitedSpec),
 }
 
 impl ModelSpec {
@@ -43,6 +45,7 @@ impl ModelSpec {
             ModelSpec::Diffeomorphic(_) => "diffeomorphic",
             ModelSpec::Lmds(_) => "lmds",
             ModelSpec::SpeedModulated(_) => "speed_modulated",
+            ModelSpec::SpeedLimited(_) => "speed_limited",
         }
     }
 }
@@ -56,6 +59,7 @@ pub enum DsModel {
     Diffeomorphic(DiffeoDs),
     Lmds(Lmds),
     SpeedModulated(SpeedModulated),
+    SpeedLimited(SpeedLimited),
 }
 
 impl DsModel {
@@ -67,6 +71,7 @@ impl DsModel {
             ModelSpec::Diffeomorphic(s) => DsModel::Diffeomorphic(DiffeoDs::new(s)?),
             ModelSpec::Lmds(s) => DsModel::Lmds(Lmds::from_spec(s)?),
             ModelSpec::SpeedModulated(s) => DsModel::SpeedModulated(SpeedModulated::from_spec(s)?),
+            ModelSpec::SpeedLimited(s) => DsModel::SpeedLimited(SpeedLimited::from_spec(s)?),
         })
     }
     pub fn spec(&self) -> ModelSpec {
@@ -77,6 +82,7 @@ impl DsModel {
             DsModel::Diffeomorphic(m) => ModelSpec::Diffeomorphic(m.spec()),
             DsModel::Lmds(m) => ModelSpec::Lmds(m.spec()),
             DsModel::SpeedModulated(m) => ModelSpec::SpeedModulated(m.spec()),
+            DsModel::SpeedLimited(m) => ModelSpec::SpeedLimited(m.spec()),
         }
     }
     pub fn type_name(&self) -> &'static str {
@@ -87,6 +93,7 @@ impl DsModel {
             DsModel::Diffeomorphic(_) => "diffeomorphic",
             DsModel::Lmds(_) => "lmds",
             DsModel::SpeedModulated(_) => "speed_modulated",
+            DsModel::SpeedLimited(_) => "speed_limited",
         }
     }
     /// The equilibrium the model is built around (`None` for a general GMR).
@@ -98,6 +105,7 @@ impl DsModel {
             DsModel::Diffeomorphic(m) => Some(m.goal()),
             DsModel::Lmds(m) => Some(m.goal()),
             DsModel::SpeedModulated(m) => Some(m.goal()),
+            DsModel::SpeedLimited(m) => m.goal(),
         }
     }
     /// Scratch for [`DsModel::lyapunov`].
@@ -105,13 +113,14 @@ impl DsModel {
         3 * self.dim()
     }
     /// The model's own Lyapunov function where it has one (linear, SEDS: `½‖x − x*‖²`;
-    /// diffeomorphic: `½‖Φ⁻¹(S(x − x*))‖²`; speed modulation keeps its base's).
+    /// diffeomorphic: `½‖Φ⁻¹(S(x − x*))‖²`; speed modulation and the speed limit keep their base's).
     pub fn lyapunov(&self, x: &[f64], scratch: &mut [f64]) -> Result<Option<f64>> {
         Ok(match self {
             DsModel::Linear(m) => Some(m.lyapunov(x)),
             DsModel::Seds(m) => Some(m.lyapunov(x)),
             DsModel::Diffeomorphic(m) => Some(m.lyapunov(x, scratch)?),
             DsModel::SpeedModulated(m) => m.base().lyapunov(x, scratch)?,
+            DsModel::SpeedLimited(m) => m.base().lyapunov(x, scratch)?,
             DsModel::Gmr(_) | DsModel::Lmds(_) => None,
         })
     }
@@ -146,6 +155,7 @@ macro_rules! dispatch {
             DsModel::Diffeomorphic($m) => $body,
             DsModel::Lmds($m) => $body,
             DsModel::SpeedModulated($m) => $body,
+            DsModel::SpeedLimited($m) => $body,
         }
     };
 }
@@ -172,6 +182,7 @@ impl VectorField for DsModel {
             DsModel::Diffeomorphic(m) => 60.0 * m.chain().len() as f64 + 10.0,
             DsModel::Lmds(m) => m.base().cost_hint_ns() + 8.0 * m.gp().n_points() as f64,
             DsModel::SpeedModulated(m) => m.base().cost_hint_ns() + 200.0,
+            DsModel::SpeedLimited(m) => m.cost_hint_ns(),
         }
     }
 }

@@ -29,6 +29,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<models::DiffeomorphicDS>()?;
     m.add_class::<models::LMDSModel>()?;
     m.add_class::<models::SpeedModulatedDS>()?;
+    m.add_class::<models::SpeedLimitedDS>()?;
     m.add_class::<components::LocalTranslation>()?;
     m.add_class::<components::TranslationChain>()?;
     m.add_class::<components::GaussianProcess>()?;

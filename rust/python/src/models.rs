@@ -4,7 +4,7 @@ use crate::components::{GaussianProcess, TranslationChain};
 use crate::convert::{self, input_error, scalar, vec1, vec2, vec3, with_point, IntoPyResult};
 use dsmotion_core::{
     model::ModelSpec, ChainSpec, DiffeoDs, DiffeoSpec, DsModel, Gmr, GmrSpec, LinearDs, LinearSpec, Lmds, LmdsOptions,
-    ModulationKind, Seds, SedsSpec, SpeedModulated, SpeedSource, VectorField,
+    ModulationKind, Seds, SedsSpec, SpeedLimited, SpeedModulated, SpeedSource, VectorField,
 };
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
@@ -64,6 +64,7 @@ pub fn wrap(py: Python<'_>, model: DsModel) -> PyResult<Py<PyAny>> {
         "seds" => Py::new(py, base.add_subclass(SEDSModel))?.into_any(),
         "diffeomorphic" => Py::new(py, base.add_subclass(DiffeomorphicDS))?.into_any(),
         "lmds" => Py::new(py, base.add_subclass(LMDSModel))?.into_any(),
+        "speed_limited" => Py::new(py, base.add_subclass(SpeedLimitedDS))?.into_any(),
         _ => Py::new(py, base.add_subclass(SpeedModulatedDS))?.into_any(),
     };
     Ok(obj)
@@ -108,7 +109,8 @@ impl DynamicalSystem {
     fn dim(&self) -> usize {
         self.model.dim()
     }
-    /// The model type: "linear", "gmr", "seds", "diffeomorphic", "lmds" or "speed_modulated".
+    /// The model type: "linear", "gmr", "seds", "diffeomorphic", "lmds", "speed_modulated" or
+    /// "speed_limited".
     #[getter]
     fn kind(&self) -> &'static str {
         self.model.type_name()
@@ -255,6 +257,7 @@ impl DynamicalSystem {
             DsModel::Diffeomorphic(m) => format!(", n_translations={}", m.chain().len()),
             DsModel::Lmds(m) => format!(", base={}, gp_points={}", m.base().type_name(), m.gp().n_points()),
             DsModel::SpeedModulated(m) => format!(", base={}", m.base().type_name()),
+            DsModel::SpeedLimited(m) => format!(", base={}, max_speed={}", m.base().type_name(), m.max_speed()),
             DsModel::Linear(_) => String::new(),
         };
         format!("<dsmotion {} model, dim={}{}>", self.model.type_name(), self.model.dim(), extra)
@@ -626,6 +629,61 @@ impl SpeedModulatedDS {
             }
             Ok(m.speed_at(x, &mut s))
         })
+    }
+}
+
+/// Speed limit f(x) = f_b(x) · min(1, max_speed / ‖f_b(x)‖) over any base model: a positive
+/// scalar times f_b, so every Lyapunov function of the base still proves stability
+/// (docs/math.md, "Speed limit"). Where the base is slower than max_speed, f = f_b exactly.
+#[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
+pub struct SpeedLimitedDS;
+
+#[pymethods]
+impl SpeedLimitedDS {
+    #[new]
+    fn new(base: &Bound<'_, PyAny>, max_speed: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
+        let base_model = model_of(base, "base")?;
+        let v = scalar(max_speed, "max_speed")?;
+        let m = SpeedLimited::new(base_model, v).py()?;
+        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::SpeedLimited(m))).add_subclass(SpeedLimitedDS))
+    }
+    /// The base model (a copy).
+    #[getter]
+    fn base(slf: &Bound<'_, Self>) -> PyResult<Py<PyAny>> {
+        let base = slf.as_super().get();
+        let DsModel::SpeedLimited(m) = &*base.model else { unreachable!() };
+        wrap(slf.py(), m.base().clone())
+    }
+    /// The speed limit v_max (> 0, in the units of the state per second).
+    #[getter]
+    fn max_speed(slf: &Bound<'_, Self>) -> f64 {
+        let base = slf.as_super().get();
+        let DsModel::SpeedLimited(m) = &*base.model else { unreachable!() };
+        m.max_speed()
+    }
+    /// ∂f/∂x, shape (d, d), where the base has a closed-form Jacobian (linear, SEDS, GMR or a
+    /// speed limit over one of them): J_b where ‖f_b‖ ≤ v_max, else c (I − u uᵀ) J_b with
+    /// c = v_max/‖f_b‖, u = f_b/‖f_b‖. Raises InvalidInputError for other bases.
+    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let base = slf.as_super().get();
+        let model = &*base.model;
+        let d = model.dim();
+        let mut jac = vec![0.0; d * d];
+        let mut s = vec![0.0; model.jacobian_scratch_len()];
+        with_point(x, "x", d, |x| {
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
+            }
+            if !model.jacobian_into(x, &mut jac, &mut s).py()? {
+                let DsModel::SpeedLimited(m) = model else { unreachable!() };
+                return Err(input_error("self", format!("has no closed-form Jacobian: its base is a {} model", m.base().type_name())));
+            }
+            if jac.iter().any(|v| !v.is_finite()) {
+                return Err(input_error("x", "the Jacobian overflows at this point (a non-finite result)"));
+            }
+            Ok(())
+        })?;
+        PyArray1::from_vec(slf.py(), jac).reshape([d, d])
     }
 }
 
