@@ -84,6 +84,7 @@ def test_fit_from_csv_and_npz_with_demo_subset(capsys, tmp_path, data3):
     assert code == 0 and "saved" in out
     _, meta = dm.load_model(str(tmp_path / "m.json"), with_metadata=True)
     assert meta["data"].startswith("csv:") and meta["data"].endswith("[1]") and meta["n_demos"] == 1
+    (tmp_path / "sub").mkdir()  # --out needs an existing folder (tests/test_data_safety.py)
     code, _, _ = run(capsys, "fit", data3, "--method", "linear", "--out", tmp_path / "sub" / "m3.json")
     assert code == 0 and dm.load_model(str(tmp_path / "sub" / "m3.json")).dim == 3
 

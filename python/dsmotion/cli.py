@@ -198,32 +198,63 @@ def _check_dim(model: Any, demos: Any) -> None:
         raise InvalidInputError(f"the model has dimension {model.dim} but the data has dimension {demos.dim}")
 
 
+#: Output folders this command created (``_out_dir``); removed again, if still empty, when it fails.
+_CREATED_DIRS: list[Path] = []
+
+
 def _out_path(path: str, suffixes: tuple[str, ...], what: str = "--out") -> Path:
+    """Check an output file's name and folder; creates nothing.
+
+    The folder must exist already (as for ``cp`` or ``numpy.save``): a typo such as
+    ``/nonexistent/m.json`` is an error, not a new folder tree. The file itself is written atomically
+    later, so a command that fails leaves nothing behind."""
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise InvalidInputError(f"bad {what} {path!r}: the file name must end in {' or '.join(suffixes)}")
     if p.is_dir():
         raise InvalidInputError(f"bad {what} {path!r}: is a folder")
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidInputError(f"bad {what} {path!r}: cannot create its folder ({exc.strerror})") from None
-    if not os.access(p.parent, os.W_OK):
-        raise InvalidInputError(f"bad {what} {path!r}: folder {str(p.parent)!r} is not writable")
+    folder = p.parent
+    if not folder.is_dir():
+        what_is = "is not a folder" if folder.exists() else "does not exist (create it first)"
+        raise InvalidInputError(f"bad {what} {path!r}: folder {str(folder)!r} {what_is}")
+    if not os.access(folder, os.W_OK):
+        raise InvalidInputError(f"bad {what} {path!r}: folder {str(folder)!r} is not writable")
     return p
 
 
 def _out_dir(path: str, what: str = "--out") -> Path:
+    """The output folder, created if missing; its parent must exist. A folder created here is removed
+    again (if still empty) when the command fails (see :func:`main`)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise InvalidInputError(f"bad {what} {path!r}: exists and is not a folder")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidInputError(f"bad {what} {path!r}: cannot create it ({exc.strerror})") from None
+    if not p.exists():
+        parent = p.parent
+        if not parent.is_dir():
+            raise InvalidInputError(
+                f"bad {what} {path!r}: its parent folder {str(parent)!r} does not exist (create it first)"
+            )
+        try:
+            p.mkdir()
+        except FileExistsError:
+            pass
+        except OSError as exc:
+            raise InvalidInputError(f"bad {what} {path!r}: cannot create it ({exc.strerror})") from None
+        else:
+            _CREATED_DIRS.append(p)
     if not os.access(p, os.W_OK):
         raise InvalidInputError(f"bad {what} {path!r}: not writable")
     return p
+
+
+def _remove_created_dirs() -> None:
+    """Remove the output folders this command created, where they are still empty."""
+    while _CREATED_DIRS:
+        d = _CREATED_DIRS.pop()
+        try:
+            d.rmdir()
+        except OSError:
+            pass  # not empty (partial results a rerun resumes from) or already gone
 
 
 def _learner_metadata(learner: Any) -> Any:
@@ -1034,6 +1065,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("dsmotion bench: error: name a benchmark: dsmotion bench lasa --out DIR", file=sys.stderr)
         return 2
     name = f"dsmotion {args.command}" + (f" {args.bench}" if args.command == "bench" else "")
+    _CREATED_DIRS.clear()
+    code = 1
+    try:
+        code = _run_command(args, name)
+        return code
+    finally:
+        if code != 0:
+            _remove_created_dirs()
+        _CREATED_DIRS.clear()
+
+
+def _run_command(args: argparse.Namespace, name: str) -> int:
+    """Run the parsed command; a failure becomes an exit code and one line on stderr."""
     try:
         return int(args.func(args) or 0)
     except DsmotionError as exc:
