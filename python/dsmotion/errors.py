@@ -15,17 +15,20 @@ Hierarchy::
     ├── ConvergenceError        (also RuntimeError) a numerical solve did not converge
     ├── NotFittedError          (also RuntimeError) a learner was used before ``fit``
     └── SafetyStop              (also RuntimeError) the robot loop stopped the arm
+
+    FitWarning                  (a UserWarning)  a fitted model failed the acceptance check
 """
 
 from __future__ import annotations
 
 __all__ = [
-    "DsmotionError",
-    "InvalidParameterError",
-    "InvalidInputError",
-    "ModelFileError",
-    "DemonstrationError",
     "ConvergenceError",
+    "DemonstrationError",
+    "DsmotionError",
+    "FitWarning",
+    "InvalidInputError",
+    "InvalidParameterError",
+    "ModelFileError",
     "NotFittedError",
     "SafetyStop",
 ]
@@ -69,3 +72,10 @@ class NotFittedError(DsmotionError, RuntimeError):
 
 class SafetyStop(DsmotionError, RuntimeError):
     """The control loop stopped the arm (NaN command, limit violation, ...)."""
+
+
+class FitWarning(UserWarning):
+    """A fitted model failed the acceptance check (:mod:`dsmotion.models.acceptance`): it does
+    not reach the goal from a demonstration's start in time, does not converge from every sampled
+    start, or is too fast.  The fit still returned; the message states the failing numbers and
+    ``learner.result_.accepted`` is False."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["reach_goal", "box_starts"]
+__all__ = ["arrivals", "box_starts", "reach_goal"]
 
 
 def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.ndarray:
@@ -64,3 +64,80 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
         rec.append(X.copy())
     samples = np.stack([r[failed] for r in rec], axis=1)
     return reached, samples
+
+
+def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None):
+    """RK4 from every start, each row up to its own horizon, frozen once within ``tol`` of ``goal``.
+
+    All rows advance together through ``model.velocity_batch`` (4 core calls per step for the
+    rows still moving), so the cost is that of the slowest row's steps, not of the rows' number.
+
+    Parameters
+    ----------
+    model : VectorField
+    starts : ndarray, shape (n, d)
+    goal : ndarray, shape (d,)
+    tol : float
+    horizons : ndarray, shape (n,)
+        Time allowed to each row (s).
+    dt : float
+        Step (s).
+    speed_box : (lo, hi) or None
+        Also return the largest ‖f‖ met at the stage points inside this box, and where.
+
+    Returns
+    -------
+    times : ndarray, shape (n,)
+        Arrival time of each row (the step's end time; NaN: not within its horizon).
+    final : ndarray, shape (n,)
+        Distance to the goal at arrival, or at the horizon (at the last finite state if the
+        row went non-finite: such a row never arrives).
+    max_speed : float, max_at : ndarray (d,) or None
+        Only with ``speed_box``.
+    """
+    X = np.array(starts, dtype=np.float64, copy=True)
+    goal = np.asarray(goal, dtype=np.float64)
+    n = X.shape[0]
+    horizons = np.asarray(horizons, dtype=np.float64)
+    limit = np.maximum(np.ceil(horizons / dt - 1e-9).astype(int), 0)
+    times = np.full(n, np.nan)
+    dist = np.linalg.norm(X - goal, axis=1)
+    times[dist <= tol] = 0.0
+    active = np.flatnonzero(dist > tol)
+    f = model.velocity_batch
+    vmax, vat = 0.0, None
+
+    def speed_seen(P, F):
+        nonlocal vmax, vat
+        if speed_box is None or P.shape[0] == 0:
+            return
+        inside = np.all((P >= speed_box[0]) & (P <= speed_box[1]), axis=1)
+        if not inside.any():
+            return
+        s = np.linalg.norm(F[inside], axis=1)
+        s = np.where(np.isfinite(s), s, np.inf)
+        j = int(np.argmax(s))
+        if s[j] > vmax:
+            vmax, vat = float(s[j]), P[inside][j].copy()
+
+    k = 0
+    while active.size:
+        k += 1
+        Y = X[active]
+        k1 = np.asarray(f(Y))
+        speed_seen(Y, k1)
+        k2 = np.asarray(f(Y + 0.5 * dt * k1))
+        k3 = np.asarray(f(Y + 0.5 * dt * k2))
+        k4 = np.asarray(f(Y + dt * k3))
+        Yn = Y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        ok = np.all(np.isfinite(Yn), axis=1)
+        X[active[ok]] = Yn[ok]
+        dn = np.linalg.norm(X[active] - goal, axis=1)
+        hit = ok & (dn <= tol)
+        times[active[hit]] = k * dt
+        done = hit | ~ok | (k >= limit[active])
+        active = active[~done]
+    final = np.linalg.norm(X - goal, axis=1)
+    if speed_box is None:
+        return times, final
+    return times, final, vmax, vat

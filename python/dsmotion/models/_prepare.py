@@ -36,8 +36,15 @@ from dsmotion.data.preprocess import smoothed_speed_array
 from dsmotion.data.preprocess import trim_rest as _trim_rest
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
 
-__all__ = ["TRIM_DEFAULTS", "SPEED_WINDOW_FRACTION", "PEAK_QUANTILE", "prepare", "data_scale",
-           "peak_speed", "as_demonstrations"]
+__all__ = [
+    "PEAK_QUANTILE",
+    "SPEED_WINDOW_FRACTION",
+    "TRIM_DEFAULTS",
+    "as_demonstrations",
+    "data_scale",
+    "peak_speed",
+    "prepare",
+]
 
 #: Window of the speed measurements, as a fraction of each demonstration's duration.
 SPEED_WINDOW_FRACTION = 0.1

@@ -1,0 +1,307 @@
+"""The acceptance check run at the end of every fit (issue 10).
+
+A learned model ẋ = f(x) is *accepted* when
+
+1. **arrival** — from every demonstration's start it reaches the goal, within
+   ``GOAL_FRACTION`` (1 %) of the data's extent (:func:`dsmotion.models._prepare.data_scale`),
+   within ``DEMO_TIME_FACTOR`` (2×) that demonstration's duration;
+2. **convergence** — every one of ``N_BOX`` random starts in the demonstrations' bounding box
+   scaled 1.5× about its centre (and ``N_FACES`` on that box's faces, where slow regions hide;
+   :func:`dsmotion.models._convergence.box_starts`) reaches the same tolerance within
+   ``CONVERGENCE_TIME_FACTOR`` (5×) the longest duration, as
+   :func:`dsmotion.metrics.convergence_rate` counts it;
+3. **speed** — its speed at ``N_SPEED`` random points of the bounding box scaled 2×, at the
+   demonstration points and at every integration stage point inside that box is at most
+   ``SPEED_FACTOR`` (1.5×) the demonstrations' peak speed (:func:`dsmotion.models._prepare.peak_speed`).
+
+A demonstration's *duration* here is that of its motion: the resting samples at either end are
+not counted (:func:`dsmotion.data.preprocess.trim_rest` at 1 % of its peak speed, speed measured
+on smoothed positions, the rest recognised above the noise), so a recording that rests for a second
+before it moves does not buy the model an extra two seconds.  The start is the demonstration's
+first sample, where the user's arm was.
+
+Everything is relative to the data's own length and time scales, so the verdict does not depend
+on the unit.  The integration is classical RK4 with the step ``min(duration)/STEPS_PER_DURATION``
+(at least ``5·max(duration)/MAX_STEPS``), all rows at once through the core's ``velocity_batch``;
+the random draws come from ``numpy.random.default_rng(seed)``, so the check is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsmotion.data.preprocess import trim_rest
+from dsmotion.errors import DemonstrationError, FitWarning, InvalidInputError
+
+from ._convergence import arrivals, box_starts
+from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, data_scale, peak_speed
+
+__all__ = [
+    "CONVERGENCE_TIME_FACTOR",
+    "DEMO_TIME_FACTOR",
+    "GOAL_FRACTION",
+    "SPEED_FACTOR",
+    "AcceptanceReport",
+    "check_acceptance",
+    "finish_fit",
+    "motion_durations",
+]
+
+#: Goal tolerance as a fraction of the data's extent.
+GOAL_FRACTION = 0.01
+#: Time allowed from a demonstration's start, in multiples of its duration.
+DEMO_TIME_FACTOR = 2.0
+#: Time allowed from a random start, in multiples of the longest duration.
+CONVERGENCE_TIME_FACTOR = 5.0
+#: Box of the random starts, about the bounding box's centre.
+CONVERGENCE_BOX = 1.5
+#: Random starts inside that box and on its faces.
+N_BOX, N_FACES = 96, 32
+#: Box of the speed samples, about the bounding box's centre.
+SPEED_BOX = 2.0
+#: Largest allowed speed, in multiples of the demonstrations' peak speed.
+SPEED_FACTOR = 1.5
+#: Random speed sample points in the speed box.
+N_SPEED = 2048
+#: Integration steps per shortest duration, and the most steps of the longest row.
+STEPS_PER_DURATION, MAX_STEPS = 100, 2000
+_DURATION_THRESHOLD = 0.01
+
+
+@dataclass(frozen=True)
+class AcceptanceReport:
+    """What :func:`check_acceptance` measured (``learner.result_.acceptance``).
+
+    Attributes
+    ----------
+    accepted : bool
+    arrival_times : tuple of (float or None)
+        Per demonstration start, seconds to reach the goal tolerance (None: not within
+        ``DEMO_TIME_FACTOR`` times that demonstration's duration).
+    demo_durations : tuple of float
+        The durations of the demonstrations' motions (rest excluded), seconds.
+    final_distances : tuple of float
+        Per demonstration start, distance to the goal at arrival or at the time limit (data units).
+    goal_tolerance : float
+        ``GOAL_FRACTION`` of the data's extent (data units).
+    convergence_rate : float
+        Fraction of the random starts that reached the goal tolerance.
+    peak_speed_ratio : float
+        Largest model speed met in the speed box over the demonstrations' peak speed (inf if the
+        model gave a non-finite velocity).
+    failures : tuple of str
+        One line per failed criterion, with the numbers.
+    seconds : float
+        Time the check took.
+    labels : tuple of str
+        The demonstrations' labels, in the order of the per-demonstration fields.
+    peak_speed : float
+        The demonstrations' peak speed (data units / s).
+    n_random_starts : int
+    """
+
+    accepted: bool
+    arrival_times: tuple[float | None, ...]
+    demo_durations: tuple[float, ...]
+    final_distances: tuple[float, ...]
+    goal_tolerance: float
+    convergence_rate: float
+    peak_speed_ratio: float
+    failures: tuple[str, ...]
+    seconds: float
+    labels: tuple[str, ...] = field(default=())
+    peak_speed: float = float("nan")
+    n_random_starts: int = 0
+
+    def message(self) -> str:
+        """The failures on one line (empty when accepted)."""
+        return "; ".join(self.failures)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able dict (non-finite numbers become None)."""
+
+        def clean(v: Any) -> Any:
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, (list, tuple)):
+                return [clean(u) for u in v]
+            return v
+
+        return {k: clean(v) for k, v in asdict(self).items()}
+
+
+def motion_durations(demos: Any) -> np.ndarray:
+    """Each demonstration's duration without its resting samples at either end (seconds): the
+    span of the samples moving faster than 1 % of its peak speed (and above the speed noise),
+    speed measured on positions smoothed over ``SPEED_WINDOW_FRACTION`` of the duration.  A
+    demonstration that cannot be trimmed keeps its whole duration."""
+    d = as_demonstrations(demos)
+    out = []
+    for i, tr in enumerate(d):
+        try:
+            t = trim_rest(d[[i]], relative_threshold=_DURATION_THRESHOLD,
+                          smoothing=SPEED_WINDOW_FRACTION)[0]
+            out.append(t.duration)
+        except DemonstrationError:
+            out.append(tr.duration)
+    return np.array(out, dtype=np.float64)
+
+
+def _fmt_point(x: np.ndarray) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
+
+
+def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> AcceptanceReport:
+    """Check ``model`` against ``demonstrations`` (module docstring).
+
+    Parameters
+    ----------
+    model : VectorField
+        Anything with ``velocity_batch`` (and ``goal``; else the demonstrations' goal is used).
+    demonstrations : Demonstrations or Trajectory
+        The data as the user gave it to ``fit`` (before rest trimming: the starts are the user's).
+    seed : int
+        Seed of the random starts and speed samples.
+
+    Returns
+    -------
+    AcceptanceReport
+
+    Raises
+    ------
+    InvalidInputError
+        ``model`` has no ``velocity_batch``, its dimension or goal does not match the data, or
+        ``seed`` is not an int.
+    """
+    t0 = time.perf_counter()
+    demos = as_demonstrations(demonstrations)
+    if not callable(getattr(model, "velocity_batch", None)):
+        raise InvalidInputError(
+            f"invalid argument `model`: {type(model).__name__} has no velocity_batch method"
+        )
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise InvalidInputError(f"invalid argument `seed`: expected an int, got {seed!r}")
+    goal = np.asarray(getattr(model, "goal", demos.goal), dtype=np.float64).reshape(-1)
+    if goal.shape != (demos.dim,) or not np.all(np.isfinite(goal)):
+        raise InvalidInputError(
+            f"invalid argument `model`: its goal {goal.tolist()} does not fit {demos.dim}-D data"
+        )
+    rng = np.random.default_rng(int(seed))
+    scale = data_scale(demos)
+    tol = GOAL_FRACTION * scale
+    vpeak = peak_speed(demos)
+    durations = motion_durations(demos)
+    lo, hi = demos.bounding_box()
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    # a flat dimension (a planar motion in 3-D) still gets a box of 1 % of the extent
+    half = np.maximum(half, 0.005 * scale)
+    sbox = (centre - SPEED_BOX * half, centre + SPEED_BOX * half)
+
+    starts = demos.starts()
+    randoms = box_starts(demos, N_BOX, rng, n_faces=N_FACES)
+    randoms = randoms[np.linalg.norm(randoms - goal, axis=1) > tol]
+    n_demo = starts.shape[0]
+    horizons = np.concatenate([
+        DEMO_TIME_FACTOR * durations,
+        np.full(randoms.shape[0], CONVERGENCE_TIME_FACTOR * float(durations.max())),
+    ])
+    dt = max(float(durations.min()) / STEPS_PER_DURATION,
+             CONVERGENCE_TIME_FACTOR * float(durations.max()) / MAX_STEPS)
+    times, final, vroll, vroll_at = arrivals(
+        model, np.vstack([starts, randoms]), goal, tol, horizons, dt, speed_box=sbox
+    )
+
+    # speed samples: random points of the 2x box and the demonstration points
+    P = sbox[0] + (sbox[1] - sbox[0]) * rng.uniform(0.0, 1.0, size=(N_SPEED, demos.dim))
+    demo_pts = [tr.positions[:: max(1, tr.n_points // 200)] for tr in demos]
+    P = np.vstack([P, *demo_pts])
+    F = np.asarray(model.velocity_batch(P))
+    sp = np.linalg.norm(F, axis=1)
+    sp = np.where(np.isfinite(sp), sp, np.inf)
+    j = int(np.argmax(sp))
+    vmax, vat = float(sp[j]), P[j]
+    if vroll > vmax:
+        vmax, vat = vroll, vroll_at
+    ratio = vmax / vpeak
+
+    failures: list[str] = []
+    labels = demos.labels
+    arr: list[float | None] = []
+    for i in range(n_demo):
+        ok = bool(np.isfinite(times[i]))
+        arr.append(float(times[i]) if ok else None)
+        if not ok:
+            failures.append(
+                f"from the start of {labels[i]!r} the model is still {final[i]:.4g} from the goal "
+                f"after {horizons[i]:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's "
+                f"{durations[i]:.4g} s (tolerance {tol:.4g}, 1 % of the extent {scale:.4g})"
+            )
+    rt = times[n_demo:]
+    reached = np.isfinite(rt)
+    rate = float(reached.mean()) if rt.size else 1.0
+    if not reached.all():
+        worst = int(np.argmax(np.where(reached, -np.inf, final[n_demo:])))
+        failures.append(
+            f"{int((~reached).sum())} of {rt.size} random starts in the {CONVERGENCE_BOX:g}x box "
+            f"did not reach the goal within {CONVERGENCE_TIME_FACTOR * durations.max():.4g} s "
+            f"(convergence rate {rate:.4f}; e.g. from {_fmt_point(randoms[worst])}, still "
+            f"{final[n_demo + worst]:.4g} away)"
+        )
+    if not ratio <= SPEED_FACTOR:
+        failures.append(
+            f"speed {vmax:.4g} at {_fmt_point(vat)} in the {SPEED_BOX:g}x box is {ratio:.3g}x the "
+            f"demonstrations' peak speed {vpeak:.4g} (at most {SPEED_FACTOR:g}x allowed)"
+        )
+    return AcceptanceReport(
+        accepted=not failures,
+        arrival_times=tuple(arr),
+        demo_durations=tuple(float(x) for x in durations),
+        final_distances=tuple(float(x) for x in final[:n_demo]),
+        goal_tolerance=float(tol),
+        convergence_rate=rate,
+        peak_speed_ratio=float(ratio),
+        failures=tuple(failures),
+        seconds=time.perf_counter() - t0,
+        labels=tuple(labels),
+        peak_speed=float(vpeak),
+        n_random_starts=int(rt.size),
+    )
+
+
+def finish_fit(learner: Any, model: Any, demonstrations: Any) -> AcceptanceReport:
+    """Run :func:`check_acceptance` on the learner's final ``model`` and record it.
+
+    Sets ``learner.result_.acceptance`` (the report) and ``learner.result_.accepted``, and warns
+    :class:`~dsmotion.errors.FitWarning` with the failing numbers when the check fails.
+
+    Parameters
+    ----------
+    learner : object
+        Its ``result_`` (set by its ``fit``) receives the two attributes.
+    model : VectorField
+        The model ``fit`` returns.
+    demonstrations : Demonstrations or Trajectory
+        The data as given to ``fit``.
+
+    Returns
+    -------
+    AcceptanceReport
+    """
+    report = check_acceptance(model, demonstrations, seed=0)
+    res = getattr(learner, "result_", None)
+    if res is not None:
+        res.acceptance = report
+        res.accepted = report.accepted
+    if not report.accepted:
+        warnings.warn(
+            FitWarning(f"{type(learner).__name__}: the fitted model failed the acceptance check: "
+                       + report.message()),
+            stacklevel=3,
+        )
+    return report
