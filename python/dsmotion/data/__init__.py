@@ -20,6 +20,7 @@ from dsmotion.data.preprocess import (
     train_test_split,
     trim_rest,
 )
+from dsmotion.data.synthetic import SYNTHETIC_CASES, make_case, synthetic_case_names, synthetic_cases
 
 __all__ = [
     "Trajectory",
@@ -44,4 +45,8 @@ __all__ = [
     "train_test_split",
     "SPLIT_TRAIN",
     "SPLIT_TEST",
+    "SYNTHETIC_CASES",
+    "make_case",
+    "synthetic_case_names",
+    "synthetic_cases",
 ]

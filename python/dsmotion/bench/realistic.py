@@ -1,0 +1,395 @@
+r"""The realistic-data suite: every learner on every synthetic recording, judged independently.
+
+For each (method, case) — cases from :mod:`dsmotion.data.synthetic` — the learner
+``make_learner(method)`` is fitted with its **default** options on the case as recorded (rests,
+noise, units and all), the warnings it issues are recorded, and the fitted model is measured by
+:func:`measure`, which does not use the learners' own acceptance check
+(:mod:`dsmotion.models.acceptance`); the two are compared by the test suite
+(``tests/test_realistic.py``).
+
+What is measured (issue 10, the acceptance criteria):
+
+``arrival_ratio``
+    max over demonstrations of (time until the reproduction from the demonstration's first
+    sample is within ``goal_tolerance`` of the goal) / (that demonstration's *motion* duration);
+    ``None`` when some reproduction does not arrive within twice that duration.  The motion
+    duration is the time between the first and the last sample faster than 1 % of the
+    demonstration's peak speed, measured on the noise-free twin of the case (same seed, noise
+    0), so a resting start or end does not lengthen the allowance.
+``final_distance``
+    max over demonstrations of ‖x̂(2 T_n) − x*‖ / extent, x* the data's goal (the mean of the
+    final samples), extent the largest side of the data's bounding box.
+``peak_speed_ratio``
+    max of ‖f(x)‖ over 20 000 points drawn uniformly (seeded) in the box twice the data's
+    bounding box (same centre), and over the data's own samples, divided by the demonstrations'
+    peak speed (of the noise-free twin: noise does not raise the allowance).
+``dtw``
+    mean over demonstrations of the DTW distance (Sakoe & Chiba 1978, Euclidean cost,
+    :func:`dsmotion.metrics.dtw_distance`) between the demonstration and the reproduction sampled at
+    its times, both taken at ≤ 400 samples evenly spaced in time, divided by the number of
+    demonstration samples and by the extent: the mean distance per point, as a fraction of the
+    extent.
+``passed``
+    arrival_ratio ≤ 2, final_distance ≤ 0.01 and peak_speed_ratio ≤ 1.5.
+
+:func:`run_suite` runs cells in worker processes (one cell per job), :func:`suite_markdown` writes
+the table (docs/realistic-data.md).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import time
+import traceback
+import warnings
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsmotion.errors import InvalidInputError
+
+__all__ = [
+    "SUITE_METHODS",
+    "REFERENCE_METHODS",
+    "GOAL_TOLERANCE",
+    "ARRIVAL_LIMIT",
+    "PEAK_SPEED_LIMIT",
+    "measure",
+    "run_cell",
+    "run_suite",
+    "suite_markdown",
+]
+
+#: Methods judged by the suite.
+SUITE_METHODS: tuple[str, ...] = ("seds", "diffeo", "diffeo_refined", "lmds", "lmds_diffeo")
+#: Methods run for reference only (the linear baseline ẋ = −(x − x*) has a fixed rate of 1/s: it
+#: needs ln(100) ≈ 4.6 s to come within 1 % of the goal whatever the demonstrations, so it cannot
+#: meet an arrival criterion tied to their duration; it fits no shape).
+REFERENCE_METHODS: tuple[str, ...] = ("linear",)
+
+GOAL_TOLERANCE = 0.01  #: fraction of the extent
+ARRIVAL_LIMIT = 2.0  #: times the demonstration's motion duration
+PEAK_SPEED_LIMIT = 1.5  #: times the demonstrations' peak speed
+_BOX_POINTS = 20000
+_DTW_POINTS = 400
+_ROLLOUT_STEPS = 1000
+
+
+def _extent(demos: Any) -> float:
+    lo, hi = demos.bounding_box()
+    return float(np.max(np.asarray(hi) - np.asarray(lo)))
+
+
+def _motion_durations(demos: Any) -> np.ndarray:
+    out = []
+    for tr in demos:
+        speed = np.linalg.norm(tr.velocities, axis=1)
+        moving = np.flatnonzero(speed >= 0.01 * float(speed.max()))
+        out.append(float(tr.times[moving[-1]] - tr.times[moving[0]]) if moving.size > 1 else tr.duration)
+    return np.array(out)
+
+
+def _clean_twin(case: str | None, demos: Any) -> Any:
+    if case is None:
+        return demos
+    from dsmotion.data.synthetic import SYNTHETIC_CASES, CaseSpec
+
+    spec = SYNTHETIC_CASES[case]
+    if not (spec.params.get("noise") or spec.params.get("joint_noise")):
+        return demos
+    params = {k: v for k, v in spec.params.items() if k not in ("noise", "joint_noise")}
+    return CaseSpec(spec.name + "_clean", spec.family, params).build()
+
+
+def _peak_speed(demos: Any) -> float:
+    return float(max(np.linalg.norm(tr.velocities, axis=1).max() for tr in demos))
+
+
+def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -> dict[str, Any]:
+    """The suite's numbers for one fitted model (see the module docstring).
+
+    Parameters
+    ----------
+    model : DynamicalSystem
+        Anything with ``velocity_batch``.
+    demos : Demonstrations
+        The data the model was fitted on, as recorded.
+    case : str, optional
+        The synthetic case's name: durations and peak speed then come from its noise-free twin.
+    seed : int
+        Of the box samples.
+
+    Returns
+    -------
+    dict
+        ``arrival_ratio``, ``arrival_times``, ``motion_durations``, ``final_distance``,
+        ``final_distances``, ``peak_speed_ratio``, ``dtw``, ``passed``, ``failures``, ``seconds``.
+    """
+    from dsmotion.metrics import dtw_distance
+    from dsmotion.rollout import rollout_at_times_batch
+
+    t0 = time.perf_counter()
+    clean = _clean_twin(case, demos)
+    extent = _extent(demos)
+    goal = np.asarray(demos.goal, dtype=np.float64)
+    tol = GOAL_TOLERANCE * extent
+    T = _motion_durations(clean)
+    starts = np.array([tr.positions[0] for tr in demos])
+    grids = [np.linspace(0.0, ARRIVAL_LIMIT * Tn, _ROLLOUT_STEPS + 1) for Tn in T]
+    with np.errstate(all="ignore"):
+        reps = rollout_at_times_batch(model, starts, grids)
+    arrivals: list[float | None] = []
+    finals = []
+    for g, r in zip(grids, reps):
+        dist = np.linalg.norm(r - goal, axis=1)
+        inside = np.flatnonzero(dist <= tol)
+        arrivals.append(float(g[inside[0]]) if inside.size else None)
+        d_end = float(dist[-1])
+        finals.append(d_end / extent if math.isfinite(d_end) else math.inf)
+    ratios = [a / Tn if a is not None else None for a, Tn in zip(arrivals, T)]
+    arrival_ratio = None if any(r is None for r in ratios) else float(max(ratios))  # type: ignore[type-var]
+    # speed in the doubled box
+    lo, hi = (np.asarray(a, dtype=np.float64) for a in demos.bounding_box())
+    c, half = (lo + hi) / 2, (hi - lo) / 2
+    half = np.maximum(half, 1e-3 * extent)
+    rng = np.random.default_rng(seed)
+    P = c + rng.uniform(-2.0, 2.0, (_BOX_POINTS, demos.dim)) * half
+    X, _ = demos.stacked()
+    with np.errstate(all="ignore"):
+        V = np.asarray(model.velocity_batch(np.vstack([P, X])))
+    speeds = np.linalg.norm(V, axis=1)
+    vmax = float(np.max(speeds)) if np.all(np.isfinite(speeds)) else math.inf
+    peak_ratio = vmax / _peak_speed(clean)
+    # DTW per point, relative to the extent
+    dtws = []
+    for tr in demos:
+        idx = np.unique(np.linspace(0, tr.n_points - 1, min(tr.n_points, _DTW_POINTS)).round().astype(int))
+        times = tr.times[idx] - tr.times[idx[0]]
+        with np.errstate(all="ignore"):
+            rep = rollout_at_times_batch(model, tr.positions[:1], [times], max_step=float(T.min()) / 200)[0]
+        if not np.all(np.isfinite(rep)):
+            dtws.append(math.inf)
+            continue
+        dtws.append(dtw_distance(tr.positions[idx], rep) / idx.size / extent)
+    failures = []
+    if arrival_ratio is None:
+        late = [i for i, r in enumerate(ratios) if r is None]
+        failures.append(f"no arrival within {ARRIVAL_LIMIT:g}x the motion duration from demo start(s) {late}")
+    elif arrival_ratio > ARRIVAL_LIMIT:
+        failures.append(f"arrival ratio {arrival_ratio:.3g} > {ARRIVAL_LIMIT:g}")
+    fd = float(max(finals))
+    if not fd <= GOAL_TOLERANCE:
+        failures.append(f"final distance {fd:.3g} of the extent > {GOAL_TOLERANCE:g}")
+    if not peak_ratio <= PEAK_SPEED_LIMIT:
+        failures.append(f"peak speed ratio {peak_ratio:.3g} > {PEAK_SPEED_LIMIT:g}")
+    return {
+        "arrival_ratio": arrival_ratio,
+        "arrival_times": arrivals,
+        "motion_durations": T.tolist(),
+        "final_distance": fd,
+        "final_distances": finals,
+        "peak_speed_ratio": peak_ratio,
+        "dtw": float(np.mean(dtws)),
+        "passed": not failures,
+        "failures": failures,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def _warning_text(w: warnings.WarningMessage) -> str:
+    return f"{w.category.__name__}: {' '.join(str(w.message).split())}"
+
+
+def run_cell(method: str, case: str, options: Mapping[str, Any] | None = None, seed: int = 0) -> dict[str, Any]:
+    """Fit ``method`` (default options, updated by ``options``) on ``case`` and measure it.
+
+    Never raises for a failure of the method: ``error`` is set instead.
+
+    Returns
+    -------
+    dict
+        ``method``, ``case``, ``fit_seconds``, ``warnings`` (text, once each), ``fit_warning``
+        (a :class:`dsmotion.errors.FitWarning` was issued), ``accepted`` (the learner's
+        ``result_.accepted``, None where absent), ``learner_failures`` (its report's failures),
+        ``error``, and the numbers of :func:`measure`.
+    """
+    from dsmotion.data.synthetic import make_case
+    from dsmotion.models import make_learner
+
+    row: dict[str, Any] = {"method": method, "case": case, "error": None, "warnings": [], "fit_warning": False,
+                           "accepted": None, "learner_failures": [], "fit_seconds": None}
+    try:
+        demos = make_case(case)
+        learner = make_learner(method, **dict(options or {}))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            t0 = time.perf_counter()
+            model = learner.fit(demos)
+            row["fit_seconds"] = time.perf_counter() - t0
+        seen: list[str] = []
+        for w in caught:
+            text = _warning_text(w)
+            if text not in seen:
+                seen.append(text)
+            if w.category.__name__ == "FitWarning":
+                row["fit_warning"] = True
+        row["warnings"] = seen
+        try:
+            res = learner.result_
+        except Exception:  # noqa: BLE001 - a learner without diagnostics
+            res = None
+        acc = getattr(res, "accepted", None)
+        row["accepted"] = None if acc is None else bool(acc)
+        report = getattr(res, "acceptance", None)
+        if report is not None:
+            row["learner_failures"] = list(getattr(report, "failures", ()))
+        row.update(measure(model, demos, case=case, seed=seed))
+    except Exception as exc:  # noqa: BLE001 - a failing method is a result
+        msg = str(exc).strip().splitlines()
+        row["error"] = f"{type(exc).__name__}: {msg[0] if msg else ''}"
+        row["traceback"] = traceback.format_exc(limit=8)
+    return row
+
+
+def _limit_threads() -> None:
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except Exception:  # noqa: BLE001 - an optimisation only
+        pass
+
+
+def run_suite(
+    methods: Sequence[str] | None = None,
+    cases: Sequence[str] | None = None,
+    *,
+    workers: int = 1,
+    out_dir: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Every (method, case) cell; results in method-major order.
+
+    Parameters
+    ----------
+    methods : sequence of str, optional
+        Default :data:`SUITE_METHODS` + :data:`REFERENCE_METHODS`.
+    cases : sequence of str, optional
+        Default every case whose dependencies are installed.
+    workers : int
+        Worker processes (1: in this process).
+    out_dir : path-like, optional
+        Write ``results.json`` and ``table.md`` there (atomically).
+    progress : bool
+        Print one line per finished cell to stderr.
+
+    Returns
+    -------
+    dict
+        ``{"created", "methods", "cases", "rows": [...]}``.
+    """
+    import multiprocessing
+    import sys
+
+    from dsmotion.data.synthetic import case_info, synthetic_case_names
+    from dsmotion.models import method_info
+
+    methods = list(methods) if methods is not None else list(SUITE_METHODS + REFERENCE_METHODS)
+    for m in methods:
+        method_info(m)  # unknown -> InvalidParameterError naming the known ones
+    cases = list(cases) if cases is not None else synthetic_case_names()
+    cases = [case_info(c).name for c in cases]
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InvalidInputError(f"invalid `workers`: must be an int >= 1, got {workers!r}")
+    cells = [(m, c) for m in methods for c in cases]
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    t0 = time.perf_counter()
+
+    def done(row: dict[str, Any]) -> None:
+        rows[(row["method"], row["case"])] = row
+        if progress:
+            state = row["error"] or ("pass" if row.get("passed") else "FAIL " + "; ".join(row.get("failures", [])))
+            print(f"[{len(rows)}/{len(cells)}] {row['method']} × {row['case']}: {state}", file=sys.stderr, flush=True)
+
+    if workers == 1:
+        for m, c in cells:
+            done(run_cell(m, c))
+    else:
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
+                                          else "spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_limit_threads) as ex:
+            futs = [ex.submit(run_cell, m, c) for m, c in cells]
+            for f in as_completed(futs):
+                done(f.result())
+    obj = {
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "methods": methods,
+        "cases": cases,
+        "wall_seconds": time.perf_counter() - t0,
+        "rows": [rows[cell] for cell in cells],
+    }
+    if out_dir is not None:
+        from dsmotion._files import atomic_write_text
+        from dsmotion.bench.lasa import jsonable
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "results.json", json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n")
+        atomic_write_text(out / "table.md", suite_markdown(obj) + "\n")
+    return obj
+
+
+def _num(v: Any, fmt: str) -> str:
+    if v is None:
+        return "—"
+    f = float(v)
+    if not math.isfinite(f):
+        return "∞"
+    return format(f, fmt)
+
+
+def _short_warnings(row: Mapping[str, Any]) -> str:
+    names: dict[str, int] = {}
+    for w in row.get("warnings") or []:
+        k = w.split(":", 1)[0]
+        names[k] = names.get(k, 0) + 1
+    return ", ".join(f"{k}×{n}" if n > 1 else k for k, n in names.items()) or "—"
+
+
+def suite_markdown(obj: Mapping[str, Any]) -> str:
+    """The method × case table (one row per cell, grouped by case) and a per-method summary."""
+    head = ["case", "method", "arrival / T", "final dist / extent", "peak speed ratio", "DTW / pt / extent",
+            "accepted", "judge", "warnings", "fit s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    by_case: dict[str, list[Mapping[str, Any]]] = {}
+    for r in obj["rows"]:
+        by_case.setdefault(r["case"], []).append(r)
+    for case, rows in by_case.items():
+        for r in rows:
+            if r.get("error"):
+                cells = [case, r["method"], "error: " + r["error"].replace("|", "/")[:80]] + [""] * (len(head) - 3)
+            else:
+                cells = [
+                    case, r["method"], _num(r["arrival_ratio"], ".2f"), _num(r["final_distance"], ".2e"),
+                    _num(r["peak_speed_ratio"], ".2f"), _num(r["dtw"], ".2e"),
+                    {None: "—", True: "yes", False: "**no**"}[r["accepted"]],
+                    "pass" if r["passed"] else "**fail**", _short_warnings(r), _num(r["fit_seconds"], ".1f"),
+                ]
+            lines.append("| " + " | ".join(cells) + " |")
+    summary = ["| method | cells | judge pass | accepted | FitWarning | errors | median fit s |", "|---|---|---|---|---|---|---|"]
+    for m in obj["methods"]:
+        rs = [r for r in obj["rows"] if r["method"] == m]
+        ok = [r for r in rs if not r.get("error")]
+        fits = sorted(r["fit_seconds"] for r in ok if r.get("fit_seconds") is not None)
+        med = fits[len(fits) // 2] if fits else None
+        summary.append(
+            f"| {m} | {len(rs)} | {sum(1 for r in ok if r['passed'])} | {sum(1 for r in ok if r['accepted'])} | "
+            f"{sum(1 for r in ok if r['fit_warning'])} | {len(rs) - len(ok)} | {_num(med, '.1f')} |"
+        )
+    return "\n".join(summary) + "\n\n" + "\n".join(lines)
