@@ -292,3 +292,49 @@ def test_summary_markdown_lists_means(bench_dir):
     assert f"| linear | 2/2 | {mean_cos:.4f} |" in text
     assert "## Mean over shapes — protocol `split`" in text
     assert "### Sine" in text and "![Sine](figures/Sine.png)" in text
+
+
+# --------------------------------------------------------------------------
+# the realistic-data suite (dsmotion.bench.realistic, `dsmotion bench realistic`)
+# --------------------------------------------------------------------------
+def test_realistic_bench_from_the_cli(tmp_path, capsys):
+    from dsmotion.cli import main
+
+    out = tmp_path / "realistic"
+    code = main(["bench", "realistic", "--out", str(out), "--methods", "linear,diffeo",
+                 "--cases", "reach_100hz_mm_1,synthetic:hand_s_100hz_m_3", "--workers", "1", "--no-progress"])
+    assert code == 0
+    obj = json.loads((out / "results.json").read_text())
+    assert obj["methods"] == ["linear", "diffeo"] and obj["cases"] == ["reach_100hz_mm_1", "hand_s_100hz_m_3"]
+    rows = {(r["method"], r["case"]): r for r in obj["rows"]}
+    assert len(rows) == 4 and all(r["error"] is None for r in rows.values())
+    for case in obj["cases"]:
+        lin = rows[("linear", case)]
+        # the fixed-rate baseline needs ln(100) s to arrive: the judge fails it, with numbers
+        assert not lin["passed"] and lin["arrival_ratio"] is None and lin["final_distance"] > 0.01
+        assert rows[("diffeo", case)]["fit_seconds"] > 0
+    table = (out / "table.md").read_text()
+    assert "| reach_100hz_mm_1 | linear |" in table and "**fail**" in table
+    assert "cell(s) pass" in capsys.readouterr().out
+
+
+def test_realistic_bench_rejects_unknown_names(tmp_path, capsys):
+    from dsmotion.bench.realistic import run_suite
+    from dsmotion.cli import main
+
+    code = main(["bench", "realistic", "--out", str(tmp_path), "--methods", "diffeo", "--cases", "nope"])
+    assert code == 2 and "unknown synthetic case 'nope'" in capsys.readouterr().err
+    with pytest.raises(InvalidParameterError, match="unknown method"):
+        run_suite(["nope"], ["reach_100hz_m_5"])
+    with pytest.raises(InvalidInputError, match="workers"):
+        run_suite(["diffeo"], ["reach_100hz_m_5"], workers=0)
+
+
+def test_synthetic_cases_load_wherever_data_is_named(tmp_path):
+    from dsmotion.cli import load_data, main
+
+    d, source = load_data("synthetic:reach_100hz_mm_1")
+    assert source == "synthetic:reach_100hz_mm_1" and d.n_demos == 1 and d.dim == 3
+    model = tmp_path / "m.json"
+    assert main(["fit", "synthetic:hand_hook_100hz_m_3", "--method", "diffeo", "--out", str(model)]) == 0
+    assert model.is_file()

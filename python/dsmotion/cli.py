@@ -8,10 +8,12 @@ Subcommands (``dsmotion <command> --help`` for each)::
     dsmotion rollout   MODEL.json --start x,y[,z] [--dt] [--t-max] [--out traj.csv]
     dsmotion plot      MODEL.json [DATA] --out fig.png [--kind field|speed|lyapunov|3d]
     dsmotion bench lasa --out DIR [--methods ...] [--shapes ...] [--protocols all,split] [--workers N]
+    dsmotion bench realistic --out DIR [--methods ...] [--cases ...] [--workers N]
     dsmotion sim       --method NAME --pattern 1|2|3 --duration S [--realtime] --out DIR
     dsmotion methods                                                 the learning methods and their status
 
-DATA is a LASA shape (``lasa:Angle`` or ``Angle``) or a CSV / NPZ file (layouts in
+DATA is a LASA shape (``lasa:Angle`` or ``Angle``), a synthetic recording (``synthetic:reach_1khz_m_5``,
+:mod:`dsmotion.data.synthetic`) or a CSV / NPZ file (layouts in
 :mod:`dsmotion.data.io`). Exit codes: 0 success; 2 bad input (a :mod:`dsmotion.errors` error, printed as
 one line on stderr, or an argument error); 1 any other failure (``--traceback`` prints it in full);
 130 interrupted. See ``docs/cli.md``.
@@ -134,7 +136,8 @@ def load_data(spec: str, dt: float | None = None, demos: Sequence[int] | None = 
     Parameters
     ----------
     spec : str
-        ``lasa:<Shape>``, a LASA shape name, or the path of a ``.csv`` / ``.npz`` file.
+        ``lasa:<Shape>``, a LASA shape name, ``synthetic:<case>`` (:mod:`dsmotion.data.synthetic`),
+        or the path of a ``.csv`` / ``.npz`` file.
     dt : float, optional
         Time step for files without times.
     demos : sequence of int, optional
@@ -158,6 +161,11 @@ def load_data(spec: str, dt: float | None = None, demos: Sequence[int] | None = 
         name = spec[5:]
         d = load_lasa(name)
         source = f"lasa:{_canonical(name) or name}"
+    elif spec.startswith("synthetic:"):  # a case of dsmotion.data.synthetic
+        from dsmotion.data.synthetic import make_case, parse_dataset_name
+
+        d = make_case(spec)
+        source = f"synthetic:{parse_dataset_name(spec)}"
     else:
         p = Path(spec)
         if p.is_file():
@@ -517,9 +525,31 @@ def _print_means(con: Any, obj: Mapping[str, Any], protocol: str, title: str) ->
     return labels, cols, cells
 
 
+def _cmd_bench_realistic(args: argparse.Namespace) -> int:
+    from dsmotion.bench.realistic import run_suite
+
+    out = _out_dir(args.out)
+    obj = run_suite(
+        methods=_names(args.methods, "--methods"),
+        cases=_names(args.cases, "--cases"),
+        workers=args.workers or (os.cpu_count() or 1),
+        out_dir=out,
+        progress=not args.no_progress,
+    )
+    rows = obj["rows"]
+    bad = [r for r in rows if r.get("error") or not r.get("passed")]
+    print(f"{len(rows) - len(bad)}/{len(rows)} cell(s) pass, {obj['wall_seconds']:.1f} s; "
+          f"wrote {out / 'results.json'}, {out / 'table.md'}")
+    for r in bad:
+        print(f"  {r['method']} × {r['case']}: {r.get('error') or '; '.join(r['failures'])}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.bench == "realistic":
+        return _cmd_bench_realistic(args)
     if args.bench != "lasa":
-        raise InvalidInputError(f"unknown benchmark {args.bench!r}; available: lasa")
+        raise InvalidInputError(f"unknown benchmark {args.bench!r}; available: lasa, realistic")
     from dsmotion.bench.lasa import run_lasa_benchmark
 
     out = _out_dir(args.out)
@@ -999,7 +1029,7 @@ def build_parser() -> argparse.ArgumentParser:
     data_args(pl)
     pl.set_defaults(func=_cmd_plot)
 
-    b = sub.add_parser("bench", help="benchmarks (lasa)", description="Run a benchmark. `dsmotion bench lasa --help`.")
+    b = sub.add_parser("bench", help="benchmarks (lasa, realistic)", description="Run a benchmark. `dsmotion bench lasa --help`.")
     bsub = b.add_subparsers(dest="bench", metavar="BENCHMARK", parser_class=_Parser)
     bl = bsub.add_parser("lasa", help="LASA: every shape × method × protocol",
                          description="The LASA benchmark: every shape × method under the protocols all (train = test = 7 demos) "
@@ -1019,6 +1049,17 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--no-figures", action="store_true")
     bl.add_argument("--no-progress", action="store_true")
     bl.set_defaults(func=_cmd_bench)
+    br = bsub.add_parser("realistic", help="synthetic recordings: every method × case, acceptance numbers",
+                         description="The realistic-data suite (dsmotion.bench.realistic): every method fitted with its "
+                         "defaults on every synthetic case (dsmotion.data.synthetic: reaches, Panda recordings, "
+                         "handwriting); arrival from the demo starts, peak speed ratio, DTW, warnings; writes "
+                         "results.json and table.md.")
+    br.add_argument("--out", required=True, metavar="DIR")
+    br.add_argument("--methods", default=None, help="comma-separated methods (default: the suite's and linear)")
+    br.add_argument("--cases", default=None, help="comma-separated case names (default: all installed ones)")
+    br.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    br.add_argument("--no-progress", action="store_true")
+    br.set_defaults(func=_cmd_bench)
 
     s = sub.add_parser("sim", help="reproduce a learnt motion on a simulated Panda (MuJoCo)",
                        description="Learn a demonstration pattern and run it on a simulated Franka Emika Panda at 1 kHz "
