@@ -194,7 +194,9 @@ def test_ik_tracking_realises_cartesian_velocity(panda, kin):
     assert np.allclose(measured, v, rtol=0.02, atol=2e-4)
     err = np.linalg.norm(rec.orientation_error, axis=1)
     assert np.max(err) < 3e-3  # a small transient while the limiter ramps the joints up unevenly
-    assert np.max(err[300:1000]) < 2e-4  # then the orientation is held (until the final ramp to zero)
+    # then the orientation is held: the transient (1.0e-3 rad at 22 ms) decays at the IK's
+    # orientation gain k_o = 5/s (until the final ramp to zero)
+    assert np.max(err[300:1000]) < 3e-4 and np.max(err[600:1000]) < 1e-4
     assert res.limits["jerk_violations"] == 0 and res.limits["acceleration_violations"] == 0
 
 

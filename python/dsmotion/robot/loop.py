@@ -85,6 +85,10 @@ __all__ = [
     "FLAG_LATE",
     "FLAG_DELAYED",
     "FLAG_STOPPING",
+    "FLAG_CONTACT",
+    "MAX_DURATION",
+    "MEASURED_TOLERANCE",
+    "SAFETY_REASONS",
     "timing_summary",
 ]
 
@@ -93,6 +97,18 @@ FLAG_DROPPED = 1  # the command was lost (fault injection); the robot reused the
 FLAG_LATE = 2  # deadline miss: the command was ready too late and was not used
 FLAG_DELAYED = 4  # a delay was injected in this tick
 FLAG_STOPPING = 8  # the arm is being stopped (ramp to zero)
+FLAG_CONTACT = 16  # MuJoCo reported a contact in the state the sensors read
+
+#: Longest ``duration`` of one run [s] (one day of simulated or real time).
+MAX_DURATION = 86400.0
+
+#: Bounds on the *measured* joint motion (the simulated arm's q̇ and its backward-Euler
+#: derivatives), as multiples of the Panda limits, that the safety tests hold the loop to: the
+#: limits themselves.  The command stays within ``limit_scale`` (0.98) × the limits by
+#: construction; the arm follows it through the servo with the inertia feed-forward
+#: (``LoopConfig.inertia_feedforward``), and the 2 % headroom covers its tracking error (measured:
+#: ≤ 0.996 in the tests; without the feed-forward 1.6×, docs/robot.md §4).
+MEASURED_TOLERANCE = {"velocity": 1.0, "acceleration": 1.0, "jerk": 1.0}
 
 
 def _block(name: str, n: int) -> list[str]:
@@ -140,7 +156,9 @@ class FaultConfig:
     sensor_noise_q, sensor_noise_qd : float
         Standard deviations of Gaussian noise added to the measured q [rad] and q̇ [rad/s].
     seed : int
-        Seed of the fault draws.
+        Seed of the fault draws.  Drops, delays and sensor noise are drawn from three
+        independent streams of this seed, a few thousand ticks at a time between ticks (memory
+        does not grow with the duration).
     """
 
     drop_rate: float = 0.0
@@ -181,6 +199,15 @@ class LoopConfig:
         r_b [m] of the speed modulation's braking near the goal.
     max_cartesian_speed : float
         Cap on ‖v‖ [m/s] (shape-preserving scaling; the Panda's own limit is 1.7 m/s).
+    inertia_feedforward : bool
+        Add τ_ff = M(q) q̈_c to the servo (position mode: as ``qfrc_applied``; torque mode: to the
+        joint torque), q̈_c the backward-Euler acceleration of the executed command.  It keeps
+        the measured joint motion within the limits (docs/robot.md §4); False gives the plain PD
+        servo of the earlier versions.
+    max_model_speed : float
+        A model velocity ‖f(x)‖ above this [m/s] (before the soft start and the cap) is a fault,
+        not a command to scale down: the arm is stopped (``"command_too_large"``).  Default 100,
+        60× the Panda's Cartesian limit; at most 1e100 (so that ‖f‖² cannot overflow).
     lowpass_cutoff : float or None
         Low-pass cut-off [Hz]; None disables the filter.
     rate_limit : bool
@@ -195,6 +222,13 @@ class LoopConfig:
         Allowed TCP box [m].
     reach_center, reach : (3,), float
         The TCP must stay within ``reach`` of ``reach_center`` (the shoulder).
+    stop_margin : float
+        Every tick the loop predicts where the TCP would come to rest if the ramp to zero began
+        now (:func:`_stop_predictor`); that point must stay this far [m] inside the workspace
+        box and the reach sphere, else the arm is stopped (``"workspace_limit"``).  The margin
+        covers the step of the predicted point from one tick to the next (up to ~1 mm at full
+        speed) and the servo's tracking error while decelerating (≤ 0.4 mm; 2.6 mm without the
+        inertia feed-forward); docs/robot.md §4.
     joint_margin : float
         Safety stop when the predicted stopping position comes within this of a joint limit [rad].
     goal_tolerance : float
@@ -231,7 +265,9 @@ class LoopConfig:
         Stop the arm (``"collision"``) when MuJoCo reports a contact of a robot geom — with
         another link (self-collision; MuJoCo already ignores parent–child pairs), the floor or
         any other geom of the scene.  Checked every tick on the state the sensors read (one
-        integer read while there is no contact).
+        integer read while there is no contact), during the ramp to zero too: a contact while
+        stopping is recorded as a ``collision`` event (and turns a normal end into a
+        ``collision`` safety stop).
     rt_priority : int or None
         Real-time runs only: run the loop thread under ``SCHED_FIFO`` with this priority (1–99;
         Linux, needs the permission — as libfranka asks for a real-time kernel and priority).  Not
@@ -275,6 +311,9 @@ class LoopConfig:
     rt_priority: int | None = None
     cpu: int | None = None
     collision_stop: bool = True
+    max_model_speed: float = 100.0
+    inertia_feedforward: bool = True
+    stop_margin: float = 0.005
 
     def __post_init__(self) -> None:
         if self.limiter_side not in ("robot", "pc"):
@@ -283,10 +322,13 @@ class LoopConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0) and not (name == "brake_radius" and v == 0):
                 raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need a positive finite number)")
-        for name in ("settle_time", "spin", "joint_margin", "rt_min_sleep"):
+        for name in ("settle_time", "spin", "joint_margin", "rt_min_sleep", "stop_margin"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need a finite number >= 0)")
+        v = self.max_model_speed
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 1e100):
+            raise InvalidParameterError(f"invalid parameter `max_model_speed`: {v!r} (need 0 < max_model_speed <= 1e100 m/s)")
         if not (0 < self.limit_scale <= 1):
             raise InvalidParameterError(f"invalid parameter `limit_scale`: {self.limit_scale!r} (need 0 < limit_scale <= 1)")
         if self.lowpass_cutoff is not None and not (math.isfinite(self.lowpass_cutoff) and self.lowpass_cutoff > 0):
@@ -306,6 +348,9 @@ class LoopConfig:
         lo, hi = np.asarray(self.workspace_lo, float), np.asarray(self.workspace_hi, float)
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
             raise InvalidParameterError("invalid parameter `workspace_lo`/`workspace_hi`: need 3 values each with lo < hi")
+        if not (2 * self.stop_margin < float(np.min(hi - lo)) and self.stop_margin < self.reach):
+            raise InvalidParameterError(f"invalid parameter `stop_margin`: {self.stop_margin!r} (need 2·stop_margin "
+                                        "below the workspace box's smallest side and stop_margin < reach)")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -545,10 +590,16 @@ class RunResult:
     Attributes
     ----------
     stop_reason : str
-        ``"goal_reached"`` or ``"duration"`` (normal ends), or a safety reason: ``"nan_command"``,
-        ``"workspace_limit"``, ``"joint_limit"``, ``"limit_violation"`` (reflex),
+        ``"goal_reached"`` or ``"duration"`` (normal ends), ``"finished_early"`` (``finish()``
+        called mid-run), or a safety reason (:data:`SAFETY_REASONS`): ``"nan_command"`` (a
+        non-finite model velocity or joint command), ``"command_too_large"`` (‖f(x)‖ above
+        ``max_model_speed``), ``"model_error"`` (the model raised), ``"tick_error"`` (any other
+        exception in a tick), ``"workspace_limit"`` (the TCP, or where it would stop, is outside
+        the workspace), ``"joint_limit"``, ``"limit_violation"`` (reflex),
         ``"communication_constraints_violation"`` (too many late commands in a row),
         ``"collision"`` (a MuJoCo contact: the arm touched itself, the floor or an obstacle).
+        Every one of them ends with the ramp to zero; see ``docs/robot.md`` §4 for what each
+        guarantees.
     safety_stop : bool
     stop_detail : str
     reached_goal : bool
@@ -567,6 +618,9 @@ class RunResult:
     events : list of dict
     recording : Recording or None
     record_path : str or None
+    exception : Exception or None
+        For ``"model_error"``, ``"tick_error"`` and a ``"nan_command"`` raised by the model: the
+        exception caught in the tick (``SafetyStop`` with ``raise_on_stop`` chains it).
     """
 
     stop_reason: str
@@ -583,6 +637,7 @@ class RunResult:
     events: list[dict[str, Any]]
     recording: Recording | None = None
     record_path: str | None = None
+    exception: BaseException | None = None
 
     def summary(self) -> dict[str, Any]:
         """A JSON-able dict without the arrays."""
@@ -603,8 +658,9 @@ class RunResult:
         }
 
 
-SAFETY_REASONS = ("nan_command", "workspace_limit", "joint_limit", "limit_violation", "communication_constraints_violation",
-                  "collision")
+#: Stop reasons of a safety stop (``RunResult.safety_stop`` is True).
+SAFETY_REASONS = ("nan_command", "command_too_large", "model_error", "tick_error", "workspace_limit", "joint_limit",
+                  "limit_violation", "communication_constraints_violation", "collision")
 
 
 # --------------------------------------------------------------------------------------------
@@ -617,6 +673,84 @@ class _Reference:
         self.fn = fn
         self.goal = np.asarray(goal, dtype=float)
         self.dim = 3
+
+
+def _inertia_feedforward(m: Any, d: Any, va: int, dt: float, v0: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The servo's inertia feed-forward τ_ff = M(q) q̈_c, q̈_c = (q̇_c,k − q̇_c,k−1)/Δt.
+
+    Without it the PD servo tracks a change of the commanded acceleration only through a
+    tracking error, and the coupling of the joints through M(q) showed as measured
+    accelerations up to 1.6× the limit of joint 2 while the command stayed at 0.98× (the
+    Panda's own joint controller is model-based).  ``ff(v)`` returns the arm rows of
+    M(q) (v − v_prev)/Δt (a view; MuJoCo's ``mj_mulM`` with the inertia of the last step) and
+    remembers v; ``ff.prev`` is that state.
+    """
+    prev = np.array(v0, dtype=np.float64)
+    acc = np.zeros(m.nv)
+    res = np.zeros(m.nv)
+    arm = slice(va, va + 7)
+    acc_arm = acc[arm]
+    res_arm = res[arm]
+    inv_dt = 1.0 / dt
+    mul_m, sub, mul = mujoco.mj_mulM, np.subtract, np.multiply
+
+    def ff(v: np.ndarray) -> np.ndarray:
+        sub(v, prev, acc_arm)
+        mul(acc_arm, inv_dt, acc_arm)
+        prev[:] = v
+        mul_m(m, d, res, acc)
+        return res_arm
+
+    ff.prev = prev  # type: ignore[attr-defined]
+    return ff
+
+
+def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
+                    c: LoopConfig) -> Callable[[np.ndarray, np.ndarray], str]:
+    r"""Where the TCP would come to rest if the ramp to zero began now.
+
+    The ramp (:meth:`ControlLoop` safety stop) scales the executed joint velocity v by a scalar
+    s: 1 → 0 whose rate is at most ṡ = minᵢ Aᵢ/|vᵢ| and whose curvature is at most
+    s̈ = minᵢ Jᵢ/|vᵢ| (A, J: the commanded limits).  Its rate profile is a trapezoid, so
+    ∫s dt = 1/(2ṡ) + ṡ/(2s̈) ≤ maxᵢ |vᵢ|/(2Aᵢ) + maxᵢ Aᵢ/(2Jᵢ); the servo reference then ends
+    at q_d + λ v with λ that bound plus 1.5 maxᵢ Aᵢ/Jᵢ + Δt (the limiter unwinding a current
+    acceleration, and the tick).  The returned function ``f(q_d, v)`` does the forward
+    kinematics of that configuration (≈ 0.6 µs) and returns "" when the TCP would stop inside the
+    workspace box and reach sphere shrunk by ``c.stop_margin``, else a description.
+    """
+    pm, fid = kin.model, kin.frame_id
+    pdata = pm.createData()
+    inv_a = 1.0 / cmd_lim.acceleration
+    lag = float(2.0 * np.max(cmd_lim.acceleration / cmd_lim.jerk)) + dt
+    qs = np.zeros(7)
+    tmp = np.zeros(7)
+    fk, place = pin.forwardKinematics, pin.updateFramePlacement
+    mg = float(c.stop_margin)
+    lo0, lo1, lo2 = (float(v) + mg for v in c.workspace_lo)
+    hi0, hi1, hi2 = (float(v) - mg for v in c.workspace_hi)
+    rc0, rc1, rc2 = (float(v) for v in c.reach_center)
+    reach2 = (float(c.reach) - mg) ** 2
+    np_abs, np_mul, np_add = np.absolute, np.multiply, np.add
+
+    def stop_exit(q_des: np.ndarray, v: np.ndarray) -> str:
+        np_abs(v, tmp)
+        np_mul(tmp, inv_a, tmp)
+        lam = 0.5 * float(tmp.max()) + lag
+        np_mul(v, lam, qs)
+        np_add(qs, q_des, qs)
+        fk(pm, pdata, qs)
+        p0, p1, p2 = place(pm, pdata, fid).translation.tolist()
+        if lo0 <= p0 <= hi0 and lo1 <= p1 <= hi1 and lo2 <= p2 <= hi2:
+            r0, r1, r2 = p0 - rc0, p1 - rc1, p2 - rc2
+            if r0 * r0 + r1 * r1 + r2 * r2 <= reach2:
+                return ""
+            where = "beyond the reach sphere"
+        else:
+            where = "outside the workspace box"
+        return (f"the TCP would stop at {[round(p0, 4), round(p1, 4), round(p2, 4)]} {where} "
+                f"(less than stop_margin = {mg} m inside; ramp of {lam:.3f} s from the current speed)")
+
+    return stop_exit
 
 
 class ControlLoop:
@@ -710,11 +844,23 @@ class ControlLoop:
         Returns
         -------
         RunResult
+            Also after a fault in a tick: an exception raised by the model (``"model_error"``, or
+            ``"nan_command"`` when a core model reports a non-finite velocity) or anywhere else in
+            the tick (``"tick_error"``) is caught, the arm is ramped to zero like for any safety
+            stop, and the result carries the reason, the exception text in ``stop_detail`` and the
+            exception itself in ``exception``.  The recording and the events file are complete
+            and flushed (every row up to the fault, the ramp, and the ``start``, ``stop`` and
+            ``end`` events).
 
         Raises
         ------
         SafetyStop
-            Only with ``config.raise_on_stop``; ``err.result`` holds the RunResult.
+            With ``config.raise_on_stop`` after any safety stop (``err.result`` holds the
+            RunResult; the model's exception, if any, is chained as ``__cause__``); and always
+            when the ramp to zero itself could not run (a second exception while stopping: an
+            ``abort`` event is recorded, the files are closed, the exception is chained).
+        InvalidParameterError
+            ``duration`` not a number in (0, :data:`MAX_DURATION`].
         """
         self.start(duration, q0, qd0, realtime=realtime)
         tick = self._tick
@@ -745,11 +891,15 @@ class ControlLoop:
                         pass
                 else:
                     dl = 0
-                if not tick(k, dl):
+                try:
+                    more = tick(k, dl)
+                except Exception as e:  # noqa: BLE001 - any fault in a tick ends in the safe stop
+                    more = self._recover(k, dl, e)
+                if not more:
                     break
                 k += 1
                 if self._pending:
-                    self._service()
+                    self._service_safely()
         except KeyboardInterrupt:
             interrupted = True
             self._event("interrupted", "KeyboardInterrupt")
@@ -766,8 +916,10 @@ class ControlLoop:
     def start(self, duration: float, q0: Any = None, qd0: Any = None, realtime: bool = False) -> None:
         """Prepare a run (state, buffers, fault draws, recorder); then call :meth:`step` per tick and
         :meth:`finish` (or use :meth:`run`)."""
-        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
-            raise InvalidParameterError(f"invalid parameter `duration`: {duration!r} (need a positive number of seconds)")
+        if not (isinstance(duration, (int, float)) and not isinstance(duration, bool) and math.isfinite(duration)
+                and 0 < duration <= MAX_DURATION):
+            raise InvalidParameterError(f"invalid parameter `duration`: {duration!r} (need a number of seconds in "
+                                        f"(0, {MAX_DURATION:g}], MAX_DURATION)")
         c = self.config
         panda = self.panda
         q0 = panda.q_home.copy() if q0 is None else panda.check_q(q0, "q0")
@@ -791,13 +943,14 @@ class ControlLoop:
         self._n_max = n + n_stop
         self._period_ns = int(round(self.dt * 1e9))
         f = self.faults
-        rng = np.random.default_rng(f.seed)
-        self._drop = rng.random(self._n_max) < f.drop_rate if f.drop_rate > 0 else None
-        self._delay = rng.random(self._n_max) < f.delay_rate if f.delay_rate > 0 and f.delay > 0 else None
-        self._noise_rng = rng
-        self._noise_chunk = int(c.flush_every) * max(1, 4096 // int(c.flush_every))
-        self._noise_q = np.zeros((self._noise_chunk, 7))
-        self._noise_qd = np.zeros((self._noise_chunk, 7))
+        # fault draws: three streams of the seed, refilled a chunk of ticks at a time (between ticks)
+        self._rng_drop, self._rng_delay, self._noise_rng = (np.random.default_rng(s)
+                                                            for s in np.random.SeedSequence(f.seed).spawn(3))
+        self._noise_chunk = nch = int(c.flush_every) * max(1, 4096 // int(c.flush_every))
+        self._drop = np.zeros(nch, dtype=bool) if f.drop_rate > 0 else None
+        self._delay = np.zeros(nch, dtype=bool) if f.delay_rate > 0 and f.delay > 0 else None
+        self._noise_q = np.zeros((nch, 7))
+        self._noise_qd = np.zeros((nch, 7))
         self._refill_noise()
         # recording
         self._chunk = int(c.flush_every)
@@ -824,6 +977,9 @@ class ControlLoop:
         self._stop_reason = ""
         self._stop_detail = ""
         self._safety = False
+        self._exception: BaseException | None = None
+        self._abort: BaseException | None = None
+        self._q0, self._qd0 = q0.copy(), qd0.copy()
         self._rows = 0
         self._tick = self._make_tick(q0)
         self._started = True
@@ -833,11 +989,14 @@ class ControlLoop:
         """One tick in simulated time; False once the run is over."""
         if not self._started:
             raise InvalidParameterError("invalid call: start() the loop before step()")
-        if self._rows >= self._n_max:
+        if self._rows >= self._n_max or self._abort is not None:
             return False
-        more = self._tick(self._rows, 0)
+        try:
+            more = self._tick(self._rows, 0)
+        except Exception as e:  # noqa: BLE001 - as in run()
+            more = self._recover(self._rows, 0, e)
         if self._pending:
-            self._service()
+            self._service_safely()
         return bool(more) and self._rows < self._n_max
 
     def finish(self) -> RunResult:
@@ -849,7 +1008,7 @@ class ControlLoop:
         if not self._started:
             raise InvalidParameterError("invalid call: finish() without start()")
         if self._pending:
-            self._service()
+            self._service_safely()
         if not self._stop_reason:
             # finish() called by the user before the loop ended (start/step/finish use)
             self._stop_reason = "duration" if self._rows >= self._n else "finished_early"
@@ -859,7 +1018,10 @@ class ControlLoop:
             if c.keep_in_memory:
                 self._chunks.append(part)
             if self._recorder is not None:
-                self._recorder.write_rows(part)
+                try:
+                    self._recorder.write_rows(part)
+                except (OSError, ValueError) as e:
+                    self._drop_recorder(e)
         data = np.concatenate(self._chunks, axis=0) if self._chunks else np.zeros((0, len(COLUMNS)))
         x = self.kin.fk(self.data.qpos[self.panda.qpos_adr:self.panda.qpos_adr + 7].copy())[0]
         dist = float(np.linalg.norm(x - self.goal))
@@ -891,12 +1053,14 @@ class ControlLoop:
             events=list(self._events),
             recording=rec,
             record_path=None if c.record is None else str(c.record),
+            exception=self._exception,
         )
         self._started = False
-        if self._safety and c.raise_on_stop:
-            err = SafetyStop(f"the arm was stopped: {self._stop_reason} ({self._stop_detail})")
+        if self._abort is not None or (self._safety and c.raise_on_stop):
+            what = "the ramp to zero failed" if self._abort is not None else "the arm was stopped"
+            err = SafetyStop(f"{what}: {self._stop_reason} ({self._stop_detail})")
             err.result = res  # type: ignore[attr-defined]
-            raise err
+            raise err from (self._abort if self._abort is not None else self._exception)
         return res
 
     # ---------------------------------------------------------------- internals
@@ -937,7 +1101,10 @@ class ControlLoop:
         ev = {"tick": int(k), "t": round(k * self.dt, 6), "event": kind, "detail": detail}
         self._events.append(ev)
         if getattr(self, "_recorder", None) is not None:
-            self._recorder.event(ev)
+            try:
+                self._recorder.event(ev)
+            except (OSError, ValueError) as e:  # the disk, not the arm: keep running, in memory
+                self._drop_recorder(e)
 
     def _close_files(self) -> None:
         if self._pending:
@@ -950,7 +1117,12 @@ class ControlLoop:
             self._recorder = None
 
     def _refill_noise(self) -> None:
+        """Draw the next chunk of faults: drops, delays and sensor noise (independent streams)."""
         f = self.faults
+        if self._drop is not None:
+            np.less(self._rng_drop.random(self._drop.shape[0]), f.drop_rate, out=self._drop)
+        if self._delay is not None:
+            np.less(self._rng_delay.random(self._delay.shape[0]), f.delay_rate, out=self._delay)
         if f.sensor_noise_q > 0:
             self._noise_q[:] = self._noise_rng.normal(0.0, f.sensor_noise_q, self._noise_q.shape)
         if f.sensor_noise_qd > 0:
@@ -963,11 +1135,118 @@ class ControlLoop:
         if self.config.keep_in_memory:
             self._chunks.append(full)
             self._buf = np.zeros_like(full)
-        if self._recorder is not None:
-            self._recorder.write_rows(full)
-        self._rebind_buf(self._buf)
+            self._rebind_buf(self._buf)
         if self._rows % self._noise_chunk == 0:
             self._refill_noise()
+        if self._recorder is not None:
+            self._recorder.write_rows(full)
+
+    # ---------------------------------------------------------------- faults in a tick
+    def _drop_recorder(self, exc: BaseException) -> None:
+        """The recording file failed (disk full, closed): close it and go on in memory."""
+        rec, self._recorder = self._recorder, None
+        try:
+            rec.close()
+        except (OSError, ValueError):
+            pass
+        self._events.append({"tick": int(self._rows), "t": round(self._rows * self.dt, 6),
+                             "event": "recording_error", "detail": f"{type(exc).__name__}: {exc}"})
+
+    def _service_safely(self) -> None:
+        """:meth:`_service`; a failure there (the recorder) stops the arm (``tick_error``)."""
+        try:
+            self._service()
+        except Exception as e:  # noqa: BLE001
+            if self._recorder is not None:
+                self._drop_recorder(e)
+            if self._exception is None:
+                self._exception = e
+            self._trigger("tick_error", f"recording failed: {type(e).__name__}: {e}", True, self._rows)
+
+    def _model_fault(self, exc: BaseException, k: int, x: np.ndarray) -> None:
+        """The model raised in tick ``k`` at the TCP position ``x``: stop the arm.  A core model
+        raises :class:`InvalidInputError` at a finite point only when its velocity is not finite
+        there (e.g. it overflows): that is ``nan_command``; anything else is ``model_error``."""
+        self._exception = exc
+        core = hasattr(self.model, "velocity_into") and not isinstance(self.model, _Reference)
+        reason = "nan_command" if core and isinstance(exc, InvalidInputError) else "model_error"
+        self._trigger(reason, f"{type(exc).__name__} from the model at t = {k * self.dt:.3f} s, "
+                              f"x = {np.round(x, 4).tolist()}: {exc}", True, k)
+
+    def _bad_velocity(self, v: np.ndarray, k: int) -> None:
+        """The model velocity ``v`` of tick ``k`` is non-finite or above ``max_model_speed``."""
+        vals = v.tolist()
+        t = k * self.dt
+        if not all(math.isfinite(a) for a in vals):
+            self._trigger("nan_command", f"non-finite DS velocity {vals} at t = {t:.3f} s", True, k)
+        else:
+            speed = math.hypot(*vals)  # overflow-safe norm
+            self._trigger("command_too_large", f"model speed {speed:.4g} m/s > max_model_speed = "
+                                               f"{self.config.max_model_speed:g} m/s at t = {t:.3f} s", True, k)
+
+    def _ramp_contact(self, k: int, detail: str) -> None:
+        """A contact during the ramp to zero: a ``collision`` event; a normal end becomes a
+        ``collision`` safety stop, a safety stop keeps its reason and gets the detail."""
+        self._state["contact"] = True
+        was = self._stop_reason
+        self._event("collision", f"during the ramp to zero ({was}): {detail}", tick=k)
+        if not self._safety:
+            self._stop_reason, self._safety = "collision", True
+            self._stop_detail = f"{detail} (during the ramp to zero after {was}: {self._stop_detail})"
+        else:
+            self._stop_detail += f"; then, during the ramp, {detail}"
+
+    def _committed_row(self, j: int) -> np.ndarray:
+        """Row ``j`` of the recording, for j within the last two rows before the current tick."""
+        c = self._chunk
+        if j >= (self._rows // c) * c or not self.config.keep_in_memory:
+            return self._buf[j % c]  # current chunk, or a reused buffer not yet overwritten there
+        return self._chunks[-1][j % c]
+
+    def _restore_executed(self, k: int) -> None:
+        """Put the limiter, the servo reference and the reflex state back to what was executed
+        up to tick k − 1 (an exception may have left tick k half done)."""
+        qc, qdes = _sl("qd_cmd", 7), _sl("q_des", 7)
+        v_prev = self._qd0
+        if k >= 1:
+            r1 = self._committed_row(k - 1)
+            v, q_des = r1[qc].copy(), r1[qdes].copy()
+            if k >= 2:
+                v_prev = self._committed_row(k - 2)[qc]
+        else:
+            v, q_des = self._qd0.copy(), self._q0.copy()
+        a = (v - v_prev) / self.dt if k >= 1 else np.zeros(7)
+        self.limiter.reset(v, a)
+        self._row[qc] = v
+        self._row[qdes] = q_des
+        prev_v, prev_a = self._exec_prev
+        prev_v[:] = self.limiter.velocity
+        prev_a[:] = self.limiter.acceleration
+        if self._ff is not None:
+            self._ff.prev[:] = v_prev if k >= 1 else v
+
+    def _recover(self, k: int, deadline: int, exc: BaseException) -> bool:
+        """An exception escaped tick ``k``: start the safety stop (``tick_error``) and run the
+        tick again, now braking.  If the tick fails while braking, the run is aborted (an
+        ``abort`` event; :meth:`finish` raises :class:`SafetyStop` chaining the exception)."""
+        if self._exception is None:
+            self._exception = exc
+        if self._state["stopping"]:
+            return self._abort_run(k, exc)
+        self._restore_executed(k)
+        self._trigger("tick_error", f"{type(exc).__name__} at t = {k * self.dt:.3f} s: {exc}", True, k)
+        try:
+            return bool(self._tick(k, deadline))
+        except Exception as e:  # noqa: BLE001
+            return self._abort_run(k, e)
+
+    def _abort_run(self, k: int, exc: BaseException) -> bool:
+        self._abort = exc
+        if not self._stop_reason:
+            self._stop_reason, self._safety = "tick_error", True
+        self._stop_detail += f"; the ramp to zero failed at t = {k * self.dt:.3f} s: {type(exc).__name__}: {exc}"
+        self._event("abort", f"the ramp to zero could not run: {type(exc).__name__}: {exc}", tick=k)
+        return False
 
     def _make_tick(self, q0: np.ndarray) -> Callable[[int, int], bool]:
         """Build the per-tick callback (a closure over preallocated arrays: no attribute lookups
@@ -1016,6 +1295,8 @@ class ControlLoop:
         ss_m, ss_k, ss_t0 = (float(v) for v in c.soft_start_params)
         vcap = float(c.max_cartesian_speed)
         vcap2 = vcap * vcap
+        vbig2 = float(c.max_model_speed) ** 2
+        model_fault, bad_velocity = self._model_fault, self._bad_velocity
         wlo0, wlo1, wlo2 = (float(v) for v in c.workspace_lo)
         whi0, whi1, whi2 = (float(v) for v in c.workspace_hi)
         rc0, rc1, rc2 = (float(v) for v in c.reach_center)
@@ -1083,6 +1364,10 @@ class ControlLoop:
         zero1 = np.zeros(1)
         stop_dir = np.zeros(7)
         cmd_lim = lim.scaled(c.limit_scale)
+        stop_exit = _stop_predictor(kin, cmd_lim, dt, c)
+        ff = _inertia_feedforward(m, d, va, dt, self.limiter.velocity) if c.inertia_feedforward else None
+        self._ff = ff
+        ff_out = d.qfrc_applied[va:va + 7]
         buf_holder = [self._buf]
         o_gain = ik.orientation_gain
         R_des = ik.R_desired
@@ -1090,8 +1375,9 @@ class ControlLoop:
         log3 = pin.log3
 
         state: dict[str, Any] = {"stopping": False, "settle": 0, "misses": 0, "coordinated": False, "scalar": None,
-                                 "brake_left": int(math.ceil(c.max_stop_time / dt))}
+                                 "brake_left": int(math.ceil(c.max_stop_time / dt)), "contact": False}
         loop = self
+        self._state, self._row, self._exec_prev = state, row, (prev_v, prev_a)
 
         def rebind(buf: np.ndarray) -> None:
             buf_holder[0] = buf
@@ -1102,6 +1388,7 @@ class ControlLoop:
             if state["stopping"]:
                 return
             state["stopping"] = True
+            state["contact"] = state["contact"] or reason == "collision"
             loop._stop_reason = reason
             loop._stop_detail = detail
             loop._safety = safety
@@ -1125,6 +1412,8 @@ class ControlLoop:
                 state["scalar"] = RateLimiter([1.0], [sdot], [sddot], dt, n=1)
                 state["scalar"].reset([1.0])
             loop._event("stop" if safety else "finish", f"{reason}: {detail}", tick=k)
+
+        self._trigger = trigger
 
         def brake() -> None:
             """One tick of the ramp to zero into qd_cmd."""
@@ -1167,7 +1456,7 @@ class ControlLoop:
             return (f"joint {jj + 1} would stop at {t7[jj]:.4f} rad, range [{lim.q_min[jj]:.4f}, {lim.q_max[jj]:.4f}] "
                     f"minus {c.joint_margin} rad")
 
-        def tick(k: int, deadline: int) -> bool:
+        def tick(k: int, deadline: int) -> bool:  # noqa: C901 - split up by issue 12
             t0 = pc()
             t = k * dt
             row[i_t] = t
@@ -1176,29 +1465,44 @@ class ControlLoop:
             # 1. sensors
             q[:] = qpos_v
             qd[:] = qvel_v
+            j = k % nchunk
             if noise:
-                j = k % nchunk
                 np_add(q, nq_arr[j], q)
                 np_add(qd, nqd_arr[j], qd)
-            if check_contacts and d.ncon and not stopping:
-                trigger("collision", contact_detail(), True, k)
-                stopping = True
-                flags = FLAG_STOPPING
+            if d.ncon:
+                flags |= FLAG_CONTACT
+                if check_contacts and not stopping:
+                    trigger("collision", contact_detail(), True, k)
+                    stopping = True
+                    flags |= FLAG_STOPPING
+                elif check_contacts and not state["contact"]:
+                    loop._ramp_contact(k, contact_detail())
             # 2. kinematics: J, and the TCP pose in the p_view / R_view views
             J = cfj(pm, pdata, q, fid, LWA)
             x[:] = p_view
             np_dot(R_des, R_view.T, Rerr)
             oerr[:] = log3(Rerr)
             if not stopping:
-                # 3. the DS (or a teacher reference)
-                if vel_into is not None:
-                    vel_into(x, v3)
-                elif is_ref:
-                    ref_fn(t, x, v3)
-                else:
-                    v3[:] = vel(x)
+                # 3. the DS (or a teacher reference); a raise, or a velocity that is not finite or
+                #    above max_model_speed, stops the arm
+                try:
+                    if vel_into is not None:
+                        vel_into(x, v3)
+                    elif is_ref:
+                        ref_fn(t, x, v3)
+                    else:
+                        v3[:] = vel(x)
+                except Exception as e:  # noqa: BLE001 - any model fault ends in the safe stop
+                    model_fault(e, k, x)
+                    v3[:] = 0.0
+                a0, a1, a2 = v3.tolist()
+                n2 = a0 * a0 + a1 * a1 + a2 * a2  # float overflow gives inf, caught next
+                if not n2 <= vbig2:  # NaN, inf or too fast
+                    bad_velocity(v3, k)
+                    v3[:] = 0.0
+                    n2 = 0.0
                 s = ss_m / (1.0 + exp(ss_k * (ss_t0 - t))) if soft else 1.0
-                n2 = v3.dot(v3) * s * s
+                n2 *= s * s
                 if n2 > vcap2:
                     s *= vcap / sqrt(n2)
                 if s != 1.0:
@@ -1218,6 +1522,10 @@ class ControlLoop:
                         r0, r1, r2 = x0 - rc0, x1 - rc1, x2 - rc2
                         if r0 * r0 + r1 * r1 + r2 * r2 > reach2:
                             trigger("workspace_limit", f"TCP {[round(x0, 4), round(x1, 4), round(x2, 4)]} beyond the reach sphere", True, k)
+                        else:  # where would the ramp to zero end if it began now?
+                            why = stop_exit(q_des, qd_cmd)
+                            if why:
+                                trigger("workspace_limit", why, True, k)
                     g0, g1, g2 = x0 - goal0, x1 - goal1, x2 - goal2
                     if g0 * g0 + g1 * g1 + g2 * g2 <= tol2:
                         state["settle"] += 1
@@ -1231,7 +1539,7 @@ class ControlLoop:
             else:
                 qd_ik[:] = 0.0
                 task[:] = 0.0
-            if delay is not None and delay[k]:
+            if delay is not None and delay[j]:
                 flags |= FLAG_DELAYED
                 if realtime:
                     te = pc() + delay_ns
@@ -1254,7 +1562,7 @@ class ControlLoop:
                 late = (t1 - deadline) > budget_ns
             else:
                 lateness = 0
-                late = delay is not None and delay[k] and delay_ns > budget_ns
+                late = delay is not None and delay[j] and delay_ns > budget_ns
             if late:
                 flags |= FLAG_LATE
                 state["misses"] += 1
@@ -1265,7 +1573,7 @@ class ControlLoop:
             else:
                 if state["misses"]:
                     state["misses"] = 0
-                lost = drop is not None and drop[k] and not stopping
+                lost = drop is not None and drop[j] and not stopping
                 if lost:
                     flags |= FLAG_DROPPED
             # 8. joint limits: where would the arm stop from its current velocity?
@@ -1332,10 +1640,14 @@ class ControlLoop:
                 np_add(t7, bias_v, t7)
                 np_mul(qvel_v, damp, u7)
                 np_add(t7, u7, t7)
+                if ff is not None:
+                    np_add(t7, ff(qd_cmd), t7)
                 uclip(t7, neg_tau, tau_max, ctrl_v)
                 mj_step2(m, d)
             else:
                 # ctrl = q_d,new + off·q̇ = q_d,old + (Δt + off)·q̇
+                if ff is not None:
+                    ff_out[:] = ff(qd_cmd)
                 np_mul(qd_cmd, servo_gain, t7)
                 np_add(q_des, t7, ctrl_v)
                 np_mul(qd_cmd, dt, t7)
