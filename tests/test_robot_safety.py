@@ -67,7 +67,7 @@ def _x_home(kin):
     return kin.fk(Q_HOME)[0]
 
 
-# ----------------------------------------------------------------------------------- checks
+# ------------------------------------------------------------------------------------------ checks
 def _check_stop(res, reason):
     assert res.safety_stop and res.stop_reason == reason, (res.stop_reason, res.stop_detail)
     assert reason in SAFETY_REASONS
@@ -129,7 +129,7 @@ def _run(panda, model, tmp_path, cfg=None, faults=None, duration=3.0, q0=None, n
     return res, path
 
 
-# ----------------------------------------------------------------------------------- models
+# ------------------------------------------------------------------------------------------ models
 class _RaiseAt:
     """A Python vector field that raises after ``n`` calls (t = n ms)."""
 
@@ -176,7 +176,7 @@ class _CoreOverflowAfter:
         return self.huge.velocity_into(self.far, out)
 
 
-# ----------------------------------------------------------------------------------- F4
+# ---------------------------------------------------------------------------------------------- F4
 def test_model_that_raises_ends_in_recorded_safe_stop(panda, kin, tmp_path):
     """F4: a Python model raising at t = 0.8 s used to escape `run` with no ramp; the recording
     stopped at 750 rows and the events held only `start`."""
@@ -278,7 +278,7 @@ def test_failure_while_stopping_aborts_with_safety_stop(panda, kin, tmp_path):
     assert [e["event"] for e in rec.events] == ["start", "stop", "abort", "end"]
 
 
-# ----------------------------------------------------------------------------------- F10
+# --------------------------------------------------------------------------------------------- F10
 def test_near_infinite_ds_stops_instead_of_freezing(panda, tmp_path):
     """F10: ‖v‖² of LinearDS(diag(−1e308)) overflowed, the speed cap scaled the command to 0 and
     the run ended with `duration`, no safety stop."""
@@ -331,7 +331,7 @@ def test_max_model_speed_is_validated():
             LoopConfig(max_model_speed=bad)
 
 
-# ----------------------------------------------------------------------------------- transport faults
+# -------------------------------------------------------------------------------- transport faults
 def test_dropped_commands_with_pc_side_limiter_stop(panda, kin, tmp_path):
     x0 = _x_home(kin)
     ds = dsmotion.LinearDS(-6.0 * np.eye(3), x0 + np.array([0.1, 0.25, -0.15]))
@@ -357,7 +357,7 @@ def test_delayed_commands_stop(panda, kin, tmp_path):
     _check_limits(res)
 
 
-# ----------------------------------------------------------------------------------- F5
+# ---------------------------------------------------------------------------------------------- F5
 def test_workspace_stop_keeps_the_arm_inside(panda, tmp_path):
     """F5, the exact repro: the stop used to start at z = 0.03 m, the finger touched the floor
     during the ramp (unreported) and the measured acceleration reached 21× the limit."""

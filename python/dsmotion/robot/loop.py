@@ -328,7 +328,8 @@ class LoopConfig:
                 raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need a finite number >= 0)")
         v = self.max_model_speed
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 1e100):
-            raise InvalidParameterError(f"invalid parameter `max_model_speed`: {v!r} (need 0 < max_model_speed <= 1e100 m/s)")
+            raise InvalidParameterError(f"invalid parameter `max_model_speed`: {v!r} "
+                                        "(need 0 < max_model_speed <= 1e100 m/s)")
         if not (0 < self.limit_scale <= 1):
             raise InvalidParameterError(f"invalid parameter `limit_scale`: {self.limit_scale!r} (need 0 < limit_scale <= 1)")
         if self.lowpass_cutoff is not None and not (math.isfinite(self.lowpass_cutoff) and self.lowpass_cutoff > 0):
@@ -349,8 +350,10 @@ class LoopConfig:
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
             raise InvalidParameterError("invalid parameter `workspace_lo`/`workspace_hi`: need 3 values each with lo < hi")
         if not (2 * self.stop_margin < float(np.min(hi - lo)) and self.stop_margin < self.reach):
-            raise InvalidParameterError(f"invalid parameter `stop_margin`: {self.stop_margin!r} (need 2·stop_margin "
-                                        "below the workspace box's smallest side and stop_margin < reach)")
+            raise InvalidParameterError(f"invalid parameter `stop_margin`: {self.stop_margin!r} "
+                                        "(need "
+                                        "2·stop_margin below the workspace box's smallest side and "
+                                        "stop_margin < reach)")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -659,8 +662,9 @@ class RunResult:
 
 
 #: Stop reasons of a safety stop (``RunResult.safety_stop`` is True).
-SAFETY_REASONS = ("nan_command", "command_too_large", "model_error", "tick_error", "workspace_limit", "joint_limit",
-                  "limit_violation", "communication_constraints_violation", "collision")
+SAFETY_REASONS = ("nan_command", "command_too_large", "model_error", "tick_error",
+                  "workspace_limit", "joint_limit", "limit_violation",
+                  "communication_constraints_violation", "collision")
 
 
 # --------------------------------------------------------------------------------------------
@@ -675,7 +679,8 @@ class _Reference:
         self.dim = 3
 
 
-def _inertia_feedforward(m: Any, d: Any, va: int, dt: float, v0: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+def _inertia_feedforward(m: Any, d: Any, va: int, dt: float,
+                         v0: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     """The servo's inertia feed-forward τ_ff = M(q) q̈_c, q̈_c = (q̇_c,k − q̇_c,k−1)/Δt.
 
     Without it the PD servo tracks a change of the commanded acceleration only through a
@@ -712,11 +717,12 @@ def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
     The ramp (:meth:`ControlLoop` safety stop) scales the executed joint velocity v by a scalar
     s: 1 → 0 whose rate is at most ṡ = minᵢ Aᵢ/|vᵢ| and whose curvature is at most
     s̈ = minᵢ Jᵢ/|vᵢ| (A, J: the commanded limits).  Its rate profile is a trapezoid, so
-    ∫s dt = 1/(2ṡ) + ṡ/(2s̈) ≤ maxᵢ |vᵢ|/(2Aᵢ) + maxᵢ Aᵢ/(2Jᵢ); the servo reference then ends
-    at q_d + λ v with λ that bound plus 1.5 maxᵢ Aᵢ/Jᵢ + Δt (the limiter unwinding a current
-    acceleration, and the tick).  The returned function ``f(q_d, v)`` does the forward
-    kinematics of that configuration (≈ 0.6 µs) and returns "" when the TCP would stop inside the
-    workspace box and reach sphere shrunk by ``c.stop_margin``, else a description.
+    ∫s dt = 1/(2ṡ) + ṡ/(2s̈) ≤ maxᵢ |vᵢ|/(2Aᵢ) + maxᵢ Aᵢ/(2Jᵢ); the servo reference
+    then ends at q_d + λ v with λ that bound plus 1.5 maxᵢ Aᵢ/Jᵢ + Δt (the limiter
+    unwinding a current acceleration, and the tick).  The returned function ``f(q_d, v)``
+    does the forward kinematics of that configuration (≈ 0.6 µs) and returns "" when the TCP
+    would stop inside the workspace box and reach sphere shrunk by ``c.stop_margin``, else a
+    description.
     """
     pm, fid = kin.model, kin.frame_id
     pdata = pm.createData()
@@ -748,7 +754,8 @@ def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
         else:
             where = "outside the workspace box"
         return (f"the TCP would stop at {[round(p0, 4), round(p1, 4), round(p2, 4)]} {where} "
-                f"(less than stop_margin = {mg} m inside; ramp of {lam:.3f} s from the current speed)")
+                f"(less than stop_margin = {mg} m inside; ramp of {lam:.3f} s from the current "
+                "speed)")
 
     return stop_exit
 
@@ -916,10 +923,11 @@ class ControlLoop:
     def start(self, duration: float, q0: Any = None, qd0: Any = None, realtime: bool = False) -> None:
         """Prepare a run (state, buffers, fault draws, recorder); then call :meth:`step` per tick and
         :meth:`finish` (or use :meth:`run`)."""
-        if not (isinstance(duration, (int, float)) and not isinstance(duration, bool) and math.isfinite(duration)
-                and 0 < duration <= MAX_DURATION):
-            raise InvalidParameterError(f"invalid parameter `duration`: {duration!r} (need a number of seconds in "
-                                        f"(0, {MAX_DURATION:g}], MAX_DURATION)")
+        if not (isinstance(duration, (int, float)) and not isinstance(duration, bool)
+                and math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+            raise InvalidParameterError(f"invalid parameter `duration`: {duration!r} (need a "
+                                        f"number of seconds in (0, {MAX_DURATION:g}], "
+                                        "MAX_DURATION)")
         c = self.config
         panda = self.panda
         q0 = panda.q_home.copy() if q0 is None else panda.check_q(q0, "q0")
@@ -943,9 +951,11 @@ class ControlLoop:
         self._n_max = n + n_stop
         self._period_ns = int(round(self.dt * 1e9))
         f = self.faults
-        # fault draws: three streams of the seed, refilled a chunk of ticks at a time (between ticks)
-        self._rng_drop, self._rng_delay, self._noise_rng = (np.random.default_rng(s)
-                                                            for s in np.random.SeedSequence(f.seed).spawn(3))
+        # fault draws: three streams of the seed, refilled a chunk of ticks at a time (between
+        # ticks), so that memory does not grow with the duration
+        streams = np.random.SeedSequence(f.seed).spawn(3)
+        rngs = [np.random.default_rng(s) for s in streams]
+        self._rng_drop, self._rng_delay, self._noise_rng = rngs
         self._noise_chunk = nch = int(c.flush_every) * max(1, 4096 // int(c.flush_every))
         self._drop = np.zeros(nch, dtype=bool) if f.drop_rate > 0 else None
         self._delay = np.zeros(nch, dtype=bool) if f.delay_rate > 0 and f.delay > 0 else None
@@ -1161,7 +1171,8 @@ class ControlLoop:
                 self._drop_recorder(e)
             if self._exception is None:
                 self._exception = e
-            self._trigger("tick_error", f"recording failed: {type(e).__name__}: {e}", True, self._rows)
+            self._trigger("tick_error", f"recording failed: {type(e).__name__}: {e}", True,
+                          self._rows)
 
     def _model_fault(self, exc: BaseException, k: int, x: np.ndarray) -> None:
         """The model raised in tick ``k`` at the TCP position ``x``: stop the arm.  A core model
@@ -1182,7 +1193,7 @@ class ControlLoop:
         else:
             speed = math.hypot(*vals)  # overflow-safe norm
             self._trigger("command_too_large", f"model speed {speed:.4g} m/s > max_model_speed = "
-                                               f"{self.config.max_model_speed:g} m/s at t = {t:.3f} s", True, k)
+                          f"{self.config.max_model_speed:g} m/s at t = {t:.3f} s", True, k)
 
     def _ramp_contact(self, k: int, detail: str) -> None:
         """A contact during the ramp to zero: a ``collision`` event; a normal end becomes a
@@ -1192,7 +1203,8 @@ class ControlLoop:
         self._event("collision", f"during the ramp to zero ({was}): {detail}", tick=k)
         if not self._safety:
             self._stop_reason, self._safety = "collision", True
-            self._stop_detail = f"{detail} (during the ramp to zero after {was}: {self._stop_detail})"
+            self._stop_detail = (f"{detail} (during the ramp to zero after {was}: "
+                                 f"{self._stop_detail})")
         else:
             self._stop_detail += f"; then, during the ramp, {detail}"
 
@@ -1234,7 +1246,8 @@ class ControlLoop:
         if self._state["stopping"]:
             return self._abort_run(k, exc)
         self._restore_executed(k)
-        self._trigger("tick_error", f"{type(exc).__name__} at t = {k * self.dt:.3f} s: {exc}", True, k)
+        self._trigger("tick_error", f"{type(exc).__name__} at t = {k * self.dt:.3f} s: {exc}", True,
+                      k)
         try:
             return bool(self._tick(k, deadline))
         except Exception as e:  # noqa: BLE001
@@ -1244,7 +1257,8 @@ class ControlLoop:
         self._abort = exc
         if not self._stop_reason:
             self._stop_reason, self._safety = "tick_error", True
-        self._stop_detail += f"; the ramp to zero failed at t = {k * self.dt:.3f} s: {type(exc).__name__}: {exc}"
+        self._stop_detail += (f"; the ramp to zero failed at t = {k * self.dt:.3f} s: "
+                              f"{type(exc).__name__}: {exc}")
         self._event("abort", f"the ramp to zero could not run: {type(exc).__name__}: {exc}", tick=k)
         return False
 
@@ -1365,7 +1379,8 @@ class ControlLoop:
         stop_dir = np.zeros(7)
         cmd_lim = lim.scaled(c.limit_scale)
         stop_exit = _stop_predictor(kin, cmd_lim, dt, c)
-        ff = _inertia_feedforward(m, d, va, dt, self.limiter.velocity) if c.inertia_feedforward else None
+        ff = (_inertia_feedforward(m, d, va, dt, self.limiter.velocity) if c.inertia_feedforward
+              else None)
         self._ff = ff
         ff_out = d.qfrc_applied[va:va + 7]
         buf_holder = [self._buf]
@@ -1375,7 +1390,8 @@ class ControlLoop:
         log3 = pin.log3
 
         state: dict[str, Any] = {"stopping": False, "settle": 0, "misses": 0, "coordinated": False, "scalar": None,
-                                 "brake_left": int(math.ceil(c.max_stop_time / dt)), "contact": False}
+                                 "brake_left": int(math.ceil(c.max_stop_time / dt)),
+                                 "contact": False}
         loop = self
         self._state, self._row, self._exec_prev = state, row, (prev_v, prev_a)
 
