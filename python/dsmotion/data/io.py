@@ -149,7 +149,7 @@ def _build(
         try:
             if v is None:
                 probe = Trajectory(t, x, np.zeros_like(x), lab)
-                v = estimate_velocity_array(probe.times, probe.positions, velocity_method)
+                v = _estimate(probe, velocity_method)
             trajs.append(Trajectory(t, x, v, lab))
         except DemonstrationError as exc:
             raise DemonstrationError(f"{path}: {exc}") from None
@@ -157,6 +157,27 @@ def _build(
         return Demonstrations(trajs, goal=goal, goal_tolerance=goal_tolerance)
     except DemonstrationError as exc:
         raise DemonstrationError(f"{path}: {exc}") from None
+
+
+def _estimate(tr: Trajectory, method: str) -> np.ndarray:
+    """Estimated velocities; non-finite ones (a time step so small that dx/dt overflows) are a
+    DemonstrationError naming the demonstration, not a NumPy/SciPy ValueError."""
+    try:
+        with np.errstate(all="ignore"):
+            v = estimate_velocity_array(tr.times, tr.positions, method)
+    except DemonstrationError:
+        raise
+    except (ValueError, FloatingPointError, ArithmeticError) as exc:
+        raise DemonstrationError(
+            f"demonstration {tr.label!r}: cannot estimate velocities ({exc})"
+        ) from None
+    if not np.all(np.isfinite(v)):
+        step = float(np.min(np.diff(tr.times)))
+        raise DemonstrationError(
+            f"demonstration {tr.label!r}: the estimated velocities overflow "
+            f"(smallest time step {step:.3g}); give times or velocities on a usable scale"
+        )
+    return v
 
 
 def _fmt(v: float) -> str:

@@ -1,0 +1,128 @@
+"""Mutation fuzzing in the normal test run (issue 11): a few thousand cases of
+:mod:`dsmotion._fuzz` over model files of every type and the CSV / NPZ loaders.
+
+Each case must be rejected with a :mod:`dsmotion.errors` class or load into something the oracle
+accepts (a stable model, valid demonstrations). A failure lists the cases; rerun one with
+``python scripts/fuzz.py --replay SEED:INDEX``. ``scripts/fuzz.py`` runs millions.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import pickle
+import time
+
+import numpy as np
+import pytest
+
+import dsmotion as dm
+from dsmotion import _fuzz
+from dsmotion.errors import InvalidInputError
+
+SEED = 11
+N_MODEL = 3000
+N_LOADER = 600
+
+
+@pytest.fixture(scope="module")
+def fuzzer():
+    f = _fuzz.Fuzzer(SEED, fitted=True, weights=(1.0, 0.0, 0.0))
+    yield f
+    f.close()
+
+
+def _run(fuzzer, indices):
+    findings = []
+    cats: dict[str, int] = {}
+    kinds: set[str] = set()
+    for i in indices:
+        case = fuzzer.make_case(i)
+        out = fuzzer.run_case(case)
+        cats[out.category] = cats.get(out.category, 0) + 1
+        kinds.add(case.kind)
+        if out.seconds > 5.0:
+            out = _fuzz.Outcome("hang", f"{out.seconds:.1f} s ({out.category}: {out.detail})")
+        if out.is_finding:
+            findings.append(f"{fuzzer.seed}:{i} {case.kind} {out.category}: {out.detail[:300]} "
+                            f"<- {case.mutations}")
+    return findings, cats, kinds
+
+
+def test_model_files_of_every_type(fuzzer):
+    t0 = time.perf_counter()
+    findings, cats, kinds = _run(fuzzer, range(N_MODEL))
+    assert not findings, f"{len(findings)} findings:\n" + "\n".join(findings[:30])
+    assert kinds == set(fuzzer.model_types) >= {
+        "linear", "gmr", "seds", "diffeomorphic", "lmds", "speed_modulated", "speed_limited"}
+    # the mutations reach both sides of the parser: plenty rejected, plenty accepted
+    assert cats.get("rejected", 0) > N_MODEL // 4 and cats.get("accepted", 0) > N_MODEL // 20
+    assert time.perf_counter() - t0 < 60
+
+
+@pytest.mark.parametrize("target", ["csv", "npz"])
+def test_loaders(target):
+    weights = (0.0, 1.0, 0.0) if target == "csv" else (0.0, 0.0, 1.0)
+    f = _fuzz.Fuzzer(SEED, fitted=False, weights=weights)
+    try:
+        findings, cats, kinds = _run(f, range(N_LOADER))
+    finally:
+        f.close()
+    assert kinds == {target}
+    assert not findings, f"{len(findings)} findings:\n" + "\n".join(findings[:30])
+    assert cats.get("rejected", 0) > N_LOADER // 4 and cats.get("accepted", 0) > N_LOADER // 50
+
+
+# ------------------------------------------------------------------ the harness itself
+def test_cases_are_reproducible(fuzzer):
+    for i in (0, 1, 17, 2999):
+        a, b = fuzzer.make_case(i), fuzzer.make_case(i)
+        assert a.data == b.data and a.mutations == b.mutations and a.kind == b.kind
+    assert fuzzer.make_case(3).data != fuzzer.make_case(4).data
+
+
+def test_unmutated_seeds_pass_the_oracle(fuzzer):
+    for kind, text in fuzzer.models:
+        model = dm.model_from_json(text)
+        assert _fuzz.model_problems(model, text.encode()) == [], kind
+
+
+class _Away:
+    """A fake model that moves away from its goal (what an unstable file that loads would do)."""
+
+    kind, dim, goal = "linear", 2, np.zeros(2)
+
+    def velocity(self, x):
+        return np.asarray(x, dtype=float)
+
+    def lyapunov(self, x):
+        return float(np.dot(x, x))
+
+
+def test_the_oracle_catches_an_unstable_model():
+    doc = json.loads(dm.LinearDS(-np.eye(2), [0.0, 0.0]).to_json())
+    problems = _fuzz.model_problems(_Away(), json.dumps(doc).encode())
+    assert any("moves away from the goal" in p for p in problems)
+    doc["model"]["a"] = [[1.0, 0.0], [0.0, 1.0]]  # what the independent oracle sees
+    problems = _fuzz.model_problems(_Away(), json.dumps(doc).encode())
+    assert any(p.startswith("oracle:") for p in problems)
+
+
+def test_outcome_classes():
+    assert _fuzz._classify(InvalidInputError("x"), "load").category == "rejected"
+    assert _fuzz._classify(ValueError("x"), "load").category == "untyped"
+    panic = type("PanicException", (BaseException,), {})
+    assert _fuzz._classify(panic("boom"), "load").category == "panic"
+    assert _fuzz._classify(MemoryError(), "load").category == "memory"
+
+
+def test_the_pickle_trap_is_armed():
+    # The NPZ mutation that stores an object array really would run code if unpickled.
+    buf = io.BytesIO()
+    np.save(buf, np.array([_fuzz._Tripwire()], dtype=object), allow_pickle=True)
+    before = _fuzz._Tripwire.count
+    buf.seek(0)
+    np.load(buf, allow_pickle=True)
+    assert _fuzz._Tripwire.count == before + 1
+    pickle.loads(pickle.dumps(_fuzz._Tripwire()))
+    assert _fuzz._Tripwire.count == before + 2
