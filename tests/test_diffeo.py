@@ -7,20 +7,29 @@ import json
 import math
 import warnings
 
+import dsmotion
 import numpy as np
 import pytest
-
-import dsmotion
 from dsmotion import INVERTIBILITY_BOUND, DiffeomorphicDS, SpeedModulatedDS
 from dsmotion.data import Demonstrations, load_lasa
-from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.errors import (
+    DemonstrationError,
+    InvalidInputError,
+    InvalidParameterError,
+    NotFittedError,
+)
 from dsmotion.metrics import convergence_rate, cosine_similarity
-from dsmotion.models import make_learner
-from dsmotion.models import _fdm
+from dsmotion.models import _fdm, make_learner
 from dsmotion.models.diffeo import SPEED_FLOOR_FRACTION, CurveWarning, Diffeomorphic
 from dsmotion.rollout import rollout
 
 B = INVERTIBILITY_BOUND
+
+
+def bare(**options):
+    """The learner without rest trimming, speed profile and speed limit (the diffeomorphic DS itself),
+    for the tests of the matching's structure; the defaults are tested below."""
+    return Diffeomorphic(**{"speed": None, "speed_limit_factor": None, "trim_rest": False, **options})
 
 
 # --------------------------------------------------------------------------
@@ -63,7 +72,7 @@ def angle():
 
 @pytest.fixture(scope="module")
 def angle_fit(angle):
-    learner = Diffeomorphic()
+    learner = bare()
     model = learner.fit(angle)
     return learner, model
 
@@ -112,7 +121,7 @@ def assert_stable_structure(model: DiffeomorphicDS, demos: Demonstrations, margi
 # --------------------------------------------------------------------------
 def test_heuristic_reproduces_a_known_curve():
     demos = spiral_demos()
-    learner = Diffeomorphic()
+    learner = bare()
     model = learner.fit(demos)
     assert isinstance(model, DiffeomorphicDS)
     res = learner.result_
@@ -131,7 +140,7 @@ def test_heuristic_reproduces_a_known_curve():
 
 def test_time_scaling_matches_the_duration():
     demos = spiral_demos(T=4.0)
-    learner = Diffeomorphic()
+    learner = bare()
     model = learner.fit(demos)
     curve = demos[0].positions
     s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
@@ -143,13 +152,13 @@ def test_time_scaling_matches_the_duration():
     assert abs(t_reach - t99) < 0.1 * t99, (t_reach, t99)
     assert np.allclose(model.params["base"], learner.result_.base_rate * np.eye(2))
     # without time scaling the base is the identity
-    plain = Diffeomorphic(time_scaling=False).fit(demos)
+    plain = bare(time_scaling=False).fit(demos)
     assert np.allclose(plain.params.get("base", np.eye(2)), np.eye(2))
 
 
 def test_three_dimensional_curve():
     demos = helix_demos()
-    learner = Diffeomorphic()
+    learner = bare()
     model = learner.fit(demos)
     assert model.dim == 3
     assert learner.result_.max_error < 0.05
@@ -164,7 +173,7 @@ def test_three_dimensional_curve():
 
 def test_three_dimensional_refinement():
     demos = helix_demos()
-    learner = Diffeomorphic(n_translations=40, refine=True, refine_maxiter=8, refine_points=40)
+    learner = bare(n_translations=40, refine=True, refine_maxiter=8, refine_points=40)
     model = learner.fit(demos)
     assert learner.result_.refine_evaluations > 1
     assert learner.result_.refine_cosine_after >= learner.result_.refine_cosine_before or not learner.result_.refined
@@ -221,7 +230,7 @@ def test_lasa_shape_heuristic(angle, angle_fit):
 
 def test_refinement_respects_the_bound_and_raises_the_cosine():
     demos = load_lasa("GShape")[[0, 2, 4]]
-    learner = make_learner("diffeo_refined", safety=(0.6, 0.5), refine_safety=0.7, refine_maxiter=15,
+    learner = make_learner("diffeo_refined", speed=None, speed_limit_factor=None, trim_rest=False, safety=(0.6, 0.5), refine_safety=0.7, refine_maxiter=15,
                            refine_points=25)
     assert learner.refine
     model = learner.fit(demos)
@@ -229,7 +238,7 @@ def test_refinement_respects_the_bound_and_raises_the_cosine():
     assert res.refined and res.refine_cosine_after > res.refine_cosine_before
     # every translation, refined or not, is within the 0.7 margin (greedy ones were within 0.6)
     assert_stable_structure(model, demos, margin=0.7)
-    heur = Diffeomorphic(safety=(0.6, 0.5)).fit(demos)
+    heur = bare(safety=(0.6, 0.5)).fit(demos)
     assert cosine_similarity(model, demos) > cosine_similarity(heur, demos)
     # (this chain needs finer RK4 steps than the benchmark's 500 to be integrated faithfully)
     assert convergence_rate(model, demos, n_starts=100, n_steps=1000) == 1.0
@@ -302,7 +311,7 @@ def test_speed_profiles(angle, angle_fit, speed):
 
 
 def test_speed_option_in_fit(angle):
-    model = Diffeomorphic(speed="constant", brake_radius=2.0, speed_floor=1.0).fit(angle[[0, 1]])
+    model = bare(speed="constant", brake_radius=2.0, speed_floor=1.0).fit(angle[[0, 1]])
     assert isinstance(model, SpeedModulatedDS)
     assert model.params["brake_radius"] == 2.0 and model.params["floor"] == 1.0
 
@@ -330,20 +339,20 @@ def looping_demos() -> Demonstrations:
 @pytest.mark.parametrize("make, word", [(doubling_back_demos, "doubles back"), (looping_demos, "self-intersects")])
 def test_bad_mean_curve_warns_and_still_gives_a_stable_model(make, word):
     demos = make()
-    learner = Diffeomorphic(n_translations=60)
+    learner = bare(n_translations=60)
     with pytest.warns(CurveWarning, match=word):
         model = learner.fit(demos)
     assert learner.result_.curve_problems
     assert_stable_structure(model, demos, margin=max(learner.safety))
     assert convergence_rate(model, demos, n_starts=100, n_steps=1000) == 1.0
     with pytest.raises(DemonstrationError, match=word):
-        Diffeomorphic(on_bad_curve="raise").fit(demos)
+        bare(on_bad_curve="raise").fit(demos)
 
 
 def test_good_curves_do_not_warn():
     with warnings.catch_warnings():
         warnings.simplefilter("error", CurveWarning)
-        Diffeomorphic(n_translations=20).fit(spiral_demos(n_demos=3, noise=0.01))
+        bare(n_translations=20).fit(spiral_demos(n_demos=3, noise=0.01))
 
 
 @pytest.mark.parametrize(
@@ -395,3 +404,93 @@ def test_bad_inputs_are_rejected(angle):
     learner.fit(angle[[0]])
     with pytest.raises(InvalidParameterError, match="speed"):
         learner.with_speed(angle, "slow")
+
+
+# --------------------------------------------------------------------------
+# defaults (issue 10): learned speed, speed limit, acceptance, scale, resting starts
+# --------------------------------------------------------------------------
+def test_default_model_is_the_learned_speed_under_the_speed_limit(angle):
+    from dsmotion.models._prepare import peak_speed, prepare
+
+    learner = Diffeomorphic()
+    model = learner.fit(angle)
+    assert isinstance(model, dsmotion.SpeedLimitedDS)
+    assert isinstance(model.base, SpeedModulatedDS)
+    assert learner.result_.speed == "learned"
+    vmax = 1.25 * peak_speed(prepare(angle))
+    assert model.max_speed == pytest.approx(vmax, rel=1e-12)
+    assert learner.result_.accepted is True
+    assert learner.result_.acceptance.peak_speed_ratio <= 1.25 + 1e-9
+    json.dumps(learner.metadata_)  # the report is in the JSON-able summary
+    assert learner.metadata_["acceptance"]["accepted"] is True
+
+
+@pytest.mark.parametrize("scale", [1e200, 1e-200])
+def test_extreme_units_fit_without_complaint(scale):
+    """Regression: at 1e200 the arc-length resampling overflowed and the fit raised
+    'times must be strictly increasing'; the fit now works on normalised data."""
+    demos = spiral_demos()
+    big = Demonstrations.from_arrays([tr.positions * scale for tr in demos], times_list=[demos[0].times],
+                                     goal=demos.goal * scale)
+    ref = bare(trim_rest=True).fit(demos)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # scipy's Savitzky-Golay residuals at 1e200
+        model = bare(trim_rest=True).fit(big)
+    X = demos[0].positions[::10]
+    F0 = ref.velocity_batch(X)
+    F1 = model.velocity_batch(X * scale) / scale
+    assert np.max(np.abs(F1 - F0)) <= 1e-9 * np.max(np.abs(F0))
+
+
+def resting_reach_demos(jitter: float = 2e-4, loop: bool = False, n: int = 5, seed: int = 0) -> Demonstrations:
+    """3-D minimum-jerk reaches at 1 kHz (metres) that rest 0.5 s before and 0.3 s after moving,
+    with ±``jitter`` of sensor jitter while at rest; with ``loop`` the path makes a loop of 10 cm."""
+    rng = np.random.default_rng(seed)
+    goal = np.array([0.5, 0.0, 0.3])
+    pos, times = [], []
+    for _ in range(n):
+        start = np.array([0.3, 0.25, 0.5]) + 0.02 * rng.standard_normal(3)
+        t = np.arange(0.0, 2.3, 1e-3)
+        tau = np.clip((t - 0.5) / 1.5, 0.0, 1.0)
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        x = start + s[:, None] * (goal - start)
+        if loop:  # a prolate cycloid in a plane through the line: x = L s − r sin a, y = r (1 + cos a),
+            # a = 2πs − π: one loop about s = 1/2 (2πr/L ≈ 1.7 > 1)
+            b = (goal - start) / np.linalg.norm(goal - start)
+            nrm = np.cross(b, [0.0, 0.0, 1.0])
+            nrm /= np.linalg.norm(nrm)
+            a = 2 * np.pi * s - np.pi
+            x += 0.1 * (-np.sin(a)[:, None] * b + (1 + np.cos(a))[:, None] * nrm)
+        rest = (t < 0.5) | (t > 2.0)
+        x[rest] += jitter * rng.uniform(-1, 1, size=(int(rest.sum()), 3))
+        pos.append(x)
+        times.append(t)
+    return Demonstrations.from_arrays(pos, times_list=times, goal=goal)
+
+
+@pytest.mark.parametrize("trim", [True, False])
+def test_resting_jitter_is_not_a_bad_curve(trim):
+    """Regression (issue 10): the 0.2 mm jitter of a resting start made the mean curve 'double
+    back and self-intersect' (at the old resolution of one resampling step)."""
+    demos = resting_reach_demos()
+    assert _fdm.curve_problems(np.array(resample_mean(demos)))  == []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CurveWarning)
+        learner = Diffeomorphic(n_translations=40, trim_rest=trim)
+        learner.fit(demos)
+    assert learner.result_.curve_problems == []
+
+
+def resample_mean(demos: Demonstrations) -> np.ndarray:
+    from dsmotion.data.preprocess import resample
+
+    rs = resample(demos, 300, mode="arc_length")
+    return np.mean([tr.positions for tr in rs], axis=0)
+
+
+def test_a_real_loop_with_a_resting_start_still_warns():
+    demos = resting_reach_demos(loop=True)
+    with pytest.warns(CurveWarning, match="self-intersects|doubles back"):
+        Diffeomorphic(n_translations=40, trim_rest=False).fit(demos)
+    with pytest.warns(CurveWarning, match="self-intersects|doubles back"):
+        Diffeomorphic(n_translations=40).fit(demos)

@@ -389,8 +389,13 @@ def _smoothed_speed(times: Any, positions: Any, window_fraction: float) -> tuple
     if x.ndim == 1:
         x = x[:, None]
     n = t.shape[0]
+    # in units of the trajectory's own extent, so that no square overflows or underflows
+    m = float(np.max(np.abs(x - x[0])))
+    if not m > 0:
+        return np.zeros(n), np.zeros(n)
+    x = (x - x[0]) / m
     if n < 5:
-        return np.linalg.norm(finite_difference_velocity_array(t, x), axis=1), np.zeros(n)
+        return m * np.linalg.norm(finite_difference_velocity_array(t, x), axis=1), np.zeros(n)
     mean_step = float(t[-1] - t[0]) / (n - 1)
     w = int(round(window_fraction * float(t[-1] - t[0]) / mean_step))
     w = max(5, min(w, n))
@@ -401,7 +406,16 @@ def _smoothed_speed(times: Any, positions: Any, window_fraction: float) -> tuple
     gain = np.full(n, float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1))))
     for k in range(w // 2):  # the end samples' one-sided fits are noisier
         gain[k] = gain[n - 1 - k] = float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1, pos=k)))
-    return speed, sigma_x * gain / mean_step
+    return m * speed, m * sigma_x * gain / mean_step
+
+
+def row_norms(V: Any) -> FloatArray:
+    """‖v_i‖ of the rows of V, without overflow or underflow of the squares."""
+    V = np.asarray(V, dtype=np.float64)
+    m = float(np.max(np.abs(V))) if V.size else 0.0
+    if not (m > 0 and np.isfinite(m)):
+        return np.linalg.norm(V, axis=-1)
+    return m * np.linalg.norm(V / m, axis=-1)
 
 
 def trim_rest(
@@ -480,7 +494,7 @@ def trim_rest(
     for tr in demos:
         floor: Any = 0.0
         if smoothing is None:
-            speed = np.linalg.norm(tr.velocities, axis=1)
+            speed = row_norms(tr.velocities)
         else:
             speed, sigma = _smoothed_speed(tr.times, tr.positions, float(smoothing))
             floor = _NOISE_FLOOR * sigma * math.sqrt(tr.dim)

@@ -53,6 +53,8 @@ __all__ = [
 ]
 
 _B = INVERTIBILITY_BOUND
+#: Resolution of :func:`curve_problems`, as a fraction of the curve's extent.
+CURVE_RESOLUTION = 0.02
 #: ρ outside this range is rejected by the refinement (kernel wider than 1e8 or narrower than 1e-8 data units).
 _RHO_RANGE = (1e-8, 1e8)
 #: Objective value returned for a rejected trial point (the cosine objective lies in [−1, 1] + penalty).
@@ -629,15 +631,47 @@ def _chain_value_and_grads(C: FloatArray, V: FloatArray, R: FloatArray, Z: Float
 # --------------------------------------------------------------------------
 # curve checks
 # --------------------------------------------------------------------------
-def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0.5) -> list[str]:
+def coarsen(curve: FloatArray, spacing: float) -> FloatArray:
+    """The points of a polyline that are at least ``spacing`` from the previously kept one (the
+    first and the last point always kept): wiggles smaller than ``spacing`` disappear."""
+    P = np.asarray(curve, dtype=np.float64)
+    keep = [0]
+    last = P[0]
+    for i in range(1, P.shape[0] - 1):
+        if np.linalg.norm(P[i] - last) >= spacing:
+            keep.append(i)
+            last = P[i]
+    if P.shape[0] > 1:
+        if len(keep) > 1 and np.linalg.norm(P[-1] - P[keep[-1]]) < 0.5 * spacing:
+            keep.pop()
+        keep.append(P.shape[0] - 1)
+    return P[keep]
+
+
+def _equal_arc(P: FloatArray, n: int) -> FloatArray:
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+    u = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(u, s, P[:, j]) for j in range(P.shape[1])])
+
+
+def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0.5,
+                   resolution: float = CURVE_RESOLUTION) -> list[str]:
     r"""Reasons why a curve cannot be the image of a straight line under a
-    diffeomorphism Φ with Φ(0) = 0 (or only badly).
+    diffeomorphism Φ with Φ(0) = 0 (or only badly), at the scale of the curve.
+
+    The curve is first looked at with the resolution ``resolution`` times its extent (the
+    largest side of its bounding box): :func:`coarsen` drops the wiggles smaller than that, and
+    the rest is resampled to the same number of points at equal arc length.  So the jitter of
+    a resting start or the noise of a recording (a cloud of samples within a fraction of a
+    millimetre, which by arc length can be a good part of the curve's samples) is not a loop,
+    while a turn or a loop of the size of the motion still is.
 
     * *doubling back*: two consecutive chords of w = max(1, n // 64) steps
       (the curve being resampled to equal arc-length steps h) whose directions
       make a cosine below ``reversal_cos``; hooks shorter than that are ignored;
     * *self-intersection*: two points whose index differs by more than
-      max(3, w) but which are closer than ``gap``·h; in 2-D also two segments
+      max(3, w, 4δ/h) but which are closer than max(``gap``·h, δ), δ = ``resolution`` times the
+      extent; in 2-D also two segments
       more than w apart that cross (orientation test on the candidate pairs a k-d tree finds).
       The end point (the goal) is part of the curve, so a curve that passes
       through the goal before its end is reported too.
@@ -655,6 +689,13 @@ def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0
     P = np.asarray(curve, dtype=np.float64)
     n, d = P.shape
     out: list[str] = []
+    ext = float(np.max(P.max(axis=0) - P.min(axis=0))) if n else 0.0
+    if not ext > 0:
+        return ["the curve does not move"]
+    C = coarsen(P, resolution * ext)
+    if C.shape[0] < 3:
+        return out
+    P = _equal_arc(C, n)
     D = np.diff(P, axis=0)
     L = np.linalg.norm(D, axis=1)
     h = float(np.median(L)) if L.size else 0.0
@@ -674,9 +715,12 @@ def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0
             out.append(f"it doubles back (a turn of {ang:.0f} degrees near point {int(bad[0]) + w} of {n})")
     tree = cKDTree(P)
     found = None
-    pairs = tree.query_pairs(gap * h, output_type="ndarray")
+    # two points closer than the resolution δ that are more than 4δ apart along the curve (a loop
+    # of that size, not a neighbour): in 3-D a loop rarely meets itself exactly
+    delta = resolution * ext
+    pairs = tree.query_pairs(max(gap * h, delta), output_type="ndarray")
     if pairs.size:
-        pairs = pairs[np.abs(pairs[:, 0] - pairs[:, 1]) > max(3, w)]
+        pairs = pairs[np.abs(pairs[:, 0] - pairs[:, 1]) > max(3, w, int(np.ceil(4.0 * delta / h)))]
         if pairs.size:
             found = (int(pairs[0].min()), int(pairs[0].max()))
     if found is None and d == 2 and n >= 4:

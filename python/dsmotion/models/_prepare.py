@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
-from dsmotion.data.preprocess import smoothed_speed_array
+from dsmotion.data.preprocess import row_norms, smoothed_speed_array
 from dsmotion.data.preprocess import trim_rest as _trim_rest
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
 
@@ -121,7 +121,7 @@ def _onto_goal(demos: Demonstrations) -> Demonstrations:
         if not np.any(delta):
             out.append(tr)
             continue
-        sp = np.linalg.norm(tr.velocities, axis=1)
+        sp = row_norms(tr.velocities)
         steps = 0.5 * (sp[1:] + sp[:-1]) * np.diff(tr.times)
         total = float(steps.sum())
         if not total > 0:

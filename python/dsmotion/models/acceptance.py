@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.preprocess import trim_rest
 from dsmotion.errors import DemonstrationError, FitWarning, InvalidInputError
 
@@ -153,8 +154,27 @@ def motion_durations(demos: Any) -> np.ndarray:
     return np.array(out, dtype=np.float64)
 
 
+class _Unit:
+    """The model seen in units of the data: z = (x − x*)/L, ż = f(x* + L z)/L, so every norm of
+    the check is of order 1 whatever the unit (no square overflows at 1e200 or underflows at
+    1e-200), and the verdict cannot depend on the unit."""
+
+    def __init__(self, model: Any, goal: np.ndarray, L: float) -> None:
+        self.model, self.goal, self.L = model, goal, L
+
+    def velocity_batch(self, Z: np.ndarray) -> np.ndarray:
+        return np.asarray(self.model.velocity_batch(self.goal + self.L * Z)) / self.L
+
+
 def _fmt_point(x: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
+
+
+def _unit_demos(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:
+    return Demonstrations(
+        [tr.replace(positions=(tr.positions - goal) / L, velocities=tr.velocities / L) for tr in demos],
+        goal=np.zeros(demos.dim), goal_tolerance=np.inf,
+    )
 
 
 def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> AcceptanceReport:
@@ -197,15 +217,19 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
     tol = GOAL_FRACTION * scale
     vpeak = peak_speed(demos)
     durations = motion_durations(demos)
+    # everything below in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01
+    unit = _Unit(model, goal, scale)
+    demos = _unit_demos(demos, goal, scale)
     lo, hi = demos.bounding_box()
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     # a flat dimension (a planar motion in 3-D) still gets a box of 1 % of the extent
-    half = np.maximum(half, 0.005 * scale)
+    half = np.maximum(half, 0.005)
     sbox = (centre - SPEED_BOX * half, centre + SPEED_BOX * half)
+    zgoal = np.zeros(demos.dim)
 
     starts = demos.starts()
     randoms = box_starts(demos, N_BOX, rng, n_faces=N_FACES)
-    randoms = randoms[np.linalg.norm(randoms - goal, axis=1) > tol]
+    randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
     n_demo = starts.shape[0]
     horizons = np.concatenate([
         DEMO_TIME_FACTOR * durations,
@@ -214,21 +238,23 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
     dt = max(float(durations.min()) / STEPS_PER_DURATION,
              CONVERGENCE_TIME_FACTOR * float(durations.max()) / MAX_STEPS)
     times, final, vroll, vroll_at = arrivals(
-        model, np.vstack([starts, randoms]), goal, tol, horizons, dt, speed_box=sbox
+        unit, np.vstack([starts, randoms]), zgoal, GOAL_FRACTION, horizons, dt, speed_box=sbox
     )
+    final = final * scale
 
     # speed samples: random points of the 2x box and the demonstration points
     P = sbox[0] + (sbox[1] - sbox[0]) * rng.uniform(0.0, 1.0, size=(N_SPEED, demos.dim))
     demo_pts = [tr.positions[:: max(1, tr.n_points // 200)] for tr in demos]
     P = np.vstack([P, *demo_pts])
-    F = np.asarray(model.velocity_batch(P))
+    F = unit.velocity_batch(P)
     sp = np.linalg.norm(F, axis=1)
     sp = np.where(np.isfinite(sp), sp, np.inf)
     j = int(np.argmax(sp))
     vmax, vat = float(sp[j]), P[j]
     if vroll > vmax:
         vmax, vat = vroll, vroll_at
-    ratio = vmax / vpeak
+    ratio = vmax / (vpeak / scale)
+    vmax, vat = vmax * scale, goal + scale * vat
 
     failures: list[str] = []
     labels = demos.labels
@@ -250,7 +276,7 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
         failures.append(
             f"{int((~reached).sum())} of {rt.size} random starts in the {CONVERGENCE_BOX:g}x box "
             f"did not reach the goal within {CONVERGENCE_TIME_FACTOR * durations.max():.4g} s "
-            f"(convergence rate {rate:.4f}; e.g. from {_fmt_point(randoms[worst])}, still "
+            f"(convergence rate {rate:.4f}; e.g. from {_fmt_point(goal + scale * randoms[worst])}, still "
             f"{final[n_demo + worst]:.4g} away)"
         )
     if not ratio <= SPEED_FACTOR:

@@ -73,13 +73,21 @@ from dsmotion.core import (
     DiffeomorphicDS,
     DynamicalSystem,
     GaussianProcess,
+    SpeedLimitedDS,
     SpeedModulatedDS,
 )
-from dsmotion.data.demonstrations import Demonstrations
+from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.data.preprocess import resample
-from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.errors import (
+    DemonstrationError,
+    InvalidInputError,
+    InvalidParameterError,
+    NotFittedError,
+)
 
 from . import _fdm
+from ._prepare import as_demonstrations, data_scale, peak_speed, prepare
+from .acceptance import AcceptanceReport, finish_fit
 
 __all__ = ["Diffeomorphic", "DiffeoResult", "CurveWarning", "SPEED_OPTIONS", "SPEED_FLOOR_FRACTION", "BRAKE_FRACTION"]
 
@@ -93,6 +101,7 @@ _TAU_DURATION = 0.99
 SPEED_FLOOR_FRACTION = 0.5
 #: Default brake radius, as a fraction of the bounding-box diagonal.
 BRAKE_FRACTION = 0.03
+_EPS_FRACTION = 1e-6
 
 
 class CurveWarning(UserWarning):
@@ -141,6 +150,17 @@ class DiffeoResult:
         Why the mean curve looks unmatchable (empty if it looks fine).
     speed : str or None
     speed_floor, brake_radius : float or None
+        Data units (/ s).
+    data_scale : float
+        The length the fit was normalised by: the largest side of the bounding box of the
+        prepared demonstrations (:func:`dsmotion.models._prepare.data_scale`).
+    peak_speed : float
+        The demonstrations' peak speed (:func:`dsmotion.models._prepare.peak_speed`).
+    max_speed : float or None
+        v_max of the final :class:`dsmotion.SpeedLimitedDS` (None: no limit).
+    accepted : bool or None
+        Whether the final model passed the acceptance check (:mod:`dsmotion.models.acceptance`).
+    acceptance : AcceptanceReport or None
     """
 
     n_translations: int = 0
@@ -168,6 +188,11 @@ class DiffeoResult:
     speed: str | None = None
     speed_floor: float | None = None
     brake_radius: float | None = None
+    data_scale: float = float("nan")
+    peak_speed: float = float("nan")
+    max_speed: float | None = None
+    accepted: bool | None = None
+    acceptance: AcceptanceReport | None = None
 
 
 def _number(value: Any, name: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
@@ -260,8 +285,9 @@ class Diffeomorphic:
         Trust box of the refinement: each centre and vector moves at most this many kernel widths
         1/ρ (capped at 1), and log ρ at most this much, within [log rho_min, log rho_max]
         (default 1).
-    speed : {None, "learned", "constant"}
-        Speed profile (module docstring, step 7).
+    speed : {"learned", None, "constant"}
+        Speed profile (module docstring, step 7).  Default ``"learned"``: the speed that matches
+        the demonstrated speed (on LASA ē 0.40 against 2.29 for the time-scaled DS's own speed).
     speed_floor : float, optional
         Lowest speed of the modulated models (data units / s). Default: 0.5 × the
         demonstrations' mean speed (arc length / duration).
@@ -275,10 +301,16 @@ class Diffeomorphic:
         A mean curve that doubles back or self-intersects: :class:`CurveWarning`
         (default; the model is still stable, just a poorer match) or
         :class:`~dsmotion.errors.DemonstrationError`.
+    trim_rest : bool or dict
+        Rest trimming of :func:`dsmotion.models._prepare.prepare` (default on; a dict passes
+        options to :func:`dsmotion.data.preprocess.trim_rest`).
+    speed_limit_factor : float or None
+        The final model is :class:`dsmotion.SpeedLimitedDS` with v_max this factor times the
+        demonstrations' peak speed (default 1.25; None: no limit).
 
     Attributes (after ``fit``)
     --------------------------
-    model_ : DiffeomorphicDS or SpeedModulatedDS
+    model_ : SpeedLimitedDS, DiffeomorphicDS or SpeedModulatedDS
     diffeo_model_ : DiffeomorphicDS
         The diffeomorphic DS itself (``model_`` when ``speed`` is None).
     result_ : DiffeoResult
@@ -305,12 +337,14 @@ class Diffeomorphic:
         refine_points: int = 60,
         refine_penalty: float = 0.0,
         refine_step: float = 1.0,
-        speed: str | None = None,
+        speed: str | None = "learned",
         speed_floor: float | None = None,
         brake_radius: float | None = None,
         speed_points: int = 30,
         speed_length_scale: float = 0.1,
         on_bad_curve: str = "warn",
+        trim_rest: bool | dict[str, Any] = True,
+        speed_limit_factor: float | None = 1.25,
         **unknown: Any,
     ) -> None:
         if unknown:
@@ -344,6 +378,16 @@ class Diffeomorphic:
         self.speed_points = _integer(speed_points, "speed_points", 2)
         self.speed_length_scale = _number(speed_length_scale, "speed_length_scale", 0.0, lo_open=True)
         self.on_bad_curve = _choice(on_bad_curve, "on_bad_curve", ("warn", "raise"))
+        if not isinstance(trim_rest, (bool, np.bool_, dict)):
+            raise InvalidParameterError(
+                f"invalid parameter `trim_rest`: {trim_rest!r} (expected True, False or a dict of "
+                "dsmotion.data.preprocess.trim_rest options)"
+            )
+        self.trim_rest = trim_rest if isinstance(trim_rest, dict) else bool(trim_rest)
+        self.speed_limit_factor = (
+            None if speed_limit_factor is None
+            else _number(speed_limit_factor, "speed_limit_factor", 0.0, lo_open=True)
+        )
         self._fitted = False
 
     # ------------------------------------------------------------------
@@ -373,6 +417,8 @@ class Diffeomorphic:
             "speed_points": self.speed_points,
             "speed_length_scale": self.speed_length_scale,
             "on_bad_curve": self.on_bad_curve,
+            "trim_rest": self.trim_rest,
+            "speed_limit_factor": self.speed_limit_factor,
         }
 
     def __repr__(self) -> str:
@@ -382,33 +428,41 @@ class Diffeomorphic:
     def fit(self, demonstrations: Demonstrations) -> DynamicalSystem:
         """Learn the model from ``demonstrations``.
 
+        The demonstrations are prepared (:func:`dsmotion.models._prepare.prepare`: rest trimmed,
+        ends bent onto the common goal) and normalised to the goal at 0 and a unit extent; every
+        step below works there, so the model fitted to data in millimetres is the model fitted in
+        metres up to the unit.  The final model is checked (:mod:`dsmotion.models.acceptance`):
+        ``result_.accepted``, and a :class:`~dsmotion.errors.FitWarning` when it fails.
+
         Parameters
         ----------
-        demonstrations : Demonstrations
-            Any dimension d >= 1; all demonstrations end at the set's goal.
+        demonstrations : Demonstrations or Trajectory
+            Any dimension d >= 1; all demonstrations end near the set's goal.
 
         Returns
         -------
-        DiffeomorphicDS or SpeedModulatedDS
+        SpeedLimitedDS, DiffeomorphicDS or SpeedModulatedDS
             Also stored as ``self.model_``.
 
         Raises
         ------
         InvalidInputError
-            ``demonstrations`` is not a :class:`~dsmotion.data.Demonstrations`.
+            ``demonstrations`` is not a Demonstrations or a Trajectory.
         DemonstrationError
             A demonstration that does not move, data that has no extent, or (with
             ``on_bad_curve="raise"``) a mean curve that doubles back or self-intersects.
         """
-        if not isinstance(demonstrations, Demonstrations):
-            raise InvalidInputError(
-                f"invalid argument `demonstrations`: expected a Demonstrations, got {type(demonstrations).__name__}"
-            )
+        given = as_demonstrations(demonstrations)
         t_start = time.perf_counter()
-        demos = demonstrations
-        d = demos.dim
-        goal = np.array(demos.goal, dtype=np.float64)
+        prepared = prepare(given, trim_rest=self.trim_rest)
+        d = prepared.dim
+        goal_x = np.array(prepared.goal, dtype=np.float64)
+        L = data_scale(prepared)
+        # normalised data: goal at 0, unit extent (data units / L, the same seconds)
+        demos = _normalised(prepared, goal_x, L)
+        goal = np.zeros(d)
         res = DiffeoResult()
+        res.data_scale = L
 
         # 1. scaling and mean curve
         scale = self._scale(demos, goal)
@@ -468,22 +522,29 @@ class Diffeomorphic:
         res.phi0_residual = float(np.linalg.norm(chain.forward(np.zeros(d))))
         res.max_bound_ratio = float(chain.max_bound_ratio()) / INVERTIBILITY_BOUND if len(R) else 0.0
         res.n_translations = int(len(R))
-        res.scaling = [float(x) for x in Sd]
-        diffeo = DiffeomorphicDS(chain, goal, scaling=np.diag(Sd), base=c * np.eye(d))
+        res.scaling = [float(x) for x in Sd / L]
+        diffeo = DiffeomorphicDS(chain, goal_x, scaling=np.diag(Sd / L), base=c * np.eye(d))
 
         # 7. speed
         model: DynamicalSystem = diffeo
         res.speed = self.speed
         if self.speed is not None:
-            model = self._speed_model(diffeo, demos, goal, scale, res)
+            model = self._speed_model(diffeo, demos, goal_x, L, res)
 
-        res.total_seconds = time.perf_counter() - t_start
+        # 8. speed limit and acceptance
+        res.peak_speed = peak_speed(prepared)
+        if self.speed_limit_factor is not None:
+            res.max_speed = self.speed_limit_factor * res.peak_speed
+            model = SpeedLimitedDS(model, res.max_speed)
+        self._norm = (goal_x, L)
         self.diffeo_model_ = diffeo
         self.model_ = model
         self.result_ = res
+        self._fitted = True
+        finish_fit(self, model, given)
+        res.total_seconds = time.perf_counter() - t_start
         self.metadata_ = {"method": "diffeo_refined" if self.refine else "diffeo", "options": self.get_params(),
                           **_json_summary(res)}
-        self._fitted = True
         return model
 
     # ------------------------------------------------------------------
@@ -569,18 +630,23 @@ class Diffeomorphic:
             return Cr, Vr, Rr
         return C, V, R
 
-    def _speed_model(self, diffeo, demos, goal, scale, res):
+    def _speed_model(self, diffeo, demos, goal, L, res):
+        """The speed-modulated model over ``diffeo`` (data units), learned from the *normalised*
+        ``demos`` (goal 0, positions and velocities divided by L); every length is computed there
+        and multiplied by L, so nothing overflows or underflows with the unit."""
         lo, hi = demos.bounding_box()
         diag = float(np.linalg.norm(hi - lo))
-        brake = self.brake_radius if self.brake_radius is not None else BRAKE_FRACTION * diag
+        brake = self.brake_radius if self.brake_radius is not None else BRAKE_FRACTION * diag * L
         X, Vd = demos.stacked()
         sp = np.linalg.norm(Vd, axis=1)
         mean_speed = float(np.mean([tr.arc_length() / tr.duration for tr in demos]))
-        floor = self.speed_floor if self.speed_floor is not None else SPEED_FLOOR_FRACTION * mean_speed
+        floor = self.speed_floor if self.speed_floor is not None else SPEED_FLOOR_FRACTION * mean_speed * L
         res.speed_floor = float(floor)
         res.brake_radius = float(brake)
+        # ε of f_b/(‖f_b‖ + ε), relative to the data's speed (the core's default 1e-6 is absolute)
+        eps = _EPS_FRACTION * mean_speed * L
         if self.speed == "constant":
-            return SpeedModulatedDS(diffeo, mean_speed, goal=goal, floor=floor, brake_radius=brake)
+            return SpeedModulatedDS(diffeo, mean_speed * L, goal=goal, floor=floor, epsilon=eps, brake_radius=brake)
         pts, out = [], []
         for tr in demos:
             idx = np.unique(np.linspace(0, tr.n_points - 1, self.speed_points).round().astype(int))
@@ -589,11 +655,13 @@ class Diffeomorphic:
         Xg = np.concatenate(pts)
         Yg = np.concatenate(out)[:, None]
         ell = self.speed_length_scale * np.maximum(hi - lo, 1e-3 * diag)
+        # the posterior mean depends on the signal and noise variances only through their ratio,
+        # so they stay in normalised units while the data are in the user's
         sig2 = float(np.mean(Yg**2))
         if not sig2 > 0:
             sig2 = float(np.mean(sp**2)) or 1.0
-        gp = GaussianProcess(Xg, Yg, ell, sig2, 1e-2 * sig2)
-        return SpeedModulatedDS(diffeo, gp, goal=goal, floor=floor, brake_radius=brake)
+        gp = GaussianProcess(Xg * L + goal, Yg * L, ell * L, sig2, 1e-2 * sig2)
+        return SpeedModulatedDS(diffeo, gp, goal=goal, floor=floor, epsilon=eps, brake_radius=brake)
 
     def with_speed(self, demonstrations: Demonstrations, speed: str) -> DynamicalSystem:
         """The fitted diffeomorphic DS wrapped with another speed profile (no refit).
@@ -618,10 +686,12 @@ class Diffeomorphic:
         if speed is None:
             return self.diffeo_model_
         goal = np.array(self.diffeo_model_.goal, dtype=np.float64)
+        L = data_scale(demonstrations)
         saved = self.speed
         try:
             self.speed = speed
-            return self._speed_model(self.diffeo_model_, demonstrations, goal, None, DiffeoResult())
+            return self._speed_model(self.diffeo_model_, _normalised(demonstrations, goal, L), goal, L,
+                                     DiffeoResult())
         finally:
             self.speed = saved
 
@@ -629,6 +699,12 @@ class Diffeomorphic:
     def _check_fitted(self) -> None:
         if not self._fitted:
             raise NotFittedError("Diffeomorphic: call fit(demonstrations) first")
+
+
+def _normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:
+    """``demos`` with positions (x − goal)/L and velocities ẋ/L (times unchanged), goal 0."""
+    trajs = [Trajectory(tr.times, (tr.positions - goal) / L, tr.velocities / L, tr.label) for tr in demos]
+    return Demonstrations(trajs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
 
 
 def _cosines_of_chain(C, V, R, Z, E, scale):
@@ -643,6 +719,7 @@ def _cosines_of_chain(C, V, R, Z, E, scale):
 def _json_summary(res: DiffeoResult) -> dict[str, Any]:
     out = asdict(res)
     out.pop("max_error_history", None)
+    out["acceptance"] = None if res.acceptance is None else res.acceptance.to_dict()
     for k, v in list(out.items()):
         if isinstance(v, float) and not math.isfinite(v):
             out[k] = None
