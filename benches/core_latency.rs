@@ -79,7 +79,7 @@ fn seds(rng: &mut Rng, k: usize, d: usize) -> DsModel {
 }
 
 fn diffeo(rng: &mut Rng, k: usize, d: usize) -> DsModel {
-    DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_chain(rng, k, d, 0.9), goal: vec![0.0; d], scaling: None, base: None }).unwrap())
+    DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_diffeo_chain(rng, k, d, 0.9), goal: vec![0.0; d], scaling: None, base: None }).unwrap())
 }
 
 fn lmds(rng: &mut Rng, n: usize) -> DsModel {

@@ -47,6 +47,10 @@ def diffeo_pair(rng, k, d):
     v = rng.normal(scale=0.5, size=(k, d))
     p = dict(centers=rng.normal(size=(k, d)), vectors=v,
              rhos=0.9 * core.INVERTIBILITY_BOUND / np.linalg.norm(v, axis=1))
+    # end with the Φ(0) = 0 correction (Eq. 3.54) that every diffeomorphic DS needs
+    c = ref.TranslationChain(**p).forward(np.zeros(d))
+    p = dict(centers=np.vstack([p["centers"], c]), vectors=np.vstack([p["vectors"], -c]),
+             rhos=np.append(p["rhos"], 0.5 * core.INVERTIBILITY_BOUND / np.linalg.norm(c)))
     return (core.DiffeomorphicDS(core.TranslationChain(**p), np.zeros(d)),
             ref.DiffeomorphicDS(ref.TranslationChain(**p), np.zeros(d)))
 

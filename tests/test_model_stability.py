@@ -214,3 +214,184 @@ def test_nested_paths_name_the_parameter():
 
 
 _ = (InvalidParameterError, ModelFileError)
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Issue 11 regressions: each finding reproduced exactly, from the constructors and the loader
+# ---------------------------------------------------------------------------------------------
+def load_text(tmp_path, text: str, name: str = "m.json"):
+    """Load ``text`` both ways: from a string and from a file."""
+    errors = []
+    for how in ("string", "file"):
+        try:
+            if how == "string":
+                dm.model_from_json(text)
+            else:
+                path = tmp_path / name
+                path.write_text(text)
+                dm.load_model(path)
+        except ModelFileError as exc:
+            errors.append(str(exc))
+    return errors
+
+
+def test_f1_linear_overflowing_entries_are_rejected():
+    with pytest.raises(InvalidParameterError, match="`a`.*not negative definite"):
+        dm.LinearDS([[1e308]], [0.0])
+    with pytest.raises(InvalidParameterError, match="`a`.*not negative definite"):
+        dm.LinearDS([[1.0, 1e308], [1e308, -1e308]], [0.0, 0.0])
+
+
+def test_f1_linear_file_with_overflowing_entries_is_rejected(tmp_path):
+    text = json.dumps(doc(linear([[1.0, 1e308], [1e308, -1e308]])))
+    errors = load_text(tmp_path, text)
+    assert len(errors) == 2 and all("`a`" in e and "negative definite" in e for e in errors), errors
+
+
+def test_f1_seds_overflowing_component_is_rejected(tmp_path):
+    spec = seds([[[1e308, 0.0], [0.0, 1e308]]])
+    params = {k: v for k, v in spec.items() if k != "type"}
+    with pytest.raises(InvalidParameterError, match=r"`a\[0\]`.*not negative definite"):
+        dm.SEDSModel(**params)
+    errors = load_text(tmp_path, json.dumps(doc(spec)))
+    assert len(errors) == 2 and all("a[0]" in e for e in errors), errors
+
+
+def test_f1_diffeo_overflowing_base_is_rejected(tmp_path):
+    chain = dm.TranslationChain(np.zeros((0, 2)), np.zeros((0, 2)), [], dim=2)
+    with pytest.raises(InvalidParameterError, match="`base`.*not positive definite"):
+        dm.DiffeomorphicDS(chain, [0.0, 0.0], base=-1e308 * np.eye(2))
+    errors = load_text(tmp_path, json.dumps(doc(diffeo(base=(-1e308 * np.eye(2)).tolist()))))
+    assert len(errors) == 2 and all("`base`" in e for e in errors), errors
+
+
+def test_f1_diffeo_huge_scaling_is_stable_or_typed():
+    """S = 1e308·I is well conditioned and the DS is f = −(x − x*): stable.  Far from the goal
+    S(x − x*) overflows; that must be a typed error, never a wrong direction or a NaN."""
+    chain = dm.TranslationChain(np.zeros((0, 2)), np.zeros((0, 2)), [], dim=2)
+    m = dm.DiffeomorphicDS(chain, [0.0, 0.0], scaling=1e308 * np.eye(2))
+    assert stability_violations(json.loads(m.to_json())) == []
+    for r in [1e-300, 1e-10, 1.0, 1.5, 10.0, 1e100]:
+        x = np.array([r, -0.5 * r])
+        try:
+            v = m.velocity(x)
+        except dm.InvalidInputError:
+            assert r > 1.0
+            continue
+        assert np.all(np.isfinite(v)) and float((v / r) @ (x / r)) < 0, (r, v)
+
+
+def test_f6_diffeo_chain_moving_the_origin_is_rejected(tmp_path):
+    tc = dm.TranslationChain([[0.5, 0.0]], [[0.5, 0.0]], [1.0])
+    with pytest.raises(InvalidParameterError, match=r"`chain`.*Φ\(0\)"):
+        dm.DiffeomorphicDS(tc, [0.0, 0.0])
+    bad = diffeo(chain([[0.5, 0.0]], [[0.5, 0.0]], [1.0]))
+    errors = load_text(tmp_path, json.dumps(doc(bad)))
+    assert len(errors) == 2 and all("Φ(0)" in e for e in errors), errors
+    # with the correction translation appended, the same chain is accepted, at the goal
+    c = tc.forward(np.zeros(2))
+    fixed = dm.TranslationChain([[0.5, 0.0], c], [[0.5, 0.0], -c],
+                                [1.0, 0.5 * INVERTIBILITY_BOUND / np.linalg.norm(c)])
+    m = dm.DiffeomorphicDS(fixed, [0.0, 0.0])
+    assert np.linalg.norm(m.velocity([0.0, 0.0])) < 1e-12  # Φ⁻¹(0) is a Newton solve
+
+
+def test_f6_goal_of_a_modulated_model_must_be_its_base_goal(tmp_path):
+    base = dm.LinearDS(-np.eye(2), [0.0, 0.0])
+    gp_ = dm.GaussianProcess(**{k: v for k, v in gp(2, 1).items()})
+    with pytest.raises(InvalidParameterError, match="`goal`.*base"):
+        dm.LMDSModel(base, gp_, "angle", goal=[1.0, 0.0])
+    with pytest.raises(InvalidParameterError, match="`goal`.*base"):
+        dm.SpeedModulatedDS(base, 0.5, goal=[0.0, 1e-3])
+    for model in (lmds(STABLE, goal=[1.0, 0.0]), speed_mod(STABLE, goal=[0.0, 1e-3])):
+        errors = load_text(tmp_path, json.dumps(doc(model)))
+        assert len(errors) == 2 and all("`goal`" in e and "base" in e for e in errors), errors
+    # rounding-level differences are the same goal (and the base's is kept)
+    base2 = dm.LinearDS(-np.eye(2), [2.0, 3.0])
+    m = dm.SpeedModulatedDS(base2, 0.5, goal=[2.0 + 4e-16, 3.0])
+    assert np.array_equal(m.goal, [2.0, 3.0])
+
+
+@pytest.mark.parametrize("key", ["type", "schema_version", "format", "a", "metadata"])
+def test_f8_duplicate_keys_are_rejected(tmp_path, key):
+    good = json.dumps(doc(STABLE), indent=1)
+    needle = {"type": '"type": "linear"', "schema_version": '"schema_version": 1',
+              "format": '"format": "dsmotion-model"', "a": '"a": ', "metadata": '"metadata": null'}[key]
+    i = good.index(needle)
+    if key == "a":
+        dup = '"a": [[1.0, 0.0], [0.0, 1.0]], '
+    elif key == "type":
+        dup = '"type": "seds", '
+    elif key == "schema_version":
+        dup = '"schema_version": 99, '
+    else:
+        dup = needle + ", "
+    text = good[:i] + dup + good[i:]
+    errors = load_text(tmp_path, text)
+    assert len(errors) == 2 and all(f'duplicate key "{key}"' in e for e in errors), errors
+    assert dm.model_from_json(good) is not None
+
+
+def test_model_file_size_cap(tmp_path):
+    cap = 32 << 20
+    big = tmp_path / "big.json"
+    good = json.dumps(doc(STABLE))
+    big.write_text(good[:-1] + " " * (cap + 1 - len(good)) + "}")
+    assert big.stat().st_size == cap + 1
+    with pytest.raises(ModelFileError, match=f"{cap + 1} bytes.*cap of {cap} bytes"):
+        dm.load_model(big)
+    with pytest.raises(ModelFileError, match=f"cap of {cap} bytes"):
+        dm.model_from_json(big.read_text())
+    # exactly at the cap it loads
+    big.write_text(good[:-1] + " " * (cap - len(good)) + "}")
+    assert big.stat().st_size == cap
+    assert dm.load_model(big).dim == 2
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. Property: every model that constructs passes the oracle (hypothesis, extreme magnitudes)
+# ---------------------------------------------------------------------------------------------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_mag = st.integers(-320, 308)
+
+
+def _matrix(draw, d):
+    e = draw(st.lists(_mag, min_size=d * d, max_size=d * d))
+    sgn = draw(st.lists(st.sampled_from([-1.0, 1.0, 0.0, -1.0]), min_size=d * d, max_size=d * d))
+    m = np.array([s * 10.0 ** min(x, 308) * (1.0 if x < 308 else 1.7976) for s, x in zip(sgn, e)])
+    m = m.reshape(d, d)
+    if draw(st.booleans()):
+        # a stable core (−I scaled) plus the random part at a random relative size
+        scale = 10.0 ** draw(st.integers(-300, 300))
+        m = -scale * np.eye(d) + m * 10.0 ** draw(st.integers(-20, 0))
+    return m
+
+
+@st.composite
+def model_docs(draw):
+    d = draw(st.sampled_from([1, 2, 3]))
+    kind = draw(st.sampled_from(["linear", "seds", "diffeo_base", "diffeo_scaling"]))
+    a = _matrix(draw, d)
+    goal = np.zeros(d)
+    try:
+        if kind == "linear":
+            m = dm.LinearDS(a, goal)
+        elif kind == "seds":
+            m = dm.SEDSModel([1.0, 2.0], [goal, goal + 1], [np.eye(d), np.eye(d)], [a, -np.eye(d)], goal)
+        else:
+            ch = dm.TranslationChain(np.zeros((0, d)), np.zeros((0, d)), [], dim=d)
+            m = (dm.DiffeomorphicDS(ch, goal, base=-a) if kind == "diffeo_base"
+                 else dm.DiffeomorphicDS(ch, goal, scaling=a))
+    except InvalidParameterError:
+        return None
+    return json.loads(m.to_json())
+
+
+@settings(max_examples=400, deadline=None)
+@given(model_docs())
+def test_every_constructed_model_passes_the_oracle(d):
+    if d is not None:
+        assert stability_violations(d) == [], d
+        dm.model_from_json(json.dumps(d))

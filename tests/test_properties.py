@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import dsmotion as dm
-from tests.test_parity import chain_params, gp_params, seds_params, spd
+from tests.test_parity import chain_params, gp_params, seds_params, spd, zero_corrected
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 seeds = st.integers(0, 2**32 - 1)
@@ -62,7 +62,7 @@ def test_seds_lyapunov_strictly_decreases(seed, d, k):
 @given(seed=seeds, d=st.sampled_from([2, 3, 5]), k=st.integers(1, 60))
 def test_diffeomorphic_lyapunov_strictly_decreases(seed, d, k):
     rng = np.random.default_rng(seed)
-    chain = dm.TranslationChain(**chain_params(rng, k, d, frac=(0.3, 0.99)))
+    chain = dm.TranslationChain(**zero_corrected(chain_params(rng, k, d, frac=(0.3, 0.99))))
     goal = rng.normal(size=d)
     base = spd(rng, d) if seed % 2 else None
     m = dm.DiffeomorphicDS(chain, goal, scaling=np.diag(rng.uniform(0.5, 2, d)), base=base)
@@ -89,11 +89,11 @@ def test_rollouts_converge_from_random_starts(seed):
     rng = np.random.default_rng(seed)
     p = seds_params(rng, 4, 2)
     seds = dm.SEDSModel(**p)
-    chain_spec = chain_params(rng, 20, 2, frac=(0.3, 0.9))
+    chain_spec = zero_corrected(chain_params(rng, 20, 2, frac=(0.3, 0.9)))
     chain = dm.TranslationChain(**chain_spec)
-    # shift the chain so that Φ(0) = 0 (Eq. 3.54) by choosing the goal offset: equilibrium x* + Φ(0)
+    # the chain ends with the Φ(0) = 0 correction (Eq. 3.54), so the equilibrium is the goal
     diffeo = dm.DiffeomorphicDS(chain, np.zeros(2))
-    eq = chain.forward(np.zeros(2))
+    eq = np.zeros(2)
     for x0 in rng.uniform(-4, 4, size=(6, 2)):
         assert rk4_converges(seds, x0, p["goal"], 0.02, 20000, 1e-3)
         assert rk4_converges(diffeo, x0, eq, 0.02, 20000, 1e-3)
@@ -128,7 +128,7 @@ def test_speed_modulation_keeps_the_lyapunov_function():
 def test_batches_release_the_gil():
     """While one thread evaluates a long batch, another Python thread keeps running."""
     rng = np.random.default_rng(5)
-    m = dm.DiffeomorphicDS(dm.TranslationChain(**chain_params(rng, 150, 3)), np.zeros(3))
+    m = dm.DiffeomorphicDS(dm.TranslationChain(**zero_corrected(chain_params(rng, 150, 3))), np.zeros(3))
     X = rng.normal(size=(15000, 3))
     ticks = []
     done = threading.Event()

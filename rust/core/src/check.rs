@@ -48,22 +48,113 @@ pub fn to_dmatrix(rows: usize, cols: usize, row_major: &[f64]) -> DMatrix<f64> {
     DMatrix::from_row_slice(rows, cols, row_major)
 }
 
-/// Largest eigenvalue of the symmetric part `(M + Mᵀ)/2` of a square row-major matrix.
-pub fn max_sym_eigenvalue(n: usize, m: &[f64]) -> f64 {
-    let a = to_dmatrix(n, n, m);
-    let s = (&a + a.transpose()) * 0.5;
-    s.symmetric_eigenvalues().iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+/// Relative margin of the definiteness tests: `A + Aᵀ` counts as negative definite when the
+/// largest eigenvalue of its rescaled symmetric part is below `−DEFINITE_RTOL` times that part's
+/// largest `|entry|`. Eigenvalues are computed to about `d·ε` of that entry, so a margin of 1e-12
+/// keeps the verdict out of rounding noise (the learners' margins are many orders larger).
+pub const DEFINITE_RTOL: f64 = 1e-12;
+/// A matrix to invert must have `σ_min > COND_RTOL · σ_max`.
+pub const COND_RTOL: f64 = 1e-12;
+
+/// The power of two `p` with `p ≤ max |v| < 2p` (1 for an empty or all-zero slice, and for a
+/// subnormal maximum the smallest normal power of two). Dividing by `p` is exact in floating
+/// point (barring underflow of entries far below the maximum) and cannot overflow.
+pub fn pow2_scale(values: &[f64]) -> f64 {
+    let m = values.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+    if m == 0.0 || !m.is_finite() {
+        return 1.0;
+    }
+    let exp_bits = (m.to_bits() >> 52) & 0x7ff;
+    if exp_bits == 0 {
+        f64::MIN_POSITIVE
+    } else {
+        f64::from_bits(exp_bits << 52)
+    }
 }
 
-/// `Err` unless `M + Mᵀ` is negative definite (largest eigenvalue of the symmetric part `< 0`).
+/// Largest eigenvalue of the symmetric part `(M + Mᵀ)/2` of a square row-major matrix, relative to
+/// the largest `|entry|` of that part (0 when the part is zero). Scale-safe: `M` is divided by a
+/// power of two before `M + Mᵀ` is formed (so it cannot overflow) and the symmetric part again
+/// before the eigen solve. `None` when any intermediate is not finite (e.g. a non-finite entry),
+/// never a NaN that a comparison would silently pass.
+pub fn max_sym_eigenvalue(n: usize, m: &[f64]) -> Option<f64> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let p = pow2_scale(m);
+    let mut s = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            s[i * n + j] = 0.5 * (m[i * n + j] / p + m[j * n + i] / p);
+        }
+    }
+    let q = pow2_scale(&s);
+    let smax = s.iter().fold(0.0f64, |a, v| a.max(v.abs())) / q;
+    if smax == 0.0 {
+        return Some(0.0);
+    }
+    let sm = DMatrix::from_row_slice(n, n, &s) / q;
+    let eig = sm.symmetric_eigenvalues();
+    let mut lam = f64::NEG_INFINITY;
+    for &e in eig.iter() {
+        if !e.is_finite() {
+            return None;
+        }
+        lam = lam.max(e);
+    }
+    let rel = lam / smax;
+    rel.is_finite().then_some(rel)
+}
+
+/// `Err` unless `M + Mᵀ` is negative definite: the largest eigenvalue of the rescaled symmetric
+/// part is below `−DEFINITE_RTOL` times its largest entry (see [`max_sym_eigenvalue`]).
 pub fn negative_definite(name: &str, n: usize, m: &[f64]) -> Result<()> {
-    let lam = max_sym_eigenvalue(n, m);
-    if lam < 0.0 {
-        Ok(())
+    finite(name, m)?;
+    match max_sym_eigenvalue(n, m) {
+        Some(lam) if lam < -DEFINITE_RTOL => Ok(()),
+        Some(lam) => Err(CoreError::param(
+            name,
+            format!(
+                "A + Aᵀ is not negative definite (largest eigenvalue of the rescaled symmetric part is {lam:.6e} of its largest entry, must be below -{DEFINITE_RTOL:e}); the DS would not be stable"
+            ),
+        )),
+        None => Err(CoreError::param(name, "the eigenvalues of A + Aᵀ are not finite, so stability cannot be checked")),
+    }
+}
+
+/// Euclidean norm without overflow or underflow (scaled by the largest `|entry|`).
+pub fn safe_norm(v: &[f64]) -> f64 {
+    let m = v.iter().fold(0.0f64, |s, x| s.max(x.abs()));
+    if m == 0.0 || !m.is_finite() {
+        return m;
+    }
+    let mut s = 0.0;
+    for x in v {
+        let t = x / m;
+        s += t * t;
+    }
+    m * s.sqrt()
+}
+
+/// Relative tolerance of [`goal_of_base`]: a composite's goal may differ from its base's by this
+/// much relative to their largest `|entry|` (rounding of the same point through a computation).
+pub const GOAL_RTOL: f64 = 1e-12;
+
+/// `Err` naming `name` unless `goal` equals `base_goal` to [`GOAL_RTOL`]: a modulated DS keeps its
+/// base's equilibrium, so a different declared goal would be false (and, with a brake radius,
+/// would add a second equilibrium). Returns the base's goal, which the caller stores.
+pub fn goal_of_base(name: &str, goal: &[f64], base_goal: &[f64]) -> Result<Vec<f64>> {
+    length(name, goal.len(), base_goal.len(), "the dimension of the base")?;
+    let size = goal.iter().chain(base_goal).fold(0.0f64, |s, v| s.max(v.abs()));
+    let gap = goal.iter().zip(base_goal).fold(0.0f64, |s, (a, b)| s.max((a - b).abs()));
+    if gap <= GOAL_RTOL * size {
+        Ok(base_goal.to_vec())
     } else {
         Err(CoreError::param(
             name,
-            format!("A + Aᵀ is not negative definite (largest eigenvalue of the symmetric part is {lam:.6e}); the DS would not be stable"),
+            format!(
+                "is {goal:?}, but the base's equilibrium is {base_goal:?} (difference {gap:.3e}); a modulated DS keeps its base's goal, so omit it or give the base's"
+            ),
         ))
     }
 }
@@ -71,6 +162,7 @@ pub fn negative_definite(name: &str, n: usize, m: &[f64]) -> Result<()> {
 /// Cholesky factor of a symmetric positive definite matrix. Returns the lower factor (row-major,
 /// full `n x n` storage) and `log det`. Symmetry is checked to a relative `1e-9`.
 pub fn cholesky(name: &str, n: usize, m: &[f64]) -> Result<(Vec<f64>, f64)> {
+    finite(name, m)?;
     let scale = m.iter().fold(0.0f64, |s, v| s.max(v.abs())).max(f64::MIN_POSITIVE);
     for i in 0..n {
         for j in 0..i {
@@ -94,24 +186,34 @@ pub fn cholesky(name: &str, n: usize, m: &[f64]) -> Result<(Vec<f64>, f64)> {
             out[i * n + j] = l[(i, j)];
         }
     }
+    if !logdet.is_finite() || out.iter().any(|v| !v.is_finite()) || out.iter().step_by(n + 1).any(|d| !(1.0 / d).is_finite()) {
+        return Err(CoreError::param(name, format!("its Cholesky factor or log-determinant ({logdet:e}) is not finite in f64")));
+    }
     Ok((out, logdet))
 }
 
-/// Inverse of a square row-major matrix, checking its conditioning.
+/// Inverse of a square row-major matrix, checking its conditioning on the matrix rescaled by a
+/// power of two (so huge or tiny but well-conditioned matrices pass, and no intermediate
+/// overflows); `Err` when the inverse is not finite.
 pub fn inverse(name: &str, n: usize, m: &[f64]) -> Result<Vec<f64>> {
-    let a = to_dmatrix(n, n, m);
+    finite(name, m)?;
+    let p = pow2_scale(m);
+    let a = to_dmatrix(n, n, m) / p;
     let sv = a.clone().singular_values();
     let smax = sv.iter().cloned().fold(0.0, f64::max);
     let smin = sv.iter().cloned().fold(f64::INFINITY, f64::min);
-    if !(smin > 1e-12 * smax) {
-        return Err(CoreError::param(name, format!("is singular or ill-conditioned (singular values {smin:.3e} .. {smax:.3e})")));
+    if sv.iter().any(|v| !v.is_finite()) || !(smin > COND_RTOL * smax) {
+        return Err(CoreError::param(name, format!("is singular or ill-conditioned (rescaled singular values {smin:.3e} .. {smax:.3e})")));
     }
     let inv = a.try_inverse().ok_or_else(|| CoreError::param(name, "is not invertible"))?;
     let mut out = vec![0.0; n * n];
     for i in 0..n {
         for j in 0..n {
-            out[i * n + j] = inv[(i, j)];
+            out[i * n + j] = inv[(i, j)] / p;
         }
+    }
+    if out.iter().any(|v| !v.is_finite()) {
+        return Err(CoreError::param(name, "its inverse overflows (the matrix is too small to invert in f64)"));
     }
     Ok(out)
 }
@@ -158,4 +260,58 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[inline(always)]
 pub fn norm(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
+}
+
+/// A JSON value walked only to reject duplicate object keys (nothing is stored but each object's
+/// keys while it is read). `serde_json` keeps the last of duplicate keys silently, so a file with
+/// two `"type"` or `"a"` fields would mean whatever its last one says; model files must not.
+pub struct NoDuplicateKeys;
+
+impl<'de> serde::Deserialize<'de> for NoDuplicateKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_any(NoDuplicateKeys)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for NoDuplicateKeys {
+    type Value = NoDuplicateKeys;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("any JSON value")
+    }
+    fn visit_bool<E>(self, _: bool) -> std::result::Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_i64<E>(self, _: i64) -> std::result::Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_u64<E>(self, _: u64) -> std::result::Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_f64<E>(self, _: f64) -> std::result::Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_str<E>(self, _: &str) -> std::result::Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_unit<E>(self) -> std::result::Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_none<E>(self) -> std::result::Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self, A::Error> {
+        while seq.next_element::<NoDuplicateKeys>()?.is_some() {}
+        Ok(self)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Self, A::Error> {
+        let mut seen = std::collections::HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            if seen.contains(&key) {
+                return Err(serde::de::Error::custom(format!("duplicate key {key:?}")));
+            }
+            map.next_value::<NoDuplicateKeys>()?;
+            seen.insert(key);
+        }
+        Ok(self)
+    }
 }

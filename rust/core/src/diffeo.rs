@@ -64,8 +64,12 @@ impl DiffeoDs {
             Some(rows) => {
                 let b = check::square("base", rows, d)?;
                 let neg: Vec<f64> = b.iter().map(|v| -v).collect();
-                check::negative_definite("base", d, &neg).map_err(|_| {
-                    CoreError::param("base", "B + Bᵀ is not positive definite, so the base DS ẏ = −B y is not stable")
+                check::negative_definite("base", d, &neg).map_err(|e| {
+                    let why = match e {
+                        CoreError::InvalidParameter { reason, .. } => reason.replace("A + Aᵀ is not negative definite", "−(B + Bᵀ) is not negative definite"),
+                        other => other.to_string(),
+                    };
+                    CoreError::param("base", format!("B + Bᵀ is not positive definite, so the base DS ẏ = −B y is not stable ({why})"))
                 })?;
                 if check::is_identity(d, &b) {
                     None
@@ -74,6 +78,7 @@ impl DiffeoDs {
                 }
             }
         };
+        check_phi0(&chain)?;
         Ok(DiffeoDs { d, chain, goal: spec.goal.clone(), scaling, scaling_inv, base })
     }
 
@@ -124,6 +129,34 @@ impl DiffeoDs {
         self.latent_into(x, y, rest)?;
         Ok(0.5 * check::dot(y, y))
     }
+}
+
+/// `‖Φ(0)‖` allowed relative to the chain's largest `‖v_j‖`.
+pub const PHI0_RTOL: f64 = 1e-9;
+
+/// `Err` unless `Φ(0) = 0` (Ahonen 2018, Eq. 3.54) to [`PHI0_RTOL`] of the largest translation:
+/// the DS's equilibrium is `x* + S⁻¹Φ(0)`, so a chain that moves the origin puts it off the goal
+/// (an inconsistent file, or a chain built without the final correction). The learners end every
+/// chain with a translation centred at `Φ_K(0)` with vector `−Φ_K(0)`, which is exact.
+fn check_phi0(chain: &Chain) -> Result<()> {
+    if chain.is_empty() {
+        return Ok(());
+    }
+    let d = chain.dim();
+    let mut phi0 = vec![0.0; d];
+    chain.forward_into(&vec![0.0; d], &mut phi0);
+    let spec = chain.spec();
+    let vmax = spec.vectors.iter().map(|v| check::safe_norm(v)).fold(0.0, f64::max);
+    let err = check::safe_norm(&phi0);
+    if phi0.iter().all(|v| v.is_finite()) && err <= PHI0_RTOL * vmax {
+        return Ok(());
+    }
+    Err(CoreError::param(
+        "chain",
+        format!(
+            "Φ(0) = {phi0:?} is not 0 (|Φ(0)| = {err:.3e}, more than {PHI0_RTOL:e} of the largest |v| = {vmax:.3e}): the DS's equilibrium would be x* + S⁻¹Φ(0), not the goal (Ahonen 2018, Eq. 3.54); end the chain with a translation centred at Φ(0) with vector −Φ(0)"
+        ),
+    ))
 }
 
 impl VectorField for DiffeoDs {

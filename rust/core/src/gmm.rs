@@ -90,6 +90,9 @@ impl Mixture {
         let mut inv_diag = Vec::with_capacity(k * d);
         let mut log_const = Vec::with_capacity(k);
         let psum: f64 = priors.iter().sum();
+        if !psum.is_finite() {
+            return Err(CoreError::param("priors", "their sum overflows f64"));
+        }
         let mut slopes_flat = Vec::with_capacity(k * m * d);
         for c in 0..k {
             let name = format!("covariances[{c}]");
@@ -98,7 +101,11 @@ impl Mixture {
             for i in 0..d {
                 inv_diag.push(1.0 / l[i * d + i]);
             }
-            log_const.push((priors[c] / psum).ln() - 0.5 * (d as f64 * LOG_2PI + logdet));
+            let lc = (priors[c] / psum).ln() - 0.5 * (d as f64 * LOG_2PI + logdet);
+            if !lc.is_finite() {
+                return Err(CoreError::param(format!("priors[{c}]"), format!("the component's log normaliser is {lc} (prior {} of a total {psum:e} underflows)", priors[c])));
+            }
+            log_const.push(lc);
             cov_flat.extend_from_slice(&cov);
             chol.extend_from_slice(&l);
             let sname = format!("{slopes_name}[{c}]");

@@ -6,6 +6,7 @@
 //! model is rejected. Saving writes a temporary file in the same folder, syncs it and renames it
 //! over the target, so a crash never leaves a half-written model.
 
+use crate::check;
 use crate::diffeo::{DiffeoDs, DiffeoSpec};
 use crate::error::{CoreError, Result};
 use crate::field::VectorField;
@@ -22,6 +23,9 @@ use std::path::Path;
 pub const FORMAT_NAME: &str = "dsmotion-model";
 /// Schema version written by this crate; files with another version are rejected.
 pub const SCHEMA_VERSION: u32 = 1;
+/// Largest model file (or JSON text) accepted, in bytes: 32 MiB, about 60 times the largest model
+/// the learners write (docs/model-format.md). Checked before a file is read.
+pub const MAX_MODEL_FILE_BYTES: u64 = 32 << 20;
 
 /// The parameters of any model, tagged by `"type"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -135,7 +139,7 @@ impl DsModel {
         ModelDocument::new(self.spec(), metadata).to_string_pretty()
     }
     pub fn load(path: &Path) -> Result<(Self, serde_json::Value)> {
-        let text = std::fs::read_to_string(path).map_err(|e| CoreError::file(format!("cannot read {}: {e}", path.display())))?;
+        let text = read_model_text(path)?;
         DsModel::from_json(&text).map_err(|e| match e {
             CoreError::ModelFile { reason } => CoreError::file(format!("{}: {reason}", path.display())),
             other => other,
@@ -206,16 +210,39 @@ impl ModelDocument {
         if text.trim().is_empty() {
             return Err(CoreError::file("the file is empty"));
         }
-        // Check the envelope first, so a wrong format or version is reported as such rather than
-        // as whatever field of a future schema fails to parse.
-        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| {
+        if text.len() as u64 > MAX_MODEL_FILE_BYTES {
+            return Err(too_big(text.len() as u64));
+        }
+        // One pass over the syntax that rejects duplicate keys anywhere (serde_json would keep the
+        // last silently) and stores nothing.
+        serde_json::from_str::<check::NoDuplicateKeys>(text).map_err(|e| {
             if e.is_eof() {
                 CoreError::file(format!("truncated JSON ({e})"))
+            } else if e.is_data() {
+                CoreError::file(format!("{e}: a key may appear only once in each object"))
             } else {
                 CoreError::file(format!("not valid JSON ({e})"))
             }
         })?;
-        let obj = value.as_object().ok_or_else(|| CoreError::file("the top level is not a JSON object"))?;
+        if !text.trim_start().starts_with('{') {
+            return Err(CoreError::file("the top level is not a JSON object"));
+        }
+        // Check the envelope first, so a wrong format or version is reported as such rather than
+        // as whatever field of a future schema fails to parse. Only the two envelope fields are
+        // kept; the model is parsed straight into its typed spec below (no JSON value tree).
+        #[derive(Deserialize)]
+        struct Envelope {
+            format: Option<serde_json::Value>,
+            schema_version: Option<serde_json::Value>,
+        }
+        let env: Envelope = serde_json::from_str(text).map_err(|e| CoreError::file(format!("not valid JSON ({e})")))?;
+        let mut obj = serde_json::Map::new();
+        if let Some(v) = env.format {
+            obj.insert("format".into(), v);
+        }
+        if let Some(v) = env.schema_version {
+            obj.insert("schema_version".into(), v);
+        }
         match obj.get("format").and_then(|v| v.as_str()) {
             Some(FORMAT_NAME) => {}
             Some(other) => return Err(CoreError::file(format!("format is {other:?}, expected {FORMAT_NAME:?}"))),
@@ -226,11 +253,36 @@ impl ModelDocument {
             Some(v) => return Err(CoreError::file(format!("schema_version {v} is not supported (this build reads version {SCHEMA_VERSION})"))),
             None => return Err(CoreError::file("no integer \"schema_version\" field")),
         }
-        serde_json::from_value(value).map_err(|e| CoreError::file(format!("the model parameters do not match the schema ({e})")))
+        serde_json::from_str(text).map_err(|e| CoreError::file(format!("the model parameters do not match the schema ({e})")))
     }
     pub fn to_string_pretty(&self) -> Result<String> {
         serde_json::to_string_pretty(self).map_err(|e| CoreError::file(format!("cannot serialise the model: {e}")))
     }
+}
+
+fn too_big(size: u64) -> CoreError {
+    CoreError::file(format!(
+        "the model is {size} bytes, more than the cap of {MAX_MODEL_FILE_BYTES} bytes ({} MiB) for model files",
+        MAX_MODEL_FILE_BYTES >> 20
+    ))
+}
+
+/// Read a model file as UTF-8, refusing one larger than [`MAX_MODEL_FILE_BYTES`] before reading
+/// it (and stopping at the cap if the file grows, or is not a regular file, while being read).
+fn read_model_text(path: &Path) -> Result<String> {
+    use std::io::Read;
+    let cannot = |e: std::io::Error| CoreError::file(format!("cannot read {}: {e}", path.display()));
+    let file = std::fs::File::open(path).map_err(cannot)?;
+    let size = file.metadata().map_err(cannot)?.len();
+    if size > MAX_MODEL_FILE_BYTES {
+        return Err(CoreError::file(format!("{}: {}", path.display(), too_big(size).to_string().trim_start_matches("model file: "))));
+    }
+    let mut bytes = Vec::with_capacity(size as usize);
+    file.take(MAX_MODEL_FILE_BYTES + 1).read_to_end(&mut bytes).map_err(cannot)?;
+    if bytes.len() as u64 > MAX_MODEL_FILE_BYTES {
+        return Err(CoreError::file(format!("{}: grew past the cap of {MAX_MODEL_FILE_BYTES} bytes while being read", path.display())));
+    }
+    String::from_utf8(bytes).map_err(|e| CoreError::file(format!("cannot read {}: not UTF-8 ({e})", path.display())))
 }
 
 /// Write `bytes` to `path` atomically: a temporary file in the same folder, fsync, rename.

@@ -71,6 +71,31 @@ pub fn random_chain(rng: &mut Rng, k: usize, d: usize, frac: f64) -> ChainSpec {
     spec
 }
 
+/// `spec` with a final translation that maps `Φ(0)` back to 0 (centred at `c = Φ(0)`, vector
+/// `−c`, `ρ‖c‖` at half the bound), so a diffeomorphic DS built on it has its equilibrium at the
+/// goal (Ahonen 2018, Eq. 3.54), as the learners' chains do.
+pub fn zero_corrected(mut spec: ChainSpec) -> ChainSpec {
+    let d = match spec.centers.first() {
+        Some(c) => c.len(),
+        None => return spec,
+    };
+    let chain = crate::Chain::new(&spec, d).expect("a valid chain");
+    let mut c = vec![0.0; d];
+    chain.forward_into(&vec![0.0; d], &mut c);
+    let nc = norm(&c);
+    if nc > 0.0 {
+        spec.rhos.push(0.5 * INVERTIBILITY_BOUND / nc);
+        spec.vectors.push(c.iter().map(|v| -v).collect());
+        spec.centers.push(c);
+    }
+    spec
+}
+
+/// [`random_chain`] followed by [`zero_corrected`]: a chain for a diffeomorphic DS.
+pub fn random_diffeo_chain(rng: &mut Rng, k: usize, d: usize, frac: f64) -> ChainSpec {
+    zero_corrected(random_chain(rng, k, d, frac))
+}
+
 pub fn random_gp(rng: &mut Rng, n: usize, d: usize, m: usize) -> GpSpec {
     GpSpec {
         inputs: (0..n).map(|_| rng.vec(d, 1.0)).collect(),

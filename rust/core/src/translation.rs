@@ -121,7 +121,15 @@ fn check_bound(name: &str, rho: f64, v: &[f64]) -> Result<()> {
     if !(rho > 0.0) || !rho.is_finite() {
         return Err(CoreError::param(name, format!("rho = {rho} (must be positive and finite)")));
     }
-    let prod = rho * check::norm(v);
+    // ρ² and ‖v‖² are precomputed and used by every evaluation: both must be finite, and ρ² > 0.
+    if !(rho * rho > 0.0) || !(rho * rho).is_finite() {
+        return Err(CoreError::param(name, format!("rho = {rho:e}: rho² is not a positive finite f64")));
+    }
+    if !check::dot(v, v).is_finite() {
+        return Err(CoreError::param(name, "|v|² overflows f64"));
+    }
+    // ‖v‖ scaled by its largest entry, so neither overflow nor underflow hides a violation.
+    let prod = rho * check::safe_norm(v);
     if !(prod < INVERTIBILITY_BOUND) {
         return Err(CoreError::param(
             name,

@@ -159,7 +159,7 @@ fn lyapunov_decreases_along_seds_and_diffeomorphic_fields() {
     let mut rng = Rng::new(6);
     for d in [2, 3, 5] {
         let seds = Seds::new(&random_seds(&mut rng, 5, d)).unwrap();
-        let chain = random_chain(&mut rng, 30, d, 0.9);
+        let chain = random_diffeo_chain(&mut rng, 30, d, 0.9);
         let diffeo = DiffeoDs::new(&DiffeoSpec { chain, goal: rng.vec(d, 0.3), scaling: None, base: None }).unwrap();
         let mut s = vec![0.0; 3 * d];
         for _ in 0..200 {
@@ -190,7 +190,7 @@ fn rollouts_converge_from_random_starts() {
         let end = rollout::rk4_until_goal(&seds, &x0, &goal, 0.01, 1e-3, 200_000).unwrap();
         assert!(end.reached, "from {x0:?}");
     }
-    let chain = random_chain(&mut rng, 20, 2, 0.9);
+    let chain = random_diffeo_chain(&mut rng, 20, 2, 0.9);
     let diffeo = DiffeoDs::new(&DiffeoSpec { chain, goal: vec![0.0, 0.0], scaling: None, base: None }).unwrap();
     let mut fixed = [0.0; 2];
     diffeo.chain().forward_into(&[0.0, 0.0], &mut fixed);
@@ -310,7 +310,7 @@ fn speed_modulation_has_the_requested_speed_and_keeps_direction() {
 fn parallel_batch_equals_serial_batch_and_names_the_failing_row() {
     let mut rng = Rng::new(15);
     // an expensive model, so that the batch is really split (a cheap one stays on one thread)
-    let m = DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_chain(&mut rng, 40, 3, 0.8), goal: vec![0.0; 3], scaling: None, base: None }).unwrap());
+    let m = DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_diffeo_chain(&mut rng, 40, 3, 0.8), goal: vec![0.0; 3], scaling: None, base: None }).unwrap());
     assert!(5000.0 * m.cost_hint_ns() / 2e6 >= 2.0);
     let xs: Vec<f64> = rng.vec(3 * 5000, 1.0);
     let mut a = vec![0.0; xs.len()];

@@ -4,7 +4,7 @@ use dsmotion_core::testing::*;
 use dsmotion_core::*;
 
 fn composite(rng: &mut Rng) -> DsModel {
-    let chain = random_chain(rng, 10, 3, 0.8);
+    let chain = random_diffeo_chain(rng, 10, 3, 0.8);
     let diffeo = DiffeoSpec { chain, goal: vec![0.1, 0.2, 0.3], scaling: Some(vec![vec![2.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 0.5]]), base: None };
     let lmds = LmdsSpec {
         base: Box::new(ModelSpec::Diffeomorphic(diffeo)),
