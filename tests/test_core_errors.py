@@ -308,3 +308,93 @@ def test_speed_limited_model_files(tmp_path):
     q.write_text(p.read_text().replace('"max_speed": 0.5', '"max_speed": 1e400'))
     with pytest.raises(ModelFileError):
         dm.load_model(q)
+
+
+# ----------------------------------------------------------------------------- F2: aliasing
+def test_velocity_into_refuses_an_out_that_shares_memory_with_x():
+    # velocity_into(x, x) raised pyo3_runtime.PanicException: AlreadyBorrowed
+    for m in (seds(), dm.SpeedLimitedDS(seds(), 0.5), dm.LinearDS(-I2, [0.0, 0.0])):
+        x = np.array([1.0, 2.0])
+        with pytest.raises(InvalidInputError, match="`out`.*shares memory with `x`"):
+            m.velocity_into(x, x)
+        assert np.array_equal(x, [1.0, 2.0])  # untouched
+        buf = np.array([1.0, 2.0, 3.0])
+        with pytest.raises(InvalidInputError, match="`out`.*shares memory"):
+            m.velocity_into(buf[:2], buf[1:])  # overlapping views
+        with pytest.raises(InvalidInputError, match="`out`.*shares memory"):
+            m.velocity_into(buf[::2], buf[1:])  # a strided x overlapping out
+        assert np.array_equal(buf, [1.0, 2.0, 3.0])
+        # disjoint views of one buffer are fine
+        buf = np.array([1.0, 2.0, 0.0, 0.0])
+        m.velocity_into(buf[:2], buf[2:])
+        assert np.array_equal(buf[2:], m.velocity([1.0, 2.0]))
+        # a list or an int array as x is copied first, so any out works
+        out = np.zeros(2)
+        m.velocity_into([1, 2], out)
+        assert np.array_equal(out, m.velocity([1.0, 2.0]))
+
+
+def test_no_binding_panics_on_a_borrowed_array():
+    # every array argument is borrowed with try_readonly: a typed error, never a panic
+    m = seds()
+    x = np.array([1.0, 2.0])
+    with pytest.raises(InvalidInputError, match="`out`.*not writable"):
+        ro = x.copy()
+        ro.flags.writeable = False
+        m.velocity_into(x, ro)
+
+
+# ----------------------------------------------------------------------------- untyped arguments
+@pytest.mark.parametrize(
+    "call, name",
+    [
+        (lambda: dm.TranslationChain([[0.0, 0.0]], [[0.1, 0.0]], [1.0], dim=-1), "dim"),
+        (lambda: dm.TranslationChain([[0.0, 0.0]], [[0.1, 0.0]], [1.0], dim=2.5), "dim"),
+        (lambda: dm.TranslationChain([[0.0, 0.0]], [[0.1, 0.0]], [1.0], dim=True), "dim"),
+        (lambda: dm.TranslationChain(np.zeros((0, 2)), np.zeros((0, 2)), [], dim=0), "dim"),
+        (lambda: dm.TranslationChain(np.zeros((0, 2)), np.zeros((0, 2)), [], dim=10**15), "dim"),
+        (lambda: dm.TranslationChain(np.zeros((0, 2)), np.zeros((0, 2)), [], dim=10**30), "dim"),
+        (lambda: dm.LMDSModel(seds(), _gp(), "angle", goal_radius="a"), "goal_radius"),
+        (lambda: dm.LMDSModel(seds(), _gp(), "angle", blend_width=[1]), "blend_width"),
+        (lambda: dm.LMDSModel(seds(), _gp(), "angle", kappa_min="x"), "kappa_min"),
+        (lambda: dm.LMDSModel(seds(), _gp(), "angle", kappa_max="x"), "kappa_max"),
+        (lambda: dm.LMDSModel(seds(), _gp(), 3), "kind"),
+        (lambda: dm.SpeedModulatedDS(seds(), 1.0, floor="x"), "floor"),
+        (lambda: dm.SpeedModulatedDS(seds(), 1.0, epsilon=True), "epsilon"),
+        (lambda: dm.SpeedModulatedDS(seds(), 1.0, brake_radius="r"), "brake_radius"),
+        (lambda: dm.logistic_start("a"), "t"),
+        (lambda: dm.logistic_start(0.0, k="k"), "k"),
+    ],
+)
+def test_bad_argument_types_are_invalid_parameter_errors(call, name):
+    # dim=-1 gave OverflowError; float keywords gave a bare TypeError
+    with pytest.raises(InvalidParameterError, match=f"`{name}`"):
+        call()
+
+
+@pytest.mark.parametrize(
+    "call, name",
+    [
+        (lambda: seds()._time_velocity_ns(np.zeros((1, 2)), calls=-1), "calls"),
+        (lambda: dm.load_model("m.json", with_metadata=1), "with_metadata"),
+        (lambda: dm.load_model(3), "path"),
+        (lambda: seds().save(3), "path"),
+        (lambda: dm.model_from_json(3), "text"),
+    ],
+)
+def test_bad_call_argument_types_are_invalid_input_errors(call, name):
+    with pytest.raises(InvalidInputError, match=f"`{name}`"):
+        call()
+
+
+def _gp():
+    return dm.GaussianProcess([[0.5, 0.5]], [[0.1]], [1.0, 1.0], 1.0, 1e-3)
+
+
+def test_integer_like_arguments_still_work():
+    c = dm.TranslationChain(np.zeros((0, 2)), np.zeros((0, 2)), [], dim=np.int64(2))
+    assert c.dim == 2
+    assert seds()._time_velocity_ns(np.zeros((1, 2)), calls=np.int32(10)) > 0
+    assert dm.logistic_start(0.5, m=2, k=np.float32(3.0)) == pytest.approx(1.0)
+    m = dm.LMDSModel(seds(), _gp(), "angle", goal_radius=0, blend_width=np.float64(0.1))
+    assert m.dim == 2

@@ -64,6 +64,23 @@ def chain_params(rng, k, d, frac=(0.2, 0.95)):
     return dict(centers=rng.normal(size=(k, d)), vectors=vectors, rhos=rhos)
 
 
+def zero_corrected(p):
+    """``p`` plus a last translation centred at ``c = Φ(0)`` with vector ``−c``: then
+    ``Φ(0) = 0`` (Ahonen 2018, Eq. 3.54), which a diffeomorphic DS requires."""
+    d = p["centers"].shape[1]
+    if len(p["rhos"]) == 0:
+        return p
+    c = ref.TranslationChain(**p).forward(np.zeros(d))
+    nc = np.linalg.norm(c)
+    if nc == 0.0:
+        return p
+    return dict(
+        centers=np.vstack([p["centers"], c]),
+        vectors=np.vstack([p["vectors"], -c]),
+        rhos=np.append(p["rhos"], 0.5 * ref.INVERTIBILITY_BOUND / nc),
+    )
+
+
 def gp_params(rng, n, d, m):
     return dict(
         inputs=rng.normal(size=(n, d)),
@@ -87,10 +104,16 @@ def both(name, *args, **kwargs):
     return getattr(core, name)(*args, **kwargs), getattr(ref, name)(*args, **kwargs)
 
 
-def compare_field(m_core, m_ref, X, what):
-    assert_close(m_core.velocity_batch(X), m_ref.velocity_batch(X), what=what + " batch")
+def compare_field(m_core, m_ref, X, what, atol=0.0):
+    assert_close(m_core.velocity_batch(X), m_ref.velocity_batch(X), atol=atol, what=what + " batch")
     for x in X[::7]:
-        assert_close(m_core.velocity(x)[None], m_ref.velocity(x)[None], what=what + " point")
+        assert_close(m_core.velocity(x)[None], m_ref.velocity(x)[None], atol=atol, what=what + " point")
+
+
+# A diffeomorphic DS has Φ(0) = 0 only up to rounding, so its velocity at the goal is rounding
+# noise (Φ⁻¹(0) ~ 1e-16, times J_Φ and B: up to ~1e-12; speeds near the data are O(1-10)),
+# so compare it absolutely there.
+DIFFEO_ATOL = 1e-11
 
 
 # ----------------------------------------------------------------------------- SEDS / GMR
@@ -164,7 +187,7 @@ def test_local_translation_parity(seed, d):
 @given(seed=seeds, d=st.sampled_from([2, 3, 4]), k=st.integers(0, 40))
 def test_chain_and_diffeomorphic_parity(seed, d, k):
     rng = np.random.default_rng(seed)
-    p = chain_params(rng, k, d)
+    p = zero_corrected(chain_params(rng, k, d))
     cc, cr = both("TranslationChain", dim=d, **p)
     X = rng.normal(size=(30, d))
     assert_close(cc.forward_batch(X), cr.forward_batch(X), what="phi")
@@ -180,7 +203,7 @@ def test_chain_and_diffeomorphic_parity(seed, d, k):
     dc = core.DiffeomorphicDS(cc, goal, scaling=scaling, base=base)
     dr = ref.DiffeomorphicDS(cr, goal, scaling=scaling, base=base)
     Q = query_points(rng, d, goal, goal)
-    compare_field(dc, dr, Q, "diffeo")
+    compare_field(dc, dr, Q, "diffeo", atol=DIFFEO_ATOL)
     for x in Q[:8]:
         assert dc.lyapunov(x) == pytest.approx(dr.lyapunov(x), rel=1e-10, abs=1e-300)
 
@@ -247,7 +270,7 @@ def _lmds_pair(rng, kind, base_kind, has_kappa, radius):
         p["goal"] = goal
         bc, br = both("SEDSModel", **p)
     elif base_kind == "diffeo":
-        p = chain_params(rng, 8, d)
+        p = zero_corrected(chain_params(rng, 8, d))
         cc, cr = both("TranslationChain", **p)
         bc, br = core.DiffeomorphicDS(cc, goal), ref.DiffeomorphicDS(cr, goal)
     else:
@@ -274,7 +297,7 @@ def test_lmds_parity(seed, kind, base_kind, has_kappa, radius):
     rng = np.random.default_rng(seed)
     d, goal, mc, mr = _lmds_pair(rng, kind, base_kind, has_kappa, radius)
     X = query_points(rng, d, goal, goal)
-    compare_field(mc, mr, X, f"lmds {kind} over {base_kind}")
+    compare_field(mc, mr, X, f"lmds {kind} over {base_kind}", atol=DIFFEO_ATOL if base_kind == "diffeo" else 0.0)
     for x in X[:6]:
         assert_close(mc.modulation(x), mr.modulation(x), atol=1e-13, what="M(x)")
 
@@ -314,7 +337,7 @@ def _base_pair(rng, base_kind, d):
         p["goal"] = goal
         return both("SEDSModel", **p)
     if base_kind == "diffeo":
-        p = chain_params(rng, 6, d)
+        p = zero_corrected(chain_params(rng, 6, d))
         cc, cr = both("TranslationChain", **p)
         return core.DiffeomorphicDS(cc, goal), ref.DiffeomorphicDS(cr, goal)
     if base_kind == "lmds":
@@ -342,7 +365,7 @@ def test_speed_limit_parity(seed, base_kind, quantile):
     mr = ref_sat.SpeedLimitedDS(br, v_max)
     assert isinstance(mc, core.DynamicalSystem) and mc.kind == "speed_limited"
     assert mc.max_speed == v_max and mc.dim == d and np.array_equal(mc.goal, goal)
-    compare_field(mc, mr, X, f"speed limit over {base_kind}")
+    compare_field(mc, mr, X, f"speed limit over {base_kind}", atol=DIFFEO_ATOL if base_kind == "diffeo" else 0.0)
     for x in X[:6]:
         assert mc.lyapunov(x) == (None if br.lyapunov(x) is None else pytest.approx(mr.lyapunov(x), rel=1e-10))
     if base_kind in ("linear", "seds"):

@@ -8,7 +8,9 @@
 //! state, evaluates ẋ = f(x) on the allocation-free path and integrates it (a kinematic stand-in
 //! for the robot), waiting for the next deadline with a sleep-then-spin wait on a monotonic clock.
 //! Prints the per-tick compute-time and lateness histograms and the number of deadline misses.
-//! Without arguments it runs a built-in SEDS model for 2 s.
+//! Without arguments it runs a built-in SEDS model for 2 s. A bad command line (SECONDS not a
+//! finite number in (0, 3600], a start that is not `d` finite numbers) exits with code 2 and a
+//! message; a model error during the run exits with code 1.
 
 use dsmotion_core::testing::{random_seds, Rng};
 use dsmotion_core::{DsModel, Seds, VectorField, Workspace};
@@ -41,6 +43,49 @@ fn histogram(name: &str, samples_ns: &mut [u64]) {
     }
 }
 
+/// The longest run the example accepts: one hour at 1 kHz (the per-tick histograms keep 2 × 8 bytes
+/// per tick, 58 MB for an hour).
+const MAX_SECONDS: f64 = 3600.0;
+
+/// Print a usage error and exit with code 2 (bad command line), never a panic.
+fn usage_error(msg: &str) -> ! {
+    eprintln!("error: {msg}");
+    eprintln!("usage: realtime_loop [MODEL.json [SECONDS [x0,y0,...]]]");
+    std::process::exit(2);
+}
+
+/// SECONDS: a finite number with `0 < SECONDS <= MAX_SECONDS` that gives at least one tick.
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("SECONDS is {s:?}, not a number"))?;
+    if !v.is_finite() || v <= 0.0 {
+        return Err(format!("SECONDS is {s:?}; it must be a finite number > 0"));
+    }
+    if v > MAX_SECONDS {
+        return Err(format!("SECONDS is {s:?}; at most {MAX_SECONDS} s (one hour) is supported"));
+    }
+    if (v * 1000.0).round() < 1.0 {
+        return Err(format!("SECONDS is {s:?}; it must give at least one 1 ms tick"));
+    }
+    Ok(v)
+}
+
+/// The start `x0,y0,...`: exactly `d` finite comma-separated numbers.
+fn parse_start(s: &str, d: usize) -> Result<Vec<f64>, String> {
+    let x = s
+        .split(',')
+        .enumerate()
+        .map(|(i, v)| match v.trim().parse::<f64>() {
+            Ok(f) if f.is_finite() => Ok(f),
+            Ok(_) => Err(format!("coordinate {i} of the start ({:?}) is not finite", v.trim())),
+            Err(_) => Err(format!("coordinate {i} of the start ({:?}) is not a number; the start must be comma-separated numbers", v.trim())),
+        })
+        .collect::<Result<Vec<f64>, String>>()?;
+    if x.len() != d {
+        return Err(format!("the start has {} coordinates, the model has dimension {d}", x.len()));
+    }
+    Ok(x)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (model, source) = match args.first() {
@@ -58,16 +103,18 @@ fn main() {
             (DsModel::Seds(Seds::new(&spec).expect("valid built-in model")), "built-in SEDS K=7, d=3".into())
         }
     };
-    let seconds: f64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(2.0);
+    if args.len() > 3 {
+        usage_error(&format!("expected at most 3 arguments, got {}", args.len()));
+    }
+    let seconds = match args.get(1) {
+        Some(s) => parse_seconds(s).unwrap_or_else(|e| usage_error(&e)),
+        None => 2.0,
+    };
     let d = model.dim();
     let mut x: Vec<f64> = match args.get(2) {
-        Some(s) => s.split(',').map(|v| v.trim().parse().expect("start must be comma-separated numbers")).collect(),
+        Some(s) => parse_start(s, d).unwrap_or_else(|e| usage_error(&e)),
         None => vec![1.0; d],
     };
-    if x.len() != d {
-        eprintln!("error: the start has {} coordinates, the model has dimension {d}", x.len());
-        std::process::exit(2);
-    }
     let goal = model.goal().map(|g| g.to_vec()).unwrap_or(vec![0.0; d]);
     let ticks = (seconds * 1000.0).round() as usize;
     let mut ws = Workspace::for_field(&model);

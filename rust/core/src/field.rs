@@ -133,3 +133,35 @@ impl Workspace {
         &mut self.scratch
     }
 }
+
+/// `½ Σᵢ (aᵢ − bᵢ)²` (`b = 0` when `None`), the value of a quadratic Lyapunov function, as long
+/// as it is representable: where the plain sum overflows it is recomputed as `½ m² Σ (eᵢ/m)²`
+/// (`m = maxᵢ |eᵢ|`), and only a value above `f64::MAX` is an error (naming `x`), never `inf`.
+pub fn half_squared_distance(a: &[f64], b: Option<&[f64]>) -> Result<f64> {
+    let e = |i: usize| a[i] - b.map_or(0.0, |b| b[i]);
+    let mut s = 0.0;
+    for i in 0..a.len() {
+        let t = e(i);
+        s += t * t;
+    }
+    let v = 0.5 * s;
+    if v.is_finite() {
+        return Ok(v);
+    }
+    let m = (0..a.len()).fold(0.0f64, |m, i| m.max(e(i).abs()));
+    if m.is_finite() {
+        let mut s = 0.0;
+        for i in 0..a.len() {
+            let t = e(i) / m;
+            s += t * t;
+        }
+        let v = (0.5 * m * s) * m;
+        if v.is_finite() {
+            return Ok(v);
+        }
+    }
+    Err(CoreError::input(
+        "x",
+        "the Lyapunov function exceeds the largest float (1.8e308) at this point: it is too far from the goal",
+    ))
+}

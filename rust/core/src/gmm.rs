@@ -167,7 +167,8 @@ impl Mixture {
     #[inline(always)]
     fn log_weights(&self, x: &[f64], logw: &mut [f64], z: &mut [f64]) -> f64 {
         let d = self.d;
-        let mut max = f64::NEG_INFINITY;
+        let mut qmin = f64::INFINITY;
+        let mut nan = false;
         for c in 0..self.k {
             let mu = &self.means[c * d..(c + 1) * d];
             let l = &self.chol[c * d * d..(c + 1) * d * d];
@@ -183,13 +184,74 @@ impl Mixture {
                 z[i] = zi;
                 q += zi * zi;
             }
-            let lw = self.log_const[c] - 0.5 * q;
-            logw[c] = lw;
-            if lw > max {
-                max = lw;
+            logw[c] = q;
+            if q < qmin {
+                qmin = q;
+            }
+            nan |= q.is_nan();
+        }
+        if qmin == f64::INFINITY || nan {
+            self.log_weights_far(x, logw, z);
+            return 0.0;
+        }
+        self.shifted_log_weights(logw, qmin)
+    }
+
+    /// `logw` holds the quadratic forms `q_k`; replaces them by `log c_k − ½ (q_k − q_min)`
+    /// (the log-weights shifted by the common `½ q_min`, so the priors and determinants are not
+    /// lost to rounding against a large `q`) and returns their maximum.
+    #[inline(always)]
+    fn shifted_log_weights(&self, logw: &mut [f64], qmin: f64) -> f64 {
+        let mut max = f64::NEG_INFINITY;
+        for (lw, lc) in logw.iter_mut().zip(&self.log_const) {
+            let v = lc - 0.5 * (*lw - qmin);
+            *lw = v;
+            if v > max {
+                max = v;
             }
         }
         max
+    }
+
+    /// Scale-safe log-weights for points so far away that `‖L_k⁻¹(x − μ_k)‖²` overflows (from
+    /// `|x| ≈ 1e154` on): writes `log w_k − max_j log w_j` (so the maximum is 0) as if the
+    /// exponent range were unbounded. The residuals are scaled by a power of two `s⁻¹` (exact),
+    /// `q_k = s² q̃_k`, and `log w_k − max_j log w_j` is formed from `log c_k − ½ s² (q̃_k − min_j q̃_j)`,
+    /// so ties between components (equal `q_k`) still weigh by their priors and determinants.
+    #[cold]
+    #[inline(never)]
+    fn log_weights_far(&self, x: &[f64], logw: &mut [f64], z: &mut [f64]) {
+        let d = self.d;
+        let a = x.iter().chain(&self.means).fold(0.0f64, |m, v| m.max(v.abs()));
+        let k = if a > 0.0 { (a.log2().ceil() as i32).clamp(-1000, 1023) } else { 0 };
+        let (s, inv_s) = (2f64.powi(k), 2f64.powi(-k));
+        let mut qmin = f64::INFINITY;
+        for c in 0..self.k {
+            let mu = &self.means[c * d..(c + 1) * d];
+            let l = &self.chol[c * d * d..(c + 1) * d * d];
+            let inv = &self.inv_diag[c * d..(c + 1) * d];
+            let mut q = 0.0;
+            for i in 0..d {
+                let mut t = x[i] * inv_s - mu[i] * inv_s;
+                for j in 0..i {
+                    t -= l[i * d + j] * z[j];
+                }
+                let zi = t * inv[i];
+                z[i] = zi;
+                q += zi * zi;
+            }
+            logw[c] = q;
+            qmin = qmin.min(q);
+        }
+        let mut max = f64::NEG_INFINITY;
+        for c in 0..self.k {
+            let lw = self.log_const[c] - 0.5 * (((logw[c] - qmin) * s) * s);
+            logw[c] = lw;
+            max = max.max(lw);
+        }
+        for w in logw.iter_mut() {
+            *w -= max;
+        }
     }
 
     /// Expert `c`: `y = A_c (x − center) + b_c`.
@@ -241,13 +303,13 @@ impl Mixture {
             e[i] = x[i] - self.center[i];
         }
         let logw = &mut scratch[..self.k];
-        let mut max = f64::NEG_INFINITY;
-        for (c, ((mu, l), (inv, lw))) in self
+        let mut qmin = f64::INFINITY;
+        let mut nan = false;
+        for ((mu, l), (inv, lw)) in self
             .means
             .chunks_exact(D)
             .zip(self.chol.chunks_exact(D * D))
             .zip(self.inv_diag.chunks_exact(D).zip(logw.iter_mut()))
-            .enumerate()
         {
             let mut z = [0.0; D];
             let mut q = 0.0;
@@ -259,11 +321,21 @@ impl Mixture {
                 z[i] = t * inv[i];
                 q += z[i] * z[i];
             }
-            *lw = self.log_const[c] - 0.5 * q;
-            if *lw > max {
-                max = *lw;
+            *lw = q;
+            if q < qmin {
+                qmin = q;
             }
+            nan |= q.is_nan();
         }
+        let max = if qmin == f64::INFINITY || nan {
+            // far away: every quadratic form overflows (cold path)
+            let (logw, rest) = scratch.split_at_mut(self.k);
+            self.log_weights_far(x, logw, &mut rest[..D]);
+            0.0
+        } else {
+            self.shifted_log_weights(&mut scratch[..self.k], qmin)
+        };
+        let logw = &scratch[..self.k];
         let mut acc = [0.0; D];
         let mut sum = 0.0;
         for ((lw, a), b) in logw.iter().zip(self.slopes.chunks_exact(D * D)).zip(self.offsets.chunks_exact(D)) {
@@ -370,7 +442,9 @@ impl Mixture {
             for i in 0..m {
                 let dy = y[c * m + i] - f[i];
                 for j in 0..d {
-                    jac[i * d + j] += h[c] * (a[i * d + j] + dy * (g[c * d + j] - gbar[j]));
+                    // (h dy)(g − ḡ) rather than h (dy (g − ḡ)): far away dy (g − ḡ) can
+                    // overflow where the weighted product is finite.
+                    jac[i * d + j] += h[c] * a[i * d + j] + (h[c] * dy) * (g[c * d + j] - gbar[j]);
                 }
             }
         }

@@ -119,10 +119,15 @@ impl DsModel {
     /// The model's own Lyapunov function where it has one (linear, SEDS: `½‖x − x*‖²`;
     /// diffeomorphic: `½‖Φ⁻¹(S(x − x*))‖²`; speed modulation and the speed limit keep their base's).
     pub fn lyapunov(&self, x: &[f64], scratch: &mut [f64]) -> Result<Option<f64>> {
+        // ½‖·‖² without overflow where the value is representable, else a typed error.
         Ok(match self {
-            DsModel::Linear(m) => Some(m.lyapunov(x)),
-            DsModel::Seds(m) => Some(m.lyapunov(x)),
-            DsModel::Diffeomorphic(m) => Some(m.lyapunov(x, scratch)?),
+            DsModel::Linear(m) => Some(crate::field::half_squared_distance(x, Some(m.goal()))?),
+            DsModel::Seds(m) => Some(crate::field::half_squared_distance(x, Some(m.goal()))?),
+            DsModel::Diffeomorphic(m) => {
+                let (y, rest) = scratch.split_at_mut(m.dim());
+                m.latent_into(x, y, rest)?;
+                Some(crate::field::half_squared_distance(y, None)?)
+            }
             DsModel::SpeedModulated(m) => m.base().lyapunov(x, scratch)?,
             DsModel::SpeedLimited(m) => m.base().lyapunov(x, scratch)?,
             DsModel::Gmr(_) | DsModel::Lmds(_) => None,

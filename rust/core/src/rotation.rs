@@ -24,9 +24,45 @@ pub fn matrix_from_angle(phi: f64) -> [f64; 4] {
     [c, -s, s, c]
 }
 
-/// `exp([ω]×)` as a row-major 3x3 matrix.
+/// Above this angle Rodrigues' formula is evaluated with the unit axis (`θ²` and the coefficients
+/// `a`, `b` would overflow or underflow).
+pub const LARGE_ANGLE: f64 = 1e150;
+
+/// Overflow-safe `θ = ‖ω‖` and the unit axis `u = ω/θ` (for `θ > 0`).
+fn angle_axis(w: &[f64]) -> (f64, [f64; 3]) {
+    let m = w[0].abs().max(w[1].abs()).max(w[2].abs());
+    if m == 0.0 {
+        return (0.0, [0.0; 3]);
+    }
+    let v = [w[0] / m, w[1] / m, w[2] / m];
+    let r = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    (m * r, [v[0] / r, v[1] / r, v[2] / r])
+}
+
+/// `exp(θ[u]×) = I + sin θ [u]× + (1 − cos θ)(u uᵀ − I)` for a unit axis `u` (the large-angle path).
+#[cold]
+fn matrix_from_unit_axis(theta: f64, u: &[f64; 3]) -> [f64; 9] {
+    let (s, c) = theta.sin_cos();
+    let k = [0.0, -u[2], u[1], u[2], 0.0, -u[0], -u[1], u[0], 0.0];
+    let mut r = [0.0; 9];
+    for i in 0..3 {
+        for j in 0..3 {
+            let delta = if i == j { 1.0 } else { 0.0 };
+            r[i * 3 + j] = delta + s * k[i * 3 + j] + (1.0 - c) * (u[i] * u[j] - delta);
+        }
+    }
+    r
+}
+
+/// `exp([ω]×)` as a row-major 3x3 matrix. For `‖ω‖ > LARGE_ANGLE` (where `θ²` overflows from
+/// about `1.3e154`) the unit-axis form is used, with `θ = ‖ω‖` computed without overflow, so the
+/// result is a rotation for every finite `ω`.
 pub fn matrix_from_compact_axis_angle(w: &[f64; 3]) -> [f64; 9] {
     let theta = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    if !(theta <= LARGE_ANGLE) {
+        let (theta, u) = angle_axis(w);
+        return matrix_from_unit_axis(theta, &u);
+    }
     let (a, b) = rodrigues_coefficients(theta);
     // [ω]× and [ω]×² = ω ωᵀ − θ² I
     let k = [0.0, -w[2], w[1], w[2], 0.0, -w[0], -w[1], w[0], 0.0];
@@ -52,6 +88,14 @@ pub fn rotate_2d(phi: f64, f: &[f64], out: &mut [f64]) {
 #[inline(always)]
 pub fn rotate_3d(w: &[f64], f: &[f64], out: &mut [f64]) {
     let theta = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    if !(theta <= LARGE_ANGLE) {
+        let (theta, u) = angle_axis(w);
+        let r = matrix_from_unit_axis(theta, &u);
+        for i in 0..3 {
+            out[i] = r[i * 3] * f[0] + r[i * 3 + 1] * f[1] + r[i * 3 + 2] * f[2];
+        }
+        return;
+    }
     let (a, b) = rodrigues_coefficients(theta);
     let c1 = [w[1] * f[2] - w[2] * f[1], w[2] * f[0] - w[0] * f[2], w[0] * f[1] - w[1] * f[0]];
     let c2 = [w[1] * c1[2] - w[2] * c1[1], w[2] * c1[0] - w[0] * c1[2], w[0] * c1[1] - w[1] * c1[0]];

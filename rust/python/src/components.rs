@@ -29,8 +29,11 @@ where
     let out = py
         .detach(move || {
             let mut out = vec![0.0; n * d_out];
-            for (x, o) in data.chunks_exact(d_in).zip(out.chunks_exact_mut(d_out)) {
+            for (i, (x, o)) in data.chunks_exact(d_in).zip(out.chunks_exact_mut(d_out)).enumerate() {
                 f(x, o)?;
+                if o.iter().any(|v| !v.is_finite()) {
+                    return Err(dsmotion_core::CoreError::input(format!("xs[{i}]"), "the result overflows at this point (a non-finite result)"));
+                }
             }
             Ok(out)
         })
@@ -81,7 +84,7 @@ impl LocalTranslation {
         with_point(x, "x", self.t.dim(), |x| {
             finite_point(x, "x")?;
             self.t.forward_into(x, &mut out);
-            Ok(())
+            convert::finite_result("x", "ψ(x)", &out)
         })?;
         Ok(PyArray1::from_vec(py, out))
     }
@@ -90,7 +93,8 @@ impl LocalTranslation {
         let mut out = vec![0.0; self.t.dim()];
         with_point(x, "x", self.t.dim(), |x| {
             finite_point(x, "x")?;
-            self.t.inverse_into(x, &mut out).py()
+            self.t.inverse_into(x, &mut out).py()?;
+            convert::finite_result("x", "ψ⁻¹(x)", &out)
         })?;
         Ok(PyArray1::from_vec(py, out))
     }
@@ -101,7 +105,7 @@ impl LocalTranslation {
         with_point(x, "x", d, |x| {
             finite_point(x, "x")?;
             self.t.jacobian_into(x, &mut out);
-            Ok(())
+            convert::finite_result("x", "J_ψ(x)", &out)
         })?;
         PyArray1::from_vec(py, out).reshape([d, d])
     }
@@ -124,6 +128,10 @@ impl LocalTranslation {
     }
 }
 
+/// Largest `dim` accepted for an (empty) chain: every evaluation allocates O(d) (a larger value
+/// is not a motion model, and 10¹⁵ would abort the process on allocation).
+const MAX_DIM: usize = 1_000_000;
+
 /// A chain Φ = ψ_K ∘ … ∘ ψ_1 of local translations (row j of each array is ψ_{j+1}).
 /// `dim` is needed only for an empty chain (the identity).
 #[pyclass(frozen, module = "dsmotion._core")]
@@ -135,7 +143,17 @@ pub struct TranslationChain {
 impl TranslationChain {
     #[new]
     #[pyo3(signature = (centers, vectors, rhos, dim=None))]
-    fn new(centers: &Bound<'_, PyAny>, vectors: &Bound<'_, PyAny>, rhos: &Bound<'_, PyAny>, dim: Option<usize>) -> PyResult<Self> {
+    fn new(centers: &Bound<'_, PyAny>, vectors: &Bound<'_, PyAny>, rhos: &Bound<'_, PyAny>, dim: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let dim = match dim.filter(|d| !d.is_none()) {
+            Some(d) => Some(convert::count(d, "dim", convert::Role::Parameter)?),
+            None => None,
+        };
+        if dim == Some(0) {
+            return Err(convert::param_error("dim", "is 0; the dimension must be at least 1"));
+        }
+        if let Some(d) = dim.filter(|&d| d > MAX_DIM) {
+            return Err(convert::param_error("dim", format!("is {d}; at most {MAX_DIM} is supported")));
+        }
         let (shape, _) = convert::array_data(centers, "centers", 2, convert::Role::Parameter)?;
         let d = match (dim, shape[0]) {
             (Some(d), _) => d,
@@ -174,7 +192,7 @@ impl TranslationChain {
         with_point(x, "x", self.chain.dim(), |x| {
             finite_point(x, "x")?;
             self.chain.forward_into(x, &mut out);
-            Ok(())
+            convert::finite_result("x", "Φ(x)", &out)
         })?;
         Ok(PyArray1::from_vec(py, out))
     }
@@ -183,7 +201,8 @@ impl TranslationChain {
         let mut out = vec![0.0; self.chain.dim()];
         with_point(x, "x", self.chain.dim(), |x| {
             finite_point(x, "x")?;
-            self.chain.inverse_into(x, &mut out).py()
+            self.chain.inverse_into(x, &mut out).py()?;
+            convert::finite_result("x", "Φ⁻¹(x)", &out)
         })?;
         Ok(PyArray1::from_vec(py, out))
     }
@@ -195,7 +214,7 @@ impl TranslationChain {
         with_point(x, "x", d, |x| {
             finite_point(x, "x")?;
             self.chain.jacobian_into(x, &mut out, &mut s);
-            Ok(())
+            convert::finite_result("x", "J_Φ(x)", &out)
         })?;
         PyArray1::from_vec(py, out).reshape([d, d])
     }
@@ -205,7 +224,9 @@ impl TranslationChain {
         let mut s = vec![0.0; d];
         with_point(x, "x", d, |x| {
             finite_point(x, "x")?;
-            Ok(self.chain.jacobian_determinant(x, &mut s))
+            let v = self.chain.jacobian_determinant(x, &mut s);
+            convert::finite_result("x", "det J_Φ(x)", &[v])?;
+            Ok(v)
         })
     }
     fn forward_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -324,7 +345,7 @@ impl GaussianProcess {
         with_point(x, "x", self.gp.input_dim(), |x| {
             finite_point(x, "x")?;
             self.gp.predict_into(x, &mut out, &mut s);
-            Ok(())
+            convert::finite_result("x", "the GP mean", &out)
         })?;
         Ok(PyArray1::from_vec(py, out))
     }
@@ -374,14 +395,19 @@ pub fn matrix_from_compact_axis_angle<'py>(py: Python<'py>, omega: &Bound<'py, P
     with_point(omega, "omega", 3, |w| {
         finite_point(w, "omega")?;
         let r = rotation::matrix_from_compact_axis_angle(&[w[0], w[1], w[2]]);
+        convert::finite_result("omega", "the rotation matrix", &r)?;
         PyArray1::from_slice(py, &r).reshape([3, 3])
     })
 }
 
 /// Logistic soft start s(t) = m / (1 + exp(−k (t − t₀))) (Ahonen 2018, Eq. 2.24).
 #[pyfunction]
-#[pyo3(signature = (t, m=1.0, k=10.0, t0=0.5))]
-pub fn logistic_start(t: f64, m: f64, k: f64, t0: f64) -> PyResult<f64> {
+#[pyo3(signature = (t, m=None, k=None, t0=None), text_signature = "(t, m=1.0, k=10.0, t0=0.5)")]
+pub fn logistic_start(t: &Bound<'_, PyAny>, m: Option<&Bound<'_, PyAny>>, k: Option<&Bound<'_, PyAny>>, t0: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+    let t = scalar(t, "t")?;
+    let m = convert::scalar_or(m, "m", 1.0)?;
+    let k = convert::scalar_or(k, "k", 10.0)?;
+    let t0 = convert::scalar_or(t0, "t0", 0.5)?;
     for (name, v) in [("t", t), ("m", m), ("k", k), ("t0", t0)] {
         if !v.is_finite() {
             return Err(input_error(name, format!("is {v} (must be finite)")));

@@ -70,7 +70,7 @@ pub fn array_data(obj: &Bound<'_, PyAny>, name: &str, ndim: usize, role: Role) -
         return Err(fail(role, name, format!("has {} dimension(s) (shape {:?}), expected {ndim}", a.ndim(), a.shape())));
     }
     let shape = a.shape().to_vec();
-    let ro = a.readonly();
+    let ro = a.try_readonly().map_err(|_| fail(role, name, "is being written by another call (its memory is borrowed mutably)".into()))?;
     let data: Vec<f64> = match ro.as_slice() {
         Ok(s) => s.to_vec(),
         Err(_) => ro.as_array().iter().cloned().collect(),
@@ -102,17 +102,27 @@ pub fn scalar(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
 }
 
 /// Call `f` with a contiguous `&[f64]` view of a 1-D point of length `d`, without copying when
-/// the argument already is a contiguous float64 array.
+/// the argument already is a contiguous float64 array. A float64 array argument stays borrowed
+/// (read-only) while `f` runs, so `f` can detect an output array that shares its memory (NumPy's
+/// borrow checker refuses the conflicting read-write borrow).
 #[inline]
 pub fn with_point<R>(obj: &Bound<'_, PyAny>, name: &str, d: usize, f: impl FnOnce(&[f64]) -> PyResult<R>) -> PyResult<R> {
     if let Ok(a) = obj.cast::<PyArray1<f64>>() {
-        let ro = a.readonly();
-        if let Ok(s) = ro.as_slice() {
-            if s.len() != d {
-                return Err(fail(Role::Input, name, format!("has length {}, expected {d}", s.len())));
+        let ro = a
+            .try_readonly()
+            .map_err(|_| fail(Role::Input, name, "is being written by another call (its memory is borrowed mutably)".into()))?;
+        let copy: Vec<f64>;
+        let s = match ro.as_slice() {
+            Ok(s) => s,
+            Err(_) => {
+                copy = ro.as_array().iter().cloned().collect();
+                &copy
             }
-            return f(s);
+        };
+        if s.len() != d {
+            return Err(fail(Role::Input, name, format!("has length {}, expected {d}", s.len())));
         }
+        return f(s);
     }
     let (shape, data) = array_data(obj, name, 1, Role::Input)?;
     if shape[0] != d {
@@ -139,4 +149,57 @@ pub fn input_error(name: &str, reason: impl Into<String>) -> PyErr {
 
 pub fn param_error(name: &str, reason: impl Into<String>) -> PyErr {
     fail(Role::Parameter, name, reason.into())
+}
+
+/// `Err(InvalidInputError)` naming `name` when a computed result is not finite (an overflow at
+/// this input), so no binding returns NaN or inf silently.
+pub fn finite_result(name: &str, what: &str, v: &[f64]) -> PyResult<()> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(input_error(name, format!("{what} overflows at this point (a non-finite result)")))
+    }
+}
+
+fn repr(obj: &Bound<'_, PyAny>) -> String {
+    obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+/// A non-negative integer argument (a Python int or NumPy integer; not a bool, not a float).
+pub fn count(obj: &Bound<'_, PyAny>, name: &str, role: Role) -> PyResult<usize> {
+    if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(fail(role, name, "is a bool; expected a non-negative integer".into()));
+    }
+    match obj.extract::<i128>() {
+        Ok(v) if v >= 0 && v <= usize::MAX as i128 => Ok(v as usize),
+        Ok(v) if v < 0 => Err(fail(role, name, format!("is {v}; expected a non-negative integer"))),
+        Ok(v) => Err(fail(role, name, format!("is {v}, too large"))),
+        Err(_) => Err(fail(role, name, format!("is {}; expected a non-negative integer", repr(obj)))),
+    }
+}
+
+/// A real-number keyword argument with a default.
+pub fn scalar_or(obj: Option<&Bound<'_, PyAny>>, name: &str, default: f64) -> PyResult<f64> {
+    match obj {
+        None => Ok(default),
+        Some(o) => scalar(o, name),
+    }
+}
+
+/// A bool argument (Python or NumPy bool).
+pub fn flag(obj: Option<&Bound<'_, PyAny>>, name: &str, default: bool) -> PyResult<bool> {
+    match obj {
+        None => Ok(default),
+        Some(o) => o.extract::<bool>().map_err(|_| fail(Role::Input, name, format!("is {}; expected True or False", repr(o)))),
+    }
+}
+
+/// A string argument.
+pub fn text(obj: &Bound<'_, PyAny>, name: &str, role: Role) -> PyResult<String> {
+    obj.extract::<String>().map_err(|_| fail(role, name, format!("is {}; expected a string", repr(obj))))
+}
+
+/// A file-system path argument (str or os.PathLike).
+pub fn path(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<std::path::PathBuf> {
+    obj.extract::<std::path::PathBuf>().map_err(|_| fail(Role::Input, name, format!("is {}; expected a str or os.PathLike path", repr(obj))))
 }

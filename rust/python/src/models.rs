@@ -142,17 +142,25 @@ impl DynamicalSystem {
     }
 
     /// f(x) written into `out` (a writable float64 array of shape (d,)); allocates nothing.
+    /// `out` must not share memory with `x` (InvalidInputError naming `out`).
     fn velocity_into(&self, x: &Bound<'_, PyAny>, out: &Bound<'_, PyAny>) -> PyResult<()> {
         let d = self.model.dim();
         let arr = out
             .cast::<PyArray1<f64>>()
             .map_err(|_| input_error("out", "must be a float64 NumPy array of shape (d,)"))?;
-        let mut rw = arr.try_readwrite().map_err(|_| input_error("out", "is not writable (or is borrowed)"))?;
-        let o = rw.as_slice_mut().map_err(|_| input_error("out", "must be contiguous"))?;
-        if o.len() != d {
-            return Err(input_error("out", format!("has length {}, expected {d}", o.len())));
-        }
-        with_point(x, "x", d, |x| self.with_scratch(|s| self.model.velocity_into(x, o, s)).py())
+        // `x` is borrowed first (read-only, for the whole call): a read-write borrow of an `out`
+        // that overlaps it is then refused by NumPy's borrow checker instead of aliasing.
+        with_point(x, "x", d, |x| {
+            let mut rw = arr.try_readwrite().map_err(|e| match e {
+                numpy::BorrowError::NotWriteable => input_error("out", "is not writable"),
+                _ => input_error("out", "shares memory with `x` (or is borrowed elsewhere); pass a separate output array"),
+            })?;
+            let o = rw.as_slice_mut().map_err(|_| input_error("out", "must be contiguous"))?;
+            if o.len() != d {
+                return Err(input_error("out", format!("has length {}, expected {d}", o.len())));
+            }
+            self.with_scratch(|s| self.model.velocity_into(x, o, s)).py()
+        })
     }
 
     /// f at every row of xs, shape (n, d); returns shape (n, d). Releases the GIL.
@@ -197,8 +205,12 @@ impl DynamicalSystem {
             .detach(move || -> Result<Option<Vec<f64>>, dsmotion_core::CoreError> {
                 let mut s = vec![0.0; model.lyapunov_scratch_len()];
                 let mut out = Vec::with_capacity(n);
-                for x in data.chunks_exact(d) {
-                    match model.lyapunov(x, &mut s)? {
+                for (i, x) in data.chunks_exact(d).enumerate() {
+                    let v = model.lyapunov(x, &mut s).map_err(|e| match e {
+                        dsmotion_core::CoreError::InvalidInput { reason, .. } => dsmotion_core::CoreError::input(format!("xs[{i}]"), reason),
+                        other => other,
+                    })?;
+                    match v {
                         Some(v) => out.push(v),
                         None => return Ok(None),
                     }
@@ -218,7 +230,8 @@ impl DynamicalSystem {
     /// Write the model file atomically (temporary file + rename). `metadata`: any JSON-serialisable
     /// object stored beside the parameters.
     #[pyo3(signature = (path, metadata=None))]
-    fn save(&self, py: Python<'_>, path: std::path::PathBuf, metadata: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+    fn save(&self, py: Python<'_>, path: &Bound<'_, PyAny>, metadata: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+        let path = convert::path(path, "path")?;
         let meta = metadata_value(py, metadata)?;
         let model = self.model.clone();
         py.detach(move || model.save(&path, meta)).py()
@@ -226,8 +239,12 @@ impl DynamicalSystem {
 
     /// Benchmark helper: mean nanoseconds per single-point evaluation inside Rust (no Python in
     /// the loop), cycling over the rows of `xs` for `calls` calls. Releases the GIL.
-    #[pyo3(signature = (xs, calls=100_000))]
-    fn _time_velocity_ns(&self, py: Python<'_>, xs: &Bound<'_, PyAny>, calls: usize) -> PyResult<f64> {
+    #[pyo3(signature = (xs, calls=None), text_signature = "($self, xs, calls=100000)")]
+    fn _time_velocity_ns(&self, py: Python<'_>, xs: &Bound<'_, PyAny>, calls: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+        let calls = match calls {
+            Some(c) => convert::count(c, "calls", convert::Role::Input)?,
+            None => 100_000,
+        };
         let d = self.model.dim();
         let (n, data) = convert::batch_data(xs, "xs", d)?;
         let model = self.model.clone();
@@ -305,6 +322,9 @@ fn mixture_jacobian<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, x: &Boun
             return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
         }
         mix.jacobian_into(x, &mut jac, &mut s);
+        if jac.iter().any(|v| !v.is_finite()) {
+            return Err(input_error("x", "the Jacobian overflows at this point (a non-finite result)"));
+        }
         Ok(())
     })?;
     PyArray1::from_vec(py, jac).reshape([m, d])
@@ -319,6 +339,9 @@ fn mixture_responsibilities<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, 
             return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
         }
         mix.responsibilities(x, &mut h, &mut z);
+        if h.iter().any(|v| !v.is_finite()) {
+            return Err(input_error("x", "the responsibilities are not finite at this point (the quadratic forms overflow)"));
+        }
         Ok(())
     })?;
     Ok(PyArray1::from_vec(py, h))
@@ -372,7 +395,7 @@ impl GMRModel {
                 return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
             }
             m.predict_into(x, &mut out, &mut s);
-            Ok(())
+            convert::finite_result("x", "the prediction", &out)
         })?;
         Ok(PyArray1::from_vec(py, out))
     }
@@ -494,7 +517,8 @@ impl DiffeomorphicDS {
             if let Some(i) = x.iter().position(|v| !v.is_finite()) {
                 return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
             }
-            m.latent_into(x, &mut y, &mut s).py()
+            m.latent_into(x, &mut y, &mut s).py()?;
+            convert::finite_result("x", "the latent state", &y)
         })?;
         Ok(PyArray1::from_vec(slf.py(), y))
     }
@@ -508,19 +532,28 @@ pub struct LMDSModel;
 impl LMDSModel {
     #[new]
     #[pyo3(
-        signature = (base, gp, kind, goal=None, goal_radius=0.0, blend_width=0.0, kappa_min=-0.9, kappa_max=None),
+        signature = (base, gp, kind, goal=None, goal_radius=None, blend_width=None, kappa_min=None, kappa_max=None),
         text_signature = "(base, gp, kind, goal=None, goal_radius=0.0, blend_width=0.0, kappa_min=-0.9, kappa_max=None)"
     )]
     fn new(
         base: &Bound<'_, PyAny>,
         gp: &Bound<'_, PyAny>,
-        kind: &str,
+        kind: &Bound<'_, PyAny>,
         goal: Option<&Bound<'_, PyAny>>,
-        goal_radius: f64,
-        blend_width: f64,
-        kappa_min: f64,
-        kappa_max: Option<f64>,
+        goal_radius: Option<&Bound<'_, PyAny>>,
+        blend_width: Option<&Bound<'_, PyAny>>,
+        kappa_min: Option<&Bound<'_, PyAny>>,
+        kappa_max: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyClassInitializer<Self>> {
+        let kind = convert::text(kind, "kind", convert::Role::Parameter)?;
+        let kind = kind.as_str();
+        let goal_radius = convert::scalar_or(goal_radius, "goal_radius", 0.0)?;
+        let blend_width = convert::scalar_or(blend_width, "blend_width", 0.0)?;
+        let kappa_min = convert::scalar_or(kappa_min, "kappa_min", -0.9)?;
+        let kappa_max = match kappa_max.filter(|k| !k.is_none()) {
+            Some(k) => Some(scalar(k, "kappa_max")?),
+            None => None,
+        };
         let base_model = model_of(base, "base")?;
         let gp = gp
             .cast::<GaussianProcess>()
@@ -565,7 +598,7 @@ impl LMDSModel {
                 return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
             }
             m.modulation_into(x, &mut mm, &mut s);
-            Ok(())
+            convert::finite_result("x", "the modulation matrix", &mm)
         })?;
         PyArray1::from_vec(slf.py(), mm).reshape([d, d])
     }
@@ -579,15 +612,21 @@ pub struct SpeedModulatedDS;
 #[pymethods]
 impl SpeedModulatedDS {
     #[new]
-    #[pyo3(signature = (base, speed, goal=None, floor=1e-3, epsilon=1e-6, brake_radius=0.0))]
+    #[pyo3(
+        signature = (base, speed, goal=None, floor=None, epsilon=None, brake_radius=None),
+        text_signature = "(base, speed, goal=None, floor=0.001, epsilon=1e-06, brake_radius=0.0)"
+    )]
     fn new(
         base: &Bound<'_, PyAny>,
         speed: &Bound<'_, PyAny>,
         goal: Option<&Bound<'_, PyAny>>,
-        floor: f64,
-        epsilon: f64,
-        brake_radius: f64,
+        floor: Option<&Bound<'_, PyAny>>,
+        epsilon: Option<&Bound<'_, PyAny>>,
+        brake_radius: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyClassInitializer<Self>> {
+        let floor = convert::scalar_or(floor, "floor", 1e-3)?;
+        let epsilon = convert::scalar_or(epsilon, "epsilon", 1e-6)?;
+        let brake_radius = convert::scalar_or(brake_radius, "brake_radius", 0.0)?;
         let base_model = model_of(base, "base")?;
         let d = base_model.dim();
         let source = if let Ok(g) = speed.cast::<GaussianProcess>() {
@@ -627,7 +666,9 @@ impl SpeedModulatedDS {
             if let Some(i) = x.iter().position(|v| !v.is_finite()) {
                 return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
             }
-            Ok(m.speed_at(x, &mut s))
+            let v = m.speed_at(x, &mut s);
+            convert::finite_result("x", "the speed", &[v])?;
+            Ok(v)
         })
     }
 }
@@ -689,15 +730,18 @@ impl SpeedLimitedDS {
 
 /// Parse a model document (JSON text) into the model's class.
 #[pyfunction]
-pub fn model_from_json(py: Python<'_>, text: &str) -> PyResult<Py<PyAny>> {
-    let (m, _) = DsModel::from_json(text).py()?;
+pub fn model_from_json(py: Python<'_>, text: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+    let text = convert::text(text, "text", convert::Role::Input)?;
+    let (m, _) = DsModel::from_json(&text).py()?;
     wrap(py, m)
 }
 
 /// Load a model file written by `save`; returns (model, metadata) if `with_metadata`, else the model.
 #[pyfunction]
-#[pyo3(signature = (path, with_metadata=false))]
-pub fn load_model(py: Python<'_>, path: std::path::PathBuf, with_metadata: bool) -> PyResult<Py<PyAny>> {
+#[pyo3(signature = (path, with_metadata=None), text_signature = "(path, with_metadata=False)")]
+pub fn load_model(py: Python<'_>, path: &Bound<'_, PyAny>, with_metadata: Option<&Bound<'_, PyAny>>) -> PyResult<Py<PyAny>> {
+    let path = convert::path(path, "path")?;
+    let with_metadata = convert::flag(with_metadata, "with_metadata", false)?;
     let (m, meta) = py.detach(move || DsModel::load(&path)).py()?;
     let obj = wrap(py, m)?;
     if with_metadata {
