@@ -13,16 +13,15 @@ import json
 import pickle
 import time
 
+import dsmotion as dm
 import numpy as np
 import pytest
-
-import dsmotion as dm
 from dsmotion import _fuzz
 from dsmotion.errors import InvalidInputError
 
 SEED = 11
-N_MODEL = 3000
-N_LOADER = 600
+N_MODEL = 6000
+N_LOADER = 1000
 
 
 @pytest.fixture(scope="module")
@@ -95,14 +94,21 @@ class _Away:
     def velocity(self, x):
         return np.asarray(x, dtype=float)
 
-    def lyapunov(self, x):
-        return float(np.dot(x, x))
+    def velocity_batch(self, xs):
+        return np.asarray(xs, dtype=float)
+
+    def lyapunov_batch(self, xs):
+        return np.sum(np.asarray(xs) ** 2, axis=1)
 
 
 def test_the_oracle_catches_an_unstable_model():
     doc = json.loads(dm.LinearDS(-np.eye(2), [0.0, 0.0]).to_json())
     problems = _fuzz.model_problems(_Away(), json.dumps(doc).encode())
     assert any("moves away from the goal" in p for p in problems)
+    chain = dm.TranslationChain([[50.0, 0.0]], [[1.0, 0.0]], [0.3])
+    diffeo = json.loads(dm.DiffeomorphicDS(chain, [0.0, 0.0]).to_json())
+    problems = _fuzz.model_problems(_Away(), json.dumps(diffeo).encode())  # claim via lyapunov
+    assert any("V increases along f" in p for p in problems)
     doc["model"]["a"] = [[1.0, 0.0], [0.0, 1.0]]  # what the independent oracle sees
     problems = _fuzz.model_problems(_Away(), json.dumps(doc).encode())
     assert any(p.startswith("oracle:") for p in problems)

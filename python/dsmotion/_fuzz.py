@@ -35,12 +35,12 @@ from __future__ import annotations
 import copy
 import io
 import json
-import math
 import os
 import random
 import tempfile
 import time
 import warnings
+import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -174,13 +174,18 @@ def _fitted_models() -> list[Any]:
     if hasattr(demos, "resample"):
         demos = demos.resample(60)
     out = []
-    for method, opts in (("linear", {}), ("seds", {"n_components": 3}), ("diffeo", {}),
-                         ("lmds", {"base": "linear"})):
+    for method, opts in (("linear", {}), ("seds", {"n_components": 3}),
+                         ("diffeo", {"n_translations": 15}),
+                         ("lmds", {"base": "linear", "max_points": 15})):
         if method not in available_methods():
             continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            out.append(make_learner(method, **opts).fit(demos))
+            try:
+                learner = make_learner(method, **opts)
+            except TypeError:  # an option this version does not take (small seeds are faster)
+                learner = make_learner(method)
+            out.append(learner.fit(demos))
     return out
 
 
@@ -188,11 +193,17 @@ def model_seeds(fitted: bool = True) -> list[tuple[str, str]]:
     """``(model type, JSON text)`` of every seed model file."""
     import dsmotion as dm
 
-    models = _constructed_models(dm) + (_fitted_models() if fitted else [])
     seeds = []
-    for m in models:
+    for m in _constructed_models(dm):
         text = m.to_json(metadata={"seed": True})
         seeds.append((json.loads(text)["model"]["type"], text))
+    for m in _fitted_models() if fitted else []:
+        # the fitted file, and the model trees it wraps (a fitted SEDS under its speed limit, ...)
+        doc = json.loads(m.to_json(metadata={"seed": "fitted"}))
+        spec = doc["model"]
+        while isinstance(spec, dict):
+            seeds.append((spec["type"], json.dumps({**doc, "model": spec})))
+            spec = spec.get("base") if spec.get("type") in _WRAPPERS | {"lmds"} else None
     return seeds
 
 
@@ -400,8 +411,8 @@ class Fuzzer:
                 return _set(doc, path, copy.deepcopy(other)), "splice model"
             node[key] = copy.deepcopy(other)
             return doc, "splice base"
-        if r < 0.74 and isinstance(node, list) and node:
-            n = rng.choice((1000, 1000, 10000, 10000, 100000))
+        if 0.725 <= r < 0.74 and isinstance(node, list) and node:
+            n = rng.choice((1000, 1000, 10000, 10000, 50000))
             return _set(doc, path, [node[0]] * n), f"huge array {n}"  # shared items: dumps fast
         if r < 0.86 and _is_matrix(node):
             vals, what = self._matrix(rng, node)
@@ -743,8 +754,6 @@ def model_problems(model: Any, data: bytes, n_points: int = 6) -> list[str]:
 
     ``data`` is the file's bytes: the independent NumPy oracle reads it with :mod:`json` (a file
     that the core accepts but :mod:`json` cannot parse is itself reported)."""
-    from dsmotion.errors import DsmotionError
-
     problems: list[str] = []
     try:
         doc = json.loads(data.decode("utf-8"))
@@ -757,90 +766,103 @@ def model_problems(model: Any, data: bytes, n_points: int = 6) -> list[str]:
         except Exception as exc:  # noqa: BLE001 - an oracle crash on accepted input is reported
             problems.append(f"stability_violations raised {type(exc).__name__}: {exc}"[:300])
     spec = doc.get("model") if isinstance(doc, dict) else None
-    claim = _claim(spec)
-    goal = model.goal
-    d = int(model.dim)
-    rng = np.random.default_rng(abs(hash(data)) % (2**32))
-    g = np.zeros(d) if goal is None else np.asarray(goal, dtype=np.float64)
-    scale = 1.0 + float(np.max(np.abs(g))) if g.size else 1.0
-
-    def vel(x: np.ndarray) -> np.ndarray | None:
-        try:
-            v = np.asarray(model.velocity(x), dtype=np.float64)
-        except DsmotionError:
-            return None  # a typed refusal (e.g. an overflow) is an answer
-        if v.shape != (d,):
-            problems.append(f"velocity has shape {v.shape}, expected ({d},)")
-            return None
-        if not np.all(np.isfinite(v)):
-            problems.append(f"non-finite velocity {v.tolist()} at {x.tolist()}")
-            return None
-        return v
-
     with np.errstate(all="ignore"):
-        problems += _dynamic_problems(model, vel, g, goal, claim, scale, d, rng, n_points)
+        problems += _dynamic_problems(model, _claim(spec), zlib.crc32(data), n_points)
     return problems
 
 
-def _unit(v: np.ndarray) -> tuple[np.ndarray, float]:
-    """v / ‖v‖ and ‖v‖, computed without overflow (‖v‖ may be inf for a finite v)."""
-    m = float(np.max(np.abs(v))) if v.size else 0.0
-    if m == 0.0 or not math.isfinite(m):
-        return v * 0.0, m
-    w = v / m
-    n = float(np.linalg.norm(w))
-    return w / n, m * n
+def _units(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row-wise x / ‖x‖ and ‖x‖, without overflow (a norm may be inf for a finite row)."""
+    m = np.max(np.abs(x), axis=1)
+    ok = (m > 0) & np.isfinite(m)
+    w = np.where(ok[:, None], x / np.where(ok, m, 1.0)[:, None], 0.0)
+    n = np.linalg.norm(w, axis=1)
+    u = np.where(ok[:, None], w / np.where(ok, n, 1.0)[:, None], 0.0)
+    return u, np.where(ok, m * n, m)
 
 
-def _dynamic_problems(model: Any, vel: Callable[[np.ndarray], np.ndarray | None], g: np.ndarray,
-                      goal: Any, claim: str | None, scale: float, d: int,
-                      rng: np.random.Generator, n_points: int) -> list[str]:
+def _velocities(model: Any, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Velocities of the rows of ``xs`` and a mask of the rows that answered (a typed refusal,
+    e.g. "velocity overflows", is an answer that excludes the row)."""
+    from dsmotion.errors import DsmotionError
+
+    try:
+        return np.asarray(model.velocity_batch(xs), dtype=np.float64), np.ones(len(xs), bool)
+    except DsmotionError:
+        pass
+    vs = np.zeros_like(xs)
+    ok = np.ones(len(xs), bool)
+    for i, x in enumerate(xs):
+        try:
+            vs[i] = model.velocity(x)
+        except DsmotionError:
+            ok[i] = False
+    return vs, ok
+
+
+def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int) -> list[str]:
+    """Velocities at points around the goal: finite, and downhill where stability is claimed."""
     from dsmotion.errors import DsmotionError
 
     problems: list[str] = []
-    speeds = [0.0]
-    u1, u2 = (w / np.linalg.norm(w) for w in rng.normal(size=(2, d)))
+    goal = model.goal
+    d = int(model.dim)
+    g = np.zeros(d) if goal is None else np.asarray(goal, dtype=np.float64)
+    scale = 1.0 + float(np.max(np.abs(g)))
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(n_points + 2, d))
+    u /= np.linalg.norm(u, axis=1)[:, None]
     # Four points very near the goal (inward there: the equilibrium is the goal to 1e-7 of the
     # scale), then a spread of distances.
-    points = [g + s * u * scale * 1e-7 for u in (u1, u2) for s in (1.0, -1.0)]
-    for k in range(n_points):
-        u = rng.normal(size=d)
-        points.append(g + u / np.linalg.norm(u) * scale * (0.01, 0.3, 1.0, 3.0, 30.0, 1e3)[k % 6])
-    for x in points:
-        if not np.all(np.isfinite(x)) or np.array_equal(x, g):
-            continue
-        v = vel(x)
-        if v is None:
-            continue
-        speeds.append(float(np.max(np.abs(v))))
-        if goal is None or claim is None:
-            continue
-        e_u, e_n = _unit(x - g)
-        v_u, v_n = _unit(v)
-        if e_n == 0.0:
-            continue
+    radii = np.array([1e-7, -1e-7, 1e-7, -1e-7] + [(0.01, 0.3, 1.0, 3.0, 30.0, 1e3)[k % 6]
+                                                    for k in range(n_points)])
+    dirs = np.vstack([u[0], u[0], u[1], u[1], u[2:]])
+    xs = g + dirs * (radii * scale)[:, None]
+    keep = np.all(np.isfinite(xs), axis=1) & np.any(xs != g, axis=1)
+    xs = xs[keep]
+    vs, ok = _velocities(model, xs)
+    if vs.shape != xs.shape:
+        return [f"velocity_batch returned shape {vs.shape} for {xs.shape} points"]
+    bad = ok & ~np.all(np.isfinite(vs), axis=1)
+    for i in np.flatnonzero(bad)[:2]:
+        problems.append(f"non-finite velocity {vs[i].tolist()} at {xs[i].tolist()}")
+    ok &= ~bad
+    xs, vs = xs[ok], vs[ok]
+    speeds = np.max(np.abs(vs), axis=1) if len(vs) else np.zeros(0)
+    if goal is not None and claim is not None and len(xs):
+        e_u, e_n = _units(xs - g)
+        v_u, v_n = _units(vs)
         if claim == "euclidean":
-            cos = float(e_u @ v_u)
-            if v_n == 0.0:
-                problems.append(f"second equilibrium: f = 0 at {x.tolist()} away from the goal")
-            elif cos > 1e-9:
-                problems.append(f"moves away from the goal at {x.tolist()}: cos(x-x*, f) = "
-                                f"{cos:.3g}, f = {v.tolist()}")
-        elif v_n > 0.0 and math.isfinite(e_n):
+            cos = np.sum(e_u * v_u, axis=1)
+            for i in np.flatnonzero((v_n == 0.0) & (e_n > 0))[:2]:
+                problems.append(f"second equilibrium: f = 0 at {xs[i].tolist()} away from the goal")
+            for i in np.flatnonzero((v_n > 0.0) & (cos > 1e-9))[:2]:
+                problems.append(f"moves away from the goal at {xs[i].tolist()}: cos(x-x*, f) = "
+                                f"{cos[i]:.3g}, f = {vs[i].tolist()}")
+        else:
+            # V a step ahead along f vs a step behind: the curvature terms cancel, so a
+            # difference beyond rounding means f goes uphill. (Not at the points next to the
+            # goal, where V is as small as its own rounding error.)
+            sel = (v_n > 0.0) & np.isfinite(e_n) & (e_n > 1e-3 * scale)
+            step = (1e-4 * e_n[sel])[:, None] * v_u[sel]
             try:
-                v1 = model.lyapunov(x)
-                if v1 is None:
-                    continue
-                v2 = model.lyapunov(x + 1e-6 * e_n * v_u)
+                ahead = model.lyapunov_batch(xs[sel] + step)
+                behind = model.lyapunov_batch(xs[sel] - step)
             except DsmotionError:
-                continue
-            if v2 is not None and math.isfinite(v1) and math.isfinite(v2):
-                if v2 > v1 * (1 + 1e-9) and v2 - v1 > 1e-300:
-                    problems.append(f"V increases along f at {x.tolist()}: {v1:.6g} -> {v2:.6g}")
+                ahead = behind = None
+            if ahead is not None and behind is not None:
+                a, b = np.asarray(ahead), np.asarray(behind)
+                up = np.isfinite(a) & np.isfinite(b) & (a > b * (1 + 1e-9)) & (a - b > 1e-300)
+                for i in np.flatnonzero(up)[:2]:
+                    problems.append(f"V increases along f at {xs[sel][i].tolist()}: "
+                                    f"{b[i]:.9g} (behind) -> {a[i]:.9g} (ahead)")
     if goal is not None and claim is None:  # (with a claim, the points near the goal test it)
-        v0 = vel(g.copy())
-        if v0 is not None and float(np.max(np.abs(v0))) > 1e-9 * max(1.0, max(speeds)):
-            problems.append(f"velocity at the goal is {v0.tolist()}, not zero")
+        v0, ok0 = _velocities(model, g[None, :])
+        top = max(1.0, float(np.max(speeds)) if len(speeds) else 1.0)
+        if ok0[0] and not np.all(np.isfinite(v0)):
+            problems.append(f"non-finite velocity {v0[0].tolist()} at the goal")
+        elif ok0[0] and float(np.max(np.abs(v0))) > 1e-9 * top:
+            problems.append(f"velocity at the goal is {v0[0].tolist()}, not zero")
     return problems
 
 
