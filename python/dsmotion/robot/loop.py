@@ -10,7 +10,8 @@ controller (what the user's real-time process does)
        capped at a Cartesian speed; optional speed modulation g = μ f/(‖f‖ + ε) (Def. 2.18) by
        wrapping the model in :class:`dsmotion.SpeedModulatedDS`;
     4. differential IK (:class:`~dsmotion.robot.kinematics.DifferentialIK`): q̇_ik from [v; ω_hold];
-    5. safety checks: NaN command, workspace (box and reach sphere), goal reached.
+    5. safety checks: NaN or too large a command, the model raising, workspace (box and reach
+       sphere, for the TCP and for where the ramp to zero would stop it), goal reached.
 robot side (what the Panda's controller does with the command)
     6. command transport: a *dropped* command (lost UDP packet, thesis Sec. 4.4) or a *late* one
        (the tick missed its deadline) is replaced by the previous command received;
@@ -19,18 +20,22 @@ robot side (what the Panda's controller does with the command)
     8. the joint-limit check: the stopping position q + q̇|q̇|/(2A) must stay inside the joint range
        minus a margin;
     9. the servo: q_d ← q_d + q̇ Δt, position reference q_d + ((k_v + d)/k_p) q̇ (position mode), or
-       the joint-impedance torque with bias compensation (torque mode); ``mj_step``.
+       the joint-impedance torque with bias compensation (torque mode), plus the inertia
+       feed-forward M(q) q̈; ``mj_step``.
 
 ``limiter_side="pc"`` moves the smoothing (7) before the transport (6), as when libfranka's rate
 limiter runs on the PC: a lost packet then makes the robot see a velocity step that the limiter
 never checked, and the robot's own backward-Euler check (the *reflex*) stops the arm — the failure
 the thesis describes.  With ``"robot"`` (default) the limits hold whatever is lost.
 
-Safety: a NaN command, a workspace or joint-limit violation, a reflex (limit violation), or 20
-late commands in a row (Franka's "communication constraints violation") stop the arm smoothly:
-the commanded joint velocity is ramped to zero by the rate limiter (inside the acceleration and
-jerk limits), and the reason is reported (``RunResult.stop_reason``; with ``raise_on_stop=True`` a
-:class:`~dsmotion.errors.SafetyStop` carrying the result is raised after the ramp).
+Safety: a model that raises, a NaN or too large a command, any other exception in a tick, a
+workspace or joint-limit violation (predicted: where the arm would stop), a reflex (limit
+violation), 20 late commands in a row (Franka's "communication constraints violation") or a
+contact stop the arm smoothly: the commanded joint velocity is ramped to zero by the rate limiter
+(inside the acceleration and jerk limits), the recording and events are completed and flushed,
+and the reason is reported (``RunResult.stop_reason``, :data:`SAFETY_REASONS`; with
+``raise_on_stop=True`` a :class:`~dsmotion.errors.SafetyStop` carrying the result, and chaining
+the model's exception, is raised after the ramp).  Contacts are checked during the ramp too.
 
 Clocks: ``realtime=False`` runs as fast as possible in simulated time; ``realtime=True`` keeps a
 1 kHz wall-clock schedule (deadline k = start + k·Δt, ``time.sleep`` until ``spin`` before it, then a
@@ -719,10 +724,16 @@ def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
     s̈ = minᵢ Jᵢ/|vᵢ| (A, J: the commanded limits).  Its rate profile is a trapezoid, so
     ∫s dt = 1/(2ṡ) + ṡ/(2s̈) ≤ maxᵢ |vᵢ|/(2Aᵢ) + maxᵢ Aᵢ/(2Jᵢ); the servo reference
     then ends at q_d + λ v with λ that bound plus 1.5 maxᵢ Aᵢ/Jᵢ + Δt (the limiter
-    unwinding a current acceleration, and the tick).  The returned function ``f(q_d, v)``
-    does the forward kinematics of that configuration (≈ 0.6 µs) and returns "" when the TCP
-    would stop inside the workspace box and reach sphere shrunk by ``c.stop_margin``, else a
-    description.
+    unwinding a current acceleration, and the tick).  The returned function
+    ``f(q_d, v, x0, x1, x2)`` (x: the TCP now) does the forward kinematics of that configuration
+    and returns "" when the TCP would stop inside the workspace box and reach sphere shrunk by
+    ``c.stop_margin``, else a description.
+
+    The prediction (≈ 4 µs) is skipped while the TCP is farther from that boundary than
+    2 u λ_max + 2 cm, u its speed over the last tick and λ_max the bound above at the velocity
+    limits: the ramp moves it by at most 0.73 u λ_max in the runs measured (the joint velocity
+    is scaled down along its direction, so the TCP speed does not grow while braking); the 2 cm
+    cover the servo's tracking offset.  The first call always predicts.
     """
     pm, fid = kin.model, kin.frame_id
     pdata = pm.createData()
@@ -735,10 +746,23 @@ def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
     lo0, lo1, lo2 = (float(v) + mg for v in c.workspace_lo)
     hi0, hi1, hi2 = (float(v) - mg for v in c.workspace_hi)
     rc0, rc1, rc2 = (float(v) for v in c.reach_center)
-    reach2 = (float(c.reach) - mg) ** 2
+    reach_m = float(c.reach) - mg
+    reach2 = reach_m**2
     np_abs, np_mul, np_add = np.absolute, np.multiply, np.add
+    lam_max = 0.5 * float(np.max(cmd_lim.velocity * inv_a)) + lag
+    gate_k, gate_c = 2.0 * lam_max, 0.02
+    inv_dt = 1.0 / dt
+    prev = [math.nan, math.nan, math.nan]
+    sqrt = math.sqrt
 
-    def stop_exit(q_des: np.ndarray, v: np.ndarray) -> str:
+    def stop_exit(q_des: np.ndarray, v: np.ndarray, x0: float, x1: float, x2: float) -> str:
+        d0, d1, d2 = x0 - prev[0], x1 - prev[1], x2 - prev[2]
+        prev[0], prev[1], prev[2] = x0, x1, x2
+        r0, r1, r2 = x0 - rc0, x1 - rc1, x2 - rc2
+        room = min(x0 - lo0, hi0 - x0, x1 - lo1, hi1 - x1, x2 - lo2, hi2 - x2,
+                   reach_m - sqrt(r0 * r0 + r1 * r1 + r2 * r2))
+        if room > gate_k * sqrt(d0 * d0 + d1 * d1 + d2 * d2) * inv_dt + gate_c:  # False on NaN
+            return ""
         np_abs(v, tmp)
         np_mul(tmp, inv_a, tmp)
         lam = 0.5 * float(tmp.max()) + lag
@@ -1539,7 +1563,7 @@ class ControlLoop:
                         if r0 * r0 + r1 * r1 + r2 * r2 > reach2:
                             trigger("workspace_limit", f"TCP {[round(x0, 4), round(x1, 4), round(x2, 4)]} beyond the reach sphere", True, k)
                         else:  # where would the ramp to zero end if it began now?
-                            why = stop_exit(q_des, qd_cmd)
+                            why = stop_exit(q_des, qd_cmd, x0, x1, x2)
                             if why:
                                 trigger("workspace_limit", why, True, k)
                     g0, g1, g2 = x0 - goal0, x1 - goal1, x2 - goal2
