@@ -663,6 +663,8 @@ class RunResult:
             "limits": self.limits,
             "events": self.events,
             "record_path": self.record_path,
+            "exception": (None if self.exception is None
+                          else f"{type(self.exception).__name__}: {self.exception}"),
         }
 
 
