@@ -13,7 +13,9 @@ Usage::
                                       [--write-docs docs/realistic-data.md]
 
 ``--write-docs`` replaces the part of the page between ``<!-- realistic-table:start -->`` and
-``<!-- realistic-table:end -->`` with the new table (the rest of the page is left as it is).
+``<!-- realistic-table:end -->`` with the new table, and the part between
+``<!-- realistic-cases:start -->`` and ``<!-- realistic-cases:end -->`` with the table of the cases
+(the rest of the page is left as it is).
 The same run is ``dsmotion bench realistic --out DIR``.
 """
 
@@ -25,6 +27,15 @@ import sys
 from pathlib import Path
 
 START, END = "<!-- realistic-table:start -->", "<!-- realistic-table:end -->"
+CASES_START, CASES_END = "<!-- realistic-cases:start -->", "<!-- realistic-cases:end -->"
+
+
+def _replace(text: str, start: str, end: str, body: str) -> str | None:
+    if start not in text or end not in text:
+        return None
+    before, rest = text.split(start, 1)
+    _, after = rest.split(end, 1)
+    return before + start + "\n" + body + "\n" + end + after
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -33,7 +44,7 @@ def _names(text: str | None) -> list[str] | None:
 
 def main(argv: list[str] | None = None) -> int:
     from dsmotion import __version__
-    from dsmotion.bench.realistic import run_suite, suite_markdown
+    from dsmotion.bench.realistic import cases_markdown, run_suite, suite_markdown
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="folder for results.json and table.md")
@@ -51,14 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     print(head + "\n\n" + table)
     if args.write_docs:
         page = Path(args.write_docs)
-        text = page.read_text(encoding="utf-8")
-        if START not in text or END not in text:
+        text = _replace(page.read_text(encoding="utf-8"), START, END, head + "\n\n" + table)
+        if text is None:
             print(f"{page}: no {START} ... {END} markers; not written", file=sys.stderr)
             return 1
-        before, rest = text.split(START, 1)
-        _, after = rest.split(END, 1)
-        page.write_text(before + START + "\n" + head + "\n\n" + table + "\n" + END + after, encoding="utf-8")
-        print(f"wrote the table into {page}", file=sys.stderr)
+        text = _replace(text, CASES_START, CASES_END, cases_markdown(obj["cases"])) or text
+        page.write_text(text, encoding="utf-8")
+        print(f"wrote the tables into {page}", file=sys.stderr)
     return 0
 
 

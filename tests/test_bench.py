@@ -308,14 +308,35 @@ def test_realistic_bench_from_the_cli(tmp_path, capsys):
     assert obj["methods"] == ["linear", "diffeo"] and obj["cases"] == ["reach_100hz_mm_1", "hand_s_100hz_m_3"]
     rows = {(r["method"], r["case"]): r for r in obj["rows"]}
     assert len(rows) == 4 and all(r["error"] is None for r in rows.values())
-    for case in obj["cases"]:
-        lin = rows[("linear", case)]
-        # the fixed-rate baseline needs ln(100) s to arrive: the judge fails it, with numbers
-        assert not lin["passed"] and lin["arrival_ratio"] is None and lin["final_distance"] > 0.01
-        assert rows[("diffeo", case)]["fit_seconds"] > 0
+    for r in rows.values():
+        assert r["fit_seconds"] > 0 and r["accepted"] in (True, False)
+        assert r["passed"] == (not r["failures"])
+        assert r["dtw"] > 0 and r["peak_speed_ratio"] > 0
     table = (out / "table.md").read_text()
-    assert "| reach_100hz_mm_1 | linear |" in table and "**fail**" in table
+    assert "| reach_100hz_mm_1 | linear |" in table and "| hand_s_100hz_m_3 | diffeo |" in table
     assert "cell(s) pass" in capsys.readouterr().out
+
+
+def test_realistic_bench_records_a_failing_model_with_its_numbers(tmp_path):
+    """A deliberately slow model (k = 0.2/s, no speed limit) is judged a failure, with numbers."""
+    from dsmotion.bench.realistic import run_suite
+
+    registry.register("slowlinear", "dsmotion.models.linear", "LinearBaseline",
+                      {"gain": 0.2, "speed_limit_factor": None})
+    registry.register("exploding", __name__, "ExplodingLearner", {"message": "deliberate failure"})
+    try:
+        obj = run_suite(["slowlinear", "exploding"], ["reach_100hz_m_5"], out_dir=tmp_path)
+    finally:
+        registry._REGISTRY.pop("slowlinear", None)
+        registry._REGISTRY.pop("exploding", None)
+    slow, boom = obj["rows"]
+    assert slow["error"] is None and not slow["passed"] and slow["arrival_ratio"] is None
+    assert slow["final_distance"] > 0.01 and any("no arrival" in f for f in slow["failures"])
+    assert slow["accepted"] is False and slow["fit_warning"]  # the learner's own check agrees
+    assert boom["error"] == "RuntimeError: deliberate failure" and "deliberate failure" in boom["traceback"]
+    table = (tmp_path / "table.md").read_text()
+    assert "| reach_100hz_m_5 | slowlinear | — |" in table and "**fail**" in table
+    assert "error: RuntimeError: deliberate failure" in table
 
 
 def test_realistic_bench_rejects_unknown_names(tmp_path, capsys):

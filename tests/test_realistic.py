@@ -6,10 +6,9 @@ family, every variant at least once; ~1 min on 2 cores); ``DSMOTION_REALISTIC_FU
 full grid (also ``python benches/realistic_suite.py``, which writes the table of
 docs/realistic-data.md).
 
-Not in the grid: the ``linear`` baseline ẋ = −(x − x*).  Its rate is fixed at 1/s, not fitted, so
-from a start at distance D it needs ln(100) ≈ 4.6 s to come within 1 % of D of the goal whatever the
-demonstrations' duration (1.2–4.3 s here): it cannot meet the arrival criterion on any case, and
-it fits no shape.  The suite's table still shows it, for reference.
+The ``linear`` baseline ẋ = −k(x − x*) is in the grid: with k taken from the data's time scale it
+can meet the arrival and speed criteria, although it fits no shape (the acceptance criteria do not
+judge shape; the suite's DTW column in docs/realistic-data.md shows it).
 
 Each cell checks, besides the learner's own verdict (``learner.result_.accepted``), the
 independent measurement of :func:`dsmotion.bench.realistic.measure` (own rollouts, own box
@@ -54,18 +53,18 @@ CANNOT_SUPPORT: dict[tuple[str, str], str] = {}
 #: The normal run: every method on at least two families, every variant (rate, unit, 1 demo,
 #: noise, goals, jitter, CSV) at least once.
 FAST_CELLS: list[tuple[str, str]] = [
+    ("linear", "reach_100hz_m_5_noise1"),
+    ("linear", "panda1_100hz_m_1"),
     ("seds", "reach_100hz_m_5_noise1"),
-    ("seds", "panda2_100hz_m_5"),
     ("seds", "hand_s_100hz_m_3"),
-    ("diffeo", "reach_100hz_mm_5"),
-    ("diffeo", "hand_hook_100hz_m_3"),
+    ("diffeo", "reach_1khz_mm_5"),
     ("diffeo", "panda2_1khz_m_5_jitter"),
     ("diffeo_refined", "panda1_100hz_m_1"),
-    ("diffeo_refined", "reach_100hz_m_5_goals"),
-    ("lmds", "reach_100hz_mm_1"),
+    ("diffeo_refined", "hand_hook_100hz_m_3"),
+    ("lmds", "reach_100hz_m_5_goals"),
     ("lmds", "hand_w_50hz_mm_3"),
-    ("lmds_diffeo", "reach_1khz_m_5"),
-    ("lmds_diffeo", "panda3_100hz_mm_5"),
+    ("lmds_diffeo", "reach_100hz_mm_1"),
+    ("lmds_diffeo", "hand_hook_100hz_m_3"),
 ]
 
 _ALL_CELLS = [(m, c) for m in SUITE_METHODS for c in SYNTHETIC_CASES]

@@ -64,14 +64,15 @@ __all__ = [
     "run_cell",
     "run_suite",
     "suite_markdown",
+    "cases_markdown",
 ]
 
-#: Methods judged by the suite.
-SUITE_METHODS: tuple[str, ...] = ("seds", "diffeo", "diffeo_refined", "lmds", "lmds_diffeo")
-#: Methods run for reference only (the linear baseline ẋ = −(x − x*) has a fixed rate of 1/s: it
-#: needs ln(100) ≈ 4.6 s to come within 1 % of the goal whatever the demonstrations, so it cannot
-#: meet an arrival criterion tied to their duration; it fits no shape).
-REFERENCE_METHODS: tuple[str, ...] = ("linear",)
+#: Methods judged by the suite.  ``linear`` (ẋ = −k(x − x*), k from the data's time scale) is
+#: judged too: it can meet the arrival and speed criteria, though it fits no shape (its DTW column
+#: shows it).
+SUITE_METHODS: tuple[str, ...] = ("linear", "seds", "diffeo", "diffeo_refined", "lmds", "lmds_diffeo")
+#: Methods run for reference only (none at present).
+REFERENCE_METHODS: tuple[str, ...] = ()
 
 GOAL_TOLERANCE = 0.01  #: fraction of the extent
 ARRIVAL_LIMIT = 2.0  #: times the demonstration's motion duration
@@ -393,3 +394,28 @@ def suite_markdown(obj: Mapping[str, Any]) -> str:
             f"{sum(1 for r in ok if r['fit_warning'])} | {len(rs) - len(ok)} | {_num(med, '.1f')} |"
         )
     return "\n".join(summary) + "\n\n" + "\n".join(lines)
+
+
+def cases_markdown(names: Sequence[str] | None = None) -> str:
+    """A table of the cases: family, demonstrations, rate, units, noise, goal spread, points, extent,
+    peak speed (of the noise-free twin) and motion durations."""
+    from dsmotion.data.synthetic import SYNTHETIC_CASES, make_case, synthetic_case_names
+
+    names = list(names) if names is not None else synthetic_case_names()
+    lines = ["| case | family | demos | rate | units | noise / extent | goal spread / extent | points | extent | "
+             "peak speed | motion s | description |", "|" + "---|" * 12]
+    for n in names:
+        spec = SYNTHETIC_CASES[n]
+        d = make_case(n)
+        clean = _clean_twin(n, d)
+        T = _motion_durations(clean)
+        noise = spec.params.get("noise", 0.0)
+        jn = spec.params.get("joint_noise", 0.0)
+        noise_txt = f"{noise:.1%}" if noise else (f"{jn:g} rad (joints)" if jn else "0")
+        gs = spec.params.get("goal_spread", 0.0)
+        lines.append(
+            f"| `{n}` | {spec.family} | {d.n_demos} | {spec.rate_hz:g} Hz | {spec.units} | {noise_txt} | "
+            f"{f'{gs:.1%}' if gs else '0'} | {d.n_points} | {_extent(d):.4g} {spec.units} | "
+            f"{_peak_speed(clean):.4g} {spec.units}/s | {T.min():.2f}–{T.max():.2f} | {spec.description} |"
+        )
+    return "\n".join(lines)

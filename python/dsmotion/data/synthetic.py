@@ -240,7 +240,7 @@ def reach_demonstrations(
     point at τ ∈ [0.4, 0.6] that lies 6–12 cm off the straight line (up and forward, plus a
     random sideways part of up to 3 cm), and ends at (0.55, 0.20, 0.45) m; the motion lasts
     1.2–2.0 s, with 0.3–0.6 s of rest before and after (:func:`minimum_jerk_via`).  Peak speeds are
-    0.4–0.7 m/s.
+    0.5–0.9 m/s.
 
     Parameters
     ----------
