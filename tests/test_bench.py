@@ -264,14 +264,15 @@ def test_bad_arguments():
 def test_shape_names_are_case_insensitive_and_options_reach_the_learner(tmp_path):
     obj = run_lasa_benchmark(
         "linear", "angle", tmp_path, protocols="split", workers=1, n_starts=STARTS, progress=False,
-        figures=False, method_options={"linear": {"gain": 3.0}}, metrics=["vrmse"], query_calls=100,
+        figures=False, method_options={"linear": {"gain": 3.0, "speed_limit_factor": None}}, metrics=["vrmse"],
+        query_calls=100,
     )
     assert list(obj["results"]) == ["Angle"]
     import dsmotion as dm
 
     model, meta = dm.load_model(str(tmp_path / obj["results"]["Angle"]["linear"]["split"]["model"]), with_metadata=True)
     np.testing.assert_allclose(model.params["a"], -3.0 * np.eye(2))
-    assert meta["options"] == {"gain": 3.0} and meta["train_demos"] == [0, 1, 2, 3]
+    assert meta["options"] == {"gain": 3.0, "speed_limit_factor": None} and meta["train_demos"] == [0, 1, 2, 3]
 
 
 def test_measure_query_us():
