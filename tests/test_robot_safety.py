@@ -102,8 +102,9 @@ def Recorder_events(path):
 
 
 def _check_limits(res):
-    """Commanded motion inside every limit; measured motion inside the limits × tolerance."""
-    r = res.recording
+    """Commanded motion inside every limit; measured motion inside the limits × tolerance (of a
+    RunResult or a Recording)."""
+    r = getattr(res, "recording", res)
     cmd = limit_statistics(r.qd_cmd, DT, PANDA_LIMITS, positions=r.q)
     assert cmd["velocity_violations"] == 0 and cmd["acceleration_violations"] == 0
     assert cmd["jerk_violations"] == 0 and cmd["min_joint_margin"] > 0, cmd
@@ -247,6 +248,54 @@ def test_exception_outside_the_model_ends_in_safe_stop(panda, kin, tmp_path):
     assert "LinAlgError" in res.stop_detail
     _check_recording(res, path, "tick_error")
     _check_limits(res)
+
+
+@pytest.mark.parametrize("fail_at, keep", [(20, True), (250, True), (250, False)])
+def test_exception_after_the_limiter_step_is_undone(
+    panda, kin, tmp_path, monkeypatch, fail_at, keep
+):
+    """A fault in the physics step leaves the tick half done (limiter stepped, servo reference
+    moved, feed-forward state updated): the loop puts them back to the last executed command
+    before braking — at tick 20, while accelerating at the limits (without that the command
+    jumped by two ticks' acceleration: 2.9× the jerk limit), and right after a chunk of the
+    recording was handed over (tick 250 = flush_every), also with the rows only on disk."""
+    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+    path = tmp_path / "phys.dsrec"
+    real = mujoco.mj_step
+    calls = [0]
+
+    def mj_step(m, d):
+        calls[0] += 1
+        if calls[0] == fail_at + 1:
+            raise RuntimeError("physics failed")
+        real(m, d)
+
+    monkeypatch.setattr(mujoco, "mj_step", mj_step)
+    cfg = LoopConfig(record=path, keep_in_memory=keep, soft_start=False)
+    res = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), goal), cfg).run(3.0)
+    assert (
+        res.safety_stop and res.stop_reason == "tick_error" and "physics failed" in res.stop_detail
+    )
+    rec = load_recording(path)
+    assert len(rec) == res.n_ticks and np.allclose(rec.t, np.arange(len(rec)) * DT, atol=1e-12)
+    stopping = (rec.flags & FLAG_STOPPING) != 0
+    assert int(np.argmax(stopping)) == fail_at and stopping[fail_at:].all()
+    assert [e["event"] for e in rec.events] == ["start", "stop", "end"]
+    if keep:
+        assert np.array_equal(rec.data, res.recording.data)
+    _check_limits(rec)
+
+
+def test_step_api_after_a_model_fault(panda, kin):
+    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+    loop = ControlLoop(panda, _RaiseAt(goal, 300), LoopConfig())
+    loop.start(2.0)
+    n = 0
+    while loop.step():
+        n += 1
+    res = loop.finish()
+    assert res.stop_reason == "model_error" and res.n_ticks == n + 1 > 300
+    _check_limits(res.recording)
 
 
 def test_failure_while_stopping_aborts_with_safety_stop(panda, kin, tmp_path):

@@ -1261,7 +1261,7 @@ class ControlLoop:
         prev_v[:] = self.limiter.velocity
         prev_a[:] = self.limiter.acceleration
         if self._ff is not None:
-            self._ff.prev[:] = v_prev if k >= 1 else v
+            self._ff.prev[:] = v  # the command of the last executed tick
 
     def _recover(self, k: int, deadline: int, exc: BaseException) -> bool:
         """An exception escaped tick ``k``: start the safety stop (``tick_error``) and run the
