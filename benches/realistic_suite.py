@@ -1,4 +1,5 @@
-"""The realistic-data suite: every method × every synthetic case, and the table of docs/realistic-data.md.
+"""The realistic-data suite: every method × every synthetic case, and the tables of
+docs/realistic-data.md.
 
 Each learner is fitted with its default options on each case of ``dsmotion.data.synthetic``
 (reaches, Panda joint recordings through forward kinematics, handwriting through CSV; rates,
@@ -9,8 +10,8 @@ time, the learner's own acceptance verdict and the independent one.
 
 Usage::
 
-    python benches/realistic_suite.py --out realistic-results [--workers 2] [--methods a,b] [--cases x,y]
-                                      [--write-docs docs/realistic-data.md]
+    python benches/realistic_suite.py --out realistic-results [--workers 2]
+        [--methods a,b] [--cases x,y] [--write-docs docs/realistic-data.md]
 
 ``--write-docs`` replaces the part of the page between ``<!-- realistic-table:start -->`` and
 ``<!-- realistic-table:end -->`` with the new table, and the part between
@@ -54,11 +55,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--write-docs", default=None, metavar="PAGE.md")
     args = ap.parse_args(argv)
     out = Path(args.out)
-    obj = run_suite(_names(args.methods), _names(args.cases), workers=args.workers, out_dir=out, progress=True)
+    obj = run_suite(
+        _names(args.methods), _names(args.cases), workers=args.workers, out_dir=out, progress=True
+    )
     table = suite_markdown(obj)
-    head = (f"Run {obj['created']}, dsmotion {__version__}, {platform.machine()}, {args.workers} worker(s), "
-            f"{len(obj['rows'])} cells in {obj['wall_seconds']:.0f} s (fit times are wall-clock seconds "
-            "with the cores shared by the workers).")
+    head = (
+        f"Run {obj['created']}, dsmotion {__version__}, {platform.machine()}, "
+        f"{args.workers} worker(s), {len(obj['rows'])} cells in {obj['wall_seconds']:.0f} s "
+        "(fit times are wall-clock seconds "
+        "with the cores shared by the workers)."
+    )
     print(head + "\n\n" + table)
     if args.write_docs:
         page = Path(args.write_docs)

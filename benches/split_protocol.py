@@ -38,13 +38,14 @@ import time
 import warnings
 
 import numpy as np
-
 from dsmotion.data import Demonstrations, load_lasa, single_pattern_shapes
 from dsmotion.metrics import dtw_distance, evaluate
 from dsmotion.models import make_learner
 
 #: The published SEDS figures (LPV-DS evaluation: train / test).
-PUBLISHED = {"seds": {"vrmse_train": 3.58, "vrmse_test": 6.34, "dtw_train": 2782.0, "dtw_test": 3954.0}}
+PUBLISHED = {
+    "seds": {"vrmse_train": 3.58, "vrmse_test": 6.34, "dtw_train": 2782.0, "dtw_test": 3954.0}
+}
 SUBSAMPLE = 2
 START_INDEX = 19  # the 20th retained sample (MATLAB data_(1:2,20))
 EULER_DT, EULER_TOL, EULER_MAX = 0.01, 0.1, 3000
@@ -161,10 +162,14 @@ def run_shape(shape: str, method: str, options: dict) -> dict:
         row[f"{tag}_vrmse_coord_500"] = rmse_per_coordinate(model, test2)  # = published convention
         row[f"{tag}_vrmse_coord_500_fd"] = rmse_per_coordinate(model, fd_velocities(test2))
         row[f"{tag}_vrmse_coord_500_train"] = rmse_per_coordinate(model, train2)
-        row[f"{tag}_dtw_ours_500"] = float(np.mean([
-            dtw_distance(r, tr.positions)
-            for r, tr in zip(_reproductions(model, test2), test2)
-        ]))
+        row[f"{tag}_dtw_ours_500"] = float(
+            np.mean(
+                [
+                    dtw_distance(r, tr.positions)
+                    for r, tr in zip(_reproductions(model, test2), test2)
+                ]
+            )
+        )
         row[f"{tag}_dtw_euler_first_500"] = dtw_from_index(model, test2, 0)
         row[f"{tag}_dtw_pub"] = dtw_published(model, test2)  # = published convention
         row[f"{tag}_dtw_pub_train"] = dtw_published(model, train2)
@@ -200,7 +205,11 @@ def markdown(method: str, rows: list[dict], options: dict, seeds: str | None = N
 
     pub = PUBLISHED.get(method, {})
     seeds = f", each the mean of the fits with seeds {seeds}" if seeds else ""
-    out = [f"### {method}" + (f" ({', '.join(f'{k}={v!r}' for k, v in options.items())})" if options else ""), ""]
+    out = [
+        f"### {method}"
+        + (f" ({', '.join(f'{k}={v!r}' for k, v in options.items())})" if options else ""),
+        "",
+    ]
     out += [f"Means over {len(rows)} shapes{seeds} (test demonstrations 5–7 unless marked).", ""]
     out += ["| velocity RMSE, test (mm/s) | mean |", "|---|---:|"]
     out += [f"| {label} | {mean(key):.2f} |" for key, label in COLUMNS]
@@ -210,25 +219,47 @@ def markdown(method: str, rows: list[dict], options: dict, seeds: str | None = N
     out += [f"| {label} | {mean(key):.0f} |" for key, label in DTW_COLUMNS]
     if pub:
         out.append(f"| published (LPV-DS evaluation) | {pub['dtw_test']:.0f} |")
-    out += ["", "| training demonstrations 1–4 | ours (A) | their convention (E) | published |", "|---|---:|---:|---:|"]
-    out.append(f"| velocity RMSE (mm/s) | {mean('full_ours_vrmse_train'):.2f} | "
-               f"{mean('sub2_vrmse_coord_500_train'):.2f} | {pub.get('vrmse_train', float('nan')):.2f} |")
-    out.append(f"| DTW | {mean('full_ours_dtw_train'):.0f} | {mean('sub2_dtw_pub_train'):.0f} | "
-               f"{pub.get('dtw_train', float('nan')):.0f} |")
-    out += ["", "Per shape (test): ours A → their convention E.", "",
-            "| shape | vRMSE A | vRMSE E | DTW A | DTW E | fit s (1000 / 500) |", "|---|---:|---:|---:|---:|---:|"]
+    out += [
+        "",
+        "| training demonstrations 1–4 | ours (A) | their convention (E) | published |",
+        "|---|---:|---:|---:|",
+    ]
+    out.append(
+        f"| velocity RMSE (mm/s) | {mean('full_ours_vrmse_train'):.2f} | "
+        f"{mean('sub2_vrmse_coord_500_train'):.2f} | {pub.get('vrmse_train', float('nan')):.2f} |"
+    )
+    out.append(
+        f"| DTW | {mean('full_ours_dtw_train'):.0f} | {mean('sub2_dtw_pub_train'):.0f} | "
+        f"{pub.get('dtw_train', float('nan')):.0f} |"
+    )
+    out += [
+        "",
+        "Per shape (test): ours A → their convention E.",
+        "",
+        "| shape | vRMSE A | vRMSE E | DTW A | DTW E | fit s (1000 / 500) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
-        out.append(f"| {r['shape']} | {r['full_ours_vrmse']:.2f} | {r['sub2_vrmse_coord_500']:.2f} | "
-                   f"{r['full_ours_dtw']:.0f} | {r['sub2_dtw_pub']:.0f} | {r['full_fit_s']:.1f} / {r['sub2_fit_s']:.1f} |")
+        out.append(
+            f"| {r['shape']} | {r['full_ours_vrmse']:.2f} | {r['sub2_vrmse_coord_500']:.2f} | "
+            f"{r['full_ours_dtw']:.0f} | {r['sub2_dtw_pub']:.0f} | "
+            f"{r['full_fit_s']:.1f} / {r['sub2_fit_s']:.1f} |"
+        )
     return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--shapes", default=None, help="comma-separated (default: the 26 single-pattern shapes)")
+    ap.add_argument(
+        "--shapes", default=None, help="comma-separated (default: the 26 single-pattern shapes)"
+    )
     ap.add_argument("--methods", default="seds")
     ap.add_argument("--option", action="append", default=[], metavar="METHOD.KEY=VALUE")
-    ap.add_argument("--seeds", default=None, help="comma-separated learner seeds to average over (default: one fit)")
+    ap.add_argument(
+        "--seeds",
+        default=None,
+        help="comma-separated learner seeds to average over (default: one fit)",
+    )
     args = ap.parse_args(argv)
     import ast
 
@@ -246,10 +277,16 @@ def main(argv: list[str] | None = None) -> int:
         opts = per_method.get(method, {})
         rows = []
         for s in shapes:
-            r = run_shapes_seeds(s, method, opts, [int(x) for x in args.seeds.split(",")] if args.seeds else None)
+            r = run_shapes_seeds(
+                s, method, opts, [int(x) for x in args.seeds.split(",")] if args.seeds else None
+            )
             rows.append(r)
-            print(f"{method} {s}: ours {r['full_ours_vrmse']:.2f} mm/s / {r['full_ours_dtw']:.0f}, "
-                  f"theirs {r['sub2_vrmse_coord_500']:.2f} / {r['sub2_dtw_pub']:.0f}", file=sys.stderr, flush=True)
+            print(
+                f"{method} {s}: ours {r['full_ours_vrmse']:.2f} mm/s / {r['full_ours_dtw']:.0f}, "
+                f"theirs {r['sub2_vrmse_coord_500']:.2f} / {r['sub2_dtw_pub']:.0f}",
+                file=sys.stderr,
+                flush=True,
+            )
         print(markdown(method, rows, opts, args.seeds))
         print()
     print(f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)

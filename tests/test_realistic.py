@@ -1,5 +1,6 @@
 """The realistic-data suite (issue 10): every learner on the synthetic recordings of
-``dsmotion.data.synthetic`` must pass its acceptance check, or warn where the data cannot support it.
+``dsmotion.data.synthetic`` must pass its acceptance check, or warn where the data cannot support
+it.
 
 The normal run fits a representative subset of the method × case grid (every method, every
 family, every variant at least once; ~1 min on 2 cores); ``DSMOTION_REALISTIC_FULL=1`` runs the
@@ -23,7 +24,6 @@ import re
 
 import numpy as np
 import pytest
-
 from dsmotion.bench.realistic import SUITE_METHODS, measure, run_cell
 from dsmotion.data import load_csv, save_csv
 from dsmotion.data.synthetic import (
@@ -73,7 +73,11 @@ CELLS = _ALL_CELLS if FULL else FAST_CELLS
 
 def _sim_mark(case: str) -> list[pytest.MarkDecorator]:
     if SYNTHETIC_CASES[case].needs_sim and not sim_available():
-        return [pytest.mark.skip(reason="Panda cases need mujoco and pinocchio (pip install 'dsmotion[sim]')")]
+        return [
+            pytest.mark.skip(
+                reason="Panda cases need mujoco and pinocchio (pip install 'dsmotion[sim]')"
+            )
+        ]
     return []
 
 
@@ -87,11 +91,14 @@ def _cell_params() -> list[pytest.param]:
 @pytest.mark.parametrize("method, case", _cell_params())
 def test_method_passes_acceptance_or_warns(method: str, case: str) -> None:
     row = run_cell(method, case)
-    assert row["error"] is None, f"{method} on {case} raised: {row['error']}\n{row.get('traceback', '')}"
+    assert row["error"] is None, (
+        f"{method} on {case} raised: {row['error']}\n{row.get('traceback', '')}"
+    )
     # a failed check is never silent, and a FitWarning always means a failed check
     assert row["accepted"] is not None, f"{method}: result_.accepted is missing (interfaces §3)"
     assert row["fit_warning"] == (not row["accepted"]), (
-        f"{method} on {case}: accepted={row['accepted']} but FitWarning issued={row['fit_warning']}; "
+        f"{method} on {case}: accepted={row['accepted']} but "
+        f"FitWarning issued={row['fit_warning']}; "
         f"warnings: {row['warnings']}"
     )
     if (method, case) in CANNOT_SUPPORT:
@@ -103,7 +110,8 @@ def test_method_passes_acceptance_or_warns(method: str, case: str) -> None:
     )
     assert row["passed"], (
         f"{method} on {case} is accepted by its own check but fails the independent measurement: "
-        f"{row['failures']} (arrival ratio {row['arrival_ratio']}, final distance {row['final_distance']}, "
+        f"{row['failures']} (arrival ratio {row['arrival_ratio']}, "
+        f"final distance {row['final_distance']}, "
         f"peak speed ratio {row['peak_speed_ratio']:.3g})"
     )
     # the curve warning must not fire on clean, non-self-intersecting demonstrations (issue 10)
@@ -172,7 +180,9 @@ def test_minimum_jerk_via_boundary_conditions_and_via_point() -> None:
     assert np.max(np.abs(acc[:2])) < 2e-3 * peak and np.max(np.abs(acc[-2:])) < 2e-3 * peak
     # without via points: the classic 10τ³ − 15τ⁴ + 6τ⁵
     s = tau**3 * (10 - 15 * tau + 6 * tau**2)
-    np.testing.assert_allclose(minimum_jerk_via(tau, x0, g)[0], x0 + s[:, None] * (g - x0), atol=1e-12)
+    np.testing.assert_allclose(
+        minimum_jerk_via(tau, x0, g)[0], x0 + s[:, None] * (g - x0), atol=1e-12
+    )
     # the jerk integral through the via points is smaller than that of a perturbed path through them
     jerk = np.gradient(acc, tau, axis=0)
     bump = (np.sin(np.pi * tau / tv[0]) ** 4 * (tau < tv[0]))[:, None] * 0.05
@@ -236,7 +246,9 @@ def test_cases_are_deterministic_and_named() -> None:
     assert names == list(SYNTHETIC_CASES) and len(names) == len(set(names))
     for n in names:
         spec = case_info(n)
-        assert f"_{spec.units}_" in n and spec.n_demos == int(re.search(r"_(\d+)(?:_|$)", n).group(1))
+        assert f"_{spec.units}_" in n and spec.n_demos == int(
+            re.search(r"_(\d+)(?:_|$)", n).group(1)
+        )
         assert ("1khz" in n) == (spec.rate_hz == 1000.0)
     assert parse_dataset_name("synthetic:reach_1khz_m_5") == "reach_1khz_m_5"
     assert parse_dataset_name("Angle") is None

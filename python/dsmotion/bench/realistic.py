@@ -55,22 +55,29 @@ import numpy as np
 from dsmotion.errors import InvalidInputError
 
 __all__ = [
-    "SUITE_METHODS",
-    "REFERENCE_METHODS",
-    "GOAL_TOLERANCE",
     "ARRIVAL_LIMIT",
+    "GOAL_TOLERANCE",
     "PEAK_SPEED_LIMIT",
+    "REFERENCE_METHODS",
+    "SUITE_METHODS",
+    "cases_markdown",
     "measure",
     "run_cell",
     "run_suite",
     "suite_markdown",
-    "cases_markdown",
 ]
 
 #: Methods judged by the suite.  ``linear`` (ẋ = −k(x − x*), k from the data's time scale) is
 #: judged too: it can meet the arrival and speed criteria, though it fits no shape (its DTW column
 #: shows it).
-SUITE_METHODS: tuple[str, ...] = ("linear", "seds", "diffeo", "diffeo_refined", "lmds", "lmds_diffeo")
+SUITE_METHODS: tuple[str, ...] = (
+    "linear",
+    "seds",
+    "diffeo",
+    "diffeo_refined",
+    "lmds",
+    "lmds_diffeo",
+)
 #: Methods run for reference only (none at present).
 REFERENCE_METHODS: tuple[str, ...] = ()
 
@@ -92,7 +99,9 @@ def _motion_durations(demos: Any) -> np.ndarray:
     for tr in demos:
         speed = np.linalg.norm(tr.velocities, axis=1)
         moving = np.flatnonzero(speed >= 0.01 * float(speed.max()))
-        out.append(float(tr.times[moving[-1]] - tr.times[moving[0]]) if moving.size > 1 else tr.duration)
+        out.append(
+            float(tr.times[moving[-1]] - tr.times[moving[0]]) if moving.size > 1 else tr.duration
+        )
     return np.array(out)
 
 
@@ -154,7 +163,8 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
         d_end = float(dist[-1])
         finals.append(d_end / extent if math.isfinite(d_end) else math.inf)
     ratios = [a / Tn if a is not None else None for a, Tn in zip(arrivals, T)]
-    arrival_ratio = None if any(r is None for r in ratios) else float(max(ratios))  # type: ignore[type-var]
+    reached = [r for r in ratios if r is not None]
+    arrival_ratio = float(max(reached)) if len(reached) == len(ratios) else None
     # speed in the doubled box
     lo, hi = (np.asarray(a, dtype=np.float64) for a in demos.bounding_box())
     c, half = (lo + hi) / 2, (hi - lo) / 2
@@ -170,10 +180,14 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
     # DTW per point, relative to the extent
     dtws = []
     for tr in demos:
-        idx = np.unique(np.linspace(0, tr.n_points - 1, min(tr.n_points, _DTW_POINTS)).round().astype(int))
+        idx = np.unique(
+            np.linspace(0, tr.n_points - 1, min(tr.n_points, _DTW_POINTS)).round().astype(int)
+        )
         times = tr.times[idx] - tr.times[idx[0]]
         with np.errstate(all="ignore"):
-            rep = rollout_at_times_batch(model, tr.positions[:1], [times], max_step=float(T.min()) / 200)[0]
+            rep = rollout_at_times_batch(
+                model, tr.positions[:1], [times], max_step=float(T.min()) / 200
+            )[0]
         if not np.all(np.isfinite(rep)):
             dtws.append(math.inf)
             continue
@@ -181,7 +195,9 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
     failures = []
     if arrival_ratio is None:
         late = [i for i, r in enumerate(ratios) if r is None]
-        failures.append(f"no arrival within {ARRIVAL_LIMIT:g}x the motion duration from demo start(s) {late}")
+        failures.append(
+            f"no arrival within {ARRIVAL_LIMIT:g}x the motion duration from demo start(s) {late}"
+        )
     elif arrival_ratio > ARRIVAL_LIMIT:
         failures.append(f"arrival ratio {arrival_ratio:.3g} > {ARRIVAL_LIMIT:g}")
     fd = float(max(finals))
@@ -207,7 +223,9 @@ def _warning_text(w: warnings.WarningMessage) -> str:
     return f"{w.category.__name__}: {' '.join(str(w.message).split())}"
 
 
-def run_cell(method: str, case: str, options: Mapping[str, Any] | None = None, seed: int = 0) -> dict[str, Any]:
+def run_cell(
+    method: str, case: str, options: Mapping[str, Any] | None = None, seed: int = 0
+) -> dict[str, Any]:
     """Fit ``method`` (default options, updated by ``options``) on ``case`` and measure it.
 
     Never raises for a failure of the method: ``error`` is set instead.
@@ -223,8 +241,16 @@ def run_cell(method: str, case: str, options: Mapping[str, Any] | None = None, s
     from dsmotion.data.synthetic import make_case
     from dsmotion.models import make_learner
 
-    row: dict[str, Any] = {"method": method, "case": case, "error": None, "warnings": [], "fit_warning": False,
-                           "accepted": None, "learner_failures": [], "fit_seconds": None}
+    row: dict[str, Any] = {
+        "method": method,
+        "case": case,
+        "error": None,
+        "warnings": [],
+        "fit_warning": False,
+        "accepted": None,
+        "learner_failures": [],
+        "fit_seconds": None,
+    }
     try:
         demos = make_case(case)
         learner = make_learner(method, **dict(options or {}))
@@ -315,16 +341,25 @@ def run_suite(
     def done(row: dict[str, Any]) -> None:
         rows[(row["method"], row["case"])] = row
         if progress:
-            state = row["error"] or ("pass" if row.get("passed") else "FAIL " + "; ".join(row.get("failures", [])))
-            print(f"[{len(rows)}/{len(cells)}] {row['method']} × {row['case']}: {state}", file=sys.stderr, flush=True)
+            state = row["error"] or (
+                "pass" if row.get("passed") else "FAIL " + "; ".join(row.get("failures", []))
+            )
+            print(
+                f"[{len(rows)}/{len(cells)}] {row['method']} × {row['case']}: {state}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     if workers == 1:
         for m, c in cells:
             done(run_cell(m, c))
     else:
-        ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
-                                          else "spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_limit_threads) as ex:
+        ctx = multiprocessing.get_context(
+            "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        )
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=_limit_threads
+        ) as ex:
             futs = [ex.submit(run_cell, m, c) for m, c in cells]
             for f in as_completed(futs):
                 done(f.result())
@@ -341,7 +376,9 @@ def run_suite(
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "results.json", json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n")
+        atomic_write_text(
+            out / "results.json", json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n"
+        )
         atomic_write_text(out / "table.md", suite_markdown(obj) + "\n")
     return obj
 
@@ -365,8 +402,18 @@ def _short_warnings(row: Mapping[str, Any]) -> str:
 
 def suite_markdown(obj: Mapping[str, Any]) -> str:
     """The method × case table (one row per cell, grouped by case) and a per-method summary."""
-    head = ["case", "method", "arrival / T", "final dist / extent", "peak speed ratio", "DTW / pt / extent",
-            "accepted", "judge", "warnings", "fit s"]
+    head = [
+        "case",
+        "method",
+        "arrival / T",
+        "final dist / extent",
+        "peak speed ratio",
+        "DTW / pt / extent",
+        "accepted",
+        "judge",
+        "warnings",
+        "fit s",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     by_case: dict[str, list[Mapping[str, Any]]] = {}
     for r in obj["rows"]:
@@ -374,36 +421,53 @@ def suite_markdown(obj: Mapping[str, Any]) -> str:
     for case, rows in by_case.items():
         for r in rows:
             if r.get("error"):
-                cells = [case, r["method"], "error: " + r["error"].replace("|", "/")[:80]] + [""] * (len(head) - 3)
+                cells = [case, r["method"], "error: " + r["error"].replace("|", "/")[:80]] + [
+                    ""
+                ] * (len(head) - 3)
             else:
                 cells = [
-                    case, r["method"], _num(r["arrival_ratio"], ".2f"), _num(r["final_distance"], ".2e"),
-                    _num(r["peak_speed_ratio"], ".2f"), _num(r["dtw"], ".2e"),
+                    case,
+                    r["method"],
+                    _num(r["arrival_ratio"], ".2f"),
+                    _num(r["final_distance"], ".2e"),
+                    _num(r["peak_speed_ratio"], ".2f"),
+                    _num(r["dtw"], ".2e"),
                     {None: "—", True: "yes", False: "**no**"}[r["accepted"]],
-                    "pass" if r["passed"] else "**fail**", _short_warnings(r), _num(r["fit_seconds"], ".1f"),
+                    "pass" if r["passed"] else "**fail**",
+                    _short_warnings(r),
+                    _num(r["fit_seconds"], ".1f"),
                 ]
             lines.append("| " + " | ".join(cells) + " |")
-    summary = ["| method | cells | judge pass | accepted | FitWarning | errors | median fit s |", "|---|---|---|---|---|---|---|"]
+    summary = [
+        "| method | cells | judge pass | accepted | FitWarning | errors | median fit s |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for m in obj["methods"]:
         rs = [r for r in obj["rows"] if r["method"] == m]
         ok = [r for r in rs if not r.get("error")]
         fits = sorted(r["fit_seconds"] for r in ok if r.get("fit_seconds") is not None)
         med = fits[len(fits) // 2] if fits else None
+        n_pass = sum(1 for r in ok if r["passed"])
+        n_acc = sum(1 for r in ok if r["accepted"])
+        n_warn = sum(1 for r in ok if r["fit_warning"])
         summary.append(
-            f"| {m} | {len(rs)} | {sum(1 for r in ok if r['passed'])} | {sum(1 for r in ok if r['accepted'])} | "
-            f"{sum(1 for r in ok if r['fit_warning'])} | {len(rs) - len(ok)} | {_num(med, '.1f')} |"
+            f"| {m} | {len(rs)} | {n_pass} | {n_acc} | {n_warn} | {len(rs) - len(ok)} | "
+            f"{_num(med, '.1f')} |"
         )
     return "\n".join(summary) + "\n\n" + "\n".join(lines)
 
 
 def cases_markdown(names: Sequence[str] | None = None) -> str:
-    """A table of the cases: family, demonstrations, rate, units, noise, goal spread, points, extent,
-    peak speed (of the noise-free twin) and motion durations."""
+    """A table of the cases: family, demonstrations, rate, units, noise, goal spread, points,
+    extent, peak speed (of the noise-free twin) and motion durations."""
     from dsmotion.data.synthetic import SYNTHETIC_CASES, make_case, synthetic_case_names
 
     names = list(names) if names is not None else synthetic_case_names()
-    lines = ["| case | family | demos | rate | units | noise / extent | goal spread / extent | points | extent | "
-             "peak speed | motion s | description |", "|" + "---|" * 12]
+    lines = [
+        "| case | family | demos | rate | units | noise / extent | goal spread / extent | points "
+        "| extent | peak speed | motion s | description |",
+        "|" + "---|" * 12,
+    ]
     for n in names:
         spec = SYNTHETIC_CASES[n]
         d = make_case(n)
@@ -413,9 +477,11 @@ def cases_markdown(names: Sequence[str] | None = None) -> str:
         jn = spec.params.get("joint_noise", 0.0)
         noise_txt = f"{noise:.1%}" if noise else (f"{jn:g} rad (joints)" if jn else "0")
         gs = spec.params.get("goal_spread", 0.0)
-        lines.append(
-            f"| `{n}` | {spec.family} | {d.n_demos} | {spec.rate_hz:g} Hz | {spec.units} | {noise_txt} | "
-            f"{f'{gs:.1%}' if gs else '0'} | {d.n_points} | {_extent(d):.4g} {spec.units} | "
-            f"{_peak_speed(clean):.4g} {spec.units}/s | {T.min():.2f}–{T.max():.2f} | {spec.description} |"
-        )
+        u = spec.units
+        cells = [
+            f"`{n}`", spec.family, str(d.n_demos), f"{spec.rate_hz:g} Hz", u, noise_txt,
+            f"{gs:.1%}" if gs else "0", str(d.n_points), f"{_extent(d):.4g} {u}",
+            f"{_peak_speed(clean):.4g} {u}/s", f"{T.min():.2f}–{T.max():.2f}", spec.description,
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

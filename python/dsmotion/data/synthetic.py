@@ -35,12 +35,13 @@ and ``tests/test_realistic.py`` run every learner on them):
 
 Variants (the case name says which): sampling rate ``100hz`` / ``1khz`` / ``50hz``; units ``m`` /
 ``mm`` (a ``mm`` case is its ``m`` twin times 1000, same seed, so the two differ by the unit
-only); 1 or 5 demonstrations; ``noise<p>``: white Gaussian position noise whose standard deviation is a
-fraction of the data's extent (``noise1`` = 1 %, ``noise01`` = 0.1 %, ``noise02`` = 0.2 %) on every
-sample, rests included, with velocities then estimated from the noisy positions; ``goals``: each
-demonstration ends at its own goal, up to 0.5 % of the extent from the nominal one (the set's goal
-is the mean of the final points); ``jitter``: encoder noise on the recorded joint angles
-(Panda), 2·10⁻⁵ rad, about 0.02 mm at the TCP, which makes the resting ends jitter.
+only); 1, 3 or 5 demonstrations; ``noise<p>``: white Gaussian position noise whose standard
+deviation is a fraction of the data's extent (``noise1`` = 1 %, ``noise01`` = 0.1 %,
+``noise02`` = 0.2 %) on every sample, rests included, with velocities then estimated from the
+noisy positions; ``goals``: each demonstration ends at its own goal, 0.25–0.5 % of the extent from
+the nominal one (the set's goal is the mean of the final points); ``jitter``: encoder noise on the
+recorded joint angles (Panda), 2·10⁻⁵ rad, tens of micrometres at the TCP, which makes the resting
+ends jitter.
 
 The *extent* of a case is the largest side of the bounding box of all its positions
 (``dsmotion.models._prepare.data_scale``), the length every tolerance is relative to.
@@ -71,20 +72,20 @@ from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidInputError, InvalidParameterError
 
 __all__ = [
-    "CaseSpec",
-    "SYNTHETIC_CASES",
     "DATASET_PREFIX",
-    "minimum_jerk_via",
-    "reach_demonstrations",
-    "panda_demonstrations",
+    "SYNTHETIC_CASES",
+    "CaseSpec",
+    "case_info",
+    "data_extent",
     "handwriting_demonstrations",
+    "make_case",
+    "minimum_jerk_via",
+    "panda_demonstrations",
+    "parse_dataset_name",
+    "reach_demonstrations",
     "sim_available",
     "synthetic_case_names",
-    "make_case",
     "synthetic_cases",
-    "case_info",
-    "parse_dataset_name",
-    "data_extent",
 ]
 
 #: Prefix of synthetic dataset names where a LASA shape name is accepted: ``synthetic:<case>``.
@@ -132,9 +133,14 @@ def minimum_jerk_via(
     """
     x0 = np.atleast_1d(np.asarray(start, dtype=np.float64))
     g = np.atleast_1d(np.asarray(goal, dtype=np.float64))
-    if x0.ndim != 1 or g.shape != x0.shape or not (np.all(np.isfinite(x0)) and np.all(np.isfinite(g))):
+    if (
+        x0.ndim != 1
+        or g.shape != x0.shape
+        or not (np.all(np.isfinite(x0)) and np.all(np.isfinite(g)))
+    ):
         raise InvalidParameterError(
-            f"invalid parameters `start`/`goal`: need two finite (d,) arrays, got shapes {x0.shape}, {g.shape}"
+            "invalid parameters `start`/`goal`: need two finite (d,) arrays, "
+            f"got shapes {x0.shape}, {g.shape}"
         )
     d = x0.shape[0]
     if via_points is None:
@@ -145,10 +151,13 @@ def minimum_jerk_via(
         tv = np.atleast_1d(np.asarray(via_times, dtype=np.float64))
     if V.shape[1:] != (d,) or tv.shape != (V.shape[0],) or not np.all(np.isfinite(V)):
         raise InvalidParameterError(
-            f"invalid parameters `via_points`/`via_times`: need (m, {d}) and (m,), got {V.shape}, {tv.shape}"
+            f"invalid parameters `via_points`/`via_times`: need (m, {d}) and (m,), "
+            f"got {V.shape}, {tv.shape}"
         )
     if tv.size and not (np.all(tv > 0) and np.all(tv < 1) and np.all(np.diff(tv) > 0)):
-        raise InvalidParameterError(f"invalid parameter `via_times`: {tv.tolist()} (strictly increasing, in (0, 1))")
+        raise InvalidParameterError(
+            f"invalid parameter `via_times`: {tv.tolist()} (strictly increasing, in (0, 1))"
+        )
     m = tv.shape[0]
     # Unknowns: a3, a4, a5, c_1..c_m.  Equations: x(1), x'(1), x''(1), x(tau_j).
     A = np.zeros((3 + m, 3 + m))
@@ -188,20 +197,34 @@ def _times(total: float, rate_hz: float) -> np.ndarray:
 
 
 def _check_rate(rate_hz: Any) -> float:
-    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise InvalidParameterError(f"invalid parameter `rate_hz`: {rate_hz!r} (need a finite number > 0)")
+    if (
+        isinstance(rate_hz, bool)
+        or not isinstance(rate_hz, (int, float))
+        or not (math.isfinite(rate_hz) and rate_hz > 0)
+    ):
+        raise InvalidParameterError(
+            f"invalid parameter `rate_hz`: {rate_hz!r} (need a finite number > 0)"
+        )
     return float(rate_hz)
 
 
 def _check_fraction(name: str, value: Any, hi: float = 0.05) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value <= hi):
-        raise InvalidParameterError(f"invalid parameter `{name}`: {value!r} (need a number in [0, {hi}])")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {value!r} (need a number in [0, {hi}])"
+        )
     return float(value)
 
 
 def _check_scale(scale: Any) -> float:
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
-        raise InvalidParameterError(f"invalid parameter `scale`: {scale!r} (need a finite number > 0)")
+    if (
+        isinstance(scale, bool)
+        or not isinstance(scale, (int, float))
+        or not (math.isfinite(scale) and scale > 0)
+    ):
+        raise InvalidParameterError(
+            f"invalid parameter `scale`: {scale!r} (need a finite number > 0)"
+        )
     return float(scale)
 
 
@@ -211,7 +234,9 @@ def _check_n(n_demos: Any) -> int:
     return n_demos
 
 
-def _add_noise(positions: list[np.ndarray], noise: float, rng: np.random.Generator) -> list[np.ndarray]:
+def _add_noise(
+    positions: list[np.ndarray], noise: float, rng: np.random.Generator
+) -> list[np.ndarray]:
     """White Gaussian noise of standard deviation ``noise`` × the clean data's extent."""
     if noise == 0:
         return positions
@@ -293,7 +318,9 @@ def reach_demonstrations(
     if noise > 0:
         noisy = _add_noise(positions, noise, rng)
         return Demonstrations.from_arrays(noisy, times_list=times, labels=labels)
-    return Demonstrations.from_arrays(positions, times_list=times, velocities_list=velocities, labels=labels)
+    return Demonstrations.from_arrays(
+        positions, times_list=times, velocities_list=velocities, labels=labels
+    )
 
 
 def sim_available() -> bool:
@@ -306,7 +333,9 @@ def _panda_recordings(pattern: int, n_demos: int, seed: int) -> tuple[Any, ...]:
     from dsmotion.robot.demos import record_demonstrations
     from dsmotion.robot.panda import build_panda
 
-    return tuple(record_demonstrations(build_panda(), pattern, n_demos=n_demos, seed=seed, hold=0.5))
+    return tuple(
+        record_demonstrations(build_panda(), pattern, n_demos=n_demos, seed=seed, hold=0.5)
+    )
 
 
 def panda_demonstrations(
@@ -366,11 +395,17 @@ def panda_demonstrations(
     scale = _check_scale(scale)
     k = 1000.0 / rate
     if abs(k - round(k)) > 1e-9 or round(k) < 1:
-        raise InvalidParameterError(f"invalid parameter `rate_hz`: {rate_hz!r} (need 1000 / k for an integer k)")
+        raise InvalidParameterError(
+            f"invalid parameter `rate_hz`: {rate_hz!r} (need 1000 / k for an integer k)"
+        )
     if not (isinstance(joint_noise, (int, float)) and 0 <= joint_noise <= 1e-2):
-        raise InvalidParameterError(f"invalid parameter `joint_noise`: {joint_noise!r} (need [0, 0.01] rad)")
+        raise InvalidParameterError(
+            f"invalid parameter `joint_noise`: {joint_noise!r} (need [0, 0.01] rad)"
+        )
     if not (isinstance(rest_before, (int, float)) and 0 <= rest_before <= 10):
-        raise InvalidParameterError(f"invalid parameter `rest_before`: {rest_before!r} (need [0, 10] s)")
+        raise InvalidParameterError(
+            f"invalid parameter `rest_before`: {rest_before!r} (need [0, 10] s)"
+        )
     recs = _panda_recordings(int(pattern), n_demos, int(seed))
     rng = np.random.default_rng([29, int(seed)])
     out = []
@@ -394,7 +429,9 @@ def panda_demonstrations(
 
 
 #: Handwriting-like strokes [m]: start, via points (with their times), goal.
-_STROKES: dict[str, tuple[tuple[float, float], list[tuple[float, float]], list[float], tuple[float, float]]] = {
+_STROKES: dict[
+    str, tuple[tuple[float, float], list[tuple[float, float]], list[float], tuple[float, float]]
+] = {
     "s": ((0.16, 0.20), [(0.03, 0.16), (0.14, 0.07)], [0.33, 0.66], (0.0, 0.0)),
     "hook": ((0.0, 0.20), [(0.17, 0.15), (0.12, 0.02)], [0.4, 0.75], (0.0, 0.0)),
     "w": ((0.0, 0.18), [(0.05, 0.02), (0.10, 0.12), (0.15, 0.02)], [0.25, 0.5, 0.75], (0.20, 0.16)),
@@ -438,7 +475,9 @@ def handwriting_demonstrations(
     from dsmotion.data.io import load_csv, save_csv
 
     if stroke not in _STROKES:
-        raise InvalidParameterError(f"invalid parameter `stroke`: {stroke!r} (expected one of {sorted(_STROKES)})")
+        raise InvalidParameterError(
+            f"invalid parameter `stroke`: {stroke!r} (expected one of {sorted(_STROKES)})"
+        )
     n_demos = _check_n(n_demos)
     rate = _check_rate(rate_hz)
     scale = _check_scale(scale)
@@ -456,7 +495,9 @@ def handwriting_demonstrations(
         positions.append(p * scale)
         times.append(t)
     labels = [f"{stroke}_{i}" for i in range(n_demos)]
-    clean = Demonstrations.from_arrays(positions, times_list=times, labels=labels, goal=np.array(goal) * scale)
+    clean = Demonstrations.from_arrays(
+        positions, times_list=times, labels=labels, goal=np.array(goal) * scale
+    )
 
     def roundtrip(folder: Path) -> Demonstrations:
         path = folder / f"hand_{stroke}.csv"
@@ -514,7 +555,11 @@ class CaseSpec:
 
     def build(self) -> Demonstrations:
         """Generate the case (not cached; :func:`make_case` caches)."""
-        gen = {"reach": reach_demonstrations, "panda": panda_demonstrations, "hand": handwriting_demonstrations}
+        gen = {
+            "reach": reach_demonstrations,
+            "panda": panda_demonstrations,
+            "hand": handwriting_demonstrations,
+        }
         return gen[self.family](**self.params)
 
 
@@ -538,29 +583,115 @@ SYNTHETIC_CASES: dict[str, CaseSpec] = {
     for c in (
         _reach("reach_1khz_m_5", "5 reaches, 1 kHz, metres", n_demos=5, rate_hz=1000.0, seed=1),
         _reach("reach_100hz_m_5", "5 reaches, 100 Hz, metres", n_demos=5, rate_hz=100.0, seed=1),
-        _reach("reach_1khz_mm_5", "reach_1khz_m_5 in millimetres", n_demos=5, rate_hz=1000.0, scale=_MM, seed=1),
-        _reach("reach_100hz_mm_5", "reach_100hz_m_5 in millimetres", n_demos=5, rate_hz=100.0, scale=_MM, seed=1),
+        _reach(
+            "reach_1khz_mm_5",
+            "reach_1khz_m_5 in millimetres",
+            n_demos=5,
+            rate_hz=1000.0,
+            scale=_MM,
+            seed=1,
+        ),
+        _reach(
+            "reach_100hz_mm_5",
+            "reach_100hz_m_5 in millimetres",
+            n_demos=5,
+            rate_hz=100.0,
+            scale=_MM,
+            seed=1,
+        ),
         _reach("reach_1khz_m_1", "1 reach, 1 kHz, metres", n_demos=1, rate_hz=1000.0, seed=2),
-        _reach("reach_100hz_mm_1", "1 reach, 100 Hz, millimetres", n_demos=1, rate_hz=100.0, scale=_MM, seed=2),
-        _reach("reach_100hz_m_5_noise1", "5 reaches, 100 Hz, noise 1 % of the extent",
-               n_demos=5, rate_hz=100.0, noise=0.01, seed=3),
-        _reach("reach_1khz_m_5_noise01", "5 reaches, 1 kHz, noise 0.1 % of the extent",
-               n_demos=5, rate_hz=1000.0, noise=0.001, seed=3),
-        _reach("reach_100hz_m_5_goals", "5 reaches, 100 Hz, goals up to 0.5 % of the extent apart",
-               n_demos=5, rate_hz=100.0, goal_spread=0.005, seed=4),
-        _reach("reach_1khz_mm_5_goals_noise02", "5 reaches, 1 kHz, mm, goals 0.5 % apart, noise 0.2 %",
-               n_demos=5, rate_hz=1000.0, scale=_MM, goal_spread=0.005, noise=0.002, seed=5),
-        _panda("panda1_1khz_m_5", "Panda pattern 1, 5 demos, 1 kHz, metres", pattern=1, n_demos=5, rate_hz=1000.0),
-        _panda("panda2_100hz_m_5", "Panda pattern 2, 5 demos, 100 Hz, metres", pattern=2, n_demos=5, rate_hz=100.0),
-        _panda("panda3_100hz_mm_5", "Panda pattern 3, 5 demos, 100 Hz, millimetres",
-               pattern=3, n_demos=5, rate_hz=100.0, scale=_MM),
-        _panda("panda1_100hz_m_1", "Panda pattern 1, 1 demo, 100 Hz, metres", pattern=1, n_demos=1, rate_hz=100.0),
-        _panda("panda2_1khz_m_5_jitter", "Panda pattern 2, 5 demos, 1 kHz, encoder noise 2e-5 rad",
-               pattern=2, n_demos=5, rate_hz=1000.0, joint_noise=2e-5),
+        _reach(
+            "reach_100hz_mm_1",
+            "1 reach, 100 Hz, millimetres",
+            n_demos=1,
+            rate_hz=100.0,
+            scale=_MM,
+            seed=2,
+        ),
+        _reach(
+            "reach_100hz_m_5_noise1",
+            "5 reaches, 100 Hz, noise 1 % of the extent",
+            n_demos=5,
+            rate_hz=100.0,
+            noise=0.01,
+            seed=3,
+        ),
+        _reach(
+            "reach_1khz_m_5_noise01",
+            "5 reaches, 1 kHz, noise 0.1 % of the extent",
+            n_demos=5,
+            rate_hz=1000.0,
+            noise=0.001,
+            seed=3,
+        ),
+        _reach(
+            "reach_100hz_m_5_goals",
+            "5 reaches, 100 Hz, goals up to 0.5 % of the extent apart",
+            n_demos=5,
+            rate_hz=100.0,
+            goal_spread=0.005,
+            seed=4,
+        ),
+        _reach(
+            "reach_1khz_mm_5_goals_noise02",
+            "5 reaches, 1 kHz, mm, goals 0.5 % apart, noise 0.2 %",
+            n_demos=5,
+            rate_hz=1000.0,
+            scale=_MM,
+            goal_spread=0.005,
+            noise=0.002,
+            seed=5,
+        ),
+        _panda(
+            "panda1_1khz_m_5",
+            "Panda pattern 1, 5 demos, 1 kHz, metres",
+            pattern=1,
+            n_demos=5,
+            rate_hz=1000.0,
+        ),
+        _panda(
+            "panda2_100hz_m_5",
+            "Panda pattern 2, 5 demos, 100 Hz, metres",
+            pattern=2,
+            n_demos=5,
+            rate_hz=100.0,
+        ),
+        _panda(
+            "panda3_100hz_mm_5",
+            "Panda pattern 3, 5 demos, 100 Hz, millimetres",
+            pattern=3,
+            n_demos=5,
+            rate_hz=100.0,
+            scale=_MM,
+        ),
+        _panda(
+            "panda1_100hz_m_1",
+            "Panda pattern 1, 1 demo, 100 Hz, metres",
+            pattern=1,
+            n_demos=1,
+            rate_hz=100.0,
+        ),
+        _panda(
+            "panda2_1khz_m_5_jitter",
+            "Panda pattern 2, 5 demos, 1 kHz, encoder noise 2e-5 rad",
+            pattern=2,
+            n_demos=5,
+            rate_hz=1000.0,
+            joint_noise=2e-5,
+        ),
         _hand("hand_s_100hz_m_3", "handwriting 'S', 3 demos, 100 Hz, metres, via CSV", stroke="s"),
-        _hand("hand_hook_100hz_m_3", "handwriting hook, 3 demos, 100 Hz, metres, via CSV", stroke="hook"),
-        _hand("hand_w_50hz_mm_3", "handwriting 'W', 3 demos, 50 Hz, millimetres, via CSV",
-              stroke="w", rate_hz=50.0, scale=_MM),
+        _hand(
+            "hand_hook_100hz_m_3",
+            "handwriting hook, 3 demos, 100 Hz, metres, via CSV",
+            stroke="hook",
+        ),
+        _hand(
+            "hand_w_50hz_mm_3",
+            "handwriting 'W', 3 demos, 50 Hz, millimetres, via CSV",
+            stroke="w",
+            rate_hz=50.0,
+            scale=_MM,
+        ),
     )
 }
 
@@ -588,7 +719,7 @@ def case_info(name: str) -> CaseSpec:
     """
     if not isinstance(name, str):
         raise InvalidInputError(f"a synthetic case name must be a str, got {type(name).__name__}")
-    key = name[len(DATASET_PREFIX):] if name.startswith(DATASET_PREFIX) else name
+    key = name.removeprefix(DATASET_PREFIX)
     try:
         return SYNTHETIC_CASES[key]
     except KeyError:
@@ -597,7 +728,7 @@ def case_info(name: str) -> CaseSpec:
         ) from None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cached(name: str) -> Demonstrations:
     return SYNTHETIC_CASES[name].build()
 
@@ -618,7 +749,9 @@ def make_case(name: str) -> Demonstrations:
     return _cached(case_info(name).name)
 
 
-def synthetic_cases(names: Any = None, include_sim: bool | None = None) -> dict[str, Demonstrations]:
+def synthetic_cases(
+    names: Any = None, include_sim: bool | None = None
+) -> dict[str, Demonstrations]:
     """Name → Demonstrations for the given cases (default: every case, see
     :func:`synthetic_case_names`)."""
     if names is None:
