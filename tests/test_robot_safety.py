@@ -8,8 +8,9 @@ the machine's load) with fixed seeds, and checks the same three things:
   the stop and the whole ramp; events ``start``, ``stop`` with the reason, ``end``) and equal
   to what the run returned;
 * the limits (:func:`dsmotion.robot.limits.limit_statistics`): the commanded joint motion
-  (``qd_cmd``, what the robot executes) within every Panda limit — joint range, velocity,
-  backward-Euler acceleration and jerk — to rounding (1e-9); the measured joint motion (``qd``,
+  (``qd_cmd``, what the robot executes, and the servo reference ``q_des``) within every Panda
+  limit — joint range, velocity, backward-Euler acceleration and jerk — to rounding (1e-9); the
+  measured joint motion (``qd``,
   the simulated arm) within the joint range and within the limits times the tolerances of
   ``docs/robot.md`` §4 (:data:`MEASURED_TOLERANCE`: the limits themselves — the command uses
   0.98× the limits and the servo's inertia feed-forward keeps the tracking error inside the 2 %
@@ -86,16 +87,16 @@ def _check_recording(res, path, reason):
     assert np.array_equal(rec.data, res.recording.data)
     assert np.allclose(rec.t, np.arange(len(rec)) * DT, rtol=0, atol=1e-12)  # no row missing
     kinds = [e["event"] for e in rec.events]
-    assert kinds[0] == "start" and kinds[-1] == "end" and kinds.count("stop") == 1, kinds
+    assert kinds == ["start", "stop", "end"], kinds
     stop = rec.events[kinds.index("stop")]
     assert stop["detail"].startswith(reason + ":")
     assert rec.events == json.loads(json.dumps(res.events))
     # the events file is whole JSON lines, flushed
-    lines = Recorder_events(path)
+    lines = _events_lines(path)
     assert len(lines) == len(kinds)
 
 
-def Recorder_events(path):
+def _events_lines(path):
     text = (path.parent / (path.name + ".events.jsonl")).read_text(encoding="utf-8")
     assert text.endswith("\n")
     return [json.loads(line) for line in text.splitlines()]
@@ -105,7 +106,7 @@ def _check_limits(res):
     """Commanded motion inside every limit; measured motion inside the limits × tolerance (of a
     RunResult or a Recording)."""
     r = getattr(res, "recording", res)
-    cmd = limit_statistics(r.qd_cmd, DT, PANDA_LIMITS, positions=r.q)
+    cmd = limit_statistics(r.qd_cmd, DT, PANDA_LIMITS, positions=r.q_des)  # commanded positions
     assert cmd["velocity_violations"] == 0 and cmd["acceleration_violations"] == 0
     assert cmd["jerk_violations"] == 0 and cmd["min_joint_margin"] > 0, cmd
     meas = limit_statistics(r.qd, DT, PANDA_LIMITS, positions=r.q)
