@@ -290,13 +290,16 @@ def test_speed_limited_model_files(tmp_path):
     assert type(back) is dm.SpeedLimitedDS and back.max_speed == 0.5
     assert type(back.base) is dm.SEDSModel
     doc = json.loads(p.read_text())
-    assert doc["model"]["type"] == "speed_limited" and set(doc["model"]) == {"type", "base", "max_speed"}
+    assert doc["model"]["type"] == "speed_limited"
+    assert set(doc["model"]) == {"type", "base", "max_speed"}
     bad = {
         "zero": dict(doc["model"], max_speed=0.0),
         "negative": dict(doc["model"], max_speed=-2.0),
         "missing": {k: v for k, v in doc["model"].items() if k != "max_speed"},
         "extra": dict(doc["model"], floor=1.0),
-        "unstable_base": dict(doc["model"], base=dict(doc["model"]["base"], a=[I2.tolist(), I2.tolist()])),
+        "unstable_base": dict(
+            doc["model"], base=dict(doc["model"]["base"], a=[I2.tolist(), I2.tolist()])
+        ),
     }
     for name, model in bad.items():
         q = tmp_path / f"{name}.json"

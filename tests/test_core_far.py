@@ -14,8 +14,13 @@ A2 = [[-1.0, 2.0], [-2.0, -1.0]]
 
 
 def seds():
-    return dm.SEDSModel(priors=[0.5, 0.5], means=[[0.0, 0.0], [1.0, 1.0]], covariances=[I2, 2 * I2],
-                        a=[-I2, A2], goal=[0.0, 0.0])
+    return dm.SEDSModel(
+        priors=[0.5, 0.5],
+        means=[[0.0, 0.0], [1.0, 1.0]],
+        covariances=[I2, 2 * I2],
+        a=[-I2, A2],
+        goal=[0.0, 0.0],
+    )
 
 
 def test_seds_jacobian_far_away_is_finite():
@@ -36,8 +41,13 @@ def test_seds_responsibilities_far_away_are_finite():
 def test_responsibility_ties_far_away_keep_the_priors():
     # equal quadratic forms (same covariance, x equidistant from both means): the weights are the
     # normalised priors even where ‖x − μ‖² overflows
-    m = dm.SEDSModel(priors=[0.25, 0.75], means=[[1.0, 0.0], [-1.0, 0.0]], covariances=[I2, I2],
-                     a=[-I2, -I2], goal=[0.0, 0.0])
+    m = dm.SEDSModel(
+        priors=[0.25, 0.75],
+        means=[[1.0, 0.0], [-1.0, 0.0]],
+        covariances=[I2, I2],
+        a=[-I2, -I2],
+        goal=[0.0, 0.0],
+    )
     for y in (1.0, 1e100, 1e160, 1e300):
         assert m.responsibilities([0.0, y]) == pytest.approx([0.25, 0.75], rel=1e-12)
 
@@ -68,7 +78,9 @@ def test_general_mixture_far_away(dim):
 def test_lmds_velocity_far_away():
     # LMDS over SEDS raised "velocity overflows" at 1e160; far from the GP data M = I
     base = seds()
-    gp = dm.GaussianProcess([[0.5, 0.5], [1.0, 0.0]], [[0.3], [-0.2]], [0.5, 0.5], 1.0, 1e-4)
+    gp = dm.GaussianProcess(
+        [[0.5, 0.5], [1.0, 0.0]], [[0.3], [-0.2]], [0.5, 0.5], 1.0, 1e-4
+    )
     m = dm.LMDSModel(base, gp, "angle")
     for s in (1e160, 1e200, 1e300):
         x = np.array([1.0, 1.0]) * s
@@ -81,23 +93,41 @@ def linear():
 
 def test_lyapunov_is_finite_where_representable():
     # ½‖x‖² = 1.125e308 is representable although ‖x‖² = 2.25e308 overflows (was inf)
-    for m in (linear(), seds(), dm.SpeedLimitedDS(seds(), 1.0), dm.SpeedModulatedDS(linear(), 1.0)):
+    for m in (
+        linear(),
+        seds(),
+        dm.SpeedLimitedDS(seds(), 1.0),
+        dm.SpeedModulatedDS(linear(), 1.0),
+    ):
         assert m.lyapunov([1.5e154, 0.0]) == pytest.approx(1.125e308, rel=1e-15)
-        assert m.lyapunov_batch([[1.5e154, 0.0], [3.0, 4.0]]) == pytest.approx([1.125e308, 12.5])
+        assert m.lyapunov_batch([[1.5e154, 0.0], [3.0, 4.0]]) == pytest.approx(
+            [1.125e308, 12.5]
+        )
 
 
 @pytest.mark.parametrize("x", [[1e160, 1e160], [1e200, 0.0], [1e308, -1e308]])
 def test_lyapunov_beyond_the_float_range_is_a_typed_error(x):
     # was inf, for every model type that has a Lyapunov function
     chain = dm.TranslationChain([[0.0, 0.0]], [[0.1, 0.0]], [1.0])
-    chain = dm.TranslationChain([[0.0, 0.0], chain.forward([0.0, 0.0]).tolist()],
-                                [[0.1, 0.0], (-chain.forward([0.0, 0.0])).tolist()], [1.0, 1.0])
+    chain = dm.TranslationChain(
+        [[0.0, 0.0], chain.forward([0.0, 0.0]).tolist()],
+        [[0.1, 0.0], (-chain.forward([0.0, 0.0])).tolist()],
+        [1.0, 1.0],
+    )
     diffeo = dm.DiffeomorphicDS(chain, [0.0, 0.0])
-    models = [linear(), seds(), diffeo, dm.SpeedLimitedDS(seds(), 1.0), dm.SpeedModulatedDS(linear(), 1.0)]
+    models = [
+        linear(),
+        seds(),
+        diffeo,
+        dm.SpeedLimitedDS(seds(), 1.0),
+        dm.SpeedModulatedDS(linear(), 1.0),
+    ]
     for m in models:
         with pytest.raises(InvalidInputError, match="`x`.*Lyapunov function exceeds"):
             m.lyapunov(x)
-        with pytest.raises(InvalidInputError, match=r"`xs\[1\]`.*Lyapunov function exceeds"):
+        with pytest.raises(
+            InvalidInputError, match=r"`xs\[1\]`.*Lyapunov function exceeds"
+        ):
             m.lyapunov_batch([[1.0, 1.0], x])
     # a diffeomorphic DS far away: finite where representable
     assert diffeo.lyapunov([1e150, 0.0]) == pytest.approx(0.5e300, rel=1e-12)
@@ -108,7 +138,9 @@ def test_rotation_of_a_huge_axis_angle_is_a_rotation():
     w = np.array([1e308, 1e308, 0.0])
     R = dm.matrix_from_compact_axis_angle(w)
     assert np.all(np.isfinite(R))
-    assert np.allclose(R.T @ R, np.eye(3), atol=1e-15) and np.linalg.det(R) == pytest.approx(1.0, abs=1e-15)
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-15) and np.linalg.det(
+        R
+    ) == pytest.approx(1.0, abs=1e-15)
     # the axis is fixed, and the angle is θ = ‖w‖ (computed without overflow) mod 2π
     u = w / np.linalg.norm(w / 1e308) / 1e308
     assert np.allclose(R @ u, u, atol=1e-15)
@@ -133,5 +165,27 @@ def test_non_finite_results_are_errors_not_values():
         g.predict([1e10, 0.0])
     s = dm.SEDSModel([1.0], [[0.0, 0.0]], [I2], [-I2 * 1e300], [0.0, 0.0])
     with pytest.raises(InvalidInputError, match="`x`.*Jacobian overflows"):
-        dm.SEDSModel([0.5, 0.5], [[0.0, 0.0], [1.0, 0.0]], [I2, I2], [-I2 * 1e300, -I2], [0.0, 0.0]).jacobian([0.5, 1e150])
+        dm.SEDSModel(
+            [0.5, 0.5],
+            [[0.0, 0.0], [1.0, 0.0]],
+            [I2, I2],
+            [-I2 * 1e300, -I2],
+            [0.0, 0.0],
+        ).jacobian([0.5, 1e150])
     assert np.all(np.isfinite(s.jacobian([1.0, 1.0])))
+
+
+def test_speed_modulation_far_away_keeps_the_speed():
+    # ‖f‖² overflowed at |f| >= 1.3e154 and g = μ f/(‖f‖ + ε) came out as 0: the arm would
+    # stop
+    m = dm.SpeedModulatedDS(linear(), 0.5)
+    for s in (
+        1e10,
+        1e150,
+        1e200,
+        1e300,
+    ):  # (ε = 1e-6 in ‖f‖ + ε is negligible from 1e10 on)
+        assert np.allclose(m.velocity([s, 0.0]), [-0.5, 0.0], rtol=1e-15)
+    ml = dm.SpeedLimitedDS(linear(), 0.5)
+    for s in (1e150, 1e200, 1e300):
+        assert np.allclose(ml.velocity([0.0, -s]), [0.0, 0.5], rtol=1e-15)

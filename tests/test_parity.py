@@ -107,7 +107,9 @@ def both(name, *args, **kwargs):
 def compare_field(m_core, m_ref, X, what, atol=0.0):
     assert_close(m_core.velocity_batch(X), m_ref.velocity_batch(X), atol=atol, what=what + " batch")
     for x in X[::7]:
-        assert_close(m_core.velocity(x)[None], m_ref.velocity(x)[None], atol=atol, what=what + " point")
+        assert_close(
+            m_core.velocity(x)[None], m_ref.velocity(x)[None], atol=atol, what=what + " point"
+        )
 
 
 # A diffeomorphic DS has Φ(0) = 0 only up to rounding, so its velocity at the goal is rounding
@@ -297,7 +299,8 @@ def test_lmds_parity(seed, kind, base_kind, has_kappa, radius):
     rng = np.random.default_rng(seed)
     d, goal, mc, mr = _lmds_pair(rng, kind, base_kind, has_kappa, radius)
     X = query_points(rng, d, goal, goal)
-    compare_field(mc, mr, X, f"lmds {kind} over {base_kind}", atol=DIFFEO_ATOL if base_kind == "diffeo" else 0.0)
+    atol = DIFFEO_ATOL if base_kind == "diffeo" else 0.0
+    compare_field(mc, mr, X, f"lmds {kind} over {base_kind}", atol=atol)
     for x in X[:6]:
         assert_close(mc.modulation(x), mr.modulation(x), atol=1e-13, what="M(x)")
 
@@ -365,12 +368,15 @@ def test_speed_limit_parity(seed, base_kind, quantile):
     mr = ref_sat.SpeedLimitedDS(br, v_max)
     assert isinstance(mc, core.DynamicalSystem) and mc.kind == "speed_limited"
     assert mc.max_speed == v_max and mc.dim == d and np.array_equal(mc.goal, goal)
-    compare_field(mc, mr, X, f"speed limit over {base_kind}", atol=DIFFEO_ATOL if base_kind == "diffeo" else 0.0)
+    atol = DIFFEO_ATOL if base_kind == "diffeo" else 0.0
+    compare_field(mc, mr, X, f"speed limit over {base_kind}", atol=atol)
     for x in X[:6]:
-        assert mc.lyapunov(x) == (None if br.lyapunov(x) is None else pytest.approx(mr.lyapunov(x), rel=1e-10))
+        v_ref = mr.lyapunov(x)
+        assert mc.lyapunov(x) == (None if v_ref is None else pytest.approx(v_ref, rel=1e-10))
     if base_kind in ("linear", "seds"):
         for x in X[::5]:
-            assert_close(mc.jacobian(x), mr.jacobian(x), atol=1e-13 * np.abs(mr.jacobian(x)).max(), what="J")
+            j_ref = mr.jacobian(x)
+            assert_close(mc.jacobian(x), j_ref, atol=1e-13 * np.abs(j_ref).max(), what="J")
     else:
         with pytest.raises(core_errors().InvalidInputError, match="no closed-form Jacobian"):
             mc.jacobian(X[0])
@@ -388,7 +394,9 @@ def test_speed_limit_jacobian_matches_finite_differences():
     m = core.SpeedLimitedDS(core.SEDSModel(**p), 0.5)
     for x in p["goal"] + rng.normal(scale=2.0, size=(10, 3)):
         h = 1e-6
-        fd = np.column_stack([(m.velocity(x + h * e) - m.velocity(x - h * e)) / (2 * h) for e in np.eye(3)])
+        fd = np.column_stack(
+            [(m.velocity(x + h * e) - m.velocity(x - h * e)) / (2 * h) for e in np.eye(3)]
+        )
         assert np.allclose(m.jacobian(x), fd, rtol=1e-5, atol=1e-7)
 
 
@@ -421,8 +429,8 @@ def test_speed_limit_of_a_huge_base_velocity_does_not_overflow():
     m = core.SpeedLimitedDS(base, 2.0)
     v = m.velocity([1.0, 1.0])
     assert np.allclose(v, -2.0 * np.array([1.0, 2.0]) / np.sqrt(5.0), rtol=1e-15, atol=0)
-    assert np.allclose(ref_sat.SpeedLimitedDS(ref.LinearDS(np.diag([-1e300, -2e300]), [0.0, 0.0]), 2.0)
-                       .velocity([1.0, 1.0]), v, rtol=1e-15)
+    twin = ref_sat.SpeedLimitedDS(ref.LinearDS(np.diag([-1e300, -2e300]), [0.0, 0.0]), 2.0)
+    assert np.allclose(twin.velocity([1.0, 1.0]), v, rtol=1e-15)
 
 
 def test_rollouts_accept_a_speed_limited_model():

@@ -187,7 +187,12 @@ impl VectorField for SpeedModulated {
         let (fb, rest) = scratch.split_at_mut(self.d);
         self.base.eval(x, fb, rest)?;
         let mu = self.mu(x, rest);
-        let scale = mu / (check::norm(fb) + self.epsilon);
+        let mut n = check::norm(fb);
+        if !n.is_finite() {
+            // ‖f‖² overflowed (|f| ≳ 1e154): the scaled norm, or g would be 0 far away
+            n = check::safe_norm(fb);
+        }
+        let scale = mu / (n + self.epsilon);
         for i in 0..self.d {
             out[i] = scale * fb[i];
         }

@@ -325,3 +325,69 @@ fn parallel_batch_equals_serial_batch_and_names_the_failing_row() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn speed_limit_bounds_the_speed_keeps_the_direction_and_round_trips() {
+    let mut rng = Rng::new(21);
+    let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, 5, 3)).unwrap());
+    // the median base speed at the test points: about half of them are limited
+    let xs: Vec<Vec<f64>> = (0..500).map(|_| rng.vec(3, 4.0)).collect();
+    let mut speeds: Vec<f64> = xs.iter().map(|x| seds.velocity(x).unwrap().iter().map(|v| v * v).sum::<f64>().sqrt()).collect();
+    speeds.sort_by(f64::total_cmp);
+    let v_max = speeds[250];
+    let m = DsModel::SpeedLimited(SpeedLimited::new(seds.clone(), v_max).unwrap());
+    let (mut limited, mut equal) = (0, 0);
+    for x in &xs {
+        let fb = seds.velocity(x).unwrap();
+        let f = m.velocity(x).unwrap();
+        let (nb, n) = (fb.iter().map(|v| v * v).sum::<f64>().sqrt(), f.iter().map(|v| v * v).sum::<f64>().sqrt());
+        assert!(n <= v_max * (1.0 + 1e-15), "speed {n} > {v_max}");
+        if nb <= v_max {
+            assert_eq!(f, fb);
+            equal += 1;
+        } else {
+            assert!((n - v_max).abs() < 1e-14 * v_max);
+            let cos: f64 = f.iter().zip(&fb).map(|(a, b)| a * b).sum::<f64>() / (n * nb);
+            assert!(cos > 1.0 - 1e-14);
+            limited += 1;
+        }
+    }
+    assert!(limited > 50 && equal > 50, "both branches: {limited} limited, {equal} not");
+    // the Lyapunov function is the base's
+    let mut s = vec![0.0; m.lyapunov_scratch_len()];
+    assert_eq!(m.lyapunov(&[1.0, 2.0, 3.0], &mut s).unwrap(), seds.lyapunov(&[1.0, 2.0, 3.0], &mut s).unwrap());
+    // file round trip, bit for bit
+    let text = m.to_json(serde_json::Value::Null).unwrap();
+    assert!(text.contains("\"speed_limited\""));
+    let (back, _) = DsModel::from_json(&text).unwrap();
+    let x = [0.3, -2.0, 5.0];
+    assert_eq!(back.velocity(&x).unwrap(), m.velocity(&x).unwrap());
+    assert_eq!(back.type_name(), "speed_limited");
+    // a bad limit in a file is rejected
+    let mut doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+    doc["model"]["max_speed"] = serde_json::json!(-0.7);
+    let bad = doc.to_string();
+    assert!(matches!(DsModel::from_json(&bad), Err(CoreError::ModelFile { .. })));
+}
+
+#[test]
+fn far_away_values_are_finite_or_typed_errors() {
+    // a SEDS velocity at |x| = 1e200 is the dominant component's A_k x (was "velocity overflows")
+    let spec = SedsSpec {
+        priors: vec![0.5, 0.5],
+        means: vec![vec![0.0, 0.0], vec![1.0, 1.0]],
+        covariances: vec![vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![vec![2.0, 0.0], vec![0.0, 2.0]]],
+        a: vec![vec![vec![-1.0, 0.0], vec![0.0, -1.0]], vec![vec![-1.0, 2.0], vec![-2.0, -1.0]]],
+        goal: vec![0.0, 0.0],
+    };
+    let m = DsModel::Seds(Seds::new(&spec).unwrap());
+    for s in [1e155, 1e200, 1e300] {
+        let v = m.velocity(&[s, s]).unwrap();
+        assert_eq!(v, vec![-s + 2.0 * s, -2.0 * s - s]);
+    }
+    let mut sc = vec![0.0; m.lyapunov_scratch_len()];
+    assert_eq!(m.lyapunov(&[1.5e154, 0.0], &mut sc).unwrap(), Some(0.5 * 1.5e154 * 1.5e154));
+    assert!(matches!(m.lyapunov(&[1e160, 1e160], &mut sc), Err(CoreError::InvalidInput { .. })));
+    let r = rotation::matrix_from_compact_axis_angle(&[1e308, 1e308, 0.0]);
+    assert!(r.iter().all(|v| v.is_finite()));
+}

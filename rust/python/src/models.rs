@@ -182,7 +182,9 @@ impl DynamicalSystem {
     }
 
     /// The model's Lyapunov function V(x) (linear and SEDS: ½‖x − x*‖²; diffeomorphic:
-    /// ½‖Φ⁻¹(S(x − x*))‖²; speed modulation: its base's). None where the model has none.
+    /// ½‖Φ⁻¹(S(x − x*))‖²; speed modulation and speed limit: their base's). None where the model
+    /// has none. Finite wherever the value is below 1.8e308 (computed without overflow); beyond
+    /// that InvalidInputError naming `x`, never inf.
     fn lyapunov(&self, x: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
         let d = self.model.dim();
         with_point(x, "x", d, |x| {
