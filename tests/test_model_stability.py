@@ -395,3 +395,13 @@ def test_every_constructed_model_passes_the_oracle(d):
     if d is not None:
         assert stability_violations(d) == [], d
         dm.model_from_json(json.dumps(d))
+
+
+def test_gp_point_cap_bounds_the_memory_of_a_small_file(tmp_path):
+    n = 2049
+    g = {"inputs": np.linspace(0, 1, 2 * n).reshape(n, 2).tolist(), "outputs": [[0.0]] * n,
+         "length_scales": [1.0, 1.0], "signal_variance": 1.0, "noise_variance": 0.1}
+    text = json.dumps(doc({**lmds(STABLE), "gp": g}))
+    assert len(text) < 200_000
+    errors = load_text(tmp_path, text)
+    assert len(errors) == 2 and all("`gp.inputs`" in e and "2049 points" in e for e in errors), errors

@@ -10,6 +10,11 @@ use crate::error::{CoreError, Result};
 use serde::{Deserialize, Serialize};
 
 const EXP_UNDERFLOW: f64 = 746.0;
+/// Largest number of training points of a [`Gp`]. Building one is O(N²) memory and O(N³) time
+/// (kernel matrix, Cholesky factor, stored copy): loading an LMDS file with 2048 points took
+/// 100 MB and 1.6 s on a loaded 2-core machine (4096: 350 MB, 37 s), which bounds what a model
+/// file under the size cap can demand. The LMDS learner keeps 200 points by default.
+pub const MAX_GP_POINTS: usize = 2048;
 
 /// Parameters of a GP as stored in a model file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -44,6 +49,12 @@ impl Gp {
         let n = spec.inputs.len();
         if n == 0 {
             return Err(CoreError::param("inputs", "is empty (a GP needs at least one training point)"));
+        }
+        if n > MAX_GP_POINTS {
+            return Err(CoreError::param(
+                "inputs",
+                format!("has {n} points, more than the {MAX_GP_POINTS} a GP may hold (its kernel matrix and Cholesky factor take 16·N² bytes and O(N³) time to build)"),
+            ));
         }
         let d = spec.inputs[0].len();
         if d == 0 {

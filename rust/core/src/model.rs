@@ -23,8 +23,8 @@ use std::path::Path;
 pub const FORMAT_NAME: &str = "dsmotion-model";
 /// Schema version written by this crate; files with another version are rejected.
 pub const SCHEMA_VERSION: u32 = 1;
-/// Largest model file (or JSON text) accepted, in bytes: 32 MiB, about 60 times the largest model
-/// the learners write (docs/model-format.md). Checked before a file is read.
+/// Largest model file (or JSON text) accepted, in bytes: 32 MiB, about 500 times the largest model
+/// the learners write on LASA (docs/model-format.md). Checked before a file is read.
 pub const MAX_MODEL_FILE_BYTES: u64 = 32 << 20;
 
 /// The parameters of any model, tagged by `"type"`.

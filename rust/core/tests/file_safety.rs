@@ -160,3 +160,14 @@ fn model_files_have_a_size_cap() {
     let at = pad(cap);
     DsModel::from_json(&at).unwrap();
 }
+
+#[test]
+fn gp_size_is_capped() {
+    let mut rng = Rng::new(5);
+    let n = gp::MAX_GP_POINTS + 1;
+    let spec = GpSpec { inputs: (0..n).map(|_| rng.vec(2, 1.0)).collect(), outputs: vec![vec![0.0]; n], length_scales: vec![1.0, 1.0], signal_variance: 1.0, noise_variance: 0.1 };
+    match Gp::new(&spec) {
+        Err(CoreError::InvalidParameter { name, reason }) => assert!(name == "inputs" && reason.contains(&format!("{n} points")), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+}
