@@ -750,7 +750,7 @@ def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
     rc0, rc1, rc2 = (float(v) for v in c.reach_center)
     reach_m = float(c.reach) - mg
     reach2 = reach_m**2
-    np_abs, np_mul, np_add = np.absolute, np.multiply, np.add
+    np_mul, np_add = np.multiply, np.add
     lam_max = 0.5 * float(np.max(cmd_lim.velocity * inv_a)) + lag
     gate_k, gate_c = 2.0 * lam_max, 0.02
     inv_dt = 1.0 / dt
@@ -765,9 +765,9 @@ def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
                    reach_m - sqrt(r0 * r0 + r1 * r1 + r2 * r2))
         if room > gate_k * sqrt(d0 * d0 + d1 * d1 + d2 * d2) * inv_dt + gate_c:  # False on NaN
             return ""
-        np_abs(v, tmp)
-        np_mul(tmp, inv_a, tmp)
-        lam = 0.5 * float(tmp.max()) + lag
+        np_mul(v, inv_a, tmp)
+        tl = tmp.tolist()  # max/min of 7 floats in Python: cheaper than ndarray.max()
+        lam = 0.5 * max(max(tl), -min(tl)) + lag
         np_mul(v, lam, qs)
         np_add(qs, q_des, qs)
         fk(pm, pdata, qs)
