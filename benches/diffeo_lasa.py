@@ -32,7 +32,7 @@ import numpy as np
 
 from dsmotion import INVERTIBILITY_BOUND
 from dsmotion.data import lasa_shapes, load_lasa
-from dsmotion.metrics import convergence_rate, cosine_similarity, seds_error, swept_error_area
+from dsmotion.metrics import convergence_rate, cosine_similarity, seds_error, swept_error_area, velocity_rmse
 from dsmotion.models import make_learner
 
 
@@ -67,8 +67,11 @@ def run_one(name: str, method: str, args) -> dict:
                 times.append(time.perf_counter() - t0)
             fit_s = statistics.median(times)
     res = learner.result_
-    chain = model.chain
-    d_z, d_y = grid_det_min(model, demos)
+    # the model is SpeedLimitedDS(SpeedModulatedDS(DiffeomorphicDS)) by default: the chain's checks
+    # are on the diffeomorphic DS itself
+    diffeo = learner.diffeo_model_
+    chain = diffeo.chain
+    d_z, d_y = grid_det_min(diffeo, demos)
     row = {
         "shape": name,
         "method": method,
@@ -81,6 +84,10 @@ def run_one(name: str, method: str, args) -> dict:
         "phi0": float(np.linalg.norm(chain.forward(np.zeros(demos.dim)))),
         "det": min(d_z, d_y),
         "conv": _conv(model, demos, args),
+        "vrmse": velocity_rmse(model, demos),
+        "accepted": bool(res.accepted),
+        "seds_own": seds_error(diffeo, demos),
+        "vrmse_own": velocity_rmse(diffeo, demos),
         "warn": "; ".join(sorted({str(w.message).split(":")[0] for w in caught})),
     }
     # the same chain with the learned speed profile (Def. 2.18)
@@ -150,6 +157,13 @@ def main(argv: list[str] | None = None) -> int:
             f"{np.mean([r['sea_speed'] for r in rs]):.0f} | {'yes' if conv_all else 'NO'} | "
             f"{max(r['ratio'] for r in rs):.3f} | {min(r['det'] for r in rs):.2e} |"
         )
+    print()
+    print("| method | mean vRMSE | mean ē, own speed (speed=None) | mean vRMSE, own speed | accepted |")
+    print("|---|---:|---:|---:|---:|")
+    for method in methods:
+        rs = [r for r in rows if r["method"] == method]
+        print(f"| {method} | {np.mean([r['vrmse'] for r in rs]):.2f} | {np.mean([r['seds_own'] for r in rs]):.3f} | "
+              f"{np.mean([r['vrmse_own'] for r in rs]):.2f} | {sum(r['accepted'] for r in rs)}/{len(rs)} |")
     if not args.no_refine:
         h = {r["shape"]: r["cos"] for r in rows if r["method"] == "diffeo"}
         better = sum(1 for r in rows if r["method"] == "diffeo_refined" and r["cos"] > h[r["shape"]])

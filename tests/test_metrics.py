@@ -13,9 +13,12 @@ from hypothesis import strategies as st
 from dsmotion.data import Demonstrations, Trajectory, load_lasa
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics import (
+    ARRIVAL_NAMES,
     METRIC_NAMES,
     convergence_rate,
     cosine_similarity,
+    demo_arrivals,
+    disagreement,
     cumulative_error,
     cumulative_error_per_demo,
     dtw_distance,
@@ -301,7 +304,7 @@ def test_convergence_rate_is_reproducible():
 def test_evaluate_names_and_values():
     demos = exp_demos()
     res = evaluate(STABLE, demos, n_starts=100)
-    assert tuple(res) == METRIC_NAMES
+    assert tuple(res) == METRIC_NAMES + ARRIVAL_NAMES
     assert all(isinstance(v, float) for v in res.values())
     assert res["cosine_similarity"] == pytest.approx(1.0, abs=1e-12)
     assert res["seds_error"] == pytest.approx(0.0, abs=1e-10)
@@ -351,3 +354,58 @@ def test_metrics_reject_bad_inputs():
 def test_metrics_accept_a_single_trajectory():
     tr = line_demos()[0]
     assert cosine_similarity(STABLE, tr) == pytest.approx(1.0)
+
+
+# ---------------------------------------------------------------- arrival from the demo starts
+def resting_line_demos(hz=100.0):
+    """Minimum-jerk motions from (1, 0) and (0, 1) to the origin in 1.5 s, at rest 0.3 s before."""
+    t = np.arange(0.0, 1.8 + 1e-9, 1.0 / hz)
+    tau = np.clip((t - 0.3) / 1.5, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    pos = [np.outer(1 - s, x0) for x0 in ((1.0, 0.0), (0.0, 1.0))]
+    return Demonstrations.from_arrays(pos, times_list=[t, t], goal=[0.0, 0.0])
+
+
+class StuckAtStart:
+    """f(x) = −x · min(1, ‖x − x0‖ / r): converges from almost every start, but x0 (a demo's
+    start) is an equilibrium: the reproduction from there never leaves."""
+
+    def __init__(self, x0, r=0.2, k=4.0):
+        self.x0, self.r, self.k = np.asarray(x0, float), float(r), float(k)
+
+    def velocity(self, x):
+        return self.velocity_batch(np.asarray(x)[None])[0]
+
+    def velocity_batch(self, X):
+        X = np.asarray(X, float)
+        s = np.minimum(1.0, np.linalg.norm(X - self.x0, axis=1) / self.r)
+        return -self.k * X * s[:, None]
+
+
+def test_demo_arrivals_of_a_good_model():
+    demos = resting_line_demos()
+    arr = demo_arrivals(Linear(-4.0 * np.eye(2)), demos)
+    assert arr["rate"] == 1.0
+    assert arr["durations"] == pytest.approx([1.5, 1.5], abs=0.1)  # the rest is not counted
+    # e^{-4t} reaches 1 % of the unit extent at t = ln(100)/4 = 1.15 s (one RK4 step of 15 ms)
+    assert arr["arrival_times"] == pytest.approx([math.log(100) / 4] * 2, abs=0.02)
+    assert max(arr["final_distances"]) <= arr["tolerance"] == pytest.approx(0.01)
+    res = evaluate(Linear(-4.0 * np.eye(2)), demos, n_starts=100)
+    assert res["demo_arrival_rate"] == 1.0 and res["convergence_rate"] == 1.0
+    assert disagreement(res) is None
+
+
+def test_evaluate_says_when_convergence_and_arrival_disagree():
+    """The issue-10 situation: convergence_rate 1.0, but the reproduction from a demo start
+    does not arrive."""
+    demos = resting_line_demos()
+    model = StuckAtStart(demos[0].start)
+    res = evaluate(model, demos, n_starts=200)
+    assert res["convergence_rate"] == 1.0
+    assert res["demo_arrival_rate"] == 0.5
+    assert res["demo_arrival_time"] == math.inf
+    assert res["demo_final_distance"] == pytest.approx(1.0)
+    msg = disagreement(res)
+    assert msg and "1.0000" in msg and "50%" in msg
+    arr = demo_arrivals(model, demos)
+    assert arr["arrival_times"][0] is None and arr["arrival_times"][1] is not None

@@ -306,16 +306,48 @@ def _metric_rows_table(console: Any, title: str, row_labels: list[str], columns:
 # --------------------------------------------------------------------------
 # fit
 # --------------------------------------------------------------------------
+#: Exit code of ``dsmotion fit --strict`` when the fitted model fails the acceptance check.
+EXIT_NOT_ACCEPTED = 3
+
+
+def _acceptance_line(report: Any) -> str:
+    """One line summing up an :class:`~dsmotion.models.acceptance.AcceptanceReport`."""
+    ratios = [t / d for t, d in zip(report.arrival_times, report.demo_durations) if t is not None]
+    arrived = sum(t is not None for t in report.arrival_times)
+    worst = f", slowest at {max(ratios):.2f}x its duration" if ratios else ""
+    return (
+        f"acceptance check {'passed' if report.accepted else 'FAILED'}: {arrived} of "
+        f"{len(report.arrival_times)} demonstration starts reach the goal in time{worst}; "
+        f"convergence rate {report.convergence_rate:.4f} ({report.n_random_starts} starts); "
+        f"peak speed {report.peak_speed_ratio:.2f}x the demonstrations' ({report.seconds:.2f} s)"
+    )
+
+
 def _cmd_fit(args: argparse.Namespace) -> int:
+    import inspect
+    import warnings
+
     from dsmotion import __version__
     from dsmotion.bench.lasa import _now_iso, jsonable
-    from dsmotion.models import make_learner
+    from dsmotion.errors import FitWarning
+    from dsmotion.models import make_learner, method_info
 
     options = parse_options(args.option)
     if args.base is not None:
         if "base" in options:
             raise InvalidInputError("give the base either as --base or as --option base=..., not both")
         options["base"] = args.base
+    if args.trim_rest is not None:
+        if "trim_rest" in options:
+            raise InvalidInputError("give rest trimming either as --trim-rest/--no-trim-rest or as --option trim_rest=..., not both")
+        try:
+            params = inspect.signature(method_info(args.method).load()).parameters
+        except (TypeError, ValueError, ImportError, AttributeError):
+            params = {}
+        if "trim_rest" in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            options["trim_rest"] = bool(args.trim_rest)
+        elif not args.trim_rest:
+            raise InvalidInputError(f"--no-trim-rest: method {args.method!r} has no trim_rest option")
     from dsmotion.bench.lasa import check_learner_options
 
     check_learner_options(args.method, options)
@@ -324,9 +356,20 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     learner = make_learner(args.method, **options)
     con = _console(stderr=True)
     t0 = time.perf_counter()
-    with con.status(f"fitting {args.method} on {source} ({demos.n_demos} demonstrations)…"):
+    with con.status(f"fitting {args.method} on {source} ({demos.n_demos} demonstrations)…"), \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FitWarning)
         model = learner.fit(demos)
     secs = time.perf_counter() - t0
+    fit_warnings = []
+    for w in caught:
+        if issubclass(w.category, FitWarning):
+            fit_warnings.append(" ".join(str(w.message).split()))
+        else:  # not ours to swallow
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    res = getattr(learner, "result_", None)
+    report = getattr(res, "acceptance", None)
+    accepted = getattr(res, "accepted", None)
     if not callable(getattr(model, "save", None)):
         raise InvalidParameterError(f"the {args.method!r} learner returned {type(model).__name__}, which cannot be saved")
     meta: dict[str, Any] = {
@@ -342,12 +385,22 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     lm = _learner_metadata(learner)
     if lm is not None:
         meta["learner"] = lm
+    if report is not None and callable(getattr(report, "to_dict", None)):
+        meta["acceptance"] = jsonable(report.to_dict())
     try:
         model.save(str(out), metadata=meta)
     except InvalidParameterError:
         meta.pop("learner", None)  # learner info the model file cannot hold: keep the model
         model.save(str(out), metadata=meta)
     print(f"saved {out}: {model.kind} model, dim {model.dim}, fitted by {args.method} on {source} in {secs:.2f} s")
+    if report is not None and hasattr(report, "arrival_times"):
+        print(_acceptance_line(report))
+    for msg in fit_warnings:
+        print(f"dsmotion fit: warning: FitWarning: {msg}", file=sys.stderr)
+    if args.strict and (fit_warnings or accepted is False):
+        print(f"dsmotion fit: the model failed the acceptance check (--strict): exit code {EXIT_NOT_ACCEPTED} "
+              f"(the model file {out} is written for inspection)", file=sys.stderr)
+        return EXIT_NOT_ACCEPTED
     return 0
 
 
@@ -356,17 +409,18 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------
 def _cmd_eval(args: argparse.Namespace) -> int:
     from dsmotion.bench.lasa import format_value, jsonable, measure_query_us
-    from dsmotion.metrics import METRIC_NAMES, evaluate
+    from dsmotion.metrics import ARRIVAL_NAMES, METRIC_NAMES, demo_arrivals, disagreement, evaluate
 
     model, meta = _load_model(args.model)
     demos, source = load_data(args.data, dt=args.dt, demos=_indices(args.demos))
     _check_dim(model, demos)
-    wanted = _names(args.metrics, "--metrics") or list(METRIC_NAMES)
+    known = list(METRIC_NAMES) + list(ARRIVAL_NAMES)
+    wanted = _names(args.metrics, "--metrics") or known
     extra = [m for m in wanted if m == "query_us"]
     wanted = [m for m in wanted if m != "query_us"]
-    bad = [m for m in wanted if m not in METRIC_NAMES]
+    bad = [m for m in wanted if m not in known]
     if bad:
-        raise InvalidInputError(f"bad --metrics: unknown metric(s) {', '.join(bad)}; valid: {', '.join(METRIC_NAMES)}, query_us")
+        raise InvalidInputError(f"bad --metrics: unknown metric(s) {', '.join(bad)}; valid: {', '.join(known)}, query_us")
     if args.starts < 1:
         raise InvalidInputError(f"bad --starts {args.starts}: must be >= 1")
     values: dict[str, Any] = {}
@@ -377,16 +431,30 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             values.update(evaluate(model, demos, wanted, n_starts=args.starts))
     if extra:
         values["query_us"] = measure_query_us(model, demos.stacked()[0])
+    arrivals = demo_arrivals(model, demos) if set(ARRIVAL_NAMES) & set(wanted) else None
+    note = disagreement(values)
     if args.json:
         print(json.dumps(jsonable({
             "model": str(args.model), "method": meta.get("method"), "data": source, "n_demos": demos.n_demos,
-            "n_starts": args.starts, "metrics": values,
+            "n_starts": args.starts, "metrics": values, "arrivals": arrivals, "disagreement": note,
         }), indent=2))
         return 0
     con = _console()
     title = f"{Path(args.model).name} ({meta.get('method') or model.kind}) on {source}, {demos.n_demos} demonstrations"
     names = list(values)
     _metric_rows_table(con, title, names, ["value"], [[format_value(n, values[n])] for n in names], "metric")
+    if arrivals is not None:
+        cells = [
+            [f"{d:.3f}", "—" if t is None else f"{t:.3f}", f"{f:.4g}"]
+            for d, t, f in zip(arrivals["durations"], arrivals["arrival_times"], arrivals["final_distances"])
+        ]
+        _metric_rows_table(
+            con, f"arrival from each demonstration's start (goal tolerance {arrivals['tolerance']:.4g}, "
+            "time limit 2x the duration)", list(arrivals["labels"]),
+            ["duration (s)", "arrival (s)", "final distance"], cells, "demonstration",
+        )
+    if note is not None:
+        con.print(f"[bold]NOTE[/bold]: {note}")
     return 0
 
 
@@ -987,6 +1055,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--option", action="append", metavar="KEY=VALUE", help="a learner option (repeatable); values are JSON")
     f.add_argument("--base", default=None, help="base method of LMDS (seds, diffeo, linear)")
     f.add_argument("--out", required=True, metavar="MODEL.json", help="model file to write")
+    f.add_argument("--trim-rest", dest="trim_rest", action=argparse.BooleanOptionalAction, default=None,
+                   help="trim the resting samples (and the acceleration phase) at the demonstrations' start and end "
+                   "(default: on, as every learner does)")
+    f.add_argument("--strict", action="store_true",
+                   help=f"exit with code {EXIT_NOT_ACCEPTED} when the model fails the acceptance check "
+                   "(the FitWarning is printed either way)")
     data_args(f)
     f.set_defaults(func=_cmd_fit)
 

@@ -19,6 +19,20 @@ name (``evaluate``)    what                                                  sou
 ``convergence_rate``   fraction of random starts that reach x*
 =====================  ====================================================  ==============================
 
+Arrival from the demonstrations' own starts (:func:`demo_arrivals`, in :func:`evaluate` under
+:data:`ARRIVAL_NAMES`): does the reproduction from each demonstration's first point reach the goal
+(within 1 % of the data's extent) within 2× that demonstration's duration, when, and how far from
+the goal does it end — the first criterion of the acceptance check
+(:mod:`dsmotion.models.acceptance`).  It can disagree with ``convergence_rate``: random starts in
+the box may all converge while the reproduction from a demonstration's resting start creeps;
+:func:`disagreement` says so in one sentence.
+
+=========================  ================================================================
+``demo_arrival_rate``      fraction of the demonstrations' starts that arrive in time
+``demo_arrival_time``      largest arrival time over duration (inf when one does not arrive)
+``demo_final_distance``    largest distance to the goal at arrival or at 2× the duration
+=========================  ================================================================
+
 References
 ----------
 * J. Ahonen, *Learning dynamical systems from demonstrations* (MSc thesis,
@@ -73,6 +87,9 @@ __all__ = [
     "convergence_rate",
     "reproduce",
     "evaluate",
+    "ARRIVAL_NAMES",
+    "demo_arrivals",
+    "disagreement",
 ]
 
 #: Stable metric names of :func:`evaluate`, in their output order.
@@ -86,6 +103,8 @@ METRIC_NAMES = (
     "endpoint_error",
     "convergence_rate",
 )
+#: Names of :func:`evaluate`'s arrival figures (also computed by default, after METRIC_NAMES).
+ARRIVAL_NAMES = ("demo_arrival_rate", "demo_arrival_time", "demo_final_distance")
 
 
 # --------------------------------------------------------------------------
@@ -638,6 +657,53 @@ def convergence_rate(
 # --------------------------------------------------------------------------
 # everything at once
 # --------------------------------------------------------------------------
+def demo_arrivals(model: VectorField, demos: Demonstrations) -> dict[str, Any]:
+    """The reproduction from every demonstration's first point, up to 2× its duration.
+
+    Integration, tolerance and durations are those of the acceptance check
+    (:func:`dsmotion.models.acceptance.check_acceptance`): RK4 in units of the data, goal
+    tolerance 1 % of the data's extent, the duration of each demonstration's motion (rest at
+    either end not counted).
+
+    Parameters
+    ----------
+    model : VectorField
+    demos : Demonstrations
+
+    Returns
+    -------
+    dict
+        ``labels`` (list of str), ``durations`` (s), ``arrival_times`` (s, None where the goal is
+        not reached within 2× the duration), ``final_distances`` (data units, at arrival or at the
+        time limit), ``tolerance`` (data units), ``rate`` (fraction arrived), ``worst_time_ratio``
+        (largest arrival time / duration; inf if one does not arrive), ``worst_distance``.
+    """
+    from dsmotion.models.acceptance import arrivals_from_starts
+
+    demos = _prepare(model, demos)
+    return arrivals_from_starts(model, demos)
+
+
+def disagreement(values: dict[str, Any]) -> str | None:
+    """A sentence when the random-start ``convergence_rate`` and the arrival from the
+    demonstrations' starts tell different stories (all random starts converge but a demonstration
+    start does not arrive in time, or the reverse), else None."""
+    conv = values.get("convergence_rate")
+    arr = values.get("demo_arrival_rate")
+    if conv is None or arr is None or not (np.isfinite(conv) and np.isfinite(arr)):
+        return None
+    if conv >= 0.999 and arr < 1.0:
+        far = values.get("demo_final_distance")
+        tail = f" (the farthest ends {far:.4g} from the goal)" if far is not None else ""
+        return (f"convergence_rate is {conv:.4f}, but only {arr:.0%} of the demonstrations' own "
+                f"starts reach the goal within 2x their duration{tail}: the model converges "
+                "eventually but does not reproduce the motion in time")
+    if arr == 1.0 and conv < 0.999:
+        return (f"every demonstration start arrives in time, but only {conv:.2%} of the random "
+                "starts in the 1.5x box reach the goal")
+    return None
+
+
 def evaluate(
     model: VectorField,
     demos: Demonstrations,
@@ -655,7 +721,8 @@ def evaluate(
     model : VectorField
     demos : Demonstrations
     metrics : iterable of str, optional
-        A subset of :data:`METRIC_NAMES` (default: all).  The reproductions
+        A subset of :data:`METRIC_NAMES` and :data:`ARRIVAL_NAMES` (default: all of both).
+        The reproductions
         shared by ``swept_error_area``, ``dtw`` and ``endpoint_error`` are
         computed once.
     method : {"rk4", "euler"}
@@ -675,18 +742,22 @@ def evaluate(
         ``swept_error_area`` (:func:`swept_error_area`), ``vrmse``
         (:func:`velocity_rmse`), ``dtw`` (:func:`dtw_to_demos`),
         ``endpoint_error`` (:func:`endpoint_error`), ``convergence_rate``
-        (:func:`convergence_rate`).
+        (:func:`convergence_rate`), then ``demo_arrival_rate``, ``demo_arrival_time``,
+        ``demo_final_distance`` (:func:`demo_arrivals`).  Pass the result to
+        :func:`disagreement` for a plain statement when convergence and arrival disagree.
     """
     demos = _prepare(model, demos)
     if metrics is None:
-        wanted = list(METRIC_NAMES)
+        wanted = list(METRIC_NAMES) + list(ARRIVAL_NAMES)
     else:
         if isinstance(metrics, str):
             metrics = [metrics]
         wanted = list(metrics)
-        unknown = [m for m in wanted if m not in METRIC_NAMES]
+        unknown = [m for m in wanted if m not in METRIC_NAMES and m not in ARRIVAL_NAMES]
         if unknown:
-            raise InvalidInputError(f"unknown metric(s) {unknown}; valid names: {', '.join(METRIC_NAMES)}")
+            raise InvalidInputError(
+                f"unknown metric(s) {unknown}; valid names: {', '.join(METRIC_NAMES + ARRIVAL_NAMES)}"
+            )
     if method not in ("rk4", "euler"):
         raise InvalidInputError(f"method must be 'rk4' or 'euler', got {method!r}")
     reps = None
@@ -712,4 +783,9 @@ def evaluate(
             out[name] = float(endpoint_error(model, demos, reproductions=reps))
         elif name == "convergence_rate":
             out[name] = convergence_rate(model, demos, n_starts=n_starts, seed=seed, method=method)
+    if set(ARRIVAL_NAMES) & set(wanted):
+        arr = demo_arrivals(model, demos)
+        got = {"demo_arrival_rate": arr["rate"], "demo_arrival_time": arr["worst_time_ratio"],
+               "demo_final_distance": arr["worst_distance"]}
+        out.update({k: float(v) for k, v in got.items() if k in wanted})
     return out

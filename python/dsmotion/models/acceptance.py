@@ -50,6 +50,7 @@ __all__ = [
     "SPEED_FACTOR",
     "AcceptanceReport",
     "check_acceptance",
+    "arrivals_from_starts",
     "finish_fit",
     "motion_durations",
 ]
@@ -175,6 +176,32 @@ def _unit_demos(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrat
         [tr.replace(positions=(tr.positions - goal) / L, velocities=tr.velocities / L) for tr in demos],
         goal=np.zeros(demos.dim), goal_tolerance=np.inf,
     )
+
+
+def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
+    """Criterion 1 alone (for :func:`dsmotion.metrics.demo_arrivals`): the reproduction from
+    every demonstration's start, up to ``DEMO_TIME_FACTOR`` times its duration."""
+    demos = as_demonstrations(demonstrations)
+    goal = np.asarray(getattr(model, "goal", demos.goal), dtype=np.float64).reshape(-1)
+    if goal.shape != (demos.dim,):
+        goal = np.asarray(demos.goal, dtype=np.float64)
+    scale = data_scale(demos)
+    durations = motion_durations(demos)
+    unit = _Unit(model, goal, scale)
+    starts = (demos.starts() - goal) / scale
+    times, final = arrivals(unit, starts, np.zeros(demos.dim), GOAL_FRACTION,
+                            DEMO_TIME_FACTOR * durations, float(durations.min()) / STEPS_PER_DURATION)
+    ok = np.isfinite(times)
+    return {
+        "labels": list(demos.labels),
+        "durations": [float(x) for x in durations],
+        "arrival_times": [float(t) if np.isfinite(t) else None for t in times],
+        "final_distances": [float(x) for x in final * scale],
+        "tolerance": float(GOAL_FRACTION * scale),
+        "rate": float(ok.mean()),
+        "worst_time_ratio": float(np.max(np.where(ok, times / durations, np.inf))),
+        "worst_distance": float(np.max(final) * scale),
+    }
 
 
 def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> AcceptanceReport:

@@ -1,0 +1,223 @@
+"""The acceptance check (dsmotion.models.acceptance, issue 10): every criterion flags a model built
+to fail it, good models pass, the failure is a FitWarning with the numbers and result_.accepted is
+False, and the check is cheap, deterministic and unit-free."""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+import dsmotion
+from dsmotion import FitWarning, LinearDS, SpeedLimitedDS
+from dsmotion.data import Demonstrations
+from dsmotion.errors import InvalidInputError
+from dsmotion.models import make_learner
+from dsmotion.models._prepare import data_scale, peak_speed, prepare
+from dsmotion.models.acceptance import (
+    SPEED_FACTOR,
+    AcceptanceReport,
+    check_acceptance,
+    finish_fit,
+    motion_durations,
+)
+
+
+def reach_demos(scale: float = 1.0, hz: float = 100.0, n: int = 3, d: int = 2, rest: float = 0.5,
+                noise: float = 0.0, seed: int = 0) -> Demonstrations:
+    """Minimum-jerk reaches of 1.5 s to the origin that rest ``rest`` s before and after moving."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 1.5 + 2 * rest + 1e-9, 1.0 / hz)
+    tau = np.clip((t - rest) / 1.5, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    pos = []
+    for i in range(n):
+        x0 = np.zeros(d)
+        x0[0], x0[1] = 0.4 + 0.05 * i, 0.3 - 0.04 * i
+        P = np.outer(1 - s, x0)
+        if noise:
+            P = P + noise * 0.4 * rng.standard_normal(P.shape)
+        pos.append(P * scale)
+    return Demonstrations.from_arrays(pos, times_list=[t] * n, goal=np.zeros(d))
+
+
+class Radial:
+    """ẋ = −k (r − ρ)/r (x − x*) · r: a stable circle of radius ρ about the goal, the goal itself
+    unstable: it diverges from the goal near the data and is stable (inward) far away."""
+
+    def __init__(self, rho: float, k: float = 3.0, goal=(0.0, 0.0)) -> None:
+        self.rho, self.k, self.goal = float(rho), float(k), np.asarray(goal, float)
+
+    def velocity_batch(self, X):
+        Y = np.asarray(X, float) - self.goal
+        r = np.linalg.norm(Y, axis=1, keepdims=True)
+        return -self.k * Y * (r - self.rho) / self.rho
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return reach_demos()
+
+
+def limited(model, demos, factor=1.25):
+    return SpeedLimitedDS(model, factor * peak_speed(demos))
+
+
+# ------------------------------------------------------------------ each criterion
+def test_a_good_model_passes(demos):
+    model = limited(LinearDS(-4.0 * np.eye(2), np.zeros(2)), demos)
+    rep = check_acceptance(model, demos)
+    assert isinstance(rep, AcceptanceReport)
+    assert rep.accepted and rep.failures == ()
+    assert all(t is not None and t <= 2 * d for t, d in zip(rep.arrival_times, rep.demo_durations))
+    assert max(rep.final_distances) <= rep.goal_tolerance
+    assert rep.goal_tolerance == pytest.approx(0.01 * data_scale(demos))
+    assert rep.convergence_rate == 1.0 and rep.n_random_starts > 100
+    assert rep.peak_speed_ratio <= 1.25 + 1e-9
+    assert rep.labels == demos.labels
+
+
+def test_too_slow_is_flagged(demos):
+    """ẋ = −0.3 x: stable, converges eventually, but from the demo starts it is still ~55 % of the
+    way out after 2 x 1.5 s."""
+    rep = check_acceptance(LinearDS(-0.3 * np.eye(2), np.zeros(2)), demos)
+    assert not rep.accepted
+    assert all(t is None for t in rep.arrival_times)
+    start_dist = np.linalg.norm(demos.starts(), axis=1)
+    horizon = 2 * np.asarray(rep.demo_durations)
+    # the exact solution e^{-0.3 t}, to the RK4 step's accuracy
+    assert np.asarray(rep.final_distances) == pytest.approx(start_dist * np.exp(-0.3 * horizon), rel=1e-3)
+    assert any("from the start of 'demo_0'" in f and "still" in f for f in rep.failures)
+    assert rep.peak_speed_ratio < SPEED_FACTOR
+
+
+def test_diverging_near_the_data_but_stable_far_is_flagged(demos):
+    rho = 0.5 * data_scale(demos)
+    rep = check_acceptance(Radial(rho), demos)
+    assert not rep.accepted
+    assert rep.convergence_rate < 0.5  # every start ends on the circle, none at the goal
+    assert all(t is None for t in rep.arrival_times)
+    assert any("random starts" in f and "convergence rate" in f for f in rep.failures)
+
+
+def test_too_fast_is_flagged_and_the_speed_limit_fixes_it(demos):
+    fast = LinearDS(-20.0 * np.eye(2), np.zeros(2))
+    rep = check_acceptance(fast, demos)
+    assert not rep.accepted
+    assert all(t is not None for t in rep.arrival_times) and rep.convergence_rate == 1.0
+    # the largest speed of −20 x in the 2x box is at a corner of the box
+    lo, hi = demos.bounding_box()
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    corners = np.array([[c[0] + sx * 2 * h[0], c[1] + sy * 2 * h[1]] for sx in (-1, 1) for sy in (-1, 1)])
+    vmax = 20.0 * np.linalg.norm(corners, axis=1).max()
+    assert rep.peak_speed_ratio <= vmax / peak_speed(demos) * (1 + 1e-12)
+    assert rep.peak_speed_ratio > 0.9 * vmax / peak_speed(demos)
+    assert [f for f in rep.failures if f.startswith("speed")]
+    assert check_acceptance(limited(fast, demos), demos).accepted
+
+
+def test_non_finite_velocities_are_a_speed_failure(demos):
+    class Nan:
+        goal = np.zeros(2)
+
+        def velocity_batch(self, X):
+            F = -np.asarray(X, float)
+            F[np.asarray(X)[:, 0] > 0.6] = np.nan
+            return F
+
+    rep = check_acceptance(Nan(), demos)
+    assert not rep.accepted and rep.peak_speed_ratio == math.inf
+
+
+# ------------------------------------------------------------------ the warning and result_
+def test_finish_fit_warns_with_the_numbers_and_records_the_report(demos):
+    class Result:
+        pass
+
+    class Learner:
+        result_ = Result()
+
+    learner = Learner()
+    with pytest.warns(FitWarning, match=r"Learner: the fitted model failed the acceptance check: from the start "
+                      r"of 'demo_0' the model is still 0\.\d+ from the goal after 2\.\d+ s = 2x the "
+                      r"demonstration's 1\.\d+ s \(tolerance 0\.005, 1 % of the extent 0\.5\)"):
+        rep = finish_fit(learner, LinearDS(-0.3 * np.eye(2), np.zeros(2)), demos)
+    assert learner.result_.accepted is False and learner.result_.acceptance is rep
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FitWarning)
+        rep = finish_fit(learner, limited(LinearDS(-4.0 * np.eye(2), np.zeros(2)), demos), demos)
+    assert learner.result_.accepted is True and rep.accepted
+
+
+@pytest.mark.parametrize("method", ["linear", "diffeo"])
+def test_learners_record_the_check_and_wrap_the_speed_limit(method, demos):
+    learner = make_learner(method)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FitWarning)
+        model = learner.fit(demos)
+    assert isinstance(model, SpeedLimitedDS)
+    assert model.max_speed == pytest.approx(1.25 * peak_speed(prepare(demos)))
+    assert learner.result_.accepted is True
+    assert learner.result_.acceptance.accepted is True
+
+
+def test_a_learner_that_cannot_reach_warns_and_returns(demos):
+    learner = make_learner("linear", gain=0.3)
+    with pytest.warns(FitWarning, match=r"still \d"):
+        model = learner.fit(demos)
+    assert model is learner.model_
+    assert learner.result_.accepted is False
+    assert learner.result_.acceptance.failures
+
+
+def test_fit_warning_is_exported():
+    assert dsmotion.FitWarning is FitWarning and issubclass(FitWarning, UserWarning)
+    assert "FitWarning" in dsmotion.__all__
+
+
+# ------------------------------------------------------------------ cost, determinism, units
+def test_cheap_and_deterministic(demos):
+    model = limited(LinearDS(-4.0 * np.eye(2), np.zeros(2)), demos)
+    check_acceptance(model, demos)
+    t0 = time.perf_counter()
+    a = check_acceptance(model, demos)
+    assert time.perf_counter() - t0 < 1.0  # well under 0.2 s on an idle core
+    b = check_acceptance(model, demos)
+    assert a.arrival_times == b.arrival_times and a.peak_speed_ratio == b.peak_speed_ratio
+    assert a.final_distances == b.final_distances
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3, 1e200, 1e-200])
+def test_the_verdict_does_not_depend_on_the_unit(scale):
+    ref_demos = reach_demos()
+    big = reach_demos(scale=scale)
+    for k in (0.3, 4.0, 20.0):
+        a = check_acceptance(LinearDS(-k * np.eye(2), np.zeros(2)), ref_demos)
+        b = check_acceptance(LinearDS(-k * np.eye(2), np.zeros(2)), big)
+        assert a.accepted == b.accepted
+        assert [t is None for t in a.arrival_times] == [t is None for t in b.arrival_times]
+        ta = [t for t in a.arrival_times if t is not None]
+        assert ta == pytest.approx([t for t in b.arrival_times if t is not None], rel=1e-9)
+        assert np.asarray(b.final_distances) / scale == pytest.approx(a.final_distances, rel=1e-9)
+        assert b.peak_speed_ratio == pytest.approx(a.peak_speed_ratio, rel=1e-9)
+
+
+def test_durations_do_not_count_the_rest():
+    d = reach_demos(rest=1.0)
+    assert motion_durations(d) == pytest.approx([1.5] * 3, abs=0.1)
+    noisy = reach_demos(rest=1.0, noise=0.003, hz=1000.0)
+    assert motion_durations(noisy) == pytest.approx([1.5] * 3, abs=0.25)
+
+
+def test_bad_arguments(demos):
+    with pytest.raises(InvalidInputError, match="velocity_batch"):
+        check_acceptance(object(), demos)
+    with pytest.raises(InvalidInputError, match="demonstrations"):
+        check_acceptance(LinearDS(-np.eye(2), np.zeros(2)), np.zeros((3, 2)))
+    with pytest.raises(InvalidInputError, match="goal"):
+        check_acceptance(LinearDS(-np.eye(3), np.zeros(3)), demos)
+    with pytest.raises(InvalidInputError, match="seed"):
+        check_acceptance(LinearDS(-np.eye(2), np.zeros(2)), demos, seed=1.5)
