@@ -39,7 +39,9 @@ fn single_point_evaluation_allocates_nothing() {
     let sl_seds = DsModel::SpeedLimited(SpeedLimited::new(seds.clone(), 1e-3).unwrap());
     for model in [&seds, &diffeo, &lmds, &sm, &sl, &sl_seds] {
         let mut ws = Workspace::for_field(model);
-        let xs: Vec<Vec<f64>> = (0..100).map(|_| rng.vec(3, 1.0)).collect();
+        let mut xs: Vec<Vec<f64>> = (0..100).map(|_| rng.vec(3, 1.0)).collect();
+        // far away the mixture takes its scale-safe branch (every quadratic form overflows)
+        xs.extend([vec![1e200, -1e200, 3e199], vec![-1e160, 0.0, 1e160]]);
         let mut out = [0.0; 3];
         let before = ALLOCS.load(Ordering::SeqCst);
         for x in &xs {
