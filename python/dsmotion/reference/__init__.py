@@ -14,6 +14,7 @@ from .gp import GaussianProcess
 from .linear import LinearDS
 from .lmds import LMDSModel, smoothstep
 from .modulation import SpeedModulatedDS, logistic_start
+from .saturation import SpeedLimitedDS
 from .rotation import (
     SERIES_THRESHOLD,
     matrix_from_angle,
@@ -36,6 +37,7 @@ __all__ = [
     "LMDSModel",
     "smoothstep",
     "SpeedModulatedDS",
+    "SpeedLimitedDS",
     "logistic_start",
     "matrix_from_angle",
     "matrix_from_angle_batch",
