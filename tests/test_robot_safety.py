@@ -12,9 +12,10 @@ the machine's load) with fixed seeds, and checks the same three things:
   limit — joint range, velocity, backward-Euler acceleration and jerk — to rounding (1e-9); the
   measured joint motion (``qd``,
   the simulated arm) within the joint range and within the limits times the tolerances of
-  ``docs/robot.md`` §4 (:data:`MEASURED_TOLERANCE`: the limits themselves — the command uses
-  0.98× the limits and the servo's inertia feed-forward keeps the tracking error inside the 2 %
-  headroom; without the feed-forward the measured acceleration of joint 2 reached 1.6×).
+  ``docs/robot.md`` §4 (:data:`MEASURED_TOLERANCE`, 1.02: the command uses 0.98× the limits and
+  the servo with its inertia feed-forward runs up to ~2 % ahead of the commanded acceleration, so
+  the measured acceleration of joint 2 peaks at 1.003× its limit; without the feed-forward it
+  reached 1.6×, and 21× in the contact of the F5 repro).
 """
 
 from __future__ import annotations
@@ -473,3 +474,27 @@ def test_contact_during_the_ramp_is_reported(panda, kin, tmp_path):
     rec = load_recording(path)
     assert [e["event"] for e in rec.events] == ["start", "finish", "collision", "end"]
     assert ((rec.flags & FLAG_CONTACT) != 0).any()
+
+
+@pytest.mark.parametrize(
+    "goal, bounds",
+    [
+        ((0.3, 2.0, 0.45), {"workspace_hi": (0.95, 0.3, 1.2)}),  # a side of the box
+        ((-2.0, 0.0, 0.45), {"workspace_lo": (0.15, -0.85, 0.03)}),  # the back of the box
+        ((2.0, 0.0, 0.45), {"reach": 0.7}),  # the reach sphere, forward
+    ],
+)
+def test_drive_out_of_the_workspace_sideways_stops_inside(panda, tmp_path, goal, bounds):
+    """The predicted stop guards the box's sides and the reach sphere as it guards the floor
+    (narrowed here so that the arm can reach them at speed)."""
+    cfg = {"soft_start": False, **bounds}
+    res, path = _run(panda, dsmotion.LinearDS(-4.0 * np.eye(3), goal), tmp_path, cfg=cfg)
+    _check_stop(res, "workspace_limit")
+    assert "would stop" in res.stop_detail
+    c = LoopConfig(**cfg)
+    tcp = res.recording.tcp
+    assert np.max(np.linalg.norm(tcp - np.asarray(c.reach_center), axis=1)) <= c.reach
+    assert np.all(tcp >= np.asarray(c.workspace_lo)) and np.all(tcp <= np.asarray(c.workspace_hi))
+    _no_contact(res)
+    _check_recording(res, path, "workspace_limit")
+    _check_limits(res)
