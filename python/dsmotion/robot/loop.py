@@ -358,9 +358,8 @@ class LoopConfig:
             raise InvalidParameterError("invalid parameter `workspace_lo`/`workspace_hi`: need 3 values each with lo < hi")
         if not (2 * self.stop_margin < float(np.min(hi - lo)) and self.stop_margin < self.reach):
             raise InvalidParameterError(f"invalid parameter `stop_margin`: {self.stop_margin!r} "
-                                        "(need "
-                                        "2·stop_margin below the workspace box's smallest side and "
-                                        "stop_margin < reach)")
+                                        "(need 2·stop_margin below the workspace box's smallest "
+                                        "side and stop_margin < reach)")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -608,8 +607,8 @@ class RunResult:
         the workspace), ``"joint_limit"``, ``"limit_violation"`` (reflex),
         ``"communication_constraints_violation"`` (too many late commands in a row),
         ``"collision"`` (a MuJoCo contact: the arm touched itself, the floor or an obstacle).
-        Every one of them ends with the ramp to zero; see ``docs/robot.md`` §4 for what each
-        guarantees.
+        All but ``"finished_early"`` end with the ramp to zero; see ``docs/robot.md`` §4 for
+        what each guarantees.
     safety_stop : bool
     stop_detail : str
     reached_goal : bool
@@ -720,7 +719,7 @@ def _inertia_feedforward(m: Any, d: Any, va: int, dt: float,
 
 
 def _stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
-                    c: LoopConfig) -> Callable[[np.ndarray, np.ndarray], str]:
+                    c: LoopConfig) -> Callable[..., str]:
     r"""Where the TCP would come to rest if the ramp to zero began now.
 
     The ramp (:meth:`ControlLoop` safety stop) scales the executed joint velocity v by a scalar
