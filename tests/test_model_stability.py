@@ -13,6 +13,8 @@ import json
 import dsmotion as dm
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from dsmotion.data import load_lasa
 from dsmotion.errors import InvalidParameterError, ModelFileError
 from dsmotion.reference.stability import INVERTIBILITY_BOUND, stability_violations
@@ -213,8 +215,6 @@ def test_nested_paths_name_the_parameter():
     assert any(s.startswith("base.base.a[1]") for s in v), v
 
 
-_ = (InvalidParameterError, ModelFileError)
-
 
 # ---------------------------------------------------------------------------------------------
 # 3. Issue 11 regressions: each finding reproduced exactly, from the constructors and the loader
@@ -351,9 +351,6 @@ def test_model_file_size_cap(tmp_path):
 # ---------------------------------------------------------------------------------------------
 # 4. Property: every model that constructs passes the oracle (hypothesis, extreme magnitudes)
 # ---------------------------------------------------------------------------------------------
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
 _mag = st.integers(-320, 308)
 
 
@@ -405,3 +402,10 @@ def test_gp_point_cap_bounds_the_memory_of_a_small_file(tmp_path):
     assert len(text) < 200_000
     errors = load_text(tmp_path, text)
     assert len(errors) == 2 and all("`gp.inputs`" in e and "2049 points" in e for e in errors), errors
+
+
+def test_oracle_chain_with_overflowing_centres_is_checked_not_malformed():
+    # a translation centred at 1e308 (its kernel at the origin underflows to 0): Φ(0) = 0
+    far = diffeo(chain([[1e308, 0.0], [0.0, 0.0]], [[0.5, 0.0], [0.0, 0.0]], [1.0, 1.0]))
+    assert stability_violations(doc(far)) == []
+    dm.model_from_json(json.dumps(doc(far)))

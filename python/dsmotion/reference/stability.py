@@ -7,6 +7,11 @@ must either be rejected with a typed error or load into a model for which this
 returns ``[]``) and shares no code with ``dsmotion._core``: it re-derives each
 condition from ``docs/model-format.md`` and the papers, with NumPy.
 
+Equilibria are exact only to the model's own scale: a diffeomorphic DS with
+``scaling`` S has its equilibrium within about ``1e-15·‖S⁻¹‖`` of the goal (the
+Newton inverse ``Φ⁻¹(0)`` is accurate to ~1e-15 in latent units), so a probe of the
+field near the goal must use a radius relative to ``‖S⁻¹‖``, not an absolute one.
+
 Every matrix test runs on a rescaled matrix, never on the raw entries: a matrix
 is divided by a power of two near its largest ``|entry|`` (exact in floating
 point), so ``A + Aᵀ`` cannot overflow and an eigenvalue test cannot be fooled by
@@ -42,7 +47,10 @@ Conditions, per model type (``d`` the dimension; "ND" negative definite):
     input dimension, and the GP has the kind's number of outputs (+1 for κ);
     ``-1 < kappa_min ≤ 0`` (so ``M`` is full rank and ``M f = 0`` only where
     ``f = 0``); ``kappa_max`` finite and ≥ 0 when given; ``goal_radius`` and
-    ``blend_width`` finite and ≥ 0.  LMDS claims no global stability.
+    ``blend_width`` finite and ≥ 0.  LMDS claims no global stability, and local
+    asymptotic stability of the goal only inside ``goal_radius > 0`` (where
+    ``M = I`` and the field is the base's); with ``goal_radius = 0`` the rotation
+    acts up to the goal and only "no new equilibria" is claimed.
 ``speed_modulated`` (Ahonen 2018, Def. 2.18, Theorem 2.21)
     The base satisfies its conditions; ``goal`` equals the base's goal as for
     ``lmds``; ``floor`` and ``epsilon`` finite and > 0; ``brake_radius``
@@ -224,7 +232,8 @@ def _chain_phi0(centers, vectors, rhos):
     d = centers.shape[1]
     y = np.zeros(d)
     for p, v, r in zip(centers, vectors, rhos):
-        q = _safe_norm(y - p) ** 2
+        n = _safe_norm(y - p)
+        q = n * n  # inf, not OverflowError, when it overflows
         e = r * r * q
         k = 0.0 if e > 746.0 else math.exp(-e)
         y = y + k * v
