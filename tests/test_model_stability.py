@@ -13,11 +13,11 @@ import json
 import dsmotion as dm
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from dsmotion.data import load_lasa
 from dsmotion.errors import InvalidParameterError, ModelFileError
 from dsmotion.reference.stability import INVERTIBILITY_BOUND, stability_violations
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def doc(model: dict) -> dict:
