@@ -7,9 +7,12 @@
        of a start from rest is slow where the motion starts (issue 10: SEDS reproductions of three
        minimum-jerk CSV demos barely left their starts); under the minimum-jerk time law
        (Flash & Hogan 1985) the 20 % threshold removes only the first 1.7 % of the path, the
-       end's 5 % the last 0.2 %.  The speeds are measured on positions smoothed over 5 % of each
-       demonstration's duration (:func:`dsmotion.data.preprocess.smoothed_speed_array`), so the
-       same thresholds work from 50 Hz to 1 kHz and with position noise of 1 % of the extent.
+       end's 5 % the last 0.2 %.  The speeds are measured on positions smoothed over 10 % of each
+       demonstration's duration (:func:`dsmotion.data.preprocess.smoothed_speed_array`), and a
+       threshold is never below 4√d standard deviations of the speed noise that the position noise
+       causes, so the same thresholds work from 50 Hz to 1 kHz and with white position noise of 1 %
+       of the extent (measured on three minimum-jerk demonstrations: at 1 kHz the kept motion
+       starts within 2 % of the extent of the noise-free cut).
     2. *Goal jitter*: demonstrations whose ends differ a little (within the set's goal
        tolerance) are bent onto the common goal x*: demonstration n gets the offset
        δ_n = x* − x_{n,T} added in proportion to the distance travelled,
