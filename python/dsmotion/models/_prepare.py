@@ -12,7 +12,7 @@
        threshold is never below 4√d standard deviations of the speed noise that the position noise
        causes, so the same thresholds work from 50 Hz to 1 kHz and with white position noise of 1 %
        of the extent (measured on three minimum-jerk demonstrations: at 1 kHz the kept motion
-       starts within 2 % of the extent of the noise-free cut).
+       starts within 3 % of the extent of the noise-free cut).
     2. *Goal jitter*: demonstrations whose ends differ a little (within the set's goal
        tolerance) are bent onto the common goal x*: demonstration n gets the offset
        δ_n = x* − x_{n,T} added in proportion to the distance travelled,
