@@ -33,7 +33,7 @@ import time
 import numpy as np
 import scipy
 
-from dsmotion import metrics
+from dsmotion import SpeedLimitedDS, metrics
 from dsmotion.data import load_lasa, single_pattern_shapes, train_test_split
 from dsmotion.models.seds import OBJECTIVES, SEDS, _blas_single_thread
 
@@ -50,6 +50,8 @@ def parse_options(items: list[str]) -> dict:
 
 
 def check_stable(model) -> None:
+    while isinstance(model, SpeedLimitedDS):  # the learner's default output: SEDS, speed-limited
+        model = model.base
     A = np.asarray(model.a)
     worst = float(np.max(np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2))))
     if not worst < 0:

@@ -68,9 +68,25 @@ from typing import Any, Callable
 
 import numpy as np
 
-from dsmotion.core import DynamicalSystem, GaussianProcess, LMDSModel
+from dsmotion.core import DynamicalSystem, GaussianProcess, LMDSModel, SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
-from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.errors import (
+    DemonstrationError,
+    FitWarning,
+    InvalidInputError,
+    InvalidParameterError,
+    NotFittedError,
+)
+from dsmotion.models._prepare import data_scale
+from dsmotion.models.seds import (
+    _check_limit_options,
+    _demo_check,
+    _finish_fit,
+    _Frame,
+    _prepared,
+    _speed_limit,
+    _speed_limited,
+)
 
 from ._gp import Hyperparameters, SequentialGP, fit_hyperparameters
 
@@ -168,6 +184,28 @@ def _check_demos(demonstrations: Any, name: str = "demonstrations") -> Demonstra
     if demonstrations.dim not in _DEFAULT_KIND:
         raise DemonstrationError(f"{name}: LMDS supports 2-D and 3-D demonstrations, got dimension {demonstrations.dim}")
     return demonstrations
+
+
+class _FrameBase:
+    """A base system seen in the normalised coordinates of a :class:`~dsmotion.models.seds._Frame`:
+    f'(x') = f(s x' + x*)/s, rounded to the frame's grid (so that the modulation data of a fit in
+    millimetres are the bits of the fit in metres)."""
+
+    def __init__(self, base: Any, frame: _Frame) -> None:
+        self.base, self.frame = base, frame
+        self.goal = np.zeros(frame.goal.size)
+        self.dim = frame.goal.size
+
+    def velocity_batch(self, X: np.ndarray) -> np.ndarray:
+        f = self.frame
+        return f.velocities(self.base.velocity_batch(np.asarray(X) * f.scale + f.goal))
+
+
+def _unwrap(model: Any) -> Any:
+    """The model inside a :class:`~dsmotion.SpeedLimitedDS` (the model itself otherwise)."""
+    while isinstance(model, SpeedLimitedDS):
+        model = model.base
+    return model
 
 
 # --------------------------------------------------------------------------------------------------
@@ -602,6 +640,10 @@ class LMDSResult:
     n_updates: int = 0
     updates: list = field(default_factory=list)
     convergence_check: dict = field(default_factory=dict)
+    #: the acceptance check (:mod:`dsmotion.models.acceptance`) passed
+    accepted: bool | None = None
+    #: its report (``AcceptanceReport``)
+    acceptance: Any = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -687,12 +729,32 @@ class LMDS:
         ``extra_rate_points`` (SEDS), 8 points of each failed path are added to them, and the
         base and the modulation are fitted again (at most ``max_repairs`` rounds).  The outcome
         is in ``result_.convergence_check`` and the metadata.
+        The check also reproduces every demonstration from its own start (1.8 × the shortest
+        duration, tolerance 1 % of the extent) and repairs a reproduction that does not arrive
+        the same way.
     n_check, check_horizon, max_repairs : int, float, int, default 200, 4.0, 2
         See ``check_convergence``.
+    trim_rest : bool or dict, default True
+        Data preparation (:func:`dsmotion.models._prepare.prepare`): ``True`` trims the rests at
+        both ends (:data:`~dsmotion.models.seds.LEARNER_TRIM`, as SEDS), ``False`` keeps the data
+        as given, a dict passes options to :func:`dsmotion.data.preprocess.trim_rest`.  A base
+        fitted by name gets the prepared demonstrations (with ``trim_rest=False``).
+    speed_limit_factor : float or None, default 1.25
+        The returned model is :class:`~dsmotion.SpeedLimitedDS` over the LMDS model at this factor
+        times the demonstrations' peak speed (None: the bare :class:`~dsmotion.LMDSModel`).  A base
+        fitted by name is not limited itself.
+
+    The modulation is fitted in the normalised coordinates of
+    :class:`~dsmotion.models.seds._Frame` (goal at the origin, lengths over the data's extent, on a
+    fixed grid); ``goal_radius``, ``blend_width`` and ``length_scale`` are in data units, the
+    fractions relative to the data.  So a fit in millimetres is the fit in metres up to the unit.
 
     Attributes (after ``fit``)
     --------------------------
-    model_ : dsmotion.LMDSModel
+    model_ : dsmotion.SpeedLimitedDS or dsmotion.LMDSModel
+        The returned model.
+    lmds_model_ : dsmotion.LMDSModel
+        The LMDS model inside it.
     base_model_ : DynamicalSystem
     hyperparameters_ : Hyperparameters
     result_ : LMDSResult
@@ -735,7 +797,12 @@ class LMDS:
         n_check: int = 200,
         check_horizon: float = 4.0,
         max_repairs: int = 2,
+        trim_rest: bool | dict = True,
+        speed_limit_factor: float | None = 1.25,
     ) -> None:
+        _check_limit_options(trim_rest, speed_limit_factor)
+        self.trim_rest = trim_rest
+        self.speed_limit_factor = speed_limit_factor
         if isinstance(base, str):
             from dsmotion.models import method_info
 
@@ -817,14 +884,13 @@ class LMDS:
         if isinstance(self.base, DynamicalSystem):
             model, name = self.base, type(self.base).__name__
         elif isinstance(self.base, str):
-            from dsmotion.models import make_learner
-
-            learner = make_learner(self.base, **self.base_options)
-            model, name = learner.fit(demos), self.base
+            learner = self._base_learner()
+            model, name = self._fit_base_learner(learner, demos), self.base
             self.base_learner_ = learner
         else:
-            model, name = self.base.fit(demos), type(self.base).__name__
+            model, name = self._fit_base_learner(self.base, demos), type(self.base).__name__
             self.base_learner_ = self.base
+        model = _unwrap(model)
         elapsed = time.perf_counter() - t0 if not isinstance(self.base, DynamicalSystem) else 0.0
         if not isinstance(model, DynamicalSystem):
             raise InvalidParameterError(
@@ -842,13 +908,40 @@ class LMDS:
                 )
         return model, name, elapsed
 
+    def _base_learner(self, **extra: Any) -> Any:
+        """The base learner named by ``base``: on the demonstrations LMDS has prepared already
+        (``trim_rest=False``) and without a speed limit of its own (LMDS limits the final model),
+        where the learner takes those options; ``base_options`` and ``extra`` override."""
+        import inspect
+
+        from dsmotion.models import make_learner, method_info
+
+        try:
+            params = inspect.signature(method_info(self.base).load()).parameters
+        except (TypeError, ValueError, ImportError, AttributeError):
+            params = {}
+        own = {k: v for k, v in (("trim_rest", False), ("speed_limit_factor", None)) if k in params}
+        learner = make_learner(self.base, **{**own, **self.base_options, **extra})
+        learner._skip_acceptance = True  # LMDS checks the final model, not its base
+        return learner
+
+    @staticmethod
+    def _fit_base_learner(learner: Any, demos: Demonstrations) -> Any:
+        """``learner.fit(demos)``; a base's own acceptance warning is not the final model's."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FitWarning)
+            return learner.fit(demos)
+
     def _kind_for(self, dim: int) -> str:
         kind = self.kind or _DEFAULT_KIND[dim]
         if KINDS[kind][0] != dim:
             raise InvalidParameterError(f"invalid parameter `kind`: {kind!r} needs {KINDS[kind][0]}-D data, got {dim}-D")
         return kind
 
-    def _hyperparameters(self, X: np.ndarray, Y: np.ndarray, diag: float) -> tuple[Hyperparameters, dict]:
+    def _hyperparameters(self, X: np.ndarray, Y: np.ndarray, diag: float, scale: float = 1.0
+                         ) -> tuple[Hyperparameters, dict]:
+        """Kernel hyperparameters for inputs ``X`` in units where the data's extent is ``1/scale``
+        of the data's (a given ``length_scale`` is divided by ``scale``)."""
         d = X.shape[1]
         s2 = max(float(np.mean(Y * Y)), 1e-12)
         if self.length_scale is not None:
@@ -857,7 +950,7 @@ class LMDS:
                 raise InvalidParameterError(
                     f"invalid parameter `length_scale`: {self.length_scale.size} values for {d}-D data"
                 )
-            ls = np.array(ls, dtype=np.float64)
+            ls = np.array(ls, dtype=np.float64) / scale
         else:
             ls = np.full(d, math.sqrt(self.min_length_scale * self.max_length_scale) * diag)
         sf2 = self.signal_variance if self.signal_variance is not None else s2
@@ -884,20 +977,33 @@ class LMDS:
         -------
         dsmotion.LMDSModel
         """
-        demos = _check_demos(demonstrations)
+        raw = _check_demos(demonstrations)
+        demos = _prepared(raw, self.trim_rest)
+        frame = _Frame(demos)
+        nd = frame.demos(demos)
+        self._v_max = _speed_limit(raw, self.speed_limit_factor)
+        starts_n, self._demo_dt = _demo_check(frame, raw)
+        self._demo_starts = starts_n * frame.scale + frame.goal
         kind = self._kind_for(demos.dim)
         base_model, base_name, base_time = self._fit_base(demos)
         with _single_threaded_blas():
-            model = self._fit_modulation(demos, kind, base_model, base_name, base_time)
+            model = self._fit_modulation(frame, nd, kind, base_model, base_name, base_time)
             check = {"rounds": 0}
             if self.check_convergence:
-                model, check = self._check_and_repair(demos, kind, model, base_name)
+                model, check = self._check_and_repair(frame, demos, nd, kind, model, base_name)
             self.result_.convergence_check = check
-        return model
+        self.demonstrations_ = demos
+        final = _speed_limited(model, self._v_max)
+        self.model_ = final
+        _finish_fit(self, final, raw)
+        return final
 
-    def _check_and_repair(self, demos, kind, model, base_name):
-        """The ``check_convergence`` loop (class docstring)."""
-        from dsmotion.models import make_learner
+    def _check_and_repair(self, frame, demos, nd, kind, model, base_name):
+        """The ``check_convergence`` loop (class docstring), on the model as returned (under its
+        speed limit).  Besides the box starts, every demonstration is reproduced from its own start
+        for 1.8 × the shortest motion duration (tolerance 1 % of the extent; the acceptance
+        criterion is 2 × the duration); a failed reproduction is repaired like a failed box
+        start."""
         from dsmotion.models._convergence import box_starts, reach_goal
 
         diag = float(demos.bounding_box_diagonal())
@@ -906,6 +1012,8 @@ class LMDS:
         dt = 5.0 * t_long / 1000.0  # twice the metric's step: RK4 still follows these smooth flows
         n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
         starts = box_starts(demos, self.n_check, np.random.default_rng(np.random.SeedSequence([0, 13])))
+        demo_starts, dt_d = self._demo_starts, self._demo_dt
+        demo_tol = 0.01 * data_scale(demos)
         goal = np.asarray(model.goal, dtype=np.float64)
         learner = getattr(self, "base_learner_", None)
         can_repair = isinstance(self.base, str) and hasattr(learner, "extra_rate_points")
@@ -913,30 +1021,40 @@ class LMDS:
         rounds, base_time = 0, self.result_.base_fit_time_s
         t_check = time.perf_counter()
         while True:
-            reached, samples = reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
+            limited = _speed_limited(model, self._v_max)
+            reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
+            d_reached, d_samples = reach_goal(limited, demo_starts, goal, demo_tol, dt_d, 720,
+                                              n_samples=8)
             frac = float(np.mean(reached)) if reached.size else 1.0
-            if reached.all() or rounds >= self.max_repairs or not can_repair:
+            if (reached.all() and d_reached.all()) or rounds >= self.max_repairs or not can_repair:
                 break
             rounds += 1
-            pts = samples.reshape(-1, demos.dim)
+            pts = np.vstack([samples.reshape(-1, demos.dim), d_samples.reshape(-1, demos.dim)])
             extra.append(pts[np.linalg.norm(pts - goal, axis=1) > tol])
             t0 = time.perf_counter()
-            learner = make_learner(self.base, **{**self.base_options, "extra_rate_points": np.vstack(extra)})
-            base_model = learner.fit(demos)
+            learner = self._base_learner(extra_rate_points=np.vstack(extra))
+            base_model = _unwrap(self._fit_base_learner(learner, demos))
             self.base_learner_ = learner
             base_time += time.perf_counter() - t0
-            model = self._fit_modulation(demos, kind, base_model, base_name, base_time)
+            model = self._fit_modulation(frame, nd, kind, base_model, base_name, base_time)
         return model, {"rounds": rounds, "reached": frac, "n_starts": int(starts.shape[0]),
+                       "demo_starts_reached": float(np.mean(d_reached)),
                        "repaired": bool(can_repair), "time_s": time.perf_counter() - t_check}
 
-    def _fit_modulation(self, demos, kind, base_model, base_name, base_time) -> LMDSModel:
+    def _fit_modulation(self, frame, nd, kind, base_model, base_name, base_time) -> LMDSModel:
+        """The modulation GP, fitted in the normalised coordinates of ``frame`` (``nd`` the prepared
+        demonstrations there), returned as the LMDS model in data units: GP inputs s x' + x*,
+        length scales s ℓ', goal ball radii s r' (the targets are angles and speed ratios)."""
         t0 = time.perf_counter()
+        s = frame.scale
+        demos = nd
+        nbase = _FrameBase(base_model, frame)
         diag = float(demos.bounding_box_diagonal())
         if not diag > 0:
             raise DemonstrationError("demonstrations: the data do not move (zero bounding box)")
-        r0 = self.goal_radius if self.goal_radius is not None else self.goal_fraction * diag
-        w = self.blend_width if self.blend_width is not None else self.blend_fraction * diag
-        data = modulation_data(base_model, demos, kind, self.learn_speed, drop_radius=r0 + w,
+        r0 = self.goal_radius / s if self.goal_radius is not None else self.goal_fraction * diag
+        w = self.blend_width / s if self.blend_width is not None else self.blend_fraction * diag
+        data = modulation_data(nbase, demos, kind, self.learn_speed, drop_radius=r0 + w,
                                kappa_min=self.kappa_min, kappa_max=self.kappa_max, min_speed=self.min_speed)
         if data.n_points == 0:
             raise DemonstrationError(
@@ -946,7 +1064,7 @@ class LMDS:
 
         if self.selection == "average":
             avg = _average_trajectory(demos)
-            adata = modulation_data(base_model, avg, kind, self.learn_speed, drop_radius=r0 + w,
+            adata = modulation_data(nbase, avg, kind, self.learn_speed, drop_radius=r0 + w,
                                     kappa_min=self.kappa_min, kappa_max=self.kappa_max, min_speed=self.min_speed)
             if adata.n_points == 0:
                 raise DemonstrationError("demonstrations: the average trajectory has no usable point outside the goal ball")
@@ -964,7 +1082,7 @@ class LMDS:
         n_cand = C.shape[0] if self.selection != "average" else Xa.shape[0]
         hidx = _thin(C.shape[0], [C.shape[0]], self.hp_points)
         hp_X, hp_Y = C[hidx], CY[hidx]
-        hyper, hp_info = self._hyperparameters(hp_X, hp_Y, diag)
+        hyper, hp_info = self._hyperparameters(hp_X, hp_Y, diag, s)
 
         sel_info: dict = {}
         if self.selection == "sparse":
@@ -982,14 +1100,22 @@ class LMDS:
         if self.max_overshoot is not None:
             gp, hyper, guard = _overshoot_guard(gp, hyper, kind, demos, self.max_overshoot)
             hp_info = {**hp_info, "overshoot_guard": guard}
-        model = LMDSModel(base_model, gp, kind, goal=base_model.goal, goal_radius=r0, blend_width=w,
+        ls = hyper.length_scales * s
+        if self.length_scale is not None:  # given values are kept exactly (no ·/s·s rounding)
+            ls = np.array(np.broadcast_to(self.length_scale, ls.shape), dtype=np.float64)
+        hyper = Hyperparameters(ls, hyper.signal_variance, hyper.noise_variance)
+        gp = GaussianProcess(X_sel * s + frame.goal, Y_sel, hyper.length_scales,
+                             hyper.signal_variance, hyper.noise_variance)
+        r0 = self.goal_radius if self.goal_radius is not None else r0 * s
+        w = self.blend_width if self.blend_width is not None else w * s
+        goal = frame.goal if base_model.goal is None else base_model.goal
+        model = LMDSModel(base_model, gp, kind, goal=goal, goal_radius=r0, blend_width=w,
                           kappa_min=self.kappa_min, kappa_max=self.kappa_max)
         fit_time = time.perf_counter() - t0
 
-        self.model_ = model
+        self.lmds_model_ = model
         self.base_model_ = base_model
         self.hyperparameters_ = hyper
-        self.demonstrations_ = demos
         self.result_ = LMDSResult(
             kind=kind, base=base_name, selection=self.selection, learn_speed=self.learn_speed,
             n_demos=demos.n_demos, n_modulation_points=data.n_points, n_candidates=int(n_cand),
@@ -1007,28 +1133,32 @@ class LMDS:
         from ``new_demonstrations`` only; the base and the hyperparameters are kept. ``max_points``
         caps the total (default: the larger of the learner's ``max_points`` and the current size).
 
-        Returns the new model (also stored as ``model_``); the previous model object is unchanged.
+        The new demonstrations are prepared like those of :meth:`fit` (``trim_rest``).  Returns
+        the new model under the fit's speed limit (also stored as ``model_``; the bare
+        :class:`~dsmotion.LMDSModel` is ``lmds_model_``); the previous model object is unchanged.
         See :func:`update`.
         """
         if not hasattr(self, "model_"):
             raise NotFittedError("LMDS.update: call fit before update")
-        new = _check_demos(new_demonstrations, "new_demonstrations")
+        new = _prepared(_check_demos(new_demonstrations, "new_demonstrations"), self.trim_rest)
         with _single_threaded_blas():
             model, info = _update(
-                self.model_, new, selection=selection, order=self.order,
-                max_points=max(self.max_points, self.model_.gp.n_points) if max_points is None else max_points,
+                self.lmds_model_, new, selection=selection, order=self.order,
+                max_points=(max(self.max_points, self.lmds_model_.gp.n_points) if max_points is None
+                            else max_points),
                 angle_threshold=self.angle_threshold, speed_threshold=self.speed_threshold, min_gain=self.min_gain,
                 n_passes=self.n_passes, n_average=self.n_average, max_candidates=self.max_candidates,
                 min_speed=self.min_speed,
             )
-        self.model_ = model
+        self.lmds_model_ = model
+        self.model_ = _speed_limited(model, self._v_max)
         self.demonstrations_ = self.demonstrations_.with_trajectories(
             list(self.demonstrations_.trajectories) + list(new.trajectories), goal=self.demonstrations_.goal
         ) if _same_goal(self.demonstrations_, new) else self.demonstrations_
         self.result_.n_updates += 1
         self.result_.n_points = int(model.gp.n_points)
         self.result_.updates.append(info)
-        return model
+        return self.model_
 
     @property
     def metadata_(self) -> dict:
@@ -1184,7 +1314,7 @@ def update(model: LMDSModel, new_demonstrations: Demonstrations, *, selection: s
 
     Parameters
     ----------
-    model : dsmotion.LMDSModel
+    model : dsmotion.LMDSModel or dsmotion.SpeedLimitedDS over one
     new_demonstrations : Demonstrations
         Same dimension and goal as the model.
     selection : {"sparse", "average", "all"}
@@ -1196,9 +1326,16 @@ def update(model: LMDSModel, new_demonstrations: Demonstrations, *, selection: s
 
     Returns
     -------
-    dsmotion.LMDSModel
-        A new model; ``model`` is unchanged (core models are immutable).
+    dsmotion.LMDSModel or dsmotion.SpeedLimitedDS
+        A new model; ``model`` is unchanged (core models are immutable).  An LMDS model under a
+        speed limit (what :meth:`LMDS.fit` returns) gives the new LMDS model under the same limit.
     """
+    if isinstance(model, SpeedLimitedDS) and isinstance(model.base, LMDSModel):
+        inner = update(model.base, new_demonstrations, selection=selection, order=order,
+                       max_points=max_points, angle_threshold=angle_threshold,
+                       speed_threshold=speed_threshold, min_gain=min_gain, n_passes=n_passes,
+                       n_average=n_average, max_candidates=max_candidates, min_speed=min_speed)
+        return SpeedLimitedDS(inner, model.max_speed)
     with _single_threaded_blas():
         return _update(model, new_demonstrations, selection=selection, order=order, max_points=max_points,
                        angle_threshold=angle_threshold, speed_threshold=speed_threshold, min_gain=min_gain,

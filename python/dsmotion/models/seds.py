@@ -73,11 +73,13 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from dsmotion.core import SEDSModel
+from dsmotion.core import SEDSModel, SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
 from dsmotion.models._convergence import box_starts, reach_goal
 from dsmotion.models._gmm import fit_gmm
+from dsmotion.models._prepare import data_scale, peak_speed, prepare
+from dsmotion.models.acceptance import finish_fit, motion_durations
 
 __all__ = ["SEDS", "SEDSResult", "SEDSObjective", "OBJECTIVES", "INITIALISATIONS"]
 
@@ -87,6 +89,107 @@ OBJECTIVES = ("likelihood", "mse", "seds_error")
 INITIALISATIONS = ("mixed", "em", "split")
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
+
+#: Grid of the normalised coordinates: every number that enters a fit in normalised units is
+#: rounded to a multiple of 2⁻²⁰ (about 1e-6 of the data's extent).  The same demonstrations in
+#: metres and in millimetres differ there by a few ulps (1000 is not a power of two), and an
+#: optimiser that runs for hundreds of iterations amplifies an ulp into a different local
+#: optimum (measured: 13 % median field difference on 3-D reaches); on the grid both units give
+#: the same bits unless a value lies within ~1e-14 of a grid midpoint.
+_GRID = float(2**20)
+
+
+def _quantize(a: Any) -> np.ndarray:
+    """``a`` rounded to the grid :data:`_GRID` (see there)."""
+    return np.round(np.asarray(a, dtype=np.float64) * _GRID) / _GRID
+
+
+class _Frame:
+    r"""The learners' normalised coordinates: x' = (x − x*)/s, ẋ' = ẋ/s, time unchanged, with s
+    the data's extent (:func:`~dsmotion.models._prepare.data_scale`), both rounded to the grid.
+
+    A model fitted on :meth:`demos` maps back exactly: positions and means x = s x' + x*,
+    covariances s² Σ', length scales s ℓ', and the slopes A (1/time) unchanged."""
+
+    def __init__(self, demos: Demonstrations) -> None:
+        self.goal = np.array(demos.goal, dtype=np.float64)
+        self.scale = data_scale(demos)
+
+    def positions(self, X: Any) -> np.ndarray:
+        return _quantize((np.asarray(X, dtype=np.float64) - self.goal) / self.scale)
+
+    def velocities(self, V: Any) -> np.ndarray:
+        return _quantize(np.asarray(V, dtype=np.float64) / self.scale)
+
+    def demos(self, demos: Demonstrations) -> Demonstrations:
+        """``demos`` in normalised coordinates (goal at the origin)."""
+        trs = [
+            Trajectory(tr.times, self.positions(tr.positions), self.velocities(tr.velocities),
+                       tr.label)
+            for tr in demos
+        ]
+        return Demonstrations(trs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
+
+
+def _speed_limit(demos: Demonstrations, factor: float | None) -> float | None:
+    """``factor`` × the demonstrations' peak speed (:func:`~dsmotion.models._prepare.peak_speed`
+    of the demonstrations as given, before any trimming: the speed the acceptance check compares
+    with), or None when ``factor`` is None."""
+    return None if factor is None else float(factor) * peak_speed(demos)
+
+
+def _speed_limited(model: Any, max_speed: float | None) -> Any:
+    """``model`` wrapped in :class:`~dsmotion.SpeedLimitedDS` (interfaces §3), or ``model`` itself
+    when ``max_speed`` is None."""
+    return model if max_speed is None else SpeedLimitedDS(model, max_speed)
+
+
+def _finish_fit(learner: Any, model: Any, demos: Demonstrations) -> None:
+    """:func:`dsmotion.models.acceptance.finish_fit`, except for a base fitted by LMDS (which
+    checks its own final model)."""
+    if not getattr(learner, "_skip_acceptance", False):
+        finish_fit(learner, model, demos)
+
+
+def _demo_check(frame: _Frame, raw: Demonstrations) -> tuple[np.ndarray, float]:
+    """Starts (normalised) and time step of the learners' own demo-start check: the
+    demonstrations' first samples, as the acceptance check takes them, and 1/400 of the shortest
+    motion duration (:func:`~dsmotion.models.acceptance.motion_durations`); 720 steps are 1.8 ×
+    that duration, the acceptance criterion's 2 × with a margin."""
+    return frame.positions(raw.starts()), float(np.min(motion_durations(raw))) / 400.0
+
+
+#: What ``trim_rest=True`` trims in SEDS and LMDS: the rests at both ends (speed below 5 % of
+#: the demonstration's peak, :data:`~dsmotion.models._prepare.TRIM_DEFAULTS`), but not the start's
+#: acceleration phase.  Dropping it too (the shared default's start threshold of 20 %) makes the
+#: field fast where the demonstrations start slowly: on LASA (6 shapes) SEDS's ē rose from 0.148
+#: to 0.220 (CShape 0.184 → 0.380), and the reaches of the realistic suite arrive from their
+#: starts within 2× the motion's duration either way.
+LEARNER_TRIM: dict[str, Any] = {"start_relative_threshold": None}
+
+
+def _prepared(demos: Demonstrations, trim_rest: bool | dict[str, Any]) -> Demonstrations:
+    """:func:`~dsmotion.models._prepare.prepare` with ``trim_rest=True`` meaning
+    :data:`LEARNER_TRIM` (a dict is passed on as it is)."""
+    on = isinstance(trim_rest, (bool, np.bool_)) and bool(trim_rest)
+    opt = dict(LEARNER_TRIM) if on else trim_rest
+    return prepare(demos, trim_rest=opt)
+
+
+def _check_limit_options(trim_rest: Any, speed_limit_factor: Any) -> None:
+    if not isinstance(trim_rest, (bool, np.bool_, dict)):
+        raise InvalidParameterError(
+            f"invalid parameter `trim_rest`: {trim_rest!r} (expected True, False or a dict of "
+            "dsmotion.data.preprocess.trim_rest options)"
+        )
+    if speed_limit_factor is not None:
+        v = speed_limit_factor
+        number = isinstance(v, (int, float, np.integer, np.floating))
+        if isinstance(v, (bool, np.bool_)) or not number or not (math.isfinite(v) and v > 0):
+            raise InvalidParameterError(
+                f"invalid parameter `speed_limit_factor`: {v!r} (must be a positive finite number "
+                "or None)"
+            )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -125,6 +228,9 @@ class SEDSObjective:
         λ and μ of R (both > 0 for R to be used).
     far : ndarray, shape (m,), optional
         0/1 mask of the rate points that count (default all).
+    rate_scale : ndarray, shape (m,), optional
+        Per-point factor of λ (default 1): the convergence check asks more of the paths of slow
+        reproductions from the demonstrations' starts.
 
     Notes
     -----
@@ -156,6 +262,7 @@ class SEDSObjective:
         min_rate: float = 0.0,
         rate_weight: float = 0.0,
         far: np.ndarray | None = None,
+        rate_scale: np.ndarray | None = None,
     ) -> None:
         if objective not in OBJECTIVES:
             raise InvalidParameterError(f"invalid parameter `objective`: {objective!r} (must be one of {OBJECTIVES})")
@@ -237,6 +344,8 @@ class SEDSObjective:
             self._UT = np.ascontiguousarray(U.T)
             self._inv_u2 = 1.0 / np.sum(U * U, axis=1)
             self._far = np.ones(len(U)) if far is None else np.asarray(far, dtype=np.float64).reshape(len(U))
+            self._rate_scale = (np.ones(len(U)) if rate_scale is None
+                                else np.asarray(rate_scale, dtype=np.float64).reshape(len(U)))
             self._PhiU = np.ascontiguousarray(np.vstack([(U[:, iux[0]] * U[:, iux[1]]).T, self._UT, np.ones((1, len(U)))]))
             self._PhiUT = np.ascontiguousarray(self._PhiU.T)
 
@@ -480,14 +589,16 @@ class SEDSObjective:
         return J, G, GA, W
 
     def _loss_rate(self, F: np.ndarray) -> tuple[float, np.ndarray]:
-        r"""Convergence regulariser R = (μ/m) Σ_j far_j (max(0, λ − ρ_j)/λ)² at the rate points u_j,
-        with ρ_j = −u_jᵀf(u_j)/‖u_j‖² the contraction rate of V = ½‖x‖² there."""
-        lam, mu_w = self.min_rate, self.rate_weight
+        r"""Convergence regulariser R = (μ/m) Σ_j (far_j max(0, λ_j − ρ_j)/λ_j)² at the rate points
+        u_j, with ρ_j = −u_jᵀf(u_j)/‖u_j‖² the contraction rate of V = ½‖x‖² there and
+        λ_j = λ·``rate_scale``_j."""
+        mu_w = self.rate_weight
+        lam = self.min_rate * self._rate_scale
         m = F.shape[1]
         rho = -np.sum(self._UT * F, axis=0) * self._inv_u2
-        sl = np.maximum(lam - rho, 0.0) * self._far
-        c = mu_w / (m * lam * lam)
-        return float(c * np.sum(sl * sl)), (2.0 * c * sl * self._inv_u2) * self._UT
+        sl = np.maximum(lam - rho, 0.0) * self._far / lam
+        c = mu_w / m
+        return float(c * np.sum(sl * sl)), (2.0 * c * sl / lam * self._inv_u2) * self._UT
 
     def _loss_mse(self, F: np.ndarray) -> tuple[float, np.ndarray]:
         E = F - self._VT
@@ -626,12 +737,17 @@ class SEDSResult:
     cpu_time_s: float  #: CPU time of ``fit`` in this process
     n_train_points: int
     subsample: int  #: block length of the subsampling
-    position_scale: float  #: s_x
-    velocity_scale: float  #: s_v
+    position_scale: float  #: s_x (data units)
+    velocity_scale: float  #: s_v (data units)
     bic: dict[int, float] | None = None  #: BIC per K when ``n_components="bic"``
     #: the internal convergence check: repair rounds used, fraction of its starts that reached the goal
     convergence_check: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
+    data_scale: float = 1.0  #: s of the normalised coordinates (the data's extent, data units)
+    #: the acceptance check (:mod:`dsmotion.models.acceptance`) passed
+    accepted: bool | None = None
+    #: its report (``AcceptanceReport``)
+    acceptance: Any = None
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able copy (BIC keys as strings)."""
@@ -762,13 +878,37 @@ class SEDS:
         ``check_horizon`` × the longest demonstration's duration; if some do not reach the goal
         (1 % of the diagonal), add points of their paths to the regulariser and optimise
         further (at most ``max_repairs`` rounds of ``repair_iter`` iterations).
+        The check also reproduces every demonstration from its own start for twice its
+        duration (the acceptance criterion of :mod:`dsmotion.models.acceptance`, goal within 1 %
+        of the data's extent); a reproduction that does not arrive adds its path the same way.
     n_check, check_horizon, max_repairs, repair_iter
         See ``check_convergence``.
+    trim_rest : bool or dict
+        Data preparation (:func:`dsmotion.models._prepare.prepare`): ``True`` trims the rests at
+        both ends (:data:`LEARNER_TRIM`: not the start's acceleration phase), ``False`` keeps the
+        data as given, a dict passes options to :func:`dsmotion.data.preprocess.trim_rest` (over
+        the shared defaults).  Demonstrations whose
+        ends differ a little are bent onto the common goal either way.
+    speed_limit_factor : float or None
+        The returned model is :class:`~dsmotion.SpeedLimitedDS` over the SEDS model, with
+        ``max_speed`` this factor times the demonstrations' peak speed
+        (:func:`~dsmotion.models._prepare.peak_speed`); None returns the bare
+        :class:`~dsmotion.SEDSModel`.  Far from the data a SEDS field grows linearly with the
+        distance (f ≈ A_k (x − x*) of the widest component), which the data do not constrain.
+
+    Every length (tolerances, regulariser points, covariance floors) is relative to the data's
+    extent: training runs in the coordinates (x − x*)/s of :class:`_Frame`, so a fit in millimetres
+    is the fit in metres up to the unit.
 
     Attributes (after :meth:`fit`)
     ------------------------------
-    model_ : SEDSModel
+    model_ : SpeedLimitedDS or SEDSModel
+        The returned model.
+    seds_model_ : SEDSModel
+        The SEDS model inside it (data units).
     result_ : SEDSResult
+        Diagnostics, with ``accepted`` and ``acceptance``
+        (:func:`dsmotion.models.acceptance.finish_fit`).
     metadata_ : dict
         JSON-able training summary for model files.
 
@@ -815,7 +955,12 @@ class SEDS:
         check_horizon: float = 4.0,
         max_repairs: int = 3,
         repair_iter: int = 150,
+        trim_rest: bool | dict[str, Any] = True,
+        speed_limit_factor: float | None = 1.25,
     ) -> None:
+        _check_limit_options(trim_rest, speed_limit_factor)
+        self.trim_rest = trim_rest
+        self.speed_limit_factor = speed_limit_factor
         if isinstance(n_components, str):
             if n_components != "bic":
                 raise InvalidParameterError(
@@ -940,11 +1085,21 @@ class SEDS:
             "convergence_check": dict(r.convergence_check),
         }
 
-    def fit(self, demonstrations: Demonstrations | Trajectory) -> SEDSModel:
-        """Train on ``demonstrations`` and return the :class:`~dsmotion.SEDSModel` (also ``self.model_``).
+    def fit(self, demonstrations: Demonstrations | Trajectory) -> SEDSModel | SpeedLimitedDS:
+        """Train on ``demonstrations`` and return the model (also ``self.model_``).
 
-        The model's goal is the demonstrations' goal; training happens in goal-centred,
-        normalised coordinates (module docstring).
+        The demonstrations are prepared (``trim_rest``), training happens in the normalised
+        coordinates of :class:`_Frame` (goal at the origin, lengths over the data's extent), the
+        SEDS model is mapped back to data units and wrapped in the speed limit
+        (``speed_limit_factor``).  The acceptance check of :mod:`dsmotion.models.acceptance` runs
+        last; a failure that the convergence repair could not remove is a
+        :class:`~dsmotion.errors.FitWarning`, with ``result_.accepted`` False.
+
+        Returns
+        -------
+        SpeedLimitedDS or SEDSModel
+            The speed-limited SEDS model (the bare :class:`~dsmotion.SEDSModel` with
+            ``speed_limit_factor=None``); its goal is the demonstrations' goal.
 
         Raises
         ------
@@ -956,13 +1111,47 @@ class SEDS:
             ``n_components`` (or all of ``k_range``) asks for more components than the data
             support: fewer than 2 distinct training points per component.
         """
+        t0, c0 = time.perf_counter(), time.process_time()
+        raw = self._as_demos(demonstrations)
+        demos = _prepared(raw, self.trim_rest)
+        frame = _Frame(demos)
+        v_max = _speed_limit(raw, self.speed_limit_factor)
+        self._vmax_n = None if v_max is None else float(_quantize(v_max / frame.scale))
+        self._demo_starts_n, self._demo_dt = _demo_check(frame, raw)
+        extra = None
+        if self.extra_rate_points is not None:
+            if self.extra_rate_points.shape[1] != demos.dim:
+                raise InvalidParameterError(
+                    f"invalid parameter `extra_rate_points`: {self.extra_rate_points.shape[1]}-D "
+                    f"points for {demos.dim}-D demonstrations"
+                )
+            extra = frame.positions(self.extra_rate_points)
         with _blas_single_thread():
-            return self._fit(demonstrations)
+            model_n, sx, sv = self._fit(frame.demos(demos), extra)
+        s = frame.scale
+        self._seds_model = self._model_from(self._fit_params, sx * s, sv * s, frame.goal)
+        model = _speed_limited(self._seds_model, v_max)
+        self._model = model
+        r = self._result
+        r.position_scale, r.velocity_scale, r.data_scale = sx * s, sv * s, s
+        _finish_fit(self, model, raw)
+        r.train_time_s = time.perf_counter() - t0
+        r.cpu_time_s = time.process_time() - c0
+        return model
+
+    @property
+    def seds_model_(self) -> SEDSModel:
+        """The SEDS model inside ``model_`` (data units)."""
+        try:
+            return self._seds_model
+        except AttributeError:
+            raise NotFittedError("SEDS.seds_model_ is only available after fit()") from None
 
     # --- internals ------------------------------------------------------------------------------
-    def _fit(self, demonstrations: Demonstrations | Trajectory) -> SEDSModel:
-        t0, c0 = time.perf_counter(), time.process_time()
-        demos = self._as_demos(demonstrations)
+    def _fit(self, demos: Demonstrations, extra: np.ndarray | None
+             ) -> tuple[SEDSModel, float, float]:
+        """The fit in normalised coordinates (``demos`` from :meth:`_Frame.demos`, goal 0,
+        ``extra`` the extra rate points there).  Returns the model there and s_x, s_v."""
         goal = np.asarray(demos.goal, dtype=np.float64)
         X, V, W, segments, step = self._training_data(demos, goal)
         n, d = X.shape
@@ -978,7 +1167,7 @@ class SEDS:
             "V": Vn,
             "w": W,
             "segs": [seg / sx for seg in segments],
-            "rate": self._rate_points(demos, goal, Xn, sx, sv),
+            "rate": self._rate_points(demos, goal, Xn, sx, sv, extra),
         }
         n_distinct = int(np.unique(np.round(np.hstack([Xn, Vn]), 12), axis=0).shape[0])
         k_max_data = n_distinct // 2
@@ -1014,7 +1203,7 @@ class SEDS:
         if self.check_convergence:
             model, check = self._check_and_repair(fit, model, demos, goal, sx, sv)
         t = 2 * d * (d + 1) // 2 + d * (d - 1) // 2 + (d * (d + 1) // 2 if self.objective == "likelihood" else 0)
-        self._model = model
+        self._fit_params = fit["params"]
         self._result = SEDSResult(
             objective=self.objective,
             objective_value=float(fit["value"]),
@@ -1028,8 +1217,8 @@ class SEDS:
             best_restart=fit["best"],
             converged=fit["converged"],
             message=fit["message"],
-            train_time_s=time.perf_counter() - t0,
-            cpu_time_s=time.process_time() - c0,
+            train_time_s=0.0,
+            cpu_time_s=0.0,
             n_train_points=n,
             subsample=step,
             position_scale=sx,
@@ -1038,7 +1227,7 @@ class SEDS:
             convergence_check=check,
             seed=self.seed,
         )
-        return model
+        return model, sx, sv
 
     @staticmethod
     def _model_from(params: dict[str, np.ndarray], sx: float, sv: float, goal: np.ndarray) -> SEDSModel:
@@ -1120,7 +1309,8 @@ class SEDS:
         diag = float(np.linalg.norm(hi - lo))
         return 0.5 * (lo + hi), 0.75 * (hi - lo), diag
 
-    def _rate_points(self, demos: Demonstrations, goal: np.ndarray, Xn: np.ndarray, sx: float, sv: float):
+    def _rate_points(self, demos: Demonstrations, goal: np.ndarray, Xn: np.ndarray, sx: float,
+                     sv: float, E: np.ndarray | None = None):
         """Rate points of the regulariser (normalised units), λ' (normalised rate) and the mask.
 
         Uniform in the demonstrations' bounding box scaled 1.5× about its centre; a point counts
@@ -1128,11 +1318,6 @@ class SEDS:
         points that close to the goal are dropped."""
         duration = float(np.mean(demos.durations()))
         lam = self.min_rate / duration * sx / sv if duration > 0 else 0.0
-        E = self.extra_rate_points
-        if E is not None and E.shape[1] != Xn.shape[1]:
-            raise InvalidParameterError(
-                f"invalid parameter `extra_rate_points`: {E.shape[1]}-D points for {Xn.shape[1]}-D demonstrations"
-            )
         if (self.n_rate_points == 0 and self.n_goal_rate_points == 0 and E is None) or self.rate_weight == 0 or lam == 0:
             return None, lam, None
         from scipy.spatial import cKDTree
@@ -1271,7 +1456,15 @@ class SEDS:
         diagonal.  A repair round adds 8 points of each failed path as rate points that
         must contract at rate λ and continues L-BFGS from the current θ for ``repair_iter``
         iterations.
+
+        The demonstrations' own starts are reproduced too, for 1.8 × the shortest motion
+        duration (:func:`_demo_check`), tolerance 1 % of the extent: the acceptance criterion
+        (2 × the duration) with a margin.  Both are integrated on the model as returned, i.e.
+        under its speed limit.
         """
+        limited = _speed_limited(model, self._vmax_n)
+        demo_starts, dt_d = self._demo_starts_n, self._demo_dt
+        demo_tol = 0.01 * data_scale(demos)
         tol = 0.01 * float(demos.bounding_box_diagonal())
         t_long = float(np.max(demos.durations()))
         dt = 5.0 * t_long / 2000.0
@@ -1282,16 +1475,25 @@ class SEDS:
         can_repair = prob.min_rate > 0 and self.rate_weight > 0
         rounds = 0
         while True:
-            reached, samples = reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
+            reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
             frac = float(np.mean(reached)) if reached.size else 1.0
-            if reached.all() or rounds >= self.max_repairs or not can_repair:
+            d_reached, d_samples = reach_goal(limited, demo_starts, goal, demo_tol, dt_d, 720,
+                                              n_samples=8)
+            if (reached.all() and d_reached.all()) or rounds >= self.max_repairs or not can_repair:
                 break
             rounds += 1
-            new = (samples.reshape(-1, demos.dim) - goal) / sx
-            new = new[np.linalg.norm(new, axis=1) > tol / sx]
+            paths = np.vstack([samples.reshape(-1, demos.dim), d_samples.reshape(-1, demos.dim)])
+            new = (paths - goal) / sx
+            # a reproduction from a demonstration's start that is too slow asks for a rate that
+            # doubles with every round (arrival needs ln(r₀/tol)/time, more than λ near the goal)
+            n_box, n_demo = samples.shape[0] * samples.shape[1], d_samples.shape[0] * d_samples.shape[1]
+            scale = np.concatenate([np.ones(n_box), np.full(n_demo, float(2**rounds))])
+            keep = np.linalg.norm(new, axis=1) > tol / sx
+            new, scale = new[keep], scale[keep]
             d = demos.dim
             U_old = prob._U if prob._U is not None else np.empty((0, d))
             far_old = prob._far if prob._U is not None else np.empty(0)
+            scale_old = prob._rate_scale if prob._U is not None else np.empty(0)
             prob = SEDSObjective(
                 prob.X,
                 prob.V,
@@ -1305,6 +1507,7 @@ class SEDS:
                 min_rate=prob.min_rate,
                 rate_weight=self.rate_weight,
                 far=np.concatenate([far_old, np.ones(len(new))]),
+                rate_scale=np.concatenate([scale_old, scale]),
             )
             theta, val, res = self._minimize(prob, fit["theta"], self.repair_iter)
             fit.update(
@@ -1318,7 +1521,9 @@ class SEDS:
             fit["n_eval"] += int(res.nfev)
             fit["n_iter"] += int(res.nit)
             model = self._model_from(fit["params"], sx, sv, goal)
-        return model, {"rounds": rounds, "reached": frac, "n_starts": int(starts.shape[0])}
+            limited = _speed_limited(model, self._vmax_n)
+        return model, {"rounds": rounds, "reached": frac, "n_starts": int(starts.shape[0]),
+                       "demo_starts_reached": float(np.mean(d_reached))}
 
     def _bic(self, fit: dict[str, Any], n: int, d: int, K: int) -> float:
         prob: SEDSObjective = fit["problem"]
