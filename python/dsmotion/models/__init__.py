@@ -12,7 +12,7 @@ The built-in names and where they live:
 ============== ===================================== ==========================================
 name           learner                               what
 ============== ===================================== ==========================================
-linear         dsmotion.models.linear.LinearBaseline ẋ = −(x − x*), the baseline
+linear         dsmotion.models.linear.LinearBaseline ẋ = −k(x − x*), k from the data, the baseline
 seds           dsmotion.models.seds.SEDS             SEDS (Khansari-Zadeh & Billard 2011)
 diffeo         dsmotion.models.diffeo.Diffeomorphic  fast diffeomorphic matching (Perrin 2016)
 diffeo_refined dsmotion.models.diffeo.Diffeomorphic  the same, refined by cosine similarity
@@ -22,6 +22,12 @@ lmds_diffeo    dsmotion.models.lmds.LMDS             LMDS over the diffeomorphic
 
 A method whose module is not present (or fails to import) is simply not *available*;
 :func:`register` adds third-party methods.
+
+Every built-in learner prepares the demonstrations the same way (:func:`._prepare.prepare`: rest
+trimming on by default, ``trim_rest=True``), wraps its final model in :class:`dsmotion.SpeedLimitedDS`
+at ``speed_limit_factor`` (default 1.25) times the demonstrations' peak speed, and ends ``fit`` with
+the acceptance check (:mod:`.acceptance`): ``learner.result_.accepted`` / ``.acceptance``, and a
+:class:`dsmotion.FitWarning` with the failing numbers when it fails.
 """
 
 from __future__ import annotations
@@ -64,7 +70,7 @@ def register(name: str, module: str, attribute: str, defaults: dict[str, Any] | 
     _REGISTRY[name] = MethodInfo(name, module, attribute, dict(defaults or {}), description)
 
 
-register("linear", "dsmotion.models.linear", "LinearBaseline", description="ẋ = −(x − x*) baseline")
+register("linear", "dsmotion.models.linear", "LinearBaseline", description="ẋ = −k(x − x*) baseline")
 register("seds", "dsmotion.models.seds", "SEDS", description="Stable Estimator of Dynamical Systems")
 register("diffeo", "dsmotion.models.diffeo", "Diffeomorphic", description="fast diffeomorphic matching")
 register("diffeo_refined", "dsmotion.models.diffeo", "Diffeomorphic", {"refine": True}, "diffeomorphic matching + cosine refinement")
