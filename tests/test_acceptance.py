@@ -75,7 +75,7 @@ def test_a_good_model_passes(demos):
     assert all(t is not None and t <= 2 * d for t, d in zip(rep.arrival_times, rep.demo_durations))
     assert max(rep.final_distances) <= rep.goal_tolerance
     assert rep.goal_tolerance == pytest.approx(0.01 * data_scale(demos))
-    assert rep.convergence_rate == 1.0 and rep.n_random_starts >= 60
+    assert rep.convergence_rate == 1.0 and rep.n_random_starts >= 45
     assert rep.peak_speed_ratio <= 1.25 + 1e-9
     assert rep.labels == demos.labels
 

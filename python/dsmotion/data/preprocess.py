@@ -37,13 +37,14 @@ Splitting
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.signal import savgol_coeffs, savgol_filter
+from scipy.signal import savgol_filter
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError
@@ -376,10 +377,30 @@ def smoothed_speed_array(times: Any, positions: Any, window_fraction: float) -> 
     ndarray, shape (T,)
         Trajectories of fewer than 5 samples use finite differences.
     """
-    return _smoothed_speed(times, positions, window_fraction)[0]
+    return _smoothed_speed(times, positions, window_fraction, noise=False)[0]
 
 
-def _smoothed_speed(times: Any, positions: Any, window_fraction: float) -> tuple[FloatArray, FloatArray]:
+@functools.lru_cache(maxsize=64)
+def _derivative_gains(w: int) -> FloatArray:
+    """‖c_k‖ of the Savitzky-Golay (order 3) first-derivative coefficients for the evaluation
+    positions k = 0..w//2 of a window of w samples (k = w//2: the centre), per unit step.
+
+    For the least-squares cubic through the window, the derivative at position k is cᵀy with
+    ‖c‖² = (M_k⁻¹)₁₁, M_k = Σ_j a_j a_jᵀ, a_j = (1, u, u², u³), u = (j − k)/w (the 1/w keeps M
+    well conditioned), so ‖c‖ = √(M_k⁻¹)₁₁ / w — the same as ``scipy.signal.savgol_coeffs``
+    without one least-squares solve per position."""
+    j = np.arange(w, dtype=np.float64)
+    k = np.arange(w // 2 + 1, dtype=np.float64)
+    U = (j[None, :] - k[:, None]) / w
+    A = np.stack([np.ones_like(U), U, U**2, U**3], axis=-1)  # (k, j, 4)
+    M = np.einsum("kja,kjb->kab", A, A)
+    g = np.sqrt(np.linalg.inv(M)[:, 1, 1]) / w
+    g.setflags(write=False)
+    return g
+
+
+def _smoothed_speed(times: Any, positions: Any, window_fraction: float,
+                    noise: bool = True) -> tuple[FloatArray, FloatArray]:
     """:func:`smoothed_speed_array` and the estimated standard deviation of one coordinate of the
     smoothed velocity that white position noise causes, per sample: σ_x ‖c‖ / Δt, with c the
     filter's derivative coefficients at that sample (one-sided near the ends) and σ_x from the median absolute second difference of the positions,
@@ -402,10 +423,14 @@ def _smoothed_speed(times: Any, positions: Any, window_fraction: float) -> tuple
     if w % 2 == 0:
         w = w - 1 if w == n else w + 1
     speed = np.linalg.norm(savgol_velocity_array(t, x, w, 3), axis=1)
+    if not noise:
+        return m * speed, np.zeros(n)
     sigma_x = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
-    gain = np.full(n, float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1))))
-    for k in range(w // 2):  # the end samples' one-sided fits are noisier
-        gain[k] = gain[n - 1 - k] = float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1, pos=k)))
+    g = _derivative_gains(w)
+    gain = np.full(n, g[-1])
+    half = w // 2  # the end samples' one-sided fits are noisier
+    gain[:half] = g[:half]
+    gain[n - half:] = g[:half][::-1]
     return m * speed, m * sigma_x * gain / mean_step
 
 

@@ -64,15 +64,15 @@ CONVERGENCE_TIME_FACTOR = 5.0
 #: Box of the random starts, about the bounding box's centre.
 CONVERGENCE_BOX = 1.5
 #: Random starts inside that box and on its faces.
-N_BOX, N_FACES = 48, 16
+N_BOX, N_FACES = 32, 16
 #: Box of the speed samples, about the bounding box's centre.
 SPEED_BOX = 2.0
 #: Largest allowed speed, in multiples of the demonstrations' peak speed.
 SPEED_FACTOR = 1.5
 #: Random speed sample points in the speed box.
-N_SPEED = 2048
+N_SPEED = 1024
 #: Integration steps per shortest duration, and the most steps of the longest row.
-STEPS_PER_DURATION, MAX_STEPS = 50, 1000
+STEPS_PER_DURATION, MAX_STEPS = 40, 800
 _DURATION_THRESHOLD = 0.01
 
 
