@@ -110,6 +110,7 @@ class Runner:
         self.findings: list[tuple] = []
         self.slowest = (0.0, -1)
         self.pending = 0
+        self.idle_deaths = 0
 
     def _spawn(self, wid: int) -> None:
         p = self.ctx.Process(
@@ -146,7 +147,12 @@ class Runner:
             code = p.exitcode
             if cur >= 0:  # died in a case
                 self._lost(wid, cur, "crash", f"worker exit code {code}")
-            else:  # idle death (should not happen): restart
+            else:  # died outside a case: at start-up (an import failing) or between tasks
+                self.idle_deaths += 1
+                if self.idle_deaths > 3:
+                    raise SystemExit(f"dsmotion fuzz: worker {wid} died outside a case "
+                                     f"{self.idle_deaths} times (exit code {code}); "
+                                     "is the package importable?")
                 self._spawn(wid)
 
     def _lost(self, wid: int, cur: int, category: str, detail: str) -> None:

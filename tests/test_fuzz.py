@@ -114,6 +114,21 @@ def test_the_oracle_catches_an_unstable_model():
     assert any(p.startswith("oracle:") for p in problems)
 
 
+class _Offset(_Away):
+    """A field whose equilibrium is not its goal (C2: a tiny diffeomorphic scaling did this)."""
+
+    def velocity_batch(self, xs):
+        return np.tile([2.8e234, -4.4e234], (len(xs), 1))
+
+
+def test_the_oracle_catches_an_offset_equilibrium():
+    chain = dm.TranslationChain([[50.0, 0.0]], [[1.0, 0.0]], [0.3])
+    doc = dm.DiffeomorphicDS(chain, [0.0, 0.0]).to_json().encode()
+    problems = _fuzz.model_problems(_Offset(), doc)
+    assert any("the goal is not the equilibrium" in p for p in problems)
+    assert _fuzz.model_problems(dm.model_from_json(doc.decode()), doc) == []
+
+
 def test_outcome_classes():
     assert _fuzz._classify(InvalidInputError("x"), "load").category == "rejected"
     assert _fuzz._classify(ValueError("x"), "load").category == "untyped"

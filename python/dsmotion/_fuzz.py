@@ -309,13 +309,23 @@ class Fuzzer:
         if target == "model":
             kind = self.model_types[index % len(self.model_types)]
             text = rng.choice(self.by_type[kind])
-            data, muts = self._mutate_model(rng, text)
+            seed_bytes, others = text.encode(), [t.encode() for _, t in self.models]
+            mutate: Callable[[], tuple[bytes, list[str]]] = lambda: self._mutate_model(rng, text)  # noqa: E731
         elif target == "csv":
             kind = "csv"
-            data, muts = self._mutate_csv(rng, rng.choice(self.csv_seeds))
+            seed_bytes, others = rng.choice(self.csv_seeds), self.csv_seeds
+            mutate = lambda: self._mutate_csv(rng, seed_bytes)  # noqa: E731
         else:
             kind = "npz"
-            data, muts = self._mutate_npz(rng)
+            seed_bytes, others = rng.choice(self.npz_bytes), self.npz_bytes
+            mutate = lambda: self._mutate_npz(rng)  # noqa: E731
+        try:
+            data, muts = mutate()
+        except (ValueError, TypeError, OverflowError, IndexError, KeyError, RecursionError):
+            # A mutation that does not apply to what earlier steps made: bytes instead (still
+            # deterministic: the same rng state follows).
+            data, what = self._bytes(rng, seed_bytes, others)
+            muts = ["(mutation failed)", what]
         return Case(self.seed, index, target, kind, data, muts)
 
     def _number(self, rng: random.Random, x: Any) -> tuple[Any, str]:
@@ -856,6 +866,26 @@ def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int) -
                 for i in np.flatnonzero(up)[:2]:
                     problems.append(f"V increases along f at {xs[sel][i].tolist()}: "
                                     f"{b[i]:.9g} (behind) -> {a[i]:.9g} (ahead)")
+    if goal is not None:
+        # The goal is the equilibrium: f(x*) is small against f at x* ± r·u (r = 1e-7 of the
+        # scale). An equilibrium offset from the goal makes f nearly constant there, f(x*)
+        # included (a field that vanishes at x* passes, however it turns nearby).
+        near = g + np.vstack([u[0], -u[0], u[1], -u[1]]) * (1e-7 * scale)
+        pts = np.vstack([g[None, :], near])
+        if np.all(np.isfinite(pts)):
+            fv, fok = _velocities(model, pts)
+            good = fok & np.all(np.isfinite(fv), axis=1)
+            if good[0] and np.any(good[1:]):
+                dirs_f, n = _units(fv)
+                top = float(np.max(n[1:][good[1:]]))
+                # ... and points the same way on both sides (a field saturated by a speed limit
+                # has |f| ≈ the limit everywhere, but still reverses across x*)
+                same = any(good[j] and good[j + 1] and
+                           float(np.linalg.norm(dirs_f[j] + dirs_f[j + 1])) > 1.0 for j in (1, 3))
+                if n[0] > 0.5 * top and n[0] > 1e-300 and same:
+                    problems.append(
+                        f"the goal is not the equilibrium: f(x*) = {fv[0].tolist()}, and at most "
+                        f"|f| = {top:.3g} at distance {1e-7 * scale:.3g} from it")
     if goal is not None and claim is None:  # (with a claim, the points near the goal test it)
         v0, ok0 = _velocities(model, g[None, :])
         top = max(1.0, float(np.max(speeds)) if len(speeds) else 1.0)
