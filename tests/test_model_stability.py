@@ -106,6 +106,7 @@ UNSTABLE = {
     "lmds wrong kind": ({**lmds(STABLE), "kind": "axis_angle"}, "kind"),
     "speed goal": (speed_mod(STABLE, goal=[0.0, 1e-3]), "goal"),
     "speed floor": (speed_mod(STABLE, floor=0.0), "floor"),
+    "speed floor subnormal": (speed_mod(STABLE, floor=5e-324), "floor"),
     "speed epsilon": (speed_mod(STABLE, epsilon=-1.0), "epsilon"),
     "speed constant": ({**speed_mod(STABLE), "speed": {"type": "constant", "value": 0.0}},
                        "speed.value"),
@@ -409,3 +410,13 @@ def test_oracle_chain_with_overflowing_centres_is_checked_not_malformed():
     far = diffeo(chain([[1e308, 0.0], [0.0, 0.0]], [[0.5, 0.0], [0.0, 0.0]], [1.0, 1.0]))
     assert stability_violations(doc(far)) == []
     dm.model_from_json(json.dumps(doc(far)))
+
+
+def test_speed_modulation_keeps_its_speed_where_the_norm_overflows():
+    """Fuzz finding: f_b finite but ‖f_b‖ > f64::MAX gave g = 0 (a false equilibrium)."""
+    base = dm.LinearDS(-1e308 * np.eye(2), [0.0, 0.0])
+    m = dm.SpeedModulatedDS(base, 0.3)
+    g = m.velocity([1.5, 1.2])
+    assert np.linalg.norm(g) == pytest.approx(0.3, rel=1e-12) and np.all(g < 0)
+    with pytest.raises(InvalidParameterError, match="`floor`"):
+        dm.SpeedModulatedDS(base, 0.3, floor=5e-324)

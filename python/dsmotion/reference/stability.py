@@ -53,7 +53,7 @@ Conditions, per model type (``d`` the dimension; "ND" negative definite):
     acts up to the goal and only "no new equilibria" is claimed.
 ``speed_modulated`` (Ahonen 2018, Def. 2.18, Theorem 2.21)
     The base satisfies its conditions; ``goal`` equals the base's goal as for
-    ``lmds``; ``floor`` and ``epsilon`` finite and > 0; ``brake_radius``
+    ``lmds``; ``floor`` and ``epsilon`` finite and > 0, ``floor`` a normal float; ``brake_radius``
     finite and ≥ 0; a constant speed finite and > 0, a GP/GMR speed with the
     base's input dimension and a well-posed mixture.  Then ``μ > 0`` away from
     the goal and the base's Lyapunov function still decreases.
@@ -93,6 +93,7 @@ GOAL_RTOL = 1e-11
 #: ``e^{1/2}/√2`` of Eq. 3.43.
 INVERTIBILITY_BOUND = math.exp(0.5) / math.sqrt(2.0)
 
+_TINY = 2.2250738585072014e-308  # smallest normal float64
 _ROT_OUTPUTS = {"angle": 1, "axis_angle": 3, "axis_gamma": 4}
 
 
@@ -413,6 +414,8 @@ def _check_speed(spec, p, d, out):
         v = _scalar(spec.get(key, default), f"{p}{key}")
         if not (math.isfinite(v) and v > 0):
             out.append(f"{p}{key}: {v} (must be finite and > 0)")
+        elif key == "floor" and v < _TINY:
+            out.append(f"{p}floor: {v!r} is not a normal float (μ·f/‖f‖ underflows to 0)")
     br = _scalar(spec.get("brake_radius", 0.0), f"{p}brake_radius")
     if not (math.isfinite(br) and br >= 0):
         out.append(f"{p}brake_radius: {br} (must be finite and >= 0)")

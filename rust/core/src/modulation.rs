@@ -130,6 +130,9 @@ impl SpeedModulated {
         if !(floor > 0.0) || !floor.is_finite() {
             return Err(CoreError::param("floor", format!("is {floor} (must be positive: μ > 0 keeps the base's Lyapunov function, Theorem 2.21)")));
         }
+        if floor < f64::MIN_POSITIVE {
+            return Err(CoreError::param("floor", format!("is {floor:e}, below the smallest normal f64 {:e}: the speed μ·f/‖f‖ would underflow to 0 (a false equilibrium)", f64::MIN_POSITIVE)));
+        }
         if !(epsilon > 0.0) || !epsilon.is_finite() {
             return Err(CoreError::param("epsilon", format!("is {epsilon} (must be positive and finite)")));
         }
@@ -187,10 +190,22 @@ impl VectorField for SpeedModulated {
         let (fb, rest) = scratch.split_at_mut(self.d);
         self.base.eval(x, fb, rest)?;
         let mu = self.mu(x, rest);
-        let mut n = check::norm(fb);
+        let n = check::norm(fb);
         if !n.is_finite() {
-            // ‖f‖² overflowed (|f| ≳ 1e154): the scaled norm, or g would be 0 far away
-            n = check::safe_norm(fb);
+            // ‖f‖² overflowed (|f| ≳ 1e154), and ‖f‖ itself may exceed f64::MAX: divide f by its
+            // largest |entry| m first, g = μ (f/m) / (‖f/m‖ + ε/m), so no intermediate overflows
+            // (else μ/‖f‖ would be 0 and g = 0 far away, a false equilibrium).
+            let m = fb.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let mut r2 = 0.0;
+            for v in fb.iter() {
+                let t = v / m;
+                r2 += t * t;
+            }
+            let scale = mu / (r2.sqrt() + self.epsilon / m);
+            for i in 0..self.d {
+                out[i] = scale * (fb[i] / m);
+            }
+            return Ok(());
         }
         let scale = mu / (n + self.epsilon);
         for i in 0..self.d {

@@ -171,3 +171,19 @@ fn gp_size_is_capped() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn speed_modulation_has_no_false_equilibrium_where_the_norm_overflows() {
+    // f_b = A (x − x*) is finite, but ‖f_b‖ > f64::MAX: g must still have speed μ along f_b
+    let base = DsModel::Linear(LinearDs::new(&LinearSpec { a: vec![vec![-1e308, 0.0], vec![0.0, -1e308]], goal: vec![0.0, 0.0] }).unwrap());
+    let m = SpeedModulated::new(base.clone(), SpeedSource::Constant(0.3), vec![0.0, 0.0], 1e-3, 1e-6, 0.0).unwrap();
+    let x = [1.5, 1.2];
+    let fb = base.velocity(&x).unwrap();
+    assert!(fb.iter().all(|v| v.is_finite()) && !norm(&fb).is_finite());
+    let g = m.velocity(&x).unwrap();
+    assert!((norm(&g) - 0.3).abs() < 1e-12 && g[0] < 0.0 && g[1] < 0.0, "{g:?}");
+    assert!((g[0] / g[1] - 1.5 / 1.2).abs() < 1e-12);
+    // a floor that is not a normal f64 would make μ·f/‖f‖ underflow to an exact 0
+    let e = SpeedModulated::new(base, SpeedSource::Constant(0.3), vec![0.0, 0.0], 5e-324, 1e-6, 0.0).unwrap_err();
+    assert_eq!(param_name(e), "floor");
+}
