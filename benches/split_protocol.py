@@ -129,9 +129,17 @@ def fit(method: str, demos: Demonstrations, options: dict):
     return model, seconds, names
 
 
+def _takes_seed(method: str) -> bool:
+    import inspect
+
+    from dsmotion.models import method_info
+
+    return "seed" in inspect.signature(method_info(method).load()).parameters
+
+
 def run_shapes_seeds(shape: str, method: str, options: dict, seeds: list[int] | None) -> dict:
     """:func:`run_shape` for each seed (the learner's ``seed`` option), numbers averaged."""
-    if not seeds:
+    if not seeds or not _takes_seed(method):
         return run_shape(shape, method, options)
     rows = [run_shape(shape, method, {**options, "seed": s}) for s in seeds]
     out = dict(rows[0])
@@ -287,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
                 flush=True,
             )
-        print(markdown(method, rows, opts, args.seeds))
+        print(markdown(method, rows, opts, args.seeds if _takes_seed(method) else None))
         print()
     print(f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return 0
