@@ -371,3 +371,28 @@ def test_bad_call_arguments_stay_invalid_input(tmp_path):
     np.savez(p, positions_0=RNG.random((4, 2)))
     with pytest.raises(InvalidInputError, match="dt must be a positive"):
         load_npz(p, dt="abc")
+
+
+def test_csv_huge_column_number_is_rejected_at_once(tmp_path):
+    # Found by scripts/fuzz.py (case 1:1292): the header 'x49486850611' made the gap check list
+    # x1 .. x49486850611 (a hang, growing memory).
+    p = tmp_path / "wide.csv"
+    p.write_text("demo,t,x49486850611\nd0,0.8,-0.0089\nd0,1.0,-0.0\n")
+    t0 = time.perf_counter()
+    with pytest.raises(DemonstrationError, match="unknown column 'x49486850611'"):
+        load_csv(p)  # more than 9 digits: not a position column
+    p.write_text("demo,t,x999999999\nd0,0.8,-0.0089\nd0,1.0,-0.0\n")
+    with pytest.raises(DemonstrationError, match=r"x1..x999999999 without gaps; missing "
+                                                 r"\['x1', 'x2', 'x3', 'x4', 'x5'\]"):
+        load_csv(p)
+    assert time.perf_counter() - t0 < 2.0
+    p.write_text("demo,t,x" + "9" * 5000 + "\nd0,0,1\nd0,1,0\n")  # beyond int()'s digit limit
+    with pytest.raises(DemonstrationError, match="unknown column 'x999"):
+        load_csv(p)
+
+
+def test_csv_two_names_for_one_column_index(tmp_path):
+    p = tmp_path / "x01.csv"
+    p.write_text("demo,t,x1,x01\na,0,1,2\na,1,0,0\n")
+    with pytest.raises(DemonstrationError, match="columns 'x1' and 'x01' both name x1"):
+        load_csv(p)

@@ -531,7 +531,9 @@ class Fuzzer:
             j = rng.randrange(len(cells))
             cells[j] = rng.choice(("nan", "inf", "1e400", "", '"', '"a\nb"', "\ufeff", "x1",
                                    "1" * 400, "-0", "1_0", "1e308", "-1e308", "demo", "0x1",
-                                   " 1 ", "\x00", "#", "v1", "t", "9" * 200000))
+                                   " 1 ", "\x00", "#", "v1", "t", "9" * 200000,
+                                   "x49486850611", "x999999999", "x01", "x0", "v9", "v01",
+                                   "x" + "9" * 5000))
             lines[i] = ",".join(cells)
             what = f"cell {i},{j}"
         elif r < 0.65:

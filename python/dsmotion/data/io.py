@@ -17,7 +17,8 @@ A UTF-8 text file with one header row, then one row per sample::
   their samples in row order.
 * ``t`` (optional): sample time.  Without it every demonstration gets
   ``t = dt * arange(T)`` and ``dt`` must be passed to :func:`load_csv`.
-* ``x1 .. xd`` (required): positions, d >= 1, numbered from 1 without gaps.
+* ``x1 .. xd`` (required): positions, d >= 1, numbered from 1 without gaps
+  (an index has at most 9 digits; ``x1`` and ``x01`` together are an error).
 * ``v1 .. vd`` (optional, all or none): velocities.  Without them velocities
   are estimated (``velocity_method``, see :mod:`dsmotion.data.preprocess`).
 * A UTF-8 byte-order mark at the start is ignored (spreadsheets write one);
@@ -103,8 +104,8 @@ __all__ = [
 
 PathLike = str | os.PathLike[str]
 
-_X_RE = re.compile(r"^x(\d+)$")
-_V_RE = re.compile(r"^v(\d+)$")
+_X_RE = re.compile(r"^x([0-9]{1,9})$")  # (more digits: an unknown column, not a 10⁹⁹-wide file)
+_V_RE = re.compile(r"^v([0-9]{1,9})$")
 _NPZ_RE = re.compile(r"^(positions|times|velocities)_([0-9]+)$")
 _ALLOWED_KEYS = "allowed: positions_i, times_i, velocities_i, goal, labels, dt"
 
@@ -187,6 +188,31 @@ def _fmt(v: float) -> str:
 # --------------------------------------------------------------------------
 # CSV
 # --------------------------------------------------------------------------
+def _column_index(path: Path, header: list[str], cols: dict[int, int], k: int, j: int,
+                  kind: str) -> None:
+    """Record column j as x_k / v_k; two names for one index (x1 and x01) are an error."""
+    if k in cols:
+        raise DemonstrationError(
+            f"{path}: columns {header[cols[k]].strip()!r} and {header[j].strip()!r} both name "
+            f"{kind}{k}"
+        )
+    cols[k] = j
+
+
+def _gaps(present: dict[int, int], d: int, limit: int = 5) -> list[int]:
+    """The first missing indices of 1..d, walking the present ones only."""
+    out: list[int] = []
+    expect = 1
+    for k in sorted(present):
+        while expect < k and len(out) < limit:
+            out.append(expect)
+            expect += 1
+        expect = k + 1
+        if len(out) >= limit:
+            break
+    return out
+
+
 def _parse_header(
     path: Path, header: list[str]
 ) -> tuple[int, int | None, list[int], list[int] | None]:
@@ -205,9 +231,9 @@ def _parse_header(
         elif h == "t":
             t_col = j
         elif (m := _X_RE.match(h)) is not None:
-            xs[int(m.group(1))] = j
+            _column_index(path, header, xs, int(m.group(1)), j, "x")
         elif (m := _V_RE.match(h)) is not None:
-            vs[int(m.group(1))] = j
+            _column_index(path, header, vs, int(m.group(1)), j, "v")
         else:
             raise DemonstrationError(
                 f"{path}: unknown column {h!r} (allowed: demo, t, x1..xd, v1..vd)"
@@ -217,11 +243,12 @@ def _parse_header(
     if not xs:
         raise DemonstrationError(f"{path}: missing position columns x1..xd")
     d = max(xs)
-    missing = [f"x{k}" for k in range(1, d + 1) if k not in xs]
-    if missing or 0 in xs:
+    if 0 in xs:
+        raise DemonstrationError(f"{path}: position columns are numbered from x1; x0 not allowed")
+    if len(xs) != d:  # a gap; the first few are named without walking 1..d (d may be huge)
+        missing = [f"x{k}" for k in _gaps(xs, d)]
         raise DemonstrationError(
-            f"{path}: position columns must be x1..x{d} without gaps; "
-            f"missing {missing or ['x0 not allowed']}"
+            f"{path}: position columns must be x1..x{d} without gaps; missing {missing}"
         )
     vcols: list[int] | None = None
     if vs:
