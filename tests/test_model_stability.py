@@ -420,3 +420,16 @@ def test_speed_modulation_keeps_its_speed_where_the_norm_overflows():
     assert np.linalg.norm(g) == pytest.approx(0.3, rel=1e-12) and np.all(g < 0)
     with pytest.raises(InvalidParameterError, match="`floor`"):
         dm.SpeedModulatedDS(base, 0.3, floor=5e-324)
+
+
+def test_numeric_model_tags_are_rejected(tmp_path):
+    """Fuzz finding: a nested ``"type": 0`` was read as variant 0 (``linear``) and loaded."""
+    b = {"type": 0, "a": [[-1.0]], "goal": [0.0]}
+    for model in ({"type": "speed_limited", "base": b, "max_speed": 1.0},
+                  {**speed_mod(linear([[-1.0]], goal=[0.0]), goal=[0.0]),
+                   "speed": {"type": 1, "value": 1.0}},
+                  {**lmds(STABLE), "kind": 0}):
+        errors = load_text(tmp_path, json.dumps(doc(model)))
+        assert len(errors) == 2 and all("not a string" in e for e in errors), errors
+    ok = {**doc(linear([[-1.0]], goal=[0.0])), "metadata": {"type": 0}}
+    assert dm.model_from_json(json.dumps(ok)).dim == 1

@@ -265,53 +265,96 @@ pub fn norm(a: &[f64]) -> f64 {
 /// A JSON value walked only to reject duplicate object keys (nothing is stored but each object's
 /// keys while it is read). `serde_json` keeps the last of duplicate keys silently, so a file with
 /// two `"type"` or `"a"` fields would mean whatever its last one says; model files must not.
+/// Inside the top-level `"model"` it also requires every `"type"` and `"kind"` tag to be a
+/// string: serde reads a nested tag from a number as the variant's index (`"type": 0` would be a
+/// `linear` model), which no writer produces.
 pub struct NoDuplicateKeys;
 
 impl<'de> serde::Deserialize<'de> for NoDuplicateKeys {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        d.deserialize_any(NoDuplicateKeys)
+        serde::de::DeserializeSeed::deserialize(Walk { depth: 0, in_model: false }, d)?;
+        Ok(NoDuplicateKeys)
     }
 }
 
-impl<'de> serde::de::Visitor<'de> for NoDuplicateKeys {
-    type Value = NoDuplicateKeys;
+#[derive(Clone, Copy)]
+struct Walk {
+    depth: usize,
+    in_model: bool,
+}
+
+impl<'de> serde::de::DeserializeSeed<'de> for Walk {
+    type Value = ();
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+/// A tag value that must be a JSON string.
+struct Tag<'a>(&'a str);
+
+impl<'de> serde::de::DeserializeSeed<'de> for Tag<'_> {
+    type Value = ();
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for Tag<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "a string for \"{}\"", self.0)
+    }
+    fn visit_str<E>(self, _: &str) -> std::result::Result<(), E> {
+        Ok(())
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for Walk {
+    type Value = ();
     fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         f.write_str("any JSON value")
     }
-    fn visit_bool<E>(self, _: bool) -> std::result::Result<Self, E> {
-        Ok(self)
+    fn visit_bool<E>(self, _: bool) -> std::result::Result<(), E> {
+        Ok(())
     }
-    fn visit_i64<E>(self, _: i64) -> std::result::Result<Self, E> {
-        Ok(self)
+    fn visit_i64<E>(self, _: i64) -> std::result::Result<(), E> {
+        Ok(())
     }
-    fn visit_u64<E>(self, _: u64) -> std::result::Result<Self, E> {
-        Ok(self)
+    fn visit_u64<E>(self, _: u64) -> std::result::Result<(), E> {
+        Ok(())
     }
-    fn visit_f64<E>(self, _: f64) -> std::result::Result<Self, E> {
-        Ok(self)
+    fn visit_f64<E>(self, _: f64) -> std::result::Result<(), E> {
+        Ok(())
     }
-    fn visit_str<E>(self, _: &str) -> std::result::Result<Self, E> {
-        Ok(self)
+    fn visit_str<E>(self, _: &str) -> std::result::Result<(), E> {
+        Ok(())
     }
-    fn visit_unit<E>(self) -> std::result::Result<Self, E> {
-        Ok(self)
+    fn visit_unit<E>(self) -> std::result::Result<(), E> {
+        Ok(())
     }
-    fn visit_none<E>(self) -> std::result::Result<Self, E> {
-        Ok(self)
+    fn visit_none<E>(self) -> std::result::Result<(), E> {
+        Ok(())
     }
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self, A::Error> {
-        while seq.next_element::<NoDuplicateKeys>()?.is_some() {}
-        Ok(self)
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<(), A::Error> {
+        let inner = Walk { depth: self.depth + 1, ..self };
+        while seq.next_element_seed(inner)?.is_some() {}
+        Ok(())
     }
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Self, A::Error> {
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<(), A::Error> {
         let mut seen = std::collections::HashSet::new();
         while let Some(key) = map.next_key::<String>()? {
             if seen.contains(&key) {
                 return Err(serde::de::Error::custom(format!("duplicate key {key:?}")));
             }
-            map.next_value::<NoDuplicateKeys>()?;
+            if self.in_model && (key == "type" || key == "kind") {
+                map.next_value_seed(Tag(&key))?;
+            } else {
+                let in_model = self.in_model || (self.depth == 0 && key == "model");
+                map.next_value_seed(Walk { depth: self.depth + 1, in_model })?;
+            }
             seen.insert(key);
         }
-        Ok(self)
+        Ok(())
     }
 }

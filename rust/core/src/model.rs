@@ -223,8 +223,10 @@ impl ModelDocument {
         serde_json::from_str::<check::NoDuplicateKeys>(text).map_err(|e| {
             if e.is_eof() {
                 CoreError::file(format!("truncated JSON ({e})"))
-            } else if e.is_data() {
+            } else if e.is_data() && e.to_string().starts_with("duplicate key") {
                 CoreError::file(format!("{e}: a key may appear only once in each object"))
+            } else if e.is_data() {
+                CoreError::file(format!("a model tag is not a string ({e})"))
             } else {
                 CoreError::file(format!("not valid JSON ({e})"))
             }

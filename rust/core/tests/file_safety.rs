@@ -187,3 +187,26 @@ fn speed_modulation_has_no_false_equilibrium_where_the_norm_overflows() {
     let e = SpeedModulated::new(base, SpeedSource::Constant(0.3), vec![0.0, 0.0], 5e-324, 1e-6, 0.0).unwrap_err();
     assert_eq!(param_name(e), "floor");
 }
+
+#[test]
+fn model_tags_must_be_strings() {
+    // serde reads a nested tag from a number as the variant index: "type": 0 was a linear model
+    let lin = json!({"type": 0, "a": [[-1.0]], "goal": [0.0]});
+    let ok_lin = json!({"type": "linear", "a": [[-1.0]], "goal": [0.0]});
+    let gp = json!({"inputs": [[1.0, 1.0]], "outputs": [[0.1]], "length_scales": [1.0, 1.0], "signal_variance": 1.0, "noise_variance": 0.01});
+    let lin2 = json!({"type": "linear", "a": [[-1.0, 0.0], [0.0, -1.0]], "goal": [0.0, 0.0]});
+    let cases = [
+        json!({"type": "speed_modulated", "base": lin, "speed": {"type": "constant", "value": 1.0}, "goal": [0.0]}),
+        json!({"type": "speed_limited", "base": lin, "max_speed": 1.0}),
+        json!({"type": "speed_modulated", "base": ok_lin, "speed": {"type": 0, "value": 1.0}, "goal": [0.0]}),
+        json!({"type": "lmds", "base": lin2, "gp": gp, "kind": 0, "goal": [0.0, 0.0]}),
+    ];
+    for m in cases {
+        for r in rejected(&doc(m.clone())) {
+            assert!(r.contains("not a string"), "{m}: {r}");
+        }
+    }
+    // metadata is free-form
+    let text = serde_json::to_string(&json!({"format": FORMAT_NAME, "schema_version": 1, "model": ok_lin, "metadata": {"type": 0, "kind": [1]}})).unwrap();
+    DsModel::from_json(&text).unwrap();
+}

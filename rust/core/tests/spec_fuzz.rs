@@ -232,7 +232,11 @@ fn mutate_tree(rng: &mut Rng, v: &mut Value) {
             // swap a type tag or a kind
             let p = pick(rng, &all);
             if let Value::Object(o) = at(v, &p) {
-                if o.contains_key("type") {
+                if rng.next_u64() % 4 == 0 && (o.contains_key("type") || o.contains_key("kind")) {
+                    // a numeric tag (serde would read it as a variant index): must be rejected
+                    let key = if o.contains_key("type") { "type" } else { "kind" };
+                    o.insert(key.into(), json!(rng.next_u64() % 7));
+                } else if o.contains_key("type") {
                     o.insert("type".into(), json!(pick(rng, &["linear", "gmr", "seds", "diffeomorphic", "lmds", "speed_modulated", "speed_limited", "constant", "gp"])));
                 } else if o.contains_key("kind") {
                     o.insert("kind".into(), json!(pick(rng, &["angle", "axis_angle", "axis_gamma"])));
@@ -428,6 +432,18 @@ fn recheck(spec: &ModelSpec, out: &mut Vec<String>) -> Option<Vec<f64>> {
     }
 }
 
+/// `true` when a `"type"` or `"kind"` inside the model is a number (metadata has no such keys here).
+fn numeric_tag(text: &str) -> bool {
+    fn walk(v: &Value) -> bool {
+        match v {
+            Value::Object(o) => o.iter().any(|(k, x)| ((k == "type" || k == "kind") && x.is_number()) || walk(x)),
+            Value::Array(a) => a.iter().any(walk),
+            _ => false,
+        }
+    }
+    serde_json::from_str::<Value>(text).map(|v| v.get("model").is_some_and(walk)).unwrap_or(false)
+}
+
 fn run_cases(n: usize, seed: u64) -> (usize, usize) {
     let files = seeds();
     let trees: Vec<Value> = files.iter().map(|f| serde_json::from_str(f).unwrap()).collect();
@@ -448,6 +464,7 @@ fn run_cases(n: usize, seed: u64) -> (usize, usize) {
         let Ok(res) = res else { panic!("case {case}: from_json panicked on\n{text}") };
         match res {
             Err(CoreError::ModelFile { .. }) => rejected += 1,
+            Ok(_) if numeric_tag(&text) => panic!("case {case}: a numeric model tag was accepted\n{text}"),
             Err(e) => panic!("case {case}: from_json returned a non-file error {e:?}"),
             Ok((model, _)) => {
                 loaded += 1;
