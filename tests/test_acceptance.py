@@ -16,7 +16,7 @@ from dsmotion import FitWarning, LinearDS, SpeedLimitedDS
 from dsmotion.data import Demonstrations
 from dsmotion.errors import InvalidInputError
 from dsmotion.models import make_learner
-from dsmotion.models._prepare import data_scale, peak_speed, prepare
+from dsmotion.models._prepare import data_scale, peak_speed
 from dsmotion.models.acceptance import (
     SPEED_FACTOR,
     AcceptanceReport,
@@ -159,7 +159,7 @@ def test_learners_record_the_check_and_wrap_the_speed_limit(method, demos):
         warnings.simplefilter("error", FitWarning)
         model = learner.fit(demos)
     assert isinstance(model, SpeedLimitedDS)
-    assert model.max_speed == pytest.approx(1.25 * peak_speed(prepare(demos)))
+    assert model.max_speed == pytest.approx(1.25 * peak_speed(demos))
     assert learner.result_.accepted is True
     assert learner.result_.acceptance.accepted is True
 
@@ -221,3 +221,17 @@ def test_bad_arguments(demos):
         check_acceptance(LinearDS(-np.eye(3), np.zeros(3)), demos)
     with pytest.raises(InvalidInputError, match="seed"):
         check_acceptance(LinearDS(-np.eye(2), np.zeros(2)), demos, seed=1.5)
+
+
+def test_a_steep_approach_to_the_goal_is_integrated_stably(demos):
+    """Constant speed until a braking radius of 0.2 % of the extent: near the goal the rate
+    v/r_b is ~50/dt.  A fixed-step RK4 jumped about the goal and never met the tolerance (this
+    model failed every criterion); the check shortens the step where one step would cover more
+    than a quarter of the remaining distance."""
+    v = peak_speed(demos)
+    model = dsmotion.SpeedModulatedDS(LinearDS(-np.eye(2), np.zeros(2)), v, goal=np.zeros(2), floor=0.5 * v,
+                                      brake_radius=0.002 * data_scale(demos))
+    rep = check_acceptance(model, demos)
+    assert rep.accepted, rep.failures
+    dist = np.linalg.norm(demos.starts(), axis=1) - rep.goal_tolerance
+    assert rep.arrival_times == pytest.approx(dist / v, rel=0.05)

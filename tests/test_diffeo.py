@@ -410,14 +410,14 @@ def test_bad_inputs_are_rejected(angle):
 # defaults (issue 10): learned speed, speed limit, acceptance, scale, resting starts
 # --------------------------------------------------------------------------
 def test_default_model_is_the_learned_speed_under_the_speed_limit(angle):
-    from dsmotion.models._prepare import peak_speed, prepare
+    from dsmotion.models._prepare import peak_speed
 
     learner = Diffeomorphic()
     model = learner.fit(angle)
     assert isinstance(model, dsmotion.SpeedLimitedDS)
     assert isinstance(model.base, SpeedModulatedDS)
     assert learner.result_.speed == "learned"
-    vmax = 1.25 * peak_speed(prepare(angle))
+    vmax = 1.25 * peak_speed(angle)
     assert model.max_speed == pytest.approx(vmax, rel=1e-12)
     assert learner.result_.accepted is True
     assert learner.result_.acceptance.peak_speed_ratio <= 1.25 + 1e-9
@@ -494,3 +494,25 @@ def test_a_real_loop_with_a_resting_start_still_warns():
         Diffeomorphic(n_translations=40, trim_rest=False).fit(demos)
     with pytest.warns(CurveWarning, match="self-intersects|doubles back"):
         Diffeomorphic(n_translations=40).fit(demos)
+
+
+def test_noisy_recordings_fit_without_a_false_curve_warning():
+    """Regression: with white position noise of 1 % of the extent at 1 kHz the arc-length mean
+    curve followed the noise ('doubles back ... self-intersects') and the learned speed was that of
+    the noise; noisy demonstrations are now smoothed first (over 10 % of the duration)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 2.5, 1e-3)
+    tau = np.clip((t - 0.5) / 1.5, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    pos = []
+    for i in range(3):
+        start = np.array([0.4, 0.3]) + 0.03 * i
+        P = np.outer(1 - s, start) + np.outer(np.sin(np.pi * s), [0.05, -0.05])
+        pos.append(P + 0.01 * 0.45 * rng.standard_normal(P.shape))
+    demos = Demonstrations.from_arrays(pos, times_list=[t] * 3, goal=[0.0, 0.0], goal_tolerance=np.inf)
+    learner = Diffeomorphic()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CurveWarning)
+        warnings.simplefilter("error", dsmotion.FitWarning)
+        learner.fit(demos)
+    assert learner.result_.curve_problems == [] and learner.result_.accepted

@@ -71,6 +71,11 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None):
 
     All rows advance together through ``model.velocity_batch`` (4 core calls per step for the
     rows still moving), so the cost is that of the slowest row's steps, not of the rows' number.
+    Each row's step is ``dt``, shortened where one step would cover more than a quarter of the
+    remaining distance to the goal (h = min(dt, ‖x − x*‖ / (4‖f(x)‖)), at least dt/64): a field
+    that approaches the goal steeply (a rate of 1/dt or more, e.g. a learned speed that stays high
+    into a small braking radius) is then integrated stably instead of oscillating about the goal,
+    which the flow itself never does.
 
     Parameters
     ----------
@@ -120,22 +125,30 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None):
         if s[j] > vmax:
             vmax, vat = float(s[j]), P[inside][j].copy()
 
+    t = np.zeros(n)
+    max_iter = 64 * (int(limit.max()) if n else 0) + 1
     k = 0
-    while active.size:
+    while active.size and k < max_iter:
         k += 1
         Y = X[active]
         k1 = np.asarray(f(Y))
         speed_seen(Y, k1)
-        k2 = np.asarray(f(Y + 0.5 * dt * k1))
-        k3 = np.asarray(f(Y + 0.5 * dt * k2))
-        k4 = np.asarray(f(Y + dt * k3))
-        Yn = Y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        r = np.linalg.norm(Y - goal, axis=1)
+        v = np.linalg.norm(k1, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h = np.where(v * dt > 0.25 * r, 0.25 * r / v, dt)
+        h = np.clip(np.nan_to_num(h, nan=dt), dt / 64.0, dt)[:, None]
+        k2 = np.asarray(f(Y + 0.5 * h * k1))
+        k3 = np.asarray(f(Y + 0.5 * h * k2))
+        k4 = np.asarray(f(Y + h * k3))
+        Yn = Y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         ok = np.all(np.isfinite(Yn), axis=1)
         X[active[ok]] = Yn[ok]
+        t[active] += h[:, 0]
         dn = np.linalg.norm(X[active] - goal, axis=1)
         hit = ok & (dn <= tol)
-        times[active[hit]] = k * dt
-        done = hit | ~ok | (k >= limit[active])
+        times[active[hit]] = t[active[hit]]
+        done = hit | ~ok | (t[active] >= horizons[active] - 1e-9 * dt)
         active = active[~done]
     final = np.linalg.norm(X - goal, axis=1)
     if speed_box is None:

@@ -459,7 +459,8 @@ class Diffeomorphic:
         goal_x = np.array(prepared.goal, dtype=np.float64)
         L = data_scale(prepared)
         # normalised data: goal at 0, unit extent (data units / L, the same seconds)
-        demos = _normalised(prepared, goal_x, L)
+        # noisy recordings smoothed (positions and velocities; the others untouched)
+        demos = _denoised(_normalised(prepared, goal_x, L))
         goal = np.zeros(d)
         res = DiffeoResult()
         res.data_scale = L
@@ -532,7 +533,9 @@ class Diffeomorphic:
             model = self._speed_model(diffeo, demos, goal_x, L, res)
 
         # 8. speed limit and acceptance
-        res.peak_speed = peak_speed(prepared)
+        # of the data as given, like the acceptance check (the trimmed data's shorter duration would
+        # narrow the speed's smoothing window and let noise raise it)
+        res.peak_speed = peak_speed(given)
         if self.speed_limit_factor is not None:
             res.max_speed = self.speed_limit_factor * res.peak_speed
             model = SpeedLimitedDS(model, res.max_speed)
@@ -699,6 +702,40 @@ class Diffeomorphic:
     def _check_fitted(self) -> None:
         if not self._fitted:
             raise NotFittedError("Diffeomorphic: call fit(demonstrations) first")
+
+
+#: Position noise (a fraction of the extent, estimated per demonstration) above which the mean curve
+#: is computed from smoothed positions (LASA: at most 1.2e-5).
+NOISE_FRACTION = 3e-4
+#: Window of that smoothing, as a fraction of each demonstration's duration.
+NOISE_WINDOW_FRACTION = 0.1
+
+
+def _denoised(demos: Demonstrations) -> Demonstrations:
+    """``demos`` (normalised: unit extent) with noisy demonstrations smoothed: positions, and the
+    velocities re-estimated from them (the mean curve, the refinement and the speed GP use them).
+
+    The mean curve is made by resampling at equal *arc length*, and white position noise adds arc
+    length everywhere: with noise of 1 % of the extent at 1 kHz the noise's path is ten times the
+    motion's, the resampled points follow the noise, and the mean curve "doubles back".  A
+    demonstration whose noise σ (1.4826 med|Δ²x|/√6, the motion's own Δ²x being negligible) is
+    above ``NOISE_FRACTION`` of the extent is smoothed by a cubic Savitzky-Golay filter over
+    ``NOISE_WINDOW_FRACTION`` of its duration (end points kept) and its velocities re-estimated by
+    the same filter (the stored 15-sample estimate of 1 % noise at 1 kHz is as fast as the motion,
+    which the speed GP would learn); the others are left as they are.
+    """
+    from dsmotion.data.preprocess import smooth_positions
+
+    out = []
+    for i, tr in enumerate(demos):
+        sigma = 1.4826 * float(np.median(np.abs(np.diff(tr.positions, 2, axis=0)))) / math.sqrt(6.0)
+        if tr.n_points < 7 or not sigma > NOISE_FRACTION:
+            out.append(tr)
+            continue
+        w = int(round(NOISE_WINDOW_FRACTION * (tr.n_points - 1)))
+        w = max(5, w + (w % 2 == 0))
+        out.append(smooth_positions(demos[[i]], window_length=w, polyorder=3, velocity_method="savgol")[0])
+    return demos.with_trajectories(out)
 
 
 def _normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:

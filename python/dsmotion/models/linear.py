@@ -101,7 +101,7 @@ class LinearBaseline:
         else:
             res.gain = self.gain
         model: LinearDS | SpeedLimitedDS = LinearDS(-res.gain * np.eye(goal.size), goal)
-        res.peak_speed = peak_speed(demos)
+        res.peak_speed = peak_speed(given)  # as the acceptance check measures it
         if self.speed_limit_factor is not None:
             res.max_speed = self.speed_limit_factor * res.peak_speed
             model = SpeedLimitedDS(model, res.max_speed)
