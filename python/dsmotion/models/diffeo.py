@@ -14,6 +14,11 @@ for a safety factor μ < 1, and a final translation puts Φ(0) exactly at 0.
 
 Training (:class:`Diffeomorphic`)
 
+0. *Preparation* (:func:`dsmotion.models._prepare.prepare`): rest trimming, ends bent onto the
+   common goal; then everything below works on normalised data, (x − x*)/L and ẋ/L with L the data's
+   extent, so every tolerance and hyperparameter is relative to the data and the model commutes
+   with a change of unit.  Noisy recordings (position noise above 3e-4 of the extent) are smoothed
+   over 10 % of their duration (:func:`_denoised`).
 1. *Mean curve.* Every demonstration is resampled to ``n_points`` samples
    (:func:`dsmotion.data.preprocess.resample`, by arc length by default) and the
    samples are averaged; the goal is moved to the origin and each dimension scaled
@@ -41,13 +46,17 @@ Training (:class:`Diffeomorphic`)
    a penalty λ‖Φ(0)‖², a hand-written reverse-mode gradient
    (:class:`._fdm.CosineObjective`), and the exact Φ(0) = 0 correction afterwards.
    The refined chain is kept only if it raises the subsample's mean cosine.
-7. *Speed* (``speed=``, Def. 2.18): ``None`` keeps the diffeomorphic DS's own
-   speed (time-scaled as in 5); ``"learned"`` wraps it in
+7. *Speed* (``speed=``, Def. 2.18): ``"learned"`` (default) wraps it in
    :class:`dsmotion.SpeedModulatedDS` with a Gaussian process of the demonstrated
    speed ‖ẋ‖ along the demonstrations (a floor keeps it moving away from the data,
    tanh braking stops it at the goal); ``"constant"`` uses the demonstrations'
-   mean speed with the same braking.  Speed modulation keeps V a Lyapunov function
+   mean speed with the same braking; ``None`` keeps the diffeomorphic DS's own
+   speed (time-scaled as in 5).  Speed modulation keeps V a Lyapunov function
    (Theorem 2.21).
+8. *Speed limit and acceptance*: the model is wrapped in :class:`dsmotion.SpeedLimitedDS`
+   (``speed_limit_factor`` × the demonstrations' peak speed, a positive scaling of f that keeps V)
+   and checked (:mod:`dsmotion.models.acceptance`; ``result_.accepted``, a
+   :class:`~dsmotion.errors.FitWarning` when it fails).
 
 References
 ----------
