@@ -629,3 +629,68 @@ def test_bad_fit_and_update_inputs_are_rejected(angle):
         update(model, angle, max_points=model.gp.n_points - 1)
     with pytest.raises(InvalidParameterError, match="selection"):
         update(model, angle, selection="best")
+
+
+# ------------------------------------------------------------------------------------------------
+# a user's own recordings (issue 10): 3-D reaches at rest at both ends, any unit and rate
+# ------------------------------------------------------------------------------------------------
+def _reaches(rate_hz=100.0, scale=1.0, n_demos=5, noise=0.0, goal_spread=0.0, seed=1):
+    from dsmotion.data.synthetic import reach_demonstrations
+
+    return reach_demonstrations(n_demos=n_demos, rate_hz=rate_hz, scale=scale, noise=noise,
+                                goal_spread=goal_spread, seed=seed)
+
+
+@pytest.mark.parametrize(
+    "method, rate_hz, scale, n_demos, noise, goal_spread, seed",
+    [
+        ("lmds", 100.0, 1.0, 5, 0.0, 0.0, 1),
+        ("lmds", 1000.0, 1000.0, 1, 0.0, 0.0, 2),
+        ("lmds", 100.0, 1.0, 5, 0.01, 0.0, 3),
+        ("lmds", 1000.0, 1000.0, 5, 0.002, 0.005, 5),
+        ("lmds_diffeo", 100.0, 1000.0, 1, 0.0, 0.0, 2),
+        ("lmds_diffeo", 1000.0, 1.0, 5, 0.0, 0.0, 1),
+    ],
+)
+def test_reaches_arrive_from_every_demo_start(method, rate_hz, scale, n_demos, noise, goal_spread, seed):
+    demos = _reaches(rate_hz, scale, n_demos, noise, goal_spread, seed)
+    learner = make_learner(method)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # e.g. the diffeo base's CurveWarning
+        warnings.simplefilter("error", dsmotion.FitWarning)  # a failed check would warn
+        model = learner.fit(demos)
+    rep = learner.result_.acceptance
+    assert learner.result_.accepted and rep.accepted, rep.failures
+    assert all(t is not None and t <= 2.0 * d for t, d in zip(rep.arrival_times, rep.demo_durations))
+    assert rep.peak_speed_ratio <= 1.5 and rep.convergence_rate == 1.0
+    assert isinstance(model, dsmotion.SpeedLimitedDS) and isinstance(model.base, dsmotion.LMDSModel)
+    assert model.max_speed == pytest.approx(1.25 * peak_speed(demos))
+    # the base was fitted on the prepared demonstrations, unlimited and without its own check
+    assert not isinstance(learner.base_model_, dsmotion.SpeedLimitedDS)
+
+
+def test_reaches_millimetres_equal_metres():
+    """LMDS over SEDS on 1 kHz reaches in m and in mm: the GP is fitted in the normalised
+    coordinates, so the two models agree to rounding (and their acceptance verdicts)."""
+    m, mm = _reaches(1000.0), _reaches(1000.0, 1000.0)
+    la, lb = LMDS(), LMDS()
+    a, b = la.fit(m), lb.fit(mm)
+    X = np.vstack([tr.positions for tr in m])
+    Fa, Fb = a.velocity_batch(X), b.velocity_batch(1000.0 * X) / 1000.0
+    na = np.linalg.norm(Fa, axis=1)
+    assert (np.linalg.norm(Fa - Fb, axis=1)[na > 0] / na[na > 0]).max() <= 1e-6
+    np.testing.assert_allclose(_lmds(b).gp.length_scales, 1000.0 * _lmds(a).gp.length_scales, rtol=1e-12)
+    np.testing.assert_array_equal(_lmds(b).gp.outputs, _lmds(a).gp.outputs)
+    assert la.result_.accepted == lb.result_.accepted
+
+
+def test_speed_limit_and_trim_options():
+    demos = _reaches(100.0, n_demos=2)
+    bare = LMDS(base="linear", speed_limit_factor=None, trim_rest=False, check_convergence=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", dsmotion.FitWarning)
+        model = bare.fit(demos)
+    assert isinstance(model, dsmotion.LMDSModel) and bare.result_.accepted is not None
+    for bad in (dict(speed_limit_factor=0.0), dict(speed_limit_factor="fast"), dict(trim_rest=1)):
+        with pytest.raises(InvalidParameterError, match=next(iter(bad))):
+            LMDS(**bad)

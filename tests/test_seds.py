@@ -4,6 +4,7 @@ constraints, scaling, initialisation, LASA quality, degenerate data and rejected
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -15,7 +16,13 @@ from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParame
 from dsmotion.metrics import convergence_rate, seds_error
 from dsmotion.models import make_learner
 from dsmotion.models._gmm import fit_gmm, gaussian_log_densities
-from dsmotion.models.seds import OBJECTIVES, SEDS, SEDSObjective, _split_responsibilities
+from dsmotion.models.seds import (
+    LEARNER_TRIM,
+    OBJECTIVES,
+    SEDS,
+    SEDSObjective,
+    _split_responsibilities,
+)
 
 # ---------------------------------------------------------------------------------------------
 # helpers
@@ -487,6 +494,10 @@ def test_higher_dimensions(d):
         dict(goal_rate_radius=float("inf")),
         dict(slow_fraction=-0.1),
         dict(check_convergence="yes"),
+        dict(trim_rest="yes"),
+        dict(speed_limit_factor=0.0),
+        dict(speed_limit_factor=float("inf")),
+        dict(speed_limit_factor=True),
         dict(n_check=0),
         dict(check_horizon=0.0),
         dict(max_repairs=-1),
@@ -509,3 +520,107 @@ def test_rejected_inputs_and_unfitted_use():
         learner.fit(np.zeros((10, 2)))
     with pytest.raises(InvalidParameterError):
         SEDSObjective(np.zeros((3, 2)), np.zeros((3, 2)), 2, "maximum")
+
+
+# ---------------------------------------------------------------------------------------------
+# a user's own recordings (issue 10): 3-D reaches at rest at both ends, any unit and rate
+# ---------------------------------------------------------------------------------------------
+def _reaches(rate_hz=100.0, scale=1.0, n_demos=5, noise=0.0, goal_spread=0.0, seed=1):
+    from dsmotion.data.synthetic import reach_demonstrations
+
+    return reach_demonstrations(n_demos=n_demos, rate_hz=rate_hz, scale=scale, noise=noise,
+                                goal_spread=goal_spread, seed=seed)
+
+
+def _accepted(learner, model, demos):
+    """The acceptance report says: every demo start arrives within 2x its motion duration, the
+    random starts converge, and the speed in the 2x box is at most 1.5x the demos' peak."""
+    from dsmotion.models._prepare import peak_speed
+
+    rep = learner.result_.acceptance
+    assert learner.result_.accepted and rep.accepted, rep.failures
+    assert len(rep.arrival_times) == demos.n_demos
+    assert all(t is not None and t <= 2.0 * d for t, d in zip(rep.arrival_times, rep.demo_durations))
+    assert rep.peak_speed_ratio <= 1.5 and rep.convergence_rate == 1.0
+    assert isinstance(model, dsmotion.SpeedLimitedDS)
+    assert model.max_speed == pytest.approx(1.25 * peak_speed(demos))
+
+
+@pytest.mark.parametrize(
+    "rate_hz, scale, n_demos, noise, goal_spread, seed",
+    [
+        (1000.0, 1.0, 5, 0.0, 0.0, 1),
+        (100.0, 1000.0, 5, 0.0, 0.0, 1),
+        (1000.0, 1000.0, 1, 0.0, 0.0, 2),
+        (100.0, 1.0, 1, 0.0, 0.0, 2),
+        (100.0, 1.0, 5, 0.01, 0.0, 3),
+        (1000.0, 1000.0, 5, 0.002, 0.005, 5),
+    ],
+)
+def test_reaches_arrive_from_every_demo_start(rate_hz, scale, n_demos, noise, goal_spread, seed):
+    demos = _reaches(rate_hz, scale, n_demos, noise, goal_spread, seed)
+    learner = SEDS()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", dsmotion.FitWarning)  # a failed check would warn
+        model = learner.fit(demos)
+    _accepted(learner, model, demos)
+    _assert_stable(model)
+
+
+def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase():
+    """5 reaches at 100 Hz (issue 10): keeping the slow starts, the reproduction from reach_2's
+    start (on the early paths of the others) crawled at 15-20 mm/s for 2 s and was still 7-9 mm
+    from the goal after 2x its 1.74 s.  The check sees it, the repair refits with the start's
+    acceleration phase trimmed, and every start arrives."""
+    demos = _reaches(100.0)
+    kept = SEDS(trim_rest=dict(LEARNER_TRIM))  # a dict: no fallback
+    with pytest.warns(dsmotion.FitWarning, match="reach_2"):
+        kept.fit(demos)
+    assert kept.result_.accepted is False and kept.result_.acceptance.arrival_times[2] is None
+    learner = SEDS()
+    model = learner.fit(demos)
+    assert learner.result_.trim_rest is True
+    _accepted(learner, model, demos)
+
+
+def test_reaches_far_field_is_fast_without_the_speed_limit():
+    """The issue's 8-34 m/s far from 1 m/s demos: far from the data the widest component's
+    A_k (x − x*) takes over (here |A| ~ 18/s: the component next to the goal, where the approach
+    is fast relative to the distance); the speed limit bounds the returned model."""
+    from dsmotion.models._prepare import peak_speed
+
+    demos = _reaches(1000.0)
+    learner = SEDS()
+    model = learner.fit(demos)
+    lo, hi = demos.bounding_box()
+    G = 0.5 * (lo + hi) + (hi - lo) * np.random.default_rng(0).uniform(-1.0, 1.0, (4000, 3))
+    bare = np.linalg.norm(learner.seds_model_.velocity_batch(G), axis=1).max() / peak_speed(demos)
+    limited = np.linalg.norm(model.velocity_batch(G), axis=1).max() / peak_speed(demos)
+    assert bare > 3.0 and limited <= 1.25 + 1e-9
+    unlimited = SEDS(speed_limit_factor=None).fit(demos)
+    assert isinstance(unlimited, dsmotion.SEDSModel)
+
+
+def test_reaches_millimetres_equal_metres():
+    """1 kHz reaches in m and in mm: before the fit ran on the grid of the normalised coordinates
+    the two models differed by 13 % (median) at the demo points; now by rounding only."""
+    m = _reaches(1000.0)
+    mm = _reaches(1000.0, 1000.0)
+    a, b = SEDS().fit(m), SEDS().fit(mm)
+    X = np.vstack([tr.positions for tr in m])
+    Fa, Fb = a.velocity_batch(X), b.velocity_batch(1000.0 * X) / 1000.0
+    na = np.linalg.norm(Fa, axis=1)
+    rel = np.linalg.norm(Fa - Fb, axis=1)[na > 0] / na[na > 0]  # (0 at the goal itself)
+    assert rel.max() <= 1e-6
+
+
+def test_failed_acceptance_warns_with_the_numbers():
+    """No repair possible (no check, two iterations): the fit returns, with a FitWarning that
+    names the failing numbers and ``accepted`` False, never silently."""
+    demos = _reaches(100.0, n_demos=2)
+    learner = SEDS(n_components=3, max_iter=2, n_restarts=1, check_convergence=False,
+                   speed_limit_factor=None)
+    with pytest.warns(dsmotion.FitWarning, match="acceptance check"):
+        model = learner.fit(demos)
+    assert learner.result_.accepted is False and learner.result_.acceptance.failures
+    assert isinstance(model, dsmotion.SEDSModel)

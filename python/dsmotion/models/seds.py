@@ -744,6 +744,9 @@ class SEDSResult:
     convergence_check: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     data_scale: float = 1.0  #: s of the normalised coordinates (the data's extent, data units)
+    #: the ``trim_rest`` option of the kept fit (``LEARNER_TRIM``, or ``True`` when the check's
+    #: repair refitted with the shared default trimming)
+    trim_rest: Any = None
     #: the acceptance check (:mod:`dsmotion.models.acceptance`) passed
     accepted: bool | None = None
     #: its report (``AcceptanceReport``)
@@ -1113,9 +1116,31 @@ class SEDS:
         """
         t0, c0 = time.perf_counter(), time.process_time()
         raw = self._as_demos(demonstrations)
-        demos = _prepared(raw, self.trim_rest)
-        frame = _Frame(demos)
+        on = isinstance(self.trim_rest, (bool, np.bool_)) and bool(self.trim_rest)
         v_max = _speed_limit(raw, self.speed_limit_factor)
+        first = self._fit_prepared(raw, dict(LEARNER_TRIM) if on else self.trim_rest, v_max)
+        if on and self.check_convergence and first[0] < (1.0, 1.0):
+            # repair: the demonstrations' slow starts (kept by LEARNER_TRIM) can make the field
+            # crawl where one demonstration's start lies on another's early path; the shared
+            # default trimming also drops the acceleration phase (below 20 % of the peak speed)
+            second = self._fit_prepared(raw, True, v_max)
+            if second[0] > first[0]:
+                first = second
+        score, state = first
+        self._seds_model, self._result, self._fit_params = state
+        model = _speed_limited(self._seds_model, v_max)
+        self._model = model
+        r = self._result
+        _finish_fit(self, model, raw)
+        r.train_time_s = time.perf_counter() - t0
+        r.cpu_time_s = time.process_time() - c0
+        return model
+
+    def _fit_prepared(self, raw: Demonstrations, trim: bool | dict[str, Any], v_max: float | None):
+        """One fit on ``prepare(raw, trim_rest=trim)``: returns the score (fraction of the check's
+        demo-start reproductions and box starts that arrive) and (model, result, parameters)."""
+        demos = prepare(raw, trim_rest=trim)
+        frame = _Frame(demos)
         self._vmax_n = None if v_max is None else float(_quantize(v_max / frame.scale))
         self._demo_starts_n, self._demo_dt = _demo_check(frame, raw)
         extra = None
@@ -1129,15 +1154,13 @@ class SEDS:
         with _blas_single_thread():
             model_n, sx, sv = self._fit(frame.demos(demos), extra)
         s = frame.scale
-        self._seds_model = self._model_from(self._fit_params, sx * s, sv * s, frame.goal)
-        model = _speed_limited(self._seds_model, v_max)
-        self._model = model
+        seds = self._model_from(self._fit_params, sx * s, sv * s, frame.goal)
         r = self._result
         r.position_scale, r.velocity_scale, r.data_scale = sx * s, sv * s, s
-        _finish_fit(self, model, raw)
-        r.train_time_s = time.perf_counter() - t0
-        r.cpu_time_s = time.process_time() - c0
-        return model
+        r.trim_rest = trim
+        c = r.convergence_check
+        score = tuple(1.0 if c.get(k) is None else float(c[k]) for k in ("demo_starts_reached", "reached"))
+        return score, (seds, r, self._fit_params)
 
     @property
     def seds_model_(self) -> SEDSModel:
