@@ -8,10 +8,9 @@ import math
 import time
 import warnings
 
+import dsmotion
 import numpy as np
 import pytest
-
-import dsmotion
 from dsmotion import FitWarning, LinearDS, SpeedLimitedDS
 from dsmotion.data import Demonstrations
 from dsmotion.errors import InvalidInputError

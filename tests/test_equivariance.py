@@ -9,7 +9,6 @@ import warnings
 
 import numpy as np
 import pytest
-
 from dsmotion import FitWarning
 from dsmotion.data import Demonstrations
 from dsmotion.models import make_learner

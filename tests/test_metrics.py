@@ -7,9 +7,6 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
 from dsmotion.data import Demonstrations, Trajectory, load_lasa
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics import (
@@ -17,10 +14,10 @@ from dsmotion.metrics import (
     METRIC_NAMES,
     convergence_rate,
     cosine_similarity,
-    demo_arrivals,
-    disagreement,
     cumulative_error,
     cumulative_error_per_demo,
+    demo_arrivals,
+    disagreement,
     dtw_distance,
     dtw_to_demos,
     endpoint_error,
@@ -32,6 +29,9 @@ from dsmotion.metrics import (
     swept_error_area,
     velocity_rmse,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from tests.fields import Constant, Linear
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from dsmotion.data import Demonstrations
 from dsmotion.data.preprocess import smoothed_speed_array, trim_rest
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError

@@ -49,8 +49,8 @@ __all__ = [
     "GOAL_FRACTION",
     "SPEED_FACTOR",
     "AcceptanceReport",
-    "check_acceptance",
     "arrivals_from_starts",
+    "check_acceptance",
     "finish_fit",
     "motion_durations",
 ]
