@@ -221,6 +221,12 @@ def print_table(rows: list[tuple[str, dict[str, int]]]) -> str:
     return "\n".join(lines)
 
 
+def _replay_command(fuzzer: _fuzz.Fuzzer, index: int) -> str:
+    w = ",".join(f"{t}={x:g}" for t, x in zip(_fuzz.TARGETS, fuzzer.weights))
+    return (f"python scripts/fuzz.py --replay {fuzzer.seed}:{index} --weights {w}"
+            + (" --no-fitted" if not getattr(fuzzer, "fitted", True) else ""))
+
+
 def save_case(fuzzer: _fuzz.Fuzzer, folder: Path, index: int, category: str, detail: str) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     case = fuzzer.make_case(index)
@@ -230,7 +236,7 @@ def save_case(fuzzer: _fuzz.Fuzzer, folder: Path, index: int, category: str, det
     (folder / (stem + ".txt")).write_text(
         f"seed {fuzzer.seed} case {index} ({case.target}, {case.kind})\n"
         f"mutations: {case.mutations}\noutcome: {category}: {detail}\n"
-        f"replay: python scripts/fuzz.py --seed {fuzzer.seed} --replay {fuzzer.seed}:{index}\n"
+        f"replay: {_replay_command(fuzzer, index)}\n"
     )
     return path
 
@@ -287,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{len(found)} findings (first 50):")
         for index, target, kind, cat, detail, muts in found[:50]:
             print(f"  {a.seed}:{index} {target}/{kind} {cat}: {detail[:300]} <- {muts}")
+        print(f"replay one: {_replay_command(fuzzer, found[0][0])}")
     if a.save:
         for index, _t, _k, cat, detail, _m in found[:1000]:
             save_case(fuzzer, a.save, index, cat, detail)

@@ -287,6 +287,7 @@ class Fuzzer:
                  workdir: str | None = None) -> None:
         self.seed = int(seed)
         self.weights = weights
+        self.fitted = fitted
         self.models = model_seeds(fitted=fitted)
         self.model_types = sorted({k for k, _ in self.models})
         self.by_type = {k: [t for kk, t in self.models if kk == k] for k in self.model_types}
