@@ -1,31 +1,18 @@
 //! Building blocks exposed on their own: local translations, chains, the GP, rotations.
 
-use crate::convert::{self, input_error, scalar, vec1, vec2, with_point, IntoPyResult};
+use crate::convert::{self, finite_rows, scalar, vec1, vec2, with_finite_point, IntoPyResult};
 use dsmotion_core::{rotation, Chain, ChainSpec, Gp, GpSpec, LocalTranslation as CoreTranslation, TranslationSpec};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 
-fn finite_point(x: &[f64], name: &str) -> PyResult<()> {
-    match x.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(input_error(name, format!("entry {i} is {} (must be finite)", x[i]))),
-    }
-}
-
-fn finite_batch(data: &[f64], d: usize) -> PyResult<()> {
-    match data.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(input_error(&format!("xs[{}]", i / d), format!("entry {} is {} (must be finite)", i % d, data[i]))),
-    }
-}
-
-/// Map every row of a batch through `f` (with the GIL released).
-fn map_rows<'py, F>(py: Python<'py>, xs: &Bound<'py, PyAny>, d_in: usize, d_out: usize, f: F) -> PyResult<Bound<'py, PyArray2<f64>>>
+/// Map every row of a batch through `f` (with the GIL released), rejecting non-finite rows
+/// before and non-finite results after; returns the number of rows and the row-major output.
+fn map_rows<F>(py: Python<'_>, xs: &Bound<'_, PyAny>, d_in: usize, d_out: usize, mut f: F) -> PyResult<(usize, Vec<f64>)>
 where
-    F: Fn(&[f64], &mut [f64]) -> Result<(), dsmotion_core::CoreError> + Send,
+    F: FnMut(&[f64], &mut [f64]) -> Result<(), dsmotion_core::CoreError> + Send,
 {
     let (n, data) = convert::batch_data(xs, "xs", d_in)?;
-    finite_batch(&data, d_in)?;
+    finite_rows("xs", &data, d_in)?;
     let out = py
         .detach(move || {
             let mut out = vec![0.0; n * d_out];
@@ -38,6 +25,15 @@ where
             Ok(out)
         })
         .py()?;
+    Ok((n, out))
+}
+
+/// [`map_rows`] returned as an `(n, d_out)` array.
+fn map_rows_2d<'py, F>(py: Python<'py>, xs: &Bound<'py, PyAny>, d_in: usize, d_out: usize, f: F) -> PyResult<Bound<'py, PyArray2<f64>>>
+where
+    F: FnMut(&[f64], &mut [f64]) -> Result<(), dsmotion_core::CoreError> + Send,
+{
+    let (n, out) = map_rows(py, xs, d_in, d_out, f)?;
     PyArray1::from_vec(py, out).reshape([n, d_out])
 }
 
@@ -73,16 +69,14 @@ impl LocalTranslation {
     }
     /// k(x) = exp(−ρ²‖x − p‖²).
     fn kernel(&self, x: &Bound<'_, PyAny>) -> PyResult<f64> {
-        with_point(x, "x", self.t.dim(), |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", self.t.dim(), |x| {
             Ok(self.t.kernel(x))
         })
     }
     /// ψ(x).
     fn forward<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.t.dim()];
-        with_point(x, "x", self.t.dim(), |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", self.t.dim(), |x| {
             self.t.forward_into(x, &mut out);
             convert::finite_result("x", "ψ(x)", &out)
         })?;
@@ -91,8 +85,7 @@ impl LocalTranslation {
     /// ψ⁻¹(x) by safeguarded Newton on h(r) = r + k(x + r v) (Eq. 3.45–3.50).
     fn inverse<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.t.dim()];
-        with_point(x, "x", self.t.dim(), |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", self.t.dim(), |x| {
             self.t.inverse_into(x, &mut out).py()?;
             convert::finite_result("x", "ψ⁻¹(x)", &out)
         })?;
@@ -102,8 +95,7 @@ impl LocalTranslation {
     fn jacobian<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let d = self.t.dim();
         let mut out = vec![0.0; d * d];
-        with_point(x, "x", d, |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", d, |x| {
             self.t.jacobian_into(x, &mut out);
             convert::finite_result("x", "J_ψ(x)", &out)
         })?;
@@ -112,7 +104,7 @@ impl LocalTranslation {
     fn forward_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let t = self.t.clone();
         let d = t.dim();
-        map_rows(py, xs, d, d, move |x, o| {
+        map_rows_2d(py, xs, d, d, move |x, o| {
             t.forward_into(x, o);
             Ok(())
         })
@@ -120,7 +112,7 @@ impl LocalTranslation {
     fn inverse_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let t = self.t.clone();
         let d = t.dim();
-        map_rows(py, xs, d, d, move |x, o| t.inverse_into(x, o))
+        map_rows_2d(py, xs, d, d, move |x, o| t.inverse_into(x, o))
     }
     fn __repr__(&self) -> String {
         let s = self.t.spec();
@@ -172,11 +164,11 @@ impl TranslationChain {
     }
     #[getter]
     fn centers<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        rows_array(py, &self.chain.spec().centers, self.chain.dim())
+        convert::array2(py, &self.chain.spec().centers, self.chain.dim())
     }
     #[getter]
     fn vectors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        rows_array(py, &self.chain.spec().vectors, self.chain.dim())
+        convert::array2(py, &self.chain.spec().vectors, self.chain.dim())
     }
     #[getter]
     fn rhos<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
@@ -189,8 +181,7 @@ impl TranslationChain {
     /// Φ(x).
     fn forward<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.chain.dim()];
-        with_point(x, "x", self.chain.dim(), |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", self.chain.dim(), |x| {
             self.chain.forward_into(x, &mut out);
             convert::finite_result("x", "Φ(x)", &out)
         })?;
@@ -199,8 +190,7 @@ impl TranslationChain {
     /// Φ⁻¹(x) = ψ_1⁻¹ ∘ … ∘ ψ_K⁻¹(x) (Eq. 3.35).
     fn inverse<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.chain.dim()];
-        with_point(x, "x", self.chain.dim(), |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", self.chain.dim(), |x| {
             self.chain.inverse_into(x, &mut out).py()?;
             convert::finite_result("x", "Φ⁻¹(x)", &out)
         })?;
@@ -211,8 +201,7 @@ impl TranslationChain {
         let d = self.chain.dim();
         let mut out = vec![0.0; d * d];
         let mut s = vec![0.0; 2 * d];
-        with_point(x, "x", d, |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", d, |x| {
             self.chain.jacobian_into(x, &mut out, &mut s);
             convert::finite_result("x", "J_Φ(x)", &out)
         })?;
@@ -222,8 +211,7 @@ impl TranslationChain {
     fn jacobian_determinant(&self, x: &Bound<'_, PyAny>) -> PyResult<f64> {
         let d = self.chain.dim();
         let mut s = vec![0.0; d];
-        with_point(x, "x", d, |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", d, |x| {
             let v = self.chain.jacobian_determinant(x, &mut s);
             convert::finite_result("x", "det J_Φ(x)", &[v])?;
             Ok(v)
@@ -232,7 +220,7 @@ impl TranslationChain {
     fn forward_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = self.chain.clone();
         let d = c.dim();
-        map_rows(py, xs, d, d, move |x, o| {
+        map_rows_2d(py, xs, d, d, move |x, o| {
             c.forward_into(x, o);
             Ok(())
         })
@@ -240,44 +228,21 @@ impl TranslationChain {
     fn inverse_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = self.chain.clone();
         let d = c.dim();
-        map_rows(py, xs, d, d, move |x, o| c.inverse_into(x, o))
+        map_rows_2d(py, xs, d, d, move |x, o| c.inverse_into(x, o))
     }
     fn jacobian_determinant_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let c = self.chain.clone();
         let d = c.dim();
-        let out = map_rows(py, xs, d, 1, move |x, o| {
-            let mut s = [0.0; 64];
-            let mut heap;
-            let s: &mut [f64] = if d <= 64 {
-                &mut s[..d]
-            } else {
-                heap = vec![0.0; d];
-                &mut heap
-            };
-            o[0] = c.jacobian_determinant(x, s);
+        let mut s = vec![0.0; d];
+        let (_, out) = map_rows(py, xs, d, 1, move |x, o| {
+            o[0] = c.jacobian_determinant(x, &mut s);
             Ok(())
         })?;
-        let n = out.shape_dims()[0];
-        out.reshape([n])
+        Ok(PyArray1::from_vec(py, out))
     }
     fn __repr__(&self) -> String {
         format!("TranslationChain(n_translations={}, dim={})", self.chain.len(), self.chain.dim())
     }
-}
-
-trait ShapeDims {
-    fn shape_dims(&self) -> Vec<usize>;
-}
-impl ShapeDims for Bound<'_, PyArray2<f64>> {
-    fn shape_dims(&self) -> Vec<usize> {
-        numpy::PyUntypedArrayMethods::shape(self).to_vec()
-    }
-}
-
-fn rows_array<'py>(py: Python<'py>, rows: &[Vec<f64>], cols: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let n = rows.len();
-    let flat: Vec<f64> = rows.iter().flatten().cloned().collect();
-    PyArray1::from_vec(py, flat).reshape([n, cols])
 }
 
 /// Compact GP predictor: squared-exponential kernel σ_f² exp(−½ Σ ((x_i − x'_i)/ℓ_i)²), several
@@ -320,11 +285,11 @@ impl GaussianProcess {
     }
     #[getter]
     fn inputs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        rows_array(py, &self.gp.spec().inputs, self.gp.input_dim())
+        convert::array2(py, &self.gp.spec().inputs, self.gp.input_dim())
     }
     #[getter]
     fn outputs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        rows_array(py, &self.gp.spec().outputs, self.gp.output_dim())
+        convert::array2(py, &self.gp.spec().outputs, self.gp.output_dim())
     }
     #[getter]
     fn length_scales<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
@@ -342,8 +307,7 @@ impl GaussianProcess {
     fn predict<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.gp.output_dim()];
         let mut s = vec![0.0; self.gp.scratch_len()];
-        with_point(x, "x", self.gp.input_dim(), |x| {
-            finite_point(x, "x")?;
+        with_finite_point(x, "x", self.gp.input_dim(), |x| {
             self.gp.predict_into(x, &mut out, &mut s);
             convert::finite_result("x", "the GP mean", &out)
         })?;
@@ -354,10 +318,8 @@ impl GaussianProcess {
         let gp = self.gp.clone();
         let (d, m) = (gp.input_dim(), gp.output_dim());
         let mut s = vec![0.0; gp.scratch_len()];
-        let s = std::sync::Mutex::new(std::mem::take(&mut s));
-        map_rows(py, xs, d, m, move |x, o| {
-            let mut g = s.lock().unwrap_or_else(|p| p.into_inner());
-            gp.predict_into(x, o, &mut g);
+        map_rows_2d(py, xs, d, m, move |x, o| {
+            gp.predict_into(x, o, &mut s);
             Ok(())
         })
     }
@@ -365,13 +327,11 @@ impl GaussianProcess {
     fn variance_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let gp = self.gp.clone();
         let d = gp.input_dim();
-        let (n, data) = convert::batch_data(xs, "xs", d)?;
-        finite_batch(&data, d)?;
-        let out = py.detach(move || {
-            let mut s = vec![0.0; d + gp.n_points()];
-            data.chunks_exact(d).map(|x| gp.variance(x, &mut s)).collect::<Vec<f64>>()
-        });
-        let _ = n;
+        let mut s = vec![0.0; d + gp.n_points()];
+        let (_, out) = map_rows(py, xs, d, 1, move |x, o| {
+            o[0] = gp.variance(x, &mut s);
+            Ok(())
+        })?;
         Ok(PyArray1::from_vec(py, out))
     }
     fn __repr__(&self) -> String {
@@ -383,17 +343,14 @@ impl GaussianProcess {
 #[pyfunction]
 pub fn matrix_from_angle<'py>(py: Python<'py>, phi: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let phi = scalar(phi, "phi")?;
-    if !phi.is_finite() {
-        return Err(input_error("phi", format!("is {phi} (must be finite)")));
-    }
+    convert::finite_scalar("phi", phi)?;
     PyArray1::from_slice(py, &rotation::matrix_from_angle(phi)).reshape([2, 2])
 }
 
 /// exp([ω]×) by Rodrigues' formula, with a Taylor series for ‖ω‖ < 1e-4.
 #[pyfunction]
 pub fn matrix_from_compact_axis_angle<'py>(py: Python<'py>, omega: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    with_point(omega, "omega", 3, |w| {
-        finite_point(w, "omega")?;
+    with_finite_point(omega, "omega", 3, |w| {
         let r = rotation::matrix_from_compact_axis_angle(&[w[0], w[1], w[2]]);
         convert::finite_result("omega", "the rotation matrix", &r)?;
         PyArray1::from_slice(py, &r).reshape([3, 3])
@@ -409,9 +366,7 @@ pub fn logistic_start(t: &Bound<'_, PyAny>, m: Option<&Bound<'_, PyAny>>, k: Opt
     let k = convert::scalar_or(k, "k", 10.0)?;
     let t0 = convert::scalar_or(t0, "t0", 0.5)?;
     for (name, v) in [("t", t), ("m", m), ("k", k), ("t0", t0)] {
-        if !v.is_finite() {
-            return Err(input_error(name, format!("is {v} (must be finite)")));
-        }
+        convert::finite_scalar(name, v)?;
     }
     if !(m > 0.0) || !(k > 0.0) {
         return Err(convert::param_error(if m > 0.0 { "k" } else { "m" }, "must be positive"));

@@ -1,9 +1,9 @@
 //! Array conversion and error mapping: the only places where Python values meet core types.
 
 use dsmotion_core::CoreError;
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyAnyMethods;
+use pyo3::types::{PyAnyMethods, PyBool, PyDict, PyList, PyString};
 
 pyo3::import_exception!(dsmotion.errors, InvalidParameterError);
 pyo3::import_exception!(dsmotion.errors, InvalidInputError);
@@ -149,6 +149,103 @@ pub fn input_error(name: &str, reason: impl Into<String>) -> PyErr {
 
 pub fn param_error(name: &str, reason: impl Into<String>) -> PyErr {
     fail(Role::Parameter, name, reason.into())
+}
+
+/// `Err(InvalidInputError)` naming `name` and the first entry of the point `x` that is NaN or
+/// ±inf: the one finiteness check of every query point the bindings evaluate outside the core.
+pub fn finite_point(name: &str, x: &[f64]) -> PyResult<()> {
+    match x.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(input_error(name, format!("entry {i} is {} (must be finite)", x[i]))),
+    }
+}
+
+/// [`finite_point`] for every row of a row-major batch of width `d`: the error names the row,
+/// `xs[i]`.
+pub fn finite_rows(name: &str, data: &[f64], d: usize) -> PyResult<()> {
+    match data.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(input_error(
+            &format!("{name}[{}]", i / d),
+            format!("entry {} is {} (must be finite)", i % d, data[i]),
+        )),
+    }
+}
+
+/// A scalar argument that must be finite (InvalidInputError naming `name` otherwise).
+pub fn finite_scalar(name: &str, v: f64) -> PyResult<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(input_error(name, format!("is {v} (must be finite)")))
+    }
+}
+
+/// [`with_point`] that also rejects a non-finite entry ([`finite_point`]) before calling `f`.
+#[inline]
+pub fn with_finite_point<R>(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    d: usize,
+    f: impl FnOnce(&[f64]) -> PyResult<R>,
+) -> PyResult<R> {
+    with_point(obj, name, d, |x| {
+        finite_point(name, x)?;
+        f(x)
+    })
+}
+
+/// A float64 array of shape `(rows.len(), cols)` from row vectors (all of length `cols`).
+pub fn array2<'py>(py: Python<'py>, rows: &[Vec<f64>], cols: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let flat: Vec<f64> = rows.iter().flatten().copied().collect();
+    PyArray1::from_vec(py, flat).reshape([rows.len(), cols])
+}
+
+/// A float64 array of shape `(blocks.len(), rows, cols)` from a list of `rows x cols` matrices.
+pub fn array3<'py>(
+    py: Python<'py>,
+    blocks: &[Vec<Vec<f64>>],
+    rows: usize,
+    cols: usize,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let flat: Vec<f64> = blocks.iter().flatten().flatten().copied().collect();
+    PyArray1::from_vec(py, flat).reshape([blocks.len(), rows, cols])
+}
+
+/// A JSON value as the Python object `json.loads` would give for its text (dict, list, str,
+/// int, float, bool, None), built directly rather than through a JSON string.
+pub fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    use serde_json::Value;
+    Ok(match v {
+        Value::Null => py.None().into_bound(py),
+        Value::Bool(b) => PyBool::new(py, *b).to_owned().into_any(),
+        Value::Number(n) => {
+            if let Some(i) = n.as_i64() {
+                i.into_pyobject(py)?.into_any()
+            } else if let Some(u) = n.as_u64() {
+                u.into_pyobject(py)?.into_any()
+            } else {
+                // Every other serde_json number is an f64 (no arbitrary precision).
+                let f = n.as_f64().ok_or_else(|| input_error("metadata", format!("number {n} is not a float")))?;
+                f.into_pyobject(py)?.into_any()
+            }
+        }
+        Value::String(s) => PyString::new(py, s).into_any(),
+        Value::Array(items) => {
+            let list = PyList::empty(py);
+            for item in items {
+                list.append(json_to_py(py, item)?)?;
+            }
+            list.into_any()
+        }
+        Value::Object(map) => {
+            let dict = PyDict::new(py);
+            for (k, item) in map {
+                dict.set_item(k, json_to_py(py, item)?)?;
+            }
+            dict.into_any()
+        }
+    })
 }
 
 /// `Err(InvalidInputError)` naming `name` when a computed result is not finite (an overflow at

@@ -34,6 +34,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<components::TranslationChain>()?;
     m.add_class::<components::GaussianProcess>()?;
     m.add_function(wrap_pyfunction!(models::load_model, m)?)?;
+    m.add_function(wrap_pyfunction!(models::load_model_with_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(models::model_from_json, m)?)?;
     m.add_function(wrap_pyfunction!(components::matrix_from_angle, m)?)?;
     m.add_function(wrap_pyfunction!(components::matrix_from_compact_axis_angle, m)?)?;

@@ -1,12 +1,13 @@
 //! `DynamicalSystem` and its subclasses: one Python class per core model type.
 
 use crate::components::{GaussianProcess, TranslationChain};
-use crate::convert::{self, input_error, scalar, vec1, vec2, vec3, with_point, IntoPyResult};
+use crate::convert::{self, input_error, scalar, vec1, vec2, vec3, with_finite_point, with_point, IntoPyResult};
 use dsmotion_core::{
     model::ModelSpec, ChainSpec, DiffeoDs, DiffeoSpec, DsModel, Gmr, GmrSpec, LinearDs, LinearSpec, Lmds, LmdsOptions,
     ModulationKind, Seds, SedsSpec, SpeedLimited, SpeedModulated, SpeedSource, VectorField,
 };
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
+use pyo3::exceptions::{PyDeprecationWarning, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::PyClassInitializer;
 use std::sync::{Arc, Mutex};
@@ -54,20 +55,55 @@ impl DynamicalSystem {
     }
 }
 
-/// Wrap a core model in the Python class of its type.
-pub fn wrap(py: Python<'_>, model: DsModel) -> PyResult<Py<PyAny>> {
-    let kind = model.type_name();
-    let base = PyClassInitializer::from(DynamicalSystem::new(model));
-    let obj: Py<PyAny> = match kind {
-        "linear" => Py::new(py, base.add_subclass(LinearDS))?.into_any(),
-        "gmr" => Py::new(py, base.add_subclass(GMRModel))?.into_any(),
-        "seds" => Py::new(py, base.add_subclass(SEDSModel))?.into_any(),
-        "diffeomorphic" => Py::new(py, base.add_subclass(DiffeomorphicDS))?.into_any(),
-        "lmds" => Py::new(py, base.add_subclass(LMDSModel))?.into_any(),
-        "speed_limited" => Py::new(py, base.add_subclass(SpeedLimitedDS))?.into_any(),
-        _ => Py::new(py, base.add_subclass(SpeedModulatedDS))?.into_any(),
+/// Ties a Python subclass to its `DsModel` variant, the one place where the two meet:
+/// `Class::init(core)` builds a new object around a typed core model, and `Class::core(slf)`
+/// gives that typed model back.
+macro_rules! model_class {
+    ($class:ident, $variant:ident, $core:ty) => {
+        impl $class {
+            fn init(core: $core) -> PyClassInitializer<Self> {
+                PyClassInitializer::from(DynamicalSystem::new(DsModel::$variant(core))).add_subclass($class)
+            }
+            /// The typed core model. Objects of this class are only built by `init` (the class
+            /// cannot be subclassed from Python), so the other arm is an internal error, raised
+            /// as a TypeError rather than a panic.
+            fn core<'a>(slf: &'a Bound<'_, Self>) -> PyResult<&'a $core> {
+                match &*slf.as_super().get().model {
+                    DsModel::$variant(m) => Ok(m),
+                    other => Err(PyTypeError::new_err(format!(
+                        "internal error: a {} object holds a {} model",
+                        stringify!($class),
+                        other.type_name()
+                    ))),
+                }
+            }
+        }
     };
-    Ok(obj)
+}
+
+model_class!(LinearDS, Linear, LinearDs);
+model_class!(GMRModel, Gmr, Gmr);
+model_class!(SEDSModel, Seds, Seds);
+model_class!(DiffeomorphicDS, Diffeomorphic, DiffeoDs);
+model_class!(LMDSModel, Lmds, Lmds);
+model_class!(SpeedModulatedDS, SpeedModulated, SpeedModulated);
+model_class!(SpeedLimitedDS, SpeedLimited, SpeedLimited);
+
+/// Wrap a core model in the Python class of its variant. The match is exhaustive: a new
+/// `DsModel` variant does not compile until it has a class here.
+pub fn wrap(py: Python<'_>, model: DsModel) -> PyResult<Py<PyAny>> {
+    fn new<T: pyo3::PyClass>(py: Python<'_>, init: PyClassInitializer<T>) -> PyResult<Py<PyAny>> {
+        Ok(Py::new(py, init)?.into_any())
+    }
+    match model {
+        DsModel::Linear(m) => new(py, LinearDS::init(m)),
+        DsModel::Gmr(m) => new(py, GMRModel::init(m)),
+        DsModel::Seds(m) => new(py, SEDSModel::init(m)),
+        DsModel::Diffeomorphic(m) => new(py, DiffeomorphicDS::init(m)),
+        DsModel::Lmds(m) => new(py, LMDSModel::init(m)),
+        DsModel::SpeedModulated(m) => new(py, SpeedModulatedDS::init(m)),
+        DsModel::SpeedLimited(m) => new(py, SpeedLimitedDS::init(m)),
+    }
 }
 
 /// The core model inside any `DynamicalSystem` argument.
@@ -97,6 +133,10 @@ fn metadata_value(py: Python<'_>, metadata: Option<&Bound<'_, PyAny>>) -> PyResu
     }
 }
 
+/// The spec as the dict `json.loads` gives for the `model` part of the file, keys in file order.
+/// This is the one getter that goes through JSON text, on purpose: the dict is defined as the
+/// file's `model` object, and a `serde_json::Value` would sort the keys. The typed parameter
+/// getters (`a`, `priors`, ...) read the core's accessors instead.
 fn spec_to_py<'py>(py: Python<'py>, spec: &ModelSpec) -> PyResult<Bound<'py, PyAny>> {
     let text = serde_json::to_string(spec).map_err(|e| convert::param_error("model", e.to_string()))?;
     py.import("json")?.call_method1("loads", (text,))
@@ -187,21 +227,14 @@ impl DynamicalSystem {
     /// that InvalidInputError naming `x`, never inf.
     fn lyapunov(&self, x: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
         let d = self.model.dim();
-        with_point(x, "x", d, |x| {
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-            }
-            self.with_scratch(|s| self.model.lyapunov(x, s)).py()
-        })
+        with_finite_point(x, "x", d, |x| self.with_scratch(|s| self.model.lyapunov(x, s)).py())
     }
 
     /// V at every row of xs (n, d); returns (n,), or None where the model has no Lyapunov function.
     fn lyapunov_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
         let d = self.model.dim();
         let (n, data) = convert::batch_data(xs, "xs", d)?;
-        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-            return Err(input_error("xs", format!("entry {} of row {} is not finite", i % d, i / d)));
-        }
+        convert::finite_rows("xs", &data, d)?;
         let model = self.model.clone();
         let res = py
             .detach(move || -> Result<Option<Vec<f64>>, dsmotion_core::CoreError> {
@@ -283,12 +316,6 @@ impl DynamicalSystem {
     }
 }
 
-fn params_get<'py>(slf: &Bound<'py, PyAny>, key: &str) -> PyResult<Bound<'py, PyAny>> {
-    let p = slf.getattr("params")?;
-    let np = slf.py().import("numpy")?;
-    np.call_method1("asarray", (p.get_item(key)?, "float64"))
-}
-
 /// Linear DS f(x) = A (x − x*), with A + Aᵀ negative definite.
 #[pyclass(extends = DynamicalSystem, frozen, module = "dsmotion._core")]
 pub struct LinearDS;
@@ -298,20 +325,20 @@ impl LinearDS {
     #[new]
     fn new(a: &Bound<'_, PyAny>, goal: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
         let spec = LinearSpec { a: vec2(a, "a")?, goal: vec1(goal, "goal")? };
-        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Linear(LinearDs::new(&spec).py()?))).add_subclass(LinearDS))
+        Ok(Self::init(LinearDs::new(&spec).py()?))
     }
+    /// A, shape (d, d).
     #[getter]
-    fn a<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        params_get(slf.as_any(), "a")
+    fn a<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let m = Self::core(slf)?;
+        PyArray1::from_slice(slf.py(), m.matrix()).reshape([m.dim(), m.dim()])
     }
     /// ∂f/∂x = A.
     fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let py = slf.py();
-        let base = slf.as_super().get();
-        let DsModel::Linear(m) = &*base.model else { unreachable!() };
+        let m = Self::core(slf)?;
         let d = m.dim();
         with_point(x, "x", d, |_| Ok(()))?;
-        PyArray1::from_slice(py, m.matrix()).reshape([d, d])
+        PyArray1::from_slice(slf.py(), m.matrix()).reshape([d, d])
     }
 }
 
@@ -319,15 +346,9 @@ fn mixture_jacobian<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, x: &Boun
     let (d, m) = (mix.input_dim(), mix.output_dim());
     let mut jac = vec![0.0; m * d];
     let mut s = vec![0.0; mix.jacobian_scratch_len()];
-    with_point(x, "x", d, |x| {
-        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-        }
+    with_finite_point(x, "x", d, |x| {
         mix.jacobian_into(x, &mut jac, &mut s);
-        if jac.iter().any(|v| !v.is_finite()) {
-            return Err(input_error("x", "the Jacobian overflows at this point (a non-finite result)"));
-        }
-        Ok(())
+        convert::finite_result("x", "the Jacobian", &jac)
     })?;
     PyArray1::from_vec(py, jac).reshape([m, d])
 }
@@ -336,10 +357,7 @@ fn mixture_responsibilities<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, 
     let d = mix.input_dim();
     let mut h = vec![0.0; mix.n_components()];
     let mut z = vec![0.0; d];
-    with_point(x, "x", d, |x| {
-        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-        }
+    with_finite_point(x, "x", d, |x| {
         mix.responsibilities(x, &mut h, &mut z);
         if h.iter().any(|v| !v.is_finite()) {
             return Err(input_error("x", "the responsibilities are not finite at this point (the quadratic forms overflow)"));
@@ -371,47 +389,34 @@ impl GMRModel {
             slopes: vec3(slopes, "slopes")?,
             offsets: vec2(offsets, "offsets")?,
         };
-        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Gmr(Gmr::new(&spec).py()?))).add_subclass(GMRModel))
+        Ok(Self::init(Gmr::new(&spec).py()?))
     }
     #[getter]
-    fn n_components(slf: &Bound<'_, Self>) -> usize {
-        let base = slf.as_super().get();
-        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
-        m.mixture().n_components()
+    fn n_components(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        Ok(Self::core(slf)?.mixture().n_components())
     }
     #[getter]
-    fn output_dim(slf: &Bound<'_, Self>) -> usize {
-        let base = slf.as_super().get();
-        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
-        m.output_dim()
+    fn output_dim(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        Ok(Self::core(slf)?.output_dim())
     }
     /// Posterior mean (m,) at x (d,), for any output dimension m.
     fn predict<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let py = slf.py();
-        let base = slf.as_super().get();
-        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
+        let m = Self::core(slf)?;
         let mut out = vec![0.0; m.output_dim()];
         let mut s = vec![0.0; m.scratch_len()];
-        with_point(x, "x", m.dim(), |x| {
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-            }
+        with_finite_point(x, "x", m.dim(), |x| {
             m.predict_into(x, &mut out, &mut s);
             convert::finite_result("x", "the prediction", &out)
         })?;
-        Ok(PyArray1::from_vec(py, out))
+        Ok(PyArray1::from_vec(slf.py(), out))
     }
     /// Posterior responsibilities h_k(x), shape (K,).
     fn responsibilities<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let base = slf.as_super().get();
-        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
-        mixture_responsibilities(slf.py(), m.mixture(), x)
+        mixture_responsibilities(slf.py(), Self::core(slf)?.mixture(), x)
     }
     /// ∂f/∂x, shape (m, d).
     fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let base = slf.as_super().get();
-        let DsModel::Gmr(m) = &*base.model else { unreachable!() };
-        mixture_jacobian(slf.py(), m.mixture(), x)
+        mixture_jacobian(slf.py(), Self::core(slf)?.mixture(), x)
     }
 }
 
@@ -437,41 +442,43 @@ impl SEDSModel {
             a: vec3(a, "a")?,
             goal: vec1(goal, "goal")?,
         };
-        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Seds(Seds::new(&spec).py()?))).add_subclass(SEDSModel))
+        Ok(Self::init(Seds::new(&spec).py()?))
     }
     #[getter]
-    fn n_components(slf: &Bound<'_, Self>) -> usize {
-        let base = slf.as_super().get();
-        let DsModel::Seds(m) = &*base.model else { unreachable!() };
-        m.mixture().n_components()
+    fn n_components(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        Ok(Self::core(slf)?.mixture().n_components())
     }
+    /// The priors π_k as given (not renormalised), shape (K,).
     #[getter]
-    fn priors<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        params_get(slf.as_any(), "priors")
+    fn priors<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(PyArray1::from_vec(slf.py(), Self::core(slf)?.spec().priors))
     }
+    /// The means μ_k, shape (K, d).
     #[getter]
-    fn means<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        params_get(slf.as_any(), "means")
+    fn means<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let m = Self::core(slf)?;
+        convert::array2(slf.py(), &m.spec().means, m.dim())
     }
+    /// The covariances Σ_k, shape (K, d, d).
     #[getter]
-    fn covariances<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        params_get(slf.as_any(), "covariances")
+    fn covariances<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let m = Self::core(slf)?;
+        convert::array3(slf.py(), &m.spec().covariances, m.dim(), m.dim())
     }
+    /// The matrices A_k, shape (K, d, d).
     #[getter]
-    fn a<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        params_get(slf.as_any(), "a")
+    fn a<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let m = Self::core(slf)?;
+        let (k, d) = (m.mixture().n_components(), m.dim());
+        PyArray1::from_slice(slf.py(), m.mixture().slopes()).reshape([k, d, d])
     }
     /// Posterior responsibilities h_k(x), shape (K,).
     fn responsibilities<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let base = slf.as_super().get();
-        let DsModel::Seds(m) = &*base.model else { unreachable!() };
-        mixture_responsibilities(slf.py(), m.mixture(), x)
+        mixture_responsibilities(slf.py(), Self::core(slf)?.mixture(), x)
     }
     /// ∂f/∂x, shape (d, d).
     fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let base = slf.as_super().get();
-        let DsModel::Seds(m) = &*base.model else { unreachable!() };
-        mixture_jacobian(slf.py(), m.mixture(), x)
+        mixture_jacobian(slf.py(), Self::core(slf)?.mixture(), x)
     }
 }
 
@@ -499,26 +506,20 @@ impl DiffeomorphicDS {
             scaling: scaling.filter(|s| !s.is_none()).map(|s| vec2(s, "scaling")).transpose()?,
             base: base.filter(|s| !s.is_none()).map(|s| vec2(s, "base")).transpose()?,
         };
-        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Diffeomorphic(DiffeoDs::new(&spec).py()?))).add_subclass(DiffeomorphicDS))
+        Ok(Self::init(DiffeoDs::new(&spec).py()?))
     }
     /// The chain Φ.
     #[getter]
     fn chain(slf: &Bound<'_, Self>) -> PyResult<TranslationChain> {
-        let base = slf.as_super().get();
-        let DsModel::Diffeomorphic(m) = &*base.model else { unreachable!() };
-        Ok(TranslationChain { chain: m.chain().clone() })
+        Ok(TranslationChain { chain: Self::core(slf)?.chain().clone() })
     }
     /// y = Φ⁻¹(S (x − x*)), the state of the base system ẏ = −B y.
     fn latent<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let base = slf.as_super().get();
-        let DsModel::Diffeomorphic(m) = &*base.model else { unreachable!() };
+        let m = Self::core(slf)?;
         let d = m.dim();
         let mut y = vec![0.0; d];
         let mut s = vec![0.0; 2 * d];
-        with_point(x, "x", d, |x| {
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-            }
+        with_finite_point(x, "x", d, |x| {
             m.latent_into(x, &mut y, &mut s).py()?;
             convert::finite_result("x", "the latent state", &y)
         })?;
@@ -572,33 +573,25 @@ impl LMDSModel {
                 .to_vec(),
         };
         let opts = LmdsOptions { kind, goal, goal_radius, blend_width, kappa_min, kappa_max };
-        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::Lmds(Lmds::new(base_model, gp, opts).py()?))).add_subclass(LMDSModel))
+        Ok(Self::init(Lmds::new(base_model, gp, opts).py()?))
     }
     /// The base model (a copy).
     #[getter]
     fn base(slf: &Bound<'_, Self>) -> PyResult<Py<PyAny>> {
-        let base = slf.as_super().get();
-        let DsModel::Lmds(m) = &*base.model else { unreachable!() };
-        wrap(slf.py(), m.base().clone())
+        wrap(slf.py(), Self::core(slf)?.base().clone())
     }
     /// The modulation GP.
     #[getter]
-    fn gp(slf: &Bound<'_, Self>) -> GaussianProcess {
-        let base = slf.as_super().get();
-        let DsModel::Lmds(m) = &*base.model else { unreachable!() };
-        GaussianProcess { gp: m.gp().clone() }
+    fn gp(slf: &Bound<'_, Self>) -> PyResult<GaussianProcess> {
+        Ok(GaussianProcess { gp: Self::core(slf)?.gp().clone() })
     }
     /// The modulation matrix M(x) = (1 + κ̃(x)) R(x), shape (d, d).
     fn modulation<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let base = slf.as_super().get();
-        let DsModel::Lmds(m) = &*base.model else { unreachable!() };
+        let m = Self::core(slf)?;
         let d = m.dim();
         let mut mm = vec![0.0; d * d];
         let mut s = vec![0.0; m.modulation_scratch_len()];
-        with_point(x, "x", d, |x| {
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-            }
+        with_finite_point(x, "x", d, |x| {
             m.modulation_into(x, &mut mm, &mut s);
             convert::finite_result("x", "the modulation matrix", &mm)
         })?;
@@ -650,24 +643,18 @@ impl SpeedModulatedDS {
                 .to_vec(),
         };
         let m = SpeedModulated::new(base_model, source, goal, floor, epsilon, brake_radius).py()?;
-        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::SpeedModulated(m))).add_subclass(SpeedModulatedDS))
+        Ok(Self::init(m))
     }
     /// The base model (a copy).
     #[getter]
     fn base(slf: &Bound<'_, Self>) -> PyResult<Py<PyAny>> {
-        let base = slf.as_super().get();
-        let DsModel::SpeedModulated(m) = &*base.model else { unreachable!() };
-        wrap(slf.py(), m.base().clone())
+        wrap(slf.py(), Self::core(slf)?.base().clone())
     }
     /// μ(x), the commanded speed at x.
     fn speed(slf: &Bound<'_, Self>, x: &Bound<'_, PyAny>) -> PyResult<f64> {
-        let base = slf.as_super().get();
-        let DsModel::SpeedModulated(m) = &*base.model else { unreachable!() };
+        let m = Self::core(slf)?;
         let mut s = vec![0.0; m.scratch_len()];
-        with_point(x, "x", m.dim(), |x| {
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-            }
+        with_finite_point(x, "x", m.dim(), |x| {
             let v = m.speed_at(x, &mut s);
             convert::finite_result("x", "the speed", &[v])?;
             Ok(v)
@@ -688,43 +675,32 @@ impl SpeedLimitedDS {
         let base_model = model_of(base, "base")?;
         let v = scalar(max_speed, "max_speed")?;
         let m = SpeedLimited::new(base_model, v).py()?;
-        Ok(PyClassInitializer::from(DynamicalSystem::new(DsModel::SpeedLimited(m))).add_subclass(SpeedLimitedDS))
+        Ok(Self::init(m))
     }
     /// The base model (a copy).
     #[getter]
     fn base(slf: &Bound<'_, Self>) -> PyResult<Py<PyAny>> {
-        let base = slf.as_super().get();
-        let DsModel::SpeedLimited(m) = &*base.model else { unreachable!() };
-        wrap(slf.py(), m.base().clone())
+        wrap(slf.py(), Self::core(slf)?.base().clone())
     }
     /// The speed limit v_max (> 0, in the units of the state per second).
     #[getter]
-    fn max_speed(slf: &Bound<'_, Self>) -> f64 {
-        let base = slf.as_super().get();
-        let DsModel::SpeedLimited(m) = &*base.model else { unreachable!() };
-        m.max_speed()
+    fn max_speed(slf: &Bound<'_, Self>) -> PyResult<f64> {
+        Ok(Self::core(slf)?.max_speed())
     }
     /// ∂f/∂x, shape (d, d), where the base has a closed-form Jacobian (linear, SEDS, GMR or a
     /// speed limit over one of them): J_b where ‖f_b‖ ≤ v_max, else c (I − u uᵀ) J_b with
     /// c = v_max/‖f_b‖, u = f_b/‖f_b‖. Raises InvalidInputError for other bases.
     fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let base = slf.as_super().get();
-        let model = &*base.model;
+        let model = &*slf.as_super().get().model;
+        let base_kind = Self::core(slf)?.base().type_name();
         let d = model.dim();
         let mut jac = vec![0.0; d * d];
         let mut s = vec![0.0; model.jacobian_scratch_len()];
-        with_point(x, "x", d, |x| {
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(input_error("x", format!("entry {i} is {} (must be finite)", x[i])));
-            }
+        with_finite_point(x, "x", d, |x| {
             if !model.jacobian_into(x, &mut jac, &mut s).py()? {
-                let DsModel::SpeedLimited(m) = model else { unreachable!() };
-                return Err(input_error("self", format!("has no closed-form Jacobian: its base is a {} model", m.base().type_name())));
+                return Err(input_error("self", format!("has no closed-form Jacobian: its base is a {base_kind} model")));
             }
-            if jac.iter().any(|v| !v.is_finite()) {
-                return Err(input_error("x", "the Jacobian overflows at this point (a non-finite result)"));
-            }
-            Ok(())
+            convert::finite_result("x", "the Jacobian", &jac)
         })?;
         PyArray1::from_vec(slf.py(), jac).reshape([d, d])
     }
@@ -738,20 +714,43 @@ pub fn model_from_json(py: Python<'_>, text: &Bound<'_, PyAny>) -> PyResult<Py<P
     wrap(py, m)
 }
 
-/// Load a model file written by `save`; returns (model, metadata) if `with_metadata`, else the model.
+/// Read and validate a model file (GIL released): the model and its metadata.
+fn load(py: Python<'_>, path: &Bound<'_, PyAny>) -> PyResult<(Py<PyAny>, serde_json::Value)> {
+    let path = convert::path(path, "path")?;
+    let (m, meta) = py.detach(move || DsModel::load(&path)).py()?;
+    Ok((wrap(py, m)?, meta))
+}
+
+/// Load a model file written by `save`; returns the model. `with_metadata` is deprecated
+/// (DeprecationWarning): `with_metadata=True` still returns `(model, metadata)` as before; use
+/// `load_model_with_metadata` instead.
 #[pyfunction]
 #[pyo3(signature = (path, with_metadata=None), text_signature = "(path, with_metadata=False)")]
 pub fn load_model(py: Python<'_>, path: &Bound<'_, PyAny>, with_metadata: Option<&Bound<'_, PyAny>>) -> PyResult<Py<PyAny>> {
-    let path = convert::path(path, "path")?;
+    let deprecated = with_metadata.is_some();
     let with_metadata = convert::flag(with_metadata, "with_metadata", false)?;
-    let (m, meta) = py.detach(move || DsModel::load(&path)).py()?;
-    let obj = wrap(py, m)?;
+    if deprecated {
+        PyErr::warn(
+            py,
+            &py.get_type::<PyDeprecationWarning>(),
+            c"load_model(path, with_metadata=...) is deprecated: use load_model(path) for the model \
+and load_model_with_metadata(path) for (model, metadata)",
+            1,
+        )?;
+    }
     if with_metadata {
-        let text = serde_json::to_string(&meta).map_err(|e| convert::param_error("metadata", e.to_string()))?;
-        let meta_py = py.import("json")?.call_method1("loads", (text,))?;
-        let t = pyo3::types::PyTuple::new(py, [obj.bind(py).clone(), meta_py])?;
+        let (model, meta) = load_model_with_metadata(py, path)?;
+        let t = pyo3::types::PyTuple::new(py, [model.into_bound(py), meta])?;
         Ok(t.into_any().unbind())
     } else {
-        Ok(obj)
+        Ok(load(py, path)?.0)
     }
+}
+
+/// Load a model file written by `save`; returns `(model, metadata)`, metadata being the JSON
+/// object stored with `save(path, metadata)` (None if there was none).
+#[pyfunction]
+pub fn load_model_with_metadata<'py>(py: Python<'py>, path: &Bound<'py, PyAny>) -> PyResult<(Py<PyAny>, Bound<'py, PyAny>)> {
+    let (model, meta) = load(py, path)?;
+    Ok((model, convert::json_to_py(py, &meta)?))
 }
