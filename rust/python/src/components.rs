@@ -1,13 +1,21 @@
 //! Building blocks exposed on their own: local translations, chains, the GP, rotations.
 
 use crate::convert::{self, finite_rows, scalar, vec1, vec2, with_finite_point, IntoPyResult};
-use dsmotion_core::{rotation, Chain, ChainSpec, Gp, GpSpec, LocalTranslation as CoreTranslation, TranslationSpec};
+use dsmotion_core::{
+    rotation, Chain, ChainSpec, Gp, GpSpec, LocalTranslation as CoreTranslation, TranslationSpec,
+};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 
 /// Map every row of a batch through `f` (with the GIL released), rejecting non-finite rows
 /// before and non-finite results after; returns the number of rows and the row-major output.
-fn map_rows<F>(py: Python<'_>, xs: &Bound<'_, PyAny>, d_in: usize, d_out: usize, mut f: F) -> PyResult<(usize, Vec<f64>)>
+fn map_rows<F>(
+    py: Python<'_>,
+    xs: &Bound<'_, PyAny>,
+    d_in: usize,
+    d_out: usize,
+    mut f: F,
+) -> PyResult<(usize, Vec<f64>)>
 where
     F: FnMut(&[f64], &mut [f64]) -> Result<(), dsmotion_core::CoreError> + Send,
 {
@@ -16,10 +24,17 @@ where
     let out = py
         .detach(move || {
             let mut out = vec![0.0; n * d_out];
-            for (i, (x, o)) in data.chunks_exact(d_in).zip(out.chunks_exact_mut(d_out)).enumerate() {
+            for (i, (x, o)) in data
+                .chunks_exact(d_in)
+                .zip(out.chunks_exact_mut(d_out))
+                .enumerate()
+            {
                 f(x, o)?;
                 if o.iter().any(|v| !v.is_finite()) {
-                    return Err(dsmotion_core::CoreError::input(format!("xs[{i}]"), "the result overflows at this point (a non-finite result)"));
+                    return Err(dsmotion_core::CoreError::input(
+                        format!("xs[{i}]"),
+                        "the result overflows at this point (a non-finite result)",
+                    ));
                 }
             }
             Ok(out)
@@ -29,7 +44,13 @@ where
 }
 
 /// [`map_rows`] returned as an `(n, d_out)` array.
-fn map_rows_2d<'py, F>(py: Python<'py>, xs: &Bound<'py, PyAny>, d_in: usize, d_out: usize, f: F) -> PyResult<Bound<'py, PyArray2<f64>>>
+fn map_rows_2d<'py, F>(
+    py: Python<'py>,
+    xs: &Bound<'py, PyAny>,
+    d_in: usize,
+    d_out: usize,
+    f: F,
+) -> PyResult<Bound<'py, PyArray2<f64>>>
 where
     F: FnMut(&[f64], &mut [f64]) -> Result<(), dsmotion_core::CoreError> + Send,
 {
@@ -47,9 +68,19 @@ pub struct LocalTranslation {
 #[pymethods]
 impl LocalTranslation {
     #[new]
-    fn new(center: &Bound<'_, PyAny>, vector: &Bound<'_, PyAny>, rho: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let spec = TranslationSpec { center: vec1(center, "center")?, vector: vec1(vector, "vector")?, rho: scalar(rho, "rho")? };
-        Ok(LocalTranslation { t: CoreTranslation::new(&spec).py()? })
+    fn new(
+        center: &Bound<'_, PyAny>,
+        vector: &Bound<'_, PyAny>,
+        rho: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let spec = TranslationSpec {
+            center: vec1(center, "center")?,
+            vector: vec1(vector, "vector")?,
+            rho: scalar(rho, "rho")?,
+        };
+        Ok(LocalTranslation {
+            t: CoreTranslation::new(&spec).py()?,
+        })
     }
     #[getter]
     fn dim(&self) -> usize {
@@ -69,12 +100,14 @@ impl LocalTranslation {
     }
     /// k(x) = exp(−ρ²‖x − p‖²).
     fn kernel(&self, x: &Bound<'_, PyAny>) -> PyResult<f64> {
-        with_finite_point(x, "x", self.t.dim(), |x| {
-            Ok(self.t.kernel(x))
-        })
+        with_finite_point(x, "x", self.t.dim(), |x| Ok(self.t.kernel(x)))
     }
     /// ψ(x).
-    fn forward<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn forward<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.t.dim()];
         with_finite_point(x, "x", self.t.dim(), |x| {
             self.t.forward_into(x, &mut out);
@@ -83,7 +116,11 @@ impl LocalTranslation {
         Ok(PyArray1::from_vec(py, out))
     }
     /// ψ⁻¹(x) by safeguarded Newton on h(r) = r + k(x + r v) (Eq. 3.45–3.50).
-    fn inverse<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn inverse<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.t.dim()];
         with_finite_point(x, "x", self.t.dim(), |x| {
             self.t.inverse_into(x, &mut out).py()?;
@@ -92,7 +129,11 @@ impl LocalTranslation {
         Ok(PyArray1::from_vec(py, out))
     }
     /// J_ψ(x) = I − 2ρ²k(x) v (x − p)ᵀ (Eq. 3.42), shape (d, d).
-    fn jacobian<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let d = self.t.dim();
         let mut out = vec![0.0; d * d];
         with_finite_point(x, "x", d, |x| {
@@ -101,7 +142,11 @@ impl LocalTranslation {
         })?;
         PyArray1::from_vec(py, out).reshape([d, d])
     }
-    fn forward_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn forward_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let t = self.t.clone();
         let d = t.dim();
         map_rows_2d(py, xs, d, d, move |x, o| {
@@ -109,14 +154,21 @@ impl LocalTranslation {
             Ok(())
         })
     }
-    fn inverse_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn inverse_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let t = self.t.clone();
         let d = t.dim();
         map_rows_2d(py, xs, d, d, move |x, o| t.inverse_into(x, o))
     }
     fn __repr__(&self) -> String {
         let s = self.t.spec();
-        format!("LocalTranslation(center={:?}, vector={:?}, rho={})", s.center, s.vector, s.rho)
+        format!(
+            "LocalTranslation(center={:?}, vector={:?}, rho={})",
+            s.center, s.vector, s.rho
+        )
     }
 }
 
@@ -135,25 +187,47 @@ pub struct TranslationChain {
 impl TranslationChain {
     #[new]
     #[pyo3(signature = (centers, vectors, rhos, dim=None))]
-    fn new(centers: &Bound<'_, PyAny>, vectors: &Bound<'_, PyAny>, rhos: &Bound<'_, PyAny>, dim: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+    fn new(
+        centers: &Bound<'_, PyAny>,
+        vectors: &Bound<'_, PyAny>,
+        rhos: &Bound<'_, PyAny>,
+        dim: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let dim = match dim.filter(|d| !d.is_none()) {
             Some(d) => Some(convert::count(d, "dim", convert::Role::Parameter)?),
             None => None,
         };
         if dim == Some(0) {
-            return Err(convert::param_error("dim", "is 0; the dimension must be at least 1"));
+            return Err(convert::param_error(
+                "dim",
+                "is 0; the dimension must be at least 1",
+            ));
         }
         if let Some(d) = dim.filter(|&d| d > MAX_DIM) {
-            return Err(convert::param_error("dim", format!("is {d}; at most {MAX_DIM} is supported")));
+            return Err(convert::param_error(
+                "dim",
+                format!("is {d}; at most {MAX_DIM} is supported"),
+            ));
         }
         let (shape, _) = convert::array_data(centers, "centers", 2, convert::Role::Parameter)?;
         let d = match (dim, shape[0]) {
             (Some(d), _) => d,
-            (None, 0) => return Err(convert::param_error("dim", "is required for an empty chain")),
+            (None, 0) => {
+                return Err(convert::param_error(
+                    "dim",
+                    "is required for an empty chain",
+                ))
+            }
             (None, _) => shape[1],
         };
-        let spec = ChainSpec { centers: vec2(centers, "centers")?, vectors: vec2(vectors, "vectors")?, rhos: vec1(rhos, "rhos")? };
-        Ok(TranslationChain { chain: Chain::new(&spec, d).py()? })
+        let spec = ChainSpec {
+            centers: vec2(centers, "centers")?,
+            vectors: vec2(vectors, "vectors")?,
+            rhos: vec1(rhos, "rhos")?,
+        };
+        Ok(TranslationChain {
+            chain: Chain::new(&spec, d).py()?,
+        })
     }
     #[getter]
     fn dim(&self) -> usize {
@@ -179,7 +253,11 @@ impl TranslationChain {
         self.chain.max_bound_ratio()
     }
     /// Φ(x).
-    fn forward<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn forward<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.chain.dim()];
         with_finite_point(x, "x", self.chain.dim(), |x| {
             self.chain.forward_into(x, &mut out);
@@ -188,7 +266,11 @@ impl TranslationChain {
         Ok(PyArray1::from_vec(py, out))
     }
     /// Φ⁻¹(x) = ψ_1⁻¹ ∘ … ∘ ψ_K⁻¹(x) (Eq. 3.35).
-    fn inverse<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn inverse<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.chain.dim()];
         with_finite_point(x, "x", self.chain.dim(), |x| {
             self.chain.inverse_into(x, &mut out).py()?;
@@ -197,7 +279,11 @@ impl TranslationChain {
         Ok(PyArray1::from_vec(py, out))
     }
     /// J_Φ(x) by the product (3.38), shape (d, d).
-    fn jacobian<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let d = self.chain.dim();
         let mut out = vec![0.0; d * d];
         let mut s = vec![0.0; 2 * d];
@@ -217,7 +303,11 @@ impl TranslationChain {
             Ok(v)
         })
     }
-    fn forward_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn forward_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = self.chain.clone();
         let d = c.dim();
         map_rows_2d(py, xs, d, d, move |x, o| {
@@ -225,12 +315,20 @@ impl TranslationChain {
             Ok(())
         })
     }
-    fn inverse_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn inverse_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = self.chain.clone();
         let d = c.dim();
         map_rows_2d(py, xs, d, d, move |x, o| c.inverse_into(x, o))
     }
-    fn jacobian_determinant_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn jacobian_determinant_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let c = self.chain.clone();
         let d = c.dim();
         let mut s = vec![0.0; d];
@@ -241,7 +339,11 @@ impl TranslationChain {
         Ok(PyArray1::from_vec(py, out))
     }
     fn __repr__(&self) -> String {
-        format!("TranslationChain(n_translations={}, dim={})", self.chain.len(), self.chain.dim())
+        format!(
+            "TranslationChain(n_translations={}, dim={})",
+            self.chain.len(),
+            self.chain.dim()
+        )
     }
 }
 
@@ -269,7 +371,9 @@ impl GaussianProcess {
             signal_variance: scalar(signal_variance, "signal_variance")?,
             noise_variance: scalar(noise_variance, "noise_variance")?,
         };
-        Ok(GaussianProcess { gp: Gp::new(&spec).py()? })
+        Ok(GaussianProcess {
+            gp: Gp::new(&spec).py()?,
+        })
     }
     #[getter]
     fn input_dim(&self) -> usize {
@@ -304,7 +408,11 @@ impl GaussianProcess {
         self.gp.spec().noise_variance
     }
     /// Posterior mean at one point, shape (m,).
-    fn predict<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut out = vec![0.0; self.gp.output_dim()];
         let mut s = vec![0.0; self.gp.scratch_len()];
         with_finite_point(x, "x", self.gp.input_dim(), |x| {
@@ -314,7 +422,11 @@ impl GaussianProcess {
         Ok(PyArray1::from_vec(py, out))
     }
     /// Posterior means at every row of xs (n, d); returns (n, m).
-    fn predict_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn predict_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let gp = self.gp.clone();
         let (d, m) = (gp.input_dim(), gp.output_dim());
         let mut s = vec![0.0; gp.scratch_len()];
@@ -324,7 +436,11 @@ impl GaussianProcess {
         })
     }
     /// Latent posterior variance σ_f² − k*ᵀ(K + σ_n² I)⁻¹k* at every row of xs; returns (n,).
-    fn variance_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn variance_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let gp = self.gp.clone();
         let d = gp.input_dim();
         let mut s = vec![0.0; d + gp.n_points()];
@@ -335,13 +451,21 @@ impl GaussianProcess {
         Ok(PyArray1::from_vec(py, out))
     }
     fn __repr__(&self) -> String {
-        format!("GaussianProcess(n_points={}, input_dim={}, output_dim={})", self.gp.n_points(), self.gp.input_dim(), self.gp.output_dim())
+        format!(
+            "GaussianProcess(n_points={}, input_dim={}, output_dim={})",
+            self.gp.n_points(),
+            self.gp.input_dim(),
+            self.gp.output_dim()
+        )
     }
 }
 
 /// R(φ) = [[cos φ, −sin φ], [sin φ, cos φ]].
 #[pyfunction]
-pub fn matrix_from_angle<'py>(py: Python<'py>, phi: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn matrix_from_angle<'py>(
+    py: Python<'py>,
+    phi: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let phi = scalar(phi, "phi")?;
     convert::finite_scalar("phi", phi)?;
     PyArray1::from_slice(py, &rotation::matrix_from_angle(phi)).reshape([2, 2])
@@ -349,7 +473,10 @@ pub fn matrix_from_angle<'py>(py: Python<'py>, phi: &Bound<'py, PyAny>) -> PyRes
 
 /// exp([ω]×) by Rodrigues' formula, with a Taylor series for ‖ω‖ < 1e-4.
 #[pyfunction]
-pub fn matrix_from_compact_axis_angle<'py>(py: Python<'py>, omega: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn matrix_from_compact_axis_angle<'py>(
+    py: Python<'py>,
+    omega: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     with_finite_point(omega, "omega", 3, |w| {
         let r = rotation::matrix_from_compact_axis_angle(&[w[0], w[1], w[2]]);
         convert::finite_result("omega", "the rotation matrix", &r)?;
@@ -360,7 +487,12 @@ pub fn matrix_from_compact_axis_angle<'py>(py: Python<'py>, omega: &Bound<'py, P
 /// Logistic soft start s(t) = m / (1 + exp(−k (t − t₀))) (Ahonen 2018, Eq. 2.24).
 #[pyfunction]
 #[pyo3(signature = (t, m=None, k=None, t0=None), text_signature = "(t, m=1.0, k=10.0, t0=0.5)")]
-pub fn logistic_start(t: &Bound<'_, PyAny>, m: Option<&Bound<'_, PyAny>>, k: Option<&Bound<'_, PyAny>>, t0: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+pub fn logistic_start(
+    t: &Bound<'_, PyAny>,
+    m: Option<&Bound<'_, PyAny>>,
+    k: Option<&Bound<'_, PyAny>>,
+    t0: Option<&Bound<'_, PyAny>>,
+) -> PyResult<f64> {
     let t = scalar(t, "t")?;
     let m = convert::scalar_or(m, "m", 1.0)?;
     let k = convert::scalar_or(k, "k", 10.0)?;
@@ -369,7 +501,10 @@ pub fn logistic_start(t: &Bound<'_, PyAny>, m: Option<&Bound<'_, PyAny>>, k: Opt
         convert::finite_scalar(name, v)?;
     }
     if !(m > 0.0) || !(k > 0.0) {
-        return Err(convert::param_error(if m > 0.0 { "k" } else { "m" }, "must be positive"));
+        return Err(convert::param_error(
+            if m > 0.0 { "k" } else { "m" },
+            "must be positive",
+        ));
     }
     Ok(dsmotion_core::logistic_start(t, m, k, t0))
 }

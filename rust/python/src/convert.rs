@@ -40,37 +40,68 @@ pub enum Role {
 
 fn fail(role: Role, name: &str, reason: String) -> PyErr {
     match role {
-        Role::Parameter => InvalidParameterError::new_err(format!("invalid parameter `{name}`: {reason}")),
+        Role::Parameter => {
+            InvalidParameterError::new_err(format!("invalid parameter `{name}`: {reason}"))
+        }
         Role::Input => InvalidInputError::new_err(format!("invalid input `{name}`: {reason}")),
     }
 }
 
 /// A float64 array with its shape, from anything NumPy can turn into an array of real numbers.
 /// Booleans, complex numbers, strings and objects are rejected rather than coerced.
-pub fn array_f64<'py>(obj: &Bound<'py, PyAny>, name: &str, role: Role) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+pub fn array_f64<'py>(
+    obj: &Bound<'py, PyAny>,
+    name: &str,
+    role: Role,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
         return Ok(a.clone());
     }
     let py = obj.py();
     let np = py.import("numpy")?;
-    let arr = np.call_method1("asarray", (obj,)).map_err(|e| fail(role, name, format!("cannot be converted to an array ({e})")))?;
+    let arr = np
+        .call_method1("asarray", (obj,))
+        .map_err(|e| fail(role, name, format!("cannot be converted to an array ({e})")))?;
     let kind: String = arr.getattr("dtype")?.getattr("kind")?.extract()?;
     if !matches!(kind.as_str(), "f" | "i" | "u") {
         let dtype = arr.getattr("dtype")?.str()?.to_string();
-        return Err(fail(role, name, format!("has dtype {dtype}; expected real numbers (float64)")));
+        return Err(fail(
+            role,
+            name,
+            format!("has dtype {dtype}; expected real numbers (float64)"),
+        ));
     }
     let arr = arr.call_method1("astype", ("float64",))?;
     Ok(arr.cast_into::<PyArrayDyn<f64>>()?)
 }
 
 /// Data (row-major) and shape of an array argument, checking its number of dimensions.
-pub fn array_data(obj: &Bound<'_, PyAny>, name: &str, ndim: usize, role: Role) -> PyResult<(Vec<usize>, Vec<f64>)> {
+pub fn array_data(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    ndim: usize,
+    role: Role,
+) -> PyResult<(Vec<usize>, Vec<f64>)> {
     let a = array_f64(obj, name, role)?;
     if a.ndim() != ndim {
-        return Err(fail(role, name, format!("has {} dimension(s) (shape {:?}), expected {ndim}", a.ndim(), a.shape())));
+        return Err(fail(
+            role,
+            name,
+            format!(
+                "has {} dimension(s) (shape {:?}), expected {ndim}",
+                a.ndim(),
+                a.shape()
+            ),
+        ));
     }
     let shape = a.shape().to_vec();
-    let ro = a.try_readonly().map_err(|_| fail(role, name, "is being written by another call (its memory is borrowed mutably)".into()))?;
+    let ro = a.try_readonly().map_err(|_| {
+        fail(
+            role,
+            name,
+            "is being written by another call (its memory is borrowed mutably)".into(),
+        )
+    })?;
     let data: Vec<f64> = match ro.as_slice() {
         Ok(s) => s.to_vec(),
         Err(_) => ro.as_array().iter().cloned().collect(),
@@ -85,20 +116,41 @@ pub fn vec1(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
 pub fn vec2(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<f64>>> {
     let (shape, data) = array_data(obj, name, 2, Role::Parameter)?;
     let cols = shape[1];
-    Ok((0..shape[0]).map(|i| data[i * cols..(i + 1) * cols].to_vec()).collect())
+    Ok((0..shape[0])
+        .map(|i| data[i * cols..(i + 1) * cols].to_vec())
+        .collect())
 }
 
 pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Vec<Vec<f64>>>> {
     let (shape, data) = array_data(obj, name, 3, Role::Parameter)?;
     let (b, r, c) = (shape[0], shape[1], shape[2]);
-    Ok((0..b).map(|k| (0..r).map(|i| data[(k * r + i) * c..(k * r + i + 1) * c].to_vec()).collect()).collect())
+    Ok((0..b)
+        .map(|k| {
+            (0..r)
+                .map(|i| data[(k * r + i) * c..(k * r + i + 1) * c].to_vec())
+                .collect()
+        })
+        .collect())
 }
 
 pub fn scalar(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
     if obj.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(fail(Role::Parameter, name, "is a bool; expected a real number".into()));
+        return Err(fail(
+            Role::Parameter,
+            name,
+            "is a bool; expected a real number".into(),
+        ));
     }
-    obj.extract::<f64>().map_err(|_| fail(Role::Parameter, name, format!("is {}; expected a real number", obj.repr().map(|r| r.to_string()).unwrap_or_default())))
+    obj.extract::<f64>().map_err(|_| {
+        fail(
+            Role::Parameter,
+            name,
+            format!(
+                "is {}; expected a real number",
+                obj.repr().map(|r| r.to_string()).unwrap_or_default()
+            ),
+        )
+    })
 }
 
 /// Call `f` with a contiguous `&[f64]` view of a 1-D point of length `d`, without copying when
@@ -106,11 +158,20 @@ pub fn scalar(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
 /// (read-only) while `f` runs, so `f` can detect an output array that shares its memory (NumPy's
 /// borrow checker refuses the conflicting read-write borrow).
 #[inline]
-pub fn with_point<R>(obj: &Bound<'_, PyAny>, name: &str, d: usize, f: impl FnOnce(&[f64]) -> PyResult<R>) -> PyResult<R> {
+pub fn with_point<R>(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    d: usize,
+    f: impl FnOnce(&[f64]) -> PyResult<R>,
+) -> PyResult<R> {
     if let Ok(a) = obj.cast::<PyArray1<f64>>() {
-        let ro = a
-            .try_readonly()
-            .map_err(|_| fail(Role::Input, name, "is being written by another call (its memory is borrowed mutably)".into()))?;
+        let ro = a.try_readonly().map_err(|_| {
+            fail(
+                Role::Input,
+                name,
+                "is being written by another call (its memory is borrowed mutably)".into(),
+            )
+        })?;
         let copy: Vec<f64>;
         let s = match ro.as_slice() {
             Ok(s) => s,
@@ -120,13 +181,21 @@ pub fn with_point<R>(obj: &Bound<'_, PyAny>, name: &str, d: usize, f: impl FnOnc
             }
         };
         if s.len() != d {
-            return Err(fail(Role::Input, name, format!("has length {}, expected {d}", s.len())));
+            return Err(fail(
+                Role::Input,
+                name,
+                format!("has length {}, expected {d}", s.len()),
+            ));
         }
         return f(s);
     }
     let (shape, data) = array_data(obj, name, 1, Role::Input)?;
     if shape[0] != d {
-        return Err(fail(Role::Input, name, format!("has length {}, expected {d}", shape[0])));
+        return Err(fail(
+            Role::Input,
+            name,
+            format!("has length {}, expected {d}", shape[0]),
+        ));
     }
     f(&data)
 }
@@ -135,10 +204,18 @@ pub fn with_point<R>(obj: &Bound<'_, PyAny>, name: &str, d: usize, f: impl FnOnc
 pub fn batch_data(obj: &Bound<'_, PyAny>, name: &str, d: usize) -> PyResult<(usize, Vec<f64>)> {
     let (shape, data) = array_data(obj, name, 2, Role::Input)?;
     if shape[1] != d {
-        return Err(fail(Role::Input, name, format!("has shape {shape:?}, expected (n, {d})")));
+        return Err(fail(
+            Role::Input,
+            name,
+            format!("has shape {shape:?}, expected (n, {d})"),
+        ));
     }
     if shape[0] == 0 {
-        return Err(fail(Role::Input, name, "is empty (shape (0, d)); pass at least one point".into()));
+        return Err(fail(
+            Role::Input,
+            name,
+            "is empty (shape (0, d)); pass at least one point".into(),
+        ));
     }
     Ok((shape[0], data))
 }
@@ -156,7 +233,10 @@ pub fn param_error(name: &str, reason: impl Into<String>) -> PyErr {
 pub fn finite_point(name: &str, x: &[f64]) -> PyResult<()> {
     match x.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(input_error(name, format!("entry {i} is {} (must be finite)", x[i]))),
+        Some(i) => Err(input_error(
+            name,
+            format!("entry {i} is {} (must be finite)", x[i]),
+        )),
     }
 }
 
@@ -196,7 +276,11 @@ pub fn with_finite_point<R>(
 }
 
 /// A float64 array of shape `(rows.len(), cols)` from row vectors (all of length `cols`).
-pub fn array2<'py>(py: Python<'py>, rows: &[Vec<f64>], cols: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn array2<'py>(
+    py: Python<'py>,
+    rows: &[Vec<f64>],
+    cols: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let flat: Vec<f64> = rows.iter().flatten().copied().collect();
     PyArray1::from_vec(py, flat).reshape([rows.len(), cols])
 }
@@ -226,7 +310,9 @@ pub fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound
                 u.into_pyobject(py)?.into_any()
             } else {
                 // Every other serde_json number is an f64 (no arbitrary precision).
-                let f = n.as_f64().ok_or_else(|| input_error("metadata", format!("number {n} is not a float")))?;
+                let f = n
+                    .as_f64()
+                    .ok_or_else(|| input_error("metadata", format!("number {n} is not a float")))?;
                 f.into_pyobject(py)?.into_any()
             }
         }
@@ -254,24 +340,41 @@ pub fn finite_result(name: &str, what: &str, v: &[f64]) -> PyResult<()> {
     if v.iter().all(|x| x.is_finite()) {
         Ok(())
     } else {
-        Err(input_error(name, format!("{what} overflows at this point (a non-finite result)")))
+        Err(input_error(
+            name,
+            format!("{what} overflows at this point (a non-finite result)"),
+        ))
     }
 }
 
 fn repr(obj: &Bound<'_, PyAny>) -> String {
-    obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "?".into())
+    obj.repr()
+        .map(|r| r.to_string())
+        .unwrap_or_else(|_| "?".into())
 }
 
 /// A non-negative integer argument (a Python int or NumPy integer; not a bool, not a float).
 pub fn count(obj: &Bound<'_, PyAny>, name: &str, role: Role) -> PyResult<usize> {
     if obj.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(fail(role, name, "is a bool; expected a non-negative integer".into()));
+        return Err(fail(
+            role,
+            name,
+            "is a bool; expected a non-negative integer".into(),
+        ));
     }
     match obj.extract::<i128>() {
         Ok(v) if v >= 0 && v <= usize::MAX as i128 => Ok(v as usize),
-        Ok(v) if v < 0 => Err(fail(role, name, format!("is {v}; expected a non-negative integer"))),
+        Ok(v) if v < 0 => Err(fail(
+            role,
+            name,
+            format!("is {v}; expected a non-negative integer"),
+        )),
         Ok(v) => Err(fail(role, name, format!("is {v}, too large"))),
-        Err(_) => Err(fail(role, name, format!("is {}; expected a non-negative integer", repr(obj)))),
+        Err(_) => Err(fail(
+            role,
+            name,
+            format!("is {}; expected a non-negative integer", repr(obj)),
+        )),
     }
 }
 
@@ -287,16 +390,29 @@ pub fn scalar_or(obj: Option<&Bound<'_, PyAny>>, name: &str, default: f64) -> Py
 pub fn flag(obj: Option<&Bound<'_, PyAny>>, name: &str, default: bool) -> PyResult<bool> {
     match obj {
         None => Ok(default),
-        Some(o) => o.extract::<bool>().map_err(|_| fail(Role::Input, name, format!("is {}; expected True or False", repr(o)))),
+        Some(o) => o.extract::<bool>().map_err(|_| {
+            fail(
+                Role::Input,
+                name,
+                format!("is {}; expected True or False", repr(o)),
+            )
+        }),
     }
 }
 
 /// A string argument.
 pub fn text(obj: &Bound<'_, PyAny>, name: &str, role: Role) -> PyResult<String> {
-    obj.extract::<String>().map_err(|_| fail(role, name, format!("is {}; expected a string", repr(obj))))
+    obj.extract::<String>()
+        .map_err(|_| fail(role, name, format!("is {}; expected a string", repr(obj))))
 }
 
 /// A file-system path argument (str or os.PathLike).
 pub fn path(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<std::path::PathBuf> {
-    obj.extract::<std::path::PathBuf>().map_err(|_| fail(Role::Input, name, format!("is {}; expected a str or os.PathLike path", repr(obj))))
+    obj.extract::<std::path::PathBuf>().map_err(|_| {
+        fail(
+            Role::Input,
+            name,
+            format!("is {}; expected a str or os.PathLike path", repr(obj)),
+        )
+    })
 }

@@ -16,7 +16,11 @@ pub(crate) fn batch_threads() -> usize {
             .ok()
             .and_then(|v| v.parse::<usize>().ok())
             .filter(|&n| n >= 1)
-            .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+            .unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            })
     })
 }
 
@@ -37,7 +41,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(models::load_model_with_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(models::model_from_json, m)?)?;
     m.add_function(wrap_pyfunction!(components::matrix_from_angle, m)?)?;
-    m.add_function(wrap_pyfunction!(components::matrix_from_compact_axis_angle, m)?)?;
+    m.add_function(wrap_pyfunction!(
+        components::matrix_from_compact_axis_angle,
+        m
+    )?)?;
     m.add_function(wrap_pyfunction!(components::logistic_start, m)?)?;
     m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
     m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;

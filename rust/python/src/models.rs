@@ -1,10 +1,13 @@
 //! `DynamicalSystem` and its subclasses: one Python class per core model type.
 
 use crate::components::{GaussianProcess, TranslationChain};
-use crate::convert::{self, input_error, scalar, vec1, vec2, vec3, with_finite_point, with_point, IntoPyResult};
+use crate::convert::{
+    self, input_error, scalar, vec1, vec2, vec3, with_finite_point, with_point, IntoPyResult,
+};
 use dsmotion_core::{
-    model::ModelSpec, ChainSpec, DiffeoDs, DiffeoSpec, DsModel, Gmr, GmrSpec, LinearDs, LinearSpec, Lmds, LmdsOptions,
-    ModulationKind, Seds, SedsSpec, SpeedLimited, SpeedModulated, SpeedSource, VectorField,
+    model::ModelSpec, ChainSpec, DiffeoDs, DiffeoSpec, DsModel, Gmr, GmrSpec, LinearDs, LinearSpec,
+    Lmds, LmdsOptions, ModulationKind, Seds, SedsSpec, SpeedLimited, SpeedModulated, SpeedSource,
+    VectorField,
 };
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::exceptions::{PyDeprecationWarning, PyTypeError};
@@ -26,7 +29,10 @@ pub struct DynamicalSystem {
 impl DynamicalSystem {
     pub fn new(model: DsModel) -> Self {
         let n = model.scratch_len().max(model.lyapunov_scratch_len());
-        DynamicalSystem { model: Arc::new(model), scratch: Mutex::new(vec![0.0; n]) }
+        DynamicalSystem {
+            model: Arc::new(model),
+            scratch: Mutex::new(vec![0.0; n]),
+        }
     }
 
     /// Run `f` with the object's scratch buffer (or a fresh one if another thread holds it).
@@ -35,20 +41,31 @@ impl DynamicalSystem {
         match self.scratch.try_lock() {
             Ok(mut s) => f(&mut s),
             Err(_) => {
-                let mut s = vec![0.0; self.model.scratch_len().max(self.model.lyapunov_scratch_len())];
+                let mut s = vec![
+                    0.0;
+                    self.model
+                        .scratch_len()
+                        .max(self.model.lyapunov_scratch_len())
+                ];
                 f(&mut s)
             }
         }
     }
 
-    fn batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let d = self.model.dim();
         let (n, data) = convert::batch_data(xs, "xs", d)?;
         let model = self.model.clone();
         let out = py
             .detach(move || {
                 let mut out = vec![0.0; n * d];
-                model.velocity_batch_parallel(&data, &mut out, crate::batch_threads()).map(|_| out)
+                model
+                    .velocity_batch_parallel(&data, &mut out, crate::batch_threads())
+                    .map(|_| out)
             })
             .py()?;
         PyArray1::from_vec(py, out).reshape([n, d])
@@ -62,7 +79,8 @@ macro_rules! model_class {
     ($class:ident, $variant:ident, $core:ty) => {
         impl $class {
             fn init(core: $core) -> PyClassInitializer<Self> {
-                PyClassInitializer::from(DynamicalSystem::new(DsModel::$variant(core))).add_subclass($class)
+                PyClassInitializer::from(DynamicalSystem::new(DsModel::$variant(core)))
+                    .add_subclass($class)
             }
             /// The typed core model. Objects of this class are only built by `init` (the class
             /// cannot be subclassed from Python), so the other arm is an internal error, raised
@@ -108,17 +126,29 @@ pub fn wrap(py: Python<'_>, model: DsModel) -> PyResult<Py<PyAny>> {
 
 /// The core model inside any `DynamicalSystem` argument.
 pub fn model_of(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<DsModel> {
-    let ds = obj
-        .cast::<DynamicalSystem>()
-        .map_err(|_| convert::param_error(name, format!("must be a dsmotion model (a DynamicalSystem), got {}", type_name(obj))))?;
+    let ds = obj.cast::<DynamicalSystem>().map_err(|_| {
+        convert::param_error(
+            name,
+            format!(
+                "must be a dsmotion model (a DynamicalSystem), got {}",
+                type_name(obj)
+            ),
+        )
+    })?;
     Ok((*ds.get().model).clone())
 }
 
 fn type_name(obj: &Bound<'_, PyAny>) -> String {
-    obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+    obj.get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "?".into())
 }
 
-fn metadata_value(py: Python<'_>, metadata: Option<&Bound<'_, PyAny>>) -> PyResult<serde_json::Value> {
+fn metadata_value(
+    py: Python<'_>,
+    metadata: Option<&Bound<'_, PyAny>>,
+) -> PyResult<serde_json::Value> {
     match metadata {
         None => Ok(serde_json::Value::Null),
         Some(m) if m.is_none() => Ok(serde_json::Value::Null),
@@ -126,9 +156,13 @@ fn metadata_value(py: Python<'_>, metadata: Option<&Bound<'_, PyAny>>) -> PyResu
             let text: String = py
                 .import("json")?
                 .call_method1("dumps", (m,))
-                .map_err(|e| convert::param_error("metadata", format!("is not JSON-serialisable ({e})")))?
+                .map_err(|e| {
+                    convert::param_error("metadata", format!("is not JSON-serialisable ({e})"))
+                })?
                 .extract()?;
-            serde_json::from_str(&text).map_err(|e| convert::param_error("metadata", format!("is not JSON-serialisable ({e})")))
+            serde_json::from_str(&text).map_err(|e| {
+                convert::param_error("metadata", format!("is not JSON-serialisable ({e})"))
+            })
         }
     }
 }
@@ -138,7 +172,8 @@ fn metadata_value(py: Python<'_>, metadata: Option<&Bound<'_, PyAny>>) -> PyResu
 /// file's `model` object, and a `serde_json::Value` would sort the keys. The typed parameter
 /// getters (`a`, `priors`, ...) read the core's accessors instead.
 fn spec_to_py<'py>(py: Python<'py>, spec: &ModelSpec) -> PyResult<Bound<'py, PyAny>> {
-    let text = serde_json::to_string(spec).map_err(|e| convert::param_error("model", e.to_string()))?;
+    let text =
+        serde_json::to_string(spec).map_err(|e| convert::param_error("model", e.to_string()))?;
     py.import("json")?.call_method1("loads", (text,))
 }
 
@@ -167,7 +202,11 @@ impl DynamicalSystem {
     }
 
     /// f(x) at one point x of shape (d,); returns shape (d,).
-    fn velocity<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn velocity<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let d = self.model.dim();
         let mut buf = [0.0f64; STACK_DIM];
         let mut heap;
@@ -177,7 +216,10 @@ impl DynamicalSystem {
             heap = vec![0.0; d];
             &mut heap
         };
-        with_point(x, "x", d, |x| self.with_scratch(|s| self.model.velocity_into(x, out, s)).py())?;
+        with_point(x, "x", d, |x| {
+            self.with_scratch(|s| self.model.velocity_into(x, out, s))
+                .py()
+        })?;
         Ok(PyArray1::from_slice(py, out))
     }
 
@@ -195,16 +237,26 @@ impl DynamicalSystem {
                 numpy::BorrowError::NotWriteable => input_error("out", "is not writable"),
                 _ => input_error("out", "shares memory with `x` (or is borrowed elsewhere); pass a separate output array"),
             })?;
-            let o = rw.as_slice_mut().map_err(|_| input_error("out", "must be contiguous"))?;
+            let o = rw
+                .as_slice_mut()
+                .map_err(|_| input_error("out", "must be contiguous"))?;
             if o.len() != d {
-                return Err(input_error("out", format!("has length {}, expected {d}", o.len())));
+                return Err(input_error(
+                    "out",
+                    format!("has length {}, expected {d}", o.len()),
+                ));
             }
-            self.with_scratch(|s| self.model.velocity_into(x, o, s)).py()
+            self.with_scratch(|s| self.model.velocity_into(x, o, s))
+                .py()
         })
     }
 
     /// f at every row of xs, shape (n, d); returns shape (n, d). Releases the GIL.
-    fn velocity_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn velocity_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         self.batch(py, xs)
     }
 
@@ -217,7 +269,10 @@ impl DynamicalSystem {
         match ndim {
             1 => Ok(self.velocity(py, x)?.into_any()),
             2 => Ok(self.batch(py, x)?.into_any()),
-            n => Err(input_error("x", format!("has {n} dimensions; expected a point (d,) or a batch (n, d)"))),
+            n => Err(input_error(
+                "x",
+                format!("has {n} dimensions; expected a point (d,) or a batch (n, d)"),
+            )),
         }
     }
 
@@ -227,31 +282,41 @@ impl DynamicalSystem {
     /// that InvalidInputError naming `x`, never inf.
     fn lyapunov(&self, x: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
         let d = self.model.dim();
-        with_finite_point(x, "x", d, |x| self.with_scratch(|s| self.model.lyapunov(x, s)).py())
+        with_finite_point(x, "x", d, |x| {
+            self.with_scratch(|s| self.model.lyapunov(x, s)).py()
+        })
     }
 
     /// V at every row of xs (n, d); returns (n,), or None where the model has no Lyapunov function.
-    fn lyapunov_batch<'py>(&self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+    fn lyapunov_batch<'py>(
+        &self,
+        py: Python<'py>,
+        xs: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
         let d = self.model.dim();
         let (n, data) = convert::batch_data(xs, "xs", d)?;
         convert::finite_rows("xs", &data, d)?;
         let model = self.model.clone();
         let res = py
-            .detach(move || -> Result<Option<Vec<f64>>, dsmotion_core::CoreError> {
-                let mut s = vec![0.0; model.lyapunov_scratch_len()];
-                let mut out = Vec::with_capacity(n);
-                for (i, x) in data.chunks_exact(d).enumerate() {
-                    let v = model.lyapunov(x, &mut s).map_err(|e| match e {
-                        dsmotion_core::CoreError::InvalidInput { reason, .. } => dsmotion_core::CoreError::input(format!("xs[{i}]"), reason),
-                        other => other,
-                    })?;
-                    match v {
-                        Some(v) => out.push(v),
-                        None => return Ok(None),
+            .detach(
+                move || -> Result<Option<Vec<f64>>, dsmotion_core::CoreError> {
+                    let mut s = vec![0.0; model.lyapunov_scratch_len()];
+                    let mut out = Vec::with_capacity(n);
+                    for (i, x) in data.chunks_exact(d).enumerate() {
+                        let v = model.lyapunov(x, &mut s).map_err(|e| match e {
+                            dsmotion_core::CoreError::InvalidInput { reason, .. } => {
+                                dsmotion_core::CoreError::input(format!("xs[{i}]"), reason)
+                            }
+                            other => other,
+                        })?;
+                        match v {
+                            Some(v) => out.push(v),
+                            None => return Ok(None),
+                        }
                     }
-                }
-                Ok(Some(out))
-            })
+                    Ok(Some(out))
+                },
+            )
             .py()?;
         Ok(res.map(|v| PyArray1::from_vec(py, v)))
     }
@@ -265,7 +330,12 @@ impl DynamicalSystem {
     /// Write the model file atomically (temporary file + rename). `metadata`: any JSON-serialisable
     /// object stored beside the parameters.
     #[pyo3(signature = (path, metadata=None))]
-    fn save(&self, py: Python<'_>, path: &Bound<'_, PyAny>, metadata: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+    fn save(
+        &self,
+        py: Python<'_>,
+        path: &Bound<'_, PyAny>,
+        metadata: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
         let path = convert::path(path, "path")?;
         let meta = metadata_value(py, metadata)?;
         let model = self.model.clone();
@@ -275,7 +345,12 @@ impl DynamicalSystem {
     /// Benchmark helper: mean nanoseconds per single-point evaluation inside Rust (no Python in
     /// the loop), cycling over the rows of `xs` for `calls` calls. Releases the GIL.
     #[pyo3(signature = (xs, calls=None), text_signature = "($self, xs, calls=100000)")]
-    fn _time_velocity_ns(&self, py: Python<'_>, xs: &Bound<'_, PyAny>, calls: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+    fn _time_velocity_ns(
+        &self,
+        py: Python<'_>,
+        xs: &Bound<'_, PyAny>,
+        calls: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<f64> {
         let calls = match calls {
             Some(c) => convert::count(c, "calls", convert::Role::Input)?,
             None => 100_000,
@@ -289,7 +364,11 @@ impl DynamicalSystem {
             let t = std::time::Instant::now();
             for i in 0..calls.max(1) {
                 let r = i % n;
-                ws.velocity(&*model, std::hint::black_box(&data[r * d..(r + 1) * d]), &mut out)?;
+                ws.velocity(
+                    &*model,
+                    std::hint::black_box(&data[r * d..(r + 1) * d]),
+                    &mut out,
+                )?;
                 std::hint::black_box(&out);
             }
             Ok(t.elapsed().as_secs_f64() * 1e9 / calls.max(1) as f64)
@@ -307,12 +386,25 @@ impl DynamicalSystem {
             DsModel::Seds(m) => format!(", n_components={}", m.mixture().n_components()),
             DsModel::Gmr(m) => format!(", n_components={}", m.mixture().n_components()),
             DsModel::Diffeomorphic(m) => format!(", n_translations={}", m.chain().len()),
-            DsModel::Lmds(m) => format!(", base={}, gp_points={}", m.base().type_name(), m.gp().n_points()),
+            DsModel::Lmds(m) => format!(
+                ", base={}, gp_points={}",
+                m.base().type_name(),
+                m.gp().n_points()
+            ),
             DsModel::SpeedModulated(m) => format!(", base={}", m.base().type_name()),
-            DsModel::SpeedLimited(m) => format!(", base={}, max_speed={}", m.base().type_name(), m.max_speed()),
+            DsModel::SpeedLimited(m) => format!(
+                ", base={}, max_speed={}",
+                m.base().type_name(),
+                m.max_speed()
+            ),
             DsModel::Linear(_) => String::new(),
         };
-        format!("<dsmotion {} model, dim={}{}>", self.model.type_name(), self.model.dim(), extra)
+        format!(
+            "<dsmotion {} model, dim={}{}>",
+            self.model.type_name(),
+            self.model.dim(),
+            extra
+        )
     }
 }
 
@@ -324,7 +416,10 @@ pub struct LinearDS;
 impl LinearDS {
     #[new]
     fn new(a: &Bound<'_, PyAny>, goal: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
-        let spec = LinearSpec { a: vec2(a, "a")?, goal: vec1(goal, "goal")? };
+        let spec = LinearSpec {
+            a: vec2(a, "a")?,
+            goal: vec1(goal, "goal")?,
+        };
         Ok(Self::init(LinearDs::new(&spec).py()?))
     }
     /// A, shape (d, d).
@@ -334,7 +429,10 @@ impl LinearDS {
         PyArray1::from_slice(slf.py(), m.matrix()).reshape([m.dim(), m.dim()])
     }
     /// ∂f/∂x = A.
-    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let m = Self::core(slf)?;
         let d = m.dim();
         with_point(x, "x", d, |_| Ok(()))?;
@@ -342,7 +440,11 @@ impl LinearDS {
     }
 }
 
-fn mixture_jacobian<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn mixture_jacobian<'py>(
+    py: Python<'py>,
+    mix: &dsmotion_core::Mixture,
+    x: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (d, m) = (mix.input_dim(), mix.output_dim());
     let mut jac = vec![0.0; m * d];
     let mut s = vec![0.0; mix.jacobian_scratch_len()];
@@ -353,14 +455,21 @@ fn mixture_jacobian<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, x: &Boun
     PyArray1::from_vec(py, jac).reshape([m, d])
 }
 
-fn mixture_responsibilities<'py>(py: Python<'py>, mix: &dsmotion_core::Mixture, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+fn mixture_responsibilities<'py>(
+    py: Python<'py>,
+    mix: &dsmotion_core::Mixture,
+    x: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let d = mix.input_dim();
     let mut h = vec![0.0; mix.n_components()];
     let mut z = vec![0.0; d];
     with_finite_point(x, "x", d, |x| {
         mix.responsibilities(x, &mut h, &mut z);
         if h.iter().any(|v| !v.is_finite()) {
-            return Err(input_error("x", "the responsibilities are not finite at this point (the quadratic forms overflow)"));
+            return Err(input_error(
+                "x",
+                "the responsibilities are not finite at this point (the quadratic forms overflow)",
+            ));
         }
         Ok(())
     })?;
@@ -400,7 +509,10 @@ impl GMRModel {
         Ok(Self::core(slf)?.output_dim())
     }
     /// Posterior mean (m,) at x (d,), for any output dimension m.
-    fn predict<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn predict<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let m = Self::core(slf)?;
         let mut out = vec![0.0; m.output_dim()];
         let mut s = vec![0.0; m.scratch_len()];
@@ -411,11 +523,17 @@ impl GMRModel {
         Ok(PyArray1::from_vec(slf.py(), out))
     }
     /// Posterior responsibilities h_k(x), shape (K,).
-    fn responsibilities<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn responsibilities<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         mixture_responsibilities(slf.py(), Self::core(slf)?.mixture(), x)
     }
     /// ∂f/∂x, shape (m, d).
-    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         mixture_jacobian(slf.py(), Self::core(slf)?.mixture(), x)
     }
 }
@@ -473,11 +591,17 @@ impl SEDSModel {
         PyArray1::from_slice(slf.py(), m.mixture().slopes()).reshape([k, d, d])
     }
     /// Posterior responsibilities h_k(x), shape (K,).
-    fn responsibilities<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn responsibilities<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         mixture_responsibilities(slf.py(), Self::core(slf)?.mixture(), x)
     }
     /// ∂f/∂x, shape (d, d).
-    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         mixture_jacobian(slf.py(), Self::core(slf)?.mixture(), x)
     }
 }
@@ -498,23 +622,39 @@ impl DiffeomorphicDS {
     ) -> PyResult<PyClassInitializer<Self>> {
         let chain_spec: ChainSpec = match chain.cast::<TranslationChain>() {
             Ok(c) => c.get().chain.spec(),
-            Err(_) => return Err(convert::param_error("chain", format!("must be a TranslationChain, got {}", type_name(chain)))),
+            Err(_) => {
+                return Err(convert::param_error(
+                    "chain",
+                    format!("must be a TranslationChain, got {}", type_name(chain)),
+                ))
+            }
         };
         let spec = DiffeoSpec {
             chain: chain_spec,
             goal: vec1(goal, "goal")?,
-            scaling: scaling.filter(|s| !s.is_none()).map(|s| vec2(s, "scaling")).transpose()?,
-            base: base.filter(|s| !s.is_none()).map(|s| vec2(s, "base")).transpose()?,
+            scaling: scaling
+                .filter(|s| !s.is_none())
+                .map(|s| vec2(s, "scaling"))
+                .transpose()?,
+            base: base
+                .filter(|s| !s.is_none())
+                .map(|s| vec2(s, "base"))
+                .transpose()?,
         };
         Ok(Self::init(DiffeoDs::new(&spec).py()?))
     }
     /// The chain Φ.
     #[getter]
     fn chain(slf: &Bound<'_, Self>) -> PyResult<TranslationChain> {
-        Ok(TranslationChain { chain: Self::core(slf)?.chain().clone() })
+        Ok(TranslationChain {
+            chain: Self::core(slf)?.chain().clone(),
+        })
     }
     /// y = Φ⁻¹(S (x − x*)), the state of the base system ẏ = −B y.
-    fn latent<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn latent<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let m = Self::core(slf)?;
         let d = m.dim();
         let mut y = vec![0.0; d];
@@ -560,7 +700,12 @@ impl LMDSModel {
         let base_model = model_of(base, "base")?;
         let gp = gp
             .cast::<GaussianProcess>()
-            .map_err(|_| convert::param_error("gp", format!("must be a GaussianProcess, got {}", type_name(gp))))?
+            .map_err(|_| {
+                convert::param_error(
+                    "gp",
+                    format!("must be a GaussianProcess, got {}", type_name(gp)),
+                )
+            })?
             .get()
             .gp
             .clone();
@@ -569,10 +714,19 @@ impl LMDSModel {
             Some(g) => vec1(g, "goal")?,
             None => base_model
                 .goal()
-                .ok_or_else(|| convert::param_error("goal", "is required: the base model has no goal"))?
+                .ok_or_else(|| {
+                    convert::param_error("goal", "is required: the base model has no goal")
+                })?
                 .to_vec(),
         };
-        let opts = LmdsOptions { kind, goal, goal_radius, blend_width, kappa_min, kappa_max };
+        let opts = LmdsOptions {
+            kind,
+            goal,
+            goal_radius,
+            blend_width,
+            kappa_min,
+            kappa_max,
+        };
         Ok(Self::init(Lmds::new(base_model, gp, opts).py()?))
     }
     /// The base model (a copy).
@@ -583,10 +737,15 @@ impl LMDSModel {
     /// The modulation GP.
     #[getter]
     fn gp(slf: &Bound<'_, Self>) -> PyResult<GaussianProcess> {
-        Ok(GaussianProcess { gp: Self::core(slf)?.gp().clone() })
+        Ok(GaussianProcess {
+            gp: Self::core(slf)?.gp().clone(),
+        })
     }
     /// The modulation matrix M(x) = (1 + κ̃(x)) R(x), shape (d, d).
-    fn modulation<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn modulation<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let m = Self::core(slf)?;
         let d = m.dim();
         let mut mm = vec![0.0; d * d];
@@ -626,20 +785,45 @@ impl SpeedModulatedDS {
         let d = base_model.dim();
         let source = if let Ok(g) = speed.cast::<GaussianProcess>() {
             let gp = g.get().gp.clone();
-            SpeedSource::from_spec(&dsmotion_core::SpeedSpec::Gp { gp: gp.spec().clone() }, d).py()?
+            SpeedSource::from_spec(
+                &dsmotion_core::SpeedSpec::Gp {
+                    gp: gp.spec().clone(),
+                },
+                d,
+            )
+            .py()?
         } else if let Ok(ds) = speed.cast::<DynamicalSystem>() {
             match &*ds.get().model {
-                DsModel::Gmr(g) => SpeedSource::from_spec(&dsmotion_core::SpeedSpec::Gmr { gmr: g.spec() }, d).py()?,
-                other => return Err(convert::param_error("speed", format!("a model used as speed must be a GMRModel, got a {} model", other.type_name()))),
+                DsModel::Gmr(g) => {
+                    SpeedSource::from_spec(&dsmotion_core::SpeedSpec::Gmr { gmr: g.spec() }, d)
+                        .py()?
+                }
+                other => {
+                    return Err(convert::param_error(
+                        "speed",
+                        format!(
+                            "a model used as speed must be a GMRModel, got a {} model",
+                            other.type_name()
+                        ),
+                    ))
+                }
             }
         } else {
-            SpeedSource::from_spec(&dsmotion_core::SpeedSpec::Constant { value: scalar(speed, "speed")? }, d).py()?
+            SpeedSource::from_spec(
+                &dsmotion_core::SpeedSpec::Constant {
+                    value: scalar(speed, "speed")?,
+                },
+                d,
+            )
+            .py()?
         };
         let goal = match goal.filter(|g| !g.is_none()) {
             Some(g) => vec1(g, "goal")?,
             None => base_model
                 .goal()
-                .ok_or_else(|| convert::param_error("goal", "is required: the base model has no goal"))?
+                .ok_or_else(|| {
+                    convert::param_error("goal", "is required: the base model has no goal")
+                })?
                 .to_vec(),
         };
         let m = SpeedModulated::new(base_model, source, goal, floor, epsilon, brake_radius).py()?;
@@ -671,7 +855,10 @@ pub struct SpeedLimitedDS;
 #[pymethods]
 impl SpeedLimitedDS {
     #[new]
-    fn new(base: &Bound<'_, PyAny>, max_speed: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        base: &Bound<'_, PyAny>,
+        max_speed: &Bound<'_, PyAny>,
+    ) -> PyResult<PyClassInitializer<Self>> {
         let base_model = model_of(base, "base")?;
         let v = scalar(max_speed, "max_speed")?;
         let m = SpeedLimited::new(base_model, v).py()?;
@@ -690,7 +877,10 @@ impl SpeedLimitedDS {
     /// ∂f/∂x, shape (d, d), where the base has a closed-form Jacobian (linear, SEDS, GMR or a
     /// speed limit over one of them): J_b where ‖f_b‖ ≤ v_max, else c (I − u uᵀ) J_b with
     /// c = v_max/‖f_b‖, u = f_b/‖f_b‖. Raises InvalidInputError for other bases.
-    fn jacobian<'py>(slf: &Bound<'py, Self>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(
+        slf: &Bound<'py, Self>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let model = &*slf.as_super().get().model;
         let base_kind = Self::core(slf)?.base().type_name();
         let d = model.dim();
@@ -698,7 +888,10 @@ impl SpeedLimitedDS {
         let mut s = vec![0.0; model.jacobian_scratch_len()];
         with_finite_point(x, "x", d, |x| {
             if !model.jacobian_into(x, &mut jac, &mut s).py()? {
-                return Err(input_error("self", format!("has no closed-form Jacobian: its base is a {base_kind} model")));
+                return Err(input_error(
+                    "self",
+                    format!("has no closed-form Jacobian: its base is a {base_kind} model"),
+                ));
             }
             convert::finite_result("x", "the Jacobian", &jac)
         })?;
@@ -726,7 +919,11 @@ fn load(py: Python<'_>, path: &Bound<'_, PyAny>) -> PyResult<(Py<PyAny>, serde_j
 /// `load_model_with_metadata` instead.
 #[pyfunction]
 #[pyo3(signature = (path, with_metadata=None), text_signature = "(path, with_metadata=False)")]
-pub fn load_model(py: Python<'_>, path: &Bound<'_, PyAny>, with_metadata: Option<&Bound<'_, PyAny>>) -> PyResult<Py<PyAny>> {
+pub fn load_model(
+    py: Python<'_>,
+    path: &Bound<'_, PyAny>,
+    with_metadata: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Py<PyAny>> {
     let deprecated = with_metadata.is_some();
     let with_metadata = convert::flag(with_metadata, "with_metadata", false)?;
     if deprecated {
@@ -750,7 +947,10 @@ and load_model_with_metadata(path) for (model, metadata)",
 /// Load a model file written by `save`; returns `(model, metadata)`, metadata being the JSON
 /// object stored with `save(path, metadata)` (None if there was none).
 #[pyfunction]
-pub fn load_model_with_metadata<'py>(py: Python<'py>, path: &Bound<'py, PyAny>) -> PyResult<(Py<PyAny>, Bound<'py, PyAny>)> {
+pub fn load_model_with_metadata<'py>(
+    py: Python<'py>,
+    path: &Bound<'py, PyAny>,
+) -> PyResult<(Py<PyAny>, Bound<'py, PyAny>)> {
     let (model, meta) = load(py, path)?;
     Ok((model, convert::json_to_py(py, &meta)?))
 }
