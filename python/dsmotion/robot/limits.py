@@ -39,6 +39,7 @@ __all__ = [
     "PANDA_LIMITS",
     "RateLimiter",
     "LowPassFilter",
+    "clip_into",
     "lowpass_alpha",
     "backward_euler_derivatives",
     "limit_statistics",
@@ -92,6 +93,8 @@ _clip = getattr(getattr(np, "_core", getattr(np, "core", None)), "umath", None)
 _clip = getattr(_clip, "clip", None) if _clip is not None else None
 if not isinstance(_clip, np.ufunc):  # pragma: no cover - older/newer NumPy layouts
     _clip = _minmax_clip
+#: ``clip_into(x, lo, hi, out)``: out = min(max(x, lo), hi), elementwise, without allocating.
+clip_into = _clip
 _sub, _add, _mul, _abs, _sqrt, _copysign = np.subtract, np.add, np.multiply, np.absolute, np.sqrt, np.copysign
 
 for _a in (Q_MIN, Q_MAX, JOINT_VELOCITY_LIMITS, JOINT_ACCELERATION_LIMITS, JOINT_JERK_LIMITS, JOINT_TORQUE_LIMITS):
@@ -256,6 +259,14 @@ class RateLimiter:
     def acceleration(self) -> np.ndarray:
         """The backward-Euler acceleration of the last output, (v_k − v_{k−1})/Δt (a copy)."""
         return self._b / self.dt
+
+    @property
+    def velocity_change(self) -> np.ndarray:
+        """The change of the last output, v_k − v_{k−1} = a Δt (a read-only view of the state,
+        no division: what tells that a ramp has come to rest)."""
+        b = self._b.view()
+        b.flags.writeable = False
+        return b
 
     @classmethod
     def from_limits(cls, limits: PandaLimits, dt: float) -> RateLimiter:

@@ -1,0 +1,343 @@
+"""Check that the robot loop behaves bit for bit as an earlier version of it did.
+
+    python scripts/loop_equivalence.py                 # against the loop of REF_COMMIT
+    python scripts/loop_equivalence.py --ref <commit>  # against another commit
+    python scripts/loop_equivalence.py --keep DIR      # keep the recordings in DIR
+
+The reference is the single-file ``python/dsmotion/robot/loop.py`` of ``--ref`` (read with
+``git show``, written to a temporary module outside the repository and imported under another
+name; the work tree is not touched).  Both versions run the same scenarios on the simulated
+clock — every stop reason, faults (drops, delays, sensor noise), both limiter sides, soft start
+on and off, speed modulation, torque mode, a teacher reference, the start/step/finish API,
+failures inside a tick and while braking — each recording to a ``.dsrec`` file.  Compared:
+
+* every recorded row, every column but the three measured compute times (``controller_us``,
+  ``smoothing_us``, ``physics_us``: wall-clock measurements), with ``np.array_equal``;
+* the file header (JSON: columns, metadata with the flat config) and the events file, byte for
+  byte;
+* the run results: stop reason, detail, safety flag, distance, ticks, limit statistics and the
+  deterministic timing counts (late, dropped, delayed commands).
+
+Exit status 0 when everything is equal, 1 otherwise (the differences are printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+#: The last commit with the single-file loop (issue 11's fixes, before the issue-12 split).
+REF_COMMIT = "040d150"
+TIMED = ("controller_us", "smoothing_us", "physics_us")
+TIMING_COUNTS = ("n_ticks", "late_commands", "dropped_commands", "delayed_ticks")
+
+
+def load_reference(commit: str, where: Path):
+    """The loop module of ``commit`` imported as ``_dsmotion_loop_ref``."""
+    src = subprocess.run(["git", "show", f"{commit}:python/dsmotion/robot/loop.py"], cwd=REPO,
+                         check=True, capture_output=True, text=True).stdout
+    path = where / "_dsmotion_loop_ref.py"
+    path.write_text(src, encoding="utf-8")
+    spec = importlib.util.spec_from_file_location("_dsmotion_loop_ref", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["_dsmotion_loop_ref"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+class _RaiseAt:
+    def __init__(self, goal, n, nan=False):
+        self.goal, self.dim, self.n, self.nan, self.calls = np.asarray(goal, float), 3, n, nan, 0
+
+    def velocity(self, x):
+        self.calls += 1
+        if self.calls > self.n:
+            if self.nan:
+                return np.full(3, np.nan)
+            raise RuntimeError("model failed")
+        return -2.0 * (np.asarray(x) - self.goal)
+
+
+class _CoreOverflowAfter:
+    def __init__(self, goal, n):
+        import dsmotion
+
+        self.ok = dsmotion.LinearDS(-2.0 * np.eye(3), goal)
+        self.huge = dsmotion.LinearDS(-1e300 * np.eye(3), goal)
+        self.goal, self.dim, self.n, self.calls = self.ok.goal, 3, n, 0
+
+    def velocity_into(self, x, out):
+        self.calls += 1
+        if self.calls <= self.n:
+            return self.ok.velocity_into(x, out)
+        return self.huge.velocity_into(self.goal + 1e10, out)
+
+
+class _FailingIK:
+    def __init__(self, ik, n):
+        self._ik, self.n = ik, n
+
+    def __getattr__(self, name):
+        return getattr(self._ik, name)
+
+    def solver(self):
+        f, calls = self._ik.solver(), [0]
+
+        def g(J, q, task, out):
+            calls[0] += 1
+            if calls[0] > self.n:
+                raise np.linalg.LinAlgError("IK failed")
+            return f(J, q, task, out)
+
+        return g
+
+
+def _failing_stepper(limiter, n):
+    good, calls = limiter.stepper, [0]
+
+    def stepper():
+        f = good()
+
+        def step(target, out):
+            calls[0] += 1
+            if calls[0] > n:
+                raise FloatingPointError("limiter failed")
+            return f(target, out)
+
+        return step
+
+    return stepper
+
+
+def _seds(goal, offset):
+    import dsmotion
+
+    a1 = np.array([[-2.0, 1.0, 0.0], [-1.0, -2.0, 0.0], [0.0, 0.0, -2.0]])
+    a2 = np.array([[-1.5, 0.0, 0.5], [0.0, -1.5, 0.0], [-0.5, 0.0, -1.5]])
+    return dsmotion.SEDSModel(np.array([0.5, 0.5]), np.vstack([goal + offset, goal + 0.5 * offset]),
+                              np.stack([0.01 * np.eye(3), 0.01 * np.eye(3)]), np.stack([a1, a2]), goal)
+
+
+def scenarios(env):
+    """(name, kwargs) of each run; kwargs: model, cfg, faults, duration, q0, panda, hook,
+    reference, mode ("run" or "steps")."""
+    import dsmotion
+    from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits
+    from dsmotion.robot.panda import Q_HOME, build_panda
+
+    x0 = env["x0"]
+    lin = lambda g, gain=2.0: dsmotion.LinearDS(-gain * np.eye(3), g)  # noqa: E731
+    d1 = x0 + np.array([0.1, 0.3, -0.1])
+    fast = x0 + np.array([0.1, 0.25, -0.15])
+    opened = {"soft_start": False, "workspace_lo": (-2.0, -2.0, -2.0),
+              "workspace_hi": (2.0, 2.0, 2.0), "reach": 3.0}
+    q_max = PANDA_LIMITS.q_max.copy()
+    q_max[0] = Q_HOME[0] + 0.15
+    narrow = build_panda(limits=PandaLimits(q_max=q_max))
+    v = np.array([0.06, 0.05, -0.04])
+
+    def ref(t, x, out):
+        out[:] = v * min(1.0, t)
+
+    seds = _seds(x0 + np.array([0.1, 0.25, -0.1]), np.array([0.0, -0.1, 0.05]))
+    F = dict
+    yield "goal_soft_start", dict(model=lin(x0 + np.array([0.12, 0.2, -0.12])), duration=4.0)
+    yield "torque_mode", dict(model=lin(x0 + np.array([0.12, 0.2, -0.12])), duration=3.0,
+                              panda=env["torque"])
+    yield "torque_no_ff", dict(model=lin(d1), cfg={"inertia_feedforward": False, "soft_start": False},
+                               duration=1.5, panda=env["torque"])
+    yield "seds_soft_start", dict(model=seds, duration=2.0)
+    yield "speed_modulation", dict(model=seds, cfg={"speed": 0.08, "soft_start": False}, duration=2.0)
+    yield "drops_robot_side", dict(model=lin(fast, 6.0), cfg={"soft_start": False},
+                                   faults=F(drop_rate=0.1, seed=4), duration=3.0)
+    yield "drops_pc_side", dict(model=lin(fast, 6.0), cfg={"soft_start": False, "limiter_side": "pc"},
+                                faults=F(drop_rate=0.1, seed=4), duration=3.0)
+    yield "pc_side_no_losses", dict(model=lin(fast, 6.0), cfg={"limiter_side": "pc",
+                                    "lowpass_cutoff": None}, duration=1.5)
+    yield "no_rate_limit", dict(model=lin(d1), cfg={"rate_limit": False, "soft_start": False},
+                                duration=1.0)
+    yield "pc_no_rate_limit", dict(model=lin(d1), cfg={"rate_limit": False, "limiter_side": "pc"},
+                                   duration=1.0)
+    yield "reflex_robot_side", dict(model=lin(d1), cfg={"reflex_check": True, "lowpass_cutoff": None},
+                                    faults=F(drop_rate=0.2, seed=1), duration=1.5)
+    yield "delays_ccv", dict(model=lin(x0 + np.array([0.1, 0.1, 0.0])),
+                             faults=F(delay_rate=0.9, delay=0.002, seed=0), duration=2.0)
+    yield "short_delays_noise", dict(model=lin(x0 + np.array([0.05, 0.1, -0.05])),
+                                     cfg={"stop_at_goal": False, "flush_every": 100},
+                                     faults=F(delay_rate=0.3, delay=0.0005, sensor_noise_q=1e-3,
+                                              sensor_noise_qd=1e-2, drop_rate=0.05, seed=5),
+                                     duration=4.5)
+    yield "nan_python", dict(model=_RaiseAt(d1, 600, nan=True), cfg={"soft_start": False})
+    yield "model_error", dict(model=_RaiseAt(d1, 800))
+    yield "core_overflow", dict(model=_CoreOverflowAfter(d1, 700))
+    yield "command_too_large", dict(model=dsmotion.LinearDS(np.diag([-1e308] * 3),
+                                                            [0.45, 0.15, 0.35]), duration=1.0)
+    yield "max_model_speed", dict(model=lin(x0 + np.array([0.0, 0.1, 0.0]), 50.0),
+                                  cfg={"soft_start": False, "max_model_speed": 2.0}, duration=1.0)
+    yield "workspace_floor", dict(model=lin([0.45, 0.15, -0.5]))
+    yield "workspace_side", dict(model=lin([0.3, 2.0, 0.45], 4.0),
+                                 cfg={"soft_start": False, "workspace_hi": (0.95, 0.3, 1.2)})
+    yield "reach_sphere", dict(model=lin([2.0, 0.0, 0.45], 4.0), cfg={"soft_start": False, "reach": 0.7})
+    yield "joint_limit", dict(model=lin(x0 + np.array([0.0, 0.35, 0.0]), 3.0), panda=narrow,
+                              cfg={"soft_start": False, "limit_gain": 0.0})
+    yield "collision_floor", dict(model=lin([x0[0], x0[1], -0.2]), cfg=opened, duration=4.0)
+    yield "collision_during_ramp", dict(model=lin([x0[0], x0[1], -0.5], 4.0), cfg=opened,
+                                        duration=0.823)  # the contact comes at tick 863
+    yield "self_contact", dict(model=lin([0.4, 0.0, 0.4], 1.0), cfg={"soft_start": False},
+                               q0=np.array([-0.283, 1.015, -1.534, -2.871, -0.544, 0.761, -2.33]),
+                               duration=1.0)
+    yield "duration_no_keep", dict(model=lin(d1), cfg={"stop_at_goal": False, "keep_in_memory": False},
+                                   duration=1.2)
+    yield "ik_failure", dict(model=lin(d1), hook="ik:900")
+    for at, keep in ((20, True), (250, True), (250, False)):
+        yield f"physics_failure_{at}_{keep}", dict(model=lin(d1), cfg={"soft_start": False,
+                                                   "keep_in_memory": keep}, hook=f"physics:{at}")
+    yield "abort_in_ramp", dict(model=lin(d1), hook="limiter:500", duration=2.0)
+    yield "step_api_model_error", dict(model=_RaiseAt(d1, 300), mode="steps", duration=2.0)
+    yield "step_api_finish_early", dict(model=lin(x0 + 0.05), mode="steps:120", duration=1.0)
+    yield "teacher_reference", dict(reference=ref, goal=x0 + v, duration=1.0,
+                                    cfg={"soft_start": False, "stop_at_goal": False,
+                                         "max_cartesian_speed": 1.5})
+
+
+def run_one(mod, env, name, spec, out: Path):
+    """Run one scenario with the loop module ``mod``; returns (result summary, record path)."""
+    import mujoco
+
+    path = out / f"{name}.dsrec"
+    cfg = mod.LoopConfig(record=path, **spec.get("cfg", {}))
+    panda = spec.get("panda", env["panda"])
+    faults = None
+    if "faults" in spec:
+        faults = mod.FaultConfig(**spec["faults"])
+    if "reference" in spec:
+        loop = mod.ControlLoop(panda, config=cfg, faults=faults, reference=spec["reference"],
+                               goal=spec["goal"])
+    else:
+        loop = mod.ControlLoop(panda, spec["model"], cfg, faults)
+    hook = spec.get("hook", "")
+    real_step = mujoco.mj_step
+    if hook.startswith("ik:"):
+        loop.ik = _FailingIK(loop.ik, int(hook[3:]))
+    elif hook.startswith("limiter:"):
+        loop.limiter.stepper = _failing_stepper(loop.limiter, int(hook[8:]))
+    elif hook.startswith("physics:"):
+        at, calls = int(hook[8:]), [0]
+
+        def mj_step(m, d):
+            calls[0] += 1
+            if calls[0] == at + 1:
+                raise RuntimeError("physics failed")
+            real_step(m, d)
+
+        mujoco.mj_step = mj_step
+    try:
+        mode = spec.get("mode", "run")
+        if mode.startswith("steps"):
+            loop.start(spec.get("duration", 3.0), spec.get("q0"))
+            n_max = int(mode[6:]) if ":" in mode else None
+            n = 0
+            while (n_max is None or n < n_max) and loop.step():
+                n += 1
+            res = loop.finish()
+        else:
+            res = loop.run(spec.get("duration", 3.0), q0=spec.get("q0"))
+    except Exception as e:  # noqa: BLE001 - SafetyStop of the abort scenario
+        res = getattr(e, "result", None)
+        if res is None:
+            raise
+    finally:
+        mujoco.mj_step = real_step
+    s = res.summary()
+    s["timing"] = {k: v for k, v in s["timing"].items() if k in TIMING_COUNTS}
+    s.pop("wall_time")
+    s["record_path"] = Path(s["record_path"]).name
+    s["in_memory"] = None if res.recording is None else res.recording.data
+    return s, path
+
+
+def _header(path: Path) -> bytes:
+    """The magic and the JSON header of a recording, its own path replaced by a placeholder."""
+    raw = path.read_bytes()
+    hl = int.from_bytes(raw[8:12], "little")
+    return raw[:8] + raw[12:12 + hl].replace(str(path).encode(), b"<record>")
+
+
+def compare(name, a, b) -> list[str]:
+    """Differences between two runs' (summary, path) pairs."""
+    from dsmotion.robot.loop import COLUMNS, load_recording
+
+    (sa, pa), (sb, pb) = a, b
+    diffs = []
+    ma, mb = sa.pop("in_memory"), sb.pop("in_memory")
+    if json.dumps(sa, sort_keys=True, default=str) != json.dumps(sb, sort_keys=True, default=str):
+        for k in sa:
+            if json.dumps(sa[k], default=str) != json.dumps(sb.get(k), default=str):
+                diffs.append(f"{name}: result field {k!r}: {sa[k]!r} != {sb.get(k)!r}")
+    keep = np.array([c not in TIMED for c in COLUMNS])
+    if (ma is None) != (mb is None) or (ma is not None and not np.array_equal(ma[:, keep],
+                                                                              mb[:, keep])):
+        diffs.append(f"{name}: the in-memory recordings differ")
+    ra, rb = load_recording(pa), load_recording(pb)
+    if ra.data.shape != rb.data.shape or not np.array_equal(ra.data[:, keep], rb.data[:, keep]):
+        diffs.append(f"{name}: recorded rows differ ({ra.data.shape} vs {rb.data.shape})")
+    if _header(pa) != _header(pb):
+        diffs.append(f"{name}: file headers differ")
+    ea = (pa.parent / (pa.name + ".events.jsonl")).read_bytes()
+    eb = (pb.parent / (pb.name + ".events.jsonl")).read_bytes()
+    if ea != eb:
+        diffs.append(f"{name}: events files differ:\n{ea.decode()}\n---\n{eb.decode()}")
+    return diffs
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ref", default=REF_COMMIT, help="commit of the reference loop.py")
+    ap.add_argument("--keep", default=None, help="keep the recordings in this folder")
+    ap.add_argument("--only", default=None, help="run the scenarios whose name contains this")
+    args = ap.parse_args(argv)
+    import dsmotion.robot.loop as new
+    from dsmotion.robot.kinematics import PandaKinematics
+    from dsmotion.robot.panda import Q_HOME, build_panda
+
+    with tempfile.TemporaryDirectory(prefix="loop_equivalence_") as tmp:
+        root = Path(args.keep) if args.keep else Path(tmp)
+        old = load_reference(args.ref, Path(tmp))
+        panda = build_panda()
+        kin = PandaKinematics(panda)
+        env = {"panda": panda, "torque": build_panda(actuation="torque"), "kin": kin,
+               "x0": kin.fk(Q_HOME)[0]}
+        failures, n = [], 0
+        for name, spec in scenarios(env):
+            if args.only and args.only not in name:
+                continue
+            outs = []
+            for tag, mod in (("ref", old), ("new", new)):
+                d = root / tag
+                d.mkdir(parents=True, exist_ok=True)
+                for m in ("model",):
+                    if hasattr(spec.get(m), "calls"):
+                        spec[m].calls = 0
+                outs.append(run_one(mod, env, name, spec, d))
+            diffs = compare(name, *outs)
+            n += 1
+            status = "ok" if not diffs else "DIFFERENT"
+            print(f"{name:28s} {outs[1][0]['stop_reason']:36s} {outs[1][0]['n_ticks']:6d} ticks  "
+                  f"{status}", flush=True)
+            failures += diffs
+    for d in failures:
+        print(d)
+    print(f"{n} scenarios, {len(failures)} differences (reference: {args.ref})")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
