@@ -99,7 +99,7 @@ def test_metrics_match_direct_evaluation(bench_dir):
     demos = load_lasa("Sine")
     for protocol, test_idx in (("all", list(range(7))), ("split", [4, 5, 6])):
         e = obj["results"]["Sine"]["linear"][protocol]
-        model, meta = dm.load_model(str(out / e["model"]), with_metadata=True)
+        model, meta = dm.load_model_with_metadata(str(out / e["model"]))
         assert meta["method"] == "linear" and meta["protocol"] == protocol and meta["data"] == "lasa:Sine"
         ref = evaluate(model, demos[test_idx], n_starts=STARTS)
         for name in METRIC_NAMES:
@@ -270,7 +270,7 @@ def test_shape_names_are_case_insensitive_and_options_reach_the_learner(tmp_path
     assert list(obj["results"]) == ["Angle"]
     import dsmotion as dm
 
-    model, meta = dm.load_model(str(tmp_path / obj["results"]["Angle"]["linear"]["split"]["model"]), with_metadata=True)
+    model, meta = dm.load_model_with_metadata(str(tmp_path / obj["results"]["Angle"]["linear"]["split"]["model"]))
     np.testing.assert_allclose(model.params["a"], -3.0 * np.eye(2))
     assert meta["options"] == {"gain": 3.0, "speed_limit_factor": None} and meta["train_demos"] == [0, 1, 2, 3]
 

@@ -68,7 +68,7 @@ def test_no_command_prints_help_and_exits_2(capsys):
 
 
 def test_fit_saves_model_with_metadata(model_file):
-    model, meta = dm.load_model(str(model_file), with_metadata=True)
+    model, meta = dm.load_model_with_metadata(str(model_file))
     assert model.kind == "speed_limited"  # every learner limits its model's speed (issue 10)
     np.testing.assert_allclose(model.base.params["a"], -2.0 * np.eye(2))
     assert meta["method"] == "linear" and meta["options"] == {"gain": 2}
@@ -84,7 +84,7 @@ def test_fit_from_csv_and_npz_with_demo_subset(capsys, tmp_path, data3):
     save_csv(load_lasa("Sine")[[0, 1]], csv)
     code, out, _ = run(capsys, "fit", csv, "--method", "linear", "--out", tmp_path / "m.json", "--demos", "1")
     assert code == 0 and "saved" in out
-    _, meta = dm.load_model(str(tmp_path / "m.json"), with_metadata=True)
+    _, meta = dm.load_model_with_metadata(str(tmp_path / "m.json"))
     assert meta["data"].startswith("csv:") and meta["data"].endswith("[1]") and meta["n_demos"] == 1
     (tmp_path / "sub").mkdir()  # --out needs an existing folder (tests/test_data_safety.py)
     code, _, _ = run(capsys, "fit", data3, "--method", "linear", "--out", tmp_path / "sub" / "m3.json")

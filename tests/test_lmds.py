@@ -425,7 +425,7 @@ def test_hand_built_seds_base_and_model_file(tmp_path, angle):
     assert meta["method"] == "lmds" and meta["n_points"] == model.gp.n_points
     path = tmp_path / "lmds.json"
     model.save(path, metadata=meta)
-    loaded, meta2 = dsmotion.load_model(path, with_metadata=True)
+    loaded, meta2 = dsmotion.load_model_with_metadata(path)
     assert meta2["kind"] == "angle"
     X = box_points(angle, 100)
     np.testing.assert_array_equal(loaded.velocity_batch(X), model.velocity_batch(X))

@@ -457,7 +457,7 @@ def test_save_load_round_trip_is_bit_identical(tmp_path):
     for i, m in enumerate(models):
         path = tmp_path / f"m{i}.json"
         m.save(path, metadata={"i": i, "note": "round trip"})
-        back, meta = core.load_model(path, with_metadata=True)
+        back, meta = core.load_model_with_metadata(path)
         assert type(back) is type(m) and meta == {"i": i, "note": "round trip"}
         Q = X[:, : m.dim]
         assert np.array_equal(back.velocity_batch(Q), m.velocity_batch(Q))

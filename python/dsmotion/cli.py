@@ -193,11 +193,11 @@ def load_data(spec: str, dt: float | None = None, demos: Sequence[int] | None = 
 
 
 def _load_model(path: str) -> tuple[Any, dict[str, Any]]:
-    from dsmotion.core import load_model
+    from dsmotion.core import load_model_with_metadata
 
     if not isinstance(path, str) or not path:
         raise InvalidInputError("MODEL must be the path of a model file")
-    model, meta = load_model(path, with_metadata=True)
+    model, meta = load_model_with_metadata(path)
     return model, dict(meta or {})
 
 
