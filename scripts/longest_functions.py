@@ -58,10 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     rows.sort(reverse=True)
     sizes.sort(reverse=True)
     print(f"{'lines':>6}  function")
-    for n, where, name in rows[:args.n]:
+    for n, where, name in rows[: args.n]:
         print(f"{n:6d}  {name}  ({where})")
     print(f"\n{'lines':>6}  file")
-    for n, name in sizes[:min(args.n, 10)]:
+    for n, name in sizes[: min(args.n, 10)]:
         print(f"{n:6d}  {name}")
     bad = [r for r in rows if args.max is not None and r[0] > args.max]
     bad_files = [s for s in sizes if args.max_file is not None and s[0] > args.max_file]

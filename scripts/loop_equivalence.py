@@ -42,8 +42,13 @@ TIMING_COUNTS = ("n_ticks", "late_commands", "dropped_commands", "delayed_ticks"
 
 def load_reference(commit: str, where: Path):
     """The loop module of ``commit`` imported as ``_dsmotion_loop_ref``."""
-    src = subprocess.run(["git", "show", f"{commit}:python/dsmotion/robot/loop.py"], cwd=REPO,
-                         check=True, capture_output=True, text=True).stdout
+    src = subprocess.run(
+        ["git", "show", f"{commit}:python/dsmotion/robot/loop.py"],
+        cwd=REPO,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     path = where / "_dsmotion_loop_ref.py"
     path.write_text(src, encoding="utf-8")
     spec = importlib.util.spec_from_file_location("_dsmotion_loop_ref", path)
@@ -122,8 +127,13 @@ def _seds(goal, offset):
 
     a1 = np.array([[-2.0, 1.0, 0.0], [-1.0, -2.0, 0.0], [0.0, 0.0, -2.0]])
     a2 = np.array([[-1.5, 0.0, 0.5], [0.0, -1.5, 0.0], [-0.5, 0.0, -1.5]])
-    return dsmotion.SEDSModel(np.array([0.5, 0.5]), np.vstack([goal + offset, goal + 0.5 * offset]),
-                              np.stack([0.01 * np.eye(3), 0.01 * np.eye(3)]), np.stack([a1, a2]), goal)
+    return dsmotion.SEDSModel(
+        np.array([0.5, 0.5]),
+        np.vstack([goal + offset, goal + 0.5 * offset]),
+        np.stack([0.01 * np.eye(3), 0.01 * np.eye(3)]),
+        np.stack([a1, a2]),
+        goal,
+    )
 
 
 def scenarios(env):
@@ -134,11 +144,15 @@ def scenarios(env):
     from dsmotion.robot.panda import Q_HOME, build_panda
 
     x0 = env["x0"]
-    lin = lambda g, gain=2.0: dsmotion.LinearDS(-gain * np.eye(3), g)  # noqa: E731
+    lin = lambda g, gain=2.0: dsmotion.LinearDS(-gain * np.eye(3), g)
     d1 = x0 + np.array([0.1, 0.3, -0.1])
     fast = x0 + np.array([0.1, 0.25, -0.15])
-    opened = {"soft_start": False, "workspace_lo": (-2.0, -2.0, -2.0),
-              "workspace_hi": (2.0, 2.0, 2.0), "reach": 3.0}
+    opened = {
+        "soft_start": False,
+        "workspace_lo": (-2.0, -2.0, -2.0),
+        "workspace_hi": (2.0, 2.0, 2.0),
+        "reach": 3.0,
+    }
     q_max = PANDA_LIMITS.q_max.copy()
     q_max[0] = Q_HOME[0] + 0.15
     narrow = build_panda(limits=PandaLimits(q_max=q_max))
@@ -149,63 +163,171 @@ def scenarios(env):
 
     seds = _seds(x0 + np.array([0.1, 0.25, -0.1]), np.array([0.0, -0.1, 0.05]))
     F = dict
-    yield "goal_soft_start", dict(model=lin(x0 + np.array([0.12, 0.2, -0.12])), duration=4.0)
-    yield "torque_mode", dict(model=lin(x0 + np.array([0.12, 0.2, -0.12])), duration=3.0,
-                              panda=env["torque"])
-    yield "torque_no_ff", dict(model=lin(d1), cfg={"inertia_feedforward": False, "soft_start": False},
-                               duration=1.5, panda=env["torque"])
-    yield "seds_soft_start", dict(model=seds, duration=2.0)
-    yield "speed_modulation", dict(model=seds, cfg={"speed": 0.08, "soft_start": False}, duration=2.0)
-    yield "drops_robot_side", dict(model=lin(fast, 6.0), cfg={"soft_start": False},
-                                   faults=F(drop_rate=0.1, seed=4), duration=3.0)
-    yield "drops_pc_side", dict(model=lin(fast, 6.0), cfg={"soft_start": False, "limiter_side": "pc"},
-                                faults=F(drop_rate=0.1, seed=4), duration=3.0)
-    yield "pc_side_no_losses", dict(model=lin(fast, 6.0), cfg={"limiter_side": "pc",
-                                    "lowpass_cutoff": None}, duration=1.5)
-    yield "no_rate_limit", dict(model=lin(d1), cfg={"rate_limit": False, "soft_start": False},
-                                duration=1.0)
-    yield "pc_no_rate_limit", dict(model=lin(d1), cfg={"rate_limit": False, "limiter_side": "pc"},
-                                   duration=1.0)
-    yield "reflex_robot_side", dict(model=lin(d1), cfg={"reflex_check": True, "lowpass_cutoff": None},
-                                    faults=F(drop_rate=0.2, seed=1), duration=1.5)
-    yield "delays_ccv", dict(model=lin(x0 + np.array([0.1, 0.1, 0.0])),
-                             faults=F(delay_rate=0.9, delay=0.002, seed=0), duration=2.0)
-    yield "short_delays_noise", dict(model=lin(x0 + np.array([0.05, 0.1, -0.05])),
-                                     cfg={"stop_at_goal": False, "flush_every": 100},
-                                     faults=F(delay_rate=0.3, delay=0.0005, sensor_noise_q=1e-3,
-                                              sensor_noise_qd=1e-2, drop_rate=0.05, seed=5),
-                                     duration=4.5)
-    yield "nan_python", dict(model=_RaiseAt(d1, 600, nan=True), cfg={"soft_start": False})
-    yield "model_error", dict(model=_RaiseAt(d1, 800))
-    yield "core_overflow", dict(model=_CoreOverflowAfter(d1, 700))
-    yield "command_too_large", dict(model=dsmotion.LinearDS(np.diag([-1e308] * 3),
-                                                            [0.45, 0.15, 0.35]), duration=1.0)
-    yield "max_model_speed", dict(model=lin(x0 + np.array([0.0, 0.1, 0.0]), 50.0),
-                                  cfg={"soft_start": False, "max_model_speed": 2.0}, duration=1.0)
-    yield "workspace_floor", dict(model=lin([0.45, 0.15, -0.5]))
-    yield "workspace_side", dict(model=lin([0.3, 2.0, 0.45], 4.0),
-                                 cfg={"soft_start": False, "workspace_hi": (0.95, 0.3, 1.2)})
-    yield "reach_sphere", dict(model=lin([2.0, 0.0, 0.45], 4.0), cfg={"soft_start": False, "reach": 0.7})
-    yield "joint_limit", dict(model=lin(x0 + np.array([0.0, 0.35, 0.0]), 3.0), panda=narrow,
-                              cfg={"soft_start": False, "limit_gain": 0.0})
-    yield "collision_floor", dict(model=lin([x0[0], x0[1], -0.2]), cfg=opened, duration=4.0)
-    yield "collision_during_ramp", dict(model=lin([x0[0], x0[1], -0.5], 4.0), cfg=opened,
-                                        duration=0.823)  # the contact comes at tick 863
-    yield "self_contact", dict(model=lin([0.4, 0.0, 0.4], 1.0), cfg={"soft_start": False},
-                               q0=np.array([-0.283, 1.015, -1.534, -2.871, -0.544, 0.761, -2.33]),
-                               duration=1.0)
-    yield "duration_no_keep", dict(model=lin(d1), cfg={"stop_at_goal": False, "keep_in_memory": False},
-                                   duration=1.2)
-    yield "ik_failure", dict(model=lin(d1), hook="ik:900")
+    yield "goal_soft_start", {"model": lin(x0 + np.array([0.12, 0.2, -0.12])), "duration": 4.0}
+    yield (
+        "torque_mode",
+        {"model": lin(x0 + np.array([0.12, 0.2, -0.12])), "duration": 3.0, "panda": env["torque"]},
+    )
+    yield (
+        "torque_no_ff",
+        {
+            "model": lin(d1),
+            "cfg": {"inertia_feedforward": False, "soft_start": False},
+            "duration": 1.5,
+            "panda": env["torque"],
+        },
+    )
+    yield "seds_soft_start", {"model": seds, "duration": 2.0}
+    yield (
+        "speed_modulation",
+        {"model": seds, "cfg": {"speed": 0.08, "soft_start": False}, "duration": 2.0},
+    )
+    yield (
+        "drops_robot_side",
+        {
+            "model": lin(fast, 6.0),
+            "cfg": {"soft_start": False},
+            "faults": F(drop_rate=0.1, seed=4),
+            "duration": 3.0,
+        },
+    )
+    yield (
+        "drops_pc_side",
+        {
+            "model": lin(fast, 6.0),
+            "cfg": {"soft_start": False, "limiter_side": "pc"},
+            "faults": F(drop_rate=0.1, seed=4),
+            "duration": 3.0,
+        },
+    )
+    yield (
+        "pc_side_no_losses",
+        {
+            "model": lin(fast, 6.0),
+            "cfg": {"limiter_side": "pc", "lowpass_cutoff": None},
+            "duration": 1.5,
+        },
+    )
+    yield (
+        "no_rate_limit",
+        {"model": lin(d1), "cfg": {"rate_limit": False, "soft_start": False}, "duration": 1.0},
+    )
+    yield (
+        "pc_no_rate_limit",
+        {"model": lin(d1), "cfg": {"rate_limit": False, "limiter_side": "pc"}, "duration": 1.0},
+    )
+    yield (
+        "reflex_robot_side",
+        {
+            "model": lin(d1),
+            "cfg": {"reflex_check": True, "lowpass_cutoff": None},
+            "faults": F(drop_rate=0.2, seed=1),
+            "duration": 1.5,
+        },
+    )
+    yield (
+        "delays_ccv",
+        {
+            "model": lin(x0 + np.array([0.1, 0.1, 0.0])),
+            "faults": F(delay_rate=0.9, delay=0.002, seed=0),
+            "duration": 2.0,
+        },
+    )
+    yield (
+        "short_delays_noise",
+        {
+            "model": lin(x0 + np.array([0.05, 0.1, -0.05])),
+            "cfg": {"stop_at_goal": False, "flush_every": 100},
+            "faults": F(
+                delay_rate=0.3,
+                delay=0.0005,
+                sensor_noise_q=1e-3,
+                sensor_noise_qd=1e-2,
+                drop_rate=0.05,
+                seed=5,
+            ),
+            "duration": 4.5,
+        },
+    )
+    yield "nan_python", {"model": _RaiseAt(d1, 600, nan=True), "cfg": {"soft_start": False}}
+    yield "model_error", {"model": _RaiseAt(d1, 800)}
+    yield "core_overflow", {"model": _CoreOverflowAfter(d1, 700)}
+    yield (
+        "command_too_large",
+        {"model": dsmotion.LinearDS(np.diag([-1e308] * 3), [0.45, 0.15, 0.35]), "duration": 1.0},
+    )
+    yield (
+        "max_model_speed",
+        {
+            "model": lin(x0 + np.array([0.0, 0.1, 0.0]), 50.0),
+            "cfg": {"soft_start": False, "max_model_speed": 2.0},
+            "duration": 1.0,
+        },
+    )
+    yield "workspace_floor", {"model": lin([0.45, 0.15, -0.5])}
+    yield (
+        "workspace_side",
+        {
+            "model": lin([0.3, 2.0, 0.45], 4.0),
+            "cfg": {"soft_start": False, "workspace_hi": (0.95, 0.3, 1.2)},
+        },
+    )
+    yield (
+        "reach_sphere",
+        {"model": lin([2.0, 0.0, 0.45], 4.0), "cfg": {"soft_start": False, "reach": 0.7}},
+    )
+    yield (
+        "joint_limit",
+        {
+            "model": lin(x0 + np.array([0.0, 0.35, 0.0]), 3.0),
+            "panda": narrow,
+            "cfg": {"soft_start": False, "limit_gain": 0.0},
+        },
+    )
+    yield "collision_floor", {"model": lin([x0[0], x0[1], -0.2]), "cfg": opened, "duration": 4.0}
+    yield (
+        "collision_during_ramp",
+        {"model": lin([x0[0], x0[1], -0.5], 4.0), "cfg": opened, "duration": 0.823},
+    )  # the contact comes at tick 863
+    yield (
+        "self_contact",
+        {
+            "model": lin([0.4, 0.0, 0.4], 1.0),
+            "cfg": {"soft_start": False},
+            "q0": np.array([-0.283, 1.015, -1.534, -2.871, -0.544, 0.761, -2.33]),
+            "duration": 1.0,
+        },
+    )
+    yield (
+        "duration_no_keep",
+        {
+            "model": lin(d1),
+            "cfg": {"stop_at_goal": False, "keep_in_memory": False},
+            "duration": 1.2,
+        },
+    )
+    yield "ik_failure", {"model": lin(d1), "hook": "ik:900"}
     for at, keep in ((20, True), (250, True), (250, False)):
-        yield f"physics_failure_{at}_{keep}", dict(model=lin(d1), cfg={"soft_start": False,
-                                                   "keep_in_memory": keep}, hook=f"physics:{at}")
-    yield "abort_in_ramp", dict(model=lin(d1), hook="limiter:500", duration=2.0)
-    yield "step_api_model_error", dict(model=_RaiseAt(d1, 300), mode="steps", duration=2.0)
-    yield "step_api_finish_early", dict(model=lin(x0 + 0.05), mode="steps:120", duration=1.0)
-    yield "teacher_reference", dict(reference=ref, goal=x0 + v, duration=1.0,
-                                    cfg={"soft_start": False, "stop_at_goal": False,
-                                         "max_cartesian_speed": 1.5})
+        yield (
+            f"physics_failure_{at}_{keep}",
+            {
+                "model": lin(d1),
+                "cfg": {"soft_start": False, "keep_in_memory": keep},
+                "hook": f"physics:{at}",
+            },
+        )
+    yield "abort_in_ramp", {"model": lin(d1), "hook": "limiter:500", "duration": 2.0}
+    yield "step_api_model_error", {"model": _RaiseAt(d1, 300), "mode": "steps", "duration": 2.0}
+    yield "step_api_finish_early", {"model": lin(x0 + 0.05), "mode": "steps:120", "duration": 1.0}
+    yield (
+        "teacher_reference",
+        {
+            "reference": ref,
+            "goal": x0 + v,
+            "duration": 1.0,
+            "cfg": {"soft_start": False, "stop_at_goal": False, "max_cartesian_speed": 1.5},
+        },
+    )
 
 
 def run_one(mod, env, name, spec, out: Path):
@@ -219,8 +341,9 @@ def run_one(mod, env, name, spec, out: Path):
     if "faults" in spec:
         faults = mod.FaultConfig(**spec["faults"])
     if "reference" in spec:
-        loop = mod.ControlLoop(panda, config=cfg, faults=faults, reference=spec["reference"],
-                               goal=spec["goal"])
+        loop = mod.ControlLoop(
+            panda, config=cfg, faults=faults, reference=spec["reference"], goal=spec["goal"]
+        )
     else:
         loop = mod.ControlLoop(panda, spec["model"], cfg, faults)
     hook = spec.get("hook", "")
@@ -250,7 +373,7 @@ def run_one(mod, env, name, spec, out: Path):
             res = loop.finish()
         else:
             res = loop.run(spec.get("duration", 3.0), q0=spec.get("q0"))
-    except Exception as e:  # noqa: BLE001 - SafetyStop of the abort scenario
+    except Exception as e:
         res = getattr(e, "result", None)
         if res is None:
             raise
@@ -268,7 +391,7 @@ def _header(path: Path) -> bytes:
     """The magic and the JSON header of a recording, its own path replaced by a placeholder."""
     raw = path.read_bytes()
     hl = int.from_bytes(raw[8:12], "little")
-    return raw[:8] + raw[12:12 + hl].replace(str(path).encode(), b"<record>")
+    return raw[:8] + raw[12 : 12 + hl].replace(str(path).encode(), b"<record>")
 
 
 def compare(name, a, b) -> list[str]:
@@ -283,8 +406,9 @@ def compare(name, a, b) -> list[str]:
             if json.dumps(sa[k], default=str) != json.dumps(sb.get(k), default=str):
                 diffs.append(f"{name}: result field {k!r}: {sa[k]!r} != {sb.get(k)!r}")
     keep = np.array([c not in TIMED for c in COLUMNS])
-    if (ma is None) != (mb is None) or (ma is not None and not np.array_equal(ma[:, keep],
-                                                                              mb[:, keep])):
+    if (ma is None) != (mb is None) or (
+        ma is not None and not np.array_equal(ma[:, keep], mb[:, keep])
+    ):
         diffs.append(f"{name}: the in-memory recordings differ")
     ra, rb = load_recording(pa), load_recording(pb)
     if ra.data.shape != rb.data.shape or not np.array_equal(ra.data[:, keep], rb.data[:, keep]):
@@ -313,8 +437,12 @@ def main(argv=None) -> int:
         old = load_reference(args.ref, Path(tmp))
         panda = build_panda()
         kin = PandaKinematics(panda)
-        env = {"panda": panda, "torque": build_panda(actuation="torque"), "kin": kin,
-               "x0": kin.fk(Q_HOME)[0]}
+        env = {
+            "panda": panda,
+            "torque": build_panda(actuation="torque"),
+            "kin": kin,
+            "x0": kin.fk(Q_HOME)[0],
+        }
         failures, n = [], 0
         for name, spec in scenarios(env):
             if args.only and args.only not in name:
@@ -330,8 +458,11 @@ def main(argv=None) -> int:
             diffs = compare(name, *outs)
             n += 1
             status = "ok" if not diffs else "DIFFERENT"
-            print(f"{name:28s} {outs[1][0]['stop_reason']:36s} {outs[1][0]['n_ticks']:6d} ticks  "
-                  f"{status}", flush=True)
+            print(
+                f"{name:28s} {outs[1][0]['stop_reason']:36s} {outs[1][0]['n_ticks']:6d} ticks  "
+                f"{status}",
+                flush=True,
+            )
             failures += diffs
     for d in failures:
         print(d)

@@ -21,13 +21,13 @@ import numpy as np
 from dsmotion.errors import InvalidParameterError
 
 __all__ = [
+    "OPTION_GROUPS",
     "ClockConfig",
     "ControllerConfig",
     "FaultConfig",
     "FrankaConfig",
     "IKConfig",
     "LoopConfig",
-    "OPTION_GROUPS",
     "RecordingConfig",
     "SafetyConfig",
     "TerminationConfig",
@@ -42,14 +42,18 @@ def _positive(obj: Any, *names: str) -> None:
     for name in names:
         v = getattr(obj, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need a positive finite number)")
+            raise InvalidParameterError(
+                f"invalid parameter `{name}`: {v!r} (need a positive finite number)"
+            )
 
 
 def _non_negative(obj: Any, *names: str) -> None:
     for name in names:
         v = getattr(obj, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need a finite number >= 0)")
+            raise InvalidParameterError(
+                f"invalid parameter `{name}`: {v!r} (need a finite number >= 0)"
+            )
 
 
 def _point(obj: Any, name: str) -> np.ndarray:
@@ -98,12 +102,16 @@ class FaultConfig:
         for name in ("drop_rate", "delay_rate"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
-                raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (need 0 <= {name} < 1)")
+                raise InvalidParameterError(
+                    f"invalid parameter `{name}`: {v!r} (need 0 <= {name} < 1)"
+                )
         _non_negative(self, "delay", "sensor_noise_q", "sensor_noise_qd")
 
     @property
     def active(self) -> bool:
-        return bool(self.drop_rate or self.delay_rate or self.sensor_noise_q or self.sensor_noise_qd)
+        return bool(
+            self.drop_rate or self.delay_rate or self.sensor_noise_q or self.sensor_noise_qd
+        )
 
 
 @dataclass(frozen=True)
@@ -141,18 +149,25 @@ class ControllerConfig:
             _positive(self, "brake_radius")
         v = self.max_model_speed
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 1e100):
-            raise InvalidParameterError(f"invalid parameter `max_model_speed`: {v!r} "
-                                        "(need 0 < max_model_speed <= 1e100 m/s)")
-        if self.speed is not None and not (_is_number(self.speed) and math.isfinite(self.speed)
-                                           and self.speed > 0):
-            raise InvalidParameterError(f"invalid parameter `speed`: {self.speed!r} (need a positive speed in m/s)")
+            raise InvalidParameterError(
+                f"invalid parameter `max_model_speed`: {v!r} "
+                "(need 0 < max_model_speed <= 1e100 m/s)"
+            )
+        if self.speed is not None and not (
+            _is_number(self.speed) and math.isfinite(self.speed) and self.speed > 0
+        ):
+            raise InvalidParameterError(
+                f"invalid parameter `speed`: {self.speed!r} (need a positive speed in m/s)"
+            )
         p = self.soft_start_params
         try:
             t = tuple(p)
         except TypeError:
             t = ()
         if len(t) != 3 or not all(_is_number(v) and math.isfinite(v) and v > 0 for v in t):
-            raise InvalidParameterError(f"invalid parameter `soft_start_params`: {p!r} (need positive (m, k, t0))")
+            raise InvalidParameterError(
+                f"invalid parameter `soft_start_params`: {p!r} (need positive (m, k, t0))"
+            )
         object.__setattr__(self, "soft_start_params", t)
 
 
@@ -204,9 +219,14 @@ class FrankaConfig:
 
     def __post_init__(self) -> None:
         if self.limiter_side not in ("robot", "pc"):
-            raise InvalidParameterError(f"invalid parameter `limiter_side`: {self.limiter_side!r} (expected 'robot' or 'pc')")
+            raise InvalidParameterError(
+                f"invalid parameter `limiter_side`: {self.limiter_side!r} "
+                "(expected 'robot' or 'pc')"
+            )
         if not (_is_number(self.limit_scale) and 0 < self.limit_scale <= 1):
-            raise InvalidParameterError(f"invalid parameter `limit_scale`: {self.limit_scale!r} (need 0 < limit_scale <= 1)")
+            raise InvalidParameterError(
+                f"invalid parameter `limit_scale`: {self.limit_scale!r} (need 0 < limit_scale <= 1)"
+            )
         lp = self.lowpass_cutoff
         if lp is not None and not (_is_number(lp) and math.isfinite(lp) and lp > 0):
             raise InvalidParameterError(f"invalid parameter `lowpass_cutoff`: {lp!r}")
@@ -221,7 +241,7 @@ class FrankaConfig:
 
     @property
     def reflex(self) -> bool:
-        """``reflex_check`` resolved: on by default where the limiter cannot guarantee the limits."""
+        """``reflex_check`` resolved: by default on where the limiter cannot guarantee the limits."""
         if self.reflex_check is not None:
             return bool(self.reflex_check)
         return not self.robot_side or not self.rate_limit
@@ -274,12 +294,16 @@ class SafetyConfig:
         except InvalidParameterError:
             lo = hi = np.zeros(0)
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
-            raise InvalidParameterError("invalid parameter `workspace_lo`/`workspace_hi`: need 3 values each with lo < hi")
+            raise InvalidParameterError(
+                "invalid parameter `workspace_lo`/`workspace_hi`: need 3 values each with lo < hi"
+            )
         _point(self, "reach_center")
         if not (2 * self.stop_margin < float(np.min(hi - lo)) and self.stop_margin < self.reach):
-            raise InvalidParameterError(f"invalid parameter `stop_margin`: {self.stop_margin!r} "
-                                        "(need 2·stop_margin below the workspace box's smallest "
-                                        "side and stop_margin < reach)")
+            raise InvalidParameterError(
+                f"invalid parameter `stop_margin`: {self.stop_margin!r} "
+                "(need 2·stop_margin below the workspace box's smallest "
+                "side and stop_margin < reach)"
+            )
 
 
 @dataclass(frozen=True)
@@ -342,10 +366,15 @@ class ClockConfig:
         _non_negative(self, "spin", "rt_min_sleep")
         p = self.rt_priority
         if p is not None and not (isinstance(p, int) and not isinstance(p, bool) and 1 <= p <= 99):
-            raise InvalidParameterError(f"invalid parameter `rt_priority`: {p!r} (need an int in 1..99)")
-        if self.cpu is not None and not (isinstance(self.cpu, int) and not isinstance(self.cpu, bool)
-                                         and self.cpu >= 0):
-            raise InvalidParameterError(f"invalid parameter `cpu`: {self.cpu!r} (need a CPU index >= 0)")
+            raise InvalidParameterError(
+                f"invalid parameter `rt_priority`: {p!r} (need an int in 1..99)"
+            )
+        if self.cpu is not None and not (
+            isinstance(self.cpu, int) and not isinstance(self.cpu, bool) and self.cpu >= 0
+        ):
+            raise InvalidParameterError(
+                f"invalid parameter `cpu`: {self.cpu!r} (need a CPU index >= 0)"
+            )
 
 
 @dataclass(frozen=True)
@@ -369,25 +398,62 @@ class RecordingConfig:
     def __post_init__(self) -> None:
         f = self.flush_every
         if not (isinstance(f, int) and not isinstance(f, bool) and f >= 1):
-            raise InvalidParameterError(f"invalid parameter `flush_every`: {f!r} (need an int >= 1)")
+            raise InvalidParameterError(
+                f"invalid parameter `flush_every`: {f!r} (need an int >= 1)"
+            )
 
 
 _GROUPS: tuple[tuple[str, type], ...] = (
-    ("controller", ControllerConfig), ("ik", IKConfig), ("franka", FrankaConfig),
-    ("safety", SafetyConfig), ("termination", TerminationConfig), ("clock", ClockConfig),
+    ("controller", ControllerConfig),
+    ("ik", IKConfig),
+    ("franka", FrankaConfig),
+    ("safety", SafetyConfig),
+    ("termination", TerminationConfig),
+    ("clock", ClockConfig),
     ("recording", RecordingConfig),
 )
 #: The group of every flat option: ``OPTION_GROUPS["soft_start"] == "controller"``.
 OPTION_GROUPS: dict[str, str] = {f.name: g for g, cls in _GROUPS for f in fields(cls)}
 #: The flat options in the order of :meth:`LoopConfig.to_dict` (that of the recordings' headers).
 _FLAT_ORDER = (
-    "soft_start", "soft_start_params", "speed", "brake_radius", "max_cartesian_speed",
-    "lowpass_cutoff", "rate_limit", "limiter_side", "limit_scale", "damping", "orientation_gain",
-    "posture_gain", "limit_margin", "limit_gain", "workspace_lo", "workspace_hi", "reach_center",
-    "reach", "joint_margin", "goal_tolerance", "stop_at_goal", "settle_time", "budget",
-    "max_consecutive_misses", "spin", "rt_min_sleep", "reflex_check", "record", "flush_every",
-    "keep_in_memory", "raise_on_stop", "max_stop_time", "rt_priority", "cpu", "collision_stop",
-    "max_model_speed", "inertia_feedforward", "stop_margin",
+    "soft_start",
+    "soft_start_params",
+    "speed",
+    "brake_radius",
+    "max_cartesian_speed",
+    "lowpass_cutoff",
+    "rate_limit",
+    "limiter_side",
+    "limit_scale",
+    "damping",
+    "orientation_gain",
+    "posture_gain",
+    "limit_margin",
+    "limit_gain",
+    "workspace_lo",
+    "workspace_hi",
+    "reach_center",
+    "reach",
+    "joint_margin",
+    "goal_tolerance",
+    "stop_at_goal",
+    "settle_time",
+    "budget",
+    "max_consecutive_misses",
+    "spin",
+    "rt_min_sleep",
+    "reflex_check",
+    "record",
+    "flush_every",
+    "keep_in_memory",
+    "raise_on_stop",
+    "max_stop_time",
+    "rt_priority",
+    "cpu",
+    "collision_stop",
+    "max_model_speed",
+    "inertia_feedforward",
+    "stop_margin",
 )
 assert sorted(_FLAT_ORDER) == sorted(OPTION_GROUPS)
 
@@ -429,26 +495,45 @@ class LoopConfig:
     clock: ClockConfig
     recording: RecordingConfig
 
-    def __init__(self, *, controller: ControllerConfig | None = None, ik: IKConfig | None = None,
-                 franka: FrankaConfig | None = None, safety: SafetyConfig | None = None,
-                 termination: TerminationConfig | None = None, clock: ClockConfig | None = None,
-                 recording: RecordingConfig | None = None, **options: Any) -> None:
-        given = {"controller": controller, "ik": ik, "franka": franka, "safety": safety,
-                 "termination": termination, "clock": clock, "recording": recording}
+    def __init__(
+        self,
+        *,
+        controller: ControllerConfig | None = None,
+        ik: IKConfig | None = None,
+        franka: FrankaConfig | None = None,
+        safety: SafetyConfig | None = None,
+        termination: TerminationConfig | None = None,
+        clock: ClockConfig | None = None,
+        recording: RecordingConfig | None = None,
+        **options: Any,
+    ) -> None:
+        given = {
+            "controller": controller,
+            "ik": ik,
+            "franka": franka,
+            "safety": safety,
+            "termination": termination,
+            "clock": clock,
+            "recording": recording,
+        }
         per_group: dict[str, dict[str, Any]] = {g: {} for g, _ in _GROUPS}
         for name, value in options.items():
             group = OPTION_GROUPS.get(name)
             if group is None:
-                raise InvalidParameterError(f"invalid parameter `{name}`: not an option of "
-                                            f"LoopConfig (options: {', '.join(_FLAT_ORDER)})")
+                raise InvalidParameterError(
+                    f"invalid parameter `{name}`: not an option of "
+                    f"LoopConfig (options: {', '.join(_FLAT_ORDER)})"
+                )
             per_group[group][name] = value
         for group, cls in _GROUPS:
             base = given[group]
             if base is None:
                 value = cls(**per_group[group])
             elif not isinstance(base, cls):
-                raise InvalidParameterError(f"invalid parameter `{group}`: expected a "
-                                            f"{cls.__name__}, got {type(base).__name__}")
+                raise InvalidParameterError(
+                    f"invalid parameter `{group}`: expected a "
+                    f"{cls.__name__}, got {type(base).__name__}"
+                )
             else:
                 value = replace(base, **per_group[group]) if per_group[group] else base
             object.__setattr__(self, group, value)

@@ -19,13 +19,15 @@ lookups in the hot path); its parts are made by the ``make_*`` functions below.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from dsmotion.errors import InvalidInputError, InvalidParameterError
 from dsmotion.robot.kinematics import PandaKinematics
 from dsmotion.robot.limits import PandaLimits
+
 from .config import ControllerConfig, LoopConfig, SafetyConfig
 from .recording import RowViews
 from .stop import StopControl
@@ -33,7 +35,9 @@ from .stop import StopControl
 try:
     import pinocchio as pin
 except ImportError as _e:  # pragma: no cover
-    raise ImportError("dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'") from _e
+    raise ImportError(
+        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
+    ) from _e
 
 __all__ = ["Reference", "make_controller", "make_stop_predictor", "prepare_model", "soft_start"]
 
@@ -50,34 +54,49 @@ class Reference:
         self.dim = 3
 
 
-def prepare_model(model: Any, reference: Callable | None, goal: Any,
-                  c: ControllerConfig) -> tuple[Any, np.ndarray]:
+def prepare_model(
+    model: Any, reference: Callable | None, goal: Any, c: ControllerConfig
+) -> tuple[Any, np.ndarray]:
     """The velocity source of a loop and its goal, checked: a 3-D model (wrapped in
     :class:`dsmotion.SpeedModulatedDS` with ``c.speed``) or a :class:`Reference`."""
     if (model is None) == (reference is None):
-        raise InvalidParameterError("invalid parameter `model`: give exactly one of `model` and `reference`")
+        raise InvalidParameterError(
+            "invalid parameter `model`: give exactly one of `model` and `reference`"
+        )
     if reference is not None:
         if goal is None:
             raise InvalidParameterError("invalid parameter `goal`: required with `reference`")
         model = Reference(reference, goal)
     else:
         if not (hasattr(model, "velocity_into") or hasattr(model, "velocity")):
-            raise InvalidParameterError(f"invalid parameter `model`: {type(model).__name__} has no velocity(x)")
+            raise InvalidParameterError(
+                f"invalid parameter `model`: {type(model).__name__} has no velocity(x)"
+            )
         dim = getattr(model, "dim", 3)
         if dim != 3:
-            raise InvalidParameterError(f"invalid parameter `model`: the loop needs a 3-D model of the TCP position, got dim = {dim}")
+            raise InvalidParameterError(
+                f"invalid parameter `model`: the loop needs a 3-D model of the TCP position, "
+                f"got dim = {dim}"
+            )
         if c.speed is not None:
             import dsmotion
 
             if not isinstance(model, dsmotion.DynamicalSystem):
-                raise InvalidParameterError("invalid parameter `speed`: speed modulation needs a core model (dsmotion.DynamicalSystem)")
-            model = dsmotion.SpeedModulatedDS(model, float(c.speed), brake_radius=float(c.brake_radius))
+                raise InvalidParameterError(
+                    "invalid parameter `speed`: speed modulation needs a core model "
+                    "(dsmotion.DynamicalSystem)"
+                )
+            model = dsmotion.SpeedModulatedDS(
+                model, float(c.speed), brake_radius=float(c.brake_radius)
+            )
     g = goal if goal is not None else getattr(model, "goal", None)
     if g is None:
         raise InvalidParameterError("invalid parameter `goal`: the model has no goal; pass one")
     g = np.asarray(g, dtype=np.float64).reshape(-1)
     if g.shape != (3,) or not np.all(np.isfinite(g)):
-        raise InvalidParameterError(f"invalid parameter `goal`: need 3 finite numbers, got {goal!r}")
+        raise InvalidParameterError(
+            f"invalid parameter `goal`: need 3 finite numbers, got {goal!r}"
+        )
     return model, g
 
 
@@ -86,8 +105,9 @@ def soft_start(t: float, m: float, k: float, t0: float) -> float:
     return m / (1.0 + math.exp(k * (t0 - t)))
 
 
-def make_stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
-                        c: SafetyConfig) -> Callable[..., str]:
+def make_stop_predictor(
+    kin: PandaKinematics, cmd_lim: PandaLimits, dt: float, c: SafetyConfig
+) -> Callable[..., str]:
     r"""Where the TCP would come to rest if the ramp to zero began now.
 
     The ramp scales the executed joint velocity v by a scalar s: 1 → 0 whose rate is at most
@@ -127,8 +147,15 @@ def make_stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
         d0, d1, d2 = x0 - prev[0], x1 - prev[1], x2 - prev[2]
         prev[0], prev[1], prev[2] = x0, x1, x2
         r0, r1, r2 = x0 - rc0, x1 - rc1, x2 - rc2
-        room = min(x0 - lo0, hi0 - x0, x1 - lo1, hi1 - x1, x2 - lo2, hi2 - x2,
-                   reach_m - sqrt(r0 * r0 + r1 * r1 + r2 * r2))
+        room = min(
+            x0 - lo0,
+            hi0 - x0,
+            x1 - lo1,
+            hi1 - x1,
+            x2 - lo2,
+            hi2 - x2,
+            reach_m - sqrt(r0 * r0 + r1 * r1 + r2 * r2),
+        )
         if room > gate_k * sqrt(d0 * d0 + d1 * d1 + d2 * d2) * inv_dt + gate_c:  # False on NaN
             return ""
         np_mul(v, inv_a, tmp)
@@ -145,9 +172,11 @@ def make_stop_predictor(kin: PandaKinematics, cmd_lim: PandaLimits, dt: float,
             where = "beyond the reach sphere"
         else:
             where = "outside the workspace box"
-        return (f"the TCP would stop at {[round(p0, 4), round(p1, 4), round(p2, 4)]} {where} "
-                f"(less than stop_margin = {mg} m inside; ramp of {lam:.3f} s from the current "
-                "speed)")
+        return (
+            f"the TCP would stop at {[round(p0, 4), round(p1, 4), round(p2, 4)]} {where} "
+            f"(less than stop_margin = {mg} m inside; ramp of {lam:.3f} s from the current "
+            "speed)"
+        )
 
     return stop_exit
 
@@ -179,8 +208,13 @@ def _model_fault(stop: StopControl, is_core: bool, dt: float) -> Callable[..., N
     def fault(exc: BaseException, k: int, x: np.ndarray) -> None:
         stop.state.exception = exc
         reason = "nan_command" if is_core and isinstance(exc, InvalidInputError) else "model_error"
-        stop.trigger(reason, f"{type(exc).__name__} from the model at t = {k * dt:.3f} s, "
-                             f"x = {np.round(x, 4).tolist()}: {exc}", True, k)
+        stop.trigger(
+            reason,
+            f"{type(exc).__name__} from the model at t = {k * dt:.3f} s, "
+            f"x = {np.round(x, 4).tolist()}: {exc}",
+            True,
+            k,
+        )
 
     return fault
 
@@ -195,14 +229,20 @@ def _bad_velocity(stop: StopControl, max_model_speed: float, dt: float) -> Calla
             stop.trigger("nan_command", f"non-finite DS velocity {vals} at t = {t:.3f} s", True, k)
         else:
             speed = math.hypot(*vals)  # overflow-safe norm
-            stop.trigger("command_too_large", f"model speed {speed:.4g} m/s > max_model_speed = "
-                         f"{max_model_speed:g} m/s at t = {t:.3f} s", True, k)
+            stop.trigger(
+                "command_too_large",
+                f"model speed {speed:.4g} m/s > max_model_speed = "
+                f"{max_model_speed:g} m/s at t = {t:.3f} s",
+                True,
+                k,
+            )
 
     return bad
 
 
-def make_ds_command(model: Any, c: ControllerConfig, rows: RowViews, stop: StopControl,
-                    dt: float) -> Callable[[int, float], None]:
+def make_ds_command(
+    model: Any, c: ControllerConfig, rows: RowViews, stop: StopControl, dt: float
+) -> Callable[[int, float], None]:
     """``command(k, t)``: the DS velocity at x into ``rows.v3``, checked, soft-started, capped."""
     is_ref = isinstance(model, Reference)
     ref_fn = model.fn if is_ref else None
@@ -245,8 +285,15 @@ def make_ds_command(model: Any, c: ControllerConfig, rows: RowViews, stop: StopC
     return command
 
 
-def make_checks(c: LoopConfig, goal: np.ndarray, stop_exit: Callable[..., str], rows: RowViews,
-                stop: StopControl, n: int, dt: float) -> Callable[[int, float], None]:
+def make_checks(
+    c: LoopConfig,
+    goal: np.ndarray,
+    stop_exit: Callable[..., str],
+    rows: RowViews,
+    stop: StopControl,
+    n: int,
+    dt: float,
+) -> Callable[[int, float], None]:
     """``check(k, t)``: the command (finite), the workspace (now and where the arm would stop),
     the goal (reached for ``settle_time``) and the duration (tick ``n``)."""
     s, tm = c.safety, c.termination
@@ -264,16 +311,31 @@ def make_checks(c: LoopConfig, goal: np.ndarray, stop_exit: Callable[..., str], 
 
     def check(k: int, t: float) -> None:
         if not isfinite(qd_ik.dot(qd_ik)):
-            trigger("nan_command", f"non-finite command at t = {t:.3f} s (DS velocity {v3.tolist()})", True, k)
+            trigger(
+                "nan_command",
+                f"non-finite command at t = {t:.3f} s (DS velocity {v3.tolist()})",
+                True,
+                k,
+            )
             qd_ik[:] = 0.0
             return
         x0, x1, x2 = x.tolist()
         if not (wlo0 <= x0 <= whi0 and wlo1 <= x1 <= whi1 and wlo2 <= x2 <= whi2):
-            trigger("workspace_limit", f"TCP {[round(x0, 4), round(x1, 4), round(x2, 4)]} left the workspace box", True, k)
+            trigger(
+                "workspace_limit",
+                f"TCP {[round(x0, 4), round(x1, 4), round(x2, 4)]} left the workspace box",
+                True,
+                k,
+            )
         else:
             r0, r1, r2 = x0 - rc0, x1 - rc1, x2 - rc2
             if r0 * r0 + r1 * r1 + r2 * r2 > reach2:
-                trigger("workspace_limit", f"TCP {[round(x0, 4), round(x1, 4), round(x2, 4)]} beyond the reach sphere", True, k)
+                trigger(
+                    "workspace_limit",
+                    f"TCP {[round(x0, 4), round(x1, 4), round(x2, 4)]} beyond the reach sphere",
+                    True,
+                    k,
+                )
             else:  # where would the ramp to zero end if it began now?
                 why = stop_exit(q_des, qd_cmd, x0, x1, x2)
                 if why:
@@ -282,7 +344,12 @@ def make_checks(c: LoopConfig, goal: np.ndarray, stop_exit: Callable[..., str], 
         if g0 * g0 + g1 * g1 + g2 * g2 <= tol2:
             settle[0] += 1
             if stop_at_goal and settle[0] >= n_settle:
-                trigger("goal_reached", f"within {tm.goal_tolerance} m of the goal for {tm.settle_time} s", False, k)
+                trigger(
+                    "goal_reached",
+                    f"within {tm.goal_tolerance} m of the goal for {tm.settle_time} s",
+                    False,
+                    k,
+                )
         elif settle[0]:
             settle[0] = 0
         if k >= n:
@@ -291,8 +358,9 @@ def make_checks(c: LoopConfig, goal: np.ndarray, stop_exit: Callable[..., str], 
     return check
 
 
-def make_pc_smoothing(lp_step: Callable | None, lim_step: Callable | None, rows: RowViews,
-                      out: np.ndarray) -> Callable[[], None]:
+def make_pc_smoothing(
+    lp_step: Callable | None, lim_step: Callable | None, rows: RowViews, out: np.ndarray
+) -> Callable[[], None]:
     """``smooth()``: the PC-side low-pass filter and rate limiter, ``qd_ik`` → ``qd_lp`` → ``out``
     (``lim_step`` None: no limiter)."""
     qd_ik, qd_lp = rows.qd_ik, rows.qd_lp
@@ -310,10 +378,15 @@ def make_pc_smoothing(lp_step: Callable | None, lim_step: Callable | None, rows:
     return smooth
 
 
-def make_controller(observe: Callable[[], Any], command: Callable[[int, float], None],
-                    ik: Any, check: Callable[[int, float], None],
-                    smooth: Callable[[], None] | None, rows: RowViews,
-                    stop: StopControl) -> Callable[[int, float], None]:
+def make_controller(
+    observe: Callable[[], Any],
+    command: Callable[[int, float], None],
+    ik: Any,
+    check: Callable[[int, float], None],
+    smooth: Callable[[], None] | None,
+    rows: RowViews,
+    stop: StopControl,
+) -> Callable[[int, float], None]:
     """The PC-side step ``control(k, t)``: kinematics always; while not stopping the DS command,
     the IK (orientation hold + damped least squares with the null-space terms), the checks and
     the PC-side smoothing (``smooth``, ``limiter_side="pc"``); while stopping a zero command."""

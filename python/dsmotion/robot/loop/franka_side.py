@@ -24,8 +24,9 @@ chunk of ticks at a time between ticks.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -38,10 +39,19 @@ from .stop import StopControl
 try:
     import mujoco
 except ImportError as _e:  # pragma: no cover
-    raise ImportError("dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'") from _e
+    raise ImportError(
+        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
+    ) from _e
 
-__all__ = ["ExecutedCommand", "FaultDraws", "FrankaSide", "RampToZero", "TransportState",
-           "contact_detail", "make_sensor_read"]
+__all__ = [
+    "ExecutedCommand",
+    "FaultDraws",
+    "FrankaSide",
+    "RampToZero",
+    "TransportState",
+    "contact_detail",
+    "make_sensor_read",
+]
 
 
 class FaultDraws:
@@ -54,7 +64,9 @@ class FaultDraws:
     def __init__(self, faults: FaultConfig, flush_every: int) -> None:
         self.faults = f = faults
         streams = np.random.SeedSequence(f.seed).spawn(3)
-        self._rng_drop, self._rng_delay, self._rng_noise = (np.random.default_rng(s) for s in streams)
+        self._rng_drop, self._rng_delay, self._rng_noise = (
+            np.random.default_rng(s) for s in streams
+        )
         self.chunk = nch = int(flush_every) * max(1, 4096 // int(flush_every))
         self.drop = np.zeros(nch, dtype=bool) if f.drop_rate > 0 else None
         self.delay = np.zeros(nch, dtype=bool) if f.delay_rate > 0 and f.delay > 0 else None
@@ -96,13 +108,14 @@ def contact_detail(m: Any, d: Any) -> str:
     return "contact " + ", ".join(parts) + more
 
 
-def make_sensor_read(panda: Any, d: Any, rows: RowViews, draws: FaultDraws, check_contacts: bool,
-                     stop: StopControl) -> Callable[[int, int], int]:
+def make_sensor_read(
+    panda: Any, d: Any, rows: RowViews, draws: FaultDraws, check_contacts: bool, stop: StopControl
+) -> Callable[[int, int], int]:
     """``sense(k, j)``: q, q̇ (+ the noise draws j) into the row; a contact stops the arm (or is
     reported during the ramp).  Returns the flag bits (:data:`FLAG_CONTACT`)."""
     m = panda.mj_model
-    qpos_v = d.qpos[panda.qpos_adr:panda.qpos_adr + 7]
-    qvel_v = d.qvel[panda.qvel_adr:panda.qvel_adr + 7]
+    qpos_v = d.qpos[panda.qpos_adr : panda.qpos_adr + 7]
+    qvel_v = d.qvel[panda.qvel_adr : panda.qvel_adr + 7]
     q, qd = rows.q, rows.qd
     noisy, nq, nqd = draws.noisy, draws.noise_q, draws.noise_qd
     state, np_add = stop.state, np.add
@@ -163,9 +176,16 @@ class RampToZero:
     dt, max_stop_time : float
     """
 
-    def __init__(self, limiter: RateLimiter, lim_step: Callable, cmd_lim: PandaLimits,
-                 executed: ExecutedCommand | None, out: np.ndarray, dt: float,
-                 max_stop_time: float) -> None:
+    def __init__(
+        self,
+        limiter: RateLimiter,
+        lim_step: Callable,
+        cmd_lim: PandaLimits,
+        executed: ExecutedCommand | None,
+        out: np.ndarray,
+        dt: float,
+        max_stop_time: float,
+    ) -> None:
         self.limiter, self.cmd_lim, self.executed, self.dt = limiter, cmd_lim, executed, dt
         self.coordinated = False
         self.scalar: RateLimiter | None = None
@@ -194,7 +214,13 @@ class RampToZero:
             self.scalar.reset([1.0])
 
     def _make_brake(self, lim_step: Callable, out: np.ndarray) -> Callable[[], None]:
-        t7, zero7, zero1, direction, np_mul = np.zeros(7), np.zeros(7), np.zeros(1), self.direction, np.multiply
+        t7, zero7, zero1, direction, np_mul = (
+            np.zeros(7),
+            np.zeros(7),
+            np.zeros(1),
+            self.direction,
+            np.multiply,
+        )
 
         def brake() -> None:
             """One tick of the ramp into ``out``."""
@@ -212,13 +238,16 @@ class RampToZero:
         self.ticks_left -= 1
         b = self.limiter.velocity_change
         sc = self.scalar
-        return ((out.dot(out) < 1e-18 and b.dot(b) < 1e-24
-                 and (sc is None or not self.coordinated or sc.velocity[0] == 0.0))
-                or self.ticks_left <= 0)
+        return (
+            out.dot(out) < 1e-18
+            and b.dot(b) < 1e-24
+            and (sc is None or not self.coordinated or sc.velocity[0] == 0.0)
+        ) or self.ticks_left <= 0
 
 
-def _make_reflex(lim: PandaLimits, executed: ExecutedCommand, dt: float,
-                 stop: StopControl) -> Callable[[np.ndarray, int], bool]:
+def _make_reflex(
+    lim: PandaLimits, executed: ExecutedCommand, dt: float, stop: StopControl
+) -> Callable[[np.ndarray, int], bool]:
     """``violates(v, k)``: the robot's backward-Euler check of the command v against the nominal
     limits; on a violation the arm is stopped (``limit_violation``) and True returned."""
     prev_v, prev_a = executed.velocity, executed.acceleration
@@ -238,16 +267,22 @@ def _make_reflex(lim: PandaLimits, executed: ExecutedCommand, dt: float,
         np_abs(t7, t7)
         if (u7 > jlim_nom).any() or (t7 > alim_nom).any() or (np_abs(v) > vlim_nom).any():
             jj = int(np.argmax(np.maximum(u7 / lim.jerk, t7 / lim.acceleration)))
-            stop.trigger("limit_violation", f"reflex: joint {jj + 1} jerk {u7[jj]:.4g} rad/s³ (limit {lim.jerk[jj]:.4g}), "
-                         f"acceleration {t7[jj]:.4g} rad/s² (limit {lim.acceleration[jj]:.4g})", True, k)
+            stop.trigger(
+                "limit_violation",
+                f"reflex: joint {jj + 1} jerk {u7[jj]:.4g} rad/s³ (limit {lim.jerk[jj]:.4g}), "
+                f"acceleration {t7[jj]:.4g} rad/s² (limit {lim.acceleration[jj]:.4g})",
+                True,
+                k,
+            )
             return True
         return False
 
     return violates
 
 
-def _make_joint_guard(lim: PandaLimits, c: LoopConfig, rows: RowViews,
-                      stop: StopControl) -> Callable[[int], None]:
+def _make_joint_guard(
+    lim: PandaLimits, c: LoopConfig, rows: RowViews, stop: StopControl
+) -> Callable[[int], None]:
     """``guard(k)``: where would the arm stop from the executed velocity v?
     s = q + v (|v|/(2A) + A/J) (the braking distance, the jerk phase included) must stay inside
     the joint range minus ``joint_margin``, else ``joint_limit``."""
@@ -269,14 +304,20 @@ def _make_joint_guard(lim: PandaLimits, c: LoopConfig, rows: RowViews,
         np_sub(t7, u7, u7)
         if u7.dot(u7) > 0.0:
             jj = int(np.argmax(np.maximum(t7 - qhi, qlo - t7)))
-            stop.trigger("joint_limit", f"joint {jj + 1} would stop at {t7[jj]:.4f} rad, range "
-                         f"[{lim.q_min[jj]:.4f}, {lim.q_max[jj]:.4f}] minus {margin} rad", True, k)
+            stop.trigger(
+                "joint_limit",
+                f"joint {jj + 1} would stop at {t7[jj]:.4f} rad, range "
+                f"[{lim.q_min[jj]:.4f}, {lim.q_max[jj]:.4f}] minus {margin} rad",
+                True,
+                k,
+            )
 
     return guard
 
 
-def _make_transport(transport: TransportState, sent: np.ndarray, draws: FaultDraws,
-                    max_miss: int, stop: StopControl) -> Callable[[int, int, bool], int]:
+def _make_transport(
+    transport: TransportState, sent: np.ndarray, draws: FaultDraws, max_miss: int, stop: StopControl
+) -> Callable[[int, int, bool], int]:
     """``receive(k, j, late)``: the command ``sent`` reaches the robot unless it is late or
     dropped (draw j); returns the flag bits (:data:`FLAG_LATE`, :data:`FLAG_DROPPED`)."""
     drop, rx, state = draws.drop, transport.received, stop.state
@@ -285,8 +326,12 @@ def _make_transport(transport: TransportState, sent: np.ndarray, draws: FaultDra
         if late:
             transport.misses += 1
             if transport.misses >= max_miss:
-                stop.trigger("communication_constraints_violation",
-                             f"{transport.misses} late commands in a row", True, k)
+                stop.trigger(
+                    "communication_constraints_violation",
+                    f"{transport.misses} late commands in a row",
+                    True,
+                    k,
+                )
             return FLAG_LATE
         if transport.misses:
             transport.misses = 0
@@ -332,10 +377,20 @@ class FrankaSide:
         ``step(k, j, late) -> (flags, done)``: one tick; ``done`` once the ramp is over.
     """
 
-    def __init__(self, c: LoopConfig, limiter: RateLimiter, lim_step: Callable,
-                 lp_step: Callable | None, lim: PandaLimits, rows: RowViews, draws: FaultDraws,
-                 stop: StopControl, executed: ExecutedCommand, ramp: RampToZero,
-                 dt: float) -> None:
+    def __init__(
+        self,
+        c: LoopConfig,
+        limiter: RateLimiter,
+        lim_step: Callable,
+        lp_step: Callable | None,
+        lim: PandaLimits,
+        rows: RowViews,
+        draws: FaultDraws,
+        stop: StopControl,
+        executed: ExecutedCommand,
+        ramp: RampToZero,
+        dt: float,
+    ) -> None:
         f: FrankaConfig = c.franka
         self.robot_side, self.rate_limit, self.reflex = f.robot_side, f.rate_limit, f.reflex
         self.track = f.tracks_executed
@@ -346,8 +401,9 @@ class FrankaSide:
         self.ramp = ramp
         receive = _make_transport(self.transport, self.sent, draws, f.max_consecutive_misses, stop)
         guard = _make_joint_guard(lim, c, rows, stop)
-        smooth = self._make_smoothing(lim_step, lp_step, _make_reflex(lim, self.executed, dt, stop),
-                                      rows)
+        smooth = self._make_smoothing(
+            lim_step, lp_step, _make_reflex(lim, self.executed, dt, stop), rows
+        )
         self.step = self._make_step(receive, guard, smooth, rows, stop, dt)
 
     def restore(self, v: np.ndarray, a: np.ndarray) -> None:
@@ -356,9 +412,13 @@ class FrankaSide:
         self.executed.velocity[:] = self.limiter.velocity
         self.executed.acceleration[:] = self.limiter.acceleration
 
-    def _make_smoothing(self, lim_step: Callable, lp_step: Callable | None,
-                        violates: Callable[[np.ndarray, int], bool],
-                        rows: RowViews) -> Callable[[int], None]:
+    def _make_smoothing(
+        self,
+        lim_step: Callable,
+        lp_step: Callable | None,
+        violates: Callable[[np.ndarray, int], bool],
+        rows: RowViews,
+    ) -> Callable[[int], None]:
         """``smooth(k)``: the received command → ``qd_lp`` → ``qd_cmd``, through the robot-side
         filter and limiter, and the reflex check (a violation brakes instead)."""
         robot_side, rate_limit, reflex = self.robot_side, self.rate_limit, self.reflex
@@ -388,9 +448,21 @@ class FrankaSide:
 
         return smooth
 
-    def _make_step(self, receive: Callable, guard: Callable, smooth: Callable, rows: RowViews,
-                   stop: StopControl, dt: float) -> Callable[[int, int, bool], tuple[int, bool]]:
-        state, track, brake, tick_done = stop.state, self.track, self.ramp.brake, self.ramp.tick_done
+    def _make_step(
+        self,
+        receive: Callable,
+        guard: Callable,
+        smooth: Callable,
+        rows: RowViews,
+        stop: StopControl,
+        dt: float,
+    ) -> Callable[[int, int, bool], tuple[int, bool]]:
+        state, track, brake, tick_done = (
+            stop.state,
+            self.track,
+            self.ramp.brake,
+            self.ramp.tick_done,
+        )
         prev_v, prev_a = self.executed.velocity, self.executed.acceleration
         qd_lp, qd_cmd = rows.qd_lp, rows.qd_cmd
         t7, inv_dt, np_sub, np_mul = np.zeros(7), 1.0 / dt, np.subtract, np.multiply

@@ -40,16 +40,20 @@ from __future__ import annotations
 
 import gc
 import math
-import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from dsmotion.errors import InvalidInputError, InvalidParameterError, SafetyStop
 from dsmotion.robot.kinematics import DifferentialIK, PandaKinematics
-from dsmotion.robot.limits import LowPassFilter, PandaLimits, RateLimiter, limit_statistics
+from dsmotion.robot.limits import (
+    LowPassFilter,
+    PandaLimits,
+    RateLimiter,
+)
 
 from .config import FaultConfig, LoopConfig
 from .controller import (
@@ -61,7 +65,13 @@ from .controller import (
     make_stop_predictor,
     prepare_model,
 )
-from .franka_side import ExecutedCommand, FaultDraws, FrankaSide, RampToZero, make_sensor_read
+from .franka_side import (
+    ExecutedCommand,
+    FaultDraws,
+    FrankaSide,
+    RampToZero,
+    make_sensor_read,
+)
 from .recording import (
     COLUMNS,
     FLAG_DELAYED,
@@ -71,20 +81,25 @@ from .recording import (
     RowViews,
     RunRecord,
     column_slice,
-    timing_summary,
+    run_statistics,
 )
+from .scheduling import enter_realtime, leave_realtime, spin_ns
 from .servo import InertiaFeedforward, make_servo
 from .stop import SAFETY_REASONS, RunResult, StopControl, StopState
 
 try:
     import mujoco
 except ImportError as _e:  # pragma: no cover
-    raise ImportError("dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'") from _e
+    raise ImportError(
+        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
+    ) from _e
 
-__all__ = ["ControlLoop", "MAX_DURATION", "RunResult", "SAFETY_REASONS"]
+__all__ = ["MAX_DURATION", "SAFETY_REASONS", "ControlLoop", "RunResult"]
 
 #: Longest ``duration`` of one run [s] (one day of simulated or real time).
 MAX_DURATION = 86400.0
+
+
 @dataclass
 class _Steps:
     """The steps of one run's tick, and the state the recovery from a fault needs."""
@@ -114,8 +129,8 @@ class ControlLoop:
     goal : array_like (3,), optional
         Default: ``model.goal``.
     reference : callable, optional
-        Instead of ``model``: ``reference(t, x, out)`` writes a Cartesian velocity (3,) for time t and
-        position x (a teacher path; see :mod:`dsmotion.robot.demos`).  ``goal`` is then required.
+        Instead of ``model``: ``reference(t, x, out)`` writes a Cartesian velocity (3,) for time
+        t and position x (a teacher path; see :mod:`dsmotion.robot.demos`).  ``goal`` is then required.
 
     Attributes
     ----------
@@ -135,24 +150,40 @@ class ControlLoop:
     >>> res.stop_reason, res.final_distance                             # doctest: +SKIP
     """
 
-    def __init__(self, panda: Any, model: Any = None, config: LoopConfig | None = None, faults: FaultConfig | None = None,
-                 goal: Any = None, reference: Callable | None = None) -> None:
+    def __init__(
+        self,
+        panda: Any,
+        model: Any = None,
+        config: LoopConfig | None = None,
+        faults: FaultConfig | None = None,
+        goal: Any = None,
+        reference: Callable | None = None,
+    ) -> None:
         self.panda = panda
         self.config = config if config is not None else LoopConfig()
         self.faults = faults if faults is not None else FaultConfig()
         if not isinstance(self.config, LoopConfig):
-            raise InvalidParameterError(f"invalid parameter `config`: expected a LoopConfig, got {type(config).__name__}")
+            raise InvalidParameterError(
+                f"invalid parameter `config`: expected a LoopConfig, got {type(config).__name__}"
+            )
         if not isinstance(self.faults, FaultConfig):
-            raise InvalidParameterError(f"invalid parameter `faults`: expected a FaultConfig, got {type(faults).__name__}")
+            raise InvalidParameterError(
+                f"invalid parameter `faults`: expected a FaultConfig, got {type(faults).__name__}"
+            )
         c = self.config
         self.model, self.goal = prepare_model(model, reference, goal, c.controller)
         self.kin = PandaKinematics(panda)
         lim: PandaLimits = panda.limits
         self.limits = lim
         cmd_lim = lim.scaled(c.franka.limit_scale)
-        self.ik = DifferentialIK(cmd_lim, damping=c.ik.damping, orientation_gain=c.ik.orientation_gain,
-                                 posture_gain=c.ik.posture_gain, limit_margin=c.ik.limit_margin,
-                                 limit_gain=c.ik.limit_gain)
+        self.ik = DifferentialIK(
+            cmd_lim,
+            damping=c.ik.damping,
+            orientation_gain=c.ik.orientation_gain,
+            posture_gain=c.ik.posture_gain,
+            limit_margin=c.ik.limit_margin,
+            limit_gain=c.ik.limit_gain,
+        )
         self.dt = panda.dt
         self.limiter = RateLimiter.from_limits(cmd_lim, self.dt)
         cutoff = c.franka.lowpass_cutoff
@@ -161,7 +192,9 @@ class ControlLoop:
         self._started = False
 
     # ---------------------------------------------------------------- public API
-    def run(self, duration: float, realtime: bool = False, q0: Any = None, qd0: Any = None) -> RunResult:
+    def run(
+        self, duration: float, realtime: bool = False, q0: Any = None, qd0: Any = None
+    ) -> RunResult:
         """Run for at most ``duration`` seconds of simulated time (plus the final ramp to zero).
 
         Parameters
@@ -196,8 +229,9 @@ class ControlLoop:
         """
         self.start(duration, q0, qd0, realtime=realtime)
         gc_was = gc.isenabled()
-        sched = self._enter_realtime() if realtime else None
-        spin = self._spin_ns(sched)
+        event = self._record.event
+        sched = enter_realtime(self.config.clock, event) if realtime else None
+        spin = spin_ns(self.config.clock, self._period_ns, sched, event)
         if realtime:
             gc.collect()  # a full collection can take 0.1 s: only where pauses matter
         gc.disable()
@@ -212,19 +246,27 @@ class ControlLoop:
             if gc_was:
                 gc.enable()
             if sched is not None:
-                self._leave_realtime(sched)
+                leave_realtime(sched)
             if interrupted:
                 self._close_files()
         return self.finish()
 
-    def start(self, duration: float, q0: Any = None, qd0: Any = None, realtime: bool = False) -> None:
-        """Prepare a run (state, buffers, fault draws, recorder); then call :meth:`step` per tick and
-        :meth:`finish` (or use :meth:`run`)."""
-        if not (isinstance(duration, (int, float)) and not isinstance(duration, bool)
-                and math.isfinite(duration) and 0 < duration <= MAX_DURATION):
-            raise InvalidParameterError(f"invalid parameter `duration`: {duration!r} (need a "
-                                        f"number of seconds in (0, {MAX_DURATION:g}], "
-                                        "MAX_DURATION)")
+    def start(
+        self, duration: float, q0: Any = None, qd0: Any = None, realtime: bool = False
+    ) -> None:
+        """Prepare a run (state, buffers, fault draws, recorder); then call :meth:`step` per tick
+        and :meth:`finish` (or use :meth:`run`)."""
+        if not (
+            isinstance(duration, (int, float))
+            and not isinstance(duration, bool)
+            and math.isfinite(duration)
+            and 0 < duration <= MAX_DURATION
+        ):
+            raise InvalidParameterError(
+                f"invalid parameter `duration`: {duration!r} (need a "
+                f"number of seconds in (0, {MAX_DURATION:g}], "
+                "MAX_DURATION)"
+            )
         c, panda, lim = self.config, self.panda, self.limits
         q0 = panda.q_home.copy() if q0 is None else panda.check_q(q0, "q0")
         qd0 = np.zeros(7) if qd0 is None else panda.check_q(qd0, "qd0")
@@ -244,13 +286,21 @@ class ControlLoop:
         self._period_ns = int(round(self.dt * 1e9))
         self._draws = FaultDraws(self.faults, c.recording.flush_every)
         self._meta = {
-            "panda": panda.info(), "config": c.to_dict(), "faults": asdict(self.faults),
-            "goal": self.goal.tolist(), "q0": q0.tolist(), "R_desired": R0.tolist(),
+            "panda": panda.info(),
+            "config": c.to_dict(),
+            "faults": asdict(self.faults),
+            "goal": self.goal.tolist(),
+            "q0": q0.tolist(),
+            "R_desired": R0.tolist(),
             "model_kind": getattr(self.model, "kind", type(self.model).__name__),
-            "realtime": bool(realtime), "budget": c.clock.budget, "limits": lim.to_dict(),
+            "realtime": bool(realtime),
+            "budget": c.clock.budget,
+            "limits": lim.to_dict(),
         }
         rc = c.recording
-        recorder = Recorder(rc.record, COLUMNS, self.dt, self._meta) if rc.record is not None else None
+        recorder = (
+            Recorder(rc.record, COLUMNS, self.dt, self._meta) if rc.record is not None else None
+        )
         self._record = RunRecord(self.dt, rc.flush_every, rc.keep_in_memory, recorder)
         self._wall0 = time.perf_counter()
         self._t_start = time.perf_counter_ns()
@@ -258,7 +308,9 @@ class ControlLoop:
         self._steps = self._build_steps(q0)
         self._tick = self._make_tick(self._steps)
         self._started = True
-        self._record.event("start", f"q0 = {np.round(q0, 4).tolist()}, x0 = {np.round(p0, 4).tolist()}")
+        self._record.event(
+            "start", f"q0 = {np.round(q0, 4).tolist()}, x0 = {np.round(p0, 4).tolist()}"
+        )
 
     def step(self) -> bool:
         """One tick in simulated time; False once the run is over."""
@@ -289,7 +341,7 @@ class ControlLoop:
         rec.write_tail()
         data = rec.data()
         qa = self.panda.qpos_adr
-        x = self.kin.fk(self.data.qpos[qa:qa + 7].copy())[0]
+        x = self.kin.fk(self.data.qpos[qa : qa + 7].copy())[0]
         dist = float(np.linalg.norm(x - self.goal))
         wall = time.perf_counter() - self._wall0
         rec.event("end", f"reason = {st.reason}, distance to goal = {dist:.6g} m")
@@ -297,13 +349,23 @@ class ControlLoop:
         header = {"columns": list(COLUMNS), "dt": self.dt, "metadata": self._meta}
         keep = c.recording.keep_in_memory
         recording = Recording(data=data, header=header, events=list(rec.events)) if keep else None
-        timing, lims = self._statistics(data)
+        timing, lims = run_statistics(data, self.dt, self.limits, c.clock.budget)
         res = RunResult(
-            stop_reason=st.reason, safety_stop=st.safety, stop_detail=st.detail,
-            reached_goal=dist <= c.termination.goal_tolerance, final_distance=dist,
-            n_ticks=rec.rows, sim_time=rec.rows * self.dt, wall_time=wall, realtime=self._realtime,
-            timing=timing, limits=lims, events=list(rec.events), recording=recording,
-            record_path=None if c.record is None else str(c.record), exception=st.exception,
+            stop_reason=st.reason,
+            safety_stop=st.safety,
+            stop_detail=st.detail,
+            reached_goal=dist <= c.termination.goal_tolerance,
+            final_distance=dist,
+            n_ticks=rec.rows,
+            sim_time=rec.rows * self.dt,
+            wall_time=wall,
+            realtime=self._realtime,
+            timing=timing,
+            limits=lims,
+            events=list(rec.events),
+            recording=recording,
+            record_path=None if c.record is None else str(c.record),
+            exception=st.exception,
         )
         self._started = False
         if st.abort is not None or (st.safety and c.termination.raise_on_stop):
@@ -341,46 +403,6 @@ class ControlLoop:
             if self._record.pending:
                 self._service_safely()
 
-    def _spin_ns(self, sched: tuple[Any, Any] | None) -> int:
-        """The busy-wait window [ns]; under SCHED_FIFO capped at period − ``rt_min_sleep``."""
-        spin = int(self.config.clock.spin * 1e9)
-        floor = self._period_ns - int(self.config.clock.rt_min_sleep * 1e9)
-        if sched is not None and sched[0] is not None and spin > floor:
-            spin = max(0, floor)
-            self._record.event("scheduler", f"spin capped at {spin * 1e-3:.0f} µs under SCHED_FIFO (rt_min_sleep)")
-        return spin
-    def _enter_realtime(self) -> tuple[Any, Any] | None:
-        """Apply ``rt_priority`` (SCHED_FIFO) and ``cpu`` (affinity) for a real-time run; returns what
-        to restore.  Failures (no permission, not Linux) are recorded as an event, not raised."""
-        c = self.config.clock
-        old_sched = old_aff = None
-        if c.cpu is not None:
-            try:
-                old_aff = os.sched_getaffinity(0)
-                os.sched_setaffinity(0, {int(c.cpu)})
-                self._record.event("scheduler", f"pinned to CPU {c.cpu}")
-            except (AttributeError, OSError, ValueError) as e:
-                self._record.event("scheduler", f"could not pin to CPU {c.cpu}: {e}")
-        if c.rt_priority is not None:
-            try:
-                old_sched = (os.sched_getscheduler(0), os.sched_getparam(0))
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(c.rt_priority)))
-                self._record.event("scheduler", f"SCHED_FIFO priority {c.rt_priority}")
-            except (AttributeError, OSError, ValueError) as e:
-                old_sched = None
-                self._record.event("scheduler", f"could not set SCHED_FIFO priority {c.rt_priority}: {e}")
-        return (old_sched, old_aff)
-
-    def _leave_realtime(self, saved: tuple[Any, Any]) -> None:
-        old_sched, old_aff = saved
-        try:
-            if old_sched is not None:
-                os.sched_setscheduler(0, old_sched[0], old_sched[1])
-            if old_aff is not None:
-                os.sched_setaffinity(0, old_aff)
-        except (AttributeError, OSError, ValueError):
-            pass
-
     # ---------------------------------------------------------------- the tick
     def _build_steps(self, q0: np.ndarray) -> _Steps:
         """The steps of a run, wired along the data flow (and the stop control they share)."""
@@ -393,36 +415,69 @@ class ControlLoop:
         lim_step = self.limiter.stepper()
         lp_step = self.lowpass.stepper() if self.lowpass is not None else None
         executed = ExecutedCommand(rows.qd_cmd.copy(), np.zeros(7))
-        ramp = RampToZero(self.limiter, lim_step, cmd_lim,
-                          executed if c.franka.tracks_executed else None, rows.qd_cmd, dt,
-                          c.termination.max_stop_time)
+        ramp = RampToZero(
+            self.limiter,
+            lim_step,
+            cmd_lim,
+            executed if c.franka.tracks_executed else None,
+            rows.qd_cmd,
+            dt,
+            c.termination.max_stop_time,
+        )
         self._stop = stop = StopControl(StopState(), ramp.begin, self._record.event, dt)
-        franka = FrankaSide(c, self.limiter, lim_step, lp_step, self.limits, rows, self._draws,
-                            stop, executed, ramp, dt)
+        franka = FrankaSide(
+            c,
+            self.limiter,
+            lim_step,
+            lp_step,
+            self.limits,
+            rows,
+            self._draws,
+            stop,
+            executed,
+            ramp,
+            dt,
+        )
         observe = make_kinematics(self.kin, self.ik.R_desired, rows)
         command = make_ds_command(self.model, c.controller, rows, stop, dt)
-        check = make_checks(c, self.goal, make_stop_predictor(self.kin, cmd_lim, dt, c.safety),
-                            rows, stop, self._n, dt)
+        check = make_checks(
+            c,
+            self.goal,
+            make_stop_predictor(self.kin, cmd_lim, dt, c.safety),
+            rows,
+            stop,
+            self._n,
+            dt,
+        )
         smooth = None
         if not c.franka.robot_side:
-            smooth = make_pc_smoothing(lp_step, lim_step if c.franka.rate_limit else None, rows,
-                                       franka.sent)
+            smooth = make_pc_smoothing(
+                lp_step, lim_step if c.franka.rate_limit else None, rows, franka.sent
+            )
         control = make_controller(observe, command, self.ik, check, smooth, rows, stop)
         ff = None
         if c.franka.inertia_feedforward:
             ff = InertiaFeedforward(panda.mj_model, d, panda.qvel_adr, dt, self.limiter.velocity)
-        return _Steps(rows=rows, sense=make_sensor_read(panda, d, rows, self._draws,
-                                                        bool(c.safety.collision_stop), stop),
-                      control=control, franka=franka, servo=make_servo(panda, d, rows, ff, dt),
-                      ff=ff, put=self._record.writer(rows.row))
+        return _Steps(
+            rows=rows,
+            sense=make_sensor_read(
+                panda, d, rows, self._draws, bool(c.safety.collision_stop), stop
+            ),
+            control=control,
+            franka=franka,
+            servo=make_servo(panda, d, rows, ff, dt),
+            ff=ff,
+            put=self._record.writer(rows.row),
+        )
 
     def _make_tick(self, s: _Steps) -> Callable[[int, int], bool]:
         """The tick ``tick(k, deadline) -> more``: the steps in data-flow order, timed."""
         sense, control, franka, servo, put = s.sense, s.control, s.franka.step, s.servo, s.put
         row, state, dt, realtime = s.rows.row, self._stop.state, self.dt, self._realtime
         i_t, i_lat, i_ctl, i_smo, i_phy, i_flags = (
-            RowViews.index(k) for k in ("t", "lateness_us", "controller_us", "smoothing_us",
-                                        "physics_us", "flags"))
+            RowViews.index(k)
+            for k in ("t", "lateness_us", "controller_us", "smoothing_us", "physics_us", "flags")
+        )
         draws = self._draws
         delay, delay_ns, nchunk = draws.delay, draws.delay_ns, draws.chunk
         budget_ns = int(round(self.config.clock.budget * 1e9))
@@ -464,19 +519,6 @@ class ControlLoop:
 
         return tick
 
-    def _statistics(self, data: np.ndarray) -> tuple[dict[str, Any], dict[str, Any]]:
-        """:func:`timing_summary` and :func:`limit_statistics` of the recorded rows."""
-        if not data.shape[0]:
-            return {"n_ticks": 0}, {"n_ticks": 0}
-        col = RowViews.index
-        timing = timing_summary(data[:, col("lateness_us")], data[:, col("controller_us")],
-                                data[:, col("smoothing_us")], data[:, col("physics_us")],
-                                data[:, col("flags")], budget_us=self.config.clock.budget * 1e6)
-        lims = limit_statistics(data[:, column_slice("qd_cmd")], self.dt, self.limits,
-                                positions=data[:, column_slice("q")],
-                                torques=data[:, column_slice("tau")])
-        return timing, lims
-
     # ---------------------------------------------------------------- between ticks, faults
     def _service(self) -> None:
         """Between ticks: hand a full chunk to the recorder, refill the fault draws."""
@@ -488,11 +530,12 @@ class ControlLoop:
         """:meth:`_service`; a failure there (the recorder) stops the arm (``tick_error``)."""
         try:
             self._service()
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:  # noqa: BLE001 - the recorder: stop the arm
             if self._record.recorder is not None:
                 self._record.drop_file(e)
-            self._stop.fault("tick_error", f"recording failed: {type(e).__name__}: {e}", e,
-                             self._record.rows)
+            self._stop.fault(
+                "tick_error", f"recording failed: {type(e).__name__}: {e}", e, self._record.rows
+            )
 
     def _close_files(self) -> None:
         if self._record.pending:
@@ -529,9 +572,10 @@ class ControlLoop:
         if st.stopping:
             return self._stop.abort(k, exc)
         self._restore_executed(k)
-        self._stop.trigger("tick_error", f"{type(exc).__name__} at t = {k * self.dt:.3f} s: {exc}",
-                           True, k)
+        self._stop.trigger(
+            "tick_error", f"{type(exc).__name__} at t = {k * self.dt:.3f} s: {exc}", True, k
+        )
         try:
             return bool(self._tick(k, deadline))
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:  # noqa: BLE001 - the ramp failed: abort
             return self._stop.abort(k, e)

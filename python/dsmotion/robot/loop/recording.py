@@ -13,18 +13,22 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from dsmotion.errors import InvalidInputError, InvalidParameterError, ModelFileError
+from dsmotion.robot.limits import limit_statistics
 
 try:
     import pinocchio as pin
 except ImportError as _e:  # pragma: no cover
-    raise ImportError("dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'") from _e
+    raise ImportError(
+        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
+    ) from _e
 
 __all__ = [
     "COLUMNS",
@@ -39,6 +43,7 @@ __all__ = [
     "RunRecord",
     "column_slice",
     "load_recording",
+    "run_statistics",
     "timing_summary",
 ]
 
@@ -57,10 +62,19 @@ def _block(name: str, n: int) -> list[str]:
 #: Columns of a recording, in order (float64 each).
 COLUMNS: tuple[str, ...] = tuple(
     ["t"]
-    + _block("q", 7)  # measured joint positions [rad] (with sensor noise, as the controller saw them)
+    + _block(
+        "q", 7
+    )  # measured joint positions [rad] (with sensor noise, as the controller saw them)
     + _block("qd", 7)  # measured joint velocities [rad/s]
     + ["x", "y", "z"]  # TCP position [m]
-    + ["vx", "vy", "vz", "wx", "wy", "wz"]  # task velocity: DS linear velocity (scaled) and orientation hold
+    + [
+        "vx",
+        "vy",
+        "vz",
+        "wx",
+        "wy",
+        "wz",
+    ]  # task velocity: DS linear velocity (scaled) and orientation hold
     + _block("qd_ik", 7)  # IK output: the commanded joint velocity
     + _block("qd_lp", 7)  # after the low-pass filter
     + _block("qd_cmd", 7)  # after the rate limiter: what the robot executes
@@ -97,14 +111,22 @@ class Recorder:
     trailing partial row.
     """
 
-    def __init__(self, path: Any, columns: tuple[str, ...] = COLUMNS, dt: float = 0.001, metadata: dict | None = None) -> None:
+    def __init__(
+        self,
+        path: Any,
+        columns: tuple[str, ...] = COLUMNS,
+        dt: float = 0.001,
+        metadata: dict | None = None,
+    ) -> None:
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._f = open(self.path, "wb")
             self._ev = open(self.events_path(self.path), "w", encoding="utf-8")
         except OSError as e:
-            raise InvalidParameterError(f"invalid parameter `record`: cannot write {str(self.path)!r} ({e})") from None
+            raise InvalidParameterError(
+                f"invalid parameter `record`: cannot write {str(self.path)!r} ({e})"
+            ) from None
         header = {
             "columns": list(columns),
             "dtype": "<f8",
@@ -170,12 +192,14 @@ class Recording:
         try:
             return self.data[:, self.columns.index(name)]
         except ValueError:
-            raise InvalidInputError(f"no column {name!r}; columns: {', '.join(self.columns)}") from None
+            raise InvalidInputError(
+                f"no column {name!r}; columns: {', '.join(self.columns)}"
+            ) from None
 
     def block(self, name: str, n: int = 7) -> np.ndarray:
         """Columns ``name1..name<n>`` as (T, n)."""
         i = self.columns.index(f"{name}1")
-        return self.data[:, i:i + n]
+        return self.data[:, i : i + n]
 
     def __len__(self) -> int:
         return int(self.data.shape[0])
@@ -194,24 +218,26 @@ class Recording:
     def tcp(self) -> np.ndarray:
         """TCP positions (T, 3)."""
         i = self.columns.index("x")
-        return self.data[:, i:i + 3]
+        return self.data[:, i : i + 3]
 
     @property
     def task_velocity(self) -> np.ndarray:
         """(T, 6): DS linear velocity and orientation-hold angular velocity."""
         i = self.columns.index("vx")
-        return self.data[:, i:i + 6]
+        return self.data[:, i : i + 6]
 
     @property
     def orientation_error(self) -> np.ndarray:
         """log(R_d Rᵀ) (T, 3)."""
         i = self.columns.index("ox")
-        return self.data[:, i:i + 3]
+        return self.data[:, i : i + 3]
 
     def tcp_rotations(self) -> np.ndarray:
         """TCP rotation matrices (T, 3, 3), R = exp(o)ᵀ R_d, from the recorded orientation error
         o = log(R_d Rᵀ) and the held orientation R_d of the header (``metadata.R_desired``)."""
-        Rd = np.asarray(self.header.get("metadata", {}).get("R_desired", np.eye(3)), dtype=float).reshape(3, 3)
+        Rd = np.asarray(
+            self.header.get("metadata", {}).get("R_desired", np.eye(3)), dtype=float
+        ).reshape(3, 3)
         O = self.orientation_error
         out = np.empty((len(O), 3, 3))
         for i, o in enumerate(O):
@@ -220,13 +246,20 @@ class Recording:
 
     def timing(self) -> dict[str, float]:
         """:func:`timing_summary` of the recorded ticks."""
-        return timing_summary(self.data[:, _C["lateness_us"]], self.data[:, _C["controller_us"]],
-                              self.data[:, _C["smoothing_us"]], self.data[:, _C["physics_us"]], self.flags,
-                              budget_us=1e6 * float(self.header.get("metadata", {}).get("budget", 1e-3)))
+        return timing_summary(
+            self.data[:, _C["lateness_us"]],
+            self.data[:, _C["controller_us"]],
+            self.data[:, _C["smoothing_us"]],
+            self.data[:, _C["physics_us"]],
+            self.flags,
+            budget_us=1e6 * float(self.header.get("metadata", {}).get("budget", 1e-3)),
+        )
 
     def to_csv(self, path: Any) -> None:
         """Write the rows as CSV with a header line of column names."""
-        np.savetxt(path, self.data, delimiter=",", header=",".join(self.columns), comments="", fmt="%.10g")
+        np.savetxt(
+            path, self.data, delimiter=",", header=",".join(self.columns), comments="", fmt="%.10g"
+        )
 
 
 def load_recording(path: Any) -> Recording:
@@ -246,11 +279,11 @@ def load_recording(path: Any) -> Recording:
         raise ModelFileError(f"{str(p)!r} is not a dsmotion recording (bad magic)")
     hl = int.from_bytes(raw[8:12], "little")
     try:
-        header = json.loads(raw[12:12 + hl].decode("utf-8"))
+        header = json.loads(raw[12 : 12 + hl].decode("utf-8"))
         cols = tuple(header["columns"])
     except (ValueError, KeyError, UnicodeDecodeError) as e:
         raise ModelFileError(f"{str(p)!r}: unreadable header ({e})") from None
-    body = raw[12 + hl:]
+    body = raw[12 + hl :]
     rb = 8 * len(cols)
     n = len(body) // rb
     data = np.frombuffer(body[: n * rb], dtype="<f8").reshape(n, len(cols)).copy()
@@ -264,11 +297,19 @@ def load_recording(path: Any) -> Recording:
                     events.append(json.loads(line))
                 except ValueError:
                     break  # a partially written last line
-    return Recording(data=data, columns=cols, header=header, events=events, truncated=len(body) % rb != 0)
+    return Recording(
+        data=data, columns=cols, header=header, events=events, truncated=len(body) % rb != 0
+    )
 
 
-def timing_summary(lateness_us: Any, controller_us: Any, smoothing_us: Any, physics_us: Any, flags: Any = None,
-                   budget_us: float = 1000.0) -> dict[str, float]:
+def timing_summary(
+    lateness_us: Any,
+    controller_us: Any,
+    smoothing_us: Any,
+    physics_us: Any,
+    flags: Any = None,
+    budget_us: float = 1000.0,
+) -> dict[str, float]:
     """Median / p99 / max of the per-tick times [µs] and the deadline-miss counts.
 
     ``compute`` = controller + smoothing (everything but the physics); ``total`` adds the physics.
@@ -282,8 +323,14 @@ def timing_summary(lateness_us: Any, controller_us: Any, smoothing_us: Any, phys
     out: dict[str, float] = {"n_ticks": int(L.shape[0])}
     if L.shape[0] == 0:
         return out
-    for name, a in (("controller", C), ("smoothing", S), ("compute", C + S), ("physics", P), ("total", C + S + P),
-                    ("lateness", L)):
+    for name, a in (
+        ("controller", C),
+        ("smoothing", S),
+        ("compute", C + S),
+        ("physics", P),
+        ("total", C + S + P),
+        ("lateness", L),
+    ):
         out[f"{name}_median_us"] = float(np.median(a))
         out[f"{name}_p99_us"] = float(np.percentile(a, 99))
         out[f"{name}_max_us"] = float(a.max())
@@ -296,6 +343,32 @@ def timing_summary(lateness_us: Any, controller_us: Any, smoothing_us: Any, phys
         out["dropped_commands"] = int(((F & FLAG_DROPPED) != 0).sum())
         out["delayed_ticks"] = int(((F & FLAG_DELAYED) != 0).sum())
     return out
+
+
+def run_statistics(
+    data: np.ndarray, dt: float, limits: Any, budget: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """:func:`timing_summary` and :func:`~dsmotion.robot.limits.limit_statistics` of recorded
+    rows ``data`` (T, C) (``{"n_ticks": 0}`` each for no rows); ``budget`` [s]."""
+    if not data.shape[0]:
+        return {"n_ticks": 0}, {"n_ticks": 0}
+    col = _C.__getitem__
+    timing = timing_summary(
+        data[:, col("lateness_us")],
+        data[:, col("controller_us")],
+        data[:, col("smoothing_us")],
+        data[:, col("physics_us")],
+        data[:, col("flags")],
+        budget_us=budget * 1e6,
+    )
+    lims = limit_statistics(
+        data[:, column_slice("qd_cmd")],
+        dt,
+        limits,
+        positions=data[:, column_slice("q")],
+        torques=data[:, column_slice("tau")],
+    )
+    return timing, lims
 
 
 class RowViews:
@@ -316,8 +389,8 @@ class RowViews:
         self.row = row = np.zeros(len(COLUMNS))
         self.q = row[column_slice("q")]
         self.qd = row[column_slice("qd")]
-        self.x = row[_C["x"]:_C["x"] + 3]
-        self.task = row[_C["vx"]:_C["vx"] + 6]
+        self.x = row[_C["x"] : _C["x"] + 3]
+        self.task = row[_C["vx"] : _C["vx"] + 6]
         self.v3 = self.task[:3]
         self.w3 = self.task[3:]
         self.qd_ik = row[column_slice("qd_ik")]
@@ -325,7 +398,7 @@ class RowViews:
         self.qd_cmd = row[column_slice("qd_cmd")]
         self.q_des = row[column_slice("q_des")]
         self.tau = row[column_slice("tau")]
-        self.oerr = row[_C["ox"]:_C["ox"] + 3]
+        self.oerr = row[_C["ox"] : _C["ox"] + 3]
 
     @staticmethod
     def index(name: str) -> int:
@@ -352,7 +425,9 @@ class RunRecord:
     recorder : Recorder or None
     """
 
-    def __init__(self, dt: float, chunk: int, keep_in_memory: bool, recorder: Recorder | None) -> None:
+    def __init__(
+        self, dt: float, chunk: int, keep_in_memory: bool, recorder: Recorder | None
+    ) -> None:
         self.dt = dt
         self.chunk = int(chunk)
         self.keep = bool(keep_in_memory)
@@ -378,7 +453,7 @@ class RunRecord:
         return put
 
     def event(self, kind: str, detail: str = "", tick: int | None = None) -> None:
-        """Record an event (at ``tick``, default: the number of rows so far), in memory and on disk."""
+        """Record an event (at ``tick``, default: the rows so far), in memory and on disk."""
         k = self.rows if tick is None else tick
         ev = {"tick": int(k), "t": round(k * self.dt, 6), "event": kind, "detail": detail}
         self.events.append(ev)
@@ -395,11 +470,17 @@ class RunRecord:
             rec.close()
         except (OSError, ValueError):
             pass
-        self.events.append({"tick": int(self.rows), "t": round(self.rows * self.dt, 6),
-                            "event": "recording_error", "detail": f"{type(exc).__name__}: {exc}"})
+        self.events.append(
+            {
+                "tick": int(self.rows),
+                "t": round(self.rows * self.dt, 6),
+                "event": "recording_error",
+                "detail": f"{type(exc).__name__}: {exc}",
+            }
+        )
 
     def hand_over(self) -> np.ndarray:
-        """Between ticks: take the full buffer (kept in memory if asked; a fresh one replaces it)."""
+        """Between ticks: take the full buffer (kept in memory if asked; a new one replaces it)."""
         self.pending = False
         full = self.buf
         if self.keep:
@@ -421,7 +502,7 @@ class RunRecord:
         return self.chunks[-1][j % c]
 
     def write_tail(self) -> None:
-        """The rows of the partial last chunk, in memory and to the file (a failing file is dropped)."""
+        """The partial last chunk, in memory and to the file (a failing file is dropped)."""
         i = self.rows % self.chunk
         if i:
             part = self.buf[:i].copy()

@@ -8,7 +8,8 @@ inertia feed-forward τ_ff = M(q) q̈_c (:class:`InertiaFeedforward`), then ``mj
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -19,9 +20,11 @@ from .recording import RowViews
 try:
     import mujoco
 except ImportError as _e:  # pragma: no cover
-    raise ImportError("dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'") from _e
+    raise ImportError(
+        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
+    ) from _e
 
-__all__ = ["InertiaFeedforward", "MEASURED_TOLERANCE", "make_servo"]
+__all__ = ["MEASURED_TOLERANCE", "InertiaFeedforward", "make_servo"]
 
 #: Bounds on the *measured* joint motion (the simulated arm's q̇ and its backward-Euler
 #: derivatives), as multiples of the Panda limits, that the safety tests hold the loop to.  The
@@ -68,16 +71,17 @@ class InertiaFeedforward:
         self.torque = torque
 
 
-def make_servo(panda: Any, d: Any, rows: RowViews, ff: InertiaFeedforward | None,
-               dt: float) -> Callable[[], None]:
+def make_servo(
+    panda: Any, d: Any, rows: RowViews, ff: InertiaFeedforward | None, dt: float
+) -> Callable[[], None]:
     """``servo()``: the executed command ``qd_cmd`` → the actuators, one ``mj_step``, the
     actuator torques into ``tau``.  ``mujoco.mj_step`` is looked up here (once per run)."""
     m = panda.mj_model
     va, ca = panda.qvel_adr, panda.ctrl_adr
-    qpos_v = d.qpos[panda.qpos_adr:panda.qpos_adr + 7]
-    qvel_v = d.qvel[va:va + 7]
-    ctrl_v, force_v = d.ctrl[ca:ca + 7], d.actuator_force[ca:ca + 7]
-    bias_v, ff_out = d.qfrc_bias[va:va + 7], d.qfrc_applied[va:va + 7]
+    qpos_v = d.qpos[panda.qpos_adr : panda.qpos_adr + 7]
+    qvel_v = d.qvel[va : va + 7]
+    ctrl_v, force_v = d.ctrl[ca : ca + 7], d.actuator_force[ca : ca + 7]
+    bias_v, ff_out = d.qfrc_bias[va : va + 7], d.qfrc_applied[va : va + 7]
     qd_cmd, q_des, tau = rows.qd_cmd, rows.q_des, rows.tau
     ff_torque = ff.torque if ff is not None else None
     t7, u7 = np.zeros(7), np.zeros(7)

@@ -9,17 +9,26 @@ run did, its end included, is a :class:`RunResult`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from .recording import Recording
 
 __all__ = ["SAFETY_REASONS", "RunResult", "StopControl", "StopState"]
 
 #: Stop reasons of a safety stop (``RunResult.safety_stop`` is True).
-SAFETY_REASONS = ("nan_command", "command_too_large", "model_error", "tick_error",
-                  "workspace_limit", "joint_limit", "limit_violation",
-                  "communication_constraints_violation", "collision")
+SAFETY_REASONS = (
+    "nan_command",
+    "command_too_large",
+    "model_error",
+    "tick_error",
+    "workspace_limit",
+    "joint_limit",
+    "limit_violation",
+    "communication_constraints_violation",
+    "collision",
+)
 
 
 @dataclass
@@ -66,8 +75,13 @@ class StopControl:
         Tick length [s].
     """
 
-    def __init__(self, state: StopState, begin_ramp: Callable[[str], None],
-                 event: Callable[..., None], dt: float) -> None:
+    def __init__(
+        self,
+        state: StopState,
+        begin_ramp: Callable[[str], None],
+        event: Callable[..., None],
+        dt: float,
+    ) -> None:
         self.state = state
         self._begin_ramp = begin_ramp
         self._event = event
@@ -109,8 +123,9 @@ class StopControl:
         st.abort = exc
         if not st.reason:
             st.reason, st.safety = "tick_error", True
-        st.detail += (f"; the ramp to zero failed at t = {k * self.dt:.3f} s: "
-                      f"{type(exc).__name__}: {exc}")
+        st.detail += (
+            f"; the ramp to zero failed at t = {k * self.dt:.3f} s: {type(exc).__name__}: {exc}"
+        )
         self._event("abort", f"the ramp to zero could not run: {type(exc).__name__}: {exc}", tick=k)
         return False
 
@@ -122,8 +137,12 @@ class StopControl:
     def result_fields(self) -> dict[str, Any]:
         """stop_reason, safety_stop, stop_detail and exception for the RunResult."""
         st = self.state
-        return {"stop_reason": st.reason, "safety_stop": st.safety, "stop_detail": st.detail,
-                "exception": st.exception}
+        return {
+            "stop_reason": st.reason,
+            "safety_stop": st.safety,
+            "stop_detail": st.detail,
+            "exception": st.exception,
+        }
 
 
 @dataclass
@@ -198,6 +217,9 @@ class RunResult:
             "limits": self.limits,
             "events": self.events,
             "record_path": self.record_path,
-            "exception": (None if self.exception is None
-                          else f"{type(self.exception).__name__}: {self.exception}"),
+            "exception": (
+                None
+                if self.exception is None
+                else f"{type(self.exception).__name__}: {self.exception}"
+            ),
         }
