@@ -25,7 +25,7 @@ from dsmotion.robot.demos import (  # noqa: E402
     save_joint_recordings,
     teacher_paths,
 )
-from dsmotion.robot.kinematics import DifferentialIK, PandaKinematics, dh_forward_kinematics  # noqa: E402
+from dsmotion.robot.kinematics import DifferentialIK, dh_forward_kinematics  # noqa: E402
 from dsmotion.robot.limits import (  # noqa: E402
     PANDA_LIMITS,
     LowPassFilter,
@@ -34,24 +34,10 @@ from dsmotion.robot.limits import (  # noqa: E402
     backward_euler_derivatives,
     limit_statistics,
 )
-from dsmotion.robot.loop import FLAG_DROPPED, ControlLoop, FaultConfig, LoopConfig, load_recording  # noqa: E402
+from dsmotion.robot.loop import FLAG_DROPPED, FLAG_LATE, ControlLoop, FaultConfig, LoopConfig, load_recording  # noqa: E402
 from dsmotion.robot.panda import Q_HOME, build_mujoco_model, build_panda  # noqa: E402
 
 RTOL = 1e-9  # rounding of the backward differences
-
-
-@pytest.fixture(scope="module")
-def panda():
-    return build_panda()
-
-
-@pytest.fixture(scope="module")
-def kin(panda):
-    return PandaKinematics(panda)
-
-
-def _x_home(kin):
-    return kin.fk(Q_HOME)[0]
 
 
 def _within_limits(V, limits=PANDA_LIMITS, dt=1e-3, v0=None):
@@ -177,13 +163,13 @@ def test_differential_ik_formula_and_null_space(kin):
     assert np.max(np.abs(out) / PANDA_LIMITS.velocity) == pytest.approx(1.0)
 
 
-def test_ik_tracking_realises_cartesian_velocity(panda, kin):
+def test_ik_tracking_realises_cartesian_velocity(panda, x_home):
     v = np.array([0.06, 0.05, -0.04])
 
     def ref(t, x, out):
         out[:] = v
 
-    x0 = _x_home(kin)
+    x0 = x_home
     cfg = LoopConfig(soft_start=False, stop_at_goal=False)
     res = ControlLoop(panda, config=cfg, reference=ref, goal=x0 + v).run(1.0)
     assert not res.safety_stop
@@ -254,8 +240,8 @@ def test_rate_limiter_under_dropped_commands():
         RateLimiter([1.0] * 7, [1.0] * 7, [0.0] * 7, 1e-3)
 
 
-def test_loop_with_10_percent_dropped_commands(panda, kin):
-    x0 = _x_home(kin)
+def test_loop_with_10_percent_dropped_commands(panda, x_home):
+    x0 = x_home
     ds = dsmotion.LinearDS(-6.0 * np.eye(3), x0 + np.array([0.1, 0.25, -0.15]))  # a fast motion
     res = ControlLoop(panda, ds, LoopConfig(soft_start=False), FaultConfig(drop_rate=0.1, seed=4)).run(3.0)
     assert res.stop_reason == "goal_reached" and not res.safety_stop
@@ -267,8 +253,8 @@ def test_loop_with_10_percent_dropped_commands(panda, kin):
     assert L["jerk_ratio_max"] > 0.5  # the limiter was busy
 
 
-def test_sensor_noise_is_injected_and_limits_still_hold(panda, kin):
-    x0 = _x_home(kin)
+def test_sensor_noise_is_injected_and_limits_still_hold(panda, x_home):
+    x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), x0 + np.array([0.05, 0.1, -0.05]))
     cfg = LoopConfig(stop_at_goal=False)
     res = ControlLoop(panda, ds, cfg, FaultConfig(sensor_noise_q=1e-3, sensor_noise_qd=1e-2, seed=5)).run(1.0)
@@ -280,9 +266,9 @@ def test_sensor_noise_is_injected_and_limits_still_hold(panda, kin):
     assert 1.2e-3 < s_noisy < 1.7e-3 and s_clean < 2e-4
 
 
-def test_pc_side_limiter_with_lost_packets_triggers_reflex(panda, kin):
+def test_pc_side_limiter_with_lost_packets_triggers_reflex(panda, x_home):
     """The thesis's failure (Sec. 4.4): limits checked before a lossy link do not hold after it."""
-    x0 = _x_home(kin)
+    x0 = x_home
     ds = dsmotion.LinearDS(-6.0 * np.eye(3), x0 + np.array([0.1, 0.25, -0.15]))
     cfg = LoopConfig(soft_start=False, limiter_side="pc")
     res = ControlLoop(panda, ds, cfg, FaultConfig(drop_rate=0.1, seed=4)).run(3.0)
@@ -320,8 +306,8 @@ def _ramp_ok(res):
     assert np.max(np.abs(V[-1])) < 1e-8  # ramped to zero
 
 
-def test_safety_stop_on_nan(panda, kin):
-    x0 = _x_home(kin)
+def test_safety_stop_on_nan(panda, x_home):
+    x0 = x_home
     model = _NaNAfter(x0 + np.array([0.1, 0.3, -0.1]), 600)
     res = ControlLoop(panda, model, LoopConfig(soft_start=False)).run(3.0)
     assert res.safety_stop and res.stop_reason == "nan_command"
@@ -334,12 +320,12 @@ def test_safety_stop_on_nan(panda, kin):
     assert ei.value.result.stop_reason == "nan_command"
 
 
-def test_safety_stop_on_joint_limit(kin):
+def test_safety_stop_on_joint_limit(x_home):
     # a narrowed range of joint 1, which a motion to +y needs; the null-space avoidance switched off
     q_max = PANDA_LIMITS.q_max.copy()
     q_max[0] = Q_HOME[0] + 0.15
     narrow = build_panda(limits=PandaLimits(q_max=q_max))
-    x0 = _x_home(kin)
+    x0 = x_home
     ds = dsmotion.LinearDS(-3.0 * np.eye(3), x0 + np.array([0.0, 0.35, 0.0]))
     res = ControlLoop(narrow, ds, LoopConfig(soft_start=False, limit_gain=0.0)).run(3.0)
     assert res.safety_stop and res.stop_reason == "joint_limit" and "joint 1" in res.stop_detail
@@ -347,8 +333,8 @@ def test_safety_stop_on_joint_limit(kin):
     _ramp_ok(res)
 
 
-def test_safety_stop_on_workspace_limit(panda, kin):
-    x0 = _x_home(kin)
+def test_safety_stop_on_workspace_limit(panda, x_home):
+    x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), np.array([x0[0], x0[1], -0.2]))  # a goal below the floor
     res = ControlLoop(panda, ds, LoopConfig(soft_start=False)).run(4.0)
     assert res.safety_stop and res.stop_reason == "workspace_limit"
@@ -356,10 +342,10 @@ def test_safety_stop_on_workspace_limit(panda, kin):
     _ramp_ok(res)
 
 
-def test_collision_stop_on_the_floor(panda, kin):
+def test_collision_stop_on_the_floor(panda, x_home):
     # with the workspace box and reach sphere opened, only the contact check stands between the
     # hand and the floor
-    x0 = _x_home(kin)
+    x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), np.array([x0[0], x0[1], -0.2]))
     cfg = LoopConfig(soft_start=False, workspace_lo=(-2.0, -2.0, -2.0), workspace_hi=(2.0, 2.0, 2.0), reach=3.0)
     res = ControlLoop(panda, ds, cfg).run(4.0)
@@ -382,8 +368,8 @@ def test_collision_stop_on_self_contact(panda):
     assert res.n_ticks < 50 and any(e["event"] == "stop" for e in res.events)
 
 
-def test_too_many_late_commands_stop(panda, kin):
-    x0 = _x_home(kin)
+def test_too_many_late_commands_stop(panda, x_home):
+    x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), x0 + np.array([0.1, 0.1, 0.0]))
     faults = FaultConfig(delay_rate=0.99, delay=0.002, seed=0)  # nearly every command misses its deadline
     res = ControlLoop(panda, ds, LoopConfig(), faults).run(2.0)
@@ -393,9 +379,9 @@ def test_too_many_late_commands_stop(panda, kin):
 
 # ----------------------------------------------------------------------------------- reproduction
 @pytest.mark.parametrize("actuation", ["position", "torque"])
-def test_linear_reproduction_reaches_goal(kin, actuation):
+def test_linear_reproduction_reaches_goal(actuation, x_home):
     p = build_panda(actuation=actuation)
-    x0 = _x_home(kin)
+    x0 = x_home
     goal = x0 + np.array([0.12, 0.2, -0.12])
     res = ControlLoop(p, dsmotion.LinearDS(-2.0 * np.eye(3), goal)).run(6.0)
     assert res.stop_reason == "goal_reached" and res.reached_goal
@@ -404,8 +390,8 @@ def test_linear_reproduction_reaches_goal(kin, actuation):
     assert res.timing["n_ticks"] == res.n_ticks and res.timing["compute_median_us"] > 0
 
 
-def test_seds_reproduction_with_soft_start_and_speed_modulation(panda, kin):
-    x0 = _x_home(kin)
+def test_seds_reproduction_with_soft_start_and_speed_modulation(panda, x_home):
+    x0 = x_home
     goal = x0 + np.array([0.1, 0.25, -0.1])
     seds = _seds(goal, np.array([0.0, -0.1, 0.05]))
     res = ControlLoop(panda, seds).run(6.0)
@@ -427,18 +413,27 @@ def test_seds_reproduction_with_soft_start_and_speed_modulation(panda, kin):
     assert np.allclose(r1.recording.q, r2.recording.q, atol=1e-9)
 
 
-def test_realtime_clock(panda, kin):
-    x0 = _x_home(kin)
+def test_realtime_clock(panda, x_home):
+    x0 = x_home
     res = ControlLoop(panda, dsmotion.LinearDS(-np.eye(3), x0 + 0.05)).run(0.3, realtime=True)
-    assert res.realtime and res.n_ticks >= 300
+    assert res.realtime and res.n_ticks >= 300, (res.stop_reason, res.n_ticks, res.timing)
     assert res.wall_time >= 0.29  # it kept the wall clock (not a performance assertion)
-    assert "lateness_median_us" in res.timing and res.timing["deadline_misses"] >= 0
+    rec = res.recording
+    lateness = rec.col("lateness_us")
+    assert lateness.min() >= 0.0  # no tick starts before its deadline (the busy wait)
+    # a deadline miss is a command ready more than `budget` (1 ms) after the deadline, and the
+    # robot side treated exactly those commands as late (FLAG_LATE: the previous one was reused)
+    ready = lateness + rec.col("controller_us")
+    assert res.timing["deadline_misses"] == int(np.sum(ready > 1000.0))
+    assert res.timing["late_commands"] == res.timing["deadline_misses"]
+    late = (rec.flags & FLAG_LATE) != 0
+    assert np.array_equal(late, ready > 1000.0)
 
 
-def test_callback_api_and_rendering(panda, kin, tmp_path):
+def test_callback_api_and_rendering(panda, tmp_path, x_home):
     from dsmotion.robot.experiment import render_run
 
-    x0 = _x_home(kin)
+    x0 = x_home
     loop = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), x0 + 0.05))
     loop.start(1.0)
     for _ in range(120):
@@ -453,8 +448,8 @@ def test_callback_api_and_rendering(panda, kin, tmp_path):
         assert msg.startswith("skipped") and "MUJOCO_GL" in msg
 
 
-def test_recording_survives_interruption(panda, kin, tmp_path):
-    x0 = _x_home(kin)
+def test_recording_survives_interruption(panda, kin, tmp_path, x_home):
+    x0 = x_home
     path = tmp_path / "run.dsrec"
     res = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), x0 + 0.08), LoopConfig(record=path, flush_every=100)).run(2.0)
     rec = load_recording(path)
@@ -492,6 +487,58 @@ def test_bad_inputs(panda):
         ControlLoop(panda, ds).run(1.0, q0=np.zeros(7))  # joint 4 outside its range
     with pytest.raises(InvalidParameterError, match="speed"):
         ControlLoop(panda, _NaNAfter([0.5, 0, 0.4], 10), LoopConfig(speed=0.1))
+
+
+def test_loop_config_groups_and_flat_options(tmp_path):
+    """LoopConfig: flat options (as the docs show) go to their frozen group; groups can be given
+    whole and a flat option overrides their field; to_dict is the flat dict of the recordings."""
+    from dataclasses import FrozenInstanceError, replace
+
+    from dsmotion.robot.loop import OPTION_GROUPS, ControllerConfig, SafetyConfig
+
+    c = LoopConfig(soft_start=False, reach=0.8, record=tmp_path / "r.dsrec", limiter_side="pc")
+    assert c.controller.soft_start is False and c.soft_start is False
+    assert c.safety.reach == 0.8 and c.franka.limiter_side == "pc" and c.franka.reflex
+    assert c.recording.record == tmp_path / "r.dsrec"
+    with pytest.raises(FrozenInstanceError):
+        c.soft_start = True
+    with pytest.raises(FrozenInstanceError):
+        c.controller.soft_start = True
+    g = LoopConfig(safety=SafetyConfig(reach=0.7, joint_margin=0.05), reach=0.9,
+                   controller=ControllerConfig(speed=0.1))
+    assert g.reach == 0.9 and g.joint_margin == 0.05 and g.speed == 0.1
+    # the copies callers make: through the flat dict, the groups' __dict__ (robot/experiment.py)
+    # and dataclasses.replace
+    assert LoopConfig(**{**c.to_dict(), "record": c.record}) == c
+    assert LoopConfig(**{**c.__dict__, "keep_in_memory": False}).keep_in_memory is False
+    assert replace(c, soft_start=True).soft_start is True and c.soft_start is False
+    d = LoopConfig().to_dict()
+    assert set(d) == set(OPTION_GROUPS) and json.loads(json.dumps(d))["reach"] == 0.95
+    assert list(d)[:3] == ["soft_start", "soft_start_params", "speed"]  # the recorded order
+    assert LoopConfig(workspace_lo=[-1, -1, 0.1]).workspace_lo == (-1, -1, 0.1)  # stored frozen
+    with pytest.raises(InvalidParameterError, match="soft_strat"):
+        LoopConfig(soft_strat=False)
+    with pytest.raises(InvalidParameterError, match="`safety`"):
+        LoopConfig(safety={"reach": 0.8})
+
+
+def test_loop_config_reach_center_is_validated(panda):
+    """reach_center was not checked: two values failed at run() with a ValueError from unpacking
+    inside the tick's setup; NaN passed and disabled the reach-sphere check."""
+    for bad in ((0.0, 0.0), (0.0, float("nan"), 0.3), "abc", None):
+        with pytest.raises(InvalidParameterError, match="reach_center"):
+            LoopConfig(reach_center=bad)
+
+
+def test_rate_limiter_velocity_change_is_a_read_only_view():
+    r = RateLimiter.from_limits(PANDA_LIMITS, 1e-3)
+    r.reset(np.full(7, 0.1), np.full(7, 2.0))
+    b = r.velocity_change
+    assert np.allclose(b, r.acceleration * 1e-3, rtol=0, atol=1e-18)
+    with pytest.raises(ValueError):
+        b[0] = 1.0
+    r.step(np.zeros(7))
+    assert np.allclose(r.velocity_change, r.acceleration * 1e-3, rtol=0, atol=1e-18)
 
 
 # ----------------------------------------------------------------------------------- demos

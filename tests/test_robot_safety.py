@@ -35,7 +35,6 @@ pin = pytest.importorskip(
 
 import dsmotion  # noqa: E402
 from dsmotion.errors import InvalidInputError, InvalidParameterError, SafetyStop  # noqa: E402
-from dsmotion.robot.kinematics import PandaKinematics  # noqa: E402
 from dsmotion.robot.limits import PANDA_LIMITS, limit_statistics  # noqa: E402
 from dsmotion.robot.loop import (  # noqa: E402
     FLAG_CONTACT,
@@ -48,25 +47,11 @@ from dsmotion.robot.loop import (  # noqa: E402
     LoopConfig,
     load_recording,
 )
-from dsmotion.robot.panda import Q_HOME, build_panda  # noqa: E402
+from dsmotion.robot.panda import Q_HOME  # noqa: E402
 
 DT = 1e-3
 RTOL = 1e-9  # rounding of the backward differences of the commanded velocity
 FLOOR_GOAL_Z = -0.5  # a goal below the floor: a linear DS drives the TCP down at the speed cap
-
-
-@pytest.fixture(scope="module")
-def panda():
-    return build_panda()
-
-
-@pytest.fixture(scope="module")
-def kin(panda):
-    return PandaKinematics(panda)
-
-
-def _x_home(kin):
-    return kin.fk(Q_HOME)[0]
 
 
 # ------------------------------------------------------------------------------------------ checks
@@ -180,10 +165,10 @@ class _CoreOverflowAfter:
 
 
 # ---------------------------------------------------------------------------------------------- F4
-def test_model_that_raises_ends_in_recorded_safe_stop(panda, kin, tmp_path):
+def test_model_that_raises_ends_in_recorded_safe_stop(panda, tmp_path, x_home):
     """F4: a Python model raising at t = 0.8 s used to escape `run` with no ramp; the recording
     stopped at 750 rows and the events held only `start`."""
-    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+    goal = x_home + np.array([0.1, 0.3, -0.1])
     res, path = _run(panda, _RaiseAt(goal, 800), tmp_path)
     k0 = _check_stop(res, "model_error")
     assert k0 == 800 and res.n_ticks > 850  # every row up to the fault, then the ramp
@@ -197,18 +182,18 @@ def test_model_that_raises_ends_in_recorded_safe_stop(panda, kin, tmp_path):
     assert isinstance(ei.value.__cause__, RuntimeError) and ei.value.result.n_ticks == res.n_ticks
 
 
-def test_nan_velocity_stops(panda, kin, tmp_path):
-    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+def test_nan_velocity_stops(panda, tmp_path, x_home):
+    goal = x_home + np.array([0.1, 0.3, -0.1])
     res, path = _run(panda, _NaNAfter(goal, 600), tmp_path, cfg={"soft_start": False})
     assert _check_stop(res, "nan_command") == 600
     _check_recording(res, path, "nan_command")
     _check_limits(res)
 
 
-def test_core_model_non_finite_output_is_nan_command(panda, kin, tmp_path):
+def test_core_model_non_finite_output_is_nan_command(panda, tmp_path, x_home):
     """F4: the core raises InvalidInputError for a non-finite velocity; that is `nan_command`
     (it used to escape the loop, so `nan_command` could never fire for a core model)."""
-    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+    goal = x_home + np.array([0.1, 0.3, -0.1])
     res, path = _run(panda, _CoreOverflowAfter(goal, 700), tmp_path)
     assert _check_stop(res, "nan_command") == 700
     assert "InvalidInputError" in res.stop_detail and isinstance(res.exception, InvalidInputError)
@@ -240,8 +225,8 @@ class _FailingIK:
         return g
 
 
-def test_exception_outside_the_model_ends_in_safe_stop(panda, kin, tmp_path):
-    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+def test_exception_outside_the_model_ends_in_safe_stop(panda, tmp_path, x_home):
+    goal = x_home + np.array([0.1, 0.3, -0.1])
     path = tmp_path / "ik.dsrec"
     loop = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), goal), LoopConfig(record=path))
     loop.ik = _FailingIK(loop.ik, 900)
@@ -254,14 +239,14 @@ def test_exception_outside_the_model_ends_in_safe_stop(panda, kin, tmp_path):
 
 @pytest.mark.parametrize("fail_at, keep", [(20, True), (250, True), (250, False)])
 def test_exception_after_the_limiter_step_is_undone(
-    panda, kin, tmp_path, monkeypatch, fail_at, keep
+    panda, x_home, tmp_path, monkeypatch, fail_at, keep
 ):
     """A fault in the physics step leaves the tick half done (limiter stepped, servo reference
     moved, feed-forward state updated): the loop puts them back to the last executed command
     before braking — at tick 20, while accelerating at the limits (without that the command
     jumped by two ticks' acceleration: 2.9× the jerk limit), and right after a chunk of the
     recording was handed over (tick 250 = flush_every), also with the rows only on disk."""
-    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+    goal = x_home + np.array([0.1, 0.3, -0.1])
     path = tmp_path / "phys.dsrec"
     real = mujoco.mj_step
     calls = [0]
@@ -288,8 +273,8 @@ def test_exception_after_the_limiter_step_is_undone(
     _check_limits(rec)
 
 
-def test_step_api_after_a_model_fault(panda, kin):
-    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+def test_step_api_after_a_model_fault(panda, x_home):
+    goal = x_home + np.array([0.1, 0.3, -0.1])
     loop = ControlLoop(panda, _RaiseAt(goal, 300), LoopConfig())
     loop.start(2.0)
     n = 0
@@ -300,9 +285,9 @@ def test_step_api_after_a_model_fault(panda, kin):
     _check_limits(res.recording)
 
 
-def test_failure_while_stopping_aborts_with_safety_stop(panda, kin, tmp_path):
+def test_failure_while_stopping_aborts_with_safety_stop(panda, tmp_path, x_home):
     """If the ramp itself cannot run, `run` raises SafetyStop (always), with the files closed."""
-    goal = _x_home(kin) + np.array([0.1, 0.3, -0.1])
+    goal = x_home + np.array([0.1, 0.3, -0.1])
     path = tmp_path / "abort.dsrec"
     loop = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), goal), LoopConfig(record=path))
     good = loop.limiter.stepper
@@ -341,9 +326,9 @@ def test_near_infinite_ds_stops_instead_of_freezing(panda, tmp_path):
     _check_limits(res)
 
 
-def test_model_speed_above_max_model_speed_stops(panda, kin, tmp_path):
+def test_model_speed_above_max_model_speed_stops(panda, tmp_path, x_home):
     # 5 m/s of a gain-50 DS is scaled by the cap; with max_model_speed = 2 it is a fault
-    goal = _x_home(kin) + np.array([0.0, 0.1, 0.0])
+    goal = x_home + np.array([0.0, 0.1, 0.0])
     ds = dsmotion.LinearDS(-50.0 * np.eye(3), goal)
     ok = ControlLoop(panda, ds, LoopConfig(soft_start=False)).run(2.0)
     assert not ok.safety_stop
@@ -352,9 +337,9 @@ def test_model_speed_above_max_model_speed_stops(panda, kin, tmp_path):
     _check_recording(res, path, "command_too_large")
 
 
-def test_duration_is_validated_and_faults_are_not_preallocated(panda, kin):
+def test_duration_is_validated_and_faults_are_not_preallocated(panda, x_home):
     """F10: run(1e9) with drop_rate > 0 tried to allocate 7 TiB for the fault draws."""
-    ds = dsmotion.LinearDS(-2 * np.eye(3), _x_home(kin) + 0.05)
+    ds = dsmotion.LinearDS(-2 * np.eye(3), x_home + 0.05)
     loop = ControlLoop(
         panda,
         ds,
@@ -383,8 +368,8 @@ def test_max_model_speed_is_validated():
 
 
 # -------------------------------------------------------------------------------- transport faults
-def test_dropped_commands_with_pc_side_limiter_stop(panda, kin, tmp_path):
-    x0 = _x_home(kin)
+def test_dropped_commands_with_pc_side_limiter_stop(panda, tmp_path, x_home):
+    x0 = x_home
     ds = dsmotion.LinearDS(-6.0 * np.eye(3), x0 + np.array([0.1, 0.25, -0.15]))
     res, path = _run(
         panda,
@@ -398,8 +383,8 @@ def test_dropped_commands_with_pc_side_limiter_stop(panda, kin, tmp_path):
     _check_limits(res)
 
 
-def test_delayed_commands_stop(panda, kin, tmp_path):
-    x0 = _x_home(kin)
+def test_delayed_commands_stop(panda, tmp_path, x_home):
+    x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), x0 + np.array([0.1, 0.1, 0.0]))
     res, path = _run(panda, ds, tmp_path, faults=FaultConfig(delay_rate=0.9, delay=0.002, seed=0))
     _check_stop(res, "communication_constraints_violation")
@@ -451,10 +436,10 @@ def test_drive_into_the_floor_at_full_speed(panda, kin, starts, tmp_path, i):
     _check_limits(res)
 
 
-def test_contact_during_the_ramp_is_reported(panda, kin, tmp_path):
+def test_contact_during_the_ramp_is_reported(panda, tmp_path, x_home):
     """F5: contacts were not checked while stopping.  With the workspace opened, a `duration`
     end 40 ms before the hand reaches the floor ramps it into the floor: that is a collision."""
-    x0 = _x_home(kin)
+    x0 = x_home
     ds = dsmotion.LinearDS(-4.0 * np.eye(3), [x0[0], x0[1], FLOOR_GOAL_Z])
     opened = {
         "soft_start": False,
