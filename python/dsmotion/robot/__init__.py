@@ -9,7 +9,8 @@ module                    what
 ``robot.panda``           build the MuJoCo and Pinocchio models from example-robot-data's URDF
 ``robot.kinematics``      FK, Jacobian, modified-DH FK, position IK, damped-least-squares IK
 ``robot.limits``          Panda limits, jerk-limited rate limiter, low-pass filter, statistics
-``robot.loop``            the 1 kHz loop: clocks, faults, safety stops, streamed recording
+``robot.loop``            the 1 kHz loop (a package, one module per step): faults, safety stops,
+                          clocks, streamed recording
 ``robot.demos``           teacher paths, joint-space demonstrations, joint → Cartesian
 ``robot.experiment``      the thesis's Ch. 5 experiment: train, reproduce, tables, figures
 ========================  =====================================================================
