@@ -34,7 +34,14 @@ from dsmotion.robot.limits import (  # noqa: E402
     backward_euler_derivatives,
     limit_statistics,
 )
-from dsmotion.robot.loop import FLAG_DROPPED, FLAG_LATE, ControlLoop, FaultConfig, LoopConfig, load_recording  # noqa: E402
+from dsmotion.robot.loop import (  # noqa: E402
+    FLAG_DROPPED,
+    FLAG_LATE,
+    ControlLoop,
+    FaultConfig,
+    LoopConfig,
+    load_recording,
+)
 from dsmotion.robot.panda import Q_HOME, build_mujoco_model, build_panda  # noqa: E402
 
 RTOL = 1e-9  # rounding of the backward differences
