@@ -39,7 +39,7 @@ except ImportError as _e:  # pragma: no cover
         "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
     ) from _e
 
-__all__ = ["Reference", "make_controller", "make_stop_predictor", "prepare_model", "soft_start"]
+__all__ = ["Reference", "make_controller", "make_stop_predictor", "prepare_model"]
 
 
 class Reference:
@@ -98,11 +98,6 @@ def prepare_model(
             f"invalid parameter `goal`: need 3 finite numbers, got {goal!r}"
         )
     return model, g
-
-
-def soft_start(t: float, m: float, k: float, t0: float) -> float:
-    """The logistic soft start s(t) = m / (1 + e^{k (t₀ − t)}) (Ahonen 2018, Eq. 2.24)."""
-    return m / (1.0 + math.exp(k * (t0 - t)))
 
 
 def make_stop_predictor(
@@ -275,7 +270,7 @@ def make_ds_command(
             bad_velocity(v3, k)
             v3[:] = 0.0
             n2 = 0.0
-        s = ss_m / (1.0 + exp(ss_k * (ss_t0 - t))) if soft else 1.0  # soft_start(t, ...) inlined
+        s = ss_m / (1.0 + exp(ss_k * (ss_t0 - t))) if soft else 1.0  # Eq. 2.24
         n2 *= s * s
         if n2 > vcap2:
             s *= vcap / sqrt(n2)
