@@ -34,6 +34,15 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the faulty models of the tests: tests/robot_faults.py
+from tests.robot_faults import (  # noqa: E402
+    CoreOverflowAfter,
+    FailingIK,
+    NaNAfter,
+    RaiseAt,
+    failing_stepper,
+)
+
 #: The last commit with the single-file loop (issue 11's fixes, before the issue-12 split).
 REF_COMMIT = "040d150"
 TIMED = ("controller_us", "smoothing_us", "physics_us")
@@ -56,70 +65,6 @@ def load_reference(commit: str, where: Path):
     sys.modules["_dsmotion_loop_ref"] = mod
     spec.loader.exec_module(mod)
     return mod
-
-
-class _RaiseAt:
-    def __init__(self, goal, n, nan=False):
-        self.goal, self.dim, self.n, self.nan, self.calls = np.asarray(goal, float), 3, n, nan, 0
-
-    def velocity(self, x):
-        self.calls += 1
-        if self.calls > self.n:
-            if self.nan:
-                return np.full(3, np.nan)
-            raise RuntimeError("model failed")
-        return -2.0 * (np.asarray(x) - self.goal)
-
-
-class _CoreOverflowAfter:
-    def __init__(self, goal, n):
-        import dsmotion
-
-        self.ok = dsmotion.LinearDS(-2.0 * np.eye(3), goal)
-        self.huge = dsmotion.LinearDS(-1e300 * np.eye(3), goal)
-        self.goal, self.dim, self.n, self.calls = self.ok.goal, 3, n, 0
-
-    def velocity_into(self, x, out):
-        self.calls += 1
-        if self.calls <= self.n:
-            return self.ok.velocity_into(x, out)
-        return self.huge.velocity_into(self.goal + 1e10, out)
-
-
-class _FailingIK:
-    def __init__(self, ik, n):
-        self._ik, self.n = ik, n
-
-    def __getattr__(self, name):
-        return getattr(self._ik, name)
-
-    def solver(self):
-        f, calls = self._ik.solver(), [0]
-
-        def g(J, q, task, out):
-            calls[0] += 1
-            if calls[0] > self.n:
-                raise np.linalg.LinAlgError("IK failed")
-            return f(J, q, task, out)
-
-        return g
-
-
-def _failing_stepper(limiter, n):
-    good, calls = limiter.stepper, [0]
-
-    def stepper():
-        f = good()
-
-        def step(target, out):
-            calls[0] += 1
-            if calls[0] > n:
-                raise FloatingPointError("limiter failed")
-            return f(target, out)
-
-        return step
-
-    return stepper
 
 
 def _seds(goal, offset):
@@ -249,9 +194,9 @@ def scenarios(env):
             "duration": 4.5,
         },
     )
-    yield "nan_python", {"model": _RaiseAt(d1, 600, nan=True), "cfg": {"soft_start": False}}
-    yield "model_error", {"model": _RaiseAt(d1, 800)}
-    yield "core_overflow", {"model": _CoreOverflowAfter(d1, 700)}
+    yield "nan_python", {"model": NaNAfter(d1, 600), "cfg": {"soft_start": False}}
+    yield "model_error", {"model": RaiseAt(d1, 800)}
+    yield "core_overflow", {"model": CoreOverflowAfter(d1, 700)}
     yield (
         "command_too_large",
         {"model": dsmotion.LinearDS(np.diag([-1e308] * 3), [0.45, 0.15, 0.35]), "duration": 1.0},
@@ -317,7 +262,7 @@ def scenarios(env):
             },
         )
     yield "abort_in_ramp", {"model": lin(d1), "hook": "limiter:500", "duration": 2.0}
-    yield "step_api_model_error", {"model": _RaiseAt(d1, 300), "mode": "steps", "duration": 2.0}
+    yield "step_api_model_error", {"model": RaiseAt(d1, 300), "mode": "steps", "duration": 2.0}
     yield "step_api_finish_early", {"model": lin(x0 + 0.05), "mode": "steps:120", "duration": 1.0}
     yield (
         "teacher_reference",
@@ -349,9 +294,9 @@ def run_one(mod, env, name, spec, out: Path):
     hook = spec.get("hook", "")
     real_step = mujoco.mj_step
     if hook.startswith("ik:"):
-        loop.ik = _FailingIK(loop.ik, int(hook[3:]))
+        loop.ik = FailingIK(loop.ik, int(hook[3:]))
     elif hook.startswith("limiter:"):
-        loop.limiter.stepper = _failing_stepper(loop.limiter, int(hook[8:]))
+        loop.limiter.stepper = failing_stepper(loop.limiter, int(hook[8:]))
     elif hook.startswith("physics:"):
         at, calls = int(hook[8:]), [0]
 

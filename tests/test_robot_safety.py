@@ -49,6 +49,14 @@ from dsmotion.robot.loop import (  # noqa: E402
 )
 from dsmotion.robot.panda import Q_HOME  # noqa: E402
 
+from tests.robot_faults import (  # noqa: E402
+    CoreOverflowAfter,
+    FailingIK,
+    NaNAfter,
+    RaiseAt,
+    failing_stepper,
+)
+
 DT = 1e-3
 RTOL = 1e-9  # rounding of the backward differences of the commanded velocity
 FLOOR_GOAL_Z = -0.5  # a goal below the floor: a linear DS drives the TCP down at the speed cap
@@ -118,58 +126,12 @@ def _run(panda, model, tmp_path, cfg=None, faults=None, duration=3.0, q0=None, n
 
 
 # ------------------------------------------------------------------------------------------ models
-class _RaiseAt:
-    """A Python vector field that raises after ``n`` calls (t = n ms)."""
-
-    def __init__(self, goal, n, exc=RuntimeError("model failed")):
-        self.goal = np.asarray(goal, float)
-        self.dim = 3
-        self.n = n
-        self.exc = exc
-        self.calls = 0
-
-    def velocity(self, x):
-        self.calls += 1
-        if self.calls > self.n:
-            raise self.exc
-        return -2.0 * (np.asarray(x) - self.goal)
-
-
-class _NaNAfter(_RaiseAt):
-    def velocity(self, x):
-        self.calls += 1
-        if self.calls > self.n:
-            return np.full(3, np.nan)
-        return -2.0 * (np.asarray(x) - self.goal)
-
-
-class _CoreOverflowAfter:
-    """Core models (Rust, ``velocity_into``): a gain-2 LinearDS for ``n`` calls, then a
-    LinearDS(−1e300·I) asked at a point 1e10 m from its goal, where the velocity overflows and
-    the core raises InvalidInputError."""
-
-    def __init__(self, goal, n):
-        self.ok = dsmotion.LinearDS(-2.0 * np.eye(3), goal)
-        self.huge = dsmotion.LinearDS(-1e300 * np.eye(3), goal)
-        self.goal = self.ok.goal
-        self.dim = 3
-        self.n = n
-        self.calls = 0
-        self.far = self.goal + 1e10
-
-    def velocity_into(self, x, out):
-        self.calls += 1
-        if self.calls <= self.n:
-            return self.ok.velocity_into(x, out)
-        return self.huge.velocity_into(self.far, out)
-
-
 # ---------------------------------------------------------------------------------------------- F4
 def test_model_that_raises_ends_in_recorded_safe_stop(panda, tmp_path, x_home):
     """F4: a Python model raising at t = 0.8 s used to escape `run` with no ramp; the recording
     stopped at 750 rows and the events held only `start`."""
     goal = x_home + np.array([0.1, 0.3, -0.1])
-    res, path = _run(panda, _RaiseAt(goal, 800), tmp_path)
+    res, path = _run(panda, RaiseAt(goal, 800), tmp_path)
     k0 = _check_stop(res, "model_error")
     assert k0 == 800 and res.n_ticks > 850  # every row up to the fault, then the ramp
     assert "RuntimeError" in res.stop_detail and "model failed" in res.stop_detail
@@ -178,13 +140,13 @@ def test_model_that_raises_ends_in_recorded_safe_stop(panda, tmp_path, x_home):
     _check_limits(res)
     # with raise_on_stop: SafetyStop after the ramp, the model's exception chained
     with pytest.raises(SafetyStop, match="model_error") as ei:
-        ControlLoop(panda, _RaiseAt(goal, 800), LoopConfig(raise_on_stop=True)).run(3.0)
+        ControlLoop(panda, RaiseAt(goal, 800), LoopConfig(raise_on_stop=True)).run(3.0)
     assert isinstance(ei.value.__cause__, RuntimeError) and ei.value.result.n_ticks == res.n_ticks
 
 
 def test_nan_velocity_stops(panda, tmp_path, x_home):
     goal = x_home + np.array([0.1, 0.3, -0.1])
-    res, path = _run(panda, _NaNAfter(goal, 600), tmp_path, cfg={"soft_start": False})
+    res, path = _run(panda, NaNAfter(goal, 600), tmp_path, cfg={"soft_start": False})
     assert _check_stop(res, "nan_command") == 600
     _check_recording(res, path, "nan_command")
     _check_limits(res)
@@ -194,42 +156,18 @@ def test_core_model_non_finite_output_is_nan_command(panda, tmp_path, x_home):
     """F4: the core raises InvalidInputError for a non-finite velocity; that is `nan_command`
     (it used to escape the loop, so `nan_command` could never fire for a core model)."""
     goal = x_home + np.array([0.1, 0.3, -0.1])
-    res, path = _run(panda, _CoreOverflowAfter(goal, 700), tmp_path)
+    res, path = _run(panda, CoreOverflowAfter(goal, 700), tmp_path)
     assert _check_stop(res, "nan_command") == 700
     assert "InvalidInputError" in res.stop_detail and isinstance(res.exception, InvalidInputError)
     _check_recording(res, path, "nan_command")
     _check_limits(res)
 
 
-class _FailingIK:
-    """Wraps the loop's DifferentialIK; its solver raises after ``n`` calls (a fault outside the
-    model)."""
-
-    def __init__(self, ik, n):
-        self._ik = ik
-        self.n = n
-
-    def __getattr__(self, name):
-        return getattr(self._ik, name)
-
-    def solver(self):
-        f = self._ik.solver()
-        calls = [0]
-
-        def g(J, q, task, out):
-            calls[0] += 1
-            if calls[0] > self.n:
-                raise np.linalg.LinAlgError("IK failed")
-            return f(J, q, task, out)
-
-        return g
-
-
 def test_exception_outside_the_model_ends_in_safe_stop(panda, tmp_path, x_home):
     goal = x_home + np.array([0.1, 0.3, -0.1])
     path = tmp_path / "ik.dsrec"
     loop = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), goal), LoopConfig(record=path))
-    loop.ik = _FailingIK(loop.ik, 900)
+    loop.ik = FailingIK(loop.ik, 900)
     res = loop.run(3.0)
     assert _check_stop(res, "tick_error") == 900
     assert "LinAlgError" in res.stop_detail
@@ -275,7 +213,7 @@ def test_exception_after_the_limiter_step_is_undone(
 
 def test_step_api_after_a_model_fault(panda, x_home):
     goal = x_home + np.array([0.1, 0.3, -0.1])
-    loop = ControlLoop(panda, _RaiseAt(goal, 300), LoopConfig())
+    loop = ControlLoop(panda, RaiseAt(goal, 300), LoopConfig())
     loop.start(2.0)
     n = 0
     while loop.step():
@@ -290,21 +228,7 @@ def test_failure_while_stopping_aborts_with_safety_stop(panda, tmp_path, x_home)
     goal = x_home + np.array([0.1, 0.3, -0.1])
     path = tmp_path / "abort.dsrec"
     loop = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), goal), LoopConfig(record=path))
-    good = loop.limiter.stepper
-    calls = [0]
-
-    def bad_stepper():
-        f = good()
-
-        def step(target, out):
-            calls[0] += 1
-            if calls[0] > 500:
-                raise FloatingPointError("limiter failed")
-            return f(target, out)
-
-        return step
-
-    loop.limiter.stepper = bad_stepper
+    loop.limiter.stepper = failing_stepper(loop.limiter, 500)
     with pytest.raises(SafetyStop, match="ramp to zero failed") as ei:
         loop.run(2.0)
     assert isinstance(ei.value.__cause__, FloatingPointError)
