@@ -739,6 +739,15 @@ _EUCLIDEAN = {"linear", "seds"}
 _WRAPPERS = {"speed_modulated", "speed_limited"}
 
 
+def _has_equilibrium(spec: Any) -> bool:
+    """Whether the model tree claims its goal is an equilibrium: every tree does except one whose
+    innermost base is a general GMR (which has no goal; LMDS and the speed layers over it then
+    claim nothing about their ``goal`` field)."""
+    while isinstance(spec, dict) and spec.get("type") in _WRAPPERS | {"lmds"}:
+        spec = spec.get("base")
+    return isinstance(spec, dict) and spec.get("type") in _EUCLIDEAN | {"diffeomorphic"}
+
+
 def _claim(spec: Any) -> str | None:
     """How a model tree proves global stability: 'euclidean' (V = ½‖x − x*‖²), 'lyapunov' (the
     core's lyapunov), or None (no claim: gmr, lmds)."""
@@ -780,7 +789,8 @@ def model_problems(model: Any, data: bytes, n_points: int = 6) -> list[str]:
             problems.append(f"stability_violations raised {type(exc).__name__}: {exc}"[:300])
     spec = doc.get("model") if isinstance(doc, dict) else None
     with np.errstate(all="ignore"):
-        problems += _dynamic_problems(model, _claim(spec), zlib.crc32(data), n_points)
+        problems += _dynamic_problems(model, _claim(spec), zlib.crc32(data), n_points,
+                                      _has_equilibrium(spec))
     return problems
 
 
@@ -813,7 +823,8 @@ def _velocities(model: Any, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return vs, ok
 
 
-def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int) -> list[str]:
+def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int,
+                      equilibrium: bool = True) -> list[str]:
     """Velocities at points around the goal: finite, and downhill where stability is claimed."""
     from dsmotion.errors import DsmotionError
 
@@ -869,7 +880,7 @@ def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int) -
                 for i in np.flatnonzero(up)[:2]:
                     problems.append(f"V increases along f at {xs[sel][i].tolist()}: "
                                     f"{b[i]:.9g} (behind) -> {a[i]:.9g} (ahead)")
-    if goal is not None:
+    if goal is not None and equilibrium:
         # The goal is the equilibrium: f(x*) is small against f at x* ± r·u (r = 1e-7 of the
         # scale). An equilibrium offset from the goal makes f nearly constant there, f(x*)
         # included (a field that vanishes at x* passes, however it turns nearby).
@@ -889,7 +900,7 @@ def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int) -
                     problems.append(
                         f"the goal is not the equilibrium: f(x*) = {fv[0].tolist()}, and at most "
                         f"|f| = {top:.3g} at distance {1e-7 * scale:.3g} from it")
-    if goal is not None and claim is None:  # (with a claim, the points near the goal test it)
+    if goal is not None and equilibrium and claim is None:  # (a claim tests it near the goal)
         v0, ok0 = _velocities(model, g[None, :])
         top = max(1.0, float(np.max(speeds)) if len(speeds) else 1.0)
         if ok0[0] and not np.all(np.isfinite(v0)):
