@@ -422,7 +422,10 @@ def test_seds_reproduction_with_soft_start_and_speed_modulation(panda, x_home):
 
 def test_realtime_clock(panda, x_home):
     x0 = x_home
-    res = ControlLoop(panda, dsmotion.LinearDS(-np.eye(3), x0 + 0.05)).run(0.3, realtime=True)
+    # on a loaded machine 20 late commands in a row would stop the arm (the right reaction, but
+    # not what this test is about): allow any number here
+    cfg = LoopConfig(max_consecutive_misses=10**9)
+    res = ControlLoop(panda, dsmotion.LinearDS(-np.eye(3), x0 + 0.05), cfg).run(0.3, realtime=True)
     assert res.realtime and res.n_ticks >= 300, (res.stop_reason, res.n_ticks, res.timing)
     assert res.wall_time >= 0.29  # it kept the wall clock (not a performance assertion)
     rec = res.recording
