@@ -133,7 +133,8 @@ def main(argv=None) -> int:
             conv_b = conv_l = math.nan
             why = {"slow": 0, "stalled": 0, "trapped": 0}
         X, _ = demos.stacked()
-        eval_us = model._time_velocity_ns(X[:: max(1, X.shape[0] // 500)], calls=20000) * 1e-3
+        timed = model if hasattr(model, "_time_velocity_ns") else learner.lmds_model_  # inside the limit
+        eval_us = timed._time_velocity_ns(X[:: max(1, X.shape[0] // 500)], calls=20000) * 1e-3
         ell = np.asarray(r.hyperparameters["length_scales"]) / demos.bounding_box_diagonal()
         n_bad = sum(why.values())
         why_s = "—" if n_bad == 0 else f"{n_bad} ({why['slow']}/{why['stalled']}/{why['trapped']})"

@@ -81,6 +81,7 @@ from dsmotion.models._prepare import data_scale
 from dsmotion.models.seds import (
     _check_limit_options,
     _demo_check,
+    _demo_reach,
     _finish_fit,
     _Frame,
     _prepared,
@@ -729,7 +730,7 @@ class LMDS:
         ``extra_rate_points`` (SEDS), 8 points of each failed path are added to them, and the
         base and the modulation are fitted again (at most ``max_repairs`` rounds).  The outcome
         is in ``result_.convergence_check`` and the metadata.
-        The check also reproduces every demonstration from its own start (1.8 × the shortest
+        The check also reproduces every demonstration from its own start (2 × its motion
         duration, tolerance 1 % of the extent) and repairs a reproduction that does not arrive
         the same way.
     n_check, check_horizon, max_repairs : int, float, int, default 200, 4.0, 2
@@ -1001,8 +1002,7 @@ class LMDS:
     def _check_and_repair(self, frame, demos, nd, kind, model, base_name):
         """The ``check_convergence`` loop (class docstring), on the model as returned (under its
         speed limit).  Besides the box starts, every demonstration is reproduced from its own start
-        for 1.8 × the shortest motion duration (tolerance 1 % of the extent; the acceptance
-        criterion is 2 × the duration); a failed reproduction is repaired like a failed box
+        for 2 × its motion duration (tolerance 1 % of the extent: the acceptance criterion); a failed reproduction is repaired like a failed box
         start."""
         from dsmotion.models._convergence import box_starts, reach_goal
 
@@ -1023,8 +1023,7 @@ class LMDS:
         while True:
             limited = _speed_limited(model, self._v_max)
             reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
-            d_reached, d_samples = reach_goal(limited, demo_starts, goal, demo_tol, dt_d, 720,
-                                              n_samples=8)
+            d_reached, d_samples = _demo_reach(limited, demo_starts, dt_d, goal, demo_tol)
             frac = float(np.mean(reached)) if reached.size else 1.0
             if (reached.all() and d_reached.all()) or rounds >= self.max_repairs or not can_repair:
                 break

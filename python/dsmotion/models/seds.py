@@ -79,7 +79,7 @@ from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParame
 from dsmotion.models._convergence import box_starts, reach_goal
 from dsmotion.models._gmm import fit_gmm
 from dsmotion.models._prepare import data_scale, peak_speed, prepare
-from dsmotion.models.acceptance import finish_fit, motion_durations
+from dsmotion.models.acceptance import check_acceptance, finish_fit, motion_durations
 
 __all__ = ["SEDS", "SEDSResult", "SEDSObjective", "OBJECTIVES", "INITIALISATIONS"]
 
@@ -151,12 +151,23 @@ def _finish_fit(learner: Any, model: Any, demos: Demonstrations) -> None:
         finish_fit(learner, model, demos)
 
 
-def _demo_check(frame: _Frame, raw: Demonstrations) -> tuple[np.ndarray, float]:
-    """Starts (normalised) and time step of the learners' own demo-start check: the
-    demonstrations' first samples, as the acceptance check takes them, and 1/400 of the shortest
-    motion duration (:func:`~dsmotion.models.acceptance.motion_durations`); 720 steps are 1.8 ×
-    that duration, the acceptance criterion's 2 × with a margin."""
-    return frame.positions(raw.starts()), float(np.min(motion_durations(raw))) / 400.0
+def _demo_check(frame: _Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
+    """Starts (normalised) and time steps of the learners' own demo-start check: the
+    demonstrations' first samples, as the acceptance check takes them, and 1/400 of each one's
+    motion duration (:func:`~dsmotion.models.acceptance.motion_durations`); :func:`_demo_reach`
+    integrates 800 steps, the acceptance criterion's 2 × the duration."""
+    return frame.positions(raw.starts()), motion_durations(raw) / 400.0
+
+
+def _demo_reach(model: Any, starts: np.ndarray, dts: np.ndarray, goal: np.ndarray, tol: float):
+    """:func:`~dsmotion.models._convergence.reach_goal` from every demonstration start for 800
+    steps of its own ``dt`` (2 × its motion duration).  Returns (reached, samples of the failed)."""
+    reached, samples = [], []
+    for x0, dt in zip(starts, dts):
+        r, smp = reach_goal(model, x0[None, :], goal, tol, float(dt), 800, n_samples=8)
+        reached.append(bool(r[0]))
+        samples.append(smp)
+    return np.array(reached), np.concatenate(samples, axis=0)
 
 
 #: What ``trim_rest=True`` trims in SEDS and LMDS: the rests at both ends (speed below 5 % of
@@ -1119,7 +1130,8 @@ class SEDS:
         on = isinstance(self.trim_rest, (bool, np.bool_)) and bool(self.trim_rest)
         v_max = _speed_limit(raw, self.speed_limit_factor)
         first = self._fit_prepared(raw, dict(LEARNER_TRIM) if on else self.trim_rest, v_max)
-        if on and self.check_convergence and first[0] < (1.0, 1.0):
+        if on and self.check_convergence and first[0] < (1.0, 1.0) \
+                and not check_acceptance(_speed_limited(first[1][0], v_max), raw).accepted:
             # repair: the demonstrations' slow starts (kept by LEARNER_TRIM) can make the field
             # crawl where one demonstration's start lies on another's early path; the shared
             # default trimming also drops the acceleration phase (below 20 % of the peak speed)
@@ -1480,9 +1492,8 @@ class SEDS:
         must contract at rate λ and continues L-BFGS from the current θ for ``repair_iter``
         iterations.
 
-        The demonstrations' own starts are reproduced too, for 1.8 × the shortest motion
-        duration (:func:`_demo_check`), tolerance 1 % of the extent: the acceptance criterion
-        (2 × the duration) with a margin.  Both are integrated on the model as returned, i.e.
+        The demonstrations' own starts are reproduced too, each for 2 × its motion duration
+        (:func:`_demo_check`), tolerance 1 % of the extent: the acceptance criterion.  Both are integrated on the model as returned, i.e.
         under its speed limit.
         """
         limited = _speed_limited(model, self._vmax_n)
@@ -1500,8 +1511,7 @@ class SEDS:
         while True:
             reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
             frac = float(np.mean(reached)) if reached.size else 1.0
-            d_reached, d_samples = reach_goal(limited, demo_starts, goal, demo_tol, dt_d, 720,
-                                              n_samples=8)
+            d_reached, d_samples = _demo_reach(limited, demo_starts, dt_d, goal, demo_tol)
             if (reached.all() and d_reached.all()) or rounds >= self.max_repairs or not can_repair:
                 break
             rounds += 1
