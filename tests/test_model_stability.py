@@ -114,6 +114,12 @@ UNSTABLE = {
     "limited max_speed": ({"type": "speed_limited", "base": STABLE, "max_speed": 0.0}, "max_speed"),
     "limited unstable base": (
         {"type": "speed_limited", "base": linear([[1.0, 0], [0, 1.0]]), "max_speed": 1.0}, "base.a"),
+    "lmds gmr base": (lmds({"type": "gmr", "priors": [1.0], "means": [[0.0, 0.0]],
+                            "covariances": [np.eye(2).tolist()], "slopes": [(-np.eye(2)).tolist()],
+                            "offsets": [[0.0, 0.0]]}), "base: has no goal"),
+    "speed gmr base": (speed_mod({"type": "speed_limited", "max_speed": 1.0, "base": {
+        "type": "gmr", "priors": [1.0], "means": [[0.0, 0.0]], "covariances": [np.eye(2).tolist()],
+        "slopes": [(-np.eye(2)).tolist()], "offsets": [[0.0, 0.0]]}}), "base: has no goal"),
     "unknown type": ({"type": "spline"}, "malformed"),
     "missing field": ({"type": "linear", "goal": [0.0]}, "malformed"),
 }
@@ -433,3 +439,16 @@ def test_numeric_model_tags_are_rejected(tmp_path):
         assert len(errors) == 2 and all("not a string" in e for e in errors), errors
     ok = {**doc(linear([[-1.0]], goal=[0.0])), "metadata": {"type": 0}}
     assert dm.model_from_json(json.dumps(ok)).dim == 1
+
+
+def test_modulated_models_need_a_stable_base(tmp_path):
+    """Fuzz finding: an LMDS over a general GMR loaded (velocity at its goal 1.5, not 0)."""
+    gmr = dm.GMRModel([1.0], [[0.0, 0.0]], [np.eye(2)], [np.eye(2)], [[1.0, 0.0]])
+    gp_ = dm.GaussianProcess(**gp(2, 1))
+    with pytest.raises(InvalidParameterError, match="`base`.*without a goal"):
+        dm.LMDSModel(gmr, gp_, "angle", goal=[0.0, 0.0])
+    with pytest.raises(InvalidParameterError, match="`base`.*without a goal"):
+        dm.SpeedModulatedDS(dm.SpeedLimitedDS(gmr, 1.0), 0.5, goal=[0.0, 0.0])
+    for case in ("lmds gmr base", "speed gmr base"):
+        errors = load_text(tmp_path, json.dumps(doc(UNSTABLE[case][0])))
+        assert len(errors) == 2 and all("`base`" in e and "without a goal" in e for e in errors)

@@ -61,8 +61,9 @@ Conditions, per model type (``d`` the dimension; "ND" negative definite):
     The base satisfies its conditions; ``max_speed`` finite and > 0, so the
     field is a positive multiple of the base's.
 
-A general GMR used as the base of ``lmds``/``speed_modulated``/``speed_limited``
-has no goal and no claim; only the composite's own conditions are checked then.
+The base of ``lmds`` and ``speed_modulated`` must be a stable DS with a goal: a
+general GMR base (directly or under ``speed_limited``) is a violation.  A
+``speed_limited`` over a GMR claims nothing, like the GMR itself.
 """
 
 from __future__ import annotations
@@ -291,7 +292,10 @@ def _check(spec, prefix, out):
                 out.append(f"{p}max_speed: {vmax} (must be finite and > 0)")
             return d, base_goal
         goal = _vector(spec.get("goal"), f"{p}goal", d, out)
-        if base_goal is not None and np.all(np.isfinite(goal)) and np.all(np.isfinite(base_goal)):
+        if base_goal is None:
+            out.append(f"{p}base: has no goal (a general GMR claims no stability); the base of "
+                       f"{typ} must be a stable DS")
+        elif np.all(np.isfinite(goal)) and np.all(np.isfinite(base_goal)):
             size = max(float(np.max(np.abs(goal))), float(np.max(np.abs(base_goal))))
             with np.errstate(over="ignore", invalid="ignore"):
                 gap = float(np.max(np.abs(goal - base_goal)))

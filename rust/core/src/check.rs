@@ -136,6 +136,18 @@ pub fn safe_norm(v: &[f64]) -> f64 {
     m * s.sqrt()
 }
 
+/// The goal of a modulated model's base, or `Err` naming `base` when it has none: a general GMR
+/// (or a speed limit over one) is an unconstrained regressor with no equilibrium, and the
+/// modulation theorems (Ahonen 2018, Theorem 2.21; Kronander et al. 2015) assume a stable base.
+pub fn stable_base_goal<'a>(goal: Option<&'a [f64]>, base_type: &str) -> Result<&'a [f64]> {
+    goal.ok_or_else(|| {
+        CoreError::param(
+            "base",
+            format!("is a {base_type} model without a goal (a general GMR claims no stability); the base must be a stable DS (linear, seds, diffeomorphic, lmds, speed_modulated or speed_limited over one)"),
+        )
+    })
+}
+
 /// Relative tolerance of [`goal_of_base`]: a composite's goal may differ from its base's by this
 /// much relative to their largest `|entry|` (rounding of the same point through a computation).
 pub const GOAL_RTOL: f64 = 1e-12;

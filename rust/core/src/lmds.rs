@@ -139,9 +139,7 @@ impl Lmds {
         check::length("goal", opts.goal.len(), d, "the dimension")?;
         check::finite("goal", &opts.goal)?;
         let mut opts = opts;
-        if let Some(bg) = base.goal() {
-            opts.goal = check::goal_of_base("goal", &opts.goal, bg)?;
-        }
+        opts.goal = check::goal_of_base("goal", &opts.goal, check::stable_base_goal(base.goal(), base.type_name())?)?;
         if !(opts.goal_radius >= 0.0) || !opts.goal_radius.is_finite() {
             return Err(CoreError::param("goal_radius", format!("is {} (must be finite and >= 0)", opts.goal_radius)));
         }

@@ -123,10 +123,7 @@ impl SpeedModulated {
         let d = base.dim();
         check::length("goal", goal.len(), d, "the dimension of the base")?;
         check::finite("goal", &goal)?;
-        let goal = match base.goal() {
-            Some(bg) => check::goal_of_base("goal", &goal, bg)?,
-            None => goal,
-        };
+        let goal = check::goal_of_base("goal", &goal, check::stable_base_goal(base.goal(), base.type_name())?)?;
         if !(floor > 0.0) || !floor.is_finite() {
             return Err(CoreError::param("floor", format!("is {floor} (must be positive: μ > 0 keeps the base's Lyapunov function, Theorem 2.21)")));
         }

@@ -210,3 +210,18 @@ fn model_tags_must_be_strings() {
     let text = serde_json::to_string(&json!({"format": FORMAT_NAME, "schema_version": 1, "model": ok_lin, "metadata": {"type": 0, "kind": [1]}})).unwrap();
     DsModel::from_json(&text).unwrap();
 }
+
+#[test]
+fn modulated_models_need_a_base_with_a_goal() {
+    let gmr = json!({"type": "gmr", "priors": [1.0], "means": [[0.0, 0.0]], "covariances": [[[1.0, 0.0], [0.0, 1.0]]], "slopes": [[[1.0, 0.0], [0.0, 1.0]]], "offsets": [[1.0, 0.0]]});
+    let gp = json!({"inputs": [[1.0, 1.0]], "outputs": [[0.1]], "length_scales": [1.0, 1.0], "signal_variance": 1.0, "noise_variance": 0.01});
+    let cases = [
+        json!({"type": "lmds", "base": gmr, "gp": gp, "kind": "angle", "goal": [0.0, 0.0]}),
+        json!({"type": "speed_modulated", "base": {"type": "speed_limited", "base": gmr, "max_speed": 1.0}, "speed": {"type": "constant", "value": 1.0}, "goal": [0.0, 0.0]}),
+    ];
+    for m in cases {
+        for r in rejected(&doc(m.clone())) {
+            assert!(r.contains("`base`") && r.contains("without a goal"), "{r}");
+        }
+    }
+}
