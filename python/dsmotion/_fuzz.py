@@ -72,7 +72,6 @@ _SPECIAL_STRINGS = ("nan", "NaN", "inf", "-inf", "Infinity", "", "1e400", "0x10"
 _TOKENS = (b"NaN", b"Infinity", b"-Infinity", b"1e999", b"-", b"{", b"}", b"[", b"]", b",", b":",
            b'"', b"null", b"true", b"0", b"-0", b"1e308", b"9e307", b"\x00", b"\xff", b"\\u0000",
            b'"type":"linear",', b'"schema_version":1,', b"[[1e308,0],[0,1e308]]")
-_TIMEOUT_NOTE = "detected by scripts/fuzz.py"
 
 
 @dataclass
