@@ -8,7 +8,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = "pip install . && dsmotion demo"
-TEST = 'pip install ".[test,sim]" && bash scripts/test.sh'
+TEST = 'pip install ".[test,sim,franka]" && bash scripts/test.sh'
 
 
 def _bash_blocks(text: str) -> list[str]:

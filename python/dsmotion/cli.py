@@ -754,6 +754,46 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    """``dsmotion run MODEL.json --robot franky``: the model on a Franka (or franky-sim) via franky."""
+    import contextlib
+    import json
+
+    from dsmotion.robot.franky_backend import FrankyConfig, connect, import_franky, run_franky
+    from dsmotion.robot.franky_sim import FrankySim
+
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise InvalidInputError(f"bad --duration {args.duration}: must be a positive number of seconds")
+    if not args.start_sim and not args.ip:
+        raise InvalidInputError("--ip is required (the robot's address), or pass --start-sim")
+    import_franky()
+    model, _meta = _load_model(args.model)
+    if int(model.dim) != 3:
+        raise InvalidInputError(
+            f"bad MODEL {args.model!r}: dimension {model.dim}; a robot needs a 3-D model in the base frame [m]"
+        )
+    out = _out_dir(args.out)
+    config = FrankyConfig(duration=args.duration, robot_model=args.robot_model, record=str(out / "run.dsrec"))
+    con = _console()
+    with FrankySim(hostname=args.ip) if args.start_sim else contextlib.nullcontext() as sim:
+        ip = sim.hostname if sim is not None else args.ip
+        robot = connect(ip, realtime=args.realtime_kernel)
+        result = run_franky(model, robot, config)
+    summary = result.summary()
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str), encoding="utf-8")
+    from rich.table import Table
+
+    con.print(f"[bold]franky at {ip}: {args.model}, {args.duration:g} s[/bold]")
+    t = Table()
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    for k, v in _summary_items(summary):
+        t.add_row(k, v)
+    con.print(t)
+    print(f"recording {out / 'run.dsrec'}; summary {out / 'summary.json'}")
+    return 1 if result.safety_stop else 0
+
+
 # --------------------------------------------------------------------------
 # methods
 # --------------------------------------------------------------------------
@@ -1144,6 +1184,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--realtime", action="store_true", help="pace the loop at wall-clock time")
     s.add_argument("--out", required=True, metavar="DIR")
     s.set_defaults(func=_cmd_sim)
+
+    rn = sub.add_parser("run", help="run a model on a Franka robot (or franky-sim) through franky",
+                        description="Drive a 3-D model (robot base frame, metres) on a Franka Panda/FR3 through franky's "
+                        "Cartesian velocity interface; needs pip install 'dsmotion[franka]'. Exit code 1 on a safety stop.")
+    rn.add_argument("model", metavar="MODEL.json")
+    rn.add_argument("--robot", choices=("franky",), default="franky", help="robot backend")
+    rn.add_argument("--ip", default=None, help="the robot's (FCI) address; with --start-sim the simulator's (default: a free 127.0.0.z)")
+    rn.add_argument("--start-sim", action="store_true", help="start franky-sim (MuJoCo, headless) and stop it at the end")
+    rn.add_argument("--duration", type=_finite_float, default=10.0, help="longest run [s] (default 10)")
+    rn.add_argument("--robot-model", choices=("auto", "fer", "fr3"), default="auto",
+                    help="whose limits apply (auto: the smaller of FER and FR3)")
+    rn.add_argument("--realtime-kernel", action="store_true", help="require libfranka's realtime kernel (a real robot)")
+    rn.add_argument("--out", default="dsmotion-run", metavar="DIR")
+    rn.set_defaults(func=_cmd_run)
 
     m = sub.add_parser("methods", help="list the learning methods", description="List the registered learning methods and whether each is available.")
     m.set_defaults(func=_cmd_methods)

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from dsmotion.errors import InvalidParameterError
+from dsmotion.errors import DsmotionError, InvalidParameterError
 
 from .loop import COLUMNS, FLAG_STOPPING, SAFETY_REASONS, Recorder
 
@@ -83,8 +83,8 @@ NAN_COLUMNS: tuple[str, ...] = tuple(
 _I = {c: i for i, c in enumerate(FRANKY_COLUMNS)}
 
 
-class FrankaExtraMissingError(ImportError):
-    """franky (the ``franka`` extra) is not installed."""
+class FrankaExtraMissingError(DsmotionError, ImportError):
+    """franky or franky-sim (the ``franka`` extra) is not installed."""
 
 
 def import_franky() -> Any:
@@ -502,12 +502,12 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
     speed = {}
     if k:
         speed = {
-            "ours_max": float(np.nanmax(ours)),
-            "commanded_max": float(np.nanmax(cmd)),
-            "measured_max": float(np.nanmax(meas)),
-            "ours_mean": float(np.nanmean(ours)),
-            "commanded_mean": float(np.nanmean(cmd)),
-            "measured_mean": float(np.nanmean(meas)),
+            "ours_max": _nan(np.nanmax, (ours)),
+            "commanded_max": _nan(np.nanmax, (cmd)),
+            "measured_max": _nan(np.nanmax, (meas)),
+            "ours_mean": _nan(np.nanmean, (ours)),
+            "commanded_mean": _nan(np.nanmean, (cmd)),
+            "measured_mean": _nan(np.nanmean, (meas)),
             # the DS command we sent against libfranka's command 1 ms later (update lag)
             "ours_vs_commanded_rms": float(
                 np.sqrt(np.nanmean(np.sum((data[:-1, _I["vx"] : _I["vx"] + 3]
@@ -524,7 +524,7 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
         n_cycles=k,
         wall_time=wall,
         success_rate_min=float(np.nanmin(sr)) if k else float("nan"),
-        success_rate_mean=float(np.nanmean(sr)) if k else float("nan"),
+        success_rate_mean=_nan(np.nanmean, (sr)) if k else float("nan"),
         franka_errors=ferr,
         timing=timing,
         limits_used=(vlim, alim, jlim),
@@ -533,6 +533,13 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
         record_path=None if c.record is None else str(Path(c.record)),
         data=data,
     )
+
+
+def _nan(fn: Any, a: np.ndarray) -> float:
+    """``fn`` over the finite values of ``a`` (NaN if there are none; no warning)."""
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    return float(fn(a)) if a.size else float("nan")
 
 
 def _suppress() -> contextlib.AbstractContextManager:

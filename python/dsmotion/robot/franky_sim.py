@@ -32,8 +32,10 @@ class FrankySimError(DsmotionError, RuntimeError):
 
 
 def port_free(host: str, port: int) -> bool:
-    """True if TCP ``host:port`` can be bound (nothing listens there)."""
+    """True if TCP ``host:port`` can be bound as franky-sim binds it (``SO_REUSEADDR``: a
+    listener makes it taken, a connection in TIME_WAIT does not)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
         except OSError:
@@ -51,6 +53,14 @@ def free_loopback(max_tries: int = 64) -> str:
         f"no free loopback address for franky-sim: ports {FRANKA_PORTS} are taken on "
         f"127.0.0.1..127.0.0.{max_tries}"
     )
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: SIGTERM to the server when its parent dies (a killed test run leaves no server)."""
+    import ctypes  # noqa: PLC0415
+
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 class FrankySim:
@@ -100,6 +110,7 @@ class FrankySim:
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         )
         deadline = time.monotonic() + self.timeout
         while True:
