@@ -207,6 +207,10 @@ DTW_COLUMNS = [
 ]
 
 
+def _pub(pub: dict, key: str, fmt: str) -> str:
+    return format(pub[key], fmt) if key in pub else "—"
+
+
 def markdown(method: str, rows: list[dict], options: dict, seeds: str | None = None) -> str:
     def mean(key: str) -> float:
         return float(np.mean([r[key] for r in rows]))
@@ -234,11 +238,11 @@ def markdown(method: str, rows: list[dict], options: dict, seeds: str | None = N
     ]
     out.append(
         f"| velocity RMSE (mm/s) | {mean('full_ours_vrmse_train'):.2f} | "
-        f"{mean('sub2_vrmse_coord_500_train'):.2f} | {pub.get('vrmse_train', float('nan')):.2f} |"
+        f"{mean('sub2_vrmse_coord_500_train'):.2f} | {_pub(pub, 'vrmse_train', '.2f')} |"
     )
     out.append(
         f"| DTW | {mean('full_ours_dtw_train'):.0f} | {mean('sub2_dtw_pub_train'):.0f} | "
-        f"{pub.get('dtw_train', float('nan')):.0f} |"
+        f"{_pub(pub, 'dtw_train', '.0f')} |"
     )
     out += [
         "",
