@@ -67,8 +67,8 @@ def test_reproduction_moves_toward_the_goal_without_reflex(robot, tmp_path):
     assert not robot.has_errors
     # libfranka's success rate is reported but not tight on a loaded 2-core machine
     assert 0.0 < res.success_rate_min <= res.success_rate_mean <= 1.0
-    # the speed cap: auto = min(FER, FR3) limits times the safety factor 0.5
-    assert res.limits_used == pytest.approx((0.85, 4.5, 2250.0))
+    # auto = min(FER, FR3) limits; speed cap x safety factor 0.5, the rest x dynamics factor 0.9
+    assert res.limits_used == pytest.approx((0.85, 8.1, 4050.0))
     assert res.speed["ours_max"] <= 0.85 + 1e-9
     # our code per cycle is timed, and the loop updated the motion at a useful rate
     assert res.timing["controller_median_us"] > 0 and res.timing["update_median_us"] > 0
@@ -143,11 +143,11 @@ def test_bad_model_and_config_are_typed_errors(robot):
         FrankyConfig(robot_model="ur5")
     with pytest.raises(ValueError, match="safety_factor"):
         FrankyConfig(safety_factor=1.5)
-    assert FrankyConfig(robot_model="fr3", safety_factor=1.0).limits((9.9, 99.0, 9e4)) == (
+    assert FrankyConfig(robot_model="fr3", safety_factor=1.0, dynamics_factor=1.0).limits((9.9, 99.0, 9e4)) == (
         3.0, 9.0, 4500.0,
     )
-    assert FrankyConfig(robot_model="fer", safety_factor=1.0).limits((9.9, 99.0, 9e4)) == (
-        1.7, 13.0, 6500.0,
+    assert FrankyConfig(robot_model="fer", safety_factor=0.5, dynamics_factor=1.0).limits((9.9, 99.0, 9e4)) == (
+        0.85, 13.0, 6500.0,
     )
 
 

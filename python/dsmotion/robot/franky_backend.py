@@ -113,7 +113,12 @@ class FrankyConfig:
         Whose translation limits apply; ``"auto"`` takes the element-wise minimum of both (safe on
         either).  franky's own configured limits cap them too.
     safety_factor : float
-        Fraction (0, 1] of the limits used for the speed cap and the dynamics factor.
+        Fraction (0, 1] of the velocity limit used as the speed cap.
+    dynamics_factor : float
+        Fraction (0, 1] of the acceleration and jerk limits given to franky's Ruckig.  Ruckig's
+        response time to a new DS velocity grows as these shrink, and the DS, evaluated at the
+        measured position, then lags: with 0.5 a fast SEDS field orbited 5 cm around its goal
+        on franky-sim (pattern 1); with 0.9 or 1.0 it arrives.
     soft_start, soft_start_params : bool, (m, k, t0)
         The logistic soft start, Eq. 2.24 of Ahonen (2018).
     orientation_gain, max_angular_speed : float
@@ -134,6 +139,7 @@ class FrankyConfig:
     period: float = 0.001
     robot_model: str = "auto"
     safety_factor: float = 0.5
+    dynamics_factor: float = 0.9
     soft_start: bool = True
     soft_start_params: tuple[float, float, float] = (1.0, 10.0, 0.5)
     orientation_gain: float = 1.0
@@ -161,8 +167,9 @@ class FrankyConfig:
             raise bad("period", "need 1e-4 <= period <= 0.1 s")
         if self.robot_model not in ("auto", "fer", "fr3"):
             raise bad("robot_model", "need 'auto', 'fer' or 'fr3'")
-        if not (0 < self.safety_factor <= 1):
-            raise bad("safety_factor", "need 0 < safety_factor <= 1")
+        for name in ("safety_factor", "dynamics_factor"):
+            if not (0 < getattr(self, name) <= 1):
+                raise bad(name, f"need 0 < {name} <= 1")
         p = tuple(float(v) for v in self.soft_start_params)
         if len(p) != 3 or not all(math.isfinite(v) and v > 0 for v in p):
             raise bad("soft_start_params", "need positive (m, k, t0)")
@@ -174,12 +181,14 @@ class FrankyConfig:
             raise bad("max_model_speed", "need a finite value > 0")
 
     def limits(self, franky_limits: tuple[float, float, float]) -> tuple[float, float, float]:
-        """The (velocity, acceleration, jerk) translation limits used, safety factor applied."""
+        """The (velocity, acceleration, jerk) translation limits used (the model's, capped by
+        franky's, times ``safety_factor`` for the velocity and ``dynamics_factor`` for the rest)."""
         if self.robot_model == "auto":
             base = tuple(min(a, b) for a, b in zip(ROBOT_LIMITS["fer"], ROBOT_LIMITS["fr3"]))
         else:
             base = ROBOT_LIMITS[self.robot_model]
-        return tuple(self.safety_factor * min(a, b) for a, b in zip(base, franky_limits))
+        v, a, j = (min(x, y) for x, y in zip(base, franky_limits))
+        return (self.safety_factor * v, self.dynamics_factor * a, self.dynamics_factor * j)
 
 
 @dataclass

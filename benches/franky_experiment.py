@@ -1,0 +1,132 @@
+"""The thesis's robot experiment (Ahonen 2018, Ch. 5) through franky/libfranka on franky-sim's FR3.
+
+    python benches/franky_experiment.py                          # seds, diffeo, lmds × patterns 1-3 × 5
+    python benches/franky_experiment.py --methods seds --patterns 1 --n 2 --duration 6
+
+For each pattern and method, the demonstrations and the model come from the in-process experiment
+(``dsmotion.robot.experiment.run_experiment``, with one short in-process reproduction only to get
+the model file); the 5 reproduction starts are those of the in-process version (the demonstrations'
+starts plus the same seeded offsets).  Each start is reached on the FR3 with a franky
+``CartesianMotion`` (hand orientation of the FR3's start pose), then
+:func:`~dsmotion.robot.franky_backend.run_franky` reproduces the model.  Per run: arrival, final
+distance, ``control_command_success_rate`` (min, mean), reflex / libfranka errors, commanded
+against measured Cartesian speed and our code's time per cycle.  Writes ``<out>/franky.json`` and
+prints a Markdown table (also ``<out>/franky_table.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import dsmotion as dm
+from dsmotion.robot.demos import joint_recordings_to_demonstrations, load_joint_recordings
+from dsmotion.robot.experiment import run_experiment
+from dsmotion.robot.franky_backend import FrankyConfig, connect, import_franky, run_franky
+from dsmotion.robot.franky_sim import FrankySim
+from dsmotion.robot.panda import build_panda
+
+
+def _starts(out: Path, pattern: int, n: int, seed: int, spread: float) -> np.ndarray:
+    """The in-process experiment's reproduction starts (same rule and seed)."""
+    recs = load_joint_recordings(out / "demonstrations_joint.npz")
+    cart = joint_recordings_to_demonstrations(recs, build_panda(), downsample=10)
+    starts = cart.starts()
+    rng = np.random.default_rng(10_000 + 100 * pattern + seed)
+    return np.array([starts[i % len(starts)] + rng.uniform(-spread, spread, 3) for i in range(n)])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--methods", nargs="+", default=["seds", "diffeo", "lmds"])
+    ap.add_argument("--patterns", nargs="+", type=int, default=[1, 2, 3])
+    ap.add_argument("--n", type=int, default=5, help="reproductions per method and pattern")
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--out", default="franky_experiment")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--safety-factor", type=float, default=FrankyConfig.safety_factor)
+    ap.add_argument("--dynamics-factor", type=float, default=FrankyConfig.dynamics_factor)
+    a = ap.parse_args()
+    franky = import_franky()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    models: dict[tuple[str, int], tuple[object, np.ndarray]] = {}
+    for p in a.patterns:  # training first (the in-process experiment writes the model files)
+        for m in a.methods:
+            d = out / f"p{p}_{m}"
+            t0 = time.perf_counter()
+            try:
+                run_experiment(m, p, duration=0.2, out_dir=str(d), n_reproductions=1,
+                               seed=a.seed, record=False, figure=False)
+                models[(m, p)] = (dm.load_model(str(d / "model.json")),
+                                  _starts(d, p, a.n, a.seed, 0.03))
+                print(f"trained {m} pattern {p} in {time.perf_counter() - t0:.1f} s", flush=True)
+            except Exception as e:  # noqa: BLE001 - a learner that fails is listed, the rest goes on
+                print(f"{m} pattern {p}: training failed: {type(e).__name__}: {e}", flush=True)
+                rows.append({"method": m, "pattern": p, "run": -1, "error": f"{type(e).__name__}: {e}"})
+    with FrankySim() as sim:
+        robot = connect(sim.hostname)
+        home = list(robot.state.q)
+        quat = list(robot.state.O_T_EE.quaternion)
+        for (m, p), (model, starts) in models.items():
+            for i, x0 in enumerate(starts):
+                robot.recover_from_errors()
+                robot.move(franky.JointMotion(home, relative_dynamics_factor=0.3))
+                robot.move(franky.CartesianMotion(franky.Affine(list(x0), quat),
+                                                  relative_dynamics_factor=0.3))
+                rec = out / f"p{p}_{m}" / f"franky_{i}.dsrec"
+                res = run_franky(model, robot, FrankyConfig(duration=a.duration, record=rec,
+                                                             safety_factor=a.safety_factor,
+                                                             dynamics_factor=a.dynamics_factor))
+                row = {"method": m, "pattern": p, "run": i, "start": x0.tolist(), **res.summary()}
+                rows.append(row)
+                print(f"{m} p{p} run {i}: {res.stop_reason}, final {1e3 * res.final_distance:.1f} mm, "
+                      f"success rate min {res.success_rate_min:.3f}, errors {res.franka_errors!r}",
+                      flush=True)
+    (out / "franky.json").write_text(json.dumps(rows, indent=1, default=str), encoding="utf-8")
+    table = _table(rows)
+    (out / "franky_table.md").write_text(table, encoding="utf-8")
+    print(table)
+
+
+def _table(rows: list[dict]) -> str:
+    head = ("| pattern | method | reached | final distance [mm] mean / max | success rate min / mean "
+            "| reflex or libfranka errors | peak speed ours / libfranka / measured [m/s] "
+            "| our code per cycle median / p99 [µs] |")
+    lines = [head, "|" + "---|" * 8]
+    keys = sorted({(r["pattern"], r["method"]) for r in rows})
+    for p, m in keys:
+        rs = [r for r in rows if r["pattern"] == p and r["method"] == m and r["run"] >= 0]
+        bad = [r for r in rows if r["pattern"] == p and r["method"] == m and r["run"] < 0]
+        if not rs:
+            lines.append(f"| {p} | {m} | – | {bad[0]['error'] if bad else ''} | | | | |")
+            continue
+        fd = np.array([r["final_distance"] for r in rs]) * 1e3
+        errs = [r["franka_errors"] for r in rs if r["franka_errors"]]
+        sp = lambda k: max(r["speed"].get(k, float("nan")) for r in rs)  # noqa: E731
+        lines.append(
+            f"| {p} | {m} | {sum(r['reached_goal'] for r in rs)}/{len(rs)} | {fd.mean():.1f} / "
+            f"{fd.max():.1f} | {min(r['success_rate_min'] for r in rs):.3f} / "
+            f"{np.mean([r['success_rate_mean'] for r in rs]):.3f} | "
+            f"{len(errs)}{': ' + errs[0] if errs else ''} | {sp('ours_max'):.3f} / "
+            f"{sp('commanded_max'):.3f} / {sp('measured_max'):.3f} | "
+            f"{np.median([r['timing']['controller_median_us'] for r in rs]):.0f} / "
+            f"{max(r['timing']['controller_p99_us'] for r in rs):.0f} |"
+        )
+    n_ok = sum(r.get("reached_goal", False) for r in rows if r["run"] >= 0)
+    n = sum(1 for r in rows if r["run"] >= 0)
+    lines.append("")
+    lines.append(f"{n_ok}/{n} reached the goal; runs with a safety stop: "
+                 f"{sum(r.get('safety_stop', False) for r in rows if r['run'] >= 0)}")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    tempfile.tempdir = None
+    main()
