@@ -129,6 +129,12 @@ class FrankyConfig:
         ``goal_reached`` after ``settle_time`` [s] within ``goal_tolerance`` [m].
     workspace_lo, workspace_hi, reach_center, reach
         The workspace box and reach sphere [m] (base frame), as in the in-process loop.
+    brake_fraction : float
+        Near the goal the speed is capped at ``sqrt(brake_fraction · a · ‖x − x*‖)`` (``a`` the
+        acceleration limit used): then braking to the goal needs at most ``brake_fraction · a / 2``
+        and turning around it ``brake_fraction · a``, so Ruckig can follow the DS.  A positive
+        scalar factor keeps the DS's direction and its convergence (the Lyapunov function still
+        decreases).  Without it a steep LMDS field (0.57 m/s at 4 cm) orbited its goal.  0: off.
     hold : float
         How long [s] franky holds the last target if no update arrives (then it stops).
     record : path or None
@@ -145,13 +151,14 @@ class FrankyConfig:
     orientation_gain: float = 1.0
     max_angular_speed: float = 0.5
     max_model_speed: float = 100.0
-    goal_tolerance: float = 0.005
-    settle_time: float = 0.1
+    goal_tolerance: float = 0.002  # as TerminationConfig of the in-process loop
+    settle_time: float = 0.05
     stop_at_goal: bool = True
     workspace_lo: tuple[float, float, float] = (-0.3, -0.85, 0.03)
     workspace_hi: tuple[float, float, float] = (0.95, 0.85, 1.2)
     reach_center: tuple[float, float, float] = (0.0, 0.0, 0.333)
     reach: float = 0.95
+    brake_fraction: float = 0.25
     hold: float = 0.05
     record: Any = None
 
@@ -173,7 +180,8 @@ class FrankyConfig:
         p = tuple(float(v) for v in self.soft_start_params)
         if len(p) != 3 or not all(math.isfinite(v) and v > 0 for v in p):
             raise bad("soft_start_params", "need positive (m, k, t0)")
-        for name in ("orientation_gain", "max_angular_speed", "goal_tolerance", "reach", "hold"):
+        for name in ("orientation_gain", "max_angular_speed", "goal_tolerance", "reach", "hold",
+                     "brake_fraction"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise bad(name, "need a finite value >= 0")
@@ -310,6 +318,7 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
     rdf = franky.RelativeDynamicsFactor(
         min(1.0, vlim / fl[0]), min(1.0, alim / fl[1]), min(1.0, jlim / fl[2])
     )
+    brake_a = c.brake_fraction * alim
     hold = franky.Duration(max(1, int(round(c.hold * 1000))))
     Twist, Motion = franky.Twist, franky.CartesianVelocityMotion
     ss_m, ss_k, ss_t0 = (float(v) for v in c.soft_start_params)
@@ -379,8 +388,10 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
                 v = np.zeros(3)
             s = ss_m / (1.0 + math.exp(ss_k * (ss_t0 - t))) if c.soft_start else 1.0  # Eq. 2.24
             sp = math.sqrt(float(v @ v)) * s
-            if sp > vlim:
-                s *= vlim / sp
+            d2 = float((x - goal) @ (x - goal))
+            cap = min(vlim, math.sqrt(brake_a * math.sqrt(d2))) if brake_a > 0 else vlim
+            if sp > cap:
+                s *= cap / sp
             v = v * s
             oerr = _log3(R_d @ T[:3, :3].T)
             w = c.orientation_gain * oerr
@@ -392,7 +403,6 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
                     why = f"workspace_limit: TCP {np.round(x, 4).tolist()} left the workspace box"
                 elif float((x - rc) @ (x - rc)) > c.reach**2:
                     why = f"workspace_limit: TCP {np.round(x, 4).tolist()} beyond the reach sphere"
-            d2 = float((x - goal) @ (x - goal))
             settle = settle + 1 if d2 <= c.goal_tolerance**2 else 0
             if not why and c.stop_at_goal and settle >= n_settle:
                 why = f"goal_reached: within {c.goal_tolerance} m for {c.settle_time} s"
