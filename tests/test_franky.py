@@ -196,3 +196,23 @@ def test_missing_extra_is_a_typed_error(monkeypatch, tmp_path, capsys):
     dm.LinearDS(-np.eye(3), np.array([0.5, 0.0, 0.5])).save(str(mp))
     assert main(["run", str(mp), "--ip", "127.0.0.1", "--out", str(tmp_path / "o")]) == 2
     assert "dsmotion[franka]" in capsys.readouterr().err
+
+
+def test_steep_field_is_braked_near_the_goal_and_arrives(robot):
+    # A steep field (40/s: 2.3 m/s at 5.8 cm) through Ruckig's finite acceleration overshoots and
+    # oscillates about the goal if the command is not capped; the braking cap
+    # ‖v‖ <= sqrt(brake_fraction · a · ‖x − x*‖) keeps it within what the robot can follow.
+    x0 = np.asarray(robot.state.O_T_EE.translation, float)
+    model = dm.LinearDS(-40.0 * np.eye(3), x0 + OFFSET)
+    c = FrankyConfig(duration=3.0)
+    res = run_franky(model, robot, c)
+    assert res.stop_reason == "goal_reached" and not res.safety_stop, res.summary()
+    assert res.franka_errors == ""
+    d = res.data
+    i = FRANKY_COLUMNS.index
+    v = np.linalg.norm(d[:, i("vx") : i("vx") + 3], axis=1)
+    dist = np.linalg.norm(d[:, i("x") : i("x") + 3] - (x0 + OFFSET), axis=1)
+    cap = np.sqrt(c.brake_fraction * res.limits_used[1] * dist)
+    assert np.all(v <= cap + 1e-9)
+    # it did not pass through the goal: the distance decreases monotonically (up to noise)
+    assert np.all(np.diff(dist) < 1e-4)
