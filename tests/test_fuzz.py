@@ -17,7 +17,8 @@ import dsmotion as dm
 import numpy as np
 import pytest
 from dsmotion import _fuzz
-from dsmotion.errors import InvalidInputError
+from dsmotion.errors import InvalidInputError, InvalidParameterError, ModelFileError
+from dsmotion.reference.stability import stability_violations
 
 SEED = 11
 N_MODEL = 6000
@@ -48,29 +49,51 @@ def _run(fuzzer, indices):
     return findings, cats, kinds
 
 
-def _known_core_finding(finding: str) -> bool:
-    """C2 of the data-fuzz report (open in the core when this test was written): a diffeomorphic
-    ``scaling`` with tiny entries moves the equilibrium x* + S⁻¹Φ(0) away from the goal, as the
-    Φ(0) = 0 check is made before S⁻¹ amplifies it. Only this exact signature is tolerated (as an
-    xfail, so it shows); anything else fails the test."""
-    return ("unstable: the goal is not the equilibrium" in finding and "scaling" in finding
-            and any(k in finding for k in (" diffeomorphic ", " speed_limited ",
-                                            " speed_modulated ", " lmds ")))
-
-
 def test_model_files_of_every_type(fuzzer):
     t0 = time.perf_counter()
     findings, cats, kinds = _run(fuzzer, range(N_MODEL))
-    other = [f for f in findings if not _known_core_finding(f)]
-    assert not other, f"{len(other)} findings:\n" + "\n".join(other[:30])
+    assert not findings, f"{len(findings)} findings:\n" + "\n".join(findings[:30])
     assert kinds == set(fuzzer.model_types) >= {
         "linear", "gmr", "seds", "diffeomorphic", "lmds", "speed_modulated", "speed_limited"}
     # the mutations reach both sides of the parser: plenty rejected, plenty accepted
     assert cats.get("rejected", 0) > N_MODEL // 4 and cats.get("accepted", 0) > N_MODEL // 20
     assert time.perf_counter() - t0 < 60
-    if findings:
-        pytest.xfail(f"known core finding C2 (diffeomorphic scaling moves the equilibrium) in "
-                     f"{len(findings)} cases: " + "; ".join(f[:160] for f in findings[:3]))
+
+
+def test_c2_a_tiny_scaling_is_judged_at_the_models_own_length():
+    """C2 (fuzz run of 2026-12-16): ``scaling = 1e-290·I`` stretches the model's lengths by 1e290,
+    so its equilibrium offset S⁻¹Φ(0) ≈ 1.9e192 is at rounding level of that length; the oracle
+    probes at the model's own scale and accepts it, while the same offset in a model of unit
+    length is still a finding (test_the_oracle_catches_an_offset_equilibrium). Past a length of
+    1e300 (``scaling = 1e-300·I`` here) the field cannot be resolved at all, and the core refuses."""
+    ch = dm.TranslationChain([[50.0, 0.0]], [[1.0, 0.0]], [0.3])
+    m = dm.DiffeomorphicDS(ch, [0.0, 0.0], scaling=1e-290 * np.eye(2))
+    np.testing.assert_allclose(m.velocity([0.0, 0.0]), m.velocity([1.0, 0.0]))  # unresolved at 1
+    doc = json.loads(m.to_json())
+    assert _fuzz._model_length(doc["model"]) == pytest.approx(1e290 * (50 + 1 / 0.3))
+    assert _fuzz.model_problems(m, m.to_json().encode()) == []
+    assert stability_violations(doc) == []
+    # judged at absolute radii (the old probe), the same model looked unstable
+    assert _fuzz._dynamic_problems(m, "lyapunov", 1, 6, True, 1.0)
+    with pytest.raises(InvalidParameterError, match="scaling.*length"):
+        dm.DiffeomorphicDS(ch, [0.0, 0.0], scaling=1e-300 * np.eye(2))
+    doc["model"]["scaling"] = (1e-300 * np.eye(2)).tolist()
+    with pytest.raises(ModelFileError, match="length"):
+        dm.model_from_json(json.dumps(doc))
+    assert any("length" in v for v in stability_violations(doc))
+
+
+def test_subnormal_speed_limit_is_rejected():
+    """C4: a subnormal ``max_speed`` lost the direction of f (velocity ±5e-324 pointing out)."""
+    base = dm.LinearDS([[-1.954, 1000.0], [-1000.0, -1.954]], [0.0, 0.0])
+    with pytest.raises(InvalidParameterError, match="max_speed"):
+        dm.SpeedLimitedDS(base, 5e-324)
+    doc = {"format": "dsmotion-model", "schema_version": 1,
+           "model": {"type": "speed_limited", "max_speed": 5e-324,
+                     "base": json.loads(base.to_json())["model"]}}
+    with pytest.raises(ModelFileError, match="max_speed"):
+        dm.model_from_json(json.dumps(doc))
+    assert any("max_speed" in v for v in stability_violations(doc))
 
 
 @pytest.mark.parametrize("target", ["csv", "npz"])

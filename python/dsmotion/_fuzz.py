@@ -762,6 +762,38 @@ def _claim(spec: Any) -> str | None:
     return None
 
 
+def _model_length(spec: Any) -> float:
+    """The length, in the model's own units, at which a model tree resolves its field: 1 for most
+    trees, and ℓ = ‖S⁻¹‖₂ · L for a diffeomorphic node, where L = max_j(‖p_j‖ + 1/ρ_j) is the
+    chain's latent extent. A diffeomorphic DS is defined through y = S(x − x*); a tiny ``scaling``
+    (e.g. 1e-300·I) stretches every latent length by ‖S⁻¹‖, so its equilibrium offset
+    S⁻¹Φ(0) ≤ ‖S⁻¹‖·1e-9·max‖v‖ is at rounding level of ℓ but can be astronomically large in
+    absolute terms. Probing such a model at absolute radii (1e-7 … 1e3) asks it questions below
+    its own floating-point resolution, so the probes are scaled by ℓ instead (this was the
+    fuzzer's "C2"; docs/safety.md)."""
+    if not isinstance(spec, dict):
+        return 1.0
+    t = spec.get("type")
+    if t in _WRAPPERS or t == "lmds":
+        return _model_length(spec.get("base"))
+    if t != "diffeomorphic" or spec.get("scaling") is None:
+        return 1.0
+    try:
+        s = np.asarray(spec["scaling"], dtype=np.float64)
+        m = float(np.max(np.abs(s)))
+        sig_min = float(np.linalg.svd(s / m, compute_uv=False)[-1]) * m
+        chain = spec.get("chain") or {}
+        ps = np.asarray(chain.get("centers") or np.zeros((0, s.shape[0])), dtype=np.float64)
+        rhos = np.asarray(chain.get("rhos") or np.zeros(0), dtype=np.float64)
+        with np.errstate(all="ignore"):
+            lat = float(np.max(np.linalg.norm(ps, axis=1) + 1.0 / rhos)) if len(rhos) else 1.0
+            length = max(1.0, lat) / sig_min
+    except (TypeError, ValueError, KeyError, IndexError, np.linalg.LinAlgError):
+        return 1.0
+    # (the core rejects lengths above 1e300: docs/model-format.md)
+    return float(min(length, 1e300)) if length > 1.0 else 1.0
+
+
 def _stability_oracle() -> Callable[[dict], list[str]] | None:
     try:
         from dsmotion.reference.stability import stability_violations
@@ -789,7 +821,7 @@ def model_problems(model: Any, data: bytes, n_points: int = 6) -> list[str]:
     spec = doc.get("model") if isinstance(doc, dict) else None
     with np.errstate(all="ignore"):
         problems += _dynamic_problems(model, _claim(spec), zlib.crc32(data), n_points,
-                                      _has_equilibrium(spec))
+                                      _has_equilibrium(spec), _model_length(spec))
     return problems
 
 
@@ -823,15 +855,16 @@ def _velocities(model: Any, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int,
-                      equilibrium: bool = True) -> list[str]:
-    """Velocities at points around the goal: finite, and downhill where stability is claimed."""
+                      equilibrium: bool = True, length: float = 1.0) -> list[str]:
+    """Velocities at points around the goal: finite, and downhill where stability is claimed.
+    ``length`` is the model's own length scale (:func:`_model_length`)."""
     from dsmotion.errors import DsmotionError
 
     problems: list[str] = []
     goal = model.goal
     d = int(model.dim)
     g = np.zeros(d) if goal is None else np.asarray(goal, dtype=np.float64)
-    scale = 1.0 + float(np.max(np.abs(g)))
+    scale = max(1.0 + float(np.max(np.abs(g))), length)
     rng = np.random.default_rng(seed)
     u = rng.normal(size=(n_points + 2, d))
     u /= np.linalg.norm(u, axis=1)[:, None]

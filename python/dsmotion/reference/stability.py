@@ -288,8 +288,8 @@ def _check(spec, prefix, out):
         d, base_goal = _check(spec["base"], f"{p}base.", out)
         if typ == "speed_limited":
             vmax = _scalar(spec.get("max_speed"), f"{p}max_speed")
-            if not (math.isfinite(vmax) and vmax > 0):
-                out.append(f"{p}max_speed: {vmax} (must be finite and > 0)")
+            if not (math.isfinite(vmax) and vmax >= 2.0**-1022):
+                out.append(f"{p}max_speed: {vmax} (must be finite and a normal float > 0)")
             return d, base_goal
         goal = _vector(spec.get("goal"), f"{p}goal", d, out)
         if base_goal is None:
@@ -356,6 +356,15 @@ def _check_diffeo(spec, p, d, out):
                            f"{sv.min():.3e} .. {sv.max():.3e})")
             elif not math.isfinite(1.0 / (sv.min() * scale)):
                 out.append(f"{p}scaling: its inverse overflows")
+            elif ok and k:
+                # the model's own length ‖S⁻¹‖·max_j(‖p_j‖ + 1/ρ_j) must stay well inside the
+                # float range (the core demands <= MAX_MODEL_LENGTH = 1e300)
+                with np.errstate(all="ignore"):
+                    lat = max(_safe_norm(c) + 1.0 / r for c, r in zip(centers, rhos))
+                    length = max(1.0, lat) / (sv.min() * scale)
+                if not length <= 1e300:
+                    out.append(f"{p}scaling: the model's length ‖S⁻¹‖·L = {length:.3e} exceeds "
+                               f"1e300, so its field cannot be resolved in floating point")
     if spec.get("base") is not None:
         b = _square(spec["base"], f"{p}base", d)
         if _finite(b, f"{p}base", out):

@@ -79,6 +79,9 @@ impl DiffeoDs {
             }
         };
         check_phi0(&chain)?;
+        if let Some(inv) = &scaling_inv {
+            check_length(&chain, d, inv)?;
+        }
         Ok(DiffeoDs { d, chain, goal: spec.goal.clone(), scaling, scaling_inv, base })
     }
 
@@ -129,6 +132,37 @@ impl DiffeoDs {
         self.latent_into(x, y, rest)?;
         Ok(0.5 * check::dot(y, y))
     }
+}
+
+/// The largest own length `ℓ = ‖S⁻¹‖·max(1, max_j(‖p_j‖ + 1/ρ_j))` a diffeomorphic DS may have.
+///
+/// The field is defined through `y = S(x − x*)`: a tiny `scaling` stretches every latent length
+/// by `‖S⁻¹‖`. Past about 1e300 the chain's features lie beyond the float range in task space,
+/// every representable `x` maps to within rounding of `y = 0`, and the field is the constant
+/// `f(x*) ≠ 0` (the equilibrium offset `S⁻¹Φ(0)`, at rounding level of `ℓ`, is then not
+/// representable either). Such a file is rejected.
+pub const MAX_MODEL_LENGTH: f64 = 1e300;
+
+fn check_length(chain: &Chain, d: usize, scaling_inv: &[f64]) -> Result<()> {
+    let spec = chain.spec();
+    let lat = spec
+        .centers
+        .iter()
+        .zip(&spec.rhos)
+        .map(|(c, r)| check::safe_norm(c) + 1.0 / r)
+        .fold(1.0, f64::max);
+    // ‖S⁻¹‖₂ ≤ √d · max|entry|·√d; the max-entry bound is enough to tell "far beyond 1e300".
+    let inv_max = scaling_inv.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    let length = lat * inv_max * (d as f64);
+    if length.is_finite() && length <= MAX_MODEL_LENGTH {
+        return Ok(());
+    }
+    Err(CoreError::param(
+        "scaling",
+        format!(
+            "makes the model's own length ‖S⁻¹‖·L ≈ {length:.3e} exceed {MAX_MODEL_LENGTH:e}: its field could not be resolved in floating point (every representable point would map to within rounding of the goal's latent point)"
+        ),
+    ))
 }
 
 /// `‖Φ(0)‖` allowed relative to the chain's largest `‖v_j‖`.

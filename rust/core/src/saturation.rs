@@ -78,8 +78,13 @@ impl SpeedLimited {
         SpeedLimited::new(base, spec.max_speed)
     }
     pub fn new(base: DsModel, max_speed: f64) -> Result<Self> {
-        if !(max_speed > 0.0) || !max_speed.is_finite() {
-            return Err(CoreError::param("max_speed", format!("is {max_speed} (must be finite and > 0)")));
+        // A subnormal limit loses the direction of f in the rescaling (v_max·(f/m)/r rounds to
+        // ±5e-324 along whichever axis survives), so the limit must be a normal float.
+        if !(max_speed >= f64::MIN_POSITIVE) || !max_speed.is_finite() {
+            return Err(CoreError::param(
+                "max_speed",
+                format!("is {max_speed:e} (must be finite and at least {:e}, the smallest normal float)", f64::MIN_POSITIVE),
+            ));
         }
         if let DsModel::Gmr(g) = &base {
             if g.output_dim() != g.dim() {
@@ -228,7 +233,7 @@ mod tests {
 
     #[test]
     fn rejects_bad_max_speed() {
-        for v in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        for v in [0.0, -1.0, f64::NAN, f64::INFINITY, 5e-324, 1e-310] {
             assert!(matches!(SpeedLimited::new(linear(-1.0), v), Err(CoreError::InvalidParameter { .. })));
         }
     }

@@ -110,6 +110,25 @@ fn f6_diffeo_chain_must_fix_the_origin() {
     DiffeoDs::new(&DiffeoSpec { chain: far, goal: vec![0.0, 0.0], scaling: None, base: None }).unwrap();
 }
 
+/// The fuzzer's C2: a scaling so small that the model's own length ‖S⁻¹‖·L leaves the float
+/// range, so every representable point maps to the goal's latent point and the field is the
+/// constant f(x*) ≠ 0. Refused; the same chain at a length of 1e292 is accepted.
+#[test]
+fn c2_diffeo_scaling_must_keep_the_model_length_representable() {
+    let chain = ChainSpec { centers: vec![vec![50.0, 0.0]], vectors: vec![vec![1.0, 0.0]], rhos: vec![0.3] };
+    let scaled = |s: f64| DiffeoSpec {
+        chain: chain.clone(),
+        goal: vec![0.0, 0.0],
+        scaling: Some(vec![vec![s, 0.0], vec![0.0, s]]),
+        base: None,
+    };
+    assert_eq!(param_name(DiffeoDs::new(&scaled(1e-300)).unwrap_err()), "scaling");
+    for r in rejected(&doc(serde_json::to_value(ModelSpec::Diffeomorphic(scaled(1e-300))).unwrap())) {
+        assert!(r.contains("`scaling`") && r.contains("length"), "{r}");
+    }
+    DiffeoDs::new(&scaled(1e-290)).unwrap();
+}
+
 #[test]
 fn f6_modulated_goal_must_be_the_base_goal() {
     let lin = json!({"type": "linear", "a": [[-1.0, 0.0], [0.0, -1.0]], "goal": [0.0, 0.0]});
