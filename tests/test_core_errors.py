@@ -268,7 +268,8 @@ def test_base_class_is_not_constructible():
 
 # ----------------------------------------------------------------------------- speed limit
 def test_speed_limit_rejects_bad_parameters():
-    for v, reason in [(0.0, "> 0"), (-1.0, "> 0"), (np.nan, "finite"), (np.inf, "finite")]:
+    for v, reason in [(0.0, "smallest normal"), (-1.0, "smallest normal"), (np.nan, "finite"),
+                      (np.inf, "finite"), (5e-324, "smallest normal")]:
         with pytest.raises(InvalidParameterError, match="`max_speed`") as e:
             dm.SpeedLimitedDS(seds(), v)
         assert reason in str(e.value)
