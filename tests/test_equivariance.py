@@ -56,3 +56,34 @@ def test_millimetres_equal_metres(method):
     # the acceptance verdicts agree too
     am, amm = getattr(lm.result_, "accepted", None), getattr(lmm.result_, "accepted", None)
     assert am is not None and am == amm
+
+
+#: The diffeomorphic learners on the suite's 5-demo 3-D reaches (``dsmotion.data.synthetic``):
+#: before their normalised inputs were rounded to the 2⁻²⁰ grid, the refinement's L-BFGS run
+#: amplified the few-ulp difference between (x − x*)/L in m and in mm into another chain
+#: (diffeo_refined: relative difference 9.5e-5 at 1 kHz and 1.2e-5 at 100 Hz with the defaults;
+#: 2.1e-3 / 1.5e-3 with the 40 translations used here to keep the test short).
+DIFFEO_OPTIONS = {"diffeo_refined": {"n_translations": 40}}
+
+
+@pytest.mark.parametrize("rate", ["1khz", "100hz"])
+@pytest.mark.parametrize("method", ["diffeo", "diffeo_refined", "lmds_diffeo"])
+def test_diffeo_millimetres_equal_metres_on_reaches(method, rate):
+    from dsmotion.data.synthetic import make_case
+
+    m = make_case(f"reach_{rate}_m_5")
+    mm = make_case(f"reach_{rate}_mm_5")
+    models = []
+    for demos in (m, mm):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FitWarning)
+            learner = make_learner(method, **DIFFEO_OPTIONS.get(method, {}))
+            models.append((learner, learner.fit(demos)))
+    (lm, model_m), (lmm, model_mm) = models
+    X = np.vstack([tr.positions for tr in m])
+    X_mm = np.vstack([tr.positions for tr in mm])
+    F_m = np.asarray(model_m.velocity_batch(X))
+    F_mm = np.asarray(model_mm.velocity_batch(X_mm)) / 1000.0
+    rel = np.linalg.norm(F_mm - F_m, axis=1).max() / np.linalg.norm(F_m, axis=1).max()
+    assert rel <= 1e-6, f"{method} {rate}: relative field difference {rel:.3g} between m and mm"
+    assert lm.result_.accepted == lmm.result_.accepted

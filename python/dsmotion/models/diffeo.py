@@ -96,6 +96,7 @@ from dsmotion.errors import (
 
 from . import _fdm
 from ._prepare import as_demonstrations, data_scale, peak_speed, prepare
+from .seds import _quantize
 from .acceptance import AcceptanceReport, finish_fit
 
 __all__ = ["Diffeomorphic", "DiffeoResult", "CurveWarning", "SPEED_OPTIONS", "SPEED_FLOOR_FRACTION", "BRAKE_FRACTION"]
@@ -748,8 +749,19 @@ def _denoised(demos: Demonstrations) -> Demonstrations:
 
 
 def _normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:
-    """``demos`` with positions (x − goal)/L and velocities ẋ/L (times unchanged), goal 0."""
-    trajs = [Trajectory(tr.times, (tr.positions - goal) / L, tr.velocities / L, tr.label) for tr in demos]
+    """``demos`` with positions (x − goal)/L and velocities ẋ/L (times unchanged), goal 0, both
+    rounded to the grid of :func:`dsmotion.models.seds._quantize` (2⁻²⁰, about 1e-6 of the extent).
+
+    The same data in metres and in millimetres differ here by a few ulps (1000 is not a power of
+    two); the greedy matching's arg-max and the refinement's L-BFGS run amplify an ulp into a
+    different chain (diffeo_refined: relative field difference 9.5e-5 on five 1 kHz 3-D reaches).
+    On the grid both units give the same bits, so the chain is the same.
+    """
+    trajs = [
+        Trajectory(tr.times, _quantize((tr.positions - goal) / L), _quantize(tr.velocities / L),
+                   tr.label)
+        for tr in demos
+    ]
     return Demonstrations(trajs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
 
 
