@@ -49,6 +49,8 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--out", default="franky_experiment")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--models", default=None, metavar="DIR",
+                    help="reuse the models and demonstrations of an earlier --out DIR (no training)")
     ap.add_argument("--safety-factor", type=float, default=FrankyConfig.safety_factor)
     ap.add_argument("--dynamics-factor", type=float, default=FrankyConfig.dynamics_factor)
     a = ap.parse_args()
@@ -61,6 +63,12 @@ def main() -> None:
         for m in a.methods:
             d = out / f"p{p}_{m}"
             t0 = time.perf_counter()
+            if a.models is not None:
+                src = Path(a.models) / f"p{p}_{m}"
+                models[(m, p)] = (dm.load_model(str(src / "model.json")),
+                                  _starts(src, p, a.n, a.seed, 0.03))
+                d.mkdir(parents=True, exist_ok=True)
+                continue
             try:
                 run_experiment(m, p, duration=0.2, out_dir=str(d), n_reproductions=1,
                                seed=a.seed, record=False, figure=False)
