@@ -30,6 +30,8 @@ pub mod modulation;
 pub mod rollout;
 pub mod rotation;
 pub mod saturation;
+/// Test helpers (random valid specs, a PRNG), only with the `testing` feature: not public API.
+#[cfg(feature = "testing")]
 pub mod testing;
 pub mod translation;
 
