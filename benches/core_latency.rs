@@ -71,7 +71,13 @@ fn bench(name: &str, target_ns: Option<f64>, model: &DsModel, rng: &mut Rng, sca
     }
     let allocs = ALLOCS.load(Ordering::Relaxed) - a0; // `samples` is pre-reserved
     samples.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    Row { name: name.into(), target_ns, median_ns: samples[7], best_ns: samples[0], allocs }
+    Row {
+        name: name.into(),
+        target_ns,
+        median_ns: samples[7],
+        best_ns: samples[0],
+        allocs,
+    }
 }
 
 fn seds(rng: &mut Rng, k: usize, d: usize) -> DsModel {
@@ -79,13 +85,28 @@ fn seds(rng: &mut Rng, k: usize, d: usize) -> DsModel {
 }
 
 fn diffeo(rng: &mut Rng, k: usize, d: usize) -> DsModel {
-    DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_diffeo_chain(rng, k, d, 0.9), goal: vec![0.0; d], scaling: None, base: None }).unwrap())
+    DsModel::Diffeomorphic(
+        DiffeoDs::new(&DiffeoSpec {
+            chain: random_diffeo_chain(rng, k, d, 0.9),
+            goal: vec![0.0; d],
+            scaling: None,
+            base: None,
+        })
+        .unwrap(),
+    )
 }
 
 fn lmds(rng: &mut Rng, n: usize) -> DsModel {
     let base = seds(rng, 7, 3);
     let gp = Gp::new(&random_gp(rng, n, 3, 4)).unwrap();
-    let opts = LmdsOptions { kind: ModulationKind::AxisAngle, goal: vec![0.0; 3], goal_radius: 0.05, blend_width: 0.1, kappa_min: -0.9, kappa_max: None };
+    let opts = LmdsOptions {
+        kind: ModulationKind::AxisAngle,
+        goal: vec![0.0; 3],
+        goal_radius: 0.05,
+        blend_width: 0.1,
+        kappa_min: -0.9,
+        kappa_max: None,
+    };
     DsModel::Lmds(Lmds::new(base, gp, opts).unwrap())
 }
 
@@ -94,16 +115,74 @@ fn main() {
     let mut rng = Rng::new(2024);
     let mut rows = vec![
         bench("SEDS K=7, d=2", None, &seds(&mut rng, 7, 2), &mut rng, 1.0),
-        bench("SEDS K=7, d=3", Some(150.0), &seds(&mut rng, 7, 3), &mut rng, 1.0),
-        bench("chain K=50, d=2 (diffeomorphic DS)", None, &diffeo(&mut rng, 50, 2), &mut rng, 1.0),
-        bench("chain K=50, d=3 (diffeomorphic DS)", None, &diffeo(&mut rng, 50, 3), &mut rng, 1.0),
-        bench("chain K=150, d=2 (diffeomorphic DS)", None, &diffeo(&mut rng, 150, 2), &mut rng, 1.0),
-        bench("chain K=150, d=3 (diffeomorphic DS)", Some(10_000.0), &diffeo(&mut rng, 150, 3), &mut rng, 1.0),
-        bench("LMDS N=100 over SEDS K=7, d=3", None, &lmds(&mut rng, 100), &mut rng, 1.0),
-        bench("LMDS N=200 over SEDS K=7, d=3", Some(2_000.0), &lmds(&mut rng, 200), &mut rng, 1.0),
+        bench(
+            "SEDS K=7, d=3",
+            Some(150.0),
+            &seds(&mut rng, 7, 3),
+            &mut rng,
+            1.0,
+        ),
+        bench(
+            "chain K=50, d=2 (diffeomorphic DS)",
+            None,
+            &diffeo(&mut rng, 50, 2),
+            &mut rng,
+            1.0,
+        ),
+        bench(
+            "chain K=50, d=3 (diffeomorphic DS)",
+            None,
+            &diffeo(&mut rng, 50, 3),
+            &mut rng,
+            1.0,
+        ),
+        bench(
+            "chain K=150, d=2 (diffeomorphic DS)",
+            None,
+            &diffeo(&mut rng, 150, 2),
+            &mut rng,
+            1.0,
+        ),
+        bench(
+            "chain K=150, d=3 (diffeomorphic DS)",
+            Some(10_000.0),
+            &diffeo(&mut rng, 150, 3),
+            &mut rng,
+            1.0,
+        ),
+        bench(
+            "LMDS N=100 over SEDS K=7, d=3",
+            None,
+            &lmds(&mut rng, 100),
+            &mut rng,
+            1.0,
+        ),
+        bench(
+            "LMDS N=200 over SEDS K=7, d=3",
+            Some(2_000.0),
+            &lmds(&mut rng, 200),
+            &mut rng,
+            1.0,
+        ),
     ];
-    let sm = DsModel::SpeedModulated(SpeedModulated::new(lmds(&mut rng, 200), SpeedSource::Constant(0.2), vec![0.0; 3], 1e-3, 1e-6, 0.05).unwrap());
-    rows.push(bench("speed-modulated LMDS N=200, d=3", None, &sm, &mut rng, 1.0));
+    let sm = DsModel::SpeedModulated(
+        SpeedModulated::new(
+            lmds(&mut rng, 200),
+            SpeedSource::Constant(0.2),
+            vec![0.0; 3],
+            1e-3,
+            1e-6,
+            0.05,
+        )
+        .unwrap(),
+    );
+    rows.push(bench(
+        "speed-modulated LMDS N=200, d=3",
+        None,
+        &sm,
+        &mut rng,
+        1.0,
+    ));
     println!("\n| evaluator (single point, Rust) | median ns/call | best ns/call | target | heap allocations |");
     println!("|---|---:|---:|---:|---:|");
     let mut ok = true;
@@ -119,7 +198,13 @@ fn main() {
         if r.allocs != 0 {
             ok = false;
         }
-        println!("| {} | {:.1} | {:.1} | {} | {} |", r.name, r.median_ns, r.best_ns, target, r.allocs);
+        println!(
+            "| {} | {:.1} | {:.1} | {} | {} |",
+            r.name, r.median_ns, r.best_ns, target, r.allocs
+        );
     }
-    println!("\nall targets met and zero allocations: {}", if ok { "yes" } else { "NO" });
+    println!(
+        "\nall targets met and zero allocations: {}",
+        if ok { "yes" } else { "NO" }
+    );
 }

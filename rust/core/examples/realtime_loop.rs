@@ -31,13 +31,31 @@ fn histogram(name: &str, samples_ns: &mut [u64]) {
         q(0.999) as f64 / 1e3,
         *samples_ns.last().unwrap() as f64 / 1e3
     );
-    let edges = [1_000u64, 2_000, 5_000, 10_000, 20_000, 50_000, 100_000, 300_000, 1_000_000, u64::MAX];
+    let edges = [
+        1_000u64,
+        2_000,
+        5_000,
+        10_000,
+        20_000,
+        50_000,
+        100_000,
+        300_000,
+        1_000_000,
+        u64::MAX,
+    ];
     let mut lo = 0u64;
     for hi in edges {
         let n = samples_ns.iter().filter(|&&s| s >= lo && s < hi).count();
         if n > 0 {
-            let label = if hi == u64::MAX { format!("≥ {} µs", lo / 1000) } else { format!("{}–{} µs", lo / 1000, hi / 1000) };
-            println!("  {label:>14} {n:>7} {}", "#".repeat(((n as f64 / samples_ns.len() as f64) * 50.0).ceil() as usize));
+            let label = if hi == u64::MAX {
+                format!("≥ {} µs", lo / 1000)
+            } else {
+                format!("{}–{} µs", lo / 1000, hi / 1000)
+            };
+            println!(
+                "  {label:>14} {n:>7} {}",
+                "#".repeat(((n as f64 / samples_ns.len() as f64) * 50.0).ceil() as usize)
+            );
         }
         lo = hi;
     }
@@ -56,15 +74,22 @@ fn usage_error(msg: &str) -> ! {
 
 /// SECONDS: a finite number with `0 < SECONDS <= MAX_SECONDS` that gives at least one tick.
 fn parse_seconds(s: &str) -> Result<f64, String> {
-    let v: f64 = s.trim().parse().map_err(|_| format!("SECONDS is {s:?}, not a number"))?;
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("SECONDS is {s:?}, not a number"))?;
     if !v.is_finite() || v <= 0.0 {
         return Err(format!("SECONDS is {s:?}; it must be a finite number > 0"));
     }
     if v > MAX_SECONDS {
-        return Err(format!("SECONDS is {s:?}; at most {MAX_SECONDS} s (one hour) is supported"));
+        return Err(format!(
+            "SECONDS is {s:?}; at most {MAX_SECONDS} s (one hour) is supported"
+        ));
     }
     if (v * 1000.0).round() < 1.0 {
-        return Err(format!("SECONDS is {s:?}; it must give at least one 1 ms tick"));
+        return Err(format!(
+            "SECONDS is {s:?}; it must give at least one 1 ms tick"
+        ));
     }
     Ok(v)
 }
@@ -81,7 +106,10 @@ fn parse_start(s: &str, d: usize) -> Result<Vec<f64>, String> {
         })
         .collect::<Result<Vec<f64>, String>>()?;
     if x.len() != d {
-        return Err(format!("the start has {} coordinates, the model has dimension {d}", x.len()));
+        return Err(format!(
+            "the start has {} coordinates, the model has dimension {d}",
+            x.len()
+        ));
     }
     Ok(x)
 }
@@ -100,7 +128,10 @@ fn main() {
             let mut rng = Rng::new(1);
             let mut spec = random_seds(&mut rng, 7, 3);
             spec.goal = vec![0.0; 3];
-            (DsModel::Seds(Seds::new(&spec).expect("valid built-in model")), "built-in SEDS K=7, d=3".into())
+            (
+                DsModel::Seds(Seds::new(&spec).expect("valid built-in model")),
+                "built-in SEDS K=7, d=3".into(),
+            )
         }
     };
     if args.len() > 3 {
@@ -123,7 +154,11 @@ fn main() {
     let mut lateness = Vec::with_capacity(ticks);
     let mut misses = 0usize;
     let dt = PERIOD.as_secs_f64();
-    println!("model: {} ({}, dim {d}); {ticks} ticks at 1 kHz", source, model.type_name());
+    println!(
+        "model: {} ({}, dim {d}); {ticks} ticks at 1 kHz",
+        source,
+        model.type_name()
+    );
     let start = Instant::now();
     let mut deadline = start + PERIOD;
     for _ in 0..ticks {
@@ -148,11 +183,20 @@ fn main() {
         while Instant::now() < deadline {
             std::hint::spin_loop();
         }
-        lateness.push(Instant::now().saturating_duration_since(deadline).as_nanos() as u64);
+        lateness.push(
+            Instant::now()
+                .saturating_duration_since(deadline)
+                .as_nanos() as u64,
+        );
         deadline += PERIOD;
     }
     let wall = start.elapsed().as_secs_f64();
-    let dist = x.iter().zip(&goal).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+    let dist = x
+        .iter()
+        .zip(&goal)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt();
     histogram("compute per tick", &mut compute);
     histogram("wake-up lateness", &mut lateness);
     println!("deadline misses: {misses} of {ticks} ({:.3}%); wall time {wall:.3} s; final distance to goal {dist:.3e}", 100.0 * misses as f64 / ticks as f64);

@@ -7,7 +7,10 @@ use nalgebra::DMatrix;
 pub fn finite(name: &str, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(CoreError::param(name, format!("entry {i} is {} (must be finite)", values[i]))),
+        Some(i) => Err(CoreError::param(
+            name,
+            format!("entry {i} is {} (must be finite)", values[i]),
+        )),
     }
 }
 
@@ -16,7 +19,10 @@ pub fn length(name: &str, len: usize, expected: usize, what: &str) -> Result<()>
     if len == expected {
         Ok(())
     } else {
-        Err(CoreError::param(name, format!("has length {len}, expected {expected} ({what})")))
+        Err(CoreError::param(
+            name,
+            format!("has length {len}, expected {expected} ({what})"),
+        ))
     }
 }
 
@@ -39,7 +45,10 @@ pub fn flatten_rows(name: &str, rows: &[Vec<f64>], cols: usize) -> Result<Vec<f6
 /// Flatten a square `n x n` matrix given as rows.
 pub fn square(name: &str, rows: &[Vec<f64>], n: usize) -> Result<Vec<f64>> {
     if rows.len() != n {
-        return Err(CoreError::param(name, format!("has {} rows, expected {n}", rows.len())));
+        return Err(CoreError::param(
+            name,
+            format!("has {} rows, expected {n}", rows.len()),
+        ));
     }
     flatten_rows(name, rows, n)
 }
@@ -156,9 +165,20 @@ pub const GOAL_RTOL: f64 = 1e-12;
 /// base's equilibrium, so a different declared goal would be false (and, with a brake radius,
 /// would add a second equilibrium). Returns the base's goal, which the caller stores.
 pub fn goal_of_base(name: &str, goal: &[f64], base_goal: &[f64]) -> Result<Vec<f64>> {
-    length(name, goal.len(), base_goal.len(), "the dimension of the base")?;
-    let size = goal.iter().chain(base_goal).fold(0.0f64, |s, v| s.max(v.abs()));
-    let gap = goal.iter().zip(base_goal).fold(0.0f64, |s, (a, b)| s.max((a - b).abs()));
+    length(
+        name,
+        goal.len(),
+        base_goal.len(),
+        "the dimension of the base",
+    )?;
+    let size = goal
+        .iter()
+        .chain(base_goal)
+        .fold(0.0f64, |s, v| s.max(v.abs()));
+    let gap = goal
+        .iter()
+        .zip(base_goal)
+        .fold(0.0f64, |s, (a, b)| s.max((a - b).abs()));
     if gap <= GOAL_RTOL * size {
         Ok(base_goal.to_vec())
     } else {
@@ -175,31 +195,55 @@ pub fn goal_of_base(name: &str, goal: &[f64], base_goal: &[f64]) -> Result<Vec<f
 /// full `n x n` storage) and `log det`. Symmetry is checked to a relative `1e-9`.
 pub fn cholesky(name: &str, n: usize, m: &[f64]) -> Result<(Vec<f64>, f64)> {
     finite(name, m)?;
-    let scale = m.iter().fold(0.0f64, |s, v| s.max(v.abs())).max(f64::MIN_POSITIVE);
+    let scale = m
+        .iter()
+        .fold(0.0f64, |s, v| s.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
     for i in 0..n {
         for j in 0..i {
             if (m[i * n + j] - m[j * n + i]).abs() > 1e-9 * scale {
-                return Err(CoreError::param(name, format!("is not symmetric (entry [{i}][{j}] = {} but [{j}][{i}] = {})", m[i * n + j], m[j * n + i])));
+                return Err(CoreError::param(
+                    name,
+                    format!(
+                        "is not symmetric (entry [{i}][{j}] = {} but [{j}][{i}] = {})",
+                        m[i * n + j],
+                        m[j * n + i]
+                    ),
+                ));
             }
         }
     }
     let a = to_dmatrix(n, n, m);
-    let ch = a.cholesky().ok_or_else(|| CoreError::param(name, "is not positive definite (Cholesky factorisation failed)"))?;
+    let ch = a.cholesky().ok_or_else(|| {
+        CoreError::param(
+            name,
+            "is not positive definite (Cholesky factorisation failed)",
+        )
+    })?;
     let l = ch.l();
     let mut out = vec![0.0; n * n];
     let mut logdet = 0.0;
     for i in 0..n {
         let dii = l[(i, i)];
         if !(dii > 0.0) || !dii.is_finite() {
-            return Err(CoreError::param(name, "is not positive definite (non-positive Cholesky pivot)"));
+            return Err(CoreError::param(
+                name,
+                "is not positive definite (non-positive Cholesky pivot)",
+            ));
         }
         logdet += 2.0 * dii.ln();
         for j in 0..=i {
             out[i * n + j] = l[(i, j)];
         }
     }
-    if !logdet.is_finite() || out.iter().any(|v| !v.is_finite()) || out.iter().step_by(n + 1).any(|d| !(1.0 / d).is_finite()) {
-        return Err(CoreError::param(name, format!("its Cholesky factor or log-determinant ({logdet:e}) is not finite in f64")));
+    if !logdet.is_finite()
+        || out.iter().any(|v| !v.is_finite())
+        || out.iter().step_by(n + 1).any(|d| !(1.0 / d).is_finite())
+    {
+        return Err(CoreError::param(
+            name,
+            format!("its Cholesky factor or log-determinant ({logdet:e}) is not finite in f64"),
+        ));
     }
     Ok((out, logdet))
 }
@@ -217,7 +261,9 @@ pub fn inverse(name: &str, n: usize, m: &[f64]) -> Result<Vec<f64>> {
     if sv.iter().any(|v| !v.is_finite()) || !(smin > COND_RTOL * smax) {
         return Err(CoreError::param(name, format!("is singular or ill-conditioned (rescaled singular values {smin:.3e} .. {smax:.3e})")));
     }
-    let inv = a.try_inverse().ok_or_else(|| CoreError::param(name, "is not invertible"))?;
+    let inv = a
+        .try_inverse()
+        .ok_or_else(|| CoreError::param(name, "is not invertible"))?;
     let mut out = vec![0.0; n * n];
     for i in 0..n {
         for j in 0..n {
@@ -225,7 +271,10 @@ pub fn inverse(name: &str, n: usize, m: &[f64]) -> Result<Vec<f64>> {
         }
     }
     if out.iter().any(|v| !v.is_finite()) {
-        return Err(CoreError::param(name, "its inverse overflows (the matrix is too small to invert in f64)"));
+        return Err(CoreError::param(
+            name,
+            "its inverse overflows (the matrix is too small to invert in f64)",
+        ));
     }
     Ok(out)
 }
@@ -244,7 +293,9 @@ pub fn identity(n: usize) -> Vec<f64> {
 }
 
 pub fn rows_of(n_rows: usize, n_cols: usize, flat: &[f64]) -> Vec<Vec<f64>> {
-    (0..n_rows).map(|i| flat[i * n_cols..(i + 1) * n_cols].to_vec()).collect()
+    (0..n_rows)
+        .map(|i| flat[i * n_cols..(i + 1) * n_cols].to_vec())
+        .collect()
 }
 
 /// `y = M x` for a row-major `rows x cols` matrix.
@@ -284,7 +335,13 @@ pub struct NoDuplicateKeys;
 
 impl<'de> serde::Deserialize<'de> for NoDuplicateKeys {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        serde::de::DeserializeSeed::deserialize(Walk { depth: 0, in_model: false }, d)?;
+        serde::de::DeserializeSeed::deserialize(
+            Walk {
+                depth: 0,
+                in_model: false,
+            },
+            d,
+        )?;
         Ok(NoDuplicateKeys)
     }
 }
@@ -348,12 +405,21 @@ impl<'de> serde::de::Visitor<'de> for Walk {
     fn visit_none<E>(self) -> std::result::Result<(), E> {
         Ok(())
     }
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<(), A::Error> {
-        let inner = Walk { depth: self.depth + 1, ..self };
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+        self,
+        mut seq: A,
+    ) -> std::result::Result<(), A::Error> {
+        let inner = Walk {
+            depth: self.depth + 1,
+            ..self
+        };
         while seq.next_element_seed(inner)?.is_some() {}
         Ok(())
     }
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<(), A::Error> {
+    fn visit_map<A: serde::de::MapAccess<'de>>(
+        self,
+        mut map: A,
+    ) -> std::result::Result<(), A::Error> {
         let mut seen = std::collections::HashSet::new();
         while let Some(key) = map.next_key::<String>()? {
             if seen.contains(&key) {
@@ -363,7 +429,10 @@ impl<'de> serde::de::Visitor<'de> for Walk {
                 map.next_value_seed(Tag(&key))?;
             } else {
                 let in_model = self.in_model || (self.depth == 0 && key == "model");
-                map.next_value_seed(Walk { depth: self.depth + 1, in_model })?;
+                map.next_value_seed(Walk {
+                    depth: self.depth + 1,
+                    in_model,
+                })?;
             }
             seen.insert(key);
         }

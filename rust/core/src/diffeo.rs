@@ -38,12 +38,21 @@ impl DiffeoDs {
     pub fn new(spec: &DiffeoSpec) -> Result<Self> {
         let d = spec.goal.len();
         if d == 0 {
-            return Err(CoreError::param("goal", "is empty (dimension must be at least 1)"));
+            return Err(CoreError::param(
+                "goal",
+                "is empty (dimension must be at least 1)",
+            ));
         }
         check::finite("goal", &spec.goal)?;
         if let Some(c) = spec.chain.centers.first() {
             if c.len() != d {
-                return Err(CoreError::param("goal", format!("has length {d}, but the chain acts on dimension {}", c.len())));
+                return Err(CoreError::param(
+                    "goal",
+                    format!(
+                        "has length {d}, but the chain acts on dimension {}",
+                        c.len()
+                    ),
+                ));
             }
         }
         let chain = Chain::new(&spec.chain, d).map_err(|e| e.within("chain"))?;
@@ -82,7 +91,14 @@ impl DiffeoDs {
         if let Some(inv) = &scaling_inv {
             check_length(&chain, d, inv)?;
         }
-        Ok(DiffeoDs { d, chain, goal: spec.goal.clone(), scaling, scaling_inv, base })
+        Ok(DiffeoDs {
+            d,
+            chain,
+            goal: spec.goal.clone(),
+            scaling,
+            scaling_inv,
+            base,
+        })
     }
 
     pub fn spec(&self) -> DiffeoSpec {
@@ -180,7 +196,11 @@ fn check_phi0(chain: &Chain) -> Result<()> {
     let mut phi0 = vec![0.0; d];
     chain.forward_into(&vec![0.0; d], &mut phi0);
     let spec = chain.spec();
-    let vmax = spec.vectors.iter().map(|v| check::safe_norm(v)).fold(0.0, f64::max);
+    let vmax = spec
+        .vectors
+        .iter()
+        .map(|v| check::safe_norm(v))
+        .fold(0.0, f64::max);
     let err = check::safe_norm(&phi0);
     if phi0.iter().all(|v| v.is_finite()) && err <= PHI0_RTOL * vmax {
         return Ok(());
@@ -232,4 +252,3 @@ impl VectorField for DiffeoDs {
         Ok(())
     }
 }
-

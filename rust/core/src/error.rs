@@ -26,21 +26,30 @@ pub enum CoreError {
 
 impl CoreError {
     pub fn param(name: impl Into<String>, reason: impl Into<String>) -> Self {
-        CoreError::InvalidParameter { name: name.into(), reason: reason.into() }
+        CoreError::InvalidParameter {
+            name: name.into(),
+            reason: reason.into(),
+        }
     }
     pub fn input(name: impl Into<String>, reason: impl Into<String>) -> Self {
-        CoreError::InvalidInput { name: name.into(), reason: reason.into() }
+        CoreError::InvalidInput {
+            name: name.into(),
+            reason: reason.into(),
+        }
     }
     pub fn file(reason: impl Into<String>) -> Self {
-        CoreError::ModelFile { reason: reason.into() }
+        CoreError::ModelFile {
+            reason: reason.into(),
+        }
     }
     /// Prefix the parameter name, e.g. `gp` + `length_scales` -> `gp.length_scales`;
     /// used when a component is validated inside a composite model.
     pub fn within(self, prefix: &str) -> Self {
         match self {
-            CoreError::InvalidParameter { name, reason } => {
-                CoreError::InvalidParameter { name: format!("{prefix}.{name}"), reason }
-            }
+            CoreError::InvalidParameter { name, reason } => CoreError::InvalidParameter {
+                name: format!("{prefix}.{name}"),
+                reason,
+            },
             other => other,
         }
     }

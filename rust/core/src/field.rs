@@ -19,20 +19,35 @@ pub trait VectorField {
     fn velocity_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         let d = self.dim();
         if x.len() != d {
-            return Err(CoreError::input("x", format!("has length {}, expected {d}", x.len())));
+            return Err(CoreError::input(
+                "x",
+                format!("has length {}, expected {d}", x.len()),
+            ));
         }
         if out.len() != d {
-            return Err(CoreError::input("out", format!("has length {}, expected {d}", out.len())));
+            return Err(CoreError::input(
+                "out",
+                format!("has length {}, expected {d}", out.len()),
+            ));
         }
         if scratch.len() < self.scratch_len() {
-            return Err(CoreError::input("scratch", format!("has length {}, needs {}", scratch.len(), self.scratch_len())));
+            return Err(CoreError::input(
+                "scratch",
+                format!("has length {}, needs {}", scratch.len(), self.scratch_len()),
+            ));
         }
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return Err(CoreError::input("x", format!("entry {i} is {} (must be finite)", x[i])));
+            return Err(CoreError::input(
+                "x",
+                format!("entry {i} is {} (must be finite)", x[i]),
+            ));
         }
         self.eval(x, out, scratch)?;
         if out.iter().any(|v| !v.is_finite()) {
-            return Err(CoreError::input("x", "the velocity overflows at this point (a non-finite result)"));
+            return Err(CoreError::input(
+                "x",
+                "the velocity overflows at this point (a non-finite result)",
+            ));
         }
         Ok(())
     }
@@ -42,17 +57,26 @@ pub trait VectorField {
     fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
         let d = self.dim();
         if d == 0 || xs.len() % d != 0 {
-            return Err(CoreError::input("xs", format!("length {} is not a multiple of the dimension {d}", xs.len())));
+            return Err(CoreError::input(
+                "xs",
+                format!("length {} is not a multiple of the dimension {d}", xs.len()),
+            ));
         }
         if out.len() != xs.len() {
-            return Err(CoreError::input("out", format!("has length {}, expected {}", out.len(), xs.len())));
+            return Err(CoreError::input(
+                "out",
+                format!("has length {}, expected {}", out.len(), xs.len()),
+            ));
         }
         let mut scratch = vec![0.0; self.scratch_len()];
         for (i, (x, o)) in xs.chunks_exact(d).zip(out.chunks_exact_mut(d)).enumerate() {
-            self.velocity_into(x, o, &mut scratch).map_err(|e| match e {
-                CoreError::InvalidInput { name, reason } => CoreError::input(format!("{name}[{i}]"), reason),
-                other => other,
-            })?;
+            self.velocity_into(x, o, &mut scratch)
+                .map_err(|e| match e {
+                    CoreError::InvalidInput { name, reason } => {
+                        CoreError::input(format!("{name}[{i}]"), reason)
+                    }
+                    other => other,
+                })?;
         }
         Ok(())
     }
@@ -89,7 +113,11 @@ pub trait VectorField {
                         self.velocity_batch(xc, oc).map_err(|e| match e {
                             CoreError::InvalidInput { name, reason } => {
                                 // re-base the row index of the failing point on the whole batch
-                                let name = match name.strip_prefix("x[").and_then(|r| r.strip_suffix(']')).and_then(|r| r.parse::<usize>().ok()) {
+                                let name = match name
+                                    .strip_prefix("x[")
+                                    .and_then(|r| r.strip_suffix(']'))
+                                    .and_then(|r| r.parse::<usize>().ok())
+                                {
                                     Some(i) => format!("x[{}]", i + t * rows),
                                     None => name,
                                 };
@@ -100,7 +128,13 @@ pub trait VectorField {
                     })
                 })
                 .collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(CoreError::input("xs", "a worker thread panicked")))).collect()
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(CoreError::input("xs", "a worker thread panicked")))
+                })
+                .collect()
         });
         results.into_iter().collect()
     }
@@ -122,11 +156,18 @@ pub struct Workspace {
 
 impl Workspace {
     pub fn for_field<F: VectorField + ?Sized>(field: &F) -> Self {
-        Workspace { scratch: vec![0.0; field.scratch_len()] }
+        Workspace {
+            scratch: vec![0.0; field.scratch_len()],
+        }
     }
     /// `out = f(x)`; allocation-free.
     #[inline]
-    pub fn velocity<F: VectorField + ?Sized>(&mut self, field: &F, x: &[f64], out: &mut [f64]) -> Result<()> {
+    pub fn velocity<F: VectorField + ?Sized>(
+        &mut self,
+        field: &F,
+        x: &[f64],
+        out: &mut [f64],
+    ) -> Result<()> {
         field.velocity_into(x, out, &mut self.scratch)
     }
     pub fn scratch_mut(&mut self) -> &mut [f64] {

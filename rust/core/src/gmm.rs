@@ -67,23 +67,40 @@ impl Mixture {
     ) -> Result<Self> {
         let k = priors.len();
         if k == 0 {
-            return Err(CoreError::param("priors", "is empty (need at least one component)"));
+            return Err(CoreError::param(
+                "priors",
+                "is empty (need at least one component)",
+            ));
         }
         check::finite("priors", priors)?;
         if let Some(i) = priors.iter().position(|p| !(*p > 0.0)) {
-            return Err(CoreError::param("priors", format!("entry {i} is {} (priors must be positive)", priors[i])));
+            return Err(CoreError::param(
+                "priors",
+                format!("entry {i} is {} (priors must be positive)", priors[i]),
+            ));
         }
         check::length("means", means.len(), k, "one mean per prior")?;
         let d = means[0].len();
         if d == 0 {
-            return Err(CoreError::param("means", "has zero columns (dimension must be at least 1)"));
+            return Err(CoreError::param(
+                "means",
+                "has zero columns (dimension must be at least 1)",
+            ));
         }
         let means_flat = check::flatten_rows("means", means, d)?;
-        check::length("covariances", covariances.len(), k, "one covariance per prior")?;
+        check::length(
+            "covariances",
+            covariances.len(),
+            k,
+            "one covariance per prior",
+        )?;
         check::length(slopes_name, slopes.len(), k, "one matrix per prior")?;
         let m = slopes[0].len();
         if m == 0 {
-            return Err(CoreError::param(slopes_name, "has zero rows (output dimension must be at least 1)"));
+            return Err(CoreError::param(
+                slopes_name,
+                "has zero rows (output dimension must be at least 1)",
+            ));
         }
         let mut cov_flat = Vec::with_capacity(k * d * d);
         let mut chol = Vec::with_capacity(k * d * d);
@@ -110,7 +127,10 @@ impl Mixture {
             chol.extend_from_slice(&l);
             let sname = format!("{slopes_name}[{c}]");
             if slopes[c].len() != m {
-                return Err(CoreError::param(sname, format!("has {} rows, expected {m}", slopes[c].len())));
+                return Err(CoreError::param(
+                    sname,
+                    format!("has {} rows, expected {m}", slopes[c].len()),
+                ));
             }
             slopes_flat.extend(check::flatten_rows(&sname, &slopes[c], d)?);
         }
@@ -222,8 +242,15 @@ impl Mixture {
     #[inline(never)]
     fn log_weights_far(&self, x: &[f64], logw: &mut [f64], z: &mut [f64]) {
         let d = self.d;
-        let a = x.iter().chain(&self.means).fold(0.0f64, |m, v| m.max(v.abs()));
-        let k = if a > 0.0 { (a.log2().ceil() as i32).clamp(-1000, 1023) } else { 0 };
+        let a = x
+            .iter()
+            .chain(&self.means)
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let k = if a > 0.0 {
+            (a.log2().ceil() as i32).clamp(-1000, 1023)
+        } else {
+            0
+        };
         let (s, inv_s) = (2f64.powi(k), 2f64.powi(-k));
         let mut qmin = f64::INFINITY;
         for c in 0..self.k {
@@ -338,7 +365,11 @@ impl Mixture {
         let logw = &scratch[..self.k];
         let mut acc = [0.0; D];
         let mut sum = 0.0;
-        for ((lw, a), b) in logw.iter().zip(self.slopes.chunks_exact(D * D)).zip(self.offsets.chunks_exact(D)) {
+        for ((lw, a), b) in logw
+            .iter()
+            .zip(self.slopes.chunks_exact(D * D))
+            .zip(self.offsets.chunks_exact(D))
+        {
             let t = lw - max;
             if t < EXP_UNDERFLOW {
                 continue;
@@ -455,8 +486,12 @@ impl Mixture {
         GmrSpec {
             priors: self.priors_raw.clone(),
             means: check::rows_of(k, d, &self.means),
-            covariances: (0..k).map(|c| check::rows_of(d, d, &self.covariances[c * d * d..])).collect(),
-            slopes: (0..k).map(|c| check::rows_of(m, d, &self.slopes[c * m * d..])).collect(),
+            covariances: (0..k)
+                .map(|c| check::rows_of(d, d, &self.covariances[c * d * d..]))
+                .collect(),
+            slopes: (0..k)
+                .map(|c| check::rows_of(m, d, &self.slopes[c * m * d..]))
+                .collect(),
             offsets: check::rows_of(k, m, &self.offsets),
         }
     }
@@ -471,7 +506,15 @@ pub struct Gmr {
 
 impl Gmr {
     pub fn new(spec: &GmrSpec) -> Result<Self> {
-        let mix = Mixture::build(&spec.priors, &spec.means, &spec.covariances, &spec.slopes, Some(&spec.offsets), None, "slopes")?;
+        let mix = Mixture::build(
+            &spec.priors,
+            &spec.means,
+            &spec.covariances,
+            &spec.slopes,
+            Some(&spec.offsets),
+            None,
+            "slopes",
+        )?;
         Ok(Gmr { mix })
     }
     pub fn spec(&self) -> GmrSpec {
@@ -501,7 +544,10 @@ impl VectorField for Gmr {
         if self.mix.m != self.mix.d {
             return Err(CoreError::input(
                 "model",
-                format!("this GMR maps R^{} to R^{}, so it is not a vector field; use predict", self.mix.d, self.mix.m),
+                format!(
+                    "this GMR maps R^{} to R^{}, so it is not a vector field; use predict",
+                    self.mix.d, self.mix.m
+                ),
             ));
         }
         self.mix.mean_into(x, out, scratch);
@@ -517,19 +563,43 @@ pub struct Seds {
 
 impl Seds {
     pub fn new(spec: &SedsSpec) -> Result<Self> {
-        let mix = Mixture::build(&spec.priors, &spec.means, &spec.covariances, &spec.a, None, Some(&spec.goal), "a")?;
+        let mix = Mixture::build(
+            &spec.priors,
+            &spec.means,
+            &spec.covariances,
+            &spec.a,
+            None,
+            Some(&spec.goal),
+            "a",
+        )?;
         if mix.m != mix.d {
-            return Err(CoreError::param("a", format!("matrices are {}x{}, expected square {}x{}", mix.m, mix.d, mix.d, mix.d)));
+            return Err(CoreError::param(
+                "a",
+                format!(
+                    "matrices are {}x{}, expected square {}x{}",
+                    mix.m, mix.d, mix.d, mix.d
+                ),
+            ));
         }
         let d = mix.d;
         for c in 0..mix.k {
-            check::negative_definite(&format!("a[{c}]"), d, &mix.slopes[c * d * d..(c + 1) * d * d])?;
+            check::negative_definite(
+                &format!("a[{c}]"),
+                d,
+                &mix.slopes[c * d * d..(c + 1) * d * d],
+            )?;
         }
         Ok(Seds { mix })
     }
     pub fn spec(&self) -> SedsSpec {
         let g = self.mix.gmr_spec();
-        SedsSpec { priors: g.priors, means: g.means, covariances: g.covariances, a: g.slopes, goal: self.mix.center.clone() }
+        SedsSpec {
+            priors: g.priors,
+            means: g.means,
+            covariances: g.covariances,
+            a: g.slopes,
+            goal: self.mix.center.clone(),
+        }
     }
     pub fn goal(&self) -> &[f64] {
         &self.mix.center
@@ -539,7 +609,11 @@ impl Seds {
     }
     /// `V(x) = ½‖x − x*‖²`.
     pub fn lyapunov(&self, x: &[f64]) -> f64 {
-        0.5 * x.iter().zip(&self.mix.center).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()
+        0.5 * x
+            .iter()
+            .zip(&self.mix.center)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
     }
 }
 

@@ -48,7 +48,10 @@ impl Gp {
     pub fn new(spec: &GpSpec) -> Result<Self> {
         let n = spec.inputs.len();
         if n == 0 {
-            return Err(CoreError::param("inputs", "is empty (a GP needs at least one training point)"));
+            return Err(CoreError::param(
+                "inputs",
+                "is empty (a GP needs at least one training point)",
+            ));
         }
         if n > MAX_GP_POINTS {
             return Err(CoreError::param(
@@ -61,24 +64,43 @@ impl Gp {
             return Err(CoreError::param("inputs", "has zero columns"));
         }
         let x = check::flatten_rows("inputs", &spec.inputs, d)?;
-        check::length("outputs", spec.outputs.len(), n, "one output row per input row")?;
+        check::length(
+            "outputs",
+            spec.outputs.len(),
+            n,
+            "one output row per input row",
+        )?;
         let m = spec.outputs[0].len();
         if m == 0 {
             return Err(CoreError::param("outputs", "has zero columns"));
         }
         let y = check::flatten_rows("outputs", &spec.outputs, m)?;
-        check::length("length_scales", spec.length_scales.len(), d, "one per input dimension")?;
+        check::length(
+            "length_scales",
+            spec.length_scales.len(),
+            d,
+            "one per input dimension",
+        )?;
         check::finite("length_scales", &spec.length_scales)?;
         if let Some(i) = spec.length_scales.iter().position(|l| !(*l > 0.0)) {
-            return Err(CoreError::param("length_scales", format!("entry {i} is {} (must be positive)", spec.length_scales[i])));
+            return Err(CoreError::param(
+                "length_scales",
+                format!("entry {i} is {} (must be positive)", spec.length_scales[i]),
+            ));
         }
         let sf2 = spec.signal_variance;
         if !(sf2 > 0.0) || !sf2.is_finite() {
-            return Err(CoreError::param("signal_variance", format!("is {sf2} (must be positive and finite)")));
+            return Err(CoreError::param(
+                "signal_variance",
+                format!("is {sf2} (must be positive and finite)"),
+            ));
         }
         let sn2 = spec.noise_variance;
         if !(sn2 >= 0.0) || !sn2.is_finite() {
-            return Err(CoreError::param("noise_variance", format!("is {sn2} (must be non-negative and finite)")));
+            return Err(CoreError::param(
+                "noise_variance",
+                format!("is {sn2} (must be non-negative and finite)"),
+            ));
         }
         let inv_ell: Vec<f64> = spec.length_scales.iter().map(|l| 1.0 / l).collect();
         let mut scaled = x.clone();
@@ -123,7 +145,16 @@ impl Gp {
             }
         }
         check::finite("outputs", &alpha_sf2).map_err(|_| CoreError::param("noise_variance", "the GP weights are not finite (the kernel matrix is too ill-conditioned; raise noise_variance)"))?;
-        Ok(Gp { n, d, m, spec: spec.clone(), inv_ell, scaled, alpha_sf2, chol })
+        Ok(Gp {
+            n,
+            d,
+            m,
+            spec: spec.clone(),
+            inv_ell,
+            scaled,
+            alpha_sf2,
+            chol,
+        })
     }
 
     pub fn spec(&self) -> &GpSpec {
@@ -163,7 +194,11 @@ impl Gp {
         }
         let out = &mut out[..m];
         out.fill(0.0);
-        for (row, a) in self.scaled.chunks_exact(D).zip(self.alpha_sf2.chunks_exact(m)) {
+        for (row, a) in self
+            .scaled
+            .chunks_exact(D)
+            .zip(self.alpha_sf2.chunks_exact(m))
+        {
             let mut q = 0.0;
             for i in 0..D {
                 let t = xs[i] - row[i];

@@ -26,15 +26,25 @@ impl LinearDs {
     pub fn new(spec: &LinearSpec) -> Result<Self> {
         let d = spec.goal.len();
         if d == 0 {
-            return Err(CoreError::param("goal", "is empty (dimension must be at least 1)"));
+            return Err(CoreError::param(
+                "goal",
+                "is empty (dimension must be at least 1)",
+            ));
         }
         check::finite("goal", &spec.goal)?;
         let a = check::square("a", &spec.a, d)?;
         check::negative_definite("a", d, &a)?;
-        Ok(LinearDs { d, a, goal: spec.goal.clone() })
+        Ok(LinearDs {
+            d,
+            a,
+            goal: spec.goal.clone(),
+        })
     }
     pub fn spec(&self) -> LinearSpec {
-        LinearSpec { a: check::rows_of(self.d, self.d, &self.a), goal: self.goal.clone() }
+        LinearSpec {
+            a: check::rows_of(self.d, self.d, &self.a),
+            goal: self.goal.clone(),
+        }
     }
     pub fn goal(&self) -> &[f64] {
         &self.goal
@@ -44,7 +54,11 @@ impl LinearDs {
     }
     /// `V(x) = ½‖x − x*‖²`.
     pub fn lyapunov(&self, x: &[f64]) -> f64 {
-        0.5 * x.iter().zip(&self.goal).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()
+        0.5 * x
+            .iter()
+            .zip(&self.goal)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
     }
 }
 

@@ -40,7 +40,12 @@ impl ModulationKind {
             "angle" => Ok(ModulationKind::Angle),
             "axis_angle" => Ok(ModulationKind::AxisAngle),
             "axis_gamma" => Ok(ModulationKind::AxisGamma),
-            _ => Err(CoreError::param("kind", format!("is {s:?}; expected \"angle\" (2-D), \"axis_angle\" or \"axis_gamma\" (3-D)"))),
+            _ => Err(CoreError::param(
+                "kind",
+                format!(
+                    "is {s:?}; expected \"angle\" (2-D), \"axis_angle\" or \"axis_gamma\" (3-D)"
+                ),
+            )),
         }
     }
     fn dim(self) -> usize {
@@ -120,10 +125,20 @@ impl Lmds {
     pub fn new(base: DsModel, gp: Gp, opts: LmdsOptions) -> Result<Self> {
         let d = opts.kind.dim();
         if base.dim() != d {
-            return Err(CoreError::param("base", format!("has dimension {}, but kind {:?} needs {d}", base.dim(), opts.kind.name())));
+            return Err(CoreError::param(
+                "base",
+                format!(
+                    "has dimension {}, but kind {:?} needs {d}",
+                    base.dim(),
+                    opts.kind.name()
+                ),
+            ));
         }
         if gp.input_dim() != d {
-            return Err(CoreError::param("gp", format!("has input dimension {}, expected {d}", gp.input_dim())));
+            return Err(CoreError::param(
+                "gp",
+                format!("has input dimension {}, expected {d}", gp.input_dim()),
+            ));
         }
         let nr = opts.kind.n_rot();
         let has_kappa = match gp.output_dim() {
@@ -132,29 +147,58 @@ impl Lmds {
             m => {
                 return Err(CoreError::param(
                     "gp",
-                    format!("has {m} outputs; kind {:?} needs {nr} (rotation) or {} (rotation and kappa)", opts.kind.name(), nr + 1),
+                    format!(
+                    "has {m} outputs; kind {:?} needs {nr} (rotation) or {} (rotation and kappa)",
+                    opts.kind.name(),
+                    nr + 1
+                ),
                 ))
             }
         };
         check::length("goal", opts.goal.len(), d, "the dimension")?;
         check::finite("goal", &opts.goal)?;
         let mut opts = opts;
-        opts.goal = check::goal_of_base("goal", &opts.goal, check::stable_base_goal(base.goal(), base.type_name())?)?;
+        opts.goal = check::goal_of_base(
+            "goal",
+            &opts.goal,
+            check::stable_base_goal(base.goal(), base.type_name())?,
+        )?;
         if !(opts.goal_radius >= 0.0) || !opts.goal_radius.is_finite() {
-            return Err(CoreError::param("goal_radius", format!("is {} (must be finite and >= 0)", opts.goal_radius)));
+            return Err(CoreError::param(
+                "goal_radius",
+                format!("is {} (must be finite and >= 0)", opts.goal_radius),
+            ));
         }
         if !(opts.blend_width >= 0.0) || !opts.blend_width.is_finite() {
-            return Err(CoreError::param("blend_width", format!("is {} (must be finite and >= 0)", opts.blend_width)));
+            return Err(CoreError::param(
+                "blend_width",
+                format!("is {} (must be finite and >= 0)", opts.blend_width),
+            ));
         }
         if !(opts.kappa_min > -1.0 && opts.kappa_min <= 0.0) {
-            return Err(CoreError::param("kappa_min", format!("is {} (must be in (-1, 0] so that M stays full rank)", opts.kappa_min)));
+            return Err(CoreError::param(
+                "kappa_min",
+                format!(
+                    "is {} (must be in (-1, 0] so that M stays full rank)",
+                    opts.kappa_min
+                ),
+            ));
         }
         if let Some(kmax) = opts.kappa_max {
             if !(kmax >= 0.0) || !kmax.is_finite() {
-                return Err(CoreError::param("kappa_max", format!("is {kmax} (must be finite and >= 0)")));
+                return Err(CoreError::param(
+                    "kappa_max",
+                    format!("is {kmax} (must be finite and >= 0)"),
+                ));
             }
         }
-        Ok(Lmds { d, base: Box::new(base), gp, opts, has_kappa })
+        Ok(Lmds {
+            d,
+            base: Box::new(base),
+            gp,
+            opts,
+            has_kappa,
+        })
     }
 
     pub fn spec(&self) -> LmdsSpec {
@@ -217,7 +261,11 @@ impl Lmds {
     /// The modulation matrix `M(x)` (row-major `d x d`) given the GP output `xi` at `x`.
     pub fn modulation_from_output(&self, x: &[f64], xi: &[f64], mmat: &mut [f64]) {
         let s = self.locality(x);
-        let kappa = if self.has_kappa { self.clip_kappa(s * xi[self.opts.kind.n_rot()]) } else { 0.0 };
+        let kappa = if self.has_kappa {
+            self.clip_kappa(s * xi[self.opts.kind.n_rot()])
+        } else {
+            0.0
+        };
         let scale = 1.0 + kappa;
         match self.opts.kind {
             ModulationKind::Angle => {
@@ -274,7 +322,11 @@ impl VectorField for Lmds {
         self.base.eval(x, fb, rest)?;
         self.gp.predict_into(x, xi, rest);
         let s = self.locality(x);
-        let kappa = if self.has_kappa { self.clip_kappa(s * xi[self.opts.kind.n_rot()]) } else { 0.0 };
+        let kappa = if self.has_kappa {
+            self.clip_kappa(s * xi[self.opts.kind.n_rot()])
+        } else {
+            0.0
+        };
         let scale = 1.0 + kappa;
         match self.opts.kind {
             ModulationKind::Angle => rotation::rotate_2d(s * xi[0], fb, out),

@@ -136,7 +136,8 @@ impl DsModel {
     /// Parse a model document (see [`ModelDocument`]) and validate it.
     pub fn from_json(text: &str) -> Result<(Self, serde_json::Value)> {
         let doc = ModelDocument::parse(text)?;
-        let model = DsModel::from_spec(&doc.model).map_err(|e| CoreError::file(format!("the model in the file is invalid: {e}")))?;
+        let model = DsModel::from_spec(&doc.model)
+            .map_err(|e| CoreError::file(format!("the model in the file is invalid: {e}")))?;
         Ok((model, doc.metadata))
     }
     /// Serialise to a model document with the given metadata (a JSON object or null).
@@ -146,7 +147,9 @@ impl DsModel {
     pub fn load(path: &Path) -> Result<(Self, serde_json::Value)> {
         let text = read_model_text(path)?;
         DsModel::from_json(&text).map_err(|e| match e {
-            CoreError::ModelFile { reason } => CoreError::file(format!("{}: {reason}", path.display())),
+            CoreError::ModelFile { reason } => {
+                CoreError::file(format!("{}: {reason}", path.display()))
+            }
             other => other,
         })
     }
@@ -209,7 +212,12 @@ pub struct ModelDocument {
 
 impl ModelDocument {
     pub fn new(model: ModelSpec, metadata: serde_json::Value) -> Self {
-        ModelDocument { format: FORMAT_NAME.into(), schema_version: SCHEMA_VERSION, model, metadata }
+        ModelDocument {
+            format: FORMAT_NAME.into(),
+            schema_version: SCHEMA_VERSION,
+            model,
+            metadata,
+        }
     }
     pub fn parse(text: &str) -> Result<Self> {
         if text.trim().is_empty() {
@@ -242,7 +250,8 @@ impl ModelDocument {
             format: Option<serde_json::Value>,
             schema_version: Option<serde_json::Value>,
         }
-        let env: Envelope = serde_json::from_str(text).map_err(|e| CoreError::file(format!("not valid JSON ({e})")))?;
+        let env: Envelope = serde_json::from_str(text)
+            .map_err(|e| CoreError::file(format!("not valid JSON ({e})")))?;
         let mut obj = serde_json::Map::new();
         if let Some(v) = env.format {
             obj.insert("format".into(), v);
@@ -252,18 +261,35 @@ impl ModelDocument {
         }
         match obj.get("format").and_then(|v| v.as_str()) {
             Some(FORMAT_NAME) => {}
-            Some(other) => return Err(CoreError::file(format!("format is {other:?}, expected {FORMAT_NAME:?}"))),
-            None => return Err(CoreError::file(format!("no \"format\" field (expected {FORMAT_NAME:?}); this is not a dsmotion model file"))),
+            Some(other) => {
+                return Err(CoreError::file(format!(
+                    "format is {other:?}, expected {FORMAT_NAME:?}"
+                )))
+            }
+            None => {
+                return Err(CoreError::file(format!(
+                "no \"format\" field (expected {FORMAT_NAME:?}); this is not a dsmotion model file"
+            )))
+            }
         }
         match obj.get("schema_version").and_then(|v| v.as_u64()) {
             Some(v) if v == SCHEMA_VERSION as u64 => {}
-            Some(v) => return Err(CoreError::file(format!("schema_version {v} is not supported (this build reads version {SCHEMA_VERSION})"))),
+            Some(v) => {
+                return Err(CoreError::file(format!(
+                "schema_version {v} is not supported (this build reads version {SCHEMA_VERSION})"
+            )))
+            }
             None => return Err(CoreError::file("no integer \"schema_version\" field")),
         }
-        serde_json::from_str(text).map_err(|e| CoreError::file(format!("the model parameters do not match the schema ({e})")))
+        serde_json::from_str(text).map_err(|e| {
+            CoreError::file(format!(
+                "the model parameters do not match the schema ({e})"
+            ))
+        })
     }
     pub fn to_string_pretty(&self) -> Result<String> {
-        serde_json::to_string_pretty(self).map_err(|e| CoreError::file(format!("cannot serialise the model: {e}")))
+        serde_json::to_string_pretty(self)
+            .map_err(|e| CoreError::file(format!("cannot serialise the model: {e}")))
     }
 }
 
@@ -278,18 +304,29 @@ fn too_big(size: u64) -> CoreError {
 /// it (and stopping at the cap if the file grows, or is not a regular file, while being read).
 fn read_model_text(path: &Path) -> Result<String> {
     use std::io::Read;
-    let cannot = |e: std::io::Error| CoreError::file(format!("cannot read {}: {e}", path.display()));
+    let cannot =
+        |e: std::io::Error| CoreError::file(format!("cannot read {}: {e}", path.display()));
     let file = std::fs::File::open(path).map_err(cannot)?;
     let size = file.metadata().map_err(cannot)?.len();
     if size > MAX_MODEL_FILE_BYTES {
-        return Err(CoreError::file(format!("{}: {}", path.display(), too_big(size).to_string().trim_start_matches("model file: "))));
+        return Err(CoreError::file(format!(
+            "{}: {}",
+            path.display(),
+            too_big(size).to_string().trim_start_matches("model file: ")
+        )));
     }
     let mut bytes = Vec::with_capacity(size as usize);
-    file.take(MAX_MODEL_FILE_BYTES + 1).read_to_end(&mut bytes).map_err(cannot)?;
+    file.take(MAX_MODEL_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(cannot)?;
     if bytes.len() as u64 > MAX_MODEL_FILE_BYTES {
-        return Err(CoreError::file(format!("{}: grew past the cap of {MAX_MODEL_FILE_BYTES} bytes while being read", path.display())));
+        return Err(CoreError::file(format!(
+            "{}: grew past the cap of {MAX_MODEL_FILE_BYTES} bytes while being read",
+            path.display()
+        )));
     }
-    String::from_utf8(bytes).map_err(|e| CoreError::file(format!("cannot read {}: not UTF-8 ({e})", path.display())))
+    String::from_utf8(bytes)
+        .map_err(|e| CoreError::file(format!("cannot read {}: not UTF-8 ({e})", path.display())))
 }
 
 /// Write `bytes` to `path` atomically: a temporary file in the same folder, fsync, rename.
@@ -299,11 +336,25 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         _ => std::path::PathBuf::from("."),
     };
     if !dir.is_dir() {
-        return Err(CoreError::file(format!("cannot write {}: folder {} does not exist", path.display(), dir.display())));
+        return Err(CoreError::file(format!(
+            "cannot write {}: folder {} does not exist",
+            path.display(),
+            dir.display()
+        )));
     }
-    let name = path.file_name().ok_or_else(|| CoreError::file(format!("{} is not a file path", path.display())))?;
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
-    let tmp = dir.join(format!(".{}.{}.{}.tmp", name.to_string_lossy(), std::process::id(), nanos));
+    let name = path
+        .file_name()
+        .ok_or_else(|| CoreError::file(format!("{} is not a file path", path.display())))?;
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    let tmp = dir.join(format!(
+        ".{}.{}.{}.tmp",
+        name.to_string_lossy(),
+        std::process::id(),
+        nanos
+    ));
     let result = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -317,7 +368,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })();
     if let Err(e) = result {
         let _ = std::fs::remove_file(&tmp);
-        return Err(CoreError::file(format!("cannot write {}: {e}", path.display())));
+        return Err(CoreError::file(format!(
+            "cannot write {}: {e}",
+            path.display()
+        )));
     }
     Ok(())
 }

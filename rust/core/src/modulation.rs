@@ -30,12 +30,17 @@ impl SpeedSource {
         let src = match spec {
             SpeedSpec::Constant { value } => {
                 if !(*value > 0.0) || !value.is_finite() {
-                    return Err(CoreError::param("speed", format!("is {value} (a constant speed must be positive and finite)")));
+                    return Err(CoreError::param(
+                        "speed",
+                        format!("is {value} (a constant speed must be positive and finite)"),
+                    ));
                 }
                 SpeedSource::Constant(*value)
             }
             SpeedSpec::Gp { gp } => SpeedSource::Gp(Gp::new(gp).map_err(|e| e.within("speed"))?),
-            SpeedSpec::Gmr { gmr } => SpeedSource::Gmr(Gmr::new(gmr).map_err(|e| e.within("speed"))?),
+            SpeedSpec::Gmr { gmr } => {
+                SpeedSource::Gmr(Gmr::new(gmr).map_err(|e| e.within("speed"))?)
+            }
         };
         let d_in = match &src {
             SpeedSource::Constant(_) => dim,
@@ -43,14 +48,19 @@ impl SpeedSource {
             SpeedSource::Gmr(g) => g.dim(),
         };
         if d_in != dim {
-            return Err(CoreError::param("speed", format!("takes inputs of dimension {d_in}, but the base has dimension {dim}")));
+            return Err(CoreError::param(
+                "speed",
+                format!("takes inputs of dimension {d_in}, but the base has dimension {dim}"),
+            ));
         }
         Ok(src)
     }
     pub fn spec(&self) -> SpeedSpec {
         match self {
             SpeedSource::Constant(v) => SpeedSpec::Constant { value: *v },
-            SpeedSource::Gp(g) => SpeedSpec::Gp { gp: g.spec().clone() },
+            SpeedSource::Gp(g) => SpeedSpec::Gp {
+                gp: g.spec().clone(),
+            },
             SpeedSource::Gmr(g) => SpeedSpec::Gmr { gmr: g.spec() },
         }
     }
@@ -117,13 +127,31 @@ impl SpeedModulated {
     pub fn from_spec(spec: &SpeedModulatedSpec) -> Result<Self> {
         let base = DsModel::from_spec(&spec.base).map_err(|e| e.within("base"))?;
         let speed = SpeedSource::from_spec(&spec.speed, base.dim())?;
-        SpeedModulated::new(base, speed, spec.goal.clone(), spec.floor, spec.epsilon, spec.brake_radius)
+        SpeedModulated::new(
+            base,
+            speed,
+            spec.goal.clone(),
+            spec.floor,
+            spec.epsilon,
+            spec.brake_radius,
+        )
     }
-    pub fn new(base: DsModel, speed: SpeedSource, goal: Vec<f64>, floor: f64, epsilon: f64, brake_radius: f64) -> Result<Self> {
+    pub fn new(
+        base: DsModel,
+        speed: SpeedSource,
+        goal: Vec<f64>,
+        floor: f64,
+        epsilon: f64,
+        brake_radius: f64,
+    ) -> Result<Self> {
         let d = base.dim();
         check::length("goal", goal.len(), d, "the dimension of the base")?;
         check::finite("goal", &goal)?;
-        let goal = check::goal_of_base("goal", &goal, check::stable_base_goal(base.goal(), base.type_name())?)?;
+        let goal = check::goal_of_base(
+            "goal",
+            &goal,
+            check::stable_base_goal(base.goal(), base.type_name())?,
+        )?;
         if !(floor > 0.0) || !floor.is_finite() {
             return Err(CoreError::param("floor", format!("is {floor} (must be positive: μ > 0 keeps the base's Lyapunov function, Theorem 2.21)")));
         }
@@ -131,12 +159,26 @@ impl SpeedModulated {
             return Err(CoreError::param("floor", format!("is {floor:e}, below the smallest normal f64 {:e}: the speed μ·f/‖f‖ would underflow to 0 (a false equilibrium)", f64::MIN_POSITIVE)));
         }
         if !(epsilon > 0.0) || !epsilon.is_finite() {
-            return Err(CoreError::param("epsilon", format!("is {epsilon} (must be positive and finite)")));
+            return Err(CoreError::param(
+                "epsilon",
+                format!("is {epsilon} (must be positive and finite)"),
+            ));
         }
         if !(brake_radius >= 0.0) || !brake_radius.is_finite() {
-            return Err(CoreError::param("brake_radius", format!("is {brake_radius} (must be finite and >= 0)")));
+            return Err(CoreError::param(
+                "brake_radius",
+                format!("is {brake_radius} (must be finite and >= 0)"),
+            ));
         }
-        Ok(SpeedModulated { d, base: Box::new(base), speed, goal, floor, epsilon, brake_radius })
+        Ok(SpeedModulated {
+            d,
+            base: Box::new(base),
+            speed,
+            goal,
+            floor,
+            epsilon,
+            brake_radius,
+        })
     }
     pub fn spec(&self) -> SpeedModulatedSpec {
         SpeedModulatedSpec {

@@ -14,7 +14,14 @@ pub struct RolloutEnd {
 
 /// Integrate `ẋ = f(x)` by classical RK4 from `x0` with step `dt` until `‖x − goal‖ ≤ tol` or
 /// `max_steps` steps.
-pub fn rk4_until_goal<F: VectorField + ?Sized>(f: &F, x0: &[f64], goal: &[f64], dt: f64, tol: f64, max_steps: usize) -> Result<RolloutEnd> {
+pub fn rk4_until_goal<F: VectorField + ?Sized>(
+    f: &F,
+    x0: &[f64],
+    goal: &[f64],
+    dt: f64,
+    tol: f64,
+    max_steps: usize,
+) -> Result<RolloutEnd> {
     let d = f.dim();
     let mut scratch = vec![0.0; f.scratch_len()];
     let mut x = x0.to_vec();
@@ -23,10 +30,20 @@ pub fn rk4_until_goal<F: VectorField + ?Sized>(f: &F, x0: &[f64], goal: &[f64], 
     let (k2, rest) = rest.split_at_mut(d);
     let (k3, rest) = rest.split_at_mut(d);
     let (k4, tmp) = rest.split_at_mut(d);
-    let dist = |x: &[f64]| x.iter().zip(goal).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+    let dist = |x: &[f64]| {
+        x.iter()
+            .zip(goal)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt()
+    };
     for step in 0..max_steps {
         if dist(&x) <= tol {
-            return Ok(RolloutEnd { state: x, steps: step, reached: true });
+            return Ok(RolloutEnd {
+                state: x,
+                steps: step,
+                reached: true,
+            });
         }
         f.velocity_into(&x, k1, &mut scratch)?;
         for i in 0..d {
@@ -46,5 +63,9 @@ pub fn rk4_until_goal<F: VectorField + ?Sized>(f: &F, x0: &[f64], goal: &[f64], 
         }
     }
     let reached = dist(&x) <= tol;
-    Ok(RolloutEnd { state: x, steps: max_steps, reached })
+    Ok(RolloutEnd {
+        state: x,
+        steps: max_steps,
+        reached,
+    })
 }

@@ -10,7 +10,10 @@ pub const SERIES_THRESHOLD: f64 = 1e-4;
 pub fn rodrigues_coefficients(theta: f64) -> (f64, f64) {
     if theta < SERIES_THRESHOLD {
         let t2 = theta * theta;
-        (1.0 - t2 / 6.0 + t2 * t2 / 120.0, 0.5 - t2 / 24.0 + t2 * t2 / 720.0)
+        (
+            1.0 - t2 / 6.0 + t2 * t2 / 120.0,
+            0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+        )
     } else {
         let h = 0.5 * theta;
         let sh = h.sin() / h;
@@ -97,8 +100,16 @@ pub fn rotate_3d(w: &[f64], f: &[f64], out: &mut [f64]) {
         return;
     }
     let (a, b) = rodrigues_coefficients(theta);
-    let c1 = [w[1] * f[2] - w[2] * f[1], w[2] * f[0] - w[0] * f[2], w[0] * f[1] - w[1] * f[0]];
-    let c2 = [w[1] * c1[2] - w[2] * c1[1], w[2] * c1[0] - w[0] * c1[2], w[0] * c1[1] - w[1] * c1[0]];
+    let c1 = [
+        w[1] * f[2] - w[2] * f[1],
+        w[2] * f[0] - w[0] * f[2],
+        w[0] * f[1] - w[1] * f[0],
+    ];
+    let c2 = [
+        w[1] * c1[2] - w[2] * c1[1],
+        w[2] * c1[0] - w[0] * c1[2],
+        w[0] * c1[1] - w[1] * c1[0],
+    ];
     for i in 0..3 {
         out[i] = f[i] + a * c1[i] + b * c2[i];
     }

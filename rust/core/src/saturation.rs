@@ -90,14 +90,25 @@ impl SpeedLimited {
             if g.output_dim() != g.dim() {
                 return Err(CoreError::param(
                     "base",
-                    format!("is a GMR from R^{} to R^{}, not a vector field", g.dim(), g.output_dim()),
+                    format!(
+                        "is a GMR from R^{} to R^{}, not a vector field",
+                        g.dim(),
+                        g.output_dim()
+                    ),
                 ));
             }
         }
-        Ok(SpeedLimited { d: base.dim(), base: Box::new(base), max_speed })
+        Ok(SpeedLimited {
+            d: base.dim(),
+            base: Box::new(base),
+            max_speed,
+        })
     }
     pub fn spec(&self) -> SpeedLimitedSpec {
-        SpeedLimitedSpec { base: Box::new(self.base.spec()), max_speed: self.max_speed }
+        SpeedLimitedSpec {
+            base: Box::new(self.base.spec()),
+            max_speed: self.max_speed,
+        }
     }
     pub fn base(&self) -> &DsModel {
         &self.base
@@ -136,7 +147,9 @@ impl DsModel {
             DsModel::Linear(_) => 0,
             DsModel::Gmr(m) => m.mixture().jacobian_scratch_len(),
             DsModel::Seds(m) => m.mixture().jacobian_scratch_len(),
-            DsModel::SpeedLimited(m) => 2 * m.d + m.base.scratch_len().max(m.base.jacobian_scratch_len()),
+            DsModel::SpeedLimited(m) => {
+                2 * m.d + m.base.scratch_len().max(m.base.jacobian_scratch_len())
+            }
             _ => 0,
         }
     }
@@ -171,7 +184,10 @@ impl DsModel {
                 }
                 m.base.eval(x, fb, rest)?;
                 let Some(c) = limit_speed(m.max_speed, fb) else {
-                    return Err(CoreError::input("x", "the base velocity overflows at this point (a non-finite result)"));
+                    return Err(CoreError::input(
+                        "x",
+                        "the base velocity overflows at this point (a non-finite result)",
+                    ));
                 };
                 if c < 1.0 {
                     // fb is now v_max u, so u = fb / v_max.
@@ -206,7 +222,13 @@ mod tests {
     use crate::linear::{LinearDs, LinearSpec};
 
     fn linear(a: f64) -> DsModel {
-        DsModel::Linear(LinearDs::new(&LinearSpec { a: vec![vec![a, 0.0], vec![0.0, a]], goal: vec![0.0, 0.0] }).unwrap())
+        DsModel::Linear(
+            LinearDs::new(&LinearSpec {
+                a: vec![vec![a, 0.0], vec![0.0, a]],
+                goal: vec![0.0, 0.0],
+            })
+            .unwrap(),
+        )
     }
 
     #[test]
@@ -215,7 +237,10 @@ mod tests {
         let v = m.velocity(&[0.3, -0.4]).unwrap();
         assert_eq!(v, vec![-0.3, 0.4]);
         let v = m.velocity(&[30.0, -40.0]).unwrap();
-        assert!((v[0] + 1.2).abs() < 1e-15 && (v[1] - 1.6).abs() < 1e-15, "{v:?}");
+        assert!(
+            (v[0] + 1.2).abs() < 1e-15 && (v[1] - 1.6).abs() < 1e-15,
+            "{v:?}"
+        );
     }
 
     #[test]
@@ -234,7 +259,10 @@ mod tests {
     #[test]
     fn rejects_bad_max_speed() {
         for v in [0.0, -1.0, f64::NAN, f64::INFINITY, 5e-324, 1e-310] {
-            assert!(matches!(SpeedLimited::new(linear(-1.0), v), Err(CoreError::InvalidParameter { .. })));
+            assert!(matches!(
+                SpeedLimited::new(linear(-1.0), v),
+                Err(CoreError::InvalidParameter { .. })
+            ));
         }
     }
 }

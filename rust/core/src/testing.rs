@@ -6,7 +6,10 @@ use crate::{ChainSpec, GpSpec, SedsSpec, INVERTIBILITY_BOUND};
 pub struct Rng(u64);
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Rng(seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407) | 1)
+        Rng(seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407)
+            | 1)
     }
     pub fn next_u64(&mut self) -> u64 {
         let mut x = self.0;
@@ -37,7 +40,14 @@ impl Rng {
 pub fn spd(rng: &mut Rng, d: usize) -> Vec<Vec<f64>> {
     let m: Vec<f64> = rng.vec(d * d, 1.0);
     (0..d)
-        .map(|i| (0..d).map(|j| (0..d).map(|k| m[i * d + k] * m[j * d + k]).sum::<f64>() + if i == j { 0.1 } else { 0.0 }).collect())
+        .map(|i| {
+            (0..d)
+                .map(|j| {
+                    (0..d).map(|k| m[i * d + k] * m[j * d + k]).sum::<f64>()
+                        + if i == j { 0.1 } else { 0.0 }
+                })
+                .collect()
+        })
         .collect()
 }
 
@@ -45,7 +55,13 @@ pub fn spd(rng: &mut Rng, d: usize) -> Vec<Vec<f64>> {
 pub fn stable(rng: &mut Rng, d: usize) -> Vec<Vec<f64>> {
     let b = spd(rng, d);
     let c = rng.vec(d * d, 1.0);
-    (0..d).map(|i| (0..d).map(|j| -b[i][j] + c[i * d + j] - c[j * d + i]).collect()).collect()
+    (0..d)
+        .map(|i| {
+            (0..d)
+                .map(|j| -b[i][j] + c[i * d + j] - c[j * d + i])
+                .collect()
+        })
+        .collect()
 }
 
 pub fn random_seds(rng: &mut Rng, k: usize, d: usize) -> SedsSpec {
@@ -60,7 +76,11 @@ pub fn random_seds(rng: &mut Rng, k: usize, d: usize) -> SedsSpec {
 
 /// A random valid chain: every `ρ‖v‖` at `frac` of the bound.
 pub fn random_chain(rng: &mut Rng, k: usize, d: usize, frac: f64) -> ChainSpec {
-    let mut spec = ChainSpec { centers: vec![], vectors: vec![], rhos: vec![] };
+    let mut spec = ChainSpec {
+        centers: vec![],
+        vectors: vec![],
+        rhos: vec![],
+    };
     for _ in 0..k {
         let v = rng.vec(d, 0.5);
         let nv = v.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -111,7 +131,10 @@ pub fn norm(v: &[f64]) -> f64 {
 }
 
 pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 /// Central finite-difference Jacobian (row-major m x d) of `f`.

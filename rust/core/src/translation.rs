@@ -69,7 +69,11 @@ pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
             r = halley;
         } else {
             let newton = r - h / hp;
-            r = if hp > 0.0 && newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+            r = if hp > 0.0 && newton > lo && newton < hi {
+                newton
+            } else {
+                0.5 * (lo + hi)
+            };
             if hi - lo <= STEP_TOL {
                 break;
             }
@@ -82,7 +86,9 @@ pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
     }
     Err(CoreError::Convergence {
         what: "local translation inverse".into(),
-        reason: format!("no root to {RESIDUAL_TOL:e} within {MAX_ITER} iterations (bracket [{lo}, {hi}])"),
+        reason: format!(
+            "no root to {RESIDUAL_TOL:e} within {MAX_ITER} iterations (bracket [{lo}, {hi}])"
+        ),
     })
 }
 
@@ -119,11 +125,17 @@ pub struct Chain {
 
 fn check_bound(name: &str, rho: f64, v: &[f64]) -> Result<()> {
     if !(rho > 0.0) || !rho.is_finite() {
-        return Err(CoreError::param(name, format!("rho = {rho} (must be positive and finite)")));
+        return Err(CoreError::param(
+            name,
+            format!("rho = {rho} (must be positive and finite)"),
+        ));
     }
     // ρ² and ‖v‖² are precomputed and used by every evaluation: both must be finite, and ρ² > 0.
     if !(rho * rho > 0.0) || !(rho * rho).is_finite() {
-        return Err(CoreError::param(name, format!("rho = {rho:e}: rho² is not a positive finite f64")));
+        return Err(CoreError::param(
+            name,
+            format!("rho = {rho:e}: rho² is not a positive finite f64"),
+        ));
     }
     if !check::dot(v, v).is_finite() {
         return Err(CoreError::param(name, "|v|² overflows f64"));
@@ -152,17 +164,40 @@ impl Chain {
         let vectors = check::flatten_rows("vectors", &spec.vectors, dim)?;
         check::finite("rhos", &spec.rhos)?;
         for j in 0..k {
-            check_bound(&format!("translation {j}"), spec.rhos[j], &vectors[j * dim..(j + 1) * dim])?;
+            check_bound(
+                &format!("translation {j}"),
+                spec.rhos[j],
+                &vectors[j * dim..(j + 1) * dim],
+            )?;
         }
         let rho2 = spec.rhos.iter().map(|r| r * r).collect();
-        let vv = (0..k).map(|j| check::dot(&vectors[j * dim..(j + 1) * dim], &vectors[j * dim..(j + 1) * dim])).collect();
-        Ok(Chain { d: dim, k, centers, vectors, rhos: spec.rhos.clone(), rho2, vv })
+        let vv = (0..k)
+            .map(|j| {
+                check::dot(
+                    &vectors[j * dim..(j + 1) * dim],
+                    &vectors[j * dim..(j + 1) * dim],
+                )
+            })
+            .collect();
+        Ok(Chain {
+            d: dim,
+            k,
+            centers,
+            vectors,
+            rhos: spec.rhos.clone(),
+            rho2,
+            vv,
+        })
     }
 
     pub fn from_translation(t: &TranslationSpec) -> Result<Self> {
         let d = t.center.len();
         check::length("vector", t.vector.len(), d, "the length of center")?;
-        let spec = ChainSpec { centers: vec![t.center.clone()], vectors: vec![t.vector.clone()], rhos: vec![t.rho] };
+        let spec = ChainSpec {
+            centers: vec![t.center.clone()],
+            vectors: vec![t.vector.clone()],
+            rhos: vec![t.rho],
+        };
         Chain::new(&spec, d).map_err(|e| match e {
             CoreError::InvalidParameter { name, reason } => {
                 let name = match name.as_str() {
@@ -195,7 +230,9 @@ impl Chain {
     }
     /// Largest `ρ_j‖v_j‖` over the chain (0 for an empty chain).
     pub fn max_bound_ratio(&self) -> f64 {
-        (0..self.k).map(|j| self.rhos[j] * self.vv[j].sqrt()).fold(0.0, f64::max)
+        (0..self.k)
+            .map(|j| self.rhos[j] * self.vv[j].sqrt())
+            .fold(0.0, f64::max)
     }
 
     #[inline(always)]
@@ -393,11 +430,17 @@ pub struct LocalTranslation {
 
 impl LocalTranslation {
     pub fn new(spec: &TranslationSpec) -> Result<Self> {
-        Ok(LocalTranslation { chain: Chain::from_translation(spec)? })
+        Ok(LocalTranslation {
+            chain: Chain::from_translation(spec)?,
+        })
     }
     pub fn spec(&self) -> TranslationSpec {
         let s = self.chain.spec();
-        TranslationSpec { center: s.centers[0].clone(), vector: s.vectors[0].clone(), rho: s.rhos[0] }
+        TranslationSpec {
+            center: s.centers[0].clone(),
+            vector: s.vectors[0].clone(),
+            rho: s.rhos[0],
+        }
     }
     pub fn as_chain(&self) -> &Chain {
         &self.chain

@@ -10,22 +10,40 @@ fn translation_inverse_round_trip_and_bound() {
         for _ in 0..200 {
             let frac = rng.range(0.05, 0.999);
             let spec = random_chain(&mut rng, 1, d, frac);
-            let t = LocalTranslation::new(&TranslationSpec { center: spec.centers[0].clone(), vector: spec.vectors[0].clone(), rho: spec.rhos[0] }).unwrap();
+            let t = LocalTranslation::new(&TranslationSpec {
+                center: spec.centers[0].clone(),
+                vector: spec.vectors[0].clone(),
+                rho: spec.rhos[0],
+            })
+            .unwrap();
             let x = rng.vec(d, 1.5);
             let mut y = vec![0.0; d];
             let mut back = vec![0.0; d];
             t.inverse_into(&x, &mut y).unwrap();
             t.forward_into(&y, &mut back);
-            assert!(max_abs_diff(&back, &x) < 1e-12, "d={d} x={x:?} back={back:?}");
+            assert!(
+                max_abs_diff(&back, &x) < 1e-12,
+                "d={d} x={x:?} back={back:?}"
+            );
         }
     }
     // the bound itself is rejected, just below it is accepted
     let v = vec![1.0, 0.0];
-    let at = TranslationSpec { center: vec![0.0, 0.0], vector: v.clone(), rho: INVERTIBILITY_BOUND };
+    let at = TranslationSpec {
+        center: vec![0.0, 0.0],
+        vector: v.clone(),
+        rho: INVERTIBILITY_BOUND,
+    };
     let err = LocalTranslation::new(&at).unwrap_err();
-    assert!(matches!(err, CoreError::InvalidParameter { ref name, .. } if name == "rho"), "{err}");
+    assert!(
+        matches!(err, CoreError::InvalidParameter { ref name, .. } if name == "rho"),
+        "{err}"
+    );
     assert!(err.to_string().contains("invertibility bound"));
-    let below = TranslationSpec { rho: INVERTIBILITY_BOUND * (1.0 - 1e-9), ..at };
+    let below = TranslationSpec {
+        rho: INVERTIBILITY_BOUND * (1.0 - 1e-9),
+        ..at
+    };
     let t = LocalTranslation::new(&below).unwrap();
     // worst case for Newton: near the point where h' is smallest
     let mut y = vec![0.0; 2];
@@ -40,13 +58,47 @@ fn translation_inverse_round_trip_and_bound() {
 
 #[test]
 fn translation_rejects_bad_parameters() {
-    let ok = TranslationSpec { center: vec![0.0, 0.0], vector: vec![0.1, 0.0], rho: 1.0 };
+    let ok = TranslationSpec {
+        center: vec![0.0, 0.0],
+        vector: vec![0.1, 0.0],
+        rho: 1.0,
+    };
     for (spec, name) in [
-        (TranslationSpec { rho: 0.0, ..ok.clone() }, "rho"),
-        (TranslationSpec { rho: -1.0, ..ok.clone() }, "rho"),
-        (TranslationSpec { rho: f64::NAN, ..ok.clone() }, "rho"),
-        (TranslationSpec { center: vec![0.0, f64::INFINITY], ..ok.clone() }, "center"),
-        (TranslationSpec { vector: vec![0.1], ..ok.clone() }, "vector"),
+        (
+            TranslationSpec {
+                rho: 0.0,
+                ..ok.clone()
+            },
+            "rho",
+        ),
+        (
+            TranslationSpec {
+                rho: -1.0,
+                ..ok.clone()
+            },
+            "rho",
+        ),
+        (
+            TranslationSpec {
+                rho: f64::NAN,
+                ..ok.clone()
+            },
+            "rho",
+        ),
+        (
+            TranslationSpec {
+                center: vec![0.0, f64::INFINITY],
+                ..ok.clone()
+            },
+            "center",
+        ),
+        (
+            TranslationSpec {
+                vector: vec![0.1],
+                ..ok.clone()
+            },
+            "vector",
+        ),
     ] {
         match LocalTranslation::new(&spec) {
             Err(CoreError::InvalidParameter { name: n, .. }) => assert_eq!(n, name),
@@ -72,7 +124,10 @@ fn chain_jacobian_matches_finite_differences_and_det_is_positive() {
                 o
             };
             let fd = fd_jacobian(&f, &x, 1e-6);
-            assert!(max_abs_diff(&jac, &fd) < 1e-6 * (1.0 + norm(&fd)), "{jac:?} vs {fd:?}");
+            assert!(
+                max_abs_diff(&jac, &fd) < 1e-6 * (1.0 + norm(&fd)),
+                "{jac:?} vs {fd:?}"
+            );
             let det = chain.jacobian_determinant(&x, &mut s);
             assert!(det > 0.0);
             let m = nalgebra::DMatrix::from_row_slice(d, d, &jac);
@@ -100,7 +155,10 @@ fn gmr_jacobian_matches_finite_differences() {
             mix.jacobian_into(&x, &mut jac, &mut s);
             let f = |x: &[f64]| seds.velocity(x).unwrap();
             let fd = fd_jacobian(&f, &x, 1e-6);
-            assert!(max_abs_diff(&jac, &fd) < 1e-5 * (1.0 + norm(&fd)), "d={d}: {jac:?} vs {fd:?}");
+            assert!(
+                max_abs_diff(&jac, &fd) < 1e-5 * (1.0 + norm(&fd)),
+                "d={d}: {jac:?} vs {fd:?}"
+            );
         }
     }
 }
@@ -139,12 +197,54 @@ fn seds_rejects_unstable_and_malformed_parameters() {
     bad_a.a[1] = vec![vec![0.1, 0.0], vec![0.0, -1.0]];
     let cases: Vec<(SedsSpec, &str)> = vec![
         (bad_a, "a[1]"),
-        (SedsSpec { priors: vec![1.0, -0.5], ..good.clone() }, "priors"),
-        (SedsSpec { priors: vec![], ..good.clone() }, "priors"),
-        (SedsSpec { covariances: vec![good.covariances[0].clone(), vec![vec![1.0, 2.0], vec![2.0, 1.0]]], ..good.clone() }, "covariances[1]"),
-        (SedsSpec { covariances: vec![good.covariances[0].clone(), vec![vec![1.0, 0.5], vec![0.0, 1.0]]], ..good.clone() }, "covariances[1]"),
-        (SedsSpec { goal: vec![0.0, f64::NAN], ..good.clone() }, "goal"),
-        (SedsSpec { means: vec![vec![0.0, 0.0]], ..good.clone() }, "means"),
+        (
+            SedsSpec {
+                priors: vec![1.0, -0.5],
+                ..good.clone()
+            },
+            "priors",
+        ),
+        (
+            SedsSpec {
+                priors: vec![],
+                ..good.clone()
+            },
+            "priors",
+        ),
+        (
+            SedsSpec {
+                covariances: vec![
+                    good.covariances[0].clone(),
+                    vec![vec![1.0, 2.0], vec![2.0, 1.0]],
+                ],
+                ..good.clone()
+            },
+            "covariances[1]",
+        ),
+        (
+            SedsSpec {
+                covariances: vec![
+                    good.covariances[0].clone(),
+                    vec![vec![1.0, 0.5], vec![0.0, 1.0]],
+                ],
+                ..good.clone()
+            },
+            "covariances[1]",
+        ),
+        (
+            SedsSpec {
+                goal: vec![0.0, f64::NAN],
+                ..good.clone()
+            },
+            "goal",
+        ),
+        (
+            SedsSpec {
+                means: vec![vec![0.0, 0.0]],
+                ..good.clone()
+            },
+            "means",
+        ),
     ];
     for (spec, name) in cases {
         match Seds::new(&spec) {
@@ -160,7 +260,13 @@ fn lyapunov_decreases_along_seds_and_diffeomorphic_fields() {
     for d in [2, 3, 5] {
         let seds = Seds::new(&random_seds(&mut rng, 5, d)).unwrap();
         let chain = random_diffeo_chain(&mut rng, 30, d, 0.9);
-        let diffeo = DiffeoDs::new(&DiffeoSpec { chain, goal: rng.vec(d, 0.3), scaling: None, base: None }).unwrap();
+        let diffeo = DiffeoDs::new(&DiffeoSpec {
+            chain,
+            goal: rng.vec(d, 0.3),
+            scaling: None,
+            base: None,
+        })
+        .unwrap();
         let mut s = vec![0.0; 3 * d];
         for _ in 0..200 {
             let x = rng.vec(d, 2.0);
@@ -172,10 +278,15 @@ fn lyapunov_decreases_along_seds_and_diffeomorphic_fields() {
             let h = 1e-6;
             let xp: Vec<f64> = x.iter().zip(&f).map(|(a, b)| a + h * b).collect();
             let xm: Vec<f64> = x.iter().zip(&f).map(|(a, b)| a - h * b).collect();
-            let dv = (diffeo.lyapunov(&xp, &mut s).unwrap() - diffeo.lyapunov(&xm, &mut s).unwrap()) / (2.0 * h);
+            let dv = (diffeo.lyapunov(&xp, &mut s).unwrap()
+                - diffeo.lyapunov(&xm, &mut s).unwrap())
+                / (2.0 * h);
             let v = diffeo.lyapunov(&x, &mut s).unwrap();
             // dV/dt = −‖y‖² = −2V for the base −y
-            assert!(dv < 0.0 && (dv + 2.0 * v).abs() < 1e-5 * (1.0 + v), "dv={dv} v={v}");
+            assert!(
+                dv < 0.0 && (dv + 2.0 * v).abs() < 1e-5 * (1.0 + v),
+                "dv={dv} v={v}"
+            );
         }
     }
 }
@@ -191,7 +302,13 @@ fn rollouts_converge_from_random_starts() {
         assert!(end.reached, "from {x0:?}");
     }
     let chain = random_diffeo_chain(&mut rng, 20, 2, 0.9);
-    let diffeo = DiffeoDs::new(&DiffeoSpec { chain, goal: vec![0.0, 0.0], scaling: None, base: None }).unwrap();
+    let diffeo = DiffeoDs::new(&DiffeoSpec {
+        chain,
+        goal: vec![0.0, 0.0],
+        scaling: None,
+        base: None,
+    })
+    .unwrap();
     let mut fixed = [0.0; 2];
     diffeo.chain().forward_into(&[0.0, 0.0], &mut fixed);
     for _ in 0..20 {
@@ -204,7 +321,13 @@ fn rollouts_converge_from_random_starts() {
 #[test]
 fn gp_matches_a_hand_computed_case() {
     // one training point: mean(x) = σ_f² k(x, x₁) y / (σ_f² + σ_n²)
-    let spec = GpSpec { inputs: vec![vec![1.0, 2.0]], outputs: vec![vec![3.0, -1.0]], length_scales: vec![2.0, 0.5], signal_variance: 1.5, noise_variance: 0.5 };
+    let spec = GpSpec {
+        inputs: vec![vec![1.0, 2.0]],
+        outputs: vec![vec![3.0, -1.0]],
+        length_scales: vec![2.0, 0.5],
+        signal_variance: 1.5,
+        noise_variance: 0.5,
+    };
     let gp = Gp::new(&spec).unwrap();
     let x = [0.0, 2.5];
     let mut out = [0.0; 2];
@@ -218,11 +341,43 @@ fn gp_matches_a_hand_computed_case() {
     assert!((var - (1.5 - k * k / 2.0)).abs() < 1e-14);
     // bad hyperparameters
     for (bad, name) in [
-        (GpSpec { length_scales: vec![1.0, 0.0], ..spec.clone() }, "length_scales"),
-        (GpSpec { signal_variance: -1.0, ..spec.clone() }, "signal_variance"),
-        (GpSpec { noise_variance: f64::NAN, ..spec.clone() }, "noise_variance"),
-        (GpSpec { inputs: vec![vec![0.0, 0.0], vec![0.0, 0.0]], outputs: vec![vec![1.0, 1.0], vec![1.0, 1.0]], noise_variance: 0.0, ..spec.clone() }, "noise_variance"),
-        (GpSpec { outputs: vec![], ..spec.clone() }, "outputs"),
+        (
+            GpSpec {
+                length_scales: vec![1.0, 0.0],
+                ..spec.clone()
+            },
+            "length_scales",
+        ),
+        (
+            GpSpec {
+                signal_variance: -1.0,
+                ..spec.clone()
+            },
+            "signal_variance",
+        ),
+        (
+            GpSpec {
+                noise_variance: f64::NAN,
+                ..spec.clone()
+            },
+            "noise_variance",
+        ),
+        (
+            GpSpec {
+                inputs: vec![vec![0.0, 0.0], vec![0.0, 0.0]],
+                outputs: vec![vec![1.0, 1.0], vec![1.0, 1.0]],
+                noise_variance: 0.0,
+                ..spec.clone()
+            },
+            "noise_variance",
+        ),
+        (
+            GpSpec {
+                outputs: vec![],
+                ..spec.clone()
+            },
+            "outputs",
+        ),
     ] {
         match Gp::new(&bad) {
             Err(CoreError::InvalidParameter { name: n, .. }) => assert_eq!(n, name),
@@ -252,7 +407,17 @@ fn rodrigues_is_a_rotation_and_continuous_at_the_series_threshold() {
 }
 
 fn lmds_over_linear(goal_radius: f64) -> Lmds {
-    let base = DsModel::Linear(LinearDs::new(&LinearSpec { a: vec![vec![-1.0, 0.0, 0.0], vec![0.0, -1.0, 0.0], vec![0.0, 0.0, -1.0]], goal: vec![0.0; 3] }).unwrap());
+    let base = DsModel::Linear(
+        LinearDs::new(&LinearSpec {
+            a: vec![
+                vec![-1.0, 0.0, 0.0],
+                vec![0.0, -1.0, 0.0],
+                vec![0.0, 0.0, -1.0],
+            ],
+            goal: vec![0.0; 3],
+        })
+        .unwrap(),
+    );
     let mut rng = Rng::new(9);
     let mut gp = random_gp(&mut rng, 30, 3, 4);
     for row in gp.inputs.iter_mut() {
@@ -264,7 +429,19 @@ fn lmds_over_linear(goal_radius: f64) -> Lmds {
         row[3] = -5.0; // κ far below −1: must be clipped
     }
     let gp = Gp::new(&gp).unwrap();
-    Lmds::new(base, gp, LmdsOptions { kind: ModulationKind::AxisAngle, goal: vec![0.0; 3], goal_radius, blend_width: 0.2, kappa_min: -0.9, kappa_max: None }).unwrap()
+    Lmds::new(
+        base,
+        gp,
+        LmdsOptions {
+            kind: ModulationKind::AxisAngle,
+            goal: vec![0.0; 3],
+            goal_radius,
+            blend_width: 0.2,
+            kappa_min: -0.9,
+            kappa_max: None,
+        },
+    )
+    .unwrap()
 }
 
 #[test]
@@ -295,14 +472,36 @@ fn lmds_is_identity_at_the_goal_and_keeps_full_rank() {
 
 #[test]
 fn speed_modulation_has_the_requested_speed_and_keeps_direction() {
-    let base = DsModel::Linear(LinearDs::new(&LinearSpec { a: vec![vec![-2.0, 1.0], vec![-1.0, -2.0]], goal: vec![1.0, 1.0] }).unwrap());
-    let sm = SpeedModulated::new(base.clone(), SpeedSource::Constant(0.25), vec![1.0, 1.0], 1e-3, 1e-9, 0.0).unwrap();
+    let base = DsModel::Linear(
+        LinearDs::new(&LinearSpec {
+            a: vec![vec![-2.0, 1.0], vec![-1.0, -2.0]],
+            goal: vec![1.0, 1.0],
+        })
+        .unwrap(),
+    );
+    let sm = SpeedModulated::new(
+        base.clone(),
+        SpeedSource::Constant(0.25),
+        vec![1.0, 1.0],
+        1e-3,
+        1e-9,
+        0.0,
+    )
+    .unwrap();
     let x = [3.0, -1.0];
     let v = sm.velocity(&x).unwrap();
     let f = base.velocity(&x).unwrap();
     assert!((norm(&v) - 0.25).abs() < 1e-8);
     assert!(((v[0] * f[0] + v[1] * f[1]) / (norm(&v) * norm(&f)) - 1.0).abs() < 1e-14);
-    assert!(SpeedModulated::new(base.clone(), SpeedSource::Constant(0.25), vec![1.0, 1.0], 0.0, 1e-9, 0.0).is_err());
+    assert!(SpeedModulated::new(
+        base.clone(),
+        SpeedSource::Constant(0.25),
+        vec![1.0, 1.0],
+        0.0,
+        1e-9,
+        0.0
+    )
+    .is_err());
     assert!((logistic_start(0.5, 2.0, 10.0, 0.5) - 1.0).abs() < 1e-15);
 }
 
@@ -310,7 +509,15 @@ fn speed_modulation_has_the_requested_speed_and_keeps_direction() {
 fn parallel_batch_equals_serial_batch_and_names_the_failing_row() {
     let mut rng = Rng::new(15);
     // an expensive model, so that the batch is really split (a cheap one stays on one thread)
-    let m = DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_diffeo_chain(&mut rng, 40, 3, 0.8), goal: vec![0.0; 3], scaling: None, base: None }).unwrap());
+    let m = DsModel::Diffeomorphic(
+        DiffeoDs::new(&DiffeoSpec {
+            chain: random_diffeo_chain(&mut rng, 40, 3, 0.8),
+            goal: vec![0.0; 3],
+            scaling: None,
+            base: None,
+        })
+        .unwrap(),
+    );
     assert!(5000.0 * m.cost_hint_ns() / 2e6 >= 2.0);
     let xs: Vec<f64> = rng.vec(3 * 5000, 1.0);
     let mut a = vec![0.0; xs.len()];
@@ -332,7 +539,17 @@ fn speed_limit_bounds_the_speed_keeps_the_direction_and_round_trips() {
     let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, 5, 3)).unwrap());
     // the median base speed at the test points: about half of them are limited
     let xs: Vec<Vec<f64>> = (0..500).map(|_| rng.vec(3, 4.0)).collect();
-    let mut speeds: Vec<f64> = xs.iter().map(|x| seds.velocity(x).unwrap().iter().map(|v| v * v).sum::<f64>().sqrt()).collect();
+    let mut speeds: Vec<f64> = xs
+        .iter()
+        .map(|x| {
+            seds.velocity(x)
+                .unwrap()
+                .iter()
+                .map(|v| v * v)
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect();
     speeds.sort_by(f64::total_cmp);
     let v_max = speeds[250];
     let m = DsModel::SpeedLimited(SpeedLimited::new(seds.clone(), v_max).unwrap());
@@ -340,7 +557,10 @@ fn speed_limit_bounds_the_speed_keeps_the_direction_and_round_trips() {
     for x in &xs {
         let fb = seds.velocity(x).unwrap();
         let f = m.velocity(x).unwrap();
-        let (nb, n) = (fb.iter().map(|v| v * v).sum::<f64>().sqrt(), f.iter().map(|v| v * v).sum::<f64>().sqrt());
+        let (nb, n) = (
+            fb.iter().map(|v| v * v).sum::<f64>().sqrt(),
+            f.iter().map(|v| v * v).sum::<f64>().sqrt(),
+        );
         assert!(n <= v_max * (1.0 + 1e-15), "speed {n} > {v_max}");
         if nb <= v_max {
             assert_eq!(f, fb);
@@ -352,10 +572,16 @@ fn speed_limit_bounds_the_speed_keeps_the_direction_and_round_trips() {
             limited += 1;
         }
     }
-    assert!(limited > 50 && equal > 50, "both branches: {limited} limited, {equal} not");
+    assert!(
+        limited > 50 && equal > 50,
+        "both branches: {limited} limited, {equal} not"
+    );
     // the Lyapunov function is the base's
     let mut s = vec![0.0; m.lyapunov_scratch_len()];
-    assert_eq!(m.lyapunov(&[1.0, 2.0, 3.0], &mut s).unwrap(), seds.lyapunov(&[1.0, 2.0, 3.0], &mut s).unwrap());
+    assert_eq!(
+        m.lyapunov(&[1.0, 2.0, 3.0], &mut s).unwrap(),
+        seds.lyapunov(&[1.0, 2.0, 3.0], &mut s).unwrap()
+    );
     // file round trip, bit for bit
     let text = m.to_json(serde_json::Value::Null).unwrap();
     assert!(text.contains("\"speed_limited\""));
@@ -367,7 +593,10 @@ fn speed_limit_bounds_the_speed_keeps_the_direction_and_round_trips() {
     let mut doc: serde_json::Value = serde_json::from_str(&text).unwrap();
     doc["model"]["max_speed"] = serde_json::json!(-0.7);
     let bad = doc.to_string();
-    assert!(matches!(DsModel::from_json(&bad), Err(CoreError::ModelFile { .. })));
+    assert!(matches!(
+        DsModel::from_json(&bad),
+        Err(CoreError::ModelFile { .. })
+    ));
 }
 
 #[test]
@@ -376,8 +605,14 @@ fn far_away_values_are_finite_or_typed_errors() {
     let spec = SedsSpec {
         priors: vec![0.5, 0.5],
         means: vec![vec![0.0, 0.0], vec![1.0, 1.0]],
-        covariances: vec![vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![vec![2.0, 0.0], vec![0.0, 2.0]]],
-        a: vec![vec![vec![-1.0, 0.0], vec![0.0, -1.0]], vec![vec![-1.0, 2.0], vec![-2.0, -1.0]]],
+        covariances: vec![
+            vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+            vec![vec![2.0, 0.0], vec![0.0, 2.0]],
+        ],
+        a: vec![
+            vec![vec![-1.0, 0.0], vec![0.0, -1.0]],
+            vec![vec![-1.0, 2.0], vec![-2.0, -1.0]],
+        ],
         goal: vec![0.0, 0.0],
     };
     let m = DsModel::Seds(Seds::new(&spec).unwrap());
@@ -386,8 +621,14 @@ fn far_away_values_are_finite_or_typed_errors() {
         assert_eq!(v, vec![-s + 2.0 * s, -2.0 * s - s]);
     }
     let mut sc = vec![0.0; m.lyapunov_scratch_len()];
-    assert_eq!(m.lyapunov(&[1.5e154, 0.0], &mut sc).unwrap(), Some(0.5 * 1.5e154 * 1.5e154));
-    assert!(matches!(m.lyapunov(&[1e160, 1e160], &mut sc), Err(CoreError::InvalidInput { .. })));
+    assert_eq!(
+        m.lyapunov(&[1.5e154, 0.0], &mut sc).unwrap(),
+        Some(0.5 * 1.5e154 * 1.5e154)
+    );
+    assert!(matches!(
+        m.lyapunov(&[1e160, 1e160], &mut sc),
+        Err(CoreError::InvalidInput { .. })
+    ));
     let r = rotation::matrix_from_compact_axis_angle(&[1e308, 1e308, 0.0]);
     assert!(r.iter().all(|v| v.is_finite()));
 }

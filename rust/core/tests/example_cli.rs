@@ -10,16 +10,34 @@ use std::process::Command;
 
 fn example() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    let profile_dir = exe.parent().and_then(|p| p.parent()).expect("target/<profile>");
-    let name = if cfg!(windows) { "realtime_loop.exe" } else { "realtime_loop" };
+    let profile_dir = exe
+        .parent()
+        .and_then(|p| p.parent())
+        .expect("target/<profile>");
+    let name = if cfg!(windows) {
+        "realtime_loop.exe"
+    } else {
+        "realtime_loop"
+    };
     let path = profile_dir.join("examples").join(name);
-    assert!(path.is_file(), "{} not built (cargo test builds the examples)", path.display());
+    assert!(
+        path.is_file(),
+        "{} not built (cargo test builds the examples)",
+        path.display()
+    );
     path
 }
 
 fn model_file() -> PathBuf {
-    let m = DsModel::Linear(LinearDs::new(&LinearSpec { a: vec![vec![-1.0, 0.0], vec![0.0, -1.0]], goal: vec![0.0, 0.0] }).unwrap());
-    let path = std::env::temp_dir().join(format!("dsmotion_example_cli_{}.json", std::process::id()));
+    let m = DsModel::Linear(
+        LinearDs::new(&LinearSpec {
+            a: vec![vec![-1.0, 0.0], vec![0.0, -1.0]],
+            goal: vec![0.0, 0.0],
+        })
+        .unwrap(),
+    );
+    let path =
+        std::env::temp_dir().join(format!("dsmotion_example_cli_{}.json", std::process::id()));
     m.save(&path, serde_json::Value::Null).unwrap();
     path
 }
@@ -42,16 +60,40 @@ fn bad_command_lines_exit_2_with_a_message() {
         (&["0.01", "1,2", "extra"], "at most 3 arguments"),
     ];
     for (args, msg) in cases {
-        let out = Command::new(&exe).arg(&model).args(*args).output().expect("run the example");
+        let out = Command::new(&exe)
+            .arg(&model)
+            .args(*args)
+            .output()
+            .expect("run the example");
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: status {:?}, stderr {stderr}", out.status);
-        assert!(stderr.contains(msg), "{args:?}: stderr {stderr:?} lacks {msg:?}");
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: status {:?}, stderr {stderr}",
+            out.status
+        );
+        assert!(
+            stderr.contains(msg),
+            "{args:?}: stderr {stderr:?} lacks {msg:?}"
+        );
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
-    let out = Command::new(&exe).arg(&model).args(["0.01", "1,2"]).output().unwrap();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(&exe)
+        .arg(&model)
+        .args(["0.01", "1,2"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains("deadline misses"));
-    let out = Command::new(&exe).arg(model.with_extension("missing")).output().unwrap();
+    let out = Command::new(&exe)
+        .arg(model.with_extension("missing"))
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let _ = std::fs::remove_file(&model);
 }

@@ -7,7 +7,10 @@ use dsmotion_core::*;
 use serde_json::{json, Value};
 
 fn doc(model: Value) -> String {
-    serde_json::to_string_pretty(&json!({"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "model": model})).unwrap()
+    serde_json::to_string_pretty(
+        &json!({"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "model": model}),
+    )
+    .unwrap()
 }
 
 fn param_name(e: CoreError) -> String {
@@ -19,39 +22,66 @@ fn param_name(e: CoreError) -> String {
 
 /// Both loaders reject `text`; returns the two reasons.
 fn rejected(text: &str) -> Vec<String> {
-    let dir = std::env::temp_dir().join(format!("dsmotion-file-safety-{}-{}", std::process::id(), text.len()));
+    let dir = std::env::temp_dir().join(format!(
+        "dsmotion-file-safety-{}-{}",
+        std::process::id(),
+        text.len()
+    ));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("m.json");
     std::fs::write(&path, text).unwrap();
-    let out = [DsModel::from_json(text).map(|_| ()), DsModel::load(&path).map(|_| ())]
-        .into_iter()
-        .map(|r| match r {
-            Err(CoreError::ModelFile { reason }) => reason,
-            other => panic!("expected a ModelFile error, got {other:?}"),
-        })
-        .collect();
+    let out = [
+        DsModel::from_json(text).map(|_| ()),
+        DsModel::load(&path).map(|_| ()),
+    ]
+    .into_iter()
+    .map(|r| match r {
+        Err(CoreError::ModelFile { reason }) => reason,
+        other => panic!("expected a ModelFile error, got {other:?}"),
+    })
+    .collect();
     let _ = std::fs::remove_dir_all(&dir);
     out
 }
 
 fn empty_chain() -> ChainSpec {
-    ChainSpec { centers: vec![], vectors: vec![], rhos: vec![] }
+    ChainSpec {
+        centers: vec![],
+        vectors: vec![],
+        rhos: vec![],
+    }
 }
 
 #[test]
 fn f1_linear_overflowing_entries() {
-    let e = LinearDs::new(&LinearSpec { a: vec![vec![1e308]], goal: vec![0.0] }).unwrap_err();
+    let e = LinearDs::new(&LinearSpec {
+        a: vec![vec![1e308]],
+        goal: vec![0.0],
+    })
+    .unwrap_err();
     assert_eq!(param_name(e), "a");
-    let text = doc(json!({"type": "linear", "a": [[1.0, 1e308], [1e308, -1e308]], "goal": [0.0, 0.0]}));
+    let text =
+        doc(json!({"type": "linear", "a": [[1.0, 1e308], [1e308, -1e308]], "goal": [0.0, 0.0]}));
     for r in rejected(&text) {
-        assert!(r.contains("`a`") && r.contains("not negative definite"), "{r}");
+        assert!(
+            r.contains("`a`") && r.contains("not negative definite"),
+            "{r}"
+        );
     }
     // huge and tiny but stable matrices are accepted: the test is relative to the scale
     for s in [1e308, 1e-300, 5e-324] {
-        LinearDs::new(&LinearSpec { a: vec![vec![-s, 0.0], vec![0.0, -s]], goal: vec![0.0, 0.0] }).unwrap();
+        LinearDs::new(&LinearSpec {
+            a: vec![vec![-s, 0.0], vec![0.0, -s]],
+            goal: vec![0.0, 0.0],
+        })
+        .unwrap();
     }
     // rotation-dominated: skew part 1e13 times the symmetric part
-    LinearDs::new(&LinearSpec { a: vec![vec![-1.0, 1e13], vec![-1e13, -1.0]], goal: vec![0.0, 0.0] }).unwrap();
+    LinearDs::new(&LinearSpec {
+        a: vec![vec![-1.0, 1e13], vec![-1e13, -1.0]],
+        goal: vec![0.0, 0.0],
+    })
+    .unwrap();
 }
 
 #[test]
@@ -68,46 +98,100 @@ fn f1_seds_overflowing_component() {
 
 #[test]
 fn f1_diffeo_overflowing_base_and_huge_scaling() {
-    let base = DiffeoSpec { chain: empty_chain(), goal: vec![0.0, 0.0], scaling: None, base: Some(vec![vec![-1e308, 0.0], vec![0.0, -1e308]]) };
+    let base = DiffeoSpec {
+        chain: empty_chain(),
+        goal: vec![0.0, 0.0],
+        scaling: None,
+        base: Some(vec![vec![-1e308, 0.0], vec![0.0, -1e308]]),
+    };
     assert_eq!(param_name(DiffeoDs::new(&base).unwrap_err()), "base");
-    for r in rejected(&doc(serde_json::to_value(ModelSpec::Diffeomorphic(base)).unwrap())) {
-        assert!(r.contains("`base`") && r.contains("not positive definite"), "{r}");
+    for r in rejected(&doc(
+        serde_json::to_value(ModelSpec::Diffeomorphic(base)).unwrap()
+    )) {
+        assert!(
+            r.contains("`base`") && r.contains("not positive definite"),
+            "{r}"
+        );
     }
     // S = 1e308·I is well conditioned; f = −(x − x*) where S(x − x*) is finite
-    let sc = DiffeoSpec { chain: empty_chain(), goal: vec![0.0, 0.0], scaling: Some(vec![vec![1e308, 0.0], vec![0.0, 1e308]]), base: None };
+    let sc = DiffeoSpec {
+        chain: empty_chain(),
+        goal: vec![0.0, 0.0],
+        scaling: Some(vec![vec![1e308, 0.0], vec![0.0, 1e308]]),
+        base: None,
+    };
     let m = DiffeoDs::new(&sc).unwrap();
     let v = m.velocity(&[1e-300, 0.5e-300]).unwrap();
     assert!(v[0] < 0.0 && v[1] < 0.0, "{v:?}");
     // a scaling whose inverse overflows is refused
-    let tiny = DiffeoSpec { chain: empty_chain(), goal: vec![0.0], scaling: Some(vec![vec![5e-324]]), base: None };
+    let tiny = DiffeoSpec {
+        chain: empty_chain(),
+        goal: vec![0.0],
+        scaling: Some(vec![vec![5e-324]]),
+        base: None,
+    };
     assert_eq!(param_name(DiffeoDs::new(&tiny).unwrap_err()), "scaling");
 }
 
 #[test]
 fn f1_translation_bound_is_overflow_and_underflow_safe() {
     // ρ‖v‖ = √2 > bound although ‖v‖² underflows to 0
-    let c = ChainSpec { centers: vec![vec![9.0, 0.0]], vectors: vec![vec![1e-200, 1e-200]], rhos: vec![1e200] };
+    let c = ChainSpec {
+        centers: vec![vec![9.0, 0.0]],
+        vectors: vec![vec![1e-200, 1e-200]],
+        rhos: vec![1e200],
+    };
     assert!(Chain::new(&c, 2).is_err());
     // ‖v‖² overflows
-    let c = ChainSpec { centers: vec![vec![9.0, 0.0]], vectors: vec![vec![1e160, 0.0]], rhos: vec![1e-161] };
+    let c = ChainSpec {
+        centers: vec![vec![9.0, 0.0]],
+        vectors: vec![vec![1e160, 0.0]],
+        rhos: vec![1e-161],
+    };
     assert!(Chain::new(&c, 2).is_err());
 }
 
 #[test]
 fn f6_diffeo_chain_must_fix_the_origin() {
-    let chain = ChainSpec { centers: vec![vec![0.5, 0.0]], vectors: vec![vec![0.5, 0.0]], rhos: vec![1.0] };
-    let spec = DiffeoSpec { chain: chain.clone(), goal: vec![0.0, 0.0], scaling: None, base: None };
+    let chain = ChainSpec {
+        centers: vec![vec![0.5, 0.0]],
+        vectors: vec![vec![0.5, 0.0]],
+        rhos: vec![1.0],
+    };
+    let spec = DiffeoSpec {
+        chain: chain.clone(),
+        goal: vec![0.0, 0.0],
+        scaling: None,
+        base: None,
+    };
     assert_eq!(param_name(DiffeoDs::new(&spec).unwrap_err()), "chain");
-    for r in rejected(&doc(serde_json::to_value(ModelSpec::Diffeomorphic(spec)).unwrap())) {
+    for r in rejected(&doc(
+        serde_json::to_value(ModelSpec::Diffeomorphic(spec)).unwrap()
+    )) {
         assert!(r.contains("`chain`") && r.contains("Φ(0)"), "{r}");
     }
-    let fixed = DiffeoSpec { chain: zero_corrected(chain), goal: vec![0.0, 0.0], scaling: None, base: None };
+    let fixed = DiffeoSpec {
+        chain: zero_corrected(chain),
+        goal: vec![0.0, 0.0],
+        scaling: None,
+        base: None,
+    };
     let m = DiffeoDs::new(&fixed).unwrap();
     // Φ⁻¹(0) is a Newton solve, so the velocity at the goal is 0 to its tolerance
     assert!(norm(&m.velocity(&[0.0, 0.0]).unwrap()) < 1e-12);
     // a far translation moves the origin by exp(−42) of its vector: accepted
-    let far = ChainSpec { centers: vec![vec![6.5, 0.0]], vectors: vec![vec![1.0, 0.0]], rhos: vec![1.0] };
-    DiffeoDs::new(&DiffeoSpec { chain: far, goal: vec![0.0, 0.0], scaling: None, base: None }).unwrap();
+    let far = ChainSpec {
+        centers: vec![vec![6.5, 0.0]],
+        vectors: vec![vec![1.0, 0.0]],
+        rhos: vec![1.0],
+    };
+    DiffeoDs::new(&DiffeoSpec {
+        chain: far,
+        goal: vec![0.0, 0.0],
+        scaling: None,
+        base: None,
+    })
+    .unwrap();
 }
 
 /// The fuzzer's C2: a scaling so small that the model's own length ‖S⁻¹‖·L leaves the float
@@ -115,15 +199,26 @@ fn f6_diffeo_chain_must_fix_the_origin() {
 /// constant f(x*) ≠ 0. Refused; the same chain at a length of 1e292 is accepted.
 #[test]
 fn c2_diffeo_scaling_must_keep_the_model_length_representable() {
-    let chain = ChainSpec { centers: vec![vec![50.0, 0.0]], vectors: vec![vec![1.0, 0.0]], rhos: vec![0.3] };
+    let chain = ChainSpec {
+        centers: vec![vec![50.0, 0.0]],
+        vectors: vec![vec![1.0, 0.0]],
+        rhos: vec![0.3],
+    };
     let scaled = |s: f64| DiffeoSpec {
         chain: chain.clone(),
         goal: vec![0.0, 0.0],
         scaling: Some(vec![vec![s, 0.0], vec![0.0, s]]),
         base: None,
     };
-    assert_eq!(param_name(DiffeoDs::new(&scaled(1e-300)).unwrap_err()), "scaling");
-    for r in rejected(&doc(serde_json::to_value(ModelSpec::Diffeomorphic(scaled(1e-300))).unwrap())) {
+    assert_eq!(
+        param_name(DiffeoDs::new(&scaled(1e-300)).unwrap_err()),
+        "scaling"
+    );
+    for r in rejected(&doc(serde_json::to_value(ModelSpec::Diffeomorphic(
+        scaled(1e-300),
+    ))
+    .unwrap()))
+    {
         assert!(r.contains("`scaling`") && r.contains("length"), "{r}");
     }
     DiffeoDs::new(&scaled(1e-290)).unwrap();
@@ -140,11 +235,33 @@ fn f6_modulated_goal_must_be_the_base_goal() {
             assert!(r.contains("`goal`") && r.contains("base"), "{r}");
         }
     }
-    let base = DsModel::Linear(LinearDs::new(&LinearSpec { a: vec![vec![-1.0, 0.0], vec![0.0, -1.0]], goal: vec![2.0, 3.0] }).unwrap());
-    let e = SpeedModulated::new(base.clone(), SpeedSource::Constant(1.0), vec![2.0, 3.1], 1e-3, 1e-6, 0.0).unwrap_err();
+    let base = DsModel::Linear(
+        LinearDs::new(&LinearSpec {
+            a: vec![vec![-1.0, 0.0], vec![0.0, -1.0]],
+            goal: vec![2.0, 3.0],
+        })
+        .unwrap(),
+    );
+    let e = SpeedModulated::new(
+        base.clone(),
+        SpeedSource::Constant(1.0),
+        vec![2.0, 3.1],
+        1e-3,
+        1e-6,
+        0.0,
+    )
+    .unwrap_err();
     assert_eq!(param_name(e), "goal");
     // a rounding-level difference is the base's goal, which is stored
-    let m = SpeedModulated::new(base, SpeedSource::Constant(1.0), vec![2.0 + 4e-16, 3.0], 1e-3, 1e-6, 0.1).unwrap();
+    let m = SpeedModulated::new(
+        base,
+        SpeedSource::Constant(1.0),
+        vec![2.0 + 4e-16, 3.0],
+        1e-3,
+        1e-6,
+        0.1,
+    )
+    .unwrap();
     assert_eq!(m.goal(), &[2.0, 3.0]);
 }
 
@@ -153,15 +270,38 @@ fn f8_duplicate_keys_anywhere() {
     let good = doc(json!({"type": "linear", "a": [[-1.0, 0.0], [0.0, -1.0]], "goal": [0.0, 0.0]}));
     DsModel::from_json(&good).unwrap();
     let cases = [
-        ("type", good.replacen("\"type\": \"linear\"", "\"type\": \"seds\", \"type\": \"linear\"", 1)),
-        ("schema_version", good.replacen("\"schema_version\": 1", "\"schema_version\": 1, \"schema_version\": 1", 1)),
-        ("a", good.replacen("\"goal\": [", "\"a\": [[1.0]], \"goal\": [", 1)),
-        ("model", good.replacen("\"format\"", "\"model\": {}, \"format\"", 1)),
+        (
+            "type",
+            good.replacen(
+                "\"type\": \"linear\"",
+                "\"type\": \"seds\", \"type\": \"linear\"",
+                1,
+            ),
+        ),
+        (
+            "schema_version",
+            good.replacen(
+                "\"schema_version\": 1",
+                "\"schema_version\": 1, \"schema_version\": 1",
+                1,
+            ),
+        ),
+        (
+            "a",
+            good.replacen("\"goal\": [", "\"a\": [[1.0]], \"goal\": [", 1),
+        ),
+        (
+            "model",
+            good.replacen("\"format\"", "\"model\": {}, \"format\"", 1),
+        ),
     ];
     for (key, text) in cases {
         assert_ne!(text, good);
         for r in rejected(&text) {
-            assert!(r.contains(&format!("duplicate key \"{key}\"")), "{key}: {r}");
+            assert!(
+                r.contains(&format!("duplicate key \"{key}\"")),
+                "{key}: {r}"
+            );
         }
     }
 }
@@ -170,11 +310,20 @@ fn f8_duplicate_keys_anywhere() {
 fn model_files_have_a_size_cap() {
     let cap = model::MAX_MODEL_FILE_BYTES as usize;
     let good = doc(json!({"type": "linear", "a": [[-1.0]], "goal": [0.0]}));
-    let pad = |n: usize| format!("{}{}}}", &good[..good.len() - 1], " ".repeat(n - good.len()));
+    let pad = |n: usize| {
+        format!(
+            "{}{}}}",
+            &good[..good.len() - 1],
+            " ".repeat(n - good.len())
+        )
+    };
     let over = pad(cap + 1);
     assert_eq!(over.len(), cap + 1);
     for r in rejected(&over) {
-        assert!(r.contains(&format!("{} bytes", cap + 1)) && r.contains(&format!("cap of {cap} bytes")), "{r}");
+        assert!(
+            r.contains(&format!("{} bytes", cap + 1)) && r.contains(&format!("cap of {cap} bytes")),
+            "{r}"
+        );
     }
     let at = pad(cap);
     DsModel::from_json(&at).unwrap();
@@ -184,9 +333,18 @@ fn model_files_have_a_size_cap() {
 fn gp_size_is_capped() {
     let mut rng = Rng::new(5);
     let n = gp::MAX_GP_POINTS + 1;
-    let spec = GpSpec { inputs: (0..n).map(|_| rng.vec(2, 1.0)).collect(), outputs: vec![vec![0.0]; n], length_scales: vec![1.0, 1.0], signal_variance: 1.0, noise_variance: 0.1 };
+    let spec = GpSpec {
+        inputs: (0..n).map(|_| rng.vec(2, 1.0)).collect(),
+        outputs: vec![vec![0.0]; n],
+        length_scales: vec![1.0, 1.0],
+        signal_variance: 1.0,
+        noise_variance: 0.1,
+    };
     match Gp::new(&spec) {
-        Err(CoreError::InvalidParameter { name, reason }) => assert!(name == "inputs" && reason.contains(&format!("{n} points")), "{reason}"),
+        Err(CoreError::InvalidParameter { name, reason }) => assert!(
+            name == "inputs" && reason.contains(&format!("{n} points")),
+            "{reason}"
+        ),
         other => panic!("{other:?}"),
     }
 }
@@ -194,16 +352,41 @@ fn gp_size_is_capped() {
 #[test]
 fn speed_modulation_has_no_false_equilibrium_where_the_norm_overflows() {
     // f_b = A (x − x*) is finite, but ‖f_b‖ > f64::MAX: g must still have speed μ along f_b
-    let base = DsModel::Linear(LinearDs::new(&LinearSpec { a: vec![vec![-1e308, 0.0], vec![0.0, -1e308]], goal: vec![0.0, 0.0] }).unwrap());
-    let m = SpeedModulated::new(base.clone(), SpeedSource::Constant(0.3), vec![0.0, 0.0], 1e-3, 1e-6, 0.0).unwrap();
+    let base = DsModel::Linear(
+        LinearDs::new(&LinearSpec {
+            a: vec![vec![-1e308, 0.0], vec![0.0, -1e308]],
+            goal: vec![0.0, 0.0],
+        })
+        .unwrap(),
+    );
+    let m = SpeedModulated::new(
+        base.clone(),
+        SpeedSource::Constant(0.3),
+        vec![0.0, 0.0],
+        1e-3,
+        1e-6,
+        0.0,
+    )
+    .unwrap();
     let x = [1.5, 1.2];
     let fb = base.velocity(&x).unwrap();
     assert!(fb.iter().all(|v| v.is_finite()) && !norm(&fb).is_finite());
     let g = m.velocity(&x).unwrap();
-    assert!((norm(&g) - 0.3).abs() < 1e-12 && g[0] < 0.0 && g[1] < 0.0, "{g:?}");
+    assert!(
+        (norm(&g) - 0.3).abs() < 1e-12 && g[0] < 0.0 && g[1] < 0.0,
+        "{g:?}"
+    );
     assert!((g[0] / g[1] - 1.5 / 1.2).abs() < 1e-12);
     // a floor that is not a normal f64 would make μ·f/‖f‖ underflow to an exact 0
-    let e = SpeedModulated::new(base, SpeedSource::Constant(0.3), vec![0.0, 0.0], 5e-324, 1e-6, 0.0).unwrap_err();
+    let e = SpeedModulated::new(
+        base,
+        SpeedSource::Constant(0.3),
+        vec![0.0, 0.0],
+        5e-324,
+        1e-6,
+        0.0,
+    )
+    .unwrap_err();
     assert_eq!(param_name(e), "floor");
 }
 

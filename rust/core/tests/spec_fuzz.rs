@@ -28,8 +28,14 @@ fn spec_value(spec: &ModelSpec) -> Value {
 /// One valid file of every model type (and a few nestings).
 fn seeds() -> Vec<String> {
     let mut rng = Rng::new(2024);
-    let lin2 = LinearSpec { a: stable(&mut rng, 2), goal: vec![0.3, -0.2] };
-    let lin3 = LinearSpec { a: stable(&mut rng, 3), goal: vec![0.1, 0.2, 0.3] };
+    let lin2 = LinearSpec {
+        a: stable(&mut rng, 2),
+        goal: vec![0.3, -0.2],
+    };
+    let lin3 = LinearSpec {
+        a: stable(&mut rng, 3),
+        goal: vec![0.1, 0.2, 0.3],
+    };
     let seds2 = random_seds(&mut rng, 3, 2);
     let seds3 = random_seds(&mut rng, 2, 3);
     let gmr = GmrSpec {
@@ -45,7 +51,12 @@ fn seeds() -> Vec<String> {
         scaling: Some(vec![vec![2.0, 0.0], vec![0.0, 0.5]]),
         base: Some(vec![vec![1.0, 0.5], vec![-0.5, 2.0]]),
     };
-    let diffeo3 = DiffeoSpec { chain: random_diffeo_chain(&mut rng, 3, 3, 0.9), goal: vec![0.1, 0.2, 0.3], scaling: None, base: None };
+    let diffeo3 = DiffeoSpec {
+        chain: random_diffeo_chain(&mut rng, 3, 3, 0.9),
+        goal: vec![0.1, 0.2, 0.3],
+        scaling: None,
+        base: None,
+    };
     let lmds2 = LmdsSpec {
         base: Box::new(ModelSpec::Linear(lin2.clone())),
         gp: random_gp(&mut rng, 5, 2, 2),
@@ -76,7 +87,9 @@ fn seeds() -> Vec<String> {
     };
     let sm_gp = SpeedModulatedSpec {
         base: Box::new(ModelSpec::Lmds(lmds3.clone())),
-        speed: SpeedSpec::Gp { gp: random_gp(&mut rng, 4, 3, 1) },
+        speed: SpeedSpec::Gp {
+            gp: random_gp(&mut rng, 4, 3, 1),
+        },
         goal: diffeo3.goal.clone(),
         floor: 1e-2,
         epsilon: 1e-6,
@@ -106,14 +119,34 @@ fn seeds() -> Vec<String> {
     ];
     // the speed limit, written by hand so that this file does not depend on its Rust names
     trees.push(json!({"type": "speed_limited", "base": spec_value(&ModelSpec::SpeedModulated(sm_const)), "max_speed": 0.7}));
-    let out: Vec<String> = trees.into_iter().map(|t| serde_json::to_string_pretty(&doc(t)).unwrap()).collect();
+    let out: Vec<String> = trees
+        .into_iter()
+        .map(|t| serde_json::to_string_pretty(&doc(t)).unwrap())
+        .collect();
     for s in &out {
         DsModel::from_json(s).unwrap_or_else(|e| panic!("seed file does not load: {e}\n{s}"));
     }
     out
 }
 
-const SPECIAL: [f64; 16] = [0.0, -0.0, 1.0, -1.0, 1e308, -1e308, 1.7976931348623157e308, 1e-308, 5e-324, -5e-324, 1e154, 1e-160, 9e307, 0.5, 2.0, 1e16];
+const SPECIAL: [f64; 16] = [
+    0.0,
+    -0.0,
+    1.0,
+    -1.0,
+    1e308,
+    -1e308,
+    1.7976931348623157e308,
+    1e-308,
+    5e-324,
+    -5e-324,
+    1e154,
+    1e-160,
+    9e307,
+    0.5,
+    2.0,
+    1e16,
+];
 
 fn numbers(v: &Value, out: &mut Vec<Vec<PathStep>>, path: &mut Vec<PathStep>) {
     match v {
@@ -196,7 +229,9 @@ fn mutate_tree(rng: &mut Rng, v: &mut Value) {
                 3 => old + pick(rng, &[1e-12, -1e-12, 1.0, -1.0]),
                 _ => rng.normal() * 10f64.powi((rng.next_u64() % 40) as i32 - 20),
             };
-            *x = serde_json::Number::from_f64(new).map(Value::Number).unwrap_or(Value::Null);
+            *x = serde_json::Number::from_f64(new)
+                .map(Value::Number)
+                .unwrap_or(Value::Null);
         }
         5 => {
             // delete a key or an array element
@@ -226,7 +261,18 @@ fn mutate_tree(rng: &mut Rng, v: &mut Value) {
         7 => {
             // replace a node by another kind of value
             let p = pick(rng, &all);
-            *at(v, &p) = pick(rng, &[json!(null), json!(true), json!("x"), json!([]), json!({}), json!(1.0), json!([[1.0]])]);
+            *at(v, &p) = pick(
+                rng,
+                &[
+                    json!(null),
+                    json!(true),
+                    json!("x"),
+                    json!([]),
+                    json!({}),
+                    json!(1.0),
+                    json!([[1.0]]),
+                ],
+            );
         }
         8 => {
             // swap a type tag or a kind
@@ -234,12 +280,35 @@ fn mutate_tree(rng: &mut Rng, v: &mut Value) {
             if let Value::Object(o) = at(v, &p) {
                 if rng.next_u64() % 4 == 0 && (o.contains_key("type") || o.contains_key("kind")) {
                     // a numeric tag (serde would read it as a variant index): must be rejected
-                    let key = if o.contains_key("type") { "type" } else { "kind" };
+                    let key = if o.contains_key("type") {
+                        "type"
+                    } else {
+                        "kind"
+                    };
                     o.insert(key.into(), json!(rng.next_u64() % 7));
                 } else if o.contains_key("type") {
-                    o.insert("type".into(), json!(pick(rng, &["linear", "gmr", "seds", "diffeomorphic", "lmds", "speed_modulated", "speed_limited", "constant", "gp"])));
+                    o.insert(
+                        "type".into(),
+                        json!(pick(
+                            rng,
+                            &[
+                                "linear",
+                                "gmr",
+                                "seds",
+                                "diffeomorphic",
+                                "lmds",
+                                "speed_modulated",
+                                "speed_limited",
+                                "constant",
+                                "gp"
+                            ]
+                        )),
+                    );
                 } else if o.contains_key("kind") {
-                    o.insert("kind".into(), json!(pick(rng, &["angle", "axis_angle", "axis_gamma"])));
+                    o.insert(
+                        "kind".into(),
+                        json!(pick(rng, &["angle", "axis_angle", "axis_gamma"])),
+                    );
                 }
             }
         }
@@ -287,7 +356,19 @@ fn mutate_text(rng: &mut Rng, s: &str) -> String {
         _ => {
             let mut b = bytes.to_vec();
             let i = (rng.next_u64() % b.len() as u64) as usize;
-            let ins: &[u8] = pick(rng, &[&b"1e999"[..], b"-", b"9", b"0.", b",", b"\"a\":1,", b"[", b"NaN"]);
+            let ins: &[u8] = pick(
+                rng,
+                &[
+                    &b"1e999"[..],
+                    b"-",
+                    b"9",
+                    b"0.",
+                    b",",
+                    b"\"a\":1,",
+                    b"[",
+                    b"NaN",
+                ],
+            );
             b.splice(i..i, ins.iter().cloned());
             String::from_utf8_lossy(&b).into_owned()
         }
@@ -315,7 +396,8 @@ fn sym_negative_definite(rows: &[Vec<f64>]) -> bool {
     }
     let a = DMatrix::from_row_slice(d, d, &flat) / s;
     let m = -(&a + a.transpose()) * 0.5;
-    m.cholesky().is_some_and(|c| c.l().iter().all(|v| v.is_finite()))
+    m.cholesky()
+        .is_some_and(|c| c.l().iter().all(|v| v.is_finite()))
 }
 
 fn hypot_norm(v: &[f64]) -> f64 {
@@ -326,7 +408,12 @@ fn phi0(ch: &ChainSpec) -> Vec<f64> {
     let d = ch.centers.first().map(|c| c.len()).unwrap_or(0);
     let mut y = vec![0.0; d];
     for j in 0..ch.rhos.len() {
-        let dist = hypot_norm(&y.iter().zip(&ch.centers[j]).map(|(a, b)| a - b).collect::<Vec<_>>());
+        let dist = hypot_norm(
+            &y.iter()
+                .zip(&ch.centers[j])
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+        );
         let e = (ch.rhos[j] * dist) * (ch.rhos[j] * dist);
         let k = (-e).exp();
         for i in 0..d {
@@ -366,7 +453,12 @@ fn recheck(spec: &ModelSpec, out: &mut Vec<String>) -> Option<Vec<f64>> {
             }
             if !s.chain.rhos.is_empty() {
                 let p = phi0(&s.chain);
-                let vmax = s.chain.vectors.iter().map(|v| hypot_norm(v)).fold(0.0, f64::max);
+                let vmax = s
+                    .chain
+                    .vectors
+                    .iter()
+                    .map(|v| hypot_norm(v))
+                    .fold(0.0, f64::max);
                 if !(hypot_norm(&p) <= 1e-8 * vmax) {
                     out.push(format!("diffeo: Φ(0) = {p:?} is not 0"));
                 }
@@ -404,7 +496,10 @@ fn recheck(spec: &ModelSpec, out: &mut Vec<String>) -> Option<Vec<f64>> {
             let g = recheck(&s.base, out);
             if let Some(g) = g {
                 if g != s.goal {
-                    out.push(format!("speed_modulated: goal {:?} is not the base's {g:?}", s.goal));
+                    out.push(format!(
+                        "speed_modulated: goal {:?} is not the base's {g:?}",
+                        s.goal
+                    ));
                 }
             }
             if !(s.floor > 0.0 && s.epsilon > 0.0 && s.brake_radius >= 0.0) {
@@ -426,7 +521,9 @@ fn recheck(spec: &ModelSpec, out: &mut Vec<String>) -> Option<Vec<f64>> {
                     out.push("speed_limited: max_speed".into());
                 }
             }
-            let base: ModelSpec = serde_json::from_value(v.get("base").cloned().expect("a wrapper has a base")).unwrap();
+            let base: ModelSpec =
+                serde_json::from_value(v.get("base").cloned().expect("a wrapper has a base"))
+                    .unwrap();
             recheck(&base, out)
         }
     }
@@ -436,17 +533,24 @@ fn recheck(spec: &ModelSpec, out: &mut Vec<String>) -> Option<Vec<f64>> {
 fn numeric_tag(text: &str) -> bool {
     fn walk(v: &Value) -> bool {
         match v {
-            Value::Object(o) => o.iter().any(|(k, x)| ((k == "type" || k == "kind") && x.is_number()) || walk(x)),
+            Value::Object(o) => o
+                .iter()
+                .any(|(k, x)| ((k == "type" || k == "kind") && x.is_number()) || walk(x)),
             Value::Array(a) => a.iter().any(walk),
             _ => false,
         }
     }
-    serde_json::from_str::<Value>(text).map(|v| v.get("model").is_some_and(walk)).unwrap_or(false)
+    serde_json::from_str::<Value>(text)
+        .map(|v| v.get("model").is_some_and(walk))
+        .unwrap_or(false)
 }
 
 fn run_cases(n: usize, seed: u64) -> (usize, usize) {
     let files = seeds();
-    let trees: Vec<Value> = files.iter().map(|f| serde_json::from_str(f).unwrap()).collect();
+    let trees: Vec<Value> = files
+        .iter()
+        .map(|f| serde_json::from_str(f).unwrap())
+        .collect();
     let mut rng = Rng::new(seed);
     let (mut loaded, mut rejected) = (0, 0);
     for case in 0..n {
@@ -461,16 +565,23 @@ fn run_cases(n: usize, seed: u64) -> (usize, usize) {
             serde_json::to_string_pretty(&t).unwrap()
         };
         let res = std::panic::catch_unwind(|| DsModel::from_json(&text));
-        let Ok(res) = res else { panic!("case {case}: from_json panicked on\n{text}") };
+        let Ok(res) = res else {
+            panic!("case {case}: from_json panicked on\n{text}")
+        };
         match res {
             Err(CoreError::ModelFile { .. }) => rejected += 1,
-            Ok(_) if numeric_tag(&text) => panic!("case {case}: a numeric model tag was accepted\n{text}"),
+            Ok(_) if numeric_tag(&text) => {
+                panic!("case {case}: a numeric model tag was accepted\n{text}")
+            }
             Err(e) => panic!("case {case}: from_json returned a non-file error {e:?}"),
             Ok((model, _)) => {
                 loaded += 1;
                 let mut v = vec![];
                 recheck(&model.spec(), &mut v);
-                assert!(v.is_empty(), "case {case}: a loaded model violates its claims: {v:?}\n{text}");
+                assert!(
+                    v.is_empty(),
+                    "case {case}: a loaded model violates its claims: {v:?}\n{text}"
+                );
                 let d = model.dim();
                 let ok = std::panic::catch_unwind(|| {
                     let mut r = Rng::new(case as u64);
@@ -479,7 +590,10 @@ fn run_cases(n: usize, seed: u64) -> (usize, usize) {
                         let _ = model.velocity(&x);
                     }
                 });
-                assert!(ok.is_ok(), "case {case}: evaluating a loaded model panicked\n{text}");
+                assert!(
+                    ok.is_ok(),
+                    "case {case}: evaluating a loaded model panicked\n{text}"
+                );
             }
         }
     }
@@ -488,10 +602,19 @@ fn run_cases(n: usize, seed: u64) -> (usize, usize) {
 
 #[test]
 fn mutated_model_files_are_rejected_or_stable() {
-    let n = std::env::var("DSMOTION_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(DEFAULT_CASES);
-    let seed = std::env::var("DSMOTION_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(7);
+    let n = std::env::var("DSMOTION_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(DEFAULT_CASES);
+    let seed = std::env::var("DSMOTION_FUZZ_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(7);
     let (loaded, rejected) = run_cases(n, seed);
     eprintln!("spec_fuzz: {n} cases, {loaded} loaded (all re-checked stable), {rejected} rejected");
     // the loop must exercise both outcomes, or it tests nothing
-    assert!(loaded > n / 20 && rejected > n / 5, "loaded {loaded}, rejected {rejected}");
+    assert!(
+        loaded > n / 20 && rejected > n / 5,
+        "loaded {loaded}, rejected {rejected}"
+    );
 }

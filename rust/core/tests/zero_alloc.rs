@@ -30,9 +30,45 @@ static GLOBAL: Counting = Counting;
 fn single_point_evaluation_allocates_nothing() {
     let mut rng = Rng::new(14);
     let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, 7, 3)).unwrap());
-    let diffeo = DsModel::Diffeomorphic(DiffeoDs::new(&DiffeoSpec { chain: random_diffeo_chain(&mut rng, 150, 3, 0.9), goal: vec![0.0; 3], scaling: Some(vec![vec![2.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]]), base: None }).unwrap());
-    let lmds = DsModel::Lmds(Lmds::new(seds.clone(), Gp::new(&random_gp(&mut rng, 200, 3, 4)).unwrap(), LmdsOptions { kind: ModulationKind::AxisAngle, goal: seds.goal().unwrap().to_vec(), goal_radius: 0.1, blend_width: 0.1, kappa_min: -0.9, kappa_max: None }).unwrap());
-    let sm = DsModel::SpeedModulated(SpeedModulated::new(lmds.clone(), SpeedSource::Gp(Gp::new(&random_gp(&mut rng, 50, 3, 1)).unwrap()), seds.goal().unwrap().to_vec(), 1e-3, 1e-6, 0.1).unwrap());
+    let diffeo = DsModel::Diffeomorphic(
+        DiffeoDs::new(&DiffeoSpec {
+            chain: random_diffeo_chain(&mut rng, 150, 3, 0.9),
+            goal: vec![0.0; 3],
+            scaling: Some(vec![
+                vec![2.0, 0.0, 0.0],
+                vec![0.0, 1.0, 0.0],
+                vec![0.0, 0.0, 1.0],
+            ]),
+            base: None,
+        })
+        .unwrap(),
+    );
+    let lmds = DsModel::Lmds(
+        Lmds::new(
+            seds.clone(),
+            Gp::new(&random_gp(&mut rng, 200, 3, 4)).unwrap(),
+            LmdsOptions {
+                kind: ModulationKind::AxisAngle,
+                goal: seds.goal().unwrap().to_vec(),
+                goal_radius: 0.1,
+                blend_width: 0.1,
+                kappa_min: -0.9,
+                kappa_max: None,
+            },
+        )
+        .unwrap(),
+    );
+    let sm = DsModel::SpeedModulated(
+        SpeedModulated::new(
+            lmds.clone(),
+            SpeedSource::Gp(Gp::new(&random_gp(&mut rng, 50, 3, 1)).unwrap()),
+            seds.goal().unwrap().to_vec(),
+            1e-3,
+            1e-6,
+            0.1,
+        )
+        .unwrap(),
+    );
     // max_speed small enough that the limit is active at most points, and large enough that
     // it is inactive at some: both branches run.
     let sl = DsModel::SpeedLimited(SpeedLimited::new(lmds.clone(), 0.5).unwrap());
@@ -48,6 +84,12 @@ fn single_point_evaluation_allocates_nothing() {
             ws.velocity(model, x, &mut out).unwrap();
         }
         let after = ALLOCS.load(Ordering::SeqCst);
-        assert_eq!(after - before, 0, "{} allocated {} times", model.type_name(), after - before);
+        assert_eq!(
+            after - before,
+            0,
+            "{} allocated {} times",
+            model.type_name(),
+            after - before
+        );
     }
 }
