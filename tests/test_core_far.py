@@ -189,3 +189,20 @@ def test_speed_modulation_far_away_keeps_the_speed():
     ml = dm.SpeedLimitedDS(linear(), 0.5)
     for s in (1e150, 1e200, 1e300):
         assert np.allclose(ml.velocity([0.0, -s]), [0.0, 0.5], rtol=1e-15)
+
+
+def test_speed_modulation_is_equivariant_at_tiny_and_huge_units():
+    """At 1e-200 units ‖x − x*‖² underflowed to 0 (tanh(0) = 0: the DS stopped everywhere) and
+    ‖f‖ underflowed too; at 1e200 the braking distance overflowed (braking switched off). Both
+    norms are now taken after dividing by the largest entry."""
+    x = np.array([[0.3, -0.2], [0.05, 0.01], [1.0, 2.0]])
+
+    def field(s):
+        base = dm.LinearDS(-np.eye(2), [0.0, 0.0])
+        m = dm.SpeedModulatedDS(base, 2.0 * s, floor=1e-3 * s, epsilon=1e-6 * s,
+                                brake_radius=0.1 * s)
+        return m.velocity_batch(x * s) / s
+
+    ref = field(1.0)
+    for s in (1e-200, 1e200):
+        np.testing.assert_allclose(field(s), ref, rtol=1e-12)

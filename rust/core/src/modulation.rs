@@ -201,12 +201,22 @@ impl SpeedModulated {
     fn mu(&self, x: &[f64], scratch: &mut [f64]) -> f64 {
         let raw = self.speed.eval(x, scratch).max(self.floor);
         if self.brake_radius > 0.0 {
+            // ‖x − x*‖ without under- or overflow: divide by the largest |entry| m first (a plain
+            // sum of squares underflowed to 0 at 1e-200 units, stopping the DS everywhere, and
+            // overflowed at 1e200, switching braking off).
+            let mut m = 0.0f64;
+            for i in 0..self.d {
+                m = m.max((x[i] - self.goal[i]).abs());
+            }
+            if m == 0.0 || !m.is_finite() {
+                return raw * (m / self.brake_radius).tanh();
+            }
             let mut r2 = 0.0;
             for i in 0..self.d {
-                let t = x[i] - self.goal[i];
+                let t = (x[i] - self.goal[i]) / m;
                 r2 += t * t;
             }
-            raw * (r2.sqrt() / self.brake_radius).tanh()
+            raw * ((m / self.brake_radius) * r2.sqrt()).tanh()
         } else {
             raw
         }
@@ -230,11 +240,16 @@ impl VectorField for SpeedModulated {
         self.base.eval(x, fb, rest)?;
         let mu = self.mu(x, rest);
         let n = check::norm(fb);
-        if !n.is_finite() {
-            // ‖f‖² overflowed (|f| ≳ 1e154), and ‖f‖ itself may exceed f64::MAX: divide f by its
-            // largest |entry| m first, g = μ (f/m) / (‖f/m‖ + ε/m), so no intermediate overflows
-            // (else μ/‖f‖ would be 0 and g = 0 far away, a false equilibrium).
+        if !n.is_finite() || n < 1e-150 {
+            // ‖f‖² overflowed (|f| ≳ 1e154), and ‖f‖ itself may exceed f64::MAX, or it underflowed
+            // (|f| ≲ 1e-154, data in tiny units): divide f by its largest |entry| m first,
+            // g = μ (f/m) / (‖f/m‖ + ε/m), so no intermediate over- or underflows (else μ/‖f‖
+            // would be 0 and g = 0 far away, a false equilibrium, or ‖f‖ = 0 would inflate g).
             let m = fb.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if m == 0.0 {
+                out[..self.d].fill(0.0);
+                return Ok(());
+            }
             let mut r2 = 0.0;
             for v in fb.iter() {
                 let t = v / m;
