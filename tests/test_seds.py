@@ -570,17 +570,22 @@ def test_reaches_arrive_from_every_demo_start(rate_hz, scale, n_demos, noise, go
 def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase():
     """5 reaches at 100 Hz (issue 10): keeping the slow starts, the reproduction from reach_2's
     start (on the early paths of the others) crawled at 15-20 mm/s for 2 s and was still 7-9 mm
-    from the goal after 2x its 1.74 s.  The check sees it, the repair refits with the start's
-    acceleration phase trimmed, and every start arrives."""
+    from the goal after 2x its 1.74 s.  The check sees it; with one seed only
+    (``n_candidates=1``) the repair refits with the start's acceleration phase trimmed, and
+    every start arrives; by default further seeds are tried first and one of them arrives."""
     demos = _reaches(100.0)
-    kept = SEDS(trim_rest=dict(LEARNER_TRIM))  # a dict: no fallback
+    kept = SEDS(trim_rest=dict(LEARNER_TRIM), n_candidates=1)  # a dict: no fallback
     with pytest.warns(dsmotion.FitWarning, match="reach_2"):
         kept.fit(demos)
     assert kept.result_.accepted is False and kept.result_.acceptance.arrival_times[2] is None
-    learner = SEDS()
+    learner = SEDS(n_candidates=1)
     model = learner.fit(demos)
-    assert learner.result_.trim_rest is True
+    assert learner.result_.trim_rest is True and learner.result_.n_candidates == 2
     _accepted(learner, model, demos)
+    default = SEDS()
+    model = default.fit(demos)
+    assert default.result_.n_candidates >= 3
+    _accepted(default, model, demos)
 
 
 def test_reaches_far_field_is_fast_without_the_speed_limit():

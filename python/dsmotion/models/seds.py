@@ -762,6 +762,11 @@ class SEDSResult:
     accepted: bool | None = None
     #: its report (``AcceptanceReport``)
     acceptance: Any = None
+    #: J of the kept solution without the convergence regulariser (the data term alone)
+    data_objective_value: float | None = None
+    #: fits tried (``n_candidates`` seeds when the first needed repairs, plus the refit with
+    #: the acceleration phase trimmed when none of them was accepted)
+    n_candidates: int = 1
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able copy (BIC keys as strings)."""
@@ -897,6 +902,14 @@ class SEDS:
         of the data's extent); a reproduction that does not arrive adds its path the same way.
     n_check, check_horizon, max_repairs, repair_iter
         See ``check_convergence``.
+    n_candidates : int
+        When the first fit needed repair rounds of the check (each trades accuracy for
+        arrival) or fails the acceptance check, fit again with the seeds ``seed + 1``, …,
+        ``seed + n_candidates − 1`` (other initial guesses, regulariser and check points) and
+        keep, among the fits that pass the acceptance check, the one with the lowest training
+        objective without the regulariser (``result_.data_objective_value``).  When none
+        passes and ``trim_rest=True``, a last fit drops the acceleration phase too (shared
+        default trimming).  1 disables the extra seeds.
     trim_rest : bool or dict
         Data preparation (:func:`dsmotion.models._prepare.prepare`): ``True`` trims the rests at
         both ends (:data:`LEARNER_TRIM`: not the start's acceleration phase), ``False`` keeps the
@@ -969,6 +982,7 @@ class SEDS:
         check_horizon: float = 4.0,
         max_repairs: int = 3,
         repair_iter: int = 150,
+        n_candidates: int = 3,
         trim_rest: bool | dict[str, Any] = True,
         speed_limit_factor: float | None = 1.25,
     ) -> None:
@@ -1046,6 +1060,7 @@ class SEDS:
         self.check_horizon = _number("check_horizon", check_horizon, True)
         self.max_repairs = _integer("max_repairs", max_repairs, 0)
         self.repair_iter = _integer("repair_iter", repair_iter, 1)
+        self.n_candidates = _integer("n_candidates", n_candidates, 1)
 
     def __repr__(self) -> str:
         return (
@@ -1097,6 +1112,8 @@ class SEDS:
             "n_extra_rate_points": 0 if self.extra_rate_points is None else int(self.extra_rate_points.shape[0]),
             "bic": None if r.bic is None else {str(k): float(v) for k, v in r.bic.items()},
             "convergence_check": dict(r.convergence_check),
+            "n_candidates": r.n_candidates,
+            "data_objective_value": r.data_objective_value,
         }
 
     def fit(self, demonstrations: Demonstrations | Trajectory) -> SEDSModel | SpeedLimitedDS:
@@ -1129,28 +1146,51 @@ class SEDS:
         raw = self._as_demos(demonstrations)
         on = isinstance(self.trim_rest, (bool, np.bool_)) and bool(self.trim_rest)
         v_max = _speed_limit(raw, self.speed_limit_factor)
-        first = self._fit_prepared(raw, dict(LEARNER_TRIM) if on else self.trim_rest, v_max)
-        if on and self.check_convergence and first[0] < (1.0, 1.0) \
-                and not check_acceptance(_speed_limited(first[1][0], v_max), raw).accepted:
-            # repair: the demonstrations' slow starts (kept by LEARNER_TRIM) can make the field
-            # crawl where one demonstration's start lies on another's early path; the shared
-            # default trimming also drops the acceleration phase (below 20 % of the peak speed)
-            second = self._fit_prepared(raw, True, v_max)
-            if second[0] > first[0]:
-                first = second
-        score, state = first
-        self._seds_model, self._result, self._fit_params = state
+        trim = dict(LEARNER_TRIM) if on else self.trim_rest
+        cands = [self._candidate(raw, trim, v_max, self.seed)]
+        if self.check_convergence and (cands[0]["rounds"] > 0 or not cands[0]["accepted"]):
+            # the first fit needed the check's repairs (each costs accuracy) or still fails the
+            # acceptance check: further initial guesses, the best accepted one by the training
+            # objective wins (docs/seds.md §9, "Candidates")
+            cands += [self._candidate(raw, trim, v_max, self.seed + j)
+                      for j in range(1, self.n_candidates)]
+        accepted = [c for c in cands if c["accepted"]]
+        if not accepted and on and self.check_convergence:
+            # last repair: the demonstrations' slow starts (kept by LEARNER_TRIM) can make the
+            # field crawl where one demonstration's start lies on another's early path; the
+            # shared default trimming also drops the acceleration phase (below 20 % of the peak)
+            cands.append(self._candidate(raw, True, v_max, self.seed))
+            accepted = [c for c in cands if c["accepted"]]
+        if accepted:
+            best = min(accepted, key=lambda c: c["data_value"])
+        else:
+            best = max(cands, key=lambda c: c["score"])  # first of the best scores
+        self._seds_model, self._result, self._fit_params = best["state"]
         model = _speed_limited(self._seds_model, v_max)
         self._model = model
         r = self._result
+        r.n_candidates = len(cands)
         _finish_fit(self, model, raw)
         r.train_time_s = time.perf_counter() - t0
         r.cpu_time_s = time.process_time() - c0
         return model
 
-    def _fit_prepared(self, raw: Demonstrations, trim: bool | dict[str, Any], v_max: float | None):
-        """One fit on ``prepare(raw, trim_rest=trim)``: returns the score (fraction of the check's
-        demo-start reproductions and box starts that arrive) and (model, result, parameters)."""
+    def _candidate(self, raw: Demonstrations, trim: bool | dict[str, Any], v_max: float | None,
+                   seed: int) -> dict[str, Any]:
+        """:meth:`_fit_prepared` with ``seed``, and the acceptance check of its model."""
+        score, state = self._fit_prepared(raw, trim, v_max, seed)
+        r = state[1]
+        ok = bool(check_acceptance(_speed_limited(state[0], v_max), raw).accepted)
+        return {"score": score, "state": state, "accepted": ok,
+                "rounds": int(r.convergence_check.get("rounds", 0)),
+                "data_value": float(r.data_objective_value)}
+
+    def _fit_prepared(self, raw: Demonstrations, trim: bool | dict[str, Any], v_max: float | None,
+                      seed: int | None = None):
+        """One fit on ``prepare(raw, trim_rest=trim)`` with ``seed`` (default ``self.seed``):
+        returns the score (fraction of the check's demo-start reproductions and box starts that
+        arrive) and (model, result, parameters)."""
+        self._run_seed = self.seed if seed is None else int(seed)
         demos = prepare(raw, trim_rest=trim)
         frame = _Frame(demos)
         self._vmax_n = None if v_max is None else float(_quantize(v_max / frame.scale))
@@ -1206,7 +1246,7 @@ class SEDS:
         }
         n_distinct = int(np.unique(np.round(np.hstack([Xn, Vn]), 12), axis=0).shape[0])
         k_max_data = n_distinct // 2
-        ss = np.random.SeedSequence(self.seed)
+        ss = np.random.SeedSequence(self._run_seed)
         bic: dict[int, float] | None = None
         if self.n_components == "bic":
             lo, hi = self.k_range
@@ -1239,6 +1279,10 @@ class SEDS:
             model, check = self._check_and_repair(fit, model, demos, goal, sx, sv)
         t = 2 * d * (d + 1) // 2 + d * (d - 1) // 2 + (d * (d + 1) // 2 if self.objective == "likelihood" else 0)
         self._fit_params = fit["params"]
+        pr: SEDSObjective = fit["problem"]
+        data_value = float(SEDSObjective(pr.X, pr.V, pr.K, pr.objective, weights=pr.weights,
+                                         eps_a=pr.eps_a, eps_sigma=pr.eps_sigma, eps_s=pr.eps_s,
+                                         tau=pr.tau)(fit["theta"]))
         self._result = SEDSResult(
             objective=self.objective,
             objective_value=float(fit["value"]),
@@ -1260,7 +1304,8 @@ class SEDS:
             velocity_scale=sv,
             bic=bic,
             convergence_check=check,
-            seed=self.seed,
+            seed=self._run_seed,
+            data_objective_value=data_value,
         )
         return model, sx, sv
 
@@ -1359,7 +1404,7 @@ class SEDS:
 
         centre, half, diag = self._box(demos)
         half = np.maximum(half, 0.05 * diag)  # a flat box (collinear data) still gets a volume
-        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7]))
+        rng = np.random.default_rng(np.random.SeedSequence([self._run_seed, 7]))
         U = (centre - goal + half * rng.uniform(-1.0, 1.0, size=(self.n_rate_points, Xn.shape[1]))) / sx
         excl = max(self.rate_exclusion * diag / sx, 1e-12)
         keep = np.linalg.norm(U, axis=1) > excl
@@ -1503,7 +1548,7 @@ class SEDS:
         t_long = float(np.max(demos.durations()))
         dt = 5.0 * t_long / 2000.0
         n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
-        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 11]))
+        rng = np.random.default_rng(np.random.SeedSequence([self._run_seed, 11]))
         starts = box_starts(demos, self.n_check, rng, n_faces=self.n_check // 2)
         prob: SEDSObjective = fit["problem"]
         can_repair = prob.min_rate > 0 and self.rate_weight > 0
