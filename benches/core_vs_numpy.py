@@ -37,31 +37,50 @@ def stable(rng, d):
 
 
 def seds_pair(rng, k, d):
-    p = dict(priors=rng.uniform(0.1, 1, k), means=rng.normal(scale=2, size=(k, d)),
-             covariances=np.stack([spd(rng, d) for _ in range(k)]),
-             a=np.stack([stable(rng, d) for _ in range(k)]), goal=np.zeros(d))
+    p = dict(
+        priors=rng.uniform(0.1, 1, k),
+        means=rng.normal(scale=2, size=(k, d)),
+        covariances=np.stack([spd(rng, d) for _ in range(k)]),
+        a=np.stack([stable(rng, d) for _ in range(k)]),
+        goal=np.zeros(d),
+    )
     return core.SEDSModel(**p), ref.SEDSModel(**p)
 
 
 def diffeo_pair(rng, k, d):
     v = rng.normal(scale=0.5, size=(k, d))
-    p = dict(centers=rng.normal(size=(k, d)), vectors=v,
-             rhos=0.9 * core.INVERTIBILITY_BOUND / np.linalg.norm(v, axis=1))
+    p = dict(
+        centers=rng.normal(size=(k, d)),
+        vectors=v,
+        rhos=0.9 * core.INVERTIBILITY_BOUND / np.linalg.norm(v, axis=1),
+    )
     # end with the Φ(0) = 0 correction (Eq. 3.54) that every diffeomorphic DS needs
     c = ref.TranslationChain(**p).forward(np.zeros(d))
-    p = dict(centers=np.vstack([p["centers"], c]), vectors=np.vstack([p["vectors"], -c]),
-             rhos=np.append(p["rhos"], 0.5 * core.INVERTIBILITY_BOUND / np.linalg.norm(c)))
-    return (core.DiffeomorphicDS(core.TranslationChain(**p), np.zeros(d)),
-            ref.DiffeomorphicDS(ref.TranslationChain(**p), np.zeros(d)))
+    p = dict(
+        centers=np.vstack([p["centers"], c]),
+        vectors=np.vstack([p["vectors"], -c]),
+        rhos=np.append(p["rhos"], 0.5 * core.INVERTIBILITY_BOUND / np.linalg.norm(c)),
+    )
+    return (
+        core.DiffeomorphicDS(core.TranslationChain(**p), np.zeros(d)),
+        ref.DiffeomorphicDS(ref.TranslationChain(**p), np.zeros(d)),
+    )
 
 
 def lmds_pair(rng, n):
     sc, sr = seds_pair(rng, 7, 3)
-    g = dict(inputs=rng.normal(size=(n, 3)), outputs=rng.normal(scale=0.3, size=(n, 4)),
-             length_scales=rng.uniform(0.5, 1.5, 3), signal_variance=1.0, noise_variance=1e-2)
+    g = dict(
+        inputs=rng.normal(size=(n, 3)),
+        outputs=rng.normal(scale=0.3, size=(n, 4)),
+        length_scales=rng.uniform(0.5, 1.5, 3),
+        signal_variance=1.0,
+        noise_variance=1e-2,
+    )
     opts = dict(goal_radius=0.05, blend_width=0.1)
-    return (core.LMDSModel(sc, core.GaussianProcess(**g), "axis_angle", **opts),
-            ref.LMDSModel(sr, ref.GaussianProcess(**g), "axis_angle", **opts))
+    return (
+        core.LMDSModel(sc, core.GaussianProcess(**g), "axis_angle", **opts),
+        ref.LMDSModel(sr, ref.GaussianProcess(**g), "axis_angle", **opts),
+    )
 
 
 def per_call(fn, xs, repeats):
@@ -106,8 +125,10 @@ def main(argv=None) -> int:
     n_pts = 200 if args.quick else 1000
     rep = 3 if args.quick else 7
     batch_n = 10_000
-    print("| evaluator | Rust in Rust (ns) | Rust from Python (µs) | Python call adds (µs) | NumPy ref (µs) | speed-up, 1 point "
-          "| batch 10k: Rust (ms) | NumPy ref (ms) | speed-up, batch |")
+    print(
+        "| evaluator | Rust in Rust (ns) | Rust from Python (µs) | Python call adds (µs) | NumPy ref (µs) | speed-up, 1 point "
+        "| batch 10k: Rust (ms) | NumPy ref (ms) | speed-up, batch |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     gc.disable()
     worst = {"point": np.inf, "batch": np.inf}
@@ -119,9 +140,13 @@ def main(argv=None) -> int:
         # correctness first (on a part of the batch: the NumPy chain inverse is slow)
         vb = mc.velocity_batch(B[:1000])
         rb = mr.velocity_batch(B[:1000])
-        err = np.max(np.linalg.norm(vb - rb, axis=1) / np.maximum(np.linalg.norm(rb, axis=1), 1e-300))
+        err = np.max(
+            np.linalg.norm(vb - rb, axis=1) / np.maximum(np.linalg.norm(rb, axis=1), 1e-300)
+        )
         assert err < 1e-10, f"{name}: Rust and NumPy disagree ({err:.2e})"
-        rust_ns = statistics.median(mc._time_velocity_ns(X, calls=max(20_000, 20 * n_pts)) for _ in range(rep))
+        rust_ns = statistics.median(
+            mc._time_velocity_ns(X, calls=max(20_000, 20 * n_pts)) for _ in range(rep)
+        )
         py_rust = per_call(mc.velocity, X, rep)
         py_ref = per_call(mr.velocity, X[: max(50, n_pts // 10)], max(2, rep // 2))
         b_rust = once(mc.velocity_batch, B, rep)
@@ -131,14 +156,18 @@ def main(argv=None) -> int:
             worst["point"] = min(worst["point"], py_ref / py_rust)
             worst["batch"] = min(worst["batch"], b_ref / b_rust)
         overheads.append(over)
-        print(f"| {name} | {rust_ns:.0f} | {py_rust * 1e6:.2f} | {over:.2f} | {py_ref * 1e6:.1f} | {py_ref / py_rust:.0f}× "
-              f"| {b_rust * 1e3:.2f} | {b_ref * 1e3:.1f} | {b_ref / b_rust:.1f}× |")
+        print(
+            f"| {name} | {rust_ns:.0f} | {py_rust * 1e6:.2f} | {over:.2f} | {py_ref * 1e6:.1f} | {py_ref / py_rust:.0f}× "
+            f"| {b_rust * 1e3:.2f} | {b_ref * 1e3:.1f} | {b_ref / b_rust:.1f}× |"
+        )
     gc.enable()
     print()
-    print(f"smallest speed-up: {worst['point']:.0f}× for one point (target ≥ 30×), {worst['batch']:.1f}× for a 10k batch "
-          f"(target ≥ 5×); Python-call overhead: {overheads[0]:.2f} µs on the linear model, median "
-          f"{statistics.median(overheads):.2f} µs over the rows (target ≤ 0.5 µs; on the slow rows the difference of two "
-          f"noisy timings is not a clean measure)")
+    print(
+        f"smallest speed-up: {worst['point']:.0f}× for one point (target ≥ 30×), {worst['batch']:.1f}× for a 10k batch "
+        f"(target ≥ 5×); Python-call overhead: {overheads[0]:.2f} µs on the linear model, median "
+        f"{statistics.median(overheads):.2f} µs over the rows (target ≤ 0.5 µs; on the slow rows the difference of two "
+        f"noisy timings is not a clean measure)"
+    )
     return 0
 
 

@@ -32,7 +32,13 @@ import numpy as np
 
 from dsmotion import INVERTIBILITY_BOUND
 from dsmotion.data import lasa_shapes, load_lasa
-from dsmotion.metrics import convergence_rate, cosine_similarity, seds_error, swept_error_area, velocity_rmse
+from dsmotion.metrics import (
+    convergence_rate,
+    cosine_similarity,
+    seds_error,
+    swept_error_area,
+    velocity_rmse,
+)
 from dsmotion.models import make_learner
 
 
@@ -94,7 +100,9 @@ def run_one(name: str, method: str, args) -> dict:
     fast = learner.with_speed(demos, "learned")
     row["seds_speed"] = seds_error(fast, demos)
     row["sea_speed"] = swept_error_area(fast, demos)
-    row["conv_speed"] = _conv(fast, demos, args) if method == "diffeo_refined" or args.no_refine else float("nan")
+    row["conv_speed"] = (
+        _conv(fast, demos, args) if method == "diffeo_refined" or args.no_refine else float("nan")
+    )
     return row
 
 
@@ -115,18 +123,28 @@ def _pct(x: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--shapes", default="", help="comma-separated LASA shape names (default: all 30)")
+    p.add_argument(
+        "--shapes", default="", help="comma-separated LASA shape names (default: all 30)"
+    )
     p.add_argument("--no-refine", action="store_true", help="only the heuristic")
     p.add_argument("--repeats", type=int, default=3, help="timed heuristic fits per shape (median)")
-    p.add_argument("--n-starts", type=int, default=1000, help="random starts of the convergence test (0: skip)")
-    p.add_argument("--n-steps", type=int, default=500,
-                   help="RK4 steps of the convergence test (4x as many where starts miss at first)")
+    p.add_argument(
+        "--n-starts", type=int, default=1000, help="random starts of the convergence test (0: skip)"
+    )
+    p.add_argument(
+        "--n-steps",
+        type=int,
+        default=500,
+        help="RK4 steps of the convergence test (4x as many where starts miss at first)",
+    )
     args = p.parse_args(argv)
     shapes = [s for s in args.shapes.split(",") if s] or list(lasa_shapes())
     methods = ["diffeo"] if args.no_refine else ["diffeo", "diffeo_refined"]
     rows = []
-    print("| shape | method | fit | K | cos sim | ē | SEA (mm²) | ē, learned speed | SEA, learned speed | "
-          "max ρ‖v‖/B | ‖Φ(0)‖ | min det J | converged | converged, learned speed | note |")
+    print(
+        "| shape | method | fit | K | cos sim | ē | SEA (mm²) | ē, learned speed | SEA, learned speed | "
+        "max ρ‖v‖/B | ‖Φ(0)‖ | min det J | converged | converged, learned speed | note |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for name in shapes:
         for method in methods:
@@ -140,14 +158,18 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     print()
-    print("| method | shapes | mean fit | max fit | mean cos sim | mean cos sim (26 single) | mean ē | mean SEA | "
-          "mean ē, learned speed | mean SEA, learned speed | all converged | max ρ‖v‖/B | min det J |")
+    print(
+        "| method | shapes | mean fit | max fit | mean cos sim | mean cos sim (26 single) | mean ē | mean SEA | "
+        "mean ē, learned speed | mean SEA, learned speed | all converged | max ρ‖v‖/B | min det J |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     single = set(lasa_shapes()[:26])
     for method in methods:
         rs = [r for r in rows if r["method"] == method]
         sg = [r["cos"] for r in rs if r["shape"] in single]
-        convs = [r["conv"] for r in rs] + [r["conv_speed"] for r in rs if r["conv_speed"] == r["conv_speed"]]
+        convs = [r["conv"] for r in rs] + [
+            r["conv_speed"] for r in rs if r["conv_speed"] == r["conv_speed"]
+        ]
         conv_all = all(c == 1.0 for c in convs)
         print(
             f"| {method} | {len(rs)} | {np.mean([r['fit_s'] for r in rs]) * 1e3:.0f} ms | "
@@ -158,15 +180,21 @@ def main(argv: list[str] | None = None) -> int:
             f"{max(r['ratio'] for r in rs):.3f} | {min(r['det'] for r in rs):.2e} |"
         )
     print()
-    print("| method | mean vRMSE | mean ē, own speed (speed=None) | mean vRMSE, own speed | accepted |")
+    print(
+        "| method | mean vRMSE | mean ē, own speed (speed=None) | mean vRMSE, own speed | accepted |"
+    )
     print("|---|---:|---:|---:|---:|")
     for method in methods:
         rs = [r for r in rows if r["method"] == method]
-        print(f"| {method} | {np.mean([r['vrmse'] for r in rs]):.2f} | {np.mean([r['seds_own'] for r in rs]):.3f} | "
-              f"{np.mean([r['vrmse_own'] for r in rs]):.2f} | {sum(r['accepted'] for r in rs)}/{len(rs)} |")
+        print(
+            f"| {method} | {np.mean([r['vrmse'] for r in rs]):.2f} | {np.mean([r['seds_own'] for r in rs]):.3f} | "
+            f"{np.mean([r['vrmse_own'] for r in rs]):.2f} | {sum(r['accepted'] for r in rs)}/{len(rs)} |"
+        )
     if not args.no_refine:
         h = {r["shape"]: r["cos"] for r in rows if r["method"] == "diffeo"}
-        better = sum(1 for r in rows if r["method"] == "diffeo_refined" and r["cos"] > h[r["shape"]])
+        better = sum(
+            1 for r in rows if r["method"] == "diffeo_refined" and r["cos"] > h[r["shape"]]
+        )
         print()
         print(f"The refinement raised the cosine similarity on {better} of {len(h)} shapes.")
     return 0

@@ -49,8 +49,12 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--out", default="franky_experiment")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--models", default=None, metavar="DIR",
-                    help="reuse the models and demonstrations of an earlier --out DIR (no training)")
+    ap.add_argument(
+        "--models",
+        default=None,
+        metavar="DIR",
+        help="reuse the models and demonstrations of an earlier --out DIR (no training)",
+    )
     ap.add_argument("--safety-factor", type=float, default=FrankyConfig.safety_factor)
     ap.add_argument("--dynamics-factor", type=float, default=FrankyConfig.dynamics_factor)
     a = ap.parse_args()
@@ -65,19 +69,33 @@ def main() -> None:
             t0 = time.perf_counter()
             if a.models is not None:
                 src = Path(a.models) / f"p{p}_{m}"
-                models[(m, p)] = (dm.load_model(str(src / "model.json")),
-                                  _starts(src, p, a.n, a.seed, 0.03))
+                models[(m, p)] = (
+                    dm.load_model(str(src / "model.json")),
+                    _starts(src, p, a.n, a.seed, 0.03),
+                )
                 d.mkdir(parents=True, exist_ok=True)
                 continue
             try:
-                run_experiment(m, p, duration=0.2, out_dir=str(d), n_reproductions=1,
-                               seed=a.seed, record=False, figure=False)
-                models[(m, p)] = (dm.load_model(str(d / "model.json")),
-                                  _starts(d, p, a.n, a.seed, 0.03))
+                run_experiment(
+                    m,
+                    p,
+                    duration=0.2,
+                    out_dir=str(d),
+                    n_reproductions=1,
+                    seed=a.seed,
+                    record=False,
+                    figure=False,
+                )
+                models[(m, p)] = (
+                    dm.load_model(str(d / "model.json")),
+                    _starts(d, p, a.n, a.seed, 0.03),
+                )
                 print(f"trained {m} pattern {p} in {time.perf_counter() - t0:.1f} s", flush=True)
-            except Exception as e:  # noqa: BLE001 - a learner that fails is listed, the rest goes on
+            except Exception as e:
                 print(f"{m} pattern {p}: training failed: {type(e).__name__}: {e}", flush=True)
-                rows.append({"method": m, "pattern": p, "run": -1, "error": f"{type(e).__name__}: {e}"})
+                rows.append(
+                    {"method": m, "pattern": p, "run": -1, "error": f"{type(e).__name__}: {e}"}
+                )
     with FrankySim() as sim:
         robot = connect(sim.hostname)
         home = list(robot.state.q)
@@ -86,17 +104,29 @@ def main() -> None:
             for i, x0 in enumerate(starts):
                 robot.recover_from_errors()
                 robot.move(franky.JointMotion(home, relative_dynamics_factor=0.3))
-                robot.move(franky.CartesianMotion(franky.Affine(list(x0), quat),
-                                                  relative_dynamics_factor=0.3))
+                robot.move(
+                    franky.CartesianMotion(
+                        franky.Affine(list(x0), quat), relative_dynamics_factor=0.3
+                    )
+                )
                 rec = out / f"p{p}_{m}" / f"franky_{i}.dsrec"
-                res = run_franky(model, robot, FrankyConfig(duration=a.duration, record=rec,
-                                                             safety_factor=a.safety_factor,
-                                                             dynamics_factor=a.dynamics_factor))
+                res = run_franky(
+                    model,
+                    robot,
+                    FrankyConfig(
+                        duration=a.duration,
+                        record=rec,
+                        safety_factor=a.safety_factor,
+                        dynamics_factor=a.dynamics_factor,
+                    ),
+                )
                 row = {"method": m, "pattern": p, "run": i, "start": x0.tolist(), **res.summary()}
                 rows.append(row)
-                print(f"{m} p{p} run {i}: {res.stop_reason}, final {1e3 * res.final_distance:.1f} mm, "
-                      f"success rate min {res.success_rate_min:.3f}, errors {res.franka_errors!r}",
-                      flush=True)
+                print(
+                    f"{m} p{p} run {i}: {res.stop_reason}, final {1e3 * res.final_distance:.1f} mm, "
+                    f"success rate min {res.success_rate_min:.3f}, errors {res.franka_errors!r}",
+                    flush=True,
+                )
     (out / "franky.json").write_text(json.dumps(rows, indent=1, default=str), encoding="utf-8")
     table = _table(rows)
     (out / "franky_table.md").write_text(table, encoding="utf-8")
@@ -104,9 +134,11 @@ def main() -> None:
 
 
 def _table(rows: list[dict]) -> str:
-    head = ("| pattern | method | reached | final distance [mm] mean / max | success rate min / mean "
-            "| reflex or libfranka errors | peak speed ours / libfranka / measured [m/s] "
-            "| our code per cycle median / p99 [µs] |")
+    head = (
+        "| pattern | method | reached | final distance [mm] mean / max | success rate min / mean "
+        "| reflex or libfranka errors | peak speed ours / libfranka / measured [m/s] "
+        "| our code per cycle median / p99 [µs] |"
+    )
     lines = [head, "|" + "---|" * 8]
     keys = sorted({(r["pattern"], r["method"]) for r in rows})
     for p, m in keys:
@@ -117,7 +149,10 @@ def _table(rows: list[dict]) -> str:
             continue
         fd = np.array([r["final_distance"] for r in rs]) * 1e3
         errs = [r["franka_errors"] for r in rs if r["franka_errors"]]
-        sp = lambda k: max(r["speed"].get(k, float("nan")) for r in rs)  # noqa: E731
+
+        def sp(k, rs=rs):
+            return max(r["speed"].get(k, float("nan")) for r in rs)
+
         lines.append(
             f"| {p} | {m} | {sum(r['reached_goal'] for r in rs)}/{len(rs)} | {fd.mean():.1f} / "
             f"{fd.max():.1f} | {min(r['success_rate_min'] for r in rs):.3f} / "
@@ -130,8 +165,10 @@ def _table(rows: list[dict]) -> str:
     n_ok = sum(r.get("reached_goal", False) for r in rows if r["run"] >= 0)
     n = sum(1 for r in rows if r["run"] >= 0)
     lines.append("")
-    lines.append(f"{n_ok}/{n} reached the goal; runs with a safety stop: "
-                 f"{sum(r.get('safety_stop', False) for r in rows if r['run'] >= 0)}")
+    lines.append(
+        f"{n_ok}/{n} reached the goal; runs with a safety stop: "
+        f"{sum(r.get('safety_stop', False) for r in rows if r['run'] >= 0)}"
+    )
     return "\n".join(lines) + "\n"
 
 

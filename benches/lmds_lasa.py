@@ -27,7 +27,6 @@ import argparse
 import ast
 import math
 import sys
-import time
 import warnings
 
 import numpy as np
@@ -59,13 +58,24 @@ def convergence(model, demos, n_starts: int, n_steps: int = 2000):
     """(rate, {"slow": n, "stalled": n, "trapped": n}) of the random-start test."""
     X0, tol = random_starts(demos, n_starts)
     t_max = 5.0 * float(demos.durations().max())
-    _, reached = rollout_batch(model, X0, dt=t_max / n_steps, n_steps=n_steps, method="rk4", goal=demos.goal, tol=tol)
+    _, reached = rollout_batch(
+        model, X0, dt=t_max / n_steps, n_steps=n_steps, method="rk4", goal=demos.goal, tol=tol
+    )
     why = {"slow": 0, "stalled": 0, "trapped": 0}
     bad = np.flatnonzero(~reached)
     if bad.size:
-        P, r2 = rollout_batch(model, X0[bad], dt=t_max / n_steps, n_steps=10 * n_steps, method="rk4",
-                              goal=demos.goal, tol=tol)
-        vref = float(np.median(np.linalg.norm(np.concatenate([tr.velocities for tr in demos]), axis=1)))
+        P, r2 = rollout_batch(
+            model,
+            X0[bad],
+            dt=t_max / n_steps,
+            n_steps=10 * n_steps,
+            method="rk4",
+            goal=demos.goal,
+            tol=tol,
+        )
+        vref = float(
+            np.median(np.linalg.norm(np.concatenate([tr.velocities for tr in demos]), axis=1))
+        )
         for k in range(bad.size):
             if r2[k]:
                 why["slow"] += 1
@@ -89,17 +99,32 @@ def parse_options(items):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--shapes", default="all", help="comma-separated LASA shape names, or 'all' (30)")
+    ap.add_argument(
+        "--shapes", default="all", help="comma-separated LASA shape names, or 'all' (30)"
+    )
     ap.add_argument("--base", default="seds", help="base method name (make_learner)")
-    ap.add_argument("--selection", default=None, help="sparse | average | all (default: the learner's)")
+    ap.add_argument(
+        "--selection", default=None, help="sparse | average | all (default: the learner's)"
+    )
     ap.add_argument("--n-starts", type=int, default=1000)
-    ap.add_argument("--speed", action="store_true", help="learn_speed=True (also learn the speed factor κ)")
-    ap.add_argument("--no-base-convergence", action="store_true",
-                    help="skip the random-start test of the base (slow bases such as diffeo)")
+    ap.add_argument(
+        "--speed", action="store_true", help="learn_speed=True (also learn the speed factor κ)"
+    )
+    ap.add_argument(
+        "--no-base-convergence",
+        action="store_true",
+        help="skip the random-start test of the base (slow bases such as diffeo)",
+    )
     ap.add_argument("--option", action="append", help="extra LMDS option key=value (repeatable)")
-    ap.add_argument("--base-option", action="append", help="option of the base learner key=value (repeatable)")
+    ap.add_argument(
+        "--base-option", action="append", help="option of the base learner key=value (repeatable)"
+    )
     args = ap.parse_args(argv)
-    shapes = list(lasa_shapes()) if args.shapes == "all" else [s.strip() for s in args.shapes.split(",") if s.strip()]
+    shapes = (
+        list(lasa_shapes())
+        if args.shapes == "all"
+        else [s.strip() for s in args.shapes.split(",") if s.strip()]
+    )
     opts = parse_options(args.option)
     base_opts = parse_options(args.base_option)
     if args.selection:
@@ -107,10 +132,14 @@ def main(argv=None) -> int:
     if args.speed:
         opts["learn_speed"] = True
 
-    print(f"LMDS over `{args.base}` (options {base_opts or 'default'}), LASA \"all\" protocol, options {opts or 'default'}; "
-          f"{args.n_starts} random starts per shape\n")
-    print("| shape | cos base | cos LMDS | CE base | CE LMDS | conv base | conv LMDS | not converged (slow/stalled/trapped) "
-          "| N | ℓ / diag | LMDS fit (s) | base fit (s) | base refits | eval (µs) |")
+    print(
+        f'LMDS over `{args.base}` (options {base_opts or "default"}), LASA "all" protocol, options {opts or "default"}; '
+        f"{args.n_starts} random starts per shape\n"
+    )
+    print(
+        "| shape | cos base | cos LMDS | CE base | CE LMDS | conv base | conv LMDS | not converged (slow/stalled/trapped) "
+        "| N | ℓ / diag | LMDS fit (s) | base fit (s) | base refits | eval (µs) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for name in shapes:
@@ -124,48 +153,99 @@ def main(argv=None) -> int:
         r = learner.result_
         t_base = r.base_fit_time_s
         repairs = int(r.convergence_check.get("rounds", 0))
-        cos_b, cos_l = metrics.cosine_similarity(base, demos), metrics.cosine_similarity(model, demos)
+        cos_b, cos_l = (
+            metrics.cosine_similarity(base, demos),
+            metrics.cosine_similarity(model, demos),
+        )
         ce_b, ce_l = metrics.cumulative_error(base, demos), metrics.cumulative_error(model, demos)
         if args.n_starts > 0:
-            conv_b = math.nan if args.no_base_convergence else convergence(base, demos, args.n_starts)[0]
+            conv_b = (
+                math.nan if args.no_base_convergence else convergence(base, demos, args.n_starts)[0]
+            )
             conv_l, why = convergence(model, demos, args.n_starts)
         else:
             conv_b = conv_l = math.nan
             why = {"slow": 0, "stalled": 0, "trapped": 0}
         X, _ = demos.stacked()
-        timed = model if hasattr(model, "_time_velocity_ns") else learner.lmds_model_  # inside the limit
+        timed = (
+            model if hasattr(model, "_time_velocity_ns") else learner.lmds_model_
+        )  # inside the limit
         eval_us = timed._time_velocity_ns(X[:: max(1, X.shape[0] // 500)], calls=20000) * 1e-3
         ell = np.asarray(r.hyperparameters["length_scales"]) / demos.bounding_box_diagonal()
         n_bad = sum(why.values())
         why_s = "—" if n_bad == 0 else f"{n_bad} ({why['slow']}/{why['stalled']}/{why['trapped']})"
-        rows.append(dict(shape=name, cos_b=cos_b, cos_l=cos_l, ce_b=ce_b, ce_l=ce_l, conv_b=conv_b, conv_l=conv_l,
-                         why=why, n=r.n_points, fit=r.fit_time_s, base_fit=t_base, check=r.convergence_check.get("time_s", 0.0), eval_us=eval_us, repairs=repairs))
+        rows.append(
+            dict(
+                shape=name,
+                cos_b=cos_b,
+                cos_l=cos_l,
+                ce_b=ce_b,
+                ce_l=ce_l,
+                conv_b=conv_b,
+                conv_l=conv_l,
+                why=why,
+                n=r.n_points,
+                fit=r.fit_time_s,
+                base_fit=t_base,
+                check=r.convergence_check.get("time_s", 0.0),
+                eval_us=eval_us,
+                repairs=repairs,
+            )
+        )
         conv_b_s = "n/a" if math.isnan(conv_b) else f"{conv_b:.3f}"
-        print(f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b_s} | {conv_l:.3f} | {why_s} "
-              f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {repairs} | {eval_us:.2f} |",
-              flush=True)
+        print(
+            f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b_s} | {conv_l:.3f} | {why_s} "
+            f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {repairs} | {eval_us:.2f} |",
+            flush=True,
+        )
     n = len(rows)
-    a = {k: np.array([row[k] for row in rows]) for k in ("cos_b", "cos_l", "ce_b", "ce_l", "conv_b", "conv_l", "fit",
-                                                           "base_fit", "eval_us")}
+    a = {
+        k: np.array([row[k] for row in rows])
+        for k in (
+            "cos_b",
+            "cos_l",
+            "ce_b",
+            "ce_l",
+            "conv_b",
+            "conv_l",
+            "fit",
+            "base_fit",
+            "eval_us",
+        )
+    }
     print()
-    print(f"- shapes: {n}; mean cosine similarity base {a['cos_b'].mean():.4f} → LMDS {a['cos_l'].mean():.4f}; "
-          f"LMDS raises it on {int(np.sum(a['cos_l'] > a['cos_b']))}/{n} shapes")
-    print(f"- cumulative error lowered on {int(np.sum(a['ce_l'] < a['ce_b']))}/{n} shapes; "
-          f"median ratio LMDS/base {np.median(a['ce_l'] / a['ce_b']):.3f}")
+    print(
+        f"- shapes: {n}; mean cosine similarity base {a['cos_b'].mean():.4f} → LMDS {a['cos_l'].mean():.4f}; "
+        f"LMDS raises it on {int(np.sum(a['cos_l'] > a['cos_b']))}/{n} shapes"
+    )
+    print(
+        f"- cumulative error lowered on {int(np.sum(a['ce_l'] < a['ce_b']))}/{n} shapes; "
+        f"median ratio LMDS/base {np.median(a['ce_l'] / a['ce_b']):.3f}"
+    )
     if args.n_starts > 0:
         tot = {k: sum(row["why"][k] for row in rows) for k in ("slow", "stalled", "trapped")}
         base_s = "n/a (not run)" if np.all(np.isnan(a["conv_b"])) else f"{np.mean(a['conv_b']):.4f}"
-        print(f"- convergence: mean base {base_s}, LMDS {a['conv_l'].mean():.4f}; "
-              f"min LMDS {a['conv_l'].min():.3f}; LMDS shapes ≥ 0.999: {int(np.sum(a['conv_l'] >= 0.999))}/{n}; "
-              f"not converged in all: {sum(tot.values())} of {n * args.n_starts} "
-              f"(slow {tot['slow']}, stalled {tot['stalled']}, trapped {tot['trapped']})")
-    print(f"- base refitted by LMDS's convergence check on {sum(row['repairs'] > 0 for row in rows)}/{n} shapes "
-          f"({sum(row['repairs'] for row in rows)} rounds)")
+        print(
+            f"- convergence: mean base {base_s}, LMDS {a['conv_l'].mean():.4f}; "
+            f"min LMDS {a['conv_l'].min():.3f}; LMDS shapes ≥ 0.999: {int(np.sum(a['conv_l'] >= 0.999))}/{n}; "
+            f"not converged in all: {sum(tot.values())} of {n * args.n_starts} "
+            f"(slow {tot['slow']}, stalled {tot['stalled']}, trapped {tot['trapped']})"
+        )
+    print(
+        f"- base refitted by LMDS's convergence check on {sum(row['repairs'] > 0 for row in rows)}/{n} shapes "
+        f"({sum(row['repairs'] for row in rows)} rounds)"
+    )
     chk = np.array([row["check"] for row in rows])
-    print(f"- LMDS's convergence check (integration and refits): mean {chk.mean():.2f} s, max {chk.max():.2f} s")
-    print(f"- LMDS training: mean {a['fit'].mean():.2f} s, max {a['fit'].max():.2f} s (base training: mean "
-          f"{a['base_fit'].mean():.2f} s, max {a['base_fit'].max():.2f} s)")
-    print(f"- LMDS evaluation in the core: mean {a['eval_us'].mean():.2f} µs, max {a['eval_us'].max():.2f} µs per point")
+    print(
+        f"- LMDS's convergence check (integration and refits): mean {chk.mean():.2f} s, max {chk.max():.2f} s"
+    )
+    print(
+        f"- LMDS training: mean {a['fit'].mean():.2f} s, max {a['fit'].max():.2f} s (base training: mean "
+        f"{a['base_fit'].mean():.2f} s, max {a['base_fit'].max():.2f} s)"
+    )
+    print(
+        f"- LMDS evaluation in the core: mean {a['eval_us'].mean():.2f} µs, max {a['eval_us'].max():.2f} µs per point"
+    )
     return 0
 
 

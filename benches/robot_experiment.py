@@ -22,10 +22,10 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering, before mujoco is imported
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from dsmotion.models import available_methods  # noqa: E402
-from dsmotion.robot.experiment import run_all  # noqa: E402
+from dsmotion.models import available_methods
+from dsmotion.robot.experiment import run_all
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -42,7 +42,7 @@ def film_strip(frames, path, cols=6):
     sheet = np.ones((rows * h, cols * w, imgs[0].shape[2]), dtype=imgs[0].dtype)
     for i, im in enumerate(imgs):
         r, c = divmod(i, cols)
-        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = im
+        sheet[r * h : (r + 1) * h, c * w : (c + 1) * w] = im
     imsave(path, sheet)
     return path
 
@@ -55,23 +55,39 @@ def main(argv=None):
     ap.add_argument("--realtime", action="store_true", help="reproduce on the 1 kHz wall clock")
     ap.add_argument("--out", default="robot_experiment_out")
     ap.add_argument("--figures", default=str(ROOT / "docs" / "figures" / "robot"))
-    ap.add_argument("--render", action="store_true", help="render the first method's first reproduction offscreen")
+    ap.add_argument(
+        "--render",
+        action="store_true",
+        help="render the first method's first reproduction offscreen",
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
 
     avail = set(available_methods())
     methods = [m for m in args.methods if m in avail]
     missing = [m for m in args.methods if m not in avail]
-    print(f"# Robot experiment on the simulated Panda\n")
-    print(f"methods run: {', '.join(methods) or 'none'}" + (f"; not available: {', '.join(missing)}" if missing else ""))
-    print(f"patterns: {args.patterns}; reproduction duration ≤ {args.duration:g} s; "
-          f"{'real-time' if args.realtime else 'simulated'} clock\n")
+    print("# Robot experiment on the simulated Panda\n")
+    print(
+        f"methods run: {', '.join(methods) or 'none'}"
+        + (f"; not available: {', '.join(missing)}" if missing else "")
+    )
+    print(
+        f"patterns: {args.patterns}; reproduction duration ≤ {args.duration:g} s; "
+        f"{'real-time' if args.realtime else 'simulated'} clock\n"
+    )
     if not methods:
         print("no learner available: nothing to do")
         return 1
     t0 = time.perf_counter()
-    res = run_all(methods, args.patterns, args.out, duration=args.duration, realtime=args.realtime,
-                  figures_dir=args.figures, seed=args.seed)
+    res = run_all(
+        methods,
+        args.patterns,
+        args.out,
+        duration=args.duration,
+        realtime=args.realtime,
+        figures_dir=args.figures,
+        seed=args.seed,
+    )
     print(res["tables"])
     if res["failed"]:
         print("**Failed:**\n")
@@ -79,8 +95,10 @@ def main(argv=None):
             print(f"- {k}: {v}")
         print()
     for s in res["summaries"]:
-        print(f"- {s['method']} pattern {s['pattern']}: training {s['training_time_s']:.2f} s, "
-              f"model {s['model_kind']}, {s['n_points']} training points at {s['sample_rate_hz']:.0f} Hz")
+        print(
+            f"- {s['method']} pattern {s['pattern']}: training {s['training_time_s']:.2f} s, "
+            f"model {s['model_kind']}, {s['n_points']} training points at {s['sample_rate_hz']:.0f} Hz"
+        )
     if args.render and res["summaries"]:
         from dsmotion.robot.experiment import render_run
         from dsmotion.robot.loop import load_recording
@@ -89,10 +107,18 @@ def main(argv=None):
         s = res["summaries"][0]
         rec_path = s["runs"][0].get("record")
         if rec_path:
-            frames, msg = render_run(build_panda(), load_recording(rec_path), Path(args.out) / "frames", every=250, max_frames=12)
+            frames, msg = render_run(
+                build_panda(),
+                load_recording(rec_path),
+                Path(args.out) / "frames",
+                every=250,
+                max_frames=12,
+            )
             print(f"\nrendering: {msg}")
             if frames:
-                p = film_strip(frames, Path(args.figures) / f"render_{s['method']}_pattern{s['pattern']}.png")
+                p = film_strip(
+                    frames, Path(args.figures) / f"render_{s['method']}_pattern{s['pattern']}.png"
+                )
                 print(f"film strip: {p}")
     print(f"\ntotal wall time {time.perf_counter() - t0:.1f} s")
     return 0

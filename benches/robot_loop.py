@@ -55,9 +55,9 @@ def seds_parameters(goal, k=6, seed=0):
 def ds_call_time(model, x, n=20000):
     out = np.zeros(3)
     if hasattr(model, "velocity_into"):
-        f = lambda: model.velocity_into(x, out)  # noqa: E731
+        f = lambda: model.velocity_into(x, out)
     else:
-        f = lambda: model.velocity(x)  # noqa: E731
+        f = lambda: model.velocity(x)
     for _ in range(1000):
         f()
     best = []
@@ -78,9 +78,11 @@ def loop_timing(panda, model, duration, realtime=False, rt_priority=None, cpu=No
 
 def row(name, res, ds_us):
     t = res.timing
-    return (f"| {name} | {t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} | "
-            f"{t['controller_median_us']:.1f} | {t['smoothing_median_us']:.1f} | {t['physics_median_us']:.1f} | "
-            f"{t['total_median_us']:.1f} | {ds_us:.2f} |")
+    return (
+        f"| {name} | {t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} | "
+        f"{t['controller_median_us']:.1f} | {t['smoothing_median_us']:.1f} | {t['physics_median_us']:.1f} | "
+        f"{t['total_median_us']:.1f} | {ds_us:.2f} |"
+    )
 
 
 def main(argv=None):
@@ -88,7 +90,12 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="2 s runs instead of 10 s")
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--no-realtime", action="store_true")
-    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the real-time run (0: none, the default)")
+    ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of the real-time run (0: none, the default)",
+    )
     ap.add_argument("--cpu", type=int, default=None, help="pin the real-time run to this CPU")
     args = ap.parse_args(argv)
     duration = args.duration or (2.0 if args.quick else 10.0)
@@ -104,14 +111,24 @@ def main(argv=None):
     ref_lin = ref.LinearDS(-2.0 * np.eye(3), goal)
     xq = x0.copy()
 
-    print(f"# robot loop benchmark ({platform.processor() or platform.machine()}, Python {sys.version.split()[0]}, "
-          f"{duration:g} s simulated runs)\n")
-    print("Per-tick times in µs. compute = controller + smoothing; total adds the physics (mj_step).\n")
-    print("| model | compute median | compute p99 | compute max | controller median | smoothing median | physics median | total median | DS call |")
+    print(
+        f"# robot loop benchmark ({platform.processor() or platform.machine()}, Python {sys.version.split()[0]}, "
+        f"{duration:g} s simulated runs)\n"
+    )
+    print(
+        "Per-tick times in µs. compute = controller + smoothing; total adds the physics (mj_step).\n"
+    )
+    print(
+        "| model | compute median | compute p99 | compute max | controller median | smoothing median | physics median | total median | DS call |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     results = {}
-    for name, model in (("SEDS K=6, Rust core", core_seds), ("SEDS K=6, NumPy reference", ref_seds),
-                        ("linear, Rust core", core_lin), ("linear, NumPy reference", ref_lin)):
+    for name, model in (
+        ("SEDS K=6, Rust core", core_seds),
+        ("SEDS K=6, NumPy reference", ref_seds),
+        ("linear, Rust core", core_lin),
+        ("linear, NumPy reference", ref_lin),
+    ):
         res = loop_timing(panda, model, duration)
         results[name] = res
         print(row(name, res, ds_call_time(model, xq)), flush=True)
@@ -120,20 +137,35 @@ def main(argv=None):
     a = results["SEDS K=6, Rust core"].recording.q
     b = results["SEDS K=6, NumPy reference"].recording.q
     n = min(len(a), len(b))
-    print(f"Max joint-trajectory difference core vs reference: {np.max(np.abs(a[:n] - b[:n])):.2e} rad\n")
+    print(
+        f"Max joint-trajectory difference core vs reference: {np.max(np.abs(a[:n] - b[:n])):.2e} rad\n"
+    )
 
     if not args.no_realtime:
-        res = loop_timing(panda, core_seds, duration, realtime=True, rt_priority=args.rt_priority or None, cpu=args.cpu)
+        res = loop_timing(
+            panda,
+            core_seds,
+            duration,
+            realtime=True,
+            rt_priority=args.rt_priority or None,
+            cpu=args.cpu,
+        )
         t = res.timing
         sched = [e["detail"] for e in res.events if e["event"] == "scheduler"]
         print(f"## real time, 1 kHz wall clock, SEDS K=6 on the Rust core, {duration:g} s\n")
-        print("| ticks | deadline misses | miss fraction | late commands | lateness median | lateness p99 | lateness max | compute median | compute p99 | compute max |")
+        print(
+            "| ticks | deadline misses | miss fraction | late commands | lateness median | lateness p99 | lateness max | compute median | compute p99 | compute max |"
+        )
         print("|---|---|---|---|---|---|---|---|---|---|")
-        print(f"| {t['n_ticks']} | {t['deadline_misses']} | {100 * t['deadline_miss_fraction']:.3f} % | {t['late_commands']} | "
-              f"{t['lateness_median_us']:.1f} | {t['lateness_p99_us']:.1f} | {t['lateness_max_us']:.0f} | "
-              f"{t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} |")
-        print(f"\nwall time {res.wall_time:.3f} s for {res.sim_time:.3f} s simulated; stop: {res.stop_reason}; "
-              f"scheduler: {'; '.join(sched) or 'default (SCHED_OTHER)'}")
+        print(
+            f"| {t['n_ticks']} | {t['deadline_misses']} | {100 * t['deadline_miss_fraction']:.3f} % | {t['late_commands']} | "
+            f"{t['lateness_median_us']:.1f} | {t['lateness_p99_us']:.1f} | {t['lateness_max_us']:.0f} | "
+            f"{t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} |"
+        )
+        print(
+            f"\nwall time {res.wall_time:.3f} s for {res.sim_time:.3f} s simulated; stop: {res.stop_reason}; "
+            f"scheduler: {'; '.join(sched) or 'default (SCHED_OTHER)'}"
+        )
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ import time
 import warnings
 
 import numpy as np
+
 from dsmotion.data import Demonstrations, load_lasa, single_pattern_shapes
 from dsmotion.metrics import dtw_distance, evaluate
 from dsmotion.models import make_learner

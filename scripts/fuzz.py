@@ -26,18 +26,18 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("RAYON_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import multiprocessing as mp  # noqa: E402
-import queue  # noqa: E402
-import resource  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+import argparse
+import json
+import multiprocessing as mp
+import queue
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
 
-from dsmotion import _fuzz  # noqa: E402
+from dsmotion import _fuzz
 
 _COLUMNS = ("cases", "rejected", "accepted") + _fuzz.FINDINGS
 
@@ -55,13 +55,23 @@ def _parse_weights(text: str) -> tuple[float, float, float]:
 
 
 # ------------------------------------------------------------------------------------- worker
-def _worker(wid: int, fuzzer: _fuzz.Fuzzer, tasks: Any, results: Any, current: Any,
-            started: Any, chunk_lo: Any, chunk_hi: Any, memory_mb: int) -> None:
+def _worker(
+    wid: int,
+    fuzzer: _fuzz.Fuzzer,
+    tasks: Any,
+    results: Any,
+    current: Any,
+    started: Any,
+    chunk_lo: Any,
+    chunk_hi: Any,
+    memory_mb: int,
+) -> None:
     if memory_mb > 0:
         limit = memory_mb * 2**20
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    fuzzer._dir = tempfile.mkdtemp(prefix=f"dsmotion-fuzz-w{wid}-",
-                                   dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
+    fuzzer._dir = tempfile.mkdtemp(
+        prefix=f"dsmotion-fuzz-w{wid}-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None
+    )
     try:
         while True:
             task = tasks.get()
@@ -82,8 +92,9 @@ def _worker(wid: int, fuzzer: _fuzz.Fuzzer, tasks: Any, results: Any, current: A
                 if out.seconds > slowest[0]:
                     slowest = (out.seconds, i)
                 if out.category == "unstable" or out.is_finding:
-                    findings.append((i, case.target, case.kind, out.category, out.detail,
-                                     case.mutations))
+                    findings.append(
+                        (i, case.target, case.kind, out.category, out.detail, case.mutations)
+                    )
             current[wid] = -1
             results.put((wid, lo, hi, counts, findings, slowest))
     finally:
@@ -115,8 +126,17 @@ class Runner:
     def _spawn(self, wid: int) -> None:
         p = self.ctx.Process(
             target=_worker,
-            args=(wid, self.fuzzer, self.tasks, self.results, self.current, self.started,
-                  self.chunk_lo, self.chunk_hi, self.args.memory_mb),
+            args=(
+                wid,
+                self.fuzzer,
+                self.tasks,
+                self.results,
+                self.current,
+                self.started,
+                self.chunk_lo,
+                self.chunk_hi,
+                self.args.memory_mb,
+            ),
             daemon=True,
         )
         self.current[wid] = -1
@@ -150,9 +170,11 @@ class Runner:
             else:  # died outside a case: at start-up (an import failing) or between tasks
                 self.idle_deaths += 1
                 if self.idle_deaths > 3:
-                    raise SystemExit(f"dsmotion fuzz: worker {wid} died outside a case "
-                                     f"{self.idle_deaths} times (exit code {code}); "
-                                     "is the package importable?")
+                    raise SystemExit(
+                        f"dsmotion fuzz: worker {wid} died outside a case "
+                        f"{self.idle_deaths} times (exit code {code}); "
+                        "is the package importable?"
+                    )
                 self._spawn(wid)
 
     def _lost(self, wid: int, cur: int, category: str, detail: str) -> None:
@@ -189,8 +211,11 @@ class Runner:
                 last = time.perf_counter()
                 rate = done / (last - t0)
                 nf = sum(1 for f in self.findings if f[3] in _fuzz.FINDINGS)
-                print(f"  {done}/{a.cases} cases, {rate:.0f}/s, {nf} findings", file=sys.stderr,
-                      flush=True)
+                print(
+                    f"  {done}/{a.cases} cases, {rate:.0f}/s, {nf} findings",
+                    file=sys.stderr,
+                    flush=True,
+                )
         for _ in self.procs:
             self.tasks.put(None)
         for p in self.procs:
@@ -223,8 +248,9 @@ def print_table(rows: list[tuple[str, dict[str, int]]]) -> str:
 
 def _replay_command(fuzzer: _fuzz.Fuzzer, index: int) -> str:
     w = ",".join(f"{t}={x:g}" for t, x in zip(_fuzz.TARGETS, fuzzer.weights))
-    return (f"python scripts/fuzz.py --replay {fuzzer.seed}:{index} --weights {w}"
-            + (" --no-fitted" if not getattr(fuzzer, "fitted", True) else ""))
+    return f"python scripts/fuzz.py --replay {fuzzer.seed}:{index} --weights {w}" + (
+        " --no-fitted" if not getattr(fuzzer, "fitted", True) else ""
+    )
 
 
 def save_case(fuzzer: _fuzz.Fuzzer, folder: Path, index: int, category: str, detail: str) -> Path:
@@ -249,15 +275,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     ap.add_argument("--timeout", type=float, default=5.0, help="per-case hang limit, s (default 5)")
     ap.add_argument("--chunk", type=int, default=2000, help="cases per worker task")
-    ap.add_argument("--memory-mb", type=int, default=6144,
-                    help="address-space limit of a worker, MiB (0: none; default 6144)")
-    ap.add_argument("--weights", default="model=0.9,csv=0.05,npz=0.05",
-                    help="share of each target (default model=0.9,csv=0.05,npz=0.05)")
+    ap.add_argument(
+        "--memory-mb",
+        type=int,
+        default=6144,
+        help="address-space limit of a worker, MiB (0: none; default 6144)",
+    )
+    ap.add_argument(
+        "--weights",
+        default="model=0.9,csv=0.05,npz=0.05",
+        help="share of each target (default model=0.9,csv=0.05,npz=0.05)",
+    )
     ap.add_argument("--no-fitted", action="store_true", help="hand-made seed models only")
     ap.add_argument("--save", type=Path, default=None, help="folder for failing inputs")
     ap.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
-    ap.add_argument("--replay", default=None, metavar="SEED:INDEX",
-                    help="rebuild one case, print it and its outcome")
+    ap.add_argument(
+        "--replay",
+        default=None,
+        metavar="SEED:INDEX",
+        help="rebuild one case, print it and its outcome",
+    )
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     a = ap.parse_args(argv)
     if a.replay:
@@ -277,16 +314,21 @@ def main(argv: list[str] | None = None) -> int:
         fuzzer.close()
         return 1 if out.is_finding else 0
     a.progress = not a.quiet
-    print(f"dsmotion fuzz: seed {a.seed}, cases {a.start}..{a.start + a.cases - 1}, "
-          f"{a.workers} worker(s), timeout {a.timeout:g} s, seeds built in {seed_secs:.1f} s "
-          f"({len(fuzzer.models)} model files of types {', '.join(fuzzer.model_types)}; "
-          f"{len(fuzzer.csv_seeds)} CSV, {len(fuzzer.npz_seeds)} NPZ)", flush=True)
+    print(
+        f"dsmotion fuzz: seed {a.seed}, cases {a.start}..{a.start + a.cases - 1}, "
+        f"{a.workers} worker(s), timeout {a.timeout:g} s, seeds built in {seed_secs:.1f} s "
+        f"({len(fuzzer.models)} model files of types {', '.join(fuzzer.model_types)}; "
+        f"{len(fuzzer.csv_seeds)} CSV, {len(fuzzer.npz_seeds)} NPZ)",
+        flush=True,
+    )
     runner = Runner(a, fuzzer)
     secs = runner.run()
     rows = summary_rows(runner.counts)
     total = dict(rows)["all"] if rows else {c: 0 for c in _COLUMNS}
-    print(f"\n{total['cases']} cases in {secs:.0f} s ({total['cases'] / max(secs, 1e-9):.0f}/s); "
-          f"slowest case {runner.slowest[0]:.3f} s (index {runner.slowest[1]})\n")
+    print(
+        f"\n{total['cases']} cases in {secs:.0f} s ({total['cases'] / max(secs, 1e-9):.0f}/s); "
+        f"slowest case {runner.slowest[0]:.3f} s (index {runner.slowest[1]})\n"
+    )
     print(print_table(rows))
     found = [f for f in runner.findings if f[3] in _fuzz.FINDINGS]
     if found:
@@ -300,13 +342,31 @@ def main(argv: list[str] | None = None) -> int:
         if found:
             print(f"saved {min(len(found), 1000)} failing inputs to {a.save}")
     if a.json:
-        a.json.write_text(json.dumps({
-            "seed": a.seed, "start": a.start, "cases": total["cases"], "seconds": secs,
-            "workers": a.workers, "timeout": a.timeout,
-            "rows": {k: v for k, v in rows},
-            "findings": [{"index": f[0], "target": f[1], "kind": f[2], "category": f[3],
-                          "detail": f[4], "mutations": f[5]} for f in found[:1000]],
-        }, indent=1))
+        a.json.write_text(
+            json.dumps(
+                {
+                    "seed": a.seed,
+                    "start": a.start,
+                    "cases": total["cases"],
+                    "seconds": secs,
+                    "workers": a.workers,
+                    "timeout": a.timeout,
+                    "rows": {k: v for k, v in rows},
+                    "findings": [
+                        {
+                            "index": f[0],
+                            "target": f[1],
+                            "kind": f[2],
+                            "category": f[3],
+                            "detail": f[4],
+                            "mutations": f[5],
+                        }
+                        for f in found[:1000]
+                    ],
+                },
+                indent=1,
+            )
+        )
     fuzzer.close()
     return 1 if found else 0
 

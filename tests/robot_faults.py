@@ -7,18 +7,19 @@ limiter that raises.
 
 from __future__ import annotations
 
-import dsmotion
 import numpy as np
+
+import dsmotion
 
 
 class RaiseAt:
     """A Python vector field that raises after ``n`` calls (t = n ms)."""
 
-    def __init__(self, goal, n, exc=RuntimeError("model failed")):
+    def __init__(self, goal, n, exc=None):
         self.goal = np.asarray(goal, float)
         self.dim = 3
         self.n = n
-        self.exc = exc
+        self.exc = RuntimeError("model failed") if exc is None else exc
         self.calls = 0
 
     def velocity(self, x):

@@ -8,9 +8,10 @@ import math
 import time
 import warnings
 
-import dsmotion
 import numpy as np
 import pytest
+
+import dsmotion
 from dsmotion import FitWarning, LinearDS, SpeedLimitedDS
 from dsmotion.data import Demonstrations
 from dsmotion.errors import InvalidInputError
@@ -25,8 +26,15 @@ from dsmotion.models.acceptance import (
 )
 
 
-def reach_demos(scale: float = 1.0, hz: float = 100.0, n: int = 3, d: int = 2, rest: float = 0.5,
-                noise: float = 0.0, seed: int = 0) -> Demonstrations:
+def reach_demos(
+    scale: float = 1.0,
+    hz: float = 100.0,
+    n: int = 3,
+    d: int = 2,
+    rest: float = 0.5,
+    noise: float = 0.0,
+    seed: int = 0,
+) -> Demonstrations:
     """Minimum-jerk reaches of 1.5 s to the origin that rest ``rest`` s before and after moving."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, 1.5 + 2 * rest + 1e-9, 1.0 / hz)
@@ -88,7 +96,9 @@ def test_too_slow_is_flagged(demos):
     start_dist = np.linalg.norm(demos.starts(), axis=1)
     horizon = 2 * np.asarray(rep.demo_durations)
     # the exact solution e^{-0.3 t}, to the RK4 step's accuracy
-    assert np.asarray(rep.final_distances) == pytest.approx(start_dist * np.exp(-0.3 * horizon), rel=1e-3)
+    assert np.asarray(rep.final_distances) == pytest.approx(
+        start_dist * np.exp(-0.3 * horizon), rel=1e-3
+    )
     assert any("from the start of 'demo_0'" in f and "still" in f for f in rep.failures)
     assert rep.peak_speed_ratio < SPEED_FACTOR
 
@@ -110,7 +120,9 @@ def test_too_fast_is_flagged_and_the_speed_limit_fixes_it(demos):
     # the largest speed of −20 x in the 2x box is at a corner of the box
     lo, hi = demos.bounding_box()
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    corners = np.array([[c[0] + sx * 2 * h[0], c[1] + sy * 2 * h[1]] for sx in (-1, 1) for sy in (-1, 1)])
+    corners = np.array(
+        [[c[0] + sx * 2 * h[0], c[1] + sy * 2 * h[1]] for sx in (-1, 1) for sy in (-1, 1)]
+    )
     vmax = 20.0 * np.linalg.norm(corners, axis=1).max()
     assert rep.peak_speed_ratio <= vmax / peak_speed(demos) * (1 + 1e-12)
     assert rep.peak_speed_ratio > 0.9 * vmax / peak_speed(demos)
@@ -140,9 +152,12 @@ def test_finish_fit_warns_with_the_numbers_and_records_the_report(demos):
         result_ = Result()
 
     learner = Learner()
-    with pytest.warns(FitWarning, match=r"Learner: the fitted model failed the acceptance check: from the start "
-                      r"of 'demo_0' the model is still 0\.\d+ from the goal after 2\.\d+ s = 2x the "
-                      r"demonstration's 1\.\d+ s \(tolerance 0\.005, 1 % of the extent 0\.5\)"):
+    with pytest.warns(
+        FitWarning,
+        match=r"Learner: the fitted model failed the acceptance check: from the start "
+        r"of 'demo_0' the model is still 0\.\d+ from the goal after 2\.\d+ s = 2x the "
+        r"demonstration's 1\.\d+ s \(tolerance 0\.005, 1 % of the extent 0\.5\)",
+    ):
         rep = finish_fit(learner, LinearDS(-0.3 * np.eye(2), np.zeros(2)), demos)
     assert learner.result_.accepted is False and learner.result_.acceptance is rep
     with warnings.catch_warnings():
@@ -228,8 +243,13 @@ def test_a_steep_approach_to_the_goal_is_integrated_stably(demos):
     model failed every criterion); the check shortens the step where one step would cover more
     than a quarter of the remaining distance."""
     v = peak_speed(demos)
-    model = dsmotion.SpeedModulatedDS(LinearDS(-np.eye(2), np.zeros(2)), v, goal=np.zeros(2), floor=0.5 * v,
-                                      brake_radius=0.002 * data_scale(demos))
+    model = dsmotion.SpeedModulatedDS(
+        LinearDS(-np.eye(2), np.zeros(2)),
+        v,
+        goal=np.zeros(2),
+        floor=0.5 * v,
+        brake_radius=0.002 * data_scale(demos),
+    )
     rep = check_acceptance(model, demos)
     assert rep.accepted, rep.failures
     dist = np.linalg.norm(demos.starts(), axis=1) - rep.goal_tolerance

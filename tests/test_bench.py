@@ -50,7 +50,7 @@ class WarningLearner:
 
         from dsmotion.models.linear import LinearBaseline
 
-        warnings.warn("only a few points", UserWarning)
+        warnings.warn("only a few points", UserWarning, stacklevel=2)
         return LinearBaseline().fit(demonstrations)
 
 
@@ -65,7 +65,9 @@ class CrashingLearner:
 def bench_dir(tmp_path_factory):
     """One end-to-end run with a process pool: 2 shapes x linear x both protocols."""
     out = tmp_path_factory.mktemp("lasa")
-    obj = run_lasa_benchmark(["linear"], SHAPES, out, workers=2, n_starts=STARTS, progress=False, query_calls=200)
+    obj = run_lasa_benchmark(
+        ["linear"], SHAPES, out, workers=2, n_starts=STARTS, progress=False, query_calls=200
+    )
     return out, obj
 
 
@@ -100,12 +102,19 @@ def test_metrics_match_direct_evaluation(bench_dir):
     for protocol, test_idx in (("all", list(range(7))), ("split", [4, 5, 6])):
         e = obj["results"]["Sine"]["linear"][protocol]
         model, meta = dm.load_model_with_metadata(str(out / e["model"]))
-        assert meta["method"] == "linear" and meta["protocol"] == protocol and meta["data"] == "lasa:Sine"
+        assert (
+            meta["method"] == "linear"
+            and meta["protocol"] == protocol
+            and meta["data"] == "lasa:Sine"
+        )
         ref = evaluate(model, demos[test_idx], n_starts=STARTS)
         for name in METRIC_NAMES:
             assert e[name] == pytest.approx(ref[name], rel=1e-9, abs=1e-12), name
     # all and split test on different demonstrations, so they differ
-    assert obj["results"]["Sine"]["linear"]["all"]["swept_error_area"] != obj["results"]["Sine"]["linear"]["split"]["swept_error_area"]
+    assert (
+        obj["results"]["Sine"]["linear"]["all"]["swept_error_area"]
+        != obj["results"]["Sine"]["linear"]["split"]["swept_error_area"]
+    )
 
 
 def test_results_validate_against_the_schema(bench_dir):
@@ -126,7 +135,7 @@ def test_schema_catches_violations(bench_dir, use_jsonschema):
         edit(o)
         return results_problems(o, use_jsonschema=use_jsonschema)
 
-    entry = lambda o: o["results"]["Angle"]["linear"]["all"]  # noqa: E731
+    entry = lambda o: o["results"]["Angle"]["linear"]["all"]
     assert broken(lambda o: o.pop("config"))
     assert broken(lambda o: o.update(schema="something-else"))
     assert broken(lambda o: o.update(version=2))
@@ -136,8 +145,12 @@ def test_schema_catches_violations(bench_dir, use_jsonschema):
     assert broken(lambda o: entry(o).update(vrmse="fast"))
     assert broken(lambda o: entry(o).update(unexpected=1))
     assert broken(lambda o: entry(o).update(error="RuntimeError: x"))  # an error with metrics set
-    assert broken(lambda o: o["results"]["Angle"]["linear"].update(loo=entry(o)))  # unknown protocol
-    assert broken(lambda o: o["results"]["Angle"].update(other=o["results"]["Angle"]["linear"]))  # not in config
+    assert broken(
+        lambda o: o["results"]["Angle"]["linear"].update(loo=entry(o))
+    )  # unknown protocol
+    assert broken(
+        lambda o: o["results"]["Angle"].update(other=o["results"]["Angle"]["linear"])
+    )  # not in config
     assert broken(lambda o: o["config"].update(n_starts=0))
     assert not broken(lambda o: entry(o).update(dtw=None, warnings=["dtw is not finite (nan)"]))
     with pytest.raises(InvalidInputError, match="problem"):
@@ -174,16 +187,41 @@ def test_resume_recomputes_nothing(bench_dir):
     partials = sorted((out / "partial").glob("*.json"))
     models = sorted((out / "models").glob("*.json"))
     stamp = {p: p.stat().st_mtime_ns for p in partials + models + [out / "figures/Angle.png"]}
-    again = run_lasa_benchmark(["linear"], SHAPES, out, workers=2, n_starts=STARTS, progress=False, query_calls=200)
+    again = run_lasa_benchmark(
+        ["linear"], SHAPES, out, workers=2, n_starts=STARTS, progress=False, query_calls=200
+    )
     assert again["run"]["computed"] == 0 and again["run"]["reused"] == 4
     assert {p: p.stat().st_mtime_ns for p in stamp} == stamp
     assert again["results"] == obj["results"]
     # A different configuration is not mistaken for the finished one.
-    third = run_lasa_benchmark(["linear"], ["Angle"], out, protocols=["all"], workers=1, n_starts=STARTS + 1, progress=False, figures=False, query_calls=200)
-    assert third["run"]["computed"] == 1 and third["results"]["Angle"]["linear"]["all"]["convergence_rate"] is not None
+    third = run_lasa_benchmark(
+        ["linear"],
+        ["Angle"],
+        out,
+        protocols=["all"],
+        workers=1,
+        n_starts=STARTS + 1,
+        progress=False,
+        figures=False,
+        query_calls=200,
+    )
+    assert (
+        third["run"]["computed"] == 1
+        and third["results"]["Angle"]["linear"]["all"]["convergence_rate"] is not None
+    )
     # An unreadable partial file is recomputed, not trusted.
     (out / "partial" / "Angle__linear__all.json").write_text("{ truncated")
-    fourth = run_lasa_benchmark(["linear"], ["Angle"], out, protocols=["all"], workers=1, n_starts=STARTS + 1, progress=False, figures=False, query_calls=200)
+    fourth = run_lasa_benchmark(
+        ["linear"],
+        ["Angle"],
+        out,
+        protocols=["all"],
+        workers=1,
+        n_starts=STARTS + 1,
+        progress=False,
+        figures=False,
+        query_calls=200,
+    )
     assert fourth["run"]["computed"] == 1
 
 
@@ -193,8 +231,14 @@ def test_failing_methods_are_recorded_not_fatal(tmp_path):
     registry.register("warning", __name__, "WarningLearner")
     try:
         obj = run_lasa_benchmark(
-            ["linear", "exploding", "unbuildable", "warning"], ["Angle"], tmp_path, protocols=["all"], workers=1,
-            n_starts=STARTS, progress=False, query_calls=100,
+            ["linear", "exploding", "unbuildable", "warning"],
+            ["Angle"],
+            tmp_path,
+            protocols=["all"],
+            workers=1,
+            n_starts=STARTS,
+            progress=False,
+            query_calls=100,
         )
     finally:
         registry._REGISTRY.pop("exploding", None)
@@ -203,9 +247,14 @@ def test_failing_methods_are_recorded_not_fatal(tmp_path):
     res = obj["results"]["Angle"]
     assert res["warning"]["all"]["error"] is None
     assert res["warning"]["all"]["warnings"] == ["UserWarning: only a few points"]
-    assert res["warning"]["all"]["cosine_similarity"] == pytest.approx(res["linear"]["all"]["cosine_similarity"])
+    assert res["warning"]["all"]["cosine_similarity"] == pytest.approx(
+        res["linear"]["all"]["cosine_similarity"]
+    )
     assert "warnings" not in res["linear"]["all"]
-    assert res["linear"]["all"]["error"] is None and res["linear"]["all"]["cosine_similarity"] is not None
+    assert (
+        res["linear"]["all"]["error"] is None
+        and res["linear"]["all"]["cosine_similarity"] is not None
+    )
     assert res["exploding"]["all"]["error"] == "RuntimeError: deliberate failure"
     assert res["unbuildable"]["all"]["error"].startswith("InvalidParameterError")
     for m in ("exploding", "unbuildable"):
@@ -226,8 +275,16 @@ def test_a_crashing_worker_costs_only_its_own_job(tmp_path):
     registry.register("crashing", __name__, "CrashingLearner")
     try:
         obj = run_lasa_benchmark(
-            ["linear", "crashing"], ["Angle"], tmp_path, protocols=["all"], workers=2, n_starts=STARTS,
-            progress=False, figures=False, metrics=["cosine_similarity", "vrmse"], query_calls=100,
+            ["linear", "crashing"],
+            ["Angle"],
+            tmp_path,
+            protocols=["all"],
+            workers=2,
+            n_starts=STARTS,
+            progress=False,
+            figures=False,
+            metrics=["cosine_similarity", "vrmse"],
+            query_calls=100,
         )
     finally:
         registry._REGISTRY.pop("crashing", None)
@@ -247,9 +304,13 @@ def test_bad_arguments():
     with pytest.raises(InvalidInputError, match="n_starts"):
         run_lasa_benchmark(["linear"], ["Angle"], "unused", n_starts=0, progress=False)
     with pytest.raises(InvalidParameterError, match="method_options"):
-        run_lasa_benchmark(["linear"], ["Angle"], "unused", method_options={"seds": {}}, progress=False)
+        run_lasa_benchmark(
+            ["linear"], ["Angle"], "unused", method_options={"seds": {}}, progress=False
+        )
     with pytest.raises(InvalidParameterError, match="takes no option 'gian'; its options: gain"):
-        run_lasa_benchmark(["linear"], ["Angle"], "unused", method_options={"linear": {"gian": 2}}, progress=False)
+        run_lasa_benchmark(
+            ["linear"], ["Angle"], "unused", method_options={"linear": {"gian": 2}}, progress=False
+        )
     with pytest.raises(InvalidInputError, match="unknown metric"):
         run_lasa_benchmark(["linear"], ["Angle"], "unused", metrics=["accuracy"], progress=False)
     registry.register("ghost", "dsmotion.models.no_such_module", "Ghost")
@@ -263,22 +324,39 @@ def test_bad_arguments():
 
 def test_shape_names_are_case_insensitive_and_options_reach_the_learner(tmp_path):
     obj = run_lasa_benchmark(
-        "linear", "angle", tmp_path, protocols="split", workers=1, n_starts=STARTS, progress=False,
-        figures=False, method_options={"linear": {"gain": 3.0, "speed_limit_factor": None}}, metrics=["vrmse"],
+        "linear",
+        "angle",
+        tmp_path,
+        protocols="split",
+        workers=1,
+        n_starts=STARTS,
+        progress=False,
+        figures=False,
+        method_options={"linear": {"gain": 3.0, "speed_limit_factor": None}},
+        metrics=["vrmse"],
         query_calls=100,
     )
     assert list(obj["results"]) == ["Angle"]
     import dsmotion as dm
 
-    model, meta = dm.load_model_with_metadata(str(tmp_path / obj["results"]["Angle"]["linear"]["split"]["model"]))
+    model, meta = dm.load_model_with_metadata(
+        str(tmp_path / obj["results"]["Angle"]["linear"]["split"]["model"])
+    )
     np.testing.assert_allclose(model.params["a"], -3.0 * np.eye(2))
-    assert meta["options"] == {"gain": 3.0, "speed_limit_factor": None} and meta["train_demos"] == [0, 1, 2, 3]
+    assert meta["options"] == {"gain": 3.0, "speed_limit_factor": None} and meta["train_demos"] == [
+        0,
+        1,
+        2,
+        3,
+    ]
 
 
 def test_measure_query_us():
     import dsmotion as dm
 
-    us = measure_query_us(dm.LinearDS(-np.eye(2), [0, 0]), np.random.default_rng(0).normal(size=(50, 2)), calls=400)
+    us = measure_query_us(
+        dm.LinearDS(-np.eye(2), [0, 0]), np.random.default_rng(0).normal(size=(50, 2)), calls=400
+    )
     assert 0 < us < 1e4
     with pytest.raises(InvalidInputError):
         measure_query_us(dm.LinearDS(-np.eye(2), [0, 0]), np.zeros((0, 2)))
@@ -302,11 +380,27 @@ def test_realistic_bench_from_the_cli(tmp_path, capsys):
     from dsmotion.cli import main
 
     out = tmp_path / "realistic"
-    code = main(["bench", "realistic", "--out", str(out), "--methods", "linear,diffeo",
-                 "--cases", "reach_100hz_mm_1,synthetic:hand_s_100hz_m_3", "--workers", "1", "--no-progress"])
+    code = main(
+        [
+            "bench",
+            "realistic",
+            "--out",
+            str(out),
+            "--methods",
+            "linear,diffeo",
+            "--cases",
+            "reach_100hz_mm_1,synthetic:hand_s_100hz_m_3",
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert code == 0
     obj = json.loads((out / "results.json").read_text())
-    assert obj["methods"] == ["linear", "diffeo"] and obj["cases"] == ["reach_100hz_mm_1", "hand_s_100hz_m_3"]
+    assert obj["methods"] == ["linear", "diffeo"] and obj["cases"] == [
+        "reach_100hz_mm_1",
+        "hand_s_100hz_m_3",
+    ]
     rows = {(r["method"], r["case"]): r for r in obj["rows"]}
     assert len(rows) == 4 and all(r["error"] is None for r in rows.values())
     for r in rows.values():
@@ -322,8 +416,12 @@ def test_realistic_bench_records_a_failing_model_with_its_numbers(tmp_path):
     """A deliberately slow model (k = 0.2/s, no speed limit) is judged a failure, with numbers."""
     from dsmotion.bench.realistic import run_suite
 
-    registry.register("slowlinear", "dsmotion.models.linear", "LinearBaseline",
-                      {"gain": 0.2, "speed_limit_factor": None})
+    registry.register(
+        "slowlinear",
+        "dsmotion.models.linear",
+        "LinearBaseline",
+        {"gain": 0.2, "speed_limit_factor": None},
+    )
     registry.register("exploding", __name__, "ExplodingLearner", {"message": "deliberate failure"})
     try:
         obj = run_suite(["slowlinear", "exploding"], ["reach_100hz_m_5"], out_dir=tmp_path)
@@ -334,7 +432,10 @@ def test_realistic_bench_records_a_failing_model_with_its_numbers(tmp_path):
     assert slow["error"] is None and not slow["passed"] and slow["arrival_ratio"] is None
     assert slow["final_distance"] > 0.01 and any("no arrival" in f for f in slow["failures"])
     assert slow["accepted"] is False and slow["fit_warning"]  # the learner's own check agrees
-    assert boom["error"] == "RuntimeError: deliberate failure" and "deliberate failure" in boom["traceback"]
+    assert (
+        boom["error"] == "RuntimeError: deliberate failure"
+        and "deliberate failure" in boom["traceback"]
+    )
     table = (tmp_path / "table.md").read_text()
     assert "| reach_100hz_m_5 | slowlinear | — |" in table and "**fail**" in table
     assert "error: RuntimeError: deliberate failure" in table
@@ -344,7 +445,9 @@ def test_realistic_bench_rejects_unknown_names(tmp_path, capsys):
     from dsmotion.bench.realistic import run_suite
     from dsmotion.cli import main
 
-    code = main(["bench", "realistic", "--out", str(tmp_path), "--methods", "diffeo", "--cases", "nope"])
+    code = main(
+        ["bench", "realistic", "--out", str(tmp_path), "--methods", "diffeo", "--cases", "nope"]
+    )
     assert code == 2 and "unknown synthetic case 'nope'" in capsys.readouterr().err
     with pytest.raises(InvalidParameterError, match="unknown method"):
         run_suite(["nope"], ["reach_100hz_m_5"])
@@ -358,5 +461,8 @@ def test_synthetic_cases_load_wherever_data_is_named(tmp_path):
     d, source = load_data("synthetic:reach_100hz_mm_1")
     assert source == "synthetic:reach_100hz_mm_1" and d.n_demos == 1 and d.dim == 3
     model = tmp_path / "m.json"
-    assert main(["fit", "synthetic:hand_hook_100hz_m_3", "--method", "diffeo", "--out", str(model)]) == 0
+    assert (
+        main(["fit", "synthetic:hand_hook_100hz_m_3", "--method", "diffeo", "--out", str(model)])
+        == 0
+    )
     assert model.is_file()

@@ -31,9 +31,7 @@ def _linear():
 
 
 def _gp():
-    return dm.GaussianProcess(
-        [[0.5, 0.5], [0.2, 0.1]], [[0.1], [0.2]], [1.0, 1.0], 1.0, 1e-3
-    )
+    return dm.GaussianProcess([[0.5, 0.5], [0.2, 0.1]], [[0.1], [0.2]], [1.0, 1.0], 1.0, 1e-3)
 
 
 def _diffeo():
@@ -79,9 +77,7 @@ def test_every_model_type_comes_back_as_its_own_class(tmp_path):
     subclasses = {
         v
         for v in vars(_core).values()
-        if isinstance(v, type)
-        and issubclass(v, dm.DynamicalSystem)
-        and v is not dm.DynamicalSystem
+        if isinstance(v, type) and issubclass(v, dm.DynamicalSystem) and v is not dm.DynamicalSystem
     }
     # one class per model type, and every class reachable from a model file
     assert subclasses == set(CLASS_OF_KIND.values())
@@ -98,9 +94,7 @@ def test_every_model_type_comes_back_as_its_own_class(tmp_path):
 
 def test_parameter_getters_do_not_go_through_json(monkeypatch):
     m, lin = _seds(), _linear()
-    expected = {
-        k: np.asarray(v, dtype=np.float64) for k, v in m.params.items() if k != "type"
-    }
+    expected = {k: np.asarray(v, dtype=np.float64) for k, v in m.params.items() if k != "type"}
     expected_a = np.asarray(lin.params["a"], dtype=np.float64)
 
     def no_json(*args, **kwargs):
@@ -191,6 +185,4 @@ def test_one_finiteness_check_for_every_query_point():
     for f in (models["seds"].lyapunov_batch, _gp().predict_batch, _gp().variance_batch):
         with pytest.raises(InvalidInputError) as e:
             f(xs)
-        assert (
-            str(e.value) == "invalid input `xs[1]`: entry 1 is inf (must be finite)"
-        ), f
+        assert str(e.value) == "invalid input `xs[1]`: entry 1 is inf (must be finite)", f

@@ -20,7 +20,17 @@ from dsmotion.data import Demonstrations, load_csv, load_lasa, save_csv, save_np
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics import evaluate
 
-SUBCOMMANDS = (["demo"], ["fit"], ["eval"], ["rollout"], ["plot"], ["bench"], ["bench", "lasa"], ["sim"], ["methods"])
+SUBCOMMANDS = (
+    ["demo"],
+    ["fit"],
+    ["eval"],
+    ["rollout"],
+    ["plot"],
+    ["bench"],
+    ["bench", "lasa"],
+    ["sim"],
+    ["methods"],
+)
 
 
 class RaisingLearner:
@@ -39,7 +49,9 @@ def run(capsys, *argv):
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("cli") / "angle.json"
-    assert main(["fit", "Angle", "--method", "linear", "--option", "gain=2", "--out", str(path)]) == 0
+    assert (
+        main(["fit", "Angle", "--method", "linear", "--option", "gain=2", "--out", str(path)]) == 0
+    )
     return path
 
 
@@ -82,12 +94,16 @@ def test_fit_saves_model_with_metadata(model_file):
 def test_fit_from_csv_and_npz_with_demo_subset(capsys, tmp_path, data3):
     csv = tmp_path / "sine.csv"
     save_csv(load_lasa("Sine")[[0, 1]], csv)
-    code, out, _ = run(capsys, "fit", csv, "--method", "linear", "--out", tmp_path / "m.json", "--demos", "1")
+    code, out, _ = run(
+        capsys, "fit", csv, "--method", "linear", "--out", tmp_path / "m.json", "--demos", "1"
+    )
     assert code == 0 and "saved" in out
     _, meta = dm.load_model_with_metadata(str(tmp_path / "m.json"))
     assert meta["data"].startswith("csv:") and meta["data"].endswith("[1]") and meta["n_demos"] == 1
     (tmp_path / "sub").mkdir()  # --out needs an existing folder (tests/test_data_safety.py)
-    code, _, _ = run(capsys, "fit", data3, "--method", "linear", "--out", tmp_path / "sub" / "m3.json")
+    code, _, _ = run(
+        capsys, "fit", data3, "--method", "linear", "--out", tmp_path / "sub" / "m3.json"
+    )
     assert code == 0 and dm.load_model(str(tmp_path / "sub" / "m3.json")).dim == 3
 
 
@@ -95,16 +111,40 @@ def test_fit_from_csv_and_npz_with_demo_subset(capsys, tmp_path, data3):
     "argv, message",
     [
         (["fit", "Angle", "--method", "nope", "--out", "{tmp}/m.json"], "unknown method 'nope'"),
-        (["fit", "Angle", "--method", "linear", "--option", "gain", "--out", "{tmp}/m.json"], "expected key=value"),
-        (["fit", "Angle", "--method", "linear", "--option", "2x=1", "--out", "{tmp}/m.json"], "not a valid option name"),
-        (["fit", "Angle", "--method", "linear", "--option", "foo=1", "--out", "{tmp}/m.json"], "takes no option 'foo'"),
-        (["fit", "Angle", "--method", "linear", "--base", "seds", "--out", "{tmp}/m.json"], "takes no option 'base'"),
-        (["fit", "Angle", "--method", "linear", "--option", "gain=-1", "--out", "{tmp}/m.json"], "gain"),
-        (["fit", "{tmp}/missing.csv", "--method", "linear", "--out", "{tmp}/m.json"], "file not found"),
+        (
+            ["fit", "Angle", "--method", "linear", "--option", "gain", "--out", "{tmp}/m.json"],
+            "expected key=value",
+        ),
+        (
+            ["fit", "Angle", "--method", "linear", "--option", "2x=1", "--out", "{tmp}/m.json"],
+            "not a valid option name",
+        ),
+        (
+            ["fit", "Angle", "--method", "linear", "--option", "foo=1", "--out", "{tmp}/m.json"],
+            "takes no option 'foo'",
+        ),
+        (
+            ["fit", "Angle", "--method", "linear", "--base", "seds", "--out", "{tmp}/m.json"],
+            "takes no option 'base'",
+        ),
+        (
+            ["fit", "Angle", "--method", "linear", "--option", "gain=-1", "--out", "{tmp}/m.json"],
+            "gain",
+        ),
+        (
+            ["fit", "{tmp}/missing.csv", "--method", "linear", "--out", "{tmp}/m.json"],
+            "file not found",
+        ),
         (["fit", "Circle", "--method", "linear", "--out", "{tmp}/m.json"], "not a LASA shape"),
-        (["fit", "lasa:Circle", "--method", "linear", "--out", "{tmp}/m.json"], "unknown LASA shape"),
+        (
+            ["fit", "lasa:Circle", "--method", "linear", "--out", "{tmp}/m.json"],
+            "unknown LASA shape",
+        ),
         (["fit", "Angle", "--method", "linear", "--out", "{tmp}/m.txt"], "must end in .json"),
-        (["fit", "Angle", "--method", "linear", "--demos", "9", "--out", "{tmp}/m.json"], "out of range"),
+        (
+            ["fit", "Angle", "--method", "linear", "--demos", "9", "--out", "{tmp}/m.json"],
+            "out of range",
+        ),
         (["eval", "{tmp}/absent.json", "Angle"], "cannot read"),
         (["eval", "{tmp}/corrupt.json", "Angle"], "model file"),
         (["eval", "{model}", "Angle", "--metrics", "accuracy"], "unknown metric(s) accuracy"),
@@ -116,13 +156,21 @@ def test_fit_from_csv_and_npz_with_demo_subset(capsys, tmp_path, data3):
         (["plot", "{model}", "Angle", "--out", "{tmp}/f.jpg"], "must end in .png"),
         (["plot", "{model}", "--bounds", "1,2,3", "--out", "{tmp}/f.png"], "expected 4 numbers"),
         (["bench", "lasa", "--methods", "nope", "--out", "{tmp}/b"], "unknown method 'nope'"),
-        (["bench", "lasa", "--shapes", "Circle", "--out", "{tmp}/b"], "unknown LASA shape 'Circle'"),
+        (
+            ["bench", "lasa", "--shapes", "Circle", "--out", "{tmp}/b"],
+            "unknown LASA shape 'Circle'",
+        ),
         (["bench", "lasa", "--option", "gain=1", "--out", "{tmp}/b"], "METHOD.key=value"),
-        (["sim", "--method", "seds", "--pattern", "1", "--duration", "-1", "--out", "{tmp}/s"], "--duration"),
+        (
+            ["sim", "--method", "seds", "--pattern", "1", "--duration", "-1", "--out", "{tmp}/s"],
+            "--duration",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, model_file, data3, argv, message):
-    (tmp_path / "corrupt.json").write_text('{"format": "dsmotion-model", "schema_version": 1, "model": {"type": "linear"')
+    (tmp_path / "corrupt.json").write_text(
+        '{"format": "dsmotion-model", "schema_version": 1, "model": {"type": "linear"'
+    )
     argv = [a.format(tmp=tmp_path, model=model_file, data3=data3) for a in argv]
     code, out, err = run(capsys, *argv)
     assert code == 2, (out, err)
@@ -137,17 +185,33 @@ def test_argument_errors_exit_2(capsys):
     assert code == 2 and "--out" in err
     code, _, err = run(capsys, "plot", "m.json", "--out", "f.png", "--kind", "movie")
     assert code == 2 and "invalid choice" in err
-    code, _, err = run(capsys, "sim", "--method", "seds", "--pattern", "4", "--duration", "1", "--out", "x")
+    code, _, err = run(
+        capsys, "sim", "--method", "seds", "--pattern", "4", "--duration", "1", "--out", "x"
+    )
     assert code == 2 and "invalid choice" in err
 
 
 def test_other_failures_exit_1(capsys, tmp_path):
     registry.register("raising", __name__, "RaisingLearner")
     try:
-        code, _, err = run(capsys, "fit", "Angle", "--method", "raising", "--out", tmp_path / "m.json")
+        code, _, err = run(
+            capsys, "fit", "Angle", "--method", "raising", "--out", tmp_path / "m.json"
+        )
         assert code == 1
-        assert "dsmotion fit: failed: RuntimeError: something broke inside" in err and "Traceback" not in err
-        code, _, err = run(capsys, "--traceback", "fit", "Angle", "--method", "raising", "--out", tmp_path / "m.json")
+        assert (
+            "dsmotion fit: failed: RuntimeError: something broke inside" in err
+            and "Traceback" not in err
+        )
+        code, _, err = run(
+            capsys,
+            "--traceback",
+            "fit",
+            "Angle",
+            "--method",
+            "raising",
+            "--out",
+            tmp_path / "m.json",
+        )
         assert code == 1 and "Traceback" in err
     finally:
         registry._REGISTRY.pop("raising", None)
@@ -155,16 +219,36 @@ def test_other_failures_exit_1(capsys, tmp_path):
 
 def test_eval_table_and_json_match_the_metrics(capsys, model_file):
     model = dm.load_model(str(model_file))
-    ref = evaluate(model, load_lasa("Angle"), ["cosine_similarity", "vrmse", "convergence_rate"], n_starts=20)
-    code, out, _ = run(capsys, "eval", model_file, "Angle", "--json", "--starts", "20",
-                       "--metrics", "cosine_similarity,vrmse,convergence_rate,query_us")
+    ref = evaluate(
+        model, load_lasa("Angle"), ["cosine_similarity", "vrmse", "convergence_rate"], n_starts=20
+    )
+    code, out, _ = run(
+        capsys,
+        "eval",
+        model_file,
+        "Angle",
+        "--json",
+        "--starts",
+        "20",
+        "--metrics",
+        "cosine_similarity,vrmse,convergence_rate,query_us",
+    )
     assert code == 0
     obj = json.loads(out)
     assert obj["data"] == "lasa:Angle" and obj["method"] == "linear" and obj["n_demos"] == 7
     for k, v in ref.items():
         assert obj["metrics"][k] == pytest.approx(v)
     assert obj["metrics"]["query_us"] > 0
-    code, out, _ = run(capsys, "eval", model_file, "lasa:Angle", "--metrics", "cosine_similarity,vrmse", "--demos", "4,5,6")
+    code, out, _ = run(
+        capsys,
+        "eval",
+        model_file,
+        "lasa:Angle",
+        "--metrics",
+        "cosine_similarity,vrmse",
+        "--demos",
+        "4,5,6",
+    )
     assert code == 0
     ref = evaluate(model, load_lasa("Angle")[[4, 5, 6]], ["cosine_similarity", "vrmse"])
     assert re.search(rf"cosine_similarity\s*│\s*{ref['cosine_similarity']:.4f}", out)
@@ -173,7 +257,19 @@ def test_eval_table_and_json_match_the_metrics(capsys, model_file):
 
 def test_rollout_to_csv_and_stdout(capsys, tmp_path, model_file):
     out_csv = tmp_path / "traj.csv"
-    code, out, _ = run(capsys, "rollout", model_file, "--start", "-10,5", "--dt", "0.01", "--t-max", "10", "--out", out_csv)
+    code, out, _ = run(
+        capsys,
+        "rollout",
+        model_file,
+        "--start",
+        "-10,5",
+        "--dt",
+        "0.01",
+        "--t-max",
+        "10",
+        "--out",
+        out_csv,
+    )
     assert code == 0 and "reached the goal" in out
     traj = load_csv(out_csv)  # the dsmotion CSV layout, readable as data
     tr = traj[0]
@@ -181,7 +277,9 @@ def test_rollout_to_csv_and_stdout(capsys, tmp_path, model_file):
     # f = -2 (x - 0): x(t) = x0 exp(-2t)
     np.testing.assert_allclose(tr.positions[100], np.array([-10.0, 5.0]) * np.exp(-2.0), rtol=1e-6)
     np.testing.assert_allclose(tr.velocities, -2.0 * tr.positions)
-    code, out, err = run(capsys, "rollout", model_file, "--start=-1,1", "--t-max", "0.05", "--dt", "0.01")
+    code, out, err = run(
+        capsys, "rollout", model_file, "--start=-1,1", "--t-max", "0.05", "--dt", "0.01"
+    )
     assert code == 0
     lines = out.strip().splitlines()
     assert lines[1] == "demo,t,x1,x2,v1,v2" and len(lines) == 2 + 6
@@ -190,11 +288,24 @@ def test_rollout_to_csv_and_stdout(capsys, tmp_path, model_file):
 
 def test_plot_every_kind(capsys, tmp_path, model_file, data3):
     for kind in ("field", "speed", "lyapunov"):
-        code, out, _ = run(capsys, "plot", model_file, "Angle", "--kind", kind, "--resolution", "20", "--out", tmp_path / f"{kind}.png")
+        code, out, _ = run(
+            capsys,
+            "plot",
+            model_file,
+            "Angle",
+            "--kind",
+            kind,
+            "--resolution",
+            "20",
+            "--out",
+            tmp_path / f"{kind}.png",
+        )
         assert code == 0, out
         assert (tmp_path / f"{kind}.png").read_bytes()[:4] == b"\x89PNG"
     # Without DATA the extent comes from the bounds recorded in the model file.
-    code, _, _ = run(capsys, "plot", model_file, "--resolution", "20", "--out", tmp_path / "nodata.png")
+    code, _, _ = run(
+        capsys, "plot", model_file, "--resolution", "20", "--out", tmp_path / "nodata.png"
+    )
     assert code == 0 and (tmp_path / "nodata.png").is_file()
     m3 = tmp_path / "m3.json"
     assert run(capsys, "fit", data3, "--method", "linear", "--out", m3)[0] == 0
@@ -206,15 +317,35 @@ def test_plot_every_kind(capsys, tmp_path, model_file, data3):
     dm.LinearDS(-np.eye(2), [0.0, 0.0]).save(str(bare))
     code, _, err = run(capsys, "plot", bare, "--out", tmp_path / "bare.png")
     assert code == 2 and "--bounds" in err
-    assert run(capsys, "plot", bare, "--bounds", "-1,1,-1,1", "--out", tmp_path / "bare.png")[0] == 0
+    assert (
+        run(capsys, "plot", bare, "--bounds", "-1,1,-1,1", "--out", tmp_path / "bare.png")[0] == 0
+    )
 
 
 def test_bench_lasa_tiny(capsys, tmp_path):
     out_dir = tmp_path / "bench"
     code, out, _ = run(
-        capsys, "bench", "lasa", "--methods", "linear", "--shapes", "Angle", "--protocols", "all", "--starts", "5",
-        "--workers", "1", "--metrics", "cosine_similarity,vrmse", "--no-figures", "--no-progress",
-        "--option", "linear.gain=0.5", "--out", out_dir,
+        capsys,
+        "bench",
+        "lasa",
+        "--methods",
+        "linear",
+        "--shapes",
+        "Angle",
+        "--protocols",
+        "all",
+        "--starts",
+        "5",
+        "--workers",
+        "1",
+        "--metrics",
+        "cosine_similarity,vrmse",
+        "--no-figures",
+        "--no-progress",
+        "--option",
+        "linear.gain=0.5",
+        "--out",
+        out_dir,
     )
     assert code == 0, out
     from dsmotion.bench import load_results
@@ -223,39 +354,114 @@ def test_bench_lasa_tiny(capsys, tmp_path):
     e = obj["results"]["Angle"]["linear"]["all"]
     assert obj["config"]["method_options"] == {"linear": {"gain": 0.5}}
     assert f"{e['cosine_similarity']:.4f}" in out and "1 job(s) computed" in out
-    code, out, _ = run(capsys, "bench", "lasa", "--methods", "linear", "--shapes", "Angle", "--protocols", "all",
-                       "--starts", "5", "--workers", "1", "--metrics", "cosine_similarity,vrmse", "--no-figures",
-                       "--no-progress", "--option", "linear.gain=0.5", "--out", out_dir)
+    code, out, _ = run(
+        capsys,
+        "bench",
+        "lasa",
+        "--methods",
+        "linear",
+        "--shapes",
+        "Angle",
+        "--protocols",
+        "all",
+        "--starts",
+        "5",
+        "--workers",
+        "1",
+        "--metrics",
+        "cosine_similarity,vrmse",
+        "--no-figures",
+        "--no-progress",
+        "--option",
+        "linear.gain=0.5",
+        "--out",
+        out_dir,
+    )
     assert code == 0 and "0 job(s) computed, 1 reused" in out
 
 
 def test_sim_reports_a_missing_robot(capsys, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "dsmotion.robot.experiment", None)  # import -> ImportError
-    code, _, err = run(capsys, "sim", "--method", "seds", "--pattern", "1", "--duration", "2", "--out", tmp_path / "s")
+    code, _, err = run(
+        capsys,
+        "sim",
+        "--method",
+        "seds",
+        "--pattern",
+        "1",
+        "--duration",
+        "2",
+        "--out",
+        tmp_path / "s",
+    )
     assert code == 2
-    assert err.count("\n") == 1 and "simulation not available" in err and "dsmotion.robot.experiment" in err
+    assert (
+        err.count("\n") == 1
+        and "simulation not available" in err
+        and "dsmotion.robot.experiment" in err
+    )
 
 
 def test_sim_calls_run_experiment(capsys, tmp_path, monkeypatch):
     calls = []
 
     def fake_run_experiment(method, pattern, duration=10.0, realtime=False, out_dir="x"):
-        calls.append(dict(method=method, pattern=pattern, duration=duration, realtime=realtime, out_dir=out_dir))
-        return {"method": method, "reached_goal": 5, "final_distance_mean": 0.0012, "timing": {"controller_median_us": 21.5},
-                "runs": [{"index": 0}]}
+        calls.append(
+            dict(
+                method=method,
+                pattern=pattern,
+                duration=duration,
+                realtime=realtime,
+                out_dir=out_dir,
+            )
+        )
+        return {
+            "method": method,
+            "reached_goal": 5,
+            "final_distance_mean": 0.0012,
+            "timing": {"controller_median_us": 21.5},
+            "runs": [{"index": 0}],
+        }
 
     fake = types.ModuleType("dsmotion.robot.experiment")
     fake.run_experiment = fake_run_experiment
     monkeypatch.setitem(sys.modules, "dsmotion.robot.experiment", fake)
-    code, out, _ = run(capsys, "sim", "--method", "seds", "--pattern", "2", "--duration", "1.5", "--realtime", "--out", tmp_path / "s")
+    code, out, _ = run(
+        capsys,
+        "sim",
+        "--method",
+        "seds",
+        "--pattern",
+        "2",
+        "--duration",
+        "1.5",
+        "--realtime",
+        "--out",
+        tmp_path / "s",
+    )
     assert code == 0
-    assert calls == [dict(method="seds", pattern=2, duration=1.5, realtime=True, out_dir=str(tmp_path / "s"))]
-    assert re.search(r"final_distance_mean\s*│\s*0\.0012", out) and "timing.controller_median_us" in out
+    assert calls == [
+        dict(method="seds", pattern=2, duration=1.5, realtime=True, out_dir=str(tmp_path / "s"))
+    ]
+    assert (
+        re.search(r"final_distance_mean\s*│\s*0\.0012", out)
+        and "timing.controller_median_us" in out
+    )
     assert "runs" not in [r[0] for r in _printed_rows(out)]  # bulky entries are left out
 
 
 def test_summary_items_flatten_and_skip_bulk():
-    items = dict(_summary_items({"a": 1.23456789, "b": {"c": 2, "d": {"e": 1}}, "runs": [1, 2], "v": [1.0, 2.0], "s": "x"}))
+    items = dict(
+        _summary_items(
+            {
+                "a": 1.23456789,
+                "b": {"c": 2, "d": {"e": 1}},
+                "runs": [1, 2],
+                "v": [1.0, 2.0],
+                "s": "x",
+            }
+        )
+    )
     assert items == {"a": "1.23457", "b.c": "2", "v": "[1, 2]", "s": "x"}
 
 
@@ -266,7 +472,13 @@ def test_methods_lists_the_registry(capsys):
 
 def test_parse_options():
     assert parse_options(["a=1", "b=0.5", "c=true", "d=[1, 2]", "e=hello", "f=None", 'g="7"']) == {
-        "a": 1, "b": 0.5, "c": True, "d": [1, 2], "e": "hello", "f": None, "g": "7",
+        "a": 1,
+        "b": 0.5,
+        "c": True,
+        "d": [1, 2],
+        "e": "hello",
+        "f": None,
+        "g": "7",
     }
     with pytest.raises(InvalidInputError, match="given twice"):
         parse_options(["a=1", "a=2"])
@@ -284,7 +496,9 @@ def _printed_rows(text):
 
 def test_demo_quick_reports_what_it_printed(capsys, tmp_path, monkeypatch):
     methods = [m for m in ("linear", "diffeo") if m in registry.available_methods()]
-    monkeypatch.setattr(registry, "available_methods", lambda: list(methods))  # "every available method"
+    monkeypatch.setattr(
+        registry, "available_methods", lambda: list(methods)
+    )  # "every available method"
     sim_calls = []
 
     def fake_runner():
@@ -294,8 +508,12 @@ def test_demo_quick_reports_what_it_printed(capsys, tmp_path, monkeypatch):
 
             Path(out_dir).mkdir(parents=True, exist_ok=True)
             (Path(out_dir) / "reproductions.png").write_bytes(b"\x89PNG fake")
-            return {"method": method, "reached_goal": 1, "final_distance_mean": 0.004,
-                    "figure": str(Path(out_dir) / "reproductions.png")}
+            return {
+                "method": method,
+                "reached_goal": 1,
+                "final_distance_mean": 0.004,
+                "figure": str(Path(out_dir) / "reproductions.png"),
+            }
 
         return run_experiment
 
@@ -303,7 +521,9 @@ def test_demo_quick_reports_what_it_printed(capsys, tmp_path, monkeypatch):
 
     monkeypatch.setattr(cli, "_robot_runner", fake_runner)
     out_dir = tmp_path / "demo"
-    code, out, err = run(capsys, "demo", "--quick", "--out", out_dir, "--workers", "2", "--no-progress")
+    code, out, err = run(
+        capsys, "demo", "--quick", "--out", out_dir, "--workers", "2", "--no-progress"
+    )
     assert code == 0, err
     report = (out_dir / "report.md").read_text()
     rows = _printed_rows(out)
@@ -323,14 +543,30 @@ def test_demo_quick_reports_what_it_printed(capsys, tmp_path, monkeypatch):
     assert sim_calls == [("linear", 1, 2.0, 1)]
     assert "final_distance_mean" in report and "sim/reproductions.png" in report
     # A second run starts afresh unless --resume is given.
-    code, _, _ = run(capsys, "demo", "--quick", "--out", out_dir, "--workers", "1", "--no-progress", "--no-sim", "--resume")
+    code, _, _ = run(
+        capsys,
+        "demo",
+        "--quick",
+        "--out",
+        out_dir,
+        "--workers",
+        "1",
+        "--no-progress",
+        "--no-sim",
+        "--resume",
+    )
     assert code == 0
     assert json.loads((out_dir / "results.json").read_text())["run"]["computed"] == 0
     assert "skipped: --no-sim was given" in (out_dir / "report.md").read_text()
 
 
 def test_console_script_module_entry():
-    r = subprocess.run([sys.executable, "-m", "dsmotion.cli", "--help"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "dsmotion.cli", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0
     assert r.stdout.startswith("usage: dsmotion") and "demo" in r.stdout and "bench" in r.stdout
 
@@ -372,7 +608,10 @@ def test_csv_at_rest_fitted_by_seds_reaches_the_goal_and_eval_agrees(capsys, tmp
     doc = json.loads(out)
     m = doc["metrics"]
     assert m["demo_arrival_rate"] == 1.0 and m["convergence_rate"] == 1.0
-    assert m["endpoint_error"] < 0.01 * 0.5 and m["demo_final_distance"] <= doc["arrivals"]["tolerance"]
+    assert (
+        m["endpoint_error"] < 0.01 * 0.5
+        and m["demo_final_distance"] <= doc["arrivals"]["tolerance"]
+    )
     assert doc["disagreement"] is None
     code, out, _ = run(capsys, "eval", out_file, resting, "--starts", "100")
     assert code == 0 and "arrival from each demonstration's start" in out and "NOTE" not in out
@@ -382,16 +621,27 @@ def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path,
     """Without rest trimming SEDS creeps from a resting start: the FitWarning is printed (always),
     --strict turns it into exit code 3, and `eval` states the disagreement."""
     out_file = tmp_path / "seds_raw.json"
-    code, out, err = run(capsys, "fit", resting, "--method", "seds", "--no-trim-rest", "--out", out_file)
+    code, out, err = run(
+        capsys, "fit", resting, "--method", "seds", "--no-trim-rest", "--out", out_file
+    )
     assert code == 0
     assert "acceptance check FAILED" in out
-    assert re.search(r"warning: FitWarning: SEDS: the fitted model failed the acceptance check: from the start of "
-                     r"'demo_\d' the model is still 0\.\d+ from the goal", err)
-    code, _, err = run(capsys, "fit", resting, "--method", "seds", "--no-trim-rest", "--out", out_file, "--strict")
+    assert re.search(
+        r"warning: FitWarning: SEDS: the fitted model failed the acceptance check: from the start of "
+        r"'demo_\d' the model is still 0\.\d+ from the goal",
+        err,
+    )
+    code, _, err = run(
+        capsys, "fit", resting, "--method", "seds", "--no-trim-rest", "--out", out_file, "--strict"
+    )
     assert code == 3 and "FitWarning" in err and "exit code 3" in err
     assert out_file.exists()  # written for inspection
     code, out, _ = run(capsys, "eval", out_file, resting, "--starts", "100")
-    assert code == 0 and "NOTE" in out and "does not reproduce the motion in time" in " ".join(out.split())
+    assert (
+        code == 0
+        and "NOTE" in out
+        and "does not reproduce the motion in time" in " ".join(out.split())
+    )
 
 
 def test_trim_rest_flag_reaches_the_learner(capsys, tmp_path, resting, monkeypatch):
@@ -406,10 +656,37 @@ def test_trim_rest_flag_reaches_the_learner(capsys, tmp_path, resting, monkeypat
 
     monkeypatch.setitem(registry._REGISTRY, "spy", registry.MethodInfo("spy", __name__, "Spy"))
     monkeypatch.setattr(sys.modules[__name__], "Spy", Spy, raising=False)
-    assert run(capsys, "fit", resting, "--method", "spy", "--no-trim-rest", "--out", tmp_path / "a.json")[0] == 0
+    assert (
+        run(
+            capsys,
+            "fit",
+            resting,
+            "--method",
+            "spy",
+            "--no-trim-rest",
+            "--out",
+            tmp_path / "a.json",
+        )[0]
+        == 0
+    )
     assert seen["trim_rest"] is False
-    assert run(capsys, "fit", resting, "--method", "spy", "--trim-rest", "--out", tmp_path / "b.json")[0] == 0
+    assert (
+        run(capsys, "fit", resting, "--method", "spy", "--trim-rest", "--out", tmp_path / "b.json")[
+            0
+        ]
+        == 0
+    )
     assert seen["trim_rest"] is True
-    code, _, err = run(capsys, "fit", resting, "--method", "spy", "--no-trim-rest", "--option", "trim_rest=true",
-                       "--out", tmp_path / "c.json")
+    code, _, err = run(
+        capsys,
+        "fit",
+        resting,
+        "--method",
+        "spy",
+        "--no-trim-rest",
+        "--option",
+        "trim_rest=true",
+        "--out",
+        tmp_path / "c.json",
+    )
     assert code == 2 and "not both" in err

@@ -21,8 +21,13 @@ I2 = np.eye(2)
 
 
 def seds(**over):
-    p = dict(priors=[0.5, 0.5], means=[[0.0, 0.0], [1.0, 1.0]], covariances=[I2, 2 * I2],
-             a=[-I2, [[-1.0, 2.0], [-2.0, -1.0]]], goal=[0.0, 0.0])
+    p = dict(
+        priors=[0.5, 0.5],
+        means=[[0.0, 0.0], [1.0, 1.0]],
+        covariances=[I2, 2 * I2],
+        a=[-I2, [[-1.0, 2.0], [-2.0, -1.0]]],
+        goal=[0.0, 0.0],
+    )
     p.update(over)
     return dm.SEDSModel(**p)
 
@@ -107,8 +112,13 @@ def test_chain_and_diffeo_reject():
 
 
 def gp(**over):
-    p = dict(inputs=[[0.0, 0.0], [1.0, 0.0]], outputs=[[0.1], [0.2]], length_scales=[1.0, 1.0],
-             signal_variance=1.0, noise_variance=1e-3)
+    p = dict(
+        inputs=[[0.0, 0.0], [1.0, 0.0]],
+        outputs=[[0.1], [0.2]],
+        length_scales=[1.0, 1.0],
+        signal_variance=1.0,
+        noise_variance=1e-3,
+    )
     p.update(over)
     return dm.GaussianProcess(**p)
 
@@ -202,7 +212,9 @@ def test_bad_batches_and_out_arrays():
     assert np.array_equal(m.velocity_batch([[1, 2]]), m.velocity_batch(np.array([[1.0, 2.0]])))
     # non-contiguous input works
     big = np.arange(12.0).reshape(3, 4)
-    assert np.array_equal(m.velocity_batch(big[:, ::2]), m.velocity_batch(np.ascontiguousarray(big[:, ::2])))
+    assert np.array_equal(
+        m.velocity_batch(big[:, ::2]), m.velocity_batch(np.ascontiguousarray(big[:, ::2]))
+    )
 
 
 def test_overflow_is_an_error_not_a_nan():
@@ -268,8 +280,13 @@ def test_base_class_is_not_constructible():
 
 # ----------------------------------------------------------------------------- speed limit
 def test_speed_limit_rejects_bad_parameters():
-    for v, reason in [(0.0, "smallest normal"), (-1.0, "smallest normal"), (np.nan, "finite"),
-                      (np.inf, "finite"), (5e-324, "smallest normal")]:
+    for v, reason in [
+        (0.0, "smallest normal"),
+        (-1.0, "smallest normal"),
+        (np.nan, "finite"),
+        (np.inf, "finite"),
+        (5e-324, "smallest normal"),
+    ]:
         with pytest.raises(InvalidParameterError, match="`max_speed`") as e:
             dm.SpeedLimitedDS(seds(), v)
         assert reason in str(e.value)

@@ -78,9 +78,7 @@ def test_general_mixture_far_away(dim):
 def test_lmds_velocity_far_away():
     # LMDS over SEDS raised "velocity overflows" at 1e160; far from the GP data M = I
     base = seds()
-    gp = dm.GaussianProcess(
-        [[0.5, 0.5], [1.0, 0.0]], [[0.3], [-0.2]], [0.5, 0.5], 1.0, 1e-4
-    )
+    gp = dm.GaussianProcess([[0.5, 0.5], [1.0, 0.0]], [[0.3], [-0.2]], [0.5, 0.5], 1.0, 1e-4)
     m = dm.LMDSModel(base, gp, "angle")
     for s in (1e160, 1e200, 1e300):
         x = np.array([1.0, 1.0]) * s
@@ -100,9 +98,7 @@ def test_lyapunov_is_finite_where_representable():
         dm.SpeedModulatedDS(linear(), 1.0),
     ):
         assert m.lyapunov([1.5e154, 0.0]) == pytest.approx(1.125e308, rel=1e-15)
-        assert m.lyapunov_batch([[1.5e154, 0.0], [3.0, 4.0]]) == pytest.approx(
-            [1.125e308, 12.5]
-        )
+        assert m.lyapunov_batch([[1.5e154, 0.0], [3.0, 4.0]]) == pytest.approx([1.125e308, 12.5])
 
 
 @pytest.mark.parametrize("x", [[1e160, 1e160], [1e200, 0.0], [1e308, -1e308]])
@@ -125,9 +121,7 @@ def test_lyapunov_beyond_the_float_range_is_a_typed_error(x):
     for m in models:
         with pytest.raises(InvalidInputError, match="`x`.*Lyapunov function exceeds"):
             m.lyapunov(x)
-        with pytest.raises(
-            InvalidInputError, match=r"`xs\[1\]`.*Lyapunov function exceeds"
-        ):
+        with pytest.raises(InvalidInputError, match=r"`xs\[1\]`.*Lyapunov function exceeds"):
             m.lyapunov_batch([[1.0, 1.0], x])
     # a diffeomorphic DS far away: finite where representable
     assert diffeo.lyapunov([1e150, 0.0]) == pytest.approx(0.5e300, rel=1e-12)
@@ -138,9 +132,9 @@ def test_rotation_of_a_huge_axis_angle_is_a_rotation():
     w = np.array([1e308, 1e308, 0.0])
     R = dm.matrix_from_compact_axis_angle(w)
     assert np.all(np.isfinite(R))
-    assert np.allclose(R.T @ R, np.eye(3), atol=1e-15) and np.linalg.det(
-        R
-    ) == pytest.approx(1.0, abs=1e-15)
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-15) and np.linalg.det(R) == pytest.approx(
+        1.0, abs=1e-15
+    )
     # the axis is fixed, and the angle is θ = ‖w‖ (computed without overflow) mod 2π
     u = w / np.linalg.norm(w / 1e308) / 1e308
     assert np.allclose(R @ u, u, atol=1e-15)
@@ -199,8 +193,9 @@ def test_speed_modulation_is_equivariant_at_tiny_and_huge_units():
 
     def field(s):
         base = dm.LinearDS(-np.eye(2), [0.0, 0.0])
-        m = dm.SpeedModulatedDS(base, 2.0 * s, floor=1e-3 * s, epsilon=1e-6 * s,
-                                brake_radius=0.1 * s)
+        m = dm.SpeedModulatedDS(
+            base, 2.0 * s, floor=1e-3 * s, epsilon=1e-6 * s, brake_radius=0.1 * s
+        )
         return m.velocity_batch(x * s) / s
 
     ref = field(1.0)

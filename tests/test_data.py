@@ -103,8 +103,13 @@ def _write_fake_mat(path, n_demos=3, T=5, end=0.0):
     t = np.linspace(0.0, 1.0, T)
     for i in range(n_demos):
         pos = np.vstack([1.0 - t, 2.0 * (1.0 - t)]) * (i + 1) + end
-        demos[0, i] = {"pos": pos, "t": t[None, :], "vel": np.gradient(pos, t, axis=1),
-                       "acc": np.zeros((2, T)), "dt": t[1]}
+        demos[0, i] = {
+            "pos": pos,
+            "t": t[None, :],
+            "vel": np.gradient(pos, t, axis=1),
+            "acc": np.zeros((2, T)),
+            "dt": t[1],
+        }
     savemat(str(path), {"dt": t[1], "demos": demos})
 
 
@@ -129,7 +134,9 @@ def test_load_lasa_folder_errors(tmp_path):
     with pytest.raises(DemonstrationError, match="no 'demos' variable"):
         load_lasa("GShape", folder=tmp_path)
     _write_fake_mat(tmp_path / "Line.mat", end=5.0)  # ends at (5, 5), not the origin
-    with pytest.raises(DemonstrationError, match=r"Line.mat: demonstration 0 \('Line\[0\]'\) ends at"):
+    with pytest.raises(
+        DemonstrationError, match=r"Line.mat: demonstration 0 \('Line\[0\]'\) ends at"
+    ):
         load_lasa("Line", folder=tmp_path)
 
 
@@ -154,9 +161,24 @@ def test_trajectory_is_validated_and_read_only():
         ([0.0, 1.0], [[1.0, np.nan], [0.0, 0.0]], [[0, 0], [0, 0]], "positions contain NaN or Inf"),
         ([0.0, np.inf], [[1.0, 1.0], [0.0, 0.0]], [[0, 0], [0, 0]], "times contain NaN or Inf"),
         ([0.0, 1.0], [[1.0, 1.0], [0.0, 0.0]], [[0, np.nan], [0, 0]], "velocities contain NaN"),
-        ([0.0, 1.0, 1.0], [[1, 1], [0.5, 0.5], [0, 0]], [[0, 0]] * 3, r"times must be strictly increasing \(t\[1\] = 1.0, t\[2\] = 1.0\)"),
-        ([0.0, 2.0, 1.0], [[1, 1], [0.5, 0.5], [0, 0]], [[0, 0]] * 3, "times must be strictly increasing"),
-        ([0.0, 1.0, 2.0], [[1, 1], [0, 0]], [[0, 0], [0, 0]], "mismatched lengths: 3 times, 2 positions"),
+        (
+            [0.0, 1.0, 1.0],
+            [[1, 1], [0.5, 0.5], [0, 0]],
+            [[0, 0]] * 3,
+            r"times must be strictly increasing \(t\[1\] = 1.0, t\[2\] = 1.0\)",
+        ),
+        (
+            [0.0, 2.0, 1.0],
+            [[1, 1], [0.5, 0.5], [0, 0]],
+            [[0, 0]] * 3,
+            "times must be strictly increasing",
+        ),
+        (
+            [0.0, 1.0, 2.0],
+            [[1, 1], [0, 0]],
+            [[0, 0], [0, 0]],
+            "mismatched lengths: 3 times, 2 positions",
+        ),
         ([0.0, 1.0], [[1, 1], [0, 0]], [[0, 0, 0], [0, 0, 0]], "velocities have dimension 3"),
         ([[0.0, 1.0]], [[1, 1], [0, 0]], [[0, 0], [0, 0]], "times must be 1-D"),
     ],
@@ -210,8 +232,12 @@ def test_demonstrations_goal_default_and_check():
     assert demos.goal_tolerance == pytest.approx(0.05 * demos.bounding_box_diagonal())
     t = np.linspace(0, 1, 5)
     good = Trajectory(t, np.column_stack([10 * (1 - t), 10 * (1 - t)]), np.zeros((5, 2)), "good")
-    far = Trajectory(t, np.column_stack([10 * (1 - t), 10 * (1 - t) + 3.0]), np.zeros((5, 2)), "stray")
-    with pytest.raises(DemonstrationError, match=r"demonstration 1 \('stray'\) ends at \[0.0, 3.0\]"):
+    far = Trajectory(
+        t, np.column_stack([10 * (1 - t), 10 * (1 - t) + 3.0]), np.zeros((5, 2)), "stray"
+    )
+    with pytest.raises(
+        DemonstrationError, match=r"demonstration 1 \('stray'\) ends at \[0.0, 3.0\]"
+    ):
         Demonstrations([good, far], goal=[0.0, 0.0])
     ok = Demonstrations([good, far], goal=[0.0, 0.0], goal_tolerance=3.5)
     assert ok.goal_tolerance == 3.5
@@ -278,12 +304,16 @@ def test_from_arrays_defaults_and_estimation():
     P = np.column_stack([(1 - t) ** 2, 1 - t])  # quadratic: both estimators exact
     V_true = np.column_stack([-2 * (1 - t), -np.ones_like(t)])
     for method in ("savgol", "gradient"):
-        demos = Demonstrations.from_arrays([P, P[:30]], dt=0.025, velocity_method=method, goal_tolerance=np.inf)
+        demos = Demonstrations.from_arrays(
+            [P, P[:30]], dt=0.025, velocity_method=method, goal_tolerance=np.inf
+        )
         assert demos.labels == ("demo_0", "demo_1")
         np.testing.assert_allclose(demos[0].times, t)
         np.testing.assert_allclose(demos[0].velocities, V_true, atol=1e-10)
         assert demos[1].n_points == 30
-    given = Demonstrations.from_arrays([P], times_list=[t], velocities_list=[np.zeros_like(P)], labels=["x"])
+    given = Demonstrations.from_arrays(
+        [P], times_list=[t], velocities_list=[np.zeros_like(P)], labels=["x"]
+    )
     assert given.labels == ("x",) and np.all(given[0].velocities == 0)
 
 
@@ -340,7 +370,11 @@ def test_csv_layouts(tmp_path):
     demos = load_csv(p, dt=0.5, velocity_method="gradient")
     np.testing.assert_allclose(demos[0].times, [0, 0.5, 1.0, 1.5])
     np.testing.assert_allclose(demos[0].velocities[:, 0], [-2, -2, -2, -2])
-    p = _csv(tmp_path, "# recorded by hand\n# goal: 0,0\n x1 , x2 ,demo,v1,v2\n1,1,q,-1,-1\n0,0,q,0,0\n", "c.csv")
+    p = _csv(
+        tmp_path,
+        "# recorded by hand\n# goal: 0,0\n x1 , x2 ,demo,v1,v2\n1,1,q,-1,-1\n0,0,q,0,0\n",
+        "c.csv",
+    )
     demos = load_csv(p, dt=1.0)
     np.testing.assert_array_equal(demos[0].velocities, [[-1, -1], [0, 0]])
     np.testing.assert_array_equal(demos.goal, [0, 0])
@@ -366,11 +400,17 @@ def test_csv_without_time_column_round_trip(tmp_path):
         ("demo,t,x1,x3\na,0,1,1\na,1,0,0\n", r"without gaps; missing \['x2'\]"),
         ("demo,t,x1,speed\na,0,1,1\na,1,0,0\n", "unknown column 'speed'"),
         ("demo,t,x1,x1\na,0,1,1\na,1,0,0\n", "column 'x1' appears twice"),
-        ("demo,t,x1,x2,v1\na,0,1,1,0\na,1,0,0,0\n", r"velocity columns must be v1\.\.v2.*missing \['v2'\]"),
+        (
+            "demo,t,x1,x2,v1\na,0,1,1,0\na,1,0,0,0\n",
+            r"velocity columns must be v1\.\.v2.*missing \['v2'\]",
+        ),
         ("demo,t,x1\na,0,1\na,1,nan\n", r"line 3, column 'x1' \(demo 'a'\): value is nan"),
         ("demo,t,x1\na,0,1\na,1,abc\n", r"line 3, column 'x1' \(demo 'a'\): not a number: 'abc'"),
         ("demo,t,x1\na,0,1\na,1,\n", r"line 3, column 'x1' \(demo 'a'\): not a number: ''"),
-        ("demo,t,x1\na,0,1\na,1,0\nb,0,1\n", r"demonstration 'b' \(line 4\) has 1 sample; at least 2 needed"),
+        (
+            "demo,t,x1\na,0,1\na,1,0\nb,0,1\n",
+            r"demonstration 'b' \(line 4\) has 1 sample; at least 2 needed",
+        ),
         ("demo,t,x1\na,0,1\na,1\n", "line 3: expected 3 fields, got 2"),
         ("demo,t,x1\na,0,1\na,0,0\n", "demonstration 'a': times must be strictly increasing"),
         ("demo,x1\na,1\na,0\n", "no 't' column, so dt must be given"),
@@ -442,17 +482,44 @@ P3 = np.array([[1.0, 1.0], [0.5, 0.5], [0.0, 0.0]])
     [
         (dict(times_0=np.arange(3.0)), "no positions_0 array"),
         (dict(positions_0=P3, positions_2=P3, dt=1.0), "missing positions_1"),
-        (dict(positions_0=P3, times_0=np.arange(2.0)), r"demonstration 0 \('demo_0'\): times_0 has 2 entries but positions_0 has 3"),
-        (dict(positions_0=P3, positions_1=P3, times_0=np.arange(3.0)), "times given for some demonstrations only; missing times_1"),
-        (dict(positions_0=P3, times_1=np.arange(3.0), dt=1.0), "times_1 has no matching positions_1"),
-        (dict(positions_0=P3, velocities_0=np.zeros((3, 3)), dt=1.0), r"velocities_0 has shape \(3, 3\) but positions_0 has \(3, 2\)"),
-        (dict(positions_0=np.array([[1.0, np.nan], [0.0, 0.0]]), dt=1.0), "'demo_0': positions contain NaN"),
-        (dict(positions_0=P3, positions_1=P3[:1], dt=1.0), "'demo_1': needs at least 2 points, got 1"),
+        (
+            dict(positions_0=P3, times_0=np.arange(2.0)),
+            r"demonstration 0 \('demo_0'\): times_0 has 2 entries but positions_0 has 3",
+        ),
+        (
+            dict(positions_0=P3, positions_1=P3, times_0=np.arange(3.0)),
+            "times given for some demonstrations only; missing times_1",
+        ),
+        (
+            dict(positions_0=P3, times_1=np.arange(3.0), dt=1.0),
+            "times_1 has no matching positions_1",
+        ),
+        (
+            dict(positions_0=P3, velocities_0=np.zeros((3, 3)), dt=1.0),
+            r"velocities_0 has shape \(3, 3\) but positions_0 has \(3, 2\)",
+        ),
+        (
+            dict(positions_0=np.array([[1.0, np.nan], [0.0, 0.0]]), dt=1.0),
+            "'demo_0': positions contain NaN",
+        ),
+        (
+            dict(positions_0=P3, positions_1=P3[:1], dt=1.0),
+            "'demo_1': needs at least 2 points, got 1",
+        ),
         (dict(positions_0=P3, position_1=P3, dt=1.0), "unknown key 'position_1'"),
         (dict(positions_0=P3), "no times_i arrays and no 'dt'"),
-        (dict(positions_0=P3, dt=1.0, labels=np.array(["a", "b"])), "'labels' must be a 1-D array of 1 strings"),
-        (dict(positions_0=P3, dt=1.0, goal=np.zeros(3)), r"'goal' has shape \(3,\), expected \(2,\)"),
-        (dict(positions_0=P3, times_0=np.array([0.0, 2.0, 1.0])), "'demo_0': times must be strictly increasing"),
+        (
+            dict(positions_0=P3, dt=1.0, labels=np.array(["a", "b"])),
+            "'labels' must be a 1-D array of 1 strings",
+        ),
+        (
+            dict(positions_0=P3, dt=1.0, goal=np.zeros(3)),
+            r"'goal' has shape \(3,\), expected \(2,\)",
+        ),
+        (
+            dict(positions_0=P3, times_0=np.array([0.0, 2.0, 1.0])),
+            "'demo_0': times must be strictly increasing",
+        ),
     ],
 )
 def test_npz_bad_files(tmp_path, arrays, match):
@@ -539,7 +606,9 @@ def test_resample_time_and_arc_length():
         resample(demos, 1)
     with pytest.raises(InvalidInputError, match="mode must be"):
         resample(demos, 5, mode="space")
-    still = Demonstrations([Trajectory([0.0, 1.0], [[0.0, 0.0], [0.0, 0.0]], [[0, 0], [0, 0]], "still")])
+    still = Demonstrations(
+        [Trajectory([0.0, 1.0], [[0.0, 0.0], [0.0, 0.0]], [[0, 0], [0, 0]], "still")]
+    )
     with pytest.raises(DemonstrationError, match="'still': cannot resample by arc length"):
         resample(still, 5, mode="arc_length")
 

@@ -14,9 +14,10 @@ import time
 import zipfile
 from pathlib import Path
 
-import dsmotion.data.io as dio
 import numpy as np
 import pytest
+
+import dsmotion.data.io as dio
 from dsmotion._files import atomic_write_text, current_umask
 from dsmotion.cli import main
 from dsmotion.data import load_csv, load_lasa, load_npz, save_csv, save_npz
@@ -382,8 +383,11 @@ def test_csv_huge_column_number_is_rejected_at_once(tmp_path):
     with pytest.raises(DemonstrationError, match="unknown column 'x49486850611'"):
         load_csv(p)  # more than 9 digits: not a position column
     p.write_text("demo,t,x999999999\nd0,0.8,-0.0089\nd0,1.0,-0.0\n")
-    with pytest.raises(DemonstrationError, match=r"x1..x999999999 without gaps; missing "
-                                                 r"\['x1', 'x2', 'x3', 'x4', 'x5'\]"):
+    with pytest.raises(
+        DemonstrationError,
+        match=r"x1..x999999999 without gaps; missing "
+        r"\['x1', 'x2', 'x3', 'x4', 'x5'\]",
+    ):
         load_csv(p)
     assert time.perf_counter() - t0 < 2.0
     p.write_text("demo,t,x" + "9" * 5000 + "\nd0,0,1\nd0,1,0\n")  # beyond int()'s digit limit

@@ -7,9 +7,10 @@ import json
 import math
 import warnings
 
-import dsmotion
 import numpy as np
 import pytest
+
+import dsmotion
 from dsmotion import INVERTIBILITY_BOUND, DiffeomorphicDS, SpeedModulatedDS
 from dsmotion.data import Demonstrations, load_lasa
 from dsmotion.errors import (
@@ -29,13 +30,17 @@ B = INVERTIBILITY_BOUND
 def bare(**options):
     """The learner without rest trimming, speed profile and speed limit (the diffeomorphic DS itself),
     for the tests of the matching's structure; the defaults are tested below."""
-    return Diffeomorphic(**{"speed": None, "speed_limit_factor": None, "trim_rest": False, **options})
+    return Diffeomorphic(
+        **{"speed": None, "speed_limit_factor": None, "trim_rest": False, **options}
+    )
 
 
 # --------------------------------------------------------------------------
 # data
 # --------------------------------------------------------------------------
-def spiral_demos(n_demos: int = 1, n: int = 400, T: float = 4.0, noise: float = 0.0, seed: int = 0) -> Demonstrations:
+def spiral_demos(
+    n_demos: int = 1, n: int = 400, T: float = 4.0, noise: float = 0.0, seed: int = 0
+) -> Demonstrations:
     """x(τ) = 30 (1 − τ) [cos(πτ/1.5), sin(πτ/1.5)] + offset: a smooth arc of 120° spiralling into the goal,
     sampled with a smooth (minimum-jerk-like) time law."""
     rng = np.random.default_rng(seed)
@@ -113,7 +118,9 @@ def assert_stable_structure(model: DiffeomorphicDS, demos: Demonstrations, margi
     assert np.linalg.norm(model.velocity(np.asarray(model.goal))) <= 1e-9 * size
     Z = scaled(model, grid_around(demos, 45 if d == 2 else 14))
     assert np.all(np.asarray(chain.jacobian_determinant_batch(Z)) > 0)
-    assert np.all(np.asarray(chain.jacobian_determinant_batch(np.asarray(chain.inverse_batch(Z)))) > 0)
+    assert np.all(
+        np.asarray(chain.jacobian_determinant_batch(np.asarray(chain.inverse_batch(Z)))) > 0
+    )
 
 
 # --------------------------------------------------------------------------
@@ -125,7 +132,9 @@ def test_heuristic_reproduces_a_known_curve():
     model = learner.fit(demos)
     assert isinstance(model, DiffeomorphicDS)
     res = learner.result_
-    assert res.max_error < 0.03  # scaled units (the data are of unit size; ρ ≤ rho_max limits detail)
+    assert (
+        res.max_error < 0.03
+    )  # scaled units (the data are of unit size; ρ ≤ rho_max limits detail)
     assert res.max_error_history[0] > 0.3  # the straight line was far from the curve
     curve = demos[0].positions
     size = demos.bounding_box_diagonal()
@@ -147,7 +156,9 @@ def test_time_scaling_matches_the_duration():
     t99 = float(np.interp(0.99 * s[-1], s, demos[0].times))
     r = rollout(model, curve[0], dt=t99 / 2000, n_steps=4000)
     # progress along the demonstration: arc length of each rollout point's nearest curve point
-    idx = np.argmin(np.linalg.norm(r.positions[:, None, :] - curve[None, ::4, :], axis=2), axis=1) * 4
+    idx = (
+        np.argmin(np.linalg.norm(r.positions[:, None, :] - curve[None, ::4, :], axis=2), axis=1) * 4
+    )
     t_reach = r.times[np.argmax(s[np.minimum(idx, len(s) - 1)] >= 0.99 * s[-1])]
     assert abs(t_reach - t99) < 0.1 * t99, (t_reach, t99)
     assert np.allclose(model.params["base"], learner.result_.base_rate * np.eye(2))
@@ -176,7 +187,10 @@ def test_three_dimensional_refinement():
     learner = bare(n_translations=40, refine=True, refine_maxiter=8, refine_points=40)
     model = learner.fit(demos)
     assert learner.result_.refine_evaluations > 1
-    assert learner.result_.refine_cosine_after >= learner.result_.refine_cosine_before or not learner.result_.refined
+    assert (
+        learner.result_.refine_cosine_after >= learner.result_.refine_cosine_before
+        or not learner.result_.refined
+    )
     assert_stable_structure(model, demos, margin=learner.refine_safety)
 
 
@@ -230,8 +244,16 @@ def test_lasa_shape_heuristic(angle, angle_fit):
 
 def test_refinement_respects_the_bound_and_raises_the_cosine():
     demos = load_lasa("GShape")[[0, 2, 4]]
-    learner = make_learner("diffeo_refined", speed=None, speed_limit_factor=None, trim_rest=False, safety=(0.6, 0.5), refine_safety=0.7, refine_maxiter=15,
-                           refine_points=25)
+    learner = make_learner(
+        "diffeo_refined",
+        speed=None,
+        speed_limit_factor=None,
+        trim_rest=False,
+        safety=(0.6, 0.5),
+        refine_safety=0.7,
+        refine_maxiter=15,
+        refine_points=25,
+    )
     assert learner.refine
     model = learner.fit(demos)
     res = learner.result_
@@ -273,14 +295,26 @@ def test_refinement_gradient_matches_finite_differences(d, corr):
     Z = rng.normal(size=(N, d))
     E = rng.normal(size=(N, d))
     E /= np.linalg.norm(E, axis=1)[:, None]
-    obj = _fdm.CosineObjective(Z, E, np.array([2.0, 0.5, 1.3][:d]), K, 0.9, correction_rho=corr,
-                               correction_c0=0.1, penalty=0.5)
+    obj = _fdm.CosineObjective(
+        Z,
+        E,
+        np.array([2.0, 0.5, 1.3][:d]),
+        K,
+        0.9,
+        correction_rho=corr,
+        correction_c0=0.1,
+        penalty=0.5,
+    )
     th = obj.pack(C, V, R)
     f0, g = obj.value_and_grad(th)
     assert obj.n_rejected == 0
     h = 1e-6
-    gn = np.array([(obj.value_and_grad(th + h * e)[0] - obj.value_and_grad(th - h * e)[0]) / (2 * h)
-                   for e in np.eye(th.size)])
+    gn = np.array(
+        [
+            (obj.value_and_grad(th + h * e)[0] - obj.value_and_grad(th - h * e)[0]) / (2 * h)
+            for e in np.eye(th.size)
+        ]
+    )
     assert np.allclose(g, gn, atol=1e-7 * max(1.0, np.abs(gn).max()))
     # the value is the mean cosine of the corrected chain (plus the penalty)
     o = _fdm._walk_origin(*obj.unpack(th)[:3])[-1]
@@ -305,7 +339,9 @@ def test_speed_profiles(angle, angle_fit, speed):
         assert np.corrcoef(sp, demo_sp)[0, 1] > 0.8
     # the direction is that of the diffeomorphic DS
     F = base.velocity_batch(X[::20])
-    cos = np.einsum("ij,ij->i", F, model.velocity_batch(X[::20])) / (np.linalg.norm(F, axis=1) * sp + 1e-300)
+    cos = np.einsum("ij,ij->i", F, model.velocity_batch(X[::20])) / (
+        np.linalg.norm(F, axis=1) * sp + 1e-300
+    )
     assert np.all(cos[sp > 0] > 1 - 1e-9)
     assert convergence_rate(model, angle, n_starts=200, n_steps=400) == 1.0
 
@@ -336,7 +372,9 @@ def looping_demos() -> Demonstrations:
     return Demonstrations.from_arrays([P], times_list=[t], goal=[0.0, 0.0])
 
 
-@pytest.mark.parametrize("make, word", [(doubling_back_demos, "doubles back"), (looping_demos, "self-intersects")])
+@pytest.mark.parametrize(
+    "make, word", [(doubling_back_demos, "doubles back"), (looping_demos, "self-intersects")]
+)
 def test_bad_mean_curve_warns_and_still_gives_a_stable_model(make, word):
     demos = make()
     learner = bare(n_translations=60)
@@ -430,8 +468,9 @@ def test_extreme_units_fit_without_complaint(scale):
     """Regression: at 1e200 the arc-length resampling overflowed and the fit raised
     'times must be strictly increasing'; the fit now works on normalised data."""
     demos = spiral_demos()
-    big = Demonstrations.from_arrays([tr.positions * scale for tr in demos], times_list=[demos[0].times],
-                                     goal=demos.goal * scale)
+    big = Demonstrations.from_arrays(
+        [tr.positions * scale for tr in demos], times_list=[demos[0].times], goal=demos.goal * scale
+    )
     ref = bare(trim_rest=True).fit(demos)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # scipy's Savitzky-Golay residuals at 1e200
@@ -442,7 +481,9 @@ def test_extreme_units_fit_without_complaint(scale):
     assert np.max(np.abs(F1 - F0)) <= 1e-9 * np.max(np.abs(F0))
 
 
-def resting_reach_demos(jitter: float = 2e-4, loop: bool = False, n: int = 5, seed: int = 0) -> Demonstrations:
+def resting_reach_demos(
+    jitter: float = 2e-4, loop: bool = False, n: int = 5, seed: int = 0
+) -> Demonstrations:
     """3-D minimum-jerk reaches at 1 kHz (metres) that rest 0.5 s before and 0.3 s after moving,
     with ±``jitter`` of sensor jitter while at rest; with ``loop`` the path makes a loop of 10 cm."""
     rng = np.random.default_rng(seed)
@@ -454,7 +495,9 @@ def resting_reach_demos(jitter: float = 2e-4, loop: bool = False, n: int = 5, se
         tau = np.clip((t - 0.5) / 1.5, 0.0, 1.0)
         s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
         x = start + s[:, None] * (goal - start)
-        if loop:  # a prolate cycloid in a plane through the line: x = L s − r sin a, y = r (1 + cos a),
+        if (
+            loop
+        ):  # a prolate cycloid in a plane through the line: x = L s − r sin a, y = r (1 + cos a),
             # a = 2πs − π: one loop about s = 1/2 (2πr/L ≈ 1.7 > 1)
             b = (goal - start) / np.linalg.norm(goal - start)
             nrm = np.cross(b, [0.0, 0.0, 1.0])
@@ -473,7 +516,7 @@ def test_resting_jitter_is_not_a_bad_curve(trim):
     """Regression (issue 10): the 0.2 mm jitter of a resting start made the mean curve 'double
     back and self-intersect' (at the old resolution of one resampling step)."""
     demos = resting_reach_demos()
-    assert _fdm.curve_problems(np.array(resample_mean(demos)))  == []
+    assert _fdm.curve_problems(np.array(resample_mean(demos))) == []
     with warnings.catch_warnings():
         warnings.simplefilter("error", CurveWarning)
         learner = Diffeomorphic(n_translations=40, trim_rest=trim)
@@ -509,7 +552,9 @@ def test_noisy_recordings_fit_without_a_false_curve_warning():
         start = np.array([0.4, 0.3]) + 0.03 * i
         P = np.outer(1 - s, start) + np.outer(np.sin(np.pi * s), [0.05, -0.05])
         pos.append(P + 0.01 * 0.45 * rng.standard_normal(P.shape))
-    demos = Demonstrations.from_arrays(pos, times_list=[t] * 3, goal=[0.0, 0.0], goal_tolerance=np.inf)
+    demos = Demonstrations.from_arrays(
+        pos, times_list=[t] * 3, goal=[0.0, 0.0], goal_tolerance=np.inf
+    )
     learner = Diffeomorphic()
     with warnings.catch_warnings():
         warnings.simplefilter("error", CurveWarning)

@@ -9,6 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
+
 from dsmotion import FitWarning
 from dsmotion.data import Demonstrations
 from dsmotion.models import make_learner
@@ -52,7 +53,9 @@ def test_millimetres_equal_metres(method):
     F_mm = np.asarray(model_mm.velocity_batch(1000.0 * X)) / 1000.0
     rel = np.linalg.norm(F_mm - F_m, axis=1).max() / np.linalg.norm(F_m, axis=1).max()
     assert rel <= 1e-6, f"{method}: relative field difference {rel:.3g} between m and mm"
-    np.testing.assert_allclose(np.asarray(model_mm.goal), 1000.0 * np.asarray(model_m.goal), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(model_mm.goal), 1000.0 * np.asarray(model_m.goal), rtol=1e-12
+    )
     # the acceptance verdicts agree too
     am, amm = getattr(lm.result_, "accepted", None), getattr(lmm.result_, "accepted", None)
     assert am is not None and am == amm

@@ -86,7 +86,9 @@ def test_reproduction_moves_toward_the_goal_without_reflex(robot, tmp_path):
     assert dist[-1] < 0.5 * d0 and dist[-1] < dist[len(dist) // 2] < dist[0]
     for c in NAN_COLUMNS:
         assert np.all(np.isnan(rec.col(c))), c
-    applies = [c for c in FRANKY_COLUMNS if c not in NAN_COLUMNS and c not in ("vx_m", "vy_m", "vz_m")]
+    applies = [
+        c for c in FRANKY_COLUMNS if c not in NAN_COLUMNS and c not in ("vx_m", "vy_m", "vz_m")
+    ]
     assert np.all(np.isfinite(rec.data[:, [FRANKY_COLUMNS.index(c) for c in applies]]))
     # the soft start (Eq. 2.24): the command at t≈0 is m/(1+e^{k t0}) = 1/(1+e^5) of f(x0)
     v0 = np.linalg.norm(rec.task_velocity[0, :3])
@@ -143,11 +145,19 @@ def test_bad_model_and_config_are_typed_errors(robot):
         FrankyConfig(robot_model="ur5")
     with pytest.raises(ValueError, match="safety_factor"):
         FrankyConfig(safety_factor=1.5)
-    assert FrankyConfig(robot_model="fr3", safety_factor=1.0, dynamics_factor=1.0).limits((9.9, 99.0, 9e4)) == (
-        3.0, 9.0, 4500.0,
+    assert FrankyConfig(robot_model="fr3", safety_factor=1.0, dynamics_factor=1.0).limits(
+        (9.9, 99.0, 9e4)
+    ) == (
+        3.0,
+        9.0,
+        4500.0,
     )
-    assert FrankyConfig(robot_model="fer", safety_factor=0.5, dynamics_factor=1.0).limits((9.9, 99.0, 9e4)) == (
-        0.85, 13.0, 6500.0,
+    assert FrankyConfig(robot_model="fer", safety_factor=0.5, dynamics_factor=1.0).limits(
+        (9.9, 99.0, 9e4)
+    ) == (
+        0.85,
+        13.0,
+        6500.0,
     )
 
 
@@ -158,8 +168,9 @@ def test_cli_start_sim_runs_and_writes_the_recording(robot, tmp_path, capsys):
     mp = tmp_path / "m.json"
     model.save(str(mp))
     out = tmp_path / "out"
-    code = main(["run", str(mp), "--robot", "franky", "--start-sim", "--duration", "1",
-                 "--out", str(out)])
+    code = main(
+        ["run", str(mp), "--robot", "franky", "--start-sim", "--duration", "1", "--out", str(out)]
+    )
     assert code == 0, capsys.readouterr()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["final_distance"] < summary["start_distance"] - 0.01

@@ -13,9 +13,10 @@ import json
 import pickle
 import time
 
-import dsmotion as dm
 import numpy as np
 import pytest
+
+import dsmotion as dm
 from dsmotion import _fuzz
 from dsmotion.errors import InvalidInputError, InvalidParameterError, ModelFileError
 from dsmotion.reference.stability import stability_violations
@@ -44,8 +45,10 @@ def _run(fuzzer, indices):
         if out.seconds > 5.0:
             out = _fuzz.Outcome("hang", f"{out.seconds:.1f} s ({out.category}: {out.detail})")
         if out.is_finding:
-            findings.append(f"{fuzzer.seed}:{i} {case.kind} {out.category}: {out.detail[:300]} "
-                            f"<- {case.mutations}")
+            findings.append(
+                f"{fuzzer.seed}:{i} {case.kind} {out.category}: {out.detail[:300]} "
+                f"<- {case.mutations}"
+            )
     return findings, cats, kinds
 
 
@@ -53,8 +56,11 @@ def test_model_files_of_every_type(fuzzer):
     t0 = time.perf_counter()
     findings, cats, kinds = _run(fuzzer, range(N_MODEL))
     assert not findings, f"{len(findings)} findings:\n" + "\n".join(findings[:30])
-    assert kinds == set(fuzzer.model_types) >= {
-        "linear", "gmr", "seds", "diffeomorphic", "lmds", "speed_modulated", "speed_limited"}
+    assert (
+        kinds
+        == set(fuzzer.model_types)
+        >= {"linear", "gmr", "seds", "diffeomorphic", "lmds", "speed_modulated", "speed_limited"}
+    )
     # the mutations reach both sides of the parser: plenty rejected, plenty accepted
     assert cats.get("rejected", 0) > N_MODEL // 4 and cats.get("accepted", 0) > N_MODEL // 20
     assert time.perf_counter() - t0 < 60
@@ -88,9 +94,15 @@ def test_subnormal_speed_limit_is_rejected():
     base = dm.LinearDS([[-1.954, 1000.0], [-1000.0, -1.954]], [0.0, 0.0])
     with pytest.raises(InvalidParameterError, match="max_speed"):
         dm.SpeedLimitedDS(base, 5e-324)
-    doc = {"format": "dsmotion-model", "schema_version": 1,
-           "model": {"type": "speed_limited", "max_speed": 5e-324,
-                     "base": json.loads(base.to_json())["model"]}}
+    doc = {
+        "format": "dsmotion-model",
+        "schema_version": 1,
+        "model": {
+            "type": "speed_limited",
+            "max_speed": 5e-324,
+            "base": json.loads(base.to_json())["model"],
+        },
+    }
     with pytest.raises(ModelFileError, match="max_speed"):
         dm.model_from_json(json.dumps(doc))
     assert any("max_speed" in v for v in stability_violations(doc))

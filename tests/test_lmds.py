@@ -19,9 +19,19 @@ import dsmotion
 import dsmotion.reference as ref
 from dsmotion import metrics
 from dsmotion.data import Demonstrations, load_lasa
-from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.errors import (
+    DemonstrationError,
+    InvalidInputError,
+    InvalidParameterError,
+    NotFittedError,
+)
 from dsmotion.models import make_learner
-from dsmotion.models._gp import Hyperparameters, SequentialGP, fit_hyperparameters, log_marginal_likelihood
+from dsmotion.models._gp import (
+    Hyperparameters,
+    SequentialGP,
+    fit_hyperparameters,
+    log_marginal_likelihood,
+)
 from dsmotion.models._prepare import peak_speed
 from dsmotion.models.lmds import LMDS, modulation_data, update
 from dsmotion.rollout import rollout_batch
@@ -46,7 +56,9 @@ def spiral_demos_3d(n_demos=4, T=300, seed=0):
         th = rng.uniform(-0.2, 0.2)
         H = rng.uniform(5.0, 7.0)
         w = 1.5 * math.pi
-        P = (1 - s)[:, None] * np.stack([R * np.cos(w * s + th), R * np.sin(w * s + th), H * (1 - s)], axis=1)
+        P = (1 - s)[:, None] * np.stack(
+            [R * np.cos(w * s + th), R * np.sin(w * s + th), H * (1 - s)], axis=1
+        )
         trajs.append(P)
     return Demonstrations.from_arrays(trajs, dt=0.01, goal=np.zeros(3))
 
@@ -94,9 +106,19 @@ def reference_base(model):
 def reference_lmds(model):
     p = model.params
     gp = model.gp
-    rgp = ref.GaussianProcess(gp.inputs, gp.outputs, gp.length_scales, gp.signal_variance, gp.noise_variance)
-    return ref.LMDSModel(reference_base(model.base), rgp, p["kind"], goal=p["goal"], goal_radius=p["goal_radius"],
-                         blend_width=p["blend_width"], kappa_min=p["kappa_min"], kappa_max=p.get("kappa_max"))
+    rgp = ref.GaussianProcess(
+        gp.inputs, gp.outputs, gp.length_scales, gp.signal_variance, gp.noise_variance
+    )
+    return ref.LMDSModel(
+        reference_base(model.base),
+        rgp,
+        p["kind"],
+        goal=p["goal"],
+        goal_radius=p["goal_radius"],
+        blend_width=p["blend_width"],
+        kappa_min=p["kappa_min"],
+        kappa_max=p.get("kappa_max"),
+    )
 
 
 def box_points(demos, n, scale=1.5, seed=1):
@@ -120,7 +142,10 @@ def test_lml_gradient_matches_finite_differences(d, m):
     for i in range(theta.size):
         e = np.zeros_like(theta)
         e[i] = h
-        fd[i] = (log_marginal_likelihood(theta + e, X, Y, False) - log_marginal_likelihood(theta - e, X, Y, False)) / (2 * h)
+        fd[i] = (
+            log_marginal_likelihood(theta + e, X, Y, False)
+            - log_marginal_likelihood(theta - e, X, Y, False)
+        ) / (2 * h)
     np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-6 * max(1.0, abs(val)))
 
 
@@ -133,18 +158,29 @@ def test_lml_value_matches_scikit_learn():
     Y = np.stack([np.sin(X[:, 0]), np.cos(X[:, 1])], axis=1) + 0.05 * rng.normal(size=(30, 2))
     ell, sf2, sn2 = np.array([0.7, 1.4]), 0.8, 0.02
     kernel = ConstantKernel(sf2) * RBF(ell) + WhiteKernel(sn2)
-    gpr = sk.GaussianProcessRegressor(kernel=kernel, alpha=0.0, optimizer=None, normalize_y=False).fit(X, Y)
+    gpr = sk.GaussianProcessRegressor(
+        kernel=kernel, alpha=0.0, optimizer=None, normalize_y=False
+    ).fit(X, Y)
     theta = np.concatenate([np.log(ell), [math.log(sf2), math.log(sn2)]])
-    assert log_marginal_likelihood(theta, X, Y, False) == pytest.approx(gpr.log_marginal_likelihood_value_, rel=1e-10)
+    assert log_marginal_likelihood(theta, X, Y, False) == pytest.approx(
+        gpr.log_marginal_likelihood_value_, rel=1e-10
+    )
 
 
 def test_hyperparameter_fit_improves_likelihood_within_bounds():
     rng = np.random.default_rng(4)
     X = rng.uniform(-5, 5, size=(80, 2))
-    Y = np.stack([np.sin(X[:, 0] / 1.5), np.cos(X[:, 1] / 2.0)], axis=1) + 0.05 * rng.normal(size=(80, 2))
+    Y = np.stack([np.sin(X[:, 0] / 1.5), np.cos(X[:, 1] / 2.0)], axis=1) + 0.05 * rng.normal(
+        size=(80, 2)
+    )
     init = Hyperparameters(np.array([5.0, 5.0]), 1.0, 0.2)
-    bounds = [(math.log(0.5), math.log(20.0))] * 2 + [(math.log(1e-3), math.log(10.0)), (math.log(1e-6), math.log(1.0))]
-    h, info = fit_hyperparameters(X, Y, init, bounds, noise_ratio_bounds=(math.log(1e-4), math.log(0.25)))
+    bounds = [(math.log(0.5), math.log(20.0))] * 2 + [
+        (math.log(1e-3), math.log(10.0)),
+        (math.log(1e-6), math.log(1.0)),
+    ]
+    h, info = fit_hyperparameters(
+        X, Y, init, bounds, noise_ratio_bounds=(math.log(1e-4), math.log(0.25))
+    )
     assert info["lml"] > info["lml_initial"] + 10
     assert np.all(h.length_scales >= 0.5 - 1e-9) and np.all(h.length_scales <= 20 + 1e-9)
     assert h.noise_variance / h.signal_variance <= 0.25 * (1 + 1e-9)
@@ -154,7 +190,9 @@ def test_hyperparameter_fit_improves_likelihood_within_bounds():
     h1, _ = fit_hyperparameters(X, y, init, bounds)
     assert h1.length_scales[0] < 3.0 and h1.length_scales[1] > 1.5 * h1.length_scales[0]
     # a tight ratio bound is active
-    h2, _ = fit_hyperparameters(X, Y, init, bounds, noise_ratio_bounds=(math.log(0.1), math.log(0.2)))
+    h2, _ = fit_hyperparameters(
+        X, Y, init, bounds, noise_ratio_bounds=(math.log(0.1), math.log(0.2))
+    )
     assert h2.noise_variance / h2.signal_variance >= 0.1 * (1 - 1e-9)
     # everything fixed: nothing moves
     h3, info3 = fit_hyperparameters(X, Y, init, bounds, free=np.zeros(4, dtype=bool))
@@ -186,17 +224,22 @@ def test_2d_angle_is_continuous_across_pi():
     t = np.linspace(-1.0, 1.0, 401)
     P = np.stack([2.0 + t, 0.8 * t**2 / 2], axis=1)
     V = np.stack([np.ones_like(t), 0.8 * t], axis=1)
-    demos = Demonstrations.from_arrays([P], times_list=[t + 1.0], velocities_list=[V], goal_tolerance=np.inf,
-                                       goal=np.zeros(2))
+    demos = Demonstrations.from_arrays(
+        [P], times_list=[t + 1.0], velocities_list=[V], goal_tolerance=np.inf, goal=np.zeros(2)
+    )
     base = dsmotion.LinearDS(-np.eye(2), np.zeros(2))
     data = modulation_data(base, demos, learn_speed=False)
     phi = data.targets[0][:, 0]
-    raw = np.arctan2(*(lambda F: (F[:, 0] * V[:, 1] - F[:, 1] * V[:, 0], np.einsum("ij,ij->i", F, V)))(-P))
+    raw = np.arctan2(
+        *(lambda F: (F[:, 0] * V[:, 1] - F[:, 1] * V[:, 0], np.einsum("ij,ij->i", F, V)))(-P)
+    )
     assert np.max(np.abs(np.diff(raw))) > 6.0  # the raw angle jumps by ≈ 2π
     assert np.max(np.abs(np.diff(phi))) < 0.02  # the modulation data does not
     assert np.min(np.abs(phi)) < math.pi < np.max(np.abs(phi))  # and it does cross ±π
     # and φ really rotates f onto ẋ
-    R = np.stack([np.stack([np.cos(phi), -np.sin(phi)], 1), np.stack([np.sin(phi), np.cos(phi)], 1)], 1)
+    R = np.stack(
+        [np.stack([np.cos(phi), -np.sin(phi)], 1), np.stack([np.sin(phi), np.cos(phi)], 1)], 1
+    )
     G = np.einsum("nij,nj->ni", R, -P)
     cos = np.einsum("ij,ij->i", G, V) / np.linalg.norm(G, axis=1) / np.linalg.norm(V, axis=1)
     assert np.min(cos) > 1 - 1e-12
@@ -244,7 +287,9 @@ def test_fit_improves_base_and_matches_reference(angle, angle_linear):
     assert metrics.cosine_similarity(model, angle) > metrics.cosine_similarity(base, angle) + 0.1
     assert metrics.cumulative_error(model, angle) < 0.5 * metrics.cumulative_error(base, angle)
     X = np.vstack([angle.stacked()[0][::50], box_points(angle, 200)])
-    np.testing.assert_allclose(model.velocity_batch(X), reference_lmds(model).velocity_batch(X), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(
+        model.velocity_batch(X), reference_lmds(model).velocity_batch(X), rtol=1e-10, atol=1e-10
+    )
     r = learner.result_
     assert r.n_points == model.gp.n_points <= 200
     assert r.fit_time_s > 0 and r.base_fit_time_s >= 0
@@ -285,7 +330,9 @@ def test_kappa_stays_above_minus_one(angle):
         M = np.stack([model.modulation(x) for x in X[::3]])
         scale = np.sqrt(np.linalg.det(M))  # M = (1 + κ̃) R, det R = 1
         assert np.all(scale >= 1 + kmin - 1e-12)
-        np.testing.assert_allclose(np.einsum("nji,njk->nik", M, M), scale[:, None, None] ** 2 * np.eye(2), atol=1e-9)
+        np.testing.assert_allclose(
+            np.einsum("nji,njk->nik", M, M), scale[:, None, None] ** 2 * np.eye(2), atol=1e-9
+        )
         assert scale.max() <= 1 + learner.kappa_max + 1e-12
 
 
@@ -318,11 +365,16 @@ def test_convergence_check_repairs_the_base_where_the_modulation_steers():
     assert learner.metadata_["convergence_check"] == check
     assert learner.base_learner_.extra_rate_points.shape[1] == 2
     assert metrics.convergence_rate(model, demos, n_starts=400) > before + 0.03
-    assert metrics.cosine_similarity(model, demos) > metrics.cosine_similarity(learner.base_model_, demos)
+    assert metrics.cosine_similarity(model, demos) > metrics.cosine_similarity(
+        learner.base_model_, demos
+    )
     # a fitted base cannot be refitted: the check only reports
     fixed = LMDS(base=plain.base)
     fixed.fit(demos)
-    assert fixed.result_.convergence_check["repaired"] is False and fixed.result_.convergence_check["rounds"] == 0
+    assert (
+        fixed.result_.convergence_check["repaired"] is False
+        and fixed.result_.convergence_check["rounds"] == 0
+    )
 
 
 def test_selection_rules_and_caps(angle):
@@ -344,7 +396,9 @@ def test_selection_rules_and_caps(angle):
             demo, phase = nearest // 1000, (nearest % 1000) / 999
             assert len(set(demo.tolist())) >= 3 and np.ptp(phase) > 0.3
     # the error-driven rule under a tight cap raises its thresholds (and says so)
-    learner = LMDS(base="linear", selection="sparse", max_points=20, angle_threshold=0.01, speed_threshold=0.01)
+    learner = LMDS(
+        base="linear", selection="sparse", max_points=20, angle_threshold=0.01, speed_threshold=0.01
+    )
     learner.fit(angle)
     info = learner.result_.selection_info
     assert info["coverage_threshold_scale"] > 1 and info["n_restarts"] >= 1
@@ -380,7 +434,13 @@ def test_fixed_and_partially_fixed_hyperparameters(angle):
 def test_overshoot_guard(angle):
     # a nearly noise-free GP on conflicting neighbours extrapolates to huge angles between them
     diag = angle.bounding_box_diagonal()
-    opts = dict(base="linear", selection="all", length_scale=0.04 * diag, signal_variance=1.0, noise_variance=1e-6)
+    opts = dict(
+        base="linear",
+        selection="all",
+        length_scale=0.04 * diag,
+        signal_variance=1.0,
+        noise_variance=1e-6,
+    )
     G = box_points(angle, 20000, seed=7)
     raw = _lmds(LMDS(max_overshoot=None, **opts).fit(angle))
     target = np.abs(raw.gp.outputs[:, 0]).max()
@@ -389,9 +449,13 @@ def test_overshoot_guard(angle):
     learner = LMDS(**opts)
     guarded = _lmds(learner.fit(angle))
     info = learner.result_.hyperparameter_fit["overshoot_guard"]
-    assert info["noise_raises"] >= 1 and guarded.gp.noise_variance == pytest.approx(1e-6 * 4 ** info["noise_raises"])
+    assert info["noise_raises"] >= 1 and guarded.gp.noise_variance == pytest.approx(
+        1e-6 * 4 ** info["noise_raises"]
+    )
     assert info["peak_rad_after"] <= info["limit_rad"] == pytest.approx(1.5 * target + 0.05)
-    assert np.abs(guarded.gp.predict_batch(G)[:, 0]).max() <= 1.1 * info["limit_rad"]  # also on other points
+    assert (
+        np.abs(guarded.gp.predict_batch(G)[:, 0]).max() <= 1.1 * info["limit_rad"]
+    )  # also on other points
     np.testing.assert_array_equal(guarded.gp.inputs, raw.gp.inputs)  # same points, more noise
 
 
@@ -410,8 +474,11 @@ def test_without_speed(angle):
     X = box_points(angle, 200)
     M = np.stack([model.modulation(x) for x in X])
     np.testing.assert_allclose(np.linalg.det(M), 1.0, atol=1e-12)
-    np.testing.assert_allclose(np.linalg.norm(model.velocity_batch(X), axis=1),
-                               np.linalg.norm(model.base.velocity_batch(X), axis=1), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(model.velocity_batch(X), axis=1),
+        np.linalg.norm(model.base.velocity_batch(X), axis=1),
+        rtol=1e-12,
+    )
 
 
 def test_hand_built_seds_base_and_model_file(tmp_path, angle):
@@ -429,7 +496,9 @@ def test_hand_built_seds_base_and_model_file(tmp_path, angle):
     assert meta2["kind"] == "angle"
     X = box_points(angle, 100)
     np.testing.assert_array_equal(loaded.velocity_batch(X), model.velocity_batch(X))
-    np.testing.assert_allclose(model.velocity_batch(X), reference_lmds(model).velocity_batch(X), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(
+        model.velocity_batch(X), reference_lmds(model).velocity_batch(X), rtol=1e-10, atol=1e-10
+    )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -467,7 +536,10 @@ def test_incremental_update_is_local(angle):
     np.testing.assert_array_equal(old.velocity_batch(probe), v_before)  # the old model is unchanged
     assert json.dumps(new.base.params) == base_params  # the base is not retrained
     np.testing.assert_array_equal(new.gp.length_scales, old.gp.length_scales)  # nor the kernel
-    assert new.gp.signal_variance == old.gp.signal_variance and new.gp.noise_variance == old.gp.noise_variance
+    assert (
+        new.gp.signal_variance == old.gp.signal_variance
+        and new.gp.noise_variance == old.gp.noise_variance
+    )
     n0 = old.gp.n_points
     assert new.gp.n_points > n0
     np.testing.assert_array_equal(new.gp.inputs[:n0], old.gp.inputs)
@@ -484,8 +556,13 @@ def test_incremental_update_is_local(angle):
     change_near = np.linalg.norm(v_after[k:kk] - v_before[k:kk], axis=1) / scale[k:kk, 0]
     assert np.median(change_near) > 0.1  # near the new data: changed
     # and the update taught the model the new demonstrations
-    assert metrics.cosine_similarity(new, mirrored) > metrics.cosine_similarity(old, mirrored) + 0.05
-    assert learner.result_.n_updates == 1 and learner.result_.updates[0]["n_added"] == new.gp.n_points - n0
+    assert (
+        metrics.cosine_similarity(new, mirrored) > metrics.cosine_similarity(old, mirrored) + 0.05
+    )
+    assert (
+        learner.result_.n_updates == 1
+        and learner.result_.updates[0]["n_added"] == new.gp.n_points - n0
+    )
 
     # the module-level function does the same from the model alone
     again = update(old, mirrored, max_points=400)
@@ -517,14 +594,20 @@ def test_3d_rotation_is_proper_and_matches_reference(kind, learn_speed):
     c = np.cbrt(np.linalg.det(M))  # M = (1 + κ̃) R
     assert np.all(c > 0.1 - 1e-12)
     R = M / c[:, None, None]
-    np.testing.assert_allclose(np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-10)
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-10
+    )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-10)
     if not learn_speed:
         np.testing.assert_allclose(c, 1.0, atol=1e-12)
-    np.testing.assert_allclose(model.velocity_batch(X), reference_lmds(model).velocity_batch(X), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(
+        model.velocity_batch(X), reference_lmds(model).velocity_batch(X), rtol=1e-10, atol=1e-10
+    )
     assert metrics.cosine_similarity(model, demos) > metrics.cosine_similarity(base, demos) + 0.02
     assert np.array_equal(model.modulation(np.zeros(3)), np.eye(3))
-    np.testing.assert_allclose(model.modulation(np.array([500.0, -400.0, 300.0])), np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(
+        model.modulation(np.array([500.0, -400.0, 300.0])), np.eye(3), atol=1e-9
+    )
     assert metrics.convergence_rate(model, demos, n_starts=60, seed=3) == 1.0
 
 
@@ -587,7 +670,10 @@ def test_learned_bases_by_name(base_name, sshape):
         (dict(max_repairs=-1), "max_repairs"),
         (dict(base="no_such_method"), "method"),
         (dict(base=42), "base"),
-        (dict(base=dsmotion.LinearDS(-np.eye(2), np.zeros(2)), base_options={"gain": 2.0}), "base_options"),
+        (
+            dict(base=dsmotion.LinearDS(-np.eye(2), np.zeros(2)), base_options={"gain": 2.0}),
+            "base_options",
+        ),
         (dict(base_options="gain=2"), "base_options"),
     ],
 )
@@ -607,7 +693,9 @@ def test_bad_fit_and_update_inputs_are_rejected(angle):
         LMDS(base=dsmotion.LinearDS(-np.eye(3), np.zeros(3))).fit(angle)
     with pytest.raises(InvalidParameterError, match="goal"):
         LMDS(base=dsmotion.LinearDS(-np.eye(2), np.array([30.0, 30.0]))).fit(angle)
-    four = Demonstrations.from_arrays([np.outer(np.linspace(1, 0, 50), [1.0, 2.0, 3.0, 4.0])], dt=0.1)
+    four = Demonstrations.from_arrays(
+        [np.outer(np.linspace(1, 0, 50), [1.0, 2.0, 3.0, 4.0])], dt=0.1
+    )
     with pytest.raises(DemonstrationError, match="2-D and 3-D"):
         LMDS(base="linear").fit(four)
     with pytest.raises(DemonstrationError, match="goal"):
@@ -616,7 +704,7 @@ def test_bad_fit_and_update_inputs_are_rejected(angle):
     with pytest.raises(NotFittedError):
         learner.update(angle)
     with pytest.raises(NotFittedError):
-        learner.metadata_
+        _ = learner.metadata_
     model = _lmds(learner.fit(angle))
     with pytest.raises(DemonstrationError, match="3-D"):
         learner.update(spiral_demos_3d(n_demos=2))
@@ -637,8 +725,14 @@ def test_bad_fit_and_update_inputs_are_rejected(angle):
 def _reaches(rate_hz=100.0, scale=1.0, n_demos=5, noise=0.0, goal_spread=0.0, seed=1):
     from dsmotion.data.synthetic import reach_demonstrations
 
-    return reach_demonstrations(n_demos=n_demos, rate_hz=rate_hz, scale=scale, noise=noise,
-                                goal_spread=goal_spread, seed=seed)
+    return reach_demonstrations(
+        n_demos=n_demos,
+        rate_hz=rate_hz,
+        scale=scale,
+        noise=noise,
+        goal_spread=goal_spread,
+        seed=seed,
+    )
 
 
 @pytest.mark.parametrize(
@@ -652,7 +746,9 @@ def _reaches(rate_hz=100.0, scale=1.0, n_demos=5, noise=0.0, goal_spread=0.0, se
         ("lmds_diffeo", 1000.0, 1.0, 5, 0.0, 0.0, 1),
     ],
 )
-def test_reaches_arrive_from_every_demo_start(method, rate_hz, scale, n_demos, noise, goal_spread, seed):
+def test_reaches_arrive_from_every_demo_start(
+    method, rate_hz, scale, n_demos, noise, goal_spread, seed
+):
     demos = _reaches(rate_hz, scale, n_demos, noise, goal_spread, seed)
     learner = make_learner(method)
     with warnings.catch_warnings():
@@ -661,7 +757,9 @@ def test_reaches_arrive_from_every_demo_start(method, rate_hz, scale, n_demos, n
         model = learner.fit(demos)
     rep = learner.result_.acceptance
     assert learner.result_.accepted and rep.accepted, rep.failures
-    assert all(t is not None and t <= 2.0 * d for t, d in zip(rep.arrival_times, rep.demo_durations))
+    assert all(
+        t is not None and t <= 2.0 * d for t, d in zip(rep.arrival_times, rep.demo_durations)
+    )
     assert rep.peak_speed_ratio <= 1.5 and rep.convergence_rate == 1.0
     assert isinstance(model, dsmotion.SpeedLimitedDS) and isinstance(model.base, dsmotion.LMDSModel)
     assert model.max_speed == pytest.approx(1.25 * peak_speed(demos))
@@ -679,7 +777,9 @@ def test_reaches_millimetres_equal_metres():
     Fa, Fb = a.velocity_batch(X), b.velocity_batch(1000.0 * X) / 1000.0
     na = np.linalg.norm(Fa, axis=1)
     assert (np.linalg.norm(Fa - Fb, axis=1)[na > 0] / na[na > 0]).max() <= 1e-6
-    np.testing.assert_allclose(_lmds(b).gp.length_scales, 1000.0 * _lmds(a).gp.length_scales, rtol=1e-12)
+    np.testing.assert_allclose(
+        _lmds(b).gp.length_scales, 1000.0 * _lmds(a).gp.length_scales, rtol=1e-12
+    )
     np.testing.assert_array_equal(_lmds(b).gp.outputs, _lmds(a).gp.outputs)
     assert la.result_.accepted == lb.result_.accepted
 

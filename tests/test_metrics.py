@@ -7,6 +7,9 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from dsmotion.data import Demonstrations, Trajectory, load_lasa
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics import (
@@ -29,9 +32,6 @@ from dsmotion.metrics import (
     swept_error_area,
     velocity_rmse,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
 from tests.fields import Constant, Linear
 
 
@@ -131,7 +131,9 @@ def test_cumulative_error_three_points_by_hand():
     expected = math.sqrt(2.0 - math.sqrt(2.0)) + 2.0 - math.sqrt(2.0)
     assert cumulative_error(Constant([1.0, 1.0]), demos) == pytest.approx(expected, rel=1e-14)
     # The step lengths, not the times, matter: the same path sampled at other times gives the same error.
-    demos2 = Demonstrations([Trajectory([0.0, 0.1, 5.0], P, np.zeros_like(P), "d")], goal=[1.0, 1.0])
+    demos2 = Demonstrations(
+        [Trajectory([0.0, 0.1, 5.0], P, np.zeros_like(P), "d")], goal=[1.0, 1.0]
+    )
     assert cumulative_error(Constant([1.0, 1.0]), demos2) == pytest.approx(expected, rel=1e-14)
 
 
@@ -140,7 +142,10 @@ def test_cumulative_error_sums_demos_of_different_lengths():
     P3 = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
     P2 = np.array([[0.0, 1.0], [1.0, 1.0]])  # along (1,0); f ≡ (1,0) follows it exactly
     demos = Demonstrations(
-        [Trajectory(t3, P3, np.zeros_like(P3), "a"), Trajectory(t3[:2], P2, np.zeros_like(P2), "b")],
+        [
+            Trajectory(t3, P3, np.zeros_like(P3), "a"),
+            Trajectory(t3[:2], P2, np.zeros_like(P2), "b"),
+        ],
         goal=[1.0, 1.0],
     )
     per = cumulative_error_per_demo(Constant([1.0, 0.0]), demos)
@@ -177,7 +182,9 @@ def test_seds_error_skips_zero_demo_velocity():
     tr = base[0]
     V = np.array(tr.velocities)
     V[-1] = 0.0  # LASA-style final sample
-    demos = Demonstrations([Trajectory(tr.times, tr.positions, V, "z")], goal=[0, 0], goal_tolerance=np.inf)
+    demos = Demonstrations(
+        [Trajectory(tr.times, tr.positions, V, "z")], goal=[0, 0], goal_tolerance=np.inf
+    )
     assert seds_error(STABLE, demos) == pytest.approx(0.0, abs=1e-10)
 
 
@@ -244,7 +251,9 @@ def _dtw_loops(a, b):
     D[0, 0] = 0.0
     for i in range(1, n + 1):
         for j in range(1, m + 1):
-            D[i, j] = np.linalg.norm(a[i - 1] - b[j - 1]) + min(D[i - 1, j], D[i, j - 1], D[i - 1, j - 1])
+            D[i, j] = np.linalg.norm(a[i - 1] - b[j - 1]) + min(
+                D[i - 1, j], D[i, j - 1], D[i - 1, j - 1]
+            )
     return D[n, m]
 
 
@@ -278,7 +287,9 @@ def test_endpoint_error():
     assert endpoint_error(STABLE, demos) == pytest.approx(expected, rel=1e-8)
     per = endpoint_error(STABLE, demos, reduction="none")
     assert per.shape == (2,)
-    assert endpoint_error(STABLE, demos, horizon=3.0) == pytest.approx(expected * math.exp(-4.0), rel=1e-6)
+    assert endpoint_error(STABLE, demos, horizon=3.0) == pytest.approx(
+        expected * math.exp(-4.0), rel=1e-6
+    )
     with pytest.raises(InvalidInputError, match="reduction must be"):
         endpoint_error(STABLE, demos, reduction="sum")
 

@@ -10,14 +10,15 @@ from __future__ import annotations
 import copy
 import json
 
-import dsmotion as dm
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import dsmotion as dm
 from dsmotion.data import load_lasa
 from dsmotion.errors import InvalidParameterError, ModelFileError
 from dsmotion.reference.stability import INVERTIBILITY_BOUND, stability_violations
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 def doc(model: dict) -> dict:
@@ -69,8 +70,13 @@ def lmds(base, goal=(0.0, 0.0), **kw) -> dict:
 
 
 def speed_mod(base, goal=(0.0, 0.0), **kw) -> dict:
-    return {"type": "speed_modulated", "base": base, "speed": {"type": "constant", "value": 1.0},
-            "goal": list(goal), **kw}
+    return {
+        "type": "speed_modulated",
+        "base": base,
+        "speed": {"type": "constant", "value": 1.0},
+        "goal": list(goal),
+        **kw,
+    }
 
 
 STABLE = linear([[-1.0, 2.0], [-2.0, -1.0]])
@@ -89,13 +95,17 @@ UNSTABLE = {
     "seds one bad component": (seds([-np.eye(2), [[1e308, 0], [0, 1e308]]]), "a[1]"),
     "seds tiny positive": (seds([np.diag([-1.0, 1e-300])]), "a[0]"),
     "seds covariance indefinite": (
-        {**seds([-np.eye(2)]), "covariances": [[[1.0, 0.0], [0.0, -1.0]]]}, "covariances[0]"),
+        {**seds([-np.eye(2)]), "covariances": [[[1.0, 0.0], [0.0, -1.0]]]},
+        "covariances[0]",
+    ),
     "seds prior negative": ({**seds([-np.eye(2)]), "priors": [-1.0]}, "priors"),
     "diffeo base unstable": (diffeo(base=[[-1e308, 0.0], [0.0, -1e308]]), "base"),
     "diffeo base indefinite": (diffeo(base=[[1.0, 0.0], [0.0, -1.0]]), "base"),
     "diffeo bound": (diffeo(chain([[3.0, 0.0]], [[1.2, 0.0]], [1.0])), "translation 0"),
     "diffeo bound underflowing norm": (
-        diffeo(chain([[3.0, 0.0]], [[1e-200, 1e-200]], [1e200])), "translation 0"),
+        diffeo(chain([[3.0, 0.0]], [[1e-200, 1e-200]], [1e200])),
+        "translation 0",
+    ),
     "diffeo rho zero": (diffeo(chain([[3.0, 0.0]], [[0.1, 0.0]], [0.0])), "translation 0"),
     "diffeo phi0": (diffeo(chain([[0.5, 0.0]], [[0.5, 0.0]], [1.0])), "Φ(0)"),
     "diffeo phi0 small": (diffeo(chain([[3.0, 0.0]], [[0.3, 0.0]], [1.0])), "Φ(0)"),
@@ -108,18 +118,49 @@ UNSTABLE = {
     "speed floor": (speed_mod(STABLE, floor=0.0), "floor"),
     "speed floor subnormal": (speed_mod(STABLE, floor=5e-324), "floor"),
     "speed epsilon": (speed_mod(STABLE, epsilon=-1.0), "epsilon"),
-    "speed constant": ({**speed_mod(STABLE), "speed": {"type": "constant", "value": 0.0}},
-                       "speed.value"),
-    "speed nested unstable": (speed_mod(lmds(diffeo(base=[[-1.0, 0], [0, 1.0]]))), "base.base.base"),
+    "speed constant": (
+        {**speed_mod(STABLE), "speed": {"type": "constant", "value": 0.0}},
+        "speed.value",
+    ),
+    "speed nested unstable": (
+        speed_mod(lmds(diffeo(base=[[-1.0, 0], [0, 1.0]]))),
+        "base.base.base",
+    ),
     "limited max_speed": ({"type": "speed_limited", "base": STABLE, "max_speed": 0.0}, "max_speed"),
     "limited unstable base": (
-        {"type": "speed_limited", "base": linear([[1.0, 0], [0, 1.0]]), "max_speed": 1.0}, "base.a"),
-    "lmds gmr base": (lmds({"type": "gmr", "priors": [1.0], "means": [[0.0, 0.0]],
-                            "covariances": [np.eye(2).tolist()], "slopes": [(-np.eye(2)).tolist()],
-                            "offsets": [[0.0, 0.0]]}), "base: has no goal"),
-    "speed gmr base": (speed_mod({"type": "speed_limited", "max_speed": 1.0, "base": {
-        "type": "gmr", "priors": [1.0], "means": [[0.0, 0.0]], "covariances": [np.eye(2).tolist()],
-        "slopes": [(-np.eye(2)).tolist()], "offsets": [[0.0, 0.0]]}}), "base: has no goal"),
+        {"type": "speed_limited", "base": linear([[1.0, 0], [0, 1.0]]), "max_speed": 1.0},
+        "base.a",
+    ),
+    "lmds gmr base": (
+        lmds(
+            {
+                "type": "gmr",
+                "priors": [1.0],
+                "means": [[0.0, 0.0]],
+                "covariances": [np.eye(2).tolist()],
+                "slopes": [(-np.eye(2)).tolist()],
+                "offsets": [[0.0, 0.0]],
+            }
+        ),
+        "base: has no goal",
+    ),
+    "speed gmr base": (
+        speed_mod(
+            {
+                "type": "speed_limited",
+                "max_speed": 1.0,
+                "base": {
+                    "type": "gmr",
+                    "priors": [1.0],
+                    "means": [[0.0, 0.0]],
+                    "covariances": [np.eye(2).tolist()],
+                    "slopes": [(-np.eye(2)).tolist()],
+                    "offsets": [[0.0, 0.0]],
+                },
+            }
+        ),
+        "base: has no goal",
+    ),
     "unknown type": ({"type": "spline"}, "malformed"),
     "missing field": ({"type": "linear", "goal": [0.0]}, "malformed"),
 }
@@ -139,15 +180,28 @@ STABLE_DOCS = {
     "linear tiny": linear([[-1e-300, 0.0], [0.0, -1e-300]]),
     "linear skew dominated": linear([[-1.0, 1e13], [-1e13, -1.0]]),
     "seds": seds([-np.eye(2), [[-1.0, 5.0], [-5.0, -1.0]]]),
-    "gmr (no claim)": {"type": "gmr", "priors": [1.0], "means": [[0.0, 0.0]],
-                       "covariances": [np.eye(2).tolist()], "slopes": [[[1.0, 0.0], [0.0, 1.0]]],
-                       "offsets": [[1.0, 0.0]]},
+    "gmr (no claim)": {
+        "type": "gmr",
+        "priors": [1.0],
+        "means": [[0.0, 0.0]],
+        "covariances": [np.eye(2).tolist()],
+        "slopes": [[[1.0, 0.0], [0.0, 1.0]]],
+        "offsets": [[1.0, 0.0]],
+    },
     "diffeo empty": diffeo(),
     "diffeo far translation": diffeo(chain([[6.5, 0.0]], [[1.0, 0.0]], [1.0])),
-    "diffeo corrected": diffeo(chain([[0.5, 0.0], [0.5 * np.exp(-0.25), 0.0]],
-                                     [[0.5, 0.0], [-0.5 * np.exp(-0.25), 0.0]], [1.0, 1.0])),
-    "diffeo at the bound": diffeo(chain([[40.0, 0.0]], [[INVERTIBILITY_BOUND * 0.999, 0.0]], [1.0]),
-                                  base=[[2.0, 1.0], [-1.0, 2.0]], scaling=[[1e-200, 0], [0, 1e-200]]),
+    "diffeo corrected": diffeo(
+        chain(
+            [[0.5, 0.0], [0.5 * np.exp(-0.25), 0.0]],
+            [[0.5, 0.0], [-0.5 * np.exp(-0.25), 0.0]],
+            [1.0, 1.0],
+        )
+    ),
+    "diffeo at the bound": diffeo(
+        chain([[40.0, 0.0]], [[INVERTIBILITY_BOUND * 0.999, 0.0]], [1.0]),
+        base=[[2.0, 1.0], [-1.0, 2.0]],
+        scaling=[[1e-200, 0], [0, 1e-200]],
+    ),
     "lmds": lmds(STABLE, goal_radius=0.1, blend_width=0.2),
     "speed": speed_mod(lmds(diffeo()), brake_radius=0.1),
     "limited": {"type": "speed_limited", "base": speed_mod(STABLE), "max_speed": 0.5},
@@ -162,11 +216,15 @@ def test_oracle_passes_stable_files(case):
 
 
 def test_oracle_never_raises_on_garbage():
-    for junk in [{}, {"model": None}, {"model": {"type": "linear", "a": "x", "goal": [0]}},
-                 {"model": {"type": "seds", "priors": [True]}},
-                 {"model": {"type": "lmds", "base": {"type": "linear"}}},
-                 {"model": {"type": "speed_limited", "base": STABLE, "max_speed": "1"}},
-                 {"model": {"type": "linear", "a": [[1e400]], "goal": [0]}}]:
+    for junk in [
+        {},
+        {"model": None},
+        {"model": {"type": "linear", "a": "x", "goal": [0]}},
+        {"model": {"type": "seds", "priors": [True]}},
+        {"model": {"type": "lmds", "base": {"type": "linear"}}},
+        {"model": {"type": "speed_limited", "base": STABLE, "max_speed": "1"}},
+        {"model": {"type": "linear", "a": [[1e400]], "goal": [0]}},
+    ]:
         v = stability_violations(junk)
         assert v and all(isinstance(s, str) for s in v), junk
 
@@ -220,7 +278,6 @@ def test_nested_paths_name_the_parameter():
     bad = copy.deepcopy(speed_mod(lmds(seds([-np.eye(2), np.eye(2)]))))
     v = stability_violations(doc(bad))
     assert any(s.startswith("base.base.a[1]") for s in v), v
-
 
 
 # ---------------------------------------------------------------------------------------------
@@ -297,8 +354,9 @@ def test_f6_diffeo_chain_moving_the_origin_is_rejected(tmp_path):
     assert len(errors) == 2 and all("Φ(0)" in e for e in errors), errors
     # with the correction translation appended, the same chain is accepted, at the goal
     c = tc.forward(np.zeros(2))
-    fixed = dm.TranslationChain([[0.5, 0.0], c], [[0.5, 0.0], -c],
-                                [1.0, 0.5 * INVERTIBILITY_BOUND / np.linalg.norm(c)])
+    fixed = dm.TranslationChain(
+        [[0.5, 0.0], c], [[0.5, 0.0], -c], [1.0, 0.5 * INVERTIBILITY_BOUND / np.linalg.norm(c)]
+    )
     m = dm.DiffeomorphicDS(fixed, [0.0, 0.0])
     assert np.linalg.norm(m.velocity([0.0, 0.0])) < 1e-12  # Φ⁻¹(0) is a Newton solve
 
@@ -322,8 +380,13 @@ def test_f6_goal_of_a_modulated_model_must_be_its_base_goal(tmp_path):
 @pytest.mark.parametrize("key", ["type", "schema_version", "format", "a", "metadata"])
 def test_f8_duplicate_keys_are_rejected(tmp_path, key):
     good = json.dumps(doc(STABLE), indent=1)
-    needle = {"type": '"type": "linear"', "schema_version": '"schema_version": 1',
-              "format": '"format": "dsmotion-model"', "a": '"a": ', "metadata": '"metadata": null'}[key]
+    needle = {
+        "type": '"type": "linear"',
+        "schema_version": '"schema_version": 1',
+        "format": '"format": "dsmotion-model"',
+        "a": '"a": ',
+        "metadata": '"metadata": null',
+    }[key]
     i = good.index(needle)
     if key == "a":
         dup = '"a": [[1.0, 0.0], [0.0, 1.0]], '
@@ -383,11 +446,16 @@ def model_docs(draw):
         if kind == "linear":
             m = dm.LinearDS(a, goal)
         elif kind == "seds":
-            m = dm.SEDSModel([1.0, 2.0], [goal, goal + 1], [np.eye(d), np.eye(d)], [a, -np.eye(d)], goal)
+            m = dm.SEDSModel(
+                [1.0, 2.0], [goal, goal + 1], [np.eye(d), np.eye(d)], [a, -np.eye(d)], goal
+            )
         else:
             ch = dm.TranslationChain(np.zeros((0, d)), np.zeros((0, d)), [], dim=d)
-            m = (dm.DiffeomorphicDS(ch, goal, base=-a) if kind == "diffeo_base"
-                 else dm.DiffeomorphicDS(ch, goal, scaling=a))
+            m = (
+                dm.DiffeomorphicDS(ch, goal, base=-a)
+                if kind == "diffeo_base"
+                else dm.DiffeomorphicDS(ch, goal, scaling=a)
+            )
     except InvalidParameterError:
         return None
     return json.loads(m.to_json())
@@ -403,12 +471,19 @@ def test_every_constructed_model_passes_the_oracle(d):
 
 def test_gp_point_cap_bounds_the_memory_of_a_small_file(tmp_path):
     n = 2049
-    g = {"inputs": np.linspace(0, 1, 2 * n).reshape(n, 2).tolist(), "outputs": [[0.0]] * n,
-         "length_scales": [1.0, 1.0], "signal_variance": 1.0, "noise_variance": 0.1}
+    g = {
+        "inputs": np.linspace(0, 1, 2 * n).reshape(n, 2).tolist(),
+        "outputs": [[0.0]] * n,
+        "length_scales": [1.0, 1.0],
+        "signal_variance": 1.0,
+        "noise_variance": 0.1,
+    }
     text = json.dumps(doc({**lmds(STABLE), "gp": g}))
     assert len(text) < 200_000
     errors = load_text(tmp_path, text)
-    assert len(errors) == 2 and all("`gp.inputs`" in e and "2049 points" in e for e in errors), errors
+    assert len(errors) == 2 and all("`gp.inputs`" in e and "2049 points" in e for e in errors), (
+        errors
+    )
 
 
 def test_oracle_chain_with_overflowing_centres_is_checked_not_malformed():
@@ -431,10 +506,11 @@ def test_speed_modulation_keeps_its_speed_where_the_norm_overflows():
 def test_numeric_model_tags_are_rejected(tmp_path):
     """Fuzz finding: a nested ``"type": 0`` was read as variant 0 (``linear``) and loaded."""
     b = {"type": 0, "a": [[-1.0]], "goal": [0.0]}
-    for model in ({"type": "speed_limited", "base": b, "max_speed": 1.0},
-                  {**speed_mod(linear([[-1.0]], goal=[0.0]), goal=[0.0]),
-                   "speed": {"type": 1, "value": 1.0}},
-                  {**lmds(STABLE), "kind": 0}):
+    for model in (
+        {"type": "speed_limited", "base": b, "max_speed": 1.0},
+        {**speed_mod(linear([[-1.0]], goal=[0.0]), goal=[0.0]), "speed": {"type": 1, "value": 1.0}},
+        {**lmds(STABLE), "kind": 0},
+    ):
         errors = load_text(tmp_path, json.dumps(doc(model)))
         assert len(errors) == 2 and all("not a string" in e for e in errors), errors
     ok = {**doc(linear([[-1.0]], goal=[0.0])), "metadata": {"type": 0}}

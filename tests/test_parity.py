@@ -96,7 +96,9 @@ def query_points(rng, d, center, goal, n=40):
     near = center + rng.normal(scale=1.5, size=(n, d))
     at_goal = goal + rng.normal(scale=1e-6, size=(5, d))
     far = rng.normal(size=(6, d))
-    far *= np.array([1e3, 1e3, 1e4, 1e6, 1e6, 1e6])[:, None] / np.linalg.norm(far, axis=1, keepdims=True)
+    far *= np.array([1e3, 1e3, 1e4, 1e6, 1e6, 1e6])[:, None] / np.linalg.norm(
+        far, axis=1, keepdims=True
+    )
     return np.vstack([near, at_goal, goal[None, :], far])
 
 
@@ -129,7 +131,9 @@ def test_seds_parity(seed, d, k):
     compare_field(mc, mr, X, "seds")
     for x in X[:10]:
         assert_close(mc.jacobian(x), mr.jacobian(x), what="seds jacobian")
-        assert_close(mc.responsibilities(x), mr.responsibilities(x), atol=1e-15, what="responsibilities")
+        assert_close(
+            mc.responsibilities(x), mr.responsibilities(x), atol=1e-15, what="responsibilities"
+        )
         assert mc.lyapunov(x) == pytest.approx(mr.lyapunov(x), rel=1e-12)
 
 
@@ -220,7 +224,9 @@ def test_gp_parity(seed, d, n, m):
     X = np.vstack([rng.normal(size=(30, d)), p["inputs"][:5], 1e3 * np.ones((1, d))])
     sf2 = p["signal_variance"]
     assert_close(gc.predict_batch(X), gr.predict_batch(X), atol=1e-12 * sf2, what="gp mean")
-    assert_close(gc.variance_batch(X), np.maximum(gr.variance_batch(X), 0.0), atol=1e-12 * sf2, what="gp var")
+    assert_close(
+        gc.variance_batch(X), np.maximum(gr.variance_batch(X), 0.0), atol=1e-12 * sf2, what="gp var"
+    )
     for x in X[:4]:
         assert_close(gc.predict(x), gr.predict(x), atol=1e-12 * sf2, what="gp point")
 
@@ -230,8 +236,12 @@ def test_gp_matches_scikit_learn():
     kernels = pytest.importorskip("sklearn.gaussian_process.kernels")
     rng = np.random.default_rng(1)
     p = gp_params(rng, 80, 3, 4)
-    kernel = kernels.ConstantKernel(p["signal_variance"], "fixed") * kernels.RBF(p["length_scales"], "fixed")
-    gpr = sk.GaussianProcessRegressor(kernel=kernel, alpha=p["noise_variance"], optimizer=None, normalize_y=False)
+    kernel = kernels.ConstantKernel(p["signal_variance"], "fixed") * kernels.RBF(
+        p["length_scales"], "fixed"
+    )
+    gpr = sk.GaussianProcessRegressor(
+        kernel=kernel, alpha=p["noise_variance"], optimizer=None, normalize_y=False
+    )
     gpr.fit(p["inputs"], p["outputs"])
     g = core.GaussianProcess(**p)
     X = rng.normal(size=(100, 3))
@@ -241,7 +251,25 @@ def test_gp_matches_scikit_learn():
     assert np.allclose(var, (std[:, 0] if std.ndim == 2 else std) ** 2, rtol=1e-7, atol=1e-12)
 
 
-@pytest.mark.parametrize("theta", [0.0, 1e-12, 1e-9, 1e-6, 9.999e-5, 1e-4, 1.0001e-4, 1e-3, 0.5, 1.0, np.pi - 1e-9, np.pi, 3.0, 10.0])
+@pytest.mark.parametrize(
+    "theta",
+    [
+        0.0,
+        1e-12,
+        1e-9,
+        1e-6,
+        9.999e-5,
+        1e-4,
+        1.0001e-4,
+        1e-3,
+        0.5,
+        1.0,
+        np.pi - 1e-9,
+        np.pi,
+        3.0,
+        10.0,
+    ],
+)
 def test_rodrigues_matches_expm(theta):
     from scipy.linalg import expm
 
@@ -252,14 +280,18 @@ def test_rodrigues_matches_expm(theta):
     R = core.matrix_from_compact_axis_angle(w)
     assert np.max(np.abs(R - expm(W))) < 1e-13
     assert np.max(np.abs(R - ref.matrix_from_compact_axis_angle(w))) < 1e-15
-    assert np.allclose(R.T @ R, np.eye(3), atol=1e-14) and np.linalg.det(R) == pytest.approx(1.0, abs=1e-14)
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-14) and np.linalg.det(R) == pytest.approx(
+        1.0, abs=1e-14
+    )
 
 
 def test_angle_rotation_and_logistic_start():
     for phi in [0.0, 0.3, -2.0, np.pi, 7.0]:
         assert np.max(np.abs(core.matrix_from_angle(phi) - ref.matrix_from_angle(phi))) == 0.0
     for t in [-1.0, 0.0, 0.5, 0.9, 3.0]:
-        assert core.logistic_start(t, 2.0, 8.0, 0.5) == pytest.approx(ref.logistic_start(t, 2.0, 8.0, 0.5), rel=1e-15)
+        assert core.logistic_start(t, 2.0, 8.0, 0.5) == pytest.approx(
+            ref.logistic_start(t, 2.0, 8.0, 0.5), rel=1e-15
+        )
 
 
 # ----------------------------------------------------------------------------- LMDS, speed modulation
@@ -283,7 +315,9 @@ def _lmds_pair(rng, kind, base_kind, has_kappa, radius):
     if has_kappa:
         g["outputs"][:, -1] = rng.uniform(-3.0, 2.0, 25)  # exercise both clips
     gc, gr = both("GaussianProcess", **g)
-    opts = dict(goal_radius=radius, blend_width=radius, kappa_min=-0.8, kappa_max=1.5 if has_kappa else None)
+    opts = dict(
+        goal_radius=radius, blend_width=radius, kappa_min=-0.8, kappa_max=1.5 if has_kappa else None
+    )
     return d, goal, core.LMDSModel(bc, gc, kind, **opts), ref.LMDSModel(br, gr, kind, **opts)
 
 
@@ -306,7 +340,9 @@ def test_lmds_parity(seed, kind, base_kind, has_kappa, radius):
 
 
 @SETTINGS
-@given(seed=seeds, source=st.sampled_from(["constant", "gp", "gmr"]), brake=st.sampled_from([0.0, 0.3]))
+@given(
+    seed=seeds, source=st.sampled_from(["constant", "gp", "gmr"]), brake=st.sampled_from([0.0, 0.3])
+)
 def test_speed_modulation_parity(seed, source, brake):
     rng = np.random.default_rng(seed)
     d = 3
@@ -401,8 +437,11 @@ def test_speed_limit_jacobian_matches_finite_differences():
 
 
 @SETTINGS
-@given(seed=seeds, base_kind=st.sampled_from(["linear", "seds", "diffeo", "lmds"]),
-       v_max=st.floats(1e-6, 1e3))
+@given(
+    seed=seeds,
+    base_kind=st.sampled_from(["linear", "seds", "diffeo", "lmds"]),
+    v_max=st.floats(1e-6, 1e3),
+)
 def test_speed_never_exceeds_max_speed_and_equals_the_base_where_slower(seed, base_kind, v_max):
     rng = np.random.default_rng(seed)
     bc, _ = _base_pair(rng, base_kind, 3)
@@ -451,7 +490,12 @@ def test_save_load_round_trip_is_bit_identical(tmp_path):
     _, goal, lmds, _ = _lmds_pair(rng, "axis_angle", "diffeo", True, 0.2)
     speed = core.GaussianProcess(**gp_params(rng, 15, 3, 1))
     model = core.SpeedModulatedDS(lmds, speed, floor=0.01, brake_radius=0.1)
-    models = [model, lmds, core.SEDSModel(**seds_params(rng, 7, 2)), core.LinearDS(-np.eye(3), goal)]
+    models = [
+        model,
+        lmds,
+        core.SEDSModel(**seds_params(rng, 7, 2)),
+        core.LinearDS(-np.eye(3), goal),
+    ]
     models.append(core.SpeedLimitedDS(model, 0.3))
     X = rng.normal(size=(500, 3))
     for i, m in enumerate(models):
@@ -486,5 +530,8 @@ def test_reference_module_is_independent_of_the_core():
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 names = [a.name for a in node.names] + [getattr(node, "module", "") or ""]
-                assert not any("_core" in n or n.startswith("dsmotion.core") for n in names), (path.name, names)
+                assert not any("_core" in n or n.startswith("dsmotion.core") for n in names), (
+                    path.name,
+                    names,
+                )
     assert isinstance(ref, types.ModuleType)

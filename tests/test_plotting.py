@@ -60,7 +60,9 @@ class NoLyapunov:
 def test_vector_field_draws_demos_reproductions_and_streamlines(tmp_path, angle, spiral):
     fig = plotting.plot_vector_field(spiral, angle, "auto", title="spiral", units="mm")
     ax = fig.axes[0]
-    red = [ln for ln in ax.lines if ln.get_color() == plotting.DEMO_COLOR and ln.get_linestyle() == "-"]
+    red = [
+        ln for ln in ax.lines if ln.get_color() == plotting.DEMO_COLOR and ln.get_linestyle() == "-"
+    ]
     dashed = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
     assert len(red) == angle.n_demos  # one solid red line per demonstration
     assert len(dashed) == angle.n_demos  # one reproduction per demonstration
@@ -117,7 +119,10 @@ def test_speed_map_shows_the_speed(tmp_path, angle, spiral):
 def test_lyapunov_contours_and_missing_lyapunov(tmp_path, angle, spiral):
     fig = plotting.plot_lyapunov(spiral, angle, resolution=40, levels=10)
     ax = fig.axes[0]
-    assert any(type(c).__name__ in ("QuadContourSet", "ContourSet") for c in ax.collections) or len(ax.collections) >= 2
+    assert (
+        any(type(c).__name__ in ("QuadContourSet", "ContourSet") for c in ax.collections)
+        or len(ax.collections) >= 2
+    )
     assert _png_ok(plotting.save_figure(fig, tmp_path / "lyap.png"))
     with pytest.raises(InvalidInputError, match="no Lyapunov function"):
         plotting.plot_lyapunov(NoLyapunov(), angle)
@@ -134,7 +139,9 @@ def test_plot_methods_one_panel_per_method_with_failures(tmp_path, angle, spiral
     fig = plotting.plot_methods(models, angle, kind="lyapunov", resolution=20)
     assert any("no Lyapunov function" in t.get_text() for a in fig.axes for t in a.texts)
     fast = dm.LinearDS(-10.0 * np.eye(2), [0.0, 0.0])
-    fig = plotting.plot_methods({"spiral": spiral, "fast": fast}, angle, kind="speed", resolution=20)
+    fig = plotting.plot_methods(
+        {"spiral": spiral, "fast": fast}, angle, kind="speed", resolution=20
+    )
     meshes = [a.collections[0] for a in fig.axes if a.get_title()]
     assert len(meshes) == 2
     assert meshes[0].norm.vmax == meshes[1].norm.vmax > 0  # one colour scale, so the panels compare
@@ -146,8 +153,12 @@ def test_plot_methods_one_panel_per_method_with_failures(tmp_path, angle, spiral
 
 
 def test_trajectories_3d(tmp_path, demos3):
-    model = dm.LinearDS(np.array([[-1.0, 0.5, 0.0], [-0.5, -1.0, 0.0], [0.0, 0.0, -2.0]]), [0.0, 0.0, 0.0])
-    fig = plotting.plot_trajectories_3d(demos3, "auto", model=model, starts=[[0.8, -0.6, 0.5]], title="3-D")
+    model = dm.LinearDS(
+        np.array([[-1.0, 0.5, 0.0], [-0.5, -1.0, 0.0], [0.0, 0.0, -2.0]]), [0.0, 0.0, 0.0]
+    )
+    fig = plotting.plot_trajectories_3d(
+        demos3, "auto", model=model, starts=[[0.8, -0.6, 0.5]], title="3-D"
+    )
     ax = fig.axes[0]
     assert ax.name == "3d"
     solid = [ln for ln in ax.lines if ln.get_linestyle() == "-"]
@@ -164,9 +175,13 @@ def test_trajectories_3d(tmp_path, demos3):
 
 def test_3d_model_field_is_a_slice(demos3):
     model = dm.LinearDS(-np.eye(3), [0.0, 0.0, 0.0])
-    fig = plotting.plot_vector_field(model, demos3, None, dims=(0, 2), slice_at=[0.0, 0.3, 0.0], resolution=10)
+    fig = plotting.plot_vector_field(
+        model, demos3, None, dims=(0, 2), slice_at=[0.0, 0.3, 0.0], resolution=10
+    )
     assert fig.axes[0].get_ylabel() == "x3"
-    g = plotting.field_grid(model, [-1, -1], [1, 1], resolution=5, dims=(0, 2), slice_at=[0.0, 0.3, 0.0])
+    g = plotting.field_grid(
+        model, [-1, -1], [1, 1], resolution=5, dims=(0, 2), slice_at=[0.0, 0.3, 0.0]
+    )
     # f = -x: the speed includes the out-of-plane component 0.3
     assert g["speed"].min() == pytest.approx(0.3, rel=1e-6)
 
@@ -250,11 +265,20 @@ def test_import_needs_no_display_and_keeps_the_backend():
         "f = p.plot_vector_field(dm.LinearDS(-np.eye(2), [0, 0]), load_lasa('Sine'), resolution=10); "
         "p.save_figure(f, 'x.png'); print(matplotlib.get_backend())"
     )
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MPLBACKEND")}
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MPLBACKEND")
+    }
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
-        out = subprocess.run([sys.executable, "-c", code], cwd=d, env=env, capture_output=True, text=True, timeout=120)
+        out = subprocess.run(
+            [sys.executable, "-c", code],
+            cwd=d,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert out.returncode == 0, out.stderr
         assert out.stdout.strip() == "svg"  # the module did not switch the caller's backend
         assert _png_ok(os.path.join(d, "x.png"))

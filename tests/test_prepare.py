@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from dsmotion.data import Demonstrations
 from dsmotion.data.preprocess import smoothed_speed_array, trim_rest
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
@@ -14,8 +15,14 @@ from dsmotion.models._prepare import TRIM_DEFAULTS, data_scale, peak_speed, prep
 MOVE, REST0, REST1 = 1.5, 0.5, 0.5
 
 
-def minjerk(hz: float, noise: float = 0.0, scale: float = 1.0, jitter: float = 0.0, seed: int = 0,
-            n: int = 3) -> Demonstrations:
+def minjerk(
+    hz: float,
+    noise: float = 0.0,
+    scale: float = 1.0,
+    jitter: float = 0.0,
+    seed: int = 0,
+    n: int = 3,
+) -> Demonstrations:
     """Minimum-jerk reaches of MOVE s from about (0.4, 0.3) to about 0, resting REST0 s before and
     REST1 s after, white position noise of ``noise`` times the extent, end points spread by
     ``jitter``."""
@@ -29,7 +36,9 @@ def minjerk(hz: float, noise: float = 0.0, scale: float = 1.0, jitter: float = 0
         g = jitter * rng.standard_normal(2)
         P = x0 + np.outer(s, g - x0) + noise * 0.4 * rng.standard_normal((t.size, 2))
         pos.append(P * scale)
-    return Demonstrations.from_arrays(pos, times_list=[t] * n, goal=np.zeros(2), goal_tolerance=np.inf)
+    return Demonstrations.from_arrays(
+        pos, times_list=[t] * n, goal=np.zeros(2), goal_tolerance=np.inf
+    )
 
 
 @pytest.mark.parametrize("hz", [50.0, 100.0, 1000.0])
@@ -73,7 +82,10 @@ def test_goal_jitter_is_bent_onto_the_common_goal():
         # velocities stay those of the bent positions (finite differences, interior)
         fd = np.gradient(tr.positions, tr.times, axis=0)
         dv = np.gradient(raw.positions, raw.times, axis=0)
-        assert np.abs((fd - dv) - (tr.velocities - raw.velocities))[5:-5].max() < 0.05 * np.abs(dv).max()
+        assert (
+            np.abs((fd - dv) - (tr.velocities - raw.velocities))[5:-5].max()
+            < 0.05 * np.abs(dv).max()
+        )
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1e3, 1e200, 1e-200])
@@ -95,8 +107,9 @@ def test_peak_speed():
     d = minjerk(100.0)
     P = np.array(d[0].positions)
     P[100] += 0.05
-    spiky = Demonstrations.from_arrays([P, *[tr.positions for tr in d][1:]], times_list=[tr.times for tr in d],
-                                       goal=d.goal)
+    spiky = Demonstrations.from_arrays(
+        [P, *[tr.positions for tr in d][1:]], times_list=[tr.times for tr in d], goal=d.goal
+    )
     assert peak_speed(spiky) == pytest.approx(peak_speed(d), rel=0.05)
 
 

@@ -122,13 +122,19 @@ def test_speed_modulation_keeps_the_lyapunov_function():
     assert np.all(np.einsum("ij,ij->i", X - p["goal"], F) < 0)
     assert np.allclose(m.lyapunov_batch(X), base.lyapunov_batch(X))
     far = X[np.linalg.norm(X - p["goal"], axis=1) > 1.5]
-    assert np.allclose(np.linalg.norm(m.velocity_batch(far), axis=1), 0.3 * np.tanh(np.linalg.norm(far - p["goal"], axis=1) / 0.2), rtol=1e-4)
+    assert np.allclose(
+        np.linalg.norm(m.velocity_batch(far), axis=1),
+        0.3 * np.tanh(np.linalg.norm(far - p["goal"], axis=1) / 0.2),
+        rtol=1e-4,
+    )
 
 
 def test_batches_release_the_gil():
     """While one thread evaluates a long batch, another Python thread keeps running."""
     rng = np.random.default_rng(5)
-    m = dm.DiffeomorphicDS(dm.TranslationChain(**zero_corrected(chain_params(rng, 150, 3))), np.zeros(3))
+    m = dm.DiffeomorphicDS(
+        dm.TranslationChain(**zero_corrected(chain_params(rng, 150, 3))), np.zeros(3)
+    )
     X = rng.normal(size=(15000, 3))
     ticks = []
     done = threading.Event()

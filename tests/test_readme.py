@@ -12,7 +12,10 @@ TEST = 'pip install ".[test,sim,franka]" && bash scripts/test.sh'
 
 
 def _bash_blocks(text: str) -> list[str]:
-    return [m.group(1).strip() for m in re.finditer(r"^```(?:bash|sh|shell)[ \t]*\n(.*?)^```[ \t]*$", text, re.S | re.M)]
+    return [
+        m.group(1).strip()
+        for m in re.finditer(r"^```(?:bash|sh|shell)[ \t]*\n(.*?)^```[ \t]*$", text, re.S | re.M)
+    ]
 
 
 def test_first_two_bash_blocks_are_the_commands():

@@ -24,6 +24,7 @@ import re
 
 import numpy as np
 import pytest
+
 from dsmotion.bench.realistic import SUITE_METHODS, measure, run_cell
 from dsmotion.data import load_csv, save_csv
 from dsmotion.data.synthetic import (

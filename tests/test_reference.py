@@ -15,7 +15,6 @@ from hypothesis import strategies as st
 from scipy.linalg import expm
 from scipy.stats import multivariate_normal
 
-
 from dsmotion.errors import InvalidInputError, InvalidParameterError
 from dsmotion.reference import (
     INVERTIBILITY_BOUND,
@@ -37,8 +36,7 @@ from dsmotion.reference import (
 )
 from dsmotion.reference.rotation import _rodrigues_coefficients
 
-SETTINGS = settings(max_examples=25, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
 
@@ -80,8 +78,11 @@ def random_translation(rng, d, frac_hi=0.99, spread=1.0):
 
 def random_chain(rng, d, K, frac_hi=0.95):
     parts = [random_translation(rng, d, frac_hi) for _ in range(K)]
-    return TranslationChain(np.array([q[0] for q in parts]), np.array([q[1] for q in parts]),
-                            np.array([q[2] for q in parts]))
+    return TranslationChain(
+        np.array([q[0] for q in parts]),
+        np.array([q[1] for q in parts]),
+        np.array([q[2] for q in parts]),
+    )
 
 
 def chain_through_origin(rng, d, K):
@@ -176,8 +177,10 @@ def test_gmr_responsibilities_match_scipy_stats():
     x = rng.normal(size=d)
     dens = np.array([priors[k] * multivariate_normal(means[k], covs[k]).pdf(x) for k in range(K)])
     np.testing.assert_allclose(model.responsibilities(x), dens / dens.sum(), rtol=1e-12)
-    logw = [np.log(priors[k] / priors.sum()) + multivariate_normal(means[k], covs[k]).logpdf(x)
-            for k in range(K)]
+    logw = [
+        np.log(priors[k] / priors.sum()) + multivariate_normal(means[k], covs[k]).logpdf(x)
+        for k in range(K)
+    ]
     np.testing.assert_allclose(model.log_weights_batch(x[None])[0], logw, rtol=1e-12)
     np.testing.assert_allclose(model.priors, priors / priors.sum())
 
@@ -203,8 +206,9 @@ def test_gmr_hand_cases():
     np.testing.assert_allclose(model.velocity([3.0]), [3.0])
     np.testing.assert_allclose(model.jacobian([3.0]), [[0.5]])
     # two symmetric components, midpoint: equal weights, average of the two affine maps
-    model = GMRModel([1.0, 1.0], [[-1.0], [1.0]], [[[1.0]], [[1.0]]],
-                     [[[1.0]], [[3.0]]], [[0.0], [1.0]])
+    model = GMRModel(
+        [1.0, 1.0], [[-1.0], [1.0]], [[[1.0]], [[1.0]]], [[[1.0]], [[3.0]]], [[0.0], [1.0]]
+    )
     np.testing.assert_allclose(model.velocity([0.0]), [0.5])
     np.testing.assert_allclose(model.responsibilities([0.0]), [0.5, 0.5])
 
@@ -239,8 +243,10 @@ def test_seds_far_points_follow_the_dominant_component(d):
         assert np.min(np.linalg.norm(x - means, axis=1)) > 0.99e6
         v = model.velocity(x)
         assert np.all(np.isfinite(v))
-        logw = [np.log(priors[k] / priors.sum()) + multivariate_normal(means[k], covs[k]).logpdf(x)
-                for k in range(K)]
+        logw = [
+            np.log(priors[k] / priors.sum()) + multivariate_normal(means[k], covs[k]).logpdf(x)
+            for k in range(K)
+        ]
         k_star = int(np.argmax(logw))
         np.testing.assert_allclose(v, a[k_star] @ (x - goal), rtol=1e-12)
         assert (x - goal) @ v < 0.0
@@ -268,11 +274,13 @@ def test_seds_equals_gmr_with_offsets_and_jacobian():
     model, (priors, means, covs, a, goal) = random_seds(rng, 3, 3)
     gmr_model = GMRModel(priors, means, covs, a, -np.einsum("kij,j->ki", a, goal))
     X = rng.normal(size=(10, 3)) * 3
-    np.testing.assert_allclose(model.velocity_batch(X), gmr_model.velocity_batch(X),
-                               rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        model.velocity_batch(X), gmr_model.velocity_batch(X), rtol=1e-10, atol=1e-12
+    )
     x = X[0]
-    np.testing.assert_allclose(model.jacobian(x), central_jacobian(model.velocity, x),
-                               rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(
+        model.jacobian(x), central_jacobian(model.velocity, x), rtol=1e-6, atol=1e-7
+    )
     np.testing.assert_allclose(model.lyapunov_batch(X), 0.5 * np.sum((X - goal) ** 2, axis=1))
 
 
@@ -316,12 +324,12 @@ def test_translation_inverse_and_jacobian(seed, d):
         assert det > 0.0
         assert t.jacobian_det(x) == pytest.approx(det, rel=1e-9, abs=1e-12)
     np.testing.assert_allclose(t.forward_batch(t.inverse_batch(X)), X, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(t.forward_batch(X), np.array([t.forward(x) for x in X]), rtol=0,
-                               atol=0)
+    np.testing.assert_allclose(
+        t.forward_batch(X), np.array([t.forward(x) for x in X]), rtol=0, atol=0
+    )
     # away from the bound the root is well conditioned: ψ⁻¹(ψ(x)) = x as well
     if rho * np.linalg.norm(v) < 0.8 * INVERTIBILITY_BOUND:
-        np.testing.assert_allclose(t.inverse_batch(t.forward_batch(X)), X, rtol=1e-10,
-                                   atol=1e-10)
+        np.testing.assert_allclose(t.inverse_batch(t.forward_batch(X)), X, rtol=1e-10, atol=1e-10)
 
 
 def test_translation_bound_is_strict():
@@ -363,8 +371,10 @@ def test_chain_inverse_and_jacobian(seed, d, K):
             y = t.forward(y)
         assert chain.jacobian_determinant(x) == pytest.approx(prod, rel=1e-10)
     assert chain.max_bound_ratio < INVERTIBILITY_BOUND
-    np.testing.assert_allclose(chain.rhos * np.linalg.norm(chain.vectors, axis=1),
-                               [t.rho * np.linalg.norm(t.vector) for t in chain.translations])
+    np.testing.assert_allclose(
+        chain.rhos * np.linalg.norm(chain.vectors, axis=1),
+        [t.rho * np.linalg.norm(t.vector) for t in chain.translations],
+    )
 
 
 def test_chain_order_matters():
@@ -375,8 +385,9 @@ def test_chain_order_matters():
     x = np.array([0.1, -0.2])
     np.testing.assert_allclose(chain.forward(x), t2.forward(t1.forward(x)), rtol=1e-15)
     assert not np.allclose(chain.forward(x), t1.forward(t2.forward(x)))
-    np.testing.assert_allclose(chain.jacobian(x), t2.jacobian(t1.forward(x)) @ t1.jacobian(x),
-                               rtol=1e-15)
+    np.testing.assert_allclose(
+        chain.jacobian(x), t2.jacobian(t1.forward(x)) @ t1.jacobian(x), rtol=1e-15
+    )
     np.testing.assert_allclose(chain.inverse(x), t1.inverse(t2.inverse(x)), rtol=1e-15)
     with pytest.raises(InvalidParameterError):
         TranslationChain([[0.0, 0.0]], [[2.0, 0.0]], [1.0])
@@ -418,8 +429,9 @@ def test_diffeo_goal_is_equilibrium_when_phi_fixes_origin(seed):
     chain = chain_through_origin(rng, d, 4)
     np.testing.assert_allclose(chain.forward(np.zeros(d)), np.zeros(d), atol=1e-15)
     goal = rng.normal(size=d)
-    ds = DiffeomorphicDS(chain, goal, scaling=np.diag(rng.uniform(0.5, 2, size=d)),
-                         base=random_pd_base(rng, d))
+    ds = DiffeomorphicDS(
+        chain, goal, scaling=np.diag(rng.uniform(0.5, 2, size=d)), base=random_pd_base(rng, d)
+    )
     np.testing.assert_allclose(ds.velocity(goal), np.zeros(d), atol=1e-14)
     assert ds.lyapunov(goal) == pytest.approx(0.0, abs=1e-28)
 
@@ -464,8 +476,12 @@ def test_gp_matches_sklearn(d, m, seed):
     sf2, sn2 = rng.uniform(0.5, 2.0), rng.uniform(1e-4, 1e-1)
     gp = GaussianProcess(X, Y, ell, sf2, sn2)
     assert (gp.input_dim, gp.output_dim, gp.n_points) == (d, m, N)
-    sk = GaussianProcessRegressor(kernel=ConstantKernel(sf2, "fixed") * RBF(ell, "fixed"),
-                                  alpha=sn2, optimizer=None, normalize_y=False)
+    sk = GaussianProcessRegressor(
+        kernel=ConstantKernel(sf2, "fixed") * RBF(ell, "fixed"),
+        alpha=sn2,
+        optimizer=None,
+        normalize_y=False,
+    )
     sk.fit(X, Y if m > 1 else Y[:, 0])
     Xq = rng.uniform(-3, 3, size=(30, d))
     mean_sk, std_sk = sk.predict(Xq, return_std=True)
@@ -540,13 +556,18 @@ def test_rodrigues_coefficients_series_branch():
 
 def test_rotation_hand_cases():
     np.testing.assert_allclose(matrix_from_angle(np.pi / 2), [[0, -1], [1, 0]], atol=1e-16)
-    np.testing.assert_allclose(matrix_from_angle(0.3), expm(np.array([[0, -0.3], [0.3, 0]])),
-                               atol=1e-15)
-    np.testing.assert_allclose(matrix_from_compact_axis_angle([0, 0, np.pi / 2]),
-                               [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
+    np.testing.assert_allclose(
+        matrix_from_angle(0.3), expm(np.array([[0, -0.3], [0.3, 0]])), atol=1e-15
+    )
+    np.testing.assert_allclose(
+        matrix_from_compact_axis_angle([0, 0, np.pi / 2]),
+        [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
+        atol=1e-15,
+    )
     np.testing.assert_array_equal(matrix_from_compact_axis_angle([0, 0, 0]), np.eye(3))
-    np.testing.assert_allclose(skew([1, 2, 3]) @ np.array([4, 5, 6]),
-                               np.cross([1, 2, 3], [4, 5, 6]))
+    np.testing.assert_allclose(
+        skew([1, 2, 3]) @ np.array([4, 5, 6]), np.cross([1, 2, 3], [4, 5, 6])
+    )
 
 
 # ---------------------------------------------------------------- LMDS
@@ -556,9 +577,17 @@ def lmds_gp(rng, d, m, n=12, scale=1.0):
     return GaussianProcess(X, Y, np.full(d, 0.8), 1.0, 1e-3)
 
 
-@pytest.mark.parametrize("kind,d,m", [("angle", 2, 1), ("angle", 2, 2), ("axis_angle", 3, 3),
-                                      ("axis_angle", 3, 4), ("axis_gamma", 3, 4),
-                                      ("axis_gamma", 3, 5)])
+@pytest.mark.parametrize(
+    "kind,d,m",
+    [
+        ("angle", 2, 1),
+        ("angle", 2, 2),
+        ("axis_angle", 3, 3),
+        ("axis_angle", 3, 4),
+        ("axis_gamma", 3, 4),
+        ("axis_gamma", 3, 5),
+    ],
+)
 def test_lmds_identity_inside_goal_radius_and_rotation_is_proper(kind, d, m):
     rng = np.random.default_rng(d * 10 + m)
     goal = rng.normal(size=d) * 0.1
@@ -586,17 +615,23 @@ def test_lmds_identity_inside_goal_radius_and_rotation_is_proper(kind, d, m):
     assert model.has_kappa == has_kappa
     if not has_kappa:
         np.testing.assert_array_equal(kap, 0.0)
-    np.testing.assert_allclose(model.velocity_batch(X),
-                               np.einsum("nij,nj->ni", M, base.velocity_batch(X)), rtol=1e-14)
+    np.testing.assert_allclose(
+        model.velocity_batch(X), np.einsum("nij,nj->ni", M, base.velocity_batch(X)), rtol=1e-14
+    )
     # the speed of the base is scaled by exactly 1 + κ̃
-    np.testing.assert_allclose(np.linalg.norm(model.velocity_batch(X), axis=1),
-                               (1 + kap) * np.linalg.norm(base.velocity_batch(X), axis=1),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(model.velocity_batch(X), axis=1),
+        (1 + kap) * np.linalg.norm(base.velocity_batch(X), axis=1),
+        rtol=1e-12,
+    )
 
 
 def test_smoothstep():
-    np.testing.assert_allclose(smoothstep([-1.0, 0.0, 0.25, 0.5, 0.75, 1.0, 2.0]),
-                               [0.0, 0.0, 5 / 32, 0.5, 27 / 32, 1.0, 1.0], rtol=1e-15)
+    np.testing.assert_allclose(
+        smoothstep([-1.0, 0.0, 0.25, 0.5, 0.75, 1.0, 2.0]),
+        [0.0, 0.0, 5 / 32, 0.5, 27 / 32, 1.0, 1.0],
+        rtol=1e-15,
+    )
 
 
 def test_lmds_hand_case_angle():
@@ -673,8 +708,9 @@ def test_speed_constant_hand_case():
     np.testing.assert_array_equal(ds.velocity([1.0, 0.0]), [0.0, 0.0])
     # brake: at distance r_b, μ = c tanh(1)
     ds = SpeedModulatedDS(base, 2.0, brake_radius=5.0)
-    np.testing.assert_allclose(np.linalg.norm(ds.velocity(x)), 2.0 * np.tanh(1.0) * 5 / (5 + 1e-6),
-                               rtol=1e-14)
+    np.testing.assert_allclose(
+        np.linalg.norm(ds.velocity(x)), 2.0 * np.tanh(1.0) * 5 / (5 + 1e-6), rtol=1e-14
+    )
     for kw in ({"floor": 0.0}, {"epsilon": 0.0}, {"brake_radius": -1.0}):
         with pytest.raises(InvalidParameterError):
             SpeedModulatedDS(base, 1.0, **kw)
@@ -696,8 +732,9 @@ def test_speed_from_gp_and_gmr_with_floor():
     # GMR speed: a single component with A = 0, b = [1.7]: constant speed 1.7
     gmr_speed = GMRModel([1.0], [[0.0, 0.0]], [np.eye(2)], [[[0.0, 0.0]]], [[1.7]])
     ds = SpeedModulatedDS(base, gmr_speed, epsilon=1e-9)
-    np.testing.assert_allclose(np.linalg.norm(ds.velocity([3.0, 4.0])), 1.7 * 5 / (5 + 1e-9),
-                               rtol=1e-14)
+    np.testing.assert_allclose(
+        np.linalg.norm(ds.velocity([3.0, 4.0])), 1.7 * 5 / (5 + 1e-9), rtol=1e-14
+    )
 
 
 @SETTINGS
@@ -723,6 +760,6 @@ def test_logistic_start():
     assert logistic_start(0.5) == pytest.approx(0.5)  # defaults m = 1, k = 10, t0 = 0.5
     assert logistic_start(0.6) == pytest.approx(1 / (1 + np.exp(-1.0)))
     t = np.array([0.0, 1.0, 2.5])
-    np.testing.assert_allclose(logistic_start(t, 2.0, 1.5, 1.0),
-                               2.0 / (1 + np.exp(-1.5 * (t - 1.0))),
-                               rtol=1e-15)
+    np.testing.assert_allclose(
+        logistic_start(t, 2.0, 1.5, 1.0), 2.0 / (1 + np.exp(-1.5 * (t - 1.0))), rtol=1e-15
+    )

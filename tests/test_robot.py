@@ -10,8 +10,12 @@ import math
 import numpy as np
 import pytest
 
-mujoco = pytest.importorskip("mujoco", reason="dsmotion.robot needs mujoco (pip install 'dsmotion[sim]')")
-pin = pytest.importorskip("pinocchio", reason="dsmotion.robot needs pinocchio (pip install 'dsmotion[sim]')")
+mujoco = pytest.importorskip(
+    "mujoco", reason="dsmotion.robot needs mujoco (pip install 'dsmotion[sim]')"
+)
+pin = pytest.importorskip(
+    "pinocchio", reason="dsmotion.robot needs pinocchio (pip install 'dsmotion[sim]')"
+)
 
 import dsmotion  # noqa: E402
 import dsmotion.reference  # noqa: E402
@@ -77,10 +81,17 @@ def test_model_build(panda):
     assert m.opt.timestep == pytest.approx(0.001)
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp") == panda.tcp_site
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor") >= 0
-    assert all(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"panda_finger_joint{i}") < 0 for i in (1, 2))
-    assert np.allclose(m.jnt_range[:7, 0], PANDA_LIMITS.q_min) and np.allclose(m.jnt_range[:7, 1], PANDA_LIMITS.q_max)
+    assert all(
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"panda_finger_joint{i}") < 0
+        for i in (1, 2)
+    )
+    assert np.allclose(m.jnt_range[:7, 0], PANDA_LIMITS.q_min) and np.allclose(
+        m.jnt_range[:7, 1], PANDA_LIMITS.q_max
+    )
     assert np.allclose(m.dof_armature[:7], 0.1) and np.allclose(m.dof_damping[:7], 1.0)
-    assert np.allclose(m.actuator_gainprm[:4, 0], 4500) and np.allclose(m.actuator_gainprm[4:7, 0], 2000)
+    assert np.allclose(m.actuator_gainprm[:4, 0], 4500) and np.allclose(
+        m.actuator_gainprm[4:7, 0], 2000
+    )
     assert np.allclose(m.actuator_forcerange[:, 1], PANDA_LIMITS.torque)
     assert panda.pin_model.nq == 7 and panda.pin_model.existFrame("panda_hand_tcp")
     # the servos with gravity compensation hold the arm where it is
@@ -103,7 +114,11 @@ def test_fk_jacobian_agree_mujoco_pinocchio_dh(panda, kin):
     rng = np.random.default_rng(0)
     lim = PANDA_LIMITS
     for i in range(25):
-        q = Q_HOME.copy() if i == 0 else lim.q_min + (lim.q_max - lim.q_min) * rng.uniform(0.02, 0.98, 7)
+        q = (
+            Q_HOME.copy()
+            if i == 0
+            else lim.q_min + (lim.q_max - lim.q_min) * rng.uniform(0.02, 0.98, 7)
+        )
         panda.set_state(d, q)
         p_mj, R_mj = panda.tcp_pose_mujoco(d)
         J_mj = panda.tcp_jacobian_mujoco(d)
@@ -139,7 +154,9 @@ def test_user_mjcf(panda, tmp_path):
     path = tmp_path / "panda.xml"
     path.write_text(spec.to_xml())
     user = build_panda(mjcf=path)
-    assert user.actuation == "position" and np.allclose(user.kp, panda.kp) and user.source == str(path)
+    assert (
+        user.actuation == "position" and np.allclose(user.kp, panda.kp) and user.source == str(path)
+    )
     # a wrong TCP site is caught by the consistency check
     spec.site("tcp").pos = [0.0, 0.0, 0.2]
     bad = tmp_path / "bad.xml"
@@ -164,7 +181,9 @@ def test_differential_ik_formula_and_null_space(kin):
     z = 1.0 * (Q_HOME - q) + 1.0 * (np.clip(q, lo, hi) - q) / 0.2
     Jp = J.T @ np.linalg.inv(J @ J.T + 1e-4 * np.eye(6))
     assert np.allclose(out, Jp @ e + (np.eye(7) - Jp @ J) @ z, atol=1e-12)
-    assert np.linalg.norm(J @ out - e) < 0.01 * np.linalg.norm(e)  # the task is realised up to the damping
+    assert np.linalg.norm(J @ out - e) < 0.01 * np.linalg.norm(
+        e
+    )  # the task is realised up to the damping
     # a command beyond the velocity limits keeps its direction
     ik.solve(J, q, 100 * e, out)
     assert np.max(np.abs(out) / PANDA_LIMITS.velocity) == pytest.approx(1.0)
@@ -207,7 +226,9 @@ def test_position_ik(kin):
 def test_rate_limiter_step_command_within_limits():
     lim = PANDA_LIMITS
     r = RateLimiter.from_limits(lim, 1e-3)
-    step = np.array([3.0, -3.0, 1.0, 0.5, -3.0, 3.0, 1.0])  # beyond the velocity limits on some joints
+    step = np.array(
+        [3.0, -3.0, 1.0, 0.5, -3.0, 3.0, 1.0]
+    )  # beyond the velocity limits on some joints
     out = []
     for k in range(2000):
         out.append(r.step(step if k < 1000 else -step).copy())
@@ -217,8 +238,15 @@ def test_rate_limiter_step_command_within_limits():
     assert ar > 0.99 and jr > 0.99  # and it uses them (time-optimal-like)
     assert np.allclose(V[999], np.clip(step, -lim.velocity, lim.velocity))
     stats = limit_statistics(V, 1e-3)
-    assert stats["velocity_violations"] == stats["acceleration_violations"] == stats["jerk_violations"] == 0
-    assert limit_statistics(2 * V, 1e-3)["jerk_violations"] > 0  # and the statistics see a violation
+    assert (
+        stats["velocity_violations"]
+        == stats["acceleration_violations"]
+        == stats["jerk_violations"]
+        == 0
+    )
+    assert (
+        limit_statistics(2 * V, 1e-3)["jerk_violations"] > 0
+    )  # and the statistics see a violation
     assert np.allclose(V[-1], np.clip(-step, -lim.velocity, lim.velocity))
     # random targets, including ones far beyond the limits
     rng = np.random.default_rng(2)
@@ -250,13 +278,19 @@ def test_rate_limiter_under_dropped_commands():
 def test_loop_with_10_percent_dropped_commands(panda, x_home):
     x0 = x_home
     ds = dsmotion.LinearDS(-6.0 * np.eye(3), x0 + np.array([0.1, 0.25, -0.15]))  # a fast motion
-    res = ControlLoop(panda, ds, LoopConfig(soft_start=False), FaultConfig(drop_rate=0.1, seed=4)).run(3.0)
+    res = ControlLoop(
+        panda, ds, LoopConfig(soft_start=False), FaultConfig(drop_rate=0.1, seed=4)
+    ).run(3.0)
     assert res.stop_reason == "goal_reached" and not res.safety_stop
     flags = res.recording.flags
     frac = np.mean((flags & FLAG_DROPPED) != 0)
     assert 0.07 < frac < 0.13
     L = res.limits
-    assert L["velocity_violations"] == 0 and L["acceleration_violations"] == 0 and L["jerk_violations"] == 0
+    assert (
+        L["velocity_violations"] == 0
+        and L["acceleration_violations"] == 0
+        and L["jerk_violations"] == 0
+    )
     assert L["jerk_ratio_max"] > 0.5  # the limiter was busy
 
 
@@ -264,7 +298,9 @@ def test_sensor_noise_is_injected_and_limits_still_hold(panda, x_home):
     x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), x0 + np.array([0.05, 0.1, -0.05]))
     cfg = LoopConfig(stop_at_goal=False)
-    res = ControlLoop(panda, ds, cfg, FaultConfig(sensor_noise_q=1e-3, sensor_noise_qd=1e-2, seed=5)).run(1.0)
+    res = ControlLoop(
+        panda, ds, cfg, FaultConfig(sensor_noise_q=1e-3, sensor_noise_qd=1e-2, seed=5)
+    ).run(1.0)
     clean = ControlLoop(panda, ds, cfg).run(1.0)
     assert not res.safety_stop and res.limits["jerk_violations"] == 0
     # the measured angles carry white noise of std 1e-3 rad: their tick-to-tick differences have std √2·1e-3
@@ -342,7 +378,9 @@ def test_safety_stop_on_joint_limit(x_home):
 
 def test_safety_stop_on_workspace_limit(panda, x_home):
     x0 = x_home
-    ds = dsmotion.LinearDS(-2.0 * np.eye(3), np.array([x0[0], x0[1], -0.2]))  # a goal below the floor
+    ds = dsmotion.LinearDS(
+        -2.0 * np.eye(3), np.array([x0[0], x0[1], -0.2])
+    )  # a goal below the floor
     res = ControlLoop(panda, ds, LoopConfig(soft_start=False)).run(4.0)
     assert res.safety_stop and res.stop_reason == "workspace_limit"
     assert np.min(res.recording.tcp[:, 2]) > 0.0
@@ -354,7 +392,9 @@ def test_collision_stop_on_the_floor(panda, x_home):
     # hand and the floor
     x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), np.array([x0[0], x0[1], -0.2]))
-    cfg = LoopConfig(soft_start=False, workspace_lo=(-2.0, -2.0, -2.0), workspace_hi=(2.0, 2.0, 2.0), reach=3.0)
+    cfg = LoopConfig(
+        soft_start=False, workspace_lo=(-2.0, -2.0, -2.0), workspace_hi=(2.0, 2.0, 2.0), reach=3.0
+    )
     res = ControlLoop(panda, ds, cfg).run(4.0)
     assert res.safety_stop and res.stop_reason == "collision"
     assert "world" in res.stop_detail and "finger" in res.stop_detail
@@ -378,7 +418,9 @@ def test_collision_stop_on_self_contact(panda):
 def test_too_many_late_commands_stop(panda, x_home):
     x0 = x_home
     ds = dsmotion.LinearDS(-2.0 * np.eye(3), x0 + np.array([0.1, 0.1, 0.0]))
-    faults = FaultConfig(delay_rate=0.99, delay=0.002, seed=0)  # nearly every command misses its deadline
+    faults = FaultConfig(
+        delay_rate=0.99, delay=0.002, seed=0
+    )  # nearly every command misses its deadline
     res = ControlLoop(panda, ds, LoopConfig(), faults).run(2.0)
     assert res.stop_reason == "communication_constraints_violation"
     assert res.timing["late_commands"] >= 20
@@ -461,10 +503,14 @@ def test_callback_api_and_rendering(panda, tmp_path, x_home):
 def test_recording_survives_interruption(panda, kin, tmp_path, x_home):
     x0 = x_home
     path = tmp_path / "run.dsrec"
-    res = ControlLoop(panda, dsmotion.LinearDS(-2 * np.eye(3), x0 + 0.08), LoopConfig(record=path, flush_every=100)).run(2.0)
+    res = ControlLoop(
+        panda,
+        dsmotion.LinearDS(-2 * np.eye(3), x0 + 0.08),
+        LoopConfig(record=path, flush_every=100),
+    ).run(2.0)
     rec = load_recording(path)
     assert np.array_equal(rec.data, res.recording.data) and not rec.truncated
-    assert [e["event"] for e in rec.events][0] == "start" and rec.events[-1]["event"] == "end"
+    assert rec.events[0]["event"] == "start" and rec.events[-1]["event"] == "end"
     assert rec.header["metadata"]["goal"] == pytest.approx((x0 + 0.08).tolist())
     Rs = rec.tcp_rotations()
     assert np.allclose(Rs[-1], kin.fk(rec.q[-1])[1], atol=1e-9)
@@ -514,8 +560,11 @@ def test_loop_config_groups_and_flat_options(tmp_path):
         c.soft_start = True
     with pytest.raises(FrozenInstanceError):
         c.controller.soft_start = True
-    g = LoopConfig(safety=SafetyConfig(reach=0.7, joint_margin=0.05), reach=0.9,
-                   controller=ControllerConfig(speed=0.1))
+    g = LoopConfig(
+        safety=SafetyConfig(reach=0.7, joint_margin=0.05),
+        reach=0.9,
+        controller=ControllerConfig(speed=0.1),
+    )
     assert g.reach == 0.9 and g.joint_margin == 0.05 and g.speed == 0.1
     # the copies callers make: through the flat dict, the groups' __dict__ (robot/experiment.py)
     # and dataclasses.replace
@@ -585,7 +634,9 @@ def test_demonstrations_from_joint_recordings(panda, tmp_path):
     # a user's own CSV with just t, q1..q7
     own = tmp_path / "own.csv"
     rows = ["t," + ",".join(f"q{j}" for j in range(1, 8))]
-    rows += [f"{float(t)!r}," + ",".join(repr(float(v)) for v in q) for t, q in zip(recs[0].t, recs[0].q)]
+    rows += [
+        f"{float(t)!r}," + ",".join(repr(float(v)) for v in q) for t, q in zip(recs[0].t, recs[0].q)
+    ]
     own.write_text("\n".join(rows) + "\n")
     mine = joint_recordings_to_demonstrations(load_joint_recordings(own), panda, downsample=10)
     assert np.allclose(mine[0].positions, demos[0].positions)
@@ -600,16 +651,24 @@ def test_demonstrations_from_joint_recordings(panda, tmp_path):
 def test_experiment_small(tmp_path):
     from dsmotion.robot.experiment import experiment_tables, run_experiment
 
-    s = run_experiment("linear", 3, duration=5.0, out_dir=tmp_path, n_reproductions=2, n_demos=2, figure=True)
+    s = run_experiment(
+        "linear", 3, duration=5.0, out_dir=tmp_path, n_reproductions=2, n_demos=2, figure=True
+    )
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["method"] == "linear" and saved["pattern"] == 3 and len(saved["runs"]) == 2
     for key in ("cumulative_error", "cumulative_similarity", "cosine_similarity"):
         assert math.isfinite(saved["measures"][key])
-    assert saved["measures"]["cumulative_similarity"] == pytest.approx(100 / (1 + saved["measures"]["cumulative_error"]))
+    assert saved["measures"]["cumulative_similarity"] == pytest.approx(
+        100 / (1 + saved["measures"]["cumulative_error"])
+    )
     for key in ("compute_median_us", "compute_p99_us", "compute_max_us", "deadline_misses"):
         assert key in saved["timing"]
     assert saved["limits"]["jerk_violations"] == 0
-    assert all(r["stop_reason"] in ("goal_reached", "duration") or r["safety_stop"] for r in saved["runs"])
-    assert (tmp_path / "reproductions.png").stat().st_size > 1000 and (tmp_path / "run_0.dsrec").is_file()
+    assert all(
+        r["stop_reason"] in ("goal_reached", "duration") or r["safety_stop"] for r in saved["runs"]
+    )
+    assert (tmp_path / "reproductions.png").stat().st_size > 1000 and (
+        tmp_path / "run_0.dsrec"
+    ).is_file()
     md = experiment_tables([s])
     assert "Table 5.1" in md and "| pattern 3 |" in md and "Table 5.3" in md

@@ -48,7 +48,6 @@ from dsmotion.robot.loop import (  # noqa: E402
     load_recording,
 )
 from dsmotion.robot.panda import Q_HOME  # noqa: E402
-
 from tests.robot_faults import (  # noqa: E402
     CoreOverflowAfter,
     FailingIK,

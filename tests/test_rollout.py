@@ -42,7 +42,9 @@ def test_rk4_matches_exponential():
     x0 = np.array([3.0, -1.0])
     r = rollout(STABLE, x0, dt=0.01, n_steps=200)
     assert isinstance(r, Rollout)
-    assert r.positions.shape == (201, 2) and r.times.shape == (201,) and r.velocities.shape == (201, 2)
+    assert (
+        r.positions.shape == (201, 2) and r.times.shape == (201,) and r.velocities.shape == (201, 2)
+    )
     exact = x0[None, :] * np.exp(-r.times)[:, None]
     assert np.max(np.abs(r.positions - exact)) < 1e-8
     np.testing.assert_allclose(r.velocities, -r.positions)
@@ -123,7 +125,9 @@ def test_batch_matches_single_rollouts_and_freezes():
     P, reached = br
     assert P.shape == (3, 301, 2) and reached is None
     for i in range(3):
-        np.testing.assert_allclose(P[i], rollout(STABLE, X0[i], dt=0.02, n_steps=300).positions, rtol=1e-12)
+        np.testing.assert_allclose(
+            P[i], rollout(STABLE, X0[i], dt=0.02, n_steps=300).positions, rtol=1e-12
+        )
     P, reached = rollout_batch(STABLE, X0, dt=0.02, n_steps=300, goal=[0, 0], tol=0.5)
     assert reached.tolist() == [True, True, True]
     for i in range(3):
@@ -132,9 +136,13 @@ def test_batch_matches_single_rollouts_and_freezes():
 
 
 def test_batch_unstable_and_divergent_rows():
-    P, reached = rollout_batch(UNSTABLE, [[0.1, 0.1], [1.0, 0.0]], dt=0.01, n_steps=200, goal=[0, 0], tol=1e-3)
+    P, reached = rollout_batch(
+        UNSTABLE, [[0.1, 0.1], [1.0, 0.0]], dt=0.01, n_steps=200, goal=[0, 0], tol=1e-3
+    )
     assert not reached.any()
-    P, reached = rollout_batch(Quadratic(), [[1.0], [-1.0]], dt=0.01, n_steps=500, goal=[0.0], tol=1e-3)
+    P, reached = rollout_batch(
+        Quadratic(), [[1.0], [-1.0]], dt=0.01, n_steps=500, goal=[0.0], tol=1e-3
+    )
     assert np.all(np.isfinite(P))
     assert not reached.any()
 
@@ -154,7 +162,9 @@ def test_time_agnostic_rollout_hand_computed():
     # zero velocity: the state does not move
     P = time_agnostic_rollout(Constant([0.0, 0.0]), [1.0, 1.0], [1.0, 2.0])
     np.testing.assert_array_equal(P, [[1, 1], [1, 1], [1, 1]])
-    P = time_agnostic_rollout_batch(Constant([1.0, 0.0]), [[0, 0], [1, 1]], [[1.0, 1.0], [2.0, 0.0]])
+    P = time_agnostic_rollout_batch(
+        Constant([1.0, 0.0]), [[0, 0], [1, 1]], [[1.0, 1.0], [2.0, 0.0]]
+    )
     np.testing.assert_allclose(P[1], [[1, 1], [3, 1], [3, 1]])
 
 

@@ -4,10 +4,9 @@
 from os import PathLike
 from typing import Any, final
 
-from typing_extensions import disjoint_base
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from typing_extensions import disjoint_base
 
 _F = NDArray[np.float64]
 _Path = str | PathLike[str]
@@ -16,26 +15,26 @@ INVERTIBILITY_BOUND: float
 SCHEMA_VERSION: int
 __version__: str
 __all__ = [
+    "INVERTIBILITY_BOUND",
+    "SCHEMA_VERSION",
     "DiffeomorphicDS",
     "DynamicalSystem",
     "GMRModel",
     "GaussianProcess",
-    "INVERTIBILITY_BOUND",
     "LMDSModel",
     "LinearDS",
     "LocalTranslation",
-    "SCHEMA_VERSION",
     "SEDSModel",
     "SpeedLimitedDS",
     "SpeedModulatedDS",
     "TranslationChain",
+    "__version__",
     "load_model",
     "load_model_with_metadata",
     "logistic_start",
     "matrix_from_angle",
     "matrix_from_compact_axis_angle",
     "model_from_json",
-    "__version__",
 ]
 
 @disjoint_base
@@ -69,7 +68,12 @@ class LinearDS(DynamicalSystem):
 @final
 class GMRModel(DynamicalSystem):
     def __new__(
-        cls, priors: ArrayLike, means: ArrayLike, covariances: ArrayLike, slopes: ArrayLike, offsets: ArrayLike
+        cls,
+        priors: ArrayLike,
+        means: ArrayLike,
+        covariances: ArrayLike,
+        slopes: ArrayLike,
+        offsets: ArrayLike,
     ) -> GMRModel: ...
     @property
     def n_components(self) -> int: ...
@@ -82,7 +86,12 @@ class GMRModel(DynamicalSystem):
 @final
 class SEDSModel(DynamicalSystem):
     def __new__(
-        cls, priors: ArrayLike, means: ArrayLike, covariances: ArrayLike, a: ArrayLike, goal: ArrayLike
+        cls,
+        priors: ArrayLike,
+        means: ArrayLike,
+        covariances: ArrayLike,
+        a: ArrayLike,
+        goal: ArrayLike,
     ) -> SEDSModel: ...
     @property
     def n_components(self) -> int: ...
@@ -100,7 +109,11 @@ class SEDSModel(DynamicalSystem):
 @final
 class DiffeomorphicDS(DynamicalSystem):
     def __new__(
-        cls, chain: TranslationChain, goal: ArrayLike, scaling: ArrayLike | None = None, base: ArrayLike | None = None
+        cls,
+        chain: TranslationChain,
+        goal: ArrayLike,
+        scaling: ArrayLike | None = None,
+        base: ArrayLike | None = None,
     ) -> DiffeomorphicDS: ...
     @property
     def chain(self) -> TranslationChain: ...

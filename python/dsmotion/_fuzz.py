@@ -58,20 +58,74 @@ __all__ = [
 ]
 
 #: Every outcome category; the first two are passes.
-OUTCOMES = ("rejected", "accepted", "panic", "untyped", "unstable", "unpickled", "hang", "crash",
-            "memory")
+OUTCOMES = (
+    "rejected",
+    "accepted",
+    "panic",
+    "untyped",
+    "unstable",
+    "unpickled",
+    "hang",
+    "crash",
+    "memory",
+)
 #: The categories that are findings.
 FINDINGS = OUTCOMES[2:]
 TARGETS = ("model", "csv", "npz")
 
 _SPECIAL_NUMBERS: tuple[Any, ...] = (
-    1e308, -1e308, 9e307, -9e307, 1.7976931348623157e308, 5e-324, -5e-324, 1e-300, 0.0, -0.0, 1.0,
-    -1.0, 2.0, 1e16, -1e16, 1e154, 1e160, 1e200, 0.5, 3, -3, 0, 10**400, -(10**400),
+    1e308,
+    -1e308,
+    9e307,
+    -9e307,
+    1.7976931348623157e308,
+    5e-324,
+    -5e-324,
+    1e-300,
+    0.0,
+    -0.0,
+    1.0,
+    -1.0,
+    2.0,
+    1e16,
+    -1e16,
+    1e154,
+    1e160,
+    1e200,
+    0.5,
+    3,
+    -3,
+    0,
+    10**400,
+    -(10**400),
 )
 _SPECIAL_STRINGS = ("nan", "NaN", "inf", "-inf", "Infinity", "", "1e400", "0x10", "1", "linear")
-_TOKENS = (b"NaN", b"Infinity", b"-Infinity", b"1e999", b"-", b"{", b"}", b"[", b"]", b",", b":",
-           b'"', b"null", b"true", b"0", b"-0", b"1e308", b"9e307", b"\x00", b"\xff", b"\\u0000",
-           b'"type":"linear",', b'"schema_version":1,', b"[[1e308,0],[0,1e308]]")
+_TOKENS = (
+    b"NaN",
+    b"Infinity",
+    b"-Infinity",
+    b"1e999",
+    b"-",
+    b"{",
+    b"}",
+    b"[",
+    b"]",
+    b",",
+    b":",
+    b'"',
+    b"null",
+    b"true",
+    b"0",
+    b"-0",
+    b"1e308",
+    b"9e307",
+    b"\x00",
+    b"\xff",
+    b"\\u0000",
+    b'"type":"linear",',
+    b'"schema_version":1,',
+    b"[[1e308,0],[0,1e308]]",
+)
 
 
 @dataclass
@@ -139,8 +193,9 @@ def _constructed_models(dm: Any) -> list[Any]:
             gp = dm.GaussianProcess(gp_in, rng.normal(size=(6, 1)) * 0.3, [1.0, 1.5], 0.5, 1e-3)
             lmds = dm.LMDSModel(lin, gp, "angle")
         else:
-            gp = dm.GaussianProcess(gp_in, rng.normal(size=(6, 3)) * 0.2, [1.0, 1.5, 2.0], 0.5,
-                                    1e-3)
+            gp = dm.GaussianProcess(
+                gp_in, rng.normal(size=(6, 3)) * 0.2, [1.0, 1.5, 2.0], 0.5, 1e-3
+            )
             lmds = dm.LMDSModel(seds, gp, "axis_angle", kappa_min=-0.5)
         out.append(lmds)
         out.append(dm.SpeedModulatedDS(seds, 2.0, brake_radius=0.1))
@@ -173,9 +228,12 @@ def _fitted_models() -> list[Any]:
     if hasattr(demos, "resample"):
         demos = demos.resample(60)
     out = []
-    for method, opts in (("linear", {}), ("seds", {"n_components": 3}),
-                         ("diffeo", {"n_translations": 15}),
-                         ("lmds", {"base": "linear", "max_points": 15})):
+    for method, opts in (
+        ("linear", {}),
+        ("seds", {"n_components": 3}),
+        ("diffeo", {"n_translations": 15}),
+        ("lmds", {"base": "linear", "max_points": 15}),
+    ):
         if method not in available_methods():
             continue
         with warnings.catch_warnings():
@@ -230,17 +288,32 @@ def _loader_seeds() -> tuple[list[bytes], list[dict[str, Any]]]:
                 t = np.linspace(0.0, 1.0, t_len)
                 trajs.append(Trajectory(t, x, np.gradient(x, t, axis=0), f"d{i}"))
             demos = Demonstrations(trajs)
-            for kw in ({}, {"include_velocity": False}, {"include_time": False},
-                       {"include_goal": False}):
+            for kw in (
+                {},
+                {"include_velocity": False},
+                {"include_time": False},
+                {"include_goal": False},
+            ):
                 p = Path(tmp) / "s.csv"
                 save_csv(demos, p, **kw)
                 csvs.append(p.read_bytes())
             arrays: dict[str, Any] = {f"positions_{i}": x for i, x in enumerate(pos)}
             npzs.append({**arrays, "dt": np.float64(0.1)})
-            npzs.append({**arrays, **{f"times_{i}": np.linspace(0, 1, t_len) for i in range(n)},
-                         "goal": np.zeros(d), "labels": np.array([f"L{i}" for i in range(n)])})
-            npzs.append({**arrays, **{f"velocities_{i}": np.zeros_like(x) for i, x in
-                                      enumerate(pos)}, "dt": np.float64(0.05)})
+            npzs.append(
+                {
+                    **arrays,
+                    **{f"times_{i}": np.linspace(0, 1, t_len) for i in range(n)},
+                    "goal": np.zeros(d),
+                    "labels": np.array([f"L{i}" for i in range(n)]),
+                }
+            )
+            npzs.append(
+                {
+                    **arrays,
+                    **{f"velocities_{i}": np.zeros_like(x) for i, x in enumerate(pos)},
+                    "dt": np.float64(0.05),
+                }
+            )
     return csvs, npzs
 
 
@@ -273,17 +346,27 @@ def _is_number(v: Any) -> bool:
 
 
 def _is_matrix(v: Any) -> bool:
-    return (isinstance(v, list) and len(v) > 0 and all(isinstance(r, list) and r for r in v)
-            and len({len(r) for r in v}) == 1 and all(_is_number(x) for r in v for x in r))
+    return (
+        isinstance(v, list)
+        and len(v) > 0
+        and all(isinstance(r, list) and r for r in v)
+        and len({len(r) for r in v}) == 1
+        and all(_is_number(x) for r in v for x in r)
+    )
 
 
 # ---------------------------------------------------------------------------------------- fuzzer
 class Fuzzer:
     """Makes and judges cases. ``targets`` weights the three targets (model, csv, npz)."""
 
-    def __init__(self, seed: int = 0, *, fitted: bool = True,
-                 weights: tuple[float, float, float] = (0.9, 0.05, 0.05),
-                 workdir: str | None = None) -> None:
+    def __init__(
+        self,
+        seed: int = 0,
+        *,
+        fitted: bool = True,
+        weights: tuple[float, float, float] = (0.9, 0.05, 0.05),
+        workdir: str | None = None,
+    ) -> None:
         self.seed = int(seed)
         self.weights = weights
         self.fitted = fitted
@@ -293,9 +376,9 @@ class Fuzzer:
         self.model_docs = [json.loads(t) for _, t in self.models]
         self.csv_seeds, self.npz_seeds = _loader_seeds()
         self.npz_bytes = [self._savez(a) for a in self.npz_seeds]
-        self._dir = workdir or tempfile.mkdtemp(prefix="dsmotion-fuzz-",
-                                                dir="/dev/shm" if os.path.isdir("/dev/shm")
-                                                else None)
+        self._dir = workdir or tempfile.mkdtemp(
+            prefix="dsmotion-fuzz-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None
+        )
         self._paths_cache: dict[str, list[tuple]] = {}
 
     # ------------------------------------------------------------------------------ generation
@@ -310,15 +393,15 @@ class Fuzzer:
             kind = self.model_types[index % len(self.model_types)]
             text = rng.choice(self.by_type[kind])
             seed_bytes, others = text.encode(), [t.encode() for _, t in self.models]
-            mutate: Callable[[], tuple[bytes, list[str]]] = lambda: self._mutate_model(rng, text)  # noqa: E731
+            mutate: Callable[[], tuple[bytes, list[str]]] = lambda: self._mutate_model(rng, text)
         elif target == "csv":
             kind = "csv"
             seed_bytes, others = rng.choice(self.csv_seeds), self.csv_seeds
-            mutate = lambda: self._mutate_csv(rng, seed_bytes)  # noqa: E731
+            mutate = lambda: self._mutate_csv(rng, seed_bytes)
         else:
             kind = "npz"
             seed_bytes, others = rng.choice(self.npz_bytes), self.npz_bytes
-            mutate = lambda: self._mutate_npz(rng)  # noqa: E731
+            mutate = lambda: self._mutate_npz(rng)
         try:
             data, muts = mutate()
         except (ValueError, TypeError, OverflowError, IndexError, KeyError, RecursionError):
@@ -341,8 +424,9 @@ class Fuzzer:
         if r < 0.65:
             return -x, "sign flip"
         if r < 0.85:
-            f = rng.choice((1e308, 1e300, 1e100, 1e10, 1e3, 2.0, 1e-3, 1e-10, 1e-300, -1.0, -1e10,
-                            1.0 + 1e-15))
+            f = rng.choice(
+                (1e308, 1e300, 1e100, 1e10, 1e3, 2.0, 1e-3, 1e-10, 1e-300, -1.0, -1e10, 1.0 + 1e-15)
+            )
             try:
                 return x * f, f"scale x{f!r}"
             except OverflowError:
@@ -410,9 +494,21 @@ class Fuzzer:
             node[rng.choice(("extra", "type", "goal", "a", "base", "max_speed"))] = 1.0
             return doc, "add key"
         if r < 0.62 and isinstance(node, dict) and "type" in node:
-            node["type"] = rng.choice(("linear", "gmr", "seds", "diffeomorphic", "lmds",
-                                       "speed_modulated", "speed_limited", "constant", "gp",
-                                       "LINEAR", ""))
+            node["type"] = rng.choice(
+                (
+                    "linear",
+                    "gmr",
+                    "seds",
+                    "diffeomorphic",
+                    "lmds",
+                    "speed_modulated",
+                    "speed_limited",
+                    "constant",
+                    "gp",
+                    "LINEAR",
+                    "",
+                )
+            )
             return doc, f"type -> {node['type']!r}"
         if r < 0.72 and isinstance(node, dict) and ("base" in node or "type" in node):
             other = rng.choice(self.model_docs)["model"]
@@ -529,11 +625,38 @@ class Fuzzer:
         if r < 0.5:
             cells = lines[i].split(",")
             j = rng.randrange(len(cells))
-            cells[j] = rng.choice(("nan", "inf", "1e400", "", '"', '"a\nb"', "\ufeff", "x1",
-                                   "1" * 400, "-0", "1_0", "1e308", "-1e308", "demo", "0x1",
-                                   " 1 ", "\x00", "#", "v1", "t", "9" * 200000,
-                                   "x49486850611", "x999999999", "x01", "x0", "v9", "v01",
-                                   "x" + "9" * 5000))
+            cells[j] = rng.choice(
+                (
+                    "nan",
+                    "inf",
+                    "1e400",
+                    "",
+                    '"',
+                    '"a\nb"',
+                    "\ufeff",
+                    "x1",
+                    "1" * 400,
+                    "-0",
+                    "1_0",
+                    "1e308",
+                    "-1e308",
+                    "demo",
+                    "0x1",
+                    " 1 ",
+                    "\x00",
+                    "#",
+                    "v1",
+                    "t",
+                    "9" * 200000,
+                    "x49486850611",
+                    "x999999999",
+                    "x01",
+                    "x0",
+                    "v9",
+                    "v01",
+                    "x" + "9" * 5000,
+                )
+            )
             lines[i] = ",".join(cells)
             what = f"cell {i},{j}"
         elif r < 0.65:
@@ -573,9 +696,23 @@ class Fuzzer:
         key = rng.choice(keys)
         r = rng.random()
         if r < 0.2:
-            new = rng.choice(("positions_00", "positions_1000000000000", "positions_9999",
-                              "positions_-1", "positions_", "goal", "dt", "labels", "times_0",
-                              "velocities_7", "extra", "positions_\u0663", "positions_01"))
+            new = rng.choice(
+                (
+                    "positions_00",
+                    "positions_1000000000000",
+                    "positions_9999",
+                    "positions_-1",
+                    "positions_",
+                    "goal",
+                    "dt",
+                    "labels",
+                    "times_0",
+                    "velocities_7",
+                    "extra",
+                    "positions_\u0663",
+                    "positions_01",
+                )
+            )
             arrays[new] = arrays.pop(key)
             what = f"rename {key} -> {new}"
         elif r < 0.3:
@@ -593,8 +730,22 @@ class Fuzzer:
             what = f"{key} value {v!r}"
         elif r < 0.6:
             a = np.asarray(arrays[key])
-            repl = rng.choice(("shape0", "shape1", "3d", "scalar", "big", "transpose", "int",
-                               "bool", "complex", "str", "bytes", "f16"))
+            repl = rng.choice(
+                (
+                    "shape0",
+                    "shape1",
+                    "3d",
+                    "scalar",
+                    "big",
+                    "transpose",
+                    "int",
+                    "bool",
+                    "complex",
+                    "str",
+                    "bytes",
+                    "f16",
+                )
+            )
             with np.errstate(all="ignore"):
                 conv: dict[str, Callable[[], Any]] = {
                     "shape0": lambda: a[:0],
@@ -616,8 +767,16 @@ class Fuzzer:
             arrays[key] = np.array([_Tripwire()], dtype=object)
             what = f"{key} object array (pickle)"
         elif r < 0.8:
-            arrays["dt"] = rng.choice((np.array("abc"), np.float64(-1), np.float64(0),
-                                       np.array([0.1, 0.2]), np.float64(np.nan), np.int64(1)))
+            arrays["dt"] = rng.choice(
+                (
+                    np.array("abc"),
+                    np.float64(-1),
+                    np.float64(0),
+                    np.array([0.1, 0.2]),
+                    np.float64(np.nan),
+                    np.int64(1),
+                )
+            )
             what = "dt"
         else:
             n = sum(1 for x in arrays if x.startswith("positions_"))
@@ -628,7 +787,7 @@ class Fuzzer:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 data = self._savez(arrays)
-        except Exception:  # noqa: BLE001 - an unsavable mutation: fall back to bytes
+        except Exception:
             data, what = self._bytes(rng, self.npz_bytes[k], self.npz_bytes)
         if rng.random() < 0.15:
             data, w2 = self._bytes(rng, data, self.npz_bytes)
@@ -646,7 +805,7 @@ class Fuzzer:
                     out = self._judge_model(case)
                 else:
                     out = self._judge_loader(case)
-        except BaseException as exc:  # noqa: BLE001 - the oracle classifies everything
+        except BaseException as exc:
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                 raise
             out = _classify(exc, "oracle")
@@ -671,7 +830,7 @@ class Fuzzer:
                 with open(path, "wb") as fh:
                     fh.write(case.data)
                 model = dm.load_model(path)
-        except BaseException as exc:  # noqa: BLE001
+        except BaseException as exc:
             return _classify(exc, "load")
         problems = model_problems(model, case.data)
         if problems:
@@ -687,7 +846,7 @@ class Fuzzer:
         before = _Tripwire.count
         try:
             demos = load_csv(path) if case.target == "csv" else load_npz(path)
-        except BaseException as exc:  # noqa: BLE001
+        except BaseException as exc:
             if _Tripwire.count != before:
                 return Outcome("unpickled", "the NPZ loader unpickled an object array")
             return _classify(exc, "load")
@@ -816,12 +975,18 @@ def model_problems(model: Any, data: bytes, n_points: int = 6) -> list[str]:
     if oracle is not None:
         try:
             problems += [f"oracle: {v}" for v in oracle(doc)]
-        except Exception as exc:  # noqa: BLE001 - an oracle crash on accepted input is reported
+        except Exception as exc:
             problems.append(f"stability_violations raised {type(exc).__name__}: {exc}"[:300])
     spec = doc.get("model") if isinstance(doc, dict) else None
     with np.errstate(all="ignore"):
-        problems += _dynamic_problems(model, _claim(spec), zlib.crc32(data), n_points,
-                                      _has_equilibrium(spec), _model_length(spec))
+        problems += _dynamic_problems(
+            model,
+            _claim(spec),
+            zlib.crc32(data),
+            n_points,
+            _has_equilibrium(spec),
+            _model_length(spec),
+        )
     return problems
 
 
@@ -854,8 +1019,14 @@ def _velocities(model: Any, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return vs, ok
 
 
-def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int,
-                      equilibrium: bool = True, length: float = 1.0) -> list[str]:
+def _dynamic_problems(
+    model: Any,
+    claim: str | None,
+    seed: int,
+    n_points: int,
+    equilibrium: bool = True,
+    length: float = 1.0,
+) -> list[str]:
     """Velocities at points around the goal: finite, and downhill where stability is claimed.
     ``length`` is the model's own length scale (:func:`_model_length`)."""
     from dsmotion.errors import DsmotionError
@@ -870,8 +1041,10 @@ def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int,
     u /= np.linalg.norm(u, axis=1)[:, None]
     # Four points very near the goal (inward there: the equilibrium is the goal to 1e-7 of the
     # scale), then a spread of distances.
-    radii = np.array([1e-7, -1e-7, 1e-7, -1e-7] + [(0.01, 0.3, 1.0, 3.0, 30.0, 1e3)[k % 6]
-                                                    for k in range(n_points)])
+    radii = np.array(
+        [1e-7, -1e-7, 1e-7, -1e-7]
+        + [(0.01, 0.3, 1.0, 3.0, 30.0, 1e3)[k % 6] for k in range(n_points)]
+    )
     dirs = np.vstack([u[0], u[0], u[1], u[1], u[2:]])
     xs = g + dirs * (radii * scale)[:, None]
     keep = np.all(np.isfinite(xs), axis=1) & np.any(xs != g, axis=1)
@@ -893,8 +1066,10 @@ def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int,
             for i in np.flatnonzero((v_n == 0.0) & (e_n > 0))[:2]:
                 problems.append(f"second equilibrium: f = 0 at {xs[i].tolist()} away from the goal")
             for i in np.flatnonzero((v_n > 0.0) & (cos > 1e-9))[:2]:
-                problems.append(f"moves away from the goal at {xs[i].tolist()}: cos(x-x*, f) = "
-                                f"{cos[i]:.3g}, f = {vs[i].tolist()}")
+                problems.append(
+                    f"moves away from the goal at {xs[i].tolist()}: cos(x-x*, f) = "
+                    f"{cos[i]:.3g}, f = {vs[i].tolist()}"
+                )
         else:
             # V a step ahead along f vs a step behind: the curvature terms cancel, so a
             # difference beyond rounding means f goes uphill. (Not at the points next to the
@@ -910,8 +1085,10 @@ def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int,
                 a, b = np.asarray(ahead), np.asarray(behind)
                 up = np.isfinite(a) & np.isfinite(b) & (a > b * (1 + 1e-9)) & (a - b > 1e-300)
                 for i in np.flatnonzero(up)[:2]:
-                    problems.append(f"V increases along f at {xs[sel][i].tolist()}: "
-                                    f"{b[i]:.9g} (behind) -> {a[i]:.9g} (ahead)")
+                    problems.append(
+                        f"V increases along f at {xs[sel][i].tolist()}: "
+                        f"{b[i]:.9g} (behind) -> {a[i]:.9g} (ahead)"
+                    )
     if goal is not None and equilibrium:
         # The goal is the equilibrium: f(x*) is small against f at x* ± r·u (r = 1e-7 of the
         # scale). An equilibrium offset from the goal makes f nearly constant there, f(x*)
@@ -926,12 +1103,17 @@ def _dynamic_problems(model: Any, claim: str | None, seed: int, n_points: int,
                 top = float(np.max(n[1:][good[1:]]))
                 # ... and points the same way on both sides (a field saturated by a speed limit
                 # has |f| ≈ the limit everywhere, but still reverses across x*)
-                same = any(good[j] and good[j + 1] and
-                           float(np.linalg.norm(dirs_f[j] + dirs_f[j + 1])) > 1.0 for j in (1, 3))
+                same = any(
+                    good[j]
+                    and good[j + 1]
+                    and float(np.linalg.norm(dirs_f[j] + dirs_f[j + 1])) > 1.0
+                    for j in (1, 3)
+                )
                 if n[0] > 0.5 * top and n[0] > 1e-300 and same:
                     problems.append(
                         f"the goal is not the equilibrium: f(x*) = {fv[0].tolist()}, and at most "
-                        f"|f| = {top:.3g} at distance {1e-7 * scale:.3g} from it")
+                        f"|f| = {top:.3g} at distance {1e-7 * scale:.3g} from it"
+                    )
     if goal is not None and equilibrium and claim is None:  # (a claim tests it near the goal)
         v0, ok0 = _velocities(model, g[None, :])
         top = max(1.0, float(np.max(speeds)) if len(speeds) else 1.0)
@@ -965,8 +1147,11 @@ def demo_problems(demos: Any) -> list[str]:
     return problems
 
 
-def run_range(fuzzer: Fuzzer, indices: Iterable[int],
-              on_outcome: Callable[[Case, Outcome], None] | None = None) -> dict[tuple, int]:
+def run_range(
+    fuzzer: Fuzzer,
+    indices: Iterable[int],
+    on_outcome: Callable[[Case, Outcome], None] | None = None,
+) -> dict[tuple, int]:
     """Run cases in-process; returns counts keyed by ``(target, kind, category)``."""
     counts: dict[tuple, int] = {}
     for i in indices:

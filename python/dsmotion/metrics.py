@@ -72,24 +72,24 @@ if TYPE_CHECKING:
     from dsmotion.typing import FloatArray, VectorField
 
 __all__ = [
+    "ARRIVAL_NAMES",
     "METRIC_NAMES",
+    "convergence_rate",
+    "cosine_similarity",
     "cumulative_error",
     "cumulative_error_per_demo",
-    "cosine_similarity",
-    "similarity_from_error",
-    "seds_error",
-    "swept_area",
-    "swept_error_area",
-    "velocity_rmse",
+    "demo_arrivals",
+    "disagreement",
     "dtw_distance",
     "dtw_to_demos",
     "endpoint_error",
-    "convergence_rate",
-    "reproduce",
     "evaluate",
-    "ARRIVAL_NAMES",
-    "demo_arrivals",
-    "disagreement",
+    "reproduce",
+    "seds_error",
+    "similarity_from_error",
+    "swept_area",
+    "swept_error_area",
+    "velocity_rmse",
 ]
 
 #: Stable metric names of :func:`evaluate`, in their output order.
@@ -115,13 +115,17 @@ def _as_demos(demos: Any) -> Demonstrations:
         return demos
     if isinstance(demos, Trajectory):
         return Demonstrations([demos], goal=demos.end)
-    raise InvalidInputError(f"demos must be a Demonstrations or a Trajectory, got {type(demos).__name__}")
+    raise InvalidInputError(
+        f"demos must be a Demonstrations or a Trajectory, got {type(demos).__name__}"
+    )
 
 
 def _eval_batch(model: Any, X: FloatArray) -> FloatArray:
     F = np.asarray(model.velocity_batch(X), dtype=np.float64)
     if F.shape != X.shape:
-        raise InvalidInputError(f"model.velocity_batch returned shape {F.shape} for input of shape {X.shape}")
+        raise InvalidInputError(
+            f"model.velocity_batch returned shape {F.shape} for input of shape {X.shape}"
+        )
     return F
 
 
@@ -289,7 +293,9 @@ def seds_error(
     """
     demos = _prepare(model, demos)
     for name, v in (("r", r), ("q", q)):
-        if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v >= 0):
+        if not (
+            isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v >= 0
+        ):
             raise InvalidInputError(f"{name} must be a finite number >= 0, got {v!r}")
     if not (isinstance(eps, (int, float, np.floating)) and math.isfinite(eps) and eps > 0):
         raise InvalidInputError(f"eps must be a finite number > 0, got {eps!r}")
@@ -329,7 +335,9 @@ def reproduce(
     list of N ndarrays, shape (T_n, d)
     """
     demos = _prepare(model, demos)
-    return rollout_at_times_batch(model, demos.starts(), [tr.times for tr in demos], method, max_step)
+    return rollout_at_times_batch(
+        model, demos.starts(), [tr.times for tr in demos], method, max_step
+    )
 
 
 def _tri_area(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
@@ -363,7 +371,9 @@ def swept_area(path_a: Any, path_b: Any) -> float:
     A = np.asarray(path_a, dtype=np.float64)
     B = np.asarray(path_b, dtype=np.float64)
     if A.ndim != 2 or A.shape != B.shape:
-        raise InvalidInputError(f"paths must be (T, d) arrays of the same shape, got {A.shape} and {B.shape}")
+        raise InvalidInputError(
+            f"paths must be (T, d) arrays of the same shape, got {A.shape} and {B.shape}"
+        )
     if A.shape[0] < 2:
         return 0.0
     a0, a1, b1, b0 = A[:-1], A[1:], B[1:], B[:-1]
@@ -467,7 +477,9 @@ def dtw_distance(a: Any, b: Any) -> float:
     if B.ndim == 1:
         B = B[:, None]
     if A.ndim != 2 or B.ndim != 2 or A.shape[1] != B.shape[1]:
-        raise InvalidInputError(f"a and b must be (n, d) and (m, d) arrays, got {np.shape(a)} and {np.shape(b)}")
+        raise InvalidInputError(
+            f"a and b must be (n, d) and (m, d) arrays, got {np.shape(a)} and {np.shape(b)}"
+        )
     n, m = A.shape[0], B.shape[0]
     if n == 0 or m == 0:
         raise InvalidInputError("a and b need at least one point each")
@@ -544,7 +556,11 @@ def endpoint_error(
     demos = _prepare(model, demos)
     if reduction not in ("mean", "max", "none"):
         raise InvalidInputError(f"reduction must be 'mean', 'max' or 'none', got {reduction!r}")
-    if not (isinstance(horizon, (int, float, np.floating, np.integer)) and math.isfinite(horizon) and horizon > 0):
+    if not (
+        isinstance(horizon, (int, float, np.floating, np.integer))
+        and math.isfinite(horizon)
+        and horizon > 0
+    ):
         raise InvalidInputError(f"horizon must be a finite number > 0, got {horizon!r}")
     if reproductions is not None:
         if horizon != 1.0:
@@ -558,7 +574,9 @@ def endpoint_error(
             step = tr.duration / (tr.n_points - 1)
             n = max(int(math.ceil(horizon * tr.duration / step - 1e-9)), 1)
             times.append(tr.times[0] + step * np.arange(n + 1))
-        finals = np.array([r[-1] for r in rollout_at_times_batch(model, demos.starts(), times, method, max_step)])
+        finals = np.array(
+            [r[-1] for r in rollout_at_times_batch(model, demos.starts(), times, method, max_step)]
+        )
     err = np.linalg.norm(finals - demos.goal, axis=1)
     if reduction == "mean":
         return float(err.mean())
@@ -617,20 +635,32 @@ def convergence_rate(
         raise InvalidInputError(f"n_steps must be an int >= 1, got {n_steps!r}")
     if method not in ("rk4", "euler"):
         raise InvalidInputError(f"method must be 'rk4' or 'euler', got {method!r}")
-    if not (isinstance(box_scale, (int, float, np.floating, np.integer)) and math.isfinite(box_scale) and box_scale > 0):
+    if not (
+        isinstance(box_scale, (int, float, np.floating, np.integer))
+        and math.isfinite(box_scale)
+        and box_scale > 0
+    ):
         raise InvalidInputError(f"box_scale must be a finite number > 0, got {box_scale!r}")
     lo, hi = demos.bounding_box()
     diag = float(np.linalg.norm(hi - lo))
     if tol is None:
         tol_f = 0.01 * diag
     else:
-        if not (isinstance(tol, (int, float, np.floating, np.integer)) and math.isfinite(tol) and tol > 0):
+        if not (
+            isinstance(tol, (int, float, np.floating, np.integer))
+            and math.isfinite(tol)
+            and tol > 0
+        ):
             raise InvalidInputError(f"tol must be a finite number > 0, got {tol!r}")
         tol_f = float(tol)
     if t_max is None:
         t_max_f = 5.0 * float(demos.durations().max())
     else:
-        if not (isinstance(t_max, (int, float, np.floating, np.integer)) and math.isfinite(t_max) and t_max > 0):
+        if not (
+            isinstance(t_max, (int, float, np.floating, np.integer))
+            and math.isfinite(t_max)
+            and t_max > 0
+        ):
             raise InvalidInputError(f"t_max must be a finite number > 0, got {t_max!r}")
         t_max_f = float(t_max)
     centre = 0.5 * (lo + hi)
@@ -646,7 +676,9 @@ def convergence_rate(
         cand = cand[np.linalg.norm(cand - goal, axis=1) > tol_f]
         starts = np.vstack([starts, cand])
     else:  # the box lies inside the tolerance ball
-        raise InvalidInputError(f"cannot draw starts outside the goal tolerance {tol_f:.6g} in the sampling box")
+        raise InvalidInputError(
+            f"cannot draw starts outside the goal tolerance {tol_f:.6g} in the sampling box"
+        )
     dt = t_max_f / int(n_steps)
     _, _, reached = _integrate_batch(
         model, starts, dt, int(n_steps), method, goal, np.full(starts.shape[0], tol_f), record=False
@@ -695,12 +727,16 @@ def disagreement(values: dict[str, Any]) -> str | None:
     if conv >= 0.999 and arr < 1.0:
         far = values.get("demo_final_distance")
         tail = f" (the farthest ends {far:.4g} from the goal)" if far is not None else ""
-        return (f"convergence_rate is {conv:.4f}, but only {arr:.0%} of the demonstrations' own "
-                f"starts reach the goal within 2x their duration{tail}: the model converges "
-                "eventually but does not reproduce the motion in time")
+        return (
+            f"convergence_rate is {conv:.4f}, but only {arr:.0%} of the demonstrations' own "
+            f"starts reach the goal within 2x their duration{tail}: the model converges "
+            "eventually but does not reproduce the motion in time"
+        )
     if arr == 1.0 and conv < 0.999:
-        return (f"every demonstration start arrives in time, but only {conv:.2%} of the random "
-                "starts in the 1.5x box reach the goal")
+        return (
+            f"every demonstration start arrives in time, but only {conv:.2%} of the random "
+            "starts in the 1.5x box reach the goal"
+        )
     return None
 
 
@@ -785,7 +821,10 @@ def evaluate(
             out[name] = convergence_rate(model, demos, n_starts=n_starts, seed=seed, method=method)
     if set(ARRIVAL_NAMES) & set(wanted):
         arr = demo_arrivals(model, demos)
-        got = {"demo_arrival_rate": arr["rate"], "demo_arrival_time": arr["worst_time_ratio"],
-               "demo_final_distance": arr["worst_distance"]}
+        got = {
+            "demo_arrival_rate": arr["rate"],
+            "demo_arrival_time": arr["worst_time_ratio"],
+            "demo_final_distance": arr["worst_distance"],
+        }
         out.update({k: float(v) for k, v in got.items() if k in wanted})
     return out

@@ -45,8 +45,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 
-from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion._files import atomic_write
+from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -55,15 +55,15 @@ if TYPE_CHECKING:
 __all__ = [
     "DEMO_COLOR",
     "REPRODUCTION_COLOR",
+    "field_grid",
     "new_figure",
-    "plot_vector_field",
     "plot_lyapunov",
+    "plot_methods",
     "plot_speed",
     "plot_trajectories",
     "plot_trajectories_3d",
-    "plot_methods",
+    "plot_vector_field",
     "save_figure",
-    "field_grid",
 ]
 
 #: Colour of demonstrations (the thesis draws them as red continuous lines).
@@ -96,7 +96,9 @@ def new_figure(figsize: tuple[float, float] = (6.0, 5.0), dpi: int = 100) -> Fig
     return fig
 
 
-def _axes(ax: Any, projection: str | None = None, figsize: tuple[float, float] = (6.0, 5.0)) -> tuple[Figure, Any]:
+def _axes(
+    ax: Any, projection: str | None = None, figsize: tuple[float, float] = (6.0, 5.0)
+) -> tuple[Figure, Any]:
     if ax is None:
         fig = new_figure(figsize)
         return fig, fig.add_subplot(1, 1, 1, projection=projection)
@@ -108,7 +110,9 @@ def _axes(ax: Any, projection: str | None = None, figsize: tuple[float, float] =
     return owner, ax
 
 
-def _figsize(lo: np.ndarray, hi: np.ndarray, width: float = 6.0, extra: float = 0.0) -> tuple[float, float]:
+def _figsize(
+    lo: np.ndarray, hi: np.ndarray, width: float = 6.0, extra: float = 0.0
+) -> tuple[float, float]:
     """A figure size whose axes box follows the plotted region's aspect ratio (clipped)."""
     ratio = float((hi[1] - lo[1]) / (hi[0] - lo[0]))
     ratio = min(max(ratio, 0.45), 1.6)
@@ -126,14 +130,18 @@ def _model_dim(model: Any, demos: Demonstrations | None) -> int:
     d = getattr(model, "dim", None)
     if isinstance(d, (int, np.integer)) and not isinstance(d, bool):
         if demos is not None and demos.dim != d:
-            raise InvalidInputError(f"the model has dimension {d} but the demonstrations have dimension {demos.dim}")
+            raise InvalidInputError(
+                f"the model has dimension {d} but the demonstrations have dimension {demos.dim}"
+            )
         return int(d)
     if demos is not None:
         return demos.dim
     goal = getattr(model, "goal", None)
     if goal is not None:
         return int(np.asarray(goal).size)
-    raise InvalidInputError("cannot tell the model's dimension: pass demos, or a model with `dim` or `goal`")
+    raise InvalidInputError(
+        "cannot tell the model's dimension: pass demos, or a model with `dim` or `goal`"
+    )
 
 
 def _as_demos(demos: Any) -> Demonstrations | None:
@@ -141,7 +149,9 @@ def _as_demos(demos: Any) -> Demonstrations | None:
         return demos
     if isinstance(demos, Trajectory):
         return Demonstrations([demos], goal=demos.end)
-    raise InvalidInputError(f"demos must be a Demonstrations, a Trajectory or None, got {type(demos).__name__}")
+    raise InvalidInputError(
+        f"demos must be a Demonstrations, a Trajectory or None, got {type(demos).__name__}"
+    )
 
 
 def _check_dims(dims: Any, d: int, n: int) -> tuple[int, ...]:
@@ -166,7 +176,11 @@ def _goal(model: Any, demos: Demonstrations | None, d: int) -> np.ndarray | None
 
 
 def _bounds(
-    bounds: Any, demos: Demonstrations | None, goal: np.ndarray | None, dims: tuple[int, ...], margin: float
+    bounds: Any,
+    demos: Demonstrations | None,
+    goal: np.ndarray | None,
+    dims: tuple[int, ...],
+    margin: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) of the plotted plane, each shape (len(dims),)."""
     k = len(dims)
@@ -182,7 +196,9 @@ def _bounds(
                 f"bounds must be {k} (min, max) pairs, e.g. ((xmin, xmax), (ymin, ymax)), got shape {np.shape(bounds)}"
             )
         if not np.all(np.isfinite(b)) or np.any(b[:, 1] <= b[:, 0]):
-            raise InvalidInputError(f"bounds must be finite with min < max in every pair, got {b.tolist()}")
+            raise InvalidInputError(
+                f"bounds must be finite with min < max in every pair, got {b.tolist()}"
+            )
         return b[:, 0].copy(), b[:, 1].copy()
     pts = []
     if demos is not None:
@@ -205,14 +221,18 @@ def _bounds(
     return mid - half, mid + half
 
 
-def _slice_point(slice_at: Any, goal: np.ndarray | None, demos: Demonstrations | None, d: int) -> np.ndarray:
+def _slice_point(
+    slice_at: Any, goal: np.ndarray | None, demos: Demonstrations | None, d: int
+) -> np.ndarray:
     if slice_at is not None:
         try:
             s = np.asarray(slice_at, dtype=float).reshape(-1)
         except (TypeError, ValueError):
             raise InvalidInputError(f"slice_at must be numeric, got {slice_at!r}") from None
         if s.shape != (d,) or not np.all(np.isfinite(s)):
-            raise InvalidInputError(f"slice_at must be a finite point of shape ({d},), got {np.shape(slice_at)}")
+            raise InvalidInputError(
+                f"slice_at must be a finite point of shape ({d},), got {np.shape(slice_at)}"
+            )
         return s
     if goal is not None:
         return goal.copy()
@@ -222,7 +242,11 @@ def _slice_point(slice_at: Any, goal: np.ndarray | None, demos: Demonstrations |
 
 
 def _check_resolution(resolution: Any) -> int:
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or not 4 <= resolution <= 2000:
+    if (
+        isinstance(resolution, bool)
+        or not isinstance(resolution, (int, np.integer))
+        or not 4 <= resolution <= 2000
+    ):
         raise InvalidInputError(f"resolution must be an int in [4, 2000], got {resolution!r}")
     return int(resolution)
 
@@ -266,7 +290,9 @@ def field_grid(
     lo_a = np.asarray(lo, dtype=float).reshape(-1)
     hi_a = np.asarray(hi, dtype=float).reshape(-1)
     if lo_a.shape != (2,) or hi_a.shape != (2,) or not np.all(hi_a > lo_a):
-        raise InvalidInputError(f"lo and hi must be (2,) with lo < hi, got {lo_a.tolist()} and {hi_a.tolist()}")
+        raise InvalidInputError(
+            f"lo and hi must be (2,) with lo < hi, got {lo_a.tolist()} and {hi_a.tolist()}"
+        )
     base = _slice_point(slice_at, _goal(model, None, d), None, d)
     xs = np.linspace(lo_a[0], hi_a[0], r)
     ys = np.linspace(lo_a[1], hi_a[1], r)
@@ -277,7 +303,9 @@ def field_grid(
     with np.errstate(all="ignore"):
         F = np.asarray(model.velocity_batch(X), dtype=float)
     if F.shape != X.shape:
-        raise InvalidInputError(f"model.velocity_batch returned shape {F.shape} for input of shape {X.shape}")
+        raise InvalidInputError(
+            f"model.velocity_batch returned shape {F.shape} for input of shape {X.shape}"
+        )
     finite = np.all(np.isfinite(F), axis=1)
     F = np.where(finite[:, None], F, 0.0)
     speed = np.where(finite, np.linalg.norm(F, axis=1), np.nan)
@@ -300,12 +328,16 @@ def field_grid(
     }
 
 
-def _reproductions(model: Any, demos: Demonstrations | None, reproductions: Any) -> list[np.ndarray]:
+def _reproductions(
+    model: Any, demos: Demonstrations | None, reproductions: Any
+) -> list[np.ndarray]:
     if reproductions is None or reproductions is False:
         return []
     if isinstance(reproductions, str) or reproductions is True:
         if reproductions not in ("auto", True):
-            raise InvalidInputError(f"reproductions must be 'auto', None or a list of (T, d) arrays, got {reproductions!r}")
+            raise InvalidInputError(
+                f"reproductions must be 'auto', None or a list of (T, d) arrays, got {reproductions!r}"
+            )
         if demos is None or model is None:
             return []
         from dsmotion.metrics import reproduce
@@ -316,7 +348,9 @@ def _reproductions(model: Any, demos: Demonstrations | None, reproductions: Any)
     for i, r in enumerate(reproductions):
         a = np.asarray(r, dtype=float)
         if a.ndim != 2 or a.shape[0] < 1:
-            raise InvalidInputError(f"reproductions[{i}] must be a (T, d) array, got shape {a.shape}")
+            raise InvalidInputError(
+                f"reproductions[{i}] must be a (T, d) array, got shape {a.shape}"
+            )
         out.append(a)
     return out
 
@@ -332,19 +366,30 @@ def _draw_paths(
     three = len(dims) == 3
     for i, tr in enumerate(demos or ()):
         P = tr.positions[:, list(dims)]
-        ax.plot(*P.T, color=DEMO_COLOR, lw=1.6, zorder=4, label="demonstrations" if i == 0 else None)
+        ax.plot(
+            *P.T, color=DEMO_COLOR, lw=1.6, zorder=4, label="demonstrations" if i == 0 else None
+        )
         if three:
             ax.scatter(*P[0], color=DEMO_COLOR, s=14, zorder=5)
         else:
             ax.plot(*P[0], "o", color=DEMO_COLOR, ms=3.5, zorder=5)
     for i, r in enumerate(reps):
         if r.shape[1] <= max(dims):
-            raise InvalidInputError(f"reproductions[{i}] has dimension {r.shape[1]}, too few for dims {dims}")
+            raise InvalidInputError(
+                f"reproductions[{i}] has dimension {r.shape[1]}, too few for dims {dims}"
+            )
         P = r[:, list(dims)]
         P = P[np.all(np.isfinite(P), axis=1)]
         if P.shape[0] == 0:
             continue
-        ax.plot(*P.T, color=REPRODUCTION_COLOR, lw=1.2, ls="--", zorder=5, label="reproductions" if i == 0 else None)
+        ax.plot(
+            *P.T,
+            color=REPRODUCTION_COLOR,
+            lw=1.2,
+            ls="--",
+            zorder=5,
+            label="reproductions" if i == 0 else None,
+        )
     if goal is not None:
         g = goal[list(dims)]
         if three:
@@ -355,7 +400,9 @@ def _draw_paths(
         ax.legend(loc="best", fontsize="small", framealpha=0.8)
 
 
-def _finish_2d(ax: Any, lo: np.ndarray, hi: np.ndarray, dims: tuple[int, ...], title: str | None, units: str) -> None:
+def _finish_2d(
+    ax: Any, lo: np.ndarray, hi: np.ndarray, dims: tuple[int, ...], title: str | None, units: str
+) -> None:
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal", adjustable="box")
@@ -366,12 +413,22 @@ def _finish_2d(ax: Any, lo: np.ndarray, hi: np.ndarray, dims: tuple[int, ...], t
         ax.set_title(title, fontsize="medium")
 
 
-def _stream(ax: Any, grid: dict[str, Any], density: float, color: str = _STREAM_COLOR, lw: float = 0.7) -> None:
+def _stream(
+    ax: Any, grid: dict[str, Any], density: float, color: str = _STREAM_COLOR, lw: float = 0.7
+) -> None:
     U, V = grid["U"], grid["V"]
     if not np.any(np.hypot(U, V) > 0):
         return  # nothing to draw (zero field or all non-finite)
     ax.streamplot(
-        grid["xs"], grid["ys"], U, V, density=density, color=color, linewidth=lw, arrowsize=0.8, zorder=2
+        grid["xs"],
+        grid["ys"],
+        U,
+        V,
+        density=density,
+        color=color,
+        linewidth=lw,
+        arrowsize=0.8,
+        zorder=2,
     )
 
 
@@ -463,7 +520,15 @@ def plot_vector_field(
     if lyapunov and grid["lyap"] is not None:
         levels = _lyapunov_levels(grid["lyap"], 12)
         if levels is not None:
-            ax.contour(grid["xs"], grid["ys"], grid["lyap"], levels=levels, cmap="viridis", linewidths=0.8, zorder=3)
+            ax.contour(
+                grid["xs"],
+                grid["ys"],
+                grid["lyap"],
+                levels=levels,
+                cmap="viridis",
+                linewidths=0.8,
+                zorder=3,
+            )
     _draw_paths(ax, demos, reps, dims_t, goal, legend)
     _finish_2d(ax, lo, hi, dims_t, title, units)
     return fig
@@ -520,7 +585,11 @@ def plot_lyapunov(
         arguments.
     """
     _check_model(model)
-    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or not 2 <= levels <= 200:
+    if (
+        isinstance(levels, bool)
+        or not isinstance(levels, (int, np.integer))
+        or not 2 <= levels <= 200
+    ):
         raise InvalidInputError(f"levels must be an int in [2, 200], got {levels!r}")
     demos = _as_demos(demos)
     d = _model_dim(model, demos)
@@ -531,12 +600,32 @@ def plot_lyapunov(
     grid = field_grid(model, lo, hi, resolution, dims_t, base, lyapunov=True)
     if grid["lyap"] is None:
         kind = getattr(model, "kind", type(model).__name__)
-        raise InvalidInputError(f"the {kind} model has no Lyapunov function (lyapunov_batch returned None)")
+        raise InvalidInputError(
+            f"the {kind} model has no Lyapunov function (lyapunov_batch returned None)"
+        )
     lev = _lyapunov_levels(grid["lyap"], int(levels))
     fig, ax = _axes(ax, figsize=_figsize(lo, hi, extra=1.2 if colorbar else 0.0))
     if lev is not None:
-        cf = ax.contourf(grid["xs"], grid["ys"], grid["lyap"], levels=lev, cmap="viridis", alpha=0.55, zorder=1, extend="both")
-        ax.contour(grid["xs"], grid["ys"], grid["lyap"], levels=lev, colors="k", linewidths=0.4, alpha=0.6, zorder=1)
+        cf = ax.contourf(
+            grid["xs"],
+            grid["ys"],
+            grid["lyap"],
+            levels=lev,
+            cmap="viridis",
+            alpha=0.55,
+            zorder=1,
+            extend="both",
+        )
+        ax.contour(
+            grid["xs"],
+            grid["ys"],
+            grid["lyap"],
+            levels=lev,
+            colors="k",
+            linewidths=0.4,
+            alpha=0.6,
+            zorder=1,
+        )
         if colorbar:
             fig.colorbar(cf, ax=ax, label="V(x)", shrink=0.85)
     if streamlines:
@@ -593,7 +682,9 @@ def plot_speed(
     matplotlib.figure.Figure
     """
     _check_model(model)
-    if vmax is not None and not (isinstance(vmax, (int, float, np.floating)) and math.isfinite(vmax) and vmax > 0):
+    if vmax is not None and not (
+        isinstance(vmax, (int, float, np.floating)) and math.isfinite(vmax) and vmax > 0
+    ):
         raise InvalidInputError(f"vmax must be a positive number, got {vmax!r}")
     demos = _as_demos(demos)
     d = _model_dim(model, demos)
@@ -617,7 +708,15 @@ def plot_speed(
         S = np.where(S > 0, S, vmin)
     else:
         norm = Normalize(vmin=0.0, vmax=top)
-    mesh = ax.pcolormesh(grid["xs"], grid["ys"], np.ma.masked_invalid(S), shading="auto", cmap=cmap, norm=norm, zorder=1)
+    mesh = ax.pcolormesh(
+        grid["xs"],
+        grid["ys"],
+        np.ma.masked_invalid(S),
+        shading="auto",
+        cmap=cmap,
+        norm=norm,
+        zorder=1,
+    )
     if colorbar:
         u = f" [{units}/s]" if units else ""
         fig.colorbar(mesh, ax=ax, label=f"‖f(x)‖{u}", shrink=0.85)
@@ -736,7 +835,11 @@ def plot_trajectories_3d(
             S = S[None, :]
         if d is not None and (S.ndim != 2 or S.shape[1] != d):
             raise InvalidInputError(f"starts must have shape (m, {d}), got {np.shape(starts)}")
-        horizon = t_max if t_max is not None else (2.0 * float(demos.durations().max()) if demos is not None else 10.0)
+        horizon = (
+            t_max
+            if t_max is not None
+            else (2.0 * float(demos.durations().max()) if demos is not None else 10.0)
+        )
         if not (isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0):
             raise InvalidInputError(f"t_max must be a positive number, got {t_max!r}")
         n_steps = 1000
@@ -745,11 +848,15 @@ def plot_trajectories_3d(
             paths, _ = rollout_batch(model, S, horizon / n_steps, n_steps, goal=goal0)
         reps = reps + [p for p in paths]
     if demos is None and not reps:
-        raise InvalidInputError("nothing to plot: pass demos, or a model with reproductions or starts")
+        raise InvalidInputError(
+            "nothing to plot: pass demos, or a model with reproductions or starts"
+        )
     if d is None:
         d = reps[0].shape[1]
     if d < 3:
-        raise InvalidInputError(f"a 3-D plot needs data of dimension >= 3, got {d}; use plot_vector_field")
+        raise InvalidInputError(
+            f"a 3-D plot needs data of dimension >= 3, got {d}; use plot_vector_field"
+        )
     dims_t = _check_dims(dims, d, 3)
     goal = _goal(model, demos, d)
     fig, ax = _axes(ax, projection="3d", figsize=(6.5, 5.5))
@@ -757,7 +864,11 @@ def plot_trajectories_3d(
     # Equal scaling of the three axes.
     chunks = [tr.positions[:, list(dims_t)] for tr in (demos or ())]
     chunks += [r[:, list(dims_t)][np.all(np.isfinite(r[:, list(dims_t)]), axis=1)] for r in reps]
-    P = np.vstack([c for c in chunks if c.size]) if any(c.size for c in chunks) else np.zeros((1, 3))
+    P = (
+        np.vstack([c for c in chunks if c.size])
+        if any(c.size for c in chunks)
+        else np.zeros((1, 3))
+    )
     lo, hi = P.min(axis=0), P.max(axis=0)
     mid, half = 0.5 * (lo + hi), 0.5 * max(float((hi - lo).max()), 1e-9) * 1.05
     ax.set_xlim(mid[0] - half, mid[0] + half)
@@ -836,7 +947,9 @@ def plot_methods(
     nrows = int(math.ceil(n / ncols))
     lo, hi = _bounds(None, demos, np.asarray(demos.goal, dtype=float), (0, 1), _MARGIN)
     ratio = min(max(float((hi[1] - lo[1]) / (hi[0] - lo[0])), 0.45), 1.6)
-    fig = new_figure((panel_size * ncols, (panel_size * ratio + 0.9) * nrows + (0.4 if suptitle else 0.0)))
+    fig = new_figure(
+        (panel_size * ncols, (panel_size * ratio + 0.9) * nrows + (0.4 if suptitle else 0.0))
+    )
     shared_vmax = None
     if kind == "speed":  # one linear colour scale for every panel, so that they compare
         speeds = [
@@ -844,7 +957,11 @@ def plot_methods(
             for m in models.values()
             if callable(getattr(m, "velocity_batch", None))
         ]
-        vals = np.concatenate([s_[np.isfinite(s_)].ravel() for s_ in speeds]) if speeds else np.zeros(0)
+        vals = (
+            np.concatenate([s_[np.isfinite(s_)].ravel() for s_ in speeds])
+            if speeds
+            else np.zeros(0)
+        )
         if vals.size and np.quantile(vals, 0.99) > 0:
             shared_vmax = float(np.quantile(vals, 0.99))
     for k, (name, model) in enumerate(models.items()):
@@ -852,7 +969,15 @@ def plot_methods(
         sub = (subtitles or {}).get(name)
         title = name if not sub else f"{name}\n{sub}"
         if not callable(getattr(model, "velocity_batch", None)):
-            _failed_panel(ax, demos, "failed:\n" + _wrap(str(model) if model is not None else "no model", 30), lo, hi, title, units)
+            _failed_panel(
+                ax,
+                demos,
+                "failed:\n" + _wrap(str(model) if model is not None else "no model", 30),
+                lo,
+                hi,
+                title,
+                units,
+            )
             continue
         if isinstance(reproductions, Mapping):
             reps: Any = reproductions.get(name)
@@ -861,20 +986,47 @@ def plot_methods(
         box = np.column_stack([lo, hi])
         if kind == "field":
             plot_vector_field(
-                model, demos, reps, ax, bounds=box, resolution=resolution, density=density,
-                title=title, legend=False, units=units,
+                model,
+                demos,
+                reps,
+                ax,
+                bounds=box,
+                resolution=resolution,
+                density=density,
+                title=title,
+                legend=False,
+                units=units,
             )
         elif kind == "speed":
             plot_speed(
-                model, demos, ax, bounds=box, resolution=resolution, title=title, legend=False, units=units,
-                colorbar=True, log=False, vmax=shared_vmax,
+                model,
+                demos,
+                ax,
+                bounds=box,
+                resolution=resolution,
+                title=title,
+                legend=False,
+                units=units,
+                colorbar=True,
+                log=False,
+                vmax=shared_vmax,
             )
         else:
             fn = getattr(model, "lyapunov_batch", None)
             if not callable(fn) or fn(np.asarray(demos.goal, dtype=float)[None, :]) is None:
                 _failed_panel(ax, demos, "no Lyapunov function", lo, hi, title, units, color="#555")
                 continue
-            plot_lyapunov(model, demos, ax, bounds=box, resolution=resolution, title=title, legend=False, units=units, colorbar=False)
+            plot_lyapunov(
+                model,
+                demos,
+                ax,
+                bounds=box,
+                resolution=resolution,
+                title=title,
+                legend=False,
+                units=units,
+                colorbar=False,
+            )
     if suptitle:
         fig.suptitle(suptitle)
     fig.tight_layout()
@@ -882,11 +1034,26 @@ def plot_methods(
 
 
 def _failed_panel(
-    ax: Any, demos: Demonstrations, text: str, lo: np.ndarray, hi: np.ndarray, title: str, units: str, color: str = "#a00"
+    ax: Any,
+    demos: Demonstrations,
+    text: str,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    title: str,
+    units: str,
+    color: str = "#a00",
 ) -> None:
     _draw_paths(ax, demos, [], (0, 1), np.asarray(demos.goal), legend=False)
     ax.text(
-        0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize="small", color=color, zorder=10,
+        0.5,
+        0.5,
+        text,
+        transform=ax.transAxes,
+        ha="center",
+        va="center",
+        fontsize="small",
+        color=color,
+        zorder=10,
         bbox=dict(facecolor="white", alpha=0.9, edgecolor=color),
     )
     _finish_2d(ax, lo, hi, (0, 1), title, units)

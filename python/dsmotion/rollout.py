@@ -24,8 +24,9 @@ freezes the row (batch) at its last finite value, never reaching the goal.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -37,11 +38,11 @@ if TYPE_CHECKING:
 
 __all__ = [
     "METHODS",
-    "Rollout",
     "BatchRollout",
+    "Rollout",
     "rollout",
-    "rollout_batch",
     "rollout_at_times_batch",
+    "rollout_batch",
     "time_agnostic_rollout",
     "time_agnostic_rollout_batch",
 ]
@@ -149,7 +150,11 @@ def _check_positive(v: Any, name: str) -> float:
 
 
 def _check_steps(n_steps: Any) -> int:
-    if isinstance(n_steps, (bool, np.bool_)) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+    if (
+        isinstance(n_steps, (bool, np.bool_))
+        or not isinstance(n_steps, (int, np.integer))
+        or n_steps < 0
+    ):
         raise InvalidInputError(f"n_steps must be an int >= 0, got {n_steps!r}")
     return int(n_steps)
 
@@ -186,7 +191,9 @@ def _check_tol(tol: Any) -> float:
     return f
 
 
-def _goal_and_tol(goal: Any, tol: Any, X0: FloatArray) -> tuple[FloatArray | None, FloatArray | None]:
+def _goal_and_tol(
+    goal: Any, tol: Any, X0: FloatArray
+) -> tuple[FloatArray | None, FloatArray | None]:
     """Goal (d,) and a per-row tolerance (n,) for starts X0 (n, d)."""
     if goal is None:
         if tol is not None:
@@ -211,7 +218,9 @@ def _batch_fn(model: Any, d: int) -> Callable[[FloatArray], FloatArray]:
     def f(X: FloatArray) -> FloatArray:
         F = np.asarray(model.velocity_batch(X), dtype=np.float64)
         if F.shape != X.shape:
-            raise InvalidInputError(f"model.velocity_batch returned shape {F.shape} for input of shape {X.shape}")
+            raise InvalidInputError(
+                f"model.velocity_batch returned shape {F.shape} for input of shape {X.shape}"
+            )
         return F
 
     return f
@@ -293,7 +302,9 @@ def rollout(
     f = _velocity_fn(model, d)
     f0 = f(x)
     if f0.shape != (d,):
-        raise InvalidInputError(f"model.velocity returned shape {f0.shape} for a point of shape ({d},)")
+        raise InvalidInputError(
+            f"model.velocity returned shape {f0.shape} for a point of shape ({d},)"
+        )
 
     if times is not None:
         if n_steps is not None or t_max is not None:
@@ -336,7 +347,9 @@ def rollout(
             if g is not None and float(np.linalg.norm(x - g)) <= tol_f:
                 reached_b = True
     P = P[: k + 1]
-    return _finish(model, dt_f * np.arange(k + 1, dtype=np.float64), P, None if g is None else reached_b, d)
+    return _finish(
+        model, dt_f * np.arange(k + 1, dtype=np.float64), P, None if g is None else reached_b, d
+    )
 
 
 def _finish(model: Any, t: FloatArray, P: FloatArray, reached: bool | None, d: int) -> Rollout:
@@ -348,7 +361,11 @@ def _finish(model: Any, t: FloatArray, P: FloatArray, reached: bool | None, d: i
 
 
 def _fixed_at_times(
-    f: Callable[[FloatArray], FloatArray], x: FloatArray, t: FloatArray, method: str, max_step: float | None
+    f: Callable[[FloatArray], FloatArray],
+    x: FloatArray,
+    t: FloatArray,
+    method: str,
+    max_step: float | None,
 ) -> FloatArray:
     P = np.empty((t.shape[0], x.shape[0]))
     P[0] = x
@@ -400,8 +417,15 @@ def _adaptive(
         kwargs["max_step"] = max_step
     with np.errstate(over="ignore", invalid="ignore"):
         sol = solve_ivp(
-            rhs, (float(t_eval[0]), float(t_eval[-1])), x, method="RK45", t_eval=t_eval,
-            events=events, rtol=rtol, atol=atol, **kwargs,
+            rhs,
+            (float(t_eval[0]), float(t_eval[-1])),
+            x,
+            method="RK45",
+            t_eval=t_eval,
+            events=events,
+            rtol=rtol,
+            atol=atol,
+            **kwargs,
         )
     t_out = np.asarray(sol.t, dtype=np.float64)
     P = np.asarray(sol.y, dtype=np.float64).T
@@ -599,7 +623,9 @@ def time_agnostic_rollout(model: VectorField, x0: Any, step_lengths: Any) -> Flo
         x_0 .. x_K.
     """
     x = _as_point(x0, "x0")
-    return time_agnostic_rollout_batch(model, x[None, :], np.asarray(step_lengths, dtype=np.float64)[None, :])[0]
+    return time_agnostic_rollout_batch(
+        model, x[None, :], np.asarray(step_lengths, dtype=np.float64)[None, :]
+    )[0]
 
 
 def time_agnostic_rollout_batch(model: VectorField, X0: Any, step_lengths: Any) -> FloatArray:

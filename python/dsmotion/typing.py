@@ -25,7 +25,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FloatArray", "BoolArray", "VectorField"]
+__all__ = ["BoolArray", "FloatArray", "VectorField"]
 
 #: A float64 NumPy array (shape stated where it is used).
 FloatArray = NDArray[np.float64]

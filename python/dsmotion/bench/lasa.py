@@ -57,20 +57,20 @@ from dsmotion.errors import DsmotionError, InvalidInputError, InvalidParameterEr
 from dsmotion.metrics import METRIC_NAMES
 
 __all__ = [
+    "ENTRY_NUMBERS",
+    "PROTOCOLS",
     "SCHEMA_NAME",
     "SCHEMA_VERSION",
-    "PROTOCOLS",
-    "ENTRY_NUMBERS",
-    "run_lasa_benchmark",
     "check_learner_options",
-    "validate_results",
-    "results_problems",
-    "results_schema",
+    "format_value",
     "load_results",
     "measure_query_us",
     "method_means",
-    "format_value",
+    "results_problems",
+    "results_schema",
+    "run_lasa_benchmark",
     "summary_markdown",
+    "validate_results",
 ]
 
 SCHEMA_NAME = "dsmotion-lasa-results"
@@ -137,7 +137,9 @@ def _atomic_write_text(path: Path, text: str) -> None:
 
 
 def _atomic_write_json(path: Path, obj: Any) -> None:
-    _atomic_write_text(path, json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n")
+    _atomic_write_text(
+        path, json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
+    )
 
 
 def _job_stem(shape: str, method: str, protocol: str) -> str:
@@ -171,7 +173,9 @@ def format_value(name: str, value: Any) -> str:
 # --------------------------------------------------------------------------
 # query latency
 # --------------------------------------------------------------------------
-def measure_query_us(model: Any, points: Any, calls: int = 2000, block: int = 20, warmup: int = 50) -> float:
+def measure_query_us(
+    model: Any, points: Any, calls: int = 2000, block: int = 20, warmup: int = 50
+) -> float:
     """Median single-point latency of ``model.velocity(x)``, in microseconds.
 
     ``calls`` calls are made on the points in turn (each a contiguous float64 (d,) array, prepared
@@ -247,7 +251,11 @@ def _ensure_registered(job: _Job) -> None:
         info = models.method_info(job.method)
     except InvalidParameterError:
         info = None
-    if info is None or (info.module, info.attribute, info.defaults) != (job.module, job.attribute, job.defaults):
+    if info is None or (info.module, info.attribute, info.defaults) != (
+        job.module,
+        job.attribute,
+        job.defaults,
+    ):
         models.register(job.method, job.module, job.attribute, job.defaults)
 
 
@@ -256,7 +264,7 @@ def _limit_threads() -> None:
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(1)
-    except Exception:  # noqa: BLE001 - purely an optimisation
+    except Exception:
         pass
 
 
@@ -277,13 +285,13 @@ def _evaluate(model: Any, test: Any, job: _Job, warnings_out: list[str]) -> dict
     try:
         with np.errstate(all="ignore"):
             got = evaluate(model, test, list(job.metrics), n_starts=job.n_starts, seed=job.seed)
-    except Exception:  # noqa: BLE001 - one failing metric must not hide the others
+    except Exception:
         got = {}
         for name in job.metrics:
             try:
                 with np.errstate(all="ignore"):
                     got.update(evaluate(model, test, [name], n_starts=job.n_starts, seed=job.seed))
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 warnings_out.append(f"{name}: {_error_text(exc)}")
     for name, v in got.items():
         fv = float(v)
@@ -301,7 +309,7 @@ def _learner_metadata(learner: Any) -> Any:
     if callable(meta):
         try:
             meta = meta()
-        except Exception:  # noqa: BLE001
+        except Exception:
             return None
     return jsonable(meta) if isinstance(meta, Mapping) else None
 
@@ -327,7 +335,7 @@ def _run_job(job: _Job) -> dict[str, Any]:
                 _job_body(job, out, entry, warnings_out)
             finally:
                 caught = list(caught_now)
-    except Exception as exc:  # noqa: BLE001 - a failing method is a result, not a crash
+    except Exception as exc:
         entry["error"] = _error_text(exc)
         for name in METRIC_NAMES:
             entry[name] = None
@@ -385,7 +393,9 @@ def _job_body(job: _Job, out: Path, entry: dict[str, Any], warnings_out: list[st
     entry["train_seconds"] = time.perf_counter() - t0
     learner_meta = _learner_metadata(learner)
     entry["_learner_meta"] = learner_meta
-    if not callable(getattr(model, "velocity_batch", None)) or not callable(getattr(model, "velocity", None)):
+    if not callable(getattr(model, "velocity_batch", None)) or not callable(
+        getattr(model, "velocity", None)
+    ):
         raise InvalidParameterError(
             f"the {job.method!r} learner's fit returned {type(model).__name__}, not a dynamical system"
         )
@@ -393,7 +403,7 @@ def _job_body(job: _Job, out: Path, entry: dict[str, Any], warnings_out: list[st
     try:
         X, _ = test.stacked()
         entry["query_us"] = measure_query_us(model, X, calls=job.query_calls)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         warnings_out.append(f"query_us: {_error_text(exc)}")
     save = getattr(model, "save", None)
     if callable(save):
@@ -418,20 +428,25 @@ def _job_body(job: _Job, out: Path, entry: dict[str, Any], warnings_out: list[st
         try:
             save(str(out / rel), metadata=meta)
             entry["model"] = rel
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             try:  # the learner's metadata may be what the model file cannot take
                 meta.pop("learner", None)
                 save(str(out / rel), metadata=meta)
                 entry["model"] = rel
                 warnings_out.append(f"learner metadata not saved: {_error_text(exc)}")
-            except Exception as exc2:  # noqa: BLE001
+            except Exception as exc2:
                 warnings_out.append(f"model not saved: {_error_text(exc2)}")
     else:
         warnings_out.append(f"model not saved: {type(model).__name__} has no save()")
 
 
 def _figure_job(
-    shape: str, methods: Sequence[str], protocol: str, entries: Mapping[str, Any], out_dir: str, folder: str | None
+    shape: str,
+    methods: Sequence[str],
+    protocol: str,
+    entries: Mapping[str, Any],
+    out_dir: str,
+    folder: str | None,
 ) -> str:
     """Draw figures/<shape>.png from the saved models (one panel per method). Returns the relative path."""
     from dsmotion.core import load_model
@@ -451,15 +466,19 @@ def _figure_job(
             continue
         try:
             models[m] = load_model(str(out / e["model"]))
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             models[m] = _error_text(exc)
             continue
         cs = e.get("cosine_similarity")
         if cs is not None:
             subtitles[m] = f"cos {cs:.3f} · ē {format_value('seds_error', e.get('seds_error'))}"
     fig = plot_methods(
-        models, demos, ncols=min(3, len(models)), suptitle=f"{shape} (protocol {protocol!r})",
-        units="mm", subtitles=subtitles,
+        models,
+        demos,
+        ncols=min(3, len(models)),
+        suptitle=f"{shape} (protocol {protocol!r})",
+        units="mm",
+        subtitles=subtitles,
     )
     rel = f"figures/{shape}.png"
     save_figure(fig, out / rel, dpi=100)
@@ -475,7 +494,9 @@ def _check_methods(methods: Any) -> list[str]:
     if methods is None:
         names = registry.available_methods()
         if not names:
-            raise InvalidParameterError("invalid parameter `methods`: no learning method is available")
+            raise InvalidParameterError(
+                "invalid parameter `methods`: no learning method is available"
+            )
         return names
     if isinstance(methods, str):
         methods = [m.strip() for m in methods.split(",") if m.strip()]
@@ -529,7 +550,11 @@ def check_learner_options(method: str, options: Mapping[str, Any]) -> None:
     params = sig.parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         return
-    accepted = [n for n, p in params.items() if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and n != "self"]
+    accepted = [
+        n
+        for n, p in params.items()
+        if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and n != "self"
+    ]
     unknown = [k for k in options if k not in accepted]
     if unknown:
         raise InvalidParameterError(
@@ -555,7 +580,9 @@ def _check_shapes(shapes: Any, folder: str | None) -> list[str]:
             if folder is not None and (Path(folder) / f"{s}.mat").is_file():
                 c = s
             else:
-                raise InvalidInputError(f"unknown LASA shape {s!r}; valid names: {', '.join(lasa_shapes())}")
+                raise InvalidInputError(
+                    f"unknown LASA shape {s!r}; valid names: {', '.join(lasa_shapes())}"
+                )
         if c in out:
             raise InvalidInputError(f"invalid `shapes`: {c!r} appears twice")
         out.append(c)
@@ -610,7 +637,14 @@ class _Progress:
         if not enabled or total == 0:
             return
         from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
         self._p = Progress(
             TextColumn("[bold]LASA[/bold]"),
@@ -663,7 +697,9 @@ def _mp_context() -> Any:
 
 
 def _pool(workers: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context(), initializer=_worker_init)
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=_mp_context(), initializer=_worker_init
+    )
 
 
 def _execute(
@@ -678,8 +714,10 @@ def _execute(
         for job in jobs:
             try:
                 rec = _run_job(job)
-            except Exception as exc:  # noqa: BLE001 - e.g. the partial file could not be written
-                rec = _failure_record(job, f"the benchmark could not record this job: {_error_text(exc)}")
+            except Exception as exc:
+                rec = _failure_record(
+                    job, f"the benchmark could not record this job: {_error_text(exc)}"
+                )
             on_done(job, rec)
         return
     suspects: list[_Job] = []
@@ -695,8 +733,10 @@ def _execute(
                 except BrokenProcessPool:
                     suspects.append(job)
                     continue
-                except Exception as exc:  # noqa: BLE001
-                    rec = _failure_record(job, f"the benchmark could not record this job: {_error_text(exc)}")
+                except Exception as exc:
+                    rec = _failure_record(
+                        job, f"the benchmark could not record this job: {_error_text(exc)}"
+                    )
                 on_done(job, rec)
     except BaseException:
         # Interrupted (Ctrl-C) or failing: drop the queued jobs; finished ones are in partial/.
@@ -711,7 +751,8 @@ def _execute(
                 rec = solo.submit(_run_job, job).result()
         except BrokenProcessPool:
             rec = _failure_record(
-                job, "worker process died while running this job (a crash in native code, or out of memory)"
+                job,
+                "worker process died while running this job (a crash in native code, or out of memory)",
             )
         on_done(job, rec)
 
@@ -720,9 +761,19 @@ def _failure_record(job: _Job, message: str) -> dict[str, Any]:
     entry: dict[str, Any] = {name: None for name in ENTRY_NUMBERS}
     entry.update(error=message, model=None)
     record = {
-        "schema": _PARTIAL_SCHEMA, "version": SCHEMA_VERSION, "key": job.key, "shape": job.shape,
-        "method": job.method, "protocol": job.protocol, "finished": _now_iso(), "job_seconds": None,
-        "cpu_seconds": None, "pid": None, "entry": entry, "learner_metadata": None, "traceback": None,
+        "schema": _PARTIAL_SCHEMA,
+        "version": SCHEMA_VERSION,
+        "key": job.key,
+        "shape": job.shape,
+        "method": job.method,
+        "protocol": job.protocol,
+        "finished": _now_iso(),
+        "job_seconds": None,
+        "cpu_seconds": None,
+        "pid": None,
+        "entry": entry,
+        "learner_metadata": None,
+        "traceback": None,
     }
     try:
         _atomic_write_json(Path(job.out_dir) / "partial" / f"{job.stem}.json", record)
@@ -817,7 +868,9 @@ def run_lasa_benchmark(
         metric_list = [metrics] if isinstance(metrics, str) else list(metrics)
         bad = [m for m in metric_list if m not in METRIC_NAMES]
         if bad or not metric_list:
-            raise InvalidInputError(f"unknown metric(s) {bad}; valid names: {', '.join(METRIC_NAMES)}")
+            raise InvalidInputError(
+                f"unknown metric(s) {bad}; valid names: {', '.join(METRIC_NAMES)}"
+            )
     opts: dict[str, dict[str, Any]] = {}
     for m, o in (method_options or {}).items():
         if m not in names:
@@ -825,7 +878,9 @@ def run_lasa_benchmark(
                 f"invalid parameter `method_options`: options given for {m!r}, which is not among the methods run ({', '.join(names)})"
             )
         if not isinstance(o, Mapping):
-            raise InvalidParameterError(f"invalid parameter `method_options`: options of {m!r} must be a mapping")
+            raise InvalidParameterError(
+                f"invalid parameter `method_options`: options of {m!r} must be a mapping"
+            )
         check_learner_options(m, o)
         opts[m] = dict(o)
     if workers is None:
@@ -846,15 +901,34 @@ def run_lasa_benchmark(
             info = registry.method_info(m)
             for p in prot_list:
                 key_fields = {
-                    "module": info.module, "attribute": info.attribute, "defaults": info.defaults,
-                    "options": opts.get(m, {}), "n_starts": n_starts_i, "metrics": metric_list, "seed": seed_i,
-                    "train_points": tp, "split": PROTOCOLS[p], "query_calls": query_i, "lasa_folder": folder,
+                    "module": info.module,
+                    "attribute": info.attribute,
+                    "defaults": info.defaults,
+                    "options": opts.get(m, {}),
+                    "n_starts": n_starts_i,
+                    "metrics": metric_list,
+                    "seed": seed_i,
+                    "train_points": tp,
+                    "split": PROTOCOLS[p],
+                    "query_calls": query_i,
+                    "lasa_folder": folder,
                 }
                 job = _Job(
-                    shape=shape, method=m, protocol=p, module=info.module, attribute=info.attribute,
-                    defaults=dict(info.defaults), options=opts.get(m, {}), n_starts=n_starts_i,
-                    metrics=tuple(metric_list), seed=seed_i, train_points=tp, query_calls=query_i,
-                    out_dir=str(out), lasa_folder=folder, key=_config_key(key_fields),
+                    shape=shape,
+                    method=m,
+                    protocol=p,
+                    module=info.module,
+                    attribute=info.attribute,
+                    defaults=dict(info.defaults),
+                    options=opts.get(m, {}),
+                    n_starts=n_starts_i,
+                    metrics=tuple(metric_list),
+                    seed=seed_i,
+                    train_points=tp,
+                    query_calls=query_i,
+                    out_dir=str(out),
+                    lasa_folder=folder,
+                    key=_config_key(key_fields),
                 )
                 rec = _read_partial(out / "partial" / f"{job.stem}.json", job.key)
                 if rec is not None and not (retry_failed and rec["entry"].get("error")):
@@ -866,7 +940,11 @@ def run_lasa_benchmark(
     fig_protocol = "all" if "all" in prot_list else prot_list[0]
     fig_rel = {s: f"figures/{s}.png" for s in shape_list}
     recomputed_shapes = {j.shape for j in jobs}
-    fig_todo = [s for s in shape_list if figures and (s in recomputed_shapes or not (out / fig_rel[s]).is_file())]
+    fig_todo = [
+        s
+        for s in shape_list
+        if figures and (s in recomputed_shapes or not (out / fig_rel[s]).is_file())
+    ]
     bar = _Progress(progress, len(jobs) + len(fig_todo), console)
     remaining = {s: sum(1 for j in jobs if j.shape == s) for s in shape_list}
     figure_paths: dict[str, str | None] = {}
@@ -877,7 +955,7 @@ def run_lasa_benchmark(
         bar.note(f"drawing {shape}")
         try:
             figure_paths[shape] = _figure_job(shape, names, fig_protocol, entries, str(out), folder)
-        except Exception as exc:  # noqa: BLE001 - a figure must not cost the numbers
+        except Exception as exc:
             figure_paths[shape] = None
             _warn_figure(out, shape, exc)
         bar.advance(f"figure {shape}")
@@ -886,7 +964,9 @@ def run_lasa_benchmark(
         state.records[(job.shape, job.method, job.protocol)] = rec
         state.computed += 1
         e = rec["entry"]
-        status = "[red]failed[/red]" if e.get("error") else f"{(rec.get('job_seconds') or 0.0):.1f} s"
+        status = (
+            "[red]failed[/red]" if e.get("error") else f"{(rec.get('job_seconds') or 0.0):.1f} s"
+        )
         bar.advance(f"{job.shape} · {job.method} · {job.protocol} ({status})")
         remaining[job.shape] -= 1
         if remaining[job.shape] == 0 and job.shape in fig_todo:
@@ -907,7 +987,9 @@ def run_lasa_benchmark(
     for shape in shape_list:
         results[shape] = {}
         for m in names:
-            results[shape][m] = {p: _entry_out(state.records[(shape, m, p)]["entry"]) for p in prot_list}
+            results[shape][m] = {
+                p: _entry_out(state.records[(shape, m, p)]["entry"]) for p in prot_list
+            }
     import dsmotion
 
     config = {
@@ -920,7 +1002,9 @@ def run_lasa_benchmark(
         "seed": seed_i,
         "train_points": tp,
         "query_calls": query_i,
-        "splits": {p: {"train": list(PROTOCOLS[p][0]), "test": list(PROTOCOLS[p][1])} for p in prot_list},
+        "splits": {
+            p: {"train": list(PROTOCOLS[p][0]), "test": list(PROTOCOLS[p][1])} for p in prot_list
+        },
         "lasa_folder": folder,
         "dsmotion_version": dsmotion.__version__,
         "python": platform.python_version(),
@@ -943,7 +1027,9 @@ def run_lasa_benchmark(
         "reused": state.reused,
         "workers": n_workers,
         "jobs_cpu_seconds": float(sum(r.get("cpu_seconds") or 0.0 for r in state.records.values())),
-        "jobs_wall_seconds": float(sum(r.get("job_seconds") or 0.0 for r in state.records.values())),
+        "jobs_wall_seconds": float(
+            sum(r.get("job_seconds") or 0.0 for r in state.records.values())
+        ),
     }
     obj = jsonable(obj)
     _atomic_write_json(out / "results.json", obj)
@@ -982,7 +1068,7 @@ def method_means(obj: Mapping[str, Any], protocol: str) -> dict[str, dict[str, A
     for m in methods:
         row: dict[str, Any] = {"ok": 0, "failed": 0}
         acc: dict[str, list[float]] = {n: [] for n in ENTRY_NUMBERS}
-        for shape, per in obj["results"].items():
+        for per in obj["results"].values():
             e = per.get(m, {}).get(protocol)
             if e is None:
                 continue
@@ -1030,7 +1116,11 @@ def summary_markdown(obj: Mapping[str, Any]) -> str:
         f"Created {obj['created']}; dsmotion {cfg.get('dsmotion_version', '?')}; "
         f"{len(cfg['shapes'])} shapes × {len(cfg['methods'])} methods × protocols {', '.join(cfg['protocols'])}; "
         f"convergence from {cfg['n_starts']} random starts; "
-        + ("training on the data as recorded" if cfg.get("train_points") is None else f"training data resampled to {cfg['train_points']} points per demonstration")
+        + (
+            "training on the data as recorded"
+            if cfg.get("train_points") is None
+            else f"training data resampled to {cfg['train_points']} points per demonstration"
+        )
         + ".",
         "",
         "Metrics (docs/benchmark-schema.md): cosine similarity (Ahonen 2018, Alg. 2), cumulative error (Alg. 1), "
@@ -1041,10 +1131,16 @@ def summary_markdown(obj: Mapping[str, Any]) -> str:
     ]
     for p in cfg["protocols"]:
         split = cfg.get("splits", {}).get(p, {})
-        parts.append(f"## Mean over shapes — protocol `{p}`" + (f" (train {split.get('train')}, test {split.get('test')})" if split else ""))
+        parts.append(
+            f"## Mean over shapes — protocol `{p}`"
+            + (f" (train {split.get('train')}, test {split.get('test')})" if split else "")
+        )
         parts.append("")
         means = method_means(obj, p)
-        rows = [[m, f"{r['ok']}/{r['ok'] + r['failed']}"] + [format_value(c, r[c]) for c in cols] for m, r in means.items()]
+        rows = [
+            [m, f"{r['ok']}/{r['ok'] + r['failed']}"] + [format_value(c, r[c]) for c in cols]
+            for m, r in means.items()
+        ]
         parts.append(_md_table(["method", "ok"] + [_SHORT[c] for c in cols], rows))
         parts.append("")
     failures = [
@@ -1068,7 +1164,14 @@ def summary_markdown(obj: Mapping[str, Any]) -> str:
         rows = []
         for m, pp in per.items():
             for p, e in pp.items():
-                rows.append([m, p] + (["failed"] + [""] * (len(cols) - 1) if e.get("error") else [format_value(c, e.get(c)) for c in cols]))
+                rows.append(
+                    [m, p]
+                    + (
+                        ["failed"] + [""] * (len(cols) - 1)
+                        if e.get("error")
+                        else [format_value(c, e.get(c)) for c in cols]
+                    )
+                )
         parts.append(_md_table(["method", "protocol"] + [_SHORT[c] for c in cols], rows))
         parts.append("")
     return "\n".join(parts)
@@ -1087,7 +1190,9 @@ def results_schema() -> dict[str, Any]:
         from importlib.resources import files
 
         try:
-            text = files("dsmotion.bench").joinpath("results.schema.json").read_text(encoding="utf-8")
+            text = (
+                files("dsmotion.bench").joinpath("results.schema.json").read_text(encoding="utf-8")
+            )
         except (FileNotFoundError, OSError) as exc:
             raise DsmotionError(
                 "results.schema.json is missing from the installed dsmotion.bench package "
@@ -1097,7 +1202,17 @@ def results_schema() -> dict[str, Any]:
     return _SCHEMA_CACHE["s"]
 
 
-_ANNOTATIONS = {"$schema", "$id", "$comment", "title", "description", "format", "default", "examples", "$defs"}
+_ANNOTATIONS = {
+    "$schema",
+    "$id",
+    "$comment",
+    "title",
+    "description",
+    "format",
+    "default",
+    "examples",
+    "$defs",
+}
 
 
 def _type_ok(value: Any, t: str) -> bool:
@@ -1116,7 +1231,9 @@ def _type_ok(value: Any, t: str) -> bool:
     if t == "integer":
         if isinstance(value, bool):
             return False
-        return isinstance(value, int) or (isinstance(value, float) and math.isfinite(value) and value.is_integer())
+        return isinstance(value, int) or (
+            isinstance(value, float) and math.isfinite(value) and value.is_integer()
+        )
     raise DsmotionError(f"schema uses an unsupported type {t!r}")
 
 
@@ -1147,7 +1264,9 @@ def _check(value: Any, schema: Any, root: Mapping[str, Any], path: str, errors: 
         if not any(_type_ok(value, t) for t in types):
             errors.append(f"{where}: {value!r} is not of type {' or '.join(types)}")
             return
-    if "const" in schema and not (value == schema["const"] and type(value) is type(schema["const"])):
+    if "const" in schema and not (
+        value == schema["const"] and type(value) is type(schema["const"])
+    ):
         errors.append(f"{where}: {value!r} is not {schema['const']!r}")
     if "enum" in schema and value not in schema["enum"]:
         errors.append(f"{where}: {value!r} is not one of {schema['enum']}")
@@ -1197,8 +1316,24 @@ def _check(value: Any, schema: Any, root: Mapping[str, Any], path: str, errors: 
 
 
 _KEYWORDS = {
-    "$ref", "type", "const", "enum", "minimum", "maximum", "minLength", "minItems", "uniqueItems", "items",
-    "required", "minProperties", "properties", "additionalProperties", "propertyNames", "if", "then", "else",
+    "$ref",
+    "type",
+    "const",
+    "enum",
+    "minimum",
+    "maximum",
+    "minLength",
+    "minItems",
+    "uniqueItems",
+    "items",
+    "required",
+    "minProperties",
+    "properties",
+    "additionalProperties",
+    "propertyNames",
+    "if",
+    "then",
+    "else",
 }
 
 
@@ -1232,7 +1367,9 @@ def results_problems(obj: Any, *, use_jsonschema: bool | None = None) -> list[st
             js = None
     if js is not None:
         validator = js.Draft202012Validator(schema)
-        for err in sorted(validator.iter_errors(obj), key=lambda e: list(map(str, e.absolute_path))):
+        for err in sorted(
+            validator.iter_errors(obj), key=lambda e: list(map(str, e.absolute_path))
+        ):
             loc = "/".join(str(p) for p in err.absolute_path)
             problems.append(f"{loc or '(root)'}: {err.message}")
     else:
@@ -1247,7 +1384,9 @@ def results_problems(obj: Any, *, use_jsonschema: bool | None = None) -> list[st
                     problems.append(f"results/{s}/{m}: method not listed in config.methods")
                 for p in pp:
                     if p not in cfg["protocols"]:
-                        problems.append(f"results/{s}/{m}/{p}: protocol not listed in config.protocols")
+                        problems.append(
+                            f"results/{s}/{m}/{p}: protocol not listed in config.protocols"
+                        )
     return problems
 
 
@@ -1285,4 +1424,3 @@ def load_results(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise InvalidInputError(f"{p}: not a readable JSON file ({exc})") from None
     validate_results(obj)
     return obj
-

@@ -269,7 +269,7 @@ def run_cell(
         row["warnings"] = seen
         try:
             res = learner.result_
-        except Exception:  # noqa: BLE001 - a learner without diagnostics
+        except Exception:
             res = None
         acc = getattr(res, "accepted", None)
         row["accepted"] = None if acc is None else bool(acc)
@@ -277,7 +277,7 @@ def run_cell(
         if report is not None:
             row["learner_failures"] = list(getattr(report, "failures", ()))
         row.update(measure(model, demos, case=case, seed=seed))
-    except Exception as exc:  # noqa: BLE001 - a failing method is a result
+    except Exception as exc:
         msg = str(exc).strip().splitlines()
         row["error"] = f"{type(exc).__name__}: {msg[0] if msg else ''}"
         row["traceback"] = traceback.format_exc(limit=8)
@@ -289,7 +289,7 @@ def _limit_threads() -> None:
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(1)
-    except Exception:  # noqa: BLE001 - an optimisation only
+    except Exception:
         pass
 
 
@@ -479,9 +479,18 @@ def cases_markdown(names: Sequence[str] | None = None) -> str:
         gs = spec.params.get("goal_spread", 0.0)
         u = spec.units
         cells = [
-            f"`{n}`", spec.family, str(d.n_demos), f"{spec.rate_hz:g} Hz", u, noise_txt,
-            f"{gs:.1%}" if gs else "0", str(d.n_points), f"{_extent(d):.4g} {u}",
-            f"{_peak_speed(clean):.4g} {u}/s", f"{T.min():.2f}–{T.max():.2f}", spec.description,
+            f"`{n}`",
+            spec.family,
+            str(d.n_demos),
+            f"{spec.rate_hz:g} Hz",
+            u,
+            noise_txt,
+            f"{gs:.1%}" if gs else "0",
+            str(d.n_points),
+            f"{_extent(d):.4g} {u}",
+            f"{_peak_speed(clean):.4g} {u}/s",
+            f"{T.min():.2f}–{T.max():.2f}",
+            spec.description,
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

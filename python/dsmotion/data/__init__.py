@@ -7,7 +7,13 @@
 
 from dsmotion.data.demonstrations import DemoIndexError, Demonstrations, Trajectory
 from dsmotion.data.io import load_csv, load_npz, save_csv, save_npz
-from dsmotion.data.lasa import lasa_folder, lasa_shapes, load_lasa, multi_pattern_shapes, single_pattern_shapes
+from dsmotion.data.lasa import (
+    lasa_folder,
+    lasa_shapes,
+    load_lasa,
+    multi_pattern_shapes,
+    single_pattern_shapes,
+)
 from dsmotion.data.preprocess import (
     SPLIT_TEST,
     SPLIT_TRAIN,
@@ -20,33 +26,38 @@ from dsmotion.data.preprocess import (
     train_test_split,
     trim_rest,
 )
-from dsmotion.data.synthetic import SYNTHETIC_CASES, make_case, synthetic_case_names, synthetic_cases
+from dsmotion.data.synthetic import (
+    SYNTHETIC_CASES,
+    make_case,
+    synthetic_case_names,
+    synthetic_cases,
+)
 
 __all__ = [
-    "Trajectory",
-    "Demonstrations",
+    "SPLIT_TEST",
+    "SPLIT_TRAIN",
+    "SYNTHETIC_CASES",
     "DemoIndexError",
-    "load_lasa",
-    "lasa_shapes",
-    "single_pattern_shapes",
-    "multi_pattern_shapes",
-    "lasa_folder",
-    "load_csv",
-    "save_csv",
-    "load_npz",
-    "save_npz",
+    "Demonstrations",
+    "Trajectory",
     "estimate_velocities",
     "estimate_velocity_array",
     "finite_difference_velocity_array",
-    "savgol_velocity_array",
-    "smooth_positions",
-    "resample",
-    "trim_rest",
-    "train_test_split",
-    "SPLIT_TRAIN",
-    "SPLIT_TEST",
-    "SYNTHETIC_CASES",
+    "lasa_folder",
+    "lasa_shapes",
+    "load_csv",
+    "load_lasa",
+    "load_npz",
     "make_case",
+    "multi_pattern_shapes",
+    "resample",
+    "save_csv",
+    "save_npz",
+    "savgol_velocity_array",
+    "single_pattern_shapes",
+    "smooth_positions",
     "synthetic_case_names",
     "synthetic_cases",
+    "train_test_split",
+    "trim_rest",
 ]

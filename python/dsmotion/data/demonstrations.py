@@ -25,7 +25,7 @@ from dsmotion.errors import DemonstrationError, InvalidInputError
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
 
-__all__ = ["Trajectory", "Demonstrations", "DemoIndexError", "DEFAULT_GOAL_TOLERANCE_FRACTION"]
+__all__ = ["DEFAULT_GOAL_TOLERANCE_FRACTION", "DemoIndexError", "Demonstrations", "Trajectory"]
 
 #: Default goal tolerance, as a fraction of the diagonal of the data's bounding box.
 DEFAULT_GOAL_TOLERANCE_FRACTION = 0.05
@@ -84,7 +84,9 @@ class Trajectory:
     def __post_init__(self) -> None:
         label = self.label
         if not isinstance(label, str):
-            raise DemonstrationError(f"demonstration label must be a str, got {type(label).__name__}")
+            raise DemonstrationError(
+                f"demonstration label must be a str, got {type(label).__name__}"
+            )
         where = _where(label)
         try:
             t = np.array(self.times, dtype=np.float64, copy=True)
@@ -93,15 +95,21 @@ class Trajectory:
         except (TypeError, ValueError) as exc:
             raise DemonstrationError(f"{where}: arrays must be numeric ({exc})") from None
         if t.ndim != 1:
-            raise DemonstrationError(f"{where}: times must be 1-D of shape (T,), got shape {t.shape}")
+            raise DemonstrationError(
+                f"{where}: times must be 1-D of shape (T,), got shape {t.shape}"
+            )
         if x.ndim == 1:
             x = x[:, None]
         if v.ndim == 1:
             v = v[:, None]
         if x.ndim != 2:
-            raise DemonstrationError(f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}")
+            raise DemonstrationError(
+                f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}"
+            )
         if v.ndim != 2:
-            raise DemonstrationError(f"{where}: velocities must be 2-D of shape (T, d), got shape {v.shape}")
+            raise DemonstrationError(
+                f"{where}: velocities must be 2-D of shape (T, d), got shape {v.shape}"
+            )
         n = t.shape[0]
         if x.shape[0] != n or v.shape[0] != n:
             raise DemonstrationError(
@@ -118,7 +126,9 @@ class Trajectory:
         for name, arr in (("times", t), ("positions", x), ("velocities", v)):
             if not np.all(np.isfinite(arr)):
                 bad = int(np.argwhere(~np.isfinite(arr))[0][0])
-                raise DemonstrationError(f"{where}: {name} contain NaN or Inf (first at point {bad})")
+                raise DemonstrationError(
+                    f"{where}: {name} contain NaN or Inf (first at point {bad})"
+                )
         dt = np.diff(t)
         if not np.all(dt > 0):
             bad = int(np.argmax(~(dt > 0)))
@@ -208,7 +218,7 @@ class Demonstrations:
         or NaN.
     """
 
-    __slots__ = ("_trajectories", "_goal", "_goal_tolerance")
+    __slots__ = ("_goal", "_goal_tolerance", "_trajectories")
 
     _trajectories: tuple[Trajectory, ...]
     _goal: FloatArray
@@ -222,11 +232,15 @@ class Demonstrations:
     ) -> None:
         trajs = list(trajectories)
         if len(trajs) == 0:
-            raise DemonstrationError("a demonstration set needs at least one demonstration, got none")
+            raise DemonstrationError(
+                "a demonstration set needs at least one demonstration, got none"
+            )
         fixed: list[Trajectory] = []
         for i, tr in enumerate(trajs):
             if not isinstance(tr, Trajectory):
-                raise DemonstrationError(f"demonstration {i}: expected a Trajectory, got {type(tr).__name__}")
+                raise DemonstrationError(
+                    f"demonstration {i}: expected a Trajectory, got {type(tr).__name__}"
+                )
             if tr.label == "":
                 tr = dataclasses.replace(tr, label=f"demo_{i}")
             fixed.append(tr)
@@ -332,8 +346,14 @@ class Demonstrations:
         positions_list = list(positions_list)
         n = len(positions_list)
         if n == 0:
-            raise DemonstrationError("a demonstration set needs at least one demonstration, got none")
-        for name, lst in (("times_list", times_list), ("velocities_list", velocities_list), ("labels", labels)):
+            raise DemonstrationError(
+                "a demonstration set needs at least one demonstration, got none"
+            )
+        for name, lst in (
+            ("times_list", times_list),
+            ("velocities_list", velocities_list),
+            ("labels", labels),
+        ):
             if lst is not None and len(lst) != n:
                 raise InvalidInputError(f"{name} has {len(lst)} entries but positions_list has {n}")
         if labels is not None:
@@ -354,7 +374,9 @@ class Demonstrations:
             if x.ndim == 1:
                 x = x[:, None]
             if x.ndim != 2:
-                raise DemonstrationError(f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}")
+                raise DemonstrationError(
+                    f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}"
+                )
             if times_list is None:
                 t = dt_f * np.arange(x.shape[0], dtype=np.float64)
             else:
@@ -362,7 +384,9 @@ class Demonstrations:
             if velocities_list is None:
                 # Validate first so that estimation sees clean arrays.
                 probe = Trajectory(t, x, np.zeros_like(x), label)
-                v = preprocess.estimate_velocity_array(probe.times, probe.positions, method=velocity_method)
+                v = preprocess.estimate_velocity_array(
+                    probe.times, probe.positions, method=velocity_method
+                )
             else:
                 v = velocities_list[i]
             trajs.append(Trajectory(t, x, v, label))
@@ -374,7 +398,9 @@ class Demonstrations:
         # reject a demonstration its parent accepted.
         return Demonstrations(trajectories, goal=goal, goal_tolerance=self._goal_tolerance)
 
-    def with_trajectories(self, trajectories: Sequence[Trajectory], goal: Any = None) -> Demonstrations:
+    def with_trajectories(
+        self, trajectories: Sequence[Trajectory], goal: Any = None
+    ) -> Demonstrations:
         """A new set with other trajectories, the same goal (unless ``goal``
         is given) and the same goal tolerance setting."""
         return self._new(trajectories, self._goal if goal is None else goal)
@@ -433,13 +459,17 @@ class Demonstrations:
         ``demos[[i, j]]`` and integer arrays give a :class:`Demonstrations`
         with the same goal."""
         if isinstance(index, (bool, np.bool_)):
-            raise InvalidInputError("a demonstration index must be an int, a slice or a list of ints, not a bool")
+            raise InvalidInputError(
+                "a demonstration index must be an int, a slice or a list of ints, not a bool"
+            )
         if isinstance(index, (int, np.integer)):
             return self._trajectories[self._check_index(int(index))]
         if isinstance(index, slice):
             picked = self._trajectories[index]
             if len(picked) == 0:
-                raise DemonstrationError(f"the slice {index} selects no demonstrations (of {self.n_demos})")
+                raise DemonstrationError(
+                    f"the slice {index} selects no demonstrations (of {self.n_demos})"
+                )
             return self._new(picked, self._goal)
         idx = self._check_indices(index, "index")
         return self._new([self._trajectories[i] for i in idx], self._goal)

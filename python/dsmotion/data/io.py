@@ -93,13 +93,13 @@ from dsmotion.data.preprocess import _check_velocity_method, estimate_velocity_a
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
 __all__ = [
-    "load_csv",
-    "save_csv",
-    "load_npz",
-    "save_npz",
     "MAX_CSV_BYTES",
-    "MAX_NPZ_BYTES",
     "MAX_DEMOS",
+    "MAX_NPZ_BYTES",
+    "load_csv",
+    "load_npz",
+    "save_csv",
+    "save_npz",
 ]
 
 PathLike = str | os.PathLike[str]
@@ -188,8 +188,9 @@ def _fmt(v: float) -> str:
 # --------------------------------------------------------------------------
 # CSV
 # --------------------------------------------------------------------------
-def _column_index(path: Path, header: list[str], cols: dict[int, int], k: int, j: int,
-                  kind: str) -> None:
+def _column_index(
+    path: Path, header: list[str], cols: dict[int, int], k: int, j: int, kind: str
+) -> None:
     """Record column j as x_k / v_k; two names for one index (x1 and x01) are an error."""
     if k in cols:
         raise DemonstrationError(

@@ -38,11 +38,11 @@ from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
 __all__ = [
-    "lasa_shapes",
-    "single_pattern_shapes",
-    "multi_pattern_shapes",
     "lasa_folder",
+    "lasa_shapes",
     "load_lasa",
+    "multi_pattern_shapes",
+    "single_pattern_shapes",
 ]
 
 _SINGLE = (
@@ -165,7 +165,9 @@ def load_lasa(
     canonical = _canonical(name)
     if folder is None:
         if canonical is None:
-            raise InvalidInputError(f"unknown LASA shape {name!r}; valid names: {', '.join(lasa_shapes())}")
+            raise InvalidInputError(
+                f"unknown LASA shape {name!r}; valid names: {', '.join(lasa_shapes())}"
+            )
         base = lasa_folder()
     else:
         base = Path(folder)
@@ -198,14 +200,18 @@ def _field(demo: Any, key: str, path: Path, i: int) -> np.ndarray:
     try:
         return np.asarray(demo[key], dtype=np.float64)
     except (TypeError, ValueError):
-        raise DemonstrationError(f"{path.name}: demonstration {i} field {key!r} is not numeric") from None
+        raise DemonstrationError(
+            f"{path.name}: demonstration {i} field {key!r} is not numeric"
+        ) from None
 
 
 def _read_mat(path: Path, name: str, goal_tolerance: float | None) -> Demonstrations:
     try:
         mat = loadmat(str(path), simplify_cells=True)
     except Exception as exc:  # scipy raises several unrelated types on bad files
-        raise DemonstrationError(f"{path}: not a readable MATLAB file ({type(exc).__name__}: {exc})") from None
+        raise DemonstrationError(
+            f"{path}: not a readable MATLAB file ({type(exc).__name__}: {exc})"
+        ) from None
     demos = mat.get("demos")
     if demos is None:
         raise DemonstrationError(f"{path}: no 'demos' variable")
@@ -221,7 +227,9 @@ def _read_mat(path: Path, name: str, goal_tolerance: float | None) -> Demonstrat
         t = _field(d, "t", path, i).reshape(-1)
         vel = _field(d, "vel", path, i)
         if pos.ndim != 2 or vel.ndim != 2:
-            raise DemonstrationError(f"{path.name}: demonstration {i}: 'pos' and 'vel' must be 2-D (d, T)")
+            raise DemonstrationError(
+                f"{path.name}: demonstration {i}: 'pos' and 'vel' must be 2-D (d, T)"
+            )
         try:
             trajs.append(Trajectory(t, pos.T, vel.T, label))
         except DemonstrationError as exc:

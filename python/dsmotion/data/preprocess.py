@@ -53,18 +53,18 @@ if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
 
 __all__ = [
-    "VELOCITY_METHODS",
-    "SPLIT_TRAIN",
     "SPLIT_TEST",
-    "finite_difference_velocity_array",
-    "savgol_velocity_array",
-    "estimate_velocity_array",
+    "SPLIT_TRAIN",
+    "VELOCITY_METHODS",
     "estimate_velocities",
-    "smooth_positions",
+    "estimate_velocity_array",
+    "finite_difference_velocity_array",
     "resample",
-    "trim_rest",
+    "savgol_velocity_array",
+    "smooth_positions",
     "smoothed_speed_array",
     "train_test_split",
+    "trim_rest",
 ]
 
 #: Names accepted by ``velocity_method`` / ``method`` arguments.
@@ -83,7 +83,9 @@ _DEFAULT_POLYORDER = 3
 
 def _check_velocity_method(method: Any) -> str:
     if method not in VELOCITY_METHODS:
-        raise InvalidInputError(f"velocity method must be one of {VELOCITY_METHODS}, got {method!r}")
+        raise InvalidInputError(
+            f"velocity method must be one of {VELOCITY_METHODS}, got {method!r}"
+        )
     return str(method)
 
 
@@ -96,7 +98,9 @@ def _check_window(window_length: Any, polyorder: Any) -> tuple[int, int]:
     if w < 3 or w % 2 == 0:
         raise InvalidInputError(f"window_length must be an odd int >= 3, got {w}")
     if p < 1 or p >= w:
-        raise InvalidInputError(f"polyorder must satisfy 1 <= polyorder < window_length ({w}), got {p}")
+        raise InvalidInputError(
+            f"polyorder must satisfy 1 <= polyorder < window_length ({w}), got {p}"
+        )
     return w, p
 
 
@@ -134,7 +138,10 @@ def finite_difference_velocity_array(times: Any, positions: Any) -> FloatArray:
 
 
 def savgol_velocity_array(
-    times: Any, positions: Any, window_length: int = _DEFAULT_WINDOW, polyorder: int = _DEFAULT_POLYORDER
+    times: Any,
+    positions: Any,
+    window_length: int = _DEFAULT_WINDOW,
+    polyorder: int = _DEFAULT_POLYORDER,
 ) -> FloatArray:
     """Velocities by Savitzky-Golay differentiation.
 
@@ -219,7 +226,11 @@ def estimate_velocities(
     method = _check_velocity_method(method)
     _check_window(window_length, polyorder)
     trajs = [
-        tr.replace(velocities=estimate_velocity_array(tr.times, tr.positions, method, window_length, polyorder))
+        tr.replace(
+            velocities=estimate_velocity_array(
+                tr.times, tr.positions, method, window_length, polyorder
+            )
+        )
         for tr in demos
     ]
     return demos.with_trajectories(trajs)
@@ -399,8 +410,9 @@ def _derivative_gains(w: int) -> FloatArray:
     return g
 
 
-def _smoothed_speed(times: Any, positions: Any, window_fraction: float,
-                    noise: bool = True) -> tuple[FloatArray, FloatArray]:
+def _smoothed_speed(
+    times: Any, positions: Any, window_fraction: float, noise: bool = True
+) -> tuple[FloatArray, FloatArray]:
     """:func:`smoothed_speed_array` and the estimated standard deviation of one coordinate of the
     smoothed velocity that white position noise causes, per sample: σ_x ‖c‖ / Δt, with c the
     filter's derivative coefficients at that sample (one-sided near the ends) and σ_x from the median absolute second difference of the positions,
@@ -430,7 +442,7 @@ def _smoothed_speed(times: Any, positions: Any, window_fraction: float,
     gain = np.full(n, g[-1])
     half = w // 2  # the end samples' one-sided fits are noisier
     gain[:half] = g[:half]
-    gain[n - half:] = g[:half][::-1]
+    gain[n - half :] = g[:half][::-1]
     return m * speed, m * sigma_x * gain / mean_step
 
 
@@ -500,10 +512,14 @@ def trim_rest(
         A negative or non-finite threshold.
     """
     _check_demos(demos)
-    for name, val in (("speed_threshold", speed_threshold), ("relative_threshold", relative_threshold),
-                      ("start_relative_threshold", start_relative_threshold)):
-        if val is not None and not (isinstance(val, (int, float, np.floating, np.integer)) and np.isfinite(val)
-                                    and val >= 0):
+    for name, val in (
+        ("speed_threshold", speed_threshold),
+        ("relative_threshold", relative_threshold),
+        ("start_relative_threshold", start_relative_threshold),
+    ):
+        if val is not None and not (
+            isinstance(val, (int, float, np.floating, np.integer)) and np.isfinite(val) and val >= 0
+        ):
             raise InvalidInputError(f"{name} must be a finite number >= 0, got {val!r}")
     if smoothing is not None and not (
         isinstance(smoothing, (int, float, np.floating, np.integer)) and 0 < smoothing <= 1
@@ -523,7 +539,11 @@ def trim_rest(
         else:
             speed, sigma = _smoothed_speed(tr.times, tr.positions, float(smoothing))
             floor = _NOISE_FLOOR * sigma * math.sqrt(tr.dim)
-        thr = float(speed_threshold) if speed_threshold is not None else relative_threshold * float(speed.max())
+        thr = (
+            float(speed_threshold)
+            if speed_threshold is not None
+            else relative_threshold * float(speed.max())
+        )
         thr_i = np.maximum(thr, floor)
         moving = np.flatnonzero(speed >= thr_i) if np.any(thr_i > 0) else np.arange(tr.n_points)
         if moving.size == 0 or float(speed.max()) == 0.0:
@@ -533,7 +553,9 @@ def trim_rest(
         lo = max(int(moving[0]) - 1, 0)
         hi = min(int(moving[-1]) + 1, tr.n_points - 1)
         if start_relative_threshold is not None:
-            fast = np.flatnonzero(speed >= np.maximum(float(start_relative_threshold) * float(speed.max()), thr_i))
+            fast = np.flatnonzero(
+                speed >= np.maximum(float(start_relative_threshold) * float(speed.max()), thr_i)
+            )
             lo = max(lo, min(int(fast[0]), hi - 1))
         if hi - lo + 1 < 2:
             raise DemonstrationError(

@@ -33,8 +33,9 @@ the acceptance check (:mod:`.acceptance`): ``learner.result_.accepted`` / ``.acc
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 from dsmotion.errors import InvalidParameterError
 
@@ -63,19 +64,43 @@ class MethodInfo:
 _REGISTRY: dict[str, MethodInfo] = {}
 
 
-def register(name: str, module: str, attribute: str, defaults: dict[str, Any] | None = None, description: str = "") -> None:
+def register(
+    name: str,
+    module: str,
+    attribute: str,
+    defaults: dict[str, Any] | None = None,
+    description: str = "",
+) -> None:
     """Register a learner factory ``module.attribute(**defaults, **options)`` under ``name``."""
     if not name or not name.replace("_", "").isalnum():
         raise InvalidParameterError(f"invalid parameter `name`: {name!r} is not a short identifier")
     _REGISTRY[name] = MethodInfo(name, module, attribute, dict(defaults or {}), description)
 
 
-register("linear", "dsmotion.models.linear", "LinearBaseline", description="ẋ = −k(x − x*) baseline")
-register("seds", "dsmotion.models.seds", "SEDS", description="Stable Estimator of Dynamical Systems")
-register("diffeo", "dsmotion.models.diffeo", "Diffeomorphic", description="fast diffeomorphic matching")
-register("diffeo_refined", "dsmotion.models.diffeo", "Diffeomorphic", {"refine": True}, "diffeomorphic matching + cosine refinement")
+register(
+    "linear", "dsmotion.models.linear", "LinearBaseline", description="ẋ = −k(x − x*) baseline"
+)
+register(
+    "seds", "dsmotion.models.seds", "SEDS", description="Stable Estimator of Dynamical Systems"
+)
+register(
+    "diffeo", "dsmotion.models.diffeo", "Diffeomorphic", description="fast diffeomorphic matching"
+)
+register(
+    "diffeo_refined",
+    "dsmotion.models.diffeo",
+    "Diffeomorphic",
+    {"refine": True},
+    "diffeomorphic matching + cosine refinement",
+)
 register("lmds", "dsmotion.models.lmds", "LMDS", {"base": "seds"}, "LMDS over SEDS")
-register("lmds_diffeo", "dsmotion.models.lmds", "LMDS", {"base": "diffeo"}, "LMDS over the diffeomorphic DS")
+register(
+    "lmds_diffeo",
+    "dsmotion.models.lmds",
+    "LMDS",
+    {"base": "diffeo"},
+    "LMDS over the diffeomorphic DS",
+)
 
 
 def method_info(name: str) -> MethodInfo:
@@ -105,5 +130,7 @@ def make_learner(name: str, **options: Any) -> Learner:
     try:
         factory = info.load()
     except (ImportError, AttributeError) as e:
-        raise InvalidParameterError(f"invalid parameter `method`: method {name!r} is not available ({e})") from e
+        raise InvalidParameterError(
+            f"invalid parameter `method`: method {name!r} is not available ({e})"
+        ) from e
     return factory(**{**info.defaults, **options})

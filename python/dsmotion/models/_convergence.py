@@ -21,7 +21,9 @@ def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.
     S = centre + half * rng.uniform(-1.0, 1.0, size=(n, demos.dim))
     if n_faces:
         U = rng.uniform(-1.0, 1.0, size=(n_faces, demos.dim))
-        U[np.arange(n_faces), rng.integers(0, demos.dim, n_faces)] = rng.choice([-1.0, 1.0], n_faces)
+        U[np.arange(n_faces), rng.integers(0, demos.dim, n_faces)] = rng.choice(
+            [-1.0, 1.0], n_faces
+        )
         S = np.vstack([S, centre + half * U])
     return S[np.linalg.norm(S - demos.goal, axis=1) > 0.01 * diag]
 
@@ -36,7 +38,6 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
         Positions of the failed rows at ``n_samples`` evenly spaced times (the last is the end).
     """
     X = np.array(starts, dtype=np.float64, copy=True)
-    n = X.shape[0]
     reached = np.linalg.norm(X - goal, axis=1) <= tol
     active = np.flatnonzero(~reached)
     at = set(np.linspace(0, n_steps, n_samples + 1).astype(int)[1:].tolist())

@@ -41,15 +41,15 @@ if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
 
 __all__ = [
+    "CosineObjective",
     "MatchResult",
     "apply_translation",
     "best_rho",
-    "greedy_match",
-    "zero_correction",
     "chain_from_arrays",
-    "CosineObjective",
     "curve_problems",
+    "greedy_match",
     "schedule",
+    "zero_correction",
 ]
 
 _B = INVERTIBILITY_BOUND
@@ -79,7 +79,9 @@ def chain_from_arrays(C: FloatArray, V: FloatArray, R: FloatArray, dim: int) -> 
     """The core chain for centres C (K, d), vectors V (K, d), ρ R (K,) (K = 0: identity)."""
     if len(R) == 0:
         return TranslationChain(np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0), dim=dim)
-    return TranslationChain(np.ascontiguousarray(C), np.ascontiguousarray(V), np.ascontiguousarray(R))
+    return TranslationChain(
+        np.ascontiguousarray(C), np.ascontiguousarray(V), np.ascontiguousarray(R)
+    )
 
 
 _UNIT: dict[int, FloatArray] = {}
@@ -409,9 +411,18 @@ class CosineObjective:
         λ (>= 0).
     """
 
-    def __init__(self, Z: FloatArray, E: FloatArray, scale: FloatArray, n_translations: int, mu: float,
-                 correction_rho: float | None = None, correction_c0: float = 0.0, correction_mu: float = 0.95,
-                 penalty: float = 0.0) -> None:
+    def __init__(
+        self,
+        Z: FloatArray,
+        E: FloatArray,
+        scale: FloatArray,
+        n_translations: int,
+        mu: float,
+        correction_rho: float | None = None,
+        correction_c0: float = 0.0,
+        correction_mu: float = 0.95,
+        penalty: float = 0.0,
+    ) -> None:
         self.Z = np.ascontiguousarray(Z, dtype=np.float64)
         self.E = np.asarray(E, dtype=np.float64)
         self.s_inv = np.asarray(scale, dtype=np.float64)  # the diagonal of S⁻¹
@@ -440,7 +451,9 @@ class CosineObjective:
         U = V * np.where(nv > 0, nu / np.where(nv > 0, nv, 1.0), 1.0)[:, None]
         return np.concatenate([C, U, np.log(R)[:, None]], axis=1).ravel()
 
-    def unpack(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    def unpack(
+        self, theta: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """(C, V, ρ, U, t) of the free translations from θ."""
         T = theta.reshape(self.K, 2 * self.d + 1)
         C = T[:, : self.d]
@@ -459,7 +472,9 @@ class CosineObjective:
         x = self.rho0 * c_norm / (self.correction_mu * _B)
         return self.rho0 / math.sqrt(1.0 + x * x)
 
-    def full_chain(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def full_chain(
+        self, theta: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """(C, V, R) of ψ_c ∘ Φ_K (NumPy c = Φ_K(0)) and the walk of 0 through Φ_K, shape (K + 1, d)."""
         C, V, R, _, _ = self.unpack(theta)
         o = _walk_origin(C, V, R)
@@ -467,7 +482,12 @@ class CosineObjective:
             return C, V, R, o
         c = o[-1]
         rc = self.correction_rho_for(float(np.linalg.norm(c)))
-        return (np.vstack([C, c[None, :]]), np.vstack([V, -c[None, :]]), np.concatenate([R, [rc]]), o)
+        return (
+            np.vstack([C, c[None, :]]),
+            np.vstack([V, -c[None, :]]),
+            np.concatenate([R, [rc]]),
+            o,
+        )
 
     def chain(self, theta: FloatArray) -> TranslationChain:
         """The core chain of the free translations (without the correction)."""
@@ -481,7 +501,9 @@ class CosineObjective:
         return _chain_cosines(C, V, R, self.Z, self.E, self.s_inv)
 
     def _valid(self, theta: FloatArray, R: FloatArray) -> bool:
-        return bool(np.all(np.isfinite(theta)) and np.all(R > _RHO_RANGE[0]) and np.all(R < _RHO_RANGE[1]))
+        return bool(
+            np.all(np.isfinite(theta)) and np.all(R > _RHO_RANGE[0]) and np.all(R < _RHO_RANGE[1])
+        )
 
     def value_and_grad(self, theta: FloatArray) -> tuple[float, FloatArray]:
         """J(θ) and ∂J/∂θ (same layout as θ)."""
@@ -505,7 +527,12 @@ class CosineObjective:
         if self.rho0 is not None:
             c = o[K]
             x = self.rho0 * float(np.linalg.norm(c)) / (self.correction_mu * _B)
-            drho_dc = -self.rho0 * (self.rho0 / (self.correction_mu * _B)) ** 2 * (1.0 + x * x) ** -1.5 * c
+            drho_dc = (
+                -self.rho0
+                * (self.rho0 / (self.correction_mu * _B)) ** 2
+                * (1.0 + x * x) ** -1.5
+                * c
+            )
             ob += gC[K] - gV[K] + gR[K] * drho_dc
             gC, gV, gR = gC[:K], gV[:K], gR[:K]
         if self.penalty > 0:
@@ -534,8 +561,16 @@ def _walk_origin(C: FloatArray, V: FloatArray, R: FloatArray) -> FloatArray:
     return o
 
 
-def _origin_adjoint(C: FloatArray, V: FloatArray, R: FloatArray, o: FloatArray, ob: FloatArray,
-                    gC: FloatArray, gV: FloatArray, gR: FloatArray) -> None:
+def _origin_adjoint(
+    C: FloatArray,
+    V: FloatArray,
+    R: FloatArray,
+    o: FloatArray,
+    ob: FloatArray,
+    gC: FloatArray,
+    gV: FloatArray,
+    gR: FloatArray,
+) -> None:
     """Add the reverse-mode gradient of ob·Φ_K(0) to gC, gV, gR (in place); o from :func:`_walk_origin`."""
     ob = np.array(ob, dtype=np.float64)
     for j in range(V.shape[0] - 1, -1, -1):
@@ -550,8 +585,9 @@ def _origin_adjoint(C: FloatArray, V: FloatArray, R: FloatArray, o: FloatArray, 
         ob = ob - al * vo * q
 
 
-def _chain_cosines(C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray,
-                   s_inv: FloatArray) -> FloatArray:
+def _chain_cosines(
+    C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray, s_inv: FloatArray
+) -> FloatArray:
     """cos∠(S⁻¹ J_Φ(y)(−y), e_i) at y = Φ⁻¹(z_i), shape (N,)."""
     Y = np.asarray(chain_from_arrays(C, V, R, Z.shape[1]).inverse_batch(Z))
     W = -Y
@@ -566,8 +602,9 @@ def _chain_cosines(C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E
     return np.einsum("ij,ij->i", F, E) / np.maximum(nf, 1e-300)
 
 
-def _chain_value_and_grads(C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray,
-                           s_inv: FloatArray) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+def _chain_value_and_grads(
+    C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray, s_inv: FloatArray
+) -> tuple[float, FloatArray, FloatArray, FloatArray]:
     """−mean cos and its gradients with respect to the chain's centres, vectors and ρ."""
     K, d = V.shape
     N = Z.shape[0]
@@ -654,8 +691,12 @@ def _equal_arc(P: FloatArray, n: int) -> FloatArray:
     return np.column_stack([np.interp(u, s, P[:, j]) for j in range(P.shape[1])])
 
 
-def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0.5,
-                   resolution: float = CURVE_RESOLUTION) -> list[str]:
+def curve_problems(
+    curve: FloatArray,
+    reversal_cos: float = -0.5,
+    gap: float = 0.5,
+    resolution: float = CURVE_RESOLUTION,
+) -> list[str]:
     r"""Reasons why a curve cannot be the image of a straight line under a
     diffeomorphism Φ with Φ(0) = 0 (or only badly), at the scale of the curve.
 
@@ -712,7 +753,9 @@ def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0
         bad = np.flatnonzero(ok & (cs < reversal_cos))
         if bad.size:
             ang = float(np.degrees(np.arccos(np.clip(cs[bad].min(), -1, 1))))
-            out.append(f"it doubles back (a turn of {ang:.0f} degrees near point {int(bad[0]) + w} of {n})")
+            out.append(
+                f"it doubles back (a turn of {ang:.0f} degrees near point {int(bad[0]) + w} of {n})"
+            )
     tree = cKDTree(P)
     found = None
     # two points closer than the resolution δ that are more than 4δ apart along the curve (a loop
@@ -730,7 +773,9 @@ def curve_problems(curve: FloatArray, reversal_cos: float = -0.5, gap: float = 0
     return out
 
 
-def _segment_crossing_2d(P: FloatArray, tree: cKDTree, radius: float, min_sep: int = 2) -> tuple[int, int] | None:
+def _segment_crossing_2d(
+    P: FloatArray, tree: cKDTree, radius: float, min_sep: int = 2
+) -> tuple[int, int] | None:
     """A pair (i, j), j >= i + min_sep, of properly crossing segments [P_i, P_i+1], [P_j, P_j+1] (2-D).
 
     Two crossing segments no longer than ``radius``/2 have endpoints within ``radius`` of

@@ -92,7 +92,9 @@ def responsibilities_from_log(log_w: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return ex / s, m + np.log(s)
 
 
-def weighted_moments(Z: np.ndarray, resp: np.ndarray, reg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def weighted_moments(
+    Z: np.ndarray, resp: np.ndarray, reg: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The EM M-step.
 
     Parameters
@@ -218,8 +220,10 @@ def fit_gmm(
     it = 0
     weights, means, covs, nk = weighted_moments(Z, resp, reg)
     mean_ll = -np.inf
-    for it in range(1, max_iter + 1):
-        log_w = np.log(np.maximum(weights, 1e-300))[:, None] + gaussian_log_densities(Z, means, covs)
+    for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
+        log_w = np.log(np.maximum(weights, 1e-300))[:, None] + gaussian_log_densities(
+            Z, means, covs
+        )
         resp, log_p = responsibilities_from_log(log_w)
         mean_ll = float(np.mean(log_p))
         weights, means, covs, nk = weighted_moments(Z, resp, reg)

@@ -64,7 +64,12 @@ class Hyperparameters:
 
     def to_theta(self) -> np.ndarray:
         """``(log ℓ, log σ_f², log σ_n²)``, shape (d + 2,)."""
-        return np.concatenate([np.log(self.length_scales), [math.log(self.signal_variance), math.log(self.noise_variance)]])
+        return np.concatenate(
+            [
+                np.log(self.length_scales),
+                [math.log(self.signal_variance), math.log(self.noise_variance)],
+            ]
+        )
 
     @classmethod
     def from_theta(cls, theta: np.ndarray) -> Hyperparameters:
@@ -79,7 +84,9 @@ class Hyperparameters:
         }
 
 
-def se_kernel(A: np.ndarray, B: np.ndarray, length_scales: np.ndarray, signal_variance: float) -> np.ndarray:
+def se_kernel(
+    A: np.ndarray, B: np.ndarray, length_scales: np.ndarray, signal_variance: float
+) -> np.ndarray:
     """``k(a, b)`` for every pair of rows, (p, d) × (q, d) → (p, q)."""
     As = A / length_scales
     Bs = B / length_scales
@@ -217,8 +224,14 @@ def fit_hyperparameters(
     sq = _pairwise_sq_diff(X)
     lml0 = _lml(theta_of(z0), sq, Y, False)
     if not np.any(free):
-        return initial, {"lml": float(lml0), "lml_initial": float(lml0), "n_iterations": 0,
-                         "n_evaluations": 1, "success": True, "message": "all hyperparameters fixed"}
+        return initial, {
+            "lml": float(lml0),
+            "lml_initial": float(lml0),
+            "n_iterations": 0,
+            "n_evaluations": 1,
+            "success": True,
+            "message": "all hyperparameters fixed",
+        }
 
     def objective(zf):
         z = z0.copy()
@@ -287,7 +300,9 @@ class SequentialGP:
         Number of outputs.
     """
 
-    def __init__(self, candidates: np.ndarray, hyper: Hyperparameters, capacity: int, m: int) -> None:
+    def __init__(
+        self, candidates: np.ndarray, hyper: Hyperparameters, capacity: int, m: int
+    ) -> None:
         self.C = np.ascontiguousarray(candidates, dtype=np.float64)
         self.h = hyper
         P, d = self.C.shape
@@ -306,7 +321,9 @@ class SequentialGP:
         """Initialise the active set with ``X`` (n, d), ``Y`` (n, m) in one factorisation."""
         n = X.shape[0]
         if n > self.capacity:
-            raise InvalidParameterError(f"max_points: {n} existing points exceed the cap {self.capacity}")
+            raise InvalidParameterError(
+                f"max_points: {n} existing points exceed the cap {self.capacity}"
+            )
         if n == 0:
             return
         h = self.h
@@ -320,7 +337,9 @@ class SequentialGP:
         self.X[:n] = X
         self.Y[:n] = Y
         self.L[:n, :n] = L
-        self.V[:n] = solve_triangular(L, se_kernel(X, self.C, h.length_scales, h.signal_variance), lower=True)
+        self.V[:n] = solve_triangular(
+            L, se_kernel(X, self.C, h.length_scales, h.signal_variance), lower=True
+        )
         self.beta[:n] = solve_triangular(L, Y, lower=True)
         self.mean = self.V[:n].T @ self.beta[:n]
         self.var = h.signal_variance - np.sum(self.V[:n] ** 2, axis=0)
@@ -341,7 +360,9 @@ class SequentialGP:
             return False
         l = math.sqrt(l2)
         c = self.C[j]
-        krow = h.signal_variance * np.exp(-0.5 * np.sum(((self.C - c) / h.length_scales) ** 2, axis=1))
+        krow = h.signal_variance * np.exp(
+            -0.5 * np.sum(((self.C - c) / h.length_scales) ** 2, axis=1)
+        )
         new_v = (krow - v @ self.V[:n]) / l
         b = (np.asarray(y, dtype=np.float64) - self.mean[j]) / l
         self.L[n, :n] = v

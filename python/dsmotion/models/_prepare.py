@@ -152,7 +152,9 @@ def data_scale(demos: Any) -> float:
     lo, hi = d.bounding_box()
     ext = float(np.max(hi - lo))
     if not ext > 0:
-        raise DemonstrationError("the demonstrations have no extent: every position is the same point")
+        raise DemonstrationError(
+            "the demonstrations have no extent: every position is the same point"
+        )
     return ext
 
 
@@ -172,8 +174,11 @@ def peak_speed(demos: Any) -> float:
     """
     d = as_demonstrations(demos)
     peaks = [
-        float(np.quantile(smoothed_speed_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION),
-                          PEAK_QUANTILE))
+        float(
+            np.quantile(
+                smoothed_speed_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION), PEAK_QUANTILE
+            )
+        )
         for tr in d
     ]
     p = max(peaks)

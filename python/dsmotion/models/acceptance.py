@@ -147,8 +147,9 @@ def motion_durations(demos: Any) -> np.ndarray:
     out = []
     for i, tr in enumerate(d):
         try:
-            t = trim_rest(d[[i]], relative_threshold=_DURATION_THRESHOLD,
-                          smoothing=SPEED_WINDOW_FRACTION)[0]
+            t = trim_rest(
+                d[[i]], relative_threshold=_DURATION_THRESHOLD, smoothing=SPEED_WINDOW_FRACTION
+            )[0]
             out.append(t.duration)
         except DemonstrationError:
             out.append(tr.duration)
@@ -173,8 +174,12 @@ def _fmt_point(x: np.ndarray) -> str:
 
 def _unit_demos(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:
     return Demonstrations(
-        [tr.replace(positions=(tr.positions - goal) / L, velocities=tr.velocities / L) for tr in demos],
-        goal=np.zeros(demos.dim), goal_tolerance=np.inf,
+        [
+            tr.replace(positions=(tr.positions - goal) / L, velocities=tr.velocities / L)
+            for tr in demos
+        ],
+        goal=np.zeros(demos.dim),
+        goal_tolerance=np.inf,
     )
 
 
@@ -189,8 +194,14 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
     durations = motion_durations(demos)
     unit = _Unit(model, goal, scale)
     starts = (demos.starts() - goal) / scale
-    times, final = arrivals(unit, starts, np.zeros(demos.dim), GOAL_FRACTION,
-                            DEMO_TIME_FACTOR * durations, float(durations.min()) / STEPS_PER_DURATION)
+    times, final = arrivals(
+        unit,
+        starts,
+        np.zeros(demos.dim),
+        GOAL_FRACTION,
+        DEMO_TIME_FACTOR * durations,
+        float(durations.min()) / STEPS_PER_DURATION,
+    )
     ok = np.isfinite(times)
     return {
         "labels": list(demos.labels),
@@ -258,12 +269,16 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
     randoms = box_starts(demos, N_BOX, rng, n_faces=N_FACES)
     randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
     n_demo = starts.shape[0]
-    horizons = np.concatenate([
-        DEMO_TIME_FACTOR * durations,
-        np.full(randoms.shape[0], CONVERGENCE_TIME_FACTOR * float(durations.max())),
-    ])
-    dt = max(float(durations.min()) / STEPS_PER_DURATION,
-             CONVERGENCE_TIME_FACTOR * float(durations.max()) / MAX_STEPS)
+    horizons = np.concatenate(
+        [
+            DEMO_TIME_FACTOR * durations,
+            np.full(randoms.shape[0], CONVERGENCE_TIME_FACTOR * float(durations.max())),
+        ]
+    )
+    dt = max(
+        float(durations.min()) / STEPS_PER_DURATION,
+        CONVERGENCE_TIME_FACTOR * float(durations.max()) / MAX_STEPS,
+    )
     times, final, vroll, vroll_at = arrivals(
         unit, np.vstack([starts, randoms]), zgoal, GOAL_FRACTION, horizons, dt, speed_box=sbox
     )
@@ -353,8 +368,10 @@ def finish_fit(learner: Any, model: Any, demonstrations: Any) -> AcceptanceRepor
         res.accepted = report.accepted
     if not report.accepted:
         warnings.warn(
-            FitWarning(f"{type(learner).__name__}: the fitted model failed the acceptance check: "
-                       + report.message()),
+            FitWarning(
+                f"{type(learner).__name__}: the fitted model failed the acceptance check: "
+                + report.message()
+            ),
             stacklevel=3,
         )
     return report

@@ -96,10 +96,17 @@ from dsmotion.errors import (
 
 from . import _fdm
 from ._prepare import as_demonstrations, data_scale, peak_speed, prepare
-from .seds import _quantize
 from .acceptance import AcceptanceReport, finish_fit
+from .seds import _quantize
 
-__all__ = ["Diffeomorphic", "DiffeoResult", "CurveWarning", "SPEED_OPTIONS", "SPEED_FLOOR_FRACTION", "BRAKE_FRACTION"]
+__all__ = [
+    "BRAKE_FRACTION",
+    "SPEED_FLOOR_FRACTION",
+    "SPEED_OPTIONS",
+    "CurveWarning",
+    "DiffeoResult",
+    "Diffeomorphic",
+]
 
 #: Values accepted by ``speed``.
 SPEED_OPTIONS = (None, "learned", "constant")
@@ -205,17 +212,28 @@ class DiffeoResult:
     acceptance: AcceptanceReport | None = None
 
 
-def _number(value: Any, name: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
-            hi_open: bool = False) -> float:
+def _number(
+    value: Any,
+    name: str,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InvalidParameterError(f"invalid parameter `{name}`: {value!r} is not a number")
     v = float(value)
     if not math.isfinite(v):
         raise InvalidParameterError(f"invalid parameter `{name}`: {value!r} is not finite")
     if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} must be {'>' if lo_open else '>='} {lo}")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {v!r} must be {'>' if lo_open else '>='} {lo}"
+        )
     if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} must be {'<' if hi_open else '<='} {hi}")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {v!r} must be {'<' if hi_open else '<='} {hi}"
+        )
     return v
 
 
@@ -227,7 +245,9 @@ def _integer(value: Any, name: str, lo: int) -> int:
     return int(value)
 
 
-def _pair(value: Any, name: str, lo: float, hi: float, *, lo_open: bool, hi_open: bool) -> tuple[float, float]:
+def _pair(
+    value: Any, name: str, lo: float, hi: float, *, lo_open: bool, hi_open: bool
+) -> tuple[float, float]:
     """A float or a (first, last) pair of floats, each within the bounds."""
     if isinstance(value, (list, tuple, np.ndarray)):
         if len(value) != 2:
@@ -245,7 +265,9 @@ def _pair(value: Any, name: str, lo: float, hi: float, *, lo_open: bool, hi_open
 
 def _choice(value: Any, name: str, options: tuple[Any, ...]) -> Any:
     if value not in options or isinstance(value, bool):
-        raise InvalidParameterError(f"invalid parameter `{name}`: {value!r}; expected one of {options}")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {value!r}; expected one of {options}"
+        )
     return value
 
 
@@ -367,26 +389,38 @@ class Diffeomorphic:
         self.n_points = _integer(n_points, "n_points", 10)
         self.tol = _number(tol, "tol", 0.0, lo_open=True)
         self.rho_min = _number(rho_min, "rho_min", 0.0, lo_open=True)
-        self.rho_max = math.inf if rho_max is None else _number(rho_max, "rho_max", self.rho_min, lo_open=True)
+        self.rho_max = (
+            math.inf if rho_max is None else _number(rho_max, "rho_max", self.rho_min, lo_open=True)
+        )
         self.mean_mode = _choice(mean_mode, "mean_mode", _LAWS)
         self.time_law = _choice(time_law, "time_law", _LAWS)
         self.scaling = _choice(scaling, "scaling", _SCALINGS)
         if not isinstance(time_scaling, (bool, np.bool_)):
-            raise InvalidParameterError(f"invalid parameter `time_scaling`: {time_scaling!r} is not a bool")
+            raise InvalidParameterError(
+                f"invalid parameter `time_scaling`: {time_scaling!r} is not a bool"
+            )
         self.time_scaling = bool(time_scaling)
         if not isinstance(refine, (bool, np.bool_)):
             raise InvalidParameterError(f"invalid parameter `refine`: {refine!r} is not a bool")
         self.refine = bool(refine)
-        self.refine_safety = _number(refine_safety, "refine_safety", 0.0, 1.0, lo_open=True, hi_open=True)
+        self.refine_safety = _number(
+            refine_safety, "refine_safety", 0.0, 1.0, lo_open=True, hi_open=True
+        )
         self.refine_maxiter = _integer(refine_maxiter, "refine_maxiter", 1)
         self.refine_points = _integer(refine_points, "refine_points", 2)
         self.refine_penalty = _number(refine_penalty, "refine_penalty", 0.0)
         self.refine_step = _number(refine_step, "refine_step", 0.0, lo_open=True)
         self.speed = _choice(speed, "speed", SPEED_OPTIONS)
-        self.speed_floor = None if speed_floor is None else _number(speed_floor, "speed_floor", 0.0, lo_open=True)
-        self.brake_radius = None if brake_radius is None else _number(brake_radius, "brake_radius", 0.0)
+        self.speed_floor = (
+            None if speed_floor is None else _number(speed_floor, "speed_floor", 0.0, lo_open=True)
+        )
+        self.brake_radius = (
+            None if brake_radius is None else _number(brake_radius, "brake_radius", 0.0)
+        )
         self.speed_points = _integer(speed_points, "speed_points", 2)
-        self.speed_length_scale = _number(speed_length_scale, "speed_length_scale", 0.0, lo_open=True)
+        self.speed_length_scale = _number(
+            speed_length_scale, "speed_length_scale", 0.0, lo_open=True
+        )
         self.on_bad_curve = _choice(on_bad_curve, "on_bad_curve", ("warn", "raise"))
         if not isinstance(trim_rest, (bool, np.bool_, dict)):
             raise InvalidParameterError(
@@ -395,7 +429,8 @@ class Diffeomorphic:
             )
         self.trim_rest = trim_rest if isinstance(trim_rest, dict) else bool(trim_rest)
         self.speed_limit_factor = (
-            None if speed_limit_factor is None
+            None
+            if speed_limit_factor is None
             else _number(speed_limit_factor, "speed_limit_factor", 0.0, lo_open=True)
         )
         self._fitted = False
@@ -485,13 +520,19 @@ class Diffeomorphic:
         seg = np.linalg.norm(np.diff(X, axis=0), axis=1)
         s = np.concatenate([[0.0], np.cumsum(seg)])
         if s[-1] <= 1e-12 * max(1.0, float(np.abs(X).max())):
-            raise DemonstrationError("the mean demonstration does not move; cannot learn a diffeomorphism")
+            raise DemonstrationError(
+                "the mean demonstration does not move; cannot learn a diffeomorphism"
+            )
         tau = s / s[-1] if self.time_law == "arc_length" else (T - T[0]) / (T[-1] - T[0])
         X = X - tau[:, None] * X[-1]  # end exactly at the goal (ramp of the mean end's offset)
         problems = _fdm.curve_problems(X)
         if problems:
-            msg = "the mean demonstration " + "; ".join(p.removeprefix("it ") for p in problems) + (
-                ": a diffeomorphism of a straight line cannot follow it closely (the model stays stable)"
+            msg = (
+                "the mean demonstration "
+                + "; ".join(p.removeprefix("it ") for p in problems)
+                + (
+                    ": a diffeomorphism of a straight line cannot follow it closely (the model stays stable)"
+                )
             )
             if self.on_bad_curve == "raise":
                 raise DemonstrationError(msg)
@@ -500,8 +541,16 @@ class Diffeomorphic:
 
         # 2-4. source line, greedy matching, Φ(0) = 0
         source = (1.0 - tau)[:, None] * X[0]
-        m = _fdm.greedy_match(X, source, self.n_translations, self.beta, self.safety, self.tol, self.rho_min,
-                              rho_cap=self.rho_max)
+        m = _fdm.greedy_match(
+            X,
+            source,
+            self.n_translations,
+            self.beta,
+            self.safety,
+            self.tol,
+            self.rho_min,
+            rho_cap=self.rho_max,
+        )
         C, V, R, curve, resid = _fdm.zero_correction(
             m.centers, m.vectors, m.rhos, m.curve, X, self.safety[1], self.rho_min
         )
@@ -531,7 +580,9 @@ class Diffeomorphic:
 
         chain = _fdm.chain_from_arrays(C, V, R, d)
         res.phi0_residual = float(np.linalg.norm(chain.forward(np.zeros(d))))
-        res.max_bound_ratio = float(chain.max_bound_ratio()) / INVERTIBILITY_BOUND if len(R) else 0.0
+        res.max_bound_ratio = (
+            float(chain.max_bound_ratio()) / INVERTIBILITY_BOUND if len(R) else 0.0
+        )
         res.n_translations = int(len(R))
         res.scaling = [float(x) for x in Sd / L]
         diffeo = DiffeomorphicDS(chain, goal_x, scaling=np.diag(Sd / L), base=c * np.eye(d))
@@ -556,8 +607,11 @@ class Diffeomorphic:
         self._fitted = True
         finish_fit(self, model, given)
         res.total_seconds = time.perf_counter() - t_start
-        self.metadata_ = {"method": "diffeo_refined" if self.refine else "diffeo", "options": self.get_params(),
-                          **_json_summary(res)}
+        self.metadata_ = {
+            "method": "diffeo_refined" if self.refine else "diffeo",
+            "options": self.get_params(),
+            **_json_summary(res),
+        }
         return model
 
     # ------------------------------------------------------------------
@@ -567,7 +621,9 @@ class Diffeomorphic:
         ext = np.max(np.abs(X - goal), axis=0)
         big = float(ext.max())
         if not big > 0:
-            raise DemonstrationError("the demonstrations have no extent (every point is at the goal)")
+            raise DemonstrationError(
+                "the demonstrations have no extent (every point is at the goal)"
+            )
         if self.scaling == "none":
             return np.ones(demos.dim)
         if self.scaling == "uniform":
@@ -596,8 +652,17 @@ class Diffeomorphic:
         rho_c = float(R[Kg]) if len(R) > Kg else None
         mu_c = self.refine_safety  # the heuristic's correction has ρ_c‖c‖ ≤ safety[-1]·B, below it
         c0 = float(np.linalg.norm(C[Kg])) if rho_c is not None else 0.0
-        obj = _fdm.CosineObjective(Z, E, scale, Kg, self.refine_safety, correction_rho=rho_c, correction_c0=c0,
-                                   correction_mu=mu_c, penalty=self.refine_penalty)
+        obj = _fdm.CosineObjective(
+            Z,
+            E,
+            scale,
+            Kg,
+            self.refine_safety,
+            correction_rho=rho_c,
+            correction_c0=c0,
+            correction_mu=mu_c,
+            penalty=self.refine_penalty,
+        )
         theta0 = obj.pack(m.centers, m.vectors, m.rhos)
         # diagonal preconditioning: centres and vectors move in units of their kernel's width 1/ρ
         # (capped at 1), log ρ in units of 1; θ = θ0 + D δ and L-BFGS works on δ
@@ -617,19 +682,35 @@ class Diffeomorphic:
         hi = np.full((Kg, 2 * d + 1), step)
         r0 = np.log(m.rhos)
         lo[:, -1] = np.maximum(-step, math.log(self.rho_min) - r0)
-        hi[:, -1] = np.minimum(step, (math.log(self.rho_max) - r0) if math.isfinite(self.rho_max) else step)
+        hi[:, -1] = np.minimum(
+            step, (math.log(self.rho_max) - r0) if math.isfinite(self.rho_max) else step
+        )
         hi[:, -1] = np.maximum(hi[:, -1], 0.0)
         lo[:, -1] = np.minimum(lo[:, -1], 0.0)
         bounds = list(zip(lo.ravel(), hi.ravel()))
         before = float(np.mean(_cosines_of_chain(C, V, R, Z, E, scale)))
-        opt = minimize(fun, np.zeros_like(theta0), jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": self.refine_maxiter, "maxcor": 20})
+        opt = minimize(
+            fun,
+            np.zeros_like(theta0),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": self.refine_maxiter, "maxcor": 20},
+        )
         Cr, Vr, Rr, _, _ = obj.unpack(theta0 + Dg * np.asarray(opt.x))
         chain_r = _fdm.chain_from_arrays(Cr, Vr, Rr, d)
         curve = np.asarray(chain_r.forward_batch(source))
         cn = float(np.linalg.norm(chain_r.forward(np.zeros(d))))
-        Cr, Vr, Rr, _, _ = _fdm.zero_correction(Cr.copy(), Vr.copy(), Rr.copy(), curve, X, mu_c, self.rho_min,
-                                                rho=obj.correction_rho_for(cn) if rho_c is not None else None)
+        Cr, Vr, Rr, _, _ = _fdm.zero_correction(
+            Cr.copy(),
+            Vr.copy(),
+            Rr.copy(),
+            curve,
+            X,
+            mu_c,
+            self.rho_min,
+            rho=obj.correction_rho_for(cn) if rho_c is not None else None,
+        )
         after = float(np.mean(_cosines_of_chain(Cr, Vr, Rr, Z, E, scale)))
         res.refine_cosine_before = before
         res.refine_cosine_after = after
@@ -653,13 +734,19 @@ class Diffeomorphic:
         X, Vd = demos.stacked()
         sp = np.linalg.norm(Vd, axis=1)
         mean_speed = float(np.mean([tr.arc_length() / tr.duration for tr in demos]))
-        floor = self.speed_floor if self.speed_floor is not None else SPEED_FLOOR_FRACTION * mean_speed * L
+        floor = (
+            self.speed_floor
+            if self.speed_floor is not None
+            else SPEED_FLOOR_FRACTION * mean_speed * L
+        )
         res.speed_floor = float(floor)
         res.brake_radius = float(brake)
         # ε of f_b/(‖f_b‖ + ε), relative to the data's speed (the core's default 1e-6 is absolute)
         eps = _EPS_FRACTION * mean_speed * L
         if self.speed == "constant":
-            return SpeedModulatedDS(diffeo, mean_speed * L, goal=goal, floor=floor, epsilon=eps, brake_radius=brake)
+            return SpeedModulatedDS(
+                diffeo, mean_speed * L, goal=goal, floor=floor, epsilon=eps, brake_radius=brake
+            )
         pts, out = [], []
         for tr in demos:
             idx = np.unique(np.linspace(0, tr.n_points - 1, self.speed_points).round().astype(int))
@@ -703,8 +790,9 @@ class Diffeomorphic:
         saved = self.speed
         try:
             self.speed = speed
-            return self._speed_model(self.diffeo_model_, _normalised(demonstrations, goal, L), goal, L,
-                                     DiffeoResult())
+            return self._speed_model(
+                self.diffeo_model_, _normalised(demonstrations, goal, L), goal, L, DiffeoResult()
+            )
         finally:
             self.speed = saved
 
@@ -744,7 +832,9 @@ def _denoised(demos: Demonstrations) -> Demonstrations:
             continue
         w = int(round(NOISE_WINDOW_FRACTION * (tr.n_points - 1)))
         w = max(5, w + (w % 2 == 0))
-        out.append(smooth_positions(demos[[i]], window_length=w, polyorder=3, velocity_method="savgol")[0])
+        out.append(
+            smooth_positions(demos[[i]], window_length=w, polyorder=3, velocity_method="savgol")[0]
+        )
     return demos.with_trajectories(out)
 
 
@@ -758,8 +848,9 @@ def _normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrat
     On the grid both units give the same bits, so the chain is the same.
     """
     trajs = [
-        Trajectory(tr.times, _quantize((tr.positions - goal) / L), _quantize(tr.velocities / L),
-                   tr.label)
+        Trajectory(
+            tr.times, _quantize((tr.positions - goal) / L), _quantize(tr.velocities / L), tr.label
+        )
         for tr in demos
     ]
     return Demonstrations(trajs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
@@ -768,7 +859,9 @@ def _normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrat
 def _cosines_of_chain(C, V, R, Z, E, scale):
     """cos∠(f(x_i), e_i) of the DS with chain (C, V, R) at scaled points Z, unit directions E."""
     d = Z.shape[1]
-    ds = DiffeomorphicDS(_fdm.chain_from_arrays(C, V, R, d), np.zeros(d), scaling=np.diag(1.0 / scale))
+    ds = DiffeomorphicDS(
+        _fdm.chain_from_arrays(C, V, R, d), np.zeros(d), scaling=np.diag(1.0 / scale)
+    )
     F = np.asarray(ds.velocity_batch(Z * scale))
     nf = np.maximum(np.linalg.norm(F, axis=1), 1e-300)
     return np.einsum("ij,ij->i", F, E) / nf

@@ -59,20 +59,29 @@ class LinearBaseline:
         demonstrations' peak speed (default 1.25; None: the bare linear system).
     """
 
-    def __init__(self, gain: float | None = None, trim_rest: bool | dict[str, Any] = True,
-                 speed_limit_factor: float | None = 1.25) -> None:
+    def __init__(
+        self,
+        gain: float | None = None,
+        trim_rest: bool | dict[str, Any] = True,
+        speed_limit_factor: float | None = 1.25,
+    ) -> None:
         if gain is not None and not (
-            isinstance(gain, (int, float, np.integer, np.floating)) and not isinstance(gain, bool)
-            and np.isfinite(gain) and gain > 0
+            isinstance(gain, (int, float, np.integer, np.floating))
+            and not isinstance(gain, bool)
+            and np.isfinite(gain)
+            and gain > 0
         ):
-            raise InvalidParameterError(f"invalid parameter `gain`: {gain!r} (must be positive and finite)")
+            raise InvalidParameterError(
+                f"invalid parameter `gain`: {gain!r} (must be positive and finite)"
+            )
         if not isinstance(trim_rest, (bool, np.bool_, dict)):
             raise InvalidParameterError(
                 f"invalid parameter `trim_rest`: {trim_rest!r} (expected True, False or a dict)"
             )
         if speed_limit_factor is not None and not (
             isinstance(speed_limit_factor, (int, float, np.integer, np.floating))
-            and not isinstance(speed_limit_factor, bool) and np.isfinite(speed_limit_factor)
+            and not isinstance(speed_limit_factor, bool)
+            and np.isfinite(speed_limit_factor)
             and speed_limit_factor > 0
         ):
             raise InvalidParameterError(

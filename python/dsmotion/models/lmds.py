@@ -62,9 +62,10 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -93,9 +94,9 @@ from ._gp import Hyperparameters, SequentialGP, fit_hyperparameters
 
 __all__ = [
     "KINDS",
+    "LMDS",
     "ORDERS",
     "SELECTIONS",
-    "LMDS",
     "LMDSResult",
     "ModulationData",
     "modulation_data",
@@ -120,13 +121,17 @@ def _single_threaded_blas():
     except ImportError:  # pragma: no cover - optional
         return nullcontext()
     return threadpool_limits(limits=1, user_api="blas")
+
+
 DEFAULT_MAX_POINTS = 200
 
 
 # --------------------------------------------------------------------------------------------------
 # option checks
 # --------------------------------------------------------------------------------------------------
-def _positive(value: Any, name: str, allow_none: bool = False, allow_zero: bool = False) -> float | None:
+def _positive(
+    value: Any, name: str, allow_none: bool = False, allow_zero: bool = False
+) -> float | None:
     if value is None and allow_none:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -134,13 +139,17 @@ def _positive(value: Any, name: str, allow_none: bool = False, allow_zero: bool 
     v = float(value)
     if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
-        raise InvalidParameterError(f"invalid parameter `{name}`: {value!r} (must be finite and {bound})")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {value!r} (must be finite and {bound})"
+        )
     return v
 
 
 def _count(value: Any, name: str, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < minimum:
-        raise InvalidParameterError(f"invalid parameter `{name}`: {value!r} (must be an int >= {minimum})")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {value!r} (must be an int >= {minimum})"
+        )
     return int(value)
 
 
@@ -154,7 +163,9 @@ def _check_selection(selection: Any) -> str:
 
 def _check_order(order: Any) -> str:
     if order not in ORDERS:
-        raise InvalidParameterError(f"invalid parameter `order`: {order!r} (must be one of {', '.join(map(repr, ORDERS))})")
+        raise InvalidParameterError(
+            f"invalid parameter `order`: {order!r} (must be one of {', '.join(map(repr, ORDERS))})"
+        )
     return str(order)
 
 
@@ -166,11 +177,15 @@ def _check_gain(value: Any) -> float:
 
 
 def _check_kappa_bounds(kappa_min: Any, kappa_max: Any) -> tuple[float, float | None]:
-    if isinstance(kappa_min, bool) or not isinstance(kappa_min, (int, float, np.integer, np.floating)):
+    if isinstance(kappa_min, bool) or not isinstance(
+        kappa_min, (int, float, np.integer, np.floating)
+    ):
         raise InvalidParameterError(f"invalid parameter `kappa_min`: {kappa_min!r} is not a number")
     kmin = float(kappa_min)
     if not (-1.0 < kmin <= 0.0):
-        raise InvalidParameterError(f"invalid parameter `kappa_min`: {kappa_min!r} (must satisfy -1 < kappa_min <= 0)")
+        raise InvalidParameterError(
+            f"invalid parameter `kappa_min`: {kappa_min!r} (must satisfy -1 < kappa_min <= 0)"
+        )
     kmax = _positive(kappa_max, "kappa_max", allow_none=True, allow_zero=True)
     return kmin, kmax
 
@@ -183,7 +198,9 @@ def _check_demos(demonstrations: Any, name: str = "demonstrations") -> Demonstra
             f"invalid argument `{name}`: expected a dsmotion.data.Demonstrations, got {type(demonstrations).__name__}"
         )
     if demonstrations.dim not in _DEFAULT_KIND:
-        raise DemonstrationError(f"{name}: LMDS supports 2-D and 3-D demonstrations, got dimension {demonstrations.dim}")
+        raise DemonstrationError(
+            f"{name}: LMDS supports 2-D and 3-D demonstrations, got dimension {demonstrations.dim}"
+        )
     return demonstrations
 
 
@@ -229,7 +246,9 @@ def _rotate_3d(omega: np.ndarray, F: np.ndarray) -> np.ndarray:
     return F + a[:, None] * wxu + b[:, None] * np.cross(omega, wxu)
 
 
-def _modulated(kind: str, xi: np.ndarray, F: np.ndarray, has_kappa: bool, kmin: float, kmax: float | None):
+def _modulated(
+    kind: str, xi: np.ndarray, F: np.ndarray, has_kappa: bool, kmin: float, kmax: float | None
+):
     """``(1 + κ̃) R(ξ) f`` row-wise for GP outputs ``xi`` (n, m) at points with base velocity ``F``."""
     n_rot = KINDS[kind][1]
     if kind == "angle":
@@ -290,8 +309,12 @@ class ModulationData:
         m = self.targets[0].shape[1] if self.targets else 0
         if self.n_points == 0:
             return np.empty((0, d)), np.empty((0, m)), np.empty((0, d)), np.empty((0, d))
-        return (np.concatenate(self.positions), np.concatenate(self.targets),
-                np.concatenate(self.base_velocities), np.concatenate(self.velocities))
+        return (
+            np.concatenate(self.positions),
+            np.concatenate(self.targets),
+            np.concatenate(self.base_velocities),
+            np.concatenate(self.velocities),
+        )
 
 
 def _n_outputs(kind: str, learn_speed: bool) -> int:
@@ -346,14 +369,20 @@ def modulation_data(
     if kind is None:
         kind = _DEFAULT_KIND[d]
     if kind not in KINDS:
-        raise InvalidParameterError(f"invalid parameter `kind`: {kind!r} (must be one of {', '.join(map(repr, KINDS))})")
+        raise InvalidParameterError(
+            f"invalid parameter `kind`: {kind!r} (must be one of {', '.join(map(repr, KINDS))})"
+        )
     if KINDS[kind][0] != d:
-        raise InvalidParameterError(f"invalid parameter `kind`: {kind!r} needs {KINDS[kind][0]}-D data, got {d}-D")
+        raise InvalidParameterError(
+            f"invalid parameter `kind`: {kind!r} needs {KINDS[kind][0]}-D data, got {d}-D"
+        )
     kmin, kmax = _check_kappa_bounds(kappa_min, kappa_max)
     r_drop = _positive(drop_radius, "drop_radius", allow_zero=True)
     min_speed = _positive(min_speed, "min_speed", allow_zero=True)
     if min_speed >= 1.0:
-        raise InvalidParameterError(f"invalid parameter `min_speed`: {min_speed!r} (must be in [0, 1))")
+        raise InvalidParameterError(
+            f"invalid parameter `min_speed`: {min_speed!r} (must be in [0, 1))"
+        )
     goal = demos.goal
     out = ModulationData(kind=kind, learn_speed=bool(learn_speed))
     vmax = max(float(np.max(np.linalg.norm(tr.velocities, axis=1))) for tr in demos)
@@ -363,11 +392,18 @@ def modulation_data(
         ph = (tr.times - tr.times[0]) / max(float(tr.times[-1] - tr.times[0]), 1e-300)
         F = np.asarray(base.velocity_batch(X), dtype=np.float64)
         if F.shape != X.shape:
-            raise InvalidParameterError(f"invalid parameter `base`: velocity_batch returned shape {F.shape} for {X.shape}")
+            raise InvalidParameterError(
+                f"invalid parameter `base`: velocity_batch returned shape {F.shape} for {X.shape}"
+            )
         nf = np.linalg.norm(F, axis=1)
         nv = np.linalg.norm(V, axis=1)
         fmax = float(nf.max()) if nf.size else 0.0
-        ok = np.isfinite(nf) & np.isfinite(nv) & (nv > 1e-9 * vmax) & (nf > 1e-12 * max(fmax, 1e-300))
+        ok = (
+            np.isfinite(nf)
+            & np.isfinite(nv)
+            & (nv > 1e-9 * vmax)
+            & (nf > 1e-12 * max(fmax, 1e-300))
+        )
         out.n_dropped_degenerate += int(np.count_nonzero(~ok))
         if min_speed > 0 and nv.size:
             slow = ok & (nv < min_speed * float(np.max(nv[np.isfinite(nv)], initial=0.0)))
@@ -391,11 +427,15 @@ def modulation_data(
             axis[~degenerate] = C[~degenerate] / nc[~degenerate, None]
             if kind == "axis_angle":
                 rot = gamma[:, None] * axis
-                rot[degenerate] = 0.0  # γ ≈ 0 there (γ ≈ π with an undefined axis is not representable)
+                rot[degenerate] = (
+                    0.0  # γ ≈ 0 there (γ ≈ π with an undefined axis is not representable)
+                )
             else:
                 good = np.flatnonzero(~degenerate)
                 if good.size:  # carry the nearest defined axis into undefined stretches
-                    nearest = good[np.clip(np.searchsorted(good, np.arange(axis.shape[0])), 0, good.size - 1)]
+                    nearest = good[
+                        np.clip(np.searchsorted(good, np.arange(axis.shape[0])), 0, good.size - 1)
+                    ]
                     axis[degenerate] = axis[nearest[degenerate]]
                 rot = np.concatenate([axis, gamma[:, None]], axis=1)
         cols = [rot]
@@ -412,7 +452,11 @@ def modulation_data(
         if X.shape[0] == 0:
             continue
         if kind == "angle":
-            ref = np.zeros(X.shape[0]) if reference is None else np.asarray(reference(X), dtype=np.float64)
+            ref = (
+                np.zeros(X.shape[0])
+                if reference is None
+                else np.asarray(reference(X), dtype=np.float64)
+            )
             shift = 2.0 * math.pi * round(float(np.median(Y[:, 0] - ref)) / (2.0 * math.pi))
             Y[:, 0] -= shift
         out.positions.append(X)
@@ -488,8 +532,25 @@ def _errors(kind, mean, Y, F, V, has_kappa, kmin, kmax):
     return ang, np.abs(k_hat - k_t) / (1.0 + k_t)
 
 
-def _sparse_select(C, Y, F, V, hyper, kind, has_kappa, kmin, kmax, cap, angle_threshold, speed_threshold,
-                   n_passes, min_gain=0.1, init=None, max_restarts=8, chunk=32):
+def _sparse_select(
+    C,
+    Y,
+    F,
+    V,
+    hyper,
+    kind,
+    has_kappa,
+    kmin,
+    kmax,
+    cap,
+    angle_threshold,
+    speed_threshold,
+    n_passes,
+    min_gain=0.1,
+    init=None,
+    max_restarts=8,
+    chunk=32,
+):
     """Error-driven selection (Kronander et al. 2015) under a cap. Returns (X, Y, info).
 
     Candidates are visited in order; the first one (from the current position) whose angle error or
@@ -526,7 +587,11 @@ def _sparse_select(C, Y, F, V, hyper, kind, has_kappa, kmin, kmax, cap, angle_th
             if sgp.full:
                 ea, es = _errors(kind, sgp.mean[j:], Y[j:], F[j:], V[j:], has_kappa, kmin, kmax)
                 gain = sgp.var[j:] / (sgp.var[j:] + sn2)
-                skipped = int(np.count_nonzero(((ea > a_thr) | (es > s_thr)) & (gain >= min_gain) & ~rejected[j:]))
+                skipped = int(
+                    np.count_nonzero(
+                        ((ea > a_thr) | (es > s_thr)) & (gain >= min_gain) & ~rejected[j:]
+                    )
+                )
                 return added, j, skipped
             if sgp.add(j, Y[j]):
                 added += 1
@@ -541,7 +606,9 @@ def _sparse_select(C, Y, F, V, hyper, kind, has_kappa, kmin, kmax, cap, angle_th
         if init is not None:
             sgp.start_with(*init)
         rejected = np.zeros(P, dtype=bool)
-        added, stopped_at, n_skipped = one_pass(sgp, angle_threshold * scale, speed_threshold * scale, rejected)
+        added, stopped_at, n_skipped = one_pass(
+            sgp, angle_threshold * scale, speed_threshold * scale, rejected
+        )
         if stopped_at is None or attempt == max_restarts:
             break
         scale *= max(1.5, 1.1 * P / max(stopped_at, 1))
@@ -556,7 +623,9 @@ def _sparse_select(C, Y, F, V, hyper, kind, has_kappa, kmin, kmax, cap, angle_th
     for s_ in schedule:
         if sgp.full:
             break
-        added, stopped_at, skipped = one_pass(sgp, angle_threshold * s_, speed_threshold * s_, rejected)
+        added, stopped_at, skipped = one_pass(
+            sgp, angle_threshold * s_, speed_threshold * s_, rejected
+        )
         passes += 1
         final_scale = s_
         n_skipped = skipped
@@ -574,7 +643,9 @@ def _sparse_select(C, Y, F, V, hyper, kind, has_kappa, kmin, kmax, cap, angle_th
         "n_added": int(sgp.n - n_init),
         "n_skipped_cap": int(n_skipped),
         "candidate_angle_error_median": float(np.median(ea)) if ea.size else 0.0,
-        "candidate_fraction_within_threshold": float(np.mean((ea <= a_thr) & (es <= s_thr))) if ea.size else 1.0,
+        "candidate_fraction_within_threshold": float(np.mean((ea <= a_thr) & (es <= s_thr)))
+        if ea.size
+        else 1.0,
     }
     return X_sel, Y_sel, info
 
@@ -606,10 +677,19 @@ def _overshoot_guard(gp, hyper, kind, demos, max_overshoot, n_raises=8):
     raises = 0
     while peak > limit and raises < n_raises:
         raises += 1
-        hyper = Hyperparameters(hyper.length_scales, hyper.signal_variance, 4.0 * hyper.noise_variance)
-        gp = GaussianProcess(gp.inputs, gp.outputs, hyper.length_scales, hyper.signal_variance, hyper.noise_variance)
+        hyper = Hyperparameters(
+            hyper.length_scales, hyper.signal_variance, 4.0 * hyper.noise_variance
+        )
+        gp = GaussianProcess(
+            gp.inputs, gp.outputs, hyper.length_scales, hyper.signal_variance, hyper.noise_variance
+        )
         peak = float(np.max(_rotation_angle(kind, gp.predict_batch(G))))
-    info = {"limit_rad": limit, "peak_rad_before": peak0, "peak_rad_after": peak, "noise_raises": raises}
+    info = {
+        "limit_rad": limit,
+        "peak_rad_before": peak0,
+        "peak_rad_after": peak,
+        "noise_raises": raises,
+    }
     return gp, hyper, info
 
 
@@ -814,17 +894,29 @@ class LMDS:
                 f"got {type(base).__name__}"
             )
         if base_options is not None and not isinstance(base_options, dict):
-            raise InvalidParameterError(f"invalid parameter `base_options`: expected a dict, got {type(base_options).__name__}")
+            raise InvalidParameterError(
+                f"invalid parameter `base_options`: expected a dict, got {type(base_options).__name__}"
+            )
         if base_options and not isinstance(base, str):
-            raise InvalidParameterError("invalid parameter `base_options`: only allowed when `base` is a method name")
+            raise InvalidParameterError(
+                "invalid parameter `base_options`: only allowed when `base` is a method name"
+            )
         if kind is not None and kind not in KINDS:
-            raise InvalidParameterError(f"invalid parameter `kind`: {kind!r} (must be one of {', '.join(map(repr, KINDS))})")
+            raise InvalidParameterError(
+                f"invalid parameter `kind`: {kind!r} (must be one of {', '.join(map(repr, KINDS))})"
+            )
         if not isinstance(learn_speed, (bool, np.bool_)):
-            raise InvalidParameterError(f"invalid parameter `learn_speed`: {learn_speed!r} (must be a bool)")
+            raise InvalidParameterError(
+                f"invalid parameter `learn_speed`: {learn_speed!r} (must be a bool)"
+            )
         if not isinstance(optimize, (bool, np.bool_)):
-            raise InvalidParameterError(f"invalid parameter `optimize`: {optimize!r} (must be a bool)")
+            raise InvalidParameterError(
+                f"invalid parameter `optimize`: {optimize!r} (must be a bool)"
+            )
         if not isinstance(check_convergence, (bool, np.bool_)):
-            raise InvalidParameterError(f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)")
+            raise InvalidParameterError(
+                f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)"
+            )
         self.check_convergence = bool(check_convergence)
         self.n_check = _count(n_check, "n_check", 1)
         self.check_horizon = _positive(check_horizon, "check_horizon")
@@ -844,10 +936,20 @@ class LMDS:
         self.max_candidates = _count(max_candidates, "max_candidates", 2)
         if length_scale is not None:
             try:
-                ls = None if isinstance(length_scale, (str, bytes)) else np.asarray(length_scale, dtype=np.float64)
+                ls = (
+                    None
+                    if isinstance(length_scale, (str, bytes))
+                    else np.asarray(length_scale, dtype=np.float64)
+                )
             except (TypeError, ValueError):
                 ls = None
-            if ls is None or ls.ndim > 1 or not np.all(np.isfinite(ls)) or np.any(ls <= 0) or ls.size == 0:
+            if (
+                ls is None
+                or ls.ndim > 1
+                or not np.all(np.isfinite(ls))
+                or np.any(ls <= 0)
+                or ls.size == 0
+            ):
                 raise InvalidParameterError(
                     f"invalid parameter `length_scale`: {length_scale!r} (must be a positive float or a (d,) array of them)"
                 )
@@ -865,7 +967,9 @@ class LMDS:
             )
         self.max_noise_ratio = _positive(max_noise_ratio, "max_noise_ratio")
         if self.max_noise_ratio <= 1e-4:
-            raise InvalidParameterError(f"invalid parameter `max_noise_ratio`: {max_noise_ratio!r} (must be > 1e-4)")
+            raise InvalidParameterError(
+                f"invalid parameter `max_noise_ratio`: {max_noise_ratio!r} (must be > 1e-4)"
+            )
         self.hp_points = _count(hp_points, "hp_points", 2)
         self.goal_radius = _positive(goal_radius, "goal_radius", allow_none=True, allow_zero=True)
         self.blend_width = _positive(blend_width, "blend_width", allow_none=True, allow_zero=True)
@@ -874,10 +978,14 @@ class LMDS:
         self.kappa_min, self.kappa_max = _check_kappa_bounds(kappa_min, kappa_max)
         self.min_speed = _positive(min_speed, "min_speed", allow_zero=True)
         if self.min_speed >= 1.0:
-            raise InvalidParameterError(f"invalid parameter `min_speed`: {min_speed!r} (must be in [0, 1))")
+            raise InvalidParameterError(
+                f"invalid parameter `min_speed`: {min_speed!r} (must be in [0, 1))"
+            )
         self.max_overshoot = _positive(max_overshoot, "max_overshoot", allow_none=True)
         if self.max_overshoot is not None and self.max_overshoot < 1.0:
-            raise InvalidParameterError(f"invalid parameter `max_overshoot`: {max_overshoot!r} (must be >= 1 or None)")
+            raise InvalidParameterError(
+                f"invalid parameter `max_overshoot`: {max_overshoot!r} (must be >= 1 or None)"
+            )
 
     # ---------------------------------------------------------------------------------------------
     def _fit_base(self, demos: Demonstrations) -> tuple[DynamicalSystem, str, float]:
@@ -898,7 +1006,9 @@ class LMDS:
                 f"invalid parameter `base`: the base learner returned a {type(model).__name__}, not a dsmotion.DynamicalSystem"
             )
         if model.dim != demos.dim:
-            raise InvalidParameterError(f"invalid parameter `base`: a {model.dim}-D model for {demos.dim}-D demonstrations")
+            raise InvalidParameterError(
+                f"invalid parameter `base`: a {model.dim}-D model for {demos.dim}-D demonstrations"
+            )
         bgoal = model.goal
         if bgoal is not None:
             gap = float(np.linalg.norm(np.asarray(bgoal) - demos.goal))
@@ -936,17 +1046,24 @@ class LMDS:
     def _kind_for(self, dim: int) -> str:
         kind = self.kind or _DEFAULT_KIND[dim]
         if KINDS[kind][0] != dim:
-            raise InvalidParameterError(f"invalid parameter `kind`: {kind!r} needs {KINDS[kind][0]}-D data, got {dim}-D")
+            raise InvalidParameterError(
+                f"invalid parameter `kind`: {kind!r} needs {KINDS[kind][0]}-D data, got {dim}-D"
+            )
         return kind
 
-    def _hyperparameters(self, X: np.ndarray, Y: np.ndarray, diag: float, scale: float = 1.0
-                         ) -> tuple[Hyperparameters, dict]:
+    def _hyperparameters(
+        self, X: np.ndarray, Y: np.ndarray, diag: float, scale: float = 1.0
+    ) -> tuple[Hyperparameters, dict]:
         """Kernel hyperparameters for inputs ``X`` in units where the data's extent is ``1/scale``
         of the data's (a given ``length_scale`` is divided by ``scale``)."""
         d = X.shape[1]
         s2 = max(float(np.mean(Y * Y)), 1e-12)
         if self.length_scale is not None:
-            ls = np.broadcast_to(self.length_scale, (d,)) if self.length_scale.size in (1, d) else None
+            ls = (
+                np.broadcast_to(self.length_scale, (d,))
+                if self.length_scale.size in (1, d)
+                else None
+            )
             if ls is None:
                 raise InvalidParameterError(
                     f"invalid parameter `length_scale`: {self.length_scale.size} values for {d}-D data"
@@ -955,12 +1072,21 @@ class LMDS:
         else:
             ls = np.full(d, math.sqrt(self.min_length_scale * self.max_length_scale) * diag)
         sf2 = self.signal_variance if self.signal_variance is not None else s2
-        sn2 = self.noise_variance if self.noise_variance is not None else 0.5 * self.max_noise_ratio * sf2
+        sn2 = (
+            self.noise_variance
+            if self.noise_variance is not None
+            else 0.5 * self.max_noise_ratio * sf2
+        )
         init = Hyperparameters(ls, float(sf2), float(sn2))
-        free = np.array([self.length_scale is None] * d + [self.signal_variance is None, self.noise_variance is None])
+        free = np.array(
+            [self.length_scale is None] * d
+            + [self.signal_variance is None, self.noise_variance is None]
+        )
         if not self.optimize:
             free[:] = False
-        bounds = [(math.log(self.min_length_scale * diag), math.log(self.max_length_scale * diag))] * d
+        bounds = [
+            (math.log(self.min_length_scale * diag), math.log(self.max_length_scale * diag))
+        ] * d
         bounds += [(math.log(1e-3 * s2), math.log(1e1 * s2)), (math.log(1e-6 * s2), math.log(s2))]
         ratio = (math.log(1e-4), math.log(self.max_noise_ratio))
         return fit_hyperparameters(X, Y, init, bounds, free, noise_ratio_bounds=ratio)
@@ -1011,13 +1137,19 @@ class LMDS:
         t_long = float(np.max(demos.durations()))
         dt = 5.0 * t_long / 1000.0  # twice the metric's step: RK4 still follows these smooth flows
         n_steps = max(1, int(round(self.check_horizon * t_long / dt)))
-        starts = box_starts(demos, self.n_check, np.random.default_rng(np.random.SeedSequence([0, 13])))
+        starts = box_starts(
+            demos, self.n_check, np.random.default_rng(np.random.SeedSequence([0, 13]))
+        )
         demo_starts, dt_d = self._demo_starts, self._demo_dt
         demo_tol = 0.01 * data_scale(demos)
         goal = np.asarray(model.goal, dtype=np.float64)
         learner = getattr(self, "base_learner_", None)
         can_repair = isinstance(self.base, str) and hasattr(learner, "extra_rate_points")
-        extra = [] if not can_repair or learner.extra_rate_points is None else [learner.extra_rate_points]
+        extra = (
+            []
+            if not can_repair or learner.extra_rate_points is None
+            else [learner.extra_rate_points]
+        )
         rounds, base_time = 0, self.result_.base_fit_time_s
         t_check = time.perf_counter()
         while True:
@@ -1036,9 +1168,14 @@ class LMDS:
             self.base_learner_ = learner
             base_time += time.perf_counter() - t0
             model = self._fit_modulation(frame, nd, kind, base_model, base_name, base_time)
-        return model, {"rounds": rounds, "reached": frac, "n_starts": int(starts.shape[0]),
-                       "demo_starts_reached": float(np.mean(d_reached)),
-                       "repaired": bool(can_repair), "time_s": time.perf_counter() - t_check}
+        return model, {
+            "rounds": rounds,
+            "reached": frac,
+            "n_starts": int(starts.shape[0]),
+            "demo_starts_reached": float(np.mean(d_reached)),
+            "repaired": bool(can_repair),
+            "time_s": time.perf_counter() - t_check,
+        }
 
     def _fit_modulation(self, frame, nd, kind, base_model, base_name, base_time) -> LMDSModel:
         """The modulation GP, fitted in the normalised coordinates of ``frame`` (``nd`` the prepared
@@ -1053,8 +1190,16 @@ class LMDS:
             raise DemonstrationError("demonstrations: the data do not move (zero bounding box)")
         r0 = self.goal_radius / s if self.goal_radius is not None else self.goal_fraction * diag
         w = self.blend_width / s if self.blend_width is not None else self.blend_fraction * diag
-        data = modulation_data(nbase, demos, kind, self.learn_speed, drop_radius=r0 + w,
-                               kappa_min=self.kappa_min, kappa_max=self.kappa_max, min_speed=self.min_speed)
+        data = modulation_data(
+            nbase,
+            demos,
+            kind,
+            self.learn_speed,
+            drop_radius=r0 + w,
+            kappa_min=self.kappa_min,
+            kappa_max=self.kappa_max,
+            min_speed=self.min_speed,
+        )
         if data.n_points == 0:
             raise DemonstrationError(
                 f"demonstrations: no usable point farther than goal_radius + blend_width = {r0 + w:.6g} from the goal"
@@ -1063,10 +1208,20 @@ class LMDS:
 
         if self.selection == "average":
             avg = _average_trajectory(demos)
-            adata = modulation_data(nbase, avg, kind, self.learn_speed, drop_radius=r0 + w,
-                                    kappa_min=self.kappa_min, kappa_max=self.kappa_max, min_speed=self.min_speed)
+            adata = modulation_data(
+                nbase,
+                avg,
+                kind,
+                self.learn_speed,
+                drop_radius=r0 + w,
+                kappa_min=self.kappa_min,
+                kappa_max=self.kappa_max,
+                min_speed=self.min_speed,
+            )
             if adata.n_points == 0:
-                raise DemonstrationError("demonstrations: the average trajectory has no usable point outside the goal ball")
+                raise DemonstrationError(
+                    "demonstrations: the average trajectory has no usable point outside the goal ball"
+                )
             Xa, Ya, _, _ = adata.stacked()
             pick = _arc_length_pick(Xa, min(self.n_average, self.max_points))
             X_sel, Y_sel = Xa[pick], Ya[pick]
@@ -1086,15 +1241,31 @@ class LMDS:
         sel_info: dict = {}
         if self.selection == "sparse":
             X_sel, Y_sel, sel_info = _sparse_select(
-                C, CY, CF, CV, hyper, kind, has_kappa, self.kappa_min, self.kappa_max, self.max_points,
-                self.angle_threshold, self.speed_threshold, self.n_passes, self.min_gain,
+                C,
+                CY,
+                CF,
+                CV,
+                hyper,
+                kind,
+                has_kappa,
+                self.kappa_min,
+                self.kappa_max,
+                self.max_points,
+                self.angle_threshold,
+                self.speed_threshold,
+                self.n_passes,
+                self.min_gain,
             )
         elif self.selection == "all":
             sidx = _thin(n_cand, [n_cand], self.max_points)
             X_sel, Y_sel = C[sidx], CY[sidx]
-        if X_sel.shape[0] == 0:  # the base already matches everywhere: keep one point (its target is tiny)
+        if (
+            X_sel.shape[0] == 0
+        ):  # the base already matches everywhere: keep one point (its target is tiny)
             X_sel, Y_sel = hp_X[:1], hp_Y[:1]
-        gp = GaussianProcess(X_sel, Y_sel, hyper.length_scales, hyper.signal_variance, hyper.noise_variance)
+        gp = GaussianProcess(
+            X_sel, Y_sel, hyper.length_scales, hyper.signal_variance, hyper.noise_variance
+        )
         guard: dict = {}
         if self.max_overshoot is not None:
             gp, hyper, guard = _overshoot_guard(gp, hyper, kind, demos, self.max_overshoot)
@@ -1103,31 +1274,61 @@ class LMDS:
         if self.length_scale is not None:  # given values are kept exactly (no ·/s·s rounding)
             ls = np.array(np.broadcast_to(self.length_scale, ls.shape), dtype=np.float64)
         hyper = Hyperparameters(ls, hyper.signal_variance, hyper.noise_variance)
-        gp = GaussianProcess(X_sel * s + frame.goal, Y_sel, hyper.length_scales,
-                             hyper.signal_variance, hyper.noise_variance)
+        gp = GaussianProcess(
+            X_sel * s + frame.goal,
+            Y_sel,
+            hyper.length_scales,
+            hyper.signal_variance,
+            hyper.noise_variance,
+        )
         r0 = self.goal_radius if self.goal_radius is not None else r0 * s
         w = self.blend_width if self.blend_width is not None else w * s
         goal = frame.goal if base_model.goal is None else base_model.goal
-        model = LMDSModel(base_model, gp, kind, goal=goal, goal_radius=r0, blend_width=w,
-                          kappa_min=self.kappa_min, kappa_max=self.kappa_max)
+        model = LMDSModel(
+            base_model,
+            gp,
+            kind,
+            goal=goal,
+            goal_radius=r0,
+            blend_width=w,
+            kappa_min=self.kappa_min,
+            kappa_max=self.kappa_max,
+        )
         fit_time = time.perf_counter() - t0
 
         self.lmds_model_ = model
         self.base_model_ = base_model
         self.hyperparameters_ = hyper
         self.result_ = LMDSResult(
-            kind=kind, base=base_name, selection=self.selection, learn_speed=self.learn_speed,
-            n_demos=demos.n_demos, n_modulation_points=data.n_points, n_candidates=int(n_cand),
-            n_points=int(X_sel.shape[0]), n_dropped_goal=data.n_dropped_goal,
-            n_dropped_degenerate=data.n_dropped_degenerate, n_dropped_slow=data.n_dropped_slow, goal_radius=float(r0), blend_width=float(w),
-            hyperparameters=hyper.as_dict(), hyperparameter_fit=hp_info, selection_info=sel_info,
-            base_fit_time_s=float(base_time), fit_time_s=float(fit_time),
+            kind=kind,
+            base=base_name,
+            selection=self.selection,
+            learn_speed=self.learn_speed,
+            n_demos=demos.n_demos,
+            n_modulation_points=data.n_points,
+            n_candidates=int(n_cand),
+            n_points=int(X_sel.shape[0]),
+            n_dropped_goal=data.n_dropped_goal,
+            n_dropped_degenerate=data.n_dropped_degenerate,
+            n_dropped_slow=data.n_dropped_slow,
+            goal_radius=float(r0),
+            blend_width=float(w),
+            hyperparameters=hyper.as_dict(),
+            hyperparameter_fit=hp_info,
+            selection_info=sel_info,
+            base_fit_time_s=float(base_time),
+            fit_time_s=float(fit_time),
         )
         return model
 
     # ---------------------------------------------------------------------------------------------
-    def update(self, new_demonstrations: Demonstrations, *, selection: str = "sparse",
-               max_points: int | None = None) -> LMDSModel:
+    def update(
+        self,
+        new_demonstrations: Demonstrations,
+        *,
+        selection: str = "sparse",
+        max_points: int | None = None,
+    ) -> LMDSModel:
         """Add demonstrations to the fitted model (Kronander et al. 2015): new GP points are chosen
         from ``new_demonstrations`` only; the base and the hyperparameters are kept. ``max_points``
         caps the total (default: the larger of the learner's ``max_points`` and the current size).
@@ -1142,18 +1343,33 @@ class LMDS:
         new = _prepared(_check_demos(new_demonstrations, "new_demonstrations"), self.trim_rest)
         with _single_threaded_blas():
             model, info = _update(
-                self.lmds_model_, new, selection=selection, order=self.order,
-                max_points=(max(self.max_points, self.lmds_model_.gp.n_points) if max_points is None
-                            else max_points),
-                angle_threshold=self.angle_threshold, speed_threshold=self.speed_threshold, min_gain=self.min_gain,
-                n_passes=self.n_passes, n_average=self.n_average, max_candidates=self.max_candidates,
+                self.lmds_model_,
+                new,
+                selection=selection,
+                order=self.order,
+                max_points=(
+                    max(self.max_points, self.lmds_model_.gp.n_points)
+                    if max_points is None
+                    else max_points
+                ),
+                angle_threshold=self.angle_threshold,
+                speed_threshold=self.speed_threshold,
+                min_gain=self.min_gain,
+                n_passes=self.n_passes,
+                n_average=self.n_average,
+                max_candidates=self.max_candidates,
                 min_speed=self.min_speed,
             )
         self.lmds_model_ = model
         self.model_ = _speed_limited(model, self._v_max)
-        self.demonstrations_ = self.demonstrations_.with_trajectories(
-            list(self.demonstrations_.trajectories) + list(new.trajectories), goal=self.demonstrations_.goal
-        ) if _same_goal(self.demonstrations_, new) else self.demonstrations_
+        self.demonstrations_ = (
+            self.demonstrations_.with_trajectories(
+                list(self.demonstrations_.trajectories) + list(new.trajectories),
+                goal=self.demonstrations_.goal,
+            )
+            if _same_goal(self.demonstrations_, new)
+            else self.demonstrations_
+        )
         self.result_.n_updates += 1
         self.result_.n_points = int(model.gp.n_points)
         self.result_.updates.append(info)
@@ -1202,10 +1418,25 @@ def _same_goal(a: Demonstrations, b: Demonstrations) -> bool:
 # --------------------------------------------------------------------------------------------------
 # incremental update
 # --------------------------------------------------------------------------------------------------
-def _update(model, new_demonstrations, *, selection="sparse", order="time", max_points=None, angle_threshold=0.15,
-            speed_threshold=0.3, min_gain=0.1, n_passes=2, n_average=100, max_candidates=1500, min_speed=0.0):
+def _update(
+    model,
+    new_demonstrations,
+    *,
+    selection="sparse",
+    order="time",
+    max_points=None,
+    angle_threshold=0.15,
+    speed_threshold=0.3,
+    min_gain=0.1,
+    n_passes=2,
+    n_average=100,
+    max_candidates=1500,
+    min_speed=0.0,
+):
     if not isinstance(model, LMDSModel):
-        raise InvalidParameterError(f"invalid parameter `model`: expected a dsmotion.LMDSModel, got {type(model).__name__}")
+        raise InvalidParameterError(
+            f"invalid parameter `model`: expected a dsmotion.LMDSModel, got {type(model).__name__}"
+        )
     new = _check_demos(new_demonstrations, "new_demonstrations")
     selection = _check_selection(selection)
     order = _check_order(order)
@@ -1237,18 +1468,36 @@ def _update(model, new_demonstrations, *, selection="sparse", order="time", max_
     N0 = gp.n_points
     cap = max(N0, DEFAULT_MAX_POINTS) if max_points is None else _count(max_points, "max_points", 1)
     if cap < N0:
-        raise InvalidParameterError(f"invalid parameter `max_points`: {cap} is below the model's {N0} GP points")
-    hyper = Hyperparameters(np.asarray(gp.length_scales, dtype=np.float64), float(gp.signal_variance),
-                            float(gp.noise_variance))
+        raise InvalidParameterError(
+            f"invalid parameter `max_points`: {cap} is below the model's {N0} GP points"
+        )
+    hyper = Hyperparameters(
+        np.asarray(gp.length_scales, dtype=np.float64),
+        float(gp.signal_variance),
+        float(gp.noise_variance),
+    )
     X0 = np.asarray(gp.inputs, dtype=np.float64)
     Y0 = np.asarray(gp.outputs, dtype=np.float64)
     t0 = time.perf_counter()
     reference = (lambda X: gp.predict_batch(X)[:, 0]) if kind == "angle" else None
     src = _average_trajectory(new) if selection == "average" else new
-    data = modulation_data(model.base, src, kind, has_kappa, drop_radius=r0 + w, kappa_min=kmin,
-                           kappa_max=kmax, reference=reference, min_speed=min_speed)
+    data = modulation_data(
+        model.base,
+        src,
+        kind,
+        has_kappa,
+        drop_radius=r0 + w,
+        kappa_min=kmin,
+        kappa_max=kmax,
+        reference=reference,
+        min_speed=min_speed,
+    )
     room = cap - N0
-    info: dict = {"selection": selection, "n_new_demos": new.n_demos, "n_modulation_points": data.n_points}
+    info: dict = {
+        "selection": selection,
+        "n_new_demos": new.n_demos,
+        "n_modulation_points": data.n_points,
+    }
     if data.n_points == 0:
         X_new, Y_new = np.empty((0, model.dim)), np.empty((0, Y0.shape[1]))
     else:
@@ -1273,11 +1522,29 @@ def _update(model, new_demonstrations, *, selection="sparse", order="time", max_
                 ea, es = _errors(kind, mean, CY, CF, CV, has_kappa, kmin, kmax)
                 var = np.asarray(gp.variance_batch(C), dtype=np.float64)
                 gain = var / (var + hyper.noise_variance)
-                info["n_skipped_cap"] = int(np.count_nonzero(((ea > angle_threshold) | (es > speed_threshold))
-                                                             & (gain >= min_gain)))
+                info["n_skipped_cap"] = int(
+                    np.count_nonzero(
+                        ((ea > angle_threshold) | (es > speed_threshold)) & (gain >= min_gain)
+                    )
+                )
             else:
-                Xs, Ys, sel = _sparse_select(C, CY, CF, CV, hyper, kind, has_kappa, kmin, kmax, cap,
-                                             angle_threshold, speed_threshold, n_passes, min_gain, init=(X0, Y0))
+                Xs, Ys, sel = _sparse_select(
+                    C,
+                    CY,
+                    CF,
+                    CV,
+                    hyper,
+                    kind,
+                    has_kappa,
+                    kmin,
+                    kmax,
+                    cap,
+                    angle_threshold,
+                    speed_threshold,
+                    n_passes,
+                    min_gain,
+                    init=(X0, Y0),
+                )
                 X_new, Y_new = Xs[N0:], Ys[N0:]
                 info.update(sel)
     if info.get("n_skipped_cap", 0) > 0:
@@ -1289,19 +1556,40 @@ def _update(model, new_demonstrations, *, selection="sparse", order="time", max_
         )
     X1 = np.concatenate([X0, X_new]) if X_new.shape[0] else X0
     Y1 = np.concatenate([Y0, Y_new]) if X_new.shape[0] else Y0
-    new_gp = GaussianProcess(X1, Y1, hyper.length_scales, hyper.signal_variance, hyper.noise_variance)
-    new_model = LMDSModel(model.base, new_gp, kind, goal=goal, goal_radius=r0, blend_width=w,
-                          kappa_min=kmin, kappa_max=kmax)
+    new_gp = GaussianProcess(
+        X1, Y1, hyper.length_scales, hyper.signal_variance, hyper.noise_variance
+    )
+    new_model = LMDSModel(
+        model.base,
+        new_gp,
+        kind,
+        goal=goal,
+        goal_radius=r0,
+        blend_width=w,
+        kappa_min=kmin,
+        kappa_max=kmax,
+    )
     info["n_added"] = int(X_new.shape[0])
     info["n_points"] = int(X1.shape[0])
     info["fit_time_s"] = time.perf_counter() - t0
     return new_model, info
 
 
-def update(model: LMDSModel, new_demonstrations: Demonstrations, *, selection: str = "sparse",
-           order: str = "time", max_points: int | None = None, angle_threshold: float = 0.15, speed_threshold: float = 0.3,
-           min_gain: float = 0.1, n_passes: int = 2, n_average: int = 100,
-           max_candidates: int = 1500, min_speed: float = 0.0) -> LMDSModel:
+def update(
+    model: LMDSModel,
+    new_demonstrations: Demonstrations,
+    *,
+    selection: str = "sparse",
+    order: str = "time",
+    max_points: int | None = None,
+    angle_threshold: float = 0.15,
+    speed_threshold: float = 0.3,
+    min_gain: float = 0.1,
+    n_passes: int = 2,
+    n_average: int = 100,
+    max_candidates: int = 1500,
+    min_speed: float = 0.0,
+) -> LMDSModel:
     """Incremental LMDS learning (Kronander, Khansari & Billard 2015): add demonstrations to a model.
 
     The modulation data of ``new_demonstrations`` is computed against the model's base (which is not
@@ -1330,13 +1618,33 @@ def update(model: LMDSModel, new_demonstrations: Demonstrations, *, selection: s
         speed limit (what :meth:`LMDS.fit` returns) gives the new LMDS model under the same limit.
     """
     if isinstance(model, SpeedLimitedDS) and isinstance(model.base, LMDSModel):
-        inner = update(model.base, new_demonstrations, selection=selection, order=order,
-                       max_points=max_points, angle_threshold=angle_threshold,
-                       speed_threshold=speed_threshold, min_gain=min_gain, n_passes=n_passes,
-                       n_average=n_average, max_candidates=max_candidates, min_speed=min_speed)
+        inner = update(
+            model.base,
+            new_demonstrations,
+            selection=selection,
+            order=order,
+            max_points=max_points,
+            angle_threshold=angle_threshold,
+            speed_threshold=speed_threshold,
+            min_gain=min_gain,
+            n_passes=n_passes,
+            n_average=n_average,
+            max_candidates=max_candidates,
+            min_speed=min_speed,
+        )
         return SpeedLimitedDS(inner, model.max_speed)
     with _single_threaded_blas():
-        return _update(model, new_demonstrations, selection=selection, order=order, max_points=max_points,
-                       angle_threshold=angle_threshold, speed_threshold=speed_threshold, min_gain=min_gain,
-                       n_passes=n_passes, n_average=n_average, max_candidates=max_candidates,
-                       min_speed=min_speed)[0]
+        return _update(
+            model,
+            new_demonstrations,
+            selection=selection,
+            order=order,
+            max_points=max_points,
+            angle_threshold=angle_threshold,
+            speed_threshold=speed_threshold,
+            min_gain=min_gain,
+            n_passes=n_passes,
+            n_average=n_average,
+            max_candidates=max_candidates,
+            min_speed=min_speed,
+        )[0]

@@ -14,7 +14,6 @@ from .gp import GaussianProcess
 from .linear import LinearDS
 from .lmds import LMDSModel, smoothstep
 from .modulation import SpeedModulatedDS, logistic_start
-from .saturation import SpeedLimitedDS
 from .rotation import (
     SERIES_THRESHOLD,
     matrix_from_angle,
@@ -23,26 +22,27 @@ from .rotation import (
     matrix_from_compact_axis_angle_batch,
     skew,
 )
+from .saturation import SpeedLimitedDS
 from .translation import INVERTIBILITY_BOUND, DiffeomorphicDS, LocalTranslation, TranslationChain
 
 __all__ = [
-    "LinearDS",
-    "GMRModel",
-    "SEDSModel",
-    "LocalTranslation",
-    "TranslationChain",
-    "DiffeomorphicDS",
     "INVERTIBILITY_BOUND",
+    "SERIES_THRESHOLD",
+    "DiffeomorphicDS",
+    "GMRModel",
     "GaussianProcess",
     "LMDSModel",
-    "smoothstep",
-    "SpeedModulatedDS",
+    "LinearDS",
+    "LocalTranslation",
+    "SEDSModel",
     "SpeedLimitedDS",
+    "SpeedModulatedDS",
+    "TranslationChain",
     "logistic_start",
     "matrix_from_angle",
     "matrix_from_angle_batch",
     "matrix_from_compact_axis_angle",
     "matrix_from_compact_axis_angle_batch",
     "skew",
-    "SERIES_THRESHOLD",
+    "smoothstep",
 ]

@@ -10,11 +10,11 @@ import numpy as np
 from dsmotion.errors import InvalidInputError, InvalidParameterError
 
 __all__ = [
+    "check_spd_cholesky",
+    "max_sym_eig",
     "param_array",
     "point",
     "points",
-    "check_spd_cholesky",
-    "max_sym_eig",
 ]
 
 

@@ -233,13 +233,13 @@ class GMRModel:
         """
         x = point(x, self.dim)
         X = x[None, :]
-        h = self.responsibilities_batch(X)[0]                    # (K,)
-        y = self._component_outputs(X)[0]                        # (K, m)
-        f = h @ y                                                # (m,)
+        h = self.responsibilities_batch(X)[0]  # (K,)
+        y = self._component_outputs(X)[0]  # (K, m)
+        f = h @ y  # (m,)
         g = np.empty((self.n_components, self.dim))
         for k in range(self.n_components):
             g[k] = -cho_solve((self._chol[k], True), x - self._means[k])
-        g_bar = h @ g                                            # (d,)
+        g_bar = h @ g  # (d,)
         term1 = np.einsum("k,kmd->md", h, self._slopes)
         term2 = np.einsum("k,km,kd->md", h, y - f, g - g_bar)
         return term1 + term2

@@ -70,8 +70,17 @@ class LMDSModel:
         Optional upper clip ``κ_max ≥ 0``.
     """
 
-    def __init__(self, base, gp, kind, goal=None, goal_radius=0.0, blend_width=0.0,
-                 kappa_min=-0.9, kappa_max=None):
+    def __init__(
+        self,
+        base,
+        gp,
+        kind,
+        goal=None,
+        goal_radius=0.0,
+        blend_width=0.0,
+        kappa_min=-0.9,
+        kappa_max=None,
+    ):
         if kind not in _KINDS:
             raise InvalidParameterError(f"kind: expected one of {sorted(_KINDS)}, got {kind!r}")
         d_kind, n_rot = _KINDS[kind]

@@ -22,11 +22,11 @@ from dsmotion.errors import InvalidInputError
 
 __all__ = [
     "SERIES_THRESHOLD",
-    "skew",
     "matrix_from_angle",
     "matrix_from_angle_batch",
     "matrix_from_compact_axis_angle",
     "matrix_from_compact_axis_angle_batch",
+    "skew",
 ]
 
 #: Below this ``θ = ‖ω‖`` the Taylor series of ``a`` and ``b`` is used.

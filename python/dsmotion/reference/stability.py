@@ -207,8 +207,15 @@ def _mixture(spec, prefix, slopes_key, out):
     if k == 0:
         raise _Malformed(f"{prefix}priors: empty")
     d = means.shape[1]
-    if means.shape[0] != k or covs.shape != (k, d, d) or slopes.shape[0] != k or slopes.shape[2] != d:
-        raise _Malformed(f"{prefix}: inconsistent shapes of priors, means, covariances, {slopes_key}")
+    if (
+        means.shape[0] != k
+        or covs.shape != (k, d, d)
+        or slopes.shape[0] != k
+        or slopes.shape[2] != d
+    ):
+        raise _Malformed(
+            f"{prefix}: inconsistent shapes of priors, means, covariances, {slopes_key}"
+        )
     if _finite(priors, f"{prefix}priors", out) and not np.all(priors > 0):
         out.append(f"{prefix}priors: not all positive")
     if _finite(priors, f"{prefix}priors", []) and not math.isfinite(float(np.sum(priors))):
@@ -225,7 +232,9 @@ def _mixture(spec, prefix, slopes_key, out):
             continue
         w = np.linalg.eigvalsh(0.5 * (s + s.T))
         if not np.all(np.isfinite(w)) or not np.any(s) or np.min(w) <= -1e-12:
-            out.append(f"{name}: not positive definite (smallest rescaled eigenvalue {np.min(w):.3e})")
+            out.append(
+                f"{name}: not positive definite (smallest rescaled eigenvalue {np.min(w):.3e})"
+            )
     return d, slopes
 
 
@@ -293,8 +302,10 @@ def _check(spec, prefix, out):
             return d, base_goal
         goal = _vector(spec.get("goal"), f"{p}goal", d, out)
         if base_goal is None:
-            out.append(f"{p}base: has no goal (a general GMR claims no stability); the base of "
-                       f"{typ} must be a stable DS")
+            out.append(
+                f"{p}base: has no goal (a general GMR claims no stability); the base of "
+                f"{typ} must be a stable DS"
+            )
         elif np.all(np.isfinite(goal)) and np.all(np.isfinite(base_goal)):
             size = max(float(np.max(np.abs(goal))), float(np.max(np.abs(base_goal))))
             with np.errstate(over="ignore", invalid="ignore"):
@@ -352,8 +363,10 @@ def _check_diffeo(spec, p, d, out):
             scale = _pow2_scale(s)
             sv = np.linalg.svd(s / scale, compute_uv=False)
             if not np.all(np.isfinite(sv)) or not sv.min() > COND_RTOL * sv.max():
-                out.append(f"{p}scaling: singular or ill-conditioned (rescaled singular values "
-                           f"{sv.min():.3e} .. {sv.max():.3e})")
+                out.append(
+                    f"{p}scaling: singular or ill-conditioned (rescaled singular values "
+                    f"{sv.min():.3e} .. {sv.max():.3e})"
+                )
             elif not math.isfinite(1.0 / (sv.min() * scale)):
                 out.append(f"{p}scaling: its inverse overflows")
             elif ok and k:
@@ -363,12 +376,16 @@ def _check_diffeo(spec, p, d, out):
                     lat = max(_safe_norm(c) + 1.0 / r for c, r in zip(centers, rhos))
                     length = max(1.0, lat) / (sv.min() * scale)
                 if not length <= 1e300:
-                    out.append(f"{p}scaling: the model's length ‖S⁻¹‖·L = {length:.3e} exceeds "
-                               f"1e300, so its field cannot be resolved in floating point")
+                    out.append(
+                        f"{p}scaling: the model's length ‖S⁻¹‖·L = {length:.3e} exceeds "
+                        f"1e300, so its field cannot be resolved in floating point"
+                    )
     if spec.get("base") is not None:
         b = _square(spec["base"], f"{p}base", d)
         if _finite(b, f"{p}base", out):
-            _negative_definite(-b, f"{p}base", out, what="-B - Bᵀ (B + Bᵀ must be positive definite)")
+            _negative_definite(
+                -b, f"{p}base", out, what="-B - Bᵀ (B + Bᵀ must be positive definite)"
+            )
 
 
 def _gp_dims(gp, name):

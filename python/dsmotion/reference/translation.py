@@ -28,7 +28,7 @@ from dsmotion.errors import ConvergenceError, InvalidParameterError
 
 from ._util import param_array, point, points
 
-__all__ = ["LocalTranslation", "TranslationChain", "DiffeomorphicDS", "INVERTIBILITY_BOUND"]
+__all__ = ["INVERTIBILITY_BOUND", "DiffeomorphicDS", "LocalTranslation", "TranslationChain"]
 
 #: ``e^{1/2}/√2``: the strict upper bound on ``ρ‖v‖`` (Eq. 3.43).
 INVERTIBILITY_BOUND = float(np.exp(0.5) / np.sqrt(2.0))
@@ -88,7 +88,7 @@ class LocalTranslation:
     def _kernel_batch(self, X):
         """``k(x) = exp(−ρ²‖x − p‖²)`` row-wise (Def. 3.39), (n, d) → (n,)."""
         D = X - self._p
-        return np.exp(-self._rho ** 2 * np.einsum("ni,ni->n", D, D))
+        return np.exp(-(self._rho**2) * np.einsum("ni,ni->n", D, D))
 
     def kernel(self, x) -> float:
         """``k(x)`` for one point (Def. 3.39)."""
@@ -108,17 +108,17 @@ class LocalTranslation:
         """``J_ψ(x) = I − 2ρ² k(x) v (x − p)ᵀ`` (Eq. 3.40–3.47), (d,) → (d, d)."""
         x = point(x, self.dim)
         k = self.kernel(x)
-        return np.eye(self.dim) - 2.0 * self._rho ** 2 * k * np.outer(self._v, x - self._p)
+        return np.eye(self.dim) - 2.0 * self._rho**2 * k * np.outer(self._v, x - self._p)
 
     def jacobian_det(self, x) -> float:
         """``det J_ψ(x) = 1 − 2ρ² k(x) vᵀ(x − p)`` (matrix determinant lemma)."""
         x = point(x, self.dim)
-        return float(1.0 - 2.0 * self._rho ** 2 * self.kernel(x) * (self._v @ (x - self._p)))
+        return float(1.0 - 2.0 * self._rho**2 * self.kernel(x) * (self._v @ (x - self._p)))
 
     # -- inverse ------------------------------------------------------------
     def _root(self, x):
         """The root ``r ∈ [−1, 0]`` of ``h(r) = r + k(x + r v)`` (Eq. 3.45)."""
-        rho2 = self._rho ** 2
+        rho2 = self._rho**2
         p, v = self._p, self._v
 
         def h(r):
@@ -126,8 +126,16 @@ class LocalTranslation:
             return r + np.exp(-rho2 * (e @ e))
 
         # h(−1) = −1 + k(x − v) ≤ 0 ≤ k(x) = h(0) and h' > 0 under the bound.
-        r, info = brentq(h, -1.0, 0.0, xtol=_ROOT_XTOL, rtol=_ROOT_RTOL, maxiter=200,
-                         full_output=True, disp=False)
+        r, info = brentq(
+            h,
+            -1.0,
+            0.0,
+            xtol=_ROOT_XTOL,
+            rtol=_ROOT_RTOL,
+            maxiter=200,
+            full_output=True,
+            disp=False,
+        )
         if not info.converged or abs(h(r)) > _RESIDUAL_TOL:
             raise ConvergenceError(
                 f"local-translation inverse: root of h(r) not found at x={x!r} "
@@ -223,8 +231,9 @@ class TranslationChain:
     @property
     def max_bound_ratio(self) -> float:
         """``max_j ρ_j‖v_j‖`` (0 for an empty chain); must stay below the bound."""
-        return max((t.rho * float(np.linalg.norm(t.vector)) for t in self._translations),
-                   default=0.0)
+        return max(
+            (t.rho * float(np.linalg.norm(t.vector)) for t in self._translations), default=0.0
+        )
 
     def __len__(self) -> int:
         return len(self._translations)

@@ -36,13 +36,26 @@ from dsmotion.robot.demos import (
     teacher_paths,
 )
 from dsmotion.robot.kinematics import DifferentialIK, PandaKinematics, dh_forward_kinematics
-from dsmotion.robot.limits import PANDA_LIMITS, LowPassFilter, PandaLimits, RateLimiter, limit_statistics
-from dsmotion.robot.loop import ControlLoop, FaultConfig, LoopConfig, Recording, RunResult, load_recording
+from dsmotion.robot.limits import (
+    PANDA_LIMITS,
+    LowPassFilter,
+    PandaLimits,
+    RateLimiter,
+    limit_statistics,
+)
+from dsmotion.robot.loop import (
+    ControlLoop,
+    FaultConfig,
+    LoopConfig,
+    Recording,
+    RunResult,
+    load_recording,
+)
 from dsmotion.robot.panda import PandaModel, build_panda, panda_urdf_path
 
 __all__ = [
-    "PATTERNS",
     "PANDA_LIMITS",
+    "PATTERNS",
     "ControlLoop",
     "DifferentialIK",
     "FaultConfig",

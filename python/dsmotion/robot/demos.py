@@ -28,9 +28,10 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -38,18 +39,18 @@ from dsmotion.data import Demonstrations
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
 
 __all__ = [
-    "Pattern",
-    "PATTERNS",
     "HAND_DOWN",
+    "PATTERNS",
     "JointRecording",
-    "minimum_jerk",
+    "Pattern",
     "TeacherPath",
-    "teacher_paths",
-    "record_demonstrations",
     "joint_recordings_to_demonstrations",
     "load_joint_recordings",
+    "minimum_jerk",
+    "record_demonstrations",
     "save_joint_recordings",
     "start_configuration",
+    "teacher_paths",
 ]
 
 #: Hand orientation of the demonstrations: TCP z axis pointing down, x axis forward.
@@ -73,9 +74,30 @@ class Pattern:
 
 
 PATTERNS: dict[int, Pattern] = {
-    1: Pattern(1, "left to right", (0.42, -0.30, 0.30), (0.60, -0.16, 0.52), (0.60, 0.12, 0.50), (0.45, 0.25, 0.36)),
-    2: Pattern(2, "lower left to upper right", (0.40, -0.25, 0.18), (0.58, -0.06, 0.20), (0.52, 0.24, 0.36), (0.45, 0.22, 0.58)),
-    3: Pattern(3, "upper left to lower centre", (0.40, -0.28, 0.60), (0.56, -0.30, 0.38), (0.62, -0.06, 0.26), (0.50, 0.0, 0.22)),
+    1: Pattern(
+        1,
+        "left to right",
+        (0.42, -0.30, 0.30),
+        (0.60, -0.16, 0.52),
+        (0.60, 0.12, 0.50),
+        (0.45, 0.25, 0.36),
+    ),
+    2: Pattern(
+        2,
+        "lower left to upper right",
+        (0.40, -0.25, 0.18),
+        (0.58, -0.06, 0.20),
+        (0.52, 0.24, 0.36),
+        (0.45, 0.22, 0.58),
+    ),
+    3: Pattern(
+        3,
+        "upper left to lower centre",
+        (0.40, -0.28, 0.60),
+        (0.56, -0.30, 0.38),
+        (0.62, -0.06, 0.26),
+        (0.50, 0.0, 0.22),
+    ),
 }
 
 
@@ -85,7 +107,9 @@ def _pattern(pattern: Any) -> Pattern:
     try:
         return PATTERNS[int(pattern)]
     except (KeyError, TypeError, ValueError):
-        raise InvalidParameterError(f"invalid parameter `pattern`: {pattern!r} (expected 1, 2 or 3)") from None
+        raise InvalidParameterError(
+            f"invalid parameter `pattern`: {pattern!r} (expected 1, 2 or 3)"
+        ) from None
 
 
 def minimum_jerk(tau: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +129,9 @@ class TeacherPath:
     def __init__(self, control_points: Any, duration: float, gain: float = 20.0) -> None:
         P = np.asarray(control_points, dtype=np.float64)
         if P.shape != (4, 3) or not np.all(np.isfinite(P)):
-            raise InvalidParameterError(f"invalid parameter `control_points`: need a finite (4, 3) array, got shape {P.shape}")
+            raise InvalidParameterError(
+                f"invalid parameter `control_points`: need a finite (4, 3) array, got shape {P.shape}"
+            )
         if not (math.isfinite(duration) and duration > 0):
             raise InvalidParameterError(f"invalid parameter `duration`: {duration!r}")
         self.P = P
@@ -141,10 +167,14 @@ class TeacherPath:
         P0, P1, P2, P3 = self.P
         p = self._p
         p[:] = u * u * u * P0 + 3 * u * u * s * P1 + 3 * u * s * s * P2 + s * s * s * P3
-        out[:] = (3 * u * u * (P1 - P0) + 6 * u * s * (P2 - P1) + 3 * s * s * (P3 - P2)) * ds + self.gain * (p - x)
+        out[:] = (
+            3 * u * u * (P1 - P0) + 6 * u * s * (P2 - P1) + 3 * s * s * (P3 - P2)
+        ) * ds + self.gain * (p - x)
 
 
-def teacher_paths(pattern: Any, n_demos: int = 5, seed: int = 0, duration_range: tuple[float, float] = (2.5, 3.5)) -> list[TeacherPath]:
+def teacher_paths(
+    pattern: Any, n_demos: int = 5, seed: int = 0, duration_range: tuple[float, float] = (2.5, 3.5)
+) -> list[TeacherPath]:
     """The ``n_demos`` teacher paths of a pattern: varied starts and inner control points, varied
     durations, a common goal."""
     pat = _pattern(pattern)
@@ -155,7 +185,7 @@ def teacher_paths(pattern: Any, n_demos: int = 5, seed: int = 0, duration_range:
         raise InvalidParameterError(f"invalid parameter `duration_range`: {duration_range!r}")
     rng = np.random.default_rng(1000 * pat.number + seed)
     out = []
-    for i in range(n_demos):
+    for _ in range(n_demos):
         start = np.array(pat.start) + rng.uniform(-1, 1, 3) * np.array(pat.start_spread)
         c1 = np.array(pat.c1) + rng.uniform(-1, 1, 3) * pat.control_spread
         c2 = np.array(pat.c2) + rng.uniform(-1, 1, 3) * pat.control_spread
@@ -189,17 +219,27 @@ class JointRecording:
         self.t, self.q = t, q
 
 
-def start_configuration(panda: Any, position: Any, rotation: Any = HAND_DOWN, q_seed: Any = None) -> np.ndarray:
+def start_configuration(
+    panda: Any, position: Any, rotation: Any = HAND_DOWN, q_seed: Any = None
+) -> np.ndarray:
     """A joint configuration with the TCP at ``position`` and the given hand ``rotation`` (default
     pointing down), found by inverse kinematics from ``q_seed`` (default the home configuration)."""
     from dsmotion.robot.kinematics import PandaKinematics
 
     kin = PandaKinematics(panda)
-    return kin.inverse_kinematics(position, rotation, q0=panda.q_home if q_seed is None else q_seed, q_rest=panda.q_home)
+    return kin.inverse_kinematics(
+        position, rotation, q0=panda.q_home if q_seed is None else q_seed, q_rest=panda.q_home
+    )
 
 
-def record_demonstrations(panda: Any, pattern: Any = 1, n_demos: int = 5, seed: int = 0, hold: float = 0.25,
-                          config: Any = None) -> list[JointRecording]:
+def record_demonstrations(
+    panda: Any,
+    pattern: Any = 1,
+    n_demos: int = 5,
+    seed: int = 0,
+    hold: float = 0.25,
+    config: Any = None,
+) -> list[JointRecording]:
     """Drive the simulated arm along the pattern's teacher paths and record q at 1 kHz.
 
     Parameters
@@ -221,17 +261,25 @@ def record_demonstrations(panda: Any, pattern: Any = 1, n_demos: int = 5, seed: 
     from dsmotion.robot.loop import ControlLoop, LoopConfig
 
     pat = _pattern(pattern)
-    cfg = config if config is not None else LoopConfig(soft_start=False, stop_at_goal=False, max_cartesian_speed=1.5)
+    cfg = (
+        config
+        if config is not None
+        else LoopConfig(soft_start=False, stop_at_goal=False, max_cartesian_speed=1.5)
+    )
     out = []
     for i, path in enumerate(teacher_paths(pat, n_demos, seed)):
         q0 = start_configuration(panda, path.start)
         loop = ControlLoop(panda, config=cfg, reference=path, goal=path.goal)
         res = loop.run(path.duration + hold, realtime=False, q0=q0)
         if res.safety_stop:
-            raise DemonstrationError(f"pattern {pat.number}, demo {i}: the teacher run was stopped ({res.stop_reason}: {res.stop_detail})")
+            raise DemonstrationError(
+                f"pattern {pat.number}, demo {i}: the teacher run was stopped ({res.stop_reason}: {res.stop_detail})"
+            )
         rec = res.recording
         keep = rec.t <= path.duration + hold + 1e-9
-        out.append(JointRecording(rec.t[keep].copy(), rec.q[keep].copy(), f"pattern{pat.number}_demo{i}"))
+        out.append(
+            JointRecording(rec.t[keep].copy(), rec.q[keep].copy(), f"pattern{pat.number}_demo{i}")
+        )
     return out
 
 
@@ -268,9 +316,13 @@ def joint_recordings_to_demonstrations(
     Demonstrations
     """
     if fk not in ("pinocchio", "dh"):
-        raise InvalidParameterError(f"invalid parameter `fk`: {fk!r} (expected 'pinocchio' or 'dh')")
+        raise InvalidParameterError(
+            f"invalid parameter `fk`: {fk!r} (expected 'pinocchio' or 'dh')"
+        )
     if not (isinstance(downsample, int) and downsample >= 1):
-        raise InvalidParameterError(f"invalid parameter `downsample`: {downsample!r} (need an int >= 1)")
+        raise InvalidParameterError(
+            f"invalid parameter `downsample`: {downsample!r} (need an int >= 1)"
+        )
     recs = list(recordings)
     if not recs:
         raise DemonstrationError("no joint recordings")
@@ -282,7 +334,9 @@ def joint_recordings_to_demonstrations(
     positions, times, labels = [], [], []
     for i, r in enumerate(recs):
         if not isinstance(r, JointRecording):
-            raise DemonstrationError(f"recording {i}: expected a JointRecording, got {type(r).__name__}")
+            raise DemonstrationError(
+                f"recording {i}: expected a JointRecording, got {type(r).__name__}"
+            )
         if fk == "pinocchio":
             P = kin.fk_batch(r.q)[0]
         else:
@@ -295,12 +349,14 @@ def joint_recordings_to_demonstrations(
             moving = np.nonzero(sp > trim_rest_speed)[0]
             if moving.size:
                 a, b = int(moving[0]), int(moving[-1]) + 1
-                P, t = P[a:b + 1], t[a:b + 1]
+                P, t = P[a : b + 1], t[a : b + 1]
         P, t = P[::downsample], t[::downsample]
         positions.append(P)
         times.append(t - t[0])
         labels.append(r.label or f"demo_{i}")
-    return Demonstrations.from_arrays(positions, times_list=times, goal=goal, labels=labels, velocity_method=velocity_method)
+    return Demonstrations.from_arrays(
+        positions, times_list=times, goal=goal, labels=labels, velocity_method=velocity_method
+    )
 
 
 def save_joint_recordings(recordings: Sequence[JointRecording], path: Any) -> None:
@@ -309,7 +365,9 @@ def save_joint_recordings(recordings: Sequence[JointRecording], path: Any) -> No
     p = Path(path)
     recs = list(recordings)
     if p.suffix == ".npz":
-        arrays: dict[str, np.ndarray] = {"labels": np.array([r.label or f"demo_{i}" for i, r in enumerate(recs)])}
+        arrays: dict[str, np.ndarray] = {
+            "labels": np.array([r.label or f"demo_{i}" for i, r in enumerate(recs)])
+        }
         for i, r in enumerate(recs):
             lab = r.label or f"demo_{i}"
             arrays[f"{lab}__t"] = r.t
@@ -324,7 +382,9 @@ def save_joint_recordings(recordings: Sequence[JointRecording], path: Any) -> No
                 for t, q in zip(r.t, r.q):
                     w.writerow([lab, repr(float(t))] + [repr(float(v)) for v in q])
     else:
-        raise InvalidParameterError(f"invalid parameter `path`: {str(p)!r} (expected a .npz or .csv file)")
+        raise InvalidParameterError(
+            f"invalid parameter `path`: {str(p)!r} (expected a .npz or .csv file)"
+        )
 
 
 def load_joint_recordings(path: Any) -> list[JointRecording]:
@@ -356,7 +416,9 @@ def load_joint_recordings(path: Any) -> list[JointRecording]:
         need = ["t"] + [f"q{j}" for j in range(1, 8)]
         missing = [c for c in need if c not in header]
         if missing:
-            raise DemonstrationError(f"{str(p)!r}: missing column(s) {missing}; expected t, q1..q7 (and optionally demo)")
+            raise DemonstrationError(
+                f"{str(p)!r}: missing column(s) {missing}; expected t, q1..q7 (and optionally demo)"
+            )
         idx = [header.index(c) for c in need]
         di = header.index("demo") if "demo" in header else None
         groups: dict[str, list[list[float]]] = {}
@@ -381,11 +443,19 @@ def load_joint_recordings(path: Any) -> list[JointRecording]:
             if "data" in keys:
                 a = z["data"]
                 if a.ndim != 2 or a.shape[1] < 8:
-                    raise DemonstrationError(f"{str(p)!r}: `data` must have columns t, q1..q7, got shape {a.shape}")
+                    raise DemonstrationError(
+                        f"{str(p)!r}: `data` must have columns t, q1..q7, got shape {a.shape}"
+                    )
                 return [JointRecording(a[:, 0], a[:, 1:8], p.stem)]
-            labels = [str(v) for v in z["labels"]] if "labels" in keys else sorted({k[:-3] for k in keys if k.endswith("__t")})
+            labels = (
+                [str(v) for v in z["labels"]]
+                if "labels" in keys
+                else sorted({k[:-3] for k in keys if k.endswith("__t")})
+            )
             if not labels:
-                raise DemonstrationError(f"{str(p)!r}: expected arrays t and q, data, or <label>__t/<label>__q; found {keys}")
+                raise DemonstrationError(
+                    f"{str(p)!r}: expected arrays t and q, data, or <label>__t/<label>__q; found {keys}"
+                )
             out = []
             for lab in labels:
                 if f"{lab}__q" not in keys:

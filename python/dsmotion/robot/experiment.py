@@ -26,8 +26,9 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -48,18 +49,26 @@ from dsmotion.robot.panda import build_panda
 
 __all__ = [
     "THESIS_TABLES",
-    "run_experiment",
-    "run_all",
     "experiment_tables",
-    "plot_reproductions",
     "plot_demonstrations",
+    "plot_reproductions",
     "render_run",
+    "run_all",
+    "run_experiment",
 ]
 
 #: The thesis's Tables 5.1 and 5.3 (real Panda, its own demonstrations), for reference.
 THESIS_TABLES = {
-    "cumulative_error": {"seds": [74.59, 94.76, 207.0], "lmds": [35.11, 63.49, 40.63], "diffeo": [78.61, 37.26, 46.25]},
-    "cosine_similarity": {"seds": [0.9124, 0.8636, 0.8833], "lmds": [0.9655, 0.9588, 0.9715], "diffeo": [0.9612, 0.9855, 0.9753]},
+    "cumulative_error": {
+        "seds": [74.59, 94.76, 207.0],
+        "lmds": [35.11, 63.49, 40.63],
+        "diffeo": [78.61, 37.26, 46.25],
+    },
+    "cosine_similarity": {
+        "seds": [0.9124, 0.8636, 0.8833],
+        "lmds": [0.9655, 0.9588, 0.9715],
+        "diffeo": [0.9612, 0.9855, 0.9753],
+    },
 }
 _METHOD_TITLES = {"seds": "SEDS", "lmds": "LMDS", "diffeo": "Diffeomorphic DS", "linear": "linear"}
 
@@ -84,9 +93,13 @@ def _pattern_number(pattern: Any) -> int:
     try:
         p = int(pattern)
     except (TypeError, ValueError):
-        raise InvalidParameterError(f"invalid parameter `pattern`: {pattern!r} (expected 1, 2 or 3)") from None
+        raise InvalidParameterError(
+            f"invalid parameter `pattern`: {pattern!r} (expected 1, 2 or 3)"
+        ) from None
     if p not in PATTERNS:
-        raise InvalidParameterError(f"invalid parameter `pattern`: {pattern!r} (expected 1, 2 or 3)")
+        raise InvalidParameterError(
+            f"invalid parameter `pattern`: {pattern!r} (expected 1, 2 or 3)"
+        )
     return p
 
 
@@ -182,7 +195,9 @@ def run_experiment(
 
     p = _pattern_number(pattern)
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
-        raise InvalidParameterError(f"invalid parameter `duration`: {duration!r} (need a positive number of seconds)")
+        raise InvalidParameterError(
+            f"invalid parameter `duration`: {duration!r} (need a positive number of seconds)"
+        )
     if not (isinstance(n_reproductions, int) and n_reproductions >= 1):
         raise InvalidParameterError(f"invalid parameter `n_reproductions`: {n_reproductions!r}")
     out = Path(out_dir)
@@ -200,7 +215,9 @@ def run_experiment(
     else:
         recs, t_record = list(demos), 0.0
     if not all(isinstance(r, JointRecording) for r in recs):
-        raise InvalidParameterError("invalid parameter `demos`: expected JointRecording objects or a recording file")
+        raise InvalidParameterError(
+            "invalid parameter `demos`: expected JointRecording objects or a recording file"
+        )
     save_joint_recordings(recs, out / "demonstrations_joint.npz")
     cart = joint_recordings_to_demonstrations(recs, panda, downsample=downsample)
 
@@ -209,11 +226,15 @@ def run_experiment(
     learner = None
     if model is None:
         learner = make_learner(method, **(learner_options or {}))
-        model = learner.fit(_trim_rest(cart, start_relative_threshold=trim_start) if trim_rest else cart)
+        model = learner.fit(
+            _trim_rest(cart, start_relative_threshold=trim_start) if trim_rest else cart
+        )
     t_train = time.perf_counter() - t0
     learner_info = getattr(learner, "metadata_", None) if learner is not None else None
     try:
-        model.save(out / "model.json", metadata={"method": method, "pattern": p, "learner": learner_info})
+        model.save(
+            out / "model.json", metadata={"method": method, "pattern": p, "learner": learner_info}
+        )
     except (AttributeError, TypeError, DsmotionError):
         pass
 
@@ -241,7 +262,13 @@ def run_experiment(
             entry.update(stop_reason="unreachable_start", safety_stop=False, error=str(e))
             runs.append(entry)
             continue
-        cfg = LoopConfig(**{**cfg_base.__dict__, "record": (out / f"run_{i}.dsrec") if record else None, "keep_in_memory": True})
+        cfg = LoopConfig(
+            **{
+                **cfg_base.__dict__,
+                "record": (out / f"run_{i}.dsrec") if record else None,
+                "keep_in_memory": True,
+            }
+        )
         res = ControlLoop(panda, model, cfg, faults).run(duration, realtime=realtime, q0=q0)
         rec = res.recording
         recordings.append(rec)
@@ -255,8 +282,12 @@ def run_experiment(
             final_distance=res.final_distance,
             sim_time=res.sim_time,
             wall_time=res.wall_time,
-            path_length=float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum()) if len(P) > 1 else 0.0,
-            max_tcp_speed=float(np.linalg.norm(np.diff(P, axis=0), axis=1).max() / panda.dt) if len(P) > 1 else 0.0,
+            path_length=float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+            if len(P) > 1
+            else 0.0,
+            max_tcp_speed=float(np.linalg.norm(np.diff(P, axis=0), axis=1).max() / panda.dt)
+            if len(P) > 1
+            else 0.0,
             timing=res.timing,
             limits=res.limits,
             record=res.record_path,
@@ -267,9 +298,18 @@ def run_experiment(
     if recordings:
         D = np.concatenate([r.data for r in recordings], axis=0)
         cols = recordings[0].columns
-        ix = {c: cols.index(c) for c in ("lateness_us", "controller_us", "smoothing_us", "physics_us", "flags")}
-        timing = timing_summary(D[:, ix["lateness_us"]], D[:, ix["controller_us"]], D[:, ix["smoothing_us"]],
-                                D[:, ix["physics_us"]], D[:, ix["flags"]], budget_us=cfg_base.budget * 1e6)
+        ix = {
+            c: cols.index(c)
+            for c in ("lateness_us", "controller_us", "smoothing_us", "physics_us", "flags")
+        }
+        timing = timing_summary(
+            D[:, ix["lateness_us"]],
+            D[:, ix["controller_us"]],
+            D[:, ix["smoothing_us"]],
+            D[:, ix["physics_us"]],
+            D[:, ix["flags"]],
+            budget_us=cfg_base.budget * 1e6,
+        )
         lims = _merge_limits([r["limits"] for r in runs if "limits" in r])
     else:
         timing, lims = {"n_ticks": 0}, {}
@@ -291,8 +331,12 @@ def run_experiment(
         "runs": runs,
         "reached_goal": int(sum(bool(r.get("reached_goal")) for r in runs)),
         "safety_stops": int(sum(bool(r.get("safety_stop")) for r in runs)),
-        "final_distance_mean": float(np.mean([r["final_distance"] for r in done])) if done else float("nan"),
-        "final_distance_max": float(np.max([r["final_distance"] for r in done])) if done else float("nan"),
+        "final_distance_mean": float(np.mean([r["final_distance"] for r in done]))
+        if done
+        else float("nan"),
+        "final_distance_max": float(np.max([r["final_distance"] for r in done]))
+        if done
+        else float("nan"),
         "timing": timing,
         "limits": lims,
         "realtime": bool(realtime),
@@ -303,13 +347,27 @@ def run_experiment(
 
     # 5. figures and rendering
     if figure:
-        summary["figure"] = str(plot_reproductions(cart, tcp_paths, out / "reproductions.png",
-                                                   title=f"{_METHOD_TITLES.get(method, method)}, pattern {p}"))
-        summary["demo_figure"] = str(plot_demonstrations(cart, out / "demonstrations.png", title=f"Demonstration pattern {p}"))
+        summary["figure"] = str(
+            plot_reproductions(
+                cart,
+                tcp_paths,
+                out / "reproductions.png",
+                title=f"{_METHOD_TITLES.get(method, method)}, pattern {p}",
+            )
+        )
+        summary["demo_figure"] = str(
+            plot_demonstrations(
+                cart, out / "demonstrations.png", title=f"Demonstration pattern {p}"
+            )
+        )
     if render:
         if recordings:
             frames, msg = render_run(panda, recordings[0], out / "frames")
-            summary["render"] = {"frames": len(frames), "message": msg, "folder": str(out / "frames")}
+            summary["render"] = {
+                "frames": len(frames),
+                "message": msg,
+                "folder": str(out / "frames"),
+            }
         else:
             summary["render"] = {"frames": 0, "message": "no reproduction to render"}
     summary["wall_time_s"] = time.perf_counter() - t_all
@@ -373,8 +431,16 @@ def run_all(
         for m in methods:
             d = out / f"{m}_pattern{p}"
             try:
-                s = run_experiment(m, p, duration, realtime, d, demos=recs, panda=panda, seed=seed, **options)
-            except (DsmotionError, ImportError, ValueError, RuntimeError, np.linalg.LinAlgError) as e:
+                s = run_experiment(
+                    m, p, duration, realtime, d, demos=recs, panda=panda, seed=seed, **options
+                )
+            except (
+                DsmotionError,
+                ImportError,
+                ValueError,
+                RuntimeError,
+                np.linalg.LinAlgError,
+            ) as e:
                 failed[f"{m}/pattern{p}"] = f"{type(e).__name__}: {e}"
                 continue
             summaries.append(s)
@@ -421,17 +487,35 @@ def experiment_tables(summaries: Sequence[dict[str, Any]]) -> str:
                     cols[m].append(float(v))
                 cells.append(_fmt(v, nd))
             lines.append(f"| pattern {p} | " + " | ".join(cells) + " |")
-        lines.append("| average | " + " | ".join(_fmt(float(np.mean(cols[m])) if cols[m] else None, nd) for m in methods) + " |")
+        lines.append(
+            "| average | "
+            + " | ".join(_fmt(float(np.mean(cols[m])) if cols[m] else None, nd) for m in methods)
+            + " |"
+        )
         lines.append("")
 
-    measure_table("Table 5.1 — cumulative error (Algorithm 1, summed over the demonstrations; metres; lower is more similar)",
-                  "cumulative_error", 4)
-    measure_table("Table 5.2 — transformed cumulative similarity 100/(1 + E) (Eq. 5.1; higher is more similar)",
-                  "cumulative_similarity", 4)
-    measure_table("Table 5.3 — normalised cosine similarity (Algorithm 2; higher is more similar)", "cosine_similarity", 4)
+    measure_table(
+        "Table 5.1 — cumulative error (Algorithm 1, summed over the demonstrations; metres; lower is more similar)",
+        "cumulative_error",
+        4,
+    )
+    measure_table(
+        "Table 5.2 — transformed cumulative similarity 100/(1 + E) (Eq. 5.1; higher is more similar)",
+        "cumulative_similarity",
+        4,
+    )
+    measure_table(
+        "Table 5.3 — normalised cosine similarity (Algorithm 2; higher is more similar)",
+        "cosine_similarity",
+        4,
+    )
 
-    lines.append("**Reproductions on the simulated Panda** (reached the goal / safety stops / mean and max final distance)\n")
-    lines.append("| method | pattern | reached | safety stops | stop reasons | final distance mean [mm] | max [mm] | training [s] |")
+    lines.append(
+        "**Reproductions on the simulated Panda** (reached the goal / safety stops / mean and max final distance)\n"
+    )
+    lines.append(
+        "| method | pattern | reached | safety stops | stop reasons | final distance mean [mm] | max [mm] | training [s] |"
+    )
     lines.append("|---|---|---|---|---|---|---|---|")
     for m in methods:
         for p in patterns:
@@ -442,33 +526,64 @@ def experiment_tables(summaries: Sequence[dict[str, Any]]) -> str:
             for r in s["runs"]:
                 reasons[r["stop_reason"]] = reasons.get(r["stop_reason"], 0) + 1
             rs = ", ".join(f"{k} ×{v}" for k, v in sorted(reasons.items()))
-            lines.append(f"| {_METHOD_TITLES.get(m, m)} | {p} | {s['reached_goal']}/{len(s['runs'])} | {s['safety_stops']} | {rs} | "
-                         f"{_fmt(1e3 * s['final_distance_mean'], 3)} | {_fmt(1e3 * s['final_distance_max'], 3)} | {_fmt(s['training_time_s'], 3)} |")
+            lines.append(
+                f"| {_METHOD_TITLES.get(m, m)} | {p} | {s['reached_goal']}/{len(s['runs'])} | {s['safety_stops']} | {rs} | "
+                f"{_fmt(1e3 * s['final_distance_mean'], 3)} | {_fmt(1e3 * s['final_distance_max'], 3)} | {_fmt(s['training_time_s'], 3)} |"
+            )
     lines.append("")
 
     rt = any(s.get("realtime") for s in summaries)
     miss = "deadline misses" if rt else "ticks over 1 ms"
-    lines.append("**Per-tick timing of the 1 kHz loop** (µs; compute = controller + smoothing; all ticks of all runs; "
-                 + ("real-time clock" if rt else "simulated clock, so a tick over 1 ms is a stall of the process, not a missed command")
-                 + ")\n")
-    lines.append(f"| method | ticks | compute median | compute p99 | compute max | controller median | physics median | {miss} |")
+    lines.append(
+        "**Per-tick timing of the 1 kHz loop** (µs; compute = controller + smoothing; all ticks of all runs; "
+        + (
+            "real-time clock"
+            if rt
+            else "simulated clock, so a tick over 1 ms is a stall of the process, not a missed command"
+        )
+        + ")\n"
+    )
+    lines.append(
+        f"| method | ticks | compute median | compute p99 | compute max | controller median | physics median | {miss} |"
+    )
     lines.append("|---|---|---|---|---|---|---|---|")
     for m in methods:
         ss = [by[(m, p)] for p in patterns if (m, p) in by and by[(m, p)]["timing"].get("n_ticks")]
         if not ss:
             continue
         n = sum(s["timing"]["n_ticks"] for s in ss)
-        med = float(np.average([s["timing"]["compute_median_us"] for s in ss], weights=[s["timing"]["n_ticks"] for s in ss]))
+        med = float(
+            np.average(
+                [s["timing"]["compute_median_us"] for s in ss],
+                weights=[s["timing"]["n_ticks"] for s in ss],
+            )
+        )
         p99 = max(s["timing"]["compute_p99_us"] for s in ss)
         mx = max(s["timing"]["compute_max_us"] for s in ss)
-        cm = float(np.average([s["timing"]["controller_median_us"] for s in ss], weights=[s["timing"]["n_ticks"] for s in ss]))
-        ph = float(np.average([s["timing"]["physics_median_us"] for s in ss], weights=[s["timing"]["n_ticks"] for s in ss]))
+        cm = float(
+            np.average(
+                [s["timing"]["controller_median_us"] for s in ss],
+                weights=[s["timing"]["n_ticks"] for s in ss],
+            )
+        )
+        ph = float(
+            np.average(
+                [s["timing"]["physics_median_us"] for s in ss],
+                weights=[s["timing"]["n_ticks"] for s in ss],
+            )
+        )
         miss = sum(s["timing"]["deadline_misses"] for s in ss)
-        lines.append(f"| {_METHOD_TITLES.get(m, m)} | {n} | {med:.1f} | {p99:.1f} (worst pattern) | {mx:.0f} | {cm:.1f} | {ph:.1f} | {miss} |")
+        lines.append(
+            f"| {_METHOD_TITLES.get(m, m)} | {n} | {med:.1f} | {p99:.1f} (worst pattern) | {mx:.0f} | {cm:.1f} | {ph:.1f} | {miss} |"
+        )
     lines.append("")
 
-    lines.append("**Limit statistics of the executed joint-velocity command** (max over runs of |·|/limit; violations = ticks over a limit)\n")
-    lines.append("| method | pattern | velocity | acceleration | jerk | violations (v/a/j) | torque | min joint margin [rad] |")
+    lines.append(
+        "**Limit statistics of the executed joint-velocity command** (max over runs of |·|/limit; violations = ticks over a limit)\n"
+    )
+    lines.append(
+        "| method | pattern | velocity | acceleration | jerk | violations (v/a/j) | torque | min joint margin [rad] |"
+    )
     lines.append("|---|---|---|---|---|---|---|---|")
     for m in methods:
         for p in patterns:
@@ -476,9 +591,11 @@ def experiment_tables(summaries: Sequence[dict[str, Any]]) -> str:
             if not s or not s["limits"]:
                 continue
             L = s["limits"]
-            lines.append(f"| {_METHOD_TITLES.get(m, m)} | {p} | {_fmt(L.get('velocity_ratio_max'), 3)} | {_fmt(L.get('acceleration_ratio_max'), 3)} | "
-                         f"{_fmt(L.get('jerk_ratio_max'), 3)} | {L.get('velocity_violations', 0)}/{L.get('acceleration_violations', 0)}/"
-                         f"{L.get('jerk_violations', 0)} | {_fmt(L.get('torque_ratio_max'), 3)} | {_fmt(L.get('min_joint_margin'), 3)} |")
+            lines.append(
+                f"| {_METHOD_TITLES.get(m, m)} | {p} | {_fmt(L.get('velocity_ratio_max'), 3)} | {_fmt(L.get('acceleration_ratio_max'), 3)} | "
+                f"{_fmt(L.get('jerk_ratio_max'), 3)} | {L.get('velocity_violations', 0)}/{L.get('acceleration_violations', 0)}/"
+                f"{L.get('jerk_violations', 0)} | {_fmt(L.get('torque_ratio_max'), 3)} | {_fmt(L.get('min_joint_margin'), 3)} |"
+            )
     lines.append("")
     return "\n".join(lines)
 
@@ -546,8 +663,16 @@ def plot_reproductions(demos: Any, paths: Sequence[np.ndarray], path: Any, title
     return p
 
 
-def render_run(panda: Any, recording: Recording, out_dir: Any, every: int = 40, width: int = 320, height: int = 240,
-               camera: str = "overview", max_frames: int = 200) -> tuple[list[Path], str]:
+def render_run(
+    panda: Any,
+    recording: Recording,
+    out_dir: Any,
+    every: int = 40,
+    width: int = 320,
+    height: int = 240,
+    camera: str = "overview",
+    max_frames: int = 200,
+) -> tuple[list[Path], str]:
     """Render a recorded run offscreen to ``out_dir/frame_XXXX.png`` (one frame every ``every`` ticks).
 
     Needs an offscreen OpenGL context: set ``MUJOCO_GL=egl`` before MuJoCo is first imported.
@@ -572,9 +697,11 @@ def render_run(panda: Any, recording: Recording, out_dir: Any, every: int = 40, 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # GLFW warns before it fails without a display
             renderer = mujoco.Renderer(panda.mj_model, height, width)
-    except Exception as e:  # noqa: BLE001 - any GL failure means "cannot render here"
-        return [], (f"skipped: MuJoCo cannot render offscreen here (MUJOCO_GL={backend or 'unset'}; "
-                    f"{type(e).__name__}: {e}). Set MUJOCO_GL=egl before importing mujoco on a machine with EGL.")
+    except Exception as e:
+        return [], (
+            f"skipped: MuJoCo cannot render offscreen here (MUJOCO_GL={backend or 'unset'}; "
+            f"{type(e).__name__}: {e}). Set MUJOCO_GL=egl before importing mujoco on a machine with EGL."
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = mujoco.MjData(panda.mj_model)
@@ -583,14 +710,14 @@ def render_run(panda: Any, recording: Recording, out_dir: Any, every: int = 40, 
     idx = list(range(0, len(Q), max(1, every)))[:max_frames]
     try:
         for n, k in enumerate(idx):
-            d.qpos[panda.qpos_adr:panda.qpos_adr + 7] = Q[k]
+            d.qpos[panda.qpos_adr : panda.qpos_adr + 7] = Q[k]
             mujoco.mj_forward(panda.mj_model, d)
             renderer.update_scene(d, camera=camera)
             img = renderer.render()
             p = out / f"frame_{n:04d}.png"
             imsave(p, img)
             paths.append(p)
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         return paths, f"stopped after {len(paths)} frames: {type(e).__name__}: {e}"
     finally:
         renderer.close()

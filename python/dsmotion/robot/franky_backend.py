@@ -69,7 +69,14 @@ FRANKY_SAFETY_REASONS = tuple(SAFETY_REASONS) + ("libfranka_error", "interrupted
 #: or, without an estimate (franky-sim), the measured positions differenced over the cycle,
 #: ``control_command_success_rate`` and the time of the ``robot.move`` update [µs].
 EXTRA_COLUMNS: tuple[str, ...] = (
-    "vx_c", "vy_c", "vz_c", "vx_m", "vy_m", "vz_m", "success_rate", "update_us",
+    "vx_c",
+    "vy_c",
+    "vz_c",
+    "vx_m",
+    "vy_m",
+    "vz_m",
+    "success_rate",
+    "update_us",
 )
 FRANKY_COLUMNS: tuple[str, ...] = tuple(COLUMNS) + EXTRA_COLUMNS
 #: Columns of :data:`COLUMNS` that do not apply through franky and are NaN: there is no IK and
@@ -180,8 +187,14 @@ class FrankyConfig:
         p = tuple(float(v) for v in self.soft_start_params)
         if len(p) != 3 or not all(math.isfinite(v) and v > 0 for v in p):
             raise bad("soft_start_params", "need positive (m, k, t0)")
-        for name in ("orientation_gain", "max_angular_speed", "goal_tolerance", "reach", "hold",
-                     "brake_fraction"):
+        for name in (
+            "orientation_gain",
+            "max_angular_speed",
+            "goal_tolerance",
+            "reach",
+            "hold",
+            "brake_fraction",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise bad(name, "need a finite value >= 0")
@@ -378,7 +391,7 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
             try:
                 v = np.asarray(model.velocity(x), dtype=float).reshape(3)
                 why = ""
-            except Exception as e:  # noqa: BLE001 - any model fault ends in the safe stop
+            except Exception as e:
                 v, why = np.zeros(3), f"model_error: {type(e).__name__}: {e}"
             n2 = float(v @ v)
             if not why and not math.isfinite(n2):
@@ -414,9 +427,7 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
                 safety = reason in FRANKY_SAFETY_REASONS
                 event("stop" if safety else "finish", why, k)
             else:
-                robot.move(
-                    Motion(Twist(v.tolist(), w.tolist()), hold, rdf), asynchronous=True
-                )
+                robot.move(Motion(Twist(v.tolist(), w.tolist()), hold, rdf), asynchronous=True)
             t_upd = time.perf_counter()
             # --- the row ---
             row[_I["t"]] = t
@@ -529,9 +540,21 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
             "measured_mean": _nan(np.nanmean, (meas)),
             # the DS command we sent against libfranka's command 1 ms later (update lag)
             "ours_vs_commanded_rms": float(
-                np.sqrt(np.nanmean(np.sum((data[:-1, _I["vx"] : _I["vx"] + 3]
-                                           - data[1:, _I["vx_c"] : _I["vx_c"] + 3]) ** 2, axis=1)))
-            ) if k > 1 else float("nan"),
+                np.sqrt(
+                    np.nanmean(
+                        np.sum(
+                            (
+                                data[:-1, _I["vx"] : _I["vx"] + 3]
+                                - data[1:, _I["vx_c"] : _I["vx_c"] + 3]
+                            )
+                            ** 2,
+                            axis=1,
+                        )
+                    )
+                )
+            )
+            if k > 1
+            else float("nan"),
         }
     return FrankyRunResult(
         stop_reason=reason,
@@ -565,8 +588,9 @@ def _suppress() -> contextlib.AbstractContextManager:
     return contextlib.suppress(Exception)
 
 
-def _finish(rec: Any, rows: np.ndarray, flushed: int, k: int, events: list, kind: str,
-            c: FrankyConfig) -> None:
+def _finish(
+    rec: Any, rows: np.ndarray, flushed: int, k: int, events: list, kind: str, c: FrankyConfig
+) -> None:
     ev = {"tick": int(k), "t": round(k * c.period, 6), "event": kind, "detail": ""}
     events.append(ev)
     if rec is not None:

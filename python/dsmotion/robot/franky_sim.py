@@ -57,7 +57,7 @@ def free_loopback(max_tries: int = 64) -> str:
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
     """Linux: SIGTERM to the server when its parent dies (a killed test run leaves no server)."""
-    import ctypes  # noqa: PLC0415
+    import ctypes
 
     with contextlib.suppress(Exception):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
@@ -104,8 +104,16 @@ class FrankySim:
                 )
         self._log = tempfile.TemporaryFile(mode="w+")
         self.proc = subprocess.Popen(
-            [sys.executable, "-u", "-m", "franky_sim.run_server", "-s", "mujoco",
-             "--hostname", self.hostname],
+            [
+                sys.executable,
+                "-u",
+                "-m",
+                "franky_sim.run_server",
+                "-s",
+                "mujoco",
+                "--hostname",
+                self.hostname,
+            ],
             stdout=self._log,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -120,8 +128,9 @@ class FrankySim:
                 raise FrankySimError(
                     f"franky-sim exited with code {self.proc.returncode}: {out[-2000:]}"
                 )
-            with contextlib.suppress(OSError), socket.create_connection(
-                (self.hostname, FRANKA_PORTS[0]), timeout=0.5
+            with (
+                contextlib.suppress(OSError),
+                socket.create_connection((self.hostname, FRANKA_PORTS[0]), timeout=0.5),
             ):
                 break
             if time.monotonic() > deadline:

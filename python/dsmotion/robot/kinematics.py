@@ -50,28 +50,31 @@ try:
     import eigenpy
     import pinocchio as pin
 except ImportError as _e:  # pragma: no cover
-    raise ImportError("dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'") from _e
+    raise ImportError(
+        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
+    ) from _e
 
 __all__ = [
     "DH_A",
-    "DH_D",
     "DH_ALPHA",
+    "DH_D",
     "HAND_ROTATION_Z",
-    "dh_transforms",
-    "dh_forward_kinematics",
-    "PandaKinematics",
     "DifferentialIK",
+    "PandaKinematics",
+    "dh_forward_kinematics",
+    "dh_transforms",
     "rotation_error",
 ]
 
 DH_A = np.array([0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088, 0.0])
 DH_D = np.array([0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0, 0.107])
-DH_ALPHA = np.array([0.0, -math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, math.pi / 2, math.pi / 2, 0.0])
+DH_ALPHA = np.array(
+    [0.0, -math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, math.pi / 2, math.pi / 2, 0.0]
+)
 #: The hand is mounted on the flange turned by −π/4 about z.
 HAND_ROTATION_Z = -math.pi / 4
 for _a in (DH_A, DH_D, DH_ALPHA):
     _a.setflags(write=False)
-
 
 
 def _mdh(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
@@ -116,7 +119,9 @@ def dh_forward_kinematics(q: Any, frame: str = "tcp", tcp_offset: float = 0.1034
     translated by ``tcp_offset`` along its z axis (``panda_hand_tcp``).
     """
     if frame not in ("flange", "hand", "tcp"):
-        raise InvalidParameterError(f"invalid parameter `frame`: {frame!r} (expected 'flange', 'hand' or 'tcp')")
+        raise InvalidParameterError(
+            f"invalid parameter `frame`: {frame!r} (expected 'flange', 'hand' or 'tcp')"
+        )
     T = dh_transforms(q)[-1]
     if frame == "flange":
         return T
@@ -158,18 +163,26 @@ class PandaKinematics:
     def __init__(self, model: Any, frame: str = "panda_hand_tcp") -> None:
         pm = getattr(model, "pin_model", model)
         if not isinstance(pm, pin.Model):
-            raise InvalidParameterError(f"invalid parameter `model`: expected a PandaModel or pinocchio.Model, got {type(model).__name__}")
+            raise InvalidParameterError(
+                f"invalid parameter `model`: expected a PandaModel or pinocchio.Model, got {type(model).__name__}"
+            )
         if not pm.existFrame(frame):
-            raise InvalidParameterError(f"invalid parameter `frame`: the model has no frame {frame!r}")
+            raise InvalidParameterError(
+                f"invalid parameter `frame`: the model has no frame {frame!r}"
+            )
         if pm.nq != 7 or pm.nv != 7:
-            raise InvalidParameterError(f"invalid parameter `model`: expected 7 joints, got nq = {pm.nq}")
+            raise InvalidParameterError(
+                f"invalid parameter `model`: expected 7 joints, got nq = {pm.nq}"
+            )
         self.model = pm
         self.data = pm.createData()
         self.frame = frame
         self.frame_id = pm.getFrameId(frame)
         self.q_min = np.array(pm.lowerPositionLimit, dtype=np.float64)
         self.q_max = np.array(pm.upperPositionLimit, dtype=np.float64)
-        self.J = pin.computeFrameJacobian(pm, self.data, np.zeros(7), self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        self.J = pin.computeFrameJacobian(
+            pm, self.data, np.zeros(7), self.frame_id, pin.LOCAL_WORLD_ALIGNED
+        )
         M = self.data.oMf[self.frame_id]
         self.position = M.translation  # views into self.data
         self.rotation = M.rotation
@@ -209,7 +222,9 @@ class PandaKinematics:
     def jacobian(self, q: Any) -> np.ndarray:
         """TCP Jacobian (6, 7) at ``q`` (rows [linear; angular], base frame, at the TCP)."""
         qq = _check_q(q)
-        return np.array(pin.computeFrameJacobian(self.model, self.data, qq, self.frame_id, self._LWA))
+        return np.array(
+            pin.computeFrameJacobian(self.model, self.data, qq, self.frame_id, self._LWA)
+        )
 
     def inverse_kinematics(
         self,
@@ -309,12 +324,24 @@ class DifferentialIK:
         limit_gain: float = 1.0,
         q_rest: Any = None,
     ) -> None:
-        for name, val in (("damping", damping), ("orientation_gain", orientation_gain), ("posture_gain", posture_gain),
-                          ("limit_gain", limit_gain)):
+        for name, val in (
+            ("damping", damping),
+            ("orientation_gain", orientation_gain),
+            ("posture_gain", posture_gain),
+            ("limit_gain", limit_gain),
+        ):
             if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
-                raise InvalidParameterError(f"invalid parameter `{name}`: {val!r} (need a finite number >= 0)")
-        if not (isinstance(limit_margin, (int, float)) and math.isfinite(limit_margin) and limit_margin > 0):
-            raise InvalidParameterError(f"invalid parameter `limit_margin`: {limit_margin!r} (need a positive number)")
+                raise InvalidParameterError(
+                    f"invalid parameter `{name}`: {val!r} (need a finite number >= 0)"
+                )
+        if not (
+            isinstance(limit_margin, (int, float))
+            and math.isfinite(limit_margin)
+            and limit_margin > 0
+        ):
+            raise InvalidParameterError(
+                f"invalid parameter `limit_margin`: {limit_margin!r} (need a positive number)"
+            )
         from dsmotion.robot.panda import Q_HOME
 
         self.limits = limits
@@ -323,7 +350,9 @@ class DifferentialIK:
         self.posture_gain = float(posture_gain)
         self.limit_margin = float(limit_margin)
         self.limit_gain = float(limit_gain)
-        self.q_rest = np.array(Q_HOME if q_rest is None else _check_q(q_rest, "q_rest"), dtype=np.float64)
+        self.q_rest = np.array(
+            Q_HOME if q_rest is None else _check_q(q_rest, "q_rest"), dtype=np.float64
+        )
         self.R_desired = np.eye(3)
         self._lo = limits.q_min + self.limit_margin
         self._hi = limits.q_max - self.limit_margin

@@ -26,23 +26,23 @@ import numpy as np
 from dsmotion.errors import InvalidInputError, InvalidParameterError
 
 __all__ = [
-    "N_JOINTS",
-    "Q_MIN",
-    "Q_MAX",
-    "JOINT_VELOCITY_LIMITS",
+    "CARTESIAN_LIMITS",
     "JOINT_ACCELERATION_LIMITS",
     "JOINT_JERK_LIMITS",
     "JOINT_TORQUE_LIMITS",
-    "TORQUE_RATE_LIMIT",
-    "CARTESIAN_LIMITS",
-    "PandaLimits",
+    "JOINT_VELOCITY_LIMITS",
+    "N_JOINTS",
     "PANDA_LIMITS",
-    "RateLimiter",
+    "Q_MAX",
+    "Q_MIN",
+    "TORQUE_RATE_LIMIT",
     "LowPassFilter",
-    "clip_into",
-    "lowpass_alpha",
+    "PandaLimits",
+    "RateLimiter",
     "backward_euler_derivatives",
+    "clip_into",
     "limit_statistics",
+    "lowpass_alpha",
 ]
 
 N_JOINTS = 7
@@ -70,6 +70,7 @@ CARTESIAN_LIMITS = {
     "rotation_jerk": 12500.0,
 }
 
+
 def _check_q(q: Any, name: str = "q") -> np.ndarray:
     """``q`` as a float64 array of 7 joint values; InvalidInputError for a wrong shape or NaN/Inf."""
     try:
@@ -95,9 +96,23 @@ if not isinstance(_clip, np.ufunc):  # pragma: no cover - older/newer NumPy layo
     _clip = _minmax_clip
 #: ``clip_into(x, lo, hi, out)``: out = min(max(x, lo), hi), elementwise, without allocating.
 clip_into = _clip
-_sub, _add, _mul, _abs, _sqrt, _copysign = np.subtract, np.add, np.multiply, np.absolute, np.sqrt, np.copysign
+_sub, _add, _mul, _abs, _sqrt, _copysign = (
+    np.subtract,
+    np.add,
+    np.multiply,
+    np.absolute,
+    np.sqrt,
+    np.copysign,
+)
 
-for _a in (Q_MIN, Q_MAX, JOINT_VELOCITY_LIMITS, JOINT_ACCELERATION_LIMITS, JOINT_JERK_LIMITS, JOINT_TORQUE_LIMITS):
+for _a in (
+    Q_MIN,
+    Q_MAX,
+    JOINT_VELOCITY_LIMITS,
+    JOINT_ACCELERATION_LIMITS,
+    JOINT_JERK_LIMITS,
+    JOINT_TORQUE_LIMITS,
+):
     _a.setflags(write=False)
 
 
@@ -105,15 +120,21 @@ def _vec(value: Any, name: str, n: int = N_JOINTS, positive: bool = True) -> np.
     try:
         a = np.array(value, dtype=np.float64, copy=True)
     except (TypeError, ValueError):
-        raise InvalidParameterError(f"invalid parameter `{name}`: not numeric ({value!r})") from None
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: not numeric ({value!r})"
+        ) from None
     if a.ndim == 0:
         a = np.full(n, float(a))
     if a.shape != (n,):
-        raise InvalidParameterError(f"invalid parameter `{name}`: expected shape ({n},), got {a.shape}")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: expected shape ({n},), got {a.shape}"
+        )
     if not np.all(np.isfinite(a)):
         raise InvalidParameterError(f"invalid parameter `{name}`: contains NaN or Inf")
     if positive and not np.all(a > 0):
-        raise InvalidParameterError(f"invalid parameter `{name}`: every entry must be > 0, got {a.tolist()}")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: every entry must be > 0, got {a.tolist()}"
+        )
     return a
 
 
@@ -121,9 +142,13 @@ def _positive(value: Any, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise InvalidParameterError(f"invalid parameter `{name}`: {value!r} is not a number") from None
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {value!r} is not a number"
+        ) from None
     if not (math.isfinite(v) and v > 0):
-        raise InvalidParameterError(f"invalid parameter `{name}`: {value!r} (must be positive and finite)")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: {value!r} (must be positive and finite)"
+        )
     return v
 
 
@@ -157,7 +182,9 @@ class PandaLimits:
         for name in ("velocity", "acceleration", "jerk", "torque"):
             object.__setattr__(self, name, _vec(getattr(self, name), name))
         if not np.all(self.q_min < self.q_max):
-            raise InvalidParameterError("invalid parameter `q_min`/`q_max`: need q_min < q_max for every joint")
+            raise InvalidParameterError(
+                "invalid parameter `q_min`/`q_max`: need q_min < q_max for every joint"
+            )
         object.__setattr__(self, "torque_rate", _positive(self.torque_rate, "torque_rate"))
         for name in ("q_min", "q_max", "velocity", "acceleration", "jerk", "torque"):
             getattr(self, name).setflags(write=False)
@@ -167,9 +194,17 @@ class PandaLimits:
         e.g. to command strictly inside the robot's own limits."""
         f = _positive(factor, "factor")
         if f > 1:
-            raise InvalidParameterError(f"invalid parameter `factor`: {factor!r} (must be in (0, 1])")
+            raise InvalidParameterError(
+                f"invalid parameter `factor`: {factor!r} (must be in (0, 1])"
+            )
         return PandaLimits(
-            self.q_min, self.q_max, self.velocity * f, self.acceleration * f, self.jerk * f, self.torque, self.torque_rate
+            self.q_min,
+            self.q_max,
+            self.velocity * f,
+            self.acceleration * f,
+            self.jerk * f,
+            self.torque,
+            self.torque_rate,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -271,13 +306,23 @@ class RateLimiter:
     @classmethod
     def from_limits(cls, limits: PandaLimits, dt: float) -> RateLimiter:
         """A limiter with the velocity, acceleration and jerk limits of ``limits``."""
-        return cls(limits.velocity, limits.acceleration, limits.jerk, dt, n=limits.velocity.shape[0])
+        return cls(
+            limits.velocity, limits.acceleration, limits.jerk, dt, n=limits.velocity.shape[0]
+        )
 
     def reset(self, velocity: Any = None, acceleration: Any = None) -> None:
         """Set the state (default zeros).  ``acceleration`` is clipped to ±A, and the pair is made
         to satisfy the braking invariant (3) by reducing |a| where needed."""
-        v = np.zeros(self.n) if velocity is None else _vec(velocity, "velocity", self.n, positive=False)
-        a = np.zeros(self.n) if acceleration is None else _vec(acceleration, "acceleration", self.n, positive=False)
+        v = (
+            np.zeros(self.n)
+            if velocity is None
+            else _vec(velocity, "velocity", self.n, positive=False)
+        )
+        a = (
+            np.zeros(self.n)
+            if acceleration is None
+            else _vec(acceleration, "acceleration", self.n, positive=False)
+        )
         np.clip(v, self._neg_v, self.v_max, out=v)
         np.clip(a, -self.a_max, self.a_max, out=a)
         # largest |a| compatible with (3): a²/(2J) ≤ V ∓ v
@@ -295,7 +340,15 @@ class RateLimiter:
         neg_v, v_max = self._neg_v, self.v_max
         two_jh2, jh2_sq, jh2, neg_jh2 = self._two_jh2, self._jh2_sq, self._jh2, self._neg_jh2
         neg_bmax, bmax = self._neg_bmax, self._bmax
-        clip, sub, add, mul, absolute, sqrt, copysign = _clip, _sub, _add, _mul, _abs, _sqrt, _copysign
+        clip, sub, add, mul, absolute, sqrt, copysign = (
+            _clip,
+            _sub,
+            _add,
+            _mul,
+            _abs,
+            _sqrt,
+            _copysign,
+        )
 
         def step(target: np.ndarray, out: np.ndarray) -> np.ndarray:
             clip(target, neg_v, v_max, e)
@@ -402,7 +455,9 @@ class LowPassFilter:
         return out
 
 
-def backward_euler_derivatives(velocities: Any, dt: float, v0: Any = None, a0: Any = None) -> tuple[np.ndarray, np.ndarray]:
+def backward_euler_derivatives(
+    velocities: Any, dt: float, v0: Any = None, a0: Any = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Backward-Euler acceleration and jerk of a velocity sequence, as the robot computes them.
 
     Parameters
@@ -430,8 +485,14 @@ def backward_euler_derivatives(velocities: Any, dt: float, v0: Any = None, a0: A
     return acc, jerk
 
 
-def limit_statistics(velocities: Any, dt: float, limits: PandaLimits = PANDA_LIMITS, positions: Any = None,
-                     torques: Any = None, rtol: float = 1e-9) -> dict[str, Any]:
+def limit_statistics(
+    velocities: Any,
+    dt: float,
+    limits: PandaLimits = PANDA_LIMITS,
+    positions: Any = None,
+    torques: Any = None,
+    rtol: float = 1e-9,
+) -> dict[str, Any]:
     """How close a joint-velocity command sequence came to the Panda's limits.
 
     Parameters
@@ -459,13 +520,18 @@ def limit_statistics(velocities: Any, dt: float, limits: PandaLimits = PANDA_LIM
     """
     V = np.asarray(velocities, dtype=np.float64)
     if V.ndim != 2 or V.shape[1] != limits.velocity.shape[0]:
-        raise InvalidInputError(f"velocities must have shape (T, {limits.velocity.shape[0]}), got {V.shape}")
+        raise InvalidInputError(
+            f"velocities must have shape (T, {limits.velocity.shape[0]}), got {V.shape}"
+        )
     out: dict[str, Any] = {"n_ticks": int(V.shape[0])}
     if V.shape[0] == 0:
         return out
     acc, jerk = backward_euler_derivatives(V, dt)
-    for name, arr, lim in (("velocity", V, limits.velocity), ("acceleration", acc, limits.acceleration),
-                           ("jerk", jerk, limits.jerk)):
+    for name, arr, lim in (
+        ("velocity", V, limits.velocity),
+        ("acceleration", acc, limits.acceleration),
+        ("jerk", jerk, limits.jerk),
+    ):
         ratio = np.abs(arr) / lim
         out[f"max_{name}_ratio"] = ratio.max(axis=0).tolist()
         out[f"{name}_ratio_max"] = float(ratio.max())

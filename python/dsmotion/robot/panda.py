@@ -62,20 +62,20 @@ except ImportError as _e:  # pragma: no cover - exercised only without the extra
 
 __all__ = [
     "ARM_JOINTS",
-    "TCP_FRAME",
-    "TCP_OFFSET",
-    "Q_HOME",
     "DEFAULT_KP",
     "DEFAULT_KV",
-    "DEFAULT_TORQUE_KP",
     "DEFAULT_TORQUE_KD",
+    "DEFAULT_TORQUE_KP",
+    "Q_HOME",
+    "TCP_FRAME",
+    "TCP_OFFSET",
     "PandaModel",
+    "build_mujoco_model",
+    "build_panda",
+    "build_pinocchio_model",
+    "mujoco_spec_from_urdf",
     "panda_description_dir",
     "panda_urdf_path",
-    "mujoco_spec_from_urdf",
-    "build_mujoco_model",
-    "build_pinocchio_model",
-    "build_panda",
 ]
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -150,11 +150,15 @@ def _gains(value: Any, default: np.ndarray, name: str) -> np.ndarray:
     try:
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise InvalidParameterError(f"invalid parameter `{name}`: not numeric ({value!r})") from None
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: not numeric ({value!r})"
+        ) from None
     if a.ndim == 0:
         a = np.full(7, float(a))
     if a.shape != (7,) or not np.all(np.isfinite(a)) or not np.all(a >= 0):
-        raise InvalidParameterError(f"invalid parameter `{name}`: need 7 finite values >= 0, got {value!r}")
+        raise InvalidParameterError(
+            f"invalid parameter `{name}`: need 7 finite values >= 0, got {value!r}"
+        )
     return a
 
 
@@ -179,7 +183,9 @@ def mujoco_spec_from_urdf(urdf: Any = None, meshdir: Any = None) -> mujoco.MjSpe
     )
     text, n = re.subn(r"(<robot\b[^>]*>)", lambda m: m.group(1) + inject, text, count=1)
     if n != 1:
-        raise InvalidParameterError(f"invalid parameter `urdf`: {str(path)!r} has no <robot> element")
+        raise InvalidParameterError(
+            f"invalid parameter `urdf`: {str(path)!r} has no <robot> element"
+        )
     return mujoco.MjSpec.from_string(text)
 
 
@@ -218,14 +224,20 @@ def build_mujoco_model(
     (MjModel, MjSpec)
     """
     if actuation not in ("position", "torque"):
-        raise InvalidParameterError(f"invalid parameter `actuation`: {actuation!r} (expected 'position' or 'torque')")
+        raise InvalidParameterError(
+            f"invalid parameter `actuation`: {actuation!r} (expected 'position' or 'torque')"
+        )
     kp_ = _gains(kp, DEFAULT_KP, "kp")
     kv_ = _gains(kv, DEFAULT_KV, "kv")
     if not (math.isfinite(timestep) and 0 < timestep <= 0.01):
-        raise InvalidParameterError(f"invalid parameter `timestep`: {timestep!r} (need 0 < timestep <= 0.01)")
+        raise InvalidParameterError(
+            f"invalid parameter `timestep`: {timestep!r} (need 0 < timestep <= 0.01)"
+        )
     for name, val in (("armature", armature), ("damping", damping)):
         if not (math.isfinite(val) and val >= 0):
-            raise InvalidParameterError(f"invalid parameter `{name}`: {val!r} (need a finite value >= 0)")
+            raise InvalidParameterError(
+                f"invalid parameter `{name}`: {val!r} (need a finite value >= 0)"
+            )
     spec = mujoco_spec_from_urdf(urdf)
     for eq in list(spec.equalities):  # the finger mimic constraint
         spec.delete(eq)
@@ -283,7 +295,9 @@ def build_mujoco_model(
         cam.mode = mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY
         cam.targetbody = "view_target"
     spec.option.timestep = float(timestep)
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # stable with stiff servos (as the Menagerie Panda)
+    spec.option.integrator = (
+        mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    )  # stable with stiff servos (as the Menagerie Panda)
     spec.modelname = "panda_dsmotion"
     return spec.compile(), spec
 
@@ -296,7 +310,9 @@ def build_pinocchio_model(urdf: Any = None) -> pin.Model:
     lock = [full.getJointId(n) for n in FINGER_JOINTS if full.existJointName(n)]
     model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
     if model.nq != 7:
-        raise InvalidParameterError(f"invalid parameter `urdf`: the reduced model has {model.nq} joints, expected 7")
+        raise InvalidParameterError(
+            f"invalid parameter `urdf`: the reduced model has {model.nq} joints, expected 7"
+        )
     if not model.existFrame(TCP_FRAME):
         raise InvalidParameterError(f"invalid parameter `urdf`: it has no frame {TCP_FRAME!r}")
     return model
@@ -361,18 +377,20 @@ class PandaModel:
         there, and recompute the derived quantities (``mj_forward``)."""
         q = self.check_q(q)
         qd = np.zeros(7) if qd is None else self.check_q(qd, "qd")
-        data.qpos[self.qpos_adr:self.qpos_adr + 7] = q
-        data.qvel[self.qvel_adr:self.qvel_adr + 7] = qd
+        data.qpos[self.qpos_adr : self.qpos_adr + 7] = q
+        data.qvel[self.qvel_adr : self.qvel_adr + 7] = qd
         data.qacc_warmstart[:] = 0.0
         if self.actuation == "position":
-            data.ctrl[self.ctrl_adr:self.ctrl_adr + 7] = q
+            data.ctrl[self.ctrl_adr : self.ctrl_adr + 7] = q
         else:
-            data.ctrl[self.ctrl_adr:self.ctrl_adr + 7] = 0.0
+            data.ctrl[self.ctrl_adr : self.ctrl_adr + 7] = 0.0
         mujoco.mj_forward(self.mj_model, data)
 
     def tcp_pose_mujoco(self, data: Any) -> tuple[np.ndarray, np.ndarray]:
         """TCP position (3,) and rotation matrix (3, 3) from MuJoCo's last kinematics pass."""
-        return data.site_xpos[self.tcp_site].copy(), data.site_xmat[self.tcp_site].reshape(3, 3).copy()
+        return data.site_xpos[self.tcp_site].copy(), data.site_xmat[self.tcp_site].reshape(
+            3, 3
+        ).copy()
 
     def tcp_jacobian_mujoco(self, data: Any) -> np.ndarray:
         """TCP Jacobian (6, 7) from MuJoCo (``mj_jacSite``: linear rows then angular rows, world
@@ -388,19 +406,21 @@ class PandaModel:
         force kp(ref − q) − kv q̇ − d q̇ equals kp(q_d − q) + (kv + d)(q̇_d − q̇) (position mode)."""
         return (self.kv + self.damping) / self.kp
 
-    def torque_command(self, data: Any, q_des: np.ndarray, qd_des: np.ndarray, out: np.ndarray) -> np.ndarray:
+    def torque_command(
+        self, data: Any, q_des: np.ndarray, qd_des: np.ndarray, out: np.ndarray
+    ) -> np.ndarray:
         """τ = bias + K_p (q_d − q) + K_d (q̇_d − q̇) + d q̇, clipped to the torque limits (torque mode).
 
         ``bias`` is MuJoCo's ``qfrc_bias`` (gravity and Coriolis/centrifugal forces), valid after
         ``mj_step1`` (or ``mj_forward``) on ``data``.  Writes into ``out`` (7,).
         """
         qa, va = self.qpos_adr, self.qvel_adr
-        q = data.qpos[qa:qa + 7]
-        qd = data.qvel[va:va + 7]
+        q = data.qpos[qa : qa + 7]
+        qd = data.qvel[va : va + 7]
         np.subtract(q_des, q, out=out)
         out *= self.kp
         out += self.kv * (qd_des - qd)
-        out += data.qfrc_bias[va:va + 7]
+        out += data.qfrc_bias[va : va + 7]
         out += self.damping * qd
         np.clip(out, -self.limits.torque, self.limits.torque, out=out)
         return out
@@ -421,7 +441,9 @@ class PandaModel:
 
 def _contiguous(adrs: list[int], what: str) -> int:
     if adrs != list(range(adrs[0], adrs[0] + len(adrs))):
-        raise InvalidParameterError(f"invalid parameter `mjcf`: the arm's {what} addresses {adrs} are not contiguous")
+        raise InvalidParameterError(
+            f"invalid parameter `mjcf`: the arm's {what} addresses {adrs} are not contiguous"
+        )
     return adrs[0]
 
 
@@ -470,7 +492,9 @@ def build_panda(
     pin_model = build_pinocchio_model(urdf)
     names = tuple(joint_names) if joint_names is not None else ARM_JOINTS
     if len(names) != 7:
-        raise InvalidParameterError(f"invalid parameter `joint_names`: need 7 names, got {len(names)}")
+        raise InvalidParameterError(
+            f"invalid parameter `joint_names`: need 7 names, got {len(names)}"
+        )
     if mjcf is None:
         if joint_names is not None and names != ARM_JOINTS:
             raise InvalidParameterError("invalid parameter `joint_names`: only for an MJCF model")
@@ -488,7 +512,9 @@ def build_panda(
         try:
             spec = mujoco.MjSpec.from_file(str(path))
         except Exception as e:  # mujoco raises ValueError with the parser's message
-            raise InvalidParameterError(f"invalid parameter `mjcf`: MuJoCo cannot load {str(path)!r}: {e}") from None
+            raise InvalidParameterError(
+                f"invalid parameter `mjcf`: MuJoCo cannot load {str(path)!r}: {e}"
+            ) from None
         source = str(path)
         act, kp_, kv_ = _mjcf_actuators(spec, names, actuation, kp, kv)
         m = spec.compile()
@@ -504,7 +530,11 @@ def build_panda(
     vadr = _contiguous([int(m.jnt_dofadr[j]) for j in jids], "qvel")
     aids = []
     for j in jids:
-        found = [a for a in range(m.nu) if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j]
+        found = [
+            a
+            for a in range(m.nu)
+            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j
+        ]
         if len(found) != 1:
             raise InvalidParameterError(
                 f"invalid parameter `mjcf`: joint {m.joint(j).name!r} needs exactly one actuator, has {len(found)}"
@@ -513,7 +543,9 @@ def build_panda(
     cadr = _contiguous(aids, "actuator")
     sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, tcp_site)
     if sid < 0:
-        raise InvalidParameterError(f"invalid parameter `tcp_site`: the MuJoCo model has no site {tcp_site!r}")
+        raise InvalidParameterError(
+            f"invalid parameter `tcp_site`: the MuJoCo model has no site {tcp_site!r}"
+        )
     damping_ = np.array([float(m.dof_damping[int(m.jnt_dofadr[j])]) for j in jids])
     panda = PandaModel(
         mj_model=m,
@@ -541,7 +573,9 @@ def build_panda(
     return panda
 
 
-def _mjcf_actuators(spec: Any, names: tuple[str, ...], actuation: str, kp: Any, kv: Any) -> tuple[str, np.ndarray, np.ndarray]:
+def _mjcf_actuators(
+    spec: Any, names: tuple[str, ...], actuation: str, kp: Any, kv: Any
+) -> tuple[str, np.ndarray, np.ndarray]:
     """Read (or add) the MJCF's arm actuators; returns (actuation, kp, kv)."""
     acts = {a.target: a for a in spec.actuators if a.trntype == mujoco.mjtTrn.mjTRN_JOINT}
     if not any(n in acts for n in names):
@@ -576,7 +610,9 @@ def _mjcf_actuators(spec: Any, names: tuple[str, ...], actuation: str, kp: Any, 
         elif a.biastype == mujoco.mjtBias.mjBIAS_NONE and a.gaintype == mujoco.mjtGain.mjGAIN_FIXED:
             kinds.add("torque")
         else:
-            raise InvalidParameterError(f"invalid parameter `mjcf`: the actuator of {n!r} is neither a position servo nor a motor")
+            raise InvalidParameterError(
+                f"invalid parameter `mjcf`: the actuator of {n!r} is neither a position servo nor a motor"
+            )
     if len(kinds) != 1:
         raise InvalidParameterError("invalid parameter `mjcf`: mixed position and torque actuators")
     act = kinds.pop()
@@ -592,8 +628,17 @@ def _tcp_mismatch(panda: PandaModel, n: int = 5, seed: int = 0) -> float:
     lim = panda.limits
     worst = 0.0
     for i in range(n):
-        q = Q_HOME.copy() if i == 0 else lim.q_min + (lim.q_max - lim.q_min) * rng.uniform(0.1, 0.9, 7)
+        q = (
+            Q_HOME.copy()
+            if i == 0
+            else lim.q_min + (lim.q_max - lim.q_min) * rng.uniform(0.1, 0.9, 7)
+        )
         panda.set_state(d, q)
         pin.framesForwardKinematics(panda.pin_model, pd, q)
-        worst = max(worst, float(np.linalg.norm(d.site_xpos[panda.tcp_site] - pd.oMf[panda.tcp_frame].translation)))
+        worst = max(
+            worst,
+            float(
+                np.linalg.norm(d.site_xpos[panda.tcp_site] - pd.oMf[panda.tcp_frame].translation)
+            ),
+        )
     return worst

@@ -241,10 +241,7 @@ impl VectorField for SpeedModulated {
         let mu = self.mu(x, rest);
         let n = check::norm(fb);
         if !n.is_finite() || n < 1e-150 {
-            // ‖f‖² overflowed (|f| ≳ 1e154), and ‖f‖ itself may exceed f64::MAX, or it underflowed
-            // (|f| ≲ 1e-154, data in tiny units): divide f by its largest |entry| m first,
-            // g = μ (f/m) / (‖f/m‖ + ε/m), so no intermediate over- or underflows (else μ/‖f‖
-            // would be 0 and g = 0 far away, a false equilibrium, or ‖f‖ = 0 would inflate g).
+            // ‖f‖² over- or underflowed: take ‖f‖ = m‖f/m‖ with m the largest |entry| of f.
             let m = fb.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             if m == 0.0 {
                 out[..self.d].fill(0.0);
@@ -255,9 +252,21 @@ impl VectorField for SpeedModulated {
                 let t = v / m;
                 r2 += t * t;
             }
-            let scale = mu / (r2.sqrt() + self.epsilon / m);
-            for i in 0..self.d {
-                out[i] = scale * (fb[i] / m);
+            let r = r2.sqrt();
+            if !n.is_finite() {
+                // |f| ≳ 1e154 and ‖f‖ may exceed f64::MAX: g = μ (f/m) / (‖f/m‖ + ε/m), so no
+                // intermediate overflows (else μ/‖f‖ would be 0: a false equilibrium far away).
+                let scale = mu / (r + self.epsilon / m);
+                for i in 0..self.d {
+                    out[i] = scale * (fb[i] / m);
+                }
+            } else {
+                // |f| ≲ 1e-150 (data in tiny units): ‖f‖ = m·r is exact where Σf² underflowed
+                // (else ‖f‖ ≈ 0 would inflate g); ε/m may overflow here, so divide by m·r + ε.
+                let scale = mu / (m * r + self.epsilon);
+                for i in 0..self.d {
+                    out[i] = scale * fb[i];
+                }
             }
             return Ok(());
         }

@@ -261,7 +261,7 @@ def make_ds_command(
                 ref_fn(t, x, v3)
             else:
                 v3[:] = vel(x)
-        except Exception as e:  # noqa: BLE001 - any model fault ends in the safe stop
+        except Exception as e:
             model_fault(e, k, x)
             v3[:] = 0.0
         a0, a1, a2 = v3.tolist()

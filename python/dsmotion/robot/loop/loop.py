@@ -321,7 +321,7 @@ class ControlLoop:
             return False
         try:
             more = self._tick(rec.rows, 0)
-        except Exception as e:  # noqa: BLE001 - as in run()
+        except Exception as e:
             more = self._recover(rec.rows, 0, e)
         if rec.pending:
             self._service_safely()
@@ -395,7 +395,7 @@ class ControlLoop:
                 dl = 0
             try:
                 more = tick(k, dl)
-            except Exception as e:  # noqa: BLE001 - any fault in a tick ends in the safe stop
+            except Exception as e:
                 more = self._recover(k, dl, e)
             if not more:
                 break
@@ -530,7 +530,7 @@ class ControlLoop:
         """:meth:`_service`; a failure there (the recorder) stops the arm (``tick_error``)."""
         try:
             self._service()
-        except Exception as e:  # noqa: BLE001 - the recorder: stop the arm
+        except Exception as e:
             if self._record.recorder is not None:
                 self._record.drop_file(e)
             self._stop.fault(
@@ -577,5 +577,5 @@ class ControlLoop:
         )
         try:
             return bool(self._tick(k, deadline))
-        except Exception as e:  # noqa: BLE001 - the ramp failed: abort
+        except Exception as e:
             return self._stop.abort(k, e)
