@@ -6,8 +6,9 @@ Protocols (DESIGN.md §6):
   (Khansari-Zadeh & Billard, T-RO 2011, Eq. 23, :func:`dsmotion.metrics.seds_error`), the swept
   error area (RAS 2014, Eq. 14, mm²), the velocity RMSE at the demonstration points (mm/s), the
   cosine similarity (Ahonen 2018, Algorithm 2), the convergence rate from ``--n-starts`` random
-  starts in the 1.5× bounding box (:func:`dsmotion.metrics.convergence_rate`), K and the
-  training time (wall and CPU of ``fit``);
+  starts in the 1.5× bounding box (:func:`dsmotion.metrics.convergence_rate`), K, the check's
+  repair rounds, the fits tried (``result_.n_candidates``), whether the acceptance check passed
+  (``result_.accepted``) and the training time (wall and CPU of ``fit``);
 * ``split``: train on demonstrations 0–3, evaluate on 4–6 (and on 0–3): velocity RMSE and the mean
   DTW distance between each reproduction and its demonstration (the LPV-DS evaluation's figures;
   published SEDS: 3.58 / 6.34 mm/s and DTW 2782 / 3954 on train / test), plus ē.
@@ -79,6 +80,8 @@ def run_all(shape: str, objective: str, options: dict, n_starts: int) -> dict:
         "K": r.n_components,
         "iters": r.n_iter,
         "repairs": r.convergence_check.get("rounds", 0),
+        "fits": r.n_candidates,
+        "accepted": float(bool(r.accepted)),
         "wall": r.train_time_s,
         "cpu": r.cpu_time_s,
     }
@@ -113,6 +116,8 @@ ALL_COLUMNS = [
     ("K", "K", "{}"),
     ("iters", "iters", "{}"),
     ("repairs", "repairs", "{}"),
+    ("fits", "fits", "{}"),
+    ("accepted", "accepted", "{:.0%}"),
     ("wall", "train (s)", "{:.2f}"),
     ("cpu", "CPU (s)", "{:.2f}"),
 ]
@@ -140,7 +145,7 @@ def table(rows: list[dict], columns) -> str:
     for key, _, fmt in columns:
         if key == "shape":
             cells.append("**mean**")
-        elif key in ("K", "iters", "repairs"):
+        elif key in ("K", "iters", "repairs", "fits"):
             cells.append(f"{mean[key]:.1f}")
         else:
             cells.append(fmt.format(mean[key]))

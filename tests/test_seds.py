@@ -588,6 +588,25 @@ def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase():
     _accepted(default, model, demos)
 
 
+def test_cshape_is_accepted_without_dropping_the_acceleration_phase():
+    """LASA CShape: the first fit (seed 0) left three demo starts 36-40 mm from the goal after 2x
+    their duration; the only repair was the refit with the acceleration phase trimmed, ē 0.379.
+    Further seeds (``n_candidates``) give an accepted fit with the slow starts kept."""
+    demos = load_lasa("CShape")
+    learner = SEDS()
+    model = learner.fit(demos)
+    r = learner.result_
+    assert r.trim_rest == dict(LEARNER_TRIM) and r.n_candidates == 3 and r.seed != 0
+    _accepted(learner, model, demos)
+    assert seds_error(model, demos) < 0.2
+
+
+def test_n_candidates_is_validated():
+    for bad in (0, -1, 1.5, "3", True):
+        with pytest.raises(InvalidParameterError, match="n_candidates"):
+            SEDS(n_candidates=bad)
+
+
 def test_reaches_far_field_is_fast_without_the_speed_limit():
     """The issue's 8-34 m/s far from 1 m/s demos: far from the data the widest component's
     A_k (x − x*) takes over (here |A| ~ 18/s: the component next to the goal, where the approach
