@@ -140,7 +140,10 @@ def table(rows: list[dict], columns) -> str:
     lines = [head, sep]
     for row in rows:
         lines.append("| " + " | ".join(fmt.format(row[key]) for key, _, fmt in columns) + " |")
-    mean = {key: ("**mean**" if key == "shape" else float(np.mean([r[key] for r in rows]))) for key, _, _ in columns}
+    mean = {
+        key: ("**mean**" if key == "shape" else float(np.mean([r[key] for r in rows])))
+        for key, _, _ in columns
+    }
     cells = []
     for key, _, fmt in columns:
         if key == "shape":
@@ -164,28 +167,67 @@ def solver_comparison(shape: str, objective: str, K: int, max_iter: int) -> list
 
     demos = load_lasa(shape)
     goal = demos.goal
-    learner = SEDS(n_components=K, objective=objective, n_restarts=1, init="split", rate_weight=0.0,
-                   check_convergence=False, max_iter=max_iter)
+    learner = SEDS(
+        n_components=K,
+        objective=objective,
+        n_restarts=1,
+        init="split",
+        rate_weight=0.0,
+        check_convergence=False,
+        max_iter=max_iter,
+    )
     X, V, W, segs, _ = learner._training_data(demos, goal)
     sx = float(np.sqrt(np.mean((X - X.mean(axis=0)) ** 2)))
     sv = float(np.sqrt(np.mean(V**2)))
-    ctx = {"X": X / sx, "V": V / sv, "w": W, "segs": [g / sx for g in segs], "rate": (None, 0.0, None)}
+    ctx = {
+        "X": X / sx,
+        "V": V / sv,
+        "w": W,
+        "segs": [g / sx for g in segs],
+        "rate": (None, 0.0, None),
+    }
     prob = learner._problem(ctx, K)
     p0 = learner._initial_guesses(ctx, K, np.random.SeedSequence(0))[0][1]
-    theta0 = prob.blocks_from_parameters(p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"])
+    theta0 = prob.blocks_from_parameters(
+        p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
+    )
     d, eps = prob.d, prob.eps_a
     rows = []
 
     def evaluate(params, name, seconds, value, iters, feasible):
-        model = SEDSModel(params["priors"], sx * params["means"] + goal, sx * sx * params["covariances"],
-                          (sv / sx) * params["a"], goal) if feasible else None
-        rows.append({"shape": shape, "solver": name, "J": value, "iters": iters, "time": seconds,
-                     "ebar": metrics.seds_error(model, demos) if model is not None else float("nan"),
-                     "feasible": feasible})
+        model = (
+            SEDSModel(
+                params["priors"],
+                sx * params["means"] + goal,
+                sx * sx * params["covariances"],
+                (sv / sx) * params["a"],
+                goal,
+            )
+            if feasible
+            else None
+        )
+        rows.append(
+            {
+                "shape": shape,
+                "solver": name,
+                "J": value,
+                "iters": iters,
+                "time": seconds,
+                "ebar": metrics.seds_error(model, demos) if model is not None else float("nan"),
+                "feasible": feasible,
+            }
+        )
 
     t = time.perf_counter()
     theta, val, res = learner._minimize(prob, theta0, max_iter)
-    evaluate(prob.parameters(theta), "L-BFGS-B, parametrised", time.perf_counter() - t, val, int(res.nit), True)
+    evaluate(
+        prob.parameters(theta),
+        "L-BFGS-B, parametrised",
+        time.perf_counter() - t,
+        val,
+        int(res.nit),
+        True,
+    )
 
     keep = np.ones(prob.size, dtype=bool)
     keep[prob.slices["B"]] = False
@@ -212,14 +254,20 @@ def solver_comparison(shape: str, objective: str, K: int, max_iter: int) -> list
         v = U[:, :, -1]
         J = np.zeros((K, phi.size))
         for k in range(K):
-            J[k, nk + k * d * d: nk + (k + 1) * d * d] = (-2.0 * np.outer(v[k], v[k])).reshape(-1)
+            J[k, nk + k * d * d : nk + (k + 1) * d * d] = (-2.0 * np.outer(v[k], v[k])).reshape(-1)
         return J
 
     p = prob.parameters(theta0)
     phi0 = np.concatenate([theta0[keep], p["a"].reshape(-1)])
     t = time.perf_counter()
-    res = minimize(fun, phi0, jac=True, method="SLSQP", constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                   options={"maxiter": max_iter, "ftol": 1e-12})
+    res = minimize(
+        fun,
+        phi0,
+        jac=True,
+        method="SLSQP",
+        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+        options={"maxiter": max_iter, "ftol": 1e-12},
+    )
     seconds = time.perf_counter() - t
     th, A = split_phi(res.x)
     q = prob.parameters(th)
@@ -246,24 +294,39 @@ def lower_bound(shape: str) -> dict:
     for c in np.linspace(0.02, 1.5, 75):
         F = np.where(away[:, None], c * P, V)
         nf = np.linalg.norm(F, axis=1)
-        e = np.sqrt(0.6 * (1 - np.sum(V * F, axis=1) / (nv * nf + 1e-20)) ** 2 + 0.4 * np.sum((V - F) ** 2, axis=1) / nv**2)
+        e = np.sqrt(
+            0.6 * (1 - np.sum(V * F, axis=1) / (nv * nf + 1e-20)) ** 2
+            + 0.4 * np.sum((V - F) ** 2, axis=1) / nv**2
+        )
         best = np.minimum(best, e)
     return {"shape": shape, "away": float(np.mean(away)), "bound": float(np.mean(best))}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--shapes", default="", help="comma-separated LASA shapes (default: the 26 single-pattern ones)")
+    ap.add_argument(
+        "--shapes",
+        default="",
+        help="comma-separated LASA shapes (default: the 26 single-pattern ones)",
+    )
     ap.add_argument("--objectives", default=",".join(OBJECTIVES))
     ap.add_argument("--protocols", default="all,split")
     ap.add_argument("--n-starts", type=int, default=1000)
-    ap.add_argument("--option", action="append", default=[], help="SEDS option key=value (repeatable)")
-    ap.add_argument("--solver-comparison", action="store_true",
-                    help="only compare L-BFGS-B (parametrised) with SLSQP (constrained) on --shapes")
+    ap.add_argument(
+        "--option", action="append", default=[], help="SEDS option key=value (repeatable)"
+    )
+    ap.add_argument(
+        "--solver-comparison",
+        action="store_true",
+        help="only compare L-BFGS-B (parametrised) with SLSQP (constrained) on --shapes",
+    )
     ap.add_argument("--components", type=int, default=16, help="K of --solver-comparison")
-    ap.add_argument("--lower-bound", action="store_true",
-                    help="only print, per shape, the fraction of samples moving away from the goal and the "
-                         "pointwise lower bound on ē of any field with xᵀf <= 0")
+    ap.add_argument(
+        "--lower-bound",
+        action="store_true",
+        help="only print, per shape, the fraction of samples moving away from the goal and the "
+        "pointwise lower bound on ē of any field with xᵀf <= 0",
+    )
     args = ap.parse_args(argv)
     shapes = [s for s in args.shapes.split(",") if s] or list(single_pattern_shapes())
     objectives = [o for o in args.objectives.split(",") if o]
@@ -275,7 +338,9 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---:|---:|")
         for r in rows:
             print(f"| {r['shape']} | {r['away']:.1%} | {r['bound']:.3f} |")
-        print(f"| **mean** | {np.mean([r['away'] for r in rows]):.1%} | {np.mean([r['bound'] for r in rows]):.3f} |")
+        print(
+            f"| **mean** | {np.mean([r['away'] for r in rows]):.1%} | {np.mean([r['bound'] for r in rows]):.3f} |"
+        )
         return 0
     if args.solver_comparison:
         print("| shape | objective | solver | J | iters | time (s) | ē | feasible |")
@@ -283,10 +348,15 @@ def main(argv: list[str] | None = None) -> int:
         for objective in objectives:
             for shape in shapes:
                 with _blas_single_thread():
-                    rows = solver_comparison(shape, objective, args.components, int(options.get("max_iter", 400)))
+                    rows = solver_comparison(
+                        shape, objective, args.components, int(options.get("max_iter", 400))
+                    )
                 for r in rows:
-                    print(f"| {shape} | {objective} | {r['solver']} | {r['J']:.4f} | {r['iters']} | {r['time']:.2f} | "
-                          f"{r['ebar']:.3f} | {r['feasible']} |", flush=True)
+                    print(
+                        f"| {shape} | {objective} | {r['solver']} | {r['J']:.4f} | {r['iters']} | {r['time']:.2f} | "
+                        f"{r['ebar']:.3f} | {r['feasible']} |",
+                        flush=True,
+                    )
         return 0
     load0 = os.getloadavg()
     t0 = time.perf_counter()
@@ -301,19 +371,28 @@ def main(argv: list[str] | None = None) -> int:
         for protocol in protocols:
             rows = []
             for shape in shapes:
-                row = (run_all if protocol == "all" else run_split)(shape, objective, options, args.n_starts)
+                row = (run_all if protocol == "all" else run_split)(
+                    shape, objective, options, args.n_starts
+                )
                 rows.append(row)
-                print(f"  {objective:10s} {protocol:5s} {shape:18s} done", file=sys.stderr, flush=True)
+                print(
+                    f"  {objective:10s} {protocol:5s} {shape:18s} done", file=sys.stderr, flush=True
+                )
             cols = ALL_COLUMNS if protocol == "all" else SPLIT_COLUMNS
             print(f"## objective `{objective}`, protocol `{protocol}`\n")
             print(table(rows, cols))
             print()
             summary.append((objective, protocol, rows))
     print("## summary (means over the shapes)\n")
-    print("| objective | protocol | ē | swept area | vRMSE | cosine | conv. min | DTW test | train (s) | CPU (s) |")
+    print(
+        "| objective | protocol | ē | swept area | vRMSE | cosine | conv. min | DTW test | train (s) | CPU (s) |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for objective, protocol, rows in summary:
-        m = lambda k: float(np.mean([r[k] for r in rows]))  # noqa: E731
+
+        def m(k: str, rows: list[dict] = rows) -> float:
+            return float(np.mean([r[k] for r in rows]))
+
         conv_min = min(r["conv"] for r in rows)
         if protocol == "all":
             print(

@@ -75,13 +75,18 @@ from scipy.optimize import minimize
 
 from dsmotion.core import SEDSModel, SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
-from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.errors import (
+    DemonstrationError,
+    InvalidInputError,
+    InvalidParameterError,
+    NotFittedError,
+)
 from dsmotion.models._convergence import box_starts, reach_goal
 from dsmotion.models._gmm import fit_gmm
 from dsmotion.models._prepare import data_scale, peak_speed, prepare
 from dsmotion.models.acceptance import check_acceptance, finish_fit, motion_durations
 
-__all__ = ["SEDS", "SEDSResult", "SEDSObjective", "OBJECTIVES", "INITIALISATIONS"]
+__all__ = ["INITIALISATIONS", "OBJECTIVES", "SEDS", "SEDSObjective", "SEDSResult"]
 
 #: Accepted values of ``objective``.
 OBJECTIVES = ("likelihood", "mse", "seds_error")
@@ -124,8 +129,9 @@ class _Frame:
     def demos(self, demos: Demonstrations) -> Demonstrations:
         """``demos`` in normalised coordinates (goal at the origin)."""
         trs = [
-            Trajectory(tr.times, self.positions(tr.positions), self.velocities(tr.velocities),
-                       tr.label)
+            Trajectory(
+                tr.times, self.positions(tr.positions), self.velocities(tr.velocities), tr.label
+            )
             for tr in demos
         ]
         return Demonstrations(trs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
@@ -276,24 +282,39 @@ class SEDSObjective:
         rate_scale: np.ndarray | None = None,
     ) -> None:
         if objective not in OBJECTIVES:
-            raise InvalidParameterError(f"invalid parameter `objective`: {objective!r} (must be one of {OBJECTIVES})")
+            raise InvalidParameterError(
+                f"invalid parameter `objective`: {objective!r} (must be one of {OBJECTIVES})"
+            )
         self.X = np.ascontiguousarray(X, dtype=np.float64)
         self.V = np.ascontiguousarray(V, dtype=np.float64)
         self.n, self.d = self.X.shape
         self.K = int(n_components)
         self.objective = objective
-        self.eps_a, self.eps_sigma, self.eps_s, self.tau = float(eps_a), float(eps_sigma), float(eps_s), float(tau)
+        self.eps_a, self.eps_sigma, self.eps_s, self.tau = (
+            float(eps_a),
+            float(eps_sigma),
+            float(eps_s),
+            float(tau),
+        )
         n, d, K = self.n, self.d, self.K
         self._XT = np.ascontiguousarray(self.X.T)
         self._VT = np.ascontiguousarray(self.V.T)
         self._nv = np.sqrt(np.sum(self._VT * self._VT, axis=0))
-        w = np.full(n, 1.0) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n).copy()
+        w = (
+            np.full(n, 1.0)
+            if weights is None
+            else np.asarray(weights, dtype=np.float64).reshape(n).copy()
+        )
         if objective == "seds_error":
             w[self._nv == 0] = 0.0
             self._vhat = self._VT / np.where(self._nv > 0, self._nv, 1.0)
-            self._inv_v2 = np.where(self._nv > 0, 1.0 / np.where(self._nv > 0, self._nv, 1.0) ** 2, 0.0)
+            self._inv_v2 = np.where(
+                self._nv > 0, 1.0 / np.where(self._nv > 0, self._nv, 1.0) ** 2, 0.0
+            )
         if not np.sum(w) > 0:
-            raise DemonstrationError("no usable training point (every weight is zero; are all velocities zero?)")
+            raise DemonstrationError(
+                "no usable training point (every weight is zero; are all velocities zero?)"
+            )
         self.weights = w / np.sum(w)
         # --- features: products z_i z_j (i <= j), x, 1 with z = x (regression) or [x; ẋ] (likelihood)
         Z = np.hstack([self.X, self.V]) if objective == "likelihood" else self.X
@@ -307,7 +328,9 @@ class SEDSObjective:
         sym[iu] = np.arange(self._nq)
         sym[(iu[1], iu[0])] = np.arange(self._nq)
         self._sym_idx = sym
-        self._Phi = np.ascontiguousarray(np.vstack([(Z[:, iu[0]] * Z[:, iu[1]]).T, self._XT, np.ones((1, n))]))
+        self._Phi = np.ascontiguousarray(
+            np.vstack([(Z[:, iu[0]] * Z[:, iu[1]]).T, self._XT, np.ones((1, n))])
+        )
         self._PhiT = np.ascontiguousarray(self._Phi.T)
         # --- parameter layout
         self._tril = np.tril_indices(d)
@@ -339,7 +362,11 @@ class SEDSObjective:
         self._const = 0.5 * D * _LOG_2PI
         # --- convergence regulariser at the rate points u_j (x-only features)
         self.min_rate, self.rate_weight = float(min_rate), float(rate_weight)
-        U = None if rate_points is None else np.asarray(rate_points, dtype=np.float64).reshape(-1, d)
+        U = (
+            None
+            if rate_points is None
+            else np.asarray(rate_points, dtype=np.float64).reshape(-1, d)
+        )
         if U is not None and (U.shape[0] == 0 or not (self.rate_weight > 0 and self.min_rate > 0)):
             U = None
         self._U = U
@@ -354,10 +381,19 @@ class SEDSObjective:
         if U is not None:
             self._UT = np.ascontiguousarray(U.T)
             self._inv_u2 = 1.0 / np.sum(U * U, axis=1)
-            self._far = np.ones(len(U)) if far is None else np.asarray(far, dtype=np.float64).reshape(len(U))
-            self._rate_scale = (np.ones(len(U)) if rate_scale is None
-                                else np.asarray(rate_scale, dtype=np.float64).reshape(len(U)))
-            self._PhiU = np.ascontiguousarray(np.vstack([(U[:, iux[0]] * U[:, iux[1]]).T, self._UT, np.ones((1, len(U)))]))
+            self._far = (
+                np.ones(len(U))
+                if far is None
+                else np.asarray(far, dtype=np.float64).reshape(len(U))
+            )
+            self._rate_scale = (
+                np.ones(len(U))
+                if rate_scale is None
+                else np.asarray(rate_scale, dtype=np.float64).reshape(len(U))
+            )
+            self._PhiU = np.ascontiguousarray(
+                np.vstack([(U[:, iux[0]] * U[:, iux[1]]).T, self._UT, np.ones((1, len(U)))])
+            )
             self._PhiUT = np.ascontiguousarray(self._PhiU.T)
 
     # --- packing -----------------------------------------------------------------------------
@@ -396,7 +432,12 @@ class SEDSObjective:
         b = self.unpack(theta)
         al = b["alpha"] - np.max(b["alpha"])
         pri = np.exp(al) / np.sum(np.exp(al))
-        out = {"priors": pri, "means": b["mu"], "covariances": self._gram(b["L"], self.eps_sigma), "a": self._a(b["B"], b["C"])}
+        out = {
+            "priors": pri,
+            "means": b["mu"],
+            "covariances": self._gram(b["L"], self.eps_sigma),
+            "a": self._a(b["B"], b["C"]),
+        }
         if "M" in b:
             out["s"] = self._gram(b["M"], self.eps_s)
         return out
@@ -445,7 +486,9 @@ class SEDSObjective:
         J, grad, _ = self._evaluate(theta, None)
         return J, grad
 
-    def value_and_grad_free_a(self, theta: np.ndarray, a: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def value_and_grad_free_a(
+        self, theta: np.ndarray, a: np.ndarray
+    ) -> tuple[float, np.ndarray, np.ndarray]:
         """J, ∇_θJ and ∂J/∂A (K, d, d) with the slopes A given directly (the B, C blocks of θ are
         ignored and their gradient entries are meaningless).  For solvers that keep A_k as a free
         matrix and impose A_k + A_kᵀ ≺ 0 as a constraint (the comparison in ``benches/seds_lasa.py``)."""
@@ -499,7 +542,9 @@ class SEDSObjective:
             W = h * (-self.weights)  # ∂J/∂ℓ
             GA = None
         else:
-            J, G, GA, W = self._regression_pass(h, A, self._XT, self._loss_mse if self.objective == "mse" else self._loss_error)
+            J, G, GA, W = self._regression_pass(
+                h, A, self._XT, self._loss_mse if self.objective == "mse" else self._loss_error
+            )
         # --- backward through ℓ
         wk = W.sum(axis=1)
         Gc = (-0.5 * W) @ self._PhiT  # ∂J/∂coef
@@ -530,8 +575,10 @@ class SEDSObjective:
             Glin = Glin + Gc_u[:, nqx : nqx + d]
             G0 = G0 + Gc_u[:, -1]
         g_alpha = wk - pri * wk.sum()
-        GP = GP - (Glin[:, :, None] * mu[:, None, :] + mu[:, :, None] * Glin[:, None, :]) + G0[:, None, None] * (
-            mu[:, :, None] * mu[:, None, :]
+        GP = (
+            GP
+            - (Glin[:, :, None] * mu[:, None, :] + mu[:, :, None] * Glin[:, None, :])
+            + G0[:, None, None] * (mu[:, :, None] * mu[:, None, :])
         )
         g_mu = 2.0 * np.einsum("kij,kj->ki", P, G0[:, None] * mu - Glin)
         Gsig = (-0.5 * wk_x)[:, None, None] * P - P @ GP @ P
@@ -572,7 +619,9 @@ class SEDSObjective:
         straightforward route: Σ_ẋx = AΣ, Σ_ẋẋ = AΣAᵀ + S, μ_ẋ = Aμ (3.3).  Likelihood only."""
         p = self.parameters(theta)
         if "s" not in p:
-            raise InvalidParameterError("invalid parameter `objective`: log_likelihoods needs objective='likelihood'")
+            raise InvalidParameterError(
+                "invalid parameter `objective`: log_likelihoods needs objective='likelihood'"
+            )
         A, Sg, mu = p["a"], p["covariances"], p["means"]
         K, d = self.K, self.d
         joint = np.empty((K, 2 * d, 2 * d))
@@ -687,7 +736,10 @@ def _parameters_from_responsibilities(
     covs = np.matmul(np.swapaxes(E * resp[:, :, None], 1, 2), E) / safe[:, None, None] + reg * eye
     Xw = X[None, :, :] * resp[:, :, None]
     Sxx = np.matmul(np.swapaxes(Xw, 1, 2), X[None, :, :]) / safe[:, None, None] + reg * eye
-    Svx = np.matmul(np.swapaxes(V[None, :, :] * resp[:, :, None], 1, 2), X[None, :, :]) / safe[:, None, None]
+    Svx = (
+        np.matmul(np.swapaxes(V[None, :, :] * resp[:, :, None], 1, 2), X[None, :, :])
+        / safe[:, None, None]
+    )
     A = np.swapaxes(np.linalg.solve(Sxx, np.swapaxes(Svx, 1, 2)), 1, 2)  # Svx Sxx⁻¹ (Sxx symmetric)
     sym = 0.5 * (A + np.swapaxes(A, 1, 2))
     w, U = np.linalg.eigh(sym)
@@ -698,7 +750,9 @@ def _parameters_from_responsibilities(
     return {"priors": priors, "means": means, "covariances": covs, "a": A, "s": s}
 
 
-def _split_responsibilities(fractions: list[np.ndarray], K: int, cuts: list[np.ndarray] | None = None) -> np.ndarray:
+def _split_responsibilities(
+    fractions: list[np.ndarray], K: int, cuts: list[np.ndarray] | None = None
+) -> np.ndarray:
     """One-hot (K, n): point i of demo j goes to the part of [0, 1] that holds its arc-length fraction.
 
     ``cuts[j]`` are the K − 1 interior cut points of demo j (default k/K)."""
@@ -796,7 +850,9 @@ def _is_int(v: Any) -> bool:
 
 
 def _number(name: str, v: Any, positive: bool) -> float:
-    ok = not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, float, np.integer, np.floating))
+    ok = not isinstance(v, (bool, np.bool_)) and isinstance(
+        v, (int, float, np.integer, np.floating)
+    )
     if not (ok and math.isfinite(v) and (v > 0 if positive else v >= 0)):
         what = "a positive finite number" if positive else "a finite number >= 0"
         raise InvalidParameterError(f"invalid parameter `{name}`: {v!r} (must be {what})")
@@ -1002,9 +1058,13 @@ class SEDS:
                 )
             self.n_components = int(n_components)
         if not isinstance(objective, str) or objective not in OBJECTIVES:
-            raise InvalidParameterError(f"invalid parameter `objective`: {objective!r} (must be one of {OBJECTIVES})")
+            raise InvalidParameterError(
+                f"invalid parameter `objective`: {objective!r} (must be one of {OBJECTIVES})"
+            )
         if not isinstance(init, str) or init not in INITIALISATIONS:
-            raise InvalidParameterError(f"invalid parameter `init`: {init!r} (must be one of {INITIALISATIONS})")
+            raise InvalidParameterError(
+                f"invalid parameter `init`: {init!r} (must be one of {INITIALISATIONS})"
+            )
         self.objective = objective
         self.init = init
         self.n_restarts = _integer("n_restarts", n_restarts, 1)
@@ -1014,16 +1074,22 @@ class SEDS:
         self.seed = _integer("seed", seed, 0)
         if isinstance(subsample, str):
             if subsample != "auto":
-                raise InvalidParameterError(f"invalid parameter `subsample`: {subsample!r} (must be an int >= 1 or 'auto')")
+                raise InvalidParameterError(
+                    f"invalid parameter `subsample`: {subsample!r} (must be an int >= 1 or 'auto')"
+                )
             self.subsample: int | str = "auto"
         else:
             self.subsample = _integer("subsample", subsample, 1)
         try:
             k_lo, k_hi = k_range
         except (TypeError, ValueError):
-            raise InvalidParameterError(f"invalid parameter `k_range`: {k_range!r} (must be a pair (k_min, k_max))") from None
+            raise InvalidParameterError(
+                f"invalid parameter `k_range`: {k_range!r} (must be a pair (k_min, k_max))"
+            ) from None
         if not (_is_int(k_lo) and _is_int(k_hi) and 1 <= k_lo <= k_hi):
-            raise InvalidParameterError(f"invalid parameter `k_range`: {k_range!r} (must be ints with 1 <= k_min <= k_max)")
+            raise InvalidParameterError(
+                f"invalid parameter `k_range`: {k_range!r} (must be ints with 1 <= k_min <= k_max)"
+            )
         self.k_range = (int(k_lo), int(k_hi))
         self.tol = _number("tol", tol, True)
         self.slow_fraction = _number("slow_fraction", slow_fraction, False)
@@ -1054,7 +1120,9 @@ class SEDS:
                 )
             self.extra_rate_points = E
         if not isinstance(check_convergence, (bool, np.bool_)):
-            raise InvalidParameterError(f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)")
+            raise InvalidParameterError(
+                f"invalid parameter `check_convergence`: {check_convergence!r} (must be a bool)"
+            )
         self.check_convergence = bool(check_convergence)
         self.n_check = _integer("n_check", n_check, 1)
         self.check_horizon = _number("check_horizon", check_horizon, True)
@@ -1109,7 +1177,9 @@ class SEDS:
             "eps_a": self.eps_a,
             "n_goal_rate_points": self.n_goal_rate_points,
             "goal_rate_radius": self.goal_rate_radius,
-            "n_extra_rate_points": 0 if self.extra_rate_points is None else int(self.extra_rate_points.shape[0]),
+            "n_extra_rate_points": 0
+            if self.extra_rate_points is None
+            else int(self.extra_rate_points.shape[0]),
             "bic": None if r.bic is None else {str(k): float(v) for k, v in r.bic.items()},
             "convergence_check": dict(r.convergence_check),
             "n_candidates": r.n_candidates,
@@ -1152,8 +1222,10 @@ class SEDS:
             # the first fit needed the check's repairs (each costs accuracy) or still fails the
             # acceptance check: further initial guesses, the best accepted one by the training
             # objective wins (docs/seds.md §9, "Candidates")
-            cands += [self._candidate(raw, trim, v_max, self.seed + j)
-                      for j in range(1, self.n_candidates)]
+            cands += [
+                self._candidate(raw, trim, v_max, self.seed + j)
+                for j in range(1, self.n_candidates)
+            ]
         accepted = [c for c in cands if c["accepted"]]
         if not accepted and on and self.check_convergence:
             # last repair: the demonstrations' slow starts (kept by LEARNER_TRIM) can make the
@@ -1175,18 +1247,28 @@ class SEDS:
         r.cpu_time_s = time.process_time() - c0
         return model
 
-    def _candidate(self, raw: Demonstrations, trim: bool | dict[str, Any], v_max: float | None,
-                   seed: int) -> dict[str, Any]:
+    def _candidate(
+        self, raw: Demonstrations, trim: bool | dict[str, Any], v_max: float | None, seed: int
+    ) -> dict[str, Any]:
         """:meth:`_fit_prepared` with ``seed``, and the acceptance check of its model."""
         score, state = self._fit_prepared(raw, trim, v_max, seed)
         r = state[1]
         ok = bool(check_acceptance(_speed_limited(state[0], v_max), raw).accepted)
-        return {"score": score, "state": state, "accepted": ok,
-                "rounds": int(r.convergence_check.get("rounds", 0)),
-                "data_value": float(r.data_objective_value)}
+        return {
+            "score": score,
+            "state": state,
+            "accepted": ok,
+            "rounds": int(r.convergence_check.get("rounds", 0)),
+            "data_value": float(r.data_objective_value),
+        }
 
-    def _fit_prepared(self, raw: Demonstrations, trim: bool | dict[str, Any], v_max: float | None,
-                      seed: int | None = None):
+    def _fit_prepared(
+        self,
+        raw: Demonstrations,
+        trim: bool | dict[str, Any],
+        v_max: float | None,
+        seed: int | None = None,
+    ):
         """One fit on ``prepare(raw, trim_rest=trim)`` with ``seed`` (default ``self.seed``):
         returns the score (fraction of the check's demo-start reproductions and box starts that
         arrive) and (model, result, parameters)."""
@@ -1211,7 +1293,9 @@ class SEDS:
         r.position_scale, r.velocity_scale, r.data_scale = sx * s, sv * s, s
         r.trim_rest = trim
         c = r.convergence_check
-        score = tuple(1.0 if c.get(k) is None else float(c[k]) for k in ("demo_starts_reached", "reached"))
+        score = tuple(
+            1.0 if c.get(k) is None else float(c[k]) for k in ("demo_starts_reached", "reached")
+        )
         return score, (seds, r, self._fit_params)
 
     @property
@@ -1223,8 +1307,9 @@ class SEDS:
             raise NotFittedError("SEDS.seds_model_ is only available after fit()") from None
 
     # --- internals ------------------------------------------------------------------------------
-    def _fit(self, demos: Demonstrations, extra: np.ndarray | None
-             ) -> tuple[SEDSModel, float, float]:
+    def _fit(
+        self, demos: Demonstrations, extra: np.ndarray | None
+    ) -> tuple[SEDSModel, float, float]:
         """The fit in normalised coordinates (``demos`` from :meth:`_Frame.demos`, goal 0,
         ``extra`` the extra rate points there).  Returns the model there and s_x, s_v."""
         goal = np.asarray(demos.goal, dtype=np.float64)
@@ -1233,9 +1318,13 @@ class SEDS:
         sx = float(np.sqrt(np.mean((X - X.mean(axis=0)) ** 2)))
         sv = float(np.sqrt(np.mean(V**2)))
         if not sx > 0:
-            raise DemonstrationError("the demonstrations have no extent: every training position is the same point")
+            raise DemonstrationError(
+                "the demonstrations have no extent: every training position is the same point"
+            )
         if not sv > 0:
-            raise DemonstrationError("the demonstrations do not move: every training velocity is zero")
+            raise DemonstrationError(
+                "the demonstrations do not move: every training velocity is zero"
+            )
         Xn, Vn = X / sx, V / sv
         ctx = {
             "X": Xn,
@@ -1277,12 +1366,26 @@ class SEDS:
         check: dict[str, Any] = {"rounds": 0, "reached": None, "n_starts": 0}
         if self.check_convergence:
             model, check = self._check_and_repair(fit, model, demos, goal, sx, sv)
-        t = 2 * d * (d + 1) // 2 + d * (d - 1) // 2 + (d * (d + 1) // 2 if self.objective == "likelihood" else 0)
+        t = (
+            2 * d * (d + 1) // 2
+            + d * (d - 1) // 2
+            + (d * (d + 1) // 2 if self.objective == "likelihood" else 0)
+        )
         self._fit_params = fit["params"]
         pr: SEDSObjective = fit["problem"]
-        data_value = float(SEDSObjective(pr.X, pr.V, pr.K, pr.objective, weights=pr.weights,
-                                         eps_a=pr.eps_a, eps_sigma=pr.eps_sigma, eps_s=pr.eps_s,
-                                         tau=pr.tau)(fit["theta"]))
+        data_value = float(
+            SEDSObjective(
+                pr.X,
+                pr.V,
+                pr.K,
+                pr.objective,
+                weights=pr.weights,
+                eps_a=pr.eps_a,
+                eps_sigma=pr.eps_sigma,
+                eps_s=pr.eps_s,
+                tau=pr.tau,
+            )(fit["theta"])
+        )
         self._result = SEDSResult(
             objective=self.objective,
             objective_value=float(fit["value"]),
@@ -1310,7 +1413,9 @@ class SEDS:
         return model, sx, sv
 
     @staticmethod
-    def _model_from(params: dict[str, np.ndarray], sx: float, sv: float, goal: np.ndarray) -> SEDSModel:
+    def _model_from(
+        params: dict[str, np.ndarray], sx: float, sv: float, goal: np.ndarray
+    ) -> SEDSModel:
         """The core model in data units: μ = s_x μ' + x*, Σ = s_x² Σ', A = (s_v/s_x) A'."""
         return SEDSModel(
             params["priors"],
@@ -1351,7 +1456,11 @@ class SEDS:
         step : int
         """
         total = sum(tr.n_points for tr in demos)
-        step = max(1, -(-total // self.max_points)) if self.subsample == "auto" else int(self.subsample)
+        step = (
+            max(1, -(-total // self.max_points))
+            if self.subsample == "auto"
+            else int(self.subsample)
+        )
         xs, vs, ws, segs = [], [], [], []
         for tr in demos:
             P = np.asarray(tr.positions, dtype=np.float64) - goal
@@ -1381,7 +1490,9 @@ class SEDS:
             segs.append(P[ii])
         X, V, w = np.concatenate(xs), np.concatenate(vs), np.concatenate(ws)
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(V))):
-            raise DemonstrationError("the demonstrations contain NaN or Inf positions or velocities")
+            raise DemonstrationError(
+                "the demonstrations contain NaN or Inf positions or velocities"
+            )
         return X, V, w / w.sum(), segs, step
 
     def _box(self, demos: Demonstrations):
@@ -1389,8 +1500,15 @@ class SEDS:
         diag = float(np.linalg.norm(hi - lo))
         return 0.5 * (lo + hi), 0.75 * (hi - lo), diag
 
-    def _rate_points(self, demos: Demonstrations, goal: np.ndarray, Xn: np.ndarray, sx: float,
-                     sv: float, E: np.ndarray | None = None):
+    def _rate_points(
+        self,
+        demos: Demonstrations,
+        goal: np.ndarray,
+        Xn: np.ndarray,
+        sx: float,
+        sv: float,
+        E: np.ndarray | None = None,
+    ):
         """Rate points of the regulariser (normalised units), λ' (normalised rate) and the mask.
 
         Uniform in the demonstrations' bounding box scaled 1.5× about its centre; a point counts
@@ -1398,21 +1516,32 @@ class SEDS:
         points that close to the goal are dropped."""
         duration = float(np.mean(demos.durations()))
         lam = self.min_rate / duration * sx / sv if duration > 0 else 0.0
-        if (self.n_rate_points == 0 and self.n_goal_rate_points == 0 and E is None) or self.rate_weight == 0 or lam == 0:
+        if (
+            (self.n_rate_points == 0 and self.n_goal_rate_points == 0 and E is None)
+            or self.rate_weight == 0
+            or lam == 0
+        ):
             return None, lam, None
         from scipy.spatial import cKDTree
 
         centre, half, diag = self._box(demos)
         half = np.maximum(half, 0.05 * diag)  # a flat box (collinear data) still gets a volume
         rng = np.random.default_rng(np.random.SeedSequence([self._run_seed, 7]))
-        U = (centre - goal + half * rng.uniform(-1.0, 1.0, size=(self.n_rate_points, Xn.shape[1]))) / sx
+        U = (
+            centre - goal + half * rng.uniform(-1.0, 1.0, size=(self.n_rate_points, Xn.shape[1]))
+        ) / sx
         excl = max(self.rate_exclusion * diag / sx, 1e-12)
         keep = np.linalg.norm(U, axis=1) > excl
         U = U[keep]
         far = (cKDTree(Xn).query(U)[0] > excl).astype(np.float64) if U.shape[0] else np.zeros(0)
         if self.n_goal_rate_points:
             S = rng.standard_normal((self.n_goal_rate_points, Xn.shape[1]))
-            r = self.goal_rate_radius * diag / sx * np.exp(rng.uniform(np.log(0.05), 0.0, S.shape[0]))
+            r = (
+                self.goal_rate_radius
+                * diag
+                / sx
+                * np.exp(rng.uniform(np.log(0.05), 0.0, S.shape[0]))
+            )
             S *= (r / np.maximum(np.linalg.norm(S, axis=1), 1e-300))[:, None]
             U, far = np.vstack([U, S]), np.concatenate([far, np.ones(S.shape[0])])
         if E is not None:
@@ -1423,7 +1552,9 @@ class SEDS:
             return None, lam, None
         return U, lam, far
 
-    def _initial_guesses(self, ctx, K: int, ss: np.random.SeedSequence) -> list[tuple[str, dict[str, np.ndarray]]]:
+    def _initial_guesses(
+        self, ctx, K: int, ss: np.random.SeedSequence
+    ) -> list[tuple[str, dict[str, np.ndarray]]]:
         Xn, Vn, w = ctx["X"], ctx["V"], ctx["w"]
         margin = 2.0 * self.eps_a
         fr = _arc_fractions(ctx["segs"])
@@ -1439,7 +1570,10 @@ class SEDS:
                     name = "split"
                 else:
                     base = np.arange(1, K) / K
-                    cuts = [np.sort(np.clip(base + rng.uniform(-0.4, 0.4, K - 1) / K, 0.0, 1.0)) for _ in fr]
+                    cuts = [
+                        np.sort(np.clip(base + rng.uniform(-0.4, 0.4, K - 1) / K, 0.0, 1.0))
+                        for _ in fr
+                    ]
                     resp = _split_responsibilities(fr, K, cuts)
                     name = f"split-jitter{r}"
                 # a part left empty (very short demonstrations) takes a point from the largest one
@@ -1451,7 +1585,9 @@ class SEDS:
             else:
                 resp = fit_gmm(Z, K, rng, reg=self.reg, max_iter=100, tol=1e-5).responsibilities
                 name = f"em{r}"
-            out.append((name, _parameters_from_responsibilities(Xn, Vn, resp * wn, self.reg, margin)))
+            out.append(
+                (name, _parameters_from_responsibilities(Xn, Vn, resp * wn, self.reg, margin))
+            )
         return out
 
     def _problem(self, ctx, K: int, rate=None) -> SEDSObjective:
@@ -1499,7 +1635,9 @@ class SEDS:
         runs = []
         n_eval = 0
         for name, p0 in guesses:
-            theta0 = prob.blocks_from_parameters(p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"])
+            theta0 = prob.blocks_from_parameters(
+                p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
+            )
             theta, val, res = self._minimize(prob, theta0, screen)
             n_eval += int(res.nfev)
             runs.append((val, theta, res, name))
@@ -1564,7 +1702,10 @@ class SEDS:
             new = (paths - goal) / sx
             # a reproduction from a demonstration's start that is too slow asks for a rate that
             # doubles with every round (arrival needs ln(r₀/tol)/time, more than λ near the goal)
-            n_box, n_demo = samples.shape[0] * samples.shape[1], d_samples.shape[0] * d_samples.shape[1]
+            n_box, n_demo = (
+                samples.shape[0] * samples.shape[1],
+                d_samples.shape[0] * d_samples.shape[1],
+            )
             scale = np.concatenate([np.ones(n_box), np.full(n_demo, float(2**rounds))])
             keep = np.linalg.norm(new, axis=1) > tol / sx
             new, scale = new[keep], scale[keep]
@@ -1600,8 +1741,12 @@ class SEDS:
             fit["n_iter"] += int(res.nit)
             model = self._model_from(fit["params"], sx, sv, goal)
             limited = _speed_limited(model, self._vmax_n)
-        return model, {"rounds": rounds, "reached": frac, "n_starts": int(starts.shape[0]),
-                       "demo_starts_reached": float(np.mean(d_reached))}
+        return model, {
+            "rounds": rounds,
+            "reached": frac,
+            "n_starts": int(starts.shape[0]),
+            "demo_starts_reached": float(np.mean(d_reached)),
+        }
 
     def _bic(self, fit: dict[str, Any], n: int, d: int, K: int) -> float:
         prob: SEDSObjective = fit["problem"]
@@ -1613,5 +1758,3 @@ class SEDS:
         F = prob.velocities(fit["theta"])
         mse = float(np.dot(prob.weights, np.sum((F - prob.V) ** 2, axis=1))) / d
         return float(n * d * np.log(max(mse, 1e-300)) + p * np.log(n))
-
-
