@@ -12,7 +12,12 @@ from scipy.stats import multivariate_normal
 
 import dsmotion
 from dsmotion.data import Demonstrations, load_lasa
-from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.errors import (
+    DemonstrationError,
+    InvalidInputError,
+    InvalidParameterError,
+    NotFittedError,
+)
 from dsmotion.metrics import convergence_rate, seds_error
 from dsmotion.models import make_learner
 from dsmotion.models._gmm import fit_gmm, gaussian_log_densities
@@ -36,7 +41,9 @@ def _problem(d, objective, K=3, n=60, seed=0, with_rate=False):
     kw = {}
     if with_rate:
         U = 2.0 * rng.normal(size=(40, d))
-        kw = dict(rate_points=U, min_rate=3.0, rate_weight=0.7, far=(rng.random(40) > 0.3).astype(float))
+        kw = dict(
+            rate_points=U, min_rate=3.0, rate_weight=0.7, far=(rng.random(40) > 0.3).astype(float)
+        )
     w = rng.random(n) + 0.5
     return SEDSObjective(X, V, K, objective, weights=w, **kw), rng
 
@@ -116,7 +123,10 @@ def test_free_slope_gradient(objective):
     for idx in np.ndindex(A.shape):
         E = np.zeros_like(A)
         E[idx] = h
-        fd[idx] = (prob.value_and_grad_free_a(theta, A + E)[0] - prob.value_and_grad_free_a(theta, A - E)[0]) / (2 * h)
+        fd[idx] = (
+            prob.value_and_grad_free_a(theta, A + E)[0]
+            - prob.value_and_grad_free_a(theta, A - E)[0]
+        ) / (2 * h)
     assert np.max(np.abs(fd - GA)) <= 1e-6 * np.max(np.abs(GA))
     # with the A of θ itself the two entry points agree
     A_theta = prob.parameters(theta)["a"]
@@ -156,7 +166,9 @@ def test_regression_objectives_match_the_core_model():
         if objective == "mse":
             assert prob(theta) == pytest.approx(np.mean(np.sum((F - V) ** 2, axis=1)), rel=1e-10)
         else:
-            demos = Demonstrations.from_arrays([X], velocities_list=[V], dt=0.01, goal_tolerance=np.inf)
+            demos = Demonstrations.from_arrays(
+                [X], velocities_list=[V], dt=0.01, goal_tolerance=np.inf
+            )
             assert prob(theta) == pytest.approx(seds_error(model, demos), rel=1e-7)
 
 
@@ -203,20 +215,25 @@ def test_parameters_round_trip_and_projection():
     rng = np.random.default_rng(1)
     theta = rng.normal(size=prob.size)
     p = prob.parameters(theta)
-    back = prob.parameters(prob.blocks_from_parameters(p["priors"], p["means"], p["covariances"], p["a"], p["s"]))
+    back = prob.parameters(
+        prob.blocks_from_parameters(p["priors"], p["means"], p["covariances"], p["a"], p["s"])
+    )
     for key in p:
         assert np.allclose(back[key], p[key], atol=1e-9), key
     # an unstable A is projected just inside the constraint set
     A_bad = np.stack([np.eye(3), np.diag([1.0, -2.0, 0.0])])
-    q = prob.parameters(prob.blocks_from_parameters(p["priors"], p["means"], p["covariances"], A_bad, p["s"]))
+    q = prob.parameters(
+        prob.blocks_from_parameters(p["priors"], p["means"], p["covariances"], A_bad, p["s"])
+    )
     assert np.all(np.linalg.eigvalsh(q["a"] + np.swapaxes(q["a"], 1, 2)) < 0)
 
 
 def test_model_is_mapped_back_to_data_units_exactly():
     """f_data(x) = s_v f'((x − x*)/s_x) with A = (s_v/s_x)A', μ = s_x μ' + x*, Σ = s_x² Σ'."""
     demos = load_lasa("Angle").shifted([30.0, -20.0])
-    learner = SEDS(n_components=4, n_restarts=1, max_iter=20, check_convergence=False,
-                   speed_limit_factor=None)
+    learner = SEDS(
+        n_components=4, n_restarts=1, max_iter=20, check_convergence=False, speed_limit_factor=None
+    )
     model = learner.fit(demos)
     r = learner.result_
     assert np.allclose(model.goal, demos.goal)
@@ -230,7 +247,9 @@ def test_model_is_mapped_back_to_data_units_exactly():
         a=np.asarray(model.a) * r.position_scale / r.velocity_scale,
     )
     theta = prob.blocks_from_parameters(**p_norm)
-    assert np.allclose(model.velocity_batch(X), r.velocity_scale * prob.velocities(theta), rtol=1e-8, atol=1e-9)
+    assert np.allclose(
+        model.velocity_batch(X), r.velocity_scale * prob.velocities(theta), rtol=1e-8, atol=1e-9
+    )
     assert np.allclose(model.velocity(demos.goal), 0.0, atol=1e-9)
 
 
@@ -241,9 +260,16 @@ def test_em_matches_sklearn():
     sklearn_mixture = pytest.importorskip("sklearn.mixture")
     rng = np.random.default_rng(0)
     Z = np.vstack([rng.normal(size=(150, 3)) * 0.3 + c for c in ([0, 0, 0], [3, 0, 1], [0, 4, -2])])
-    ours = max((fit_gmm(Z, 3, np.random.default_rng(s), reg=1e-6, max_iter=300, tol=1e-9) for s in range(3)),
-               key=lambda g: g.mean_log_likelihood)
-    ref = sklearn_mixture.GaussianMixture(3, reg_covar=1e-6, n_init=3, random_state=0, tol=1e-9).fit(Z)
+    ours = max(
+        (
+            fit_gmm(Z, 3, np.random.default_rng(s), reg=1e-6, max_iter=300, tol=1e-9)
+            for s in range(3)
+        ),
+        key=lambda g: g.mean_log_likelihood,
+    )
+    ref = sklearn_mixture.GaussianMixture(
+        3, reg_covar=1e-6, n_init=3, random_state=0, tol=1e-9
+    ).fit(Z)
     assert ours.mean_log_likelihood == pytest.approx(ref.score(Z), abs=1e-4)
     ll = np.log(ours.weights)[:, None] + gaussian_log_densities(Z, ours.means, ours.covariances)
     assert np.allclose(ours.responsibilities.sum(axis=0), 1.0)
@@ -284,7 +310,9 @@ def test_angle_defaults_reach_the_targets():
     assert json.loads(json.dumps(meta)) == meta and meta["method"] == "seds"
     # the model file round-trips with the metadata
     again = dsmotion.model_from_json(model.to_json(metadata=meta))
-    assert np.allclose(again.velocity_batch(demos.stacked()[0][:50]), model.velocity_batch(demos.stacked()[0][:50]))
+    assert np.allclose(
+        again.velocity_batch(demos.stacked()[0][:50]), model.velocity_batch(demos.stacked()[0][:50])
+    )
 
 
 @pytest.mark.parametrize("objective", ["likelihood", "mse"])
@@ -303,8 +331,15 @@ def test_convergence_check_repairs_slow_regions():
     """Without regulariser points and with a tiny ε_A, some starts on Line do not reach the goal
     in time; the check finds them and the repair fixes them."""
     demos = load_lasa("Line")
-    kw = dict(n_components=6, n_restarts=1, max_iter=150, eps_a=1e-3, n_rate_points=0, n_check=200,
-              trim_rest=False)
+    kw = dict(
+        n_components=6,
+        n_restarts=1,
+        max_iter=150,
+        eps_a=1e-3,
+        n_rate_points=0,
+        n_check=200,
+        trim_rest=False,
+    )
     plain = SEDS(check_convergence=False, **kw).fit(demos)
     learner = SEDS(**kw)
     repaired = learner.fit(demos)
@@ -349,7 +384,9 @@ def test_check_starts_on_the_faces_find_a_slow_rim():
     demos = load_lasa("LShape")
     learner = SEDS()
     model = learner.fit(demos)
-    assert learner.metadata_["convergence_check"]["n_starts"] >= 700  # 500 inside + 250 on the faces
+    assert (
+        learner.metadata_["convergence_check"]["n_starts"] >= 700
+    )  # 500 inside + 250 on the faces
     assert convergence_rate(model, demos, n_starts=1000) == 1.0
     _assert_stable(model)
 
@@ -365,7 +402,7 @@ def test_extra_rate_points_are_used_and_checked():
     assert learner.metadata_["n_extra_rate_points"] == 40
     lam = 2.0 / float(np.mean(demos.durations()))
     E = far - demos.goal
-    rate = lambda m: -np.sum(m.velocity_batch(far) * E, axis=1) / np.sum(E * E, axis=1)  # noqa: E731
+    rate = lambda m: -np.sum(m.velocity_batch(far) * E, axis=1) / np.sum(E * E, axis=1)
     assert rate(plain).max() < 0.4 * lam
     assert rate(model).min() > 0.35 * lam and np.median(rate(model)) > 0.6 * lam
     _assert_stable(model)
@@ -375,8 +412,14 @@ def test_extra_rate_points_are_used_and_checked():
 
 def test_bic_selects_the_argmin():
     demos = load_lasa("Sine")[0:2]
-    learner = SEDS(n_components="bic", k_range=(1, 3), objective="likelihood", n_restarts=1, max_iter=40,
-                   check_convergence=False)
+    learner = SEDS(
+        n_components="bic",
+        k_range=(1, 3),
+        objective="likelihood",
+        n_restarts=1,
+        max_iter=40,
+        check_convergence=False,
+    )
     learner.fit(demos)
     bic = learner.result_.bic
     assert sorted(bic) == [1, 2, 3]
@@ -513,9 +556,9 @@ def test_rejected_options(kwargs):
 def test_rejected_inputs_and_unfitted_use():
     learner = SEDS()
     with pytest.raises(NotFittedError):
-        learner.model_
+        _ = learner.model_
     with pytest.raises(NotFittedError):
-        learner.metadata_
+        _ = learner.metadata_
     with pytest.raises(InvalidInputError):
         learner.fit(np.zeros((10, 2)))
     with pytest.raises(InvalidParameterError):
@@ -528,8 +571,14 @@ def test_rejected_inputs_and_unfitted_use():
 def _reaches(rate_hz=100.0, scale=1.0, n_demos=5, noise=0.0, goal_spread=0.0, seed=1):
     from dsmotion.data.synthetic import reach_demonstrations
 
-    return reach_demonstrations(n_demos=n_demos, rate_hz=rate_hz, scale=scale, noise=noise,
-                                goal_spread=goal_spread, seed=seed)
+    return reach_demonstrations(
+        n_demos=n_demos,
+        rate_hz=rate_hz,
+        scale=scale,
+        noise=noise,
+        goal_spread=goal_spread,
+        seed=seed,
+    )
 
 
 def _accepted(learner, model, demos):
@@ -540,7 +589,9 @@ def _accepted(learner, model, demos):
     rep = learner.result_.acceptance
     assert learner.result_.accepted and rep.accepted, rep.failures
     assert len(rep.arrival_times) == demos.n_demos
-    assert all(t is not None and t <= 2.0 * d for t, d in zip(rep.arrival_times, rep.demo_durations))
+    assert all(
+        t is not None and t <= 2.0 * d for t, d in zip(rep.arrival_times, rep.demo_durations)
+    )
     assert rep.peak_speed_ratio <= 1.5 and rep.convergence_rate == 1.0
     assert isinstance(model, dsmotion.SpeedLimitedDS)
     assert model.max_speed == pytest.approx(1.25 * peak_speed(demos))
@@ -642,8 +693,9 @@ def test_failed_acceptance_warns_with_the_numbers():
     """No repair possible (no check, two iterations): the fit returns, with a FitWarning that
     names the failing numbers and ``accepted`` False, never silently."""
     demos = _reaches(100.0, n_demos=2)
-    learner = SEDS(n_components=3, max_iter=2, n_restarts=1, check_convergence=False,
-                   speed_limit_factor=None)
+    learner = SEDS(
+        n_components=3, max_iter=2, n_restarts=1, check_convergence=False, speed_limit_factor=None
+    )
     with pytest.warns(dsmotion.FitWarning, match="acceptance check"):
         model = learner.fit(demos)
     assert learner.result_.accepted is False and learner.result_.acceptance.failures
