@@ -201,3 +201,15 @@ def test_speed_modulation_is_equivariant_at_tiny_and_huge_units():
     ref = field(1.0)
     for s in (1e-200, 1e200):
         np.testing.assert_allclose(field(s), ref, rtol=1e-12)
+
+
+def test_speed_modulation_over_an_overflowing_base_is_a_typed_error():
+    """Fuzz run 2029 (11 cases): where the base's velocity overflowed to ±inf, the batch path of
+    speed modulation normalised it into 0 (a false equilibrium) while the one-point path raised.
+    Both now raise InvalidInputError."""
+    m = dm.SpeedModulatedDS(dm.LinearDS(-1e308 * np.eye(2), [0.0, 0.0]), 1.0)
+    with pytest.raises(InvalidInputError, match="overflows"):
+        m.velocity_batch(np.array([[5.0, 5.0], [0.5, 0.5]]))
+    with pytest.raises(InvalidInputError, match="overflows"):
+        m.velocity([5.0, 5.0])
+    np.testing.assert_allclose(m.velocity([1e-300, 0.0]), [-1.0, 0.0])

@@ -238,6 +238,14 @@ impl VectorField for SpeedModulated {
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         let (fb, rest) = scratch.split_at_mut(self.d);
         self.base.eval(x, fb, rest)?;
+        if !fb.iter().all(|v| v.is_finite()) {
+            // The base's velocity overflowed: its direction is unknown, so g is not defined
+            // here (normalising ±inf would give NaN or a spurious 0, a false equilibrium).
+            return Err(CoreError::input(
+                "x",
+                "the base's velocity overflows at this point (a non-finite result)",
+            ));
+        }
         let mu = self.mu(x, rest);
         let n = check::norm(fb);
         if !n.is_finite() || n < 1e-150 {
