@@ -223,12 +223,27 @@ def test_gp_parity(seed, d, n, m):
     gc, gr = both("GaussianProcess", **p)
     X = np.vstack([rng.normal(size=(30, d)), p["inputs"][:5], 1e3 * np.ones((1, d))])
     sf2 = p["signal_variance"]
-    assert_close(gc.predict_batch(X), gr.predict_batch(X), atol=1e-12 * sf2, what="gp mean")
+    # The mean Σ α_i k(x, x_i) is compared against the size of its summands S(x) = Σ |α_i k(x, x_i)|,
+    # not only against its value: many close 1-D inputs give |α| ≈ 1e3 that cancel to a mean near 0
+    # (seed 2, d 1, n 53 differed by 8e-10 of the mean in CI, 2e-16 of S).
+    Z = p["inputs"] / p["length_scales"]
+    K = sf2 * np.exp(-0.5 * ((Z[:, None, :] - Z[None, :, :]) ** 2).sum(-1))
+    alpha = np.linalg.solve(K + p["noise_variance"] * np.eye(n), p["outputs"])
+    Zx = X / p["length_scales"]
+    kx = sf2 * np.exp(-0.5 * ((Zx[:, None, :] - Z[None, :, :]) ** 2).sum(-1))
+    S = np.abs(kx) @ np.abs(alpha)
+    mc, mr = gc.predict_batch(X), gr.predict_batch(X)
+    assert np.all(np.isfinite(mc))
+    err = np.abs(mc - mr)
+    bad = err > RTOL * np.abs(mr) + 1e-13 * S + 1e-12 * sf2
+    assert not np.any(bad), f"gp mean: max err/S {np.max(err / np.maximum(S, 1e-300)):.3e}"
     assert_close(
         gc.variance_batch(X), np.maximum(gr.variance_batch(X), 0.0), atol=1e-12 * sf2, what="gp var"
     )
-    for x in X[:4]:
-        assert_close(gc.predict(x), gr.predict(x), atol=1e-12 * sf2, what="gp point")
+    for i, x in enumerate(X[:4]):
+        assert_close(
+            gc.predict(x), gr.predict(x), atol=1e-13 * S[i].max() + 1e-12 * sf2, what="gp point"
+        )
 
 
 def test_gp_matches_scikit_learn():
