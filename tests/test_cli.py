@@ -324,29 +324,10 @@ def test_plot_every_kind(capsys, tmp_path, model_file, data3):
 
 def test_bench_lasa_tiny(capsys, tmp_path):
     out_dir = tmp_path / "bench"
-    code, out, _ = run(
-        capsys,
-        "bench",
-        "lasa",
-        "--methods",
-        "linear",
-        "--shapes",
-        "Angle",
-        "--protocols",
-        "all",
-        "--starts",
-        "5",
-        "--workers",
-        "1",
-        "--metrics",
-        "cosine_similarity,vrmse",
-        "--no-figures",
-        "--no-progress",
-        "--option",
-        "linear.gain=0.5",
-        "--out",
-        out_dir,
-    )
+    argv = ["bench", "lasa", "--methods", "linear", "--shapes", "Angle", "--protocols", "all"]
+    argv += ["--starts", "5", "--workers", "1", "--metrics", "cosine_similarity,vrmse"]
+    argv += ["--no-figures", "--no-progress", "--option", "linear.gain=0.5", "--out", out_dir]
+    code, out, _ = run(capsys, *argv)
     assert code == 0, out
     from dsmotion.bench import load_results
 
@@ -354,29 +335,7 @@ def test_bench_lasa_tiny(capsys, tmp_path):
     e = obj["results"]["Angle"]["linear"]["all"]
     assert obj["config"]["method_options"] == {"linear": {"gain": 0.5}}
     assert f"{e['cosine_similarity']:.4f}" in out and "1 job(s) computed" in out
-    code, out, _ = run(
-        capsys,
-        "bench",
-        "lasa",
-        "--methods",
-        "linear",
-        "--shapes",
-        "Angle",
-        "--protocols",
-        "all",
-        "--starts",
-        "5",
-        "--workers",
-        "1",
-        "--metrics",
-        "cosine_similarity,vrmse",
-        "--no-figures",
-        "--no-progress",
-        "--option",
-        "linear.gain=0.5",
-        "--out",
-        out_dir,
-    )
+    code, out, _ = run(capsys, *argv)  # the same command again: everything is reused
     assert code == 0 and "0 job(s) computed, 1 reused" in out
 
 

@@ -1617,24 +1617,11 @@ def update(
         A new model; ``model`` is unchanged (core models are immutable).  An LMDS model under a
         speed limit (what :meth:`LMDS.fit` returns) gives the new LMDS model under the same limit.
     """
+    limit = None
     if isinstance(model, SpeedLimitedDS) and isinstance(model.base, LMDSModel):
-        inner = update(
-            model.base,
-            new_demonstrations,
-            selection=selection,
-            order=order,
-            max_points=max_points,
-            angle_threshold=angle_threshold,
-            speed_threshold=speed_threshold,
-            min_gain=min_gain,
-            n_passes=n_passes,
-            n_average=n_average,
-            max_candidates=max_candidates,
-            min_speed=min_speed,
-        )
-        return SpeedLimitedDS(inner, model.max_speed)
+        limit, model = model.max_speed, model.base
     with _single_threaded_blas():
-        return _update(
+        new = _update(
             model,
             new_demonstrations,
             selection=selection,
@@ -1648,3 +1635,4 @@ def update(
             max_candidates=max_candidates,
             min_speed=min_speed,
         )[0]
+    return new if limit is None else SpeedLimitedDS(new, limit)
