@@ -39,7 +39,7 @@ from dsmotion.metrics import (
     swept_error_area,
     velocity_rmse,
 )
-from dsmotion.models import make_learner
+from dsmotion.learners import make_learner
 
 
 def grid_det_min(model, demos, n: int = 60, box_scale: float = 1.5) -> tuple[float, float]:

@@ -1,7 +1,7 @@
 """LMDS on the LASA handwriting data set, shape by shape, against its base (the "all" protocol).
 
 For every shape the base (``--base``: ``seds``, ``diffeo``, ``linear``, …) is trained on all 7
-demonstrations, LMDS (:class:`dsmotion.models.lmds.LMDS`) is trained over it on the same
+demonstrations, LMDS (:class:`dsmotion.learners.lmds.LMDS`) is trained over it on the same
 demonstrations, and both are evaluated on them:
 
 * cosine similarity (Ahonen 2018, Algorithm 2) and cumulative error (Algorithm 1, summed over the
@@ -33,7 +33,7 @@ import numpy as np
 
 from dsmotion import metrics
 from dsmotion.data import lasa_shapes, load_lasa
-from dsmotion.models.lmds import LMDS
+from dsmotion.learners.lmds import LMDS
 from dsmotion.rollout import rollout_batch
 
 

@@ -24,7 +24,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering, before mujoco 
 
 import numpy as np
 
-from dsmotion.models import available_methods
+from dsmotion.learners import available_methods
 from dsmotion.robot.experiment import run_all
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -36,7 +36,7 @@ import scipy
 
 from dsmotion import SpeedLimitedDS, metrics
 from dsmotion.data import load_lasa, single_pattern_shapes, train_test_split
-from dsmotion.models.seds import OBJECTIVES, SEDS, _blas_single_thread
+from dsmotion.learners.seds import OBJECTIVES, SEDS, _blas_single_thread
 
 
 def parse_options(items: list[str]) -> dict:

@@ -41,7 +41,7 @@ import numpy as np
 
 from dsmotion.data import Demonstrations, load_lasa, single_pattern_shapes
 from dsmotion.metrics import dtw_distance, evaluate
-from dsmotion.models import make_learner
+from dsmotion.learners import make_learner
 
 #: The published SEDS figures (LPV-DS evaluation: train / test).
 PUBLISHED = {
@@ -133,7 +133,7 @@ def fit(method: str, demos: Demonstrations, options: dict):
 def _takes_seed(method: str) -> bool:
     import inspect
 
-    from dsmotion.models import method_info
+    from dsmotion.learners import method_info
 
     return "seed" in inspect.signature(method_info(method).load()).parameters
 

@@ -1,4 +1,4 @@
-"""The acceptance check (dsmotion.models.acceptance, issue 10): every criterion flags a model built
+"""The acceptance check (dsmotion.learners.acceptance, issue 10): every criterion flags a model built
 to fail it, good models pass, the failure is a FitWarning with the numbers and result_.accepted is
 False, and the check is cheap, deterministic and unit-free."""
 
@@ -15,9 +15,9 @@ import dsmotion
 from dsmotion import FitWarning, LinearDS, SpeedLimitedDS
 from dsmotion.data import Demonstrations
 from dsmotion.errors import InvalidInputError
-from dsmotion.models import make_learner
-from dsmotion.models._prepare import data_scale, peak_speed
-from dsmotion.models.acceptance import (
+from dsmotion.learners import make_learner
+from dsmotion.learners._prepare import data_scale, peak_speed
+from dsmotion.learners.acceptance import (
     SPEED_FACTOR,
     AcceptanceReport,
     check_acceptance,

@@ -12,7 +12,7 @@ import os
 import numpy as np
 import pytest
 
-import dsmotion.models as registry
+import dsmotion.learners as registry
 from dsmotion.bench import (
     ENTRY_NUMBERS,
     load_results,
@@ -48,7 +48,7 @@ class WarningLearner:
     def fit(self, demonstrations):
         import warnings
 
-        from dsmotion.models.linear import LinearBaseline
+        from dsmotion.learners.linear import LinearBaseline
 
         warnings.warn("only a few points", UserWarning, stacklevel=2)
         return LinearBaseline().fit(demonstrations)
@@ -227,7 +227,7 @@ def test_resume_recomputes_nothing(bench_dir):
 
 def test_failing_methods_are_recorded_not_fatal(tmp_path):
     registry.register("exploding", __name__, "ExplodingLearner", {"message": "deliberate failure"})
-    registry.register("unbuildable", "dsmotion.models.linear", "LinearBaseline", {"gain": -1.0})
+    registry.register("unbuildable", "dsmotion.learners.linear", "LinearBaseline", {"gain": -1.0})
     registry.register("warning", __name__, "WarningLearner")
     try:
         obj = run_lasa_benchmark(
@@ -313,7 +313,7 @@ def test_bad_arguments():
         )
     with pytest.raises(InvalidInputError, match="unknown metric"):
         run_lasa_benchmark(["linear"], ["Angle"], "unused", metrics=["accuracy"], progress=False)
-    registry.register("ghost", "dsmotion.models.no_such_module", "Ghost")
+    registry.register("ghost", "dsmotion.learners.no_such_module", "Ghost")
     try:
         with pytest.raises(InvalidParameterError, match="not available"):
             run_lasa_benchmark(["ghost"], ["Angle"], "unused", progress=False)
@@ -418,7 +418,7 @@ def test_realistic_bench_records_a_failing_model_with_its_numbers(tmp_path):
 
     registry.register(
         "slowlinear",
-        "dsmotion.models.linear",
+        "dsmotion.learners.linear",
         "LinearBaseline",
         {"gain": 0.2, "speed_limit_factor": None},
     )

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import dsmotion as dm
-import dsmotion.models as registry
+import dsmotion.learners as registry
 from dsmotion.cli import _summary_items, main, parse_options
 from dsmotion.data import Demonstrations, load_csv, load_lasa, save_csv, save_npz
 from dsmotion.errors import InvalidInputError

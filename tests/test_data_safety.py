@@ -325,7 +325,7 @@ def test_out_into_a_nonexistent_root_folder_is_an_error(tmp_path, capsys):
 
 
 def test_failed_fit_leaves_no_model_file(tmp_path, monkeypatch):
-    from dsmotion.models import linear
+    from dsmotion.learners import linear
 
     def boom(self, demos):
         raise DemonstrationError("boom")

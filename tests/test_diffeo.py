@@ -1,4 +1,4 @@
-"""Diffeomorphic DS learner (dsmotion.models.diffeo): fast diffeomorphic matching, the cosine
+"""Diffeomorphic DS learner (dsmotion.learners.diffeo): fast diffeomorphic matching, the cosine
 refinement, the Φ(0) = 0 correction, stability checks, speed profiles and option checking."""
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from dsmotion.errors import (
     NotFittedError,
 )
 from dsmotion.metrics import convergence_rate, cosine_similarity
-from dsmotion.models import _fdm, make_learner
-from dsmotion.models.diffeo import SPEED_FLOOR_FRACTION, CurveWarning, Diffeomorphic
+from dsmotion.learners import _fdm, make_learner
+from dsmotion.learners.diffeo import SPEED_FLOOR_FRACTION, CurveWarning, Diffeomorphic
 from dsmotion.rollout import rollout
 
 B = INVERTIBILITY_BOUND
@@ -448,7 +448,7 @@ def test_bad_inputs_are_rejected(angle):
 # defaults (issue 10): learned speed, speed limit, acceptance, scale, resting starts
 # --------------------------------------------------------------------------
 def test_default_model_is_the_learned_speed_under_the_speed_limit(angle):
-    from dsmotion.models._prepare import peak_speed
+    from dsmotion.learners._prepare import peak_speed
 
     learner = Diffeomorphic()
     model = learner.fit(angle)

@@ -12,7 +12,7 @@ import pytest
 
 from dsmotion import FitWarning
 from dsmotion.data import Demonstrations
-from dsmotion.models import make_learner
+from dsmotion.learners import make_learner
 
 METHODS = ["linear", "seds", "diffeo", "diffeo_refined", "lmds", "lmds_diffeo"]
 #: Cheaper settings where a method's defaults take long; they do not touch the scale.

@@ -1,4 +1,4 @@
-"""Tests of LMDS training (python/dsmotion/models/lmds.py and models/_gp.py).
+"""Tests of LMDS training (python/dsmotion/learners/lmds.py and models/_gp.py).
 
 Independent checks: the GP helpers against the core's GaussianProcess and scikit-learn, the
 marginal-likelihood gradient against finite differences, the fitted models against the NumPy
@@ -25,15 +25,15 @@ from dsmotion.errors import (
     InvalidParameterError,
     NotFittedError,
 )
-from dsmotion.models import make_learner
-from dsmotion.models._gp import (
+from dsmotion.learners import make_learner
+from dsmotion.learners._gp import (
     Hyperparameters,
     SequentialGP,
     fit_hyperparameters,
     log_marginal_likelihood,
 )
-from dsmotion.models._prepare import peak_speed
-from dsmotion.models.lmds import LMDS, modulation_data, update
+from dsmotion.learners._prepare import peak_speed
+from dsmotion.learners.lmds import LMDS, modulation_data, update
 from dsmotion.rollout import rollout_batch
 
 
@@ -625,7 +625,7 @@ def test_3d_incremental_update():
 # ------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("base_name", ["seds", "diffeo"])
 def test_learned_bases_by_name(base_name, sshape):
-    pytest.importorskip(f"dsmotion.models.{base_name}")
+    pytest.importorskip(f"dsmotion.learners.{base_name}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         learner = make_learner("lmds" if base_name == "seds" else "lmds_diffeo")

@@ -239,10 +239,10 @@ def angle():
 
 @pytest.mark.parametrize("method", ["linear", "seds", "diffeo", "diffeo_learned", "lmds_linear"])
 def test_fitted_models_pass_the_oracle(angle, method):
-    from dsmotion.models.diffeo import Diffeomorphic
-    from dsmotion.models.linear import LinearBaseline
-    from dsmotion.models.lmds import LMDS
-    from dsmotion.models.seds import SEDS
+    from dsmotion.learners.diffeo import Diffeomorphic
+    from dsmotion.learners.linear import LinearBaseline
+    from dsmotion.learners.lmds import LMDS
+    from dsmotion.learners.seds import SEDS
 
     learner = {
         "linear": lambda: LinearBaseline(),

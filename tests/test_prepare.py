@@ -1,4 +1,4 @@
-"""The learners' shared data preparation (dsmotion.models._prepare, issue 10): rest trimming that
+"""The learners' shared data preparation (dsmotion.learners._prepare, issue 10): rest trimming that
 works from 50 Hz to 1 kHz and with 1 % position noise, goals that differ a little, data_scale,
 peak_speed, and the noise-aware smoothed speed of trim_rest."""
 
@@ -10,7 +10,7 @@ import pytest
 from dsmotion.data import Demonstrations
 from dsmotion.data.preprocess import smoothed_speed_array, trim_rest
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
-from dsmotion.models._prepare import TRIM_DEFAULTS, data_scale, peak_speed, prepare
+from dsmotion.learners._prepare import TRIM_DEFAULTS, data_scale, peak_speed, prepare
 
 MOVE, REST0, REST1 = 1.5, 0.5, 0.5
 

@@ -1,4 +1,4 @@
-"""SEDS training (dsmotion.models.seds): objectives and gradients, the parametrisation's
+"""SEDS training (dsmotion.learners.seds): objectives and gradients, the parametrisation's
 constraints, scaling, initialisation, LASA quality, degenerate data and rejected options."""
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from dsmotion.errors import (
     NotFittedError,
 )
 from dsmotion.metrics import convergence_rate, seds_error
-from dsmotion.models import make_learner
-from dsmotion.models._gmm import fit_gmm, gaussian_log_densities
-from dsmotion.models.seds import (
+from dsmotion.learners import make_learner
+from dsmotion.learners._gmm import fit_gmm, gaussian_log_densities
+from dsmotion.learners.seds import (
     LEARNER_TRIM,
     OBJECTIVES,
     SEDS,
@@ -584,7 +584,7 @@ def _reaches(rate_hz=100.0, scale=1.0, n_demos=5, noise=0.0, goal_spread=0.0, se
 def _accepted(learner, model, demos):
     """The acceptance report says: every demo start arrives within 2x its motion duration, the
     random starts converge, and the speed in the 2x box is at most 1.5x the demos' peak."""
-    from dsmotion.models._prepare import peak_speed
+    from dsmotion.learners._prepare import peak_speed
 
     rep = learner.result_.acceptance
     assert learner.result_.accepted and rep.accepted, rep.failures
@@ -662,7 +662,7 @@ def test_reaches_far_field_is_fast_without_the_speed_limit():
     """The issue's 8-34 m/s far from 1 m/s demos: far from the data the widest component's
     A_k (x − x*) takes over (here |A| ~ 18/s: the component next to the goal, where the approach
     is fast relative to the distance); the speed limit bounds the returned model."""
-    from dsmotion.models._prepare import peak_speed
+    from dsmotion.learners._prepare import peak_speed
 
     demos = _reaches(1000.0)
     learner = SEDS()

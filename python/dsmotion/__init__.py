@@ -43,12 +43,12 @@ __version__ = "0.1.0"
 # Learners and data types are imported on first use, so `import dsmotion` stays light (the
 # real-time path needs only the core).
 _LAZY = {
-    "SEDS": "dsmotion.models.seds",
-    "Diffeomorphic": "dsmotion.models.diffeo",
-    "LMDS": "dsmotion.models.lmds",
-    "LinearBaseline": "dsmotion.models.linear",
-    "make_learner": "dsmotion.models",
-    "available_methods": "dsmotion.models",
+    "SEDS": "dsmotion.learners.seds",
+    "Diffeomorphic": "dsmotion.learners.diffeo",
+    "LMDS": "dsmotion.learners.lmds",
+    "LinearBaseline": "dsmotion.learners.linear",
+    "make_learner": "dsmotion.learners",
+    "available_methods": "dsmotion.learners",
     "Demonstrations": "dsmotion.data",
     "Trajectory": "dsmotion.data",
     "load_lasa": "dsmotion.data",

@@ -222,7 +222,7 @@ def _diffeo(dm: Any, rng: np.random.Generator, d: int, g: np.ndarray) -> Any:
 def _fitted_models() -> list[Any]:
     """Models fitted by the learners on a small LASA set (three demonstrations, 60 points)."""
     from dsmotion.data import load_lasa
-    from dsmotion.models import available_methods, make_learner
+    from dsmotion.learners import available_methods, make_learner
 
     demos = load_lasa("Angle")[:3]
     if hasattr(demos, "resample"):

@@ -338,7 +338,7 @@ EXIT_NOT_ACCEPTED = 3
 
 
 def _acceptance_line(report: Any) -> str:
-    """One line summing up an :class:`~dsmotion.models.acceptance.AcceptanceReport`."""
+    """One line summing up an :class:`~dsmotion.learners.acceptance.AcceptanceReport`."""
     ratios = [t / d for t, d in zip(report.arrival_times, report.demo_durations) if t is not None]
     arrived = sum(t is not None for t in report.arrival_times)
     worst = f", slowest at {max(ratios):.2f}x its duration" if ratios else ""
@@ -357,7 +357,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from dsmotion import __version__
     from dsmotion.bench.lasa import _now_iso, jsonable
     from dsmotion.errors import FitWarning
-    from dsmotion.models import make_learner, method_info
+    from dsmotion.learners import make_learner, method_info
 
     options = parse_options(args.option)
     if args.base is not None:
@@ -932,7 +932,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_methods(args: argparse.Namespace) -> int:
     from rich.table import Table
 
-    from dsmotion.models import _REGISTRY
+    from dsmotion.learners import _REGISTRY
 
     t = Table(title="learning methods")
     for c in ("name", "status", "learner", "defaults", "what"):
@@ -1025,7 +1025,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     )
     from dsmotion.core import load_model
     from dsmotion.data import load_lasa
-    from dsmotion.models import _REGISTRY, available_methods
+    from dsmotion.learners import _REGISTRY, available_methods
 
     t_start = time.perf_counter()
     out = _out_dir(args.out)

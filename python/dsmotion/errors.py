@@ -75,7 +75,7 @@ class SafetyStop(DsmotionError, RuntimeError):
 
 
 class FitWarning(UserWarning):
-    """A fitted model failed the acceptance check (:mod:`dsmotion.models.acceptance`): it does
+    """A fitted model failed the acceptance check (:mod:`dsmotion.learners.acceptance`): it does
     not reach the goal from a demonstration's start in time, does not converge from every sampled
     start, or is too fast.  The fit still returned; the message states the failing numbers and
     ``learner.result_.accepted`` is False."""

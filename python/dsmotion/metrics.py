@@ -23,7 +23,7 @@ Arrival from the demonstrations' own starts (:func:`demo_arrivals`, in :func:`ev
 :data:`ARRIVAL_NAMES`): does the reproduction from each demonstration's first point reach the goal
 (within 1 % of the data's extent) within 2× that demonstration's duration, when, and how far from
 the goal does it end — the first criterion of the acceptance check
-(:mod:`dsmotion.models.acceptance`).  It can disagree with ``convergence_rate``: random starts in
+(:mod:`dsmotion.learners.acceptance`).  It can disagree with ``convergence_rate``: random starts in
 the box may all converge while the reproduction from a demonstration's resting start creeps;
 :func:`disagreement` says so in one sentence.
 
@@ -693,7 +693,7 @@ def demo_arrivals(model: VectorField, demos: Demonstrations) -> dict[str, Any]:
     """The reproduction from every demonstration's first point, up to 2× its duration.
 
     Integration, tolerance and durations are those of the acceptance check
-    (:func:`dsmotion.models.acceptance.check_acceptance`): RK4 in units of the data, goal
+    (:func:`dsmotion.learners.acceptance.check_acceptance`): RK4 in units of the data, goal
     tolerance 1 % of the data's extent, the duration of each demonstration's motion (rest at
     either end not counted).
 
@@ -710,7 +710,7 @@ def demo_arrivals(model: VectorField, demos: Demonstrations) -> dict[str, Any]:
         time limit), ``tolerance`` (data units), ``rate`` (fraction arrived), ``worst_time_ratio``
         (largest arrival time / duration; inf if one does not arrive), ``worst_distance``.
     """
-    from dsmotion.models.acceptance import arrivals_from_starts
+    from dsmotion.learners.acceptance import arrivals_from_starts
 
     demos = _prepare(model, demos)
     return arrivals_from_starts(model, demos)

@@ -5,7 +5,7 @@ Protocols (DESIGN.md §6; the LPV-DS evaluation scripts use the second):
 * ``"all"``: train on the 7 demonstrations of a shape, test on the same 7;
 * ``"split"``: train on demonstrations 0-3, test on 4-6 (1-4 / 5-7 counting from one).
 
-For each (shape, method, protocol) the learner ``dsmotion.models.make_learner(method, **options)`` is
+For each (shape, method, protocol) the learner ``dsmotion.learners.make_learner(method, **options)`` is
 fitted on the training demonstrations (``train_seconds``, wall clock), the model is evaluated on the test
 demonstrations with :func:`dsmotion.metrics.evaluate` (``cosine_similarity``, ``cumulative_error``,
 ``seds_error``, ``swept_error_area``, ``vrmse``, ``dtw``, ``endpoint_error``, ``convergence_rate`` from
@@ -245,7 +245,7 @@ class _Job:
 def _ensure_registered(job: _Job) -> None:
     """Make the method known in this process as in the parent (learners registered at run time by the
     caller are not registered in a freshly spawned worker)."""
-    from dsmotion import models
+    from dsmotion import learners as models
 
     try:
         info = models.method_info(job.method)
@@ -374,7 +374,7 @@ def _job_body(job: _Job, out: Path, entry: dict[str, Any], warnings_out: list[st
     failure of the method."""
     from dsmotion import __version__
     from dsmotion.data import resample
-    from dsmotion.models import make_learner
+    from dsmotion.learners import make_learner
 
     _ensure_registered(job)
     demos = _load_shape(job.shape, job.lasa_folder)
@@ -489,7 +489,7 @@ def _figure_job(
 # argument checks
 # --------------------------------------------------------------------------
 def _check_methods(methods: Any) -> list[str]:
-    from dsmotion import models as registry
+    from dsmotion import learners as registry
 
     if methods is None:
         names = registry.available_methods()
@@ -531,13 +531,13 @@ def check_learner_options(method: str, options: Mapping[str, Any]) -> None:
         Unknown or unavailable method, or an option the learner's constructor has no parameter for
         (a learner that takes ``**kwargs`` accepts anything here).
     """
-    from dsmotion.models import method_info
+    from dsmotion.learners import method_info
 
     info = method_info(method)
     try:
         factory = info.load()
     except (ImportError, AttributeError) as exc:
-        from dsmotion.models import available_methods
+        from dsmotion.learners import available_methods
 
         raise InvalidParameterError(
             f"invalid parameter `method`: method {method!r} is not available ({exc}); "
@@ -691,7 +691,7 @@ def _mp_context() -> Any:
     process's threads, e.g. the progress bar's), else ``spawn``."""
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["dsmotion.bench.lasa", "dsmotion.models"])
+        ctx.set_forkserver_preload(["dsmotion.bench.lasa", "dsmotion.learners"])
         return ctx
     return multiprocessing.get_context("spawn")
 
@@ -806,7 +806,7 @@ def run_lasa_benchmark(
     Parameters
     ----------
     methods : sequence of str or comma-separated str, optional
-        Registered method names (default: :func:`dsmotion.models.available_methods`).
+        Registered method names (default: :func:`dsmotion.learners.available_methods`).
     shapes : sequence of str or comma-separated str, optional
         LASA shape names, case-insensitive (default: all 30, :func:`dsmotion.data.lasa_shapes`).
     out_dir : path-like
@@ -817,7 +817,7 @@ def run_lasa_benchmark(
         Worker processes (default ``os.cpu_count()``, capped at the number of jobs); 1 runs the jobs in
         this process.
     method_options : mapping method -> options, optional
-        Passed to :func:`dsmotion.models.make_learner` for that method.
+        Passed to :func:`dsmotion.learners.make_learner` for that method.
     n_starts : int
         Random starts of ``convergence_rate``.
     progress : bool
@@ -892,7 +892,7 @@ def run_lasa_benchmark(
     out = Path(out_dir)
     (out / "partial").mkdir(parents=True, exist_ok=True)
 
-    from dsmotion import models as registry
+    from dsmotion import learners as registry
 
     jobs: list[_Job] = []
     state = _State()

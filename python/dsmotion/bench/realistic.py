@@ -4,7 +4,7 @@ For each (method, case) — cases from :mod:`dsmotion.data.synthetic` — the le
 ``make_learner(method)`` is fitted with its **default** options on the case as recorded (rests,
 noise, units and all), the warnings it issues are recorded, and the fitted model is measured by
 :func:`measure`, which does not use the learners' own acceptance check
-(:mod:`dsmotion.models.acceptance`); the two are compared by the test suite
+(:mod:`dsmotion.learners.acceptance`); the two are compared by the test suite
 (``tests/test_realistic.py``).
 
 What is measured (issue 10, the acceptance criteria):
@@ -239,7 +239,7 @@ def run_cell(
         ``error``, and the numbers of :func:`measure`.
     """
     from dsmotion.data.synthetic import make_case
-    from dsmotion.models import make_learner
+    from dsmotion.learners import make_learner
 
     row: dict[str, Any] = {
         "method": method,
@@ -325,7 +325,7 @@ def run_suite(
     import sys
 
     from dsmotion.data.synthetic import case_info, synthetic_case_names
-    from dsmotion.models import method_info
+    from dsmotion.learners import method_info
 
     methods = list(methods) if methods is not None else list(SUITE_METHODS + REFERENCE_METHODS)
     for m in methods:

@@ -44,7 +44,7 @@ recorded joint angles (Panda), 2·10⁻⁵ rad, tens of micrometres at the TCP, 
 ends jitter.
 
 The *extent* of a case is the largest side of the bounding box of all its positions
-(``dsmotion.models._prepare.data_scale``), the length every tolerance is relative to.
+(``dsmotion.learners._prepare.data_scale``), the length every tolerance is relative to.
 
 Everything is deterministic: a case is a pure function of its :class:`CaseSpec` (the Panda
 simulation included; MuJoCo is deterministic on one machine).  Cases are cached per process.

@@ -5,7 +5,7 @@ For a method (``seds``, ``diffeo``, ``lmds``, or any registered name) and a patt
 1. record ``n_demos`` joint-space demonstrations at 1 kHz by driving the arm along the pattern's
    teacher paths (:mod:`dsmotion.robot.demos`), and convert them to Cartesian positions by forward
    kinematics (metres; down-sampled to 100 Hz for training);
-2. train the method on them (``dsmotion.models.make_learner(method).fit(demos)``);
+2. train the method on them (``dsmotion.learners.make_learner(method).fit(demos)``);
 3. compute the thesis's similarity measures of the model against the demonstrations:
    the cumulative error (Algorithm 1, summed over the demonstrations, Table 5.1), its
    transform 100/(1 + E) (Eq. 5.1, Table 5.2) and the normalised cosine similarity
@@ -191,7 +191,7 @@ def run_experiment(
         The summary (also written to ``out_dir/summary.json``).
     """
     from dsmotion.data.preprocess import trim_rest as _trim_rest
-    from dsmotion.models import make_learner
+    from dsmotion.learners import make_learner
 
     p = _pattern_number(pattern)
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):

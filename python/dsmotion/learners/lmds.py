@@ -37,7 +37,7 @@ Data selection (``selection``):
   to the GP only where the current model's velocity error — the angle between ``M(x) f(x)`` and
   ``ẋ``, or the relative speed error — exceeds a threshold and the GP is not already certain there.
   The GP posterior at every candidate is updated in O(N P) per addition (rank-one Cholesky
-  extension, :class:`~dsmotion.models._gp.SequentialGP`). If the cap ``max_points`` is reached before
+  extension, :class:`~dsmotion.learners._gp.SequentialGP`). If the cap ``max_points`` is reached before
   the first pass is through, the thresholds are raised and the pass restarts, so that the points
   cover all the data; leftover budget is then spent at lower thresholds;
 * ``"average"``: the thesis's heuristic (Sec. 3.3.3): ``n_average`` points evenly spaced in arc length
@@ -46,7 +46,7 @@ Data selection (``selection``):
 
 Hyperparameters ``(ℓ, σ_f², σ_n²)`` are fixed by the user or fitted by maximising the log marginal
 likelihood of the shared-kernel, multi-output GP (Rasmussen & Williams 2006, Eq. 2.30 and 5.9;
-:mod:`dsmotion.models._gp`) with L-BFGS-B over log-hyperparameters, the length scales bounded to
+:mod:`dsmotion.learners._gp`) with L-BFGS-B over log-hyperparameters, the length scales bounded to
 ``[min_length_scale, max_length_scale]`` times the bounding-box diagonal and the noise-to-signal
 ratio ``σ_n²/σ_f²`` to at most ``max_noise_ratio``. An overshoot guard then raises the noise variance
 while the GP mean's rotation angle anywhere in the box 1.5× the data exceeds ``max_overshoot`` times
@@ -78,8 +78,8 @@ from dsmotion.errors import (
     InvalidParameterError,
     NotFittedError,
 )
-from dsmotion.models._prepare import data_scale
-from dsmotion.models.seds import (
+from dsmotion.learners._prepare import data_scale
+from dsmotion.learners.seds import (
     _check_limit_options,
     _demo_check,
     _demo_reach,
@@ -205,7 +205,7 @@ def _check_demos(demonstrations: Any, name: str = "demonstrations") -> Demonstra
 
 
 class _FrameBase:
-    """A base system seen in the normalised coordinates of a :class:`~dsmotion.models.seds._Frame`:
+    """A base system seen in the normalised coordinates of a :class:`~dsmotion.learners.seds._Frame`:
     f'(x') = f(s x' + x*)/s, rounded to the frame's grid (so that the modulation data of a fit in
     millimetres are the bits of the fit in metres)."""
 
@@ -721,7 +721,7 @@ class LMDSResult:
     n_updates: int = 0
     updates: list = field(default_factory=list)
     convergence_check: dict = field(default_factory=dict)
-    #: the acceptance check (:mod:`dsmotion.models.acceptance`) passed
+    #: the acceptance check (:mod:`dsmotion.learners.acceptance`) passed
     accepted: bool | None = None
     #: its report (``AcceptanceReport``)
     acceptance: Any = None
@@ -739,7 +739,7 @@ class LMDS:
     Parameters
     ----------
     base : str, DynamicalSystem or learner, default "seds"
-        A fitted model used as is, a method name of :func:`dsmotion.models.make_learner`
+        A fitted model used as is, a method name of :func:`dsmotion.learners.make_learner`
         (``"linear"``, ``"seds"``, ``"diffeo"``, …; fitted on the same demonstrations first, with
         ``base_options``), or an object with ``fit(demonstrations)``.
     base_options : dict, optional
@@ -816,8 +816,8 @@ class LMDS:
     n_check, check_horizon, max_repairs : int, float, int, default 200, 4.0, 2
         See ``check_convergence``.
     trim_rest : bool or dict, default True
-        Data preparation (:func:`dsmotion.models._prepare.prepare`): ``True`` trims the rests at
-        both ends (:data:`~dsmotion.models.seds.LEARNER_TRIM`, as SEDS), ``False`` keeps the data
+        Data preparation (:func:`dsmotion.learners._prepare.prepare`): ``True`` trims the rests at
+        both ends (:data:`~dsmotion.learners.seds.LEARNER_TRIM`, as SEDS), ``False`` keeps the data
         as given, a dict passes options to :func:`dsmotion.data.preprocess.trim_rest`.  A base
         fitted by name gets the prepared demonstrations (with ``trim_rest=False``).
     speed_limit_factor : float or None, default 1.25
@@ -826,7 +826,7 @@ class LMDS:
         fitted by name is not limited itself.
 
     The modulation is fitted in the normalised coordinates of
-    :class:`~dsmotion.models.seds._Frame` (goal at the origin, lengths over the data's extent, on a
+    :class:`~dsmotion.learners.seds._Frame` (goal at the origin, lengths over the data's extent, on a
     fixed grid); ``goal_radius``, ``blend_width`` and ``length_scale`` are in data units, the
     fractions relative to the data.  So a fit in millimetres is the fit in metres up to the unit.
 
@@ -885,7 +885,7 @@ class LMDS:
         self.trim_rest = trim_rest
         self.speed_limit_factor = speed_limit_factor
         if isinstance(base, str):
-            from dsmotion.models import method_info
+            from dsmotion.learners import method_info
 
             method_info(base)  # unknown names fail here, with the list of known ones
         elif not (isinstance(base, DynamicalSystem) or callable(getattr(base, "fit", None))):
@@ -1025,7 +1025,7 @@ class LMDS:
         where the learner takes those options; ``base_options`` and ``extra`` override."""
         import inspect
 
-        from dsmotion.models import make_learner, method_info
+        from dsmotion.learners import make_learner, method_info
 
         try:
             params = inspect.signature(method_info(self.base).load()).parameters
@@ -1130,7 +1130,7 @@ class LMDS:
         speed limit).  Besides the box starts, every demonstration is reproduced from its own start
         for 2 × its motion duration (tolerance 1 % of the extent: the acceptance criterion); a failed reproduction is repaired like a failed box
         start."""
-        from dsmotion.models._convergence import box_starts, reach_goal
+        from dsmotion.learners._convergence import box_starts, reach_goal
 
         diag = float(demos.bounding_box_diagonal())
         tol = 0.01 * diag

@@ -52,7 +52,7 @@ class LinearBaseline:
         of the extent) within that demonstration's duration, k = max_n ln(‖x_n,0 − x*‖/tol)/T_n
         (e^{−kt} decay); 1.0 was the fixed rate of earlier versions.
     trim_rest : bool or dict
-        Rest trimming of :func:`dsmotion.models._prepare.prepare` before the durations are
+        Rest trimming of :func:`dsmotion.learners._prepare.prepare` before the durations are
         measured (default on).
     speed_limit_factor : float or None
         The model is :class:`dsmotion.SpeedLimitedDS` with v_max this factor times the

@@ -3,16 +3,16 @@
 A learned model ẋ = f(x) is *accepted* when
 
 1. **arrival** — from every demonstration's start it reaches the goal, within
-   ``GOAL_FRACTION`` (1 %) of the data's extent (:func:`dsmotion.models._prepare.data_scale`),
+   ``GOAL_FRACTION`` (1 %) of the data's extent (:func:`dsmotion.learners._prepare.data_scale`),
    within ``DEMO_TIME_FACTOR`` (2×) that demonstration's duration;
 2. **convergence** — every one of ``N_BOX`` random starts in the demonstrations' bounding box
    scaled 1.5× about its centre (and ``N_FACES`` on that box's faces, where slow regions hide;
-   :func:`dsmotion.models._convergence.box_starts`) reaches the same tolerance within
+   :func:`dsmotion.learners._convergence.box_starts`) reaches the same tolerance within
    ``CONVERGENCE_TIME_FACTOR`` (5×) the longest duration, as
    :func:`dsmotion.metrics.convergence_rate` counts it;
 3. **speed** — its speed at ``N_SPEED`` random points of the bounding box scaled 2×, at the
    demonstration points and at every integration stage point inside that box is at most
-   ``SPEED_FACTOR`` (1.5×) the demonstrations' peak speed (:func:`dsmotion.models._prepare.peak_speed`).
+   ``SPEED_FACTOR`` (1.5×) the demonstrations' peak speed (:func:`dsmotion.learners._prepare.peak_speed`).
 
 A demonstration's *duration* here is that of its motion: the resting samples at either end are
 not counted (:func:`dsmotion.data.preprocess.trim_rest` at 1 % of its peak speed, speed measured

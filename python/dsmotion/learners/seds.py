@@ -81,10 +81,10 @@ from dsmotion.errors import (
     InvalidParameterError,
     NotFittedError,
 )
-from dsmotion.models._convergence import box_starts, reach_goal
-from dsmotion.models._gmm import fit_gmm
-from dsmotion.models._prepare import data_scale, peak_speed, prepare
-from dsmotion.models.acceptance import check_acceptance, finish_fit, motion_durations
+from dsmotion.learners._convergence import box_starts, reach_goal
+from dsmotion.learners._gmm import fit_gmm
+from dsmotion.learners._prepare import data_scale, peak_speed, prepare
+from dsmotion.learners.acceptance import check_acceptance, finish_fit, motion_durations
 
 __all__ = ["INITIALISATIONS", "OBJECTIVES", "SEDS", "SEDSObjective", "SEDSResult"]
 
@@ -111,7 +111,7 @@ def _quantize(a: Any) -> np.ndarray:
 
 class _Frame:
     r"""The learners' normalised coordinates: x' = (x − x*)/s, ẋ' = ẋ/s, time unchanged, with s
-    the data's extent (:func:`~dsmotion.models._prepare.data_scale`), both rounded to the grid.
+    the data's extent (:func:`~dsmotion.learners._prepare.data_scale`), both rounded to the grid.
 
     A model fitted on :meth:`demos` maps back exactly: positions and means x = s x' + x*,
     covariances s² Σ', length scales s ℓ', and the slopes A (1/time) unchanged."""
@@ -138,7 +138,7 @@ class _Frame:
 
 
 def _speed_limit(demos: Demonstrations, factor: float | None) -> float | None:
-    """``factor`` × the demonstrations' peak speed (:func:`~dsmotion.models._prepare.peak_speed`
+    """``factor`` × the demonstrations' peak speed (:func:`~dsmotion.learners._prepare.peak_speed`
     of the demonstrations as given, before any trimming: the speed the acceptance check compares
     with), or None when ``factor`` is None."""
     return None if factor is None else float(factor) * peak_speed(demos)
@@ -151,7 +151,7 @@ def _speed_limited(model: Any, max_speed: float | None) -> Any:
 
 
 def _finish_fit(learner: Any, model: Any, demos: Demonstrations) -> None:
-    """:func:`dsmotion.models.acceptance.finish_fit`, except for a base fitted by LMDS (which
+    """:func:`dsmotion.learners.acceptance.finish_fit`, except for a base fitted by LMDS (which
     checks its own final model)."""
     if not getattr(learner, "_skip_acceptance", False):
         finish_fit(learner, model, demos)
@@ -160,13 +160,13 @@ def _finish_fit(learner: Any, model: Any, demos: Demonstrations) -> None:
 def _demo_check(frame: _Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
     """Starts (normalised) and time steps of the learners' own demo-start check: the
     demonstrations' first samples, as the acceptance check takes them, and 1/400 of each one's
-    motion duration (:func:`~dsmotion.models.acceptance.motion_durations`); :func:`_demo_reach`
+    motion duration (:func:`~dsmotion.learners.acceptance.motion_durations`); :func:`_demo_reach`
     integrates 800 steps, the acceptance criterion's 2 × the duration."""
     return frame.positions(raw.starts()), motion_durations(raw) / 400.0
 
 
 def _demo_reach(model: Any, starts: np.ndarray, dts: np.ndarray, goal: np.ndarray, tol: float):
-    """:func:`~dsmotion.models._convergence.reach_goal` from every demonstration start for 800
+    """:func:`~dsmotion.learners._convergence.reach_goal` from every demonstration start for 800
     steps of its own ``dt`` (2 × its motion duration).  Returns (reached, samples of the failed)."""
     reached, samples = [], []
     for x0, dt in zip(starts, dts):
@@ -177,7 +177,7 @@ def _demo_reach(model: Any, starts: np.ndarray, dts: np.ndarray, goal: np.ndarra
 
 
 #: What ``trim_rest=True`` trims in SEDS and LMDS: the rests at both ends (speed below 5 % of
-#: the demonstration's peak, :data:`~dsmotion.models._prepare.TRIM_DEFAULTS`), but not the start's
+#: the demonstration's peak, :data:`~dsmotion.learners._prepare.TRIM_DEFAULTS`), but not the start's
 #: acceleration phase.  Dropping it too (the shared default's start threshold of 20 %) makes the
 #: field fast where the demonstrations start slowly: on LASA (6 shapes) SEDS's ē rose from 0.148
 #: to 0.220 (CShape 0.184 → 0.380), and the reaches of the realistic suite arrive from their
@@ -186,7 +186,7 @@ LEARNER_TRIM: dict[str, Any] = {"start_relative_threshold": None}
 
 
 def _prepared(demos: Demonstrations, trim_rest: bool | dict[str, Any]) -> Demonstrations:
-    """:func:`~dsmotion.models._prepare.prepare` with ``trim_rest=True`` meaning
+    """:func:`~dsmotion.learners._prepare.prepare` with ``trim_rest=True`` meaning
     :data:`LEARNER_TRIM` (a dict is passed on as it is)."""
     on = isinstance(trim_rest, (bool, np.bool_)) and bool(trim_rest)
     opt = dict(LEARNER_TRIM) if on else trim_rest
@@ -812,7 +812,7 @@ class SEDSResult:
     #: the ``trim_rest`` option of the kept fit (``LEARNER_TRIM``, or ``True`` when the check's
     #: repair refitted with the shared default trimming)
     trim_rest: Any = None
-    #: the acceptance check (:mod:`dsmotion.models.acceptance`) passed
+    #: the acceptance check (:mod:`dsmotion.learners.acceptance`) passed
     accepted: bool | None = None
     #: its report (``AcceptanceReport``)
     acceptance: Any = None
@@ -946,7 +946,7 @@ class SEDS:
         and the hinge is inactive.
     extra_rate_points : array_like of shape (m, d), optional
         More regulariser points, in data units, that always count: places where a user (or
-        :class:`~dsmotion.models.lmds.LMDS`'s convergence check, which steers flows where the
+        :class:`~dsmotion.learners.lmds.LMDS`'s convergence check, which steers flows where the
         base's own check does not go) found the model slow.
     check_convergence : bool
         After training, integrate ``n_check`` random starts of the 1.5× box for
@@ -954,7 +954,7 @@ class SEDS:
         (1 % of the diagonal), add points of their paths to the regulariser and optimise
         further (at most ``max_repairs`` rounds of ``repair_iter`` iterations).
         The check also reproduces every demonstration from its own start for twice its
-        duration (the acceptance criterion of :mod:`dsmotion.models.acceptance`, goal within 1 %
+        duration (the acceptance criterion of :mod:`dsmotion.learners.acceptance`, goal within 1 %
         of the data's extent); a reproduction that does not arrive adds its path the same way.
     n_check, check_horizon, max_repairs, repair_iter
         See ``check_convergence``.
@@ -967,7 +967,7 @@ class SEDS:
         passes and ``trim_rest=True``, a last fit drops the acceleration phase too (shared
         default trimming).  1 disables the extra seeds.
     trim_rest : bool or dict
-        Data preparation (:func:`dsmotion.models._prepare.prepare`): ``True`` trims the rests at
+        Data preparation (:func:`dsmotion.learners._prepare.prepare`): ``True`` trims the rests at
         both ends (:data:`LEARNER_TRIM`: not the start's acceleration phase), ``False`` keeps the
         data as given, a dict passes options to :func:`dsmotion.data.preprocess.trim_rest` (over
         the shared defaults).  Demonstrations whose
@@ -975,7 +975,7 @@ class SEDS:
     speed_limit_factor : float or None
         The returned model is :class:`~dsmotion.SpeedLimitedDS` over the SEDS model, with
         ``max_speed`` this factor times the demonstrations' peak speed
-        (:func:`~dsmotion.models._prepare.peak_speed`); None returns the bare
+        (:func:`~dsmotion.learners._prepare.peak_speed`); None returns the bare
         :class:`~dsmotion.SEDSModel`.  Far from the data a SEDS field grows linearly with the
         distance (f ≈ A_k (x − x*) of the widest component), which the data do not constrain.
 
@@ -991,7 +991,7 @@ class SEDS:
         The SEDS model inside it (data units).
     result_ : SEDSResult
         Diagnostics, with ``accepted`` and ``acceptance``
-        (:func:`dsmotion.models.acceptance.finish_fit`).
+        (:func:`dsmotion.learners.acceptance.finish_fit`).
     metadata_ : dict
         JSON-able training summary for model files.
 
@@ -1192,7 +1192,7 @@ class SEDS:
         The demonstrations are prepared (``trim_rest``), training happens in the normalised
         coordinates of :class:`_Frame` (goal at the origin, lengths over the data's extent), the
         SEDS model is mapped back to data units and wrapped in the speed limit
-        (``speed_limit_factor``).  The acceptance check of :mod:`dsmotion.models.acceptance` runs
+        (``speed_limit_factor``).  The acceptance check of :mod:`dsmotion.learners.acceptance` runs
         last; a failure that the convergence repair could not remove is a
         :class:`~dsmotion.errors.FitWarning`, with ``result_.accepted`` False.
 

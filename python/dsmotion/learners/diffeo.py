@@ -14,7 +14,7 @@ for a safety factor μ < 1, and a final translation puts Φ(0) exactly at 0.
 
 Training (:class:`Diffeomorphic`)
 
-0. *Preparation* (:func:`dsmotion.models._prepare.prepare`): rest trimming, ends bent onto the
+0. *Preparation* (:func:`dsmotion.learners._prepare.prepare`): rest trimming, ends bent onto the
    common goal; then everything below works on normalised data, (x − x*)/L and ẋ/L with L the data's
    extent, so every tolerance and hyperparameter is relative to the data and the model commutes
    with a change of unit.  Noisy recordings (position noise above 3e-4 of the extent) are smoothed
@@ -55,7 +55,7 @@ Training (:class:`Diffeomorphic`)
    (Theorem 2.21).
 8. *Speed limit and acceptance*: the model is wrapped in :class:`dsmotion.SpeedLimitedDS`
    (``speed_limit_factor`` × the demonstrations' peak speed, a positive scaling of f that keeps V)
-   and checked (:mod:`dsmotion.models.acceptance`; ``result_.accepted``, a
+   and checked (:mod:`dsmotion.learners.acceptance`; ``result_.accepted``, a
    :class:`~dsmotion.errors.FitWarning` when it fails).
 
 References
@@ -170,13 +170,13 @@ class DiffeoResult:
         Data units (/ s).
     data_scale : float
         The length the fit was normalised by: the largest side of the bounding box of the
-        prepared demonstrations (:func:`dsmotion.models._prepare.data_scale`).
+        prepared demonstrations (:func:`dsmotion.learners._prepare.data_scale`).
     peak_speed : float
-        The demonstrations' peak speed (:func:`dsmotion.models._prepare.peak_speed`).
+        The demonstrations' peak speed (:func:`dsmotion.learners._prepare.peak_speed`).
     max_speed : float or None
         v_max of the final :class:`dsmotion.SpeedLimitedDS` (None: no limit).
     accepted : bool or None
-        Whether the final model passed the acceptance check (:mod:`dsmotion.models.acceptance`).
+        Whether the final model passed the acceptance check (:mod:`dsmotion.learners.acceptance`).
     acceptance : AcceptanceReport or None
     """
 
@@ -334,7 +334,7 @@ class Diffeomorphic:
         (default; the model is still stable, just a poorer match) or
         :class:`~dsmotion.errors.DemonstrationError`.
     trim_rest : bool or dict
-        Rest trimming of :func:`dsmotion.models._prepare.prepare` (default on; a dict passes
+        Rest trimming of :func:`dsmotion.learners._prepare.prepare` (default on; a dict passes
         options to :func:`dsmotion.data.preprocess.trim_rest`).
     speed_limit_factor : float or None
         The final model is :class:`dsmotion.SpeedLimitedDS` with v_max this factor times the
@@ -473,10 +473,10 @@ class Diffeomorphic:
     def fit(self, demonstrations: Demonstrations) -> DynamicalSystem:
         """Learn the model from ``demonstrations``.
 
-        The demonstrations are prepared (:func:`dsmotion.models._prepare.prepare`: rest trimmed,
+        The demonstrations are prepared (:func:`dsmotion.learners._prepare.prepare`: rest trimmed,
         ends bent onto the common goal) and normalised to the goal at 0 and a unit extent; every
         step below works there, so the model fitted to data in millimetres is the model fitted in
-        metres up to the unit.  The final model is checked (:mod:`dsmotion.models.acceptance`):
+        metres up to the unit.  The final model is checked (:mod:`dsmotion.learners.acceptance`):
         ``result_.accepted``, and a :class:`~dsmotion.errors.FitWarning` when it fails.
 
         Parameters
@@ -840,7 +840,7 @@ def _denoised(demos: Demonstrations) -> Demonstrations:
 
 def _normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:
     """``demos`` with positions (x − goal)/L and velocities ẋ/L (times unchanged), goal 0, both
-    rounded to the grid of :func:`dsmotion.models.seds._quantize` (2⁻²⁰, about 1e-6 of the extent).
+    rounded to the grid of :func:`dsmotion.learners.seds._quantize` (2⁻²⁰, about 1e-6 of the extent).
 
     The same data in metres and in millimetres differ here by a few ulps (1000 is not a power of
     two); the greedy matching's arg-max and the refinement's L-BFGS run amplify an ulp into a
