@@ -33,6 +33,7 @@ import argparse
 import ast
 import hashlib
 import importlib.util
+import itertools
 import re
 import sys
 from collections import defaultdict
@@ -265,9 +266,10 @@ def check_cycles(root: Path) -> list[Problem]:
     problems = []
     for comp in strongly_connected(graph):
         cycle = _one_cycle(graph, comp)
-        hops = " -> ".join(
-            f"{a} (line {graph[a][b]})" for a, b in zip(cycle, cycle[1:])
-        ) + f" -> {cycle[-1]}"
+        hops = (
+            " -> ".join(f"{a} (line {graph[a][b]})" for a, b in itertools.pairwise(cycle))
+            + f" -> {cycle[-1]}"
+        )
         extra = f" [{len(comp)} modules: {', '.join(comp)}]" if len(comp) > len(cycle) - 1 else ""
         problems.append(Problem("cycles", f"{hops}{extra}"))
     return problems
