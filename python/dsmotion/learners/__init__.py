@@ -39,7 +39,15 @@ from typing import Any, Protocol
 
 from dsmotion.errors import InvalidParameterError
 
-__all__ = ["Learner", "MethodInfo", "available_methods", "make_learner", "method_info", "register"]
+__all__ = [
+    "Learner",
+    "MethodInfo",
+    "available_methods",
+    "make_learner",
+    "method_info",
+    "register",
+    "registered_methods",
+]
 
 
 class Learner(Protocol):
@@ -110,6 +118,11 @@ def method_info(name: str) -> MethodInfo:
         raise InvalidParameterError(
             f"invalid parameter `method`: unknown method {name!r}; known: {', '.join(sorted(_REGISTRY))}"
         ) from None
+
+
+def registered_methods() -> list[str]:
+    """Every registered method name, available or not, in registration order."""
+    return list(_REGISTRY)
 
 
 def available_methods() -> list[str]:
