@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
+from dsmotion.data.velocity import check_dt, check_velocity_method, estimate_velocity_array
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
 if TYPE_CHECKING:
@@ -321,7 +322,7 @@ class Demonstrations:
         velocity_method : {"savgol", "gradient"}
             Estimator used when velocities are absent: Savitzky-Golay
             differentiation or central finite differences (see
-            :mod:`dsmotion.data.preprocess`).
+            :mod:`dsmotion.data.velocity`).
         goal_tolerance : float, optional
             See :class:`Demonstrations`.
 
@@ -337,59 +338,27 @@ class Demonstrations:
             Inconsistent arguments: list lengths differ, no times and no
             ``dt``, ``dt`` not positive, unknown ``velocity_method``.
         """
-        from dsmotion.data import preprocess  # late import: preprocess imports this module
-
         if isinstance(positions_list, np.ndarray) and positions_list.ndim == 2:
             raise InvalidInputError(
                 "positions_list must be a sequence of (T_n, d) arrays; for a single demonstration pass [positions]"
             )
         positions_list = list(positions_list)
-        n = len(positions_list)
-        if n == 0:
-            raise DemonstrationError(
-                "a demonstration set needs at least one demonstration, got none"
+        n = _check_lengths(positions_list, times_list, velocities_list, labels)
+        if times_list is None and dt is None:
+            raise InvalidInputError("dt is required when times_list is not given")
+        dt_f = check_dt(dt) if times_list is None else None
+        check_velocity_method(velocity_method)
+        trajs = [
+            _trajectory_from_arrays(
+                labels[i] if labels is not None else f"demo_{i}",
+                positions_list[i],
+                None if times_list is None else times_list[i],
+                None if velocities_list is None else velocities_list[i],
+                dt_f,
+                velocity_method,
             )
-        for name, lst in (
-            ("times_list", times_list),
-            ("velocities_list", velocities_list),
-            ("labels", labels),
-        ):
-            if lst is not None and len(lst) != n:
-                raise InvalidInputError(f"{name} has {len(lst)} entries but positions_list has {n}")
-        if labels is not None:
-            labels = [str(lab) for lab in labels]
-        if times_list is None:
-            if dt is None:
-                raise InvalidInputError("dt is required when times_list is not given")
-            dt_f = _check_dt(dt)
-        preprocess._check_velocity_method(velocity_method)
-        trajs = []
-        for i in range(n):
-            label = labels[i] if labels is not None else f"demo_{i}"
-            where = _where(label)
-            try:
-                x = np.asarray(positions_list[i], dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise DemonstrationError(f"{where}: positions must be numeric ({exc})") from None
-            if x.ndim == 1:
-                x = x[:, None]
-            if x.ndim != 2:
-                raise DemonstrationError(
-                    f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}"
-                )
-            if times_list is None:
-                t = dt_f * np.arange(x.shape[0], dtype=np.float64)
-            else:
-                t = times_list[i]
-            if velocities_list is None:
-                # Validate first so that estimation sees clean arrays.
-                probe = Trajectory(t, x, np.zeros_like(x), label)
-                v = preprocess.estimate_velocity_array(
-                    probe.times, probe.positions, method=velocity_method
-                )
-            else:
-                v = velocities_list[i]
-            trajs.append(Trajectory(t, x, v, label))
+            for i in range(n)
+        ]
         return cls(trajs, goal=goal, goal_tolerance=goal_tolerance)
 
     def _new(self, trajectories: Sequence[Trajectory], goal: Any) -> Demonstrations:
@@ -590,13 +559,41 @@ class Demonstrations:
         )
 
 
-def _check_dt(dt: Any) -> float:
-    if isinstance(dt, (bool, np.bool_)):
-        raise InvalidInputError(f"dt must be a positive number, got {dt!r}")
+def _check_lengths(positions_list: list, times_list: Any, velocities_list: Any, labels: Any) -> int:
+    """The number of demonstrations, which every given list must have (at least one)."""
+    n = len(positions_list)
+    if n == 0:
+        raise DemonstrationError("a demonstration set needs at least one demonstration, got none")
+    for name, lst in (
+        ("times_list", times_list),
+        ("velocities_list", velocities_list),
+        ("labels", labels),
+    ):
+        if lst is not None and len(lst) != n:
+            raise InvalidInputError(f"{name} has {len(lst)} entries but positions_list has {n}")
+    return n
+
+
+def _trajectory_from_arrays(
+    label: Any, positions: Any, times: Any, velocities: Any, dt: float | None, method: str
+) -> Trajectory:
+    """One demonstration of :meth:`Demonstrations.from_arrays`: times from ``dt`` when absent,
+    velocities estimated with ``method`` when absent (after the arrays are validated)."""
+    label = str(label)
+    where = _where(label)
     try:
-        dt_f = float(dt)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"dt must be a positive number, got {dt!r}") from None
-    if not (np.isfinite(dt_f) and dt_f > 0):
-        raise InvalidInputError(f"dt must be a positive finite number, got {dt!r}")
-    return dt_f
+        x = np.asarray(positions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DemonstrationError(f"{where}: positions must be numeric ({exc})") from None
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2:
+        raise DemonstrationError(
+            f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}"
+        )
+    t = dt * np.arange(x.shape[0], dtype=np.float64) if times is None else times
+    if velocities is None:
+        # Validate first so that estimation sees clean arrays.
+        probe = Trajectory(t, x, np.zeros_like(x), label)
+        velocities = estimate_velocity_array(probe.times, probe.positions, method=method)
+    return Trajectory(t, x, velocities, label)
