@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from dsmotion.data import Demonstrations
+from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
 
 __all__ = [
