@@ -15,7 +15,8 @@ import pytest
 
 import dsmotion as dm
 import dsmotion.learners as registry
-from dsmotion.cli import _summary_items, main, parse_options
+from dsmotion.cli import main, parse_options
+from dsmotion.cli.robot import summary_items as _summary_items
 from dsmotion.data import Demonstrations, load_csv, load_lasa, save_csv, save_npz
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics import evaluate
@@ -476,9 +477,9 @@ def test_demo_quick_reports_what_it_printed(capsys, tmp_path, monkeypatch):
 
         return run_experiment
 
-    import dsmotion.cli as cli
+    import dsmotion.cli.robot as robot_cmd
 
-    monkeypatch.setattr(cli, "_robot_runner", fake_runner)
+    monkeypatch.setattr(robot_cmd, "robot_runner", fake_runner)
     out_dir = tmp_path / "demo"
     code, out, err = run(
         capsys, "demo", "--quick", "--out", out_dir, "--workers", "2", "--no-progress"

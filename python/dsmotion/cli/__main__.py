@@ -1,0 +1,7 @@
+"""``python -m dsmotion.cli``: the ``dsmotion`` command line."""
+
+import sys
+
+from dsmotion.cli import main
+
+sys.exit(main())
