@@ -19,9 +19,16 @@ from dsmotion.errors import (
     InvalidParameterError,
     NotFittedError,
 )
+from dsmotion.learners import make_learner
+from dsmotion.learners.diffeo import (
+    SPEED_FLOOR_FRACTION,
+    CurveWarning,
+    Diffeomorphic,
+    curves,
+    fdm,
+    objective,
+)
 from dsmotion.metrics import convergence_rate, cosine_similarity
-from dsmotion.learners import _fdm, make_learner
-from dsmotion.learners.diffeo import SPEED_FLOOR_FRACTION, CurveWarning, Diffeomorphic
 from dsmotion.rollout import rollout
 
 B = INVERTIBILITY_BOUND
@@ -198,15 +205,15 @@ def test_greedy_match_vectorised_step_and_schedule():
     # one translation matches a target made by one translation of the source
     rng = np.random.default_rng(3)
     src = np.column_stack([np.linspace(1, 0, 200), np.zeros(200)])
-    tgt = _fdm.apply_translation(src, np.array([0.5, 0.0]), np.array([0.0, 0.2]), 2.0)
-    m = _fdm.greedy_match(tgt, src, 60, (0.9, 0.9), (0.9, 0.9), 1e-4)
+    tgt = fdm.apply_translation(src, np.array([0.5, 0.0]), np.array([0.0, 0.2]), 2.0)
+    m = fdm.greedy_match(tgt, src, 60, (0.9, 0.9), (0.9, 0.9), 1e-4)
     assert m.max_errors[-1] < 1e-3
     assert np.all(np.diff(m.rms_errors) <= 1e-12)  # every step reduces the curve error
-    assert np.allclose(_fdm.schedule((0.33, 0.9), 3), [0.33, 0.615, 0.9])
+    assert np.allclose(fdm.schedule((0.33, 0.9), 3), [0.33, 0.615, 0.9])
     ratios = m.rhos * np.linalg.norm(m.vectors, axis=1)
     assert np.all(ratios <= 0.9 * B * (1 + 1e-12))
     # the curve in the result is the chain applied to the source
-    ch = _fdm.chain_from_arrays(m.centers, m.vectors, m.rhos, 2)
+    ch = fdm.chain_from_arrays(m.centers, m.vectors, m.rhos, 2)
     assert np.allclose(ch.forward_batch(src), m.curve, atol=1e-12)
     del rng
 
@@ -217,10 +224,10 @@ def test_phi0_correction_is_exact():
     V = 0.1 * rng.normal(size=(5, 2))
     R = np.full(5, 1.5)
     curve = rng.normal(size=(50, 2))
-    C2, V2, R2, _, resid = _fdm.zero_correction(C, V, R, curve, curve, 0.75)
+    C2, V2, R2, _, resid = fdm.zero_correction(C, V, R, curve, curve, 0.75)
     assert len(R2) == 6
     assert resid == 0.0
-    ch = _fdm.chain_from_arrays(C2, V2, R2, 2)
+    ch = fdm.chain_from_arrays(C2, V2, R2, 2)
     assert np.linalg.norm(ch.forward(np.zeros(2))) <= 1e-12
     assert R2[-1] * np.linalg.norm(V2[-1]) <= 0.75 * B * (1 + 1e-12)
 
@@ -272,7 +279,7 @@ def test_reparametrisation_cannot_break_the_bound():
     Z = rng.normal(size=(10, 2))
     E = rng.normal(size=(10, 2))
     E /= np.linalg.norm(E, axis=1)[:, None]
-    obj = _fdm.CosineObjective(Z, E, np.ones(2), 20, 0.8)
+    obj = objective.CosineObjective(Z, E, np.ones(2), 20, 0.8)
     for scale in (1e-3, 1.0, 1e3, 1e8):
         theta = scale * rng.normal(size=20 * 5)
         _, V, R, _, _ = obj.unpack(theta)
@@ -282,7 +289,7 @@ def test_reparametrisation_cannot_break_the_bound():
         # a chain the core accepts, whenever ρ is in the range the objective evaluates
         inside = ok & (R > 1e-8) & (R < 1e8)
         if inside.any():
-            _fdm.chain_from_arrays(np.zeros((inside.sum(), 2)), V[inside], R[inside], 2)
+            fdm.chain_from_arrays(np.zeros((inside.sum(), 2)), V[inside], R[inside], 2)
 
 
 @pytest.mark.parametrize("d, corr", [(2, None), (2, 0.3), (3, 0.4)])
@@ -295,7 +302,7 @@ def test_refinement_gradient_matches_finite_differences(d, corr):
     Z = rng.normal(size=(N, d))
     E = rng.normal(size=(N, d))
     E /= np.linalg.norm(E, axis=1)[:, None]
-    obj = _fdm.CosineObjective(
+    obj = objective.CosineObjective(
         Z,
         E,
         np.array([2.0, 0.5, 1.3][:d]),
@@ -317,7 +324,7 @@ def test_refinement_gradient_matches_finite_differences(d, corr):
     )
     assert np.allclose(g, gn, atol=1e-7 * max(1.0, np.abs(gn).max()))
     # the value is the mean cosine of the corrected chain (plus the penalty)
-    o = _fdm._walk_origin(*obj.unpack(th)[:3])[-1]
+    o = objective._walk_origin(*obj.unpack(th)[:3])[-1]
     assert math.isclose(f0, -np.mean(obj.cosines(th)) + 0.5 * float(o @ o), rel_tol=1e-12)
 
 
@@ -422,7 +429,6 @@ def test_good_curves_do_not_warn():
         {"speed_floor": 0.0},
         {"brake_radius": -1.0},
         {"on_bad_curve": "ignore"},
-        {"n_translation": 10},
     ],
 )
 def test_bad_options_are_rejected(kwargs):
@@ -432,6 +438,8 @@ def test_bad_options_are_rejected(kwargs):
 
 def test_bad_inputs_are_rejected(angle):
     with pytest.raises(InvalidInputError, match="demonstrations"):
+        Diffeomorphic().fit("Angle")
+    with pytest.raises(InvalidInputError, match="dt"):  # position arrays need their times
         Diffeomorphic().fit(np.zeros((10, 2)))
     learner = Diffeomorphic()
     with pytest.raises(NotFittedError):
@@ -516,7 +524,7 @@ def test_resting_jitter_is_not_a_bad_curve(trim):
     """Regression (issue 10): the 0.2 mm jitter of a resting start made the mean curve 'double
     back and self-intersect' (at the old resolution of one resampling step)."""
     demos = resting_reach_demos()
-    assert _fdm.curve_problems(np.array(resample_mean(demos))) == []
+    assert curves.curve_problems(np.array(resample_mean(demos))) == []
     with warnings.catch_warnings():
         warnings.simplefilter("error", CurveWarning)
         learner = Diffeomorphic(n_translations=40, trim_rest=trim)

@@ -5,14 +5,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from numbers import Real
+from types import SimpleNamespace
+from typing import Any, ClassVar
 
 import numpy as np
 
 from dsmotion.core import LinearDS, SpeedLimitedDS
-from dsmotion.errors import InvalidParameterError
+from dsmotion.data.demonstrations import Demonstrations
 
-from ._prepare import as_demonstrations, data_scale, peak_speed, prepare
+from ._base import Learner
+from ._prepare import data_scale, peak_speed, prepare
+from ._validation import BOOLEAN, DICT, NONE, Interval
 from .acceptance import GOAL_FRACTION, AcceptanceReport, finish_fit
 
 __all__ = ["LinearBaseline", "LinearResult"]
@@ -41,7 +45,7 @@ class LinearResult:
     acceptance: AcceptanceReport | None = None
 
 
-class LinearBaseline:
+class LinearBaseline(Learner):
     """ẋ = −k·(x − x*) with x* the demonstrations' goal.
 
     Parameters
@@ -59,47 +63,31 @@ class LinearBaseline:
         demonstrations' peak speed (default 1.25; None: the bare linear system).
     """
 
+    _parameter_constraints: ClassVar[dict[str, list[Any]]] = {
+        "gain": [Interval(Real, 0.0, None, closed="neither"), NONE],
+        "trim_rest": [BOOLEAN, DICT],
+        "speed_limit_factor": [Interval(Real, 0.0, None, closed="neither"), NONE],
+    }
+
     def __init__(
         self,
         gain: float | None = None,
         trim_rest: bool | dict[str, Any] = True,
         speed_limit_factor: float | None = 1.25,
     ) -> None:
-        if gain is not None and not (
-            isinstance(gain, (int, float, np.integer, np.floating))
-            and not isinstance(gain, bool)
-            and np.isfinite(gain)
-            and gain > 0
-        ):
-            raise InvalidParameterError(
-                f"invalid parameter `gain`: {gain!r} (must be positive and finite)"
-            )
-        if not isinstance(trim_rest, (bool, np.bool_, dict)):
-            raise InvalidParameterError(
-                f"invalid parameter `trim_rest`: {trim_rest!r} (expected True, False or a dict)"
-            )
-        if speed_limit_factor is not None and not (
-            isinstance(speed_limit_factor, (int, float, np.integer, np.floating))
-            and not isinstance(speed_limit_factor, bool)
-            and np.isfinite(speed_limit_factor)
-            and speed_limit_factor > 0
-        ):
-            raise InvalidParameterError(
-                f"invalid parameter `speed_limit_factor`: {speed_limit_factor!r} (must be positive and finite, or None)"
-            )
-        self.gain = None if gain is None else float(gain)
-        self.trim_rest = trim_rest if isinstance(trim_rest, dict) else bool(trim_rest)
-        self.speed_limit_factor = None if speed_limit_factor is None else float(speed_limit_factor)
+        self.gain = gain
+        self.trim_rest = trim_rest
+        self.speed_limit_factor = speed_limit_factor
+        self._validate_params()
 
-    def fit(self, demonstrations) -> LinearDS | SpeedLimitedDS:
-        """The model for ``demonstrations`` (Demonstrations or Trajectory); also ``self.model_``.
-        ``self.result_`` gets the acceptance check (a :class:`~dsmotion.errors.FitWarning` when
-        it fails)."""
-        given = as_demonstrations(demonstrations)
-        demos = prepare(given, trim_rest=self.trim_rest)
+    def _fit(self, demonstrations: Demonstrations, p: SimpleNamespace) -> LinearDS | SpeedLimitedDS:
+        """The model for ``demonstrations``; also ``self.model_``.  ``self.result_`` gets the
+        acceptance check (a :class:`~dsmotion.errors.FitWarning` when it fails)."""
+        given = demonstrations
+        demos = prepare(given, trim_rest=p.trim_rest)
         goal = np.asarray(demos.goal, dtype=float)
         res = LinearResult()
-        if self.gain is None:
+        if p.gain is None:
             tol = GOAL_FRACTION * data_scale(demos)
             k = 0.0
             for tr in demos:
@@ -108,11 +96,11 @@ class LinearBaseline:
                     k = max(k, math.log(dist) / tr.duration)
             res.gain = k if k > 0 else 1.0
         else:
-            res.gain = self.gain
+            res.gain = p.gain
         model: LinearDS | SpeedLimitedDS = LinearDS(-res.gain * np.eye(goal.size), goal)
         res.peak_speed = peak_speed(given)  # as the acceptance check measures it
-        if self.speed_limit_factor is not None:
-            res.max_speed = self.speed_limit_factor * res.peak_speed
+        if p.speed_limit_factor is not None:
+            res.max_speed = p.speed_limit_factor * res.peak_speed
             model = SpeedLimitedDS(model, res.max_speed)
         self.model_ = model
         self.result_ = res
