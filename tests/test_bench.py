@@ -1,7 +1,7 @@
-"""Tests of the LASA benchmark (dsmotion.bench): end to end on 2 shapes with the linear baseline and a
-tiny budget, the results schema (jsonschema and the built-in validator), resumability, failures that
-are recorded and not fatal (a learner that raises, one that cannot be built, one that kills its worker
-process), and the summary."""
+"""Tests of the LASA benchmark (dsmotion.bench): end to end on 2 shapes with the linear baseline
+and a tiny budget, the results schema (validated with jsonschema), resumability, failures that are
+recorded and not fatal (a learner that raises, one that cannot be built, one that kills its worker
+process), learner options checked against the learner's parameters, and the summary."""
 
 from __future__ import annotations
 
@@ -23,9 +23,9 @@ from dsmotion.bench import (
     run_lasa_benchmark,
     validate_results,
 )
-from dsmotion.bench.lasa import _check, summary_markdown
+from dsmotion.bench.lasa import check_learner_options, summary_markdown
 from dsmotion.data import load_lasa
-from dsmotion.errors import DsmotionError, InvalidInputError, InvalidParameterError
+from dsmotion.errors import InvalidInputError, InvalidParameterError
 from dsmotion.metrics import METRIC_NAMES, evaluate
 
 SHAPES = ["Angle", "Sine"]
@@ -83,9 +83,13 @@ def test_end_to_end_layout_and_numbers(bench_dir):
             assert set(ENTRY_NUMBERS) <= set(e)
             assert all(e[n] is not None for n in ENTRY_NUMBERS)
             assert 0 <= e["cosine_similarity"] <= 1 and 0 <= e["convergence_rate"] <= 1
-            assert e["query_us"] > 0 and e["train_seconds"] >= 0
-            assert (out / e["model"]).is_file()
-            assert (out / "partial" / f"{shape}__linear__{protocol}.json").is_file()
+            # the fit's own time: positive, within the job's, and the one the model file records
+            rec = json.loads((out / "partial" / f"{shape}__linear__{protocol}.json").read_text())
+            assert 0 < e["train_seconds"] < rec["job_seconds"]
+            assert rec["entry"]["train_seconds"] == e["train_seconds"]
+            meta = json.loads((out / e["model"]).read_text())["metadata"]
+            assert meta["train_seconds"] == e["train_seconds"]
+            assert e["query_us"] > 0
         assert (out / f"figures/{shape}.png").read_bytes()[:4] == b"\x89PNG"
         assert obj["figures"][shape] == f"figures/{shape}.png"
     on_disk = json.loads((out / "results.json").read_text())
@@ -119,21 +123,18 @@ def test_metrics_match_direct_evaluation(bench_dir):
 
 def test_results_validate_against_the_schema(bench_dir):
     out, obj = bench_dir
-    validate_results(obj)  # jsonschema when installed
-    assert results_problems(obj, use_jsonschema=False) == []
+    validate_results(obj)
+    assert results_problems(obj) == []
     assert load_results(out / "results.json")["results"] == obj["results"]
 
 
-@pytest.mark.parametrize("use_jsonschema", [False, True])
-def test_schema_catches_violations(bench_dir, use_jsonschema):
-    if use_jsonschema:
-        pytest.importorskip("jsonschema")
+def test_schema_catches_violations(bench_dir):
     _, obj = bench_dir
 
     def broken(edit):
         o = copy.deepcopy(obj)
         edit(o)
-        return results_problems(o, use_jsonschema=use_jsonschema)
+        return results_problems(o)
 
     entry = lambda o: o["results"]["Angle"]["linear"]["all"]
     assert broken(lambda o: o.pop("config"))
@@ -157,29 +158,38 @@ def test_schema_catches_violations(bench_dir, use_jsonschema):
         validate_results({"schema": "dsmotion-lasa-results"})
 
 
-def test_builtin_validator_knows_every_keyword_of_the_schema():
-    # _check raises DsmotionError on a keyword it does not implement, so walking the schema against
-    # values of every type exercises each sub-schema's keywords.
+def test_the_schema_file_is_a_valid_2020_12_schema_and_problems_name_their_place(bench_dir):
+    import jsonschema
+
     schema = results_schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
+    assert schema["$schema"].endswith("2020-12/schema")
+    schema["version"] = "edited"  # a copy: the validator's own schema is unaffected
+    _, obj = bench_dir
+    o = copy.deepcopy(obj)
+    o["results"]["Angle"]["linear"]["all"]["cosine_similarity"] = 1.5
+    (problem,) = results_problems(o)
+    assert problem.startswith("results/Angle/linear/all/cosine_similarity: 1.5")
 
-    seen = []
 
-    def walk(node):
-        if not isinstance(node, dict):
-            return
-        seen.append(node)
-        for probe in (None, 1, 0.5, "s", [], {}, True):
-            _check(probe, node, schema, "", [])
-        for key in ("properties", "$defs"):
-            for sub in node.get(key, {}).values():
-                walk(sub)
-        for key in ("items", "additionalProperties", "propertyNames", "if", "then", "else"):
-            walk(node.get(key))
+def test_learner_options_are_checked_against_the_learners_parameters():
+    """A Learner lists its parameters (parameter_names); another factory is read by signature."""
+    from dsmotion.learners.linear import LinearBaseline
 
-    walk(schema)
-    assert len(seen) > 40
-    with pytest.raises(DsmotionError, match="not supported"):
-        _check(1, {"multipleOf": 2}, schema, "", [])
+    check_learner_options("linear", {"gain": 2.0})
+    with pytest.raises(InvalidParameterError, match="takes no option 'gian'") as info:
+        check_learner_options("linear", {"gian": 2.0})
+    if hasattr(LinearBaseline, "parameter_names"):
+        assert ", ".join(LinearBaseline.parameter_names()) in str(info.value)
+    registry.register("exploding", __name__, "ExplodingLearner")
+    try:
+        check_learner_options("exploding", {"message": "x"})
+        with pytest.raises(InvalidParameterError, match="its options: message"):
+            check_learner_options("exploding", {"mesage": "x"})
+    finally:
+        registry._REGISTRY.pop("exploding", None)
+    with pytest.raises(InvalidParameterError, match="unknown method"):
+        check_learner_options("nope", {})
 
 
 def test_resume_recomputes_nothing(bench_dir):
