@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._box import EVALUATION_SCALE, rk4_step, scaled_box
+
 __all__ = ["arrivals", "box_starts", "reach_goal"]
 
 
@@ -17,7 +19,7 @@ def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.
     inside the top edge, crept at 0.8 mm/s): the face starts are for that."""
     lo, hi = demos.bounding_box()
     diag = float(np.linalg.norm(hi - lo))
-    centre, half = 0.5 * (lo + hi), 0.75 * (hi - lo)
+    centre, half = scaled_box(demos, EVALUATION_SCALE)
     S = centre + half * rng.uniform(-1.0, 1.0, size=(n, demos.dim))
     if n_faces:
         U = rng.uniform(-1.0, 1.0, size=(n_faces, demos.dim))
@@ -46,12 +48,7 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
     for k in range(1, n_steps + 1):
         if active.size == 0:
             break
-        Y = X[active]
-        k1 = f(Y)
-        k2 = f(Y + 0.5 * dt * k1)
-        k3 = f(Y + 0.5 * dt * k2)
-        k4 = f(Y + dt * k3)
-        Y = Y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        Y = rk4_step(f, X[active], dt)
         X[active] = Y
         hit = np.linalg.norm(Y - goal, axis=1) <= tol
         reached[active[hit]] = True
@@ -139,10 +136,7 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None):
         with np.errstate(divide="ignore", invalid="ignore"):
             h = np.where(v * dt > 0.25 * r, 0.25 * r / v, dt)
         h = np.clip(np.nan_to_num(h, nan=dt), dt / 64.0, dt)[:, None]
-        k2 = np.asarray(f(Y + 0.5 * h * k1))
-        k3 = np.asarray(f(Y + 0.5 * h * k2))
-        k4 = np.asarray(f(Y + h * k3))
-        Yn = Y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        Yn = rk4_step(f, Y, h, k1)
         ok = np.all(np.isfinite(Yn), axis=1)
         X[active[ok]] = Yn[ok]
         t[active] += h[:, 0]

@@ -1,0 +1,121 @@
+"""Every metric at once, under stable names (:func:`evaluate`); see :mod:`dsmotion.metrics`."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+from dsmotion.data.demonstrations import Demonstrations
+from dsmotion.errors import InvalidInputError
+from dsmotion.metrics.common import prepare_demos
+from dsmotion.metrics.convergence import convergence_rate, demo_arrivals
+from dsmotion.metrics.field import cosine_similarity, cumulative_error, seds_error, velocity_rmse
+from dsmotion.metrics.paths import dtw_to_demos, endpoint_error, reproduce, swept_error_area
+
+if TYPE_CHECKING:
+    from dsmotion.typing import VectorField
+
+
+#: Stable metric names of :func:`evaluate`, in their output order.
+METRIC_NAMES = (
+    "cosine_similarity",
+    "cumulative_error",
+    "seds_error",
+    "swept_error_area",
+    "vrmse",
+    "dtw",
+    "endpoint_error",
+    "convergence_rate",
+)
+
+
+#: Names of :func:`evaluate`'s arrival figures (also computed by default, after METRIC_NAMES).
+ARRIVAL_NAMES = ("demo_arrival_rate", "demo_arrival_time", "demo_final_distance")
+
+
+def evaluate(
+    model: VectorField,
+    demos: Demonstrations,
+    metrics: Iterable[str] | None = None,
+    *,
+    method: str = "rk4",
+    max_step: float | None = None,
+    n_starts: int = 1000,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Several metrics at once, under stable names.
+
+    Parameters
+    ----------
+    model : VectorField
+    demos : Demonstrations
+    metrics : iterable of str, optional
+        A subset of :data:`METRIC_NAMES` and :data:`ARRIVAL_NAMES` (default: all of both).
+        The reproductions
+        shared by ``swept_error_area``, ``dtw`` and ``endpoint_error`` are
+        computed once.
+    method : {"rk4", "euler"}
+        Integration of the reproductions (:func:`reproduce`) and of the
+        convergence test.
+    max_step : float, optional
+        Step cap of the reproductions.
+    n_starts, seed
+        Of :func:`convergence_rate`.
+
+    Returns
+    -------
+    dict[str, float]
+        Keys in the order of :data:`METRIC_NAMES`: ``cosine_similarity``
+        (:func:`cosine_similarity`), ``cumulative_error``
+        (:func:`cumulative_error`), ``seds_error`` (:func:`seds_error`),
+        ``swept_error_area`` (:func:`swept_error_area`), ``vrmse``
+        (:func:`velocity_rmse`), ``dtw`` (:func:`dtw_to_demos`),
+        ``endpoint_error`` (:func:`endpoint_error`), ``convergence_rate``
+        (:func:`convergence_rate`), then ``demo_arrival_rate``, ``demo_arrival_time``,
+        ``demo_final_distance`` (:func:`demo_arrivals`).  Pass the result to
+        :func:`disagreement` for a plain statement when convergence and arrival disagree.
+    """
+    demos = prepare_demos(model, demos)
+    wanted = _wanted(metrics)
+    if method not in ("rk4", "euler"):
+        raise InvalidInputError(f"method must be 'rk4' or 'euler', got {method!r}")
+    reps = None
+    if {"swept_error_area", "dtw", "endpoint_error"} & set(wanted):
+        reps = reproduce(model, demos, method, max_step)
+    compute = {
+        "cosine_similarity": lambda: cosine_similarity(model, demos),
+        "cumulative_error": lambda: cumulative_error(model, demos),
+        "seds_error": lambda: seds_error(model, demos),
+        "swept_error_area": lambda: swept_error_area(model, demos, reproductions=reps),
+        "vrmse": lambda: velocity_rmse(model, demos),
+        "dtw": lambda: dtw_to_demos(model, demos, reproductions=reps),
+        "endpoint_error": lambda: float(endpoint_error(model, demos, reproductions=reps)),
+        "convergence_rate": lambda: convergence_rate(
+            model, demos, n_starts=n_starts, seed=seed, method=method
+        ),
+    }
+    out: dict[str, float] = {name: compute[name]() for name in METRIC_NAMES if name in wanted}
+    if set(ARRIVAL_NAMES) & set(wanted):
+        arr = demo_arrivals(model, demos)
+        got = {
+            "demo_arrival_rate": arr["rate"],
+            "demo_arrival_time": arr["worst_time_ratio"],
+            "demo_final_distance": arr["worst_distance"],
+        }
+        out.update({k: float(v) for k, v in got.items() if k in wanted})
+    return out
+
+
+def _wanted(metrics: Any) -> list[str]:
+    """The metric names :func:`evaluate` is asked for (all by default), checked."""
+    if metrics is None:
+        return list(METRIC_NAMES) + list(ARRIVAL_NAMES)
+    if isinstance(metrics, str):
+        metrics = [metrics]
+    wanted = list(metrics)
+    unknown = [m for m in wanted if m not in METRIC_NAMES and m not in ARRIVAL_NAMES]
+    if unknown:
+        raise InvalidInputError(
+            f"unknown metric(s) {unknown}; valid names: {', '.join(METRIC_NAMES + ARRIVAL_NAMES)}"
+        )
+    return wanted
