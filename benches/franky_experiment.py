@@ -27,7 +27,13 @@ import numpy as np
 import dsmotion as dm
 from dsmotion.robot.demos import joint_recordings_to_demonstrations, load_joint_recordings
 from dsmotion.robot.experiment import run_experiment
-from dsmotion.robot.franky_backend import FrankyConfig, connect, import_franky, run_franky
+from dsmotion.robot.franky_backend import (
+    FRANKY_COLUMNS,
+    FrankyConfig,
+    connect,
+    import_franky,
+    run_franky,
+)
 from dsmotion.robot.franky_sim import FrankySim
 from dsmotion.robot.panda import build_panda
 
@@ -41,12 +47,13 @@ def _starts(out: Path, pattern: int, n: int, seed: int, spread: float) -> np.nda
     return np.array([starts[i % len(starts)] + rng.uniform(-spread, spread, 3) for i in range(n)])
 
 
-def main() -> None:
+def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--methods", nargs="+", default=["seds", "diffeo", "lmds"])
     ap.add_argument("--patterns", nargs="+", type=int, default=[1, 2, 3])
     ap.add_argument("--n", type=int, default=5, help="reproductions per method and pattern")
-    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--runs", nargs="+", type=int, default=None, help="only these run indices")
+    ap.add_argument("--duration", type=float, default=10.0, help="[s] on the robot's clock")
     ap.add_argument("--out", default="franky_experiment")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
@@ -55,82 +62,134 @@ def main() -> None:
         metavar="DIR",
         help="reuse the models and demonstrations of an earlier --out DIR (no training)",
     )
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        default=None,
+        metavar="JSON",
+        help="only print the tables of these franky.json files (runs made in pieces)",
+    )
     ap.add_argument("--safety-factor", type=float, default=FrankyConfig.safety_factor)
     ap.add_argument("--dynamics-factor", type=float, default=FrankyConfig.dynamics_factor)
-    a = ap.parse_args()
-    franky = import_franky()
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
+    return ap.parse_args()
+
+
+def _models(a: argparse.Namespace, out: Path, rows: list[dict]) -> dict:
+    """(method, pattern) -> (model, starts): trained by the in-process experiment, or loaded."""
     models: dict[tuple[str, int], tuple[object, np.ndarray]] = {}
-    for p in a.patterns:  # training first (the in-process experiment writes the model files)
+    for p in a.patterns:
         for m in a.methods:
             d = out / f"p{p}_{m}"
+            src = d if a.models is None else Path(a.models) / f"p{p}_{m}"
             t0 = time.perf_counter()
-            if a.models is not None:
-                src = Path(a.models) / f"p{p}_{m}"
+            try:
+                if a.models is None:
+                    run_experiment(
+                        m,
+                        p,
+                        duration=0.2,
+                        out_dir=str(d),
+                        n_reproductions=1,
+                        seed=a.seed,
+                        record=False,
+                        figure=False,
+                    )
+                    print(f"trained {m} pattern {p} in {time.perf_counter() - t0:.1f} s")
+                d.mkdir(parents=True, exist_ok=True)
                 models[(m, p)] = (
                     dm.load_model(str(src / "model.json")),
                     _starts(src, p, a.n, a.seed, 0.03),
                 )
-                d.mkdir(parents=True, exist_ok=True)
-                continue
-            try:
-                run_experiment(
-                    m,
-                    p,
-                    duration=0.2,
-                    out_dir=str(d),
-                    n_reproductions=1,
-                    seed=a.seed,
-                    record=False,
-                    figure=False,
-                )
-                models[(m, p)] = (
-                    dm.load_model(str(d / "model.json")),
-                    _starts(d, p, a.n, a.seed, 0.03),
-                )
-                print(f"trained {m} pattern {p} in {time.perf_counter() - t0:.1f} s", flush=True)
             except Exception as e:
                 print(f"{m} pattern {p}: training failed: {type(e).__name__}: {e}", flush=True)
                 rows.append(
                     {"method": m, "pattern": p, "run": -1, "error": f"{type(e).__name__}: {e}"}
                 )
+    return models
+
+
+def _reproduce(a: argparse.Namespace, out: Path, models: dict, rows: list[dict]) -> None:
+    """Each start: reach it with a franky CartesianMotion, then run_franky."""
+    franky = import_franky()
     with FrankySim() as sim:
         robot = connect(sim.hostname)
         home = list(robot.state.q)
         quat = list(robot.state.O_T_EE.quaternion)
         for (m, p), (model, starts) in models.items():
             for i, x0 in enumerate(starts):
+                if a.runs is not None and i not in a.runs:
+                    continue
                 robot.recover_from_errors()
                 robot.move(franky.JointMotion(home, relative_dynamics_factor=0.3))
-                robot.move(
-                    franky.CartesianMotion(
-                        franky.Affine(list(x0), quat), relative_dynamics_factor=0.3
-                    )
+                target = franky.Affine(list(x0), quat)
+                robot.move(franky.CartesianMotion(target, relative_dynamics_factor=0.3))
+                config = FrankyConfig(
+                    duration=a.duration,
+                    record=out / f"p{p}_{m}" / f"franky_{i}.dsrec",
+                    safety_factor=a.safety_factor,
+                    dynamics_factor=a.dynamics_factor,
                 )
-                rec = out / f"p{p}_{m}" / f"franky_{i}.dsrec"
-                res = run_franky(
-                    model,
-                    robot,
-                    FrankyConfig(
-                        duration=a.duration,
-                        record=rec,
-                        safety_factor=a.safety_factor,
-                        dynamics_factor=a.dynamics_factor,
-                    ),
-                )
+                res = run_franky(model, robot, config)
                 row = {"method": m, "pattern": p, "run": i, "start": x0.tolist(), **res.summary()}
+                row["arrival_time"] = _arrival_time(res)
                 rows.append(row)
                 print(
-                    f"{m} p{p} run {i}: {res.stop_reason}, final {1e3 * res.final_distance:.1f} mm, "
+                    f"{m} p{p} run {i}: {res.stop_reason}, final {1e3 * res.final_distance:.2f} mm"
+                    f" at {res.timing.get('robot_time_s', float('nan')):.2f} s robot time "
+                    f"(clock rate {res.timing.get('robot_clock_rate', float('nan')):.2f}), "
                     f"success rate min {res.success_rate_min:.3f}, errors {res.franka_errors!r}",
                     flush=True,
                 )
+
+
+def _arrival_time(res) -> float:
+    """Robot-clock time [s] of the ``goal_reached`` stop (NaN if it did not arrive)."""
+    if res.stop_reason != "goal_reached" or res.data is None or not len(res.data):
+        return float("nan")
+    return float(res.data[-1, FRANKY_COLUMNS.index("t")])
+
+
+def main() -> None:
+    a = _arguments()
+    if a.merge:
+        rows = [r for f in a.merge for r in json.loads(Path(f).read_text(encoding="utf-8"))]
+        print(_table(rows))
+        print(_run_table(rows))
+        return
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    models = _models(a, out, rows)  # training first (the in-process experiment writes them)
+    _reproduce(a, out, models, rows)
     (out / "franky.json").write_text(json.dumps(rows, indent=1, default=str), encoding="utf-8")
-    table = _table(rows)
+    table = _table(rows) + "\n" + _run_table(rows)
     (out / "franky_table.md").write_text(table, encoding="utf-8")
     print(table)
+
+
+def _run_table(rows: list[dict]) -> str:
+    """One line per run."""
+    head = (
+        "| pattern | method | run | stop | final distance [mm] | arrival [s, robot clock] "
+        "| success rate min / mean | errors | peak speed ours / libfranka / measured [m/s] "
+        "| mean speed libfranka / measured [m/s] | our code per cycle median / p99 [µs] "
+        "| robot clock / wall clock |"
+    )
+    lines = [head, "|" + "---|" * 12]
+    for r in sorted(
+        (r for r in rows if r["run"] >= 0), key=lambda r: (r["pattern"], r["method"], r["run"])
+    ):
+        sp, tm = r["speed"], r["timing"]
+        lines.append(
+            f"| {r['pattern']} | {r['method']} | {r['run']} | {r['stop_reason']} | "
+            f"{1e3 * r['final_distance']:.2f} | {r.get('arrival_time', float('nan')):.2f} | "
+            f"{r['success_rate_min']:.3f} / {r['success_rate_mean']:.3f} | "
+            f"{r['franka_errors'] or 0} | {sp['ours_max']:.3f} / {sp['commanded_max']:.3f} / "
+            f"{sp['measured_max']:.3f} | {sp['commanded_mean']:.3f} / {sp['measured_mean']:.3f} "
+            f"| {tm['controller_median_us']:.0f} / {tm['controller_p99_us']:.0f} | "
+            f"{tm.get('robot_clock_rate', float('nan')):.2f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _table(rows: list[dict]) -> str:
