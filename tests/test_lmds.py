@@ -1,4 +1,4 @@
-"""Tests of LMDS training (python/dsmotion/learners/lmds.py and models/_gp.py).
+"""Tests of LMDS training (python/dsmotion/learners/lmds/ and learners/_gp.py).
 
 Independent checks: the GP helpers against the core's GaussianProcess and scikit-learn, the
 marginal-likelihood gradient against finite differences, the fitted models against the NumPy
@@ -292,7 +292,9 @@ def test_fit_improves_base_and_matches_reference(angle, angle_linear):
     )
     r = learner.result_
     assert r.n_points == model.gp.n_points <= 200
-    assert r.fit_time_s > 0 and r.base_fit_time_s >= 0
+    # the linear base was fitted here, and its time is part of the base's, not the modulation's
+    assert r.fit_time_s > 0 and r.base_fit_time_s > 0
+    assert learner.metadata_["base_fit_time_s"] == r.base_fit_time_s
     assert r.hyperparameter_fit["lml"] >= r.hyperparameter_fit["lml_initial"]
     diag = angle.bounding_box_diagonal()
     assert np.all(model.gp.length_scales >= 0.04 * diag * (1 - 1e-9))
@@ -486,6 +488,7 @@ def test_hand_built_seds_base_and_model_file(tmp_path, angle):
     learner = LMDS(base=base)
     model = _lmds(learner.fit(angle))
     assert learner.base_model_ is base
+    assert learner.result_.base_fit_time_s == 0.0  # a fitted base is used as it is
     assert metrics.cosine_similarity(model, angle) > metrics.cosine_similarity(base, angle)
     meta = learner.metadata_
     json.dumps(meta)
@@ -683,8 +686,10 @@ def test_bad_options_are_rejected(options, match):
 
 
 def test_bad_fit_and_update_inputs_are_rejected(angle):
-    with pytest.raises(InvalidInputError, match="demonstrations"):
+    with pytest.raises(InvalidInputError, match="dt"):  # position arrays need their times
         LMDS(base="linear").fit(np.zeros((10, 2)))
+    with pytest.raises(InvalidInputError, match="demonstrations"):
+        LMDS(base="linear").fit("demos.csv")
     with pytest.raises(InvalidParameterError, match="kind"):
         LMDS(base="linear", kind="axis_angle").fit(angle)
     with pytest.raises(InvalidParameterError, match="kind"):

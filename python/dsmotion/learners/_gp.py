@@ -203,79 +203,100 @@ def fit_hyperparameters(
     if Y.ndim == 1:
         Y = Y[:, None]
     theta0 = initial.to_theta()
-    n_theta = theta0.size
-    free = np.ones(n_theta, dtype=bool) if free is None else np.asarray(free, dtype=bool)
-    lo = np.array([b[0] for b in bounds], dtype=np.float64)
-    hi = np.array([b[1] for b in bounds], dtype=np.float64)
-    ratio = noise_ratio_bounds is not None and bool(free[-1]) and bool(free[-2])
-    # optimiser coordinates z: θ, or θ with its last entry replaced by log ρ = log σ_n² − log σ_f²
-    z0 = theta0.copy()
-    if ratio:
-        z0[-1] = theta0[-1] - theta0[-2]
-        lo[-1], hi[-1] = noise_ratio_bounds
-    z0 = np.where(free, np.clip(z0, lo, hi), z0)
-
-    def theta_of(z):
-        th = z.copy()
-        if ratio:
-            th[-1] = z[-1] + z[-2]
-        return th
-
+    free = np.ones(theta0.size, dtype=bool) if free is None else np.asarray(free, dtype=bool)
+    space = _Space.of(theta0, free, bounds, noise_ratio_bounds)
     sq = _pairwise_sq_diff(X)
-    lml0 = _lml(theta_of(z0), sq, Y, False)
+    lml0 = _lml(space.theta_of(space.z0), sq, Y, False)
     if not np.any(free):
-        return initial, {
-            "lml": float(lml0),
-            "lml_initial": float(lml0),
-            "n_iterations": 0,
-            "n_evaluations": 1,
-            "success": True,
-            "message": "all hyperparameters fixed",
-        }
-
-    def objective(zf):
-        z = z0.copy()
-        z[free] = zf
-        val, g = _lml(theta_of(z), sq, Y, True)
-        if not np.isfinite(val):
-            return 1e300, np.zeros(zf.size)
-        if ratio:
-            g = g.copy()
-            g[-2] += g[-1]
-        return -val, -g[free]
-
+        return initial, _record(lml0, lml0, 0, 1, True, "all hyperparameters fixed")
     res = minimize(
-        objective,
-        z0[free],
+        space.objective(sq, Y),
+        space.z0[free],
         jac=True,
         method="L-BFGS-B",
-        bounds=list(zip(lo[free], hi[free])),
+        bounds=list(zip(space.lo[free], space.hi[free])),
         options={"maxiter": int(max_iter)},
     )
-    z = z0.copy()
+    z = space.z0.copy()
     z[free] = res.x
     lml = -float(res.fun)
     if not np.isfinite(lml) or abs(lml) >= 1e299:
         if not np.isfinite(lml0):
             raise ConvergenceError("GP hyperparameter fit: the marginal likelihood is not finite")
-        z, lml = z0, float(lml0)
+        z, lml = space.z0, float(lml0)
     if lml < lml0:  # L-BFGS-B does not return worse than its start; be explicit anyway
-        z, lml = z0, float(lml0)
-    info = {
-        "lml": lml,
+        z, lml = space.z0, float(lml0)
+    info = _record(lml, lml0, res.nit, res.nfev, res.success, res.message)
+    return _with_fixed(initial, free, np.where(free, space.theta_of(z), theta0)), info
+
+
+def _record(lml, lml0, nit, nfev, success, message) -> dict:
+    """The JSON-able record of :func:`fit_hyperparameters`."""
+    return {
+        "lml": float(lml),
         "lml_initial": float(lml0),
-        "n_iterations": int(res.nit),
-        "n_evaluations": int(res.nfev),
-        "success": bool(res.success),
-        "message": str(res.message),
+        "n_iterations": int(nit),
+        "n_evaluations": int(nfev),
+        "success": bool(success),
+        "message": str(message),
     }
-    th = np.where(free, theta_of(z), theta0)
-    fitted = Hyperparameters.from_theta(th)
-    # fixed entries keep their exact given values (no exp(log(·)) rounding)
+
+
+def _with_fixed(initial: Hyperparameters, free: np.ndarray, theta: np.ndarray) -> Hyperparameters:
+    """The hyperparameters of ``theta``, with the fixed entries keeping their exact given values
+    (no exp(log(·)) rounding)."""
+    fitted = Hyperparameters.from_theta(theta)
     ell = np.where(free[:-2], fitted.length_scales, initial.length_scales)
     sf2 = fitted.signal_variance if free[-2] else initial.signal_variance
     sn2 = fitted.noise_variance if free[-1] else initial.noise_variance
-    return Hyperparameters(ell, float(sf2), float(sn2)), info
+    return Hyperparameters(ell, float(sf2), float(sn2))
+
+
+@dataclass
+class _Space:
+    """The optimiser's coordinates ``z``: θ, or (with ``ratio``) θ with its last entry replaced
+    by log ρ = log σ_n² − log σ_f², and their bounds ``lo``/``hi``."""
+
+    z0: np.ndarray
+    free: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    ratio: bool
+
+    @classmethod
+    def of(cls, theta0, free, bounds, noise_ratio_bounds) -> _Space:
+        lo = np.array([b[0] for b in bounds], dtype=np.float64)
+        hi = np.array([b[1] for b in bounds], dtype=np.float64)
+        ratio = noise_ratio_bounds is not None and bool(free[-1]) and bool(free[-2])
+        z0 = theta0.copy()
+        if ratio:
+            z0[-1] = theta0[-1] - theta0[-2]
+            lo[-1], hi[-1] = noise_ratio_bounds
+        z0 = np.where(free, np.clip(z0, lo, hi), z0)
+        return cls(z0, free, lo, hi, ratio)
+
+    def theta_of(self, z: np.ndarray) -> np.ndarray:
+        th = z.copy()
+        if self.ratio:
+            th[-1] = z[-1] + z[-2]
+        return th
+
+    def objective(self, sq: np.ndarray, Y: np.ndarray):
+        """``z_free -> (−log p, −∂ log p/∂z_free)`` for L-BFGS-B."""
+        z0, free = self.z0, self.free
+
+        def objective(zf):
+            z = z0.copy()
+            z[free] = zf
+            val, g = _lml(self.theta_of(z), sq, Y, True)
+            if not np.isfinite(val):
+                return 1e300, np.zeros(zf.size)
+            if self.ratio:
+                g = g.copy()
+                g[-2] += g[-1]
+            return -val, -g[free]
+
+        return objective
 
 
 class SequentialGP:
