@@ -15,7 +15,8 @@ joblib's backends.
 Whatever the backend, every finished job is handed to the driving process as it comes back (Ray:
 in rounds), which writes its model and partial file there (:func:`dsmotion.bench.job.store_record`):
 the results, and what a rerun reuses, do not depend on the backend. A job a cluster loses (its
-worker died) is retried alone, then recorded as failed.
+worker died) is retried alone, then recorded as failed; a cluster that runs no job at all raises
+:class:`~dsmotion.errors.DsmotionError` (nothing is recorded, so a rerun tries again).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from typing import Any
 
 from dsmotion.bench.common import error_text
 from dsmotion.bench.job import Job, failure_record, limit_threads, run_job, store_record
-from dsmotion.errors import InvalidParameterError
+from dsmotion.errors import DsmotionError, InvalidParameterError
 
 __all__ = ["BACKENDS", "check_backend", "execute"]
 
@@ -208,24 +209,22 @@ def _ray_session(scheduler: str | None) -> Iterator[None]:
 
 
 def _stream(jobs: Sequence[Job], backend: str, n_jobs: int) -> Iterator[dict[str, Any]]:
-    """The records of ``jobs`` run on the active joblib backend, each as it finishes (or, for a
-    backend that cannot stream its results, in rounds of a few jobs per worker)."""
+    """The records of ``jobs`` run on the joblib ``backend``, each as it finishes (or, for a
+    backend that cannot stream its results, in rounds of two jobs per worker)."""
     import joblib
 
-    calls = (joblib.delayed(run_job_on_cluster)(j) for j in jobs)
-    try:
-        parallel = joblib.Parallel(
-            n_jobs=n_jobs, backend=backend, return_as="generator_unordered", batch_size=1
-        )
-    except ValueError:  # the backend does not return generators (ray's)
-        parallel = None
-    if parallel is not None:
-        yield from parallel(calls)
-        return
-    with joblib.Parallel(n_jobs=n_jobs, backend=backend, batch_size=1) as par:
-        width = max(1, joblib.effective_n_jobs(n_jobs))
-        for lo in range(0, len(jobs), 2 * width):
-            yield from par(joblib.delayed(run_job_on_cluster)(j) for j in jobs[lo : lo + 2 * width])
+    with joblib.parallel_config(backend=backend, n_jobs=n_jobs):
+        try:
+            parallel = joblib.Parallel(return_as="generator_unordered", batch_size=1)
+        except ValueError:  # the backend does not return generators (ray's)
+            parallel = None
+        if parallel is not None:
+            yield from parallel(joblib.delayed(run_job_on_cluster)(j) for j in jobs)
+            return
+        with joblib.Parallel(batch_size=1) as par:
+            width = 2 * max(1, joblib.effective_n_jobs(n_jobs))
+            for lo in range(0, len(jobs), width):
+                yield from par(joblib.delayed(run_job_on_cluster)(j) for j in jobs[lo : lo + width])
 
 
 def _execute_joblib(
@@ -246,11 +245,17 @@ def _execute_joblib(
             deliver(pending.pop((rec["shape"], rec["method"], rec["protocol"])), rec)
         # What did not come back runs alone, so a failure is charged to the job that caused it
         # (n_jobs=2 for one job: with n_jobs=1 joblib would run it in this process).
+        ran = len(jobs) - len(pending)
         for job in list(pending.values()):
             try:
                 rec = next(iter(_stream([job], backend, 2)))
             except Exception as exc:
+                if ran == 0:  # not one job ran: the cluster is at fault, not the job
+                    raise DsmotionError(
+                        f"the {backend} backend could not run a benchmark job: {error_text(exc)}"
+                    ) from exc
                 rec = failure_record(
                     job, f"the {backend} cluster could not run this job: {error_text(exc)}"
                 )
+            ran += 1
             deliver(job, rec)
