@@ -37,6 +37,9 @@ import scipy
 from dsmotion import SpeedLimitedDS, metrics
 from dsmotion.data import load_lasa, single_pattern_shapes, train_test_split
 from dsmotion.learners.seds import OBJECTIVES, SEDS, _blas_single_thread
+from dsmotion.learners.seds.fitting import make_problem, minimize_lbfgs
+from dsmotion.learners.seds.init import initial_guesses
+from dsmotion.learners.seds.training import RateSpec, TrainingSet, training_data
 
 
 def parse_options(items: list[str]) -> dict:
@@ -176,18 +179,13 @@ def solver_comparison(shape: str, objective: str, K: int, max_iter: int) -> list
         check_convergence=False,
         max_iter=max_iter,
     )
-    X, V, W, segs, _ = learner._training_data(demos, goal)
+    p = learner._validate_params()
+    X, V, W, segs, _ = training_data(demos, goal, p)
     sx = float(np.sqrt(np.mean((X - X.mean(axis=0)) ** 2)))
     sv = float(np.sqrt(np.mean(V**2)))
-    ctx = {
-        "X": X / sx,
-        "V": V / sv,
-        "w": W,
-        "segs": [g / sx for g in segs],
-        "rate": (None, 0.0, None),
-    }
-    prob = learner._problem(ctx, K)
-    p0 = learner._initial_guesses(ctx, K, np.random.SeedSequence(0))[0][1]
+    data = TrainingSet(X / sx, V / sv, W, [g / sx for g in segs], RateSpec(None, 0.0, None))
+    prob = make_problem(data, K, p)
+    p0 = initial_guesses(data, K, np.random.SeedSequence(0), 1, "split", p.reg, p.eps_a)[0][1]
     theta0 = prob.blocks_from_parameters(
         p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
     )
@@ -219,7 +217,7 @@ def solver_comparison(shape: str, objective: str, K: int, max_iter: int) -> list
         )
 
     t = time.perf_counter()
-    theta, val, res = learner._minimize(prob, theta0, max_iter)
+    theta, val, res = minimize_lbfgs(prob, theta0, max_iter, p.tol)
     evaluate(
         prob.parameters(theta),
         "L-BFGS-B, parametrised",

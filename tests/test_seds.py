@@ -18,7 +18,6 @@ from dsmotion.errors import (
     InvalidParameterError,
     NotFittedError,
 )
-from dsmotion.metrics import convergence_rate, seds_error
 from dsmotion.learners import make_learner
 from dsmotion.learners._gmm import fit_gmm, gaussian_log_densities
 from dsmotion.learners.seds import (
@@ -28,6 +27,7 @@ from dsmotion.learners.seds import (
     SEDSObjective,
     _split_responsibilities,
 )
+from dsmotion.metrics import convergence_rate, seds_error
 
 # ---------------------------------------------------------------------------------------------
 # helpers
@@ -176,10 +176,11 @@ def test_convergence_regulariser_value():
     prob, rng = _problem(2, "mse", with_rate=True)
     theta = 0.5 * rng.normal(size=prob.size)
     base = SEDSObjective(prob.X, prob.V, prob.K, "mse", weights=prob.weights)
-    U = prob._U
+    rate = prob.rate_points
+    U = rate.points
     f = _velocities_at(prob, theta, U)
     rho = -np.sum(U * f, axis=1) / np.sum(U * U, axis=1)
-    slack = np.maximum(prob.min_rate - rho, 0.0) * prob._far
+    slack = np.maximum(prob.min_rate - rho, 0.0) * rate.mask
     expected = prob.rate_weight * np.mean((slack / prob.min_rate) ** 2)
     assert prob(theta) - base(theta) == pytest.approx(expected, rel=1e-10)
 

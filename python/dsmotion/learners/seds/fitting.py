@@ -1,0 +1,203 @@
+"""One SEDS fit for a given K: restarts from the initial guesses, screened, the best optimised
+further by L-BFGS-B (Liu & Nocedal 1989) on the unconstrained parametrisation, and the BIC used to
+choose K."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from dsmotion import _progress
+from dsmotion.core import SEDSModel
+from dsmotion.learners._validation import invalid
+from dsmotion.learners.seds.init import initial_guesses
+from dsmotion.learners.seds.objective import SEDSObjective
+from dsmotion.learners.seds.training import RateSpec, TrainingSet
+
+__all__ = ["KFit", "bic", "choose_k", "fit_k", "make_problem", "minimize_lbfgs", "model_from"]
+
+
+@dataclass
+class KFit:
+    """The state of one K's fit (updated in place by the convergence repair)."""
+
+    value: float  #: J of ``theta`` (regulariser included)
+    theta: np.ndarray
+    n_iter: int  #: L-BFGS iterations spent on ``theta``
+    best: int  #: index of the restart that was kept
+    converged: bool  #: L-BFGS-B reported success on its last run
+    message: str
+    values: list[float]  #: J of every restart after screening
+    inits: list[str]  #: names of the initial guesses
+    n_eval: int  #: objective evaluations over all restarts and repairs
+    params: dict[str, np.ndarray]  #: model parameters of ``theta`` (normalised units)
+    problem: SEDSObjective  #: the objective ``theta`` minimises
+
+    def update(self, problem: SEDSObjective, theta: np.ndarray, value: float, res) -> None:
+        """Continue from a further optimisation run ``res`` on ``problem``."""
+        self.theta, self.value, self.problem = theta, value, problem
+        self.params = problem.parameters(theta)
+        self.converged, self.message = bool(res.success), str(res.message)
+        self.n_eval += int(res.nfev)
+        self.n_iter += int(res.nit)
+
+
+def model_from(params: dict[str, np.ndarray], sx: float, sv: float, goal: np.ndarray) -> SEDSModel:
+    """The core model in data units: μ = s_x μ' + x*, Σ = s_x² Σ', A = (s_v/s_x) A'."""
+    return SEDSModel(
+        params["priors"],
+        sx * params["means"] + goal,
+        sx * sx * params["covariances"],
+        (sv / sx) * params["a"],
+        goal,
+    )
+
+
+def make_problem(
+    data: TrainingSet, K: int, p: SimpleNamespace, rate: RateSpec | None = None
+) -> SEDSObjective:
+    """The objective of ``data`` with K components and the regulariser ``rate`` (default the
+    training set's)."""
+    rate = data.rate if rate is None else rate
+    return SEDSObjective(
+        data.X,
+        data.V,
+        K,
+        p.objective,
+        weights=data.w,
+        eps_a=p.eps_a,
+        eps_sigma=p.eps_sigma,
+        eps_s=p.eps_s,
+        rate_points=rate.points,
+        min_rate=rate.min_rate,
+        rate_weight=p.rate_weight,
+        far=rate.far,
+    )
+
+
+def minimize_lbfgs(prob: SEDSObjective, theta0: np.ndarray, max_iter: int, tol: float):
+    """L-BFGS-B on θ; a non-finite evaluation is reported as a huge value so the line search
+    backs off.  Returns (θ, J, the SciPy result)."""
+
+    def fun(th: np.ndarray) -> tuple[float, np.ndarray]:
+        J, g = prob.value_and_grad(th)
+        if not (np.isfinite(J) and np.all(np.isfinite(g))):
+            return 1e30, np.zeros_like(th)
+        return J, g
+
+    res = minimize(
+        fun,
+        theta0,
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": int(max_iter), "ftol": tol, "gtol": 1e-7, "maxcor": 20},
+    )
+    theta, val = res.x, float(res.fun)
+    if not (val < 1e30 and np.all(np.isfinite(theta))):
+        theta, val = theta0, float(prob(theta0))
+    return theta, val, res
+
+
+def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamespace) -> KFit:
+    """Every initial guess optimised for ``p.screen_iter`` iterations, the best continued up to
+    ``p.max_iter`` in all (one guess: ``p.max_iter`` at once)."""
+    prob = make_problem(data, K, p)
+    guesses = initial_guesses(data, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
+    screen = p.max_iter if len(guesses) == 1 else min(p.screen_iter, p.max_iter)
+    runs = []
+    n_eval = 0
+    with _progress.task(f"SEDS K={K}: initial guesses", total=len(guesses)) as task:
+        for name, p0 in guesses:
+            theta0 = prob.blocks_from_parameters(
+                p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
+            )
+            theta, val, res = minimize_lbfgs(prob, theta0, screen, p.tol)
+            n_eval += int(res.nfev)
+            runs.append((val, theta, res, name))
+            task.advance()
+    values = [r[0] for r in runs]
+    ib = int(np.argmin(values))
+    val, theta, res, _ = runs[ib]
+    n_iter = int(res.nit)
+    if screen < p.max_iter and not res.success:
+        with _progress.task(f"SEDS K={K}: optimising the best guess"):
+            theta, val, res = minimize_lbfgs(prob, theta, p.max_iter - screen, p.tol)
+        n_eval += int(res.nfev)
+        n_iter += int(res.nit)
+    return KFit(
+        value=val,
+        theta=theta,
+        n_iter=n_iter,
+        best=ib,
+        converged=bool(res.success),
+        message=str(res.message),
+        values=values,
+        inits=[r[3] for r in runs],
+        n_eval=n_eval,
+        params=prob.parameters(theta),
+        problem=prob,
+    )
+
+
+def bic(fit: KFit, n: int, d: int, K: int, objective: str) -> float:
+    """The Bayesian information criterion of ``fit`` (:class:`~dsmotion.learners.seds.SEDS`,
+    ``n_components="bic"``)."""
+    prob = fit.problem
+    if objective == "likelihood":
+        k = K * (1 + 2 * d + 2 * d * d) - 1
+        nll = -float(np.dot(prob.weights, prob.log_likelihoods(fit.theta)))
+        return float(2.0 * n * nll + k * np.log(n))
+    k = K * (1 + 2 * d + d * (d + 1) // 2) - 1
+    F = prob.velocities(fit.theta)
+    mse = float(np.dot(prob.weights, np.sum((F - prob.V) ** 2, axis=1))) / d
+    return float(n * d * np.log(max(mse, 1e-300)) + k * np.log(n))
+
+
+def choose_k(
+    data: TrainingSet,
+    n: int,
+    d: int,
+    step: int,
+    ss: np.random.SeedSequence,
+    p: SimpleNamespace,
+    given: dict[str, Any],
+) -> tuple[int, KFit, dict[int, float] | None]:
+    """The fit for ``p.n_components``, or the BIC's choice in ``p.k_range`` (``given``: the
+    parameters as given, for the messages)."""
+    n_distinct = int(np.unique(np.round(np.hstack([data.X, data.V]), 12), axis=0).shape[0])
+    k_max_data = n_distinct // 2
+    if p.n_components != "bic":
+        K = int(p.n_components)
+        if K > k_max_data:
+            raise invalid(
+                "n_components",
+                given["n_components"],
+                f"at most {k_max_data}: {K} components need at least {2 * K} distinct "
+                f"training points, the demonstrations give {n_distinct} (subsample step "
+                f"{step}); lower n_components or subsample",
+            )
+        return K, fit_k(data, K, ss, p), None
+    lo, hi = p.k_range
+    if lo > k_max_data:
+        raise invalid(
+            "k_range",
+            given["k_range"],
+            f"within [1, {k_max_data}]: the data support at most {k_max_data} components "
+            f"({n_distinct} distinct training points, 2 per component needed)",
+        )
+    hi = min(hi, k_max_data)
+    bics: dict[int, float] = {}
+    best: tuple[int, KFit] | None = None
+    with _progress.task("SEDS: choosing K by BIC", total=hi - lo + 1) as task:
+        for K, ssk in zip(range(lo, hi + 1), ss.spawn(hi - lo + 1)):
+            fit = fit_k(data, K, ssk, p)
+            bics[K] = bic(fit, n, d, K, p.objective)
+            if best is None or bics[K] < bics[best[0]]:
+                best = (K, fit)
+            task.advance()
+    assert best is not None
+    return best[0], best[1], bics

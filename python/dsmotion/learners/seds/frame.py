@@ -1,0 +1,137 @@
+"""What SEDS shares with the learners built on it (LMDS): the normalised coordinates, the speed
+limit, rest trimming and the learners' own demo-start check.
+
+Every length a learner uses is relative to the data's extent: training runs in the coordinates
+(x − x*)/s of :class:`_Frame`, so a fit in millimetres is the fit in metres up to the unit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from dsmotion.core import SpeedLimitedDS
+from dsmotion.data.demonstrations import Demonstrations, Trajectory
+from dsmotion.errors import InvalidParameterError
+from dsmotion.learners._convergence import reach_goal
+from dsmotion.learners._prepare import data_scale, peak_speed, prepare
+from dsmotion.learners.acceptance import finish_fit, motion_durations
+
+__all__ = ["LEARNER_TRIM"]
+
+#: Grid of the normalised coordinates: every number that enters a fit in normalised units is
+#: rounded to a multiple of 2⁻²⁰ (about 1e-6 of the data's extent).  The same demonstrations in
+#: metres and in millimetres differ there by a few ulps (1000 is not a power of two), and an
+#: optimiser that runs for hundreds of iterations amplifies an ulp into a different local
+#: optimum (measured: 13 % median field difference on 3-D reaches); on the grid both units give
+#: the same bits unless a value lies within ~1e-14 of a grid midpoint.
+_GRID = float(2**20)
+
+
+def _quantize(a: Any) -> np.ndarray:
+    """``a`` rounded to the grid :data:`_GRID` (see there)."""
+    return np.round(np.asarray(a, dtype=np.float64) * _GRID) / _GRID
+
+
+class _Frame:
+    r"""The learners' normalised coordinates: x' = (x − x*)/s, ẋ' = ẋ/s, time unchanged, with s
+    the data's extent (:func:`~dsmotion.learners._prepare.data_scale`), both rounded to the grid.
+
+    A model fitted on :meth:`demos` maps back exactly: positions and means x = s x' + x*,
+    covariances s² Σ', length scales s ℓ', and the slopes A (1/time) unchanged."""
+
+    def __init__(self, demos: Demonstrations) -> None:
+        self.goal = np.array(demos.goal, dtype=np.float64)
+        self.scale = data_scale(demos)
+
+    def positions(self, X: Any) -> np.ndarray:
+        return _quantize((np.asarray(X, dtype=np.float64) - self.goal) / self.scale)
+
+    def velocities(self, V: Any) -> np.ndarray:
+        return _quantize(np.asarray(V, dtype=np.float64) / self.scale)
+
+    def demos(self, demos: Demonstrations) -> Demonstrations:
+        """``demos`` in normalised coordinates (goal at the origin)."""
+        trs = [
+            Trajectory(
+                tr.times, self.positions(tr.positions), self.velocities(tr.velocities), tr.label
+            )
+            for tr in demos
+        ]
+        return Demonstrations(trs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
+
+
+def _speed_limit(demos: Demonstrations, factor: float | None) -> float | None:
+    """``factor`` × the demonstrations' peak speed (:func:`~dsmotion.learners._prepare.peak_speed`
+    of the demonstrations as given, before any trimming: the speed the acceptance check compares
+    with), or None when ``factor`` is None."""
+    return None if factor is None else float(factor) * peak_speed(demos)
+
+
+def _speed_limited(model: Any, max_speed: float | None) -> Any:
+    """``model`` wrapped in :class:`~dsmotion.SpeedLimitedDS` (interfaces §3), or ``model`` itself
+    when ``max_speed`` is None."""
+    return model if max_speed is None else SpeedLimitedDS(model, max_speed)
+
+
+def _finish_fit(learner: Any, model: Any, demos: Demonstrations) -> None:
+    """:func:`dsmotion.learners.acceptance.finish_fit`, except for a base fitted by LMDS (which
+    checks its own final model)."""
+    if not getattr(learner, "_skip_acceptance", False):
+        finish_fit(learner, model, demos)
+
+
+def _demo_check(frame: _Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
+    """Starts (normalised) and time steps of the learners' own demo-start check: the
+    demonstrations' first samples, as the acceptance check takes them, and 1/400 of each one's
+    motion duration (:func:`~dsmotion.learners.acceptance.motion_durations`); :func:`_demo_reach`
+    integrates 800 steps, the acceptance criterion's 2 × the duration."""
+    return frame.positions(raw.starts()), motion_durations(raw) / 400.0
+
+
+def _demo_reach(model: Any, starts: np.ndarray, dts: np.ndarray, goal: np.ndarray, tol: float):
+    """:func:`~dsmotion.learners._convergence.reach_goal` from every demonstration start for 800
+    steps of its own ``dt`` (2 × its motion duration).  Returns (reached, samples of the failed)."""
+    reached, samples = [], []
+    for x0, dt in zip(starts, dts):
+        r, smp = reach_goal(model, x0[None, :], goal, tol, float(dt), 800, n_samples=8)
+        reached.append(bool(r[0]))
+        samples.append(smp)
+    return np.array(reached), np.concatenate(samples, axis=0)
+
+
+#: What ``trim_rest=True`` trims in SEDS and LMDS: the rests at both ends (speed below 5 % of
+#: the demonstration's peak, :data:`~dsmotion.learners._prepare.TRIM_DEFAULTS`), but not the start's
+#: acceleration phase.  Dropping it too (the shared default's start threshold of 20 %) makes the
+#: field fast where the demonstrations start slowly: on LASA (6 shapes) SEDS's ē rose from 0.148
+#: to 0.220 (CShape 0.184 → 0.380), and the reaches of the realistic suite arrive from their
+#: starts within 2× the motion's duration either way.
+LEARNER_TRIM: dict[str, Any] = {"start_relative_threshold": None}
+
+
+def _prepared(demos: Demonstrations, trim_rest: bool | dict[str, Any]) -> Demonstrations:
+    """:func:`~dsmotion.learners._prepare.prepare` with ``trim_rest=True`` meaning
+    :data:`LEARNER_TRIM` (a dict is passed on as it is)."""
+    on = isinstance(trim_rest, (bool, np.bool_)) and bool(trim_rest)
+    opt = dict(LEARNER_TRIM) if on else trim_rest
+    return prepare(demos, trim_rest=opt)
+
+
+def _check_limit_options(trim_rest: Any, speed_limit_factor: Any) -> None:
+    """The checks of ``trim_rest`` and ``speed_limit_factor`` for learners without a parameter
+    table (SEDS itself declares them in :attr:`SEDS._parameter_constraints`)."""
+    if not isinstance(trim_rest, (bool, np.bool_, dict)):
+        raise InvalidParameterError(
+            f"invalid parameter `trim_rest`: {trim_rest!r} (expected True, False or a dict of "
+            "dsmotion.data.preprocess.trim_rest options)"
+        )
+    if speed_limit_factor is not None:
+        v = speed_limit_factor
+        number = isinstance(v, (int, float, np.integer, np.floating))
+        if isinstance(v, (bool, np.bool_)) or not number or not (math.isfinite(v) and v > 0):
+            raise InvalidParameterError(
+                f"invalid parameter `speed_limit_factor`: {v!r} (must be a positive finite number "
+                "or None)"
+            )

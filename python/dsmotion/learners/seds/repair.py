@@ -1,0 +1,105 @@
+"""SEDS's convergence check and repair (:func:`check_and_repair`): random starts of the 1.5×
+bounding box and the demonstrations' own starts are integrated on the model as returned; where
+some do not reach the goal in time, points of their paths join the convergence regulariser and
+L-BFGS continues from the current θ."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from dsmotion import _progress
+from dsmotion.data.demonstrations import Demonstrations
+from dsmotion.learners._convergence import box_starts, reach_goal
+from dsmotion.learners._prepare import data_scale
+from dsmotion.learners.seds.fitting import KFit, minimize_lbfgs, model_from
+from dsmotion.learners.seds.frame import _demo_reach, _speed_limited
+
+__all__ = ["CheckSetup", "check_and_repair"]
+
+
+@dataclass(frozen=True)
+class CheckSetup:
+    """What the check needs besides the fit (normalised units)."""
+
+    seed: int  #: the run's seed (check starts)
+    demo_starts: np.ndarray  #: (N, d) the demonstrations' first samples
+    demo_dt: np.ndarray  #: (N,) the time step of each one's reproduction
+    max_speed: float | None  #: the speed limit of the returned model
+
+
+def _new_rate_points(samples, d_samples, goal, sx, tol, rounds, dim):
+    """Points of the failed paths (normalised) and their λ factors: 1 for box starts, 2^rounds
+    for a demonstration start (arrival needs ln(r₀/tol)/time, more than λ near the goal)."""
+    paths = np.vstack([samples.reshape(-1, dim), d_samples.reshape(-1, dim)])
+    new = (paths - goal) / sx
+    n_box = samples.shape[0] * samples.shape[1]
+    n_demo = d_samples.shape[0] * d_samples.shape[1]
+    scale = np.concatenate([np.ones(n_box), np.full(n_demo, float(2**rounds))])
+    keep = np.linalg.norm(new, axis=1) > tol / sx
+    return new[keep], scale[keep]
+
+
+def check_and_repair(
+    fit: KFit,
+    model: Any,
+    demos: Demonstrations,
+    goal: np.ndarray,
+    sx: float,
+    sv: float,
+    p: SimpleNamespace,
+    setup: CheckSetup,
+) -> tuple[Any, dict[str, Any]]:
+    """Integrate random starts of the 1.5× bounding box; where some do not reach the goal in
+    time, add points of their paths to the convergence regulariser and optimise further.
+
+    The ``p.n_check`` starts (uniform in the box of :func:`dsmotion.metrics.convergence_rate`,
+    own seed, plus ``n_check // 2`` uniform on the box's faces: :func:`box_starts`) are
+    integrated by RK4 with the metric's step (5 × longest duration / 2000) for
+    ``p.check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of the box
+    diagonal.  A repair round adds 8 points of each failed path as rate points that
+    must contract at rate λ and continues L-BFGS from the current θ for ``p.repair_iter``
+    iterations.
+
+    The demonstrations' own starts are reproduced too, each for 2 × its motion duration
+    (:func:`~dsmotion.learners.seds.frame._demo_check`), tolerance 1 % of the extent: the
+    acceptance criterion.  Both are integrated on the model as returned, i.e. under its speed
+    limit.  ``fit`` is updated in place; returns the model and the check's summary.
+    """
+    limited = _speed_limited(model, setup.max_speed)
+    demo_tol = 0.01 * data_scale(demos)
+    tol = 0.01 * float(demos.bounding_box_diagonal())
+    t_long = float(np.max(demos.durations()))
+    dt = 5.0 * t_long / 2000.0
+    n_steps = max(1, int(round(p.check_horizon * t_long / dt)))
+    rng = np.random.default_rng(np.random.SeedSequence([setup.seed, 11]))
+    starts = box_starts(demos, p.n_check, rng, n_faces=p.n_check // 2)
+    can_repair = fit.problem.min_rate > 0 and p.rate_weight > 0
+    rounds = 0
+    with _progress.task("SEDS: convergence check", total=p.max_repairs + 1) as task:
+        while True:
+            reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
+            frac = float(np.mean(reached)) if reached.size else 1.0
+            d_reached, d_samples = _demo_reach(
+                limited, setup.demo_starts, setup.demo_dt, goal, demo_tol
+            )
+            task.advance()
+            if (reached.all() and d_reached.all()) or rounds >= p.max_repairs or not can_repair:
+                break
+            rounds += 1
+            task.describe(f"SEDS: convergence repair {rounds}/{p.max_repairs}")
+            new, scale = _new_rate_points(samples, d_samples, goal, sx, tol, rounds, demos.dim)
+            prob = fit.problem.with_rate_points(new, scale)
+            theta, val, res = minimize_lbfgs(prob, fit.theta, p.repair_iter, p.tol)
+            fit.update(prob, theta, val, res)
+            model = model_from(fit.params, sx, sv, goal)
+            limited = _speed_limited(model, setup.max_speed)
+    return model, {
+        "rounds": rounds,
+        "reached": frac,
+        "n_starts": int(starts.shape[0]),
+        "demo_starts_reached": float(np.mean(d_reached)),
+    }

@@ -1,0 +1,147 @@
+"""The training set of a SEDS fit: subsampled, weighted points (:func:`training_data`) and the
+points of the convergence regulariser (:func:`rate_spec`), in normalised coordinates."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+
+from dsmotion.data.demonstrations import Demonstrations
+from dsmotion.errors import DemonstrationError
+
+__all__ = ["RateSpec", "TrainingSet", "rate_spec", "training_data"]
+
+
+@dataclass(frozen=True)
+class RateSpec:
+    """The convergence regulariser of a fit: points (None: no regulariser), λ and the mask."""
+
+    points: np.ndarray | None
+    min_rate: float
+    far: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """What every K's fit of one SEDS training run shares (positions over s_x, velocities over
+    s_v, goal at 0)."""
+
+    X: np.ndarray  #: (n, d) positions
+    V: np.ndarray  #: (n, d) velocities
+    w: np.ndarray  #: (n,) weights summing to 1
+    segments: list[np.ndarray]  #: each demonstration's kept positions, in order
+    rate: RateSpec
+
+
+def training_data(demos: Demonstrations, goal: np.ndarray, p: SimpleNamespace):
+    """Goal-centred training points with weights that make weighted means estimate the
+    means over all the demonstrations' samples.
+
+    Each demonstration is cut into blocks of ``step`` consecutive samples (``p.subsample``, or
+    for ``"auto"`` the smallest step that leaves about ``p.max_points`` blocks).  A block holding
+    a *slow* sample (speed below ``p.slow_fraction`` × the demonstration's median speed: the
+    start from rest, the arrival) is kept whole, each sample with weight 1; any other block
+    is represented by its middle sample with weight equal to the block's length.  The
+    relative error of ē varies fastest at the slow samples, which is where a plain
+    every-``step``-th subsample estimates the full-data objective worst.
+
+    Returns
+    -------
+    X, V : ndarray, shape (n, d)
+    w : ndarray, shape (n,)
+        Weights summing to 1.
+    segments : list of ndarray
+        The kept points of each demonstration, in order (for the split initialisation).
+    step : int
+    """
+    total = sum(tr.n_points for tr in demos)
+    step = max(1, -(-total // p.max_points)) if p.subsample == "auto" else int(p.subsample)
+    xs, vs, ws = [], [], []
+    for tr in demos:
+        P = np.asarray(tr.positions, dtype=np.float64) - goal
+        Vt = np.asarray(tr.velocities, dtype=np.float64)
+        ii, wts = _blocks(np.linalg.norm(Vt, axis=1), step, p.slow_fraction)
+        xs.append(P[ii])
+        vs.append(Vt[ii])
+        ws.append(wts)
+    X, V, w = np.concatenate(xs), np.concatenate(vs), np.concatenate(ws)
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(V))):
+        raise DemonstrationError("the demonstrations contain NaN or Inf positions or velocities")
+    return X, V, w / w.sum(), list(xs), step
+
+
+def _blocks(speed: np.ndarray, step: int, slow_fraction: float):
+    """Indices and weights of one demonstration's kept samples (:func:`training_data`)."""
+    T = speed.shape[0]
+    if slow_fraction > 0 and step > 1:
+        slow = speed < slow_fraction * float(np.median(speed))
+    else:
+        slow = np.zeros(T, dtype=bool)
+    starts = np.arange(0, T, step)
+    ends = np.minimum(starts + step, T)
+    has_slow = np.add.reduceat(slow.astype(np.int64), starts) > 0
+    idx: list[np.ndarray] = []
+    wts: list[np.ndarray] = []
+    for b0, b1, sl in zip(starts, ends, has_slow):
+        if sl:
+            idx.append(np.arange(b0, b1))
+            wts.append(np.ones(b1 - b0))
+        else:
+            idx.append(np.array([(b0 + b1 - 1) // 2]))
+            wts.append(np.array([float(b1 - b0)]))
+    return np.concatenate(idx), np.concatenate(wts)
+
+
+def _box(demos: Demonstrations):
+    lo, hi = demos.bounding_box()
+    diag = float(np.linalg.norm(hi - lo))
+    return 0.5 * (lo + hi), 0.75 * (hi - lo), diag
+
+
+def rate_spec(
+    demos: Demonstrations,
+    goal: np.ndarray,
+    Xn: np.ndarray,
+    sx: float,
+    sv: float,
+    p: SimpleNamespace,
+    seed: int,
+    E: np.ndarray | None = None,
+) -> RateSpec:
+    """Rate points of the regulariser (normalised units), λ' (normalised rate) and the mask.
+
+    Uniform in the demonstrations' bounding box scaled 1.5× about its centre; a point counts
+    (mask 1) when it is farther than ``p.rate_exclusion`` × diagonal from every training point;
+    points that close to the goal are dropped.  Then ``p.n_goal_rate_points`` about the goal and
+    the extra points ``E`` (data units about ``goal``), which always count."""
+    duration = float(np.mean(demos.durations()))
+    lam = p.min_rate / duration * sx / sv if duration > 0 else 0.0
+    if (
+        (p.n_rate_points == 0 and p.n_goal_rate_points == 0 and E is None)
+        or p.rate_weight == 0
+        or lam == 0
+    ):
+        return RateSpec(None, lam, None)
+    from scipy.spatial import cKDTree
+
+    centre, half, diag = _box(demos)
+    half = np.maximum(half, 0.05 * diag)  # a flat box (collinear data) still gets a volume
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
+    U = (centre - goal + half * rng.uniform(-1.0, 1.0, size=(p.n_rate_points, Xn.shape[1]))) / sx
+    excl = max(p.rate_exclusion * diag / sx, 1e-12)
+    U = U[np.linalg.norm(U, axis=1) > excl]
+    far = (cKDTree(Xn).query(U)[0] > excl).astype(np.float64) if U.shape[0] else np.zeros(0)
+    if p.n_goal_rate_points:
+        S = rng.standard_normal((p.n_goal_rate_points, Xn.shape[1]))
+        r = p.goal_rate_radius * diag / sx * np.exp(rng.uniform(np.log(0.05), 0.0, S.shape[0]))
+        S *= (r / np.maximum(np.linalg.norm(S, axis=1), 1e-300))[:, None]
+        U, far = np.vstack([U, S]), np.concatenate([far, np.ones(S.shape[0])])
+    if E is not None:
+        En = (E - goal) / sx
+        En = En[np.linalg.norm(En, axis=1) > 1e-12]
+        U, far = np.vstack([U, En]), np.concatenate([far, np.ones(En.shape[0])])
+    if U.shape[0] == 0:
+        return RateSpec(None, lam, None)
+    return RateSpec(U, lam, far)

@@ -1,0 +1,127 @@
+"""SEDS as a :class:`~dsmotion.learners._base.Learner`: its parameter table, the scikit-learn
+parameter protocol, and the package split (`dsmotion.learners.seds` keeps its names)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dsmotion.errors import InvalidParameterError
+from dsmotion.learners._base import Learner
+from dsmotion.learners.seds import SEDS, SEDSObjective
+
+#: every constructor parameter with values the table must refuse
+BAD = {
+    "n_components": [0, 2.5, True, "auto", None],
+    "objective": ["maximum", None, 1],
+    "n_restarts": [0, 1.0],
+    "max_iter": [0, 10.0],
+    "seed": [-1, 0.5],
+    "subsample": [0, "every", 1.5],
+    "init": ["kmeans", None],
+    "k_range": [(0, 3), (4, 2), 5, (1.0, 3), (1, 2, 3)],
+    "tol": [0.0, float("nan"), -1.0],
+    "screen_iter": [0],
+    "max_points": [1, 10.5],
+    "slow_fraction": [-0.1, float("inf")],
+    "eps_a": [0.0, -1e-3, float("inf")],
+    "reg": [0.0, "1e-3"],
+    "eps_sigma": ["small", 0.0],
+    "eps_s": [0.0, None],
+    "min_rate": [float("nan"), -1.0],
+    "rate_weight": [-1.0],
+    "n_rate_points": [-1, 2.0],
+    "rate_exclusion": [-0.5],
+    "n_goal_rate_points": [-3, 2.5],
+    "goal_rate_radius": [0.0, float("inf")],
+    "extra_rate_points": [[[np.nan, 0.0]], "here", np.zeros((0, 2))],
+    "check_convergence": ["yes", 1],
+    "n_check": [0],
+    "check_horizon": [0.0],
+    "max_repairs": [-1],
+    "repair_iter": [0],
+    "n_candidates": [0, 1.5, "3", True],
+    "trim_rest": ["yes", 1],
+    "speed_limit_factor": [0.0, float("inf"), True],
+}
+
+
+def test_the_table_covers_every_parameter():
+    assert set(SEDS._parameter_constraints) == set(SEDS.parameter_names()) == set(BAD)
+    assert issubclass(SEDS, Learner)
+
+
+@pytest.mark.parametrize(
+    "name,value", [(name, value) for name, values in BAD.items() for value in values]
+)
+def test_each_bad_parameter_is_named(name, value):
+    with pytest.raises(InvalidParameterError, match=f"invalid parameter `{name}`"):
+        SEDS(**{name: value})
+    learner = SEDS()
+    before = learner.get_params()
+    with pytest.raises(InvalidParameterError, match=f"`{name}`"):
+        learner.set_params(**{name: value})
+    assert learner.get_params().keys() == before.keys()
+    assert all(learner.get_params()[k] is before[k] for k in before)  # unchanged (atomic)
+
+
+def test_reg_must_exceed_the_covariance_floors():
+    with pytest.raises(InvalidParameterError, match="`reg`.*eps_sigma"):
+        SEDS(reg=1e-5)
+    with pytest.raises(InvalidParameterError, match="`reg`"):
+        SEDS(reg=1e-3, eps_s=2e-3)
+    SEDS(reg=1e-3, eps_sigma=5e-4, eps_s=5e-4)  # fine
+
+
+def test_arguments_are_stored_as_given_and_clone():
+    sklearn_base = pytest.importorskip("sklearn.base")
+    pts = [[1.0, 2.0], [3.0, 4.0]]
+    learner = SEDS(k_range=[2, 5], n_components="bic", tol=1, extra_rate_points=pts)
+    params = learner.get_params()
+    assert params["k_range"] == [2, 5] and params["tol"] == 1 and params["extra_rate_points"] is pts
+    assert learner._validate_params().k_range == (2, 5)
+    assert learner._validate_params().tol == 1.0
+    twin = sklearn_base.clone(learner)
+    assert twin is not learner and twin.get_params().keys() == params.keys()
+    assert twin.get_params()["k_range"] == [2, 5]
+    assert "n_components='bic'" in repr(learner) and "max_iter" not in repr(learner)
+
+
+def test_set_params_changes_the_fit():
+    from dsmotion.data import load_lasa
+
+    demos = load_lasa("Angle")
+    kw = dict(n_components=2, max_iter=20, n_restarts=1, check_convergence=False)
+    learner = SEDS(**kw)
+    assert learner.set_params(n_components=3) is learner
+    learner.fit(demos)
+    assert learner.result_.n_components == 3
+    assert learner.metadata_["max_iter"] == 20
+    with pytest.raises(InvalidParameterError, match="no such option"):
+        learner.set_params(n_component=3)
+
+
+def test_fit_from_arrays_equals_fit_from_demonstrations():
+    from dsmotion.data import load_lasa
+
+    demos = load_lasa("Angle")
+    kw = dict(n_components=2, max_iter=15, n_restarts=1, check_convergence=False)
+    a = SEDS(**kw).fit(demos)
+    b = SEDS(**kw).fit([tr.positions for tr in demos], t=[tr.times for tr in demos])
+    X = demos[0].positions[::50]
+    # velocities of arrays are estimated again, so the models are close, not equal
+    assert np.allclose(a.velocity_batch(X), b.velocity_batch(X), rtol=0.2, atol=5.0)
+
+
+def test_objective_exposes_its_rate_points():
+    rng = np.random.default_rng(0)
+    X, V = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
+    plain = SEDSObjective(X, V, 2, "mse")
+    assert plain.rate_points is None and not plain.can_add_rate_points
+    U = rng.normal(size=(5, 2))
+    prob = SEDSObjective(X, V, 2, "mse", rate_points=U, min_rate=1.0, rate_weight=0.5)
+    more = prob.with_rate_points(U[:2] * 2.0, np.array([2.0, 4.0]))
+    assert more.rate_points.points.shape == (7, 2)
+    assert np.array_equal(more.rate_points.scale, [1, 1, 1, 1, 1, 2, 4])
+    theta = 0.3 * rng.normal(size=prob.size)
+    assert more.data_term()(theta) == plain(theta)
