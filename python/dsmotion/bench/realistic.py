@@ -39,7 +39,6 @@ the table (docs/realistic-data.md).
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import math
 import os
 import time
@@ -141,15 +140,39 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
         ``arrival_ratio``, ``arrival_times``, ``motion_durations``, ``final_distance``,
         ``final_distances``, ``peak_speed_ratio``, ``dtw``, ``passed``, ``failures``, ``seconds``.
     """
-    from dsmotion.metrics import dtw_distance
-    from dsmotion.rollout import rollout_at_times_batch
-
     t0 = time.perf_counter()
     clean = _clean_twin(case, demos)
     extent = _extent(demos)
+    T = _motion_durations(clean)
+    arrivals, finals = _arrivals(model, demos, T, extent)
+    ratios = [a / Tn if a is not None else None for a, Tn in zip(arrivals, T)]
+    reached = [r for r in ratios if r is not None]
+    arrival_ratio = float(max(reached)) if len(reached) == len(ratios) else None
+    peak_ratio = _box_peak_speed(model, demos, extent, seed) / _peak_speed(clean)
+    fd = float(max(finals))
+    failures = _failures(arrival_ratio, ratios, fd, peak_ratio)
+    return {
+        "arrival_ratio": arrival_ratio,
+        "arrival_times": arrivals,
+        "motion_durations": T.tolist(),
+        "final_distance": fd,
+        "final_distances": finals,
+        "peak_speed_ratio": peak_ratio,
+        "dtw": _relative_dtw(model, demos, T, extent),
+        "passed": not failures,
+        "failures": failures,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def _arrivals(
+    model: Any, demos: Any, T: np.ndarray, extent: float
+) -> tuple[list[float | None], list[float]]:
+    """Arrival time (or None) and final distance / extent of the rollout from each demo start."""
+    from dsmotion.rollout import rollout_at_times_batch
+
     goal = np.asarray(demos.goal, dtype=np.float64)
     tol = GOAL_TOLERANCE * extent
-    T = _motion_durations(clean)
     starts = np.array([tr.positions[0] for tr in demos])
     grids = [np.linspace(0.0, ARRIVAL_LIMIT * Tn, _ROLLOUT_STEPS + 1) for Tn in T]
     with np.errstate(all="ignore"):
@@ -162,10 +185,11 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
         arrivals.append(float(g[inside[0]]) if inside.size else None)
         d_end = float(dist[-1])
         finals.append(d_end / extent if math.isfinite(d_end) else math.inf)
-    ratios = [a / Tn if a is not None else None for a, Tn in zip(arrivals, T)]
-    reached = [r for r in ratios if r is not None]
-    arrival_ratio = float(max(reached)) if len(reached) == len(ratios) else None
-    # speed in the doubled box
+    return arrivals, finals
+
+
+def _box_peak_speed(model: Any, demos: Any, extent: float, seed: int) -> float:
+    """The model's largest speed over random points of the doubled box and the demo points."""
     lo, hi = (np.asarray(a, dtype=np.float64) for a in demos.bounding_box())
     c, half = (lo + hi) / 2, (hi - lo) / 2
     half = np.maximum(half, 1e-3 * extent)
@@ -175,9 +199,14 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
     with np.errstate(all="ignore"):
         V = np.asarray(model.velocity_batch(np.vstack([P, X])))
     speeds = np.linalg.norm(V, axis=1)
-    vmax = float(np.max(speeds)) if np.all(np.isfinite(speeds)) else math.inf
-    peak_ratio = vmax / _peak_speed(clean)
-    # DTW per point, relative to the extent
+    return float(np.max(speeds)) if np.all(np.isfinite(speeds)) else math.inf
+
+
+def _relative_dtw(model: Any, demos: Any, T: np.ndarray, extent: float) -> float:
+    """Mean over demos of the DTW distance per point of demo and rollout, relative to the extent."""
+    from dsmotion.metrics import dtw_distance
+    from dsmotion.rollout import rollout_at_times_batch
+
     dtws = []
     for tr in demos:
         idx = np.unique(
@@ -192,6 +221,12 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
             dtws.append(math.inf)
             continue
         dtws.append(dtw_distance(tr.positions[idx], rep) / idx.size / extent)
+    return float(np.mean(dtws))
+
+
+def _failures(
+    arrival_ratio: float | None, ratios: list[float | None], fd: float, peak_ratio: float
+) -> list[str]:
     failures = []
     if arrival_ratio is None:
         late = [i for i, r in enumerate(ratios) if r is None]
@@ -200,23 +235,11 @@ def measure(model: Any, demos: Any, *, case: str | None = None, seed: int = 0) -
         )
     elif arrival_ratio > ARRIVAL_LIMIT:
         failures.append(f"arrival ratio {arrival_ratio:.3g} > {ARRIVAL_LIMIT:g}")
-    fd = float(max(finals))
     if not fd <= GOAL_TOLERANCE:
         failures.append(f"final distance {fd:.3g} of the extent > {GOAL_TOLERANCE:g}")
     if not peak_ratio <= PEAK_SPEED_LIMIT:
         failures.append(f"peak speed ratio {peak_ratio:.3g} > {PEAK_SPEED_LIMIT:g}")
-    return {
-        "arrival_ratio": arrival_ratio,
-        "arrival_times": arrivals,
-        "motion_durations": T.tolist(),
-        "final_distance": fd,
-        "final_distances": finals,
-        "peak_speed_ratio": peak_ratio,
-        "dtw": float(np.mean(dtws)),
-        "passed": not failures,
-        "failures": failures,
-        "seconds": time.perf_counter() - t0,
-    }
+    return failures
 
 
 def _warning_text(w: warnings.WarningMessage) -> str:
@@ -284,15 +307,6 @@ def run_cell(
     return row
 
 
-def _limit_threads() -> None:
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except Exception:
-        pass
-
-
 def run_suite(
     methods: Sequence[str] | None = None,
     cases: Sequence[str] | None = None,
@@ -314,16 +328,13 @@ def run_suite(
     out_dir : path-like, optional
         Write ``results.json`` and ``table.md`` there (atomically).
     progress : bool
-        Print one line per finished cell to stderr.
+        Show the progress (the command line's display when active, else a rich bar on stderr).
 
     Returns
     -------
     dict
         ``{"created", "methods", "cases", "rows": [...]}``.
     """
-    import multiprocessing
-    import sys
-
     from dsmotion.data.synthetic import case_info, synthetic_case_names
     from dsmotion.learners import method_info
 
@@ -335,34 +346,8 @@ def run_suite(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InvalidInputError(f"invalid `workers`: must be an int >= 1, got {workers!r}")
     cells = [(m, c) for m in methods for c in cases]
-    rows: dict[tuple[str, str], dict[str, Any]] = {}
     t0 = time.perf_counter()
-
-    def done(row: dict[str, Any]) -> None:
-        rows[(row["method"], row["case"])] = row
-        if progress:
-            state = row["error"] or (
-                "pass" if row.get("passed") else "FAIL " + "; ".join(row.get("failures", []))
-            )
-            print(
-                f"[{len(rows)}/{len(cells)}] {row['method']} × {row['case']}: {state}",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    if workers == 1:
-        for m, c in cells:
-            done(run_cell(m, c))
-    else:
-        ctx = multiprocessing.get_context(
-            "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-        )
-        with ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_limit_threads
-        ) as ex:
-            futs = [ex.submit(run_cell, m, c) for m, c in cells]
-            for f in as_completed(futs):
-                done(f.result())
+    rows = _run_cells(cells, workers, progress)
     obj = {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "methods": methods,
@@ -371,16 +356,42 @@ def run_suite(
         "rows": [rows[cell] for cell in cells],
     }
     if out_dir is not None:
-        from dsmotion._files import atomic_write_text
-        from dsmotion.bench.lasa import jsonable
+        from dsmotion.bench.common import atomic_write_json, atomic_write_text
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(
-            out / "results.json", json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n"
-        )
+        atomic_write_json(out / "results.json", obj)
         atomic_write_text(out / "table.md", suite_markdown(obj) + "\n")
     return obj
+
+
+def _run_cells(
+    cells: list[tuple[str, str]], workers: int, progress: bool
+) -> dict[tuple[str, str], dict[str, Any]]:
+    """Every cell's row (a process pool when ``workers`` > 1), with progress."""
+    from dsmotion.bench.job import limit_threads
+    from dsmotion.bench.progress import BenchProgress
+    from dsmotion.bench.runner import mp_context
+
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    with BenchProgress(progress, len(cells), label="realistic") as bar:
+
+        def done(row: dict[str, Any]) -> None:
+            rows[(row["method"], row["case"])] = row
+            state = row["error"] or ("pass" if row.get("passed") else "[red]FAIL[/red]")
+            bar.advance(f"{row['method']} × {row['case']}: {state}")
+
+        if workers == 1:
+            for m, c in cells:
+                done(run_cell(m, c))
+            return rows
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=mp_context(), initializer=limit_threads
+        ) as ex:
+            futs = [ex.submit(run_cell, m, c) for m, c in cells]
+            for f in as_completed(futs):
+                done(f.result())
+    return rows
 
 
 def _num(v: Any, fmt: str) -> str:

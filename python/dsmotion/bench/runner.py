@@ -104,7 +104,7 @@ def execute(
 # --------------------------------------------------------------------------
 # the local process pool
 # --------------------------------------------------------------------------
-def _mp_context() -> Any:
+def mp_context() -> Any:
     """``forkserver`` where the platform has it (a clean single-threaded server process that has
     imported the benchmark once, so each worker starts in milliseconds and no worker inherits this
     process's threads, e.g. the progress bar's), else ``spawn``."""
@@ -117,7 +117,7 @@ def _mp_context() -> Any:
 
 def _pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(
-        max_workers=workers, mp_context=_mp_context(), initializer=limit_threads
+        max_workers=workers, mp_context=mp_context(), initializer=limit_threads
     )
 
 
