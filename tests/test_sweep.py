@@ -179,3 +179,20 @@ def test_command_line_functions(tmp_path, capsys):
     assert (ns.backend, ns.scheduler) == ("dask", "tcp://127.0.0.1:8786")
     with pytest.raises(SystemExit):
         bench.parse_args(["--backend", "slurm"])
+
+
+def test_ray_cluster_gives_the_local_results(local_run, tmp_path):
+    """Ray (the `cluster` extra): a local Ray instance, 2 jobs, the local pool's numbers."""
+    pytest.importorskip("ray")
+    _, local = local_run
+    grid = {"linear": GRID["linear"]}
+    obj = run_sweep(
+        grid=grid, shapes=["Angle"], out_dir=tmp_path, progress=False, backend="ray", **FAST
+    )
+    assert obj["run"]["backend"] == "ray" and obj["run"]["computed"] == 2
+    mine = _without_timings(obj)["Angle"]
+    assert mine == {k: v for k, v in _without_timings(local)["Angle"].items() if k in mine}
+    assert sorted(p.name for p in (tmp_path / "partial").iterdir()) == [
+        "Angle__linear[gain=1.0]__split.json",
+        "Angle__linear[gain=3.0]__split.json",
+    ]
