@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEMO = "pip install . && dsmotion demo"
+DEMO = 'pip install ".[sim]" && dsmotion demo'
 TEST = 'pip install ".[test,sim,franka]" && bash scripts/test.sh'
 
 
@@ -42,3 +42,37 @@ def test_the_demo_command_exists():
 def test_block_parser_sees_only_fenced_bash():
     text = "x\n```python\nprint(1)\n```\n```bash\na && b\n```\n```\nplain\n```\n```bash\nc\n```\n"
     assert _bash_blocks(text) == ["a && b", "c"]
+
+
+# ---------------------------------------------------------------- packaging (issue 15, item 8)
+def _pyproject() -> dict:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+
+
+def test_license_file_and_metadata():
+    text = (ROOT / "LICENSE").read_text(encoding="utf-8")
+    assert text.startswith("MIT License") and "dsmotion developers" in text
+    project = _pyproject()["project"]
+    assert "License :: OSI Approved :: MIT License" in project["classifiers"]
+    assert any(c.startswith("Programming Language :: Rust") for c in project["classifiers"])
+    assert project["authors"] == [{"name": "dsmotion developers"}]
+    # No invented addresses: every URL the metadata gives is a real scheme and no placeholder.
+    for url in project.get("urls", {}).values():
+        assert url.startswith("https://") and "example" not in url and ".invalid" not in url
+
+
+def test_library_dependencies_are_ranges_not_exact_pins():
+    project = _pyproject()["project"]
+    reqs = list(project["dependencies"])
+    for extra in ("sim", "franka"):
+        reqs += project["optional-dependencies"][extra]
+    pinned = [r for r in reqs if "==" in r]
+    assert not pinned, pinned
+    assert any(r.startswith("mujoco>=") and "<" in r for r in reqs)
+
+
+def test_cargo_metadata_has_no_placeholder_repository():
+    cargo = (ROOT / "Cargo.toml").read_text(encoding="utf-8")
+    assert "example.invalid" not in cargo

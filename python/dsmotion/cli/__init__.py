@@ -83,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=_version())
     p.add_argument("--traceback", action="store_true", help="print the full traceback on failure")
+    p.add_argument(
+        "--no-progress",
+        dest="no_progress_display",
+        action="store_true",
+        help="show no progress display (it is shown on stderr when that is a terminal)",
+    )
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     add_demo_parser(sub)
     add_fit_parser(sub)
@@ -133,7 +139,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     reset_created_dirs()
     code = 1
     try:
-        with command_display(enabled=not getattr(args, "no_progress", False)):
+        quiet = args.no_progress_display or getattr(args, "no_progress", False)
+        with command_display(enabled=not quiet):
             code = _run_command(args, name)
         return code
     finally:

@@ -180,12 +180,45 @@ def _lasa_name(name: str) -> str | None:
     return {n.lower(): n for n in lasa_shapes()}.get(name.lower())
 
 
+#: Every ``downsample``-th sample of a joint recording is kept (1 kHz -> 100 Hz), as ``dsmotion
+#: sim`` does before learning.
+JOINT_DOWNSAMPLE = 10
+
+
+def _is_joint_npz(p: Path) -> bool:
+    """Whether an .npz holds joint recordings (``<label>__q`` or ``q`` arrays, as ``dsmotion sim``
+    writes to ``demonstrations_joint.npz``)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(p) as z:
+            members = z.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return any(m.endswith("__q.npy") for m in members) or {"t.npy", "q.npy"} <= set(members)
+
+
+def _load_joint_npz(p: Path) -> Any:
+    """Cartesian demonstrations (metres) of joint recordings, by the Panda's forward kinematics."""
+    try:
+        from dsmotion.robot.demos import joint_recordings_to_demonstrations, load_joint_recordings
+    except ImportError as exc:
+        raise InvalidInputError(
+            f"DATA {str(p)!r} holds joint recordings; converting them to Cartesian positions needs "
+            f"the robot model: pip install 'dsmotion[sim]' [{exc}]"
+        ) from None
+    recs = load_joint_recordings(p)
+    return joint_recordings_to_demonstrations(recs, downsample=JOINT_DOWNSAMPLE)
+
+
 def _load_file(p: Path, spec: str, dt: float | None) -> tuple[Any, str]:
     from dsmotion.data import load_csv, load_npz
 
     suffix = p.suffix.lower()
     if suffix == ".csv":
         d = load_csv(p, dt=dt)
+    elif suffix == ".npz" and _is_joint_npz(p):
+        return _load_joint_npz(p), f"npz-joint:{p.resolve()}"
     elif suffix == ".npz":
         d = load_npz(p, dt=dt)
     else:
@@ -193,6 +226,20 @@ def _load_file(p: Path, spec: str, dt: float | None) -> tuple[Any, str]:
             f"DATA {spec!r}: unknown file type {suffix or '(none)'!r}; expected .csv or .npz"
         )
     return d, f"{suffix[1:]}:{p.resolve()}"
+
+
+def _load_file_naming_dt(p: Path, spec: str, dt: float | None) -> tuple[Any, str]:
+    """:func:`_load_file`; a file without times and no ``dt`` gets an error naming ``--dt``."""
+    from dsmotion.errors import DemonstrationError
+
+    try:
+        return _load_file(p, spec, dt)
+    except DemonstrationError as exc:
+        if dt is None and "dt must be given" in str(exc):
+            raise DemonstrationError(
+                f"{exc}: give the sample period with --dt SECONDS (e.g. --dt 0.01 for 100 Hz)"
+            ) from None
+        raise
 
 
 def load_data(
@@ -234,7 +281,7 @@ def load_data(
         d = make_case(spec)
         source = f"synthetic:{parse_dataset_name(spec)}"
     elif p.is_file():
-        d, source = _load_file(p, spec, dt)
+        d, source = _load_file_naming_dt(p, spec, dt)
     elif _lasa_name(spec) is not None:
         d = load_lasa(spec)
         source = f"lasa:{_lasa_name(spec)}"

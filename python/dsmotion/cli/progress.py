@@ -3,15 +3,16 @@ on stderr.
 
 Library code opens tasks (``with _progress.task("refining", total=n) as t: t.advance()``); while a
 command runs, :func:`command_display` makes a :class:`RichDisplay` receive them. Nested tasks are
-indented under the task that opened them and disappear when they end; a top-level task leaves one
-line with its elapsed time. The bars are drawn only while a task runs, so the output of a command
-between its tasks is not mixed with them. The bars are drawn only on a terminal (stdout keeps the results, and
-a log file or a pipe gets no control characters).
+indented under the task that opened them and disappear when they end; a top-level task that
+finishes leaves one line with its elapsed time. The bars are drawn only while a task runs, so the
+command's own output between its tasks is not mixed with them, and only on a terminal: stdout keeps
+the results, and a log file or a pipe gets no control characters.
 """
 
 from __future__ import annotations
 
 import contextlib
+import sys
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -93,7 +94,9 @@ class RichDisplay:
                 # Nothing runs: stop drawing, so that other output (or another bar) has the screen.
                 self._progress.stop()
                 self._started = False
-            if depth == 0:
+            # A task that ends by an exception (sys.exc_info() is set while the task's ``finally``
+            # runs) leaves no line: the command's error message says what happened.
+            if depth == 0 and sys.exc_info()[0] is None:
                 self.console.print(line, highlight=False)
 
     # --- helpers -------------------------------------------------------------------------------

@@ -32,18 +32,33 @@ SIM_EXTRA_HINT = "pip install 'dsmotion[sim]' (from a clone: pip install '.[sim]
 _SKIP_SUMMARY_KEYS = {"runs", "config", "faults", "learner", "cumulative_error_per_demo"}
 
 
+def _missing_module(exc: ImportError) -> str | None:
+    """The module whose import failed at the root of ``exc`` (its ``__cause__`` chain)."""
+    name = None
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, ImportError) and getattr(seen, "name", None):
+            name = seen.name
+        seen = seen.__cause__ or seen.__context__
+    return name
+
+
 def robot_runner() -> Any:
     """``dsmotion.robot.experiment.run_experiment``, or InvalidInputError naming what is missing."""
     try:
         from dsmotion.robot.experiment import run_experiment
     except ImportError as exc:
-        missing = getattr(exc, "name", None) or str(exc)
-        hint = (
-            "the robot simulation (dsmotion.robot.experiment) is not part of this installation"
-            if missing and missing.startswith("dsmotion")
-            else f"a dependency of the robot simulation is missing ({missing}); install it with "
-            f"{SIM_EXTRA_HINT}"
-        )
+        missing = _missing_module(exc)
+        if missing is not None and missing.startswith("dsmotion"):
+            hint = (
+                "the robot simulation (dsmotion.robot.experiment) is not part of this installation"
+            )
+        else:
+            what = f" ({missing})" if missing else ""
+            hint = (
+                f"a dependency of the robot simulation is missing{what}; install it with "
+                f"{SIM_EXTRA_HINT}"
+            )
         raise InvalidInputError(f"simulation not available: {hint} [{exc}]") from None
     return run_experiment
 
@@ -180,6 +195,13 @@ def add_sim_parser(sub: Any) -> argparse.ArgumentParser:
     s.add_argument("--duration", type=finite_float, required=True, help="simulated seconds")
     s.add_argument("--realtime", action="store_true", help="pace the loop at wall-clock time")
     s.add_argument(
+        "--robot-model",
+        choices=("fer", "fr3"),
+        default="fer",
+        help="the simulated arm: fer (Panda, example-robot-data) or fr3 (franky-sim's URDF, "
+        "needs the franka extra), each with its own limits",
+    )
+    s.add_argument(
         "--viewer",
         action="store_true",
         help="afterwards, replay the runs in MuJoCo's interactive viewer (skipped without a "
@@ -255,7 +277,8 @@ def add_run_parser(sub: Any) -> argparse.ArgumentParser:
         "--robot-model",
         choices=("auto", "fer", "fr3"),
         default="auto",
-        help="whose limits apply (auto: the smaller of FER and FR3)",
+        help="whose limits apply (auto: detected from the robot's URDF, else the smaller of "
+        "FER and FR3)",
     )
     rn.add_argument(
         "--realtime-kernel",
