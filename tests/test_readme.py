@@ -6,6 +6,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = 'pip install ".[sim]" && dsmotion demo'
 TEST = 'pip install ".[test,sim,franka]" && bash scripts/test.sh'
@@ -76,3 +78,25 @@ def test_library_dependencies_are_ranges_not_exact_pins():
 def test_cargo_metadata_has_no_placeholder_repository():
     cargo = (ROOT / "Cargo.toml").read_text(encoding="utf-8")
     assert "example.invalid" not in cargo
+
+
+# ---------------------------------------------------------------- docs that agree with the code
+def test_robot_md_states_the_recording_row_length():
+    pytest.importorskip("pinocchio")
+    from dsmotion.robot.loop.recording import COLUMNS
+
+    text = (ROOT / "docs" / "robot.md").read_text(encoding="utf-8")
+    counts = [int(n) for n in re.findall(r"rows of (\d+)\b", text)]
+    assert counts and all(n == len(COLUMNS) for n in counts), (counts, len(COLUMNS))
+
+
+def test_cli_md_lists_the_plot_kinds_and_formats_of_the_code():
+    from dsmotion.cli.plot import KINDS
+    from dsmotion.plotting import FIGURE_FORMATS
+
+    text = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    m = re.search(r"dsmotion plot .*--kind ([a-z0-9|-]+)\]", text)
+    assert m and tuple(m.group(1).split("|")) == KINDS
+    assert all(f"fig{suffix}" in text for suffix in FIGURE_FORMATS)
+    # The sim's model file records its bounds (robot/experiment.py), as the plot section says.
+    assert "`fit` and `sim` record them" in text

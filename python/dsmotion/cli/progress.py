@@ -35,7 +35,6 @@ class RichDisplay:
         from rich.console import Console
         from rich.progress import (
             BarColumn,
-            MofNCompleteColumn,
             Progress,
             SpinnerColumn,
             TextColumn,
@@ -47,7 +46,7 @@ class RichDisplay:
             SpinnerColumn(finished_text="✓"),
             TextColumn("{task.description}"),
             BarColumn(bar_width=24),
-            MofNCompleteColumn(),
+            TextColumn("{task.fields[count]}", justify="right"),
             TimeElapsedColumn(),
             console=self.console,
             transient=True,
@@ -64,7 +63,9 @@ class RichDisplay:
             if not self._started:
                 self._progress.start()
                 self._started = True
-            handle = self._progress.add_task(self._text(description, depth), total=total)
+            handle = self._progress.add_task(
+                self._text(description, depth), total=total, count=_count(0, total)
+            )
             self._depth[handle] = depth
             self._open.append(handle)
             return handle
@@ -73,6 +74,8 @@ class RichDisplay:
         with self._lock:
             if handle in self._depth:
                 self._progress.advance(handle, n)
+                task = self._progress.tasks[self._task_index(handle)]
+                self._progress.update(handle, count=_count(task.completed, task.total))
 
     def update(self, handle: Any, description: str) -> None:
         with self._lock:
@@ -118,6 +121,13 @@ class RichDisplay:
                 self._started = False
             self._depth.clear()
             self._open.clear()
+
+
+def _count(done: float, total: float | None) -> str:
+    """``"3/10"``, or ``"3"`` for a task of unknown length (``""`` before its first step)."""
+    if total is None:
+        return f"{done:g}" if done else ""
+    return f"{done:g}/{total:g}"
 
 
 @contextlib.contextmanager
