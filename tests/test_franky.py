@@ -28,6 +28,12 @@ from dsmotion.robot.franky_backend import (
     import_franky,
     run_franky,
 )
+from dsmotion.robot.robot_limits import (
+    FER_JOINT_VELOCITY,
+    detect_robot_model,
+    joint_speed_scale,
+    joint_velocity_limits,
+)
 from dsmotion.robot.franky_sim import FrankySim, FrankySimError
 from dsmotion.robot.loop import load_recording
 
@@ -67,7 +73,10 @@ def test_reproduction_moves_toward_the_goal_without_reflex(robot, tmp_path):
     assert not robot.has_errors
     # libfranka's success rate is reported but not tight on a loaded 2-core machine
     assert 0.0 < res.success_rate_min <= res.success_rate_mean <= 1.0
-    # auto = min(FER, FR3) limits; speed cap x safety factor 0.5, the rest x dynamics factor 0.9
+    # auto detects franky-sim's FR3 from its URDF: its 9 m/s² and 4500 m/s³ (not the FER's 13
+    # and 6500) x dynamics factor 0.9; its 3.0 m/s is capped by franky 2.0's own maximum
+    # (1.7 m/s, which it cannot raise), x safety factor 0.5
+    assert res.robot_model == "fr3"
     assert res.limits_used == pytest.approx((0.85, 8.1, 4050.0))
     assert res.speed["ours_max"] <= 0.85 + 1e-9
     # our code per cycle is timed, and the loop updated the motion at a useful rate
@@ -78,8 +87,11 @@ def test_reproduction_moves_toward_the_goal_without_reflex(robot, tmp_path):
     assert not rec.truncated and len(rec) == res.n_cycles
     assert rec.columns == FRANKY_COLUMNS
     assert [e["event"] for e in rec.events] == ["start", "finish", "end"]
+    # one row per new robot state, on the robot's clock (1 ms steps), which ran the full 2 s
     t = rec.col("t")
-    assert np.all(np.diff(t) > 0) and t[-1] >= DURATION - 0.05
+    assert np.all(np.diff(t) >= 0.001 - 1e-9) and t[-1] >= DURATION - 0.002
+    assert rec.header["metadata"]["clock"] == "robot"
+    assert res.timing["robot_time_s"] == pytest.approx(t[-1])
     x = rec.tcp
     assert np.allclose(x[0], x0, atol=2e-3)
     dist = np.linalg.norm(x - (x0 + OFFSET), axis=1)
@@ -121,7 +133,18 @@ def test_model_error_stops_with_the_ramp(robot, tmp_path):
     assert res.franka_errors == "" and not robot.has_errors
     ev = load_recording(tmp_path / "f.dsrec").events
     assert [e["event"] for e in ev] == ["start", "stop", "end"]
-    assert abs(np.linalg.norm(np.asarray(robot.state.O_dP_EE_c.linear))) < 1e-3  # stopped
+    _assert_at_rest(robot)
+
+
+def _assert_at_rest(robot, window_ms: int = 50) -> None:
+    """The ramp ended: libfranka's last command is (nearly) zero and the hand does not move
+    over ``window_ms`` of the robot's clock."""
+    st0 = robot.state
+    assert np.linalg.norm(np.asarray(st0.O_dP_EE_c.linear)) < 2e-3
+    x0, t0 = np.asarray(st0.O_T_EE.translation, float), st0.time.to_msec()
+    while (st := robot.state).time.to_msec() < t0 + window_ms:
+        pass
+    assert np.linalg.norm(np.asarray(st.O_T_EE.translation, float) - x0) < 1e-4
 
 
 def test_nan_model_is_a_safety_stop(robot):
@@ -227,3 +250,100 @@ def test_steep_field_is_braked_near_the_goal_and_arrives(robot):
     assert np.all(v <= cap + 1e-9)
     # it did not pass through the goal: the distance decreases monotonically (up to noise)
     assert np.all(np.diff(dist) < 1e-4)
+
+
+# --- the robot models' limits (libfranka rate_limiting.h; no robot needed) -----------------
+
+
+def test_fr3_joint_velocity_limits_are_the_tighter_of_the_two_published_laws():
+    # libfranka computeUpperLimitsJointVelocity / computeLowerLimitsJointVelocity, joint 1:
+    # min(2.62, max(0, -0.30 + sqrt(12 (2.7501 - q)))) - 1e-3 and its mirror image
+    q = np.array([2.5, -1.0, 0.0, -2.0, 0.0, 1.5, 3.0])
+    lo, up = joint_velocity_limits("fr3", q)
+    assert up[0] == pytest.approx(min(2.62, -0.30 + np.sqrt(12.0 * (2.7501 - 2.5))) - 1e-3)
+    assert lo[0] == pytest.approx(-2.62 + 1e-3)  # far from the lower position limit
+    assert up[1] == pytest.approx(2.62 - 1e-3)
+    assert lo[1] == pytest.approx(0.20 - np.sqrt(5.17 * (1.7918 - 1.0)) + 1e-3)
+    assert up[3] == pytest.approx(min(2.62, -0.30 + np.sqrt(8.0 * (-0.1458 + 2.0))) - 1e-3)
+    assert lo[5] == pytest.approx(max(-4.18, 0.35 - np.sqrt(11.0 * (-0.54092 + 1.5))) + 1e-3)
+    assert up[6] == pytest.approx(max(0.0, -0.35 + np.sqrt(34.0 * (3.0196 - 3.0))) - 1e-3)
+    # at joint 1 = 2.04 rad Franka's documented law binds (offset 0.6599, 2 q̈_dec = 12, q_max
+    # 2.9007): 2.5527 rad/s where libfranka's header allows 2.6178
+    lo, up = joint_velocity_limits("fr3", np.array([2.04, 0.0, 0.0, -1.5, 0.0, 2.0, 0.0]))
+    docs = -0.6599 + np.sqrt(12.0 * (2.9007 - 2.04))
+    assert docs < -0.30 + np.sqrt(12.0 * (2.7501 - 2.04))
+    assert up[0] == pytest.approx(docs - 1e-3)
+    # at a position limit a joint may not move further (velocity limit <= 0 towards it)
+    at_limit = np.array([2.7501, 0.0, 0.0, -1.5, 0.0, 2.0, 0.0])
+    lo, up = joint_velocity_limits("fr3", at_limit)
+    assert up[0] <= 0.0 and lo[0] == pytest.approx(-2.62 + 1e-3)
+    # the FER's are constant; "auto" is the tighter of both
+    lo_f, up_f = joint_velocity_limits("fer", q)
+    assert np.array_equal(up_f, FER_JOINT_VELOCITY) and np.array_equal(lo_f, -up_f)
+    lo_a, up_a = joint_velocity_limits("auto", q)
+    lo3, up3 = joint_velocity_limits("fr3", q)
+    assert np.array_equal(up_a, np.minimum(up3, up_f))
+    assert np.array_equal(lo_a, np.maximum(lo3, lo_f))
+    with pytest.raises(ValueError, match="robot_model"):
+        joint_velocity_limits("ur5", q)
+
+
+def test_joint_speed_scale_keeps_predicted_joint_velocities_within_the_limits():
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(6, 7))
+    q = np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
+    lo, up = joint_velocity_limits("fr3", q)
+
+    def predicted(xi):
+        return J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), xi)
+
+    small = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert joint_speed_scale("fr3", q, J, small[:3], small[3:]) == 1.0
+    big = np.array([5.0, -3.0, 2.0, 1.0, 0.0, 0.5])
+    s = joint_speed_scale("fr3", q, J, big[:3], big[3:], margin=0.9)
+    assert 0.0 < s < 1.0
+    qd = predicted(s * big)
+    lim = np.where(qd > 0, up, -lo) * 0.9
+    assert np.all(np.abs(qd) <= lim + 1e-9)
+    assert np.max(np.abs(qd) / lim) == pytest.approx(1.0)  # the binding joint is at its limit
+    # at joint 1's upper position limit, a twist that moves joint 1 further is stopped
+    q_lim = q.copy()
+    q_lim[0] = 2.7501
+    J1 = np.zeros((6, 7))
+    J1[0, 0] = J1[1, 1] = J1[2, 2] = J1[3, 3] = J1[4, 4] = J1[5, 5] = 1.0
+    assert joint_speed_scale("fr3", q_lim, J1, np.array([0.1, 0, 0]), np.zeros(3)) == 0.0
+    assert joint_speed_scale("fr3", q_lim, J1, np.array([-0.1, 0, 0]), np.zeros(3)) == 1.0
+
+
+def test_robot_model_is_detected_from_the_urdf():
+    class R:
+        def __init__(self, urdf):
+            self.model_urdf = urdf
+
+    assert detect_robot_model(R('<?xml version="1.0" ?> <robot name="fr3"> <link/>')) == "fr3"
+    assert detect_robot_model(R("<robot name='panda'>")) == "fer"
+    assert detect_robot_model(R("<robot name='ur5'>")) == "auto"
+    assert detect_robot_model(object()) == "auto"
+    # the Cartesian limits of each model (libfranka rate_limiting.h), franky's own as the cap
+    fr3 = FrankyConfig(safety_factor=1.0, dynamics_factor=1.0).limits((9.9, 99.0, 9e4), "fr3")
+    fer = FrankyConfig(safety_factor=1.0, dynamics_factor=1.0).limits((9.9, 99.0, 9e4), "fer")
+    assert fr3 == (3.0, 9.0, 4500.0) and fer == (1.7, 13.0, 6500.0)
+
+
+def test_joint_limits_scale_the_twist_on_the_robot(robot):
+    # a margin of 2 % of the FR3's joint velocity limits binds for a 5.8 cm reach at up to
+    # 0.12 m/s: the twist is scaled (recorded) and the measured joint velocities stay near it
+    model, _ = _model(robot)
+    c = FrankyConfig(duration=1.0, joint_limit_margin=0.02)
+    res = run_franky(model, robot, c)
+    assert res.franka_errors == "" and not res.safety_stop, res.summary()
+    assert res.speed["joint_limit_scaled_cycles"] > 0 and res.speed["joint_limit_scale_min"] < 1
+    d = res.data
+    i = FRANKY_COLUMNS.index
+    q, qd = d[:, i("q1") : i("q1") + 7], d[:, i("qd1") : i("qd1") + 7]
+    lim = np.array([np.maximum(*np.abs(joint_velocity_limits("fr3", qq))) for qq in q])
+    # the robot's own IK and Ruckig's smoothing differ a little from our prediction
+    assert np.max(np.abs(qd) / lim) < 0.02 * 1.5
+    free = run_franky(model, robot, FrankyConfig(duration=1.0, joint_limits="off"))
+    assert free.speed["joint_limit_scaled_cycles"] == 0
+    assert free.final_distance < res.final_distance  # the limit slowed the reach down

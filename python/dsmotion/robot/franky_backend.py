@@ -38,9 +38,9 @@ import numpy as np
 
 from dsmotion.errors import DsmotionError, InvalidParameterError
 
-from .franky_limits import ROBOT_LIMITS, detect_robot_model
 from .franky_loop import FRANKY_SAFETY_REASONS, FrankyRun, finite
 from .loop import COLUMNS
+from .robot_limits import ROBOT_LIMITS, detect_robot_model
 
 __all__ = [
     "EXTRA_COLUMNS",
@@ -113,7 +113,7 @@ class FrankyConfig:
         new, the DS is evaluated there and the motion updated.
     robot_model : {"auto", "fer", "fr3"}
         Whose limits apply; ``"auto"`` detects the connected robot from its URDF
-        (:func:`~dsmotion.robot.franky_limits.detect_robot_model`) and, if that fails, takes the
+        (:func:`~dsmotion.robot.robot_limits.detect_robot_model`) and, if that fails, takes the
         tighter of both (safe on either).  franky's own configured limits cap them too.
     safety_factor : float
         Fraction (0, 1] of the velocity limit used as the speed cap.
@@ -141,7 +141,7 @@ class FrankyConfig:
     joint_limits : {"on", "off"}
         ``"on"``: scale the twist so that its predicted joint velocities stay within
         ``joint_limit_margin`` times the robot model's joint velocity limits at the measured
-        position (the FR3's depend on it; :mod:`~dsmotion.robot.franky_limits`).
+        position (the FR3's depend on it; :mod:`~dsmotion.robot.robot_limits`).
     joint_limit_margin : float
         Fraction (0, 1] of the joint velocity limits.
     hold : float

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from .franky_limits import joint_speed_scale
 from .loop import FLAG_STOPPING, SAFETY_REASONS, Recorder
+from .robot_limits import joint_speed_scale
 
 __all__ = ["FRANKY_SAFETY_REASONS", "FrankyRun"]
 

@@ -42,17 +42,10 @@ from typing import Any
 import numpy as np
 
 from dsmotion.errors import ConvergenceError, InvalidInputError, InvalidParameterError
+from dsmotion.robot._extras import eigenpy, pin
 from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits, _check_q, _clip
 
 _sub, _add, _mul, _abs, _dot = np.subtract, np.add, np.multiply, np.absolute, np.dot
-
-try:
-    import eigenpy
-    import pinocchio as pin
-except ImportError as _e:  # pragma: no cover
-    raise ImportError(
-        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
-    ) from _e
 
 __all__ = [
     "DH_A",
@@ -149,8 +142,9 @@ class PandaKinematics:
     ----------
     model : PandaModel or pinocchio.Model
         A :class:`~dsmotion.robot.panda.PandaModel` or a Pinocchio model with ``frame``.
-    frame : str
-        The end-effector frame (default ``panda_hand_tcp``).
+    frame : str, optional
+        The end-effector frame (default: the PandaModel's ``tcp_frame_name``, else
+        ``panda_hand_tcp``).
 
     Notes
     -----
@@ -160,7 +154,9 @@ class PandaKinematics:
     holding the TCP pose, and :attr:`J` is the (6, 7) Jacobian.
     """
 
-    def __init__(self, model: Any, frame: str = "panda_hand_tcp") -> None:
+    def __init__(self, model: Any, frame: str | None = None) -> None:
+        if frame is None:
+            frame = getattr(model, "tcp_frame_name", "panda_hand_tcp")
         pm = getattr(model, "pin_model", model)
         if not isinstance(pm, pin.Model):
             raise InvalidParameterError(

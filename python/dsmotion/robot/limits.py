@@ -166,6 +166,9 @@ class PandaLimits:
         Joint torque limits [N m].
     torque_rate : float
         [N m/s].
+    velocity_law : {"constant", "fr3"}
+        ``"fr3"``: the joint velocity limits also depend on the position
+        (:func:`dsmotion.robot.robot_limits.fr3_velocity_bounds`); ``velocity`` is their maximum.
     """
 
     q_min: np.ndarray = field(default_factory=lambda: Q_MIN.copy())
@@ -175,8 +178,13 @@ class PandaLimits:
     jerk: np.ndarray = field(default_factory=lambda: JOINT_JERK_LIMITS.copy())
     torque: np.ndarray = field(default_factory=lambda: JOINT_TORQUE_LIMITS.copy())
     torque_rate: float = TORQUE_RATE_LIMIT
+    velocity_law: str = "constant"
 
     def __post_init__(self) -> None:
+        if self.velocity_law not in ("constant", "fr3"):
+            raise InvalidParameterError(
+                f"invalid parameter `velocity_law`: {self.velocity_law!r} (need constant or fr3)"
+            )
         for name in ("q_min", "q_max"):
             object.__setattr__(self, name, _vec(getattr(self, name), name, positive=False))
         for name in ("velocity", "acceleration", "jerk", "torque"):
@@ -205,6 +213,7 @@ class PandaLimits:
             self.jerk * f,
             self.torque,
             self.torque_rate,
+            self.velocity_law,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -217,6 +226,7 @@ class PandaLimits:
             "jerk": self.jerk.tolist(),
             "torque": self.torque.tolist(),
             "torque_rate": self.torque_rate,
+            "velocity_law": self.velocity_law,
         }
 
 
@@ -279,6 +289,7 @@ class RateLimiter:
         # (Clipping to [−AΔt, AΔt] and then to b ± JΔt² is the clip to their intersection, since
         # |b| ≤ AΔt.)
         self._neg_v = -self.v_max
+        self._v_base = self.v_max.copy()
         self._bmax = self.a_max * h
         self._neg_bmax = -self._bmax
         self._jh2 = self.j_max * h * h
@@ -302,6 +313,17 @@ class RateLimiter:
         b = self._b.view()
         b.flags.writeable = False
         return b
+
+    def bound_velocity(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Narrow the velocity bounds of the next ticks to [max(lo, −V), min(hi, V)] (V the
+        limiter's own limit; lo ≤ 0 ≤ hi), in place, so a :meth:`stepper` sees them: the FR3's
+        position-dependent limits.  The braking invariant (3) holds for the bounds of the tick in
+        which a target was clipped; bounds that shrink faster than the limiter can brake are
+        followed within its acceleration and jerk limits."""
+        np.maximum(lo, -self._v_base, out=self._neg_v)
+        np.minimum(self._neg_v, 0.0, out=self._neg_v)
+        np.minimum(hi, self._v_base, out=self.v_max)
+        np.maximum(self.v_max, 0.0, out=self.v_max)
 
     @classmethod
     def from_limits(cls, limits: PandaLimits, dt: float) -> RateLimiter:
@@ -327,7 +349,7 @@ class RateLimiter:
         np.clip(a, -self.a_max, self.a_max, out=a)
         # largest |a| compatible with (3): a²/(2J) ≤ V ∓ v
         room_up = np.sqrt(np.maximum(self.v_max - v, 0.0) * 2.0 * self.j_max)
-        room_dn = np.sqrt(np.maximum(self.v_max + v, 0.0) * 2.0 * self.j_max)
+        room_dn = np.sqrt(np.maximum(v - self._neg_v, 0.0) * 2.0 * self.j_max)
         a = np.minimum(np.maximum(a, -room_dn), room_up)
         self.velocity[:] = v
         self._b[:] = a * self.dt

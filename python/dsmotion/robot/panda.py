@@ -1,8 +1,11 @@
-"""The Franka Emika Panda, built at run time for MuJoCo (physics) and Pinocchio (kinematics).
+"""The simulated Franka arm, built at run time for MuJoCo (physics) and Pinocchio (kinematics).
 
-Both models come from the same URDF, the one ``example-robot-data`` ships
-(``panda_description/urdf/panda.urdf`` under ``site-packages/cmeel.prefix/share/example-robot-data/robots``);
-nothing is downloaded and no model file is copied into this repository.
+Both models come from the same URDF: for the Panda/FER (``robot_model="fer"``, the default) the one
+``example-robot-data`` ships (``panda_description/urdf/panda.urdf`` under
+``site-packages/cmeel.prefix/share/example-robot-data/robots``), for the FR3
+(``robot_model="fr3"``) franky-sim's ``assets/fr3.urdf`` (:mod:`~dsmotion.robot.descriptions`);
+nothing is downloaded and no model file is copied into this repository.  Names below are the
+Panda's (``panda_*``); the FR3's are ``fr3_*``, its limits :data:`~dsmotion.robot.robot_limits.FR3_LIMITS`.
 
 MuJoCo
     The URDF is loaded through :class:`mujoco.MjSpec` after injecting
@@ -24,8 +27,8 @@ Pinocchio
     (at 0), so the model has the 7 arm joints and the frame ``panda_hand_tcp``.
 
 Your own MJCF
-    ``build_panda(mjcf="robot.xml")`` uses your MuJoCo model for the physics and still the URDF for
-    Pinocchio.  Expected names (all changeable by arguments): the 7 arm hinge joints
+    ``build_panda(mjcf="robot.xml")`` (:mod:`~dsmotion.robot.mjcf`) uses your MuJoCo model for the
+    physics and still the URDF for Pinocchio.  Expected names (all changeable by arguments): the 7 arm hinge joints
     ``panda_joint1`` … ``panda_joint7`` (``joint_names``), contiguous in ``qpos``/``qvel``; a site
     ``tcp`` at the tool centre point (``tcp_site``); optionally 7 actuators, one per arm joint and in
     joint order, either position servos (``biastype="affine"``, the default Menagerie style) or motors
@@ -50,15 +53,9 @@ from typing import Any
 import numpy as np
 
 from dsmotion.errors import InvalidParameterError
+from dsmotion.robot._extras import mujoco, pin
+from dsmotion.robot.descriptions import robot_description
 from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits, _check_q
-
-try:  # the optional dependencies of dsmotion[sim]
-    import mujoco
-    import pinocchio as pin
-except ImportError as _e:  # pragma: no cover - exercised only without the extras
-    raise ImportError(
-        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]' (mujoco, pin, example-robot-data)"
-    ) from _e
 
 __all__ = [
     "ARM_JOINTS",
@@ -137,8 +134,8 @@ def panda_urdf_path() -> Path:
     return panda_description_dir() / "urdf" / "panda.urdf"
 
 
-def _urdf(urdf: Any) -> Path:
-    p = panda_urdf_path() if urdf is None else Path(urdf)
+def _urdf(urdf: Any, robot_model: str = "fer") -> Path:
+    p = robot_description(robot_model).urdf_path() if urdf is None else Path(urdf)
     if not p.is_file():
         raise InvalidParameterError(f"invalid parameter `urdf`: no such file {str(p)!r}")
     return p
@@ -162,18 +159,22 @@ def _gains(value: Any, default: np.ndarray, name: str) -> np.ndarray:
     return a
 
 
-def mujoco_spec_from_urdf(urdf: Any = None, meshdir: Any = None) -> mujoco.MjSpec:
+def mujoco_spec_from_urdf(
+    urdf: Any = None, meshdir: Any = None, robot_model: str = "fer"
+) -> mujoco.MjSpec:
     """An :class:`mujoco.MjSpec` of the URDF as MuJoCo parses it (no actuators yet).
 
     Parameters
     ----------
     urdf : path, optional
-        Default: :func:`panda_urdf_path`.
+        Default: the URDF of ``robot_model`` (:mod:`~dsmotion.robot.descriptions`).
     meshdir : path, optional
-        Folder with the STL collision meshes; default ``<panda_description>/meshes/collision``.
+        Folder with the STL collision meshes; default: the model's own.
+    robot_model : {"fer", "fr3"}
     """
-    path = _urdf(urdf)
-    mesh = Path(meshdir) if meshdir is not None else path.parent.parent / "meshes" / "collision"
+    desc = robot_description(robot_model)
+    path = _urdf(urdf, robot_model)
+    mesh = Path(meshdir) if meshdir is not None else desc.meshdir(path)
     if not mesh.is_dir():
         raise InvalidParameterError(f"invalid parameter `meshdir`: no such folder {str(mesh)!r}")
     text = path.read_text()
@@ -189,93 +190,34 @@ def mujoco_spec_from_urdf(urdf: Any = None, meshdir: Any = None) -> mujoco.MjSpe
     return mujoco.MjSpec.from_string(text)
 
 
-def build_mujoco_model(
-    urdf: Any = None,
-    actuation: str = "position",
-    kp: Any = None,
-    kv: Any = None,
-    armature: float = 0.1,
-    damping: float = 1.0,
-    timestep: float = 0.001,
-    floor: bool = True,
-    lights: bool = True,
-) -> tuple[mujoco.MjModel, mujoco.MjSpec]:
-    """Compile the MuJoCo Panda from the URDF (see the module docstring).
-
-    Parameters
-    ----------
-    urdf : path, optional
-    actuation : {"position", "torque"}
-    kp, kv : array_like (7,), optional
-        Position-servo gains (``actuation="position"``); defaults :data:`DEFAULT_KP`, :data:`DEFAULT_KV`.
-    armature : float
-        Rotor inertia added to every arm joint [kg m²].
-    damping : float
-        Viscous joint damping [N m s/rad].
-    timestep : float
-        Physics step [s] (1 ms: one control tick per step).
-    floor : bool
-        Add a floor plane at z = 0.
-    lights : bool
-        Add a light and a camera ``overview`` (for offscreen rendering).
-
-    Returns
-    -------
-    (MjModel, MjSpec)
-    """
-    if actuation not in ("position", "torque"):
-        raise InvalidParameterError(
-            f"invalid parameter `actuation`: {actuation!r} (expected 'position' or 'torque')"
-        )
-    kp_ = _gains(kp, DEFAULT_KP, "kp")
-    kv_ = _gains(kv, DEFAULT_KV, "kv")
-    if not (math.isfinite(timestep) and 0 < timestep <= 0.01):
-        raise InvalidParameterError(
-            f"invalid parameter `timestep`: {timestep!r} (need 0 < timestep <= 0.01)"
-        )
-    for name, val in (("armature", armature), ("damping", damping)):
-        if not (math.isfinite(val) and val >= 0):
-            raise InvalidParameterError(
-                f"invalid parameter `{name}`: {val!r} (need a finite value >= 0)"
-            )
-    spec = mujoco_spec_from_urdf(urdf)
-    for eq in list(spec.equalities):  # the finger mimic constraint
-        spec.delete(eq)
-    for j in list(spec.joints):
-        if j.name in FINGER_JOINTS:
-            spec.delete(j)
-    arm = []
-    for name in ARM_JOINTS:
-        j = spec.joint(name)
-        if j is None:
-            raise InvalidParameterError(f"invalid parameter `urdf`: it has no joint {name!r}")
-        arm.append(j)
-    tau = PANDA_LIMITS.torque
-    for i, j in enumerate(arm):
-        j.armature = float(armature)
-        j.damping = [float(damping), 0.0, 0.0]
+def add_arm_actuators(
+    spec: Any,
+    joints: tuple[str, ...],
+    actuation: str,
+    kp: np.ndarray,
+    kv: np.ndarray,
+    torque: np.ndarray,
+    prefix: str = "actuator",
+) -> None:
+    """One actuator per arm joint (``<prefix>1..7``): position servos with gains kp, kv, force
+    limited to ``torque``, or motors with ctrl limited to ``torque``."""
+    for i, n in enumerate(joints):
         a = spec.add_actuator()
-        a.name = f"actuator{i + 1}"
+        a.name = f"{prefix}{i + 1}"
         a.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        a.target = j.name
+        a.target = n
         if actuation == "position":
-            a.set_to_position(kp=float(kp_[i]), kv=float(kv_[i]))
+            a.set_to_position(kp=float(kp[i]), kv=float(kv[i]))
             a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            a.forcerange = [-float(tau[i]), float(tau[i])]
+            a.forcerange = [-float(torque[i]), float(torque[i])]
         else:
             a.set_to_motor()
             a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            a.ctrlrange = [-float(tau[i]), float(tau[i])]
-    if actuation == "position":
-        for b in spec.bodies:
-            b.gravcomp = 1.0
-    hand = spec.body("panda_hand")
-    if hand is None:
-        raise InvalidParameterError("invalid parameter `urdf`: it has no body 'panda_hand'")
-    s = hand.add_site()
-    s.name = "tcp"
-    s.pos = [0.0, 0.0, TCP_OFFSET]
-    s.size = [0.01, 0.01, 0.01]
+            a.ctrlrange = [-float(torque[i]), float(torque[i])]
+
+
+def _add_scene(spec: Any, floor: bool, lights: bool) -> None:
+    """A floor plane at z = 0; a light and the ``overview`` camera (offscreen rendering)."""
     if floor:
         g = spec.worldbody.add_geom()
         g.name = "floor"
@@ -294,27 +236,110 @@ def build_mujoco_model(
         cam.pos = [1.45, -1.05, 0.95]
         cam.mode = mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY
         cam.targetbody = "view_target"
+
+
+def _check_physics(actuation: str, armature: float, damping: float, timestep: float) -> None:
+    if actuation not in ("position", "torque"):
+        raise InvalidParameterError(
+            f"invalid parameter `actuation`: {actuation!r} (expected 'position' or 'torque')"
+        )
+    if not (math.isfinite(timestep) and 0 < timestep <= 0.01):
+        raise InvalidParameterError(
+            f"invalid parameter `timestep`: {timestep!r} (need 0 < timestep <= 0.01)"
+        )
+    for name, val in (("armature", armature), ("damping", damping)):
+        if not (math.isfinite(val) and val >= 0):
+            raise InvalidParameterError(
+                f"invalid parameter `{name}`: {val!r} (need a finite value >= 0)"
+            )
+
+
+def build_mujoco_model(
+    urdf: Any = None,
+    actuation: str = "position",
+    kp: Any = None,
+    kv: Any = None,
+    armature: float = 0.1,
+    damping: float = 1.0,
+    timestep: float = 0.001,
+    floor: bool = True,
+    lights: bool = True,
+    robot_model: str = "fer",
+) -> tuple[mujoco.MjModel, mujoco.MjSpec]:
+    """Compile the MuJoCo arm from the URDF (see the module docstring).
+
+    Parameters
+    ----------
+    urdf : path, optional
+    actuation : {"position", "torque"}
+    kp, kv : array_like (7,), optional
+        Position-servo gains (``actuation="position"``); defaults :data:`DEFAULT_KP`, :data:`DEFAULT_KV`.
+    armature : float
+        Rotor inertia added to every arm joint [kg m²].
+    damping : float
+        Viscous joint damping [N m s/rad].
+    timestep : float
+        Physics step [s] (1 ms: one control tick per step).
+    floor : bool
+        Add a floor plane at z = 0.
+    lights : bool
+        Add a light and a camera ``overview`` (for offscreen rendering).
+    robot_model : {"fer", "fr3"}
+        Names, URDF and torque limits (:mod:`~dsmotion.robot.descriptions`).
+
+    Returns
+    -------
+    (MjModel, MjSpec)
+    """
+    _check_physics(actuation, armature, damping, timestep)
+    kp_ = _gains(kp, DEFAULT_KP, "kp")
+    kv_ = _gains(kv, DEFAULT_KV, "kv")
+    desc = robot_description(robot_model)
+    spec = mujoco_spec_from_urdf(urdf, robot_model=robot_model)
+    for eq in list(spec.equalities):  # the finger mimic constraint
+        spec.delete(eq)
+    for j in list(spec.joints):
+        if j.name in desc.finger_joints:
+            spec.delete(j)
+    for name in desc.arm_joints:
+        j = spec.joint(name)
+        if j is None:
+            raise InvalidParameterError(f"invalid parameter `urdf`: it has no joint {name!r}")
+        j.armature = float(armature)
+        j.damping = [float(damping), 0.0, 0.0]
+    add_arm_actuators(spec, desc.arm_joints, actuation, kp_, kv_, desc.limits.torque)
+    if actuation == "position":
+        for b in spec.bodies:
+            b.gravcomp = 1.0
+    hand = spec.body(desc.hand_body)
+    if hand is None:
+        raise InvalidParameterError(f"invalid parameter `urdf`: it has no body {desc.hand_body!r}")
+    s = hand.add_site()
+    s.name = "tcp"
+    s.pos = [0.0, 0.0, TCP_OFFSET]
+    s.size = [0.01, 0.01, 0.01]
+    _add_scene(spec, floor, lights)
     spec.option.timestep = float(timestep)
-    spec.option.integrator = (
-        mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    )  # stable with stiff servos (as the Menagerie Panda)
-    spec.modelname = "panda_dsmotion"
+    # stable with stiff servos (as the Menagerie Panda)
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.modelname = f"{desc.prefix}_dsmotion"
     return spec.compile(), spec
 
 
-def build_pinocchio_model(urdf: Any = None) -> pin.Model:
-    """The Pinocchio model of the 7 arm joints (finger joints locked at 0), with frame
-    ``panda_hand_tcp``."""
-    path = _urdf(urdf)
+def build_pinocchio_model(urdf: Any = None, robot_model: str = "fer") -> pin.Model:
+    """The Pinocchio model of the 7 arm joints (finger joints locked at 0), with the TCP frame
+    (``panda_hand_tcp`` / ``fr3_hand_tcp``)."""
+    desc = robot_description(robot_model)
+    path = _urdf(urdf, robot_model)
     full = pin.buildModelFromUrdf(str(path))
-    lock = [full.getJointId(n) for n in FINGER_JOINTS if full.existJointName(n)]
+    lock = [full.getJointId(n) for n in desc.finger_joints if full.existJointName(n)]
     model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
     if model.nq != 7:
         raise InvalidParameterError(
             f"invalid parameter `urdf`: the reduced model has {model.nq} joints, expected 7"
         )
-    if not model.existFrame(TCP_FRAME):
-        raise InvalidParameterError(f"invalid parameter `urdf`: it has no frame {TCP_FRAME!r}")
+    if not model.existFrame(desc.tcp_frame):
+        raise InvalidParameterError(f"invalid parameter `urdf`: it has no frame {desc.tcp_frame!r}")
     return model
 
 
@@ -341,6 +366,11 @@ class PandaModel:
     limits : PandaLimits
     urdf : Path
     q_home : ndarray (7,)
+    source : str
+        ``"urdf"`` or the MJCF's path.
+    robot_model : {"fer", "fr3"}
+    tcp_frame_name : str
+        The Pinocchio TCP frame (``panda_hand_tcp``, ``fr3_hand_tcp``).
     """
 
     mj_model: Any
@@ -358,6 +388,8 @@ class PandaModel:
     limits: PandaLimits = PANDA_LIMITS
     q_home: np.ndarray = field(default_factory=lambda: Q_HOME.copy())
     source: str = "urdf"
+    robot_model: str = "fer"
+    tcp_frame_name: str = TCP_FRAME
 
     @property
     def dt(self) -> float:
@@ -429,6 +461,7 @@ class PandaModel:
         """A JSON-able description (for run headers)."""
         return {
             "source": self.source,
+            "robot_model": self.robot_model,
             "urdf": str(self.urdf),
             "actuation": self.actuation,
             "kp": self.kp.tolist(),
@@ -437,14 +470,6 @@ class PandaModel:
             "timestep": self.dt,
             "nq": int(self.mj_model.nq),
         }
-
-
-def _contiguous(adrs: list[int], what: str) -> int:
-    if adrs != list(range(adrs[0], adrs[0] + len(adrs))):
-        raise InvalidParameterError(
-            f"invalid parameter `mjcf`: the arm's {what} addresses {adrs} are not contiguous"
-        )
-    return adrs[0]
 
 
 def build_panda(
@@ -458,187 +483,99 @@ def build_panda(
     timestep: float = 0.001,
     joint_names: Any = None,
     tcp_site: str = "tcp",
-    limits: PandaLimits = PANDA_LIMITS,
+    limits: PandaLimits | None = None,
     consistency_tol: float = 1e-4,
+    robot_model: str = "fer",
 ) -> PandaModel:
-    """Build the simulated Panda (MuJoCo + Pinocchio) — see the module docstring.
+    """Build the simulated arm (MuJoCo + Pinocchio) — see the module docstring.
 
     Parameters
     ----------
     urdf : path, optional
-        The Panda URDF (default: example-robot-data's).  Used for Pinocchio always, and for MuJoCo
-        unless ``mjcf`` is given.
+        The arm's URDF (default: that of ``robot_model``), for Pinocchio always, and for MuJoCo
+        unless ``mjcf`` (your own MuJoCo model, :mod:`~dsmotion.robot.mjcf`) is given.
     mjcf : path, optional
-        Your own MuJoCo model (expected names in the module docstring).
     actuation : {"position", "torque"}
         For the URDF-built model; for an MJCF with actuators it is read from them.
     kp, kv : array_like (7,), optional
         Position-servo gains (position mode) or joint-impedance gains (torque mode; defaults
         :data:`DEFAULT_TORQUE_KP`, :data:`DEFAULT_TORQUE_KD`).
     armature, damping, timestep
-        See :func:`build_mujoco_model` (ignored for an MJCF, whose own values are used).
-    joint_names : sequence of 7 str, optional
-        Arm joint names in the MJCF (default ``panda_joint1..7``).
-    tcp_site : str
-        Name of the TCP site in the MJCF.
-    limits : PandaLimits
+        See :func:`build_mujoco_model` (an MJCF's own values are used).
+    joint_names, tcp_site
+        The MJCF's 7 arm joints (default ``<prefix>_joint1..7``) and TCP site.
+    limits : PandaLimits, optional
+        Default: the robot model's (``PANDA_LIMITS``, ``robot_limits.FR3_LIMITS``).
     consistency_tol : float
         Largest accepted TCP position difference [m] between MuJoCo and Pinocchio (MJCF only).
+    robot_model : {"fer", "fr3"}
+        The Panda/FER (example-robot-data) or the FR3 (franky-sim's URDF).
 
     Returns
     -------
     PandaModel
     """
-    pin_model = build_pinocchio_model(urdf)
-    names = tuple(joint_names) if joint_names is not None else ARM_JOINTS
-    if len(names) != 7:
+    from dsmotion.robot.mjcf import load_mjcf, tcp_mismatch
+
+    desc = robot_description(robot_model)
+    pin_model = build_pinocchio_model(urdf, robot_model)
+    names = tuple(joint_names) if joint_names is not None else desc.arm_joints
+    if len(names) != 7 or (mjcf is None and names != desc.arm_joints):
         raise InvalidParameterError(
-            f"invalid parameter `joint_names`: need 7 names, got {len(names)}"
+            f"invalid parameter `joint_names`: {joint_names!r} (7 names, only for an MJCF model)"
         )
     if mjcf is None:
-        if joint_names is not None and names != ARM_JOINTS:
-            raise InvalidParameterError("invalid parameter `joint_names`: only for an MJCF model")
-        m, _ = build_mujoco_model(urdf, actuation, kp, kv, armature, damping, timestep)
-        source = "urdf"
-        if actuation == "position":
-            kp_, kv_ = _gains(kp, DEFAULT_KP, "kp"), _gains(kv, DEFAULT_KV, "kv")
-        else:
-            kp_, kv_ = _gains(kp, DEFAULT_TORQUE_KP, "kp"), _gains(kv, DEFAULT_TORQUE_KD, "kv")
-        act = actuation
-    else:
-        path = Path(mjcf)
-        if not path.is_file():
-            raise InvalidParameterError(f"invalid parameter `mjcf`: no such file {str(path)!r}")
-        try:
-            spec = mujoco.MjSpec.from_file(str(path))
-        except Exception as e:  # mujoco raises ValueError with the parser's message
-            raise InvalidParameterError(
-                f"invalid parameter `mjcf`: MuJoCo cannot load {str(path)!r}: {e}"
-            ) from None
-        source = str(path)
-        act, kp_, kv_ = _mjcf_actuators(spec, names, actuation, kp, kv)
-        m = spec.compile()
-    jids = []
-    for n in names:
-        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
-        if jid < 0:
-            raise InvalidParameterError(f"invalid parameter `mjcf`: no joint named {n!r}")
-        if m.jnt_type[jid] != mujoco.mjtJoint.mjJNT_HINGE:
-            raise InvalidParameterError(f"invalid parameter `mjcf`: joint {n!r} is not a hinge")
-        jids.append(jid)
-    qadr = _contiguous([int(m.jnt_qposadr[j]) for j in jids], "qpos")
-    vadr = _contiguous([int(m.jnt_dofadr[j]) for j in jids], "qvel")
-    aids = []
-    for j in jids:
-        found = [
-            a
-            for a in range(m.nu)
-            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j
-        ]
-        if len(found) != 1:
-            raise InvalidParameterError(
-                f"invalid parameter `mjcf`: joint {m.joint(j).name!r} needs exactly one actuator, has {len(found)}"
-            )
-        aids.append(found[0])
-    cadr = _contiguous(aids, "actuator")
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, tcp_site)
-    if sid < 0:
-        raise InvalidParameterError(
-            f"invalid parameter `tcp_site`: the MuJoCo model has no site {tcp_site!r}"
+        m, _ = build_mujoco_model(
+            urdf, actuation, kp, kv, armature, damping, timestep, robot_model=robot_model
         )
-    damping_ = np.array([float(m.dof_damping[int(m.jnt_dofadr[j])]) for j in jids])
-    panda = PandaModel(
-        mj_model=m,
-        pin_model=pin_model,
-        actuation=act,
-        kp=kp_,
-        kv=kv_,
-        damping=damping_,
-        qpos_adr=qadr,
-        qvel_adr=vadr,
-        ctrl_adr=cadr,
-        tcp_site=sid,
-        tcp_frame=pin_model.getFrameId(TCP_FRAME),
-        urdf=_urdf(urdf),
-        limits=limits,
-        source=source,
-    )
+        source, act, torque_mode = "urdf", actuation, actuation != "position"
+        kp_ = _gains(kp, DEFAULT_TORQUE_KP if torque_mode else DEFAULT_KP, "kp")
+        kv_ = _gains(kv, DEFAULT_TORQUE_KD if torque_mode else DEFAULT_KV, "kv")
+    else:
+        m, act, kp_, kv_ = load_mjcf(mjcf, names, actuation, kp, kv, desc.limits.torque)
+        source = str(mjcf)
+    panda = _assemble(m, pin_model, act, kp_, kv_, names, tcp_site, desc, limits)
+    panda.source, panda.urdf = source, _urdf(urdf, robot_model)
     if mjcf is not None:
-        err = _tcp_mismatch(panda)
+        err = tcp_mismatch(panda)
         if err > consistency_tol:
             raise InvalidParameterError(
                 f"invalid parameter `mjcf`: its TCP differs from the URDF's by {err:.3g} m "
-                f"(> consistency_tol = {consistency_tol}); check the joint names, the `{tcp_site}` site and the kinematics"
+                f"(> consistency_tol = {consistency_tol}); check the joint names, the "
+                f"`{tcp_site}` site and the kinematics"
             )
     return panda
 
 
-def _mjcf_actuators(
-    spec: Any, names: tuple[str, ...], actuation: str, kp: Any, kv: Any
-) -> tuple[str, np.ndarray, np.ndarray]:
-    """Read (or add) the MJCF's arm actuators; returns (actuation, kp, kv)."""
-    acts = {a.target: a for a in spec.actuators if a.trntype == mujoco.mjtTrn.mjTRN_JOINT}
-    if not any(n in acts for n in names):
-        tau = PANDA_LIMITS.torque
-        kp_ = _gains(kp, DEFAULT_KP if actuation == "position" else DEFAULT_TORQUE_KP, "kp")
-        kv_ = _gains(kv, DEFAULT_KV if actuation == "position" else DEFAULT_TORQUE_KD, "kv")
-        for i, n in enumerate(names):
-            a = spec.add_actuator()
-            a.name = f"dsmotion_actuator{i + 1}"
-            a.trntype = mujoco.mjtTrn.mjTRN_JOINT
-            a.target = n
-            if actuation == "position":
-                a.set_to_position(kp=float(kp_[i]), kv=float(kv_[i]))
-                a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-                a.forcerange = [-float(tau[i]), float(tau[i])]
-            else:
-                a.set_to_motor()
-                a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-                a.ctrlrange = [-float(tau[i]), float(tau[i])]
-        return actuation, kp_, kv_
-    missing = [n for n in names if n not in acts]
-    if missing:
-        raise InvalidParameterError(f"invalid parameter `mjcf`: no actuator for joint(s) {missing}")
-    kinds = set()
-    kps, kvs = [], []
-    for n in names:
-        a = acts[n]
-        if a.biastype == mujoco.mjtBias.mjBIAS_AFFINE:
-            kinds.add("position")
-            kps.append(float(a.gainprm[0]))
-            kvs.append(float(-a.biasprm[2]))
-        elif a.biastype == mujoco.mjtBias.mjBIAS_NONE and a.gaintype == mujoco.mjtGain.mjGAIN_FIXED:
-            kinds.add("torque")
-        else:
-            raise InvalidParameterError(
-                f"invalid parameter `mjcf`: the actuator of {n!r} is neither a position servo nor a motor"
-            )
-    if len(kinds) != 1:
-        raise InvalidParameterError("invalid parameter `mjcf`: mixed position and torque actuators")
-    act = kinds.pop()
-    if act == "position":
-        return act, np.array(kps), np.array(kvs)
-    return act, _gains(kp, DEFAULT_TORQUE_KP, "kp"), _gains(kv, DEFAULT_TORQUE_KD, "kv")
+def _assemble(
+    m: Any,
+    pin_model: Any,
+    act: str,
+    kp: np.ndarray,
+    kv: np.ndarray,
+    names: tuple[str, ...],
+    tcp_site: str,
+    desc: Any,
+    limits: PandaLimits | None,
+) -> PandaModel:
+    """The :class:`PandaModel` of a compiled MuJoCo model and the Pinocchio model."""
+    from dsmotion.robot.mjcf import arm_addresses
 
-
-def _tcp_mismatch(panda: PandaModel, n: int = 5, seed: int = 0) -> float:
-    """Largest TCP position difference between MuJoCo and Pinocchio over ``n`` configurations."""
-    rng = np.random.default_rng(seed)
-    d, pd = panda.new_data()
-    lim = panda.limits
-    worst = 0.0
-    for i in range(n):
-        q = (
-            Q_HOME.copy()
-            if i == 0
-            else lim.q_min + (lim.q_max - lim.q_min) * rng.uniform(0.1, 0.9, 7)
-        )
-        panda.set_state(d, q)
-        pin.framesForwardKinematics(panda.pin_model, pd, q)
-        worst = max(
-            worst,
-            float(
-                np.linalg.norm(d.site_xpos[panda.tcp_site] - pd.oMf[panda.tcp_frame].translation)
-            ),
-        )
-    return worst
+    qadr, vadr, cadr, sid, damping = arm_addresses(m, names, tcp_site)
+    return PandaModel(
+        mj_model=m,
+        pin_model=pin_model,
+        actuation=act,
+        kp=kp,
+        kv=kv,
+        damping=damping,
+        qpos_adr=qadr,
+        qvel_adr=vadr,
+        ctrl_adr=cadr,
+        tcp_site=sid,
+        tcp_frame=pin_model.getFrameId(desc.tcp_frame),
+        urdf=Path(),
+        limits=desc.limits if limits is None else limits,
+        robot_model=desc.name,
+        tcp_frame_name=desc.tcp_frame,
+    )

@@ -1,25 +1,32 @@
-"""The limits of the Franka robot models (Panda/FER and FR3) that the franky backend respects.
+"""The limits of the two Franka robot models, Panda/FER and FR3 (both backends use them).
 
 Cartesian translation limits (velocity [m/s], acceleration [m/s²], jerk [m/s³]) from libfranka's
 ``include/franka/rate_limiting.h``: FER 1.7, 13, 6500; FR3 3.0, 9, 4500.
 
-Joint velocity limits.  The FER's are constant (Franka's "Limits for Panda":
-2.175 rad/s for joints 1-4, 2.61 rad/s for joints 5-7).  The FR3's depend on the joint position:
-libfranka's ``computeUpperLimitsJointVelocity`` / ``computeLowerLimitsJointVelocity``
-(``rate_limiting.h``, after Franka's "Limits for Franka Research 3",
-https://frankarobotics.github.io/docs/control_parameters.html) give, per joint i,
+Joint limits.  The FER's are constant (:data:`~dsmotion.robot.limits.PANDA_LIMITS`, Franka's
+"Limits for Panda").  The FR3's (:data:`FR3_LIMITS`) are Franka's "Limits for Franka Research 3"
+(https://frankarobotics.github.io/docs/control_parameters.html, ``control-parameters-joint-fr3.csv``:
+q ranges, q̇_max = 2.62 / 5.26 / 4.18 rad/s, q̈_max = 10 rad/s², q⃛_max = 5000 rad/s³, τ_max), and
+its joint velocity limits depend on the joint position: a joint may move towards a position limit
+only as fast as it can still brake before reaching it.  Two published forms of the law exist,
 
-    q̇_max,i(q) = min(v_i, max(0, −a_i + sqrt(max(0, b_i (p_i − q_i))))) − ε
-    q̇_min,i(q) = max(−v_i, min(0, a_i − sqrt(max(0, b_i (n_i + q_i))))) + ε
+* libfranka 0.21 (the one franky bundles), ``computeUpperLimitsJointVelocity`` /
+  ``computeLowerLimitsJointVelocity`` in ``rate_limiting.h``:
+  ``q̇_max,i(q) = min(v_i, max(0, −a_i + sqrt(max(0, b_i (p_i − q_i))))) − 10⁻³`` and
+  ``q̇_min,i(q) = max(−v_i, min(0, a_i − sqrt(max(0, b_i (n_i + q_i))))) + 10⁻³``
+  (:data:`FR3_LAW_LIBFRANKA`: v, a, b, p, n per joint);
+* Franka's current documentation (system image >= 5.9, ``Robot::getUpperJointVelocityLimits``):
+  ``q̇_max,i(q) = min(q̇_max,i, max(0, −q̇_offset,i + sqrt(max(0, 2 q̈_dec,i (q_max,i − q_i)))))``
+  and its mirror image (:data:`FR3_LAW_DOCS`: q̇_max, q̇_offset, q̈_dec, q_max, q_min).
 
-with ε = 10⁻³ rad/s and the constants of :data:`FR3_VELOCITY_LAW`: a joint may move towards a
-position limit only as fast as it can still brake before reaching it (the square root of the
-distance), and not at all at the limit.
+Neither is tighter everywhere (up to 0.08 rad/s apart), so :func:`joint_velocity_limits` takes the
+tighter of both at every joint and position: safe whichever the connected robot applies.
 
-Through the Cartesian velocity interface the robot maps our twist to joint velocities itself;
+Through franky's Cartesian velocity interface the robot maps our twist to joint velocities itself;
 :func:`joint_speed_scale` predicts them with the damped least-squares inverse of the measured
 Jacobian and scales the whole twist down (keeping its direction, so the DS's convergence holds)
 when a predicted joint velocity would exceed ``margin`` times its limit at the measured position.
+The in-process loop applies the same bounds in its rate limiter (:func:`fr3_velocity_bounds`).
 """
 
 from __future__ import annotations
@@ -29,11 +36,17 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion.robot.limits import JOINT_TORQUE_LIMITS, PANDA_LIMITS, PandaLimits
+
 __all__ = [
     "FER_JOINT_VELOCITY",
-    "FR3_VELOCITY_LAW",
+    "FR3_LAW_DOCS",
+    "FR3_LAW_LIBFRANKA",
+    "FR3_LIMITS",
     "ROBOT_LIMITS",
     "detect_robot_model",
+    "fr3_velocity_bounds",
+    "joint_limits_of",
     "joint_speed_scale",
     "joint_velocity_limits",
 ]
@@ -45,8 +58,9 @@ ROBOT_LIMITS: dict[str, tuple[float, float, float]] = {
 }
 #: FER (Panda) joint velocity limits [rad/s].
 FER_JOINT_VELOCITY = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
-#: FR3 position-dependent joint velocity law: per joint (v_i, a_i, b_i, p_i, n_i) as above.
-FR3_VELOCITY_LAW = np.array(
+FER_JOINT_VELOCITY.setflags(write=False)
+#: libfranka 0.21 ``rate_limiting.h``: per joint (v_i, a_i, b_i, p_i, n_i).
+FR3_LAW_LIBFRANKA = np.array(
     [
         [2.62, 0.30, 12.0, 2.75010, 2.75010],
         [2.62, 0.20, 5.17, 1.79180, 1.79180],
@@ -57,26 +71,92 @@ FR3_VELOCITY_LAW = np.array(
         [5.26, 0.35, 34.0, 3.01960, 3.01960],
     ]
 )
+#: Franka's documentation: per joint (q̇_max, q̇_offset, q̈_dec, q_max, q_min).
+FR3_LAW_DOCS = np.array(
+    [
+        [2.62, 0.6599, 6.0, 2.9007, -2.9007],
+        [2.62, 0.2517, 2.585, 1.8361, -1.8361],
+        [2.62, 0.2000, 3.5, 2.9007, -2.9007],
+        [2.62, 0.3533, 4.0, -0.1169, -3.0770],
+        [5.26, 0.5757, 17.0, 2.8763, -2.8763],
+        [4.18, 0.4878, 5.5, 4.6216, 0.4398],
+        [5.26, 0.4628, 17.0, 3.0508, -3.0508],
+    ]
+)
+for _a in (FR3_LAW_LIBFRANKA, FR3_LAW_DOCS):
+    _a.setflags(write=False)
 _EPS = 1e-3  # libfranka kLimitEps (kTolNumberPacketsLost = 0 for the FR3)
+
+#: The FR3's joint limits (Franka's "Limits for Franka Research 3"); the velocity entry is the
+#: position-independent maximum, the position law applies on top (``velocity_law="fr3"``).
+FR3_LIMITS = PandaLimits(
+    q_min=FR3_LAW_DOCS[:, 4],
+    q_max=FR3_LAW_DOCS[:, 3],
+    velocity=FR3_LAW_DOCS[:, 0],
+    acceleration=np.full(7, 10.0),
+    jerk=np.full(7, 5000.0),
+    torque=JOINT_TORQUE_LIMITS,
+    torque_rate=1000.0,
+    velocity_law="fr3",
+)
 _MODELS = ("fer", "fr3", "auto")
+
+
+def joint_limits_of(robot_model: str) -> PandaLimits:
+    """:data:`~dsmotion.robot.limits.PANDA_LIMITS` (``"fer"``) or :data:`FR3_LIMITS`."""
+    if robot_model not in ("fer", "fr3"):
+        raise ValueError(f"invalid parameter `robot_model`: {robot_model!r} (need fer or fr3)")
+    return FR3_LIMITS if robot_model == "fr3" else PANDA_LIMITS
+
+
+# Both laws have the form  q̇_max = clip(sqrt(max(0, B (P − q))) − A, 0, V),
+# q̇_min = −clip(sqrt(max(0, B (N + q))) − A, 0, V); row 0 libfranka's, row 1 the docs'.
+_B = np.stack([FR3_LAW_LIBFRANKA[:, 2], 2.0 * FR3_LAW_DOCS[:, 2]])
+_P = np.stack([FR3_LAW_LIBFRANKA[:, 3], FR3_LAW_DOCS[:, 3]])
+_N = np.stack([FR3_LAW_LIBFRANKA[:, 4], -FR3_LAW_DOCS[:, 4]])
+_A = np.stack([FR3_LAW_LIBFRANKA[:, 1], FR3_LAW_DOCS[:, 1]])
+_V = np.stack([FR3_LAW_LIBFRANKA[:, 0], FR3_LAW_DOCS[:, 0]])
+
+
+def fr3_velocity_bounds(
+    q: np.ndarray, lo: np.ndarray, hi: np.ndarray, t: np.ndarray, u: np.ndarray
+) -> None:
+    """The FR3's position-dependent joint velocity bounds at ``q`` into ``lo``/``hi`` (7,): the
+    tighter of :data:`FR3_LAW_LIBFRANKA` and :data:`FR3_LAW_DOCS`.  ``t``, ``u`` are (2, 7)
+    scratch arrays; nothing is allocated (the in-process loop calls it every tick)."""
+    for s, side in ((t, _P), (u, _N)):
+        if side is _P:
+            np.subtract(_P, q, out=s)
+        else:
+            np.add(_N, q, out=s)
+        np.multiply(s, _B, out=s)
+        np.maximum(s, 0.0, out=s)
+        np.sqrt(s, out=s)
+        np.subtract(s, _A, out=s)
+        np.clip(s, 0.0, _V, out=s)
+    np.min(t, axis=0, out=hi)
+    np.min(u, axis=0, out=lo)
+    np.negative(lo, out=lo)
 
 
 def joint_velocity_limits(robot_model: str, q: Any) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) joint velocity limits [rad/s] at joint position ``q``.
 
-    ``"auto"`` (robot model unknown) is the tighter of both at every joint.
+    ``"fr3"``: :func:`fr3_velocity_bounds` with libfranka's tolerance of 10⁻³ rad/s;
+    ``"fer"``: constant; ``"auto"`` (robot model unknown): the tighter of both at every joint.
     """
     if robot_model not in _MODELS:
         raise ValueError(f"invalid parameter `robot_model`: {robot_model!r} (need fer, fr3, auto)")
     if robot_model == "fer":
         return -FER_JOINT_VELOCITY.copy(), FER_JOINT_VELOCITY.copy()
     q = np.asarray(q, float).reshape(7)
-    v, a, b, p, n = FR3_VELOCITY_LAW.T
-    up = np.minimum(v, np.maximum(0.0, -a + np.sqrt(np.maximum(0.0, b * (p - q))))) - _EPS
-    lo = np.maximum(-v, np.minimum(0.0, a - np.sqrt(np.maximum(0.0, b * (n + q))))) + _EPS
+    lo, up = np.empty(7), np.empty(7)
+    fr3_velocity_bounds(q, lo, up, np.empty((2, 7)), np.empty((2, 7)))
+    up -= _EPS
+    lo += _EPS
     if robot_model == "auto":
-        up = np.minimum(up, FER_JOINT_VELOCITY)
-        lo = np.maximum(lo, -FER_JOINT_VELOCITY)
+        np.minimum(up, FER_JOINT_VELOCITY, out=up)
+        np.maximum(lo, -FER_JOINT_VELOCITY, out=lo)
     return lo, up
 
 
@@ -93,18 +173,22 @@ def joint_speed_scale(
     ``q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ [v; w]`` (solved, not inverted) stays within ``margin`` times the
     limits of :func:`joint_velocity_limits` at ``q``.  A joint moving towards a limit whose
     velocity limit is 0 there (the FR3 at its position limit) gives s = 0."""
+    xi = np.empty(6)
+    xi[:3], xi[3:] = v, w
+    if not xi.any():
+        return 1.0
     J = np.asarray(jacobian, float).reshape(6, 7)
-    xi = np.concatenate([np.asarray(v, float), np.asarray(w, float)])
-    if not np.any(xi):
-        return 1.0
-    qd = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(6), xi)
+    A = J @ J.T
+    A.flat[::7] += damping * damping
+    qd = J.T @ np.linalg.solve(A, xi)
     lo, up = joint_velocity_limits(robot_model, q)
-    lim = np.where(qd > 0, np.maximum(up, 0.0), np.maximum(-lo, 0.0)) * margin
+    np.copyto(up, -lo, where=qd < 0)  # the bound in the direction of motion
+    np.maximum(up, 0.0, out=up)
+    up *= margin
     need = np.abs(qd)
-    over = need > lim
-    if not np.any(over):
+    if (need <= up).all():
         return 1.0
-    return float(np.min(np.where(over, lim / np.maximum(need, 1e-300), 1.0)))
+    return float(np.min(up[need > up] / need[need > up]))
 
 
 def detect_robot_model(robot: Any) -> str:

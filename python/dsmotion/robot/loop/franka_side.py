@@ -30,18 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion.robot._extras import mujoco
 from dsmotion.robot.limits import PandaLimits, RateLimiter, clip_into
 
 from .config import FaultConfig, FrankaConfig, LoopConfig
 from .recording import FLAG_CONTACT, FLAG_DROPPED, FLAG_LATE, RowViews
 from .stop import StopControl
-
-try:
-    import mujoco
-except ImportError as _e:  # pragma: no cover
-    raise ImportError(
-        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
-    ) from _e
 
 __all__ = [
     "ExecutedCommand",
@@ -315,6 +309,27 @@ def _make_joint_guard(
     return guard
 
 
+def _with_fr3_velocity_law(
+    guard: Callable[[int], None], limiter: RateLimiter, q: np.ndarray, scale: float
+) -> Callable[[int], None]:
+    """``guard`` preceded by narrowing the rate limiter's velocity bounds to the FR3's
+    position-dependent joint velocity limits at the measured ``q`` (× ``scale``, the commanded
+    fraction), as the FR3 requires (:mod:`dsmotion.robot.robot_limits`)."""
+    from dsmotion.robot.robot_limits import fr3_velocity_bounds
+
+    lo, hi, t, u = np.zeros(7), np.zeros(7), np.zeros((2, 7)), np.zeros((2, 7))
+    np_mul, bound = np.multiply, limiter.bound_velocity
+
+    def guard_fr3(k: int) -> None:
+        fr3_velocity_bounds(q, lo, hi, t, u)
+        np_mul(lo, scale, lo)
+        np_mul(hi, scale, hi)
+        bound(lo, hi)
+        guard(k)
+
+    return guard_fr3
+
+
 def _make_transport(
     transport: TransportState, sent: np.ndarray, draws: FaultDraws, max_miss: int, stop: StopControl
 ) -> Callable[[int, int, bool], int]:
@@ -401,6 +416,8 @@ class FrankaSide:
         self.ramp = ramp
         receive = _make_transport(self.transport, self.sent, draws, f.max_consecutive_misses, stop)
         guard = _make_joint_guard(lim, c, rows, stop)
+        if lim.velocity_law == "fr3":
+            guard = _with_fr3_velocity_law(guard, limiter, rows.q, c.franka.limit_scale)
         smooth = self._make_smoothing(
             lim_step, lp_step, _make_reflex(lim, self.executed, dt, stop), rows
         )

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion.errors import InvalidInputError, InvalidParameterError, SafetyStop
+from dsmotion.robot._extras import mujoco
 from dsmotion.robot.kinematics import DifferentialIK, PandaKinematics
 from dsmotion.robot.limits import (
     LowPassFilter,
@@ -86,13 +87,6 @@ from .recording import (
 from .scheduling import enter_realtime, leave_realtime, spin_ns
 from .servo import InertiaFeedforward, make_servo
 from .stop import SAFETY_REASONS, RunResult, StopControl, StopState
-
-try:
-    import mujoco
-except ImportError as _e:  # pragma: no cover
-    raise ImportError(
-        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
-    ) from _e
 
 __all__ = ["MAX_DURATION", "SAFETY_REASONS", "ControlLoop", "RunResult"]
 

@@ -21,14 +21,8 @@ from typing import Any
 import numpy as np
 
 from dsmotion.errors import InvalidInputError, InvalidParameterError, ModelFileError
+from dsmotion.robot._extras import pin
 from dsmotion.robot.limits import limit_statistics
-
-try:
-    import pinocchio as pin
-except ImportError as _e:  # pragma: no cover
-    raise ImportError(
-        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
-    ) from _e
 
 __all__ = [
     "COLUMNS",

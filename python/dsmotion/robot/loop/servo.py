@@ -13,16 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion.robot._extras import mujoco
 from dsmotion.robot.limits import clip_into
 
 from .recording import RowViews
-
-try:
-    import mujoco
-except ImportError as _e:  # pragma: no cover
-    raise ImportError(
-        "dsmotion.robot needs the simulation extras: pip install 'dsmotion[sim]'"
-    ) from _e
 
 __all__ = ["MEASURED_TOLERANCE", "InertiaFeedforward", "make_servo"]
 

@@ -1,0 +1,88 @@
+"""The FR3 in the in-process simulation: its model (franky-sim's URDF), its limits and the
+position-dependent joint velocity limits in the robot-side rate limiter.
+
+Needs the sim extras and franky-sim's URDF (the ``franka`` extra, installed in CI)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco", reason="needs the sim extra")
+pytest.importorskip("pinocchio", reason="needs the sim extra")
+pytest.importorskip("franky_sim", reason="the FR3 model is franky-sim's URDF (franka extra)")
+
+import dsmotion
+from dsmotion.errors import InvalidParameterError
+from dsmotion.robot.kinematics import PandaKinematics, dh_forward_kinematics
+from dsmotion.robot.limits import PANDA_LIMITS, RateLimiter
+from dsmotion.robot.loop import ControlLoop, LoopConfig
+from dsmotion.robot.loop.franka_side import _with_fr3_velocity_law
+from dsmotion.robot.mjcf import tcp_mismatch
+from dsmotion.robot.panda import Q_HOME, build_panda
+from dsmotion.robot.robot_limits import FR3_LIMITS, joint_velocity_limits
+
+
+@pytest.fixture(scope="module")
+def fr3():
+    return build_panda(robot_model="fr3")
+
+
+def test_fr3_model_has_the_fr3s_names_limits_and_kinematics(fr3):
+    assert fr3.robot_model == "fr3" and fr3.tcp_frame_name == "fr3_hand_tcp"
+    assert fr3.limits is FR3_LIMITS and fr3.limits.velocity_law == "fr3"
+    assert fr3.mj_model.joint(fr3.mj_model.jnt_qposadr.argmin()).name.startswith("fr3_")
+    assert np.allclose(fr3.limits.q_max, [2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508])
+    assert np.allclose(fr3.limits.velocity, [2.62] * 4 + [5.26, 4.18, 5.26])
+    assert np.all(fr3.limits.acceleration == 10.0) and np.all(fr3.limits.jerk == 5000.0)
+    # MuJoCo and Pinocchio agree, and both follow Franka's DH parameters (same as the Panda's)
+    assert tcp_mismatch(fr3) < 1e-9
+    kin = PandaKinematics(fr3)
+    for q in (Q_HOME, Q_HOME + 0.3):
+        kin.update(q)
+        T = dh_forward_kinematics(q, frame="tcp")
+        assert np.allclose(kin.position, T[:3, 3], atol=1e-6)
+    assert build_panda().limits is PANDA_LIMITS and build_panda().robot_model == "fer"
+    with pytest.raises(InvalidParameterError, match="robot_model"):
+        build_panda(robot_model="ur5")
+
+
+def test_fr3_rate_limiter_follows_the_position_dependent_limits():
+    # joint 1 pushed towards its upper limit at full speed: the robot-side limiter must slow it
+    # down along the FR3's law (× the commanded fraction 0.98) and stop it before q_max
+    scale, dt = 0.98, 1e-3
+    lim = RateLimiter.from_limits(FR3_LIMITS.scaled(scale), dt)
+    step = lim.stepper()
+    q = Q_HOME.copy()
+    q[0] = 1.5
+    guard = _with_fr3_velocity_law(lambda k: None, lim, q, scale)
+    target, out = np.zeros(7), np.zeros(7)
+    target[0] = 5.0
+    worst, over, q_peak = -np.inf, -np.inf, q[0]
+    for k in range(4000):
+        guard(k)
+        step(target, out)
+        lo, up = joint_velocity_limits("fr3", q)
+        worst = max(worst, out[0] - scale * (up[0] + 1e-3))
+        over = max(over, out[0] - (up[0] + 1e-3))  # against the law itself (without ε)
+        q += out * dt
+        q_peak = max(q_peak, q[0])
+    # the commanded fraction of the law, up to the jerk-limited lag behind a bound that shrinks
+    # as the joint approaches its limit; never over what the robot checks
+    assert worst < 3e-3 and over <= 1e-12, (worst, over)
+    assert 2.6 < q_peak < FR3_LIMITS.q_max[0]
+    assert abs(out[0]) < 0.05  # it came to (near) rest at the limit
+
+
+def test_fr3_reproduction_in_process(fr3, tmp_path):
+    kin = PandaKinematics(fr3)
+    kin.update(Q_HOME)
+    goal = np.array(kin.position) + np.array([0.1, -0.1, -0.1])
+    cfg = LoopConfig(record=tmp_path / "fr3.dsrec")
+    res = ControlLoop(fr3, dsmotion.LinearDS(-2.0 * np.eye(3), goal), cfg).run(4.0, q0=Q_HOME)
+    assert res.stop_reason == "goal_reached" and not res.safety_stop, res.stop_detail
+    assert res.limits["velocity_violations"] == 0 and res.limits["jerk_violations"] == 0
+    header = json.loads(json.dumps(fr3.info()))
+    assert header["robot_model"] == "fr3"
