@@ -254,3 +254,95 @@ def test_a_steep_approach_to_the_goal_is_integrated_stably(demos):
     assert rep.accepted, rep.failures
     dist = np.linalg.norm(demos.starts(), axis=1) - rep.goal_tolerance
     assert rep.arrival_times == pytest.approx(dist / v, rel=0.05)
+
+
+# --------------------------------------------------------------------------- the integrator
+
+
+class _Counting:
+    """ẋ = −k x (or a field given as a function), counting the points evaluated."""
+
+    def __init__(self, k: float = 1.0, field=None) -> None:
+        self.k, self.field, self.points = k, field, 0
+
+    def velocity_batch(self, X):
+        X = np.asarray(X, dtype=np.float64)
+        self.points += X.shape[0]
+        return self.field(X) if self.field is not None else -self.k * X
+
+
+def test_arrival_time_is_that_of_the_flow_not_of_the_step_grid():
+    """ẋ = −x from ‖x₀‖ = r₀ enters the ball ‖x‖ ≤ tol at t = ln(r₀/tol).  The reported time is
+    the crossing inside the last step (Hermite interpolation), not the end of a step (steps near
+    the ball are still ~0.05 s at this tolerance, so step-end times would be off by up to that).
+    At the check's own tolerance the error is that of the integration, ~step_tol / ‖f‖."""
+    from dsmotion.learners._convergence import arrivals
+
+    r0 = np.linspace(0.05, 1.0, 10)
+    starts = np.stack([r0, np.zeros(10), np.zeros(10)], axis=1)
+    times, final = arrivals(
+        _Counting(), starts, np.zeros(3), 0.01, np.full(10, 20.0), 0.5, step_tol=1e-9
+    )
+    assert np.allclose(times, np.log(r0 / 0.01), rtol=0, atol=5e-4), times - np.log(r0 / 0.01)
+    assert np.all(final <= 0.01 + 1e-12)
+
+
+def test_adaptive_steps_cost_fewer_evaluations_than_the_fixed_rk4_grid():
+    """A smooth field needs far fewer stage evaluations than 4 per fixed step of ``dt``."""
+    from dsmotion.learners._convergence import arrivals
+
+    rng = np.random.default_rng(3)
+    starts = rng.uniform(-1, 1, size=(40, 2))
+    model = _Counting(field=lambda X: -X + 0.5 * np.stack([-X[:, 1], X[:, 0]], axis=1))
+    dt = 0.05
+    times, _ = arrivals(model, starts, np.zeros(2), 0.01, np.full(40, 30.0), dt)
+    assert np.all(np.isfinite(times))
+    fixed = 4 * np.ceil(times / dt).sum()  # what RK4 at dt needs up to the same arrivals
+    assert model.points < 0.5 * fixed, (model.points, fixed)
+
+
+def test_a_row_that_goes_non_finite_never_arrives_and_keeps_its_last_state():
+    """A field that is NaN beyond x₁ > 2 (a row pushed out there) fails that row only."""
+    from dsmotion.learners._convergence import arrivals
+
+    def field(X):
+        V = -X.copy()
+        V[:, 0] = np.where(X[:, 0] > 0.5, 1.0, V[:, 0])  # pushes rows with x₁ > 0.5 outwards
+        V[X[:, 0] > 2.0] = np.nan
+        return V
+
+    starts = np.array([[0.3, 0.2], [0.8, 0.0]])
+    times, final = arrivals(
+        _Counting(field=field), starts, np.zeros(2), 0.01, np.full(2, 10.0), 0.1
+    )
+    assert np.isfinite(times[0]) and np.isnan(times[1])
+    assert 0.5 < final[1] < 2.5
+
+
+def test_stage_points_count_for_the_speed_criterion():
+    """The largest speed met on the way is reported with where it was, inside the speed box only."""
+    from dsmotion.learners._convergence import arrivals
+
+    fast = _Counting(field=lambda X: -X * (1.0 + 9.0 * (np.linalg.norm(X, axis=1) > 0.5))[:, None])
+    box = (np.full(2, -0.6), np.full(2, 0.6))
+    _, _, vmax, at = arrivals(fast, np.array([[0.55, 0.0]]), np.zeros(2), 0.01, [10.0], 0.05, box)
+    assert vmax == pytest.approx(10 * np.linalg.norm(at), rel=1e-12)
+    assert 0.5 < np.linalg.norm(at) <= 0.6 * math.sqrt(2)
+
+
+def test_the_speed_cache_is_keyed_by_content_and_hands_out_copies():
+    """smoothed_speed_and_noise keeps results per trajectory content: a changed array gives a new
+    result, and changing a returned array does not change the next one."""
+    from dsmotion.data.velocity import smoothed_speed_and_noise
+
+    t = np.linspace(0.0, 1.0, 101)
+    x = np.stack([np.sin(t), t**2], axis=1)
+    s1, n1 = smoothed_speed_and_noise(t, x, 0.1)
+    s1[:] = -1.0
+    s2, _ = smoothed_speed_and_noise(t, x, 0.1)
+    assert np.all(s2 >= 0)
+    x2 = x.copy()
+    x2[:, 1] *= 2.0
+    s3, _ = smoothed_speed_and_noise(t, x2, 0.1)
+    assert not np.allclose(s3, s2)
+    assert np.all(smoothed_speed_and_noise(t, x, 0.1, noise=False)[1] == 0.0)

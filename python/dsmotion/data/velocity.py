@@ -26,6 +26,7 @@ Speed
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -241,12 +242,40 @@ def smoothed_speed_and_noise(
 ) -> tuple[FloatArray, FloatArray]:
     """:func:`smoothed_speed_array` and the estimated standard deviation of one coordinate of the
     smoothed velocity that white position noise causes, per sample: σ_x ‖c‖ / Δt, with c the
-    filter's derivative coefficients at that sample (one-sided near the ends) and σ_x from the median absolute second difference of the positions,
-    σ_x = 1.4826 med|Δ²x| / √6 (the motion's own Δ²x ≈ ẍΔt² is small at these rates)."""
-    t = np.asarray(times, dtype=np.float64)
-    x = np.asarray(positions, dtype=np.float64)
+    filter's derivative coefficients at that sample (one-sided near the ends) and σ_x from the
+    median absolute second difference of the positions, σ_x = 1.4826 med|Δ²x| / √6 (the motion's
+    own Δ²x ≈ ẍΔt² is small at these rates).  Without ``noise`` the second array is zeros.
+
+    The results of the last :data:`_SPEED_CACHE_SIZE` trajectories are kept, keyed by a hash of
+    the arrays' bytes (so a changed array is a new key): a fit measures the same demonstrations'
+    speed several times (rest trimming, the peak speed, the acceptance check's durations)."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
+    key = (
+        hashlib.blake2b(t.data, digest_size=16).digest(),
+        hashlib.blake2b(x.data, digest_size=16).digest(),
+        t.shape,
+        x.shape,
+        float(window_fraction),
+    )
+    hit = _SPEED_CACHE.get(key)
+    if hit is None:
+        hit = _speed_and_noise(t, x, float(window_fraction))
+        _SPEED_CACHE[key] = hit
+        while len(_SPEED_CACHE) > _SPEED_CACHE_SIZE:
+            _SPEED_CACHE.pop(next(iter(_SPEED_CACHE)))
+    speed, sigma = hit
+    return speed.copy(), (sigma.copy() if noise else np.zeros(speed.shape[0]))
+
+
+#: How many trajectories' smoothed speeds :func:`smoothed_speed_and_noise` keeps.
+_SPEED_CACHE_SIZE = 64
+_SPEED_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
+
+
+def _speed_and_noise(t: FloatArray, x: FloatArray, window_fraction: float):
     n = t.shape[0]
     # in units of the trajectory's own extent, so that no square overflows or underflows
     m = float(np.max(np.abs(x - x[0])))
@@ -261,8 +290,6 @@ def smoothed_speed_and_noise(
     if w % 2 == 0:
         w = w - 1 if w == n else w + 1
     speed = np.linalg.norm(savgol_velocity_array(t, x, w, 3), axis=1)
-    if not noise:
-        return m * speed, np.zeros(n)
     sigma_x = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
     g = _derivative_gains(w)
     gain = np.full(n, g[-1])

@@ -64,16 +64,97 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
     return reached, samples
 
 
-def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None):
-    """RK4 from every start, each row up to its own horizon, frozen once within ``tol`` of ``goal``.
+#: Dormand & Prince (1980) RK5(4)7FM: the stage coefficients a_ij (row i: stage i + 1), the
+#: 5th-order weights (equal to the last row: "first same as last") and the error weights b − b̂.
+_DP_A = (
+    (),
+    (1 / 5,),
+    (3 / 40, 9 / 40),
+    (44 / 45, -56 / 15, 32 / 9),
+    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
+)
+_DP_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
+#: Largest local error of an accepted step, in units of the data's extent (see :func:`arrivals`).
+STEP_TOLERANCE = 3e-4
 
-    All rows advance together through ``model.velocity_batch`` (4 core calls per step for the
-    rows still moving), so the cost is that of the slowest row's steps, not of the rows' number.
-    Each row's step is ``dt``, shortened where one step would cover more than a quarter of the
-    remaining distance to the goal (h = min(dt, ‖x − x*‖ / (4‖f(x)‖)), at least dt/64): a field
-    that approaches the goal steeply (a rate of 1/dt or more, e.g. a learned speed that stays high
-    into a small braking radius) is then integrated stably instead of oscillating about the goal,
-    which the flow itself never does.
+
+class _SpeedSeen:
+    """The largest ‖f‖ met at evaluated points inside a box, and where (for the speed check)."""
+
+    def __init__(self, box) -> None:
+        self.box, self.vmax, self.at = box, 0.0, None
+
+    def __call__(self, P: np.ndarray, F: np.ndarray) -> None:
+        if self.box is None or P.shape[0] == 0:
+            return
+        inside = np.all((P >= self.box[0]) & (P <= self.box[1]), axis=1)
+        if not inside.any():
+            return
+        s = np.linalg.norm(F[inside], axis=1)
+        s = np.where(np.isfinite(s), s, np.inf)
+        j = int(np.argmax(s))
+        if s[j] > self.vmax:
+            self.vmax, self.at = float(s[j]), P[inside][j].copy()
+
+
+def _dp_step(f, Y: np.ndarray, k1: np.ndarray, h: np.ndarray, seen: _SpeedSeen):
+    """One Dormand-Prince step of every row (its own ``h``, shape (n, 1)): the new states, f at
+    them (the next step's k1) and the local error estimate (max-norm per row)."""
+    K = np.empty((7, *Y.shape))
+    P = np.empty((6, *Y.shape))
+    K[0] = k1
+    for i, row in enumerate(_DP_A[1:], start=1):
+        P[i - 1] = Y + h * np.tensordot(row, K[:i], axes=1)
+        K[i] = f(P[i - 1])
+    # the last stage point is the 5th-order solution, so K[6] = f(Y_new)
+    seen(P.reshape(-1, Y.shape[1]), K[1:].reshape(-1, Y.shape[1]))
+    err = h[:, 0] * np.max(np.abs(np.tensordot(_DP_E, K, axes=1)), axis=1)
+    return P[5], K[6], err
+
+
+def _crossing(y0, f0, y1, f1, h, goal, tol) -> np.ndarray:
+    """Fraction of the step (in [0, 1]) at which the cubic Hermite interpolant of each row's step
+    first comes within ``tol`` of ``goal`` (the row's step ends inside): the first of 33 samples
+    inside, refined by linear interpolation of the distance from the sample before it."""
+    s = np.linspace(0.0, 1.0, 33)[None, :, None]
+    h = h[:, None, None]
+    P = (
+        (2 * s**3 - 3 * s**2 + 1) * y0[:, None]
+        + (s**3 - 2 * s**2 + s) * h * f0[:, None]
+        + (-2 * s**3 + 3 * s**2) * y1[:, None]
+        + (s**3 - s**2) * h * f1[:, None]
+    )
+    gap = np.linalg.norm(P - goal, axis=2) - tol
+    gap[:, -1] = np.minimum(gap[:, -1], 0.0)
+    j = np.argmax(gap <= 0, axis=1)
+    s = s[0, :, 0]
+    i = np.maximum(j - 1, 0)
+    rows = np.arange(gap.shape[0])
+    g0, g1 = gap[rows, i], gap[rows, j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(j > 0, g0 / (g0 - g1), 0.0)
+    return s[i] + np.clip(np.nan_to_num(w), 0.0, 1.0) * (s[j] - s[i])
+
+
+def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=STEP_TOLERANCE):
+    """Integrate from every start, each row up to its own horizon, until within ``tol`` of ``goal``.
+
+    The integrator is Dormand & Prince's embedded RK5(4) pair (Hairer, Nørsett & Wanner, *Solving
+    ODEs I*, Sec. II.5) with a step per row: a step is accepted when its local error estimate
+    (max-norm) is at most ``step_tol`` (in the units of ``starts``: the acceptance check works in
+    units of the data's extent, so 3·10⁻⁴ of the extent, 3 % of the goal tolerance), the next step
+    is h·clip(0.9 (step_tol/err)^(1/5), 0.2, 5), and no step is shorter than ``dt``/64 (such a
+    step is accepted whatever its error).  A step whose result is not finite is retried 4×
+    shorter; at the shortest step the row stops there and never arrives.  All rows advance together
+    through ``model.velocity_batch`` (6 calls per step for the rows still moving; arrived rows
+    drop out), so the cost is that of the slowest row's steps.  A row arrives at the time its
+    step's cubic Hermite interpolant first enters the tolerance ball, so a long step does not
+    delay the arrival it reports.  Against classical RK4 at the fixed step ``dt`` (the check's
+    integrator before, 40 steps per shortest duration) it needs fewer model evaluations on
+    fitted LASA and 3-D models and its arrival times are closer to a 10× finer RK4 reference
+    (figures in ``docs/design.md``).
 
     Parameters
     ----------
@@ -84,68 +165,73 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None):
     horizons : ndarray, shape (n,)
         Time allowed to each row (s).
     dt : float
-        Step (s).
+        The first step of every row, and 64× its shortest step (s).
     speed_box : (lo, hi) or None
         Also return the largest ‖f‖ met at the stage points inside this box, and where.
+    step_tol : float
+        Largest local error of an accepted step.
 
     Returns
     -------
     times : ndarray, shape (n,)
-        Arrival time of each row (the step's end time; NaN: not within its horizon).
+        Arrival time of each row (NaN: not within its horizon).
     final : ndarray, shape (n,)
         Distance to the goal at arrival, or at the horizon (at the last finite state if the
         row went non-finite: such a row never arrives).
     max_speed : float, max_at : ndarray (d,) or None
         Only with ``speed_box``.
     """
-    X = np.array(starts, dtype=np.float64, copy=True)
-    goal = np.asarray(goal, dtype=np.float64)
-    n = X.shape[0]
-    horizons = np.asarray(horizons, dtype=np.float64)
-    limit = np.maximum(np.ceil(horizons / dt - 1e-9).astype(int), 0)
-    times = np.full(n, np.nan)
-    dist = np.linalg.norm(X - goal, axis=1)
-    times[dist <= tol] = 0.0
-    active = np.flatnonzero(dist > tol)
+    st = _Rows(starts, goal, tol, horizons, dt, step_tol)
     f = model.velocity_batch
-    vmax, vat = 0.0, None
-
-    def speed_seen(P, F):
-        nonlocal vmax, vat
-        if speed_box is None or P.shape[0] == 0:
-            return
-        inside = np.all((P >= speed_box[0]) & (P <= speed_box[1]), axis=1)
-        if not inside.any():
-            return
-        s = np.linalg.norm(F[inside], axis=1)
-        s = np.where(np.isfinite(s), s, np.inf)
-        j = int(np.argmax(s))
-        if s[j] > vmax:
-            vmax, vat = float(s[j]), P[inside][j].copy()
-
-    t = np.zeros(n)
-    max_iter = 64 * (int(limit.max()) if n else 0) + 1
-    k = 0
-    while active.size and k < max_iter:
-        k += 1
-        Y = X[active]
-        k1 = np.asarray(f(Y))
-        speed_seen(Y, k1)
-        r = np.linalg.norm(Y - goal, axis=1)
-        v = np.linalg.norm(k1, axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h = np.where(v * dt > 0.25 * r, 0.25 * r / v, dt)
-        h = np.clip(np.nan_to_num(h, nan=dt), dt / 64.0, dt)[:, None]
-        Yn = rk4_step(f, Y, h, k1)
-        ok = np.all(np.isfinite(Yn), axis=1)
-        X[active[ok]] = Yn[ok]
-        t[active] += h[:, 0]
-        dn = np.linalg.norm(X[active] - goal, axis=1)
-        hit = ok & (dn <= tol)
-        times[active[hit]] = t[active[hit]]
-        done = hit | ~ok | (t[active] >= horizons[active] - 1e-9 * dt)
-        active = active[~done]
-    final = np.linalg.norm(X - goal, axis=1)
+    seen = _SpeedSeen(speed_box)
+    active = np.flatnonzero(np.isnan(st.times))
+    if active.size:
+        st.K1[active] = np.asarray(f(st.X[active]))
+        seen(st.X[active], st.K1[active])
+    max_iter = 4 * int(np.ceil(float(st.horizons.max()) / st.hmin)) + 1 if active.size else 0
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for _ in range(max_iter):
+            if active.size == 0:
+                break
+            active = st.advance(f, active, seen)
+    final = np.linalg.norm(st.X - st.goal, axis=1)
     if speed_box is None:
-        return times, final
-    return times, final, vmax, vat
+        return st.times, final
+    return st.times, final, seen.vmax, seen.at
+
+
+class _Rows:
+    """The state of :func:`arrivals`: positions, f there, time, next step, arrival per row."""
+
+    def __init__(self, starts, goal, tol, horizons, dt, step_tol) -> None:
+        self.X = np.array(starts, dtype=np.float64, copy=True)
+        self.goal = np.asarray(goal, dtype=np.float64)
+        self.tol, self.dt, self.hmin, self.step_tol = tol, float(dt), dt / 64.0, step_tol
+        self.horizons = np.asarray(horizons, dtype=np.float64)
+        n = self.X.shape[0]
+        self.t, self.h, self.K1 = np.zeros(n), np.full(n, float(dt)), np.zeros_like(self.X)
+        self.times = np.full(n, np.nan)
+        self.times[np.linalg.norm(self.X - self.goal, axis=1) <= tol] = 0.0
+
+    def advance(self, f, active: np.ndarray, seen: _SpeedSeen) -> np.ndarray:
+        """One step (tried) of every active row; returns the rows still moving."""
+        left = self.horizons[active] - self.t[active]
+        hh = np.maximum(np.minimum(self.h[active], left), np.minimum(self.hmin, left))
+        Y, k1 = self.X[active], self.K1[active]
+        Yn, kn, err = _dp_step(f, Y, k1, hh[:, None], seen)
+        ok = np.all(np.isfinite(Yn), axis=1) & np.all(np.isfinite(kn), axis=1)
+        shortest = hh <= self.hmin * (1.0 + 1e-12)
+        accept = ok & ((err <= self.step_tol) | shortest)
+        grow = np.clip(0.9 * (self.step_tol / err) ** 0.2, 0.2, 5.0)
+        self.h[active] = np.where(ok, hh * np.nan_to_num(grow, nan=0.2, posinf=5.0), 0.25 * hh)
+        a = active[accept]
+        self.X[a], self.K1[a] = Yn[accept], kn[accept]
+        self.t[a] += hh[accept]
+        arrived = np.zeros(active.size, dtype=bool)
+        arrived[accept] = np.linalg.norm(Yn[accept] - self.goal, axis=1) <= self.tol
+        if arrived.any():
+            i = np.flatnonzero(arrived)
+            frac = _crossing(Y[i], k1[i], Yn[i], kn[i], hh[i], self.goal, self.tol)
+            self.times[active[i]] = self.t[active[i]] - (1.0 - frac) * hh[i]
+        out_of_time = accept & (self.t[active] >= self.horizons[active] - 1e-9 * self.dt)
+        return active[~(arrived | out_of_time | (~ok & shortest))]

@@ -21,9 +21,15 @@ before it moves does not buy the model an extra two seconds.  The start is the d
 first sample, where the user's arm was.
 
 Everything is relative to the data's own length and time scales, so the verdict does not depend
-on the unit.  The integration is classical RK4 with the step ``min(duration)/STEPS_PER_DURATION``
-(at least ``5·max(duration)/MAX_STEPS``), all rows at once through the core's ``velocity_batch``;
-the random draws come from ``numpy.random.default_rng(seed)``, so the check is deterministic.
+on the unit.  The integration (:func:`dsmotion.learners._convergence.arrivals`) is Dormand and
+Prince's embedded RK5(4) pair with a step per row, each step's local error at most 3·10⁻⁴ of
+the extent (3 % of the goal tolerance), the first step ``min(duration)/STEPS_PER_DURATION`` (at least
+``5·max(duration)/MAX_STEPS``) and none shorter than 1/64 of it, all rows at once through the
+core's ``velocity_batch``, arrived rows dropped; the random draws come from
+``numpy.random.default_rng(seed)``, so the check is deterministic.  The smoothed speeds behind the
+durations and the peak speed are computed once per demonstration
+(:func:`dsmotion.data.velocity.smoothed_speed_and_noise` keeps them), so the learner's own use
+of them and the check share the work.
 """
 
 from __future__ import annotations
@@ -36,10 +42,12 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion import _progress
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.preprocess import trim_rest
 from dsmotion.errors import DemonstrationError, FitWarning, InvalidInputError
 
+from ._box import scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, data_scale, peak_speed
 
@@ -239,6 +247,50 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
     """
     t0 = time.perf_counter()
     demos = as_demonstrations(demonstrations)
+    goal = _check_inputs(model, demos, seed)
+    with _progress.task("acceptance check", total=3) as task:
+        rng = np.random.default_rng(int(seed))
+        scale = data_scale(demos)
+        vpeak = peak_speed(demos)
+        durations = motion_durations(demos)
+        task.advance()
+        # everything below in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01
+        unit = _Unit(model, goal, scale)
+        zdemos = _unit_demos(demos, goal, scale)
+        # a flat dimension (a planar motion in 3-D) still gets a box of 1 % of the extent
+        centre, half = scaled_box(zdemos, SPEED_BOX, floor=0.005)
+        sbox = (centre - half, centre + half)
+        run = _integrate(unit, zdemos, durations, rng, sbox)
+        task.advance()
+        vmax, vat = _sampled_speed(unit, zdemos, sbox, rng)
+        if run.vmax > vmax:
+            vmax, vat = run.vmax, run.vmax_at
+        task.advance()
+    ratio = vmax / (vpeak / scale)
+    run.final = run.final * scale
+    n_demo = demos.n_demos
+    failures = _failures(
+        run, durations, demos.labels, goal, scale, vmax * scale, goal + scale * vat, ratio, vpeak
+    )
+    rt = run.times[n_demo:]
+    return AcceptanceReport(
+        accepted=not failures,
+        arrival_times=tuple(float(x) if np.isfinite(x) else None for x in run.times[:n_demo]),
+        demo_durations=tuple(float(x) for x in durations),
+        final_distances=tuple(float(x) for x in run.final[:n_demo]),
+        goal_tolerance=float(GOAL_FRACTION * scale),
+        convergence_rate=float(np.isfinite(rt).mean()) if rt.size else 1.0,
+        peak_speed_ratio=float(ratio),
+        failures=tuple(failures),
+        seconds=time.perf_counter() - t0,
+        labels=tuple(demos.labels),
+        peak_speed=float(vpeak),
+        n_random_starts=int(rt.size),
+    )
+
+
+def _check_inputs(model: Any, demos: Demonstrations, seed: Any) -> np.ndarray:
+    """The model's goal, after checking the arguments of :func:`check_acceptance`."""
     if not callable(getattr(model, "velocity_batch", None)):
         raise InvalidInputError(
             f"invalid argument `model`: {type(model).__name__} has no velocity_batch method"
@@ -250,25 +302,26 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
         raise InvalidInputError(
             f"invalid argument `model`: its goal {goal.tolist()} does not fit {demos.dim}-D data"
         )
-    rng = np.random.default_rng(int(seed))
-    scale = data_scale(demos)
-    tol = GOAL_FRACTION * scale
-    vpeak = peak_speed(demos)
-    durations = motion_durations(demos)
-    # everything below in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01
-    unit = _Unit(model, goal, scale)
-    demos = _unit_demos(demos, goal, scale)
-    lo, hi = demos.bounding_box()
-    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    # a flat dimension (a planar motion in 3-D) still gets a box of 1 % of the extent
-    half = np.maximum(half, 0.005)
-    sbox = (centre - SPEED_BOX * half, centre + SPEED_BOX * half)
-    zgoal = np.zeros(demos.dim)
+    return goal
 
-    starts = demos.starts()
-    randoms = box_starts(demos, N_BOX, rng, n_faces=N_FACES)
+
+@dataclass
+class _Run:
+    """The integration of :func:`check_acceptance`: demonstration starts first, then random ones."""
+
+    times: np.ndarray
+    final: np.ndarray
+    horizons: np.ndarray
+    randoms: np.ndarray
+    vmax: float
+    vmax_at: Any
+
+
+def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox) -> _Run:
+    """Criteria 1 and 2 (in units of the data): the rollouts from the demonstrations' starts and
+    from the random starts in the convergence box, with the speed met on the way."""
+    randoms = box_starts(zdemos, N_BOX, rng, n_faces=N_FACES)
     randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
-    n_demo = starts.shape[0]
     horizons = np.concatenate(
         [
             DEMO_TIME_FACTOR * durations,
@@ -279,70 +332,60 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
         float(durations.min()) / STEPS_PER_DURATION,
         CONVERGENCE_TIME_FACTOR * float(durations.max()) / MAX_STEPS,
     )
-    times, final, vroll, vroll_at = arrivals(
-        unit, np.vstack([starts, randoms]), zgoal, GOAL_FRACTION, horizons, dt, speed_box=sbox
+    starts = np.vstack([zdemos.starts(), randoms])
+    zgoal = np.zeros(zdemos.dim)
+    times, final, vmax, vat = arrivals(
+        unit, starts, zgoal, GOAL_FRACTION, horizons, dt, speed_box=sbox
     )
-    final = final * scale
+    return _Run(times, final, horizons, randoms, vmax, vat)
 
-    # speed samples: random points of the 2x box and the demonstration points
-    P = sbox[0] + (sbox[1] - sbox[0]) * rng.uniform(0.0, 1.0, size=(N_SPEED, demos.dim))
-    demo_pts = [tr.positions[:: max(1, tr.n_points // 200)] for tr in demos]
+
+def _sampled_speed(unit: _Unit, zdemos: Demonstrations, sbox, rng) -> tuple[float, np.ndarray]:
+    """Criterion 3 at ``N_SPEED`` random points of the speed box and at the demonstration points:
+    the largest speed met (units of the data; inf for a non-finite velocity) and where."""
+    P = sbox[0] + (sbox[1] - sbox[0]) * rng.uniform(0.0, 1.0, size=(N_SPEED, zdemos.dim))
+    demo_pts = [tr.positions[:: max(1, tr.n_points // 200)] for tr in zdemos]
     P = np.vstack([P, *demo_pts])
-    F = unit.velocity_batch(P)
-    sp = np.linalg.norm(F, axis=1)
+    sp = np.linalg.norm(unit.velocity_batch(P), axis=1)
     sp = np.where(np.isfinite(sp), sp, np.inf)
     j = int(np.argmax(sp))
-    vmax, vat = float(sp[j]), P[j]
-    if vroll > vmax:
-        vmax, vat = vroll, vroll_at
-    ratio = vmax / (vpeak / scale)
-    vmax, vat = vmax * scale, goal + scale * vat
+    return float(sp[j]), P[j]
 
-    failures: list[str] = []
-    labels = demos.labels
-    arr: list[float | None] = []
-    for i in range(n_demo):
-        ok = bool(np.isfinite(times[i]))
-        arr.append(float(times[i]) if ok else None)
-        if not ok:
-            failures.append(
-                f"from the start of {labels[i]!r} the model is still {final[i]:.4g} from the goal "
-                f"after {horizons[i]:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's "
-                f"{durations[i]:.4g} s (tolerance {tol:.4g}, 1 % of the extent {scale:.4g})"
-            )
-    rt = times[n_demo:]
+
+def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> list[str]:
+    """One line per failed criterion, with the numbers (data units)."""
+    tol = GOAL_FRACTION * scale
+    n_demo = len(labels)
+    failures = [
+        f"from the start of {labels[i]!r} the model is still {run.final[i]:.4g} from the goal "
+        f"after {run.horizons[i]:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's "
+        f"{durations[i]:.4g} s (tolerance {tol:.4g}, 1 % of the extent {scale:.4g})"
+        for i in range(n_demo)
+        if not np.isfinite(run.times[i])
+    ]
+    rt = run.times[n_demo:]
     reached = np.isfinite(rt)
-    rate = float(reached.mean()) if rt.size else 1.0
     if not reached.all():
-        worst = int(np.argmax(np.where(reached, -np.inf, final[n_demo:])))
+        rate = float(reached.mean())
+        worst = int(np.argmax(np.where(reached, -np.inf, run.final[n_demo:])))
         failures.append(
             f"{int((~reached).sum())} of {rt.size} random starts in the {CONVERGENCE_BOX:g}x box "
             f"did not reach the goal within {CONVERGENCE_TIME_FACTOR * durations.max():.4g} s "
-            f"(convergence rate {rate:.4f}; e.g. from {_fmt_point(goal + scale * randoms[worst])}, still "
-            f"{final[n_demo + worst]:.4g} away)"
+            f"(convergence rate {rate:.4f}; e.g. from "
+            f"{_fmt_point(goal + scale * run.randoms[worst])}, still "
+            f"{run.final[n_demo + worst]:.4g} away)"
         )
     if not ratio <= SPEED_FACTOR:
         failures.append(
             f"speed {vmax:.4g} at {_fmt_point(vat)} in the {SPEED_BOX:g}x box is {ratio:.3g}x the "
             f"demonstrations' peak speed {vpeak:.4g} (at most {SPEED_FACTOR:g}x allowed)"
         )
-    return AcceptanceReport(
-        accepted=not failures,
-        arrival_times=tuple(arr),
-        demo_durations=tuple(float(x) for x in durations),
-        final_distances=tuple(float(x) for x in final[:n_demo]),
-        goal_tolerance=float(tol),
-        convergence_rate=rate,
-        peak_speed_ratio=float(ratio),
-        failures=tuple(failures),
-        seconds=time.perf_counter() - t0,
-        labels=tuple(labels),
-        peak_speed=float(vpeak),
-        n_random_starts=int(rt.size),
-    )
+    return failures
 
 
-def finish_fit(learner: Any, model: Any, demonstrations: Any) -> AcceptanceReport:
+def finish_fit(
+    learner: Any, model: Any, demonstrations: Any, report: AcceptanceReport | None = None
+) -> AcceptanceReport:
     """Run :func:`check_acceptance` on the learner's final ``model`` and record it.
 
     Sets ``learner.result_.acceptance`` (the report) and ``learner.result_.accepted``, and warns
@@ -356,12 +399,16 @@ def finish_fit(learner: Any, model: Any, demonstrations: Any) -> AcceptanceRepor
         The model ``fit`` returns.
     demonstrations : Demonstrations or Trajectory
         The data as given to ``fit``.
+    report : AcceptanceReport, optional
+        ``check_acceptance(model, demonstrations, seed=0)`` when the learner has computed it
+        already (SEDS checks every candidate); computed here otherwise.
 
     Returns
     -------
     AcceptanceReport
     """
-    report = check_acceptance(model, demonstrations, seed=0)
+    if report is None:
+        report = check_acceptance(model, demonstrations, seed=0)
     res = getattr(learner, "result_", None)
     if res is not None:
         res.acceptance = report
