@@ -76,11 +76,11 @@ def test_c2_a_tiny_scaling_is_judged_at_the_models_own_length():
     m = dm.DiffeomorphicDS(ch, [0.0, 0.0], scaling=1e-290 * np.eye(2))
     np.testing.assert_allclose(m.velocity([0.0, 0.0]), m.velocity([1.0, 0.0]))  # unresolved at 1
     doc = json.loads(m.to_json())
-    assert _fuzz._model_length(doc["model"]) == pytest.approx(1e290 * (50 + 1 / 0.3))
+    assert _fuzz.model_length(doc["model"]) == pytest.approx(1e290 * (50 + 1 / 0.3))
     assert _fuzz.model_problems(m, m.to_json().encode()) == []
     assert stability_violations(doc) == []
     # judged at absolute radii (the old probe), the same model looked unstable
-    assert _fuzz._dynamic_problems(m, "lyapunov", 1, 6, True, 1.0)
+    assert _fuzz.dynamic_problems(m, "lyapunov", 1, 6, True, 1.0)
     with pytest.raises(InvalidParameterError, match="scaling.*length"):
         dm.DiffeomorphicDS(ch, [0.0, 0.0], scaling=1e-300 * np.eye(2))
     doc["model"]["scaling"] = (1e-300 * np.eye(2)).tolist()
@@ -179,20 +179,20 @@ def test_the_oracle_catches_an_offset_equilibrium():
 
 
 def test_outcome_classes():
-    assert _fuzz._classify(InvalidInputError("x"), "load").category == "rejected"
-    assert _fuzz._classify(ValueError("x"), "load").category == "untyped"
+    assert _fuzz.classify(InvalidInputError("x"), "load").category == "rejected"
+    assert _fuzz.classify(ValueError("x"), "load").category == "untyped"
     panic = type("PanicException", (BaseException,), {})
-    assert _fuzz._classify(panic("boom"), "load").category == "panic"
-    assert _fuzz._classify(MemoryError(), "load").category == "memory"
+    assert _fuzz.classify(panic("boom"), "load").category == "panic"
+    assert _fuzz.classify(MemoryError(), "load").category == "memory"
 
 
 def test_the_pickle_trap_is_armed():
     # The NPZ mutation that stores an object array really would run code if unpickled.
     buf = io.BytesIO()
-    np.save(buf, np.array([_fuzz._Tripwire()], dtype=object), allow_pickle=True)
-    before = _fuzz._Tripwire.count
+    np.save(buf, np.array([_fuzz.Tripwire()], dtype=object), allow_pickle=True)
+    before = _fuzz.Tripwire.count
     buf.seek(0)
     np.load(buf, allow_pickle=True)
-    assert _fuzz._Tripwire.count == before + 1
-    pickle.loads(pickle.dumps(_fuzz._Tripwire()))
-    assert _fuzz._Tripwire.count == before + 2
+    assert _fuzz.Tripwire.count == before + 1
+    pickle.loads(pickle.dumps(_fuzz.Tripwire()))
+    assert _fuzz.Tripwire.count == before + 2
