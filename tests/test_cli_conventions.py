@@ -378,3 +378,41 @@ def test_every_file_sim_writes_opens_with_the_matching_command(capsys, sim_dir):
     assert w >= 600 and h >= 500
     bad = {k: oct(v) for k, v in _modes(sim_dir).items() if v != 0o644}
     assert not bad, bad
+
+
+# ---------------------------------------------------------------- sweeps from the command line
+def test_sweep_command_runs_the_grid_and_resumes(capsys, tmp_path):
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--grid", "linear.gain=1,2", "--shapes", "Angle", "--protocols", "all"]
+    argv += ["--starts", "5", "--workers", "1", "--metrics", "cosine_similarity", "--out", out]
+    code, text, err = run(capsys, *argv, "--no-progress")
+    assert code == 0, err
+    import json
+
+    obj = json.loads((out / "results.json").read_text())
+    assert sorted(obj["config"]["variants"]) == ["linear[gain=1]", "linear[gain=2]"]
+    assert "linear[gain=2]" in text and "2 job(s) computed" in text
+    code, text, _ = run(capsys, *argv, "--no-progress")
+    assert code == 0 and "0 job(s) computed, 2 reused" in text
+    code, _, err = run(capsys, "sweep", "--grid", "linear.gain", "--out", tmp_path / "bad")
+    assert code == 2 and "dsmotion sweep: error" in err
+
+
+def test_bench_lasa_and_sweep_take_a_backend(capsys):
+    from dsmotion.cli import build_parser
+
+    args = build_parser().parse_args(
+        ["bench", "lasa", "--out", "x", "--backend", "dask", "--scheduler", "tcp://h:8786"]
+    )
+    assert (args.backend, args.scheduler) == ("dask", "tcp://h:8786")
+    args = build_parser().parse_args(["sweep", "--out", "x", "--backend", "ray"])
+    assert args.backend == "ray" and args.scheduler is None
+    code, _, err = run(capsys, "bench", "lasa", "--out", "x", "--backend", "spark")
+    assert code == 2 and "invalid choice" in err
+
+
+def test_version_does_not_import_the_benchmark():
+    code = "import sys; from dsmotion.cli import main; main(['--version']); "
+    code += "print('dsmotion.bench' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip().endswith("False"), r.stdout

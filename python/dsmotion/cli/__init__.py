@@ -9,6 +9,7 @@ Subcommands (``dsmotion <command> --help`` for each)::
     dsmotion plot      MODEL.json [DATA] --out fig.png|.pdf|.svg [--kind field|speed|lyapunov|3d|speed-time]
     dsmotion bench lasa --out DIR [--methods ...] [--shapes ...] [--protocols all,split] [--workers N]
     dsmotion bench realistic --out DIR [--methods ...] [--cases ...] [--workers N]
+    dsmotion sweep     --out DIR --grid METHOD.KEY=V1,V2 [--seeds 0,1] [--backend local|dask|ray]
     dsmotion sim       --method NAME --pattern 1|2|3 --duration S [--realtime] [--viewer] --out DIR
     dsmotion run       MODEL.json --robot franky (--ip ADDRESS | --start-sim) [--duration S]
     dsmotion methods                                                 the learning methods and their status
@@ -34,8 +35,9 @@ import traceback
 from collections.abc import Sequence
 from typing import Any
 
-from dsmotion.cli.bench import add_bench_parser
+from dsmotion.cli.bench import add_bench_parser, add_sweep_parser
 from dsmotion.cli.common import (
+    fill_deferred,
     load_data,
     parse_options,
     remove_created_dirs,
@@ -60,11 +62,24 @@ _VALUE_FLAGS = ("--start", "--bounds", "--slice-at")
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with the program's name in one-line errors and exit code 2."""
+    """argparse with the program's name in one-line errors and exit code 2, and arguments that a
+    command may add only when it is used (:func:`.common.defer_arguments`)."""
 
     def error(self, message: str) -> Any:
         self.print_usage(sys.stderr)
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
+        fill_deferred(self)
+        return super().parse_known_args(args, namespace)
+
+    def format_usage(self) -> str:
+        fill_deferred(self)
+        return super().format_usage()
+
+    def format_help(self) -> str:
+        fill_deferred(self)
+        return super().format_help()
 
 
 def _version() -> str:
@@ -96,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_rollout_parser(sub)
     add_plot_parser(sub)
     add_bench_parser(sub, _Parser)
+    add_sweep_parser(sub)
     add_sim_parser(sub)
     add_run_parser(sub)
     add_methods_parser(sub)

@@ -1,4 +1,6 @@
-"""``dsmotion bench lasa`` and ``dsmotion bench realistic``: the benchmarks."""
+"""The benchmarks: ``dsmotion bench lasa``, ``dsmotion bench realistic`` and ``dsmotion sweep``
+(method × option grid × seeds × shapes, on the local process pool or an existing Dask or Ray
+cluster: :mod:`dsmotion.bench.sweep`)."""
 
 from __future__ import annotations
 
@@ -7,13 +9,22 @@ import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from dsmotion.cli.common import console, names, out_dir, parse_options, positive_int
+from dsmotion.cli.common import (
+    console,
+    defer_arguments,
+    names,
+    out_dir,
+    parse_options,
+    positive_int,
+)
 from dsmotion.cli.tables import print_metric_table
 from dsmotion.errors import InvalidInputError
 
 __all__ = [
     "add_bench_parser",
+    "add_sweep_parser",
     "cmd_bench",
+    "cmd_sweep",
     "column_titles",
     "method_options",
     "print_means",
@@ -22,9 +33,9 @@ __all__ = [
 
 def column_titles() -> dict[str, str]:
     """Short column titles of the benchmark's numbers (``"cos sim ↑"``, ...)."""
-    from dsmotion.bench import lasa
+    from dsmotion.bench.report import SHORT
 
-    return dict(lasa._SHORT)
+    return dict(SHORT)
 
 
 def method_options(items: Sequence[str] | None) -> dict[str, dict[str, Any]]:
@@ -103,6 +114,8 @@ def _cmd_bench_lasa(args: argparse.Namespace) -> int:
         train_points=args.train_points,
         lasa_folder=args.lasa_folder,
         retry_failed=args.retry_failed,
+        backend=args.backend,
+        scheduler=args.scheduler,
     )
     con = console()
     n_shapes = len(obj["config"]["shapes"])
@@ -123,6 +136,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.bench != "lasa":
         raise InvalidInputError(f"unknown benchmark {args.bench!r}; available: lasa, realistic")
     return _cmd_bench_lasa(args)
+
+
+def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--backend local|dask|ray`` and ``--scheduler ADDRESS`` (:mod:`dsmotion.bench.sweep`)."""
+    from dsmotion.bench.sweep import add_backend_arguments as add
+
+    add(parser)
 
 
 def _add_lasa_parser(bsub: Any) -> argparse.ArgumentParser:
@@ -172,6 +192,7 @@ def _add_lasa_parser(bsub: Any) -> argparse.ArgumentParser:
     bl.add_argument("--retry-failed", action="store_true", help="recompute jobs recorded as failed")
     bl.add_argument("--no-figures", action="store_true")
     bl.add_argument("--no-progress", action="store_true")
+    defer_arguments(bl, add_backend_arguments)
     bl.set_defaults(func=cmd_bench)
     return bl
 
@@ -211,3 +232,36 @@ def add_bench_parser(sub: Any, parser_class: Any) -> argparse.ArgumentParser:
     _add_lasa_parser(bsub)
     _add_realistic_parser(bsub)
     return b
+
+
+# --------------------------------------------------------------------------
+# sweep
+# --------------------------------------------------------------------------
+def _add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
+    from dsmotion.bench.sweep import add_sweep_arguments
+
+    add_sweep_arguments(parser)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``dsmotion sweep``: a hyperparameter sweep over the LASA benchmark."""
+    from dsmotion.bench.sweep import run_sweep_from_args
+
+    args.out = str(out_dir(args.out))
+    run_sweep_from_args(args, console())
+    return 0
+
+
+def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
+    """The ``sweep`` subcommand (its arguments: :func:`dsmotion.bench.sweep.add_sweep_arguments`)."""
+    sw = sub.add_parser(
+        "sweep",
+        help="a hyperparameter sweep on LASA (local, Dask or Ray)",
+        description="Every combination of the --grid values of each method (and --seeds) is "
+        "one variant of the LASA benchmark, named method[key=value,...]; the same resumable "
+        "results.json and summary.md. --backend dask --scheduler ADDRESS or --backend ray runs "
+        "the jobs on an existing cluster through joblib; the local process pool is the default.",
+    )
+    defer_arguments(sw, _add_sweep_arguments)
+    sw.set_defaults(func=cmd_sweep)
+    return sw

@@ -19,6 +19,8 @@ __all__ = [
     "add_data_args",
     "check_dim",
     "console",
+    "defer_arguments",
+    "fill_deferred",
     "finite_float",
     "floats",
     "indices",
@@ -153,6 +155,25 @@ def finite_float(text: str) -> float:
     if not math.isfinite(v):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return v
+
+
+def defer_arguments(parser: argparse.ArgumentParser, fill: Any) -> None:
+    """Have ``fill(parser)`` add arguments only when the parser is used (parsing or help).
+
+    For options defined by a module that is slow to import (the benchmark's sweep), so that
+    ``dsmotion --version`` or ``dsmotion fit`` do not pay for it. The parsers of
+    :func:`dsmotion.cli.build_parser` call it before they parse or format help."""
+    pending = list(getattr(parser, "deferred_arguments", []))
+    parser.deferred_arguments = [*pending, fill]  # type: ignore[attr-defined]
+
+
+def fill_deferred(parser: argparse.ArgumentParser) -> None:
+    """Run the fills :func:`defer_arguments` registered on ``parser`` (once)."""
+    pending = getattr(parser, "deferred_arguments", None)
+    if pending:
+        parser.deferred_arguments = []  # type: ignore[attr-defined]
+        for fill in pending:
+            fill(parser)
 
 
 def add_data_args(sp: argparse.ArgumentParser) -> None:

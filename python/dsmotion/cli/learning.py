@@ -134,7 +134,7 @@ def _model_metadata(
     args: argparse.Namespace, options: dict[str, Any], demos: Any, source: str, secs: float
 ) -> dict[str, Any]:
     from dsmotion import __version__
-    from dsmotion.bench.lasa import jsonable
+    from dsmotion.bench.common import jsonable
 
     return {
         "method": args.method,
@@ -151,7 +151,7 @@ def _model_metadata(
 def cmd_fit(args: argparse.Namespace) -> int:
     """``dsmotion fit``: fit, check, save the model with its metadata."""
     from dsmotion.bench import check_learner_options
-    from dsmotion.bench.lasa import jsonable
+    from dsmotion.bench.common import jsonable
     from dsmotion.learners import make_learner
 
     options = _fit_options(args)
@@ -294,7 +294,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     import numpy as np
 
     from dsmotion.bench import measure_query_us
-    from dsmotion.bench.lasa import jsonable
+    from dsmotion.bench.common import jsonable
     from dsmotion.metrics import ARRIVAL_NAMES, demo_arrivals, disagreement, evaluate
 
     model, meta = load_model(args.model)
