@@ -69,6 +69,12 @@ def _arguments() -> argparse.Namespace:
         metavar="JSON",
         help="only print the tables of these franky.json files (runs made in pieces)",
     )
+    ap.add_argument(
+        "--in-process",
+        action="store_true",
+        help="instead of franky-sim: the same models and starts on the in-process FR3 "
+        "(build_panda(robot_model='fr3'), the 1 kHz loop of dsmotion.robot.loop)",
+    )
     ap.add_argument("--safety-factor", type=float, default=FrankyConfig.safety_factor)
     ap.add_argument("--dynamics-factor", type=float, default=FrankyConfig.dynamics_factor)
     return ap.parse_args()
@@ -142,6 +148,46 @@ def _reproduce(a: argparse.Namespace, out: Path, models: dict, rows: list[dict])
                 )
 
 
+def _in_process(a: argparse.Namespace, out: Path, models: dict) -> None:
+    """The same models and starts (``run_experiment``'s rule and seed) on the in-process FR3."""
+    fr3 = build_panda(robot_model="fr3")
+    lines = [
+        "| pattern | method | reached | final distance [mm] mean / max | arrival [s] mean / max "
+        "| stop reasons |",
+        "|---|---|---|---|---|---|",
+    ]
+    n_ok = n = 0
+    for (m, p), (model, _) in sorted(models.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        src = Path(a.models) / f"p{p}_{m}" if a.models is not None else out / f"p{p}_{m}"
+        s = run_experiment(
+            m,
+            p,
+            duration=a.duration,
+            out_dir=str(out / f"p{p}_{m}_inprocess"),
+            n_reproductions=a.n,
+            seed=a.seed,
+            demos=str(src / "demonstrations_joint.npz"),
+            model=model,
+            panda=fr3,
+            record=False,
+            figure=False,
+        )
+        fd = np.array([r["final_distance"] for r in s["runs"] if "final_distance" in r]) * 1e3
+        reasons = sorted({r["stop_reason"] for r in s["runs"]})
+        at = [r["sim_time"] for r in s["runs"] if r.get("stop_reason") == "goal_reached"]
+        arrival = f"{np.mean(at):.2f} / {np.max(at):.2f}" if at else "–"
+        lines.append(
+            f"| {p} | {m} | {s['reached_goal']}/{len(s['runs'])} | {fd.mean():.1f} / "
+            f"{fd.max():.1f} | {arrival} | {', '.join(reasons)} |"
+        )
+        n_ok, n = n_ok + s["reached_goal"], n + len(s["runs"])
+        print(lines[-1], flush=True)
+    lines += ["", f"{n_ok}/{n} reached the goal (in-process FR3)"]
+    table = "\n".join(lines) + "\n"
+    (out / "inprocess_table.md").write_text(table, encoding="utf-8")
+    print(table)
+
+
 def _arrival_time(res) -> float:
     """Robot-clock time [s] of the ``goal_reached`` stop (NaN if it did not arrive)."""
     if res.stop_reason != "goal_reached" or res.data is None or not len(res.data):
@@ -160,6 +206,9 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     models = _models(a, out, rows)  # training first (the in-process experiment writes them)
+    if a.in_process:
+        _in_process(a, out, models)
+        return
     _reproduce(a, out, models, rows)
     (out / "franky.json").write_text(json.dumps(rows, indent=1, default=str), encoding="utf-8")
     table = _table(rows) + "\n" + _run_table(rows)

@@ -1,8 +1,9 @@
-"""The thesis's robot experiment (Ahonen 2018, Ch. 5) on the simulated Panda: every method × pattern.
+"""The thesis's robot experiment (Ahonen 2018, Ch. 5) on the simulated arm: every method × pattern.
 
     python benches/robot_experiment.py                       # seds, lmds, diffeo × patterns 1-3
     python benches/robot_experiment.py --methods seds linear --patterns 1 --duration 6
     python benches/robot_experiment.py --render              # also an offscreen-rendered film strip
+    python benches/robot_experiment.py --robot-model fr3     # on the FR3 (franky-sim's URDF)
 
 For each pattern it records 5 joint-space demonstrations at 1 kHz on the simulated arm, converts
 them to Cartesian with forward kinematics, trains each method, computes the thesis's Tables 5.1–5.3
@@ -61,12 +62,16 @@ def main(argv=None):
         help="render the first method's first reproduction offscreen",
     )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--robot-model", choices=("fer", "fr3"), default="fer", help="the simulated arm"
+    )
     args = ap.parse_args(argv)
 
     avail = set(available_methods())
     methods = [m for m in args.methods if m in avail]
     missing = [m for m in args.methods if m not in avail]
-    print("# Robot experiment on the simulated Panda\n")
+    arm = "Panda" if args.robot_model == "fer" else "FR3"
+    print(f"# Robot experiment on the simulated {arm}\n")
     print(
         f"methods run: {', '.join(methods) or 'none'}"
         + (f"; not available: {', '.join(missing)}" if missing else "")
@@ -87,6 +92,7 @@ def main(argv=None):
         realtime=args.realtime,
         figures_dir=args.figures,
         seed=args.seed,
+        robot_model=args.robot_model,
     )
     print(res["tables"])
     if res["failed"]:
@@ -108,7 +114,7 @@ def main(argv=None):
         rec_path = s["runs"][0].get("record")
         if rec_path:
             frames, msg = render_run(
-                build_panda(),
+                build_panda(robot_model=args.robot_model),
                 load_recording(rec_path),
                 Path(args.out) / "frames",
                 every=250,
