@@ -127,29 +127,15 @@ def test_dask_cluster_gives_the_local_results(local_run, tmp_path):
         ) as cluster,
         distributed.Client(cluster),
     ):
-        obj = run_sweep(
-            grid=GRID,
-            shapes=SHAPES,
-            out_dir=tmp_path,
-            progress=False,
-            backend="dask",
-            scheduler=cluster.scheduler_address,
-            **FAST,
-        )
+        on_cluster = dict(grid=GRID, shapes=SHAPES, out_dir=tmp_path, progress=False, **FAST)
+        on_cluster.update(backend="dask", scheduler=cluster.scheduler_address)
+        obj = run_sweep(**on_cluster)
         assert obj["run"]["backend"] == "dask" and obj["run"]["computed"] == 8
         assert _without_timings(obj) == _without_timings(local)
-        assert {k: v for k, v in obj["config"].items()} == local["config"]
+        assert obj["config"] == local["config"]
         # Resumable as the local run is: the partial files the cluster's jobs left are reused.
         (tmp_path / "partial" / "Angle__linear[gain=1.0]__split.json").unlink()
-        again = run_sweep(
-            grid=GRID,
-            shapes=SHAPES,
-            out_dir=tmp_path,
-            progress=False,
-            backend="dask",
-            scheduler=cluster.scheduler_address,
-            **FAST,
-        )
+        again = run_sweep(**on_cluster)
     assert again["run"]["computed"] == 1 and again["run"]["reused"] == 7
     assert _without_timings(again) == _without_timings(local)
 

@@ -27,7 +27,12 @@ from typing import Any
 from dsmotion._markdown import md_table
 from dsmotion.bench.common import format_value
 from dsmotion.bench.lasa import make_plan, run_plan
-from dsmotion.bench.options import check_learner_options, check_methods, learner_parameters
+from dsmotion.bench.options import (
+    check_int,
+    check_learner_options,
+    check_methods,
+    learner_parameters,
+)
 from dsmotion.bench.report import SHORT, method_means
 from dsmotion.bench.runner import BACKENDS
 from dsmotion.errors import InvalidInputError, InvalidParameterError
@@ -306,13 +311,11 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _positive_int(text: str) -> int:
+    """argparse type: a count (an int >= 1), checked as the benchmark checks its own."""
     try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return v
+        return int(check_int("count", int(text), 1) or 1)
+    except (ValueError, InvalidInputError):
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
 
 
 def _names(text: str | None) -> list[str] | None:
