@@ -11,16 +11,16 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from dsmotion import _progress
 from dsmotion.core import DynamicalSystem, LMDSModel, SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import FitWarning, InvalidParameterError, NotFittedError
 from dsmotion.learners import make_learner, method_info
 from dsmotion.learners._base import Learner
-from dsmotion.learners._convergence import box_starts, reach_goal
+from dsmotion.learners._convergence import reach_goal
 from dsmotion.learners._prepare import data_scale
 from dsmotion.learners.seds import (
     _demo_check,
-    _demo_reach,
     _finish_fit,
     _Frame,
     _prepared,
@@ -28,6 +28,7 @@ from dsmotion.learners.seds import (
     _speed_limited,
 )
 
+from .check import box_setup, demo_reach, record_from_acceptance
 from .modulation import fit_modulation, single_threaded_blas
 from .params import DEFAULT_MAX_POINTS, PARAMETER_CONSTRAINTS, check_params
 from .targets import check_demos, kind_for
@@ -285,14 +286,22 @@ class LMDS(Learner):
         with single_threaded_blas():
             model = self._fit_modulation(p, frame, nd, kind, base_model, base_name, base_time)
             check = {"rounds": 0}
-            if p.check_convergence:
+            repairable = self._can_repair(p)
+            if p.check_convergence and repairable:
                 model, check = self._check_and_repair(p, frame, demos, nd, kind, model, base_name)
             self.result_.convergence_check = check
         self.demonstrations_ = demos
         final = _speed_limited(model, self._v_max)
         self.model_ = final
         _finish_fit(self, final, raw)
+        if p.check_convergence and not repairable and self.result_.acceptance is not None:
+            self.result_.convergence_check = record_from_acceptance(self.result_.acceptance)
         return final
+
+    def _can_repair(self, p: SimpleNamespace) -> bool:
+        """The convergence check can refit the base (a named learner with rate points: SEDS)."""
+        learner = getattr(self, "base_learner_", None)
+        return isinstance(p.base, str) and hasattr(learner, "extra_rate_points")
 
     def _fit_modulation(self, p, frame, nd, kind, base_model, base_name, base_time) -> LMDSModel:
         """:func:`~dsmotion.learners.lmds.modulation.fit_modulation`, stored on the learner."""
@@ -303,58 +312,45 @@ class LMDS(Learner):
         self.result_ = result
         return model
 
-    def _repair_setup(self, p: SimpleNamespace, demos: Demonstrations):
-        """The box starts and the RK4 step and horizon of the convergence check."""
-        t_long = float(np.max(demos.durations()))
-        dt = 5.0 * t_long / 1000.0  # twice the metric's step: RK4 still follows these smooth flows
-        n_steps = max(1, int(round(p.check_horizon * t_long / dt)))
-        starts = box_starts(
-            demos, p.n_check, np.random.default_rng(np.random.SeedSequence([0, 13]))
-        )
-        return starts, dt, n_steps
-
     def _check_and_repair(self, p, frame, demos, nd, kind, model, base_name):
         """The ``check_convergence`` loop (class docstring), on the model as returned (under its
         speed limit).  Besides the box starts, every demonstration is reproduced from its own
         start for 2 × its motion duration (tolerance 1 % of the extent: the acceptance
         criterion); a failed reproduction is repaired like a failed box start."""
         tol = 0.01 * float(demos.bounding_box_diagonal())
-        starts, dt, n_steps = self._repair_setup(p, demos)
+        starts, dt, n_steps = box_setup(demos, p.n_check, p.check_horizon)
         demo_tol = 0.01 * data_scale(demos)
         goal = np.asarray(model.goal, dtype=np.float64)
-        learner = getattr(self, "base_learner_", None)
-        can_repair = isinstance(p.base, str) and hasattr(learner, "extra_rate_points")
-        extra = (
-            []
-            if not can_repair or learner.extra_rate_points is None
-            else [learner.extra_rate_points]
-        )
+        learner = self.base_learner_
+        extra = [] if learner.extra_rate_points is None else [learner.extra_rate_points]
         rounds, base_time = 0, self.result_.base_fit_time_s
         t_check = time.perf_counter()
-        while True:
-            limited = _speed_limited(model, self._v_max)
-            reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
-            d_reached, d_samples = _demo_reach(
-                limited, self._demo_starts, self._demo_dt, goal, demo_tol
-            )
-            frac = float(np.mean(reached)) if reached.size else 1.0
-            if (reached.all() and d_reached.all()) or rounds >= p.max_repairs or not can_repair:
-                break
-            rounds += 1
-            pts = np.vstack([samples.reshape(-1, demos.dim), d_samples.reshape(-1, demos.dim)])
-            extra.append(pts[np.linalg.norm(pts - goal, axis=1) > tol])
-            t0 = time.perf_counter()
-            learner = self._base_learner(p, extra_rate_points=np.vstack(extra))
-            base_model = unwrap(self._fit_base_learner(learner, demos))
-            self.base_learner_ = learner
-            base_time += time.perf_counter() - t0
-            model = self._fit_modulation(p, frame, nd, kind, base_model, base_name, base_time)
+        with _progress.task("LMDS: convergence check and repair", total=None) as task:
+            while True:
+                limited = _speed_limited(model, self._v_max)
+                reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
+                d_reached, d_samples = demo_reach(
+                    limited, self._demo_starts, self._demo_dt, goal, demo_tol
+                )
+                frac = float(np.mean(reached)) if reached.size else 1.0
+                if (reached.all() and d_reached.all()) or rounds >= p.max_repairs:
+                    break
+                rounds += 1
+                task.describe(f"LMDS: repairing the base (round {rounds})")
+                pts = np.vstack([samples.reshape(-1, demos.dim), d_samples.reshape(-1, demos.dim)])
+                extra.append(pts[np.linalg.norm(pts - goal, axis=1) > tol])
+                t0 = time.perf_counter()
+                learner = self._base_learner(p, extra_rate_points=np.vstack(extra))
+                base_model = unwrap(self._fit_base_learner(learner, demos))
+                self.base_learner_ = learner
+                base_time += time.perf_counter() - t0
+                model = self._fit_modulation(p, frame, nd, kind, base_model, base_name, base_time)
         return model, {
             "rounds": rounds,
             "reached": frac,
             "n_starts": int(starts.shape[0]),
             "demo_starts_reached": float(np.mean(d_reached)),
-            "repaired": bool(can_repair),
+            "repaired": True,
             "time_s": time.perf_counter() - t_check,
         }
 

@@ -60,7 +60,9 @@ class SelectionOptions:
     max_restarts : int
         Restarts at raised thresholds when the cap stops the first pass.
     chunk : int
-        Candidates whose errors are evaluated at once.
+        Candidates whose errors are evaluated at once after an addition (4× as many after each
+        chunk without one).  The errors are row-wise, so the chunks change the cost only: the
+        first candidate the rule adds is the same whatever their size.
     """
 
     kind: str
@@ -173,18 +175,21 @@ def _wanted(opts, cand, sgp, sn2, a_thr, s_thr, rejected, lo, hi):
 
 
 def _one_pass(opts, cand, sgp, a_thr, s_thr, rejected):
-    """One visit of the candidates. Returns (n_added, index where the cap stopped the pass or
+    """One visit of the candidates, in chunks (:class:`SelectionOptions`). Returns (n_added, index where the cap stopped the pass or
     None, n_skipped)."""
     sn2 = sgp.h.noise_variance
     P = cand.n
     added = 0
     i = 0
+    chunk = opts.chunk
     while i < P:
-        hi = min(P, i + opts.chunk)
+        hi = min(P, i + chunk)
         bad = _wanted(opts, cand, sgp, sn2, a_thr, s_thr, rejected, i, hi)
         if not bad.any():
             i = hi
+            chunk *= 4  # a stretch the model already fits: look further ahead at once
             continue
+        chunk = opts.chunk
         j = i + int(np.argmax(bad))
         if sgp.full:
             skipped = int(
