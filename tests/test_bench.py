@@ -476,3 +476,61 @@ def test_synthetic_cases_load_wherever_data_is_named(tmp_path):
         == 0
     )
     assert model.is_file()
+
+
+class RecordingDisplay:
+    """A dsmotion._progress display that records what it is told."""
+
+    def __init__(self):
+        self.events = []
+
+    def start(self, description, total):
+        self.events.append(("start", description, total))
+        return len(self.events)
+
+    def advance(self, handle, n):
+        self.events.append(("advance", handle, n))
+
+    def update(self, handle, description):
+        self.events.append(("update", handle, description))
+
+    def stop(self, handle):
+        self.events.append(("stop", handle))
+
+
+def test_progress_goes_to_the_active_display(tmp_path):
+    """Under the command line's display the bench reports there (one task, a step per job and
+    per figure) and draws no bar of its own."""
+    from dsmotion import _progress
+
+    display = RecordingDisplay()
+    with _progress.displaying(display):
+        run_lasa_benchmark(
+            ["linear"],
+            ["Angle"],
+            tmp_path,
+            workers=1,
+            n_starts=STARTS,
+            metrics=["vrmse"],
+            query_calls=50,
+        )
+    starts = [e for e in display.events if e[0] == "start" and e[1].startswith("LASA")]
+    assert len(starts) == 1 and starts[0][2] == 3  # 2 protocols + 1 figure
+    handle = display.events.index(starts[0]) + 1
+    steps = [e for e in display.events if e[0] == "advance" and e[1] == handle]
+    assert len(steps) == 3
+    texts = [e[2] for e in display.events if e[0] == "update" and e[1] == handle]
+    assert any("Angle · linear · split" in t for t in texts) and "figure Angle" in texts[-1]
+    assert display.events[-1] == ("stop", handle)
+
+
+def test_md_table():
+    from dsmotion._markdown import md_table
+
+    assert md_table(["a", "b"], [[1, "x|y"], ["two\nlines", None]]) == (
+        "| a | b |\n|---|---|\n| 1 | x\\|y |\n| two lines | None |"
+    )
+    with pytest.raises(ValueError, match="row 0 has 1 cells, the header 2"):
+        md_table(["a", "b"], [["only"]])
+    with pytest.raises(ValueError, match="header"):
+        md_table([], [])
