@@ -28,14 +28,14 @@ from dsmotion.robot.franky_backend import (
     import_franky,
     run_franky,
 )
+from dsmotion.robot.franky_sim import FrankySim, FrankySimError
+from dsmotion.robot.loop import load_recording
 from dsmotion.robot.robot_limits import (
     FER_JOINT_VELOCITY,
     detect_robot_model,
     joint_speed_scale,
     joint_velocity_limits,
 )
-from dsmotion.robot.franky_sim import FrankySim, FrankySimError
-from dsmotion.robot.loop import load_recording
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -347,3 +347,92 @@ def test_joint_limits_scale_the_twist_on_the_robot(robot):
     free = run_franky(model, robot, FrankyConfig(duration=1.0, joint_limits="off"))
     assert free.speed["joint_limit_scaled_cycles"] == 0
     assert free.final_distance < res.final_distance  # the limit slowed the reach down
+
+
+class _SlowClockRobot:
+    """A stand-in for franky.Robot whose clock runs at ``rate`` × real time (franky-sim on a
+    loaded machine): a state every robot millisecond, the hand still (enough to check the clock
+    of the loop: the soft start, the duration and the rows follow the robot's time)."""
+
+    class _Limit:
+        def __init__(self, v):
+            self.v = v
+
+        def get(self):
+            return self.v
+
+    def __init__(self, franky, rate):
+        import time
+
+        self._franky, self._rate, self._perf = franky, rate, time.perf_counter
+        self._t0 = time.perf_counter()
+        self.translation_velocity_limit = self._Limit(1.7)
+        self.translation_acceleration_limit = self._Limit(13.0)
+        self.translation_jerk_limit = self._Limit(6500.0)
+        self.model_urdf = '<robot name="fr3">'
+        self.moves = 0
+
+    @property
+    def state(self):
+        from types import SimpleNamespace
+
+        f = self._franky
+        ms = int((self._perf() - self._t0) * self._rate * 1000.0)
+        zero = f.Twist([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        return SimpleNamespace(
+            time=f.Duration(ms),
+            O_T_EE=f.Affine([0.3, 0.0, 0.5], [1.0, 0.0, 0.0, 0.0]),
+            q=list(Q_FR3),
+            dq=[0.0] * 7,
+            dq_d=[0.0] * 7,
+            q_d=list(Q_FR3),
+            tau_J=[0.0] * 7,
+            O_dP_EE_c=zero,
+            O_dP_EE_est=None,
+            control_command_success_rate=1.0,
+            last_motion_errors="",
+        )
+
+    @property
+    def model(self):
+        from types import SimpleNamespace
+
+        J = np.hstack([np.eye(6), np.zeros((6, 1))])
+        return SimpleNamespace(zero_jacobian=lambda frame, st: J)
+
+    def move(self, motion, asynchronous=False):
+        self.moves += 1
+
+    def poll_motion(self):
+        pass
+
+    def join_motion(self):
+        pass
+
+    def recover_from_errors(self):
+        pass
+
+
+Q_FR3 = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+
+
+def test_the_run_follows_the_robots_clock_not_the_wall_clock():
+    # Regression: the duration was wall-clock time, so on franky-sim at ~0.4 x real time a 10 s
+    # run ended after ~4 s of the robot's time (9 of 45 runs of the experiment "crawled").
+    franky = import_franky()
+    robot = _SlowClockRobot(franky, rate=0.25)
+    goal = np.array([0.35, 0.0, 0.5])
+    res = run_franky(dm.LinearDS(-np.eye(3), goal), robot, FrankyConfig(duration=0.4))
+    assert res.stop_reason == "duration" and not res.safety_stop, res.summary()
+    t = res.data[:, FRANKY_COLUMNS.index("t")]
+    assert t[-1] == pytest.approx(0.4, abs=2e-3)  # 0.4 s of the robot's clock ...
+    assert res.wall_time > 1.4  # ... took 1.6 s of wall clock at rate 0.25
+    assert res.timing["robot_clock_rate"] == pytest.approx(0.25, rel=0.15)
+    # one row per robot state (1 ms), each a motion update; the soft start on the robot's clock
+    assert np.all(np.diff(t) >= 0.001 - 1e-9) and res.n_cycles > 300
+    v = np.linalg.norm(
+        res.data[:, FRANKY_COLUMNS.index("vx") : FRANKY_COLUMNS.index("vx") + 3], axis=1
+    )
+    s = 1.0 / (1.0 + np.exp(10.0 * (0.5 - t)))  # Eq. 2.24 with (m, k, t0) = (1, 10, 0.5)
+    assert np.allclose(v, s * 0.05, rtol=1e-9, atol=1e-12)
+    assert robot.moves >= res.n_cycles  # the updates, then the stop motion
