@@ -22,8 +22,9 @@ cycles
 duplicates
     No block of ``--min-lines`` (6) or more lines stands in two different files.  Lines are
     compared with their white space folded; blank lines, comment-only lines, lines without a
-    letter or digit (lone brackets, ``\"\"\"``), numpydoc section headings and the lines of
-    import statements are passed over.  Every window of 6 kept lines is hashed, and runs of
+    letter or digit (lone brackets, ``\"\"\"``), numpydoc section headings, the lines of
+    import statements and of ``__all__`` lists (a package re-exports its modules' names by
+    design) are passed over.  Every window of 6 kept lines is hashed, and runs of
     matching windows are merged and printed as pairs ``a.py:10-24 ~ b.py:40-54``.
 """
 
@@ -283,7 +284,7 @@ def kept_lines(path: Path) -> list[tuple[int, str]]:
     text = path.read_text(encoding="utf-8")
     skip: set[int] = set()
     for node in ast.walk(ast.parse(text, filename=str(path))):
-        if isinstance(node, (ast.Import, ast.ImportFrom)):
+        if isinstance(node, (ast.Import, ast.ImportFrom)) or _is_dunder_all(node):
             skip.update(range(node.lineno, node.end_lineno + 1))
     out = []
     for number, raw in enumerate(text.splitlines(), start=1):
@@ -296,6 +297,18 @@ def kept_lines(path: Path) -> list[tuple[int, str]]:
             continue
         out.append((number, line))
     return out
+
+
+def _is_dunder_all(node: ast.AST) -> bool:
+    """``__all__ = [...]`` (or ``+=``): a list of exported names, which a package's ``__init__``
+    repeats from its modules by design, as it repeats their import lines."""
+    if isinstance(node, ast.Assign):
+        targets = node.targets
+    elif isinstance(node, (ast.AugAssign, ast.AnnAssign)):
+        targets = [node.target]
+    else:
+        return False
+    return any(isinstance(t, ast.Name) and t.id == "__all__" for t in targets)
 
 
 def check_duplicates(root: Path, min_lines: int = 6) -> list[Problem]:

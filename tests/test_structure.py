@@ -134,7 +134,8 @@ def test_duplicates_pass_over_imports_comments_brackets_and_headings(tmp_path):
         '"""\nParameters\n----------\nReturns\n-------\nRaises\n------\n"""\n'
         "x = [\n    (\n        {\n        },\n        [\n        ],\n    ),\n]\n"
     )
-    root = _tree(tmp_path, {"a.py": common, "b.py": common})
+    exported = "__all__ = [\n" + "".join(f'    "name_{i}",\n' for i in range(8)) + "]\n"
+    root = _tree(tmp_path, {"a.py": common + exported, "b.py": common + exported})
     assert cs.check_duplicates(root) == []
     (root / "b.py").write_text(common + "y = 1\nz = 2\nw = 3\nv = 4\nu = 5\nt = 6\n")
     (root / "a.py").write_text("y = 1\nz = 2\nw = 3\nv = 4\nu = 5\nt = 6\n" + common)

@@ -31,7 +31,8 @@ def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.
 
 
 def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
-    """RK4 from every start (rows frozen once within ``tol`` of ``goal``).
+    """RK4 from every start (rows frozen once within ``tol`` of ``goal``), ``n_steps`` steps of
+    ``dt``: one step for all rows, or one per row (shape (n,)).
 
     Returns
     -------
@@ -45,10 +46,14 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
     at = set(np.linspace(0, n_steps, n_samples + 1).astype(int)[1:].tolist())
     rec = []
     f = model.velocity_batch
+    h = np.asarray(dt, dtype=np.float64)
+    per_row = h.ndim == 1
+    if per_row:
+        h = h[:, None]
     for k in range(1, n_steps + 1):
         if active.size == 0:
             break
-        Y = rk4_step(f, X[active], dt)
+        Y = rk4_step(f, X[active], h[active] if per_row else dt)
         X[active] = Y
         hit = np.linalg.norm(Y - goal, axis=1) <= tol
         reached[active[hit]] = True

@@ -97,3 +97,60 @@ def check_spd_cholesky(sigma, name, symmetry_rtol=1e-8):
 def max_sym_eig(a):
     """Largest eigenvalue of the symmetric part ``(A + Aᵀ)/2``."""
     return float(np.max(np.linalg.eigvalsh(0.5 * (a + a.T))))
+
+
+class NoLyapunov:
+    """For a field without a closed-form Lyapunov function here: ``lyapunov`` and
+    ``lyapunov_batch`` check their input and return ``None``, as the core's do."""
+
+    def lyapunov(self, x):
+        """``None``: no closed-form Lyapunov function."""
+        point(x, self.dim)
+        return None
+
+    def lyapunov_batch(self, X):
+        """``None`` (see :meth:`lyapunov`)."""
+        points(X, self.dim)
+        return None
+
+
+class OverBase:
+    """For a field built over a base field (LMDS's modulation, the speed modulation): the base's
+    dimension, the stored goal ``_goal`` and the base itself."""
+
+    @property
+    def dim(self) -> int:
+        return self._base.dim
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self._goal.copy()
+
+    @property
+    def base(self):
+        return self._base
+
+
+class BaseLyapunov:
+    """For a field g = s(x)·f(x) that rescales a base f by a positive scalar (the speed
+    modulation, the saturation): the base's Lyapunov function is still one for g (Ahonen 2018,
+    Theorem 2.21), so ``lyapunov`` is the base's, or ``None`` when it has none."""
+
+    def lyapunov(self, x):
+        """The base's Lyapunov function, or ``None``."""
+        f = getattr(self._base, "lyapunov", None)
+        return None if f is None else f(x)
+
+    def lyapunov_batch(self, X):
+        """Row-wise :meth:`lyapunov` (the base's), or ``None``."""
+        f = getattr(self._base, "lyapunov_batch", None)
+        return None if f is None else f(X)
+
+
+class Attractor:
+    """For a field with a designated attractor ``_goal``: the ``goal`` property."""
+
+    @property
+    def goal(self) -> np.ndarray:
+        """Attractor ``x*``, shape (d,)."""
+        return self._goal.copy()

@@ -19,14 +19,22 @@ from scipy.linalg import cho_solve, solve_triangular
 
 from dsmotion.errors import InvalidParameterError
 
-from ._util import check_spd_cholesky, max_sym_eig, param_array, point, points
+from ._util import (
+    Attractor,
+    NoLyapunov,
+    check_spd_cholesky,
+    max_sym_eig,
+    param_array,
+    point,
+    points,
+)
 
 __all__ = ["GMRModel", "SEDSModel"]
 
 _LOG_2PI = np.log(2.0 * np.pi)
 
 
-class GMRModel:
+class GMRModel(NoLyapunov):
     """Posterior mean of a Gaussian mixture, ``f: R^d → R^m``.
 
     Parameters
@@ -244,21 +252,8 @@ class GMRModel:
         term2 = np.einsum("k,km,kd->md", h, y - f, g - g_bar)
         return term1 + term2
 
-    def lyapunov(self, x):
-        """``None``: a general GMR has no Lyapunov function (``SEDSModel`` has one)."""
-        point(x, self.dim)
-        return None
 
-    def lyapunov_batch(self, X):
-        """``None`` (see :meth:`lyapunov`)."""
-        points(X, self.dim)
-        return None
-
-    def __repr__(self) -> str:
-        return f"GMRModel(K={self.n_components}, d={self.dim}, m={self.output_dim})"
-
-
-class SEDSModel(GMRModel):
+class SEDSModel(Attractor, GMRModel):
     """Stable Estimator of Dynamical Systems, ``f(x) = Σ_k h_k(x) A_k (x − x*)``.
 
     Parameters
@@ -293,11 +288,6 @@ class SEDSModel(GMRModel):
         offsets = -np.einsum("kij,j->ki", a, goal)
         super().__init__(priors, means_arr, covariances, a, offsets)
         self._goal = goal
-
-    @property
-    def goal(self) -> np.ndarray:
-        """Attractor ``x*``, shape (d,)."""
-        return self._goal.copy()
 
     @property
     def a(self) -> np.ndarray:

@@ -11,12 +11,12 @@ import numpy as np
 
 from dsmotion.errors import InvalidParameterError
 
-from ._util import max_sym_eig, param_array, point, points
+from ._util import Attractor, max_sym_eig, param_array, point, points
 
 __all__ = ["LinearDS"]
 
 
-class LinearDS:
+class LinearDS(Attractor):
     """Globally asymptotically stable linear DS ``f(x) = A (x − x*)``.
 
     Parameters
@@ -42,11 +42,6 @@ class LinearDS:
     def dim(self) -> int:
         """State dimension ``d``."""
         return self._goal.shape[0]
-
-    @property
-    def goal(self) -> np.ndarray:
-        """Attractor ``x*``, shape (d,)."""
-        return self._goal.copy()
 
     @property
     def a(self) -> np.ndarray:

@@ -28,7 +28,7 @@ import numpy as np
 
 from dsmotion.errors import InvalidParameterError
 
-from ._util import goal_or_base_goal, param_array, point, points
+from ._util import NoLyapunov, OverBase, goal_or_base_goal, param_array, point, points
 from .gp import GaussianProcess
 from .rotation import matrix_from_angle_batch, matrix_from_compact_axis_angle_batch
 
@@ -44,7 +44,7 @@ def smoothstep(t):
     return 3.0 * t**2 - 2.0 * t**3
 
 
-class LMDSModel:
+class LMDSModel(OverBase, NoLyapunov):
     """Locally modulated DS ``ẋ = (1 + κ̃(x)) R(x) f(x)``.
 
     Parameters
@@ -123,20 +123,8 @@ class LMDSModel:
 
     # -- attributes ---------------------------------------------------------
     @property
-    def dim(self) -> int:
-        return self._base.dim
-
-    @property
-    def goal(self) -> np.ndarray:
-        return self._goal.copy()
-
-    @property
     def kind(self) -> str:
         return self._kind
-
-    @property
-    def base(self):
-        return self._base
 
     @property
     def gp(self) -> GaussianProcess:
@@ -199,16 +187,6 @@ class LMDSModel:
         return self.modulation_matrix_batch(point(x, self.dim)[None, :])[0]
 
     modulation = modulation_matrix
-
-    def lyapunov(self, x):
-        """``None``: the modulated system has no closed-form Lyapunov function here."""
-        point(x, self.dim)
-        return None
-
-    def lyapunov_batch(self, X):
-        """``None`` (see :meth:`lyapunov`)."""
-        points(X, self.dim)
-        return None
 
     # -- evaluation ---------------------------------------------------------
     def velocity_batch(self, X) -> np.ndarray:

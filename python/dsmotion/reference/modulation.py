@@ -17,7 +17,7 @@ from scipy.special import expit
 
 from dsmotion.errors import InvalidParameterError
 
-from ._util import goal_or_base_goal, param_array, point, points
+from ._util import BaseLyapunov, OverBase, goal_or_base_goal, param_array, point, points
 from .gmm import GMRModel
 from .gp import GaussianProcess
 
@@ -47,7 +47,7 @@ def logistic_start(t, m=1.0, k=10.0, t0=0.5):
     return float(out) if np.ndim(out) == 0 else out
 
 
-class SpeedModulatedDS:
+class SpeedModulatedDS(OverBase, BaseLyapunov):
     """Speed-modulated DS ``g(x) = μ(x) f(x) / (‖f(x)‖ + ε)``.
 
     Parameters
@@ -105,18 +105,6 @@ class SpeedModulatedDS:
 
     # -- attributes ---------------------------------------------------------
     @property
-    def dim(self) -> int:
-        return self._base.dim
-
-    @property
-    def goal(self) -> np.ndarray:
-        return self._goal.copy()
-
-    @property
-    def base(self):
-        return self._base
-
-    @property
     def speed(self):
         return self._speed
 
@@ -158,16 +146,6 @@ class SpeedModulatedDS:
     def velocity(self, x) -> np.ndarray:
         """``g(x)`` for one point, (d,) → (d,)."""
         return self.velocity_batch(point(x, self.dim)[None, :])[0]
-
-    def lyapunov(self, x):
-        """The base's Lyapunov function (still one for ``g``, Theorem 2.21), or ``None``."""
-        f = getattr(self._base, "lyapunov", None)
-        return None if f is None else f(x)
-
-    def lyapunov_batch(self, X):
-        """Row-wise :meth:`lyapunov` (the base's), or ``None``."""
-        f = getattr(self._base, "lyapunov_batch", None)
-        return None if f is None else f(X)
 
     def __repr__(self) -> str:
         return f"SpeedModulatedDS(dim={self.dim})"

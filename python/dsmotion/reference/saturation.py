@@ -18,7 +18,7 @@ import numpy as np
 
 from dsmotion.errors import InvalidInputError, InvalidParameterError
 
-from ._util import param_array, point, points
+from ._util import BaseLyapunov, param_array, point, points
 
 __all__ = ["SpeedLimitedDS", "speed_factor"]
 
@@ -49,7 +49,7 @@ def speed_factor(F, max_speed):
     return c
 
 
-class SpeedLimitedDS:
+class SpeedLimitedDS(BaseLyapunov):
     """Speed-limited DS ``f(x) = f_b(x) · min(1, v_max / ‖f_b(x)‖)``.
 
     Parameters
@@ -130,16 +130,6 @@ class SpeedLimitedDS:
             return J
         u = f / n
         return (self._v / n) * (J - np.outer(u, u @ J))
-
-    def lyapunov(self, x):
-        """The base's Lyapunov function (still one for ``f``), or ``None``."""
-        f = getattr(self._base, "lyapunov", None)
-        return None if f is None else f(x)
-
-    def lyapunov_batch(self, X):
-        """Row-wise :meth:`lyapunov` (the base's), or ``None``."""
-        f = getattr(self._base, "lyapunov_batch", None)
-        return None if f is None else f(X)
 
     def __repr__(self) -> str:
         return f"SpeedLimitedDS(dim={self.dim}, max_speed={self._v})"
