@@ -35,48 +35,127 @@ static GLOBAL: Counting = Counting;
 struct Row {
     name: String,
     target_ns: Option<f64>,
+    before: Option<Timing>,
+    after: Timing,
+    /// Fraction of the translations the skipping inverse skipped (chains only).
+    skipped: Option<f64>,
+}
+
+#[derive(Clone, Copy)]
+struct Timing {
     median_ns: f64,
     best_ns: f64,
     allocs: usize,
 }
 
-fn bench(name: &str, target_ns: Option<f64>, model: &DsModel, rng: &mut Rng, scale: f64) -> Row {
-    let d = model.dim();
-    let pts: Vec<f64> = (0..1024 * d).map(|_| scale * rng.normal()).collect();
-    let mut ws = Workspace::for_field(model);
+/// A single-point evaluation `f(x, out)` under test.
+type PointFn<'a> = dyn FnMut(&[f64], &mut [f64]) + 'a;
+
+/// Calls per repetition so that one repetition of `f` takes about 20 ms.
+fn calibrate(d: usize, pts: &[f64], f: &mut dyn FnMut(&[f64], &mut [f64])) -> usize {
+    let n = pts.len() / d;
     let mut out = vec![0.0; d];
-    // calibrate the inner loop to about 20 ms
     let mut iters = 1024usize;
     loop {
         let t = Instant::now();
         for i in 0..iters {
-            let x = &pts[(i % 1024) * d..(i % 1024 + 1) * d];
-            ws.velocity(model, black_box(x), &mut out).unwrap();
+            f(black_box(&pts[(i % n) * d..(i % n + 1) * d]), &mut out);
         }
         if t.elapsed().as_secs_f64() > 0.02 || iters > 1 << 26 {
-            break;
+            return iters;
         }
         iters *= 2;
     }
-    let mut samples = Vec::with_capacity(15);
-    let a0 = ALLOCS.load(Ordering::Relaxed);
+}
+
+/// Median / best over 15 repetitions of the mean ns per call of each of `fs` (cycling over the
+/// rows of `pts`, `d` columns), the functions alternating repetition by repetition so that a
+/// change in the machine's load hits them alike; heap allocations counted over the timed calls.
+fn time_alternating(
+    d: usize,
+    pts: &[f64],
+    fs: &mut [&mut PointFn],
+) -> Vec<Timing> {
+    let n = pts.len() / d;
+    let mut out = vec![0.0; d];
+    let iters: Vec<usize> = fs.iter_mut().map(|f| calibrate(d, pts, *f)).collect();
+    // (`vec![v; n]` would clone the vectors without their capacity)
+    let mut samples: Vec<Vec<f64>> = (0..fs.len()).map(|_| Vec::with_capacity(15)).collect();
+    let mut allocs = vec![0usize; fs.len()];
     for _ in 0..15 {
-        let t = Instant::now();
-        for i in 0..iters {
-            let x = &pts[(i % 1024) * d..(i % 1024 + 1) * d];
-            ws.velocity(model, black_box(x), &mut out).unwrap();
-            black_box(&out);
+        for (j, f) in fs.iter_mut().enumerate() {
+            let a0 = ALLOCS.load(Ordering::Relaxed);
+            let t = Instant::now();
+            for i in 0..iters[j] {
+                f(black_box(&pts[(i % n) * d..(i % n + 1) * d]), &mut out);
+                black_box(&out);
+            }
+            samples[j].push(t.elapsed().as_secs_f64() * 1e9 / iters[j] as f64);
+            allocs[j] += ALLOCS.load(Ordering::Relaxed) - a0; // `samples` is pre-reserved
         }
-        samples.push(t.elapsed().as_secs_f64() * 1e9 / iters as f64);
     }
-    let allocs = ALLOCS.load(Ordering::Relaxed) - a0; // `samples` is pre-reserved
-    samples.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    samples
+        .into_iter()
+        .zip(allocs)
+        .map(|(mut s, allocs)| {
+            s.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            Timing {
+                median_ns: s[7],
+                best_ns: s[0],
+                allocs,
+            }
+        })
+        .collect()
+}
+
+fn gaussian_points(rng: &mut Rng, d: usize, scale: f64) -> Vec<f64> {
+    (0..1024 * d).map(|_| scale * rng.normal()).collect()
+}
+
+/// The public single-point path `Workspace::velocity` (checks included).
+fn bench(name: &str, target_ns: Option<f64>, model: &DsModel, pts: &[f64]) -> Row {
+    let mut ws = Workspace::for_field(model);
+    let mut f = |x: &[f64], o: &mut [f64]| ws.velocity(model, x, o).unwrap();
+    let after = time_alternating(model.dim(), pts, &mut [&mut f])[0];
     Row {
         name: name.into(),
         target_ns,
-        median_ns: samples[7],
-        best_ns: samples[0],
-        allocs,
+        before: None,
+        after,
+        skipped: None,
+    }
+}
+
+/// A diffeomorphic DS: before = every translation solved (`eval_full`, the landed code), after =
+/// the public path, which skips the translations that cannot change the point (bit-identical).
+fn bench_chain(name: &str, target_ns: Option<f64>, m: &DiffeoDs, pts: &[f64]) -> Row {
+    let d = m.dim();
+    let mut s = vec![0.0; m.scratch_len()];
+    let mut before = |x: &[f64], o: &mut [f64]| {
+        // the checks of `velocity_into`, then the full walk
+        assert!(x.iter().all(|v| v.is_finite()));
+        m.eval_full(x, o, &mut s).unwrap();
+        assert!(o.iter().all(|v| v.is_finite()));
+    };
+    let mut ws = Workspace::for_field(m);
+    let mut after = |x: &[f64], o: &mut [f64]| ws.velocity(m, x, o).unwrap();
+    let t = time_alternating(d, pts, &mut [&mut before, &mut after]);
+    // the share of translations the inverse skips at these points
+    let (k, mut skipped) = (m.chain().len(), 0usize);
+    let (mut y, mut coef) = (vec![0.0; d], vec![0.0; k]);
+    for x in pts.chunks_exact(d) {
+        let z: Vec<f64> = m.latent_input(x);
+        m.chain()
+            .inverse_recording_sparse(&z, &mut y, &mut coef)
+            .unwrap();
+        skipped += coef.iter().filter(|c| **c < 0.0).count();
+    }
+    Row {
+        name: name.into(),
+        target_ns,
+        before: Some(t[0]),
+        after: t[1],
+        skipped: Some(skipped as f64 / (k * pts.len() / d).max(1) as f64),
     }
 }
 
@@ -84,16 +163,14 @@ fn seds(rng: &mut Rng, k: usize, d: usize) -> DsModel {
     DsModel::Seds(Seds::new(&random_seds(rng, k, d)).unwrap())
 }
 
-fn diffeo(rng: &mut Rng, k: usize, d: usize) -> DsModel {
-    DsModel::Diffeomorphic(
-        DiffeoDs::new(&DiffeoSpec {
-            chain: random_diffeo_chain(rng, k, d, 0.9),
-            goal: vec![0.0; d],
-            scaling: None,
-            base: None,
-        })
-        .unwrap(),
-    )
+fn diffeo(rng: &mut Rng, k: usize, d: usize) -> DiffeoDs {
+    DiffeoDs::new(&DiffeoSpec {
+        chain: random_diffeo_chain(rng, k, d, 0.9),
+        goal: vec![0.0; d],
+        scaling: None,
+        base: None,
+    })
+    .unwrap()
 }
 
 fn lmds(rng: &mut Rng, n: usize) -> DsModel {
@@ -101,7 +178,7 @@ fn lmds(rng: &mut Rng, n: usize) -> DsModel {
     let gp = Gp::new(&random_gp(rng, n, 3, 4)).unwrap();
     let opts = LmdsOptions {
         kind: ModulationKind::AxisAngle,
-        goal: vec![0.0; 3],
+        goal: base.goal().unwrap().to_vec(),
         goal_radius: 0.05,
         blend_width: 0.1,
         kappa_min: -0.9,
@@ -110,98 +187,198 @@ fn lmds(rng: &mut Rng, n: usize) -> DsModel {
     DsModel::Lmds(Lmds::new(base, gp, opts).unwrap())
 }
 
+/// The chains learnt on LASA shapes (`benches/make_lasa_chains.py`), with query points uniform
+/// in the box the chain's centres span (grown by a quarter of its size), mapped to task space.
+fn lasa_chains(rng: &mut Rng) -> Vec<(String, DiffeoDs, Vec<f64>)> {
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../benches/data/lasa_diffeo");
+    let mut files: Vec<_> = match std::fs::read_dir(&dir) {
+        Ok(r) => r.filter_map(|e| e.ok().map(|e| e.path())).collect(),
+        Err(_) => return vec![],
+    };
+    files.sort();
+    let mut out = vec![];
+    for path in files
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+    {
+        let Ok((DsModel::Diffeomorphic(m), _)) = DsModel::load(&path) else {
+            continue;
+        };
+        let spec = m.spec();
+        let d = m.dim();
+        let (mut lo, mut hi) = (vec![f64::INFINITY; d], vec![f64::NEG_INFINITY; d]);
+        for c in &spec.chain.centers {
+            for i in 0..d {
+                lo[i] = lo[i].min(c[i]);
+                hi[i] = hi[i].max(c[i]);
+            }
+        }
+        let mut pts = Vec::with_capacity(1024 * d);
+        for _ in 0..1024 {
+            let z: Vec<f64> = (0..d)
+                .map(|i| {
+                    let w = hi[i] - lo[i];
+                    rng.range(lo[i] - 0.25 * w, hi[i] + 0.25 * w)
+                })
+                .collect();
+            // x = x* + S⁻¹ z (S diagonal in the learnt models; a general S: solve by rows)
+            for i in 0..d {
+                let sii = spec.scaling.as_ref().map_or(1.0, |s| s[i][i]);
+                pts.push(spec.goal[i] + z[i] / sii);
+            }
+        }
+        let name = path.file_stem().unwrap().to_string_lossy().to_string();
+        out.push((name, m, pts));
+    }
+    out
+}
+
+/// A batch of 10 000 points, SEDS K=7 d=3: the row-by-row path on one thread (the landed code)
+/// against the structure-of-arrays kernel on one thread and on `threads`.
+fn batch_rows(rng: &mut Rng) -> Vec<String> {
+    let model = seds(rng, 7, 3);
+    let n = 10_000;
+    let xs: Vec<f64> = (0..n * 3).map(|_| rng.normal()).collect();
+    let mut out = vec![0.0; n * 3];
+    let mut ws = Workspace::for_field(&model);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut time = |f: &mut dyn FnMut(&mut [f64])| {
+        let mut s: Vec<f64> = (0..31)
+            .map(|_| {
+                let t = Instant::now();
+                f(&mut out);
+                t.elapsed().as_secs_f64() * 1e6
+            })
+            .collect();
+        s.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        s[15]
+    };
+    let rows = time(&mut |o| {
+        for (x, y) in xs.chunks_exact(3).zip(o.chunks_exact_mut(3)) {
+            ws.velocity(&model, x, y).unwrap();
+        }
+    });
+    let soa = time(&mut |o| model.velocity_batch(&xs, o).unwrap());
+    let par = time(&mut |o| model.velocity_batch_parallel(&xs, o, threads).unwrap());
+    vec![
+        format!("| batch 10k, SEDS K=7 d=3, row by row, 1 thread (before) | {rows:.0} µs | 1.0× |"),
+        format!("| batch 10k, SEDS K=7 d=3, SoA kernel, 1 thread | {soa:.0} µs | {:.1}× |", rows / soa),
+        format!("| batch 10k, SEDS K=7 d=3, SoA kernel, {threads} threads (after) | {par:.0} µs | {:.1}× |", rows / par),
+    ]
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+fn fmt_ns(t: &Option<Timing>) -> String {
+    t.map_or("—".into(), |t| format!("{:.1}", t.median_ns))
+}
+
 fn main() {
     // `cargo bench` passes --bench; ignore arguments.
+    let load_before = load_average();
     let mut rng = Rng::new(2024);
-    let mut rows = vec![
-        bench("SEDS K=7, d=2", None, &seds(&mut rng, 7, 2), &mut rng, 1.0),
-        bench(
-            "SEDS K=7, d=3",
-            Some(150.0),
-            &seds(&mut rng, 7, 3),
-            &mut rng,
-            1.0,
-        ),
-        bench(
-            "chain K=50, d=2 (diffeomorphic DS)",
-            None,
-            &diffeo(&mut rng, 50, 2),
-            &mut rng,
-            1.0,
-        ),
-        bench(
-            "chain K=50, d=3 (diffeomorphic DS)",
-            None,
-            &diffeo(&mut rng, 50, 3),
-            &mut rng,
-            1.0,
-        ),
-        bench(
-            "chain K=150, d=2 (diffeomorphic DS)",
-            None,
-            &diffeo(&mut rng, 150, 2),
-            &mut rng,
-            1.0,
-        ),
-        bench(
-            "chain K=150, d=3 (diffeomorphic DS)",
-            Some(10_000.0),
-            &diffeo(&mut rng, 150, 3),
-            &mut rng,
-            1.0,
-        ),
-        bench(
-            "LMDS N=100 over SEDS K=7, d=3",
-            None,
-            &lmds(&mut rng, 100),
-            &mut rng,
-            1.0,
-        ),
-        bench(
-            "LMDS N=200 over SEDS K=7, d=3",
-            Some(2_000.0),
-            &lmds(&mut rng, 200),
-            &mut rng,
-            1.0,
-        ),
-    ];
+    let mut rows = vec![];
+    let m = seds(&mut rng, 7, 2);
+    rows.push(bench(
+        "SEDS K=7, d=2",
+        None,
+        &m,
+        &gaussian_points(&mut rng, 2, 1.0),
+    ));
+    let m = seds(&mut rng, 7, 3);
+    rows.push(bench(
+        "SEDS K=7, d=3",
+        Some(150.0),
+        &m,
+        &gaussian_points(&mut rng, 3, 1.0),
+    ));
+    for (k, d, target) in [
+        (50, 2, None),
+        (50, 3, None),
+        (150, 2, None),
+        (150, 3, Some(5_000.0)),
+    ] {
+        let m = diffeo(&mut rng, k, d);
+        let pts = gaussian_points(&mut rng, d, 1.0);
+        let name = format!("chain K={k}, d={d} (diffeomorphic DS, random)");
+        rows.push(bench_chain(&name, target, &m, &pts));
+    }
+    for (name, m, pts) in lasa_chains(&mut rng) {
+        let name = format!(
+            "chain K={}, d={} (diffeomorphic DS, LASA {name})",
+            m.chain().len(),
+            m.dim()
+        );
+        rows.push(bench_chain(&name, None, &m, &pts));
+    }
+    let m = lmds(&mut rng, 100);
+    rows.push(bench(
+        "LMDS N=100 over SEDS K=7, d=3",
+        None,
+        &m,
+        &gaussian_points(&mut rng, 3, 1.0),
+    ));
+    let m = lmds(&mut rng, 200);
+    rows.push(bench(
+        "LMDS N=200 over SEDS K=7, d=3",
+        Some(2_000.0),
+        &m,
+        &gaussian_points(&mut rng, 3, 1.0),
+    ));
+    let base = lmds(&mut rng, 200);
+    let goal = base.goal().unwrap().to_vec();
     let sm = DsModel::SpeedModulated(
-        SpeedModulated::new(
-            lmds(&mut rng, 200),
-            SpeedSource::Constant(0.2),
-            vec![0.0; 3],
-            1e-3,
-            1e-6,
-            0.05,
-        )
-        .unwrap(),
+        SpeedModulated::new(base, SpeedSource::Constant(0.2), goal, 1e-3, 1e-6, 0.05).unwrap(),
     );
     rows.push(bench(
         "speed-modulated LMDS N=200, d=3",
         None,
         &sm,
-        &mut rng,
-        1.0,
+        &gaussian_points(&mut rng, 3, 1.0),
     ));
-    println!("\n| evaluator (single point, Rust) | median ns/call | best ns/call | target | heap allocations |");
-    println!("|---|---:|---:|---:|---:|");
+    let batch = batch_rows(&mut rng);
+    println!(
+        "\nload average before: {load_before}; after: {}",
+        load_average()
+    );
+    println!("\n| evaluator (single point, Rust) | before: median ns/call | after: median ns/call | before/after | after: best ns/call | target | heap allocations | translations skipped |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut ok = true;
     for r in &rows {
         let target = match r.target_ns {
             Some(t) => {
-                let pass = r.median_ns <= t;
+                let pass = r.after.median_ns <= t;
                 ok &= pass;
                 format!("≤ {t:.0} {}", if pass { "✓" } else { "✗" })
             }
             None => "—".into(),
         };
-        if r.allocs != 0 {
-            ok = false;
-        }
+        let allocs = r.after.allocs + r.before.map_or(0, |b| b.allocs);
+        ok &= allocs == 0;
+        let ratio = r.before.map_or("—".into(), |b| {
+            format!("{:.2}×", b.median_ns / r.after.median_ns)
+        });
         println!(
-            "| {} | {:.1} | {:.1} | {} | {} |",
-            r.name, r.median_ns, r.best_ns, target, r.allocs
+            "| {} | {} | {:.1} | {} | {:.1} | {} | {} | {} |",
+            r.name,
+            fmt_ns(&r.before),
+            r.after.median_ns,
+            ratio,
+            r.after.best_ns,
+            target,
+            allocs,
+            r.skipped
+                .map_or("—".into(), |f| format!("{:.1} %", 100.0 * f))
         );
+    }
+    println!("\n| batch (Rust) | median | speed-up over row by row |\n|---|---:|---:|");
+    for line in batch {
+        println!("{line}");
     }
     println!(
         "\nall targets met and zero allocations: {}",

@@ -135,6 +135,14 @@ impl DiffeoDs {
         }
     }
 
+    /// `z = S (x − x*)`, the chain's input (allocating; for benchmarks and tests).
+    #[doc(hidden)]
+    pub fn latent_input(&self, x: &[f64]) -> Vec<f64> {
+        let (mut z, mut tmp) = (vec![0.0; self.d], vec![0.0; self.d]);
+        self.to_latent(x, &mut z, &mut tmp);
+        z
+    }
+
     /// `y = Φ⁻¹(S (x − x*))`, the point of the base system. Scratch: `2d`.
     pub fn latent_into(&self, x: &[f64], y: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         let (z, tmp) = scratch.split_at_mut(self.d);
@@ -220,15 +228,40 @@ impl VectorField for DiffeoDs {
     fn scratch_len(&self) -> usize {
         3 * self.d + self.chain.len()
     }
+    /// Skips, on the way back through the inverse and forward through the Jacobian, the
+    /// translations that cannot change the point: bit-identical to [`DiffeoDs::eval_full`].
     #[inline]
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        self.eval_walk::<true>(x, out, scratch)
+    }
+}
+
+impl DiffeoDs {
+    /// [`VectorField::eval`] solving and applying every translation (the reference the
+    /// skipping path is tested against, and the "before" column of the benchmarks).
+    #[doc(hidden)]
+    pub fn eval_full(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        self.eval_walk::<false>(x, out, scratch)
+    }
+
+    #[inline(always)]
+    fn eval_walk<const SPARSE: bool>(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
         let d = self.d;
         let (y, rest) = scratch.split_at_mut(d);
         let (w, rest) = rest.split_at_mut(d);
         let (tmp, coef) = rest.split_at_mut(d);
         // y = Φ⁻¹(S(x − x*)) (w holds z for the moment).
         self.to_latent(x, w, tmp);
-        self.chain.inverse_recording(w, y, coef)?;
+        if SPARSE {
+            self.chain.inverse_recording_sparse(w, y, coef)?;
+        } else {
+            self.chain.inverse_recording(w, y, coef)?;
+        }
         // w = −B y, then w ← J_Φ(y) w while re-walking the chain forward with the recorded
         // kernel values k_j(y_{j−1}) = −r_j (no exponential evaluated on the way back).
         match &self.base {
@@ -244,7 +277,11 @@ impl VectorField for DiffeoDs {
                 }
             }
         }
-        self.chain.jvp_recorded(y, w, coef);
+        if SPARSE {
+            self.chain.jvp_recorded_sparse(y, w, coef);
+        } else {
+            self.chain.jvp_recorded(y, w, coef);
+        }
         match &self.scaling_inv {
             None => out.copy_from_slice(w),
             Some(si) => check::matvec(d, d, si, w, out),

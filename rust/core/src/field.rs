@@ -88,7 +88,7 @@ pub trait VectorField {
     }
 
     /// [`VectorField::velocity_batch`] split over up to `threads` scoped threads (contiguous blocks
-    /// of rows, one scratch buffer per thread). A thread is added only for every ~2 ms of
+    /// of rows, one scratch buffer per thread). A thread is added only for every ~0.25 ms of
     /// estimated work ([`VectorField::cost_hint_ns`]), so cheap batches stay on the calling thread,
     /// where spawning would cost more than it saves.
     fn velocity_batch_parallel(&self, xs: &[f64], out: &mut [f64], threads: usize) -> Result<()>
@@ -98,7 +98,7 @@ pub trait VectorField {
         let d = self.dim();
         let n = xs.len().checked_div(d).unwrap_or(0);
         let work_ns = n as f64 * self.cost_hint_ns();
-        let threads = threads.clamp(1, ((work_ns / 2e6) as usize).max(1));
+        let threads = threads.clamp(1, ((work_ns / 2.5e5) as usize).max(1));
         if threads == 1 || xs.len() % d != 0 || out.len() != xs.len() {
             return self.velocity_batch(xs, out);
         }
@@ -145,6 +145,46 @@ pub trait VectorField {
         let mut scratch = vec![0.0; self.scratch_len()];
         self.velocity_into(x, &mut out, &mut scratch)?;
         Ok(out)
+    }
+}
+
+/// [`VectorField::velocity_batch`] for an evaluator with its own batch kernel: the same checks
+/// and errors as the row-by-row default (the first row, in order, whose input is not finite or
+/// whose velocity is not finite is named `x[i]`), with `kernel(rows, out)` computing the rows
+/// before the first non-finite input in one call.
+pub(crate) fn checked_batch(
+    d: usize,
+    xs: &[f64],
+    out: &mut [f64],
+    kernel: impl FnOnce(&[f64], &mut [f64]),
+) -> Result<()> {
+    if d == 0 || xs.len() % d != 0 {
+        return Err(CoreError::input(
+            "xs",
+            format!("length {} is not a multiple of the dimension {d}", xs.len()),
+        ));
+    }
+    if out.len() != xs.len() {
+        return Err(CoreError::input(
+            "out",
+            format!("has length {}, expected {}", out.len(), xs.len()),
+        ));
+    }
+    let bad = xs.iter().position(|v| !v.is_finite());
+    let rows = bad.map_or(xs.len() / d, |p| p / d);
+    kernel(&xs[..rows * d], &mut out[..rows * d]);
+    if let Some(p) = out[..rows * d].iter().position(|v| !v.is_finite()) {
+        return Err(CoreError::input(
+            format!("x[{}]", p / d),
+            "the velocity overflows at this point (a non-finite result)",
+        ));
+    }
+    match bad {
+        None => Ok(()),
+        Some(p) => Err(CoreError::input(
+            format!("x[{}]", p / d),
+            format!("entry {} is {} (must be finite)", p % d, xs[p]),
+        )),
     }
 }
 

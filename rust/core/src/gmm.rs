@@ -14,6 +14,8 @@ use serde::{Deserialize, Serialize};
 const LOG_2PI: f64 = 1.837_877_066_409_345_5;
 /// `exp(x) == 0.0` in f64 below this; such components are skipped exactly.
 const EXP_UNDERFLOW: f64 = -746.0;
+/// Points per block of the structure-of-arrays batch path.
+const BLOCK: usize = 8;
 
 /// Parameters of a general GMR model as stored in a model file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -390,6 +392,132 @@ impl Mixture {
         }
     }
 
+    /// `out = f` at every row of the row-major `(n, d)` array `xs` (no checks: the caller checks
+    /// the lengths and that the rows are finite). Dimensions 2 and 3 take a structure-of-arrays
+    /// path over blocks of [`BLOCK`] points whose arithmetic per point is that of
+    /// [`Mixture::mean_into`] operation for operation, so every row is bit-identical to the
+    /// single-point result (the quadratic forms and the experts vectorise across the points of a
+    /// block; the exponentials are independent calls, so they pipeline). Other dimensions run
+    /// the single-point path row by row.
+    pub fn mean_batch(&self, xs: &[f64], out: &mut [f64]) {
+        match (self.d, self.m) {
+            (2, 2) => self.mean_batch_fixed::<2>(xs, out),
+            (3, 3) => self.mean_batch_fixed::<3>(xs, out),
+            _ => {
+                let mut scratch = vec![0.0; self.scratch_len()];
+                for (x, o) in xs.chunks_exact(self.d).zip(out.chunks_exact_mut(self.m)) {
+                    self.mean_into(x, o, &mut scratch);
+                }
+            }
+        }
+    }
+
+    fn mean_batch_fixed<const D: usize>(&self, xs: &[f64], out: &mut [f64]) {
+        let k = self.k;
+        // per block: the log-weights of every component and lane, and the exponents t
+        let mut lw = vec![0.0; k * BLOCK];
+        let mut scratch = vec![0.0; self.scratch_len()];
+        for (xb, ob) in xs.chunks(D * BLOCK).zip(out.chunks_mut(D * BLOCK)) {
+            let n = xb.len() / D;
+            if n < BLOCK {
+                // the tail: row by row (same arithmetic)
+                for (x, o) in xb.chunks_exact(D).zip(ob.chunks_exact_mut(D)) {
+                    self.mean_fixed::<D>(x, o, &mut scratch);
+                }
+                continue;
+            }
+            let mut x = [[0.0; BLOCK]; D];
+            let mut e = [[0.0; BLOCK]; D];
+            for l in 0..BLOCK {
+                for i in 0..D {
+                    x[i][l] = xb[l * D + i];
+                    e[i][l] = x[i][l] - self.center[i];
+                }
+            }
+            let mut qmin = [f64::INFINITY; BLOCK];
+            let mut nan = [false; BLOCK];
+            for (c, ((mu, l), inv)) in self
+                .means
+                .chunks_exact(D)
+                .zip(self.chol.chunks_exact(D * D))
+                .zip(self.inv_diag.chunks_exact(D))
+                .enumerate()
+            {
+                let mut z = [[0.0; BLOCK]; D];
+                let mut q = [0.0; BLOCK];
+                for i in 0..D {
+                    for lane in 0..BLOCK {
+                        let mut t = x[i][lane] - mu[i];
+                        for j in 0..i {
+                            t -= l[i * D + j] * z[j][lane];
+                        }
+                        z[i][lane] = t * inv[i];
+                        q[lane] += z[i][lane] * z[i][lane];
+                    }
+                }
+                let row = &mut lw[c * BLOCK..(c + 1) * BLOCK];
+                for lane in 0..BLOCK {
+                    row[lane] = q[lane];
+                    qmin[lane] = if q[lane] < qmin[lane] {
+                        q[lane]
+                    } else {
+                        qmin[lane]
+                    };
+                    nan[lane] |= q[lane].is_nan();
+                }
+            }
+            // shifted log-weights and their maximum (as `shifted_log_weights`)
+            let mut max = [f64::NEG_INFINITY; BLOCK];
+            for (row, lc) in lw.chunks_exact_mut(BLOCK).zip(&self.log_const) {
+                for lane in 0..BLOCK {
+                    let v = lc - 0.5 * (row[lane] - qmin[lane]);
+                    row[lane] = v;
+                    max[lane] = if v > max[lane] { v } else { max[lane] };
+                }
+            }
+            // weights: independent exponentials (t < EXP_UNDERFLOW marks a skipped component)
+            for row in lw.chunks_exact_mut(BLOCK) {
+                for lane in 0..BLOCK {
+                    let t = row[lane] - max[lane];
+                    row[lane] = if t < EXP_UNDERFLOW { -1.0 } else { t.exp() };
+                }
+            }
+            let mut acc = [[0.0; BLOCK]; D];
+            let mut sum = [0.0; BLOCK];
+            for ((row, a), b) in lw
+                .chunks_exact(BLOCK)
+                .zip(self.slopes.chunks_exact(D * D))
+                .zip(self.offsets.chunks_exact(D))
+            {
+                for lane in 0..BLOCK {
+                    // a weight is never negative: −1 marks a component the single-point path
+                    // skips, and adding +0.0 to the (never −0) sums leaves them unchanged
+                    let (w, on) = (row[lane], row[lane] >= 0.0);
+                    sum[lane] += if on { w } else { 0.0 };
+                    for i in 0..D {
+                        let mut y = b[i];
+                        for j in 0..D {
+                            y += a[i * D + j] * e[j][lane];
+                        }
+                        acc[i][lane] += if on { w * y } else { 0.0 };
+                    }
+                }
+            }
+            for lane in 0..BLOCK {
+                let o = &mut ob[lane * D..(lane + 1) * D];
+                if qmin[lane] == f64::INFINITY || nan[lane] {
+                    // far away (cold): the single-point path takes its scale-safe branch
+                    self.mean_fixed::<D>(&xb[lane * D..(lane + 1) * D], o, &mut scratch);
+                    continue;
+                }
+                let inv = 1.0 / sum[lane];
+                for i in 0..D {
+                    o[i] = acc[i][lane] * inv;
+                }
+            }
+        }
+    }
+
     fn mean_general(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         let (logw, rest) = scratch.split_at_mut(self.k);
         let (z, rest) = rest.split_at_mut(self.d);
@@ -553,6 +681,15 @@ impl VectorField for Gmr {
         self.mix.mean_into(x, out, scratch);
         Ok(())
     }
+    /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows bit-identical to
+    /// [`VectorField::velocity_into`].
+    fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
+        if self.mix.m != self.mix.d {
+            // not a vector field: the error of `eval`
+            return self.eval(&[], &mut [], &mut []);
+        }
+        crate::field::checked_batch(self.mix.d, xs, out, |x, o| self.mix.mean_batch(x, o))
+    }
 }
 
 /// SEDS: `f(x) = Σ_k h_k(x) A_k (x − x*)` with every `A_k + A_kᵀ ≺ 0` (Def. 3.10).
@@ -628,5 +765,10 @@ impl VectorField for Seds {
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         self.mix.mean_into(x, out, scratch);
         Ok(())
+    }
+    /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows bit-identical to
+    /// [`VectorField::velocity_into`].
+    fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
+        crate::field::checked_batch(self.mix.d, xs, out, |x, o| self.mix.mean_batch(x, o))
     }
 }

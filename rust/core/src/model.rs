@@ -183,6 +183,9 @@ impl VectorField for DsModel {
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         dispatch!(self, m => m.eval(x, out, scratch))
     }
+    fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
+        dispatch!(self, m => m.velocity_batch(xs, out))
+    }
     /// Measured orders of magnitude (see `cargo bench`): ~12 ns per mixture component, ~60 ns per
     /// translation, ~8 ns per GP point.
     fn cost_hint_ns(&self) -> f64 {

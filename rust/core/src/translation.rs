@@ -5,6 +5,39 @@
 //! `ψ(x) = x + k(x) v`, `k(x) = exp(−ρ²‖x − p‖²)`, invertible when `ρ‖v‖ < e^{1/2}/√2` (3.43).
 //! The inverse is `x + r v` where `r ∈ [−1, 0)` solves `h(r) = r + k(x + r v) = 0` (3.45); the
 //! root is found by Newton (3.46) safeguarded by a bracket with a bisection fallback.
+//!
+//! # Skipping translations, exactly
+//!
+//! A translation far from the point adds `k v` with `k = exp(−e)`, `e = ρ²‖y − p‖²`, tiny but
+//! not zero, so its support is not compact in floating point. The fast paths
+//! ([`Chain::forward_into`], [`Chain::inverse_into`], [`Chain::inverse_recording_sparse`] with
+//! [`Chain::jvp_recorded_sparse`], used by the diffeomorphic DS) skip the exponential and the
+//! Newton solve only where the full evaluation provably leaves every entry unchanged, so they
+//! are bit-identical to the `*_full` twins (`tests/chain_skip.rs` compares them bit for bit):
+//!
+//! 1. *Rounding.* If every `y_i` is normal and nonzero with binary exponent at least `E`
+//!    (`|y_i| ≥ 2^E`), the gap from `y_i` to either neighbouring double is at least `2^(E−53)`
+//!    (the smaller gap, below a power of two), so `fl(y_i + δ) = y_i`, sign included, whenever
+//!    `|δ| < 2^(E−54)`. A zero or subnormal entry disables the test for that point (`+0 + δ`
+//!    is `δ`, and `−0 + 0` is `+0`): then only an exponent past the underflow (`e > 746`, where
+//!    every path adds nothing) is skipped.
+//! 2. *Forward and inverse.* With `max_i |v_i| < 2^V` (precomputed) and `e > (V + 55 − E) ln 2`
+//!    the exact `exp(−e) |v_i| < 2^(E−55)`; the computed `fl(exp(−e))` (libm, within an ulp)
+//!    times `v_i`, rounded, is below twice that, `2^(E−54)`. On the way back the inverse
+//!    coefficient is `r = −fl(exp(−e))` exactly once `e > 40` ([`inverse_coefficient`]'s
+//!    small-kernel branch, `exp(−40) < 1e-17`), so the same bound covers `y + r v`; a skip there
+//!    also requires `e > 40`.
+//! 3. *Jacobian-vector product.* Re-walking forward, the full path adds `k v` to `y` (bound 2,
+//!    tested against the current `y`) and `−2ρ²k ((y − p)·w) v` to `w`. With `|(y − p)·w| <
+//!    2^(E_dw+1)`, the smallest exponent `E_w` of the entries of `w` and `G = 2ρ² max|v_i|`,
+//!    `e > ln G + (E_dw − E_w + 56) ln 2` gives an exact increment below `2^(E_w−55)` and a
+//!    rounded one below `2^(E_w−54)`. A translation skipped on the way back that fails either
+//!    test has its kernel value `fl(exp(−e))` recomputed from the recorded `e` and applied, as
+//!    the full path does.
+//!
+//! The margins (one binary order of magnitude each) dwarf the few roundings involved. The
+//! tests are a comparison of `e` with a precomputed threshold plus a per-point bias that is
+//! refreshed only when the point moves.
 
 use crate::check;
 use crate::error::{CoreError, Result};
@@ -121,6 +154,44 @@ pub struct Chain {
     rhos: Vec<f64>,
     rho2: Vec<f64>,
     vv: Vec<f64>,
+    /// Skip thresholds (see [`Chain::can_skip`]): `(V_j + 55) ln 2`, `max_i |v_ji| < 2^V_j`.
+    skip_y: Vec<f64>,
+    /// `ln(2ρ_j² max_i |v_ji|) + 56 ln 2`, for the Jacobian-vector product's `w` update.
+    skip_w: Vec<f64>,
+}
+
+/// `ln 2`.
+const LN2: f64 = std::f64::consts::LN_2;
+/// Above this exponent `ρ²‖y − p‖²` the inverse coefficient is exactly `−exp(−e)` (or 0):
+/// `exp(−40) ≈ 4.2e-18 < SMALL_KERNEL`.
+const SKIP_MIN_EXPONENT: f64 = 40.0;
+
+/// Unbiased binary exponent `E` of `|v|` for a normal `v` (`2^E ≤ |v| < 2^(E+1)`); `None` for
+/// zero and subnormals.
+#[inline(always)]
+fn binary_exponent(v: f64) -> Option<i32> {
+    let field = ((v.to_bits() >> 52) & 0x7ff) as i32;
+    if field == 0 {
+        None
+    } else {
+        Some(field - 1023)
+    }
+}
+
+/// `−E ln 2` with `E` the smallest binary exponent over the entries of `y`, so that
+/// `|y_i| ≥ 2^E` for every `i`; `+∞` when an entry is zero or subnormal (then only an exact
+/// zero increment leaves it unchanged, and the relative skip test below never passes).
+#[inline(always)]
+fn exponent_bias(y: &[f64]) -> f64 {
+    let mut field = 0x7ffu64;
+    for v in y {
+        field = field.min((v.to_bits() >> 52) & 0x7ff);
+    }
+    if field == 0 {
+        f64::INFINITY
+    } else {
+        -((field as i32 - 1023) as f64) * LN2
+    }
 }
 
 fn check_bound(name: &str, rho: f64, v: &[f64]) -> Result<()> {
@@ -179,6 +250,24 @@ impl Chain {
                 )
             })
             .collect();
+        let (mut skip_y, mut skip_w) = (Vec::with_capacity(k), Vec::with_capacity(k));
+        for j in 0..k {
+            let vmax = vectors[j * dim..(j + 1) * dim]
+                .iter()
+                .fold(0.0f64, |m, v| m.max(v.abs()));
+            if vmax == 0.0 {
+                // ψ_j is the identity, but `y + 0·v` turns −0 into +0: never skipped (−∞ + ∞
+                // is NaN, and the comparison with NaN is false).
+                skip_y.push(f64::NEG_INFINITY);
+                skip_w.push(f64::NEG_INFINITY);
+                continue;
+            }
+            // vmax < 2^V: V = E + 1 for a normal vmax, −1022 for a subnormal one.
+            let v_exp = binary_exponent(vmax).map_or(-1022, |e| e + 1);
+            skip_y.push(f64::from(v_exp + 55) * LN2);
+            let g: f64 = 2.0 * spec.rhos[j] * spec.rhos[j] * vmax;
+            skip_w.push(g.ln() + 56.0 * LN2);
+        }
         Ok(Chain {
             d: dim,
             k,
@@ -187,6 +276,8 @@ impl Chain {
             rhos: spec.rhos.clone(),
             rho2,
             vv,
+            skip_y,
+            skip_w,
         })
     }
 
@@ -263,9 +354,47 @@ impl Chain {
         }
     }
 
-    /// `y ← ψ_j⁻¹(y)` in place; returns the coefficient `r` (so `k_j(ψ_j⁻¹(y)) = −r`).
+    /// True when adding `k v_j` to `y`, with `k = fl(exp(−e))` (or `−r` of the inverse, equal to
+    /// it for `e > 40`), cannot change any entry of `y`; `bias = exponent_bias(y)`.
+    ///
+    /// The exact argument (module documentation, "Skipping translations"): let `E` be the smallest
+    /// binary exponent of the entries of `y` (all normal and nonzero, else `bias = +∞` and the
+    /// test fails), so the gap from each `y_i` to either neighbouring double is at least
+    /// `2^(E−53)`; an increment `|δ| < 2^(E−54)` (half of it) therefore rounds back to `y_i`
+    /// under round-to-nearest, sign included. With `max_i |v_i| < 2^V` and
+    /// `e > (V + 55 − E) ln 2` the exact `exp(−e) |v_i| < 2^(E−55)`; the computed `fl(exp(−e))`
+    /// (within an ulp) and the rounded product stay below twice that, `2^(E−54)`.
     #[inline(always)]
-    pub fn inverse_step(&self, j: usize, y: &mut [f64]) -> Result<f64> {
+    fn can_skip(&self, j: usize, e: f64, bias: f64) -> bool {
+        e > self.skip_y[j] + bias
+    }
+
+    /// `y ← ψ_j(y)` skipping the exponential when [`Chain::can_skip`] proves it changes nothing;
+    /// returns whether `y` may have changed.
+    #[inline(always)]
+    fn apply_sparse(&self, j: usize, y: &mut [f64], bias: f64) -> bool {
+        let d = self.d;
+        let p = &self.centers[j * d..(j + 1) * d];
+        let mut a = 0.0;
+        for i in 0..d {
+            let t = y[i] - p[i];
+            a += t * t;
+        }
+        let e = self.rho2[j] * a;
+        if e > EXP_UNDERFLOW || self.can_skip(j, e, bias) {
+            return false;
+        }
+        let kk = (-e).exp();
+        let v = &self.vectors[j * d..(j + 1) * d];
+        for i in 0..d {
+            y[i] += kk * v[i];
+        }
+        true
+    }
+
+    /// `(a, b) = (‖y − p_j‖², (y − p_j)·v_j)`.
+    #[inline(always)]
+    fn inverse_terms(&self, j: usize, y: &[f64]) -> (f64, f64) {
         let d = self.d;
         let p = &self.centers[j * d..(j + 1) * d];
         let v = &self.vectors[j * d..(j + 1) * d];
@@ -275,25 +404,85 @@ impl Chain {
             a += t * t;
             b += t * v[i];
         }
+        (a, b)
+    }
+
+    /// `y ← ψ_j⁻¹(y)` in place; returns the coefficient `r` (so `k_j(ψ_j⁻¹(y)) = −r`).
+    #[inline(always)]
+    pub fn inverse_step(&self, j: usize, y: &mut [f64]) -> Result<f64> {
+        let (a, b) = self.inverse_terms(j, y);
         let r = inverse_coefficient(a, b, self.vv[j], self.rho2[j])?;
-        if r != 0.0 {
-            for i in 0..d {
-                y[i] += r * v[i];
-            }
-        }
+        self.shift(j, y, r);
         Ok(r)
     }
 
-    /// `out = Φ(x)`.
+    /// `y ← y + r v_j` (nothing for `r = 0`, as every path does).
+    #[inline(always)]
+    fn shift(&self, j: usize, y: &mut [f64], r: f64) {
+        if r != 0.0 {
+            let v = &self.vectors[j * self.d..(j + 1) * self.d];
+            for i in 0..self.d {
+                y[i] += r * v[i];
+            }
+        }
+    }
+
+    /// One step of the inverse walk that skips the Newton solve where it cannot change `y`.
+    /// Returns the coefficient to record: `−r ∈ [0, 1]` when solved, `−e < 0` (the exponent
+    /// `e = ρ²‖y − p‖² > 40`) when skipped; `bias` is updated when `y` changes.
+    #[inline(always)]
+    fn inverse_step_sparse(&self, j: usize, y: &mut [f64], bias: &mut f64) -> Result<f64> {
+        let (a, b) = self.inverse_terms(j, y);
+        let e = self.rho2[j] * a;
+        if e > SKIP_MIN_EXPONENT && self.can_skip(j, e, *bias) {
+            // The full path returns r = −fl(exp(−e)) here (or 0 past the underflow) and adds
+            // r v to y, which leaves y unchanged (`can_skip`).
+            return Ok(-e);
+        }
+        let r = inverse_coefficient(a, b, self.vv[j], self.rho2[j])?;
+        if r != 0.0 {
+            self.shift(j, y, r);
+            *bias = exponent_bias(y);
+        }
+        Ok(-r)
+    }
+
+    /// `out = Φ(x)`, skipping the translations that cannot change the point (bit-identical to
+    /// [`Chain::forward_into_full`]).
     pub fn forward_into(&self, x: &[f64], out: &mut [f64]) {
+        out.copy_from_slice(x);
+        let mut bias = exponent_bias(out);
+        for j in 0..self.k {
+            if self.apply_sparse(j, out, bias) {
+                bias = exponent_bias(out);
+            }
+        }
+    }
+
+    /// `out = Φ(x)` evaluating every translation (the reference for [`Chain::forward_into`]).
+    #[doc(hidden)]
+    pub fn forward_into_full(&self, x: &[f64], out: &mut [f64]) {
         out.copy_from_slice(x);
         for j in 0..self.k {
             self.apply(j, out);
         }
     }
 
-    /// `out = Φ⁻¹(x)` (3.35), inverting the translations in reverse order.
+    /// `out = Φ⁻¹(x)` (3.35), inverting the translations in reverse order and skipping those
+    /// that cannot change the point (bit-identical to [`Chain::inverse_into_full`]).
     pub fn inverse_into(&self, x: &[f64], out: &mut [f64]) -> Result<()> {
+        out.copy_from_slice(x);
+        let mut bias = exponent_bias(out);
+        for j in (0..self.k).rev() {
+            self.inverse_step_sparse(j, out, &mut bias)?;
+        }
+        Ok(())
+    }
+
+    /// `out = Φ⁻¹(x)` solving every translation's inverse (the reference for
+    /// [`Chain::inverse_into`]).
+    #[doc(hidden)]
+    pub fn inverse_into_full(&self, x: &[f64], out: &mut [f64]) -> Result<()> {
         out.copy_from_slice(x);
         for j in (0..self.k).rev() {
             self.inverse_step(j, out)?;
@@ -302,7 +491,8 @@ impl Chain {
     }
 
     /// `out = Φ⁻¹(x)`, recording each translation's coefficient: `coef[j] = k_j(y_{j−1})`, the
-    /// kernel value of translation `j` at its own input on the way forward from `out`.
+    /// kernel value of translation `j` at its own input on the way forward from `out`. Every
+    /// translation is solved; [`Chain::inverse_recording_sparse`] is the fast twin.
     #[inline]
     pub fn inverse_recording(&self, x: &[f64], out: &mut [f64], coef: &mut [f64]) -> Result<()> {
         out.copy_from_slice(x);
@@ -312,27 +502,95 @@ impl Chain {
         Ok(())
     }
 
+    /// [`Chain::inverse_recording`] skipping the translations that cannot change the point:
+    /// `out` is bit-identical, and `coef[j]` is the kernel value where the translation was
+    /// solved and `−e_j < 0` (its exponent `ρ_j²‖y − p_j‖²`) where it was skipped. Such a
+    /// record is only meaningful to [`Chain::jvp_recorded_sparse`].
+    #[inline]
+    pub fn inverse_recording_sparse(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        coef: &mut [f64],
+    ) -> Result<()> {
+        out.copy_from_slice(x);
+        let mut bias = exponent_bias(out);
+        for j in (0..self.k).rev() {
+            coef[j] = self.inverse_step_sparse(j, out, &mut bias)?;
+        }
+        Ok(())
+    }
+
     /// [`Chain::jvp_in_place`] with the kernel values known from [`Chain::inverse_recording`]
     /// (no exponential is evaluated): `w ← J_Φ(y_0) w`, `y ← Φ(y_0)`.
     #[inline]
     pub fn jvp_recorded(&self, y: &mut [f64], w: &mut [f64], coef: &[f64]) {
-        let d = self.d;
         for j in 0..self.k {
             let kk = coef[j];
             if kk == 0.0 {
                 continue;
             }
-            let p = &self.centers[j * d..(j + 1) * d];
-            let v = &self.vectors[j * d..(j + 1) * d];
-            let mut dw = 0.0;
-            for i in 0..d {
-                dw += (y[i] - p[i]) * w[i];
+            let dw = self.dot_shifted(j, y, w);
+            self.jvp_update(j, y, w, kk, dw);
+        }
+    }
+
+    /// `(y − p_j)·w`.
+    #[inline(always)]
+    fn dot_shifted(&self, j: usize, y: &[f64], w: &[f64]) -> f64 {
+        let p = &self.centers[j * self.d..(j + 1) * self.d];
+        let mut dw = 0.0;
+        for i in 0..self.d {
+            dw += (y[i] - p[i]) * w[i];
+        }
+        dw
+    }
+
+    /// `w ← J_ψj(y) w = w − 2ρ²k ((y − p)·w) v`, `y ← y + k v`.
+    #[inline(always)]
+    fn jvp_update(&self, j: usize, y: &mut [f64], w: &mut [f64], kk: f64, dw: f64) {
+        let v = &self.vectors[j * self.d..(j + 1) * self.d];
+        let s = -2.0 * self.rho2[j] * kk * dw;
+        for i in 0..self.d {
+            w[i] += s * v[i];
+            y[i] += kk * v[i];
+        }
+    }
+
+    /// [`Chain::jvp_recorded`] for a record of [`Chain::inverse_recording_sparse`]: `y` and `w`
+    /// end bit-identical to the full pair's. A translation skipped on the way back (`coef[j] =
+    /// −e < 0`) is skipped again when neither update can change `y` or `w`: for `y` the test of
+    /// [`Chain::can_skip`]; for `w` the increment `|2ρ² k ((y − p)·w) v_i|` is below half the
+    /// gap around every `w_i` when `e > ln(2ρ² max|v|) + (E_dw − E_w + 56) ln 2` (`E_dw`, `E_w`:
+    /// binary exponents of `|(y − p)·w|` and of the smallest `|w_i|`). Otherwise the kernel
+    /// value the full path recorded, `fl(exp(−e))`, is recomputed and applied.
+    #[inline]
+    pub fn jvp_recorded_sparse(&self, y: &mut [f64], w: &mut [f64], coef: &[f64]) {
+        let mut ybias = exponent_bias(y);
+        let mut wbias = exponent_bias(w);
+        for j in 0..self.k {
+            let mut kk = coef[j];
+            if kk == 0.0 {
+                continue;
             }
-            let s = -2.0 * self.rho2[j] * kk * dw;
-            for i in 0..d {
-                w[i] += s * v[i];
-                y[i] += kk * v[i];
+            let dw = self.dot_shifted(j, y, w);
+            if kk < 0.0 {
+                let e = -kk;
+                // |dw| < 2^(E_dw + 1); a zero or subnormal dw is below 2^(−1022).
+                let dw_exp = binary_exponent(dw).unwrap_or(-1023);
+                if self.can_skip(j, e, ybias)
+                    && e > self.skip_w[j] + f64::from(dw_exp) * LN2 + wbias
+                {
+                    continue;
+                }
+                if e > EXP_UNDERFLOW {
+                    continue; // the full path's coefficient is exactly 0
+                }
+                kk = (-e).exp();
             }
+            self.jvp_update(j, y, w, kk, dw);
+            ybias = exponent_bias(y);
+            wbias = exponent_bias(w);
         }
     }
 

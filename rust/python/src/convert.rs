@@ -200,6 +200,50 @@ pub fn with_point<R>(
     f(&data)
 }
 
+/// The fast path of a point argument: a 1-D float64 NumPy array (any strides) is copied into
+/// `buf` (length `d`) element by element under the GIL, with no NumPy borrow taken (the copy is
+/// the whole use of the argument, so nothing can alias it afterwards). `None` when `obj` is not
+/// a 1-D float64 array (the caller then takes the general path, [`with_point`]); `Some(Err)`
+/// when it has the wrong length or a non-finite entry is not the caller's concern here.
+#[inline]
+pub fn copy_point(obj: &Bound<'_, PyAny>, name: &str, buf: &mut [f64]) -> Option<PyResult<()>> {
+    let a = obj.cast::<PyArray1<f64>>().ok()?;
+    let d = buf.len();
+    let n = a.len();
+    if n != d {
+        return Some(Err(fail(
+            Role::Input,
+            name,
+            format!("has length {n}, expected {d}"),
+        )));
+    }
+    for (i, b) in buf.iter_mut().enumerate() {
+        match a.get_owned([i]) {
+            Some(v) => *b = v,
+            None => return None,
+        }
+    }
+    Some(Ok(()))
+}
+
+/// Byte range `[start, end)` spanned by a 1-D array's elements (for the aliasing check of an
+/// output argument; only the addresses are compared, nothing is read through them).
+pub fn byte_span(a: &Bound<'_, PyArray1<f64>>) -> (usize, usize) {
+    let start = a.data() as usize;
+    let n = a.len();
+    if n == 0 {
+        return (start, start);
+    }
+    let stride = a.strides()[0];
+    let last = start.wrapping_add_signed(stride * (n as isize - 1));
+    let (lo, hi) = if last < start {
+        (last, start)
+    } else {
+        (start, last)
+    };
+    (lo, hi + std::mem::size_of::<f64>())
+}
+
 /// A batch of points as contiguous row-major data, checking shape `(n, d)`.
 pub fn batch_data(obj: &Bound<'_, PyAny>, name: &str, d: usize) -> PyResult<(usize, Vec<f64>)> {
     let (shape, data) = array_data(obj, name, 2, Role::Input)?;

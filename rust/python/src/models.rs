@@ -72,6 +72,37 @@ impl DynamicalSystem {
     }
 }
 
+fn shares_memory() -> PyErr {
+    input_error(
+        "out",
+        "shares memory with `x` (or is borrowed elsewhere); pass a separate output array",
+    )
+}
+
+fn out_borrow_error(e: numpy::BorrowError) -> PyErr {
+    match e {
+        numpy::BorrowError::NotWriteable => input_error("out", "is not writable"),
+        _ => shares_memory(),
+    }
+}
+
+/// The contiguous data of a writable `out` argument of length `d`.
+fn out_slice<'a>(
+    rw: &'a mut numpy::PyReadwriteArray1<'_, f64>,
+    d: usize,
+) -> PyResult<&'a mut [f64]> {
+    let o = rw
+        .as_slice_mut()
+        .map_err(|_| input_error("out", "must be contiguous"))?;
+    if o.len() != d {
+        return Err(input_error(
+            "out",
+            format!("has length {}, expected {d}", o.len()),
+        ));
+    }
+    Ok(o)
+}
+
 /// Ties a Python subclass to its `DsModel` variant, the one place where the two meet:
 /// `Class::init(core)` builds a new object around a typed core model, and `Class::core(slf)`
 /// gives that typed model back.
@@ -209,6 +240,17 @@ impl DynamicalSystem {
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let d = self.model.dim();
         let mut buf = [0.0f64; STACK_DIM];
+        let mut xbuf = [0.0f64; STACK_DIM];
+        if d <= STACK_DIM {
+            // fast path: a 1-D float64 array, copied to the stack (no NumPy borrow)
+            if let Some(r) = convert::copy_point(x, "x", &mut xbuf[..d]) {
+                r?;
+                let out = &mut buf[..d];
+                self.with_scratch(|s| self.model.velocity_into(&xbuf[..d], out, s))
+                    .py()?;
+                return Ok(PyArray1::from_slice(py, out));
+            }
+        }
         let mut heap;
         let out: &mut [f64] = if d <= STACK_DIM {
             &mut buf[..d]
@@ -230,22 +272,31 @@ impl DynamicalSystem {
         let arr = out
             .cast::<PyArray1<f64>>()
             .map_err(|_| input_error("out", "must be a float64 NumPy array of shape (d,)"))?;
+        let mut xbuf = [0.0f64; STACK_DIM];
+        if d <= STACK_DIM {
+            if let Ok(xa) = x.cast::<PyArray1<f64>>() {
+                // fast path: x copied to the stack; an overlap of the two arrays' memory is
+                // found by comparing their address ranges instead of a second NumPy borrow
+                let (a0, a1) = convert::byte_span(xa);
+                let (b0, b1) = convert::byte_span(arr);
+                if a0 < b1 && b0 < a1 {
+                    return Err(shares_memory());
+                }
+                if let Some(r) = convert::copy_point(x, "x", &mut xbuf[..d]) {
+                    r?;
+                    let mut rw = arr.try_readwrite().map_err(out_borrow_error)?;
+                    let o = out_slice(&mut rw, d)?;
+                    return self
+                        .with_scratch(|s| self.model.velocity_into(&xbuf[..d], o, s))
+                        .py();
+                }
+            }
+        }
         // `x` is borrowed first (read-only, for the whole call): a read-write borrow of an `out`
         // that overlaps it is then refused by NumPy's borrow checker instead of aliasing.
         with_point(x, "x", d, |x| {
-            let mut rw = arr.try_readwrite().map_err(|e| match e {
-                numpy::BorrowError::NotWriteable => input_error("out", "is not writable"),
-                _ => input_error("out", "shares memory with `x` (or is borrowed elsewhere); pass a separate output array"),
-            })?;
-            let o = rw
-                .as_slice_mut()
-                .map_err(|_| input_error("out", "must be contiguous"))?;
-            if o.len() != d {
-                return Err(input_error(
-                    "out",
-                    format!("has length {}, expected {d}", o.len()),
-                ));
-            }
+            let mut rw = arr.try_readwrite().map_err(out_borrow_error)?;
+            let o = out_slice(&mut rw, d)?;
             self.with_scratch(|s| self.model.velocity_into(x, o, s))
                 .py()
         })

@@ -1,0 +1,100 @@
+//! The structure-of-arrays batch path of GMR/SEDS and its threaded split give every row
+//! bit-identical to the single-point path (`f64::to_bits`), with the same errors.
+
+use dsmotion_core::testing::*;
+use dsmotion_core::*;
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+fn rows(rng: &mut Rng, d: usize, n: usize) -> Vec<f64> {
+    let mut xs = Vec::with_capacity(n * d);
+    for i in 0..n {
+        let s = [0.01, 1.0, 3.0, 30.0, 1e3][i % 5];
+        xs.extend(rng.vec(d, s));
+    }
+    // far rows (every quadratic form overflows: the scale-safe branch) and exact zeros
+    for (r, v) in [(3, 1e200), (17, -3e160), (40, 0.0)] {
+        if r < n {
+            xs[r * d..(r + 1) * d].fill(v);
+            xs[r * d] = v * 0.5;
+        }
+    }
+    xs
+}
+
+fn check_model(model: &DsModel, xs: &[f64], what: &str) {
+    let d = model.dim();
+    let mut single = vec![0.0; xs.len()];
+    let mut ws = Workspace::for_field(model);
+    for (x, o) in xs.chunks_exact(d).zip(single.chunks_exact_mut(d)) {
+        ws.velocity(model, x, o).unwrap();
+    }
+    for threads in [1, 2, 3] {
+        let mut out = vec![0.0; xs.len()];
+        model
+            .velocity_batch_parallel(xs, &mut out, threads)
+            .unwrap();
+        assert_eq!(bits(&out), bits(&single), "{what}: {threads} thread(s)");
+    }
+}
+
+#[test]
+fn seds_and_gmr_batches_are_bit_identical_to_single_points() {
+    let mut rng = Rng::new(99);
+    for d in [1, 2, 3, 4] {
+        for k in [1, 2, 7, 20] {
+            for n in [1, 7, 8, 9, 63, 1000, 20_011] {
+                let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, k, d)).unwrap());
+                let xs = rows(&mut rng, d, n);
+                check_model(&seds, &xs, &format!("SEDS d={d} K={k} n={n}"));
+                let s = random_seds(&mut rng, k, d);
+                let gmr = DsModel::Gmr(
+                    Gmr::new(&GmrSpec {
+                        priors: s.priors,
+                        means: s.means,
+                        covariances: s.covariances,
+                        slopes: s.a,
+                        offsets: (0..k).map(|_| rng.vec(d, 1.0)).collect(),
+                    })
+                    .unwrap(),
+                );
+                check_model(&gmr, &xs, &format!("GMR d={d} K={k} n={n}"));
+            }
+        }
+    }
+}
+
+#[test]
+fn batch_errors_name_the_first_bad_row() {
+    let mut rng = Rng::new(5);
+    let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, 7, 3)).unwrap());
+    let mut xs = rows(&mut rng, 3, 100);
+    xs[41 * 3 + 2] = f64::NAN;
+    xs[77 * 3] = f64::INFINITY;
+    let mut out = vec![0.0; xs.len()];
+    for threads in [1, 2] {
+        let err = seds
+            .velocity_batch_parallel(&xs, &mut out, threads)
+            .unwrap_err();
+        assert!(
+            matches!(&err, CoreError::InvalidInput { name, reason } if name == "x[41]" && reason.contains("entry 2 is NaN")),
+            "{err}"
+        );
+    }
+    // a GMR whose output dimension differs from its input is not a vector field
+    let s = random_seds(&mut rng, 2, 3);
+    let gmr = DsModel::Gmr(
+        Gmr::new(&GmrSpec {
+            priors: s.priors,
+            means: s.means,
+            covariances: s.covariances,
+            slopes: (0..2).map(|_| vec![rng.vec(3, 1.0)]).collect(),
+            offsets: vec![vec![0.0]; 2],
+        })
+        .unwrap(),
+    );
+    let err = gmr.velocity_batch(&xs[..6], &mut out[..6]).unwrap_err();
+    assert!(err.to_string().contains("not a vector field"), "{err}");
+}
