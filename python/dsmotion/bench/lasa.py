@@ -43,10 +43,10 @@ from typing import Any
 
 import numpy as np
 
-# The names below are this module's API since the benchmark was one file; the command line and the
-# tests import them from here.
+# The names imported "as" themselves are re-exports: this module's names from when the benchmark
+# was one file, still imported from here by the command line and by users.
+from dsmotion.bench.common import BETTER as BETTER
 from dsmotion.bench.common import (
-    BETTER,
     ENTRY_NUMBERS,
     PROTOCOLS,
     SCHEMA_NAME,
@@ -54,14 +54,14 @@ from dsmotion.bench.common import (
     atomic_write_json,
     atomic_write_text,
     error_text,
-    format_value,
     jsonable,
     now_iso,
 )
-from dsmotion.bench.job import Job, measure_query_us, read_partial
+from dsmotion.bench.common import format_value as format_value
+from dsmotion.bench.job import Job, read_partial
+from dsmotion.bench.job import measure_query_us as measure_query_us
 from dsmotion.bench.options import (
     check_int,
-    check_learner_options,
     check_method_options,
     check_methods,
     check_metrics,
@@ -69,29 +69,25 @@ from dsmotion.bench.options import (
     check_shapes,
     config_key,
 )
+from dsmotion.bench.options import check_learner_options as check_learner_options
 from dsmotion.bench.progress import BenchProgress
-from dsmotion.bench.report import SHORT, figure_job, method_means, summary_markdown
+from dsmotion.bench.report import SHORT, figure_job, summary_markdown
+from dsmotion.bench.report import method_means as method_means
 from dsmotion.bench.runner import check_backend, execute
-from dsmotion.bench.schema import load_results, results_problems, results_schema, validate_results
+from dsmotion.bench.schema import load_results as load_results
+from dsmotion.bench.schema import results_problems as results_problems
+from dsmotion.bench.schema import results_schema as results_schema
+from dsmotion.bench.schema import validate_results
 from dsmotion.errors import InvalidInputError
 
 __all__ = [
-    "BETTER",
-    "ENTRY_NUMBERS",
-    "PROTOCOLS",
-    "SCHEMA_NAME",
-    "SCHEMA_VERSION",
-    "check_learner_options",
-    "format_value",
-    "jsonable",
-    "load_results",
-    "measure_query_us",
-    "method_means",
-    "results_problems",
-    "results_schema",
+    "Plan",
+    "make_plan",
+    "plan_jobs",
+    "results_object",
+    "run_jobs",
     "run_lasa_benchmark",
-    "summary_markdown",
-    "validate_results",
+    "run_plan",
 ]
 
 # Former private names, still imported by the command line.
