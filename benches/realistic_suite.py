@@ -23,6 +23,7 @@ The same run is ``dsmotion bench realistic --out DIR``.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 from pathlib import Path
@@ -59,10 +60,11 @@ def main(argv: list[str] | None = None) -> int:
         _names(args.methods), _names(args.cases), workers=args.workers, out_dir=out, progress=True
     )
     table = suite_markdown(obj)
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
     head = (
         f"Run {obj['created']}, dsmotion {__version__}, {platform.machine()}, "
-        f"{args.workers} worker(s), {len(obj['rows'])} cells in {obj['wall_seconds']:.0f} s "
-        "(fit times are wall-clock seconds "
+        f"{args.workers} worker(s), {len(obj['rows'])} cells in {obj['wall_seconds']:.0f} s, "
+        f"load average {load} at the end (fit times are wall-clock seconds "
         "with the cores shared by the workers)."
     )
     print(head + "\n\n" + table)
