@@ -19,15 +19,25 @@ Prints a Markdown table and a summary. Use ``OPENBLAS_NUM_THREADS=1`` on a share
 
 Run: ``python benches/lmds_lasa.py [--shapes Angle,Sshape] [--base seds] [--selection sparse]
 [--n-starts 1000] [--speed] [--no-base-convergence] [--option key=value ...]``.
+
+``--fit-speed REV`` instead times whole fits (base, LMDS's own check and the acceptance check
+included) of the work tree against the LMDS of git revision ``REV`` (its ``lmds`` module and
+``_gp`` loaded from git into a temporary directory), alternating old and new ``--reps`` times in
+one process, and says whether the two model files are identical.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import importlib
 import math
+import subprocess
 import sys
+import tempfile
+import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -97,7 +107,64 @@ def parse_options(items):
     return out
 
 
-def main(argv=None) -> int:
+def old_lmds(revision: str):
+    """The ``LMDS`` class of git revision ``revision`` (single-module ``learners/lmds.py`` with
+    its ``_gp``), loaded from git into a temporary directory."""
+    root = Path(__file__).resolve().parents[1]
+
+    def show(path: str) -> str:
+        return subprocess.run(
+            ["git", "show", f"{revision}:{path}"],
+            cwd=root,
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+
+    src = show("python/dsmotion/learners/lmds.py").replace(
+        "from ._gp import", "from _gp_old import"
+    )
+    folder = Path(tempfile.mkdtemp(prefix="lmds-old-"))
+    (folder / "lmds_old.py").write_text(src, encoding="utf-8")
+    (folder / "_gp_old.py").write_text(show("python/dsmotion/learners/_gp.py"), encoding="utf-8")
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("lmds_old").LMDS
+
+
+def fit_speed(shapes, base: str, revision: str, reps: int) -> None:
+    """Old vs new fit times side by side (module docstring), one Markdown row per shape."""
+    old_cls = old_lmds(revision)
+    load = open("/proc/loadavg").read().split()[:3]
+    print(f"LMDS over `{base}`: fit time, {revision} vs work tree (best of {reps}); load {load}\n")
+    print("| shape | old (s) | new (s) | old / new | base old / new (s) | identical model |")
+    print("|---|---|---|---|---|---|")
+    tot_old = tot_new = 0.0
+    for s in shapes:
+        demos = load_lasa(s)
+        t_old, t_new = [], []
+        for _ in range(reps):
+            for cls, times in ((old_cls, t_old), (LMDS, t_new)):
+                learner = cls(base=base)
+                t0 = time.perf_counter()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    model = learner.fit(demos)
+                times.append((time.perf_counter() - t0, learner.result_.base_fit_time_s, model))
+        (a, ba, ma), (b, bb, mb) = min(t_old, key=lambda r: r[0]), min(t_new, key=lambda r: r[0])
+        tot_old, tot_new = tot_old + a, tot_new + b
+        print(
+            f"| {s} | {a:.3f} | {b:.3f} | {a / b:.2f} | {ba:.3f} / {bb:.3f} | "
+            f"{ma.to_json() == mb.to_json()} |",
+            flush=True,
+        )
+    n = len(shapes)
+    load = open("/proc/loadavg").read().split()[:3]
+    print(
+        f"\nmean old {tot_old / n:.3f} s, new {tot_new / n:.3f} s, ratio {tot_old / tot_new:.2f}x; load {load}"
+    )
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
         "--shapes", default="all", help="comma-separated LASA shape names, or 'all' (30)"
@@ -119,85 +186,71 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--base-option", action="append", help="option of the base learner key=value (repeatable)"
     )
-    args = ap.parse_args(argv)
-    shapes = (
-        list(lasa_shapes())
-        if args.shapes == "all"
-        else [s.strip() for s in args.shapes.split(",") if s.strip()]
-    )
-    opts = parse_options(args.option)
-    base_opts = parse_options(args.base_option)
-    if args.selection:
-        opts["selection"] = args.selection
-    if args.speed:
-        opts["learn_speed"] = True
+    ap.add_argument("--fit-speed", metavar="REV", help="time fits against git revision REV")
+    ap.add_argument("--reps", type=int, default=2, help="--fit-speed: fits per shape and side")
+    return ap
 
-    print(
-        f'LMDS over `{args.base}` (options {base_opts or "default"}), LASA "all" protocol, options {opts or "default"}; '
-        f"{args.n_starts} random starts per shape\n"
+
+def _shape_row(name: str, args, opts: dict, base_opts: dict) -> dict:
+    """Fit one shape, print its table row, return its numbers."""
+    demos = load_lasa(name)
+    # the base by name, so that LMDS's convergence check may refit it (its time includes the refits)
+    learner = LMDS(base=args.base, base_options=base_opts, **opts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = learner.fit(demos)
+    base = learner.base_model_
+    r = learner.result_
+    t_base = r.base_fit_time_s
+    repairs = int(r.convergence_check.get("rounds", 0))
+    cos_b, cos_l = (
+        metrics.cosine_similarity(base, demos),
+        metrics.cosine_similarity(model, demos),
     )
-    print(
-        "| shape | cos base | cos LMDS | CE base | CE LMDS | conv base | conv LMDS | not converged (slow/stalled/trapped) "
-        "| N | ℓ / diag | LMDS fit (s) | base fit (s) | base refits | eval (µs) |"
+    ce_b, ce_l = metrics.cumulative_error(base, demos), metrics.cumulative_error(model, demos)
+    if args.n_starts > 0:
+        conv_b = (
+            math.nan if args.no_base_convergence else convergence(base, demos, args.n_starts)[0]
+        )
+        conv_l, why = convergence(model, demos, args.n_starts)
+    else:
+        conv_b = conv_l = math.nan
+        why = {"slow": 0, "stalled": 0, "trapped": 0}
+    X, _ = demos.stacked()
+    timed = (
+        model if hasattr(model, "_time_velocity_ns") else learner.lmds_model_
+    )  # inside the limit
+    eval_us = timed._time_velocity_ns(X[:: max(1, X.shape[0] // 500)], calls=20000) * 1e-3
+    ell = np.asarray(r.hyperparameters["length_scales"]) / demos.bounding_box_diagonal()
+    n_bad = sum(why.values())
+    why_s = "—" if n_bad == 0 else f"{n_bad} ({why['slow']}/{why['stalled']}/{why['trapped']})"
+    row = dict(
+        shape=name,
+        cos_b=cos_b,
+        cos_l=cos_l,
+        ce_b=ce_b,
+        ce_l=ce_l,
+        conv_b=conv_b,
+        conv_l=conv_l,
+        why=why,
+        n=r.n_points,
+        fit=r.fit_time_s,
+        base_fit=t_base,
+        check=r.convergence_check.get("time_s", 0.0),
+        eval_us=eval_us,
+        repairs=repairs,
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    rows = []
-    for name in shapes:
-        demos = load_lasa(name)
-        # the base by name, so that LMDS's convergence check may refit it (its time includes the refits)
-        learner = LMDS(base=args.base, base_options=base_opts, **opts)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model = learner.fit(demos)
-        base = learner.base_model_
-        r = learner.result_
-        t_base = r.base_fit_time_s
-        repairs = int(r.convergence_check.get("rounds", 0))
-        cos_b, cos_l = (
-            metrics.cosine_similarity(base, demos),
-            metrics.cosine_similarity(model, demos),
-        )
-        ce_b, ce_l = metrics.cumulative_error(base, demos), metrics.cumulative_error(model, demos)
-        if args.n_starts > 0:
-            conv_b = (
-                math.nan if args.no_base_convergence else convergence(base, demos, args.n_starts)[0]
-            )
-            conv_l, why = convergence(model, demos, args.n_starts)
-        else:
-            conv_b = conv_l = math.nan
-            why = {"slow": 0, "stalled": 0, "trapped": 0}
-        X, _ = demos.stacked()
-        timed = (
-            model if hasattr(model, "_time_velocity_ns") else learner.lmds_model_
-        )  # inside the limit
-        eval_us = timed._time_velocity_ns(X[:: max(1, X.shape[0] // 500)], calls=20000) * 1e-3
-        ell = np.asarray(r.hyperparameters["length_scales"]) / demos.bounding_box_diagonal()
-        n_bad = sum(why.values())
-        why_s = "—" if n_bad == 0 else f"{n_bad} ({why['slow']}/{why['stalled']}/{why['trapped']})"
-        rows.append(
-            dict(
-                shape=name,
-                cos_b=cos_b,
-                cos_l=cos_l,
-                ce_b=ce_b,
-                ce_l=ce_l,
-                conv_b=conv_b,
-                conv_l=conv_l,
-                why=why,
-                n=r.n_points,
-                fit=r.fit_time_s,
-                base_fit=t_base,
-                check=r.convergence_check.get("time_s", 0.0),
-                eval_us=eval_us,
-                repairs=repairs,
-            )
-        )
-        conv_b_s = "n/a" if math.isnan(conv_b) else f"{conv_b:.3f}"
-        print(
-            f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b_s} | {conv_l:.3f} | {why_s} "
-            f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {repairs} | {eval_us:.2f} |",
-            flush=True,
-        )
+    conv_b_s = "n/a" if math.isnan(conv_b) else f"{conv_b:.3f}"
+    print(
+        f"| {name} | {cos_b:.4f} | {cos_l:.4f} | {ce_b:.4g} | {ce_l:.4g} | {conv_b_s} | {conv_l:.3f} | {why_s} "
+        f"| {r.n_points} | {', '.join(f'{v:.3f}' for v in ell)} | {r.fit_time_s:.2f} | {t_base:.2f} | {repairs} | {eval_us:.2f} |",
+        flush=True,
+    )
+    return row
+
+
+def _summary(rows: list, args) -> None:
+    """The bullet list under the table."""
     n = len(rows)
     a = {
         k: np.array([row[k] for row in rows])
@@ -246,6 +299,37 @@ def main(argv=None) -> int:
     print(
         f"- LMDS evaluation in the core: mean {a['eval_us'].mean():.2f} µs, max {a['eval_us'].max():.2f} µs per point"
     )
+
+
+def main(argv=None) -> int:
+    ap = _parser()
+    args = ap.parse_args(argv)
+    shapes = (
+        list(lasa_shapes())
+        if args.shapes == "all"
+        else [s.strip() for s in args.shapes.split(",") if s.strip()]
+    )
+    if args.fit_speed:
+        fit_speed(shapes, args.base, args.fit_speed, args.reps)
+        return 0
+    opts = parse_options(args.option)
+    base_opts = parse_options(args.base_option)
+    if args.selection:
+        opts["selection"] = args.selection
+    if args.speed:
+        opts["learn_speed"] = True
+
+    print(
+        f'LMDS over `{args.base}` (options {base_opts or "default"}), LASA "all" protocol, options {opts or "default"}; '
+        f"{args.n_starts} random starts per shape\n"
+    )
+    print(
+        "| shape | cos base | cos LMDS | CE base | CE LMDS | conv base | conv LMDS | not converged (slow/stalled/trapped) "
+        "| N | ℓ / diag | LMDS fit (s) | base fit (s) | base refits | eval (µs) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = [_shape_row(name, args, opts, base_opts) for name in shapes]
+    _summary(rows, args)
     return 0
 
 
