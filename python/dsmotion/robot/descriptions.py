@@ -16,13 +16,66 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import site
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from dsmotion.errors import InvalidParameterError
 from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits
 
-__all__ = ["ROBOT_MODELS", "RobotDescription", "fr3_urdf_path", "robot_description"]
+__all__ = [
+    "ROBOT_MODELS",
+    "RobotDescription",
+    "fr3_urdf_path",
+    "panda_description_dir",
+    "panda_urdf_path",
+    "robot_description",
+]
+
+_PANDA_REL = Path("share") / "example-robot-data" / "robots" / "panda_description"
+
+
+def panda_description_dir() -> Path:
+    """The ``panda_description`` folder of the installed ``example-robot-data``.
+
+    Looks in ``$DSMOTION_PANDA_DESCRIPTION`` first, then under ``cmeel.prefix`` of every
+    site-packages folder and ``sys.prefix``.
+
+    Raises
+    ------
+    InvalidParameterError
+        When it is not found (install ``example-robot-data``).
+    """
+    env = os.environ.get("DSMOTION_PANDA_DESCRIPTION")
+    candidates: list[Path] = []
+    if env:
+        candidates.append(Path(env))
+    roots: list[str] = []
+    try:
+        roots.extend(site.getsitepackages())
+    except AttributeError:  # pragma: no cover - virtualenv without getsitepackages
+        pass
+    try:
+        roots.append(site.getusersitepackages())
+    except AttributeError:  # pragma: no cover
+        pass
+    roots.extend(p for p in sys.path if p)
+    for r in roots:
+        candidates.append(Path(r) / "cmeel.prefix" / _PANDA_REL)
+    candidates.append(Path(sys.prefix) / _PANDA_REL)
+    for c in candidates:
+        if (c / "urdf" / "panda.urdf").is_file():
+            return c
+    raise InvalidParameterError(
+        "invalid parameter `urdf`: the Panda URDF of example-robot-data was not found "
+        "(pip install example-robot-data, or set DSMOTION_PANDA_DESCRIPTION to its panda_description folder)"
+    )
+
+
+def panda_urdf_path() -> Path:
+    """Path of ``panda_description/urdf/panda.urdf`` (see :func:`panda_description_dir`)."""
+    return panda_description_dir() / "urdf" / "panda.urdf"
 
 
 def fr3_urdf_path() -> Path:
@@ -86,11 +139,7 @@ class RobotDescription:
 
     def urdf_path(self) -> Path:
         """The default URDF of this model."""
-        if self.name == "fr3":
-            return fr3_urdf_path()
-        from dsmotion.robot.panda import panda_urdf_path
-
-        return panda_urdf_path()
+        return fr3_urdf_path() if self.name == "fr3" else panda_urdf_path()
 
     def meshdir(self, urdf: Path) -> Path:
         """The collision meshes' folder for ``urdf`` (its layout differs per source)."""

@@ -15,6 +15,14 @@ import numpy as np
 
 from dsmotion.errors import InvalidParameterError
 from dsmotion.robot._extras import mujoco, pin
+from dsmotion.robot.actuators import (
+    DEFAULT_KP,
+    DEFAULT_KV,
+    DEFAULT_TORQUE_KD,
+    DEFAULT_TORQUE_KP,
+    add_arm_actuators,
+    gains,
+)
 
 __all__ = ["arm_addresses", "load_mjcf", "tcp_mismatch"]
 
@@ -41,19 +49,10 @@ def _mjcf_actuators(
     spec: Any, names: tuple[str, ...], actuation: str, kp: Any, kv: Any, torque: np.ndarray
 ) -> tuple[str, np.ndarray, np.ndarray]:
     """Read (or add) the MJCF's arm actuators; returns (actuation, kp, kv)."""
-    from dsmotion.robot.panda import (
-        DEFAULT_KP,
-        DEFAULT_KV,
-        DEFAULT_TORQUE_KD,
-        DEFAULT_TORQUE_KP,
-        _gains,
-        add_arm_actuators,
-    )
-
     acts = {a.target: a for a in spec.actuators if a.trntype == mujoco.mjtTrn.mjTRN_JOINT}
     if not any(n in acts for n in names):
-        kp_ = _gains(kp, DEFAULT_KP if actuation == "position" else DEFAULT_TORQUE_KP, "kp")
-        kv_ = _gains(kv, DEFAULT_KV if actuation == "position" else DEFAULT_TORQUE_KD, "kv")
+        kp_ = gains(kp, DEFAULT_KP if actuation == "position" else DEFAULT_TORQUE_KP, "kp")
+        kv_ = gains(kv, DEFAULT_KV if actuation == "position" else DEFAULT_TORQUE_KD, "kv")
         add_arm_actuators(spec, names, actuation, kp_, kv_, torque, prefix="dsmotion_actuator")
         return actuation, kp_, kv_
     missing = [n for n in names if n not in acts]
@@ -79,7 +78,7 @@ def _mjcf_actuators(
     act = kinds.pop()
     if act == "position":
         return act, np.array(kps), np.array(kvs)
-    return act, _gains(kp, DEFAULT_TORQUE_KP, "kp"), _gains(kv, DEFAULT_TORQUE_KD, "kv")
+    return act, gains(kp, DEFAULT_TORQUE_KP, "kp"), gains(kv, DEFAULT_TORQUE_KD, "kv")
 
 
 def _contiguous(adrs: list[int], what: str) -> int:

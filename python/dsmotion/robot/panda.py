@@ -42,10 +42,7 @@ Your own MJCF
 from __future__ import annotations
 
 import math
-import os
 import re
-import site
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,7 +51,15 @@ import numpy as np
 
 from dsmotion.errors import InvalidParameterError
 from dsmotion.robot._extras import mujoco, pin
-from dsmotion.robot.descriptions import robot_description
+from dsmotion.robot.actuators import (
+    DEFAULT_KP,
+    DEFAULT_KV,
+    DEFAULT_TORQUE_KD,
+    DEFAULT_TORQUE_KP,
+    add_arm_actuators,
+    gains,
+)
+from dsmotion.robot.descriptions import panda_description_dir, panda_urdf_path, robot_description
 from dsmotion.robot.limits import PANDA_LIMITS, PandaLimits, _check_q
 
 __all__ = [
@@ -83,55 +88,6 @@ TCP_OFFSET = 0.1034
 #: A comfortable "ready" configuration: the hand points down in front of the robot.
 Q_HOME = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
 Q_HOME.setflags(write=False)
-#: Position-servo gains (MuJoCo Menagerie Panda).
-DEFAULT_KP = np.array([4500.0, 4500.0, 4500.0, 4500.0, 2000.0, 2000.0, 2000.0])
-DEFAULT_KV = np.array([450.0, 450.0, 450.0, 450.0, 200.0, 200.0, 200.0])
-#: Joint impedance gains of the torque mode (those of libfranka's joint impedance example).
-DEFAULT_TORQUE_KP = np.array([600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
-DEFAULT_TORQUE_KD = np.array([50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0])
-_PANDA_REL = Path("share") / "example-robot-data" / "robots" / "panda_description"
-
-
-def panda_description_dir() -> Path:
-    """The ``panda_description`` folder of the installed ``example-robot-data``.
-
-    Looks in ``$DSMOTION_PANDA_DESCRIPTION`` first, then under ``cmeel.prefix`` of every
-    site-packages folder and ``sys.prefix``.
-
-    Raises
-    ------
-    InvalidParameterError
-        When it is not found (install ``example-robot-data``).
-    """
-    env = os.environ.get("DSMOTION_PANDA_DESCRIPTION")
-    candidates: list[Path] = []
-    if env:
-        candidates.append(Path(env))
-    roots: list[str] = []
-    try:
-        roots.extend(site.getsitepackages())
-    except AttributeError:  # pragma: no cover - virtualenv without getsitepackages
-        pass
-    try:
-        roots.append(site.getusersitepackages())
-    except AttributeError:  # pragma: no cover
-        pass
-    roots.extend(p for p in sys.path if p)
-    for r in roots:
-        candidates.append(Path(r) / "cmeel.prefix" / _PANDA_REL)
-    candidates.append(Path(sys.prefix) / _PANDA_REL)
-    for c in candidates:
-        if (c / "urdf" / "panda.urdf").is_file():
-            return c
-    raise InvalidParameterError(
-        "invalid parameter `urdf`: the Panda URDF of example-robot-data was not found "
-        "(pip install example-robot-data, or set DSMOTION_PANDA_DESCRIPTION to its panda_description folder)"
-    )
-
-
-def panda_urdf_path() -> Path:
-    """Path of ``panda_description/urdf/panda.urdf`` (see :func:`panda_description_dir`)."""
-    return panda_description_dir() / "urdf" / "panda.urdf"
 
 
 def _urdf(urdf: Any, robot_model: str = "fer") -> Path:
@@ -139,24 +95,6 @@ def _urdf(urdf: Any, robot_model: str = "fer") -> Path:
     if not p.is_file():
         raise InvalidParameterError(f"invalid parameter `urdf`: no such file {str(p)!r}")
     return p
-
-
-def _gains(value: Any, default: np.ndarray, name: str) -> np.ndarray:
-    if value is None:
-        return default.copy()
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidParameterError(
-            f"invalid parameter `{name}`: not numeric ({value!r})"
-        ) from None
-    if a.ndim == 0:
-        a = np.full(7, float(a))
-    if a.shape != (7,) or not np.all(np.isfinite(a)) or not np.all(a >= 0):
-        raise InvalidParameterError(
-            f"invalid parameter `{name}`: need 7 finite values >= 0, got {value!r}"
-        )
-    return a
 
 
 def mujoco_spec_from_urdf(
@@ -188,32 +126,6 @@ def mujoco_spec_from_urdf(
             f"invalid parameter `urdf`: {str(path)!r} has no <robot> element"
         )
     return mujoco.MjSpec.from_string(text)
-
-
-def add_arm_actuators(
-    spec: Any,
-    joints: tuple[str, ...],
-    actuation: str,
-    kp: np.ndarray,
-    kv: np.ndarray,
-    torque: np.ndarray,
-    prefix: str = "actuator",
-) -> None:
-    """One actuator per arm joint (``<prefix>1..7``): position servos with gains kp, kv, force
-    limited to ``torque``, or motors with ctrl limited to ``torque``."""
-    for i, n in enumerate(joints):
-        a = spec.add_actuator()
-        a.name = f"{prefix}{i + 1}"
-        a.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        a.target = n
-        if actuation == "position":
-            a.set_to_position(kp=float(kp[i]), kv=float(kv[i]))
-            a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            a.forcerange = [-float(torque[i]), float(torque[i])]
-        else:
-            a.set_to_motor()
-            a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            a.ctrlrange = [-float(torque[i]), float(torque[i])]
 
 
 def _add_scene(spec: Any, floor: bool, lights: bool) -> None:
@@ -292,8 +204,8 @@ def build_mujoco_model(
     (MjModel, MjSpec)
     """
     _check_physics(actuation, armature, damping, timestep)
-    kp_ = _gains(kp, DEFAULT_KP, "kp")
-    kv_ = _gains(kv, DEFAULT_KV, "kv")
+    kp_ = gains(kp, DEFAULT_KP, "kp")
+    kv_ = gains(kv, DEFAULT_KV, "kv")
     desc = robot_description(robot_model)
     spec = mujoco_spec_from_urdf(urdf, robot_model=robot_model)
     for eq in list(spec.equalities):  # the finger mimic constraint
@@ -529,8 +441,8 @@ def build_panda(
             urdf, actuation, kp, kv, armature, damping, timestep, robot_model=robot_model
         )
         source, act, torque_mode = "urdf", actuation, actuation != "position"
-        kp_ = _gains(kp, DEFAULT_TORQUE_KP if torque_mode else DEFAULT_KP, "kp")
-        kv_ = _gains(kv, DEFAULT_TORQUE_KD if torque_mode else DEFAULT_KV, "kv")
+        kp_ = gains(kp, DEFAULT_TORQUE_KP if torque_mode else DEFAULT_KP, "kp")
+        kv_ = gains(kv, DEFAULT_TORQUE_KD if torque_mode else DEFAULT_KV, "kv")
     else:
         m, act, kp_, kv_ = load_mjcf(mjcf, names, actuation, kp, kv, desc.limits.torque)
         source = str(mjcf)
