@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import dsmotion as dm
-from tests.test_parity import chain_params, gp_params, seds_params, spd, zero_corrected
+from tests._helpers import chain_params, gp_params, seds_params, spd, zero_corrected
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 seeds = st.integers(0, 2**32 - 1)

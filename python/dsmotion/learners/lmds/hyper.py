@@ -23,6 +23,7 @@ from dsmotion import _progress
 from dsmotion.core import GaussianProcess
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidParameterError
+from dsmotion.learners._box import scaled_box
 from dsmotion.learners._gp import Hyperparameters, fit_hyperparameters
 
 from .targets import rotation_angle
@@ -80,8 +81,7 @@ def overshoot_guard(
     angles far beyond its targets just outside them (large alternating weights); a larger noise
     variance damps the weights.
     """
-    lo, hi = demos.bounding_box()
-    c, h = 0.5 * (lo + hi), 0.75 * (hi - lo)
+    c, h = scaled_box(demos)
     n = 4000 if demos.dim == 2 else 8000
     G = c + h * np.random.default_rng(12345).uniform(-1.0, 1.0, size=(n, demos.dim))
     G = np.vstack([G, gp.inputs])
