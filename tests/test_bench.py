@@ -190,6 +190,10 @@ def test_learner_options_are_checked_against_the_learners_parameters():
         registry._REGISTRY.pop("exploding", None)
     with pytest.raises(InvalidParameterError, match="unknown method"):
         check_learner_options("nope", {})
+    # The signature of a learner taking **kwargs accepted anything; its parameter table does not.
+    with pytest.raises(InvalidParameterError, match="method 'diffeo' takes no option 'bogus'"):
+        check_learner_options("diffeo", {"bogus": 1})
+    check_learner_options("diffeo_refined", {"refine_maxiter": 3})
 
 
 def test_resume_recomputes_nothing(bench_dir):
