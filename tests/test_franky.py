@@ -436,3 +436,31 @@ def test_the_run_follows_the_robots_clock_not_the_wall_clock():
     s = 1.0 / (1.0 + np.exp(10.0 * (0.5 - t)))  # Eq. 2.24 with (m, k, t0) = (1, 10, 0.5)
     assert np.allclose(v, s * 0.05, rtol=1e-9, atol=1e-12)
     assert robot.moves >= res.n_cycles  # the updates, then the stop motion
+
+
+def test_the_run_reports_progress_on_the_robots_clock():
+    from dsmotion import _progress
+
+    class Display:
+        def __init__(self):
+            self.tasks = {}
+
+        def start(self, description, total):
+            self.tasks[description] = [total, 0.0]
+            return description
+
+        def advance(self, handle, n):
+            self.tasks[handle][1] += n
+
+        def update(self, handle, description):
+            pass
+
+        def stop(self, handle):
+            pass
+
+    franky, display = import_franky(), Display()
+    robot = _SlowClockRobot(franky, rate=1.0)
+    with _progress.displaying(display):
+        run_franky(dm.LinearDS(-np.eye(3), np.array([0.35, 0.0, 0.5])), robot, FrankyConfig(0.5))
+    [(total, done)] = display.tasks.values()
+    assert total == 0.5 and done == pytest.approx(0.5, abs=0.1 + 1e-9)

@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion import _progress
+
 from .loop import FLAG_STOPPING, SAFETY_REASONS, Recorder
 from .robot_limits import joint_speed_scale
 
@@ -113,6 +115,7 @@ class FrankyRun:
         self.rec: Recorder | None = None
         self.jacobian = None
         self.joint_scale_min, self.joint_scaled = 1.0, 0
+        self._task, self._shown = _progress.Task(None, None), 0.0
         if c.joint_limits == "on":
             self.jacobian = lambda st: robot.model.zero_jacobian(franky.Frame.EndEffector, st)
 
@@ -143,7 +146,9 @@ class FrankyRun:
         franky = self.franky
         t_wall0 = time.perf_counter()
         try:
-            self._cycles(t_wall0)
+            label = f"reproduction through franky ({self.c.duration:g} s, robot clock)"
+            with _progress.task(label, total=round(self.c.duration, 1)) as self._task:
+                self._cycles(t_wall0)
             self._ramp()
         except KeyboardInterrupt:
             self.reason, self.detail, self.safety = "interrupted", "KeyboardInterrupt", True
@@ -244,6 +249,10 @@ class FrankyRun:
             self.robot.move(motion, asynchronous=True)
         t_upd = time.perf_counter()
         self._record(st, t, x, v, w, oerr, bool(why))
+        if t >= self._shown + 0.1:  # progress in steps of 0.1 s of the robot's clock
+            step = math.floor((t - self._shown) * 10.0) / 10.0
+            self._task.advance(step)
+            self._shown += step
         row = self.rows[self.k - 1]
         row[self.I["lateness_us"]] = 1e6 * lateness
         row[self.I["controller_us"]] = 1e6 * (t_ctrl - t_cycle)
