@@ -21,7 +21,9 @@ lmds_diffeo    dsmotion.learners.lmds.LMDS             LMDS over the diffeomorph
 ============== ===================================== ==========================================
 
 A method whose module is not present (or fails to import) is simply not *available*;
-:func:`register` adds third-party methods.
+:func:`register` adds third-party methods (any factory of an object with ``fit(demonstrations)``
+returning a model; the built-in ones subclass :class:`Learner`, the shared base class of
+:mod:`._base`: parameter tables, ``get_params`` / ``set_params``, ``fit`` from arrays).
 
 Every built-in learner prepares the demonstrations the same way (:func:`._prepare.prepare`: rest
 trimming on by default, ``trim_rest=True``), wraps its final model in :class:`dsmotion.SpeedLimitedDS`
@@ -35,9 +37,10 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 from dsmotion.errors import InvalidParameterError
+from dsmotion.learners._base import Learner
 
 __all__ = [
     "Learner",
@@ -50,15 +53,10 @@ __all__ = [
 ]
 
 
-class Learner(Protocol):
-    """Anything that turns demonstrations into a model evaluated by the core."""
-
-    def fit(self, demonstrations: Any) -> Any:  # -> dsmotion.DynamicalSystem
-        ...
-
-
 @dataclass(frozen=True)
 class MethodInfo:
+    """A registered method: ``module.attribute(**defaults, **options)`` makes its learner."""
+
     name: str
     module: str
     attribute: str
