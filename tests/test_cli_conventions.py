@@ -416,3 +416,19 @@ def test_version_does_not_import_the_benchmark():
     code += "print('dsmotion.bench' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip().endswith("False"), r.stdout
+
+
+def test_demo_runs_the_robot_with_the_sim_extra(capsys, tmp_path):
+    """Item 1: with the sim extra installed the demo's report includes the simulated Panda run (a
+    real one here), and its files open with the CLI like those of `dsmotion sim`."""
+    pytest.importorskip("mujoco")
+    pytest.importorskip("pinocchio")
+    out = tmp_path / "demo"
+    argv = ["demo", "--quick", "--methods", "linear", "--workers", "1", "--no-progress"]
+    code, text, err = run(capsys, *argv, "--out", out)
+    assert code == 0, err
+    report = (out / "report.md").read_text()
+    assert "linear learnt from demonstration pattern 1" in report and "skipped" not in report
+    assert "![simulated Panda" in report and (out / "sim" / "reproductions.png").is_file()
+    code, _, err = run(capsys, "plot", out / "sim" / "model.json", "--out", tmp_path / "s.png")
+    assert code == 0, err
