@@ -43,6 +43,8 @@ BAD_DIFFEO = [
     ("refine_safety", 1.0),
     ("refine_maxiter", 0),
     ("refine_points", 1),
+    ("refine_tol", -1e-9),
+    ("refine_tol", 1.0),
     ("refine_penalty", -1e-3),
     ("refine_step", 0.0),
     ("speed", "fast"),

@@ -23,6 +23,7 @@ pub mod error;
 pub mod field;
 pub mod gmm;
 pub mod gp;
+pub mod ik;
 pub mod linear;
 pub mod lmds;
 pub mod model;
@@ -33,6 +34,7 @@ pub mod saturation;
 /// Test helpers (random valid specs, a PRNG), only with the `testing` feature: not public API.
 #[cfg(feature = "testing")]
 pub mod testing;
+pub mod train_chain;
 pub mod translation;
 
 pub use diffeo::{DiffeoDs, DiffeoSpec};

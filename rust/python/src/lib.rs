@@ -5,6 +5,7 @@
 mod components;
 mod convert;
 mod models;
+mod train_chain;
 
 use pyo3::prelude::*;
 
@@ -34,6 +35,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<models::LMDSModel>()?;
     m.add_class::<models::SpeedModulatedDS>()?;
     m.add_class::<models::SpeedLimitedDS>()?;
+    m.add_class::<models::ControllerKernel>()?;
     m.add_class::<components::LocalTranslation>()?;
     m.add_class::<components::TranslationChain>()?;
     m.add_class::<components::GaussianProcess>()?;
@@ -46,6 +48,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m
     )?)?;
     m.add_function(wrap_pyfunction!(components::logistic_start, m)?)?;
+    m.add_function(wrap_pyfunction!(train_chain::chain_cosine_value_and_grad, m)?)?;
+    m.add_function(wrap_pyfunction!(train_chain::chain_origin_walk, m)?)?;
+    m.add_function(wrap_pyfunction!(train_chain::chain_origin_adjoint, m)?)?;
     m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
     m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -80,9 +80,13 @@ class Diffeomorphic(Learner):
     refine_safety : float
         μ_r in (0, 1) of the refinement's reparametrisation (default 0.95).
     refine_maxiter : int
-        L-BFGS iterations (default 100).
+        Largest number of L-BFGS iterations (default 25; 100 before issue 14 raised the mean
+        LASA cosine by 0.002 at four times the cost, docs/diffeo.md).
+    refine_tol : float
+        Early stop of the refinement: L-BFGS-B stops when an iteration lowers the objective
+        (−mean cosine) by less than this, relative (``ftol``; default 1e-6).
     refine_points : int
-        Points taken (evenly) from each demonstration for the refinement (default 60).
+        Points taken (evenly) from each demonstration for the refinement (default 30).
     refine_penalty : float
         λ of an optional penalty λ‖Φ_K(0)‖² that keeps the built-in Φ(0) correction small
         (scaled units; default 0: the correction is exact anyway).
@@ -138,6 +142,7 @@ class Diffeomorphic(Learner):
         "refine": [BOOLEAN],
         "refine_safety": [Interval(Real, 0.0, 1.0, closed="neither")],
         "refine_maxiter": [Interval(Integral, 1, None)],
+        "refine_tol": [Interval(Real, 0.0, 1.0, closed="left")],
         "refine_points": [Interval(Integral, 2, None)],
         "refine_penalty": [Interval(Real, 0.0, None)],
         "refine_step": [_POSITIVE],
@@ -166,8 +171,9 @@ class Diffeomorphic(Learner):
         time_scaling: bool = True,
         refine: bool = False,
         refine_safety: float = 0.95,
-        refine_maxiter: int = 100,
-        refine_points: int = 60,
+        refine_maxiter: int = 25,
+        refine_tol: float = 1e-6,
+        refine_points: int = 30,
         refine_penalty: float = 0.0,
         refine_step: float = 1.0,
         speed: str | None = "learned",
@@ -193,6 +199,7 @@ class Diffeomorphic(Learner):
         self.refine = refine
         self.refine_safety = refine_safety
         self.refine_maxiter = refine_maxiter
+        self.refine_tol = refine_tol
         self.refine_points = refine_points
         self.refine_penalty = refine_penalty
         self.refine_step = refine_step
@@ -267,7 +274,8 @@ class Diffeomorphic(Learner):
         self.diffeo_model_ = diffeo
         self.model_ = model
         self.result_ = res
-        finish_fit(self, model, given)
+        if not getattr(self, "_skip_acceptance", False):  # set by LMDS, which checks its own model
+            finish_fit(self, model, given)
         res.total_seconds = time.perf_counter() - t_start
         self.metadata_ = {
             "method": "diffeo_refined" if p.refine else "diffeo",

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dsmotion import _core
 from dsmotion.core import INVERTIBILITY_BOUND, TranslationChain
 from dsmotion.errors import DsmotionError
 
@@ -237,13 +238,8 @@ class CosineObjective:
 
 
 def _walk_origin(C: FloatArray, V: FloatArray, R: FloatArray) -> FloatArray:
-    """o_0 = 0, o_j = ψ_j(o_{j−1}); shape (K + 1, d)."""
-    K, d = V.shape
-    o = np.zeros((K + 1, d))
-    for j in range(K):
-        q = o[j] - C[j]
-        o[j + 1] = o[j] + math.exp(-(R[j] ** 2) * float(q @ q)) * V[j]
-    return o
+    """o_0 = 0, o_j = ψ_j(o_{j−1}); shape (K + 1, d) (core kernel)."""
+    return _core.chain_origin_walk(*_contiguous(C, V, R))
 
 
 def _origin_adjoint(
@@ -256,18 +252,18 @@ def _origin_adjoint(
     gV: FloatArray,
     gR: FloatArray,
 ) -> None:
-    """Add the reverse-mode gradient of ob·Φ_K(0) to gC, gV, gR (in place); o from :func:`_walk_origin`."""
-    ob = np.array(ob, dtype=np.float64)
-    for j in range(V.shape[0] - 1, -1, -1):
-        q = o[j] - C[j]
-        a = float(q @ q)
-        k = math.exp(-(R[j] ** 2) * a)
-        al = 2.0 * R[j] ** 2 * k
-        vo = float(V[j] @ ob)
-        gV[j] += k * ob
-        gC[j] += al * vo * q
-        gR[j] += vo * (-2.0 * R[j] * a * k)
-        ob = ob - al * vo * q
+    """Add the reverse-mode gradient of ob·Φ_K(0) to gC, gV, gR (in place); o from
+    :func:`_walk_origin` (core kernel)."""
+    dC, dV, dR = _core.chain_origin_adjoint(
+        *_contiguous(C, V, R), np.ascontiguousarray(o), np.ascontiguousarray(ob, dtype=np.float64)
+    )
+    gC += dC
+    gV += dV
+    gR += dR
+
+
+def _contiguous(*arrays: FloatArray) -> list[FloatArray]:
+    return [np.ascontiguousarray(a, dtype=np.float64) for a in arrays]
 
 
 def _chain_cosines(
@@ -290,61 +286,11 @@ def _chain_cosines(
 def _chain_value_and_grads(
     C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray, s_inv: FloatArray
 ) -> tuple[float, FloatArray, FloatArray, FloatArray]:
-    """−mean cos and its gradients with respect to the chain's centres, vectors and ρ."""
-    K, d = V.shape
-    N = Z.shape[0]
-    Y0 = np.asarray(chain_from_arrays(C, V, R, d).inverse_batch(Z))
-    rho2 = R * R
-    # forward walk y_j = ψ_j(y_{j-1}), w_j = J_ψj(y_{j-1}) w_{j-1}; store q, a, s, w
-    Q = np.empty((K, N, d))
-    A = np.empty((K, N))
-    S = np.empty((K, N))
-    Ws = np.empty((K + 1, N, d))
-    Y = Y0
-    W = -Y0
-    Ws[0] = W
-    for j in range(K):
-        q = Y - C[j]
-        Q[j] = q
-        A[j] = a = np.einsum("ij,ij->i", q, q)
-        S[j] = s = np.einsum("ij,ij->i", q, W)
-        k = np.exp(-rho2[j] * a)
-        W = W - (2.0 * rho2[j] * k * s)[:, None] * V[j]
-        Ws[j + 1] = W
-        Y = Y + k[:, None] * V[j]
-    Kk = np.exp(-rho2[:, None] * A)  # (K, N), the same values as in the walk
-    alpha = 2.0 * rho2[:, None] * Kk  # α_j(y_{j-1})
-    F = W * s_inv
-    nf = np.maximum(np.linalg.norm(F, axis=1), 1e-300)
-    Fh = F / nf[:, None]
-    cos = np.einsum("ij,ij->i", Fh, E)
-    value = -float(cos.mean())
-    # reverse pass 1: the w recursion, w_j = w_{j-1} − α_j s_j v_j (y held fixed)
-    Wb = (-(E - cos[:, None] * Fh) / (nf[:, None] * N)) * s_inv
-    Wbs = np.empty((K, N, d))  # adjoint of w_j (output of step j)
-    G = np.empty((K, N))  # v_j · w̄_j
-    for j in range(K - 1, -1, -1):
-        Wbs[j] = Wb
-        G[j] = g = Wb @ V[j]
-        Wb = Wb - (alpha[j] * g)[:, None] * Q[j]
-    Wprev = Ws[:K]  # w_{j-1} for step j
-    # explicit adjoint of y_{j-1} from step j: −g (s ∇α + α w), ∇α = −2ρ² α q
-    ye = (G * 2.0 * rho2[:, None] * alpha * S)[:, :, None] * Q - (G * alpha)[:, :, None] * Wprev
-    gV = -np.einsum("kn,knd->kd", alpha * S, Wbs)
-    gC = -ye.sum(axis=1)
-    gR = -np.sum(G * S * 4.0 * R[:, None] * Kk * (1.0 - rho2[:, None] * A), axis=1)
-    # reverse pass 2: the implicit inverse steps y_{j-1} = ψ_j⁻¹(y_j); λ = J_ψj⁻ᵀ ȳ_{j-1}, Jᵀ = I − α q vᵀ
-    VQ = np.einsum("knd,kd->kn", Q, V)
-    den = 1.0 - alpha * VQ  # det J_ψj > 0
-    Lam = np.empty((K, N, d))
-    Yb = ye[0] - Wb  # w_0 = −y_0
-    for j in range(K):
-        lam = Yb + (alpha[j] * (Yb @ V[j]) / den[j])[:, None] * Q[j]
-        Lam[j] = lam
-        if j + 1 < K:
-            Yb = ye[j + 1] + lam
-    VL = np.einsum("knd,kd->kn", Lam, V)
-    gV -= np.einsum("kn,knd->kd", Kk, Lam)
-    gC -= np.einsum("kn,knd->kd", alpha * VL, Q)
-    gR -= np.sum(VL * (-2.0 * R[:, None] * A * Kk), axis=1)
+    """−mean cos and its gradients with respect to the chain's centres, vectors and ρ: the latent
+    points Φ⁻¹(z_i) by the core's chain, the forward walk and both reverse passes (the w
+    recursion, then the implicit inverse steps, :class:`CosineObjective`) by the core kernel
+    ``chain_cosine_value_and_grad`` (``rust/core/src/train_chain.rs``)."""
+    C, V, R = _contiguous(C, V, R)
+    Y0 = np.asarray(chain_from_arrays(C, V, R, Z.shape[1]).inverse_batch(Z))
+    value, (gC, gV, gR) = _core.chain_cosine_value_and_grad(C, V, R, Y0, *_contiguous(E, s_inv))
     return value, gC, gV, gR

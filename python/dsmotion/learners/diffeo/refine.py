@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.optimize import minimize
 
+from dsmotion import _progress
 from dsmotion.core import DiffeomorphicDS
 from dsmotion.data.demonstrations import Demonstrations
 
@@ -114,14 +115,16 @@ def refine_chain(
         return val, grad * Dg
 
     before = float(np.mean(cosines_of_chain(C, V, R, Z, E, scale)))
-    opt = minimize(
-        fun,
-        np.zeros_like(theta0),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=bounds,
-        options={"maxiter": p.refine_maxiter, "maxcor": 20},
-    )
+    with _progress.task("refining the chain", total=p.refine_maxiter) as progress:
+        opt = minimize(
+            fun,
+            np.zeros_like(theta0),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            callback=lambda *_: progress.advance(),
+            options={"maxiter": p.refine_maxiter, "maxcor": 20, "ftol": p.refine_tol},
+        )
     Cr, Vr, Rr, _, _ = obj.unpack(theta0 + Dg * np.asarray(opt.x))
     chain_r = chain_from_arrays(Cr, Vr, Rr, d)
     curve = np.asarray(chain_r.forward_batch(mc.source))
