@@ -123,7 +123,10 @@ class LMDS(Learner):
         is in ``result_.convergence_check`` and the metadata.
         The check also reproduces every demonstration from its own start (2 × its motion
         duration, tolerance 1 % of the extent) and repairs a reproduction that does not arrive
-        the same way.
+        the same way.  Over a base that cannot be refitted (a fitted model, a learner without
+        ``extra_rate_points``: diffeo, linear) the check could only report, so it does not
+        integrate: ``result_.convergence_check`` then holds the acceptance check's random-start
+        rate and demo-start arrivals (``"source": "acceptance"``; :mod:`.check`).
     n_check, check_horizon, max_repairs : int, float, int, default 200, 4.0, 2
         See ``check_convergence``.
     trim_rest : bool or dict, default True
