@@ -81,6 +81,8 @@ _DP_A = (
     (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
 )
 _DP_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
+_DP_ROWS = [np.array(row) for row in _DP_A]
+_DP_E_ARR = np.array(_DP_E)
 #: Largest local error of an accepted step, in units of the data's extent (see :func:`arrivals`).
 STEP_TOLERANCE = 3e-4
 
@@ -110,20 +112,22 @@ def _dp_step(f, Y: np.ndarray, k1: np.ndarray, h: np.ndarray, seen: _SpeedSeen):
     K = np.empty((7, *Y.shape))
     P = np.empty((6, *Y.shape))
     K[0] = k1
-    for i, row in enumerate(_DP_A[1:], start=1):
-        P[i - 1] = Y + h * np.tensordot(row, K[:i], axes=1)
+    flat = K.reshape(7, -1)
+    for i in range(1, 7):
+        # Σ_j a_ij k_j as one (1 × i) @ (i × n·d) product
+        P[i - 1] = Y + h * (_DP_ROWS[i] @ flat[:i]).reshape(Y.shape)
         K[i] = f(P[i - 1])
     # the last stage point is the 5th-order solution, so K[6] = f(Y_new)
     seen(P.reshape(-1, Y.shape[1]), K[1:].reshape(-1, Y.shape[1]))
-    err = h[:, 0] * np.max(np.abs(np.tensordot(_DP_E, K, axes=1)), axis=1)
+    err = h[:, 0] * np.max(np.abs((_DP_E_ARR @ flat).reshape(Y.shape)), axis=1)
     return P[5], K[6], err
 
 
 def _crossing(y0, f0, y1, f1, h, goal, tol) -> np.ndarray:
     """Fraction of the step (in [0, 1]) at which the cubic Hermite interpolant of each row's step
-    first comes within ``tol`` of ``goal`` (the row's step ends inside): the first of 33 samples
+    first comes within ``tol`` of ``goal`` (the row's step ends inside): the first of 17 samples
     inside, refined by linear interpolation of the distance from the sample before it."""
-    s = np.linspace(0.0, 1.0, 33)[None, :, None]
+    s = np.linspace(0.0, 1.0, 17)[None, :, None]
     h = h[:, None, None]
     P = (
         (2 * s**3 - 3 * s**2 + 1) * y0[:, None]
@@ -138,9 +142,9 @@ def _crossing(y0, f0, y1, f1, h, goal, tol) -> np.ndarray:
     i = np.maximum(j - 1, 0)
     rows = np.arange(gap.shape[0])
     g0, g1 = gap[rows, i], gap[rows, j]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w = np.where(j > 0, g0 / (g0 - g1), 0.0)
-    return s[i] + np.clip(np.nan_to_num(w), 0.0, 1.0) * (s[j] - s[i])
+    den = g0 - g1
+    w = np.where((j > 0) & (den > 0), g0 / np.where(den > 0, den, 1.0), 0.0)
+    return s[i] + np.clip(w, 0.0, 1.0) * (s[j] - s[i])
 
 
 def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=STEP_TOLERANCE):
@@ -228,7 +232,7 @@ class _Rows:
         shortest = hh <= self.hmin * (1.0 + 1e-12)
         accept = ok & ((err <= self.step_tol) | shortest)
         grow = np.clip(0.9 * (self.step_tol / err) ** 0.2, 0.2, 5.0)
-        self.h[active] = np.where(ok, hh * np.nan_to_num(grow, nan=0.2, posinf=5.0), 0.25 * hh)
+        self.h[active] = np.where(ok, hh * grow, 0.25 * hh)  # (grow is NaN only where not ok)
         a = active[accept]
         self.X[a], self.K1[a] = Yn[accept], kn[accept]
         self.t[a] += hh[accept]
