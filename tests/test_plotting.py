@@ -258,6 +258,32 @@ def test_save_figure_is_atomic_and_creates_folders(tmp_path, angle):
     assert [p.name for p in target.parent.iterdir()] == ["t.png"]
 
 
+def test_save_figure_writes_pdf_and_svg_by_suffix(tmp_path, angle):
+    fig = plotting.plot_trajectories(angle)
+    pdf = plotting.save_figure(fig, tmp_path / "t.PDF")
+    svg = plotting.save_figure(fig, tmp_path / "t.svg")
+    assert pdf.read_bytes().startswith(b"%PDF")
+    assert b"<svg" in svg.read_bytes()[:2000]
+    assert set(plotting.FIGURE_FORMATS) == {".png", ".pdf", ".svg"}
+
+
+def test_speed_profile_draws_demo_and_reproduction_speeds(angle, spiral):
+    fig = plotting.plot_speed_profile(angle, spiral, units="mm", title="Angle")
+    ax = fig.axes[0]
+    n = angle.n_demos
+    assert len(ax.lines) == 2 * n  # one speed curve per demonstration and per reproduction
+    for k, tr in enumerate(angle):
+        np.testing.assert_allclose(ax.lines[k].get_xdata(), tr.times)
+        np.testing.assert_allclose(ax.lines[k].get_ydata(), np.linalg.norm(tr.velocities, axis=1))
+    rep = ax.lines[n]
+    assert rep.get_linestyle() == "--" and np.all(np.asarray(rep.get_ydata()) >= 0)
+    assert ax.get_ylabel() == "speed [mm/s]" and ax.get_legend() is not None
+    only_demos = plotting.plot_speed_profile(angle).axes[0]
+    assert len(only_demos.lines) == n
+    with pytest.raises(InvalidInputError, match="demonstrations"):
+        plotting.plot_speed_profile(None)
+
+
 def test_import_needs_no_display_and_keeps_the_backend():
     code = (
         "import matplotlib; matplotlib.use('svg'); import dsmotion.plotting as p; "
