@@ -15,8 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from dsmotion.learners._box import rk4_step
-from dsmotion.learners._convergence import box_starts
+from dsmotion.learners._convergence import box_starts, reach_goal
 
 __all__ = ["box_setup", "demo_reach", "record_from_acceptance"]
 
@@ -43,11 +42,9 @@ def demo_reach(
     n_samples: int = 8,
 ) -> tuple[np.ndarray, np.ndarray]:
     """RK4 from every demonstration start at once, each row with its own step ``dts[i]`` for
-    :data:`DEMO_STEPS` steps, frozen once within ``tol`` of ``goal``.
-
-    Row by row the arithmetic of :func:`~dsmotion.learners._convergence.reach_goal` run on each
-    start alone (the core evaluates rows independently), in one batch: 4 core calls per step
-    instead of 4 per step and start.
+    :data:`DEMO_STEPS` steps (:func:`~dsmotion.learners._convergence.reach_goal` with a step per
+    row): row by row the arithmetic of one start at a time (the core evaluates rows
+    independently), with 4 core calls per step instead of 4 per step and start.
 
     Returns
     -------
@@ -55,28 +52,8 @@ def demo_reach(
     samples : ndarray, shape (n_failed, n_samples, d)
         Positions of the failed rows at ``n_samples`` evenly spaced steps (the last is the end).
     """
-    X = np.array(starts, dtype=np.float64, copy=True)
-    h_all = np.asarray(dts, dtype=np.float64)[:, None]
-    reached = np.linalg.norm(X - goal, axis=1) <= tol
-    active = np.flatnonzero(~reached)
-    at = set(np.linspace(0, DEMO_STEPS, n_samples + 1).astype(int)[1:].tolist())
-    rec = []
-    for k in range(1, DEMO_STEPS + 1):
-        if active.size == 0:
-            break
-        Y = rk4_step(model.velocity_batch, X[active], h_all[active])
-        X[active] = Y
-        hit = np.linalg.norm(Y - goal, axis=1) <= tol
-        reached[active[hit]] = True
-        active = active[~hit]
-        if k in at:
-            rec.append(X.copy())
-    failed = ~reached
-    if not failed.any():
-        return reached, np.empty((0, n_samples, X.shape[1]))
-    while len(rec) < n_samples:
-        rec.append(X.copy())
-    return reached, np.stack([r[failed] for r in rec], axis=1)
+    dts = np.asarray(dts, dtype=np.float64).reshape(-1)
+    return reach_goal(model, starts, goal, tol, dts, DEMO_STEPS, n_samples=n_samples)
 
 
 def record_from_acceptance(report: Any) -> dict[str, Any]:
