@@ -17,6 +17,7 @@ __version__: str
 __all__ = [
     "INVERTIBILITY_BOUND",
     "SCHEMA_VERSION",
+    "ControllerKernel",
     "DiffeomorphicDS",
     "DynamicalSystem",
     "GMRModel",
@@ -161,6 +162,25 @@ class SpeedLimitedDS(DynamicalSystem):
     @property
     def max_speed(self) -> float: ...
     def jacobian(self, x: ArrayLike) -> _F: ...
+
+@final
+class ControllerKernel:
+    def __new__(
+        cls,
+        model: DynamicalSystem,
+        lo: ArrayLike,
+        hi: ArrayLike,
+        kl: float,
+        k_q: float,
+        damping2: float,
+        inv_vmax: ArrayLike,
+        vmin2: float,
+        orientation_gain: float,
+        max_model_speed: float,
+        max_cartesian_speed: float,
+        offsets: tuple[int, int, int, int, int],
+    ) -> ControllerKernel: ...
+    def step(self, row: _F, jac: _F, kp_rest: _F, s: float) -> bool: ...
 
 @final
 class LocalTranslation:

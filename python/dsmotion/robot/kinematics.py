@@ -416,6 +416,21 @@ class DifferentialIK:
 
         return f
 
+    def dls_constants(self) -> dict[str, Any]:
+        """The constants :meth:`solver` binds (for the core's one-call controller step,
+        ``dsmotion._core.ControllerKernel``): ``lo``, ``hi``, ``kl``, ``k_q``, ``damping2``,
+        ``inv_vmax``, ``vmin2``, and ``kp_rest`` (the array :meth:`set_posture` updates in place)."""
+        return {
+            "lo": self._lo,
+            "hi": self._hi,
+            "kl": float(self._kl),
+            "k_q": float(self._k_q),
+            "damping2": float(self._lam2I[0, 0]),
+            "inv_vmax": self._inv_vmax,
+            "vmin2": float(self._vmin2),
+            "kp_rest": self._kp_rest,
+        }
+
     def solve(self, J: np.ndarray, q: np.ndarray, task: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Joint velocities (7,) into ``out`` for the task velocity ``task`` = [v; ω] (6,) at
         configuration ``q`` with TCP Jacobian ``J`` (6, 7).  Returns ``out``; if the result exceeds a

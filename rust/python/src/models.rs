@@ -1005,3 +1005,178 @@ pub fn load_model_with_metadata<'py>(
     let (model, meta) = load(py, path)?;
     Ok((model, convert::json_to_py(py, &meta)?))
 }
+
+fn array7(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 7]> {
+    let v = vec1(obj, name)?;
+    v.as_slice()
+        .try_into()
+        .map_err(|_| convert::param_error(name, format!("has length {}, expected 7", v.len())))
+}
+
+/// The PC-side controller step of the 1 kHz loop in one call (`dsmotion_core::ik`): the DS
+/// velocity at the TCP (checked), the soft start and speed cap, the orientation hold and the
+/// damped least-squares IK, read from and written to the loop's row array in place (allocates
+/// nothing). Built by `dsmotion.robot.loop.controller`; not a public API.
+#[pyclass(frozen, module = "dsmotion._core")]
+pub struct ControllerKernel {
+    model: Arc<DsModel>,
+    ik: dsmotion_core::ik::DlsIk,
+    max_speed2: f64,
+    vcap: f64,
+    o_gain: f64,
+    /// Offsets into the row: q (7), x (3), oerr (3), task (6), qd_ik (7).
+    offsets: [usize; 5],
+    scratch: Mutex<Vec<f64>>,
+}
+
+#[pymethods]
+impl ControllerKernel {
+    #[new]
+    #[pyo3(signature = (model, lo, hi, kl, k_q, damping2, inv_vmax, vmin2, orientation_gain, max_model_speed, max_cartesian_speed, offsets))]
+    fn new(
+        model: &Bound<'_, PyAny>,
+        lo: &Bound<'_, PyAny>,
+        hi: &Bound<'_, PyAny>,
+        kl: &Bound<'_, PyAny>,
+        k_q: &Bound<'_, PyAny>,
+        damping2: &Bound<'_, PyAny>,
+        inv_vmax: &Bound<'_, PyAny>,
+        vmin2: &Bound<'_, PyAny>,
+        orientation_gain: &Bound<'_, PyAny>,
+        max_model_speed: &Bound<'_, PyAny>,
+        max_cartesian_speed: &Bound<'_, PyAny>,
+        offsets: (usize, usize, usize, usize, usize),
+    ) -> PyResult<Self> {
+        let ds = model.cast::<DynamicalSystem>().map_err(|_| {
+            convert::param_error(
+                "model",
+                format!("must be a DynamicalSystem, got {}", type_name(model)),
+            )
+        })?;
+        let m = ds.get().model.clone();
+        if m.dim() != 3 {
+            return Err(convert::param_error(
+                "model",
+                format!("has dim {}, expected 3", m.dim()),
+            ));
+        }
+        let ik = dsmotion_core::ik::DlsIk::new(
+            array7(lo, "lo")?,
+            array7(hi, "hi")?,
+            scalar(kl, "kl")?,
+            scalar(k_q, "k_q")?,
+            scalar(damping2, "damping2")?,
+            array7(inv_vmax, "inv_vmax")?,
+            scalar(vmin2, "vmin2")?,
+        )
+        .py()?;
+        let vmax = scalar(max_model_speed, "max_model_speed")?;
+        let n = m.scratch_len();
+        Ok(ControllerKernel {
+            model: m,
+            ik,
+            max_speed2: vmax * vmax,
+            vcap: scalar(max_cartesian_speed, "max_cartesian_speed")?,
+            o_gain: scalar(orientation_gain, "orientation_gain")?,
+            offsets: [offsets.0, offsets.1, offsets.2, offsets.3, offsets.4],
+            scratch: Mutex::new(vec![0.0; n]),
+        })
+    }
+
+    /// One step: reads q, x, oerr from `row`, writes the task velocity [s·v; k_o·oerr] and
+    /// qd_ik. `jac`: the (6, 7) TCP Jacobian; `kp_rest`: k_p q_rest (7,); `s`: the soft-start
+    /// factor. Returns False (and the raw DS velocity in the task's first three entries,
+    /// nothing else written) when that velocity is non-finite or above max_model_speed; a model
+    /// error raises as `velocity_into` does.
+    fn step(
+        &self,
+        row: &Bound<'_, PyArray1<f64>>,
+        jac: &Bound<'_, PyArray2<f64>>,
+        kp_rest: &Bound<'_, PyArray1<f64>>,
+        s: f64,
+    ) -> PyResult<bool> {
+        use dsmotion_core::ik::StepStatus;
+        let mut j = [0.0; 42];
+        {
+            let ro = jac
+                .try_readonly()
+                .map_err(|_| input_error("jac", "is being written elsewhere"))?;
+            let a = ro.as_array();
+            if a.shape() != [6, 7] {
+                return Err(input_error(
+                    "jac",
+                    format!("has shape {:?}, expected (6, 7)", a.shape()),
+                ));
+            }
+            for ((r, c), v) in a.indexed_iter() {
+                j[r * 7 + c] = *v;
+            }
+        }
+        let mut kp = [0.0; 7];
+        match convert::copy_point(kp_rest.as_any(), "kp_rest", &mut kp) {
+            Some(r) => r?,
+            None => {
+                return Err(input_error(
+                    "kp_rest",
+                    "must be a float64 array of shape (7,)",
+                ))
+            }
+        }
+        let [oq, ox, oo, ot, oqd] = self.offsets;
+        let mut rw = row
+            .try_readwrite()
+            .map_err(|_| input_error("row", "is borrowed elsewhere"))?;
+        let r = rw
+            .as_slice_mut()
+            .map_err(|_| input_error("row", "must be contiguous"))?;
+        let need = [oq + 7, ox + 3, oo + 3, ot + 6, oqd + 7]
+            .into_iter()
+            .max()
+            .unwrap_or(0);
+        if r.len() < need {
+            return Err(input_error(
+                "row",
+                format!("has length {}, needs {need}", r.len()),
+            ));
+        }
+        let x: [f64; 3] = r[ox..ox + 3].try_into().unwrap_or([0.0; 3]);
+        let mut v = [0.0; 3];
+        let status = self
+            .with_scratch(|sc| {
+                dsmotion_core::ik::command(
+                    &*self.model,
+                    sc,
+                    &x,
+                    s,
+                    self.max_speed2,
+                    self.vcap,
+                    &mut v,
+                )
+            })
+            .py()?;
+        r[ot..ot + 3].copy_from_slice(&v);
+        if status == StepStatus::BadVelocity {
+            return Ok(false);
+        }
+        let mut task = [0.0; 6];
+        task[..3].copy_from_slice(&v);
+        for i in 0..3 {
+            task[3 + i] = r[oo + i] * self.o_gain;
+        }
+        r[ot + 3..ot + 6].copy_from_slice(&task[3..]);
+        let q: [f64; 7] = r[oq..oq + 7].try_into().unwrap_or([0.0; 7]);
+        let mut out = [0.0; 7];
+        self.ik.solve(&j, &q, &kp, &task, &mut out);
+        r[oqd..oqd + 7].copy_from_slice(&out);
+        Ok(true)
+    }
+}
+
+impl ControllerKernel {
+    fn with_scratch<R>(&self, f: impl FnOnce(&mut [f64]) -> R) -> R {
+        match self.scratch.try_lock() {
+            Ok(mut s) => f(&mut s),
+            Err(_) => f(&mut vec![0.0; self.model.scratch_len()]),
+        }
+    }
+}

@@ -29,7 +29,7 @@ from dsmotion.robot.kinematics import PandaKinematics
 from dsmotion.robot.limits import PandaLimits
 
 from .config import ControllerConfig, LoopConfig, SafetyConfig
-from .recording import RowViews
+from .recording import RowViews, column_slice
 from .stop import StopControl
 
 try:
@@ -40,6 +40,13 @@ except ImportError as _e:  # pragma: no cover
     ) from _e
 
 __all__ = ["Reference", "make_controller", "make_stop_predictor", "prepare_model"]
+
+#: Run the DS command and the IK of a tick as one core call (``dsmotion._core.ControllerKernel``)
+#: when the model is a core model and the IK a ``DifferentialIK``.  Off by default: the core sums
+#: the IK's products in another order than NumPy's BLAS and Eigen's LLT, so the joint commands
+#: agree to rounding (≈ 1e-16 rad/s per tick), not bit for bit, and ``scripts/loop_equivalence.py``
+#: checks bit-identity.  ``DSMOTION_CORE_TICK=1`` (read when a loop is built) turns it on.
+CORE_TICK = False
 
 
 class Reference:
@@ -277,7 +284,76 @@ def make_ds_command(
         if s != 1.0:
             np_mul(v3, s, v3)
 
+    def soft_factor(t: float) -> float:
+        return ss_m / (1.0 + exp(ss_k * (ss_t0 - t))) if soft else 1.0  # Eq. 2.24
+
+    # what the one-call core step needs (None: the model is not a core model)
+    command.core = None  # type: ignore[attr-defined]
+    if vel_into is not None and not is_ref and _is_core_model(model):
+        command.core = (model, soft_factor, model_fault, bad_velocity, c)  # type: ignore[attr-defined]
     return command
+
+
+def _is_core_model(model: Any) -> bool:
+    import dsmotion
+
+    return isinstance(model, dsmotion.DynamicalSystem)
+
+
+def _core_tick_enabled() -> bool:
+    import os
+
+    return CORE_TICK or os.environ.get("DSMOTION_CORE_TICK", "") == "1"
+
+
+def make_core_step(
+    command: Callable[[int, float], None], ik: Any, rows: RowViews, stop: StopControl
+) -> Callable[[int, float, Any], None] | None:
+    """``step(k, t, J)``: the DS command, the orientation hold and the DLS IK of a tick in one
+    core call (:data:`CORE_TICK`), or None where it does not apply (no core model, another IK).
+    A model error or a bad DS velocity takes the Python path for that tick, as before."""
+    core = getattr(command, "core", None)
+    constants = getattr(ik, "dls_constants", None)
+    if core is None or constants is None or not _core_tick_enabled():
+        return None
+    from dsmotion._core import ControllerKernel
+
+    model, soft_factor, model_fault, bad_velocity, c = core
+    k = constants()
+    offsets = (
+        column_slice("q").start,
+        RowViews.index("x"),
+        RowViews.index("ox"),
+        RowViews.index("vx"),
+        column_slice("qd_ik").start,
+    )
+    kernel = ControllerKernel(
+        model, k["lo"], k["hi"], k["kl"], k["k_q"], k["damping2"], k["inv_vmax"], k["vmin2"],
+        ik.orientation_gain, float(c.max_model_speed), float(c.max_cartesian_speed), offsets,
+    )  # fmt: skip
+    kstep, kp_rest, ik_solve, o_gain = kernel.step, k["kp_rest"], ik.solver(), ik.orientation_gain
+    row, x, q, v3, w3, oerr, task, qd_ik = (
+        rows.row, rows.x, rows.q, rows.v3, rows.w3, rows.oerr, rows.task, rows.qd_ik
+    )  # fmt: skip
+    np_mul = np.multiply
+
+    def step(k: int, t: float, J: Any) -> None:
+        s = soft_factor(t)
+        try:
+            ok = kstep(row, J, kp_rest, s)
+        except Exception as e:
+            model_fault(e, k, x)
+            ok = None
+        if ok is not True:  # the Python path of `command` from its `v3[:] = 0` on
+            if ok is False:
+                bad_velocity(v3, k)
+            v3[:] = 0.0
+            if s != 1.0:
+                np_mul(v3, s, v3)
+            np_mul(oerr, o_gain, w3)
+            ik_solve(J, q, task, qd_ik)
+
+    return step
 
 
 def make_checks(
@@ -389,6 +465,21 @@ def make_controller(
     q, task, w3, oerr, qd_ik = rows.q, rows.task, rows.w3, rows.oerr, rows.qd_ik
     state = stop.state
     np_mul = np.multiply
+    core_step = make_core_step(command, ik, rows, stop)
+    if core_step is not None:
+
+        def control_core(k: int, t: float) -> None:
+            J = observe()
+            if state.stopping:
+                qd_ik[:] = 0.0
+                task[:] = 0.0
+                return
+            core_step(k, t, J)
+            check(k, t)
+            if smooth is not None and not state.stopping:
+                smooth()
+
+        return control_core
 
     def control(k: int, t: float) -> None:
         J = observe()
