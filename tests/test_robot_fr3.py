@@ -15,6 +15,7 @@ pytest.importorskip("pinocchio", reason="needs the sim extra")
 pytest.importorskip("franky_sim", reason="the FR3 model is franky-sim's URDF (franka extra)")
 
 import dsmotion
+from dsmotion.data import load_npz
 from dsmotion.errors import InvalidParameterError
 from dsmotion.robot.kinematics import PandaKinematics, dh_forward_kinematics
 from dsmotion.robot.limits import PANDA_LIMITS, RateLimiter
@@ -86,3 +87,22 @@ def test_fr3_reproduction_in_process(fr3, tmp_path):
     assert res.limits["velocity_violations"] == 0 and res.limits["jerk_violations"] == 0
     header = json.loads(json.dumps(fr3.info()))
     assert header["robot_model"] == "fr3"
+
+
+def test_cli_sim_runs_the_fr3(tmp_path, capsys):
+    from dsmotion.cli import main
+
+    out = tmp_path / "sim"
+    argv = ["sim", "--method", "linear", "--pattern", "3", "--duration", "2", "--out", str(out)]
+    assert main([*argv, "--robot-model", "fr3"]) == 0, capsys.readouterr()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["robot_model"] == "fr3" and len(summary["runs"]) == 5
+    # the model file names the Cartesian demonstrations and their box (plot/eval open it)
+    meta = json.loads((out / "model.json").read_text())["metadata"]
+    assert meta["data"] == f"npz:{(out / 'demonstrations.npz').resolve()}"
+    demos = load_npz(out / "demonstrations.npz")
+    lo, hi = demos.bounding_box()
+    assert np.allclose(meta["bounds"], [lo, hi])
+    capsys.readouterr()
+    assert main([*argv, "--robot-model", "ur5"]) == 2  # a usage error naming the choices
+    assert "fr3" in capsys.readouterr().err
