@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +48,7 @@ __all__ = [
     "joint_recordings_to_demonstrations",
     "load_joint_recordings",
     "minimum_jerk",
+    "obtain_joint_recordings",
     "record_demonstrations",
     "save_joint_recordings",
     "start_configuration",
@@ -463,3 +465,21 @@ def load_joint_recordings(path: Any) -> list[JointRecording]:
                 out.append(JointRecording(z[f"{lab}__t"], z[f"{lab}__q"], lab))
             return out
     raise InvalidInputError(f"{str(p)!r}: expected a .csv or .npz file")
+
+
+def obtain_joint_recordings(
+    panda: Any, demos: Any, pattern: int, n_demos: int, seed: int
+) -> tuple[list[JointRecording], float]:
+    """The joint recordings of an experiment and the time spent recording them [s]: recorded
+    (:func:`record_demonstrations`) when ``demos`` is None, else loaded from a ``.npz``/``.csv``
+    file (:func:`load_joint_recordings`) or taken from a sequence of :class:`JointRecording`."""
+    if demos is None:
+        t0 = time.perf_counter()
+        recs = record_demonstrations(panda, pattern, n_demos, seed)
+        return recs, time.perf_counter() - t0
+    recs = load_joint_recordings(demos) if isinstance(demos, (str, Path)) else list(demos)
+    if not all(isinstance(r, JointRecording) for r in recs):
+        raise InvalidParameterError(
+            "invalid parameter `demos`: expected JointRecording objects or a recording file"
+        )
+    return recs, 0.0

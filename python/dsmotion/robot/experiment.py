@@ -45,10 +45,8 @@ from dsmotion.errors import ConvergenceError, DsmotionError, InvalidParameterErr
 from dsmotion.robot.demos import (
     HAND_DOWN,
     PATTERNS,
-    JointRecording,
     joint_recordings_to_demonstrations,
-    load_joint_recordings,
-    record_demonstrations,
+    obtain_joint_recordings,
     save_joint_recordings,
     start_configuration,
 )
@@ -138,20 +136,6 @@ def _check_arguments(pattern: Any, duration: Any, n_reproductions: Any) -> int:
     if not (isinstance(n_reproductions, int) and n_reproductions >= 1):
         raise InvalidParameterError(f"invalid parameter `n_reproductions`: {n_reproductions!r}")
     return p
-
-
-def _joint_demos(panda: Any, demos: Any, p: int, n_demos: int, seed: int) -> tuple[list, float]:
-    """The joint recordings (recorded, loaded from a file, or given) and the recording time."""
-    if demos is None:
-        t0 = time.perf_counter()
-        recs = record_demonstrations(panda, p, n_demos, seed)
-        return recs, time.perf_counter() - t0
-    recs = load_joint_recordings(demos) if isinstance(demos, (str, Path)) else list(demos)
-    if not all(isinstance(r, JointRecording) for r in recs):
-        raise InvalidParameterError(
-            "invalid parameter `demos`: expected JointRecording objects or a recording file"
-        )
-    return recs, 0.0
 
 
 def _train(
@@ -361,7 +345,7 @@ def run_experiment(
     out.mkdir(parents=True, exist_ok=True)
     panda = panda if panda is not None else build_panda(robot_model=robot_model)
     t_all = time.perf_counter()
-    recs, t_record = _joint_demos(panda, demos, p, n_demos, seed)
+    recs, t_record = obtain_joint_recordings(panda, demos, p, n_demos, seed)
     save_joint_recordings(recs, out / "demonstrations_joint.npz")
     cart = joint_recordings_to_demonstrations(recs, panda, downsample=downsample)
     learner, t_train, trim = None, 0.0, (trim_rest, trim_start)
@@ -436,7 +420,7 @@ def run_all(
     task = _progress.task("robot experiment", total=len(patterns) * len(methods))
     with task as t:
         for p in patterns:
-            recs = record_demonstrations(panda, p, options.get("n_demos", 5), seed)
+            recs, _ = obtain_joint_recordings(panda, None, p, options.get("n_demos", 5), seed)
             for m in methods:
                 t.describe(f"robot experiment: {m}, pattern {p}")
                 s = _run_one(m, p, duration, realtime, out, recs, panda, seed, options, failed)

@@ -14,15 +14,8 @@ from typing import Any
 import numpy as np
 
 from dsmotion.errors import InvalidParameterError
+from dsmotion.robot import actuators
 from dsmotion.robot._extras import mujoco, pin
-from dsmotion.robot.actuators import (
-    DEFAULT_KP,
-    DEFAULT_KV,
-    DEFAULT_TORQUE_KD,
-    DEFAULT_TORQUE_KP,
-    add_arm_actuators,
-    gains,
-)
 
 __all__ = ["arm_addresses", "load_mjcf", "tcp_mismatch"]
 
@@ -51,9 +44,19 @@ def _mjcf_actuators(
     """Read (or add) the MJCF's arm actuators; returns (actuation, kp, kv)."""
     acts = {a.target: a for a in spec.actuators if a.trntype == mujoco.mjtTrn.mjTRN_JOINT}
     if not any(n in acts for n in names):
-        kp_ = gains(kp, DEFAULT_KP if actuation == "position" else DEFAULT_TORQUE_KP, "kp")
-        kv_ = gains(kv, DEFAULT_KV if actuation == "position" else DEFAULT_TORQUE_KD, "kv")
-        add_arm_actuators(spec, names, actuation, kp_, kv_, torque, prefix="dsmotion_actuator")
+        kp_ = actuators.gains(
+            kp,
+            actuators.DEFAULT_KP if actuation == "position" else actuators.DEFAULT_TORQUE_KP,
+            "kp",
+        )
+        kv_ = actuators.gains(
+            kv,
+            actuators.DEFAULT_KV if actuation == "position" else actuators.DEFAULT_TORQUE_KD,
+            "kv",
+        )
+        actuators.add_arm_actuators(
+            spec, names, actuation, kp_, kv_, torque, prefix="dsmotion_actuator"
+        )
         return actuation, kp_, kv_
     missing = [n for n in names if n not in acts]
     if missing:
@@ -78,7 +81,11 @@ def _mjcf_actuators(
     act = kinds.pop()
     if act == "position":
         return act, np.array(kps), np.array(kvs)
-    return act, gains(kp, DEFAULT_TORQUE_KP, "kp"), gains(kv, DEFAULT_TORQUE_KD, "kv")
+    return (
+        act,
+        actuators.gains(kp, actuators.DEFAULT_TORQUE_KP, "kp"),
+        actuators.gains(kv, actuators.DEFAULT_TORQUE_KD, "kv"),
+    )
 
 
 def _contiguous(adrs: list[int], what: str) -> int:
