@@ -31,6 +31,10 @@ if TYPE_CHECKING:
 
 __all__ = ["refine_chain", "subsample"]
 
+#: L-BFGS-B memory (corrections kept; 20 before issue 14: 10 costs 0.0002 of the mean LASA cosine
+#: and a tenth of the refinement time, docs/diffeo.md).
+_MAXCOR = 10
+
 
 def subsample(
     demos: Demonstrations, Sd: FloatArray, n_points: int
@@ -123,7 +127,7 @@ def refine_chain(
             method="L-BFGS-B",
             bounds=bounds,
             callback=lambda *_: progress.advance(),
-            options={"maxiter": p.refine_maxiter, "maxcor": 20, "ftol": p.refine_tol},
+            options={"maxiter": p.refine_maxiter, "maxcor": _MAXCOR, "ftol": p.refine_tol},
         )
     Cr, Vr, Rr, _, _ = obj.unpack(theta0 + Dg * np.asarray(opt.x))
     chain_r = chain_from_arrays(Cr, Vr, Rr, d)
