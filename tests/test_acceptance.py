@@ -346,3 +346,15 @@ def test_the_speed_cache_is_keyed_by_content_and_hands_out_copies():
     s3, _ = smoothed_speed_and_noise(t, x2, 0.1)
     assert not np.allclose(s3, s2)
     assert np.all(smoothed_speed_and_noise(t, x, 0.1, noise=False)[1] == 0.0)
+
+
+def test_a_slow_final_approach_is_timed_accurately():
+    """ẋ = −‖x‖ x slows down near the goal: from ‖x₀‖ = 1 it enters ‖x‖ ≤ 0.01 at t = 1/0.01 − 1
+    = 99 s, a time that a position error δ near the ball shifts by δ/0.01².  The step tolerance is
+    relative to the distance to the goal, so the arrival time is still right to 0.1 %."""
+    from dsmotion.learners._convergence import arrivals
+
+    model = _Counting(field=lambda X: -np.linalg.norm(X, axis=1)[:, None] * X)
+    starts = np.array([[1.0, 0.0], [0.0, -1.0], [0.6, 0.8]])
+    times, _ = arrivals(model, starts, np.zeros(2), 0.01, np.full(3, 200.0), 1.0)
+    assert np.allclose(times, 99.0, rtol=1e-3), times

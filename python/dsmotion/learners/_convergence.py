@@ -83,8 +83,9 @@ _DP_A = (
 _DP_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 _DP_ROWS = [np.array(row) for row in _DP_A]
 _DP_E_ARR = np.array(_DP_E)
-#: Largest local error of an accepted step, in units of the data's extent (see :func:`arrivals`).
-STEP_TOLERANCE = 3e-4
+#: Largest local error of an accepted step, relative to the row's distance to the goal (at least
+#: the goal tolerance; see :func:`arrivals`).
+STEP_TOLERANCE = 1e-4
 
 
 class _SpeedSeen:
@@ -152,9 +153,10 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=ST
 
     The integrator is Dormand & Prince's embedded RK5(4) pair (Hairer, Nørsett & Wanner, *Solving
     ODEs I*, Sec. II.5) with a step per row: a step is accepted when its local error estimate
-    (max-norm) is at most ``step_tol`` (in the units of ``starts``: the acceptance check works in
-    units of the data's extent, so 3·10⁻⁴ of the extent, 3 % of the goal tolerance), the next step
-    is h·clip(0.9 (step_tol/err)^(1/5), 0.2, 5), and no step is shorter than ``dt``/64 (such a
+    (max-norm) is at most ``step_tol`` times the row's distance to the goal (at least ``tol``): a
+    relative error, so the steps are finest where a row nears the ball and its arrival time is
+    decided (a slow final approach makes that time sensitive to position errors); the next step
+    is h·clip(0.9 (allowed/err)^(1/5), 0.2, 5), and no step is shorter than ``dt``/64 (such a
     step is accepted whatever its error).  A step whose result is not finite is retried 4×
     shorter; at the shortest step the row stops there and never arrives.  All rows advance together
     through ``model.velocity_batch`` (6 calls per step for the rows still moving; arrived rows
@@ -178,7 +180,7 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=ST
     speed_box : (lo, hi) or None
         Also return the largest ‖f‖ met at the stage points inside this box, and where.
     step_tol : float
-        Largest local error of an accepted step.
+        Largest local error of an accepted step, relative to the distance to the goal.
 
     Returns
     -------
@@ -230,8 +232,11 @@ class _Rows:
         Yn, kn, err = _dp_step(f, Y, k1, hh[:, None], seen)
         ok = np.all(np.isfinite(Yn), axis=1) & np.all(np.isfinite(kn), axis=1)
         shortest = hh <= self.hmin * (1.0 + 1e-12)
-        accept = ok & ((err <= self.step_tol) | shortest)
-        grow = np.clip(0.9 * (self.step_tol / err) ** 0.2, 0.2, 5.0)
+        # relative to the distance to the goal (at least the tolerance): where a row nears the
+        # ball its arrival time is decided, and a slow approach makes it sensitive to errors
+        allowed = self.step_tol * np.maximum(np.linalg.norm(Y - self.goal, axis=1), self.tol)
+        accept = ok & ((err <= allowed) | shortest)
+        grow = np.clip(0.9 * (allowed / err) ** 0.2, 0.2, 5.0)
         self.h[active] = np.where(ok, hh * grow, 0.25 * hh)  # (grow is NaN only where not ok)
         a = active[accept]
         self.X[a], self.K1[a] = Yn[accept], kn[accept]

@@ -22,8 +22,8 @@ first sample, where the user's arm was.
 
 Everything is relative to the data's own length and time scales, so the verdict does not depend
 on the unit.  The integration (:func:`dsmotion.learners._convergence.arrivals`) is Dormand and
-Prince's embedded RK5(4) pair with a step per row, each step's local error at most 3·10⁻⁴ of
-the extent (3 % of the goal tolerance), the first step ``min(duration)/STEPS_PER_DURATION`` (at least
+Prince's embedded RK5(4) pair with a step per row, each step's local error at most 10⁻⁴ of the
+row's distance to the goal (at least of the goal tolerance), the first step ``min(duration)/STEPS_PER_DURATION`` (at least
 ``5·max(duration)/MAX_STEPS``) and none shorter than 1/64 of it, all rows at once through the
 core's ``velocity_batch``, arrived rows dropped; the random draws come from
 ``numpy.random.default_rng(seed)``, so the check is deterministic.  The smoothed speeds behind the
