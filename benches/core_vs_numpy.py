@@ -7,6 +7,13 @@ For each evaluator of the issue's list it prints, as a Markdown table:
 - NumPy reference from Python: µs per ``ref_model.velocity(x)`` call, and the speed-up;
 - a batch of 10 000 points: ms for ``velocity_batch`` on each side, and the speed-up (the core splits
   large batches over the machine's cores; ``DSMOTION_NUM_THREADS`` sets the number of threads).
+
+Before/after columns (issue 14), measured side by side in the same run, alternating: "before" is the
+path the landed code took (every translation of a chain solved, ``_time_velocity_ns(full=True)``; the
+call through the general argument path with a NumPy borrow, ``_velocity_general``; a batch row by row
+on one thread, ``_time_batch_ns(xs, "rows")``), "after" the current one (exact translation skipping,
+the 1-D float64 fast path, the structure-of-arrays kernel on all threads). The results are the same
+bit for bit (tests/test_parity.py). The load average is printed beside the table.
 Correctness is asserted first (the two sides agree to 1e-10), so the timings are of the same maths.
 
 Run: ``python benches/core_vs_numpy.py [--quick]``.
@@ -16,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import statistics
 import sys
 import time
@@ -107,6 +115,37 @@ def once(fn, arg, repeats, budget_s=20.0):
     return statistics.median(samples)
 
 
+def alternating(fns, arg, repeats):
+    """Median seconds per call of each of `fns` over the rows of `arg`, the functions taking turns
+    round by round (so a change in the machine's load hits them alike)."""
+    samples = [[] for _ in fns]
+    for _ in range(repeats):
+        for j, fn in enumerate(fns):
+            t = time.perf_counter()
+            for x in arg:
+                fn(x)
+            samples[j].append((time.perf_counter() - t) / len(arg))
+    return [statistics.median(s) for s in samples]
+
+
+def batch_times(mc, B, repeats):
+    """Median ms of the batch before (row by row, one thread) and after (the kernel, all threads),
+    alternating, plus the public ``velocity_batch`` (conversions included)."""
+    before, after = [], []
+    for _ in range(repeats):
+        before.append(mc._time_batch_ns(B, "rows") * 1e-6)
+        after.append(mc._time_batch_ns(B, "parallel") * 1e-6)
+    public = once(mc.velocity_batch, B, repeats) * 1e3
+    return statistics.median(before), statistics.median(after), public
+
+
+def load_average() -> str:
+    try:
+        return " ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:  # pragma: no cover
+        return "unknown"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions (for CI smoke runs)")
@@ -125,9 +164,12 @@ def main(argv=None) -> int:
     n_pts = 200 if args.quick else 1000
     rep = 3 if args.quick else 7
     batch_n = 10_000
+    load0 = load_average()
     print(
-        "| evaluator | Rust in Rust (ns) | Rust from Python (µs) | Python call adds (µs) | NumPy ref (µs) | speed-up, 1 point "
-        "| batch 10k: Rust (ms) | NumPy ref (ms) | speed-up, batch |"
+        "| evaluator | Rust in Rust (ns) before / after | Rust from Python (µs) "
+        "| Python call adds (µs) before / after | NumPy ref (µs) | speed-up, 1 point "
+        "| batch 10k: Rust (ms) before / after | NumPy ref (ms) "
+        "| speed-up, batch before / after |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     gc.disable()
@@ -144,29 +186,39 @@ def main(argv=None) -> int:
             np.linalg.norm(vb - rb, axis=1) / np.maximum(np.linalg.norm(rb, axis=1), 1e-300)
         )
         assert err < 1e-10, f"{name}: Rust and NumPy disagree ({err:.2e})"
-        rust_ns = statistics.median(
-            mc._time_velocity_ns(X, calls=max(20_000, 20 * n_pts)) for _ in range(rep)
-        )
-        py_rust = per_call(mc.velocity, X, rep)
+        calls = max(20_000, 20 * n_pts)
+        ns_before, ns_after = [], []
+        for _ in range(rep):
+            ns_before.append(mc._time_velocity_ns(X, calls=calls, full=True))
+            ns_after.append(mc._time_velocity_ns(X, calls=calls))
+        rust_b, rust_a = statistics.median(ns_before), statistics.median(ns_after)
+        py_general, py_rust = alternating((mc._velocity_general, mc.velocity), X, rep)
         py_ref = per_call(mr.velocity, X[: max(50, n_pts // 10)], max(2, rep // 2))
-        b_rust = once(mc.velocity_batch, B, rep)
+        b_before, b_after, _ = batch_times(mc, B, rep)
         b_ref = once(mr.velocity_batch, B, max(2, rep // 2), budget_s=5.0 if args.quick else 20.0)
-        over = py_rust * 1e6 - rust_ns * 1e-3
+        over_b = py_general * 1e6 - rust_b * 1e-3
+        over = py_rust * 1e6 - rust_a * 1e-3
         if not name.startswith("linear"):
             worst["point"] = min(worst["point"], py_ref / py_rust)
-            worst["batch"] = min(worst["batch"], b_ref / b_rust)
-        overheads.append(over)
+            worst["batch"] = min(worst["batch"], b_ref * 1e3 / b_after)
+        overheads.append((over_b, over))
         print(
-            f"| {name} | {rust_ns:.0f} | {py_rust * 1e6:.2f} | {over:.2f} | {py_ref * 1e6:.1f} | {py_ref / py_rust:.0f}× "
-            f"| {b_rust * 1e3:.2f} | {b_ref * 1e3:.1f} | {b_ref / b_rust:.1f}× |"
+            f"| {name} | {rust_b:.0f} / {rust_a:.0f} | {py_rust * 1e6:.2f} "
+            f"| {over_b:.2f} / {over:.2f} | {py_ref * 1e6:.1f} | {py_ref / py_rust:.0f}× "
+            f"| {b_before:.2f} / {b_after:.2f} | {b_ref * 1e3:.1f} "
+            f"| {b_ref * 1e3 / b_before:.1f}× / {b_ref * 1e3 / b_after:.1f}× |"
         )
     gc.enable()
     print()
+    med_b = statistics.median(o[0] for o in overheads)
+    med_a = statistics.median(o[1] for o in overheads)
     print(
-        f"smallest speed-up: {worst['point']:.0f}× for one point (target ≥ 30×), {worst['batch']:.1f}× for a 10k batch "
-        f"(target ≥ 5×); Python-call overhead: {overheads[0]:.2f} µs on the linear model, median "
-        f"{statistics.median(overheads):.2f} µs over the rows (target ≤ 0.5 µs; on the slow rows the difference of two "
-        f"noisy timings is not a clean measure)"
+        f"load average before: {load0}; after: {load_average()} (os.getloadavg: 1, 5, 15 min)\n"
+        f"smallest speed-up: {worst['point']:.0f}× for one point (target ≥ 30×), "
+        f"{worst['batch']:.1f}× for a 10k batch (target ≥ 10×); Python-call overhead "
+        f"before / after: {overheads[0][0]:.2f} / {overheads[0][1]:.2f} µs on the linear model "
+        f"(target ≤ 0.25 µs), median {med_b:.2f} / {med_a:.2f} µs over the rows (on the slow "
+        "rows the difference of two noisy timings is not a clean measure)"
     )
     return 0
 

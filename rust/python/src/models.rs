@@ -394,13 +394,16 @@ impl DynamicalSystem {
     }
 
     /// Benchmark helper: mean nanoseconds per single-point evaluation inside Rust (no Python in
-    /// the loop), cycling over the rows of `xs` for `calls` calls. Releases the GIL.
-    #[pyo3(signature = (xs, calls=None), text_signature = "($self, xs, calls=100000)")]
+    /// the loop), cycling over the rows of `xs` for `calls` calls. Releases the GIL. `full=True`
+    /// times a diffeomorphic DS evaluating every translation (the path before the exact skip;
+    /// same results bit for bit), for before/after tables.
+    #[pyo3(signature = (xs, calls=None, full=false), text_signature = "($self, xs, calls=100000, full=False)")]
     fn _time_velocity_ns(
         &self,
         py: Python<'_>,
         xs: &Bound<'_, PyAny>,
         calls: Option<&Bound<'_, PyAny>>,
+        full: bool,
     ) -> PyResult<f64> {
         let calls = match calls {
             Some(c) => convert::count(c, "calls", convert::Role::Input)?,
@@ -415,16 +418,80 @@ impl DynamicalSystem {
             let t = std::time::Instant::now();
             for i in 0..calls.max(1) {
                 let r = i % n;
-                ws.velocity(
-                    &*model,
-                    std::hint::black_box(&data[r * d..(r + 1) * d]),
-                    &mut out,
-                )?;
+                let x = std::hint::black_box(&data[r * d..(r + 1) * d]);
+                match (&*model, full) {
+                    (DsModel::Diffeomorphic(m), true) => {
+                        m.eval_full(x, &mut out, ws.scratch_mut())?;
+                    }
+                    _ => ws.velocity(&*model, x, &mut out)?,
+                }
                 std::hint::black_box(&out);
             }
             Ok(t.elapsed().as_secs_f64() * 1e9 / calls.max(1) as f64)
         })
         .py()
+    }
+
+    /// Benchmark helper: nanoseconds for one evaluation of the batch `xs` inside Rust (GIL
+    /// released) along `path`: "rows" (row by row on one thread, the path before the
+    /// structure-of-arrays kernel), "kernel" (the batch kernel on one thread) or "parallel"
+    /// (what `velocity_batch` runs).
+    #[pyo3(signature = (xs, path))]
+    fn _time_batch_ns(&self, py: Python<'_>, xs: &Bound<'_, PyAny>, path: &str) -> PyResult<f64> {
+        let d = self.model.dim();
+        let (n, data) = convert::batch_data(xs, "xs", d)?;
+        let which = match path {
+            "rows" => 0,
+            "kernel" => 1,
+            "parallel" => 2,
+            other => {
+                return Err(input_error(
+                    "path",
+                    format!("is {other:?}; expected \"rows\", \"kernel\" or \"parallel\""),
+                ))
+            }
+        };
+        let model = self.model.clone();
+        py.detach(move || {
+            let mut out = vec![0.0; n * d];
+            let mut ws = dsmotion_core::Workspace::for_field(&*model);
+            let t = std::time::Instant::now();
+            match which {
+                0 => {
+                    for (x, o) in data.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+                        ws.velocity(&*model, x, o)?;
+                    }
+                }
+                1 => model.velocity_batch(&data, &mut out)?,
+                _ => model.velocity_batch_parallel(&data, &mut out, crate::batch_threads())?,
+            }
+            std::hint::black_box(&out);
+            Ok(t.elapsed().as_secs_f64() * 1e9)
+        })
+        .py()
+    }
+
+    /// Benchmark helper: `velocity` along its general path (a NumPy borrow of `x`, as before the
+    /// fast path for 1-D float64 input), for before/after tables of the call overhead.
+    fn _velocity_general<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let d = self.model.dim();
+        let mut buf = [0.0f64; STACK_DIM];
+        let mut heap;
+        let out: &mut [f64] = if d <= STACK_DIM {
+            &mut buf[..d]
+        } else {
+            heap = vec![0.0; d];
+            &mut heap
+        };
+        with_point(x, "x", d, |x| {
+            self.with_scratch(|s| self.model.velocity_into(x, out, s))
+                .py()
+        })?;
+        Ok(PyArray1::from_slice(py, out))
     }
 
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
