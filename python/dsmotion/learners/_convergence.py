@@ -163,9 +163,10 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=ST
     drop out), so the cost is that of the slowest row's steps.  A row arrives at the time its
     step's cubic Hermite interpolant first enters the tolerance ball, so a long step does not
     delay the arrival it reports.  Against classical RK4 at the fixed step ``dt`` (the check's
-    integrator before, 40 steps per shortest duration) it needs fewer model evaluations on
-    fitted LASA and 3-D models and its arrival times are closer to a 10× finer RK4 reference
-    (figures in ``docs/design.md``).
+    integrator before, 40 steps per shortest duration) it needs fewer model evaluations in all on
+    fitted LASA and 3-D models (fewer for the diffeomorphic ones, more for SEDS and LMDS), and its
+    arrival times are closer to a 10× finer RK4 reference
+    (figures in ``docs/design.md``, "The acceptance check's cost").
 
     Parameters
     ----------
