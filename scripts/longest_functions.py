@@ -7,7 +7,9 @@
 A function's length is its source lines from the ``def`` (decorators included) to its last line,
 nested functions included (a factory is as long as the closures it defines); nested functions
 are also listed on their own.  With ``--max`` / ``--max-file`` the exit status is 1 when a
-function / a file is longer, and the offenders are printed.
+function / a file is longer, and the offenders are printed.  ``scripts/check_structure.py``
+runs the project's rules (this listing with the exceptions of ``docs/design.md``, file length,
+import cycles, repeated blocks) and is what ``tests/test_structure.py`` checks.
 """
 
 from __future__ import annotations
