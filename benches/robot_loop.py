@@ -14,13 +14,19 @@ NumPy twin (``dsmotion.reference.SEDSModel`` with the same parameters, ``velocit
 * physics  = ``mj_step`` (the simulated robot, not part of a real controller);
 * DS only  = one model evaluation, timed in isolation.
 
+Before/after (issue 14): the SEDS row on the Rust core runs twice, alternating, with the DS
+command and the IK as Python/NumPy steps (before) and as one core call per tick
+(``dsmotion._core.ControllerKernel``, ``robot.loop.controller.CORE_TICK``; after); the largest
+joint-trajectory difference between the two is printed (they agree to rounding, not bit for bit).
+
 Then a real-time run (1 kHz wall clock, hybrid sleep/busy wait, gc off) counts deadline misses.
-Timings depend on the machine and on its load: run it on an idle machine.
+Timings depend on the machine and on its load (printed beside the table): run it on an idle machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -31,6 +37,7 @@ import dsmotion
 import dsmotion.reference as ref
 from dsmotion.robot.kinematics import PandaKinematics
 from dsmotion.robot.loop import ControlLoop, LoopConfig
+from dsmotion.robot.loop import controller as _controller
 from dsmotion.robot.panda import Q_HOME, build_panda
 
 
@@ -69,11 +76,38 @@ def ds_call_time(model, x, n=20000):
     return min(best)
 
 
-def loop_timing(panda, model, duration, realtime=False, rt_priority=None, cpu=None):
+def loop_timing(panda, model, duration, realtime=False, rt_priority=None, cpu=None, core_tick=None):
     cfg = LoopConfig(stop_at_goal=False, keep_in_memory=True, rt_priority=rt_priority, cpu=cpu)
-    ControlLoop(panda, model, cfg).run(0.5)  # warm-up
-    res = ControlLoop(panda, model, cfg).run(duration, realtime=realtime)
-    return res
+    saved = _controller.CORE_TICK
+    if core_tick is not None:
+        _controller.CORE_TICK = core_tick
+    try:
+        ControlLoop(panda, model, cfg).run(0.5)  # warm-up
+        return ControlLoop(panda, model, cfg).run(duration, realtime=realtime)
+    finally:
+        _controller.CORE_TICK = saved
+
+
+def before_after(panda, model, duration, rounds=3):
+    """The SEDS loop with the Python command + IK (before) and the one-call core step (after),
+    alternating in ``rounds`` runs of ``duration / rounds`` each; returns the last result of each
+    and the medians of their compute median / p99 over the rounds."""
+    out = {False: [], True: []}
+    for _ in range(rounds):
+        for flag in (False, True):
+            out[flag].append(loop_timing(panda, model, duration / rounds, core_tick=flag))
+    med = {
+        flag: tuple(
+            float(np.median([r.timing[key] for r in runs]))
+            for key in ("compute_median_us", "compute_p99_us", "controller_median_us")
+        )
+        for flag, runs in out.items()
+    }
+    return out[False][-1], out[True][-1], med
+
+
+def load_average():
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def row(name, res, ds_us):
@@ -122,6 +156,7 @@ def main(argv=None):
         "| model | compute median | compute p99 | compute max | controller median | smoothing median | physics median | total median | DS call |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
+    load0 = load_average()
     results = {}
     for name, model in (
         ("SEDS K=6, Rust core", core_seds),
@@ -133,6 +168,24 @@ def main(argv=None):
         results[name] = res
         print(row(name, res, ds_call_time(model, xq)), flush=True)
     print()
+    before, after, med = before_after(panda, core_seds, duration)
+    print("## before / after: the DS command and the IK as one core call per tick (SEDS K=6)\n")
+    print(
+        "| path | compute median | compute p99 | controller median |\n|---|---|---|---|\n"
+        f"| before: Python/NumPy command + IK | {med[False][0]:.1f} | {med[False][1]:.1f} | "
+        f"{med[False][2]:.1f} |\n"
+        f"| after: one core call (ControllerKernel) | {med[True][0]:.1f} | {med[True][1]:.1f} | "
+        f"{med[True][2]:.1f} |\n"
+        f"| ratio before/after | {med[False][0] / med[True][0]:.2f}× | "
+        f"{med[False][1] / med[True][1]:.2f}× | {med[False][2] / med[True][2]:.2f}× |\n"
+    )
+    qa, qb = before.recording.q, after.recording.q
+    n = min(len(qa), len(qb))
+    print(
+        f"targets: compute median ≤ 15 µs, p99 ≤ 50 µs; max joint-trajectory difference "
+        f"before vs after: {np.max(np.abs(qa[:n] - qb[:n])):.2e} rad; load average before: "
+        f"{load0}, now: {load_average()}\n"
+    )
     # parity: the two evaluators drive the arm identically
     a = results["SEDS K=6, Rust core"].recording.q
     b = results["SEDS K=6, NumPy reference"].recording.q
