@@ -43,6 +43,9 @@ BAD = {
     "n_candidates": [0, 1.5, "3", True],
     "trim_rest": ["yes", 1],
     "speed_limit_factor": [0.0, float("inf"), True],
+    "jitter": [-0.01, float("nan"), "0.02"],
+    "n_jitter": [-1, 1.5],
+    "jitter_weight": [0.0, -1.0],
 }
 
 
@@ -125,3 +128,71 @@ def test_objective_exposes_its_rate_points():
     assert np.array_equal(more.rate_points.scale, [1, 1, 1, 1, 1, 2, 4])
     theta = 0.3 * rng.normal(size=prob.size)
     assert more.data_term()(theta) == plain(theta)
+
+
+class _Recorder:
+    """A progress display that records what it is told."""
+
+    def __init__(self):
+        self.started, self.advanced, self.open = [], 0, 0
+
+    def start(self, description, total):
+        self.started.append(description)
+        self.open += 1
+        return len(self.started)
+
+    def advance(self, handle, n):
+        self.advanced += n
+
+    def update(self, handle, description):
+        self.started.append(description)
+
+    def stop(self, handle):
+        self.open -= 1
+
+
+def test_fit_reports_its_long_steps():
+    from dsmotion import _progress
+    from dsmotion.data import load_lasa
+
+    rec = _Recorder()
+    with _progress.displaying(rec):
+        SEDS(n_components=3, max_iter=20, n_check=50).fit(load_lasa("Angle"))
+    assert "SEDS: candidate fits" in rec.started
+    assert "SEDS: convergence check" in rec.started
+    assert any(s.startswith("SEDS K=3: initial guesses") for s in rec.started)
+    assert rec.advanced >= 3 and rec.open == 0
+
+
+def test_jittered_copies_lie_across_the_velocity():
+    from dsmotion.learners.seds import RateSpec, TrainingSet
+    from dsmotion.learners.seds.training import jittered
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(400, 3))
+    V = rng.normal(size=(400, 3))
+    w = np.full(400, 1.0 / 400)
+    data = TrainingSet(X, V, w, [X], RateSpec(None, 0.0, None))
+    out = jittered(data, 0.05, 2, 0.5, np.random.default_rng(0))
+    assert out.X.shape == (1200, 3) and out.base is data and data.base is data
+    assert np.array_equal(out.V[400:800], V) and np.array_equal(out.X[:400], X)
+    D = (out.X[400:] - np.vstack([X, X])).reshape(2, 400, 3)
+    vh = V / np.linalg.norm(V, axis=1, keepdims=True)
+    assert np.abs(np.sum(D * vh, axis=2)).max() < 1e-12  # no displacement along ẋ
+    assert np.std(D) == pytest.approx(0.05 * np.sqrt(2 / 3), rel=0.1)  # 2 of 3 directions
+    assert out.w.sum() == pytest.approx(1.0) and out.w[0] == pytest.approx(2 * out.w[400])
+
+
+def test_jitter_zero_is_the_plain_fit_and_is_recorded():
+    from dsmotion.data import load_lasa
+
+    demos = load_lasa("Angle")
+    kw = dict(n_components=3, max_iter=20, n_restarts=1, check_convergence=False)
+    a, b = SEDS(jitter=0.0, **kw), SEDS(n_jitter=0, **kw)
+    ma, mb = a.fit(demos), b.fit(demos)
+    assert ma.to_json() == mb.to_json()
+    assert a.metadata_["jitter"] == 0.0 and b.metadata_["jitter"] == 0.0
+    c = SEDS(jitter=0.02, **kw)
+    mc = c.fit(demos)
+    assert c.metadata_["jitter"] == 0.02 and mc.to_json() != ma.to_json()
+    assert c.result_.n_train_points == a.result_.n_train_points  # counted without the copies

@@ -69,7 +69,7 @@ References
 """
 
 from dsmotion.learners.seds.features import _log_gauss, _psd_factor
-from dsmotion.learners.seds.fitting import KFit, minimize_lbfgs, model_from
+from dsmotion.learners.seds.fitting import KFit, _blas_single_thread, minimize_lbfgs, model_from
 from dsmotion.learners.seds.frame import (
     _GRID,
     LEARNER_TRIM,
@@ -88,7 +88,7 @@ from dsmotion.learners.seds.init import (
     _parameters_from_responsibilities,
     _split_responsibilities,
 )
-from dsmotion.learners.seds.learner import INITIALISATIONS, SEDS, _blas_single_thread
+from dsmotion.learners.seds.learner import INITIALISATIONS, SEDS
 from dsmotion.learners.seds.objective import OBJECTIVES, RatePoints, SEDSObjective
 from dsmotion.learners.seds.result import SEDSResult
 from dsmotion.learners.seds.training import RateSpec, TrainingSet

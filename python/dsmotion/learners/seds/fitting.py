@@ -4,6 +4,7 @@ choose K."""
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -106,7 +107,7 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
     """Every initial guess optimised for ``p.screen_iter`` iterations, the best continued up to
     ``p.max_iter`` in all (one guess: ``p.max_iter`` at once)."""
     prob = make_problem(data, K, p)
-    guesses = initial_guesses(data, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
+    guesses = initial_guesses(data.base, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
     screen = p.max_iter if len(guesses) == 1 else min(p.screen_iter, p.max_iter)
     runs = []
     n_eval = 0
@@ -168,7 +169,8 @@ def choose_k(
 ) -> tuple[int, KFit, dict[int, float] | None]:
     """The fit for ``p.n_components``, or the BIC's choice in ``p.k_range`` (``given``: the
     parameters as given, for the messages)."""
-    n_distinct = int(np.unique(np.round(np.hstack([data.X, data.V]), 12), axis=0).shape[0])
+    base = data.base
+    n_distinct = int(np.unique(np.round(np.hstack([base.X, base.V]), 12), axis=0).shape[0])
     k_max_data = n_distinct // 2
     if p.n_components != "bic":
         K = int(p.n_components)
@@ -201,3 +203,18 @@ def choose_k(
             task.advance()
     assert best is not None
     return best[0], best[1], bics
+
+
+def _blas_single_thread() -> contextlib.AbstractContextManager[Any]:
+    """Limit BLAS to one thread while training, when ``threadpoolctl`` is installed.
+
+    SciPy >= 1.15's L-BFGS-B calls BLAS level-1 routines on short vectors every iteration;
+    with a multi-threaded OpenBLAS each call pays a thread wake-up, which made a fit ~10×
+    slower here (scipy/scipy#22438, #23191).  The objective's own arrays are too small to
+    gain from threads either.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")

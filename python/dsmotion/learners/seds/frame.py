@@ -76,11 +76,15 @@ def _speed_limited(model: Any, max_speed: float | None) -> Any:
     return model if max_speed is None else SpeedLimitedDS(model, max_speed)
 
 
-def _finish_fit(learner: Any, model: Any, demos: Demonstrations) -> None:
+def _finish_fit(learner: Any, model: Any, demos: Demonstrations, report: Any = None) -> None:
     """:func:`dsmotion.learners.acceptance.finish_fit`, except for a base fitted by LMDS (which
-    checks its own final model)."""
-    if not getattr(learner, "_skip_acceptance", False):
+    checks its own final model); ``report`` is the check's report when already computed."""
+    if getattr(learner, "_skip_acceptance", False):
+        return
+    if report is None:
         finish_fit(learner, model, demos)
+    else:
+        finish_fit(learner, model, demos, report)
 
 
 def _demo_check(frame: _Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:

@@ -9,9 +9,7 @@ and ends with the acceptance check (:mod:`dsmotion.learners.acceptance`).
 
 from __future__ import annotations
 
-import contextlib
 import time
-from dataclasses import dataclass
 from numbers import Integral, Real
 from types import SimpleNamespace
 from typing import Any, ClassVar
@@ -35,7 +33,7 @@ from dsmotion.learners._validation import (
     invalid,
 )
 from dsmotion.learners.acceptance import check_acceptance
-from dsmotion.learners.seds.fitting import choose_k, model_from
+from dsmotion.learners.seds.fitting import _blas_single_thread, choose_k, model_from
 from dsmotion.learners.seds.frame import (
     LEARNER_TRIM,
     _demo_check,
@@ -47,41 +45,13 @@ from dsmotion.learners.seds.frame import (
 )
 from dsmotion.learners.seds.objective import OBJECTIVES
 from dsmotion.learners.seds.repair import CheckSetup, check_and_repair
-from dsmotion.learners.seds.result import SEDSResult
-from dsmotion.learners.seds.training import TrainingSet, rate_spec, training_data
+from dsmotion.learners.seds.result import SEDSResult, _Candidate
+from dsmotion.learners.seds.training import TrainingSet, jittered, rate_spec, training_data
 
 __all__ = ["INITIALISATIONS", "SEDS"]
 
 #: Accepted values of ``init``.
 INITIALISATIONS = ("mixed", "em", "split")
-
-
-@dataclass
-class _Candidate:
-    """One complete fit of :meth:`SEDS._fit` (a seed, a trimming) and its acceptance."""
-
-    score: tuple[float, float]  #: fractions of the check's demo starts and box starts arriving
-    model: SEDSModel  #: data units
-    result: SEDSResult
-    params: dict[str, np.ndarray]  #: normalised units
-    accepted: bool
-    rounds: int  #: repair rounds of the check
-    data_value: float  #: the training objective without the regulariser
-
-
-def _blas_single_thread() -> contextlib.AbstractContextManager[Any]:
-    """Limit BLAS to one thread while training, when ``threadpoolctl`` is installed.
-
-    SciPy >= 1.15's L-BFGS-B calls BLAS level-1 routines on short vectors every iteration;
-    with a multi-threaded OpenBLAS each call pays a thread wake-up, which made a fit ~10×
-    slower here (scipy/scipy#22438, #23191).  The objective's own arrays are too small to
-    gain from threads either.
-    """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - optional
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _is_k_range(v: Any) -> bool:
@@ -208,6 +178,17 @@ class SEDS(Learner):
         :class:`~dsmotion.SEDSModel`.  Far from the data a SEDS field grows linearly with the
         distance (f ≈ A_k (x − x*) of the widest component), which the data do not constrain.
 
+    jitter : float
+        Standard deviation of the training copies' displacement across the demonstrated
+        velocity, as a fraction of the data's extent (:func:`~.training.jittered`: noise
+        injection, a smoothness prior next to the data; 0 disables).  Without it a reproduction
+        started a few millimetres beside a demonstration met a sharp switch between components
+        (LASA split protocol, docs/seds.md §10).
+    n_jitter : int
+        Number of jittered copies of every training point (0 disables).
+    jitter_weight : float
+        Weight of each copy relative to its original point.
+
     Every length (tolerances, regulariser points, covariance floors) is relative to the data's
     extent: training runs in the coordinates (x − x*)/s of :class:`_Frame`, so a fit in millimetres
     is the fit in metres up to the unit.
@@ -275,6 +256,9 @@ class SEDS(Learner):
         "n_candidates": [Interval(Integral, 1, None)],
         "trim_rest": [BOOLEAN, DICT],
         "speed_limit_factor": [*_POSITIVE, NONE],
+        "jitter": _NON_NEGATIVE,
+        "n_jitter": [Interval(Integral, 0, None)],
+        "jitter_weight": _POSITIVE,
     }
 
     def __init__(
@@ -310,6 +294,9 @@ class SEDS(Learner):
         n_candidates: int = 3,
         trim_rest: bool | dict[str, Any] = True,
         speed_limit_factor: float | None = 1.25,
+        jitter: float = 0.0,
+        n_jitter: int = 2,
+        jitter_weight: float = 0.5,
     ) -> None:
         self.n_components = n_components
         self.objective = objective
@@ -342,6 +329,9 @@ class SEDS(Learner):
         self.n_candidates = n_candidates
         self.trim_rest = trim_rest
         self.speed_limit_factor = speed_limit_factor
+        self.jitter = jitter
+        self.n_jitter = n_jitter
+        self.jitter_weight = jitter_weight
         self._validate_params()
 
     def _check_params(self, p: SimpleNamespace) -> None:
@@ -409,6 +399,7 @@ class SEDS(Learner):
             "convergence_check": dict(r.convergence_check),
             "n_candidates": r.n_candidates,
             "data_objective_value": r.data_objective_value,
+            "jitter": p.jitter if p.n_jitter > 0 else 0.0,
         }
 
     def fit(self, demonstrations: Any, *, dt: Any = None, t: Any = None) -> Any:
@@ -467,7 +458,7 @@ class SEDS(Learner):
         self._model = model
         r = self._result
         r.n_candidates = len(cands)
-        _finish_fit(self, model, raw)
+        _finish_fit(self, model, raw, best.report)
         r.train_time_s = time.perf_counter() - t0
         r.cpu_time_s = time.process_time() - c0
         return model
@@ -518,13 +509,14 @@ class SEDS(Learner):
         score = tuple(
             1.0 if c.get(k) is None else float(c[k]) for k in ("demo_starts_reached", "reached")
         )
-        ok = bool(check_acceptance(_speed_limited(seds, v_max), raw).accepted)
+        report = check_acceptance(_speed_limited(seds, v_max), raw)
         return _Candidate(
             score=score,
             model=seds,
             result=r,
             params=params,
-            accepted=ok,
+            accepted=bool(report.accepted),
+            report=report,
             rounds=int(c.get("rounds", 0)),
             data_value=float(r.data_objective_value),
         )
@@ -549,6 +541,9 @@ class SEDS(Learner):
         Xn, Vn = X / sx, V / sv
         rate = rate_spec(demos, goal, Xn, sx, sv, p, setup.seed, extra)
         data = TrainingSet(Xn, Vn, W, [seg / sx for seg in segments], rate)
+        if p.jitter > 0 and p.n_jitter > 0:
+            rng = np.random.default_rng(np.random.SeedSequence([setup.seed, 13]))
+            data = jittered(data, p.jitter / sx, p.n_jitter, p.jitter_weight, rng)
         ss = np.random.SeedSequence(setup.seed)
         K, fit, bics = choose_k(data, n, d, step, ss, p, self.get_params())
         check: dict[str, Any] = {"rounds": 0, "reached": None, "n_starts": 0}

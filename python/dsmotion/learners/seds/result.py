@@ -5,6 +5,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numpy as np
+
+from dsmotion.core import SEDSModel
+
 __all__ = ["SEDSResult"]
 
 
@@ -55,3 +59,19 @@ class SEDSResult:
         if self.bic is not None:
             out["bic"] = {str(k): float(v) for k, v in self.bic.items()}
         return out
+
+
+@dataclass
+class _Candidate:
+    """One complete fit of :meth:`SEDS._fit` (a seed, a trimming) and its acceptance."""
+
+    score: tuple[float, float]  #: fractions of the check's demo starts and box starts arriving
+    model: SEDSModel  #: data units
+    result: SEDSResult
+    params: dict[str, np.ndarray]  #: normalised units
+    accepted: bool
+    rounds: int  #: repair rounds of the check
+    data_value: float  #: the training objective without the regulariser
+    #: ``check_acceptance(model under the speed limit, raw demonstrations)``, reused by
+    #: ``finish_fit`` for the kept candidate
+    report: Any = None

@@ -11,7 +11,7 @@ import numpy as np
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import DemonstrationError
 
-__all__ = ["RateSpec", "TrainingSet", "rate_spec", "training_data"]
+__all__ = ["RateSpec", "TrainingSet", "jittered", "rate_spec", "training_data"]
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,14 @@ class TrainingSet:
     w: np.ndarray  #: (n,) weights summing to 1
     segments: list[np.ndarray]  #: each demonstration's kept positions, in order
     rate: RateSpec
+    #: the points before :func:`jittered` added copies (None: these are they); the initial
+    #: guesses and the count of distinct points use them
+    original: TrainingSet | None = None
+
+    @property
+    def base(self) -> TrainingSet:
+        """The training set without jittered copies."""
+        return self if self.original is None else self.original
 
 
 def training_data(demos: Demonstrations, goal: np.ndarray, p: SimpleNamespace):
@@ -145,3 +153,30 @@ def rate_spec(
     if U.shape[0] == 0:
         return RateSpec(None, lam, None)
     return RateSpec(U, lam, far)
+
+
+def jittered(
+    data: TrainingSet, sigma: float, copies: int, weight: float, rng: np.random.Generator
+) -> TrainingSet:
+    """``data`` with ``copies`` noisy copies of every point added, each displaced by Gaussian
+    noise of standard deviation ``sigma`` (normalised units) *across* its velocity (the
+    component along ẋ removed) and carrying its velocity and ``weight`` × its weight.
+
+    Training with input noise is a smoothness prior (C. M. Bishop, "Training with noise is
+    equivalent to Tikhonov regularization", *Neural Computation* 7(1), 1995): the field a few
+    millimetres beside a demonstration is asked to move like the demonstration.  The copies
+    stay on the demonstration's own arc, so they do not blur the fit along it.  Measured on
+    LASA's split protocol (docs/seds.md §10)."""
+    X, V, w = data.X, data.V, data.w
+    vh = V / np.maximum(np.linalg.norm(V, axis=1, keepdims=True), 1e-300)
+    xs, vs, ws = [X], [V], [w]
+    for _ in range(copies):
+        z = rng.standard_normal(X.shape)
+        z -= np.sum(z * vh, axis=1, keepdims=True) * vh
+        xs.append(X + sigma * z)
+        vs.append(V)
+        ws.append(w * weight)
+    W = np.concatenate(ws)
+    return TrainingSet(
+        np.vstack(xs), np.vstack(vs), W / W.sum(), data.segments, data.rate, original=data
+    )
