@@ -350,12 +350,13 @@ def test_rollouts_converge(sshape):
 
 
 def test_convergence_check_repairs_the_base_where_the_modulation_steers():
-    """LASA BendedLine over SEDS: the modulation sends box starts to places next to the data where
+    """LASA CShape over SEDS: the modulation sends box starts to places next to the data where
     the SEDS base is slow (its own check never goes there).  The LMDS check finds them, the base is
-    refitted with rate points on their paths, and more starts arrive.  (With the base's defaults
-    this base no longer stalls there since the normalised-coordinate fit of issue 10; the base here
-    has no regulariser points of its own and no check, so only LMDS's points act.)"""
-    demos = load_lasa("BendedLine")
+    refitted with rate points on their paths, and more starts arrive.  (The base here has no
+    regulariser points of its own and no check, so only LMDS's points act.  BendedLine was the
+    example until the SEDS changes of issue 14, after which its bare base no longer stalls under
+    the modulation (99 % of 400 starts); CShape's bare LMDS reaches 91 %, 100 % after 2 rounds.)"""
+    demos = load_lasa("CShape")
     bare = {"check_convergence": False, "n_rate_points": 0, "n_goal_rate_points": 0, "eps_a": 1e-3}
     plain = _lmds(LMDS(check_convergence=False, trim_rest=False, base_options=bare).fit(demos))
     learner = LMDS(trim_rest=False, base_options=bare)
