@@ -77,6 +77,42 @@ def test_fr3_rate_limiter_follows_the_position_dependent_limits():
     assert abs(out[0]) < 0.05  # it came to (near) rest at the limit
 
 
+def _towards_joint_1_limit(fr3, q1):
+    """The arm at Q_HOME with joint 1 at ``q1`` (near its upper limit) and a DS that moves the
+    TCP 0.3 m tangentially, turning joint 1 towards that limit; the workspace opened wide."""
+    q0 = Q_HOME.copy()
+    q0[0] = q1
+    kin = PandaKinematics(fr3)
+    kin.update(q0)
+    p = np.array(kin.position)
+    d = np.array([-p[1], p[0], 0.0]) / np.hypot(p[0], p[1])
+    ds = dsmotion.LinearDS(-6.0 * np.eye(3), p + 0.3 * d)
+    wide = {"workspace_lo": [-1.0, -1.0, 0.05], "workspace_hi": [1.0, 1.0, 1.2], "reach": 1.5}
+    return q0, ds, {**wide, "limit_gain": 0.0}
+
+
+def test_fr3_reflex_checks_the_position_dependent_velocity_limits(fr3):
+    # no rate limiter, reflex on: joint 1 turns towards its upper limit at ~0.2 rad/s, far under
+    # the FR3's constant 2.62 rad/s but over its position-dependent limit there; the old reflex
+    # (constant maxima) let it run on
+    q0, ds, opts = _towards_joint_1_limit(fr3, 2.70)
+    cfg = LoopConfig(**opts, rate_limit=False, reflex_check=True, lowpass_cutoff=20.0)
+    res = ControlLoop(fr3, ds, cfg).run(2.0, q0=q0)
+    assert res.safety_stop and res.stop_reason == "limit_violation", res.stop_detail
+    assert "joint 1 velocity" in res.stop_detail and "position-dependent" in res.stop_detail
+    rec = res.recording
+    assert np.max(np.abs(rec.qd_cmd[:, 0])) < 0.5 * FR3_LIMITS.velocity[0]
+    k = int(np.argmax(rec.qd_cmd[:, 0]))  # the fastest tick, where the law was exceeded
+    assert rec.q[k, 0] > 2.7 and joint_velocity_limits("fr3", rec.q[k])[1][0] < rec.qd_cmd[k, 0]
+    # the robot-side limiter keeps to the law: the same motion with it and the reflex runs through
+    q0, ds, opts = _towards_joint_1_limit(fr3, 2.70)
+    ok = ControlLoop(fr3, ds, LoopConfig(**opts, posture_gain=0.0, reflex_check=True)).run(
+        2.0, q0=q0
+    )
+    assert ok.stop_reason == "goal_reached" and not ok.safety_stop, ok.stop_detail
+    assert ok.recording.q[:, 0].max() > 2.74  # it did reach the zero of joint 1's law
+
+
 def test_fr3_reproduction_in_process(fr3, tmp_path):
     kin = PandaKinematics(fr3)
     kin.update(Q_HOME)

@@ -240,17 +240,26 @@ class RampToZero:
 
 
 def _make_reflex(
-    lim: PandaLimits, executed: ExecutedCommand, dt: float, stop: StopControl
+    lim: PandaLimits,
+    executed: ExecutedCommand,
+    dt: float,
+    stop: StopControl,
+    q: np.ndarray | None = None,
 ) -> Callable[[np.ndarray, int], bool]:
     """``violates(v, k)``: the robot's backward-Euler check of the command v against the nominal
-    limits; on a violation the arm is stopped (``limit_violation``) and True returned."""
+    limits; on a violation the arm is stopped (``limit_violation``) and True returned.
+
+    With ``lim.velocity_law == "fr3"`` the velocity check uses the FR3's position-dependent
+    joint velocity limits at the measured ``q`` (the same row the rate limiter narrows its bounds
+    at, :func:`dsmotion.robot.robot_limits.fr3_velocity_bounds`: the tighter of libfranka's and
+    Franka's documented law), as a real FR3 does, not its constant maxima."""
     prev_v, prev_a = executed.velocity, executed.acceleration
-    vlim_nom = lim.velocity * (1 + 1e-9)
     alim_nom = lim.acceleration * (1 + 1e-6)
     jlim_nom = lim.jerk * (1 + 1e-6)
     t7, u7 = np.zeros(7), np.zeros(7)
     inv_dt = 1.0 / dt
     np_sub, np_mul, np_abs = np.subtract, np.multiply, np.absolute
+    velocity_bad = _make_velocity_check(lim, q)
 
     def violates(v: np.ndarray, k: int) -> bool:
         np_sub(v, prev_v, t7)
@@ -259,7 +268,7 @@ def _make_reflex(
         np_mul(u7, inv_dt, u7)  # jerk
         np_abs(u7, u7)
         np_abs(t7, t7)
-        if (u7 > jlim_nom).any() or (t7 > alim_nom).any() or (np_abs(v) > vlim_nom).any():
+        if (u7 > jlim_nom).any() or (t7 > alim_nom).any():
             jj = int(np.argmax(np.maximum(u7 / lim.jerk, t7 / lim.acceleration)))
             stop.trigger(
                 "limit_violation",
@@ -269,9 +278,65 @@ def _make_reflex(
                 k,
             )
             return True
+        vel = velocity_bad(v)
+        if vel is not None:
+            stop.trigger("limit_violation", vel, True, k)
+            return True
         return False
 
     return violates
+
+
+#: Absolute tolerance [rad/s] of the FR3's position-dependent velocity check (rounding of the
+#: limiter's bound following; far below libfranka's own margin kLimitEps = 10⁻³ rad/s).
+_FR3_ABS_TOL = 1e-6
+
+
+def _make_velocity_check(
+    lim: PandaLimits, q: np.ndarray | None
+) -> Callable[[np.ndarray], str | None]:
+    """``bad(v)``: None if the joint velocity command v is inside the velocity limits, else the
+    reflex's detail.  Constant limits ±``lim.velocity`` (relative tolerance 10⁻⁹), or for the FR3
+    (``velocity_law="fr3"``) its position-dependent bounds at ``q`` (10⁻⁹ relative plus
+    :data:`_FR3_ABS_TOL` absolute: the bound reaches 0 at a position limit, and the robot-side
+    limiter follows a bound shrinking that fast only to rounding, ~2·10⁻⁹ rad/s); nothing is
+    allocated per tick."""
+    vlim_nom = lim.velocity * (1 + 1e-9)
+    if lim.velocity_law != "fr3" or q is None:
+        np_abs, t7 = np.absolute, np.zeros(7)
+
+        def bad_constant(v: np.ndarray) -> str | None:
+            np_abs(v, t7)
+            if not (t7 > vlim_nom).any():
+                return None
+            jj = int(np.argmax(t7 / lim.velocity))
+            return (
+                f"reflex: joint {jj + 1} velocity {v[jj]:.4g} rad/s (limit {lim.velocity[jj]:.4g})"
+            )
+
+        return bad_constant
+    from dsmotion.robot.robot_limits import fr3_velocity_bounds
+
+    lo, hi, s, u = np.zeros(7), np.zeros(7), np.zeros((2, 7)), np.zeros((2, 7))
+    lo_tol, hi_tol = np.zeros(7), np.zeros(7)
+
+    def bad_fr3(v: np.ndarray) -> str | None:
+        fr3_velocity_bounds(q, lo, hi, s, u)
+        np.multiply(hi, 1 + 1e-9, out=hi_tol)
+        np.add(hi_tol, _FR3_ABS_TOL, out=hi_tol)
+        np.multiply(lo, 1 + 1e-9, out=lo_tol)
+        np.subtract(lo_tol, _FR3_ABS_TOL, out=lo_tol)
+        if not ((v > hi_tol).any() or (v < lo_tol).any()):
+            return None
+        over = np.maximum(v - hi, lo - v)
+        jj = int(np.argmax(over))
+        return (
+            f"reflex: joint {jj + 1} velocity {v[jj]:.4g} rad/s outside the FR3's "
+            f"position-dependent limits [{lo[jj]:.4g}, {hi[jj]:.4g}] at q = {q[jj]:.4f} rad "
+            f"(constant maximum {lim.velocity[jj]:.4g})"
+        )
+
+    return bad_fr3
 
 
 def _make_joint_guard(
@@ -419,7 +484,7 @@ class FrankaSide:
         if lim.velocity_law == "fr3":
             guard = _with_fr3_velocity_law(guard, limiter, rows.q, c.franka.limit_scale)
         smooth = self._make_smoothing(
-            lim_step, lp_step, _make_reflex(lim, self.executed, dt, stop), rows
+            lim_step, lp_step, _make_reflex(lim, self.executed, dt, stop, rows.q), rows
         )
         self.step = self._make_step(receive, guard, smooth, rows, stop, dt)
 
