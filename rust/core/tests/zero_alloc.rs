@@ -92,4 +92,34 @@ fn single_point_evaluation_allocates_nothing() {
             after - before
         );
     }
+    // the one-call controller step of the 1 kHz loop (DS command + DLS IK)
+    let ik = dsmotion_core::ik::DlsIk::new(
+        [-2.7, -1.5, -2.7, -2.9, -2.7, 0.2, -2.7],
+        [2.7, 1.5, 2.7, -0.3, 2.7, 3.5, 2.7],
+        5.0,
+        6.0,
+        1e-4,
+        [0.46, 0.46, 0.46, 0.46, 0.38, 0.38, 0.38],
+        4.7,
+    )
+    .unwrap();
+    let jacs: Vec<[f64; 42]> = (0..20)
+        .map(|_| rng.vec(42, 0.5).try_into().unwrap())
+        .collect();
+    let mut scratch = vec![0.0; seds.scratch_len()];
+    let (mut v, mut out) = ([0.0; 3], [0.0; 7]);
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for (i, j) in jacs.iter().enumerate() {
+        let x = [0.1 * i as f64, -0.2, 0.3];
+        dsmotion_core::ik::command(&seds, &mut scratch, &x, 0.5, 100.0, 0.3, &mut v).unwrap();
+        let task = [v[0], v[1], v[2], 0.1, 0.0, -0.1];
+        let q = [0.1 * i as f64, 0.2, -0.1, -1.5, 0.0, 1.5, 0.7];
+        ik.solve(j, &q, &[0.0; 7], &task, &mut out);
+    }
+    assert_eq!(
+        ALLOCS.load(Ordering::SeqCst) - before,
+        0,
+        "the controller step allocated"
+    );
+    assert!(out.iter().all(|o| o.is_finite()));
 }
