@@ -14,9 +14,15 @@ joblib's backends.
 
 Whatever the backend, every finished job is handed to the driving process as it comes back (Ray:
 in rounds), which writes its model and partial file there (:func:`dsmotion.bench.job.store_record`):
-the results, and what a rerun reuses, do not depend on the backend. A job a cluster loses (its
-worker died) is retried alone, then recorded as failed; a cluster that runs no job at all raises
+the results, and what a rerun reuses, do not depend on the backend. A job whose call fails on the
+cluster is retried alone, then recorded as failed; a cluster that runs no job at all raises
 :class:`~dsmotion.errors.DsmotionError` (nothing is recorded, so a rerun tries again).
+
+Known limitation: a job that kills its Dask worker process (a crash in native code, out of memory)
+is retried by Dask on other workers and then marked failed by the scheduler, but joblib's dask
+backend does not report that failure and waits forever (seen with joblib 1.6 and distributed
+2026.11, with a plain ``joblib.Parallel`` too). Interrupt such a run (the finished jobs are kept in
+``partial/``) and rerun with the local backend, which charges a crash to its job.
 """
 
 from __future__ import annotations
@@ -241,6 +247,7 @@ def _execute_joblib(
             except StopIteration:
                 break
             except Exception:  # the cluster lost a job (its worker died): see below
+                records.close()
                 break
             deliver(pending.pop((rec["shape"], rec["method"], rec["protocol"])), rec)
         # What did not come back runs alone, so a failure is charged to the job that caused it
