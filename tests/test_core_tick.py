@@ -118,3 +118,33 @@ def test_loop_with_the_core_step_tracks_the_python_loop(setup, monkeypatch):
     assert a.shape == b.shape
     assert np.max(np.abs(a - b)) < 1e-12
     assert runs[0].stop_reason == runs[1].stop_reason
+
+
+def test_core_step_only_for_the_ik_it_reproduces(setup, monkeypatch):
+    from dsmotion.robot.loop.config import ControllerConfig
+
+    _, _, ik = setup
+
+    class Wrapper:  # a fault injector wrapping the IK (as tests/robot_faults.FailingIK does)
+        def __init__(self, inner):
+            self._ik = inner
+
+        def __getattr__(self, name):
+            return getattr(self._ik, name)
+
+    class Sub(DifferentialIK):
+        def solver(self):
+            return super().solver()
+
+    def command(k, t):
+        pass
+
+    command.core = (dsmotion.LinearDS(-np.eye(3), np.zeros(3)), lambda t: 1.0, None, None)
+    command.core += (ControllerConfig(),)
+    monkeypatch.setattr(C, "CORE_TICK", True)
+    rows = RowViews()
+    assert C.make_core_step(command, ik, rows, None) is not None
+    assert C.make_core_step(command, Wrapper(ik), rows, None) is None
+    assert C.make_core_step(command, Sub(), rows, None) is None
+    monkeypatch.setattr(C, "CORE_TICK", False)
+    assert C.make_core_step(command, ik, rows, None) is None

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion.errors import InvalidInputError, InvalidParameterError
-from dsmotion.robot.kinematics import PandaKinematics
+from dsmotion.robot.kinematics import DifferentialIK, PandaKinematics
 from dsmotion.robot.limits import PandaLimits
 
 from .config import ControllerConfig, LoopConfig, SafetyConfig
@@ -313,9 +313,12 @@ def make_core_step(
     core call (:data:`CORE_TICK`), or None where it does not apply (no core model, another IK).
     A model error or a bad DS velocity takes the Python path for that tick, as before."""
     core = getattr(command, "core", None)
-    constants = getattr(ik, "dls_constants", None)
-    if core is None or constants is None or not _core_tick_enabled():
+    # only the IK whose solver the kernel reproduces (a wrapper or subclass with its own solver,
+    # e.g. a fault injector, keeps the Python path)
+    own_solver = isinstance(ik, DifferentialIK) and type(ik).solver is DifferentialIK.solver
+    if core is None or not own_solver or not _core_tick_enabled():
         return None
+    constants = ik.dls_constants
     from dsmotion._core import ControllerKernel
 
     model, soft_factor, model_fault, bad_velocity, c = core
