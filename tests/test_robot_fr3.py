@@ -113,6 +113,22 @@ def test_fr3_reflex_checks_the_position_dependent_velocity_limits(fr3):
     assert ok.recording.q[:, 0].max() > 2.74  # it did reach the zero of joint 1's law
 
 
+def test_fr3_pc_side_limiter_keeps_libfrankas_margin_to_the_velocity_law(fr3):
+    # the PC-side limiter smooths with the previous tick's bounds; without libfranka's 1e-3 rad/s
+    # margin joint 1, driven into the zero of its law, tripped the reflex (on by default here)
+    q0, ds, opts = _towards_joint_1_limit(fr3, 2.70)
+    for soft_start in (True, False):
+        cfg = LoopConfig(**opts, posture_gain=0.0, limiter_side="pc", soft_start=soft_start)
+        assert cfg.franka.reflex
+        res = ControlLoop(fr3, ds, cfg).run(2.0, q0=q0)
+        assert res.stop_reason == "goal_reached" and not res.safety_stop, res.stop_detail
+        rec = res.recording
+        assert rec.q[:, 0].max() > 2.74
+        for k in range(0, len(rec.q), 7):
+            lo, up = joint_velocity_limits("fr3", rec.q[k])
+            assert lo[0] - 1e-3 <= rec.qd_cmd[k, 0] <= up[0] + 1e-3 + 1e-9
+
+
 def test_fr3_reproduction_in_process(fr3, tmp_path):
     kin = PandaKinematics(fr3)
     kin.update(Q_HOME)

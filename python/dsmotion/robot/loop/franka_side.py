@@ -290,6 +290,8 @@ def _make_reflex(
 #: Absolute tolerance [rad/s] of the FR3's position-dependent velocity check (rounding of the
 #: limiter's bound following; far below libfranka's own margin kLimitEps = 10⁻³ rad/s).
 _FR3_ABS_TOL = 1e-6
+#: libfranka's kLimitEps [rad/s]: the PC-side limiter's margin to the FR3's velocity law.
+_PC_LIMITER_MARGIN = 1e-3
 
 
 def _make_velocity_check(
@@ -375,20 +377,31 @@ def _make_joint_guard(
 
 
 def _with_fr3_velocity_law(
-    guard: Callable[[int], None], limiter: RateLimiter, q: np.ndarray, scale: float
+    guard: Callable[[int], None],
+    limiter: RateLimiter,
+    q: np.ndarray,
+    scale: float,
+    margin: float = 0.0,
 ) -> Callable[[int], None]:
     """``guard`` preceded by narrowing the rate limiter's velocity bounds to the FR3's
     position-dependent joint velocity limits at the measured ``q`` (× ``scale``, the commanded
-    fraction), as the FR3 requires (:mod:`dsmotion.robot.robot_limits`)."""
+    fraction, less ``margin`` [rad/s]), as the FR3 requires (:mod:`dsmotion.robot.robot_limits`).
+
+    A PC-side limiter (``limiter_side="pc"``) smooths with the bounds of the previous tick's q;
+    it keeps libfranka's margin ``kLimitEps`` = 10⁻³ rad/s so that the robot's reflex check
+    (:func:`_make_velocity_check`) at the current q does not trip on that lag."""
     from dsmotion.robot.robot_limits import fr3_velocity_bounds
 
     lo, hi, t, u = np.zeros(7), np.zeros(7), np.zeros((2, 7)), np.zeros((2, 7))
-    np_mul, bound = np.multiply, limiter.bound_velocity
+    np_mul, np_add, bound = np.multiply, np.add, limiter.bound_velocity
 
     def guard_fr3(k: int) -> None:
         fr3_velocity_bounds(q, lo, hi, t, u)
         np_mul(lo, scale, lo)
         np_mul(hi, scale, hi)
+        if margin:
+            np_add(lo, margin, lo)
+            np_add(hi, -margin, hi)
         bound(lo, hi)
         guard(k)
 
@@ -482,7 +495,8 @@ class FrankaSide:
         receive = _make_transport(self.transport, self.sent, draws, f.max_consecutive_misses, stop)
         guard = _make_joint_guard(lim, c, rows, stop)
         if lim.velocity_law == "fr3":
-            guard = _with_fr3_velocity_law(guard, limiter, rows.q, c.franka.limit_scale)
+            margin = 0.0 if f.robot_side else _PC_LIMITER_MARGIN
+            guard = _with_fr3_velocity_law(guard, limiter, rows.q, f.limit_scale, margin)
         smooth = self._make_smoothing(
             lim_step, lp_step, _make_reflex(lim, self.executed, dt, stop, rows.q), rows
         )
