@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rich.markup import escape
 
 # The names imported "as" themselves are re-exports: this module's names from when the benchmark
 # was one file, still imported from here by the command line and by users.
@@ -283,7 +284,8 @@ def run_jobs(
             e = rec["entry"]
             seconds = rec.get("job_seconds") or 0.0
             status = "[red]failed[/red]" if e.get("error") else f"{seconds:.1f} s"
-            bar.advance(f"{job.shape} · {job.method} · {job.protocol} ({status})")
+            name = escape(job.method)  # a sweep variant's name holds brackets, not markup
+            bar.advance(f"{job.shape} · {name} · {job.protocol} ({status})")
             remaining[job.shape] -= 1
             if remaining[job.shape] == 0 and job.shape in fig_todo:
                 draw(job.shape)
