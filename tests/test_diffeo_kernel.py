@@ -146,11 +146,55 @@ def close(a, b, tol=1e-10):
 
 def assert_parity(C, V, R, Z, E, s_inv):
     ref = numpy_value_and_grads(C, V, R, Z, E, s_inv)
-    new = objective._chain_value_and_grads(C, V, R, Z, E, s_inv)
-    assert abs(new[0] - ref[0]) <= 1e-12
-    for name, a, b in zip(("centres", "vectors", "rhos"), new[1:], ref[1:]):
-        assert a.shape == b.shape
-        assert close(a, b), (name, float(np.max(np.abs(a - b))), float(np.max(np.abs(b))))
+    steps = np.full((Z.shape[0], len(R)), np.nan)
+    # the core chain's inverse, then the warm-started Newton inverse cold and warm
+    for st in (None, steps, steps):
+        new = objective._chain_value_and_grads(C, V, R, Z, E, s_inv, st)
+        assert abs(new[0] - ref[0]) <= 1e-12
+        for name, a, b in zip(("centres", "vectors", "rhos"), new[1:], ref[1:]):
+            assert a.shape == b.shape
+            assert close(a, b), (name, float(np.max(np.abs(a - b))), float(np.max(np.abs(b))))
+    assert np.all((steps >= 0) & (steps <= 1))
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_latent_points_match_the_core_inverse(d):
+    rng = np.random.default_rng(30 + d)
+    C, V, R = random_chain(rng, 80, d)
+    Z = rng.normal(size=(300, d))  # 300 x 80: above the threshold for threads
+    ref = np.asarray(chain_from_arrays(C, V, R, d).inverse_batch(Z))
+    steps = np.full((300, 80), np.nan)
+    cold = _core.chain_latent_points(C, V, R, Z, steps)
+    assert close(cold, ref, 1e-12)
+    warm = _core.chain_latent_points(C, V, R, Z, steps)
+    assert close(warm, ref, 1e-12)
+    # a moved chain from the old steps: still its own exact inverse
+    V2 = V * 0.97
+    moved = _core.chain_latent_points(C, V2, R, Z, steps)
+    assert close(moved, np.asarray(chain_from_arrays(C, V2, R, d).inverse_batch(Z)), 1e-12)
+    assert close(np.asarray(chain_from_arrays(C, V2, R, d).forward_batch(moved)), Z, 1e-12)
+
+
+def test_bad_latent_point_arguments_are_input_errors():
+    C, V, R, Z = kernel_args()[:4]
+    for steps, name in [
+        (np.zeros((4, 2)), "steps"),  # K = 3
+        (np.zeros((4, 3), dtype=np.float32), "steps"),
+        ([[0.0] * 3] * 4, "steps"),
+        (np.zeros((3, 4)).T, "steps"),
+    ]:
+        with pytest.raises(InvalidInputError, match=name):
+            _core.chain_latent_points(C, V, R, Z, steps)
+    ro = np.zeros((4, 3))
+    ro.flags.writeable = False
+    with pytest.raises(InvalidInputError, match="steps"):
+        _core.chain_latent_points(C, V, R, Z, ro)
+    with pytest.raises(InvalidInputError, match="z"):
+        _core.chain_latent_points(C, V, R, np.zeros((4, 3)), np.zeros((4, 3)))
+    bad = Z.copy()
+    bad[1, 0] = np.inf
+    with pytest.raises(InvalidInputError, match="z"):
+        _core.chain_latent_points(C, V, R, bad, np.zeros((4, 3)))
 
 
 @pytest.mark.parametrize("d", [1, 2, 3])
@@ -191,7 +235,7 @@ def test_origin_walk_and_adjoint_match_numpy(d):
     g_ref = [np.full_like(C, 0.5), np.full_like(V, -0.25), np.full_like(R, 2.0)]
     g_new = [g.copy() for g in g_ref]
     numpy_origin_adjoint(C, V, R, o_ref, ob, *g_ref)
-    objective._origin_adjoint(C, V, R, o, ob, *g_new)
+    objective._origin_adjoint((C, V, R), o, ob, tuple(g_new))
     for a, b in zip(g_new, g_ref):
         assert close(a, b)
 
@@ -215,6 +259,19 @@ def test_the_objective_uses_the_kernel_and_matches_differences():
         fd = (obj.value_and_grad(th + e)[0] - obj.value_and_grad(th - e)[0]) / (2 * h)
         assert abs(fd - g[i]) <= 1e-6 * (1 + abs(g[i])), (i, fd, g[i])
     assert obj.n_rejected == 0
+
+
+def test_a_refined_fit_uses_its_iterations_without_rejections():
+    """Regression: the warm-started inverse failed on steps whose root is 0 (a point far from a
+    narrow translation); the rejected evaluations ended L-BFGS-B after one iteration."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        learner = Diffeomorphic(refine=True, speed=None)
+        learner.fit(load_lasa("Angle"))
+    res = learner.result_
+    assert res.refine_rejected == 0
+    assert res.refine_iterations >= 20, res.refine_message
+    assert res.refined and res.refine_cosine_after > res.refine_cosine_before + 0.01
 
 
 # --------------------------------------------------------------------------

@@ -375,6 +375,138 @@ fn point_value_and_grad(
     cos
 }
 
+/// Largest number of Newton steps of one translation's inverse in [`latent_points`].
+const MAX_NEWTON: usize = 100;
+
+/// y_i = Φ⁻¹(z_i) for the rows of `z` (N·d), into `out` (N·d), warm-started from `steps`.
+///
+/// Φ⁻¹ = ψ_1⁻¹ ∘ … ∘ ψ_K⁻¹, and ψ_j⁻¹(x) = x − t v_j where t ∈ [0, 1] solves
+/// φ(t) = t − exp(−ρ_j²‖x − p_j − t v_j‖²) = 0; φ' = 1 − 2ρ_j² k (q·v_j) ≥ 1 − √2 e^{−1/2} ρ_j‖v_j‖ > 0
+/// under the bound (3.43), so the root is unique. Each is found by Newton's method kept inside a
+/// bracket [lo, hi] ⊂ [0, 1] (bisection when a step leaves it), to |Δt| ≤ 16ε|t|, starting from
+/// `steps[i·K + j]` when that is in [0, 1] (the previous evaluation's t, which the L-BFGS
+/// iterations barely move) and from exp(−ρ²‖x − p‖²) otherwise; the t found is stored back in
+/// `steps` (N·K). Points are processed on `threads` threads (each point on its own, so the result
+/// does not depend on the number).
+///
+/// # Errors
+/// [`CoreError::InvalidInput`] for arrays of the wrong length or a non-finite point;
+/// [`CoreError::Convergence`] if a solve does not converge (not seen under the bound).
+pub fn latent_points(
+    chain: &ChainArrays<'_>,
+    z: &[f64],
+    steps: &mut [f64],
+    out: &mut [f64],
+    threads: usize,
+) -> Result<()> {
+    let d = chain.dim;
+    let kk = chain.len();
+    if z.len() % d != 0 || out.len() != z.len() {
+        return Err(CoreError::input(
+            "z",
+            format!(
+                "z ({}) and out ({}) must both have N·d values",
+                z.len(),
+                out.len()
+            ),
+        ));
+    }
+    let n = z.len() / d;
+    if steps.len() != n * kk {
+        return Err(CoreError::input(
+            "steps",
+            format!("has {} values, expected N·K = {}", steps.len(), n * kk),
+        ));
+    }
+    if let Some(i) = z.iter().position(|v| !v.is_finite()) {
+        return Err(CoreError::input(format!("z[{}]", i / d), "is not finite"));
+    }
+    if n == 0 {
+        return Ok(());
+    }
+    out.copy_from_slice(z);
+    let per = n.div_ceil(threads.clamp(1, n));
+    let solve = |ys: &mut [f64], ts: &mut [f64]| -> Result<()> {
+        for (y, t) in ys.chunks_exact_mut(d).zip(ts.chunks_exact_mut(kk.max(1))) {
+            for j in (0..kk).rev() {
+                t[j] = inverse_step(chain, j, y, t[j])?;
+                let v = chain.vector(j);
+                for c in 0..d {
+                    y[c] -= t[j] * v[c];
+                }
+            }
+        }
+        Ok(())
+    };
+    if per >= n || kk == 0 {
+        return solve(out, steps);
+    }
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = out
+            .chunks_mut(per * d)
+            .zip(steps.chunks_mut(per * kk))
+            .map(|(ys, ts)| scope.spawn(move || solve(ys, ts)))
+            .collect();
+        for h in handles {
+            h.join().expect("a training-kernel thread panicked")?;
+        }
+        Ok(())
+    })
+}
+
+/// The t of ψ_j⁻¹ at the point `x` (see [`latent_points`]).
+fn inverse_step(chain: &ChainArrays<'_>, j: usize, x: &[f64], start: f64) -> Result<f64> {
+    let (p, v) = (chain.center(j), chain.vector(j));
+    let rho2 = chain.rhos[j] * chain.rhos[j];
+    // φ(t) = t − exp(−ρ²‖u − t v‖²) with u = x − p: ‖u − t v‖² = uu − 2t uv + t² vv
+    let (mut uu, mut uv, mut vv) = (0.0, 0.0, 0.0);
+    for c in 0..x.len() {
+        let u = x[c] - p[c];
+        uu += u * u;
+        uv += u * v[c];
+        vv += v[c] * v[c];
+    }
+    let phi = |t: f64| {
+        let qq = (uu - 2.0 * t * uv + t * t * vv).max(0.0);
+        let k = (-rho2 * qq).exp();
+        (t - k, 1.0 - 2.0 * rho2 * k * (uv - t * vv))
+    };
+    let (mut lo, mut hi) = (0.0_f64, 1.0_f64);
+    let mut t = if (0.0..=1.0).contains(&start) {
+        start
+    } else {
+        (-rho2 * uu).exp()
+    };
+    for _ in 0..MAX_NEWTON {
+        let (f, df) = phi(t);
+        if f == 0.0 {
+            return Ok(t);
+        }
+        if f < 0.0 {
+            lo = lo.max(t);
+        } else {
+            hi = hi.min(t);
+        }
+        let mut next = if df > 0.0 { t - f / df } else { f64::NAN };
+        // a Newton step onto the bracket's end is kept: the root may be exactly 0 (k underflows
+        // far from the centre), which bisection would only approach
+        if !(next >= lo && next <= hi) {
+            next = 0.5 * (lo + hi);
+        }
+        // rounding in k leaves Newton alternating between neighbouring floats: stop when the step
+        // or the bracket is within 16 ulps
+        let tol = 16.0 * f64::EPSILON * t.abs().max(next.abs());
+        if (next - t).abs() <= tol || hi - lo <= tol {
+            return Ok(next);
+        }
+        t = next;
+    }
+    Err(CoreError::Convergence {
+        what: format!("the inverse of translation {j}"),
+        reason: format!("{MAX_NEWTON} Newton steps"),
+    })
+}
+
 /// o_0 = 0, o_j = ψ_j(o_{j−1}): the walk of the origin, written into `out` ((K + 1)·d).
 ///
 /// # Errors
@@ -600,6 +732,59 @@ mod tests {
             let j = cosine_value_and_grad(&ch, &y, &e, &[1.0, 0.5], &mut g, threads).unwrap();
             assert_eq!(j.to_bits(), j1.to_bits());
             assert_eq!(g, g1);
+        }
+    }
+
+    #[test]
+    fn latent_points_invert_the_chain_cold_and_warm() {
+        let (c, v, r) = chain_data();
+        let ch = ChainArrays::new(&c, &v, &r, 2).unwrap();
+        let z: Vec<f64> = (0..40)
+            .map(|i| ((i * 13 % 17) as f64 / 8.0) - 1.0)
+            .collect();
+        let mut steps = vec![f64::NAN; 20 * 3];
+        let mut y = vec![0.0; 40];
+        latent_points(&ch, &z, &mut steps, &mut y, 1).unwrap();
+        let reference = inverse(&c, &v, &r, &z);
+        for (a, b) in y.iter().zip(&reference) {
+            assert!((a - b).abs() < 1e-13, "{a} vs {b}");
+        }
+        // forward again: Φ(y) = z
+        for (i, p) in y.chunks_exact(2).enumerate() {
+            let mut x = p.to_vec();
+            for j in 0..3 {
+                let q0 = x[0] - c[2 * j];
+                let q1 = x[1] - c[2 * j + 1];
+                let k = (-(r[j] * r[j]) * (q0 * q0 + q1 * q1)).exp();
+                x[0] += k * v[2 * j];
+                x[1] += k * v[2 * j + 1];
+            }
+            assert!((x[0] - z[2 * i]).abs() < 1e-14 && (x[1] - z[2 * i + 1]).abs() < 1e-14);
+        }
+        // warm start from the stored steps, on 3 threads: the same points
+        let mut y2 = vec![0.0; 40];
+        latent_points(&ch, &z, &mut steps, &mut y2, 3).unwrap();
+        for (a, b) in y.iter().zip(&y2) {
+            assert!((a - b).abs() < 1e-15);
+        }
+        assert!(latent_points(&ch, &z[..39], &mut steps, &mut y2[..39], 1).is_err());
+        assert!(latent_points(&ch, &z, &mut steps[..59], &mut y2, 1).is_err());
+        let mut bad = z.clone();
+        bad[3] = f64::NAN;
+        assert!(latent_points(&ch, &bad, &mut steps, &mut y2, 1).is_err());
+    }
+
+    #[test]
+    fn a_step_whose_root_is_zero_converges_from_any_start() {
+        // ρ = 40, the point 0.87 from the centre: k = exp(−1211) = 0, so t = 0 exactly
+        let (c, v, r) = (vec![0.0, 0.0], vec![0.01, -0.005], vec![40.0]);
+        let ch = ChainArrays::new(&c, &v, &r, 2).unwrap();
+        for start in [f64::NAN, 0.0, 0.074, 0.5, 1.0] {
+            let mut steps = vec![start];
+            let mut y = vec![0.0; 2];
+            latent_points(&ch, &[0.6, 0.63], &mut steps, &mut y, 1).unwrap();
+            assert_eq!(steps[0], 0.0);
+            assert_eq!(y, vec![0.6, 0.63]);
         }
     }
 

@@ -51,6 +51,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_chain::chain_cosine_value_and_grad, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_walk, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_adjoint, m)?)?;
+    m.add_function(wrap_pyfunction!(train_chain::chain_latent_points, m)?)?;
     m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
     m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -201,3 +201,61 @@ pub fn chain_origin_adjoint<'py>(
         .py()?;
     grads_to_py(py, grad, k, d)
 }
+
+/// y_i = Φ⁻¹(z_i) (N, d) by Newton steps warm-started from `steps` (N, K), a writable float64
+/// array that receives the steps found (NaN: no start yet); see `train_chain::latent_points`.
+#[pyfunction]
+pub fn chain_latent_points<'py>(
+    py: Python<'py>,
+    centers: &Bound<'py, PyAny>,
+    vectors: &Bound<'py, PyAny>,
+    rhos: &Bound<'py, PyAny>,
+    z: &Bound<'py, PyAny>,
+    steps: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let views = ChainViews::new(centers, vectors, rhos)?;
+    let chain = views.arrays()?;
+    let (k, d) = (chain.len(), chain.dim);
+    let z = view::<Ix2>(z, "z", 2)?;
+    if z.shape()[1] != d {
+        return Err(input_error(
+            "z",
+            format!("has shape {:?}, expected (N, {d})", z.shape()),
+        ));
+    }
+    let n = z.shape()[0];
+    let steps = steps
+        .cast::<PyArray2<f64>>()
+        .map_err(|_| input_error("steps", "must be a float64 NumPy array of shape (N, K)"))?;
+    let mut rw = steps.try_readwrite().map_err(|_| {
+        input_error(
+            "steps",
+            "must be writable and not shared with another argument",
+        )
+    })?;
+    if rw.shape() != [n, k] || !rw.is_c_contiguous() {
+        return Err(input_error(
+            "steps",
+            format!(
+                "has shape {:?}, expected a C-contiguous ({n}, {k})",
+                rw.shape()
+            ),
+        ));
+    }
+    let ts = rw
+        .as_slice_mut()
+        .map_err(|_| input_error("steps", "must be C-contiguous"))?;
+    let zs = data(&z, "z")?;
+    let threads = if n * k >= PARALLEL_WORK && n > train_chain::CHUNK {
+        crate::batch_threads()
+    } else {
+        1
+    };
+    let out = py
+        .detach(move || {
+            let mut out = vec![0.0; n * d];
+            train_chain::latent_points(&chain, zs, ts, &mut out, threads).map(|_| out)
+        })
+        .py()?;
+    PyArray1::from_vec(py, out).reshape([n, d])
+}

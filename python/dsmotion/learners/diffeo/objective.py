@@ -14,7 +14,7 @@ import numpy as np
 
 from dsmotion import _core
 from dsmotion.core import INVERTIBILITY_BOUND, TranslationChain
-from dsmotion.errors import DsmotionError
+from dsmotion.errors import ConvergenceError, DsmotionError
 
 from .fdm import chain_from_arrays
 
@@ -123,6 +123,8 @@ class CosineObjective:
         self.penalty = float(penalty)
         self.n_evals = 0
         self.n_rejected = 0
+        #: t of every inverse step of every point at the last evaluation (warm starts of the next)
+        self._steps = np.full((self.Z.shape[0], self.K + (self.rho0 is not None)), np.nan)
 
     # -- parametrisation ---------------------------------------------------
     # θ_j = (p_j, u_j, r_j):  ρ_j = e^{r_j},  v_j = h(t_j) u_j,  t_j = ρ_j‖u_j‖/(μB),  h(t) = tanh(t)/t,
@@ -204,7 +206,9 @@ class CosineObjective:
             self.n_rejected += 1
             return _REJECTED, np.zeros_like(theta)
         try:
-            value, gC, gV, gR = _chain_value_and_grads(C, V, R, self.Z, self.E, self.s_inv)
+            value, gC, gV, gR = _chain_value_and_grads(
+                C, V, R, self.Z, self.E, self.s_inv, self._steps
+            )
         except DsmotionError:
             self.n_rejected += 1
             return _REJECTED, np.zeros_like(theta)
@@ -225,7 +229,7 @@ class CosineObjective:
             value += self.penalty * float(o[K] @ o[K])
             ob += 2.0 * self.penalty * o[K]
         if np.any(ob != 0):
-            _origin_adjoint(C[:K], V[:K], R[:K], o, ob, gC, gV, gR)
+            _origin_adjoint((C[:K], V[:K], R[:K]), o, ob, (gC, gV, gR))
         # chain rule through ρ = e^r, v = h(t) u, t = ρ‖u‖/(μB)
         M = self.mu * _B
         nu = np.sqrt(np.einsum("ij,ij->i", U, U))
@@ -243,17 +247,15 @@ def _walk_origin(C: FloatArray, V: FloatArray, R: FloatArray) -> FloatArray:
 
 
 def _origin_adjoint(
-    C: FloatArray,
-    V: FloatArray,
-    R: FloatArray,
+    chain: tuple[FloatArray, FloatArray, FloatArray],
     o: FloatArray,
     ob: FloatArray,
-    gC: FloatArray,
-    gV: FloatArray,
-    gR: FloatArray,
+    grads: tuple[FloatArray, FloatArray, FloatArray],
 ) -> None:
-    """Add the reverse-mode gradient of ob·Φ_K(0) to gC, gV, gR (in place); o from
-    :func:`_walk_origin` (core kernel)."""
+    """Add the reverse-mode gradient of ob·Φ_K(0) to ``grads`` (centres, vectors, ρ; in place)
+    for the ``chain`` (C, V, R); o from :func:`_walk_origin` (core kernel)."""
+    C, V, R = chain
+    gC, gV, gR = grads
     dC, dV, dR = _core.chain_origin_adjoint(
         *_contiguous(C, V, R), np.ascontiguousarray(o), np.ascontiguousarray(ob, dtype=np.float64)
     )
@@ -284,13 +286,27 @@ def _chain_cosines(
 
 
 def _chain_value_and_grads(
-    C: FloatArray, V: FloatArray, R: FloatArray, Z: FloatArray, E: FloatArray, s_inv: FloatArray
+    C: FloatArray,
+    V: FloatArray,
+    R: FloatArray,
+    Z: FloatArray,
+    E: FloatArray,
+    s_inv: FloatArray,
+    steps: FloatArray | None = None,
 ) -> tuple[float, FloatArray, FloatArray, FloatArray]:
-    """−mean cos and its gradients with respect to the chain's centres, vectors and ρ: the latent
-    points Φ⁻¹(z_i) by the core's chain, the forward walk and both reverse passes (the w
-    recursion, then the implicit inverse steps, :class:`CosineObjective`) by the core kernel
-    ``chain_cosine_value_and_grad`` (``rust/core/src/train_chain.rs``)."""
+    """−mean cos and its gradients with respect to the chain's centres, vectors and ρ, by the
+    core kernels (``rust/core/src/train_chain.rs``): the latent points Φ⁻¹(z_i) by Newton steps
+    warm-started from ``steps`` (N, K; updated in place; None: the core chain's ``inverse_batch``),
+    then the forward walk and both reverse passes (the w recursion, then the implicit inverse
+    steps, :class:`CosineObjective`) by ``chain_cosine_value_and_grad``."""
     C, V, R = _contiguous(C, V, R)
-    Y0 = np.asarray(chain_from_arrays(C, V, R, Z.shape[1]).inverse_batch(Z))
+    if steps is None:
+        Y0 = np.asarray(chain_from_arrays(C, V, R, Z.shape[1]).inverse_batch(Z))
+    else:
+        try:
+            Y0 = _core.chain_latent_points(C, V, R, np.ascontiguousarray(Z), steps)
+        except ConvergenceError:  # not seen under the bound; the core's safeguarded inverse then
+            steps[:] = np.nan
+            Y0 = np.asarray(chain_from_arrays(C, V, R, Z.shape[1]).inverse_batch(Z))
     value, (gC, gV, gR) = _core.chain_cosine_value_and_grad(C, V, R, Y0, *_contiguous(E, s_inv))
     return value, gC, gV, gR
