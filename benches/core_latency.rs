@@ -71,11 +71,7 @@ fn calibrate(d: usize, pts: &[f64], f: &mut dyn FnMut(&[f64], &mut [f64])) -> us
 /// Median / best over 15 repetitions of the mean ns per call of each of `fs` (cycling over the
 /// rows of `pts`, `d` columns), the functions alternating repetition by repetition so that a
 /// change in the machine's load hits them alike; heap allocations counted over the timed calls.
-fn time_alternating(
-    d: usize,
-    pts: &[f64],
-    fs: &mut [&mut PointFn],
-) -> Vec<Timing> {
+fn time_alternating(d: usize, pts: &[f64], fs: &mut [&mut PointFn]) -> Vec<Timing> {
     let n = pts.len() / d;
     let mut out = vec![0.0; d];
     let iters: Vec<usize> = fs.iter_mut().map(|f| calibrate(d, pts, *f)).collect();
