@@ -4,21 +4,35 @@
 use dsmotion_core::testing::*;
 use dsmotion_core::*;
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // Only the test's own thread counts: the test harness's main thread may allocate at any
+    // time (e.g. its "running for over 60 seconds" notice on a loaded machine), which made the
+    // global count flaky. A const-initialised Cell<bool> has no destructor and never allocates.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.with(|c| c.get()) {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         System.alloc(l)
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         System.dealloc(p, l)
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         System.realloc(p, l, n)
     }
 }
@@ -28,6 +42,11 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn single_point_evaluation_allocates_nothing() {
+    COUNTING.with(|c| c.set(true));
+    // the counter counts: this allocation on the test's thread must be seen
+    let probe_before = ALLOCS.load(Ordering::SeqCst);
+    let probe = std::hint::black_box(vec![1u8; 64]);
+    assert!(ALLOCS.load(Ordering::SeqCst) > probe_before && probe.len() == 64);
     let mut rng = Rng::new(14);
     let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, 7, 3)).unwrap());
     let diffeo = DsModel::Diffeomorphic(
