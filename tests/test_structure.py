@@ -153,11 +153,6 @@ def test_command_line_exit_status(tmp_path, capsys):
 # --------------------------------------------------------------------------- the package itself
 
 
-# TEMPORARY (removed before the session's end): other files are being restructured right now.
-_IN_PROGRESS = pytest.mark.xfail(reason="issue 12 restructuring in progress", strict=False)
-
-
-@_IN_PROGRESS
 @pytest.mark.parametrize("check", cs.CHECKS)
 def test_package_follows_the_rule(check):
     problems = cs.run_checks(only=(check,))
