@@ -368,7 +368,7 @@ def test_goal_rate_points_make_the_last_millimetres_fast():
     diag = float(np.linalg.norm(hi - lo))
     lam = 2.0 / float(np.mean(demos.durations()))  # λ of the regulariser (min_rate = 2)
     # (the plain fit without the check either: the check's demo-start reproductions repair it too)
-    plain = SEDS(seed=1, n_goal_rate_points=0, check_convergence=False).fit(demos)
+    plain = SEDS(seed=1, n_goal_rate_points=0, check_convergence=False, jitter=0.0).fit(demos)
     model = SEDS(seed=1).fit(demos)
     for r in (0.002 * diag, 0.01 * diag):
         assert _min_rate_about(plain, demos.goal, r) < 0.25 * lam

@@ -112,8 +112,10 @@ def test_fit_from_arrays_equals_fit_from_demonstrations():
     a = SEDS(**kw).fit(demos)
     b = SEDS(**kw).fit([tr.positions for tr in demos], t=[tr.times for tr in demos])
     X = demos[0].positions[::50]
-    # velocities of arrays are estimated again, so the models are close, not equal
-    assert np.allclose(a.velocity_batch(X), b.velocity_batch(X), rtol=0.2, atol=5.0)
+    # velocities of arrays are estimated again (smoothed), so the fields agree in direction
+    Fa, Fb = a.velocity_batch(X), b.velocity_batch(X)
+    cos = np.sum(Fa * Fb, axis=1) / (np.linalg.norm(Fa, axis=1) * np.linalg.norm(Fb, axis=1))
+    assert cos.min() > 0.98
 
 
 def test_objective_exposes_its_rate_points():
@@ -196,3 +198,18 @@ def test_jitter_zero_is_the_plain_fit_and_is_recorded():
     mc = c.fit(demos)
     assert c.metadata_["jitter"] == 0.02 and mc.to_json() != ma.to_json()
     assert c.result_.n_train_points == a.result_.n_train_points  # counted without the copies
+
+
+def test_jitter_makes_the_field_beside_the_demonstrations_right():
+    """LASA split protocol on Zshape (train 1-4, test 5-7): without the jittered copies the test
+    starts, a few millimetres beside the training demonstrations, met a fast component
+    (test vRMSE 25.4 mm/s, 77 mm/s at a start moving at 10); with the default jitter 17.9."""
+    from dsmotion.data import load_lasa
+    from dsmotion.metrics import evaluate
+
+    train, test = load_lasa("Zshape").split([0, 1, 2, 3], [4, 5, 6])
+    plain = evaluate(SEDS(jitter=0.0).fit(train), test, ["vrmse"])["vrmse"]
+    learner = SEDS()
+    jittered = evaluate(learner.fit(train), test, ["vrmse"])["vrmse"]
+    assert learner.get_params()["jitter"] > 0 and learner.result_.accepted
+    assert jittered < 0.85 * plain

@@ -294,9 +294,9 @@ class SEDS(Learner):
         n_candidates: int = 3,
         trim_rest: bool | dict[str, Any] = True,
         speed_limit_factor: float | None = 1.25,
-        jitter: float = 0.0,
-        n_jitter: int = 2,
-        jitter_weight: float = 0.5,
+        jitter: float = 0.015,
+        n_jitter: int = 1,
+        jitter_weight: float = 0.3,
     ) -> None:
         self.n_components = n_components
         self.objective = objective

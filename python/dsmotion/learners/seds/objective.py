@@ -233,15 +233,7 @@ class SEDSObjective:
         U_old = old.points if old is not None else np.empty((0, d))
         far_old = old.mask if old is not None else np.empty(0)
         scale_old = old.scale if old is not None else np.empty(0)
-        return SEDSObjective(
-            self.X,
-            self.V,
-            self.K,
-            self.objective,
-            weights=self.weights,
-            eps_a=self.eps_a,
-            eps_sigma=self.eps_sigma,
-            eps_s=self.eps_s,
+        return self._same_data(
             rate_points=np.vstack([U_old, points]),
             min_rate=self.min_rate,
             rate_weight=self.rate_weight,
@@ -251,16 +243,12 @@ class SEDSObjective:
 
     def data_term(self) -> SEDSObjective:
         """The same objective without the convergence regulariser."""
+        return self._same_data()
+
+    def _same_data(self, **rate: Any) -> SEDSObjective:
+        margins = {"eps_a": self.eps_a, "eps_sigma": self.eps_sigma, "eps_s": self.eps_s}
         return SEDSObjective(
-            self.X,
-            self.V,
-            self.K,
-            self.objective,
-            weights=self.weights,
-            eps_a=self.eps_a,
-            eps_sigma=self.eps_sigma,
-            eps_s=self.eps_s,
-            tau=self.tau,
+            self.X, self.V, self.K, self.objective, self.weights, tau=self.tau, **margins, **rate
         )
 
     # --- packing -----------------------------------------------------------------------------
