@@ -626,18 +626,22 @@ def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase():
     (``n_candidates=1``) the repair refits with the start's acceleration phase trimmed, and
     every start arrives; by default further seeds are tried first and one of them arrives."""
     demos = _reaches(100.0)
-    kept = SEDS(trim_rest=dict(LEARNER_TRIM), n_candidates=1)  # a dict: no fallback
+    # the mechanism, without the jittered copies (which remove the crawl: below)
+    kept = SEDS(trim_rest=dict(LEARNER_TRIM), n_candidates=1, jitter=0.0)  # a dict: no fallback
     with pytest.warns(dsmotion.FitWarning, match="reach_2"):
         kept.fit(demos)
     assert kept.result_.accepted is False and kept.result_.acceptance.arrival_times[2] is None
-    learner = SEDS(n_candidates=1)
+    learner = SEDS(n_candidates=1, jitter=0.0)
     model = learner.fit(demos)
     assert learner.result_.trim_rest is True and learner.result_.n_candidates == 2
     _accepted(learner, model, demos)
-    default = SEDS()
+    default = SEDS(jitter=0.0)
     model = default.fit(demos)
     assert default.result_.n_candidates >= 3
     _accepted(default, model, demos)
+    jittered = SEDS()  # the default jitter: the first fit arrives from every start
+    model = jittered.fit(demos)
+    _accepted(jittered, model, demos)
 
 
 def test_cshape_is_accepted_without_dropping_the_acceleration_phase():
@@ -645,11 +649,17 @@ def test_cshape_is_accepted_without_dropping_the_acceleration_phase():
     their duration; the only repair was the refit with the acceleration phase trimmed, ē 0.379.
     Further seeds (``n_candidates``) give an accepted fit with the slow starts kept."""
     demos = load_lasa("CShape")
-    learner = SEDS()
+    learner = SEDS(jitter=0.0)
     model = learner.fit(demos)
     r = learner.result_
     assert r.trim_rest == dict(LEARNER_TRIM) and r.n_candidates == 3 and r.seed != 0
     _accepted(learner, model, demos)
+    assert seds_error(model, demos) < 0.2
+    # with the default jitter the first fit (seed 0) is accepted: one candidate
+    default = SEDS()
+    model = default.fit(demos)
+    assert default.result_.n_candidates == 1 and default.result_.trim_rest == dict(LEARNER_TRIM)
+    _accepted(default, model, demos)
     assert seds_error(model, demos) < 0.2
 
 
