@@ -105,17 +105,17 @@ def test_set_params_changes_the_fit():
 
 
 def test_fit_from_arrays_equals_fit_from_demonstrations():
-    from dsmotion.data import load_lasa
+    """Arrays + times are the Demonstrations built from them (velocities estimated the same way):
+    the same model, to the last bit."""
+    from dsmotion.data import Demonstrations, load_lasa
 
     demos = load_lasa("Angle")
     kw = dict(n_components=2, max_iter=15, n_restarts=1, check_convergence=False)
-    a = SEDS(**kw).fit(demos)
-    b = SEDS(**kw).fit([tr.positions for tr in demos], t=[tr.times for tr in demos])
+    positions, times = [tr.positions for tr in demos], [tr.times for tr in demos]
+    a = SEDS(**kw).fit(Demonstrations.from_arrays(positions, times_list=times))
+    b = SEDS(**kw).fit(positions, t=times)
     X = demos[0].positions[::50]
-    # velocities of arrays are estimated again (smoothed), so the fields agree in direction
-    Fa, Fb = a.velocity_batch(X), b.velocity_batch(X)
-    cos = np.sum(Fa * Fb, axis=1) / (np.linalg.norm(Fa, axis=1) * np.linalg.norm(Fb, axis=1))
-    assert cos.min() > 0.98
+    assert np.array_equal(a.velocity_batch(X), b.velocity_batch(X))
 
 
 def test_objective_exposes_its_rate_points():
@@ -203,13 +203,13 @@ def test_jitter_zero_is_the_plain_fit_and_is_recorded():
 def test_jitter_makes_the_field_beside_the_demonstrations_right():
     """LASA split protocol on Zshape (train 1-4, test 5-7): without the jittered copies the test
     starts, a few millimetres beside the training demonstrations, met a fast component
-    (test vRMSE 25.4 mm/s, 77 mm/s at a start moving at 10); with the default jitter 17.9."""
+    (test vRMSE 25.4 mm/s, 77 mm/s at a start moving at 10); with jitter=0.015 17.9."""
     from dsmotion.data import load_lasa
     from dsmotion.metrics import evaluate
 
     train, test = load_lasa("Zshape").split([0, 1, 2, 3], [4, 5, 6])
     plain = evaluate(SEDS(jitter=0.0).fit(train), test, ["vrmse"])["vrmse"]
-    learner = SEDS()
+    learner = SEDS(jitter=0.015)  # opt-in since the jitter is off by default
     jittered = evaluate(learner.fit(train), test, ["vrmse"])["vrmse"]
     assert learner.get_params()["jitter"] > 0 and learner.result_.accepted
     assert jittered < 0.85 * plain
