@@ -32,6 +32,7 @@ import numpy as np
 
 from dsmotion import INVERTIBILITY_BOUND
 from dsmotion.data import lasa_shapes, load_lasa
+from dsmotion.learners import make_learner
 from dsmotion.metrics import (
     convergence_rate,
     cosine_similarity,
@@ -39,7 +40,6 @@ from dsmotion.metrics import (
     swept_error_area,
     velocity_rmse,
 )
-from dsmotion.learners import make_learner
 
 
 def grid_det_min(model, demos, n: int = 60, box_scale: float = 1.5) -> tuple[float, float]:

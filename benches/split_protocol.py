@@ -40,8 +40,8 @@ import warnings
 import numpy as np
 
 from dsmotion.data import Demonstrations, load_lasa, single_pattern_shapes
-from dsmotion.metrics import dtw_distance, evaluate
 from dsmotion.learners import make_learner
+from dsmotion.metrics import dtw_distance, evaluate
 
 #: The published SEDS figures (LPV-DS evaluation: train / test).
 PUBLISHED = {

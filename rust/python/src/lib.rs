@@ -48,7 +48,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m
     )?)?;
     m.add_function(wrap_pyfunction!(components::logistic_start, m)?)?;
-    m.add_function(wrap_pyfunction!(train_chain::chain_cosine_value_and_grad, m)?)?;
+    m.add_function(wrap_pyfunction!(
+        train_chain::chain_cosine_value_and_grad,
+        m
+    )?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_walk, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_adjoint, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_latent_points, m)?)?;
