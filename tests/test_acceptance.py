@@ -24,6 +24,7 @@ from dsmotion.learners.acceptance import (
     finish_fit,
     motion_durations,
 )
+from dsmotion.learners.linear import LinearBaseline
 
 
 def reach_demos(
@@ -164,6 +165,25 @@ def test_finish_fit_warns_with_the_numbers_and_records_the_report(demos):
         warnings.simplefilter("error", FitWarning)
         rep = finish_fit(learner, limited(LinearDS(-4.0 * np.eye(2), np.zeros(2)), demos), demos)
     assert learner.result_.accepted is True and rep.accepted
+
+
+def test_the_fit_warning_points_at_the_callers_fit(demos):
+    """However deep the learner's own calls (Learner.fit -> _fit -> finish_fit), the FitWarning
+    is attributed to the line of user code that called fit (it pointed at _base.py)."""
+    with pytest.warns(FitWarning) as rec:
+        LinearBaseline(gain=1e-3, speed_limit_factor=None).fit(demos)  # far too slow: fails
+    assert [w.filename for w in rec if issubclass(w.category, FitWarning)] == [__file__]
+
+
+def test_a_learner_marked_skip_acceptance_is_not_checked(demos):
+    """LMDS marks the base learner it fits; the shared finish_fit honours the mark for every
+    learner (linear included) and returns None without a report."""
+    learner = LinearBaseline(gain=1e-3)
+    learner._skip_acceptance = True
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FitWarning)
+        learner.fit(demos)
+    assert learner.result_.accepted is None and learner.result_.acceptance is None
 
 
 @pytest.mark.parametrize("method", ["linear", "diffeo"])

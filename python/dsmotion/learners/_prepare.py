@@ -40,13 +40,16 @@ from dsmotion.data.preprocess import trim_rest as _trim_rest
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
 
 __all__ = [
+    "GRID",
     "PEAK_QUANTILE",
     "SPEED_WINDOW_FRACTION",
     "TRIM_DEFAULTS",
+    "Frame",
     "as_demonstrations",
     "data_scale",
     "peak_speed",
     "prepare",
+    "quantize",
 ]
 
 #: Window of the speed measurements, as a fraction of each demonstration's duration.
@@ -185,3 +188,50 @@ def peak_speed(demos: Any) -> float:
     if not (p > 0 and np.isfinite(p)):
         raise DemonstrationError("the demonstrations do not move: their peak speed is zero")
     return p
+
+
+#: Grid of the normalised coordinates: every number that enters a fit in normalised units is
+#: rounded to a multiple of 2⁻²⁰ (about 1e-6 of the data's extent).  The same demonstrations in
+#: metres and in millimetres differ there by a few ulps (1000 is not a power of two), and an
+#: optimiser that runs for hundreds of iterations amplifies an ulp into a different local
+#: optimum (measured: 13 % median field difference on 3-D reaches); on the grid both units give
+#: the same bits unless a value lies within ~1e-14 of a grid midpoint.
+GRID = float(2**20)
+
+
+def quantize(a: Any) -> np.ndarray:
+    """``a`` rounded to the grid :data:`GRID` (see there)."""
+    return np.round(np.asarray(a, dtype=np.float64) * GRID) / GRID
+
+
+class Frame:
+    r"""The learners' normalised coordinates: x' = (x − x*)/s, ẋ' = ẋ/s, time unchanged, both
+    rounded to the grid; :meth:`of` takes x* and s (:func:`data_scale`) from the demonstrations.
+
+    A model fitted on :meth:`demos` maps back exactly: positions and means x = s x' + x*,
+    covariances s² Σ', length scales s ℓ', and the slopes A (1/time) unchanged."""
+
+    def __init__(self, goal: Any, scale: float) -> None:
+        self.goal = np.array(goal, dtype=np.float64)
+        self.scale = float(scale)
+
+    @classmethod
+    def of(cls, demos: Demonstrations) -> Frame:
+        """The frame of ``demos``: their goal and extent."""
+        return cls(demos.goal, data_scale(demos))
+
+    def positions(self, X: Any) -> np.ndarray:
+        return quantize((np.asarray(X, dtype=np.float64) - self.goal) / self.scale)
+
+    def velocities(self, V: Any) -> np.ndarray:
+        return quantize(np.asarray(V, dtype=np.float64) / self.scale)
+
+    def demos(self, demos: Demonstrations) -> Demonstrations:
+        """``demos`` in normalised coordinates (goal at the origin)."""
+        trs = [
+            Trajectory(
+                tr.times, self.positions(tr.positions), self.velocities(tr.velocities), tr.label
+            )
+            for tr in demos
+        ]
+        return Demonstrations(trs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)

@@ -35,6 +35,8 @@ of them and the check share the work.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -383,13 +385,30 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
     return failures
 
 
+#: The package's folder: a warning is attributed to the first frame outside it.
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+
+
+def _user_stacklevel() -> int:
+    """The ``stacklevel`` that makes a warning raised by the caller of this function point at the
+    first frame outside dsmotion (the user's ``fit`` call, however deep the learner's own calls)."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def finish_fit(
     learner: Any, model: Any, demonstrations: Any, report: AcceptanceReport | None = None
-) -> AcceptanceReport:
+) -> AcceptanceReport | None:
     """Run :func:`check_acceptance` on the learner's final ``model`` and record it.
 
     Sets ``learner.result_.acceptance`` (the report) and ``learner.result_.accepted``, and warns
-    :class:`~dsmotion.errors.FitWarning` with the failing numbers when the check fails.
+    :class:`~dsmotion.errors.FitWarning` with the failing numbers when the check fails; the
+    warning points at the user's code that called ``fit``.
+
+    A learner whose ``_skip_acceptance`` is true is not checked (returns None): LMDS sets it on
+    the base learner it fits, because it checks its own final model instead.
 
     Parameters
     ----------
@@ -405,8 +424,10 @@ def finish_fit(
 
     Returns
     -------
-    AcceptanceReport
+    AcceptanceReport or None
     """
+    if getattr(learner, "_skip_acceptance", False):
+        return None
     if report is None:
         report = check_acceptance(model, demonstrations, seed=0)
     res = getattr(learner, "result_", None)
@@ -419,6 +440,6 @@ def finish_fit(
                 f"{type(learner).__name__}: the fitted model failed the acceptance check: "
                 + report.message()
             ),
-            stacklevel=3,
+            stacklevel=_user_stacklevel(),
         )
     return report

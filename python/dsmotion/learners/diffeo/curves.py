@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dsmotion.data.demonstrations import Demonstrations, Trajectory
+from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.preprocess import resample
 from dsmotion.errors import DemonstrationError
-from dsmotion.learners.seds import _quantize
+from dsmotion.learners._prepare import Frame
 
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
@@ -192,20 +192,15 @@ def _segment_crossing_2d(
 # --------------------------------------------------------------------------
 def normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:
     """``demos`` with positions (x − goal)/L and velocities ẋ/L (times unchanged), goal 0, both
-    rounded to the grid of :func:`dsmotion.learners.seds._quantize` (2⁻²⁰, about 1e-6 of the extent).
+    rounded to the grid of :class:`dsmotion.learners._prepare.Frame` (2⁻²⁰, about 1e-6 of the
+    extent).
 
     The same data in metres and in millimetres differ here by a few ulps (1000 is not a power of
     two); the greedy matching's arg-max and the refinement's L-BFGS run amplify an ulp into a
     different chain (diffeo_refined: relative field difference 9.5e-5 on five 1 kHz 3-D reaches).
     On the grid both units give the same bits, so the chain is the same.
     """
-    trajs = [
-        Trajectory(
-            tr.times, _quantize((tr.positions - goal) / L), _quantize(tr.velocities / L), tr.label
-        )
-        for tr in demos
-    ]
-    return Demonstrations(trajs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
+    return Frame(goal, L).demos(demos)
 
 
 def denoised(demos: Demonstrations) -> Demonstrations:

@@ -274,8 +274,7 @@ class Diffeomorphic(Learner):
         self.diffeo_model_ = diffeo
         self.model_ = model
         self.result_ = res
-        if not getattr(self, "_skip_acceptance", False):  # set by LMDS, which checks its own model
-            finish_fit(self, model, given)
+        finish_fit(self, model, given)  # skipped for a base fitted by LMDS (see there)
         res.total_seconds = time.perf_counter() - t_start
         self.metadata_ = {
             "method": "diffeo_refined" if p.refine else "diffeo",

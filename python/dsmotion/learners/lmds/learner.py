@@ -18,11 +18,10 @@ from dsmotion.errors import FitWarning, InvalidParameterError, NotFittedError
 from dsmotion.learners import make_learner, method_info
 from dsmotion.learners._base import Learner
 from dsmotion.learners._convergence import reach_goal
-from dsmotion.learners._prepare import data_scale
+from dsmotion.learners._prepare import Frame, data_scale
+from dsmotion.learners.acceptance import finish_fit
 from dsmotion.learners.seds import (
     _demo_check,
-    _finish_fit,
-    _Frame,
     _prepared,
     _speed_limit,
     _speed_limited,
@@ -140,7 +139,7 @@ class LMDS(Learner):
         fitted by name is not limited itself.
 
     The modulation is fitted in the normalised coordinates of
-    :class:`~dsmotion.learners.seds._Frame` (goal at the origin, lengths over the data's extent, on a
+    :class:`~dsmotion.learners._prepare.Frame` (goal at the origin, lengths over the data's extent, on a
     fixed grid); ``goal_radius``, ``blend_width`` and ``length_scale`` are in data units, the
     fractions relative to the data.  So a fit in millimetres is the fit in metres up to the unit.
 
@@ -278,7 +277,7 @@ class LMDS(Learner):
         under the speed limit (:meth:`Learner.fit <dsmotion.learners._base.Learner.fit>`)."""
         raw = check_demos(demonstrations)
         demos = _prepared(raw, p.trim_rest)
-        frame = _Frame(demos)
+        frame = Frame.of(demos)
         nd = frame.demos(demos)
         self._params_ = p
         self._v_max = _speed_limit(raw, p.speed_limit_factor)
@@ -296,7 +295,7 @@ class LMDS(Learner):
         self.demonstrations_ = demos
         final = _speed_limited(model, self._v_max)
         self.model_ = final
-        _finish_fit(self, final, raw)
+        finish_fit(self, final, raw)
         if p.check_convergence and not repairable and self.result_.acceptance is not None:
             self.result_.convergence_check = record_from_acceptance(self.result_.acceptance)
         return final

@@ -2,7 +2,7 @@
 overshoot guard → the core's :class:`~dsmotion.LMDSModel`, and the fit's record
 (:class:`LMDSResult`).
 
-The fit runs in the normalised coordinates of :class:`~dsmotion.learners.seds._Frame` (goal at
+The fit runs in the normalised coordinates of :class:`~dsmotion.learners._prepare.Frame` (goal at
 the origin, lengths over the data's extent): the model is returned in data units, with GP inputs
 ``s x' + x*``, length scales ``s ℓ'`` and goal-ball radii ``s r'`` (the targets are angles and
 speed ratios, unit-free).
@@ -89,7 +89,7 @@ class LMDSResult:
 
 class FrameBase:
     """A base system seen in the normalised coordinates of a
-    :class:`~dsmotion.learners.seds._Frame`: f'(x') = f(s x' + x*)/s, rounded to the frame's grid
+    :class:`~dsmotion.learners._prepare.Frame`: f'(x') = f(s x' + x*)/s, rounded to the frame's grid
     (so that the modulation data of a fit in millimetres are the bits of the fit in metres)."""
 
     def __init__(self, base: Any, frame: Any) -> None:

@@ -71,15 +71,11 @@ References
 from dsmotion.learners.seds.features import _log_gauss, _psd_factor
 from dsmotion.learners.seds.fitting import KFit, _blas_single_thread, minimize_lbfgs, model_from
 from dsmotion.learners.seds.frame import (
-    _GRID,
     LEARNER_TRIM,
     _check_limit_options,
     _demo_check,
     _demo_reach,
-    _finish_fit,
-    _Frame,
     _prepared,
-    _quantize,
     _speed_limit,
     _speed_limited,
 )
@@ -110,19 +106,15 @@ __all__ = [
 
 # names other modules and the tests import (kept stable across the package split)
 _SHARED = (
-    _GRID,
     _arc_fractions,
     _blas_single_thread,
     _check_limit_options,
     _demo_check,
     _demo_reach,
-    _finish_fit,
-    _Frame,
     _log_gauss,
     _parameters_from_responsibilities,
     _prepared,
     _psd_factor,
-    _quantize,
     _speed_limit,
     _speed_limited,
     _split_responsibilities,

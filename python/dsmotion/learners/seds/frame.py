@@ -2,7 +2,8 @@
 limit, rest trimming and the learners' own demo-start check.
 
 Every length a learner uses is relative to the data's extent: training runs in the coordinates
-(x − x*)/s of :class:`_Frame`, so a fit in millimetres is the fit in metres up to the unit.
+(x − x*)/s of :class:`dsmotion.learners._prepare.Frame`, so a fit in millimetres is the fit in
+metres up to the unit.
 """
 
 from __future__ import annotations
@@ -13,54 +14,13 @@ from typing import Any
 import numpy as np
 
 from dsmotion.core import SpeedLimitedDS
-from dsmotion.data.demonstrations import Demonstrations, Trajectory
+from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidParameterError
 from dsmotion.learners._convergence import reach_goal
-from dsmotion.learners._prepare import data_scale, peak_speed, prepare
-from dsmotion.learners.acceptance import finish_fit, motion_durations
+from dsmotion.learners._prepare import Frame, peak_speed, prepare
+from dsmotion.learners.acceptance import motion_durations
 
 __all__ = ["LEARNER_TRIM"]
-
-#: Grid of the normalised coordinates: every number that enters a fit in normalised units is
-#: rounded to a multiple of 2⁻²⁰ (about 1e-6 of the data's extent).  The same demonstrations in
-#: metres and in millimetres differ there by a few ulps (1000 is not a power of two), and an
-#: optimiser that runs for hundreds of iterations amplifies an ulp into a different local
-#: optimum (measured: 13 % median field difference on 3-D reaches); on the grid both units give
-#: the same bits unless a value lies within ~1e-14 of a grid midpoint.
-_GRID = float(2**20)
-
-
-def _quantize(a: Any) -> np.ndarray:
-    """``a`` rounded to the grid :data:`_GRID` (see there)."""
-    return np.round(np.asarray(a, dtype=np.float64) * _GRID) / _GRID
-
-
-class _Frame:
-    r"""The learners' normalised coordinates: x' = (x − x*)/s, ẋ' = ẋ/s, time unchanged, with s
-    the data's extent (:func:`~dsmotion.learners._prepare.data_scale`), both rounded to the grid.
-
-    A model fitted on :meth:`demos` maps back exactly: positions and means x = s x' + x*,
-    covariances s² Σ', length scales s ℓ', and the slopes A (1/time) unchanged."""
-
-    def __init__(self, demos: Demonstrations) -> None:
-        self.goal = np.array(demos.goal, dtype=np.float64)
-        self.scale = data_scale(demos)
-
-    def positions(self, X: Any) -> np.ndarray:
-        return _quantize((np.asarray(X, dtype=np.float64) - self.goal) / self.scale)
-
-    def velocities(self, V: Any) -> np.ndarray:
-        return _quantize(np.asarray(V, dtype=np.float64) / self.scale)
-
-    def demos(self, demos: Demonstrations) -> Demonstrations:
-        """``demos`` in normalised coordinates (goal at the origin)."""
-        trs = [
-            Trajectory(
-                tr.times, self.positions(tr.positions), self.velocities(tr.velocities), tr.label
-            )
-            for tr in demos
-        ]
-        return Demonstrations(trs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
 
 
 def _speed_limit(demos: Demonstrations, factor: float | None) -> float | None:
@@ -76,18 +36,7 @@ def _speed_limited(model: Any, max_speed: float | None) -> Any:
     return model if max_speed is None else SpeedLimitedDS(model, max_speed)
 
 
-def _finish_fit(learner: Any, model: Any, demos: Demonstrations, report: Any = None) -> None:
-    """:func:`dsmotion.learners.acceptance.finish_fit`, except for a base fitted by LMDS (which
-    checks its own final model); ``report`` is the check's report when already computed."""
-    if getattr(learner, "_skip_acceptance", False):
-        return
-    if report is None:
-        finish_fit(learner, model, demos)
-    else:
-        finish_fit(learner, model, demos, report)
-
-
-def _demo_check(frame: _Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
+def _demo_check(frame: Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
     """Starts (normalised) and time steps of the learners' own demo-start check: the
     demonstrations' first samples, as the acceptance check takes them, and 1/400 of each one's
     motion duration (:func:`~dsmotion.learners.acceptance.motion_durations`); :func:`_demo_reach`

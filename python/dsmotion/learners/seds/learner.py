@@ -1,7 +1,7 @@
 """The SEDS learner (:class:`SEDS`) and its diagnostics (:class:`SEDSResult`).
 
 A fit prepares the demonstrations, trains in the normalised coordinates of
-:class:`~dsmotion.learners.seds.frame._Frame` (:mod:`~dsmotion.learners.seds.training`,
+:class:`~dsmotion.learners._prepare.Frame` (:mod:`~dsmotion.learners.seds.training`,
 :mod:`~dsmotion.learners.seds.fitting`), checks and repairs the convergence
 (:mod:`~dsmotion.learners.seds.repair`), tries further candidates when the first needed repairs,
 and ends with the acceptance check (:mod:`dsmotion.learners.acceptance`).
@@ -21,7 +21,7 @@ from dsmotion.core import SEDSModel, SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import DemonstrationError, InvalidParameterError, NotFittedError
 from dsmotion.learners._base import Learner
-from dsmotion.learners._prepare import prepare
+from dsmotion.learners._prepare import Frame, prepare, quantize
 from dsmotion.learners._validation import (
     BOOLEAN,
     DICT,
@@ -32,14 +32,11 @@ from dsmotion.learners._validation import (
     Points,
     invalid,
 )
-from dsmotion.learners.acceptance import check_acceptance
+from dsmotion.learners.acceptance import check_acceptance, finish_fit
 from dsmotion.learners.seds.fitting import _blas_single_thread, choose_k, model_from
 from dsmotion.learners.seds.frame import (
     LEARNER_TRIM,
     _demo_check,
-    _finish_fit,
-    _Frame,
-    _quantize,
     _speed_limit,
     _speed_limited,
 )
@@ -193,7 +190,7 @@ class SEDS(Learner):
         Weight of each copy relative to its original point.
 
     Every length (tolerances, regulariser points, covariance floors) is relative to the data's
-    extent: training runs in the coordinates (x − x*)/s of :class:`_Frame`, so a fit in millimetres
+    extent: training runs in the coordinates (x − x*)/s of :class:`~dsmotion.learners._prepare.Frame`, so a fit in millimetres
     is the fit in metres up to the unit.
 
     Attributes (after :meth:`fit`)
@@ -410,7 +407,7 @@ class SEDS(Learner):
 
         The demonstrations (any form of :func:`~dsmotion.learners._base.to_demonstrations`) are
         prepared (``trim_rest``), training happens in the normalised coordinates of
-        :class:`~dsmotion.learners.seds.frame._Frame` (goal at the origin, lengths over the
+        :class:`~dsmotion.learners._prepare.Frame` (goal at the origin, lengths over the
         data's extent), the SEDS model is mapped back to data units and wrapped in the speed
         limit (``speed_limit_factor``).  The acceptance check of
         :mod:`dsmotion.learners.acceptance` runs last; a failure that the convergence repair
@@ -461,7 +458,7 @@ class SEDS(Learner):
         self._model = model
         r = self._result
         r.n_candidates = len(cands)
-        _finish_fit(self, model, raw, best.report)
+        finish_fit(self, model, raw, best.report)
         r.train_time_s = time.perf_counter() - t0
         r.cpu_time_s = time.process_time() - c0
         return model
@@ -490,9 +487,9 @@ class SEDS(Learner):
         of its model; the score is the fraction of the check's demo-start reproductions and box
         starts that arrive."""
         demos = prepare(raw, trim_rest=trim)
-        frame = _Frame(demos)
+        frame = Frame.of(demos)
         starts, dts = _demo_check(frame, raw)
-        vmax_n = None if v_max is None else float(_quantize(v_max / frame.scale))
+        vmax_n = None if v_max is None else float(quantize(v_max / frame.scale))
         setup = CheckSetup(seed=int(seed), demo_starts=starts, demo_dt=dts, max_speed=vmax_n)
         extra = None
         if p.extra_rate_points is not None:
@@ -526,7 +523,7 @@ class SEDS(Learner):
 
     # --- one fit in normalised coordinates ------------------------------------------------------
     def _train(self, demos: Demonstrations, extra: np.ndarray | None, p, setup: CheckSetup):
-        """The fit in normalised coordinates (``demos`` from ``_Frame.demos``, goal 0, ``extra``
+        """The fit in normalised coordinates (``demos`` from ``Frame.demos``, goal 0, ``extra``
         the extra rate points there).  Returns the result, the parameters, s_x and s_v."""
         goal = np.asarray(demos.goal, dtype=np.float64)
         X, V, W, segments, step = training_data(demos, goal, p)

@@ -10,6 +10,7 @@ import numpy as np
 
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import DemonstrationError
+from dsmotion.learners._box import scaled_box
 
 __all__ = ["RateSpec", "TrainingSet", "jittered", "rate_spec", "training_data"]
 
@@ -102,12 +103,6 @@ def _blocks(speed: np.ndarray, step: int, slow_fraction: float):
     return np.concatenate(idx), np.concatenate(wts)
 
 
-def _box(demos: Demonstrations):
-    lo, hi = demos.bounding_box()
-    diag = float(np.linalg.norm(hi - lo))
-    return 0.5 * (lo + hi), 0.75 * (hi - lo), diag
-
-
 def rate_spec(
     demos: Demonstrations,
     goal: np.ndarray,
@@ -134,7 +129,8 @@ def rate_spec(
         return RateSpec(None, lam, None)
     from scipy.spatial import cKDTree
 
-    centre, half, diag = _box(demos)
+    centre, half = scaled_box(demos)  # the 1.5x evaluation box
+    diag = demos.bounding_box_diagonal()
     half = np.maximum(half, 0.05 * diag)  # a flat box (collinear data) still gets a volume
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
     U = (centre - goal + half * rng.uniform(-1.0, 1.0, size=(p.n_rate_points, Xn.shape[1]))) / sx
