@@ -6,15 +6,12 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import os
 import re
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from dsmotion._files import atomic_write_text as _files_atomic_write_text
+from dsmotion._json import jsonable
 from dsmotion.metrics import METRIC_NAMES
 
 __all__ = [
@@ -63,30 +60,6 @@ BETTER: dict[str, int] = {
 def now_iso() -> str:
     """The local time, to the second, with its UTC offset (ISO 8601)."""
     return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
-
-
-def jsonable(x: Any) -> Any:
-    """A JSON-ready copy: NumPy scalars and arrays to Python, non-finite floats to None, tuples to
-    lists, keys to str, anything else to ``str``."""
-    if x is None or isinstance(x, (bool, str)):
-        return x
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        f = float(x)
-        return f if math.isfinite(f) else None
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, Mapping):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple, set, frozenset)):
-        items = sorted(x, key=str) if isinstance(x, (set, frozenset)) else x
-        return [jsonable(v) for v in items]
-    if isinstance(x, os.PathLike):
-        return os.fspath(x)
-    return str(x)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

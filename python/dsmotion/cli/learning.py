@@ -125,11 +125,6 @@ def _fit_recording_warnings(learner: Any, demos: Any, what: str) -> tuple[Any, l
     return model, texts
 
 
-def _learner_metadata(learner: Any) -> Any:
-    meta = getattr(learner, "training_metadata", None)
-    return meta() if callable(meta) else None
-
-
 def _model_metadata(
     args: argparse.Namespace, options: dict[str, Any], demos: Any, source: str, secs: float
 ) -> dict[str, Any]:
@@ -152,6 +147,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     """``dsmotion fit``: fit, check, save the model with its metadata."""
     from dsmotion.bench import check_learner_options
     from dsmotion.bench.common import jsonable
+    from dsmotion.bench.job import learner_metadata
     from dsmotion.learners import make_learner
 
     options = _fit_options(args)
@@ -170,7 +166,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
             f"the {args.method!r} learner returned {type(model).__name__}, which cannot be saved"
         )
     meta = _model_metadata(args, options, demos, source, secs)
-    lm = _learner_metadata(learner)
+    lm = learner_metadata(learner)
     if lm is not None:
         meta["learner"] = lm
     if report is not None and callable(getattr(report, "to_dict", None)):

@@ -34,6 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from dsmotion._json import jsonable
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import InvalidInputError, InvalidParameterError, NotFittedError
 from dsmotion.learners._validation import validate_params
@@ -167,8 +168,9 @@ class Learner:
         return cls._get_param_names()
 
     def params_jsonable(self) -> dict[str, Any]:
-        """The parameters as JSON-able values (tuples and arrays as lists)."""
-        return {k: _jsonable(v) for k, v in self.get_params().items()}
+        """The parameters as JSON-able values (:func:`dsmotion._json.jsonable`: tuples and arrays
+        as lists, non-finite numbers as None)."""
+        return {k: jsonable(v) for k, v in self.get_params().items()}
 
     def __repr__(self) -> str:
         sig = inspect.signature(type(self).__init__)
@@ -198,7 +200,7 @@ class Learner:
             return None
         if callable(meta):
             meta = meta()
-        return _jsonable(meta) if isinstance(meta, Mapping) else None
+        return jsonable(meta) if isinstance(meta, Mapping) else None
 
 
 def _differs(value: Any, default: Any) -> bool:
@@ -211,21 +213,3 @@ def _differs(value: Any, default: Any) -> bool:
     except (TypeError, ValueError):
         same = False
     return not same
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.floating):
-        v = float(v)
-    if isinstance(v, float) and not np.isfinite(v):
-        return None if np.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
