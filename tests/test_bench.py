@@ -207,35 +207,29 @@ def test_resume_recomputes_nothing(bench_dir):
     assert again["run"]["computed"] == 0 and again["run"]["reused"] == 4
     assert {p: p.stat().st_mtime_ns for p in stamp} == stamp
     assert again["results"] == obj["results"]
+
     # A different configuration is not mistaken for the finished one.
-    third = run_lasa_benchmark(
-        ["linear"],
-        ["Angle"],
-        out,
-        protocols=["all"],
-        workers=1,
-        n_starts=STARTS + 1,
-        progress=False,
-        figures=False,
-        query_calls=200,
-    )
+    def one_angle():
+        return run_lasa_benchmark(
+            ["linear"],
+            ["Angle"],
+            out,
+            protocols=["all"],
+            workers=1,
+            n_starts=STARTS + 1,
+            progress=False,
+            figures=False,
+            query_calls=200,
+        )
+
+    third = one_angle()
     assert (
         third["run"]["computed"] == 1
         and third["results"]["Angle"]["linear"]["all"]["convergence_rate"] is not None
     )
     # An unreadable partial file is recomputed, not trusted.
     (out / "partial" / "Angle__linear__all.json").write_text("{ truncated")
-    fourth = run_lasa_benchmark(
-        ["linear"],
-        ["Angle"],
-        out,
-        protocols=["all"],
-        workers=1,
-        n_starts=STARTS + 1,
-        progress=False,
-        figures=False,
-        query_calls=200,
-    )
+    fourth = one_angle()
     assert fourth["run"]["computed"] == 1
 
 
