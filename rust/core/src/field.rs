@@ -88,9 +88,11 @@ pub trait VectorField {
     }
 
     /// [`VectorField::velocity_batch`] split over up to `threads` scoped threads (contiguous blocks
-    /// of rows, one scratch buffer per thread). A thread is added only for every ~0.25 ms of
-    /// estimated work ([`VectorField::cost_hint_ns`]), so cheap batches stay on the calling thread,
-    /// where spawning would cost more than it saves.
+    /// of rows, one scratch buffer per thread). A thread is added only for every ~2 ms of
+    /// estimated work ([`VectorField::cost_hint_ns`]), so cheap batches stay on the calling thread:
+    /// on this project's shared 2-vCPU machine a 10k-point SEDS batch (~1 ms) ran 2-4.6x slower
+    /// on two threads than on one (benches/core_vs_numpy.py, load 0.3-0.4), so 0.25 ms was too
+    /// low a threshold.
     fn velocity_batch_parallel(&self, xs: &[f64], out: &mut [f64], threads: usize) -> Result<()>
     where
         Self: Sync,
@@ -98,7 +100,7 @@ pub trait VectorField {
         let d = self.dim();
         let n = xs.len().checked_div(d).unwrap_or(0);
         let work_ns = n as f64 * self.cost_hint_ns();
-        let threads = threads.clamp(1, ((work_ns / 2.5e5) as usize).max(1));
+        let threads = threads.clamp(1, ((work_ns / 2e6) as usize).max(1));
         if threads == 1 || xs.len() % d != 0 || out.len() != xs.len() {
             return self.velocity_batch(xs, out);
         }
