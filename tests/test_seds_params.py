@@ -32,6 +32,7 @@ BAD = {
     "rate_weight": [-1.0],
     "n_rate_points": [-1, 2.0],
     "rate_exclusion": [-0.5],
+    "max_slope": [0.0, -1.0, float("inf"), "800"],
     "n_goal_rate_points": [-3, 2.5],
     "goal_rate_radius": [0.0, float("inf")],
     "extra_rate_points": [[[np.nan, 0.0]], "here", np.zeros((0, 2))],
@@ -213,3 +214,80 @@ def test_jitter_makes_the_field_beside_the_demonstrations_right():
     jittered = evaluate(learner.fit(train), test, ["vrmse"])["vrmse"]
     assert learner.get_params()["jitter"] > 0 and learner.result_.accepted
     assert jittered < 0.85 * plain
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_slope_penalty_gradient_matches_finite_differences(d):
+    from dsmotion.learners.seds.fitting import slope_penalty
+
+    rng = np.random.default_rng(d)
+    prob = SEDSObjective(rng.normal(size=(30, d)), rng.normal(size=(30, d)), 3, "seds_error")
+    theta = 2.0 * rng.normal(size=prob.size)
+    A = prob.parameters(theta)["a"]
+    norms = np.linalg.norm(A, axis=(1, 2))
+    cap = float(np.mean(np.sort(norms)[:2]))  # active on two components, not on the third
+    R, g = slope_penalty(prob, theta, cap)
+    assert R == pytest.approx(np.sum(np.maximum(0.0, norms**2 / cap**2 - 1.0) ** 2))
+    assert R > 0
+    num = np.empty_like(theta)
+    for i in range(theta.size):
+        e = np.zeros_like(theta)
+        e[i] = 1e-6
+        num[i] = (
+            slope_penalty(prob, theta + e, cap)[0] - slope_penalty(prob, theta - e, cap)[0]
+        ) / 2e-6
+    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-7 * np.abs(num).max())
+    assert slope_penalty(prob, theta, 10 * norms.max()) == (
+        0.0,
+        pytest.approx(np.zeros_like(theta)),
+    )
+
+
+def _api_arrays():
+    """The three 60-sample arrays of tests/test_estimator_api.py (they arrive at full speed)."""
+    s = np.linspace(0.0, 1.0, 60)[:, None]
+    a = np.hstack([10 * (1 - s), 4 * np.sin(np.pi * s) * (1 - s)])
+    b = np.hstack([8 * (1 - s) ** 1.2, -3 * np.sin(np.pi * s) * (1 - s)])
+    c = np.hstack([9 * (1 - s), 6 * (1 - s) ** 2])
+    return [a, b, c]
+
+
+def test_slope_cap_stops_a_runaway_component():
+    """Regression (fresh-clone CI, LMDS over SEDS with jitter=0.015): on these arrays the ē
+    objective lowers J by a component that fades over the data while its ‖A_k‖ grows; seed 1
+    took it to ‖A‖_F = 2250 / T in 400 iterations, the check's RK4 (step T/400) diverged and,
+    without a speed limit, the first check overflowed (InvalidInputError)."""
+    from dsmotion.data import Demonstrations
+
+    demos = Demonstrations.from_arrays(_api_arrays(), dt=0.02)
+    longest = float(np.max(demos.durations()))
+    kw = dict(n_components=2, jitter=0.015, seed=1, n_candidates=1, trim_rest=False)
+    learner = SEDS(speed_limit_factor=None, **kw)
+    model = learner.fit(demos)
+    slopes = np.linalg.norm(np.asarray(model.a), axis=(1, 2)) * longest
+    assert slopes.max() <= 1.01 * learner.max_slope
+    assert learner.result_.convergence_check["reached"] == 1.0
+    assert np.all(np.isfinite(model.velocity_batch(np.vstack(_api_arrays()) * 3.0)))
+
+
+@pytest.mark.filterwarnings("ignore::dsmotion.errors.FitWarning")
+def test_lmds_over_jittered_seds_fits_the_api_arrays():
+    """The CI failure itself: LMDS's base has no speed limit of its own."""
+    from dsmotion.learners import make_learner
+
+    learner = make_learner("lmds", base_options={"n_components": 2, "jitter": 0.015})
+    model = learner.fit(_api_arrays(), dt=0.02)
+    assert np.all(np.isfinite(model.velocity_batch(np.vstack(_api_arrays()))))
+
+
+@pytest.mark.filterwarnings("ignore::dsmotion.errors.FitWarning")
+def test_an_inactive_slope_cap_changes_nothing():
+    from dsmotion.data import load_lasa
+
+    demos = load_lasa("Angle")
+    kw = dict(n_components=3, max_iter=20, n_restarts=1, check_convergence=False)
+    free, capped = SEDS(max_slope=None, **kw).fit(demos), SEDS(**kw).fit(demos)
+    assert free.to_json() == capped.to_json()
+    tight = SEDS(max_slope=5.0, **kw)
+    slopes = np.linalg.norm(np.asarray(tight.fit(demos).base.a), axis=(1, 2))
+    assert slopes.max() * float(np.max(demos.durations())) < 1.05 * 5.0

@@ -19,7 +19,16 @@ from dsmotion.learners.seds.init import initial_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
 from dsmotion.learners.seds.training import RateSpec, TrainingSet
 
-__all__ = ["KFit", "bic", "choose_k", "fit_k", "make_problem", "minimize_lbfgs", "model_from"]
+__all__ = [
+    "KFit",
+    "bic",
+    "choose_k",
+    "fit_k",
+    "make_problem",
+    "minimize_lbfgs",
+    "model_from",
+    "slope_penalty",
+]
 
 
 @dataclass
@@ -37,6 +46,8 @@ class KFit:
     n_eval: int  #: objective evaluations over all restarts and repairs
     params: dict[str, np.ndarray]  #: model parameters of ``theta`` (normalised units)
     problem: SEDSObjective  #: the objective ``theta`` minimises
+    #: the cap on every ‖A_k‖_F (normalised units) of :func:`slope_penalty`; None: no cap
+    max_slope: float | None = None
 
     def update(self, problem: SEDSObjective, theta: np.ndarray, value: float, res) -> None:
         """Continue from a further optimisation run ``res`` on ``problem``."""
@@ -80,14 +91,50 @@ def make_problem(
     )
 
 
-def minimize_lbfgs(prob: SEDSObjective, theta0: np.ndarray, max_iter: int, tol: float):
-    """L-BFGS-B on θ; a non-finite evaluation is reported as a huge value so the line search
-    backs off.  Returns (θ, J, the SciPy result)."""
+def slope_penalty(prob: SEDSObjective, theta: np.ndarray, cap: float) -> tuple[float, np.ndarray]:
+    """R(θ) = Σ_k max(0, ‖A_k‖_F²/cap² − 1)² and its gradient over θ: a soft cap on the slopes.
+
+    Without it the regression objectives have a descent direction that never ends: a component
+    whose posterior h_k tails off over the data (its mean moving away, its prior or the other
+    components' taking over) while ‖A_k‖ grows, so that h_k A_k (x − x*) stays what the data ask
+    and its profile sharpens.  On three 60-sample arrays (tests/test_estimator_api.py) L-BFGS-B
+    took one ‖A_k‖ to 2250 / T (T the longest duration) in 400 iterations; the check's RK4 step
+    T/400 is unstable beyond h‖A‖ ≈ 2.8, and without a speed limit (LMDS's base) the first
+    check's integration overflowed.  The cap keeps h‖A_k‖_F ≤ 2 at the default; LASA's fits
+    stay below it (docs/seds.md §10).  A_k = (C_k − C_kᵀ) − B_kB_kᵀ − ε_A I, so with
+    G = ∂R/∂A_k: ∂R/∂B_k = −(G + Gᵀ)B_k and ∂R/∂C_k = G − Gᵀ (lower triangles).
+    """
+    b = prob.unpack(theta)
+    B, C = b["B"], b["C"]
+    A = (C - np.swapaxes(C, 1, 2)) - B @ np.swapaxes(B, 1, 2) - prob.eps_a * np.eye(prob.d)
+    excess = np.maximum(0.0, np.sum(A * A, axis=(1, 2)) / (cap * cap) - 1.0)
+    if not np.any(excess > 0):
+        return 0.0, np.zeros_like(theta)
+    G = (4.0 * excess / (cap * cap))[:, None, None] * A
+    grads = {name: np.zeros_like(block) for name, block in b.items()}
+    grads["B"] = -(G + np.swapaxes(G, 1, 2)) @ B
+    grads["C"] = G - np.swapaxes(G, 1, 2)
+    return float(np.sum(excess * excess)), prob.pack(grads)
+
+
+def minimize_lbfgs(
+    prob: SEDSObjective,
+    theta0: np.ndarray,
+    max_iter: int,
+    tol: float,
+    max_slope: float | None = None,
+):
+    """L-BFGS-B on θ, with :func:`slope_penalty` added when ``max_slope`` is given; a non-finite
+    evaluation is reported as a huge value so the line search backs off.  Returns (θ, J, the
+    SciPy result)."""
 
     def fun(th: np.ndarray) -> tuple[float, np.ndarray]:
         J, g = prob.value_and_grad(th)
         if not (np.isfinite(J) and np.all(np.isfinite(g))):
             return 1e30, np.zeros_like(th)
+        if max_slope is not None:
+            r, gr = slope_penalty(prob, th, max_slope)
+            J, g = J + r, g + gr
         return J, g
 
     res = minimize(
@@ -99,7 +146,7 @@ def minimize_lbfgs(prob: SEDSObjective, theta0: np.ndarray, max_iter: int, tol: 
     )
     theta, val = res.x, float(res.fun)
     if not (val < 1e30 and np.all(np.isfinite(theta))):
-        theta, val = theta0, float(prob(theta0))
+        theta, val = theta0, float(fun(theta0)[0])
     return theta, val, res
 
 
@@ -107,6 +154,7 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
     """Every initial guess optimised for ``p.screen_iter`` iterations, the best continued up to
     ``p.max_iter`` in all (one guess: ``p.max_iter`` at once)."""
     prob = make_problem(data, K, p)
+    cap = data.rate.max_slope
     guesses = initial_guesses(data.base, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
     screen = p.max_iter if len(guesses) == 1 else min(p.screen_iter, p.max_iter)
     runs = []
@@ -116,7 +164,7 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
             theta0 = prob.blocks_from_parameters(
                 p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
             )
-            theta, val, res = minimize_lbfgs(prob, theta0, screen, p.tol)
+            theta, val, res = minimize_lbfgs(prob, theta0, screen, p.tol, cap)
             n_eval += int(res.nfev)
             runs.append((val, theta, res, name))
             task.advance()
@@ -126,7 +174,7 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
     n_iter = int(res.nit)
     if screen < p.max_iter and not res.success:
         with _progress.task(f"SEDS K={K}: optimising the best guess"):
-            theta, val, res = minimize_lbfgs(prob, theta, p.max_iter - screen, p.tol)
+            theta, val, res = minimize_lbfgs(prob, theta, p.max_iter - screen, p.tol, cap)
         n_eval += int(res.nfev)
         n_iter += int(res.nit)
     return KFit(
@@ -141,6 +189,7 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
         n_eval=n_eval,
         params=prob.parameters(theta),
         problem=prob,
+        max_slope=cap,
     )
 
 

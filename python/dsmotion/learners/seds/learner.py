@@ -132,6 +132,13 @@ class SEDS(Learner):
     rate_exclusion : float
         Rate points closer than this fraction of the box diagonal to a training point or to the
         goal do not count: near the data the data decide.
+    max_slope : float or None
+        Soft cap on every slope, ‖A_k‖_F ≤ ``max_slope`` / (longest demonstration duration)
+        (a squared hinge added to the objective, :func:`~.fitting.slope_penalty`; None: no
+        cap).  The data terms can lower J without end by a component that fades over the data
+        while its A_k grows; the default keeps every component's linear field stable under the
+        convergence check's RK4 step (1/400 of the longest duration), and LASA's fits stay below
+        it.
     n_goal_rate_points, goal_rate_radius : int, float
         Further rate points about the goal, in random directions at log-uniform distances from
         0.05 to 1 × ``goal_rate_radius`` × box diagonal (0 points disables them); they always
@@ -245,6 +252,7 @@ class SEDS(Learner):
         "rate_weight": _NON_NEGATIVE,
         "n_rate_points": [Interval(Integral, 0, None)],
         "rate_exclusion": _NON_NEGATIVE,
+        "max_slope": [*_POSITIVE, NONE],
         "n_goal_rate_points": [Interval(Integral, 0, None)],
         "goal_rate_radius": _POSITIVE,
         "extra_rate_points": [NONE, Points(1)],
@@ -283,6 +291,7 @@ class SEDS(Learner):
         rate_weight: float = 1.0,
         n_rate_points: int = 400,
         rate_exclusion: float = 0.1,
+        max_slope: float | None = 800.0,
         n_goal_rate_points: int = 64,
         goal_rate_radius: float = 0.03,
         extra_rate_points: Any = None,
@@ -318,6 +327,7 @@ class SEDS(Learner):
         self.rate_weight = rate_weight
         self.n_rate_points = n_rate_points
         self.rate_exclusion = rate_exclusion
+        self.max_slope = max_slope
         self.n_goal_rate_points = n_goal_rate_points
         self.goal_rate_radius = goal_rate_radius
         self.extra_rate_points = extra_rate_points
@@ -390,6 +400,7 @@ class SEDS(Learner):
             "seed": r.seed,
             "max_iter": p.max_iter,
             "eps_a": p.eps_a,
+            "max_slope": p.max_slope,
             "n_goal_rate_points": p.n_goal_rate_points,
             "goal_rate_radius": p.goal_rate_radius,
             "n_extra_rate_points": 0

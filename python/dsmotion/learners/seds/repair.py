@@ -93,7 +93,7 @@ def check_and_repair(
             task.describe(f"SEDS: convergence repair {rounds}/{p.max_repairs}")
             new, scale = _new_rate_points(samples, d_samples, goal, sx, tol, rounds, demos.dim)
             prob = fit.problem.with_rate_points(new, scale)
-            theta, val, res = minimize_lbfgs(prob, fit.theta, p.repair_iter, p.tol)
+            theta, val, res = minimize_lbfgs(prob, fit.theta, p.repair_iter, p.tol, fit.max_slope)
             fit.update(prob, theta, val, res)
             model = model_from(fit.params, sx, sv, goal)
             limited = _speed_limited(model, setup.max_speed)

@@ -17,11 +17,14 @@ __all__ = ["RateSpec", "TrainingSet", "jittered", "rate_spec", "training_data"]
 
 @dataclass(frozen=True)
 class RateSpec:
-    """The convergence regulariser of a fit: points (None: no regulariser), λ and the mask."""
+    """The convergence regulariser of a fit: points (None: no regulariser), λ and the mask, and
+    the cap on the slopes ‖A_k‖_F (:func:`~dsmotion.learners.seds.fitting.slope_penalty`; None:
+    no cap)."""
 
     points: np.ndarray | None
     min_rate: float
     far: np.ndarray | None
+    max_slope: float | None = None
 
 
 @dataclass(frozen=True)
@@ -118,15 +121,18 @@ def rate_spec(
     Uniform in the demonstrations' bounding box scaled 1.5× about its centre; a point counts
     (mask 1) when it is farther than ``p.rate_exclusion`` × diagonal from every training point;
     points that close to the goal are dropped.  Then ``p.n_goal_rate_points`` about the goal and
-    the extra points ``E`` (data units about ``goal``), which always count."""
+    the extra points ``E`` (data units about ``goal``), which always count.  The slope cap is
+    ``p.max_slope`` / (longest duration), normalised."""
     duration = float(np.mean(demos.durations()))
     lam = p.min_rate / duration * sx / sv if duration > 0 else 0.0
+    longest = float(np.max(demos.durations()))
+    cap = None if p.max_slope is None or not longest > 0 else p.max_slope / longest * sx / sv
     if (
         (p.n_rate_points == 0 and p.n_goal_rate_points == 0 and E is None)
         or p.rate_weight == 0
         or lam == 0
     ):
-        return RateSpec(None, lam, None)
+        return RateSpec(None, lam, None, cap)
     from scipy.spatial import cKDTree
 
     centre, half = scaled_box(demos)  # the 1.5x evaluation box
@@ -147,8 +153,8 @@ def rate_spec(
         En = En[np.linalg.norm(En, axis=1) > 1e-12]
         U, far = np.vstack([U, En]), np.concatenate([far, np.ones(En.shape[0])])
     if U.shape[0] == 0:
-        return RateSpec(None, lam, None)
-    return RateSpec(U, lam, far)
+        return RateSpec(None, lam, None, cap)
+    return RateSpec(U, lam, far, cap)
 
 
 def jittered(
