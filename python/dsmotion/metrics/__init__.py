@@ -52,6 +52,7 @@ at the demonstration's own times (RK4, one step per sample interval unless
 """
 
 from dsmotion.metrics.convergence import convergence_rate, demo_arrivals, disagreement
+from dsmotion.metrics.dtw import dtw_distances
 from dsmotion.metrics.field import (
     cosine_similarity,
     cumulative_error,
@@ -80,6 +81,7 @@ __all__ = [
     "demo_arrivals",
     "disagreement",
     "dtw_distance",
+    "dtw_distances",
     "dtw_to_demos",
     "endpoint_error",
     "evaluate",

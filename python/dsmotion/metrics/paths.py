@@ -12,6 +12,8 @@ import numpy as np
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics.common import prepare_demos
+from dsmotion.metrics.dtw import dtw_distance as dtw_distance
+from dsmotion.metrics.dtw import dtw_distances
 from dsmotion.rollout.batch import (
     rollout_at_times_batch,
 )
@@ -137,61 +139,6 @@ def swept_error_area(
 # --------------------------------------------------------------------------
 # DTW
 # --------------------------------------------------------------------------
-def dtw_distance(a: Any, b: Any) -> float:
-    r"""Dynamic time warping distance (Sakoe & Chiba 1978), Euclidean cost.
-
-    .. math::
-
-        D_{i,j} = \|a_i - b_j\| + \min(D_{i-1,j},\ D_{i,j-1},\ D_{i-1,j-1}),
-        \qquad D_{0,0} = \|a_0 - b_0\|
-
-    and the result is D_{n−1,m−1}: the smallest sum of point distances along a
-    monotone warping path from (0, 0) to (n−1, m−1) (not normalised).  The
-    recursion is evaluated one anti-diagonal i + j = k at a time (cells on it
-    depend only on diagonals k − 1 and k − 2), vectorised, in O(nm) time and
-    O(n + m) memory.
-
-    Parameters
-    ----------
-    a : array_like, shape (n, d) (or (n,) for d = 1)
-    b : array_like, shape (m, d)
-
-    Returns
-    -------
-    float
-    """
-    A = np.asarray(a, dtype=np.float64)
-    B = np.asarray(b, dtype=np.float64)
-    if A.ndim == 1:
-        A = A[:, None]
-    if B.ndim == 1:
-        B = B[:, None]
-    if A.ndim != 2 or B.ndim != 2 or A.shape[1] != B.shape[1]:
-        raise InvalidInputError(
-            f"a and b must be (n, d) and (m, d) arrays, got {np.shape(a)} and {np.shape(b)}"
-        )
-    n, m = A.shape[0], B.shape[0]
-    if n == 0 or m == 0:
-        raise InvalidInputError("a and b need at least one point each")
-    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
-        raise InvalidInputError("a and b must be finite")
-    inf = np.inf
-    # prev1[i + 1] = D[i, k-1-i], prev2[i + 1] = D[i, k-2-i]; index 0 is the i = -1 border.
-    prev2 = np.full(n + 1, inf)
-    prev1 = np.full(n + 1, inf)
-    prev1[1] = float(np.linalg.norm(A[0] - B[0]))
-    for k in range(1, n + m - 1):
-        lo = max(0, k - m + 1)
-        hi = min(n - 1, k)
-        i = np.arange(lo, hi + 1)
-        cost = np.sqrt(np.sum((A[i] - B[k - i]) ** 2, axis=1))
-        best = np.minimum(np.minimum(prev1[i], prev1[i + 1]), prev2[i])
-        cur = np.full(n + 1, inf)
-        cur[i + 1] = cost + best
-        prev2, prev1 = prev1, cur
-    return float(prev1[n])
-
-
 def dtw_to_demos(
     model: VectorField,
     demos: Demonstrations,
@@ -202,10 +149,10 @@ def dtw_to_demos(
 ) -> float:
     """Mean over demonstrations of :func:`dtw_distance` between the
     reproduction from the demonstration's first point (sampled at its times,
-    :func:`reproduce`) and the demonstration."""
+    :func:`reproduce`) and the demonstration (all pairs at once, :func:`dtw_distances`)."""
     demos = prepare_demos(model, demos)
     reps = reproduce(model, demos, method, max_step) if reproductions is None else reproductions
-    return float(np.mean([dtw_distance(r, tr.positions) for r, tr in zip(reps, demos)]))
+    return float(np.mean(dtw_distances(list(reps), [tr.positions for tr in demos])))
 
 
 # --------------------------------------------------------------------------
