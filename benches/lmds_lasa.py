@@ -108,25 +108,35 @@ def parse_options(items):
 
 
 def old_lmds(revision: str):
-    """The ``LMDS`` class of git revision ``revision`` (single-module ``learners/lmds.py`` with
-    its ``_gp``), loaded from git into a temporary directory."""
+    """The ``LMDS`` class of git revision ``revision``, loaded from git into a temporary
+    directory: the package ``learners/lmds/`` (as ``lmds_old``) with that revision's ``_gp``, or
+    the single module ``learners/lmds.py`` of revisions before the package.  Everything else
+    (the base learners, the core) is the work tree's, so old and new differ by LMDS alone."""
     root = Path(__file__).resolve().parents[1]
 
-    def show(path: str) -> str:
+    def git(*args: str) -> str:
         return subprocess.run(
-            ["git", "show", f"{revision}:{path}"],
-            cwd=root,
-            check=True,
-            capture_output=True,
-            text=True,
+            ["git", *args], cwd=root, check=True, capture_output=True, text=True
         ).stdout
 
-    src = show("python/dsmotion/learners/lmds.py").replace(
-        "from ._gp import", "from _gp_old import"
-    )
     folder = Path(tempfile.mkdtemp(prefix="lmds-old-"))
-    (folder / "lmds_old.py").write_text(src, encoding="utf-8")
-    (folder / "_gp_old.py").write_text(show("python/dsmotion/learners/_gp.py"), encoding="utf-8")
+    (folder / "_gp_old.py").write_text(
+        git("show", f"{revision}:python/dsmotion/learners/_gp.py"), encoding="utf-8"
+    )
+    pkg = "python/dsmotion/learners/lmds/"
+    files = [Path(f).name for f in git("ls-tree", "--name-only", revision, pkg).split()]
+    if not files:  # before the package
+        src = git("show", f"{revision}:python/dsmotion/learners/lmds.py")
+        (folder / "lmds_old.py").write_text(
+            src.replace("from ._gp import", "from _gp_old import"), encoding="utf-8"
+        )
+    else:
+        (folder / "lmds_old").mkdir()
+        for f in files:
+            src = git("show", f"{revision}:{pkg}{f}").replace(
+                "from dsmotion.learners._gp import", "from _gp_old import"
+            )
+            (folder / "lmds_old" / f).write_text(src, encoding="utf-8")
     sys.path.insert(0, str(folder))
     return importlib.import_module("lmds_old").LMDS
 

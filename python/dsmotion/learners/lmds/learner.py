@@ -118,7 +118,8 @@ class LMDS(Learner):
         on LASA BendedLine: 0.3 mm/s at 24 mm from the goal, next to the data), LMDS starts
         stall.  If some starts fail and the base is a method name whose learner takes
         ``extra_rate_points`` (SEDS), 8 points of each failed path are added to them, and the
-        base and the modulation are fitted again (at most ``max_repairs`` rounds).  The outcome
+        base (with the seed it was fitted with: :meth:`_repair_learner`) and the modulation are
+        fitted again (at most ``max_repairs`` rounds).  The outcome
         is in ``result_.convergence_check`` and the metadata.
         The check also reproduces every demonstration from its own start (2 × its motion
         duration, tolerance 1 % of the extent) and repairs a reproduction that does not arrive
@@ -136,7 +137,7 @@ class LMDS(Learner):
     speed_limit_factor : float or None, default 1.25
         The returned model is :class:`~dsmotion.SpeedLimitedDS` over the LMDS model at this factor
         times the demonstrations' peak speed (None: the bare :class:`~dsmotion.LMDSModel`).  A base
-        fitted by name is not limited itself.
+        fitted by name is not limited itself, but its own checks see it under the same limit.
 
     The modulation is fitted in the normalised coordinates of
     :class:`~dsmotion.learners._prepare.Frame` (goal at the origin, lengths over the data's extent, on a
@@ -253,16 +254,33 @@ class LMDS(Learner):
 
     def _base_learner(self, p: SimpleNamespace, **extra: Any) -> Any:
         """The base learner named by ``base``: on the demonstrations LMDS has prepared already
-        (``trim_rest=False``) and without a speed limit of its own (LMDS limits the final model),
-        where the learner takes those options; ``base_options`` and ``extra`` override."""
-        try:
-            params = inspect.signature(method_info(p.base).load()).parameters
-        except (TypeError, ValueError, ImportError, AttributeError):
-            params = {}
-        own = {k: v for k, v in (("trim_rest", False), ("speed_limit_factor", None)) if k in params}
+        (``trim_rest=False``) and under the speed limit of the final model
+        (``speed_limit_factor``), where the learner takes those options; ``base_options`` and
+        ``extra`` override.
+
+        The limit is for the base's own choices only (:meth:`_fit_base` unwraps the model; LMDS
+        limits the modulated model as a whole): SEDS keeps the first of its candidate fits
+        that passes the acceptance check, and an unlimited SEDS model fails its speed
+        criterion almost always (LASA: 3–14× the peak speed in the 2× box), so every candidate
+        failed and SEDS fitted all ``n_candidates`` seeds to keep the first one anyway."""
+        params = _signature(p.base)
+        limits = (("trim_rest", False), ("speed_limit_factor", p.speed_limit_factor))
+        own = {k: v for k, v in limits if k in params}
         learner = make_learner(p.base, **{**own, **(p.base_options or {}), **extra})
         learner._skip_acceptance = True  # LMDS checks the final model, not its base
         return learner
+
+    def _repair_learner(self, p: SimpleNamespace, rate_points: np.ndarray) -> Any:
+        """The base learner of a repair round: ``rate_points`` as ``extra_rate_points``, and,
+        where the learner has ``seed`` and ``n_candidates`` (SEDS), only the seed of the base
+        being repaired.  The first fit chose among the candidate seeds already; a repair adds
+        rate points to the fit it chose instead of choosing again among refits of every seed."""
+        extra: dict[str, Any] = {"extra_rate_points": rate_points}
+        seed = getattr(getattr(self.base_learner_, "result_", None), "seed", None)
+        params = _signature(p.base)
+        if seed is not None and "seed" in params and "n_candidates" in params:
+            extra.update(seed=int(seed), n_candidates=1)
+        return self._base_learner(p, **extra)
 
     @staticmethod
     def _fit_base_learner(learner: Any, demos: Demonstrations) -> Any:
@@ -342,7 +360,7 @@ class LMDS(Learner):
                 pts = np.vstack([samples.reshape(-1, demos.dim), d_samples.reshape(-1, demos.dim)])
                 extra.append(pts[np.linalg.norm(pts - goal, axis=1) > tol])
                 t0 = time.perf_counter()
-                learner = self._base_learner(p, extra_rate_points=np.vstack(extra))
+                learner = self._repair_learner(p, np.vstack(extra))
                 base_model = unwrap(self._fit_base_learner(learner, demos))
                 self.base_learner_ = learner
                 base_time += time.perf_counter() - t0
@@ -443,6 +461,14 @@ _UPDATE_OPTIONS = (
     "max_candidates",
     "min_speed",
 )
+
+
+def _signature(method: str) -> Any:
+    """The parameters of the learner class registered as ``method`` (empty if unknown)."""
+    try:
+        return inspect.signature(method_info(method).load()).parameters
+    except (TypeError, ValueError, ImportError, AttributeError):
+        return {}
 
 
 def _same_goal(a: Demonstrations, b: Demonstrations) -> bool:
