@@ -3,6 +3,7 @@
     python scripts/loop_equivalence.py                 # against the loop of REF_COMMIT
     python scripts/loop_equivalence.py --ref <commit>  # against another commit
     python scripts/loop_equivalence.py --keep DIR      # keep the recordings in DIR
+    python scripts/loop_equivalence.py --mode kernel   # core tick vs Python path, tolerance
 
 The reference is the single-file ``python/dsmotion/robot/loop.py`` of ``--ref`` (read with
 ``git show``, written to a temporary module outside the repository and imported under another
@@ -18,14 +19,26 @@ failures inside a tick and while braking — each recording to a ``.dsrec`` file
 * the run results: stop reason, detail, safety flag, distance, ticks, limit statistics and the
   deterministic timing counts (late, dropped, delayed commands).
 
-Exit status 0 when everything is equal, 1 otherwise (the differences are printed).
+Exit status 0 when everything is equal, 1 otherwise (the differences are printed).  In this
+mode the new loop runs its Python path (``controller.CORE_TICK = False``): the one-call core
+tick sums in another order, so it is not bit-identical.
+
+``--mode kernel`` instead runs the current loop twice, the Python path against the one-call core
+tick (``dsmotion._core.ControllerKernel``, the default), and compares with a tolerance: the same
+stop reason, safety flag and tick count, the same sequence of event kinds, and every recorded
+row (all columns but the measured compute times) within ``--atol`` (1e-9) absolute.  A scenario
+that differs in a discrete outcome is printed with the first tick where the rows part by more
+than the tolerance, the largest row difference before that tick and its column, so that it can
+be told apart from a real divergence.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -367,51 +380,157 @@ def compare(name, a, b) -> list[str]:
     return diffs
 
 
+@contextlib.contextmanager
+def core_tick(flag: bool):
+    """The loops built inside take the one-call core tick (True) or the Python path (False)."""
+    from dsmotion.robot.loop import controller
+
+    saved, env = controller.CORE_TICK, os.environ.pop("DSMOTION_CORE_TICK", None)
+    controller.CORE_TICK = flag
+    try:
+        yield
+    finally:
+        controller.CORE_TICK = saved
+        if env is not None:
+            os.environ["DSMOTION_CORE_TICK"] = env
+
+
+def _event_kinds(path: Path) -> list[str]:
+    lines = (path.parent / (path.name + ".events.jsonl")).read_text(encoding="utf-8").splitlines()
+    return [json.loads(line)["event"] for line in lines if line.strip()]
+
+
+def _parting(a: np.ndarray, b: np.ndarray, cols: list[str], atol: float) -> str:
+    """Where two recordings of different length part: the first tick whose rows differ by more
+    than ``atol``, and the largest difference before it."""
+    n = min(len(a), len(b))
+    diff = np.abs(a[:n] - b[:n])
+    big = np.flatnonzero(np.max(diff, axis=1, initial=0.0) > atol)
+    upto = int(big[0]) if big.size else n
+    worst = float(np.max(diff[:upto], initial=0.0))
+    col = cols[int(np.argmax(np.max(diff[:upto], axis=0)))] if upto else "-"
+    where = f"row {upto}" if big.size else "no row"
+    return (
+        f"{len(a)} vs {len(b)} rows; {where} of the common {n} differs by more than {atol:g}; "
+        f"before that the largest difference is {worst:.2e} (column {col!r})"
+    )
+
+
+def compare_tolerant(name, a, b, atol: float) -> tuple[list[str], list[str]]:
+    """(discrete differences, numerical differences) between the Python-path run ``a`` and the
+    core-tick run ``b``: stop reason, safety flag, ticks and event kinds must be equal, rows
+    within ``atol``."""
+    from dsmotion.robot.loop import COLUMNS, load_recording
+
+    (sa, pa), (sb, pb) = a, b
+    discrete, numeric = [], []
+    for key in ("stop_reason", "safety_stop", "n_ticks"):
+        if key in sa and sa.get(key) != sb.get(key):
+            discrete.append(f"{name}: {key} {sa.get(key)!r} (Python) != {sb.get(key)!r} (kernel)")
+    ka, kb = _event_kinds(pa), _event_kinds(pb)
+    if ka != kb:
+        discrete.append(f"{name}: event kinds {ka} (Python) != {kb} (kernel)")
+    keep = np.array([c not in TIMED for c in COLUMNS])
+    cols = [c for c in COLUMNS if c not in TIMED]
+    ra, rb = load_recording(pa).data[:, keep], load_recording(pb).data[:, keep]
+    if ra.shape != rb.shape:
+        discrete.append(f"{name}: {_parting(ra, rb, cols, atol)}")
+    else:
+        same_nan = np.isnan(ra) == np.isnan(rb)
+        err = np.where(np.isnan(ra) & np.isnan(rb), 0.0, np.abs(ra - rb))
+        if not same_nan.all() or not np.all(err <= atol):
+            worst = float(np.nanmax(err, initial=0.0))
+            numeric.append(f"{name}: rows differ by up to {worst:.2e} (> {atol:g})")
+    return discrete, numeric
+
+
+def _max_row_difference(a, b) -> float:
+    from dsmotion.robot.loop import COLUMNS, load_recording
+
+    keep = np.array([c not in TIMED for c in COLUMNS])
+    ra, rb = load_recording(a[1]).data[:, keep], load_recording(b[1]).data[:, keep]
+    if ra.shape != rb.shape:
+        return float("nan")
+    return float(np.max(np.abs(ra - rb), initial=0.0))
+
+
+def _environment():
+    from dsmotion.robot.kinematics import PandaKinematics
+    from dsmotion.robot.panda import Q_HOME, build_panda
+
+    panda = build_panda()
+    kin = PandaKinematics(panda)
+    return {
+        "panda": panda,
+        "torque": build_panda(actuation="torque"),
+        "kin": kin,
+        "x0": kin.fk(Q_HOME)[0],
+    }
+
+
+def _run_pair(pair, env, name, spec, root: Path):
+    """Run one scenario with each (tag, module, core_tick flag) of ``pair``."""
+    outs = []
+    for tag, mod, flag in pair:
+        d = root / tag
+        d.mkdir(parents=True, exist_ok=True)
+        if hasattr(spec.get("model"), "calls"):
+            spec["model"].calls = 0
+        with core_tick(flag):
+            outs.append(run_one(mod, env, name, spec, d))
+    return outs
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ref", default=REF_COMMIT, help="commit of the reference loop.py")
     ap.add_argument("--keep", default=None, help="keep the recordings in this folder")
     ap.add_argument("--only", default=None, help="run the scenarios whose name contains this")
+    ap.add_argument(
+        "--mode",
+        choices=("reference", "kernel"),
+        default="reference",
+        help="reference: the Python path bit for bit against --ref; kernel: the core tick "
+        "against the Python path, with a tolerance",
+    )
+    ap.add_argument("--atol", type=float, default=1e-9, help="row tolerance of --mode kernel")
     args = ap.parse_args(argv)
     import dsmotion.robot.loop as new
-    from dsmotion.robot.kinematics import PandaKinematics
-    from dsmotion.robot.panda import Q_HOME, build_panda
 
+    kernel = args.mode == "kernel"
     with tempfile.TemporaryDirectory(prefix="loop_equivalence_") as tmp:
         root = Path(args.keep) if args.keep else Path(tmp)
-        old = load_reference(args.ref, Path(tmp))
-        panda = build_panda()
-        kin = PandaKinematics(panda)
-        env = {
-            "panda": panda,
-            "torque": build_panda(actuation="torque"),
-            "kin": kin,
-            "x0": kin.fk(Q_HOME)[0],
-        }
-        failures, n = [], 0
+        if kernel:
+            pair = (("python", new, False), ("kernel", new, True))
+        else:
+            pair = (("ref", load_reference(args.ref, Path(tmp)), False), ("new", new, False))
+        env = _environment()
+        failures, discrete, n = [], [], 0
         for name, spec in scenarios(env):
             if args.only and args.only not in name:
                 continue
-            outs = []
-            for tag, mod in (("ref", old), ("new", new)):
-                d = root / tag
-                d.mkdir(parents=True, exist_ok=True)
-                for m in ("model",):
-                    if hasattr(spec.get(m), "calls"):
-                        spec[m].calls = 0
-                outs.append(run_one(mod, env, name, spec, d))
-            diffs = compare(name, *outs)
+            outs = _run_pair(pair, env, name, spec, root)
+            if kernel:
+                disc, diffs = compare_tolerant(name, *outs, args.atol)
+                discrete += disc
+                diffs = disc + diffs
+                extra = f"  max |Δrow| {_max_row_difference(*outs):.1e}"
+            else:
+                diffs, extra = compare(name, *outs), ""
             n += 1
             status = "ok" if not diffs else "DIFFERENT"
             print(
                 f"{name:28s} {outs[1][0]['stop_reason']:36s} {outs[1][0]['n_ticks']:6d} ticks  "
-                f"{status}",
+                f"{status}{extra}",
                 flush=True,
             )
             failures += diffs
     for d in failures:
         print(d)
-    print(f"{n} scenarios, {len(failures)} differences (reference: {args.ref})")
+    what = "Python path vs core tick" if kernel else f"reference: {args.ref}"
+    print(f"{n} scenarios, {len(failures)} differences ({what})")
+    if discrete:
+        print(f"{len(discrete)} of them in a discrete outcome (stop reason, ticks or events)")
     return 1 if failures else 0
 
 

@@ -17,6 +17,7 @@ pytest.importorskip("pinocchio")
 
 from dsmotion.robot.kinematics import DifferentialIK, PandaKinematics
 from dsmotion.robot.loop import controller as C
+from dsmotion.robot.loop.config import ControllerConfig
 from dsmotion.robot.loop.recording import RowViews, column_slice
 from dsmotion.robot.panda import Q_HOME, build_panda
 
@@ -121,7 +122,6 @@ def test_loop_with_the_core_step_tracks_the_python_loop(setup, monkeypatch):
 
 
 def test_core_step_only_for_the_ik_it_reproduces(setup, monkeypatch):
-    from dsmotion.robot.loop.config import ControllerConfig
 
     _, _, ik = setup
 
@@ -148,3 +148,46 @@ def test_core_step_only_for_the_ik_it_reproduces(setup, monkeypatch):
     assert C.make_core_step(command, Sub(), rows, None) is None
     monkeypatch.setattr(C, "CORE_TICK", False)
     assert C.make_core_step(command, ik, rows, None) is None
+
+
+def test_core_tick_is_the_default_and_the_python_path_stays_selectable(setup, monkeypatch):
+    _, _, ik = setup
+    command = _core_command()
+    rows = RowViews()
+    monkeypatch.delenv("DSMOTION_CORE_TICK", raising=False)
+    assert C.CORE_TICK is True
+    assert C.make_core_step(command, ik, rows, None) is not None
+    monkeypatch.setenv("DSMOTION_CORE_TICK", "0")  # the variable wins over the flag
+    assert C.make_core_step(command, ik, rows, None) is None
+    monkeypatch.setattr(C, "CORE_TICK", False)
+    monkeypatch.setenv("DSMOTION_CORE_TICK", "1")
+    assert C.make_core_step(command, ik, rows, None) is not None
+    monkeypatch.setenv("DSMOTION_CORE_TICK", "")  # unset or other values: the flag
+    assert C.make_core_step(command, ik, rows, None) is None
+
+
+def _core_command():
+    def command(k, t):
+        pass
+
+    command.core = (dsmotion.LinearDS(-np.eye(3), np.zeros(3)), lambda t: 1.0, None, None)
+    command.core += (ControllerConfig(),)
+    return command
+
+
+def test_stop_ramp_ends_on_both_paths_alike(setup, monkeypatch):
+    """Regression: at the goal the ramp's scalar limiter could cycle at ±2⁻⁵⁴ instead of reaching
+    0.0, and the ramp then ran for max_stop_time (2 s): with the core tick this scenario of
+    scripts/loop_equivalence.py ended at tick 5023, on the Python path at 3031."""
+    from dsmotion.robot.loop import ControlLoop, LoopConfig
+
+    panda, kin, _ = setup
+    model = dsmotion.LinearDS(-2.0 * np.eye(3), kin.fk(Q_HOME)[0] + np.array([0.12, 0.2, -0.12]))
+    runs = []
+    for flag in (False, True):
+        monkeypatch.setattr(C, "CORE_TICK", flag)
+        runs.append(ControlLoop(panda, model, LoopConfig()).run(4.0))
+    assert [r.stop_reason for r in runs] == ["goal_reached"] * 2
+    finish = [next(e["tick"] for e in r.events if e["event"] == "finish") for r in runs]
+    assert finish[0] == finish[1]
+    assert runs[0].n_ticks == runs[1].n_ticks < finish[0] + 50  # the ramp lasts a few ticks

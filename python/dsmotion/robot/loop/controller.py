@@ -42,11 +42,14 @@ except ImportError as _e:  # pragma: no cover
 __all__ = ["Reference", "make_controller", "make_stop_predictor", "prepare_model"]
 
 #: Run the DS command and the IK of a tick as one core call (``dsmotion._core.ControllerKernel``)
-#: when the model is a core model and the IK a ``DifferentialIK``.  Off by default: the core sums
+#: when the model is a core model and the IK a ``DifferentialIK`` (on by default).  The core sums
 #: the IK's products in another order than NumPy's BLAS and Eigen's LLT, so the joint commands
-#: agree to rounding (≈ 1e-16 rad/s per tick), not bit for bit, and ``scripts/loop_equivalence.py``
-#: checks bit-identity.  ``DSMOTION_CORE_TICK=1`` (read when a loop is built) turns it on.
-CORE_TICK = False
+#: agree with the Python path to rounding (≈ 1e-16 rad/s per tick), not bit for bit:
+#: ``scripts/loop_equivalence.py --mode kernel`` checks the two paths against each other (same
+#: stop reasons and events, rows within 1e-9), its default mode checks the Python path bit for
+#: bit against the reference loop.  ``CORE_TICK = False`` or ``DSMOTION_CORE_TICK=0`` (read when
+#: a loop is built; the variable, when set to 0 or 1, wins over this flag) selects the Python path.
+CORE_TICK = True
 
 
 class Reference:
@@ -301,9 +304,13 @@ def _is_core_model(model: Any) -> bool:
 
 
 def _core_tick_enabled() -> bool:
+    """``DSMOTION_CORE_TICK`` when it is "0" or "1", else :data:`CORE_TICK`."""
     import os
 
-    return CORE_TICK or os.environ.get("DSMOTION_CORE_TICK", "") == "1"
+    env = os.environ.get("DSMOTION_CORE_TICK", "").strip()
+    if env in ("0", "1"):
+        return env == "1"
+    return bool(CORE_TICK)
 
 
 def make_core_step(

@@ -148,6 +148,10 @@ class TransportState:
     received: np.ndarray = field(default_factory=lambda: np.zeros(7))
 
 
+#: The ramp's scalar s ∈ [0, 1] counts as zero at or below this (:meth:`RampToZero.tick_done`).
+RAMP_ZERO = 1e-15
+
+
 class RampToZero:
     """The ramp to zero of a stop, inside the commanded acceleration and jerk limits.
 
@@ -228,14 +232,19 @@ class RampToZero:
         return brake
 
     def tick_done(self, out: np.ndarray) -> bool:
-        """Count a ramp tick; True once the ramp has reached zero (or ran out of time)."""
+        """Count a ramp tick; True once the ramp has reached zero (or ran out of time).
+
+        The scalar s counts as zero below :data:`RAMP_ZERO` (1e-15, of the starting velocity):
+        near its target the jerk-limited scalar limiter can settle into a cycle of ±2⁻⁵⁴ that
+        never hits 0.0 exactly, which kept a finished stop ramping for ``max_stop_time``.
+        """
         self.ticks_left -= 1
         b = self.limiter.velocity_change
         sc = self.scalar
         return (
             out.dot(out) < 1e-18
             and b.dot(b) < 1e-24
-            and (sc is None or not self.coordinated or sc.velocity[0] == 0.0)
+            and (sc is None or not self.coordinated or abs(sc.velocity[0]) <= RAMP_ZERO)
         ) or self.ticks_left <= 0
 
 
