@@ -34,6 +34,8 @@ __all__ = [
     "chain_latent_points",
     "chain_origin_adjoint",
     "chain_origin_walk",
+    "integrate_dp_arrivals",
+    "integrate_rk4_to_goal",
     "load_model",
     "load_model_with_metadata",
     "logistic_start",
@@ -277,3 +279,28 @@ def chain_origin_adjoint(
     centers: _F, vectors: _F, rhos: _F, walk: _F, ob: _F
 ) -> tuple[_F, _F, _F]: ...
 def chain_latent_points(centers: _F, vectors: _F, rhos: _F, z: _F, steps: _F) -> _F: ...
+
+# batch integration to the goal (rust/python/src/integrate.rs)
+def integrate_rk4_to_goal(
+    model: DynamicalSystem,
+    starts: ArrayLike,
+    goal: ArrayLike,
+    tol: float,
+    dt: float | ArrayLike,
+    n_steps: int,
+    n_samples: int = 8,
+    centre: ArrayLike | None = None,
+    scale: float = 1.0,
+) -> tuple[NDArray[np.bool_], _F]: ...
+def integrate_dp_arrivals(
+    model: DynamicalSystem,
+    starts: ArrayLike,
+    goal: ArrayLike,
+    tol: float,
+    horizons: ArrayLike,
+    dt: float,
+    step_tol: float = 0.0001,
+    speed_box: tuple[ArrayLike, ArrayLike] | None = None,
+    centre: ArrayLike | None = None,
+    scale: float = 1.0,
+) -> tuple[_F, _F, float, _F | None, int]: ...

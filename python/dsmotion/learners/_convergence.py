@@ -2,11 +2,33 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from dsmotion import _core
+from dsmotion._core import DynamicalSystem
 
 from ._box import EVALUATION_SCALE, rk4_step, scaled_box
 
 __all__ = ["arrivals", "box_starts", "reach_goal"]
+
+#: Integrate core models with the core's batch kernels (``_core.integrate_rk4_to_goal``,
+#: ``_core.integrate_dp_arrivals``); False: always the NumPy reference implementation below (for
+#: parity tests and side-by-side timings).
+USE_CORE = True
+
+
+def _core_frame(model):
+    """``(core model, centre, scale)`` when ``model`` is a core :class:`DynamicalSystem` (centre
+    None) or a view of one in other coordinates exposing ``core_frame()`` (the acceptance check's
+    units of the data), when :data:`USE_CORE` is set; else None (the NumPy path)."""
+    if not USE_CORE:
+        return None
+    if isinstance(model, DynamicalSystem):
+        return model, None, 1.0
+    frame = getattr(model, "core_frame", None)
+    return frame() if callable(frame) else None
 
 
 def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.ndarray:
@@ -34,12 +56,41 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
     """RK4 from every start (rows frozen once within ``tol`` of ``goal``), ``n_steps`` steps of
     ``dt``: one step for all rows, or one per row (shape (n,)).
 
+    A core model is integrated by the core's kernel (every row on its own, the GIL released);
+    anything else with ``velocity_batch`` by :func:`_reach_goal_numpy`, the reference the kernel
+    agrees with to rounding (``tests/test_integrate.py``).
+
     Returns
     -------
     reached : ndarray of bool, shape (n,)
     samples : ndarray, shape (n_failed, n_samples, d)
         Positions of the failed rows at ``n_samples`` evenly spaced times (the last is the end).
+
+    Raises
+    ------
+    InvalidInputError
+        A velocity met on the way is not finite (the field overflows).
     """
+    frame = _core_frame(model)
+    if frame is None:
+        return _reach_goal_numpy(model, starts, goal, tol, dt, n_steps, n_samples)
+    core, centre, scale = frame
+    h = np.asarray(dt, dtype=np.float64)
+    return _core.integrate_rk4_to_goal(
+        core,
+        np.asarray(starts, dtype=np.float64),
+        np.asarray(goal, dtype=np.float64),
+        float(tol),
+        h if h.ndim == 1 else float(h),
+        int(n_steps),
+        int(n_samples),
+        centre,
+        scale,
+    )
+
+
+def _reach_goal_numpy(model, starts, goal, tol, dt, n_steps, n_samples=8):
+    """:func:`reach_goal` in NumPy, all rows one RK4 step at a time (the reference)."""
     X = np.array(starts, dtype=np.float64, copy=True)
     reached = np.linalg.norm(X - goal, axis=1) <= tol
     active = np.flatnonzero(~reached)
@@ -81,8 +132,6 @@ _DP_A = (
     (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
 )
 _DP_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
-_DP_ROWS = [np.array(row) for row in _DP_A]
-_DP_E_ARR = np.array(_DP_E)
 #: Largest local error of an accepted step, relative to the row's distance to the goal (at least
 #: the goal tolerance; see :func:`arrivals`).
 STEP_TOLERANCE = 1e-4
@@ -113,15 +162,29 @@ def _dp_step(f, Y: np.ndarray, k1: np.ndarray, h: np.ndarray, seen: _SpeedSeen):
     K = np.empty((7, *Y.shape))
     P = np.empty((6, *Y.shape))
     K[0] = k1
-    flat = K.reshape(7, -1)
     for i in range(1, 7):
-        # Σ_j a_ij k_j as one (1 × i) @ (i × n·d) product
-        P[i - 1] = Y + h * (_DP_ROWS[i] @ flat[:i]).reshape(Y.shape)
+        P[i - 1] = Y + h * _weighted(_DP_A[i], K)
         K[i] = f(P[i - 1])
     # the last stage point is the 5th-order solution, so K[6] = f(Y_new)
     seen(P.reshape(-1, Y.shape[1]), K[1:].reshape(-1, Y.shape[1]))
-    err = h[:, 0] * np.max(np.abs((_DP_E_ARR @ flat).reshape(Y.shape)), axis=1)
+    err = h[:, 0] * np.max(np.abs(_weighted(_DP_E, K)), axis=1)
     return P[5], K[6], err
+
+
+def _weighted(w, K: np.ndarray) -> np.ndarray:
+    """Σ_j w_j K[j], summed in the order of j (as the core's kernel sums it: a BLAS product may
+    sum in another order, and the adaptive steps then differ from the kernel's beyond rounding
+    on steep fields)."""
+    acc = w[0] * K[0]
+    for j in range(1, len(w)):
+        acc = acc + w[j] * K[j]
+    return acc
+
+
+def _libm_pow(x: np.ndarray, p: float) -> np.ndarray:
+    """``x ** p`` by the C library's ``pow``, as the core computes it (NumPy's vectorised power
+    differs from it in the last bit for some arguments)."""
+    return np.array([math.pow(v, p) for v in x.tolist()], dtype=np.float64)
 
 
 def _crossing(y0, f0, y1, f1, h, goal, tol) -> np.ndarray:
@@ -149,6 +212,36 @@ def _crossing(y0, f0, y1, f1, h, goal, tol) -> np.ndarray:
 
 
 def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=STEP_TOLERANCE):
+    """Integrate from every start, each row up to its own horizon, until within ``tol`` of ``goal``
+    (:func:`_arrivals_numpy` says how): by the core's kernel for a core model (or a view of one
+    with ``core_frame()``), which agrees with that NumPy reference to rounding; else by it."""
+    frame = _core_frame(model)
+    if frame is None:
+        return _arrivals_numpy(model, starts, goal, tol, horizons, dt, speed_box, step_tol)
+    core, centre, scale = frame
+    box = None
+    if speed_box is not None:
+        box = tuple(np.asarray(b, dtype=np.float64) for b in speed_box)
+    times, final, vmax, vat, _ = _core.integrate_dp_arrivals(
+        core,
+        np.asarray(starts, dtype=np.float64),
+        np.asarray(goal, dtype=np.float64),
+        float(tol),
+        np.asarray(horizons, dtype=np.float64),
+        float(dt),
+        float(step_tol),
+        box,
+        centre,
+        scale,
+    )
+    if speed_box is None:
+        return times, final
+    return times, final, vmax, vat
+
+
+def _arrivals_numpy(
+    model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=STEP_TOLERANCE
+):
     """Integrate from every start, each row up to its own horizon, until within ``tol`` of ``goal``.
 
     The integrator is Dormand & Prince's embedded RK5(4) pair (Hairer, Nørsett & Wanner, *Solving
@@ -237,7 +330,7 @@ class _Rows:
         # ball its arrival time is decided, and a slow approach makes it sensitive to errors
         allowed = self.step_tol * np.maximum(np.linalg.norm(Y - self.goal, axis=1), self.tol)
         accept = ok & ((err <= allowed) | shortest)
-        grow = np.clip(0.9 * (allowed / err) ** 0.2, 0.2, 5.0)
+        grow = np.clip(0.9 * _libm_pow(allowed / err, 0.2), 0.2, 5.0)
         self.h[active] = np.where(ok, hh * grow, 0.25 * hh)  # (grow is NaN only where not ok)
         a = active[accept]
         self.X[a], self.K1[a] = Yn[accept], kn[accept]

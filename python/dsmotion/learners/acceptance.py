@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion import _progress
+from dsmotion._core import DynamicalSystem
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.preprocess import trim_rest
 from dsmotion.errors import DemonstrationError, FitWarning, InvalidInputError
@@ -176,6 +177,13 @@ class _Unit:
 
     def velocity_batch(self, Z: np.ndarray) -> np.ndarray:
         return np.asarray(self.model.velocity_batch(self.goal + self.L * Z)) / self.L
+
+    def core_frame(self) -> tuple[Any, np.ndarray, float] | None:
+        """``(core model, goal, L)`` for the core's integration kernels (the same map, evaluated
+        in the same order), or None when the model is not a core model."""
+        if isinstance(self.model, DynamicalSystem):
+            return self.model, self.goal, float(self.L)
+        return None
 
 
 def _fmt_point(x: np.ndarray) -> str:

@@ -24,6 +24,7 @@ pub mod field;
 pub mod gmm;
 pub mod gp;
 pub mod ik;
+pub mod integrate;
 pub mod linear;
 pub mod lmds;
 pub mod model;

@@ -4,6 +4,7 @@
 
 mod components;
 mod convert;
+mod integrate;
 mod models;
 mod train_chain;
 
@@ -55,6 +56,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_walk, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_adjoint, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_latent_points, m)?)?;
+    m.add_function(wrap_pyfunction!(integrate::integrate_rk4_to_goal, m)?)?;
+    m.add_function(wrap_pyfunction!(integrate::integrate_dp_arrivals, m)?)?;
     m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
     m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -46,13 +46,10 @@ def _demo_check(frame: Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarr
 
 def _demo_reach(model: Any, starts: np.ndarray, dts: np.ndarray, goal: np.ndarray, tol: float):
     """:func:`~dsmotion.learners._convergence.reach_goal` from every demonstration start for 800
-    steps of its own ``dt`` (2 × its motion duration).  Returns (reached, samples of the failed)."""
-    reached, samples = [], []
-    for x0, dt in zip(starts, dts):
-        r, smp = reach_goal(model, x0[None, :], goal, tol, float(dt), 800, n_samples=8)
-        reached.append(bool(r[0]))
-        samples.append(smp)
-    return np.array(reached), np.concatenate(samples, axis=0)
+    steps of its own ``dt`` (2 × its motion duration), all starts in one call (a step per row:
+    the same as one call per start).  Returns (reached, samples of the failed)."""
+    dts = np.asarray(dts, dtype=np.float64).reshape(-1)
+    return reach_goal(model, starts, goal, tol, dts, 800, n_samples=8)
 
 
 #: What ``trim_rest=True`` trims in SEDS and LMDS: the rests at both ends (speed below 5 % of
