@@ -37,6 +37,7 @@ from typing import Any
 
 from dsmotion.bench.common import error_text
 from dsmotion.bench.job import Job, failure_record, limit_threads, run_job, store_record
+from dsmotion.bench.schedule import longest_first
 from dsmotion.errors import DsmotionError, InvalidParameterError
 
 __all__ = ["BACKENDS", "check_backend", "execute"]
@@ -93,10 +94,12 @@ def execute(
     """Run ``jobs``; store each finished one and pass its record to ``on_done(job, record)``.
 
     ``workers`` is the number of processes of the local pool, or the number of jobs a cluster
-    runs at once (``-1``: as many as it has cores).
+    runs at once (``-1``: as many as it has cores). The jobs are handed out longest first
+    (:func:`dsmotion.bench.schedule.longest_first`), so the workers finish close together.
     """
     if not jobs:
         return
+    jobs = longest_first(jobs)
 
     def deliver(job: Job, record: dict[str, Any]) -> None:
         on_done(job, store_record(job, record))
