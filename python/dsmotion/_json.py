@@ -1,5 +1,6 @@
 """JSON-ready copies of results, metadata and options, shared by every module that writes JSON
-(benchmark results, model-file metadata, the learners' training summaries)."""
+(benchmark results, model-file metadata, the learners' training summaries), and the ``default``
+hook of :func:`json.dumps` for the robot's recordings and experiment files."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["jsonable"]
+__all__ = ["json_default", "jsonable"]
 
 
 def jsonable(x: Any) -> Any:
@@ -35,3 +36,15 @@ def jsonable(x: Any) -> Any:
     if isinstance(x, os.PathLike):
         return os.fspath(x)
     return str(x)
+
+
+def json_default(o: Any) -> Any:
+    """The ``default`` of :func:`json.dumps`: NumPy arrays to lists, NumPy scalars to Python,
+    paths to str; anything else raises TypeError (as ``json.dumps`` itself would)."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, os.PathLike):
+        return os.fspath(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

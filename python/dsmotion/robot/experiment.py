@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion import _progress, metrics
+from dsmotion._json import json_default
 from dsmotion.errors import ConvergenceError, DsmotionError, InvalidParameterError
 from dsmotion.robot.demos import (
     HAND_DOWN,
@@ -81,20 +82,10 @@ THESIS_TABLES = {
 _TIMING_COLUMNS = ("lateness_us", "controller_us", "smoothing_us", "physics_us", "flags")
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(type(o).__name__)
-
-
 def _write_json(path: Path, obj: Any) -> None:
     from dsmotion._files import atomic_write_text
 
-    atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default))
+    atomic_write_text(path, json.dumps(obj, indent=2, default=json_default))
 
 
 def _save_model(model: Any, out: Path, cart: Any, meta: dict[str, Any]) -> None:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion._json import json_default as _json_default
 from dsmotion.errors import InvalidInputError, InvalidParameterError, ModelFileError
 from dsmotion.robot._extras import pin
 from dsmotion.robot.limits import limit_statistics
@@ -159,16 +160,6 @@ class Recorder:
             except (OSError, ValueError):
                 pass
             f.close()
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 @dataclass
