@@ -26,6 +26,7 @@ __all__ = [
     "LinearDS",
     "LocalTranslation",
     "SEDSModel",
+    "SedsObjectiveKernel",
     "SpeedLimitedDS",
     "SpeedModulatedDS",
     "TranslationChain",
@@ -262,6 +263,34 @@ class GaussianProcess:
     def predict(self, x: ArrayLike) -> _F: ...
     def predict_batch(self, xs: ArrayLike) -> _F: ...
     def variance_batch(self, xs: ArrayLike) -> _F: ...
+
+@final
+class SedsObjectiveKernel:
+    def __new__(
+        cls,
+        x: ArrayLike,
+        v: ArrayLike,
+        n_components: int,
+        objective: str = "likelihood",
+        weights: ArrayLike | None = None,
+        eps_a: float = 0.01,
+        eps_sigma: float = 0.0001,
+        eps_s: float = 0.0001,
+        tau: float = 0.001,
+        rate_points: ArrayLike | None = None,
+        min_rate: float = 0.0,
+        rate_weight: float = 0.0,
+        far: ArrayLike | None = None,
+        rate_scale: ArrayLike | None = None,
+        threads: int | None = None,
+    ) -> SedsObjectiveKernel: ...
+    @property
+    def size(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    @property
+    def weights(self) -> _F: ...
+    def value_and_grad(self, theta: _F, grad_out: _F) -> float: ...
 
 def load_model(path: _Path, with_metadata: bool = False) -> Any: ...
 def load_model_with_metadata(path: _Path) -> tuple[DynamicalSystem, Any]: ...

@@ -36,6 +36,7 @@ pub mod saturation;
 #[cfg(feature = "testing")]
 pub mod testing;
 pub mod train_chain;
+pub mod train_seds;
 pub mod translation;
 
 pub use diffeo::{DiffeoDs, DiffeoSpec};

@@ -7,6 +7,7 @@ mod convert;
 mod integrate;
 mod models;
 mod train_chain;
+mod train_seds;
 
 use pyo3::prelude::*;
 
@@ -40,6 +41,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<components::LocalTranslation>()?;
     m.add_class::<components::TranslationChain>()?;
     m.add_class::<components::GaussianProcess>()?;
+    m.add_class::<train_seds::SedsObjectiveKernel>()?;
     m.add_function(wrap_pyfunction!(models::load_model, m)?)?;
     m.add_function(wrap_pyfunction!(models::load_model_with_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(models::model_from_json, m)?)?;

@@ -1,13 +1,52 @@
-"""Linear-algebra pieces of the SEDS objective: the quadratic features of a point set, Gaussian
-log-densities, and the factor of a clipped PSD matrix."""
+"""Pieces of the SEDS objective: the quadratic features of a point set, Gaussian log-densities,
+the factor of a clipped PSD matrix, the rate points, and the compiled twin of an objective."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from dsmotion import _core
+
 _LOG_2PI = float(np.log(2.0 * np.pi))
+
+#: Whether this build of the core has the compiled objective (an extension built before it was
+#: added does not; the NumPy code is used then).
+HAVE_KERNEL = hasattr(_core, "SedsObjectiveKernel")
+
+
+@dataclass(frozen=True)
+class RatePoints:
+    """The rate points of the convergence regulariser (normalised units) and what they ask."""
+
+    points: np.ndarray  #: (m, d) points u_j
+    mask: np.ndarray  #: (m,) 0/1: the points that count
+    scale: np.ndarray  #: (m,) factor of λ per point
+
+
+def _make_kernel(obj: Any) -> Any:
+    """The compiled objective (``dsmotion._core.SedsObjectiveKernel``) of the
+    :class:`~dsmotion.learners.seds.objective.SEDSObjective` ``obj``: the same data, weights,
+    margins and rate points, the same θ layout."""
+    rate = obj.rate_points
+    return _core.SedsObjectiveKernel(
+        obj.X,
+        obj.V,
+        obj.K,
+        obj.objective,
+        weights=obj.weights,
+        eps_a=obj.eps_a,
+        eps_sigma=obj.eps_sigma,
+        eps_s=obj.eps_s,
+        tau=obj.tau,
+        rate_points=None if rate is None else np.ascontiguousarray(rate.points),
+        min_rate=obj.min_rate,
+        rate_weight=obj.rate_weight,
+        far=None if rate is None else np.ascontiguousarray(rate.mask, dtype=np.float64),
+        rate_scale=None if rate is None else np.ascontiguousarray(rate.scale, dtype=np.float64),
+    )
 
 
 @dataclass(frozen=True)

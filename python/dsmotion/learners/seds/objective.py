@@ -9,7 +9,6 @@ lower triangles L_k, B_k, C_k (strictly lower) and, for the likelihood only, M_k
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
@@ -18,26 +17,23 @@ import numpy as np
 from dsmotion.errors import DemonstrationError, InvalidParameterError
 from dsmotion.learners.seds.features import (
     _LOG_2PI,
+    HAVE_KERNEL,
+    RatePoints,
     _Features,
     _features,
     _log_gauss,
+    _make_kernel,
     _psd_factor,
     _triangle_maps,
 )
 
-__all__ = ["OBJECTIVES", "SEDSObjective"]
+__all__ = ["OBJECTIVES", "USE_KERNEL", "RatePoints", "SEDSObjective"]
 
 #: Accepted values of ``objective``.
 OBJECTIVES = ("likelihood", "mse", "seds_error")
 
-
-@dataclass(frozen=True)
-class RatePoints:
-    """The rate points of the convergence regulariser (normalised units) and what they ask."""
-
-    points: np.ndarray  #: (m, d) points u_j
-    mask: np.ndarray  #: (m,) 0/1: the points that count
-    scale: np.ndarray  #: (m,) factor of λ per point
+#: Default of ``SEDSObjective(kernel=None)``: evaluate with the compiled kernel (False: NumPy).
+USE_KERNEL = True
 
 
 class SEDSObjective:
@@ -76,6 +72,10 @@ class SEDSObjective:
     rate_scale : ndarray, shape (m,), optional
         Per-point factor of λ (default 1): the convergence check asks more of the paths of slow
         reproductions from the demonstrations' starts.
+    kernel : bool, optional
+        Evaluate :meth:`value_and_grad` with the compiled kernel
+        (``dsmotion._core.SedsObjectiveKernel``: the same J and ∇J, to rounding) rather than the
+        NumPy code below, which stays the reference; default :data:`USE_KERNEL`.
 
     Notes
     -----
@@ -108,6 +108,7 @@ class SEDSObjective:
         rate_weight: float = 0.0,
         far: np.ndarray | None = None,
         rate_scale: np.ndarray | None = None,
+        kernel: bool | None = None,
     ) -> None:
         if objective not in OBJECTIVES:
             raise InvalidParameterError(
@@ -132,6 +133,8 @@ class SEDSObjective:
         self._eye = np.eye(self.d)
         self._const = 0.5 * self._D * _LOG_2PI
         self._init_rate(rate_points, min_rate, rate_weight, far, rate_scale)
+        self._use_kernel = HAVE_KERNEL and (USE_KERNEL if kernel is None else bool(kernel))
+        self._kernel = _make_kernel(self) if self._use_kernel else None
 
     # --- construction --------------------------------------------------------------------------
     def _init_weights(self, weights: np.ndarray | None) -> None:
@@ -248,7 +251,15 @@ class SEDSObjective:
     def _same_data(self, **rate: Any) -> SEDSObjective:
         margins = {"eps_a": self.eps_a, "eps_sigma": self.eps_sigma, "eps_s": self.eps_s}
         return SEDSObjective(
-            self.X, self.V, self.K, self.objective, self.weights, tau=self.tau, **margins, **rate
+            self.X,
+            self.V,
+            self.K,
+            self.objective,
+            self.weights,
+            tau=self.tau,
+            kernel=self._use_kernel,
+            **margins,
+            **rate,
         )
 
     # --- packing -----------------------------------------------------------------------------
@@ -339,6 +350,10 @@ class SEDSObjective:
 
     def value_and_grad(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         """J(θ) and ∇J(θ) (shape (size,))."""
+        if self._kernel is not None:
+            grad = np.empty(self.size)
+            J = self._kernel.value_and_grad(np.ascontiguousarray(theta, dtype=np.float64), grad)
+            return J, grad
         J, grad, _ = self._evaluate(theta, None)
         return J, grad
 
