@@ -69,17 +69,47 @@ def convergence_rate(
     )
     starts = _random_starts(demos, int(n_starts), float(box_scale), tol_f, seed)
     dt = t_max_f / int(n_steps)
-    _, _, reached = integrate_batch(
-        model,
-        starts,
-        dt,
-        int(n_steps),
-        method,
-        demos.goal,
-        np.full(starts.shape[0], tol_f),
-        record=False,
-    )
+    reached = _reached_in_core(model, starts, demos.goal, tol_f, dt, int(n_steps), method)
+    if reached is None:
+        _, _, reached = integrate_batch(
+            model,
+            starts,
+            dt,
+            int(n_steps),
+            method,
+            demos.goal,
+            np.full(starts.shape[0], tol_f),
+            record=False,
+        )
     return float(np.mean(reached))
+
+
+def _reached_in_core(
+    model: Any,
+    starts: FloatArray,
+    goal: FloatArray,
+    tol: float,
+    dt: float,
+    n_steps: int,
+    method: str,
+) -> Any:
+    """Which starts reach the goal, integrated row by row in the core
+    (``_core.integrate_rk4_to_goal``: the same RK4 arithmetic, operation by operation, and the
+    same test ‖x − goal‖ <= tol after every step as :func:`integrate_batch`), or None where the
+    core cannot: another method than RK4, a model the core does not evaluate, or a row whose
+    velocity turns non-finite (the core stops there; :func:`integrate_batch` freezes the row
+    and goes on, which is the definition)."""
+    from dsmotion import _core
+
+    if method != "rk4" or not isinstance(model, _core.DynamicalSystem):
+        return None
+    try:
+        reached, _ = _core.integrate_rk4_to_goal(
+            model, starts, np.asarray(goal, dtype=np.float64), tol, dt, n_steps, n_samples=1
+        )
+    except InvalidInputError:
+        return None
+    return np.asarray(reached, dtype=bool)
 
 
 def _positive(value: Any, name: str) -> float:
