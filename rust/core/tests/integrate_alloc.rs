@@ -1,0 +1,92 @@
+//! The batch integrators allocate only when a call starts, never per step: a counting global
+//! allocator sees the same number of allocations for 10 steps as for 1000 (one thread, the
+//! test's own; a SEDS model and a diffeomorphic one, in units of the data).
+#![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition; test-only.
+
+use dsmotion_core::integrate::{dp_arrivals, rk4_reach, DpOptions, Scaled, Step};
+use dsmotion_core::testing::*;
+use dsmotion_core::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.with(|c| c.get()) {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        count();
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        count();
+        System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations(f: impl FnOnce()) -> usize {
+    COUNTING.with(|c| c.set(true));
+    let before = ALLOCS.load(Ordering::SeqCst);
+    f();
+    let n = ALLOCS.load(Ordering::SeqCst) - before;
+    COUNTING.with(|c| c.set(false));
+    n
+}
+
+#[test]
+fn the_integrators_allocate_per_call_not_per_step() {
+    let mut rng = Rng::new(3);
+    let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, 5, 3)).unwrap());
+    let diffeo = DsModel::Diffeomorphic(
+        DiffeoDs::new(&DiffeoSpec {
+            chain: random_diffeo_chain(&mut rng, 40, 3, 0.9),
+            goal: vec![0.0; 3],
+            scaling: None,
+            base: None,
+        })
+        .unwrap(),
+    );
+    let starts: Vec<f64> = (0..12).map(|i| 0.3 + 0.1 * (i % 5) as f64).collect();
+    let goal = vec![0.0; 3];
+    for model in [&seds, &diffeo] {
+        let g = model.goal().unwrap().to_vec();
+        let unit = Scaled::new(model, &g, 2.0).unwrap();
+        let rk = |n: usize| {
+            allocations(|| {
+                let r = rk4_reach(&unit, &starts, &goal, 1e-9, Step::All(1e-3), n, 8, 1).unwrap();
+                assert!(r.reached.iter().all(|r| !r));
+            })
+        };
+        assert_eq!(rk(10), rk(1000));
+        let dp = |horizon: f64| {
+            allocations(|| {
+                let opts = DpOptions {
+                    tol: 1e-9,
+                    dt: 1e-3,
+                    step_tol: 1e-4,
+                    speed_box: Some((&[-1.0; 3], &[1.0; 3])),
+                    threads: 1,
+                };
+                let out = dp_arrivals(&unit, &starts, &goal, &[horizon; 4], &opts).unwrap();
+                assert!(out.evaluations > 0);
+            })
+        };
+        assert_eq!(dp(0.01), dp(2.0));
+    }
+}
