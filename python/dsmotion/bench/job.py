@@ -71,6 +71,9 @@ class Job:
     lasa_folder: str | None
     key: str
     learner: str = ""  #: the registered method (default: ``method``)
+    #: Return the reproductions of the test demonstrations in the record (``"reproductions"``,
+    #: not written to the partial file), for the shape's figure to reuse.
+    keep_reproductions: bool = False
 
     @property
     def stem(self) -> str:
@@ -164,14 +167,25 @@ def load_shape(shape: str, folder: str | None) -> Any:
     return load_lasa(shape, folder=folder)
 
 
-def _evaluate(model: Any, test: Any, job: Job, warnings_out: list[str]) -> dict[str, float | None]:
+def _evaluate(
+    model: Any, test: Any, job: Job, warnings_out: list[str], reps: list[Any] | None = None
+) -> dict[str, float | None]:
     from dsmotion.metrics import evaluate
 
     values: dict[str, float | None] = {m: None for m in METRIC_NAMES}
     try:
         with np.errstate(all="ignore"):
-            got = evaluate(model, test, list(job.metrics), n_starts=job.n_starts, seed=job.seed)
+            got = evaluate(
+                model,
+                test,
+                list(job.metrics),
+                n_starts=job.n_starts,
+                seed=job.seed,
+                reproductions=reps,
+            )
     except Exception:
+        if reps is not None:
+            reps.clear()
         got = {}
         for name in job.metrics:  # one at a time: keep the metrics that do work
             try:
@@ -247,11 +261,12 @@ def run_job(job: Job) -> dict[str, Any]:
     tb = None
     t_job, cpu_job = time.perf_counter(), time.process_time()
     caught: list[warnings.WarningMessage] = []
+    reps: list[Any] | None = [] if job.keep_reproductions else None
     try:
         with warnings.catch_warnings(record=True) as caught_now:
             warnings.simplefilter("always")
             try:
-                model_file = _job_body(job, entry, warnings_out)
+                model_file = _job_body(job, entry, warnings_out, reps)
             finally:
                 caught = list(caught_now)
     except Exception as exc:
@@ -280,6 +295,8 @@ def run_job(job: Job) -> dict[str, Any]:
     )
     record = jsonable(record)
     record["model_file"] = model_file
+    if reps and model_file is not None:
+        record["reproductions"] = reps
     return record
 
 
@@ -300,9 +317,12 @@ def _train_test(job: Job) -> tuple[Any, Any, Any]:
     return demos, train, test
 
 
-def _job_body(job: Job, entry: dict[str, Any], warnings_out: list[str]) -> str | None:
-    """The work of :func:`run_job`: fills ``entry`` (and ``entry["_learner_meta"]``), returns the
-    model file's text; raises on a failure of the method."""
+def _job_body(
+    job: Job, entry: dict[str, Any], warnings_out: list[str], reps: list[Any] | None = None
+) -> str | None:
+    """The work of :func:`run_job`: fills ``entry`` (and ``entry["_learner_meta"]``) and ``reps``
+    (the reproductions, when computed and asked for), returns the model file's text; raises on a
+    failure of the method."""
     from dsmotion.learners import make_learner
 
     ensure_registered(job)
@@ -319,7 +339,7 @@ def _job_body(job: Job, entry: dict[str, Any], warnings_out: list[str]) -> str |
             f"the {job.method!r} learner's fit returned {type(model).__name__}, "
             "not a dynamical system"
         )
-    entry.update(_evaluate(model, test, job, warnings_out))
+    entry.update(_evaluate(model, test, job, warnings_out, reps))
     try:
         X, _ = test.stacked()
         entry["query_us"] = measure_query_us(model, X, calls=job.query_calls)
@@ -390,11 +410,13 @@ def failure_record(job: Job, message: str) -> dict[str, Any]:
 def store_record(job: Job, record: dict[str, Any]) -> dict[str, Any]:
     """Write a finished job's model file and partial file (atomically) into its output folder.
 
-    Returns the record without the model's text, as the partial file holds it.
+    Returns the record without the model's text, as the partial file holds it (the
+    reproductions, if any, stay in the returned record only).
     """
     out = Path(job.out_dir)
     record = dict(record)
     text = record.pop("model_file", None)
+    reps = record.pop("reproductions", None)
     if text is not None:
         rel = f"models/{job.stem}.json"
         try:
@@ -407,6 +429,8 @@ def store_record(job: Job, record: dict[str, Any]) -> dict[str, Any]:
         atomic_write_json(out / "partial" / f"{job.stem}.json", record)
     except OSError:
         pass  # the record still goes into results.json; the job is recomputed next time
+    if reps is not None:
+        record["reproductions"] = reps
     return record
 
 

@@ -220,6 +220,9 @@ def _job(plan: Plan, shape: str, name: str, protocol: str) -> Job:
         lasa_folder=plan.lasa_folder,
         key=config_key(key_fields),
         learner=method if method != name else "",
+        # the figure shows the "all" protocol's models with every demonstration: the same
+        # reproductions as the job's
+        keep_reproductions=plan.figures and protocol == "all",
     )
 
 
@@ -265,12 +268,15 @@ def run_jobs(
 
         def draw(shape: str) -> None:
             # In this process: it is otherwise idle, waiting on the workers, which keep running.
-            entries = {m: state.records[(shape, m, fig_protocol)]["entry"] for m in plan.names}
+            records = [state.records[(shape, m, fig_protocol)] for m in plan.names]
+            entries = {m: r["entry"] for m, r in zip(plan.names, records)}
+            reps = {m: r.pop("reproductions", None) for m, r in zip(plan.names, records)}
             bar.note(f"drawing {shape}")
             try:
                 figure_paths[shape] = figure_job(
-                    shape, plan.names, fig_protocol, entries, str(plan.out), plan.lasa_folder
-                )
+                    shape, plan.names, fig_protocol, entries, str(plan.out), plan.lasa_folder,
+                    reproductions=reps,
+                )  # fmt: skip
             except Exception as exc:
                 figure_paths[shape] = None
                 warnings.warn(

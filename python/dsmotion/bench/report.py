@@ -141,13 +141,21 @@ def figure_job(
     entries: Mapping[str, Any],
     out_dir: str,
     folder: str | None,
+    reproductions: Mapping[str, Any] | None = None,
 ) -> str:
-    """Draw figures/<shape>.png from the saved models (one panel per method); its relative path."""
+    """Draw figures/<shape>.png from the saved models (one panel per method); its relative path.
+
+    ``reproductions`` maps a method to its job's reproductions of the shape's demonstrations
+    (the same model, saved and read back exactly, from the same starts at the same times), which
+    are then not recomputed; a method without them (or whose list does not fit the
+    demonstrations) has them computed.
+    """
     from dsmotion.core import load_model
     from dsmotion.plotting import plot_methods, save_figure
 
     out = Path(out_dir)
     demos = load_shape(shape, folder)
+    given = reproductions or {}
     models: dict[str, Any] = {}
     subtitles: dict[str, str] = {}
     for m in methods:
@@ -169,6 +177,7 @@ def figure_job(
     fig = plot_methods(
         models,
         demos,
+        reproductions={m: _fitting(given.get(m), demos) for m in methods},
         ncols=min(3, len(models)),
         suptitle=f"{shape} (protocol {protocol!r})",
         units="mm",
@@ -177,3 +186,13 @@ def figure_job(
     rel = f"figures/{shape}.png"
     save_figure(fig, out / rel, dpi=100)
     return rel
+
+
+def _fitting(reps: Any, demos: Any) -> Any:
+    """``reps`` if they are one (T_n, d) array per demonstration, else ``"auto"`` (computed)."""
+    if reps is None or len(reps) != demos.n_demos:
+        return "auto"
+    for r, tr in zip(reps, demos):
+        if np.shape(r) != np.shape(tr.positions):
+            return "auto"
+    return list(reps)

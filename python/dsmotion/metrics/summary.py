@@ -42,6 +42,7 @@ def evaluate(
     max_step: float | None = None,
     n_starts: int = 1000,
     seed: int = 0,
+    reproductions: list[Any] | None = None,
 ) -> dict[str, float]:
     """Several metrics at once, under stable names.
 
@@ -61,6 +62,9 @@ def evaluate(
         Step cap of the reproductions.
     n_starts, seed
         Of :func:`convergence_rate`.
+    reproductions : list, optional
+        An empty list to receive the reproductions (:func:`reproduce`) when they are computed
+        (the caller reuses them, e.g. for a figure).
 
     Returns
     -------
@@ -82,6 +86,8 @@ def evaluate(
     reps = None
     if {"swept_error_area", "dtw", "endpoint_error"} & set(wanted):
         reps = reproduce(model, demos, method, max_step)
+        if reproductions is not None:
+            reproductions.extend(reps)
     compute = {
         "cosine_similarity": lambda: cosine_similarity(model, demos),
         "cumulative_error": lambda: cumulative_error(model, demos),
