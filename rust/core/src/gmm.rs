@@ -17,6 +17,58 @@ const EXP_UNDERFLOW: f64 = -746.0;
 /// Points per block of the structure-of-arrays batch path.
 const BLOCK: usize = 8;
 
+/// `exp(t)` for `t ∈ [−746, 0]` (the mixture weights `exp(log w_k − max_j log w_j)`), written
+/// without branches or calls so that the batch kernel's lane loops vectorise; the single-point
+/// path calls the same function, so a batch row stays bit-identical to a single point.
+///
+/// Cody–Waite reduction (Cody & Waite, *Software Manual for the Elementary Functions*, 1980;
+/// the constants of fdlibm's `e_exp.c`): `t = k ln 2 + r` with `k = round(t / ln 2)` (by the
+/// `1.5·2⁵²` shift), `r = (t − k ln2_hi) − k ln2_lo` (`k ln2_hi` exact: `ln2_hi` has 21 trailing
+/// zero bits and `|k| ≤ 1077`), `|r| ≤ ½ ln 2 + 2⁻³⁰`; `e^r = 1 + r + r² P(r)` with the Taylor
+/// polynomial to degree 13, whose truncation error `|r|¹⁴/14! < 4.2e-18` is below 0.04 ulp of
+/// `e^r ≥ 0.7`; the rounding of Horner's scheme adds at most about an ulp (checked against libm
+/// over the whole range: at most 1 ulp apart, test `fast_exp_matches_libm`). The scale `2^k` is
+/// applied as `2^⌊k/2⌋ · 2^(k − ⌊k/2⌋)`: both factors are normal for `k ≥ −1077`, the first
+/// product is exact and the second rounds once, so a subnormal result (`t < −708.4`) is
+/// correctly rounded from `(1 + p) 2^k` as well.
+#[inline(always)]
+pub fn exp_weight(t: f64) -> f64 {
+    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-1
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
+    const C: [f64; 12] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+    ];
+    // clamp into the domain (NaN goes to the low end): the callers discard such lanes
+    let t = t.clamp(-746.0, 0.0);
+    let t = if t.is_nan() { -746.0 } else { t };
+    let kb = t * std::f64::consts::LOG2_E + SHIFT;
+    let kf = kb - SHIFT;
+    let r = (t - kf * LN2_HI) - kf * LN2_LO;
+    let mut p = C[0];
+    for c in &C[1..] {
+        p = p * r + c;
+    }
+    let p = p * r * r + r;
+    let k = kb.to_bits().wrapping_sub(SHIFT.to_bits()) as i64;
+    let k_hi = k >> 1;
+    let k_lo = k - k_hi;
+    let s_hi = f64::from_bits(((k_hi + 1023) as u64) << 52);
+    let s_lo = f64::from_bits(((k_lo + 1023) as u64) << 52);
+    ((1.0 + p) * s_hi) * s_lo
+}
+
 /// Parameters of a general GMR model as stored in a model file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -376,7 +428,7 @@ impl Mixture {
             if t < EXP_UNDERFLOW {
                 continue;
             }
-            let w = t.exp();
+            let w = exp_weight(t);
             sum += w;
             for i in 0..D {
                 let mut y = b[i];
@@ -475,11 +527,12 @@ impl Mixture {
                     max[lane] = if v > max[lane] { v } else { max[lane] };
                 }
             }
-            // weights: independent exponentials (t < EXP_UNDERFLOW marks a skipped component)
+            // weights: branch-free exponentials across the lanes (−1 marks a skipped component)
             for row in lw.chunks_exact_mut(BLOCK) {
                 for lane in 0..BLOCK {
                     let t = row[lane] - max[lane];
-                    row[lane] = if t < EXP_UNDERFLOW { -1.0 } else { t.exp() };
+                    let w = exp_weight(t);
+                    row[lane] = if t < EXP_UNDERFLOW { -1.0 } else { w };
                 }
             }
             let mut acc = [[0.0; BLOCK]; D];
@@ -489,17 +542,21 @@ impl Mixture {
                 .zip(self.slopes.chunks_exact(D * D))
                 .zip(self.offsets.chunks_exact(D))
             {
+                // a weight is never negative: −1 marks a component the single-point path
+                // skips, and adding +0.0 to the (never −0) sums leaves them unchanged; the
+                // lanes are the inner loop, so each output row vectorises across the points
+                let mut on = [false; BLOCK];
                 for lane in 0..BLOCK {
-                    // a weight is never negative: −1 marks a component the single-point path
-                    // skips, and adding +0.0 to the (never −0) sums leaves them unchanged
-                    let (w, on) = (row[lane], row[lane] >= 0.0);
-                    sum[lane] += if on { w } else { 0.0 };
-                    for i in 0..D {
+                    on[lane] = row[lane] >= 0.0;
+                    sum[lane] += if on[lane] { row[lane] } else { 0.0 };
+                }
+                for i in 0..D {
+                    for lane in 0..BLOCK {
                         let mut y = b[i];
                         for j in 0..D {
                             y += a[i * D + j] * e[j][lane];
                         }
-                        acc[i][lane] += if on { w * y } else { 0.0 };
+                        acc[i][lane] += if on[lane] { row[lane] * y } else { 0.0 };
                     }
                 }
             }
