@@ -141,36 +141,69 @@ def old_lmds(revision: str):
     return importlib.import_module("lmds_old").LMDS
 
 
-def fit_speed(shapes, base: str, revision: str, reps: int) -> None:
-    """Old vs new fit times side by side (module docstring), one Markdown row per shape."""
+def _timed_fit(cls, base: str, demos):
+    """One fit: (seconds, base seconds, model, accepted, base candidates, repair rounds)."""
+    learner = cls(base=base)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = learner.fit(demos)
+    seconds = time.perf_counter() - t0
+    r = learner.result_
+    cands = getattr(
+        getattr(getattr(learner, "base_learner_", None), "result_", None), "n_candidates", 0
+    )
+    rounds = int(r.convergence_check.get("rounds", 0))
+    return seconds, r.base_fit_time_s, model, bool(r.accepted), cands, rounds
+
+
+def _quality(model, demos, n_starts: int) -> tuple[float, float]:
+    """(cosine similarity, convergence rate of ``n_starts`` box starts; nan for 0)."""
+    cos = metrics.cosine_similarity(model, demos)
+    conv = convergence(model, demos, n_starts)[0] if n_starts > 0 else math.nan
+    return cos, conv
+
+
+def fit_speed(shapes, base: str, revision: str, reps: int, n_starts: int = 0) -> None:
+    """Old vs new fit times side by side (module docstring), one Markdown row per shape; with
+    ``n_starts`` > 0 also each side's cosine similarity and convergence rate where the models
+    differ."""
     old_cls = old_lmds(revision)
     load = open("/proc/loadavg").read().split()[:3]
     print(f"LMDS over `{base}`: fit time, {revision} vs work tree (best of {reps}); load {load}\n")
-    print("| shape | old (s) | new (s) | old / new | base old / new (s) | identical model |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| shape | old (s) | new (s) | old / new | base old / new (s) | identical model "
+        "| base candidates old / new | repair rounds old / new | accepted old / new "
+        "| cos old / new | conv old / new | load |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     tot_old = tot_new = 0.0
+    quality = []
     for s in shapes:
         demos = load_lasa(s)
-        t_old, t_new = [], []
+        runs: dict[str, list] = {"old": [], "new": []}
         for _ in range(reps):
-            for cls, times in ((old_cls, t_old), (LMDS, t_new)):
-                learner = cls(base=base)
-                t0 = time.perf_counter()
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    model = learner.fit(demos)
-                times.append((time.perf_counter() - t0, learner.result_.base_fit_time_s, model))
-        (a, ba, ma), (b, bb, mb) = min(t_old, key=lambda r: r[0]), min(t_new, key=lambda r: r[0])
-        tot_old, tot_new = tot_old + a, tot_new + b
+            for key, cls in (("old", old_cls), ("new", LMDS)):
+                runs[key].append(_timed_fit(cls, base, demos))
+        o, n = (min(runs[k], key=lambda r: r[0]) for k in ("old", "new"))
+        tot_old, tot_new = tot_old + o[0], tot_new + n[0]
+        same = o[2].to_json() == n[2].to_json()
+        qo = _quality(o[2], demos, 0 if same else n_starts)
+        qn = qo if same else _quality(n[2], demos, n_starts)
+        quality.append((qo, qn))
         print(
-            f"| {s} | {a:.3f} | {b:.3f} | {a / b:.2f} | {ba:.3f} / {bb:.3f} | "
-            f"{ma.to_json() == mb.to_json()} |",
+            f"| {s} | {o[0]:.3f} | {n[0]:.3f} | {o[0] / n[0]:.2f} | {o[1]:.3f} / {n[1]:.3f} | "
+            f"{same} | {o[4]} / {n[4]} | {o[5]} / {n[5]} | {o[3]} / {n[3]} | "
+            f"{qo[0]:.4f} / {qn[0]:.4f} | {qo[1]:.3f} / {qn[1]:.3f} | "
+            f"{open('/proc/loadavg').read().split()[0]} |",
             flush=True,
         )
-    n = len(shapes)
+    k = len(shapes)
     load = open("/proc/loadavg").read().split()[:3]
+    cos = np.array([[q[0][0], q[1][0]] for q in quality])
     print(
-        f"\nmean old {tot_old / n:.3f} s, new {tot_new / n:.3f} s, ratio {tot_old / tot_new:.2f}x; load {load}"
+        f"\nmean old {tot_old / k:.3f} s, new {tot_new / k:.3f} s, ratio {tot_old / tot_new:.2f}x; "
+        f"mean cosine old {cos[:, 0].mean():.4f}, new {cos[:, 1].mean():.4f}; load {load}"
     )
 
 
@@ -198,6 +231,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--fit-speed", metavar="REV", help="time fits against git revision REV")
     ap.add_argument("--reps", type=int, default=2, help="--fit-speed: fits per shape and side")
+    ap.add_argument(
+        "--quality-starts",
+        type=int,
+        default=0,
+        help="--fit-speed: convergence starts of each side where the models differ (0: none)",
+    )
     return ap
 
 
@@ -320,7 +359,7 @@ def main(argv=None) -> int:
         else [s.strip() for s in args.shapes.split(",") if s.strip()]
     )
     if args.fit_speed:
-        fit_speed(shapes, args.base, args.fit_speed, args.reps)
+        fit_speed(shapes, args.base, args.fit_speed, args.reps, args.quality_starts)
         return 0
     opts = parse_options(args.option)
     base_opts = parse_options(args.base_option)

@@ -61,48 +61,36 @@ def test_repairable_base_runs_its_own_check(angle):
     assert check["n_starts"] >= 150  # the own box starts (n_check=200 less those at the goal)
 
 
-def test_base_fitted_once_with_one_candidate_when_nothing_needs_repair(monkeypatch):
-    """LASA GShape over SEDS needs no repair: the base is fitted once, and its first SEDS
-    candidate is kept without fitting the other seeds.  Before, the base was fitted without a
-    speed limit, so every candidate failed the acceptance check's speed criterion (3–4.5× the
-    peak speed in the 2× box) and SEDS fitted all three seeds, to keep the first anyway."""
+def test_base_candidates_are_judged_under_the_speed_limit(angle, monkeypatch):
+    """LASA Angle over SEDS (K = 3): the base is fitted once per round of the check (once when nothing
+    needs repair), its SEDS candidates are judged under the final model's speed limit, and a
+    first candidate that is accepted without repairs ends the search.  Before, the base was
+    fitted without a speed limit, so every candidate failed the acceptance check's speed
+    criterion (3-14x the peak speed in the 2x box) and SEDS fitted all its seeds, to keep the
+    first of them anyway."""
     from dsmotion.learners.seds import SEDS
 
-    calls = {"fit": 0, "candidate": 0}
+    fits: list[list] = []
     fit, candidate = SEDS.fit, SEDS._candidate
 
     def counted_fit(self, *args, **kwargs):
-        calls["fit"] += 1
+        fits.append([])
         return fit(self, *args, **kwargs)
 
     def counted_candidate(self, *args, **kwargs):
-        calls["candidate"] += 1
-        return candidate(self, *args, **kwargs)
+        c = candidate(self, *args, **kwargs)
+        fits[-1].append(c)
+        return c
 
     monkeypatch.setattr(SEDS, "fit", counted_fit)
     monkeypatch.setattr(SEDS, "_candidate", counted_candidate)
-    learner = LMDS()
-    learner.fit(load_lasa("GShape"))
-    assert learner.result_.convergence_check["rounds"] == 0
-    assert learner.result_.accepted
-    assert calls == {"fit": 1, "candidate": 1}
+    learner = LMDS(base_options={"n_components": 3})
+    learner.fit(angle)
+    assert len(fits) == 1 + learner.result_.convergence_check["rounds"]
+    for cands in fits:
+        assert all(c.report.peak_speed_ratio <= 1.25 * (1 + 1e-9) for c in cands)
+        if cands[0].accepted and cands[0].rounds == 0:
+            assert len(cands) == 1
     base = learner.base_learner_
-    assert base.result_.n_candidates == 1
     assert base.speed_limit_factor == learner.speed_limit_factor
     assert not isinstance(learner.base_model_, dsmotion.SpeedLimitedDS)  # the limit is LMDS's
-
-
-def test_repair_refits_the_kept_seed_only(angle):
-    """A repair round refits the base with the seed of the fit it repairs and one candidate
-    (the first fit chose among the seeds already), the failed paths as its rate points."""
-    learner = LMDS(base="seds", base_options={"n_components": 3, "seed": 4, "n_candidates": 2})
-    learner.fit(angle)
-    p = learner._validate_params()
-    points = angle.stacked()[0][::50]
-    repair = learner._repair_learner(p, points).get_params()
-    assert repair["seed"] == learner.base_learner_.result_.seed
-    assert repair["n_candidates"] == 1 and repair["n_components"] == 3
-    assert repair["trim_rest"] is False and repair["speed_limit_factor"] == 1.25
-    np.testing.assert_array_equal(repair["extra_rate_points"], points)
-    free = LMDS(base="seds", speed_limit_factor=None)._validate_params()
-    assert free.speed_limit_factor is None  # an unlimited LMDS fits an unlimited base

@@ -118,8 +118,7 @@ class LMDS(Learner):
         on LASA BendedLine: 0.3 mm/s at 24 mm from the goal, next to the data), LMDS starts
         stall.  If some starts fail and the base is a method name whose learner takes
         ``extra_rate_points`` (SEDS), 8 points of each failed path are added to them, and the
-        base (with the seed it was fitted with: :meth:`_repair_learner`) and the modulation are
-        fitted again (at most ``max_repairs`` rounds).  The outcome
+        base and the modulation are fitted again (at most ``max_repairs`` rounds).  The outcome
         is in ``result_.convergence_check`` and the metadata.
         The check also reproduces every demonstration from its own start (2 × its motion
         duration, tolerance 1 % of the extent) and repairs a reproduction that does not arrive
@@ -270,18 +269,6 @@ class LMDS(Learner):
         learner._skip_acceptance = True  # LMDS checks the final model, not its base
         return learner
 
-    def _repair_learner(self, p: SimpleNamespace, rate_points: np.ndarray) -> Any:
-        """The base learner of a repair round: ``rate_points`` as ``extra_rate_points``, and,
-        where the learner has ``seed`` and ``n_candidates`` (SEDS), only the seed of the base
-        being repaired.  The first fit chose among the candidate seeds already; a repair adds
-        rate points to the fit it chose instead of choosing again among refits of every seed."""
-        extra: dict[str, Any] = {"extra_rate_points": rate_points}
-        seed = getattr(getattr(self.base_learner_, "result_", None), "seed", None)
-        params = _signature(p.base)
-        if seed is not None and "seed" in params and "n_candidates" in params:
-            extra.update(seed=int(seed), n_candidates=1)
-        return self._base_learner(p, **extra)
-
     @staticmethod
     def _fit_base_learner(learner: Any, demos: Demonstrations) -> Any:
         """``learner.fit(demos)``; a base's own acceptance warning is not the final model's."""
@@ -360,7 +347,7 @@ class LMDS(Learner):
                 pts = np.vstack([samples.reshape(-1, demos.dim), d_samples.reshape(-1, demos.dim)])
                 extra.append(pts[np.linalg.norm(pts - goal, axis=1) > tol])
                 t0 = time.perf_counter()
-                learner = self._repair_learner(p, np.vstack(extra))
+                learner = self._base_learner(p, extra_rate_points=np.vstack(extra))
                 base_model = unwrap(self._fit_base_learner(learner, demos))
                 self.base_learner_ = learner
                 base_time += time.perf_counter() - t0
