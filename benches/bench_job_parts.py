@@ -30,24 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion.metrics import METRIC_NAMES
+
 REPO = Path(__file__).resolve().parent.parent
 #: Metric modules compared before/after (the others did not change).
 CHANGED = ("dsmotion.metrics.paths", "dsmotion.metrics.convergence")
-PARTS = (
-    "load",
-    "fit",
-    "reproduce",
-    "cosine_similarity",
-    "cumulative_error",
-    "seds_error",
-    "swept_error_area",
-    "vrmse",
-    "dtw",
-    "endpoint_error",
-    "convergence_rate",
-    "query_us",
-    "model_file",
-)
+PARTS = ("load", "fit", "reproduce", *METRIC_NAMES, "query_us", "model_file")
 
 
 def old_module(name: str, revision: str) -> types.ModuleType:
