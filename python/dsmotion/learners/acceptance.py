@@ -24,8 +24,10 @@ Everything is relative to the data's own length and time scales, so the verdict 
 on the unit.  The integration (:func:`dsmotion.learners._convergence.arrivals`) is Dormand and
 Prince's embedded RK5(4) pair with a step per row, each step's local error at most 10⁻⁴ of the
 row's distance to the goal (at least of the goal tolerance), the first step ``min(duration)/STEPS_PER_DURATION`` (at least
-``5·max(duration)/MAX_STEPS``) and none shorter than 1/64 of it, all rows at once through the
-core's ``velocity_batch``, arrived rows dropped; the random draws come from
+``5·max(duration)/MAX_STEPS``) and none shorter than 1/64 of it; a core model is integrated by
+the core's kernel (``dsmotion._core.integrate_dp_arrivals``, every row on its own, the GIL
+released), anything else by the NumPy reference (all rows at once through ``velocity_batch``,
+arrived rows dropped), the two equal to rounding; the random draws come from
 ``numpy.random.default_rng(seed)``, so the check is deterministic.  The smoothed speeds behind the
 durations and the peak speed are computed once per demonstration
 (:func:`dsmotion.data.velocity.smoothed_speed_and_noise` keeps them), so the learner's own use
