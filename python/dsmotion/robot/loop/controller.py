@@ -328,7 +328,7 @@ def make_core_step(
     constants = ik.dls_constants
     from dsmotion._core import ControllerKernel
 
-    model, soft_factor, model_fault, bad_velocity, c = core
+    model, _, model_fault, bad_velocity, c = core
     k = constants()
     offsets = (
         column_slice("q").start,
@@ -345,10 +345,12 @@ def make_core_step(
     row, x, q, v3, w3, oerr, task, qd_ik = (
         rows.row, rows.x, rows.q, rows.v3, rows.w3, rows.oerr, rows.task, rows.qd_ik
     )  # fmt: skip
-    np_mul = np.multiply
+    np_mul, exp = np.multiply, math.exp
+    soft = bool(c.soft_start)  # the soft start of `soft_factor`, inlined (one call less a tick)
+    ss_m, ss_k, ss_t0 = (float(v) for v in c.soft_start_params)
 
     def step(k: int, t: float, J: Any) -> None:
-        s = soft_factor(t)
+        s = ss_m / (1.0 + exp(ss_k * (ss_t0 - t))) if soft else 1.0  # Eq. 2.24
         try:
             ok = kstep(row, J, kp_rest, s)
         except Exception as e:
