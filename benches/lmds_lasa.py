@@ -21,9 +21,12 @@ Run: ``python benches/lmds_lasa.py [--shapes Angle,Sshape] [--base seds] [--sele
 [--n-starts 1000] [--speed] [--no-base-convergence] [--option key=value ...]``.
 
 ``--fit-speed REV`` instead times whole fits (base, LMDS's own check and the acceptance check
-included) of the work tree against the LMDS of git revision ``REV`` (its ``lmds`` module and
-``_gp`` loaded from git into a temporary directory), alternating old and new ``--reps`` times in
-one process, and says whether the two model files are identical.
+included) of the work tree against the LMDS of git revision ``REV`` (its ``lmds`` package or
+module and ``_gp`` loaded from git into a temporary directory; the base learners are the work
+tree's), alternating old and new ``--reps`` times in one process, and says whether the two model
+files are identical, how many SEDS candidates the base fitted, the repair rounds, the acceptance
+and the cosine similarity of both, and with ``--quality-starts N`` the N-start convergence rate
+of both where the models differ.
 """
 
 from __future__ import annotations
