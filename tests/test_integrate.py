@@ -223,6 +223,10 @@ def test_bad_arguments_are_typed_errors():
         _core.integrate_rk4_to_goal(model, X, np.zeros(2), 0.01, np.ones(2), 10)
     with pytest.raises(InvalidInputError, match="goal"):
         _core.integrate_rk4_to_goal(model, X, np.zeros(3), 0.01, 0.1, 10)
+    with pytest.raises(InvalidInputError, match="n_steps"):
+        _core.integrate_rk4_to_goal(model, X, np.zeros(2), 0.01, 0.1, -1)
+    with pytest.raises(InvalidInputError, match="n_samples"):
+        _core.integrate_rk4_to_goal(model, X, np.zeros(2), 0.01, 0.1, 10, 0)
     with pytest.raises(InvalidInputError, match="model"):
         _core.integrate_rk4_to_goal(object(), X, np.zeros(2), 0.01, 0.1, 10)
     with pytest.raises(InvalidInputError, match="horizons"):

@@ -58,6 +58,17 @@ impl<'py> View<'py> {
     }
 }
 
+/// A count argument of at least `min`, or InvalidInputError naming it.
+fn count(name: &str, v: i64, min: i64) -> PyResult<usize> {
+    if v < min {
+        return Err(input_error(
+            name,
+            format!("is {v} (must be at least {min})"),
+        ));
+    }
+    usize::try_from(v).map_err(|_| input_error(name, format!("is {v} (too large)")))
+}
+
 /// The core model of a `DynamicalSystem` argument (shared, not copied).
 fn core_model(obj: &Bound<'_, PyAny>) -> PyResult<Arc<DsModel>> {
     let ds = obj.cast::<DynamicalSystem>().map_err(|_| {
@@ -102,11 +113,13 @@ pub fn integrate_rk4_to_goal<'py>(
     goal: &Bound<'py, PyAny>,
     tol: f64,
     dt: &Bound<'py, PyAny>,
-    n_steps: usize,
-    n_samples: usize,
+    n_steps: i64,
+    n_samples: i64,
     centre: Option<&Bound<'py, PyAny>>,
     scale: f64,
 ) -> PyResult<ReachOut<'py>> {
+    let n_steps = count("n_steps", n_steps, 0)?;
+    let n_samples = count("n_samples", n_samples, 1)?;
     let m = core_model(model)?;
     let d = m.dim();
     let x0 = View::new(starts, "starts", &[None, Some(d)])?;
