@@ -7,6 +7,9 @@ field that overflows."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -257,3 +260,38 @@ def test_the_fixed_integration_check_of_the_acceptance_run(cases, monkeypatch):
     _close(a.times, b.times)
     _close(a.final, b.final)
     _close(a.vmax, b.vmax)
+
+
+_THREADS_SCRIPT = """
+import sys, numpy as np
+from dsmotion import _core
+m = _core.model_from_json(open(sys.argv[1]).read())
+a = np.load(sys.argv[2])
+r, s = _core.integrate_rk4_to_goal(m, a["X"], a["goal"], float(a["tol"]), float(a["dt"]), 300)
+t, f, v, at, n = _core.integrate_dp_arrivals(
+    m, a["X"], a["goal"], float(a["tol"]), a["hz"], float(a["dt"]), speed_box=(a["lo"], a["hi"])
+)
+np.savez(sys.argv[3], r=r, s=s, t=t, f=f, v=v, at=at, n=n)
+"""
+
+
+def test_one_thread_gives_the_same_results_as_two(cases, tmp_path):
+    """The rows are handed to threads one at a time: on one thread (DSMOTION_NUM_THREADS=1, a
+    fresh process) every output is bit for bit the same."""
+    name, model, demos = cases[0]
+    X = _starts(demos, n=200, seed=3)
+    goal = np.asarray(demos.goal, float)
+    tol, dt = 0.01 * data_scale(demos), float(motion_durations(demos).min()) / 300
+    hz = np.full(len(X), 300 * dt)
+    lo, hi = demos.bounding_box()
+    (tmp_path / "m.json").write_text(model.to_json())
+    np.savez(tmp_path / "a.npz", X=X, goal=goal, tol=tol, dt=dt, hz=hz, lo=lo, hi=hi)
+    env = {**os.environ, "DSMOTION_NUM_THREADS": "1"}
+    args = [tmp_path / "m.json", tmp_path / "a.npz", tmp_path / "out.npz"]
+    subprocess.run([sys.executable, "-c", _THREADS_SCRIPT, *map(str, args)], env=env, check=True)
+    one = np.load(tmp_path / "out.npz")
+    r, s = _core.integrate_rk4_to_goal(model, X, goal, tol, dt, 300)
+    t, f, v, at, n = _core.integrate_dp_arrivals(model, X, goal, tol, hz, dt, speed_box=(lo, hi))
+    for key, val in dict(r=r, s=s, t=t, f=f, v=v, at=at, n=n).items():
+        np.testing.assert_array_equal(one[key], val, err_msg=key)
+    assert r.any() and not r.all()
