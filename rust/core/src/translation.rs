@@ -506,8 +506,30 @@ impl Chain {
     /// `out` is bit-identical, and `coef[j]` is the kernel value where the translation was
     /// solved and `−e_j < 0` (its exponent `ρ_j²‖y − p_j‖²`) where it was skipped. Such a
     /// record is only meaningful to [`Chain::jvp_recorded_sparse`].
+    ///
+    /// Dimensions 2 and 3 take a path with the point in a fixed-size array and the loops over
+    /// its entries unrolled at compile time (no bounds checks in the walk); the arithmetic is
+    /// that of [`Chain::inverse_recording_sparse_generic`] operation for operation, so the two
+    /// agree bit for bit (`tests/chain_skip.rs`).
     #[inline]
     pub fn inverse_recording_sparse(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        coef: &mut [f64],
+    ) -> Result<()> {
+        match self.d {
+            2 => self.inverse_recording_sparse_fixed::<2>(x, out, coef),
+            3 => self.inverse_recording_sparse_fixed::<3>(x, out, coef),
+            _ => self.inverse_recording_sparse_generic(x, out, coef),
+        }
+    }
+
+    /// [`Chain::inverse_recording_sparse`] for any dimension (the path of dimensions other than
+    /// 2 and 3, and the reference of their fixed-size twin).
+    #[doc(hidden)]
+    #[inline]
+    pub fn inverse_recording_sparse_generic(
         &self,
         x: &[f64],
         out: &mut [f64],
@@ -518,6 +540,50 @@ impl Chain {
         for j in (0..self.k).rev() {
             coef[j] = self.inverse_step_sparse(j, out, &mut bias)?;
         }
+        Ok(())
+    }
+
+    /// [`Chain::inverse_recording_sparse_generic`] with `d = D` known at compile time: the same
+    /// steps as [`Chain::inverse_step_sparse`] in the same order.
+    #[inline(always)]
+    fn inverse_recording_sparse_fixed<const D: usize>(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        coef: &mut [f64],
+    ) -> Result<()> {
+        let mut y: [f64; D] = x[..D].try_into().expect("x has length d");
+        let mut bias = exponent_bias(&y);
+        let coef = &mut coef[..self.k];
+        let walk = self
+            .centers
+            .chunks_exact(D)
+            .zip(self.vectors.chunks_exact(D))
+            .zip(self.rho2.iter().zip(&self.vv))
+            .zip(self.skip_y.iter().zip(coef.iter_mut()))
+            .rev();
+        for (((p, v), (&rho2, &vv)), (&skip_y, c)) in walk {
+            let (mut a, mut b) = (0.0, 0.0);
+            for i in 0..D {
+                let t = y[i] - p[i];
+                a += t * t;
+                b += t * v[i];
+            }
+            let e = rho2 * a;
+            if e > SKIP_MIN_EXPONENT && e > skip_y + bias {
+                *c = -e; // skipped: `can_skip` (see `inverse_step_sparse`)
+                continue;
+            }
+            let r = inverse_coefficient(a, b, vv, rho2)?;
+            if r != 0.0 {
+                for i in 0..D {
+                    y[i] += r * v[i];
+                }
+                bias = exponent_bias(&y);
+            }
+            *c = -r;
+        }
+        out[..D].copy_from_slice(&y);
         Ok(())
     }
 
@@ -564,8 +630,74 @@ impl Chain {
     /// gap around every `w_i` when `e > ln(2ρ² max|v|) + (E_dw − E_w + 56) ln 2` (`E_dw`, `E_w`:
     /// binary exponents of `|(y − p)·w|` and of the smallest `|w_i|`). Otherwise the kernel
     /// value the full path recorded, `fl(exp(−e))`, is recomputed and applied.
+    ///
+    /// Dimensions 2 and 3 take a fixed-size path with the same arithmetic (bit-identical to
+    /// [`Chain::jvp_recorded_sparse_generic`]).
     #[inline]
     pub fn jvp_recorded_sparse(&self, y: &mut [f64], w: &mut [f64], coef: &[f64]) {
+        match self.d {
+            2 => self.jvp_recorded_sparse_fixed::<2>(y, w, coef),
+            3 => self.jvp_recorded_sparse_fixed::<3>(y, w, coef),
+            _ => self.jvp_recorded_sparse_generic(y, w, coef),
+        }
+    }
+
+    /// [`Chain::jvp_recorded_sparse_generic`] with `d = D` known at compile time: the same
+    /// steps in the same order.
+    #[inline(always)]
+    fn jvp_recorded_sparse_fixed<const D: usize>(
+        &self,
+        y_out: &mut [f64],
+        w_out: &mut [f64],
+        coef: &[f64],
+    ) {
+        let mut y: [f64; D] = y_out[..D].try_into().expect("y has length d");
+        let mut w: [f64; D] = w_out[..D].try_into().expect("w has length d");
+        let mut ybias = exponent_bias(&y);
+        let mut wbias = exponent_bias(&w);
+        let walk = self
+            .centers
+            .chunks_exact(D)
+            .zip(self.vectors.chunks_exact(D))
+            .zip(self.rho2.iter().zip(&coef[..self.k]))
+            .zip(self.skip_y.iter().zip(&self.skip_w));
+        for (((p, v), (&rho2, &c)), (&skip_y, &skip_w)) in walk {
+            let mut kk = c;
+            if kk == 0.0 {
+                continue;
+            }
+            let mut dw = 0.0;
+            for i in 0..D {
+                dw += (y[i] - p[i]) * w[i];
+            }
+            if kk < 0.0 {
+                let e = -kk;
+                let dw_exp = binary_exponent(dw).unwrap_or(-1023);
+                if e > skip_y + ybias && e > skip_w + f64::from(dw_exp) * LN2 + wbias {
+                    continue;
+                }
+                if e > EXP_UNDERFLOW {
+                    continue;
+                }
+                kk = (-e).exp();
+            }
+            let s = -2.0 * rho2 * kk * dw;
+            for i in 0..D {
+                w[i] += s * v[i];
+                y[i] += kk * v[i];
+            }
+            ybias = exponent_bias(&y);
+            wbias = exponent_bias(&w);
+        }
+        y_out[..D].copy_from_slice(&y);
+        w_out[..D].copy_from_slice(&w);
+    }
+
+    /// [`Chain::jvp_recorded_sparse`] for any dimension (the path of dimensions other than 2
+    /// and 3, and the reference of their fixed-size twin).
+    #[doc(hidden)]
+    #[inline]
+    pub fn jvp_recorded_sparse_generic(&self, y: &mut [f64], w: &mut [f64], coef: &[f64]) {
         let mut ybias = exponent_bias(y);
         let mut wbias = exponent_bias(w);
         for j in 0..self.k {

@@ -61,6 +61,20 @@ fn compare(model: &DiffeoDs, xs: &[Vec<f64>], what: &str) -> usize {
                 .inverse_recording_sparse(x, &mut a, &mut coef)
                 .unwrap();
             skipped += coef.iter().filter(|c| **c < 0.0).count();
+            // the fixed-size walk of d = 2, 3 against the generic one: record and re-walk
+            let mut coef_g = vec![0.0; k];
+            chain
+                .inverse_recording_sparse_generic(x, &mut b, &mut coef_g)
+                .unwrap();
+            assert_eq!(bits(&a), bits(&b), "{what}: recorded inverse at {x:?}");
+            assert_eq!(bits(&coef), bits(&coef_g), "{what}: record at {x:?}");
+            let (mut wa, mut wb) = (x.clone(), x.clone());
+            wa[0] = -wa[0] * 1e-7 + 1e-300;
+            wb[0] = wa[0];
+            chain.jvp_recorded_sparse(&mut a, &mut wa, &coef);
+            chain.jvp_recorded_sparse_generic(&mut b, &mut wb, &coef_g);
+            assert_eq!(bits(&a), bits(&b), "{what}: re-walk y at {x:?}");
+            assert_eq!(bits(&wa), bits(&wb), "{what}: re-walk w at {x:?}");
         }
         let ea = model.eval(x, &mut a, &mut scratch);
         let eb = model.eval_full(x, &mut b, &mut scratch);
