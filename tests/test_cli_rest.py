@@ -69,17 +69,12 @@ def test_csv_at_rest_fitted_by_seds_reaches_the_goal_and_eval_agrees(capsys, tmp
     assert code == 0 and "arrival from each demonstration's start" in out and "NOTE" not in out
 
 
-# The creeping model this test needs is SEDS's without the jittered training copies (on by default
-# since b18e0d2, which also make this untrimmed fit arrive in eval's horizon).
-_NO_JITTER = ("--option", "jitter=0.0")
-
-
 def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path, resting):
     """Without rest trimming SEDS creeps from a resting start: the FitWarning is printed (always),
     --strict turns it into exit code 3, and `eval` states the disagreement."""
     out_file = tmp_path / "seds_raw.json"
     code, out, err = run(
-        capsys, "fit", resting, "--method", "seds", "--no-trim-rest", *_NO_JITTER, "--out", out_file
+        capsys, "fit", resting, "--method", "seds", "--no-trim-rest", "--out", out_file
     )
     assert code == 0
     assert "acceptance check FAILED" in out
@@ -95,7 +90,6 @@ def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path,
         "--method",
         "seds",
         "--no-trim-rest",
-        *_NO_JITTER,
         "--out",
         out_file,
         "--strict",

@@ -655,8 +655,8 @@ def test_cshape_is_accepted_without_dropping_the_acceleration_phase():
     assert r.trim_rest == dict(LEARNER_TRIM) and r.n_candidates == 3 and r.seed != 0
     _accepted(learner, model, demos)
     assert seds_error(model, demos) < 0.2
-    # with the jittered copies (opt-in, default off) the first fit (seed 0) is accepted: one candidate
-    default = SEDS(jitter=0.015)
+    # with the default jittered copies the first fit (seed 0) is accepted: one candidate
+    default = SEDS()
     model = default.fit(demos)
     assert default.result_.n_candidates == 1 and default.result_.trim_rest == dict(LEARNER_TRIM)
     _accepted(default, model, demos)

@@ -186,6 +186,21 @@ def test_jittered_copies_lie_across_the_velocity():
     assert out.w.sum() == pytest.approx(1.0) and out.w[0] == pytest.approx(2 * out.w[400])
 
 
+def test_jittered_copies_taper_towards_the_goal():
+    """Near the goal a sideways step of σ turns the right direction by about σ/‖x‖: there a copy
+    is displaced by at most JITTER_TAPER × its distance to the goal."""
+    from dsmotion.learners.seds import RateSpec, TrainingSet
+    from dsmotion.learners.seds.training import JITTER_TAPER, jittered
+
+    X = np.repeat([[5.0, 0.0], [0.2, 0.0]], 2000, axis=0)  # far from and close to the goal
+    V = np.tile([[-1.0, 0.0]], (4000, 1))
+    data = TrainingSet(X, V, np.full(4000, 1.0 / 4000), [X], RateSpec(None, 0.0, None))
+    D = jittered(data, 0.1, 1, 0.3, np.random.default_rng(0)).X[4000:] - X
+    assert np.all(D[:, 0] == 0.0)  # across ẋ only
+    assert np.std(D[:2000, 1]) == pytest.approx(0.1, rel=0.1)  # far: σ
+    assert np.std(D[2000:, 1]) == pytest.approx(JITTER_TAPER * 0.2, rel=0.1)  # near: tapered
+
+
 def test_jitter_zero_is_the_plain_fit_and_is_recorded():
     from dsmotion.data import load_lasa
 
@@ -204,15 +219,15 @@ def test_jitter_zero_is_the_plain_fit_and_is_recorded():
 def test_jitter_makes_the_field_beside_the_demonstrations_right():
     """LASA split protocol on Zshape (train 1-4, test 5-7): without the jittered copies the test
     starts, a few millimetres beside the training demonstrations, met a fast component
-    (test vRMSE 25.4 mm/s, 77 mm/s at a start moving at 10); with jitter=0.015 17.9."""
+    (test vRMSE 25.4 mm/s, 77 mm/s at a start moving at 10); with the default jitter 17.7."""
     from dsmotion.data import load_lasa
     from dsmotion.metrics import evaluate
 
     train, test = load_lasa("Zshape").split([0, 1, 2, 3], [4, 5, 6])
     plain = evaluate(SEDS(jitter=0.0).fit(train), test, ["vrmse"])["vrmse"]
-    learner = SEDS(jitter=0.015)  # opt-in since the jitter is off by default
+    learner = SEDS()
     jittered = evaluate(learner.fit(train), test, ["vrmse"])["vrmse"]
-    assert learner.get_params()["jitter"] > 0 and learner.result_.accepted
+    assert learner.get_params()["jitter"] == 0.02 and learner.result_.accepted
     assert jittered < 0.85 * plain
 
 

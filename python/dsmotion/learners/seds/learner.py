@@ -185,12 +185,11 @@ class SEDS(Learner):
     jitter : float
         Standard deviation of the training copies' displacement across the demonstrated
         velocity, as a fraction of the data's extent (:func:`~.training.jittered`: noise
-        injection, a smoothness prior next to the data; 0 disables).  Without it a reproduction
-        started a few millimetres beside a demonstration met a sharp switch between components
-        (LASA split protocol, docs/seds.md §10).  Default 0 (off): 0.015 brings the split
-        protocol's test vRMSE from 11.54 to 10.03 mm/s, but on one small set of arrays
-        (tests/test_estimator_api.py, LMDS over SEDS) it gave a model that overflows during the
-        convergence repair; opt in with ``jitter=0.015``.
+        injection, a smoothness prior next to the data; 0 disables), and at most
+        ``JITTER_TAPER`` × the point's distance to the goal.  Without it a reproduction started
+        a few millimetres beside a demonstration met a sharp switch between components: the
+        default 0.02 takes LASA's split-protocol test vRMSE from 11.54 to 9.45 mm/s
+        (docs/seds.md §10).
     n_jitter : int
         Number of jittered copies of every training point (0 disables).
     jitter_weight : float
@@ -303,7 +302,7 @@ class SEDS(Learner):
         n_candidates: int = 3,
         trim_rest: bool | dict[str, Any] = True,
         speed_limit_factor: float | None = 1.25,
-        jitter: float = 0.0,
+        jitter: float = 0.02,
         n_jitter: int = 1,
         jitter_weight: float = 0.3,
     ) -> None:

@@ -12,7 +12,7 @@ from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import DemonstrationError
 from dsmotion.learners._box import scaled_box
 
-__all__ = ["RateSpec", "TrainingSet", "jittered", "rate_spec", "training_data"]
+__all__ = ["JITTER_TAPER", "RateSpec", "TrainingSet", "jittered", "rate_spec", "training_data"]
 
 
 @dataclass(frozen=True)
@@ -157,25 +157,34 @@ def rate_spec(
     return RateSpec(U, lam, far, cap)
 
 
+#: A jittered copy is displaced by at most this fraction of its point's distance to the goal
+#: (:func:`jittered`).
+JITTER_TAPER = 0.1
+
+
 def jittered(
     data: TrainingSet, sigma: float, copies: int, weight: float, rng: np.random.Generator
 ) -> TrainingSet:
     """``data`` with ``copies`` noisy copies of every point added, each displaced by Gaussian
-    noise of standard deviation ``sigma`` (normalised units) *across* its velocity (the
-    component along ẋ removed) and carrying its velocity and ``weight`` × its weight.
+    noise *across* its velocity (the component along ẋ removed) and carrying its velocity and
+    ``weight`` × its weight.  The noise's standard deviation is ``sigma`` (normalised units), or
+    :data:`JITTER_TAPER` × the point's distance to the goal where that is smaller.
 
     Training with input noise is a smoothness prior (C. M. Bishop, "Training with noise is
     equivalent to Tikhonov regularization", *Neural Computation* 7(1), 1995): the field a few
     millimetres beside a demonstration is asked to move like the demonstration.  The copies
-    stay on the demonstration's own arc, so they do not blur the fit along it.  Measured on
-    LASA's split protocol (docs/seds.md §10)."""
+    stay on the demonstration's own arc, so they do not blur the fit along it.  Near the goal
+    a sideways step of σ turns the right direction by about σ/‖x‖, so there the copy's
+    velocity would be wrong: the taper keeps that angle below 0.1 rad.  Measured on LASA's
+    split protocol (docs/seds.md §10)."""
     X, V, w = data.X, data.V, data.w
     vh = V / np.maximum(np.linalg.norm(V, axis=1, keepdims=True), 1e-300)
+    spread = np.minimum(sigma, JITTER_TAPER * np.linalg.norm(X, axis=1))[:, None]
     xs, vs, ws = [X], [V], [w]
     for _ in range(copies):
         z = rng.standard_normal(X.shape)
         z -= np.sum(z * vh, axis=1, keepdims=True) * vh
-        xs.append(X + sigma * z)
+        xs.append(X + spread * z)
         vs.append(V)
         ws.append(w * weight)
     W = np.concatenate(ws)
