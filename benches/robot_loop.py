@@ -16,8 +16,11 @@ NumPy twin (``dsmotion.reference.SEDSModel`` with the same parameters, ``velocit
 
 Before/after (issue 14): the SEDS row on the Rust core runs twice, alternating, with the DS
 command and the IK as Python/NumPy steps (before) and as one core call per tick
-(``dsmotion._core.ControllerKernel``, ``robot.loop.controller.CORE_TICK``; after); the largest
-joint-trajectory difference between the two is printed (they agree to rounding, not bit for bit).
+(``dsmotion._core.ControllerKernel``, ``robot.loop.controller.CORE_TICK``; after, the default
+since issue 14: the first table's "Rust core" rows run it); the largest joint-trajectory
+difference between the two is printed (they agree to rounding, not bit for bit;
+``scripts/loop_equivalence.py --mode kernel`` compares them scenario by scenario).
+``DSMOTION_CORE_TICK=0``/``1`` in the environment overrides the flag for every row.
 
 Then a real-time run (1 kHz wall clock, hybrid sleep/busy wait, gc off) counts deadline misses.
 Timings depend on the machine and on its load (printed beside the table): run it on an idle machine.
