@@ -358,17 +358,23 @@ def _min_rate_about(model, goal, radius, n=360):
     return float(np.min(-np.sum(model.velocity_batch(X) * E, axis=1) / radius**2))
 
 
-def test_goal_rate_points_make_the_last_millimetres_fast():
+def test_goal_rate_points_make_the_last_millimetres_fast(monkeypatch):
     """DoubleBendedLine (seed 1): without rate points about the goal, the fit contracts at
     0.03/s across the direction the demonstrations arrive from, and 28 % of the starts are not
     within 0.2 % of the diagonal after the metric's horizon; with them (the default) the rate there
     is above λ/2 and every start arrives."""
+    from dsmotion.learners.seds import objective
+
     demos = load_lasa("DoubleBendedLine")
     lo, hi = demos.bounding_box()
     diag = float(np.linalg.norm(hi - lo))
     lam = 2.0 / float(np.mean(demos.durations()))  # λ of the regulariser (min_rate = 2)
     # (the plain fit without the check either: the check's demo-start reproductions repair it too)
-    plain = SEDS(seed=1, n_goal_rate_points=0, check_convergence=False, jitter=0.0).fit(demos)
+    # The slow local optimum is one L-BFGS trajectory: the Rust objective kernel agrees with the
+    # NumPy objective to 1e-14 but 400 iterations end elsewhere, so the plain fit takes NumPy's.
+    with monkeypatch.context() as m:
+        m.setattr(objective, "USE_KERNEL", False)
+        plain = SEDS(seed=1, n_goal_rate_points=0, check_convergence=False, jitter=0.0).fit(demos)
     model = SEDS(seed=1).fit(demos)
     for r in (0.002 * diag, 0.01 * diag):
         assert _min_rate_about(plain, demos.goal, r) < 0.25 * lam
@@ -619,14 +625,18 @@ def test_reaches_arrive_from_every_demo_start(rate_hz, scale, n_demos, noise, go
     _assert_stable(model)
 
 
-def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase():
+def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase(monkeypatch):
     """5 reaches at 100 Hz (issue 10): keeping the slow starts, the reproduction from reach_2's
     start (on the early paths of the others) crawled at 15-20 mm/s for 2 s and was still 7-9 mm
     from the goal after 2x its 1.74 s.  The check sees it; with one seed only
     (``n_candidates=1``) the repair refits with the start's acceleration phase trimmed, and
     every start arrives; by default further seeds are tried first and one of them arrives."""
+    from dsmotion.learners.seds import objective
+
     demos = _reaches(100.0)
-    # the mechanism, without the jittered copies (which remove the crawl: below)
+    # the mechanism, without the jittered copies (which remove the crawl: below), on the NumPy
+    # objective's L-BFGS trajectory (the Rust kernel's, equal to 1e-14, ends in a fit that arrives)
+    monkeypatch.setattr(objective, "USE_KERNEL", False)
     kept = SEDS(trim_rest=dict(LEARNER_TRIM), n_candidates=1, jitter=0.0)  # a dict: no fallback
     with pytest.warns(dsmotion.FitWarning, match="reach_2"):
         kept.fit(demos)
@@ -639,6 +649,7 @@ def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase():
     model = default.fit(demos)
     assert default.result_.n_candidates >= 3
     _accepted(default, model, demos)
+    monkeypatch.undo()
     jittered = SEDS()  # the default jitter: the first fit arrives from every start
     model = jittered.fit(demos)
     _accepted(jittered, model, demos)
