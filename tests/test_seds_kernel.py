@@ -83,7 +83,7 @@ def test_match_numpy_in_higher_dimension_and_after_adding_rate_points(objective)
 
 
 def test_lasa_sized_problem_matches_numpy():
-    """n = 1 200 points (several blocks of partial sums, two threads), K = 16."""
+    """n = 1 200 points (several blocks of partial sums), K = 16."""
     for objective in OBJECTIVES:
         ref, ker, rng = _pair(2, 16, objective, True, True, n=1200, seed=5)
         _assert_same(ref, ker, 0.5 * rng.normal(size=ref.size))

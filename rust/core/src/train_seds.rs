@@ -135,12 +135,25 @@ struct Data {
     /// ẋ/‖ẋ‖ and 1/‖ẋ‖² (0 where ẋ = 0), seds_error only.
     vhat: Vec<f64>,
     inv_v2: Vec<f64>,
+    /// the same by coordinate (d arrays of n) for the blocked path
+    x_soa: Vec<f64>,
+    v_soa: Vec<f64>,
+    vhat_soa: Vec<f64>,
+    /// the normalised weights of all the points given (the arrays above hold the points whose
+    /// weight is > 0: the others add exactly 0)
+    w_all: Vec<f64>,
     tau: f64,
     rate: Option<RateData>,
+    /// whether the blocked structure-of-arrays path is used (d <= MAX_SOA_DIM)
+    soa: bool,
 }
 
 struct RateData {
+    /// the rate points with far_j != 0 (the others add exactly 0), and by coordinate
     u: Vec<f64>,
+    u_soa: Vec<f64>,
+    /// m, the number of rate points given
+    m_all: usize,
     inv_u2: Vec<f64>,
     far: Vec<f64>,
     /// λ_j = λ·scale_j
@@ -183,12 +196,24 @@ struct Acc {
     y: Vec<f64>,
     f: Vec<f64>,
     g: Vec<f64>,
+    /// blocked path: K × BLOCK logits and responsibilities, per-point columns
+    kb1: Vec<f64>,
+    kb2: Vec<f64>,
+    pb: Vec<f64>,
 }
 
 impl Acc {
-    fn new(k: usize, d: usize) -> Self {
+    fn new(k: usize, d: usize, blocked: bool) -> Self {
         let t = d * (d + 1) / 2;
+        let (kb, pb) = if blocked {
+            (k * BLOCK, (2 * d + 3) * BLOCK)
+        } else {
+            (0, 0)
+        };
         Self {
+            kb1: vec![0.0; kb],
+            kb2: vec![0.0; kb],
+            pb: vec![0.0; pb],
             j: 0.0,
             wk: vec![0.0; k],
             wkd: vec![0.0; k],
@@ -333,8 +358,19 @@ fn point_weights(spec: &SedsObjectiveSpec, n: usize) -> Result<(Vec<f64>, Vec<f6
     Ok((w, vhat, inv_v2))
 }
 
-fn rate_data(spec: &SedsObjectiveSpec) -> Result<Option<RateData>> {
-    let d = spec.dim;
+/// Row-major (n, d) → d arrays of n.
+fn to_soa(rows: &[f64], d: usize) -> Vec<f64> {
+    let n = rows.len() / d;
+    let mut out = vec![0.0; rows.len()];
+    for i in 0..n {
+        for a in 0..d {
+            out[a * n + i] = rows[i * d + a];
+        }
+    }
+    out
+}
+
+fn rate_data(spec: &SedsObjectiveSpec, d: usize) -> Result<Option<RateData>> {
     let Some(r) = &spec.rate else {
         return Ok(None);
     };
@@ -376,11 +412,19 @@ fn rate_data(spec: &SedsObjectiveSpec) -> Result<Option<RateData>> {
             format!("entry {i} is {} (must be finite and > 0)", scale[i]),
         ));
     }
+    // the points with far_j = 0 add exactly 0: left out
+    let keep: Vec<usize> = (0..m).filter(|&j| far[j] != 0.0).collect();
+    let u: Vec<f64> = keep
+        .iter()
+        .flat_map(|&j| r.points[j * d..(j + 1) * d].iter().copied())
+        .collect();
     Ok(Some(RateData {
-        u: r.points.clone(),
-        inv_u2,
-        far,
-        lam: scale.iter().map(|s| r.min_rate * s).collect(),
+        u_soa: to_soa(&u, d),
+        u,
+        m_all: m,
+        inv_u2: keep.iter().map(|&j| inv_u2[j]).collect(),
+        far: keep.iter().map(|&j| far[j]).collect(),
+        lam: keep.iter().map(|&j| r.min_rate * scale[j]).collect(),
         c: r.rate_weight / m as f64,
     }))
 }
@@ -424,8 +468,29 @@ impl SedsObjectiveKernel {
         if spec.objective == Objective::SedsError {
             positive("tau", spec.tau)?;
         }
-        let (w, vhat, inv_v2) = point_weights(spec, n)?;
-        let rate = rate_data(spec)?;
+        let (w_all, vhat_all, inv_v2_all) = point_weights(spec, n)?;
+        let rate = rate_data(spec, d)?;
+        let soa = d <= soa::MAX_SOA_DIM;
+        // the points of weight 0 add exactly 0 to J and ∇J: left out
+        let keep: Vec<usize> = (0..n).filter(|&i| w_all[i] > 0.0).collect();
+        let rows = |src: &[f64]| -> Vec<f64> {
+            keep.iter()
+                .flat_map(|&i| src[i * d..(i + 1) * d].iter().copied())
+                .collect()
+        };
+        let (x, v) = (rows(&spec.x), rows(&spec.v));
+        let vhat = if vhat_all.is_empty() {
+            Vec::new()
+        } else {
+            rows(&vhat_all)
+        };
+        let w: Vec<f64> = keep.iter().map(|&i| w_all[i]).collect();
+        let inv_v2 = if inv_v2_all.is_empty() {
+            Vec::new()
+        } else {
+            keep.iter().map(|&i| inv_v2_all[i]).collect()
+        };
+        let n_used = keep.len();
         let (t, s) = (d * (d + 1) / 2, d * (d - 1) / 2);
         let mu = k;
         let l = mu + k * d;
@@ -445,11 +510,11 @@ impl SedsObjectiveKernel {
                     rate,
                     start,
                     end: (start + BLOCK).min(len),
-                    acc: Acc::new(k, d),
+                    acc: Acc::new(k, d, soa),
                 });
             }
         };
-        push(false, n);
+        push(false, n_used);
         if let Some(r) = &rate {
             push(true, r.lam.len());
         }
@@ -459,14 +524,19 @@ impl SedsObjectiveKernel {
                 objective: spec.objective,
                 k,
                 d,
-                n,
-                x: spec.x.clone(),
-                v: spec.v.clone(),
+                n: n_used,
+                x_soa: to_soa(&x, d),
+                v_soa: to_soa(&v, d),
+                vhat_soa: to_soa(&vhat, d),
+                x,
+                v,
                 w,
                 vhat,
                 inv_v2,
+                w_all,
                 tau: spec.tau,
                 rate,
+                soa,
             },
             layout: ThetaLayout {
                 mu,
@@ -495,7 +565,7 @@ impl SedsObjectiveKernel {
                 work: vec![0.0; 6 * d * d],
             },
             blocks,
-            total: Acc::new(k, d),
+            total: Acc::new(k, d, false),
         })
     }
 
@@ -511,17 +581,17 @@ impl SedsObjectiveKernel {
 
     /// n, the number of training points.
     pub fn n_points(&self) -> usize {
-        self.data.n
+        self.data.w_all.len()
     }
 
     /// m, the number of rate points in use (0: no regulariser).
     pub fn n_rate_points(&self) -> usize {
-        self.data.rate.as_ref().map_or(0, |r| r.lam.len())
+        self.data.rate.as_ref().map_or(0, |r| r.m_all)
     }
 
     /// The normalised point weights.
     pub fn weights(&self) -> &[f64] {
-        &self.data.w
+        &self.data.w_all
     }
 
     /// J(θ), with ∇J(θ) written to `grad` (length [`Self::size`]), on `threads` threads
@@ -561,12 +631,12 @@ impl SedsObjectiveKernel {
             grad.fill(0.0);
             return Ok(f64::INFINITY);
         }
-        match self.data.d {
-            1 => self.run(Fixed::<1>, threads),
-            2 => self.run(Fixed::<2>, threads),
-            3 => self.run(Fixed::<3>, threads),
-            4 => self.run(Fixed::<4>, threads),
-            d => self.run(Dyn(d), threads),
+        match (self.data.d, self.data.soa) {
+            (1, true) => self.run_soa::<1>(threads),
+            (2, true) => self.run_soa::<2>(threads),
+            (3, true) => self.run_soa::<3>(threads),
+            (4, true) => self.run_soa::<4>(threads),
+            _ => self.run_points(threads),
         }
         self.total.reset();
         for b in &self.blocks {
@@ -580,24 +650,42 @@ impl SedsObjectiveKernel {
         Ok(value)
     }
 
+    /// The blocked path for d = D.
+    fn run_soa<const D: usize>(&mut self, threads: usize) {
+        let (data, prm) = (&self.data, &self.params);
+        let work = move |blocks: &mut [Block]| {
+            for blk in blocks {
+                blk.acc.reset();
+                if blk.start == blk.end {
+                    continue;
+                }
+                match (&data.rate, blk.rate) {
+                    (Some(r), true) => {
+                        soa::rate_block::<D>(data, r, prm, blk.start, blk.end, &mut blk.acc)
+                    }
+                    (_, true) => {}
+                    _ => soa::data_block::<D>(data, prm, blk.start, blk.end, &mut blk.acc),
+                }
+            }
+        };
+        split(&mut self.blocks, threads, work);
+    }
+
+    /// The point-by-point path.
+    fn run_points(&mut self, threads: usize) {
+        match self.data.d {
+            1 => self.run(Fixed::<1>, threads),
+            2 => self.run(Fixed::<2>, threads),
+            3 => self.run(Fixed::<3>, threads),
+            4 => self.run(Fixed::<4>, threads),
+            d => self.run(Dyn(d), threads),
+        }
+    }
+
     fn run<Dm: Dim>(&mut self, dm: Dm, threads: usize) {
         let (data, prm) = (&self.data, &self.params);
-        let blocks = &mut self.blocks[..];
-        let threads = threads.clamp(1, blocks.len());
-        if threads == 1 {
-            run_blocks(dm, data, prm, blocks);
-            return;
-        }
-        let per = blocks.len().div_ceil(threads);
-        std::thread::scope(|scope| {
-            let mut parts = blocks.chunks_mut(per);
-            let first = parts.next();
-            for part in parts {
-                scope.spawn(move || run_blocks(dm, data, prm, part));
-            }
-            if let Some(part) = first {
-                run_blocks(dm, data, prm, part);
-            }
+        split(&mut self.blocks, threads, move |b: &mut [Block]| {
+            run_blocks(dm, data, prm, b)
         });
     }
 
@@ -727,6 +815,26 @@ impl SedsObjectiveKernel {
             }
         }
     }
+}
+
+/// `work` over the blocks, on `threads` threads (contiguous runs of blocks; 1: this thread).
+fn split<F: Fn(&mut [Block]) + Copy + Send>(blocks: &mut [Block], threads: usize, work: F) {
+    let threads = threads.clamp(1, blocks.len().max(1));
+    if threads == 1 {
+        work(blocks);
+        return;
+    }
+    let per = blocks.len().div_ceil(threads);
+    std::thread::scope(|scope| {
+        let mut parts = blocks.chunks_mut(per);
+        let first = parts.next();
+        for part in parts {
+            scope.spawn(move || work(part));
+        }
+        if let Some(part) = first {
+            work(part);
+        }
+    });
 }
 
 /// Dense lower-triangular F (d×d) from its packed row-by-row lower triangle.
@@ -907,7 +1015,10 @@ fn softmax(ell: &[f64], h: &mut [f64]) -> (f64, f64) {
     let mx = ell.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     let mut tot = 0.0;
     for (hk, &l) in h.iter_mut().zip(ell) {
-        *hk = (l - mx).exp();
+        // below −708 the result is subnormal (< 2.3e-308 against the largest term, 1) and libm's
+        // exp takes its slow underflow path: 0 instead
+        let z = l - mx;
+        *hk = if z > -708.0 { z.exp() } else { 0.0 };
         tot += *hk;
     }
     let inv = 1.0 / tot;
@@ -1083,13 +1194,35 @@ fn mse_loss<Dm: Dim>(dm: Dm, v: &[f64], w: f64, f: &[f64], g: &mut [f64]) -> f64
 
 #[inline(always)]
 fn error_loss<Dm: Dim>(dm: Dm, data: &Data, i: usize, f: &[f64], g: &mut [f64]) -> f64 {
+    let d = dm.get();
+    let vh = &data.vhat[i * d..(i + 1) * d];
+    let v = &data.v[i * d..(i + 1) * d];
+    error_loss_at(
+        vh,
+        v,
+        data.w[i],
+        data.inv_v2[i],
+        data.tau,
+        &f[..d],
+        &mut g[..d],
+    )
+}
+
+/// The smoothed ē of one point (module documentation) and its gradient `g` w.r.t. f.
+#[inline(always)]
+fn error_loss_at(
+    vh: &[f64],
+    v: &[f64],
+    w: f64,
+    iv2: f64,
+    tau: f64,
+    f: &[f64],
+    g: &mut [f64],
+) -> f64 {
     const R: f64 = 0.6;
     const Q: f64 = 0.4;
     const ETA: f64 = 1e-12;
-    let d = dm.get();
-    let (w, tau, iv2) = (data.w[i], data.tau, data.inv_v2[i]);
-    let vh = &data.vhat[i * d..(i + 1) * d];
-    let v = &data.v[i * d..(i + 1) * d];
+    let d = f.len();
     let (mut nf2, mut vf, mut m) = (0.0, 0.0, 0.0);
     for a in 0..d {
         nf2 += f[a] * f[a];
@@ -1114,6 +1247,13 @@ fn error_loss<Dm: Dim>(dm: Dm, data: &Data, i: usize, f: &[f64], g: &mut [f64]) 
 #[inline(always)]
 fn rate_loss<Dm: Dim>(dm: Dm, r: &RateData, j: usize, u: &[f64], f: &[f64], g: &mut [f64]) -> f64 {
     let d = dm.get();
+    rate_loss_at(r, j, &u[..d], &f[..d], &mut g[..d])
+}
+
+/// The regulariser's term of rate point j and its gradient `g` w.r.t. f.
+#[inline(always)]
+fn rate_loss_at(r: &RateData, j: usize, u: &[f64], f: &[f64], g: &mut [f64]) -> f64 {
+    let d = f.len();
     let uf: f64 = (0..d).map(|a| u[a] * f[a]).sum();
     let rho = -uf * r.inv_u2[j];
     let lam = r.lam[j];
@@ -1124,6 +1264,9 @@ fn rate_loss<Dm: Dim>(dm: Dm, r: &RateData, j: usize, u: &[f64], f: &[f64], g: &
     }
     r.c * sl * sl
 }
+
+#[path = "train_seds_soa.rs"]
+mod soa;
 
 #[cfg(test)]
 #[path = "train_seds_tests.rs"]

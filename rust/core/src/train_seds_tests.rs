@@ -219,6 +219,56 @@ fn the_result_does_not_depend_on_the_number_of_threads() {
     }
 }
 
+/// The blocked structure-of-arrays path (d <= 4) and the point-by-point path (every d) are two
+/// summation orders of the same sums.
+#[test]
+fn the_blocked_path_matches_the_point_path() {
+    for objective in OBJECTIVES {
+        for d in 1..=soa::MAX_SOA_DIM {
+            for rate in [false, true] {
+                let sp = spec(d, 5, 300, objective, rate, 17 + d as u64);
+                let mut blocked = SedsObjectiveKernel::new(&sp).unwrap();
+                let mut points = SedsObjectiveKernel::new(&sp).unwrap();
+                assert!(blocked.data.soa);
+                points.data.soa = false;
+                let th = Rng(5 + d as u64).vec(blocked.size(), 0.5);
+                let (mut g1, mut g2) = (vec![0.0; th.len()], vec![0.0; th.len()]);
+                let j1 = blocked.value_and_grad(&th, &mut g1, 1).unwrap();
+                let j2 = points.value_and_grad(&th, &mut g2, 1).unwrap();
+                let gmax = g2.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                let gerr = g1
+                    .iter()
+                    .zip(&g2)
+                    .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                assert!(
+                    (j1 - j2).abs() <= 1e-12 * j2.abs(),
+                    "{objective:?} d={d}: {j1} {j2}"
+                );
+                assert!(
+                    gerr <= 1e-11 * gmax,
+                    "{objective:?} d={d} rate={rate}: {gerr} / {gmax}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_blocked_exponential_is_within_two_ulp() {
+    assert_eq!(soa::exp_nonpositive(0.0), 1.0);
+    let mut worst = 0.0f64;
+    let mut z: f64 = -708.0;
+    while z <= 0.0 {
+        for dz in [0.0, 1e-9, 0.3466, 0.5] {
+            let x = (z + dz).min(0.0);
+            let (want, got) = (x.exp(), soa::exp_nonpositive(x));
+            worst = worst.max(((got - want) / want).abs());
+        }
+        z += 0.0137;
+    }
+    assert!(worst <= 2.0 * f64::EPSILON, "{worst}");
+}
+
 #[test]
 fn the_weights_are_normalised_and_zero_at_rest_for_seds_error() {
     let sp = spec(2, 2, 10, Objective::SedsError, false, 1);
@@ -302,4 +352,34 @@ fn bad_problems_and_calls_are_typed_errors() {
     th[l] = 1e200;
     let j = ker.value_and_grad(&th, &mut g, 1).unwrap();
     assert!(j == f64::INFINITY && g.iter().all(|x| *x == 0.0));
+}
+
+#[test]
+#[ignore]
+fn timing() {
+    for objective in OBJECTIVES {
+        let sp = spec(2, 16, 1459, objective, false, 3);
+        let mut kers = [
+            SedsObjectiveKernel::new(&sp).unwrap(),
+            SedsObjectiveKernel::new(&sp).unwrap(),
+        ];
+        kers[1].data.soa = false;
+        let th = Rng(4).vec(kers[0].size(), 0.5);
+        let mut g = vec![0.0; th.len()];
+        let mut best = [f64::INFINITY; 2];
+        for _ in 0..10 {
+            for (b, ker) in best.iter_mut().zip(kers.iter_mut()) {
+                let t = std::time::Instant::now();
+                for _ in 0..50 {
+                    ker.value_and_grad(&th, &mut g, 1).unwrap();
+                }
+                *b = b.min(t.elapsed().as_secs_f64() / 50.0);
+            }
+        }
+        println!(
+            "{objective:?}: blocked {:.1} us, points {:.1} us",
+            best[0] * 1e6,
+            best[1] * 1e6
+        );
+    }
 }

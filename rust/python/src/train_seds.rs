@@ -9,9 +9,11 @@ use dsmotion_core::train_seds::{
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-/// Points × components from which a call runs on [`crate::batch_threads`] threads (below it,
-/// starting a thread costs more than the half of the call it saves).
-const PARALLEL_WORK: usize = 12_000;
+/// Points × components from which a call runs on [`crate::batch_threads`] threads. At LASA sizes
+/// (n ≈ 1 500, K = 16: 24 000) starting a thread costs about what the other core's share saves
+/// (measured side by side), and the batch runs of `dsmotion bench` already keep both cores busy
+/// with one fit each; ten times that pays.
+const PARALLEL_WORK: usize = 250_000;
 
 /// The (n, d) data of `obj` (copied), or InvalidParameterError naming `name`.
 fn rows(
