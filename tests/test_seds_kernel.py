@@ -4,6 +4,10 @@ weights, rate points, d and K; the gradient against central differences; typed e
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -182,3 +186,10 @@ def test_bad_problems_raise_invalid_parameter():
             K(n_components=3, **kw)
     with pytest.raises(InvalidParameterError):
         K(X, V, 0)
+
+
+def test_the_environment_variable_forces_numpy():
+    code = "import dsmotion.learners.seds.objective as o; print(o.USE_KERNEL)"
+    env = {**os.environ, "DSMOTION_SEDS_KERNEL": "0"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "False", out.stderr

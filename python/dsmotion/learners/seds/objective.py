@@ -9,6 +9,7 @@ lower triangles L_k, B_k, C_k (strictly lower) and, for the likelihood only, M_k
 
 from __future__ import annotations
 
+import os
 from types import SimpleNamespace
 from typing import Any
 
@@ -32,8 +33,9 @@ __all__ = ["OBJECTIVES", "USE_KERNEL", "RatePoints", "SEDSObjective"]
 #: Accepted values of ``objective``.
 OBJECTIVES = ("likelihood", "mse", "seds_error")
 
-#: Default of ``SEDSObjective(kernel=None)``: evaluate with the compiled kernel (False: NumPy).
-USE_KERNEL = True
+#: Default of ``SEDSObjective(kernel=None)``: evaluate with the compiled kernel (False: NumPy;
+#: the environment variable ``DSMOTION_SEDS_KERNEL=0`` sets it at import).
+USE_KERNEL = os.environ.get("DSMOTION_SEDS_KERNEL", "1") != "0"
 
 
 class SEDSObjective:
