@@ -45,7 +45,10 @@ fn tri_norm2<const D: usize>(t: &[[f64; D]; D], e: &[f64; D]) -> f64 {
 
 /// e^z for −708 <= z <= 0 within 2 ulp (e^0 = 1 exactly), in straight-line arithmetic that
 /// vectorises: z = k ln 2 + r (Cody–Waite, |r| <= ln 2 / 2), e^r by its Taylor polynomial of
-/// degree 13 (remainder < 1e-17 relative), 2^k put into the exponent bits.
+/// degree 13 (remainder < 1e-17 relative), 2^k put into the exponent bits. The same reduction
+/// as [`crate::gmm::exp_weight`], restricted to normal results: that one also rounds subnormal
+/// results correctly with a split scale, whose 64-bit arithmetic shift has no SSE2 form, so its
+/// lane loop stays scalar here and the blocked path ran no faster than the point path with it.
 #[inline(always)]
 pub(super) fn exp_nonpositive(z: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
