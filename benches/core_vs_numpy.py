@@ -11,9 +11,11 @@ For each evaluator of the issue's list it prints, as a Markdown table:
 Before/after columns (issue 14), measured side by side in the same run, alternating: "before" is the
 path the landed code took (every translation of a chain solved, ``_time_velocity_ns(full=True)``; the
 call through the general argument path with a NumPy borrow, ``_velocity_general``; a batch row by row
-on one thread, ``_time_batch_ns(xs, "rows")``), "after" the current one (exact translation skipping,
-the 1-D float64 fast path, the structure-of-arrays kernel on all threads). The results are the same
-bit for bit (tests/test_parity.py). The load average is printed beside the table.
+on one thread, ``_time_batch_ns(xs, "rows")``, for SEDS the structure-of-arrays kernel with libm's
+exponential for the weights, ``_time_batch_ns(xs, "libm")``), "after" the current one (exact
+translation skipping, the 1-D float64 fast path, the structure-of-arrays kernel with the branch-free
+exponential on all threads). The results are the same bit for bit (tests/test_parity.py), but for
+the "libm" kernel, whose weights differ from the branch-free exponential's by at most an ulp. The load average is printed beside the table.
 Correctness is asserted first (the two sides agree to 1e-10), so the timings are of the same maths.
 
 Run: ``python benches/core_vs_numpy.py [--quick]``.
@@ -128,12 +130,13 @@ def alternating(fns, arg, repeats):
     return [statistics.median(s) for s in samples]
 
 
-def batch_times(mc, B, repeats):
-    """Median ms of the batch before (row by row, one thread) and after (the kernel, all threads),
-    alternating, plus the public ``velocity_batch`` (conversions included)."""
+def batch_times(mc, B, repeats, before_path="rows"):
+    """Median ms of the batch before (``before_path``: row by row on one thread, or for SEDS the
+    "libm" block kernel) and after (the kernel, all threads), alternating, plus the public
+    ``velocity_batch`` (conversions included)."""
     before, after = [], []
     for _ in range(repeats):
-        before.append(mc._time_batch_ns(B, "rows") * 1e-6)
+        before.append(mc._time_batch_ns(B, before_path) * 1e-6)
         after.append(mc._time_batch_ns(B, "parallel") * 1e-6)
     public = once(mc.velocity_batch, B, repeats) * 1e3
     return statistics.median(before), statistics.median(after), public
@@ -194,7 +197,8 @@ def main(argv=None) -> int:
         rust_b, rust_a = statistics.median(ns_before), statistics.median(ns_after)
         py_general, py_rust = alternating((mc._velocity_general, mc.velocity), X, rep)
         py_ref = per_call(mr.velocity, X[: max(50, n_pts // 10)], max(2, rep // 2))
-        b_before, b_after, _ = batch_times(mc, B, rep)
+        before_path = "libm" if name.startswith("SEDS") else "rows"
+        b_before, b_after, _ = batch_times(mc, B, rep, before_path)
         b_ref = once(mr.velocity_batch, B, max(2, rep // 2), budget_s=5.0 if args.quick else 20.0)
         over_b = py_general * 1e6 - rust_b * 1e-3
         over = py_rust * 1e6 - rust_a * 1e-3

@@ -46,8 +46,12 @@ def test_large_seds_batch_matches_reference_and_single_points(d):
     assert np.all(np.isfinite(F[5]))
     for i in list(range(0, 30_011, 997)) + [5, 30_010]:
         assert np.array_equal(F[i], mc.velocity(X[i])), i  # bit for bit
-    # the three batch paths of the benchmark give the same numbers
-    assert mc._time_batch_ns(X, "rows") > 0 and mc._time_batch_ns(X, "kernel") > 0
+    # the batch paths of the benchmark run (the "libm" kernel: the landed one before the
+    # branch-free exponential of the weights)
+    for path in ("rows", "kernel", "parallel", "libm"):
+        assert mc._time_batch_ns(X, path) > 0
+    with pytest.raises(ValueError, match="libm"):
+        mc._time_batch_ns(X, "simd")
 
 
 def test_gmr_batch_matches_reference():

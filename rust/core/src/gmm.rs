@@ -50,9 +50,9 @@ pub fn exp_weight(t: f64) -> f64 {
         1.0 / 6.0,
         0.5,
     ];
-    // clamp into the domain (NaN goes to the low end): the callers discard such lanes
-    let t = t.clamp(-746.0, 0.0);
-    let t = if t.is_nan() { -746.0 } else { t };
+    // below the domain (and NaN) to its low end, one select: the callers discard such lanes
+    // (a `clamp` plus a NaN test here kept the lane loops from vectorising)
+    let t = if t > -746.0 { t } else { -746.0 };
     let kb = t * std::f64::consts::LOG2_E + SHIFT;
     let kf = kb - SHIFT;
     let r = (t - kf * LN2_HI) - kf * LN2_LO;
@@ -61,11 +61,13 @@ pub fn exp_weight(t: f64) -> f64 {
         p = p * r + c;
     }
     let p = p * r * r + r;
+    // integer steps with wrapping arithmetic: no overflow-check branches (the release profile
+    // checks overflow), so the lane loops vectorise; `k ∈ [−1077, 0]`, nothing wraps
     let k = kb.to_bits().wrapping_sub(SHIFT.to_bits()) as i64;
     let k_hi = k >> 1;
-    let k_lo = k - k_hi;
-    let s_hi = f64::from_bits(((k_hi + 1023) as u64) << 52);
-    let s_lo = f64::from_bits(((k_lo + 1023) as u64) << 52);
+    let k_lo = k.wrapping_sub(k_hi);
+    let s_hi = f64::from_bits((k_hi.wrapping_add(1023) as u64) << 52);
+    let s_lo = f64::from_bits((k_lo.wrapping_add(1023) as u64) << 52);
     ((1.0 + p) * s_hi) * s_lo
 }
 
@@ -378,6 +380,19 @@ impl Mixture {
 
     #[inline(always)]
     fn mean_fixed<const D: usize>(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        self.mean_fixed_with::<D>(x, out, scratch, exp_weight)
+    }
+
+    /// [`Mixture::mean_fixed`] with the weights' exponential `exp` (`exp_weight`, or libm's for
+    /// the benchmarks' "before" column).
+    #[inline(always)]
+    fn mean_fixed_with<const D: usize>(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        scratch: &mut [f64],
+        exp: impl Fn(f64) -> f64 + Copy,
+    ) {
         let x: &[f64; D] = x[..D].try_into().unwrap();
         let mut e = [0.0; D];
         for i in 0..D {
@@ -428,7 +443,7 @@ impl Mixture {
             if t < EXP_UNDERFLOW {
                 continue;
             }
-            let w = exp_weight(t);
+            let w = exp(t);
             sum += w;
             for i in 0..D {
                 let mut y = b[i];
@@ -464,7 +479,30 @@ impl Mixture {
         }
     }
 
+    /// [`Mixture::mean_batch`] with libm's `exp` for the weights (the kernel before
+    /// [`exp_weight`], for the benchmarks' before/after columns; rows agree with
+    /// [`Mixture::mean_batch`] to an ulp of each weight, not bit for bit). Dimensions other
+    /// than 2 and 3 run [`Mixture::mean_batch`].
+    #[doc(hidden)]
+    pub fn mean_batch_libm(&self, xs: &[f64], out: &mut [f64]) {
+        match (self.d, self.m) {
+            (2, 2) => self.mean_batch_fixed_with::<2>(xs, out, f64::exp),
+            (3, 3) => self.mean_batch_fixed_with::<3>(xs, out, f64::exp),
+            _ => self.mean_batch(xs, out),
+        }
+    }
+
     fn mean_batch_fixed<const D: usize>(&self, xs: &[f64], out: &mut [f64]) {
+        self.mean_batch_fixed_with::<D>(xs, out, exp_weight)
+    }
+
+    #[inline(always)]
+    fn mean_batch_fixed_with<const D: usize>(
+        &self,
+        xs: &[f64],
+        out: &mut [f64],
+        exp: impl Fn(f64) -> f64 + Copy,
+    ) {
         let k = self.k;
         // per block: the log-weights of every component and lane, and the exponents t
         let mut lw = vec![0.0; k * BLOCK];
@@ -474,7 +512,7 @@ impl Mixture {
             if n < BLOCK {
                 // the tail: row by row (same arithmetic)
                 for (x, o) in xb.chunks_exact(D).zip(ob.chunks_exact_mut(D)) {
-                    self.mean_fixed::<D>(x, o, &mut scratch);
+                    self.mean_fixed_with::<D>(x, o, &mut scratch, exp);
                 }
                 continue;
             }
@@ -531,7 +569,7 @@ impl Mixture {
             for row in lw.chunks_exact_mut(BLOCK) {
                 for lane in 0..BLOCK {
                     let t = row[lane] - max[lane];
-                    let w = exp_weight(t);
+                    let w = exp(t);
                     row[lane] = if t < EXP_UNDERFLOW { -1.0 } else { w };
                 }
             }
@@ -564,7 +602,8 @@ impl Mixture {
                 let o = &mut ob[lane * D..(lane + 1) * D];
                 if qmin[lane] == f64::INFINITY || nan[lane] {
                     // far away (cold): the single-point path takes its scale-safe branch
-                    self.mean_fixed::<D>(&xb[lane * D..(lane + 1) * D], o, &mut scratch);
+                    let x = &xb[lane * D..(lane + 1) * D];
+                    self.mean_fixed_with::<D>(x, o, &mut scratch, exp);
                     continue;
                 }
                 let inv = 1.0 / sum[lane];

@@ -434,8 +434,9 @@ impl DynamicalSystem {
 
     /// Benchmark helper: nanoseconds for one evaluation of the batch `xs` inside Rust (GIL
     /// released) along `path`: "rows" (row by row on one thread, the path before the
-    /// structure-of-arrays kernel), "kernel" (the batch kernel on one thread) or "parallel"
-    /// (what `velocity_batch` runs).
+    /// structure-of-arrays kernel), "kernel" (the batch kernel on one thread), "parallel"
+    /// (what `velocity_batch` runs) or "libm" (a SEDS/GMR batch kernel with libm's `exp` for the
+    /// weights, the kernel before the branch-free exponential; other models: "kernel").
     #[pyo3(signature = (xs, path))]
     fn _time_batch_ns(&self, py: Python<'_>, xs: &Bound<'_, PyAny>, path: &str) -> PyResult<f64> {
         let d = self.model.dim();
@@ -444,10 +445,13 @@ impl DynamicalSystem {
             "rows" => 0,
             "kernel" => 1,
             "parallel" => 2,
+            "libm" => 3,
             other => {
                 return Err(input_error(
                     "path",
-                    format!("is {other:?}; expected \"rows\", \"kernel\" or \"parallel\""),
+                    format!(
+                        "is {other:?}; expected \"rows\", \"kernel\", \"parallel\" or \"libm\""
+                    ),
                 ))
             }
         };
@@ -463,6 +467,13 @@ impl DynamicalSystem {
                     }
                 }
                 1 => model.velocity_batch(&data, &mut out)?,
+                3 => match &*model {
+                    DsModel::Seds(m) => m.mixture().mean_batch_libm(&data, &mut out),
+                    DsModel::Gmr(m) if m.output_dim() == d => {
+                        m.mixture().mean_batch_libm(&data, &mut out)
+                    }
+                    _ => model.velocity_batch(&data, &mut out)?,
+                },
                 _ => model.velocity_batch_parallel(&data, &mut out, crate::batch_threads())?,
             }
             std::hint::black_box(&out);
