@@ -3,6 +3,8 @@ parameter protocol, and the package split (`dsmotion.learners.seds` keeps its na
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -306,3 +308,18 @@ def test_an_inactive_slope_cap_changes_nothing():
     tight = SEDS(max_slope=5.0, **kw)
     slopes = np.linalg.norm(np.asarray(tight.fit(demos).base.a), axis=(1, 2))
     assert slopes.max() * float(np.max(demos.durations())) < 1.05 * 5.0
+
+
+@pytest.mark.filterwarnings("error::dsmotion.errors.FitWarning")
+def test_lmds_keeps_its_seds_base_without_the_jitter():
+    """LMDS's figures are over SEDS without the jittered copies; over the jittered default, LASA
+    CShape's LMDS fit failed the acceptance check (CShape[3]'s start 13.4 mm from the goal after
+    2x its duration).  base_options can still turn them on."""
+    from dsmotion.data import load_lasa
+    from dsmotion.learners import make_learner
+
+    learner = make_learner("lmds")
+    learner.fit(load_lasa("CShape"))
+    assert learner.base_learner_.jitter == 0.0 and learner.result_.accepted
+    on = make_learner("lmds", base_options={"jitter": 0.02})
+    assert on._base_learner(SimpleNamespace(**on.get_params())).jitter == 0.02

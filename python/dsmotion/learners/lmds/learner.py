@@ -263,7 +263,13 @@ class LMDS(Learner):
         criterion almost always (LASA: 3–14× the peak speed in the 2× box), so every candidate
         failed and SEDS fitted all ``n_candidates`` seeds to keep the first one anyway."""
         params = _signature(p.base)
-        limits = (("trim_rest", False), ("speed_limit_factor", p.speed_limit_factor))
+        # SEDS's jittered copies (on by default since e41ccde) stay off under LMDS: over them
+        # LASA CShape's LMDS fit failed the acceptance check (a demo start 13 mm out after 2x)
+        limits = (
+            ("trim_rest", False),
+            ("speed_limit_factor", p.speed_limit_factor),
+            ("jitter", 0.0),
+        )
         own = {k: v for k, v in limits if k in params}
         learner = make_learner(p.base, **{**own, **(p.base_options or {}), **extra})
         learner._skip_acceptance = True  # LMDS checks the final model, not its base

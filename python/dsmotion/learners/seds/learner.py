@@ -188,7 +188,7 @@ class SEDS(Learner):
         injection, a smoothness prior next to the data; 0 disables), and at most
         ``JITTER_TAPER`` × the point's distance to the goal.  Without it a reproduction started
         a few millimetres beside a demonstration met a sharp switch between components: the
-        default 0.02 takes LASA's split-protocol test vRMSE from 11.54 to 9.45 mm/s
+        default 0.02 takes LASA's split-protocol test vRMSE from 11.54 to 9.6 mm/s
         (docs/seds.md §10).
     n_jitter : int
         Number of jittered copies of every training point (0 disables).
