@@ -103,7 +103,15 @@ def slope_penalty(prob: SEDSObjective, theta: np.ndarray, cap: float) -> tuple[f
     check's integration overflowed.  The cap keeps h‖A_k‖_F ≤ 2 at the default; LASA's fits
     stay below it (docs/seds.md §10).  A_k = (C_k − C_kᵀ) − B_kB_kᵀ − ε_A I, so with
     G = ∂R/∂A_k: ∂R/∂B_k = −(G + Gᵀ)B_k and ∂R/∂C_k = G − Gᵀ (lower triangles).
+
+    R is 0 without building A when the bound ‖A_k‖_F ≤ ‖B_k‖²_F + ε_A√d + √2‖C_k‖_F is within
+    the cap for every k (the usual case: it costs two sums over θ).
     """
+    K = prob.K
+    b2 = np.sum(theta[prob.slices["B"]].reshape(K, -1) ** 2, axis=1)
+    c2 = np.sum(theta[prob.slices["C"]].reshape(K, -1) ** 2, axis=1)
+    if np.max(b2 + np.sqrt(2.0 * c2)) + prob.eps_a * np.sqrt(prob.d) <= cap:
+        return 0.0, np.zeros_like(theta)
     b = prob.unpack(theta)
     B, C = b["B"], b["C"]
     A = (C - np.swapaxes(C, 1, 2)) - B @ np.swapaxes(B, 1, 2) - prob.eps_a * np.eye(prob.d)
