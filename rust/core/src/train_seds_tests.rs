@@ -354,6 +354,8 @@ fn bad_problems_and_calls_are_typed_errors() {
     assert!(j == f64::INFINITY && g.iter().all(|x| *x == 0.0));
 }
 
+/// Side-by-side timing of the two paths at LASA size (`cargo test --release -p dsmotion-core
+/// --lib train_seds::tests::timing -- --ignored --nocapture`); they must agree too.
 #[test]
 #[ignore]
 fn timing() {
@@ -376,6 +378,10 @@ fn timing() {
                 *b = b.min(t.elapsed().as_secs_f64() / 50.0);
             }
         }
+        let (mut g0, mut g1) = (vec![0.0; th.len()], vec![0.0; th.len()]);
+        let j0 = kers[0].value_and_grad(&th, &mut g0, 1).unwrap();
+        let j1 = kers[1].value_and_grad(&th, &mut g1, 1).unwrap();
+        assert!((j0 - j1).abs() <= 1e-12 * j1.abs(), "{j0} {j1}");
         println!(
             "{objective:?}: blocked {:.1} us, points {:.1} us",
             best[0] * 1e6,
