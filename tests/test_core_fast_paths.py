@@ -45,7 +45,10 @@ def test_large_seds_batch_matches_reference_and_single_points(d):
     assert np.max(np.abs(F[:3000][keep] - R) / scale) < 1e-10
     assert np.all(np.isfinite(F[5]))
     for i in list(range(0, 30_011, 997)) + [5, 30_010]:
-        assert np.array_equal(F[i], mc.velocity(X[i])), i  # bit for bit
+        # the block kernel's branch-free exponential is within an ulp of libm's (the single
+        # point's): rows agree to rounding, not bit for bit
+        v = mc.velocity(X[i])
+        assert np.max(np.abs(F[i] - v)) <= 1e-13 * np.max(np.abs(v)), i
     # the batch paths of the benchmark run (the "libm" kernel: the landed one before the
     # branch-free exponential of the weights)
     for path in ("rows", "kernel", "parallel", "libm"):

@@ -411,7 +411,9 @@ def test_speed_never_exceeds_max_speed_and_equals_the_base_where_slower(seed, ba
     m = core.SpeedLimitedDS(bc, v_max)
     goal = np.asarray(bc.goal)
     X = np.vstack([goal + rng.normal(scale=s, size=(30, 3)) for s in (1e-6, 0.1, 1.0, 10.0, 1e4)])
-    F, Fb = m.velocity_batch(X), bc.velocity_batch(X)
+    # the limited batch runs the base point by point: compare with the base's single points
+    # (its own batch kernel agrees with them to rounding, not bit for bit, for SEDS)
+    F, Fb = m.velocity_batch(X), np.array([bc.velocity(x) for x in X])
     speed, base_speed = np.linalg.norm(F, axis=1), np.linalg.norm(Fb, axis=1)
     assert np.all(speed <= v_max * (1 + 1e-14))
     slower = base_speed <= v_max * (1 - 1e-12)

@@ -18,8 +18,10 @@ const EXP_UNDERFLOW: f64 = -746.0;
 const BLOCK: usize = 8;
 
 /// `exp(t)` for `t ∈ [−746, 0]` (the mixture weights `exp(log w_k − max_j log w_j)`), written
-/// without branches or calls so that the batch kernel's lane loops vectorise; the single-point
-/// path calls the same function, so a batch row stays bit-identical to a single point.
+/// without branches or calls so that the batch kernel's lane loops vectorise. The single-point
+/// path keeps libm's `exp` (faster one at a time), so a batch row of dimension 2 or 3 agrees
+/// with the single point to an ulp per weight, not bit for bit (`tests/batch_kernels.rs`
+/// bounds the difference at 1e-13 relative; measured ≈ 5e-16).
 ///
 /// Cody–Waite reduction (Cody & Waite, *Software Manual for the Elementary Functions*, 1980;
 /// the constants of fdlibm's `e_exp.c`): `t = k ln 2 + r` with `k = round(t / ln 2)` (by the
@@ -380,7 +382,9 @@ impl Mixture {
 
     #[inline(always)]
     fn mean_fixed<const D: usize>(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
-        self.mean_fixed_with::<D>(x, out, scratch, exp_weight)
+        // libm's `exp`: one at a time it is faster than `exp_weight` (a runtime-selected FMA
+        // path, and a shorter dependency chain); the batch kernel vectorises `exp_weight`
+        self.mean_fixed_with::<D>(x, out, scratch, f64::exp)
     }
 
     /// [`Mixture::mean_fixed`] with the weights' exponential `exp` (`exp_weight`, or libm's for
@@ -462,10 +466,12 @@ impl Mixture {
     /// `out = f` at every row of the row-major `(n, d)` array `xs` (no checks: the caller checks
     /// the lengths and that the rows are finite). Dimensions 2 and 3 take a structure-of-arrays
     /// path over blocks of [`BLOCK`] points whose arithmetic per point is that of
-    /// [`Mixture::mean_into`] operation for operation, so every row is bit-identical to the
-    /// single-point result (the quadratic forms and the experts vectorise across the points of a
-    /// block; the exponentials are independent calls, so they pipeline). Other dimensions run
-    /// the single-point path row by row.
+    /// [`Mixture::mean_into`] operation for operation but for the weights' exponential,
+    /// [`exp_weight`] (within an ulp of libm's), so that the quadratic forms, the exponentials and
+    /// the experts all vectorise across the points of a block; every row of such a batch (tail
+    /// and far rows included) uses it, and agrees with the single-point result to rounding
+    /// (1e-13 relative, tested). Other dimensions run the single-point path row by row (bit for
+    /// bit).
     pub fn mean_batch(&self, xs: &[f64], out: &mut [f64]) {
         match (self.d, self.m) {
             (2, 2) => self.mean_batch_fixed::<2>(xs, out),
@@ -480,9 +486,8 @@ impl Mixture {
     }
 
     /// [`Mixture::mean_batch`] with libm's `exp` for the weights (the kernel before
-    /// [`exp_weight`], for the benchmarks' before/after columns; rows agree with
-    /// [`Mixture::mean_batch`] to an ulp of each weight, not bit for bit). Dimensions other
-    /// than 2 and 3 run [`Mixture::mean_batch`].
+    /// [`exp_weight`], for the benchmarks' before/after columns): bit-identical to the
+    /// single-point path. Dimensions other than 2 and 3 run [`Mixture::mean_batch`].
     #[doc(hidden)]
     pub fn mean_batch_libm(&self, xs: &[f64], out: &mut [f64]) {
         match (self.d, self.m) {
@@ -777,8 +782,8 @@ impl VectorField for Gmr {
         self.mix.mean_into(x, out, scratch);
         Ok(())
     }
-    /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows bit-identical to
-    /// [`VectorField::velocity_into`].
+    /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows agree with
+    /// [`VectorField::velocity_into`] to rounding (bit for bit but in dimensions 2 and 3).
     fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
         if self.mix.m != self.mix.d {
             // not a vector field: the error of `eval`
@@ -862,8 +867,8 @@ impl VectorField for Seds {
         self.mix.mean_into(x, out, scratch);
         Ok(())
     }
-    /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows bit-identical to
-    /// [`VectorField::velocity_into`].
+    /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows agree with
+    /// [`VectorField::velocity_into`] to rounding (bit for bit but in dimensions 2 and 3).
     fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
         crate::field::checked_batch(self.mix.d, xs, out, |x, o| self.mix.mean_batch(x, o))
     }

@@ -1,5 +1,6 @@
-//! The structure-of-arrays batch path of GMR/SEDS and its threaded split give every row
-//! bit-identical to the single-point path (`f64::to_bits`), with the same errors.
+//! The structure-of-arrays batch path of GMR/SEDS and its threaded split give every row of the
+//! single-point path (bit for bit, `f64::to_bits`, but in dimensions 2 and 3, whose kernel's
+//! branch-free exponential agrees to 1e-13 relative), with the same errors.
 
 use dsmotion_core::testing::*;
 use dsmotion_core::*;
@@ -24,43 +25,67 @@ fn rows(rng: &mut Rng, d: usize, n: usize) -> Vec<f64> {
     xs
 }
 
-fn check_model(model: &DsModel, xs: &[f64], what: &str) {
+/// Every row of the batch (on 1-3 threads) against the single point: bit for bit, but for
+/// dimensions 2 and 3, whose block kernel takes the weights' exponential from
+/// `gmm::exp_weight` (within an ulp of libm's) and agrees to 1e-13 relative; there the libm
+/// kernel (`Mixture::mean_batch_libm`) is bit for bit, and the batch is the same bit for bit
+/// whatever the number of threads.
+fn check_model(model: &DsModel, mix: &Mixture, xs: &[f64], what: &str) {
     let d = model.dim();
     let mut single = vec![0.0; xs.len()];
     let mut ws = Workspace::for_field(model);
     for (x, o) in xs.chunks_exact(d).zip(single.chunks_exact_mut(d)) {
         ws.velocity(model, x, o).unwrap();
     }
+    let mut first: Option<Vec<f64>> = None;
     for threads in [1, 2, 3] {
         let mut out = vec![0.0; xs.len()];
         model
             .velocity_batch_parallel(xs, &mut out, threads)
             .unwrap();
-        assert_eq!(bits(&out), bits(&single), "{what}: {threads} thread(s)");
+        if d == 2 || d == 3 {
+            for (r, (a, b)) in out.chunks_exact(d).zip(single.chunks_exact(d)).enumerate() {
+                let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let err = max_abs_diff(a, b);
+                assert!(
+                    err <= 1e-13 * scale,
+                    "{what}: {threads} thread(s), row {r}: {a:?} vs {b:?}"
+                );
+            }
+            match &first {
+                None => first = Some(out),
+                Some(f) => assert_eq!(bits(&out), bits(f), "{what}: {threads} thread(s)"),
+            }
+        } else {
+            assert_eq!(bits(&out), bits(&single), "{what}: {threads} thread(s)");
+        }
     }
+    let mut libm = vec![0.0; xs.len()];
+    mix.mean_batch_libm(xs, &mut libm);
+    assert_eq!(bits(&libm), bits(&single), "{what}: the libm kernel");
 }
 
 #[test]
-fn seds_and_gmr_batches_are_bit_identical_to_single_points() {
+fn seds_and_gmr_batches_match_single_points() {
     let mut rng = Rng::new(99);
     for d in [1, 2, 3, 4] {
         for k in [1, 2, 7, 20] {
             for n in [1, 7, 8, 9, 63, 1000, 20_011] {
-                let seds = DsModel::Seds(Seds::new(&random_seds(&mut rng, k, d)).unwrap());
+                let s = Seds::new(&random_seds(&mut rng, k, d)).unwrap();
+                let seds = DsModel::Seds(s.clone());
                 let xs = rows(&mut rng, d, n);
-                check_model(&seds, &xs, &format!("SEDS d={d} K={k} n={n}"));
+                check_model(&seds, s.mixture(), &xs, &format!("SEDS d={d} K={k} n={n}"));
                 let s = random_seds(&mut rng, k, d);
-                let gmr = DsModel::Gmr(
-                    Gmr::new(&GmrSpec {
-                        priors: s.priors,
-                        means: s.means,
-                        covariances: s.covariances,
-                        slopes: s.a,
-                        offsets: (0..k).map(|_| rng.vec(d, 1.0)).collect(),
-                    })
-                    .unwrap(),
-                );
-                check_model(&gmr, &xs, &format!("GMR d={d} K={k} n={n}"));
+                let g = Gmr::new(&GmrSpec {
+                    priors: s.priors,
+                    means: s.means,
+                    covariances: s.covariances,
+                    slopes: s.a,
+                    offsets: (0..k).map(|_| rng.vec(d, 1.0)).collect(),
+                })
+                .unwrap();
+                let gmr = DsModel::Gmr(g.clone());
+                check_model(&gmr, g.mixture(), &xs, &format!("GMR d={d} K={k} n={n}"));
             }
         }
     }
