@@ -259,6 +259,12 @@ def test_bad_arguments_are_typed_errors():
         _core.integrate_dp_arrivals(
             model, X, np.zeros(2), 0.01, np.ones(3), 0.1, centre=np.zeros(2), scale=0.0
         )
+    for dt in (0.0, -0.1, np.array([0.1, -0.1, 0.1])):
+        with pytest.raises(InvalidInputError, match=r"dt.*must be positive"):
+            _core.integrate_rk4_to_goal(model, X, np.zeros(2), 0.01, dt, 10)
+    for scale in (0.0, -1.0, np.nan):
+        with pytest.raises(InvalidInputError, match="scale"):
+            _core.integrate_rk4_to_goal(model, X, np.zeros(2), 0.01, 0.1, 10, scale=scale)
     # non-contiguous and integer inputs are read as float64
     Xf = np.asfortranarray(np.array([[1, 0], [0, 2]]))
     r, _ = _core.integrate_rk4_to_goal(model, Xf, [0, 0], 0.01, 0.1, 100)

@@ -121,10 +121,10 @@ pub fn rk4_reach<F: VectorField + Sync + ?Sized>(
 ) -> Result<Reach> {
     let (d, n) = check_batch(f, starts, goal, tol)?;
     match dt {
-        Step::All(h) => check_finite("dt", &[h])?,
+        Step::All(h) => check_step("dt", &[h])?,
         Step::PerRow(h) => {
             check_len("dt", h, n)?;
-            check_finite("dt", h)?;
+            check_step("dt", h)?;
         }
     }
     if n_samples == 0 {
@@ -625,6 +625,18 @@ fn check_finite(name: &str, v: &[f64]) -> Result<()> {
         Some(i) => Err(CoreError::input(
             format!("{name}[{i}]"),
             format!("is {} (must be finite)", v[i]),
+        )),
+    }
+}
+
+/// Every step finite and positive (a zero or negative step never reaches the goal).
+fn check_step(name: &str, v: &[f64]) -> Result<()> {
+    check_finite(name, v)?;
+    match v.iter().position(|&x| x <= 0.0) {
+        None => Ok(()),
+        Some(i) => Err(CoreError::input(
+            format!("{name}[{i}]"),
+            format!("is {} (must be positive)", v[i]),
         )),
     }
 }

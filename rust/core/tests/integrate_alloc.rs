@@ -1,41 +1,15 @@
 //! The batch integrators allocate only when a call starts, never per step: a counting global
 //! allocator sees the same number of allocations for 10 steps as for 1000 (one thread, the
 //! test's own; a SEDS model and a diffeomorphic one, in units of the data).
-#![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition; test-only.
 
 use dsmotion_core::integrate::{dp_arrivals, rk4_reach, DpOptions, Scaled, Step};
 use dsmotion_core::testing::*;
 use dsmotion_core::*;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn count() {
-    if COUNTING.with(|c| c.get()) {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        System.realloc(p, l, n)
-    }
-}
+#[path = "common/counting.rs"]
+mod counting;
+use counting::{Counting, ALLOCS, COUNTING};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;

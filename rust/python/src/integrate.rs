@@ -7,7 +7,7 @@
 use crate::convert::{array_f64, input_error, IntoPyResult, Role};
 use crate::models::DynamicalSystem;
 use dsmotion_core::integrate::{self, DpOptions, Scaled, Step};
-use dsmotion_core::{DsModel, Result as CoreResult, VectorField};
+use dsmotion_core::{CoreError, DsModel, Result as CoreResult, VectorField};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use std::sync::Arc;
@@ -88,6 +88,10 @@ fn with_frame<R>(
     run: impl FnOnce(&(dyn VectorFieldSync + '_)) -> CoreResult<R>,
 ) -> CoreResult<R> {
     match centre {
+        None if !(scale.is_finite() && scale > 0.0) => Err(CoreError::input(
+            "scale",
+            format!("is {scale} (must be finite and positive)"),
+        )),
         None => run(model),
         Some(c) => run(&Scaled::new(model, c, scale)?),
     }
