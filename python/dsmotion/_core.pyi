@@ -317,7 +317,7 @@ def integrate_rk4_to_goal(
     tol: float,
     dt: float | ArrayLike,
     n_steps: int,
-    n_samples: int = 8,
+    n_samples: int | None = None,  # None: 8
     centre: ArrayLike | None = None,
     scale: float = 1.0,
 ) -> tuple[NDArray[np.bool_], _F]: ...

@@ -31,18 +31,24 @@ impl<'a, F: VectorField + ?Sized> Scaled<'a, F> {
     pub fn new(field: &'a F, centre: &'a [f64], scale: f64) -> Result<Self> {
         check_len("centre", centre, field.dim())?;
         check_finite("centre", centre)?;
-        if !(scale.is_finite() && scale > 0.0) {
-            return Err(CoreError::input(
-                "scale",
-                format!("is {scale} (must be finite and positive)"),
-            ));
-        }
+        check_scale(scale)?;
         Ok(Scaled {
             field,
             centre,
             scale,
         })
     }
+}
+
+/// The `scale` of a [`Scaled`] view: finite and positive, or an input error naming it.
+pub fn check_scale(scale: f64) -> Result<()> {
+    if scale.is_finite() && scale > 0.0 {
+        return Ok(());
+    }
+    Err(CoreError::input(
+        "scale",
+        format!("is {scale} (must be finite and positive)"),
+    ))
 }
 
 impl<F: VectorField + ?Sized> VectorField for Scaled<'_, F> {

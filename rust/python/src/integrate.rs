@@ -1,72 +1,36 @@
 //! Batch integration to the goal (`dsmotion-core` `integrate`): the learners' RK4 convergence
 //! checks and the acceptance check's Dormand–Prince arrivals, over a model's `DynamicalSystem`,
-//! optionally in the coordinates `z = (x − centre)/scale`. Float64 C-contiguous arrays are read
-//! in place (others are converted once); the integration runs with the GIL released, on
-//! [`crate::batch_threads`] threads for large batches.
+//! optionally in the coordinates `z = (x − centre)/scale`. Array arguments are copied once into
+//! float64 row-major buffers ([`crate::convert::array_data`], small beside the integration); the
+//! integration runs with the GIL released, on [`crate::batch_threads`] threads for large batches.
 
-use crate::convert::{array_f64, input_error, IntoPyResult, Role};
+use crate::convert::{array_data, count, input_error, IntoPyResult, Role};
 use crate::models::DynamicalSystem;
 use dsmotion_core::integrate::{self, DpOptions, Scaled, Step};
-use dsmotion_core::{CoreError, DsModel, Result as CoreResult, VectorField};
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use dsmotion_core::{DsModel, Result as CoreResult, VectorField};
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use std::sync::Arc;
 
-/// A float64 array argument: a read-only view, or a C-order copy when it is not contiguous.
-struct View<'py> {
-    ro: PyReadonlyArrayDyn<'py, f64>,
-    copy: Option<Vec<f64>>,
-}
-
-impl<'py> View<'py> {
-    fn new(obj: &Bound<'py, PyAny>, name: &str, shape: &[Option<usize>]) -> PyResult<Self> {
-        let a = array_f64(obj, name, Role::Input)?;
-        let ro = a
-            .try_readonly()
-            .map_err(|_| input_error(name, "is being written by another call"))?;
-        let got = ro.shape();
-        let fits = got.len() == shape.len()
-            && got
-                .iter()
-                .zip(shape)
-                .all(|(g, w)| w.is_none_or(|w| w == *g));
-        if !fits {
-            let want: Vec<String> = shape
-                .iter()
-                .map(|w| w.map_or("n".into(), |w| w.to_string()))
-                .collect();
-            return Err(input_error(
-                name,
-                format!("has shape {got:?}, expected ({})", want.join(", ")),
-            ));
-        }
-        let copy = if ro.is_c_contiguous() {
-            None
-        } else {
-            Some(ro.as_array().iter().cloned().collect())
-        };
-        Ok(View { ro, copy })
-    }
-    fn slice(&self) -> &[f64] {
-        match &self.copy {
-            Some(c) => c,
-            None => self.ro.as_slice().unwrap_or(&[]),
-        }
-    }
-    fn len(&self, axis: usize) -> usize {
-        self.ro.shape()[axis]
-    }
-}
-
-/// A count argument of at least `min`, or InvalidInputError naming it.
-fn count(name: &str, v: i64, min: i64) -> PyResult<usize> {
-    if v < min {
+/// The data (row-major, converted to float64 once) of an array argument of shape `shape` (`None`:
+/// any length on that axis), or InvalidInputError naming it.
+fn array(obj: &Bound<'_, PyAny>, name: &str, shape: &[Option<usize>]) -> PyResult<Vec<f64>> {
+    let (got, data) = array_data(obj, name, shape.len(), Role::Input)?;
+    if got
+        .iter()
+        .zip(shape)
+        .any(|(g, w)| w.is_some_and(|w| w != *g))
+    {
+        let want: Vec<String> = shape
+            .iter()
+            .map(|w| w.map_or("n".into(), |w| w.to_string()))
+            .collect();
         return Err(input_error(
             name,
-            format!("is {v} (must be at least {min})"),
+            format!("has shape {got:?}, expected ({})", want.join(", ")),
         ));
     }
-    usize::try_from(v).map_err(|_| input_error(name, format!("is {v} (too large)")))
+    Ok(data)
 }
 
 /// The core model of a `DynamicalSystem` argument (shared, not copied).
@@ -87,11 +51,8 @@ fn with_frame<R>(
     scale: f64,
     run: impl FnOnce(&(dyn VectorFieldSync + '_)) -> CoreResult<R>,
 ) -> CoreResult<R> {
+    integrate::check_scale(scale)?;
     match centre {
-        None if !(scale.is_finite() && scale > 0.0) => Err(CoreError::input(
-            "scale",
-            format!("is {scale} (must be finite and positive)"),
-        )),
         None => run(model),
         Some(c) => run(&Scaled::new(model, c, scale)?),
     }
@@ -104,11 +65,11 @@ impl<T: VectorField + Sync + ?Sized> VectorFieldSync for T {}
 type ReachOut<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyAny>);
 
 /// Classical RK4 from every row of `starts` (n, d) towards `goal`, `n_steps` steps of `dt` (a
-/// float, or one per row, shape (n,)), rows frozen within `tol` of `goal`; optionally in
-/// `z = (x − centre)/scale`. Returns `(reached (n,), samples (n_failed, n_samples, d))`, the
+/// float, or one per row, shape (n,)), rows frozen within `tol` of `goal` (`n_samples`: 8 when
+/// None); optionally in `z = (x − centre)/scale`. Returns `(reached (n,), samples (n_failed, n_samples, d))`, the
 /// failed rows' positions at the `n_samples` evenly spaced step indices (the last is the end).
 #[pyfunction]
-#[pyo3(signature = (model, starts, goal, tol, dt, n_steps, n_samples=8, centre=None, scale=1.0))]
+#[pyo3(signature = (model, starts, goal, tol, dt, n_steps, n_samples=None, centre=None, scale=1.0))]
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_rk4_to_goal<'py>(
     py: Python<'py>,
@@ -117,41 +78,36 @@ pub fn integrate_rk4_to_goal<'py>(
     goal: &Bound<'py, PyAny>,
     tol: f64,
     dt: &Bound<'py, PyAny>,
-    n_steps: i64,
-    n_samples: i64,
+    n_steps: &Bound<'py, PyAny>,
+    n_samples: Option<&Bound<'py, PyAny>>,
     centre: Option<&Bound<'py, PyAny>>,
     scale: f64,
 ) -> PyResult<ReachOut<'py>> {
-    let n_steps = count("n_steps", n_steps, 0)?;
-    let n_samples = count("n_samples", n_samples, 1)?;
+    let n_steps = count(n_steps, "n_steps", Role::Input)?;
+    let n_samples = n_samples.map_or(Ok(8), |v| count(v, "n_samples", Role::Input))?;
     let m = core_model(model)?;
     let d = m.dim();
-    let x0 = View::new(starts, "starts", &[None, Some(d)])?;
-    let n = x0.len(0);
-    let g = View::new(goal, "goal", &[Some(d)])?;
-    let c = centre
-        .map(|c| View::new(c, "centre", &[Some(d)]))
-        .transpose()?;
+    let x0s = array(starts, "starts", &[None, Some(d)])?;
+    let n = x0s.len() / d;
+    let gs = array(goal, "goal", &[Some(d)])?;
+    let cs = centre.map(|c| array(c, "centre", &[Some(d)])).transpose()?;
     let per_row = dt
         .cast::<numpy::PyUntypedArray>()
         .is_ok_and(|a| a.ndim() == 1);
-    let (h_all, h_rows) = if per_row {
-        (0.0, Some(View::new(dt, "dt", &[Some(n)])?))
+    let (h_all, hs) = if per_row {
+        (0.0, Some(array(dt, "dt", &[Some(n)])?))
     } else {
         let h: f64 = dt
             .extract()
             .map_err(|_| input_error("dt", "must be a float or an array of shape (n,)"))?;
         (h, None)
     };
-    let (x0s, gs) = (x0.slice(), g.slice());
-    let cs = c.as_ref().map(|c| c.slice());
-    let hs = h_rows.as_ref().map(|h| h.slice());
     let threads = crate::batch_threads();
     let out = py
         .detach(move || {
-            let step = hs.map_or(Step::All(h_all), Step::PerRow);
-            with_frame(&m, cs, scale, |f| {
-                integrate::rk4_reach(f, x0s, gs, tol, step, n_steps, n_samples, threads)
+            let step = hs.as_deref().map_or(Step::All(h_all), Step::PerRow);
+            with_frame(&m, cs.as_deref(), scale, |f| {
+                integrate::rk4_reach(f, &x0s, &gs, tol, step, n_steps, n_samples, threads)
             })
         })
         .py()?;
@@ -193,33 +149,29 @@ pub fn integrate_dp_arrivals<'py>(
 ) -> PyResult<DpOut<'py>> {
     let m = core_model(model)?;
     let d = m.dim();
-    let x0 = View::new(starts, "starts", &[None, Some(d)])?;
-    let n = x0.len(0);
-    let g = View::new(goal, "goal", &[Some(d)])?;
-    let hz = View::new(horizons, "horizons", &[Some(n)])?;
-    let c = centre
-        .map(|c| View::new(c, "centre", &[Some(d)]))
-        .transpose()?;
+    let x0s = array(starts, "starts", &[None, Some(d)])?;
+    let n = x0s.len() / d;
+    let gs = array(goal, "goal", &[Some(d)])?;
+    let hzs = array(horizons, "horizons", &[Some(n)])?;
+    let cs = centre.map(|c| array(c, "centre", &[Some(d)])).transpose()?;
     let sb = match &speed_box {
         None => None,
         Some((lo, hi)) => Some((
-            View::new(lo, "speed_box[0]", &[Some(d)])?,
-            View::new(hi, "speed_box[1]", &[Some(d)])?,
+            array(lo, "speed_box[0]", &[Some(d)])?,
+            array(hi, "speed_box[1]", &[Some(d)])?,
         )),
     };
-    let (x0s, gs, hzs) = (x0.slice(), g.slice(), hz.slice());
-    let cs = c.as_ref().map(|c| c.slice());
     let opts = DpOptions {
         tol,
         dt,
         step_tol,
-        speed_box: sb.as_ref().map(|(lo, hi)| (lo.slice(), hi.slice())),
+        speed_box: sb.as_ref().map(|(lo, hi)| (&lo[..], &hi[..])),
         threads: crate::batch_threads(),
     };
     let out = py
         .detach(move || {
-            with_frame(&m, cs, scale, |f| {
-                integrate::dp_arrivals(f, x0s, gs, hzs, &opts)
+            with_frame(&m, cs.as_deref(), scale, |f| {
+                integrate::dp_arrivals(f, &x0s, &gs, &hzs, &opts)
             })
         })
         .py()?;
