@@ -32,6 +32,7 @@
 //! each with its own partial sums added in block order, so the result is the same for any
 //! number of threads. A call allocates nothing on one thread.
 
+use crate::check;
 use crate::error::{CoreError, Result};
 
 const LOG_2PI: f64 = 1.837_877_066_409_345_5;
@@ -296,16 +297,6 @@ fn check_len(name: &str, v: &[f64], want: usize, what: &str) -> Result<()> {
     Ok(())
 }
 
-fn check_finite(name: &str, v: &[f64]) -> Result<()> {
-    match v.iter().position(|x| !x.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(CoreError::param(
-            name,
-            format!("entry {i} is {} (must be finite)", v[i]),
-        )),
-    }
-}
-
 fn positive(name: &str, v: f64) -> Result<f64> {
     if v > 0.0 && v.is_finite() {
         Ok(v)
@@ -389,7 +380,7 @@ fn rate_data(spec: &SedsObjectiveSpec, d: usize) -> Result<Option<RateData>> {
     if m == 0 || !(r.min_rate > 0.0 && r.rate_weight > 0.0) {
         return Ok(None);
     }
-    check_finite("rate_points", &r.points)?;
+    check::finite("rate_points", &r.points)?;
     let mut inv_u2 = vec![0.0; m];
     for j in 0..m {
         let n2: f64 = r.points[j * d..(j + 1) * d].iter().map(|a| a * a).sum();
@@ -403,7 +394,7 @@ fn rate_data(spec: &SedsObjectiveSpec, d: usize) -> Result<Option<RateData>> {
     }
     let far = r.far.clone().unwrap_or_else(|| vec![1.0; m]);
     check_len("far", &far, m, "m")?;
-    check_finite("far", &far)?;
+    check::finite("far", &far)?;
     let scale = r.scale.clone().unwrap_or_else(|| vec![1.0; m]);
     check_len("rate_scale", &scale, m, "m")?;
     if let Some(i) = scale.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
@@ -452,8 +443,8 @@ impl SedsObjectiveKernel {
         }
         let n = spec.x.len() / d;
         check_len("V", &spec.v, n * d, "n·d")?;
-        check_finite("X", &spec.x)?;
-        check_finite("V", &spec.v)?;
+        check::finite("X", &spec.x)?;
+        check::finite("V", &spec.v)?;
         positive("eps_sigma", spec.eps_sigma)?;
         if !(spec.eps_a >= 0.0 && spec.eps_a.is_finite()) {
             return Err(CoreError::param(
