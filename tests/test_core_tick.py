@@ -136,11 +136,7 @@ def test_core_step_only_for_the_ik_it_reproduces(setup, monkeypatch):
         def solver(self):
             return super().solver()
 
-    def command(k, t):
-        pass
-
-    command.core = (dsmotion.LinearDS(-np.eye(3), np.zeros(3)), lambda t: 1.0, None, None)
-    command.core += (ControllerConfig(),)
+    command = _core_command()
     monkeypatch.setattr(C, "CORE_TICK", True)
     rows = RowViews()
     assert C.make_core_step(command, ik, rows, None) is not None
@@ -170,8 +166,8 @@ def _core_command():
     def command(k, t):
         pass
 
-    command.core = (dsmotion.LinearDS(-np.eye(3), np.zeros(3)), lambda t: 1.0, None, None)
-    command.core += (ControllerConfig(),)
+    # (model, model_fault, bad_velocity, config): what make_command hands a core model's step
+    command.core = (dsmotion.LinearDS(-np.eye(3), np.zeros(3)), None, None, ControllerConfig())
     return command
 
 

@@ -287,13 +287,10 @@ def make_ds_command(
         if s != 1.0:
             np_mul(v3, s, v3)
 
-    def soft_factor(t: float) -> float:
-        return ss_m / (1.0 + exp(ss_k * (ss_t0 - t))) if soft else 1.0  # Eq. 2.24
-
     # what the one-call core step needs (None: the model is not a core model)
     command.core = None  # type: ignore[attr-defined]
     if vel_into is not None and not is_ref and _is_core_model(model):
-        command.core = (model, soft_factor, model_fault, bad_velocity, c)  # type: ignore[attr-defined]
+        command.core = (model, model_fault, bad_velocity, c)  # type: ignore[attr-defined]
     return command
 
 
@@ -328,7 +325,7 @@ def make_core_step(
     constants = ik.dls_constants
     from dsmotion._core import ControllerKernel
 
-    model, _, model_fault, bad_velocity, c = core
+    model, model_fault, bad_velocity, c = core
     k = constants()
     offsets = (
         column_slice("q").start,
@@ -346,7 +343,7 @@ def make_core_step(
         rows.row, rows.x, rows.q, rows.v3, rows.w3, rows.oerr, rows.task, rows.qd_ik
     )  # fmt: skip
     np_mul, exp = np.multiply, math.exp
-    soft = bool(c.soft_start)  # the soft start of `soft_factor`, inlined (one call less a tick)
+    soft = bool(c.soft_start)  # the soft start, as `command` computes it (inline: no call a tick)
     ss_m, ss_k, ss_t0 = (float(v) for v in c.soft_start_params)
 
     def step(k: int, t: float, J: Any) -> None:
