@@ -58,7 +58,26 @@ def test_repairable_base_runs_its_own_check(angle):
     learner.fit(angle)
     check = learner.result_.convergence_check
     assert check["repaired"] is True and "source" not in check
-    assert check["n_starts"] >= 150  # the own box starts (n_check=200 less those at the goal)
+    # the own box starts (n_check=100 less those at the goal)
+    assert 75 <= check["n_starts"] <= learner.n_check == 100
+
+
+def test_base_check_uses_fewer_box_starts(angle):
+    """LMDS's check integrates the final model, which is the base away from the data, so a SEDS
+    base runs its own check with BASE_N_CHECK (100) box starts instead of SEDS's 500 (and 250
+    face starts instead of 50); ``base_options`` still decide.  Before, the base's check was
+    the standalone default."""
+    from dsmotion.learners.lmds.learner import BASE_N_CHECK
+
+    learner = LMDS(base_options={"n_components": 3, "n_candidates": 1})
+    assert BASE_N_CHECK == 100
+    learner.fit(angle)
+    base = learner.base_learner_
+    assert base.n_check == BASE_N_CHECK
+    assert base.result_.convergence_check["n_starts"] <= 150  # 100 inside + 50 on the faces
+    assert learner._base_learner(learner._params_).n_check == BASE_N_CHECK
+    own = LMDS(base_options={"n_check": 500})
+    assert own._base_learner(own._validate_params()).n_check == 500
 
 
 def test_base_candidates_are_judged_under_the_speed_limit(angle, monkeypatch):
@@ -94,3 +113,28 @@ def test_base_candidates_are_judged_under_the_speed_limit(angle, monkeypatch):
     base = learner.base_learner_
     assert base.speed_limit_factor == learner.speed_limit_factor
     assert not isinstance(learner.base_model_, dsmotion.SpeedLimitedDS)  # the limit is LMDS's
+
+
+def test_last_repair_round_is_measured_by_the_acceptance_check(angle, monkeypatch):
+    """With no repair round left (here ``max_repairs=0``; in general after the last refit) the own
+    check's rollouts could change nothing, so they are not run: the record is the acceptance
+    check's, marked as repaired (the base could be refitted).  Before, the check integrated the
+    model once more only to fill its record."""
+    import dsmotion.learners.lmds.learner as lmds_learner
+
+    calls = []
+    real = lmds_learner.reach_goal
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(lmds_learner, "reach_goal", counted)
+    learner = LMDS(base_options={"n_components": 3, "n_candidates": 1}, max_repairs=0)
+    learner.fit(angle)
+    assert calls == []
+    check, rep = learner.result_.convergence_check, learner.result_.acceptance
+    assert check["source"] == "acceptance" and check["repaired"] is True
+    assert check["rounds"] == 0 and "pending" not in check
+    assert check["reached"] == rep.convergence_rate and check["n_starts"] == rep.n_random_starts
+    assert learner.metadata_["convergence_check"] == check

@@ -36,6 +36,11 @@ from .update import lmds_update
 __all__ = ["LMDS"]
 
 
+#: box starts of a base learner's own convergence check (where it has one, ``n_check``: SEDS);
+#: ``base_options`` override it
+BASE_N_CHECK = 100
+
+
 def unwrap(model: Any) -> Any:
     """The model inside a :class:`~dsmotion.SpeedLimitedDS` (the model itself otherwise)."""
     while isinstance(model, SpeedLimitedDS):
@@ -126,8 +131,9 @@ class LMDS(Learner):
         ``extra_rate_points``: diffeo, linear) the check could only report, so it does not
         integrate: ``result_.convergence_check`` then holds the acceptance check's random-start
         rate and demo-start arrivals (``"source": "acceptance"``; :mod:`.check`).
-    n_check, check_horizon, max_repairs : int, float, int, default 200, 4.0, 2
-        See ``check_convergence``.
+    n_check, check_horizon, max_repairs : int, float, int, default 100, 4.0, 2
+        See ``check_convergence``.  A base learner with a check of its own (SEDS) runs it with
+        :data:`BASE_N_CHECK` box starts unless ``base_options`` say otherwise.
     trim_rest : bool or dict, default True
         Data preparation (:func:`dsmotion.learners._prepare.prepare`): ``True`` trims the rests at
         both ends (:data:`~dsmotion.learners.seds.LEARNER_TRIM`, as SEDS), ``False`` keeps the data
@@ -190,7 +196,7 @@ class LMDS(Learner):
         min_speed: float = 0.0,
         max_overshoot: float | None = 1.5,
         check_convergence: bool = True,
-        n_check: int = 200,
+        n_check: int = 100,
         check_horizon: float = 4.0,
         max_repairs: int = 2,
         trim_rest: bool | dict = True,
@@ -265,10 +271,13 @@ class LMDS(Learner):
         params = _signature(p.base)
         # SEDS's jittered copies (on by default since e41ccde) stay off under LMDS: over them
         # LASA CShape's LMDS fit failed the acceptance check (a demo start 13 mm out after 2x)
+        # its own convergence check with BASE_N_CHECK box starts (SEDS: 500): LMDS's check
+        # integrates the final model, which is the base away from the data (docs/lmds.md §10.2)
         limits = (
             ("trim_rest", False),
             ("speed_limit_factor", p.speed_limit_factor),
             ("jitter", 0.0),
+            ("n_check", BASE_N_CHECK),
         )
         own = {k: v for k, v in limits if k in params}
         learner = make_learner(p.base, **{**own, **(p.base_options or {}), **extra})
@@ -307,9 +316,23 @@ class LMDS(Learner):
         final = _speed_limited(model, self._v_max)
         self.model_ = final
         finish_fit(self, final, raw)
-        if p.check_convergence and not repairable and self.result_.acceptance is not None:
-            self.result_.convergence_check = record_from_acceptance(self.result_.acceptance)
+        self._check_record(p, repairable)
         return final
+
+    def _check_record(self, p: SimpleNamespace, repairable: bool) -> None:
+        """``result_.convergence_check`` from the acceptance check where the own check did not
+        integrate the final model: over a base it cannot repair, and after the last repair
+        round (``max_repairs``), whose model only the acceptance check measures."""
+        check, report = self.result_.convergence_check, self.result_.acceptance
+        if not p.check_convergence or report is None:
+            check.pop("pending", None)
+        elif not repairable:
+            self.result_.convergence_check = record_from_acceptance(report)
+        elif "pending" in check:
+            t_check = check.pop("pending")
+            record = record_from_acceptance(report)
+            record.update(check, time_s=time.perf_counter() - t_check)
+            self.result_.convergence_check = record
 
     def _can_repair(self, p: SimpleNamespace) -> bool:
         """The convergence check can refit the base (a named learner with rate points: SEDS)."""
@@ -340,13 +363,15 @@ class LMDS(Learner):
         t_check = time.perf_counter()
         with _progress.task("LMDS: convergence check and repair", total=None) as task:
             while True:
+                if rounds >= p.max_repairs:  # no refit left: the acceptance check measures it
+                    return model, {"rounds": rounds, "repaired": True, "pending": t_check}
                 limited = _speed_limited(model, self._v_max)
                 reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
                 d_reached, d_samples = demo_reach(
                     limited, self._demo_starts, self._demo_dt, goal, demo_tol
                 )
                 frac = float(np.mean(reached)) if reached.size else 1.0
-                if (reached.all() and d_reached.all()) or rounds >= p.max_repairs:
+                if reached.all() and d_reached.all():
                     break
                 rounds += 1
                 task.describe(f"LMDS: repairing the base (round {rounds})")
