@@ -17,7 +17,9 @@ Every model is checked for stability (all A_k + A_kᵀ negative definite) before
 Prints Markdown: per-shape tables and a summary (means over the shapes).
 
 Run: ``python benches/seds_lasa.py [--shapes Angle,Sshape] [--objectives seds_error,likelihood,mse]
-[--protocols all,split] [--n-starts 1000] [--option key=value ...]``.
+[--protocols all,split] [--n-starts 1000] [--option key=value ...]``;
+``--schedules serial,default,coarse [--repeats N]`` only times the default fit under the training
+schedules of ``learners/seds/schedule.py``, side by side in one process.
 It takes several minutes for all 26 single-pattern shapes; the machine's load average is printed,
 since on a shared machine it inflates the training times.
 """
@@ -300,6 +302,68 @@ def lower_bound(shape: str) -> dict:
     return {"shape": shape, "away": float(np.mean(away)), "bound": float(np.mean(best))}
 
 
+#: ``--schedules`` variants: the environment each one sets (learners/seds/schedule.py).
+SCHEDULES = {
+    "serial": {"DSMOTION_SEDS_THREADS": "1"},
+    "default": {},
+    "coarse": {"DSMOTION_SEDS_SCHEDULE": "coarse"},
+}
+
+
+def schedule_timing(shapes: list[str], variants: list[str], repeats: int) -> None:
+    """Time ``SEDS().fit`` (the defaults, acceptance check included) per shape under each
+    schedule of :data:`SCHEDULES`, the variants alternating in this process (the order reversed
+    from shape to shape); prints the median per shape, the means, the ratios to the first
+    variant, whether each variant's model equals the first's bit for bit, and ē."""
+    keys = ("DSMOTION_SEDS_THREADS", "DSMOTION_SEDS_SCHEDULE")
+    saved = {k: os.environ.get(k) for k in keys}
+    times: dict[str, dict[str, list[float]]] = {v: {} for v in variants}
+    print(f"load average at the start: {os.getloadavg()}", flush=True)
+    print("| shape | " + " | ".join(f"{v} (s)" for v in variants) + " | same model | ē |")
+    print("|---|" + "---:|" * len(variants) + "---|---|")
+    for i, shape in enumerate(shapes):
+        demos = load_lasa(shape)
+        models: dict[str, dict] = {}
+        errors: dict[str, float] = {}
+        for r in range(repeats):
+            for v in variants if (i + r) % 2 == 0 else variants[::-1]:
+                for k in keys:
+                    os.environ.pop(k, None)
+                os.environ.update(SCHEDULES[v])
+                learner = SEDS()
+                t = time.perf_counter()
+                model = learner.fit(demos)
+                times[v].setdefault(shape, []).append(time.perf_counter() - t)
+                models[v] = learner._fit_params
+                errors[v] = metrics.seds_error(model, demos)
+        first = models[variants[0]]
+        same = [all(np.array_equal(first[k], models[v][k]) for k in first) for v in variants[1:]]
+        med = [float(np.median(times[v][shape])) for v in variants]
+        print(
+            f"| {shape} | "
+            + " | ".join(f"{m:.3f}" for m in med)
+            + " | "
+            + "/".join("yes" if x else "no" for x in same)
+            + " | "
+            + "/".join(f"{errors[v]:.4f}" for v in variants)
+            + " |",
+            flush=True,
+        )
+    for k, val in saved.items():
+        os.environ.pop(k, None)
+        if val is not None:
+            os.environ[k] = val
+    means = [float(np.mean([np.median(t) for t in times[v].values()])) for v in variants]
+    print("| **mean** | " + " | ".join(f"**{m:.3f}**" for m in means) + " | | |")
+    print(
+        "ratios to "
+        + variants[0]
+        + ": "
+        + ", ".join(f"{v} {means[0] / m:.2f}x" for v, m in zip(variants[1:], means[1:]))
+    )
+    print(f"load average at the end: {os.getloadavg()}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(
@@ -325,8 +389,21 @@ def main(argv: list[str] | None = None) -> int:
         help="only print, per shape, the fraction of samples moving away from the goal and the "
         "pointwise lower bound on ē of any field with xᵀf <= 0",
     )
+    ap.add_argument(
+        "--schedules",
+        default="",
+        help="only time the default fit per shape under these schedules, alternating in one "
+        f"process (from {','.join(SCHEDULES)}; e.g. serial,default)",
+    )
+    ap.add_argument("--repeats", type=int, default=1, help="fits per shape of --schedules")
     args = ap.parse_args(argv)
     shapes = [s for s in args.shapes.split(",") if s] or list(single_pattern_shapes())
+    if args.schedules:
+        variants = [v for v in args.schedules.split(",") if v]
+        if not variants or any(v not in SCHEDULES for v in variants):
+            ap.error(f"--schedules: a comma-separated subset of {','.join(SCHEDULES)}")
+        schedule_timing(shapes, variants, args.repeats)
+        return 0
     objectives = [o for o in args.objectives.split(",") if o]
     protocols = [p for p in args.protocols.split(",") if p]
     options = parse_options(args.option)

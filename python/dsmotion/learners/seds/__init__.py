@@ -25,7 +25,8 @@ The package's modules, one concept each: :mod:`.objective` (J and its gradient),
 :mod:`.features` (its linear algebra), :mod:`.training` (subsampled points, regulariser points),
 :mod:`.init` (initial guesses), :mod:`.fitting` (restarts, L-BFGS-B, BIC), :mod:`.repair`
 (convergence check and repair), :mod:`.frame` (normalised coordinates, shared with LMDS),
-:mod:`.result` and :mod:`.learner` (:class:`SEDS`).
+:mod:`.schedule` (the candidates' threads, the optional coarse phase), :mod:`.result` and
+:mod:`.learner` (:class:`SEDS`).
 
 Parametrisation (per component k, goal-centred and normalised coordinates;
 all blocks are free real numbers):

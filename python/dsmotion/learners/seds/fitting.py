@@ -17,12 +17,14 @@ from dsmotion.core import SEDSModel
 from dsmotion.learners._validation import invalid
 from dsmotion.learners.seds.init import initial_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
+from dsmotion.learners.seds.schedule import coarse_iterations
 from dsmotion.learners.seds.training import RateSpec, TrainingSet
 
 __all__ = [
     "KFit",
     "bic",
     "choose_k",
+    "coarse",
     "fit_k",
     "make_problem",
     "minimize_lbfgs",
@@ -158,13 +160,32 @@ def minimize_lbfgs(
     return theta, val, res
 
 
+def coarse(data: TrainingSet) -> TrainingSet:
+    """Every other training point of ``data`` (jittered copies included; the blocks of
+    :func:`~dsmotion.learners.seds.training.training_data` follow each demonstration, so this is
+    every other block along it), weights renormalised: the same weighted means to sampling
+    error, at about half the objective's cost.  The rate points and the base set (the initial
+    guesses) are the full set's."""
+    w = data.w[::2]
+    return TrainingSet(
+        data.X[::2], data.V[::2], w / w.sum(), data.segments, data.rate, original=data.base
+    )
+
+
 def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamespace) -> KFit:
     """Every initial guess optimised for ``p.screen_iter`` iterations, the best continued up to
-    ``p.max_iter`` in all (one guess: ``p.max_iter`` at once)."""
+    ``p.max_iter`` in all (one guess: ``p.max_iter`` at once).
+
+    The first :func:`~dsmotion.learners.seds.schedule.coarse_iterations` of them (screening
+    included) minimise the objective of :func:`coarse`, the rest polish on the full set, so the
+    value returned is the full objective's (docs/seds.md §11)."""
     prob = make_problem(data, K, p)
+    n_coarse = coarse_iterations(data.X.shape[0], p.max_iter)
+    first = make_problem(coarse(data), K, p) if n_coarse else prob
     cap = data.rate.max_slope
     guesses = initial_guesses(data.base, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
     screen = p.max_iter if len(guesses) == 1 else min(p.screen_iter, p.max_iter)
+    screen = min(screen, n_coarse) if n_coarse else screen
     runs = []
     n_eval = 0
     with _progress.task(f"SEDS K={K}: initial guesses", total=len(guesses)) as task:
@@ -172,7 +193,7 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
             theta0 = prob.blocks_from_parameters(
                 p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
             )
-            theta, val, res = minimize_lbfgs(prob, theta0, screen, p.tol, cap)
+            theta, val, res = minimize_lbfgs(first, theta0, screen, p.tol, cap)
             n_eval += int(res.nfev)
             runs.append((val, theta, res, name))
             task.advance()
@@ -180,11 +201,16 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
     ib = int(np.argmin(values))
     val, theta, res, _ = runs[ib]
     n_iter = int(res.nit)
-    if screen < p.max_iter and not res.success:
-        with _progress.task(f"SEDS K={K}: optimising the best guess"):
-            theta, val, res = minimize_lbfgs(prob, theta, p.max_iter - screen, p.tol, cap)
-        n_eval += int(res.nfev)
-        n_iter += int(res.nit)
+    if n_coarse:  # the coarse stage to n_coarse iterations, then the polish on the full set
+        stages = [(first, n_coarse - screen, res.success), (prob, p.max_iter - n_coarse, False)]
+    else:
+        stages = [(prob, p.max_iter - screen, res.success)]
+    with _progress.task(f"SEDS K={K}: optimising the best guess"):
+        for stage, budget, done in stages:
+            if budget > 0 and not done:
+                theta, val, res = minimize_lbfgs(stage, theta, budget, p.tol, cap)
+                n_eval += int(res.nfev)
+                n_iter += int(res.nit)
     return KFit(
         value=val,
         theta=theta,

@@ -43,6 +43,7 @@ from dsmotion.learners.seds.frame import (
 from dsmotion.learners.seds.objective import OBJECTIVES
 from dsmotion.learners.seds.repair import CheckSetup, check_and_repair
 from dsmotion.learners.seds.result import SEDSResult, _Candidate
+from dsmotion.learners.seds.schedule import candidate_threads, run_seeds
 from dsmotion.learners.seds.training import TrainingSet, jittered, rate_spec, training_data
 
 __all__ = ["INITIALISATIONS", "SEDS"]
@@ -475,14 +476,20 @@ class SEDS(Learner):
 
     def _candidates(self, raw, p, trim, v_max) -> list[_Candidate]:
         """The first fit and, when it needed the check's repairs (each costs accuracy) or still
-        fails the acceptance check, the seeds ``seed + 1``, … (docs/seds.md §9, "Candidates")."""
+        fails the acceptance check, the seeds ``seed + 1``, … (docs/seds.md §9, "Candidates"),
+        on :func:`~.schedule.candidate_threads` threads (the same fits as one after the other)."""
         with _progress.task("SEDS: candidate fits", total=p.n_candidates) as task:
             cands = [self._candidate(raw, p, trim, v_max, p.seed)]
             task.advance()
             if p.check_convergence and (cands[0].rounds > 0 or not cands[0].accepted):
-                for j in range(1, p.n_candidates):
-                    cands.append(self._candidate(raw, p, trim, v_max, p.seed + j))
-                    task.advance()
+                seeds = [p.seed + j for j in range(1, p.n_candidates)]
+                with _blas_single_thread():  # held here while the threads train
+                    cands += run_seeds(
+                        lambda s: self._candidate(raw, p, trim, v_max, s),
+                        seeds,
+                        candidate_threads(),
+                        task.advance,
+                    )
         return cands
 
     def _candidate(

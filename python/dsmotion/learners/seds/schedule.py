@@ -1,0 +1,96 @@
+"""How a SEDS fit spends its time (docs/seds.md §11): the further candidate seeds on threads,
+and the optional coarse first phase of :func:`~dsmotion.learners.seds.fitting.fit_k`.
+
+The further candidates of :meth:`~dsmotion.learners.seds.SEDS._fit` (seeds ``seed + 1``, …) do
+not depend on each other, and the work of each is the compiled objective kernel and the
+integrators, which run with the GIL released.  :func:`run_seeds` therefore fits them on
+:func:`candidate_threads` threads; each fit is the same computation in the same order as on one
+thread, so the models are the same bit for bit (the BLAS limit of
+:func:`~dsmotion.learners.seds.fitting._blas_single_thread` is held by the calling thread for the
+whole run, so a thread that ends cannot lift it while another still trains).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
+
+__all__ = [
+    "COARSE_ITER",
+    "COARSE_MIN_POINTS",
+    "SCHEDULE_ENV",
+    "THREADS_ENV",
+    "candidate_threads",
+    "coarse_iterations",
+    "run_seeds",
+]
+
+#: Environment variable that sets the number of candidate threads (1: one after the other).
+THREADS_ENV = "DSMOTION_SEDS_THREADS"
+
+#: Environment variable selecting the schedule of :func:`coarse_iterations`: ``coarse`` runs the
+#: first :data:`COARSE_ITER` iterations on every other training point; anything else (the
+#: default) trains on the full set from the first iteration.
+SCHEDULE_ENV = "DSMOTION_SEDS_SCHEDULE"
+
+#: L-BFGS iterations of a K's fit (screening included) spent on every other training point,
+#: under ``$DSMOTION_SEDS_SCHEDULE=coarse``.
+COARSE_ITER = 250
+
+#: Training sets (jittered copies included) with fewer rows train on all of them throughout.
+COARSE_MIN_POINTS = 1000
+
+T = TypeVar("T")
+
+
+def coarse_iterations(n_rows: int, max_iter: int) -> int:
+    """How many of a K's ``max_iter`` L-BFGS iterations run on the coarse training set (every
+    other point, :func:`~dsmotion.learners.seds.fitting.coarse`) before the rest polishes on
+    the full one.
+
+    0 by default.  With ``$DSMOTION_SEDS_SCHEDULE=coarse``: :data:`COARSE_ITER` when the set
+    has at least :data:`COARSE_MIN_POINTS` rows and the remaining polish is at least a quarter
+    of ``max_iter``, else 0.  It is not the default because on 14 LASA shapes it cost 0.002 in
+    the mean ē of the "all" protocol (0.029 on Line) and 23 % in the split protocol's DTW, for a
+    small part of a fit's time (docs/seds.md §11)."""
+    if os.environ.get(SCHEDULE_ENV, "").strip().lower() != "coarse":
+        return 0
+    if n_rows < COARSE_MIN_POINTS or max_iter - COARSE_ITER < max_iter / 4:
+        return 0
+    return COARSE_ITER
+
+
+def candidate_threads() -> int:
+    """Threads for the further candidates: ``$DSMOTION_SEDS_THREADS`` when it is a positive
+    integer, else the number of CPUs, at most 2 (a fit has at most ``n_candidates − 1``
+    further seeds, 2 by default)."""
+    raw = os.environ.get(THREADS_ENV, "").strip()
+    if raw.isdigit() and int(raw) >= 1:
+        return int(raw)
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def run_seeds(
+    fit: Callable[[int], T],
+    seeds: Sequence[int],
+    threads: int,
+    advance: Callable[[], None] = lambda: None,
+) -> list[T]:
+    """``[fit(s) for s in seeds]``, on up to ``threads`` threads, in the order of ``seeds``;
+    ``advance`` is called in this thread after each result.  An exception of a fit is raised
+    here (after the other fits have ended)."""
+    if threads <= 1 or len(seeds) <= 1:
+        out = []
+        for s in seeds:
+            out.append(fit(s))
+            advance()
+        return out
+    with ThreadPoolExecutor(max_workers=min(threads, len(seeds))) as pool:
+        futures = [pool.submit(fit, s) for s in seeds]
+        results = []
+        for f in futures:
+            results.append(f.result())
+            advance()
+    return results

@@ -1,0 +1,152 @@
+"""The training schedule of issue 14 (learners/seds/schedule.py, docs/seds.md §11): the further
+candidates on threads, the EM's per-component products (both the same numbers as before, bit for
+bit), and the opt-in coarse first phase with the full-data polish."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from dsmotion.data import load_lasa
+from dsmotion.learners import _gmm
+from dsmotion.learners.seds import SEDS, fitting, schedule
+from dsmotion.learners.seds import learner as seds_learner
+
+
+def _stacked_log_densities(Z, means, covs):
+    """gaussian_log_densities as it was: one stacked (K, n, D) product."""
+    chol = np.linalg.cholesky(covs)
+    inv_chol = np.linalg.inv(chol)
+    logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+    W = np.matmul(Z[None, :, :] - means[:, None, :], np.swapaxes(inv_chol, 1, 2))
+    maha = np.einsum("knd,knd->kn", W, W)
+    return -0.5 * (Z.shape[1] * _gmm._LOG_2PI + logdet[:, None] + maha)
+
+
+def _stacked_covariances(Z, resp):
+    """weighted_moments' covariances as they were (before the ridge and symmetrisation)."""
+    safe = np.maximum(resp.sum(axis=1), 1e-12)
+    means = (resp @ Z) / safe[:, None]
+    E = Z[None, :, :] - means[:, None, :]
+    return np.matmul(np.swapaxes(E * resp[:, :, None], 1, 2), E) / safe[:, None, None]
+
+
+@pytest.mark.parametrize("n, D, K", [(1200, 4, 16), (37, 2, 3), (500, 6, 7), (5, 1, 2)])
+def test_em_steps_are_the_stacked_products_bit_for_bit(n, D, K):
+    rng = np.random.default_rng(n + D + K)
+    Z = rng.standard_normal((n, D)) * rng.uniform(0.1, 10.0, D)
+    resp = rng.random((K, n)) ** 3
+    resp /= resp.sum(axis=0)
+    _, means, covs, _ = _gmm.weighted_moments(Z, resp, 1e-3)
+    raw = _stacked_covariances(Z, resp)
+    want = 0.5 * (raw + np.swapaxes(raw, 1, 2)) + 1e-3 * np.eye(D)
+    assert np.array_equal(covs, want)
+    assert np.array_equal(
+        _gmm.gaussian_log_densities(Z, means, covs), _stacked_log_densities(Z, means, covs)
+    )
+
+
+def test_run_seeds_keeps_the_order_and_raises():
+    seen = []
+    out = schedule.run_seeds(
+        lambda s: (s, threading.get_ident()), [5, 6, 7], 2, lambda: seen.append(1)
+    )
+    assert [s for s, _ in out] == [5, 6, 7] and len(seen) == 3
+    assert threading.get_ident() not in {t for _, t in out}
+
+    def boom(s):
+        if s == 6:
+            raise ValueError("seed 6")
+        return s
+
+    with pytest.raises(ValueError, match="seed 6"):
+        schedule.run_seeds(boom, [5, 6, 7], 2)
+    assert schedule.run_seeds(boom, [5], 2) == [5]
+
+
+def test_candidate_threads_follow_the_environment(monkeypatch):
+    monkeypatch.setenv(schedule.THREADS_ENV, "1")
+    assert schedule.candidate_threads() == 1
+    monkeypatch.setenv(schedule.THREADS_ENV, "3")
+    assert schedule.candidate_threads() == 3
+    for bad in ("0", "-2", "two", ""):
+        monkeypatch.setenv(schedule.THREADS_ENV, bad)
+        assert 1 <= schedule.candidate_threads() <= 2
+
+
+def _line_with_repairs():
+    """LASA Line with a tiny ε_A and no regulariser points: the first fit needs repair rounds,
+    so the further candidates run (test_seds.py::test_convergence_check_repairs_slow_regions)."""
+    kw = dict(n_components=4, n_restarts=1, max_iter=80, eps_a=1e-3, n_rate_points=0)
+    return load_lasa("Line"), dict(kw, n_check=100, trim_rest=False, repair_iter=40)
+
+
+def test_further_candidates_run_on_threads_with_the_same_models(monkeypatch):
+    demos, kw = _line_with_repairs()
+    threads: list[int] = []
+    original = seds_learner.SEDS._candidate
+
+    def recording(self, *a, **k):
+        threads.append(threading.get_ident())
+        return original(self, *a, **k)
+
+    monkeypatch.setattr(seds_learner.SEDS, "_candidate", recording)
+    fits = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv(schedule.THREADS_ENV, n)
+        threads.clear()
+        learner = SEDS(**kw)
+        learner.fit(demos)
+        assert learner.result_.n_candidates == 3
+        fits[n] = (learner, list(threads))
+    main = threading.get_ident()
+    assert set(fits["1"][1]) == {main}
+    assert fits["2"][1][0] == main and main not in fits["2"][1][1:]
+    assert len(set(fits["2"][1][1:])) == 2  # the two further seeds, side by side
+    a, b = fits["1"][0], fits["2"][0]
+    assert a.result_.seed == b.result_.seed
+    for key in a._fit_params:
+        assert np.array_equal(a._fit_params[key], b._fit_params[key]), key
+    X = np.vstack([tr.positions for tr in demos])
+    assert np.array_equal(a.seds_model_.velocity_batch(X), b.seds_model_.velocity_batch(X))
+
+
+def _runs(monkeypatch):
+    """Every L-BFGS run of a fit: (training rows of its problem, its iteration budget)."""
+    runs: list[tuple[int, int]] = []
+    original = fitting.minimize_lbfgs
+
+    def recording(prob, theta0, max_iter, *a, **k):
+        runs.append((prob.X.shape[0], int(max_iter)))
+        return original(prob, theta0, max_iter, *a, **k)
+
+    monkeypatch.setattr(fitting, "minimize_lbfgs", recording)
+    return runs
+
+
+def test_the_coarse_schedule_runs_the_first_iterations_on_every_other_point(monkeypatch):
+    demos = load_lasa("Sshape")
+    runs = _runs(monkeypatch)
+    kw = dict(check_convergence=False, n_candidates=1)
+    monkeypatch.delenv(schedule.SCHEDULE_ENV, raising=False)  # the default: the full set only
+    SEDS(**kw).fit(demos)
+    old = list(runs)
+    full = old[0][0]
+    assert full >= schedule.COARSE_MIN_POINTS
+    assert old == [(full, 50), (full, 50), (full, 350)]
+    runs.clear()
+    monkeypatch.setenv(schedule.SCHEDULE_ENV, "coarse")
+    learner = SEDS(**kw)
+    learner.fit(demos)
+    half = (full + 1) // 2
+    assert runs == [(half, 50), (half, 50), (half, 200), (full, 150)]
+    assert learner.result_.n_iter <= 400
+
+
+def test_small_sets_and_short_budgets_train_on_every_point(monkeypatch):
+    monkeypatch.setenv(schedule.SCHEDULE_ENV, "coarse")
+    assert schedule.coarse_iterations(schedule.COARSE_MIN_POINTS - 1, 400) == 0
+    assert schedule.coarse_iterations(5000, 300) == 0  # a polish under a quarter of the budget
+    assert schedule.coarse_iterations(5000, 400) == schedule.COARSE_ITER
+    monkeypatch.setenv(schedule.SCHEDULE_ENV, "old")
+    assert schedule.coarse_iterations(5000, 400) == 0
