@@ -187,3 +187,227 @@ def test_stop_ramp_ends_on_both_paths_alike(setup, monkeypatch):
     finish = [next(e["tick"] for e in r.events if e["event"] == "finish") for r in runs]
     assert finish[0] == finish[1]
     assert runs[0].n_ticks == runs[1].n_ticks < finish[0] + 50  # the ramp lasts a few ticks
+
+
+# ---------------------------------------------------------------- the robot side in the core
+# dsmotion._core.RobotSideKernel (robot.loop.core_tick) against the Python steps it replaces:
+# the same float operations in the same order, so the comparisons are exact.
+
+from dsmotion.robot.limits import PANDA_LIMITS, LowPassFilter, PandaLimits, RateLimiter  # noqa: E402
+from dsmotion.robot.loop import LoopConfig  # noqa: E402
+from dsmotion.robot.loop import core_tick as T  # noqa: E402
+from dsmotion.robot.loop import franka_side as F  # noqa: E402
+
+
+class _Stop:
+    """A StopControl stand-in that records the triggers."""
+
+    def __init__(self):
+        self.state = type("S", (), {"stopping": False})()
+        self.reasons = []
+
+    def trigger(self, reason, detail, safety, k):
+        self.reasons.append(reason)
+
+
+def _pair(cfg, lim=PANDA_LIMITS):
+    """(python parts, kernel parts) over separate state, for the same config."""
+    cmd = lim.scaled(cfg.franka.limit_scale)
+    out = []
+    for _ in range(2):
+        ts = T.TickState()
+        limiter = RateLimiter.from_limits(cmd, 1e-3, state=ts.limiter)
+        lp = LowPassFilter(cfg.franka.lowpass_cutoff, 1e-3, state=ts.lp_y)
+        rows, stop = RowViews(), _Stop()
+        ex = F.ExecutedCommand(ts.exec_v, ts.exec_a)
+        out.append((ts, limiter, lp, rows, stop, ex))
+    return out
+
+
+@pytest.mark.parametrize("side", ["robot", "pc"])
+@pytest.mark.parametrize("seed", range(3))
+def test_robot_side_kernel_matches_the_python_steps(side, seed):
+    cfg = LoopConfig(limiter_side=side, reflex_check=True)
+    (ts, limiter, lp, rows, stop, ex), (kts, klim, klp, krows, kstop, _) = _pair(cfg)
+    kern = T.make_kernel(cfg, PANDA_LIMITS, klim, klp)
+    vnom = PANDA_LIMITS.velocity * (1 + 1e-9)
+    kts.reflex_hi[:], kts.reflex_lo[:] = vnom, -vnom
+    lim_step, lp_step = limiter.stepper(), lp.stepper()
+    guard = F._make_joint_guard(PANDA_LIMITS, cfg, rows, stop)
+    violates = F._make_reflex(PANDA_LIMITS, ex, 1e-3, stop, rows.q)
+    rng = np.random.default_rng(seed)
+    seen = {0: 0, 1: 0, 2: 0}
+    jerk_active = at_vmax = 0
+    cand = np.zeros(7)
+    for k in range(3000):
+        q = Q_HOME + rng.normal(0, 0.8 if k % 50 == 0 else 0.05, 7)
+        # random steps (the jerk limit acts), then a hold beyond the velocity limits
+        cmd = rng.uniform(-4, 4, 7) if k % 600 < 150 else np.full(7, 3.0 * (-1) ** (k // 600))
+        fresh = bool(rng.random() > 0.1)
+        b0 = limiter.velocity_change.copy()
+        for r in (rows, krows):
+            r.q[:] = q
+            r.qd_ik[:] = cmd
+        if side == "pc":  # the PC side smooths before the transport
+            lp_step(rows.qd_ik, rows.qd_lp)
+            lim_step(rows.qd_lp, ts.sent)
+            kern.pc_step(krows.row, kts.buf)
+        # the Python reference of one robot-side step while not stopping
+        if fresh:
+            ts.received[:] = rows.qd_ik if side == "robot" else ts.sent
+        n0 = len(stop.reasons)
+        guard(k)
+        if len(stop.reasons) > n0:
+            want = 1
+        else:
+            if side == "robot":
+                lp_step(ts.received, rows.qd_lp)
+                lim_step(rows.qd_lp, cand)
+            else:
+                cand[:] = ts.received
+            want = 2 if violates(cand, k) else 0
+            if want == 0:
+                rows.qd_cmd[:] = cand
+                ex.acceleration[:] = (cand - ex.velocity) * 1e3
+                ex.velocity[:] = cand
+        got = kern.step(krows.row, kts.buf, fresh)
+        assert got == want, k
+        seen[got] += 1
+        np.testing.assert_array_equal(krows.row, rows.row)
+        np.testing.assert_array_equal(kts.buf[:9], ts.buf[:9])  # every state row but the bounds
+        if got == 2:
+            np.testing.assert_array_equal(kts.cand, cand)
+        if got:  # what a stop would do: start again from the executed command
+            for lim_ in (limiter, klim):
+                lim_.reset(ex.velocity, ex.acceleration)
+            rows.qd_cmd[:] = krows.qd_cmd[:] = ex.velocity
+        db = np.abs(limiter.velocity_change - b0)
+        jerk_active += int(np.any(np.isclose(db, limiter._jh2, rtol=1e-12)))
+        at_vmax += int(np.any(np.abs(limiter.velocity) >= limiter.v_max * (1 - 1e-12)))
+    assert seen[0] > 1000 and seen[1] > 10  # executed ticks and guard trips
+    assert jerk_active > 100 and at_vmax > 10  # the jerk and velocity limits were active
+    if side == "pc":
+        assert seen[2] > 10  # without the robot-side limiter the reflex trips
+
+
+def test_robot_side_kernel_rejects_bad_arguments():
+    cfg = LoopConfig()
+    ts = T.TickState()
+    cmd = PANDA_LIMITS.scaled(0.98)
+    limiter = RateLimiter.from_limits(cmd, 1e-3, state=ts.limiter)
+    lp = LowPassFilter(100.0, 1e-3, state=ts.lp_y)
+    kern = T.make_kernel(cfg, PANDA_LIMITS, limiter, lp)
+    rows = RowViews()
+    rows.q[:] = Q_HOME
+    before = ts.buf.copy()
+    rows.q[2] = np.nan
+    with pytest.raises(InvalidInputError, match="`q`.*entry 2"):
+        kern.step(rows.row, ts.buf, True)
+    rows.q[2] = Q_HOME[2]
+    rows.qd_ik[4] = np.inf
+    with pytest.raises(InvalidInputError, match="`command`.*entry 4"):
+        kern.step(rows.row, ts.buf, True)
+    np.testing.assert_array_equal(ts.buf, before)  # nothing written
+    assert kern.step(rows.row, ts.buf, False) == 0  # a stale command is not read
+    with pytest.raises(InvalidInputError, match="`qd_ik`"):
+        kern.pc_step(rows.row, ts.buf)
+    with pytest.raises(InvalidInputError, match="`state`"):
+        kern.step(rows.row, np.zeros((11, 7)), True)
+    with pytest.raises(InvalidInputError, match="`row`"):
+        kern.step(np.zeros(10), ts.buf, True)
+    opts = (True, True, True, False, False)
+    good = [0.3, cmd.acceleration, cmd.jerk, 1e-3, -np.ones(7), np.ones(7)] + [np.ones(7)] * 4
+    for i, name, bad in ((3, "dt", 0.0), (3, "dt", np.nan), (0, "alpha", 1.5), (1, "a_max", -1.0)):
+        args = list(good)
+        args[i] = np.full(7, bad) if i == 1 else bad
+        with pytest.raises(InvalidParameterError, match=f"`{name}`"):
+            dsmotion._core.RobotSideKernel(opts, *args, OFFSETS[:1] * 4)
+    args = list(good)
+    args[4] = np.full(7, np.nan)
+    with pytest.raises(InvalidParameterError, match="`q_lo`"):
+        dsmotion._core.RobotSideKernel(opts, *args, OFFSETS[:1] * 4)
+    assert tuple(dsmotion._core.RobotSideKernel.SLOTS) == T.SLOTS
+    with pytest.raises(InvalidParameterError, match="`state`"):
+        RateLimiter.from_limits(cmd, 1e-3, state=np.zeros((3, 7)))
+
+
+def _runs(panda, model, cfg, monkeypatch, faults=None, duration=1.5):
+    from dsmotion.robot.loop import ControlLoop
+
+    out = []
+    for flag in (False, True):
+        monkeypatch.setattr(T, "CORE_SMOOTHING", flag)
+        loop = ControlLoop(panda, model, cfg, faults)
+        loop.start(duration)
+        uses_core = loop._steps.franka.step.__qualname__.startswith("make_core")
+        loop._started = False
+        assert uses_core == flag
+        out.append(ControlLoop(panda, model, cfg, faults).run(duration))
+    return out
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"limiter_side": "pc"},
+        {"reflex_check": True, "lowpass_cutoff": None},
+        {"rate_limit": False, "soft_start": False},
+    ],
+)
+def test_loop_with_the_core_smoothing_equals_the_python_smoothing(setup, monkeypatch, kw):
+    from dsmotion.robot.loop import COLUMNS, FaultConfig
+
+    panda, kin, _ = setup
+    model = dsmotion.LinearDS(-6.0 * np.eye(3), kin.fk(Q_HOME)[0] + np.array([0.1, 0.25, -0.15]))
+    runs = _runs(panda, model, LoopConfig(**kw), monkeypatch, FaultConfig(drop_rate=0.1, seed=4))
+    keep = [i for i, c in enumerate(COLUMNS) if not c.endswith("_us")]
+    a, b = (r.recording.data[:, keep] for r in runs)
+    np.testing.assert_array_equal(a, b)  # bit for bit
+    assert runs[0].stop_reason == runs[1].stop_reason
+    assert [e["event"] for e in runs[0].events] == [e["event"] for e in runs[1].events]
+
+
+def test_core_smoothing_stops_like_the_python_guard(setup, monkeypatch):
+    """The joint-limit guard in the core: the same stop, tick and message as the Python one."""
+    from dsmotion.robot.loop import COLUMNS
+
+    _, kin, _ = setup
+    q_max = PANDA_LIMITS.q_max.copy()
+    q_max[0] = Q_HOME[0] + 0.15
+    narrow = build_panda(limits=PandaLimits(q_max=q_max))
+    model = dsmotion.LinearDS(-3.0 * np.eye(3), kin.fk(Q_HOME)[0] + np.array([0.0, 0.35, 0.0]))
+    cfg = LoopConfig(soft_start=False, limit_gain=0.0)
+    runs = _runs(narrow, model, cfg, monkeypatch, duration=3.0)
+    assert [r.stop_reason for r in runs] == ["joint_limit"] * 2
+    assert runs[0].stop_detail == runs[1].stop_detail and runs[0].n_ticks == runs[1].n_ticks
+    keep = [i for i, c in enumerate(COLUMNS) if not c.endswith("_us")]
+    np.testing.assert_array_equal(*(r.recording.data[:, keep] for r in runs))
+
+
+def test_core_smoothing_switches(setup, monkeypatch):
+    from dsmotion.robot.loop import ControlLoop
+
+    panda, kin, _ = setup
+    model = dsmotion.LinearDS(-2.0 * np.eye(3), kin.fk(Q_HOME)[0] + 0.05)
+    monkeypatch.delenv("DSMOTION_CORE_SMOOTHING", raising=False)
+    monkeypatch.delenv("DSMOTION_CORE_TICK", raising=False)
+
+    def core_used(loop=None):
+        loop = loop or ControlLoop(panda, model, LoopConfig())
+        loop.start(0.1)
+        loop._started = False
+        return loop._steps.franka.step.__qualname__.startswith("make_core")
+
+    assert T.CORE_SMOOTHING is True and core_used()
+    monkeypatch.setenv("DSMOTION_CORE_SMOOTHING", "0")
+    assert not core_used()
+    monkeypatch.setenv("DSMOTION_CORE_SMOOTHING", "1")
+    monkeypatch.setattr(C, "CORE_TICK", False)  # the whole tick in Python
+    assert not core_used()
+    monkeypatch.setattr(C, "CORE_TICK", True)
+    from tests.robot_faults import failing_stepper
+
+    loop = ControlLoop(panda, model, LoopConfig())
+    loop.limiter.stepper = failing_stepper(loop.limiter, 10)  # a replaced stepper: Python path
+    assert not core_used(loop)

@@ -194,6 +194,27 @@ class ControllerKernel:
     def step(self, row: _F, jac: _F, kp_rest: _F, s: float) -> bool: ...
 
 @final
+class RobotSideKernel:
+    SLOTS: list[str]
+    def __new__(
+        cls,
+        options: tuple[bool, bool, bool, bool, bool],
+        alpha: float,
+        a_max: ArrayLike,
+        j_max: ArrayLike,
+        dt: float,
+        q_lo: ArrayLike,
+        q_hi: ArrayLike,
+        inv2a: ArrayLike,
+        a_over_j: ArrayLike,
+        alim: ArrayLike,
+        jlim: ArrayLike,
+        offsets: tuple[int, int, int, int],
+    ) -> RobotSideKernel: ...
+    def step(self, row: _F, state: _F, fresh: bool) -> int: ...
+    def pc_step(self, row: _F, state: _F) -> None: ...
+
+@final
 class LocalTranslation:
     def __new__(cls, center: ArrayLike, vector: ArrayLike, rho: float) -> LocalTranslation: ...
     @property

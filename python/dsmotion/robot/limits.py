@@ -152,6 +152,23 @@ def _positive(value: Any, name: str) -> float:
     return v
 
 
+def _state_block(state: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    """``state`` checked (a writeable float64 array of ``shape``), or a new zero array."""
+    if state is None:
+        return np.zeros(shape)
+    if not (
+        isinstance(state, np.ndarray)
+        and state.shape == shape
+        and state.dtype == np.float64
+        and state.flags.writeable
+    ):
+        raise InvalidParameterError(
+            f"invalid parameter `state`: need a writeable float64 array of shape {shape}, got "
+            f"{getattr(state, 'dtype', type(state).__name__)} {np.shape(state)}"
+        )
+    return state
+
+
 @dataclass(frozen=True)
 class PandaLimits:
     """The Panda's joint limits as arrays of shape (7,) (defaults: FCI documentation).
@@ -268,6 +285,10 @@ class RateLimiter:
         Tick length Δt [s].
     n : int
         Number of joints when the limits are scalars (default 7).
+    state : ndarray (4, n), optional
+        Where to keep the state (rows: velocity, velocity change aΔt, lower and upper velocity
+        bound), e.g. rows of the loop's tick buffer that the core's robot-side step shares;
+        default a new array.
 
     Notes
     -----
@@ -275,12 +296,26 @@ class RateLimiter:
     NaN (the control loop checks commands before they reach the limiter).
     """
 
-    def __init__(self, v_max: Any, a_max: Any, j_max: Any, dt: float, n: int = N_JOINTS) -> None:
+    def __init__(
+        self,
+        v_max: Any,
+        a_max: Any,
+        j_max: Any,
+        dt: float,
+        n: int = N_JOINTS,
+        state: np.ndarray | None = None,
+    ) -> None:
         self.dt = _positive(dt, "dt")
-        self.v_max = _vec(v_max, "v_max", n)
+        v_lim = _vec(v_max, "v_max", n)
         self.a_max = _vec(a_max, "a_max", n)
         self.j_max = _vec(j_max, "j_max", n)
-        self.n = int(self.v_max.shape[0])
+        self.n = int(v_lim.shape[0])
+        block = _state_block(state, (4, self.n))
+        self.velocity, self._b, self._neg_v, self.v_max = block
+        self.velocity[:] = 0.0
+        self._b[:] = 0.0
+        np.negative(v_lim, out=self._neg_v)
+        self.v_max[:] = v_lim
         h = self.dt
         # The state is kept as (v, b) with b = a Δt, the velocity increment of the last tick, so that
         # (1)-(2) become, in units of velocity:
@@ -288,16 +323,13 @@ class RateLimiter:
         #   b' = b + clip(clip(b*, −AΔt, AΔt) − b, −JΔt², JΔt²),   v' = v + b'.
         # (Clipping to [−AΔt, AΔt] and then to b ± JΔt² is the clip to their intersection, since
         # |b| ≤ AΔt.)
-        self._neg_v = -self.v_max
-        self._v_base = self.v_max.copy()
+        self._v_base = v_lim
         self._bmax = self.a_max * h
         self._neg_bmax = -self._bmax
         self._jh2 = self.j_max * h * h
         self._neg_jh2 = -self._jh2
         self._jh2_sq = self._jh2 * self._jh2
         self._two_jh2 = 2.0 * self._jh2
-        self.velocity = np.zeros(self.n)
-        self._b = np.zeros(self.n)
         self._e = np.zeros(self.n)
         self._t = np.zeros(self.n)
 
@@ -326,11 +358,12 @@ class RateLimiter:
         np.maximum(self.v_max, 0.0, out=self.v_max)
 
     @classmethod
-    def from_limits(cls, limits: PandaLimits, dt: float) -> RateLimiter:
+    def from_limits(
+        cls, limits: PandaLimits, dt: float, state: np.ndarray | None = None
+    ) -> RateLimiter:
         """A limiter with the velocity, acceleration and jerk limits of ``limits``."""
-        return cls(
-            limits.velocity, limits.acceleration, limits.jerk, dt, n=limits.velocity.shape[0]
-        )
+        n = limits.velocity.shape[0]
+        return cls(limits.velocity, limits.acceleration, limits.jerk, dt, n=n, state=state)
 
     def reset(self, velocity: Any = None, acceleration: Any = None) -> None:
         """Set the state (default zeros).  ``acceleration`` is clipped to ±A, and the pair is made
@@ -394,27 +427,10 @@ class RateLimiter:
     def step(self, target: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Advance one tick towards ``target`` (n,); returns the new velocity (``out`` if given,
         else the limiter's own state array — copy it if you keep it)."""
-        v = self.velocity
-        b = self._b
-        e = self._e
-        t = self._t
-        _clip(target, self._neg_v, self.v_max, e)
-        _sub(e, v, e)
-        _abs(e, t)
-        _mul(t, self._two_jh2, t)
-        _add(t, self._jh2_sq, t)
-        _sqrt(t, t)
-        _sub(t, self._jh2, t)
-        _copysign(t, e, t)
-        _clip(t, self._neg_bmax, self._bmax, t)
-        _sub(t, b, t)
-        _clip(t, self._neg_jh2, self._jh2, t)
-        _add(b, t, b)
-        _add(v, b, v)
-        if out is None:
-            return v
-        out[:] = v
-        return out
+        f = self.__dict__.get("_own_step")
+        if f is None:
+            f = self._own_step = RateLimiter.stepper(self)
+        return f(target, self.velocity if out is None else out)
 
 
 def lowpass_alpha(cutoff_hz: float, dt: float) -> float:
@@ -437,13 +453,18 @@ class LowPassFilter:
         Sample time [s].
     n : int
         Signal dimension.
+    state : ndarray (n,), optional
+        Where to keep the filter's state (a row of the loop's tick buffer); default a new array.
     """
 
-    def __init__(self, cutoff_hz: float, dt: float, n: int = N_JOINTS) -> None:
+    def __init__(
+        self, cutoff_hz: float, dt: float, n: int = N_JOINTS, state: np.ndarray | None = None
+    ) -> None:
         self.alpha = lowpass_alpha(cutoff_hz, dt)
         self.cutoff_hz = float(cutoff_hz)
         self.n = int(n)
-        self.state = np.zeros(self.n)
+        self.state = _state_block(state, (self.n,))
+        self.state[:] = 0.0
         self._t = np.zeros(self.n)
 
     def reset(self, value: Any = None) -> None:

@@ -35,6 +35,7 @@ pub mod saturation;
 /// Test helpers (random valid specs, a PRNG), only with the `testing` feature: not public API.
 #[cfg(feature = "testing")]
 pub mod testing;
+pub mod tick;
 pub mod train_chain;
 pub mod train_seds;
 pub mod translation;

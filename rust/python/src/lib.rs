@@ -6,6 +6,7 @@ mod components;
 mod convert;
 mod integrate;
 mod models;
+mod tick;
 mod train_chain;
 mod train_seds;
 
@@ -38,6 +39,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<models::SpeedModulatedDS>()?;
     m.add_class::<models::SpeedLimitedDS>()?;
     m.add_class::<models::ControllerKernel>()?;
+    m.add_class::<tick::RobotSideKernel>()?;
     m.add_class::<components::LocalTranslation>()?;
     m.add_class::<components::TranslationChain>()?;
     m.add_class::<components::GaussianProcess>()?;

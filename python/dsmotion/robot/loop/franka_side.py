@@ -212,13 +212,8 @@ class RampToZero:
             self.scalar.reset([1.0])
 
     def _make_brake(self, lim_step: Callable, out: np.ndarray) -> Callable[[], None]:
-        t7, zero7, zero1, direction, np_mul = (
-            np.zeros(7),
-            np.zeros(7),
-            np.zeros(1),
-            self.direction,
-            np.multiply,
-        )
+        t7, zero7, zero1 = np.zeros(7), np.zeros(7), np.zeros(1)
+        direction, np_mul = self.direction, np.multiply
 
         def brake() -> None:
             """One tick of the ramp into ``out``."""
@@ -418,10 +413,16 @@ def _with_fr3_velocity_law(
 
 
 def _make_transport(
-    transport: TransportState, sent: np.ndarray, draws: FaultDraws, max_miss: int, stop: StopControl
+    transport: TransportState,
+    sent: np.ndarray,
+    draws: FaultDraws,
+    max_miss: int,
+    stop: StopControl,
+    copy: bool = True,
 ) -> Callable[[int, int, bool], int]:
     """``receive(k, j, late)``: the command ``sent`` reaches the robot unless it is late or
-    dropped (draw j); returns the flag bits (:data:`FLAG_LATE`, :data:`FLAG_DROPPED`)."""
+    dropped (draw j); returns the flag bits (:data:`FLAG_LATE`, :data:`FLAG_DROPPED`).  With
+    ``copy=False`` the caller copies a command that arrived (flags 0; the core tick)."""
     drop, rx, state = draws.drop, transport.received, stop.state
 
     def receive(k: int, j: int, late: bool) -> int:
@@ -439,7 +440,8 @@ def _make_transport(
             transport.misses = 0
         if drop is not None and drop[j] and not state.stopping:
             return FLAG_DROPPED
-        rx[:] = sent
+        if copy:
+            rx[:] = sent
         return 0
 
     return receive
@@ -467,6 +469,8 @@ class FrankaSide:
         The executed command (updated every tick when ``FrankaConfig.tracks_executed``).
     ramp : RampToZero
     dt : float
+    buffers : TickState, optional
+        Where the last received and the PC-sent commands live (rows shared with the core).
 
     Attributes
     ----------
@@ -492,14 +496,17 @@ class FrankaSide:
         executed: ExecutedCommand,
         ramp: RampToZero,
         dt: float,
+        buffers: Any = None,
     ) -> None:
         f: FrankaConfig = c.franka
         self.robot_side, self.rate_limit, self.reflex = f.robot_side, f.rate_limit, f.reflex
         self.track = f.tracks_executed
         self.limiter = limiter
         self.executed = executed
-        self.transport = TransportState(received=rows.qd_cmd.copy())
-        self.sent = rows.qd_ik if self.robot_side else np.zeros(7)
+        rx, sent = (buffers.received, buffers.sent) if buffers else (np.zeros(7), np.zeros(7))
+        rx[:] = rows.qd_cmd
+        self.transport = TransportState(received=rx)
+        self.sent = rows.qd_ik if self.robot_side else sent
         self.ramp = ramp
         receive = _make_transport(self.transport, self.sent, draws, f.max_consecutive_misses, stop)
         guard = _make_joint_guard(lim, c, rows, stop)

@@ -66,6 +66,12 @@ from .controller import (
     make_stop_predictor,
     prepare_model,
 )
+from .core_tick import (
+    TickState,
+    core_smoothing_enabled,
+    make_core_pc_smoothing,
+    make_core_robot_side,
+)
 from .franka_side import (
     ExecutedCommand,
     FaultDraws,
@@ -179,9 +185,11 @@ class ControlLoop:
             limit_gain=c.ik.limit_gain,
         )
         self.dt = panda.dt
-        self.limiter = RateLimiter.from_limits(cmd_lim, self.dt)
+        self._ts = ts = TickState()  # the state the core's robot-side step shares (core_tick)
+        self.limiter = RateLimiter.from_limits(cmd_lim, self.dt, state=ts.limiter)
         cutoff = c.franka.lowpass_cutoff
-        self.lowpass = LowPassFilter(cutoff, self.dt) if cutoff is not None else None
+        lp = LowPassFilter(cutoff, self.dt, state=ts.lp_y) if cutoff is not None else None
+        self.lowpass = lp
         self.data, _ = panda.new_data()
         self._started = False
 
@@ -408,7 +416,10 @@ class ControlLoop:
         cmd_lim = self.limits.scaled(c.franka.limit_scale)
         lim_step = self.limiter.stepper()
         lp_step = self.lowpass.stepper() if self.lowpass is not None else None
-        executed = ExecutedCommand(rows.qd_cmd.copy(), np.zeros(7))
+        ts = self._ts
+        ts.exec_v[:] = rows.qd_cmd
+        ts.exec_a[:] = 0.0
+        executed = ExecutedCommand(ts.exec_v, ts.exec_a)
         ramp = RampToZero(
             self.limiter,
             lim_step,
@@ -420,18 +431,14 @@ class ControlLoop:
         )
         self._stop = stop = StopControl(StopState(), ramp.begin, self._record.event, dt)
         franka = FrankaSide(
-            c,
-            self.limiter,
-            lim_step,
-            lp_step,
-            self.limits,
-            rows,
-            self._draws,
-            stop,
-            executed,
-            ramp,
-            dt,
-        )
+            c, self.limiter, lim_step, lp_step, self.limits, rows, self._draws, stop, executed,
+            ramp, dt, buffers=ts,
+        )  # fmt: skip
+        core = core_smoothing_enabled(self.limiter)
+        if core:
+            franka.step, kernel = make_core_robot_side(
+                franka, c, self.limits, self.limiter, self.lowpass, rows, self._draws, stop, ts
+            )
         observe = make_kinematics(self.kin, self.ik.R_desired, rows)
         command = make_ds_command(self.model, c.controller, rows, stop, dt)
         check = make_checks(
@@ -444,7 +451,9 @@ class ControlLoop:
             dt,
         )
         smooth = None
-        if not c.franka.robot_side:
+        if not c.franka.robot_side and core:
+            smooth = make_core_pc_smoothing(kernel, ts, rows)
+        elif not c.franka.robot_side:
             smooth = make_pc_smoothing(
                 lp_step, lim_step if c.franka.rate_limit else None, rows, franka.sent
             )
