@@ -14,13 +14,19 @@ NumPy twin (``dsmotion.reference.SEDSModel`` with the same parameters, ``velocit
 * physics  = ``mj_step`` (the simulated robot, not part of a real controller);
 * DS only  = one model evaluation, timed in isolation.
 
-Before/after (issue 14): the SEDS row on the Rust core runs twice, alternating, with the DS
-command and the IK as Python/NumPy steps (before) and as one core call per tick
-(``dsmotion._core.ControllerKernel``, ``robot.loop.controller.CORE_TICK``; after, the default
-since issue 14: the first table's "Rust core" rows run it); the largest joint-trajectory
+Before/after (issue 14): the SEDS row on the Rust core runs twice, alternating, with the whole
+tick in Python/NumPy (before: ``CORE_TICK = False``) and with the core calls (after, the
+default: the DS command and the IK in ``dsmotion._core.ControllerKernel``, the robot side in
+``RobotSideKernel``; the first table's "Rust core" rows run them); the largest joint-trajectory
 difference between the two is printed (they agree to rounding, not bit for bit;
 ``scripts/loop_equivalence.py --mode kernel`` compares them scenario by scenario).
 ``DSMOTION_CORE_TICK=0``/``1`` in the environment overrides the flag for every row.
+
+Then (issue 14, fourth session) the robot-side smoothing — joint-limit guard, low-pass, rate
+limiter, reflex, the executed state — in Python (before) and as one core call
+(``dsmotion._core.RobotSideKernel``, ``robot.loop.core_tick.CORE_SMOOTHING``; after, the default),
+alternating in one process with the controller kernel on in both, and whether their recordings
+are equal bit for bit; then the medians of the tick's steps (perf_counter_ns around each step).
 
 Then a real-time run (1 kHz wall clock, hybrid sleep/busy wait, gc off) counts deadline misses.
 Timings depend on the machine and on its load (printed beside the table): run it on an idle machine.
@@ -41,6 +47,7 @@ import dsmotion.reference as ref
 from dsmotion.robot.kinematics import PandaKinematics
 from dsmotion.robot.loop import ControlLoop, LoopConfig
 from dsmotion.robot.loop import controller as _controller
+from dsmotion.robot.loop import core_tick as _core_tick
 from dsmotion.robot.panda import Q_HOME, build_panda
 
 
@@ -91,6 +98,76 @@ def loop_timing(panda, model, duration, realtime=False, rt_priority=None, cpu=No
         _controller.CORE_TICK = saved
 
 
+def smoothing_before_after(panda, model, duration, rounds=3):
+    """The SEDS loop (controller kernel on) with the robot-side smoothing in Python (before) and
+    as one core call (``RobotSideKernel``, ``robot.loop.core_tick.CORE_SMOOTHING``; after),
+    alternating in ``rounds`` runs; returns the last result of each and the medians of their
+    compute median / p99, smoothing and controller medians over the rounds."""
+    out = {False: [], True: []}
+    saved = _core_tick.CORE_SMOOTHING
+    try:
+        for _ in range(rounds):
+            for flag in (False, True):
+                _core_tick.CORE_SMOOTHING = flag
+                out[flag].append(loop_timing(panda, model, duration / rounds))
+    finally:
+        _core_tick.CORE_SMOOTHING = saved
+    keys = ("compute_median_us", "compute_p99_us", "smoothing_median_us", "controller_median_us")
+    med = {
+        f: [float(np.median([r.timing[k] for r in runs])) for k in keys] for f, runs in out.items()
+    }
+    return out[False][-1], out[True][-1], med
+
+
+def profile_tick(panda, model, duration):
+    """Per-part medians [µs] of the tick's steps over a ``duration`` run (perf_counter_ns around
+    each step closure, the timer's own cost subtracted), and the run's result."""
+    import dsmotion.robot.loop.loop as L
+
+    samples, pc = {}, time.perf_counter_ns
+
+    def timed(name, f):
+        acc = samples.setdefault(name, [])
+
+        def w(*a):
+            t = pc()
+            r = f(*a)
+            acc.append(pc() - t)
+            return r
+
+        return w
+
+    def wrap(mod, name, label, pair=False):
+        orig = getattr(mod, name)
+        if pair:
+            setattr(mod, name, lambda *a: (lambda s, k: (timed(label, s), k))(*orig(*a)))
+        else:
+            setattr(mod, name, lambda *a: timed(label, orig(*a)))
+        return mod, name, orig
+
+    parts = [
+        (L, "make_sensor_read", "1 sensors", False),
+        (L, "make_kinematics", "2 kinematics (Pinocchio, orientation error)", False),
+        (_controller, "make_core_step", "3-4 DS + IK (ControllerKernel)", False),
+        (L, "make_checks", "5 checks (workspace, stop prediction, goal)", False),
+        (L, "make_core_robot_side", "6-8 robot side (RobotSideKernel)", True),
+        (L, "make_servo", "9 servo + mj_step (not compute)", False),
+    ]
+    saved = [wrap(*p) for p in parts]
+    try:
+        ControlLoop(panda, model, LoopConfig(stop_at_goal=False)).run(0.3)
+        samples.clear()
+        res = ControlLoop(panda, model, LoopConfig(stop_at_goal=False)).run(duration)
+    finally:
+        for mod, name, orig in saved:
+            setattr(mod, name, orig)
+    empty = timed("empty", lambda: None)
+    for _ in range(20000):
+        empty()
+    over = float(np.median(samples.pop("empty")))
+    return {k: (float(np.median(v)) - over) * 1e-3 for k, v in samples.items() if v}, res
+
+
 def before_after(panda, model, duration, rounds=3):
     """The SEDS loop with the Python command + IK (before) and the one-call core step (after),
     alternating in ``rounds`` runs of ``duration / rounds`` each; returns the last result of each
@@ -134,6 +211,7 @@ def main(argv=None):
         help="SCHED_FIFO priority of the real-time run (0: none, the default)",
     )
     ap.add_argument("--cpu", type=int, default=None, help="pin the real-time run to this CPU")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of the before/after")
     args = ap.parse_args(argv)
     duration = args.duration or (2.0 if args.quick else 10.0)
 
@@ -172,12 +250,12 @@ def main(argv=None):
         print(row(name, res, ds_call_time(model, xq)), flush=True)
     print()
     before, after, med = before_after(panda, core_seds, duration)
-    print("## before / after: the DS command and the IK as one core call per tick (SEDS K=6)\n")
+    print("## before / after: the whole tick in Python vs the core calls (SEDS K=6)\n")
     print(
         "| path | compute median | compute p99 | controller median |\n|---|---|---|---|\n"
-        f"| before: Python/NumPy command + IK | {med[False][0]:.1f} | {med[False][1]:.1f} | "
+        f"| before: Python/NumPy command + IK (and smoothing) | {med[False][0]:.1f} | {med[False][1]:.1f} | "
         f"{med[False][2]:.1f} |\n"
-        f"| after: one core call (ControllerKernel) | {med[True][0]:.1f} | {med[True][1]:.1f} | "
+        f"| after: core calls (ControllerKernel, RobotSideKernel) | {med[True][0]:.1f} | {med[True][1]:.1f} | "
         f"{med[True][2]:.1f} |\n"
         f"| ratio before/after | {med[False][0] / med[True][0]:.2f}× | "
         f"{med[False][1] / med[True][1]:.2f}× | {med[False][2] / med[True][2]:.2f}× |\n"
@@ -188,6 +266,40 @@ def main(argv=None):
         f"targets: compute median ≤ 15 µs, p99 ≤ 50 µs; max joint-trajectory difference "
         f"before vs after: {np.max(np.abs(qa[:n] - qb[:n])):.2e} rad; load average before: "
         f"{load0}, now: {load_average()}\n"
+    )
+    before_s, after_s, ms = smoothing_before_after(panda, core_seds, duration, args.rounds)
+    print("## before / after: the robot-side smoothing as one core call per tick (SEDS K=6)\n")
+    print(
+        "| path | compute median | compute p99 | smoothing median | controller median |\n"
+        "|---|---|---|---|---|\n"
+        f"| before: guard, low-pass, rate limiter, reflex in Python | {ms[False][0]:.1f} | "
+        f"{ms[False][1]:.1f} | {ms[False][2]:.1f} | {ms[False][3]:.1f} |\n"
+        f"| after: one core call (RobotSideKernel) | {ms[True][0]:.1f} | {ms[True][1]:.1f} | "
+        f"{ms[True][2]:.1f} | {ms[True][3]:.1f} |\n"
+        f"| ratio before/after | {ms[False][0] / ms[True][0]:.2f}× | "
+        f"{ms[False][1] / ms[True][1]:.2f}× | {ms[False][2] / ms[True][2]:.2f}× | "
+        f"{ms[False][3] / ms[True][3]:.2f}× |\n"
+    )
+    qa, qb = before_s.recording.data, after_s.recording.data
+    timed_cols = [i for i, c in enumerate(before_s.recording.columns) if c.endswith("_us")]
+    same = qa.shape == qb.shape and np.array_equal(
+        np.delete(qa, timed_cols, axis=1), np.delete(qb, timed_cols, axis=1)
+    )
+    print(
+        f"recordings before vs after bit for bit equal (all but the timing columns): {same}; "
+        f"rounds {args.rounds} × {duration / args.rounds:g} s each, alternating; load average "
+        f"now: {load_average()}\n"
+    )
+    prof, pres = profile_tick(panda, core_seds, duration)
+    print(f"## where a tick's time goes (SEDS K=6, core tick, {duration:g} s, medians)\n")
+    print("| step | median µs |\n|---|---|")
+    for name in sorted(prof):
+        print(f"| {name} | {prof[name]:.2f} |")
+    t = pres.timing
+    print(
+        f"| (the run's compute median / p99, the timers included) | "
+        f"{t['compute_median_us']:.1f} / {t['compute_p99_us']:.1f} |\n\nload average: "
+        f"{load_average()}\n"
     )
     # parity: the two evaluators drive the arm identically
     a = results["SEDS K=6, Rust core"].recording.q
