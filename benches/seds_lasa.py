@@ -307,6 +307,7 @@ SCHEDULES = {
     "serial": {"DSMOTION_SEDS_THREADS": "1"},
     "default": {},
     "coarse": {"DSMOTION_SEDS_SCHEDULE": "coarse"},
+    "kernel2": {"DSMOTION_SEDS_KERNEL_THREADS": "2"},
 }
 
 
@@ -315,7 +316,7 @@ def schedule_timing(shapes: list[str], variants: list[str], repeats: int) -> Non
     schedule of :data:`SCHEDULES`, the variants alternating in this process (the order reversed
     from shape to shape); prints the median per shape, the means, the ratios to the first
     variant, whether each variant's model equals the first's bit for bit, and ē."""
-    keys = ("DSMOTION_SEDS_THREADS", "DSMOTION_SEDS_SCHEDULE")
+    keys = ("DSMOTION_SEDS_THREADS", "DSMOTION_SEDS_SCHEDULE", "DSMOTION_SEDS_KERNEL_THREADS")
     saved = {k: os.environ.get(k) for k in keys}
     times: dict[str, dict[str, list[float]]] = {v: {} for v in variants}
     print(f"load average at the start: {os.getloadavg()}", flush=True)

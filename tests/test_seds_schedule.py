@@ -150,3 +150,25 @@ def test_small_sets_and_short_budgets_train_on_every_point(monkeypatch):
     assert schedule.coarse_iterations(5000, 400) == schedule.COARSE_ITER
     monkeypatch.setenv(schedule.SCHEDULE_ENV, "old")
     assert schedule.coarse_iterations(5000, 400) == 0
+
+
+def test_kernel_threads_follow_the_environment_with_the_same_numbers(monkeypatch):
+    from dsmotion.learners.seds import features
+    from dsmotion.learners.seds.objective import SEDSObjective
+
+    if not features.HAVE_KERNEL:
+        pytest.skip("this build of the core has no compiled objective")
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((300, 2))
+    V = -X + 0.1 * rng.standard_normal((300, 2))
+    U = rng.uniform(-2.0, 2.0, (40, 2))
+    kw = dict(rate_points=U, min_rate=0.5, rate_weight=1.0)
+    monkeypatch.delenv(features.KERNEL_THREADS_ENV, raising=False)
+    one = SEDSObjective(X, V, 3, "seds_error", **kw)
+    monkeypatch.setenv(features.KERNEL_THREADS_ENV, "2")
+    two = SEDSObjective(X, V, 3, "seds_error", **kw)
+    assert one._kernel.threads == 1 and two._kernel.threads == 2
+    theta = 0.3 * rng.standard_normal(one.size)
+    J1, g1 = one.value_and_grad(theta)
+    J2, g2 = two.value_and_grad(theta)
+    assert J1 == J2 and np.array_equal(g1, g2)

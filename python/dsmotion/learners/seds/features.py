@@ -3,6 +3,7 @@ the factor of a clipped PSD matrix, the rate points, and the compiled twin of an
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +16,15 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 #: Whether this build of the core has the compiled objective (an extension built before it was
 #: added does not; the NumPy code is used then).
 HAVE_KERNEL = hasattr(_core, "SedsObjectiveKernel")
+
+#: Environment variable: the threads of every compiled objective call (a positive integer; unset:
+#: the core's choice, one thread at LASA sizes).  The result does not depend on it, bit for bit.
+KERNEL_THREADS_ENV = "DSMOTION_SEDS_KERNEL_THREADS"
+
+
+def _kernel_threads() -> int | None:
+    raw = os.environ.get(KERNEL_THREADS_ENV, "").strip()
+    return int(raw) if raw.isdigit() and int(raw) >= 1 else None
 
 
 @dataclass(frozen=True)
@@ -46,6 +56,7 @@ def _make_kernel(obj: Any) -> Any:
         rate_weight=obj.rate_weight,
         far=None if rate is None else np.ascontiguousarray(rate.mask, dtype=np.float64),
         rate_scale=None if rate is None else np.ascontiguousarray(rate.scale, dtype=np.float64),
+        threads=_kernel_threads(),
     )
 
 

@@ -52,9 +52,9 @@ def coarse_iterations(n_rows: int, max_iter: int) -> int:
 
     0 by default.  With ``$DSMOTION_SEDS_SCHEDULE=coarse``: :data:`COARSE_ITER` when the set
     has at least :data:`COARSE_MIN_POINTS` rows and the remaining polish is at least a quarter
-    of ``max_iter``, else 0.  It is not the default because on 14 LASA shapes it cost 0.002 in
-    the mean ē of the "all" protocol (0.029 on Line) and 23 % in the split protocol's DTW, for a
-    small part of a fit's time (docs/seds.md §11)."""
+    of ``max_iter``, else 0.  It is not the default: over the 26 LASA shapes it raised the
+    mean ē of the "all" protocol from 0.1873 to 0.1903 and the split protocol's DTW by 12 %, for
+    a small part of a fit's time (docs/seds.md §11)."""
     if os.environ.get(SCHEDULE_ENV, "").strip().lower() != "coarse":
         return 0
     if n_rows < COARSE_MIN_POINTS or max_iter - COARSE_ITER < max_iter / 4:
