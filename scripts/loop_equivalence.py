@@ -4,6 +4,7 @@
     python scripts/loop_equivalence.py --ref <commit>  # against another commit
     python scripts/loop_equivalence.py --keep DIR      # keep the recordings in DIR
     python scripts/loop_equivalence.py --mode kernel   # core tick vs Python path, tolerance
+    python scripts/loop_equivalence.py --mode smoothing  # core vs Python robot side, exact
 
 The reference is the single-file ``python/dsmotion/robot/loop.py`` of ``--ref`` (read with
 ``git show``, written to a temporary module outside the repository and imported under another
@@ -24,9 +25,13 @@ mode the new loop runs its Python path (``controller.CORE_TICK = False``): the o
 tick sums in another order, so it is not bit-identical.
 
 ``--mode kernel`` instead runs the current loop twice, the Python path against the one-call core
-tick (``dsmotion._core.ControllerKernel``, the default), and compares with a tolerance: the same
-stop reason, safety flag and tick count, the same sequence of event kinds, and every recorded
-row (all columns but the measured compute times) within ``--atol`` (1e-9) absolute.  A scenario
+tick (``dsmotion._core.ControllerKernel`` and ``RobotSideKernel``, the default), and compares
+with a tolerance: the same stop reason, safety flag and tick count, the same sequence of event
+kinds, and every recorded row (all columns but the measured compute times) within ``--atol``
+(1e-10) absolute.  ``--mode smoothing`` runs the controller kernel in both and the robot side
+(guard, filter, limiter, reflex) in Python against the core (``core_tick.CORE_SMOOTHING``), with
+``--atol 0`` by default: the two do the same float operations in the same order.  Both modes add
+scenarios the reference loop cannot run (the FR3's position-dependent velocity law).  A scenario
 that differs in a discrete outcome is printed with the first tick where the rows part by more
 than the tolerance, the largest row difference before that tick and its column, so that it can
 be told apart from a real divergence.
@@ -37,6 +42,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib.util
+import itertools
 import json
 import os
 import subprocess
@@ -288,6 +294,40 @@ def scenarios(env):
     )
 
 
+def current_only_scenarios(env):
+    """Scenarios for ``--mode kernel``/``smoothing`` only (the reference loop has no FR3): the
+    FR3's velocity law on the robot-side limiter with the reflex, without a limiter, PC side."""
+    import dsmotion
+    from dsmotion.robot.kinematics import PandaKinematics
+    from dsmotion.robot.panda import Q_HOME
+
+    fr3 = env["fr3"]
+    q0 = Q_HOME.copy()
+    q0[0] = 2.70  # joint 1 near its upper limit, the DS turns it towards the limit
+    kin = PandaKinematics(fr3)
+    kin.update(q0)
+    p = np.array(kin.position)
+    ds = dsmotion.LinearDS(
+        -6.0 * np.eye(3), p + 0.3 * np.array([-p[1], p[0], 0.0]) / np.hypot(*p[:2])
+    )
+    wide = {"workspace_lo": (-1.0, -1.0, 0.05), "workspace_hi": (1.0, 1.0, 1.2), "reach": 1.5}
+    base = {"model": ds, "panda": fr3, "q0": q0, "duration": 2.0}
+    opts = {**wide, "limit_gain": 0.0, "posture_gain": 0.0}
+    yield "fr3_robot_side_reflex", {**base, "cfg": {**opts, "reflex_check": True}}
+    yield (
+        "fr3_no_rate_limit",
+        {
+            **base,
+            "cfg": {**opts, "rate_limit": False, "reflex_check": True, "lowpass_cutoff": 20.0},
+        },
+    )
+    yield "fr3_pc_side", {**base, "cfg": {**opts, "limiter_side": "pc"}}
+    yield (
+        "fr3_pc_side_drops",
+        {**base, "cfg": {**opts, "limiter_side": "pc"}, "faults": {"drop_rate": 0.1, "seed": 2}},
+    )
+
+
 def run_one(mod, env, name, spec, out: Path):
     """Run one scenario with the loop module ``mod``; returns (result summary, record path)."""
     import mujoco
@@ -381,18 +421,22 @@ def compare(name, a, b) -> list[str]:
 
 
 @contextlib.contextmanager
-def core_tick(flag: bool):
-    """The loops built inside take the one-call core tick (True) or the Python path (False)."""
+def core_tick(flag: bool, smoothing: bool = True):
+    """The loops built inside take the core tick (True) or the Python path (False); with
+    ``smoothing=False`` the robot side stays in Python (``core_tick.CORE_SMOOTHING``)."""
     from dsmotion.robot.loop import controller
+    from dsmotion.robot.loop import core_tick as ct
 
-    saved, env = controller.CORE_TICK, os.environ.pop("DSMOTION_CORE_TICK", None)
-    controller.CORE_TICK = flag
+    saved = controller.CORE_TICK, ct.CORE_SMOOTHING
+    env = {k: os.environ.pop(k, None) for k in ("DSMOTION_CORE_TICK", "DSMOTION_CORE_SMOOTHING")}
+    controller.CORE_TICK, ct.CORE_SMOOTHING = flag, smoothing
     try:
         yield
     finally:
-        controller.CORE_TICK = saved
-        if env is not None:
-            os.environ["DSMOTION_CORE_TICK"] = env
+        controller.CORE_TICK, ct.CORE_SMOOTHING = saved
+        for k, v in env.items():
+            if v is not None:
+                os.environ[k] = v
 
 
 def _event_kinds(path: Path) -> list[str]:
@@ -463,6 +507,7 @@ def _environment():
     return {
         "panda": panda,
         "torque": build_panda(actuation="torque"),
+        "fr3": build_panda(robot_model="fr3"),
         "kin": kin,
         "x0": kin.fk(Q_HOME)[0],
     }
@@ -471,12 +516,12 @@ def _environment():
 def _run_pair(pair, env, name, spec, root: Path):
     """Run one scenario with each (tag, module, core_tick flag) of ``pair``."""
     outs = []
-    for tag, mod, flag in pair:
+    for tag, mod, flag, smoothing in pair:
         d = root / tag
         d.mkdir(parents=True, exist_ok=True)
         if hasattr(spec.get("model"), "calls"):
             spec["model"].calls = 0
-        with core_tick(flag):
+        with core_tick(flag, smoothing):
             outs.append(run_one(mod, env, name, spec, d))
     return outs
 
@@ -488,30 +533,38 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="run the scenarios whose name contains this")
     ap.add_argument(
         "--mode",
-        choices=("reference", "kernel"),
+        choices=("reference", "kernel", "smoothing"),
         default="reference",
         help="reference: the Python path bit for bit against --ref; kernel: the core tick "
-        "against the Python path, with a tolerance",
+        "against the Python path, with a tolerance; smoothing: the core robot side against "
+        "the Python one (controller kernel in both)",
     )
-    ap.add_argument("--atol", type=float, default=1e-9, help="row tolerance of --mode kernel")
+    ap.add_argument(
+        "--atol", type=float, default=None, help="row tolerance (kernel: 1e-10, smoothing: 0)"
+    )
     args = ap.parse_args(argv)
     import dsmotion.robot.loop as new
 
-    kernel = args.mode == "kernel"
+    kernel = args.mode != "reference"
+    atol = args.atol if args.atol is not None else (1e-10 if args.mode == "kernel" else 0.0)
     with tempfile.TemporaryDirectory(prefix="loop_equivalence_") as tmp:
         root = Path(args.keep) if args.keep else Path(tmp)
-        if kernel:
-            pair = (("python", new, False), ("kernel", new, True))
+        if args.mode == "kernel":
+            pair = (("python", new, False, False), ("kernel", new, True, True))
+        elif args.mode == "smoothing":
+            pair = (("python", new, True, False), ("kernel", new, True, True))
         else:
-            pair = (("ref", load_reference(args.ref, Path(tmp)), False), ("new", new, False))
+            ref = load_reference(args.ref, Path(tmp))
+            pair = (("ref", ref, False, False), ("new", new, False, False))
         env = _environment()
         failures, discrete, n = [], [], 0
-        for name, spec in scenarios(env):
+        extra_scenarios = current_only_scenarios(env) if kernel else ()
+        for name, spec in itertools.chain(scenarios(env), extra_scenarios):
             if args.only and args.only not in name:
                 continue
             outs = _run_pair(pair, env, name, spec, root)
             if kernel:
-                disc, diffs = compare_tolerant(name, *outs, args.atol)
+                disc, diffs = compare_tolerant(name, *outs, atol)
                 discrete += disc
                 diffs = disc + diffs
                 extra = f"  max |Δrow| {_max_row_difference(*outs):.1e}"
@@ -527,7 +580,10 @@ def main(argv=None) -> int:
             failures += diffs
     for d in failures:
         print(d)
-    what = "Python path vs core tick" if kernel else f"reference: {args.ref}"
+    what = {
+        "kernel": f"Python path vs core tick, atol {atol:g}",
+        "smoothing": f"Python vs core robot side, atol {atol:g}",
+    }.get(args.mode, f"reference: {args.ref}")
     print(f"{n} scenarios, {len(failures)} differences ({what})")
     if discrete:
         print(f"{len(discrete)} of them in a discrete outcome (stop reason, ticks or events)")

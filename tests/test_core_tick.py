@@ -326,7 +326,10 @@ def test_robot_side_kernel_rejects_bad_arguments():
     args[4] = np.full(7, np.nan)
     with pytest.raises(InvalidParameterError, match="`q_lo`"):
         dsmotion._core.RobotSideKernel(opts, *args, OFFSETS[:1] * 4)
-    assert tuple(dsmotion._core.RobotSideKernel.SLOTS) == T.SLOTS
+    for name in ("exec_v", "received", "cand"):  # the views are the kernel's rows
+        getattr(ts, name)[:] = 7.0
+        assert (ts.buf[T.SLOTS.index(name)] == 7.0).all()
+    assert np.shares_memory(limiter.velocity, ts.buf[T.SLOTS.index("lim_v")])
     with pytest.raises(InvalidParameterError, match="`state`"):
         RateLimiter.from_limits(cmd, 1e-3, state=np.zeros((3, 7)))
 

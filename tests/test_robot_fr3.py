@@ -158,3 +158,28 @@ def test_cli_sim_runs_the_fr3(tmp_path, capsys):
     capsys.readouterr()
     assert main([*argv, "--robot-model", "ur5"]) == 2  # a usage error naming the choices
     assert "fr3" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"rate_limit": False, "reflex_check": True, "lowpass_cutoff": 20.0},
+        {"posture_gain": 0.0, "reflex_check": True},
+        {"posture_gain": 0.0, "limiter_side": "pc"},
+    ],
+)
+def test_fr3_core_smoothing_equals_the_python_smoothing(fr3, monkeypatch, kw):
+    """The FR3's velocity law with the robot side in the core (``robot.loop.core_tick``): the
+    limiter's and the reflex's position-dependent bounds are set in Python each tick, the rest
+    runs in the core; the recordings, stop reasons and messages equal the Python path's."""
+    from dsmotion.robot.loop import COLUMNS
+    from dsmotion.robot.loop import core_tick as T
+
+    q0, ds, opts = _towards_joint_1_limit(fr3, 2.70)
+    runs = []
+    for flag in (False, True):
+        monkeypatch.setattr(T, "CORE_SMOOTHING", flag)
+        runs.append(ControlLoop(fr3, ds, LoopConfig(**opts, **kw)).run(2.0, q0=q0))
+    keep = [i for i, c in enumerate(COLUMNS) if not c.endswith("_us")]
+    np.testing.assert_array_equal(*(r.recording.data[:, keep] for r in runs))
+    assert runs[0].stop_reason == runs[1].stop_reason and runs[0].stop_detail == runs[1].stop_detail

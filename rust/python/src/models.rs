@@ -1084,7 +1084,8 @@ pub fn load_model_with_metadata<'py>(
     Ok((model, convert::json_to_py(py, &meta)?))
 }
 
-fn array7(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 7]> {
+/// A parameter of 7 numbers (one per joint).
+pub(crate) fn array7(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 7]> {
     let v = vec1(obj, name)?;
     v.as_slice()
         .try_into()

@@ -3,18 +3,12 @@
 //! Python objects (rate limiter, low-pass filter, executed command, transport) are views of.
 //! Built by `dsmotion.robot.loop.core_tick`; not a public API.
 
-use crate::convert::{self, input_error, scalar, vec1, IntoPyResult};
+use crate::convert::{self, input_error, scalar, IntoPyResult};
+use crate::models::array7;
 use dsmotion_core::ik::NJ;
 use dsmotion_core::tick::{self, Io, Options, Outcome, RobotSide, SLOTS};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-
-fn array7(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; NJ]> {
-    let v = vec1(obj, name)?;
-    v.as_slice()
-        .try_into()
-        .map_err(|_| convert::param_error(name, format!("has length {}, expected 7", v.len())))
-}
 
 fn part(r: &[f64], at: usize) -> [f64; NJ] {
     r[at..at + NJ].try_into().unwrap_or([0.0; NJ])

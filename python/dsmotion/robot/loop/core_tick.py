@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion import _core
+
 from .recording import RowViews, column_slice
 
 __all__ = [
@@ -44,20 +46,7 @@ __all__ = [
 CORE_SMOOTHING = True
 
 #: The state buffer's rows (``dsmotion_core::tick::SLOT_NAMES``; the kernel checks the shape).
-SLOTS = (
-    "lp_y",
-    "lim_v",
-    "lim_b",
-    "lim_lo",
-    "lim_hi",
-    "exec_v",
-    "exec_a",
-    "received",
-    "sent",
-    "reflex_lo",
-    "reflex_hi",
-    "cand",
-)
+SLOTS = tuple(_core.RobotSideKernel.SLOTS)
 _I = {name: i for i, name in enumerate(SLOTS)}
 
 
@@ -95,13 +84,11 @@ def core_smoothing_enabled(limiter: Any) -> bool:
 def make_kernel(c: Any, lim: Any, limiter: Any, lowpass: Any) -> Any:
     """The :class:`dsmotion._core.RobotSideKernel` of a loop: the constants of the guard
     (as ``franka_side._make_joint_guard``), the reflex (``_make_reflex``), filter and limiter."""
-    from dsmotion._core import RobotSideKernel
-
     f = c.franka
     margin = c.safety.joint_margin
     options = (f.robot_side, lowpass is not None, f.rate_limit, f.reflex, f.tracks_executed)
     offsets = tuple(column_slice(n).start for n in ("q", "qd_ik", "qd_lp", "qd_cmd"))
-    return RobotSideKernel(
+    return _core.RobotSideKernel(
         options,
         lowpass.alpha if lowpass is not None else 0.0,
         limiter.a_max,
@@ -121,30 +108,26 @@ def _make_fr3_bounds(
     ts: TickState, limiter: Any, q: np.ndarray, scale: float, margin: float, reflex: bool
 ) -> Callable[[], None]:
     """``bounds()``: the FR3's position-dependent velocity limits at ``q`` into the limiter's
-    bounds (× ``scale``, less ``margin``: ``franka_side._with_fr3_velocity_law``) and the
-    reflex's (10⁻⁹ relative and ``_FR3_ABS_TOL`` absolute: ``_make_velocity_check``)."""
+    bounds (``franka_side._with_fr3_velocity_law``: × ``scale``, less ``margin``) and, with the
+    reflex on, the reflex's (10⁻⁹ relative and ``_FR3_ABS_TOL`` absolute, as
+    ``franka_side._make_velocity_check``)."""
     from dsmotion.robot.robot_limits import fr3_velocity_bounds
 
-    from .franka_side import _FR3_ABS_TOL
+    from .franka_side import _FR3_ABS_TOL, _with_fr3_velocity_law
 
+    narrow = _with_fr3_velocity_law(lambda k: None, limiter, q, scale, margin)
     lo, hi, s, u = np.zeros(7), np.zeros(7), np.zeros((2, 7)), np.zeros((2, 7))
-    blo, bhi = np.zeros(7), np.zeros(7)
-    np_mul, np_add, bound = np.multiply, np.add, limiter.bound_velocity
+    np_mul, np_add = np.multiply, np.add
     rlo, rhi = ts.reflex_lo, ts.reflex_hi
 
     def bounds() -> None:
-        fr3_velocity_bounds(q, lo, hi, s, u)
+        narrow(0)
         if reflex:
+            fr3_velocity_bounds(q, lo, hi, s, u)
             np_mul(hi, 1 + 1e-9, rhi)
             np_add(rhi, _FR3_ABS_TOL, rhi)
             np_mul(lo, 1 + 1e-9, rlo)
             np_add(rlo, -_FR3_ABS_TOL, rlo)
-        np_mul(lo, scale, blo)
-        np_mul(hi, scale, bhi)
-        if margin:
-            np_add(blo, margin, blo)
-            np_add(bhi, -margin, bhi)
-        bound(blo, bhi)
 
     return bounds
 
