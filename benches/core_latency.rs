@@ -230,38 +230,88 @@ fn lasa_chains(rng: &mut Rng) -> Vec<(String, DiffeoDs, Vec<f64>)> {
     out
 }
 
-/// A batch of 10 000 points, SEDS K=7 d=3: the row-by-row path on one thread (the landed code)
-/// against the structure-of-arrays kernel on one thread and on `threads`.
+/// One way of evaluating a batch into the given output.
+type BatchFn<'a> = dyn FnMut(&mut [f64]) + 'a;
+
+/// Batches of 10 000 points, SEDS K=7, d = 2 and 3: the row-by-row path on one thread, the
+/// structure-of-arrays kernel as landed before the blocked rewrite (`mean_batch_previous`, one
+/// thread: what `velocity_batch` ran), the new kernel's portable path, and `velocity_batch` (the
+/// AVX2 path where the CPU has it) on one thread and split over `threads`. The variants take
+/// turns round by round (median of 31 rounds), so a change in the machine's load hits them alike.
 fn batch_rows(rng: &mut Rng) -> Vec<String> {
-    let model = seds(rng, 7, 3);
-    let n = 10_000;
-    let xs: Vec<f64> = (0..n * 3).map(|_| rng.normal()).collect();
-    let mut out = vec![0.0; n * 3];
-    let mut ws = Workspace::for_field(&model);
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut time = |f: &mut dyn FnMut(&mut [f64])| {
-        let mut s: Vec<f64> = (0..31)
-            .map(|_| {
+    let mut lines = vec![];
+    for d in [2, 3] {
+        let model = seds(rng, 7, d);
+        let DsModel::Seds(s) = &model else {
+            unreachable!()
+        };
+        let mix = s.mixture().clone();
+        let n = 10_000;
+        let xs: Vec<f64> = (0..n * d).map(|_| rng.normal()).collect();
+        let mut out = vec![0.0; n * d];
+        let mut ws = Workspace::for_field(&model);
+        let simd = mix.mean_batch_simd(&xs[..d], &mut out[..d]);
+        let mut variants: Vec<(String, Box<BatchFn>)> = vec![
+            (
+                "row by row, 1 thread".into(),
+                Box::new(|o: &mut [f64]| {
+                    for (x, y) in xs.chunks_exact(d).zip(o.chunks_exact_mut(d)) {
+                        ws.velocity(&model, x, y).unwrap();
+                    }
+                }),
+            ),
+            (
+                "previous SoA kernel, 1 thread (before)".into(),
+                Box::new(|o: &mut [f64]| mix.mean_batch_previous(&xs, o)),
+            ),
+            (
+                "blocked kernel, portable, 1 thread".into(),
+                Box::new(|o: &mut [f64]| mix.mean_batch_portable(&xs, o)),
+            ),
+            (
+                format!(
+                    "blocked kernel, {}, 1 thread (after)",
+                    if simd { "AVX2" } else { "portable" }
+                ),
+                Box::new(|o: &mut [f64]| model.velocity_batch(&xs, o).unwrap()),
+            ),
+            (
+                format!("blocked kernel, forced split over {threads} threads"),
+                Box::new(|o: &mut [f64]| {
+                    let rows = n.div_ceil(threads);
+                    std::thread::scope(|sc| {
+                        for (x, y) in xs.chunks(rows * d).zip(o.chunks_mut(rows * d)) {
+                            sc.spawn(|| model.velocity_batch(x, y).unwrap());
+                        }
+                    })
+                }),
+            ),
+        ];
+        let mut samples = vec![vec![]; variants.len()];
+        for _ in 0..31 {
+            for (s, (_, f)) in samples.iter_mut().zip(variants.iter_mut()) {
                 let t = Instant::now();
                 f(&mut out);
-                t.elapsed().as_secs_f64() * 1e6
+                s.push(t.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+        let med: Vec<f64> = samples
+            .into_iter()
+            .map(|mut s| {
+                s.sort_by(|a, b| a.partial_cmp(b).unwrap());
+                s[15]
             })
             .collect();
-        s.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        s[15]
-    };
-    let rows = time(&mut |o| {
-        for (x, y) in xs.chunks_exact(3).zip(o.chunks_exact_mut(3)) {
-            ws.velocity(&model, x, y).unwrap();
+        for ((name, _), t) in variants.iter().zip(&med) {
+            lines.push(format!(
+                "| batch 10k, SEDS K=7 d={d}, {name} | {t:.0} µs | {:.1}× | {:.2}× |",
+                med[0] / t,
+                med[1] / t
+            ));
         }
-    });
-    let soa = time(&mut |o| model.velocity_batch(&xs, o).unwrap());
-    let par = time(&mut |o| model.velocity_batch_parallel(&xs, o, threads).unwrap());
-    vec![
-        format!("| batch 10k, SEDS K=7 d=3, row by row, 1 thread (before) | {rows:.0} µs | 1.0× |"),
-        format!("| batch 10k, SEDS K=7 d=3, SoA kernel, 1 thread | {soa:.0} µs | {:.1}× |", rows / soa),
-        format!("| batch 10k, SEDS K=7 d=3, SoA kernel, {threads} threads (after) | {par:.0} µs | {:.1}× |", rows / par),
-    ]
+    }
+    lines
 }
 
 fn load_average() -> String {
@@ -372,7 +422,7 @@ fn main() {
                 .map_or("—".into(), |f| format!("{:.1} %", 100.0 * f))
         );
     }
-    println!("\n| batch (Rust) | median | speed-up over row by row |\n|---|---:|---:|");
+    println!("\n| batch (Rust) | median | speed-up over row by row | over the previous kernel |\n|---|---:|---:|---:|");
     for line in batch {
         println!("{line}");
     }

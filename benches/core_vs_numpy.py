@@ -11,11 +11,15 @@ For each evaluator of the issue's list it prints, as a Markdown table:
 Before/after columns (issue 14), measured side by side in the same run, alternating: "before" is the
 path the landed code took (every translation of a chain solved, ``_time_velocity_ns(full=True)``; the
 call through the general argument path with a NumPy borrow, ``_velocity_general``; a batch row by row
-on one thread, ``_time_batch_ns(xs, "rows")``, for SEDS the structure-of-arrays kernel with libm's
-exponential for the weights, ``_time_batch_ns(xs, "libm")``), "after" the current one (exact
-translation skipping, the 1-D float64 fast path, the structure-of-arrays kernel with the branch-free
-exponential on all threads). The results are the same bit for bit (tests/test_parity.py), but for
-the "libm" kernel, whose weights differ from the branch-free exponential's by at most an ulp. The load average is printed beside the table.
+on one thread, ``_time_batch_ns(xs, "rows")``, for SEDS the structure-of-arrays kernel as landed
+before the blocked one, ``_time_batch_ns(xs, "previous")``), "after" the current one (exact
+translation skipping, the 1-D float64 fast path, the blocked structure-of-arrays kernel, on a CPU
+with AVX2 and FMA compiled for them, split over the threads where the batch is large enough). The
+results are the same bit for bit (tests/test_parity.py), but for the SEDS batch, whose AVX2 path's
+weights differ from the portable kernel's by an ulp (tests/test_core_fast_paths.py). Below the
+table, the SEDS batches in detail: every kernel in the same run, alternating, and the public
+``velocity_batch`` (its argument conversion and output array included) against the NumPy twin. The
+load average is printed beside the tables.
 Correctness is asserted first (the two sides agree to 1e-10), so the timings are of the same maths.
 
 Run: ``python benches/core_vs_numpy.py [--quick]``.
@@ -132,14 +136,34 @@ def alternating(fns, arg, repeats):
 
 def batch_times(mc, B, repeats, before_path="rows"):
     """Median ms of the batch before (``before_path``: row by row on one thread, or for SEDS the
-    "libm" block kernel) and after (the kernel, all threads), alternating, plus the public
-    ``velocity_batch`` (conversions included)."""
+    previous kernel) and after (what ``velocity_batch`` runs), alternating."""
     before, after = [], []
     for _ in range(repeats):
         before.append(mc._time_batch_ns(B, before_path) * 1e-6)
         after.append(mc._time_batch_ns(B, "parallel") * 1e-6)
-    public = once(mc.velocity_batch, B, repeats) * 1e3
-    return statistics.median(before), statistics.median(after), public
+    return statistics.median(before), statistics.median(after)
+
+
+SEDS_PATHS = ("libm", "previous", "portable", "kernel", "parallel")
+
+
+def seds_batch_detail(name, mc, mr, B, repeats):
+    """One Markdown row: ms of every SEDS batch kernel (``_time_batch_ns``), the public
+    ``velocity_batch`` and the NumPy twin, all taking turns round by round, and the speed-ups."""
+    samples = {k: [] for k in SEDS_PATHS + ("public", "numpy")}
+    for _ in range(repeats):
+        for path in SEDS_PATHS:
+            samples[path].append(mc._time_batch_ns(B, path) * 1e-6)
+        for key, fn in (("public", mc.velocity_batch), ("numpy", mr.velocity_batch)):
+            t = time.perf_counter()
+            fn(B)
+            samples[key].append((time.perf_counter() - t) * 1e3)
+    m = {k: statistics.median(v) for k, v in samples.items()}
+    cells = " | ".join(f"{m[k]:.3f}" for k in SEDS_PATHS + ("public", "numpy"))
+    return (
+        f"| {name} | {cells} | {m['numpy'] / m['previous']:.1f}× | {m['numpy'] / m['parallel']:.1f}× "
+        f"| {m['numpy'] / m['public']:.1f}× |"
+    )
 
 
 def load_average() -> str:
@@ -178,6 +202,7 @@ def main(argv=None) -> int:
     gc.disable()
     worst = {"point": np.inf, "batch": np.inf}
     overheads = []
+    seds_rows = []
     for name, mc, mr in cases:
         d = mc.dim
         X = rng.normal(size=(n_pts, d))
@@ -197,8 +222,10 @@ def main(argv=None) -> int:
         rust_b, rust_a = statistics.median(ns_before), statistics.median(ns_after)
         py_general, py_rust = alternating((mc._velocity_general, mc.velocity), X, rep)
         py_ref = per_call(mr.velocity, X[: max(50, n_pts // 10)], max(2, rep // 2))
-        before_path = "libm" if name.startswith("SEDS") else "rows"
-        b_before, b_after, _ = batch_times(mc, B, rep, before_path)
+        before_path = "previous" if name.startswith("SEDS") else "rows"
+        b_before, b_after = batch_times(mc, B, rep, before_path)
+        if name.startswith("SEDS"):
+            seds_rows.append(seds_batch_detail(name, mc, mr, B, max(rep, 9)))
         b_ref = once(mr.velocity_batch, B, max(2, rep // 2), budget_s=5.0 if args.quick else 20.0)
         over_b = py_general * 1e6 - rust_b * 1e-3
         over = py_rust * 1e6 - rust_a * 1e-3
@@ -213,6 +240,19 @@ def main(argv=None) -> int:
             f"| {b_ref * 1e3 / b_before:.1f}× / {b_ref * 1e3 / b_after:.1f}× |"
         )
     gc.enable()
+    print(
+        "\nSEDS batches of 10 000 points in detail (ms, medians, every column in turn): the kernel "
+        "with libm's exp, the previous kernel (before), the blocked kernel's portable path, the "
+        "blocked kernel as `velocity_batch` runs it on one thread and with its thread split (after), "
+        "the public `velocity_batch` from Python, the NumPy twin\n"
+    )
+    print(
+        "| evaluator | libm | previous | portable | kernel | parallel | public | NumPy "
+        "| NumPy / previous | NumPy / parallel | NumPy / public |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for row in seds_rows:
+        print(row)
     print()
     med_b = statistics.median(o[0] for o in overheads)
     med_a = statistics.median(o[1] for o in overheads)

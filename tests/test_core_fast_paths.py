@@ -50,8 +50,9 @@ def test_large_seds_batch_matches_reference_and_single_points(d):
         v = mc.velocity(X[i])
         assert np.max(np.abs(F[i] - v)) <= 1e-13 * np.max(np.abs(v)), i
     # the batch paths of the benchmark run (the "libm" kernel: the landed one before the
-    # branch-free exponential of the weights)
-    for path in ("rows", "kernel", "parallel", "libm"):
+    # branch-free exponential of the weights; "previous": the kernel before the blocked one;
+    # "portable": the blocked kernel without its AVX2 path)
+    for path in ("rows", "kernel", "parallel", "libm", "portable", "previous"):
         assert mc._time_batch_ns(X, path) > 0
     with pytest.raises(ValueError, match="libm"):
         mc._time_batch_ns(X, "simd")

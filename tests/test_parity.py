@@ -85,6 +85,50 @@ def test_seds_parity(seed, d, k):
         assert mc.lyapunov(x) == pytest.approx(mr.lyapunov(x), rel=1e-12)
 
 
+def _batch_points(rng, p, n):
+    """``n`` query points for the SEDS/GMR batch kernel: near the data, midway between two means
+    (where two weights compete), near the goal, and a run of points so far from every Gaussian
+    (1e3-1e6 away) that every unshifted log-weight is below exp's range, which fills whole
+    blocks of the kernel."""
+    k, d = p["means"].shape
+    X = p["means"].mean(axis=0) + rng.normal(scale=1.5, size=(n, d))
+    i, j = rng.integers(0, k, size=(2, n))
+    mid = 0.5 * (p["means"][i] + p["means"][j]) + rng.normal(scale=1e-3, size=(n, d))
+    X[1::5] = mid[1::5]
+    X[2::7] = p["goal"] + rng.normal(scale=1e-6, size=(len(X[2::7]), d))
+    far = rng.normal(size=(n, d))
+    far *= rng.choice([1e3, 1e4, 1e6], size=(n, 1)) / np.linalg.norm(far, axis=1, keepdims=True)
+    X[n // 2 : n // 2 + 70] = far[n // 2 : n // 2 + 70]
+    return X
+
+
+@pytest.mark.parametrize("d", [1, 2, 3, 4])
+@pytest.mark.parametrize("k", [1, 7])
+@pytest.mark.parametrize("n", [1, 31, 32, 33, 1000, 10_007])
+def test_seds_and_gmr_batch_kernel_parity(d, k, n):
+    """The blocked SEDS/GMR batch kernel (its AVX2 path where the CPU has one, the portable one
+    elsewhere, threads for large batches): every row against the NumPy twin to 1e-10 and rows
+    against the single-point path, for batches of one point, around a block's length (32) and
+    not a multiple of it, one component, d = 1..4, and blocks of points far from every Gaussian.
+    """
+    rng = np.random.default_rng(1000 * d + 10 * k + n % 97)
+    p = seds_params(rng, k, d)
+    X = _batch_points(rng, p, n)
+    g = dict(
+        priors=p["priors"],
+        means=p["means"],
+        covariances=p["covariances"],
+        slopes=p["a"],
+        offsets=rng.normal(size=(k, d)),
+    )
+    for name, params in (("SEDSModel", p), ("GMRModel", g)):
+        mc, mr = both(name, **params)
+        F = mc.velocity_batch(X)
+        assert_close(F, mr.velocity_batch(X), what=f"{name} batch d={d} k={k} n={n}")
+        for r in sorted({0, n // 2, min(n // 2 + 1, n - 1), n - 1}):
+            assert_close(F[r][None], mc.velocity(X[r])[None], rtol=1e-12, what=f"{name} row {r}")
+
+
 @SETTINGS
 @given(seed=seeds, d=st.sampled_from([2, 3, 5]), m=st.sampled_from([1, 2, 3]), k=st.integers(1, 6))
 def test_gmr_parity_including_other_output_dimensions(seed, d, m, k):

@@ -14,8 +14,12 @@ use serde::{Deserialize, Serialize};
 const LOG_2PI: f64 = 1.837_877_066_409_345_5;
 /// `exp(x) == 0.0` in f64 below this; such components are skipped exactly.
 const EXP_UNDERFLOW: f64 = -746.0;
-/// Points per block of the structure-of-arrays batch path.
-const BLOCK: usize = 8;
+/// Points per block of the structure-of-arrays batch path (portable: SSE2, two per register).
+const BLOCK: usize = 16;
+/// Points per block of the batch kernel before [`Mixture::mean_batch_block`].
+const PREVIOUS_BLOCK: usize = 8;
+/// Points per block of its AVX2 path (four per register).
+const SIMD_BLOCK: usize = 32;
 
 /// `exp(t)` for `t ∈ [−746, 0]` (the mixture weights `exp(log w_k − max_j log w_j)`), written
 /// without branches or calls so that the batch kernel's lane loops vectorise. The single-point
@@ -65,6 +69,47 @@ pub fn exp_weight(t: f64) -> f64 {
     let p = p * r * r + r;
     // integer steps with wrapping arithmetic: no overflow-check branches (the release profile
     // checks overflow), so the lane loops vectorise; `k ∈ [−1077, 0]`, nothing wraps
+    let k = kb.to_bits().wrapping_sub(SHIFT.to_bits()) as i64;
+    let k_hi = k >> 1;
+    let k_lo = k.wrapping_sub(k_hi);
+    let s_hi = f64::from_bits((k_hi.wrapping_add(1023) as u64) << 52);
+    let s_lo = f64::from_bits((k_lo.wrapping_add(1023) as u64) << 52);
+    ((1.0 + p) * s_hi) * s_lo
+}
+
+/// [`exp_weight`] with its reduction's second step and its polynomial in fused multiply-adds
+/// (`f64::mul_add`, one rounding each), for the AVX2 + FMA batch kernel, which inlines it into
+/// code compiled with FMA. Elsewhere `mul_add` is libm's correctly rounded `fma`, so the same
+/// values, slower. Within an ulp of libm's `exp` over `[−746, 0]` as well (tested); the
+/// reduction's first step `t − k ln2_hi` is exact either way.
+#[inline(always)]
+pub fn exp_weight_fma(t: f64) -> f64 {
+    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    const C: [f64; 12] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+    ];
+    let t = if t > -746.0 { t } else { -746.0 };
+    let kb = t.mul_add(std::f64::consts::LOG2_E, SHIFT);
+    let kf = kb - SHIFT;
+    let r = (-kf).mul_add(LN2_LO, (-kf).mul_add(LN2_HI, t));
+    let mut p = C[0];
+    for c in &C[1..] {
+        p = p.mul_add(r, *c);
+    }
+    let p = (p * r).mul_add(r, r);
     let k = kb.to_bits().wrapping_sub(SHIFT.to_bits()) as i64;
     let k_hi = k >> 1;
     let k_lo = k.wrapping_sub(k_hi);
@@ -234,6 +279,26 @@ impl Mixture {
     }
     pub fn slopes(&self) -> &[f64] {
         &self.slopes
+    }
+
+    /// `max_k max_i (|b_k,i| + Σ_j |A_k,ij| |x_j − c_j|)`, a bound on every expert's output at `x`:
+    /// the scale of the rounding in `f(x) = Σ_k h_k y_k` (an ulp in the weights moves `f` by up
+    /// to that much times the ulp even where the experts cancel and `f` is small). For tests
+    /// comparing evaluation paths whose weights differ by rounding.
+    #[doc(hidden)]
+    pub fn expert_scale(&self, x: &[f64]) -> f64 {
+        let (d, m) = (self.d, self.m);
+        let mut s = 0.0f64;
+        for c in 0..self.k {
+            for i in 0..m {
+                let mut y = self.offsets[c * m + i].abs();
+                for j in 0..d {
+                    y += self.slopes[(c * m + i) * d + j].abs() * (x[j] - self.center[j]).abs();
+                }
+                s = s.max(y);
+            }
+        }
+        s
     }
 
     /// Scratch: `K` log-weights + `d` whitened residual + `m` expert output.
@@ -464,45 +529,240 @@ impl Mixture {
     }
 
     /// `out = f` at every row of the row-major `(n, d)` array `xs` (no checks: the caller checks
-    /// the lengths and that the rows are finite). Dimensions 2 and 3 take a structure-of-arrays
-    /// path over blocks of [`BLOCK`] points whose arithmetic per point is that of
-    /// [`Mixture::mean_into`] operation for operation but for the weights' exponential,
-    /// [`exp_weight`] (within an ulp of libm's), so that the quadratic forms, the exponentials and
-    /// the experts all vectorise across the points of a block; every row of such a batch (tail
-    /// and far rows included) uses it, and agrees with the single-point result to rounding
-    /// (1e-13 relative, tested). Other dimensions run the single-point path row by row (bit for
-    /// bit).
+    /// the lengths and that the rows are finite). Vector fields (`m = d`) of dimension 1 to 4
+    /// take a structure-of-arrays path over blocks of points whose arithmetic per point is that of [`Mixture::mean_into`]
+    /// operation for operation but for the weights' exponential ([`exp_weight`], within an ulp
+    /// of libm's), so that the quadratic forms, the exponentials and the experts all vectorise
+    /// across the points of a block; every row of such a batch (tail and far rows included) uses
+    /// it, and agrees with the single-point result to rounding (1e-13 relative, tested). On an
+    /// x86-64 CPU with AVX2 and FMA (detected at run time; the wheel itself targets generic
+    /// x86-64) the same kernel runs compiled for those, four points per instruction, its
+    /// exponential's polynomial in fused multiply-adds ([`exp_weight_fma`], also within an ulp
+    /// of libm's); the quadratic forms and the experts are the same operations in the same order,
+    /// so the two paths differ by the exponentials' last bits only. Other shapes run the
+    /// single-point path row by row (bit for bit).
     pub fn mean_batch(&self, xs: &[f64], out: &mut [f64]) {
+        if !self.mean_batch_simd(xs, out) {
+            self.mean_batch_portable(xs, out);
+        }
+    }
+
+    /// [`Mixture::mean_batch`] along its AVX2 + FMA path if this CPU has those and the model is a
+    /// vector field of dimension 1 to 4 (returns `true`), else nothing is written (returns
+    /// `false`).
+    #[doc(hidden)]
+    pub fn mean_batch_simd(&self, xs: &[f64], out: &mut [f64]) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if self.m == self.d
+            && (1..=4).contains(&self.d)
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the one requirement of calling a `#[target_feature(enable = "avx2,fma")]`
+            // function is that the CPU running it has those features, checked just above.
+            #[allow(unsafe_code)]
+            unsafe {
+                self.mean_batch_avx2(xs, out)
+            };
+            return true;
+        }
+        let _ = (xs, out);
+        false
+    }
+
+    /// The structure-of-arrays kernel compiled for AVX2 + FMA (the caller checks the CPU).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn mean_batch_avx2(&self, xs: &[f64], out: &mut [f64]) {
+        match self.d {
+            1 => self.mean_batch_block::<1, SIMD_BLOCK>(xs, out, exp_weight_fma),
+            2 => self.mean_batch_block::<2, SIMD_BLOCK>(xs, out, exp_weight_fma),
+            3 => self.mean_batch_block::<3, SIMD_BLOCK>(xs, out, exp_weight_fma),
+            _ => self.mean_batch_block::<4, SIMD_BLOCK>(xs, out, exp_weight_fma),
+        }
+    }
+
+    /// [`Mixture::mean_batch`] along its portable path (generic x86-64: SSE2), whatever the
+    /// CPU: the kernel before the AVX2 path, for the tests and the benchmarks' "before" column.
+    #[doc(hidden)]
+    pub fn mean_batch_portable(&self, xs: &[f64], out: &mut [f64]) {
         match (self.d, self.m) {
-            (2, 2) => self.mean_batch_fixed::<2>(xs, out),
-            (3, 3) => self.mean_batch_fixed::<3>(xs, out),
-            _ => {
-                let mut scratch = vec![0.0; self.scratch_len()];
-                for (x, o) in xs.chunks_exact(self.d).zip(out.chunks_exact_mut(self.m)) {
-                    self.mean_into(x, o, &mut scratch);
-                }
-            }
+            (1, 1) => self.mean_batch_block::<1, BLOCK>(xs, out, exp_weight),
+            (2, 2) => self.mean_batch_block::<2, BLOCK>(xs, out, exp_weight),
+            (3, 3) => self.mean_batch_block::<3, BLOCK>(xs, out, exp_weight),
+            (4, 4) => self.mean_batch_block::<4, BLOCK>(xs, out, exp_weight),
+            _ => self.mean_rows(xs, out),
+        }
+    }
+
+    /// The single-point path row by row.
+    fn mean_rows(&self, xs: &[f64], out: &mut [f64]) {
+        let mut scratch = vec![0.0; self.scratch_len()];
+        for (x, o) in xs.chunks_exact(self.d).zip(out.chunks_exact_mut(self.m)) {
+            self.mean_into(x, o, &mut scratch);
         }
     }
 
     /// [`Mixture::mean_batch`] with libm's `exp` for the weights (the kernel before
     /// [`exp_weight`], for the benchmarks' before/after columns): bit-identical to the
-    /// single-point path. Dimensions other than 2 and 3 run [`Mixture::mean_batch`].
+    /// single-point path. Other dimensions run that path row by row.
     #[doc(hidden)]
     pub fn mean_batch_libm(&self, xs: &[f64], out: &mut [f64]) {
         match (self.d, self.m) {
-            (2, 2) => self.mean_batch_fixed_with::<2>(xs, out, f64::exp),
-            (3, 3) => self.mean_batch_fixed_with::<3>(xs, out, f64::exp),
-            _ => self.mean_batch(xs, out),
+            (2, 2) => self.mean_batch_previous_with::<2, PREVIOUS_BLOCK>(xs, out, f64::exp),
+            (3, 3) => self.mean_batch_previous_with::<3, PREVIOUS_BLOCK>(xs, out, f64::exp),
+            _ => self.mean_rows(xs, out),
         }
     }
 
-    fn mean_batch_fixed<const D: usize>(&self, xs: &[f64], out: &mut [f64]) {
-        self.mean_batch_fixed_with::<D>(xs, out, exp_weight)
+    /// The batch kernel as it was before [`Mixture::mean_batch_block`] (the same arithmetic
+    /// with [`exp_weight`], loops the compiler vectorised less well; portable code only), for
+    /// the benchmarks' "before" column: bit-identical to [`Mixture::mean_batch_portable`].
+    /// Other dimensions run the single-point path row by row (as that kernel's callers did).
+    #[doc(hidden)]
+    pub fn mean_batch_previous(&self, xs: &[f64], out: &mut [f64]) {
+        match (self.d, self.m) {
+            (2, 2) => self.mean_batch_previous_with::<2, PREVIOUS_BLOCK>(xs, out, exp_weight),
+            (3, 3) => self.mean_batch_previous_with::<3, PREVIOUS_BLOCK>(xs, out, exp_weight),
+            _ => self.mean_rows(xs, out),
+        }
+    }
+
+    /// The structure-of-arrays kernel: blocks of `B` points, each a lane of every loop below (the
+    /// innermost loops run over the lanes with the model's parameters broadcast, so each one is
+    /// a few vector instructions), in three passes over the components per block: the quadratic
+    /// forms `‖L_k⁻¹(x − μ_k)‖²` by forward substitution with the precomputed Cholesky factors
+    /// and reciprocal diagonals (no inverse) and their minimum; the shifted log-weights of
+    /// [`Mixture::shifted_log_weights`] and their maximum; then the weights' exponentials fused
+    /// with the experts' weighted sum (log-sum-exp in one pass, no weights stored). Per point,
+    /// the operations and their order are those of [`Mixture::mean_fixed_with`] but for `exp`;
+    /// tail rows (fewer than `B`) and far rows (every quadratic form overflows) run that
+    /// function itself.
+    #[inline(always)]
+    fn mean_batch_block<const D: usize, const B: usize>(
+        &self,
+        xs: &[f64],
+        out: &mut [f64],
+        exp: impl Fn(f64) -> f64 + Copy,
+    ) {
+        let k = self.k;
+        let mut q = vec![[0.0; B]; k];
+        let mut scratch = vec![0.0; self.scratch_len()];
+        let mut center = [0.0; D];
+        center.copy_from_slice(&self.center[..D]);
+        for (xb, ob) in xs.chunks(D * B).zip(out.chunks_mut(D * B)) {
+            if xb.len() < D * B {
+                for (x, o) in xb.chunks_exact(D).zip(ob.chunks_exact_mut(D)) {
+                    self.mean_fixed_with::<D>(x, o, &mut scratch, exp);
+                }
+                continue;
+            }
+            let mut x = [[0.0; B]; D];
+            for lane in 0..B {
+                for i in 0..D {
+                    x[i][lane] = xb[lane * D + i];
+                }
+            }
+            // pass 1: the quadratic forms and their minimum
+            let mut qmin = [f64::INFINITY; B];
+            let mut nan = [false; B];
+            for (qc, ((mu, l), inv)) in q.iter_mut().zip(
+                self.means
+                    .chunks_exact(D)
+                    .zip(self.chol.chunks_exact(D * D))
+                    .zip(self.inv_diag.chunks_exact(D)),
+            ) {
+                let mut z = [[0.0; B]; D];
+                let mut acc = [0.0; B];
+                for i in 0..D {
+                    let mut t = [0.0; B];
+                    for lane in 0..B {
+                        t[lane] = x[i][lane] - mu[i];
+                    }
+                    for j in 0..i {
+                        let lij = l[i * D + j];
+                        for lane in 0..B {
+                            t[lane] -= lij * z[j][lane];
+                        }
+                    }
+                    for lane in 0..B {
+                        z[i][lane] = t[lane] * inv[i];
+                        acc[lane] += z[i][lane] * z[i][lane];
+                    }
+                }
+                for lane in 0..B {
+                    qc[lane] = acc[lane];
+                    qmin[lane] = if acc[lane] < qmin[lane] {
+                        acc[lane]
+                    } else {
+                        qmin[lane]
+                    };
+                    nan[lane] |= acc[lane].is_nan();
+                }
+            }
+            // pass 2: the shifted log-weights and their maximum
+            let mut max = [f64::NEG_INFINITY; B];
+            for (qc, lc) in q.iter_mut().zip(&self.log_const) {
+                for lane in 0..B {
+                    let v = lc - 0.5 * (qc[lane] - qmin[lane]);
+                    qc[lane] = v;
+                    max[lane] = if v > max[lane] { v } else { max[lane] };
+                }
+            }
+            // pass 3: the weights (a component below exp's range is skipped, as in the single
+            // point: its lane adds +0.0, which leaves the never −0 sums unchanged, even where
+            // its expert's output overflows) and the experts' weighted sum
+            let mut e = [[0.0; B]; D];
+            for i in 0..D {
+                for lane in 0..B {
+                    e[i][lane] = x[i][lane] - center[i];
+                }
+            }
+            let mut acc = [[0.0; B]; D];
+            let mut sum = [0.0; B];
+            for ((vc, a), b) in q
+                .iter()
+                .zip(self.slopes.chunks_exact(D * D))
+                .zip(self.offsets.chunks_exact(D))
+            {
+                let mut w = [0.0; B];
+                let mut on = [false; B];
+                for lane in 0..B {
+                    let t = vc[lane] - max[lane];
+                    w[lane] = exp(t);
+                    on[lane] = !(t < EXP_UNDERFLOW);
+                    sum[lane] += if on[lane] { w[lane] } else { 0.0 };
+                }
+                for i in 0..D {
+                    let mut y = [b[i]; B];
+                    for j in 0..D {
+                        let aij = a[i * D + j];
+                        for lane in 0..B {
+                            y[lane] += aij * e[j][lane];
+                        }
+                    }
+                    for lane in 0..B {
+                        acc[i][lane] += if on[lane] { w[lane] * y[lane] } else { 0.0 };
+                    }
+                }
+            }
+            for lane in 0..B {
+                let o = &mut ob[lane * D..(lane + 1) * D];
+                if qmin[lane] == f64::INFINITY || nan[lane] {
+                    // far away (cold): the single-point path takes its scale-safe branch
+                    self.mean_fixed_with::<D>(&xb[lane * D..(lane + 1) * D], o, &mut scratch, exp);
+                    continue;
+                }
+                let inv = 1.0 / sum[lane];
+                for i in 0..D {
+                    o[i] = acc[i][lane] * inv;
+                }
+            }
+        }
     }
 
     #[inline(always)]
-    fn mean_batch_fixed_with<const D: usize>(
+    fn mean_batch_previous_with<const D: usize, const B: usize>(
         &self,
         xs: &[f64],
         out: &mut [f64],
@@ -510,27 +770,27 @@ impl Mixture {
     ) {
         let k = self.k;
         // per block: the log-weights of every component and lane, and the exponents t
-        let mut lw = vec![0.0; k * BLOCK];
+        let mut lw = vec![0.0; k * B];
         let mut scratch = vec![0.0; self.scratch_len()];
-        for (xb, ob) in xs.chunks(D * BLOCK).zip(out.chunks_mut(D * BLOCK)) {
+        for (xb, ob) in xs.chunks(D * B).zip(out.chunks_mut(D * B)) {
             let n = xb.len() / D;
-            if n < BLOCK {
+            if n < B {
                 // the tail: row by row (same arithmetic)
                 for (x, o) in xb.chunks_exact(D).zip(ob.chunks_exact_mut(D)) {
                     self.mean_fixed_with::<D>(x, o, &mut scratch, exp);
                 }
                 continue;
             }
-            let mut x = [[0.0; BLOCK]; D];
-            let mut e = [[0.0; BLOCK]; D];
-            for l in 0..BLOCK {
+            let mut x = [[0.0; B]; D];
+            let mut e = [[0.0; B]; D];
+            for l in 0..B {
                 for i in 0..D {
                     x[i][l] = xb[l * D + i];
                     e[i][l] = x[i][l] - self.center[i];
                 }
             }
-            let mut qmin = [f64::INFINITY; BLOCK];
-            let mut nan = [false; BLOCK];
+            let mut qmin = [f64::INFINITY; B];
+            let mut nan = [false; B];
             for (c, ((mu, l), inv)) in self
                 .means
                 .chunks_exact(D)
@@ -538,10 +798,10 @@ impl Mixture {
                 .zip(self.inv_diag.chunks_exact(D))
                 .enumerate()
             {
-                let mut z = [[0.0; BLOCK]; D];
-                let mut q = [0.0; BLOCK];
+                let mut z = [[0.0; B]; D];
+                let mut q = [0.0; B];
                 for i in 0..D {
-                    for lane in 0..BLOCK {
+                    for lane in 0..B {
                         let mut t = x[i][lane] - mu[i];
                         for j in 0..i {
                             t -= l[i * D + j] * z[j][lane];
@@ -550,8 +810,8 @@ impl Mixture {
                         q[lane] += z[i][lane] * z[i][lane];
                     }
                 }
-                let row = &mut lw[c * BLOCK..(c + 1) * BLOCK];
-                for lane in 0..BLOCK {
+                let row = &mut lw[c * B..(c + 1) * B];
+                for lane in 0..B {
                     row[lane] = q[lane];
                     qmin[lane] = if q[lane] < qmin[lane] {
                         q[lane]
@@ -562,39 +822,39 @@ impl Mixture {
                 }
             }
             // shifted log-weights and their maximum (as `shifted_log_weights`)
-            let mut max = [f64::NEG_INFINITY; BLOCK];
-            for (row, lc) in lw.chunks_exact_mut(BLOCK).zip(&self.log_const) {
-                for lane in 0..BLOCK {
+            let mut max = [f64::NEG_INFINITY; B];
+            for (row, lc) in lw.chunks_exact_mut(B).zip(&self.log_const) {
+                for lane in 0..B {
                     let v = lc - 0.5 * (row[lane] - qmin[lane]);
                     row[lane] = v;
                     max[lane] = if v > max[lane] { v } else { max[lane] };
                 }
             }
             // weights: branch-free exponentials across the lanes (−1 marks a skipped component)
-            for row in lw.chunks_exact_mut(BLOCK) {
-                for lane in 0..BLOCK {
+            for row in lw.chunks_exact_mut(B) {
+                for lane in 0..B {
                     let t = row[lane] - max[lane];
                     let w = exp(t);
                     row[lane] = if t < EXP_UNDERFLOW { -1.0 } else { w };
                 }
             }
-            let mut acc = [[0.0; BLOCK]; D];
-            let mut sum = [0.0; BLOCK];
+            let mut acc = [[0.0; B]; D];
+            let mut sum = [0.0; B];
             for ((row, a), b) in lw
-                .chunks_exact(BLOCK)
+                .chunks_exact(B)
                 .zip(self.slopes.chunks_exact(D * D))
                 .zip(self.offsets.chunks_exact(D))
             {
                 // a weight is never negative: −1 marks a component the single-point path
                 // skips, and adding +0.0 to the (never −0) sums leaves them unchanged; the
                 // lanes are the inner loop, so each output row vectorises across the points
-                let mut on = [false; BLOCK];
-                for lane in 0..BLOCK {
+                let mut on = [false; B];
+                for lane in 0..B {
                     on[lane] = row[lane] >= 0.0;
                     sum[lane] += if on[lane] { row[lane] } else { 0.0 };
                 }
                 for i in 0..D {
-                    for lane in 0..BLOCK {
+                    for lane in 0..B {
                         let mut y = b[i];
                         for j in 0..D {
                             y += a[i * D + j] * e[j][lane];
@@ -603,7 +863,7 @@ impl Mixture {
                     }
                 }
             }
-            for lane in 0..BLOCK {
+            for lane in 0..B {
                 let o = &mut ob[lane * D..(lane + 1) * D];
                 if qmin[lane] == f64::INFINITY || nan[lane] {
                     // far away (cold): the single-point path takes its scale-safe branch
@@ -783,7 +1043,7 @@ impl VectorField for Gmr {
         Ok(())
     }
     /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows agree with
-    /// [`VectorField::velocity_into`] to rounding (bit for bit but in dimensions 2 and 3).
+    /// [`VectorField::velocity_into`] to rounding (bit for bit in dimensions above 4).
     fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
         if self.mix.m != self.mix.d {
             // not a vector field: the error of `eval`
@@ -868,7 +1128,7 @@ impl VectorField for Seds {
         Ok(())
     }
     /// The structure-of-arrays batch kernel ([`Mixture::mean_batch`]); rows agree with
-    /// [`VectorField::velocity_into`] to rounding (bit for bit but in dimensions 2 and 3).
+    /// [`VectorField::velocity_into`] to rounding (bit for bit in dimensions above 4).
     fn velocity_batch(&self, xs: &[f64], out: &mut [f64]) -> Result<()> {
         crate::field::checked_batch(self.mix.d, xs, out, |x, o| self.mix.mean_batch(x, o))
     }

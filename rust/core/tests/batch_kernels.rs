@@ -1,5 +1,5 @@
 //! The structure-of-arrays batch path of GMR/SEDS and its threaded split give every row of the
-//! single-point path (bit for bit, `f64::to_bits`, but in dimensions 2 and 3, whose kernel's
+//! single-point path (bit for bit, `f64::to_bits`, but in dimensions 1 to 4, whose kernel's
 //! branch-free exponential agrees to 1e-13 relative), with the same errors.
 
 use dsmotion_core::testing::*;
@@ -26,8 +26,9 @@ fn rows(rng: &mut Rng, d: usize, n: usize) -> Vec<f64> {
 }
 
 /// Every row of the batch (on 1-3 threads) against the single point: bit for bit, but for
-/// dimensions 2 and 3, whose block kernel takes the weights' exponential from
-/// `gmm::exp_weight` (within an ulp of libm's) and agrees to 1e-13 relative; there the libm
+/// dimensions 1 to 4, whose block kernel takes the weights' exponential from
+/// `gmm::exp_weight` (within an ulp of libm's) and agrees to 1e-13 relative to the experts'
+/// outputs (`Mixture::expert_scale`); there the libm
 /// kernel (`Mixture::mean_batch_libm`) is bit for bit, and the batch is the same bit for bit
 /// whatever the number of threads.
 fn check_model(model: &DsModel, mix: &Mixture, xs: &[f64], what: &str) {
@@ -43,9 +44,10 @@ fn check_model(model: &DsModel, mix: &Mixture, xs: &[f64], what: &str) {
         model
             .velocity_batch_parallel(xs, &mut out, threads)
             .unwrap();
-        if d == 2 || d == 3 {
+        if d <= 4 {
             for (r, (a, b)) in out.chunks_exact(d).zip(single.chunks_exact(d)).enumerate() {
-                let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                // relative to the experts' outputs (where they cancel, `f` is small)
+                let scale = mix.expert_scale(&xs[r * d..(r + 1) * d]);
                 let err = max_abs_diff(a, b);
                 assert!(
                     err <= 1e-13 * scale,

@@ -435,8 +435,11 @@ impl DynamicalSystem {
     /// Benchmark helper: nanoseconds for one evaluation of the batch `xs` inside Rust (GIL
     /// released) along `path`: "rows" (row by row on one thread, the path before the
     /// structure-of-arrays kernel), "kernel" (the batch kernel on one thread), "parallel"
-    /// (what `velocity_batch` runs) or "libm" (a SEDS/GMR batch kernel with libm's `exp` for the
-    /// weights, the kernel before the branch-free exponential; other models: "kernel").
+    /// (what `velocity_batch` runs), "libm" (a SEDS/GMR batch kernel with libm's `exp` for the
+    /// weights, the kernel before the branch-free exponential; other models: "kernel"),
+    /// "portable" (the SEDS/GMR blocked kernel without its AVX2 path, one thread) or "previous"
+    /// (the SEDS/GMR kernel before the blocked one, one thread: what `velocity_batch` ran for
+    /// them; other models: "kernel").
     #[pyo3(signature = (xs, path))]
     fn _time_batch_ns(&self, py: Python<'_>, xs: &Bound<'_, PyAny>, path: &str) -> PyResult<f64> {
         let d = self.model.dim();
@@ -446,11 +449,14 @@ impl DynamicalSystem {
             "kernel" => 1,
             "parallel" => 2,
             "libm" => 3,
+            "portable" => 4,
+            "previous" => 5,
             other => {
                 return Err(input_error(
                     "path",
                     format!(
-                        "is {other:?}; expected \"rows\", \"kernel\", \"parallel\" or \"libm\""
+                        "is {other:?}; expected \"rows\", \"kernel\", \"parallel\", \"libm\", \
+                         \"portable\" or \"previous\""
                     ),
                 ))
             }
@@ -474,6 +480,18 @@ impl DynamicalSystem {
                     }
                     _ => model.velocity_batch(&data, &mut out)?,
                 },
+                4 | 5 => {
+                    let mix = match &*model {
+                        DsModel::Seds(m) => Some(m.mixture()),
+                        DsModel::Gmr(m) if m.output_dim() == d => Some(m.mixture()),
+                        _ => None,
+                    };
+                    match (mix, which) {
+                        (Some(m), 4) => m.mean_batch_portable(&data, &mut out),
+                        (Some(m), _) => m.mean_batch_previous(&data, &mut out),
+                        (None, _) => model.velocity_batch(&data, &mut out)?,
+                    }
+                }
                 _ => model.velocity_batch_parallel(&data, &mut out, crate::batch_threads())?,
             }
             std::hint::black_box(&out);
