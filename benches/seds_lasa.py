@@ -302,7 +302,8 @@ def lower_bound(shape: str) -> dict:
     return {"shape": shape, "away": float(np.mean(away)), "bound": float(np.mean(best))}
 
 
-#: ``--schedules`` variants: the environment each one sets (learners/seds/schedule.py).
+#: ``--schedules`` variants: the environment each one sets (learners/seds/schedule.py): serial
+#: runs the further candidates and the screening of the guesses on this thread.
 SCHEDULES = {
     "serial": {"DSMOTION_SEDS_THREADS": "1"},
     "default": {},

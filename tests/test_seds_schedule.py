@@ -172,3 +172,33 @@ def test_kernel_threads_follow_the_environment_with_the_same_numbers(monkeypatch
     J1, g1 = one.value_and_grad(theta)
     J2, g2 = two.value_and_grad(theta)
     assert J1 == J2 and np.array_equal(g1, g2)
+
+
+def test_initial_guesses_are_screened_on_worker_threads_with_the_same_fit(monkeypatch):
+    """The EM guess is computed while the split guess is screened (schedule.run_lazily); the
+    screening runs leave this thread and the fit is the one of the serial schedule."""
+    demos = load_lasa("Sshape")
+    calls: list[tuple[int, int]] = []
+    original = fitting.minimize_lbfgs
+
+    def recording(prob, theta0, max_iter, *a, **k):
+        calls.append((threading.get_ident(), int(max_iter)))
+        return original(prob, theta0, max_iter, *a, **k)
+
+    monkeypatch.setattr(fitting, "minimize_lbfgs", recording)
+    kw = dict(n_components=4, max_iter=60, screen_iter=20, check_convergence=False)
+    fits = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv(schedule.THREADS_ENV, n)
+        calls.clear()
+        learner = SEDS(n_candidates=1, **kw)
+        learner.fit(demos)
+        fits[n] = (learner._fit_params, list(calls))
+    main = threading.get_ident()
+    assert [it for _, it in fits["1"][1]] == [20, 20, 40]
+    assert {t for t, _ in fits["1"][1]} == {main}
+    screens = [t for t, it in fits["2"][1] if it == 20]
+    assert len(screens) == 2 and main not in screens
+    assert [t for t, it in fits["2"][1] if it == 40] == [main]  # the continuation stays here
+    for key, value in fits["1"][0].items():
+        assert np.array_equal(value, fits["2"][0][key]), key

@@ -15,9 +15,9 @@ from scipy.optimize import minimize
 from dsmotion import _progress
 from dsmotion.core import SEDSModel
 from dsmotion.learners._validation import invalid
-from dsmotion.learners.seds.init import initial_guesses
+from dsmotion.learners.seds.init import iter_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
-from dsmotion.learners.seds.schedule import coarse_iterations
+from dsmotion.learners.seds.schedule import candidate_threads, coarse_iterations, run_lazily
 from dsmotion.learners.seds.training import RateSpec, TrainingSet
 
 __all__ = [
@@ -181,22 +181,27 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
     value returned is the full objective's (docs/seds.md §11)."""
     prob = make_problem(data, K, p)
     n_coarse = coarse_iterations(data.X.shape[0], p.max_iter)
-    first = make_problem(coarse(data), K, p) if n_coarse else prob
+    first_data = coarse(data) if n_coarse else data
+    first = make_problem(first_data, K, p) if n_coarse else prob
     cap = data.rate.max_slope
-    guesses = initial_guesses(data.base, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
-    screen = p.max_iter if len(guesses) == 1 else min(p.screen_iter, p.max_iter)
+    screen = p.max_iter if p.n_restarts == 1 else min(p.screen_iter, p.max_iter)
     screen = min(screen, n_coarse) if n_coarse else screen
-    runs = []
-    n_eval = 0
-    with _progress.task(f"SEDS K={K}: initial guesses", total=len(guesses)) as task:
-        for name, p0 in guesses:
-            theta0 = prob.blocks_from_parameters(
-                p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
-            )
-            theta, val, res = minimize_lbfgs(first, theta0, screen, p.tol, cap)
-            n_eval += int(res.nfev)
-            runs.append((val, theta, res, name))
-            task.advance()
+
+    def screened(guess: tuple[str, dict[str, np.ndarray]]):
+        name, p0 = guess
+        own = make_problem(first_data, K, p)  # its own kernel: one call at a time per kernel
+        theta0 = own.blocks_from_parameters(
+            p0["priors"], p0["means"], p0["covariances"], p0["a"], p0["s"]
+        )
+        return (*minimize_lbfgs(own, theta0, screen, p.tol, cap), name)
+
+    with _progress.task(f"SEDS K={K}: initial guesses and their screening"):
+        guesses = iter_guesses(data.base, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
+        runs = [
+            (val, th, res, name)
+            for th, val, res, name in run_lazily(guesses, screened, candidate_threads())
+        ]
+    n_eval = sum(int(r[2].nfev) for r in runs)
     values = [r[0] for r in runs]
     ib = int(np.argmin(values))
     val, theta, res, _ = runs[ib]

@@ -4,11 +4,13 @@ least-squares slope (:func:`_parameters_from_responsibilities`)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from dsmotion.learners._gmm import fit_gmm
 
-__all__ = ["initial_guesses"]
+__all__ = ["initial_guesses", "iter_guesses"]
 
 
 def _parameters_from_responsibilities(
@@ -111,11 +113,18 @@ def initial_guesses(
     """``n_restarts`` named initial guesses for K components on the training set ``data``
     (:class:`~dsmotion.learners.seds.training.TrainingSet`), following ``init``
     (:class:`~dsmotion.learners.seds.SEDS`)."""
+    return list(iter_guesses(data, K, ss, n_restarts, init, reg, eps_a))
+
+
+def iter_guesses(
+    data, K: int, ss: np.random.SeedSequence, n_restarts: int, init: str, reg: float, eps_a: float
+) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
+    """The guesses of :func:`initial_guesses`, one at a time (the same ones, in the same order:
+    each guess draws from one generator after the guesses before it)."""
     Xn, Vn, w = data.X, data.V, data.w
     margin = 2.0 * eps_a
     fr = _arc_fractions(data.segments)
     rng = np.random.default_rng(ss)
-    out: list[tuple[str, dict[str, np.ndarray]]] = []
     Z = np.hstack([Xn, Vn])
     wn = w * len(w)  # mean 1
     for r in range(n_restarts):
@@ -124,5 +133,4 @@ def initial_guesses(
         else:
             resp = fit_gmm(Z, K, rng, reg=reg, max_iter=100, tol=1e-5).responsibilities
             name = f"em{r}"
-        out.append((name, _parameters_from_responsibilities(Xn, Vn, resp * wn, reg, margin)))
-    return out
+        yield name, _parameters_from_responsibilities(Xn, Vn, resp * wn, reg, margin)

@@ -1,11 +1,13 @@
-"""How a SEDS fit spends its time (docs/seds.md §11): the further candidate seeds on threads,
-and the optional coarse first phase of :func:`~dsmotion.learners.seds.fitting.fit_k`.
+"""How a SEDS fit spends its time (docs/seds.md §11): the further candidate seeds and the
+screening of the initial guesses on threads, and the optional coarse first phase of
+:func:`~dsmotion.learners.seds.fitting.fit_k`.
 
 The further candidates of :meth:`~dsmotion.learners.seds.SEDS._fit` (seeds ``seed + 1``, …) do
 not depend on each other, and the work of each is the compiled objective kernel and the
 integrators, which run with the GIL released.  :func:`run_seeds` therefore fits them on
 :func:`candidate_threads` threads; each fit is the same computation in the same order as on one
-thread, so the models are the same bit for bit (the BLAS limit of
+thread, so the models are the same bit for bit; :func:`run_lazily` does the same for the
+screening runs of the initial guesses (the BLAS limit of
 :func:`~dsmotion.learners.seds.fitting._blas_single_thread` is held by the calling thread for the
 whole run, so a thread that ends cannot lift it while another still trains).
 """
@@ -13,7 +15,7 @@ whole run, so a thread that ends cannot lift it while another still trains).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
@@ -24,10 +26,12 @@ __all__ = [
     "THREADS_ENV",
     "candidate_threads",
     "coarse_iterations",
+    "run_lazily",
     "run_seeds",
 ]
 
-#: Environment variable that sets the number of candidate threads (1: one after the other).
+#: Environment variable that sets the number of threads of the candidates and of the screening
+#: (1: one after the other).
 THREADS_ENV = "DSMOTION_SEDS_THREADS"
 
 #: Environment variable selecting the schedule of :func:`coarse_iterations`: ``coarse`` runs the
@@ -43,6 +47,7 @@ COARSE_ITER = 250
 COARSE_MIN_POINTS = 1000
 
 T = TypeVar("T")
+A = TypeVar("A")
 
 
 def coarse_iterations(n_rows: int, max_iter: int) -> int:
@@ -94,3 +99,15 @@ def run_seeds(
             results.append(f.result())
             advance()
     return results
+
+
+def run_lazily(items: Iterable[A], fn: Callable[[A], T], threads: int) -> list[T]:
+    """``[fn(x) for x in items]``, ``fn`` on up to ``threads`` worker threads while this thread
+    produces the next item (the initial guesses: the EM guess is computed while the split
+    guess is screened).  ``items`` is consumed in this thread, in order; an exception of ``fn``
+    is raised here."""
+    if threads <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        futures = [pool.submit(fn, x) for x in items]
+        return [f.result() for f in futures]
