@@ -414,3 +414,40 @@ def test_core_smoothing_switches(setup, monkeypatch):
     loop = ControlLoop(panda, model, LoopConfig())
     loop.limiter.stepper = failing_stepper(loop.limiter, 10)  # a replaced stepper: Python path
     assert not core_used(loop)
+
+
+def test_kernel_orientation_error_matches_pinocchios_log3(setup):
+    """The orientation error in the core (``dsmotion_core::ik::log3``, Pinocchio's algorithm)
+    against ``pinocchio.log3(R_d Rᵀ)``: random rotations, near the identity and near π."""
+    import pinocchio as pin
+
+    _, _, ik = setup
+    rng = np.random.default_rng(7)
+    model = dsmotion.LinearDS(-np.eye(3), np.zeros(3))
+    rows = RowViews()
+    for case in range(300):
+        Rd = pin.exp3(rng.normal(0, 1.5, 3))
+        if case % 3 == 0:
+            w = rng.normal(0, 1, 3)
+            w *= (np.pi - 10.0 ** rng.uniform(-9, -2)) / np.linalg.norm(w)  # near π
+        else:
+            w = rng.normal(0, 1, 3) * 10.0 ** rng.uniform(-10, 0)  # down to near the identity
+        R = pin.exp3(w).T @ Rd  # R_d Rᵀ = exp(w)
+        k = ik.dls_constants()
+        kern = dsmotion._core.ControllerKernel(
+            model, k["lo"], k["hi"], k["kl"], k["k_q"], k["damping2"], k["inv_vmax"],
+            k["vmin2"], 1.0, 5.0, 1.0, OFFSETS, r_desired=Rd,
+        )  # fmt: skip
+        kern.orientation(rows.row, np.asfortranarray(R))  # any memory layout
+        np.testing.assert_allclose(rows.oerr, pin.log3(Rd @ R.T), rtol=0, atol=1e-10)
+    with pytest.raises(InvalidInputError, match="`rot`"):
+        kern.orientation(rows.row, np.full((3, 3), np.nan))
+    with pytest.raises(InvalidInputError, match="`rot`"):
+        kern.orientation(rows.row, np.eye(2))
+    with pytest.raises(InvalidInputError, match="`rot`"):  # built without r_desired
+        kernel(model, ik).orientation(rows.row, np.eye(3))
+    with pytest.raises(InvalidParameterError, match="`r_desired`"):
+        dsmotion._core.ControllerKernel(
+            model, k["lo"], k["hi"], k["kl"], k["k_q"], k["damping2"], k["inv_vmax"],
+            k["vmin2"], 1.0, 5.0, 1.0, OFFSETS, r_desired=np.full((3, 3), np.inf),
+        )  # fmt: skip

@@ -190,8 +190,12 @@ class ControllerKernel:
         max_model_speed: float,
         max_cartesian_speed: float,
         offsets: tuple[int, int, int, int, int],
+        r_desired: ArrayLike | None = None,
     ) -> ControllerKernel: ...
-    def step(self, row: _F, jac: _F, kp_rest: _F, s: float) -> bool: ...
+    def step(
+        self, row: _F, jac: _F, kp_rest: _F, s: float, rot: _F | None = None
+    ) -> bool: ...
+    def orientation(self, row: _F, rot: _F) -> None: ...
 
 @final
 class RobotSideKernel:

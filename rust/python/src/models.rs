@@ -1124,12 +1124,33 @@ pub struct ControllerKernel {
     /// Offsets into the row: q (7), x (3), oerr (3), task (6), qd_ik (7).
     offsets: [usize; 5],
     scratch: Mutex<Vec<f64>>,
+    /// The orientation hold's R_d (row-major), when the kernel computes the orientation error.
+    r_desired: Option<[[f64; 3]; 3]>,
+}
+
+/// A (3, 3) float64 array as row-major rows.
+fn matrix3(a: &Bound<'_, PyArray2<f64>>, name: &str) -> PyResult<[[f64; 3]; 3]> {
+    let ro = a
+        .try_readonly()
+        .map_err(|_| input_error(name, "is being written elsewhere"))?;
+    let v = ro.as_array();
+    if v.shape() != [3, 3] {
+        return Err(input_error(
+            name,
+            format!("has shape {:?}, expected (3, 3)", v.shape()),
+        ));
+    }
+    let mut m = [[0.0; 3]; 3];
+    for ((r, c), x) in v.indexed_iter() {
+        m[r][c] = *x;
+    }
+    Ok(m)
 }
 
 #[pymethods]
 impl ControllerKernel {
     #[new]
-    #[pyo3(signature = (model, lo, hi, kl, k_q, damping2, inv_vmax, vmin2, orientation_gain, max_model_speed, max_cartesian_speed, offsets))]
+    #[pyo3(signature = (model, lo, hi, kl, k_q, damping2, inv_vmax, vmin2, orientation_gain, max_model_speed, max_cartesian_speed, offsets, r_desired=None))]
     fn new(
         model: &Bound<'_, PyAny>,
         lo: &Bound<'_, PyAny>,
@@ -1143,7 +1164,22 @@ impl ControllerKernel {
         max_model_speed: &Bound<'_, PyAny>,
         max_cartesian_speed: &Bound<'_, PyAny>,
         offsets: (usize, usize, usize, usize, usize),
+        r_desired: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let r_desired = match r_desired {
+            None => None,
+            Some(r) => {
+                let v = vec2(r, "r_desired")?;
+                let ok = v.len() == 3 && v.iter().all(|row| row.len() == 3);
+                if !ok || v.iter().flatten().any(|x| !x.is_finite()) {
+                    return Err(convert::param_error(
+                        "r_desired",
+                        "must be a finite 3 x 3 rotation matrix",
+                    ));
+                }
+                Some([0, 1, 2].map(|i| [v[i][0], v[i][1], v[i][2]]))
+            }
+        };
         let ds = model.cast::<DynamicalSystem>().map_err(|_| {
             convert::param_error(
                 "model",
@@ -1177,22 +1213,52 @@ impl ControllerKernel {
             o_gain: scalar(orientation_gain, "orientation_gain")?,
             offsets: [offsets.0, offsets.1, offsets.2, offsets.3, offsets.4],
             scratch: Mutex::new(vec![0.0; n]),
+            r_desired,
         })
+    }
+
+    /// The orientation error log(R_d Rᵀ) of the TCP rotation `rot` (3, 3) into the row's
+    /// oerr (as `pinocchio.log3(R_d @ rot.T)`; needs `r_desired`).
+    fn orientation(
+        &self,
+        row: &Bound<'_, PyArray1<f64>>,
+        rot: &Bound<'_, PyArray2<f64>>,
+    ) -> PyResult<()> {
+        let e = self.orientation_of(rot)?;
+        let oo = self.offsets[2];
+        let mut rw = row
+            .try_readwrite()
+            .map_err(|_| input_error("row", "is borrowed elsewhere"))?;
+        let r = rw
+            .as_slice_mut()
+            .map_err(|_| input_error("row", "must be contiguous"))?;
+        if r.len() < oo + 3 {
+            return Err(input_error("row", format!("has length {}", r.len())));
+        }
+        r[oo..oo + 3].copy_from_slice(&e);
+        Ok(())
     }
 
     /// One step: reads q, x, oerr from `row`, writes the task velocity [s·v; k_o·oerr] and
     /// qd_ik. `jac`: the (6, 7) TCP Jacobian; `kp_rest`: k_p q_rest (7,); `s`: the soft-start
     /// factor. Returns False (and the raw DS velocity in the task's first three entries,
     /// nothing else written) when that velocity is non-finite or above max_model_speed; a model
-    /// error raises as `velocity_into` does.
+    /// error raises as `velocity_into` does. With `rot` (the TCP rotation, (3, 3)) it first
+    /// writes the orientation error log(R_d rotᵀ) into the row's oerr (as `orientation`).
+    #[pyo3(signature = (row, jac, kp_rest, s, rot=None))]
     fn step(
         &self,
         row: &Bound<'_, PyArray1<f64>>,
         jac: &Bound<'_, PyArray2<f64>>,
         kp_rest: &Bound<'_, PyArray1<f64>>,
         s: f64,
+        rot: Option<&Bound<'_, PyArray2<f64>>>,
     ) -> PyResult<bool> {
         use dsmotion_core::ik::StepStatus;
+        let oerr = match rot {
+            Some(m) => Some(self.orientation_of(m)?),
+            None => None,
+        };
         let mut j = [0.0; 42];
         {
             let ro = jac
@@ -1236,6 +1302,9 @@ impl ControllerKernel {
                 format!("has length {}, needs {need}", r.len()),
             ));
         }
+        if let Some(e) = oerr {
+            r[oo..oo + 3].copy_from_slice(&e);
+        }
         let x: [f64; 3] = r[ox..ox + 3].try_into().unwrap_or([0.0; 3]);
         let mut v = [0.0; 3];
         let status = self
@@ -1270,6 +1339,15 @@ impl ControllerKernel {
 }
 
 impl ControllerKernel {
+    fn orientation_of(&self, rot: &Bound<'_, PyArray2<f64>>) -> PyResult<[f64; 3]> {
+        let rd = self.r_desired.ok_or_else(|| {
+            input_error("rot", "given, but the kernel was built without r_desired")
+        })?;
+        let m = matrix3(rot, "rot")?;
+        convert::finite_point("rot", m.as_flattened())?;
+        Ok(dsmotion_core::ik::orientation_error(&rd, &m))
+    }
+
     fn with_scratch<R>(&self, f: impl FnOnce(&mut [f64]) -> R) -> R {
         match self.scratch.try_lock() {
             Ok(mut s) => f(&mut s),

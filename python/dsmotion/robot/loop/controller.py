@@ -202,6 +202,13 @@ def make_kinematics(kin: PandaKinematics, R_des: np.ndarray, rows: RowViews) -> 
         oerr[:] = log3(Rerr)
         return J
 
+    def jacobian() -> Any:
+        J = cfj(pm, pdata, q, fid, LWA)
+        x[:] = p_view
+        return J
+
+    # the core tick computes the orientation error itself (from the rotation view)
+    observe.core = (jacobian, R_view)  # type: ignore[attr-defined]
     return observe
 
 
@@ -311,11 +318,18 @@ def _core_tick_enabled() -> bool:
 
 
 def make_core_step(
-    command: Callable[[int, float], None], ik: Any, rows: RowViews, stop: StopControl
+    command: Callable[[int, float], None],
+    ik: Any,
+    rows: RowViews,
+    stop: StopControl,
+    rot: np.ndarray | None = None,
 ) -> Callable[[int, float, Any], None] | None:
     """``step(k, t, J)``: the DS command, the orientation hold and the DLS IK of a tick in one
     core call (:data:`CORE_TICK`), or None where it does not apply (no core model, another IK).
-    A model error or a bad DS velocity takes the Python path for that tick, as before."""
+    A model error or a bad DS velocity takes the Python path for that tick, as before.  With
+    ``rot`` (the TCP rotation's view) the core also computes the orientation error
+    log(R_d rotᵀ) into ``rows.oerr`` first (``ik.R_desired``; Pinocchio's ``log3``, reproduced
+    in ``dsmotion_core::ik::log3``), and ``step.orient()`` does that alone."""
     core = getattr(command, "core", None)
     # only the IK whose solver the kernel reproduces (a wrapper or subclass with its own solver,
     # e.g. a fault injector, keeps the Python path)
@@ -337,6 +351,7 @@ def make_core_step(
     kernel = ControllerKernel(
         model, k["lo"], k["hi"], k["kl"], k["k_q"], k["damping2"], k["inv_vmax"], k["vmin2"],
         ik.orientation_gain, float(c.max_model_speed), float(c.max_cartesian_speed), offsets,
+        r_desired=None if rot is None else ik.R_desired,
     )  # fmt: skip
     kstep, kp_rest, ik_solve, o_gain = kernel.step, k["kp_rest"], ik.solver(), ik.orientation_gain
     row, x, q, v3, w3, oerr, task, qd_ik = (
@@ -349,7 +364,7 @@ def make_core_step(
     def step(k: int, t: float, J: Any) -> None:
         s = ss_m / (1.0 + exp(ss_k * (ss_t0 - t))) if soft else 1.0  # Eq. 2.24
         try:
-            ok = kstep(row, J, kp_rest, s)
+            ok = kstep(row, J, kp_rest, s, rot)
         except Exception as e:
             model_fault(e, k, x)
             ok = None
@@ -362,6 +377,7 @@ def make_core_step(
             np_mul(oerr, o_gain, w3)
             ik_solve(J, q, task, qd_ik)
 
+    step.orient = lambda: kernel.orientation(row, rot)  # type: ignore[attr-defined]
     return step
 
 
@@ -474,12 +490,18 @@ def make_controller(
     q, task, w3, oerr, qd_ik = rows.q, rows.task, rows.w3, rows.oerr, rows.qd_ik
     state = stop.state
     np_mul = np.multiply
-    core_step = make_core_step(command, ik, rows, stop)
+    jacobian, rot = getattr(observe, "core", (observe, None))
+    core_step = make_core_step(command, ik, rows, stop, rot)
     if core_step is not None:
+        if rot is None:  # the orientation error from `observe`
+            jacobian, orient = observe, lambda: None
+        else:
+            orient = core_step.orient  # type: ignore[attr-defined]
 
         def control_core(k: int, t: float) -> None:
-            J = observe()
+            J = jacobian()
             if state.stopping:
+                orient()
                 qd_ik[:] = 0.0
                 task[:] = 0.0
                 return
