@@ -302,13 +302,13 @@ def lower_bound(shape: str) -> dict:
     return {"shape": shape, "away": float(np.mean(away)), "bound": float(np.mean(best))}
 
 
-#: ``--schedules`` variants: the environment each one sets (learners/seds/schedule.py): serial
-#: runs the further candidates and the screening of the guesses on this thread.
+#: ``--schedules`` variants: the environment each one sets (learners/seds/schedule.py).
 SCHEDULES = {
     "serial": {"DSMOTION_SEDS_THREADS": "1"},
     "default": {},
     "coarse": {"DSMOTION_SEDS_SCHEDULE": "coarse"},
     "kernel2": {"DSMOTION_SEDS_KERNEL_THREADS": "2"},
+    "screen2": {"DSMOTION_SEDS_SCREEN_THREADS": "2"},
 }
 
 
@@ -317,7 +317,12 @@ def schedule_timing(shapes: list[str], variants: list[str], repeats: int) -> Non
     schedule of :data:`SCHEDULES`, the variants alternating in this process (the order reversed
     from shape to shape); prints the median per shape, the means, the ratios to the first
     variant, whether each variant's model equals the first's bit for bit, and ē."""
-    keys = ("DSMOTION_SEDS_THREADS", "DSMOTION_SEDS_SCHEDULE", "DSMOTION_SEDS_KERNEL_THREADS")
+    keys = (
+        "DSMOTION_SEDS_THREADS",
+        "DSMOTION_SEDS_SCHEDULE",
+        "DSMOTION_SEDS_KERNEL_THREADS",
+        "DSMOTION_SEDS_SCREEN_THREADS",
+    )
     saved = {k: os.environ.get(k) for k in keys}
     times: dict[str, dict[str, list[float]]] = {v: {} for v in variants}
     print(f"load average at the start: {os.getloadavg()}", flush=True)

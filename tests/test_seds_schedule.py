@@ -64,6 +64,15 @@ def test_run_seeds_keeps_the_order_and_raises():
     assert schedule.run_seeds(boom, [5], 2) == [5]
 
 
+def test_screen_threads_default_to_one(monkeypatch):
+    monkeypatch.delenv(schedule.SCREEN_THREADS_ENV, raising=False)
+    assert schedule.screen_threads() == 1
+    monkeypatch.setenv(schedule.SCREEN_THREADS_ENV, "2")
+    assert schedule.screen_threads() == 2
+    monkeypatch.setenv(schedule.SCREEN_THREADS_ENV, "x")
+    assert schedule.screen_threads() == 1
+
+
 def test_candidate_threads_follow_the_environment(monkeypatch):
     monkeypatch.setenv(schedule.THREADS_ENV, "1")
     assert schedule.candidate_threads() == 1
@@ -175,8 +184,9 @@ def test_kernel_threads_follow_the_environment_with_the_same_numbers(monkeypatch
 
 
 def test_initial_guesses_are_screened_on_worker_threads_with_the_same_fit(monkeypatch):
-    """The EM guess is computed while the split guess is screened (schedule.run_lazily); the
-    screening runs leave this thread and the fit is the one of the serial schedule."""
+    """With DSMOTION_SEDS_SCREEN_THREADS=2 the EM guess is computed while the split guess is
+    screened (schedule.run_lazily); the screening runs leave this thread and the fit is the one
+    of the serial schedule (the default)."""
     demos = load_lasa("Sshape")
     calls: list[tuple[int, int]] = []
     original = fitting.minimize_lbfgs
@@ -189,7 +199,7 @@ def test_initial_guesses_are_screened_on_worker_threads_with_the_same_fit(monkey
     kw = dict(n_components=4, max_iter=60, screen_iter=20, check_convergence=False)
     fits = {}
     for n in ("1", "2"):
-        monkeypatch.setenv(schedule.THREADS_ENV, n)
+        monkeypatch.setenv(schedule.SCREEN_THREADS_ENV, n)
         calls.clear()
         learner = SEDS(n_candidates=1, **kw)
         learner.fit(demos)

@@ -17,7 +17,7 @@ from dsmotion.core import SEDSModel
 from dsmotion.learners._validation import invalid
 from dsmotion.learners.seds.init import iter_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
-from dsmotion.learners.seds.schedule import candidate_threads, coarse_iterations, run_lazily
+from dsmotion.learners.seds.schedule import coarse_iterations, run_lazily, screen_threads
 from dsmotion.learners.seds.training import RateSpec, TrainingSet
 
 __all__ = [
@@ -199,7 +199,7 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
         guesses = iter_guesses(data.base, K, ss, p.n_restarts, p.init, p.reg, p.eps_a)
         runs = [
             (val, th, res, name)
-            for th, val, res, name in run_lazily(guesses, screened, candidate_threads())
+            for th, val, res, name in run_lazily(guesses, screened, screen_threads())
         ]
     n_eval = sum(int(r[2].nfev) for r in runs)
     values = [r[0] for r in runs]

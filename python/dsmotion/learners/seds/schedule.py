@@ -1,13 +1,13 @@
-"""How a SEDS fit spends its time (docs/seds.md §11): the further candidate seeds and the
-screening of the initial guesses on threads, and the optional coarse first phase of
+"""How a SEDS fit spends its time (docs/seds.md §11): the further candidate seeds on threads,
+and two options, the screening of the initial guesses on threads and a coarse first phase of
 :func:`~dsmotion.learners.seds.fitting.fit_k`.
 
 The further candidates of :meth:`~dsmotion.learners.seds.SEDS._fit` (seeds ``seed + 1``, …) do
 not depend on each other, and the work of each is the compiled objective kernel and the
 integrators, which run with the GIL released.  :func:`run_seeds` therefore fits them on
 :func:`candidate_threads` threads; each fit is the same computation in the same order as on one
-thread, so the models are the same bit for bit; :func:`run_lazily` does the same for the
-screening runs of the initial guesses (the BLAS limit of
+thread, so the models are the same bit for bit; :func:`run_lazily` can do the same for the
+screening runs of the initial guesses (opt-in, :func:`screen_threads`; the BLAS limit of
 :func:`~dsmotion.learners.seds.fitting._blas_single_thread` is held by the calling thread for the
 whole run, so a thread that ends cannot lift it while another still trains).
 """
@@ -23,16 +23,21 @@ __all__ = [
     "COARSE_ITER",
     "COARSE_MIN_POINTS",
     "SCHEDULE_ENV",
+    "SCREEN_THREADS_ENV",
     "THREADS_ENV",
     "candidate_threads",
     "coarse_iterations",
     "run_lazily",
     "run_seeds",
+    "screen_threads",
 ]
 
-#: Environment variable that sets the number of threads of the candidates and of the screening
-#: (1: one after the other).
+#: Environment variable that sets the number of candidate threads (1: one after the other).
 THREADS_ENV = "DSMOTION_SEDS_THREADS"
+
+#: Environment variable that sets the number of threads screening the initial guesses (default
+#: 1: on a shared machine the threads cost more than they saved, docs/seds.md §11).
+SCREEN_THREADS_ENV = "DSMOTION_SEDS_SCREEN_THREADS"
 
 #: Environment variable selecting the schedule of :func:`coarse_iterations`: ``coarse`` runs the
 #: first :data:`COARSE_ITER` iterations on every other training point; anything else (the
@@ -75,6 +80,13 @@ def candidate_threads() -> int:
     if raw.isdigit() and int(raw) >= 1:
         return int(raw)
     return max(1, min(2, os.cpu_count() or 1))
+
+
+def screen_threads() -> int:
+    """Threads screening the initial guesses (:func:`run_lazily`): ``$DSMOTION_SEDS_SCREEN_THREADS``
+    when it is a positive integer, else 1."""
+    raw = os.environ.get(SCREEN_THREADS_ENV, "").strip()
+    return int(raw) if raw.isdigit() and int(raw) >= 1 else 1
 
 
 def run_seeds(
