@@ -7,9 +7,13 @@
 
 use crate::check;
 use crate::error::{CoreError, Result};
+use crate::gmm::{exp_weight, exp_weight_fma};
 use serde::{Deserialize, Serialize};
 
 const EXP_UNDERFLOW: f64 = 746.0;
+/// Training points per step of the structure-of-arrays predictor (its lanes); the point count is
+/// padded to a multiple of it with points of zero weight.
+const LANES: usize = 8;
 /// Largest number of training points of a [`Gp`]. Building one is O(N²) memory and O(N³) time
 /// (kernel matrix, Cholesky factor, stored copy): loading an LMDS file with 2048 points took
 /// 100 MB and 1.6 s on a loaded 2-core machine (4096: 350 MB, 37 s), which bounds what a model
@@ -42,6 +46,17 @@ pub struct Gp {
     alpha_sf2: Vec<f64>,
     /// Lower Cholesky factor of `K + σ_n² I`, row-major `N x N`.
     chol: Vec<f64>,
+    /// `N` rounded up to a multiple of [`LANES`].
+    npad: usize,
+    /// `scaled` by columns (structure of arrays): column `i` at `[i·npad, (i+1)·npad)`, the
+    /// padding zero.
+    cols: Vec<f64>,
+    /// `alpha_sf2` by columns, `m x npad`, the padding zero (so padded terms add `+0`).
+    alpha_cols: Vec<f64>,
+    /// Whether the CPU has AVX2 and FMA (detected once, at construction).
+    simd: bool,
+    /// Route [`Gp::predict_into`] to [`Gp::predict_reference`] (benchmarks, parity tests).
+    reference: bool,
 }
 
 impl Gp {
@@ -145,6 +160,17 @@ impl Gp {
             }
         }
         check::finite("outputs", &alpha_sf2).map_err(|_| CoreError::param("noise_variance", "the GP weights are not finite (the kernel matrix is too ill-conditioned; raise noise_variance)"))?;
+        let npad = n.div_ceil(LANES) * LANES;
+        let mut cols = vec![0.0; d * npad];
+        let mut alpha_cols = vec![0.0; m * npad];
+        for r in 0..n {
+            for i in 0..d {
+                cols[i * npad + r] = scaled[r * d + i];
+            }
+            for c in 0..m {
+                alpha_cols[c * npad + r] = alpha_sf2[r * m + c];
+            }
+        }
         Ok(Gp {
             n,
             d,
@@ -154,7 +180,28 @@ impl Gp {
             scaled,
             alpha_sf2,
             chol,
+            npad,
+            cols,
+            alpha_cols,
+            simd: cpu_has_avx2_fma(),
+            reference: false,
         })
+    }
+
+    /// Make [`Gp::predict_into`] run [`Gp::predict_reference`] (`true`) or the
+    /// structure-of-arrays predictor (`false`, the default): for the benchmarks' before/after
+    /// columns and the parity tests.
+    #[doc(hidden)]
+    pub fn set_reference_path(&mut self, on: bool) {
+        self.reference = on;
+    }
+
+    /// Allow (`true`, the default) or forbid the AVX2 + FMA build of the structure-of-arrays
+    /// path; allowing it has no effect on a CPU without those features. For the tests of the
+    /// portable path.
+    #[doc(hidden)]
+    pub fn set_simd_path(&mut self, on: bool) {
+        self.simd = on && cpu_has_avx2_fma();
     }
 
     pub fn spec(&self) -> &GpSpec {
@@ -174,10 +221,108 @@ impl Gp {
         self.d
     }
 
-    /// Posterior mean (length `m`) at `x`, allocation-free. Input dimensions 2 and 3 take a
-    /// path with the loops unrolled at compile time; the arithmetic is the same.
+    /// Posterior mean (length `m`) at `x`, allocation-free: `Σ_r exp(−½‖(x − x_r)/ℓ‖²) σ_f² α_r`
+    /// (Rasmussen & Williams 2006, Eq. 2.25).
+    ///
+    /// The (input, output) dimensions of the LMDS models and of a speed
+    /// GP — (2, 1), (2, 2), (3, 1), (3, 3), (3, 4), (3, 5) — take a structure-of-arrays path: the training points in [`LANES`] lanes, the
+    /// squared distances exactly as in [`Gp::predict_reference`], the exponentials by the
+    /// branch-free [`exp_weight`] (within an ulp of libm's), one partial sum per lane and
+    /// output, added pairwise at the end; compiled for AVX2 + FMA where the CPU has them
+    /// ([`exp_weight_fma`]). A term whose exponent is below `−746` is zero, as in the
+    /// reference. The result differs from the reference's by the rounding of the sum: at most a
+    /// few ulps of `Σ_r |k_r α_r|`. Other dimensions and a NaN in `x` take the reference path.
     #[inline]
     pub fn predict_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        if self.reference || x[..self.d].iter().any(|v| v.is_nan()) {
+            return self.predict_reference(x, out, scratch);
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.simd {
+            // SAFETY: the one requirement of calling a `#[target_feature(enable = "avx2,fma")]`
+            // function is that the CPU running it has those features, detected in `Gp::new`.
+            #[allow(unsafe_code)]
+            if unsafe { self.predict_avx2(x, out) } {
+                return;
+            }
+        }
+        match (self.d, self.m) {
+            (2, 1) => self.predict_soa::<2, 1>(x, out, exp_weight),
+            (2, 2) => self.predict_soa::<2, 2>(x, out, exp_weight),
+            (3, 1) => self.predict_soa::<3, 1>(x, out, exp_weight),
+            (3, 3) => self.predict_soa::<3, 3>(x, out, exp_weight),
+            (3, 4) => self.predict_soa::<3, 4>(x, out, exp_weight),
+            (3, 5) => self.predict_soa::<3, 5>(x, out, exp_weight),
+            _ => self.predict_reference(x, out, scratch),
+        }
+    }
+
+    /// [`Gp::predict_into`]'s structure-of-arrays path compiled for AVX2 + FMA (the caller
+    /// checks the CPU); `false` if (d, m) has no such path.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn predict_avx2(&self, x: &[f64], out: &mut [f64]) -> bool {
+        match (self.d, self.m) {
+            (2, 1) => self.predict_soa::<2, 1>(x, out, exp_weight_fma),
+            (2, 2) => self.predict_soa::<2, 2>(x, out, exp_weight_fma),
+            (3, 1) => self.predict_soa::<3, 1>(x, out, exp_weight_fma),
+            (3, 3) => self.predict_soa::<3, 3>(x, out, exp_weight_fma),
+            (3, 4) => self.predict_soa::<3, 4>(x, out, exp_weight_fma),
+            (3, 5) => self.predict_soa::<3, 5>(x, out, exp_weight_fma),
+            _ => return false,
+        }
+        true
+    }
+
+    #[inline(always)]
+    fn predict_soa<const D: usize, const M: usize>(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        exp: impl Fn(f64) -> f64,
+    ) {
+        let np = self.npad;
+        let mut xs = [0.0; D];
+        for i in 0..D {
+            xs[i] = x[i] * self.inv_ell[i];
+        }
+        let cols: [&[f64]; D] = std::array::from_fn(|i| &self.cols[i * np..(i + 1) * np]);
+        let alpha: [&[f64]; M] = std::array::from_fn(|c| &self.alpha_cols[c * np..(c + 1) * np]);
+        let mut acc = [[0.0f64; LANES]; M];
+        for b in (0..np).step_by(LANES) {
+            let mut q = [0.0f64; LANES];
+            for i in 0..D {
+                let ci: &[f64; LANES] = cols[i][b..b + LANES].try_into().unwrap();
+                for l in 0..LANES {
+                    let t = xs[i] - ci[l];
+                    q[l] += t * t;
+                }
+            }
+            let mut kv = [0.0f64; LANES];
+            for l in 0..LANES {
+                let e = 0.5 * q[l];
+                let k = exp(-e);
+                kv[l] = if e > EXP_UNDERFLOW { 0.0 } else { k };
+            }
+            for c in 0..M {
+                let a: &[f64; LANES] = alpha[c][b..b + LANES].try_into().unwrap();
+                for l in 0..LANES {
+                    acc[c][l] += kv[l] * a[l];
+                }
+            }
+        }
+        for c in 0..M {
+            let a = &acc[c];
+            out[c] = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+        }
+    }
+
+    /// The posterior mean as computed before the structure-of-arrays path (row by row, libm's
+    /// `exp`, one running sum per output): the reference of the parity tests and the
+    /// benchmarks' "before" column. Scratch: `d`.
+    #[doc(hidden)]
+    #[inline]
+    pub fn predict_reference(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         match self.d {
             2 => self.predict_fixed::<2>(x, out),
             3 => self.predict_fixed::<3>(x, out),
@@ -272,5 +417,16 @@ impl Gp {
             ss += t * t;
         }
         (sf2 - ss).max(0.0)
+    }
+}
+
+fn cpu_has_avx2_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }

@@ -219,6 +219,14 @@ impl Lmds {
     pub fn gp(&self) -> &Gp {
         &self.gp
     }
+    /// This model with its GP predicting along [`Gp::predict_reference`] (the path before the
+    /// structure-of-arrays predictor), for the benchmarks' before/after columns and the parity
+    /// tests; `false` restores the default.
+    #[doc(hidden)]
+    pub fn with_reference_gp(mut self, on: bool) -> Self {
+        self.gp.set_reference_path(on);
+        self
+    }
     pub fn options(&self) -> &LmdsOptions {
         &self.opts
     }
