@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from dsmotion import _progress
 from dsmotion.core import DiffeomorphicDS
@@ -119,7 +120,13 @@ def refine_chain(
         return val, grad * Dg
 
     before = float(np.mean(cosines_of_chain(C, V, R, Z, E, scale)))
-    with _progress.task("refining the chain", total=p.refine_maxiter) as progress:
+    # One BLAS thread: L-BFGS-B calls BLAS level-1 routines on vectors of a few hundred entries
+    # every iteration, and a multi-threaded OpenBLAS wakes its threads for each (as in the SEDS
+    # fit, learners/seds/fitting.py).
+    with (
+        threadpool_limits(limits=1, user_api="blas"),
+        _progress.task("refining the chain", total=p.refine_maxiter) as progress,
+    ):
         opt = minimize(
             fun,
             np.zeros_like(theta0),
