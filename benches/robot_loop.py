@@ -135,6 +135,9 @@ def profile_tick(panda, model, duration):
             acc.append(pc() - t)
             return r
 
+        w.__dict__.update(f.__dict__)  # e.g. the core step's `orient`
+        if hasattr(f, "core") and callable(getattr(f, "core", (None,))[0]):
+            w.core = (timed(name, f.core[0]), *f.core[1:])  # the kinematics of the core tick
         return w
 
     def wrap(mod, name, label, pair=False):
@@ -147,8 +150,8 @@ def profile_tick(panda, model, duration):
 
     parts = [
         (L, "make_sensor_read", "1 sensors", False),
-        (L, "make_kinematics", "2 kinematics (Pinocchio, orientation error)", False),
-        (_controller, "make_core_step", "3-4 DS + IK (ControllerKernel)", False),
+        (L, "make_kinematics", "2 kinematics (one Pinocchio call)", False),
+        (_controller, "make_core_step", "2-4 orientation error, DS, IK (ControllerKernel)", False),
         (L, "make_checks", "5 checks (workspace, stop prediction, goal)", False),
         (L, "make_core_robot_side", "6-8 robot side (RobotSideKernel)", True),
         (L, "make_servo", "9 servo + mj_step (not compute)", False),
