@@ -39,42 +39,17 @@ const SIMD_BLOCK: usize = 32;
 /// correctly rounded from `(1 + p) 2^k` as well.
 #[inline(always)]
 pub fn exp_weight(t: f64) -> f64 {
-    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-1
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
-    const C: [f64; 12] = [
-        1.0 / 6_227_020_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-    ];
     // below the domain (and NaN) to its low end, one select: the callers discard such lanes
     // (a `clamp` plus a NaN test here kept the lane loops from vectorising)
     let t = if t > -746.0 { t } else { -746.0 };
-    let kb = t * std::f64::consts::LOG2_E + SHIFT;
-    let kf = kb - SHIFT;
+    let kb = t * std::f64::consts::LOG2_E + EXP_SHIFT;
+    let kf = kb - EXP_SHIFT;
     let r = (t - kf * LN2_HI) - kf * LN2_LO;
-    let mut p = C[0];
-    for c in &C[1..] {
+    let mut p = EXP_TAYLOR[0];
+    for c in &EXP_TAYLOR[1..] {
         p = p * r + c;
     }
-    let p = p * r * r + r;
-    // integer steps with wrapping arithmetic: no overflow-check branches (the release profile
-    // checks overflow), so the lane loops vectorise; `k ∈ [−1077, 0]`, nothing wraps
-    let k = kb.to_bits().wrapping_sub(SHIFT.to_bits()) as i64;
-    let k_hi = k >> 1;
-    let k_lo = k.wrapping_sub(k_hi);
-    let s_hi = f64::from_bits((k_hi.wrapping_add(1023) as u64) << 52);
-    let s_lo = f64::from_bits((k_lo.wrapping_add(1023) as u64) << 52);
-    ((1.0 + p) * s_hi) * s_lo
+    times_pow2(p * r * r + r, kb)
 }
 
 /// [`exp_weight`] with its reduction's second step and its polynomial in fused multiply-adds
@@ -84,38 +59,81 @@ pub fn exp_weight(t: f64) -> f64 {
 /// reduction's first step `t − k ln2_hi` is exact either way.
 #[inline(always)]
 pub fn exp_weight_fma(t: f64) -> f64 {
-    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    const C: [f64; 12] = [
-        1.0 / 6_227_020_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-    ];
     let t = if t > -746.0 { t } else { -746.0 };
-    let kb = t.mul_add(std::f64::consts::LOG2_E, SHIFT);
-    let kf = kb - SHIFT;
+    let kb = t.mul_add(std::f64::consts::LOG2_E, EXP_SHIFT);
+    let kf = kb - EXP_SHIFT;
     let r = (-kf).mul_add(LN2_LO, (-kf).mul_add(LN2_HI, t));
-    let mut p = C[0];
-    for c in &C[1..] {
+    let mut p = EXP_TAYLOR[0];
+    for c in &EXP_TAYLOR[1..] {
         p = p.mul_add(r, *c);
     }
-    let p = (p * r).mul_add(r, r);
-    let k = kb.to_bits().wrapping_sub(SHIFT.to_bits()) as i64;
+    times_pow2((p * r).mul_add(r, r), kb)
+}
+
+/// The reduction's shift `1.5 · 2⁵²`: `t / ln 2 + shift` rounds `t / ln 2` to an integer `k`,
+/// held in the low bits.
+const EXP_SHIFT: f64 = 6_755_399_441_055_744.0;
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-1
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
+/// `1/13!, 1/12!, …, 1/2!`: `P(r)` of `e^r = 1 + r + r² P(r)`, for Horner's scheme.
+const EXP_TAYLOR: [f64; 12] = [
+    1.0 / 6_227_020_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 39_916_800.0,
+    1.0 / 3_628_800.0,
+    1.0 / 362_880.0,
+    1.0 / 40_320.0,
+    1.0 / 5_040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    0.5,
+];
+
+/// `(1 + p) · 2^k` for the `k` held by `kb = k + EXP_SHIFT` (`k ∈ [−1077, 0]`), in two normal
+/// factors `2^⌊k/2⌋ · 2^(k − ⌊k/2⌋)` so that a subnormal result rounds once.
+#[inline(always)]
+fn times_pow2(p: f64, kb: f64) -> f64 {
+    // integer steps with wrapping arithmetic: no overflow-check branches (the release profile
+    // checks overflow), so the lane loops vectorise; nothing wraps
+    let k = kb.to_bits().wrapping_sub(EXP_SHIFT.to_bits()) as i64;
     let k_hi = k >> 1;
     let k_lo = k.wrapping_sub(k_hi);
     let s_hi = f64::from_bits((k_hi.wrapping_add(1023) as u64) << 52);
     let s_lo = f64::from_bits((k_lo.wrapping_add(1023) as u64) << 52);
     ((1.0 + p) * s_hi) * s_lo
+}
+
+/// One component's quadratic forms `q` (a block's lanes) into `row`, updating the lanes' minimum
+/// and NaN flags (a select, not `f64::min`, so the lanes vectorise).
+#[inline(always)]
+fn store_lanes<const B: usize>(
+    q: &[f64; B],
+    row: &mut [f64],
+    qmin: &mut [f64; B],
+    nan: &mut [bool; B],
+) {
+    for lane in 0..B {
+        row[lane] = q[lane];
+        qmin[lane] = if q[lane] < qmin[lane] {
+            q[lane]
+        } else {
+            qmin[lane]
+        };
+        nan[lane] |= q[lane].is_nan();
+    }
+}
+
+/// One component's quadratic forms in `row` replaced by the shifted log-weights
+/// `log c − ½ (q − q_min)` of [`Mixture::shifted_log_weights`], updating the lanes' maximum.
+#[inline(always)]
+fn shift_lanes<const B: usize>(row: &mut [f64], lc: f64, qmin: &[f64; B], max: &mut [f64; B]) {
+    for lane in 0..B {
+        let v = lc - 0.5 * (row[lane] - qmin[lane]);
+        row[lane] = v;
+        max[lane] = if v > max[lane] { v } else { max[lane] };
+    }
 }
 
 /// Parameters of a general GMR model as stored in a model file.
@@ -534,7 +552,8 @@ impl Mixture {
     /// operation for operation but for the weights' exponential ([`exp_weight`], within an ulp
     /// of libm's), so that the quadratic forms, the exponentials and the experts all vectorise
     /// across the points of a block; every row of such a batch (tail and far rows included) uses
-    /// it, and agrees with the single-point result to rounding (1e-13 relative, tested). On an
+    /// it, and agrees with the single-point result to rounding (1e-13 relative to the experts'
+    /// outputs, [`Mixture::expert_scale`]; tested). On an
     /// x86-64 CPU with AVX2 and FMA (detected at run time; the wheel itself targets generic
     /// x86-64) the same kernel runs compiled for those, four points per instruction, its
     /// exponential's polynomial in fused multiply-adds ([`exp_weight_fma`], also within an ulp
@@ -583,7 +602,7 @@ impl Mixture {
     }
 
     /// [`Mixture::mean_batch`] along its portable path (generic x86-64: SSE2), whatever the
-    /// CPU: the kernel before the AVX2 path, for the tests and the benchmarks' "before" column.
+    /// CPU (what runs where the CPU lacks AVX2 or FMA; for the tests and the benchmarks).
     #[doc(hidden)]
     pub fn mean_batch_portable(&self, xs: &[f64], out: &mut [f64]) {
         match (self.d, self.m) {
@@ -690,24 +709,12 @@ impl Mixture {
                         acc[lane] += z[i][lane] * z[i][lane];
                     }
                 }
-                for lane in 0..B {
-                    qc[lane] = acc[lane];
-                    qmin[lane] = if acc[lane] < qmin[lane] {
-                        acc[lane]
-                    } else {
-                        qmin[lane]
-                    };
-                    nan[lane] |= acc[lane].is_nan();
-                }
+                store_lanes(&acc, qc, &mut qmin, &mut nan);
             }
             // pass 2: the shifted log-weights and their maximum
             let mut max = [f64::NEG_INFINITY; B];
             for (qc, lc) in q.iter_mut().zip(&self.log_const) {
-                for lane in 0..B {
-                    let v = lc - 0.5 * (qc[lane] - qmin[lane]);
-                    qc[lane] = v;
-                    max[lane] = if v > max[lane] { v } else { max[lane] };
-                }
+                shift_lanes(qc, *lc, &qmin, &mut max);
             }
             // pass 3: the weights (a component below exp's range is skipped, as in the single
             // point: its lane adds +0.0, which leaves the never −0 sums unchanged, even where
@@ -810,25 +817,12 @@ impl Mixture {
                         q[lane] += z[i][lane] * z[i][lane];
                     }
                 }
-                let row = &mut lw[c * B..(c + 1) * B];
-                for lane in 0..B {
-                    row[lane] = q[lane];
-                    qmin[lane] = if q[lane] < qmin[lane] {
-                        q[lane]
-                    } else {
-                        qmin[lane]
-                    };
-                    nan[lane] |= q[lane].is_nan();
-                }
+                store_lanes(&q, &mut lw[c * B..(c + 1) * B], &mut qmin, &mut nan);
             }
             // shifted log-weights and their maximum (as `shifted_log_weights`)
             let mut max = [f64::NEG_INFINITY; B];
             for (row, lc) in lw.chunks_exact_mut(B).zip(&self.log_const) {
-                for lane in 0..B {
-                    let v = lc - 0.5 * (row[lane] - qmin[lane]);
-                    row[lane] = v;
-                    max[lane] = if v > max[lane] { v } else { max[lane] };
-                }
+                shift_lanes(row, *lc, &qmin, &mut max);
             }
             // weights: branch-free exponentials across the lanes (−1 marks a skipped component)
             for row in lw.chunks_exact_mut(B) {

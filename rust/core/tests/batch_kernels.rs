@@ -126,32 +126,37 @@ fn batch_errors_name_the_first_bad_row() {
     assert!(err.to_string().contains("not a vector field"), "{err}");
 }
 
-/// `gmm::exp_weight` (the branch-free exponential of the mixture weights) is within one ulp of
-/// libm's `exp` over its whole domain `[−746, 0]`, subnormal results included, and exact at 0.
+/// `gmm::exp_weight` (the branch-free exponential of the mixture weights) and
+/// `gmm::exp_weight_fma` (the AVX2 path's, in fused multiply-adds: outside an FMA context
+/// `mul_add` is libm's correctly rounded `fma`, the same values) are within one ulp of libm's
+/// `exp` over their whole domain `[−746, 0]`, subnormal results included, and exact at 0.
 #[test]
 fn fast_exp_matches_libm() {
     let ulps = |a: f64, b: f64| (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs();
-    assert_eq!(gmm::exp_weight(0.0), 1.0);
-    assert_eq!(gmm::exp_weight(-0.0), 1.0);
-    let mut worst = 0u64;
-    let n = 2_000_000;
-    for i in 0..=n {
-        let t = -746.0 * (i as f64) / (n as f64);
-        worst = worst.max(ulps(gmm::exp_weight(t), t.exp()));
-    }
-    let mut rng = Rng::new(5);
-    for _ in 0..200_000 {
-        // small arguments (weights near 1), the subnormal range and around the reduction's
-        // half-way points k ln 2 ± ln 2 / 2
-        for t in [
-            -rng.uniform() * 1e-6,
-            -708.0 - 38.0 * rng.uniform(),
-            -(rng.range(0.0, 1076.0).round() + 0.5) * std::f64::consts::LN_2,
-        ] {
-            if t >= -746.0 {
-                worst = worst.max(ulps(gmm::exp_weight(t), t.exp()));
+    let exps: [fn(f64) -> f64; 2] = [gmm::exp_weight, gmm::exp_weight_fma];
+    for (name, exp) in ["exp_weight", "exp_weight_fma"].into_iter().zip(exps) {
+        assert_eq!(exp(0.0), 1.0, "{name}");
+        assert_eq!(exp(-0.0), 1.0, "{name}");
+        let mut worst = 0u64;
+        let n = 2_000_000;
+        for i in 0..=n {
+            let t = -746.0 * (i as f64) / (n as f64);
+            worst = worst.max(ulps(exp(t), t.exp()));
+        }
+        let mut rng = Rng::new(5);
+        for _ in 0..200_000 {
+            // small arguments (weights near 1), the subnormal range and around the reduction's
+            // half-way points k ln 2 ± ln 2 / 2
+            for t in [
+                -rng.uniform() * 1e-6,
+                -708.0 - 38.0 * rng.uniform(),
+                -(rng.range(0.0, 1076.0).round() + 0.5) * std::f64::consts::LN_2,
+            ] {
+                if t >= -746.0 {
+                    worst = worst.max(ulps(exp(t), t.exp()));
+                }
             }
         }
+        assert!(worst <= 1, "{name} is {worst} ulps from libm");
     }
-    assert!(worst <= 1, "exp_weight is {worst} ulps from libm");
 }

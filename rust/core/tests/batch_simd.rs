@@ -2,7 +2,8 @@
 //! runtime-selected AVX2 + FMA path (`Mixture::mean_batch_simd`, where the CPU has it), the
 //! portable path (`Mixture::mean_batch_portable`) and the kernel before both
 //! (`Mixture::mean_batch_previous`), on batches whose length is not a multiple of a block, single
-//! points, one component, dimensions 1 to 4, and points far from every Gaussian.
+//! points, one component, dimensions 1 to 4, and points far from every Gaussian (the AVX2
+//! path's exponential against libm: `batch_kernels.rs`, `fast_exp_matches_libm`).
 
 use dsmotion_core::testing::*;
 use dsmotion_core::*;
@@ -97,26 +98,37 @@ fn check(model: &DsModel, mix: &Mixture, xs: &[f64], what: &str) {
 #[test]
 fn every_batch_path_matches_the_single_point() {
     let mut rng = Rng::new(2024);
-    for d in 1..=5 {
-        for k in [1, 2, 7, 16] {
-            for n in [1, 2, 15, 16, 17, 31, 32, 33, 65, 1000, 4099] {
-                let spec = random_seds(&mut rng, k, d);
-                let s = Seds::new(&spec).unwrap();
-                let xs = rows(&mut rng, d, n);
-                let seds = DsModel::Seds(s.clone());
-                check(&seds, s.mixture(), &xs, &format!("SEDS d={d} K={k} n={n}"));
-                let g = Gmr::new(&GmrSpec {
-                    priors: spec.priors,
-                    means: spec.means,
-                    covariances: spec.covariances,
-                    slopes: spec.a,
-                    offsets: (0..k).map(|_| rng.vec(d, 1.0)).collect(),
-                })
-                .unwrap();
-                let gmr = DsModel::Gmr(g.clone());
-                check(&gmr, g.mixture(), &xs, &format!("GMR d={d} K={k} n={n}"));
-            }
-        }
+    let sizes = [1, 2, 15, 16, 17, 31, 32, 33, 65, 1000, 4099];
+    for (d, k, n) in (1..=5)
+        .flat_map(|d| [1, 2, 7, 16].map(|k| (d, k)).into_iter())
+        .flat_map(|(d, k)| sizes.map(|n| (d, k, n)).into_iter())
+    {
+        let spec = random_seds(&mut rng, k, d);
+        let xs = rows(&mut rng, d, n);
+        let what = format!("d={d} K={k} n={n}");
+        // the SEDS model and a GMR with the same mixture and offsets
+        let offsets: Vec<Vec<f64>> = (0..k).map(|_| rng.vec(d, 1.0)).collect();
+        let gmr = Gmr::new(&GmrSpec {
+            offsets,
+            slopes: spec.a.clone(),
+            priors: spec.priors.clone(),
+            means: spec.means.clone(),
+            covariances: spec.covariances.clone(),
+        })
+        .unwrap();
+        let seds = Seds::new(&spec).unwrap();
+        check(
+            &DsModel::Seds(seds.clone()),
+            seds.mixture(),
+            &xs,
+            &format!("SEDS {what}"),
+        );
+        check(
+            &DsModel::Gmr(gmr.clone()),
+            gmr.mixture(),
+            &xs,
+            &format!("GMR {what}"),
+        );
     }
 }
 
@@ -153,34 +165,4 @@ fn far_points_where_every_weight_underflows() {
             &format!("d={d} portable"),
         );
     }
-}
-
-/// `gmm::exp_weight_fma` (the exponential of the AVX2 path; `mul_add` outside an FMA context is
-/// libm's correctly rounded `fma`, the same values) is within one ulp of libm's `exp` over
-/// `[−746, 0]`, subnormal results included, exact at 0, and 0 below the range.
-#[test]
-fn fma_exp_matches_libm() {
-    let ulps = |a: f64, b: f64| (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs();
-    assert_eq!(gmm::exp_weight_fma(0.0), 1.0);
-    assert_eq!(gmm::exp_weight_fma(-0.0), 1.0);
-    let mut worst = 0u64;
-    let n = 400_000;
-    for i in 0..=n {
-        let t = -746.0 * (i as f64) / (n as f64);
-        worst = worst.max(ulps(gmm::exp_weight_fma(t), t.exp()));
-    }
-    let mut rng = Rng::new(6);
-    for _ in 0..100_000 {
-        for t in [
-            -rng.uniform() * 1e-6,
-            -rng.uniform() * 2.0,
-            -708.0 - 38.0 * rng.uniform(),
-            -(rng.range(0.0, 1076.0).round() + 0.5) * std::f64::consts::LN_2,
-        ] {
-            if t >= -746.0 {
-                worst = worst.max(ulps(gmm::exp_weight_fma(t), t.exp()));
-            }
-        }
-    }
-    assert!(worst <= 1, "exp_weight_fma is {worst} ulps from libm");
 }
