@@ -202,6 +202,73 @@ def row(name, res, ds_us):
     )
 
 
+def print_smoothing_and_profile(panda, core_seds, duration, rounds):
+    """The robot-side before/after table (:func:`smoothing_before_after`) and the per-step
+    profile (:func:`profile_tick`), with the load."""
+    before_s, after_s, ms = smoothing_before_after(panda, core_seds, duration, rounds)
+    print("## before / after: the robot-side smoothing as one core call per tick (SEDS K=6)\n")
+    print(
+        "| path | compute median | compute p99 | smoothing median | controller median |\n"
+        "|---|---|---|---|---|\n"
+        f"| before: guard, low-pass, rate limiter, reflex in Python | {ms[False][0]:.1f} | "
+        f"{ms[False][1]:.1f} | {ms[False][2]:.1f} | {ms[False][3]:.1f} |\n"
+        f"| after: one core call (RobotSideKernel) | {ms[True][0]:.1f} | {ms[True][1]:.1f} | "
+        f"{ms[True][2]:.1f} | {ms[True][3]:.1f} |\n"
+        f"| ratio before/after | {ms[False][0] / ms[True][0]:.2f}× | "
+        f"{ms[False][1] / ms[True][1]:.2f}× | {ms[False][2] / ms[True][2]:.2f}× | "
+        f"{ms[False][3] / ms[True][3]:.2f}× |\n"
+    )
+    qa, qb = before_s.recording.data, after_s.recording.data
+    timed_cols = [i for i, c in enumerate(before_s.recording.columns) if c.endswith("_us")]
+    same = qa.shape == qb.shape and np.array_equal(
+        np.delete(qa, timed_cols, axis=1), np.delete(qb, timed_cols, axis=1)
+    )
+    print(
+        f"recordings before vs after bit for bit equal (all but the timing columns): {same}; "
+        f"rounds {rounds} × {duration / rounds:g} s each, alternating; load average "
+        f"now: {load_average()}\n"
+    )
+    prof, pres = profile_tick(panda, core_seds, duration)
+    print(f"## where a tick's time goes (SEDS K=6, core tick, {duration:g} s, medians)\n")
+    print("| step | median µs |\n|---|---|")
+    for name in sorted(prof):
+        print(f"| {name} | {prof[name]:.2f} |")
+    t = pres.timing
+    print(
+        f"| (the run's compute median / p99, the timers included) | "
+        f"{t['compute_median_us']:.1f} / {t['compute_p99_us']:.1f} |\n\nload average: "
+        f"{load_average()}\n"
+    )
+
+
+def print_realtime(panda, core_seds, duration, args):
+    """The real-time run (1 kHz wall clock) and its deadline misses."""
+    res = loop_timing(
+        panda,
+        core_seds,
+        duration,
+        realtime=True,
+        rt_priority=args.rt_priority or None,
+        cpu=args.cpu,
+    )
+    t = res.timing
+    sched = [e["detail"] for e in res.events if e["event"] == "scheduler"]
+    print(f"## real time, 1 kHz wall clock, SEDS K=6 on the Rust core, {duration:g} s\n")
+    print(
+        "| ticks | deadline misses | miss fraction | late commands | lateness median | lateness p99 | lateness max | compute median | compute p99 | compute max |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    print(
+        f"| {t['n_ticks']} | {t['deadline_misses']} | {100 * t['deadline_miss_fraction']:.3f} % | {t['late_commands']} | "
+        f"{t['lateness_median_us']:.1f} | {t['lateness_p99_us']:.1f} | {t['lateness_max_us']:.0f} | "
+        f"{t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} |"
+    )
+    print(
+        f"\nwall time {res.wall_time:.3f} s for {res.sim_time:.3f} s simulated; stop: {res.stop_reason}; "
+        f"scheduler: {'; '.join(sched) or 'default (SCHED_OTHER)'}"
+    )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2 s runs instead of 10 s")
@@ -270,40 +337,7 @@ def main(argv=None):
         f"before vs after: {np.max(np.abs(qa[:n] - qb[:n])):.2e} rad; load average before: "
         f"{load0}, now: {load_average()}\n"
     )
-    before_s, after_s, ms = smoothing_before_after(panda, core_seds, duration, args.rounds)
-    print("## before / after: the robot-side smoothing as one core call per tick (SEDS K=6)\n")
-    print(
-        "| path | compute median | compute p99 | smoothing median | controller median |\n"
-        "|---|---|---|---|---|\n"
-        f"| before: guard, low-pass, rate limiter, reflex in Python | {ms[False][0]:.1f} | "
-        f"{ms[False][1]:.1f} | {ms[False][2]:.1f} | {ms[False][3]:.1f} |\n"
-        f"| after: one core call (RobotSideKernel) | {ms[True][0]:.1f} | {ms[True][1]:.1f} | "
-        f"{ms[True][2]:.1f} | {ms[True][3]:.1f} |\n"
-        f"| ratio before/after | {ms[False][0] / ms[True][0]:.2f}× | "
-        f"{ms[False][1] / ms[True][1]:.2f}× | {ms[False][2] / ms[True][2]:.2f}× | "
-        f"{ms[False][3] / ms[True][3]:.2f}× |\n"
-    )
-    qa, qb = before_s.recording.data, after_s.recording.data
-    timed_cols = [i for i, c in enumerate(before_s.recording.columns) if c.endswith("_us")]
-    same = qa.shape == qb.shape and np.array_equal(
-        np.delete(qa, timed_cols, axis=1), np.delete(qb, timed_cols, axis=1)
-    )
-    print(
-        f"recordings before vs after bit for bit equal (all but the timing columns): {same}; "
-        f"rounds {args.rounds} × {duration / args.rounds:g} s each, alternating; load average "
-        f"now: {load_average()}\n"
-    )
-    prof, pres = profile_tick(panda, core_seds, duration)
-    print(f"## where a tick's time goes (SEDS K=6, core tick, {duration:g} s, medians)\n")
-    print("| step | median µs |\n|---|---|")
-    for name in sorted(prof):
-        print(f"| {name} | {prof[name]:.2f} |")
-    t = pres.timing
-    print(
-        f"| (the run's compute median / p99, the timers included) | "
-        f"{t['compute_median_us']:.1f} / {t['compute_p99_us']:.1f} |\n\nload average: "
-        f"{load_average()}\n"
-    )
+    print_smoothing_and_profile(panda, core_seds, duration, args.rounds)
     # parity: the two evaluators drive the arm identically
     a = results["SEDS K=6, Rust core"].recording.q
     b = results["SEDS K=6, NumPy reference"].recording.q
@@ -313,30 +347,7 @@ def main(argv=None):
     )
 
     if not args.no_realtime:
-        res = loop_timing(
-            panda,
-            core_seds,
-            duration,
-            realtime=True,
-            rt_priority=args.rt_priority or None,
-            cpu=args.cpu,
-        )
-        t = res.timing
-        sched = [e["detail"] for e in res.events if e["event"] == "scheduler"]
-        print(f"## real time, 1 kHz wall clock, SEDS K=6 on the Rust core, {duration:g} s\n")
-        print(
-            "| ticks | deadline misses | miss fraction | late commands | lateness median | lateness p99 | lateness max | compute median | compute p99 | compute max |"
-        )
-        print("|---|---|---|---|---|---|---|---|---|---|")
-        print(
-            f"| {t['n_ticks']} | {t['deadline_misses']} | {100 * t['deadline_miss_fraction']:.3f} % | {t['late_commands']} | "
-            f"{t['lateness_median_us']:.1f} | {t['lateness_p99_us']:.1f} | {t['lateness_max_us']:.0f} | "
-            f"{t['compute_median_us']:.1f} | {t['compute_p99_us']:.1f} | {t['compute_max_us']:.0f} |"
-        )
-        print(
-            f"\nwall time {res.wall_time:.3f} s for {res.sim_time:.3f} s simulated; stop: {res.stop_reason}; "
-            f"scheduler: {'; '.join(sched) or 'default (SCHED_OTHER)'}"
-        )
+        print_realtime(panda, core_seds, duration, args)
 
 
 if __name__ == "__main__":
