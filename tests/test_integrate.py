@@ -35,6 +35,13 @@ from dsmotion.learners.seds.frame import _demo_reach
 RTOL = 1e-10
 
 
+@pytest.fixture(autouse=True)
+def _x_space_kernels(monkeypatch):
+    """These are the ``x``-space kernels' parity tests: chain models too go through them here
+    (the latent kernels are compared with them in ``tests/test_latent.py``)."""
+    monkeypatch.setattr(conv, "USE_LATENT", False)
+
+
 def reach3d(n: int = 3) -> Demonstrations:
     """Minimum-jerk 3-D reaches to the origin with a sideways bump, 1.5 s at 100 Hz."""
     t = np.arange(0.0, 1.5 + 1e-9, 0.01)

@@ -36,7 +36,10 @@ __all__ = [
     "chain_origin_adjoint",
     "chain_origin_walk",
     "integrate_dp_arrivals",
+    "integrate_dp_latent",
+    "integrate_rk4_latent",
     "integrate_rk4_to_goal",
+    "latent_form",
     "load_model",
     "load_model_with_metadata",
     "logistic_start",
@@ -345,7 +348,8 @@ def integrate_rk4_to_goal(
     n_samples: int | None = None,  # None: 8
     centre: ArrayLike | None = None,
     scale: float = 1.0,
-) -> tuple[NDArray[np.bool_], _F]: ...
+    return_steps: bool = False,  # True: a third array, the arrival steps (-1: none)
+) -> tuple[NDArray[np.bool_], _F] | tuple[NDArray[np.bool_], _F, NDArray[np.int64]]: ...
 def integrate_dp_arrivals(
     model: DynamicalSystem,
     starts: ArrayLike,
@@ -358,3 +362,31 @@ def integrate_dp_arrivals(
     centre: ArrayLike | None = None,
     scale: float = 1.0,
 ) -> tuple[_F, _F, float, _F | None, int]: ...
+
+# the same in latent coordinates for chain models (rust/python/src/latent.rs)
+def integrate_rk4_latent(
+    model: DynamicalSystem,
+    starts: ArrayLike,
+    goal: ArrayLike,
+    tol: float,
+    dt: float | ArrayLike,
+    n_steps: int,
+    n_samples: int | None = None,
+    centre: ArrayLike | None = None,
+    scale: float = 1.0,
+    return_steps: bool = False,
+    scheme: str = "adaptive",  # or "rk4"
+) -> tuple[NDArray[np.bool_], _F] | tuple[NDArray[np.bool_], _F, NDArray[np.int64]]: ...
+def integrate_dp_latent(
+    model: DynamicalSystem,
+    starts: ArrayLike,
+    goal: ArrayLike,
+    tol: float,
+    horizons: ArrayLike,
+    dt: float,
+    step_tol: float = 0.0001,
+    speed_box: tuple[ArrayLike, ArrayLike] | None = None,
+    centre: ArrayLike | None = None,
+    scale: float = 1.0,
+) -> tuple[_F, _F, float, _F | None, int]: ...
+def latent_form(model: DynamicalSystem) -> str | None: ...

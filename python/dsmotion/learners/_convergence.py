@@ -17,6 +17,22 @@ __all__ = ["arrivals", "box_starts", "reach_goal"]
 #: ``_core.integrate_dp_arrivals``); False: always the NumPy reference implementation below (for
 #: parity tests and side-by-side timings).
 USE_CORE = True
+#: Integrate a diffeomorphic DS under scalar speed layers in its latent coordinates
+#: (``_core.integrate_rk4_latent``, ``_core.integrate_dp_latent``: ẏ = −c(x) B y, one chain
+#: inverse per row, the same schemes, steps and goal test; ``docs/diffeo.md`` §7); other core
+#: models go to the same ``x``-space kernels either way. False: the ``x``-space kernels for every
+#: model (the reference, for parity tests and side-by-side timings).
+USE_LATENT = True
+
+
+def core_kernels(core: DynamicalSystem):
+    """``(rk4, dp)``: the core's batch integrators for the core model ``core``, with the
+    signatures of ``_core.integrate_rk4_to_goal`` and ``_core.integrate_dp_arrivals``: the latent
+    ones when :data:`USE_LATENT` is set and the model is a diffeomorphic DS under scalar speed
+    layers (``_core.latent_form``), else the ``x``-space ones."""
+    if USE_LATENT and _core.latent_form(core) is not None:
+        return _core.integrate_rk4_latent, _core.integrate_dp_latent
+    return _core.integrate_rk4_to_goal, _core.integrate_dp_arrivals
 
 
 def _core_frame(model):
@@ -56,9 +72,11 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
     """RK4 from every start (rows frozen once within ``tol`` of ``goal``), ``n_steps`` steps of
     ``dt``: one step for all rows, or one per row (shape (n,)).
 
-    A core model is integrated by the core's kernel (every row on its own, the GIL released);
-    anything else with ``velocity_batch`` by :func:`_reach_goal_numpy`, the reference the kernel
-    agrees with to rounding (``tests/test_integrate.py``).
+    A core model is integrated by the core's kernel (every row on its own, the GIL released;
+    a chain model in latent form, :data:`USE_LATENT`); anything else with ``velocity_batch`` by
+    :func:`_reach_goal_numpy`, the reference the ``x``-space kernel agrees with to rounding
+    (``tests/test_integrate.py``; the latent one to the integrator's accuracy,
+    ``tests/test_latent.py``).
 
     Returns
     -------
@@ -76,7 +94,7 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
         return _reach_goal_numpy(model, starts, goal, tol, dt, n_steps, n_samples)
     core, centre, scale = frame
     h = np.asarray(dt, dtype=np.float64)
-    return _core.integrate_rk4_to_goal(
+    return core_kernels(core)[0](
         core,
         np.asarray(starts, dtype=np.float64),
         np.asarray(goal, dtype=np.float64),
@@ -222,7 +240,7 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=ST
     box = None
     if speed_box is not None:
         box = tuple(np.asarray(b, dtype=np.float64) for b in speed_box)
-    times, final, vmax, vat, _ = _core.integrate_dp_arrivals(
+    times, final, vmax, vat, _ = core_kernels(core)[1](
         core,
         np.asarray(starts, dtype=np.float64),
         np.asarray(goal, dtype=np.float64),

@@ -98,13 +98,16 @@ def _reached_in_core(
     same test ‖x − goal‖ <= tol after every step as :func:`integrate_batch`), or None where the
     core cannot: another method than RK4, a model the core does not evaluate, or a row whose
     velocity turns non-finite (the core stops there; :func:`integrate_batch` freezes the row
-    and goes on, which is the definition)."""
+    and goes on, which is the definition). A chain model is integrated in its latent coordinates
+    (``learners._convergence.USE_LATENT``): the same RK4 steps in y = Φ⁻¹(S(x − x*)), the same
+    test in x (``docs/diffeo.md`` §7)."""
     from dsmotion import _core
+    from dsmotion.learners._convergence import core_kernels
 
     if method != "rk4" or not isinstance(model, _core.DynamicalSystem):
         return None
     try:
-        reached, _ = _core.integrate_rk4_to_goal(
+        reached, _ = core_kernels(model)[0](
             model, starts, np.asarray(goal, dtype=np.float64), tol, dt, n_steps, n_samples=1
         )
     except InvalidInputError:

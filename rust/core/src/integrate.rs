@@ -89,6 +89,9 @@ pub struct Reach {
     /// Row-major `(n_failed, n_samples, d)`: the rows that did not arrive, in order, each at
     /// the `n_samples` recorded step indices ([`sample_steps`]; the last is the end).
     pub samples: Vec<f64>,
+    /// Per row: the step after which it was first within the tolerance (0: it started there),
+    /// `None` where it never arrived.
+    pub arrival_steps: Vec<Option<usize>>,
 }
 
 /// The step indices at which [`rk4_reach`] records a row: `linspace(0, n_steps, n_samples + 1)`
@@ -125,6 +128,48 @@ pub fn rk4_reach<F: VectorField + Sync + ?Sized>(
     n_samples: usize,
     threads: usize,
 ) -> Result<Reach> {
+    let shape = ReachShape {
+        goal,
+        tol,
+        dt,
+        n_steps,
+        n_samples,
+        threads,
+    };
+    let buf = 6 * f.dim() + f.scratch_len();
+    reach_rows(f, starts, &shape, buf, |x0, h, at, rec, ws| {
+        rk4_row(f, x0, goal, tol, h, n_steps, at, rec, ws)
+    })
+}
+
+/// The common arguments of [`rk4_reach`] and its latent twin (`crate::latent`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ReachShape<'a> {
+    pub goal: &'a [f64],
+    pub tol: f64,
+    pub dt: Step<'a>,
+    pub n_steps: usize,
+    pub n_samples: usize,
+    pub threads: usize,
+}
+
+/// The body of [`rk4_reach`] with the row integrator `row(x0, h, at, rec, ws)` (returning the
+/// arrival step) given: checks, threads, the recorded samples of the rows that did not arrive.
+pub(crate) fn reach_rows<F: VectorField + Sync + ?Sized>(
+    f: &F,
+    starts: &[f64],
+    shape: &ReachShape<'_>,
+    buf: usize,
+    row: impl Fn(&[f64], f64, &[usize], &mut [f64], &mut [f64]) -> Result<Option<usize>> + Sync,
+) -> Result<Reach> {
+    let ReachShape {
+        goal,
+        tol,
+        dt,
+        n_steps,
+        n_samples,
+        threads,
+    } = *shape;
     let (d, n) = check_batch(f, starts, goal, tol)?;
     match dt {
         Step::All(h) => check_step("dt", &[h])?,
@@ -138,17 +183,16 @@ pub fn rk4_reach<F: VectorField + Sync + ?Sized>(
     }
     let mut at = sample_steps(n_steps, n_samples);
     at.retain(|&k| k >= 1); // step 0 is never recorded (the loop starts at step 1)
-    let mut reached = vec![false; n];
+    let mut steps = vec![None; n];
     let mut rec = vec![0.0; n * n_samples * d];
     let work = n as f64 * n_steps.min(400) as f64 * 4.0 * f.cost_hint_ns();
     {
         let rows = starts
             .chunks_exact(d)
-            .zip(reached.iter_mut())
+            .zip(steps.iter_mut())
             .zip(rec.chunks_exact_mut(n_samples * d))
             .enumerate()
             .map(|(i, ((x0, r), s))| (i, x0, r, s));
-        let buf = 6 * d + f.scratch_len();
         for_each_row(
             rows,
             threads_for(threads, n, work),
@@ -158,24 +202,29 @@ pub fn rk4_reach<F: VectorField + Sync + ?Sized>(
                     Step::All(h) => h,
                     Step::PerRow(h) => h[i],
                 };
-                *r = rk4_row(f, x0, goal, tol, h, n_steps, &at, s, ws)
-                    .map_err(|e| row_error(e, i))?;
+                *r = row(x0, h, &at, s, ws).map_err(|e| row_error(e, i))?;
                 Ok(())
             },
         )?;
     }
+    let reached: Vec<bool> = steps.iter().map(Option::is_some).collect();
     let mut samples = Vec::with_capacity(reached.iter().filter(|r| !**r).count() * n_samples * d);
     for (r, s) in reached.iter().zip(rec.chunks_exact(n_samples * d)) {
         if !r {
             samples.extend_from_slice(s);
         }
     }
-    Ok(Reach { reached, samples })
+    Ok(Reach {
+        reached,
+        samples,
+        arrival_steps: steps,
+    })
 }
 
-/// One row of [`rk4_reach`]; `rec` (n_samples × d) receives the recorded positions.
+/// One row of [`rk4_reach`]; `rec` (n_samples × d) receives the recorded positions. Returns
+/// the step after which the row was within `tol` of `goal` (0: at the start), or `None`.
 #[allow(clippy::too_many_arguments)]
-fn rk4_row<F: VectorField + ?Sized>(
+pub(crate) fn rk4_row<F: VectorField + ?Sized>(
     f: &F,
     x0: &[f64],
     goal: &[f64],
@@ -185,7 +234,7 @@ fn rk4_row<F: VectorField + ?Sized>(
     at: &[usize],
     rec: &mut [f64],
     ws: &mut [f64],
-) -> Result<bool> {
+) -> Result<Option<usize>> {
     let d = x0.len();
     let (x, rest) = ws.split_at_mut(d);
     let (k1, rest) = rest.split_at_mut(d);
@@ -195,7 +244,7 @@ fn rk4_row<F: VectorField + ?Sized>(
     let (p, scratch) = rest.split_at_mut(d);
     x.copy_from_slice(x0);
     if distance(x, goal) <= tol {
-        return Ok(true);
+        return Ok(Some(0));
     }
     let half = 0.5 * h;
     let sixth = h / 6.0;
@@ -212,17 +261,29 @@ fn rk4_row<F: VectorField + ?Sized>(
             x[i] += sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
         if distance(x, goal) <= tol {
-            return Ok(true);
+            return Ok(Some(k));
         }
-        if next < at.len() && at[next] == k {
-            rec[next * d..(next + 1) * d].copy_from_slice(x);
-            next += 1;
-        }
+        record(rec, at, &mut next, k, x);
     }
-    for r in rec[next * d..].chunks_exact_mut(d) {
+    pad(rec, next, x);
+    Ok(None)
+}
+
+/// Record `x` as sample `next` if step `k` is the next of `at`.
+#[inline]
+pub(crate) fn record(rec: &mut [f64], at: &[usize], next: &mut usize, k: usize, x: &[f64]) {
+    let d = x.len();
+    if *next < at.len() && at[*next] == k {
+        rec[*next * d..(*next + 1) * d].copy_from_slice(x);
+        *next += 1;
+    }
+}
+
+/// The samples from `next` on are the row's final position.
+pub(crate) fn pad(rec: &mut [f64], next: usize, x: &[f64]) {
+    for r in rec[next * x.len()..].chunks_exact_mut(x.len()) {
         r.copy_from_slice(x);
     }
-    Ok(false)
 }
 
 /// The options of [`dp_arrivals`].
@@ -256,7 +317,7 @@ pub struct Arrivals {
 }
 
 /// Dormand & Prince (1980) RK5(4)7FM: stage coefficients a_ij (row i: stage i + 1).
-const DP_A: [[f64; 6]; 7] = [
+pub(crate) const DP_A: [[f64; 6]; 7] = [
     [0.0; 6],
     [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
@@ -287,7 +348,7 @@ const DP_A: [[f64; 6]; 7] = [
     ],
 ];
 /// The error weights b − b̂ of the pair.
-const DP_E: [f64; 7] = [
+pub(crate) const DP_E: [f64; 7] = [
     71.0 / 57600.0,
     0.0,
     -71.0 / 16695.0,
@@ -299,18 +360,35 @@ const DP_E: [f64; 7] = [
 
 /// The fastest point of one row: speed, (attempt, stage) of its first occurrence, position.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Seen {
+pub(crate) struct Seen {
     speed: f64,
     key: (usize, usize),
 }
 
+/// No fastest point yet.
+pub(crate) const UNSEEN: Seen = Seen {
+    speed: 0.0,
+    key: (usize::MAX, usize::MAX),
+};
+
 /// Per-row results of [`dp_row`].
-struct RowOut<'a> {
-    time: &'a mut f64,
-    last: &'a mut f64,
-    seen: &'a mut Seen,
-    at: &'a mut [f64],
-    evals: &'a mut usize,
+pub(crate) struct RowOut<'a> {
+    pub time: &'a mut f64,
+    pub last: &'a mut f64,
+    pub seen: &'a mut Seen,
+    pub at: &'a mut [f64],
+    pub evals: &'a mut usize,
+}
+
+impl RowOut<'_> {
+    /// Back to the state before the row was integrated (for a fallback that starts over).
+    pub(crate) fn reset(&mut self) {
+        *self.time = f64::NAN;
+        *self.last = 0.0;
+        *self.seen = UNSEEN;
+        self.at.fill(0.0);
+        *self.evals = 0;
+    }
 }
 
 /// Integrate every row of `starts` (row-major `(n, d)`), each up to its `horizons[i]`, until
@@ -328,6 +406,29 @@ pub fn dp_arrivals<F: VectorField + Sync + ?Sized>(
     goal: &[f64],
     horizons: &[f64],
     opts: &DpOptions<'_>,
+) -> Result<Arrivals> {
+    let buf = 11 * f.dim() + f.scratch_len();
+    arrive_rows(
+        f,
+        starts,
+        goal,
+        horizons,
+        opts,
+        buf,
+        |x0, hz, max_iter, out, ws| dp_row(f, x0, goal, hz, opts, max_iter, out, ws),
+    )
+}
+
+/// The body of [`dp_arrivals`] with the row integrator `row(x0, horizon, max_iter, out, ws)`
+/// given: checks, the attempt limit, threads, the fastest point over all rows.
+pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
+    f: &F,
+    starts: &[f64],
+    goal: &[f64],
+    horizons: &[f64],
+    opts: &DpOptions<'_>,
+    buf: usize,
+    row: impl Fn(&[f64], f64, usize, &mut RowOut<'_>, &mut [f64]) -> Result<()> + Sync,
 ) -> Result<Arrivals> {
     let (d, n) = check_batch(f, starts, goal, opts.tol)?;
     check_len("horizons", horizons, n)?;
@@ -353,11 +454,7 @@ pub fn dp_arrivals<F: VectorField + Sync + ?Sized>(
     };
     let mut times = vec![f64::NAN; n];
     let mut last = vec![0.0; n];
-    let none = Seen {
-        speed: 0.0,
-        key: (usize::MAX, usize::MAX),
-    };
-    let mut seen = vec![none; n];
+    let mut seen = vec![UNSEEN; n];
     let mut at = vec![0.0; n * d];
     let mut evals = vec![0usize; n];
     let work = n as f64 * 200.0 * 6.0 * f.cost_hint_ns();
@@ -379,10 +476,9 @@ pub fn dp_arrivals<F: VectorField + Sync + ?Sized>(
                 };
                 (i, x0, hz, out)
             });
-        let buf = 11 * d + f.scratch_len();
-        for_each_row(rows, threads_for(opts.threads, n, work), buf, |row, ws| {
-            let (i, x0, hz, mut out) = row;
-            dp_row(f, x0, goal, hz, opts, max_iter, &mut out, ws).map_err(|e| row_error(e, i))
+        for_each_row(rows, threads_for(opts.threads, n, work), buf, |r, ws| {
+            let (i, x0, hz, mut out) = r;
+            row(x0, hz, max_iter, &mut out, ws).map_err(|e| row_error(e, i))
         })?;
     }
     // the first occurrence, in (attempt, stage, row) order, of the largest speed
@@ -410,7 +506,7 @@ pub fn dp_arrivals<F: VectorField + Sync + ?Sized>(
 
 /// One row of [`dp_arrivals`].
 #[allow(clippy::too_many_arguments)]
-fn dp_row<F: VectorField + ?Sized>(
+pub(crate) fn dp_row<F: VectorField + ?Sized>(
     f: &F,
     x0: &[f64],
     goal: &[f64],
@@ -478,7 +574,9 @@ fn dp_row<F: VectorField + ?Sized>(
         t += hh;
         if distance(yn, goal) <= tol {
             // the Hermite interpolant of the step, from (y, k1) to (yn, k7)
-            let frac = crossing(y, &kk[..d], yn, &kk[6 * d..], hh, goal, tol, q);
+            let frac = crossing(y, &kk[..d], yn, &kk[6 * d..], hh, tol, q, |p| {
+                distance(p, goal)
+            });
             *out.time = t - (1.0 - frac) * hh;
             y.copy_from_slice(yn);
             break;
@@ -495,7 +593,13 @@ fn dp_row<F: VectorField + ?Sized>(
 }
 
 /// Record `‖v‖` at `x` if `x` is inside the speed box and it is the row's fastest yet.
-fn observe(opts: &DpOptions<'_>, out: &mut RowOut<'_>, x: &[f64], v: &[f64], key: (usize, usize)) {
+pub(crate) fn observe(
+    opts: &DpOptions<'_>,
+    out: &mut RowOut<'_>,
+    x: &[f64],
+    v: &[f64],
+    key: (usize, usize),
+) {
     let Some((lo, hi)) = opts.speed_box else {
         return;
     };
@@ -515,20 +619,21 @@ fn observe(opts: &DpOptions<'_>, out: &mut RowOut<'_>, x: &[f64], v: &[f64], key
 }
 
 /// Fraction of the step (in [0, 1]) at which the cubic Hermite interpolant from (y0, f0) to
-/// (y1, f1) first comes within `tol` of `goal` (`y1` is inside): the first of 17 samples inside,
-/// refined by linear interpolation of the distance from the sample before it.
+/// (y1, f1) first comes within `tol` of the goal (`y1` is inside): the first of 17 samples
+/// inside, refined by linear interpolation of the distance from the sample before it;
+/// `dist(p)` is the distance of an interpolated point `p` to the goal.
 #[allow(clippy::too_many_arguments)]
-fn crossing(
+pub(crate) fn crossing(
     y0: &[f64],
     f0: &[f64],
     y1: &[f64],
     f1: &[f64],
     h: f64,
-    goal: &[f64],
     tol: f64,
     p: &mut [f64],
+    mut dist: impl FnMut(&[f64]) -> f64,
 ) -> f64 {
-    let gap_at = |j: usize, p: &mut [f64]| {
+    let mut gap_at = |j: usize, p: &mut [f64]| {
         let s = j as f64 / 16.0;
         let (s2, s3) = (s * s, s * s * s);
         let c1 = 2.0 * s3 - 3.0 * s2 + 1.0;
@@ -538,7 +643,7 @@ fn crossing(
         for m in 0..p.len() {
             p[m] = c1 * y0[m] + c2 * f0[m] + c3 * y1[m] + c4 * f1[m];
         }
-        let g = distance(p, goal) - tol;
+        let g = dist(p) - tol;
         if j == 16 {
             g.min(0.0)
         } else {
@@ -564,19 +669,19 @@ fn crossing(
 
 /// `out = x + a·v`.
 #[inline]
-fn axpy(out: &mut [f64], x: &[f64], a: f64, v: &[f64]) {
+pub(crate) fn axpy(out: &mut [f64], x: &[f64], a: f64, v: &[f64]) {
     for ((o, xi), vi) in out.iter_mut().zip(x).zip(v) {
         *o = xi + a * vi;
     }
 }
 
 #[inline]
-fn norm(v: &[f64]) -> f64 {
+pub(crate) fn norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |s, a| s + a * a).sqrt()
 }
 
 #[inline]
-fn distance(x: &[f64], goal: &[f64]) -> f64 {
+pub(crate) fn distance(x: &[f64], goal: &[f64]) -> f64 {
     x.iter()
         .zip(goal)
         .fold(0.0, |s, (a, b)| {
@@ -587,7 +692,7 @@ fn distance(x: &[f64], goal: &[f64]) -> f64 {
 }
 
 /// The dimension and the number of rows, after checking the common arguments.
-fn check_batch<F: VectorField + ?Sized>(
+pub(crate) fn check_batch<F: VectorField + ?Sized>(
     f: &F,
     starts: &[f64],
     goal: &[f64],
@@ -615,7 +720,7 @@ fn check_batch<F: VectorField + ?Sized>(
     Ok((d, starts.len() / d))
 }
 
-fn check_len(name: &str, v: &[f64], n: usize) -> Result<()> {
+pub(crate) fn check_len(name: &str, v: &[f64], n: usize) -> Result<()> {
     if v.len() != n {
         return Err(CoreError::input(
             name,
@@ -625,7 +730,7 @@ fn check_len(name: &str, v: &[f64], n: usize) -> Result<()> {
     Ok(())
 }
 
-fn check_finite(name: &str, v: &[f64]) -> Result<()> {
+pub(crate) fn check_finite(name: &str, v: &[f64]) -> Result<()> {
     match v.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
         Some(i) => Err(CoreError::input(
@@ -648,7 +753,7 @@ fn check_step(name: &str, v: &[f64]) -> Result<()> {
 }
 
 /// The field's error at a step of the integration, the step added to the reason.
-fn at_step(e: CoreError, step: usize) -> CoreError {
+pub(crate) fn at_step(e: CoreError, step: usize) -> CoreError {
     match e {
         CoreError::InvalidInput { name, reason } => CoreError::InvalidInput {
             name,
@@ -659,7 +764,7 @@ fn at_step(e: CoreError, step: usize) -> CoreError {
 }
 
 /// Name the start whose integration failed.
-fn row_error(e: CoreError, row: usize) -> CoreError {
+pub(crate) fn row_error(e: CoreError, row: usize) -> CoreError {
     match e {
         CoreError::InvalidInput { name, reason } => CoreError::input(
             format!("starts[{row}]"),
@@ -671,7 +776,7 @@ fn row_error(e: CoreError, row: usize) -> CoreError {
 
 /// Threads worth using: one per ~2 ms of estimated work (as
 /// [`VectorField::velocity_batch_parallel`]), at most `threads` and at most one per row.
-fn threads_for(threads: usize, n: usize, work_ns: f64) -> usize {
+pub(crate) fn threads_for(threads: usize, n: usize, work_ns: f64) -> usize {
     threads.clamp(1, ((work_ns / 2e6) as usize).clamp(1, n.max(1)))
 }
 
@@ -679,7 +784,7 @@ fn threads_for(threads: usize, n: usize, work_ns: f64) -> usize {
 /// as they finish one; each thread has its own work buffer of `buf` values (allocated once).
 /// Every row is run; the error of the lowest-numbered failing row is returned (rows are numbered
 /// by their position in `rows`).
-fn for_each_row<T: Send, I: Iterator<Item = T> + Send>(
+pub(crate) fn for_each_row<T: Send, I: Iterator<Item = T> + Send>(
     rows: I,
     threads: usize,
     buf: usize,

@@ -16,6 +16,7 @@
 //! | [`modulation`] | speed modulation, logistic start |
 //! | [`saturation`] | the speed limit `f_b · min(1, v_max/‖f_b‖)` |
 //! | [`model`] | composite models and the JSON model file |
+//! | [`latent`] | rollouts of chain models in their latent coordinates |
 
 pub mod check;
 pub mod diffeo;
@@ -25,6 +26,7 @@ pub mod gmm;
 pub mod gp;
 pub mod ik;
 pub mod integrate;
+pub mod latent;
 pub mod linear;
 pub mod lmds;
 pub mod model;

@@ -238,6 +238,23 @@ impl VectorField for SpeedModulated {
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         let (fb, rest) = scratch.split_at_mut(self.d);
         self.base.eval(x, fb, rest)?;
+        self.modulate_into(x, fb, out, rest).map(|_| ())
+    }
+}
+
+impl SpeedModulated {
+    /// `out = μ(x) f_b/(‖f_b‖ + ε)` for the base's velocity `fb` at `x` (the arithmetic of
+    /// [`VectorField::eval`], which calls it); returns the positive scalar `c` with
+    /// `out ≈ c · fb` (`out = c · fb` exactly but in the overflow branch), for the latent
+    /// integration (`crate::latent`). Scratch: `scratch_len() − dim()`.
+    #[inline]
+    pub fn modulate_into(
+        &self,
+        x: &[f64],
+        fb: &[f64],
+        out: &mut [f64],
+        rest: &mut [f64],
+    ) -> Result<f64> {
         if !fb.iter().all(|v| v.is_finite()) {
             // The base's velocity overflowed: its direction is unknown, so g is not defined
             // here (normalising ±inf would give NaN or a spurious 0, a false equilibrium).
@@ -253,7 +270,7 @@ impl VectorField for SpeedModulated {
             let m = fb.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             if m == 0.0 {
                 out[..self.d].fill(0.0);
-                return Ok(());
+                return Ok(0.0);
             }
             let mut r2 = 0.0;
             for v in fb.iter() {
@@ -268,21 +285,21 @@ impl VectorField for SpeedModulated {
                 for i in 0..self.d {
                     out[i] = scale * (fb[i] / m);
                 }
-            } else {
-                // |f| ≲ 1e-150 (data in tiny units): ‖f‖ = m·r is exact where Σf² underflowed
-                // (else ‖f‖ ≈ 0 would inflate g); ε/m may overflow here, so divide by m·r + ε.
-                let scale = mu / (m * r + self.epsilon);
-                for i in 0..self.d {
-                    out[i] = scale * fb[i];
-                }
+                return Ok(scale / m);
             }
-            return Ok(());
+            // |f| ≲ 1e-150 (data in tiny units): ‖f‖ = m·r is exact where Σf² underflowed
+            // (else ‖f‖ ≈ 0 would inflate g); ε/m may overflow here, so divide by m·r + ε.
+            let scale = mu / (m * r + self.epsilon);
+            for i in 0..self.d {
+                out[i] = scale * fb[i];
+            }
+            return Ok(scale);
         }
         let scale = mu / (n + self.epsilon);
         for i in 0..self.d {
             out[i] = scale * fb[i];
         }
-        Ok(())
+        Ok(scale)
     }
 }
 

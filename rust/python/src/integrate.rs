@@ -7,6 +7,7 @@
 use crate::convert::{array_data, count, input_error, IntoPyResult, Role};
 use crate::models::DynamicalSystem;
 use dsmotion_core::integrate::{self, DpOptions, Scaled, Step};
+use dsmotion_core::latent;
 use dsmotion_core::{DsModel, Result as CoreResult, VectorField};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -14,7 +15,11 @@ use std::sync::Arc;
 
 /// The data (row-major, converted to float64 once) of an array argument of shape `shape` (`None`:
 /// any length on that axis), or InvalidInputError naming it.
-fn array(obj: &Bound<'_, PyAny>, name: &str, shape: &[Option<usize>]) -> PyResult<Vec<f64>> {
+pub(crate) fn array(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    shape: &[Option<usize>],
+) -> PyResult<Vec<f64>> {
     let (got, data) = array_data(obj, name, shape.len(), Role::Input)?;
     if got
         .iter()
@@ -34,7 +39,7 @@ fn array(obj: &Bound<'_, PyAny>, name: &str, shape: &[Option<usize>]) -> PyResul
 }
 
 /// The core model of a `DynamicalSystem` argument (shared, not copied).
-fn core_model(obj: &Bound<'_, PyAny>) -> PyResult<Arc<DsModel>> {
+pub(crate) fn core_model(obj: &Bound<'_, PyAny>) -> PyResult<Arc<DsModel>> {
     let ds = obj.cast::<DynamicalSystem>().map_err(|_| {
         input_error(
             "model",
@@ -62,14 +67,38 @@ fn with_frame<R>(
 trait VectorFieldSync: VectorField + Sync {}
 impl<T: VectorField + Sync + ?Sized> VectorFieldSync for T {}
 
-type ReachOut<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyAny>);
+/// `(reached (n,), samples (n_failed, n_samples, d))`, and the arrival steps (n,) (−1: not
+/// arrived) when asked for.
+pub(crate) type ReachOut<'py> = (
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyAny>,
+    Option<Bound<'py, PyArray1<i64>>>,
+);
+
+/// The arguments of the RK4 bindings, converted.
+pub(crate) struct Rk4Args<'py> {
+    pub model: Bound<'py, PyAny>,
+    pub starts: Bound<'py, PyAny>,
+    pub goal: Bound<'py, PyAny>,
+    pub tol: f64,
+    pub dt: Bound<'py, PyAny>,
+    pub n_steps: Bound<'py, PyAny>,
+    pub n_samples: Option<Bound<'py, PyAny>>,
+    pub centre: Option<Bound<'py, PyAny>>,
+    pub scale: f64,
+}
 
 /// Classical RK4 from every row of `starts` (n, d) towards `goal`, `n_steps` steps of `dt` (a
 /// float, or one per row, shape (n,)), rows frozen within `tol` of `goal` (`n_samples`: 8 when
 /// None); optionally in `z = (x − centre)/scale`. Returns `(reached (n,), samples (n_failed, n_samples, d))`, the
-/// failed rows' positions at the `n_samples` evenly spaced step indices (the last is the end).
+/// failed rows' positions at the `n_samples` evenly spaced step indices (the last is the end),
+/// and with `return_steps` a third array, each row's arrival step (0: it started within `tol`,
+/// −1: it did not arrive).
 #[pyfunction]
-#[pyo3(signature = (model, starts, goal, tol, dt, n_steps, n_samples=None, centre=None, scale=1.0))]
+#[pyo3(signature = (
+    model, starts, goal, tol, dt, n_steps, n_samples=None, centre=None, scale=1.0,
+    return_steps=false
+))]
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_rk4_to_goal<'py>(
     py: Python<'py>,
@@ -82,15 +111,65 @@ pub fn integrate_rk4_to_goal<'py>(
     n_samples: Option<&Bound<'py, PyAny>>,
     centre: Option<&Bound<'py, PyAny>>,
     scale: f64,
+    return_steps: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let args = Rk4Args {
+        model: model.clone(),
+        starts: starts.clone(),
+        goal: goal.clone(),
+        tol,
+        dt: dt.clone(),
+        n_steps: n_steps.clone(),
+        n_samples: n_samples.cloned(),
+        centre: centre.cloned(),
+        scale,
+    };
+    reach_tuple(py, rk4_impl(py, &args, None, return_steps)?)
+}
+
+/// The binding's return value: a pair, or a triple with the steps.
+pub(crate) fn reach_tuple<'py>(py: Python<'py>, out: ReachOut<'py>) -> PyResult<Bound<'py, PyAny>> {
+    use pyo3::IntoPyObjectExt;
+    match out.2 {
+        None => (out.0, out.1).into_bound_py_any(py),
+        Some(s) => (out.0, out.1, s).into_bound_py_any(py),
+    }
+}
+
+/// The latent schemes of [`rk4_impl`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum LatentScheme {
+    /// `dsmotion_core::latent::rk4_reach`: fixed-step RK4 in the latent coordinates.
+    Rk4,
+    /// `dsmotion_core::latent::reach_adaptive`: the flow's arrival, adaptive steps.
+    Adaptive,
+}
+
+/// [`integrate_rk4_to_goal`], by the `x`-space kernel (`latent` None) or by a latent one
+/// (`dsmotion_core::latent`, which itself keeps the `x`-space kernel for models that are not
+/// chains under scalar speed layers).
+pub(crate) fn rk4_impl<'py>(
+    py: Python<'py>,
+    a: &Rk4Args<'py>,
+    latent: Option<LatentScheme>,
+    return_steps: bool,
 ) -> PyResult<ReachOut<'py>> {
-    let n_steps = count(n_steps, "n_steps", Role::Input)?;
-    let n_samples = n_samples.map_or(Ok(8), |v| count(v, "n_samples", Role::Input))?;
-    let m = core_model(model)?;
+    let n_steps = count(&a.n_steps, "n_steps", Role::Input)?;
+    let n_samples = a
+        .n_samples
+        .as_ref()
+        .map_or(Ok(8), |v| count(v, "n_samples", Role::Input))?;
+    let m = core_model(&a.model)?;
     let d = m.dim();
-    let x0s = array(starts, "starts", &[None, Some(d)])?;
+    let x0s = array(&a.starts, "starts", &[None, Some(d)])?;
     let n = x0s.len() / d;
-    let gs = array(goal, "goal", &[Some(d)])?;
-    let cs = centre.map(|c| array(c, "centre", &[Some(d)])).transpose()?;
+    let gs = array(&a.goal, "goal", &[Some(d)])?;
+    let cs = a
+        .centre
+        .as_ref()
+        .map(|c| array(c, "centre", &[Some(d)]))
+        .transpose()?;
+    let dt = &a.dt;
     let per_row = dt
         .cast::<numpy::PyUntypedArray>()
         .is_ok_and(|a| a.ndim() == 1);
@@ -103,9 +182,19 @@ pub fn integrate_rk4_to_goal<'py>(
         (h, None)
     };
     let threads = crate::batch_threads();
+    let (tol, scale) = (a.tol, a.scale);
     let out = py
         .detach(move || {
             let step = hs.as_deref().map_or(Step::All(h_all), Step::PerRow);
+            if let Some(scheme) = latent {
+                integrate::check_scale(scale)?;
+                let frame = cs.as_deref().map(|c| (c, scale));
+                let run = match scheme {
+                    LatentScheme::Rk4 => latent::rk4_reach,
+                    LatentScheme::Adaptive => latent::reach_adaptive,
+                };
+                return run(&m, frame, &x0s, &gs, tol, step, n_steps, n_samples, threads);
+            }
             with_frame(&m, cs.as_deref(), scale, |f| {
                 integrate::rk4_reach(f, &x0s, &gs, tol, step, n_steps, n_samples, threads)
             })
@@ -113,16 +202,42 @@ pub fn integrate_rk4_to_goal<'py>(
         .py()?;
     let failed = out.reached.iter().filter(|r| !**r).count();
     let samples = PyArray1::from_vec(py, out.samples).reshape([failed, n_samples, d])?;
-    Ok((PyArray1::from_vec(py, out.reached), samples.into_any()))
+    let steps = return_steps.then(|| {
+        let s: Vec<i64> = out
+            .arrival_steps
+            .iter()
+            .map(|s| s.map_or(-1, |k| k as i64))
+            .collect();
+        PyArray1::from_vec(py, s)
+    });
+    Ok((
+        PyArray1::from_vec(py, out.reached),
+        samples.into_any(),
+        steps,
+    ))
 }
 
-type DpOut<'py> = (
+pub(crate) type DpOut<'py> = (
     Bound<'py, PyArray1<f64>>,
     Bound<'py, PyArray1<f64>>,
     f64,
     Option<Bound<'py, PyArray1<f64>>>,
     usize,
 );
+
+/// The arguments of the Dormand–Prince bindings.
+pub(crate) struct DpArgs<'py> {
+    pub model: Bound<'py, PyAny>,
+    pub starts: Bound<'py, PyAny>,
+    pub goal: Bound<'py, PyAny>,
+    pub tol: f64,
+    pub horizons: Bound<'py, PyAny>,
+    pub dt: f64,
+    pub step_tol: f64,
+    pub speed_box: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
+    pub centre: Option<Bound<'py, PyAny>>,
+    pub scale: f64,
+}
 
 /// Dormand–Prince 5(4) with a step per row from every row of `starts` (n, d), each up to its
 /// `horizons` (n,), until within `tol` of `goal` (the acceptance check's integration, see
@@ -147,14 +262,39 @@ pub fn integrate_dp_arrivals<'py>(
     centre: Option<&Bound<'py, PyAny>>,
     scale: f64,
 ) -> PyResult<DpOut<'py>> {
-    let m = core_model(model)?;
+    let args = DpArgs {
+        model: model.clone(),
+        starts: starts.clone(),
+        goal: goal.clone(),
+        tol,
+        horizons: horizons.clone(),
+        dt,
+        step_tol,
+        speed_box,
+        centre: centre.cloned(),
+        scale,
+    };
+    dp_impl(py, &args, false)
+}
+
+/// [`integrate_dp_arrivals`], by the `x`-space kernel or (`use_latent`) the latent one.
+pub(crate) fn dp_impl<'py>(
+    py: Python<'py>,
+    a: &DpArgs<'py>,
+    use_latent: bool,
+) -> PyResult<DpOut<'py>> {
+    let m = core_model(&a.model)?;
     let d = m.dim();
-    let x0s = array(starts, "starts", &[None, Some(d)])?;
+    let x0s = array(&a.starts, "starts", &[None, Some(d)])?;
     let n = x0s.len() / d;
-    let gs = array(goal, "goal", &[Some(d)])?;
-    let hzs = array(horizons, "horizons", &[Some(n)])?;
-    let cs = centre.map(|c| array(c, "centre", &[Some(d)])).transpose()?;
-    let sb = match &speed_box {
+    let gs = array(&a.goal, "goal", &[Some(d)])?;
+    let hzs = array(&a.horizons, "horizons", &[Some(n)])?;
+    let cs = a
+        .centre
+        .as_ref()
+        .map(|c| array(c, "centre", &[Some(d)]))
+        .transpose()?;
+    let sb = match &a.speed_box {
         None => None,
         Some((lo, hi)) => Some((
             array(lo, "speed_box[0]", &[Some(d)])?,
@@ -162,14 +302,20 @@ pub fn integrate_dp_arrivals<'py>(
         )),
     };
     let opts = DpOptions {
-        tol,
-        dt,
-        step_tol,
+        tol: a.tol,
+        dt: a.dt,
+        step_tol: a.step_tol,
         speed_box: sb.as_ref().map(|(lo, hi)| (&lo[..], &hi[..])),
         threads: crate::batch_threads(),
     };
+    let scale = a.scale;
     let out = py
         .detach(move || {
+            if use_latent {
+                integrate::check_scale(scale)?;
+                let frame = cs.as_deref().map(|c| (c, scale));
+                return latent::dp_arrivals(&m, frame, &x0s, &gs, &hzs, &opts);
+            }
             with_frame(&m, cs.as_deref(), scale, |f| {
                 integrate::dp_arrivals(f, &x0s, &gs, &hzs, &opts)
             })

@@ -5,6 +5,7 @@
 mod components;
 mod convert;
 mod integrate;
+mod latent;
 mod models;
 mod tick;
 mod train_chain;
@@ -62,6 +63,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_chain::chain_latent_points, m)?)?;
     m.add_function(wrap_pyfunction!(integrate::integrate_rk4_to_goal, m)?)?;
     m.add_function(wrap_pyfunction!(integrate::integrate_dp_arrivals, m)?)?;
+    m.add_function(wrap_pyfunction!(latent::integrate_rk4_latent, m)?)?;
+    m.add_function(wrap_pyfunction!(latent::integrate_dp_latent, m)?)?;
+    m.add_function(wrap_pyfunction!(latent::latent_form, m)?)?;
     m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
     m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
