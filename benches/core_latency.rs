@@ -183,6 +183,60 @@ fn lmds(rng: &mut Rng, n: usize) -> DsModel {
     DsModel::Lmds(Lmds::new(base, gp, opts).unwrap())
 }
 
+/// `m` (an LMDS model) with its GP on the path before the structure-of-arrays predictor.
+fn lmds_reference(m: &DsModel) -> DsModel {
+    match m {
+        DsModel::Lmds(l) => DsModel::Lmds(l.clone().with_reference_gp(true)),
+        _ => unreachable!("an LMDS model"),
+    }
+}
+
+/// Before = `before` (the same model on its previous path), after = `after`, both through the
+/// public path `Workspace::velocity`, alternating.
+fn bench_pair(
+    name: &str,
+    target_ns: Option<f64>,
+    before: &DsModel,
+    after: &DsModel,
+    pts: &[f64],
+) -> Row {
+    let (mut wb, mut wa) = (Workspace::for_field(before), Workspace::for_field(after));
+    let mut fb = |x: &[f64], o: &mut [f64]| wb.velocity(before, x, o).unwrap();
+    let mut fa = |x: &[f64], o: &mut [f64]| wa.velocity(after, x, o).unwrap();
+    let t = time_alternating(after.dim(), pts, &mut [&mut fb, &mut fa]);
+    Row {
+        name: name.into(),
+        target_ns,
+        before: Some(t[0]),
+        after: t[1],
+        skipped: None,
+    }
+}
+
+/// The GP mean alone (`Gp::predict_into`, N points, d = 3, 4 outputs as in the LMDS rows):
+/// before = `predict_reference`, after = the structure-of-arrays path.
+fn bench_gp(rng: &mut Rng, n: usize, pts: &[f64]) -> Row {
+    let gp = Gp::new(&random_gp(rng, n, 3, 4)).unwrap();
+    let (mut s, mut s2) = (vec![0.0; gp.scratch_len()], vec![0.0; gp.scratch_len()]);
+    let (mut o4, mut o42) = ([0.0; 4], [0.0; 4]);
+    let mut fb = |x: &[f64], o: &mut [f64]| {
+        gp.predict_reference(x, &mut o4, &mut s);
+        o.copy_from_slice(&o4[..3]);
+    };
+    let mut fa = |x: &[f64], o: &mut [f64]| {
+        gp.predict_into(x, &mut o42, &mut s2);
+        o.copy_from_slice(&o42[..3]);
+    };
+    let t = time_alternating(3, pts, &mut [&mut fb, &mut fa]);
+    Row {
+        name: format!("GP mean alone, N={n}, d=3, 4 outputs"),
+        target_ns: None,
+        before: Some(t[0]),
+        after: t[1],
+        skipped: None,
+    }
+}
+
 /// The chains learnt on LASA shapes (`benches/make_lasa_chains.py`), with query points uniform
 /// in the box the chain's centres span (grown by a quarter of its size), mapped to task space.
 fn lasa_chains(rng: &mut Rng) -> Vec<(String, DiffeoDs, Vec<f64>)> {
@@ -362,31 +416,47 @@ fn main() {
         );
         rows.push(bench_chain(&name, None, &m, &pts));
     }
+    // LMDS: before = the GP on `predict_reference` (the landed path), after = the public path
     let m = lmds(&mut rng, 100);
-    rows.push(bench(
+    rows.push(bench_pair(
         "LMDS N=100 over SEDS K=7, d=3",
         None,
+        &lmds_reference(&m),
         &m,
         &gaussian_points(&mut rng, 3, 1.0),
     ));
     let m = lmds(&mut rng, 200);
-    rows.push(bench(
+    rows.push(bench_pair(
         "LMDS N=200 over SEDS K=7, d=3",
         Some(2_000.0),
+        &lmds_reference(&m),
         &m,
         &gaussian_points(&mut rng, 3, 1.0),
     ));
     let base = lmds(&mut rng, 200);
     let goal = base.goal().unwrap().to_vec();
-    let sm = DsModel::SpeedModulated(
-        SpeedModulated::new(base, SpeedSource::Constant(0.2), goal, 1e-3, 1e-6, 0.05).unwrap(),
-    );
-    rows.push(bench(
+    let speed = |b: DsModel| {
+        let sm = SpeedModulated::new(
+            b,
+            SpeedSource::Constant(0.2),
+            goal.clone(),
+            1e-3,
+            1e-6,
+            0.05,
+        );
+        DsModel::SpeedModulated(sm.unwrap())
+    };
+    rows.push(bench_pair(
         "speed-modulated LMDS N=200, d=3",
         None,
-        &sm,
+        &speed(lmds_reference(&base)),
+        &speed(base),
         &gaussian_points(&mut rng, 3, 1.0),
     ));
+    for n in [100, 200] {
+        let pts = gaussian_points(&mut rng, 3, 1.0);
+        rows.push(bench_gp(&mut rng, n, &pts));
+    }
     let batch = batch_rows(&mut rng);
     println!(
         "\nload average before: {load_before}; after: {}",
