@@ -224,14 +224,17 @@ impl Gp {
     /// Posterior mean (length `m`) at `x`, allocation-free: `Σ_r exp(−½‖(x − x_r)/ℓ‖²) σ_f² α_r`
     /// (Rasmussen & Williams 2006, Eq. 2.25).
     ///
-    /// The (input, output) dimensions of the LMDS models and of a speed
-    /// GP — (2, 1), (2, 2), (3, 1), (3, 3), (3, 4), (3, 5) — take a structure-of-arrays path: the training points in [`LANES`] lanes, the
-    /// squared distances exactly as in [`Gp::predict_reference`], the exponentials by the
-    /// branch-free [`exp_weight`] (within an ulp of libm's), one partial sum per lane and
-    /// output, added pairwise at the end; compiled for AVX2 + FMA where the CPU has them
-    /// ([`exp_weight_fma`]). A term whose exponent is below `−746` is zero, as in the
-    /// reference. The result differs from the reference's by the rounding of the sum: at most a
-    /// few ulps of `Σ_r |k_r α_r|`. Other dimensions and a NaN in `x` take the reference path.
+    /// The (input, output) dimensions of the LMDS models and of a speed GP — (2, 1), (2, 2),
+    /// (3, 1), (3, 3), (3, 4), (3, 5) — take a structure-of-arrays path: the training points
+    /// (scaled by `1/ℓ` at construction, stored by columns, padded with zero-weight points) in
+    /// [`LANES`] lanes, the exponentials by the branch-free [`exp_weight`] (within an ulp of
+    /// libm's), one partial sum per lane and output, added pairwise at the end. Where the CPU
+    /// has AVX2 and FMA (detected at construction) it runs a build for them: [`exp_weight_fma`],
+    /// and the sums in fused multiply-adds. The squared distances are the reference's bit for bit. A term whose exponent is
+    /// below `−746` is zero, as in the reference. The result differs from
+    /// [`Gp::predict_reference`]'s by rounding only: a few ulps of `S_c = Σ_r |k_r σ_f² α_rc|`
+    /// per output (`tests/gp_fast.rs`). Other dimensions and a NaN in `x` take the reference
+    /// path.
     #[inline]
     pub fn predict_into(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         if self.reference || x[..self.d].iter().any(|v| v.is_nan()) {
@@ -247,12 +250,12 @@ impl Gp {
             }
         }
         match (self.d, self.m) {
-            (2, 1) => self.predict_soa::<2, 1>(x, out, exp_weight),
-            (2, 2) => self.predict_soa::<2, 2>(x, out, exp_weight),
-            (3, 1) => self.predict_soa::<3, 1>(x, out, exp_weight),
-            (3, 3) => self.predict_soa::<3, 3>(x, out, exp_weight),
-            (3, 4) => self.predict_soa::<3, 4>(x, out, exp_weight),
-            (3, 5) => self.predict_soa::<3, 5>(x, out, exp_weight),
+            (2, 1) => self.predict_soa::<2, 1>(x, out, exp_weight, mul_add_unfused),
+            (2, 2) => self.predict_soa::<2, 2>(x, out, exp_weight, mul_add_unfused),
+            (3, 1) => self.predict_soa::<3, 1>(x, out, exp_weight, mul_add_unfused),
+            (3, 3) => self.predict_soa::<3, 3>(x, out, exp_weight, mul_add_unfused),
+            (3, 4) => self.predict_soa::<3, 4>(x, out, exp_weight, mul_add_unfused),
+            (3, 5) => self.predict_soa::<3, 5>(x, out, exp_weight, mul_add_unfused),
             _ => self.predict_reference(x, out, scratch),
         }
     }
@@ -263,12 +266,12 @@ impl Gp {
     #[target_feature(enable = "avx2,fma")]
     fn predict_avx2(&self, x: &[f64], out: &mut [f64]) -> bool {
         match (self.d, self.m) {
-            (2, 1) => self.predict_soa::<2, 1>(x, out, exp_weight_fma),
-            (2, 2) => self.predict_soa::<2, 2>(x, out, exp_weight_fma),
-            (3, 1) => self.predict_soa::<3, 1>(x, out, exp_weight_fma),
-            (3, 3) => self.predict_soa::<3, 3>(x, out, exp_weight_fma),
-            (3, 4) => self.predict_soa::<3, 4>(x, out, exp_weight_fma),
-            (3, 5) => self.predict_soa::<3, 5>(x, out, exp_weight_fma),
+            (2, 1) => self.predict_soa::<2, 1>(x, out, exp_weight_fma, f64::mul_add),
+            (2, 2) => self.predict_soa::<2, 2>(x, out, exp_weight_fma, f64::mul_add),
+            (3, 1) => self.predict_soa::<3, 1>(x, out, exp_weight_fma, f64::mul_add),
+            (3, 3) => self.predict_soa::<3, 3>(x, out, exp_weight_fma, f64::mul_add),
+            (3, 4) => self.predict_soa::<3, 4>(x, out, exp_weight_fma, f64::mul_add),
+            (3, 5) => self.predict_soa::<3, 5>(x, out, exp_weight_fma, f64::mul_add),
             _ => return false,
         }
         true
@@ -280,6 +283,7 @@ impl Gp {
         x: &[f64],
         out: &mut [f64],
         exp: impl Fn(f64) -> f64,
+        fma: impl Fn(f64, f64, f64) -> f64,
     ) {
         let np = self.npad;
         let mut xs = [0.0; D];
@@ -295,7 +299,7 @@ impl Gp {
                 let ci: &[f64; LANES] = cols[i][b..b + LANES].try_into().unwrap();
                 for l in 0..LANES {
                     let t = xs[i] - ci[l];
-                    q[l] += t * t;
+                    q[l] += t * t; // as in the reference, bit for bit
                 }
             }
             let mut kv = [0.0f64; LANES];
@@ -307,7 +311,7 @@ impl Gp {
             for c in 0..M {
                 let a: &[f64; LANES] = alpha[c][b..b + LANES].try_into().unwrap();
                 for l in 0..LANES {
-                    acc[c][l] += kv[l] * a[l];
+                    acc[c][l] = fma(kv[l], a[l], acc[c][l]);
                 }
             }
         }
@@ -418,6 +422,13 @@ impl Gp {
         }
         (sf2 - ss).max(0.0)
     }
+}
+
+/// `a b + c` rounded twice (what [`f64::mul_add`] computes slowly, by libm's `fma`, where the
+/// code is not compiled for FMA).
+#[inline(always)]
+fn mul_add_unfused(a: f64, b: f64, c: f64) -> f64 {
+    a * b + c
 }
 
 fn cpu_has_avx2_fma() -> bool {
