@@ -77,6 +77,25 @@ def _trust_box(
     return Dg.ravel(), list(zip(lo.ravel(), hi.ravel()))
 
 
+def _lbfgsb(fun: Any, x0: np.ndarray, bounds: list[tuple[float, float]], p: Any) -> Any:
+    """L-BFGS-B on ``fun`` (value and gradient) with the refinement's budget, under one BLAS
+    thread: it calls BLAS level-1 routines on vectors of a few hundred entries every iteration,
+    and a multi-threaded OpenBLAS wakes its threads for each (as in the SEDS fit)."""
+    with (
+        threadpool_limits(limits=1, user_api="blas"),
+        _progress.task("refining the chain", total=p.refine_maxiter) as progress,
+    ):
+        return minimize(
+            fun,
+            x0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            callback=lambda *_: progress.advance(),
+            options={"maxiter": p.refine_maxiter, "maxcor": _MAXCOR, "ftol": p.refine_tol},
+        )
+
+
 def refine_chain(
     demos: Demonstrations,
     mc: MeanCurve,
@@ -120,22 +139,7 @@ def refine_chain(
         return val, grad * Dg
 
     before = float(np.mean(cosines_of_chain(C, V, R, Z, E, scale)))
-    # One BLAS thread: L-BFGS-B calls BLAS level-1 routines on vectors of a few hundred entries
-    # every iteration, and a multi-threaded OpenBLAS wakes its threads for each (as in the SEDS
-    # fit, learners/seds/fitting.py).
-    with (
-        threadpool_limits(limits=1, user_api="blas"),
-        _progress.task("refining the chain", total=p.refine_maxiter) as progress,
-    ):
-        opt = minimize(
-            fun,
-            np.zeros_like(theta0),
-            jac=True,
-            method="L-BFGS-B",
-            bounds=bounds,
-            callback=lambda *_: progress.advance(),
-            options={"maxiter": p.refine_maxiter, "maxcor": _MAXCOR, "ftol": p.refine_tol},
-        )
+    opt = _lbfgsb(fun, np.zeros_like(theta0), bounds, p)
     Cr, Vr, Rr, _, _ = obj.unpack(theta0 + Dg * np.asarray(opt.x))
     chain_r = chain_from_arrays(Cr, Vr, Rr, d)
     curve = np.asarray(chain_r.forward_batch(mc.source))
