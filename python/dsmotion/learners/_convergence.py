@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -21,8 +22,9 @@ USE_CORE = True
 #: (``_core.integrate_rk4_latent``, ``_core.integrate_dp_latent``: ẏ = −c(x) B y, one chain
 #: inverse per row, the same schemes, steps and goal test; ``docs/diffeo.md`` §7); other core
 #: models go to the same ``x``-space kernels either way. False: the ``x``-space kernels for every
-#: model (the reference, for parity tests and side-by-side timings).
-USE_LATENT = True
+#: model (the reference, for parity tests and side-by-side timings); ``DSMOTION_LATENT=0`` in the
+#: environment sets it False at import (for whole-benchmark comparisons).
+USE_LATENT = os.environ.get("DSMOTION_LATENT", "1") != "0"
 
 
 def core_kernels(core: DynamicalSystem):

@@ -23,9 +23,12 @@
 //! truncation errors (in `y` the field is `−c B y`, nearly linear, so the latent one is the
 //! more accurate). Without a wrapper `c ≡ 1` and the RK4 stages need no evaluation at all.
 //!
-//! A row whose start cannot be mapped (the inverse fails) or whose values turn non-finite is
-//! integrated again from its start by the `x`-space kernel, so it is reported exactly as that
-//! kernel reports it. A model that is not a diffeomorphic DS under scalar speed layers only
+//! A row whose start cannot be mapped (the inverse fails), whose velocity at the start is not
+//! finite (evaluated there in every case: the `x`-space kernel's first evaluation), or whose
+//! values turn non-finite on the way is integrated again from its start by the `x`-space
+//! kernel, so it is reported exactly as that kernel reports it. (Past the start the latent form
+//! needs no inverse, so an inverse that would fail at a later `x`-space stage point cannot stop
+//! it; the safeguarded inverse does not fail on a valid chain.) A model that is not a diffeomorphic DS under scalar speed layers only
 //! (e.g. LMDS, whose rotation is not a scalar; SEDS) is integrated by the `x`-space kernel.
 
 use crate::check;
@@ -318,7 +321,9 @@ impl<'a> Latent<'a> {
         }
         self.to_latent(x0, y, scratch).map_err(|_| Fallback)?;
         let wrapped = self.is_wrapped();
-        let mut c = self.stage_factor(y, z, f, scratch)?;
+        // f at the start in every case: where the x-space kernel's first velocity is not
+        // finite, the row falls back and is reported as it reports it
+        let mut c = self.eval(y, true, z, f, scratch)?;
         z.copy_from_slice(x0);
         let (half, sixth) = (0.5 * h, h / 6.0);
         let mut next = 0;
@@ -383,7 +388,7 @@ impl<'a> Latent<'a> {
         }
         self.to_latent(x0, y, scratch).map_err(|_| Fallback)?;
         let need_f = opts.speed_box.is_some();
-        let c = self.eval(y, need_f, zp, fp, scratch)?;
+        let c = self.eval(y, true, zp, fp, scratch)?; // f at the start: see `rk4_row`
         self.velocity(y, c, &mut kk[..d]);
         *out.evals += 1;
         ig::observe(opts, out, zp, fp, (0, 0));
