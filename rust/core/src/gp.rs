@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 const EXP_UNDERFLOW: f64 = 746.0;
 /// Training points per step of the structure-of-arrays predictor (its lanes); the point count is
 /// padded to a multiple of it with points of zero weight.
-const LANES: usize = 8;
+const LANES: usize = 16;
 /// Largest number of training points of a [`Gp`]. Building one is O(N²) memory and O(N³) time
 /// (kernel matrix, Cholesky factor, stored copy): loading an LMDS file with 2048 points took
 /// 100 MB and 1.6 s on a loaded 2-core machine (4096: 350 MB, 37 s), which bounds what a model
@@ -317,7 +317,7 @@ impl Gp {
         }
         for c in 0..M {
             let a = &acc[c];
-            out[c] = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+            out[c] = pairwise_sum(a);
         }
     }
 
@@ -422,6 +422,20 @@ impl Gp {
         }
         (sf2 - ss).max(0.0)
     }
+}
+
+/// `Σ a` added pairwise (a balanced tree over the lanes).
+#[inline(always)]
+fn pairwise_sum(a: &[f64; LANES]) -> f64 {
+    let mut v = *a;
+    let mut w = LANES;
+    while w > 1 {
+        w /= 2;
+        for l in 0..w {
+            v[l] += v[l + w];
+        }
+    }
+    v[0]
 }
 
 /// `a b + c` rounded twice (what [`f64::mul_add`] computes slowly, by libm's `fma`, where the
