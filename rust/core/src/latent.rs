@@ -557,8 +557,9 @@ trait FieldSync: VectorField + Sync {}
 impl<T: VectorField + Sync + ?Sized> FieldSync for T {}
 
 /// [`crate::integrate::rk4_reach`] of `model` (in `frame` if given), in latent form when the
-/// model qualifies ([`describe`]); every other model, and every row that falls back, by the
-/// `x`-space kernel. Same arguments, same results up to the integrators' truncation errors.
+/// model qualifies ([`describe`]): fixed-step RK4 in `y`; every other model, and every row that
+/// falls back, by the `x`-space kernel. Same arguments, same results up to the integrators'
+/// truncation errors.
 #[allow(clippy::too_many_arguments)]
 pub fn rk4_reach(
     model: &DsModel,
@@ -571,27 +572,15 @@ pub fn rk4_reach(
     n_samples: usize,
     threads: usize,
 ) -> Result<Reach> {
-    let latent = Latent::new(model, frame)?;
-    in_frame(model, frame, |f| {
-        let Some(lat) = &latent else {
-            return ig::rk4_reach(f, starts, goal, tol, dt, n_steps, n_samples, threads);
-        };
-        let shape = ReachShape {
-            goal,
-            tol,
-            dt,
-            n_steps,
-            n_samples,
-            threads,
-        };
-        let buf = (6 * f.dim() + f.scratch_len()).max(lat.rk4_buf());
-        ig::reach_rows(f, starts, &shape, buf, |x0, h, at, rec, ws| {
-            match lat.rk4_row(x0, goal, tol, h, n_steps, at, rec, ws) {
-                Ok(r) => Ok(r),
-                Err(Fallback) => ig::rk4_row(f, x0, goal, tol, h, n_steps, at, rec, ws),
-            }
-        })
-    })
+    let shape = ReachShape {
+        goal,
+        tol,
+        dt,
+        n_steps,
+        n_samples,
+        threads,
+    };
+    reach_with(model, frame, starts, &shape, false)
 }
 
 /// The question of [`crate::integrate::rk4_reach`] (does each row come within `tol` of `goal`
@@ -615,22 +604,47 @@ pub fn reach_adaptive(
     n_samples: usize,
     threads: usize,
 ) -> Result<Reach> {
+    let shape = ReachShape {
+        goal,
+        tol,
+        dt,
+        n_steps,
+        n_samples,
+        threads,
+    };
+    reach_with(model, frame, starts, &shape, true)
+}
+
+/// [`rk4_reach`] (`adaptive` false) or [`reach_adaptive`].
+fn reach_with(
+    model: &DsModel,
+    frame: Option<(&[f64], f64)>,
+    starts: &[f64],
+    shape: &ReachShape<'_>,
+    adaptive: bool,
+) -> Result<Reach> {
     let latent = Latent::new(model, frame)?;
+    let ReachShape {
+        goal, tol, n_steps, ..
+    } = *shape;
     in_frame(model, frame, |f| {
         let Some(lat) = &latent else {
-            return ig::rk4_reach(f, starts, goal, tol, dt, n_steps, n_samples, threads);
+            let s = shape;
+            return ig::rk4_reach(f, starts, goal, tol, s.dt, n_steps, s.n_samples, s.threads);
         };
-        let shape = ReachShape {
-            goal,
-            tol,
-            dt,
-            n_steps,
-            n_samples,
-            threads,
+        let own = if adaptive {
+            lat.dp_buf() + f.dim()
+        } else {
+            lat.rk4_buf()
         };
-        let buf = (6 * f.dim() + f.scratch_len()).max(lat.dp_buf() + f.dim());
-        ig::reach_rows(f, starts, &shape, buf, |x0, h, at, rec, ws| {
-            match lat.reach_row(x0, goal, tol, h, n_steps, at, rec, ws) {
+        let buf = (6 * f.dim() + f.scratch_len()).max(own);
+        ig::reach_rows(f, starts, shape, buf, |x0, h, at, rec, ws| {
+            let row = if adaptive {
+                lat.reach_row(x0, goal, tol, h, n_steps, at, rec, ws)
+            } else {
+                lat.rk4_row(x0, goal, tol, h, n_steps, at, rec, ws)
+            };
+            match row {
                 Ok(r) => Ok(r),
                 Err(Fallback) => ig::rk4_row(f, x0, goal, tol, h, n_steps, at, rec, ws),
             }
