@@ -62,22 +62,19 @@ def test_repairable_base_runs_its_own_check(angle):
     assert 75 <= check["n_starts"] <= learner.n_check == 100
 
 
-def test_base_check_uses_fewer_box_starts(angle):
-    """LMDS's check integrates the final model, which is the base away from the data, so a SEDS
-    base runs its own check with BASE_N_CHECK (100) box starts instead of SEDS's 500 (and 250
-    face starts instead of 50); ``base_options`` still decide.  Before, the base's check was
-    the standalone default."""
+def test_base_check_uses_base_n_check_box_starts(angle):
+    """A SEDS base runs its own check with BASE_N_CHECK box starts (SEDS's 500 and 250 on the
+    faces: 100 was measured worse on LASA, docs/lmds.md §10.2); ``base_options`` still decide."""
     from dsmotion.learners.lmds.learner import BASE_N_CHECK
 
-    learner = LMDS(base_options={"n_components": 3, "n_candidates": 1})
-    assert BASE_N_CHECK == 100
+    assert BASE_N_CHECK == 500
+    learner = LMDS(base_options={"n_components": 3, "n_candidates": 1, "n_check": 40})
     learner.fit(angle)
     base = learner.base_learner_
-    assert base.n_check == BASE_N_CHECK
-    assert base.result_.convergence_check["n_starts"] <= 150  # 100 inside + 50 on the faces
-    assert learner._base_learner(learner._params_).n_check == BASE_N_CHECK
-    own = LMDS(base_options={"n_check": 500})
-    assert own._base_learner(own._validate_params()).n_check == 500
+    assert base.n_check == 40
+    assert base.result_.convergence_check["n_starts"] <= 60  # 40 inside + 20 on the faces
+    default = LMDS()
+    assert default._base_learner(default._validate_params()).n_check == BASE_N_CHECK
 
 
 def test_base_candidates_are_judged_under_the_speed_limit(angle, monkeypatch):

@@ -99,8 +99,9 @@ def _reached_in_core(
     core cannot: another method than RK4, a model the core does not evaluate, or a row whose
     velocity turns non-finite (the core stops there; :func:`integrate_batch` freezes the row
     and goes on, which is the definition). A chain model is integrated in its latent coordinates
-    (``learners._convergence.USE_LATENT``): the same RK4 steps in y = Φ⁻¹(S(x − x*)), the same
-    test in x (``docs/diffeo.md`` §7)."""
+    (``learners._convergence.USE_LATENT``): y = Φ⁻¹(S(x − x*)) by adaptive Dormand–Prince steps
+    at a tight local error, the same test in x, the arrival step ⌈t*/dt⌉ (``docs/diffeo.md``
+    §7)."""
     from dsmotion import _core
     from dsmotion.learners._convergence import core_kernels
 

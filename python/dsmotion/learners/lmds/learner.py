@@ -36,9 +36,10 @@ from .update import lmds_update
 __all__ = ["LMDS"]
 
 
-#: box starts of a base learner's own convergence check (where it has one, ``n_check``: SEDS);
-#: ``base_options`` override it
-BASE_N_CHECK = 100
+#: box starts of a base learner's own convergence check (where it has one, ``n_check``: SEDS's
+#: default); ``base_options`` override it.  100 made the fit 1.15x faster on the LASA bench but
+#: moved the mean endpoint error 12 % up ("all", 26 shapes): docs/lmds.md §10.2
+BASE_N_CHECK = 500
 
 
 def unwrap(model: Any) -> Any:
@@ -271,8 +272,7 @@ class LMDS(Learner):
         params = _signature(p.base)
         # SEDS's jittered copies (on by default since e41ccde) stay off under LMDS: over them
         # LASA CShape's LMDS fit failed the acceptance check (a demo start 13 mm out after 2x)
-        # its own convergence check with BASE_N_CHECK box starts (SEDS: 500): LMDS's check
-        # integrates the final model, which is the base away from the data (docs/lmds.md §10.2)
+        # its own convergence check with BASE_N_CHECK box starts (docs/lmds.md §10.2)
         limits = (
             ("trim_rest", False),
             ("speed_limit_factor", p.speed_limit_factor),
