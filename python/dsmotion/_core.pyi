@@ -25,6 +25,7 @@ __all__ = [
     "LMDSModel",
     "LinearDS",
     "LocalTranslation",
+    "RobotSideKernel",
     "SEDSModel",
     "SedsObjectiveKernel",
     "SpeedLimitedDS",
