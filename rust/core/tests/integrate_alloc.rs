@@ -5,23 +5,13 @@
 use dsmotion_core::integrate::{dp_arrivals, rk4_reach, DpOptions, Scaled, Step};
 use dsmotion_core::testing::*;
 use dsmotion_core::*;
-use std::sync::atomic::Ordering;
 
 #[path = "common/counting.rs"]
 mod counting;
-use counting::{Counting, ALLOCS, COUNTING};
+use counting::{allocations, Counting};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-fn allocations(f: impl FnOnce()) -> usize {
-    COUNTING.with(|c| c.set(true));
-    let before = ALLOCS.load(Ordering::SeqCst);
-    f();
-    let n = ALLOCS.load(Ordering::SeqCst) - before;
-    COUNTING.with(|c| c.set(false));
-    n
-}
 
 #[test]
 fn the_integrators_allocate_per_call_not_per_step() {

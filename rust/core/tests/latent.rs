@@ -7,23 +7,13 @@ use dsmotion_core::integrate::{dp_arrivals, rk4_reach, DpOptions, Scaled, Step};
 use dsmotion_core::latent::{self, Latent};
 use dsmotion_core::testing::*;
 use dsmotion_core::*;
-use std::sync::atomic::Ordering;
 
 #[path = "common/counting.rs"]
 mod counting;
-use counting::{Counting, ALLOCS, COUNTING};
+use counting::{allocations, Counting};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-fn allocations(f: impl FnOnce()) -> usize {
-    COUNTING.with(|c| c.set(true));
-    let before = ALLOCS.load(Ordering::SeqCst);
-    f();
-    let n = ALLOCS.load(Ordering::SeqCst) - before;
-    COUNTING.with(|c| c.set(false));
-    n
-}
 
 fn diffeo(rng: &mut Rng, k: usize, d: usize, scaled: bool, base: bool) -> DsModel {
     let scaling = scaled.then(|| {

@@ -3,11 +3,10 @@
 //! the test's own thread).
 
 use dsmotion_core::tick::{slot, Io, Options, Outcome, RobotSide, SLOTS};
-use std::sync::atomic::Ordering;
 
 #[path = "common/counting.rs"]
 mod counting;
-use counting::{Counting, ALLOCS, COUNTING};
+use counting::{allocations, Counting};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -45,24 +44,22 @@ fn the_robot_side_step_allocates_nothing() {
     let mut pc = st; // the PC side's own limiter and filter
     let (mut lp, mut cmd) = ([0.0; 7], [0.0; 7]);
     let mut executed = 0;
-    COUNTING.with(|c| c.set(true));
-    let before = ALLOCS.load(Ordering::SeqCst);
-    for k in 0..5000 {
-        let u = if (k / 500) % 2 == 0 { 3.0 } else { -3.0 };
-        let sent = [u * 0.1 * ((k % 13) as f64); 7];
-        side.pc_step(&mut pc, &sent, &mut lp);
-        let io = Io {
-            q: &[0.1; 7],
-            sent: &sent,
-            qd_lp: &mut lp,
-            qd_cmd: &mut cmd,
-        };
-        if side.step(&mut st, io, k % 10 != 0).unwrap() == Outcome::Executed {
-            executed += 1;
+    let n = allocations(|| {
+        for k in 0..5000 {
+            let u = if (k / 500) % 2 == 0 { 3.0 } else { -3.0 };
+            let sent = [u * 0.1 * ((k % 13) as f64); 7];
+            side.pc_step(&mut pc, &sent, &mut lp);
+            let io = Io {
+                q: &[0.1; 7],
+                sent: &sent,
+                qd_lp: &mut lp,
+                qd_cmd: &mut cmd,
+            };
+            if side.step(&mut st, io, k % 10 != 0).unwrap() == Outcome::Executed {
+                executed += 1;
+            }
         }
-    }
-    let n = ALLOCS.load(Ordering::SeqCst) - before;
-    COUNTING.with(|c| c.set(false));
+    });
     assert_eq!(n, 0, "allocations in 5000 steps");
     assert!(executed > 4000);
 }

@@ -1,5 +1,5 @@
 //! A counting global allocator for the allocation tests (`zero_alloc.rs`, `integrate_alloc.rs`,
-//! `train_seds_alloc.rs`): each test crate installs it with
+//! `train_seds_alloc.rs`, `tick_alloc.rs`, `latent.rs`): each test crate installs it with
 //! `#[global_allocator] static GLOBAL: Counting = Counting;` and counts on its own thread only.
 #![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition; test-only.
 
@@ -38,4 +38,15 @@ unsafe impl GlobalAlloc for Counting {
         count();
         System.realloc(p, l, n)
     }
+}
+
+/// The allocations `f` makes on this thread (counting on only while it runs).
+#[allow(dead_code)] // not every test crate that installs the allocator counts through it
+pub fn allocations(f: impl FnOnce()) -> usize {
+    COUNTING.with(|c| c.set(true));
+    let before = ALLOCS.load(Ordering::SeqCst);
+    f();
+    let n = ALLOCS.load(Ordering::SeqCst) - before;
+    COUNTING.with(|c| c.set(false));
+    n
 }
