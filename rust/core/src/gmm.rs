@@ -72,11 +72,11 @@ pub fn exp_weight_fma(t: f64) -> f64 {
 
 /// The reduction's shift `1.5 · 2⁵²`: `t / ln 2 + shift` rounds `t / ln 2` to an integer `k`,
 /// held in the low bits.
-const EXP_SHIFT: f64 = 6_755_399_441_055_744.0;
-const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-1
-const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
+pub(crate) const EXP_SHIFT: f64 = 6_755_399_441_055_744.0;
+pub(crate) const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-1
+pub(crate) const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
 /// `1/13!, 1/12!, …, 1/2!`: `P(r)` of `e^r = 1 + r + r² P(r)`, for Horner's scheme.
-const EXP_TAYLOR: [f64; 12] = [
+pub(crate) const EXP_TAYLOR: [f64; 12] = [
     1.0 / 6_227_020_800.0,
     1.0 / 479_001_600.0,
     1.0 / 39_916_800.0,

@@ -4,6 +4,7 @@
 //! (the logits vectorise) and each component's moments are summed in registers.
 
 use super::{Acc, Data, Objective, Params, RateData, BLOCK};
+use crate::gmm::{EXP_SHIFT, EXP_TAYLOR, LN2_HI, LN2_LO};
 
 /// The largest d with a compiled blocked path (others take the point-by-point path).
 pub(super) const MAX_SOA_DIM: usize = 4;
@@ -51,32 +52,17 @@ fn tri_norm2<const D: usize>(t: &[[f64; D]; D], e: &[f64; D]) -> f64 {
 /// lane loop stays scalar here and the blocked path ran no faster than the point path with it.
 #[inline(always)]
 pub(super) fn exp_nonpositive(z: f64) -> f64 {
-    const LOG2E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
     // adding 1.5·2^52 rounds to an integer, which lands in the low bits of the mantissa
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
-    let kf = (z * LOG2E + SHIFT) - SHIFT;
+    let kf = (z * std::f64::consts::LOG2_E + EXP_SHIFT) - EXP_SHIFT;
     let r = (z - kf * LN2_HI) - kf * LN2_LO;
-    let mut p = 1.0 / 6_227_020_800.0;
-    for c in [
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
+    // Horner over 1/13!, …, 1/2!, then 1/1! and 1/0! (gmm's form is 1 + r + r² P instead)
+    let mut p = EXP_TAYLOR[0];
+    for c in &EXP_TAYLOR[1..] {
         p = p * r + c;
     }
-    let k = (kf + SHIFT).to_bits().wrapping_sub(SHIFT.to_bits());
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    let k = (kf + EXP_SHIFT).to_bits().wrapping_sub(EXP_SHIFT.to_bits());
     f64::from_bits(p.to_bits().wrapping_add(k << 52))
 }
 
