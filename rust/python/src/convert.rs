@@ -226,6 +226,30 @@ pub fn copy_point(obj: &Bound<'_, PyAny>, name: &str, buf: &mut [f64]) -> Option
     Some(Ok(()))
 }
 
+/// `f` on the contiguous data of the 1-D float64 array `row` (named `name` in errors), borrowed
+/// for writing, after checking it holds at least `need` values (the loop's preallocated row
+/// buffers: `ControllerKernel`, `RobotSideKernel`).
+pub fn with_row_mut<R>(
+    row: &Bound<'_, PyArray1<f64>>,
+    name: &str,
+    need: usize,
+    f: impl FnOnce(&mut [f64]) -> PyResult<R>,
+) -> PyResult<R> {
+    let mut rw = row
+        .try_readwrite()
+        .map_err(|_| input_error(name, "is borrowed elsewhere"))?;
+    let r = rw
+        .as_slice_mut()
+        .map_err(|_| input_error(name, "must be contiguous"))?;
+    if r.len() < need {
+        return Err(input_error(
+            name,
+            format!("has length {}, needs {need}", r.len()),
+        ));
+    }
+    f(r)
+}
+
 /// Byte range `[start, end)` spanned by a 1-D array's elements (for the aliasing check of an
 /// output argument; only the addresses are compared, nothing is read through them).
 pub fn byte_span(a: &Bound<'_, PyArray1<f64>>) -> (usize, usize) {

@@ -1226,17 +1226,10 @@ impl ControllerKernel {
     ) -> PyResult<()> {
         let e = self.orientation_of(rot)?;
         let oo = self.offsets[2];
-        let mut rw = row
-            .try_readwrite()
-            .map_err(|_| input_error("row", "is borrowed elsewhere"))?;
-        let r = rw
-            .as_slice_mut()
-            .map_err(|_| input_error("row", "must be contiguous"))?;
-        if r.len() < oo + 3 {
-            return Err(input_error("row", format!("has length {}", r.len())));
-        }
-        r[oo..oo + 3].copy_from_slice(&e);
-        Ok(())
+        convert::with_row_mut(row, "row", oo + 3, |r| {
+            r[oo..oo + 3].copy_from_slice(&e);
+            Ok(())
+        })
     }
 
     /// One step: reads q, x, oerr from `row`, writes the task velocity [s·v; k_o·oerr] and
@@ -1286,55 +1279,45 @@ impl ControllerKernel {
             }
         }
         let [oq, ox, oo, ot, oqd] = self.offsets;
-        let mut rw = row
-            .try_readwrite()
-            .map_err(|_| input_error("row", "is borrowed elsewhere"))?;
-        let r = rw
-            .as_slice_mut()
-            .map_err(|_| input_error("row", "must be contiguous"))?;
         let need = [oq + 7, ox + 3, oo + 3, ot + 6, oqd + 7]
             .into_iter()
             .max()
             .unwrap_or(0);
-        if r.len() < need {
-            return Err(input_error(
-                "row",
-                format!("has length {}, needs {need}", r.len()),
-            ));
-        }
-        if let Some(e) = oerr {
-            r[oo..oo + 3].copy_from_slice(&e);
-        }
-        let x: [f64; 3] = r[ox..ox + 3].try_into().unwrap_or([0.0; 3]);
-        let mut v = [0.0; 3];
-        let status = self
-            .with_scratch(|sc| {
-                dsmotion_core::ik::command(
-                    &*self.model,
-                    sc,
-                    &x,
-                    s,
-                    self.max_speed2,
-                    self.vcap,
-                    &mut v,
-                )
-            })
-            .py()?;
-        r[ot..ot + 3].copy_from_slice(&v);
-        if status == StepStatus::BadVelocity {
-            return Ok(false);
-        }
-        let mut task = [0.0; 6];
-        task[..3].copy_from_slice(&v);
-        for i in 0..3 {
-            task[3 + i] = r[oo + i] * self.o_gain;
-        }
-        r[ot + 3..ot + 6].copy_from_slice(&task[3..]);
-        let q: [f64; 7] = r[oq..oq + 7].try_into().unwrap_or([0.0; 7]);
-        let mut out = [0.0; 7];
-        self.ik.solve(&j, &q, &kp, &task, &mut out);
-        r[oqd..oqd + 7].copy_from_slice(&out);
-        Ok(true)
+        convert::with_row_mut(row, "row", need, |r| {
+            if let Some(e) = oerr {
+                r[oo..oo + 3].copy_from_slice(&e);
+            }
+            let x: [f64; 3] = r[ox..ox + 3].try_into().unwrap_or([0.0; 3]);
+            let mut v = [0.0; 3];
+            let status = self
+                .with_scratch(|sc| {
+                    dsmotion_core::ik::command(
+                        &*self.model,
+                        sc,
+                        &x,
+                        s,
+                        self.max_speed2,
+                        self.vcap,
+                        &mut v,
+                    )
+                })
+                .py()?;
+            r[ot..ot + 3].copy_from_slice(&v);
+            if status == StepStatus::BadVelocity {
+                return Ok(false);
+            }
+            let mut task = [0.0; 6];
+            task[..3].copy_from_slice(&v);
+            for i in 0..3 {
+                task[3 + i] = r[oo + i] * self.o_gain;
+            }
+            r[ot + 3..ot + 6].copy_from_slice(&task[3..]);
+            let q: [f64; 7] = r[oq..oq + 7].try_into().unwrap_or([0.0; 7]);
+            let mut out = [0.0; 7];
+            self.ik.solve(&j, &q, &kp, &task, &mut out);
+            r[oqd..oqd + 7].copy_from_slice(&out);
+            Ok(true)
+        })
     }
 }
 

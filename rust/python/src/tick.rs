@@ -30,41 +30,31 @@ fn with_buffers<R>(
     need: usize,
     f: impl FnOnce(&mut [f64], &mut [[f64; NJ]; SLOTS]) -> PyResult<(R, bool)>,
 ) -> PyResult<R> {
-    let mut rw = row
-        .try_readwrite()
-        .map_err(|_| input_error("row", "is borrowed elsewhere"))?;
-    let r = rw
-        .as_slice_mut()
-        .map_err(|_| input_error("row", "must be contiguous"))?;
-    if r.len() < need {
-        return Err(input_error(
-            "row",
-            format!("has length {}, needs {need}", r.len()),
-        ));
-    }
-    if state.shape() != [SLOTS, NJ] {
-        return Err(input_error(
-            "state",
-            format!("has shape {:?}, expected ({SLOTS}, {NJ})", state.shape()),
-        ));
-    }
-    let mut sw = state
-        .try_readwrite()
-        .map_err(|_| input_error("state", "is borrowed elsewhere"))?;
-    let s = sw
-        .as_slice_mut()
-        .map_err(|_| input_error("state", "must be C-contiguous"))?;
-    let mut st = [[0.0; NJ]; SLOTS];
-    for (i, rowv) in st.iter_mut().enumerate() {
-        rowv.copy_from_slice(&s[i * NJ..(i + 1) * NJ]);
-    }
-    let (out, write) = f(r, &mut st)?;
-    if write {
-        for (i, rowv) in st.iter().enumerate() {
-            s[i * NJ..(i + 1) * NJ].copy_from_slice(rowv);
+    convert::with_row_mut(row, "row", need, |r| {
+        if state.shape() != [SLOTS, NJ] {
+            return Err(input_error(
+                "state",
+                format!("has shape {:?}, expected ({SLOTS}, {NJ})", state.shape()),
+            ));
         }
-    }
-    Ok(out)
+        let mut sw = state
+            .try_readwrite()
+            .map_err(|_| input_error("state", "is borrowed elsewhere"))?;
+        let s = sw
+            .as_slice_mut()
+            .map_err(|_| input_error("state", "must be C-contiguous"))?;
+        let mut st = [[0.0; NJ]; SLOTS];
+        for (i, rowv) in st.iter_mut().enumerate() {
+            rowv.copy_from_slice(&s[i * NJ..(i + 1) * NJ]);
+        }
+        let (out, write) = f(r, &mut st)?;
+        if write {
+            for (i, rowv) in st.iter().enumerate() {
+                s[i * NJ..(i + 1) * NJ].copy_from_slice(rowv);
+            }
+        }
+        Ok(out)
+    })
 }
 
 #[pymethods]
