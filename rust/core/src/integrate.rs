@@ -112,6 +112,23 @@ pub fn sample_steps(n_steps: usize, n_samples: usize) -> Vec<usize> {
     at
 }
 
+/// A field the integrators can share between threads.
+pub trait FieldSync: VectorField + Sync {}
+impl<T: VectorField + Sync + ?Sized> FieldSync for T {}
+
+/// `run` on `model` itself or, with `frame = Some((centre, scale))`, on it seen in
+/// `z = (x − centre)/scale` ([`Scaled`]).
+pub fn in_frame<F: FieldSync, R>(
+    model: &F,
+    frame: Option<(&[f64], f64)>,
+    run: impl FnOnce(&(dyn FieldSync + '_)) -> Result<R>,
+) -> Result<R> {
+    match frame {
+        None => run(model),
+        Some((c, s)) => run(&Scaled::new(model, c, s)?),
+    }
+}
+
 /// Classical RK4 from every row of `starts` (row-major `(n, d)`) towards `goal`, `n_steps`
 /// steps of its `dt`, a row frozen once within `tol` of `goal`
 /// (k₁ = f(x), k₂ = f(x + h/2 k₁), k₃ = f(x + h/2 k₂), k₄ = f(x + h k₃),

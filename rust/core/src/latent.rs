@@ -35,7 +35,7 @@ use crate::check;
 use crate::diffeo::DiffeoDs;
 use crate::error::Result;
 use crate::field::VectorField;
-use crate::integrate::{self as ig, Arrivals, DpOptions, Reach, ReachShape, RowOut, Scaled};
+use crate::integrate::{self as ig, Arrivals, DpOptions, Reach, ReachShape, RowOut};
 use crate::model::DsModel;
 use crate::modulation::SpeedModulated;
 use crate::saturation::limit_speed;
@@ -161,7 +161,7 @@ impl<'a> Latent<'a> {
     }
 
     /// `y = Φ⁻¹(S(x − x*))` for the frame point `z` (`x = centre + scale·z`, as
-    /// [`Scaled`] computes it).
+    /// [`Scaled`](crate::integrate::Scaled) computes it).
     pub fn to_latent(&self, z: &[f64], y: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         let (x, rest) = scratch.split_at_mut(self.d);
         match self.frame {
@@ -540,22 +540,6 @@ fn combine(out: &mut [f64], y: &[f64], h: f64, w: &[f64], k: &[f64]) {
     }
 }
 
-/// `run` on the model itself or on it in the frame `z = (x − centre)/scale`.
-fn in_frame<R>(
-    model: &DsModel,
-    frame: Option<(&[f64], f64)>,
-    run: impl FnOnce(&(dyn FieldSync + '_)) -> Result<R>,
-) -> Result<R> {
-    match frame {
-        None => run(model),
-        Some((c, s)) => run(&Scaled::new(model, c, s)?),
-    }
-}
-
-/// A field the integrators can share between threads.
-trait FieldSync: VectorField + Sync {}
-impl<T: VectorField + Sync + ?Sized> FieldSync for T {}
-
 /// [`crate::integrate::rk4_reach`] of `model` (in `frame` if given), in latent form when the
 /// model qualifies ([`describe`]): fixed-step RK4 in `y`; every other model, and every row that
 /// falls back, by the `x`-space kernel. Same arguments, same results up to the integrators'
@@ -627,7 +611,7 @@ fn reach_with(
     let ReachShape {
         goal, tol, n_steps, ..
     } = *shape;
-    in_frame(model, frame, |f| {
+    ig::in_frame(model, frame, |f| {
         let Some(lat) = &latent else {
             let s = shape;
             return ig::rk4_reach(f, starts, goal, tol, s.dt, n_steps, s.n_samples, s.threads);
@@ -664,7 +648,7 @@ pub fn dp_arrivals(
     opts: &DpOptions<'_>,
 ) -> Result<Arrivals> {
     let latent = Latent::new(model, frame)?;
-    in_frame(model, frame, |f| {
+    ig::in_frame(model, frame, |f| {
         let Some(lat) = &latent else {
             return ig::dp_arrivals(f, starts, goal, horizons, opts);
         };

@@ -6,9 +6,9 @@
 
 use crate::convert::{array_data, count, input_error, IntoPyResult, Role};
 use crate::models::DynamicalSystem;
-use dsmotion_core::integrate::{self, DpOptions, Scaled, Step};
+use dsmotion_core::integrate::{self, DpOptions, Step};
 use dsmotion_core::latent;
-use dsmotion_core::{DsModel, Result as CoreResult, VectorField};
+use dsmotion_core::{DsModel, VectorField};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use std::sync::Arc;
@@ -48,24 +48,6 @@ pub(crate) fn core_model(obj: &Bound<'_, PyAny>) -> PyResult<Arc<DsModel>> {
     })?;
     Ok(ds.get().model.clone())
 }
-
-/// Run `run` on the model itself, or on it seen in `z = (x − centre)/scale`.
-fn with_frame<R>(
-    model: &DsModel,
-    centre: Option<&[f64]>,
-    scale: f64,
-    run: impl FnOnce(&(dyn VectorFieldSync + '_)) -> CoreResult<R>,
-) -> CoreResult<R> {
-    integrate::check_scale(scale)?;
-    match centre {
-        None => run(model),
-        Some(c) => run(&Scaled::new(model, c, scale)?),
-    }
-}
-
-/// A field the integrator can share between threads.
-trait VectorFieldSync: VectorField + Sync {}
-impl<T: VectorField + Sync + ?Sized> VectorFieldSync for T {}
 
 /// `(reached (n,), samples (n_failed, n_samples, d))`, and the arrival steps (n,) (−1: not
 /// arrived) when asked for.
@@ -186,16 +168,16 @@ pub(crate) fn rk4_impl<'py>(
     let out = py
         .detach(move || {
             let step = hs.as_deref().map_or(Step::All(h_all), Step::PerRow);
+            integrate::check_scale(scale)?;
+            let frame = cs.as_deref().map(|c| (c, scale));
             if let Some(scheme) = latent {
-                integrate::check_scale(scale)?;
-                let frame = cs.as_deref().map(|c| (c, scale));
                 let run = match scheme {
                     LatentScheme::Rk4 => latent::rk4_reach,
                     LatentScheme::Adaptive => latent::reach_adaptive,
                 };
                 return run(&m, frame, &x0s, &gs, tol, step, n_steps, n_samples, threads);
             }
-            with_frame(&m, cs.as_deref(), scale, |f| {
+            integrate::in_frame(&*m, frame, |f| {
                 integrate::rk4_reach(f, &x0s, &gs, tol, step, n_steps, n_samples, threads)
             })
         })
@@ -311,12 +293,12 @@ pub(crate) fn dp_impl<'py>(
     let scale = a.scale;
     let out = py
         .detach(move || {
+            integrate::check_scale(scale)?;
+            let frame = cs.as_deref().map(|c| (c, scale));
             if use_latent {
-                integrate::check_scale(scale)?;
-                let frame = cs.as_deref().map(|c| (c, scale));
                 return latent::dp_arrivals(&m, frame, &x0s, &gs, &hzs, &opts);
             }
-            with_frame(&m, cs.as_deref(), scale, |f| {
+            integrate::in_frame(&*m, frame, |f| {
                 integrate::dp_arrivals(f, &x0s, &gs, &hzs, &opts)
             })
         })
