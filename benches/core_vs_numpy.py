@@ -2,8 +2,9 @@
 
 For each evaluator of the issue's list it prints, as a Markdown table:
 - Rust inside Rust: ns per single-point call with no Python in the loop (``_time_velocity_ns``);
-- Rust from Python: µs per ``model.velocity(x)`` call (the Python call included), and the overhead
-  that the Python call adds over the pure-Rust figure;
+- Rust from Python: µs per ``model.velocity(x)`` call (the Python call included; the points are
+  separate 1-D arrays made beforehand, so NumPy's row views are not timed), and the overhead that
+  the Python call adds over the pure-Rust figure (the loop's own ~40 ns per iteration included);
 - NumPy reference from Python: µs per ``ref_model.velocity(x)`` call, and the speed-up;
 - a batch of 10 000 points: ms for ``velocity_batch`` on each side, and the speed-up (the core splits
   large batches over the machine's cores; ``DSMOTION_NUM_THREADS`` sets the number of threads).
@@ -220,8 +221,11 @@ def main(argv=None) -> int:
             ns_before.append(mc._time_velocity_ns(X, calls=calls, full=True))
             ns_after.append(mc._time_velocity_ns(X, calls=calls))
         rust_b, rust_a = statistics.median(ns_before), statistics.median(ns_after)
-        py_general, py_rust = alternating((mc._velocity_general, mc.velocity), X, rep)
-        py_ref = per_call(mr.velocity, X[: max(50, n_pts // 10)], max(2, rep // 2))
+        # the rows as separate arrays made beforehand, so the call is timed and not NumPy's
+        # making a row view of X per iteration (~20-30 ns on this machine)
+        rows = list(X)
+        py_general, py_rust = alternating((mc._velocity_general, mc.velocity), rows, rep)
+        py_ref = per_call(mr.velocity, rows[: max(50, n_pts // 10)], max(2, rep // 2))
         before_path = "previous" if name.startswith("SEDS") else "rows"
         b_before, b_after = batch_times(mc, B, rep, before_path)
         if name.startswith("SEDS"):
@@ -256,13 +260,16 @@ def main(argv=None) -> int:
     print()
     med_b = statistics.median(o[0] for o in overheads)
     med_a = statistics.median(o[1] for o in overheads)
+    # what the timing loop itself costs per iteration (a call of the builtin id), for scale
+    loop_us = per_call(id, list(rng.normal(size=(n_pts, 3))), rep) * 1e6
     print(
         f"load average before: {load0}; after: {load_average()} (os.getloadavg: 1, 5, 15 min)\n"
         f"smallest speed-up: {worst['point']:.0f}× for one point (target ≥ 30×), "
         f"{worst['batch']:.1f}× for a 10k batch (target ≥ 10×); Python-call overhead "
         f"before / after: {overheads[0][0]:.2f} / {overheads[0][1]:.2f} µs on the linear model "
         f"(target ≤ 0.25 µs), median {med_b:.2f} / {med_a:.2f} µs over the rows (on the slow "
-        "rows the difference of two noisy timings is not a clean measure)"
+        "rows the difference of two noisy timings is not a clean measure); the timing loop "
+        f"alone (calling the builtin id): {loop_us:.3f} µs per iteration"
     )
     return 0
 
