@@ -15,7 +15,7 @@ import dsmotion
 from dsmotion import FitWarning, LinearDS, SpeedLimitedDS
 from dsmotion.data import Demonstrations
 from dsmotion.errors import InvalidInputError
-from dsmotion.learners import make_learner
+from dsmotion.learners import acceptance, make_learner
 from dsmotion.learners._prepare import data_scale, peak_speed
 from dsmotion.learners.acceptance import (
     SPEED_FACTOR,
@@ -23,6 +23,7 @@ from dsmotion.learners.acceptance import (
     check_acceptance,
     finish_fit,
     motion_durations,
+    speed_bound,
 )
 from dsmotion.learners.linear import LinearBaseline
 
@@ -129,6 +130,48 @@ def test_too_fast_is_flagged_and_the_speed_limit_fixes_it(demos):
     assert rep.peak_speed_ratio > 0.9 * vmax / peak_speed(demos)
     assert [f for f in rep.failures if f.startswith("speed")]
     assert check_acceptance(limited(fast, demos), demos).accepted
+
+
+def test_a_speed_limit_above_the_allowed_speed_is_still_sampled_and_flagged(demos):
+    # −20 x limited to 2x the peak speed: the limit proves nothing (2 > 1.5), so the box is sampled
+    model = limited(LinearDS(-20.0 * np.eye(2), np.zeros(2)), demos, factor=2.0)
+    rep = check_acceptance(model, demos)
+    assert not rep.accepted and math.isnan(rep.speed_bound)
+    assert rep.peak_speed_ratio == pytest.approx(2.0, rel=1e-9)
+    assert [f for f in rep.failures if f.startswith("speed")]
+
+
+@pytest.mark.parametrize("factor", [1.25, 1.5 * (1 - 2e-9)])
+def test_the_speed_limit_certificate_is_sound(demos, monkeypatch, factor):
+    """A core SpeedLimitedDS with a limit of at most 1.5x skips the box sample; with the sample
+    taken (USE_SPEED_BOUND off) the verdict is the same and no sampled speed exceeds the bound."""
+    model = limited(LinearDS(-20.0 * np.eye(2), np.zeros(2)), demos, factor=factor)
+    on = check_acceptance(model, demos)
+    assert on.speed_bound == pytest.approx(factor, rel=1e-12)
+    assert on.peak_speed_ratio <= on.speed_bound * (1 + 1e-12)
+    monkeypatch.setattr(acceptance, "USE_SPEED_BOUND", False)
+    off = check_acceptance(model, demos)
+    assert math.isnan(off.speed_bound)
+    assert on.accepted == off.accepted and on.failures == off.failures
+    assert on.arrival_times == off.arrival_times and on.convergence_rate == off.convergence_rate
+    assert on.peak_speed_ratio <= off.peak_speed_ratio <= on.speed_bound * (1 + 1e-12)
+
+
+def test_the_certificate_needs_a_core_limit_within_the_allowed_speed(demos):
+    fast = LinearDS(-20.0 * np.eye(2), np.zeros(2))
+    vpeak = peak_speed(demos)
+    assert speed_bound(fast, vpeak) is None  # no limit
+    assert speed_bound(limited(fast, demos, factor=1.5 * (1 + 1e-12)), vpeak) is None
+
+    class View:  # a Python wrapper of a limited model: its structure is not known, so sampled
+        goal = np.zeros(2)
+
+        def __init__(self, m):
+            self.velocity_batch = m.velocity_batch
+
+    assert speed_bound(View(limited(fast, demos)), vpeak) is None
+    rep = check_acceptance(View(limited(fast, demos)), demos)
+    assert math.isnan(rep.speed_bound) and rep.peak_speed_ratio == pytest.approx(1.25, rel=1e-9)
 
 
 def test_non_finite_velocities_are_a_speed_failure(demos):

@@ -21,7 +21,7 @@ from dsmotion.data import Demonstrations
 from dsmotion.data.lasa import load_lasa
 from dsmotion.errors import InvalidInputError
 from dsmotion.learners import _convergence as conv
-from dsmotion.learners import make_learner
+from dsmotion.learners import acceptance, make_learner
 from dsmotion.learners._prepare import data_scale
 from dsmotion.learners.acceptance import (
     _integrate,
@@ -200,6 +200,8 @@ def test_arrivals_match_the_numpy_path(cases):
 
 
 def test_the_acceptance_check_is_unchanged(cases, monkeypatch):
+    # the speed sample taken on both paths (the speed-limit certificate applies to core models only)
+    monkeypatch.setattr(acceptance, "USE_SPEED_BOUND", False)
     for name, model, demos in cases:
         new = check_acceptance(model, demos)
         monkeypatch.setattr(conv, "USE_CORE", False)

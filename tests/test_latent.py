@@ -17,7 +17,7 @@ from dsmotion.core import SpeedLimitedDS, SpeedModulatedDS
 from dsmotion.data.lasa import load_lasa
 from dsmotion.errors import InvalidInputError
 from dsmotion.learners import _convergence as conv
-from dsmotion.learners import make_learner
+from dsmotion.learners import acceptance, make_learner
 from dsmotion.learners.acceptance import check_acceptance
 from dsmotion.metrics import convergence as mc
 from dsmotion.metrics import convergence_rate
@@ -127,6 +127,9 @@ def test_reach_goal_and_the_convergence_rate_use_it_behind_the_switch(fitted, mo
 @pytest.mark.parametrize("i", [0, 1, 2, 3, 7])
 def test_the_acceptance_report_agrees(fitted, monkeypatch, i):
     name, model, demos = fitted[i]
+    # the box sample taken both ways, so that the peak speed ratios compare the integrators' only
+    # where the rollouts are faster (the speed-limit certificate skips it: test_acceptance.py)
+    monkeypatch.setattr(acceptance, "USE_SPEED_BOUND", False)
     on = check_acceptance(model, demos)
     monkeypatch.setattr(conv, "USE_LATENT", False)
     off = check_acceptance(model, demos)

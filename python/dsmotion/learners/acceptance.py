@@ -12,7 +12,9 @@ A learned model ẋ = f(x) is *accepted* when
    :func:`dsmotion.metrics.convergence_rate` counts it;
 3. **speed** — its speed at ``N_SPEED`` random points of the bounding box scaled 2×, at the
    demonstration points and at every integration stage point inside that box is at most
-   ``SPEED_FACTOR`` (1.5×) the demonstrations' peak speed (:func:`dsmotion.learners._prepare.peak_speed`).
+   ``SPEED_FACTOR`` (1.5×) the demonstrations' peak speed (:func:`dsmotion.learners._prepare.peak_speed`);
+   a core model whose own speed limit is at most that proves it at every point, and its box and
+   demonstration points are not sampled (:func:`speed_bound`).
 
 A demonstration's *duration* here is that of its motion: the resting samples at either end are
 not counted (:func:`dsmotion.data.preprocess.trim_rest` at 1 % of its peak speed, speed measured
@@ -66,6 +68,7 @@ __all__ = [
     "check_acceptance",
     "finish_fit",
     "motion_durations",
+    "speed_bound",
 ]
 
 #: Goal tolerance as a fraction of the data's extent.
@@ -87,6 +90,9 @@ N_SPEED = 1024
 #: Integration steps per shortest duration, and the most steps of the longest row.
 STEPS_PER_DURATION, MAX_STEPS = 40, 800
 _DURATION_THRESHOLD = 0.01
+#: Replace the speed sample at the box points by the model's own speed limit where that proves
+#: criterion 3 (:func:`speed_bound`); False: always sample (for tests and side-by-side timings).
+USE_SPEED_BOUND = True
 
 
 @dataclass(frozen=True)
@@ -119,6 +125,10 @@ class AcceptanceReport:
     peak_speed : float
         The demonstrations' peak speed (data units / s).
     n_random_starts : int
+    speed_bound : float
+        When the model's own speed limit proves criterion 3 (:func:`speed_bound`): that limit over
+        the demonstrations' peak speed, and the speed sample at the box points was not taken
+        (``peak_speed_ratio`` is then the largest speed met on the rollouts); NaN when sampled.
     """
 
     accepted: bool
@@ -133,6 +143,7 @@ class AcceptanceReport:
     labels: tuple[str, ...] = field(default=())
     peak_speed: float = float("nan")
     n_random_starts: int = 0
+    speed_bound: float = float("nan")
 
     def message(self) -> str:
         """The failures on one line (empty when accepted)."""
@@ -274,9 +285,12 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
         sbox = (centre - half, centre + half)
         run = _integrate(unit, zdemos, durations, rng, sbox)
         task.advance()
-        vmax, vat = _sampled_speed(unit, zdemos, sbox, rng)
-        if run.vmax > vmax:
-            vmax, vat = run.vmax, run.vmax_at
+        bound = speed_bound(model, vpeak)
+        vmax, vat = run.vmax, run.vmax_at
+        if bound is None:
+            vs, vsat = _sampled_speed(unit, zdemos, sbox, rng)
+            if not run.vmax > vs:
+                vmax, vat = vs, vsat
         task.advance()
     ratio = vmax / (vpeak / scale)
     run.final = run.final * scale
@@ -298,6 +312,7 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
         labels=tuple(demos.labels),
         peak_speed=float(vpeak),
         n_random_starts=int(rt.size),
+        speed_bound=math.nan if bound is None else bound,
     )
 
 
@@ -350,6 +365,28 @@ def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, 
         unit, starts, zgoal, GOAL_FRACTION, horizons, dt, speed_box=sbox
     )
     return _Run(times, final, horizons, randoms, vmax, vat)
+
+
+def speed_bound(model: Any, vpeak: float) -> float | None:
+    """The speed-limit certificate of criterion 3: ``max_speed / vpeak`` when ``model`` is a core
+    :class:`~dsmotion.SpeedLimitedDS` whose limit is at most ``SPEED_FACTOR`` times the
+    demonstrations' peak speed ``vpeak`` (with a margin of 1e-9 for rounding), else None.
+
+    Such a model cannot fail the speed sample: where the core returns a velocity it is either its
+    base's (when ``‖f‖ ≤ max_speed``) or ``max_speed · (f/m)/‖f/m‖`` (``saturation.rs``,
+    ``limit_speed``), of norm ``max_speed`` to a few ulps, and a non-finite velocity is never
+    returned (``velocity_batch`` raises instead), so the sample's largest speed is at most
+    ``max_speed (1 + 1e-15)``: the criterion holds at every point of the box, the sampled ones
+    included, and the sample (a chain inverse per point for a diffeomorphic model) is skipped
+    when :data:`USE_SPEED_BOUND` is set.  The speeds met on the rollouts are still observed.
+    A model without a limit, or with one above the allowed speed, is sampled as before.
+    """
+    if not USE_SPEED_BOUND or not isinstance(model, DynamicalSystem):
+        return None
+    if model.kind != "speed_limited":
+        return None
+    ratio = float(model.max_speed) / float(vpeak)
+    return ratio if ratio <= SPEED_FACTOR * (1.0 - 1e-9) else None
 
 
 def _sampled_speed(unit: _Unit, zdemos: Demonstrations, sbox, rng) -> tuple[float, np.ndarray]:
