@@ -6,12 +6,15 @@ shape, the fit, the reproductions from the demonstrations' starts, every metric 
 :data:`dsmotion.metrics.METRIC_NAMES`, ``measure_query_us`` and writing the model file. The parts
 whose code changed are timed twice on the same fitted model, alternately: "before" with the metric
 modules of a baseline revision (their source read from git and run against this package), "after"
-with the work tree's; the two must give the same numbers (checked, exactly).
+with the work tree's; the two must give the same numbers (checked, exactly). The changed part now
+is ``field``: the three field metrics (cosine similarity, ē, vRMSE), before each evaluating the
+model at the demonstration points, after one evaluation (:func:`dsmotion.metrics.field_velocities`)
+shared by the three.
 
 Run::
 
     python benches/bench_job_parts.py [--shapes Angle,CShape] [--methods seds,diffeo,lmds]
-        [--protocols all,split] [--baseline 12063d0] [--starts 1000] [--json out.json]
+        [--protocols all,split] [--baseline e48103b] [--starts 1000] [--json out.json]
 """
 
 from __future__ import annotations
@@ -34,8 +37,11 @@ from dsmotion.metrics import METRIC_NAMES
 
 REPO = Path(__file__).resolve().parent.parent
 #: Metric modules compared before/after (the others did not change).
-CHANGED = ("dsmotion.metrics.paths", "dsmotion.metrics.convergence")
-PARTS = ("load", "fit", "reproduce", *METRIC_NAMES, "query_us", "model_file")
+CHANGED = ("dsmotion.metrics.field",)
+#: The field metrics, one part ("field") timed before/after.
+FIELD = ("cosine_similarity", "seds_error", "vrmse")
+OTHER_METRICS = tuple(m for m in METRIC_NAMES if m not in FIELD)
+PARTS = ("load", "fit", "reproduce", "field", *OTHER_METRICS, "query_us", "model_file")
 
 
 def old_module(name: str, revision: str) -> types.ModuleType:
@@ -57,19 +63,37 @@ def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
     return out, time.process_time() - c0, time.perf_counter() - w0
 
 
-def metric_calls(paths: Any, conv: Any, model: Any, test: Any, reps: Any, n_starts: int):
-    """The bench's metric calls (as :func:`dsmotion.metrics.evaluate` makes them)."""
+def field_before(field: Any, model: Any, test: Any) -> tuple[float, float, float]:
+    """The three field metrics as the baseline computes them (each evaluates the model)."""
+    return (
+        field.cosine_similarity(model, test),
+        field.seds_error(model, test),
+        field.velocity_rmse(model, test),
+    )
+
+
+def field_after(model: Any, test: Any) -> tuple[float, float, float]:
+    """The three field metrics as :func:`dsmotion.metrics.evaluate` computes them now."""
+    from dsmotion import metrics as M
+
+    F = M.field_velocities(model, test)
+    return (
+        M.cosine_similarity(model, test, velocities=F),
+        M.seds_error(model, test, velocities=F),
+        M.velocity_rmse(model, test, velocities=F),
+    )
+
+
+def metric_calls(model: Any, test: Any, reps: Any, n_starts: int) -> dict[str, Any]:
+    """The bench's other metric calls (as :func:`dsmotion.metrics.evaluate` makes them)."""
     from dsmotion import metrics as M
 
     return {
-        "cosine_similarity": lambda: M.cosine_similarity(model, test),
         "cumulative_error": lambda: M.cumulative_error(model, test),
-        "seds_error": lambda: M.seds_error(model, test),
-        "swept_error_area": lambda: paths.swept_error_area(model, test, reproductions=reps),
-        "vrmse": lambda: M.velocity_rmse(model, test),
-        "dtw": lambda: paths.dtw_to_demos(model, test, reproductions=reps),
-        "endpoint_error": lambda: float(paths.endpoint_error(model, test, reproductions=reps)),
-        "convergence_rate": lambda: conv.convergence_rate(model, test, n_starts=n_starts, seed=0),
+        "swept_error_area": lambda: M.swept_error_area(model, test, reproductions=reps),
+        "dtw": lambda: M.dtw_to_demos(model, test, reproductions=reps),
+        "endpoint_error": lambda: float(M.endpoint_error(model, test, reproductions=reps)),
+        "convergence_rate": lambda: M.convergence_rate(model, test, n_starts=n_starts, seed=0),
     }
 
 
@@ -78,7 +102,7 @@ def profile_job(shape: str, method: str, protocol: str, before: dict[str, Any], 
     from dsmotion.bench import job as bj
     from dsmotion.bench.lasa import _job, make_plan
     from dsmotion.learners import make_learner
-    from dsmotion.metrics import convergence, paths
+    from dsmotion.metrics import paths
 
     with tempfile.TemporaryDirectory() as tmp:
         plan = make_plan(
@@ -100,16 +124,13 @@ def profile_job(shape: str, method: str, protocol: str, before: dict[str, Any], 
         model = put("fit", lambda: learner.fit(train))
         with np.errstate(all="ignore"):
             reps = put("reproduce", lambda: paths.reproduce(model, test))
-            now = metric_calls(paths, convergence, model, test, reps, starts)
-            old = metric_calls(before[CHANGED[0]], before[CHANGED[1]], model, test, reps, starts)
-            for part in now:
-                if part in ("dtw", "convergence_rate"):  # alternate: before, after
-                    a = put(part, old[part], "_before")
-                    b = put(part, now[part])
-                    if a != b:
-                        raise AssertionError(f"{shape} {method} {protocol} {part}: {a} != {b}")
-                else:
-                    put(part, now[part])
+            old = before[CHANGED[0]]
+            a = put("field", lambda: field_before(old, model, test), "_before")  # alternate
+            b = put("field", lambda: field_after(model, test))
+            if a != b:
+                raise AssertionError(f"{shape} {method} {protocol} field metrics: {a} != {b}")
+            for part, call in metric_calls(model, test, reps, starts).items():
+                put(part, call)
         X, _ = test.stacked()
         put("query_us", lambda: bj.measure_query_us(model, X, calls=2000))
         entry = {"train_seconds": out["fit"]["wall"], "_learner_meta": None}
@@ -120,22 +141,22 @@ def profile_job(shape: str, method: str, protocol: str, before: dict[str, Any], 
 def table(rows: list[tuple[str, str, str, dict[str, dict[str, float]]]]) -> str:
     from dsmotion._markdown import md_table
 
-    head = ["job", "fit", "dtw before → after", "convergence before → after", "other parts"]
-    head += ["non-fit before → after"]
+    head = ["job", "fit", "field metrics before → after", "reproduce", "convergence"]
+    head += ["other parts", "non-fit before → after"]
     body = []
     for shape, method, protocol, parts in rows:
-        other = sum(
-            v["cpu"] for p, v in parts.items() if p not in ("fit", "dtw", "convergence_rate")
-        )
-        d, c = parts["dtw"], parts["convergence_rate"]
-        before = other + d["cpu_before"] + c["cpu_before"]
-        after = other + d["cpu"] + c["cpu"]
+        apart = ("fit", "field", "reproduce", "convergence_rate")
+        other = sum(v["cpu"] for p, v in parts.items() if p not in apart)
+        f, r, c = parts["field"], parts["reproduce"]["cpu"], parts["convergence_rate"]["cpu"]
+        before = other + r + c + f["cpu_before"]
+        after = other + r + c + f["cpu"]
         body.append(
             [
                 f"{shape} · {method} · {protocol}",
                 f"{parts['fit']['cpu']:.2f}",
-                f"{d['cpu_before']:.3f} → {d['cpu']:.3f}",
-                f"{c['cpu_before']:.2f} → {c['cpu']:.2f}",
+                f"{f['cpu_before']:.3f} → {f['cpu']:.3f} ({f['cpu_before'] / f['cpu']:.1f}×)",
+                f"{r:.3f}",
+                f"{c:.2f}",
                 f"{other:.2f}",
                 f"{before:.2f} → {after:.2f} ({before / after:.2f}×)",
             ]
@@ -159,7 +180,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--shapes", default="Angle,CShape")
     ap.add_argument("--methods", default="seds,diffeo,lmds")
     ap.add_argument("--protocols", default="all,split")
-    ap.add_argument("--baseline", default="12063d0", help="revision of the 'before' metrics")
+    ap.add_argument("--baseline", default="e48103b", help="revision of the 'before' metrics")
     ap.add_argument("--starts", type=int, default=1000)
     ap.add_argument("--json", default=None)
     return ap.parse_args(argv)

@@ -45,6 +45,10 @@ References
 * H. Sakoe, S. Chiba, "Dynamic programming algorithm optimization for spoken
   word recognition", *IEEE T-ASSP* 26(1), 1978.
 
+The model's velocities at the demonstration points, used by ``cosine_similarity``, ``seds_error``
+and ``vrmse``, can be computed once (:func:`field_velocities`) and handed to each
+(``velocities=``); :func:`evaluate` does so.
+
 Reproductions ("rollouts") used by ``swept_error_area``, ``dtw`` and
 ``endpoint_error`` start at each demonstration's first point and are sampled
 at the demonstration's own times (RK4, one step per sample interval unless
@@ -57,6 +61,7 @@ from dsmotion.metrics.field import (
     cosine_similarity,
     cumulative_error,
     cumulative_error_per_demo,
+    field_velocities,
     seds_error,
     similarity_from_error,
     velocity_rmse,
@@ -69,10 +74,11 @@ from dsmotion.metrics.paths import (
     swept_area,
     swept_error_area,
 )
-from dsmotion.metrics.summary import ARRIVAL_NAMES, METRIC_NAMES, evaluate
+from dsmotion.metrics.summary import ARRIVAL_NAMES, FIELD_NAMES, METRIC_NAMES, evaluate
 
 __all__ = [
     "ARRIVAL_NAMES",
+    "FIELD_NAMES",
     "METRIC_NAMES",
     "convergence_rate",
     "cosine_similarity",
@@ -85,6 +91,7 @@ __all__ = [
     "dtw_to_demos",
     "endpoint_error",
     "evaluate",
+    "field_velocities",
     "reproduce",
     "seds_error",
     "similarity_from_error",

@@ -90,12 +90,65 @@ def similarity_from_error(err: Any) -> Any:
 
 
 # --------------------------------------------------------------------------
+# the model's velocities at the demonstration points, shared
+# --------------------------------------------------------------------------
+def field_velocities(model: VectorField, demos: Demonstrations) -> FloatArray:
+    """The model's velocities at every point of the demonstrations, in the order of
+    ``demos.stacked()``: one ``velocity_batch`` call that :func:`cosine_similarity`,
+    :func:`seds_error` and :func:`velocity_rmse` can share (their ``velocities`` argument).
+
+    Their results are then those of the metric evaluating the model itself, bit for bit, when
+    ``velocity_batch`` gives a point the same value in any batch (the models of this package do).
+
+    Parameters
+    ----------
+    model : VectorField
+        Evaluated once, with ``velocity_batch``.
+    demos : Demonstrations
+        All their points are evaluated, n in total.
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+    """
+    demos = prepare_demos(model, demos)
+    X, _ = demos.stacked()
+    return eval_batch(model, X)
+
+
+def _given_velocities(velocities: Any, demos: Demonstrations) -> FloatArray | None:
+    """``velocities`` as a float64 (n, d) array matching the stacked demonstration points, or None
+    when not given; InvalidInputError if it does not match."""
+    if velocities is None:
+        return None
+    try:
+        F = np.asarray(velocities, dtype=np.float64)
+    except (TypeError, ValueError):
+        F = None
+    if F is None:
+        raise InvalidInputError(
+            f"velocities must be a numeric (n, d) array, got {type(velocities).__name__}"
+        )
+    n = sum(tr.n_points for tr in demos)
+    if F.shape != (n, demos.dim):
+        raise InvalidInputError(
+            f"velocities must have shape ({n}, {demos.dim}) (one row per demonstration point, "
+            f"in the order of demos.stacked()), got {F.shape}"
+        )
+    return F
+
+
+# --------------------------------------------------------------------------
 # Algorithm 2: normalized cosine similarity
 # --------------------------------------------------------------------------
-def _cosine_terms(model: Any, demos: Demonstrations) -> FloatArray:
+def _cosine_terms(model: Any, demos: Demonstrations, F: FloatArray | None = None) -> FloatArray:
     P = np.concatenate([tr.positions[:-1] for tr in demos], axis=0)
     Q = np.concatenate([tr.positions[1:] for tr in demos], axis=0)
-    F = eval_batch(model, P)
+    if F is None:
+        F = eval_batch(model, P)
+    else:  # the stacked points' velocities without each demonstration's last point
+        last = np.cumsum([tr.n_points for tr in demos]) - 1
+        F = np.delete(F, last, axis=0)
     D = Q - P
     nf = np.linalg.norm(F, axis=1)
     nd = np.linalg.norm(D, axis=1)
@@ -104,7 +157,7 @@ def _cosine_terms(model: Any, demos: Demonstrations) -> FloatArray:
     return (np.clip(cos, -1.0, 1.0) + 1.0) / 2.0
 
 
-def cosine_similarity(model: VectorField, demos: Demonstrations) -> float:
+def cosine_similarity(model: VectorField, demos: Demonstrations, velocities: Any = None) -> float:
     r"""Normalized cosine similarity (Ahonen 2018, Algorithm 2), averaged.
 
     For every point p of every demonstration that has a next point q::
@@ -120,6 +173,10 @@ def cosine_similarity(model: VectorField, demos: Demonstrations) -> float:
     ----------
     model : VectorField
     demos : Demonstrations
+    velocities : array_like, shape (n, d), optional
+        The model's velocities at all n points of the demonstrations in the order of
+        ``demos.stacked()`` (:func:`field_velocities`), to share one evaluation between several
+        metrics; default: the model is evaluated here.
 
     Returns
     -------
@@ -128,7 +185,7 @@ def cosine_similarity(model: VectorField, demos: Demonstrations) -> float:
         backwards; NaN if every point was skipped.
     """
     demos = prepare_demos(model, demos)
-    s = _cosine_terms(model, demos)
+    s = _cosine_terms(model, demos, _given_velocities(velocities, demos))
     return float(s.mean()) if s.size else float("nan")
 
 
@@ -141,6 +198,7 @@ def seds_error(
     r: float = 0.6,
     q: float = 0.4,
     eps: float = 1e-20,
+    velocities: Any = None,
 ) -> float:
     r"""The SEDS paper's velocity error ē (Khansari-Zadeh & Billard, T-RO 2011, Eq. 23).
 
@@ -170,6 +228,9 @@ def seds_error(
     eps : float
         ε of the denominators (> 0); it only guards against 0/0 (f = 0), and
         biases the direction term by about ε/‖ẋ‖².
+    velocities : array_like, shape (n, d), optional
+        The model's velocities at the stacked demonstration points, as in
+        :func:`cosine_similarity`.
 
     Returns
     -------
@@ -185,12 +246,13 @@ def seds_error(
             raise InvalidInputError(f"{name} must be a finite number >= 0, got {v!r}")
     if not (isinstance(eps, (int, float, np.floating)) and math.isfinite(eps) and eps > 0):
         raise InvalidInputError(f"eps must be a finite number > 0, got {eps!r}")
+    F = _given_velocities(velocities, demos)
     X, V = demos.stacked()
     keep = np.any(V != 0, axis=1)
     X, V = X[keep], V[keep]
     if X.shape[0] == 0:
         return float("nan")
-    F = eval_batch(model, X)
+    F = eval_batch(model, X) if F is None else F[keep]
     nv = np.linalg.norm(V, axis=1)
     nf = np.linalg.norm(F, axis=1)
     direction = 1.0 - np.einsum("ij,ij->i", V, F) / (nv * nf + eps)
@@ -202,15 +264,19 @@ def seds_error(
 # --------------------------------------------------------------------------
 # velocity RMSE
 # --------------------------------------------------------------------------
-def velocity_rmse(model: VectorField, demos: Demonstrations) -> float:
+def velocity_rmse(model: VectorField, demos: Demonstrations, velocities: Any = None) -> float:
     r"""Root mean squared velocity error at the demonstration points.
 
     .. math:: \mathrm{vRMSE} = \sqrt{\frac{1}{T}\sum_{n,t}\|\dot x_{n,t} - f(x_{n,t})\|^2}
 
     over all T points of all demonstrations (the prediction RMSE of the
     LPV-DS evaluation scripts).  Units: velocity units (mm/s for LASA).
+    ``velocities``, optional: the model's velocities at the stacked demonstration points, as in
+    :func:`cosine_similarity`.
     """
     demos = prepare_demos(model, demos)
+    F = _given_velocities(velocities, demos)
     X, V = demos.stacked()
-    F = eval_batch(model, X)
+    if F is None:
+        F = eval_batch(model, X)
     return float(np.sqrt(np.mean(np.sum((V - F) ** 2, axis=1))))

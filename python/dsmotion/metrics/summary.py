@@ -9,7 +9,13 @@ from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics.common import prepare_demos
 from dsmotion.metrics.convergence import convergence_rate, demo_arrivals
-from dsmotion.metrics.field import cosine_similarity, cumulative_error, seds_error, velocity_rmse
+from dsmotion.metrics.field import (
+    cosine_similarity,
+    cumulative_error,
+    field_velocities,
+    seds_error,
+    velocity_rmse,
+)
 from dsmotion.metrics.paths import dtw_to_demos, endpoint_error, reproduce, swept_error_area
 
 if TYPE_CHECKING:
@@ -28,6 +34,9 @@ METRIC_NAMES = (
     "convergence_rate",
 )
 
+
+#: The metrics of the model's velocities at the demonstration points (one evaluation, shared).
+FIELD_NAMES = ("cosine_similarity", "seds_error", "vrmse")
 
 #: Names of :func:`evaluate`'s arrival figures (also computed by default, after METRIC_NAMES).
 ARRIVAL_NAMES = ("demo_arrival_rate", "demo_arrival_time", "demo_final_distance")
@@ -54,7 +63,8 @@ def evaluate(
         A subset of :data:`METRIC_NAMES` and :data:`ARRIVAL_NAMES` (default: all of both).
         The reproductions
         shared by ``swept_error_area``, ``dtw`` and ``endpoint_error`` are
-        computed once.
+        computed once, and so are the model's velocities at the demonstration points shared by
+        ``cosine_similarity``, ``seds_error`` and ``vrmse`` (:func:`field_velocities`).
     method : {"rk4", "euler"}
         Integration of the reproductions (:func:`reproduce`) and of the
         convergence test.
@@ -88,12 +98,13 @@ def evaluate(
         reps = reproduce(model, demos, method, max_step)
         if reproductions is not None:
             reproductions.extend(reps)
+    F = field_velocities(model, demos) if set(FIELD_NAMES) & set(wanted) else None
     compute = {
-        "cosine_similarity": lambda: cosine_similarity(model, demos),
+        "cosine_similarity": lambda: cosine_similarity(model, demos, velocities=F),
         "cumulative_error": lambda: cumulative_error(model, demos),
-        "seds_error": lambda: seds_error(model, demos),
+        "seds_error": lambda: seds_error(model, demos, velocities=F),
         "swept_error_area": lambda: swept_error_area(model, demos, reproductions=reps),
-        "vrmse": lambda: velocity_rmse(model, demos),
+        "vrmse": lambda: velocity_rmse(model, demos, velocities=F),
         "dtw": lambda: dtw_to_demos(model, demos, reproductions=reps),
         "endpoint_error": lambda: float(endpoint_error(model, demos, reproductions=reps)),
         "convergence_rate": lambda: convergence_rate(
