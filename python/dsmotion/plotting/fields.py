@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -9,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
+from matplotlib.patches import FancyArrowPatch
 
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidInputError
@@ -116,10 +119,19 @@ def field_grid(
 def _stream(
     ax: Any, grid: dict[str, Any], density: float, color: str = STREAM_COLOR, lw: float = 0.7
 ) -> None:
+    """Streamlines of the grid's field, each with one arrow half-way along it.
+
+    The arrows are Matplotlib's own (:meth:`~matplotlib.axes.Axes.streamplot` with one arrow per
+    line: the same place, style and drawing order), added here without updating the axes' data
+    limits: ``streamplot`` adds each arrow with ``add_patch``, which computes the arrow's path in
+    display coordinates for the limits, that the panel then sets itself (a third of the
+    streamlines' cost; the same pixels).
+    """
     U, V = grid["U"], grid["V"]
     if not np.any(np.hypot(U, V) > 0):
         return  # nothing to draw (zero field or all non-finite)
-    ax.streamplot(
+    own_arrows = _streamplot_has_num_arrows()
+    lines = ax.streamplot(
         grid["xs"],
         grid["ys"],
         U,
@@ -127,7 +139,41 @@ def _stream(
         density=density,
         color=color,
         linewidth=lw,
-        arrowsize=0.8,
+        arrowsize=ARROW_SIZE,
+        zorder=2,
+        **({"num_arrows": 0} if own_arrows else {}),
+    ).lines
+    if own_arrows:
+        for seg in lines.get_segments():
+            ax.add_artist(_midway_arrow(ax, seg, color, lw))
+
+
+#: Streamline arrow size (of :meth:`matplotlib.axes.Axes.streamplot`).
+ARROW_SIZE = 0.8
+
+
+@functools.cache
+def _streamplot_has_num_arrows() -> bool:
+    """Whether this Matplotlib's ``streamplot`` takes ``num_arrows`` (3.10 and later)."""
+    from matplotlib.axes import Axes
+
+    return "num_arrows" in inspect.signature(Axes.streamplot).parameters
+
+
+def _midway_arrow(ax: Any, seg: np.ndarray, color: str, lw: float) -> FancyArrowPatch:
+    """The arrow ``streamplot`` puts on a streamline (vertices ``seg``) with one arrow: from the
+    vertex where half the line's length is reached to the middle of the next segment."""
+    tx, ty = seg[:, 0], seg[:, 1]
+    s = np.cumsum(np.hypot(np.diff(tx), np.diff(ty)))
+    i = np.searchsorted(s, s[-1] * 0.5)
+    return FancyArrowPatch(
+        (tx[i], ty[i]),
+        (np.mean(tx[i : i + 2]), np.mean(ty[i : i + 2])),
+        transform=ax.transData,
+        arrowstyle="-|>",
+        mutation_scale=10 * ARROW_SIZE,
+        color=color,
+        linewidth=lw,
         zorder=2,
     )
 

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
+import matplotlib as mpl
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
 from dsmotion._files import atomic_write
 from dsmotion.errors import InvalidInputError
@@ -57,5 +61,28 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], dpi: int = 120) -> Pa
     folder.mkdir(parents=True, exist_ok=True)
     if fig.canvas is None or not hasattr(fig.canvas, "print_figure"):
         FigureCanvasAgg(fig)
-    atomic_write(p, lambda fh: fig.savefig(fh, format=fmt, dpi=int(dpi)))
+    with _layout_done(fig):
+        atomic_write(p, lambda fh: fig.savefig(fh, format=fmt, dpi=int(dpi)))
     return p
+
+
+@contextlib.contextmanager
+def _layout_done(fig: Figure) -> Iterator[None]:
+    """No layout engine while saving a figure whose layout is already done.
+
+    After :meth:`~matplotlib.figure.Figure.tight_layout` a figure keeps a placeholder engine,
+    which does nothing, but for which ``savefig`` draws the whole figure once without output
+    before drawing it into the file (for the layouts that are computed at draw time); without
+    the engine the file is drawn once (the same bytes).
+    """
+    engine = fig.get_layout_engine()
+    if not isinstance(engine, PlaceHolderLayoutEngine) or any(
+        mpl.rcParams[k] for k in ("figure.autolayout", "figure.constrained_layout.use")
+    ):
+        yield
+        return
+    fig.set_layout_engine(None)
+    try:
+        yield
+    finally:
+        fig.set_layout_engine(engine)
