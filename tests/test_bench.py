@@ -518,7 +518,10 @@ def test_progress_goes_to_the_active_display(tmp_path):
     steps = [e for e in display.events if e[0] == "advance" and e[1] == handle]
     assert len(steps) == 3
     texts = [e[2] for e in display.events if e[0] == "update" and e[1] == handle]
-    assert any("Angle · linear · split" in t for t in texts) and "figure Angle" in texts[-1]
+    assert any("Angle · linear · split" in t for t in texts)
+    # the figure as soon as the "all" job it shows is done (the split job runs after it)
+    first = {k: next(i for i, t in enumerate(texts) if k in t) for k in ("all", "figure", "split")}
+    assert first["all"] < first["figure"] < first["split"]
     assert display.events[-1] == ("stop", handle)
 
 

@@ -75,6 +75,7 @@ from dsmotion.bench.progress import BenchProgress
 from dsmotion.bench.report import SHORT, figure_job, summary_markdown
 from dsmotion.bench.report import method_means as method_means
 from dsmotion.bench.runner import check_backend, execute
+from dsmotion.bench.schedule import figures_first, longest_first
 from dsmotion.bench.schema import load_results as load_results
 from dsmotion.bench.schema import results_problems as results_problems
 from dsmotion.bench.schema import results_schema as results_schema
@@ -260,9 +261,12 @@ def run_jobs(
 ) -> dict[str, str | None]:
     """Run the jobs (figures drawn here, each as soon as its shape is done); the figure paths."""
     fig_todo = _figures_to_draw(plan, jobs)
-    remaining = {s: sum(1 for j in jobs if j.shape == s) for s in plan.shapes}
-    figure_paths: dict[str, str | None] = {}
     fig_protocol = _figure_protocol(plan)
+    # A shape's figure is drawn as soon as the jobs it shows are done (its figure protocol's).
+    remaining = {
+        s: sum(1 for j in jobs if j.shape == s and j.protocol == fig_protocol) for s in plan.shapes
+    }
+    figure_paths: dict[str, str | None] = {}
 
     with BenchProgress(progress, len(jobs) + len(fig_todo), console) as bar:
 
@@ -292,6 +296,8 @@ def run_jobs(
             status = "[red]failed[/red]" if e.get("error") else f"{seconds:.1f} s"
             name = escape(job.method)  # a sweep variant's name holds brackets, not markup
             bar.advance(f"{job.shape} · {name} · {job.protocol} ({status})")
+            if job.protocol != fig_protocol:
+                return
             remaining[job.shape] -= 1
             if remaining[job.shape] == 0 and job.shape in fig_todo:
                 draw(job.shape)
@@ -299,7 +305,11 @@ def run_jobs(
         for s in fig_todo:  # shapes with nothing to recompute but no figure yet
             if remaining[s] == 0:
                 draw(s)
-        execute(jobs, on_done, workers=plan.workers, backend=plan.backend, scheduler=plan.scheduler)
+        order = figures_first(jobs, fig_todo, fig_protocol) if fig_todo else longest_first(jobs)
+        execute(
+            order, on_done, workers=plan.workers, backend=plan.backend,
+            scheduler=plan.scheduler, ordered=True,
+        )  # fmt: skip
     for s in plan.shapes:
         if s not in figure_paths and plan.figures and (plan.out / f"figures/{s}.png").is_file():
             figure_paths[s] = f"figures/{s}.png"

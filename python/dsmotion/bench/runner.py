@@ -90,16 +90,18 @@ def execute(
     workers: int,
     backend: str = "local",
     scheduler: str | None = None,
+    ordered: bool = False,
 ) -> None:
     """Run ``jobs``; store each finished one and pass its record to ``on_done(job, record)``.
 
     ``workers`` is the number of processes of the local pool, or the number of jobs a cluster
     runs at once (``-1``: as many as it has cores). The jobs are handed out longest first
-    (:func:`dsmotion.bench.schedule.longest_first`), so the workers finish close together.
+    (:func:`dsmotion.bench.schedule.longest_first`), so the workers finish close together, or
+    in the order given when ``ordered`` (e.g. :func:`dsmotion.bench.schedule.figures_first`).
     """
     if not jobs:
         return
-    jobs = longest_first(jobs)
+    jobs = list(jobs) if ordered else longest_first(jobs)
 
     def deliver(job: Job, record: dict[str, Any]) -> None:
         on_done(job, store_record(job, record))
