@@ -115,20 +115,27 @@ def execute(
 # --------------------------------------------------------------------------
 # the local process pool
 # --------------------------------------------------------------------------
-def mp_context() -> Any:
+#: What the ``forkserver`` imports before it forks the first worker: the benchmark, the learner
+#: registry and SciPy's signal module, which every LASA job's learner uses (smoothing, velocity
+#: estimation) but which the modules above import only when first used (it takes a second).
+PRELOAD: tuple[str, ...] = ("dsmotion.bench.job", "dsmotion.learners", "scipy.signal")
+
+
+def mp_context(preload: Sequence[str] = ()) -> Any:
     """``forkserver`` where the platform has it (a clean single-threaded server process that has
     imported the benchmark once, so each worker starts in milliseconds and no worker inherits this
-    process's threads, e.g. the progress bar's), else ``spawn``."""
+    process's threads, e.g. the progress bar's), else ``spawn``. The server imports
+    :data:`PRELOAD` and ``preload`` (e.g. the jobs' learner modules) once, for every worker."""
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["dsmotion.bench.job", "dsmotion.learners"])
+        ctx.set_forkserver_preload(list(dict.fromkeys([*PRELOAD, *preload])))
         return ctx
     return multiprocessing.get_context("spawn")
 
 
-def _pool(workers: int) -> ProcessPoolExecutor:
+def _pool(workers: int, preload: Sequence[str] = ()) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(
-        max_workers=workers, mp_context=mp_context(), initializer=limit_threads
+        max_workers=workers, mp_context=mp_context(preload), initializer=limit_threads
     )
 
 
@@ -146,7 +153,8 @@ def _execute_local(jobs: list[Job], workers: int, deliver: Deliver) -> None:
             deliver(job, rec)
         return
     suspects: list[Job] = []
-    ex = _pool(min(workers, len(jobs)))
+    modules = sorted({j.module for j in jobs})  # the learners', imported once by the server
+    ex = _pool(min(workers, len(jobs)), modules)
     try:
         futs: dict[Future[Any], Job] = {ex.submit(run_job, j): j for j in jobs}
         while futs:
@@ -170,7 +178,7 @@ def _execute_local(jobs: list[Job], workers: int, deliver: Deliver) -> None:
     # crash is charged to the job that caused it only.
     for job in suspects:
         try:
-            with _pool(1) as solo:
+            with _pool(1, modules) as solo:
                 rec = solo.submit(run_job, job).result()
         except BrokenProcessPool:
             rec = failure_record(job, _DIED)

@@ -36,8 +36,6 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.signal import savgol_filter
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.data.velocity import (
@@ -146,6 +144,8 @@ def smooth_positions(
     -------
     Demonstrations
     """
+    from scipy.signal import savgol_filter  # here: SciPy's signal module takes a second to import
+
     _check_demos(demos)
     w, p = check_window(window_length, polyorder)
     if velocity_method is not None:
@@ -171,6 +171,8 @@ def smooth_positions(
 def _interp(s_new: FloatArray, s: FloatArray, y: FloatArray, kind: str) -> FloatArray:
     """Interpolate y (T, k) given at strictly increasing s (T,) at s_new."""
     if kind == "cubic" and s.shape[0] >= 3:
+        from scipy.interpolate import CubicSpline  # here: a slow import that few runs need
+
         return CubicSpline(s, y, axis=0)(s_new)
     return np.column_stack([np.interp(s_new, s, y[:, j]) for j in range(y.shape[1])])
 

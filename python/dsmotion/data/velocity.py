@@ -31,7 +31,6 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from dsmotion.errors import InvalidInputError
 
@@ -160,6 +159,8 @@ def savgol_velocity_array(
     finite-difference dt/di is used.  Trajectories of fewer than 3 samples fall
     back to :func:`finite_difference_velocity_array`.
     """
+    from scipy.signal import savgol_filter  # here: SciPy's signal module takes a second to import
+
     w, p = check_window(window_length, polyorder)
     t = np.asarray(times, dtype=np.float64)
     x = np.asarray(positions, dtype=np.float64)

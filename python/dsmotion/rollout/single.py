@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from dsmotion.errors import InvalidInputError
 from dsmotion.rollout.checks import (
@@ -253,6 +252,8 @@ def _adaptive(
     max_step: float | None,
 ) -> tuple[FloatArray, FloatArray, bool]:
     """solve_ivp over t_eval; a terminal event at ‖x − g‖ = tol when g given."""
+    from scipy.integrate import solve_ivp  # here: a slow import that few runs need
+
     if t_eval.shape[0] == 1:
         hit = g is not None and float(np.linalg.norm(x - g)) <= tol
         return t_eval.copy(), x[None, :].copy(), hit
