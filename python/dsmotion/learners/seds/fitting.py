@@ -17,7 +17,12 @@ from dsmotion.core import SEDSModel
 from dsmotion.learners._validation import invalid
 from dsmotion.learners.seds.init import iter_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
-from dsmotion.learners.seds.schedule import coarse_iterations, run_lazily, screen_threads
+from dsmotion.learners.seds.schedule import (
+    coarse_iterations,
+    preconditioned,
+    run_lazily,
+    screen_threads,
+)
 from dsmotion.learners.seds.training import RateSpec, TrainingSet
 
 __all__ = [
@@ -25,6 +30,7 @@ __all__ = [
     "bic",
     "choose_k",
     "coarse",
+    "diagonal_scale",
     "fit_k",
     "make_problem",
     "minimize_lbfgs",
@@ -133,31 +139,96 @@ def minimize_lbfgs(
     max_iter: int,
     tol: float,
     max_slope: float | None = None,
+    scale: np.ndarray | None = None,
 ):
     """L-BFGS-B on θ, with :func:`slope_penalty` added when ``max_slope`` is given; a non-finite
-    evaluation is reported as a huge value so the line search backs off.  Returns (θ, J, the
-    SciPy result)."""
+    evaluation is reported as a huge value so the line search backs off.  With ``scale`` (a
+    positive vector D, :func:`diagonal_scale`) it runs on φ = θ / D: a diagonal preconditioner,
+    the same minimiser.  Returns (θ, J, the SciPy result; its ``x`` is θ)."""
+    D = np.ones_like(theta0) if scale is None else scale
 
-    def fun(th: np.ndarray) -> tuple[float, np.ndarray]:
+    def fun(phi: np.ndarray) -> tuple[float, np.ndarray]:
+        th = phi * D
         J, g = prob.value_and_grad(th)
         if not (np.isfinite(J) and np.all(np.isfinite(g))):
             return 1e30, np.zeros_like(th)
         if max_slope is not None:
             r, gr = slope_penalty(prob, th, max_slope)
             J, g = J + r, g + gr
-        return J, g
+        return J, g * D
 
     res = minimize(
         fun,
-        theta0,
+        theta0 / D,
         jac=True,
         method="L-BFGS-B",
         options={"maxiter": int(max_iter), "ftol": tol, "gtol": 1e-7, "maxcor": 20},
     )
+    res.x = res.x * D
     theta, val = res.x, float(res.fun)
     if not (val < 1e30 and np.all(np.isfinite(theta))):
-        theta, val = theta0, float(fun(theta0)[0])
+        theta, val = theta0, float(fun(theta0 / D)[0])
     return theta, val, res
+
+
+#: Probes of :func:`diagonal_scale` (each one gradient evaluation per parameter of a component).
+SCALE_PROBES = 4
+
+#: :func:`diagonal_scale` raises every curvature estimate to at least this fraction of their
+#: median (a flat or negative direction gets a bounded step).
+SCALE_FLOOR = 1e-2
+
+#: Relative finite-difference step of :func:`diagonal_scale`.
+SCALE_STEP = 1e-4
+
+
+def diagonal_scale(
+    prob: SEDSObjective, theta: np.ndarray, probes: int = SCALE_PROBES
+) -> tuple[np.ndarray | None, int]:
+    """A diagonal preconditioner D for :func:`minimize_lbfgs`: D_i = 1/√|H_ii| from an
+    estimate of the Hessian's diagonal at ``theta``, normalised to median 1 (None when a
+    gradient is not finite there), and the objective evaluations it took.
+
+    The curvatures of θ span five to six orders of magnitude (a narrow component's mean
+    against a wide one's prior), and L-BFGS-B's first steps and the scalar γ of its initial
+    matrix treat them alike, so the optimiser crawls (docs/seds.md §11).  The estimate is the
+    one of Bekas, Kokiopoulou & Saad ("An estimator for the diagonal of a matrix", *Appl.
+    Numer. Math.* 57, 2007) on a colouring: a probe perturbs parameter j of every component at
+    once, each component with its own random sign, so diag(H)_i ≈ (v ⊙ Hv)_i / v_i² up to
+    the couplings between components, which the signs average out; Hv is a forward difference
+    of gradients.  ``probes`` × (parameters per component) gradient evaluations; the signs are
+    drawn from a fixed generator, so a fit stays deterministic."""
+    J0, g0 = prob.value_and_grad(theta)
+    if not (np.isfinite(J0) and np.all(np.isfinite(g0))):
+        return None, 1
+    K = prob.K
+    group = np.empty(theta.size, dtype=np.intp)
+    comp = np.empty(theta.size, dtype=np.intp)
+    offset = 0
+    for sl in prob.slices.values():
+        m = (sl.stop - sl.start) // K
+        group[sl] = offset + np.tile(np.arange(m), K)
+        comp[sl] = np.repeat(np.arange(K), m)
+        offset += m
+    h = SCALE_STEP * np.maximum(1.0, np.abs(theta))
+    rng = np.random.default_rng(0x5EED5)
+    acc = np.zeros_like(theta)
+    n_eval = 1 + probes * offset
+    for _ in range(probes):
+        sign = rng.choice([-1.0, 1.0], size=K)[comp]
+        for j in range(offset):
+            on = group == j
+            v = np.where(on, h * sign, 0.0)
+            g = prob.value_and_grad(theta + v)[1]
+            if not np.all(np.isfinite(g)):
+                return None, n_eval
+            acc[on] += (g[on] - g0[on]) / v[on]
+    curv = np.abs(acc) / probes
+    med = float(np.median(curv))
+    if not med > 0:
+        return None, n_eval
+    D = 1.0 / np.sqrt(np.maximum(curv, SCALE_FLOOR * med))
+    return D / np.median(D), n_eval
 
 
 def coarse(data: TrainingSet) -> TrainingSet:
@@ -213,8 +284,9 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
     with _progress.task(f"SEDS K={K}: optimising the best guess"):
         for stage, budget, done in stages:
             if budget > 0 and not done:
-                theta, val, res = minimize_lbfgs(stage, theta, budget, p.tol, cap)
-                n_eval += int(res.nfev)
+                D, k = diagonal_scale(stage, theta) if preconditioned() else (None, 0)
+                theta, val, res = minimize_lbfgs(stage, theta, budget, p.tol, cap, D)
+                n_eval += int(res.nfev) + k
                 n_iter += int(res.nit)
     return KFit(
         value=val,

@@ -15,8 +15,9 @@ from dsmotion import _progress
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.learners._convergence import box_starts, reach_goal
 from dsmotion.learners._prepare import data_scale
-from dsmotion.learners.seds.fitting import KFit, minimize_lbfgs, model_from
+from dsmotion.learners.seds.fitting import KFit, diagonal_scale, minimize_lbfgs, model_from
 from dsmotion.learners.seds.frame import _demo_reach, _speed_limited
+from dsmotion.learners.seds.schedule import preconditioned
 
 __all__ = ["CheckSetup", "check_and_repair"]
 
@@ -93,8 +94,12 @@ def check_and_repair(
             task.describe(f"SEDS: convergence repair {rounds}/{p.max_repairs}")
             new, scale = _new_rate_points(samples, d_samples, goal, sx, tol, rounds, demos.dim)
             prob = fit.problem.with_rate_points(new, scale)
-            theta, val, res = minimize_lbfgs(prob, fit.theta, p.repair_iter, p.tol, fit.max_slope)
+            D, k = diagonal_scale(prob, fit.theta) if preconditioned() else (None, 0)
+            theta, val, res = minimize_lbfgs(
+                prob, fit.theta, p.repair_iter, p.tol, fit.max_slope, D
+            )
             fit.update(prob, theta, val, res)
+            fit.n_eval += k
             model = model_from(fit.params, sx, sv, goal)
             limited = _speed_limited(model, setup.max_speed)
     return model, {

@@ -22,11 +22,13 @@ from typing import TypeVar
 __all__ = [
     "COARSE_ITER",
     "COARSE_MIN_POINTS",
+    "PRECONDITION_ENV",
     "SCHEDULE_ENV",
     "SCREEN_THREADS_ENV",
     "THREADS_ENV",
     "candidate_threads",
     "coarse_iterations",
+    "preconditioned",
     "run_lazily",
     "run_seeds",
     "screen_threads",
@@ -43,6 +45,12 @@ SCREEN_THREADS_ENV = "DSMOTION_SEDS_SCREEN_THREADS"
 #: first :data:`COARSE_ITER` iterations on every other training point; anything else (the
 #: default) trains on the full set from the first iteration.
 SCHEDULE_ENV = "DSMOTION_SEDS_SCHEDULE"
+
+#: Environment variable: ``1`` preconditions the continuation and the repair runs of a fit by
+#: :func:`~dsmotion.learners.seds.fitting.diagonal_scale` (off by default: over the 26 LASA
+#: shapes it lowers J and the "all" protocol's ē, but moves the fits into other optima, and on
+#: JShape's split protocol into one whose held-out starts crawl; docs/seds.md §11).
+PRECONDITION_ENV = "DSMOTION_SEDS_PRECONDITION"
 
 #: L-BFGS iterations of a K's fit (screening included) spent on every other training point,
 #: under ``$DSMOTION_SEDS_SCHEDULE=coarse``.
@@ -70,6 +78,12 @@ def coarse_iterations(n_rows: int, max_iter: int) -> int:
     if n_rows < COARSE_MIN_POINTS or max_iter - COARSE_ITER < max_iter / 4:
         return 0
     return COARSE_ITER
+
+
+def preconditioned() -> bool:
+    """Whether the continuation and the repair runs are preconditioned
+    (``$DSMOTION_SEDS_PRECONDITION=1``; default no)."""
+    return os.environ.get(PRECONDITION_ENV, "").strip() == "1"
 
 
 def candidate_threads() -> int:
