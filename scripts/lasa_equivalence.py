@@ -18,6 +18,14 @@ except ``created``, ``dsmotion_version`` and, at any depth, every key that names
 (``seconds``, ``time_s`` or ending in ``_seconds`` or ``_time_s``, e.g. the learner's
 ``train_time_s``, ``acceptance.seconds``).
 
+With ``--figures`` the figures are drawn on both sides and compared too: the same files, each
+the same pixels (decoded; byte-identical files say so).
+
+``--overlay FILES`` checks a Python-only change in isolation while the work tree holds other
+changes (other people's, or Rust not yet rebuilt): the "work" side is then the baseline's own
+environment with only the named work-tree files (paths under ``python/dsmotion``) laid over a copy
+of its ``dsmotion`` package.
+
 Exit status 0 and ``identical`` when nothing else differs; 1 and the list of differences otherwise;
 2 for a failure to build or run either side.
 
@@ -28,6 +36,8 @@ Examples
     python scripts/lasa_equivalence.py                      # default subset, baseline 27d176f
     python scripts/lasa_equivalence.py --methods seds --shapes Angle,CShape --starts 50
     python scripts/lasa_equivalence.py --baseline HEAD~3 --option seds.n_components=4 --models
+    python scripts/lasa_equivalence.py --baseline e48103b --figures \
+        --overlay python/dsmotion/plotting/fields.py,python/dsmotion/plotting/save.py
 """
 
 from __future__ import annotations
@@ -183,8 +193,11 @@ def bench_command(python: str | Path, out: Path, bench_args: list[str]) -> list[
     return [str(python), "-c", code, "bench", "lasa", "--out", str(out), *bench_args]
 
 
-def run_both(commands: Mapping[str, list[str]], logs: Path) -> dict[str, float]:
-    """Run each command in its own subprocess, all at once; seconds each took.
+def run_both(
+    commands: Mapping[str, list[str]], logs: Path, envs: Mapping[str, dict[str, str]] | None = None
+) -> dict[str, float]:
+    """Run each command in its own subprocess, all at once; seconds each took. ``envs``: the
+    environment of a command (default :func:`clean_env`).
 
     Raises
     ------
@@ -202,7 +215,7 @@ def run_both(commands: Mapping[str, list[str]], logs: Path) -> dict[str, float]:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 cwd=tempfile.gettempdir(),
-                env=clean_env(),
+                env=(envs or {}).get(name) or clean_env(),
                 check=False,
             ).returncode
         seconds[name] = time.perf_counter() - t0
@@ -309,6 +322,45 @@ def compare_models(base_dir: Path, work_dir: Path, *, rtol: float, atol: float) 
     return problems
 
 
+def compare_figures(base_dir: Path, work_dir: Path) -> list[str]:
+    """The differences between the figures of two runs: missing files, and pixels that differ."""
+    from matplotlib.image import imread
+
+    a = {p.name for p in (base_dir / "figures").glob("*.png")}
+    b = {p.name for p in (work_dir / "figures").glob("*.png")}
+    problems = [f"figures/{n}: only in the baseline" for n in sorted(a - b)]
+    problems += [f"figures/{n}: only in the work tree" for n in sorted(b - a)]
+    for name in sorted(a & b):
+        x, y = (d / "figures" / name for d in (base_dir, work_dir))
+        if x.read_bytes() == y.read_bytes():
+            continue
+        px, py = imread(x), imread(y)
+        if px.shape != py.shape:
+            problems.append(
+                f"figures/{name}: {px.shape[1]}x{px.shape[0]} vs {py.shape[1]}x{py.shape[0]}"
+            )
+        elif not (px == py).all():
+            n = int((px != py).any(axis=-1).sum()) if px.ndim == 3 else int((px != py).sum())
+            problems.append(f"figures/{name}: {n} of {px.shape[0] * px.shape[1]} pixels differ")
+    return problems
+
+
+def overlay_package(env: Path, files: list[str], into: Path) -> Path:
+    """A copy of the baseline environment's ``dsmotion`` package in ``into`` with the given
+    work-tree files (``python/dsmotion/...``) over it; the folder to put on ``PYTHONPATH``."""
+    src = Path(check_environment(env))
+    shutil.copytree(src, into / "dsmotion", ignore=shutil.ignore_patterns("__pycache__"))
+    for rel in files:
+        path = REPO / rel
+        parts = Path(rel).parts
+        if parts[:2] != ("python", "dsmotion") or not path.is_file():
+            raise EquivalenceError(f"--overlay: {rel!r} is not a file under python/dsmotion")
+        target = into.joinpath(*parts[1:])
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, target)
+    return into
+
+
 # --------------------------------------------------------------------------
 # command line
 # --------------------------------------------------------------------------
@@ -330,7 +382,16 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
     p.add_argument("--protocols", default="all,split", help="default all,split")
     p.add_argument("--starts", type=int, default=100, help="convergence starts (default 100)")
     p.add_argument("--workers", type=int, default=1, help="workers of each side (default 1)")
-    p.add_argument("--figures", action="store_true", help="draw figures too (default: none)")
+    p.add_argument(
+        "--figures", action="store_true", help="draw and compare figures too (default: none)"
+    )
+    p.add_argument(
+        "--overlay",
+        default=None,
+        metavar="FILES",
+        help="comma-separated work-tree files (python/dsmotion/...): the work side is the "
+        "baseline environment with only these laid over its package",
+    )
     p.add_argument("--models", action="store_true", help="compare the saved model files too")
     p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance (default 0)")
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance (default 0)")
@@ -360,13 +421,18 @@ def main(argv: list[str] | None = None) -> int:
         if args.against is not None:
             work_python = venv_python(build_baseline(resolve_commit(args.against), args.cache))
         runs = Path(tempfile.mkdtemp(prefix=f"run-{commit[:10]}-", dir=args.cache))
+        envs = {}
+        if args.overlay:
+            files = [f.strip() for f in args.overlay.split(",") if f.strip()]
+            tree = overlay_package(env, files, runs / "overlay")
+            work_python, envs["work"] = venv_python(env), {**clean_env(), "PYTHONPATH": str(tree)}
         outs = {"baseline": runs / "baseline", "work": runs / "work"}
         commands = {
             "baseline": bench_command(venv_python(env), outs["baseline"], bench_args),
             "work": bench_command(work_python, outs["work"], bench_args),
         }
         _log(f"running `dsmotion bench lasa {' '.join(bench_args)}` on both sides")
-        seconds = run_both(commands, runs)
+        seconds = run_both(commands, runs, envs)
     except (EquivalenceError, subprocess.SubprocessError, OSError) as exc:
         print(f"lasa_equivalence: {exc}", file=sys.stderr)
         return 2
@@ -374,6 +440,8 @@ def main(argv: list[str] | None = None) -> int:
     problems = compare_results(base, work, rtol=args.rtol, atol=args.atol)
     if args.models:
         problems += compare_models(outs["baseline"], outs["work"], rtol=args.rtol, atol=args.atol)
+    if args.figures:
+        problems += compare_figures(outs["baseline"], outs["work"])
     n_entries = sum(len(pp) for per in work["results"].values() for pp in per.values())
     _log(
         f"baseline {seconds['baseline']:.0f} s, work tree {seconds['work']:.0f} s "
