@@ -122,15 +122,17 @@ fn bench(name: &str, target_ns: Option<f64>, model: &DsModel, pts: &[f64]) -> Ro
     }
 }
 
-/// A diffeomorphic DS: before = every translation solved (`eval_full`, the landed code), after =
-/// the public path, which skips the translations that cannot change the point (bit-identical).
+/// A diffeomorphic DS: before = the previous path (`eval_previous`: the solver without the
+/// Lagrange series, the recorded inverse and a second walk forward for the Jacobian-vector
+/// product), after = the public path (one walk back with the Jacobian, skipping the solves that
+/// cannot change the point).
 fn bench_chain(name: &str, target_ns: Option<f64>, m: &DiffeoDs, pts: &[f64]) -> Row {
     let d = m.dim();
     let mut s = vec![0.0; m.scratch_len()];
     let mut before = |x: &[f64], o: &mut [f64]| {
-        // the checks of `velocity_into`, then the full walk
+        // the checks of `velocity_into`, then the previous path
         assert!(x.iter().all(|v| v.is_finite()));
-        m.eval_full(x, o, &mut s).unwrap();
+        m.eval_previous(x, o, &mut s).unwrap();
         assert!(o.iter().all(|v| v.is_finite()));
     };
     let mut ws = Workspace::for_field(m);
@@ -379,24 +381,22 @@ fn fmt_ns(t: &Option<Timing>) -> String {
 }
 
 fn main() {
-    // `cargo bench` passes --bench; ignore arguments.
+    // `cargo bench` passes --bench; `cargo bench -p dsmotion-core -- chain` times the chain
+    // rows alone (the same chains and points).
+    let only_chains = std::env::args().any(|a| a == "chain");
     let load_before = load_average();
     let mut rng = Rng::new(2024);
     let mut rows = vec![];
-    let m = seds(&mut rng, 7, 2);
-    rows.push(bench(
-        "SEDS K=7, d=2",
-        None,
-        &m,
-        &gaussian_points(&mut rng, 2, 1.0),
-    ));
-    let m = seds(&mut rng, 7, 3);
-    rows.push(bench(
-        "SEDS K=7, d=3",
-        Some(150.0),
-        &m,
-        &gaussian_points(&mut rng, 3, 1.0),
-    ));
+    for (name, d, target) in [
+        ("SEDS K=7, d=2", 2, None),
+        ("SEDS K=7, d=3", 3, Some(150.0)),
+    ] {
+        let m = seds(&mut rng, 7, d);
+        let pts = gaussian_points(&mut rng, d, 1.0);
+        if !only_chains {
+            rows.push(bench(name, target, &m, &pts));
+        }
+    }
     for (k, d, target) in [
         (50, 2, None),
         (50, 3, None),
@@ -416,24 +416,35 @@ fn main() {
         );
         rows.push(bench_chain(&name, None, &m, &pts));
     }
+    let batch = if only_chains {
+        vec![]
+    } else {
+        other_rows(&mut rng, &mut rows)
+    };
+    print_tables(&load_before, &rows, &batch);
+}
+
+/// The LMDS, GP and batch rows (after the chains, in this order, so the generator's stream
+/// gives every model the same parameters as before).
+fn other_rows(rng: &mut Rng, rows: &mut Vec<Row>) -> Vec<String> {
     // LMDS: before = the GP on `predict_reference` (the landed path), after = the public path
-    let m = lmds(&mut rng, 100);
+    let m = lmds(rng, 100);
     rows.push(bench_pair(
         "LMDS N=100 over SEDS K=7, d=3",
         None,
         &lmds_reference(&m),
         &m,
-        &gaussian_points(&mut rng, 3, 1.0),
+        &gaussian_points(rng, 3, 1.0),
     ));
-    let m = lmds(&mut rng, 200);
+    let m = lmds(rng, 200);
     rows.push(bench_pair(
         "LMDS N=200 over SEDS K=7, d=3",
         Some(2_000.0),
         &lmds_reference(&m),
         &m,
-        &gaussian_points(&mut rng, 3, 1.0),
+        &gaussian_points(rng, 3, 1.0),
     ));
-    let base = lmds(&mut rng, 200);
+    let base = lmds(rng, 200);
     let goal = base.goal().unwrap().to_vec();
     let speed = |b: DsModel| {
         let sm = SpeedModulated::new(
@@ -451,13 +462,16 @@ fn main() {
         None,
         &speed(lmds_reference(&base)),
         &speed(base),
-        &gaussian_points(&mut rng, 3, 1.0),
+        &gaussian_points(rng, 3, 1.0),
     ));
     for n in [100, 200] {
-        let pts = gaussian_points(&mut rng, 3, 1.0);
-        rows.push(bench_gp(&mut rng, n, &pts));
+        let pts = gaussian_points(rng, 3, 1.0);
+        rows.push(bench_gp(rng, n, &pts));
     }
-    let batch = batch_rows(&mut rng);
+    batch_rows(rng)
+}
+
+fn print_tables(load_before: &str, rows: &[Row], batch: &[String]) {
     println!(
         "\nload average before: {load_before}; after: {}",
         load_average()
@@ -465,7 +479,7 @@ fn main() {
     println!("\n| evaluator (single point, Rust) | before: median ns/call | after: median ns/call | before/after | after: best ns/call | target | heap allocations | translations skipped |");
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut ok = true;
-    for r in &rows {
+    for r in rows {
         let target = match r.target_ns {
             Some(t) => {
                 let pass = r.after.median_ns <= t;

@@ -226,10 +226,12 @@ impl VectorField for DiffeoDs {
         self.d
     }
     fn scratch_len(&self) -> usize {
-        3 * self.d + self.chain.len()
+        // `eval`: y, w, J w and J (d²); `eval_previous`: y, w, a temporary and the K records
+        3 * self.d + (self.d * self.d).max(self.chain.len())
     }
-    /// Skips, on the way back through the inverse and forward through the Jacobian, the
-    /// translations that cannot change the point: bit-identical to [`DiffeoDs::eval_full`].
+    /// One walk back through the chain ([`Chain::inverse_jacobian_into`]: `y = Φ⁻¹(z)` and
+    /// `J_Φ(y)` together), skipping the solves that cannot change the point: bit-identical to
+    /// [`DiffeoDs::eval_full`].
     #[inline]
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         self.eval_walk::<true>(x, out, scratch)
@@ -238,7 +240,7 @@ impl VectorField for DiffeoDs {
 
 impl DiffeoDs {
     /// [`VectorField::eval`] solving and applying every translation (the reference the
-    /// skipping path is tested against, and the "before" column of the benchmarks).
+    /// skipping path is tested against).
     #[doc(hidden)]
     pub fn eval_full(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
         self.eval_walk::<false>(x, out, scratch)
@@ -254,34 +256,58 @@ impl DiffeoDs {
         let d = self.d;
         let (y, rest) = scratch.split_at_mut(d);
         let (w, rest) = rest.split_at_mut(d);
-        let (tmp, coef) = rest.split_at_mut(d);
-        // y = Φ⁻¹(S(x − x*)) (w holds z for the moment).
+        let (tmp, jac) = rest.split_at_mut(d);
+        // y = Φ⁻¹(S(x − x*)) and J = J_Φ(y) (w holds z, tmp the scratch of the walk)
         self.to_latent(x, w, tmp);
         if SPARSE {
-            self.chain.inverse_recording_sparse(w, y, coef)?;
+            self.chain.inverse_jacobian_into(w, y, jac, tmp)?;
         } else {
-            self.chain.inverse_recording(w, y, coef)?;
+            self.chain.inverse_jacobian_into_full(w, y, jac, tmp)?;
         }
-        // w = −B y, then w ← J_Φ(y) w while re-walking the chain forward with the recorded
-        // kernel values k_j(y_{j−1}) = −r_j (no exponential evaluated on the way back).
+        self.base_velocity(y, w);
+        // f = S⁻¹ J (−B y)
+        match &self.scaling_inv {
+            None => check::matvec(d, d, jac, w, out),
+            Some(si) => {
+                check::matvec(d, d, jac, w, tmp);
+                check::matvec(d, d, si, tmp, out);
+            }
+        }
+        Ok(())
+    }
+
+    /// `w = −B y`.
+    #[inline(always)]
+    fn base_velocity(&self, y: &[f64], w: &mut [f64]) {
         match &self.base {
             None => {
-                for i in 0..d {
+                for i in 0..self.d {
                     w[i] = -y[i];
                 }
             }
             Some(b) => {
-                check::matvec(d, d, b, y, w);
+                check::matvec(self.d, self.d, b, y, w);
                 for v in w.iter_mut() {
                     *v = -*v;
                 }
             }
         }
-        if SPARSE {
-            self.chain.jvp_recorded_sparse(y, w, coef);
-        } else {
-            self.chain.jvp_recorded(y, w, coef);
-        }
+    }
+
+    /// The evaluation before the single walk (the "before" path of the benchmarks and its
+    /// parity tests): the inverse on the previous solver recording every kernel value
+    /// ([`Chain::inverse_recording_sparse_previous`]), then a second walk forward applying the
+    /// Jacobian to `w = −B y` ([`Chain::jvp_recorded_sparse`]).
+    #[doc(hidden)]
+    pub fn eval_previous(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
+        let d = self.d;
+        let (y, rest) = scratch.split_at_mut(d);
+        let (w, rest) = rest.split_at_mut(d);
+        let (tmp, coef) = rest.split_at_mut(d);
+        self.to_latent(x, w, tmp);
+        self.chain.inverse_recording_sparse_previous(w, y, coef)?;
+        self.base_velocity(y, w);
+        self.chain.jvp_recorded_sparse(y, w, coef);
         match &self.scaling_inv {
             None => out.copy_from_slice(w),
             Some(si) => check::matvec(d, d, si, w, out),

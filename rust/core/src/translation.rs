@@ -59,16 +59,139 @@ const FINAL_STEP: f64 = 1e-5;
 /// the step matches the first two terms, so its error is below `(2ρ²b)² k³ ≈ 1e-13` here.
 const ONE_STEP_KERNEL: f64 = 1e-5;
 
+/// Below this kernel value the root is the Lagrange series [`lagrange_root`] to degree 8 (no
+/// further exponential, no division); above it, Halley's iteration.
+const SERIES_KERNEL: f64 = 1e-3;
+
 /// Solve `h(r) = r + exp(−ρ²(a + 2 r b + r² c)) = 0` on `[−1, 0]`, where `a = ‖x − p‖²`,
-/// `b = (x − p)·v`, `c = ‖v‖²` (Eq. 3.45). Halley's iteration (Newton's method (3.46) with the
-/// second derivative, cubically convergent; `h'' = k ((2ρ²(b + r c))² − 2ρ²c)`) starts from
-/// `r = 0`; a step that leaves the bracket `[lo, hi]` (kept from the sign of `h`) falls back to
-/// Newton, and a Newton step that leaves it to bisection, so the iteration always converges. It
-/// stops after a Halley step shorter than 1e-5 (the error is then `O(1e-15)`); if it has to
-/// bisect, it stops when the bracket is narrower than 1e-13 and reports an error unless the
-/// residual is below 1e-12.
-#[inline]
+/// `b = (x − p)·v`, `c = ‖v‖²` (Eq. 3.45).
+///
+/// With `k₀ = exp(−ρ²a)`, `β = 2ρ²b`, `γ = ρ²c`, the root is `r = −u` where
+/// `u = k₀ exp(βu − γu²)`. Below `k₀ = 10⁻³` it is the Lagrange series of `u` in `k₀`
+/// ([`lagrange_root`], truncation error below 3e-18); otherwise Halley's iteration
+/// (Newton's method (3.46) with the second derivative, cubically convergent) starts from
+/// `r = 0`, with the exponent at `r` formed as `ρ²a + r (β + r γ)`. A step that leaves the
+/// bracket `[lo, hi]` (kept from the sign of `h`) falls back to Newton, and a Newton step that
+/// leaves it to bisection, so the iteration always converges. It stops after a Halley step
+/// shorter than 1e-5 (the error is then `O(1e-15)`); if it has to bisect, it stops when the
+/// bracket is narrower than 1e-13 and reports an error unless the residual is below 1e-12.
+/// [`inverse_coefficient_previous`] is the solver before the series (Halley from `r = 0` at
+/// every kernel value); the two agree to about 1e-15.
+#[inline(always)]
 pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
+    let e0 = rho2 * a;
+    if e0 > EXP_UNDERFLOW {
+        // k(x) == 0 in f64: the root is 0 to the last bit.
+        return Ok(0.0);
+    }
+    let k0 = (-e0).exp();
+    if k0 < SMALL_KERNEL {
+        return Ok(-k0);
+    }
+    let beta = 2.0 * rho2 * b;
+    let gamma = rho2 * c;
+    if k0 < SERIES_KERNEL {
+        return Ok(-lagrange_root(k0, beta, gamma));
+    }
+    halley_root(e0, k0, beta, gamma)
+}
+
+/// The root `u` of `u = k₀ exp(βu − γu²)` as its Lagrange series (Lagrange–Bürmann inversion:
+/// `u = Σₙ kₙ k₀ⁿ`, `kₙ = (1/n!) dⁿ⁻¹/dwⁿ⁻¹ e^{n(βw − γw²)}` at `w = 0`) to degree 8.
+///
+/// Remainder: by Cauchy's estimate on `|w| = s`, `|kₙ| ≤ (s/n) Mⁿ` with
+/// `M = e^{|β|s + γs²}/s`. At the caller's `k₀ < 10⁻³` the exponent `ρ²a` exceeds 6.9, and
+/// `|β| = 2ρ²|b| ≤ 2√(ρ²a)·√γ` with `γ = ρ²‖v‖² < e/2` (the invertibility bound 3.43), so at
+/// `k₀ = 10⁻³` `|β| ≤ 6.14`; with `s = 1/|β|`, `M k₀ ≤ 0.018` and the terms past degree 8 sum
+/// to less than `(s/9)(M k₀)⁹/(1 − M k₀) < 3e-18` (smaller still for smaller `k₀`, where
+/// `M k₀` falls). The polynomial is evaluated by Estrin's scheme in fused multiply-adds.
+#[inline(always)]
+fn lagrange_root(k0: f64, beta: f64, gamma: f64) -> f64 {
+    let (b2, g2) = (beta * beta, gamma * gamma);
+    let c3 = 1.5f64.mul_add(b2, -gamma);
+    let c4 = beta * (8.0 / 3.0f64).mul_add(b2, -4.0 * gamma);
+    let c5 = (125.0 / 24.0 * b2).mul_add(b2, (-12.5 * b2).mul_add(gamma, 2.5 * g2));
+    let c6 = beta * (10.8 * b2).mul_add(b2, (-36.0 * b2).mul_add(gamma, 18.0 * g2));
+    let c7 = (16807.0 / 720.0 * b2).mul_add(
+        b2 * b2,
+        (-2401.0 / 24.0 * b2).mul_add(
+            b2 * gamma,
+            (343.0 / 4.0 * b2).mul_add(g2, -49.0 / 6.0 * g2 * gamma),
+        ),
+    );
+    let c8 = beta
+        * (16384.0 / 315.0 * b2).mul_add(
+            b2 * b2,
+            (-4096.0 / 15.0 * b2).mul_add(
+                b2 * gamma,
+                (1024.0 / 3.0 * b2).mul_add(g2, -256.0 / 3.0 * g2 * gamma),
+            ),
+        );
+    let x2 = k0 * k0;
+    let q0 = beta.mul_add(k0, 1.0);
+    let q1 = c4.mul_add(k0, c3);
+    let q2 = c6.mul_add(k0, c5);
+    let q3 = c8.mul_add(k0, c7);
+    let p = q3.mul_add(x2, q2).mul_add(x2 * x2, q1.mul_add(x2, q0));
+    k0 * p
+}
+
+/// Halley's iteration for the root of `h(r) = r + exp(−(e₀ + r(β + rγ)))` from `r = 0`
+/// (`k₀ = exp(−e₀)`), safeguarded as [`inverse_coefficient`] describes.
+#[inline(always)]
+fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
+    let two_gamma = 2.0 * gamma;
+    let (mut lo, mut hi) = (-1.0f64, 0.0f64);
+    let (mut r, mut kr) = (0.0f64, k0);
+    for _ in 0..MAX_ITER {
+        let h = r + kr;
+        if h > 0.0 {
+            hi = r;
+        } else if h < 0.0 {
+            lo = r;
+        } else {
+            return Ok(r);
+        }
+        let g = two_gamma.mul_add(r, beta);
+        let hp = (-g).mul_add(kr, 1.0);
+        let hpp = kr * g.mul_add(g, -two_gamma);
+        let halley = r - 2.0 * h * hp / (2.0 * hp).mul_add(hp, -(h * hpp));
+        if hp > 0.0 && halley > lo && halley < hi {
+            if (halley - r).abs() <= FINAL_STEP {
+                return Ok(halley);
+            }
+            r = halley;
+        } else {
+            let newton = r - h / hp;
+            r = if hp > 0.0 && newton > lo && newton < hi {
+                newton
+            } else {
+                0.5 * (lo + hi)
+            };
+            if hi - lo <= STEP_TOL {
+                break;
+            }
+        }
+        kr = (-r.mul_add(r.mul_add(gamma, beta), e0).max(0.0)).exp();
+    }
+    let res = r + (-r.mul_add(r.mul_add(gamma, beta), e0).max(0.0)).exp();
+    if res.abs() <= RESIDUAL_TOL {
+        return Ok(r);
+    }
+    Err(CoreError::Convergence {
+        what: "local translation inverse".into(),
+        reason: format!(
+            "no root to {RESIDUAL_TOL:e} within {MAX_ITER} iterations (bracket [{lo}, {hi}])"
+        ),
+    })
+}
+
+/// The solver of [`inverse_coefficient`] before the Lagrange series (the "before" path of the
+/// benchmarks and its parity tests): Halley's iteration from `r = 0` at every kernel value,
+/// one step final below `k₀ = 10⁻⁵`.
+#[doc(hidden)]
+#[inline]
+pub fn inverse_coefficient_previous(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
     let e0 = rho2 * a;
     if e0 > EXP_UNDERFLOW {
         // k(x) == 0 in f64: the root is 0 to the last bit.
@@ -123,6 +246,16 @@ pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
             "no root to {RESIDUAL_TOL:e} within {MAX_ITER} iterations (bracket [{lo}, {hi}])"
         ),
     })
+}
+
+/// [`inverse_coefficient`], or [`inverse_coefficient_previous`] for `PREV`.
+#[inline(always)]
+fn coefficient<const PREV: bool>(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
+    if PREV {
+        inverse_coefficient_previous(a, b, c, rho2)
+    } else {
+        inverse_coefficient(a, b, c, rho2)
+    }
 }
 
 /// Parameters of one local translation.
@@ -431,7 +564,12 @@ impl Chain {
     /// Returns the coefficient to record: `−r ∈ [0, 1]` when solved, `−e < 0` (the exponent
     /// `e = ρ²‖y − p‖² > 40`) when skipped; `bias` is updated when `y` changes.
     #[inline(always)]
-    fn inverse_step_sparse(&self, j: usize, y: &mut [f64], bias: &mut f64) -> Result<f64> {
+    fn inverse_step_sparse<const PREV: bool>(
+        &self,
+        j: usize,
+        y: &mut [f64],
+        bias: &mut f64,
+    ) -> Result<f64> {
         let (a, b) = self.inverse_terms(j, y);
         let e = self.rho2[j] * a;
         if e > SKIP_MIN_EXPONENT && self.can_skip(j, e, *bias) {
@@ -439,7 +577,7 @@ impl Chain {
             // r v to y, which leaves y unchanged (`can_skip`).
             return Ok(-e);
         }
-        let r = inverse_coefficient(a, b, self.vv[j], self.rho2[j])?;
+        let r = coefficient::<PREV>(a, b, self.vv[j], self.rho2[j])?;
         if r != 0.0 {
             self.shift(j, y, r);
             *bias = exponent_bias(y);
@@ -474,7 +612,7 @@ impl Chain {
         out.copy_from_slice(x);
         let mut bias = exponent_bias(out);
         for j in (0..self.k).rev() {
-            self.inverse_step_sparse(j, out, &mut bias)?;
+            self.inverse_step_sparse::<false>(j, out, &mut bias)?;
         }
         Ok(())
     }
@@ -519,9 +657,27 @@ impl Chain {
         coef: &mut [f64],
     ) -> Result<()> {
         match self.d {
-            2 => self.inverse_recording_sparse_fixed::<2>(x, out, coef),
-            3 => self.inverse_recording_sparse_fixed::<3>(x, out, coef),
-            _ => self.inverse_recording_sparse_generic(x, out, coef),
+            2 => self.inverse_recording_sparse_fixed::<2, false>(x, out, coef),
+            3 => self.inverse_recording_sparse_fixed::<3, false>(x, out, coef),
+            _ => self.inverse_recording_sparse_with::<false>(x, out, coef),
+        }
+    }
+
+    /// [`Chain::inverse_recording_sparse`] on the solver before the Lagrange series
+    /// ([`inverse_coefficient_previous`]): the walk of the diffeomorphic DS's previous path
+    /// ([`crate::DiffeoDs::eval_previous`], the "before" of the benchmarks).
+    #[doc(hidden)]
+    #[inline]
+    pub fn inverse_recording_sparse_previous(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        coef: &mut [f64],
+    ) -> Result<()> {
+        match self.d {
+            2 => self.inverse_recording_sparse_fixed::<2, true>(x, out, coef),
+            3 => self.inverse_recording_sparse_fixed::<3, true>(x, out, coef),
+            _ => self.inverse_recording_sparse_with::<true>(x, out, coef),
         }
     }
 
@@ -535,10 +691,20 @@ impl Chain {
         out: &mut [f64],
         coef: &mut [f64],
     ) -> Result<()> {
+        self.inverse_recording_sparse_with::<false>(x, out, coef)
+    }
+
+    #[inline(always)]
+    fn inverse_recording_sparse_with<const PREV: bool>(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        coef: &mut [f64],
+    ) -> Result<()> {
         out.copy_from_slice(x);
         let mut bias = exponent_bias(out);
         for j in (0..self.k).rev() {
-            coef[j] = self.inverse_step_sparse(j, out, &mut bias)?;
+            coef[j] = self.inverse_step_sparse::<PREV>(j, out, &mut bias)?;
         }
         Ok(())
     }
@@ -546,7 +712,7 @@ impl Chain {
     /// [`Chain::inverse_recording_sparse_generic`] with `d = D` known at compile time: the same
     /// steps as [`Chain::inverse_step_sparse`] in the same order.
     #[inline(always)]
-    fn inverse_recording_sparse_fixed<const D: usize>(
+    fn inverse_recording_sparse_fixed<const D: usize, const PREV: bool>(
         &self,
         x: &[f64],
         out: &mut [f64],
@@ -574,7 +740,7 @@ impl Chain {
                 *c = -e; // skipped: `can_skip` (see `inverse_step_sparse`)
                 continue;
             }
-            let r = inverse_coefficient(a, b, vv, rho2)?;
+            let r = coefficient::<PREV>(a, b, vv, rho2)?;
             if r != 0.0 {
                 for i in 0..D {
                     y[i] += r * v[i];
@@ -724,6 +890,235 @@ impl Chain {
             ybias = exponent_bias(y);
             wbias = exponent_bias(w);
         }
+    }
+
+    /// `y = Φ⁻¹(x)` (3.35) and `jac = J_Φ(y)` (row-major `d × d`, the product (3.38)) in one
+    /// walk back through the chain, skipping the translations that cannot change the point:
+    /// bit-identical to [`Chain::inverse_jacobian_into_full`]. Scratch: `d` (used for
+    /// dimensions other than 2 and 3).
+    ///
+    /// Going back from `y_K = x`, translation `j` gives `y_{j−1} = ψ_j⁻¹(y_j)` and its kernel
+    /// value there, `k_j = −r_j`; its factor `J_ψj(y_{j−1}) = I − 2ρ_j² k_j v_j (y_{j−1} − p_j)ᵀ`
+    /// multiplies the product from the right, `J ← J J_ψj(y_{j−1})` (a rank-one update), so
+    /// after translation 1 it is `J_ψK ⋯ J_ψ1 = J_Φ(y_0)`. The product does not lie on the
+    /// walk's chain of dependent solves, so it costs little time, and no second walk forward is
+    /// needed. A translation skipped on the way back (`y` provably unchanged, as in
+    /// [`Chain::inverse_into`]) still contributes its factor with the kernel value the full walk
+    /// records there, `fl(exp(−e))` (`e = ρ²‖y − p‖² > 40`; nothing past the underflow).
+    ///
+    /// On a CPU with AVX2 and FMA the walk is compiled for them (runtime check); the values are
+    /// the same either way (`f64::mul_add` rounds once on both paths).
+    pub fn inverse_jacobian_into(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        self.inverse_jacobian_dispatch::<true>(x, y, jac, scratch)
+    }
+
+    /// [`Chain::inverse_jacobian_into`] solving every translation (its reference).
+    #[doc(hidden)]
+    pub fn inverse_jacobian_into_full(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        self.inverse_jacobian_dispatch::<false>(x, y, jac, scratch)
+    }
+
+    /// [`Chain::inverse_jacobian_into`] on the walk for any dimension (the path of dimensions
+    /// other than 2 and 3, and the reference of their fixed-size twin), without the AVX2 path.
+    #[doc(hidden)]
+    pub fn inverse_jacobian_into_generic(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        self.inverse_jacobian_generic::<true>(x, y, jac, scratch)
+    }
+
+    #[inline(always)]
+    fn inverse_jacobian_dispatch<const SPARSE: bool>(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the one requirement of calling a `#[target_feature(enable = "avx2,fma")]`
+            // function is that the CPU running it has those features, checked just above.
+            #[allow(unsafe_code)]
+            return unsafe { self.inverse_jacobian_avx2::<SPARSE>(x, y, jac, scratch) };
+        }
+        self.inverse_jacobian_walk::<SPARSE>(x, y, jac, scratch)
+    }
+
+    /// The walk compiled for AVX2 + FMA (the caller checks the CPU).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn inverse_jacobian_avx2<const SPARSE: bool>(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        self.inverse_jacobian_walk::<SPARSE>(x, y, jac, scratch)
+    }
+
+    #[inline(always)]
+    fn inverse_jacobian_walk<const SPARSE: bool>(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        match self.d {
+            2 => self.inverse_jacobian_fixed::<2, SPARSE>(x, y, jac),
+            3 => self.inverse_jacobian_fixed::<3, SPARSE>(x, y, jac),
+            _ => self.inverse_jacobian_generic::<SPARSE>(x, y, jac, scratch),
+        }
+    }
+
+    /// The kernel value of translation `j` at its input on the way back, and whether `y`
+    /// moved: solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and [`Chain::can_skip`] proves
+    /// that the full walk's `y + r v` (with `r = −fl(exp(−e))` for `e > 40`) leaves `y`
+    /// unchanged, in which case `k = fl(exp(−e))` (0 past the underflow), the full walk's value.
+    #[inline(always)]
+    fn back_step<const SPARSE: bool>(
+        &self,
+        (a, b): (f64, f64),
+        (rho2, vv, skip_y): (f64, f64, f64),
+        bias: f64,
+        y: &mut [f64],
+        v: &[f64],
+    ) -> Result<(f64, bool)> {
+        let e = rho2 * a;
+        if SPARSE && e > SKIP_MIN_EXPONENT && e > skip_y + bias {
+            let kk = if e > EXP_UNDERFLOW { 0.0 } else { (-e).exp() };
+            return Ok((kk, false));
+        }
+        let r = inverse_coefficient(a, b, vv, rho2)?;
+        if r != 0.0 {
+            for i in 0..y.len() {
+                y[i] += r * v[i];
+            }
+        }
+        Ok((-r, r != 0.0))
+    }
+
+    /// [`Chain::inverse_jacobian_generic`] with `d = D` known at compile time: the same steps
+    /// in the same order.
+    #[inline(always)]
+    fn inverse_jacobian_fixed<const D: usize, const SPARSE: bool>(
+        &self,
+        x: &[f64],
+        y_out: &mut [f64],
+        jac: &mut [f64],
+    ) -> Result<()> {
+        let mut y: [f64; D] = x[..D].try_into().expect("x has length d");
+        let mut m = [[0.0f64; D]; D];
+        for i in 0..D {
+            m[i][i] = 1.0;
+        }
+        let mut bias = exponent_bias(&y);
+        let walk = self
+            .centers
+            .chunks_exact(D)
+            .zip(self.vectors.chunks_exact(D))
+            .zip(self.rho2.iter().zip(&self.vv))
+            .zip(&self.skip_y)
+            .rev();
+        for (((p, v), (&rho2, &vv)), &skip_y) in walk {
+            let (mut a, mut b) = (0.0, 0.0);
+            for i in 0..D {
+                let t = y[i] - p[i];
+                a += t * t;
+                b += t * v[i];
+            }
+            let (kk, moved) =
+                self.back_step::<SPARSE>((a, b), (rho2, vv, skip_y), bias, &mut y, v)?;
+            if moved && SPARSE {
+                bias = exponent_bias(&y);
+            }
+            if kk == 0.0 {
+                continue;
+            }
+            // J ← J − 2ρ²k (J v)(y − p)ᵀ, row by row
+            let s = -2.0 * rho2 * kk;
+            for row in m.iter_mut() {
+                let mut jv = 0.0;
+                for c in 0..D {
+                    jv += row[c] * v[c];
+                }
+                let t = s * jv;
+                for c in 0..D {
+                    row[c] += t * (y[c] - p[c]);
+                }
+            }
+        }
+        y_out[..D].copy_from_slice(&y);
+        for i in 0..D {
+            jac[i * D..(i + 1) * D].copy_from_slice(&m[i]);
+        }
+        Ok(())
+    }
+
+    /// [`Chain::inverse_jacobian_into`] for any dimension (`scratch`: `d`, holds `y − p`).
+    #[inline(always)]
+    fn inverse_jacobian_generic<const SPARSE: bool>(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        let d = self.d;
+        let (y, m, u) = (&mut y[..d], &mut jac[..d * d], &mut scratch[..d]);
+        y.copy_from_slice(&x[..d]);
+        m.fill(0.0);
+        for i in 0..d {
+            m[i * d + i] = 1.0;
+        }
+        let mut bias = exponent_bias(y);
+        for j in (0..self.k).rev() {
+            let (a, b) = self.inverse_terms(j, y);
+            let v = &self.vectors[j * d..(j + 1) * d];
+            let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
+            let (kk, moved) = self.back_step::<SPARSE>((a, b), consts, bias, y, v)?;
+            if moved && SPARSE {
+                bias = exponent_bias(y);
+            }
+            if kk == 0.0 {
+                continue;
+            }
+            let p = &self.centers[j * d..(j + 1) * d];
+            for c in 0..d {
+                u[c] = y[c] - p[c];
+            }
+            let s = -2.0 * self.rho2[j] * kk;
+            for row in m.chunks_exact_mut(d) {
+                let mut jv = 0.0;
+                for c in 0..d {
+                    jv += row[c] * v[c];
+                }
+                let t = s * jv;
+                for c in 0..d {
+                    row[c] += t * u[c];
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Given `y = y_0`, walk the chain forward applying each `J_ψj(y_{j−1})` to `w` (in place), so

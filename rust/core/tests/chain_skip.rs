@@ -75,6 +75,23 @@ fn compare(model: &DiffeoDs, xs: &[Vec<f64>], what: &str) -> usize {
             chain.jvp_recorded_sparse_generic(&mut b, &mut wb, &coef_g);
             assert_eq!(bits(&a), bits(&b), "{what}: re-walk y at {x:?}");
             assert_eq!(bits(&wa), bits(&wb), "{what}: re-walk w at {x:?}");
+            // the single walk back with the Jacobian: skipping vs full, fixed-size vs generic
+            let (mut ja, mut jb, mut jg) = (vec![0.0; d * d], vec![0.0; d * d], vec![0.0; d * d]);
+            let mut yg = vec![0.0; d];
+            let mut tmp = vec![0.0; d];
+            chain
+                .inverse_jacobian_into(x, &mut a, &mut ja, &mut tmp)
+                .unwrap();
+            chain
+                .inverse_jacobian_into_full(x, &mut b, &mut jb, &mut tmp)
+                .unwrap();
+            chain
+                .inverse_jacobian_into_generic(x, &mut yg, &mut jg, &mut tmp)
+                .unwrap();
+            assert_eq!(bits(&a), bits(&b), "{what}: inverse+Jacobian y at {x:?}");
+            assert_eq!(bits(&ja), bits(&jb), "{what}: inverse+Jacobian J at {x:?}");
+            assert_eq!(bits(&a), bits(&yg), "{what}: generic walk y at {x:?}");
+            assert_eq!(bits(&ja), bits(&jg), "{what}: generic walk J at {x:?}");
         }
         let ea = model.eval(x, &mut a, &mut scratch);
         let eb = model.eval_full(x, &mut b, &mut scratch);
