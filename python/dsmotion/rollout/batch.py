@@ -177,25 +177,36 @@ def rollout_at_times_batch(
     for i, t in enumerate(ts):
         H[i, : t.shape[0] - 1] = np.diff(t)
     f = batch_fn(model, d)
-    out = [np.empty((t.shape[0], d)) for t in ts]
-    for i in range(N):
-        out[i][0] = X[i]
+    return _step_at_times(f, X, lengths, H, method, cap)
+
+
+def _step_at_times(
+    f: Any, X: FloatArray, lengths: Any, H: FloatArray, method: str, cap: float | None
+) -> list[FloatArray]:
+    """The loop of :func:`rollout_at_times_batch`: row i takes the steps ``H[i, :lengths[i]-1]``
+    (all rows at once while every row has steps left and none has diverged)."""
+    N, d = X.shape
+    K = H.shape[1]
+    steps_left = lengths - 1
+    common = int(steps_left.min())  # every row steps up to here, unless one diverges
+    every = np.arange(N)
     alive = np.ones(N, dtype=bool)
+    path = np.empty((N, K + 1, d))
+    path[:, 0] = X
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(K):
-            idx = np.flatnonzero((lengths - 1 > k) & alive)
+            idx = every if k < common and alive.all() else np.flatnonzero((steps_left > k) & alive)
             if idx.size:
                 h = H[idx, k][:, None]
                 m = 1 if cap is None else max(int(math.ceil(float(h.max()) / cap - 1e-9)), 1)
                 Y = X[idx]
                 for _ in range(m):
                     Y = explicit_step(f, Y, h / m, method)
-                ok = np.all(np.isfinite(Y), axis=1)
+                ok = np.isfinite(Y).all(axis=1)
                 X[idx[ok]] = Y[ok]
                 alive[idx[~ok]] = False
-            for j in np.flatnonzero(lengths - 1 > k):
-                out[j][k + 1] = X[j]
-    return out
+            path[:, k + 1] = X  # a row's samples past its own times are not returned
+    return [path[i, :n].copy() for i, n in enumerate(lengths)]
 
 
 # --------------------------------------------------------------------------
