@@ -431,21 +431,49 @@ pub fn dp_arrivals<F: VectorField + Sync + ?Sized>(
         goal,
         horizons,
         opts,
-        buf,
-        |x0, hz, max_iter, out, ws| dp_row(f, x0, goal, hz, opts, max_iter, out, ws),
+        (1, buf),
+        |rows, max_iter, ws| {
+            each_row(rows, |r| {
+                dp_row(f, r.x0, goal, r.horizon, opts, max_iter, &mut r.out, ws)
+            })
+        },
     )
 }
 
-/// The body of [`dp_arrivals`] with the row integrator `row(x0, horizon, max_iter, out, ws)`
-/// given: checks, the attempt limit, threads, the fastest point over all rows.
+/// One row of [`arrive_rows`]: its index, start, horizon and outputs.
+pub(crate) struct RowItem<'a> {
+    pub index: usize,
+    pub x0: &'a [f64],
+    pub horizon: f64,
+    pub out: RowOut<'a>,
+}
+
+/// Run `row` on every row of `rows`; the error of the first failing one (named by its index).
+pub(crate) fn each_row(
+    rows: &mut [RowItem<'_>],
+    mut row: impl FnMut(&mut RowItem<'_>) -> Result<()>,
+) -> Result<()> {
+    let mut first = None;
+    for r in rows.iter_mut() {
+        if let Err(e) = row(r) {
+            first.get_or_insert(row_error(e, r.index));
+        }
+    }
+    first.map_or(Ok(()), Err)
+}
+
+/// The body of [`dp_arrivals`] with the integrator of a group of rows
+/// `rows(group, max_iter, ws)` given (`group.0` rows at a time, a work buffer of `group.1`
+/// values per thread; it returns the error of its first failing row, named by
+/// [`row_error`]): checks, the attempt limit, threads, the fastest point over all rows.
 pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
     f: &F,
     starts: &[f64],
     goal: &[f64],
     horizons: &[f64],
     opts: &DpOptions<'_>,
-    buf: usize,
-    row: impl Fn(&[f64], f64, usize, &mut RowOut<'_>, &mut [f64]) -> Result<()> + Sync,
+    group: (usize, usize),
+    rows: impl Fn(&mut [RowItem<'_>], usize, &mut [f64]) -> Result<()> + Sync,
 ) -> Result<Arrivals> {
     let (d, n) = check_batch(f, starts, goal, opts.tol)?;
     check_len("horizons", horizons, n)?;
@@ -476,26 +504,35 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
     let mut evals = vec![0usize; n];
     let work = n as f64 * 200.0 * 6.0 * f.cost_hint_ns();
     {
-        let rows = starts
+        let mut items: Vec<RowItem<'_>> = starts
             .chunks_exact(d)
             .zip(horizons)
             .zip(times.iter_mut().zip(last.iter_mut()))
             .zip(seen.iter_mut().zip(at.chunks_exact_mut(d)))
             .zip(evals.iter_mut())
             .enumerate()
-            .map(|(i, ((((x0, &hz), (time, last)), (seen, at)), evals))| {
-                let out = RowOut {
-                    time,
-                    last,
-                    seen,
-                    at,
-                    evals,
-                };
-                (i, x0, hz, out)
-            });
-        for_each_row(rows, threads_for(opts.threads, n, work), buf, |r, ws| {
-            let (i, x0, hz, mut out) = r;
-            row(x0, hz, max_iter, &mut out, ws).map_err(|e| row_error(e, i))
+            .map(
+                |(index, ((((x0, &horizon), (time, last)), (seen, at)), evals))| {
+                    let out = RowOut {
+                        time,
+                        last,
+                        seen,
+                        at,
+                        evals,
+                    };
+                    RowItem {
+                        index,
+                        x0,
+                        horizon,
+                        out,
+                    }
+                },
+            )
+            .collect();
+        let (size, buf) = (group.0.max(1), group.1);
+        let threads = threads_for(opts.threads, n.div_ceil(size), work);
+        for_each_row(items.chunks_mut(size), threads, buf, |g, ws| {
+            rows(g, max_iter, ws)
         })?;
     }
     // the first occurrence, in (attempt, stage, row) order, of the largest speed

@@ -40,6 +40,9 @@ use crate::model::DsModel;
 use crate::modulation::SpeedModulated;
 use crate::saturation::limit_speed;
 
+#[path = "latent_lanes.rs"]
+mod lanes;
+
 /// A layer that multiplies the velocity of what it wraps by a positive scalar.
 #[derive(Debug, Clone, Copy)]
 enum Wrapper<'a> {
@@ -59,6 +62,7 @@ pub struct Latent<'a> {
     base: Option<Vec<f64>>,
     frame: Option<(&'a [f64], f64)>,
     wrap_scratch: usize,
+    flat: lanes::Flat,
 }
 
 /// The diffeomorphic DS inside `model` and the scalar layers around it (innermost first), or
@@ -143,6 +147,7 @@ impl<'a> Latent<'a> {
             base,
             frame,
             wrap_scratch,
+            flat: lanes::Flat::new(diffeo.chain()),
         }))
     }
 
@@ -192,8 +197,6 @@ impl<'a> Latent<'a> {
         }
         let (phi, rest) = scratch.split_at_mut(d);
         let (w, rest) = rest.split_at_mut(d);
-        let (t, rest) = rest.split_at_mut(d);
-        let (u, rest) = rest.split_at_mut(d);
         let chain = self.diffeo.chain();
         let with_f = need_f || self.is_wrapped();
         if with_f {
@@ -203,6 +206,23 @@ impl<'a> Latent<'a> {
         } else {
             chain.forward_into(y, phi);
         }
+        self.finish(phi, w, with_f, z, f, rest)
+    }
+
+    /// The rest of [`Latent::eval`] from `phi = Φ(y)` and (`with_f`) `w = −J_Φ(y) B y`:
+    /// `z`, `f` and the layers' factor. Scratch: `scratch_len() − 2d`.
+    fn finish(
+        &self,
+        phi: &[f64],
+        w: &[f64],
+        with_f: bool,
+        z: &mut [f64],
+        f: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Step<f64> {
+        let d = self.d;
+        let (t, rest) = scratch.split_at_mut(d);
+        let (u, rest) = rest.split_at_mut(d);
         // x = x* + S⁻¹ Φ(y) into t
         self.unscale(phi, u);
         for ((ti, ui), gi) in t.iter_mut().zip(u.iter()).zip(self.diffeo.goal()) {
@@ -636,6 +656,38 @@ fn reach_with(
     })
 }
 
+/// [`dp_arrivals`] one row at a time (no lock step): the reference the lock-step rows agree
+/// with bit for bit (`tests/latent.rs`).
+#[doc(hidden)]
+pub fn dp_arrivals_by_row(
+    model: &DsModel,
+    frame: Option<(&[f64], f64)>,
+    starts: &[f64],
+    goal: &[f64],
+    horizons: &[f64],
+    opts: &DpOptions<'_>,
+) -> Result<Arrivals> {
+    let latent = Latent::new(model, frame)?;
+    ig::in_frame(model, frame, |f| {
+        let Some(lat) = &latent else {
+            return ig::dp_arrivals(f, starts, goal, horizons, opts);
+        };
+        let buf = (11 * f.dim() + f.scratch_len()).max(lat.dp_buf());
+        ig::arrive_rows(f, starts, goal, horizons, opts, (1, buf), |rows, it, ws| {
+            ig::each_row(rows, |r| {
+                let (x0, hz, out) = (r.x0, r.horizon, &mut r.out);
+                match lat.dp_row(x0, goal, hz, opts, it, out, ws, None) {
+                    Ok(()) => Ok(()),
+                    Err(Fallback) => {
+                        out.reset();
+                        ig::dp_row(f, x0, goal, hz, opts, it, out, ws)
+                    }
+                }
+            })
+        })
+    })
+}
+
 /// [`crate::integrate::dp_arrivals`] of `model` (in `frame` if given), in latent form when the
 /// model qualifies ([`describe`]); every other model, and every row that falls back, by the
 /// `x`-space kernel.
@@ -652,21 +704,11 @@ pub fn dp_arrivals(
         let Some(lat) = &latent else {
             return ig::dp_arrivals(f, starts, goal, horizons, opts);
         };
-        let buf = (11 * f.dim() + f.scratch_len()).max(lat.dp_buf());
-        ig::arrive_rows(
-            f,
-            starts,
-            goal,
-            horizons,
-            opts,
-            buf,
-            |x0, hz, it, out, ws| match lat.dp_row(x0, goal, hz, opts, it, out, ws, None) {
-                Ok(()) => Ok(()),
-                Err(Fallback) => {
-                    out.reset();
-                    ig::dp_row(f, x0, goal, hz, opts, it, out, ws)
-                }
-            },
-        )
+        // the rows in lock step (`lanes`), each exactly as `Latent::dp_row` integrates it
+        let buf = lat.group_buf() + 11 * f.dim() + f.scratch_len();
+        let group = (lanes::GROUP, buf);
+        ig::arrive_rows(f, starts, goal, horizons, opts, group, |rows, it, ws| {
+            lat.dp_group(f, rows, goal, opts, it, ws)
+        })
     })
 }

@@ -399,3 +399,147 @@ fn timing_latent_eval() {
         );
     }
 }
+
+/// Bit patterns of an `Arrivals` (NaN times compare equal).
+fn bits(a: &integrate::Arrivals) -> (Vec<u64>, Vec<u64>, u64, Option<Vec<u64>>, usize) {
+    let b = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    (
+        b(&a.times),
+        b(&a.final_distances),
+        a.max_speed.to_bits(),
+        a.max_at.as_deref().map(b),
+        a.evaluations,
+    )
+}
+
+#[test]
+fn lock_step_rows_are_the_row_by_row_kernel_bit_for_bit() {
+    for (m, model) in models(12).into_iter().enumerate() {
+        let d = model.dim();
+        let mut rng = Rng::new(20 + m as u64);
+        // 23 rows (groups of 8 with a partial one), one at the goal, one that falls back
+        let mut xs = starts(&mut rng, 23, d);
+        xs[..d].copy_from_slice(model.goal().unwrap());
+        xs[5 * d] = 1.7e308;
+        let goal = model.goal().unwrap().to_vec();
+        let hz: Vec<f64> = (0..23).map(|i| 0.5 + 0.4 * i as f64).collect();
+        let (lo, hi) = (vec![-1.0; d], vec![1.0; d]);
+        let centre = vec![0.2; d];
+        for (threads, frame) in [(1, None), (2, None), (2, Some((&centre[..], 3.0)))] {
+            let opts = DpOptions {
+                tol: 0.01,
+                dt: 0.05,
+                step_tol: 1e-4,
+                speed_box: Some((&lo, &hi)),
+                threads,
+            };
+            let a = latent::dp_arrivals(&model, frame, &xs, &goal, &hz, &opts);
+            let b = latent::dp_arrivals_by_row(&model, frame, &xs, &goal, &hz, &opts);
+            match (a, b) {
+                (Ok(a), Ok(b)) => {
+                    assert_eq!(bits(&a), bits(&b), "model {m}");
+                    assert!(a.times.iter().any(|t| t.is_finite()), "model {m}");
+                }
+                (a, b) => assert_eq!(format!("{a:?}"), format!("{b:?}"), "model {m}"),
+            }
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn timing_lock_step_rows() {
+    // a chain of LASA size (K = 150, d = 2) under a speed GP and a limit, 56 rows, one thread,
+    // the lock-step and the row-by-row kernel alternately
+    let mut rng = Rng::new(10);
+    let b = diffeo(&mut rng, 150, 2, true, false);
+    let model = limited(modulated(&mut rng, b), 0.5);
+    let xs = starts(&mut rng, 56, 2);
+    let goal = model.goal().unwrap().to_vec();
+    let hz = vec![30.0; 56];
+    let (lo, hi) = (vec![-2.0; 2], vec![2.0; 2]);
+    let opts = DpOptions {
+        tol: 0.01,
+        dt: 0.05,
+        step_tol: 1e-4,
+        speed_box: Some((&lo, &hi)),
+        threads: 1,
+    };
+    let (mut tl, mut tr) = (0.0, 0.0);
+    for _ in 0..5 {
+        let t = std::time::Instant::now();
+        let a = latent::dp_arrivals(&model, None, &xs, &goal, &hz, &opts).unwrap();
+        tl += t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let b = latent::dp_arrivals_by_row(&model, None, &xs, &goal, &hz, &opts).unwrap();
+        tr += t.elapsed().as_secs_f64();
+        assert_eq!(bits(&a), bits(&b));
+        println!("evaluations {}", a.evaluations);
+    }
+    println!(
+        "lock step {:.2} ms, row by row {:.2} ms per call: {:.2}x",
+        tl / 5.0 * 1e3,
+        tr / 5.0 * 1e3,
+        tr / tl
+    );
+}
+
+#[test]
+#[ignore]
+fn lock_step_rows_on_saved_models() {
+    // DSMOTION_LATENT_CASES="model.json:args.json,...": models and acceptance-check arguments
+    // saved from Python (starts, goal, tol, hz, dt, step_tol, lo, hi, centre, scale)
+    let Ok(cases) = std::env::var("DSMOTION_LATENT_CASES") else {
+        return;
+    };
+    for case in cases.split(',') {
+        let (mp, ap) = case.split_once(':').unwrap();
+        let (model, _) = DsModel::load(std::path::Path::new(mp)).unwrap();
+        let a: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(ap).unwrap()).unwrap();
+        let v = |k: &str| -> Vec<f64> {
+            match &a[k] {
+                serde_json::Value::Array(r) => r
+                    .iter()
+                    .flat_map(|x| match x {
+                        serde_json::Value::Array(q) => {
+                            q.iter().map(|y| y.as_f64().unwrap()).collect()
+                        }
+                        y => vec![y.as_f64().unwrap()],
+                    })
+                    .collect(),
+                y => vec![y.as_f64().unwrap()],
+            }
+        };
+        let (xs, goal, hz, lo, hi, centre) = (
+            v("starts"),
+            v("goal"),
+            v("hz"),
+            v("lo"),
+            v("hi"),
+            v("centre"),
+        );
+        let opts = DpOptions {
+            tol: v("tol")[0],
+            dt: v("dt")[0],
+            step_tol: v("step_tol")[0],
+            speed_box: Some((&lo, &hi)),
+            threads: 2,
+        };
+        let frame = Some((&centre[..], v("scale")[0]));
+        let t = std::time::Instant::now();
+        let l = latent::dp_arrivals(&model, frame, &xs, &goal, &hz, &opts).unwrap();
+        let tl = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let r = latent::dp_arrivals_by_row(&model, frame, &xs, &goal, &hz, &opts).unwrap();
+        let tr = t.elapsed().as_secs_f64();
+        println!(
+            "{mp}: bit for bit {}, {} evaluations, {:.1} vs {:.1} ms",
+            bits(&l) == bits(&r),
+            l.evaluations,
+            tl * 1e3,
+            tr * 1e3
+        );
+        assert_eq!(bits(&l), bits(&r));
+    }
+}

@@ -1,0 +1,502 @@
+//! Lock-step rows of [`super::dp_arrivals`]: up to [`LANES`] rows take their Dormand–Prince
+//! attempts together, and the stage points of all of them go through the chain in one
+//! interleaved walk.
+//!
+//! The walk of one point is a chain of dependent steps (each translation's exponential waits
+//! for the point the previous one moved), so a single row leaves the core mostly waiting on
+//! latency; the walks of independent rows interleaved translation by translation overlap.
+//! Every row still does exactly what [`Latent::dp_row`] does — the same stage points, the
+//! same arithmetic in the same order (the interleaved walk repeats
+//! [`crate::translation::Chain::jvp_in_place`] and [`crate::translation::Chain::forward_into`]
+//! lane by lane; `tests/latent.rs` checks the results bit for bit against the row-by-row
+//! kernel), the same steps, arrival and fallback — only the order in which the rows' evaluations
+//! are made changes. A row that falls back is integrated again by the `x`-space kernel, alone.
+
+use super::{combine, Fallback, Latent, Step};
+use crate::error::Result;
+use crate::field::VectorField;
+use crate::integrate::{self as ig, DpOptions, RowItem};
+use crate::translation::Chain;
+
+/// Rows in lock step (8 gave 2.7x over the row-by-row kernel on a K = 150 chain, 4 gave 1.5-2x).
+pub(super) const LANES: usize = 8;
+/// Rows handed to one lock-step group at a time (a lane freed by a row that arrives takes the
+/// group's next row).
+pub(super) const GROUP: usize = 2 * LANES;
+/// As in `translation.rs`: past this exponent `exp(−e)` is 0 and the translation is skipped.
+const EXP_UNDERFLOW: f64 = 746.0;
+/// Values per slot: y, k (7d), p, zc, zp, fp, z4, q, f4.
+const SLOT: usize = 15;
+
+/// The chain's arrays, flat and translation-major, for the interleaved walk.
+#[derive(Debug, Clone)]
+pub(super) struct Flat {
+    centers: Vec<f64>,
+    vectors: Vec<f64>,
+    rho2: Vec<f64>,
+}
+
+impl Flat {
+    pub(super) fn new(chain: &Chain) -> Self {
+        let spec = chain.spec();
+        Flat {
+            centers: spec.centers.concat(),
+            vectors: spec.vectors.concat(),
+            rho2: spec.rhos.iter().map(|r| r * r).collect(),
+        }
+    }
+}
+
+/// A row in a lane: the index of its item and its integration state.
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    item: usize,
+    t: f64,
+    h: f64,
+    hh: f64,
+    it: usize,
+}
+
+/// The named parts of a slot's buffer.
+struct Bufs<'a> {
+    y: &'a mut [f64],
+    kk: &'a mut [f64],
+    p: &'a mut [f64],
+    zc: &'a mut [f64],
+    zp: &'a mut [f64],
+    fp: &'a mut [f64],
+    z4: &'a mut [f64],
+    q: &'a mut [f64],
+    f4: &'a mut [f64],
+}
+
+fn bufs(b: &mut [f64], d: usize) -> Bufs<'_> {
+    let (y, r) = b.split_at_mut(d);
+    let (kk, r) = r.split_at_mut(7 * d);
+    let (p, r) = r.split_at_mut(d);
+    let (zc, r) = r.split_at_mut(d);
+    let (zp, r) = r.split_at_mut(d);
+    let (fp, r) = r.split_at_mut(d);
+    let (z4, r) = r.split_at_mut(d);
+    let (q, f4) = r.split_at_mut(d);
+    Bufs {
+        y,
+        kk,
+        p,
+        zc,
+        zp,
+        fp,
+        z4,
+        q,
+        f4: &mut f4[..d],
+    }
+}
+
+/// What a row does after an attempt or at its start.
+enum Next {
+    Go,
+    Done,
+    Fallback,
+}
+
+impl Latent<'_> {
+    /// Work buffer of [`Latent::dp_group`] (besides the `x`-space kernel's `xs`).
+    pub(super) fn group_buf(&self) -> usize {
+        (LANES * SLOT + 5 * LANES) * self.d + self.scratch_len()
+    }
+
+    /// [`Latent::eval`] of the `n ≤ LANES` points `ys` (rows of `lane`), the chain walked for
+    /// all of them in one interleaved loop: `zs`, `fs` and `c[l]` as `eval` gives them, bit for
+    /// bit. `lane` holds the walk's two vectors per point; `scratch`: `scratch_len()`.
+    #[allow(clippy::too_many_arguments)]
+    fn eval_lanes(
+        &self,
+        n: usize,
+        ys: &[f64],
+        need_f: bool,
+        zs: &mut [f64],
+        fs: &mut [f64],
+        c: &mut [Step<f64>; LANES],
+        lane: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        let d = self.d;
+        let (phis, ws) = lane.split_at_mut(LANES * d);
+        let with_f = need_f || self.is_wrapped();
+        let mut live = [false; LANES];
+        for l in 0..n {
+            let y = &ys[l * d..(l + 1) * d];
+            live[l] = y.iter().all(|v| v.is_finite());
+            phis[l * d..(l + 1) * d].copy_from_slice(y);
+            if with_f {
+                self.minus_b(y, &mut ws[l * d..(l + 1) * d]);
+            }
+        }
+        self.walk(n, &live, with_f, phis, ws);
+        for l in 0..n {
+            c[l] = if live[l] {
+                let (phi, w) = (&phis[l * d..(l + 1) * d], &ws[l * d..(l + 1) * d]);
+                let (z, f) = (&mut zs[l * d..(l + 1) * d], &mut fs[l * d..(l + 1) * d]);
+                self.finish(phi, w, with_f, z, f, &mut scratch[2 * d..])
+            } else {
+                Err(Fallback)
+            };
+        }
+    }
+
+    /// The chain walk of [`Latent::eval_lanes`]: `phis ← Φ(phis)` and (`with_f`)
+    /// `ws ← J_Φ ws` for the live lanes, translation by translation.
+    fn walk(&self, n: usize, live: &[bool; LANES], with_f: bool, phis: &mut [f64], ws: &mut [f64]) {
+        let d = self.d;
+        let fl = &self.flat;
+        for (j, &r2) in fl.rho2.iter().enumerate() {
+            let p = &fl.centers[j * d..(j + 1) * d];
+            let v = &fl.vectors[j * d..(j + 1) * d];
+            for l in (0..n).filter(|&l| live[l]) {
+                let y = &mut phis[l * d..(l + 1) * d];
+                let (mut a, mut dw) = (0.0, 0.0);
+                if with_f {
+                    // as Chain::jvp_in_place
+                    let w = &mut ws[l * d..(l + 1) * d];
+                    for i in 0..d {
+                        let t = y[i] - p[i];
+                        a += t * t;
+                        dw += t * w[i];
+                    }
+                    let e = r2 * a;
+                    if e > EXP_UNDERFLOW {
+                        continue;
+                    }
+                    let kk = (-e).exp();
+                    let s = -2.0 * r2 * kk * dw;
+                    for i in 0..d {
+                        w[i] += s * v[i];
+                        y[i] += kk * v[i];
+                    }
+                } else {
+                    // as Chain::forward_into_full (bit-identical to forward_into)
+                    for i in 0..d {
+                        let t = y[i] - p[i];
+                        a += t * t;
+                    }
+                    let e = r2 * a;
+                    let kk = if e > EXP_UNDERFLOW { 0.0 } else { (-e).exp() };
+                    if kk != 0.0 {
+                        for i in 0..d {
+                            y[i] += kk * v[i];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The start of a row in a slot (as [`Latent::dp_row`] starts it).
+    fn start(
+        &self,
+        r: &mut RowItem<'_>,
+        goal: &[f64],
+        opts: &DpOptions<'_>,
+        b: Bufs<'_>,
+        scratch: &mut [f64],
+    ) -> Next {
+        let d = self.d;
+        b.zc.copy_from_slice(r.x0);
+        if ig::distance(b.zc, goal) <= opts.tol {
+            *r.out.time = 0.0;
+            *r.out.last = ig::distance(b.zc, goal);
+            return Next::Done;
+        }
+        if self.to_latent(r.x0, b.y, scratch).is_err() {
+            return Next::Fallback;
+        }
+        let Ok(c) = self.eval(b.y, true, b.zp, b.fp, scratch) else {
+            return Next::Fallback;
+        };
+        self.velocity(b.y, c, &mut b.kk[..d]);
+        *r.out.evals += 1;
+        ig::observe(opts, &mut r.out, b.zp, b.fp, (0, 0));
+        Next::Go
+    }
+
+    /// The end of an attempt of a row in a slot (its error estimate evaluated: `z4`), as in
+    /// [`Latent::dp_row`].
+    fn conclude(
+        &self,
+        s: &mut Slot,
+        r: &mut RowItem<'_>,
+        goal: &[f64],
+        opts: &DpOptions<'_>,
+        b: Bufs<'_>,
+        scratch: &mut [f64],
+    ) -> Next {
+        let d = self.d;
+        let (tol, dt) = (opts.tol, opts.dt);
+        let hh = s.hh;
+        let emax =
+            b.zp.iter()
+                .zip(b.z4.iter())
+                .fold(0.0f64, |m, (a, c)| m.max((a - c).abs()));
+        let shortest = hh <= dt / 64.0 * (1.0 + 1e-12);
+        let allowed = opts.step_tol * ig::distance(b.zc, goal).max(tol);
+        let accept = emax <= allowed || shortest;
+        let grow = (0.9 * (allowed / emax).powf(0.2)).clamp(0.2, 5.0);
+        s.h = hh * grow;
+        if !accept {
+            return Next::Go;
+        }
+        s.t += hh;
+        if ig::distance(b.zp, goal) <= tol {
+            let (y1, k7) = (&*b.p, &b.kk[6 * d..]);
+            let (z4, f4) = (b.z4, b.f4);
+            let frac = ig::crossing(b.y, &b.kk[..d], y1, k7, hh, tol, b.q, |p| {
+                match self.eval(p, false, z4, f4, scratch) {
+                    Ok(_) => ig::distance(z4, goal),
+                    Err(_) => f64::NAN,
+                }
+            });
+            *r.out.time = s.t - (1.0 - frac) * hh;
+            b.zc.copy_from_slice(b.zp);
+            return Next::Done;
+        }
+        b.y.copy_from_slice(b.p);
+        b.zc.copy_from_slice(b.zp);
+        let (k1, rest) = b.kk.split_at_mut(d);
+        k1.copy_from_slice(&rest[5 * d..]);
+        if s.t >= r.horizon - 1e-9 * dt {
+            return Next::Done;
+        }
+        Next::Go
+    }
+}
+
+/// The lanes of [`Latent::dp_group`]: the rows in them, their buffers and the lane buffers.
+struct Group<'w> {
+    slots: [Option<Slot>; LANES],
+    bufs: &'w mut [f64],
+    pts: &'w mut [f64],
+    zs: &'w mut [f64],
+    fs: &'w mut [f64],
+    lane: &'w mut [f64],
+    scratch: &'w mut [f64],
+    /// The lanes taking the current attempt (the first `n`).
+    act: [usize; LANES],
+    n: usize,
+    /// Rows that fall back (integrated by the `x`-space kernel after the group).
+    failed: Vec<usize>,
+    d: usize,
+}
+
+impl Group<'_> {
+    fn slot(&mut self, l: usize) -> Bufs<'_> {
+        let d = self.d;
+        bufs(&mut self.bufs[l * SLOT * d..(l + 1) * SLOT * d], d)
+    }
+
+    /// Start rows in the free lanes, from `rows[*next..]`.
+    fn fill(
+        &mut self,
+        lat: &Latent<'_>,
+        rows: &mut [RowItem<'_>],
+        next: &mut usize,
+        goal: &[f64],
+        opts: &DpOptions<'_>,
+    ) {
+        for l in 0..LANES {
+            while self.slots[l].is_none() && *next < rows.len() {
+                let i = *next;
+                *next += 1;
+                let d = self.d;
+                let b = bufs(&mut self.bufs[l * SLOT * d..(l + 1) * SLOT * d], d);
+                match lat.start(&mut rows[i], goal, opts, b, self.scratch) {
+                    Next::Go => {
+                        self.slots[l] = Some(Slot {
+                            item: i,
+                            t: 0.0,
+                            h: opts.dt,
+                            hh: 0.0,
+                            it: 0,
+                        })
+                    }
+                    Next::Done => {}
+                    Next::Fallback => self.failed.push(i),
+                }
+            }
+        }
+    }
+
+    /// The next attempt of every row in a lane (its step `hh`); a row out of attempts ends.
+    fn begin(
+        &mut self,
+        rows: &mut [RowItem<'_>],
+        goal: &[f64],
+        opts: &DpOptions<'_>,
+        max_iter: usize,
+    ) {
+        self.n = 0;
+        for l in 0..LANES {
+            let Some(mut s) = self.slots[l] else { continue };
+            s.it += 1;
+            let r = &mut rows[s.item];
+            if s.it > max_iter {
+                *r.out.last = ig::distance(self.slot(l).zc, goal);
+                self.slots[l] = None;
+                continue;
+            }
+            let left = r.horizon - s.t;
+            s.hh = s.h.min(left).max((opts.dt / 64.0).min(left));
+            self.slots[l] = Some(s);
+            self.act[self.n] = l;
+            self.n += 1;
+        }
+    }
+
+    /// Stage `i` (1..=6) of the current attempt of every active row, or (`i = 7`) its embedded
+    /// solution for the error estimate; a row whose evaluation fails leaves for the fallback.
+    fn stage(
+        &mut self,
+        lat: &Latent<'_>,
+        i: usize,
+        rows: &mut [RowItem<'_>],
+        opts: &DpOptions<'_>,
+    ) {
+        let d = self.d;
+        for k in 0..self.n {
+            let l = self.act[k];
+            let hh = self.slots[l].map_or(0.0, |s| s.hh);
+            let b = bufs(&mut self.bufs[l * SLOT * d..(l + 1) * SLOT * d], d);
+            let pt = if i < 7 {
+                combine(b.p, b.y, hh, &ig::DP_A[i][..i], b.kk);
+                &*b.p
+            } else {
+                combine(b.q, b.p, -hh, &ig::DP_E, b.kk);
+                &*b.q
+            };
+            self.pts[k * d..(k + 1) * d].copy_from_slice(pt);
+        }
+        let mut cs: [Step<f64>; LANES] = [Ok(1.0); LANES];
+        let need_f = opts.speed_box.is_some() && i < 7;
+        let n = self.n;
+        lat.eval_lanes(
+            n,
+            &self.pts[..n * d],
+            need_f,
+            self.zs,
+            self.fs,
+            &mut cs,
+            self.lane,
+            self.scratch,
+        );
+        let mut m = 0;
+        for (k, c) in cs.iter().enumerate().take(n) {
+            let l = self.act[k];
+            let Some(s) = self.slots[l] else { continue };
+            let Ok(c) = *c else {
+                self.failed.push(s.item);
+                self.slots[l] = None;
+                continue;
+            };
+            let b = bufs(&mut self.bufs[l * SLOT * d..(l + 1) * SLOT * d], d);
+            let (z, fv) = (&self.zs[k * d..(k + 1) * d], &self.fs[k * d..(k + 1) * d]);
+            if i < 7 {
+                lat.velocity(b.p, c, &mut b.kk[i * d..(i + 1) * d]);
+                b.zp.copy_from_slice(z);
+                b.fp.copy_from_slice(fv);
+                let r = &mut rows[s.item];
+                *r.out.evals += 1;
+                ig::observe(opts, &mut r.out, b.zp, b.fp, (s.it, i - 1));
+            } else {
+                b.z4.copy_from_slice(z);
+                b.f4.copy_from_slice(fv);
+            }
+            self.act[m] = l;
+            m += 1;
+        }
+        self.n = m;
+    }
+
+    /// The end of the current attempt of every active row (accepted or not, arrived or not).
+    fn conclude(
+        &mut self,
+        lat: &Latent<'_>,
+        rows: &mut [RowItem<'_>],
+        goal: &[f64],
+        opts: &DpOptions<'_>,
+    ) {
+        let d = self.d;
+        for k in 0..self.n {
+            let l = self.act[k];
+            let Some(mut s) = self.slots[l] else { continue };
+            let b = bufs(&mut self.bufs[l * SLOT * d..(l + 1) * SLOT * d], d);
+            let r = &mut rows[s.item];
+            self.slots[l] = match lat.conclude(&mut s, r, goal, opts, b, self.scratch) {
+                Next::Go => Some(s),
+                _ => {
+                    *r.out.last = ig::distance(self.slot(l).zc, goal);
+                    None
+                }
+            };
+        }
+    }
+}
+
+impl Latent<'_> {
+    /// [`Latent::dp_row`] for every row of `rows`, up to [`LANES`] in lock step (module
+    /// documentation); a row that falls back is integrated again by the `x`-space kernel `f`
+    /// (its buffer `xs` at the end of `ws`). Returns the error of the first failing row.
+    pub(super) fn dp_group<F: VectorField + ?Sized>(
+        &self,
+        f: &F,
+        rows: &mut [RowItem<'_>],
+        goal: &[f64],
+        opts: &DpOptions<'_>,
+        max_iter: usize,
+        ws: &mut [f64],
+    ) -> Result<()> {
+        let d = self.d;
+        let (bufs, rest) = ws.split_at_mut(LANES * SLOT * d);
+        let (pts, rest) = rest.split_at_mut(LANES * d);
+        let (zs, rest) = rest.split_at_mut(LANES * d);
+        let (fs, rest) = rest.split_at_mut(LANES * d);
+        let (lane, rest) = rest.split_at_mut(2 * LANES * d);
+        let (scratch, xs) = rest.split_at_mut(self.scratch_len());
+        let mut g = Group {
+            slots: [None; LANES],
+            bufs,
+            pts,
+            zs,
+            fs,
+            lane,
+            scratch,
+            act: [0; LANES],
+            n: 0,
+            failed: Vec::new(),
+            d,
+        };
+        let mut next = 0;
+        loop {
+            g.fill(self, rows, &mut next, goal, opts);
+            g.begin(rows, goal, opts, max_iter);
+            if g.n == 0 {
+                if next >= rows.len() {
+                    break;
+                }
+                continue;
+            }
+            for i in 1..8 {
+                g.stage(self, i, rows, opts);
+            }
+            g.conclude(self, rows, goal, opts);
+        }
+        g.failed.sort_unstable();
+        let mut first = None;
+        for &i in &g.failed {
+            let r = &mut rows[i];
+            r.out.reset();
+            if let Err(e) = ig::dp_row(f, r.x0, goal, r.horizon, opts, max_iter, &mut r.out, xs) {
+                first.get_or_insert(ig::row_error(e, r.index));
+            }
+        }
+        first.map_or(Ok(()), Err)
+    }
+}
