@@ -1,5 +1,6 @@
-"""The diagonal preconditioner of a SEDS fit's continuation and repairs (issue 14,
-learners/seds/fitting.py ``diagonal_scale``, docs/seds.md §11)."""
+"""The diagonal preconditioner of a SEDS fit's continuation and repairs
+(learners/seds/fitting.py ``diagonal_scale``) and the rule for the further candidates
+(``schedule.further_candidates``); issue 14, docs/seds.md §11."""
 
 import numpy as np
 import pytest
@@ -95,3 +96,12 @@ def test_the_environment_switches_the_preconditioner_off(monkeypatch):
     _fit_value(monkeypatch, False, **kw)
     assert scales == [False, False, False]
     assert schedule.preconditioned() is False
+
+
+def test_further_candidates_follow_the_rule_and_the_environment(monkeypatch):
+    monkeypatch.delenv(schedule.CANDIDATES_ENV, raising=False)
+    assert schedule.further_candidates(1, True) and schedule.further_candidates(0, False)
+    assert not schedule.further_candidates(0, True)
+    monkeypatch.setenv(schedule.CANDIDATES_ENV, "rejected")  # measured, not the default (§11)
+    assert not schedule.further_candidates(2, True)
+    assert schedule.further_candidates(0, False) and schedule.further_candidates(3, False)

@@ -43,7 +43,7 @@ from dsmotion.learners.seds.frame import (
 from dsmotion.learners.seds.objective import OBJECTIVES
 from dsmotion.learners.seds.repair import CheckSetup, check_and_repair
 from dsmotion.learners.seds.result import SEDSResult, _Candidate
-from dsmotion.learners.seds.schedule import candidate_threads, run_seeds
+from dsmotion.learners.seds.schedule import candidate_threads, further_candidates, run_seeds
 from dsmotion.learners.seds.training import TrainingSet, jittered, rate_spec, training_data
 
 __all__ = ["INITIALISATIONS", "SEDS"]
@@ -481,7 +481,7 @@ class SEDS(Learner):
         with _progress.task("SEDS: candidate fits", total=p.n_candidates) as task:
             cands = [self._candidate(raw, p, trim, v_max, p.seed)]
             task.advance()
-            if p.check_convergence and (cands[0].rounds > 0 or not cands[0].accepted):
+            if p.check_convergence and further_candidates(cands[0].rounds, cands[0].accepted):
                 seeds = [p.seed + j for j in range(1, p.n_candidates)]
                 with _blas_single_thread():  # held here while the threads train
                     cands += run_seeds(

@@ -20,6 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
 __all__ = [
+    "CANDIDATES_ENV",
     "COARSE_ITER",
     "COARSE_MIN_POINTS",
     "PRECONDITION_ENV",
@@ -28,6 +29,7 @@ __all__ = [
     "THREADS_ENV",
     "candidate_threads",
     "coarse_iterations",
+    "further_candidates",
     "preconditioned",
     "run_lazily",
     "run_seeds",
@@ -45,6 +47,11 @@ SCREEN_THREADS_ENV = "DSMOTION_SEDS_SCREEN_THREADS"
 #: first :data:`COARSE_ITER` iterations on every other training point; anything else (the
 #: default) trains on the full set from the first iteration.
 SCHEDULE_ENV = "DSMOTION_SEDS_SCHEDULE"
+
+#: Environment variable selecting when :meth:`~dsmotion.learners.seds.SEDS._candidates` fits the
+#: further seeds: ``rejected`` only when the first fit fails the acceptance check; anything else
+#: (the default) also when it needed repair rounds of the convergence check (docs/seds.md §11).
+CANDIDATES_ENV = "DSMOTION_SEDS_CANDIDATES"
 
 #: Environment variable: ``1`` preconditions the continuation and the repair runs of a fit by
 #: :func:`~dsmotion.learners.seds.fitting.diagonal_scale` (off by default: over the 26 LASA
@@ -78,6 +85,15 @@ def coarse_iterations(n_rows: int, max_iter: int) -> int:
     if n_rows < COARSE_MIN_POINTS or max_iter - COARSE_ITER < max_iter / 4:
         return 0
     return COARSE_ITER
+
+
+def further_candidates(rounds: int, accepted: bool) -> bool:
+    """Whether a first fit that needed ``rounds`` repair rounds and was ``accepted`` (or not)
+    calls for the further seeds: when it was not accepted, and by default also when it needed
+    repairs (``$DSMOTION_SEDS_CANDIDATES=rejected``: not then)."""
+    if os.environ.get(CANDIDATES_ENV, "").strip().lower() == "rejected":
+        return not accepted
+    return rounds > 0 or not accepted
 
 
 def preconditioned() -> bool:
