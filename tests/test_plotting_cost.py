@@ -104,3 +104,41 @@ def test_save_figure_draws_a_laid_out_figure_once(tmp_path, angle, swirl, monkey
     draws.clear()
     _png(fig)
     assert len(draws) == 2  # without save_figure: twice (the check can fail)
+
+
+def _methods_png(models, demos, monkeypatch, plain: bool, **kw) -> bytes:
+    from dsmotion.plotting import panels
+
+    if plain:
+        monkeypatch.setattr(panels, "_tight_layout", lambda fig, ax: fig.tight_layout())
+    fig = plot_methods(models, demos, reproductions=None, resolution=20, **kw)
+    monkeypatch.undo()
+    return _png(fig)
+
+
+@pytest.mark.parametrize("panel_size", [3.6, 0.9])  # the legend fits its axes / it does not
+def test_the_layout_without_legend_searches_is_the_same(angle, swirl, monkeypatch, panel_size):
+    models = {"a": swirl, "b": swirl}
+    ours = _methods_png(models, angle, monkeypatch, False, panel_size=panel_size)
+    plain = _methods_png(models, angle, monkeypatch, True, panel_size=panel_size)
+    assert ours == plain
+
+
+def test_the_layout_does_not_search_the_legend_place(angle, swirl, monkeypatch):
+    from matplotlib.legend import Legend
+
+    if not hasattr(Legend, "set_loc"):
+        pytest.skip("Matplotlib < 3.8")
+    searches = []
+    original = Legend._find_best_position
+
+    def counting(self, *args, **kwargs):
+        searches.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Legend, "_find_best_position", counting)
+    fig = plot_methods({"a": swirl}, angle, reproductions=None, resolution=20)
+    assert searches == []  # the layout searched twice before
+    assert fig.axes[0].get_legend()._loc == 0  # still "best", for the draw
+    fig.tight_layout()
+    assert len(searches) >= 1  # a plain tight_layout searches (the check can fail)

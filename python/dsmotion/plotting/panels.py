@@ -59,7 +59,7 @@ def plot_methods(
     -------
     matplotlib.figure.Figure
         The first panel that shows a model carries the legend (demonstrations, reproductions,
-        goal), inside its axes.
+        goal), inside its axes (``loc="best"``).
     """
     demos, ncols, nrows = _check_methods_args(models, demos, kind, ncols)
     lo, hi = plane_bounds(None, demos, np.asarray(demos.goal, dtype=float), (0, 1), MARGIN)
@@ -69,7 +69,7 @@ def plot_methods(
     )
     shared_vmax = _shared_speed_max(models, lo, hi, resolution) if kind == "speed" else None
     style = dict(resolution=resolution, units=units, legend=False, bounds=np.column_stack([lo, hi]))
-    legend_done = False
+    legend_ax = None
     for k, (name, model) in enumerate(models.items()):
         ax = fig.add_subplot(nrows, ncols, k + 1)
         sub = (subtitles or {}).get(name)
@@ -88,12 +88,12 @@ def plot_methods(
         else:
             _failed_panel(ax, demos, "no Lyapunov function", lo, hi, title, units, color="#555")
             continue
-        if not legend_done:  # one legend, inside the first drawn panel
+        if legend_ax is None:  # one legend, inside the first drawn panel
             _panel_legend(ax)
-            legend_done = True
+            legend_ax = ax
     if suptitle:
         fig.suptitle(suptitle)
-    fig.tight_layout()
+    _tight_layout(fig, legend_ax)
     return fig
 
 
@@ -135,6 +135,37 @@ def _shared_speed_max(
 def _has_lyapunov(model: Any, demos: Demonstrations) -> bool:
     fn = getattr(model, "lyapunov_batch", None)
     return callable(fn) and fn(np.asarray(demos.goal, dtype=float)[None, :]) is not None
+
+
+def _tight_layout(fig: Figure, legend_ax: Any) -> None:
+    """``fig.tight_layout()`` without the two searches of the legend's ``"best"`` place it makes
+    (each tests every line and arrow of the panel; the draw searches once more, for the place
+    it shows).
+
+    When the legend fits inside its axes at two opposite corners, it is inside them wherever
+    "best" puts it, so the union of boxes the layout computes is that of the legend at a fixed
+    corner: the layout is done with it there, and ``"best"`` put back for the draw. Otherwise,
+    and with Matplotlib < 3.8 (no ``Legend.set_loc``), a plain ``tight_layout``.
+    """
+    leg = legend_ax.get_legend() if legend_ax is not None else None
+    if leg is None or not callable(getattr(leg, "set_loc", None)):
+        fig.tight_layout()
+        return
+    renderer = fig.canvas.get_renderer()
+    legend_ax.apply_aspect()  # the layout measures the axes so adjusted, as here
+    inside = all(_legend_inside(leg, legend_ax, c, renderer) for c in ("lower left", "upper right"))
+    if not inside:
+        leg.set_loc("best")
+    try:
+        fig.tight_layout()
+    finally:
+        leg.set_loc("best")
+
+
+def _legend_inside(leg: Any, ax: Any, loc: str, renderer: Any) -> bool:
+    leg.set_loc(loc)
+    b, a = leg.get_tightbbox(renderer), ax.get_window_extent(renderer)
+    return a.x0 <= b.x0 and b.x1 <= a.x1 and a.y0 <= b.y0 and b.y1 <= a.y1
 
 
 def _panel_legend(ax: Any) -> None:
