@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dsmotion.data import load_lasa
-from dsmotion.learners.seds import SEDS, fitting, schedule
+from dsmotion.learners.seds import SEDS, fitting, lbfgsb, schedule
 from dsmotion.learners.seds.objective import SEDSObjective
 
 
@@ -105,3 +105,29 @@ def test_further_candidates_follow_the_rule_and_the_environment(monkeypatch):
     monkeypatch.setenv(schedule.CANDIDATES_ENV, "rejected")  # measured, not the default (§11)
     assert not schedule.further_candidates(2, True)
     assert schedule.further_candidates(0, False) and schedule.further_candidates(3, False)
+
+
+@pytest.mark.parametrize("case", ["seds", "quadratic"])
+def test_the_lean_lbfgsb_loop_takes_scipys_iterates_bit_for_bit(monkeypatch, case):
+    if case == "seds":
+        prob, x0 = _problem()
+        fun, budget = prob.value_and_grad, 60  # ends at the iteration cap
+    else:
+        rng = np.random.default_rng(3)
+        Q = rng.standard_normal((30, 30))
+        Q = Q @ Q.T / 30 + np.diag(np.logspace(-3, 2, 30))
+        b = rng.standard_normal(30)
+
+        def fun(x):
+            g = Q @ x - b
+            return 0.5 * float(x @ (g - b)), g
+
+        x0, budget = np.zeros(30), 1000  # converges before the cap
+    runs = {}
+    for lean in (True, False):
+        monkeypatch.setattr(lbfgsb, "LEAN", lean)
+        runs[lean] = lbfgsb.minimize(fun, x0, budget, 1e-12, 1e-9, 20)
+    a, b = runs[True], runs[False]
+    assert np.array_equal(a.x, b.x) and a.fun == b.fun
+    assert (a.nit, a.nfev, a.success, a.message) == (b.nit, b.nfev, b.success, b.message)
+    assert a.success == (case == "quadratic")

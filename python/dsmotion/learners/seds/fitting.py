@@ -10,11 +10,11 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize
 
 from dsmotion import _progress
 from dsmotion.core import SEDSModel
 from dsmotion.learners._validation import invalid
+from dsmotion.learners.seds import lbfgsb
 from dsmotion.learners.seds.init import iter_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
 from dsmotion.learners.seds.schedule import (
@@ -144,7 +144,9 @@ def minimize_lbfgs(
     """L-BFGS-B on θ, with :func:`slope_penalty` added when ``max_slope`` is given; a non-finite
     evaluation is reported as a huge value so the line search backs off.  With ``scale`` (a
     positive vector D, :func:`diagonal_scale`) it runs on φ = θ / D: a diagonal preconditioner,
-    the same minimiser.  Returns (θ, J, the SciPy result; its ``x`` is θ)."""
+    the same minimiser.  The loop is :func:`~dsmotion.learners.seds.lbfgsb.minimize` (SciPy's
+    L-BFGS-B without its wrapper, the same iterates).  Returns (θ, J, the result: ``x`` (θ),
+    ``fun``, ``nit``, ``nfev``, ``success``, ``message``)."""
     D = np.ones_like(theta0) if scale is None else scale
 
     def fun(phi: np.ndarray) -> tuple[float, np.ndarray]:
@@ -157,13 +159,7 @@ def minimize_lbfgs(
             J, g = J + r, g + gr
         return J, g * D
 
-    res = minimize(
-        fun,
-        theta0 / D,
-        jac=True,
-        method="L-BFGS-B",
-        options={"maxiter": int(max_iter), "ftol": tol, "gtol": 1e-7, "maxcor": 20},
-    )
+    res = lbfgsb.minimize(fun, theta0 / D, max_iter, tol, 1e-7, 20)
     res.x = res.x * D
     theta, val = res.x, float(res.fun)
     if not (val < 1e30 and np.all(np.isfinite(theta))):
