@@ -154,9 +154,37 @@ pub fn rk4_reach<F: VectorField + Sync + ?Sized>(
         threads,
     };
     let buf = 6 * f.dim() + f.scratch_len();
-    reach_rows(f, starts, &shape, buf, |x0, h, at, rec, ws| {
-        rk4_row(f, x0, goal, tol, h, n_steps, at, rec, ws)
+    reach_rows(f, starts, &shape, (1, buf), |rows, at, ws| {
+        each_reach(rows, |r| {
+            rk4_row(f, r.x0, goal, tol, r.h, n_steps, at, r.rec, ws)
+        })
     })
+}
+
+/// One row of [`reach_rows`]: its index, start, step, record and arrival step.
+pub(crate) struct ReachItem<'a> {
+    pub index: usize,
+    pub x0: &'a [f64],
+    pub h: f64,
+    pub rec: &'a mut [f64],
+    pub step: &'a mut Option<usize>,
+}
+
+/// Set every row's arrival step to `row(row)`; the error of the first failing row.
+pub(crate) fn each_reach(
+    rows: &mut [ReachItem<'_>],
+    mut row: impl FnMut(&mut ReachItem<'_>) -> Result<Option<usize>>,
+) -> Result<()> {
+    let mut first = None;
+    for r in rows.iter_mut() {
+        match row(r) {
+            Ok(s) => *r.step = s,
+            Err(e) => {
+                first.get_or_insert(row_error(e, r.index));
+            }
+        }
+    }
+    first.map_or(Ok(()), Err)
 }
 
 /// The common arguments of [`rk4_reach`] and its latent twin (`crate::latent`).
@@ -170,14 +198,16 @@ pub(crate) struct ReachShape<'a> {
     pub threads: usize,
 }
 
-/// The body of [`rk4_reach`] with the row integrator `row(x0, h, at, rec, ws)` (returning the
-/// arrival step) given: checks, threads, the recorded samples of the rows that did not arrive.
+/// The body of [`rk4_reach`] with the integrator of a group of rows `rows(group, at, ws)`
+/// given (`group.0` rows at a time, a work buffer of `group.1` values per thread; it sets each
+/// row's arrival step and returns the error of its first failing row, named by
+/// [`row_error`]): checks, threads, the recorded samples of the rows that did not arrive.
 pub(crate) fn reach_rows<F: VectorField + Sync + ?Sized>(
     f: &F,
     starts: &[f64],
     shape: &ReachShape<'_>,
-    buf: usize,
-    row: impl Fn(&[f64], f64, &[usize], &mut [f64], &mut [f64]) -> Result<Option<usize>> + Sync,
+    group: (usize, usize),
+    rows: impl Fn(&mut [ReachItem<'_>], &[usize], &mut [f64]) -> Result<()> + Sync,
 ) -> Result<Reach> {
     let ReachShape {
         goal,
@@ -204,25 +234,27 @@ pub(crate) fn reach_rows<F: VectorField + Sync + ?Sized>(
     let mut rec = vec![0.0; n * n_samples * d];
     let work = n as f64 * n_steps.min(400) as f64 * 4.0 * f.cost_hint_ns();
     {
-        let rows = starts
+        let mut items: Vec<ReachItem<'_>> = starts
             .chunks_exact(d)
             .zip(steps.iter_mut())
             .zip(rec.chunks_exact_mut(n_samples * d))
             .enumerate()
-            .map(|(i, ((x0, r), s))| (i, x0, r, s));
-        for_each_row(
-            rows,
-            threads_for(threads, n, work),
-            buf,
-            |(i, x0, r, s), ws| {
-                let h = match dt {
+            .map(|(index, ((x0, step), rec))| ReachItem {
+                index,
+                x0,
+                h: match dt {
                     Step::All(h) => h,
-                    Step::PerRow(h) => h[i],
-                };
-                *r = row(x0, h, &at, s, ws).map_err(|e| row_error(e, i))?;
-                Ok(())
-            },
-        )?;
+                    Step::PerRow(h) => h[index],
+                },
+                rec,
+                step,
+            })
+            .collect();
+        let (size, buf) = (group.0.max(1), group.1);
+        let threads = threads_for(threads, n.div_ceil(size), work);
+        for_each_row(items.chunks_mut(size), threads, buf, |g, ws| {
+            rows(g, &at, ws)
+        })?;
     }
     let reached: Vec<bool> = steps.iter().map(Option::is_some).collect();
     let mut samples = Vec::with_capacity(reached.iter().filter(|r| !**r).count() * n_samples * d);

@@ -636,22 +636,61 @@ fn reach_with(
             let s = shape;
             return ig::rk4_reach(f, starts, goal, tol, s.dt, n_steps, s.n_samples, s.threads);
         };
-        let own = if adaptive {
-            lat.dp_buf() + f.dim()
-        } else {
-            lat.rk4_buf()
+        if adaptive {
+            // the rows in lock step (`lanes`), each exactly as `Latent::reach_row` integrates it
+            let buf = lat.group_buf() + lanes::GROUP * f.dim() + 6 * f.dim() + f.scratch_len();
+            return ig::reach_rows(f, starts, shape, (lanes::GROUP, buf), |rows, at, ws| {
+                lat.reach_group(f, rows, goal, tol, n_steps, at, ws)
+            });
+        }
+        let buf = (6 * f.dim() + f.scratch_len()).max(lat.rk4_buf());
+        ig::reach_rows(f, starts, shape, (1, buf), |rows, at, ws| {
+            ig::each_reach(rows, |r| {
+                match lat.rk4_row(r.x0, goal, tol, r.h, n_steps, at, r.rec, ws) {
+                    Ok(s) => Ok(s),
+                    Err(Fallback) => ig::rk4_row(f, r.x0, goal, tol, r.h, n_steps, at, r.rec, ws),
+                }
+            })
+        })
+    })
+}
+
+/// [`reach_adaptive`] one row at a time (no lock step): the reference the lock-step rows agree
+/// with bit for bit (`tests/latent.rs`).
+#[doc(hidden)]
+#[allow(clippy::too_many_arguments)]
+pub fn reach_adaptive_by_row(
+    model: &DsModel,
+    frame: Option<(&[f64], f64)>,
+    starts: &[f64],
+    goal: &[f64],
+    tol: f64,
+    dt: ig::Step<'_>,
+    n_steps: usize,
+    n_samples: usize,
+    threads: usize,
+) -> Result<Reach> {
+    let shape = ReachShape {
+        goal,
+        tol,
+        dt,
+        n_steps,
+        n_samples,
+        threads,
+    };
+    let latent = Latent::new(model, frame)?;
+    ig::in_frame(model, frame, |f| {
+        let Some(lat) = &latent else {
+            return ig::rk4_reach(f, starts, goal, tol, dt, n_steps, n_samples, threads);
         };
-        let buf = (6 * f.dim() + f.scratch_len()).max(own);
-        ig::reach_rows(f, starts, shape, buf, |x0, h, at, rec, ws| {
-            let row = if adaptive {
-                lat.reach_row(x0, goal, tol, h, n_steps, at, rec, ws)
-            } else {
-                lat.rk4_row(x0, goal, tol, h, n_steps, at, rec, ws)
-            };
-            match row {
-                Ok(r) => Ok(r),
-                Err(Fallback) => ig::rk4_row(f, x0, goal, tol, h, n_steps, at, rec, ws),
-            }
+        let buf = (6 * f.dim() + f.scratch_len()).max(lat.dp_buf() + f.dim());
+        ig::reach_rows(f, starts, &shape, (1, buf), |rows, at, ws| {
+            ig::each_reach(rows, |r| {
+                match lat.reach_row(r.x0, goal, tol, r.h, n_steps, at, r.rec, ws) {
+                    Ok(s) => Ok(s),
+                    Err(Fallback) => ig::rk4_row(f, r.x0, goal, tol, r.h, n_steps, at, r.rec, ws),
+                }
+            })
         })
     })
 }

@@ -12,10 +12,10 @@
 //! kernel), the same steps, arrival and fallback — only the order in which the rows' evaluations
 //! are made changes. A row that falls back is integrated again by the `x`-space kernel, alone.
 
-use super::{combine, Fallback, Latent, Step};
+use super::{combine, Fallback, Latent, Step, Stops, REACH_STEP_TOL};
 use crate::error::Result;
 use crate::field::VectorField;
-use crate::integrate::{self as ig, DpOptions, RowItem};
+use crate::integrate::{self as ig, DpOptions, ReachItem, RowItem, RowOut};
 use crate::translation::Chain;
 
 /// Rows in lock step (8 gave 2.7x over the row-by-row kernel on a K = 150 chain, 4 gave 1.5-2x).
@@ -55,6 +55,19 @@ struct Slot {
     h: f64,
     hh: f64,
     it: usize,
+    /// The next stop (`Stops`) of the row.
+    next: usize,
+}
+
+/// A row for the lanes: what [`Latent::dp_row`] takes besides the shared options (`opts.dt`
+/// is the row's `dt` here).
+pub(super) struct LaneRow<'a, 'b> {
+    pub x0: &'a [f64],
+    pub horizon: f64,
+    pub dt: f64,
+    pub max_iter: usize,
+    pub out: &'b mut RowOut<'a>,
+    pub stops: Option<Stops<'b>>,
 }
 
 /// The named parts of a slot's buffer.
@@ -194,7 +207,7 @@ impl Latent<'_> {
     /// The start of a row in a slot (as [`Latent::dp_row`] starts it).
     fn start(
         &self,
-        r: &mut RowItem<'_>,
+        r: &mut LaneRow<'_, '_>,
         goal: &[f64],
         opts: &DpOptions<'_>,
         b: Bufs<'_>,
@@ -215,7 +228,7 @@ impl Latent<'_> {
         };
         self.velocity(b.y, c, &mut b.kk[..d]);
         *r.out.evals += 1;
-        ig::observe(opts, &mut r.out, b.zp, b.fp, (0, 0));
+        ig::observe(opts, r.out, b.zp, b.fp, (0, 0));
         Next::Go
     }
 
@@ -224,14 +237,14 @@ impl Latent<'_> {
     fn conclude(
         &self,
         s: &mut Slot,
-        r: &mut RowItem<'_>,
+        r: &mut LaneRow<'_, '_>,
         goal: &[f64],
         opts: &DpOptions<'_>,
         b: Bufs<'_>,
         scratch: &mut [f64],
     ) -> Next {
         let d = self.d;
-        let (tol, dt) = (opts.tol, opts.dt);
+        let (tol, dt) = (opts.tol, r.dt);
         let hh = s.hh;
         let emax =
             b.zp.iter()
@@ -263,6 +276,12 @@ impl Latent<'_> {
         b.zc.copy_from_slice(b.zp);
         let (k1, rest) = b.kk.split_at_mut(d);
         k1.copy_from_slice(&rest[5 * d..]);
+        if let Some(st) = r.stops.as_mut() {
+            while s.next < st.at.len() && s.t >= st.time(s.next) - 1e-9 * dt {
+                st.rec[s.next * d..(s.next + 1) * d].copy_from_slice(b.zc);
+                s.next += 1;
+            }
+        }
         if s.t >= r.horizon - 1e-9 * dt {
             return Next::Done;
         }
@@ -297,25 +316,26 @@ impl Group<'_> {
     fn fill(
         &mut self,
         lat: &Latent<'_>,
-        rows: &mut [RowItem<'_>],
+        rows: &mut [LaneRow<'_, '_>],
         next: &mut usize,
         goal: &[f64],
         opts: &DpOptions<'_>,
     ) {
+        let d = self.d;
         for l in 0..LANES {
             while self.slots[l].is_none() && *next < rows.len() {
                 let i = *next;
                 *next += 1;
-                let d = self.d;
                 let b = bufs(&mut self.bufs[l * SLOT * d..(l + 1) * SLOT * d], d);
                 match lat.start(&mut rows[i], goal, opts, b, self.scratch) {
                     Next::Go => {
                         self.slots[l] = Some(Slot {
                             item: i,
                             t: 0.0,
-                            h: opts.dt,
+                            h: rows[i].dt,
                             hh: 0.0,
                             it: 0,
+                            next: 0,
                         })
                     }
                     Next::Done => {}
@@ -325,26 +345,34 @@ impl Group<'_> {
         }
     }
 
+    /// The row in lane `l` ends (as [`Latent::dp_row`] ends it: the stops padded with its last
+    /// point, its distance to the goal there).
+    fn end(&mut self, l: usize, s: &Slot, r: &mut LaneRow<'_, '_>, goal: &[f64]) {
+        let zc = &*self.slot(l).zc;
+        if let Some(st) = r.stops.as_mut() {
+            ig::pad(st.rec, s.next, zc);
+        }
+        *r.out.last = ig::distance(zc, goal);
+        self.slots[l] = None;
+    }
+
     /// The next attempt of every row in a lane (its step `hh`); a row out of attempts ends.
-    fn begin(
-        &mut self,
-        rows: &mut [RowItem<'_>],
-        goal: &[f64],
-        opts: &DpOptions<'_>,
-        max_iter: usize,
-    ) {
+    fn begin(&mut self, rows: &mut [LaneRow<'_, '_>], goal: &[f64]) {
         self.n = 0;
         for l in 0..LANES {
             let Some(mut s) = self.slots[l] else { continue };
             s.it += 1;
             let r = &mut rows[s.item];
-            if s.it > max_iter {
-                *r.out.last = ig::distance(self.slot(l).zc, goal);
-                self.slots[l] = None;
+            if s.it > r.max_iter {
+                self.end(l, &s, r, goal);
                 continue;
             }
-            let left = r.horizon - s.t;
-            s.hh = s.h.min(left).max((opts.dt / 64.0).min(left));
+            let end = r
+                .stops
+                .as_ref()
+                .map_or(r.horizon, |st| st.time(s.next).min(r.horizon));
+            let left = end - s.t;
+            s.hh = s.h.min(left).max((r.dt / 64.0).min(left));
             self.slots[l] = Some(s);
             self.act[self.n] = l;
             self.n += 1;
@@ -357,7 +385,7 @@ impl Group<'_> {
         &mut self,
         lat: &Latent<'_>,
         i: usize,
-        rows: &mut [RowItem<'_>],
+        rows: &mut [LaneRow<'_, '_>],
         opts: &DpOptions<'_>,
     ) {
         let d = self.d;
@@ -377,9 +405,10 @@ impl Group<'_> {
         let mut cs: [Step<f64>; LANES] = [Ok(1.0); LANES];
         let need_f = opts.speed_box.is_some() && i < 7;
         let n = self.n;
+        let pts = &self.pts[..n * d];
         lat.eval_lanes(
             n,
-            &self.pts[..n * d],
+            pts,
             need_f,
             self.zs,
             self.fs,
@@ -404,7 +433,7 @@ impl Group<'_> {
                 b.fp.copy_from_slice(fv);
                 let r = &mut rows[s.item];
                 *r.out.evals += 1;
-                ig::observe(opts, &mut r.out, b.zp, b.fp, (s.it, i - 1));
+                ig::observe(opts, r.out, b.zp, b.fp, (s.it, i - 1));
             } else {
                 b.z4.copy_from_slice(z);
                 b.f4.copy_from_slice(fv);
@@ -419,7 +448,7 @@ impl Group<'_> {
     fn conclude(
         &mut self,
         lat: &Latent<'_>,
-        rows: &mut [RowItem<'_>],
+        rows: &mut [LaneRow<'_, '_>],
         goal: &[f64],
         opts: &DpOptions<'_>,
     ) {
@@ -429,37 +458,32 @@ impl Group<'_> {
             let Some(mut s) = self.slots[l] else { continue };
             let b = bufs(&mut self.bufs[l * SLOT * d..(l + 1) * SLOT * d], d);
             let r = &mut rows[s.item];
-            self.slots[l] = match lat.conclude(&mut s, r, goal, opts, b, self.scratch) {
-                Next::Go => Some(s),
-                _ => {
-                    *r.out.last = ig::distance(self.slot(l).zc, goal);
-                    None
-                }
-            };
+            match lat.conclude(&mut s, r, goal, opts, b, self.scratch) {
+                Next::Go => self.slots[l] = Some(s),
+                _ => self.end(l, &s, r, goal),
+            }
         }
     }
 }
 
 impl Latent<'_> {
     /// [`Latent::dp_row`] for every row of `rows`, up to [`LANES`] in lock step (module
-    /// documentation); a row that falls back is integrated again by the `x`-space kernel `f`
-    /// (its buffer `xs` at the end of `ws`). Returns the error of the first failing row.
-    pub(super) fn dp_group<F: VectorField + ?Sized>(
+    /// documentation), in the work buffer `ws` ([`Latent::group_buf`]). Returns the rows that
+    /// fall back (for the caller's `x`-space kernel), in order.
+    pub(super) fn run_lanes(
         &self,
-        f: &F,
-        rows: &mut [RowItem<'_>],
+        rows: &mut [LaneRow<'_, '_>],
         goal: &[f64],
         opts: &DpOptions<'_>,
-        max_iter: usize,
         ws: &mut [f64],
-    ) -> Result<()> {
+    ) -> Vec<usize> {
         let d = self.d;
         let (bufs, rest) = ws.split_at_mut(LANES * SLOT * d);
         let (pts, rest) = rest.split_at_mut(LANES * d);
         let (zs, rest) = rest.split_at_mut(LANES * d);
         let (fs, rest) = rest.split_at_mut(LANES * d);
         let (lane, rest) = rest.split_at_mut(2 * LANES * d);
-        let (scratch, xs) = rest.split_at_mut(self.scratch_len());
+        let scratch = &mut rest[..self.scratch_len()];
         let mut g = Group {
             slots: [None; LANES],
             bufs,
@@ -476,7 +500,7 @@ impl Latent<'_> {
         let mut next = 0;
         loop {
             g.fill(self, rows, &mut next, goal, opts);
-            g.begin(rows, goal, opts, max_iter);
+            g.begin(rows, goal);
             if g.n == 0 {
                 if next >= rows.len() {
                     break;
@@ -489,13 +513,127 @@ impl Latent<'_> {
             g.conclude(self, rows, goal, opts);
         }
         g.failed.sort_unstable();
+        g.failed
+    }
+
+    /// The rows of [`super::dp_arrivals`] in lock step ([`Latent::run_lanes`]); a row that
+    /// falls back is integrated again by the `x`-space kernel `f` (its buffer at the end of `ws`,
+    /// after [`Latent::group_buf`]). Returns the error of the first failing row.
+    pub(super) fn dp_group<F: VectorField + ?Sized>(
+        &self,
+        f: &F,
+        items: &mut [RowItem<'_>],
+        goal: &[f64],
+        opts: &DpOptions<'_>,
+        max_iter: usize,
+        ws: &mut [f64],
+    ) -> Result<()> {
+        let (ws, xs) = ws.split_at_mut(self.group_buf());
+        let failed = {
+            let mut rows: Vec<LaneRow<'_, '_>> = items
+                .iter_mut()
+                .map(|r| LaneRow {
+                    x0: r.x0,
+                    horizon: r.horizon,
+                    dt: opts.dt,
+                    max_iter,
+                    out: &mut r.out,
+                    stops: None,
+                })
+                .collect();
+            self.run_lanes(&mut rows, goal, opts, ws)
+        };
         let mut first = None;
-        for &i in &g.failed {
-            let r = &mut rows[i];
+        for i in failed {
+            let r = &mut items[i];
             r.out.reset();
             if let Err(e) = ig::dp_row(f, r.x0, goal, r.horizon, opts, max_iter, &mut r.out, xs) {
                 first.get_or_insert(ig::row_error(e, r.index));
             }
+        }
+        first.map_or(Ok(()), Err)
+    }
+}
+
+impl Latent<'_> {
+    /// The rows of [`super::reach_adaptive`] in lock step ([`Latent::run_lanes`]), each as
+    /// [`Latent::reach_row`] integrates it; a row that falls back by the `x`-space RK4 kernel `f`
+    /// (as there). `ws`: [`Latent::group_buf`], `GROUP·d`, then the `x`-space kernel's buffer.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn reach_group<F: VectorField + ?Sized>(
+        &self,
+        f: &F,
+        items: &mut [ReachItem<'_>],
+        goal: &[f64],
+        tol: f64,
+        n_steps: usize,
+        at: &[usize],
+        ws: &mut [f64],
+    ) -> Result<()> {
+        let d = self.d;
+        let (ws, rest) = ws.split_at_mut(self.group_buf());
+        let (seen_at, xs) = rest.split_at_mut(GROUP * d);
+        let mut time = [f64::NAN; GROUP];
+        let mut last = [0.0; GROUP];
+        let mut seen = [ig::UNSEEN; GROUP];
+        let mut evals = [0usize; GROUP];
+        let opts = DpOptions {
+            tol,
+            dt: items.first().map_or(1.0, |r| r.h),
+            step_tol: REACH_STEP_TOL,
+            speed_box: None,
+            threads: 1,
+        };
+        let failed = {
+            let mut outs: Vec<RowOut<'_>> = time
+                .iter_mut()
+                .zip(last.iter_mut())
+                .zip(seen.iter_mut().zip(seen_at.chunks_exact_mut(d)))
+                .zip(evals.iter_mut())
+                .map(|(((time, last), (seen, at)), evals)| RowOut {
+                    time,
+                    last,
+                    seen,
+                    at,
+                    evals,
+                })
+                .collect();
+            let mut rows: Vec<LaneRow<'_, '_>> = items
+                .iter_mut()
+                .zip(outs.iter_mut())
+                .map(|(r, out)| {
+                    let horizon = n_steps as f64 * r.h;
+                    LaneRow {
+                        x0: r.x0,
+                        horizon,
+                        dt: r.h,
+                        max_iter: 4 * (horizon / (r.h / 64.0)).ceil() as usize + 1,
+                        out,
+                        stops: Some(Stops {
+                            at,
+                            h: r.h,
+                            rec: &mut *r.rec,
+                        }),
+                    }
+                })
+                .collect();
+            self.run_lanes(&mut rows, goal, &opts, ws)
+        };
+        let mut first = None;
+        let mut fell = failed.iter().peekable();
+        for (k, r) in items.iter_mut().enumerate() {
+            if fell.next_if_eq(&&k).is_some() {
+                match ig::rk4_row(f, r.x0, goal, tol, r.h, n_steps, at, r.rec, xs) {
+                    Ok(s) => *r.step = s,
+                    Err(e) => {
+                        first.get_or_insert(ig::row_error(e, r.index));
+                    }
+                }
+                continue;
+            }
+            let t = time[k];
+            *r.step = (!t.is_nan())
+                .then(|| ((t / r.h).ceil() as usize).clamp(usize::from(t > 0.0), n_steps));
         }
         first.map_or(Ok(()), Err)
     }

@@ -420,7 +420,8 @@ fn lock_step_rows_are_the_row_by_row_kernel_bit_for_bit() {
         // 23 rows (groups of 8 with a partial one), one at the goal, one that falls back
         let mut xs = starts(&mut rng, 23, d);
         xs[..d].copy_from_slice(model.goal().unwrap());
-        xs[5 * d] = 1.7e308;
+        let mut big = xs.clone();
+        big[5 * d] = 1.7e308;
         let goal = model.goal().unwrap().to_vec();
         let hz: Vec<f64> = (0..23).map(|i| 0.5 + 0.4 * i as f64).collect();
         let (lo, hi) = (vec![-1.0; d], vec![1.0; d]);
@@ -433,13 +434,15 @@ fn lock_step_rows_are_the_row_by_row_kernel_bit_for_bit() {
                 speed_box: Some((&lo, &hi)),
                 threads,
             };
-            let a = latent::dp_arrivals(&model, frame, &xs, &goal, &hz, &opts);
-            let b = latent::dp_arrivals_by_row(&model, frame, &xs, &goal, &hz, &opts);
+            let a = latent::dp_arrivals(&model, frame, &xs, &goal, &hz, &opts).unwrap();
+            let b = latent::dp_arrivals_by_row(&model, frame, &xs, &goal, &hz, &opts).unwrap();
+            assert_eq!(bits(&a), bits(&b), "model {m}");
+            assert!(a.times.iter().any(|t| t.is_finite()), "model {m}");
+            // a row that falls back to the x-space kernel (which may fail on it)
+            let a = latent::dp_arrivals(&model, frame, &big, &goal, &hz, &opts);
+            let b = latent::dp_arrivals_by_row(&model, frame, &big, &goal, &hz, &opts);
             match (a, b) {
-                (Ok(a), Ok(b)) => {
-                    assert_eq!(bits(&a), bits(&b), "model {m}");
-                    assert!(a.times.iter().any(|t| t.is_finite()), "model {m}");
-                }
+                (Ok(a), Ok(b)) => assert_eq!(bits(&a), bits(&b), "model {m}"),
                 (a, b) => assert_eq!(format!("{a:?}"), format!("{b:?}"), "model {m}"),
             }
         }
@@ -541,5 +544,45 @@ fn lock_step_rows_on_saved_models() {
             tr * 1e3
         );
         assert_eq!(bits(&l), bits(&r));
+    }
+}
+
+#[test]
+fn lock_step_reach_is_the_row_by_row_reach_bit_for_bit() {
+    for (m, model) in models(13).into_iter().enumerate() {
+        let d = model.dim();
+        let mut rng = Rng::new(40 + m as u64);
+        let mut xs = starts(&mut rng, 21, d);
+        xs[..d].copy_from_slice(model.goal().unwrap());
+        let mut big = xs.clone();
+        big[3 * d] = 1.7e308;
+        let goal = model.goal().unwrap().to_vec();
+        let hs: Vec<f64> = (0..21).map(|i| 0.01 + 0.002 * i as f64).collect();
+        let centre = vec![0.1; d];
+        let cases = [
+            (Step::All(0.02), None, 1, 300),
+            (Step::PerRow(&hs), None, 2, 200),
+            (Step::All(0.02), Some((&centre[..], 2.0)), 2, 40),
+        ];
+        for (dt, frame, threads, n_steps) in cases {
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let run = |x: &[f64], lock: bool| {
+                let g = &goal;
+                if lock {
+                    latent::reach_adaptive(&model, frame, x, g, 0.02, dt, n_steps, 5, threads)
+                } else {
+                    latent::reach_adaptive_by_row(
+                        &model, frame, x, g, 0.02, dt, n_steps, 5, threads,
+                    )
+                }
+            };
+            let (a, b) = (run(&xs, true).unwrap(), run(&xs, false).unwrap());
+            assert_eq!(a.reached, b.reached, "model {m}");
+            assert_eq!(a.arrival_steps, b.arrival_steps, "model {m}");
+            assert_eq!(bits(&a.samples), bits(&b.samples), "model {m}");
+            assert!(a.reached.iter().any(|r| *r), "model {m}");
+            let (a, b) = (run(&big, true), run(&big, false));
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "model {m}");
+        }
     }
 }
