@@ -485,6 +485,26 @@ fn timing_lock_step_rows() {
         tr / 5.0 * 1e3,
         tr / tl
     );
+    // the adaptive reach of the convergence rate: 300 starts, 2000 steps of 0.01
+    let xs = starts(&mut rng, 300, 2);
+    let (mut tl, mut tr) = (0.0, 0.0);
+    for _ in 0..3 {
+        let dt = Step::All(0.01);
+        let t = std::time::Instant::now();
+        let a = latent::reach_adaptive(&model, None, &xs, &goal, 0.01, dt, 2000, 8, 1).unwrap();
+        tl += t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let b =
+            latent::reach_adaptive_by_row(&model, None, &xs, &goal, 0.01, dt, 2000, 8, 1).unwrap();
+        tr += t.elapsed().as_secs_f64();
+        assert_eq!(a.arrival_steps, b.arrival_steps);
+    }
+    println!(
+        "reach: lock step {:.2} ms, row by row {:.2} ms per call: {:.2}x",
+        tl / 3.0 * 1e3,
+        tr / 3.0 * 1e3,
+        tr / tl
+    );
 }
 
 #[test]

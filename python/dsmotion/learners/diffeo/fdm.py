@@ -123,27 +123,43 @@ def best_rho(
         E(ρ) − E_0 (≤ 0 when the translation helps).
     """
     a2 = 2.0 * (R @ v)
-    c = float(v @ v)
     if weights is not None:
         a2 = a2 * weights
+    rho, gain, _ = _search_rho(a2, float(v @ v), -dsq, rho_max, rho_min, n_grid, n_refine, weights)
+    return rho, gain
+
+
+def _search_rho(
+    a2: FloatArray,
+    c: float,
+    ndsq: FloatArray,
+    rho_max: float,
+    rho_min: float,
+    n_grid: int,
+    n_refine: int,
+    weights: FloatArray | None = None,
+) -> tuple[float, float, FloatArray]:
+    """The two passes of :func:`best_rho` given ``a2`` = 2 w_i (R_i·v), ``c`` = ‖v‖² and
+    ``ndsq`` = −D_i: ρ, its gain and the kernel k_i(ρ) = exp(−ρ² D_i) (the row of the pass that
+    chose it: the same values :func:`_greedy_step` would compute, ρ²·(−D_i) = −(ρ² D_i) exactly)."""
     lo = min(rho_min, 0.5 * rho_max)
 
-    def gains(rhos: FloatArray) -> FloatArray:
-        K = np.exp(-np.outer(rhos * rhos, dsq))
+    def gains(rhos: FloatArray) -> tuple[FloatArray, FloatArray]:
+        K = np.exp((rhos * rhos)[:, None] * ndsq)
         if weights is None:
-            return K @ a2 + c * np.einsum("gi,gi->g", K, K)
-        return K @ a2 + c * ((K * K) @ weights)
+            return K, K @ a2 + c * np.einsum("gi,gi->g", K, K)
+        return K, K @ a2 + c * ((K * K) @ weights)
 
     grid = _log_grid(lo, rho_max, n_grid)
-    g = gains(grid)
+    K, g = gains(grid)
     i = int(np.argmin(g))
     if n_refine > 0:
         fine = _log_grid(grid[max(i - 1, 0)], grid[min(i + 1, n_grid - 1)], n_refine)
-        gf = gains(fine)
+        Kf, gf = gains(fine)
         j = int(np.argmin(gf))
         if gf[j] < g[i]:
-            return float(fine[j]), float(gf[j])
-    return float(grid[i]), float(g[i])
+            return float(fine[j]), float(gf[j]), Kf[j]
+    return float(grid[i]), float(g[i]), K[i]
 
 
 @dataclass
@@ -273,8 +289,8 @@ def _greedy_step(
     rho_max = min(mu * _B / nv, rho_cap)
     q = Z - p
     dsq = np.einsum("ij,ij->i", q, q)
-    rho, _ = best_rho(R, dsq, v, rho_max, rho_min, n_grid, n_refine)
-    return p, v, rho, np.exp(-(rho * rho) * dsq)
+    rho, _, k = _search_rho(2.0 * (R @ v), float(v @ v), -dsq, rho_max, rho_min, n_grid, n_refine)
+    return p, v, rho, k
 
 
 def zero_correction(
