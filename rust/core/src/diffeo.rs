@@ -226,8 +226,8 @@ impl VectorField for DiffeoDs {
         self.d
     }
     fn scratch_len(&self) -> usize {
-        // `eval`: y, w, J w and J (d²); `eval_previous`: y, w, a temporary and the K records
-        3 * self.d + (self.d * self.d).max(self.chain.len())
+        // `eval`: y, w, the walk's 2d and J (d²); `eval_previous`: y, w, d and the K records
+        4 * self.d + (self.d * self.d).max(self.chain.len())
     }
     /// One walk back through the chain ([`Chain::inverse_jacobian_into`]: `y = Φ⁻¹(z)` and
     /// `J_Φ(y)` together), skipping the solves that cannot change the point: bit-identical to
@@ -256,7 +256,7 @@ impl DiffeoDs {
         let d = self.d;
         let (y, rest) = scratch.split_at_mut(d);
         let (w, rest) = rest.split_at_mut(d);
-        let (tmp, jac) = rest.split_at_mut(d);
+        let (tmp, jac) = rest.split_at_mut(2 * d);
         // y = Φ⁻¹(S(x − x*)) and J = J_Φ(y) (w holds z, tmp the scratch of the walk)
         self.to_latent(x, w, tmp);
         if SPARSE {
@@ -266,6 +266,7 @@ impl DiffeoDs {
         }
         self.base_velocity(y, w);
         // f = S⁻¹ J (−B y)
+        let jac = &jac[..d * d];
         match &self.scaling_inv {
             None => check::matvec(d, d, jac, w, out),
             Some(si) => {

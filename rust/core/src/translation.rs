@@ -143,6 +143,20 @@ fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
     let two_gamma = 2.0 * gamma;
     let (mut lo, mut hi) = (-1.0f64, 0.0f64);
     let (mut r, mut kr) = (0.0f64, k0);
+    // The first Halley step from r = 0 (h = k₀, h' = 1 − βk₀, h'' = k₀(β² − 2γ)) as one
+    // rational function of k₀, its coefficients formed while k₀'s exponential is computed:
+    // r₁ = −2k₀(1 − βk₀) / (2 − 4βk₀ + (β² + 2γ)k₀²). Never final (|r₁| ≈ k₀ ≥ 1e-3).
+    let hp0 = (-beta).mul_add(k0, 1.0);
+    let den0 = beta
+        .mul_add(beta, two_gamma)
+        .mul_add(k0, -4.0 * beta)
+        .mul_add(k0, 2.0);
+    let r1 = -(2.0 * k0 * hp0) / den0;
+    if hp0 > 0.0 && r1 > -1.0 && r1 < 0.0 {
+        hi = 0.0; // h(0) = k₀ > 0
+        r = r1;
+        kr = (-r.mul_add(r.mul_add(gamma, beta), e0).max(0.0)).exp();
+    }
     for _ in 0..MAX_ITER {
         let h = r + kr;
         if h > 0.0 {
@@ -894,7 +908,7 @@ impl Chain {
 
     /// `y = Φ⁻¹(x)` (3.35) and `jac = J_Φ(y)` (row-major `d × d`, the product (3.38)) in one
     /// walk back through the chain, skipping the translations that cannot change the point:
-    /// bit-identical to [`Chain::inverse_jacobian_into_full`]. Scratch: `d` (used for
+    /// bit-identical to [`Chain::inverse_jacobian_into_full`]. Scratch: `2d` (used for
     /// dimensions other than 2 and 3).
     ///
     /// Going back from `y_K = x`, translation `j` gives `y_{j−1} = ψ_j⁻¹(y_j)` and its kernel
@@ -990,10 +1004,11 @@ impl Chain {
         }
     }
 
-    /// The kernel value of translation `j` at its input on the way back, and whether `y`
-    /// moved: solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and [`Chain::can_skip`] proves
-    /// that the full walk's `y + r v` (with `r = −fl(exp(−e))` for `e > 40`) leaves `y`
-    /// unchanged, in which case `k = fl(exp(−e))` (0 past the underflow), the full walk's value.
+    /// One translation of the walk back: the kernel value of translation `j` at its input and
+    /// whether some entry of `y` changed. Solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and
+    /// [`Chain::can_skip`] proves that the full walk's `y + r v` (with `r = −fl(exp(−e))` for
+    /// `e > 40`) leaves every entry unchanged; then `k = fl(exp(−e))` (0 past the underflow),
+    /// the full walk's value, and `y` is unchanged on both walks.
     #[inline(always)]
     fn back_step<const SPARSE: bool>(
         &self,
@@ -1009,16 +1024,32 @@ impl Chain {
             return Ok((kk, false));
         }
         let r = inverse_coefficient(a, b, vv, rho2)?;
+        let mut moved = false;
         if r != 0.0 {
             for i in 0..y.len() {
-                y[i] += r * v[i];
+                let yi = y[i] + r * v[i];
+                moved |= yi != y[i];
+                y[i] = yi;
             }
         }
-        Ok((-r, r != 0.0))
+        Ok((-r, moved))
     }
 
-    /// [`Chain::inverse_jacobian_generic`] with `d = D` known at compile time: the same steps
-    /// in the same order.
+    /// `t ← t + r v` if the step moved `y` (the next translation's `y − p` at the new `y`,
+    /// formed from the one at the old `y` in one fused multiply-add per entry, so the next
+    /// solve's inputs do not wait for `y`'s update); `t` as it is if no entry of `y` changed.
+    #[inline(always)]
+    fn advance(moved: bool, r: f64, v: &[f64], t: &mut [f64]) {
+        if moved {
+            for i in 0..t.len() {
+                t[i] = r.mul_add(v[i], t[i]);
+            }
+        }
+    }
+
+    /// [`Chain::inverse_jacobian_generic`] with `d = D` known at compile time (`J` by columns,
+    /// each in four lanes, so its rank-one update is a few vector operations; rows past `D`
+    /// stay 0): the same operations on every entry in the same order.
     #[inline(always)]
     fn inverse_jacobian_fixed<const D: usize, const SPARSE: bool>(
         &self,
@@ -1027,54 +1058,71 @@ impl Chain {
         jac: &mut [f64],
     ) -> Result<()> {
         let mut y: [f64; D] = x[..D].try_into().expect("x has length d");
-        let mut m = [[0.0f64; D]; D];
+        let mut cols = [[0.0f64; 4]; D];
         for i in 0..D {
-            m[i][i] = 1.0;
+            cols[i][i] = 1.0;
         }
         let mut bias = exponent_bias(&y);
-        let walk = self
-            .centers
-            .chunks_exact(D)
-            .zip(self.vectors.chunks_exact(D))
-            .zip(self.rho2.iter().zip(&self.vv))
-            .zip(&self.skip_y)
-            .rev();
-        for (((p, v), (&rho2, &vv)), &skip_y) in walk {
-            let (mut a, mut b) = (0.0, 0.0);
+        let center = |j: usize| &self.centers[j * D..(j + 1) * D];
+        let vector = |j: usize| &self.vectors[j * D..(j + 1) * D];
+        let (mut a, mut b) = (0.0, 0.0);
+        if self.k > 0 {
+            let (p, v) = (center(self.k - 1), vector(self.k - 1));
             for i in 0..D {
                 let t = y[i] - p[i];
                 a += t * t;
                 b += t * v[i];
             }
-            let (kk, moved) =
-                self.back_step::<SPARSE>((a, b), (rho2, vv, skip_y), bias, &mut y, v)?;
+        }
+        for j in (0..self.k).rev() {
+            let (p, v) = (center(j), vector(j));
+            // the next translation's y − p at the current y, off the chain of dependent solves
+            let jn = j.saturating_sub(1);
+            let (pn, vn) = (center(jn), vector(jn));
+            let mut t = [0.0f64; D];
+            for i in 0..D {
+                t[i] = y[i] - pn[i];
+            }
+            let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
+            let (kk, moved) = self.back_step::<SPARSE>((a, b), consts, bias, &mut y, v)?;
+            Self::advance(moved, -kk, v, &mut t);
+            (a, b) = (0.0, 0.0);
+            for i in 0..D {
+                a += t[i] * t[i];
+                b += t[i] * vn[i];
+            }
             if moved && SPARSE {
                 bias = exponent_bias(&y);
             }
             if kk == 0.0 {
                 continue;
             }
-            // J ← J − 2ρ²k (J v)(y − p)ᵀ, row by row
-            let s = -2.0 * rho2 * kk;
-            for row in m.iter_mut() {
-                let mut jv = 0.0;
-                for c in 0..D {
-                    jv += row[c] * v[c];
+            // J ← J − 2ρ²k (J v)(y − p)ᵀ
+            let s = -2.0 * self.rho2[j] * kk;
+            let mut jv = [0.0f64; 4];
+            for c in 0..D {
+                for i in 0..4 {
+                    jv[i] += cols[c][i] * v[c];
                 }
-                let t = s * jv;
-                for c in 0..D {
-                    row[c] += t * (y[c] - p[c]);
+            }
+            for c in 0..D {
+                let u = y[c] - p[c];
+                for i in 0..4 {
+                    cols[c][i] += s * jv[i] * u;
                 }
             }
         }
         y_out[..D].copy_from_slice(&y);
         for i in 0..D {
-            jac[i * D..(i + 1) * D].copy_from_slice(&m[i]);
+            for c in 0..D {
+                jac[i * D + c] = cols[c][i];
+            }
         }
         Ok(())
     }
 
-    /// [`Chain::inverse_jacobian_into`] for any dimension (`scratch`: `d`, holds `y − p`).
+    /// [`Chain::inverse_jacobian_into`] for any dimension (`scratch`: `2d`, holds the next
+    /// translation's `y − p` and the current one's).
     #[inline(always)]
     fn inverse_jacobian_generic<const SPARSE: bool>(
         &self,
@@ -1084,18 +1132,35 @@ impl Chain {
         scratch: &mut [f64],
     ) -> Result<()> {
         let d = self.d;
-        let (y, m, u) = (&mut y[..d], &mut jac[..d * d], &mut scratch[..d]);
+        let (y, m) = (&mut y[..d], &mut jac[..d * d]);
+        let (t, u) = scratch[..2 * d].split_at_mut(d);
         y.copy_from_slice(&x[..d]);
         m.fill(0.0);
         for i in 0..d {
             m[i * d + i] = 1.0;
         }
         let mut bias = exponent_bias(y);
+        let (mut a, mut b) = if self.k > 0 {
+            self.inverse_terms(self.k - 1, y)
+        } else {
+            (0.0, 0.0)
+        };
         for j in (0..self.k).rev() {
-            let (a, b) = self.inverse_terms(j, y);
             let v = &self.vectors[j * d..(j + 1) * d];
+            let jn = j.saturating_sub(1);
+            let pn = &self.centers[jn * d..(jn + 1) * d];
+            let vn = &self.vectors[jn * d..(jn + 1) * d];
+            for i in 0..d {
+                t[i] = y[i] - pn[i];
+            }
             let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
             let (kk, moved) = self.back_step::<SPARSE>((a, b), consts, bias, y, v)?;
+            Self::advance(moved, -kk, v, t);
+            (a, b) = (0.0, 0.0);
+            for i in 0..d {
+                a += t[i] * t[i];
+                b += t[i] * vn[i];
+            }
             if moved && SPARSE {
                 bias = exponent_bias(y);
             }
@@ -1112,9 +1177,8 @@ impl Chain {
                 for c in 0..d {
                     jv += row[c] * v[c];
                 }
-                let t = s * jv;
                 for c in 0..d {
-                    row[c] += t * u[c];
+                    row[c] += s * jv * u[c];
                 }
             }
         }

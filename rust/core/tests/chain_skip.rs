@@ -78,7 +78,7 @@ fn compare(model: &DiffeoDs, xs: &[Vec<f64>], what: &str) -> usize {
             // the single walk back with the Jacobian: skipping vs full, fixed-size vs generic
             let (mut ja, mut jb, mut jg) = (vec![0.0; d * d], vec![0.0; d * d], vec![0.0; d * d]);
             let mut yg = vec![0.0; d];
-            let mut tmp = vec![0.0; d];
+            let mut tmp = vec![0.0; 2 * d];
             chain
                 .inverse_jacobian_into(x, &mut a, &mut ja, &mut tmp)
                 .unwrap();

@@ -1,7 +1,8 @@
 //! The diffeomorphic DS's single walk back through the chain (`Chain::inverse_jacobian_into`,
-//! the inverse and the Jacobian together, on the solver with the Lagrange series) against the
-//! path before it (`DiffeoDs::eval_previous`: the previous solver, the recorded inverse and a
-//! second walk forward), against the Jacobian of the forward product (3.38) and finite
+//! the inverse and the Jacobian together, on the solver with the Lagrange series) and the path
+//! before it (`DiffeoDs::eval_previous`: the previous solver, the recorded inverse and a second
+//! walk forward) against a tight reference (every root refined to the last bits, the plain
+//! forward product), the walk's Jacobian against of the forward product (3.38) and finite
 //! differences, and the 1-D solver against a root refined to the last bits.
 //!
 //! Exactness of the skipping itself (bit for bit against the full walk) is `chain_skip.rs`.
@@ -63,22 +64,83 @@ fn lasa_models() -> Vec<(String, DiffeoDs)> {
     out
 }
 
-/// The velocity of the single walk against the previous path at `xs`; returns the largest
-/// relative difference.
-fn against_previous(m: &DiffeoDs, xs: &[Vec<f64>]) -> f64 {
+/// The velocity of the diffeomorphic DS `m` at `x` with every translation solved by
+/// [`tight_root`] and the Jacobian-vector product walked forward with kernels evaluated at the
+/// walk's points (the plain definition, Eq. 3.32; `S` diagonal in these tests).
+fn tight_velocity(m: &DiffeoDs, x: &[f64]) -> Vec<f64> {
+    let spec = m.spec();
+    let d = x.len();
+    let ch = &spec.chain;
+    let eye = |i: usize, j: usize| if i == j { 1.0 } else { 0.0 };
+    let s = |i: usize, j: usize| spec.scaling.as_ref().map_or(eye(i, j), |s| s[i][j]);
+    let bm = |i: usize, j: usize| spec.base.as_ref().map_or(eye(i, j), |b| b[i][j]);
+    let mut y: Vec<f64> = (0..d)
+        .map(|i| (0..d).map(|j| s(i, j) * (x[j] - spec.goal[j])).sum())
+        .collect();
+    for j in (0..ch.rhos.len()).rev() {
+        let (p, v, rho) = (&ch.centers[j], &ch.vectors[j], ch.rhos[j]);
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        for i in 0..d {
+            let t = y[i] - p[i];
+            a += t * t;
+            b += t * v[i];
+            c += v[i] * v[i];
+        }
+        let r = tight_root(a, b, c, rho * rho);
+        for i in 0..d {
+            y[i] += r * v[i];
+        }
+    }
+    let mut w: Vec<f64> = (0..d)
+        .map(|i| -(0..d).map(|j| bm(i, j) * y[j]).sum::<f64>())
+        .collect();
+    for j in 0..ch.rhos.len() {
+        let (p, v, rho2) = (&ch.centers[j], &ch.vectors[j], ch.rhos[j] * ch.rhos[j]);
+        let (mut a, mut dw) = (0.0, 0.0);
+        for i in 0..d {
+            let t = y[i] - p[i];
+            a += t * t;
+            dw += t * w[i];
+        }
+        let k = (-rho2 * a).exp();
+        let sc = -2.0 * rho2 * k * dw;
+        for i in 0..d {
+            w[i] += sc * v[i];
+            y[i] += k * v[i];
+        }
+    }
+    (0..d).map(|i| w[i] / s(i, i)).collect()
+}
+
+/// The largest relative error (against [`tight_velocity`]) of the single walk and of the
+/// previous path at `xs`; both must succeed or fail together.
+fn errors(m: &DiffeoDs, xs: &[Vec<f64>]) -> (f64, f64) {
     let d = m.dim();
     let mut s = vec![0.0; m.scratch_len()];
     let (mut a, mut b) = (vec![0.0; d], vec![0.0; d]);
-    let mut worst = 0.0f64;
+    let (mut worst_new, mut worst_prev) = (0.0f64, 0.0f64);
     for x in xs {
         let ra = m.eval(x, &mut a, &mut s);
         let rb = m.eval_previous(x, &mut b, &mut s);
         assert_eq!(ra.is_ok(), rb.is_ok(), "result at {x:?}");
         if ra.is_ok() {
-            worst = worst.max(rel_diff(&a, &b));
+            let t = tight_velocity(m, x);
+            worst_new = worst_new.max(rel_diff(&a, &t));
+            worst_prev = worst_prev.max(rel_diff(&b, &t));
         }
     }
-    worst
+    (worst_new, worst_prev)
+}
+
+/// The single walk is as accurate as the previous path. Both (and the reference, also in
+/// f64) carry the rounding of ~K solves amplified by the chain's conditioning, so the errors
+/// are compared with a margin: within 8 times the previous path's, plus rounding (one-dimensional
+/// chains of 150 translations near the bound reach 6e-10 on both paths).
+fn assert_as_accurate(what: &str, (new, prev): (f64, f64), floor: f64) {
+    assert!(
+        new <= 8.0 * prev + floor,
+        "{what}: single walk {new:e}, previous path {prev:e}"
+    );
 }
 
 #[test]
@@ -93,10 +155,9 @@ fn single_walk_matches_the_previous_path_on_random_chains() {
                     .collect();
                 for (scaling, base) in [(None, false), (Some(0.7), true)] {
                     let m = diffeo(spec.clone(), d, scaling, base);
-                    let worst = against_previous(&m, &xs);
                     // both solve each translation to ~1e-15; the chain amplifies it
-                    let tol = if frac > 0.99 { 1e-10 } else { 1e-12 };
-                    assert!(worst < tol, "d={d} K={k} frac={frac}: {worst:e}");
+                    let what = format!("d={d} K={k} frac={frac}");
+                    assert_as_accurate(&what, errors(&m, &xs), 1e-14);
                 }
             }
         }
@@ -120,8 +181,9 @@ fn single_walk_matches_the_previous_path_on_lasa_learnt_chains() {
             })
             .collect();
         let _ = d;
-        let worst = against_previous(m, &xs);
-        assert!(worst < 1e-12, "{name}: {worst:e}");
+        let (new, prev) = errors(m, &xs);
+        assert_as_accurate(name, (new, prev), 1e-14);
+        assert!(new < 1e-11, "{name}: {new:e}");
     }
 }
 
@@ -135,7 +197,7 @@ fn jacobian_of_the_walk_matches_the_forward_product_and_finite_differences() {
         let chain = Chain::new(&spec, d).unwrap();
         for i in 0..100 {
             let x = rng.vec(d, [0.3, 1.0, 2.0][i % 3]);
-            let (mut y, mut jac, mut tmp) = (vec![0.0; d], vec![0.0; d * d], vec![0.0; d]);
+            let (mut y, mut jac, mut tmp) = (vec![0.0; d], vec![0.0; d * d], vec![0.0; 2 * d]);
             chain
                 .inverse_jacobian_into(&x, &mut y, &mut jac, &mut tmp)
                 .unwrap();
