@@ -259,7 +259,8 @@ def _figures_to_draw(plan: Plan, jobs: Sequence[Job]) -> list[str]:
 def run_jobs(
     plan: Plan, jobs: list[Job], state: _State, progress: bool, console: Any
 ) -> dict[str, str | None]:
-    """Run the jobs (figures drawn here, each as soon as its shape is done); the figure paths."""
+    """Run the jobs (figures drawn here, each as soon as the jobs it shows are done, and those
+    jobs handed out first: :func:`dsmotion.bench.schedule.figures_first`); the figure paths."""
     fig_todo = _figures_to_draw(plan, jobs)
     fig_protocol = _figure_protocol(plan)
     # A shape's figure is drawn as soon as the jobs it shows are done (its figure protocol's).
