@@ -137,7 +137,9 @@ fn lagrange_root(k0: f64, beta: f64, gamma: f64) -> f64 {
 }
 
 /// Halley's iteration for the root of `h(r) = r + exp(−(e₀ + r(β + rγ)))` from `r = 0`
-/// (`k₀ = exp(−e₀)`), safeguarded as [`inverse_coefficient`] describes.
+/// (`k₀ = exp(−e₀)`), safeguarded as [`inverse_coefficient`] describes. The exponent is
+/// `ρ²‖x + r v − p‖² ≥ 0` up to rounding and is not clamped at 0 (a rounding below 0 gives a
+/// kernel value a rounding above 1, which the bracket `[−1, 0]` tolerates).
 #[inline(always)]
 fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
     let two_gamma = 2.0 * gamma;
@@ -155,7 +157,7 @@ fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
     if hp0 > 0.0 && r1 > -1.0 && r1 < 0.0 {
         hi = 0.0; // h(0) = k₀ > 0
         r = r1;
-        kr = (-r.mul_add(r.mul_add(gamma, beta), e0).max(0.0)).exp();
+        kr = (-r.mul_add(r.mul_add(gamma, beta), e0)).exp();
     }
     for _ in 0..MAX_ITER {
         let h = r + kr;
@@ -186,9 +188,9 @@ fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
                 break;
             }
         }
-        kr = (-r.mul_add(r.mul_add(gamma, beta), e0).max(0.0)).exp();
+        kr = (-r.mul_add(r.mul_add(gamma, beta), e0)).exp();
     }
-    let res = r + (-r.mul_add(r.mul_add(gamma, beta), e0).max(0.0)).exp();
+    let res = r + (-r.mul_add(r.mul_add(gamma, beta), e0)).exp();
     if res.abs() <= RESIDUAL_TOL {
         return Ok(r);
     }
@@ -1086,8 +1088,8 @@ impl Chain {
             let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
             let (kk, moved) = self.back_step::<SPARSE>((a, b), consts, bias, &mut y, v)?;
             Self::advance(moved, -kk, v, &mut t);
-            (a, b) = (0.0, 0.0);
-            for i in 0..D {
+            (a, b) = (t[0] * t[0], t[0] * vn[0]);
+            for i in 1..D {
                 a += t[i] * t[i];
                 b += t[i] * vn[i];
             }
@@ -1156,8 +1158,8 @@ impl Chain {
             let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
             let (kk, moved) = self.back_step::<SPARSE>((a, b), consts, bias, y, v)?;
             Self::advance(moved, -kk, v, t);
-            (a, b) = (0.0, 0.0);
-            for i in 0..d {
+            (a, b) = (t[0] * t[0], t[0] * vn[0]);
+            for i in 1..d {
                 a += t[i] * t[i];
                 b += t[i] * vn[i];
             }
