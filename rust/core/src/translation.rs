@@ -35,9 +35,24 @@
 //!    test has its kernel value `fl(exp(−e))` recomputed from the recorded `e` and applied, as
 //!    the full path does.
 //!
+//! 4. *The walk back with the Jacobian* ([`Chain::inverse_jacobian_into`], the diffeomorphic
+//!    DS's path): a solve is skipped under the test of 2, and the skipped translation's factor
+//!    of `J_Φ` is still applied with the full walk's kernel value `fl(exp(−e))`, so the product
+//!    is the full walk's bit for bit as well.
+//!
 //! The margins (one binary order of magnitude each) dwarf the few roundings involved. The
 //! tests are a comparison of `e` with a precomputed threshold plus a per-point bias that is
 //! refreshed only when the point moves.
+//!
+//! # The diffeomorphic DS's single walk
+//!
+//! `f = −J_Φ(y) B y` with `y = Φ⁻¹(z)` needs the inverse (a chain of dependent 1-D solves,
+//! each an exponential away from the next) and `J_Φ` at the inverse's end. The previous path
+//! recorded each solve's kernel value and walked forward a second time for the product with
+//! `w = −B y`; [`Chain::inverse_jacobian_into`] instead multiplies the factors `J_ψj` into a
+//! `d × d` product as the walk back produces them (rank-one updates that run beside the
+//! solves), forms the next translation's `y − p` before the current solve ends, and solves
+//! most far translations by a series without a second exponential ([`inverse_coefficient`]).
 
 use crate::check;
 use crate::error::{CoreError, Result};
