@@ -145,14 +145,7 @@ pub fn rk4_reach<F: VectorField + Sync + ?Sized>(
     n_samples: usize,
     threads: usize,
 ) -> Result<Reach> {
-    let shape = ReachShape {
-        goal,
-        tol,
-        dt,
-        n_steps,
-        n_samples,
-        threads,
-    };
+    let shape = ReachShape::new(goal, tol, dt, n_steps, n_samples, threads);
     let buf = 6 * f.dim() + f.scratch_len();
     reach_rows(f, starts, &shape, (1, buf), |rows, at, ws| {
         each_reach(rows, |r| {
@@ -198,6 +191,26 @@ pub(crate) struct ReachShape<'a> {
     pub threads: usize,
 }
 
+impl<'a> ReachShape<'a> {
+    pub(crate) fn new(
+        goal: &'a [f64],
+        tol: f64,
+        dt: Step<'a>,
+        n_steps: usize,
+        n_samples: usize,
+        threads: usize,
+    ) -> Self {
+        ReachShape {
+            goal,
+            tol,
+            dt,
+            n_steps,
+            n_samples,
+            threads,
+        }
+    }
+}
+
 /// The body of [`rk4_reach`] with the integrator of a group of rows `rows(group, at, ws)`
 /// given (`group.0` rows at a time, a work buffer of `group.1` values per thread; it sets each
 /// row's arrival step and returns the error of its first failing row, named by
@@ -209,14 +222,8 @@ pub(crate) fn reach_rows<F: VectorField + Sync + ?Sized>(
     group: (usize, usize),
     rows: impl Fn(&mut [ReachItem<'_>], &[usize], &mut [f64]) -> Result<()> + Sync,
 ) -> Result<Reach> {
-    let ReachShape {
-        goal,
-        tol,
-        dt,
-        n_steps,
-        n_samples,
-        threads,
-    } = *shape;
+    let (goal, tol, dt) = (shape.goal, shape.tol, shape.dt);
+    let (n_steps, n_samples, threads) = (shape.n_steps, shape.n_samples, shape.threads);
     let (d, n) = check_batch(f, starts, goal, tol)?;
     match dt {
         Step::All(h) => check_step("dt", &[h])?,

@@ -576,15 +576,8 @@ pub fn rk4_reach(
     n_samples: usize,
     threads: usize,
 ) -> Result<Reach> {
-    let shape = ReachShape {
-        goal,
-        tol,
-        dt,
-        n_steps,
-        n_samples,
-        threads,
-    };
-    reach_with(model, frame, starts, &shape, false)
+    let shape = ReachShape::new(goal, tol, dt, n_steps, n_samples, threads);
+    reach_with(model, frame, starts, &shape, Scheme::Rk4)
 }
 
 /// The question of [`crate::integrate::rk4_reach`] (does each row come within `tol` of `goal`
@@ -608,24 +601,28 @@ pub fn reach_adaptive(
     n_samples: usize,
     threads: usize,
 ) -> Result<Reach> {
-    let shape = ReachShape {
-        goal,
-        tol,
-        dt,
-        n_steps,
-        n_samples,
-        threads,
-    };
-    reach_with(model, frame, starts, &shape, true)
+    let shape = ReachShape::new(goal, tol, dt, n_steps, n_samples, threads);
+    reach_with(model, frame, starts, &shape, Scheme::Adaptive)
 }
 
-/// [`rk4_reach`] (`adaptive` false) or [`reach_adaptive`].
+/// How [`reach_with`] integrates a row in latent form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Scheme {
+    /// [`rk4_reach`].
+    Rk4,
+    /// [`reach_adaptive`]: rows in lock step.
+    Adaptive,
+    /// [`reach_adaptive_by_row`].
+    AdaptiveByRow,
+}
+
+/// [`rk4_reach`], [`reach_adaptive`] or [`reach_adaptive_by_row`].
 fn reach_with(
     model: &DsModel,
     frame: Option<(&[f64], f64)>,
     starts: &[f64],
     shape: &ReachShape<'_>,
-    adaptive: bool,
+    scheme: Scheme,
 ) -> Result<Reach> {
     let latent = Latent::new(model, frame)?;
     let ReachShape {
@@ -636,17 +633,22 @@ fn reach_with(
             let s = shape;
             return ig::rk4_reach(f, starts, goal, tol, s.dt, n_steps, s.n_samples, s.threads);
         };
-        if adaptive {
+        if scheme == Scheme::Adaptive {
             // the rows in lock step (`lanes`), each exactly as `Latent::reach_row` integrates it
             let buf = lat.group_buf() + lanes::GROUP * f.dim() + 6 * f.dim() + f.scratch_len();
             return ig::reach_rows(f, starts, shape, (lanes::GROUP, buf), |rows, at, ws| {
                 lat.reach_group(f, rows, goal, tol, n_steps, at, ws)
             });
         }
-        let buf = (6 * f.dim() + f.scratch_len()).max(lat.rk4_buf());
+        let buf = (6 * f.dim() + f.scratch_len()).max(lat.rk4_buf().max(lat.dp_buf() + f.dim()));
         ig::reach_rows(f, starts, shape, (1, buf), |rows, at, ws| {
             ig::each_reach(rows, |r| {
-                match lat.rk4_row(r.x0, goal, tol, r.h, n_steps, at, r.rec, ws) {
+                let row = if scheme == Scheme::Rk4 {
+                    lat.rk4_row(r.x0, goal, tol, r.h, n_steps, at, r.rec, ws)
+                } else {
+                    lat.reach_row(r.x0, goal, tol, r.h, n_steps, at, r.rec, ws)
+                };
+                match row {
                     Ok(s) => Ok(s),
                     Err(Fallback) => ig::rk4_row(f, r.x0, goal, tol, r.h, n_steps, at, r.rec, ws),
                 }
@@ -670,29 +672,8 @@ pub fn reach_adaptive_by_row(
     n_samples: usize,
     threads: usize,
 ) -> Result<Reach> {
-    let shape = ReachShape {
-        goal,
-        tol,
-        dt,
-        n_steps,
-        n_samples,
-        threads,
-    };
-    let latent = Latent::new(model, frame)?;
-    ig::in_frame(model, frame, |f| {
-        let Some(lat) = &latent else {
-            return ig::rk4_reach(f, starts, goal, tol, dt, n_steps, n_samples, threads);
-        };
-        let buf = (6 * f.dim() + f.scratch_len()).max(lat.dp_buf() + f.dim());
-        ig::reach_rows(f, starts, &shape, (1, buf), |rows, at, ws| {
-            ig::each_reach(rows, |r| {
-                match lat.reach_row(r.x0, goal, tol, r.h, n_steps, at, r.rec, ws) {
-                    Ok(s) => Ok(s),
-                    Err(Fallback) => ig::rk4_row(f, r.x0, goal, tol, r.h, n_steps, at, r.rec, ws),
-                }
-            })
-        })
-    })
+    let shape = ReachShape::new(goal, tol, dt, n_steps, n_samples, threads);
+    reach_with(model, frame, starts, &shape, Scheme::AdaptiveByRow)
 }
 
 /// [`dp_arrivals`] one row at a time (no lock step): the reference the lock-step rows agree
