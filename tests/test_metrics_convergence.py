@@ -45,20 +45,39 @@ def _numpy_rate(monkeypatch, model, demos, **kw):
         [[-1.0, 0.0], [0.0, 0.2]],  # a saddle: almost none arrive, none overflow
     ],
 )
-def test_core_and_numpy_give_the_same_rate(monkeypatch, A):
+@pytest.mark.parametrize("adaptive", [True, False])
+def test_core_and_numpy_give_the_same_rate(monkeypatch, A, adaptive):
     demos = _demos()
     model = _gmr(A)
     calls = []
-    real = _core.integrate_rk4_to_goal
+    kernel = "integrate_dp_arrivals" if adaptive else "integrate_rk4_to_goal"
+    real = getattr(_core, kernel)
 
     def spy(*args, **kwargs):
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(_core, "integrate_rk4_to_goal", spy)
+    monkeypatch.setattr(conv, "ADAPTIVE_REACH", adaptive)
+    monkeypatch.setattr(_core, kernel, spy)
     got = convergence_rate(model, demos, n_starts=300, seed=3)
     assert calls, "the core kernel was not used for a core model"
     assert got == _numpy_rate(monkeypatch, model, demos, n_starts=300, seed=3)
+
+
+def test_the_adaptive_reach_counts_the_flows_arrivals(monkeypatch):
+    """f(x) = -a x arrives from x0 at t* = ln(‖x0‖/tol)/a exactly: with the horizon among those
+    times, the adaptive reach counts exactly the starts with t* <= t_max (the ones within 1e-3 of
+    it aside), as the fixed RK4 steps do."""
+    demos, a, tol, t_max = _demos(), 0.7, 0.03, 6.0
+    model = _gmr([[-a, 0.0], [0.0, -a]])
+    starts = conv._random_starts(demos, 400, 1.5, tol, 5)
+    t_star = np.log(np.linalg.norm(starts - demos.goal, axis=1) / tol) / a
+    assert 0.2 < np.mean(t_star <= t_max) < 0.8  # the horizon splits the starts
+    clear = np.abs(t_star - t_max) > 1e-3 * t_max
+    for adaptive in (True, False):
+        monkeypatch.setattr(conv, "ADAPTIVE_REACH", adaptive)
+        got = conv._reached_in_core(model, starts, demos.goal, tol, t_max / 20, 20, "rk4")
+        assert np.array_equal(got[clear], (t_star <= t_max)[clear]), adaptive
 
 
 def test_mixed_rates_are_really_mixed():

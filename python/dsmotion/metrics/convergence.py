@@ -4,6 +4,7 @@ the sentence saying when they disagree; see :mod:`dsmotion.metrics`."""
 from __future__ import annotations
 
 import math
+import os
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,6 +19,15 @@ from dsmotion.rollout.batch import (
 
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray, VectorField
+
+#: Integrate a core model that is not a chain in latent form by adaptive Dormand–Prince steps at
+#: the local error :data:`REACH_STEP_TOL` (``_core.integrate_dp_arrivals``: a row counts when it
+#: arrives by ``n_steps·dt``), as chain models are in their latent coordinates, instead of
+#: ``n_steps`` fixed RK4 steps; ``DSMOTION_ADAPTIVE_REACH=0``: the fixed steps.
+ADAPTIVE_REACH = os.environ.get("DSMOTION_ADAPTIVE_REACH", "1") != "0"
+#: Local error of an accepted step (max-norm) relative to the row's distance to the goal (at
+#: least the tolerance): that of the latent reach (``rust/core/src/latent.rs``, ``REACH_STEP_TOL``).
+REACH_STEP_TOL = 1e-6
 
 
 def convergence_rate(
@@ -40,6 +50,10 @@ def convergence_rate(
     trivially).  All starts are integrated together
     (:func:`dsmotion.rollout.rollout_batch` machinery, rows frozen once
     inside the tolerance) with ``n_steps`` fixed steps up to ``t_max``.
+    A model of the core with ``method="rk4"`` is integrated by the core
+    instead, to the flow's arrival time at a tight local error (adaptive
+    Dormand–Prince steps; a chain model in its latent coordinates): a start
+    counts when it arrives by ``t_max`` (:data:`ADAPTIVE_REACH`).
 
     Parameters
     ----------
@@ -101,16 +115,23 @@ def _reached_in_core(
     and goes on, which is the definition). A chain model is integrated in its latent coordinates
     (``learners._convergence.USE_LATENT``): y = Φ⁻¹(S(x − x*)) by adaptive Dormand–Prince steps
     at a tight local error, the same test in x, the arrival step ⌈t*/dt⌉ (``docs/diffeo.md``
-    §7)."""
+    §7); any other core model by the same adaptive pair in x (:data:`ADAPTIVE_REACH`, the
+    arrival time t* at most ``n_steps·dt``), the flow's arrival to that accuracy where fixed
+    RK4 steps are accurate to their own truncation error."""
     from dsmotion import _core
-    from dsmotion.learners._convergence import core_kernels
+    from dsmotion.learners._convergence import USE_LATENT, core_kernels
 
     if method != "rk4" or not isinstance(model, _core.DynamicalSystem):
         return None
+    goal = np.asarray(goal, dtype=np.float64)
     try:
-        reached, _ = core_kernels(model)[0](
-            model, starts, np.asarray(goal, dtype=np.float64), tol, dt, n_steps, n_samples=1
-        )
+        if ADAPTIVE_REACH and not (USE_LATENT and _core.latent_form(model) is not None):
+            horizons = np.full(starts.shape[0], dt * n_steps)
+            times = _core.integrate_dp_arrivals(
+                model, starts, goal, tol, horizons, dt, step_tol=REACH_STEP_TOL
+            )[0]
+            return np.isfinite(np.asarray(times))
+        reached, _ = core_kernels(model)[0](model, starts, goal, tol, dt, n_steps, n_samples=1)
     except InvalidInputError:
         return None
     return np.asarray(reached, dtype=bool)
