@@ -12,10 +12,12 @@ _F = NDArray[np.float64]
 _Path = str | PathLike[str]
 
 INVERTIBILITY_BOUND: float
+REACH_STEP_TOL: float  # local error of the adaptive reach (rust/core/src/latent.rs)
 SCHEMA_VERSION: int
 __version__: str
 __all__ = [
     "INVERTIBILITY_BOUND",
+    "REACH_STEP_TOL",
     "SCHEMA_VERSION",
     "ControllerKernel",
     "DiffeomorphicDS",

@@ -21,13 +21,11 @@ if TYPE_CHECKING:
     from dsmotion.typing import FloatArray, VectorField
 
 #: Integrate a core model that is not a chain in latent form by adaptive Dormand–Prince steps at
-#: the local error :data:`REACH_STEP_TOL` (``_core.integrate_dp_arrivals``: a row counts when it
-#: arrives by ``n_steps·dt``), as chain models are in their latent coordinates, instead of
-#: ``n_steps`` fixed RK4 steps; ``DSMOTION_ADAPTIVE_REACH=0``: the fixed steps.
+#: the local error of the chains' latent reach (``_core.REACH_STEP_TOL``, relative to the row's
+#: distance to the goal; ``_core.integrate_dp_arrivals``: a row counts when it arrives by
+#: ``n_steps·dt``), as chain models are in their latent coordinates, instead of ``n_steps`` fixed
+#: RK4 steps; ``DSMOTION_ADAPTIVE_REACH=0``: the fixed steps.
 ADAPTIVE_REACH = os.environ.get("DSMOTION_ADAPTIVE_REACH", "1") != "0"
-#: Local error of an accepted step (max-norm) relative to the row's distance to the goal (at
-#: least the tolerance): that of the latent reach (``rust/core/src/latent.rs``, ``REACH_STEP_TOL``).
-REACH_STEP_TOL = 1e-6
 
 
 def convergence_rate(
@@ -128,7 +126,7 @@ def _reached_in_core(
         if ADAPTIVE_REACH and not (USE_LATENT and _core.latent_form(model) is not None):
             horizons = np.full(starts.shape[0], dt * n_steps)
             times = _core.integrate_dp_arrivals(
-                model, starts, goal, tol, horizons, dt, step_tol=REACH_STEP_TOL
+                model, starts, goal, tol, horizons, dt, step_tol=_core.REACH_STEP_TOL
             )[0]
             return np.isfinite(np.asarray(times))
         reached, _ = core_kernels(model)[0](model, starts, goal, tol, dt, n_steps, n_samples=1)
