@@ -9,7 +9,10 @@
 
 use dsmotion_core::testing::*;
 use dsmotion_core::*;
-use std::path::PathBuf;
+
+#[path = "common/lasa.rs"]
+mod lasa;
+use lasa::lasa_models;
 
 fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
@@ -154,21 +157,6 @@ fn skipping_is_bit_identical_on_random_chains() {
         skipped > 10_000,
         "the skip was hardly exercised ({skipped} skipped)"
     );
-}
-
-fn lasa_models() -> Vec<(String, DiffeoDs)> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../benches/data/lasa_diffeo");
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir(&dir).expect("benches/data/lasa_diffeo") {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "json") {
-            let (m, _) = DsModel::load(&path).unwrap();
-            if let DsModel::Diffeomorphic(m) = m {
-                out.push((path.display().to_string(), m));
-            }
-        }
-    }
-    out
 }
 
 #[test]

@@ -10,7 +10,10 @@
 use dsmotion_core::testing::*;
 use dsmotion_core::translation::{inverse_coefficient, inverse_coefficient_previous};
 use dsmotion_core::*;
-use std::path::PathBuf;
+
+#[path = "common/lasa.rs"]
+mod lasa;
+use lasa::lasa_models;
 
 /// `max_i |a_i − b_i| / (1 + ‖b‖∞)`.
 fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
@@ -48,20 +51,6 @@ fn diffeo(chain: ChainSpec, d: usize, scaling: Option<f64>, base: bool) -> Diffe
         base,
     })
     .unwrap()
-}
-
-fn lasa_models() -> Vec<(String, DiffeoDs)> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../benches/data/lasa_diffeo");
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir(&dir).expect("benches/data/lasa_diffeo") {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "json") {
-            if let (DsModel::Diffeomorphic(m), _) = DsModel::load(&path).unwrap() {
-                out.push((path.display().to_string(), m));
-            }
-        }
-    }
-    out
 }
 
 /// The velocity of the diffeomorphic DS `m` at `x` with every translation solved by
