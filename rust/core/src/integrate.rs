@@ -655,12 +655,9 @@ pub(crate) fn dp_row<F: VectorField + ?Sized>(
             }
             emax = emax.max(s.abs());
         }
-        let err = hh * emax;
-        let shortest = hh <= hmin * (1.0 + 1e-12);
-        let allowed = opts.step_tol * distance(y, goal).max(tol);
-        let accept = err <= allowed || shortest;
-        let grow = (0.9 * (allowed / err).powf(0.2)).clamp(0.2, 5.0);
-        h = hh * grow;
+        let (accept, h_next) =
+            step_control(hh * emax, hh, hmin, opts.step_tol, distance(y, goal), tol);
+        h = h_next;
         if !accept {
             continue;
         }
@@ -771,6 +768,27 @@ pub(crate) fn axpy(out: &mut [f64], x: &[f64], a: f64, v: &[f64]) {
 #[inline]
 pub(crate) fn norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |s, a| s + a * a).sqrt()
+}
+
+/// The step control of the Dormand–Prince kernels (this module's, the latent row's and the
+/// latent lanes'): an attempt of length `hh` with local error estimate `err` is accepted when
+/// `err` is at most `step_tol` × the row's distance `dist` to the goal (at least `step_tol` ×
+/// `tol`), or when it is already the shortest step `hmin`; the next attempt is
+/// `hh·clip(0.9 (allowed/err)^(1/5), 0.2, 5)`. Returns (accepted, next step).
+#[inline(always)]
+pub(crate) fn step_control(
+    err: f64,
+    hh: f64,
+    hmin: f64,
+    step_tol: f64,
+    dist: f64,
+    tol: f64,
+) -> (bool, f64) {
+    let shortest = hh <= hmin * (1.0 + 1e-12);
+    let allowed = step_tol * dist.max(tol);
+    let accept = err <= allowed || shortest;
+    let grow = (0.9 * (allowed / err).powf(0.2)).clamp(0.2, 5.0);
+    (accept, hh * grow)
 }
 
 #[inline]

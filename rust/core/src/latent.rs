@@ -435,11 +435,9 @@ impl<'a> Latent<'a> {
                 .iter()
                 .zip(z4.iter())
                 .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-            let shortest = hh <= hmin * (1.0 + 1e-12);
-            let allowed = opts.step_tol * ig::distance(zc, goal).max(tol);
-            let accept = emax <= allowed || shortest;
-            let grow = (0.9 * (allowed / emax).powf(0.2)).clamp(0.2, 5.0);
-            h = hh * grow;
+            let dist = ig::distance(zc, goal);
+            let (accept, h_next) = ig::step_control(emax, hh, hmin, opts.step_tol, dist, tol);
+            h = h_next;
             if !accept {
                 continue;
             }

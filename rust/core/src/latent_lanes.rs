@@ -250,11 +250,9 @@ impl Latent<'_> {
             b.zp.iter()
                 .zip(b.z4.iter())
                 .fold(0.0f64, |m, (a, c)| m.max((a - c).abs()));
-        let shortest = hh <= dt / 64.0 * (1.0 + 1e-12);
-        let allowed = opts.step_tol * ig::distance(b.zc, goal).max(tol);
-        let accept = emax <= allowed || shortest;
-        let grow = (0.9 * (allowed / emax).powf(0.2)).clamp(0.2, 5.0);
-        s.h = hh * grow;
+        let dist = ig::distance(b.zc, goal);
+        let (accept, h_next) = ig::step_control(emax, hh, dt / 64.0, opts.step_tol, dist, tol);
+        s.h = h_next;
         if !accept {
             return Next::Go;
         }
