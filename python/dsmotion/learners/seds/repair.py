@@ -5,21 +5,30 @@ L-BFGS continues from the current θ."""
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from dsmotion import _progress
+from dsmotion import _core, _progress
 from dsmotion.data.demonstrations import Demonstrations
+from dsmotion.errors import InvalidInputError
+from dsmotion.learners import _convergence
 from dsmotion.learners._convergence import box_starts, reach_goal
 from dsmotion.learners._prepare import data_scale
 from dsmotion.learners.seds.fitting import KFit, diagonal_scale, minimize_lbfgs, model_from
 from dsmotion.learners.seds.frame import _demo_reach, _speed_limited
 from dsmotion.learners.seds.schedule import preconditioned
 
-__all__ = ["CheckSetup", "check_and_repair"]
+__all__ = ["DP_SCREEN", "CheckSetup", "check_and_repair"]
+
+#: Screen the check's box starts by the core's adaptive Dormand–Prince arrivals before the fixed
+#: RK4 steps (:func:`_box_reach`); ``DSMOTION_SEDS_DP_SCREEN=0`` in the environment sets it
+#: False at import (the RK4 run always, for side-by-side comparisons).
+DP_SCREEN = os.environ.get("DSMOTION_SEDS_DP_SCREEN", "1") != "0"
 
 
 @dataclass(frozen=True)
@@ -30,6 +39,8 @@ class CheckSetup:
     demo_starts: np.ndarray  #: (N, d) the demonstrations' first samples
     demo_dt: np.ndarray  #: (N,) the time step of each one's reproduction
     max_speed: float | None  #: the speed limit of the returned model
+    #: called once, when the first repair round begins (schedule.run_candidates)
+    on_repair: Callable[[], None] | None = None
 
 
 def _new_rate_points(samples, d_samples, goal, sx, tol, rounds, dim):
@@ -42,6 +53,58 @@ def _new_rate_points(samples, d_samples, goal, sx, tol, rounds, dim):
     scale = np.concatenate([np.ones(n_box), np.full(n_demo, float(2**rounds))])
     keep = np.linalg.norm(new, axis=1) > tol / sx
     return new[keep], scale[keep]
+
+
+#: A start counts as arrived without the RK4 run when the adaptive pair brings it to the goal
+#: by this fraction of the check's horizon (:func:`_box_reach`); later arrivals are left to RK4.
+SCREEN_MARGIN = 0.9
+
+
+def _arrived_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
+    """Which starts the core's adaptive Dormand–Prince pair brings within ``tol`` of ``goal`` by
+    :data:`SCREEN_MARGIN` × ``n_steps`` × ``dt``, at the latent reach's local error
+    (``_core.integrate_dp_arrivals`` at ``_core.REACH_STEP_TOL``, as
+    :func:`dsmotion.metrics.convergence_rate` integrates core models); None when the screen is
+    off (:data:`DP_SCREEN`, ``_convergence.USE_CORE``), the model is not a core model (or is a
+    chain in latent form), or its field overflows."""
+    if not (DP_SCREEN and _convergence.USE_CORE and isinstance(model, _core.DynamicalSystem)):
+        return None
+    if _convergence.USE_LATENT and _core.latent_form(model) is not None:
+        return None
+    horizon = dt * n_steps
+    try:
+        times = _core.integrate_dp_arrivals(
+            model,
+            starts,
+            goal,
+            tol,
+            np.full(starts.shape[0], horizon),
+            dt,
+            step_tol=_core.REACH_STEP_TOL,
+        )[0]
+    except InvalidInputError:
+        return None
+    return np.asarray(times) <= SCREEN_MARGIN * horizon  # NaN (not arrived): False
+
+
+def _box_reach(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
+    """:func:`~dsmotion.learners._convergence.reach_goal` of the box starts (RK4, ``n_steps``
+    steps of ``dt``, 8 samples of each failed path), screened by :func:`_arrived_dp`: a start the
+    adaptive pair brings to the goal well within the horizon counts as reached, and only the
+    other starts are integrated by RK4, whose verdicts and samples they keep (the core's RK4
+    integrates every row on its own, so a row's path does not depend on the other rows).  When
+    every start arrives under the adaptive pair, no RK4 step is taken.  On the 30 LASA shapes
+    and the realistic suite the fits are the same bit for bit as with RK4 from every start
+    (docs/seds.md §11); the adaptive pair takes far fewer evaluations than the fixed steps."""
+    ok = _arrived_dp(model, starts, goal, tol, dt, n_steps)
+    if ok is None:
+        return reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
+    if ok.all():
+        return ok, np.empty((0, 8, starts.shape[1]))
+    rest = np.flatnonzero(~ok)
+    reached_rest, samples = reach_goal(model, starts[rest], goal, tol, dt, n_steps, n_samples=8)
+    ok[rest] = reached_rest
+    return ok, samples
 
 
 def check_and_repair(
@@ -61,7 +124,8 @@ def check_and_repair(
     own seed, plus ``n_check // 2`` uniform on the box's faces: :func:`box_starts`) are
     integrated by RK4 with the metric's step (5 × longest duration / 2000) for
     ``p.check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of the box
-    diagonal.  A repair round adds 8 points of each failed path as rate points that
+    diagonal (skipped when the adaptive pair already brings every start there: :func:`_box_reach`).
+    A repair round adds 8 points of each failed path as rate points that
     must contract at rate λ and continues L-BFGS from the current θ for ``p.repair_iter``
     iterations.
 
@@ -82,7 +146,7 @@ def check_and_repair(
     rounds = 0
     with _progress.task("SEDS: convergence check", total=p.max_repairs + 1) as task:
         while True:
-            reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
+            reached, samples = _box_reach(limited, starts, goal, tol, dt, n_steps)
             frac = float(np.mean(reached)) if reached.size else 1.0
             d_reached, d_samples = _demo_reach(
                 limited, setup.demo_starts, setup.demo_dt, goal, demo_tol
@@ -91,6 +155,8 @@ def check_and_repair(
             if (reached.all() and d_reached.all()) or rounds >= p.max_repairs or not can_repair:
                 break
             rounds += 1
+            if rounds == 1 and setup.on_repair is not None:
+                setup.on_repair()
             task.describe(f"SEDS: convergence repair {rounds}/{p.max_repairs}")
             new, scale = _new_rate_points(samples, d_samples, goal, sx, tol, rounds, demos.dim)
             prob = fit.problem.with_rate_points(new, scale)
