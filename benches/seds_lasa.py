@@ -38,7 +38,7 @@ import scipy
 
 from dsmotion import SpeedLimitedDS, metrics
 from dsmotion.data import load_lasa, single_pattern_shapes, train_test_split
-from dsmotion.learners.seds import OBJECTIVES, SEDS, _blas_single_thread
+from dsmotion.learners.seds import OBJECTIVES, SEDS, _blas_single_thread, repair
 from dsmotion.learners.seds.fitting import make_problem, minimize_lbfgs
 from dsmotion.learners.seds.init import initial_guesses
 from dsmotion.learners.seds.training import RateSpec, TrainingSet, training_data
@@ -309,6 +309,10 @@ SCHEDULES = {
     "coarse": {"DSMOTION_SEDS_SCHEDULE": "coarse"},
     "kernel2": {"DSMOTION_SEDS_KERNEL_THREADS": "2"},
     "screen2": {"DSMOTION_SEDS_SCREEN_THREADS": "2"},
+    # the check's RK4 from every start, the further seeds after the first fit: 446c230's schedule
+    "old": {"DSMOTION_SEDS_DP_SCREEN": "0", "DSMOTION_SEDS_EARLY": "0"},
+    "late": {"DSMOTION_SEDS_EARLY": "0"},
+    "raised": {"DSMOTION_SEDS_CANDIDATES": "raised"},
 }
 
 
@@ -322,6 +326,9 @@ def schedule_timing(shapes: list[str], variants: list[str], repeats: int) -> Non
         "DSMOTION_SEDS_SCHEDULE",
         "DSMOTION_SEDS_KERNEL_THREADS",
         "DSMOTION_SEDS_SCREEN_THREADS",
+        "DSMOTION_SEDS_DP_SCREEN",
+        "DSMOTION_SEDS_EARLY",
+        "DSMOTION_SEDS_CANDIDATES",
     )
     saved = {k: os.environ.get(k) for k in keys}
     times: dict[str, dict[str, list[float]]] = {v: {} for v in variants}
@@ -337,6 +344,7 @@ def schedule_timing(shapes: list[str], variants: list[str], repeats: int) -> Non
                 for k in keys:
                     os.environ.pop(k, None)
                 os.environ.update(SCHEDULES[v])
+                repair.DP_SCREEN = os.environ.get("DSMOTION_SEDS_DP_SCREEN", "1") != "0"
                 learner = SEDS()
                 t = time.perf_counter()
                 model = learner.fit(demos)
@@ -360,6 +368,7 @@ def schedule_timing(shapes: list[str], variants: list[str], repeats: int) -> Non
         os.environ.pop(k, None)
         if val is not None:
             os.environ[k] = val
+    repair.DP_SCREEN = os.environ.get("DSMOTION_SEDS_DP_SCREEN", "1") != "0"
     means = [float(np.mean([np.median(t) for t in times[v].values()])) for v in variants]
     print("| **mean** | " + " | ".join(f"**{m:.3f}**" for m in means) + " | | |")
     print(

@@ -120,6 +120,106 @@ def test_further_candidates_run_on_threads_with_the_same_models(monkeypatch):
     assert np.array_equal(a.seds_model_.velocity_batch(X), b.seds_model_.velocity_batch(X))
 
 
+def test_further_candidates_start_when_the_first_fit_begins_its_repairs(monkeypatch):
+    """The further seeds train beside the first fit's repair rounds (schedule.run_candidates),
+    and the kept model is the one of starting them after the first fit, bit for bit."""
+    demos, kw = _line_with_repairs()
+    events: list[tuple[str, int]] = []
+    original = seds_learner.SEDS._candidate
+
+    def recording(self, raw, p, trim, v_max, seed, *a, **k):
+        events.append(("begin", seed))
+        out = original(self, raw, p, trim, v_max, seed, *a, **k)
+        events.append(("end", seed))
+        return out
+
+    monkeypatch.setattr(seds_learner.SEDS, "_candidate", recording)
+    monkeypatch.setenv(schedule.THREADS_ENV, "2")
+    fits = {}
+    for early in ("0", "1"):
+        monkeypatch.setenv(schedule.EARLY_ENV, early)
+        events.clear()
+        learner = SEDS(**kw)
+        learner.fit(demos)
+        assert learner.result_.n_candidates == 3
+        fits[early] = (learner, list(events))
+    late, soon = fits["0"][1], fits["1"][1]
+    assert late.index(("end", 0)) < late.index(("begin", 1))
+    assert soon.index(("begin", 1)) < soon.index(("end", 0))
+    assert soon.index(("begin", 2)) < soon.index(("end", 0))
+    a, b = fits["0"][0], fits["1"][0]
+    assert a.result_.seed == b.result_.seed
+    X = np.vstack([tr.positions for tr in demos])
+    assert np.array_equal(a.seds_model_.velocity_batch(X), b.seds_model_.velocity_batch(X))
+
+
+def test_run_candidates_order_policy_and_errors(monkeypatch):
+    def first(start):
+        start()
+        start()  # a second call starts nothing more
+        return 0
+
+    fitted: list[int] = []
+
+    def fit(s):
+        fitted.append(s)
+        return s
+
+    got = schedule.run_candidates(first, fit, [1, 2], 2, lambda r: False)
+    assert got == [0, 1, 2] and sorted(fitted) == [1, 2]
+    # without an early start, the policy decides after the first fit
+    assert schedule.run_candidates(lambda start: 0, fit, [1, 2], 2, lambda r: False) == [0]
+    assert schedule.run_candidates(lambda start: 0, fit, [1, 2], 2, lambda r: True) == [0, 1, 2]
+    # one thread, or the early start off: start() does nothing, the seeds follow the first fit
+    for threads, early in ((1, "1"), (2, "0")):
+        monkeypatch.setenv(schedule.EARLY_ENV, early)
+        fitted.clear()
+        assert schedule.run_candidates(first, fit, [1, 2], threads, lambda r: False) == [0]
+        assert fitted == []
+    monkeypatch.delenv(schedule.EARLY_ENV)
+    # under the "rejected" policy a repair round does not call for the seeds: no early start
+    monkeypatch.setenv(schedule.CANDIDATES_ENV, "rejected")
+    assert schedule.run_candidates(first, fit, [1, 2], 2, lambda r: False) == [0]
+    monkeypatch.delenv(schedule.CANDIDATES_ENV)
+
+    def boom(s):
+        raise RuntimeError(f"seed {s}")
+
+    with pytest.raises(RuntimeError, match="seed"):
+        schedule.run_candidates(first, boom, [1, 2], 2, lambda r: True)
+
+
+def test_the_raised_policy_skips_the_seeds_when_the_repairs_cost_no_data_fit(monkeypatch):
+    f = schedule.further_candidates
+    assert f(1, True, False) and f(1, True, True) and f(0, False) and not f(0, True)
+    monkeypatch.setenv(schedule.CANDIDATES_ENV, "raised")
+    assert f(1, True, True) and not f(1, True, False) and f(1, False, False) and f(0, False)
+    assert not f(0, True, True)
+    monkeypatch.setenv(schedule.CANDIDATES_ENV, "rejected")
+    assert not f(2, True, True) and f(0, False)
+
+
+def test_the_check_records_the_data_term_before_its_repairs():
+    """``data_before_repairs`` is the data term of the fit the check found wanting: the value a
+    fit without repairs ends with; the candidate compares the repaired value with it."""
+    demos, kw = _line_with_repairs()
+    kw = dict(kw, n_candidates=1)
+    repaired, unrepaired = SEDS(**kw), SEDS(**dict(kw, max_repairs=0))
+    repaired.fit(demos)
+    unrepaired.fit(demos)
+    check = repaired.result_.convergence_check
+    assert check["rounds"] >= 1 and unrepaired.result_.convergence_check["rounds"] == 0
+    assert unrepaired.result_.convergence_check["data_before_repairs"] is None
+    assert check["data_before_repairs"] == unrepaired.result_.data_objective_value
+    r = repaired.result_
+    cand = seds_learner._Candidate((1.0, 1.0), None, r, {}, True, check["rounds"], 0.0)
+    assert not cand.repairs_raised  # a data term of 0 after the repairs: lowered
+    cand.data_value = check["data_before_repairs"] * 1.01
+    assert cand.repairs_raised
+    cand.rounds = 0
+    assert not cand.repairs_raised
+
+
 def _runs(monkeypatch):
     """Every L-BFGS run of a fit: (training rows of its problem, its iteration budget)."""
     runs: list[tuple[int, int]] = []

@@ -43,7 +43,7 @@ from dsmotion.learners.seds.frame import (
 from dsmotion.learners.seds.objective import OBJECTIVES
 from dsmotion.learners.seds.repair import CheckSetup, check_and_repair
 from dsmotion.learners.seds.result import SEDSResult, _Candidate
-from dsmotion.learners.seds.schedule import candidate_threads, further_candidates, run_seeds
+from dsmotion.learners.seds.schedule import candidate_threads, further_candidates, run_candidates
 from dsmotion.learners.seds.training import TrainingSet, jittered, rate_spec, training_data
 
 __all__ = ["INITIALISATIONS", "SEDS"]
@@ -477,20 +477,19 @@ class SEDS(Learner):
     def _candidates(self, raw, p, trim, v_max) -> list[_Candidate]:
         """The first fit and, when it needed the check's repairs (each costs accuracy) or still
         fails the acceptance check, the seeds ``seed + 1``, … (docs/seds.md §9, "Candidates"),
-        on :func:`~.schedule.candidate_threads` threads (the same fits as one after the other)."""
+        on :func:`~.schedule.candidate_threads` threads, started when the first fit begins its
+        repairs (:func:`~.schedule.run_candidates`: the same fits as one after the other)."""
+        seeds = [p.seed + j for j in range(1, p.n_candidates)] if p.check_convergence else []
         with _progress.task("SEDS: candidate fits", total=p.n_candidates) as task:
-            cands = [self._candidate(raw, p, trim, v_max, p.seed)]
-            task.advance()
-            if p.check_convergence and further_candidates(cands[0].rounds, cands[0].accepted):
-                seeds = [p.seed + j for j in range(1, p.n_candidates)]
-                with _blas_single_thread():  # held here while the threads train
-                    cands += run_seeds(
-                        lambda s: self._candidate(raw, p, trim, v_max, s),
-                        seeds,
-                        candidate_threads(),
-                        task.advance,
-                    )
-        return cands
+            with _blas_single_thread():  # held here while the threads train
+                return run_candidates(
+                    lambda start: self._candidate(raw, p, trim, v_max, p.seed, start),
+                    lambda s: self._candidate(raw, p, trim, v_max, s),
+                    seeds,
+                    candidate_threads(),
+                    lambda c: further_candidates(c.rounds, c.accepted, c.repairs_raised),
+                    task.advance,
+                )
 
     def _candidate(
         self,
@@ -499,15 +498,16 @@ class SEDS(Learner):
         trim: bool | dict[str, Any],
         v_max: float | None,
         seed: int,
+        on_repair: Any = None,
     ) -> _Candidate:
         """One fit on ``prepare(raw, trim_rest=trim)`` with ``seed``, and the acceptance check
         of its model; the score is the fraction of the check's demo-start reproductions and box
-        starts that arrive."""
+        starts that arrive; ``on_repair`` is called when the check begins its first repair."""
         demos = prepare(raw, trim_rest=trim)
         frame = Frame.of(demos)
         starts, dts = _demo_check(frame, raw)
         vmax_n = None if v_max is None else float(quantize(v_max / frame.scale))
-        setup = CheckSetup(seed=int(seed), demo_starts=starts, demo_dt=dts, max_speed=vmax_n)
+        setup = CheckSetup(int(seed), starts, dts, vmax_n, on_repair)
         extra = None
         if p.extra_rate_points is not None:
             if p.extra_rate_points.shape[1] != demos.dim:

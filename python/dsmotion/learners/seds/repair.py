@@ -132,7 +132,8 @@ def check_and_repair(
     The demonstrations' own starts are reproduced too, each for 2 × its motion duration
     (:func:`~dsmotion.learners.seds.frame._demo_check`), tolerance 1 % of the extent: the
     acceptance criterion.  Both are integrated on the model as returned, i.e. under its speed
-    limit.  ``fit`` is updated in place; returns the model and the check's summary.
+    limit.  ``fit`` is updated in place; returns the model and the check's summary (with the
+    data term before the first repair round, ``data_before_repairs``, None without repairs).
     """
     limited = _speed_limited(model, setup.max_speed)
     demo_tol = 0.01 * data_scale(demos)
@@ -143,7 +144,7 @@ def check_and_repair(
     rng = np.random.default_rng(np.random.SeedSequence([setup.seed, 11]))
     starts = box_starts(demos, p.n_check, rng, n_faces=p.n_check // 2)
     can_repair = fit.problem.min_rate > 0 and p.rate_weight > 0
-    rounds = 0
+    rounds, before = 0, None
     with _progress.task("SEDS: convergence check", total=p.max_repairs + 1) as task:
         while True:
             reached, samples = _box_reach(limited, starts, goal, tol, dt, n_steps)
@@ -155,8 +156,10 @@ def check_and_repair(
             if (reached.all() and d_reached.all()) or rounds >= p.max_repairs or not can_repair:
                 break
             rounds += 1
-            if rounds == 1 and setup.on_repair is not None:
-                setup.on_repair()
+            if rounds == 1:
+                before = float(fit.problem.data_term()(fit.theta))
+                if setup.on_repair is not None:
+                    setup.on_repair()
             task.describe(f"SEDS: convergence repair {rounds}/{p.max_repairs}")
             new, scale = _new_rate_points(samples, d_samples, goal, sx, tol, rounds, demos.dim)
             prob = fit.problem.with_rate_points(new, scale)
@@ -173,4 +176,5 @@ def check_and_repair(
         "reached": frac,
         "n_starts": int(starts.shape[0]),
         "demo_starts_reached": float(np.mean(d_reached)),
+        "data_before_repairs": before,
     }

@@ -75,3 +75,9 @@ class _Candidate:
     #: ``check_acceptance(model under the speed limit, raw demonstrations)``, reused by
     #: ``finish_fit`` for the kept candidate
     report: Any = None
+
+    @property
+    def repairs_raised(self) -> bool:
+        """The check's repair rounds raised the data term (False without repairs)."""
+        before = self.result.convergence_check.get("data_before_repairs")
+        return self.rounds > 0 and (before is None or self.data_value > before)

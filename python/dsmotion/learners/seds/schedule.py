@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TypeVar
 
 __all__ = [
     "CANDIDATES_ENV",
     "COARSE_ITER",
     "COARSE_MIN_POINTS",
+    "EARLY_ENV",
     "PRECONDITION_ENV",
     "SCHEDULE_ENV",
     "SCREEN_THREADS_ENV",
@@ -31,6 +32,7 @@ __all__ = [
     "coarse_iterations",
     "further_candidates",
     "preconditioned",
+    "run_candidates",
     "run_lazily",
     "run_seeds",
     "screen_threads",
@@ -49,9 +51,15 @@ SCREEN_THREADS_ENV = "DSMOTION_SEDS_SCREEN_THREADS"
 SCHEDULE_ENV = "DSMOTION_SEDS_SCHEDULE"
 
 #: Environment variable selecting when :meth:`~dsmotion.learners.seds.SEDS._candidates` fits the
-#: further seeds: ``rejected`` only when the first fit fails the acceptance check; anything else
-#: (the default) also when it needed repair rounds of the convergence check (docs/seds.md §11).
+#: further seeds: ``rejected`` only when the first fit fails the acceptance check, ``raised`` also
+#: when its repair rounds raised the data term; anything else (the default) also when it needed
+#: repair rounds of the convergence check (:func:`further_candidates`, docs/seds.md §11).
 CANDIDATES_ENV = "DSMOTION_SEDS_CANDIDATES"
+
+#: Environment variable: ``0`` starts the further candidates only after the first fit has ended
+#: (the default starts them on threads as soon as the first fit begins a repair round, so they
+#: train beside its repairs: :func:`run_candidates`).
+EARLY_ENV = "DSMOTION_SEDS_EARLY"
 
 #: Environment variable: ``1`` preconditions the continuation and the repair runs of a fit by
 #: :func:`~dsmotion.learners.seds.fitting.diagonal_scale` (off by default: over the 26 LASA
@@ -87,12 +95,19 @@ def coarse_iterations(n_rows: int, max_iter: int) -> int:
     return COARSE_ITER
 
 
-def further_candidates(rounds: int, accepted: bool) -> bool:
-    """Whether a first fit that needed ``rounds`` repair rounds and was ``accepted`` (or not)
-    calls for the further seeds: when it was not accepted, and by default also when it needed
-    repairs (``$DSMOTION_SEDS_CANDIDATES=rejected``: not then)."""
-    if os.environ.get(CANDIDATES_ENV, "").strip().lower() == "rejected":
+def further_candidates(rounds: int, accepted: bool, raised: bool = True) -> bool:
+    """Whether a first fit that needed ``rounds`` repair rounds, was ``accepted`` (or not) and
+    whose repairs ``raised`` its data term (or not) calls for the further seeds: when it was not
+    accepted, and by default also when it needed repairs.  ``$DSMOTION_SEDS_CANDIDATES``:
+    ``rejected``, only when it was not accepted; ``raised``, also when its repairs raised the
+    data term (a repair that did not cost data fit leaves the first fit as good as the seeds':
+    on LASA the same models as the default, 36 instead of 40 fits on the "all" protocol,
+    docs/seds.md §11)."""
+    policy = os.environ.get(CANDIDATES_ENV, "").strip().lower()
+    if policy == "rejected":
         return not accepted
+    if policy == "raised":
+        return (rounds > 0 and raised) or not accepted
     return rounds > 0 or not accepted
 
 
@@ -141,6 +156,49 @@ def run_seeds(
             results.append(f.result())
             advance()
     return results
+
+
+def run_candidates(
+    first: Callable[[Callable[[], None]], T],
+    fit: Callable[[int], T],
+    seeds: Sequence[int],
+    threads: int,
+    wanted: Callable[[T], bool],
+    advance: Callable[[], None] = lambda: None,
+) -> list[T]:
+    """The first fit and, where ``wanted(its result)``, ``fit(s)`` for the further ``seeds``; the
+    results in that order.
+
+    ``first(start)`` runs in this thread and may call ``start()`` when it begins a repair round:
+    under a candidate policy by which any repair round calls for the further seeds
+    (:func:`further_candidates`), they are then started on up to ``threads`` worker threads and
+    train beside the first fit's repairs instead of after them.  Each fit is the same
+    computation either way, so the results are those of one fit after the other; with
+    ``threads`` 1 or ``$DSMOTION_SEDS_EARLY=0`` the seeds start when the first fit has ended
+    (:func:`run_seeds`).  ``advance`` is called in this thread after each result; an exception
+    of a fit is raised here (after the started fits have ended)."""
+    early = all(further_candidates(1, a, r) for a in (True, False) for r in (True, False))
+    if threads <= 1 or not seeds or not early or os.environ.get(EARLY_ENV, "").strip() == "0":
+        out = [first(lambda: None)]
+        advance()
+        if seeds and wanted(out[0]):
+            out += run_seeds(fit, seeds, threads, advance)
+        return out
+    started: list[Future[T]] = []
+    with ThreadPoolExecutor(max_workers=min(threads, len(seeds))) as pool:
+
+        def start() -> None:
+            if not started:
+                started.extend(pool.submit(fit, s) for s in seeds)
+
+        out = [first(start)]
+        advance()
+        if wanted(out[0]):
+            start()
+        for f in started:
+            out.append(f.result())
+            advance()
+    return out
 
 
 def run_lazily(items: Iterable[A], fn: Callable[[A], T], threads: int) -> list[T]:
