@@ -151,7 +151,11 @@ def ensure_registered(job: Job) -> None:
 
 
 def limit_threads() -> None:
-    """One BLAS thread per worker: the pool already uses the cores."""
+    """One BLAS thread and one thread per compiled SEDS objective call in each worker: the pool
+    already uses the cores (``$DSMOTION_SEDS_KERNEL_THREADS``, unless it is set already)."""
+    from dsmotion.learners.seds.features import KERNEL_THREADS_ENV
+
+    os.environ.setdefault(KERNEL_THREADS_ENV, "1")
     try:  # optional
         from threadpoolctl import threadpool_limits
 

@@ -17,6 +17,7 @@
 //! | [`saturation`] | the speed limit `f_b · min(1, v_max/‖f_b‖)` |
 //! | [`model`] | composite models and the JSON model file |
 //! | [`latent`] | rollouts of chain models in their latent coordinates |
+//! | [`pool`] | the persistent worker threads of the batch kernels |
 
 pub mod check;
 pub mod diffeo;
@@ -31,6 +32,7 @@ pub mod linear;
 pub mod lmds;
 pub mod model;
 pub mod modulation;
+pub mod pool;
 pub mod rollout;
 pub mod rotation;
 pub mod saturation;

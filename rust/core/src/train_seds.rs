@@ -30,10 +30,12 @@
 //! O(K d³): ∂J/∂Σ = −½ w P + ½ P E P (P = Σ⁻¹), ∂J/∂μ = P Σ_i W_i e_i, ∂J/∂L = 2 (∂J/∂Σ) L,
 //! ∂J/∂B = −(G_A + G_Aᵀ) B, ∂J/∂C = G_A − G_Aᵀ. The points are taken in blocks of [`BLOCK`],
 //! each with its own partial sums added in block order, so the result is the same for any
-//! number of threads. A call allocates nothing on one thread.
+//! number of threads (the blocks run as tasks of the persistent [`crate::pool`]). A call allocates
+//! nothing, on one thread or, once the pool's workers exist, on several.
 
 use crate::check;
 use crate::error::{CoreError, Result};
+use crate::pool;
 
 const LOG_2PI: f64 = 1.837_877_066_409_345_5;
 /// Points per block of partial sums.
@@ -808,24 +810,12 @@ impl SedsObjectiveKernel {
     }
 }
 
-/// `work` over the blocks, on `threads` threads (contiguous runs of blocks; 1: this thread).
-fn split<F: Fn(&mut [Block]) + Copy + Send>(blocks: &mut [Block], threads: usize, work: F) {
-    let threads = threads.clamp(1, blocks.len().max(1));
-    if threads == 1 {
-        work(blocks);
-        return;
-    }
-    let per = blocks.len().div_ceil(threads);
-    std::thread::scope(|scope| {
-        let mut parts = blocks.chunks_mut(per);
-        let first = parts.next();
-        for part in parts {
-            scope.spawn(move || work(part));
-        }
-        if let Some(part) = first {
-            work(part);
-        }
-    });
+/// `work` over the blocks on up to `threads` threads of the persistent [`crate::pool`] (1: this
+/// thread): each block (or run of blocks, when there are more than [`pool::MAX_PARTS`]) is one
+/// task, taken by whichever thread is free. A block's partial sums depend only on its points,
+/// and the caller adds them in block order, so the result does not depend on the threads.
+fn split<F: Fn(&mut [Block]) + Sync>(blocks: &mut [Block], threads: usize, work: F) {
+    pool::for_each_part(blocks, pool::MAX_PARTS, threads, |_, part| work(part));
 }
 
 /// Dense lower-triangular F (d×d) from its packed row-by-row lower triangle.

@@ -9,11 +9,17 @@ use dsmotion_core::train_seds::{
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-/// Points × components from which a call runs on [`crate::batch_threads`] threads. At LASA sizes
-/// (n ≈ 1 500, K = 16: 24 000) starting a thread costs about what the other core's share saves
-/// (measured side by side), and the batch runs of `dsmotion bench` already keep both cores busy
-/// with one fit each; ten times that pays.
-const PARALLEL_WORK: usize = 250_000;
+/// Points × components from which a call runs on [`crate::batch_threads`] threads (the core's
+/// persistent pool, `dsmotion_core::pool`), if it also has at least [`PARALLEL_BLOCKS`] blocks
+/// of points. A call on the pool costs a few microseconds more than one on the calling thread
+/// (waking the worker, waiting for its last block), which the second core's share pays for from
+/// about this size (measured side by side, docs/benchmarks.md); LASA's problems (n ≈ 3 200
+/// points and rate points, K = 16: 51 000) are well above it. Calls made while another call is in
+/// flight (the further SEDS candidates fitted on two Python threads) run on their own thread
+/// whatever this says, and `dsmotion bench` sets its workers to one thread.
+const PARALLEL_WORK: usize = 8_000;
+/// Blocks of points ([`SEDS_BLOCK`] each) from which a call is split.
+const PARALLEL_BLOCKS: usize = 4;
 
 /// The (n, d) data of `obj` (copied), or InvalidParameterError naming `name`.
 fn rows(
@@ -105,7 +111,9 @@ impl SedsObjectiveKernel {
         let threads = match threads {
             Some(0) => return Err(param_error("threads", "must be at least 1")),
             Some(t) => t,
-            None if points * n_components >= PARALLEL_WORK && points > SEDS_BLOCK => {
+            None if points * n_components >= PARALLEL_WORK
+                && points >= PARALLEL_BLOCKS * SEDS_BLOCK =>
+            {
                 crate::batch_threads()
             }
             None => 1,

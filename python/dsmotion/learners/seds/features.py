@@ -17,8 +17,11 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 #: added does not; the NumPy code is used then).
 HAVE_KERNEL = hasattr(_core, "SedsObjectiveKernel")
 
-#: Environment variable: the threads of every compiled objective call (a positive integer; unset:
-#: the core's choice, one thread at LASA sizes).  The result does not depend on it, bit for bit.
+#: Environment variable: the most threads of every compiled objective call (a positive integer;
+#: unset: the core's choice, both cores from LASA sizes up, one for small problems).  A call runs
+#: on the core's persistent thread pool, and on its calling thread alone whenever another call is
+#: in flight (e.g. the further candidate seeds on two Python threads); the workers of
+#: ``dsmotion bench`` set it to 1.  The result does not depend on it, bit for bit.
 KERNEL_THREADS_ENV = "DSMOTION_SEDS_KERNEL_THREADS"
 
 
