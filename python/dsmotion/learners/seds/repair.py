@@ -58,15 +58,20 @@ def _new_rate_points(samples, d_samples, goal, sx, tol, rounds, dim):
 #: A start counts as arrived without the RK4 run when the adaptive pair brings it to the goal
 #: by this fraction of the check's horizon (:func:`_box_reach`); later arrivals are left to RK4.
 SCREEN_MARGIN = 0.9
+#: The screen's local error per step, relative to the distance to the goal: the acceptance
+#: check's (:data:`~dsmotion.learners._convergence.STEP_TOLERANCE`).  It takes about half the
+#: evaluations of ``_core.REACH_STEP_TOL`` (1e-6) and moves LASA arrival times by < 1 %, well
+#: inside :data:`SCREEN_MARGIN` (docs/seds.md §11).
+SCREEN_STEP_TOL = _convergence.STEP_TOLERANCE
 
 
 def _arrived_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
-    """Which starts the core's adaptive Dormand–Prince pair brings within ``tol`` of ``goal`` by
-    :data:`SCREEN_MARGIN` × ``n_steps`` × ``dt``, at the latent reach's local error
-    (``_core.integrate_dp_arrivals`` at ``_core.REACH_STEP_TOL``, as
-    :func:`dsmotion.metrics.convergence_rate` integrates core models); None when the screen is
-    off (:data:`DP_SCREEN`, ``_convergence.USE_CORE``), the model is not a core model (or is a
-    chain in latent form), or its field overflows."""
+    """Which starts the core's adaptive Dormand–Prince pair (``_core.integrate_dp_arrivals``, the
+    integrator of the acceptance check and of :func:`dsmotion.metrics.convergence_rate`, at
+    :data:`SCREEN_STEP_TOL`) brings within ``tol`` of ``goal`` by :data:`SCREEN_MARGIN` ×
+    ``n_steps`` × ``dt``; None when the screen is off (:data:`DP_SCREEN`,
+    ``_convergence.USE_CORE``), the model is not a core model (or is a chain in latent form), or
+    its field overflows."""
     if not (DP_SCREEN and _convergence.USE_CORE and isinstance(model, _core.DynamicalSystem)):
         return None
     if _convergence.USE_LATENT and _core.latent_form(model) is not None:
@@ -80,7 +85,7 @@ def _arrived_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_s
             tol,
             np.full(starts.shape[0], horizon),
             dt,
-            step_tol=_core.REACH_STEP_TOL,
+            step_tol=SCREEN_STEP_TOL,
         )[0]
     except InvalidInputError:
         return None
