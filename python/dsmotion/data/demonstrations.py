@@ -99,10 +99,8 @@ class Trajectory:
             raise DemonstrationError(
                 f"{where}: times must be 1-D of shape (T,), got shape {t.shape}"
             )
-        if x.ndim == 1:
-            x = x[:, None]
-        if v.ndim == 1:
-            v = v[:, None]
+        x = x[:, None] if x.ndim == 1 else x
+        v = v[:, None] if v.ndim == 1 else v
         if x.ndim != 2:
             raise DemonstrationError(
                 f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}"
@@ -513,8 +511,7 @@ class Demonstrations:
 
     def bounding_box_diagonal(self) -> float:
         """Length of the bounding box's diagonal, ‖hi − lo‖."""
-        lo, hi = self.bounding_box()
-        return float(np.linalg.norm(hi - lo))
+        return _bbox_diagonal(self._trajectories)
 
     # --- transformations ----------------------------------------------------
     def shifted(self, offset: Any) -> Demonstrations:
@@ -585,11 +582,15 @@ def _trajectory_from_arrays(
         x = np.asarray(positions, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise DemonstrationError(f"{where}: positions must be numeric ({exc})") from None
-    if x.ndim == 1:
-        x = x[:, None]
+    x = x[:, None] if x.ndim == 1 else x
     if x.ndim != 2:
         raise DemonstrationError(
             f"{where}: positions must be 2-D of shape (T, d), got shape {x.shape}"
+        )
+    if 2 <= x.shape[0] < x.shape[1]:  # a (d, T) array: T points in T-D, which learners "fit"
+        raise DemonstrationError(
+            f"{where}: positions of shape {x.shape} have fewer samples than dimensions; a "
+            "demonstration is (T, d), one row per sample (pass positions.T if it is (d, T))"
         )
     t = dt * np.arange(x.shape[0], dtype=np.float64) if times is None else times
     if velocities is None:

@@ -1,0 +1,510 @@
+"""Recordings the realistic suite does not cover: the generators of ``benches/unseen_suite.py``.
+
+Every generator returns a :class:`Case`: the data exactly as a user would hand it to
+``learner.fit`` (a :class:`~dsmotion.data.Demonstrations`, or a list of position arrays with
+``dt``/``t``), together with the *ground truth* the judge uses and the package never sees: the
+noise-free paths (:attr:`Case.truth`, each with its times), each demonstration's motion duration
+(rests excluded; a pause in the middle counted) and the true peak speed.  Seeded, deterministic.
+
+Paths are minimum-jerk (Flash & Hogan 1985) through via points
+(:func:`dsmotion.data.synthetic.paths.minimum_jerk_via`), or a parametric curve s ↦ c(s) run
+under the minimum-jerk time law s(τ) = 10τ³ − 15τ⁴ + 6τ⁵.  Units are metres unless the case says
+otherwise; 3-D cases live in a Franka Panda's workspace (base frame, x 0.3–0.75 m, |y| ≤ 0.35 m,
+z 0.05–0.6 m).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsmotion.data import Demonstrations, Trajectory
+from dsmotion.data.synthetic.paths import minimum_jerk_via
+
+__all__ = ["CASES", "Case", "case_names", "make"]
+
+
+@dataclass
+class Case:
+    """One unseen recording set (module docstring).
+
+    ``data`` and ``fit_kwargs`` are what ``fit`` gets; ``truth`` is a list of (times, positions)
+    of the noise-free paths, ``motion`` the motion durations (s), ``peak`` the true peak speed;
+    ``expect`` is ``"fit"`` or ``"error"`` (input a learner must refuse with a typed error)."""
+
+    name: str
+    description: str
+    data: Any
+    truth: list[tuple[np.ndarray, np.ndarray]]
+    motion: np.ndarray
+    peak: float
+    fit_kwargs: dict[str, Any] = field(default_factory=dict)
+    expect: str = "fit"
+
+    @property
+    def dim(self) -> int:
+        return int(self.truth[0][1].shape[1])
+
+    @property
+    def goal(self) -> np.ndarray:
+        return np.mean([x[-1] for _, x in self.truth], axis=0)
+
+    @property
+    def data_goal(self) -> np.ndarray:
+        """The mean of the final samples as recorded (noise included): the goal the data give."""
+        if isinstance(self.data, Demonstrations):
+            return np.mean([tr.end for tr in self.data], axis=0)
+        return np.mean([np.asarray(a, dtype=float)[-1] for a in self.data], axis=0)
+
+    @property
+    def extent(self) -> float:
+        allx = np.concatenate([x for _, x in self.truth])
+        return float(np.max(allx.max(axis=0) - allx.min(axis=0)))
+
+
+def _mj_time(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    tau = np.clip(tau, 0.0, 1.0)
+    return 10 * tau**3 - 15 * tau**4 + 6 * tau**5, 30 * tau**2 - 60 * tau**3 + 30 * tau**4
+
+
+def _segment(start, goal, via=None, via_t=None, *, T, rate, rest0=0.0, rest1=0.0, t0=0.0):
+    """A minimum-jerk segment with rests: (times, positions, velocities)."""
+    n = int(round((rest0 + T + rest1) * rate)) + 1
+    t = np.arange(n) / rate
+    x, dx = minimum_jerk_via((t - rest0) / T, start, goal, via, via_t)
+    return t + t0, x, dx / T
+
+
+def _curve(c: Callable, dc: Callable, *, T, rate, rest0=0.0, rest1=0.0):
+    """The parametric curve c(s), s in [0, 1], under the minimum-jerk time law."""
+    n = int(round((rest0 + T + rest1) * rate)) + 1
+    t = np.arange(n) / rate
+    s, ds = _mj_time((t - rest0) / T)
+    ds = np.where((t >= rest0) & (t <= rest0 + T), ds, 0.0)
+    return t, c(s), dc(s) * (ds / T)[:, None]
+
+
+def _peak(paths) -> float:
+    return float(max(np.max(np.linalg.norm(v, axis=1)) for _, _, v in paths))
+
+
+def _demos(paths, **kw) -> Demonstrations:
+    return Demonstrations([Trajectory(t, x, v) for t, x, v in paths], **kw)
+
+
+def _case(name, desc, paths, motion, *, data=None, kw=None, expect="fit", truth=None) -> Case:
+    return Case(
+        name,
+        desc,
+        _demos(paths) if data is None else data,
+        [(t, x) for t, x, _ in (truth if truth is not None else paths)],
+        np.asarray(motion, dtype=float),
+        _peak(truth if truth is not None else paths),
+        kw or {},
+        expect,
+    )
+
+
+def _positions_case(name, desc, paths, motion, **kw) -> Case:
+    """A case handed over as a plain list of position arrays with ``kw`` (``dt`` or ``t``)."""
+    return _case(name, desc, paths, motion, data=[x for _, x, _ in paths], kw=kw)
+
+
+GOAL3 = np.array([0.5, 0.0, 0.12])
+
+
+def pick_place() -> Case:
+    """Lift 20 cm, transport, descend onto the goal; the picks lie on three sides of it."""
+    paths, motion = [], []
+    for k, (ang, T) in enumerate([(0.2, 2.4), (2.3, 2.8), (4.2, 2.6)]):
+        p = GOAL3 + np.array([0.22 * np.cos(ang), 0.25 * np.sin(ang), -0.05])
+        lift = p + [0.0, 0.0, 0.12]
+        mid = 0.5 * (p + GOAL3) + [0.0, 0.0, 0.2]
+        above = GOAL3 + [0.0, 0.0, 0.1 + 0.01 * k]
+        paths.append(
+            _segment(
+                p, GOAL3, [lift, mid, above], [0.2, 0.5, 0.8], T=T, rate=100, rest0=0.4, rest1=0.5
+            )
+        )
+        motion.append(T)
+    return _case("pick_place_3d", "pick-and-place, 3 sides, lift/transport/descent", paths, motion)
+
+
+def straight_line() -> Case:
+    """Two straight reaches along one line (every sample on a 1-D line in 3-D)."""
+    u = np.array([-0.6, 0.5, 0.62]) / np.linalg.norm([-0.6, 0.5, 0.62])
+    paths = [
+        _segment(GOAL3 + 0.4 * u, GOAL3, T=1.6, rate=100, rest0=0.3, rest1=0.3),
+        _segment(GOAL3 + 0.28 * u, GOAL3, T=1.3, rate=100, rest0=0.3, rest1=0.3),
+    ]
+    return _case("line_3d", "pure straight line, 2 demos on one line", paths, [1.6, 1.3])
+
+
+def overshoot() -> Case:
+    """Passes 2 cm from the goal, goes 8 cm beyond it and comes back (non-monotone distance)."""
+    paths = []
+    for k in range(2):
+        s = np.array([-0.25, 0.06 + 0.02 * k])
+        via = [[-0.05, 0.02], [0.0, -0.02], [0.08, -0.01], [0.05, 0.03]]
+        paths.append(_segment(s, [0.0, 0.0], via, [0.3, 0.45, 0.65, 0.82], T=2.2, rate=100))
+    return _case(
+        "overshoot_2d", "passes the goal at 2 cm, overshoots 8 cm, returns", paths, [2.2, 2.2]
+    )
+
+
+def loop() -> Case:
+    """A prolate-cycloid stroke with a loop (the path crosses itself)."""
+    paths = []
+    for k, r in enumerate([0.04, 0.045]):
+
+        def c(s, r=r, k=k):
+            return np.stack(
+                [
+                    -0.15 + 0.15 * s + r * np.sin(2 * np.pi * s),
+                    -(r + 0.005 * k) * (1 - np.cos(2 * np.pi * s)),
+                ],
+                axis=1,
+            )
+
+        def dc(s, r=r, k=k):
+            w = 2 * np.pi
+            return np.stack(
+                [0.15 + r * w * np.cos(w * s), -(r + 0.005 * k) * w * np.sin(w * s)], axis=1
+            )
+
+        paths.append(_curve(c, dc, T=2.0, rate=100, rest0=0.2, rest1=0.2))
+    return _case("loop_2d", "a curl: the stroke loops and crosses itself", paths, [2.0, 2.0])
+
+
+def spiral() -> Case:
+    """1.5 turns spiralling into the goal (distance decreasing, direction rotating)."""
+    paths = []
+    for k, (r0, ph) in enumerate([(0.15, 0.0), (0.12, 0.5)]):
+
+        def c(s, r0=r0, ph=ph):
+            r, a = r0 * (1 - s), 3 * np.pi * s + ph
+            return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+
+        def dc(s, r0=r0, ph=ph):
+            r, a = r0 * (1 - s), 3 * np.pi * s + ph
+            w = 3 * np.pi
+            return np.stack(
+                [-r0 * np.cos(a) - r * w * np.sin(a), -r0 * np.sin(a) + r * w * np.cos(a)], axis=1
+            )
+
+        paths.append(_curve(c, dc, T=2.5 + 0.3 * k, rate=100, rest0=0.2, rest1=0.2))
+    return _case("spiral_2d", "spiral into the goal, 1.5 turns", paths, [2.5, 2.8])
+
+
+def planar_s() -> Case:
+    """An 'S' in the plane z = 0.3 m of 3-D data (the third coordinate exactly constant)."""
+    paths = []
+    for k in range(3):
+        s = np.array([0.65, 0.15 + 0.01 * k, 0.3])
+        g = np.array([0.45, -0.15, 0.3])
+        via = [[0.55 + 0.01 * k, 0.14, 0.3], [0.55, 0.0, 0.3], [0.55 - 0.01 * k, -0.14, 0.3]]
+        paths.append(
+            _segment(s, g, via, [0.3, 0.5, 0.7], T=2.0 + 0.2 * k, rate=100, rest0=0.3, rest1=0.3)
+        )
+    return _case("s_planar_3d", "'S' in 3-D, z exactly constant", paths, [2.0, 2.2, 2.4])
+
+
+def reach_paths(scale=1.0, offset=0.0, rate=100, Ts=(1.5, 1.8, 1.6), rest=0.3, d=3, seed=0):
+    rng = np.random.default_rng(seed)
+    paths = []
+    for T in Ts:
+        s = GOAL3[:d] + rng.uniform(-0.25, 0.25, d) + np.r_[0.25, np.zeros(d - 1)]
+        mid = 0.5 * (s + GOAL3[:d]) + rng.normal(0, 0.06, d)
+        t, x, v = _segment(s, GOAL3[:d], [mid], [0.5], T=T, rate=rate, rest0=rest, rest1=rest)
+        paths.append((t, scale * x + offset, scale * v))
+    return paths
+
+
+def short() -> Case:
+    """Three 0.2 s reaches of 8-10 cm at 100 Hz (21 samples each, no rest)."""
+    paths = []
+    for k in range(3):
+        s = GOAL3 + [0.08, 0.02 * (k - 1), 0.03]
+        paths.append(_segment(s, GOAL3, [0.5 * (s + GOAL3) + [0, 0, 0.01]], [0.5], T=0.2, rate=100))
+    return _case("short_0p2s_100hz", "0.2 s reaches, 21 samples each", paths, [0.2] * 3)
+
+
+def long() -> Case:
+    """Two 60 s slow reaches (a few mm/s) at 100 Hz, 6000 samples each."""
+    paths = reach_paths(Ts=(60.0, 55.0), rest=1.0, seed=3)
+    return _case("long_60s", "60 s slow reaches, 6000 samples", paths, [60.0, 55.0])
+
+
+def mixed_durations() -> Case:
+    """The same kind of reach at 0.6 s, 2 s and 6 s in one set (speeds 10x apart)."""
+    paths = reach_paths(Ts=(0.6, 2.0, 6.0), seed=4)
+    return _case("mixed_durations", "durations 0.6/2/6 s in one set", paths, [0.6, 2.0, 6.0])
+
+
+def jitter_times() -> Case:
+    """Timestamps jittered by 30 % of the period, 10 % of samples dropped, 60/100/250 Hz."""
+    rng = np.random.default_rng(5)
+    truth = reach_paths(seed=5, rate=1000)
+    pos, times = [], []
+    for (t, x, _), rate in zip(truth, (60, 100, 250), strict=True):
+        tn = np.arange(0, t[-1], 1 / rate)
+        tn = tn + rng.uniform(-0.3, 0.3, tn.size) / rate
+        tn = np.sort(tn[(tn >= 0) & (tn <= t[-1])])
+        tn = tn[rng.uniform(size=tn.size) > 0.1]
+        tn = np.unique(np.r_[0.0, tn, t[-1]])
+        pos.append(np.stack([np.interp(tn, t, x[:, j]) for j in range(3)], axis=1))
+        times.append(tn)
+    return _case(
+        "jitter_times",
+        "jittered/dropped timestamps, 60/100/250 Hz",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"t": times},
+    )
+
+
+def duplicate_sample() -> Case:
+    """A recorder that wrote one sample twice (same time, same position): must be refused."""
+    paths = reach_paths(seed=6)
+    t, x, _ = paths[1]
+    t2, x2 = np.insert(t, 50, t[50]), np.insert(x, 50, x[50], axis=0)
+    pos = [paths[0][1], x2, paths[2][1]]
+    return _case(
+        "duplicate_sample",
+        "one sample recorded twice (same timestamp)",
+        paths,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"t": [paths[0][0], t2, paths[2][0]]},
+        expect="error",
+    )
+
+
+def frozen_sample() -> Case:
+    """A position repeated at the next timestamp (a stalled sensor for one sample)."""
+    paths = reach_paths(seed=7)
+    pos = [x.copy() for _, x, _ in paths]
+    pos[0][60] = pos[0][59]
+    pos[2][80:83] = pos[2][79]
+    return _case(
+        "frozen_samples",
+        "a sensor stalled for 1 and 3 samples",
+        paths,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"dt": 0.01},
+    )
+
+
+def pause() -> Case:
+    """A reach that stops for 1 s half-way (at the via point) and then goes on."""
+    paths = []
+    for k in range(2):
+        s = GOAL3 + [0.3, 0.1 * (k - 0.5), 0.15]
+        via = 0.5 * (s + GOAL3) + [0.0, 0.05, 0.05]
+        t1, x1, v1 = _segment(s, via, T=1.0, rate=100, rest0=0.3, rest1=1.0)
+        t2, x2, v2 = _segment(via, GOAL3, T=1.0, rate=100, rest1=0.3, t0=t1[-1] + 0.01)
+        paths.append((np.r_[t1, t2], np.r_[x1, x2], np.r_[v1, v2]))
+    return _case("pause_middle", "a 1 s stop half-way", paths, [3.0, 3.0])
+
+
+def goals_apart() -> Case:
+    """Five reaches whose final points are up to 8 mm apart (1.6 % of the extent)."""
+    rng = np.random.default_rng(8)
+    paths = []
+    for t, x, v in reach_paths(Ts=(1.5, 1.8, 1.6, 1.4, 1.7), seed=8):
+        d = rng.normal(0, 1, 3)
+        d *= 0.004 / np.linalg.norm(d)
+        w = np.clip((t - 0.3) / (t[-1] - 0.6), 0, 1)[:, None]
+        paths.append((t, x + w * d, v))
+    return _case("goals_8mm", "goals up to 8 mm apart", paths, [1.5, 1.8, 1.6, 1.4, 1.7])
+
+
+def scaled(name, desc, scale, offset, d=3) -> Callable[[], Case]:
+    def build() -> Case:
+        paths = reach_paths(scale=scale, offset=offset, d=d, seed=9)
+        return _case(name, desc, paths, [1.5, 1.8, 1.6])
+
+    return build
+
+
+def integer_pixels() -> Case:
+    """Tablet handwriting in integer pixels (int64 arrays, 1 px = 0.1 mm), 2-D, with dt."""
+    paths = []
+    for k in range(3):
+        s = np.array([-0.12, 0.08 + 0.01 * k])
+        via = [[-0.06, 0.1], [0.0, 0.02], [0.04, -0.05]]
+        t, x, v = _segment(
+            s, [0.0, 0.0], via, [0.25, 0.5, 0.75], T=1.6, rate=100, rest0=0.2, rest1=0.2
+        )
+        paths.append((t, x * 1e4 + 5000, v * 1e4))
+    data = [np.round(x).astype(np.int64) for _, x, _ in paths]
+    return _case(
+        "int_pixels",
+        "int64 pixel coordinates, dt=0.01",
+        paths,
+        [1.6] * 3,
+        data=data,
+        kw={"dt": 0.01},
+    )
+
+
+def ragged() -> Case:
+    """A plain list of 2-D arrays of 120, 240 and 480 samples (dt given)."""
+    paths = []
+    for k, T in enumerate((1.0, 2.2, 4.6)):
+        s = np.array([-0.2, 0.1 - 0.05 * k])
+        paths.append(
+            _segment(s, [0.0, 0.0], [[-0.1, 0.12]], [0.5], T=T, rate=100, rest0=0.1, rest1=0.1)
+        )
+    return _positions_case(
+        "ragged_list", "list of arrays of different lengths", paths, [1.0, 2.2, 4.6], dt=0.01
+    )
+
+
+def noisy(name, desc, sigma, spike, seed) -> Callable[[], Case]:
+    def build() -> Case:
+        rng = np.random.default_rng(seed)
+        paths = reach_paths(seed=seed)
+        pos = [x + rng.normal(0, sigma, x.shape) for _, x, _ in paths]
+        if spike:
+            pos[1][90] += np.array([0.03, -0.03, 0.028]) * spike / 0.05
+        times = [t for t, _, _ in paths]
+        return _case(name, desc, paths, [1.5, 1.8, 1.6], data=pos, kw={"t": times})
+
+    return build
+
+
+def velocities_given() -> Case:
+    """A 2-D stroke with its exact velocities given (nothing estimated)."""
+    paths = []
+    for k in range(3):
+        s = np.array([-0.2, -0.1 + 0.03 * k])
+        paths.append(
+            _segment(
+                s,
+                [0.0, 0.0],
+                [[-0.12, 0.05], [-0.03, 0.06]],
+                [0.4, 0.7],
+                T=1.8,
+                rate=100,
+                rest0=0.2,
+                rest1=0.2,
+            )
+        )
+    return _case("velocities_given", "2-D stroke, exact velocities given", paths, [1.8] * 3)
+
+
+def one_d() -> Case:
+    """1-D reaches to 0 from both sides (a slider)."""
+    paths = [
+        _segment([s], [0.0], T=T, rate=100, rest0=0.2, rest1=0.2)
+        for s, T in ((0.3, 1.2), (-0.25, 1.0), (0.2, 0.9))
+    ]
+    return _case("d1_both_sides", "1-D, starts on both sides of the goal", paths, [1.2, 1.0, 0.9])
+
+
+def four_d() -> Case:
+    """4-D reaches (e.g. position and gripper opening)."""
+    rng = np.random.default_rng(10)
+    paths = []
+    for T in (1.5, 1.7):
+        s = rng.uniform(-0.3, 0.3, 4)
+        paths.append(
+            _segment(
+                s,
+                np.zeros(4),
+                [0.5 * s + rng.normal(0, 0.05, 4)],
+                [0.5],
+                T=T,
+                rate=100,
+                rest0=0.2,
+                rest1=0.2,
+            )
+        )
+    return _case("d4", "4-D reaches", paths, [1.5, 1.7])
+
+
+def transposed() -> Case:
+    """A (3, T) array instead of (T, 3): must be refused, not read as 3 points in 200-D."""
+    paths = reach_paths(seed=11, Ts=(1.5,))
+    return _case(
+        "transposed",
+        "one demo given as (d, T)",
+        paths,
+        [1.5],
+        data=[x.T.copy() for _, x, _ in paths],
+        kw={"dt": 0.01},
+        expect="error",
+    )
+
+
+def epoch_times() -> Case:
+    """Timestamps as a logger writes them: Unix time around 1.7e9 s (float64 resolution 0.2 µs)."""
+    paths = reach_paths(seed=15)
+    times = [t + 1.7e9 + 7.3 * k for k, (t, _, _) in enumerate(paths)]
+    return _positions_case(
+        "epoch_timestamps", "times around 1.7e9 s (Unix epoch)", paths, [1.5, 1.8, 1.6], t=times
+    )
+
+
+def truncated() -> Case:
+    """Recordings stopped before the arm came to rest: each ends at 96 % of its motion, moving."""
+    paths = []
+    for t, x, v in reach_paths(seed=16, rest=0.3):
+        keep = t <= 0.3 + 0.96 * (t[-1] - 0.6)
+        paths.append((t[keep], x[keep], v[keep]))
+    return _positions_case(
+        "truncated_moving_end",
+        "recording stopped while still moving (end speed ~4 % of peak)",
+        paths,
+        [1.5 * 0.96, 1.8 * 0.96, 1.6 * 0.96],
+        dt=0.01,
+    )
+
+
+CASES: dict[str, Callable[[], Case]] = {
+    "pick_place_3d": pick_place,
+    "line_3d": straight_line,
+    "overshoot_2d": overshoot,
+    "loop_2d": loop,
+    "spiral_2d": spiral,
+    "s_planar_3d": planar_s,
+    "short_0p2s_100hz": short,
+    "long_60s": long,
+    "mixed_durations": mixed_durations,
+    "jitter_times": jitter_times,
+    "duplicate_sample": duplicate_sample,
+    "frozen_samples": frozen_sample,
+    "pause_middle": pause,
+    "goals_8mm": goals_apart,
+    "offset_1e3m": scaled("offset_1e3m", "reaches around (1000, 1000, 1000) m", 1.0, 1000.0),
+    "offset_1e6m_2d": scaled("offset_1e6m_2d", "2-D, UTM-like 1e6 m offset", 1.0, 1e6, d=2),
+    "tiny_1e-3": scaled("tiny_1e-3", "reaches in units of 1e-3 (extent ~5e-4)", 1e-3, 0.0),
+    "int_pixels": integer_pixels,
+    "ragged_list": ragged,
+    "noise_tiny": noisy("noise_tiny", "white noise 1e-7 m", 1e-7, 0.0, 12),
+    "noise_heavy_spike": noisy("noise_heavy_spike", "noise 5 mm + one 5 cm spike", 5e-3, 0.05, 13),
+    "noise_2p5mm": noisy(
+        "noise_2p5mm", "white noise 2.5 mm (0.6 % of the extent), 100 Hz", 2.5e-3, 0.0, 13
+    ),
+    "spike_5cm": noisy("spike_5cm", "one 5 cm outlier sample, no other noise", 0.0, 0.05, 14),
+    "velocities_given": velocities_given,
+    "d1_both_sides": one_d,
+    "d4": four_d,
+    "transposed": transposed,
+    "epoch_timestamps": epoch_times,
+    "truncated_moving_end": truncated,
+}
+
+
+def case_names() -> list[str]:
+    return list(CASES)
+
+
+def make(name: str) -> Case:
+    return CASES[name]()
