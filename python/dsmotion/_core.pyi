@@ -337,6 +337,17 @@ def chain_origin_adjoint(
     centers: _F, vectors: _F, rhos: _F, walk: _F, ob: _F
 ) -> tuple[_F, _F, _F]: ...
 def chain_latent_points(centers: _F, vectors: _F, rhos: _F, z: _F, steps: _F) -> _F: ...
+def chain_greedy_match(
+    target: _F,
+    source: _F,
+    betas: _F,
+    mus: _F,
+    tol: float,
+    rho_min: float,
+    rho_cap: float,
+    n_grid: int = 24,
+    n_refine: int = 12,
+) -> tuple[_F, _F, _F, _F, _F, _F, bool]: ...
 
 # batch integration to the goal (rust/python/src/integrate.rs)
 def integrate_rk4_to_goal(

@@ -20,6 +20,9 @@
 
 use crate::error::{CoreError, Result};
 
+#[path = "train_greedy.rs"]
+pub mod greedy;
+
 /// The chain's arrays: centres (K·d), vectors (K·d), ρ (K), row-major.
 #[derive(Clone, Copy, Debug)]
 pub struct ChainArrays<'a> {

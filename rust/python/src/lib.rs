@@ -61,6 +61,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_walk, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_origin_adjoint, m)?)?;
     m.add_function(wrap_pyfunction!(train_chain::chain_latent_points, m)?)?;
+    m.add_function(wrap_pyfunction!(train_chain::chain_greedy_match, m)?)?;
     m.add_function(wrap_pyfunction!(integrate::integrate_rk4_to_goal, m)?)?;
     m.add_function(wrap_pyfunction!(integrate::integrate_dp_arrivals, m)?)?;
     m.add_function(wrap_pyfunction!(latent::integrate_rk4_latent, m)?)?;

@@ -5,7 +5,7 @@
 //! on several threads, with the same result as on one.
 
 use crate::convert::{input_error, IntoPyResult};
-use dsmotion_core::train_chain::{self, ChainArrays, ChainGradient};
+use dsmotion_core::train_chain::{self, greedy, ChainArrays, ChainGradient};
 use numpy::{
     Ix1, Ix2, PyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray, PyUntypedArrayMethods,
 };
@@ -258,4 +258,72 @@ pub fn chain_latent_points<'py>(
         })
         .py()?;
     PyArray1::from_vec(py, out).reshape([n, d])
+}
+
+type GreedyOut<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    bool,
+);
+
+/// The greedy matching of `source` (n, d) onto `target` (n, d) with the schedules `betas`,
+/// `mus` (K,) (`train_chain::greedy::greedy_match`): centres (K', d), vectors (K', d), ρ (K'),
+/// the matched curve (n, d), the largest and RMS errors before each iteration and at the end
+/// (K' + 1,), and whether it stopped at `tol`.
+#[pyfunction]
+#[pyo3(signature = (target, source, betas, mus, tol, rho_min, rho_cap, n_grid=24, n_refine=12))]
+#[allow(clippy::too_many_arguments)]
+pub fn chain_greedy_match<'py>(
+    py: Python<'py>,
+    target: &Bound<'py, PyAny>,
+    source: &Bound<'py, PyAny>,
+    betas: &Bound<'py, PyAny>,
+    mus: &Bound<'py, PyAny>,
+    tol: f64,
+    rho_min: f64,
+    rho_cap: f64,
+    n_grid: usize,
+    n_refine: usize,
+) -> PyResult<GreedyOut<'py>> {
+    let target = view::<Ix2>(target, "target", 2)?;
+    let source = view::<Ix2>(source, "source", 2)?;
+    let betas = view::<Ix1>(betas, "betas", 1)?;
+    let mus = view::<Ix1>(mus, "mus", 1)?;
+    if source.shape() != target.shape() {
+        return Err(input_error(
+            "source",
+            format!(
+                "has shape {:?}, target {:?} (must be equal)",
+                source.shape(),
+                target.shape()
+            ),
+        ));
+    }
+    let (n, d) = (target.shape()[0], target.shape()[1]);
+    let (xs, ss) = (data(&target, "target")?, data(&source, "source")?);
+    let (bs, ms) = (data(&betas, "betas")?, data(&mus, "mus")?);
+    let opts = greedy::GreedyOptions {
+        tol,
+        rho_min,
+        rho_cap,
+        n_grid,
+        n_refine,
+    };
+    let m = py
+        .detach(move || greedy::greedy_match(xs, ss, d, bs, ms, &opts))
+        .py()?;
+    let k = m.rhos.len();
+    Ok((
+        PyArray1::from_vec(py, m.centers).reshape([k, d])?,
+        PyArray1::from_vec(py, m.vectors).reshape([k, d])?,
+        PyArray1::from_vec(py, m.rhos),
+        PyArray1::from_vec(py, m.curve).reshape([n, d])?,
+        PyArray1::from_vec(py, m.max_errors),
+        PyArray1::from_vec(py, m.rms_errors),
+        m.stopped_early,
+    ))
 }

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dsmotion import _progress
+from dsmotion import _core, _progress
 from dsmotion.core import INVERTIBILITY_BOUND, TranslationChain
 
 if TYPE_CHECKING:
@@ -42,11 +42,16 @@ __all__ = [
     "best_rho",
     "chain_from_arrays",
     "greedy_match",
+    "greedy_match_numpy",
     "schedule",
     "zero_correction",
 ]
 
 _B = INVERTIBILITY_BOUND
+
+#: Run :func:`greedy_match` in the core (``_core.chain_greedy_match``); False: the NumPy code
+#: (:func:`greedy_match_numpy`).
+USE_CORE = True
 
 
 def schedule(spec: tuple[float, float], n: int) -> FloatArray:
@@ -231,7 +236,52 @@ def greedy_match(
     Returns
     -------
     MatchResult
+
+    Notes
+    -----
+    With :data:`USE_CORE` (the default) the iterations run in the core
+    (``_core.chain_greedy_match``, ``rust/core/src/train_greedy.rs``): the same steps in the same
+    order, with sums and exponentials that round differently from NumPy's, so the chain agrees
+    with :func:`greedy_match_numpy` to rounding (``tests/test_diffeo_greedy.py``).
     """
+    if not USE_CORE:
+        return greedy_match_numpy(
+            target, source, n_iter, beta, safety, tol, rho_min, n_grid, n_refine, rho_cap
+        )
+    X = np.ascontiguousarray(target, dtype=np.float64)
+    Z = np.ascontiguousarray(source, dtype=np.float64)
+    betas, mus = schedule(beta, n_iter), schedule(safety, n_iter)
+    with _progress.task("diffeomorphic matching", total=n_iter) as progress:
+        C, V, R, curve, max_err, rms_err, stopped = _core.chain_greedy_match(
+            X, Z, betas, mus, float(tol), float(rho_min), float(rho_cap), n_grid, n_refine
+        )
+        progress.advance(len(R))
+    return MatchResult(
+        centers=C,
+        vectors=V,
+        rhos=R,
+        curve=curve,
+        max_errors=max_err,
+        rms_errors=rms_err,
+        stopped_early=bool(stopped),
+        safeties=np.ascontiguousarray(mus[: len(R)]),
+    )
+
+
+def greedy_match_numpy(
+    target: FloatArray,
+    source: FloatArray,
+    n_iter: int,
+    beta: tuple[float, float],
+    safety: tuple[float, float],
+    tol: float,
+    rho_min: float = 0.1,
+    n_grid: int = 24,
+    n_refine: int = 12,
+    rho_cap: float = np.inf,
+) -> MatchResult:
+    """:func:`greedy_match` in NumPy, one vectorised step per translation (the reference of the
+    core's kernel, and the code it replaced)."""
     X = np.asarray(target, dtype=np.float64)
     Z = np.array(source, dtype=np.float64)
     d = X.shape[1]
