@@ -300,6 +300,27 @@ def test_bad_arguments(demos):
         check_acceptance(LinearDS(-np.eye(2), np.zeros(2)), demos, seed=1.5)
 
 
+def test_a_given_peak_speed_is_the_computed_one_and_is_checked(demos):
+    model = limited(LinearDS(-4.0 * np.eye(2), np.zeros(2)), demos)
+    a = check_acceptance(model, demos)
+    b = check_acceptance(model, demos, vpeak=peak_speed(demos))
+    assert a.to_dict() | {"seconds": 0} == b.to_dict() | {"seconds": 0}
+    # a wrong peak changes the speed ratio, so the given value is really used
+    c = check_acceptance(model, demos, vpeak=0.5 * peak_speed(demos))
+    assert c.peak_speed_ratio == pytest.approx(2 * a.peak_speed_ratio)
+    for bad in (0.0, -1.0, math.nan, math.inf, "1", True):
+        with pytest.raises(InvalidInputError, match="`vpeak`"):
+            check_acceptance(model, demos, vpeak=bad)
+
+
+def test_the_diffeo_fit_records_the_report_of_the_check(demos):
+    learner = make_learner("diffeo")
+    model = learner.fit(demos)
+    rep = check_acceptance(model, demos, seed=0)
+    got = learner.result_.acceptance
+    assert got.to_dict() | {"seconds": 0} == rep.to_dict() | {"seconds": 0}
+
+
 def test_a_steep_approach_to_the_goal_is_integrated_stably(demos):
     """Constant speed until a braking radius of 0.2 % of the extent: near the goal the rate
     v/r_b is ~50/dt.  A fixed-step RK4 jumped about the goal and never met the tolerance (this

@@ -246,7 +246,9 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
     }
 
 
-def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> AcceptanceReport:
+def check_acceptance(
+    model: Any, demonstrations: Any, *, seed: int = 0, vpeak: float | None = None
+) -> AcceptanceReport:
     """Check ``model`` against ``demonstrations`` (module docstring).
 
     Parameters
@@ -257,6 +259,9 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
         The data as the user gave it to ``fit`` (before rest trimming: the starts are the user's).
     seed : int
         Seed of the random starts and speed samples.
+    vpeak : float, optional
+        ``dsmotion.learners._prepare.peak_speed(demonstrations)`` when the caller has computed it
+        already (a learner that set its speed limit from it); computed here otherwise.
 
     Returns
     -------
@@ -265,8 +270,8 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
     Raises
     ------
     InvalidInputError
-        ``model`` has no ``velocity_batch``, its dimension or goal does not match the data, or
-        ``seed`` is not an int.
+        ``model`` has no ``velocity_batch``, its dimension or goal does not match the data,
+        ``seed`` is not an int, or ``vpeak`` is not a positive finite number.
     """
     t0 = time.perf_counter()
     demos = as_demonstrations(demonstrations)
@@ -274,7 +279,7 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
     with _progress.task("acceptance check", total=3) as task:
         rng = np.random.default_rng(int(seed))
         scale = data_scale(demos)
-        vpeak = peak_speed(demos)
+        vpeak = peak_speed(demos) if vpeak is None else _given_peak(vpeak)
         durations = motion_durations(demos)
         task.advance()
         # everything below in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01
@@ -314,6 +319,16 @@ def check_acceptance(model: Any, demonstrations: Any, *, seed: int = 0) -> Accep
         n_random_starts=int(rt.size),
         speed_bound=math.nan if bound is None else bound,
     )
+
+
+def _given_peak(vpeak: Any) -> float:
+    """``vpeak`` of :func:`check_acceptance` as a float, or InvalidInputError."""
+    if isinstance(vpeak, bool) or not isinstance(vpeak, (int, float, np.floating, np.integer)):
+        raise InvalidInputError(f"invalid argument `vpeak`: expected a number, got {vpeak!r}")
+    v = float(vpeak)
+    if not (v > 0 and math.isfinite(v)):
+        raise InvalidInputError(f"invalid argument `vpeak`: {v!r} is not positive and finite")
+    return v
 
 
 def _check_inputs(model: Any, demos: Demonstrations, seed: Any) -> np.ndarray:
@@ -446,7 +461,12 @@ def _user_stacklevel() -> int:
 
 
 def finish_fit(
-    learner: Any, model: Any, demonstrations: Any, report: AcceptanceReport | None = None
+    learner: Any,
+    model: Any,
+    demonstrations: Any,
+    report: AcceptanceReport | None = None,
+    *,
+    vpeak: float | None = None,
 ) -> AcceptanceReport | None:
     """Run :func:`check_acceptance` on the learner's final ``model`` and record it.
 
@@ -468,6 +488,8 @@ def finish_fit(
     report : AcceptanceReport, optional
         ``check_acceptance(model, demonstrations, seed=0)`` when the learner has computed it
         already (SEDS checks every candidate); computed here otherwise.
+    vpeak : float, optional
+        The demonstrations' peak speed, when the learner has computed it (for the check).
 
     Returns
     -------
@@ -476,7 +498,7 @@ def finish_fit(
     if getattr(learner, "_skip_acceptance", False):
         return None
     if report is None:
-        report = check_acceptance(model, demonstrations, seed=0)
+        report = check_acceptance(model, demonstrations, seed=0, vpeak=vpeak)
     res = getattr(learner, "result_", None)
     if res is not None:
         res.acceptance = report

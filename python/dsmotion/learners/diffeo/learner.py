@@ -274,7 +274,8 @@ class Diffeomorphic(Learner):
         self.diffeo_model_ = diffeo
         self.model_ = model
         self.result_ = res
-        finish_fit(self, model, given)  # skipped for a base fitted by LMDS (see there)
+        # skipped for a base fitted by LMDS (see there); the check's peak speed is res.peak_speed
+        finish_fit(self, model, given, vpeak=res.peak_speed)
         res.total_seconds = time.perf_counter() - t_start
         self.metadata_ = {
             "method": "diffeo_refined" if p.refine else "diffeo",

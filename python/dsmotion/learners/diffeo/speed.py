@@ -52,8 +52,6 @@ def speed_model(
     lo, hi = demos.bounding_box()
     diag = float(np.linalg.norm(hi - lo))
     brake = p.brake_radius if p.brake_radius is not None else BRAKE_FRACTION * diag * L
-    X, Vd = demos.stacked()
-    sp = np.linalg.norm(Vd, axis=1)
     mean_speed = float(np.mean([tr.arc_length() / tr.duration for tr in demos]))
     floor = p.speed_floor if p.speed_floor is not None else SPEED_FLOOR_FRACTION * mean_speed * L
     res.speed_floor = float(floor)
@@ -76,6 +74,6 @@ def speed_model(
     # so they stay in normalised units while the data are in the user's
     sig2 = float(np.mean(Yg**2))
     if not sig2 > 0:
-        sig2 = float(np.mean(sp**2)) or 1.0
+        sig2 = float(np.mean(np.linalg.norm(demos.stacked()[1], axis=1) ** 2)) or 1.0
     gp = GaussianProcess(Xg * L + goal, Yg * L, ell * L, sig2, 1e-2 * sig2)
     return SpeedModulatedDS(diffeo, gp, goal=goal, floor=floor, epsilon=eps, brake_radius=brake)
