@@ -87,12 +87,13 @@ pub trait VectorField {
         100.0
     }
 
-    /// [`VectorField::velocity_batch`] split over up to `threads` scoped threads (contiguous blocks
-    /// of rows, one scratch buffer per thread). A thread is added only for every ~2 ms of
-    /// estimated work ([`VectorField::cost_hint_ns`]), so cheap batches stay on the calling thread:
-    /// on this project's shared 2-vCPU machine a 10k-point SEDS batch (~1 ms) ran 2-4.6x slower
-    /// on two threads than on one (benches/core_vs_numpy.py, load 0.3-0.4), so 0.25 ms was too
-    /// low a threshold.
+    /// [`VectorField::velocity_batch`] split over up to `threads` threads of the persistent
+    /// [`crate::pool`] (runs of rows, a few per thread; the error of the first failing run). A
+    /// thread is added only for every ~2 ms of estimated work ([`VectorField::cost_hint_ns`]), so
+    /// cheap batches stay on the calling thread: on this project's shared 2-vCPU machine a
+    /// 10k-point SEDS batch (~1 ms) ran 2-4.6x slower on two threads than on one when a thread
+    /// was spawned per call (benches/core_vs_numpy.py, load 0.3-0.4), so 0.25 ms was too low a
+    /// threshold.
     fn velocity_batch_parallel(&self, xs: &[f64], out: &mut [f64], threads: usize) -> Result<()>
     where
         Self: Sync,
@@ -104,41 +105,42 @@ pub trait VectorField {
         if threads == 1 || xs.len() % d != 0 || out.len() != xs.len() {
             return self.velocity_batch(xs, out);
         }
-        let rows = n.div_ceil(threads);
-        let results: Vec<Result<()>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = xs
-                .chunks(rows * d)
-                .zip(out.chunks_mut(rows * d))
-                .enumerate()
-                .map(|(t, (xc, oc))| {
-                    scope.spawn(move || {
-                        self.velocity_batch(xc, oc).map_err(|e| match e {
-                            CoreError::InvalidInput { name, reason } => {
-                                // re-base the row index of the failing point on the whole batch
-                                let name = match name
-                                    .strip_prefix("x[")
-                                    .and_then(|r| r.strip_suffix(']'))
-                                    .and_then(|r| r.parse::<usize>().ok())
-                                {
-                                    Some(i) => format!("x[{}]", i + t * rows),
-                                    None => name,
-                                };
-                                CoreError::InvalidInput { name, reason }
-                            }
-                            other => other,
-                        })
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(CoreError::input("xs", "a worker thread panicked")))
-                })
-                .collect()
+        // runs of rows, a few per thread, taken by whichever thread of the persistent pool is
+        // free; every row is computed as on one thread, so the results are the same bits
+        let rows = n.div_ceil((4 * threads).min(crate::pool::MAX_PARTS));
+        let first: std::sync::Mutex<Option<(usize, CoreError)>> = std::sync::Mutex::new(None);
+        crate::pool::for_each_chunk(out, rows * d, threads, |offset, oc| {
+            let xc = &xs[offset..offset + oc.len()];
+            let got = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.velocity_batch(xc, oc)
+            }))
+            .unwrap_or_else(|_| Err(CoreError::input("xs", "a worker thread panicked")));
+            if let Err(e) = got {
+                let e = match e {
+                    CoreError::InvalidInput { name, reason } => {
+                        // re-base the row index of the failing point on the whole batch
+                        let name = match name
+                            .strip_prefix("x[")
+                            .and_then(|r| r.strip_suffix(']'))
+                            .and_then(|r| r.parse::<usize>().ok())
+                        {
+                            Some(i) => format!("x[{}]", i + offset / d),
+                            None => name,
+                        };
+                        CoreError::InvalidInput { name, reason }
+                    }
+                    other => other,
+                };
+                let mut first = first.lock().unwrap_or_else(|p| p.into_inner());
+                if first.as_ref().is_none_or(|(o, _)| offset < *o) {
+                    *first = Some((offset, e));
+                }
+            }
         });
-        results.into_iter().collect()
+        match first.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            None => Ok(()),
+            Some((_, e)) => Err(e),
+        }
     }
 
     /// Allocating convenience: `f(x)` as a new vector.

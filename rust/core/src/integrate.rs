@@ -4,8 +4,8 @@
 //!
 //! Both integrate every row of a batch on its own (rows are independent), each row with one
 //! scratch buffer and fixed-size state allocated when the call starts and nothing per step.
-//! Large batches are spread over scoped threads, rows handed out one at a time (their costs
-//! differ: a row that arrives early stops early). The arithmetic follows the NumPy reference
+//! Large batches are spread over the threads of the persistent [`crate::pool`], rows handed out
+//! one at a time (their costs differ: a row that arrives early stops early). The arithmetic follows the NumPy reference
 //! implementation in `dsmotion.learners._convergence` operation by operation, so the results
 //! agree with it to rounding.
 //!
@@ -891,8 +891,9 @@ pub(crate) fn threads_for(threads: usize, n: usize, work_ns: f64) -> usize {
     threads.clamp(1, ((work_ns / 2e6) as usize).clamp(1, n.max(1)))
 }
 
-/// Run `body` on every item of `rows`, on up to `threads` scoped threads taking the next row
-/// as they finish one; each thread has its own work buffer of `buf` values (allocated once).
+/// Run `body` on every item of `rows`, on up to `threads` threads of the persistent
+/// [`crate::pool`] taking the next row as they finish one; each has its own work buffer of `buf`
+/// values (allocated once per call).
 /// Every row is run; the error of the lowest-numbered failing row is returned (rows are numbered
 /// by their position in `rows`).
 pub(crate) fn for_each_row<T: Send, I: Iterator<Item = T> + Send>(
@@ -915,25 +916,22 @@ pub(crate) fn for_each_row<T: Send, I: Iterator<Item = T> + Send>(
             }
         }
     } else {
+        // `threads` takers of the next row, on the persistent pool (the calling thread is one)
         let queue = Mutex::new(rows.enumerate());
         let errors = Mutex::new(None);
-        std::thread::scope(|scope| {
-            for _ in 0..threads {
-                scope.spawn(|| {
-                    let mut ws = vec![0.0; buf];
-                    loop {
-                        let next = match queue.lock() {
-                            Ok(mut q) => q.next(),
-                            Err(_) => None,
-                        };
-                        let Some((i, row)) = next else { break };
-                        if let Err(e) = body(row, &mut ws) {
-                            if let Ok(mut g) = errors.lock() {
-                                keep(&mut g, i, e);
-                            }
-                        }
+        crate::pool::run(threads, threads, &|_| {
+            let mut ws = vec![0.0; buf];
+            loop {
+                let next = match queue.lock() {
+                    Ok(mut q) => q.next(),
+                    Err(_) => None,
+                };
+                let Some((i, row)) = next else { break };
+                if let Err(e) = body(row, &mut ws) {
+                    if let Ok(mut g) = errors.lock() {
+                        keep(&mut g, i, e);
                     }
-                });
+                }
             }
         });
         first = errors.into_inner().unwrap_or(None);

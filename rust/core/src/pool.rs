@@ -268,9 +268,40 @@ pub fn workers() -> usize {
     lock(&shared().state).workers
 }
 
-/// Runs `task(i, part)` on the parts of `items` cut into `parts` contiguous runs of equal
-/// length (the last may be shorter; at most [`MAX_PARTS`] runs), on up to `threads` threads
-/// ([`run`]). Each part is handed to exactly one call of `task`.
+/// Runs `task(offset, chunk)` on `items` cut into contiguous chunks of `len` items (the last may
+/// be shorter), on up to `threads` threads ([`run`]); `offset` is the chunk's first index in
+/// `items`. Each chunk is handed to exactly one call of `task`. When that would make more than
+/// [`MAX_PARTS`] chunks, the chunks are the smallest multiple of `len` that makes at most that
+/// many (so chunks of whole rows stay whole rows).
+///
+/// # Panics
+/// Re-raises the first panic of `task` ([`run`]).
+pub fn for_each_chunk<T: Send>(
+    items: &mut [T],
+    len: usize,
+    threads: usize,
+    task: impl Fn(usize, &mut [T]) + Sync,
+) {
+    let len = len.max(1);
+    let len = len * items.len().div_ceil(len * MAX_PARTS).max(1);
+    let mut slots: [Mutex<Option<&mut [T]>>; MAX_PARTS] = std::array::from_fn(|_| Mutex::new(None));
+    let mut used = 0;
+    for (slot, chunk) in slots.iter_mut().zip(items.chunks_mut(len)) {
+        *slot.get_mut().unwrap_or_else(|e| e.into_inner()) = Some(chunk);
+        used += 1;
+    }
+    let slots = &slots;
+    let run_chunk = |i: usize| {
+        let chunk = lock(&slots[i]).take();
+        if let Some(chunk) = chunk {
+            task(i * len, chunk);
+        }
+    };
+    run(threads, used, &run_chunk);
+}
+
+/// [`for_each_chunk`] with `items` cut into `parts` chunks of equal length (at most
+/// [`MAX_PARTS`]; the last may be shorter).
 ///
 /// # Panics
 /// Re-raises the first panic of `task` ([`run`]).
@@ -280,25 +311,11 @@ pub fn for_each_part<T: Send>(
     threads: usize,
     task: impl Fn(usize, &mut [T]) + Sync,
 ) {
-    let parts = parts.clamp(1, MAX_PARTS).min(items.len().max(1));
-    let per = items.len().div_ceil(parts).max(1);
-    let mut slots: [Mutex<Option<&mut [T]>>; MAX_PARTS] = std::array::from_fn(|_| Mutex::new(None));
-    let mut used = 0;
-    for (slot, chunk) in slots.iter_mut().zip(items.chunks_mut(per)) {
-        *slot.get_mut().unwrap_or_else(|e| e.into_inner()) = Some(chunk);
-        used += 1;
-    }
-    let slots = &slots;
-    let run_part = |i: usize| {
-        let part = lock(&slots[i]).take();
-        if let Some(part) = part {
-            task(i, part);
-        }
-    };
-    run(threads, used, &run_part);
+    let parts = parts.clamp(1, MAX_PARTS);
+    for_each_chunk(items, items.len().div_ceil(parts), threads, task);
 }
 
-/// The most parts [`for_each_part`] cuts a slice into.
+/// The most chunks [`for_each_chunk`] cuts a slice into.
 pub const MAX_PARTS: usize = 64;
 
 #[cfg(test)]
@@ -320,12 +337,32 @@ mod tests {
     }
 
     #[test]
+    fn chunks_are_whole_multiples_of_the_length_at_their_offsets() {
+        for len in [0, 1, 5, 100, 1001, 6400] {
+            for rows in [1, 3, 64, 100] {
+                let mut v = vec![usize::MAX; len];
+                for_each_chunk(&mut v, rows, 2, |offset, chunk| {
+                    assert!(
+                        offset % rows == 0
+                            && (chunk.len() % rows == 0 || offset + chunk.len() == len)
+                    );
+                    for (j, x) in chunk.iter_mut().enumerate() {
+                        assert_eq!(*x, usize::MAX, "visited twice");
+                        *x = offset + j;
+                    }
+                });
+                assert!(v.iter().enumerate().all(|(i, &x)| x == i), "{len} {rows}");
+            }
+        }
+    }
+
+    #[test]
     fn parts_cover_the_slice_in_order() {
         for len in [0, 1, 3, 64, 65, 1000] {
             for parts in [1, 2, 7, 64, 200] {
                 let mut v = vec![0usize; len];
-                for_each_part(&mut v, parts, 3, |i, part| {
-                    part.iter_mut().for_each(|x| *x += i + 1);
+                for_each_part(&mut v, parts, 3, |offset, part| {
+                    part.iter_mut().for_each(|x| *x += offset + 1);
                 });
                 // parts are contiguous, numbered in slice order, each visited once
                 assert!(v.windows(2).all(|w| w[0] <= w[1]), "{len} {parts}");
