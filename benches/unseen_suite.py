@@ -270,8 +270,10 @@ def _shape(model: Any, case: Any) -> float:
 def run_cell(method: str, case: Any, timeout: float = 300.0) -> dict[str, Any]:
     """Fit ``method`` on ``case`` and classify (module docstring)."""
     row: dict[str, Any] = {"case": case.name, "method": method, "expect": case.expect}
-    old = signal.signal(signal.SIGALRM, _alarm)
-    signal.alarm(int(timeout))
+    # SIGALRM is pytest-timeout's timer too: the tests pass timeout=0 (no alarm of ours).
+    old = signal.signal(signal.SIGALRM, _alarm) if timeout else None
+    if timeout:
+        signal.alarm(max(1, int(timeout)))
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -293,8 +295,9 @@ def run_cell(method: str, case: Any, timeout: float = 300.0) -> dict[str, Any]:
         row.update(verdict="BUG", error=f"{type(e).__module__}.{type(e).__name__}: {e}")
         return row
     finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
+        if timeout:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, old)
         row["fit_s"] = time.perf_counter() - t0
     fw = [str(w.message) for w in caught if issubclass(w.category, FitWarning)]
     row["fit_warning"] = fw

@@ -97,9 +97,10 @@ def _cells() -> list:
     return out
 
 
+@pytest.mark.timeout(240)
 @pytest.mark.parametrize(("case", "method"), _cells())
 def test_cell(case: str, method: str) -> None:
-    row = unseen_suite.run_cell(method, unseen_cases.make(case), timeout=240)
+    row = unseen_suite.run_cell(method, unseen_cases.make(case), timeout=0)  # pytest-timeout
     note = row.get("error") or "; ".join(row.get("fails", []))
     assert row["verdict"] in OK, f"{case}/{method}: {row['verdict']}: {note} ({row})"
     if row["verdict"].startswith("warned"):
