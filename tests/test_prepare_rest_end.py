@@ -17,6 +17,7 @@ import dsmotion as dm
 from dsmotion.data import Demonstrations
 from dsmotion.data import preprocess as pp
 from dsmotion.data.synthetic import make_case
+from dsmotion.errors import DemonstrationError
 from dsmotion.learners._prepare import TRIM_DEFAULTS, prepare
 
 
@@ -65,3 +66,14 @@ def test_clean_and_realistic_sets_unchanged(demos, monkeypatch) -> None:
     without = pp.trim_rest(d, **TRIM_DEFAULTS)
     assert _same(with_fix, without)
     assert any(a.n_points < b.n_points for a, b in zip(without, d, strict=True))  # it does trim
+
+
+def test_a_trimming_error_says_it_is_after_trimming() -> None:
+    # One demonstration never moves: the error names it and says how to keep every sample.
+    t = np.linspace(0.0, 1.0, 101)
+    moving = np.stack([1.0 - t**2 * (3 - 2 * t), 0.8 * t * (1 - t)], axis=1)  # ends at (0, 0)
+    still = np.zeros((101, 2))
+    demos = Demonstrations.from_arrays([moving, still], dt=0.01)
+    with pytest.raises(DemonstrationError, match=r"rest trimming \(trim_rest=False.*demo_1"):
+        prepare(demos)
+    assert prepare(demos, trim_rest=False).n_demos == 2

@@ -116,6 +116,11 @@ def prepare(demos: Any, *, trim_rest: bool | dict[str, Any] = True) -> Demonstra
             d = _trim_rest(d, **opts)
         except TypeError as e:
             raise InvalidInputError(f"invalid parameter `trim_rest`: {e}") from None
+        except DemonstrationError as e:
+            # Say that the points named are those left after trimming, and how to avoid it.
+            raise DemonstrationError(
+                f"rest trimming (trim_rest=False keeps every sample): {e}"
+            ) from None
     return _onto_goal(d)
 
 
