@@ -1,7 +1,7 @@
-"""The convergence check's adaptive screen (learners/seds/repair.py, docs/seds.md §11): starts the
-core's Dormand–Prince pair brings to the goal well within the horizon count as reached, the others
-are integrated by RK4 from their own start, so the verdicts and the failed paths' samples are
-those of RK4 from every start."""
+"""The convergence check's adaptive screen (learners/seds/repair.py, docs/seds.md §11): when the
+core's Dormand–Prince pair brings every start to the goal well within the horizon, the RK4 run is
+skipped; otherwise RK4 integrates every start, so the verdicts and the failed paths' samples are
+those of RK4."""
 
 import numpy as np
 import pytest
@@ -39,12 +39,13 @@ def test_screened_reach_is_rk4_from_every_start_bit_for_bit(n_steps):
 
 
 def test_late_arrivals_are_left_to_rk4(monkeypatch):
-    """A start arriving after SCREEN_MARGIN × the horizon is integrated by RK4 (its verdict is
-    RK4's), one arriving well before it is not."""
+    """A start arriving after SCREEN_MARGIN × the horizon sends every start to RK4 (its verdict
+    is RK4's); starts arriving well before it do not."""
     model, goal = _core.LinearDS(-np.eye(2), np.zeros(2)), np.zeros(2)
     tol = 0.01
     # ‖x(t)‖ = r0 e^{-t}: arrival at ln(r0/tol); horizon 10
-    S = np.array([[tol * np.exp(2.0), 0.0], [tol * np.exp(9.5), 0.0]])
+    early = np.array([[tol * np.exp(2.0), 0.0], [0.0, tol * np.exp(5.0)]])
+    late = np.vstack([early, [[tol * np.exp(9.5), 0.0]]])
     seen = []
     real = repair.reach_goal
 
@@ -53,9 +54,24 @@ def test_late_arrivals_are_left_to_rk4(monkeypatch):
         return real(model, starts, *args, **kw)
 
     monkeypatch.setattr(repair, "reach_goal", spy)
-    reached, samples = repair._box_reach(model, S, goal, tol, 0.01, 1000)
-    assert reached.tolist() == [True, True] and samples.shape == (0, 8, 2)
-    assert len(seen) == 1 and np.array_equal(seen[0], S[1:])
+    reached, samples = repair._box_reach(model, early, goal, tol, 0.01, 1000)
+    assert reached.tolist() == [True, True] and samples.shape == (0, 8, 2) and not seen
+    reached, samples = repair._box_reach(model, late, goal, tol, 0.01, 1000)
+    assert reached.tolist() == [True, True, True] and samples.shape == (0, 8, 2)
+    assert len(seen) == 1 and np.array_equal(seen[0], late)
+
+
+def test_a_start_the_pair_brings_in_but_rk4_does_not_is_rk4s(monkeypatch):
+    """Where the two integrators disagree on a start, the check keeps RK4's verdict and samples
+    (the pair is only trusted when it brings every start in; here it is made to claim so for
+    all but one)."""
+    model, S, goal = _slow_axis_field(), _starts(), np.zeros(2)
+    want = _convergence.reach_goal(model, S, goal, 0.01, 0.01, 2000, n_samples=8)
+    claim = np.ones(S.shape[0], dtype=bool)
+    claim[7] = False
+    monkeypatch.setattr(repair, "_arrived_dp", lambda *a: claim.copy())
+    got = repair._box_reach(model, S, goal, 0.01, 0.01, 2000)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
 def test_no_rk4_step_when_every_start_arrives(monkeypatch):

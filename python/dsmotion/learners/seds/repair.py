@@ -58,11 +58,11 @@ def _new_rate_points(samples, d_samples, goal, sx, tol, rounds, dim):
 #: A start counts as arrived without the RK4 run when the adaptive pair brings it to the goal
 #: by this fraction of the check's horizon (:func:`_box_reach`); later arrivals are left to RK4.
 SCREEN_MARGIN = 0.9
-#: The screen's local error per step, relative to the distance to the goal: the acceptance
-#: check's (:data:`~dsmotion.learners._convergence.STEP_TOLERANCE`).  It takes about half the
-#: evaluations of ``_core.REACH_STEP_TOL`` (1e-6) and moves LASA arrival times by < 1 %, well
-#: inside :data:`SCREEN_MARGIN` (docs/seds.md §11).
-SCREEN_STEP_TOL = _convergence.STEP_TOLERANCE
+#: The screen's local error per step, relative to the distance to the goal: the convergence-rate
+#: metric's (``_core.REACH_STEP_TOL``, 1e-6).  The acceptance check's 1e-4 takes half the
+#: evaluations but let a start of an LMDS base fit (CShape) step past a slow region that RK4
+#: and the 1e-6 pair stall in (docs/seds.md §11).
+SCREEN_STEP_TOL = _core.REACH_STEP_TOL
 
 
 def _arrived_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
@@ -94,22 +94,20 @@ def _arrived_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_s
 
 def _box_reach(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
     """:func:`~dsmotion.learners._convergence.reach_goal` of the box starts (RK4, ``n_steps``
-    steps of ``dt``, 8 samples of each failed path), screened by :func:`_arrived_dp`: a start the
-    adaptive pair brings to the goal well within the horizon counts as reached, and only the
-    other starts are integrated by RK4, whose verdicts and samples they keep (the core's RK4
-    integrates every row on its own, so a row's path does not depend on the other rows).  When
-    every start arrives under the adaptive pair, no RK4 step is taken.  On the 30 LASA shapes
-    and the realistic suite the fits are the same bit for bit as with RK4 from every start
-    (docs/seds.md §11); the adaptive pair takes far fewer evaluations than the fixed steps."""
+    steps of ``dt``, 8 samples of each failed path), screened by :func:`_arrived_dp`: when the
+    adaptive pair brings every start to the goal well within the horizon, the RK4 run is skipped
+    and every start counts as reached (what RK4 returns when they all arrive); when any start
+    does not, RK4 integrates them all as before, so a repair's rate points and verdicts are RK4's.
+
+    Only the all-arrive case is taken from the adaptive pair: start by start the two integrators
+    can disagree (two starts of the LMDS base fit of LASA BendedLine arrive under the pair and
+    stall under RK4), but on the 30 LASA shapes and the realistic suite no check had every start
+    arrive under the pair and one fail under RK4, so the fits are the same bit for bit
+    (docs/seds.md §11); the pair takes far fewer evaluations than the fixed steps."""
     ok = _arrived_dp(model, starts, goal, tol, dt, n_steps)
-    if ok is None:
-        return reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
-    if ok.all():
+    if ok is not None and ok.all():
         return ok, np.empty((0, 8, starts.shape[1]))
-    rest = np.flatnonzero(~ok)
-    reached_rest, samples = reach_goal(model, starts[rest], goal, tol, dt, n_steps, n_samples=8)
-    ok[rest] = reached_rest
-    return ok, samples
+    return reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
 
 
 def check_and_repair(
@@ -129,7 +127,7 @@ def check_and_repair(
     own seed, plus ``n_check // 2`` uniform on the box's faces: :func:`box_starts`) are
     integrated by RK4 with the metric's step (5 × longest duration / 2000) for
     ``p.check_horizon`` × the longest duration (the metric allows 5×), tolerance 1 % of the box
-    diagonal (skipped when the adaptive pair already brings every start there: :func:`_box_reach`).
+    diagonal (skipped when the adaptive pair brings every start there: :func:`_box_reach`).
     A repair round adds 8 points of each failed path as rate points that
     must contract at rate λ and continues L-BFGS from the current θ for ``p.repair_iter``
     iterations.
