@@ -1,6 +1,6 @@
 """The core's greedy matching (``dsmotion._core.chain_greedy_match``,
 rust/core/src/train_greedy.rs) against the NumPy code it replaced
-(``fdm.greedy_match_numpy``): the same chain to rounding on random curves (d = 1, 2, 3),
+(``fdm.greedy_match(..., core=False)``): the same chain to rounding on random curves (d = 1, 2, 3),
 with and without the cap, the finer pass and an early stop, and on the mean curves of LASA
 shapes; bad arguments are typed errors naming the argument."""
 
@@ -52,8 +52,8 @@ def test_core_matches_numpy_on_random_curves(d, kw):
     X, S = random_curves(rng, 120, d)
     opts = {"tol": 1e-4, **kw}
     tol = opts.pop("tol")
-    a = fdm.greedy_match(X, S, 60, (0.33, 0.9), (0.9, 0.75), tol, **opts)
-    b = fdm.greedy_match_numpy(X, S, 60, (0.33, 0.9), (0.9, 0.75), tol, **opts)
+    a = fdm.greedy_match(X, S, 60, (0.33, 0.9), (0.9, 0.75), tol, **opts, core=True)
+    b = fdm.greedy_match(X, S, 60, (0.33, 0.9), (0.9, 0.75), tol, **opts, core=False)
     assert_same_chain(a, b)
     if a.stopped_early:
         assert len(a.rhos) < 60 and a.max_errors[-1] <= tol
@@ -79,16 +79,22 @@ def test_core_matches_numpy_on_lasa_mean_curves(shape, monkeypatch):
     monkeypatch.setattr(fdm, "greedy_match", spy)
     Diffeomorphic(speed=None).fit(load_lasa(shape))
     (args, kwargs) = calls[0]
-    assert_same_chain(real(*args, **kwargs), fdm.greedy_match_numpy(*args, **kwargs))
+    core = real(*args, **kwargs, core=True)
+    assert_same_chain(core, real(*args, **kwargs, core=False))
+    # the fit's matching was the core's
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(core, name), getattr(real(*args, **kwargs), name))
 
 
 def test_the_switch_selects_the_numpy_code(monkeypatch):
     X, S = random_curves(np.random.default_rng(5), 50, 2)
     monkeypatch.setattr(fdm, "USE_CORE", False)
     a = fdm.greedy_match(X, S, 20, (0.5, 0.5), (0.8, 0.8), 1e-6)
-    b = fdm.greedy_match_numpy(X, S, 20, (0.5, 0.5), (0.8, 0.8), 1e-6)
+    b = fdm.greedy_match(X, S, 20, (0.5, 0.5), (0.8, 0.8), 1e-6, core=False)
+    c = fdm.greedy_match(X, S, 20, (0.5, 0.5), (0.8, 0.8), 1e-6, core=True)
     for name in FIELDS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert not all(np.array_equal(getattr(a, n), getattr(c, n)) for n in FIELDS)
 
 
 def _call(**over):

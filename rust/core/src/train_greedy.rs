@@ -211,20 +211,14 @@ fn gain(r2: f64, nd: &[f64], a2: &[f64], c: f64) -> f64 {
         s1[l] += k * av;
         s2[l] += k * k;
     }
-    halve(&mut s1) + c * halve(&mut s2)
+    halve(&s1) + c * halve(&s2)
 }
 
-/// The sum of the `W` partial sums, added pairwise (lane `l` with lane `l + w/2`).
+/// The sum of the `W = 8` partial sums: lane `l` with lane `l + 4`, then `l + 2`, then `l + 1`.
 #[inline(always)]
-fn halve(s: &mut [f64; W]) -> f64 {
-    let mut w = W;
-    while w > 1 {
-        w /= 2;
-        for l in 0..w {
-            s[l] += s[l + w];
-        }
-    }
-    s[0]
+fn halve(s: &[f64; W]) -> f64 {
+    const _: () = assert!(W == 8);
+    ((s[0] + s[4]) + (s[2] + s[6])) + ((s[1] + s[5]) + (s[3] + s[7]))
 }
 
 /// The index of the first smallest value (NumPy's `argmin` for values without NaN).
@@ -308,46 +302,58 @@ pub fn greedy_match(
     opts: &GreedyOptions,
 ) -> Result<GreedyMatch> {
     check_inputs(target, source, dim, betas, mus, opts)?;
+    let problem = Problem {
+        target,
+        source,
+        dim,
+        betas,
+        mus,
+        opts: *opts,
+    };
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the one requirement of calling a `#[target_feature(enable = "avx2")]`
         // function is that the CPU running it has AVX2, detected just above.
         #[allow(unsafe_code)]
-        return Ok(unsafe { run_avx2(target, source, dim, betas, mus, opts) });
+        return Ok(unsafe { run_avx2(&problem) });
     }
-    Ok(run(target, source, dim, betas, mus, opts))
+    Ok(run(&problem))
+}
+
+/// The checked arguments of [`greedy_match`].
+struct Problem<'a> {
+    target: &'a [f64],
+    source: &'a [f64],
+    dim: usize,
+    betas: &'a [f64],
+    mus: &'a [f64],
+    opts: GreedyOptions,
 }
 
 /// [`run`] compiled for AVX2 (four lanes per vector; no FMA, so the same values as without).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn run_avx2(
-    target: &[f64],
-    source: &[f64],
-    dim: usize,
-    betas: &[f64],
-    mus: &[f64],
-    opts: &GreedyOptions,
-) -> GreedyMatch {
-    run(target, source, dim, betas, mus, opts)
+fn run_avx2(problem: &Problem<'_>) -> GreedyMatch {
+    run(problem)
 }
 
-/// The iterations of [`greedy_match`] on checked inputs.
+/// The iterations of [`greedy_match`].
 #[inline(always)]
-fn run(
-    target: &[f64],
-    source: &[f64],
-    dim: usize,
-    betas: &[f64],
-    mus: &[f64],
-    opts: &GreedyOptions,
-) -> GreedyMatch {
+fn run(problem: &Problem<'_>) -> GreedyMatch {
+    let Problem {
+        target,
+        source,
+        dim,
+        betas,
+        mus,
+        opts,
+    } = *problem;
     let (d, n) = (dim, target.len() / dim);
     let mut z = source.to_vec();
     let mut r: Vec<f64> = source.iter().zip(target).map(|(s, t)| s - t).collect();
     let mut e2: Vec<f64> = r.chunks_exact(d).map(|ri| dot(ri, ri)).collect();
     let (mut nd, mut a2) = (vec![0.0; n], vec![0.0; n]);
-    let mut search = Search::new(opts);
+    let mut search = Search::new(&opts);
     let k_max = betas.len();
     let mut out = GreedyMatch {
         centers: Vec::with_capacity(k_max * d),

@@ -42,15 +42,14 @@ __all__ = [
     "best_rho",
     "chain_from_arrays",
     "greedy_match",
-    "greedy_match_numpy",
     "schedule",
     "zero_correction",
 ]
 
 _B = INVERTIBILITY_BOUND
 
-#: Run :func:`greedy_match` in the core (``_core.chain_greedy_match``); False: the NumPy code
-#: (:func:`greedy_match_numpy`).
+#: Run :func:`greedy_match` in the core (``_core.chain_greedy_match``) unless its ``core`` says
+#: otherwise; False: in NumPy.
 USE_CORE = True
 
 
@@ -205,6 +204,7 @@ def greedy_match(
     n_grid: int = 24,
     n_refine: int = 12,
     rho_cap: float = np.inf,
+    core: bool | None = None,
 ) -> MatchResult:
     r"""Fast diffeomorphic matching (Perrin & Schlehüser-Caissier 2016, Algorithm 1;
     Ahonen 2018, Sec. 3.2.4).
@@ -232,81 +232,63 @@ def greedy_match(
         Early-stop threshold on the largest point error.
     rho_min, n_grid, n_refine, rho_cap
         Of :func:`best_rho`; ``rho_cap`` bounds every ρ.
+    core : bool, optional
+        Run the iterations in the core (``_core.chain_greedy_match``,
+        ``rust/core/src/train_greedy.rs``) or in NumPy (one vectorised step per translation, the
+        code the kernel replaced and its reference); default :data:`USE_CORE`.  Both take the same
+        steps in the same order; their sums and exponentials round differently, so the chains
+        agree to rounding (``tests/test_diffeo_greedy.py``).
 
     Returns
     -------
     MatchResult
-
-    Notes
-    -----
-    With :data:`USE_CORE` (the default) the iterations run in the core
-    (``_core.chain_greedy_match``, ``rust/core/src/train_greedy.rs``): the same steps in the same
-    order, with sums and exponentials that round differently from NumPy's, so the chain agrees
-    with :func:`greedy_match_numpy` to rounding (``tests/test_diffeo_greedy.py``).
     """
-    if not USE_CORE:
-        return greedy_match_numpy(
-            target, source, n_iter, beta, safety, tol, rho_min, n_grid, n_refine, rho_cap
-        )
     X = np.ascontiguousarray(target, dtype=np.float64)
-    Z = np.ascontiguousarray(source, dtype=np.float64)
+    Z = np.array(source, dtype=np.float64, order="C")
     betas, mus = schedule(beta, n_iter), schedule(safety, n_iter)
     with _progress.task("diffeomorphic matching", total=n_iter) as progress:
-        C, V, R, curve, max_err, rms_err, stopped = _core.chain_greedy_match(
-            X, Z, betas, mus, float(tol), float(rho_min), float(rho_cap), n_grid, n_refine
-        )
-        progress.advance(len(R))
-    return MatchResult(
-        centers=C,
-        vectors=V,
-        rhos=R,
-        curve=curve,
-        max_errors=max_err,
-        rms_errors=rms_err,
-        stopped_early=bool(stopped),
-        safeties=np.ascontiguousarray(mus[: len(R)]),
-    )
+        if USE_CORE if core is None else core:
+            C, V, R, curve, max_err, rms_err, stopped = _core.chain_greedy_match(
+                X, Z, betas, mus, float(tol), float(rho_min), float(rho_cap), n_grid, n_refine
+            )
+            progress.advance(len(R))
+            return MatchResult(C, V, R, curve, max_err, rms_err, bool(stopped), mus[: len(R)])
+        search = (float(rho_cap), float(rho_min), n_grid, n_refine)
+        return _greedy_numpy(X, Z, betas, mus, float(tol), search, progress)
 
 
-def greedy_match_numpy(
-    target: FloatArray,
-    source: FloatArray,
-    n_iter: int,
-    beta: tuple[float, float],
-    safety: tuple[float, float],
+def _greedy_numpy(
+    X: FloatArray,
+    Z: FloatArray,
+    betas: FloatArray,
+    mus: FloatArray,
     tol: float,
-    rho_min: float = 0.1,
-    n_grid: int = 24,
-    n_refine: int = 12,
-    rho_cap: float = np.inf,
+    search: tuple[float, float, int, int],
+    progress: _progress.Task,
 ) -> MatchResult:
-    """:func:`greedy_match` in NumPy, one vectorised step per translation (the reference of the
-    core's kernel, and the code it replaced)."""
-    X = np.asarray(target, dtype=np.float64)
-    Z = np.array(source, dtype=np.float64)
+    """The iterations of :func:`greedy_match` in NumPy; ``Z`` (a copy of the source) is moved in
+    place, ``search`` is (ρ cap, ρ_min, n_grid, n_refine)."""
+    rho_cap, rho_min, n_grid, n_refine = search
     d = X.shape[1]
-    betas, mus = schedule(beta, n_iter), schedule(safety, n_iter)
+    n_iter = len(betas)
     rows: list[tuple[FloatArray, FloatArray, float, float]] = []  # p, v, ρ, μ of each translation
     max_err, rms_err = [], []  # largest / RMS error before each iteration, and at the end
     R = Z - X
     e2 = np.einsum("ij,ij->i", R, R)
     stopped = False
-    with _progress.task("diffeomorphic matching", total=n_iter) as progress:
-        for j in range(n_iter):
-            m = int(np.argmax(e2))
-            max_err.append(float(np.sqrt(e2[m])))
-            rms_err.append(float(np.sqrt(e2.mean())))
-            if max_err[-1] <= tol:
-                stopped = True
-                break
-            p, v, rho, k = _greedy_step(
-                Z, R, m, betas[j], mus[j], rho_cap, rho_min, n_grid, n_refine
-            )
-            Z += k[:, None] * v
-            R += k[:, None] * v
-            e2 = np.einsum("ij,ij->i", R, R)
-            rows.append((p, v, rho, float(mus[j])))
-            progress.advance()
+    for j in range(n_iter):
+        m = int(np.argmax(e2))
+        max_err.append(float(np.sqrt(e2[m])))
+        rms_err.append(float(np.sqrt(e2.mean())))
+        if max_err[-1] <= tol:
+            stopped = True
+            break
+        p, v, rho, k = _greedy_step(Z, R, m, betas[j], mus[j], rho_cap, rho_min, n_grid, n_refine)
+        Z += k[:, None] * v
+        R += k[:, None] * v
+        e2 = np.einsum("ij,ij->i", R, R)
+        rows.append((p, v, rho, float(mus[j])))
+        progress.advance()
     max_err.append(float(np.sqrt(e2.max())))
     rms_err.append(float(np.sqrt(e2.mean())))
     return MatchResult(
