@@ -8,7 +8,7 @@ starts within 2× the motion duration, 16 random starts of the padded 1.5× box 
 fails on a silent failure: an accepted model the judge rejects or whose shape is off without a
 ``CurveWarning`` saying why, or an untyped exception, a panic, a timeout.  Inputs a learner must refuse (``expect == "error"``) fail when accepted.
 
-The normal run fits the subset :data:`FAST` (about a minute here); ``DSMOTION_UNSEEN_FULL=1``
+The normal run fits the subset :data:`FAST` (20-30 s here); ``DSMOTION_UNSEEN_FULL=1``
 fits every case with every learner.  Cells in :data:`KNOWN` are silent failures found by this
 suite in learner code this suite does not own: they are ``xfail(strict=True)``, so each one
 flips to a failure when it is fixed.  The judge itself is tested on fields whose verdict is
