@@ -6,6 +6,8 @@ thread, and a whole LASA fit that gives the same model bytes on the default thre
 from __future__ import annotations
 
 import os
+import select
+import signal
 import subprocess
 import sys
 import threading
@@ -140,3 +142,29 @@ def test_a_lasa_fit_gives_the_same_model_bytes_on_the_default_threads_and_on_one
     assert one[1] == "[1]"
     assert "2" in default[1]  # the default fit ran its large problems on two threads
     assert default[0] == one[0]
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork")
+def test_a_forked_child_computes_the_same_bits():
+    """A child forked after the pool's workers exist has none of them: its calls run on its own
+    thread (no hang) and give the same bits."""
+    size = (2, 1200, 100, 6)
+    ker = _kernel(*size, "mse", 2)
+    theta = 0.3 * np.random.default_rng(3).normal(size=ker.size)
+    want = _bits(ker, theta)  # the parent's workers exist now
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: report and leave at once
+        try:
+            ok = _bits(_kernel(*size, "mse", 2), theta) == want
+            os.write(write, b"1" if ok else b"0")
+        finally:
+            os._exit(0)
+    os.close(write)
+    ready, _, _ = select.select([read], [], [], 120.0)
+    if not ready:  # a hung child fails the test instead of hanging it
+        os.kill(pid, signal.SIGKILL)
+    with os.fdopen(read, "rb") as f:
+        got = f.read() if ready else b""
+    os.waitpid(pid, 0)
+    assert got == b"1"

@@ -75,6 +75,9 @@ struct Shared {
     callers: AtomicUsize,
     /// Whether a call owns the workers.
     busy: AtomicBool,
+    /// The process that created the workers (a forked child has none of them: it runs every
+    /// call on its calling thread).
+    pid: u32,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -98,6 +101,7 @@ fn shared() -> &'static Shared {
         active: AtomicUsize::new(0),
         callers: AtomicUsize::new(0),
         busy: AtomicBool::new(false),
+        pid: std::process::id(),
     })
 }
 
@@ -204,7 +208,8 @@ impl Drop for Close<'_> {
 /// the pool (module documentation), and returns when all have run.
 ///
 /// The calling thread alone runs them, in order, when `threads <= 1`, `n <= 1`, another call is
-/// in flight, or no worker thread can be created.
+/// in flight, the process is a fork of the one that created the pool, or no worker thread can
+/// be created.
 ///
 /// # Panics
 /// Re-raises the first panic of a task, after every thread has left the call.
@@ -215,6 +220,7 @@ pub fn run(threads: usize, n: usize, task: &(dyn Fn(usize) + Sync)) {
     let helpers = threads.min(n).saturating_sub(1).min(MAX_WORKERS);
     if helpers == 0
         || pool.callers.load(Ordering::Acquire) > 1
+        || std::process::id() != pool.pid
         || pool.busy.swap(true, Ordering::AcqRel)
     {
         (0..n).for_each(task);
