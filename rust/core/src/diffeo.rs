@@ -277,6 +277,34 @@ impl DiffeoDs {
         Ok(())
     }
 
+    /// [`VectorField::eval`] on the walk of 446c230 ([`Chain::inverse_jacobian_into_previous`]:
+    /// the solver before the inverse series, the exponents formed directly from `y`): the
+    /// "before" of the chain benchmarks and of their parity tests.
+    #[doc(hidden)]
+    pub fn eval_walk_previous(
+        &self,
+        x: &[f64],
+        out: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        let d = self.d;
+        let (y, rest) = scratch.split_at_mut(d);
+        let (w, rest) = rest.split_at_mut(d);
+        let (tmp, jac) = rest.split_at_mut(2 * d);
+        self.to_latent(x, w, tmp);
+        self.chain.inverse_jacobian_into_previous(w, y, jac, tmp)?;
+        self.base_velocity(y, w);
+        let jac = &jac[..d * d];
+        match &self.scaling_inv {
+            None => check::matvec(d, d, jac, w, out),
+            Some(si) => {
+                check::matvec(d, d, jac, w, tmp);
+                check::matvec(d, d, si, tmp, out);
+            }
+        }
+        Ok(())
+    }
+
     /// `w = −B y`.
     #[inline(always)]
     fn base_velocity(&self, y: &[f64], w: &mut [f64]) {

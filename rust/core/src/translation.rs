@@ -94,9 +94,36 @@ const SERIES_KERNEL: f64 = 1e-3;
 /// every kernel value); the two agree to about 1e-15.
 #[inline(always)]
 pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
-    let e0 = rho2 * a;
+    solve_exponent(rho2 * a, 2.0 * rho2 * b, rho2 * c)
+}
+
+/// [`inverse_coefficient`] from `e₀ = ρ²a`, `β = 2ρ²b`, `γ = ρ²c` (the walk forms them
+/// directly): the same branches, with Halley's second step replaced by the inverse series of
+/// [`halley_root`].
+#[inline(always)]
+fn solve_exponent(e0: f64, beta: f64, gamma: f64) -> Result<f64> {
     if e0 > EXP_UNDERFLOW {
         // k(x) == 0 in f64: the root is 0 to the last bit.
+        return Ok(0.0);
+    }
+    let k0 = (-e0).exp();
+    if k0 < SMALL_KERNEL {
+        return Ok(-k0);
+    }
+    if k0 < SERIES_KERNEL {
+        return Ok(-lagrange_root(k0, beta, gamma));
+    }
+    halley_root(e0, k0, beta, gamma)
+}
+
+/// The solver of the session before the inverse series (446c230: Halley's iteration after the
+/// rational first step, a division per step): the "before" of the chain benchmarks
+/// ([`Chain::inverse_jacobian_into_previous`]).
+#[doc(hidden)]
+#[inline(always)]
+pub fn inverse_coefficient_walk_previous(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
+    let e0 = rho2 * a;
+    if e0 > EXP_UNDERFLOW {
         return Ok(0.0);
     }
     let k0 = (-e0).exp();
@@ -108,7 +135,7 @@ pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
     if k0 < SERIES_KERNEL {
         return Ok(-lagrange_root(k0, beta, gamma));
     }
-    halley_root(e0, k0, beta, gamma)
+    halley_loop(e0, k0, beta, gamma, true, (-1.0, 0.0), (0.0, k0))
 }
 
 /// The root `u` of `u = k₀ exp(βu − γu²)` as its Lagrange series (Lagrange–Bürmann inversion:
@@ -151,28 +178,117 @@ fn lagrange_root(k0: f64, beta: f64, gamma: f64) -> f64 {
     k0 * p
 }
 
-/// Halley's iteration for the root of `h(r) = r + exp(−(e₀ + r(β + rγ)))` from `r = 0`
-/// (`k₀ = exp(−e₀)`), safeguarded as [`inverse_coefficient`] describes. The exponent is
-/// `ρ²‖x + r v − p‖² ≥ 0` up to rounding and is not clamped at 0 (a rounding below 0 gives a
-/// kernel value a rounding above 1, which the bracket `[−1, 0]` tolerates).
+/// Accept the inverse series of [`halley_root`] when its first term `|h/G₁|` (the Newton step)
+/// is at most this; its truncation error is then `O(|h/G₁|⁶)` in units of the chain's
+/// curvature, far below the rounding of `r`.
+const SERIES_STEP: f64 = 1e-3;
+/// ... and when `|G₁| = 1 − m g` (the slope `h'` at the first iterate) is at least this (near the
+/// invertibility bound the slope falls towards 0 and the series' radius with it).
+const SERIES_SLOPE: f64 = 0.125;
+
+/// The root of `h(r) = r + exp(−(e₀ + r(β + rγ)))` on `[−1, 0]` for `k₀ = exp(−e₀) ≥ 10⁻³`.
+///
+/// 1. Halley's first step from `r = 0` (`h = k₀`, `h' = 1 − βk₀`, `h'' = k₀(β² − 2γ)`) as one
+///    rational function of `k₀`, its coefficients formed while `k₀`'s exponential runs:
+///    `r₁ = −2k₀(1 − βk₀) / (2 − 4βk₀ + (β² + 2γ)k₀²)`.
+/// 2. One exponential at `r₁`, `K = exp(−(e₀ + r₁(β + r₁γ)))`, `h = r₁ + K`, and the root as the
+///    inverse series in `h`: with `m = −r₁`, `g = β + 2γr₁` and `s = r − r₁`,
+///    `h(r₁ + s) = 0` is `h = G(s) = (m − s) exp(gs + γs²) − m` (exact: the exponent at `r₁ + s`
+///    is the one at `r₁` plus `gs + γs²`), so `s = G⁻¹(h)`, whose Taylor coefficients
+///    `b₁ … b₅` follow from those of `G` by series reversion (`Gₙ = m eₙ − eₙ₋₁`, `eₙ` those of
+///    `exp(gs + γs²)`). All of them are formed while the exponential runs (one division, for
+///    `1/G₁`, off the chain of dependent operations); after it `r = r₁ + h(b₁ + h(b₂ + …))` is a
+///    few fused multiply-adds, where Halley's second step needed a division. It is accepted when
+///    `|h/G₁| ≤ 10⁻³` and `|G₁| ≥ 1/8`: the neglected terms are then `O((h/G₁)⁶)`; otherwise
+///    (and when step 1 leaves the bracket) the safeguarded iteration continues ([`halley_loop`]).
 #[inline(always)]
 fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
     let two_gamma = 2.0 * gamma;
-    let (mut lo, mut hi) = (-1.0f64, 0.0f64);
-    let (mut r, mut kr) = (0.0f64, k0);
-    // The first Halley step from r = 0 (h = k₀, h' = 1 − βk₀, h'' = k₀(β² − 2γ)) as one
-    // rational function of k₀, its coefficients formed while k₀'s exponential is computed:
-    // r₁ = −2k₀(1 − βk₀) / (2 − 4βk₀ + (β² + 2γ)k₀²). Never final (|r₁| ≈ k₀ ≥ 1e-3).
     let hp0 = (-beta).mul_add(k0, 1.0);
     let den0 = beta
         .mul_add(beta, two_gamma)
         .mul_add(k0, -4.0 * beta)
         .mul_add(k0, 2.0);
     let r1 = -(2.0 * k0 * hp0) / den0;
-    if hp0 > 0.0 && r1 > -1.0 && r1 < 0.0 {
-        hi = 0.0; // h(0) = k₀ > 0
-        r = r1;
-        kr = (-r.mul_add(r.mul_add(gamma, beta), e0)).exp();
+    if !(hp0 > 0.0 && r1 > -1.0 && r1 < 0.0) {
+        return halley_loop(e0, k0, beta, gamma, false, (-1.0, 0.0), (0.0, k0));
+    }
+    let kr = (-r1.mul_add(r1.mul_add(gamma, beta), e0)).exp();
+    // the inverse series' coefficients (independent of kr)
+    let m = -r1;
+    let g = two_gamma.mul_add(r1, beta);
+    let g2 = g * g;
+    let ex2 = 0.5f64.mul_add(g2, gamma);
+    let ex3 = g * (g2 / 6.0 + gamma);
+    let ex4 = (0.5 * gamma).mul_add(gamma + g2, g2 * g2 / 24.0);
+    let ex5 = g * (0.5 * gamma).mul_add(gamma, g2 * ((1.0 / 6.0) * gamma + g2 / 120.0));
+    let c1 = m.mul_add(g, -1.0);
+    let c2 = m.mul_add(ex2, -g);
+    let c3 = m.mul_add(ex3, -ex2);
+    let c4 = m.mul_add(ex4, -ex3);
+    let c5 = m.mul_add(ex5, -ex4);
+    let i1 = 1.0 / c1;
+    let (i2, c12, c22) = (i1 * i1, c1 * c1, c2 * c2);
+    let i3 = i2 * i1;
+    let i5 = i3 * i2;
+    let i7 = i5 * i2;
+    let i9 = i7 * i2;
+    let b2 = -c2 * i3;
+    let b3 = 2.0f64.mul_add(c22, -c1 * c3) * i5;
+    let b4 = (5.0 * c1 * c2).mul_add(c3, (-c12).mul_add(c4, -5.0 * c22 * c2)) * i7;
+    let b5 = (6.0 * c12 * c2).mul_add(
+        c4,
+        (3.0 * c12).mul_add(
+            c3 * c3,
+            (14.0 * c22).mul_add(c22, (-c12 * c1).mul_add(c5, -21.0 * c1 * c22 * c3)),
+        ),
+    ) * i9;
+    let h = r1 + kr;
+    let h2 = h * h;
+    let q0 = h.mul_add(b2, i1);
+    let q1 = h2.mul_add(b5, h.mul_add(b4, b3));
+    let r = h.mul_add(h2.mul_add(q1, q0), r1);
+    if (h * i1).abs() * (1.0 + (g * i1).abs()) <= SERIES_STEP
+        && c1 <= -SERIES_SLOPE
+        && r > -1.0
+        && r < 0.0
+    {
+        return Ok(r);
+    }
+    // as before the series: Halley's iteration goes on from r₁ (h(0) = k₀ > 0: hi = 0)
+    halley_loop(e0, k0, beta, gamma, false, (-1.0, 0.0), (r1, kr))
+}
+
+/// The safeguarded Halley iteration from `(r, k(r))` in the bracket `[lo, hi]` (a step that
+/// leaves the bracket falls back to Newton, a Newton step that leaves it to bisection; the
+/// bracket is kept from the sign of `h`). It stops after a Halley step shorter than 1e-5 (the
+/// error is then `O(1e-15)`); if it has to bisect, it stops when the bracket is narrower than
+/// 1e-13 and reports an error unless the residual is below 1e-12. With `first` the iteration
+/// starts at `r = 0` with Halley's first step as the rational function of `k₀` of
+/// [`halley_root`] (the solver of 446c230).
+#[inline(always)]
+fn halley_loop(
+    e0: f64,
+    k0: f64,
+    beta: f64,
+    gamma: f64,
+    first: bool,
+    (mut lo, mut hi): (f64, f64),
+    (mut r, mut kr): (f64, f64),
+) -> Result<f64> {
+    let two_gamma = 2.0 * gamma;
+    if first {
+        let hp0 = (-beta).mul_add(k0, 1.0);
+        let den0 = beta
+            .mul_add(beta, two_gamma)
+            .mul_add(k0, -4.0 * beta)
+            .mul_add(k0, 2.0);
+        let r1 = -(2.0 * k0 * hp0) / den0;
+        if hp0 > 0.0 && r1 > -1.0 && r1 < 0.0 {
+            hi = 0.0; // h(0) = k₀ > 0
+            r = r1;
+            kr = (-r.mul_add(r.mul_add(gamma, beta), e0)).exp();
+        }
     }
     for _ in 0..MAX_ITER {
         let h = r + kr;
@@ -322,7 +438,18 @@ pub struct Chain {
     skip_y: Vec<f64>,
     /// `ln(2ρ_j² max_i |v_ji|) + 56 ln 2`, for the Jacobian-vector product's `w` update.
     skip_w: Vec<f64>,
+    /// `γ_j = ρ_j²‖v_j‖²`.
+    gamma: Vec<f64>,
+    /// `ρ_{j−1}²‖v_j‖²` and `2ρ_{j−1}² v_j·v_{j−1}` (0 for `j = 0`): the walk back's expansion of
+    /// the next translation's exponent and `β` in the current root ([`Chain::expanded_terms`]).
+    next_vv: Vec<f64>,
+    next_vw: Vec<f64>,
 }
+
+/// The walk back takes the next translation's exponent from the expansion in the current root
+/// ([`Chain::expanded_terms`]) while the expansion's magnitude is at most this multiple of
+/// `max(e, 1)`, so its rounding stays within a few ulps of the direct form's.
+const EXPANSION_SPREAD: f64 = 4.0;
 
 /// `ln 2`.
 const LN2: f64 = std::f64::consts::LN_2;
@@ -405,8 +532,8 @@ impl Chain {
                 &vectors[j * dim..(j + 1) * dim],
             )?;
         }
-        let rho2 = spec.rhos.iter().map(|r| r * r).collect();
-        let vv = (0..k)
+        let rho2: Vec<f64> = spec.rhos.iter().map(|r| r * r).collect();
+        let vv: Vec<f64> = (0..k)
             .map(|j| {
                 check::dot(
                     &vectors[j * dim..(j + 1) * dim],
@@ -432,6 +559,16 @@ impl Chain {
             let g: f64 = 2.0 * spec.rhos[j] * spec.rhos[j] * vmax;
             skip_w.push(g.ln() + 56.0 * LN2);
         }
+        let gamma: Vec<f64> = (0..k).map(|j| rho2[j] * vv[j]).collect();
+        let (mut next_vv, mut next_vw) = (vec![0.0; k], vec![0.0; k]);
+        for j in 1..k {
+            let (v, vn) = (
+                &vectors[j * dim..(j + 1) * dim],
+                &vectors[(j - 1) * dim..j * dim],
+            );
+            next_vv[j] = rho2[j - 1] * vv[j];
+            next_vw[j] = 2.0 * rho2[j - 1] * check::dot(v, vn);
+        }
         Ok(Chain {
             d: dim,
             k,
@@ -442,6 +579,9 @@ impl Chain {
             vv,
             skip_y,
             skip_w,
+            gamma,
+            next_vv,
+            next_vw,
         })
     }
 
@@ -974,6 +1114,69 @@ impl Chain {
         self.inverse_jacobian_generic::<true>(x, y, jac, scratch)
     }
 
+    /// [`Chain::inverse_jacobian_into`] without the AVX2 dispatch (the path of CPUs without
+    /// AVX2 and FMA, where `f64::mul_add` is the library's fused multiply-add): the same values
+    /// bit for bit (`tests/chain_skip.rs`).
+    #[doc(hidden)]
+    pub fn inverse_jacobian_into_portable(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        self.inverse_jacobian_walk::<true>(x, y, jac, scratch)
+    }
+
+    /// [`Chain::inverse_jacobian_into`] as of 446c230 (the session before the expanded exponents
+    /// and the inverse series of the 1-D solve): the "before" of the chain benchmarks, with the
+    /// same AVX2 dispatch. Dimensions other than 2 and 3 take the current generic walk.
+    #[doc(hidden)]
+    pub fn inverse_jacobian_into_previous(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            #[allow(unsafe_code)]
+            return unsafe { self.inverse_jacobian_previous_avx2(x, y, jac, scratch) };
+        }
+        self.inverse_jacobian_previous_walk(x, y, jac, scratch)
+    }
+
+    /// 446c230's walk compiled for AVX2 + FMA (the caller checks the CPU).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn inverse_jacobian_previous_avx2(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        self.inverse_jacobian_previous_walk(x, y, jac, scratch)
+    }
+
+    #[inline(always)]
+    fn inverse_jacobian_previous_walk(
+        &self,
+        x: &[f64],
+        y: &mut [f64],
+        jac: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Result<()> {
+        match self.d {
+            2 => self.inverse_jacobian_fixed_previous::<2, true>(x, y, jac),
+            3 => self.inverse_jacobian_fixed_previous::<3, true>(x, y, jac),
+            _ => self.inverse_jacobian_generic::<true>(x, y, jac, scratch),
+        }
+    }
+
     #[inline(always)]
     fn inverse_jacobian_dispatch<const SPARSE: bool>(
         &self,
@@ -1022,25 +1225,24 @@ impl Chain {
     }
 
     /// One translation of the walk back: the kernel value of translation `j` at its input and
-    /// whether some entry of `y` changed. Solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and
+    /// whether some entry of `y` changed, from its exponent `e = ρ²‖y − p‖²` and
+    /// `β = 2ρ²(y − p)·v`. Solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and
     /// [`Chain::can_skip`] proves that the full walk's `y + r v` (with `r = −fl(exp(−e))` for
     /// `e > 40`) leaves every entry unchanged; then `k = fl(exp(−e))` (0 past the underflow),
     /// the full walk's value, and `y` is unchanged on both walks.
     #[inline(always)]
     fn back_step<const SPARSE: bool>(
-        &self,
-        (a, b): (f64, f64),
-        (rho2, vv, skip_y): (f64, f64, f64),
+        (e, beta): (f64, f64),
+        (gamma, skip_y): (f64, f64),
         bias: f64,
         y: &mut [f64],
         v: &[f64],
     ) -> Result<(f64, bool)> {
-        let e = rho2 * a;
         if SPARSE && e > SKIP_MIN_EXPONENT && e > skip_y + bias {
             let kk = if e > EXP_UNDERFLOW { 0.0 } else { (-e).exp() };
             return Ok((kk, false));
         }
-        let r = inverse_coefficient(a, b, vv, rho2)?;
+        let r = solve_exponent(e, beta, gamma)?;
         let mut moved = false;
         if r != 0.0 {
             for i in 0..y.len() {
@@ -1052,21 +1254,51 @@ impl Chain {
         Ok((-r, moved))
     }
 
-    /// `t ← t + r v` if the step moved `y` (the next translation's `y − p` at the new `y`,
-    /// formed from the one at the old `y` in one fused multiply-add per entry, so the next
-    /// solve's inputs do not wait for `y`'s update); `t` as it is if no entry of `y` changed.
+    /// `(‖t‖², t·u, t·w)`.
     #[inline(always)]
-    fn advance(moved: bool, r: f64, v: &[f64], t: &mut [f64]) {
-        if moved {
-            for i in 0..t.len() {
-                t[i] = r.mul_add(v[i], t[i]);
-            }
+    fn dots(t: &[f64], u: &[f64], w: &[f64]) -> (f64, f64, f64) {
+        let (mut a, mut b, mut c) = (t[0] * t[0], t[0] * u[0], t[0] * w[0]);
+        for i in 1..t.len() {
+            a += t[i] * t[i];
+            b += t[i] * u[i];
+            c += t[i] * w[i];
+        }
+        (a, b, c)
+    }
+
+    /// The next translation's `(e, β)` after the current one moved `y` by `r v` (`v = v_j`;
+    /// `(e₀, β₀, ξ)` = `ρ_n²‖t‖²`, `2ρ_n² t·v_n`, `2ρ_n² t·v` with `t = y − p_n` at the old `y`,
+    /// formed beside the current solve): `e = e₀ + r(ξ + r ρ_n²‖v‖²)`, `β = β₀ + r·2ρ_n² v·v_n`,
+    /// two fused multiply-adds after `r` where the direct form waits for `y`'s update and three
+    /// products. The expansion's rounding is a few ulps of `e₀ + |rξ| + r²ρ_n²‖v‖²`; where that
+    /// exceeds [`EXPANSION_SPREAD`] × `max(e, 1)` (the step cancels most of the distance to the
+    /// next centre) `(e, β)` are formed directly from the new `y` (`None`).
+    #[inline(always)]
+    fn expanded_terms(
+        &self,
+        j: usize,
+        r: f64,
+        (e0, beta0, xi): (f64, f64, f64),
+    ) -> Option<(f64, f64)> {
+        let gx = self.next_vv[j];
+        let e = r.mul_add(r.mul_add(gx, xi), e0);
+        let spread = e0 + (r * xi).abs() + r * r * gx;
+        if spread <= EXPANSION_SPREAD * e.max(1.0) {
+            Some((e, r.mul_add(self.next_vw[j], beta0)))
+        } else {
+            None
         }
     }
 
     /// [`Chain::inverse_jacobian_generic`] with `d = D` known at compile time (`J` by columns,
     /// each in four lanes, so its rank-one update is a few vector operations; rows past `D`
     /// stay 0): the same operations on every entry in the same order.
+    ///
+    /// Each translation's `(e, β)` come from the previous translation's solve by
+    /// [`Chain::expanded_terms`] (the terms at the old `y` are formed beside that solve), so the
+    /// chain of dependent operations from one root to the next exponential is two fused
+    /// multiply-adds; where the previous translation left `y` unchanged they are the terms at
+    /// the old `y` themselves (on the skipping and the full walk alike).
     #[inline(always)]
     fn inverse_jacobian_fixed<const D: usize, const SPARSE: bool>(
         &self,
@@ -1082,35 +1314,44 @@ impl Chain {
         let mut bias = exponent_bias(&y);
         let center = |j: usize| &self.centers[j * D..(j + 1) * D];
         let vector = |j: usize| &self.vectors[j * D..(j + 1) * D];
-        let (mut a, mut b) = (0.0, 0.0);
-        if self.k > 0 {
-            let (p, v) = (center(self.k - 1), vector(self.k - 1));
+        let terms_at = |j: usize, y: &[f64; D]| {
+            let (p, v) = (center(j), vector(j));
+            let mut t = [0.0f64; D];
             for i in 0..D {
-                let t = y[i] - p[i];
-                a += t * t;
-                b += t * v[i];
+                t[i] = y[i] - p[i];
             }
-        }
+            let (a, b, _) = Self::dots(&t, v, v);
+            (self.rho2[j] * a, 2.0 * self.rho2[j] * b)
+        };
+        let mut eb = if self.k > 0 {
+            terms_at(self.k - 1, &y)
+        } else {
+            (0.0, 0.0)
+        };
         for j in (0..self.k).rev() {
             let (p, v) = (center(j), vector(j));
-            // the next translation's y − p at the current y, off the chain of dependent solves
+            // the next translation's terms at the current y, off the chain of dependent solves
             let jn = j.saturating_sub(1);
-            let (pn, vn) = (center(jn), vector(jn));
+            let (pn, vn, rho2n) = (center(jn), vector(jn), self.rho2[jn]);
             let mut t = [0.0f64; D];
             for i in 0..D {
                 t[i] = y[i] - pn[i];
             }
-            let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
-            let (kk, moved) = self.back_step::<SPARSE>((a, b), consts, bias, &mut y, v)?;
-            Self::advance(moved, -kk, v, &mut t);
-            (a, b) = (t[0] * t[0], t[0] * vn[0]);
-            for i in 1..D {
-                a += t[i] * t[i];
-                b += t[i] * vn[i];
-            }
-            if moved && SPARSE {
-                bias = exponent_bias(&y);
-            }
+            let (an, bn, xn) = Self::dots(&t, vn, v);
+            let old = (rho2n * an, 2.0 * rho2n * bn, 2.0 * rho2n * xn);
+            let consts = (self.gamma[j], self.skip_y[j]);
+            let (kk, moved) = Self::back_step::<SPARSE>(eb, consts, bias, &mut y, v)?;
+            eb = if moved {
+                if SPARSE {
+                    bias = exponent_bias(&y);
+                }
+                match self.expanded_terms(j, -kk, old) {
+                    Some(t) => t,
+                    None => terms_at(jn, &y),
+                }
+            } else {
+                (old.0, old.1)
+            };
             if kk == 0.0 {
                 continue;
             }
@@ -1157,8 +1398,19 @@ impl Chain {
             m[i * d + i] = 1.0;
         }
         let mut bias = exponent_bias(y);
-        let (mut a, mut b) = if self.k > 0 {
-            self.inverse_terms(self.k - 1, y)
+        let terms_at = |j: usize, y: &[f64], t: &mut [f64]| {
+            let (p, v) = (
+                &self.centers[j * d..(j + 1) * d],
+                &self.vectors[j * d..(j + 1) * d],
+            );
+            for i in 0..d {
+                t[i] = y[i] - p[i];
+            }
+            let (a, b, _) = Self::dots(t, v, v);
+            (self.rho2[j] * a, 2.0 * self.rho2[j] * b)
+        };
+        let mut eb = if self.k > 0 {
+            terms_at(self.k - 1, y, t)
         } else {
             (0.0, 0.0)
         };
@@ -1167,20 +1419,25 @@ impl Chain {
             let jn = j.saturating_sub(1);
             let pn = &self.centers[jn * d..(jn + 1) * d];
             let vn = &self.vectors[jn * d..(jn + 1) * d];
+            let rho2n = self.rho2[jn];
             for i in 0..d {
                 t[i] = y[i] - pn[i];
             }
-            let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
-            let (kk, moved) = self.back_step::<SPARSE>((a, b), consts, bias, y, v)?;
-            Self::advance(moved, -kk, v, t);
-            (a, b) = (t[0] * t[0], t[0] * vn[0]);
-            for i in 1..d {
-                a += t[i] * t[i];
-                b += t[i] * vn[i];
-            }
-            if moved && SPARSE {
-                bias = exponent_bias(y);
-            }
+            let (an, bn, xn) = Self::dots(t, vn, v);
+            let old = (rho2n * an, 2.0 * rho2n * bn, 2.0 * rho2n * xn);
+            let consts = (self.gamma[j], self.skip_y[j]);
+            let (kk, moved) = Self::back_step::<SPARSE>(eb, consts, bias, y, v)?;
+            eb = if moved {
+                if SPARSE {
+                    bias = exponent_bias(y);
+                }
+                match self.expanded_terms(j, -kk, old) {
+                    Some(e) => e,
+                    None => terms_at(jn, y, t),
+                }
+            } else {
+                (old.0, old.1)
+            };
             if kk == 0.0 {
                 continue;
             }
@@ -1197,6 +1454,123 @@ impl Chain {
                 for c in 0..d {
                     row[c] += s * jv * u[c];
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// One translation of 446c230's walk back ([`Chain::inverse_jacobian_into_previous`]): the kernel value of translation `j` at its input and
+    /// whether some entry of `y` changed. Solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and
+    /// [`Chain::can_skip`] proves that the full walk's `y + r v` (with `r = −fl(exp(−e))` for
+    /// `e > 40`) leaves every entry unchanged; then `k = fl(exp(−e))` (0 past the underflow),
+    /// the full walk's value, and `y` is unchanged on both walks.
+    #[inline(always)]
+    fn back_step_previous<const SPARSE: bool>(
+        &self,
+        (a, b): (f64, f64),
+        (rho2, vv, skip_y): (f64, f64, f64),
+        bias: f64,
+        y: &mut [f64],
+        v: &[f64],
+    ) -> Result<(f64, bool)> {
+        let e = rho2 * a;
+        if SPARSE && e > SKIP_MIN_EXPONENT && e > skip_y + bias {
+            let kk = if e > EXP_UNDERFLOW { 0.0 } else { (-e).exp() };
+            return Ok((kk, false));
+        }
+        let r = inverse_coefficient_walk_previous(a, b, vv, rho2)?;
+        let mut moved = false;
+        if r != 0.0 {
+            for i in 0..y.len() {
+                let yi = y[i] + r * v[i];
+                moved |= yi != y[i];
+                y[i] = yi;
+            }
+        }
+        Ok((-r, moved))
+    }
+
+    /// `t ← t + r v` if the step moved `y` (the next translation's `y − p` at the new `y`,
+    /// formed from the one at the old `y` in one fused multiply-add per entry, so the next
+    /// solve's inputs do not wait for `y`'s update); `t` as it is if no entry of `y` changed.
+    #[inline(always)]
+    fn advance(moved: bool, r: f64, v: &[f64], t: &mut [f64]) {
+        if moved {
+            for i in 0..t.len() {
+                t[i] = r.mul_add(v[i], t[i]);
+            }
+        }
+    }
+
+    /// 446c230's walk for `d = D` ([`Chain::inverse_jacobian_into_previous`]; `J` by columns,
+    /// each in four lanes, so its rank-one update is a few vector operations; rows past `D`
+    /// stay 0): the same operations on every entry in the same order.
+    #[inline(always)]
+    fn inverse_jacobian_fixed_previous<const D: usize, const SPARSE: bool>(
+        &self,
+        x: &[f64],
+        y_out: &mut [f64],
+        jac: &mut [f64],
+    ) -> Result<()> {
+        let mut y: [f64; D] = x[..D].try_into().expect("x has length d");
+        let mut cols = [[0.0f64; 4]; D];
+        for i in 0..D {
+            cols[i][i] = 1.0;
+        }
+        let mut bias = exponent_bias(&y);
+        let center = |j: usize| &self.centers[j * D..(j + 1) * D];
+        let vector = |j: usize| &self.vectors[j * D..(j + 1) * D];
+        let (mut a, mut b) = (0.0, 0.0);
+        if self.k > 0 {
+            let (p, v) = (center(self.k - 1), vector(self.k - 1));
+            for i in 0..D {
+                let t = y[i] - p[i];
+                a += t * t;
+                b += t * v[i];
+            }
+        }
+        for j in (0..self.k).rev() {
+            let (p, v) = (center(j), vector(j));
+            // the next translation's y − p at the current y, off the chain of dependent solves
+            let jn = j.saturating_sub(1);
+            let (pn, vn) = (center(jn), vector(jn));
+            let mut t = [0.0f64; D];
+            for i in 0..D {
+                t[i] = y[i] - pn[i];
+            }
+            let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
+            let (kk, moved) = self.back_step_previous::<SPARSE>((a, b), consts, bias, &mut y, v)?;
+            Self::advance(moved, -kk, v, &mut t);
+            (a, b) = (t[0] * t[0], t[0] * vn[0]);
+            for i in 1..D {
+                a += t[i] * t[i];
+                b += t[i] * vn[i];
+            }
+            if moved && SPARSE {
+                bias = exponent_bias(&y);
+            }
+            if kk == 0.0 {
+                continue;
+            }
+            // J ← J − 2ρ²k (J v)(y − p)ᵀ
+            let s = -2.0 * self.rho2[j] * kk;
+            let mut jv = [0.0f64; 4];
+            for c in 0..D {
+                for i in 0..4 {
+                    jv[i] += cols[c][i] * v[c];
+                }
+            }
+            for c in 0..D {
+                let u = y[c] - p[c];
+                for i in 0..4 {
+                    cols[c][i] += s * jv[i] * u;
+                }
+            }
+        }
+        y_out[..D].copy_from_slice(&y);
+        for i in 0..D {
+            for c in 0..D {
+                jac[i * D + c] = cols[c][i];
             }
         }
         Ok(())

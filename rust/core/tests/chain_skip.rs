@@ -95,6 +95,12 @@ fn compare(model: &DiffeoDs, xs: &[Vec<f64>], what: &str) -> usize {
             assert_eq!(bits(&ja), bits(&jb), "{what}: inverse+Jacobian J at {x:?}");
             assert_eq!(bits(&a), bits(&yg), "{what}: generic walk y at {x:?}");
             assert_eq!(bits(&ja), bits(&jg), "{what}: generic walk J at {x:?}");
+            // the walk without the AVX2 dispatch (CPUs without AVX2 and FMA)
+            chain
+                .inverse_jacobian_into_portable(x, &mut yg, &mut jg, &mut tmp)
+                .unwrap();
+            assert_eq!(bits(&a), bits(&yg), "{what}: portable walk y at {x:?}");
+            assert_eq!(bits(&ja), bits(&jg), "{what}: portable walk J at {x:?}");
         }
         let ea = model.eval(x, &mut a, &mut scratch);
         let eb = model.eval_full(x, &mut b, &mut scratch);
