@@ -294,3 +294,20 @@ fn the_seds_kernel_is_the_same_bit_for_bit_on_1_2_3_threads() {
         }
     }
 }
+
+#[test]
+fn a_seds_kernel_call_on_two_threads_allocates_nothing_on_the_caller() {
+    let _s = serial();
+    let mut ker = SedsObjectiveKernel::new(&seds_spec(2, 2766, 458, Objective::SedsError)).unwrap();
+    let theta: Vec<f64> = (0..ker.size()).map(|i| (i % 7) as f64 * 0.03).collect();
+    let mut g = vec![0.0; ker.size()];
+    ker.value_and_grad(&theta, &mut g, 2).unwrap(); // the worker exists from here on
+    COUNTING.with(|c| c.set(true));
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..20 {
+        ker.value_and_grad(&theta, &mut g, 2).unwrap();
+    }
+    let after = ALLOCS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(after, before);
+}
