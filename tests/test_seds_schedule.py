@@ -100,22 +100,33 @@ def test_further_candidates_run_on_threads_with_the_same_models(monkeypatch):
         return original(self, *a, **k)
 
     monkeypatch.setattr(seds_learner.SEDS, "_candidate", recording)
-    fits = {}
-    for n in ("1", "2"):
-        monkeypatch.setenv(schedule.THREADS_ENV, n)
-        threads.clear()
-        learner = SEDS(**kw)
-        learner.fit(demos)
-        assert learner.result_.n_candidates == 3
-        fits[n] = (learner, list(threads))
+    fits = _fit_each(monkeypatch, schedule.THREADS_ENV, ("1", "2"), demos, kw, threads)
     main = threading.get_ident()
     assert set(fits["1"][1]) == {main}
     assert fits["2"][1][0] == main and main not in fits["2"][1][1:]
     assert len(set(fits["2"][1][1:])) == 2  # the two further seeds, side by side
     a, b = fits["1"][0], fits["2"][0]
-    assert a.result_.seed == b.result_.seed
     for key in a._fit_params:
         assert np.array_equal(a._fit_params[key], b._fit_params[key]), key
+    _assert_same_models(a, b, demos)
+
+
+def _fit_each(monkeypatch, env, values, demos, kw, log):
+    """One fit of ``demos`` per value of the environment variable ``env`` (3 candidates each):
+    ``{value: (learner, what ``log`` recorded)}``."""
+    fits = {}
+    for v in values:
+        monkeypatch.setenv(env, v)
+        log.clear()
+        learner = SEDS(**kw)
+        learner.fit(demos)
+        assert learner.result_.n_candidates == 3
+        fits[v] = (learner, list(log))
+    return fits
+
+
+def _assert_same_models(a, b, demos):
+    assert a.result_.seed == b.result_.seed
     X = np.vstack([tr.positions for tr in demos])
     assert np.array_equal(a.seds_model_.velocity_batch(X), b.seds_model_.velocity_batch(X))
 
@@ -135,22 +146,12 @@ def test_further_candidates_start_when_the_first_fit_begins_its_repairs(monkeypa
 
     monkeypatch.setattr(seds_learner.SEDS, "_candidate", recording)
     monkeypatch.setenv(schedule.THREADS_ENV, "2")
-    fits = {}
-    for early in ("0", "1"):
-        monkeypatch.setenv(schedule.EARLY_ENV, early)
-        events.clear()
-        learner = SEDS(**kw)
-        learner.fit(demos)
-        assert learner.result_.n_candidates == 3
-        fits[early] = (learner, list(events))
+    fits = _fit_each(monkeypatch, schedule.EARLY_ENV, ("0", "1"), demos, kw, events)
     late, soon = fits["0"][1], fits["1"][1]
     assert late.index(("end", 0)) < late.index(("begin", 1))
     assert soon.index(("begin", 1)) < soon.index(("end", 0))
     assert soon.index(("begin", 2)) < soon.index(("end", 0))
-    a, b = fits["0"][0], fits["1"][0]
-    assert a.result_.seed == b.result_.seed
-    X = np.vstack([tr.positions for tr in demos])
-    assert np.array_equal(a.seds_model_.velocity_batch(X), b.seds_model_.velocity_batch(X))
+    _assert_same_models(fits["0"][0], fits["1"][0], demos)
 
 
 def test_run_candidates_order_policy_and_errors(monkeypatch):
