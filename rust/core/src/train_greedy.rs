@@ -494,6 +494,23 @@ mod tests {
     }
 
     #[test]
+    fn the_avx2_build_gives_the_generic_builds_values() {
+        let (x, s) = curves();
+        let (betas, mus) = (vec![0.6; 60], vec![0.85; 60]);
+        let o = opts();
+        let a = greedy_match(&x, &s, 2, &betas, &mus, &o).unwrap();
+        let problem = Problem {
+            target: &x,
+            source: &s,
+            dim: 2,
+            betas: &betas,
+            mus: &mus,
+            opts: o,
+        };
+        assert_eq!(a, run(&problem));
+    }
+
+    #[test]
     fn stops_at_the_tolerance() {
         let (x, _) = curves();
         let m = greedy_match(&x, &x, 2, &[0.5; 5], &[0.8; 5], &opts()).unwrap();
