@@ -106,7 +106,13 @@ fn solve_exponent(e0: f64, beta: f64, gamma: f64) -> Result<f64> {
         // k(x) == 0 in f64: the root is 0 to the last bit.
         return Ok(0.0);
     }
-    let k0 = (-e0).exp();
+    solve_kernel(e0, (-e0).exp(), beta, gamma)
+}
+
+/// [`solve_exponent`] with the kernel value `k₀ ≈ exp(−e₀)` given (the walk back forms it from
+/// the previous translation's, [`exp_small`]); `e₀ ≤ 746`.
+#[inline(always)]
+fn solve_kernel(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
     if k0 < SMALL_KERNEL {
         return Ok(-k0);
     }
@@ -136,6 +142,26 @@ pub fn inverse_coefficient_walk_previous(a: f64, b: f64, c: f64, rho2: f64) -> R
         return Ok(-lagrange_root(k0, beta, gamma));
     }
     halley_loop(e0, k0, beta, gamma, true, (-1.0, 0.0), (0.0, k0))
+}
+
+/// Above this `|δ|` the walk back evaluates the next kernel value `exp(−e)` afresh; below it as
+/// `exp(−e₀) · exp_small(−δ)` from the exponential at the old point (`e = e₀ + δ`).
+const SMALL_SHIFT: f64 = 1.0 / 32.0;
+
+/// `exp(x)` for `|x| ≤ 1/32` by its Taylor polynomial to degree 8 (Estrin's scheme): the
+/// remainder is below `(1/32)⁹/9! < 8e-20` relative, the evaluation's rounding about an ulp.
+#[inline(always)]
+fn exp_small(x: f64) -> f64 {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let p01 = x + 1.0;
+    let p23 = x.mul_add(1.0 / 6.0, 0.5);
+    let p45 = x.mul_add(1.0 / 120.0, 1.0 / 24.0);
+    let p67 = x.mul_add(1.0 / 5040.0, 1.0 / 720.0);
+    let p47 = x2.mul_add(p67, p45);
+    let p8 = x4 * (1.0 / 40320.0);
+    let p03 = x2.mul_add(p23, p01);
+    x4.mul_add(p47 + p8, p03)
 }
 
 /// The root `u` of `u = k₀ exp(βu − γu²)` as its Lagrange series (Lagrange–Bürmann inversion:
@@ -1225,24 +1251,27 @@ impl Chain {
     }
 
     /// One translation of the walk back: the kernel value of translation `j` at its input and
-    /// whether some entry of `y` changed, from its exponent `e = ρ²‖y − p‖²` and
-    /// `β = 2ρ²(y − p)·v`. Solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and
-    /// [`Chain::can_skip`] proves that the full walk's `y + r v` (with `r = −fl(exp(−e))` for
-    /// `e > 40`) leaves every entry unchanged; then `k = fl(exp(−e))` (0 past the underflow),
-    /// the full walk's value, and `y` is unchanged on both walks.
+    /// whether some entry of `y` changed, from its exponent `e = ρ²‖y − p‖²`, the kernel value
+    /// `k₀ ≈ exp(−e)` the walk formed for it (within a few ulps) and `β = 2ρ²(y − p)·v`. Solved
+    /// (`y ← y + r v`, `k = −r`) unless `SPARSE` and [`Chain::can_skip`] proves that the full
+    /// walk's `y + r v` (with `r = −k₀` for `e > 40`) leaves every entry unchanged; then
+    /// `k = k₀`, the full walk's value, and `y` is unchanged on both walks (past the underflow
+    /// `k = 0` on both).
     #[inline(always)]
     fn back_step<const SPARSE: bool>(
-        (e, beta): (f64, f64),
+        (e, k0, beta): (f64, f64, f64),
         (gamma, skip_y): (f64, f64),
         bias: f64,
         y: &mut [f64],
         v: &[f64],
     ) -> Result<(f64, bool)> {
-        if SPARSE && e > SKIP_MIN_EXPONENT && e > skip_y + bias {
-            let kk = if e > EXP_UNDERFLOW { 0.0 } else { (-e).exp() };
-            return Ok((kk, false));
+        if e > EXP_UNDERFLOW {
+            return Ok((0.0, false)); // k == 0 in f64: r = 0 on both walks
         }
-        let r = solve_exponent(e, beta, gamma)?;
+        if SPARSE && e > SKIP_MIN_EXPONENT && e > skip_y + bias {
+            return Ok((k0, false));
+        }
+        let r = solve_kernel(e, k0, beta, gamma)?;
         let mut moved = false;
         if r != 0.0 {
             for i in 0..y.len() {
@@ -1268,23 +1297,33 @@ impl Chain {
 
     /// The next translation's `(e, β)` after the current one moved `y` by `r v` (`v = v_j`;
     /// `(e₀, β₀, ξ)` = `ρ_n²‖t‖²`, `2ρ_n² t·v_n`, `2ρ_n² t·v` with `t = y − p_n` at the old `y`,
-    /// formed beside the current solve): `e = e₀ + r(ξ + r ρ_n²‖v‖²)`, `β = β₀ + r·2ρ_n² v·v_n`,
-    /// two fused multiply-adds after `r` where the direct form waits for `y`'s update and three
-    /// products. The expansion's rounding is a few ulps of `e₀ + |rξ| + r²ρ_n²‖v‖²`; where that
-    /// exceeds [`EXPANSION_SPREAD`] × `max(e, 1)` (the step cancels most of the distance to the
-    /// next centre) `(e, β)` are formed directly from the new `y` (`None`).
+    /// formed beside the current solve): `e = e₀ + δ`, `δ = r(ξ + r ρ_n²‖v‖²)`,
+    /// `β = β₀ + r·2ρ_n² v·v_n`, two fused multiply-adds after `r` where the direct form waits
+    /// for `y`'s update and three products. The expansion's rounding is a few ulps of
+    /// `e₀ + |rξ| + r²ρ_n²‖v‖²`; where that exceeds [`EXPANSION_SPREAD`] × `max(e, 1)` (the step
+    /// cancels most of the distance to the next centre) `(e, β)` are formed directly from the
+    /// new `y` (`None`). The kernel value: `k_old · exp_small(−δ)` for `|δ| ≤ 1/32`, from
+    /// `k_old = exp(−e₀)` (evaluated beside the current solve), so the exponential is off the
+    /// chain of dependent operations; `exp(−e)` otherwise.
     #[inline(always)]
     fn expanded_terms(
         &self,
         j: usize,
         r: f64,
         (e0, beta0, xi): (f64, f64, f64),
-    ) -> Option<(f64, f64)> {
+        k_old: f64,
+    ) -> Option<(f64, f64, f64)> {
         let gx = self.next_vv[j];
-        let e = r.mul_add(r.mul_add(gx, xi), e0);
+        let q = r.mul_add(gx, xi);
+        let (e, delta) = (r.mul_add(q, e0), r * q);
         let spread = e0 + (r * xi).abs() + r * r * gx;
         if spread <= EXPANSION_SPREAD * e.max(1.0) {
-            Some((e, r.mul_add(self.next_vw[j], beta0)))
+            let k0 = if delta.abs() <= SMALL_SHIFT {
+                k_old * exp_small(-delta)
+            } else {
+                (-e).exp()
+            };
+            Some((e, k0, r.mul_add(self.next_vw[j], beta0)))
         } else {
             None
         }
@@ -1321,12 +1360,13 @@ impl Chain {
                 t[i] = y[i] - p[i];
             }
             let (a, b, _) = Self::dots(&t, v, v);
-            (self.rho2[j] * a, 2.0 * self.rho2[j] * b)
+            let e = self.rho2[j] * a;
+            (e, (-e).exp(), 2.0 * self.rho2[j] * b)
         };
         let mut eb = if self.k > 0 {
             terms_at(self.k - 1, &y)
         } else {
-            (0.0, 0.0)
+            (0.0, 1.0, 0.0)
         };
         for j in (0..self.k).rev() {
             let (p, v) = (center(j), vector(j));
@@ -1339,18 +1379,19 @@ impl Chain {
             }
             let (an, bn, xn) = Self::dots(&t, vn, v);
             let old = (rho2n * an, 2.0 * rho2n * bn, 2.0 * rho2n * xn);
+            let k_old = (-old.0).exp();
             let consts = (self.gamma[j], self.skip_y[j]);
             let (kk, moved) = Self::back_step::<SPARSE>(eb, consts, bias, &mut y, v)?;
             eb = if moved {
                 if SPARSE {
                     bias = exponent_bias(&y);
                 }
-                match self.expanded_terms(j, -kk, old) {
+                match self.expanded_terms(j, -kk, old, k_old) {
                     Some(t) => t,
                     None => terms_at(jn, &y),
                 }
             } else {
-                (old.0, old.1)
+                (old.0, k_old, old.1)
             };
             if kk == 0.0 {
                 continue;
@@ -1407,12 +1448,13 @@ impl Chain {
                 t[i] = y[i] - p[i];
             }
             let (a, b, _) = Self::dots(t, v, v);
-            (self.rho2[j] * a, 2.0 * self.rho2[j] * b)
+            let e = self.rho2[j] * a;
+            (e, (-e).exp(), 2.0 * self.rho2[j] * b)
         };
         let mut eb = if self.k > 0 {
             terms_at(self.k - 1, y, t)
         } else {
-            (0.0, 0.0)
+            (0.0, 1.0, 0.0)
         };
         for j in (0..self.k).rev() {
             let v = &self.vectors[j * d..(j + 1) * d];
@@ -1425,18 +1467,19 @@ impl Chain {
             }
             let (an, bn, xn) = Self::dots(t, vn, v);
             let old = (rho2n * an, 2.0 * rho2n * bn, 2.0 * rho2n * xn);
+            let k_old = (-old.0).exp();
             let consts = (self.gamma[j], self.skip_y[j]);
             let (kk, moved) = Self::back_step::<SPARSE>(eb, consts, bias, y, v)?;
             eb = if moved {
                 if SPARSE {
                     bias = exponent_bias(y);
                 }
-                match self.expanded_terms(j, -kk, old) {
+                match self.expanded_terms(j, -kk, old, k_old) {
                     Some(e) => e,
                     None => terms_at(jn, y, t),
                 }
             } else {
-                (old.0, old.1)
+                (old.0, k_old, old.1)
             };
             if kk == 0.0 {
                 continue;
