@@ -3,7 +3,7 @@
 //! [`run`] cuts a call into `n` numbered tasks and runs them on the calling thread and up to
 //! `threads − 1` workers of one process-wide pool. The workers are created once, lazily, the
 //! first time a call asks for them (so a process that never asks has none), and then wait for
-//! the next call: first by a short spin (about [`SPIN`]) on the pool's job counter, then parked
+//! the next call: first by a short spin ([`SPIN`]) on the pool's job counter, then parked
 //! on a condition variable (a futex), so an idle pool uses no CPU. Tasks are handed out one at
 //! a time from an atomic counter: whoever is free takes the next one, the calling thread
 //! included, so a worker that is late to wake up (or descheduled on a busy machine) only means
@@ -33,9 +33,15 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard, OnceLock};
 use std::time::{Duration, Instant};
 
-/// How long an idle worker (or a caller waiting for the workers to finish) spins before it
-/// parks.
-pub const SPIN: Duration = Duration::from_micros(50);
+/// How long an idle worker spins for the next call before it parks. Short: it catches calls
+/// made back to back, and a worker that parks costs a call only its wake-up time (the caller
+/// takes tasks meanwhile), whereas a spinning worker takes CPU time from the caller's own
+/// process when the machine is busy.
+pub const SPIN: Duration = Duration::from_micros(20);
+
+/// How long a caller that has run out of tasks spins for the workers' last ones before it
+/// parks (about two of the SEDS objective's blocks).
+pub const WAIT_SPIN: Duration = Duration::from_micros(50);
 
 /// The most worker threads the pool creates.
 pub const MAX_WORKERS: usize = 63;
@@ -105,8 +111,8 @@ fn shared() -> &'static Shared {
     })
 }
 
-/// Spins until `done()` or about [`SPIN`] has passed; whether `done()` became true.
-fn spin_until(done: impl Fn() -> bool) -> bool {
+/// Spins until `done()` or about `limit` has passed; whether `done()` became true.
+fn spin_until(limit: Duration, done: impl Fn() -> bool) -> bool {
     let start = Instant::now();
     let mut i: u32 = 0;
     loop {
@@ -115,7 +121,7 @@ fn spin_until(done: impl Fn() -> bool) -> bool {
         }
         std::hint::spin_loop();
         i = i.wrapping_add(1);
-        if i % 64 == 0 && start.elapsed() >= SPIN {
+        if i % 64 == 0 && start.elapsed() >= limit {
             return done();
         }
     }
@@ -145,7 +151,7 @@ fn work(pool: &Shared, job: &Job<'_>, worker: bool) {
 
 fn worker_loop(pool: &'static Shared, mut seen: u64) {
     loop {
-        spin_until(|| pool.epoch.load(Ordering::Acquire) != seen);
+        spin_until(SPIN, || pool.epoch.load(Ordering::Acquire) != seen);
         let job = {
             let mut st = lock(&pool.state);
             loop {
@@ -192,7 +198,7 @@ impl Drop for Close<'_> {
             st.job = None;
             st.seats = 0;
         }
-        if !spin_until(|| pool.active.load(Ordering::Acquire) == 0) {
+        if !spin_until(WAIT_SPIN, || pool.active.load(Ordering::Acquire) == 0) {
             let mut st = lock(&pool.state);
             while pool.active.load(Ordering::Acquire) != 0 {
                 st.waiting = true;
