@@ -61,17 +61,31 @@ def test_late_arrivals_are_left_to_rk4(monkeypatch):
     assert len(seen) == 1 and np.array_equal(seen[0], late)
 
 
-def test_a_start_the_pair_brings_in_but_rk4_does_not_is_rk4s(monkeypatch):
-    """Where the two integrators disagree on a start, the check keeps RK4's verdict and samples
-    (the pair is only trusted when it brings every start in; here it is made to claim so for
-    all but one)."""
-    model, S, goal = _slow_axis_field(), _starts(), np.zeros(2)
-    want = _convergence.reach_goal(model, S, goal, 0.01, 0.01, 2000, n_samples=8)
-    claim = np.ones(S.shape[0], dtype=bool)
-    claim[7] = False
-    monkeypatch.setattr(repair, "_arrived_dp", lambda *a: claim.copy())
-    got = repair._box_reach(model, S, goal, 0.01, 0.01, 2000)
-    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+def test_the_screen_stops_at_a_failing_first_part_and_sees_one_in_the_rest(monkeypatch):
+    """The first SCREEN_FIRST starts go to the pair first: a failing one there sends every start
+    to RK4 without the rest being integrated by the pair; one failing only among the rest is
+    seen too."""
+    model, goal = _slow_axis_field(), np.zeros(2)
+    S = _starts(40)[:40]  # near the fast axis: all arrive
+    slow = np.array([[0.0, 0.9]])  # on the slow axis: does not arrive by the horizon of 20
+    calls = []
+    real = _core.integrate_dp_arrivals
+
+    def spy(model, starts, *args, **kw):
+        calls.append(np.asarray(starts).shape[0])
+        return real(model, starts, *args, **kw)
+
+    monkeypatch.setattr(repair._core, "integrate_dp_arrivals", spy)
+    monkeypatch.setattr(repair, "SCREEN_FIRST", 10)
+    for starts, want_calls in ((np.vstack([slow, S]), [10]), (np.vstack([S, slow]), [10, 31])):
+        calls.clear()
+        want = _convergence.reach_goal(model, starts, goal, 0.01, 0.01, 2000, n_samples=8)
+        got = repair._box_reach(model, starts, goal, 0.01, 0.01, 2000)
+        assert calls == want_calls
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert not got[0].all()
+    calls.clear()
+    assert repair._box_reach(model, S, goal, 0.01, 0.01, 2000)[0].all() and calls == [10, 30]
 
 
 def test_no_rk4_step_when_every_start_arrives(monkeypatch):

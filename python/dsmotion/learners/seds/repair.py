@@ -65,36 +65,47 @@ SCREEN_MARGIN = 0.9
 SCREEN_STEP_TOL = _core.REACH_STEP_TOL
 
 
-def _arrived_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
-    """Which starts the core's adaptive Dormand–Prince pair (``_core.integrate_dp_arrivals``, the
-    integrator of the acceptance check and of :func:`dsmotion.metrics.convergence_rate`, at
-    :data:`SCREEN_STEP_TOL`) brings within ``tol`` of ``goal`` by :data:`SCREEN_MARGIN` ×
-    ``n_steps`` × ``dt``; None when the screen is off (:data:`DP_SCREEN`,
-    ``_convergence.USE_CORE``), the model is not a core model (or is a chain in latent form), or
-    its field overflows."""
+#: The screen first integrates this many box starts: a check that fails usually has a failing
+#: start among them, and RK4 then takes over without the pair integrating the rest.
+SCREEN_FIRST = 150
+
+
+def _all_arrive_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
+    """Whether the core's adaptive Dormand–Prince pair (``_core.integrate_dp_arrivals`` at
+    :data:`SCREEN_STEP_TOL`, the convergence-rate metric's integrator) brings every start within
+    ``tol`` of ``goal`` by :data:`SCREEN_MARGIN` × ``n_steps`` × ``dt``.  The first
+    :data:`SCREEN_FIRST` starts go first and the rest only when those all arrive (the pair
+    integrates each row on its own, so the verdict is that of one call on all of them).  False
+    when the screen is off (:data:`DP_SCREEN`, ``_convergence.USE_CORE``), the model is not a
+    core model (or is a chain in latent form), or its field overflows."""
     if not (DP_SCREEN and _convergence.USE_CORE and isinstance(model, _core.DynamicalSystem)):
-        return None
+        return False
     if _convergence.USE_LATENT and _core.latent_form(model) is not None:
-        return None
+        return False
     horizon = dt * n_steps
-    try:
-        times = _core.integrate_dp_arrivals(
-            model,
-            starts,
-            goal,
-            tol,
-            np.full(starts.shape[0], horizon),
-            dt,
-            step_tol=SCREEN_STEP_TOL,
-        )[0]
-    except InvalidInputError:
-        return None
-    return np.asarray(times) <= SCREEN_MARGIN * horizon  # NaN (not arrived): False
+    for part in (starts[:SCREEN_FIRST], starts[SCREEN_FIRST:]):
+        if part.shape[0] == 0:
+            continue
+        try:
+            times = _core.integrate_dp_arrivals(
+                model,
+                part,
+                goal,
+                tol,
+                np.full(part.shape[0], horizon),
+                dt,
+                step_tol=SCREEN_STEP_TOL,
+            )[0]
+        except InvalidInputError:
+            return False
+        if not np.all(np.asarray(times) <= SCREEN_MARGIN * horizon):  # NaN: not arrived
+            return False
+    return True
 
 
 def _box_reach(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
     """:func:`~dsmotion.learners._convergence.reach_goal` of the box starts (RK4, ``n_steps``
-    steps of ``dt``, 8 samples of each failed path), screened by :func:`_arrived_dp`: when the
+    steps of ``dt``, 8 samples of each failed path), screened by :func:`_all_arrive_dp`: when the
     adaptive pair brings every start to the goal well within the horizon, the RK4 run is skipped
     and every start counts as reached (what RK4 returns when they all arrive); when any start
     does not, RK4 integrates them all as before, so a repair's rate points and verdicts are RK4's.
@@ -104,9 +115,8 @@ def _box_reach(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_st
     stall under RK4), but on the 30 LASA shapes and the realistic suite no check had every start
     arrive under the pair and one fail under RK4, so the fits are the same bit for bit
     (docs/seds.md §11); the pair takes far fewer evaluations than the fixed steps."""
-    ok = _arrived_dp(model, starts, goal, tol, dt, n_steps)
-    if ok is not None and ok.all():
-        return ok, np.empty((0, 8, starts.shape[1]))
+    if _all_arrive_dp(model, starts, goal, tol, dt, n_steps):
+        return np.ones(starts.shape[0], dtype=bool), np.empty((0, 8, starts.shape[1]))
     return reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
 
 
