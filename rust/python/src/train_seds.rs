@@ -11,10 +11,11 @@ use pyo3::prelude::*;
 
 /// Points × components from which a call runs on [`crate::batch_threads`] threads (the core's
 /// persistent pool, `dsmotion_core::pool`), if it also has at least [`PARALLEL_BLOCKS`] blocks
-/// of points. A call on the pool costs a few microseconds more than one on the calling thread
-/// (waking the worker, waiting for its last block), which the second core's share pays for from
-/// about this size (measured side by side, docs/benchmarks.md); LASA's problems (n ≈ 3 200
-/// points and rate points, K = 16: 51 000) are well above it. Calls made while another call is in
+/// of points. A call on the pool costs a few microseconds of CPU time more than one on the
+/// calling thread (waking the worker, its spin, waiting for its last block), which the second
+/// core's share pays for from about this size (the caller's CPU time and the process's measured
+/// side by side, 1 vs 2 threads); LASA's problems (n ≈ 3 200 points and rate points, K = 16:
+/// 51 000) are well above it. Calls made while another call is in
 /// flight (the further SEDS candidates fitted on two Python threads) run on their own thread
 /// whatever this says, and `dsmotion bench` sets its workers to one thread.
 const PARALLEL_WORK: usize = 8_000;
