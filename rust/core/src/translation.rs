@@ -37,8 +37,11 @@
 //!
 //! 4. *The walk back with the Jacobian* ([`Chain::inverse_jacobian_into`], the diffeomorphic
 //!    DS's path): a solve is skipped under the test of 2, and the skipped translation's factor
-//!    of `J_Φ` is still applied with the full walk's kernel value `fl(exp(−e))`, so the product
-//!    is the full walk's bit for bit as well.
+//!    of `J_Φ` is still applied with the full walk's kernel value, so the product is the full
+//!    walk's bit for bit as well. That kernel value `k₀` is `fl(exp(−e))` or, where the previous
+//!    solve moved the exponent by `|δ| ≤ 1/32`, `fl(exp(−e₀)) · exp_small(−δ)` (below): within
+//!    a few ulps of `exp(−e)`, which the margin of 2 (a factor 2) covers; both walks form it the
+//!    same way, and the full walk's root there is `−k₀`.
 //!
 //! The margins (one binary order of magnitude each) dwarf the few roundings involved. The
 //! tests are a comparison of `e` with a precomputed threshold plus a per-point bias that is
@@ -51,8 +54,18 @@
 //! recorded each solve's kernel value and walked forward a second time for the product with
 //! `w = −B y`; [`Chain::inverse_jacobian_into`] instead multiplies the factors `J_ψj` into a
 //! `d × d` product as the walk back produces them (rank-one updates that run beside the
-//! solves), forms the next translation's `y − p` before the current solve ends, and solves
-//! most far translations by a series without a second exponential ([`inverse_coefficient`]).
+//! solves) and solves most far translations by a series without a second exponential
+//! ([`inverse_coefficient`]). What remains on the chain of dependent operations from one root
+//! to the next is kept short:
+//!
+//! * the next translation's exponent and `β` are formed beside the current solve at the old
+//!   `y` and expanded in its root `r` (`e = e₀ + r(ξ + r ρ_n²‖v‖²)`, two fused multiply-adds;
+//!   formed directly from the new `y` where the expansion would cancel), and its kernel value
+//!   `exp(−e₀)` at the old `y` likewise, carried over as `exp(−e₀)·exp_small(−δ)` when the root
+//!   moves the exponent by `|δ| ≤ 1/32` (the translation after a skipped or far one);
+//! * above `k₀ = 10⁻³`, Halley's first step is a rational function of `k₀` and the root follows
+//!   from one exponential at that step by the inverse series of `h` ([`halley_root`]), a few
+//!   fused multiply-adds where Halley's second step needed a division.
 
 use crate::check;
 use crate::error::{CoreError, Result};
@@ -90,8 +103,11 @@ const SERIES_KERNEL: f64 = 1e-3;
 /// leaves it to bisection, so the iteration always converges. It stops after a Halley step
 /// shorter than 1e-5 (the error is then `O(1e-15)`); if it has to bisect, it stops when the
 /// bracket is narrower than 1e-13 and reports an error unless the residual is below 1e-12.
-/// [`inverse_coefficient_previous`] is the solver before the series (Halley from `r = 0` at
-/// every kernel value); the two agree to about 1e-15.
+/// Above `k₀ = 10⁻³` the second Halley step is the inverse series of [`halley_root`] where its
+/// terms fall fast enough (else the loop goes on). [`inverse_coefficient_previous`] is the
+/// solver before the Lagrange series (Halley from `r = 0` at every kernel value),
+/// [`inverse_coefficient_walk_previous`] the one before the inverse series; they agree to about
+/// 1e-15.
 #[inline(always)]
 pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
     solve_exponent(rho2 * a, 2.0 * rho2 * b, rho2 * c)
@@ -204,9 +220,11 @@ fn lagrange_root(k0: f64, beta: f64, gamma: f64) -> f64 {
     k0 * p
 }
 
-/// Accept the inverse series of [`halley_root`] when its first term `|h/G₁|` (the Newton step)
-/// is at most this; its truncation error is then `O(|h/G₁|⁶)` in units of the chain's
-/// curvature, far below the rounding of `r`.
+/// Accept the inverse series of [`halley_root`] when `|h/G₁|·(1 + |g/G₁|)` (the Newton step
+/// times the scale of the series' coefficient ratios) is at most this; the neglected terms fall
+/// like its sixth power: at 1e-2 the solver's worst error over the test's 200 000 random
+/// problems is 6e-12, at 1e-3 it is the rounding of the rest of the solver (1.6e-15), so the
+/// truncation there is of order 1e-18.
 const SERIES_STEP: f64 = 1e-3;
 /// ... and when `|G₁| = 1 − m g` (the slope `h'` at the first iterate) is at least this (near the
 /// invertibility bound the slope falls towards 0 and the series' radius with it).
@@ -225,8 +243,8 @@ const SERIES_SLOPE: f64 = 0.125;
 ///    `exp(gs + γs²)`). All of them are formed while the exponential runs (one division, for
 ///    `1/G₁`, off the chain of dependent operations); after it `r = r₁ + h(b₁ + h(b₂ + …))` is a
 ///    few fused multiply-adds, where Halley's second step needed a division. It is accepted when
-///    `|h/G₁| ≤ 10⁻³` and `|G₁| ≥ 1/8`: the neglected terms are then `O((h/G₁)⁶)`; otherwise
-///    (and when step 1 leaves the bracket) the safeguarded iteration continues ([`halley_loop`]).
+///    `|h/G₁|(1 + |g/G₁|) ≤ 10⁻³` ([`SERIES_STEP`]) and `|G₁| ≥ 1/8`; otherwise (and when step 1
+///    leaves the bracket) the safeguarded iteration continues from `r₁` ([`halley_loop`]).
 #[inline(always)]
 fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
     let two_gamma = 2.0 * gamma;

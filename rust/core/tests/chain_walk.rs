@@ -285,3 +285,59 @@ fn inverse_coefficient_matches_a_tight_root() {
         "largest |r − r*|: new {worst_new:e}, previous {worst_prev:e}; series relative / (1 + e₀) {worst_series:e}"
     );
 }
+
+/// A step back that lands on the next translation's centre: the next exponent expanded in the
+/// root would be a difference of two terms ~240 times larger than itself (its rounding with
+/// it), so the walk forms it directly from the new point there. The walk stays as accurate as
+/// the tight reference's rounding, and `Φ(Φ⁻¹(x)) = x`.
+#[test]
+fn a_step_onto_the_next_centre_stays_accurate() {
+    // ψ₁ (applied first going forward) narrow at 0; ψ₂ wide at (1, 0) with a long vector, so
+    // that ψ₂⁻¹ takes x ≈ ψ₂(0) = (−1.56, 0) back to about 0, where e₁ ≈ 0 but
+    // ρ₁²‖x − p₁‖² ≈ 243.
+    let spec = ChainSpec {
+        centers: vec![vec![0.0, 0.0], vec![1.0, 0.0]],
+        vectors: vec![vec![0.03, 0.04], vec![-2.0, 0.0]],
+        rhos: vec![10.0, 0.5],
+    };
+    let chain = Chain::new(&spec, 2).unwrap();
+    let mut rng = Rng::new(5);
+    let (mut y, mut back) = (vec![0.0; 2], vec![0.0; 2]);
+    let (mut jac, mut tmp) = (vec![0.0; 4], vec![0.0; 4]);
+    let (mut worst, mut worst_prev) = (0.0f64, 0.0f64);
+    for _ in 0..2000 {
+        let mut x = vec![0.0; 2];
+        chain.forward_into(&rng.vec(2, 0.05), &mut x);
+        chain
+            .inverse_jacobian_into(&x, &mut y, &mut jac, &mut tmp)
+            .unwrap();
+        // the tight inverse: every root refined to the last bits
+        let mut t = x.clone();
+        for j in (0..2).rev() {
+            let (p, v, rho) = (&spec.centers[j], &spec.vectors[j], spec.rhos[j]);
+            let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+            for i in 0..2 {
+                a += (t[i] - p[i]) * (t[i] - p[i]);
+                b += (t[i] - p[i]) * v[i];
+                c += v[i] * v[i];
+            }
+            let r = tight_root(a, b, c, rho * rho);
+            for i in 0..2 {
+                t[i] += r * v[i];
+            }
+        }
+        worst = worst.max(max_abs_diff(&y, &t));
+        let mut yp = vec![0.0; 2];
+        chain
+            .inverse_jacobian_into_previous(&x, &mut yp, &mut jac, &mut tmp)
+            .unwrap();
+        worst_prev = worst_prev.max(max_abs_diff(&yp, &t));
+        chain.forward_into(&y, &mut back);
+        assert!(max_abs_diff(&back, &x) < 1e-15, "Φ(Φ⁻¹(x)) at {x:?}");
+    }
+    eprintln!("inverse against the tight reference: {worst:e} (446c230's walk {worst_prev:e})");
+    assert!(
+        worst <= 2.0 * worst_prev,
+        "inverse against the tight reference: {worst:e} (446c230's walk {worst_prev:e})"
+    );
+}
