@@ -373,7 +373,12 @@ def integrate_dp_arrivals(
     speed_box: tuple[ArrayLike, ArrayLike] | None = None,
     centre: ArrayLike | None = None,
     scale: float = 1.0,
-) -> tuple[_F, _F, float, _F | None, int]: ...
+    max_steps: int | None = None,  # most attempts per row (None: the kernel's own limit)
+    return_steps: bool = False,  # True: two more arrays, attempts per row and rows that ran out
+) -> (
+    tuple[_F, _F, float, _F | None, int]
+    | tuple[_F, _F, float, _F | None, int, NDArray[np.int64], NDArray[np.bool_]]
+): ...
 
 # the same in latent coordinates for chain models (rust/python/src/latent.rs)
 def integrate_rk4_latent(
@@ -400,5 +405,10 @@ def integrate_dp_latent(
     speed_box: tuple[ArrayLike, ArrayLike] | None = None,
     centre: ArrayLike | None = None,
     scale: float = 1.0,
-) -> tuple[_F, _F, float, _F | None, int]: ...
+    max_steps: int | None = None,  # most attempts per row (None: the kernel's own limit)
+    return_steps: bool = False,  # True: two more arrays, attempts per row and rows that ran out
+) -> (
+    tuple[_F, _F, float, _F | None, int]
+    | tuple[_F, _F, float, _F | None, int, NDArray[np.int64], NDArray[np.bool_]]
+): ...
 def latent_form(model: DynamicalSystem) -> str | None: ...

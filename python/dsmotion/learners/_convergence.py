@@ -9,10 +9,11 @@ import numpy as np
 
 from dsmotion import _core
 from dsmotion._core import DynamicalSystem
+from dsmotion.errors import InvalidInputError
 
 from ._box import EVALUATION_SCALE, rk4_step, scaled_box
 
-__all__ = ["arrivals", "box_starts", "reach_goal"]
+__all__ = ["InvalidStepBudgetError", "arrivals", "box_starts", "check_max_steps", "reach_goal"]
 
 #: Integrate core models with the core's batch kernels (``_core.integrate_rk4_to_goal``,
 #: ``_core.integrate_dp_arrivals``); False: always the NumPy reference implementation below (for
@@ -231,18 +232,32 @@ def _crossing(y0, f0, y1, f1, h, goal, tol) -> np.ndarray:
     return s[i] + np.clip(w, 0.0, 1.0) * (s[j] - s[i])
 
 
-def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=STEP_TOLERANCE):
+def arrivals(
+    model,
+    starts,
+    goal,
+    tol,
+    horizons,
+    dt,
+    speed_box=None,
+    step_tol=STEP_TOLERANCE,
+    max_steps=None,
+    return_steps=False,
+):
     """Integrate from every start, each row up to its own horizon, until within ``tol`` of ``goal``
     (:func:`_arrivals_numpy` says how): by the core's kernel for a core model (or a view of one
     with ``core_frame()``), which agrees with that NumPy reference to rounding; else by it."""
+    max_steps = check_max_steps(max_steps)
     frame = _core_frame(model)
     if frame is None:
-        return _arrivals_numpy(model, starts, goal, tol, horizons, dt, speed_box, step_tol)
+        return _arrivals_numpy(
+            model, starts, goal, tol, horizons, dt, speed_box, step_tol, max_steps, return_steps
+        )
     core, centre, scale = frame
     box = None
     if speed_box is not None:
         box = tuple(np.asarray(b, dtype=np.float64) for b in speed_box)
-    times, final, vmax, vat, _ = core_kernels(core)[1](
+    out = core_kernels(core)[1](
         core,
         np.asarray(starts, dtype=np.float64),
         np.asarray(goal, dtype=np.float64),
@@ -253,14 +268,44 @@ def arrivals(model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=ST
         box,
         centre,
         scale,
+        max_steps=max_steps,
+        return_steps=True,
     )
-    if speed_box is None:
-        return times, final
-    return times, final, vmax, vat
+    times, final, vmax, vat, _, steps, exhausted = out
+    res = (times, final) if speed_box is None else (times, final, vmax, vat)
+    return (*res, steps, exhausted) if return_steps else res
+
+
+class InvalidStepBudgetError(InvalidInputError):
+    """``max_steps`` of :func:`arrivals` is not None or an integer of at least 1."""
+
+
+def check_max_steps(max_steps):
+    """``max_steps`` as an int (or None), or :class:`InvalidStepBudgetError` naming it."""
+    if max_steps is None:
+        return None
+    if isinstance(max_steps, (bool, np.bool_)) or not isinstance(max_steps, (int, np.integer)):
+        raise InvalidStepBudgetError(
+            f"invalid argument `max_steps`: expected an integer >= 1 or None, got {max_steps!r}"
+        )
+    if max_steps < 1:
+        raise InvalidStepBudgetError(
+            f"invalid argument `max_steps`: {int(max_steps)} is not >= 1 (most attempts per row)"
+        )
+    return int(max_steps)
 
 
 def _arrivals_numpy(
-    model, starts, goal, tol, horizons, dt, speed_box=None, step_tol=STEP_TOLERANCE
+    model,
+    starts,
+    goal,
+    tol,
+    horizons,
+    dt,
+    speed_box=None,
+    step_tol=STEP_TOLERANCE,
+    max_steps=None,
+    return_steps=False,
 ):
     """Integrate from every start, each row up to its own horizon, until within ``tol`` of ``goal``.
 
@@ -295,6 +340,13 @@ def _arrivals_numpy(
         Also return the largest ‖f‖ met at the stage points inside this box, and where.
     step_tol : float
         Largest local error of an accepted step, relative to the distance to the goal.
+    max_steps : int, optional
+        Most attempts (accepted and rejected steps) per row; a row that has used them all before
+        it arrives or reaches its horizon stops there and does not arrive (a budget, so that a
+        stiff field, whose rows crawl at the shortest step, costs a bounded time).  Without it a
+        row makes at most 4⌈max(horizons)/(dt/64)⌉ + 1 attempts.
+    return_steps : bool
+        Also return ``steps`` and ``exhausted``.
 
     Returns
     -------
@@ -305,7 +357,13 @@ def _arrivals_numpy(
         row went non-finite: such a row never arrives).
     max_speed : float, max_at : ndarray (d,) or None
         Only with ``speed_box``.
+    steps : ndarray of int64, shape (n,)
+        Only with ``return_steps``: the attempts each row made.
+    exhausted : ndarray of bool, shape (n,)
+        Only with ``return_steps``: the rows that used up their attempts (``max_steps`` or the
+        limit above) before they arrived or reached their horizon.
     """
+    max_steps = check_max_steps(max_steps)
     st = _Rows(starts, goal, tol, horizons, dt, step_tol)
     f = model.velocity_batch
     seen = _SpeedSeen(speed_box)
@@ -314,15 +372,20 @@ def _arrivals_numpy(
         st.K1[active] = np.asarray(f(st.X[active]))
         seen(st.X[active], st.K1[active])
     max_iter = 4 * int(np.ceil(float(st.horizons.max()) / st.hmin)) + 1 if active.size else 0
+    if max_steps is not None:
+        max_iter = min(max_iter, max_steps)
+    steps = np.zeros(st.X.shape[0], dtype=np.int64)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for _ in range(max_iter):
             if active.size == 0:
                 break
+            steps[active] += 1
             active = st.advance(f, active, seen)
+    exhausted = np.zeros(st.X.shape[0], dtype=bool)
+    exhausted[active] = True  # every row still moving has made max_iter attempts
     final = np.linalg.norm(st.X - st.goal, axis=1)
-    if speed_box is None:
-        return st.times, final
-    return st.times, final, seen.vmax, seen.at
+    res = (st.times, final) if speed_box is None else (st.times, final, seen.vmax, seen.at)
+    return (*res, steps, exhausted) if return_steps else res
 
 
 class _Rows:

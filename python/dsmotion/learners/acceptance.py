@@ -25,9 +25,11 @@ first sample, where the user's arm was.
 Everything is relative to the data's own length and time scales, so the verdict does not depend
 on the unit.  The integration (:func:`dsmotion.learners._convergence.arrivals`) is Dormand and
 Prince's embedded RK5(4) pair with a step per row, each step's local error at most 10⁻⁴ of the
-row's distance to the goal (at least of the goal tolerance), the first step ``min(duration)/STEPS_PER_DURATION`` (at least
-``5·max(duration)/MAX_STEPS``) and none shorter than 1/64 of it; a core model is integrated by
-the core's kernel (``dsmotion._core.integrate_dp_arrivals``, every row on its own, the GIL
+row's distance to the goal (at least of the goal tolerance), the first step
+``min(duration)/STEPS_PER_DURATION`` (at least ``5·max(duration)/MAX_STEPS``) and none shorter
+than 1/64 of it, at most ``STEP_BUDGET`` attempts per row (a row that needs more fails: the
+field is too stiff to integrate there, and the check says so in seconds instead of crawling at
+the shortest step); a core model is integrated by the core's kernel (``dsmotion._core.integrate_dp_arrivals``, every row on its own, the GIL
 released), anything else by the NumPy reference (all rows at once through ``velocity_batch``,
 arrived rows dropped), the two equal to rounding; the random draws come from
 ``numpy.random.default_rng(seed)``, so the check is deterministic.  The smoothed speeds behind the
@@ -89,6 +91,12 @@ SPEED_FACTOR = 1.5
 N_SPEED = 1024
 #: Integration steps per shortest duration, and the most steps of the longest row.
 STEPS_PER_DURATION, MAX_STEPS = 40, 800
+#: Most Dormand–Prince attempts (accepted and rejected steps) of one row of the check: a row
+#: that needs more stops there and fails (the field is too stiff to integrate: its steps fell to
+#: the shortest, ``dt``/64, and crawl).  Fitted LASA and realistic models need at most a few
+#: hundred (``docs/realistic-data.md`` has the figures); without a budget a stiff field took
+#: up to ~15 000 per row, a minute in all.
+STEP_BUDGET = 4 * MAX_STEPS
 _DURATION_THRESHOLD = 0.01
 #: Replace the speed sample at the box points by the model's own speed limit where that proves
 #: criterion 3 (:func:`speed_bound`); False: always sample (for tests and side-by-side timings).
@@ -357,6 +365,8 @@ class _Run:
     randoms: np.ndarray
     vmax: float
     vmax_at: Any
+    #: Rows that used up :data:`STEP_BUDGET` before they arrived or ran out of time.
+    exhausted: np.ndarray
 
 
 def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox) -> _Run:
@@ -376,10 +386,18 @@ def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, 
     )
     starts = np.vstack([zdemos.starts(), randoms])
     zgoal = np.zeros(zdemos.dim)
-    times, final, vmax, vat = arrivals(
-        unit, starts, zgoal, GOAL_FRACTION, horizons, dt, speed_box=sbox
+    times, final, vmax, vat, _, exhausted = arrivals(
+        unit,
+        starts,
+        zgoal,
+        GOAL_FRACTION,
+        horizons,
+        dt,
+        speed_box=sbox,
+        max_steps=STEP_BUDGET,
+        return_steps=True,
     )
-    return _Run(times, final, horizons, randoms, vmax, vat)
+    return _Run(times, final, horizons, randoms, vmax, vat, exhausted)
 
 
 def speed_bound(model: Any, vpeak: float) -> float | None:
@@ -421,9 +439,7 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
     tol = GOAL_FRACTION * scale
     n_demo = len(labels)
     failures = [
-        f"from the start of {labels[i]!r} the model is still {run.final[i]:.4g} from the goal "
-        f"after {run.horizons[i]:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's "
-        f"{durations[i]:.4g} s (tolerance {tol:.4g}, 1 % of the extent {scale:.4g})"
+        _demo_failure(run, i, labels[i], durations[i], tol, scale)
         for i in range(n_demo)
         if not np.isfinite(run.times[i])
     ]
@@ -437,7 +453,7 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
             f"did not reach the goal within {CONVERGENCE_TIME_FACTOR * durations.max():.4g} s "
             f"(convergence rate {rate:.4f}; e.g. from "
             f"{_fmt_point(goal + scale * run.randoms[worst])}, still "
-            f"{run.final[n_demo + worst]:.4g} away)"
+            f"{run.final[n_demo + worst]:.4g} away)" + _stiff_randoms(run, n_demo, goal, scale)
         )
     if not ratio <= SPEED_FACTOR:
         failures.append(
@@ -445,6 +461,33 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
             f"demonstrations' peak speed {vpeak:.4g} (at most {SPEED_FACTOR:g}x allowed)"
         )
     return failures
+
+
+def _demo_failure(run, i: int, label: str, duration: float, tol: float, scale: float) -> str:
+    """The failure of criterion 1 from the start of demonstration ``i`` (data units)."""
+    if run.exhausted[i]:
+        return (
+            f"from the start of {label!r} the integration needed more than {STEP_BUDGET} steps "
+            f"before reaching the goal: the field is too stiff to integrate there (its steps "
+            f"fell to the shortest; stopped {run.final[i]:.4g} from the goal, tolerance "
+            f"{tol:.4g}, within the {run.horizons[i]:.4g} s allowed)"
+        )
+    return (
+        f"from the start of {label!r} the model is still {run.final[i]:.4g} from the goal "
+        f"after {run.horizons[i]:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's "
+        f"{duration:.4g} s (tolerance {tol:.4g}, 1 % of the extent {scale:.4g})"
+    )
+
+
+def _stiff_randoms(run, n_demo: int, goal: np.ndarray, scale: float) -> str:
+    """The part of criterion 2's failure about random starts that ran out of steps, or ""."""
+    ex = np.flatnonzero(run.exhausted[n_demo:])
+    if ex.size == 0:
+        return ""
+    return (
+        f"; {ex.size} of them stopped after {STEP_BUDGET} integration steps, the field too "
+        f"stiff to integrate (e.g. from {_fmt_point(goal + scale * run.randoms[ex[0]])})"
+    )
 
 
 #: The package's folder: a warning is attributed to the first frame outside it.

@@ -356,6 +356,10 @@ pub struct DpOptions<'a> {
     pub speed_box: Option<(&'a [f64], &'a [f64])>,
     /// Most threads to use.
     pub threads: usize,
+    /// Most attempts (accepted and rejected steps) per row, or None: only the limit of
+    /// [`dp_arrivals`]. A row that uses them all before it arrives or reaches its horizon stops
+    /// there (`Arrivals::exhausted`).
+    pub max_steps: Option<usize>,
 }
 
 /// What [`dp_arrivals`] returns.
@@ -370,6 +374,11 @@ pub struct Arrivals {
     pub max_at: Option<Vec<f64>>,
     /// Evaluations of the field in all.
     pub evaluations: usize,
+    /// Per row: attempts made (accepted and rejected steps).
+    pub steps: Vec<usize>,
+    /// Per row: it used up its attempts (`DpOptions::max_steps`, or the kernel's own limit)
+    /// before it arrived or reached its horizon.
+    pub exhausted: Vec<bool>,
 }
 
 /// Dormand & Prince (1980) RK5(4)7FM: stage coefficients a_ij (row i: stage i + 1).
@@ -434,6 +443,9 @@ pub(crate) struct RowOut<'a> {
     pub seen: &'a mut Seen,
     pub at: &'a mut [f64],
     pub evals: &'a mut usize,
+    /// Attempts made, and whether the row ran out of them.
+    pub steps: &'a mut usize,
+    pub exhausted: &'a mut bool,
 }
 
 impl RowOut<'_> {
@@ -444,6 +456,8 @@ impl RowOut<'_> {
         *self.seen = UNSEEN;
         self.at.fill(0.0);
         *self.evals = 0;
+        *self.steps = 0;
+        *self.exhausted = false;
     }
 }
 
@@ -455,7 +469,8 @@ impl RowOut<'_> {
 /// the next step is h·clip(0.9 (allowed/err)^(1/5), 0.2, 5); no step is shorter than `dt`/64 (such
 /// a step is accepted whatever its error), none longer than the time left; a row arrives at the
 /// time its step's cubic Hermite interpolant first enters the tolerance ball (17 samples, refined
-/// linearly), and each row makes at most 4⌈max(horizons)/(dt/64)⌉ + 1 attempts.
+/// linearly), and each row makes at most 4⌈max(horizons)/(dt/64)⌉ + 1 attempts, and at most
+/// `opts.max_steps` when given (a row that runs out of them stops: `Arrivals::exhausted`).
 pub fn dp_arrivals<F: VectorField + Sync + ?Sized>(
     f: &F,
     starts: &[f64],
@@ -536,11 +551,17 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
     } else {
         0
     };
+    if opts.max_steps == Some(0) {
+        return Err(CoreError::input("max_steps", "is 0 (must be at least 1)"));
+    }
+    let max_iter = opts.max_steps.map_or(max_iter, |m| m.min(max_iter));
     let mut times = vec![f64::NAN; n];
     let mut last = vec![0.0; n];
     let mut seen = vec![UNSEEN; n];
     let mut at = vec![0.0; n * d];
     let mut evals = vec![0usize; n];
+    let mut steps = vec![0usize; n];
+    let mut exhausted = vec![false; n];
     let work = n as f64 * 200.0 * 6.0 * f.cost_hint_ns();
     {
         let mut items: Vec<RowItem<'_>> = starts
@@ -548,16 +569,22 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
             .zip(horizons)
             .zip(times.iter_mut().zip(last.iter_mut()))
             .zip(seen.iter_mut().zip(at.chunks_exact_mut(d)))
-            .zip(evals.iter_mut())
+            .zip(
+                evals
+                    .iter_mut()
+                    .zip(steps.iter_mut().zip(exhausted.iter_mut())),
+            )
             .enumerate()
             .map(
-                |(index, ((((x0, &horizon), (time, last)), (seen, at)), evals))| {
+                |(index, ((((x0, &horizon), (time, last)), (seen, at)), (evals, (steps, exh))))| {
                     let out = RowOut {
                         time,
                         last,
                         seen,
                         at,
                         evals,
+                        steps,
+                        exhausted: exh,
                     };
                     RowItem {
                         index,
@@ -594,6 +621,8 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
         max_speed: best.map_or(0.0, |(s, _)| s.speed),
         max_at: best.map(|(_, i)| at[i * d..(i + 1) * d].to_vec()),
         evaluations: evals.iter().sum(),
+        steps,
+        exhausted,
     })
 }
 
@@ -628,7 +657,9 @@ pub(crate) fn dp_row<F: VectorField + ?Sized>(
     *out.evals += 1;
     observe(opts, out, y, &kk[..d], (0, 0));
     let (mut t, mut h) = (0.0f64, dt);
+    let mut done = false;
     for it in 1..=max_iter {
+        *out.steps = it;
         let left = horizon - t;
         let hh = h.min(left).max(hmin.min(left));
         for i in 1..7 {
@@ -669,15 +700,18 @@ pub(crate) fn dp_row<F: VectorField + ?Sized>(
             });
             *out.time = t - (1.0 - frac) * hh;
             y.copy_from_slice(yn);
+            done = true;
             break;
         }
         y.copy_from_slice(yn);
         let (k1, rest) = kk.split_at_mut(d);
         k1.copy_from_slice(&rest[5 * d..]);
         if t >= horizon - 1e-9 * dt {
+            done = true;
             break;
         }
     }
+    *out.exhausted = !done;
     *out.last = distance(y, goal);
     Ok(())
 }
@@ -1001,6 +1035,7 @@ mod tests {
             step_tol: 1e-4,
             speed_box: None,
             threads: 1,
+            max_steps: None,
         }
     }
 
@@ -1120,6 +1155,33 @@ mod tests {
     }
 
     #[test]
+    fn a_step_budget_stops_the_rows_that_need_more() {
+        let f = decay(1.0, 2);
+        // row 0 starts at the goal, row 1 near it, row 2 far: ln(300) s to go
+        let starts = [0.0, 0.0, 0.02, 0.0, 3.0, 0.0];
+        let hz = [20.0; 3];
+        let free = dp_arrivals(&f, &starts, &[0.0, 0.0], &hz, &opts(0.01, 0.05)).unwrap();
+        assert_eq!(free.exhausted, vec![false; 3]);
+        assert_eq!(free.steps[0], 0);
+        assert!(free.steps[1] < free.steps[2], "{:?}", free.steps);
+        let o = DpOptions {
+            max_steps: Some(free.steps[2] - 1),
+            ..opts(0.01, 0.05)
+        };
+        let out = dp_arrivals(&f, &starts, &[0.0, 0.0], &hz, &o).unwrap();
+        assert_eq!(out.exhausted, vec![false, false, true]);
+        assert_eq!(out.steps, vec![0, free.steps[1], free.steps[2] - 1]);
+        assert_eq!(out.times[..2], free.times[..2]);
+        assert!(out.times[2].is_nan() && out.final_distances[2] > 0.01);
+        let o = DpOptions {
+            max_steps: Some(0),
+            ..opts(0.01, 0.05)
+        };
+        let e = dp_arrivals(&f, &starts, &[0.0, 0.0], &hz, &o).unwrap_err();
+        assert!(matches!(e, CoreError::InvalidInput { ref name, .. } if name == "max_steps"));
+    }
+
+    #[test]
     fn threads_give_the_same_results() {
         let f = Decay {
             a: 0.7,
@@ -1170,6 +1232,7 @@ mod tests {
             }
             let o = DpOptions {
                 threads,
+                max_steps: None,
                 ..opts(0.001, 0.1)
             };
             let e = dp_arrivals(&Blowup, &starts, &[0.0, 0.0], &[10.0, 10.0], &o).unwrap_err();

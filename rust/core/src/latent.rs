@@ -414,7 +414,9 @@ impl<'a> Latent<'a> {
         ig::observe(opts, out, zp, fp, (0, 0));
         let (mut t, mut h) = (0.0f64, dt);
         let mut next = 0;
+        let mut done = false;
         for it in 1..=max_iter {
+            *out.steps = it;
             let end = stops
                 .as_ref()
                 .map_or(horizon, |s| s.time(next).min(horizon));
@@ -453,6 +455,7 @@ impl<'a> Latent<'a> {
                 });
                 *out.time = t - (1.0 - frac) * hh;
                 zc.copy_from_slice(zp);
+                done = true;
                 break;
             }
             y.copy_from_slice(p);
@@ -466,9 +469,11 @@ impl<'a> Latent<'a> {
                 }
             }
             if t >= horizon - 1e-9 * dt {
+                done = true;
                 break;
             }
         }
+        *out.exhausted = !done;
         if let Some(s) = stops.as_mut() {
             ig::pad(s.rec, next, zc);
         }
@@ -496,10 +501,12 @@ impl<'a> Latent<'a> {
             step_tol: REACH_STEP_TOL,
             speed_box: None,
             threads: 1,
+            max_steps: None,
         };
         let horizon = n_steps as f64 * h;
         let max_iter = 4 * (horizon / (h / 64.0)).ceil() as usize + 1;
         let (mut time, mut last, mut seen, mut evals) = (f64::NAN, 0.0, ig::UNSEEN, 0);
+        let (mut steps, mut exhausted) = (0, false);
         let (buf, ws) = ws.split_at_mut(self.d);
         let mut out = RowOut {
             time: &mut time,
@@ -507,6 +514,8 @@ impl<'a> Latent<'a> {
             seen: &mut seen,
             at: buf,
             evals: &mut evals,
+            steps: &mut steps,
+            exhausted: &mut exhausted,
         };
         let stops = Stops { at, h, rec };
         self.dp_row(

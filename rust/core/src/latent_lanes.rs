@@ -362,9 +362,11 @@ impl Group<'_> {
             s.it += 1;
             let r = &mut rows[s.item];
             if s.it > r.max_iter {
+                *r.out.exhausted = true;
                 self.end(l, &s, r, goal);
                 continue;
             }
+            *r.out.steps = s.it;
             let end = r
                 .stops
                 .as_ref()
@@ -575,26 +577,37 @@ impl Latent<'_> {
         let mut last = [0.0; GROUP];
         let mut seen = [ig::UNSEEN; GROUP];
         let mut evals = [0usize; GROUP];
+        let mut steps = [0usize; GROUP];
+        let mut exhausted = [false; GROUP];
         let opts = DpOptions {
             tol,
             dt: items.first().map_or(1.0, |r| r.h),
             step_tol: REACH_STEP_TOL,
             speed_box: None,
             threads: 1,
+            max_steps: None,
         };
         let failed = {
             let mut outs: Vec<RowOut<'_>> = time
                 .iter_mut()
                 .zip(last.iter_mut())
                 .zip(seen.iter_mut().zip(seen_at.chunks_exact_mut(d)))
-                .zip(evals.iter_mut())
-                .map(|(((time, last), (seen, at)), evals)| RowOut {
-                    time,
-                    last,
-                    seen,
-                    at,
-                    evals,
-                })
+                .zip(
+                    evals
+                        .iter_mut()
+                        .zip(steps.iter_mut().zip(exhausted.iter_mut())),
+                )
+                .map(
+                    |(((time, last), (seen, at)), (evals, (steps, exh)))| RowOut {
+                        time,
+                        last,
+                        seen,
+                        at,
+                        evals,
+                        steps,
+                        exhausted: exh,
+                    },
+                )
                 .collect();
             let mut rows: Vec<LaneRow<'_, '_>> = items
                 .iter_mut()

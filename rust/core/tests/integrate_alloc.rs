@@ -46,6 +46,7 @@ fn the_integrators_allocate_per_call_not_per_step() {
                     step_tol: 1e-4,
                     speed_box: Some((&[-1.0; 3], &[1.0; 3])),
                     threads: 1,
+                    max_steps: None,
                 };
                 let out = dp_arrivals(&unit, &starts, &goal, &[horizon; 4], &opts).unwrap();
                 assert!(out.evaluations > 0);

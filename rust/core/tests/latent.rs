@@ -234,6 +234,7 @@ fn latent_dp_agrees_with_the_x_space_kernel_to_its_accuracy() {
             step_tol: 1e-4,
             speed_box: Some((&lo, &hi)),
             threads: 2,
+            max_steps: None,
         };
         let hz = vec![40.0; 30];
         let a = dp_arrivals(&model, &xs, &goal, &hz, &opts).unwrap();
@@ -300,6 +301,7 @@ fn a_row_that_overflows_falls_back_to_the_x_space_kernel_and_its_error() {
             step_tol: 1e-4,
             speed_box: None,
             threads: 1,
+            max_steps: None,
         };
         let a = dp_arrivals(&model, &xs, &goal, &[5.0, 5.0], &opts);
         let b = latent::dp_arrivals(&model, None, &xs, &goal, &[5.0, 5.0], &opts);
@@ -340,6 +342,7 @@ fn latent_rows_allocate_per_call_not_per_step() {
                 step_tol: 1e-4,
                 speed_box: Some((&[-1.0; 3], &[1.0; 3])),
                 threads: 1,
+                max_steps: None,
             };
             let out = latent::dp_arrivals(&model, frame, &xs, &goal, &[horizon; 4], &opts).unwrap();
             assert!(out.evaluations > 0);
@@ -433,6 +436,7 @@ fn lock_step_rows_are_the_row_by_row_kernel_bit_for_bit() {
                 step_tol: 1e-4,
                 speed_box: Some((&lo, &hi)),
                 threads,
+                max_steps: None,
             };
             let a = latent::dp_arrivals(&model, frame, &xs, &goal, &hz, &opts).unwrap();
             let b = latent::dp_arrivals_by_row(&model, frame, &xs, &goal, &hz, &opts).unwrap();
@@ -444,6 +448,57 @@ fn lock_step_rows_are_the_row_by_row_kernel_bit_for_bit() {
             match (a, b) {
                 (Ok(a), Ok(b)) => assert_eq!(bits(&a), bits(&b), "model {m}"),
                 (a, b) => assert_eq!(format!("{a:?}"), format!("{b:?}"), "model {m}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn a_step_budget_stops_the_same_rows_in_lock_step_and_row_by_row() {
+    for (m, model) in models(12).into_iter().enumerate() {
+        let d = model.dim();
+        let mut rng = Rng::new(40 + m as u64);
+        let xs = starts(&mut rng, 23, d);
+        let goal = model.goal().unwrap().to_vec();
+        let hz = vec![20.0; 23];
+        let free = DpOptions {
+            tol: 0.01,
+            dt: 0.05,
+            step_tol: 1e-4,
+            speed_box: None,
+            threads: 2,
+            max_steps: None,
+        };
+        let all = latent::dp_arrivals(&model, None, &xs, &goal, &hz, &free).unwrap();
+        assert!(all.exhausted.iter().all(|e| !e), "model {m}");
+        // a budget below what some rows need: those stop, the others are unchanged
+        let mut sorted = all.steps.clone();
+        sorted.sort_unstable();
+        let budget = sorted[11].max(1);
+        let opts = DpOptions {
+            max_steps: Some(budget),
+            ..free
+        };
+        let a = latent::dp_arrivals(&model, None, &xs, &goal, &hz, &opts).unwrap();
+        let b = latent::dp_arrivals_by_row(&model, None, &xs, &goal, &hz, &opts).unwrap();
+        assert_eq!(bits(&a), bits(&b), "model {m}");
+        assert_eq!(
+            (&a.steps, &a.exhausted),
+            (&b.steps, &b.exhausted),
+            "model {m}"
+        );
+        for i in 0..23 {
+            let over = all.steps[i] > budget;
+            assert_eq!(a.exhausted[i], over, "model {m} row {i}");
+            assert_eq!(a.steps[i], all.steps[i].min(budget), "model {m} row {i}");
+            if over {
+                assert!(a.times[i].is_nan(), "model {m} row {i}");
+            } else {
+                assert_eq!(
+                    a.times[i].to_bits(),
+                    all.times[i].to_bits(),
+                    "model {m} row {i}"
+                );
             }
         }
     }
@@ -467,6 +522,7 @@ fn timing_lock_step_rows() {
         step_tol: 1e-4,
         speed_box: Some((&lo, &hi)),
         threads: 1,
+        max_steps: None,
     };
     let (mut tl, mut tr) = (0.0, 0.0);
     for _ in 0..5 {
@@ -548,6 +604,7 @@ fn lock_step_rows_on_saved_models() {
             step_tol: v("step_tol")[0],
             speed_box: Some((&lo, &hi)),
             threads: 2,
+            max_steps: None,
         };
         let frame = Some((&centre[..], v("scale")[0]));
         let t = std::time::Instant::now();

@@ -199,12 +199,15 @@ pub(crate) fn rk4_impl<'py>(
     ))
 }
 
-pub(crate) type DpOut<'py> = (
+/// `(times, final distances, max speed, where, evaluations)`, and the attempts per row and the
+/// rows that ran out of them (returned with `return_steps`).
+pub(crate) type DpOutSteps<'py> = (
     Bound<'py, PyArray1<f64>>,
     Bound<'py, PyArray1<f64>>,
     f64,
     Option<Bound<'py, PyArray1<f64>>>,
     usize,
+    Option<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<bool>>)>,
 );
 
 /// The arguments of the Dormand–Prince bindings.
@@ -219,16 +222,52 @@ pub(crate) struct DpArgs<'py> {
     pub speed_box: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
     pub centre: Option<Bound<'py, PyAny>>,
     pub scale: f64,
+    pub max_steps: Option<Bound<'py, PyAny>>,
+}
+
+/// `max_steps` of the Dormand–Prince bindings: None, or an integer ≥ 1 (InvalidInputError
+/// naming it otherwise).
+fn max_steps_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
+    let Some(o) = obj.filter(|o| !o.is_none()) else {
+        return Ok(None);
+    };
+    let m = count(o, "max_steps", crate::convert::Role::Input)?;
+    if m == 0 {
+        return Err(input_error(
+            "max_steps",
+            "is 0; expected an integer >= 1 (or None)",
+        ));
+    }
+    Ok(Some(m))
+}
+
+/// The Python value of a Dormand–Prince binding: the first five of [`DpOutSteps`], and `(steps, exhausted)` appended
+/// when `return_steps`.
+pub(crate) fn dp_result<'py>(
+    py: Python<'py>,
+    out: DpOutSteps<'py>,
+    return_steps: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (t, f, v, at, n, st) = out;
+    match st.filter(|_| return_steps) {
+        Some((s, e)) => (t, f, v, at, n, s, e)
+            .into_pyobject(py)
+            .map(|o| o.into_any()),
+        None => (t, f, v, at, n).into_pyobject(py).map(|o| o.into_any()),
+    }
 }
 
 /// Dormand–Prince 5(4) with a step per row from every row of `starts` (n, d), each up to its
 /// `horizons` (n,), until within `tol` of `goal` (the acceptance check's integration, see
 /// `dsmotion.learners._convergence.arrivals`); optionally in `z = (x − centre)/scale`. Returns
 /// `(times (n,) NaN where not arrived, final distances (n,), max speed in speed_box, where
-/// (or None), evaluations)`.
+/// (or None), evaluations)`. `max_steps`: most attempts (accepted and rejected steps) per row
+/// (None: only the kernel's own limit); a row that uses them all stops there. `return_steps`:
+/// two more arrays, the attempts of each row (int64) and the rows that ran out of them (bool).
 #[pyfunction]
 #[pyo3(signature = (
-    model, starts, goal, tol, horizons, dt, step_tol=1e-4, speed_box=None, centre=None, scale=1.0
+    model, starts, goal, tol, horizons, dt, step_tol=1e-4, speed_box=None, centre=None, scale=1.0,
+    max_steps=None, return_steps=false
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_dp_arrivals<'py>(
@@ -243,7 +282,9 @@ pub fn integrate_dp_arrivals<'py>(
     speed_box: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
     centre: Option<&Bound<'py, PyAny>>,
     scale: f64,
-) -> PyResult<DpOut<'py>> {
+    max_steps: Option<&Bound<'py, PyAny>>,
+    return_steps: bool,
+) -> PyResult<Bound<'py, PyAny>> {
     let args = DpArgs {
         model: model.clone(),
         starts: starts.clone(),
@@ -255,8 +296,9 @@ pub fn integrate_dp_arrivals<'py>(
         speed_box,
         centre: centre.cloned(),
         scale,
+        max_steps: max_steps.cloned(),
     };
-    dp_impl(py, &args, false)
+    dp_result(py, dp_impl(py, &args, false)?, return_steps)
 }
 
 /// [`integrate_dp_arrivals`], by the `x`-space kernel or (`use_latent`) the latent one.
@@ -264,8 +306,9 @@ pub(crate) fn dp_impl<'py>(
     py: Python<'py>,
     a: &DpArgs<'py>,
     use_latent: bool,
-) -> PyResult<DpOut<'py>> {
+) -> PyResult<DpOutSteps<'py>> {
     let m = core_model(&a.model)?;
+    let max_steps = max_steps_arg(a.max_steps.as_ref())?;
     let d = m.dim();
     let x0s = array(&a.starts, "starts", &[None, Some(d)])?;
     let n = x0s.len() / d;
@@ -289,6 +332,7 @@ pub(crate) fn dp_impl<'py>(
         step_tol: a.step_tol,
         speed_box: sb.as_ref().map(|(lo, hi)| (&lo[..], &hi[..])),
         threads: crate::batch_threads(),
+        max_steps,
     };
     let scale = a.scale;
     let out = py
@@ -309,5 +353,9 @@ pub(crate) fn dp_impl<'py>(
         out.max_speed,
         out.max_at.map(|a| PyArray1::from_vec(py, a)),
         out.evaluations,
+        Some((
+            PyArray1::from_vec(py, out.steps.iter().map(|&s| s as i64).collect()),
+            PyArray1::from_vec(py, out.exhausted),
+        )),
     ))
 }

@@ -5,9 +5,7 @@
 //! released during the integration, rows spread over [`crate::batch_threads`] threads.
 
 use crate::convert::input_error;
-use crate::integrate::{
-    core_model, dp_impl, reach_tuple, rk4_impl, DpArgs, DpOut, LatentScheme, Rk4Args,
-};
+use crate::integrate::{core_model, dp_impl, reach_tuple, rk4_impl, DpArgs, LatentScheme, Rk4Args};
 use dsmotion_core::latent;
 use pyo3::prelude::*;
 
@@ -62,7 +60,8 @@ pub fn integrate_rk4_latent<'py>(
 /// `integrate_dp_arrivals` in latent form where the model allows it (same signature).
 #[pyfunction]
 #[pyo3(signature = (
-    model, starts, goal, tol, horizons, dt, step_tol=1e-4, speed_box=None, centre=None, scale=1.0
+    model, starts, goal, tol, horizons, dt, step_tol=1e-4, speed_box=None, centre=None, scale=1.0,
+    max_steps=None, return_steps=false
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_dp_latent<'py>(
@@ -77,7 +76,9 @@ pub fn integrate_dp_latent<'py>(
     speed_box: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
     centre: Option<&Bound<'py, PyAny>>,
     scale: f64,
-) -> PyResult<DpOut<'py>> {
+    max_steps: Option<&Bound<'py, PyAny>>,
+    return_steps: bool,
+) -> PyResult<Bound<'py, PyAny>> {
     let args = DpArgs {
         model: model.clone(),
         starts: starts.clone(),
@@ -89,8 +90,9 @@ pub fn integrate_dp_latent<'py>(
         speed_box,
         centre: centre.cloned(),
         scale,
+        max_steps: max_steps.cloned(),
     };
-    dp_impl(py, &args, true)
+    crate::integrate::dp_result(py, dp_impl(py, &args, true)?, return_steps)
 }
 
 /// The model's tree as the latent integration sees it (e.g.
