@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 
@@ -232,39 +233,30 @@ def _crossing(y0, f0, y1, f1, h, goal, tol) -> np.ndarray:
     return s[i] + np.clip(w, 0.0, 1.0) * (s[j] - s[i])
 
 
-def arrivals(
-    model,
-    starts,
-    goal,
-    tol,
-    horizons,
-    dt,
-    speed_box=None,
-    step_tol=STEP_TOLERANCE,
-    max_steps=None,
-    return_steps=False,
-):
+def arrivals(model, *args, **kwargs):
     """Integrate from every start, each row up to its own horizon, until within ``tol`` of ``goal``
-    (:func:`_arrivals_numpy` says how): by the core's kernel for a core model (or a view of one
-    with ``core_frame()``), which agrees with that NumPy reference to rounding; else by it."""
-    max_steps = check_max_steps(max_steps)
+    (the arguments, results and method of :func:`_arrivals_numpy`): by the core's kernel for a
+    core model (or a view of one with ``core_frame()``), which agrees with that NumPy reference to
+    rounding, and stops the same rows on ``max_steps``; else by it."""
+    bound = _ARRIVALS_SIGNATURE.bind(model, *args, **kwargs)
+    bound.apply_defaults()
+    a = bound.arguments
     frame = _core_frame(model)
     if frame is None:
-        return _arrivals_numpy(
-            model, starts, goal, tol, horizons, dt, speed_box, step_tol, max_steps, return_steps
-        )
+        return _arrivals_numpy(**a)
+    speed_box, max_steps = a["speed_box"], check_max_steps(a["max_steps"])
     core, centre, scale = frame
     box = None
     if speed_box is not None:
         box = tuple(np.asarray(b, dtype=np.float64) for b in speed_box)
     out = core_kernels(core)[1](
         core,
-        np.asarray(starts, dtype=np.float64),
-        np.asarray(goal, dtype=np.float64),
-        float(tol),
-        np.asarray(horizons, dtype=np.float64),
-        float(dt),
-        float(step_tol),
+        np.asarray(a["starts"], dtype=np.float64),
+        np.asarray(a["goal"], dtype=np.float64),
+        float(a["tol"]),
+        np.asarray(a["horizons"], dtype=np.float64),
+        float(a["dt"]),
+        float(a["step_tol"]),
         box,
         centre,
         scale,
@@ -273,7 +265,7 @@ def arrivals(
     )
     times, final, vmax, vat, _, steps, exhausted = out
     res = (times, final) if speed_box is None else (times, final, vmax, vat)
-    return (*res, steps, exhausted) if return_steps else res
+    return (*res, steps, exhausted) if a["return_steps"] else res
 
 
 class InvalidStepBudgetError(InvalidInputError):
@@ -371,18 +363,7 @@ def _arrivals_numpy(
     if active.size:
         st.K1[active] = np.asarray(f(st.X[active]))
         seen(st.X[active], st.K1[active])
-    max_iter = 4 * int(np.ceil(float(st.horizons.max()) / st.hmin)) + 1 if active.size else 0
-    if max_steps is not None:
-        max_iter = min(max_iter, max_steps)
-    steps = np.zeros(st.X.shape[0], dtype=np.int64)
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        for _ in range(max_iter):
-            if active.size == 0:
-                break
-            steps[active] += 1
-            active = st.advance(f, active, seen)
-    exhausted = np.zeros(st.X.shape[0], dtype=bool)
-    exhausted[active] = True  # every row still moving has made max_iter attempts
+    steps, exhausted = st.run(f, active, seen, max_steps)
     final = np.linalg.norm(st.X - st.goal, axis=1)
     res = (st.times, final) if speed_box is None else (st.times, final, seen.vmax, seen.at)
     return (*res, steps, exhausted) if return_steps else res
@@ -400,6 +381,26 @@ class _Rows:
         self.t, self.h, self.K1 = np.zeros(n), np.full(n, float(dt)), np.zeros_like(self.X)
         self.times = np.full(n, np.nan)
         self.times[np.linalg.norm(self.X - self.goal, axis=1) <= tol] = 0.0
+
+    def run(self, f, active: np.ndarray, seen: _SpeedSeen, max_steps: int | None):
+        """Up to ``max_steps`` attempts (and at most 4⌈max(horizons)/hmin⌉ + 1) of every row of
+        ``active``: the attempts each row made, and the rows still moving after them (they used
+        up their attempts)."""
+        max_iter = (
+            4 * int(np.ceil(float(self.horizons.max()) / self.hmin)) + 1 if active.size else 0
+        )
+        if max_steps is not None:
+            max_iter = min(max_iter, max_steps)
+        steps = np.zeros(self.X.shape[0], dtype=np.int64)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for _ in range(max_iter):
+                if active.size == 0:
+                    break
+                steps[active] += 1
+                active = self.advance(f, active, seen)
+        exhausted = np.zeros(self.X.shape[0], dtype=bool)
+        exhausted[active] = True
+        return steps, exhausted
 
     def advance(self, f, active: np.ndarray, seen: _SpeedSeen) -> np.ndarray:
         """One step (tried) of every active row; returns the rows still moving."""
@@ -426,3 +427,6 @@ class _Rows:
             self.times[active[i]] = self.t[active[i]] - (1.0 - frac) * hh[i]
         out_of_time = accept & (self.t[active] >= self.horizons[active] - 1e-9 * self.dt)
         return active[~(arrived | out_of_time | (~ok & shortest))]
+
+
+_ARRIVALS_SIGNATURE = inspect.signature(_arrivals_numpy)

@@ -93,9 +93,10 @@ N_SPEED = 1024
 STEPS_PER_DURATION, MAX_STEPS = 40, 800
 #: Most Dormand–Prince attempts (accepted and rejected steps) of one row of the check: a row
 #: that needs more stops there and fails (the field is too stiff to integrate: its steps fell to
-#: the shortest, ``dt``/64, and crawl).  Fitted LASA and realistic models need at most a few
-#: hundred (``docs/realistic-data.md`` has the figures); without a budget a stiff field took
-#: up to ~15 000 per row, a minute in all.
+#: the shortest, ``dt``/64, and crawl).  The rows of fitted LASA models (30 shapes × SEDS,
+#: diffeo, LMDS, LMDS-diffeo) need at most 304 attempts, those of the realistic suite's normal
+#: cells at most 91; the stiff LMDS-diffeo fits of the unseen cases overshoot_2d, loop_2d and
+#: spiral_2d (``benches/unseen_suite.py``) up to 14 690, 13 679 and 20 785 without a budget.
 STEP_BUDGET = 4 * MAX_STEPS
 _DURATION_THRESHOLD = 0.01
 #: Replace the speed sample at the box points by the model's own speed limit where that proves
