@@ -63,8 +63,11 @@ def test_a_stiff_field_fails_on_the_budget_naming_the_demonstration(monkeypatch)
         msg = report.failures[i]
         assert msg.startswith(
             f"from the start of {label!r} the integration needed more than {STEP_BUDGET} steps "
-            "before reaching the goal: the field is too stiff"
+            "before reaching the goal: the field is stiff near ["
         ), msg
+        # the point named is where the row stopped: at the distance the report gives
+        at = np.array([float(v) for v in msg.split("near [")[1].split("]")[0].split(",")])
+        assert np.linalg.norm(at - demos.goal) == pytest.approx(report.final_distances[i], 1e-3)
     conv_msg = [f for f in report.failures if "random starts" in f]
     assert conv_msg and f"stopped after {STEP_BUDGET} integration steps" in conv_msg[0]
     assert seconds < 30.0
@@ -74,7 +77,7 @@ def test_a_stiff_field_fails_on_the_budget_naming_the_demonstration(monkeypatch)
 
     def spy(*args, **kwargs):
         out = real(*args, **kwargs)
-        seen.append((kwargs.get("max_steps"), out[-2].max(), out[-1].copy(), out[0]))
+        seen.append((kwargs.get("max_steps"), out[-3].max(), out[-2].copy(), out[0]))
         return out
 
     monkeypatch.setattr(acceptance, "arrivals", spy)
@@ -119,6 +122,8 @@ def test_the_kernels_and_the_numpy_reference_stop_the_same_rows(monkeypatch, lat
         assert over.any() and not over.all()
         np.testing.assert_array_equal(got[3], over)
         np.testing.assert_array_equal(got[2], np.minimum(free[2], budget))
+        np.testing.assert_array_equal(got[4][~over], free[4][~over])
+        np.testing.assert_allclose(np.linalg.norm(got[4] - g, axis=1), got[1], rtol=1e-12)
         assert np.isnan(got[0][over]).all()
         np.testing.assert_array_equal(got[0][~over], free[0][~over])
         if latent and model is fitted:
@@ -129,6 +134,7 @@ def test_the_kernels_and_the_numpy_reference_stop_the_same_rows(monkeypatch, lat
         np.testing.assert_array_equal(ref[3], got[3])
         np.testing.assert_array_equal(ref[2], got[2])
         np.testing.assert_allclose(ref[0], got[0], rtol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(ref[4], got[4], rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("bad", [0, -3, 2.5, True, "10", np.float64(4.0)])
@@ -150,7 +156,7 @@ def test_without_a_budget_the_kernels_return_what_they_did():
     args = (model, X, np.zeros(2), 0.01, np.full(6, 3.0), 0.05)
     old = _core.integrate_dp_arrivals(*args)
     new = _core.integrate_dp_arrivals(*args, max_steps=None, return_steps=True)
-    assert len(old) == 5 and len(new) == 7
+    assert len(old) == 5 and len(new) == 8 and new[7].shape == (6, 2)
     for a, b in zip(old, new):
         np.testing.assert_array_equal(a, b)
     assert not new[6].any() and (new[5] > 0).all()

@@ -374,10 +374,10 @@ def integrate_dp_arrivals(
     centre: ArrayLike | None = None,
     scale: float = 1.0,
     max_steps: int | None = None,  # most attempts per row (None: the kernel's own limit)
-    return_steps: bool = False,  # True: two more arrays, attempts per row and rows that ran out
+    return_steps: bool = False,  # True: attempts per row, rows that ran out, end points (n, d)
 ) -> (
     tuple[_F, _F, float, _F | None, int]
-    | tuple[_F, _F, float, _F | None, int, NDArray[np.int64], NDArray[np.bool_]]
+    | tuple[_F, _F, float, _F | None, int, NDArray[np.int64], NDArray[np.bool_], _F]
 ): ...
 
 # the same in latent coordinates for chain models (rust/python/src/latent.rs)
@@ -406,9 +406,9 @@ def integrate_dp_latent(
     centre: ArrayLike | None = None,
     scale: float = 1.0,
     max_steps: int | None = None,  # most attempts per row (None: the kernel's own limit)
-    return_steps: bool = False,  # True: two more arrays, attempts per row and rows that ran out
+    return_steps: bool = False,  # True: attempts per row, rows that ran out, end points (n, d)
 ) -> (
     tuple[_F, _F, float, _F | None, int]
-    | tuple[_F, _F, float, _F | None, int, NDArray[np.int64], NDArray[np.bool_]]
+    | tuple[_F, _F, float, _F | None, int, NDArray[np.int64], NDArray[np.bool_], _F]
 ): ...
 def latent_form(model: DynamicalSystem) -> str | None: ...

@@ -263,9 +263,9 @@ def arrivals(model, *args, **kwargs):
         max_steps=max_steps,
         return_steps=True,
     )
-    times, final, vmax, vat, _, steps, exhausted = out
+    times, final, vmax, vat, _, steps, exhausted, ends = out
     res = (times, final) if speed_box is None else (times, final, vmax, vat)
-    return (*res, steps, exhausted) if a["return_steps"] else res
+    return (*res, steps, exhausted, ends) if a["return_steps"] else res
 
 
 class InvalidStepBudgetError(InvalidInputError):
@@ -338,7 +338,7 @@ def _arrivals_numpy(
         stiff field, whose rows crawl at the shortest step, costs a bounded time).  Without it a
         row makes at most 4⌈max(horizons)/(dt/64)⌉ + 1 attempts.
     return_steps : bool
-        Also return ``steps`` and ``exhausted``.
+        Also return ``steps``, ``exhausted`` and ``ends``.
 
     Returns
     -------
@@ -354,6 +354,8 @@ def _arrivals_numpy(
     exhausted : ndarray of bool, shape (n,)
         Only with ``return_steps``: the rows that used up their attempts (``max_steps`` or the
         limit above) before they arrived or reached their horizon.
+    ends : ndarray, shape (n, d)
+        Only with ``return_steps``: where each row ended.
     """
     max_steps = check_max_steps(max_steps)
     st = _Rows(starts, goal, tol, horizons, dt, step_tol)
@@ -366,7 +368,7 @@ def _arrivals_numpy(
     steps, exhausted = st.run(f, active, seen, max_steps)
     final = np.linalg.norm(st.X - st.goal, axis=1)
     res = (st.times, final) if speed_box is None else (st.times, final, seen.vmax, seen.at)
-    return (*res, steps, exhausted) if return_steps else res
+    return (*res, steps, exhausted, st.X.copy()) if return_steps else res
 
 
 class _Rows:

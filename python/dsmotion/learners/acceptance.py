@@ -94,8 +94,8 @@ STEPS_PER_DURATION, MAX_STEPS = 40, 800
 #: Most Dormand–Prince attempts (accepted and rejected steps) of one row of the check: a row
 #: that needs more stops there and fails (the field is too stiff to integrate: its steps fell to
 #: the shortest, ``dt``/64, and crawl).  The rows of fitted LASA models (30 shapes × SEDS,
-#: diffeo, LMDS, LMDS-diffeo) need at most 304 attempts, those of the realistic suite's normal
-#: cells at most 91; the stiff LMDS-diffeo fits of the unseen cases overshoot_2d, loop_2d and
+#: diffeo, LMDS, LMDS-diffeo) need at most 304 attempts, those of the realistic suite's 108
+#: cells at most 135; the stiff LMDS-diffeo fits of the unseen cases overshoot_2d, loop_2d and
 #: spiral_2d (``benches/unseen_suite.py``) up to 14 690, 13 679 and 20 785 without a budget.
 STEP_BUDGET = 4 * MAX_STEPS
 _DURATION_THRESHOLD = 0.01
@@ -366,8 +366,10 @@ class _Run:
     randoms: np.ndarray
     vmax: float
     vmax_at: Any
-    #: Rows that used up :data:`STEP_BUDGET` before they arrived or ran out of time.
+    #: Rows that used up :data:`STEP_BUDGET` before they arrived or ran out of time, and where
+    #: each row ended (units of the data).
     exhausted: np.ndarray
+    ends: np.ndarray
 
 
 def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox) -> _Run:
@@ -387,7 +389,7 @@ def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, 
     )
     starts = np.vstack([zdemos.starts(), randoms])
     zgoal = np.zeros(zdemos.dim)
-    times, final, vmax, vat, _, exhausted = arrivals(
+    times, final, vmax, vat, _, exhausted, ends = arrivals(
         unit,
         starts,
         zgoal,
@@ -398,7 +400,7 @@ def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, 
         max_steps=STEP_BUDGET,
         return_steps=True,
     )
-    return _Run(times, final, horizons, randoms, vmax, vat, exhausted)
+    return _Run(times, final, horizons, randoms, vmax, vat, exhausted, ends)
 
 
 def speed_bound(model: Any, vpeak: float) -> float | None:
@@ -440,7 +442,7 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
     tol = GOAL_FRACTION * scale
     n_demo = len(labels)
     failures = [
-        _demo_failure(run, i, labels[i], durations[i], tol, scale)
+        _demo_failure(run, i, labels[i], durations[i], tol, goal, scale)
         for i in range(n_demo)
         if not np.isfinite(run.times[i])
     ]
@@ -464,14 +466,15 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
     return failures
 
 
-def _demo_failure(run, i: int, label: str, duration: float, tol: float, scale: float) -> str:
+def _demo_failure(run, i: int, label: str, duration: float, tol: float, goal, scale) -> str:
     """The failure of criterion 1 from the start of demonstration ``i`` (data units)."""
     if run.exhausted[i]:
         return (
             f"from the start of {label!r} the integration needed more than {STEP_BUDGET} steps "
-            f"before reaching the goal: the field is too stiff to integrate there (its steps "
-            f"fell to the shortest; stopped {run.final[i]:.4g} from the goal, tolerance "
-            f"{tol:.4g}, within the {run.horizons[i]:.4g} s allowed)"
+            f"before reaching the goal: the field is stiff near "
+            f"{_fmt_point(goal + scale * run.ends[i])} (the steps fell to the shortest; stopped "
+            f"there, {run.final[i]:.4g} from the goal, tolerance {tol:.4g}, within the "
+            f"{run.horizons[i]:.4g} s allowed)"
         )
     return (
         f"from the start of {label!r} the model is still {run.final[i]:.4g} from the goal "
@@ -485,9 +488,11 @@ def _stiff_randoms(run, n_demo: int, goal: np.ndarray, scale: float) -> str:
     ex = np.flatnonzero(run.exhausted[n_demo:])
     if ex.size == 0:
         return ""
+    j = ex[0]
     return (
         f"; {ex.size} of them stopped after {STEP_BUDGET} integration steps, the field too "
-        f"stiff to integrate (e.g. from {_fmt_point(goal + scale * run.randoms[ex[0]])})"
+        f"stiff to integrate (e.g. from {_fmt_point(goal + scale * run.randoms[j])}, stopped "
+        f"near {_fmt_point(goal + scale * run.ends[n_demo + j])})"
     )
 
 

@@ -379,6 +379,9 @@ pub struct Arrivals {
     /// Per row: it used up its attempts (`DpOptions::max_steps`, or the kernel's own limit)
     /// before it arrived or reached its horizon.
     pub exhausted: Vec<bool>,
+    /// Per row (row-major `(n, d)`): where it ended (at arrival, at its horizon, or where it
+    /// ran out of attempts).
+    pub ends: Vec<f64>,
 }
 
 /// Dormand & Prince (1980) RK5(4)7FM: stage coefficients a_ij (row i: stage i + 1).
@@ -446,6 +449,18 @@ pub(crate) struct RowOut<'a> {
     /// Attempts made, and whether the row ran out of them.
     pub steps: &'a mut usize,
     pub exhausted: &'a mut bool,
+    /// Where the row ended (the last accepted point; [`dp_arrivals`] only).
+    pub end: Option<&'a mut [f64]>,
+}
+
+impl RowOut<'_> {
+    /// Record the row's last point `y` and its distance to `goal`.
+    pub(crate) fn finish(&mut self, y: &[f64], goal: &[f64]) {
+        *self.last = distance(y, goal);
+        if let Some(e) = self.end.as_deref_mut() {
+            e.copy_from_slice(y);
+        }
+    }
 }
 
 impl RowOut<'_> {
@@ -458,6 +473,9 @@ impl RowOut<'_> {
         *self.evals = 0;
         *self.steps = 0;
         *self.exhausted = false;
+        if let Some(e) = self.end.as_deref_mut() {
+            e.fill(0.0);
+        }
     }
 }
 
@@ -562,6 +580,7 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
     let mut evals = vec![0usize; n];
     let mut steps = vec![0usize; n];
     let mut exhausted = vec![false; n];
+    let mut ends = vec![0.0; n * d];
     let work = n as f64 * 200.0 * 6.0 * f.cost_hint_ns();
     {
         let mut items: Vec<RowItem<'_>> = starts
@@ -569,14 +588,14 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
             .zip(horizons)
             .zip(times.iter_mut().zip(last.iter_mut()))
             .zip(seen.iter_mut().zip(at.chunks_exact_mut(d)))
-            .zip(
-                evals
-                    .iter_mut()
-                    .zip(steps.iter_mut().zip(exhausted.iter_mut())),
-            )
+            .zip(evals.iter_mut().zip(steps.iter_mut()))
+            .zip(exhausted.iter_mut().zip(ends.chunks_exact_mut(d)))
             .enumerate()
             .map(
-                |(index, ((((x0, &horizon), (time, last)), (seen, at)), (evals, (steps, exh))))| {
+                |(
+                    index,
+                    (((((x0, &horizon), (time, last)), (seen, at)), (evals, steps)), (exh, end)),
+                )| {
                     let out = RowOut {
                         time,
                         last,
@@ -585,6 +604,7 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
                         evals,
                         steps,
                         exhausted: exh,
+                        end: Some(end),
                     };
                     RowItem {
                         index,
@@ -623,6 +643,7 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
         evaluations: evals.iter().sum(),
         steps,
         exhausted,
+        ends,
     })
 }
 
@@ -649,7 +670,7 @@ pub(crate) fn dp_row<F: VectorField + ?Sized>(
     let hmin = dt / 64.0;
     if distance(y, goal) <= tol {
         *out.time = 0.0;
-        *out.last = distance(y, goal);
+        out.finish(y, goal);
         return Ok(());
     }
     f.velocity_into(y, &mut kk[..d], scratch)
@@ -712,7 +733,7 @@ pub(crate) fn dp_row<F: VectorField + ?Sized>(
         }
     }
     *out.exhausted = !done;
-    *out.last = distance(y, goal);
+    out.finish(y, goal);
     Ok(())
 }
 
@@ -1173,6 +1194,10 @@ mod tests {
         assert_eq!(out.steps, vec![0, free.steps[1], free.steps[2] - 1]);
         assert_eq!(out.times[..2], free.times[..2]);
         assert!(out.times[2].is_nan() && out.final_distances[2] > 0.01);
+        // where it stopped: on the way in, at its final distance
+        let end = &out.ends[4..6];
+        assert!((norm(end) - out.final_distances[2]).abs() < 1e-15 && end[0] < 3.0);
+        assert_eq!(free.ends[..4], out.ends[..4]);
         let o = DpOptions {
             max_steps: Some(0),
             ..opts(0.01, 0.05)

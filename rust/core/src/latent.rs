@@ -403,7 +403,7 @@ impl<'a> Latent<'a> {
         zc.copy_from_slice(x0);
         if ig::distance(zc, goal) <= tol {
             *out.time = 0.0;
-            *out.last = ig::distance(zc, goal);
+            out.finish(zc, goal);
             return Ok(());
         }
         self.to_latent(x0, y, scratch).map_err(|_| Fallback)?;
@@ -477,7 +477,7 @@ impl<'a> Latent<'a> {
         if let Some(s) = stops.as_mut() {
             ig::pad(s.rec, next, zc);
         }
-        *out.last = ig::distance(zc, goal);
+        out.finish(zc, goal);
         Ok(())
     }
 
@@ -516,6 +516,7 @@ impl<'a> Latent<'a> {
             evals: &mut evals,
             steps: &mut steps,
             exhausted: &mut exhausted,
+            end: None,
         };
         let stops = Stops { at, h, rec };
         self.dp_row(

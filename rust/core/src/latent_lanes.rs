@@ -217,7 +217,7 @@ impl Latent<'_> {
         b.zc.copy_from_slice(r.x0);
         if ig::distance(b.zc, goal) <= opts.tol {
             *r.out.time = 0.0;
-            *r.out.last = ig::distance(b.zc, goal);
+            r.out.finish(b.zc, goal);
             return Next::Done;
         }
         if self.to_latent(r.x0, b.y, scratch).is_err() {
@@ -350,7 +350,7 @@ impl Group<'_> {
         if let Some(st) = r.stops.as_mut() {
             ig::pad(st.rec, s.next, zc);
         }
-        *r.out.last = ig::distance(zc, goal);
+        r.out.finish(zc, goal);
         self.slots[l] = None;
     }
 
@@ -606,6 +606,7 @@ impl Latent<'_> {
                         evals,
                         steps,
                         exhausted: exh,
+                        end: None,
                     },
                 )
                 .collect();

@@ -487,6 +487,8 @@ fn a_step_budget_stops_the_same_rows_in_lock_step_and_row_by_row() {
             (&b.steps, &b.exhausted),
             "model {m}"
         );
+        let eb = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(eb(&a.ends), eb(&b.ends), "model {m}");
         for i in 0..23 {
             let over = all.steps[i] > budget;
             assert_eq!(a.exhausted[i], over, "model {m} row {i}");

@@ -207,7 +207,11 @@ pub(crate) type DpOutSteps<'py> = (
     f64,
     Option<Bound<'py, PyArray1<f64>>>,
     usize,
-    Option<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<bool>>)>,
+    Option<(
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyAny>,
+    )>,
 );
 
 /// The arguments of the Dormand–Prince bindings.
@@ -250,7 +254,7 @@ pub(crate) fn dp_result<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let (t, f, v, at, n, st) = out;
     match st.filter(|_| return_steps) {
-        Some((s, e)) => (t, f, v, at, n, s, e)
+        Some((s, e, p)) => (t, f, v, at, n, s, e, p)
             .into_pyobject(py)
             .map(|o| o.into_any()),
         None => (t, f, v, at, n).into_pyobject(py).map(|o| o.into_any()),
@@ -263,7 +267,8 @@ pub(crate) fn dp_result<'py>(
 /// `(times (n,) NaN where not arrived, final distances (n,), max speed in speed_box, where
 /// (or None), evaluations)`. `max_steps`: most attempts (accepted and rejected steps) per row
 /// (None: only the kernel's own limit); a row that uses them all stops there. `return_steps`:
-/// two more arrays, the attempts of each row (int64) and the rows that ran out of them (bool).
+/// three more arrays, the attempts of each row (int64), the rows that ran out of them (bool)
+/// and where each row ended ((n, d), in the frame).
 #[pyfunction]
 #[pyo3(signature = (
     model, starts, goal, tol, horizons, dt, step_tol=1e-4, speed_box=None, centre=None, scale=1.0,
@@ -356,6 +361,7 @@ pub(crate) fn dp_impl<'py>(
         Some((
             PyArray1::from_vec(py, out.steps.iter().map(|&s| s as i64).collect()),
             PyArray1::from_vec(py, out.exhausted),
+            PyArray1::from_vec(py, out.ends).reshape([n, d])?.into_any(),
         )),
     ))
 }
