@@ -1414,27 +1414,10 @@ impl Chain {
             if kk == 0.0 {
                 continue;
             }
-            // J ← J − 2ρ²k (J v)(y − p)ᵀ
-            let s = -2.0 * self.rho2[j] * kk;
-            let mut jv = [0.0f64; 4];
-            for c in 0..D {
-                for i in 0..4 {
-                    jv[i] += cols[c][i] * v[c];
-                }
-            }
-            for c in 0..D {
-                let u = y[c] - p[c];
-                for i in 0..4 {
-                    cols[c][i] += s * jv[i] * u;
-                }
-            }
+            jacobian_step::<D>(&mut cols, -2.0 * self.rho2[j] * kk, v, &y, p);
         }
         y_out[..D].copy_from_slice(&y);
-        for i in 0..D {
-            for c in 0..D {
-                jac[i * D + c] = cols[c][i];
-            }
-        }
+        columns_out::<D>(&cols, jac);
         Ok(())
     }
 
@@ -1613,27 +1596,10 @@ impl Chain {
             if kk == 0.0 {
                 continue;
             }
-            // J ← J − 2ρ²k (J v)(y − p)ᵀ
-            let s = -2.0 * self.rho2[j] * kk;
-            let mut jv = [0.0f64; 4];
-            for c in 0..D {
-                for i in 0..4 {
-                    jv[i] += cols[c][i] * v[c];
-                }
-            }
-            for c in 0..D {
-                let u = y[c] - p[c];
-                for i in 0..4 {
-                    cols[c][i] += s * jv[i] * u;
-                }
-            }
+            jacobian_step::<D>(&mut cols, -2.0 * self.rho2[j] * kk, v, &y, p);
         }
         y_out[..D].copy_from_slice(&y);
-        for i in 0..D {
-            for c in 0..D {
-                jac[i * D + c] = cols[c][i];
-            }
-        }
+        columns_out::<D>(&cols, jac);
         Ok(())
     }
 
@@ -1769,6 +1735,40 @@ impl LocalTranslation {
             for c in 0..d {
                 jac[i * d + c] = if i == c { 1.0 } else { 0.0 } + s * v[i] * (x[c] - p[c]);
             }
+        }
+    }
+}
+
+/// J ← J + s (J v)(y − p)ᵀ on the columns of J (padded to 4 rows), with s = −2ρ²k: the Jacobian
+/// of one local translation applied on the right (the walks of [`Chain::inverse_jacobian_into`]).
+#[inline(always)]
+fn jacobian_step<const D: usize>(
+    cols: &mut [[f64; 4]; D],
+    s: f64,
+    v: &[f64],
+    y: &[f64; D],
+    p: &[f64],
+) {
+    let mut jv = [0.0f64; 4];
+    for c in 0..D {
+        for i in 0..4 {
+            jv[i] += cols[c][i] * v[c];
+        }
+    }
+    for c in 0..D {
+        let u = y[c] - p[c];
+        for i in 0..4 {
+            cols[c][i] += s * jv[i] * u;
+        }
+    }
+}
+
+/// The columns of J into `jac`, row-major (d, d).
+#[inline(always)]
+fn columns_out<const D: usize>(cols: &[[f64; 4]; D], jac: &mut [f64]) {
+    for i in 0..D {
+        for c in 0..D {
+            jac[i * D + c] = cols[c][i];
         }
     }
 }
