@@ -35,6 +35,7 @@ __all__ = [
     "TranslationChain",
     "__version__",
     "chain_cosine_value_and_grad",
+    "chain_greedy_match",
     "chain_latent_points",
     "chain_origin_adjoint",
     "chain_origin_walk",

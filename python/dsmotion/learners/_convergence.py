@@ -312,11 +312,9 @@ def _arrivals_numpy(
     through ``model.velocity_batch`` (6 calls per step for the rows still moving; arrived rows
     drop out), so the cost is that of the slowest row's steps.  A row arrives at the time its
     step's cubic Hermite interpolant first enters the tolerance ball, so a long step does not
-    delay the arrival it reports.  Against classical RK4 at the fixed step ``dt`` (the check's
-    integrator before, 40 steps per shortest duration) it needs fewer model evaluations in all on
-    fitted LASA and 3-D models (fewer for the diffeomorphic ones, more for SEDS and LMDS), and its
-    arrival times are closer to a 10× finer RK4 reference
-    (figures in ``docs/design.md``, "The acceptance check's cost").
+    delay the arrival it reports.  Against the check's former fixed-step RK4 it needs fewer
+    evaluations in all on fitted LASA and 3-D models (more for SEDS and LMDS), with arrival times
+    closer to a 10× finer RK4 reference (``docs/design.md``, "The acceptance check's cost").
 
     Parameters
     ----------
