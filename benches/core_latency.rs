@@ -122,9 +122,9 @@ fn bench(name: &str, target_ns: Option<f64>, model: &DsModel, pts: &[f64]) -> Ro
     }
 }
 
-/// A diffeomorphic DS: before = the previous path (`eval_walk_previous`: the single walk back
-/// of 446c230, Halley's second step by a division and each exponent formed directly from `y`),
-/// after = the public path (the walk with the exponents expanded in the previous root and the
+/// A diffeomorphic DS: before = the previous path (`eval_previous`: the inverse on the solver
+/// before the Lagrange series, recording every kernel value, then a second walk forward), after =
+/// the public path (the walk with the exponents expanded in the previous root and the
 /// inverse series after one exponential at Halley's first step).
 fn bench_chain(name: &str, target_ns: Option<f64>, m: &DiffeoDs, pts: &[f64]) -> Row {
     let d = m.dim();
@@ -132,7 +132,7 @@ fn bench_chain(name: &str, target_ns: Option<f64>, m: &DiffeoDs, pts: &[f64]) ->
     let mut before = |x: &[f64], o: &mut [f64]| {
         // the checks of `velocity_into`, then the previous path
         assert!(x.iter().all(|v| v.is_finite()));
-        m.eval_walk_previous(x, o, &mut s).unwrap();
+        m.eval_previous(x, o, &mut s).unwrap();
         assert!(o.iter().all(|v| v.is_finite()));
     };
     let mut ws = Workspace::for_field(m);

@@ -234,7 +234,7 @@ impl VectorField for DiffeoDs {
     /// [`DiffeoDs::eval_full`].
     #[inline]
     fn eval(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
-        self.eval_walk::<true, false>(x, out, scratch)
+        self.eval_walk::<true>(x, out, scratch)
     }
 }
 
@@ -243,11 +243,11 @@ impl DiffeoDs {
     /// skipping path is tested against).
     #[doc(hidden)]
     pub fn eval_full(&self, x: &[f64], out: &mut [f64], scratch: &mut [f64]) -> Result<()> {
-        self.eval_walk::<false, false>(x, out, scratch)
+        self.eval_walk::<false>(x, out, scratch)
     }
 
     #[inline(always)]
-    fn eval_walk<const SPARSE: bool, const PREV: bool>(
+    fn eval_walk<const SPARSE: bool>(
         &self,
         x: &[f64],
         out: &mut [f64],
@@ -259,9 +259,7 @@ impl DiffeoDs {
         let (tmp, jac) = rest.split_at_mut(2 * d);
         // y = Φ⁻¹(S(x − x*)) and J = J_Φ(y) (w holds z, tmp the scratch of the walk)
         self.to_latent(x, w, tmp);
-        if PREV {
-            self.chain.inverse_jacobian_into_previous(w, y, jac, tmp)?;
-        } else if SPARSE {
+        if SPARSE {
             self.chain.inverse_jacobian_into(w, y, jac, tmp)?;
         } else {
             self.chain.inverse_jacobian_into_full(w, y, jac, tmp)?;
@@ -277,19 +275,6 @@ impl DiffeoDs {
             }
         }
         Ok(())
-    }
-
-    /// [`VectorField::eval`] on the walk of 446c230 ([`Chain::inverse_jacobian_into_previous`]:
-    /// the solver before the inverse series, the exponents formed directly from `y`): the
-    /// "before" of the chain benchmarks.
-    #[doc(hidden)]
-    pub fn eval_walk_previous(
-        &self,
-        x: &[f64],
-        out: &mut [f64],
-        scratch: &mut [f64],
-    ) -> Result<()> {
-        self.eval_walk::<true, true>(x, out, scratch)
     }
 
     /// `w = −B y`.

@@ -105,9 +105,8 @@ const SERIES_KERNEL: f64 = 1e-3;
 /// bracket is narrower than 1e-13 and reports an error unless the residual is below 1e-12.
 /// Above `k₀ = 10⁻³` the second Halley step is the inverse series of [`halley_root`] where its
 /// terms fall fast enough (else the loop goes on). [`inverse_coefficient_previous`] is the
-/// solver before the Lagrange series (Halley from `r = 0` at every kernel value),
-/// [`inverse_coefficient_walk_previous`] the one before the inverse series; they agree to about
-/// 1e-15.
+/// solver before the Lagrange series (Halley from `r = 0` at every kernel value); they agree to
+/// about 1e-15.
 #[inline(always)]
 pub fn inverse_coefficient(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
     solve_exponent(rho2 * a, 2.0 * rho2 * b, rho2 * c)
@@ -136,28 +135,6 @@ fn solve_kernel(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
         return Ok(-lagrange_root(k0, beta, gamma));
     }
     halley_root(e0, k0, beta, gamma)
-}
-
-/// The solver of the session before the inverse series (446c230: Halley's iteration after the
-/// rational first step, a division per step): the "before" of the chain benchmarks
-/// ([`Chain::inverse_jacobian_into_previous`]).
-#[doc(hidden)]
-#[inline(always)]
-pub fn inverse_coefficient_walk_previous(a: f64, b: f64, c: f64, rho2: f64) -> Result<f64> {
-    let e0 = rho2 * a;
-    if e0 > EXP_UNDERFLOW {
-        return Ok(0.0);
-    }
-    let k0 = (-e0).exp();
-    if k0 < SMALL_KERNEL {
-        return Ok(-k0);
-    }
-    let beta = 2.0 * rho2 * b;
-    let gamma = rho2 * c;
-    if k0 < SERIES_KERNEL {
-        return Ok(-lagrange_root(k0, beta, gamma));
-    }
-    halley_loop(e0, k0, beta, gamma, true, (-1.0, 0.0), (0.0, k0))
 }
 
 /// Above this `|δ|` the walk back evaluates the next kernel value `exp(−e)` afresh; below it as
@@ -1172,55 +1149,6 @@ impl Chain {
         self.inverse_jacobian_walk::<true>(x, y, jac, scratch)
     }
 
-    /// [`Chain::inverse_jacobian_into`] as of 446c230 (the session before the expanded exponents
-    /// and the inverse series of the 1-D solve): the "before" of the chain benchmarks, with the
-    /// same AVX2 dispatch. Dimensions other than 2 and 3 take the current generic walk.
-    #[doc(hidden)]
-    pub fn inverse_jacobian_into_previous(
-        &self,
-        x: &[f64],
-        y: &mut [f64],
-        jac: &mut [f64],
-        scratch: &mut [f64],
-    ) -> Result<()> {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU has AVX2 and FMA, checked just above.
-            #[allow(unsafe_code)]
-            return unsafe { self.inverse_jacobian_previous_avx2(x, y, jac, scratch) };
-        }
-        self.inverse_jacobian_previous_walk(x, y, jac, scratch)
-    }
-
-    /// 446c230's walk compiled for AVX2 + FMA (the caller checks the CPU).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn inverse_jacobian_previous_avx2(
-        &self,
-        x: &[f64],
-        y: &mut [f64],
-        jac: &mut [f64],
-        scratch: &mut [f64],
-    ) -> Result<()> {
-        self.inverse_jacobian_previous_walk(x, y, jac, scratch)
-    }
-
-    #[inline(always)]
-    fn inverse_jacobian_previous_walk(
-        &self,
-        x: &[f64],
-        y: &mut [f64],
-        jac: &mut [f64],
-        scratch: &mut [f64],
-    ) -> Result<()> {
-        match self.d {
-            2 => self.inverse_jacobian_fixed_previous::<2, true>(x, y, jac),
-            3 => self.inverse_jacobian_fixed_previous::<3, true>(x, y, jac),
-            _ => self.inverse_jacobian_generic::<true>(x, y, jac, scratch),
-        }
-    }
-
     #[inline(always)]
     fn inverse_jacobian_dispatch<const SPARSE: bool>(
         &self,
@@ -1500,106 +1428,6 @@ impl Chain {
                 }
             }
         }
-        Ok(())
-    }
-
-    /// One translation of 446c230's walk back ([`Chain::inverse_jacobian_into_previous`]): the kernel value of translation `j` at its input and
-    /// whether some entry of `y` changed. Solved (`y ← y + r v`, `k = −r`) unless `SPARSE` and
-    /// [`Chain::can_skip`] proves that the full walk's `y + r v` (with `r = −fl(exp(−e))` for
-    /// `e > 40`) leaves every entry unchanged; then `k = fl(exp(−e))` (0 past the underflow),
-    /// the full walk's value, and `y` is unchanged on both walks.
-    #[inline(always)]
-    fn back_step_previous<const SPARSE: bool>(
-        &self,
-        (a, b): (f64, f64),
-        (rho2, vv, skip_y): (f64, f64, f64),
-        bias: f64,
-        y: &mut [f64],
-        v: &[f64],
-    ) -> Result<(f64, bool)> {
-        let e = rho2 * a;
-        if SPARSE && e > SKIP_MIN_EXPONENT && e > skip_y + bias {
-            let kk = if e > EXP_UNDERFLOW { 0.0 } else { (-e).exp() };
-            return Ok((kk, false));
-        }
-        let r = inverse_coefficient_walk_previous(a, b, vv, rho2)?;
-        let mut moved = false;
-        if r != 0.0 {
-            for i in 0..y.len() {
-                let yi = y[i] + r * v[i];
-                moved |= yi != y[i];
-                y[i] = yi;
-            }
-        }
-        Ok((-r, moved))
-    }
-
-    /// `t ← t + r v` if the step moved `y` (the next translation's `y − p` at the new `y`,
-    /// formed from the one at the old `y` in one fused multiply-add per entry, so the next
-    /// solve's inputs do not wait for `y`'s update); `t` as it is if no entry of `y` changed.
-    #[inline(always)]
-    fn advance(moved: bool, r: f64, v: &[f64], t: &mut [f64]) {
-        if moved {
-            for i in 0..t.len() {
-                t[i] = r.mul_add(v[i], t[i]);
-            }
-        }
-    }
-
-    /// 446c230's walk for `d = D` ([`Chain::inverse_jacobian_into_previous`]; `J` by columns,
-    /// each in four lanes, so its rank-one update is a few vector operations; rows past `D`
-    /// stay 0): the same operations on every entry in the same order.
-    #[inline(always)]
-    fn inverse_jacobian_fixed_previous<const D: usize, const SPARSE: bool>(
-        &self,
-        x: &[f64],
-        y_out: &mut [f64],
-        jac: &mut [f64],
-    ) -> Result<()> {
-        let mut y: [f64; D] = x[..D].try_into().expect("x has length d");
-        let mut cols = [[0.0f64; 4]; D];
-        for i in 0..D {
-            cols[i][i] = 1.0;
-        }
-        let mut bias = exponent_bias(&y);
-        let center = |j: usize| &self.centers[j * D..(j + 1) * D];
-        let vector = |j: usize| &self.vectors[j * D..(j + 1) * D];
-        let (mut a, mut b) = (0.0, 0.0);
-        if self.k > 0 {
-            let (p, v) = (center(self.k - 1), vector(self.k - 1));
-            for i in 0..D {
-                let t = y[i] - p[i];
-                a += t * t;
-                b += t * v[i];
-            }
-        }
-        for j in (0..self.k).rev() {
-            let (p, v) = (center(j), vector(j));
-            // the next translation's y − p at the current y, off the chain of dependent solves
-            let jn = j.saturating_sub(1);
-            let (pn, vn) = (center(jn), vector(jn));
-            let mut t = [0.0f64; D];
-            for i in 0..D {
-                t[i] = y[i] - pn[i];
-            }
-            let consts = (self.rho2[j], self.vv[j], self.skip_y[j]);
-            let (kk, moved) = self.back_step_previous::<SPARSE>((a, b), consts, bias, &mut y, v)?;
-            Self::advance(moved, -kk, v, &mut t);
-            (a, b) = (t[0] * t[0], t[0] * vn[0]);
-            for i in 1..D {
-                a += t[i] * t[i];
-                b += t[i] * vn[i];
-            }
-            if moved && SPARSE {
-                bias = exponent_bias(&y);
-            }
-            if kk == 0.0 {
-                continue;
-            }
-            jacobian_step::<D>(&mut cols, -2.0 * self.rho2[j] * kk, v, &y, p);
-        }
-        y_out[..D].copy_from_slice(&y);
-        columns_out::<D>(&cols, jac);
         Ok(())
     }
 

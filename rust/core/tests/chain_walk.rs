@@ -327,17 +327,17 @@ fn a_step_onto_the_next_centre_stays_accurate() {
             }
         }
         worst = worst.max(max_abs_diff(&y, &t));
-        let mut yp = vec![0.0; 2];
+        let (mut yp, mut coef) = (vec![0.0; 2], vec![0.0; 2]);
         chain
-            .inverse_jacobian_into_previous(&x, &mut yp, &mut jac, &mut tmp)
+            .inverse_recording_sparse_previous(&x, &mut yp, &mut coef)
             .unwrap();
         worst_prev = worst_prev.max(max_abs_diff(&yp, &t));
         chain.forward_into(&y, &mut back);
         assert!(max_abs_diff(&back, &x) < 1e-15, "Φ(Φ⁻¹(x)) at {x:?}");
     }
-    eprintln!("inverse against the tight reference: {worst:e} (446c230's walk {worst_prev:e})");
+    eprintln!("inverse against the tight reference: {worst:e} (the previous walk {worst_prev:e})");
     assert!(
         worst <= 2.0 * worst_prev,
-        "inverse against the tight reference: {worst:e} (446c230's walk {worst_prev:e})"
+        "inverse against the tight reference: {worst:e} (the previous walk {worst_prev:e})"
     );
 }
