@@ -14,7 +14,14 @@ from dsmotion.errors import InvalidInputError
 
 from ._box import EVALUATION_SCALE, rk4_step, scaled_box
 
-__all__ = ["InvalidStepBudgetError", "arrivals", "box_starts", "check_max_steps", "reach_goal"]
+__all__ = [
+    "InvalidStepBudgetError",
+    "arrivals",
+    "box_starts",
+    "check_max_steps",
+    "reach_arrival_times",
+    "reach_goal",
+]
 
 #: Integrate core models with the core's batch kernels (``_core.integrate_rk4_to_goal``,
 #: ``_core.integrate_dp_arrivals``); False: always the NumPy reference implementation below (for
@@ -109,6 +116,29 @@ def reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8):
         centre,
         scale,
     )
+
+
+def reach_arrival_times(model, starts, goal, tol, horizon, dt, step_tol=None):
+    """When each start of the core model ``model`` first comes within ``tol`` of ``goal`` under
+    the core's adaptive Dormand–Prince pair (``_core.integrate_dp_arrivals``, first step ``dt``)
+    at the reach's local error (``step_tol``; default ``_core.REACH_STEP_TOL``), every row
+    allowed ``horizon``: the times (NaN: not by then), or None when the field is not finite on
+    the way (the core raises ``InvalidInputError``; the caller falls back to its fixed steps).
+    The adaptive reach of the convergence-rate metric and of SEDS's check screen."""
+    starts = np.asarray(starts, dtype=np.float64)
+    try:
+        times = _core.integrate_dp_arrivals(
+            model,
+            starts,
+            np.asarray(goal, dtype=np.float64),
+            float(tol),
+            np.full(starts.shape[0], float(horizon)),
+            float(dt),
+            step_tol=_core.REACH_STEP_TOL if step_tol is None else float(step_tol),
+        )[0]
+    except InvalidInputError:
+        return None
+    return np.asarray(times)
 
 
 def _reach_goal_numpy(model, starts, goal, tol, dt, n_steps, n_samples=8):

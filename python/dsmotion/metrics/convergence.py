@@ -117,18 +117,15 @@ def _reached_in_core(
     arrival time t* at most ``n_steps·dt``), the flow's arrival to that accuracy where fixed
     RK4 steps are accurate to their own truncation error."""
     from dsmotion import _core
-    from dsmotion.learners._convergence import USE_LATENT, core_kernels
+    from dsmotion.learners._convergence import USE_LATENT, core_kernels, reach_arrival_times
 
     if method != "rk4" or not isinstance(model, _core.DynamicalSystem):
         return None
     goal = np.asarray(goal, dtype=np.float64)
+    if ADAPTIVE_REACH and not (USE_LATENT and _core.latent_form(model) is not None):
+        times = reach_arrival_times(model, starts, goal, tol, dt * n_steps, dt)
+        return None if times is None else np.isfinite(times)
     try:
-        if ADAPTIVE_REACH and not (USE_LATENT and _core.latent_form(model) is not None):
-            horizons = np.full(starts.shape[0], dt * n_steps)
-            times = _core.integrate_dp_arrivals(
-                model, starts, goal, tol, horizons, dt, step_tol=_core.REACH_STEP_TOL
-            )[0]
-            return np.isfinite(np.asarray(times))
         reached, _ = core_kernels(model)[0](model, starts, goal, tol, dt, n_steps, n_samples=1)
     except InvalidInputError:
         return None

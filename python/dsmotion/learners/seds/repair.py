@@ -15,9 +15,8 @@ import numpy as np
 
 from dsmotion import _core, _progress
 from dsmotion.data.demonstrations import Demonstrations
-from dsmotion.errors import InvalidInputError
 from dsmotion.learners import _convergence
-from dsmotion.learners._convergence import box_starts, reach_goal
+from dsmotion.learners._convergence import box_starts, reach_arrival_times, reach_goal
 from dsmotion.learners._prepare import data_scale
 from dsmotion.learners.seds.fitting import KFit, diagonal_scale, minimize_lbfgs, model_from
 from dsmotion.learners.seds.frame import _demo_reach, _speed_limited
@@ -86,19 +85,8 @@ def _all_arrive_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, 
     for part in (starts[:SCREEN_FIRST], starts[SCREEN_FIRST:]):
         if part.shape[0] == 0:
             continue
-        try:
-            times = _core.integrate_dp_arrivals(
-                model,
-                part,
-                goal,
-                tol,
-                np.full(part.shape[0], horizon),
-                dt,
-                step_tol=SCREEN_STEP_TOL,
-            )[0]
-        except InvalidInputError:
-            return False
-        if not np.all(np.asarray(times) <= SCREEN_MARGIN * horizon):  # NaN: not arrived
+        times = reach_arrival_times(model, part, goal, tol, horizon, dt, SCREEN_STEP_TOL)
+        if times is None or not np.all(times <= SCREEN_MARGIN * horizon):  # NaN: not arrived
             return False
     return True
 
