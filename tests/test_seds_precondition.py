@@ -84,9 +84,9 @@ def test_the_environment_switches_the_preconditioner_off(monkeypatch):
     scales = []
     original = fitting.minimize_lbfgs
 
-    def recording(prob, theta0, max_iter, tol, max_slope=None, scale=None):
+    def recording(prob, theta0, max_iter, tol, max_slope=None, scale=None, callback=None):
         scales.append(scale is not None)
-        return original(prob, theta0, max_iter, tol, max_slope, scale)
+        return original(prob, theta0, max_iter, tol, max_slope, scale, callback)
 
     monkeypatch.setattr(fitting, "minimize_lbfgs", recording)
     kw = dict(n_components=3, max_iter=30, screen_iter=10)

@@ -166,8 +166,10 @@ def test_run_candidates_order_policy_and_errors(monkeypatch):
         fitted.append(s)
         return s
 
-    got = schedule.run_candidates(first, fit, [1, 2], 2, lambda r: False)
+    got = schedule.run_candidates(first, fit, [1, 2], 2, lambda r: True)
     assert got == [0, 1, 2] and sorted(fitted) == [1, 2]
+    # started, but the first fit does not want them: dropped (tests/test_seds_probe.py)
+    assert schedule.run_candidates(first, fit, [1, 2], 2, lambda r: False) == [0]
     # without an early start, the policy decides after the first fit
     assert schedule.run_candidates(lambda start: 0, fit, [1, 2], 2, lambda r: False) == [0]
     assert schedule.run_candidates(lambda start: 0, fit, [1, 2], 2, lambda r: True) == [0, 1, 2]

@@ -5,6 +5,7 @@ choose K."""
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -18,6 +19,7 @@ from dsmotion.learners.seds import lbfgsb
 from dsmotion.learners.seds.init import iter_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
 from dsmotion.learners.seds.schedule import (
+    PROBE_ITER,
     coarse_iterations,
     preconditioned,
     run_lazily,
@@ -140,13 +142,15 @@ def minimize_lbfgs(
     tol: float,
     max_slope: float | None = None,
     scale: np.ndarray | None = None,
+    callback: Callable[[int, np.ndarray], None] | None = None,
 ):
     """L-BFGS-B on θ, with :func:`slope_penalty` added when ``max_slope`` is given; a non-finite
     evaluation is reported as a huge value so the line search backs off.  With ``scale`` (a
     positive vector D, :func:`diagonal_scale`) it runs on φ = θ / D: a diagonal preconditioner,
     the same minimiser.  The loop is :func:`~dsmotion.learners.seds.lbfgsb.minimize` (SciPy's
-    L-BFGS-B without its wrapper, the same iterates).  Returns (θ, J, the result: ``x`` (θ),
-    ``fun``, ``nit``, ``nfev``, ``success``, ``message``)."""
+    L-BFGS-B without its wrapper, the same iterates); ``callback(nit, θ)`` sees every iterate.
+    Returns (θ, J, the result: ``x`` (θ), ``fun``, ``nit``, ``nfev``, ``success``,
+    ``message``)."""
     D = np.ones_like(theta0) if scale is None else scale
 
     def fun(phi: np.ndarray) -> tuple[float, np.ndarray]:
@@ -159,7 +163,8 @@ def minimize_lbfgs(
             J, g = J + r, g + gr
         return J, g * D
 
-    res = lbfgsb.minimize(fun, theta0 / D, max_iter, tol, 1e-7, 20)
+    each = None if callback is None else (lambda nit, phi: callback(nit, phi * D))
+    res = lbfgsb.minimize(fun, theta0 / D, max_iter, tol, 1e-7, 20, each)
     res.x = res.x * D
     theta, val = res.x, float(res.fun)
     if not (val < 1e30 and np.all(np.isfinite(theta))):
@@ -239,9 +244,19 @@ def coarse(data: TrainingSet) -> TrainingSet:
     )
 
 
-def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamespace) -> KFit:
+def fit_k(
+    data: TrainingSet,
+    K: int,
+    ss: np.random.SeedSequence,
+    p: SimpleNamespace,
+    probe: Callable[[SEDSObjective, np.ndarray], None] | None = None,
+) -> KFit:
     """Every initial guess optimised for ``p.screen_iter`` iterations, the best continued up to
     ``p.max_iter`` in all (one guess: ``p.max_iter`` at once).
+
+    ``probe(problem, θ)`` is shown the iterate of the full set's run at iteration
+    :data:`~dsmotion.learners.seds.schedule.PROBE_ITER` (screening included), when the run gets
+    there; it sees the run without changing it (:func:`~.repair.failure_probe`).
 
     The first :func:`~dsmotion.learners.seds.schedule.coarse_iterations` of them (screening
     included) minimise the objective of :func:`coarse`, the rest polish on the full set, so the
@@ -281,7 +296,8 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
         for stage, budget, done in stages:
             if budget > 0 and not done:
                 D, k = diagonal_scale(stage, theta) if preconditioned() else (None, 0)
-                theta, val, res = minimize_lbfgs(stage, theta, budget, p.tol, cap, D)
+                each = _at_iteration(probe, stage, PROBE_ITER - n_iter) if stage is prob else None
+                theta, val, res = minimize_lbfgs(stage, theta, budget, p.tol, cap, D, each)
                 n_eval += int(res.nfev) + k
                 n_iter += int(res.nit)
     return KFit(
@@ -298,6 +314,21 @@ def fit_k(data: TrainingSet, K: int, ss: np.random.SeedSequence, p: SimpleNamesp
         problem=prob,
         max_slope=cap,
     )
+
+
+def _at_iteration(
+    probe: Callable[[SEDSObjective, np.ndarray], None] | None, prob: SEDSObjective, at: int
+) -> Callable[[int, np.ndarray], None] | None:
+    """A callback of :func:`minimize_lbfgs` that shows ``probe`` the iterate ``at`` of its run
+    (None when there is no probe or ``at`` is not a later iterate)."""
+    if probe is None or at < 1:
+        return None
+
+    def each(nit: int, theta: np.ndarray) -> None:
+        if nit == at:
+            probe(prob, theta)
+
+    return each
 
 
 def bic(fit: KFit, n: int, d: int, K: int, objective: str) -> float:
@@ -322,9 +353,10 @@ def choose_k(
     ss: np.random.SeedSequence,
     p: SimpleNamespace,
     given: dict[str, Any],
+    probe: Callable[[SEDSObjective, np.ndarray], None] | None = None,
 ) -> tuple[int, KFit, dict[int, float] | None]:
     """The fit for ``p.n_components``, or the BIC's choice in ``p.k_range`` (``given``: the
-    parameters as given, for the messages)."""
+    parameters as given, for the messages; ``probe``: :func:`fit_k`'s, for a given K only)."""
     base = data.base
     n_distinct = int(np.unique(np.round(np.hstack([base.X, base.V]), 12), axis=0).shape[0])
     k_max_data = n_distinct // 2
@@ -338,7 +370,7 @@ def choose_k(
                 f"training points, the demonstrations give {n_distinct} (subsample step "
                 f"{step}); lower n_components or subsample",
             )
-        return K, fit_k(data, K, ss, p), None
+        return K, fit_k(data, K, ss, p, probe), None
     lo, hi = p.k_range
     if lo > k_max_data:
         raise invalid(

@@ -38,22 +38,37 @@ Objective = Callable[[np.ndarray], tuple[float, np.ndarray]]
 
 
 def minimize(
-    fun: Objective, x0: np.ndarray, max_iter: int, ftol: float, gtol: float, maxcor: int
+    fun: Objective,
+    x0: np.ndarray,
+    max_iter: int,
+    ftol: float,
+    gtol: float,
+    maxcor: int,
+    callback: Callable[[int, np.ndarray], None] | None = None,
 ) -> SimpleNamespace:
     """Minimise ``fun`` (returning J and ∇J) from ``x0`` by unbounded L-BFGS-B with SciPy's
     options ``maxiter``, ``ftol``, ``gtol``, ``maxcor``.  Returns ``x``, ``fun``, ``nit``,
-    ``nfev``, ``success`` and ``message`` as SciPy's result has them."""
+    ``nfev``, ``success`` and ``message`` as SciPy's result has them.  ``callback(nit, x)`` is
+    called with a copy of every new iterate (it cannot change the run: the same iterates with
+    or without it)."""
     if not (LEAN and _HAVE_SETULB):
-        return _reference(fun, x0, max_iter, ftol, gtol, maxcor)
+        return _reference(fun, x0, max_iter, ftol, gtol, maxcor, callback)
     try:
-        return _drive(fun, x0, int(max_iter), ftol, gtol, int(maxcor))
+        return _drive(fun, x0, int(max_iter), ftol, gtol, int(maxcor), callback)
     except TypeError:  # pragma: no cover - another setulb signature
-        return _reference(fun, x0, max_iter, ftol, gtol, maxcor)
+        return _reference(fun, x0, max_iter, ftol, gtol, maxcor, callback)
 
 
-def _reference(fun, x0, max_iter, ftol, gtol, maxcor) -> SimpleNamespace:
+def _reference(fun, x0, max_iter, ftol, gtol, maxcor, callback=None) -> SimpleNamespace:
     options = {"maxiter": int(max_iter), "ftol": ftol, "gtol": gtol, "maxcor": int(maxcor)}
-    res = _scipy_minimize(fun, x0, jac=True, method="L-BFGS-B", options=options)
+    count = [0]
+
+    def each(x: np.ndarray) -> None:
+        count[0] += 1
+        if callback is not None:
+            callback(count[0], np.array(x, dtype=np.float64))
+
+    res = _scipy_minimize(fun, x0, jac=True, method="L-BFGS-B", options=options, callback=each)
     return SimpleNamespace(
         x=res.x,
         fun=float(res.fun),
@@ -64,7 +79,7 @@ def _reference(fun, x0, max_iter, ftol, gtol, maxcor) -> SimpleNamespace:
     )
 
 
-def _drive(fun, x0, max_iter, ftol, gtol, m) -> SimpleNamespace:
+def _drive(fun, x0, max_iter, ftol, gtol, m, callback=None) -> SimpleNamespace:
     """SciPy's loop (``scipy/optimize/_lbfgsb_py.py``, ``_minimize_lbfgsb``) without bounds."""
     x = np.array(x0, dtype=np.float64).ravel()
     n = x.size
@@ -93,6 +108,8 @@ def _drive(fun, x0, max_iter, ftol, gtol, m) -> SimpleNamespace:
                 nfev += 1
         elif task[0] == 1:  # a new iterate
             nit += 1
+            if callback is not None:
+                callback(nit, x.copy())
             if nit >= max_iter:
                 task[0], task[1] = 5, 504
             elif nfev > _MAXFUN:

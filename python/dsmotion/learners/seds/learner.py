@@ -41,7 +41,7 @@ from dsmotion.learners.seds.frame import (
     _speed_limited,
 )
 from dsmotion.learners.seds.objective import OBJECTIVES
-from dsmotion.learners.seds.repair import CheckSetup, check_and_repair
+from dsmotion.learners.seds.repair import CheckSetup, check_and_repair, failure_probe
 from dsmotion.learners.seds.result import SEDSResult, _Candidate
 from dsmotion.learners.seds.schedule import candidate_threads, further_candidates, run_candidates
 from dsmotion.learners.seds.training import TrainingSet, jittered, rate_spec, training_data
@@ -562,7 +562,8 @@ class SEDS(Learner):
             rng = np.random.default_rng(np.random.SeedSequence([setup.seed, 13]))
             data = jittered(data, p.jitter / sx, p.n_jitter, p.jitter_weight, rng)
         ss = np.random.SeedSequence(setup.seed)
-        K, fit, bics = choose_k(data, n, d, step, ss, p, self.get_params())
+        probe = failure_probe(demos, goal, sx, sv, setup) if p.check_convergence else None
+        K, fit, bics = choose_k(data, n, d, step, ss, p, self.get_params(), probe)
         check: dict[str, Any] = {"rounds": 0, "reached": None, "n_starts": 0}
         if p.check_convergence:
             model = model_from(fit.params, sx, sv, goal)

@@ -20,9 +20,9 @@ from dsmotion.learners._convergence import box_starts, reach_arrival_times, reac
 from dsmotion.learners._prepare import data_scale
 from dsmotion.learners.seds.fitting import KFit, diagonal_scale, minimize_lbfgs, model_from
 from dsmotion.learners.seds.frame import _demo_reach, _speed_limited
-from dsmotion.learners.seds.schedule import preconditioned
+from dsmotion.learners.seds.schedule import preconditioned, probing
 
-__all__ = ["DP_SCREEN", "CheckSetup", "check_and_repair"]
+__all__ = ["DP_SCREEN", "CheckSetup", "check_and_repair", "failure_probe"]
 
 #: Screen the check's box starts by the core's adaptive Dormand–Prince arrivals before the fixed
 #: RK4 steps (:func:`_box_reach`); ``DSMOTION_SEDS_DP_SCREEN=0`` in the environment sets it
@@ -106,6 +106,36 @@ def _box_reach(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_st
     if _all_arrive_dp(model, starts, goal, tol, dt, n_steps):
         return np.ones(starts.shape[0], dtype=bool), np.empty((0, 8, starts.shape[1]))
     return reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
+
+
+def failure_probe(
+    demos: Demonstrations, goal: np.ndarray, sx: float, sv: float, setup: CheckSetup
+) -> Callable[[Any, np.ndarray], None] | None:
+    """A probe for :func:`~dsmotion.learners.seds.fitting.fit_k`: the demonstrations' starts
+    reproduced on the model of an early iterate (the check's :func:`_demo_reach`, speed limit
+    included); when one does not arrive, ``setup.on_repair`` is called, so the further seeds
+    start then instead of at the first repair round (:func:`~.schedule.run_candidates`).  It
+    only predicts: the fit goes on unchanged, and seeds started for a fit whose check then
+    passes are dropped.  On the 26 LASA shapes the probe at iteration 100 failed on the first
+    fits of BendedLine, DoubleBendedLine, Line, RShape and Sharpc, all of which need repairs
+    at the end, and on no other (docs/seds.md §11, session 7).  None when there is nothing
+    to start (no ``on_repair``) or :func:`~.schedule.probing` is off."""
+    if setup.on_repair is None or not probing():
+        return None
+    start = setup.on_repair
+    demo_tol = 0.01 * data_scale(demos)
+
+    def probe(prob: Any, theta: np.ndarray) -> None:
+        try:
+            model = model_from(prob.parameters(theta), sx, sv, goal)
+        except ValueError:  # a model the core refuses: the check at the end will tell
+            return
+        limited = _speed_limited(model, setup.max_speed)
+        reached, _ = _demo_reach(limited, setup.demo_starts, setup.demo_dt, goal, demo_tol)
+        if not reached.all():
+            start()
+
+    return probe
 
 
 def check_and_repair(

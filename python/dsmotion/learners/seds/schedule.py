@@ -25,6 +25,8 @@ __all__ = [
     "COARSE_MIN_POINTS",
     "EARLY_ENV",
     "PRECONDITION_ENV",
+    "PROBE_ENV",
+    "PROBE_ITER",
     "SCHEDULE_ENV",
     "SCREEN_THREADS_ENV",
     "THREADS_ENV",
@@ -32,6 +34,7 @@ __all__ = [
     "coarse_iterations",
     "further_candidates",
     "preconditioned",
+    "probing",
     "run_candidates",
     "run_lazily",
     "run_seeds",
@@ -66,6 +69,17 @@ EARLY_ENV = "DSMOTION_SEDS_EARLY"
 #: shapes it lowers J and the "all" protocol's ē, but moves the fits into other optima, and on
 #: JShape's split protocol into one whose held-out starts crawl; docs/seds.md §11).
 PRECONDITION_ENV = "DSMOTION_SEDS_PRECONDITION"
+
+#: Environment variable: ``0`` turns off the probe of the first fit at :data:`PROBE_ITER`
+#: (:func:`~dsmotion.learners.seds.repair.failure_probe`), so the further seeds start no
+#: earlier than the first repair round.
+PROBE_ENV = "DSMOTION_SEDS_PROBE"
+
+#: The iteration (screening included) at which the first fit's iterate is probed for a
+#: demonstration start that does not arrive (:func:`probing`).  On the 26 LASA shapes a failure
+#: there came before every first fit that needed repairs at the end, and never before one
+#: that did not (docs/seds.md §11, session 7).
+PROBE_ITER = 100
 
 #: L-BFGS iterations of a K's fit (screening included) spent on every other training point,
 #: under ``$DSMOTION_SEDS_SCHEDULE=coarse``.
@@ -115,6 +129,12 @@ def preconditioned() -> bool:
     """Whether the continuation and the repair runs are preconditioned
     (``$DSMOTION_SEDS_PRECONDITION=1``; default no)."""
     return os.environ.get(PRECONDITION_ENV, "").strip() == "1"
+
+
+def probing() -> bool:
+    """Whether the first fit is probed at :data:`PROBE_ITER` (``$DSMOTION_SEDS_PROBE`` not
+    ``0``; default yes)."""
+    return os.environ.get(PROBE_ENV, "").strip() != "0"
 
 
 def candidate_threads() -> int:
@@ -169,14 +189,16 @@ def run_candidates(
     """The first fit and, where ``wanted(its result)``, ``fit(s)`` for the further ``seeds``; the
     results in that order.
 
-    ``first(start)`` runs in this thread and may call ``start()`` when it begins a repair round:
-    under a candidate policy by which any repair round calls for the further seeds
-    (:func:`further_candidates`), they are then started on up to ``threads`` worker threads and
-    train beside the first fit's repairs instead of after them.  Each fit is the same
-    computation either way, so the results are those of one fit after the other; with
-    ``threads`` 1 or ``$DSMOTION_SEDS_EARLY=0`` the seeds start when the first fit has ended
-    (:func:`run_seeds`).  ``advance`` is called in this thread after each result; an exception
-    of a fit is raised here (after the started fits have ended)."""
+    ``first(start)`` runs in this thread and may call ``start()`` when it begins a repair round,
+    or earlier when a probe predicts one (:func:`probing`): under a candidate policy by which
+    any repair round calls for the further seeds (:func:`further_candidates`), they are then
+    started on up to ``threads`` worker threads and train beside the first fit instead of
+    after it.  Each fit is the same computation either way, and seeds started for a first fit
+    that turns out not to want them are waited for and dropped, so the results are those of
+    one fit after the other; with ``threads`` 1 or ``$DSMOTION_SEDS_EARLY=0`` the seeds start
+    when the first fit has ended (:func:`run_seeds`).  ``advance`` is called in this thread
+    after each result; an exception of a fit is raised here (after the started fits have
+    ended), unless the fit was dropped."""
     early = all(further_candidates(1, a, r) for a in (True, False) for r in (True, False))
     if threads <= 1 or not seeds or not early or os.environ.get(EARLY_ENV, "").strip() == "0":
         out = [first(lambda: None)]
@@ -193,8 +215,11 @@ def run_candidates(
 
         out = [first(start)]
         advance()
-        if wanted(out[0]):
-            start()
+        if not wanted(out[0]):  # started on a probe's prediction that did not come true
+            for f in started:
+                f.exception()  # wait; its result (or error) is not one of the fits
+            return out
+        start()
         for f in started:
             out.append(f.result())
             advance()
