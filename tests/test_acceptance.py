@@ -199,8 +199,8 @@ def test_finish_fit_warns_with_the_numbers_and_records_the_report(demos):
     with pytest.warns(
         FitWarning,
         match=r"Learner: the fitted model failed the acceptance check: from the start "
-        r"of 'demo_0' the model is still 0\.\d+ from the goal after 2\.\d+ s = 2x the "
-        r"demonstration's 1\.\d+ s \(tolerance 0\.005, 1 % of the extent 0\.5\)",
+        r"of 'demo_0' the model is still 0\.\d+ from the goal after 3\.0\d+ s = 2x the "
+        r"demonstration's 1\.5\d+ s \(tolerance 0\.005, 1 % of the extent 0\.5\)",
     ):
         rep = finish_fit(learner, LinearDS(-0.3 * np.eye(2), np.zeros(2)), demos)
     assert learner.result_.accepted is False and learner.result_.acceptance is rep

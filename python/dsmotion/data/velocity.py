@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "VELOCITY_METHODS",
+    "cached",
     "check_dt",
     "check_velocity_method",
     "check_window",
@@ -46,6 +47,7 @@ __all__ = [
     "finite_difference_velocity_array",
     "fit_window",
     "row_norms",
+    "savgol_gains",
     "savgol_velocity_array",
     "smoothed_speed_and_noise",
     "smoothed_speed_array",
@@ -220,20 +222,21 @@ def smoothed_speed_array(times: Any, positions: Any, window_fraction: float) -> 
 
 
 @functools.lru_cache(maxsize=64)
-def _derivative_gains(w: int) -> FloatArray:
-    """‖c_k‖ of the Savitzky-Golay (order 3) first-derivative coefficients for the evaluation
-    positions k = 0..w//2 of a window of w samples (k = w//2: the centre), per unit step.
+def savgol_gains(w: int, deriv: int) -> FloatArray:
+    """‖c_k‖ of the Savitzky-Golay (order 3) coefficients of the value (``deriv=0``) or the
+    first derivative per unit step (``deriv=1``) for the evaluation positions k = 0..w//2 of a
+    window of w samples (k = w//2: the centre).
 
-    For the least-squares cubic through the window, the derivative at position k is cᵀy with
-    ‖c‖² = (M_k⁻¹)₁₁, M_k = Σ_j a_j a_jᵀ, a_j = (1, u, u², u³), u = (j − k)/w (the 1/w keeps M
-    well conditioned), so ‖c‖ = √(M_k⁻¹)₁₁ / w — the same as ``scipy.signal.savgol_coeffs``
-    without one least-squares solve per position."""
+    For the least-squares cubic through the window, the estimate at position k is cᵀy with
+    ‖c‖² = (M_k⁻¹)_ii, M_k = Σ_j a_j a_jᵀ, a_j = (1, u, u², u³), u = (j − k)/w (the 1/w keeps M
+    well conditioned), i = ``deriv``, so ‖c‖ = √(M_k⁻¹)_ii / w^i — the same as
+    ``scipy.signal.savgol_coeffs`` without one least-squares solve per position."""
     j = np.arange(w, dtype=np.float64)
     k = np.arange(w // 2 + 1, dtype=np.float64)
     U = (j[None, :] - k[:, None]) / w
     A = np.stack([np.ones_like(U), U, U**2, U**3], axis=-1)  # (k, j, 4)
     M = np.einsum("kja,kjb->kab", A, A)
-    g = np.sqrt(np.linalg.inv(M)[:, 1, 1]) / w
+    g = np.sqrt(np.linalg.inv(M)[:, deriv, deriv]) / float(w) ** deriv
     g.setflags(write=False)
     return g
 
@@ -247,33 +250,41 @@ def smoothed_speed_and_noise(
     median absolute second difference of the positions, σ_x = 1.4826 med|Δ²x| / √6 (the motion's
     own Δ²x ≈ ẍΔt² is small at these rates).  Without ``noise`` the second array is zeros.
 
-    The results of the last :data:`_SPEED_CACHE_SIZE` trajectories are kept, keyed by a hash of
+    The results of the last :data:`_CACHE_SIZE` trajectories are kept, keyed by a hash of
     the arrays' bytes (so a changed array is a new key): a fit measures the same demonstrations'
     speed several times (rest trimming, the peak speed, the acceptance check's durations)."""
     t = np.ascontiguousarray(times, dtype=np.float64)
     x = np.ascontiguousarray(positions, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
+    wf = float(window_fraction)
+    speed, sigma = cached(_SPEED_CACHE, t, x, wf, lambda: _speed_and_noise(t, x, wf))
+    return speed.copy(), (sigma.copy() if noise else np.zeros(speed.shape[0]))
+
+
+#: How many trajectories' results :func:`cached` keeps per cache.
+_CACHE_SIZE = 64
+_SPEED_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
+
+
+def cached(cache: dict, t: FloatArray, x: FloatArray, extra: Any, compute: Any) -> Any:
+    """``compute()`` for the trajectory (t, x) (contiguous float arrays) and the option
+    ``extra``, kept in ``cache`` for the last :data:`_CACHE_SIZE` trajectories under a hash of
+    the arrays' bytes (a changed array is a new key)."""
     key = (
         hashlib.blake2b(t.data, digest_size=16).digest(),
         hashlib.blake2b(x.data, digest_size=16).digest(),
         t.shape,
         x.shape,
-        float(window_fraction),
+        extra,
     )
-    hit = _SPEED_CACHE.get(key)
+    hit = cache.get(key)
     if hit is None:
-        hit = _speed_and_noise(t, x, float(window_fraction))
-        _SPEED_CACHE[key] = hit
-        while len(_SPEED_CACHE) > _SPEED_CACHE_SIZE:
-            _SPEED_CACHE.pop(next(iter(_SPEED_CACHE)))
-    speed, sigma = hit
-    return speed.copy(), (sigma.copy() if noise else np.zeros(speed.shape[0]))
-
-
-#: How many trajectories' smoothed speeds :func:`smoothed_speed_and_noise` keeps.
-_SPEED_CACHE_SIZE = 64
-_SPEED_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
+        hit = compute()
+        cache[key] = hit
+        while len(cache) > _CACHE_SIZE:
+            cache.pop(next(iter(cache)))
+    return hit
 
 
 def _speed_and_noise(t: FloatArray, x: FloatArray, window_fraction: float):
@@ -292,7 +303,7 @@ def _speed_and_noise(t: FloatArray, x: FloatArray, window_fraction: float):
         w = w - 1 if w == n else w + 1
     speed = np.linalg.norm(savgol_velocity_array(t, x, w, 3), axis=1)
     sigma_x = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
-    g = _derivative_gains(w)
+    g = savgol_gains(w, 1)
     gain = np.full(n, g[-1])
     half = w // 2  # the end samples' one-sided fits are noisier
     gain[:half] = g[:half]

@@ -17,8 +17,8 @@ A learned model ẋ = f(x) is *accepted* when
    demonstration points are not sampled (:func:`speed_bound`).
 
 A demonstration's *duration* here is that of its motion: the resting samples at either end are
-not counted (:func:`dsmotion.data.preprocess.trim_rest` at 1 % of its peak speed, speed measured
-on smoothed positions, the rest recognised above the noise), so a recording that rests for a second
+not counted (:func:`motion_durations`: the distances to the rests against the position noise,
+not a speed threshold that the noise raises), so a recording that rests for a second
 before it moves does not buy the model an extra two seconds.  The start is the demonstration's
 first sample, where the user's arm was.
 
@@ -53,8 +53,8 @@ import numpy as np
 from dsmotion import _progress
 from dsmotion._core import DynamicalSystem
 from dsmotion.data.demonstrations import Demonstrations
-from dsmotion.data.preprocess import trim_rest
-from dsmotion.errors import DemonstrationError, FitWarning, InvalidInputError
+from dsmotion.data.motion import motion_span_array
+from dsmotion.errors import FitWarning, InvalidInputError
 
 from ._box import scaled_box
 from ._convergence import arrivals, box_starts
@@ -98,7 +98,6 @@ STEPS_PER_DURATION, MAX_STEPS = 40, 800
 #: cells at most 135; the stiff LMDS-diffeo fits of the unseen cases overshoot_2d, loop_2d and
 #: spiral_2d (``benches/unseen_suite.py``) up to 14 690, 13 679 and 20 785 without a budget.
 STEP_BUDGET = 4 * MAX_STEPS
-_DURATION_THRESHOLD = 0.01
 #: Replace the speed sample at the box points by the model's own speed limit where that proves
 #: criterion 3 (:func:`speed_bound`); False: always sample (for tests and side-by-side timings).
 USE_SPEED_BOUND = True
@@ -173,19 +172,18 @@ class AcceptanceReport:
 
 def motion_durations(demos: Any) -> np.ndarray:
     """Each demonstration's duration without its resting samples at either end (seconds): the
-    span of the samples moving faster than 1 % of its peak speed (and above the speed noise),
-    speed measured on positions smoothed over ``SPEED_WINDOW_FRACTION`` of the duration.  A
-    demonstration that cannot be trimmed keeps its whole duration."""
+    span from the time its path leaves the starting rest to the time it reaches the final rest
+    (:func:`dsmotion.data.motion.motion_span_array`: distances to the rests against the position
+    noise, the onset extrapolated under the minimum-jerk law, smoothing windows at most
+    ``SPEED_WINDOW_FRACTION`` of the duration).  A speed threshold, which has to rise above the
+    speed noise, measured noisy reaches 25-30 % short (``benches/unseen_cases.py``:
+    ``noise_2p5mm``, ``noise_heavy_spike``).  A demonstration that does not move, or has fewer
+    than 5 samples, keeps its whole duration."""
     d = as_demonstrations(demos)
     out = []
-    for i, tr in enumerate(d):
-        try:
-            t = trim_rest(
-                d[[i]], relative_threshold=_DURATION_THRESHOLD, smoothing=SPEED_WINDOW_FRACTION
-            )[0]
-            out.append(t.duration)
-        except DemonstrationError:
-            out.append(tr.duration)
+    for tr in d:
+        a, b = motion_span_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION)
+        out.append(b - a)
     return np.array(out, dtype=np.float64)
 
 

@@ -1,0 +1,210 @@
+"""Where a recorded motion starts and ends: the span between the rests, robust to noise.
+
+:func:`motion_span_array` finds, in one trajectory's arrays, the time the arm leaves its starting
+rest and the time it arrives at its final rest, from the *distance* of the (smoothed) path to
+those rests rather than from a speed threshold.  A speed threshold has to rise above the speed
+noise, which white position noise makes large (it grows as the window's w^(-3/2) for a
+Savitzky-Golay derivative): with 2.5 mm of noise on a 0.45 m reach at 100 Hz, a threshold of 1 %
+of the peak speed rises to 90 % of it, and the motion measured so ends 25 % short.  A distance to
+a rest position that many samples average is far better determined than a speed.
+
+The onset, in four steps (the end is the same in reversed time):
+
+1. *Spikes* — a sample farther from the median of its 5-sample neighbourhood than 8 σ (σ the
+   position noise, 1.4826 med|Δ²x|/√6) and than 10⁻³ of the extent is replaced by that median.
+2. *Smoothing* — the positions are smoothed by a Savitzky-Golay cubic (Savitzky & Golay 1964)
+   over the shortest window that brings the noise under 10⁻³ of the extent, at most
+   ``window_fraction`` of the duration; the duration is that of the recording in a first pass
+   and that of the motion found by it in a second (so a long rest does not widen the window
+   over the motion).
+3. *Leaving the rest* — the rest position p₀ is the mean of the samples before the window
+   reaches the motion (the smoothed first sample when there is no such rest), and t₁ the first
+   time the smoothed path is farther from p₀ than r₁ = max(4√d σ_s, 10⁻³ extent), σ_s the
+   standard deviation of one smoothed coordinate minus p₀ at that sample (its smoothing gain,
+   larger near the ends, and p₀'s own).
+4. *Extrapolation to the onset* — from rest, velocity and acceleration are zero, so under the
+   minimum-jerk law (Flash & Hogan 1985) the distance grows as c (t − t₀)³.  With t₂ the time it
+   reaches L r₁ (L = 4, or 2 if the path turns back first), t₀ = t₁ − (t₂ − t₁)/(L^(1/3) − 1).
+   A start with a jump in acceleration (distance ∝ (t − t₀)²) is extrapolated a little too far,
+   to the lenient side; the onset is never before the first sample.
+
+Measured on minimum-jerk reaches (``tests/test_durations.py``: 30–1000 Hz, rests 0–2 s, 2-D and
+3-D, noise up to 2 % of the extent), the duration is within one sample period of −3/+3 % of
+the true one without noise, of −5/+10 % with noise up to 0.5 % of the extent, −5/+20 % up to 1 %
+and −10/+30 % up to 2 %; the speed threshold this replaces measured 0.83–1.38 times the true
+duration without noise, 0.58–1.19 with 1 % noise at 100 Hz and up to 3.5 at 30 Hz.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.ndimage import correlate1d, median_filter
+
+from dsmotion.data.velocity import cached, savgol_gains
+
+if TYPE_CHECKING:
+    from dsmotion.typing import FloatArray
+
+__all__ = ["motion_span_array"]
+
+#: Noise multiples of the rest radius (times √d, the norm of d noisy coordinates).
+NOISE_MULTIPLE = 4.0
+#: Smallest rest radius and spike size, as a fraction of the extent.
+RADIUS_FLOOR = 1e-3
+#: A sample this many σ from its 5-sample median is a spike.
+SPIKE_MULTIPLE = 8.0
+#: Distance levels (multiples of the rest radius) tried for the extrapolation, in order.
+LEVELS = (4.0, 2.0)
+#: The distance from rest grows as (t − t₀)^ONSET_ORDER (minimum jerk: 3).
+ONSET_ORDER = 3.0
+
+
+def motion_span_array(
+    times: Any, positions: Any, window_fraction: float = 0.1
+) -> tuple[float, float]:
+    """The times the motion leaves its starting rest and reaches its final rest (module
+    docstring).
+
+    Parameters
+    ----------
+    times : array_like, shape (T,)
+        Strictly increasing.
+    positions : array_like, shape (T, d)
+    window_fraction : float
+        Longest smoothing window, as a fraction of the duration (of the recording in a first
+        pass, of the motion in the second).
+
+    Returns
+    -------
+    (float, float)
+        Start and end time, ``times[0] <= start < end <= times[-1]``; the whole recording for
+        fewer than 5 samples, a trajectory that does not move, or a span that is not positive.
+    """
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    wf = float(window_fraction)
+    return cached(_SPAN_CACHE, t, x, wf, lambda: _motion_span(t, x, wf))
+
+
+#: The spans of the last trajectories (:func:`dsmotion.data.velocity.cached`): a fit asks for
+#: the same demonstrations' durations several times (its own checks, the acceptance check).
+_SPAN_CACHE: dict[tuple, tuple[float, float]] = {}
+
+
+def _motion_span(t: FloatArray, x: FloatArray, window_fraction: float) -> tuple[float, float]:
+    full = (float(t[0]), float(t[-1]))
+    m = float(np.max(np.abs(x - x[0]))) if t.shape[0] >= 5 else 0.0
+    if not (m > 0 and math.isfinite(m)):
+        return full
+    x = (x - x[0]) / m  # in units of the trajectory's own size: no square overflows
+    ext = float(np.max(np.ptp(x, axis=0)))
+    sigma = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
+    med = median_filter(x, size=(5, 1), mode="nearest")
+    dev = np.abs(x - med)
+    x = np.where((dev > SPIKE_MULTIPLE * sigma) & (dev > RADIUS_FLOOR * ext), med, x)
+    w = _window(t, x.shape[1], sigma / ext, float(t[-1] - t[0]) * window_fraction)
+    a, b = _span(t, x, sigma, ext, w)
+    if b > a:
+        w2 = _window(t, x.shape[1], sigma / ext, (b - a) * window_fraction)
+        if w2 != w:
+            a, b = _span(t, x, sigma, ext, w2)
+    return (a, b) if b > a else full
+
+
+def _window(t: FloatArray, d: int, sigma: float, seconds: float) -> int:
+    """The smoothing window in samples: the shortest that brings the noise of a smoothed
+    coordinate (``sigma``: per sample, over the extent) under the radius floor (centre gain
+    ≈ 1.5/√w), at most ``seconds``; odd, at least 5."""
+    n = t.shape[0]
+    w_time = int(round(seconds * (n - 1) / float(t[-1] - t[0])))
+    w_noise = math.ceil(2.25 * (NOISE_MULTIPLE * math.sqrt(d) * sigma / RADIUS_FLOOR) ** 2)
+    w = max(5, min(w_time, w_noise, n))
+    if w % 2 == 0:
+        w = w - 1 if w == n else w + 1
+    return w
+
+
+def _span(t: FloatArray, x: FloatArray, sigma: float, ext: float, w: int) -> tuple[float, float]:
+    """One pass of :func:`motion_span_array` with a window of ``w`` samples."""
+    n, d = x.shape
+    xs = _smooth(x, w)
+    g = savgol_gains(w, 0)
+    gain = np.full(n, g[-1])
+    h = w // 2
+    gain[:h] = g[:h]
+    gain[n - h :] = g[:h][::-1]
+    noise, floor = NOISE_MULTIPLE * math.sqrt(d) * sigma, RADIUS_FLOOR * ext
+    start = _onset(t, x, xs, gain, noise, floor, h)
+    end = -_onset(-t[::-1], x[::-1], xs[::-1], gain[::-1], noise, floor, h)
+    return start, end
+
+
+def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
+    """Steps 3 and 4 of the module docstring on (t, x) with smoothed positions ``xs``."""
+    p0, var0, m = xs[0], float(gain[0]) ** 2, 0
+    for _ in range(3):  # the rest's samples are those before the window reaches the motion
+        dist = np.linalg.norm(xs - p0, axis=1)
+        r1 = np.maximum(noise * np.sqrt(gain**2 + var0), floor)
+        above = np.flatnonzero(dist >= r1)
+        if above.size == 0:
+            return float(t[0])
+        i = int(above[0])
+        if i - h < 3 or i - h == m:
+            break
+        m = i - h
+        p0, var0 = np.mean(x[:m], axis=0), 1.0 / m
+    if i == 0:
+        return float(t[0])
+    t1, rho = _crossing(t, dist - r1, i, r1)
+    peak = np.maximum.accumulate(dist[i:])
+    for level in LEVELS:
+        hit = np.flatnonzero(dist[i:] >= level * rho)
+        if hit.size == 0:
+            continue
+        j = i + int(hit[0])
+        if np.any(dist[i:j] < 0.5 * peak[: j - i]):  # the path turned back on the way
+            continue
+        t2, _ = _crossing(t, dist - level * rho, j, r1)
+        lag = (t2 - t1) / (level ** (1.0 / ONSET_ORDER) - 1.0)
+        return max(t1 - lag, float(t[0]))
+    return t1
+
+
+def _crossing(t, excess, i: int, r1) -> tuple[float, float]:
+    """Where ``excess`` (≥ 0 at sample i, < 0 at i − 1) crosses zero, linearly, and r1 there."""
+    if i == 0:
+        return float(t[0]), float(r1[0])
+    a, b = float(excess[i - 1]), float(excess[i])
+    f = -a / (b - a) if b > a else 1.0
+    return float(t[i - 1] + f * (t[i] - t[i - 1])), float(r1[i - 1] + f * (r1[i] - r1[i - 1]))
+
+
+def _smooth(x: FloatArray, w: int) -> FloatArray:
+    """Savitzky-Golay cubic smoothing of the columns of x over w samples (w odd, 5 <= w <= T),
+    the first and last w//2 samples from the cubic fitted to the first and last w samples (as
+    ``scipy.signal.savgol_filter(x, w, 3, axis=0, mode="interp")``, without its per-call
+    overhead)."""
+    E = _edge_operator(w)
+    h = w // 2
+    xs = correlate1d(x, E[h], axis=0, mode="nearest")
+    xs[:h] = E[:h] @ x[:w]
+    xs[-h:] = E[:h][::-1, ::-1] @ x[-w:]
+    return xs
+
+
+@functools.lru_cache(maxsize=64)
+def _edge_operator(w: int) -> FloatArray:
+    """Row k (k = 0..w//2) maps a window's w samples to the value at position k of the
+    least-squares cubic through them: e(u_k)ᵀ (AᵀA)⁻¹ Aᵀ, A_j = (1, u_j, u_j², u_j³),
+    u_j = j/w; row w//2 is the centred (interior) filter."""
+    u = np.arange(w, dtype=np.float64) / w
+    A = np.stack([np.ones_like(u), u, u**2, u**3], axis=1)
+    E = A[: w // 2 + 1] @ np.linalg.solve(A.T @ A, A.T)
+    E.setflags(write=False)
+    return E

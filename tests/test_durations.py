@@ -1,0 +1,153 @@
+"""The motion's duration (:func:`dsmotion.learners.acceptance.motion_durations`, the acceptance
+check's time scale) against the truth of generated recordings.
+
+Every recording is a minimum-jerk reach (Flash & Hogan 1985) of a known duration T through a via
+point, at rest before and after it, sampled at 30-1000 Hz, with white position noise of 0-2 % of
+the extent, rests of 0-2 s at either end, spikes, a pause, in 2-D and 3-D and in several units.
+The tolerances are those stated in :mod:`dsmotion.data.motion`.  The speed threshold the
+estimate replaced measured these recordings 0.40-3.5 T (0.58-1.19 T at 1 % noise and 100 Hz):
+the cases below fail on it where it was wrong (noise, long rests, spikes in a rest)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from dsmotion.data import Demonstrations
+from dsmotion.data.synthetic.paths import minimum_jerk_via
+from dsmotion.learners.acceptance import motion_durations
+
+
+def reach(
+    *,
+    rate: float = 100.0,
+    T: float = 1.5,
+    rest0: float = 0.5,
+    rest1: float = 0.5,
+    noise: float = 0.0,
+    d: int = 3,
+    scale: float = 1.0,
+    seed: int = 0,
+    spike_at: float | None = None,
+    pause: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(times, positions, true motion duration) of one reach of about 0.4 ``scale`` (module
+    docstring); ``noise`` is the noise's standard deviation over the extent, ``spike_at`` the
+    time of a one-sample spike of 10 % of the extent, ``pause`` a stop at the via point (s)."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1.0, 1.0, d)
+    start *= 0.4 / np.linalg.norm(start)
+    via = 0.5 * start + rng.normal(0.0, 0.05, d)
+    goal = np.zeros(d)
+    if pause > 0:
+        T1 = T2 = T / 2
+        t1 = np.arange(int(round((rest0 + T1 + pause) * rate))) / rate
+        x1, _ = minimum_jerk_via((t1 - rest0) / T1, start, via)
+        t2 = t1[-1] + (1 + np.arange(int(round((T2 + rest1) * rate)) + 1)) / rate
+        x2, _ = minimum_jerk_via((t2 - t2[0]) / T2, via, goal)
+        t, x, truth = np.r_[t1, t2], np.r_[x1, x2], T + pause + 1.0 / rate
+    else:
+        t = np.arange(int(round((rest0 + T + rest1) * rate)) + 1) / rate
+        x, _ = minimum_jerk_via((t - rest0) / T, start, goal, [via], [0.5])
+        truth = T
+    ext = float(np.max(np.ptp(x, axis=0)))
+    x = x + rng.normal(0.0, noise * ext, x.shape)
+    if spike_at is not None:
+        x[int(round(spike_at * rate))] += 0.1 * ext / np.sqrt(d)
+    return t, scale * x, truth
+
+
+def measured(t: np.ndarray, x: np.ndarray) -> float:
+    return float(motion_durations(Demonstrations.from_arrays([x], times_list=[t]))[0])
+
+
+#: (largest noise over the extent, lowest and highest measured / true duration): the tolerances
+#: of dsmotion.data.motion's docstring, each widened by one sample period (:func:`_bounds`).
+TOLERANCE = {0.0: (0.97, 1.03), 0.005: (0.95, 1.10), 0.01: (0.95, 1.20), 0.02: (0.90, 1.30)}
+GRID = list(
+    itertools.product(
+        [30, 100, 1000],  # rate (Hz)
+        [(0.0, 0.0), (0.5, 0.5), (2.0, 0.0), (0.0, 2.0), (2.0, 2.0)],  # rests (s)
+        [2, 3],  # dimension
+        [0.8, 3.0],  # motion (s)
+    )
+)
+
+
+def _bounds(noise: float, rate: float, T: float) -> tuple[float, float]:
+    lo, hi = TOLERANCE[noise]
+    return lo - 1.0 / (rate * T), hi + 1.0 / (rate * T)
+
+
+def _check(noise: float, rate: float, rests, d: int, T: float) -> None:
+    lo, hi = _bounds(noise, rate, T)
+    ratios = []
+    for seed in range(2):
+        t, x, truth = reach(
+            rate=rate, T=T, rest0=rests[0], rest1=rests[1], noise=noise, d=d, seed=seed
+        )
+        ratios.append(measured(t, x) / truth)
+    assert lo <= min(ratios) and max(ratios) <= hi, (noise, rate, rests, d, T, ratios)
+
+
+@pytest.mark.parametrize("rate,rests,d,T", GRID)
+def test_noise_free(rate, rests, d, T) -> None:
+    # the speed threshold: 0.83-1.38 T (a 1 % threshold cuts the minimum-jerk tails, a window of
+    # 10 % of a recording with long rests spreads the speed over the rests)
+    _check(0.0, rate, rests, d, T)
+
+
+@pytest.mark.parametrize("noise", [0.005, 0.01, 0.02])
+@pytest.mark.parametrize("rate,rests,d,T", GRID[::3])
+def test_noisy(noise, rate, rests, d, T) -> None:
+    # the speed threshold, raised above the speed noise: 0.40-3.5 T
+    _check(noise, rate, rests, d, T)
+
+
+def test_the_unseen_suites_noisy_reaches() -> None:
+    # benches/unseen_cases.py noise_2p5mm: 0.45 m reaches of 1.5/1.8/1.6 s at 100 Hz resting
+    # 0.3 s at both ends, 2.5 mm of noise: the speed threshold measured 0.74/0.76/1.08 T and the
+    # acceptance check warned on a model the judge passes (diffeo)
+    for seed in range(3):
+        for T in (1.5, 1.8, 1.6):
+            t, x, truth = reach(rate=100, T=T, rest0=0.3, rest1=0.3, noise=0.006, seed=seed)
+            assert 0.95 <= measured(t, x) / truth <= 1.12, (seed, T)
+
+
+@pytest.mark.parametrize("where", ["start rest", "motion", "end rest"])
+@pytest.mark.parametrize("noise", [0.0, 0.005])
+def test_a_spike_does_not_move_the_ends(where: str, noise: float) -> None:
+    at = {"start rest": 0.25, "motion": 1.0, "end rest": 2.25}[where]
+    t, x, truth = reach(T=1.5, rest0=0.5, rest1=1.0, noise=noise, spike_at=at)
+    lo, hi = _bounds(noise, 100.0, 1.5)
+    assert lo <= measured(t, x) / truth <= hi
+
+
+@pytest.mark.parametrize("rate", [30, 100, 1000])
+def test_a_pause_half_way_is_part_of_the_motion(rate: float) -> None:
+    t, x, truth = reach(rate=rate, T=2.0, rest0=0.5, rest1=0.5, pause=1.0)
+    assert measured(t, x) / truth == pytest.approx(1.0, abs=0.03)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3, 1e6])
+def test_the_unit_does_not_matter(scale: float) -> None:
+    t, x, truth = reach(T=1.5, rest0=1.0, rest1=1.0, noise=0.005, d=2)
+    ref = measured(t, x)
+    assert measured(t, scale * x) == pytest.approx(ref, rel=1e-9)
+    assert measured(t, x + 1e3) == pytest.approx(ref, rel=1e-6)  # far from the origin
+
+
+def test_short_and_still_recordings_keep_their_whole_duration() -> None:
+    t = np.linspace(0.0, 0.4, 4)
+    assert measured(t, np.outer(t, [1.0, 2.0])) == pytest.approx(0.4)
+    t = np.linspace(0.0, 2.0, 50)
+    assert measured(t, np.ones((50, 2))) == pytest.approx(2.0)
+
+
+def test_a_recording_that_starts_or_stops_moving_keeps_that_end() -> None:
+    # LASA-like: moving at the first sample / still moving at the last one
+    t, x, _ = reach(rate=100, T=2.0, rest0=0.0, rest1=0.0)
+    cut = slice(40, 160)  # from 0.4 s to 1.6 s: moving at both ends
+    assert measured(t[cut], x[cut]) == pytest.approx(t[cut][-1] - t[cut][0], rel=1e-12)
