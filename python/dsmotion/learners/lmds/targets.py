@@ -18,6 +18,7 @@ The rotations applied to vectors (:func:`modulated`) are the maps the core evalu
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -241,11 +242,12 @@ def modulation_data(
         Y = np.concatenate(cols, axis=1)
         far = np.linalg.norm(X - demos.goal, axis=1) >= r_drop
         out.n_dropped_goal += int(np.count_nonzero(~far))
-        X, Y, F, V, ph = X[far], Y[far], F[far], V[far], ph[far]
+        X, Y, F, V, ph, nv = X[far], Y[far], F[far], V[far], ph[far], nv[far]
         if X.shape[0] == 0:
             continue
         if kind == "angle":
-            _shift_to_reference(X, Y, reference)
+            for part in _branch_segments(Y[:, 0], nv):
+                _shift_to_reference(X[part], Y[part], reference)
         out.positions.append(X)
         out.targets.append(Y)
         out.base_velocities.append(F)
@@ -301,6 +303,44 @@ def _rotation_targets(
         nearest = good[np.clip(np.searchsorted(good, np.arange(axis.shape[0])), 0, good.size - 1)]
         axis[degenerate] = axis[nearest[degenerate]]
     return np.concatenate([axis, gamma[:, None]], axis=1)
+
+
+#: A demonstration's unwrapped angles are cut between two samples where the angle moves by more
+#: than :data:`BRANCH_JUMP` and one of the two is slower than :data:`BRANCH_SLOW` × its top speed
+BRANCH_JUMP = 0.5 * math.pi
+BRANCH_SLOW = 0.1
+#: ... unless one of the two stretches would hold fewer than this fraction of its points
+BRANCH_MIN = 0.05
+
+
+def _branch_segments(phi: np.ndarray, speed: np.ndarray) -> list[slice]:
+    """The stretches of one demonstration's unwrapped angle ``phi`` that lie on one branch.
+
+    Where the demonstrated velocity reverses (a cusp: the pen stops and goes back), its
+    direction turns by about π between two slow samples, and whether ``numpy.unwrap`` counts
+    that as +π or −π is decided by the last digits of the two velocities: by the rounding of
+    integer pixels, or by noise.  Two neighbouring demonstrations of the same cusp then get
+    targets 2π apart after it, and the GP mean between them (about π from both) folds the flow
+    (unseen suite, ``int_pixels``: 2 of 48 random starts arrived).  So the angle is cut there
+    (a jump above :data:`BRANCH_JUMP` next to a sample below :data:`BRANCH_SLOW` of the top
+    speed) and every stretch gets its own multiple of 2π (:func:`_shift_to_reference`).  A
+    continuous turn, however large, is not cut: its steps are small.  A stretch shorter than
+    :data:`BRANCH_MIN` of the demonstration stays on the branch of the rest of it, as before
+    the cut existed: the LASA demonstrations begin with a hook of 7–17 samples where the pen
+    turns back from rest, and giving those their own branch changed GShape and WShape (WShape
+    then failed the acceptance check); on all 30 shapes the targets are those without the cut."""
+    n = phi.shape[0]
+    if n < 2:
+        return [slice(0, n)]
+    slow = speed < BRANCH_SLOW * float(np.max(speed))
+    cut = (np.abs(np.diff(phi)) > BRANCH_JUMP) & (slow[:-1] | slow[1:])
+    shortest = max(1, math.ceil(BRANCH_MIN * n))
+    edges = [0]
+    for e in (np.flatnonzero(cut) + 1).tolist():
+        if e - edges[-1] >= shortest and n - e >= shortest:
+            edges.append(e)
+    edges.append(n)
+    return [slice(a, b) for a, b in itertools.pairwise(edges)]
 
 
 def _shift_to_reference(
