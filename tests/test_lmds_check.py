@@ -120,13 +120,13 @@ def test_last_repair_round_is_measured_by_the_acceptance_check(angle, monkeypatc
     import dsmotion.learners.lmds.learner as lmds_learner
 
     calls = []
-    real = lmds_learner.reach_goal
+    real = lmds_learner._box_reach
 
     def counted(*args, **kwargs):
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(lmds_learner, "reach_goal", counted)
+    monkeypatch.setattr(lmds_learner, "_box_reach", counted)
     learner = LMDS(base_options={"n_components": 3, "n_candidates": 1}, max_repairs=0)
     learner.fit(angle)
     assert calls == []
@@ -135,3 +135,41 @@ def test_last_repair_round_is_measured_by_the_acceptance_check(angle, monkeypatc
     assert check["rounds"] == 0 and "pending" not in check
     assert check["reached"] == rep.convergence_rate and check["n_starts"] == rep.n_random_starts
     assert learner.metadata_["convergence_check"] == check
+
+
+@pytest.mark.filterwarnings("ignore::dsmotion.errors.FitWarning")
+def test_box_check_screened_by_the_adaptive_pair_gives_the_same_model(monkeypatch):
+    """The box starts of LMDS's check are screened like SEDS's (``seds.repair._box_reach``):
+    when the adaptive pair brings every start home well within the horizon, RK4 is skipped.
+    The fit is the same with the screen off (LASA CShape: the demo starts fail, the base is
+    refitted, the box check runs twice)."""
+    import dsmotion.learners.lmds.learner as lmds_learner
+    import dsmotion.learners.seds.repair as seds_repair
+
+    demos = load_lasa("CShape")
+    options = {"base_options": {"n_components": 5, "n_candidates": 1}, "max_repairs": 2}
+    real_box, real_rk4 = lmds_learner._box_reach, seds_repair.reach_goal
+    rk4, checks = [], []
+
+    def rk4_counted(*args, **kwargs):
+        rk4.append(1)
+        return real_rk4(*args, **kwargs)
+
+    def box_counted(*args, **kwargs):
+        before = len(rk4)
+        out = real_box(*args, **kwargs)
+        checks.append((len(rk4) > before, bool(out[0].all())))
+        return out
+
+    monkeypatch.setattr(seds_repair, "reach_goal", rk4_counted)
+    monkeypatch.setattr(lmds_learner, "_box_reach", box_counted)
+    learner = LMDS(**options)
+    screened = learner.fit(demos).to_json()
+    assert learner.result_.convergence_check["rounds"] >= 1 and len(checks) >= 2
+    assert all(not ran for ran, arrived in checks if arrived)  # all arrived: no RK4
+    with_screen = list(checks)
+    monkeypatch.setattr(seds_repair, "DP_SCREEN", False)
+    checks.clear()
+    assert LMDS(**options).fit(demos).to_json() == screened
+    assert [a for _, a in checks] == [a for _, a in with_screen]
+    assert all(ran for ran, _ in checks)

@@ -17,7 +17,6 @@ from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import FitWarning, InvalidParameterError, NotFittedError
 from dsmotion.learners import make_learner, method_info
 from dsmotion.learners._base import Learner
-from dsmotion.learners._convergence import reach_goal
 from dsmotion.learners._prepare import Frame, data_scale
 from dsmotion.learners.acceptance import finish_fit
 from dsmotion.learners.seds import (
@@ -26,6 +25,7 @@ from dsmotion.learners.seds import (
     _speed_limit,
     _speed_limited,
 )
+from dsmotion.learners.seds.repair import _box_reach
 
 from .check import box_setup, demo_reach, record_from_acceptance
 from .modulation import fit_modulation, single_threaded_blas
@@ -366,7 +366,7 @@ class LMDS(Learner):
                 if rounds >= p.max_repairs:  # no refit left: the acceptance check measures it
                     return model, {"rounds": rounds, "repaired": True, "pending": t_check}
                 limited = _speed_limited(model, self._v_max)
-                reached, samples = reach_goal(limited, starts, goal, tol, dt, n_steps, n_samples=8)
+                reached, samples = _box_reach(limited, starts, goal, tol, dt, n_steps)
                 d_reached, d_samples = demo_reach(
                     limited, self._demo_starts, self._demo_dt, goal, demo_tol
                 )
