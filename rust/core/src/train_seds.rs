@@ -287,6 +287,8 @@ pub struct SedsObjectiveKernel {
     params: Params,
     blocks: Vec<Block>,
     total: Acc,
+    /// the blocked path runs its AVX2 build (same bits, [`SedsObjectiveKernel::set_simd`])
+    simd: bool,
 }
 
 fn check_len(name: &str, v: &[f64], want: usize, what: &str) -> Result<()> {
@@ -559,6 +561,7 @@ impl SedsObjectiveKernel {
             },
             blocks,
             total: Acc::new(k, d, false),
+            simd: soa::has_avx2(),
         })
     }
 
@@ -643,21 +646,28 @@ impl SedsObjectiveKernel {
         Ok(value)
     }
 
+    /// Whether the blocked path (d <= 4) runs its AVX2 build where the CPU has AVX2 (the
+    /// default); the values and gradients are the same bits either way (tested). Returns
+    /// whether it does now.
+    pub fn set_simd(&mut self, on: bool) -> bool {
+        self.simd = on && soa::has_avx2();
+        self.simd
+    }
+
     /// The blocked path for d = D.
     fn run_soa<const D: usize>(&mut self, threads: usize) {
-        let (data, prm) = (&self.data, &self.params);
+        let (data, prm, simd) = (&self.data, &self.params, self.simd);
         let work = move |blocks: &mut [Block]| {
             for blk in blocks {
                 blk.acc.reset();
                 if blk.start == blk.end {
                     continue;
                 }
+                let (s, e, acc) = (blk.start, blk.end, &mut blk.acc);
                 match (&data.rate, blk.rate) {
-                    (Some(r), true) => {
-                        soa::rate_block::<D>(data, r, prm, blk.start, blk.end, &mut blk.acc)
-                    }
+                    (Some(r), true) => rate_block::<D>(simd, data, r, prm, s, e, acc),
                     (_, true) => {}
-                    _ => soa::data_block::<D>(data, prm, blk.start, blk.end, &mut blk.acc),
+                    _ => data_block::<D>(simd, data, prm, s, e, acc),
                 }
             }
         };
@@ -814,6 +824,48 @@ impl SedsObjectiveKernel {
 /// thread): each block (or run of blocks, when there are more than [`pool::MAX_PARTS`]) is one
 /// task, taken by whichever thread is free. A block's partial sums depend only on its points,
 /// and the caller adds them in block order, so the result does not depend on the threads.
+/// [`soa::data_block`], in its AVX2 build when `simd` (set only where the CPU has AVX2).
+#[inline(always)]
+fn data_block<const D: usize>(
+    simd: bool,
+    data: &Data,
+    prm: &Params,
+    s: usize,
+    e: usize,
+    acc: &mut Acc,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: the one requirement of calling a `#[target_feature(enable = "avx2")]`
+        // function is that the CPU running it has AVX2: `simd` is set only after detecting it.
+        #[allow(unsafe_code)]
+        return unsafe { soa::data_block_avx2::<D>(data, prm, s, e, acc) };
+    }
+    let _ = simd;
+    soa::data_block::<D>(data, prm, s, e, acc)
+}
+
+/// [`soa::rate_block`], in its AVX2 build when `simd` (see [`data_block`]).
+#[inline(always)]
+fn rate_block<const D: usize>(
+    simd: bool,
+    data: &Data,
+    r: &RateData,
+    prm: &Params,
+    s: usize,
+    e: usize,
+    acc: &mut Acc,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: as in `data_block`: `simd` is set only where the CPU has AVX2.
+        #[allow(unsafe_code)]
+        return unsafe { soa::rate_block_avx2::<D>(data, r, prm, s, e, acc) };
+    }
+    let _ = simd;
+    soa::rate_block::<D>(data, r, prm, s, e, acc)
+}
+
 fn split<F: Fn(&mut [Block]) + Sync>(blocks: &mut [Block], threads: usize, work: F) {
     pool::for_each_part(blocks, pool::MAX_PARTS, threads, |_, part| work(part));
 }

@@ -293,6 +293,7 @@ fn likelihood<const D: usize>(
 }
 
 /// The data points `s..e` of the block, for every objective.
+#[inline(always)]
 pub(super) fn data_block<const D: usize>(
     data: &Data,
     prm: &Params,
@@ -339,6 +340,7 @@ pub(super) fn data_block<const D: usize>(
 }
 
 /// The rate points `s..e` of the block.
+#[inline(always)]
 pub(super) fn rate_block<const D: usize>(
     data: &Data,
     r: &RateData,
@@ -353,4 +355,46 @@ pub(super) fn rate_block<const D: usize>(
         super::rate_loss_at(r, s + i, &u, f, g)
     };
     regression::<D, _>(data.k, prm, &prm.cst_u, us, loss, acc)
+}
+
+/// [`data_block`] compiled for AVX2: four lanes per vector instead of SSE2's two. No FMA is
+/// enabled and LLVM neither contracts nor reorders floating-point operations, so every lane
+/// computes the same operations in the same order as the SSE2 build: the same bits
+/// (`train_seds_tests.rs`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(super) fn data_block_avx2<const D: usize>(
+    data: &Data,
+    prm: &Params,
+    s: usize,
+    e: usize,
+    acc: &mut Acc,
+) {
+    data_block::<D>(data, prm, s, e, acc)
+}
+
+/// [`rate_block`] compiled for AVX2 (see [`data_block_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(super) fn rate_block_avx2<const D: usize>(
+    data: &Data,
+    r: &RateData,
+    prm: &Params,
+    s: usize,
+    e: usize,
+    acc: &mut Acc,
+) {
+    rate_block::<D>(data, r, prm, s, e, acc)
+}
+
+/// Whether this CPU runs the AVX2 blocks.
+pub(super) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }

@@ -253,6 +253,38 @@ fn the_blocked_path_matches_the_point_path() {
     }
 }
 
+/// The blocked path's AVX2 build gives the SSE2 build's values and gradients bit for bit (no
+/// FMA, no reordering), for every objective, d = 1..4, with and without rate points, at sizes
+/// that leave partial blocks, on one and two threads.
+#[test]
+fn the_avx2_blocks_give_the_generic_blocks_bits() {
+    for objective in OBJECTIVES {
+        for d in 1..=soa::MAX_SOA_DIM {
+            for rate in [false, true] {
+                let sp = spec(d, 7, 301, objective, rate, 41 + d as u64);
+                let mut simd = SedsObjectiveKernel::new(&sp).unwrap();
+                let mut plain = SedsObjectiveKernel::new(&sp).unwrap();
+                if !simd.set_simd(true) {
+                    return; // no AVX2 here: nothing to compare
+                }
+                assert!(!plain.set_simd(false));
+                for (seed, threads) in [(6, 1), (7, 2)] {
+                    let th = Rng(seed + d as u64).vec(simd.size(), 0.5);
+                    let (mut g1, mut g2) = (vec![0.0; th.len()], vec![0.0; th.len()]);
+                    let j1 = simd.value_and_grad(&th, &mut g1, threads).unwrap();
+                    let j2 = plain.value_and_grad(&th, &mut g2, threads).unwrap();
+                    assert_eq!(
+                        j1.to_bits(),
+                        j2.to_bits(),
+                        "{objective:?} d={d} rate={rate}"
+                    );
+                    assert_eq!(g1, g2, "{objective:?} d={d} rate={rate}");
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn the_blocked_exponential_is_within_two_ulp() {
     assert_eq!(soa::exp_nonpositive(0.0), 1.0);
@@ -365,7 +397,11 @@ fn timing() {
             SedsObjectiveKernel::new(&sp).unwrap(),
             SedsObjectiveKernel::new(&sp).unwrap(),
         ];
-        kers[1].data.soa = false;
+        if std::env::var("SEDS_TIMING_SIMD").is_ok() {
+            kers[1].set_simd(false); // the AVX2 blocks against the SSE2 blocks
+        } else {
+            kers[1].data.soa = false;
+        }
         let th = Rng(4).vec(kers[0].size(), 0.5);
         let mut g = vec![0.0; th.len()];
         let mut best = [f64::INFINITY; 2];
