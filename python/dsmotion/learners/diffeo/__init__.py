@@ -62,7 +62,8 @@ Modules
 -------
 :mod:`.learner` the learner; :mod:`.curves` the mean curve and its checks; :mod:`.fdm` the greedy
 matching and Φ(0) = 0; :mod:`.objective` the cosine objective and its gradient; :mod:`.refine` the
-refinement; :mod:`.speed` the speed profile; :mod:`.result` the diagnostics.
+refinement; :mod:`.conditioning` the chain's conditioning at the goal; :mod:`.speed` the speed
+profile; :mod:`.result` the diagnostics.
 
 References
 ----------
@@ -74,6 +75,7 @@ References
 
 from __future__ import annotations
 
+from .conditioning import GOAL_CONDITION_LIMIT, ConditioningWarning
 from .curves import NOISE_FRACTION, NOISE_WINDOW_FRACTION, CurveWarning
 from .learner import Diffeomorphic
 from .result import DiffeoResult
@@ -81,10 +83,12 @@ from .speed import BRAKE_FRACTION, SPEED_FLOOR_FRACTION, SPEED_OPTIONS
 
 __all__ = [
     "BRAKE_FRACTION",
+    "GOAL_CONDITION_LIMIT",
     "NOISE_FRACTION",
     "NOISE_WINDOW_FRACTION",
     "SPEED_FLOOR_FRACTION",
     "SPEED_OPTIONS",
+    "ConditioningWarning",
     "CurveWarning",
     "DiffeoResult",
     "Diffeomorphic",

@@ -33,6 +33,8 @@ import numpy as np
 from dsmotion import _core, _progress
 from dsmotion.core import INVERTIBILITY_BOUND, TranslationChain
 
+from .conditioning import OriginBound, goal_condition
+
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
 
@@ -205,6 +207,7 @@ def greedy_match(
     n_refine: int = 12,
     rho_cap: float = np.inf,
     core: bool | None = None,
+    cond_bound: float = np.inf,
 ) -> MatchResult:
     r"""Fast diffeomorphic matching (Perrin & Schlehüser-Caissier 2016, Algorithm 1;
     Ahonen 2018, Sec. 3.2.4).
@@ -232,6 +235,11 @@ def greedy_match(
         Early-stop threshold on the largest point error.
     rho_min, n_grid, n_refine, rho_cap
         Of :func:`best_rho`; ``rho_cap`` bounds every ρ.
+    cond_bound : float
+        Bound on the condition number of J_Φ(0) (:class:`.conditioning.OriginBound`: a
+        translation that would exceed it has its vector halved; the matching stops when ten
+        halvings do not suffice); inf: none.  The core has no bound: when its chain exceeds it,
+        the matching is run again in NumPy with the bound (so a chain within it is the core's).
     core : bool, optional
         Run the iterations in the core (``_core.chain_greedy_match``,
         ``rust/core/src/train_greedy.rs``) or in NumPy (one vectorised step per translation, the
@@ -252,9 +260,16 @@ def greedy_match(
                 X, Z, betas, mus, float(tol), float(rho_min), float(rho_cap), n_grid, n_refine
             )
             progress.advance(len(R))
-            return MatchResult(C, V, R, curve, max_err, rms_err, bool(stopped), mus[: len(R)])
+            if not (cond_bound < np.inf and len(R)) or _within(C, V, R, X.shape[1], cond_bound):
+                return MatchResult(C, V, R, curve, max_err, rms_err, bool(stopped), mus[: len(R)])
         search = (float(rho_cap), float(rho_min), n_grid, n_refine)
-        return _greedy_numpy(X, Z, betas, mus, float(tol), search, progress)
+        bound = OriginBound(X.shape[1], cond_bound) if cond_bound < np.inf else None
+        return _greedy_numpy(X, Z, betas, mus, float(tol), search, progress, bound)
+
+
+def _within(C: FloatArray, V: FloatArray, R: FloatArray, d: int, cond_bound: float) -> bool:
+    """Whether the chain (C, V, R) has cond J_Φ(0) within ``cond_bound`` (the core's Jacobian)."""
+    return goal_condition(chain_from_arrays(C, V, R, d))[0] <= cond_bound
 
 
 def _greedy_numpy(
@@ -265,9 +280,10 @@ def _greedy_numpy(
     tol: float,
     search: tuple[float, float, int, int],
     progress: _progress.Task,
+    bound: OriginBound | None = None,
 ) -> MatchResult:
     """The iterations of :func:`greedy_match` in NumPy; ``Z`` (a copy of the source) is moved in
-    place, ``search`` is (ρ cap, ρ_min, n_grid, n_refine)."""
+    place, ``search`` is (ρ cap, ρ_min, n_grid, n_refine), ``bound`` the one on cond J_Φ(0)."""
     rho_cap, rho_min, n_grid, n_refine = search
     d = X.shape[1]
     n_iter = len(betas)
@@ -284,6 +300,8 @@ def _greedy_numpy(
             stopped = True
             break
         p, v, rho, k = _greedy_step(Z, R, m, betas[j], mus[j], rho_cap, rho_min, n_grid, n_refine)
+        if bound is not None and (v := bound.limit(p, v, rho)) is None:
+            break
         Z += k[:, None] * v
         R += k[:, None] * v
         e2 = np.einsum("ij,ij->i", R, R)

@@ -30,6 +30,7 @@ from dsmotion.learners._validation import (
 from dsmotion.learners.acceptance import finish_fit
 
 from . import fdm
+from .conditioning import GOAL_CONDITION_BOUND, goal_condition, warn_conditioning
 from .curves import MeanCurve, check_curve, denoised, mean_curve, normalised
 from .refine import refine_chain
 from .result import DiffeoResult, json_summary
@@ -116,6 +117,11 @@ class Diffeomorphic(Learner):
     speed_limit_factor : float or None
         The final model is :class:`dsmotion.SpeedLimitedDS` with v_max this factor times the
         demonstrations' peak speed (default 1.25; None: no limit).
+    goal_condition_bound : float or None
+        Bound of the greedy matching on the condition number of J_Φ(0), the chain's Jacobian at
+        the goal (:mod:`dsmotion.learners.diffeo.conditioning`; default 3e3, never reached on
+        LASA; None: no bound). The final chain is checked against ``GOAL_CONDITION_LIMIT``
+        (1e4) whatever the bound: above it the fit warns (``ConditioningWarning``).
 
     Attributes (after ``fit``)
     --------------------------
@@ -154,6 +160,7 @@ class Diffeomorphic(Learner):
         "on_bad_curve": [Options("warn", "raise")],
         "trim_rest": [BOOLEAN, DICT],
         "speed_limit_factor": [_POSITIVE, NONE],
+        "goal_condition_bound": [Interval(Real, 1.0, None, closed="neither"), NONE],
     }
 
     def __init__(
@@ -184,6 +191,7 @@ class Diffeomorphic(Learner):
         on_bad_curve: str = "warn",
         trim_rest: bool | dict[str, Any] = True,
         speed_limit_factor: float | None = 1.25,
+        goal_condition_bound: float | None = GOAL_CONDITION_BOUND,
     ) -> None:
         self.n_translations = n_translations
         self.beta = beta
@@ -211,6 +219,7 @@ class Diffeomorphic(Learner):
         self.on_bad_curve = on_bad_curve
         self.trim_rest = trim_rest
         self.speed_limit_factor = speed_limit_factor
+        self.goal_condition_bound = goal_condition_bound
         self._validate_params()
 
     def _check_params(self, p: SimpleNamespace) -> None:
@@ -258,6 +267,8 @@ class Diffeomorphic(Learner):
             chain = refine_chain(demos, mc, m, chain, res, p)
             res.refine_seconds = time.perf_counter() - t_ref
         diffeo = self._diffeo_model(chain, mc, goal_x, L, res)
+        # stack: warn_conditioning <- _fit <- Learner.fit <- the caller
+        warn_conditioning(res.goal_condition, res.goal_smin, res.n_translations, stacklevel=3)
         # 7. speed
         model: DynamicalSystem = diffeo
         res.speed = p.speed
@@ -290,8 +301,17 @@ class Diffeomorphic(Learner):
         """Steps 2-5: greedy matching of the source line to the mean curve, the Φ(0) = 0
         correction and the base rate (``res.base_rate``)."""
         X, T, tau = mc.X, mc.T, mc.tau
+        bound = math.inf if p.goal_condition_bound is None else p.goal_condition_bound
         m = fdm.greedy_match(
-            X, mc.source, p.n_translations, p.beta, p.safety, p.tol, p.rho_min, rho_cap=p.rho_max
+            X,
+            mc.source,
+            p.n_translations,
+            p.beta,
+            p.safety,
+            p.tol,
+            p.rho_min,
+            rho_cap=p.rho_max,
+            cond_bound=bound,
         )
         C, V, R, curve, _ = fdm.zero_correction(
             m.centers, m.vectors, m.rhos, m.curve, X, p.safety[1], p.rho_min
@@ -326,6 +346,7 @@ class Diffeomorphic(Learner):
         Sd = 1.0 / mc.scale
         ch = fdm.chain_from_arrays(C, V, R, d)
         res.phi0_residual = float(np.linalg.norm(ch.forward(np.zeros(d))))
+        res.goal_condition, res.goal_smin = goal_condition(ch)
         res.max_bound_ratio = float(ch.max_bound_ratio()) / INVERTIBILITY_BOUND if len(R) else 0.0
         res.n_translations = int(len(R))
         res.scaling = [float(x) for x in Sd / L]

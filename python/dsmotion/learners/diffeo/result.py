@@ -33,6 +33,11 @@ class DiffeoResult:
         Largest error before each greedy iteration (and at the end).
     phi0_residual : float
         ‖Φ(0)‖ of the final chain (scaled units).
+    goal_condition, goal_smin : float
+        Condition number (2-norm) and smallest singular value (scaled units) of the final
+        chain's Jacobian J_Φ(0) at the goal
+        (:func:`dsmotion.learners.diffeo.conditioning.goal_condition`); above
+        ``GOAL_CONDITION_LIMIT`` the fit warns (:class:`ConditioningWarning`).
     max_bound_ratio : float
         max_j ρ_j‖v_j‖ / (e^{1/2}/√2) of the final chain (< 1).
     base_rate : float
@@ -73,6 +78,8 @@ class DiffeoResult:
     rms_error: float = float("nan")
     max_error_history: list[float] = field(default_factory=list)
     phi0_residual: float = float("nan")
+    goal_condition: float = float("nan")
+    goal_smin: float = float("nan")
     max_bound_ratio: float = float("nan")
     base_rate: float = 1.0
     scaling: list[float] = field(default_factory=list)
