@@ -260,6 +260,25 @@ def test_slope_penalty_gradient_matches_finite_differences(d):
     )
 
 
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_slope_penalty_shortcuts_never_hide_an_active_cap(d):
+    """The two early exits of slope_penalty (the sums over all components, then per component)
+    return 0 only where the penalty is 0: caps from below the smallest ‖A_k‖_F to above the
+    bounds, against the penalty computed from A directly."""
+    from dsmotion.learners.seds.fitting import slope_penalty
+
+    rng = np.random.default_rng(10 + d)
+    prob = SEDSObjective(rng.normal(size=(30, d)), rng.normal(size=(30, d)), 4, "seds_error")
+    for scale in (0.1, 0.5, 2.0):
+        theta = scale * rng.normal(size=prob.size)
+        norms = np.linalg.norm(prob.parameters(theta)["a"], axis=(1, 2))
+        for cap in np.geomspace(0.5 * norms.min(), 20.0 * norms.max() + 1.0, 25):
+            R, g = slope_penalty(prob, theta, float(cap))
+            want = np.sum(np.maximum(0.0, norms**2 / cap**2 - 1.0) ** 2)
+            assert R == pytest.approx(want, rel=1e-12, abs=1e-300)
+            assert (R == 0.0) == (want == 0.0) and (np.any(g != 0.0) or want == 0.0)
+
+
 def _api_arrays():
     """The three 60-sample arrays of tests/test_estimator_api.py (they arrive at full speed)."""
     s = np.linspace(0.0, 1.0, 60)[:, None]

@@ -115,9 +115,16 @@ def slope_penalty(prob: SEDSObjective, theta: np.ndarray, cap: float) -> tuple[f
     G = ∂R/∂A_k: ∂R/∂B_k = −(G + Gᵀ)B_k and ∂R/∂C_k = G − Gᵀ (lower triangles).
 
     R is 0 without building A when the bound ‖A_k‖_F ≤ ‖B_k‖²_F + ε_A√d + √2‖C_k‖_F is within
-    the cap for every k (the usual case: it costs two sums over θ).
+    the cap for every k (the usual case: it costs two sums over θ), first tried with the sums
+    over all k (two dot products; on LASA it holds at every call of a fit).
     """
     K = prob.K
+    tb, tc = theta[prob.slices["B"]], theta[prob.slices["C"]]
+    if (
+        float(np.dot(tb, tb)) + np.sqrt(2.0 * float(np.dot(tc, tc))) + prob.eps_a * np.sqrt(prob.d)
+        <= cap
+    ):  # ≥ max_k of the per-component bound below
+        return 0.0, np.zeros_like(theta)
     b2 = np.sum(theta[prob.slices["B"]].reshape(K, -1) ** 2, axis=1)
     c2 = np.sum(theta[prob.slices["C"]].reshape(K, -1) ** 2, axis=1)
     if np.max(b2 + np.sqrt(2.0 * c2)) + prob.eps_a * np.sqrt(prob.d) <= cap:
