@@ -39,9 +39,9 @@
 //!    DS's path): a solve is skipped under the test of 2, and the skipped translation's factor
 //!    of `J_Φ` is still applied with the full walk's kernel value, so the product is the full
 //!    walk's bit for bit as well. That kernel value `k₀` is `fl(exp(−e))` or, where the previous
-//!    solve moved the exponent by `|δ| ≤ 1/32`, `fl(exp(−e₀)) · exp_small(−δ)` (below): within
-//!    a few ulps of `exp(−e)`, which the margin of 2 (a factor 2) covers; both walks form it the
-//!    same way, and the full walk's root there is `−k₀`.
+//!    solve moved the exponent by `|δ| ≤ 1/32`, `fl(exp(−e₀))·e^{−δ}` by `exp_small` (below):
+//!    within a few ulps of `exp(−e)`, which the margin of 2 (a factor 2) covers; both walks form
+//!    it the same way, and the full walk's root there is `−k₀`.
 //!
 //! The margins (one binary order of magnitude each) dwarf the few roundings involved. The
 //! tests are a comparison of `e` with a precomputed threshold plus a per-point bias that is
@@ -61,7 +61,7 @@
 //! * the next translation's exponent and `β` are formed beside the current solve at the old
 //!   `y` and expanded in its root `r` (`e = e₀ + r(ξ + r ρ_n²‖v‖²)`, two fused multiply-adds;
 //!   formed directly from the new `y` where the expansion would cancel), and its kernel value
-//!   `exp(−e₀)` at the old `y` likewise, carried over as `exp(−e₀)·exp_small(−δ)` when the root
+//!   `exp(−e₀)` at the old `y` likewise, carried over as `exp_small(−δ, exp(−e₀))` when the root
 //!   moves the exponent by `|δ| ≤ 1/32` (the translation after a skipped or far one);
 //! * above `k₀ = 10⁻³`, Halley's first step is a rational function of `k₀` and the root follows
 //!   from one exponential at that step by the inverse series of `h` ([`halley_root`]), a few
@@ -87,9 +87,14 @@ const FINAL_STEP: f64 = 1e-5;
 /// the step matches the first two terms, so its error is below `(2ρ²b)² k³ ≈ 1e-13` here.
 const ONE_STEP_KERNEL: f64 = 1e-5;
 
-/// Below this kernel value the root is the Lagrange series [`lagrange_root`] to degree 8 (no
-/// further exponential, no division); above it, Halley's iteration.
-const SERIES_KERNEL: f64 = 1e-3;
+/// Below the kernel value `10⁻³` (above this exponent, `ln 10³`) the root is the Lagrange series
+/// [`lagrange_root`] to degree 8 (no further exponential, no division); above it, Halley's
+/// iteration. The solver tells the branches apart by the exponent, which the walk back has four
+/// operations before the kernel value (`exp_small`), so that a mispredicted branch is known
+/// earlier; the kernel value on either side of the boundary is within rounding of `10⁻³`.
+const SERIES_EXPONENT: f64 = 6.907_755_278_982_137;
+/// [`SMALL_KERNEL`] as an exponent, `−ln 10⁻¹⁷` (tested on the exponent likewise).
+const SMALL_EXPONENT: f64 = 39.143_946_580_898_78;
 
 /// Solve `h(r) = r + exp(−ρ²(a + 2 r b + r² c)) = 0` on `[−1, 0]`, where `a = ‖x − p‖²`,
 /// `b = (x − p)·v`, `c = ‖v‖²` (Eq. 3.45).
@@ -128,33 +133,37 @@ fn solve_exponent(e0: f64, beta: f64, gamma: f64) -> Result<f64> {
 /// the previous translation's, [`exp_small`]); `e₀ ≤ 746`.
 #[inline(always)]
 fn solve_kernel(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
-    if k0 < SMALL_KERNEL {
+    if e0 > SMALL_EXPONENT {
         return Ok(-k0);
     }
-    if k0 < SERIES_KERNEL {
+    if e0 > SERIES_EXPONENT {
         return Ok(-lagrange_root(k0, beta, gamma));
     }
     halley_root(e0, k0, beta, gamma)
 }
 
 /// Above this `|δ|` the walk back evaluates the next kernel value `exp(−e)` afresh; below it as
-/// `exp(−e₀) · exp_small(−δ)` from the exponential at the old point (`e = e₀ + δ`).
+/// `exp_small(−δ, exp(−e₀))` from the exponential at the old point (`e = e₀ + δ`).
 const SMALL_SHIFT: f64 = 1.0 / 32.0;
 
-/// `exp(x)` for `|x| ≤ 1/32` by its Taylor polynomial to degree 8 (Estrin's scheme): the
-/// remainder is below `(1/32)⁹/9! < 8e-20` relative, the evaluation's rounding about an ulp.
+/// `k · exp(x)` for `|x| ≤ 1/32` by the Taylor polynomial of `exp` to degree 8 with its
+/// coefficients scaled by `k` (Estrin's scheme): the remainder is below `(1/32)⁹/9! < 8e-20`
+/// relative, the evaluation's rounding about an ulp. `k` (the kernel value at the old point) is
+/// known long before `x` (the shift of the exponent by the current root), so the scaled
+/// coefficients are formed off the chain of dependent operations, and the result is four fused
+/// multiply-adds deep in `x`, where the polynomial then the product with `k` were six.
 #[inline(always)]
-fn exp_small(x: f64) -> f64 {
+fn exp_small(x: f64, k: f64) -> f64 {
     let x2 = x * x;
     let x4 = x2 * x2;
-    let p01 = x + 1.0;
-    let p23 = x.mul_add(1.0 / 6.0, 0.5);
-    let p45 = x.mul_add(1.0 / 120.0, 1.0 / 24.0);
-    let p67 = x.mul_add(1.0 / 5040.0, 1.0 / 720.0);
-    let p47 = x2.mul_add(p67, p45);
-    let p8 = x4 * (1.0 / 40320.0);
+    let p01 = x.mul_add(k, k);
+    let p23 = x.mul_add(k * (1.0 / 6.0), k * 0.5);
+    let p45 = x.mul_add(k * (1.0 / 120.0), k * (1.0 / 24.0));
+    let p67 = x.mul_add(k * (1.0 / 5040.0), k * (1.0 / 720.0));
     let p03 = x2.mul_add(p23, p01);
-    x4.mul_add(p47 + p8, p03)
+    let p47 = x2.mul_add(p67, p45);
+    let p48 = x4.mul_add(k * (1.0 / 40320.0), p47);
+    x4.mul_add(p48, p03)
 }
 
 /// The root `u` of `u = k₀ exp(βu − γu²)` as its Lagrange series (Lagrange–Bürmann inversion:
@@ -264,11 +273,13 @@ fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
             (14.0 * c22).mul_add(c22, (-c12 * c1).mul_add(c5, -21.0 * c1 * c22 * c3)),
         ),
     ) * i9;
+    // r = r₁ + b₁h + … + b₅h⁵ (b₁ = 1/G₁) by Estrin's scheme: three operations deep in h
     let h = r1 + kr;
     let h2 = h * h;
-    let q0 = h.mul_add(b2, i1);
-    let q1 = h2.mul_add(b5, h.mul_add(b4, b3));
-    let r = h.mul_add(h2.mul_add(q1, q0), r1);
+    let q0 = h.mul_add(i1, r1);
+    let q1 = h.mul_add(b3, b2);
+    let q2 = h.mul_add(b5, b4);
+    let r = (h2 * h2).mul_add(q2, h2.mul_add(q1, q0));
     if (h * i1).abs() * (1.0 + (g * i1).abs()) <= SERIES_STEP
         && c1 <= -SERIES_SLOPE
         && r > -1.0
@@ -1248,7 +1259,7 @@ impl Chain {
     /// for `y`'s update and three products. The expansion's rounding is a few ulps of
     /// `e₀ + |rξ| + r²ρ_n²‖v‖²`; where that exceeds [`EXPANSION_SPREAD`] × `max(e, 1)` (the step
     /// cancels most of the distance to the next centre) `(e, β)` are formed directly from the
-    /// new `y` (`None`). The kernel value: `k_old · exp_small(−δ)` for `|δ| ≤ 1/32`, from
+    /// new `y` (`None`). The kernel value: `exp_small(−δ, k_old)` for `|δ| ≤ 1/32`, from
     /// `k_old = exp(−e₀)` (evaluated beside the current solve), so the exponential is off the
     /// chain of dependent operations; `exp(−e)` otherwise.
     #[inline(always)]
@@ -1265,7 +1276,7 @@ impl Chain {
         let spread = e0 + (r * xi).abs() + r * r * gx;
         if spread <= EXPANSION_SPREAD * e.max(1.0) {
             let k0 = if delta.abs() <= SMALL_SHIFT {
-                k_old * exp_small(-delta)
+                exp_small(-delta, k_old)
             } else {
                 (-e).exp()
             };
