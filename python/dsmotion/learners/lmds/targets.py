@@ -6,7 +6,8 @@ Ahonen 2018, Sec. 3.3, Remark 3.57):
 
 * 2-D (kind ``"angle"``): the signed angle ``φ = atan2(f₁ẋ₂ − f₂ẋ₁, f·ẋ)`` from ``f`` to ``ẋ``,
   made continuous along each demonstration (``numpy.unwrap``) and shifted by a multiple of 2π so
-  that its median lies within π of a reference (the current model; 0 for a fresh fit);
+  that its median lies within π of a reference (the current model; 0 for a fresh fit), stretch by
+  stretch where the demonstration turns back at a cusp (:func:`_branch_segments`);
 * 3-D: the axis ``v = f × ẋ/‖f × ẋ‖`` (Eq. 3.58) and the angle ``γ = atan2(‖f × ẋ‖, f·ẋ)``
   (= Eq. 3.59), as the compact axis-angle ``ω = γ v`` (``"axis_angle"``) or the thesis's four
   outputs ``[v, γ]`` (``"axis_gamma"``, Eq. 3.61–3.62);
