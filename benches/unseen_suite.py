@@ -23,11 +23,14 @@ case's ground truth (the noise-free paths, motion durations and true peak speed)
   the extent; above ``SHAPE_LIMIT`` (10 %) the fit is *poor*.
 
 Verdicts: ``good`` (no FitWarning, judge and shape pass), ``poor-shape`` (no FitWarning, judge
-passes, shape does not; ``poor-shape-warned`` when a ``CurveWarning`` said why), ``SILENT`` (no FitWarning but the judge fails: the silent failure the
-project promises never to give), ``warned`` / ``warned-ok`` (a FitWarning; the judge fails /
-passes), ``typed-error`` (a DsmotionError/ValueError/TypeError), ``BUG`` (any other exception,
-a Rust panic, a timeout), and for cases a learner must refuse (``expect == "error"``):
-``refused`` or ``SILENT`` when the fit went through.
+passes, shape does not, and nothing said so: a silent bad shape), ``poor-shape-warned`` (the
+same, but the acceptance check's fidelity criterion warned, a ``ShapeWarning``, or a
+``CurveWarning`` said why), ``shape-warned-ok`` (a ShapeWarning although the judge finds the
+shape good: a false alarm), ``SILENT`` (no FitWarning but the judge fails: the silent failure
+the project promises never to give), ``warned`` / ``warned-ok`` (a FitWarning other than a
+ShapeWarning; the judge fails / passes), ``typed-error`` (a DsmotionError/ValueError/TypeError),
+``BUG`` (any other exception, a Rust panic, a timeout), and for cases a learner must refuse
+(``expect == "error"``): ``refused`` or ``SILENT`` when the fit went through.
 
 Run: ``python benches/unseen_suite.py --out unseen-results`` (``--cases a,b``,
 ``--methods seds,diffeo``); it writes ``results.json`` and ``table.md``.
@@ -51,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import unseen_cases
 
-from dsmotion.errors import DsmotionError, FitWarning
+from dsmotion.errors import DsmotionError, FitWarning, ShapeWarning
 from dsmotion.learners import available_methods, make_learner
 
 GOAL_FRAC = 0.01
@@ -299,8 +302,13 @@ def run_cell(method: str, case: Any, timeout: float = 300.0) -> dict[str, Any]:
             signal.alarm(0)
             signal.signal(signal.SIGALRM, old)
         row["fit_s"] = time.perf_counter() - t0
-    fw = [str(w.message) for w in caught if issubclass(w.category, FitWarning)]
+    fw = [
+        str(w.message)
+        for w in caught
+        if issubclass(w.category, FitWarning) and not issubclass(w.category, ShapeWarning)
+    ]
     row["fit_warning"] = fw
+    row["shape_warning"] = [str(w.message) for w in caught if issubclass(w.category, ShapeWarning)]
     row["other_warnings"] = sorted(
         {
             f"{w.category.__name__}: {str(w.message)[:120]}"
@@ -310,6 +318,8 @@ def run_cell(method: str, case: Any, timeout: float = 300.0) -> dict[str, Any]:
     )
     res = getattr(learner, "result_", None)
     row["accepted"] = getattr(res, "accepted", None)
+    report = getattr(res, "acceptance", None)
+    row["fidelity"] = None if report is None else list(report.to_dict()["fidelity"])
     row.update(judge(model, case))
     row["verdict"] = classify(row)
     return row
@@ -327,10 +337,11 @@ def classify(row: dict[str, Any]) -> str:
         return "warned-ok" if row["judge"] else "warned"
     if not row["judge"]:
         return "SILENT"
+    shape_warned = bool(row.get("shape_warning"))
     if row["shape_ok"]:
-        return "good"
+        return "shape-warned-ok" if shape_warned else "good"
     told = any(w.startswith("CurveWarning") for w in row.get("other_warnings", []))
-    return "poor-shape-warned" if told else "poor-shape"
+    return "poor-shape-warned" if told or shape_warned else "poor-shape"
 
 
 def _fmt(v: Any, f: str) -> str:
@@ -352,21 +363,31 @@ def table(rows: list[dict[str, Any]]) -> str:
     out += [
         "",
         "| case | method | verdict | arrival / T | random arrived | speed ratio | "
-        "DTW / pt / extent | fit s | note |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "DTW / pt / extent | fidelity | fit s | note |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         note = r.get("error") or "; ".join(r.get("fails", []))
         if r.get("fit_warning"):
             note = (note + "; " if note else "") + "FitWarning: " + r["fit_warning"][0][:160]
+        if r.get("shape_warning"):
+            note = (note + "; " if note else "") + "ShapeWarning: " + r["shape_warning"][0][:120]
         note = note.replace("|", "/").replace("\n", " ")
         arr = f"{r['random_arrived']}/{r['random_total']}" if "random_arrived" in r else "—"
         out.append(
             f"| {r['case']} | {r['method']} | {r['verdict']} | {_fmt(r.get('arrival_ratio'), '.2f')}"
             f" | {arr} | {_fmt(r.get('speed_ratio'), '.2f')} | {_fmt(r.get('dtw_per_pt'), '.3f')}"
+            f" | {_fmt(_worst(r.get('fidelity')), '.3f')}"
             f" | {_fmt(r.get('fit_s'), '.1f')} | {note[:240]} |"
         )
     return "\n".join(out) + "\n"
+
+
+def _worst(fid: list[float | None] | None) -> float | None:
+    """The largest fidelity of a row (None: not recorded; a None entry is not finite)."""
+    if not fid:
+        return None
+    return max(np.inf if v is None else v for v in fid)
 
 
 def main(argv: list[str] | None = None) -> int:

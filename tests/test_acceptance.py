@@ -14,7 +14,7 @@ import pytest
 import dsmotion
 from dsmotion import FitWarning, LinearDS, SpeedLimitedDS
 from dsmotion.data import Demonstrations
-from dsmotion.errors import InvalidInputError
+from dsmotion.errors import InvalidInputError, ShapeWarning
 from dsmotion.learners import acceptance, make_learner
 from dsmotion.learners._prepare import data_scale, peak_speed
 from dsmotion.learners.acceptance import (
@@ -212,10 +212,13 @@ def test_finish_fit_warns_with_the_numbers_and_records_the_report(demos):
 
 def test_the_fit_warning_points_at_the_callers_fit(demos):
     """However deep the learner's own calls (Learner.fit -> _fit -> finish_fit), the FitWarning
-    is attributed to the line of user code that called fit (it pointed at _base.py)."""
+    is attributed to the line of user code that called fit (it pointed at _base.py); so is the
+    ShapeWarning of the same fit (its reproductions cover a fraction of the path in time)."""
     with pytest.warns(FitWarning) as rec:
         LinearBaseline(gain=1e-3, speed_limit_factor=None).fit(demos)  # far too slow: fails
-    assert [w.filename for w in rec if issubclass(w.category, FitWarning)] == [__file__]
+    fit = [w for w in rec if issubclass(w.category, FitWarning)]
+    assert [w.category for w in fit] == [FitWarning, ShapeWarning]
+    assert [w.filename for w in fit] == [__file__, __file__]
 
 
 def test_a_learner_marked_skip_acceptance_is_not_checked(demos):

@@ -36,6 +36,7 @@ from dsmotion.errors import (
     ModelFileError,
     NotFittedError,
     SafetyStop,
+    ShapeWarning,
 )
 
 __version__ = "0.1.0"
@@ -94,6 +95,7 @@ __all__ = [
     "NotFittedError",
     "SEDSModel",
     "SafetyStop",
+    "ShapeWarning",
     "SpeedLimitedDS",
     "SpeedModulatedDS",
     "Trajectory",

@@ -39,6 +39,8 @@ __all__ = [
     "chain_latent_points",
     "chain_origin_adjoint",
     "chain_origin_walk",
+    "fidelity_path_distances",
+    "fidelity_paths",
     "integrate_dp_arrivals",
     "integrate_dp_latent",
     "integrate_rk4_latent",
@@ -413,3 +415,20 @@ def integrate_dp_latent(
     | tuple[_F, _F, float, _F | None, int, NDArray[np.int64], NDArray[np.bool_], _F]
 ): ...
 def latent_form(model: DynamicalSystem) -> str | None: ...
+
+# the acceptance check's fidelity measure (rust/python/src/fidelity.rs)
+def fidelity_path_distances(
+    demos: ArrayLike, offsets: list[int], repros: ArrayLike, spacing: float, n_curve: int
+) -> _F: ...
+def fidelity_paths(
+    model: DynamicalSystem,
+    starts: ArrayLike,
+    goal: ArrayLike,
+    tol: float,
+    spans: ArrayLike,
+    centre: ArrayLike | None = None,
+    scale: float = 1.0,
+    step_tol: float = 0.0001,
+    max_steps: int = 3200,
+    min_points: int = 64,
+) -> tuple[_F, list[int]]: ...

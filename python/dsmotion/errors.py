@@ -17,6 +17,7 @@ Hierarchy::
     └── SafetyStop              (also RuntimeError) the robot loop stopped the arm
 
     FitWarning                  (a UserWarning)  a fitted model failed the acceptance check
+    └── ShapeWarning            a fitted model's reproductions do not follow the demonstrations
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ __all__ = [
     "ModelFileError",
     "NotFittedError",
     "SafetyStop",
+    "ShapeWarning",
 ]
 
 
@@ -79,3 +81,12 @@ class FitWarning(UserWarning):
     not reach the goal from a demonstration's start in time, does not converge from every sampled
     start, or is too fast.  The fit still returned; the message states the failing numbers and
     ``learner.result_.accepted`` is False."""
+
+
+class ShapeWarning(FitWarning):
+    """A fitted model passed or failed the acceptance check's safety criteria, but its
+    reproduction from a demonstration's start does not follow that demonstration: the fidelity
+    (:mod:`dsmotion.learners.fidelity`, DTW per point over the data's extent) is above the
+    threshold.  The message names the demonstration, the figure and the threshold and says what to
+    try; ``learner.result_.acceptance.faithful`` is False.  A subclass of :class:`FitWarning`, so
+    ``warnings.simplefilter("error", FitWarning)`` catches it too."""

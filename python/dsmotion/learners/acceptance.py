@@ -16,6 +16,12 @@ A learned model ẋ = f(x) is *accepted* when
    a core model whose own speed limit is at most that proves it at every point, and its box and
    demonstration points are not sampled (:func:`speed_bound`).
 
+Beside these safety criteria it measures **fidelity** (:mod:`.fidelity`): DTW per point, over
+the extent, between each demonstration's path and the model's path from its start, both
+resampled in arc length. Above ``fidelity_threshold`` (``FIDELITY_THRESHOLD``) the report's
+``faithful`` is False and :func:`finish_fit` warns :class:`~dsmotion.errors.ShapeWarning`;
+``accepted`` stays the safety verdict (a model that follows a path loosely is still safe to run).
+
 A demonstration's *duration* here is that of its motion: the resting samples at either end are
 not counted (:func:`motion_durations`: the distances to the rests against the position noise,
 not a speed threshold that the noise raises), so a recording that rests for a second
@@ -59,10 +65,12 @@ from dsmotion.errors import FitWarning, InvalidInputError
 from ._box import scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, data_scale, peak_speed
+from .fidelity import FIDELITY_THRESHOLD, check_threshold, report_fields, shape_message
 
 __all__ = [
     "CONVERGENCE_TIME_FACTOR",
     "DEMO_TIME_FACTOR",
+    "FIDELITY_THRESHOLD",
     "GOAL_FRACTION",
     "SPEED_FACTOR",
     "AcceptanceReport",
@@ -137,6 +145,13 @@ class AcceptanceReport:
         When the model's own speed limit proves criterion 3 (:func:`speed_bound`): that limit over
         the demonstrations' peak speed, and the speed sample at the box points was not taken
         (``peak_speed_ratio`` is then the largest speed met on the rollouts); NaN when sampled.
+    fidelity : tuple of float
+        Per demonstration, DTW per point between its path and the reproduction from its start,
+        over the extent (:mod:`dsmotion.learners.fidelity`; inf: the reproduction is not finite).
+    worst_fidelity, fidelity_threshold : float
+        The largest of them and the threshold it was compared with.
+    faithful : bool
+        ``worst_fidelity <= fidelity_threshold`` (independent of ``accepted``).
     """
 
     accepted: bool
@@ -152,6 +167,10 @@ class AcceptanceReport:
     peak_speed: float = float("nan")
     n_random_starts: int = 0
     speed_bound: float = float("nan")
+    fidelity: tuple[float, ...] = field(default=())
+    worst_fidelity: float = float("nan")
+    fidelity_threshold: float = float("nan")
+    faithful: bool = True
 
     def message(self) -> str:
         """The failures on one line (empty when accepted)."""
@@ -254,7 +273,12 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
 
 
 def check_acceptance(
-    model: Any, demonstrations: Any, *, seed: int = 0, vpeak: float | None = None
+    model: Any,
+    demonstrations: Any,
+    *,
+    seed: int = 0,
+    vpeak: float | None = None,
+    fidelity_threshold: float = FIDELITY_THRESHOLD,
 ) -> AcceptanceReport:
     """Check ``model`` against ``demonstrations`` (module docstring).
 
@@ -269,6 +293,8 @@ def check_acceptance(
     vpeak : float, optional
         ``dsmotion.learners._prepare.peak_speed(demonstrations)`` when the caller has computed it
         already (a learner that set its speed limit from it); computed here otherwise.
+    fidelity_threshold : float
+        Largest fidelity (DTW per point over the extent) of a faithful model.
 
     Returns
     -------
@@ -278,21 +304,21 @@ def check_acceptance(
     ------
     InvalidInputError
         ``model`` has no ``velocity_batch``, its dimension or goal does not match the data,
-        ``seed`` is not an int, or ``vpeak`` is not a positive finite number.
+        ``seed`` is not an int, or ``vpeak`` or ``fidelity_threshold`` is not positive, finite.
     """
     t0 = time.perf_counter()
     demos = as_demonstrations(demonstrations)
-    goal = _check_inputs(model, demos, seed)
+    goal, threshold = _check_inputs(model, demos, seed), check_threshold(fidelity_threshold)
     with _progress.task("acceptance check", total=3) as task:
         rng = np.random.default_rng(int(seed))
         scale = data_scale(demos)
         vpeak = peak_speed(demos) if vpeak is None else _given_peak(vpeak)
         durations = motion_durations(demos)
         task.advance()
-        # everything below in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01
+        # in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01; a flat dimension (a
+        # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
         zdemos = _unit_demos(demos, goal, scale)
-        # a flat dimension (a planar motion in 3-D) still gets a box of 1 % of the extent
         centre, half = scaled_box(zdemos, SPEED_BOX, floor=0.005)
         sbox = (centre - half, centre + half)
         run = _integrate(unit, zdemos, durations, rng, sbox)
@@ -304,8 +330,7 @@ def check_acceptance(
             if not run.vmax > vs:
                 vmax, vat = vs, vsat
         task.advance()
-    ratio = vmax / (vpeak / scale)
-    run.final = run.final * scale
+    ratio, run.final = vmax / (vpeak / scale), run.final * scale
     n_demo = demos.n_demos
     failures = _failures(
         run, durations, demos.labels, goal, scale, vmax * scale, goal + scale * vat, ratio, vpeak
@@ -325,6 +350,7 @@ def check_acceptance(
         peak_speed=float(vpeak),
         n_random_starts=int(rt.size),
         speed_bound=math.nan if bound is None else bound,
+        **report_fields(unit, zdemos, run.times, run.horizons, threshold, GOAL_FRACTION),
     )
 
 
@@ -518,8 +544,9 @@ def finish_fit(
     """Run :func:`check_acceptance` on the learner's final ``model`` and record it.
 
     Sets ``learner.result_.acceptance`` (the report) and ``learner.result_.accepted``, and warns
-    :class:`~dsmotion.errors.FitWarning` with the failing numbers when the check fails; the
-    warning points at the user's code that called ``fit``.
+    :class:`~dsmotion.errors.FitWarning` with the failing numbers when the check fails, and
+    :class:`~dsmotion.errors.ShapeWarning` when a reproduction does not follow its demonstration
+    (the report's ``faithful``); the warnings point at the user's code that called ``fit``.
 
     A learner whose ``_skip_acceptance`` is true is not checked (returns None): LMDS sets it on
     the base learner it fits, because it checks its own final model instead.
@@ -558,4 +585,6 @@ def finish_fit(
             ),
             stacklevel=_user_stacklevel(),
         )
+    if not report.faithful:
+        warnings.warn(shape_message(learner, report), stacklevel=_user_stacklevel())
     return report

@@ -22,6 +22,7 @@
 pub mod check;
 pub mod diffeo;
 pub mod error;
+pub mod fidelity;
 pub mod field;
 pub mod gmm;
 pub mod gp;

@@ -4,6 +4,7 @@
 
 mod components;
 mod convert;
+mod fidelity;
 mod integrate;
 mod latent;
 mod models;
@@ -67,6 +68,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(latent::integrate_rk4_latent, m)?)?;
     m.add_function(wrap_pyfunction!(latent::integrate_dp_latent, m)?)?;
     m.add_function(wrap_pyfunction!(latent::latent_form, m)?)?;
+    m.add_function(wrap_pyfunction!(fidelity::fidelity_path_distances, m)?)?;
+    m.add_function(wrap_pyfunction!(fidelity::fidelity_paths, m)?)?;
     m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
     m.add("REACH_STEP_TOL", dsmotion_core::latent::REACH_STEP_TOL)?;
     m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;
