@@ -9,10 +9,11 @@ fails on a silent failure: an accepted model the judge rejects or whose shape is
 ``CurveWarning`` saying why, or an untyped exception, a panic, a timeout.  Inputs a learner must refuse (``expect == "error"``) fail when accepted.
 
 The normal run fits the subset :data:`FAST` (20-30 s here); ``DSMOTION_UNSEEN_FULL=1``
-fits every case with every learner.  Cells in :data:`KNOWN` are silent failures found by this
-suite in learner code this suite does not own: they are ``xfail(strict=True)``, so each one
-flips to a failure when it is fixed.  The judge itself is tested on fields whose verdict is
-known (:func:`test_judge_*`).
+fits every case with every learner.  Cells in :data:`SHAPE_WARNED` were silent bad shapes (accepted, no
+warning, DTW per point 11-16 % of the extent) until the acceptance check measured fidelity: each
+must now get the check's ``ShapeWarning`` (verdict ``poor-shape-warned``).  A ShapeWarning on a
+shape the judge finds good (``shape-warned-ok``, a false alarm) fails.  The judge itself is
+tested on fields whose verdict is known (:func:`test_judge_*`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ FAST = [
     ("spiral_2d", "diffeo"),
     ("spiral_2d", "diffeo_refined"),
     ("spike_5cm", "diffeo"),
+    ("spike_5cm", "diffeo_refined"),
     ("epoch_timestamps", "diffeo"),
     ("long_60s", "diffeo"),
     ("mixed_durations", "lmds"),
@@ -72,8 +74,8 @@ FAST = [
     ("transposed", "diffeo"),
 ]
 
-#: Silent failures in learner code not owned by this suite (see the module docstring).
-KNOWN: dict[tuple[str, str], str] = {
+#: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.
+SHAPE_WARNED: dict[tuple[str, str], str] = {
     ("spiral_2d", "diffeo"): "accepted, no warning; cuts the 1.5 turns short (DTW/pt 14 % of "
     "the extent, arrival 0.5x the motion duration)",
     ("spiral_2d", "diffeo_refined"): "accepted, no warning; DTW/pt 14 % of the extent",
@@ -86,18 +88,14 @@ KNOWN: dict[tuple[str, str], str] = {
     ("epoch_timestamps", "diffeo"): "accepted, no warning; DTW/pt 11.2 % of the extent",
 }
 
-#: Verdicts that keep the promise: reproduced, or the user was told (FitWarning, a CurveWarning
-#: saying why the shape cannot be followed, a typed error).
+#: Verdicts that keep the promise: reproduced, or the user was told (FitWarning, a ShapeWarning
+#: or a CurveWarning saying why the shape is not followed, a typed error).
 OK = {"good", "warned", "warned-ok", "poor-shape-warned", "typed-error", "refused"}
 
 
 def _cells() -> list:
     cells = [(c, m) for c in unseen_cases.case_names() for m in LEARNERS] if FULL else list(FAST)
-    out = []
-    for c, m in cells:
-        marks = [pytest.mark.xfail(strict=True, reason=KNOWN[c, m])] if (c, m) in KNOWN else []
-        out.append(pytest.param(c, m, id=f"{c}-{m}", marks=marks))
-    return out
+    return [pytest.param(c, m, id=f"{c}-{m}") for c, m in cells]
 
 
 @pytest.mark.timeout(240)
@@ -106,6 +104,13 @@ def test_cell(case: str, method: str) -> None:
     row = unseen_suite.run_cell(method, unseen_cases.make(case), timeout=0)  # pytest-timeout
     note = row.get("error") or "; ".join(row.get("fails", []))
     assert row["verdict"] in OK, f"{case}/{method}: {row['verdict']}: {note} ({row})"
+    if (case, method) in SHAPE_WARNED:
+        assert row["verdict"] == "poor-shape-warned", (SHAPE_WARNED[case, method], row)
+        msg = row["shape_warning"][0]
+        assert "does not follow" in msg and "fidelity threshold" in msg, msg
+    if row.get("shape_warning"):  # it names the figure, the threshold and what to try
+        text = row["shape_warning"][0]
+        assert any(ch.isdigit() for ch in text) and "try" in text, text
     if row["verdict"].startswith("warned"):
         # A FitWarning must state numbers.
         assert any(ch.isdigit() for ch in row["fit_warning"][0]), row["fit_warning"]
@@ -115,7 +120,8 @@ def test_cell(case: str, method: str) -> None:
 
 def test_fast_covers_every_case() -> None:
     assert {c for c, _ in FAST} == set(unseen_cases.case_names()) - {"loop_2d"}
-    assert set(KNOWN) <= {(c, m) for c in unseen_cases.case_names() for m in LEARNERS}
+    assert set(SHAPE_WARNED) <= set(FAST)
+    assert set(SHAPE_WARNED) <= {(c, m) for c in unseen_cases.case_names() for m in LEARNERS}
 
 
 # --- the judge on fields with a known verdict -------------------------------------------------
@@ -205,6 +211,12 @@ def test_classify() -> None:
     assert unseen_suite.classify(poor) == "poor-shape"
     told = {**poor, "other_warnings": ["CurveWarning: the mean demonstration self-intersects"]}
     assert unseen_suite.classify(told) == "poor-shape-warned"
+    shape = ["SEDS: the model does not follow the demonstrations' shape: ... 0.2 ..."]
+    assert unseen_suite.classify({**poor, "shape_warning": shape}) == "poor-shape-warned"
+    good = {**row, "judge": True}
+    assert unseen_suite.classify({**good, "shape_warning": shape}) == "shape-warned-ok"
+    # a ShapeWarning is not a FitWarning of the safety criteria: the judge's failure is SILENT
+    assert unseen_suite.classify({**row, "shape_warning": shape}) == "SILENT"
 
 
 # --- the generators ---------------------------------------------------------------------------

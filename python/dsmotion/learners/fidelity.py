@@ -295,11 +295,11 @@ def report_fields(
 
 #: What to try, by learner class (the message's last sentence).
 _ADVICE = {
-    "LinearBaseline": "a linear DS follows straight paths only: fit method 'seds', "
-    "'diffeo_refined' or 'lmds'",
-    "Diffeomorphic": "fit method 'diffeo_refined' (the cosine refinement of the chain) or 'lmds'",
-    "SEDS": "try more components (n_components) or method 'lmds' over SEDS",
-    "LMDS": "try method 'lmds_diffeo' or more GP points",
+    "LinearBaseline": "method 'seds', 'diffeo_refined' or 'lmds' (a linear DS follows straight "
+    "paths only)",
+    "Diffeomorphic": "method 'diffeo_refined' (the cosine refinement of the chain) or 'lmds'",
+    "SEDS": "more components (n_components), or method 'lmds' over SEDS",
+    "LMDS": "method 'lmds_diffeo', or more GP points",
 }
 
 
@@ -317,15 +317,15 @@ def shape_message(learner: Any, report: Any) -> ShapeWarning:
         if not np.isfinite(fid[i])
         else f"is {fid[i]:.3g} of the data's extent away from it (DTW per point)"
     )
-    advice = _ADVICE.get(name, "try another method")
-    if learner.__class__.__name__ == "Diffeomorphic" and getattr(learner, "refine", None):
-        advice = "try method 'lmds' or 'lmds_diffeo'"
+    advice = _ADVICE.get(name, "another method")
+    if name == "Diffeomorphic" and getattr(learner, "refine", None):
+        advice = "method 'lmds' or 'lmds_diffeo'"
     return ShapeWarning(
         f"{name}: the model does not follow the demonstrations' shape: the reproduction from the "
         f"start of {labels[i]!r} {figure}, above the fidelity threshold "
         f"{report.fidelity_threshold:.3g} ({over} of {fid.size} demonstrations above it; "
         f"`fidelity_threshold` of check_acceptance). The model is still "
         f"{'accepted' if report.accepted else 'not accepted'} on arrival, convergence and "
-        f"speed. To follow the shape more closely, {advice}; demonstrations that disagree with "
+        f"speed. To follow the shape more closely, try {advice}; demonstrations that disagree with "
         "each other (different paths from nearby starts) cannot all be followed."
     )
