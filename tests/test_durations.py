@@ -17,6 +17,7 @@ import pytest
 
 from dsmotion.data import Demonstrations
 from dsmotion.data.synthetic.paths import minimum_jerk_via
+from dsmotion.learners._prepare import peak_speed
 from dsmotion.learners.acceptance import motion_durations
 
 
@@ -76,6 +77,14 @@ GRID = list(
 )
 
 
+def _id(cell) -> str:
+    rate, rests, d, T = cell
+    return f"{rate}Hz-rest{rests[0]:g}+{rests[1]:g}-{d}d-T{T:g}"
+
+
+IDS = [_id(c) for c in GRID]
+
+
 def _bounds(noise: float, rate: float, T: float) -> tuple[float, float]:
     lo, hi = TOLERANCE[noise]
     return lo - 1.0 / (rate * T), hi + 1.0 / (rate * T)
@@ -92,7 +101,7 @@ def _check(noise: float, rate: float, rests, d: int, T: float) -> None:
     assert lo <= min(ratios) and max(ratios) <= hi, (noise, rate, rests, d, T, ratios)
 
 
-@pytest.mark.parametrize("rate,rests,d,T", GRID)
+@pytest.mark.parametrize("rate,rests,d,T", GRID, ids=IDS)
 def test_noise_free(rate, rests, d, T) -> None:
     # the speed threshold: 0.83-1.38 T (a 1 % threshold cuts the minimum-jerk tails, a window of
     # 10 % of a recording with long rests spreads the speed over the rests)
@@ -100,7 +109,7 @@ def test_noise_free(rate, rests, d, T) -> None:
 
 
 @pytest.mark.parametrize("noise", [0.005, 0.01, 0.02])
-@pytest.mark.parametrize("rate,rests,d,T", GRID[::3])
+@pytest.mark.parametrize("rate,rests,d,T", GRID[::3], ids=IDS[::3])
 def test_noisy(noise, rate, rests, d, T) -> None:
     # the speed threshold, raised above the speed noise: 0.40-3.5 T
     _check(noise, rate, rests, d, T)
@@ -151,3 +160,42 @@ def test_a_recording_that_starts_or_stops_moving_keeps_that_end() -> None:
     t, x, _ = reach(rate=100, T=2.0, rest0=0.0, rest1=0.0)
     cut = slice(40, 160)  # from 0.4 s to 1.6 s: moving at both ends
     assert measured(t[cut], x[cut]) == pytest.approx(t[cut][-1] - t[cut][0], rel=1e-12)
+
+
+# --------------------------------------------------------------------------
+# the peak speed (dsmotion.learners._prepare.peak_speed: the speed limit's and the check's scale)
+# --------------------------------------------------------------------------
+#: (largest noise over the extent, lowest and highest measured / true peak speed).
+PEAK_TOLERANCE = {0.0: (0.96, 1.01), 0.005: (0.95, 1.04), 0.01: (0.95, 1.08), 0.02: (0.94, 1.22)}
+
+
+def _peak_ratio(noise: float, rate: float, rests, d: int, T: float, seed: int, **kw) -> float:
+    t, x, _ = reach(rate=rate, T=T, rest0=rests[0], rest1=rests[1], noise=noise, d=d, seed=seed)
+    clean = reach(rate=rate, T=T, rest0=rests[0], rest1=rests[1], d=d, seed=seed)[1]
+    true = float(np.max(np.linalg.norm(np.gradient(clean, t, axis=0), axis=1)))
+    if kw.get("spike_at") is not None:
+        x = x.copy()
+        x[int(round(kw["spike_at"] * rate))] += (
+            0.1 * float(np.max(np.ptp(clean, axis=0))) / np.sqrt(d)
+        )
+    return peak_speed(Demonstrations.from_arrays([x], times_list=[t])) / true
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.005, 0.01, 0.02])
+@pytest.mark.parametrize("rate,rests,d,T", GRID[1::3], ids=IDS[1::3])
+def test_peak_speed(noise, rate, rests, d, T) -> None:
+    # the plain quantile of the smoothed speed: up to 1.14 (0.5 %), 1.30 (1 %) and 2.6 (2 %) of
+    # the true peak at 30 Hz, where the window of 10 % of the recording spans a few samples
+    lo, hi = PEAK_TOLERANCE[noise]
+    ratios = [_peak_ratio(noise, rate, rests, d, T, seed) for seed in range(2)]
+    assert lo <= min(ratios) and max(ratios) <= hi, ratios
+
+
+@pytest.mark.parametrize("rate", [100, 1000])
+@pytest.mark.parametrize("where", [0.25, 0.9, 1.25, 2.25])  # rest, motion, motion, rest
+def test_a_spike_does_not_raise_the_peak_speed(rate: float, where: float) -> None:
+    # one sample 10 % of the extent off: the plain quantile rose to 1.2-1.4 of the peak at 100 Hz
+    for noise in (0.0, 0.005):
+        r = _peak_ratio(noise, rate, (0.5, 1.0), 3, 1.5, 0, spike_at=where)
+        lo, hi = PEAK_TOLERANCE[noise]
+        assert lo <= r <= hi, (noise, r)

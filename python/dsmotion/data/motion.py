@@ -11,7 +11,8 @@ a rest position that many samples average is far better determined than a speed.
 The onset, in four steps (the end is the same in reversed time):
 
 1. *Spikes* — a sample farther from the median of its 5-sample neighbourhood than 8 σ (σ the
-   position noise, 1.4826 med|Δ²x|/√6) and than 10⁻³ of the extent is replaced by that median.
+   position noise, 1.4826 med|Δ²x|/√6) and than 10⁻³ of the extent, and that jumps 3× farther
+   than the steps beside it, is replaced by that median (:func:`remove_spikes`).
 2. *Smoothing* — the positions are smoothed by a Savitzky-Golay cubic (Savitzky & Golay 1964)
    over the shortest window that brings the noise under 10⁻³ of the extent, at most
    ``window_fraction`` of the duration; the duration is that of the recording in a first pass
@@ -42,14 +43,14 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.ndimage import correlate1d, median_filter
+from scipy.ndimage import correlate1d
 
 from dsmotion.data.velocity import cached, savgol_gains
 
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
 
-__all__ = ["motion_span_array"]
+__all__ = ["motion_span_array", "position_noise", "remove_spikes", "spike_free_positions"]
 
 #: Noise multiples of the rest radius (times √d, the norm of d noisy coordinates).
 NOISE_MULTIPLE = 4.0
@@ -57,6 +58,8 @@ NOISE_MULTIPLE = 4.0
 RADIUS_FLOOR = 1e-3
 #: A sample this many σ from its 5-sample median is a spike.
 SPIKE_MULTIPLE = 8.0
+#: ... and jumps this many times farther than the steps beside it.
+SPIKE_JUMP = 3.0
 #: Distance levels (multiples of the rest radius) tried for the extrapolation, in order.
 LEVELS = (4.0, 2.0)
 #: The distance from rest grows as (t − t₀)^ONSET_ORDER (minimum jerk: 3).
@@ -97,17 +100,49 @@ def motion_span_array(
 _SPAN_CACHE: dict[tuple, tuple[float, float]] = {}
 
 
-def _motion_span(t: FloatArray, x: FloatArray, window_fraction: float) -> tuple[float, float]:
-    full = (float(t[0]), float(t[-1]))
+def spike_free_positions(times: Any, positions: Any) -> tuple[FloatArray, int]:
+    """``positions`` (T, d) with their spikes replaced (:func:`remove_spikes`, σ from
+    :func:`position_noise`, the extent the largest side of their bounding box), and how many
+    samples were changed; the array itself (not a copy) when none was."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    cleaned = _cleaned(t, x)
+    if cleaned is None or cleaned[3] == 0:
+        return x, 0
+    u, _, _, n, m = cleaned
+    return x[0] + m * u, n
+
+
+def _cleaned(t: FloatArray, x: FloatArray):
+    """(u, σ, extent, spikes, m): the positions in units of their largest distance m from the
+    first sample, u = (x − x₀)/m, with spikes removed, their noise and extent in those units; None
+    for fewer than 5 samples or no motion.  Kept (:func:`dsmotion.data.velocity.cached`) for
+    :func:`motion_span_array` and the peak speed of the same trajectory."""
+    return cached(_CLEAN_CACHE, t, x, None, lambda: _clean(t, x))
+
+
+_CLEAN_CACHE: dict[tuple, Any] = {}
+
+
+def _clean(t: FloatArray, x: FloatArray):
     m = float(np.max(np.abs(x - x[0]))) if t.shape[0] >= 5 else 0.0
     if not (m > 0 and math.isfinite(m)):
+        return None
+    u = (x - x[0]) / m  # in units of the trajectory's own size: no square overflows
+    ext = float(np.max(np.ptp(u, axis=0)))
+    sigma = position_noise(u)
+    u, n = remove_spikes(u, sigma, ext)
+    return u, sigma, ext, n, m
+
+
+def _motion_span(t: FloatArray, x: FloatArray, window_fraction: float) -> tuple[float, float]:
+    full = (float(t[0]), float(t[-1]))
+    cleaned = _cleaned(t, x)
+    if cleaned is None:
         return full
-    x = (x - x[0]) / m  # in units of the trajectory's own size: no square overflows
-    ext = float(np.max(np.ptp(x, axis=0)))
-    sigma = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
-    med = median_filter(x, size=(5, 1), mode="nearest")
-    dev = np.abs(x - med)
-    x = np.where((dev > SPIKE_MULTIPLE * sigma) & (dev > RADIUS_FLOOR * ext), med, x)
+    x, sigma, ext = cleaned[:3]
     w = _window(t, x.shape[1], sigma / ext, float(t[-1] - t[0]) * window_fraction)
     a, b = _span(t, x, sigma, ext, w)
     if b > a:
@@ -115,6 +150,46 @@ def _motion_span(t: FloatArray, x: FloatArray, window_fraction: float) -> tuple[
         if w2 != w:
             a, b = _span(t, x, sigma, ext, w2)
     return (a, b) if b > a else full
+
+
+def position_noise(x: FloatArray) -> float:
+    """The standard deviation of white noise on one coordinate of the positions x (T, d), from
+    the median absolute second difference: 1.4826 med|Δ²x| / √6 (the motion's own Δ²x ≈ ẍΔt² is
+    small at recording rates)."""
+    if x.shape[0] < 3:
+        return 0.0
+    return 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
+
+
+def remove_spikes(x: FloatArray, sigma: float, ext: float) -> tuple[FloatArray, int]:
+    """x (T, d) with every spike replaced by the median of its 5-sample neighbourhood, and the
+    number of samples changed (x itself when none).  A coordinate is a spike when it is farther
+    from that median than ``SPIKE_MULTIPLE`` σ and than ``RADIUS_FLOOR`` ``ext``, and the jump of
+    the sample from the mean of its two neighbours is more than ``SPIKE_JUMP`` times the steps
+    beside them (‖x[i-1] − x[i-2]‖, ‖x[i+2] − x[i+1]‖): a corner or a cusp of a smooth path at a
+    low rate, whose steps are all alike, is not one.  The whole sample is replaced."""
+    n = x.shape[0]
+    if n < 5:
+        return x, 0
+    # the jump onto the sample against the steps beside it: a spike's is far the larger
+    u = (x - x[0]) / ext if ext > 0 else x  # norms in units of the extent: no square overflows
+    steps = np.pad(np.linalg.norm(np.diff(u, axis=0), axis=1), 2)
+    beside = np.maximum(steps[:n], steps[3 : n + 3])
+    jump = np.zeros(n)
+    jump[1:-1] = np.linalg.norm(u[1:-1] - 0.5 * (u[:-2] + u[2:]), axis=1)
+    cand = np.flatnonzero(jump > SPIKE_JUMP * beside)
+    if cand.size == 0:
+        return x, 0
+    # the median of each candidate's 5-sample neighbourhood (the ends' repeated, as "nearest")
+    idx = np.clip(cand[:, None] + np.arange(-2, 3)[None, :], 0, n - 1)
+    med = np.median(x[idx], axis=1)
+    dev = np.abs(x[cand] - med)
+    far = np.any((dev > SPIKE_MULTIPLE * sigma) & (dev > RADIUS_FLOOR * ext), axis=1)
+    if not far.any():
+        return x, 0
+    out = x.copy()
+    out[cand[far]] = med[far]
+    return out, int(far.sum())
 
 
 def _window(t: FloatArray, d: int, sigma: float, seconds: float) -> int:

@@ -35,8 +35,10 @@ from typing import Any
 import numpy as np
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
-from dsmotion.data.preprocess import row_norms, smoothed_speed_array
+from dsmotion.data.motion import motion_span_array, spike_free_positions
+from dsmotion.data.preprocess import row_norms
 from dsmotion.data.preprocess import trim_rest as _trim_rest
+from dsmotion.data.velocity import smoothed_speed_and_noise
 from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
 
 __all__ = [
@@ -173,7 +175,8 @@ def peak_speed(demos: Any) -> float:
 
     Both the smoothing and the quantile make it robust to a single noisy sample; on a noise-free
     minimum-jerk demonstration it is within 1 % of the true peak (the speed stays above 99 % of
-    its peak for 7 % of the motion).
+    its peak for 7 % of the motion).  A demonstration with spikes, or whose speed noise is above
+    :data:`PEAK_NOISE_NEGLIGIBLE` of that peak, is measured as :func:`_noisy_peak` says.
 
     Raises
     ------
@@ -181,17 +184,55 @@ def peak_speed(demos: Any) -> float:
         No demonstration moves.
     """
     d = as_demonstrations(demos)
-    peaks = [
-        float(
-            np.quantile(
-                smoothed_speed_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION), PEAK_QUANTILE
-            )
-        )
-        for tr in d
-    ]
-    p = max(peaks)
+    p = max(_demo_peak(tr) for tr in d)
     if not (p > 0 and np.isfinite(p)):
         raise DemonstrationError("the demonstrations do not move: their peak speed is zero")
+    return p
+
+
+#: Speed noise (√d standard deviations of a smoothed velocity coordinate, the median over the
+#: samples) below which the plain quantile is the peak: it raises the speed by at most half its
+#: square, 5e-5.
+PEAK_NOISE_NEGLIGIBLE = 0.01
+#: The noisy measurement widens its window until the speed noise is below this fraction of the
+#: peak, up to :data:`PEAK_WINDOW_MAX` of the motion's duration.
+PEAK_NOISE_TARGET = 0.02
+PEAK_WINDOW_MAX = 0.3
+
+
+def _demo_peak(tr: Trajectory) -> float:
+    speed, sigma = smoothed_speed_and_noise(tr.times, tr.positions, SPEED_WINDOW_FRACTION)
+    p = float(np.quantile(speed, PEAK_QUANTILE))
+    if tr.n_points < 5:
+        return p
+    clean, spikes = spike_free_positions(tr.times, tr.positions)
+    noisy = np.sqrt(tr.dim) * float(np.median(sigma)) > PEAK_NOISE_NEGLIGIBLE * p
+    return _noisy_peak(tr, clean) if spikes or noisy else p
+
+
+def _noisy_peak(tr: Trajectory, x: np.ndarray) -> float:
+    """The peak speed of a noisy or spiky demonstration (positions ``x``, spikes removed by
+    :func:`dsmotion.data.motion.remove_spikes`): the :data:`PEAK_QUANTILE` quantile of
+    √max(‖v̂‖² − dσ_v², 0), v̂ the smoothed velocity and σ_v its noise per coordinate (the bias
+    white noise adds to a squared speed), over the shortest window from
+    :data:`SPEED_WINDOW_FRACTION` of the recording up to :data:`PEAK_WINDOW_MAX` of the motion
+    (:func:`dsmotion.data.motion.motion_span_array`) whose noise √d σ_v is below
+    :data:`PEAK_NOISE_TARGET` of the peak.  The Savitzky-Golay cubic's derivative is unbiased to
+    4e-4 at a minimum-jerk peak over 30 % of the motion; the white noise of a 30 Hz recording
+    (2 % of the extent) raised the plain quantile 2.6-fold."""
+    a, b = motion_span_array(tr.times, x, SPEED_WINDOW_FRACTION)
+    longest = max(SPEED_WINDOW_FRACTION, PEAK_WINDOW_MAX * (b - a) / tr.duration)
+    fractions = np.unique(np.clip(np.geomspace(SPEED_WINDOW_FRACTION, longest, 6), None, 1.0))
+    p = 0.0
+    for frac in fractions:
+        speed, sigma = smoothed_speed_and_noise(tr.times, x, float(frac))
+        m = float(np.max(speed))
+        if not m > 0:
+            return 0.0
+        v = m * np.sqrt(np.maximum((speed / m) ** 2 - tr.dim * (sigma / m) ** 2, 0.0))
+        p = float(np.quantile(v, PEAK_QUANTILE))
+        if np.sqrt(tr.dim) * float(np.median(sigma)) <= PEAK_NOISE_TARGET * p:
+            break
     return p
 
 
