@@ -57,6 +57,44 @@ def test_seeds_started_for_a_first_fit_that_does_not_want_them_are_dropped():
         schedule.run_candidates(first, fit, [1, 2], 2, lambda r: True)
 
 
+def test_dropped_seeds_stop_at_their_next_iterate():
+    """A further seed started on a false alarm stops (schedule.Dropped) instead of fitting to the
+    end: its L-BFGS run raises at the next iterate once the first fit does not want it."""
+    from dsmotion.learners.seds import fitting
+    from dsmotion.learners.seds.objective import SEDSObjective
+
+    rng = np.random.default_rng(3)
+    prob = SEDSObjective(rng.normal(size=(40, 2)), rng.normal(size=(40, 2)), 2, "mse")
+    theta0 = 0.1 * rng.normal(size=prob.size)
+    iterates: list[int] = []
+    outcome: dict[str, object] = {}
+
+    def fit(seed):
+        def each(nit, theta):
+            iterates.append(nit)
+            if nit == 3:
+                outcome["waiting"] = True
+                while not schedule.stop_requested().is_set():  # the first fit decides
+                    pass
+
+        try:
+            fitting.minimize_lbfgs(prob, theta0, 10_000, 0.0, callback=each)
+        except schedule.Dropped:
+            outcome["dropped"] = True
+            raise
+        return seed
+
+    def first(start):
+        start()
+        while "waiting" not in outcome:
+            pass
+        return 0
+
+    assert schedule.run_candidates(first, fit, [1], 2, lambda r: False) == [0]
+    assert outcome.get("dropped") and iterates == [1, 2, 3]
+    assert schedule.stop_requested() is None  # this thread's fits are never dropped
+
+
 def _bended_line():
     """LASA BendedLine at K = 4, 150 iterations: a demonstration start of the first fit does not
     arrive at iteration 100 (the probe), and the fit needs repairs at the end."""

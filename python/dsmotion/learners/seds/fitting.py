@@ -20,10 +20,12 @@ from dsmotion.learners.seds.init import iter_guesses
 from dsmotion.learners.seds.objective import SEDSObjective
 from dsmotion.learners.seds.schedule import (
     PROBE_ITER,
+    Dropped,
     coarse_iterations,
     preconditioned,
     run_lazily,
     screen_threads,
+    stop_requested,
 )
 from dsmotion.learners.seds.training import RateSpec, TrainingSet
 
@@ -155,7 +157,9 @@ def minimize_lbfgs(
     evaluation is reported as a huge value so the line search backs off.  With ``scale`` (a
     positive vector D, :func:`diagonal_scale`) it runs on φ = θ / D: a diagonal preconditioner,
     the same minimiser.  The loop is :func:`~dsmotion.learners.seds.lbfgsb.minimize` (SciPy's
-    L-BFGS-B without its wrapper, the same iterates); ``callback(nit, θ)`` sees every iterate.
+    L-BFGS-B without its wrapper, the same iterates); ``callback(nit, θ)`` sees every iterate,
+    and a fit on a thread whose :func:`~.schedule.stop_requested` is set stops with
+    :class:`~.schedule.Dropped` at its next one.
     Returns (θ, J, the result: ``x`` (θ), ``fun``, ``nit``, ``nfev``, ``success``,
     ``message``)."""
     D = np.ones_like(theta0) if scale is None else scale
@@ -170,8 +174,16 @@ def minimize_lbfgs(
             J, g = J + r, g + gr
         return J, g * D
 
-    each = None if callback is None else (lambda nit, phi: callback(nit, phi * D))
-    res = lbfgsb.minimize(fun, theta0 / D, max_iter, tol, 1e-7, 20, each)
+    stop = stop_requested()  # a further seed's fit that may be dropped (schedule.Dropped)
+
+    def each(nit: int, phi: np.ndarray) -> None:
+        if stop is not None and stop.is_set():
+            raise Dropped("the first fit does not want this seed")
+        if callback is not None:
+            callback(nit, phi * D)
+
+    watched = callback is not None or stop is not None
+    res = lbfgsb.minimize(fun, theta0 / D, max_iter, tol, 1e-7, 20, each if watched else None)
     res.x = res.x * D
     theta, val = res.x, float(res.fun)
     if not (val < 1e30 and np.all(np.isfinite(theta))):

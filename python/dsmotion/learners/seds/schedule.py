@@ -15,6 +15,7 @@ whole run, so a thread that ends cannot lift it while another still trains).
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TypeVar
@@ -30,6 +31,7 @@ __all__ = [
     "SCHEDULE_ENV",
     "SCREEN_THREADS_ENV",
     "THREADS_ENV",
+    "Dropped",
     "candidate_threads",
     "coarse_iterations",
     "further_candidates",
@@ -39,6 +41,7 @@ __all__ = [
     "run_lazily",
     "run_seeds",
     "screen_threads",
+    "stop_requested",
 ]
 
 #: Environment variable that sets the number of candidate threads (1: one after the other).
@@ -90,6 +93,32 @@ COARSE_MIN_POINTS = 1000
 
 T = TypeVar("T")
 A = TypeVar("A")
+
+_local = threading.local()
+
+
+class Dropped(Exception):
+    """Raised inside a further seed's fit once the first fit turned out not to want it
+    (:func:`run_candidates`): the fit stops at its next L-BFGS iterate."""
+
+
+def stop_requested() -> threading.Event | None:
+    """The event that tells the fit running on this thread to stop (:class:`Dropped`), or None
+    (the first fit, and every fit outside :func:`run_candidates`'s early start)."""
+    return getattr(_local, "stop", None)
+
+
+def _stoppable(fit: Callable[[int], T], stop: threading.Event) -> Callable[[int], T]:
+    """``fit`` run with ``stop`` as this thread's :func:`stop_requested`."""
+
+    def run(seed: int) -> T:
+        _local.stop = stop
+        try:
+            return fit(seed)
+        finally:
+            _local.stop = None
+
+    return run
 
 
 def coarse_iterations(n_rows: int, max_iter: int) -> int:
@@ -194,7 +223,8 @@ def run_candidates(
     any repair round calls for the further seeds (:func:`further_candidates`), they are then
     started on up to ``threads`` worker threads and train beside the first fit instead of
     after it.  Each fit is the same computation either way, and seeds started for a first fit
-    that turns out not to want them are waited for and dropped, so the results are those of
+    that turns out not to want them are stopped (:class:`Dropped`) and dropped, so the results
+    are those of
     one fit after the other; with ``threads`` 1 or ``$DSMOTION_SEDS_EARLY=0`` the seeds start
     when the first fit has ended (:func:`run_seeds`).  ``advance`` is called in this thread
     after each result; an exception of a fit is raised here (after the started fits have
@@ -207,17 +237,19 @@ def run_candidates(
             out += run_seeds(fit, seeds, threads, advance)
         return out
     started: list[Future[T]] = []
+    stop = threading.Event()
     with ThreadPoolExecutor(max_workers=min(threads, len(seeds))) as pool:
 
         def start() -> None:
             if not started:
-                started.extend(pool.submit(fit, s) for s in seeds)
+                started.extend(pool.submit(_stoppable(fit, stop), s) for s in seeds)
 
         out = [first(start)]
         advance()
         if not wanted(out[0]):  # started on a probe's prediction that did not come true
+            stop.set()
             for f in started:
-                f.exception()  # wait; its result (or error) is not one of the fits
+                f.exception()  # wait (they stop at their next iterate); not one of the fits
             return out
         start()
         for f in started:
