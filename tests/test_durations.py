@@ -11,6 +11,8 @@ the cases below fail on it where it was wrong (noise, long rests, spikes in a re
 from __future__ import annotations
 
 import itertools
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -199,3 +201,23 @@ def test_a_spike_does_not_raise_the_peak_speed(rate: float, where: float) -> Non
         r = _peak_ratio(noise, rate, (0.5, 1.0), 3, 1.5, 0, spike_at=where)
         lo, hi = PEAK_TOLERANCE[noise]
         assert lo <= r <= hi, (noise, r)
+
+
+def test_the_unseen_suites_recordings_against_their_truth() -> None:
+    # benches/unseen_cases.py: every case a learner must fit, as handed over (rests, noise,
+    # spikes, pauses, jittered and epoch times, units from 1e-3 to 1e6).  ebaa734: durations
+    # 0.68-1.10 of the truth (noise_heavy_spike, noise_2p5mm: 0.68-0.76, and the false
+    # FitWarnings), peak speed up to 1.067 of the true one
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    import unseen_cases
+
+    from dsmotion.learners._base import to_demonstrations
+
+    for name in unseen_cases.case_names():
+        case = unseen_cases.make(name)
+        if case.expect != "fit":
+            continue
+        demos = to_demonstrations(case.data, **case.fit_kwargs)
+        ratio = motion_durations(demos) / case.motion
+        assert 0.97 <= ratio.min() and ratio.max() <= 1.25, (name, ratio)
+        assert 0.98 <= peak_speed(demos) / case.peak <= 1.02, name
