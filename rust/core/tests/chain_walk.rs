@@ -286,6 +286,32 @@ fn inverse_coefficient_matches_a_tight_root() {
     );
 }
 
+/// The solver's branches are told apart by the exponent `e₀ = ρ²a` (small kernel above
+/// `−ln 10⁻¹⁷`, the Lagrange series above `ln 10³`, Halley below), not by `k₀ = exp(−e₀)`: on
+/// either side of both boundaries, a few ulps away and further, over the directions and
+/// `ρ‖v‖` up to the invertibility bound, the root is that of the tight reference.
+#[test]
+fn inverse_coefficient_is_accurate_at_its_branch_boundaries() {
+    let mut worst = 0.0f64;
+    for boundary in [1e3f64.ln(), -(1e-17f64.ln())] {
+        for step in [-1e-6, -1e-9, -1e-13, -4e-15, 0.0, 4e-15, 1e-13, 1e-9, 1e-6] {
+            let e0 = boundary + step;
+            for frac in [0.1, 0.9, 0.9999] {
+                for cos in [-1.0, -0.5, 0.0, 0.5, 1.0] {
+                    let rho = 1.3;
+                    let nv = frac * INVERTIBILITY_BOUND / rho;
+                    let dist = e0.sqrt() / rho;
+                    let (a, b, c) = (dist * dist, dist * nv * cos, nv * nv);
+                    let tight = tight_root(a, b, c, rho * rho);
+                    let r = inverse_coefficient(a, b, c, rho * rho).unwrap();
+                    worst = worst.max((r - tight).abs() / tight.abs());
+                }
+            }
+        }
+    }
+    assert!(worst < 1e-14, "relative error at the boundaries {worst:e}");
+}
+
 /// A step back that lands on the next translation's centre: the next exponent expanded in the
 /// root would be a difference of two terms ~240 times larger than itself (its rounding with
 /// it), so the walk forms it directly from the new point there. The walk stays as accurate as
