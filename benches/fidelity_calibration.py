@@ -114,12 +114,13 @@ def run_fit(method: str, name: str, data: Any, kwargs: dict[str, Any]) -> dict[s
     return row
 
 
-def summary(rows: list[dict[str, Any]]) -> str:
-    """Markdown: per learner, quantiles of the worst fidelity per fit and of the judge's DTW."""
+def summary(rows: list[dict[str, Any]], threshold: float) -> str:
+    """Markdown: per learner, quantiles of the worst fidelity per fit, the judge's DTW, and how
+    many fits exceed ``threshold`` (would warn) against how many the judge's 10 % calls poor."""
     out = [
-        "| learner | fits | fidelity worst: min / median / p90 / max | judge DTW worst: median / "
-        "max | fits > 0.10 (fidelity / judge) |",
-        "|---|---|---|---|---|",
+        "| learner | fits | worst fidelity: min / median / p90 / max | judge DTW worst: median / "
+        f"max | fidelity > {threshold:g} | judge > 0.10 | both |",
+        "|---|---|---|---|---|---|---|",
     ]
     for m in METHODS:
         rs = [r for r in rows if r["method"] == m and "fidelity" in r]
@@ -130,7 +131,8 @@ def summary(rows: list[dict[str, Any]]) -> str:
         q = np.quantile(w, [0, 0.5, 0.9, 1])
         out.append(
             f"| {m} | {len(rs)} | {q[0]:.3f} / {q[1]:.3f} / {q[2]:.3f} / {q[3]:.3f} | "
-            f"{np.median(j):.3f} / {j.max():.3f} | {(w > 0.1).sum()} / {(j > 0.1).sum()} |"
+            f"{np.median(j):.3f} / {j.max():.3f} | {(w > threshold).sum()} | {(j > 0.1).sum()} | "
+            f"{((w > threshold) & (j > 0.1)).sum()} |"
         )
     return "\n".join(out)
 
@@ -145,7 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if a.summary is not None:
         rows = [r for f in a.summary for r in json.loads(Path(f).read_text())]
-        print(summary(rows))
+        from dsmotion.learners.fidelity import FIDELITY_THRESHOLD
+
+        print(summary(rows, FIDELITY_THRESHOLD))
         return 0
     rows = []
     cases = _cases(a.suite, a.cases.split(",") if a.cases else None)

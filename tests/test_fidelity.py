@@ -117,6 +117,10 @@ def test_the_core_and_the_numpy_reference_agree(monkeypatch) -> None:
 def test_a_chain_models_exact_path_is_its_integrated_path(monkeypatch) -> None:
     learner, model, _ = _fit("diffeo", _spiral())
     rep = learner.result_.acceptance
+    with monkeypatch.context() as m:  # the NumPy reference of the core's latent paths
+        m.setattr(fidelity, "USE_CORE", False)
+        np.testing.assert_allclose(check_acceptance(model, _spiral()).fidelity, rep.fidelity, 1e-12)
+    monkeypatch.setattr(fidelity, "USE_CORE", False)
     monkeypatch.setattr(fidelity, "_chain", lambda m: None)  # integrate it in x-space instead
     monkeypatch.setattr(fidelity, "N_STEPS", 2000)
     integrated = check_acceptance(model, _spiral()).fidelity

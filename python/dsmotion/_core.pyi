@@ -39,6 +39,7 @@ __all__ = [
     "chain_latent_points",
     "chain_origin_adjoint",
     "chain_origin_walk",
+    "fidelity_latent_paths",
     "fidelity_path_distances",
     "fidelity_paths",
     "integrate_dp_arrivals",
@@ -432,3 +433,12 @@ def fidelity_paths(
     max_steps: int = 3200,
     min_points: int = 64,
 ) -> tuple[_F, list[int]]: ...
+def fidelity_latent_paths(
+    model: DynamicalSystem,
+    starts: ArrayLike,
+    centre: ArrayLike,
+    scale: float,
+    n_latent: int,
+    chord: float,
+    rounds: int,
+) -> tuple[_F, list[int]] | None: ...

@@ -91,8 +91,9 @@ STEP_TOL, MAX_ATTEMPTS = 1e-4, 3200
 N_LATENT, LATENT_CHORD, LATENT_ROUNDS = 33, 0.03, 4
 #: Thinning of the curves before resampling, as a fraction of the extent.
 MIN_SPACING = 0.005
-#: Thin, resample and compare in the core (``_core.fidelity_path_distances``); False: the NumPy
-#: reference :func:`path_distance` (for parity tests and side-by-side timings).
+#: Chain paths, thinning, resampling and DTW in the core (``_core.fidelity_latent_paths``,
+#: ``_core.fidelity_path_distances``); False: the NumPy references :func:`latent_paths` and
+#: :func:`path_distance` (for parity tests and side-by-side timings).
 USE_CORE = True
 
 
@@ -216,10 +217,17 @@ def reproductions(unit: Any, starts: np.ndarray, spans: np.ndarray, tol: float) 
     frame = unit.core_frame() if hasattr(unit, "core_frame") else None
     d = starts.shape[1]
     if frame is not None:
-        dm = _chain(frame[0])
-        if dm is not None:
-            return latent_paths(dm, starts, frame[1], frame[2])
         core, goal, L = frame
+        if USE_CORE:
+            got = _core.fidelity_latent_paths(
+                core, starts, goal, L, N_LATENT, LATENT_CHORD, LATENT_ROUNDS
+            )
+            if got is not None:
+                return np.split(got[0], got[1][1:-1])
+        else:
+            dm = _chain(core)
+            if dm is not None:
+                return latent_paths(dm, starts, goal, L)
         P, offsets = _core.fidelity_paths(
             core, starts, np.zeros(d), tol, spans, goal, L, STEP_TOL, MAX_ATTEMPTS, N_STEPS
         )

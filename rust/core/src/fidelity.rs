@@ -18,9 +18,172 @@
 //! end recorded, the step at most `span / min_points` so that the path has at least
 //! `min_points` points.
 
+use crate::diffeo::DiffeoDs;
 use crate::error::{CoreError, Result};
 use crate::field::VectorField;
 use crate::integrate::{distance as gap, step_control, DP_A, DP_E};
+use crate::model::DsModel;
+use nalgebra::DMatrix;
+
+/// The diffeomorphic DS inside `model` when it is one under positive scalar speed layers only
+/// (speed modulation, speed limit): its solutions' paths are then those of the diffeomorphic
+/// DS alone ([`latent_paths`]).
+pub fn scalar_chain(model: &DsModel) -> Option<&DiffeoDs> {
+    match model {
+        DsModel::Diffeomorphic(m) => Some(m),
+        DsModel::SpeedModulated(m) => scalar_chain(m.base()),
+        DsModel::SpeedLimited(m) => scalar_chain(m.base()),
+        _ => None,
+    }
+}
+
+/// The options of [`latent_paths`].
+#[derive(Debug, Clone, Copy)]
+pub struct LatentOptions {
+    /// Samples of `s` evenly spaced in [0, 1] to begin with.
+    pub n: usize,
+    /// Segments longer than this (in the frame's units) are halved ...
+    pub chord: f64,
+    /// ... at most this many times.
+    pub rounds: usize,
+}
+
+/// The paths of the diffeomorphic DS `dm` (`f(x) = −S⁻¹ J_Φ(y) B y`, `y = Φ⁻¹(S(x − x*))`,
+/// Ahonen 2018, Eq. 3.32) from every row of `starts` (in the frame `z = (x − centre)/scale`),
+/// in that frame: `x(τ) = x* + S⁻¹ Φ(exp(−B τ) y₀)`, exactly the path of a solution under any
+/// positive scalar speed layers (`ẏ = −c B y`, `crate::latent`), sampled at `τ = −ln(s)/λ`
+/// (`λ` the slowest rate of `B`; for `B = b I`, `y = s y₀`) for `s` evenly spaced in [0, 1],
+/// every segment longer than `opts.chord` halved `opts.rounds` times at most. Returns the
+/// points of every row one after the other and the row offsets (`n + 1` entries).
+///
+/// # Errors
+/// The chain's inverse fails at a start; `CoreError::InvalidInput` for bad lengths or `opts`.
+pub fn latent_paths(
+    dm: &DiffeoDs,
+    starts: &[f64],
+    centre: &[f64],
+    scale: f64,
+    opts: &LatentOptions,
+) -> Result<(Vec<f64>, Vec<usize>)> {
+    let spec = dm.spec();
+    let d = centre.len();
+    if d != dm.chain().dim() || starts.len() % d != 0 {
+        return Err(CoreError::input("starts", format!("must be (n, {d}) rows")));
+    }
+    if opts.n < 2 || !(opts.chord > 0.0) {
+        return Err(CoreError::input(
+            "n_latent",
+            "must be at least 2, chord positive",
+        ));
+    }
+    let rows = |m: &Option<Vec<Vec<f64>>>| match m {
+        Some(r) => DMatrix::from_fn(d, d, |i, j| r[i][j]),
+        None => DMatrix::identity(d, d),
+    };
+    let (sm, bm) = (rows(&spec.scaling), rows(&spec.base));
+    let s_inv = sm
+        .try_inverse()
+        .ok_or_else(|| CoreError::input("model", "its scaling S is singular"))?;
+    let iso = (0..d).all(|i| (0..d).all(|j| bm[(i, j)] == if i == j { bm[(0, 0)] } else { 0.0 }));
+    let rate = bm
+        .clone()
+        .complex_eigenvalues()
+        .iter()
+        .map(|c| c.re)
+        .fold(f64::INFINITY, f64::min);
+    let map = LatentMap {
+        dm,
+        s_inv,
+        b: bm,
+        iso,
+        rate,
+        centre,
+        scale,
+    };
+    let (mut points, mut offsets) = (Vec::new(), vec![0]);
+    let mut scratch = vec![0.0; 2 * d];
+    for z0 in starts.chunks_exact(d) {
+        let x0: Vec<f64> = z0.iter().zip(centre).map(|(z, c)| c + scale * z).collect();
+        let mut y0 = vec![0.0; d];
+        dm.latent_into(&x0, &mut y0, &mut scratch)?;
+        map.row(&y0, opts, &mut points);
+        offsets.push(points.len() / d);
+    }
+    Ok((points, offsets))
+}
+
+/// The map `s ↦ z(s)` of [`latent_paths`] for one model and frame.
+struct LatentMap<'a> {
+    dm: &'a DiffeoDs,
+    s_inv: DMatrix<f64>,
+    b: DMatrix<f64>,
+    iso: bool,
+    rate: f64,
+    centre: &'a [f64],
+    scale: f64,
+}
+
+impl LatentMap<'_> {
+    /// `z(s)` into `out`, `y`, `phi` work of length d.
+    fn at(&self, y0: &[f64], s: f64, out: &mut [f64], y: &mut [f64], phi: &mut [f64]) {
+        let d = y0.len();
+        if s <= 0.0 {
+            y.fill(0.0);
+        } else if self.iso {
+            for i in 0..d {
+                y[i] = s * y0[i];
+            }
+        } else {
+            let e = (-(&self.b) * (-s.ln() / self.rate)).exp();
+            for i in 0..d {
+                y[i] = (0..d).map(|j| e[(i, j)] * y0[j]).sum();
+            }
+        }
+        self.dm.chain().forward_into(y, phi);
+        let goal = self.dm.goal();
+        for i in 0..d {
+            let v: f64 = (0..d).map(|j| self.s_inv[(i, j)] * phi[j]).sum();
+            out[i] = (goal[i] + v - self.centre[i]) / self.scale;
+        }
+    }
+
+    /// One row's samples, refined, appended to `points`.
+    fn row(&self, y0: &[f64], opts: &LatentOptions, points: &mut Vec<f64>) {
+        let d = y0.len();
+        let (mut y, mut phi) = (vec![0.0; d], vec![0.0; d]);
+        let mut ss: Vec<f64> = (0..opts.n)
+            .map(|k| 1.0 - k as f64 / (opts.n - 1) as f64)
+            .collect();
+        let mut zs = vec![0.0; ss.len() * d];
+        for (k, &s) in ss.iter().enumerate() {
+            self.at(y0, s, &mut zs[k * d..(k + 1) * d], &mut y, &mut phi);
+        }
+        for _ in 0..opts.rounds {
+            let (mut ns, mut nz) = (Vec::with_capacity(2 * ss.len()), Vec::new());
+            let mut split = false;
+            for k in 0..ss.len() {
+                ns.push(ss[k]);
+                nz.extend_from_slice(&zs[k * d..(k + 1) * d]);
+                if k + 1 < ss.len()
+                    && gap(&zs[k * d..(k + 1) * d], &zs[(k + 1) * d..(k + 2) * d]) > opts.chord
+                {
+                    let m = 0.5 * (ss[k] + ss[k + 1]);
+                    let mut z = vec![0.0; d];
+                    self.at(y0, m, &mut z, &mut y, &mut phi);
+                    ns.push(m);
+                    nz.extend_from_slice(&z);
+                    split = true;
+                }
+            }
+            ss = ns;
+            zs = nz;
+            if !split {
+                break;
+            }
+        }
+        points.extend_from_slice(&zs);
+    }
+}
 
 /// The options of [`dp_paths`].
 #[derive(Debug, Clone, Copy)]

@@ -96,3 +96,43 @@ pub fn fidelity_path_distances<'py>(
         .py()?;
     Ok(PyArray1::from_vec(py, out))
 }
+
+/// `fidelity_latent_paths(model, starts, centre, scale, n_latent, chord, rounds)`: the exact
+/// paths of a chain model under scalar speed layers from every start (frame
+/// `z = (x − centre)/scale`), `(points (m, d), offsets)`; None when the model is not one
+/// (`dsmotion_core::fidelity::latent_paths`).
+#[pyfunction]
+#[pyo3(signature = (model, starts, centre, scale, n_latent, chord, rounds))]
+#[allow(clippy::too_many_arguments)]
+pub fn fidelity_latent_paths<'py>(
+    py: Python<'py>,
+    model: &Bound<'py, PyAny>,
+    starts: &Bound<'py, PyAny>,
+    centre: &Bound<'py, PyAny>,
+    scale: f64,
+    n_latent: usize,
+    chord: f64,
+    rounds: usize,
+) -> PyResult<Option<(Bound<'py, PyAny>, Vec<usize>)>> {
+    let m = core_model(model)?;
+    let d = m.dim();
+    let z0s = array(starts, "starts", &[None, Some(d)])?;
+    let cs = array(centre, "centre", &[Some(d)])?;
+    integrate::check_scale(scale).py()?;
+    let opts = fidelity::LatentOptions {
+        n: n_latent,
+        chord,
+        rounds,
+    };
+    let out = py.detach(move || {
+        fidelity::scalar_chain(&m)
+            .map(|dm| fidelity::latent_paths(dm, &z0s, &cs, scale, &opts))
+            .transpose()
+    });
+    let Some((points, offsets)) = out.py()? else {
+        return Ok(None);
+    };
+    let rows = points.len() / d;
+    let arr = PyArray1::from_vec(py, points).reshape([rows, d])?;
+    Ok(Some((arr.into_any(), offsets)))
+}

@@ -70,6 +70,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(latent::latent_form, m)?)?;
     m.add_function(wrap_pyfunction!(fidelity::fidelity_path_distances, m)?)?;
     m.add_function(wrap_pyfunction!(fidelity::fidelity_paths, m)?)?;
+    m.add_function(wrap_pyfunction!(fidelity::fidelity_latent_paths, m)?)?;
     m.add("INVERTIBILITY_BOUND", dsmotion_core::INVERTIBILITY_BOUND)?;
     m.add("REACH_STEP_TOL", dsmotion_core::latent::REACH_STEP_TOL)?;
     m.add("SCHEMA_VERSION", dsmotion_core::SCHEMA_VERSION)?;
