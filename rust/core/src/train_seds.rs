@@ -665,9 +665,9 @@ impl SedsObjectiveKernel {
                 }
                 let (s, e, acc) = (blk.start, blk.end, &mut blk.acc);
                 match (&data.rate, blk.rate) {
-                    (Some(r), true) => rate_block::<D>(simd, data, r, prm, s, e, acc),
+                    (Some(r), true) => run_block::<D>(simd, data, Some(r), prm, s, e, acc),
                     (_, true) => {}
-                    _ => data_block::<D>(simd, data, prm, s, e, acc),
+                    _ => run_block::<D>(simd, data, None, prm, s, e, acc),
                 }
             }
         };
@@ -820,15 +820,12 @@ impl SedsObjectiveKernel {
     }
 }
 
-/// `work` over the blocks on up to `threads` threads of the persistent [`crate::pool`] (1: this
-/// thread): each block (or run of blocks, when there are more than [`pool::MAX_PARTS`]) is one
-/// task, taken by whichever thread is free. A block's partial sums depend only on its points,
-/// and the caller adds them in block order, so the result does not depend on the threads.
-/// [`soa::data_block`], in its AVX2 build when `simd` (set only where the CPU has AVX2).
+/// [`soa::block`], in its AVX2 build when `simd` (set only where the CPU has AVX2).
 #[inline(always)]
-fn data_block<const D: usize>(
+fn run_block<const D: usize>(
     simd: bool,
     data: &Data,
+    rate: Option<&RateData>,
     prm: &Params,
     s: usize,
     e: usize,
@@ -839,33 +836,16 @@ fn data_block<const D: usize>(
         // SAFETY: the one requirement of calling a `#[target_feature(enable = "avx2")]`
         // function is that the CPU running it has AVX2: `simd` is set only after detecting it.
         #[allow(unsafe_code)]
-        return unsafe { soa::data_block_avx2::<D>(data, prm, s, e, acc) };
+        return unsafe { soa::block_avx2::<D>(data, rate, prm, s, e, acc) };
     }
     let _ = simd;
-    soa::data_block::<D>(data, prm, s, e, acc)
+    soa::block::<D>(data, rate, prm, s, e, acc)
 }
 
-/// [`soa::rate_block`], in its AVX2 build when `simd` (see [`data_block`]).
-#[inline(always)]
-fn rate_block<const D: usize>(
-    simd: bool,
-    data: &Data,
-    r: &RateData,
-    prm: &Params,
-    s: usize,
-    e: usize,
-    acc: &mut Acc,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if simd {
-        // SAFETY: as in `data_block`: `simd` is set only where the CPU has AVX2.
-        #[allow(unsafe_code)]
-        return unsafe { soa::rate_block_avx2::<D>(data, r, prm, s, e, acc) };
-    }
-    let _ = simd;
-    soa::rate_block::<D>(data, r, prm, s, e, acc)
-}
-
+/// `work` over the blocks on up to `threads` threads of the persistent [`crate::pool`] (1: this
+/// thread): each block (or run of blocks, when there are more than [`pool::MAX_PARTS`]) is one
+/// task, taken by whichever thread is free. A block's partial sums depend only on its points,
+/// and the caller adds them in block order, so the result does not depend on the threads.
 fn split<F: Fn(&mut [Block]) + Sync>(blocks: &mut [Block], threads: usize, work: F) {
     pool::for_each_part(blocks, pool::MAX_PARTS, threads, |_, part| work(part));
 }

@@ -357,34 +357,37 @@ pub(super) fn rate_block<const D: usize>(
     regression::<D, _>(data.k, prm, &prm.cst_u, us, loss, acc)
 }
 
-/// [`data_block`] compiled for AVX2: four lanes per vector instead of SSE2's two. No FMA is
-/// enabled and LLVM neither contracts nor reorders floating-point operations, so every lane
-/// computes the same operations in the same order as the SSE2 build: the same bits
+/// One block: the rate points `s..e` of `rate` when given, else the data points `s..e`.
+#[inline(always)]
+pub(super) fn block<const D: usize>(
+    data: &Data,
+    rate: Option<&RateData>,
+    prm: &Params,
+    s: usize,
+    e: usize,
+    acc: &mut Acc,
+) {
+    match rate {
+        Some(r) => rate_block::<D>(data, r, prm, s, e, acc),
+        None => data_block::<D>(data, prm, s, e, acc),
+    }
+}
+
+/// [`block`] compiled for AVX2: four lanes per vector instead of SSE2's two. No FMA is enabled
+/// and LLVM neither contracts nor reorders floating-point operations, so every lane computes
+/// the same operations in the same order as the SSE2 build: the same bits
 /// (`train_seds_tests.rs`).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-pub(super) fn data_block_avx2<const D: usize>(
+pub(super) fn block_avx2<const D: usize>(
     data: &Data,
+    rate: Option<&RateData>,
     prm: &Params,
     s: usize,
     e: usize,
     acc: &mut Acc,
 ) {
-    data_block::<D>(data, prm, s, e, acc)
-}
-
-/// [`rate_block`] compiled for AVX2 (see [`data_block_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-pub(super) fn rate_block_avx2<const D: usize>(
-    data: &Data,
-    r: &RateData,
-    prm: &Params,
-    s: usize,
-    e: usize,
-    acc: &mut Acc,
-) {
-    rate_block::<D>(data, r, prm, s, e, acc)
+    block::<D>(data, rate, prm, s, e, acc)
 }
 
 /// Whether this CPU runs the AVX2 blocks.
