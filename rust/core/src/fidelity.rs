@@ -416,35 +416,6 @@ pub fn path_distances(
     spacing: f64,
     n: usize,
 ) -> Result<Vec<f64>> {
-    check(demos, offsets, repros, steps, d, spacing, n)?;
-    let count = offsets.len() - 1;
-    let (mut a, mut b) = (vec![0.0; n * d], vec![0.0; n * d]);
-    let (mut kept, mut length) = (Vec::new(), Vec::new());
-    let (mut prev, mut cur) = (Vec::new(), Vec::new());
-    let mut out = Vec::with_capacity(count);
-    for i in 0..count {
-        let demo = &demos[offsets[i] * d..offsets[i + 1] * d];
-        let repro = &repros[i * steps * d..(i + 1) * steps * d];
-        if !demo.iter().chain(repro).all(|v| v.is_finite()) {
-            out.push(f64::NAN);
-            continue;
-        }
-        resample(demo, d, spacing, &mut a, &mut kept, &mut length);
-        resample(repro, d, spacing, &mut b, &mut kept, &mut length);
-        out.push(dtw(&a, &b, d, &mut prev, &mut cur) / n as f64);
-    }
-    Ok(out)
-}
-
-fn check(
-    demos: &[f64],
-    offsets: &[usize],
-    repros: &[f64],
-    steps: usize,
-    d: usize,
-    spacing: f64,
-    n: usize,
-) -> Result<()> {
     if d == 0 {
         return Err(CoreError::input("d", "is 0 (must be at least 1)"));
     }
@@ -483,7 +454,23 @@ fn check(
             ),
         ));
     }
-    Ok(())
+    let count = offsets.len() - 1;
+    let (mut a, mut b) = (vec![0.0; n * d], vec![0.0; n * d]);
+    let (mut kept, mut length) = (Vec::new(), Vec::new());
+    let (mut prev, mut cur) = (Vec::new(), Vec::new());
+    let mut out = Vec::with_capacity(count);
+    for i in 0..count {
+        let demo = &demos[offsets[i] * d..offsets[i + 1] * d];
+        let repro = &repros[i * steps * d..(i + 1) * steps * d];
+        if !demo.iter().chain(repro).all(|v| v.is_finite()) {
+            out.push(f64::NAN);
+            continue;
+        }
+        resample(demo, d, spacing, &mut a, &mut kept, &mut length);
+        resample(repro, d, spacing, &mut b, &mut kept, &mut length);
+        out.push(dtw(&a, &b, d, &mut prev, &mut cur) / n as f64);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
