@@ -254,11 +254,13 @@ def test_failing_methods_are_recorded_not_fatal(tmp_path):
         registry._REGISTRY.pop("warning", None)
     res = obj["results"]["Angle"]
     assert res["warning"]["all"]["error"] is None
-    assert res["warning"]["all"]["warnings"] == ["UserWarning: only a few points"]
+    # a linear DS on Angle cuts the corner: the acceptance check's ShapeWarning (fidelity 0.47)
+    shape = [w for w in res["linear"]["all"]["warnings"] if w.startswith("ShapeWarning: ")]
+    assert len(shape) == 1 and res["linear"]["all"]["warnings"] == shape
+    assert res["warning"]["all"]["warnings"] == ["UserWarning: only a few points", *shape]
     assert res["warning"]["all"]["cosine_similarity"] == pytest.approx(
         res["linear"]["all"]["cosine_similarity"]
     )
-    assert "warnings" not in res["linear"]["all"]
     assert (
         res["linear"]["all"]["error"] is None
         and res["linear"]["all"]["cosine_similarity"] is not None
