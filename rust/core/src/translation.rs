@@ -249,9 +249,11 @@ fn halley_root(e0: f64, k0: f64, beta: f64, gamma: f64) -> Result<f64> {
     let g = two_gamma.mul_add(r1, beta);
     let g2 = g * g;
     let ex2 = 0.5f64.mul_add(g2, gamma);
-    let ex3 = g * (g2 / 6.0 + gamma);
-    let ex4 = (0.5 * gamma).mul_add(gamma + g2, g2 * g2 / 24.0);
-    let ex5 = g * (0.5 * gamma).mul_add(gamma, g2 * ((1.0 / 6.0) * gamma + g2 / 120.0));
+    // products with the reciprocals of the factorials (a division by a literal is a division:
+    // the divider stays free for r₁ and 1/G₁)
+    let ex3 = g * g2.mul_add(1.0 / 6.0, gamma);
+    let ex4 = (0.5 * gamma).mul_add(gamma + g2, g2 * g2 * (1.0 / 24.0));
+    let ex5 = g * (0.5 * gamma).mul_add(gamma, g2 * g2.mul_add(1.0 / 120.0, (1.0 / 6.0) * gamma));
     let c1 = m.mul_add(g, -1.0);
     let c2 = m.mul_add(ex2, -g);
     let c3 = m.mul_add(ex3, -ex2);
