@@ -154,3 +154,15 @@ def test_the_kernel_names_bad_arguments() -> None:
     with pytest.raises(InvalidInputError, match="n_curve"):
         fidelity_path_distances(P, [0, 2], R, 0.0, 1)
     assert fidelity_path_distances(P, [0, 2], R + [0.0, 0.5], 0.0, 8)[0] == pytest.approx(0.5)
+
+
+def test_the_cli_names_the_shape_warning_and_strict_exits_3(capsys, tmp_path) -> None:
+    from dsmotion.cli import main
+    from dsmotion.data import save_csv
+
+    csv, out = tmp_path / "spiral.csv", tmp_path / "m.json"
+    save_csv(_spiral(), csv)
+    code = main(["fit", str(csv), "--method", "linear", "--out", str(out), "--strict"])
+    err = capsys.readouterr().err
+    assert "warning: ShapeWarning: LinearBaseline: the model does not follow" in err, err
+    assert code == 3 and out.exists()

@@ -118,8 +118,8 @@ def _fit_recording_warnings(learner: Any, demos: Any, what: str) -> tuple[Any, l
         model = learner.fit(demos)
     texts = []
     for w in caught:
-        if issubclass(w.category, FitWarning):
-            texts.append(" ".join(str(w.message).split()))
+        if issubclass(w.category, FitWarning):  # a ShapeWarning is one too: named as such
+            texts.append(f"{w.category.__name__}: " + " ".join(str(w.message).split()))
         else:  # not ours to swallow
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return model, texts
@@ -183,7 +183,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     if report is not None and hasattr(report, "arrival_times"):
         print(acceptance_line(report))
     for msg in fit_warnings:
-        print(f"dsmotion fit: warning: FitWarning: {msg}", file=sys.stderr)
+        print(f"dsmotion fit: warning: {msg}", file=sys.stderr)
     if args.strict and (fit_warnings or getattr(res, "accepted", None) is False):
         print(
             "dsmotion fit: the model failed the acceptance check (--strict): exit code "
