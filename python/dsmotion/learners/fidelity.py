@@ -11,13 +11,16 @@ The measure
 -----------
 For demonstration ``i`` with start ``z_i(0)``:
 
-1. **The reproduction**: the model's solution from ``z_i(0)``, integrated by classical RK4
-   (the core's fixed-step kernel ``_core.integrate_rk4_to_goal``; a chain model in latent form,
-   ``_core.integrate_rk4_latent``; :func:`dsmotion.learners._convergence.reach_goal`) over
-   ``N_STEPS`` steps up to the time the check's Dormand–Prince rollout from that start came
-   within the goal tolerance (``GOAL_FRACTION`` of the extent), or up to the check's horizon
-   ``DEMO_TIME_FACTOR × duration`` when it did not. The check's rollout sets the time span, so
-   the reproduction is the whole approach, whatever speed the model moves at.
+1. **The reproduction**: the model's path from ``z_i(0)`` up to the time the check's
+   Dormand–Prince rollout from that start came within the goal tolerance (``GOAL_FRACTION`` of
+   the extent), or up to the check's horizon ``DEMO_TIME_FACTOR × duration`` when it did not
+   (the check's rollout sets the span, so the reproduction is the whole approach whatever speed
+   the model moves at), stopped within the goal tolerance. A chain model under scalar speed
+   layers: its exact path ``x* + S⁻¹ Φ(exp(−B τ) y₀)`` (:func:`latent_paths`; in the core,
+   ``_core.fidelity_latent_paths``). Another core model: the Dormand–Prince pair of the check
+   with every accepted step recorded, at least ``N_STEPS`` steps over the span
+   (``_core.fidelity_paths``). Any other model: ``N_STEPS`` RK4 steps over the span
+   (:func:`dsmotion.learners._convergence.reach_goal`).
 2. **The demonstration's path**: its samples up to the first one within the goal tolerance (the
    part the reproduction is compared with; the rest at the goal is not).
 3. Both curves are **thinned** (a sample closer than ``MIN_SPACING`` of the extent to the last
@@ -40,10 +43,12 @@ double it). DTW (unlike the discrete Fréchet distance, Eiter & Mannila 1994, a 
 over the path, so one noise spike of the recording does not decide the verdict, and it keeps the
 order of the points (a nearest-point distance would accept a path travelled the wrong way).
 
-Cost: ``N_STEPS`` RK4 steps per demonstration in the core (four field evaluations each; a chain
-model in latent form needs one chain inverse per row) and a DTW of ``N_CURVE × N_CURVE`` cells,
-thinned and resampled in the core (``_core.fidelity_path_distances``) when it is available, else
-by the NumPy reference here (:func:`path_distance`), equal to rounding.
+Cost: per demonstration, one chain inverse and the chain's forward map at ``N_LATENT`` points
+(and the midpoints of long chords) for a chain model, or an adaptive Dormand–Prince rollout
+(seven field evaluations per step) for another core model; then a DTW of ``N_CURVE × N_CURVE``
+cells. The thinning, resampling and DTW run in the core (``_core.fidelity_path_distances``) or,
+with :data:`USE_CORE` False, in the NumPy reference here (:func:`path_distance`,
+:func:`latent_paths`); the two agree to rounding.
 """
 
 from __future__ import annotations
