@@ -68,7 +68,7 @@ def measured(t: np.ndarray, x: np.ndarray) -> float:
 
 #: (largest noise over the extent, lowest and highest measured / true duration): the tolerances
 #: of dsmotion.data.motion's docstring, each widened by one sample period (:func:`_bounds`).
-TOLERANCE = {0.0: (0.97, 1.03), 0.005: (0.95, 1.10), 0.01: (0.95, 1.20), 0.02: (0.90, 1.30)}
+TOLERANCE = {0.0: (0.97, 1.03), 0.005: (0.95, 1.07), 0.01: (0.92, 1.10), 0.02: (0.90, 1.15)}
 GRID = list(
     itertools.product(
         [30, 100, 1000],  # rate (Hz)

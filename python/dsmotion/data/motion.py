@@ -10,9 +10,9 @@ a rest position that many samples average is far better determined than a speed.
 
 The onset, in four steps (the end is the same in reversed time):
 
-1. *Spikes* — a sample farther from the median of its 5-sample neighbourhood than 8 σ (σ the
-   position noise, 1.4826 med|Δ²x|/√6) and than 10⁻³ of the extent, and that jumps 3× farther
-   than the steps beside it, is replaced by that median (:func:`remove_spikes`).
+1. *Spikes* — a sample farther from the median of its 5-sample neighbourhood than 5√d σ (σ
+   the position noise, 1.4826 med|Δ²x|/√6) and than 10⁻³ of the extent, and that jumps 3×
+   farther than the steps beside it, is replaced by that median (:func:`remove_spikes`).
 2. *Smoothing* — the positions are smoothed by a Savitzky-Golay cubic (Savitzky & Golay 1964)
    over the shortest window that brings the noise under 10⁻³ of the extent, at most
    ``window_fraction`` of the duration; the duration is that of the recording in a first pass
@@ -26,13 +26,19 @@ The onset, in four steps (the end is the same in reversed time):
 4. *Extrapolation to the onset* — from rest, velocity and acceleration are zero, so under the
    minimum-jerk law (Flash & Hogan 1985) the distance grows as c (t − t₀)³.  With t₂ the time it
    reaches L r₁ (L = 4, or 2 if the path turns back first), t₀ = t₁ − (t₂ − t₁)/(L^(1/3) − 1).
-   A start with a jump in acceleration (distance ∝ (t − t₀)²) is extrapolated a little too far,
-   to the lenient side; the onset is never before the first sample.
+   With noise r₁ is a large part of the farthest distance D (4 % at 1 % noise), and the
+   minimum-jerk quartic term would put the onset up to 4 % of the motion too early: from
+   r₁ = 0.5 % of D, blended in fully at 1 %, the lag is that of the whole progress
+   s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ instead, τ_k = s⁻¹(r_k/D), lag = τ₁ (t₂ − t₁)/(τ₂ − τ₁).  (Applied
+   everywhere, it moved 10 LASA onsets by up to 0.2 % and, through SEDS's own checks, changed the
+   DoubleBendedLine and Multi_Models_3 fits for the worse; the LASA demonstrations' r₁ is the
+   10⁻³ floor.)  A start with a jump in acceleration is extrapolated a little too far, to the
+   lenient side; the onset is never before the first sample.
 
 Measured on minimum-jerk reaches (``tests/test_durations.py``: 30–1000 Hz, rests 0–2 s, 2-D and
 3-D, noise up to 2 % of the extent), the duration is within one sample period of −3/+3 % of
-the true one without noise, of −5/+10 % with noise up to 0.5 % of the extent, −5/+20 % up to 1 %
-and −10/+30 % up to 2 %; the speed threshold this replaces measured 0.83–1.38 times the true
+the true one without noise, of −5/+7 % with noise up to 0.5 % of the extent, −8/+10 % up to 1 %
+and −10/+15 % up to 2 %; the speed threshold this replaces measured 0.83–1.38 times the true
 duration without noise, 0.58–1.19 with 1 % noise at 100 Hz and up to 3.5 at 30 Hz.
 """
 
@@ -56,14 +62,18 @@ __all__ = ["motion_span_array", "position_noise", "remove_spikes", "spike_free_p
 NOISE_MULTIPLE = 4.0
 #: Smallest rest radius and spike size, as a fraction of the extent.
 RADIUS_FLOOR = 1e-3
-#: A sample this many σ from its 5-sample median is a spike.
-SPIKE_MULTIPLE = 8.0
+#: A sample this many √d σ from its 5-sample median (and jumping far, :data:`SPIKE_JUMP`) is a
+#: spike.
+SPIKE_MULTIPLE = 5.0
 #: ... and jumps this many times farther than the steps beside it.
 SPIKE_JUMP = 3.0
 #: Distance levels (multiples of the rest radius) tried for the extrapolation, in order.
 LEVELS = (4.0, 2.0)
 #: The distance from rest grows as (t − t₀)^ONSET_ORDER (minimum jerk: 3).
 ONSET_ORDER = 3.0
+#: From a rest radius of this fraction of the farthest distance (and fully from twice it) the
+#: onset is extrapolated through the whole minimum-jerk progress, not its cubic term alone.
+QUARTIC_FROM = 0.005
 
 
 def motion_span_array(
@@ -183,8 +193,8 @@ def remove_spikes(x: FloatArray, sigma: float, ext: float) -> tuple[FloatArray, 
     # the median of each candidate's 5-sample neighbourhood (the ends' repeated, as "nearest")
     idx = np.clip(cand[:, None] + np.arange(-2, 3)[None, :], 0, n - 1)
     med = np.median(x[idx], axis=1)
-    dev = np.abs(x[cand] - med)
-    far = np.any((dev > SPIKE_MULTIPLE * sigma) & (dev > RADIUS_FLOOR * ext), axis=1)
+    dev = np.linalg.norm((x[cand] - med) / ext, axis=1) * ext if ext > 0 else np.zeros(cand.size)
+    far = (dev > SPIKE_MULTIPLE * math.sqrt(x.shape[1]) * sigma) & (dev > RADIUS_FLOOR * ext)
     if not far.any():
         return x, 0
     out = x.copy()
@@ -247,8 +257,24 @@ def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
             continue
         t2, _ = _crossing(t, dist - level * rho, j, r1)
         lag = (t2 - t1) / (level ** (1.0 / ONSET_ORDER) - 1.0)
+        frac = rho / float(np.max(dist))
+        blend = min(max((frac - QUARTIC_FROM) / QUARTIC_FROM, 0.0), 1.0)
+        if blend > 0:  # noisy: r1 a large part of the distance, where the quartic term tells
+            tau1, tau2 = _progress_time(frac), _progress_time(level * frac)
+            if tau2 > tau1:
+                lag += blend * (tau1 * (t2 - t1) / (tau2 - tau1) - lag)
         return max(t1 - lag, float(t[0]))
     return t1
+
+
+_TAU = np.linspace(0.0, 1.0, 4001)
+_PROGRESS = 10 * _TAU**3 - 15 * _TAU**4 + 6 * _TAU**5
+
+
+def _progress_time(fraction: float) -> float:
+    """τ with s(τ) = ``fraction``, s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ the minimum-jerk progress (Flash &
+    Hogan 1985), by interpolation in a table."""
+    return float(np.interp(fraction, _PROGRESS, _TAU))
 
 
 def _crossing(t, excess, i: int, r1) -> tuple[float, float]:
