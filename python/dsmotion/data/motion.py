@@ -173,8 +173,8 @@ def position_noise(x: FloatArray) -> float:
 
 def remove_spikes(x: FloatArray, sigma: float, ext: float) -> tuple[FloatArray, int]:
     """x (T, d) with every spike replaced by the median of its 5-sample neighbourhood, and the
-    number of samples changed (x itself when none).  A coordinate is a spike when it is farther
-    from that median than ``SPIKE_MULTIPLE`` σ and than ``RADIUS_FLOOR`` ``ext``, and the jump of
+    number of samples changed (x itself when none).  A sample is a spike when it is farther from
+    that median than ``SPIKE_MULTIPLE`` √d σ and than ``RADIUS_FLOOR`` ``ext``, and the jump of
     the sample from the mean of its two neighbours is more than ``SPIKE_JUMP`` times the steps
     beside them (‖x[i-1] − x[i-2]‖, ‖x[i+2] − x[i+1]‖): a corner or a cusp of a smooth path at a
     low rate, whose steps are all alike, is not one.  The whole sample is replaced."""
