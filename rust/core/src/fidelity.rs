@@ -81,9 +81,12 @@ pub fn latent_paths(
         None => DMatrix::identity(d, d),
     };
     let (sm, bm) = (rows(&spec.scaling), rows(&spec.base));
-    let s_inv = sm
-        .try_inverse()
-        .ok_or_else(|| CoreError::input("model", "its scaling S is singular"))?;
+    // The model's own scale-free inverse (a power-of-two rescale first), so S of any unit
+    // (1e-200 .. 1e200) inverts as the model's construction inverted it.
+    let flat: Vec<f64> = (0..d * d).map(|k| sm[(k / d, k % d)]).collect();
+    let inv = crate::check::inverse("scaling", d, &flat)
+        .map_err(|_| CoreError::input("model", "its scaling S is singular"))?;
+    let s_inv = DMatrix::from_fn(d, d, |i, j| inv[i * d + j]);
     let iso = (0..d).all(|i| (0..d).all(|j| bm[(i, j)] == if i == j { bm[(0, 0)] } else { 0.0 }));
     let rate = bm
         .clone()
