@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +17,7 @@ from dsmotion.cli.bench import column_titles, print_means
 from dsmotion.cli.common import console, names, out_dir, positive_int
 from dsmotion.cli.demo_report import DemoRun, SimOutcome, write_report
 from dsmotion.cli.tables import print_items, print_metric_table, table_width
-from dsmotion.errors import DsmotionError, InvalidInputError
+from dsmotion.errors import DsmotionError, FitWarning, InvalidInputError
 
 __all__ = ["DEMO_SHAPES", "add_demo_parser", "cmd_demo"]
 
@@ -125,6 +126,7 @@ def _print_tables(con: Any, obj: Mapping[str, Any], s: _Settings, run: DemoRun) 
             )
             if e.get("error"):
                 run.failures.append((sh, m, e["error"]))
+            run.warnings += [(sh, m, w) for w in e.get("warnings") or [] if "Warning" in w]
     label = "shape · method"
     if table_width(run.shape_labels, headers, run.shape_cells, label) <= con.width:
         print_metric_table(con, "per shape", run.shape_labels, headers, run.shape_cells, label)
@@ -135,6 +137,17 @@ def _print_tables(con: Any, obj: Mapping[str, Any], s: _Settings, run: DemoRun) 
             print_metric_table(con, sh, list(s.methods), headers, rows, "method")
     for sh, m, err in run.failures:
         con.print(f"[red]{sh} · {m} failed:[/red] {err}")
+    for sh, m, text in run.warnings:
+        con.print(f"[yellow]{sh} · {m}:[/yellow] {_first_sentence(text)}", highlight=False)
+    if run.warnings:
+        con.print("(the warnings in full: report.md, 'Warnings of the fits')")
+
+
+def _first_sentence(text: str) -> str:
+    """A warning's category and its first sentence, for one console line."""
+    head, _, rest = text.partition(": ")
+    cut = rest.find(" (")
+    return f"{head}: {rest[:cut] if cut > 0 else rest}"
 
 
 def _sim_figure(out: Path, res: Any) -> str | None:
@@ -156,7 +169,11 @@ def _run_sim(out: Path, methods: list[str], quick: bool) -> SimOutcome:
     duration, runs = (2.0, 1) if quick else (5.0, 2)
     t0 = time.perf_counter()
     try:
-        with _progress.task(f"simulated Panda: {method}, pattern 1, {runs} reproduction(s)"):
+        with (
+            _progress.task(f"simulated Panda: {method}, pattern 1, {runs} reproduction(s)"),
+            warnings.catch_warnings(record=True) as caught,
+        ):
+            warnings.simplefilter("always", FitWarning)
             res = robot_cmd.call_run_experiment(
                 run_experiment,
                 method=method,
@@ -175,6 +192,10 @@ def _run_sim(out: Path, methods: list[str], quick: bool) -> SimOutcome:
         f"{runs} reproduction(s) of at most {duration:g} s of simulated time in the 1 kHz loop; "
         f"{secs:.1f} s wall clock; output in `sim/`."
     )
+    for w in caught:
+        if issubclass(w.category, FitWarning):
+            text = _first_sentence(f"{w.category.__name__}: {' '.join(str(w.message).split())}")
+            status += f" The fit warned: {text}."
     return SimOutcome(status, robot_cmd.summary_items(res), method, _sim_figure(out, res))
 
 

@@ -43,6 +43,7 @@ class DemoRun:
     shape_labels: list[str] = field(default_factory=list)
     shape_cells: list[list[str]] = field(default_factory=list)
     failures: list[tuple[str, str, str]] = field(default_factory=list)
+    warnings: list[tuple[str, str, str]] = field(default_factory=list)
     extra_figures: list[tuple[str, str]] = field(default_factory=list)
     sim: SimOutcome = field(default_factory=lambda: SimOutcome("not run"))
     wall: float = 0.0
@@ -119,6 +120,16 @@ def _metrics(r: DemoRun) -> list[str]:
     ]
     if r.failures:
         lines += ["### Failures", ""] + [f"- {s} · {m}: {err}" for s, m, err in r.failures] + [""]
+    if r.warnings:
+        lines += [
+            "### Warnings of the fits",
+            "",
+            "What each learner's acceptance check said about its fit (`result_.acceptance`): a "
+            "`FitWarning` when the model fails arrival, convergence or speed, a `ShapeWarning` "
+            "when its reproductions do not follow the demonstrations' shape.",
+            "",
+        ]
+        lines += [f"- {s} · {m}: {text}" for s, m, text in r.warnings] + [""]
     return lines
 
 
