@@ -355,11 +355,14 @@ def test_convergence_check_repairs_the_base_where_the_modulation_steers():
     refitted with rate points on their paths, and more starts arrive.  (The base here has no
     regulariser points of its own and no check, so only LMDS's points act.  BendedLine was the
     example until the SEDS changes of issue 14, after which its bare base no longer stalls under
-    the modulation (99 % of 400 starts); CShape's bare LMDS reaches 91 %, 100 % after 2 rounds.)"""
+    the modulation (99 % of 400 starts); CShape's bare LMDS reaches 97 % of 400 starts, 98 %
+    after the default 2 rounds and 100 % after 3: the motion durations measured from the rests
+    (session 7) moved CShape's by up to 0.3 %, and with them the check's horizons and its
+    repair points.)"""
     demos = load_lasa("CShape")
     bare = {"check_convergence": False, "n_rate_points": 0, "n_goal_rate_points": 0, "eps_a": 1e-3}
     plain = _lmds(LMDS(check_convergence=False, trim_rest=False, base_options=bare).fit(demos))
-    learner = LMDS(trim_rest=False, base_options=bare)
+    learner = LMDS(trim_rest=False, base_options=bare, max_repairs=3)
     model = _lmds(learner.fit(demos))
     before = metrics.convergence_rate(plain, demos, n_starts=400)
     assert before < 0.98  # here 12 of 400 starts stall; after the repair none
