@@ -270,14 +270,12 @@ _SPEED_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
 def cached(cache: dict, t: FloatArray, x: FloatArray, extra: Any, compute: Any) -> Any:
     """``compute()`` for the trajectory (t, x) (contiguous float arrays) and the option
     ``extra``, kept in ``cache`` for the last :data:`_CACHE_SIZE` trajectories under a hash of
-    the arrays' bytes (a changed array is a new key)."""
-    key = (
-        hashlib.blake2b(t.data, digest_size=16).digest(),
-        hashlib.blake2b(x.data, digest_size=16).digest(),
-        t.shape,
-        x.shape,
-        extra,
-    )
+    the arrays' bytes (a changed array is a new key): one SHA-256 of both, which the CPU's SHA
+    instructions compute in about half the time of two BLAKE2b digests (the shapes in the key
+    tell where t ends and x begins)."""
+    h = hashlib.sha256(t.data)
+    h.update(x.data)
+    key = (h.digest(), t.shape, x.shape, extra)
     hit = cache.get(key)
     if hit is None:
         hit = compute()

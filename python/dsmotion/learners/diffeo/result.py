@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from dsmotion.learners.acceptance import AcceptanceReport
@@ -106,9 +107,17 @@ class DiffeoResult:
 
 def json_summary(res: DiffeoResult) -> dict[str, Any]:
     """``res`` as JSON-able data (no error history; non-finite floats as None)."""
-    out = asdict(res)
-    out.pop("max_error_history", None)
-    out["acceptance"] = None if res.acceptance is None else res.acceptance.to_dict()
+    # field by field (what ``asdict`` gives, in its order) without copying the error history and
+    # the acceptance report only to drop or replace them
+    out: dict[str, Any] = {}
+    for f in fields(res):
+        if f.name == "max_error_history":
+            continue
+        v = getattr(res, f.name)
+        if f.name == "acceptance":
+            out[f.name] = None if v is None else v.to_dict()
+        else:
+            out[f.name] = copy.deepcopy(v)
     for k, v in list(out.items()):
         if isinstance(v, float) and not math.isfinite(v):
             out[k] = None
