@@ -233,9 +233,10 @@ def _span(t: FloatArray, x: FloatArray, sigma: float, ext: float, w: int) -> tup
 def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
     """Steps 3 and 4 of the module docstring on (t, x) with smoothed positions ``xs``."""
     p0, var0, m = xs[0], float(gain[0]) ** 2, 0
+    gain2 = gain**2
     for _ in range(3):  # the rest's samples are those before the window reaches the motion
         dist = np.linalg.norm(xs - p0, axis=1)
-        r1 = np.maximum(noise * np.sqrt(gain**2 + var0), floor)
+        r1 = np.maximum(noise * np.sqrt(gain2 + var0), floor)
         above = np.flatnonzero(dist >= r1)
         if above.size == 0:
             return float(t[0])
