@@ -48,6 +48,7 @@ __all__ = [
     "TRIM_DEFAULTS",
     "Frame",
     "as_demonstrations",
+    "box_extent",
     "data_scale",
     "peak_speed",
     "prepare",
@@ -158,9 +159,19 @@ def data_scale(demos: Any) -> float:
     DemonstrationError
         Every position is the same point.
     """
-    d = as_demonstrations(demos)
-    lo, hi = d.bounding_box()
-    ext = float(np.max(hi - lo))
+    return box_extent(*as_demonstrations(demos).bounding_box())
+
+
+def box_extent(lo: Any, hi: Any) -> float:
+    """:func:`data_scale` of data whose bounding box is ``(lo, hi)`` (for a caller that has the
+    box already).
+
+    Raises
+    ------
+    DemonstrationError
+        The box is a point.
+    """
+    ext = float(np.max(np.asarray(hi) - np.asarray(lo)))
     if not ext > 0:
         raise DemonstrationError(
             "the demonstrations have no extent: every position is the same point"

@@ -52,6 +52,7 @@ import sys
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -64,7 +65,7 @@ from dsmotion.errors import FitWarning, InvalidInputError
 
 from ._box import scaled_box
 from ._convergence import arrivals, box_starts
-from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, data_scale, peak_speed
+from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
 from .fidelity import FIDELITY_THRESHOLD, check_threshold, report_fields, shape_message
 
 __all__ = [
@@ -225,6 +226,14 @@ class _Unit:
         return None
 
 
+def _speed_box(lo: np.ndarray, hi: np.ndarray, goal: np.ndarray, scale: float):
+    """The speed box's corners in units of the data from the data's box (lo, hi): z = (x − x*)/L
+    is monotone in x, so ``_unit_demos``' box is (lo, hi) mapped, exactly (not searched again)."""
+    box = SimpleNamespace(bounding_box=lambda: ((lo - goal) / scale, (hi - goal) / scale))
+    centre, half = scaled_box(box, SPEED_BOX, floor=0.005)
+    return centre - half, centre + half
+
+
 def _fmt_point(x: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
 
@@ -311,7 +320,8 @@ def check_acceptance(
     goal, threshold = _check_inputs(model, demos, seed), check_threshold(fidelity_threshold)
     with _progress.task("acceptance check", total=3) as task:
         rng = np.random.default_rng(int(seed))
-        scale = data_scale(demos)
+        lo, hi = demos.bounding_box()
+        scale = box_extent(lo, hi)
         vpeak = peak_speed(demos) if vpeak is None else _given_peak(vpeak)
         durations = motion_durations(demos)
         task.advance()
@@ -319,8 +329,7 @@ def check_acceptance(
         # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
         zdemos = _unit_demos(demos, goal, scale)
-        centre, half = scaled_box(zdemos, SPEED_BOX, floor=0.005)
-        sbox = (centre - half, centre + half)
+        sbox = _speed_box(lo, hi, goal, scale)
         run = _integrate(unit, zdemos, durations, rng, sbox)
         task.advance()
         bound = speed_bound(model, vpeak)
