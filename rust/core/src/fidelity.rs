@@ -21,7 +21,7 @@
 use crate::diffeo::DiffeoDs;
 use crate::error::{CoreError, Result};
 use crate::field::VectorField;
-use crate::integrate::{distance as gap, step_control, DP_A, DP_E};
+use crate::integrate::{combine, distance as gap, dp_error_max, step_control, DP_A};
 use crate::model::DsModel;
 use nalgebra::DMatrix;
 
@@ -275,23 +275,10 @@ fn dp_row<F: VectorField + ?Sized>(
         let left = span - t;
         let hh = h.min(left).max(hmin.min(left));
         for i in 1..7 {
-            for m in 0..d {
-                let mut s = 0.0;
-                for (j, a) in DP_A[i][..i].iter().enumerate() {
-                    s += a * kk[j * d + m];
-                }
-                p[m] = y[m] + hh * s;
-            }
+            combine(p, y, hh, &DP_A[i][..i], kk);
             f.velocity_into(p, &mut kk[i * d..(i + 1) * d], scratch)?;
         }
-        let mut emax = 0.0f64;
-        for m in 0..d {
-            let mut s = 0.0;
-            for (j, e) in DP_E.iter().enumerate() {
-                s += e * kk[j * d + m];
-            }
-            emax = emax.max(s.abs());
-        }
+        let emax = dp_error_max(kk, d);
         let (accept, next) =
             step_control(hh * emax, hh, hmin, opts.step_tol, gap(y, goal), opts.tol);
         h = next.min(hmax);

@@ -684,13 +684,7 @@ pub(crate) fn dp_row<F: VectorField + ?Sized>(
         let left = horizon - t;
         let hh = h.min(left).max(hmin.min(left));
         for i in 1..7 {
-            for m in 0..d {
-                let mut s = 0.0;
-                for (j, a) in DP_A[i][..i].iter().enumerate() {
-                    s += a * kk[j * d + m];
-                }
-                p[m] = y[m] + hh * s;
-            }
+            combine(p, y, hh, &DP_A[i][..i], kk);
             let ki = &mut kk[i * d..(i + 1) * d];
             f.velocity_into(p, ki, scratch)
                 .map_err(|e| at_step(e, it))?;
@@ -699,14 +693,7 @@ pub(crate) fn dp_row<F: VectorField + ?Sized>(
         }
         // the last stage point is the 5th-order solution, and f there the next step's k1
         yn.copy_from_slice(p);
-        let mut emax = 0.0f64;
-        for m in 0..d {
-            let mut s = 0.0;
-            for (j, e) in DP_E.iter().enumerate() {
-                s += e * kk[j * d + m];
-            }
-            emax = emax.max(s.abs());
-        }
+        let emax = dp_error_max(kk, d);
         let (accept, h_next) =
             step_control(hh * emax, hh, hmin, opts.step_tol, distance(y, goal), tol);
         h = h_next;
@@ -823,6 +810,36 @@ pub(crate) fn axpy(out: &mut [f64], x: &[f64], a: f64, v: &[f64]) {
 #[inline]
 pub(crate) fn norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |s, a| s + a * a).sqrt()
+}
+
+/// `out = y + h · Σⱼ w[j] · k[j]` per coordinate (`k` holds the stages' derivatives, `d` each,
+/// one after the other): a Runge–Kutta stage point or solution from the tableau's row `w`
+/// (Dormand & Prince 1980). One loop for every kernel that takes Dormand–Prince steps, so their
+/// stage points are the same bits.
+#[inline]
+pub(crate) fn combine(out: &mut [f64], y: &[f64], h: f64, w: &[f64], k: &[f64]) {
+    let d = y.len();
+    for m in 0..d {
+        let mut s = 0.0;
+        for (j, a) in w.iter().enumerate() {
+            s += a * k[j * d + m];
+        }
+        out[m] = y[m] + h * s;
+    }
+}
+
+/// The largest coordinate of `Σⱼ DP_E[j] · k[j]`: the Dormand–Prince pair's error estimate per
+/// unit step (times the step, the local error of [`step_control`]).
+pub(crate) fn dp_error_max(kk: &[f64], d: usize) -> f64 {
+    let mut emax = 0.0f64;
+    for m in 0..d {
+        let mut s = 0.0;
+        for (j, e) in DP_E.iter().enumerate() {
+            s += e * kk[j * d + m];
+        }
+        emax = emax.max(s.abs());
+    }
+    emax
 }
 
 /// The step control of the Dormand–Prince kernels (this module's, the latent row's and the

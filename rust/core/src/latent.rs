@@ -35,7 +35,7 @@ use crate::check;
 use crate::diffeo::DiffeoDs;
 use crate::error::Result;
 use crate::field::VectorField;
-use crate::integrate::{self as ig, Arrivals, DpOptions, Reach, ReachShape, RowOut};
+use crate::integrate::{self as ig, combine, Arrivals, DpOptions, Reach, ReachShape, RowOut};
 use crate::model::DsModel;
 use crate::modulation::SpeedModulated;
 use crate::saturation::limit_speed;
@@ -552,19 +552,6 @@ struct Stops<'a> {
 impl Stops<'_> {
     fn time(&self, j: usize) -> f64 {
         self.at.get(j).map_or(f64::INFINITY, |&k| k as f64 * self.h)
-    }
-}
-
-/// `out = y + h Σ_j w_j k_j` over the stages `k` (rows of length `d`), summed in order of `j`.
-#[inline]
-fn combine(out: &mut [f64], y: &[f64], h: f64, w: &[f64], k: &[f64]) {
-    let d = y.len();
-    for m in 0..d {
-        let mut s = 0.0;
-        for (j, a) in w.iter().enumerate() {
-            s += a * k[j * d + m];
-        }
-        out[m] = y[m] + h * s;
     }
 }
 

@@ -12,10 +12,10 @@
 //! kernel), the same steps, arrival and fallback — only the order in which the rows' evaluations
 //! are made changes. A row that falls back is integrated again by the `x`-space kernel, alone.
 
-use super::{combine, Fallback, Latent, Step, Stops, REACH_STEP_TOL};
+use super::{Fallback, Latent, Step, Stops, REACH_STEP_TOL};
 use crate::error::Result;
 use crate::field::VectorField;
-use crate::integrate::{self as ig, DpOptions, ReachItem, RowItem, RowOut};
+use crate::integrate::{self as ig, combine, DpOptions, ReachItem, RowItem, RowOut};
 use crate::translation::Chain;
 
 /// Rows in lock step (8 gave 2.7x over the row-by-row kernel on a K = 150 chain, 4 gave 1.5-2x).
