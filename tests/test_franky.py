@@ -352,7 +352,10 @@ def test_joint_limits_scale_the_twist_on_the_robot(robot):
 class _SlowClockRobot:
     """A stand-in for franky.Robot whose clock runs at ``rate`` × real time (franky-sim on a
     loaded machine): a state every robot millisecond, the hand still (enough to check the clock
-    of the loop: the soft start, the duration and the rows follow the robot's time)."""
+    of the loop: the soft start, the duration and the rows follow the robot's time).  Its clock
+    never skips a state (at most 1 ms per read), so a stall of the test process on a loaded CI
+    machine (a 160 ms pause once put the last row at 0.44 s) delays the robot's time instead of
+    jumping it past the run's end."""
 
     class _Limit:
         def __init__(self, v):
@@ -366,6 +369,7 @@ class _SlowClockRobot:
 
         self._franky, self._rate, self._perf = franky, rate, time.perf_counter
         self._t0 = time.perf_counter()
+        self._ms = 0
         self.translation_velocity_limit = self._Limit(1.7)
         self.translation_acceleration_limit = self._Limit(13.0)
         self.translation_jerk_limit = self._Limit(6500.0)
@@ -377,7 +381,8 @@ class _SlowClockRobot:
         from types import SimpleNamespace
 
         f = self._franky
-        ms = int((self._perf() - self._t0) * self._rate * 1000.0)
+        wall_ms = int((self._perf() - self._t0) * self._rate * 1000.0)
+        self._ms = ms = max(self._ms, min(wall_ms, self._ms + 1))
         zero = f.Twist([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         return SimpleNamespace(
             time=f.Duration(ms),
