@@ -165,4 +165,6 @@ def test_the_cli_names_the_shape_warning_and_strict_exits_3(capsys, tmp_path) ->
     code = main(["fit", str(csv), "--method", "linear", "--out", str(out), "--strict"])
     err = capsys.readouterr().err
     assert "warning: ShapeWarning: LinearBaseline: the model does not follow" in err, err
+    assert "the model does not follow the demonstrations' shape (the acceptance" in err, err
+    assert "failed the acceptance check" not in err, err  # it is accepted: only the shape is poor
     assert code == 3 and out.exists()

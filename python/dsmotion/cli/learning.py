@@ -185,8 +185,16 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for msg in fit_warnings:
         print(f"dsmotion fit: warning: {msg}", file=sys.stderr)
     if args.strict and (fit_warnings or getattr(res, "accepted", None) is False):
+        shape_only = getattr(res, "accepted", None) is not False and all(
+            m.startswith("ShapeWarning") for m in fit_warnings
+        )
+        what = (
+            "does not follow the demonstrations' shape (the acceptance check's fidelity criterion)"
+            if shape_only
+            else "failed the acceptance check"
+        )
         print(
-            "dsmotion fit: the model failed the acceptance check (--strict): exit code "
+            f"dsmotion fit: the model {what} (--strict): exit code "
             f"{EXIT_NOT_ACCEPTED} (the model file {out} is written for inspection)",
             file=sys.stderr,
         )
@@ -225,8 +233,8 @@ def add_fit_parser(sub: Any) -> argparse.ArgumentParser:
     f.add_argument(
         "--strict",
         action="store_true",
-        help=f"exit with code {EXIT_NOT_ACCEPTED} when the model fails the acceptance check "
-        "(the FitWarning is printed either way)",
+        help=f"exit with code {EXIT_NOT_ACCEPTED} when the model fails the acceptance check, "
+        "its fidelity criterion included (the FitWarning or ShapeWarning is printed either way)",
     )
     add_data_args(f)
     f.set_defaults(func=cmd_fit)
