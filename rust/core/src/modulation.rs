@@ -42,6 +42,12 @@ impl SpeedSource {
                 SpeedSource::Gmr(Gmr::new(gmr).map_err(|e| e.within("speed"))?)
             }
         };
+        SpeedSource::checked(src, dim)
+    }
+    /// `src` as the speed of a base of dimension `dim` (an error when its input dimension is
+    /// another): a source already built (e.g. a fitted GP, its factors computed once) is taken
+    /// as it is instead of being rebuilt from its spec.
+    pub fn checked(src: SpeedSource, dim: usize) -> Result<Self> {
         let d_in = match &src {
             SpeedSource::Constant(_) => dim,
             SpeedSource::Gp(g) => g.input_dim(),

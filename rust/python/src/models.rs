@@ -931,14 +931,8 @@ impl SpeedModulatedDS {
         let base_model = model_of(base, "base")?;
         let d = base_model.dim();
         let source = if let Ok(g) = speed.cast::<GaussianProcess>() {
-            let gp = g.get().gp.clone();
-            SpeedSource::from_spec(
-                &dsmotion_core::SpeedSpec::Gp {
-                    gp: gp.spec().clone(),
-                },
-                d,
-            )
-            .py()?
+            // the GP as built (its factors and weights computed once), not rebuilt from its spec
+            SpeedSource::checked(SpeedSource::Gp(g.get().gp.clone()), d).py()?
         } else if let Ok(ds) = speed.cast::<DynamicalSystem>() {
             match &*ds.get().model {
                 DsModel::Gmr(g) => {
