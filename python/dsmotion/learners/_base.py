@@ -27,6 +27,7 @@ Subclasses declare ``_parameter_constraints`` (:mod:`dsmotion.learners._validati
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Mapping, Sequence
 from types import SimpleNamespace
@@ -121,16 +122,10 @@ class Learner:
     # --- parameters ---------------------------------------------------------------------------
     @classmethod
     def _get_param_names(cls) -> list[str]:
-        """The constructor's keyword parameters (no ``*args``/``**kwargs`` allowed)."""
-        sig = inspect.signature(cls.__init__)
-        names = []
-        for name, p in sig.parameters.items():
-            if name == "self":
-                continue
-            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-                raise TypeError(f"{cls.__name__}.__init__ must not take *args or **kwargs")
-            names.append(name)
-        return names
+        """The constructor's keyword parameters (no ``*args``/``**kwargs`` allowed), read from its
+        signature once per class and constructor (``inspect.signature`` costs ~0.1 ms, and every
+        fit asks three times)."""
+        return list(_param_names(cls, cls.__init__))
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
         """The constructor arguments, as given (``deep`` is accepted for scikit-learn; learners hold
@@ -201,6 +196,21 @@ class Learner:
         if callable(meta):
             meta = meta()
         return jsonable(meta) if isinstance(meta, Mapping) else None
+
+
+@functools.lru_cache(maxsize=256)
+def _param_names(cls: type, init: Any) -> tuple[str, ...]:
+    """:meth:`Learner._get_param_names` of ``cls`` whose constructor is ``init`` (part of the
+    key, so a class whose ``__init__`` is replaced is read again)."""
+    sig = inspect.signature(init)
+    names = []
+    for name, p in sig.parameters.items():
+        if name == "self":
+            continue
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            raise TypeError(f"{cls.__name__}.__init__ must not take *args or **kwargs")
+        names.append(name)
+    return tuple(names)
 
 
 def _differs(value: Any, default: Any) -> bool:

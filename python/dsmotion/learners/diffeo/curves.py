@@ -32,6 +32,7 @@ __all__ = [
     "denoised",
     "mean_curve",
     "normalised",
+    "normalised_box",
 ]
 
 #: Resolution of :func:`curve_problems`, as a fraction of the curve's extent.
@@ -196,6 +197,25 @@ def _segment_crossing_2d(
 # --------------------------------------------------------------------------
 # the data the mean curve is made of
 # --------------------------------------------------------------------------
+#: A bounding box ``(lo, hi)`` of positions, each of shape (d,).
+Box = tuple[np.ndarray, np.ndarray]
+
+
+def normalised_box(
+    demos: Demonstrations, source: Demonstrations, box: Box, goal: np.ndarray, L: float
+) -> Box:
+    """The bounding box of ``demos`` = ``denoised(normalised(source, goal, L))`` from ``box``, that
+    of ``source``: where no demonstration was smoothed, ``box`` mapped as :func:`normalised` maps
+    positions, which is the box of the mapped positions exactly (the map, rounding included, is
+    monotone in each coordinate: z = round(fl(fl(x − x*)/L)·2²⁰)/2²⁰, so its smallest and largest
+    values are those of the smallest and largest x); otherwise searched."""
+    if len(demos) == len(source) and all(a is b for a, b in zip(demos, source)):
+        frame = Frame(goal, L)
+        return frame.positions(box[0]), frame.positions(box[1])
+    lo, hi = demos.bounding_box()
+    return lo, hi
+
+
 def normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrations:
     """``demos`` with positions (x − goal)/L and velocities ẋ/L (times unchanged), goal 0, both
     rounded to the grid of :class:`dsmotion.learners._prepare.Frame` (2⁻²⁰, about 1e-6 of the
@@ -238,11 +258,20 @@ def denoised(demos: Demonstrations) -> Demonstrations:
     return demos.with_trajectories(out)
 
 
-def data_size(demos: Demonstrations, goal: np.ndarray, scaling: str) -> np.ndarray:
+def data_size(
+    demos: Demonstrations, goal: np.ndarray, scaling: str, box: Box | None = None
+) -> np.ndarray:
     """Per-dimension data size s (S = diag(1/s)) for ``scaling`` ("per_dimension": the extent
-    from the goal, never below 1/20 of the largest; "uniform": the largest; "none": 1)."""
-    X, _ = demos.stacked()
-    ext = np.max(np.abs(X - goal), axis=0)
+    from the goal, never below 1/20 of the largest; "uniform": the largest; "none": 1).
+
+    ``box``: the positions' bounding box ``(lo, hi)`` when the caller has it; the extent from the
+    goal is then ``max(|lo − x*|, |hi − x*|)``, the same numbers as the search over every point
+    (fl(x − x*) is monotone in x, so its largest magnitude is at the smallest or largest x)."""
+    if box is None:
+        X, _ = demos.stacked()
+        ext = np.max(np.abs(X - goal), axis=0)
+    else:
+        ext = np.maximum(np.abs(box[0] - goal), np.abs(box[1] - goal))
     big = float(ext.max())
     if not big > 0:
         raise DemonstrationError("the demonstrations have no extent (every point is at the goal)")
@@ -287,10 +316,12 @@ def mean_curve(
     mean_mode: str,
     time_law: str,
     scaling: str,
+    box: Box | None = None,
 ) -> MeanCurve:
     """Resample every demonstration to ``n_points`` (by ``mean_mode``), average, scale by S and
-    bend the result onto the goal; τ by ``time_law`` (module :mod:`dsmotion.learners.diffeo`)."""
-    scale = data_size(demos, goal, scaling)
+    bend the result onto the goal; τ by ``time_law`` (module :mod:`dsmotion.learners.diffeo`).
+    ``box``: as in :func:`data_size`."""
+    scale = data_size(demos, goal, scaling, box)
     Sd = 1.0 / scale
     rs = resample(demos, n_points, mode=mean_mode)
     P = np.mean([tr.positions for tr in rs], axis=0)

@@ -15,7 +15,7 @@ from dsmotion.core import INVERTIBILITY_BOUND, DiffeomorphicDS, DynamicalSystem,
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidInputError, NotFittedError
 from dsmotion.learners._base import Learner
-from dsmotion.learners._prepare import data_scale, peak_speed, prepare
+from dsmotion.learners._prepare import box_extent, data_scale, peak_speed, prepare
 from dsmotion.learners._validation import (
     BOOLEAN,
     DICT,
@@ -31,7 +31,7 @@ from dsmotion.learners.acceptance import finish_fit
 
 from . import fdm
 from .conditioning import GOAL_CONDITION_BOUND, goal_condition, warn_conditioning
-from .curves import MeanCurve, check_curve, denoised, mean_curve, normalised
+from .curves import MeanCurve, check_curve, denoised, mean_curve, normalised, normalised_box
 from .refine import refine_chain
 from .result import DiffeoResult, json_summary
 from .speed import SPEED_OPTIONS, speed_model
@@ -247,15 +247,22 @@ class Diffeomorphic(Learner):
         prepared = prepare(given, trim_rest=p.trim_rest)
         d = prepared.dim
         goal_x = np.array(prepared.goal, dtype=np.float64)
-        L = data_scale(prepared)
+        # the box searched once: data_scale(prepared) is its extent, and the normalised data's
+        # box (for the scaling S and the speed model) is this one mapped (normalised_box)
+        box = prepared.bounding_box()
+        L = box_extent(*box)
         # normalised data: goal at 0, unit extent (data units / L, the same seconds)
         # noisy recordings smoothed (positions and velocities; the others untouched)
-        demos = denoised(normalised(prepared, goal_x, L))
+        unsmoothed = normalised(prepared, goal_x, L)
+        demos = denoised(unsmoothed)
+        nbox = normalised_box(demos, unsmoothed, box, goal_x, L)
         res = DiffeoResult()
         res.data_scale = L
 
         # 1. scaling and mean curve
-        mc = mean_curve(demos, np.zeros(d), p.n_points, p.mean_mode, p.time_law, p.scaling)
+        mc = mean_curve(
+            demos, np.zeros(d), p.n_points, p.mean_mode, p.time_law, p.scaling, box=nbox
+        )
         # stack: check_curve <- _fit <- Learner.fit <- the caller
         res.curve_problems = check_curve(mc.X, p.on_bad_curve, stacklevel=3)
         # 2-5. source line, greedy matching, Φ(0) = 0, base rate
@@ -273,7 +280,7 @@ class Diffeomorphic(Learner):
         model: DynamicalSystem = diffeo
         res.speed = p.speed
         if p.speed is not None:
-            model = speed_model(diffeo, demos, goal_x, L, res, p)
+            model = speed_model(diffeo, demos, goal_x, L, res, p, box=nbox)
         # 8. speed limit and acceptance
         # of the data as given, like the acceptance check (the trimmed data's shorter duration would
         # narrow the speed's smoothing window and let noise raise it)

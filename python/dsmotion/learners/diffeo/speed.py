@@ -40,6 +40,7 @@ def speed_model(
     L: float,
     res: DiffeoResult,
     p: SimpleNamespace | Any,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SpeedModulatedDS:
     """The speed-modulated model over ``diffeo`` (data units).
 
@@ -47,9 +48,9 @@ def speed_model(
     L); every length is computed there and multiplied by L, so nothing overflows or underflows
     with the unit.  ``p`` holds the learner's normalised ``speed``, ``speed_floor``,
     ``brake_radius``, ``speed_points`` and ``speed_length_scale``; ``res`` receives the floor
-    and the brake radius used.
+    and the brake radius used.  ``box``: ``demos.bounding_box()`` when the caller has it.
     """
-    lo, hi = demos.bounding_box()
+    lo, hi = demos.bounding_box() if box is None else box
     diag = float(np.linalg.norm(hi - lo))
     brake = p.brake_radius if p.brake_radius is not None else BRAKE_FRACTION * diag * L
     mean_speed = float(np.mean([tr.arc_length() / tr.duration for tr in demos]))
