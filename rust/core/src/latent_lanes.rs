@@ -158,8 +158,133 @@ impl Latent<'_> {
     }
 
     /// The chain walk of [`Latent::eval_lanes`]: `phis ← Φ(phis)` and (`with_f`)
-    /// `ws ← J_Φ ws` for the live lanes, translation by translation.
+    /// `ws ← J_Φ ws` for the live lanes, translation by translation: by [`Latent::walk_fixed`]
+    /// for d = 2 and 3, else by [`Latent::walk_generic`] (the same arithmetic).
     fn walk(&self, n: usize, live: &[bool; LANES], with_f: bool, phis: &mut [f64], ws: &mut [f64]) {
+        match self.d {
+            2 => self.walk_fixed::<2>(n, live, with_f, phis, ws),
+            3 => self.walk_fixed::<3>(n, live, with_f, phis, ws),
+            _ => self.walk_generic(n, live, with_f, phis, ws),
+        }
+    }
+
+    /// [`Latent::walk`] for `D = d`, in three passes per translation: every live lane's exponent
+    /// `e = ρ²‖y − p‖²` (and `(y − p)·w`), then their exponentials one after the other, then the
+    /// updates. Each lane's numbers are those of [`Latent::walk_generic`] (the same operations
+    /// on the same values in the same order; only the lanes' operations interleave
+    /// differently), so the points and vectors are the same bits; the exponentials, independent
+    /// of each other, no longer wait on the lanes' updates in between, and the fixed `D` takes
+    /// the index arithmetic and bounds checks out of the inner loops.
+    fn walk_fixed<const D: usize>(
+        &self,
+        n: usize,
+        live: &[bool; LANES],
+        with_f: bool,
+        phis: &mut [f64],
+        ws: &mut [f64],
+    ) {
+        let fl = &self.flat;
+        let n = n.min(LANES);
+        let mut ys = [[0.0f64; D]; LANES];
+        let mut wv = [[0.0f64; D]; LANES];
+        for l in 0..n {
+            ys[l].copy_from_slice(&phis[l * D..(l + 1) * D]);
+            if with_f {
+                wv[l].copy_from_slice(&ws[l * D..(l + 1) * D]);
+            }
+        }
+        let lanes: [bool; LANES] = std::array::from_fn(|l| l < n && live[l]);
+        let (centers, vectors) = (
+            &fl.centers[..fl.rho2.len() * D],
+            &fl.vectors[..fl.rho2.len() * D],
+        );
+        for ((&r2, pc), vc) in fl
+            .rho2
+            .iter()
+            .zip(centers.chunks_exact(D))
+            .zip(vectors.chunks_exact(D))
+        {
+            let p: [f64; D] = std::array::from_fn(|i| pc[i]);
+            let v: [f64; D] = std::array::from_fn(|i| vc[i]);
+            let mut e = [0.0f64; LANES];
+            let mut dw = [0.0f64; LANES];
+            let mut kk = [0.0f64; LANES];
+            if with_f {
+                // as Chain::jvp_in_place
+                for l in 0..LANES {
+                    if !lanes[l] {
+                        continue;
+                    }
+                    let (mut a, mut b) = (0.0, 0.0);
+                    for i in 0..D {
+                        let t = ys[l][i] - p[i];
+                        a += t * t;
+                        b += t * wv[l][i];
+                    }
+                    e[l] = r2 * a;
+                    dw[l] = b;
+                }
+                for l in 0..LANES {
+                    if lanes[l] && !(e[l] > EXP_UNDERFLOW) {
+                        kk[l] = (-e[l]).exp();
+                    }
+                }
+                for l in 0..LANES {
+                    if !lanes[l] || e[l] > EXP_UNDERFLOW {
+                        continue;
+                    }
+                    let s = -2.0 * r2 * kk[l] * dw[l];
+                    for i in 0..D {
+                        wv[l][i] += s * v[i];
+                        ys[l][i] += kk[l] * v[i];
+                    }
+                }
+            } else {
+                // as Chain::forward_into_full (bit-identical to forward_into)
+                for l in 0..LANES {
+                    if !lanes[l] {
+                        continue;
+                    }
+                    let mut a = 0.0;
+                    for i in 0..D {
+                        let t = ys[l][i] - p[i];
+                        a += t * t;
+                    }
+                    e[l] = r2 * a;
+                }
+                for l in 0..LANES {
+                    if lanes[l] && !(e[l] > EXP_UNDERFLOW) {
+                        kk[l] = (-e[l]).exp();
+                    }
+                }
+                for l in 0..LANES {
+                    if lanes[l] && kk[l] != 0.0 {
+                        for i in 0..D {
+                            ys[l][i] += kk[l] * v[i];
+                        }
+                    }
+                }
+            }
+        }
+        for l in 0..n {
+            if lanes[l] {
+                phis[l * D..(l + 1) * D].copy_from_slice(&ys[l]);
+                if with_f {
+                    ws[l * D..(l + 1) * D].copy_from_slice(&wv[l]);
+                }
+            }
+        }
+    }
+
+    /// [`Latent::walk`] for any d, lane by lane.
+    fn walk_generic(
+        &self,
+        n: usize,
+        live: &[bool; LANES],
+        with_f: bool,
+        phis: &mut [f64],
+        ws: &mut [f64],
+    ) {
         let d = self.d;
         let fl = &self.flat;
         for (j, &r2) in fl.rho2.iter().enumerate() {

@@ -65,9 +65,14 @@ fn limited(base: DsModel, v: f64) -> DsModel {
 
 /// Plain, modulated, modulated and limited, limited: for d = 2 and 3.
 fn models(seed: u64) -> Vec<DsModel> {
+    models_in(seed, &[2, 3])
+}
+
+/// [`models`] for the dimensions `dims`.
+fn models_in(seed: u64, dims: &[usize]) -> Vec<DsModel> {
     let mut rng = Rng::new(seed);
     let mut out = vec![];
-    for d in [2, 3] {
+    for &d in dims {
         out.push(diffeo(&mut rng, 30, d, d == 3, d == 2));
         let b = diffeo(&mut rng, 30, d, true, true);
         let m = modulated(&mut rng, b);
@@ -417,7 +422,9 @@ fn bits(a: &integrate::Arrivals) -> (Vec<u64>, Vec<u64>, u64, Option<Vec<u64>>, 
 
 #[test]
 fn lock_step_rows_are_the_row_by_row_kernel_bit_for_bit() {
-    for (m, model) in models(12).into_iter().enumerate() {
+    // d = 2 and 3 walk the lanes with a fixed dimension, 1 and 4 with the generic walk
+    let all = models(12).into_iter().chain(models_in(40, &[1, 4]));
+    for (m, model) in all.enumerate() {
         let d = model.dim();
         let mut rng = Rng::new(20 + m as u64);
         // 23 rows (groups of 8 with a partial one), one at the goal, one that falls back
