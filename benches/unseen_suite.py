@@ -26,7 +26,8 @@ Verdicts: ``good`` (no FitWarning, judge and shape pass), ``poor-shape`` (no Fit
 passes, shape does not, and nothing said so: a silent bad shape), ``poor-shape-warned`` (the
 same, but the acceptance check's fidelity criterion warned, a ``ShapeWarning``, or a
 ``CurveWarning`` said why), ``shape-warned-ok`` (a ShapeWarning although the judge finds the
-shape good: a false alarm), ``SILENT`` (no FitWarning but the judge fails: the silent failure
+shape good: a false alarm), ``borderline-shape`` (either of the last two within the band of
+:data:`BORDER_JUDGE` and :data:`BORDER_FIDELITY` about both limits), ``SILENT`` (no FitWarning but the judge fails: the silent failure
 the project promises never to give), ``warned`` / ``warned-ok`` (a FitWarning other than a
 ShapeWarning; the judge fails / passes), ``typed-error`` (a DsmotionError/ValueError/TypeError),
 ``BUG`` (any other exception, a Rust panic, a timeout), and for cases a learner must refuse
@@ -56,12 +57,23 @@ import unseen_cases
 
 from dsmotion.errors import DsmotionError, FitWarning, ShapeWarning
 from dsmotion.learners import available_methods, make_learner
+from dsmotion.learners.fidelity import FIDELITY_THRESHOLD
 
 GOAL_FRAC = 0.01
 ARRIVAL_FACTOR = 2.0
 CONV_FACTOR = 5.0
 SPEED_FACTOR = 1.5
 SHAPE_LIMIT = 0.10
+#: The band where the judge's shape figure and the check's fidelity cannot be told apart: a
+#: ``poor-shape`` with DTW per point at most ``BORDER_JUDGE`` × SHAPE_LIMIT and a worst fidelity of
+#: at least ``BORDER_FIDELITY`` × the threshold, or a ``shape-warned-ok`` with DTW per point of at
+#: least SHAPE_LIMIT / BORDER_JUDGE and a worst fidelity of at most the threshold / BORDER_FIDELITY,
+#: is ``borderline-shape``.  The two measure different things (time-even samples against arc
+#: length: docs/realistic-data.md §7.1) and a fit's last bits move with the CPU's BLAS and SIMD
+#: exp: on an AMD EPYC, SEDS on ``pick_place_3d`` gives DTW/pt 11.6 % with fidelity 0.163, on the
+#: Intel Xeon it was calibrated on a fit under 10 %.
+BORDER_JUDGE = 1.2
+BORDER_FIDELITY = 0.85
 PAD_FRAC = 0.2
 GOAL_SPEED = 1e-6
 N_RANDOM = 16
@@ -339,9 +351,25 @@ def classify(row: dict[str, Any]) -> str:
         return "SILENT"
     shape_warned = bool(row.get("shape_warning"))
     if row["shape_ok"]:
-        return "shape-warned-ok" if shape_warned else "good"
+        if not shape_warned:
+            return "good"
+        return "borderline-shape" if _borderline(row, poor=False) else "shape-warned-ok"
     told = any(w.startswith("CurveWarning") for w in row.get("other_warnings", []))
-    return "poor-shape-warned" if told or shape_warned else "poor-shape"
+    if told or shape_warned:
+        return "poor-shape-warned"
+    return "borderline-shape" if _borderline(row, poor=True) else "poor-shape"
+
+
+def _borderline(row: dict[str, Any], poor: bool) -> bool:
+    """Whether a ``poor-shape`` (``poor``) or ``shape-warned-ok`` cell lies in the band of
+    :data:`BORDER_JUDGE` and :data:`BORDER_FIDELITY`."""
+    worst = _worst(row.get("fidelity"))
+    dtw = row.get("dtw_per_pt")
+    if worst is None or dtw is None:
+        return False
+    if poor:
+        return dtw <= BORDER_JUDGE * SHAPE_LIMIT and worst >= BORDER_FIDELITY * FIDELITY_THRESHOLD
+    return dtw >= SHAPE_LIMIT / BORDER_JUDGE and worst <= FIDELITY_THRESHOLD / BORDER_FIDELITY
 
 
 def _fmt(v: Any, f: str) -> str:

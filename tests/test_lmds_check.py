@@ -166,7 +166,10 @@ def test_box_check_screened_by_the_adaptive_pair_gives_the_same_model(monkeypatc
     learner = LMDS(**options)
     screened = learner.fit(demos).to_json()
     assert learner.result_.convergence_check["rounds"] >= 1 and len(checks) >= 2
-    assert all(not ran for ran, arrived in checks if arrived)  # all arrived: no RK4
+    # the screen skipped RK4 at least once, and only where every start arrived (where the pair
+    # is not sure enough, RK4 decides: which checks those are depends on the last bits of the fit)
+    assert any(arrived and not ran for ran, arrived in checks)
+    assert all(arrived for ran, arrived in checks if not ran)
     with_screen = list(checks)
     monkeypatch.setattr(seds_repair, "DP_SCREEN", False)
     checks.clear()

@@ -372,16 +372,23 @@ def test_goal_rate_points_make_the_last_millimetres_fast(monkeypatch):
     # (the plain fit without the check either: the check's demo-start reproductions repair it too)
     # The slow local optimum is one L-BFGS trajectory: the Rust objective kernel agrees with the
     # NumPy objective to 1e-14 but 400 iterations end elsewhere, so the plain fit takes NumPy's.
+    model = SEDS(seed=1).fit(demos)
+    for r in (0.002 * diag, 0.01 * diag):
+        assert _min_rate_about(model, demos.goal, r) > 0.5 * lam
+    assert convergence_rate(model, demos, n_starts=300, tol=0.002 * diag) == 1.0
+    _assert_stable(model)
+    # The counterfactual, where this machine's floating point reproduces it: the slow optimum is
+    # the end of one L-BFGS trajectory, and another CPU's BLAS and SIMD exp (an AMD EPYC against
+    # the Intel Xeon it was found on) end the same 400 iterations elsewhere, fast at the goal.
     with monkeypatch.context() as m:
         m.setattr(objective, "USE_KERNEL", False)
         plain = SEDS(seed=1, n_goal_rate_points=0, check_convergence=False, jitter=0.0).fit(demos)
-    model = SEDS(seed=1).fit(demos)
-    for r in (0.002 * diag, 0.01 * diag):
-        assert _min_rate_about(plain, demos.goal, r) < 0.25 * lam
-        assert _min_rate_about(model, demos.goal, r) > 0.5 * lam
+    rates = [_min_rate_about(plain, demos.goal, r) for r in (0.002 * diag, 0.01 * diag)]
+    if not all(rate < 0.25 * lam for rate in rates):
+        pytest.skip(
+            f"the plain fit is not in the slow optimum here (rates {rates} against λ {lam})"
+        )
     assert convergence_rate(plain, demos, n_starts=300, tol=0.002 * diag) < 0.9
-    assert convergence_rate(model, demos, n_starts=300, tol=0.002 * diag) == 1.0
-    _assert_stable(model)
 
 
 def test_check_starts_on_the_faces_find_a_slow_rim():
@@ -638,16 +645,26 @@ def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase(monk
     # objective's L-BFGS trajectory (the Rust kernel's, equal to 1e-14, ends in a fit that arrives)
     monkeypatch.setattr(objective, "USE_KERNEL", False)
     kept = SEDS(trim_rest=dict(LEARNER_TRIM), n_candidates=1, jitter=0.0)  # a dict: no fallback
-    with pytest.warns(dsmotion.FitWarning, match="reach_2"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         kept.fit(demos)
-    assert kept.result_.accepted is False and kept.result_.acceptance.arrival_times[2] is None
+    # The crawl is the end of one L-BFGS trajectory: where this machine's floating point (BLAS,
+    # SIMD exp) ends it elsewhere and the kept fit arrives, there is nothing to repair.
+    crawled = any(
+        issubclass(w.category, dsmotion.FitWarning) and "reach_2" in str(w.message) for w in caught
+    )
     learner = SEDS(n_candidates=1, jitter=0.0)
     model = learner.fit(demos)
-    assert learner.result_.trim_rest is True and learner.result_.n_candidates == 2
     _accepted(learner, model, demos)
+    if crawled:
+        assert kept.result_.accepted is False and kept.result_.acceptance.arrival_times[2] is None
+        assert learner.result_.trim_rest is True and learner.result_.n_candidates == 2
+    else:
+        assert kept.result_.accepted is True
     default = SEDS(jitter=0.0)
     model = default.fit(demos)
-    assert default.result_.n_candidates >= 3
+    if crawled:
+        assert default.result_.n_candidates >= 3
     _accepted(default, model, demos)
     monkeypatch.undo()
     jittered = SEDS()  # the default jitter: the first fit arrives from every start

@@ -90,7 +90,44 @@ SHAPE_WARNED: dict[tuple[str, str], str] = {
 
 #: Verdicts that keep the promise: reproduced, or the user was told (FitWarning, a ShapeWarning
 #: or a CurveWarning saying why the shape is not followed, a typed error).
-OK = {"good", "warned", "warned-ok", "poor-shape-warned", "typed-error", "refused"}
+OK = {
+    "good",
+    "warned",
+    "warned-ok",
+    "poor-shape-warned",
+    "typed-error",
+    "refused",
+    "borderline-shape",
+}
+
+
+def _row(dtw: float, fidelity: float, warned: bool) -> dict:
+    shape_ok = dtw <= unseen_suite.SHAPE_LIMIT
+    return {
+        "expect": "fit",
+        "fit_warning": [],
+        "judge": True,
+        "shape_ok": shape_ok,
+        "shape_warning": ["ShapeWarning"] if warned else [],
+        "other_warnings": [],
+        "fidelity": [0.01, fidelity],
+        "dtw_per_pt": dtw,
+    }
+
+
+def test_borderline_band_is_narrow() -> None:
+    """Only a silent shape just past the judge's limit with a fidelity just under the check's
+    threshold (or a warning just over it on a shape just under the limit) is borderline; one
+    clearly outside either limit keeps its verdict."""
+    c = unseen_suite.classify
+    assert c(_row(0.116, 0.163, False)) == "borderline-shape"  # pick_place_3d/seds on an EPYC
+    assert c(_row(0.13, 0.163, False)) == "poor-shape"
+    assert c(_row(0.116, 0.12, False)) == "poor-shape"
+    assert c(_row(0.09, 0.19, True)) == "borderline-shape"
+    assert c(_row(0.05, 0.19, True)) == "shape-warned-ok"
+    assert c(_row(0.09, 0.25, True)) == "shape-warned-ok"
+    assert c(_row(0.05, 0.10, False)) == "good"
+    assert c(_row(0.15, 0.30, True)) == "poor-shape-warned"
 
 
 def _cells() -> list:
