@@ -1,7 +1,7 @@
 """Work the heuristic diffeo fit and the acceptance check no longer repeat (same results).
 
 * The bounding boxes: the check maps the data's box into its units of the data instead of
-  searching the mapped positions again (``acceptance._Boxed``), and the diffeo learner maps the
+  searching the mapped positions again (``acceptance._boxes``, ``_box.KnownBox``), and the diffeo learner maps the
   prepared data's box to the normalised data (``curves.normalised_box``) for the scaling S and the
   speed model instead of searching it twice more. Exact because every map is monotone.
 * ``Learner._get_param_names`` reads the constructor's signature once per class.
@@ -18,15 +18,9 @@ from dsmotion.data import load_lasa
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.learners import make_learner
 from dsmotion.learners._base import Learner
+from dsmotion.learners._box import KnownBox
 from dsmotion.learners._prepare import data_scale, prepare
-from dsmotion.learners.acceptance import (
-    _Boxed,
-    _integrate,
-    _speed_box,
-    _Unit,
-    _unit_demos,
-    motion_durations,
-)
+from dsmotion.learners.acceptance import _boxes, _integrate, _Unit, _unit_demos, motion_durations
 from dsmotion.learners.diffeo import curves
 from dsmotion.learners.diffeo.curves import data_size, denoised, normalised, normalised_box
 
@@ -67,8 +61,8 @@ def test_mapped_boxes_are_the_searched_ones(k):
     L = data_scale(demos)
     # the acceptance check's units of the data
     zd = _unit_demos(demos, goal, L)
-    zbox = ((lo - goal) / L, (hi - goal) / L)
-    for got, want in zip(_Boxed(zd, zbox).bounding_box(), zd.bounding_box()):
+    zbox = _boxes(lo, hi, goal, L)[0]
+    for got, want in zip(KnownBox(zd, zbox).bounding_box(), zd.bounding_box()):
         np.testing.assert_array_equal(got, want)
     # the learner's normalised data (quantized to 2^-20)
     nd = normalised(demos, goal, L)
@@ -113,9 +107,12 @@ def test_the_check_integrates_the_same_rows_with_the_mapped_box():
     lo, hi = demos.bounding_box()
     unit, zd = _Unit(model, goal, L), _unit_demos(demos, goal, L)
     durations = motion_durations(demos)
-    zbox = ((lo - goal) / L, (hi - goal) / L)
-    a = _integrate(unit, zd, durations, np.random.default_rng(0), _speed_box(zbox), zbox)
-    b = _integrate(unit, zd, durations, np.random.default_rng(0), _speed_box(zd.bounding_box()))
+    zbox, sbox = _boxes(lo, hi, goal, L)
+    searched = zd.bounding_box()
+    for got, want in zip(zbox, searched):
+        np.testing.assert_array_equal(got, want)
+    a = _integrate(unit, KnownBox(zd, zbox), durations, np.random.default_rng(0), sbox)
+    b = _integrate(unit, zd, durations, np.random.default_rng(0), sbox)
     for f in ("randoms", "times", "final", "horizons", "ends"):
         _same(getattr(a, f), getattr(b, f))
     assert a.vmax == b.vmax
@@ -177,3 +174,23 @@ def test_parameter_names_are_read_once_and_stay_a_fresh_list():
     for _ in range(2):
         with pytest.raises(TypeError, match="must not take"):
             Bad._get_param_names()
+
+
+def test_the_rest_trimmings_extent_is_numpys_ptp():
+    """_keep_approach takes the extent once; it is the largest np.ptp over axis 0, as before."""
+    from dsmotion.data import preprocess
+
+    demos = load_lasa("Angle")
+    calls = []
+    real = np.ptp
+
+    def counting(a, *args, **kwargs):
+        calls.append(a.shape)
+        return real(a, *args, **kwargs)
+
+    lo_hi = [preprocess._moving_part(tr, None, 0.05, 0.2, 0.1) for tr in demos]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(preprocess.np, "ptp", counting)
+        again = [preprocess._moving_part(tr, None, 0.05, 0.2, 0.1) for tr in demos]
+    assert again == lo_hi
+    assert len(calls) <= len(demos)

@@ -415,9 +415,10 @@ def _keep_approach(tr: Trajectory, hi: int, smoothing: float) -> int:
     xs = uniform_filter1d(x, w, axis=0, mode="nearest")
     rest = np.median(x[hi + 1 :], axis=0)
     sigma = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
-    r = max(0.01 * float(np.max(np.ptp(x, axis=0))), _NOISE_FLOOR * math.sqrt(tr.dim / w) * sigma)
+    ext = float(np.max(np.ptp(x, axis=0)))  # once: over axis 0 of (T, 2) NumPy takes ~70 µs
+    r = max(0.01 * ext, _NOISE_FLOOR * math.sqrt(tr.dim / w) * sigma)
     dist = row_norms(xs - rest)
-    if dist[hi] <= _APPROACH_TRIGGER * float(np.max(np.ptp(x, axis=0))):
+    if dist[hi] <= _APPROACH_TRIGGER * ext:
         return hi
     return min(int(np.flatnonzero(dist > r)[-1]) + 1, n - 1)
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EVALUATION_SCALE", "rk4_step", "scaled_box"]
+__all__ = ["EVALUATION_SCALE", "KnownBox", "rk4_step", "scaled_box"]
 
 #: Scale of the box of the random starts, about the bounding box's centre.
 EVALUATION_SCALE = 1.5
@@ -48,6 +48,22 @@ def scaled_box(demos: Any, scale: float = EVALUATION_SCALE, floor: float = 0.0):
     if floor:
         half = np.maximum(half, floor)
     return 0.5 * (lo + hi), scale * half
+
+
+class KnownBox:
+    """A demonstration set (anything) whose ``bounding_box()`` the caller knows already: it returns
+    (copies of) ``box``, every other attribute is the set's own. For a box that is exactly the
+    set's but cheaper to map than to search (NumPy's min over axis 0 of a (1000, 2) array takes
+    ~36 µs: it runs row by row)."""
+
+    def __init__(self, demos: Any, box: tuple[np.ndarray, np.ndarray]) -> None:
+        self._demos, self._box = demos, box
+
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._box[0].copy(), self._box[1].copy()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._demos, name)
 
 
 def rk4_step(

@@ -52,7 +52,6 @@ import sys
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -63,7 +62,7 @@ from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.motion import motion_span_array
 from dsmotion.errors import FitWarning, InvalidInputError
 
-from ._box import scaled_box
+from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
 from .fidelity import FIDELITY_THRESHOLD, check_threshold, report_fields, shape_message
@@ -226,30 +225,14 @@ class _Unit:
         return None
 
 
-def _speed_box(zbox: tuple[np.ndarray, np.ndarray]):
-    """The speed box's corners in units of the data from ``zbox``, the box of ``_unit_demos``
-    (:class:`_Boxed`)."""
-    box = SimpleNamespace(bounding_box=lambda: zbox)
-    centre, half = scaled_box(box, SPEED_BOX, floor=0.005)
-    return centre - half, centre + half
-
-
-class _Boxed:
-    """``_unit_demos``' set with its bounding box known: the data's box (lo, hi) mapped,
-    ``((lo − x*)/L, (hi − x*)/L)``. That is the box of the mapped positions exactly, not searched
-    again: z = fl(fl(x − x*)/L) is monotone in x (each rounding is), so its smallest and largest
-    values are those of the smallest and largest x. (A search costs 36 µs per demonstration of
-    1000 points in 2-D: NumPy's min over axis 0 of a narrow array runs row by row.) Everything
-    else is the set's own."""
-
-    def __init__(self, demos: Demonstrations, box: tuple[np.ndarray, np.ndarray]) -> None:
-        self._demos, self._box = demos, box
-
-    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._box[0].copy(), self._box[1].copy()
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._demos, name)
+def _boxes(lo: np.ndarray, hi: np.ndarray, goal: np.ndarray, scale: float):
+    """``(zbox, sbox)`` from the data's box (lo, hi), in units of the data: the box of
+    ``_unit_demos``, ``((lo − x*)/L, (hi − x*)/L)``, which is that of the mapped positions exactly
+    (z = fl(fl(x − x*)/L) is monotone in x, each rounding is, so its extremes are those of the
+    extreme x; not searched again), and the speed box's corners."""
+    zbox = ((lo - goal) / scale, (hi - goal) / scale)
+    centre, half = scaled_box(KnownBox(None, zbox), SPEED_BOX, floor=0.005)
+    return zbox, (centre - half, centre + half)
 
 
 def _fmt_point(x: np.ndarray) -> str:
@@ -347,9 +330,8 @@ def check_acceptance(
         # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
         zdemos = _unit_demos(demos, goal, scale)
-        zbox = ((lo - goal) / scale, (hi - goal) / scale)
-        sbox = _speed_box(zbox)
-        run = _integrate(unit, zdemos, durations, rng, sbox, zbox)
+        zbox, sbox = _boxes(lo, hi, goal, scale)
+        run = _integrate(unit, KnownBox(zdemos, zbox), durations, rng, sbox)
         task.advance()
         bound = speed_bound(model, vpeak)
         vmax, vat = run.vmax, run.vmax_at
@@ -424,14 +406,10 @@ class _Run:
     ends: np.ndarray
 
 
-def _integrate(
-    unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox, zbox=None
-) -> _Run:
+def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox) -> _Run:
     """Criteria 1 and 2 (in units of the data): the rollouts from the demonstrations' starts and
-    from the random starts in the convergence box, with the speed met on the way (``zbox``:
-    ``zdemos``' bounding box when the caller has it, :class:`_Boxed`)."""
-    boxed = zdemos if zbox is None else _Boxed(zdemos, zbox)
-    randoms = box_starts(boxed, N_BOX, rng, n_faces=N_FACES)
+    from the random starts in the convergence box, with the speed met on the way."""
+    randoms = box_starts(zdemos, N_BOX, rng, n_faces=N_FACES)
     randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
     horizons = np.concatenate(
         [
