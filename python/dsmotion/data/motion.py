@@ -163,12 +163,18 @@ def _motion_span(t: FloatArray, x: FloatArray, window_fraction: float) -> tuple[
 
 
 def position_noise(x: FloatArray) -> float:
-    """The standard deviation of white noise on one coordinate of the positions x (T, d), from
-    the median absolute second difference: 1.4826 med|Δ²x| / √6 (the motion's own Δ²x ≈ ẍΔt² is
-    small at recording rates)."""
+    """The standard deviation of white noise on one coordinate of the positions x (T, d), the
+    root mean square over the coordinates of each one's σ_j = 1.4826 med|Δ²x_j| / √6 (the median
+    absolute second difference; the motion's own Δ²x ≈ ẍΔt² is small at recording rates), so
+    that √d σ is the noise of the position's norm.  Per coordinate, because noise is seldom the
+    same on every axis (a camera's depth, a coordinate that only carries sensor noise): a median
+    over all coordinates together is that of the quiet ones, and a planar reach with 1 mm of
+    noise across its plane was measured as moving from its first sample to its last (the rests
+    taken for motion)."""
     if x.shape[0] < 3:
         return 0.0
-    return 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
+    med = np.median(np.abs(np.diff(x, 2, axis=0)), axis=0)
+    return 1.4826 * math.sqrt(float(np.mean(med * med))) / math.sqrt(6.0)
 
 
 def remove_spikes(x: FloatArray, sigma: float, ext: float) -> tuple[FloatArray, int]:

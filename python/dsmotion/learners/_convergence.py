@@ -34,6 +34,10 @@ USE_CORE = True
 #: model (the reference, for parity tests and side-by-side timings); ``DSMOTION_LATENT=0`` in the
 #: environment sets it False at import (for whole-benchmark comparisons).
 USE_LATENT = os.environ.get("DSMOTION_LATENT", "1") != "0"
+#: Smallest half-width of the check box per dimension, as a fraction of the data's largest side
+#: (before the 1.5× scaling): a flat dimension is still probed 15 % of the extent off the data.
+#: No LASA shape has a side below 0.34 of its largest, so LASA's boxes are unchanged.
+FLAT_BOX_FRACTION = 0.1
 
 
 def core_kernels(core: DynamicalSystem):
@@ -65,10 +69,17 @@ def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.
 
     The far field of a learned DS is often slowest at the box's rim, where a small slow region is
     easy for interior samples to miss (SEDS on LASA LShape: one start of the metric's 1000, 0.7 mm
-    inside the top edge, crept at 0.8 mm/s): the face starts are for that."""
+    inside the top edge, crept at 0.8 mm/s): the face starts are for that.
+
+    A dimension in which the data hardly move (a planar motion in 3-D, a coordinate that only
+    carries sensor noise) gets a half-width of at least :data:`FLAT_BOX_FRACTION` of the data's
+    largest side before the 1.5× scaling: the demonstrations say nothing about the field off
+    their plane, so the check must go there (a SEDS fit of a planar reach whose off-plane rate was
+    ten times slower than the motion passed a check that stayed in the plane)."""
     lo, hi = demos.bounding_box()
     diag = float(np.linalg.norm(hi - lo))
-    centre, half = scaled_box(demos, EVALUATION_SCALE)
+    floor = FLAT_BOX_FRACTION * float(np.max(np.asarray(hi) - np.asarray(lo)))
+    centre, half = scaled_box(demos, EVALUATION_SCALE, floor=floor)
     S = centre + half * rng.uniform(-1.0, 1.0, size=(n, demos.dim))
     if n_faces:
         U = rng.uniform(-1.0, 1.0, size=(n_faces, demos.dim))
