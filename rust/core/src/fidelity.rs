@@ -65,7 +65,6 @@ pub fn latent_paths(
     scale: f64,
     opts: &LatentOptions,
 ) -> Result<(Vec<f64>, Vec<usize>)> {
-    let spec = dm.spec();
     let d = centre.len();
     if d != dm.chain().dim() || starts.len() % d != 0 {
         return Err(CoreError::input("starts", format!("must be (n, {d}) rows")));
@@ -76,33 +75,7 @@ pub fn latent_paths(
             "must be at least 2, chord positive",
         ));
     }
-    let rows = |m: &Option<Vec<Vec<f64>>>| match m {
-        Some(r) => DMatrix::from_fn(d, d, |i, j| r[i][j]),
-        None => DMatrix::identity(d, d),
-    };
-    let (sm, bm) = (rows(&spec.scaling), rows(&spec.base));
-    // The model's own scale-free inverse (a power-of-two rescale first), so S of any unit
-    // (1e-200 .. 1e200) inverts as the model's construction inverted it.
-    let flat: Vec<f64> = (0..d * d).map(|k| sm[(k / d, k % d)]).collect();
-    let inv = crate::check::inverse("scaling", d, &flat)
-        .map_err(|_| CoreError::input("model", "its scaling S is singular"))?;
-    let s_inv = DMatrix::from_fn(d, d, |i, j| inv[i * d + j]);
-    let iso = (0..d).all(|i| (0..d).all(|j| bm[(i, j)] == if i == j { bm[(0, 0)] } else { 0.0 }));
-    let rate = bm
-        .clone()
-        .complex_eigenvalues()
-        .iter()
-        .map(|c| c.re)
-        .fold(f64::INFINITY, f64::min);
-    let map = LatentMap {
-        dm,
-        s_inv,
-        b: bm,
-        iso,
-        rate,
-        centre,
-        scale,
-    };
+    let map = LatentMap::new(dm, centre, scale)?;
     let (mut points, mut offsets) = (Vec::new(), vec![0]);
     let mut scratch = vec![0.0; 2 * d];
     for z0 in starts.chunks_exact(d) {
@@ -118,6 +91,7 @@ pub fn latent_paths(
 /// The map `s ↦ z(s)` of [`latent_paths`] for one model and frame.
 struct LatentMap<'a> {
     dm: &'a DiffeoDs,
+    flat: FlatChain,
     s_inv: DMatrix<f64>,
     b: DMatrix<f64>,
     iso: bool,
@@ -126,9 +100,47 @@ struct LatentMap<'a> {
     scale: f64,
 }
 
+impl<'a> LatentMap<'a> {
+    /// The map of `dm` in the frame `(centre, scale)`: `S⁻¹`, `B`, whether `B = b I`, and its
+    /// slowest rate.
+    fn new(dm: &'a DiffeoDs, centre: &'a [f64], scale: f64) -> Result<Self> {
+        let spec = dm.spec();
+        let d = centre.len();
+        let rows = |m: &Option<Vec<Vec<f64>>>| match m {
+            Some(r) => DMatrix::from_fn(d, d, |i, j| r[i][j]),
+            None => DMatrix::identity(d, d),
+        };
+        let (sm, bm) = (rows(&spec.scaling), rows(&spec.base));
+        // The model's own scale-free inverse (a power-of-two rescale first), so S of any unit
+        // (1e-200 .. 1e200) inverts as the model's construction inverted it.
+        let flat: Vec<f64> = (0..d * d).map(|k| sm[(k / d, k % d)]).collect();
+        let inv = crate::check::inverse("scaling", d, &flat)
+            .map_err(|_| CoreError::input("model", "its scaling S is singular"))?;
+        let s_inv = DMatrix::from_fn(d, d, |i, j| inv[i * d + j]);
+        let iso =
+            (0..d).all(|i| (0..d).all(|j| bm[(i, j)] == if i == j { bm[(0, 0)] } else { 0.0 }));
+        let rate = bm
+            .clone()
+            .complex_eigenvalues()
+            .iter()
+            .map(|c| c.re)
+            .fold(f64::INFINITY, f64::min);
+        Ok(LatentMap {
+            dm,
+            flat: FlatChain::new(dm),
+            s_inv,
+            b: bm,
+            iso,
+            rate,
+            centre,
+            scale,
+        })
+    }
+}
+
 impl LatentMap<'_> {
-    /// `z(s)` into `out`, `y`, `phi` work of length d.
-    fn at(&self, y0: &[f64], s: f64, out: &mut [f64], y: &mut [f64], phi: &mut [f64]) {
+    /// The latent point `y(s)` of the row from `y0` into `y`.
+    fn latent(&self, y0: &[f64], s: f64, y: &mut [f64]) {
         let d = y0.len();
         if s <= 0.0 {
             y.fill(0.0);
@@ -142,49 +154,156 @@ impl LatentMap<'_> {
                 y[i] = (0..d).map(|j| e[(i, j)] * y0[j]).sum();
             }
         }
-        self.dm.chain().forward_into(y, phi);
+    }
+
+    /// `z(s)` for every `s` of `ss` into `out` (`ss.len()·d`): the latent points, then their
+    /// images `Φ(y)` ([`FlatChain::forward`], up to [`LANES`] points in one interleaved walk),
+    /// then `z = (x* + S⁻¹Φ(y) − centre)/scale`. `ys` is work of `ss.len()·d`.
+    fn at_all(&self, y0: &[f64], ss: &[f64], out: &mut [f64], ys: &mut Vec<f64>) {
+        let d = y0.len();
+        ys.resize(ss.len() * d, 0.0);
+        for (&s, y) in ss.iter().zip(ys.chunks_exact_mut(d)) {
+            self.latent(y0, s, y);
+        }
+        self.flat.forward(self.dm, ys);
         let goal = self.dm.goal();
-        for i in 0..d {
-            let v: f64 = (0..d).map(|j| self.s_inv[(i, j)] * phi[j]).sum();
-            out[i] = (goal[i] + v - self.centre[i]) / self.scale;
+        for (phi, o) in ys.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+            for i in 0..d {
+                let v: f64 = (0..d).map(|j| self.s_inv[(i, j)] * phi[j]).sum();
+                o[i] = (goal[i] + v - self.centre[i]) / self.scale;
+            }
         }
     }
 
-    /// One row's samples, refined, appended to `points`.
+    /// One row's samples, refined, appended to `points`: a round's midpoints are decided on the
+    /// previous round's points only, so they are evaluated together.
     fn row(&self, y0: &[f64], opts: &LatentOptions, points: &mut Vec<f64>) {
         let d = y0.len();
-        let (mut y, mut phi) = (vec![0.0; d], vec![0.0; d]);
+        let mut ys = Vec::new();
         let mut ss: Vec<f64> = (0..opts.n)
             .map(|k| 1.0 - k as f64 / (opts.n - 1) as f64)
             .collect();
         let mut zs = vec![0.0; ss.len() * d];
-        for (k, &s) in ss.iter().enumerate() {
-            self.at(y0, s, &mut zs[k * d..(k + 1) * d], &mut y, &mut phi);
-        }
+        self.at_all(y0, &ss, &mut zs, &mut ys);
         for _ in 0..opts.rounds {
-            let (mut ns, mut nz) = (Vec::with_capacity(2 * ss.len()), Vec::new());
-            let mut split = false;
+            let (mut at, mut mid) = (Vec::new(), Vec::new());
+            for k in 0..ss.len().saturating_sub(1) {
+                if gap(&zs[k * d..(k + 1) * d], &zs[(k + 1) * d..(k + 2) * d]) > opts.chord {
+                    at.push(k);
+                    mid.push(0.5 * (ss[k] + ss[k + 1]));
+                }
+            }
+            if at.is_empty() {
+                break;
+            }
+            let mut mz = vec![0.0; mid.len() * d];
+            self.at_all(y0, &mid, &mut mz, &mut ys);
+            let (mut ns, mut nz) = (Vec::with_capacity(ss.len() + mid.len()), Vec::new());
+            let mut next = 0;
             for k in 0..ss.len() {
                 ns.push(ss[k]);
                 nz.extend_from_slice(&zs[k * d..(k + 1) * d]);
-                if k + 1 < ss.len()
-                    && gap(&zs[k * d..(k + 1) * d], &zs[(k + 1) * d..(k + 2) * d]) > opts.chord
-                {
-                    let m = 0.5 * (ss[k] + ss[k + 1]);
-                    let mut z = vec![0.0; d];
-                    self.at(y0, m, &mut z, &mut y, &mut phi);
-                    ns.push(m);
-                    nz.extend_from_slice(&z);
-                    split = true;
+                if next < at.len() && at[next] == k {
+                    ns.push(mid[next]);
+                    nz.extend_from_slice(&mz[next * d..(next + 1) * d]);
+                    next += 1;
                 }
             }
             ss = ns;
             zs = nz;
-            if !split {
-                break;
-            }
         }
         points.extend_from_slice(&zs);
+    }
+}
+
+/// Points walked through the chain together by [`FlatChain::forward`].
+const LANES: usize = 8;
+/// As in `translation.rs`: past this exponent `exp(−e)` is 0 and the translation is skipped.
+const EXP_UNDERFLOW: f64 = 746.0;
+
+/// The chain's arrays, flat and translation-major, for the interleaved walk of
+/// [`FlatChain::forward`].
+struct FlatChain {
+    centers: Vec<f64>,
+    vectors: Vec<f64>,
+    rho2: Vec<f64>,
+}
+
+impl FlatChain {
+    fn new(dm: &DiffeoDs) -> Self {
+        let spec = dm.chain().spec();
+        FlatChain {
+            centers: spec.centers.concat(),
+            vectors: spec.vectors.concat(),
+            rho2: spec.rhos.iter().map(|r| r * r).collect(),
+        }
+    }
+
+    /// `y ← Φ(y)` for every point of `ys` (row-major): for d = 2 and 3 up to [`LANES`] points
+    /// walk the chain together, translation by translation, with the operations of
+    /// `Chain::forward_into_full` on each (so the same bits as `Chain::forward_into`, which is
+    /// that walk with the translations that cannot change the point skipped; `tests::
+    /// the_interleaved_walk_is_forward_into`): their walks are independent chains of dependent
+    /// steps, and interleaved they overlap. Other dimensions point by point.
+    fn forward(&self, dm: &DiffeoDs, ys: &mut [f64]) {
+        let d = dm.chain().dim();
+        match d {
+            2 => ys
+                .chunks_mut(LANES * 2)
+                .for_each(|b| self.forward_fixed::<2>(b)),
+            3 => ys
+                .chunks_mut(LANES * 3)
+                .for_each(|b| self.forward_fixed::<3>(b)),
+            _ => {
+                let mut phi = vec![0.0; d];
+                for y in ys.chunks_exact_mut(d) {
+                    dm.chain().forward_into(y, &mut phi);
+                    y.copy_from_slice(&phi);
+                }
+            }
+        }
+    }
+
+    fn forward_fixed<const D: usize>(&self, block: &mut [f64]) {
+        let n = (block.len() / D).min(LANES);
+        let mut y = [[0.0f64; D]; LANES];
+        for l in 0..n {
+            y[l].copy_from_slice(&block[l * D..(l + 1) * D]);
+        }
+        let k = self.rho2.len();
+        let (centers, vectors) = (&self.centers[..k * D], &self.vectors[..k * D]);
+        for ((&r2, p), v) in self
+            .rho2
+            .iter()
+            .zip(centers.chunks_exact(D))
+            .zip(vectors.chunks_exact(D))
+        {
+            let mut e = [0.0f64; LANES];
+            for l in 0..n {
+                let mut a = 0.0;
+                for i in 0..D {
+                    let t = y[l][i] - p[i];
+                    a += t * t;
+                }
+                e[l] = r2 * a;
+            }
+            let mut kk = [0.0f64; LANES];
+            for l in 0..n {
+                if !(e[l] > EXP_UNDERFLOW) {
+                    kk[l] = (-e[l]).exp();
+                }
+            }
+            for l in 0..n {
+                if kk[l] != 0.0 {
+                    for i in 0..D {
+                        y[l][i] += kk[l] * v[i];
+                    }
+                }
+            }
+        }
+        for l in 0..n {
+            block[l * D..(l + 1) * D].copy_from_slice(&y[l]);
+        }
     }
 }
 
@@ -466,7 +585,150 @@ pub fn path_distances(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diffeo::DiffeoSpec;
     use crate::linear::{LinearDs, LinearSpec};
+    use crate::testing::{random_diffeo_chain, Rng};
+
+    fn chain_model(rng: &mut Rng, k: usize, d: usize, rotating: bool) -> DiffeoDs {
+        let diag = |a: f64, b: f64| -> Vec<Vec<f64>> {
+            (0..d)
+                .map(|i| {
+                    (0..d)
+                        .map(|j| if i == j { a + b * i as f64 } else { 0.0 })
+                        .collect()
+                })
+                .collect()
+        };
+        let mut base = diag(1.0, 0.0);
+        if rotating {
+            base = diag(1.0, 0.5);
+            base[0][1] = 0.7;
+            base[1][0] = -0.7;
+        }
+        DiffeoDs::new(&DiffeoSpec {
+            chain: random_diffeo_chain(rng, k, d, 0.8),
+            goal: (0..d).map(|i| 0.3 - 0.2 * i as f64).collect(),
+            scaling: Some(diag(0.6, 0.3)),
+            base: Some(base),
+        })
+        .unwrap()
+    }
+
+    /// [`latent_paths`] as it was before the interleaved walk: one point at a time through
+    /// `Chain::forward_into`, a round's midpoints as they come.
+    fn latent_paths_point_by_point(
+        map: &LatentMap<'_>,
+        y0: &[f64],
+        opts: &LatentOptions,
+    ) -> Vec<f64> {
+        let d = y0.len();
+        let at = |s: f64, out: &mut [f64]| {
+            let (mut y, mut phi) = (vec![0.0; d], vec![0.0; d]);
+            map.latent(y0, s, &mut y);
+            map.dm.chain().forward_into(&y, &mut phi);
+            let goal = map.dm.goal();
+            for i in 0..d {
+                let v: f64 = (0..d).map(|j| map.s_inv[(i, j)] * phi[j]).sum();
+                out[i] = (goal[i] + v - map.centre[i]) / map.scale;
+            }
+        };
+        let mut ss: Vec<f64> = (0..opts.n)
+            .map(|k| 1.0 - k as f64 / (opts.n - 1) as f64)
+            .collect();
+        let mut zs = vec![0.0; ss.len() * d];
+        for (k, &s) in ss.iter().enumerate() {
+            at(s, &mut zs[k * d..(k + 1) * d]);
+        }
+        for _ in 0..opts.rounds {
+            let (mut ns, mut nz) = (Vec::new(), Vec::new());
+            let mut split = false;
+            for k in 0..ss.len() {
+                ns.push(ss[k]);
+                nz.extend_from_slice(&zs[k * d..(k + 1) * d]);
+                if k + 1 < ss.len()
+                    && gap(&zs[k * d..(k + 1) * d], &zs[(k + 1) * d..(k + 2) * d]) > opts.chord
+                {
+                    let m = 0.5 * (ss[k] + ss[k + 1]);
+                    let mut z = vec![0.0; d];
+                    at(m, &mut z);
+                    ns.push(m);
+                    nz.extend_from_slice(&z);
+                    split = true;
+                }
+            }
+            ss = ns;
+            zs = nz;
+            if !split {
+                break;
+            }
+        }
+        zs
+    }
+
+    #[test]
+    fn the_interleaved_walk_is_forward_into() {
+        let mut rng = Rng::new(31);
+        for d in [1, 2, 3, 4] {
+            let dm = chain_model(&mut rng, 60, d, false);
+            let flat = FlatChain::new(&dm);
+            // near, far (translations skipped by forward_into) and exactly at a centre
+            for n in [1, 5, 8, 9, 17, 40] {
+                let mut ys: Vec<f64> = (0..n * d)
+                    .map(|i| [0.3, 2.0, 40.0, 1e3][i % 4] * rng.range(-1.0, 1.0))
+                    .collect();
+                ys[..d].copy_from_slice(&dm.chain().spec().centers[0]);
+                let mut want = ys.clone();
+                let mut phi = vec![0.0; d];
+                for y in want.chunks_exact_mut(d) {
+                    dm.chain().forward_into(y, &mut phi);
+                    y.copy_from_slice(&phi);
+                }
+                flat.forward(&dm, &mut ys);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&ys), bits(&want), "d = {d}, n = {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn latent_paths_are_the_point_by_point_paths_bit_for_bit() {
+        let mut rng = Rng::new(32);
+        for (d, rotating) in [(2, false), (2, true), (3, false), (3, true), (4, false)] {
+            let dm = chain_model(&mut rng, 80, d, rotating);
+            let centre: Vec<f64> = (0..d).map(|i| 0.1 * i as f64).collect();
+            let scale = 2.5;
+            let starts: Vec<f64> = (0..5 * d).map(|_| rng.range(-1.0, 1.0)).collect();
+            for opts in [
+                LatentOptions {
+                    n: 33,
+                    chord: 0.03,
+                    rounds: 4,
+                },
+                LatentOptions {
+                    n: 5,
+                    chord: 0.01,
+                    rounds: 6,
+                },
+                LatentOptions {
+                    n: 2,
+                    chord: 1e9,
+                    rounds: 2,
+                },
+            ] {
+                let (points, offsets) = latent_paths(&dm, &starts, &centre, scale, &opts).unwrap();
+                let map = LatentMap::new(&dm, &centre, scale).unwrap();
+                for (r, z0) in starts.chunks_exact(d).enumerate() {
+                    let x0: Vec<f64> = z0.iter().zip(&centre).map(|(z, c)| c + scale * z).collect();
+                    let (mut y0, mut scratch) = (vec![0.0; d], vec![0.0; 2 * d]);
+                    dm.latent_into(&x0, &mut y0, &mut scratch).unwrap();
+                    let want = latent_paths_point_by_point(&map, &y0, &opts);
+                    let got = &points[offsets[r] * d..offsets[r + 1] * d];
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(got), bits(&want), "d = {d}, row {r}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn a_linear_sink_is_followed_to_the_goal() {
