@@ -271,7 +271,9 @@ impl Search {
                 self.grid[(i + 1).min(ng - 1)],
             );
             log_grid(a, b, &self.unit_fine, &mut self.fine);
-            for (g, r) in self.gains_fine.iter_mut().zip(&self.fine) {
+            // the fine grid starts at a = grid[i − 1] exactly (a · e⁰ = a), whose gain is known
+            self.gains_fine[0] = self.gains[i.saturating_sub(1)];
+            for (g, r) in self.gains_fine.iter_mut().zip(&self.fine).skip(1) {
                 *g = gain(r * r, nd, a2, c);
             }
             let j = argmin(&self.gains_fine);
@@ -573,6 +575,27 @@ mod tests {
             }
             t *= 1.001;
             t -= 1e-3;
+        }
+    }
+
+    #[test]
+    fn the_fine_grid_starts_on_a_coarse_point() {
+        // what lets `Search::rho` take the fine grid's first gain from the coarse one
+        let o = opts();
+        let s = Search::new(&o);
+        let (mut grid, mut fine) = (vec![0.0; o.n_grid], vec![0.0; o.n_refine]);
+        for (lo, hi) in [(0.1, 3.0), (1e-3, 0.2), (0.05, 0.1), (2.9, 3.0), (0.7, 0.7)] {
+            log_grid(lo, hi, &s.unit_grid, &mut grid);
+            for i in 0..grid.len() {
+                let a = grid[i.saturating_sub(1)];
+                log_grid(
+                    a,
+                    grid[(i + 1).min(grid.len() - 1)],
+                    &s.unit_fine,
+                    &mut fine,
+                );
+                assert_eq!(fine[0].to_bits(), a.to_bits());
+            }
         }
     }
 
