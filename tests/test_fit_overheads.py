@@ -194,3 +194,19 @@ def test_the_rest_trimmings_extent_is_numpys_ptp():
         again = [preprocess._moving_part(tr, None, 0.05, 0.2, 0.1) for tr in demos]
     assert again == lo_hi
     assert len(calls) <= len(demos)
+
+
+@pytest.mark.parametrize("mode", ["time", "arc_length"])
+def test_the_mean_curves_paths_are_resamples(mode):
+    """resampled_paths gives resample's times and positions bit for bit (without the velocities
+    and the set), so the mean curve is unchanged."""
+    from dsmotion.data.preprocess import resample, resampled_paths
+
+    for name in ("Angle", "heee", "Multi_Models_3"):
+        demos = load_lasa(name)
+        for n in (2, 17, 300, 2500):
+            rs, rp = resample(demos, n, mode=mode), resampled_paths(demos, n, mode=mode)
+            assert len(rs) == len(rp)
+            for tr, (t, x) in zip(rs, rp):
+                _same(tr.times, t)
+                _same(tr.positions, x)

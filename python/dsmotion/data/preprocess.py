@@ -66,6 +66,7 @@ __all__ = [
     "estimate_velocity_array",
     "finite_difference_velocity_array",
     "resample",
+    "resampled_paths",
     "row_norms",
     "savgol_velocity_array",
     "smooth_positions",
@@ -232,28 +233,44 @@ def resample(
     n = int(n_points)
     trajs = []
     for tr in demos:
-        if mode == "time":
-            t_new = np.linspace(tr.times[0], tr.times[-1], n)
-            x_new = _interp(t_new, tr.times, tr.positions, kind)
-        else:
-            s = np.concatenate([[0.0], np.cumsum(tr.step_lengths())])
-            keep = np.concatenate([[True], np.diff(s) > 0])
-            s, t, x = s[keep], tr.times[keep], tr.positions[keep]
-            if s[-1] <= 0:
-                raise DemonstrationError(
-                    f"demonstration {tr.label!r}: cannot resample by arc length, it does not move"
-                )
-            s_new = np.linspace(0.0, s[-1], n)
-            t_new = np.interp(s_new, s, t)
-            x_new = _interp(s_new, s, x, kind)
-        t_new[0], t_new[-1] = tr.times[0], tr.times[-1]
-        x_new[0], x_new[-1] = tr.positions[0], tr.positions[-1]
+        t_new, x_new = _resampled_path(tr, n, mode, kind)
         if velocity_method is None:
             v_new = _interp(t_new, tr.times, tr.velocities, "linear")
         else:
             v_new = estimate_velocity_array(t_new, x_new, velocity_method)
         trajs.append(Trajectory(t_new, x_new, v_new, tr.label))
     return demos.with_trajectories(trajs)
+
+
+def resampled_paths(
+    demos: Demonstrations, n_points: int, mode: str = "time"
+) -> list[tuple[FloatArray, FloatArray]]:
+    """The times and positions of ``resample(demos, n_points, mode)``'s demonstrations (linear
+    interpolation), one ``(times, positions)`` pair each, without interpolating the velocities
+    or building the set (for a caller that needs the paths only, as the diffeo learner's mean
+    curve). The arguments are assumed checked (:func:`resample` checks them)."""
+    return [_resampled_path(tr, int(n_points), mode, "linear") for tr in demos]
+
+
+def _resampled_path(tr: Trajectory, n: int, mode: str, kind: str) -> tuple[FloatArray, FloatArray]:
+    """The times and positions of one demonstration resampled as :func:`resample` says."""
+    if mode == "time":
+        t_new = np.linspace(tr.times[0], tr.times[-1], n)
+        x_new = _interp(t_new, tr.times, tr.positions, kind)
+    else:
+        s = np.concatenate([[0.0], np.cumsum(tr.step_lengths())])
+        keep = np.concatenate([[True], np.diff(s) > 0])
+        s, t, x = s[keep], tr.times[keep], tr.positions[keep]
+        if s[-1] <= 0:
+            raise DemonstrationError(
+                f"demonstration {tr.label!r}: cannot resample by arc length, it does not move"
+            )
+        s_new = np.linspace(0.0, s[-1], n)
+        t_new = np.interp(s_new, s, t)
+        x_new = _interp(s_new, s, x, kind)
+    t_new[0], t_new[-1] = tr.times[0], tr.times[-1]
+    x_new[0], x_new[-1] = tr.positions[0], tr.positions[-1]
+    return t_new, x_new
 
 
 def trim_rest(

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dsmotion.data.demonstrations import Demonstrations
-from dsmotion.data.preprocess import resample
+from dsmotion.data.preprocess import resampled_paths
 from dsmotion.errors import DemonstrationError
 from dsmotion.learners._prepare import Frame
 
@@ -323,9 +323,10 @@ def mean_curve(
     ``box``: as in :func:`data_size`."""
     scale = data_size(demos, goal, scaling, box)
     Sd = 1.0 / scale
-    rs = resample(demos, n_points, mode=mean_mode)
-    P = np.mean([tr.positions for tr in rs], axis=0)
-    T = np.mean([tr.times - tr.times[0] for tr in rs], axis=0)
+    # the resampled paths only: their velocities are not used
+    rs = resampled_paths(demos, n_points, mode=mean_mode)
+    P = np.mean([x for _, x in rs], axis=0)
+    T = np.mean([t - t[0] for t, _ in rs], axis=0)
     X = (P - goal) * Sd
     seg = np.linalg.norm(np.diff(X, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
