@@ -467,6 +467,260 @@ def truncated() -> Case:
     )
 
 
+# --- the second batch (session 8): shapes, rates, sensors and mistakes not covered above --------
+
+
+def helix() -> Case:
+    """A helix descending 20 cm onto the goal in 1.5 turns of shrinking radius (3-D, 100 Hz)."""
+    paths = []
+    for r0, ph, T in ((0.08, 0.0, 3.0), (0.07, 1.0, 3.3), (0.09, 2.0, 2.8)):
+
+        def c(s, r0=r0, ph=ph):
+            r, a = r0 * (1 - s), 3 * np.pi * s + ph
+            return GOAL3 + np.stack([r * np.cos(a), r * np.sin(a), 0.2 * (1 - s)], axis=1)
+
+        def dc(s, r0=r0, ph=ph):
+            r, a = r0 * (1 - s), 3 * np.pi * s + ph
+            w = 3 * np.pi
+            return np.stack(
+                [
+                    -r0 * np.cos(a) - r * w * np.sin(a),
+                    -r0 * np.sin(a) + r * w * np.cos(a),
+                    -0.2 * np.ones_like(s),
+                ],
+                axis=1,
+            )
+
+        paths.append(_curve(c, dc, T=T, rate=100, rest0=0.3, rest1=0.3))
+    return _case("helix_3d", "descending helix, 1.5 turns", paths, [3.0, 3.3, 2.8])
+
+
+def four_sides() -> Case:
+    """Four curved strokes into the goal from north, east, south and west (a pinwheel)."""
+    paths = []
+    for k in range(4):
+        a = k * np.pi / 2
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        paths.append(
+            _segment(
+                R @ [0.2, 0.0],
+                [0.0, 0.0],
+                [R @ [0.12, 0.08]],
+                [0.5],
+                T=1.5 + 0.1 * k,
+                rate=100,
+                rest0=0.2,
+                rest1=0.2,
+            )
+        )
+    return _case("four_sides_2d", "4 curved strokes from 4 sides", paths, [1.5, 1.6, 1.7, 1.8])
+
+
+def gap() -> Case:
+    """A 0.4 s dropout of the recorder in the middle of every motion (samples missing)."""
+    truth = reach_paths(seed=20)
+    pos, times = [], []
+    for t, x, _ in truth:
+        keep = ~((t > 0.9) & (t < 1.3))
+        pos.append(x[keep])
+        times.append(t[keep])
+    return _case(
+        "gap_0p4s", "0.4 s dropout mid-motion", truth, [1.5, 1.8, 1.6], data=pos, kw={"t": times}
+    )
+
+
+def float32() -> Case:
+    """Positions and times as float32 arrays (a logger's single precision)."""
+    paths = reach_paths(seed=21)
+    return _case(
+        "float32",
+        "float32 positions and times",
+        paths,
+        [1.5, 1.8, 1.6],
+        data=[x.astype(np.float32) for _, x, _ in paths],
+        kw={"t": [t.astype(np.float32) for t, _, _ in paths]},
+    )
+
+
+def quantized() -> Case:
+    """1 kHz recordings rounded to 0.1 mm (an encoder's or a tracker's resolution)."""
+    paths = reach_paths(seed=22, rate=1000)
+    return _case(
+        "quantized_0p1mm_1khz",
+        "1 kHz, positions rounded to 0.1 mm",
+        paths,
+        [1.5, 1.8, 1.6],
+        data=[np.round(x / 1e-4) * 1e-4 for _, x, _ in paths],
+        kw={"dt": 0.001},
+    )
+
+
+def nan_rows() -> Case:
+    """A motion-capture dropout written as NaN rows: must be refused, naming the sample."""
+    paths = reach_paths(seed=23)
+    pos = [x.copy() for _, x, _ in paths]
+    pos[1][70:73] = np.nan
+    return _case(
+        "nan_dropout",
+        "3 NaN rows (marker lost)",
+        paths,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"dt": 0.01},
+        expect="error",
+    )
+
+
+def many() -> Case:
+    """Twelve reaches from scattered starts."""
+    Ts = tuple(1.3 + 0.05 * k for k in range(12))
+    return _case("many_12", "12 reaches, scattered starts", reach_paths(seed=24, Ts=Ts), list(Ts))
+
+
+def start_near_goal() -> Case:
+    """Two reaches and one that starts 1.8 cm from the goal (4 % of the extent)."""
+    paths = reach_paths(seed=25, Ts=(1.5, 1.6))
+    s = GOAL3 + [0.015, 0.01, 0.0]
+    paths.append(_segment(s, GOAL3, T=0.6, rate=100, rest0=0.3, rest1=0.3))
+    return _case("start_near_goal", "one demo starts 1.8 cm from the goal", paths, [1.5, 1.6, 0.6])
+
+
+def hesitant() -> Case:
+    """The arm backs up 2 cm (away from the goal) before it reaches: the distance rises first."""
+    paths = []
+    for k, T in enumerate((1.8, 2.0, 1.9)):
+        s = GOAL3 + [0.3, 0.05 * (k - 1), 0.1]
+        back = s + [0.02, 0.0, 0.005]
+        t1, x1, v1 = _segment(s, back, T=0.4, rate=100, rest0=0.3)
+        via = 0.5 * (back + GOAL3) + [0.0, 0.05, 0.03]
+        t2, x2, v2 = _segment(back, GOAL3, [via], [0.5], T=T, rate=100, rest1=0.3, t0=t1[-1] + 0.01)
+        paths.append((np.r_[t1, t2], np.r_[x1, x2], np.r_[v1, v2]))
+    return _case("hesitant_start", "backs up 2 cm before reaching", paths, [2.2, 2.4, 2.3])
+
+
+def rate_10hz() -> Case:
+    """10 Hz tracking (a webcam): 16-19 samples per motion."""
+    paths = reach_paths(seed=26, rate=10)
+    return _positions_case("rate_10hz", "10 Hz tracking", paths, [1.5, 1.8, 1.6], dt=0.1)
+
+
+def long_1khz() -> Case:
+    """Three 18-22 s reaches at 1 kHz (61 000 samples)."""
+    paths = reach_paths(seed=27, rate=1000, Ts=(20.0, 18.0, 22.0), rest=0.5)
+    return _positions_case(
+        "long_1khz_20s", "1 kHz, 18-22 s, 61k samples", paths, [20.0, 18.0, 22.0], dt=0.001
+    )
+
+
+def identical() -> Case:
+    """One demonstration passed three times (the same array)."""
+    paths = reach_paths(seed=28, Ts=(1.5,))
+    return _case(
+        "identical_x3",
+        "the same demo three times",
+        paths,
+        [1.5],
+        data=[paths[0][1]] * 3,
+        kw={"dt": 0.01},
+    )
+
+
+def near_planar() -> Case:
+    """Reaches in the plane z = 0.3 m whose z carries 1e-7 m of sensor noise: the field off the
+    plane is unconstrained by the data and must still converge."""
+    rng = np.random.default_rng(29)
+    paths = []
+    for t, x, v in reach_paths(seed=29):
+        x, v = x.copy(), v.copy()
+        x[:, 2] = 0.3 + 1e-7 * rng.normal(size=len(x))
+        v[:, 2] = 0.0
+        paths.append((t, x, v))
+    return _positions_case(
+        "near_planar_1e-7", "planar, z noise 1e-7 m", paths, [1.5, 1.8, 1.6], dt=0.01
+    )
+
+
+def depth_noise() -> Case:
+    """Planar reaches whose out-of-plane coordinate carries 1 mm of noise (a camera's depth)
+    while the other two are exact."""
+    rng = np.random.default_rng(33)
+    truth, pos = [], []
+    for t, x, v in reach_paths(seed=33):
+        x, v = x.copy(), v.copy()
+        x[:, 2], v[:, 2] = 0.3, 0.0
+        truth.append((t, x, v))
+        p = x.copy()
+        p[:, 2] += 1e-3 * rng.normal(size=len(x))
+        pos.append(p)
+    return _case(
+        "depth_noise_1mm", "1 mm noise on z only", truth, [1.5, 1.8, 1.6], data=pos, kw={"dt": 0.01}
+    )
+
+
+def long_rest() -> Case:
+    """5 s at rest before each motion."""
+    out = []
+    for t, x, v in reach_paths(seed=30):
+        n = 500
+        out.append(
+            (
+                np.r_[np.arange(n) * 0.01, t + n * 0.01],
+                np.r_[np.repeat(x[:1], n, 0), x],
+                np.r_[np.zeros((n, 3)), v],
+            )
+        )
+    return _positions_case("rest_5s_start", "5 s rest first", out, [1.5, 1.8, 1.6], dt=0.01)
+
+
+def time_reversed() -> Case:
+    """Timestamps in decreasing order (a log read backwards): must be refused."""
+    paths = reach_paths(seed=31)
+    return _case(
+        "time_reversed",
+        "timestamps decreasing",
+        paths,
+        [1.5, 1.8, 1.6],
+        data=[x for _, x, _ in paths],
+        kw={"t": [t[::-1].copy() for t, _, _ in paths]},
+        expect="error",
+    )
+
+
+def fast() -> Case:
+    """Fast 0.35-0.4 s reaches (about 2 m/s) at 1 kHz."""
+    paths = reach_paths(seed=32, Ts=(0.35, 0.4, 0.38), rate=1000, rest=0.2)
+    return _positions_case(
+        "fast_2mps", "0.35-0.4 s reaches, 1 kHz", paths, [0.35, 0.4, 0.38], dt=0.001
+    )
+
+
+def one_hook() -> Case:
+    """A single 2-D hook-shaped stroke."""
+    p = [
+        _segment(
+            [-0.2, 0.05],
+            [0.0, 0.0],
+            [[-0.15, 0.15], [-0.02, 0.1]],
+            [0.35, 0.7],
+            T=2.0,
+            rate=100,
+            rest0=0.2,
+            rest1=0.2,
+        )
+    ]
+    return _positions_case("one_demo_hook_2d", "one 2-D hook", p, [2.0], dt=0.01)
+
+
+def opposite() -> Case:
+    """Two reaches arriving from opposite sides of the goal, curving the other way each."""
+    paths = []
+    for sgn in (1, -1):
+        s = GOAL3 + [0.25 * sgn, 0.0, 0.05]
+        via = GOAL3 + [0.12 * sgn, 0.1 * sgn, 0.1]
+        paths.append(_segment(s, GOAL3, [via], [0.5], T=1.6, rate=100, rest0=0.3, rest1=0.3))
+    return _case("opposite_3d", "reaches from opposite sides", paths, [1.6, 1.6])
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -499,6 +753,25 @@ CASES: dict[str, Callable[[], Case]] = {
     "transposed": transposed,
     "epoch_timestamps": epoch_times,
     "truncated_moving_end": truncated,
+    "helix_3d": helix,
+    "four_sides_2d": four_sides,
+    "gap_0p4s": gap,
+    "float32": float32,
+    "quantized_0p1mm_1khz": quantized,
+    "nan_dropout": nan_rows,
+    "many_12": many,
+    "start_near_goal": start_near_goal,
+    "hesitant_start": hesitant,
+    "rate_10hz": rate_10hz,
+    "long_1khz_20s": long_1khz,
+    "identical_x3": identical,
+    "near_planar_1e-7": near_planar,
+    "depth_noise_1mm": depth_noise,
+    "rest_5s_start": long_rest,
+    "time_reversed": time_reversed,
+    "fast_2mps": fast,
+    "one_demo_hook_2d": one_hook,
+    "opposite_3d": opposite,
 }
 
 

@@ -18,10 +18,12 @@ import numpy as np
 import pytest
 
 from dsmotion.data import Demonstrations
+from dsmotion.data.lasa import load_lasa
 from dsmotion.data.motion import position_noise
 from dsmotion.data.synthetic.paths import minimum_jerk_via
 from dsmotion.learners import make_learner
 from dsmotion.learners._convergence import FLAT_BOX_FRACTION, box_starts, reach_goal
+from dsmotion.learners._prepare import rest_start, rest_starts, with_rest_starts
 from dsmotion.learners.acceptance import motion_durations
 
 GOAL = np.array([0.5, 0.0, 0.3])
@@ -93,3 +95,48 @@ def test_seds_converges_off_the_plane(z_noise: float) -> None:
     dt = 5.0 * max(TS) / 2000.0
     reached, _ = reach_goal(model, S, np.asarray(model.goal), 0.01 * ext, dt, 2000)
     assert np.all(reached), f"{np.sum(~reached)} of 24 off-plane starts did not arrive"
+
+
+def test_rest_start_is_the_mean_of_a_noisy_rest() -> None:
+    """A recording that rests 0.3 s before it moves, with 1 mm of noise: the check's start is the
+    mean of the resting samples (about 30), 5x closer to the true start than the first sample."""
+    rng = np.random.default_rng(7)
+    errs_first, errs_rest = [], []
+    for _ in range(20):
+        d = planar_reaches(0.0, seed=int(rng.integers(1 << 30)))
+        pos = [tr.positions + 1e-3 * rng.normal(size=tr.positions.shape) for tr in d]
+        noisy = Demonstrations.from_arrays(pos, [tr.times for tr in d])
+        starts = rest_starts(noisy)
+        for tr, tr0, s in zip(noisy, d, starts, strict=True):
+            errs_first.append(np.linalg.norm(tr.positions[0] - tr0.positions[0]))
+            errs_rest.append(np.linalg.norm(s - tr0.positions[0]))
+    assert np.median(errs_rest) < 0.3 * np.median(errs_first)
+    # where the onset is found at the first sample (no rest: 1 of these 60) the first sample stays
+    assert np.mean(np.array(errs_rest) < 1e-3) >= 0.95
+
+
+def test_rest_start_keeps_exact_and_restless_starts() -> None:
+    """An exact rest, a recording without a rest and the LASA shapes keep their first sample."""
+    d = planar_reaches(0.0)
+    np.testing.assert_array_equal(rest_starts(d), d.starts())
+    assert with_rest_starts(d) is d
+    for name in ("Angle", "CShape", "BendedLine", "Multi_Models_3"):
+        demos = load_lasa(name)
+        np.testing.assert_array_equal(rest_starts(demos), demos.starts())
+        tr = demos[0]
+        assert np.array_equal(rest_start(tr), tr.positions[0])
+
+
+def test_depth_noise_seds_is_not_silent() -> None:
+    """``depth_noise_1mm``: SEDS crawled from the true start of one reach and arrived from its
+    noisy first sample; from the rest's mean the check sees the crawl, so the fit either arrives
+    from the true starts or warns."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    import unseen_cases
+    import unseen_suite
+
+    row = unseen_suite.run_cell("seds", unseen_cases.make("depth_noise_1mm"), timeout=0)
+    assert row["verdict"] not in ("SILENT", "BUG"), row

@@ -72,6 +72,26 @@ FAST = [
     ("d1_both_sides", "diffeo"),
     ("d4", "diffeo"),
     ("transposed", "diffeo"),
+    # the second batch (session 8)
+    ("helix_3d", "lmds_diffeo"),
+    ("four_sides_2d", "diffeo"),
+    ("gap_0p4s", "diffeo"),
+    ("float32", "seds"),
+    ("quantized_0p1mm_1khz", "diffeo"),
+    ("nan_dropout", "diffeo"),
+    ("many_12", "diffeo"),
+    ("start_near_goal", "diffeo"),
+    ("hesitant_start", "diffeo"),
+    ("rate_10hz", "diffeo"),
+    ("long_1khz_20s", "diffeo"),
+    ("identical_x3", "diffeo"),
+    ("near_planar_1e-7", "seds"),
+    ("depth_noise_1mm", "diffeo"),
+    ("rest_5s_start", "lmds_diffeo"),
+    ("time_reversed", "diffeo"),
+    ("fast_2mps", "diffeo"),
+    ("one_demo_hook_2d", "diffeo"),
+    ("opposite_3d", "diffeo"),
 ]
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.

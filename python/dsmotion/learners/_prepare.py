@@ -53,6 +53,9 @@ __all__ = [
     "peak_speed",
     "prepare",
     "quantize",
+    "rest_start",
+    "rest_starts",
+    "with_rest_starts",
 ]
 
 #: Window of the speed measurements, as a fraction of each demonstration's duration.
@@ -292,3 +295,56 @@ class Frame:
             for tr in demos
         ]
         return Demonstrations(trs, goal=np.zeros(demos.dim), goal_tolerance=np.inf)
+
+
+#: Fewest samples before a demonstration's motion onset whose mean is taken as its start.
+REST_START_MIN_SAMPLES = 3
+
+
+def rest_start(tr: Trajectory) -> np.ndarray:
+    """Where the demonstration ``tr`` starts, as the checks integrate from it: the mean of its
+    samples before the motion's onset (:func:`dsmotion.data.motion.motion_span_array`, spikes
+    removed) when there are at least :data:`REST_START_MIN_SAMPLES` of them and they differ, else
+    its first sample.
+
+    A recording that begins at rest holds the start many times: its mean is the start to a
+    fraction of the noise, where the first sample is off by the whole noise.  The reproduction
+    from one noisy sample can pass where the one from the true start fails: SEDS on planar
+    reaches with 1 mm of noise on z (``benches/unseen_cases.py``, ``depth_noise_1mm``) crawled at
+    26 % of the extent from the true start of one reach and from anywhere within 1 mm of it,
+    and arrived from its first sample, 1.7 mm off the plane; the check passed it.  The LASA
+    recordings have at most 2 samples before their onsets: their starts are their first samples."""
+    x0 = tr.positions[0]
+    if tr.n_points < 5:
+        return x0
+    a, _ = motion_span_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION)
+    before = int(np.searchsorted(tr.times, a, side="left"))
+    if before < REST_START_MIN_SAMPLES:
+        return x0
+    clean, _ = spike_free_positions(tr.times, tr.positions)
+    rest = clean[:before]
+    if np.all(rest == x0):
+        return x0
+    return np.mean(rest, axis=0)
+
+
+def rest_starts(demos: Demonstrations) -> np.ndarray:
+    """(n, d): :func:`rest_start` of every demonstration of ``demos``."""
+    return np.vstack([rest_start(tr) for tr in demos])
+
+
+def with_rest_starts(demos: Demonstrations) -> Demonstrations:
+    """``demos`` with each demonstration's first sample replaced by its :func:`rest_start` (the
+    set itself when none changes)."""
+    starts = rest_starts(demos)
+    changed = [not np.array_equal(s, tr.positions[0]) for s, tr in zip(starts, demos, strict=True)]
+    if not any(changed):
+        return demos
+    out = []
+    for s, tr, c in zip(starts, demos, changed, strict=True):
+        if c:
+            x = tr.positions.copy()
+            x[0] = s
+            tr = tr.replace(positions=x)
+        out.append(tr)
+    return Demonstrations(out, goal=demos.goal, goal_tolerance=demos.goal_tolerance)

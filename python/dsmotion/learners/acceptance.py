@@ -64,7 +64,15 @@ from dsmotion.errors import FitWarning, InvalidInputError
 
 from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
-from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
+from ._prepare import (
+    SPEED_WINDOW_FRACTION,
+    as_demonstrations,
+    box_extent,
+    data_scale,
+    peak_speed,
+    rest_starts,
+    with_rest_starts,
+)
 from .fidelity import FIDELITY_THRESHOLD, check_threshold, report_fields, shape_message
 
 __all__ = [
@@ -260,7 +268,7 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
     scale = data_scale(demos)
     durations = motion_durations(demos)
     unit = _Unit(model, goal, scale)
-    starts = (demos.starts() - goal) / scale
+    starts = (rest_starts(demos) - goal) / scale
     times, final = arrivals(
         unit,
         starts,
@@ -329,7 +337,7 @@ def check_acceptance(
         # in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01; a flat dimension (a
         # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
-        zdemos = _unit_demos(demos, goal, scale)
+        zdemos = _unit_demos(with_rest_starts(demos), goal, scale)
         zbox, sbox = _boxes(lo, hi, goal, scale)
         run = _integrate(unit, KnownBox(zdemos, zbox), durations, rng, sbox)
         task.advance()

@@ -17,7 +17,7 @@ from dsmotion.core import SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidParameterError
 from dsmotion.learners._convergence import reach_goal
-from dsmotion.learners._prepare import Frame, peak_speed, prepare
+from dsmotion.learners._prepare import Frame, peak_speed, prepare, rest_starts
 from dsmotion.learners.acceptance import motion_durations
 
 __all__ = ["LEARNER_TRIM"]
@@ -38,10 +38,11 @@ def _speed_limited(model: Any, max_speed: float | None) -> Any:
 
 def _demo_check(frame: Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
     """Starts (normalised) and time steps of the learners' own demo-start check: the
-    demonstrations' first samples, as the acceptance check takes them, and 1/400 of each one's
+    demonstrations' starts as the acceptance check takes them (the mean of a resting start,
+    :func:`~dsmotion.learners._prepare.rest_start`), and 1/400 of each one's
     motion duration (:func:`~dsmotion.learners.acceptance.motion_durations`); :func:`_demo_reach`
     integrates 800 steps, the acceptance criterion's 2 × the duration."""
-    return frame.positions(raw.starts()), motion_durations(raw) / 400.0
+    return frame.positions(rest_starts(raw)), motion_durations(raw) / 400.0
 
 
 def _demo_reach(model: Any, starts: np.ndarray, dts: np.ndarray, goal: np.ndarray, tol: float):
