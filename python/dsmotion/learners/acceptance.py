@@ -39,9 +39,8 @@ the shortest step); a core model is integrated by the core's kernel (``dsmotion.
 released), anything else by the NumPy reference (all rows at once through ``velocity_batch``,
 arrived rows dropped), the two equal to rounding; the random draws come from
 ``numpy.random.default_rng(seed)``, so the check is deterministic.  The smoothed speeds behind the
-durations and the peak speed are computed once per demonstration
-(:func:`dsmotion.data.velocity.smoothed_speed_and_noise` keeps them), so the learner's own use
-of them and the check share the work.
+durations and the peak speed are computed once per demonstration (kept by
+:func:`dsmotion.data.velocity.smoothed_speed_and_noise`): the learner and the check share them.
 """
 
 from __future__ import annotations
@@ -64,15 +63,8 @@ from dsmotion.errors import FitWarning, InvalidInputError
 
 from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
-from ._prepare import (
-    SPEED_WINDOW_FRACTION,
-    as_demonstrations,
-    box_extent,
-    data_scale,
-    peak_speed,
-    rest_starts,
-    with_rest_starts,
-)
+from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
+from ._prepare import with_rest_starts as _with_rest_starts
 from .fidelity import FIDELITY_THRESHOLD, check_threshold, report_fields, shape_message
 
 __all__ = [
@@ -260,7 +252,7 @@ def _unit_demos(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrat
 
 def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
     """Criterion 1 alone (for :func:`dsmotion.metrics.demo_arrivals`): the reproduction from
-    every demonstration's start, up to ``DEMO_TIME_FACTOR`` times its duration."""
+    every demonstration's start (a resting one's mean), up to ``DEMO_TIME_FACTOR`` × its duration."""
     demos = as_demonstrations(demonstrations)
     goal = np.asarray(getattr(model, "goal", demos.goal), dtype=np.float64).reshape(-1)
     if goal.shape != (demos.dim,):
@@ -268,7 +260,7 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
     scale = data_scale(demos)
     durations = motion_durations(demos)
     unit = _Unit(model, goal, scale)
-    starts = (rest_starts(demos) - goal) / scale
+    starts = (_with_rest_starts(demos).starts() - goal) / scale
     times, final = arrivals(
         unit,
         starts,
@@ -337,7 +329,7 @@ def check_acceptance(
         # in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01; a flat dimension (a
         # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
-        zdemos = _unit_demos(with_rest_starts(demos), goal, scale)
+        zdemos = _unit_demos(_with_rest_starts(demos), goal, scale)
         zbox, sbox = _boxes(lo, hi, goal, scale)
         run = _integrate(unit, KnownBox(zdemos, zbox), durations, rng, sbox)
         task.advance()
