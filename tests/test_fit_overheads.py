@@ -1,7 +1,7 @@
 """Work the heuristic diffeo fit and the acceptance check no longer repeat (same results).
 
 * The bounding boxes: the check maps the data's box into its units of the data instead of
-  searching the mapped positions again (``acceptance._boxes``, ``_box.KnownBox``), and the diffeo learner maps the
+  searching the mapped positions again (``acceptance._unit_sets``, ``_box.KnownBox``), and the diffeo learner maps the
   prepared data's box to the normalised data (``curves.normalised_box``) for the scaling S and the
   speed model instead of searching it twice more. Exact because every map is monotone.
 * ``Learner._get_param_names`` reads the constructor's signature once per class.
@@ -20,7 +20,13 @@ from dsmotion.learners import make_learner
 from dsmotion.learners._base import Learner
 from dsmotion.learners._box import KnownBox
 from dsmotion.learners._prepare import data_scale, prepare
-from dsmotion.learners.acceptance import _boxes, _integrate, _Unit, _unit_demos, motion_durations
+from dsmotion.learners.acceptance import (
+    _integrate,
+    _Unit,
+    _unit_demos,
+    _unit_sets,
+    motion_durations,
+)
 from dsmotion.learners.diffeo import curves
 from dsmotion.learners.diffeo.curves import data_size, denoised, normalised, normalised_box
 
@@ -61,8 +67,11 @@ def test_mapped_boxes_are_the_searched_ones(k):
     L = data_scale(demos)
     # the acceptance check's units of the data
     zd = _unit_demos(demos, goal, L)
-    zbox = _boxes(lo, hi, goal, L)[0]
-    for got, want in zip(KnownBox(zd, zbox).bounding_box(), zd.bounding_box()):
+    zdemos, boxed, _ = _unit_sets(demos, lo, hi, goal, L)
+    # mapped where no start moved (every LASA set), else searched: the box of zdemos either way
+    assert isinstance(boxed, KnownBox) == np.array_equal(zdemos.starts(), zd.starts())
+    assert isinstance(boxed, KnownBox) or k >= 3
+    for got, want in zip(boxed.bounding_box(), zdemos.bounding_box()):
         np.testing.assert_array_equal(got, want)
     # the learner's normalised data (quantized to 2^-20)
     nd = normalised(demos, goal, L)
@@ -107,11 +116,10 @@ def test_the_check_integrates_the_same_rows_with_the_mapped_box():
     lo, hi = demos.bounding_box()
     unit, zd = _Unit(model, goal, L), _unit_demos(demos, goal, L)
     durations = motion_durations(demos)
-    zbox, sbox = _boxes(lo, hi, goal, L)
-    searched = zd.bounding_box()
-    for got, want in zip(zbox, searched):
+    _, boxed, sbox = _unit_sets(demos, lo, hi, goal, L)
+    for got, want in zip(boxed.bounding_box(), zd.bounding_box()):
         np.testing.assert_array_equal(got, want)
-    a = _integrate(unit, KnownBox(zd, zbox), durations, np.random.default_rng(0), sbox)
+    a = _integrate(unit, boxed, durations, np.random.default_rng(0), sbox)
     b = _integrate(unit, zd, durations, np.random.default_rng(0), sbox)
     for f in ("randoms", "times", "final", "horizons", "ends"):
         _same(getattr(a, f), getattr(b, f))
@@ -210,3 +218,26 @@ def test_the_mean_curves_paths_are_resamples(mode):
             for tr, (t, x) in zip(rs, rp):
                 _same(tr.times, t)
                 _same(tr.positions, x)
+
+
+def test_a_moved_rest_start_has_its_box_searched():
+    """A recording that begins at rest starts the checks from its resting samples' mean: when
+    that moves an extreme first sample, the set's box is searched, not the data's mapped."""
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 2.0, 400)
+    s = np.clip((t - 0.5) / 1.5, 0.0, 1.0)
+    s = 10 * s**3 - 15 * s**4 + 6 * s**5  # rests for 0.5 s, then a minimum-jerk reach
+    trs = []
+    for i in range(3):
+        x = np.column_stack([-(1.0 + 0.1 * i) * (1.0 - s), 0.4 * np.sin(np.pi * s)])
+        x[:100] += rng.normal(scale=1e-4, size=(100, 2))  # the rest, 0.5 s
+        x[0, 0] = x[:100, 0].min() - 1e-4  # the first sample is the extreme
+        x[-1] = 0.0
+        trs.append(Trajectory(t, x, np.gradient(x, t, axis=0), f"r{i}"))
+    demos = Demonstrations(trs, goal=np.zeros(2), goal_tolerance=np.inf)
+    goal, L = np.zeros(2), data_scale(demos)
+    lo, hi = demos.bounding_box()
+    zdemos, boxed, _ = _unit_sets(demos, lo, hi, goal, L)
+    assert not np.array_equal(zdemos.starts(), _unit_demos(demos, goal, L).starts())
+    assert boxed is zdemos
+    assert zdemos.bounding_box()[0][0] > ((lo - goal) / L)[0]

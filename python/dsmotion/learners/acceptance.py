@@ -225,14 +225,15 @@ class _Unit:
         return None
 
 
-def _boxes(lo: np.ndarray, hi: np.ndarray, goal: np.ndarray, scale: float):
-    """``(zbox, sbox)`` from the data's box (lo, hi), in units of the data: the box of
-    ``_unit_demos``, ``((lo − x*)/L, (hi − x*)/L)``, which is that of the mapped positions exactly
-    (z = fl(fl(x − x*)/L) is monotone in x, each rounding is, so its extremes are those of the
-    extreme x; not searched again), and the speed box's corners."""
-    zbox = ((lo - goal) / scale, (hi - goal) / scale)
+def _unit_sets(demos: Demonstrations, lo, hi, goal: np.ndarray, scale: float):
+    """``(zdemos, boxed, sbox)``: ``_unit_demos`` of the set with its rest starts; that set with
+    its box (lo, hi) mapped, ((lo − x*)/L, (hi − x*)/L), when no start moved (the mapped positions'
+    box exactly: fl(fl(x − x*)/L) is monotone in x; not searched again); the speed box."""
+    rested = _with_rest_starts(demos)
+    zdemos, zbox = _unit_demos(rested, goal, scale), ((lo - goal) / scale, (hi - goal) / scale)
     centre, half = scaled_box(KnownBox(None, zbox), SPEED_BOX, floor=0.005)
-    return zbox, (centre - half, centre + half)
+    boxed = KnownBox(zdemos, zbox) if rested is demos else zdemos
+    return zdemos, boxed, (centre - half, centre + half)
 
 
 def _fmt_point(x: np.ndarray) -> str:
@@ -329,9 +330,8 @@ def check_acceptance(
         # in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01; a flat dimension (a
         # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
-        zdemos = _unit_demos(_with_rest_starts(demos), goal, scale)
-        zbox, sbox = _boxes(lo, hi, goal, scale)
-        run = _integrate(unit, KnownBox(zdemos, zbox), durations, rng, sbox)
+        zdemos, boxed, sbox = _unit_sets(demos, lo, hi, goal, scale)
+        run = _integrate(unit, boxed, durations, rng, sbox)
         task.advance()
         bound = speed_bound(model, vpeak)
         vmax, vat = run.vmax, run.vmax_at
