@@ -89,6 +89,7 @@ class Trajectory:
                 f"demonstration label must be a str, got {type(label).__name__}"
             )
         where = _where(label)
+        _check_real(where, times=self.times, positions=self.positions, velocities=self.velocities)
         try:
             t = np.array(self.times, dtype=np.float64, copy=True)
             x = np.array(self.positions, dtype=np.float64, copy=True)
@@ -578,6 +579,7 @@ def _trajectory_from_arrays(
     velocities estimated with ``method`` when absent (after the arrays are validated)."""
     label = str(label)
     where = _where(label)
+    _check_real(where, positions=positions, times=times, velocities=velocities)
     try:
         x = np.asarray(positions, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -598,3 +600,11 @@ def _trajectory_from_arrays(
         probe = Trajectory(t, x, np.zeros_like(x), label)
         velocities = estimate_velocity_array(probe.times, probe.positions, method=method)
     return Trajectory(t, x, velocities, label)
+
+
+def _check_real(where: str, **arrays: Any) -> None:
+    """DemonstrationError when one of ``arrays`` is complex: converting it to float would drop
+    its imaginary part without a word (NumPy only warns)."""
+    for name, a in arrays.items():
+        if a is not None and np.iscomplexobj(a):
+            raise DemonstrationError(f"{where}: {name} must be real numbers, got a complex array")

@@ -85,7 +85,10 @@ def to_demonstrations(data: Any, *, dt: Any = None, t: Any = None) -> Demonstrat
             "invalid argument `dt`: position arrays need their sample period dt (seconds) or "
             "their sample times t"
         )
-    single = isinstance(data, np.ndarray) and data.ndim == 2
+    # a numeric 1-D array is one demonstration of 1-D positions, as in a list (from_arrays)
+    single = isinstance(data, np.ndarray) and (
+        data.ndim == 2 or (data.ndim == 1 and data.dtype != object)
+    )
     if not single and isinstance(data, Sequence) and data and _is_row_list(data):
         single = True  # a nested list of rows, e.g. [[0, 0], [1, 1], ...]
     positions = [data] if single else list(data)
