@@ -1,14 +1,11 @@
-"""Demonstration containers: one :class:`Trajectory` and a set of them,
-:class:`Demonstrations`.
+"""Demonstration containers: one :class:`Trajectory` and a set of them, :class:`Demonstrations`.
 
-A demonstration is a sampled trajectory (τ_{n,t}, x_{n,t}) with velocities
-ẋ_{n,t}, n = 1..N, t = 1..T_n (Ahonen 2018, Eqs. 2.15-2.16); every
-demonstration of a set may have its own number of points T_n, and all end at a
-common goal x* (the equilibrium of the dynamical system to be learnt).
+A demonstration is a sampled trajectory (τ_{n,t}, x_{n,t}) with velocities ẋ_{n,t}, n = 1..N,
+t = 1..T_n (Ahonen 2018, Eqs. 2.15-2.16); every demonstration of a set may have its own number of
+points T_n, and all end at a common goal x* (the equilibrium of the dynamical system to be learnt).
 
-Both classes are immutable: their arrays are read-only copies, and every
-transformation (``centered``, ``shifted``, the functions of
-:mod:`dsmotion.data.preprocess`) returns a new object.
+Both classes are immutable: their arrays are read-only copies, and every transformation
+(``centered``, ``shifted``, the functions of :mod:`dsmotion.data.preprocess`) returns a new object.
 """
 
 from __future__ import annotations
@@ -20,6 +17,7 @@ from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
+from dsmotion.data._checks import check_real as _check_real
 from dsmotion.data.velocity import check_dt, check_velocity_method, estimate_velocity_array
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
@@ -600,11 +598,3 @@ def _trajectory_from_arrays(
         probe = Trajectory(t, x, np.zeros_like(x), label)
         velocities = estimate_velocity_array(probe.times, probe.positions, method=method)
     return Trajectory(t, x, velocities, label)
-
-
-def _check_real(where: str, **arrays: Any) -> None:
-    """DemonstrationError when one of ``arrays`` is complex: converting it to float would drop
-    its imaginary part without a word (NumPy only warns)."""
-    for name, a in arrays.items():
-        if a is not None and np.iscomplexobj(a):
-            raise DemonstrationError(f"{where}: {name} must be real numbers, got a complex array")
