@@ -72,14 +72,18 @@ _ALL_CELLS = [(m, c) for m in SUITE_METHODS for c in SYNTHETIC_CASES]
 CELLS = _ALL_CELLS if FULL else FAST_CELLS
 
 
-def _sim_mark(case: str) -> list[pytest.MarkDecorator]:
+def _marks(method: str, case: str) -> list[pytest.MarkDecorator]:
+    """A skip for a Panda case without the simulator; a non-strict xfail for a known gap."""
+    marks = []
     if SYNTHETIC_CASES[case].needs_sim and not sim_available():
-        return [
+        marks.append(
             pytest.mark.skip(
                 reason="Panda cases need mujoco and pinocchio (pip install 'dsmotion[sim]')"
             )
-        ]
-    return []
+        )
+    if (method, case) in KNOWN_GAPS:
+        marks.append(pytest.mark.xfail(reason=KNOWN_GAPS[method, case], strict=False))
+    return marks
 
 
 #: Cells of the full grid whose judge and acceptance check disagree on some machines, with the
@@ -93,20 +97,7 @@ KNOWN_GAPS: dict[tuple[str, str], str] = {
 
 
 def _cell_params() -> list[pytest.param]:
-    return [
-        pytest.param(
-            m,
-            c,
-            id=f"{m}-{c}",
-            marks=_sim_mark(c)
-            + (
-                [pytest.mark.xfail(reason=KNOWN_GAPS[m, c], strict=False)]
-                if (m, c) in KNOWN_GAPS
-                else []
-            ),
-        )
-        for m, c in CELLS
-    ]
+    return [pytest.param(m, c, id=f"{m}-{c}", marks=_marks(m, c)) for m, c in CELLS]
 
 
 # --------------------------------------------------------------------------

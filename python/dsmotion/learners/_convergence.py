@@ -12,7 +12,7 @@ from dsmotion import _core
 from dsmotion._core import DynamicalSystem
 from dsmotion.errors import InvalidInputError
 
-from ._box import EVALUATION_SCALE, rk4_step, scaled_box
+from ._box import EVALUATION_SCALE, KnownBox, rk4_step, scaled_box
 
 __all__ = [
     "InvalidStepBudgetError",
@@ -79,7 +79,7 @@ def box_starts(demos, n: int, rng: np.random.Generator, n_faces: int = 0) -> np.
     lo, hi = demos.bounding_box()
     diag = float(np.linalg.norm(hi - lo))
     floor = FLAT_BOX_FRACTION * float(np.max(np.asarray(hi) - np.asarray(lo)))
-    centre, half = scaled_box(demos, EVALUATION_SCALE, floor=floor)
+    centre, half = scaled_box(KnownBox(None, (lo, hi)), EVALUATION_SCALE, floor=floor)
     S = centre + half * rng.uniform(-1.0, 1.0, size=(n, demos.dim))
     if n_faces:
         U = rng.uniform(-1.0, 1.0, size=(n_faces, demos.dim))

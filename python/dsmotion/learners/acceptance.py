@@ -61,10 +61,10 @@ from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.motion import motion_span_array
 from dsmotion.errors import FitWarning, InvalidInputError
 
+from . import _prepare
 from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
-from ._prepare import with_rest_starts as _with_rest_starts
 from .fidelity import FIDELITY_THRESHOLD, check_threshold, report_fields, shape_message
 
 __all__ = [
@@ -229,7 +229,7 @@ def _unit_sets(demos: Demonstrations, lo, hi, goal: np.ndarray, scale: float):
     """``(zdemos, boxed, sbox)``: ``_unit_demos`` of the set with its rest starts; that set with
     its box (lo, hi) mapped, ((lo − x*)/L, (hi − x*)/L), when no start moved (the mapped positions'
     box exactly: fl(fl(x − x*)/L) is monotone in x; not searched again); the speed box."""
-    rested = _with_rest_starts(demos)
+    rested = _prepare.with_rest_starts(demos)
     zdemos, zbox = _unit_demos(rested, goal, scale), ((lo - goal) / scale, (hi - goal) / scale)
     centre, half = scaled_box(KnownBox(None, zbox), SPEED_BOX, floor=0.005)
     boxed = KnownBox(zdemos, zbox) if rested is demos else zdemos
@@ -261,7 +261,7 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
     scale = data_scale(demos)
     durations = motion_durations(demos)
     unit = _Unit(model, goal, scale)
-    starts = (_with_rest_starts(demos).starts() - goal) / scale
+    starts = (_prepare.rest_starts(demos) - goal) / scale
     times, final = arrivals(
         unit,
         starts,
