@@ -324,7 +324,7 @@ def check_acceptance(
         rng = np.random.default_rng(int(seed))
         lo, hi = demos.bounding_box()
         scale = box_extent(lo, hi)
-        vpeak = peak_speed(demos) if vpeak is None else _given_peak(vpeak)
+        vpeak = peak_speed(demos) if vpeak is None else check_threshold(vpeak, "vpeak")
         durations = motion_durations(demos)
         task.advance()
         # in units of the data (z = (x − x*)/L): goal 0, tolerance 0.01; a flat dimension (a
@@ -362,16 +362,6 @@ def check_acceptance(
         speed_bound=math.nan if bound is None else bound,
         **report_fields(unit, zdemos, run.times, run.horizons, threshold, GOAL_FRACTION),
     )
-
-
-def _given_peak(vpeak: Any) -> float:
-    """``vpeak`` of :func:`check_acceptance` as a float, or InvalidInputError."""
-    if isinstance(vpeak, bool) or not isinstance(vpeak, (int, float, np.floating, np.integer)):
-        raise InvalidInputError(f"invalid argument `vpeak`: expected a number, got {vpeak!r}")
-    v = float(vpeak)
-    if not (v > 0 and math.isfinite(v)):
-        raise InvalidInputError(f"invalid argument `vpeak`: {v!r} is not positive and finite")
-    return v
 
 
 def _check_inputs(model: Any, demos: Demonstrations, seed: Any) -> np.ndarray:
