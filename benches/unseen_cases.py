@@ -721,6 +721,19 @@ def opposite() -> Case:
     return _case("opposite_3d", "reaches from opposite sides", paths, [1.6, 1.6])
 
 
+def tremor() -> Case:
+    """Three reaches with a 6 Hz, 2 mm hand tremor on every coordinate, the rests included."""
+    rng = np.random.default_rng(40)
+    truth = reach_paths(seed=40)
+    pos = [
+        x + 0.002 * np.sin(2 * np.pi * 6 * t[:, None] + rng.uniform(0, 2 * np.pi, 3))
+        for t, x, _ in truth
+    ]
+    return _case(
+        "tremor_6hz_2mm", "6 Hz 2 mm tremor", truth, [1.5, 1.8, 1.6], data=pos, kw={"dt": 0.01}
+    )
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -772,6 +785,7 @@ CASES: dict[str, Callable[[], Case]] = {
     "fast_2mps": fast,
     "one_demo_hook_2d": one_hook,
     "opposite_3d": opposite,
+    "tremor_6hz_2mm": tremor,
 }
 
 

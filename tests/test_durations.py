@@ -127,6 +127,53 @@ def test_the_unseen_suites_noisy_reaches() -> None:
             assert 0.95 <= measured(t, x) / truth <= 1.12, (seed, T)
 
 
+#: Hand tremor: a sinusoid of 5-10 Hz on every coordinate, rests included, of 1 or 3 mm (0.25 and
+#: 0.75 % of the extent).  Its second differences are small (6 Hz at 100 Hz: 0.14 of the
+#: amplitude), so the white-noise radius does not cover it and at 3f5a4b4 every one of these
+#: recordings measured as moving from its first sample to its last (1.5-2.9 T); the rest's own
+#: band (dsmotion.data.motion, step 3b) measured 0.896-1.151 T.
+TREMOR_GRID = list(
+    itertools.product(
+        [5.0, 8.0, 10.0],  # tremor frequency (Hz)
+        [0.001, 0.003],  # amplitude (m, the reach ~0.4 m)
+        [(0.5, 0.5), (1.0, 0.5), (0.5, 1.0)],  # rests (s)
+        [2, 3],
+        [0.8, 2.0],
+    )
+)
+
+
+def tremor_reach(rate: float, f: float, amp: float, rests, d: int, T: float, seed: int):
+    t, x, truth = reach(rate=rate, T=T, rest0=rests[0], rest1=rests[1], d=d, seed=seed)
+    phase = np.random.default_rng(100 + seed).uniform(0.0, 2.0 * np.pi, d)
+    return t, x + amp * np.sin(2.0 * np.pi * f * t[:, None] + phase), truth
+
+
+@pytest.mark.parametrize("rate", [30, 100, 1000])
+@pytest.mark.parametrize("f", [5.0, 8.0, 10.0])
+def test_a_tremor_in_the_rests_is_not_motion(rate: float, f: float) -> None:
+    ratios = []
+    for _, amp, rests, d, T in (c for c in TREMOR_GRID if c[0] == f):
+        for seed in range(2):
+            t, x, truth = tremor_reach(rate, f, amp, rests, d, T, seed)
+            ratios.append(measured(t, x) / truth)
+    # near the tolerance of 2 % white noise (0.90-1.15)
+    assert 0.88 <= min(ratios) and max(ratios) <= 1.16, (min(ratios), max(ratios))
+
+
+def test_a_creeping_end_is_not_a_tremor() -> None:
+    # the LASA demonstrations end in a slow creep towards the goal: its spread about its mean is
+    # large but about a line small, so it is no band (the band test on the spread alone moved
+    # the ends of 10 LASA demonstrations by up to 7 %)
+    from dsmotion.data.lasa import load_lasa
+    from dsmotion.data.motion import _rest_band, _smooth
+
+    for name, k in (("Line", 4), ("JShape_2", 5), ("Multi_Models_3", 5)):
+        tr = load_lasa(name)[k]
+        x = tr.positions[::-1]
+        assert _rest_band(-tr.times[::-1], x, _smooth(x, 21), 10) is None, name
+
+
 @pytest.mark.parametrize("where", ["start rest", "motion", "end rest"])
 @pytest.mark.parametrize("noise", [0.0, 0.005])
 def test_a_spike_does_not_move_the_ends(where: str, noise: float) -> None:
@@ -222,4 +269,7 @@ def test_the_unseen_suites_recordings_against_their_truth() -> None:
         assert 0.97 <= ratio.min() and ratio.max() <= 1.25, (name, ratio)
         # gap_0p4s: the recorder dropped 0.4 s around the peak, so only not above it
         low = 0.9 if name == "gap_0p4s" else 0.98
-        assert low <= peak_speed(demos) / case.peak <= 1.02, name
+        # tremor_6hz_2mm: the tremor's own speed (up to 2π 6 Hz 2 mm √3 = 0.13 m/s) adds to the
+        # reach's, and the hand did move at it: measured 1.108 of the reach's peak
+        high = 1.12 if name == "tremor_6hz_2mm" else 1.02
+        assert low <= peak_speed(demos) / case.peak <= high, name

@@ -92,6 +92,7 @@ FAST = [
     ("fast_2mps", "diffeo"),
     ("one_demo_hook_2d", "diffeo"),
     ("opposite_3d", "diffeo"),
+    ("tremor_6hz_2mm", "diffeo"),
 ]
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.

@@ -23,6 +23,16 @@ The onset, in four steps (the end is the same in reversed time):
    time the smoothed path is farther from p₀ than r₁ = max(4√d σ_s, 10⁻³ extent), σ_s the
    standard deviation of one smoothed coordinate minus p₀ at that sample (its smoothing gain,
    larger near the ends, and p₀'s own).
+   3b. *A rest that fluctuates* — a tremor of a few Hz has small second differences, so σ
+   does not see it, and smoothing does not remove it: the rest would read as motion from the
+   first sample.  So the rest is also measured on its own: its samples are those before a
+   coarse onset (extrapolated through the progress s(τ) below from the crossings of 5 % and
+   20 % of the farthest distance), and its band 1.5 times the 90 % quantile of their smoothed
+   distances from a line fitted to them in time.  When the rest above was not found in them,
+   or the band is wider than r₁, r₁ is at least the band and t₁ the last time inside it before
+   the 5 % crossing.  Not when the band is under half the same quantile of the distances from
+   the rest's mean (a creep: the LASA demonstrations' slow ends), over 5 % of the farthest
+   distance (a motion), or the rest has fewer than 10 samples beyond the window.
 4. *Extrapolation to the onset* — from rest, velocity and acceleration are zero, so under the
    minimum-jerk law (Flash & Hogan 1985) the distance grows as c (t − t₀)³.  With t₂ the time it
    reaches L r₁ (L = 4, or 2 if the path turns back first), t₀ = t₁ − (t₂ − t₁)/(L^(1/3) − 1).
@@ -38,7 +48,9 @@ The onset, in four steps (the end is the same in reversed time):
 Measured on minimum-jerk reaches (``tests/test_durations.py``: 30–1000 Hz, rests 0–2 s, 2-D and
 3-D, noise up to 2 % of the extent), the duration is within one sample period of −3/+3 % of
 the true one without noise, of −5/+7 % with noise up to 0.5 % of the extent, −8/+10 % up to 1 %
-and −10/+15 % up to 2 %; the speed threshold this replaces measured 0.83–1.38 times the true
+and −10/+15 % up to 2 %, and −11/+16 % with a 5–10 Hz tremor of up to 0.75 % of the extent
+in rests of 0.5 s or more (at 3f5a4b4, before step 3b, such a recording measured its whole
+length); the speed threshold this replaces measured 0.83–1.38 times the true
 duration without noise, 0.58–1.19 with 1 % noise at 100 Hz and up to 3.5 at 30 Hz.
 """
 
@@ -74,6 +86,15 @@ ONSET_ORDER = 3.0
 #: From a rest radius of this fraction of the farthest distance (and fully from twice it) the
 #: onset is extrapolated through the whole minimum-jerk progress, not its cubic term alone.
 QUARTIC_FROM = 0.005
+#: A rest that fluctuates (:func:`_rest_band`) ends at a coarse onset extrapolated from the
+#: crossings of these fractions of the farthest distance.
+COARSE_LEVELS = (0.05, 0.2)
+#: Its band: this multiple of this quantile of its distances from a line fitted to it in time,
+BAND_MULTIPLE, BAND_QUANTILE = 1.5, 0.9
+#: over at least this many samples, at most this fraction of the farthest distance (more is a
+#: motion), and at least this fraction of the same quantile of its distances from its mean
+#: (less is a creep).
+BAND_MIN_SAMPLES, BAND_CAP, BAND_TREND = 10, 0.05, 0.5
 
 
 def motion_span_array(
@@ -251,6 +272,16 @@ def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
             break
         m = i - h
         p0, var0 = np.mean(x[:m], axis=0), 1.0 / m
+    rest = _rest_band(t, x, xs, h)
+    if rest is not None:  # a rest long enough to measure its fluctuation (step 3b)
+        mb, band, p_b, ic = rest
+        r_b = max(noise * math.sqrt(float(gain2[mb - 1]) + 1.0 / mb), floor)
+        if (m == 0 and i < mb - h) or band > r_b:  # no rest found in it, or a tremor's band
+            dist_b = np.linalg.norm(xs - p_b, axis=1)
+            r1_b = np.maximum(np.maximum(noise * np.sqrt(gain2 + 1.0 / mb), floor), band)
+            inside = np.flatnonzero(dist_b[:ic] < r1_b[:ic])
+            if inside.size:  # the last time inside the band before the coarse onset
+                dist, r1, i = dist_b, r1_b, int(inside[-1]) + 1
     if i == 0:
         return float(t[0])
     t1, rho = _crossing(t, dist - r1, i, r1)
@@ -272,6 +303,45 @@ def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
                 lag += blend * (tau1 * (t2 - t1) / (tau2 - tau1) - lag)
         return max(t1 - lag, float(t[0]))
     return t1
+
+
+def _rest_band(t, x, xs, h: int) -> tuple[int, float, FloatArray, int] | None:
+    """(m, band, p₀, i_c) for a recording whose first m samples rest, or None (step 3b of the
+    module docstring).  The rest is the samples before a coarse onset, extrapolated through the
+    minimum-jerk progress s(τ) from the first crossings (i_c, and the next level's) of
+    ``COARSE_LEVELS`` of the farthest distance D, from the smoothed first sample and then from
+    the mean p₀ of the rest so found.  The band is ``BAND_MULTIPLE`` times the ``BAND_QUANTILE``
+    quantile of the distances of the smoothed rest samples whose window stays in the rest from
+    a line fitted to them in time.  None when fewer than ``BAND_MIN_SAMPLES`` such samples, when
+    the path turns back between the levels, when the band exceeds ``BAND_CAP`` D (that is a
+    motion), or when it is less than ``BAND_TREND`` times the same quantile of the distances
+    from p₀ (a creep, such as the LASA demonstrations' slow ends, not a fluctuation)."""
+    p0 = xs[0]
+    for _ in range(2):
+        d0 = np.linalg.norm(xs - p0, axis=1)
+        far = float(np.max(d0))
+        lo, hi = (np.flatnonzero(d0 >= f * far) for f in COARSE_LEVELS)
+        if not far > 0 or lo.size == 0 or hi.size == 0:
+            return None
+        ic, j = int(lo[0]), int(hi[0])
+        if ic == 0 or np.any(d0[ic:j] < 0.5 * np.maximum.accumulate(d0[ic:j])):
+            return None
+        t1, _ = _crossing(t, d0 - COARSE_LEVELS[0] * far, ic, d0)
+        t2, _ = _crossing(t, d0 - COARSE_LEVELS[1] * far, j, d0)
+        tau1, tau2 = (_progress_time(f) for f in COARSE_LEVELS)
+        m = int(np.searchsorted(t, t1 - tau1 * (t2 - t1) / (tau2 - tau1)))
+        if m - h < BAND_MIN_SAMPLES:
+            return None
+        p0 = np.mean(x[:m], axis=0)
+    k = m - h
+    u = (t[:k] - t[0]) / (t[k - 1] - t[0]) - 0.5
+    A = np.stack([np.ones(k), u], axis=1)
+    trend = A @ np.linalg.lstsq(A, xs[:k], rcond=None)[0]
+    band = BAND_MULTIPLE * float(np.quantile(np.linalg.norm(xs[:k] - trend, axis=1), BAND_QUANTILE))
+    spread = float(np.quantile(np.linalg.norm(xs[:k] - p0, axis=1), BAND_QUANTILE))
+    if band > BAND_CAP * far or band < BAND_TREND * BAND_MULTIPLE * spread:
+        return None
+    return m, band, p0, ic
 
 
 _TAU = np.linspace(0.0, 1.0, 4001)
