@@ -734,6 +734,77 @@ def tremor() -> Case:
     )
 
 
+def corner() -> Case:
+    """2-D L-shaped strokes that stop at the corner (0.8 s in, 0.8 s out)."""
+    paths = []
+    for k in range(3):
+        s, c = np.array([-0.2, 0.2 + 0.01 * k]), np.array([-0.2 + 0.005 * k, 0.0])
+        t1, x1, v1 = _segment(s, c, T=0.8, rate=100, rest0=0.2)
+        t2, x2, v2 = _segment(c, [0.0, 0.0], T=0.8, rate=100, rest1=0.2, t0=t1[-1] + 0.01)
+        paths.append((np.r_[t1, t2], np.r_[x1, x2], np.r_[v1, v2]))
+    return _case("corner_2d", "an L with a stop at the corner", paths, [1.6] * 3)
+
+
+def one_reversed() -> Case:
+    """One of three reaches recorded backwards (goal to start): it must be refused."""
+    truth = reach_paths(seed=50)
+    pos = [x for _, x, _ in truth]
+    pos[1] = pos[1][::-1].copy()
+    return _case(
+        "one_reversed",
+        "one demo recorded backwards",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"dt": 0.01},
+        expect="error",
+    )
+
+
+def mm_units() -> Case:
+    """The reaches in millimetres (extent ~450)."""
+    truth = reach_paths(seed=51, scale=1000.0)
+    return _positions_case("mm_units", "positions in mm", truth, [1.5, 1.8, 1.6], dt=0.01)
+
+
+def ms_times() -> Case:
+    """Times in milliseconds (speeds 1000x smaller in those units)."""
+    truth = [(1000.0 * t, x, v / 1000.0) for t, x, v in reach_paths(seed=52)]
+    return _case(
+        "ms_times",
+        "times in ms",
+        truth,
+        [1500.0, 1800.0, 1600.0],
+        data=[x for _, x, _ in truth],
+        kw={"t": [t for t, _, _ in truth]},
+    )
+
+
+def rest_drift() -> Case:
+    """The hand creeps 4 mm during the 0.6 s start rest, then reaches from where it crept to."""
+    rng = np.random.default_rng(53)
+    paths = []
+    for t, x, v in reach_paths(seed=53, rest=0.6):
+        d = rng.normal(0, 1, 3)
+        d *= 0.004 / np.linalg.norm(d)
+        tau = np.clip((t - 0.6) / (t[-1] - 1.2), 0, 1)
+        fade = 1 - (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+        paths.append((t, x + (np.clip(t / 0.6, 0, 1) * fade)[:, None] * d, v))
+    # the creep is a motion (about 7 mm/s), so the motion lasts from the first sample
+    return _case("rest_drift_4mm", "4 mm creep in the start rest", paths, [2.1, 2.4, 2.2])
+
+
+def settle_tail() -> Case:
+    """Stops 1 cm short of the goal, waits 0.5 s, then a 0.3 s correction onto it."""
+    paths = []
+    for k, T in enumerate((1.5, 1.7)):
+        s, near = GOAL3 + [0.3, 0.1 * (k - 0.5), 0.1], GOAL3 + [0.01, 0.0, 0.0]
+        t1, x1, v1 = _segment(s, near, T=T, rate=100, rest0=0.3, rest1=0.5)
+        t2, x2, v2 = _segment(near, GOAL3, T=0.3, rate=100, rest1=0.3, t0=t1[-1] + 0.01)
+        paths.append((np.r_[t1, t2], np.r_[x1, x2], np.r_[v1, v2]))
+    return _case("settle_tail", "stops 1 cm short, then a correction", paths, [2.3, 2.5])
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -786,6 +857,12 @@ CASES: dict[str, Callable[[], Case]] = {
     "one_demo_hook_2d": one_hook,
     "opposite_3d": opposite,
     "tremor_6hz_2mm": tremor,
+    "corner_2d": corner,
+    "one_reversed": one_reversed,
+    "mm_units": mm_units,
+    "ms_times": ms_times,
+    "rest_drift_4mm": rest_drift,
+    "settle_tail": settle_tail,
 }
 
 

@@ -93,6 +93,12 @@ FAST = [
     ("one_demo_hook_2d", "diffeo"),
     ("opposite_3d", "diffeo"),
     ("tremor_6hz_2mm", "diffeo"),
+    ("corner_2d", "diffeo"),
+    ("one_reversed", "diffeo"),
+    ("mm_units", "diffeo"),
+    ("ms_times", "diffeo_refined"),
+    ("rest_drift_4mm", "diffeo"),
+    ("settle_tail", "diffeo"),
 ]
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.

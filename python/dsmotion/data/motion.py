@@ -29,8 +29,9 @@ The onset, in four steps (the end is the same in reversed time):
    coarse onset (extrapolated through the progress s(τ) below from the crossings of 5 % and
    20 % of the farthest distance), and its band 1.5 times the 90 % quantile of their smoothed
    distances from a line fitted to them in time.  When the rest above was not found in them,
-   or the band is wider than r₁, r₁ is at least the band and t₁ the last time inside it before
-   the 5 % crossing.  Not when the band is under half the same quantile of the distances from
+   or the band is wider than r₁ and the path came back inside r₁ after t₁ (an oscillation; a
+   small correction after a stop stays out), r₁ is at least the band and t₁ the last time
+   inside it before the 5 % crossing.  Not when the band is under half the same quantile of the distances from
    the rest's mean (a creep: the LASA demonstrations' slow ends), over 5 % of the farthest
    distance (a motion), or the rest has fewer than 10 samples beyond the window.
 4. *Extrapolation to the onset* — from rest, velocity and acceleration are zero, so under the
@@ -276,7 +277,8 @@ def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
     if rest is not None:  # a rest long enough to measure its fluctuation (step 3b)
         mb, band, p_b, ic = rest
         r_b = max(noise * math.sqrt(float(gain2[mb - 1]) + 1.0 / mb), floor)
-        if (m == 0 and i < mb - h) or band > r_b:  # no rest found in it, or a tremor's band
+        back = bool(np.any(dist[i + 1 : ic] < r1[i + 1 : ic]))  # it came back: an oscillation
+        if (m == 0 and i < mb - h) or (band > r_b and back):  # no rest found, or a tremor's
             dist_b = np.linalg.norm(xs - p_b, axis=1)
             r1_b = np.maximum(np.maximum(noise * np.sqrt(gain2 + 1.0 / mb), floor), band)
             inside = np.flatnonzero(dist_b[:ic] < r1_b[:ic])
@@ -336,8 +338,8 @@ def _rest_band(t, x, xs, h: int) -> tuple[int, float, FloatArray, int] | None:
     k = m - h
     u = (t[:k] - t[0]) / (t[k - 1] - t[0]) - 0.5
     A = np.stack([np.ones(k), u], axis=1)
-    trend = A @ np.linalg.lstsq(A, xs[:k], rcond=None)[0]
-    band = BAND_MULTIPLE * float(np.quantile(np.linalg.norm(xs[:k] - trend, axis=1), BAND_QUANTILE))
+    res = xs[:k] - A @ np.linalg.lstsq(A, xs[:k], rcond=None)[0]
+    band = BAND_MULTIPLE * float(np.quantile(np.linalg.norm(res, axis=1), BAND_QUANTILE))
     spread = float(np.quantile(np.linalg.norm(xs[:k] - p0, axis=1), BAND_QUANTILE))
     if band > BAND_CAP * far or band < BAND_TREND * BAND_MULTIPLE * spread:
         return None
