@@ -115,10 +115,10 @@ def execute(
 # --------------------------------------------------------------------------
 # the local process pool
 # --------------------------------------------------------------------------
-#: What the ``forkserver`` imports before it forks the first worker: the benchmark, the learner
-#: registry and SciPy's signal module, which every LASA job's learner uses (smoothing, velocity
-#: estimation) but which the modules above import only when first used (it takes a second).
-PRELOAD: tuple[str, ...] = ("dsmotion.bench.job", "dsmotion.learners", "scipy.signal")
+#: What the ``forkserver`` imports before it forks the first worker: the benchmark and the
+#: learner registry.  (SciPy's signal module, which takes 0.6-1.6 s to import, was here; the
+#: package no longer uses it: :func:`dsmotion.data.velocity.savgol_filter_array`.)
+PRELOAD: tuple[str, ...] = ("dsmotion.bench.job", "dsmotion.learners")
 
 
 def mp_context(preload: Sequence[str] = ()) -> Any:

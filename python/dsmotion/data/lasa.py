@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.io import loadmat
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import DemonstrationError, InvalidInputError
@@ -206,6 +205,8 @@ def _field(demo: Any, key: str, path: Path, i: int) -> np.ndarray:
 
 
 def _read_mat(path: Path, name: str, goal_tolerance: float | None) -> Demonstrations:
+    from scipy.io import loadmat  # here: scipy.io (and scipy.sparse) take 0.3 s to import
+
     try:
         mat = loadmat(str(path), simplify_cells=True)
     except Exception as exc:  # scipy raises several unrelated types on bad files

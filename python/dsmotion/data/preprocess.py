@@ -49,6 +49,7 @@ from dsmotion.data.velocity import (
     finite_difference_velocity_array,
     fit_window,
     row_norms,
+    savgol_filter_array,
     savgol_velocity_array,
     smoothed_speed_and_noise,
     smoothed_speed_array,
@@ -149,8 +150,6 @@ def smooth_positions(
     -------
     Demonstrations
     """
-    from scipy.signal import savgol_filter  # here: SciPy's signal module takes a second to import
-
     _check_demos(demos)
     w, p = check_window(window_length, polyorder)
     if velocity_method is not None:
@@ -161,7 +160,7 @@ def smooth_positions(
         if fitted is None:
             x = np.array(tr.positions)
         else:
-            x = savgol_filter(tr.positions, fitted[0], fitted[1], axis=0, mode="interp")
+            x = savgol_filter_array(tr.positions, fitted[0], fitted[1])
             if keep_endpoints:
                 x[0] = tr.positions[0]
                 x[-1] = tr.positions[-1]

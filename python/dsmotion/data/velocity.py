@@ -12,8 +12,9 @@ Velocity estimation
     * ``"savgol"``: Savitzky-Golay differentiation (Savitzky & Golay, *Anal.
       Chem.* 36(8), 1964): a least-squares polynomial of order ``polyorder`` is
       fitted in a sliding window of ``window_length`` samples and
-      differentiated (:func:`scipy.signal.savgol_filter`, ``mode="interp"``
-      at the ends).  On a non-uniform grid the chain rule is used,
+      differentiated (:func:`savgol_filter_array`: the values of
+      ``scipy.signal.savgol_filter``, ``mode="interp"`` at the ends).
+      On a non-uniform grid the chain rule is used,
       ẋ = (dx/di) / (dt/di), with both derivatives taken with respect to the
       sample index i by the same filter.
 
@@ -47,6 +48,7 @@ __all__ = [
     "finite_difference_velocity_array",
     "fit_window",
     "row_norms",
+    "savgol_filter_array",
     "savgol_gains",
     "savgol_velocity_array",
     "smoothed_speed_and_noise",
@@ -130,6 +132,54 @@ def finite_difference_velocity_array(times: Any, positions: Any) -> FloatArray:
     return np.asarray(np.gradient(x, t, axis=0, edge_order=1), dtype=np.float64)
 
 
+def savgol_filter_array(
+    x: FloatArray, window_length: int, polyorder: int, deriv: int = 0, delta: float = 1.0
+) -> FloatArray:
+    """The Savitzky-Golay filter (Savitzky & Golay, *Anal. Chem.* 36(8), 1964) of the columns of
+    ``x`` (T, ...) along axis 0: at each sample, the value (``deriv=0``) or the ``deriv``-th
+    derivative (per ``delta`` of the sample index) of the least-squares polynomial of order
+    ``polyorder`` through the window of ``window_length`` (odd, at most T) samples centred on
+    it; the first and last ``window_length // 2`` samples from the polynomial through the first
+    and last window.
+
+    The centre filter is the minimum-norm solution c of A c = e, A_kj = u_jᵏ over the window's
+    offsets u_j (reversed, for a convolution), e_k = deriv! / delta^deriv at k = deriv and 0
+    elsewhere; the ends are NumPy's ``polyfit`` and ``polyval``.  The values are those of
+    ``scipy.signal.savgol_filter(x, w, p, deriv, delta, axis=0, mode="interp")`` bit for bit
+    (``tests/test_savgol.py``), without importing ``scipy.signal``, which takes 0.6-1.6 s here:
+    a process's first fit on positions paid it."""
+    from scipy.ndimage import convolve1d
+
+    x = np.asarray(x, dtype=np.float64)
+    w, h = int(window_length), int(window_length) // 2
+    y = convolve1d(
+        x, _savgol_centre(w, int(polyorder), int(deriv), float(delta)), axis=0, mode="constant"
+    )
+    n = x.shape[0]
+    for start, lo, hi in ((0, 0, h), (n - w, n - h, n)):
+        coef = np.polyfit(np.arange(0, w), x[start : start + w].reshape(w, -1), polyorder)
+        for _ in range(deriv):  # as numpy.polyder, column by column
+            coef = coef[:-1] * np.arange(coef.shape[0] - 1, 0, -1)[:, None]
+        values = np.polyval(coef, np.arange(lo - start, hi - start).reshape(-1, 1))
+        y[lo:hi] = (values / delta**deriv).reshape((hi - lo,) + x.shape[1:])
+    return y
+
+
+@functools.lru_cache(maxsize=128)
+def _savgol_centre(w: int, p: int, deriv: int, delta: float) -> FloatArray:
+    """The convolution coefficients of :func:`savgol_filter_array` at a window's centre."""
+    from scipy.linalg import lstsq
+
+    h = w // 2
+    u = np.arange(-h, w - h, dtype=np.float64)[::-1]
+    A = u ** np.arange(p + 1).reshape(-1, 1)
+    e = np.zeros(p + 1)
+    e[deriv] = math.factorial(deriv) / delta**deriv
+    c = lstsq(A, e)[0]
+    c.setflags(write=False)
+    return c
+
+
 def savgol_velocity_array(
     times: Any,
     positions: Any,
@@ -155,14 +205,12 @@ def savgol_velocity_array(
 
     Notes
     -----
-    Uniform grids use ``savgol_filter(x, w, p, deriv=1, delta=dt)``.  A
+    Uniform grids use :func:`savgol_filter_array` ``(x, w, p, deriv=1, delta=dt)``.  A
     non-uniform grid uses ẋ = (dx/di)/(dt/di) with both index derivatives
     from the same filter; where the filtered dt/di is not positive the
     finite-difference dt/di is used.  Trajectories of fewer than 3 samples fall
     back to :func:`finite_difference_velocity_array`.
     """
-    from scipy.signal import savgol_filter  # here: SciPy's signal module takes a second to import
-
     w, p = check_window(window_length, polyorder)
     t = np.asarray(times, dtype=np.float64)
     x = np.asarray(positions, dtype=np.float64)
@@ -175,9 +223,9 @@ def savgol_velocity_array(
     steps = np.diff(t)
     mean_step = float(steps.mean())
     if np.ptp(steps) <= 1e-9 * mean_step:
-        return savgol_filter(x, w, p, deriv=1, delta=mean_step, axis=0, mode="interp")
-    dx_di = savgol_filter(x, w, p, deriv=1, delta=1.0, axis=0, mode="interp")
-    dt_di = savgol_filter(t, w, p, deriv=1, delta=1.0, mode="interp")
+        return savgol_filter_array(x, w, p, deriv=1, delta=mean_step)
+    dx_di = savgol_filter_array(x, w, p, deriv=1)
+    dt_di = savgol_filter_array(t, w, p, deriv=1)
     fallback = np.gradient(t)
     dt_di = np.where(dt_di > 0, dt_di, fallback)
     return dx_di / dt_di[:, None]
