@@ -273,7 +273,12 @@ def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
             break
         m = i - h
         p0, var0 = np.mean(x[:m], axis=0), 1.0 / m
-    rest = _rest_band(t, x, xs, h)
+    # step 3b can change the onset only where no rest was found or the path comes back inside
+    # r1 after leaving it (below); d0 of _rest_band is dist when no rest was found (p0 = xs[0])
+    if m > 0 and not np.any(dist[i + 1 :] < r1[i + 1 :]):
+        rest = None
+    else:
+        rest = _rest_band(t, x, xs, h, dist if m == 0 else None)
     if rest is not None:  # a rest long enough to measure its fluctuation (step 3b)
         mb, band, p_b, ic = rest
         r_b = max(noise * math.sqrt(float(gain2[mb - 1]) + 1.0 / mb), floor)
@@ -307,7 +312,9 @@ def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
     return t1
 
 
-def _rest_band(t, x, xs, h: int) -> tuple[int, float, FloatArray, int] | None:
+def _rest_band(
+    t, x, xs, h: int, d0: FloatArray | None = None
+) -> tuple[int, float, FloatArray, int] | None:
     """(m, band, p₀, i_c) for a recording whose first m samples rest, or None (step 3b of the
     module docstring).  The rest is the samples before a coarse onset, extrapolated through the
     minimum-jerk progress s(τ) from the first crossings (i_c, and the next level's) of
@@ -317,20 +324,23 @@ def _rest_band(t, x, xs, h: int) -> tuple[int, float, FloatArray, int] | None:
     a line fitted to them in time.  None when fewer than ``BAND_MIN_SAMPLES`` such samples, when
     the path turns back between the levels, when the band exceeds ``BAND_CAP`` D (that is a
     motion), or when it is less than ``BAND_TREND`` times the same quantile of the distances
-    from p₀ (a creep, such as the LASA demonstrations' slow ends, not a fluctuation)."""
+    from p₀ (a creep, such as the LASA demonstrations' slow ends, not a fluctuation).  ``d0``:
+    the smoothed path's distances from its first sample, if the caller has them."""
     p0 = xs[0]
-    for _ in range(2):
-        d0 = np.linalg.norm(xs - p0, axis=1)
+    (f1, f2), (tau1, tau2) = COARSE_LEVELS, _COARSE_TAU
+    for k in range(2):
+        if k or d0 is None:
+            d0 = np.linalg.norm(xs - p0, axis=1)
         far = float(np.max(d0))
-        lo, hi = (np.flatnonzero(d0 >= f * far) for f in COARSE_LEVELS)
-        if not far > 0 or lo.size == 0 or hi.size == 0:
+        if not far > 0:  # (NaN too)
             return None
-        ic, j = int(lo[0]), int(hi[0])
-        if ic == 0 or np.any(d0[ic:j] < 0.5 * np.maximum.accumulate(d0[ic:j])):
+        ic, j = int(np.argmax(d0 >= f1 * far)), int(np.argmax(d0 >= f2 * far))
+        if ic - h < BAND_MIN_SAMPLES:  # the rest (m <= ic) would be too short
             return None
-        t1, _ = _crossing(t, d0 - COARSE_LEVELS[0] * far, ic, d0)
-        t2, _ = _crossing(t, d0 - COARSE_LEVELS[1] * far, j, d0)
-        tau1, tau2 = (_progress_time(f) for f in COARSE_LEVELS)
+        if np.any(d0[ic:j] < 0.5 * np.maximum.accumulate(d0[ic:j])):
+            return None
+        t1, _ = _crossing(t, d0 - f1 * far, ic, d0)
+        t2, _ = _crossing(t, d0 - f2 * far, j, d0)
         m = int(np.searchsorted(t, t1 - tau1 * (t2 - t1) / (tau2 - tau1)))
         if m - h < BAND_MIN_SAMPLES:
             return None
@@ -354,6 +364,10 @@ def _progress_time(fraction: float) -> float:
     """τ with s(τ) = ``fraction``, s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ the minimum-jerk progress (Flash &
     Hogan 1985), by interpolation in a table."""
     return float(np.interp(fraction, _PROGRESS, _TAU))
+
+
+#: τ at :data:`COARSE_LEVELS` of the progress (:func:`_rest_band`).
+_COARSE_TAU = tuple(_progress_time(f) for f in COARSE_LEVELS)
 
 
 def _crossing(t, excess, i: int, r1) -> tuple[float, float]:
