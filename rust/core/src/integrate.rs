@@ -617,6 +617,9 @@ pub(crate) fn arrive_rows<F: VectorField + Sync + ?Sized>(
             .collect();
         let (size, buf) = (group.0.max(1), group.1);
         let threads = threads_for(opts.threads, n.div_ceil(size), work);
+        // groups in a multiple of the threads, of nearly equal size (the rows' results do not
+        // depend on how they are grouped: tests/latent.rs, lock step against row by row)
+        let size = balanced_group(n, size, threads);
         for_each_row(items.chunks_mut(size), threads, buf, |g, ws| {
             rows(g, max_iter, ws)
         })?;
@@ -959,6 +962,17 @@ pub(crate) fn row_error(e: CoreError, row: usize) -> CoreError {
 
 /// Threads worth using: one per ~2 ms of estimated work (as
 /// [`VectorField::velocity_batch_parallel`]), at most `threads` and at most one per row.
+/// The size of the groups of `n` rows (at most `size`) that make about a multiple of `threads`
+/// groups of nearly equal size (the rows a thread takes from the queue even out): 55 rows in groups of at most 16 on 2 threads are 14, 14, 14, 13
+/// (as 16, 16, 16, 7, one thread had 32 rows and the other 23).
+pub(crate) fn balanced_group(n: usize, size: usize, threads: usize) -> usize {
+    if threads <= 1 || size <= 1 {
+        return size.max(1);
+    }
+    let parts = threads * n.div_ceil(size * threads);
+    n.div_ceil(parts.max(1)).clamp(1, size)
+}
+
 pub(crate) fn threads_for(threads: usize, n: usize, work_ns: f64) -> usize {
     threads.clamp(1, ((work_ns / 2e6) as usize).clamp(1, n.max(1)))
 }
@@ -1332,6 +1346,32 @@ mod tests {
         let e = dp_arrivals(&f, &[1.0, 0.0], &[0.0, 0.0], &[], &opts(0.1, 0.1)).unwrap_err();
         assert!(matches!(e, CoreError::InvalidInput { ref name, .. } if name == "horizons"));
         assert!(Scaled::new(&f, &[0.0, 0.0], 0.0).is_err());
+    }
+
+    #[test]
+    fn groups_are_balanced_over_the_threads() {
+        // (rows, largest group, threads) -> group size
+        for (n, size, threads, want) in [
+            (55, 16, 2, 14), // 14, 14, 14, 13 (was 16, 16, 16, 7: 32 rows on one thread)
+            (32, 16, 2, 16), // already even
+            (33, 16, 2, 9),  // 9, 9, 9, 6
+            (10, 16, 2, 5),  // one group per thread
+            (55, 16, 1, 16), // one thread: as many rows per group as allowed
+            (750, 1, 2, 1),  // row by row
+            (3, 16, 8, 1),   // more threads than rows
+        ] {
+            let got = balanced_group(n, size, threads);
+            assert_eq!(got, want, "{n} rows, groups of {size}, {threads} threads");
+            assert!(got <= size.max(1));
+            let groups = n.div_ceil(got);
+            if threads > 1 && size > 1 && n >= threads {
+                assert_eq!(
+                    groups % threads,
+                    0,
+                    "{n} rows: {groups} groups on {threads} threads"
+                );
+            }
+        }
     }
 
     #[test]
