@@ -805,6 +805,38 @@ def settle_tail() -> Case:
     return _case("settle_tail", "stops 1 cm short, then a correction", paths, [2.3, 2.5])
 
 
+def occlusion_zeros() -> Case:
+    """A motion-capture marker lost for 5 samples mid-reach, written as (0, 0, 0): refused."""
+    truth = reach_paths(seed=54)
+    pos = [x.copy() for _, x, _ in truth]
+    pos[1][90:95] = 0.0
+    return _case(
+        "occlusion_zeros",
+        "5 samples of (0, 0, 0) mid-reach",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"dt": 0.01},
+        expect="error",
+    )
+
+
+def occlusion_hold() -> Case:
+    """The tracker held the last pose for 0.2 s mid-reach, then jumped to the true one: refused."""
+    truth = reach_paths(seed=55)
+    pos = [x.copy() for _, x, _ in truth]
+    pos[1][80:100] = pos[1][79]
+    return _case(
+        "occlusion_hold",
+        "0.2 s frozen, then a jump",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"dt": 0.01},
+        expect="error",
+    )
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -863,6 +895,8 @@ CASES: dict[str, Callable[[], Case]] = {
     "ms_times": ms_times,
     "rest_drift_4mm": rest_drift,
     "settle_tail": settle_tail,
+    "occlusion_zeros": occlusion_zeros,
+    "occlusion_hold": occlusion_hold,
 }
 
 

@@ -99,6 +99,8 @@ FAST = [
     ("ms_times", "diffeo_refined"),
     ("rest_drift_4mm", "diffeo"),
     ("settle_tail", "diffeo"),
+    ("occlusion_zeros", "seds"),
+    ("occlusion_hold", "lmds_diffeo"),
 ]
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.

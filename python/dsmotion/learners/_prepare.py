@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
+from dsmotion.data.glitches import find_jumps
 from dsmotion.data.motion import motion_span_array, spike_free_positions
 from dsmotion.data.preprocess import row_norms
 from dsmotion.data.preprocess import trim_rest as _trim_rest
@@ -49,6 +50,7 @@ __all__ = [
     "Frame",
     "as_demonstrations",
     "box_extent",
+    "check_no_jumps",
     "data_scale",
     "peak_speed",
     "prepare",
@@ -81,6 +83,27 @@ def as_demonstrations(demonstrations: Any) -> Demonstrations:
         "invalid argument `demonstrations`: expected a Demonstrations or a Trajectory, got "
         f"{type(demonstrations).__name__}"
     )
+
+
+def check_no_jumps(demos: Demonstrations) -> None:
+    """Refuse a demonstration with a jump no arm makes (:func:`dsmotion.data.glitches.find_jumps`:
+    a step over 10x the motion's median speed and 2 % of the extent, such as a lost marker's
+    zeros or a frozen tracker catching up) with a :class:`DemonstrationError` that names the
+    demonstration, the samples, their times and the size of the jump."""
+    for n, tr in enumerate(demos):
+        jumps = find_jumps(tr.times, tr.positions)
+        if not jumps:
+            continue
+        j = jumps[0]
+        more = f" (and {len(jumps) - 1} more)" if len(jumps) > 1 else ""
+        raise DemonstrationError(
+            f"demonstration {n} ({tr.label!r}) jumps {j.length:.4g} ({100 * j.fraction:.1f} % of "
+            f"its extent) from sample {j.index} to {j.index + 1} (t = {tr.times[j.index]:.6g} to "
+            f"{tr.times[j.index + 1]:.6g} s), {j.ratio:.0f}x its median speed in motion{more}: a "
+            "tracking glitch (a lost marker written as zeros, a frozen tracker catching up, "
+            "dropped frames without their timestamps)? Remove or interpolate those samples, or "
+            "give the true sample times"
+        )
 
 
 def prepare(demos: Any, *, trim_rest: bool | dict[str, Any] = True) -> Demonstrations:

@@ -1,0 +1,111 @@
+"""Tracking glitches (dsmotion.data.glitches): a lost marker written as zeros, a frozen tracker
+that catches up.  Before the check, every learner fitted them silently: the models were speed-
+limited at the glitch's speed (12x the true peak for the zeros, 2.1x for the frozen tracker) and
+the acceptance check, which compares a model with the data, passed (benches/unseen_cases.py
+occlusion_zeros / occlusion_hold: SILENT in all 12 cells)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dsmotion.data.glitches import JUMP_FLOOR, find_jumps
+from dsmotion.data.lasa import lasa_shapes, load_lasa
+from dsmotion.data.synthetic.cases import make_case, synthetic_case_names
+from dsmotion.errors import DemonstrationError
+from dsmotion.learners import make_learner
+from dsmotion.learners._base import to_demonstrations
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+import unseen_cases
+
+
+def reach(n: int = 241, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A 0.45 m minimum-jerk reach at 100 Hz with 0.3 s rests at both ends."""
+    t = np.arange(n) / 100.0
+    tau = np.clip((t - 0.3) / (t[-1] - 0.6), 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    rng = np.random.default_rng(seed)
+    start = np.array([0.8, 0.1, 0.3]) + rng.uniform(-0.05, 0.05, 3)
+    goal = np.array([0.5, 0.0, 0.12])
+    return t, start + s[:, None] * (goal - start)
+
+
+def test_a_lost_marker_written_as_zeros_is_found_and_refused() -> None:
+    t, x = reach()
+    x[90:95] = 0.0
+    jumps = find_jumps(t, x)
+    assert [j.index for j in jumps] == [89, 94]  # into the zeros and out of them
+    assert all(j.ratio > 50 and j.fraction > 0.5 for j in jumps)
+    clean = [reach(seed=k)[1] for k in (1, 2)]
+    with pytest.raises(DemonstrationError) as e:
+        make_learner("diffeo").fit([clean[0], x, clean[1]], dt=0.01)
+    msg = str(e.value)
+    for part in ("demonstration 1", "from sample 89 to 90", "t = 0.89", "and 1 more", "glitch"):
+        assert part in msg, msg
+
+
+@pytest.mark.parametrize("method", ["linear", "seds", "lmds"])
+def test_every_learner_refuses_a_frozen_tracker_that_catches_up(method: str) -> None:
+    t, x = reach()
+    x[80:100] = x[79]  # held for 0.2 s mid-reach, then the true pose
+    assert [j.index for j in find_jumps(t, x)] == [99]
+    with pytest.raises(DemonstrationError, match="from sample 99 to 100"):
+        make_learner(method).fit([reach(seed=3)[1], x], dt=0.01)
+
+
+def test_the_unit_and_the_offset_do_not_matter() -> None:
+    t, x = reach()
+    x[120:123] = x[119]
+    x[123:] += 0.05  # and a 5 cm step at sample 123
+    ref = find_jumps(t, x)
+    assert [j.index for j in ref] == [122]
+    for y in (1000.0 * x, x + 1e3, 1e-3 * x):
+        got = find_jumps(t, y)
+        assert [j.index for j in got] == [122]
+        assert got[0].ratio == pytest.approx(ref[0].ratio, rel=1e-6)
+
+
+def test_the_floor_and_the_multiple() -> None:
+    t, x = reach()
+    ext = float(np.max(np.ptp(x, axis=0)))
+    step = np.array([1.0, 0.0, 0.0])
+    small = x.copy()
+    small[150:] += 0.5 * JUMP_FLOOR * ext * step  # fast but short: a sensor's quantum, not a jump
+    assert find_jumps(t, small) == []
+    mid = x.copy()
+    mid[150:] += 2.0 * JUMP_FLOOR * ext * step  # long enough, but 6x the median speed
+    assert find_jumps(t, mid) == []
+    big = x.copy()
+    big[150:] += 5.0 * JUMP_FLOOR * ext * step
+    (j,) = find_jumps(t, big)
+    assert j.index == 149 and j.ratio > 10 and j.fraction == pytest.approx(0.1, abs=0.01)
+
+
+def test_a_time_gap_a_single_spike_and_a_low_rate_are_no_jumps() -> None:
+    t, x = reach()
+    keep = (t < 0.9) | (t > 1.3)  # 0.4 s of samples missing, their times too
+    assert find_jumps(t[keep], x[keep]) == []
+    spiked = x.copy()
+    spiked[100] += [0.05, 0.0, 0.0]  # one outlier sample: the learners remove it
+    assert find_jumps(t, spiked) == []
+    assert find_jumps(t[::10], x[::10]) == []  # 10 Hz
+    noisy = x + np.random.default_rng(4).normal(0.0, 0.005, x.shape)  # 5 mm of white noise
+    assert find_jumps(t, noisy) == []
+
+
+def test_no_recording_of_the_suites_has_a_jump() -> None:
+    # LASA, the realistic suite and the unseen cases a learner must fit
+    for name in lasa_shapes():
+        assert all(find_jumps(tr.times, tr.positions) == [] for tr in load_lasa(name)), name
+    for name in synthetic_case_names(include_sim=False):
+        assert all(find_jumps(tr.times, tr.positions) == [] for tr in make_case(name)), name
+    for name in unseen_cases.case_names():
+        case = unseen_cases.make(name)
+        if case.expect != "fit":
+            continue
+        demos = to_demonstrations(case.data, **case.fit_kwargs)
+        assert all(find_jumps(tr.times, tr.positions) == [] for tr in demos), name
