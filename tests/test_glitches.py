@@ -97,6 +97,18 @@ def test_a_time_gap_a_single_spike_and_a_low_rate_are_no_jumps() -> None:
     assert find_jumps(t, noisy) == []
 
 
+def test_an_exponential_approach_is_no_jump() -> None:
+    # a demonstration made by another controller, x' = -x: the first steps are 15x the median
+    # speed inside the motion, but as fast as the steps beside them (the global test alone
+    # refused tests/test_seds.py's synthetic demonstrations)
+    t = np.arange(250) * 0.02
+    x = np.exp(-t)[:, None] * np.array([[1.0, -2.0, 0.5]])
+    assert find_jumps(t, x) == []
+    y = x.copy()
+    y[100:] += [0.3, 0.0, 0.0]  # the same with a 0.3 step late in the approach
+    assert [j.index for j in find_jumps(t, y)] == [99]
+
+
 def test_no_recording_of_the_suites_has_a_jump() -> None:
     # LASA, the realistic suite and the unseen cases a learner must fit
     for name in lasa_shapes():

@@ -11,11 +11,13 @@ A step from sample i to i + 1 is a *jump* when its speed ‖x_{i+1} − x_i‖ /
 more than :data:`JUMP_MULTIPLE` times the median step speed inside the motion
 (:func:`dsmotion.data.motion.motion_span_array`; under the minimum-jerk law of Flash & Hogan
 1985 the median speed of a reach is about 0.6 of its peak, so 10× the median is 6× the peak),
-and its length more than :data:`JUMP_FLOOR` of the extent (the largest side of the bounding box).
-A step into or out of a one-sample spike (without that sample the path moves less than half
-the step) is not one: the learners' own measurements remove such spikes
-(:func:`dsmotion.data.motion.remove_spikes`).  White noise does not make jumps: it raises the median step speed as much as
-any step's.  A dropout of the recorder whose timestamps are kept (a time gap) is not one
+more than :data:`LOCAL_MULTIPLE` times the faster of the two steps beside it (a glitch starts
+and ends abruptly; the fast first steps of an exponential approach to the goal, 15x its median
+speed, are as fast as their neighbours), and its length more than :data:`JUMP_FLOOR` of the
+extent (the largest side of the bounding box).  A step into or out of a one-sample spike
+(without that sample the path moves less than half the step) is not one: the learners' own
+measurements remove such spikes (:func:`dsmotion.data.motion.remove_spikes`).  White noise
+does not make jumps: it raises the median step speed as much as any step's.  A dropout of the recorder whose timestamps are kept (a time gap) is not one
 either: the speed across the gap is the motion's.
 """
 
@@ -28,10 +30,12 @@ import numpy as np
 
 from dsmotion.data.motion import motion_span_array
 
-__all__ = ["JUMP_FLOOR", "JUMP_MULTIPLE", "Jump", "find_jumps"]
+__all__ = ["JUMP_FLOOR", "JUMP_MULTIPLE", "LOCAL_MULTIPLE", "Jump", "find_jumps"]
 
 #: A jump is faster than this multiple of the median step speed inside the motion ...
 JUMP_MULTIPLE = 10.0
+#: ... and than this multiple of the faster of the two steps beside it ...
+LOCAL_MULTIPLE = 5.0
 #: ... and longer than this fraction of the extent.
 JUMP_FLOOR = 0.02
 
@@ -77,7 +81,9 @@ def find_jumps(times: Any, positions: Any) -> list[Jump]:
     ref = float(np.median(speed[inside] if np.count_nonzero(inside) >= 3 else speed))
     if not ref > 0:
         return []
-    hits = np.flatnonzero((speed > JUMP_MULTIPLE * ref) & (steps > JUMP_FLOOR))
+    near = np.maximum(np.r_[0.0, speed[:-1]], np.r_[speed[1:], 0.0])  # the steps beside it
+    fast = (speed > JUMP_MULTIPLE * ref) & (speed > LOCAL_MULTIPLE * near)
+    hits = np.flatnonzero(fast & (steps > JUMP_FLOOR))
     return [
         Jump(int(i), float(steps[i] * ext), float(steps[i]), float(speed[i] / ref))
         for i in hits
