@@ -837,6 +837,44 @@ def occlusion_hold() -> Case:
     )
 
 
+def _given_velocities(name: str, desc: str, f: Callable, expect: str) -> Case:
+    """Reaches handed over with velocities ``f(t, x, v)`` of the true ones."""
+    truth = reach_paths(seed=60)
+    demos = Demonstrations.from_arrays(
+        [x for _, x, _ in truth],
+        times_list=[t for t, _, _ in truth],
+        velocities_list=[f(t, x, v) for t, x, v in truth],
+    )
+    return _case(name, desc, truth, [1.5, 1.8, 1.6], data=demos, expect=expect)
+
+
+def vel_mm() -> Case:
+    """Velocities in mm/s with positions in m: refused."""
+    return _given_velocities("vel_in_mm", "velocities in mm/s", lambda t, x, v: 1000 * v, "error")
+
+
+def vel_negated() -> Case:
+    """Velocities of the wrong sign: refused."""
+    return _given_velocities(
+        "vel_negated", "velocities of the wrong sign", lambda t, x, v: -v, "error"
+    )
+
+
+def vel_per_ms() -> Case:
+    """Velocities per millisecond: refused."""
+    return _given_velocities("vel_per_ms", "velocities per ms", lambda t, x, v: v / 1000, "error")
+
+
+def vel_lag() -> Case:
+    """Velocities 50 ms late (a filter's delay): fitted."""
+    return _given_velocities(
+        "vel_lag_50ms",
+        "velocities 50 ms late",
+        lambda t, x, v: np.r_[np.zeros((5, v.shape[1])), v[:-5]],
+        "fit",
+    )
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -897,6 +935,10 @@ CASES: dict[str, Callable[[], Case]] = {
     "settle_tail": settle_tail,
     "occlusion_zeros": occlusion_zeros,
     "occlusion_hold": occlusion_hold,
+    "vel_in_mm": vel_mm,
+    "vel_negated": vel_negated,
+    "vel_per_ms": vel_per_ms,
+    "vel_lag_50ms": vel_lag,
 }
 
 

@@ -121,3 +121,79 @@ def test_no_recording_of_the_suites_has_a_jump() -> None:
             continue
         demos = to_demonstrations(case.data, **case.fit_kwargs)
         assert all(find_jumps(tr.times, tr.positions) == [] for tr in demos), name
+
+
+# --------------------------------------------------------------------------
+# given velocities that are not the positions' (dsmotion.data.glitches.velocity_mismatch)
+# --------------------------------------------------------------------------
+def _with_velocities(scale: float = 1.0, lag: int = 0, sign: float = 1.0):
+    """Three reaches whose exact velocities are given, times ``sign * scale``, ``lag`` samples
+    late."""
+    from dsmotion.data import Demonstrations
+
+    pos, vel, times = [], [], []
+    for k in range(3):
+        t, x = reach(seed=10 + k)
+        T = t[-1] - 0.6
+        tau = np.clip((t - 0.3) / T, 0.0, 1.0)
+        ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+        v = ds[:, None] * (x[-1] - x[0])  # the exact velocities of reach()
+        v = np.r_[np.zeros((lag, 3)), v[: len(v) - lag]] if lag else v
+        pos.append(x), vel.append(sign * scale * v), times.append(t)
+    return Demonstrations.from_arrays(pos, times_list=times, velocities_list=vel)
+
+
+@pytest.mark.parametrize(
+    "scale,sign,words",
+    [
+        (1000.0, 1.0, "1.0"),  # mm/s with positions in m
+        (1e-3, 1.0, "0.001"),  # per millisecond
+        (100.0, 1.0, "another unit"),  # cm/s
+        (1.0, -1.0, "point against the motion"),  # the wrong sign
+    ],
+)
+def test_velocities_in_another_unit_or_of_the_wrong_sign_are_refused(scale, sign, words) -> None:
+    # before: SEDS on the negated velocities took 16 s to a borderline shape, on the per-ms
+    # ones 28 s to a FitWarning; the mm/s ones fitted (the learners use the positions' speed)
+    demos = _with_velocities(scale=scale, sign=sign)
+    with pytest.raises(DemonstrationError, match="demonstration 0") as e:
+        make_learner("diffeo").fit(demos)
+    assert words in str(e.value) and "positions' unit per second" in str(e.value)
+
+
+@pytest.mark.parametrize("scale,lag", [(1.0, 0), (2.0, 0), (0.5, 0), (1.0, 5), (10.0, 0)])
+def test_velocities_near_the_positions_are_accepted(scale: float, lag: int) -> None:
+    # a factor within 30 (a filter's gain, a 50 ms lag, noisy differences) is not a unit
+    from dsmotion.learners._prepare import check_no_jumps
+
+    check_no_jumps(_with_velocities(scale=scale, lag=lag))
+
+
+@pytest.mark.parametrize("method", ["savgol", "gradient"])
+def test_the_packages_own_estimates_are_not_checked(method: str) -> None:
+    # 2 % of noise at 1 kHz: the estimated velocities' median speed is the noise's, ~9x
+    from dsmotion.data import Demonstrations
+    from dsmotion.data.glitches import own_estimate, velocity_mismatch
+    from dsmotion.learners._prepare import check_no_jumps
+
+    t = np.arange(2001) / 1000.0
+    x = reach(n=241)[1]
+    x = np.array([np.interp(t, np.arange(241) / 100.0 * (2.0 / 2.4), c) for c in x.T]).T
+    x = x + np.random.default_rng(5).normal(0.0, 0.006, x.shape)
+    demos = Demonstrations.from_arrays([x], times_list=[t], velocity_method=method)
+    tr = demos[0]
+    assert own_estimate(tr.times, tr.positions, tr.velocities)
+    scale, _ = velocity_mismatch(tr.times, tr.positions, tr.velocities)
+    assert scale > 3.0  # it would be refused by a tighter limit
+    check_no_jumps(demos)
+    exact = _with_velocities()[0]
+    assert not own_estimate(exact.times, exact.positions, exact.velocities)
+
+
+def test_the_lasa_velocities_are_their_positions() -> None:
+    from dsmotion.data.glitches import velocity_mismatch
+
+    for name in lasa_shapes():
+        for tr in load_lasa(name):
+            scale, cos = velocity_mismatch(tr.times, tr.positions, tr.velocities)
+            assert 0.8 <= scale <= 1.1 and cos >= 0.99, (name, scale, cos)

@@ -101,6 +101,10 @@ FAST = [
     ("settle_tail", "diffeo"),
     ("occlusion_zeros", "seds"),
     ("occlusion_hold", "lmds_diffeo"),
+    ("vel_in_mm", "seds"),
+    ("vel_negated", "seds"),
+    ("vel_per_ms", "lmds"),
+    ("vel_lag_50ms", "diffeo"),
 ]
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.

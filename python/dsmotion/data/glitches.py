@@ -1,4 +1,5 @@
-"""Jumps that no arm makes: the tracking glitches a learner must not fit.
+"""Recording defects a learner must not fit: jumps no arm makes, velocities that are not the
+positions' (:func:`velocity_mismatch`).
 
 A motion-capture system that loses a marker writes zeros or holds the last pose and then jumps
 to the true one; a recorder that drops frames without their timestamps does the same.  The
@@ -29,8 +30,18 @@ from typing import Any
 import numpy as np
 
 from dsmotion.data.motion import motion_span_array
+from dsmotion.data.velocity import DEFAULT_POLYORDER, DEFAULT_WINDOW, savgol_velocity_array
 
-__all__ = ["JUMP_FLOOR", "JUMP_MULTIPLE", "LOCAL_MULTIPLE", "Jump", "find_jumps"]
+__all__ = [
+    "JUMP_FLOOR",
+    "JUMP_MULTIPLE",
+    "LOCAL_MULTIPLE",
+    "SCALE_LIMIT",
+    "Jump",
+    "find_jumps",
+    "own_estimate",
+    "velocity_mismatch",
+]
 
 #: A jump is faster than this multiple of the median step speed inside the motion ...
 JUMP_MULTIPLE = 10.0
@@ -98,3 +109,92 @@ def _spike_step(u: np.ndarray, i: int, step: float) -> bool:
     skip_i = np.linalg.norm(u[i + 1] - u[i - 1]) if i >= 1 else np.inf
     skip_next = np.linalg.norm(u[i + 2] - u[i]) if i + 2 < n else np.inf
     return bool(min(skip_i, skip_next) < 0.5 * step)
+
+
+#: Given velocities whose typical speed is more than this factor from that of the positions'
+#: own derivative are not the positions' (a unit: cm/s or mm/s with m, per millisecond, per
+#: minute; velocities estimated from noisy positions are up to 9x, the noise's).
+SCALE_LIMIT = 30.0
+#: The derivative is a central difference over this fraction of the duration (a baseline long
+#: against the noise of a 1 kHz recording, short against the motion).
+BASELINE_FRACTION = 0.04
+#: ... on at most this many samples of the motion, those faster than this fraction of its
+#: fastest.
+PROBE_SAMPLES, PROBE_SPEED = 400, 0.2
+
+
+def velocity_mismatch(times: Any, positions: Any, velocities: Any) -> tuple[float, float] | None:
+    """(scale, cosine) of given ``velocities`` against the positions' own derivative, or None
+    when there is too little motion to tell: ``scale`` the median given speed over the median
+    derivative speed, ``cosine`` the median cosine of the angle between them, over the samples
+    of the motion (:func:`dsmotion.data.motion.motion_span_array`) whose derivative is above
+    :data:`PROBE_SPEED` of its largest.  The derivative is (x_{i+h} − x_{i−h}) / (t_{i+h} −
+    t_{i−h}), h :data:`BASELINE_FRACTION` of the duration: velocities that are the positions'
+    give a scale near 1 and a cosine near 1 (LASA's: 0.95–1.0 and 1.0), velocities in another
+    unit a scale far from 1, velocities of the wrong sign or of a reversed recording a cosine
+    near −1."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    v = np.ascontiguousarray(velocities, dtype=np.float64)
+    if x.ndim == 1:
+        x, v = x[:, None], v.reshape(-1, 1)
+    n = t.shape[0]
+    if n < 5:
+        return None
+    h = max(1, int(round(BASELINE_FRACTION * (n - 1))))
+    if 2 * h >= n:
+        return None
+    a, b = motion_span_array(t, x, 0.1)
+    idx = np.arange(h, n - h)
+    idx = idx[(t[idx] >= a) & (t[idx] <= b)]
+    if idx.size > PROBE_SAMPLES:
+        idx = idx[:: idx.size // PROBE_SAMPLES + 1]
+    if idx.size < 3:
+        return None
+    est = (x[idx + h] - x[idx - h]) / (t[idx + h] - t[idx - h])[:, None]
+    m = float(np.max(np.abs(est)))
+    if not (m > 0 and np.isfinite(m)):
+        return None
+    e = np.linalg.norm(est / m, axis=1)
+    keep = e >= PROBE_SPEED * float(np.max(e))
+    if np.count_nonzero(keep) < 3:
+        return None
+    e, g = e[keep], v[idx[keep]] / m
+    gn = np.linalg.norm(g, axis=1)
+    scale = float(np.median(gn) / np.median(e))
+    cos = np.sum(g * (est[keep] / m), axis=1) / np.maximum(gn * e, np.finfo(float).tiny)
+    return scale, float(np.median(cos))
+
+
+def own_estimate(times: Any, positions: Any, velocities: Any) -> bool:
+    """Whether ``velocities`` are the package's own estimate from the positions (the default
+    Savitzky-Golay differentiation of :meth:`Demonstrations.from_arrays`, or ``numpy.gradient``),
+    tested at three interior samples to 1e-9: such velocities are the positions' by construction
+    (on a noisy 1 kHz recording their median speed is up to 9x the motion's: the noise's)."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    v = np.ascontiguousarray(velocities, dtype=np.float64)
+    if x.ndim == 1:
+        x, v = x[:, None], v.reshape(-1, 1)
+    n, h = t.shape[0], DEFAULT_WINDOW // 2
+    if n < DEFAULT_WINDOW + 2:
+        return True  # too short to tell, and too short to matter
+    lo, hi = h, n - h - 1  # samples whose window is whole
+    probes = (lo + (hi - lo) // 4, (lo + hi) // 2, hi - (hi - lo) // 4)
+    scale = float(np.max(np.abs(v))) + np.finfo(float).tiny
+
+    def close(est: np.ndarray, i: int) -> bool:
+        return bool(np.all(np.abs(est - v[i]) <= 1e-9 * scale))
+
+    sg = all(
+        close(
+            savgol_velocity_array(
+                t[i - h : i + h + 1], x[i - h : i + h + 1], DEFAULT_WINDOW, DEFAULT_POLYORDER
+            )[h],
+            i,
+        )
+        for i in probes
+    )
+    if sg:
+        return True
+    return all(close(np.gradient(x[i - 1 : i + 2], t[i - 1 : i + 2], axis=0)[1], i) for i in probes)

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
-from dsmotion.data.glitches import find_jumps
+from dsmotion.data.glitches import SCALE_LIMIT, find_jumps, own_estimate, velocity_mismatch
 from dsmotion.data.motion import motion_span_array, spike_free_positions
 from dsmotion.data.preprocess import row_norms
 from dsmotion.data.preprocess import trim_rest as _trim_rest
@@ -104,6 +104,35 @@ def check_no_jumps(demos: Demonstrations) -> None:
             "dropped frames without their timestamps)? Remove or interpolate those samples, or "
             "give the true sample times"
         )
+    for n, tr in enumerate(demos):
+        _check_given_velocities(n, tr)
+
+
+def _check_given_velocities(n: int, tr: Trajectory) -> None:
+    """Refuse velocities that are not the positions' (:func:`~dsmotion.data.glitches.velocity_mismatch`):
+    a median speed more than :data:`~dsmotion.data.glitches.SCALE_LIMIT` times off the positions'
+    derivative (a unit: mm/s with m, per millisecond, per minute), or pointing against it (median
+    cosine below -0.5: the wrong sign, a reversed recording).  The package's own estimates are not
+    checked (:func:`~dsmotion.data.glitches.own_estimate`)."""
+    mm = velocity_mismatch(tr.times, tr.positions, tr.velocities)
+    if mm is None:
+        return
+    scale, cos = mm
+    if 1.0 / SCALE_LIMIT <= scale <= SCALE_LIMIT and cos >= -0.5:
+        return
+    if own_estimate(tr.times, tr.positions, tr.velocities):
+        return
+    what = (
+        f"point against the motion of its positions (median cosine {cos:.2f}): the wrong sign, "
+        "or velocities of a reversed recording?"
+        if cos < -0.5
+        else f"are {scale:.3g}x the derivative of its positions (median speeds): velocities in "
+        "another unit than the positions (mm/s with m, per millisecond, per minute)?"
+    )
+    raise DemonstrationError(
+        f"demonstration {n} ({tr.label!r}): its velocities {what} Give velocities in the "
+        "positions' unit per second, or positions only (the velocities are then estimated)"
+    )
 
 
 def prepare(demos: Any, *, trim_rest: bool | dict[str, Any] = True) -> Demonstrations:
