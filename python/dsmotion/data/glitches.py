@@ -51,6 +51,17 @@ LOCAL_MULTIPLE = 5.0
 JUMP_FLOOR = 0.02
 
 
+def _median(y: np.ndarray) -> float:
+    """``numpy.median`` of a finite 1-D array, by ``numpy.partition`` (a tenth of the cost on the
+    few hundred values here; the same value: the middle one, or the mean of the two)."""
+    n = y.shape[0]
+    k = n // 2
+    if n % 2:
+        return float(np.partition(y, k)[k])
+    p = np.partition(y, (k - 1, k))
+    return float((p[k - 1] + p[k]) / 2.0)
+
+
 @dataclass(frozen=True)
 class Jump:
     """One jump: the step from sample ``index`` to ``index + 1``."""
@@ -64,7 +75,7 @@ class Jump:
     ratio: float
 
 
-def find_jumps(times: Any, positions: Any) -> list[Jump]:
+def find_jumps(times: Any, positions: Any, span: tuple[float, float] | None = None) -> list[Jump]:
     """The jumps of one trajectory (module docstring), in the order of the samples; none for
     fewer than 5 samples or a trajectory that does not move.
 
@@ -73,6 +84,9 @@ def find_jumps(times: Any, positions: Any) -> list[Jump]:
     times : array_like, shape (T,)
         Strictly increasing.
     positions : array_like, shape (T, d)
+    span : (float, float), optional
+        The motion's span, if the caller has it
+        (``dsmotion.data.motion.motion_span_array(times, positions, 0.1)``).
     """
     t = np.ascontiguousarray(times, dtype=np.float64)
     x = np.ascontiguousarray(positions, dtype=np.float64)
@@ -80,25 +94,24 @@ def find_jumps(times: Any, positions: Any) -> list[Jump]:
         x = x[:, None]
     if t.shape[0] < 5:
         return []
-    u = x - x[0]
-    ext = float(np.max(np.ptp(u, axis=0)))
-    if not (ext > 0 and np.isfinite(ext)):
-        return []
-    u = u / ext  # in units of the extent
-    steps = np.linalg.norm(np.diff(u, axis=0), axis=1)
+    d = np.diff(x, axis=0)
+    steps = np.sqrt(np.einsum("ij,ij->i", d, d))
     speed = steps / np.diff(t)
-    a, b = motion_span_array(t, x, 0.1)
-    inside = (t[1:] > a) & (t[:-1] < b)
-    ref = float(np.median(speed[inside] if np.count_nonzero(inside) >= 3 else speed))
-    if not ref > 0:
+    a, b = motion_span_array(t, x, 0.1) if span is None else span
+    inside = speed[(t[1:] > a) & (t[:-1] < b)]
+    ref = _median(inside if inside.size >= 3 else speed)
+    if not (ref > 0 and float(np.max(speed)) > JUMP_MULTIPLE * ref):
+        return []  # (the common case: no step is fast enough, nothing more to measure)
+    ext = float(np.max(np.ptp(x, axis=0)))
+    if not (ext > 0 and np.isfinite(ext)):
         return []
     near = np.maximum(np.r_[0.0, speed[:-1]], np.r_[speed[1:], 0.0])  # the steps beside it
     fast = (speed > JUMP_MULTIPLE * ref) & (speed > LOCAL_MULTIPLE * near)
-    hits = np.flatnonzero(fast & (steps > JUMP_FLOOR))
+    hits = np.flatnonzero(fast & (steps > JUMP_FLOOR * ext))
     return [
-        Jump(int(i), float(steps[i] * ext), float(steps[i]), float(speed[i] / ref))
+        Jump(int(i), float(steps[i]), float(steps[i] / ext), float(speed[i] / ref))
         for i in hits
-        if not _spike_step(u, int(i), float(steps[i]))
+        if not _spike_step(x, int(i), float(steps[i]))
     ]
 
 
@@ -120,10 +133,12 @@ SCALE_LIMIT = 30.0
 BASELINE_FRACTION = 0.04
 #: ... on at most this many samples of the motion, those faster than this fraction of its
 #: fastest.
-PROBE_SAMPLES, PROBE_SPEED = 400, 0.2
+PROBE_SAMPLES, PROBE_SPEED = 200, 0.2
 
 
-def velocity_mismatch(times: Any, positions: Any, velocities: Any) -> tuple[float, float] | None:
+def velocity_mismatch(
+    times: Any, positions: Any, velocities: Any, span: tuple[float, float] | None = None
+) -> tuple[float, float] | None:
     """(scale, cosine) of given ``velocities`` against the positions' own derivative, or None
     when there is too little motion to tell: ``scale`` the median given speed over the median
     derivative speed, ``cosine`` the median cosine of the angle between them, over the samples
@@ -132,7 +147,7 @@ def velocity_mismatch(times: Any, positions: Any, velocities: Any) -> tuple[floa
     t_{i−h}), h :data:`BASELINE_FRACTION` of the duration: velocities that are the positions'
     give a scale near 1 and a cosine near 1 (LASA's: 0.95–1.0 and 1.0), velocities in another
     unit a scale far from 1, velocities of the wrong sign or of a reversed recording a cosine
-    near −1."""
+    near −1.  ``span``: as in :func:`find_jumps`."""
     t = np.ascontiguousarray(times, dtype=np.float64)
     x = np.ascontiguousarray(positions, dtype=np.float64)
     v = np.ascontiguousarray(velocities, dtype=np.float64)
@@ -144,26 +159,29 @@ def velocity_mismatch(times: Any, positions: Any, velocities: Any) -> tuple[floa
     h = max(1, int(round(BASELINE_FRACTION * (n - 1))))
     if 2 * h >= n:
         return None
-    a, b = motion_span_array(t, x, 0.1)
-    idx = np.arange(h, n - h)
-    idx = idx[(t[idx] >= a) & (t[idx] <= b)]
-    if idx.size > PROBE_SAMPLES:
-        idx = idx[:: idx.size // PROBE_SAMPLES + 1]
-    if idx.size < 3:
+    a, b = motion_span_array(t, x, 0.1) if span is None else span
+    lo, hi = max(h, int(np.searchsorted(t, a))), min(n - h, int(np.searchsorted(t, b, "right")))
+    if hi - lo < 3:
         return None
-    est = (x[idx + h] - x[idx - h]) / (t[idx + h] - t[idx - h])[:, None]
-    m = float(np.max(np.abs(est)))
-    if not (m > 0 and np.isfinite(m)):
+    idx = np.arange(lo, hi, (hi - lo) // PROBE_SAMPLES + 1)
+    ahead, behind = idx + h, idx - h
+    est = (np.take(x, ahead, axis=0) - np.take(x, behind, axis=0)) / (
+        np.take(t, ahead) - np.take(t, behind)
+    )[:, None]
+    e = np.sqrt(np.einsum("ij,ij->i", est, est))
+    top = float(np.max(e))
+    if not (top > 0 and np.isfinite(top)):
         return None
-    e = np.linalg.norm(est / m, axis=1)
-    keep = e >= PROBE_SPEED * float(np.max(e))
+    keep = e >= PROBE_SPEED * top
     if np.count_nonzero(keep) < 3:
         return None
-    e, g = e[keep], v[idx[keep]] / m
-    gn = np.linalg.norm(g, axis=1)
-    scale = float(np.median(gn) / np.median(e))
-    cos = np.sum(g * (est[keep] / m), axis=1) / np.maximum(gn * e, np.finfo(float).tiny)
-    return scale, float(np.median(cos))
+    e, g, est = e[keep], np.take(v, idx[keep], axis=0), est[keep]
+    gn = np.sqrt(np.einsum("ij,ij->i", g, g))
+    if not np.all(np.isfinite(gn)):
+        return None  # (the containers refuse non-finite velocities)
+    scale = _median(gn) / _median(e)
+    cos = np.einsum("ij,ij->i", g, est) / np.maximum(gn * e, np.finfo(float).tiny)
+    return scale, _median(cos)
 
 
 def own_estimate(times: Any, positions: Any, velocities: Any) -> bool:

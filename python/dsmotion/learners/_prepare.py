@@ -91,30 +91,29 @@ def check_no_jumps(demos: Demonstrations) -> None:
     zeros or a frozen tracker catching up) with a :class:`DemonstrationError` that names the
     demonstration, the samples, their times and the size of the jump."""
     for n, tr in enumerate(demos):
-        jumps = find_jumps(tr.times, tr.positions)
-        if not jumps:
-            continue
-        j = jumps[0]
-        more = f" (and {len(jumps) - 1} more)" if len(jumps) > 1 else ""
-        raise DemonstrationError(
-            f"demonstration {n} ({tr.label!r}) jumps {j.length:.4g} ({100 * j.fraction:.1f} % of "
-            f"its extent) from sample {j.index} to {j.index + 1} (t = {tr.times[j.index]:.6g} to "
-            f"{tr.times[j.index + 1]:.6g} s), {j.ratio:.0f}x its median speed in motion{more}: a "
-            "tracking glitch (a lost marker written as zeros, a frozen tracker catching up, "
-            "dropped frames without their timestamps)? Remove or interpolate those samples, or "
-            "give the true sample times"
-        )
-    for n, tr in enumerate(demos):
-        _check_given_velocities(n, tr)
+        span = motion_span_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION)
+        jumps = find_jumps(tr.times, tr.positions, span)
+        if jumps:
+            j = jumps[0]
+            more = f" (and {len(jumps) - 1} more)" if len(jumps) > 1 else ""
+            raise DemonstrationError(
+                f"demonstration {n} ({tr.label!r}) jumps {j.length:.4g} ({100 * j.fraction:.1f} % "
+                f"of its extent) from sample {j.index} to {j.index + 1} (t = "
+                f"{tr.times[j.index]:.6g} to {tr.times[j.index + 1]:.6g} s), {j.ratio:.0f}x its "
+                f"median speed in motion{more}: a tracking glitch (a lost marker written as zeros, "
+                "a frozen tracker catching up, dropped frames without their timestamps)? Remove "
+                "or interpolate those samples, or give the true sample times"
+            )
+        _check_given_velocities(n, tr, span)
 
 
-def _check_given_velocities(n: int, tr: Trajectory) -> None:
+def _check_given_velocities(n: int, tr: Trajectory, span: tuple[float, float]) -> None:
     """Refuse velocities that are not the positions' (:func:`~dsmotion.data.glitches.velocity_mismatch`):
     a median speed more than :data:`~dsmotion.data.glitches.SCALE_LIMIT` times off the positions'
     derivative (a unit: mm/s with m, per millisecond, per minute), or pointing against it (median
     cosine below -0.5: the wrong sign, a reversed recording).  The package's own estimates are not
     checked (:func:`~dsmotion.data.glitches.own_estimate`)."""
-    mm = velocity_mismatch(tr.times, tr.positions, tr.velocities)
+    mm = velocity_mismatch(tr.times, tr.positions, tr.velocities, span)
     if mm is None:
         return
     scale, cos = mm
