@@ -12,7 +12,14 @@ import pytest
 
 from dsmotion.bench import runner
 
-SLOW = ("scipy.signal", "scipy.interpolate", "scipy.integrate", "scipy.stats", "scipy.io", "matplotlib")
+SLOW = (
+    "scipy.signal",
+    "scipy.interpolate",
+    "scipy.integrate",
+    "scipy.stats",
+    "scipy.io",
+    "matplotlib",
+)
 
 
 def test_importing_the_benchmark_imports_no_slow_scipy_module():
