@@ -875,6 +875,19 @@ def vel_lag() -> Case:
     )
 
 
+def double_reach() -> Case:
+    """Two reaches in one recording, start-goal-start-goal: refused (a DS cannot leave its goal)."""
+    paths = []
+    for k, T in enumerate((1.4, 1.6)):
+        s = GOAL3 + [0.3, 0.1 * (k - 0.5), 0.1]
+        t1, x1, v1 = _segment(s, GOAL3, T=T, rate=100, rest0=0.3, rest1=0.3)
+        t2, x2, v2 = _segment(GOAL3, s, T=T, rate=100, rest1=0.3, t0=t1[-1] + 0.01)
+        t3, x3, v3 = _segment(s, GOAL3, T=T, rate=100, rest1=0.3, t0=t2[-1] + 0.01)
+        paths.append((np.r_[t1, t2, t3], np.r_[x1, x2, x3], np.r_[v1, v2, v3]))
+    motion = [3 * 1.4 + 0.6, 3 * 1.6 + 0.6]
+    return _case("double_reach", "start-goal-start-goal", paths, motion, expect="error")
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -939,6 +952,7 @@ CASES: dict[str, Callable[[], Case]] = {
     "vel_negated": vel_negated,
     "vel_per_ms": vel_per_ms,
     "vel_lag_50ms": vel_lag,
+    "double_reach": double_reach,
 }
 
 

@@ -164,9 +164,9 @@ def test_velocities_in_another_unit_or_of_the_wrong_sign_are_refused(scale, sign
 @pytest.mark.parametrize("scale,lag", [(1.0, 0), (2.0, 0), (0.5, 0), (1.0, 5), (10.0, 0)])
 def test_velocities_near_the_positions_are_accepted(scale: float, lag: int) -> None:
     # a factor within 30 (a filter's gain, a 50 ms lag, noisy differences) is not a unit
-    from dsmotion.learners._prepare import check_no_jumps
+    from dsmotion.learners._prepare import check_recordings
 
-    check_no_jumps(_with_velocities(scale=scale, lag=lag))
+    check_recordings(_with_velocities(scale=scale, lag=lag))
 
 
 @pytest.mark.parametrize("method", ["savgol", "gradient"])
@@ -174,7 +174,7 @@ def test_the_packages_own_estimates_are_not_checked(method: str) -> None:
     # 2 % of noise at 1 kHz: the estimated velocities' median speed is the noise's, ~9x
     from dsmotion.data import Demonstrations
     from dsmotion.data.glitches import own_estimate, velocity_mismatch
-    from dsmotion.learners._prepare import check_no_jumps
+    from dsmotion.learners._prepare import check_recordings
 
     t = np.arange(2001) / 1000.0
     x = reach(n=241)[1]
@@ -185,7 +185,7 @@ def test_the_packages_own_estimates_are_not_checked(method: str) -> None:
     assert own_estimate(tr.times, tr.positions, tr.velocities)
     scale, _ = velocity_mismatch(tr.times, tr.positions, tr.velocities)
     assert scale > 3.0  # it would be refused by a tighter limit
-    check_no_jumps(demos)
+    check_recordings(demos)
     exact = _with_velocities()[0]
     assert not own_estimate(exact.times, exact.positions, exact.velocities)
 
@@ -197,3 +197,42 @@ def test_the_lasa_velocities_are_their_positions() -> None:
         for tr in load_lasa(name):
             scale, cos = velocity_mismatch(tr.times, tr.positions, tr.velocities)
             assert 0.8 <= scale <= 1.1 and cos >= 0.99, (name, scale, cos)
+
+
+# --------------------------------------------------------------------------
+# a demonstration that reaches the goal and leaves it (dsmotion.data.glitches.left_goal)
+# --------------------------------------------------------------------------
+def _there_and_back() -> np.ndarray:
+    t, x = reach()
+    return np.r_[x, x[::-1], x]  # start -> goal -> start -> goal in one recording
+
+
+def test_two_reaches_in_one_recording_are_refused() -> None:
+    # before: SEDS, LMDS and linear fitted the first reach and were judged against it alone (the
+    # fidelity compares a demonstration up to its first arrival): silent poor shapes, DTW 25 %
+    x = _there_and_back()
+    with pytest.raises(DemonstrationError) as e:
+        make_learner("linear").fit([x, reach(seed=1)[1]], dt=0.01)
+    msg = str(e.value)
+    for part in ("demonstration 0", "reaches the goal at sample", "leaves it again", "split"):
+        assert part in msg, msg
+
+
+def test_small_settling_noise_and_a_spike_at_the_goal_are_no_departure() -> None:
+    from dsmotion.data.glitches import left_goal
+
+    t, x = reach()
+    ext = float(np.max(np.ptp(x, axis=0)))
+    goal = x[-1]
+    settle = x.copy()
+    settle[200:230] += np.sin(np.linspace(0, np.pi, 30))[:, None] * [0.07 * ext, 0.0, 0.0]
+    assert left_goal(settle, goal, ext) is None  # 7 % of the extent and back
+    spike = x.copy()
+    spike[220] += [0.3 * ext, 0.0, 0.0]
+    assert left_goal(spike, goal, ext) is None  # one sample
+    noisy = x + np.random.default_rng(6).normal(0.0, 0.05 * ext, x.shape)
+    assert left_goal(noisy, goal, ext) is None  # 5 % white noise
+    far = x.copy()
+    far[200:] += np.linspace(0.0, 0.3 * ext, 41)[:, None] * [1.0, 0.0, 0.0]  # drifts 30 % away
+    (i, j, r) = left_goal(far, goal, ext)
+    assert 150 <= i < 240 and j == 240 and r == pytest.approx(0.3 * ext, rel=0.05)

@@ -105,6 +105,7 @@ FAST = [
     ("vel_negated", "seds"),
     ("vel_per_ms", "lmds"),
     ("vel_lag_50ms", "diffeo"),
+    ("double_reach", "seds"),
 ]
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.

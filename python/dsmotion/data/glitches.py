@@ -1,5 +1,6 @@
 """Recording defects a learner must not fit: jumps no arm makes, velocities that are not the
-positions' (:func:`velocity_mismatch`).
+positions' (:func:`velocity_mismatch`), a recording that leaves the goal it reached
+(:func:`left_goal`).
 
 A motion-capture system that loses a marker writes zeros or holds the last pose and then jumps
 to the true one; a recorder that drops frames without their timestamps does the same.  The
@@ -24,12 +25,13 @@ either: the speed across the gap is the motion's.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from dsmotion.data.motion import motion_span_array
+from dsmotion.data.motion import motion_span_array, position_noise
 from dsmotion.data.velocity import DEFAULT_POLYORDER, DEFAULT_WINDOW, savgol_velocity_array
 
 __all__ = [
@@ -39,6 +41,7 @@ __all__ = [
     "SCALE_LIMIT",
     "Jump",
     "find_jumps",
+    "left_goal",
     "own_estimate",
     "velocity_mismatch",
 ]
@@ -216,3 +219,46 @@ def own_estimate(times: Any, positions: Any, velocities: Any) -> bool:
     if sg:
         return True
     return all(close(np.gradient(x[i - 1 : i + 2], t[i - 1 : i + 2], axis=0)[1], i) for i in probes)
+
+
+#: A demonstration within this fraction of the extent of the goal has reached it (the acceptance
+#: check's goal tolerance), or within :data:`NOISE_MULTIPLE` √d σ of it (σ the position noise) ...
+ARRIVE_FRACTION = 0.01
+#: ... and has left it again when a run of at least :data:`LEAVE_SAMPLES` later samples (and
+#: 5 % of them) is farther than this fraction of the extent from it, and than twice
+#: :data:`NOISE_MULTIPLE` √d σ (a spike, or white noise at the goal, is no departure).
+LEAVE_FRACTION, LEAVE_SAMPLES = 0.1, 3
+NOISE_MULTIPLE = 4.0
+
+
+def left_goal(positions: Any, goal: Any, extent: float) -> tuple[int, int, float] | None:
+    """``(i, j, r)`` when a demonstration reaches the goal and leaves it again: i its first sample
+    within the arrival radius of ``goal``, j its farthest sample after i, at distance r, in a run
+    of samples beyond the departure radius (:data:`ARRIVE_FRACTION`, :data:`LEAVE_FRACTION`);
+    else None.
+
+    A dynamical system ẋ = f(x) with its equilibrium at the goal cannot leave it (f(x*) = 0):
+    the part after i is one that no such model reproduces (a recording of two reaches in one,
+    start-goal-start-goal, was fitted to the first reach and judged against it alone)."""
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    if not (extent > 0 and np.isfinite(extent)) or x.shape[0] < 5:
+        return None
+    noise = NOISE_MULTIPLE * math.sqrt(x.shape[1]) * position_noise(x)
+    d = x - np.asarray(goal, dtype=np.float64)
+    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+    arrived = np.flatnonzero(dist <= max(ARRIVE_FRACTION * extent, noise))
+    if arrived.size == 0:
+        return None
+    i = int(arrived[0])
+    far = dist[i:] > max(LEAVE_FRACTION * extent, 2.0 * noise)
+    if np.count_nonzero(far) < LEAVE_SAMPLES:
+        return None
+    # the longest run of departed samples
+    edges = np.flatnonzero(np.diff(np.r_[0, far.astype(np.int8), 0]))
+    runs = edges[1::2] - edges[::2]
+    if int(np.max(runs)) < max(LEAVE_SAMPLES, int(0.05 * far.size)):
+        return None
+    j = i + int(np.argmax(dist[i:]))
+    return i, j, float(dist[j])

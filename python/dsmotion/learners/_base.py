@@ -38,7 +38,7 @@ import numpy as np
 from dsmotion._json import jsonable
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import InvalidInputError, InvalidParameterError, NotFittedError
-from dsmotion.learners._prepare import check_no_jumps
+from dsmotion.learners._prepare import check_recordings
 from dsmotion.learners._validation import validate_params
 
 __all__ = ["Learner", "to_demonstrations"]
@@ -186,7 +186,7 @@ class Learner:
         return it (a :class:`dsmotion.DynamicalSystem`); also stored as ``model_``."""
         p = self._validate_params()
         demos = to_demonstrations(demonstrations, dt=dt, t=t)
-        check_no_jumps(demos)
+        check_recordings(demos)
         return self._fit(demos, p)
 
     def _fit(self, demos: Demonstrations, p: SimpleNamespace) -> Any:  # pragma: no cover

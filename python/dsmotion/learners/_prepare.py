@@ -35,7 +35,13 @@ from typing import Any
 import numpy as np
 
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
-from dsmotion.data.glitches import SCALE_LIMIT, find_jumps, own_estimate, velocity_mismatch
+from dsmotion.data.glitches import (
+    SCALE_LIMIT,
+    find_jumps,
+    left_goal,
+    own_estimate,
+    velocity_mismatch,
+)
 from dsmotion.data.motion import motion_span_array, spike_free_positions
 from dsmotion.data.preprocess import row_norms
 from dsmotion.data.preprocess import trim_rest as _trim_rest
@@ -50,7 +56,7 @@ __all__ = [
     "Frame",
     "as_demonstrations",
     "box_extent",
-    "check_no_jumps",
+    "check_recordings",
     "data_scale",
     "peak_speed",
     "prepare",
@@ -85,11 +91,16 @@ def as_demonstrations(demonstrations: Any) -> Demonstrations:
     )
 
 
-def check_no_jumps(demos: Demonstrations) -> None:
-    """Refuse a demonstration with a jump no arm makes (:func:`dsmotion.data.glitches.find_jumps`:
-    a step over 10x the motion's median speed and 2 % of the extent, such as a lost marker's
-    zeros or a frozen tracker catching up) with a :class:`DemonstrationError` that names the
-    demonstration, the samples, their times and the size of the jump."""
+def check_recordings(demos: Demonstrations) -> None:
+    """The recording defects ``fit`` refuses (:mod:`dsmotion.data.glitches`), each with a
+    :class:`DemonstrationError` that names the demonstration, the samples and their times:
+
+    * a jump no arm makes (:func:`~dsmotion.data.glitches.find_jumps`: a step over 10x the
+      motion's median speed, 5x the steps beside it and 2 % of the extent, such as a lost
+      marker's zeros or a frozen tracker catching up);
+    * given velocities that are not the positions' (:func:`_check_given_velocities`);
+    * a demonstration that reaches the goal and leaves it again
+      (:func:`~dsmotion.data.glitches.left_goal`: two reaches in one recording)."""
     for n, tr in enumerate(demos):
         span = motion_span_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION)
         jumps = find_jumps(tr.times, tr.positions, span)
@@ -105,6 +116,19 @@ def check_no_jumps(demos: Demonstrations) -> None:
                 "or interpolate those samples, or give the true sample times"
             )
         _check_given_velocities(n, tr, span)
+    lo, hi = demos.bounding_box()
+    ext = float(np.max(np.asarray(hi) - np.asarray(lo)))
+    for n, tr in enumerate(demos):
+        left = left_goal(tr.positions, demos.goal, ext)
+        if left is not None:
+            i, j, r = left
+            raise DemonstrationError(
+                f"demonstration {n} ({tr.label!r}) reaches the goal at sample {i} (t = "
+                f"{tr.times[i]:.6g} s) and leaves it again, {r:.4g} away ({100 * r / ext:.0f} % "
+                f"of the extent) at sample {j} (t = {tr.times[j]:.6g} s): a dynamical system "
+                "cannot leave its equilibrium. Record one reach per demonstration (split this "
+                "one at its arrivals), or end it where it first arrives"
+            )
 
 
 def _check_given_velocities(n: int, tr: Trajectory, span: tuple[float, float]) -> None:
