@@ -745,20 +745,22 @@ def corner() -> Case:
     return _case("corner_2d", "an L with a stop at the corner", paths, [1.6] * 3)
 
 
+def _edited(name: str, desc: str, seed: int, edit: Callable, expect: str = "fit") -> Case:
+    """The three reaches of ``reach_paths(seed=seed)`` handed over as positions at 100 Hz after
+    ``edit(positions)`` changed them in place (the truth stays the unedited paths)."""
+    truth = reach_paths(seed=seed)
+    pos = [x.copy() for _, x, _ in truth]
+    edit(pos)
+    return _case(name, desc, truth, [1.5, 1.8, 1.6], data=pos, kw={"dt": 0.01}, expect=expect)
+
+
 def one_reversed() -> Case:
     """One of three reaches recorded backwards (goal to start): it must be refused."""
-    truth = reach_paths(seed=50)
-    pos = [x for _, x, _ in truth]
-    pos[1] = pos[1][::-1].copy()
-    return _case(
-        "one_reversed",
-        "one demo recorded backwards",
-        truth,
-        [1.5, 1.8, 1.6],
-        data=pos,
-        kw={"dt": 0.01},
-        expect="error",
-    )
+
+    def edit(pos):
+        pos[1] = pos[1][::-1].copy()
+
+    return _edited("one_reversed", "one demo recorded backwards", 50, edit, "error")
 
 
 def mm_units() -> Case:
@@ -807,34 +809,20 @@ def settle_tail() -> Case:
 
 def occlusion_zeros() -> Case:
     """A motion-capture marker lost for 5 samples mid-reach, written as (0, 0, 0): refused."""
-    truth = reach_paths(seed=54)
-    pos = [x.copy() for _, x, _ in truth]
-    pos[1][90:95] = 0.0
-    return _case(
-        "occlusion_zeros",
-        "5 samples of (0, 0, 0) mid-reach",
-        truth,
-        [1.5, 1.8, 1.6],
-        data=pos,
-        kw={"dt": 0.01},
-        expect="error",
-    )
+
+    def edit(pos):
+        pos[1][90:95] = 0.0
+
+    return _edited("occlusion_zeros", "5 samples of (0, 0, 0) mid-reach", 54, edit, "error")
 
 
 def occlusion_hold() -> Case:
     """The tracker held the last pose for 0.2 s mid-reach, then jumped to the true one: refused."""
-    truth = reach_paths(seed=55)
-    pos = [x.copy() for _, x, _ in truth]
-    pos[1][80:100] = pos[1][79]
-    return _case(
-        "occlusion_hold",
-        "0.2 s frozen, then a jump",
-        truth,
-        [1.5, 1.8, 1.6],
-        data=pos,
-        kw={"dt": 0.01},
-        expect="error",
-    )
+
+    def edit(pos):
+        pos[1][80:100] = pos[1][79]
+
+    return _edited("occlusion_hold", "0.2 s frozen, then a jump", 55, edit, "error")
 
 
 def _given_velocities(name: str, desc: str, f: Callable, expect: str) -> Case:
