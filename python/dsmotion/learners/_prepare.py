@@ -116,16 +116,16 @@ def check_recordings(demos: Demonstrations) -> None:
                 "or interpolate those samples, or give the true sample times"
             )
         _check_given_velocities(n, tr, span)
-    lo, hi = demos.bounding_box()
-    ext = float(np.max(np.asarray(hi) - np.asarray(lo)))
     for n, tr in enumerate(demos):
+        # its own extent: the set's box is searched once by the learner, once by the check
+        ext = float(np.max(np.ptp(tr.positions, axis=0)))
         left = left_goal(tr.positions, demos.goal, ext)
         if left is not None:
             i, j, r = left
             raise DemonstrationError(
                 f"demonstration {n} ({tr.label!r}) reaches the goal at sample {i} (t = "
                 f"{tr.times[i]:.6g} s) and leaves it again, {r:.4g} away ({100 * r / ext:.0f} % "
-                f"of the extent) at sample {j} (t = {tr.times[j]:.6g} s): a dynamical system "
+                f"of its extent) at sample {j} (t = {tr.times[j]:.6g} s): a dynamical system "
                 "cannot leave its equilibrium. Record one reach per demonstration (split this "
                 "one at its arrivals), or end it where it first arrives"
             )
