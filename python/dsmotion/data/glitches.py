@@ -19,8 +19,9 @@ speed, are as fast as their neighbours), and its length more than :data:`JUMP_FL
 extent (the largest side of the bounding box).  A step into or out of a one-sample spike
 (without that sample the path moves less than half the step) is not one: the learners' own
 measurements remove such spikes (:func:`dsmotion.data.motion.remove_spikes`).  White noise
-does not make jumps: it raises the median step speed as much as any step's.  A dropout of the recorder whose timestamps are kept (a time gap) is not one
-either: the speed across the gap is the motion's.
+does not make jumps: it raises the median step speed as much as any step's.  A dropout of the
+recorder whose timestamps are kept (a time gap) is not one either: the speed across the gap is
+the motion's.
 """
 
 from __future__ import annotations

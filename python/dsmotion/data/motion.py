@@ -31,9 +31,10 @@ The onset, in four steps (the end is the same in reversed time):
    distances from a line fitted to them in time.  When the rest above was not found in them,
    or the band is wider than r₁ and the path came back inside r₁ after t₁ (an oscillation; a
    small correction after a stop stays out), r₁ is at least the band and t₁ the last time
-   inside it before the 5 % crossing.  Not when the band is under half the same quantile of the distances from
-   the rest's mean (a creep: the LASA demonstrations' slow ends), over 5 % of the farthest
-   distance (a motion), or the rest has fewer than 10 samples beyond the window.
+   inside it before the 5 % crossing.  Not when the band is under half the same quantile of
+   the distances from the rest's mean (a creep: the LASA demonstrations' slow ends), over 5 %
+   of the farthest distance (a motion), or the rest has fewer than 10 samples beyond the
+   window.
 4. *Extrapolation to the onset* — from rest, velocity and acceleration are zero, so under the
    minimum-jerk law (Flash & Hogan 1985) the distance grows as c (t − t₀)³.  With t₂ the time it
    reaches L r₁ (L = 4, or 2 if the path turns back first), t₀ = t₁ − (t₂ − t₁)/(L^(1/3) − 1).

@@ -132,11 +132,12 @@ def check_recordings(demos: Demonstrations) -> None:
 
 
 def _check_given_velocities(n: int, tr: Trajectory, span: tuple[float, float]) -> None:
-    """Refuse velocities that are not the positions' (:func:`~dsmotion.data.glitches.velocity_mismatch`):
-    a median speed more than :data:`~dsmotion.data.glitches.SCALE_LIMIT` times off the positions'
-    derivative (a unit: mm/s with m, per millisecond, per minute), or pointing against it (median
-    cosine below -0.5: the wrong sign, a reversed recording).  The package's own estimates are not
-    checked (:func:`~dsmotion.data.glitches.own_estimate`)."""
+    """Refuse velocities that are not the positions'
+    (:func:`~dsmotion.data.glitches.velocity_mismatch`): a median speed more than
+    :data:`~dsmotion.data.glitches.SCALE_LIMIT` times off the positions' derivative (a unit: mm/s
+    with m, per millisecond, per minute), or pointing against it (median cosine below -0.5: the
+    wrong sign, a reversed recording).  The package's own estimates are not checked
+    (:func:`~dsmotion.data.glitches.own_estimate`)."""
     mm = velocity_mismatch(tr.times, tr.positions, tr.velocities, span)
     if mm is None:
         return
