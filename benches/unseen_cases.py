@@ -876,6 +876,24 @@ def double_reach() -> Case:
     return _case("double_reach", "start-goal-start-goal", paths, motion, expect="error")
 
 
+def mixed_units() -> Case:
+    """One demonstration in mm, two in m: refused (the ends disagree)."""
+
+    def edit(pos):
+        pos[2] = pos[2] * 1000.0
+
+    return _edited("mixed_units", "one demo in mm, two in m", 61, edit, "error")
+
+
+def partial() -> Case:
+    """One demonstration starts half-way along its reach, moving at its first sample."""
+    truth = reach_paths(seed=62)
+    t, x, v = truth[1]
+    k = int(np.searchsorted(t, 1.2))
+    truth[1] = (t[k:] - t[k], x[k:], v[k:])
+    return _case("partial_demo", "one demo starts half-way, moving", truth, [1.5, 0.9, 1.6])
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -941,6 +959,8 @@ CASES: dict[str, Callable[[], Case]] = {
     "vel_per_ms": vel_per_ms,
     "vel_lag_50ms": vel_lag,
     "double_reach": double_reach,
+    "mixed_units": mixed_units,
+    "partial_demo": partial,
 }
 
 

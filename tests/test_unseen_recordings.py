@@ -106,6 +106,8 @@ FAST = [
     ("vel_per_ms", "lmds"),
     ("vel_lag_50ms", "diffeo"),
     ("double_reach", "seds"),
+    ("mixed_units", "diffeo"),
+    ("partial_demo", "diffeo_refined"),
 ]
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.
