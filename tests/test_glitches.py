@@ -236,3 +236,19 @@ def test_small_settling_noise_and_a_spike_at_the_goal_are_no_departure() -> None
     far[200:] += np.linspace(0.0, 0.3 * ext, 41)[:, None] * [1.0, 0.0, 0.0]  # drifts 30 % away
     (i, j, r) = left_goal(far, goal, ext)
     assert 150 <= i < 240 and j == 240 and r == pytest.approx(0.3 * ext, rel=0.05)
+
+
+def test_the_demonstration_in_another_unit_is_the_one_named() -> None:
+    # the goal is the mean of the ends, which a demonstration in mm pulls away from every end:
+    # the message named demonstration 0 (the first too far from the mean), now the outlier
+    from dsmotion.data import Demonstrations
+
+    xs = [reach(seed=k)[1] for k in range(3)]
+    xs[2] = 1000.0 * xs[2]
+    with pytest.raises(DemonstrationError, match=r"demonstration 2 \('demo_2'\) ends at"):
+        Demonstrations.from_arrays(xs, dt=0.01)
+    with pytest.raises(DemonstrationError, match=r"demonstration 2 \('demo_2'\) ends at"):
+        make_learner("linear").fit(xs, dt=0.01)
+    # with a goal given, the first demonstration too far from it, as before
+    with pytest.raises(DemonstrationError, match=r"demonstration 2 \('demo_2'\)"):
+        Demonstrations.from_arrays(xs, dt=0.01, goal=xs[0][-1])

@@ -272,15 +272,16 @@ class Demonstrations:
                 ) from None
             if not tol >= 0:
                 raise InvalidInputError(f"goal_tolerance must be >= 0, got {goal_tolerance!r}")
-        # Slack for rounding, relative to the data's magnitude.
-        slack = 1e-9 * max(1.0, float(np.abs(ends).max()), float(np.abs(g).max()))
+        slack = 1e-9 * max(1.0, float(np.abs(ends).max()), float(np.abs(g).max()))  # rounding
         dist = np.linalg.norm(ends - g, axis=1)
-        for i, tr in enumerate(fixed):
-            if dist[i] > tol + slack:
-                raise DemonstrationError(
-                    f"demonstration {i} ({tr.label!r}) ends at {tr.end.tolist()}, "
-                    f"{dist[i]:.6g} from the goal {g.tolist()} (tolerance {tol:.6g})"
-                )
+        far = np.flatnonzero(dist > tol + slack)
+        if far.size:  # a mean goal is pulled by an outlier: name the end farthest from the median
+            off = np.linalg.norm(ends - np.median(ends, axis=0), axis=1)
+            i = int(far[0] if goal is not None else np.argmax(off))
+            raise DemonstrationError(
+                f"demonstration {i} ({fixed[i].label!r}) ends at {fixed[i].end.tolist()}, "
+                f"{dist[i]:.6g} from the goal {g.tolist()} (tolerance {tol:.6g})"
+            )
         self._trajectories = tuple(fixed)
         self._goal = _readonly(g)
         self._goal_tolerance = tol
@@ -359,9 +360,8 @@ class Demonstrations:
         return cls(trajs, goal=goal, goal_tolerance=goal_tolerance)
 
     def _new(self, trajectories: Sequence[Trajectory], goal: Any) -> Demonstrations:
-        # Derived sets (subsets, shifted, preprocessed) keep this set's
-        # effective tolerance, so a subset with a smaller bounding box does not
-        # reject a demonstration its parent accepted.
+        # Derived sets (subsets, shifted, preprocessed) keep this set's effective tolerance,
+        # so a subset with a smaller bounding box does not reject one its parent accepted.
         return Demonstrations(trajectories, goal=goal, goal_tolerance=self._goal_tolerance)
 
     def with_trajectories(
