@@ -276,14 +276,13 @@ def _onset(t, x, xs, gain, noise: float, floor: float, h: int) -> float:
         p0, var0 = np.mean(x[:m], axis=0), 1.0 / m
     # step 3b can change the onset only where no rest was found or the path comes back inside
     # r1 after leaving it (below); d0 of _rest_band is dist when no rest was found (p0 = xs[0])
-    if m > 0 and not np.any(dist[i + 1 :] < r1[i + 1 :]):
-        rest = None
-    else:
-        rest = _rest_band(t, x, xs, h, dist if m == 0 else None)
+    returns = np.flatnonzero(dist[i + 1 :] < r1[i + 1 :])
+    back_at = i + 1 + int(returns[0]) if returns.size else dist.shape[0]  # first time back inside
+    rest = None if m > 0 and not returns.size else _rest_band(t, x, xs, h, None if m else dist)
     if rest is not None:  # a rest long enough to measure its fluctuation (step 3b)
         mb, band, p_b, ic = rest
         r_b = max(noise * math.sqrt(float(gain2[mb - 1]) + 1.0 / mb), floor)
-        back = bool(np.any(dist[i + 1 : ic] < r1[i + 1 : ic]))  # it came back: an oscillation
+        back = back_at < ic  # it came back before the coarse onset: an oscillation
         if (m == 0 and i < mb - h) or (band > r_b and back):  # no rest found, or a tremor's
             dist_b = np.linalg.norm(xs - p_b, axis=1)
             r1_b = np.maximum(np.maximum(noise * np.sqrt(gain2 + 1.0 / mb), floor), band)
