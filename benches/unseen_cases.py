@@ -894,6 +894,82 @@ def partial() -> Case:
     return _case("partial_demo", "one demo starts half-way, moving", truth, [1.5, 0.9, 1.6])
 
 
+def ns_times() -> Case:
+    """int64 nanosecond timestamps since the epoch (a ROS bag's header stamps)."""
+    base = 1_700_000_000_000_000_000
+    truth = reach_paths(seed=70)
+    stamps = [base + np.round(t * 1e9).astype(np.int64) for t, _, _ in truth]
+    in_ns = [(t * 1e9, x, v / 1e9) for t, x, v in truth]
+    motion = [1.5e9, 1.8e9, 1.6e9]
+    data = [x for _, x, _ in truth]
+    return _case("ns_times", "int64 ns epoch stamps", in_ns, motion, data=data, kw={"t": stamps})
+
+
+def joints_7d() -> Case:
+    """Panda joint-space reaches (7-D, rad) from three configurations to one."""
+    q_goal = np.array([0.0, 0.3, 0.0, -1.8, 0.0, 2.1, 0.8])
+    rng = np.random.default_rng(71)
+    paths = []
+    for T in (2.0, 2.2, 2.4):
+        q0 = q_goal + rng.uniform(-0.6, 0.6, 7)
+        via = 0.5 * (q0 + q_goal) + rng.normal(0, 0.15, 7)
+        paths.append(_segment(q0, q_goal, [via], [0.5], T=T, rate=100, rest0=0.3, rest1=0.3))
+    return _case("joints_7d", "7-D joint space", paths, [2.0, 2.2, 2.4])
+
+
+def closed_loop() -> Case:
+    """A wiping circle that ends where it started (every start is the goal): refused."""
+    paths = []
+    for k in range(3):
+        T, r = 2.0 + 0.1 * k, 0.1 + 0.005 * k
+        t = np.arange(int(round(T * 100)) + 1) / 100
+        s, ds = _mj_time(t / T)
+        th = np.pi + 2 * np.pi * s
+        c = GOAL3 + [r, 0.0, 0.0]
+        x = c + r * np.column_stack([np.cos(th), np.sin(th), 0 * s])
+        v = r * np.column_stack([-np.sin(th), np.cos(th), 0 * s]) * (2 * np.pi * ds / T)[:, None]
+        paths.append((t, x, v))
+    return _case("closed_loop", "start = goal (a circle)", paths, [2.0, 2.1, 2.2], expect="error")
+
+
+def ringing_end() -> Case:
+    """Reaches that end in a decaying 4 Hz ringing of 1.5 cm about the goal (a springy tool)."""
+    paths, motion = [], []
+    for (t, x, _), T in zip(reach_paths(seed=72), (1.5, 1.8, 1.6)):
+        t = np.r_[t, t[-1] + 0.01 * np.arange(1, 101)]
+        x = np.r_[x, np.repeat(x[-1:], 100, axis=0)]
+        te = np.clip(t - (0.3 + T), 0.0, None)
+        ring = 0.015 * np.exp(-te / 0.25) * np.sin(2 * np.pi * 4 * te)
+        x = x + ring[:, None] * (np.array([1.0, 0.3, -0.2]) / np.sqrt(1.13))
+        paths.append((t, x, np.gradient(x, t, axis=0)))
+        motion.append(T + 0.25 * np.log(0.015 / 0.00045))  # until under 0.1 % of the extent
+    return _case("ringing_end", "decaying 4 Hz ringing at the goal", paths, motion)
+
+
+def slow_insertion() -> Case:
+    """A fast transport to 5 cm above the goal, a stop, then a 3 s, 5 cm vertical insertion."""
+    paths, Ts = [], (1.0, 1.1, 1.2)
+    for k, T in enumerate(Ts):
+        s, above = GOAL3 + [0.3, 0.15 * (k - 1), 0.25], GOAL3 + [0.0, 0.0, 0.05]
+        t1, x1, v1 = _segment(s, above, T=T, rate=100, rest0=0.3)
+        t2, x2, v2 = _segment(above, GOAL3, T=3.0, rate=100, rest1=0.3, t0=t1[-1] + 0.01)
+        paths.append((np.r_[t1, t2], np.r_[x1, x2], np.r_[v1, v2]))
+    return _case("slow_insertion", "transport, stop, slow insertion", paths, [T + 3.0 for T in Ts])
+
+
+def retreat_after_grasp() -> Case:
+    """A reach to a grasp, 0.5 s still, then 10 cm up: fitted (the goal is the retreat's end)
+    with a DemonstrationWarning naming the stop."""
+    paths, Ts = [], (1.5, 1.7)
+    for k, T in enumerate(Ts):
+        s = GOAL3 + [0.3, 0.1 * (k - 0.5), 0.1]
+        t1, x1, v1 = _segment(s, GOAL3, T=T, rate=100, rest0=0.3, rest1=0.5)
+        up = GOAL3 + [0.0, 0.0, 0.1]
+        t2, x2, v2 = _segment(GOAL3, up, T=0.8, rate=100, rest1=0.2, t0=t1[-1] + 0.01)
+        paths.append((np.r_[t1, t2], np.r_[x1, x2], np.r_[v1, v2]))
+    return _case("retreat_after_grasp", "reach, grasp, retreat", paths, [T + 1.3 for T in Ts])
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -961,6 +1037,12 @@ CASES: dict[str, Callable[[], Case]] = {
     "double_reach": double_reach,
     "mixed_units": mixed_units,
     "partial_demo": partial,
+    "ns_times": ns_times,
+    "joints_7d": joints_7d,
+    "closed_loop": closed_loop,
+    "ringing_end": ringing_end,
+    "slow_insertion": slow_insertion,
+    "retreat_after_grasp": retreat_after_grasp,
 }
 
 

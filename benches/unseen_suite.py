@@ -25,7 +25,7 @@ case's ground truth (the noise-free paths, motion durations and true peak speed)
 Verdicts: ``good`` (no FitWarning, judge and shape pass), ``poor-shape`` (no FitWarning, judge
 passes, shape does not, and nothing said so: a silent bad shape), ``poor-shape-warned`` (the
 same, but the acceptance check's fidelity criterion warned, a ``ShapeWarning``, or a
-``CurveWarning`` said why), ``shape-warned-ok`` (a ShapeWarning although the judge finds the
+``CurveWarning`` said why, or a ``DemonstrationWarning`` named a stop on the way), ``shape-warned-ok`` (a ShapeWarning although the judge finds the
 shape good: a false alarm), ``borderline-shape`` (either of the last two within the band of
 :data:`BORDER_JUDGE` and :data:`BORDER_FIDELITY` about both limits), ``SILENT`` (no FitWarning but the judge fails: the silent failure
 the project promises never to give), ``warned`` / ``warned-ok`` (a FitWarning other than a
@@ -354,7 +354,11 @@ def classify(row: dict[str, Any]) -> str:
         if not shape_warned:
             return "good"
         return "borderline-shape" if _borderline(row, poor=False) else "shape-warned-ok"
-    told = any(w.startswith("CurveWarning") for w in row.get("other_warnings", []))
+    # a CurveWarning says why the curve was cut, a DemonstrationWarning names a stop on the way
+    told = any(
+        w.startswith(("CurveWarning", "DemonstrationWarning"))
+        for w in row.get("other_warnings", [])
+    )
     if told or shape_warned:
         return "poor-shape-warned"
     return "borderline-shape" if _borderline(row, poor=True) else "poor-shape"

@@ -252,3 +252,89 @@ def test_the_demonstration_in_another_unit_is_the_one_named() -> None:
     # with a goal given, the first demonstration too far from it, as before
     with pytest.raises(DemonstrationError, match=r"demonstration 2 \('demo_2'\)"):
         Demonstrations.from_arrays(xs, dt=0.01, goal=xs[0][-1])
+
+
+# --------------------------------------------------------------------------
+# a stop on the way (dsmotion.data.glitches.find_stop): fitted, with a DemonstrationWarning
+# --------------------------------------------------------------------------
+def _reach_grasp_retreat(noise: float = 0.0, drift: float = 0.0, seed: int = 0) -> np.ndarray:
+    """reach() to its goal, 0.5 s still there (``drift`` of creep), then 10 cm up in 0.8 s: the
+    recording ends at the retreat, so that end is the goal and the grasp is a stop on the way."""
+    t, x = reach(seed=seed)
+    x = x[:-30]  # up to the grasp's arrival
+    hold = np.repeat(x[-1:], 50, axis=0) + np.linspace(0, drift, 50)[:, None] * [1.0, 0.0, 0.0]
+    tau = np.linspace(0.0, 1.0, 81)[1:]
+    up = hold[-1] + (10 * tau**3 - 15 * tau**4 + 6 * tau**5)[:, None] * [0.0, 0.0, 0.1]
+    out = np.r_[x, hold, up, np.repeat(up[-1:], 20, axis=0)]
+    return out + np.random.default_rng(seed).normal(0.0, noise, out.shape)
+
+
+@pytest.mark.parametrize("noise,drift", [(0.0, 0.0), (1e-3, 0.003)])
+def test_a_stop_on_the_way_is_fitted_with_a_warning_that_names_it(noise, drift) -> None:
+    # before: every learner fitted the grasp-and-retreat recordings silently, the model's goal the
+    # retreat's end and the grasp a point it passes (unseen case retreat_after_grasp)
+    from dsmotion.errors import DemonstrationWarning
+
+    xs = [_reach_grasp_retreat(noise, drift, seed=k) for k in range(2)]
+    with pytest.warns(DemonstrationWarning) as rec:
+        make_learner("linear").fit(xs, dt=0.01)
+    msg = str(rec[0].message)
+    for part in ("demonstration 0 ('demo_0') stops from t = ", "before its end", "end the rec"):
+        assert part in msg, msg
+    t0, t1 = (float(v) for v in msg.split("t = ")[1].split(" s,")[0].split(" to "))
+    # the hold is 2.11-2.61 s; the stop starts where the approach comes within 2 % of the extent
+    assert 1.7 <= t0 <= 2.2 and 2.5 <= t1 <= 2.9, msg
+
+
+def test_reversals_near_stops_and_stops_near_the_end_are_not_stops() -> None:
+    from dsmotion.data.glitches import find_stop
+    from dsmotion.data.motion import motion_span_array
+
+    def stop(t, x):
+        ext = float(np.max(np.ptp(x, axis=0)))
+        return find_stop(t, x, motion_span_array(t, x, 0.1), ext)
+
+    t, x = reach()
+    assert stop(t, x) is None
+    # a short reach that overshoots 3 cm and comes back, 1 mm of noise (a 5 cm reach)
+    tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    bump = np.sin(np.pi * s) ** 2
+    over = np.column_stack([0.05 * (1 - s) - 0.03 * bump * (s > 0.5), 0.01 * bump, 0 * s])
+    noisy = over + np.random.default_rng(3).normal(0.0, 1e-3, over.shape)
+    assert stop(t, noisy) is None
+    # a pause of 0.5 s 3 % of the extent before the end (a settling correction)
+    k = int(np.searchsorted(s, 0.97))
+    settle = np.r_[x[:k], np.repeat(x[k : k + 1], 50, axis=0), x[k:]]
+    assert stop(np.arange(settle.shape[0]) / 100.0, settle) is None
+    # the same pause half-way is one
+    k = int(np.searchsorted(s, 0.5))
+    half = np.r_[x[:k], np.repeat(x[k : k + 1], 50, axis=0), x[k:]]
+    t0, t1, r = stop(np.arange(half.shape[0]) / 100.0, half)
+    assert t0 < k / 100.0 + 0.05 and t1 > (k + 50) / 100.0 - 0.05
+    assert r == pytest.approx(float(np.linalg.norm(x[k] - x[-1])), rel=0.05)
+
+
+def test_no_recording_of_the_suites_stops_on_the_way_but_the_pauses() -> None:
+    from dsmotion.data.glitches import find_stop
+    from dsmotion.data.motion import motion_span_array
+
+    def stops(demos):
+        out = []
+        for tr in demos:
+            ext = float(np.max(np.ptp(tr.positions, axis=0)))
+            span = motion_span_array(tr.times, tr.positions, 0.1)
+            out.append(find_stop(tr.times, tr.positions, span, ext) is not None)
+        return out
+
+    for name in lasa_shapes():
+        assert not any(stops(load_lasa(name))), name
+    for name in synthetic_case_names(include_sim=False):
+        assert not any(stops(make_case(name))), name
+    for name in unseen_cases.case_names():
+        case = unseen_cases.make(name)
+        if case.expect != "fit":
+            continue
+        found = stops(to_demonstrations(case.data, **case.fit_kwargs))
+        expected = name in ("pause_middle", "retreat_after_grasp", "slow_insertion")
+        assert all(found) if expected else not any(found), name

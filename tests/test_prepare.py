@@ -148,3 +148,58 @@ def test_smoothed_speed_of_a_resting_noisy_arm_is_recognised_as_rest():
     assert smooth[0].duration < d[0].duration - 0.9 * (REST0 + REST1)
     sp = smoothed_speed_array(d[0].times, d[0].positions, 0.1)
     assert sp.shape == (d[0].n_points,) and np.all(np.isfinite(sp))
+
+
+# --- the velocity grid's time unit (dsmotion.learners._prepare.time_unit) ---------------------
+def test_the_time_unit_keeps_seconds_and_rescales_milli_and_nanoseconds() -> None:
+    from dsmotion.data import Demonstrations
+    from dsmotion.data.lasa import load_lasa
+    from dsmotion.learners._prepare import TIME_UNIT_SPAN, Frame, time_unit
+
+    assert time_unit(load_lasa("Angle")) == 1.0
+    t = np.linspace(0.0, 2.0, 201)
+    x = np.column_stack([np.cos(t), np.sin(t)])
+
+    def unit(scale):
+        return time_unit(Demonstrations.from_arrays([x], times_list=[scale * t]))
+
+    assert unit(1.0) == 1.0 and unit(TIME_UNIT_SPAN / 2.0) == 1.0
+    assert unit(1e3) == 16.0  # 2000 ms / 64 = 31.25
+    assert unit(1e9) == 2.0**24  # 2e9 ns / 64 = 3.1e7
+    # a power of two: the velocities on the grid are those of seconds, rescaled
+    for scale in (1e3, 1e9):
+        demos = Demonstrations.from_arrays([x], times_list=[scale * t])
+        f = Frame.of(demos)
+        v = f.velocities(demos[0].velocities)
+        assert np.all(np.abs(v).max(axis=0) > 0)
+        ref = demos[0].velocities / f.scale
+        assert np.max(np.abs(v - ref)) <= 0.5 / 2**20 / f.time_unit * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("method", ["seds", "lmds_diffeo"])
+def test_nanosecond_timestamps_fit_the_reaches_of_seconds(method: str) -> None:
+    # before: SEDS and LMDS refused int64 ns stamps as demonstrations that "do not move" (the
+    # velocities, 1e-9 of those per second, rounded to zero on the grid) and lmds_diffeo found
+    # no point to train on
+    import warnings
+
+    from dsmotion.learners import make_learner
+
+    rng = np.random.default_rng(5)
+    t = np.arange(241) / 100.0
+    tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    goal = np.array([0.5, 0.0, 0.12])
+    xs = [goal + (1 - s)[:, None] * (rng.uniform(-0.1, 0.1, 3) + [0.3, 0.0, 0.1]) for _ in range(3)]
+    stamps = [1_700_000_000_000_000_000 + np.round(t * 1e9).astype(np.int64)] * 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        in_s = make_learner(method).fit(xs, t=[t] * 3)
+        learner = make_learner(method)
+        in_ns = learner.fit(xs, t=stamps)
+    assert learner.result_.accepted
+    probe = np.vstack([x[::20] for x in xs])
+    v_s = in_s.velocity_batch(probe)
+    v_ns = 1e9 * in_ns.velocity_batch(probe)  # per second
+    peak = np.max(np.linalg.norm(v_s, axis=1))
+    assert np.max(np.linalg.norm(v_ns - v_s, axis=1)) < 0.1 * peak

@@ -108,7 +108,18 @@ FAST = [
     ("double_reach", "seds"),
     ("mixed_units", "diffeo"),
     ("partial_demo", "diffeo_refined"),
+    # the tenth session's
+    ("ns_times", "seds"),
+    ("ns_times", "lmds_diffeo"),
+    ("joints_7d", "diffeo_refined"),
+    ("closed_loop", "diffeo"),
+    ("ringing_end", "diffeo_refined"),
+    ("slow_insertion", "diffeo"),
+    ("retreat_after_grasp", "diffeo"),
 ]
+
+#: Cases with a stop on the way: fitted with a DemonstrationWarning that names it.
+STOPS = {"pause_middle", "slow_insertion", "retreat_after_grasp"}
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.
 SHAPE_WARNED: dict[tuple[str, str], str] = {
@@ -207,6 +218,8 @@ def test_cell(case: str, method: str) -> None:
         assert any(ch.isdigit() for ch in row["fit_warning"][0]), row["fit_warning"]
     if row["verdict"] in ("typed-error", "refused"):
         assert len(row["error"]) > 30, row["error"]
+    stop = [w for w in row.get("other_warnings", []) if w.startswith("DemonstrationWarning")]
+    assert bool(stop) == (case in STOPS and "error" not in row), row.get("other_warnings")
 
 
 def test_fast_covers_every_case() -> None:

@@ -29,6 +29,7 @@ from dsmotion.core import (
 from dsmotion.errors import (
     ConvergenceError,
     DemonstrationError,
+    DemonstrationWarning,
     DsmotionError,
     FitWarning,
     InvalidInputError,
@@ -77,6 +78,7 @@ __all__ = [
     "SEDS",
     "ConvergenceError",
     "DemonstrationError",
+    "DemonstrationWarning",
     "Demonstrations",
     "Diffeomorphic",
     "DiffeomorphicDS",

@@ -18,6 +18,8 @@ Hierarchy::
 
     FitWarning                  (a UserWarning)  a fitted model failed the acceptance check
     └── ShapeWarning            a fitted model's reproductions do not follow the demonstrations
+    DemonstrationWarning        (a UserWarning)  the demonstrations hold a motion no dynamical
+                                system reproduces (a stop on the way); the fit goes on
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from __future__ import annotations
 __all__ = [
     "ConvergenceError",
     "DemonstrationError",
+    "DemonstrationWarning",
     "DsmotionError",
     "FitWarning",
     "InvalidInputError",
@@ -90,3 +93,11 @@ class ShapeWarning(FitWarning):
     threshold.  The message names the demonstration, the figure and the threshold and says what to
     try; ``learner.result_.acceptance.faithful`` is False.  A subclass of :class:`FitWarning`, so
     ``warnings.simplefilter("error", FitWarning)`` catches it too."""
+
+
+class DemonstrationWarning(UserWarning):
+    """The demonstrations hold something no dynamical system ẋ = f(x) reproduces, and ``fit``
+    goes on: a stop on the way to the goal (:func:`dsmotion.data.glitches.find_stop`), which the
+    model passes without stopping.  The message names the demonstration, the times and the
+    distance from its end, and says what to record instead.  Not a :class:`FitWarning`: it is about
+    the data, raised before the model exists."""

@@ -1,6 +1,7 @@
 """Recording defects a learner must not fit: jumps no arm makes, velocities that are not the
 positions' (:func:`velocity_mismatch`), a recording that leaves the goal it reached
-(:func:`left_goal`).
+(:func:`left_goal`); and one it fits but cannot reproduce: a stop away from the goal
+(:func:`find_stop`).
 
 A motion-capture system that loses a marker writes zeros or holds the last pose and then jumps
 to the true one; a recorder that drops frames without their timestamps does the same.  The
@@ -42,6 +43,7 @@ __all__ = [
     "SCALE_LIMIT",
     "Jump",
     "find_jumps",
+    "find_stop",
     "left_goal",
     "own_estimate",
     "velocity_mismatch",
@@ -232,7 +234,9 @@ LEAVE_FRACTION, LEAVE_SAMPLES = 0.1, 3
 NOISE_MULTIPLE = 4.0
 
 
-def left_goal(positions: Any, goal: Any, extent: float) -> tuple[int, int, float] | None:
+def left_goal(
+    positions: Any, goal: Any, extent: float, noise: float | None = None
+) -> tuple[int, int, float] | None:
     """``(i, j, r)`` when a demonstration reaches the goal and leaves it again: i its first sample
     within the arrival radius of ``goal``, j its farthest sample after i, at distance r, in a run
     of samples beyond the departure radius (:data:`ARRIVE_FRACTION`, :data:`LEAVE_FRACTION`);
@@ -240,13 +244,15 @@ def left_goal(positions: Any, goal: Any, extent: float) -> tuple[int, int, float
 
     A dynamical system ẋ = f(x) with its equilibrium at the goal cannot leave it (f(x*) = 0):
     the part after i is one that no such model reproduces (a recording of two reaches in one,
-    start-goal-start-goal, was fitted to the first reach and judged against it alone)."""
+    start-goal-start-goal, was fitted to the first reach and judged against it alone).  ``noise``
+    is the position noise σ (:func:`~dsmotion.data.motion.position_noise`), estimated when None."""
     x = np.ascontiguousarray(positions, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
     if not (extent > 0 and np.isfinite(extent)) or x.shape[0] < 5:
         return None
-    noise = NOISE_MULTIPLE * math.sqrt(x.shape[1]) * position_noise(x)
+    sigma = position_noise(x) if noise is None else float(noise)
+    noise = NOISE_MULTIPLE * math.sqrt(x.shape[1]) * sigma
     d = x - np.asarray(goal, dtype=np.float64)
     dist = np.sqrt(np.einsum("ij,ij->i", d, d))
     arrived = np.flatnonzero(dist <= max(ARRIVE_FRACTION * extent, noise))
@@ -263,3 +269,72 @@ def left_goal(positions: Any, goal: Any, extent: float) -> tuple[int, int, float
         return None
     j = i + int(np.argmax(dist[i:]))
     return i, j, float(dist[j])
+
+
+#: A stop is a stretch of at least this fraction of the motion's duration ...
+STOP_FRACTION = 0.15
+#: ... inside a box whose sides are at most this fraction of the extent (or
+#: :data:`STOP_NOISE` σ, σ the position noise) ...
+STOP_BOX, STOP_NOISE = 0.02, 6.0
+#: ... at least this fraction of the extent from the demonstration's end and from its start.
+STOP_AWAY = 0.1
+#: The motion is resampled at this many times, evenly, to look for stops, after a running mean
+#: over this fraction of its duration.
+STOP_GRID, STOP_SMOOTH = 400, 0.05
+
+
+def find_stop(
+    times: Any,
+    positions: Any,
+    span: tuple[float, float],
+    extent: float,
+    noise: float | None = None,
+) -> tuple[float, float, float] | None:
+    """``(t0, t1, r)`` when a demonstration stops on its way: from ``t0`` to ``t1`` (at least
+    :data:`STOP_FRACTION` of its motion ``span``, rests excluded) its running mean over
+    :data:`STOP_SMOOTH` of the span stays inside a box of sides :data:`STOP_BOX` × ``extent`` (or
+    :data:`STOP_NOISE` σ/√m, ``noise`` the position noise σ, estimated when None, m the samples
+    averaged), at distance ``r`` (at least :data:`STOP_AWAY` × ``extent``) from its
+    last sample and as far from its first; else None.  The first such stop.
+
+    A dynamical system ẋ = f(x) has one equilibrium, the goal: it passes a point where the
+    demonstration stopped without stopping there.  A recording of a reach, a grasp and a
+    retreat ends at the retreat, whose end becomes the goal; the grasp is such a stop.  Resampled
+    at :data:`STOP_GRID` times (interpolated), so the cost does not grow with the rate."""
+    t = np.asarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    a, b = float(span[0]), float(span[1])
+    if not (extent > 0 and np.isfinite(extent) and b > a) or x.shape[0] < 5:
+        return None
+    if noise is None:
+        noise = position_noise(x)
+    # a running mean over STOP_SMOOTH of the motion first: its noise is σ/√m
+    m = int(min(x.shape[0], max(1, round(STOP_SMOOTH * (b - a) / float(np.median(np.diff(t)))))))
+    if m > 1:
+        c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), axis=0)
+        x_s = (c[m:] - c[:-m]) / m
+        t_s = np.convolve(t, np.full(m, 1.0 / m), mode="valid")
+    else:
+        x_s, t_s = x, t
+    w = math.ceil(STOP_FRACTION * (STOP_GRID - 1)) + 1
+    tg = np.linspace(a, b, STOP_GRID)
+    xg = np.column_stack([np.interp(tg, t_s, x_s[:, k]) for k in range(x.shape[1])])
+    box = max(STOP_BOX * extent, STOP_NOISE * float(noise) / math.sqrt(m))
+    win = np.lib.stride_tricks.sliding_window_view(xg, w, axis=0)  # (n - w + 1, d, w)
+    side = np.max(np.max(win, axis=2) - np.min(win, axis=2), axis=1)
+    still = side <= box
+    if not still.any():
+        return None
+    centre = xg[w // 2 : w // 2 + still.size]
+    away = STOP_AWAY * extent
+    r_end = np.linalg.norm(centre - x[-1], axis=1)
+    r_start = np.linalg.norm(centre - x[0], axis=1)
+    hit = np.flatnonzero(still & (r_end > away) & (r_start > away))
+    if hit.size == 0:
+        return None
+    k0 = k1 = int(hit[0])
+    while k1 + 1 < still.size and still[k1 + 1]:
+        k1 += 1
+    return float(tg[k0]), float(tg[k1 + w - 1]), float(r_end[k0])

@@ -33,8 +33,9 @@ The onset, in four steps (the end is the same in reversed time):
    small correction after a stop stays out), r₁ is at least the band and t₁ the last time
    inside it before the 5 % crossing.  Not when the band is under half the same quantile of
    the distances from the rest's mean (a creep: the LASA demonstrations' slow ends), over 5 %
-   of the farthest distance (a motion), or the rest has fewer than 10 samples beyond the
-   window.
+   of the farthest distance (a motion), when the rest's half next to the motion fluctuates
+   over 3× as much as the other half (a tool ringing down after the arrival: a motion), or
+   the rest has fewer than 10 samples beyond the window.
 4. *Extrapolation to the onset* — from rest, velocity and acceleration are zero, so under the
    minimum-jerk law (Flash & Hogan 1985) the distance grows as c (t − t₀)³.  With t₂ the time it
    reaches L r₁ (L = 4, or 2 if the path turns back first), t₀ = t₁ − (t₂ − t₁)/(L^(1/3) − 1).
@@ -97,6 +98,9 @@ BAND_MULTIPLE, BAND_QUANTILE = 1.5, 0.9
 #: motion), and at least this fraction of the same quantile of its distances from its mean
 #: (less is a creep).
 BAND_MIN_SAMPLES, BAND_CAP, BAND_TREND = 10, 0.05, 0.5
+#: A fluctuation whose quantile on the rest's half next to the motion is over this multiple of
+#: the other half's decays (a tool ringing after the arrival): a motion, not a rest.
+BAND_DECAY = 3.0
 
 
 def motion_span_array(
@@ -324,7 +328,9 @@ def _rest_band(
     a line fitted to them in time.  None when fewer than ``BAND_MIN_SAMPLES`` such samples, when
     the path turns back between the levels, when the band exceeds ``BAND_CAP`` D (that is a
     motion), or when it is less than ``BAND_TREND`` times the same quantile of the distances
-    from p₀ (a creep, such as the LASA demonstrations' slow ends, not a fluctuation).  ``d0``:
+    from p₀ (a creep, such as the LASA demonstrations' slow ends, not a fluctuation), or when
+    the quantile on the half next to the motion is over ``BAND_DECAY`` times the other half's (a
+    decaying transient, not a stationary fluctuation).  ``d0``:
     the smoothed path's distances from its first sample, if the caller has them."""
     p0 = xs[0]
     (f1, f2), (tau1, tau2) = COARSE_LEVELS, _COARSE_TAU
@@ -349,9 +355,16 @@ def _rest_band(
     u = (t[:k] - t[0]) / (t[k - 1] - t[0]) - 0.5
     A = np.stack([np.ones(k), u], axis=1)
     res = xs[:k] - A @ np.linalg.lstsq(A, xs[:k], rcond=None)[0]
-    band = BAND_MULTIPLE * float(np.quantile(np.linalg.norm(res, axis=1), BAND_QUANTILE))
+    dev = np.linalg.norm(res, axis=1)
+    band = BAND_MULTIPLE * float(np.quantile(dev, BAND_QUANTILE))
     spread = float(np.quantile(np.linalg.norm(xs[:k] - p0, axis=1), BAND_QUANTILE))
     if band > BAND_CAP * far or band < BAND_TREND * BAND_MULTIPLE * spread:
+        return None
+    outer, inner = (
+        np.quantile(dev[: k // 2], BAND_QUANTILE),
+        np.quantile(dev[k // 2 :], BAND_QUANTILE),
+    )
+    if inner > BAND_DECAY * outer:  # it grows towards the motion: a decaying transient
         return None
     return m, band, p0, ic
 

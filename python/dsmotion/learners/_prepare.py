@@ -30,6 +30,8 @@ the correction to its own path), so the preparation commutes with a change of le
 
 from __future__ import annotations
 
+import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -38,15 +40,21 @@ from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.data.glitches import (
     SCALE_LIMIT,
     find_jumps,
+    find_stop,
     left_goal,
     own_estimate,
     velocity_mismatch,
 )
-from dsmotion.data.motion import motion_span_array, spike_free_positions
+from dsmotion.data.motion import motion_span_array, position_noise, spike_free_positions
 from dsmotion.data.preprocess import row_norms
 from dsmotion.data.preprocess import trim_rest as _trim_rest
 from dsmotion.data.velocity import smoothed_speed_and_noise
-from dsmotion.errors import DemonstrationError, InvalidInputError, InvalidParameterError
+from dsmotion.errors import (
+    DemonstrationError,
+    DemonstrationWarning,
+    InvalidInputError,
+    InvalidParameterError,
+)
 
 __all__ = [
     "GRID",
@@ -63,6 +71,7 @@ __all__ = [
     "quantize",
     "rest_start",
     "rest_starts",
+    "time_unit",
     "with_rest_starts",
 ]
 
@@ -100,9 +109,14 @@ def check_recordings(demos: Demonstrations) -> None:
       marker's zeros or a frozen tracker catching up);
     * given velocities that are not the positions' (:func:`_check_given_velocities`);
     * a demonstration that reaches the goal and leaves it again
-      (:func:`~dsmotion.data.glitches.left_goal`: two reaches in one recording)."""
+      (:func:`~dsmotion.data.glitches.left_goal`: two reaches in one recording).
+
+    A stop on the way (:func:`~dsmotion.data.glitches.find_stop`) is fitted with a
+    :class:`DemonstrationWarning`: the model passes there without stopping."""
+    spans = []
     for n, tr in enumerate(demos):
         span = motion_span_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION)
+        spans.append(span)
         jumps = find_jumps(tr.times, tr.positions, span)
         if jumps:
             j = jumps[0]
@@ -119,7 +133,8 @@ def check_recordings(demos: Demonstrations) -> None:
     for n, tr in enumerate(demos):
         # its own extent: the set's box is searched once by the learner, once by the check
         ext = float(np.max(np.ptp(tr.positions, axis=0)))
-        left = left_goal(tr.positions, demos.goal, ext)
+        sigma = position_noise(tr.positions)
+        left = left_goal(tr.positions, demos.goal, ext, sigma)
         if left is not None:
             i, j, r = left
             raise DemonstrationError(
@@ -128,6 +143,18 @@ def check_recordings(demos: Demonstrations) -> None:
                 f"of its extent) at sample {j} (t = {tr.times[j]:.6g} s): a dynamical system "
                 "cannot leave its equilibrium. Record one reach per demonstration (split this "
                 "one at its arrivals), or end it where it first arrives"
+            )
+        stop = find_stop(tr.times, tr.positions, spans[n], ext, sigma)
+        if stop is not None:
+            t0, t1, r = stop
+            warnings.warn(
+                f"demonstration {n} ({tr.label!r}) stops from t = {t0:.6g} to {t1:.6g} s, "
+                f"{r:.4g} ({100 * r / ext:.0f} % of its extent) before its end: a dynamical "
+                "system stops only at its goal, so the model passes there without stopping. If "
+                "that stop is the motion's goal (a grasp before a retreat), end the recording "
+                "there",
+                DemonstrationWarning,
+                stacklevel=3,
             )
 
 
@@ -340,27 +367,52 @@ def quantize(a: Any) -> np.ndarray:
     return np.round(np.asarray(a, dtype=np.float64) * GRID) / GRID
 
 
+#: Velocities are rounded to the grid in units of extent per :func:`time_unit` (a power of two):
+#: 1 unless the longest demonstration lasts over this many time units.
+TIME_UNIT_SPAN = 64.0
+
+
+def time_unit(demos: Demonstrations) -> float:
+    """The power of two τ whose grid the normalised velocities are rounded to (ẋ' τ on the grid of
+    :data:`GRID`): 1 when the longest demonstration lasts at most :data:`TIME_UNIT_SPAN` of its
+    time units, else the largest power of two below duration / :data:`TIME_UNIT_SPAN`.  Times in
+    seconds keep τ = 1 (every LASA shape, every realistic recording); times in milliseconds or
+    nanoseconds make velocities per time unit 10³ or 10⁹ times smaller, which the plain grid
+    rounded to 10⁻³ of their size or to zero (SEDS then refused nanosecond timestamps as
+    demonstrations that do not move).  A power of two keeps the rounding exact to undo."""
+    longest = float(np.max(demos.durations())) if len(demos) else 0.0
+    if not longest > TIME_UNIT_SPAN:
+        return 1.0
+    return float(2.0 ** math.floor(math.log2(longest / TIME_UNIT_SPAN)))
+
+
 class Frame:
     r"""The learners' normalised coordinates: x' = (x − x*)/s, ẋ' = ẋ/s, time unchanged, both
-    rounded to the grid; :meth:`of` takes x* and s (:func:`data_scale`) from the demonstrations.
+    rounded to the grid (velocities in units of extent per ``time_unit``, :func:`time_unit`);
+    :meth:`of` takes x*, s (:func:`data_scale`) and the time unit from the demonstrations.
 
     A model fitted on :meth:`demos` maps back exactly: positions and means x = s x' + x*,
     covariances s² Σ', length scales s ℓ', and the slopes A (1/time) unchanged."""
 
-    def __init__(self, goal: Any, scale: float) -> None:
+    def __init__(self, goal: Any, scale: float, time_unit: float = 1.0) -> None:
         self.goal = np.array(goal, dtype=np.float64)
         self.scale = float(scale)
+        self.time_unit = float(time_unit)
 
     @classmethod
     def of(cls, demos: Demonstrations) -> Frame:
-        """The frame of ``demos``: their goal and extent."""
-        return cls(demos.goal, data_scale(demos))
+        """The frame of ``demos``: their goal, extent and time unit."""
+        return cls(demos.goal, data_scale(demos), time_unit(demos))
 
     def positions(self, X: Any) -> np.ndarray:
         return quantize((np.asarray(X, dtype=np.float64) - self.goal) / self.scale)
 
     def velocities(self, V: Any) -> np.ndarray:
-        return quantize(np.asarray(V, dtype=np.float64) / self.scale)
+        """ẋ/s on the grid of velocities (``time_unit`` a power of two: the scaling is exact)."""
+        V = np.asarray(V, dtype=np.float64) / self.scale
+        if self.time_unit == 1.0:
+            return quantize(V)
+        return quantize(V * self.time_unit) / self.time_unit
 
     def demos(self, demos: Demonstrations) -> Demonstrations:
         """``demos`` in normalised coordinates (goal at the origin)."""

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.preprocess import resampled_paths
 from dsmotion.errors import DemonstrationError
-from dsmotion.learners._prepare import Frame
+from dsmotion.learners._prepare import Frame, time_unit
 
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
@@ -226,7 +226,7 @@ def normalised(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrati
     different chain (diffeo_refined: relative field difference 9.5e-5 on five 1 kHz 3-D reaches).
     On the grid both units give the same bits, so the chain is the same.
     """
-    return Frame(goal, L).demos(demos)
+    return Frame(goal, L, time_unit(demos)).demos(demos)
 
 
 def denoised(demos: Demonstrations) -> Demonstrations:

@@ -21,7 +21,7 @@ from dsmotion.core import SEDSModel, SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import DemonstrationError, InvalidParameterError, NotFittedError
 from dsmotion.learners._base import Learner
-from dsmotion.learners._prepare import Frame, prepare, quantize
+from dsmotion.learners._prepare import Frame, prepare
 from dsmotion.learners._validation import (
     BOOLEAN,
     DICT,
@@ -506,7 +506,7 @@ class SEDS(Learner):
         demos = prepare(raw, trim_rest=trim)
         frame = Frame.of(demos)
         starts, dts = _demo_check(frame, raw)
-        vmax_n = None if v_max is None else float(quantize(v_max / frame.scale))
+        vmax_n = None if v_max is None else float(frame.velocities(v_max))
         setup = CheckSetup(int(seed), starts, dts, vmax_n, on_repair)
         extra = None
         if p.extra_rate_points is not None:
