@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from dsmotion.data.motion import motion_span_array, position_noise
 from dsmotion.data.velocity import DEFAULT_POLYORDER, DEFAULT_WINDOW, savgol_velocity_array
@@ -311,19 +312,23 @@ def find_stop(
     if noise is None:
         noise = position_noise(x)
     # a running mean over STOP_SMOOTH of the motion first: its noise is σ/√m
-    m = int(min(x.shape[0], max(1, round(STOP_SMOOTH * (b - a) / float(np.median(np.diff(t)))))))
+    step = (t[-1] - t[0]) / (t.size - 1)  # the mean step: m need not be exact
+    m = int(min(x.shape[0], max(1, round(STOP_SMOOTH * (b - a) / step))))
     if m > 1:
-        c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), axis=0)
-        x_s = (c[m:] - c[:-m]) / m
-        t_s = np.convolve(t, np.full(m, 1.0 / m), mode="valid")
+        c = np.zeros((x.shape[0] + 1, x.shape[1] + 1))
+        np.cumsum(np.column_stack([t - t[0], x]), axis=0, out=c[1:])
+        s = (c[m:] - c[:-m]) / m
+        t_s, x_s = s[:, 0] + t[0], s[:, 1:]
     else:
         x_s, t_s = x, t
     w = math.ceil(STOP_FRACTION * (STOP_GRID - 1)) + 1
     tg = np.linspace(a, b, STOP_GRID)
     xg = np.column_stack([np.interp(tg, t_s, x_s[:, k]) for k in range(x.shape[1])])
     box = max(STOP_BOX * extent, STOP_NOISE * float(noise) / math.sqrt(m))
-    win = np.lib.stride_tricks.sliding_window_view(xg, w, axis=0)  # (n - w + 1, d, w)
-    side = np.max(np.max(win, axis=2) - np.min(win, axis=2), axis=1)
+    # the box of the window of w samples from k: a running max and min centred at k + w // 2
+    hi = maximum_filter1d(xg, w, axis=0, mode="nearest")[w // 2 : w // 2 + STOP_GRID - w + 1]
+    lo = minimum_filter1d(xg, w, axis=0, mode="nearest")[w // 2 : w // 2 + STOP_GRID - w + 1]
+    side = np.max(hi - lo, axis=1)
     still = side <= box
     if not still.any():
         return None
