@@ -139,3 +139,30 @@ def test_a_fit_with_repairs_is_the_same_with_and_without_the_screen(monkeypatch)
         out.append(np.asarray(learner.fit(demos).velocity_batch(X)))
     assert rounds[0] == rounds[1] and rounds[0] >= 1
     assert np.array_equal(out[0], out[1])
+
+
+@pytest.mark.parametrize("n_steps", [400, 2000])
+def test_a_massive_failure_repairs_from_the_first_starts_unless_final(n_steps):
+    """When the pair finds at least MASSIVE_FAILURE of the first SCREEN_FIRST starts failing, a
+    round that is not the last runs RK4 on those starts only: their verdicts and failed paths are
+    RK4's from all of them, bit for bit.  The last round (``final``), and a round with fewer
+    failures, integrate every start."""
+    model, goal = _slow_axis_field(), np.zeros(2)
+    tol, dt = 0.01, 20.0 / n_steps
+    S = np.random.default_rng(4).uniform(-1.0, 1.0, size=(400, 2))  # most fail
+    want_r, want_s = _convergence.reach_goal(model, S, goal, tol, dt, n_steps, n_samples=8)
+    first = repair.SCREEN_FIRST
+    assert np.mean(~want_r[:first]) >= repair.MASSIVE_FAILURE
+    got_r, got_s = repair._box_reach(model, S, goal, tol, dt, n_steps, final=False)
+    np.testing.assert_array_equal(got_r, want_r[:first])
+    assert np.array_equal(got_s, want_s[: int(np.sum(~want_r[:first]))])
+    full_r, full_s = repair._box_reach(model, S, goal, tol, dt, n_steps, final=True)
+    np.testing.assert_array_equal(full_r, want_r)
+    assert np.array_equal(full_s, want_s)
+    # a few failures only among the first (10 of 150, the others near the fast axis): every start
+    fast = _starts()[:40]
+    few = np.vstack([fast, fast, fast, fast[:20], S[~want_r][:10], fast])
+    r_few, _ = _convergence.reach_goal(model, few, goal, tol, dt, n_steps, n_samples=8)
+    assert 0 < np.mean(~r_few[:first]) < repair.MASSIVE_FAILURE
+    got_few, _ = repair._box_reach(model, few, goal, tol, dt, n_steps, final=False)
+    np.testing.assert_array_equal(got_few, r_few)

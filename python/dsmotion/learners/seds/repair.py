@@ -69,31 +69,52 @@ SCREEN_STEP_TOL = _core.REACH_STEP_TOL
 SCREEN_FIRST = 150
 
 
-def _all_arrive_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
-    """Whether the core's adaptive Dormand–Prince pair (``_core.integrate_dp_arrivals`` at
-    :data:`SCREEN_STEP_TOL`, the convergence-rate metric's integrator) brings every start within
-    ``tol`` of ``goal`` by :data:`SCREEN_MARGIN` × ``n_steps`` × ``dt``.  The first
-    :data:`SCREEN_FIRST` starts go first and the rest only when those all arrive (the pair
-    integrates each row on its own, so the verdict is that of one call on all of them).  False
-    when the screen is off (:data:`DP_SCREEN`, ``_convergence.USE_CORE``), the model is not a
-    core model (or is a chain in latent form), or its field overflows."""
+def _screen_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
+    """``(all_arrive, failed_first)``: whether the core's adaptive Dormand–Prince pair
+    (``_core.integrate_dp_arrivals`` at :data:`SCREEN_STEP_TOL`, the convergence-rate metric's
+    integrator) brings every start within ``tol`` of ``goal`` by :data:`SCREEN_MARGIN` ×
+    ``n_steps`` × ``dt``, and the fraction of the first :data:`SCREEN_FIRST` starts that it does
+    not (None when the screen did not run).  The first :data:`SCREEN_FIRST` starts go first and
+    the rest only when those all arrive (the pair integrates each row on its own, so the verdict
+    is that of one call on all of them).  ``(False, None)`` when the screen is off
+    (:data:`DP_SCREEN`, ``_convergence.USE_CORE``), the model is not a core model (or is a chain
+    in latent form), or its field overflows."""
     if not (DP_SCREEN and _convergence.USE_CORE and isinstance(model, _core.DynamicalSystem)):
-        return False
+        return False, None
     if _convergence.USE_LATENT and _core.latent_form(model) is not None:
-        return False
+        return False, None
     horizon = dt * n_steps
+    first = None
     for part in (starts[:SCREEN_FIRST], starts[SCREEN_FIRST:]):
         if part.shape[0] == 0:
             continue
         times = reach_arrival_times(model, part, goal, tol, horizon, dt, SCREEN_STEP_TOL)
-        if times is None or not np.all(times <= SCREEN_MARGIN * horizon):  # NaN: not arrived
-            return False
-    return True
+        if times is None:
+            return False, first
+        late = ~(times <= SCREEN_MARGIN * horizon)  # NaN: not arrived
+        if first is None:
+            first = float(np.mean(late))
+        if late.any():
+            return False, first
+    return True, first
 
 
-def _box_reach(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
+def _all_arrive_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
+    """The verdict of :func:`_screen_dp`."""
+    return _screen_dp(model, starts, goal, tol, dt, n_steps)[0]
+
+
+#: A repair round that is not the last, whose screen finds at least this fraction of its first
+#: :data:`SCREEN_FIRST` box starts failing, takes its rate points from the RK4 paths of those
+#: starts only (:func:`_box_reach`).
+MASSIVE_FAILURE = float(os.environ.get("DSMOTION_SEDS_MASSIVE", "0.5"))
+
+
+def _box_reach(
+    model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int, final: bool = True
+):
     """:func:`~dsmotion.learners._convergence.reach_goal` of the box starts (RK4, ``n_steps``
-    steps of ``dt``, 8 samples of each failed path), screened by :func:`_all_arrive_dp`: when the
+    steps of ``dt``, 8 samples of each failed path), screened by :func:`_screen_dp`: when the
     adaptive pair brings every start to the goal well within the horizon, the RK4 run is skipped
     and every start counts as reached (what RK4 returns when they all arrive); when any start
     does not, RK4 integrates them all as before, so a repair's rate points and verdicts are RK4's.
@@ -102,9 +123,22 @@ def _box_reach(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_st
     can disagree (two starts of the LMDS base fit of LASA BendedLine arrive under the pair and
     stall under RK4), but on the 30 LASA shapes and the realistic suite no check had every start
     arrive under the pair and one fail under RK4, so the fits are the same bit for bit
-    (docs/seds.md §11); the pair takes far fewer evaluations than the fixed steps."""
-    if _all_arrive_dp(model, starts, goal, tol, dt, n_steps):
+    (docs/seds.md §11); the pair takes far fewer evaluations than the fixed steps.
+
+    In a round that is not the ``final`` one, when the pair finds at least
+    :data:`MASSIVE_FAILURE` of the first :data:`SCREEN_FIRST` starts failing, RK4 integrates
+    those starts only (unless they all arrive under it): the round repairs and checks again
+    anyway, and their failed paths are rate points enough.  Each failed row runs all
+    ``n_steps``: a first SEDS fit on 7-D joint reaches failed from all 750 starts, 20-29 s per
+    round.  The verdict of such a round is that of those starts."""
+    ok, first = _screen_dp(model, starts, goal, tol, dt, n_steps)
+    if ok:
         return np.ones(starts.shape[0], dtype=bool), np.empty((0, 8, starts.shape[1]))
+    if not final and first is not None and first >= MASSIVE_FAILURE:
+        head = starts[:SCREEN_FIRST]
+        reached, samples = reach_goal(model, head, goal, tol, dt, n_steps, n_samples=8)
+        if not reached.all():
+            return reached, samples
     return reach_goal(model, starts, goal, tol, dt, n_steps, n_samples=8)
 
 
@@ -178,7 +212,8 @@ def check_and_repair(
     rounds, before = 0, None
     with _progress.task("SEDS: convergence check", total=p.max_repairs + 1) as task:
         while True:
-            reached, samples = _box_reach(limited, starts, goal, tol, dt, n_steps)
+            final = rounds >= p.max_repairs or not can_repair
+            reached, samples = _box_reach(limited, starts, goal, tol, dt, n_steps, final)
             frac = float(np.mean(reached)) if reached.size else 1.0
             d_reached, d_samples = _demo_reach(
                 limited, setup.demo_starts, setup.demo_dt, goal, demo_tol
