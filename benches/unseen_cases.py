@@ -970,6 +970,16 @@ def retreat_after_grasp() -> Case:
     return _case("retreat_after_grasp", "reach, grasp, retreat", paths, [T + 1.3 for T in Ts])
 
 
+def many_40() -> Case:
+    """Forty 2-D reaches with 1 mm of white noise; some are 5 cm reaches that pass near the goal
+    at speed and overshoot it (no arrival: a dynamical system can follow them)."""
+    rng = np.random.default_rng(74)
+    Ts = tuple(1.2 + 0.02 * k for k in range(40))
+    paths = reach_paths(seed=74, Ts=Ts, d=2)
+    data = [x + rng.normal(0, 1e-3, x.shape) for _, x, _ in paths]
+    return _case("many_40_2d", "40 noisy 2-D reaches", paths, list(Ts), data=data, kw={"dt": 0.01})
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -1043,6 +1053,7 @@ CASES: dict[str, Callable[[], Case]] = {
     "ringing_end": ringing_end,
     "slow_insertion": slow_insertion,
     "retreat_after_grasp": retreat_after_grasp,
+    "many_40_2d": many_40,
 }
 
 

@@ -338,3 +338,26 @@ def test_no_recording_of_the_suites_stops_on_the_way_but_the_pauses() -> None:
         found = stops(to_demonstrations(case.data, **case.fit_kwargs))
         expected = name in ("pause_middle", "retreat_after_grasp", "slow_insertion")
         assert all(found) if expected else not any(found), name
+
+
+def test_a_pass_near_the_goal_at_speed_is_no_arrival() -> None:
+    # a 5 cm reach with 1 mm of noise that passes within the noise radius of the goal at speed,
+    # overshoots by 3 cm and comes back (one of 40 noisy 2-D reaches was refused for it); the
+    # same overshoot after a 0.5 s rest at the goal leaves it
+    from dsmotion.data.glitches import left_goal
+
+    t = np.arange(241) / 100.0
+    tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    # out along x past the goal (0) to -0.03 at s = 0.7, back to the goal at s = 1
+    u = np.where(s < 0.7, 0.05 - (0.08 / 0.7) * s, -0.03 + 0.1 * (s - 0.7))
+    x = np.column_stack([u, 0.002 * np.sin(np.pi * s)])
+    noisy = x + np.random.default_rng(7).normal(0.0, 1e-3, x.shape)
+    ext = float(np.max(np.ptp(noisy, axis=0)))
+    assert left_goal(noisy, np.zeros(2), ext) is not None  # without times: refused, as before
+    assert left_goal(noisy, np.zeros(2), ext, times=t) is None
+    k = int(np.argmin(np.abs(u[: np.searchsorted(s, 0.7)])))  # rest 0.5 s where it passes
+    rest = np.r_[x[:k], np.repeat(x[k : k + 1], 50, axis=0), x[k:]]
+    rest = rest + np.random.default_rng(8).normal(0.0, 1e-3, rest.shape)
+    tr = np.arange(rest.shape[0]) / 100.0
+    assert left_goal(rest, np.zeros(2), ext, times=tr) is not None

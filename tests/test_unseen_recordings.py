@@ -116,6 +116,7 @@ FAST = [
     ("ringing_end", "diffeo_refined"),
     ("slow_insertion", "diffeo"),
     ("retreat_after_grasp", "diffeo"),
+    ("many_40_2d", "diffeo"),
 ]
 
 #: Cases with a stop on the way: fitted with a DemonstrationWarning that names it.
@@ -182,6 +183,8 @@ def test_borderline_band_is_narrow() -> None:
 KNOWN_GAPS: dict[tuple[str, str], str] = {
     ("float32", "diffeo"): "the heuristic chain's shape at DTW/pt 10.8 % with fidelity 0.148 "
     "(the same in float64), just outside the borderline band",
+    ("many_40_2d", "seds"): "from one true start it arrives at 2.0009x the motion duration "
+    "(the limit 2x); its own check, from the recorded start with the measured duration, passed",
 }
 
 

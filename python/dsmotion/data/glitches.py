@@ -233,10 +233,19 @@ ARRIVE_FRACTION = 0.01
 #: :data:`NOISE_MULTIPLE` √d σ (a spike, or white noise at the goal, is no departure).
 LEAVE_FRACTION, LEAVE_SAMPLES = 0.1, 3
 NOISE_MULTIPLE = 4.0
+#: With times given, it has reached the goal only when it slows there, between its arrival and
+#: its departure, below this fraction of its peak speed (central differences over
+#: :data:`PASS_WINDOW` of its duration on each side): a path that passes near the goal at speed
+#: and comes back (an overshoot) is one a dynamical system can follow.
+PASS_SPEED, PASS_WINDOW = 0.25, 0.02
 
 
 def left_goal(
-    positions: Any, goal: Any, extent: float, noise: float | None = None
+    positions: Any,
+    goal: Any,
+    extent: float,
+    noise: float | None = None,
+    times: Any = None,
 ) -> tuple[int, int, float] | None:
     """``(i, j, r)`` when a demonstration reaches the goal and leaves it again: i its first sample
     within the arrival radius of ``goal``, j its farthest sample after i, at distance r, in a run
@@ -246,7 +255,8 @@ def left_goal(
     A dynamical system ẋ = f(x) with its equilibrium at the goal cannot leave it (f(x*) = 0):
     the part after i is one that no such model reproduces (a recording of two reaches in one,
     start-goal-start-goal, was fitted to the first reach and judged against it alone).  ``noise``
-    is the position noise σ (:func:`~dsmotion.data.motion.position_noise`), estimated when None."""
+    is the position noise σ (:func:`~dsmotion.data.motion.position_noise`), estimated when None.
+    With ``times``, a pass near the goal at speed is no arrival (:data:`PASS_SPEED`)."""
     x = np.ascontiguousarray(positions, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
@@ -268,8 +278,27 @@ def left_goal(
     runs = edges[1::2] - edges[::2]
     if int(np.max(runs)) < max(LEAVE_SAMPLES, int(0.05 * far.size)):
         return None
+    if times is not None and not _slows_between(
+        np.asarray(times, dtype=np.float64), x, i, i + int(edges[0])
+    ):
+        return None
     j = i + int(np.argmax(dist[i:]))
     return i, j, float(dist[j])
+
+
+def _slows_between(t: np.ndarray, x: np.ndarray, i: int, j: int) -> bool:
+    """Whether the speed from sample i to j (its arrival and its first departed sample) falls
+    below :data:`PASS_SPEED` of the peak, both by central differences over :data:`PASS_WINDOW`
+    of the duration on each side (noise averages out over the window)."""
+    n = t.size
+    h = max(1, int(round(PASS_WINDOW * (n - 1))))
+    if n < 2 * h + 1:
+        return True
+    step = np.linalg.norm(x[2 * h :] - x[: -2 * h], axis=1) / (t[2 * h :] - t[: -2 * h])
+    lo, hi = max(i - h, 0), min(max(j - h, i - h + 1), step.size)  # centres i..j-1
+    if hi <= lo:
+        return True
+    return bool(np.min(step[lo:hi]) <= PASS_SPEED * np.max(step))
 
 
 #: A stop is a stretch of at least this fraction of the motion's duration ...

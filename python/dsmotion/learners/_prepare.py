@@ -134,7 +134,7 @@ def check_recordings(demos: Demonstrations) -> None:
         # its own extent: the set's box is searched once by the learner, once by the check
         ext = float(np.max(np.ptp(tr.positions, axis=0)))
         sigma = position_noise(tr.positions)
-        left = left_goal(tr.positions, demos.goal, ext, sigma)
+        left = left_goal(tr.positions, demos.goal, ext, sigma, tr.times)
         if left is not None:
             i, j, r = left
             raise DemonstrationError(
