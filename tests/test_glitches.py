@@ -361,3 +361,23 @@ def test_a_pass_near_the_goal_at_speed_is_no_arrival() -> None:
     rest = rest + np.random.default_rng(8).normal(0.0, 1e-3, rest.shape)
     tr = np.arange(rest.shape[0]) / 100.0
     assert left_goal(rest, np.zeros(2), ext, times=tr) is not None
+
+
+def test_an_overshoot_then_a_second_reach_is_still_refused() -> None:
+    # the first pass near the goal is at speed (no arrival); the return rests there and the
+    # recording then leaves for a second reach: that later arrival is found
+    from dsmotion.data.glitches import left_goal
+
+    t = np.arange(241) / 100.0
+    tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    u = np.where(s < 0.7, 0.05 - (0.08 / 0.7) * s, -0.03 + 0.1 * (s - 0.7))
+    x = np.column_stack([u, 0.002 * np.sin(np.pi * s)])
+    twice = np.r_[x, x[::-1], x]
+    tt = np.arange(twice.shape[0]) / 100.0
+    ext = float(np.max(np.ptp(x, axis=0)))
+    assert left_goal(x, np.zeros(2), ext, times=t) is None  # the overshoot alone
+    i, j, r = left_goal(twice, np.zeros(2), ext, times=tt)
+    passed = int(np.argmin(np.abs(u[: np.searchsorted(s, 0.7)])))
+    assert passed + 20 < i <= 241  # not the pass: the arrival at the end of the first reach
+    assert r == pytest.approx(0.05, rel=0.05)  # back at the start

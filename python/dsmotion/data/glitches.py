@@ -266,24 +266,26 @@ def left_goal(
     noise = NOISE_MULTIPLE * math.sqrt(x.shape[1]) * sigma
     d = x - np.asarray(goal, dtype=np.float64)
     dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-    arrived = np.flatnonzero(dist <= max(ARRIVE_FRACTION * extent, noise))
-    if arrived.size == 0:
-        return None
-    i = int(arrived[0])
-    far = dist[i:] > max(LEAVE_FRACTION * extent, 2.0 * noise)
-    if np.count_nonzero(far) < LEAVE_SAMPLES:
-        return None
-    # the longest run of departed samples
-    edges = np.flatnonzero(np.diff(np.r_[0, far.astype(np.int8), 0]))
-    runs = edges[1::2] - edges[::2]
-    if int(np.max(runs)) < max(LEAVE_SAMPLES, int(0.05 * far.size)):
-        return None
-    if times is not None and not _slows_between(
-        np.asarray(times, dtype=np.float64), x, i, i + int(edges[0])
-    ):
-        return None
-    j = i + int(np.argmax(dist[i:]))
-    return i, j, float(dist[j])
+    near = dist <= max(ARRIVE_FRACTION * extent, noise)
+    t = None if times is None else np.asarray(times, dtype=np.float64)
+    start = 0
+    while True:
+        arrived = np.flatnonzero(near[start:])
+        if arrived.size == 0:
+            return None
+        i = start + int(arrived[0])
+        far = dist[i:] > max(LEAVE_FRACTION * extent, 2.0 * noise)
+        if np.count_nonzero(far) < LEAVE_SAMPLES:
+            return None
+        # the longest run of departed samples
+        edges = np.flatnonzero(np.diff(np.r_[0, far.astype(np.int8), 0]))
+        runs = edges[1::2] - edges[::2]
+        if int(np.max(runs)) < max(LEAVE_SAMPLES, int(0.05 * far.size)):
+            return None
+        if t is None or _slows_between(t, x, i, i + int(edges[0])):
+            j = i + int(np.argmax(dist[i:]))
+            return i, j, float(dist[j])
+        start = i + int(edges[1])  # a pass at speed: the next arrival after its first departure
 
 
 def _slows_between(t: np.ndarray, x: np.ndarray, i: int, j: int) -> bool:
@@ -303,8 +305,8 @@ def _slows_between(t: np.ndarray, x: np.ndarray, i: int, j: int) -> bool:
 
 #: A stop is a stretch of at least this fraction of the motion's duration ...
 STOP_FRACTION = 0.15
-#: ... inside a box whose sides are at most this fraction of the extent (or
-#: :data:`STOP_NOISE` σ, σ the position noise) ...
+#: ... inside a box whose sides are at most this fraction of the extent (or :data:`STOP_NOISE`
+#: σ/√m, σ the position noise and m the samples of the running mean below) ...
 STOP_BOX, STOP_NOISE = 0.02, 6.0
 #: ... at least this fraction of the extent from the demonstration's end and from its start.
 STOP_AWAY = 0.1
