@@ -381,3 +381,20 @@ def test_an_overshoot_then_a_second_reach_is_still_refused() -> None:
     passed = int(np.argmin(np.abs(u[: np.searchsorted(s, 0.7)])))
     assert passed + 20 < i <= 241  # not the pass: the arrival at the end of the first reach
     assert r == pytest.approx(0.05, rel=0.05)  # back at the start
+
+
+@pytest.mark.parametrize("method", ["diffeo", "lmds_diffeo"])
+def test_the_stop_warning_comes_once_per_demonstration_at_the_users_call(method) -> None:
+    # LMDS fits its base learner on the same data: its check ran twice and warned twice, once
+    # from inside the package
+    import warnings
+
+    from dsmotion.errors import DemonstrationWarning
+
+    xs = [_reach_grasp_retreat(seed=k) for k in range(2)]
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        make_learner(method).fit(xs, dt=0.01)
+    stops = [w for w in rec if issubclass(w.category, DemonstrationWarning)]
+    assert len(stops) == 2, [str(w.message)[:60] for w in stops]
+    assert all(w.filename == __file__ for w in stops), [w.filename for w in stops]

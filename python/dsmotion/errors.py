@@ -24,6 +24,9 @@ Hierarchy::
 
 from __future__ import annotations
 
+import os
+import sys
+
 __all__ = [
     "ConvergenceError",
     "DemonstrationError",
@@ -101,3 +104,16 @@ class DemonstrationWarning(UserWarning):
     model passes without stopping.  The message names the demonstration, the times and the
     distance from its end, and says what to record instead.  Not a :class:`FitWarning`: it is about
     the data, raised before the model exists."""
+
+
+#: The package's folder: a warning is attributed to the first frame outside it.
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` that makes a warning raised by the caller of this function point at the
+    first frame outside dsmotion (the user's ``fit`` call, however deep the learner's own calls)."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
+        frame, level = frame.f_back, level + 1
+    return level

@@ -27,6 +27,7 @@ Subclasses declare ``_parameter_constraints`` (:mod:`dsmotion.learners._validati
 
 from __future__ import annotations
 
+import contextvars
 import functools
 import inspect
 from collections.abc import Mapping, Sequence
@@ -117,6 +118,14 @@ def _flat(t: Any) -> bool:
         return False
 
 
+#: True while a ``fit`` runs: the fits it makes of base learners (LMDS's SEDS or diffeo base)
+#: skip :func:`check_recordings`, which the outer fit ran on the data as given (its warnings
+#: came once per demonstration, not twice).
+_RECORDINGS_CHECKED: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "dsmotion_recordings_checked", default=False
+)
+
+
 class Learner:
     """Base class of the learners (module docstring)."""
 
@@ -186,8 +195,14 @@ class Learner:
         return it (a :class:`dsmotion.DynamicalSystem`); also stored as ``model_``."""
         p = self._validate_params()
         demos = to_demonstrations(demonstrations, dt=dt, t=t)
+        if _RECORDINGS_CHECKED.get():  # a base learner's fit inside LMDS's: checked once already
+            return self._fit(demos, p)
         check_recordings(demos)
-        return self._fit(demos, p)
+        token = _RECORDINGS_CHECKED.set(True)
+        try:
+            return self._fit(demos, p)
+        finally:
+            _RECORDINGS_CHECKED.reset(token)
 
     def _fit(self, demos: Demonstrations, p: SimpleNamespace) -> Any:  # pragma: no cover
         raise NotImplementedError

@@ -54,6 +54,7 @@ from dsmotion.errors import (
     DemonstrationWarning,
     InvalidInputError,
     InvalidParameterError,
+    user_stacklevel,
 )
 
 __all__ = [
@@ -154,7 +155,7 @@ def check_recordings(demos: Demonstrations) -> None:
                 "that stop is the motion's goal (a grasp before a retreat), end the recording "
                 "there",
                 DemonstrationWarning,
-                stacklevel=3,
+                stacklevel=user_stacklevel(),
             )
 
 

@@ -46,8 +46,6 @@ durations and the peak speed are computed once per demonstration (kept by
 from __future__ import annotations
 
 import math
-import os
-import sys
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -59,7 +57,7 @@ from dsmotion import _progress
 from dsmotion._core import DynamicalSystem
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.data.motion import motion_span_array
-from dsmotion.errors import FitWarning, InvalidInputError
+from dsmotion.errors import FitWarning, InvalidInputError, user_stacklevel
 
 from . import _prepare
 from ._box import KnownBox, scaled_box
@@ -520,19 +518,6 @@ def _stiff_randoms(run, n_demo: int, goal: np.ndarray, scale: float) -> str:
     )
 
 
-#: The package's folder: a warning is attributed to the first frame outside it.
-_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
-
-
-def _user_stacklevel() -> int:
-    """The ``stacklevel`` that makes a warning raised by the caller of this function point at the
-    first frame outside dsmotion (the user's ``fit`` call, however deep the learner's own calls)."""
-    frame, level = sys._getframe(1), 1
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
-        frame, level = frame.f_back, level + 1
-    return level
-
-
 def finish_fit(
     learner: Any,
     model: Any,
@@ -583,8 +568,8 @@ def finish_fit(
                 f"{type(learner).__name__}: the fitted model failed the acceptance check: "
                 + report.message()
             ),
-            stacklevel=_user_stacklevel(),
+            stacklevel=user_stacklevel(),
         )
     if not report.faithful:
-        warnings.warn(shape_message(learner, report), stacklevel=_user_stacklevel())
+        warnings.warn(shape_message(learner, report), stacklevel=user_stacklevel())
     return report
