@@ -398,3 +398,26 @@ def test_the_stop_warning_comes_once_per_demonstration_at_the_users_call(method)
     stops = [w for w in rec if issubclass(w.category, DemonstrationWarning)]
     assert len(stops) == 2, [str(w.message)[:60] for w in stops]
     assert all(w.filename == __file__ for w in stops), [w.filename for w in stops]
+
+
+@pytest.mark.parametrize("degrees", [False, True])
+def test_a_wrapping_angle_is_named_as_one(degrees: bool) -> None:
+    # position and yaw, the yaw wrapping at ±π mid-reach: the jump is a full turn in one
+    # coordinate, and the message says to unwrap it rather than naming a tracking glitch
+    from dsmotion.data.glitches import angle_wrap
+
+    xs = []
+    for k in range(3):
+        t, x = reach(seed=k)
+        tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
+        yaw = (2.6 + (10 * tau**3 - 15 * tau**4 + 6 * tau**5) * 1.2 + np.pi) % (2 * np.pi) - np.pi
+        xs.append(np.column_stack([x, np.degrees(yaw) if degrees else yaw]))
+    with pytest.raises(DemonstrationError) as e:
+        make_learner("linear").fit(xs, dt=0.01)
+    msg = str(e.value)
+    assert "coordinate 3 steps by a full turn" in msg and "numpy.unwrap" in msg, msg
+    assert ("period=360" in msg) == degrees and "tracking glitch" not in msg, msg
+    assert angle_wrap([0.0, 0.0, 0.0, 2 * np.pi * 0.97]) == (3, "rad")
+    assert angle_wrap([0.3, 0.0, 0.0, 2 * np.pi]) is not None  # 0.3 of 6.29: 99.9 % of the length
+    assert angle_wrap([3.0, 0.0, 0.0, 2 * np.pi]) is None  # the position jumps too (90 %)
+    assert angle_wrap([0.0, 4.0]) is None and angle_wrap([0.0, -359.0]) == (1, "deg")

@@ -43,6 +43,7 @@ __all__ = [
     "LOCAL_MULTIPLE",
     "SCALE_LIMIT",
     "Jump",
+    "angle_wrap",
     "find_jumps",
     "find_stop",
     "left_goal",
@@ -374,3 +375,25 @@ def find_stop(
     while k1 + 1 < still.size and still[k1 + 1]:
         k1 += 1
     return float(tg[k0]), float(tg[k1 + w - 1]), float(r_end[k0])
+
+
+#: A jump is an angle's wrap when one coordinate's step is within this fraction of a turn
+#: (2π rad or 360°) and carries this share of the step's length.
+WRAP_TOLERANCE, WRAP_SHARE = 0.05, 0.95
+
+
+def angle_wrap(step: Any) -> tuple[int, str] | None:
+    """``(k, unit)`` when the step ``step`` (x_{i+1} − x_i, shape (d,)) of a jump is an angle
+    wrapping at ±π or ±180°: its coordinate k moves by a turn (2π rad or 360°, within
+    :data:`WRAP_TOLERANCE`) and carries :data:`WRAP_SHARE` of its length; ``unit`` is
+    ``"rad"`` or ``"deg"``.  Else None.  An orientation recorded as an angle (a yaw, Euler
+    angles) jumps by a turn where it wraps, and a dynamical system cannot follow that."""
+    v = np.asarray(step, dtype=np.float64).reshape(-1)
+    k = int(np.argmax(np.abs(v)))
+    a = abs(float(v[k]))
+    if not a >= WRAP_SHARE * float(np.linalg.norm(v)):
+        return None
+    for turn, unit in ((2.0 * math.pi, "rad"), (360.0, "deg")):
+        if abs(a - turn) <= WRAP_TOLERANCE * turn:
+            return k, unit
+    return None

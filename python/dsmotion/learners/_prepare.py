@@ -39,6 +39,7 @@ import numpy as np
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.data.glitches import (
     SCALE_LIMIT,
+    angle_wrap,
     find_jumps,
     find_stop,
     left_goal,
@@ -122,13 +123,24 @@ def check_recordings(demos: Demonstrations) -> None:
         if jumps:
             j = jumps[0]
             more = f" (and {len(jumps) - 1} more)" if len(jumps) > 1 else ""
+            wrap = angle_wrap(tr.positions[j.index + 1] - tr.positions[j.index])
+            if wrap is None:
+                why = (
+                    "a tracking glitch (a lost marker written as zeros, a frozen tracker catching "
+                    "up, dropped frames without their timestamps)? Remove or interpolate those "
+                    "samples, or give the true sample times"
+                )
+            else:
+                turn, call = ("2π rad", "") if wrap[1] == "rad" else ("360°", ", period=360")
+                why = (
+                    f"coordinate {wrap[0]} steps by a full turn ({turn}): an angle that wraps at ±π "
+                    f"(±180°)? Unwrap it (numpy.unwrap(..., axis=0{call})) before fitting"
+                )
             raise DemonstrationError(
                 f"demonstration {n} ({tr.label!r}) jumps {j.length:.4g} ({100 * j.fraction:.1f} % "
                 f"of its extent) from sample {j.index} to {j.index + 1} (t = "
                 f"{tr.times[j.index]:.6g} to {tr.times[j.index + 1]:.6g} s), {j.ratio:.0f}x its "
-                f"median speed in motion{more}: a tracking glitch (a lost marker written as zeros, "
-                "a frozen tracker catching up, dropped frames without their timestamps)? Remove "
-                "or interpolate those samples, or give the true sample times"
+                f"median speed in motion{more}: {why}"
             )
         _check_given_velocities(n, tr, span)
     for n, tr in enumerate(demos):
