@@ -980,6 +980,28 @@ def many_40() -> Case:
     return _case("many_40_2d", "40 noisy 2-D reaches", paths, list(Ts), data=data, kw={"dt": 0.01})
 
 
+def home_pose() -> Case:
+    """Three reaches from one home pose (a 0.5 s rest there), 10 cm to either side of each other
+    on the way: no dynamical system follows all three from that one start."""
+    home, paths = np.array([0.35, 0.0, 0.45]), []
+    rng = np.random.default_rng(75)
+    for k, side in enumerate((-1.0, 0.0, 1.0)):
+        via = 0.5 * (home + GOAL3) + [0.0, 0.1 * side, 0.05]
+        t, x, v = _segment(
+            home, GOAL3, [via], [0.5], T=1.8 + 0.1 * k, rate=100, rest0=0.5, rest1=0.3
+        )
+        paths.append((t, x, v))
+    data = [x + rng.normal(0, 3e-4, x.shape) for _, x, _ in paths]
+    return _case(
+        "home_pose_3d",
+        "3 reaches from one home pose",
+        paths,
+        [1.8, 1.9, 2.0],
+        data=data,
+        kw={"dt": 0.01},
+    )
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -1054,6 +1076,7 @@ CASES: dict[str, Callable[[], Case]] = {
     "slow_insertion": slow_insertion,
     "retreat_after_grasp": retreat_after_grasp,
     "many_40_2d": many_40,
+    "home_pose_3d": home_pose,
 }
 
 

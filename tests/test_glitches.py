@@ -421,3 +421,47 @@ def test_a_wrapping_angle_is_named_as_one(degrees: bool) -> None:
     assert angle_wrap([0.3, 0.0, 0.0, 2 * np.pi]) is not None  # 0.3 of 6.29: 99.9 % of the length
     assert angle_wrap([3.0, 0.0, 0.0, 2 * np.pi]) is None  # the position jumps too (90 %)
     assert angle_wrap([0.0, 4.0]) is None and angle_wrap([0.0, -359.0]) == (1, "deg")
+
+
+# --------------------------------------------------------------------------
+# demonstrations that start together and part (dsmotion.data.glitches.parting_paths)
+# --------------------------------------------------------------------------
+def test_reaches_from_one_home_pose_that_part_warn_and_the_suites_do_not() -> None:
+    # before: every learner but linear fitted three reaches from one home pose silently, with
+    # DTW/pt 14-19 % of the extent against the truth (the fidelity at its threshold)
+    import warnings
+
+    from dsmotion.data.glitches import PARTING_FRACTION, parting_paths
+    from dsmotion.errors import DemonstrationWarning
+
+    case = unseen_cases.make("home_pose_3d")
+    with pytest.warns(DemonstrationWarning, match=r"demonstrations 0 \('demo_0'\) and 2") as rec:
+        make_learner("diffeo").fit(case.data, **case.fit_kwargs)
+    msg = next(str(w.message) for w in rec if "part by" in str(w.message))
+    assert "one path from each start" in msg and "different starts" in msg, msg
+
+    def parting(demos):
+        lo, hi = demos.bounding_box()
+        ext = float(np.max(hi - lo))
+        return parting_paths([tr.positions[0] for tr in demos], [tr.positions for tr in demos], ext)
+
+    for name in lasa_shapes():
+        assert parting(load_lasa(name)) is None, name
+    for name in synthetic_case_names(include_sim=False):
+        assert parting(make_case(name)) is None, name
+    for name in unseen_cases.case_names():
+        c = unseen_cases.make(name)
+        if c.expect != "fit" or name == "home_pose_3d":
+            continue
+        assert parting(to_demonstrations(c.data, **c.fit_kwargs)) is None, name
+    # the same path three times does not part; two apart do not start together
+    x = reach()[1]
+    assert parting_paths([x[0]] * 3, [x] * 3, 0.45) is None
+    far = x + [0.0, 0.5 * PARTING_FRACTION, 0.0]
+    y = x.copy()
+    y[50:200, 1] += np.sin(np.linspace(0, np.pi, 150)) * 0.2
+    assert parting_paths([x[0], y[0]], [x, y], 0.45)[3] == pytest.approx(0.2, rel=0.05)
+    assert parting_paths([x[0], far[0] + 0.05], [x, far], 0.45) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DemonstrationWarning)
+        make_learner("linear").fit(load_lasa("Angle"))  # LASA: silent

@@ -117,10 +117,12 @@ FAST = [
     ("slow_insertion", "diffeo"),
     ("retreat_after_grasp", "diffeo"),
     ("many_40_2d", "diffeo"),
+    ("home_pose_3d", "diffeo"),
 ]
 
-#: Cases with a stop on the way: fitted with a DemonstrationWarning that names it.
-STOPS = {"pause_middle", "slow_insertion", "retreat_after_grasp"}
+#: Cases with a stop on the way, or demonstrations that start together and part: fitted with a
+#: DemonstrationWarning that names it.
+DATA_WARNED = {"pause_middle", "slow_insertion", "retreat_after_grasp", "home_pose_3d"}
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.
 SHAPE_WARNED: dict[tuple[str, str], str] = {
@@ -222,7 +224,7 @@ def test_cell(case: str, method: str) -> None:
     if row["verdict"] in ("typed-error", "refused"):
         assert len(row["error"]) > 30, row["error"]
     stop = [w for w in row.get("other_warnings", []) if w.startswith("DemonstrationWarning")]
-    assert bool(stop) == (case in STOPS and "error" not in row), row.get("other_warnings")
+    assert bool(stop) == (case in DATA_WARNED and "error" not in row), row.get("other_warnings")
 
 
 def test_fast_covers_every_case() -> None:

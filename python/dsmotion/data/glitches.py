@@ -397,3 +397,43 @@ def angle_wrap(step: Any) -> tuple[int, str] | None:
         if abs(a - turn) <= WRAP_TOLERANCE * turn:
             return k, unit
     return None
+
+
+#: Two demonstrations start together when their starts are within this fraction of the extent,
+#: and part when their paths are then farther apart than this fraction (symmetric Hausdorff).
+TOGETHER_FRACTION, PARTING_FRACTION = 0.02, 0.25
+#: Points of each path (by arc length) for the Hausdorff distance.
+PARTING_POINTS = 100
+
+
+def _by_arc_length(x: np.ndarray, n: int) -> np.ndarray:
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
+    if not s[-1] > 0:
+        return x[:1]
+    u = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(u, s, x[:, k]) for k in range(x.shape[1])])
+
+
+def parting_paths(
+    starts: Any, paths: list[Any], extent: float
+) -> tuple[int, int, float, float] | None:
+    """``(a, b, r, h)`` for the pair of demonstrations that start together (``starts`` within
+    :data:`TOGETHER_FRACTION` × ``extent``, r apart) and whose paths part farthest, by h (the
+    symmetric Hausdorff distance of the paths, at least :data:`PARTING_FRACTION` × ``extent``);
+    else None.  A dynamical system has one path from each point: from a start shared by
+    demonstrations that go different ways (a home pose, left in three directions) its
+    reproduction follows one of them or passes between them.  Only pairs whose starts are close
+    are compared, so the cost is that of the starts for most sets."""
+    S = np.asarray(starts, dtype=np.float64)
+    if not (extent > 0 and np.isfinite(extent)) or S.shape[0] < 2:
+        return None
+    gap = np.linalg.norm(S[:, None, :] - S[None, :, :], axis=2)
+    best = None
+    for a, b in zip(*np.nonzero(np.triu(gap <= TOGETHER_FRACTION * extent, 1)), strict=True):
+        A = _by_arc_length(np.asarray(paths[a], dtype=np.float64), PARTING_POINTS)
+        B = _by_arc_length(np.asarray(paths[b], dtype=np.float64), PARTING_POINTS)
+        D = np.linalg.norm(A[:, None, :] - B[None, :, :], axis=2)
+        h = float(max(D.min(axis=1).max(), D.min(axis=0).max()))
+        if h >= PARTING_FRACTION * extent and (best is None or h > best[3]):
+            best = (int(a), int(b), float(gap[a, b]), h)
+    return best

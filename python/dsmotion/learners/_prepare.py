@@ -44,6 +44,7 @@ from dsmotion.data.glitches import (
     find_stop,
     left_goal,
     own_estimate,
+    parting_paths,
     velocity_mismatch,
 )
 from dsmotion.data.motion import motion_span_array, position_noise, spike_free_positions
@@ -169,6 +170,34 @@ def check_recordings(demos: Demonstrations) -> None:
                 DemonstrationWarning,
                 stacklevel=user_stacklevel(),
             )
+    _warn_parting(demos, spans)
+
+
+def _warn_parting(demos: Demonstrations, spans: list[tuple[float, float]]) -> None:
+    """A :class:`DemonstrationWarning` when two demonstrations start together and go different
+    ways (:func:`~dsmotion.data.glitches.parting_paths`); their starts are the means of their
+    samples before the motion's onset (three or more), as the checks take them."""
+    if len(demos) < 2:
+        return
+    starts = []
+    for tr, (a, _) in zip(demos, spans, strict=True):
+        k = int(np.searchsorted(tr.times, a, side="left"))
+        starts.append(np.mean(tr.positions[:k], axis=0) if k >= 3 else tr.positions[0])
+    lo, hi = demos.bounding_box()
+    ext = float(np.max(np.asarray(hi) - np.asarray(lo)))
+    found = parting_paths(starts, [tr.positions for tr in demos], ext)
+    if found is None:
+        return
+    a, b, r, h = found
+    warnings.warn(
+        f"demonstrations {a} ({demos[a].label!r}) and {b} ({demos[b].label!r}) start {r:.4g} "
+        f"apart ({100 * r / ext:.1f} % of the extent) and their paths then part by up to {h:.4g} "
+        f"({100 * h / ext:.0f} %): a dynamical system has one path from each start, so its "
+        "reproduction from there follows one of them or passes between them. Record such "
+        "motions from different starts, or fit them as separate models",
+        DemonstrationWarning,
+        stacklevel=user_stacklevel(),
+    )
 
 
 def _check_given_velocities(n: int, tr: Trajectory, span: tuple[float, float]) -> None:
