@@ -19,7 +19,8 @@ Hierarchy::
     FitWarning                  (a UserWarning)  a fitted model failed the acceptance check
     └── ShapeWarning            a fitted model's reproductions do not follow the demonstrations
     DemonstrationWarning        (a UserWarning)  the demonstrations hold a motion no dynamical
-                                system reproduces (a stop on the way); the fit goes on
+                                system reproduces (a stop on the way, paths that part from one
+                                start); the fit goes on
 """
 
 from __future__ import annotations
@@ -101,8 +102,9 @@ class ShapeWarning(FitWarning):
 class DemonstrationWarning(UserWarning):
     """The demonstrations hold something no dynamical system ẋ = f(x) reproduces, and ``fit``
     goes on: a stop on the way to the goal (:func:`dsmotion.data.glitches.find_stop`), which the
-    model passes without stopping.  The message names the demonstration, the times and the
-    distance from its end, and says what to record instead.  Not a :class:`FitWarning`: it is about
+    model passes without stopping, or two demonstrations that start together and part
+    (:func:`dsmotion.data.glitches.parting_paths`), of which the model follows at most one.  The
+    message names the demonstrations, the times or distances, and says what to record instead.  Not a :class:`FitWarning`: it is about
     the data, raised before the model exists."""
 
 
