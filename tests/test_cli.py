@@ -9,6 +9,7 @@ import re
 import subprocess
 import sys
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -529,3 +530,21 @@ def test_console_script_module_entry():
     )
     assert r.returncode == 0
     assert r.stdout.startswith("usage: dsmotion") and "demo" in r.stdout and "bench" in r.stdout
+
+
+def test_fit_prints_a_stop_on_the_way_as_a_warning_and_strict_still_passes(capsys, tmp_path):
+    # a reach, a grasp (0.5 s still) and a retreat: the data's DemonstrationWarning is printed
+    # like the model's warnings, and --strict does not fail on it (the model is accepted)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    import unseen_cases
+
+    case = unseen_cases.make("retreat_after_grasp")
+    path = tmp_path / "grasp.npz"
+    save_npz(case.data, path)
+    code, out, err = run(
+        capsys, "fit", path, "--method", "diffeo_refined", "--out", tmp_path / "m.json", "--strict"
+    )
+    assert code == 0 and "saved" in out, err
+    lines = [ln for ln in err.splitlines() if "DemonstrationWarning" in ln]
+    assert len(lines) == 2 and all(ln.startswith("dsmotion fit: warning: ") for ln in lines), err
+    assert "stops from t = " in lines[0], lines[0]

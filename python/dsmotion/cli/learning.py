@@ -108,21 +108,25 @@ def _fit_options(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
-def _fit_recording_warnings(learner: Any, demos: Any, what: str) -> tuple[Any, list[str]]:
-    """Fit inside a progress task; returns the model and the FitWarning texts (other warnings are
-    re-issued)."""
-    from dsmotion.errors import FitWarning
+def _fit_recording_warnings(
+    learner: Any, demos: Any, what: str
+) -> tuple[Any, list[str], list[str]]:
+    """Fit inside a progress task; returns the model, the FitWarning texts and the
+    DemonstrationWarning texts (other warnings are re-issued)."""
+    from dsmotion.errors import DemonstrationWarning, FitWarning
 
     with _progress.task(what), warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
+        warnings.simplefilter("always", DemonstrationWarning)
         model = learner.fit(demos)
-    texts = []
+    texts, data = [], []
     for w in caught:
-        if issubclass(w.category, FitWarning):  # a ShapeWarning is one too: named as such
-            texts.append(f"{w.category.__name__}: " + " ".join(str(w.message).split()))
+        if issubclass(w.category, (FitWarning, DemonstrationWarning)):  # named as such
+            text = f"{w.category.__name__}: " + " ".join(str(w.message).split())
+            (texts if issubclass(w.category, FitWarning) else data).append(text)
         else:  # not ours to swallow
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return model, texts
+    return model, texts, data
 
 
 def _model_metadata(
@@ -157,7 +161,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     learner = make_learner(args.method, **options)
     t0 = time.perf_counter()
     what = f"fitting {args.method} on {source} ({demos.n_demos} demonstrations)"
-    model, fit_warnings = _fit_recording_warnings(learner, demos, what)
+    model, fit_warnings, data_warnings = _fit_recording_warnings(learner, demos, what)
     secs = time.perf_counter() - t0
     res = getattr(learner, "result_", None)
     report = getattr(res, "acceptance", None)
@@ -182,7 +186,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     )
     if report is not None and hasattr(report, "arrival_times"):
         print(acceptance_line(report))
-    for msg in fit_warnings:
+    for msg in data_warnings + fit_warnings:  # the data's (a stop on the way), then the model's
         print(f"dsmotion fit: warning: {msg}", file=sys.stderr)
     if args.strict and (fit_warnings or getattr(res, "accepted", None) is False):
         shape_only = getattr(res, "accepted", None) is not False and all(

@@ -144,9 +144,12 @@ def check_recordings(demos: Demonstrations) -> None:
                 f"median speed in motion{more}: {why}"
             )
         _check_given_velocities(n, tr, span)
+    los, his = [], []
     for n, tr in enumerate(demos):
         # its own extent: the set's box is searched once by the learner, once by the check
-        ext = float(np.max(np.ptp(tr.positions, axis=0)))
+        lo, hi = tr.positions.min(axis=0), tr.positions.max(axis=0)
+        los.append(lo), his.append(hi)
+        ext = float(np.max(hi - lo))
         sigma = position_noise(tr.positions)
         left = left_goal(tr.positions, demos.goal, ext, sigma, tr.times)
         if left is not None:
@@ -170,21 +173,20 @@ def check_recordings(demos: Demonstrations) -> None:
                 DemonstrationWarning,
                 stacklevel=user_stacklevel(),
             )
-    _warn_parting(demos, spans)
+    _warn_parting(demos, spans, float(np.max(np.max(his, axis=0) - np.min(los, axis=0))))
 
 
-def _warn_parting(demos: Demonstrations, spans: list[tuple[float, float]]) -> None:
+def _warn_parting(demos: Demonstrations, spans: list[tuple[float, float]], ext: float) -> None:
     """A :class:`DemonstrationWarning` when two demonstrations start together and go different
     ways (:func:`~dsmotion.data.glitches.parting_paths`); their starts are the means of their
-    samples before the motion's onset (three or more), as the checks take them."""
+    samples before the motion's onset (three or more), as the checks take them; ``ext`` is the
+    set's extent (the largest side of its box, from the demonstrations' own boxes)."""
     if len(demos) < 2:
         return
     starts = []
     for tr, (a, _) in zip(demos, spans, strict=True):
         k = int(np.searchsorted(tr.times, a, side="left"))
         starts.append(np.mean(tr.positions[:k], axis=0) if k >= 3 else tr.positions[0])
-    lo, hi = demos.bounding_box()
-    ext = float(np.max(np.asarray(hi) - np.asarray(lo)))
     found = parting_paths(starts, [tr.positions for tr in demos], ext)
     if found is None:
         return
