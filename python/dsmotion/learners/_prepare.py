@@ -109,13 +109,15 @@ def check_recordings(demos: Demonstrations) -> None:
 
     * a jump no arm makes (:func:`~dsmotion.data.glitches.find_jumps`: a step over 10x the
       motion's median speed, 5x the steps beside it and 2 % of the extent, such as a lost
-      marker's zeros or a frozen tracker catching up);
+      marker's zeros or a frozen tracker catching up; an angle that wraps at ±π is named as
+      one, :func:`~dsmotion.data.glitches.angle_wrap`);
     * given velocities that are not the positions' (:func:`_check_given_velocities`);
     * a demonstration that reaches the goal and leaves it again
       (:func:`~dsmotion.data.glitches.left_goal`: two reaches in one recording).
 
     A stop on the way (:func:`~dsmotion.data.glitches.find_stop`) is fitted with a
-    :class:`DemonstrationWarning`: the model passes there without stopping."""
+    :class:`DemonstrationWarning`: the model passes there without stopping; so are two
+    demonstrations that start together and part (:func:`_warn_parting`)."""
     spans = []
     for n, tr in enumerate(demos):
         span = motion_span_array(tr.times, tr.positions, SPEED_WINDOW_FRACTION)
