@@ -340,18 +340,23 @@ def test_no_recording_of_the_suites_stops_on_the_way_but_the_pauses() -> None:
         assert all(found) if expected else not any(found), name
 
 
+def _overshoot():
+    """A 5 cm 2-D reach at 100 Hz that passes its goal (0) at speed: out along x to -0.03 at
+    progress s = 0.7, back to the goal at s = 1.  (t, s, u, x), u its x coordinate."""
+    t = np.arange(241) / 100.0
+    tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    u = np.where(s < 0.7, 0.05 - (0.08 / 0.7) * s, -0.03 + 0.1 * (s - 0.7))
+    return t, s, u, np.column_stack([u, 0.002 * np.sin(np.pi * s)])
+
+
 def test_a_pass_near_the_goal_at_speed_is_no_arrival() -> None:
     # a 5 cm reach with 1 mm of noise that passes within the noise radius of the goal at speed,
     # overshoots by 3 cm and comes back (one of 40 noisy 2-D reaches was refused for it); the
     # same overshoot after a 0.5 s rest at the goal leaves it
     from dsmotion.data.glitches import left_goal
 
-    t = np.arange(241) / 100.0
-    tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
-    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-    # out along x past the goal (0) to -0.03 at s = 0.7, back to the goal at s = 1
-    u = np.where(s < 0.7, 0.05 - (0.08 / 0.7) * s, -0.03 + 0.1 * (s - 0.7))
-    x = np.column_stack([u, 0.002 * np.sin(np.pi * s)])
+    t, s, u, x = _overshoot()
     noisy = x + np.random.default_rng(7).normal(0.0, 1e-3, x.shape)
     ext = float(np.max(np.ptp(noisy, axis=0)))
     assert left_goal(noisy, np.zeros(2), ext) is not None  # without times: refused, as before
@@ -368,11 +373,7 @@ def test_an_overshoot_then_a_second_reach_is_still_refused() -> None:
     # recording then leaves for a second reach: that later arrival is found
     from dsmotion.data.glitches import left_goal
 
-    t = np.arange(241) / 100.0
-    tau = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
-    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-    u = np.where(s < 0.7, 0.05 - (0.08 / 0.7) * s, -0.03 + 0.1 * (s - 0.7))
-    x = np.column_stack([u, 0.002 * np.sin(np.pi * s)])
+    t, s, u, x = _overshoot()
     twice = np.r_[x, x[::-1], x]
     tt = np.arange(twice.shape[0]) / 100.0
     ext = float(np.max(np.ptp(x, axis=0)))
