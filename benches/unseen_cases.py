@@ -1002,6 +1002,134 @@ def home_pose() -> Case:
     )
 
 
+def datetime_stamps() -> Case:
+    """numpy datetime64[ns] stamps (a pandas frame's or a ROS bag's, converted): read as seconds."""
+    truth = reach_paths(seed=82)
+    base = np.datetime64("2026-12-17T08:00:00", "ns")
+    stamps = [base + np.round(t * 1e9).astype("timedelta64[ns]") for t, _, _ in truth]
+    data = [x for _, x, _ in truth]
+    return _case(
+        "datetime64_times",
+        "datetime64[ns] stamps",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=data,
+        kw={"t": stamps},
+    )
+
+
+def minutes_times() -> Case:
+    """Times in minutes (velocities 60x those per second): a fit that does not depend on the unit."""
+    truth = reach_paths(seed=83)
+    in_min = [(t / 60, x, v * 60) for t, x, v in truth]
+    data, times = [x for _, x, _ in truth], [t / 60 for t, _, _ in truth]
+    return _case(
+        "minutes_times",
+        "times in minutes",
+        in_min,
+        [1.5 / 60, 1.8 / 60, 1.6 / 60],
+        data=data,
+        kw={"t": times},
+    )
+
+
+def bursty_stamps() -> Case:
+    """Receive-time stamps that come in bursts of four equal values: refused by position."""
+    truth = reach_paths(seed=84)
+    stamps = [np.floor(np.round(t / 0.01)[:] / 4) * 0.04 for t, _, _ in truth]
+    return _case(
+        "bursty_times",
+        "stamps in bursts of 4",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=[x for _, x, _ in truth],
+        kw={"t": stamps},
+        expect="error",
+    )
+
+
+def quaternion_flip() -> Case:
+    """Position + orientation quaternion, one demonstration's quaternion flipping sign (q and -q
+    are one rotation) half-way: refused (its end is 2 away from the others' in those coordinates)."""
+    truth = []
+    for t, x, _ in reach_paths(seed=88):
+        ang = 0.3 * (1 - np.clip((t - 0.3) / (t[-1] - 0.6), 0, 1))
+        quat = np.column_stack([np.sin(ang / 2), np.cos(ang / 2), 0 * ang, 0 * ang])
+        pose = np.column_stack([x, quat])
+        truth.append((t, pose, np.gradient(pose, t, axis=0)))
+    data = [p.copy() for _, p, _ in truth]
+    data[1][90:, 3:] *= -1
+    return _case(
+        "quat_flip",
+        "pose with a quaternion sign flip",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=data,
+        kw={"dt": 0.01},
+        expect="error",
+    )
+
+
+def obstacle_sides() -> Case:
+    """Four reaches from one start around an obstacle, alternately left and right of it: no
+    dynamical system follows both sides from one start (a DemonstrationWarning says so)."""
+    paths, s = [], GOAL3 + [0.3, 0.0, 0.1]
+    for k, side in enumerate((-1, 1, -1, 1)):
+        via = 0.5 * (s + GOAL3) + [0.0, 0.12 * side, 0.0]
+        start = s + [0.0, 0.005 * k, 0.0]
+        paths.append(
+            _segment(start, GOAL3, [via], [0.5], T=1.6 + 0.1 * k, rate=100, rest0=0.3, rest1=0.3)
+        )
+    return _case("obstacle_sides", "around an obstacle, either side", paths, [1.6, 1.7, 1.8, 1.9])
+
+
+def arc_270() -> Case:
+    """Three inward arcs of 270 degrees about the goal in a tilted plane (3-D)."""
+    n = np.array([0.3, 0.2, 1.0]) / np.sqrt(1.13)
+    e1 = np.cross(n, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    paths = []
+    for k, T in enumerate((2.5, 2.7, 2.9)):
+        t = np.arange(int(round((T + 0.6) * 100)) + 1) / 100
+        s, _ = _mj_time((t - 0.3) / T)
+        th, r = 1.5 * np.pi * s, (0.15 + 0.02 * k) * (1 - s)
+        x = GOAL3 + (r * np.cos(th))[:, None] * e1 + (r * np.sin(th))[:, None] * e2
+        paths.append((t, x, np.gradient(x, t, axis=0)))
+    return _case("arc_270_3d", "3-D 270-degree inward arcs", paths, [2.5, 2.7, 2.9])
+
+
+def crossing() -> Case:
+    """Two 2-D paths that cross each other on the way (at one point, two directions)."""
+    paths = []
+    for k, (s, via) in enumerate([((-0.4, 0.2), (-0.2, -0.1)), ((-0.4, -0.2), (-0.2, 0.1))]):
+        paths.append(
+            _segment(
+                np.array(s),
+                np.zeros(2),
+                [np.array(via)],
+                [0.5],
+                T=1.6 + 0.1 * k,
+                rate=100,
+                rest0=0.2,
+                rest1=0.2,
+            )
+        )
+    return _case("crossing_2d", "two paths that cross", paths, [1.6, 1.7])
+
+
+def zigzag() -> Case:
+    """Three 2-D reaches through three sharp corners."""
+    paths = []
+    vias = [np.array([-0.3, 0.0]), np.array([-0.2, 0.25]), np.array([-0.1, 0.0])]
+    for k, T in enumerate((2.0, 2.2, 2.4)):
+        s = np.array([-0.4, 0.3 + 0.02 * k])
+        paths.append(
+            _segment(s, np.zeros(2), vias, [0.25, 0.5, 0.75], T=T, rate=100, rest0=0.2, rest1=0.2)
+        )
+    return _case("zigzag_2d", "three corners", paths, [2.0, 2.2, 2.4])
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -1077,6 +1205,14 @@ CASES: dict[str, Callable[[], Case]] = {
     "retreat_after_grasp": retreat_after_grasp,
     "many_40_2d": many_40,
     "home_pose_3d": home_pose,
+    "datetime64_times": datetime_stamps,
+    "minutes_times": minutes_times,
+    "bursty_times": bursty_stamps,
+    "quat_flip": quaternion_flip,
+    "obstacle_sides": obstacle_sides,
+    "arc_270_3d": arc_270,
+    "crossing_2d": crossing,
+    "zigzag_2d": zigzag,
 }
 
 

@@ -118,11 +118,27 @@ FAST = [
     ("retreat_after_grasp", "diffeo"),
     ("many_40_2d", "diffeo"),
     ("home_pose_3d", "diffeo"),
+    # the eleventh session's
+    ("datetime64_times", "seds"),
+    ("datetime64_times", "diffeo"),
+    ("minutes_times", "diffeo_refined"),
+    ("bursty_times", "diffeo"),
+    ("quat_flip", "seds"),
+    ("obstacle_sides", "diffeo"),
+    ("arc_270_3d", "lmds_diffeo"),
+    ("crossing_2d", "diffeo"),
+    ("zigzag_2d", "diffeo_refined"),
 ]
 
 #: Cases with a stop on the way, or demonstrations that start together and part: fitted with a
 #: DemonstrationWarning that names it.
-DATA_WARNED = {"pause_middle", "slow_insertion", "retreat_after_grasp", "home_pose_3d"}
+DATA_WARNED = {
+    "pause_middle",
+    "slow_insertion",
+    "retreat_after_grasp",
+    "home_pose_3d",
+    "obstacle_sides",
+}
 
 #: The silent bad shapes of the previous audit: the fidelity criterion must warn on each.
 SHAPE_WARNED: dict[tuple[str, str], str] = {

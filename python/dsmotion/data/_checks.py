@@ -3,19 +3,111 @@ and :meth:`~dsmotion.data.Demonstrations.from_arrays`."""
 
 from __future__ import annotations
 
+import datetime
 from typing import Any
 
 import numpy as np
 
 from dsmotion.errors import DemonstrationError
 
-__all__ = ["check_real"]
+__all__ = ["check_real", "in_seconds", "order_error"]
+
+_CLOCK_TYPES = (datetime.date, datetime.timedelta, np.datetime64, np.timedelta64)
 
 
 def check_real(where: str, **arrays: Any) -> None:
     """DemonstrationError when one of ``arrays`` (by name) is complex: converting it to float
-    would drop its imaginary part with only a NumPy warning.  ``where`` names the
-    demonstration."""
+    would drop its imaginary part with only a NumPy warning; or when positions or velocities
+    are clock values (datetime64, timedelta64), which ``float`` would turn into numbers of
+    nanoseconds.  ``where`` names the demonstration."""
     for name, a in arrays.items():
         if a is not None and np.iscomplexobj(a):
             raise DemonstrationError(f"{where}: {name} must be real numbers, got a complex array")
+        if name != "times" and getattr(getattr(a, "dtype", None), "kind", "") in ("m", "M"):
+            raise DemonstrationError(f"{where}: {name} must be numbers, got {a.dtype} clock values")
+
+
+def in_seconds(where: str, times: Any) -> Any:
+    """``times`` as float seconds when they are clock values, else ``times`` unchanged.
+
+    A ``numpy.datetime64`` array (a ROS bag's or a pandas frame's stamps) carries its unit:
+    converted as plain numbers it would give nanoseconds, and a model whose velocities are per
+    nanosecond (a robot 10⁹ times too slow).  It becomes seconds since its first sample; a
+    ``numpy.timedelta64`` array becomes seconds, and so do sequences of ``datetime.datetime``
+    (seconds since the first) or ``datetime.timedelta`` objects.  A missing stamp (NaT) or
+    a mix of clock values and numbers is a :class:`DemonstrationError` naming ``where``."""
+    if times is None or isinstance(times, (str, bytes)):
+        return times
+    try:
+        a = np.asarray(times)
+    except (TypeError, ValueError):
+        return times  # ragged or odd: the caller's own conversion names the problem
+    if a.dtype.kind == "O" and a.size and isinstance(a.flat[0], _CLOCK_TYPES):
+        return _objects_in_seconds(where, a)
+    if a.dtype.kind not in "mM":
+        return times
+    if a.size == 0:
+        return np.zeros(a.shape)
+    nat = np.isnat(a)
+    if nat.any():
+        bad = int(np.flatnonzero(nat.reshape(-1))[0])
+        raise DemonstrationError(
+            f"{where}: times contain a missing stamp (NaT, first at point {bad})"
+        )
+    if a.dtype.kind == "M":
+        a = a - a.reshape(-1)[0]
+    return a / np.timedelta64(1, "s")
+
+
+def _objects_in_seconds(where: str, a: np.ndarray) -> np.ndarray:
+    """An object array of ``datetime``/``timedelta`` values (or NumPy's) as float seconds."""
+    flat = a.reshape(-1)
+    try:
+        if isinstance(flat[0], (datetime.timedelta, np.timedelta64)):
+            d = [np.timedelta64(v, "ns") if isinstance(v, np.timedelta64) else v for v in flat]
+            secs = [_seconds(v) for v in d]
+        else:
+            first = flat[0]
+            secs = [_since(v, first) for v in flat]
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise DemonstrationError(
+            f"{where}: times of {type(flat[0]).__name__} values cannot be read as seconds ({exc})"
+        ) from None
+    return np.asarray(secs, dtype=np.float64).reshape(a.shape)
+
+
+def _seconds(v: Any) -> float:
+    if isinstance(v, np.timedelta64):
+        return float(v / np.timedelta64(1, "s"))
+    if not isinstance(v, datetime.timedelta):
+        raise TypeError(f"{type(v).__name__} is not a duration")
+    return v.total_seconds()
+
+
+def _since(v: Any, first: Any) -> float:
+    if isinstance(v, np.datetime64) or isinstance(first, np.datetime64):
+        return float((np.datetime64(v, "ns") - np.datetime64(first, "ns")) / np.timedelta64(1, "s"))
+    if not isinstance(v, datetime.date):
+        raise TypeError(f"{type(v).__name__} is not a date")
+    return (v - first).total_seconds()
+
+
+def order_error(where: str, t: np.ndarray) -> DemonstrationError:
+    """The error for times ``t`` that do not strictly increase: the first offending pair, how
+    many stamps repeat or go back, and the likely cause of each."""
+    dt = t[1:] - t[:-1]
+    bad = int(np.argmax(~(dt > 0)))
+    msg = (
+        f"{where}: times must be strictly increasing "
+        f"(t[{bad}] = {float(t[bad])!r}, t[{bad + 1}] = {float(t[bad + 1])!r})"
+    )
+    same, back = int(np.count_nonzero(dt == 0)), int(np.count_nonzero(dt < 0))
+    if same:
+        msg += (
+            f"; {same} of {t.size} stamps repeat the one before (stamps taken on receipt, in "
+            "bursts, or too coarse a clock: float32 seconds since the epoch step by 128 s): use "
+            "the sensor's own stamps, or dt for a fixed rate"
+        )
+    if back:
+        msg += f"; {back} go back in time (samples out of order: sort them with their positions)"
+    return DemonstrationError(msg)

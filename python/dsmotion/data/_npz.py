@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from dsmotion.data._checks import in_seconds
 from dsmotion.data.velocity import check_dt
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
@@ -175,7 +176,9 @@ def _read_npy_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
             raise DemonstrationError(
                 "holds Python objects (pickled data), which dsmotion never loads"
             )
-        if dtype.names is not None or dtype.subdtype is not None or dtype.kind not in "biufUS":
+        # clock values (datetime64, timedelta64) only as times: Trajectory reads them as seconds
+        kinds = "biufUSmM" if info.filename.startswith(("times_", "dt.")) else "biufUS"
+        if dtype.names is not None or dtype.subdtype is not None or dtype.kind not in kinds:
             raise DemonstrationError(f"unsupported dtype {dtype} (expected numbers or strings)")
         if not isinstance(shape, tuple) or any(
             not isinstance(n, int) or isinstance(n, bool) or n < 0 for n in shape
@@ -239,7 +242,7 @@ def _first_missing(present: Any, n: int, kind: str, limit: int = 5) -> str:
 
 
 def _npz_scalar_dt(p: Path, a: np.ndarray) -> float:
-    if a.dtype.kind not in "iuf":
+    if a.dtype.kind not in "iufm":
         shown = a.reshape(-1)[:1].tolist() if a.size else []
         raise DemonstrationError(
             f"{p}: 'dt' must be a positive number, got a {a.dtype} array {shown}"
@@ -247,7 +250,8 @@ def _npz_scalar_dt(p: Path, a: np.ndarray) -> float:
     if a.size != 1:
         raise DemonstrationError(f"{p}: 'dt' must be a scalar, got shape {a.shape}")
     try:
-        return check_dt(float(a.reshape(())))
+        v = a.reshape(())
+        return check_dt(v[()] if a.dtype.kind == "m" else float(v))  # a timedelta64 in seconds
     except InvalidInputError as exc:
         raise DemonstrationError(f"{p}: 'dt': {exc}") from None
 
@@ -307,7 +311,7 @@ def _demo_arrays(
         x = x[:, None]
     T = x.shape[0]
     if t is not None:
-        if t.dtype.kind not in "fiu" or t.ndim != 1:
+        if t.dtype.kind not in "fiumM" or t.ndim != 1:
             raise DemonstrationError(
                 f"{where}: times_{i} must be a numeric (T,) array, got {t.dtype} {t.shape}"
             )
@@ -315,7 +319,7 @@ def _demo_arrays(
             raise DemonstrationError(
                 f"{where}: times_{i} has {t.shape[0]} entries but positions_{i} has {T}"
             )
-        t = t.astype(np.float64)
+        t = np.asarray(in_seconds(f"{where}: times_{i}", t), dtype=np.float64)
     else:
         t = dt * np.arange(T, dtype=np.float64)
     if v is not None:

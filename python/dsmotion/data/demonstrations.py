@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, overload
 import numpy as np
 
 from dsmotion.data._checks import check_real as _check_real
+from dsmotion.data._checks import in_seconds, order_error
 from dsmotion.data.velocity import check_dt, check_velocity_method, estimate_velocity_array
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
@@ -53,7 +54,8 @@ class Trajectory:
     Parameters
     ----------
     times : array_like, shape (T,)
-        Sample times, finite and strictly increasing.
+        Seconds, finite and strictly increasing; clock values (datetime64, datetime,
+        timedelta64, timedelta) are read as seconds (since the first sample for dates).
     positions : array_like, shape (T, d)
         Positions x_t.  A 1-D array of length T is read as d = 1.
     velocities : array_like, shape (T, d)
@@ -65,14 +67,12 @@ class Trajectory:
     Raises
     ------
     DemonstrationError
-        Fewer than 2 points, a non-finite value, times not strictly
-        increasing, or arrays of mismatched lengths or dimensions.  The message
-        names the demonstration by its label.
+        Fewer than 2 points, a non-finite value, times not strictly increasing, or arrays
+        of mismatched lengths or dimensions.  The message names the demonstration.
 
     Notes
     -----
-    The arrays are stored as read-only float64 copies.  Equality is identity
-    (``eq=False``): compare arrays explicitly when needed.
+    The arrays are stored as read-only float64 copies.  Equality is identity (``eq=False``).
     """
 
     times: FloatArray
@@ -89,7 +89,7 @@ class Trajectory:
         where = _where(label)
         _check_real(where, times=self.times, positions=self.positions, velocities=self.velocities)
         try:
-            t = np.array(self.times, dtype=np.float64, copy=True)
+            t = np.array(in_seconds(where, self.times), dtype=np.float64, copy=True)
             x = np.array(self.positions, dtype=np.float64, copy=True)
             v = np.array(self.velocities, dtype=np.float64, copy=True)
         except (TypeError, ValueError) as exc:
@@ -127,13 +127,8 @@ class Trajectory:
                 raise DemonstrationError(
                     f"{where}: {name} contain NaN or Inf (first at point {bad})"
                 )
-        dt = t[1:] - t[:-1]  # np.diff(t)
-        if not (dt > 0).all():
-            bad = int(np.argmax(~(dt > 0)))
-            raise DemonstrationError(
-                f"{where}: times must be strictly increasing "
-                f"(t[{bad}] = {float(t[bad])!r}, t[{bad + 1}] = {float(t[bad + 1])!r})"
-            )
+        if not (t[1:] > t[:-1]).all():
+            raise order_error(where, t)
         object.__setattr__(self, "times", _readonly(t))
         object.__setattr__(self, "positions", _readonly(x))
         object.__setattr__(self, "velocities", _readonly(v))

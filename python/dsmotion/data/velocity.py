@@ -26,6 +26,7 @@ Speed
 
 from __future__ import annotations
 
+import datetime
 import functools
 import hashlib
 import math
@@ -62,9 +63,17 @@ DEFAULT_POLYORDER = 3
 
 
 def check_dt(dt: Any) -> float:
-    """``dt`` as a positive finite float, or an :class:`InvalidInputError` naming it."""
+    """``dt`` as a positive finite float (seconds), or an :class:`InvalidInputError` naming it.
+    A duration (``numpy.timedelta64``, ``datetime.timedelta``) is read in seconds: ``float`` of
+    ``numpy.timedelta64(10, "ms")`` would be 10."""
     if isinstance(dt, (bool, np.bool_)):
         raise InvalidInputError(f"dt must be a positive number, got {dt!r}")
+    if isinstance(dt, np.timedelta64):
+        if np.isnat(dt):
+            raise InvalidInputError(f"dt must be a positive duration, got {dt!r}")
+        dt = dt / np.timedelta64(1, "s")
+    elif isinstance(dt, datetime.timedelta):
+        dt = dt.total_seconds()
     try:
         dt_f = float(dt)
     except (TypeError, ValueError):

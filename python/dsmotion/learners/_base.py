@@ -37,8 +37,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from dsmotion._json import jsonable
+from dsmotion.data._checks import in_seconds
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
-from dsmotion.errors import InvalidInputError, InvalidParameterError, NotFittedError
+from dsmotion.errors import (
+    DemonstrationError,
+    InvalidInputError,
+    InvalidParameterError,
+    NotFittedError,
+)
 from dsmotion.learners._prepare import check_recordings
 from dsmotion.learners._validation import validate_params
 
@@ -112,10 +118,14 @@ def _is_row_list(data: Sequence[Any]) -> bool:
 
 
 def _flat(t: Any) -> bool:
+    """True when ``t`` is one demonstration's times (numbers or clock values), not a list."""
     try:
-        return np.asarray(t, dtype=np.float64).ndim == 1
-    except (TypeError, ValueError):
+        a = np.asarray(in_seconds("times", t))
+        if a.dtype.kind not in "biufc":  # complex is one flat array, refused by name later
+            a = a.astype(np.float64)
+    except (TypeError, ValueError, DemonstrationError):
         return False
+    return a.ndim == 1
 
 
 #: True while a ``fit`` runs: the fits it makes of base learners (LMDS's SEDS or diffeo base)
