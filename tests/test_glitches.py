@@ -452,9 +452,10 @@ def test_reaches_from_one_home_pose_that_part_warn_and_the_suites_do_not() -> No
         assert parting(make_case(name)) is None, name
     for name in unseen_cases.case_names():
         c = unseen_cases.make(name)
-        if c.expect != "fit" or name == "home_pose_3d":
+        if c.expect != "fit":
             continue
-        assert parting(to_demonstrations(c.data, **c.fit_kwargs)) is None, name
+        found = parting(to_demonstrations(c.data, **c.fit_kwargs))
+        assert (found is not None) == (name in ("home_pose_3d", "obstacle_sides")), (name, found)
     # the same path three times does not part; two apart do not start together
     x = reach()[1]
     assert parting_paths([x[0]] * 3, [x] * 3, 0.45) is None

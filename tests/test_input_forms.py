@@ -183,3 +183,32 @@ def test_times_out_of_order_say_how_many_and_why() -> None:
     coarse = (1.7e9 + ts[0]).astype(np.float32)  # float32 epoch seconds: all one value
     with pytest.raises(DemonstrationError, match="149 of 150 stamps repeat.*float32"):
         to_demonstrations([xs[0]], t=[coarse])
+
+
+def _ends_error(xs: list[np.ndarray]) -> str:
+    with pytest.raises(DemonstrationError, match="from the goal") as info:
+        Demonstrations.from_arrays(xs, dt=0.01)
+    return str(info.value)
+
+
+def test_an_end_away_from_the_others_names_the_likely_cause() -> None:
+    xs, ts = _two_reaches()
+    third = np.c_[0.8 * _reach(160), 0.3 * _reach(160)]
+    # a time column passed as a position (the demonstrations have different durations)
+    timed = [np.c_[t, x] for t, x in zip([*ts, 0.01 * np.arange(160)], [*xs, third], strict=True)]
+    assert "coordinate 0 increases at every sample" in _ends_error(timed)
+    # one demonstration in mm, the others in m
+    goal = np.array([0.4, 0.25])
+    in_m = [x + goal for x in [*xs, third]]
+    msg = _ends_error([in_m[0], in_m[1], 1000 * in_m[2]])
+    assert "ends at 1000x the other ends" in msg and "another unit" in msg
+    # a quaternion whose sign flipped half-way
+    q = np.tile([0.0, 0.8, 0.6, 0.0], (150, 1))
+    poses = [np.c_[x[:150], q] for x in [*xs, third]]
+    poses[1] = poses[1].copy()
+    poses[1][80:, 2:] *= -1
+    assert "coordinates [3, 4] end at the other ends' negatives" in _ends_error(poses)
+    # an end that is just far: no guess
+    far = [in_m[0], in_m[1], in_m[2] + [0.3, -0.2]]
+    msg = _ends_error(far)
+    assert not any(h in msg for h in ("time column", "another unit", "sign flip")), msg

@@ -111,3 +111,40 @@ def order_error(where: str, t: np.ndarray) -> DemonstrationError:
     if back:
         msg += f"; {back} go back in time (samples out of order: sort them with their positions)"
     return DemonstrationError(msg)
+
+
+def end_hint(positions: list[np.ndarray], i: int) -> str:
+    """A likely cause of demonstration ``i`` ending away from the others (positions (T, d) each):
+    a coordinate that increases at every sample of every demonstration (a time column passed as
+    a position), an end that is a multiple of the others' (another unit), or coordinates whose
+    sign is flipped against the other ends (a unit quaternion's q and −q, one rotation).
+    Empty when none applies."""
+    hints = []
+    rising = [
+        j
+        for j in range(positions[0].shape[1])
+        if all(x.shape[0] > 2 and bool((np.diff(x[:, j]) > 0).all()) for x in positions)
+    ]
+    if rising:
+        hints.append(
+            f"coordinate {rising[0]} increases at every sample of every demonstration: a time "
+            "column? pass the times as t (or a Trajectory's times), not as a position"
+        )
+    others = [x[-1] for k, x in enumerate(positions) if k != i]
+    if others:
+        ref, end = np.median(others, axis=0), positions[i][-1]
+        big = np.abs(ref) > 0.1 * max(float(np.abs(ref).max()), 1e-300)
+        flipped = np.flatnonzero(big & (np.abs(end + ref) <= 0.05 * np.abs(ref)))
+        ratio = end[big] / ref[big]
+        if ratio.size and np.ptp(ratio) <= 0.02 * abs(ratio.mean()) and not 0.2 < ratio.mean() < 5:
+            hints.append(
+                f"it ends at {ratio.mean():.4g}x the other ends: in another unit (mm with m, "
+                "cm with m)? convert it before fitting"
+            )
+        if flipped.size:
+            hints.append(
+                f"its coordinates {flipped.tolist()} end at the other ends' negatives: a "
+                "quaternion's sign flip (q and -q are one rotation)? make the sign continuous "
+                "(negate q where its dot product with the previous sample's is negative)"
+            )
+    return "; ".join(hints)

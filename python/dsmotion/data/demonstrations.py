@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, overload
 import numpy as np
 
 from dsmotion.data._checks import check_real as _check_real
-from dsmotion.data._checks import in_seconds, order_error
+from dsmotion.data._checks import end_hint, in_seconds, order_error
 from dsmotion.data.velocity import check_dt, check_velocity_method, estimate_velocity_array
 from dsmotion.errors import DemonstrationError, InvalidInputError
 
@@ -273,9 +273,11 @@ class Demonstrations:
         if far.size:  # a mean goal is pulled by an outlier: name the end farthest from the median
             off = np.linalg.norm(ends - np.median(ends, axis=0), axis=1)
             i = int(far[0] if goal is not None else np.argmax(off))
+            hint = end_hint([tr.positions for tr in fixed], i)
             raise DemonstrationError(
                 f"demonstration {i} ({fixed[i].label!r}) ends at {fixed[i].end.tolist()}, "
                 f"{dist[i]:.6g} from the goal {g.tolist()} (tolerance {tol:.6g})"
+                + (f"; {hint}" if hint else "")
             )
         self._trajectories = tuple(fixed)
         self._goal = _readonly(g)
