@@ -407,6 +407,11 @@ def test_csv_without_time_column_round_trip(tmp_path):
         ("demo,t,x1\na,0,1\na,1,nan\n", r"line 3, column 'x1' \(demo 'a'\): value is nan"),
         ("demo,t,x1\na,0,1\na,1,abc\n", r"line 3, column 'x1' \(demo 'a'\): not a number: 'abc'"),
         ("demo,t,x1\na,0,1\na,1,\n", r"line 3, column 'x1' \(demo 'a'\): not a number: ''"),
+        ("demo;t;x1\na;0;1\na;1;0,5\n", r"not a number: '0,5' \(a decimal comma\?"),
+        ("demo,time,x1\na,0,1\na,1,0\n", r"unknown column 'time' \(.*; name it 't'\)"),
+        ("demo,t,x,y\na,0,1,1\na,1,0,0\n", r"unknown column 'x' \(.*; name it 'x1'\)"),
+        ("trial,t,x1\na,0,1\na,1,0\n", r"unknown column 'trial' \(.*; name it 'demo'\)"),
+        ("demo,t,x1\na,0,1\na,yesterday,0\n", r"column 't' \(demo 'a'\): not a number: 'yes"),
         (
             "demo,t,x1\na,0,1\na,1,0\nb,0,1\n",
             r"demonstration 'b' \(line 4\) has 1 sample; at least 2 needed",
@@ -422,6 +427,28 @@ def test_csv_bad_files(tmp_path, text, match):
     with pytest.raises(DemonstrationError, match=match) as info:
         load_csv(p)
     assert "bad.csv" in str(info.value)
+
+
+@pytest.mark.parametrize("sep", [",", "\t", ";"])
+def test_csv_tab_and_semicolon_separated(tmp_path, sep):
+    demos = make_demos(n=2, T=10)
+    save_csv(demos, tmp_path / "a.csv")
+    text = (tmp_path / "a.csv").read_text().replace(",", sep)
+    back = load_csv(_csv(tmp_path, text, "b.csv"))
+    np.testing.assert_array_equal(back[1].positions, demos[1].positions)
+    np.testing.assert_array_equal(back[1].times, demos[1].times)
+
+
+def test_csv_iso_times_are_seconds(tmp_path):
+    rows = ["demo,t,x1"]
+    for k in range(5):
+        rows.append(f"a,2026-12-17T08:00:00.{10 * k:03d},{1.0 - 0.2 * k}")
+        rows.append(f"b,2026-12-17T09:00:{k:02d}+01:00,{2.0 - 0.5 * k}")  # 08:00 UTC
+    d = load_csv(_csv(tmp_path, "\n".join(rows) + "\n", "iso.csv"))
+    np.testing.assert_allclose(d[0].times - d[0].times[0], 0.01 * np.arange(5), atol=1e-6)
+    np.testing.assert_allclose(d[1].times - d[1].times[0], np.arange(5.0), atol=1e-6)
+    assert d[1].times[0] == 1797494400.0  # 2026-12-17T08:00:00Z
+    assert d[0].times[0] == 1797494400.0  # written without an offset: as written
 
 
 def test_csv_missing_file_and_bad_args(tmp_path):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import array
 import csv
+import datetime
 import io as _io
 import itertools
 import math
@@ -27,6 +28,15 @@ __all__ = ["CsvData", "parse_csv", "read_csv_text"]
 
 _X_RE = re.compile(r"^x([0-9]{1,9})$")  # (more digits: an unknown column, not a 10⁹⁹-wide file)
 _V_RE = re.compile(r"^v([0-9]{1,9})$")
+#: Column names other tools write, and the name this layout gives them (in the error).
+_NAME_HINTS = {
+    **dict.fromkeys(("time", "times", "timestamp", "stamp", "sec", "secs", "seconds"), "t"),
+    **dict.fromkeys(("id", "trial", "episode", "demo_id", "demonstration", "label"), "demo"),
+    **{a: f"x{k}" for k, a in enumerate("xyz", 1)},
+    **{f"v{a}": f"v{k}" for k, a in enumerate("xyz", 1)},
+    **{f"d{a}": f"v{k}" for k, a in enumerate("xyz", 1)},
+}
+_DECIMAL_COMMA = re.compile(r"^[+-]?[0-9]+,[0-9]+$")
 
 
 @dataclass
@@ -105,11 +115,17 @@ def _parse_header(
         elif (m := _V_RE.match(h)) is not None:
             _column_index(path, header, vs, int(m.group(1)), j, "v")
         else:
+            hint = _NAME_HINTS.get(h.lower())
             raise DemonstrationError(
-                f"{path}: unknown column {h!r} (allowed: demo, t, x1..xd, v1..vd)"
+                f"{path}: unknown column {h!r} (allowed: demo, t, x1..xd, v1..vd"
+                + (f"; name it {hint!r}" if hint else "")
+                + ")"
             )
     if demo_col is None:
-        raise DemonstrationError(f"{path}: missing column 'demo'")
+        raise DemonstrationError(
+            f"{path}: missing column 'demo' (the label of each row's demonstration; a file of "
+            "one demonstration has it too, with one label on every row)"
+        )
     if not xs:
         raise DemonstrationError(f"{path}: missing position columns x1..xd")
     d = max(xs)
@@ -180,7 +196,7 @@ def _preamble(p: Path, lines: _Lines) -> tuple[np.ndarray | None, str]:
         body = body[1:].strip()
         if body.lower().startswith("goal:"):
             try:
-                file_goal = np.array([float(s) for s in body[5:].split(",")])
+                file_goal = np.array([float(s) for s in re.split(r"[,;\t]", body[5:])])
             except ValueError:
                 raise DemonstrationError(
                     f"{p}: line {lines.no}: cannot parse the goal {body[5:].strip()!r}"
@@ -190,22 +206,52 @@ def _preamble(p: Path, lines: _Lines) -> tuple[np.ndarray | None, str]:
     raise DemonstrationError(f"{p}: no header row")
 
 
-def _values(p: Path, where: str, header: list[str], row: list[str], cols: list[int], label: str):
-    """The numbers of ``row`` in ``cols``, each checked finite."""
+def _values(
+    p: Path,
+    where: str,
+    header: list[str],
+    row: list[str],
+    cols: list[int],
+    label: str,
+    t_col: int | None,
+):
+    """The numbers of ``row`` in ``cols``, each checked finite; an ISO 8601 date and time in
+    the ``t`` column (``2026-12-17T08:00:00.010``) is its seconds since 1970 (UTC when it has
+    an offset, else as written)."""
     for j in cols:
         cell = row[j].strip()
         try:
             val = float(cell)
         except ValueError:
-            raise DemonstrationError(
-                f"{p}: {where}, column {header[j].strip()!r} (demo {label!r}): "
-                f"not a number: {cell!r}"
-            ) from None
+            iso = _iso_seconds(cell) if j == t_col else None
+            if iso is None:
+                hint = (
+                    " (a decimal comma? write '.' decimals)" if _DECIMAL_COMMA.match(cell) else ""
+                )
+                raise DemonstrationError(
+                    f"{p}: {where}, column {header[j].strip()!r} (demo {label!r}): "
+                    f"not a number: {cell!r}{hint}"
+                ) from None
+            val = iso
         if not math.isfinite(val):
             raise DemonstrationError(
                 f"{p}: {where}, column {header[j].strip()!r} (demo {label!r}): value is {cell}"
             )
         yield val
+
+
+def _iso_seconds(cell: str) -> float | None:
+    """Seconds since 1970-01-01 of an ISO 8601 date and time, or None if it is not one."""
+    try:
+        v = datetime.datetime.fromisoformat(cell)
+    except ValueError:
+        return None
+    if v.tzinfo is not None:
+        return v.timestamp()
+    return (v - _EPOCH).total_seconds()
+
+
+_EPOCH = datetime.datetime(1970, 1, 1)
 
 
 def _rows(
@@ -216,6 +262,7 @@ def _rows(
     demo_col: int,
     cols: list[int],
     max_demos: int,
+    t_col: int | None,
 ) -> tuple[dict[str, array.array[float]], dict[str, int]]:
     """The values in ``cols`` of every data row, per label, and each label's first line."""
     ncol = len(header)
@@ -247,7 +294,7 @@ def _rows(
                 )
             rows[label] = array.array("d")
             first_line[label] = first
-        rows[label].extend(_values(p, where, header, row, cols, label))
+        rows[label].extend(_values(p, where, header, row, cols, label, t_col))
     if not rows:
         raise DemonstrationError(f"{p}: no data rows after the header")
     return rows, first_line
@@ -260,7 +307,9 @@ def parse_csv(p: Path, text: str, dt: float | None, max_demos: int) -> CsvData:
         raise DemonstrationError(f"{p}: file is empty")
     lines = _Lines(text)
     file_goal, header_line = _preamble(p, lines)
-    reader = csv.reader(itertools.chain([header_line], lines), strict=True)
+    # a header without commas but with tabs or semicolons (a spreadsheet's export) sets them
+    delim = next((c for c in ",\t;" if c in header_line), ",")
+    reader = csv.reader(itertools.chain([header_line], lines), delimiter=delim, strict=True)
     first = lines.no
     try:
         header = next(reader)
@@ -277,7 +326,7 @@ def parse_csv(p: Path, text: str, dt: float | None, max_demos: int) -> CsvData:
         except InvalidInputError as exc:
             raise InvalidInputError(f"{p}: {exc}") from None
     cols = ([t_col] if t_col is not None else []) + xcols + (vcols or [])
-    rows, first_line = _rows(p, reader, lines, header, demo_col, cols, max_demos)
+    rows, first_line = _rows(p, reader, lines, header, demo_col, cols, max_demos, t_col)
     out = CsvData([], [], [], [], None)
     for label, r in rows.items():
         a = np.frombuffer(r, dtype=np.float64).reshape(-1, len(cols)).copy()

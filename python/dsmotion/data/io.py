@@ -21,6 +21,10 @@ A UTF-8 text file with one header row, then one row per sample::
   (an index has at most 9 digits; ``x1`` and ``x01`` together are an error).
 * ``v1 .. vd`` (optional, all or none): velocities.  Without them velocities
   are estimated (``velocity_method``, see :mod:`dsmotion.data.preprocess`).
+* Fields are separated by commas; a header with no comma but tabs or semicolons (a
+  spreadsheet's export) sets that separator instead.  Decimals are written with a point.
+* ``t`` may hold ISO 8601 dates and times (``2026-12-17T08:00:00.010``, read as seconds
+  since 1970, UTC when they carry an offset).
 * A UTF-8 byte-order mark at the start is ignored (spreadsheets write one);
   a quoted field may hold a newline, and messages name a record by the
   physical line it starts on.
