@@ -314,6 +314,9 @@ STOP_AWAY = 0.1
 #: The motion is resampled at this many times, evenly, to look for stops, after a running mean
 #: over this fraction of its duration.
 STOP_GRID, STOP_SMOOTH = 400, 0.05
+#: A stop is seen in at least this many samples: on fewer (a motion of a few samples, where
+#: :data:`STOP_FRACTION` of it holds fewer), interpolation alone would draw one.
+STOP_MIN_SAMPLES = 5
 
 
 def find_stop(
@@ -339,7 +342,9 @@ def find_stop(
     if x.ndim == 1:
         x = x[:, None]
     a, b = float(span[0]), float(span[1])
-    if not (extent > 0 and np.isfinite(extent) and b > a) or x.shape[0] < 5:
+    if not (extent > 0 and np.isfinite(extent) and b > a):
+        return None
+    if STOP_FRACTION * np.count_nonzero((t >= a) & (t <= b)) < STOP_MIN_SAMPLES:
         return None
     if noise is None:
         noise = position_noise(x)

@@ -342,6 +342,13 @@ def cached(cache: dict, t: FloatArray, x: FloatArray, extra: Any, compute: Any) 
     return hit
 
 
+#: Below this many samples :func:`smoothed_speed_and_noise` estimates no noise (zeros): on a
+#: handful of samples of a motion the median second difference is the motion's own ẍΔt² (six
+#: samples of a 1.5 s reach: a fifth of its extent), and a noise floor made of it hid the whole
+#: motion ("no sample moves faster than the threshold").
+MIN_NOISE_SAMPLES = 12
+
+
 def _speed_and_noise(t: FloatArray, x: FloatArray, window_fraction: float):
     n = t.shape[0]
     # in units of the trajectory's own extent, so that no square overflows or underflows
@@ -357,6 +364,8 @@ def _speed_and_noise(t: FloatArray, x: FloatArray, window_fraction: float):
     if w % 2 == 0:
         w = w - 1 if w == n else w + 1
     speed = np.linalg.norm(savgol_velocity_array(t, x, w, 3), axis=1)
+    if n < MIN_NOISE_SAMPLES:  # the second differences are the motion's own, not noise
+        return m * speed, np.zeros(n)
     sigma_x = 1.4826 * float(np.median(np.abs(np.diff(x, 2, axis=0)))) / math.sqrt(6.0)
     g = savgol_gains(w, 1)
     gain = np.full(n, g[-1])

@@ -373,14 +373,19 @@ def choose_k(
     p: SimpleNamespace,
     given: dict[str, Any],
     probe: Callable[[SEDSObjective, np.ndarray], None] | None = None,
+    default_k: bool = False,
 ) -> tuple[int, KFit, dict[int, float] | None]:
     """The fit for ``p.n_components``, or the BIC's choice in ``p.k_range`` (``given``: the
-    parameters as given, for the messages; ``probe``: :func:`fit_k`'s, for a given K only)."""
+    parameters as given, for the messages; ``probe``: :func:`fit_k`'s, for a given K only).
+    With ``default_k`` (``n_components`` left at its default) K is capped at what the data
+    support, 2 distinct training points per component; a K the user chose is refused there."""
     base = data.base
     n_distinct = int(np.unique(np.round(np.hstack([base.X, base.V]), 12), axis=0).shape[0])
     k_max_data = n_distinct // 2
     if p.n_components != "bic":
         K = int(p.n_components)
+        if K > k_max_data and default_k:  # the default, tuned on LASA's 1000-sample demos
+            K = max(k_max_data, 1)
         if K > k_max_data:
             raise invalid(
                 "n_components",

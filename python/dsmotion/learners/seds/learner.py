@@ -62,6 +62,11 @@ _POSITIVE = [Interval(Real, 0.0, None, closed="neither")]
 _NON_NEGATIVE = [Interval(Real, 0.0, None)]
 
 
+#: The default K.  On data too small for it (2 distinct training points per component: a few
+#: samples per demonstration) the fit uses the largest K the data support instead.
+_DEFAULT_K = 16
+
+
 class SEDS(Learner):
     r"""Learn a SEDS model (thesis Def. 3.10) from demonstrations.
 
@@ -72,7 +77,8 @@ class SEDS(Learner):
     Parameters
     ----------
     n_components : int or "bic"
-        Number of Gaussians K (>= 1), or ``"bic"`` to pick K in ``k_range`` by the Bayesian
+        Number of Gaussians K (>= 1; the default 16 is capped at what the data support, two
+        distinct training points per component), or ``"bic"`` to pick K in ``k_range`` by the Bayesian
         information criterion −2 log L + p log n of the trained model.  With
         ``objective="likelihood"`` L is the joint likelihood and p = K(1 + 2d + 2d²) − 1
         (thesis 3.19); the regression objectives do not model ẋ's spread, so their L is that of
@@ -271,7 +277,7 @@ class SEDS(Learner):
 
     def __init__(
         self,
-        n_components: int | str = 16,
+        n_components: int | str = _DEFAULT_K,
         objective: str = "seds_error",
         n_restarts: int = 2,
         max_iter: int = 400,
@@ -563,7 +569,8 @@ class SEDS(Learner):
             data = jittered(data, p.jitter / sx, p.n_jitter, p.jitter_weight, rng)
         ss = np.random.SeedSequence(setup.seed)
         probe = failure_probe(demos, goal, sx, sv, setup) if p.check_convergence else None
-        K, fit, bics = choose_k(data, n, d, step, ss, p, self.get_params(), probe)
+        default_k = p.n_components == _DEFAULT_K
+        K, fit, bics = choose_k(data, n, d, step, ss, p, self.get_params(), probe, default_k)
         check: dict[str, Any] = {"rounds": 0, "reached": None, "n_starts": 0}
         if p.check_convergence:
             model = model_from(fit.params, sx, sv, goal)
