@@ -54,9 +54,10 @@ class Case:
 
     @property
     def data_goal(self) -> np.ndarray:
-        """The mean of the final samples as recorded (noise included): the goal the data give."""
+        """The goal the data give: a Demonstrations' own (the user's, or the mean of its final
+        samples), else the mean of the final samples as recorded (noise included)."""
         if isinstance(self.data, Demonstrations):
-            return np.mean([tr.end for tr in self.data], axis=0)
+            return np.array(self.data.goal)
         return np.mean([np.asarray(a, dtype=float)[-1] for a in self.data], axis=0)
 
     @property
@@ -1130,6 +1131,19 @@ def zigzag() -> Case:
     return _case("zigzag_2d", "three corners", paths, [2.0, 2.2, 2.4])
 
 
+def goal_given() -> Case:
+    """Ends up to 2 mm off the goal, the goal given (``Demonstrations(..., goal=...)``): the model's
+    equilibrium is the given goal, not the mean of the ends."""
+    rng = np.random.default_rng(97)
+    paths = []
+    for t, x, _ in reach_paths(seed=97):
+        w = np.clip((t - 0.3) / (t[-1] - 0.6), 0, 1)[:, None]
+        y = x + w * rng.normal(0, 0.002, 3)
+        paths.append((t, y, np.gradient(y, t, axis=0)))
+    data = _demos(paths, goal=GOAL3)
+    return _case("goal_given", "ends 2 mm off, goal given", paths, [1.5, 1.8, 1.6], data=data)
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -1213,6 +1227,7 @@ CASES: dict[str, Callable[[], Case]] = {
     "arc_270_3d": arc_270,
     "crossing_2d": crossing,
     "zigzag_2d": zigzag,
+    "goal_given": goal_given,
 }
 
 

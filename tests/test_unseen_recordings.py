@@ -128,6 +128,7 @@ FAST = [
     ("arc_270_3d", "lmds_diffeo"),
     ("crossing_2d", "diffeo"),
     ("zigzag_2d", "diffeo_refined"),
+    ("goal_given", "diffeo"),
 ]
 
 #: Cases with a stop on the way, or demonstrations that start together and part: fitted with a
