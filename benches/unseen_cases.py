@@ -1144,6 +1144,72 @@ def goal_given() -> Case:
     return _case("goal_given", "ends 2 mm off, goal given", paths, [1.5, 1.8, 1.6], data=data)
 
 
+def rates_30_1000() -> Case:
+    """Three demonstrations of one set at 30 Hz, 1 kHz and 120 Hz (three recorders)."""
+    truth = reach_paths(seed=91, rate=1000)
+    pos, times = [], []
+    for (t, x, _), rate in zip(truth, (30, 1000, 120), strict=True):
+        tn = np.arange(0, t[-1] + 1e-9, 1 / rate)
+        pos.append(np.stack([np.interp(tn, t, x[:, j]) for j in range(3)], axis=1))
+        times.append(tn)
+    return _case(
+        "rates_30_1000",
+        "30 Hz, 1 kHz and 120 Hz",
+        truth,
+        [1.5, 1.8, 1.6],
+        data=pos,
+        kw={"t": times},
+    )
+
+
+def six_samples() -> Case:
+    """Six samples per reach (key frames of a teach-in, a slow logger), no rests."""
+    truth = reach_paths(seed=92, rest=0.0)
+    pos, times = [], []
+    for t, x, _ in truth:
+        tn = np.linspace(0, t[-1], 6)
+        pos.append(np.stack([np.interp(tn, t, x[:, j]) for j in range(3)], axis=1))
+        times.append(tn)
+    return _case(
+        "six_samples", "6 samples per demo", truth, [1.5, 1.8, 1.6], data=pos, kw={"t": times}
+    )
+
+
+def pose_6d() -> Case:
+    """Position (m) and a rotation vector (rad) together: 6-D reaches, units mixed."""
+    rng = np.random.default_rng(93)
+    g, paths = np.r_[GOAL3, 3.0, 0.1, -0.2], []
+    for T in (1.6, 1.8, 2.0):
+        s = g + np.r_[rng.uniform(-0.2, 0.2, 3) + [0.25, 0, 0], rng.uniform(-0.5, 0.5, 3)]
+        via = 0.5 * (s + g) + np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.1, 3)]
+        paths.append(_segment(s, g, [via], [0.5], T=T, rate=100, rest0=0.3, rest1=0.3))
+    return _case("pose_6d", "position + rotation vector, 6-D", paths, [1.6, 1.8, 2.0])
+
+
+def fine_positioning() -> Case:
+    """A 1 cm fine-positioning motion over 4-5 s with 0.2 mm of noise (2 % of the extent)."""
+    rng = np.random.default_rng(96)
+    paths = []
+    for k, T in enumerate((4.0, 5.0, 4.5)):
+        s = GOAL3 + np.array([0.01, 0.004 * (k - 1), 0.005])
+        via = 0.5 * (s + GOAL3) + [0, 0.002, 0.002]
+        paths.append(_segment(s, GOAL3, [via], [0.5], T=T, rate=100, rest0=0.5, rest1=0.5))
+    data = [x + rng.normal(0, 2e-4, x.shape) for _, x, _ in paths]
+    return _case(
+        "fine_1cm", "1 cm, 0.2 mm noise", paths, [4.0, 5.0, 4.5], data=data, kw={"dt": 0.01}
+    )
+
+
+def noise_1khz() -> Case:
+    """1 mm of white noise at 1 kHz: the noise is 4x the step between samples."""
+    rng = np.random.default_rng(95)
+    truth = reach_paths(seed=95, rate=1000)
+    data = [x + rng.normal(0, 1e-3, x.shape) for _, x, _ in truth]
+    return _case(
+        "noise_1mm_1khz", "1 mm noise at 1 kHz", truth, [1.5, 1.8, 1.6], data=data, kw={"dt": 0.001}
+    )
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -1228,6 +1294,11 @@ CASES: dict[str, Callable[[], Case]] = {
     "crossing_2d": crossing,
     "zigzag_2d": zigzag,
     "goal_given": goal_given,
+    "rates_30_1000": rates_30_1000,
+    "six_samples": six_samples,
+    "pose_6d": pose_6d,
+    "fine_1cm": fine_positioning,
+    "noise_1mm_1khz": noise_1khz,
 }
 
 

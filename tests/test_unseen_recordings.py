@@ -129,6 +129,11 @@ FAST = [
     ("crossing_2d", "diffeo"),
     ("zigzag_2d", "diffeo_refined"),
     ("goal_given", "diffeo"),
+    ("rates_30_1000", "lmds_diffeo"),
+    ("six_samples", "diffeo"),
+    ("pose_6d", "diffeo_refined"),
+    ("fine_1cm", "diffeo"),
+    ("noise_1mm_1khz", "seds"),
 ]
 
 #: Cases with a stop on the way, or demonstrations that start together and part: fitted with a
@@ -204,6 +209,13 @@ KNOWN_GAPS: dict[tuple[str, str], str] = {
     "(the same in float64), just outside the borderline band",
     ("many_40_2d", "seds"): "from one true start it arrives at 2.0009x the motion duration "
     "(the limit 2x); its own check, from the recorded start with the measured duration, passed",
+    # Moderate shapes (docs/realistic-data.md §7.5): the judge's DTW/pt 10.5-12.7 % of the
+    # extent, the fidelity 0.13-0.16 under its threshold 0.175 (as on 23 LASA fits, §7.1).
+    ("rates_30_1000", "diffeo"): "judge DTW/pt 12.7 %, fidelity 0.161",
+    ("pose_6d", "diffeo"): "judge DTW/pt 10.5 %, fidelity 0.143",
+    ("fine_1cm", "seds"): "judge DTW/pt 10.7 %, fidelity 0.127",
+    ("fine_1cm", "lmds"): "judge DTW/pt 12.5 %, fidelity 0.150",
+    ("fine_1cm", "lmds_diffeo"): "judge DTW/pt 10.9 %, fidelity 0.137",
 }
 
 
