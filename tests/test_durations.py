@@ -271,7 +271,8 @@ def test_the_unseen_suites_recordings_against_their_truth() -> None:
         floor = 0.90 if name == "many_40_2d" else 0.97
         assert floor <= ratio.min() and ratio.max() <= 1.25, (name, ratio)
         # gap_0p4s: the recorder dropped 0.4 s around the peak, so only not above it
-        low = 0.9 if name == "gap_0p4s" else 0.98
+        # six_samples: six samples of a reach do not hold its peak (0.923 of it)
+        low = 0.9 if name in ("gap_0p4s", "six_samples") else 0.98
         # tremor_6hz_2mm: the tremor's own speed (up to 2π 6 Hz 2 mm √3 = 0.13 m/s) adds to the
         # reach's, and the hand did move at it: measured 1.108 of the reach's peak
         high = 1.12 if name == "tremor_6hz_2mm" else 1.02

@@ -364,6 +364,11 @@ def bic(fit: KFit, n: int, d: int, K: int, objective: str) -> float:
     return float(n * d * np.log(max(mse, 1e-300)) + k * np.log(n))
 
 
+#: SEDS's default K.  On data too small for it (2 distinct training points per component: a few
+#: samples per demonstration) :func:`choose_k` uses the largest K the data support instead.
+DEFAULT_K = 16
+
+
 def choose_k(
     data: TrainingSet,
     n: int,
@@ -373,18 +378,17 @@ def choose_k(
     p: SimpleNamespace,
     given: dict[str, Any],
     probe: Callable[[SEDSObjective, np.ndarray], None] | None = None,
-    default_k: bool = False,
 ) -> tuple[int, KFit, dict[int, float] | None]:
     """The fit for ``p.n_components``, or the BIC's choice in ``p.k_range`` (``given``: the
     parameters as given, for the messages; ``probe``: :func:`fit_k`'s, for a given K only).
-    With ``default_k`` (``n_components`` left at its default) K is capped at what the data
-    support, 2 distinct training points per component; a K the user chose is refused there."""
+    The default K (:data:`DEFAULT_K`) is capped at what the data support, 2 distinct training
+    points per component; another K is refused there."""
     base = data.base
     n_distinct = int(np.unique(np.round(np.hstack([base.X, base.V]), 12), axis=0).shape[0])
     k_max_data = n_distinct // 2
     if p.n_components != "bic":
         K = int(p.n_components)
-        if K > k_max_data and default_k:  # the default, tuned on LASA's 1000-sample demos
+        if K > k_max_data and K == DEFAULT_K:  # the default, tuned on LASA's 1000-sample demos
             K = max(k_max_data, 1)
         if K > k_max_data:
             raise invalid(

@@ -33,7 +33,7 @@ from dsmotion.learners._validation import (
     invalid,
 )
 from dsmotion.learners.acceptance import check_acceptance, finish_fit
-from dsmotion.learners.seds.fitting import _blas_single_thread, choose_k, model_from
+from dsmotion.learners.seds.fitting import DEFAULT_K, _blas_single_thread, choose_k, model_from
 from dsmotion.learners.seds.frame import (
     LEARNER_TRIM,
     _demo_check,
@@ -62,11 +62,6 @@ _POSITIVE = [Interval(Real, 0.0, None, closed="neither")]
 _NON_NEGATIVE = [Interval(Real, 0.0, None)]
 
 
-#: The default K.  On data too small for it (2 distinct training points per component: a few
-#: samples per demonstration) the fit uses the largest K the data support instead.
-_DEFAULT_K = 16
-
-
 class SEDS(Learner):
     r"""Learn a SEDS model (thesis Def. 3.10) from demonstrations.
 
@@ -77,19 +72,18 @@ class SEDS(Learner):
     Parameters
     ----------
     n_components : int or "bic"
-        Number of Gaussians K (>= 1; the default 16 is capped at what the data support, two
-        distinct training points per component), or ``"bic"`` to pick K in ``k_range`` by the Bayesian
-        information criterion −2 log L + p log n of the trained model.  With
-        ``objective="likelihood"`` L is the joint likelihood and p = K(1 + 2d + 2d²) − 1
-        (thesis 3.19); the regression objectives do not model ẋ's spread, so their L is that of
-        Gaussian residuals, n·d·log(MSE/d) + p log n with p = K(1 + 2d + d(d+1)/2) − 1.
+        Number of Gaussians K (>= 1; the default at most half the distinct training points), or
+        ``"bic"`` to pick K in ``k_range`` by the Bayesian information criterion −2 log L +
+        p log n of the trained model.  With ``objective="likelihood"`` L is the joint likelihood
+        and p = K(1 + 2d + 2d²) − 1 (thesis 3.19); the regression objectives do not model ẋ's
+        spread, so their L is that of Gaussian residuals, n·d·log(MSE/d) + p log n with
+        p = K(1 + 2d + d(d+1)/2) − 1.
     objective : {"seds_error", "likelihood", "mse"}
         ``"likelihood"``: the negative mean log-likelihood of the joint density (thesis Eq. 3.16,
         Def. 3.15).  ``"mse"``: the mean squared velocity error (T-RO 2011, Eq. 16).
         ``"seds_error"`` (default): the paper's own error measure ē (T-RO 2011, Eq. 23: direction
-        and *relative* speed error per point), smoothed at 0; it is the only one of the three
-        that reaches ē <= 0.19 on LASA (see ``docs/seds.md``).  All three are minimised under
-        the same constraints (3.18), by construction.
+        and *relative* speed error per point), smoothed at 0; the only one of the three reaching
+        ē <= 0.19 on LASA (``docs/seds.md``).  All three obey the constraints (3.18).
     n_restarts : int
         Number of initial guesses (the first is the arc-length split unless ``init="em"``).
         Each is optimised for ``screen_iter`` iterations; the best continues to ``max_iter``.
@@ -277,7 +271,7 @@ class SEDS(Learner):
 
     def __init__(
         self,
-        n_components: int | str = _DEFAULT_K,
+        n_components: int | str = DEFAULT_K,
         objective: str = "seds_error",
         n_restarts: int = 2,
         max_iter: int = 400,
@@ -569,8 +563,7 @@ class SEDS(Learner):
             data = jittered(data, p.jitter / sx, p.n_jitter, p.jitter_weight, rng)
         ss = np.random.SeedSequence(setup.seed)
         probe = failure_probe(demos, goal, sx, sv, setup) if p.check_convergence else None
-        default_k = p.n_components == _DEFAULT_K
-        K, fit, bics = choose_k(data, n, d, step, ss, p, self.get_params(), probe, default_k)
+        K, fit, bics = choose_k(data, n, d, step, ss, p, self.get_params(), probe)
         check: dict[str, Any] = {"rounds": 0, "reached": None, "n_starts": 0}
         if p.check_convergence:
             model = model_from(fit.params, sx, sv, goal)
