@@ -164,6 +164,14 @@ def test_nan_model_is_a_safety_stop(robot):
 def test_bad_model_and_config_are_typed_errors(robot):
     with pytest.raises(ValueError, match="model"):
         run_franky(dm.LinearDS(-np.eye(2), np.zeros(2)), robot, FrankyConfig(duration=1.0))
+    # a model learnt in millimetres: refused before the arm moves, with the likely cause
+    x0 = np.asarray(robot.state.O_T_EE.translation, float)
+    mm = dm.LinearDS(-2.0 * np.eye(3), 1000.0 * (x0 + OFFSET))
+    with pytest.raises(dm.InvalidParameterError, match=r"outside the workspace box.*millimetres"):
+        run_franky(mm, robot, FrankyConfig(duration=1.0))
+    np.testing.assert_allclose(np.asarray(robot.state.O_T_EE.translation, float), x0, atol=1e-4)
+    with pytest.raises(ValueError, match="goal_check"):
+        FrankyConfig(goal_check="yes")
     with pytest.raises(ValueError, match="robot_model"):
         FrankyConfig(robot_model="ur5")
     with pytest.raises(ValueError, match="safety_factor"):

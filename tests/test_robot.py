@@ -380,8 +380,10 @@ def test_safety_stop_on_workspace_limit(panda, x_home):
     x0 = x_home
     ds = dsmotion.LinearDS(
         -2.0 * np.eye(3), np.array([x0[0], x0[1], -0.2])
-    )  # a goal below the floor
-    res = ControlLoop(panda, ds, LoopConfig(soft_start=False)).run(4.0)
+    )  # a goal below the floor: refused before the run, or stopped in it without the check
+    with pytest.raises(InvalidParameterError, match=r"goal .* outside the workspace box"):
+        ControlLoop(panda, ds, LoopConfig(soft_start=False))
+    res = ControlLoop(panda, ds, LoopConfig(soft_start=False, goal_check=False)).run(4.0)
     assert res.safety_stop and res.stop_reason == "workspace_limit"
     assert np.min(res.recording.tcp[:, 2]) > 0.0
     _ramp_ok(res)
@@ -401,7 +403,8 @@ def test_collision_stop_on_the_floor(panda, x_home):
     assert np.min(res.recording.tcp[:, 2]) > -0.01
     _ramp_ok(res)
     # switched off, the same motion goes on into the floor until the workspace check is the only one left
-    res = ControlLoop(panda, ds, LoopConfig(soft_start=False, collision_stop=False)).run(4.0)
+    cfg = LoopConfig(soft_start=False, collision_stop=False, goal_check=False)
+    res = ControlLoop(panda, ds, cfg).run(4.0)
     assert res.stop_reason == "workspace_limit"
 
 

@@ -320,7 +320,8 @@ def test_delayed_commands_stop(panda, tmp_path, x_home):
 def test_workspace_stop_keeps_the_arm_inside(panda, tmp_path):
     """F5, the exact repro: the stop used to start at z = 0.03 m, the finger touched the floor
     during the ramp (unreported) and the measured acceleration reached 21× the limit."""
-    res, path = _run(panda, dsmotion.LinearDS(-2 * np.eye(3), [0.45, 0.15, -0.5]), tmp_path)
+    ds = dsmotion.LinearDS(-2 * np.eye(3), [0.45, 0.15, -0.5])
+    res, path = _run(panda, ds, tmp_path, cfg={"goal_check": False})  # the in-run stop
     _check_stop(res, "workspace_limit")
     assert "would stop" in res.stop_detail
     assert np.min(res.recording.tcp[:, 2]) >= LoopConfig().workspace_lo[2]
@@ -349,7 +350,8 @@ def test_drive_into_the_floor_at_full_speed(panda, kin, starts, tmp_path, i):
     q0 = starts[i]
     x0 = kin.fk(q0)[0]
     ds = dsmotion.LinearDS(-4.0 * np.eye(3), [x0[0], x0[1], FLOOR_GOAL_Z])
-    res, path = _run(panda, ds, tmp_path, cfg={"soft_start": False}, q0=q0, name=f"floor{i}")
+    cfg = {"soft_start": False, "goal_check": False}  # the in-run stop, not the goal's check
+    res, path = _run(panda, ds, tmp_path, cfg=cfg, q0=q0, name=f"floor{i}")
     k0 = _check_stop(res, "workspace_limit")
     speed = np.linalg.norm(np.diff(res.recording.tcp, axis=0), axis=1) / DT
     assert np.max(speed[:k0]) > 0.4  # at the speed the joint limits allow (1 m/s commanded)
@@ -395,7 +397,7 @@ def test_contact_during_the_ramp_is_reported(panda, tmp_path, x_home):
 def test_drive_out_of_the_workspace_sideways_stops_inside(panda, tmp_path, goal, bounds):
     """The predicted stop guards the box's sides and the reach sphere as it guards the floor
     (narrowed here so that the arm can reach them at speed)."""
-    cfg = {"soft_start": False, **bounds}
+    cfg = {"soft_start": False, "goal_check": False, **bounds}
     res, path = _run(panda, dsmotion.LinearDS(-4.0 * np.eye(3), goal), tmp_path, cfg=cfg)
     _check_stop(res, "workspace_limit")
     assert "would stop" in res.stop_detail

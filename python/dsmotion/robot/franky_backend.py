@@ -41,6 +41,7 @@ from dsmotion.errors import DsmotionError, InvalidParameterError
 from .franky_loop import FRANKY_SAFETY_REASONS, FrankyRun, finite
 from .loop import COLUMNS
 from .robot_limits import ROBOT_LIMITS, detect_robot_model
+from .workspace import check_goal
 
 __all__ = [
     "EXTRA_COLUMNS",
@@ -132,6 +133,8 @@ class FrankyConfig:
         ``goal_reached`` after ``settle_time`` [s] within ``goal_tolerance`` [m].
     workspace_lo, workspace_hi, reach_center, reach
         The workspace box and reach sphere [m] (base frame), as in the in-process loop.
+    goal_check : bool
+        Refuse a model whose goal lies outside them before the first command (a model in mm).
     brake_fraction : float
         Near the goal the speed is capped at ``sqrt(brake_fraction · a · ‖x − x*‖)`` (``a`` the
         acceleration limit used): then braking to the goal needs at most ``brake_fraction · a / 2``
@@ -170,6 +173,7 @@ class FrankyConfig:
     workspace_hi: tuple[float, float, float] = (0.95, 0.85, 1.2)
     reach_center: tuple[float, float, float] = (0.0, 0.0, 0.333)
     reach: float = 0.95
+    goal_check: bool = True
     brake_fraction: float = 0.25
     joint_limits: str = "on"
     joint_limit_margin: float = 0.9
@@ -191,6 +195,8 @@ class FrankyConfig:
             raise bad("robot_model", "need 'auto', 'fer' or 'fr3'")
         if self.joint_limits not in ("on", "off"):
             raise bad("joint_limits", "need 'on' or 'off'")
+        if not isinstance(self.goal_check, (bool, np.bool_)):
+            raise bad("goal_check", "need True or False")
         for name in ("safety_factor", "dynamics_factor", "joint_limit_margin"):
             if not (0 < getattr(self, name) <= 1):
                 raise bad(name, f"need 0 < {name} <= 1")
@@ -310,7 +316,8 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
     Raises
     ------
     InvalidParameterError
-        A model that is not 3-D or has no finite goal.
+        A model that is not 3-D or has no finite goal, or (``goal_check``) whose goal lies
+        outside the workspace box or the reach sphere; the arm is not moved.
     """
     franky = import_franky()
     c = config or FrankyConfig()
@@ -320,6 +327,8 @@ def run_franky(model: Any, robot: Any, config: FrankyConfig | None = None) -> Fr
             f"invalid parameter `model`: need a 3-D DS with a finite goal in the robot base frame "
             f"[m], got goal {goal.tolist()}"
         )
+    if c.goal_check:
+        check_goal(goal, c.workspace_lo, c.workspace_hi, c.reach_center, c.reach)
     robot_model = detect_robot_model(robot) if c.robot_model == "auto" else c.robot_model
     run = FrankyRun(model, robot, c, franky, goal, FRANKY_COLUMNS, robot_model)
     meta = {

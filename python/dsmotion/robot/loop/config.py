@@ -276,6 +276,10 @@ class SafetyConfig:
         another link, the floor or any other geom of the scene — checked every tick on the state
         the sensors read, during the ramp to zero too (then a ``collision`` event; a normal end
         becomes a ``collision`` safety stop).
+    goal_check : bool
+        Refuse, before the first command, a model whose goal lies outside the workspace box or
+        the reach sphere (:func:`dsmotion.robot.workspace.check_goal`: a model learnt in mm).
+        False leaves only the in-run ``workspace_limit`` stop (the tests of that stop use it).
     """
 
     workspace_lo: tuple[float, float, float] = (-0.3, -0.85, 0.03)
@@ -285,8 +289,13 @@ class SafetyConfig:
     stop_margin: float = 0.005
     joint_margin: float = 0.02
     collision_stop: bool = True
+    goal_check: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.goal_check, (bool, np.bool_)):
+            raise InvalidParameterError(
+                f"invalid parameter `goal_check`: {self.goal_check!r} (need True or False)"
+            )
         _positive(self, "reach")
         _non_negative(self, "joint_margin", "stop_margin")
         try:
@@ -454,6 +463,7 @@ _FLAT_ORDER = (
     "max_model_speed",
     "inertia_feedforward",
     "stop_margin",
+    "goal_check",
 )
 assert sorted(_FLAT_ORDER) == sorted(OPTION_GROUPS)
 
@@ -478,7 +488,7 @@ class LoopConfig:
         max_consecutive_misses, inertia_feedforward.
     safety : SafetyConfig
         workspace_lo, workspace_hi, reach_center, reach, stop_margin, joint_margin,
-        collision_stop.
+        collision_stop, goal_check.
     termination : TerminationConfig
         goal_tolerance, stop_at_goal, settle_time, max_stop_time, raise_on_stop.
     clock : ClockConfig

@@ -55,6 +55,7 @@ from dsmotion.robot.limits import (
     PandaLimits,
     RateLimiter,
 )
+from dsmotion.robot.workspace import check_goal
 
 from .config import FaultConfig, LoopConfig
 from .controller import (
@@ -172,6 +173,9 @@ class ControlLoop:
             )
         c = self.config
         self.model, self.goal = prepare_model(model, reference, goal, c.controller)
+        sc = c.safety
+        if sc.goal_check:
+            check_goal(self.goal, sc.workspace_lo, sc.workspace_hi, sc.reach_center, sc.reach)
         self.kin = PandaKinematics(panda)
         lim: PandaLimits = panda.limits
         self.limits = lim
