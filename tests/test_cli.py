@@ -255,6 +255,22 @@ def test_eval_table_and_json_match_the_metrics(capsys, model_file):
     ref = evaluate(model, load_lasa("Angle")[[4, 5, 6]], ["cosine_similarity", "vrmse"])
     assert re.search(rf"cosine_similarity\s*│\s*{ref['cosine_similarity']:.4f}", out)
     assert f"{ref['vrmse']:.4g}" in out
+    assert obj["goal_mismatch"] is None
+
+
+def test_eval_on_data_in_another_unit_warns(capsys, tmp_path, model_file):
+    # LASA is in mm with its goal at the origin; the same shape shifted by its own extent is
+    # data of another frame: the figures are computed and the mismatch is said
+    d = load_lasa("Angle")
+    shifted = Demonstrations.from_arrays(
+        [tr.positions + [60.0, 40.0] for tr in d], [tr.times for tr in d]
+    )
+    save_npz(shifted, tmp_path / "shifted.npz")
+    args = ["eval", model_file, tmp_path / "shifted.npz", "--metrics", "vrmse", "--json"]
+    code, out, err = run(capsys, *args)
+    assert code == 0
+    assert "dsmotion eval: warning: the data's goal [60.0, 40.0] is 72.11 from" in err
+    assert "another frame or unit" in json.loads(out)["goal_mismatch"]
 
 
 def test_rollout_to_csv_and_stdout(capsys, tmp_path, model_file):

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import dsmotion as dm
 from dsmotion.data import Demonstrations, Trajectory, load_lasa
 from dsmotion.errors import InvalidInputError
 from dsmotion.metrics import (
@@ -420,3 +421,38 @@ def test_evaluate_says_when_convergence_and_arrival_disagree():
     assert msg and "1.0000" in msg and "50%" in msg
     arr = demo_arrivals(model, demos)
     assert arr["arrival_times"][0] is None and arr["arrival_times"][1] is not None
+
+
+def test_evaluate_warns_when_the_data_are_in_another_unit_than_the_model():
+    import warnings
+
+    from dsmotion.errors import DemonstrationWarning
+    from dsmotion.metrics import goal_mismatch
+
+    goal = np.array([0.5, 0.0, 0.12])
+    model = dm.LinearDS(-np.eye(3), goal)
+    t = np.linspace(0.0, 2.0, 80)
+    s = (1 - t / 2.0)[:, None]
+    trs = [
+        Trajectory(t, goal + s * off, -off / 2.0 + 0 * s)
+        for off in (np.array([0.3, 0.1, 0.2]), np.array([0.25, -0.1, 0.3]))
+    ]
+    metres = Demonstrations(trs)
+    assert goal_mismatch(model, metres) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DemonstrationWarning)
+        evaluate(model, metres, ["vrmse"])  # no warning on data in the model's frame
+    mm = Demonstrations(
+        [Trajectory(tr.times, 1000 * tr.positions, 1000 * tr.velocities) for tr in trs]
+    )
+    msg = goal_mismatch(model, mm)
+    assert msg is not None and "1000x the model's" in msg and "another frame or unit" in msg
+    with pytest.warns(DemonstrationWarning, match="1000x the model's") as rec:
+        evaluate(model, mm, ["vrmse"])
+    assert rec[0].filename == __file__  # attributed to the caller
+    # a goal a little off (within 5 % of the extent) is no mismatch; a shifted frame is one
+    near = Demonstrations(trs, goal=goal + [0.01, 0.0, 0.0], goal_tolerance=np.inf)
+    assert goal_mismatch(model, near) is None
+    far = Demonstrations(trs, goal=goal + [0.2, 0.0, 0.0], goal_tolerance=np.inf)
+    text = goal_mismatch(model, far)
+    assert text is not None and "x the model's" not in text

@@ -303,7 +303,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     from dsmotion.bench import measure_query_us
     from dsmotion.bench.common import jsonable
-    from dsmotion.metrics import ARRIVAL_NAMES, demo_arrivals, disagreement, evaluate
+    from dsmotion.errors import DemonstrationWarning
+    from dsmotion.metrics import (
+        ARRIVAL_NAMES,
+        demo_arrivals,
+        disagreement,
+        evaluate,
+        goal_mismatch,
+    )
 
     model, meta = load_model(args.model)
     demos, source = load_data(args.data, dt=args.dt, demos=indices(args.demos))
@@ -312,9 +319,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.starts < 1:
         raise InvalidInputError(f"bad --starts {args.starts}: must be >= 1")
     values: dict[str, Any] = {}
+    mismatch = goal_mismatch(model, demos)  # said once, below, instead of as evaluate's warning
     with _progress.task(f"evaluating {Path(args.model).name} on {source}"):
         if wanted:
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", DemonstrationWarning)
                 values.update(evaluate(model, demos, wanted, n_starts=args.starts))
         if query:
             values["query_us"] = measure_query_us(model, demos.stacked()[0])
@@ -328,7 +337,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "metrics": values,
         "arrivals": arrivals,
         "disagreement": disagreement(values),
+        "goal_mismatch": mismatch,
     }
+    if mismatch is not None:
+        print(f"dsmotion eval: warning: {mismatch}", file=sys.stderr)
     if args.json:
         print(json.dumps(jsonable(doc), indent=2))
     else:

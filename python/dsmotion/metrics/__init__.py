@@ -25,7 +25,9 @@ Arrival from the demonstrations' own starts (:func:`demo_arrivals`, in :func:`ev
 the goal does it end — the first criterion of the acceptance check
 (:mod:`dsmotion.learners.acceptance`).  It can disagree with ``convergence_rate``: random starts in
 the box may all converge while the reproduction from a demonstration's resting start creeps;
-:func:`disagreement` says so in one sentence.
+:func:`disagreement` says so in one sentence.  Data whose goal is far from the model's (another
+frame or unit: mm data on a model in m) make every figure meaningless: :func:`goal_mismatch`
+says so, and :func:`evaluate` warns with it (a ``DemonstrationWarning``).
 
 =========================  ================================================================
 ``demo_arrival_rate``      fraction of the demonstrations' starts that arrive in time
@@ -55,6 +57,7 @@ at the demonstration's own times (RK4, one step per sample interval unless
 ``max_step`` is given; :func:`dsmotion.rollout.rollout_at_times_batch`).
 """
 
+from dsmotion.metrics.common import goal_mismatch
 from dsmotion.metrics.convergence import convergence_rate, demo_arrivals, disagreement
 from dsmotion.metrics.dtw import dtw_distances
 from dsmotion.metrics.field import (
@@ -92,6 +95,7 @@ __all__ = [
     "endpoint_error",
     "evaluate",
     "field_velocities",
+    "goal_mismatch",
     "reproduce",
     "seds_error",
     "similarity_from_error",

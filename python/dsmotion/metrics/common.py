@@ -39,3 +39,38 @@ def eval_batch(model: Any, X: FloatArray) -> FloatArray:
 def prepare_demos(model: Any, demos: Any) -> Demonstrations:
     check_model(model)
     return as_demos(demos)
+
+
+#: The model's goal and the data's differ when they are farther apart than this fraction of
+#: the diagonal of the data's bounding box (the demonstrations' default goal tolerance).
+GOAL_MISMATCH_FRACTION = 0.05
+
+
+def goal_mismatch(model: Any, demos: Demonstrations) -> str | None:
+    """A sentence when the goal of ``demos`` is far from ``model``'s (more than
+    :data:`GOAL_MISMATCH_FRACTION` of the data's bounding-box diagonal): the metrics then
+    compare a model with data of another frame or unit, and every figure is off.  Names the
+    ratio when the data's goal is a multiple of the model's (mm data on a model in m).  None
+    when they agree or the model has no goal."""
+    g = getattr(model, "goal", None)
+    if g is None:
+        return None
+    g = np.asarray(g, dtype=np.float64).reshape(-1)
+    dg = np.asarray(demos.goal, dtype=np.float64)
+    if g.shape != dg.shape or not np.all(np.isfinite(g)):
+        return None
+    X = np.concatenate([tr.positions for tr in demos])
+    diag = float(np.linalg.norm(X.max(axis=0) - X.min(axis=0)))
+    dist = float(np.linalg.norm(dg - g))
+    if not dist > GOAL_MISMATCH_FRACTION * diag:
+        return None
+    msg = (
+        f"the data's goal {np.round(dg, 6).tolist()} is {dist:.4g} from the model's goal "
+        f"{np.round(g, 6).tolist()} ({dist / diag:.0%} of the data's extent {diag:.4g}): the "
+        "metrics compare the model with data it was not fitted in (another frame or unit?)"
+    )
+    big = np.abs(g) > 0.1 * max(float(np.abs(g).max()), 1e-300)
+    ratio = dg[big] / g[big]
+    if ratio.size and np.ptp(ratio) <= 0.02 * abs(ratio.mean()) and not 0.2 < ratio.mean() < 5:
+        msg += f"; the data's goal is {ratio.mean():.4g}x the model's (mm data, a model in m?)"
+    return msg

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 from dsmotion.data.demonstrations import Demonstrations
-from dsmotion.errors import InvalidInputError
-from dsmotion.metrics.common import prepare_demos
+from dsmotion.errors import DemonstrationWarning, InvalidInputError
+from dsmotion.metrics.common import goal_mismatch, prepare_demos
 from dsmotion.metrics.convergence import convergence_rate, demo_arrivals
 from dsmotion.metrics.field import (
     cosine_similarity,
@@ -88,8 +89,17 @@ def evaluate(
         (:func:`convergence_rate`), then ``demo_arrival_rate``, ``demo_arrival_time``,
         ``demo_final_distance`` (:func:`demo_arrivals`).  Pass the result to
         :func:`disagreement` for a plain statement when convergence and arrival disagree.
+
+    Warns
+    -----
+    DemonstrationWarning
+        The data's goal is far from the model's (:func:`goal_mismatch`: data in another frame
+        or unit than the model was fitted in); the figures are computed all the same.
     """
     demos = prepare_demos(model, demos)
+    note = goal_mismatch(model, demos)
+    if note is not None:
+        warnings.warn(DemonstrationWarning(note), stacklevel=2)
     wanted = _wanted(metrics)
     if method not in ("rk4", "euler"):
         raise InvalidInputError(f"method must be 'rk4' or 'euler', got {method!r}")
