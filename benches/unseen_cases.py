@@ -109,6 +109,16 @@ def _case(name, desc, paths, motion, *, data=None, kw=None, expect="fit", truth=
     )
 
 
+def _resampled_case(name, desc, truth, motion, times) -> Case:
+    """A case handed over as positions of the noise-free ``truth`` interpolated at ``times`` (one
+    array per demonstration), with those times."""
+    pos = [
+        np.stack([np.interp(tn, t, x[:, j]) for j in range(x.shape[1])], axis=1)
+        for tn, (t, x, _) in zip(times, truth, strict=True)
+    ]
+    return _case(name, desc, truth, motion, data=pos, kw={"t": list(times)})
+
+
 def _positions_case(name, desc, paths, motion, **kw) -> Case:
     """A case handed over as a plain list of position arrays with ``kw`` (``dt`` or ``t``)."""
     return _case(name, desc, paths, motion, data=[x for _, x, _ in paths], kw=kw)
@@ -249,23 +259,15 @@ def jitter_times() -> Case:
     """Timestamps jittered by 30 % of the period, 10 % of samples dropped, 60/100/250 Hz."""
     rng = np.random.default_rng(5)
     truth = reach_paths(seed=5, rate=1000)
-    pos, times = [], []
-    for (t, x, _), rate in zip(truth, (60, 100, 250), strict=True):
+    times = []
+    for (t, _, _), rate in zip(truth, (60, 100, 250), strict=True):
         tn = np.arange(0, t[-1], 1 / rate)
         tn = tn + rng.uniform(-0.3, 0.3, tn.size) / rate
         tn = np.sort(tn[(tn >= 0) & (tn <= t[-1])])
         tn = tn[rng.uniform(size=tn.size) > 0.1]
-        tn = np.unique(np.r_[0.0, tn, t[-1]])
-        pos.append(np.stack([np.interp(tn, t, x[:, j]) for j in range(3)], axis=1))
-        times.append(tn)
-    return _case(
-        "jitter_times",
-        "jittered/dropped timestamps, 60/100/250 Hz",
-        truth,
-        [1.5, 1.8, 1.6],
-        data=pos,
-        kw={"t": times},
-    )
+        times.append(np.unique(np.r_[0.0, tn, t[-1]]))
+    desc = "jittered/dropped timestamps, 60/100/250 Hz"
+    return _resampled_case("jitter_times", desc, truth, [1.5, 1.8, 1.6], times)
 
 
 def duplicate_sample() -> Case:
@@ -1147,32 +1149,20 @@ def goal_given() -> Case:
 def rates_30_1000() -> Case:
     """Three demonstrations of one set at 30 Hz, 1 kHz and 120 Hz (three recorders)."""
     truth = reach_paths(seed=91, rate=1000)
-    pos, times = [], []
-    for (t, x, _), rate in zip(truth, (30, 1000, 120), strict=True):
-        tn = np.arange(0, t[-1] + 1e-9, 1 / rate)
-        pos.append(np.stack([np.interp(tn, t, x[:, j]) for j in range(3)], axis=1))
-        times.append(tn)
-    return _case(
-        "rates_30_1000",
-        "30 Hz, 1 kHz and 120 Hz",
-        truth,
-        [1.5, 1.8, 1.6],
-        data=pos,
-        kw={"t": times},
+    times = [
+        np.arange(0, t[-1] + 1e-9, 1 / rate)
+        for (t, _, _), rate in zip(truth, (30, 1000, 120), strict=True)
+    ]
+    return _resampled_case(
+        "rates_30_1000", "30 Hz, 1 kHz and 120 Hz", truth, [1.5, 1.8, 1.6], times
     )
 
 
 def six_samples() -> Case:
     """Six samples per reach (key frames of a teach-in, a slow logger), no rests."""
     truth = reach_paths(seed=92, rest=0.0)
-    pos, times = [], []
-    for t, x, _ in truth:
-        tn = np.linspace(0, t[-1], 6)
-        pos.append(np.stack([np.interp(tn, t, x[:, j]) for j in range(3)], axis=1))
-        times.append(tn)
-    return _case(
-        "six_samples", "6 samples per demo", truth, [1.5, 1.8, 1.6], data=pos, kw={"t": times}
-    )
+    times = [np.linspace(0, t[-1], 6) for t, _, _ in truth]
+    return _resampled_case("six_samples", "6 samples per demo", truth, [1.5, 1.8, 1.6], times)
 
 
 def pose_6d() -> Case:
