@@ -258,6 +258,17 @@ def test_eval_table_and_json_match_the_metrics(capsys, model_file):
     assert obj["goal_mismatch"] is None
 
 
+def test_fit_reads_a_tab_separated_tsv(capsys, tmp_path):
+    d = load_lasa("Angle")[[0, 1]]
+    save_csv(d, tmp_path / "a.csv")
+    (tmp_path / "a.tsv").write_text((tmp_path / "a.csv").read_text().replace(",", "\t"))
+    code, out, err = run(
+        capsys, "fit", tmp_path / "a.tsv", "--method", "linear", "--out", tmp_path / "m.json"
+    )
+    assert code == 0, err
+    assert dm.load_model(str(tmp_path / "m.json")).dim == 2
+
+
 def test_eval_on_data_in_another_unit_warns(capsys, tmp_path, model_file):
     # LASA is in mm with its goal at the origin; the same shape shifted by its own extent is
     # data of another frame: the figures are computed and the mismatch is said

@@ -212,3 +212,17 @@ def test_an_end_away_from_the_others_names_the_likely_cause() -> None:
     far = [in_m[0], in_m[1], in_m[2] + [0.3, -0.2]]
     msg = _ends_error(far)
     assert not any(h in msg for h in ("time column", "another unit", "sign flip")), msg
+
+
+def test_a_unit_is_named_only_for_a_unit_factor() -> None:
+    from dsmotion.data._checks import unit_factor
+
+    assert unit_factor([1000.0, 1001.0, 999.5]) == 1000.0
+    assert unit_factor([0.0254 * 1.01]) == pytest.approx(0.0254)
+    assert unit_factor([0.001, 0.0011]) is None  # 10 % apart: no one factor
+    assert unit_factor([3.3e-5]) is None  # an end near the origin is not a unit
+    assert unit_factor([]) is None and unit_factor([np.nan]) is None
+    # ends 2 cm apart along x, one at the origin: far, with no guess of a unit
+    xs = [np.c_[0.3 * _reach(150) + 0.02 * k, 0.2 * _reach(150)] for k in range(3)]
+    msg = _ends_error(xs)
+    assert "another unit" not in msg and "x the other ends" not in msg, msg

@@ -236,7 +236,7 @@ def _load_file(p: Path, spec: str, dt: float | None) -> tuple[Any, str]:
     from dsmotion.data import load_csv, load_npz
 
     suffix = p.suffix.lower()
-    if suffix == ".csv":
+    if suffix in (".csv", ".tsv"):  # a .tsv is the CSV layout with tabs (load_csv reads both)
         d = load_csv(p, dt=dt)
     elif suffix == ".npz" and _is_joint_npz(p):
         return _load_joint_npz(p), f"npz-joint:{p.resolve()}"
@@ -244,7 +244,7 @@ def _load_file(p: Path, spec: str, dt: float | None) -> tuple[Any, str]:
         d = load_npz(p, dt=dt)
     else:
         raise InvalidInputError(
-            f"DATA {spec!r}: unknown file type {suffix or '(none)'!r}; expected .csv or .npz"
+            f"DATA {spec!r}: unknown file type {suffix or '(none)'!r}; expected .csv, .tsv or .npz"
         )
     return d, f"{suffix[1:]}:{p.resolve()}"
 
@@ -306,7 +306,7 @@ def load_data(
     elif _lasa_name(spec) is not None:
         d = load_lasa(spec)
         source = f"lasa:{_lasa_name(spec)}"
-    elif p.suffix.lower() in (".csv", ".npz") or os.sep in spec:
+    elif p.suffix.lower() in (".csv", ".tsv", ".npz") or os.sep in spec:
         raise InvalidInputError(f"DATA {spec!r}: file not found")
     else:
         raise InvalidInputError(

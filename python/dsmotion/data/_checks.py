@@ -10,7 +10,7 @@ import numpy as np
 
 from dsmotion.errors import DemonstrationError
 
-__all__ = ["check_real", "in_seconds", "order_error"]
+__all__ = ["check_real", "end_hint", "in_seconds", "order_error", "unit_factor"]
 
 _CLOCK_TYPES = (datetime.date, datetime.timedelta, np.datetime64, np.timedelta64)
 
@@ -135,10 +135,10 @@ def end_hint(positions: list[np.ndarray], i: int) -> str:
         ref, end = np.median(others, axis=0), positions[i][-1]
         big = np.abs(ref) > 0.1 * max(float(np.abs(ref).max()), 1e-300)
         flipped = np.flatnonzero(big & (np.abs(end + ref) <= 0.05 * np.abs(ref)))
-        ratio = end[big] / ref[big]
-        if ratio.size and np.ptp(ratio) <= 0.02 * abs(ratio.mean()) and not 0.2 < ratio.mean() < 5:
+        factor = unit_factor(end[big] / ref[big])
+        if factor is not None:
             hints.append(
-                f"it ends at {ratio.mean():.4g}x the other ends: in another unit (mm with m, "
+                f"it ends at {factor:.4g}x the other ends: in another unit (mm with m, "
                 "cm with m)? convert it before fitting"
             )
         if flipped.size:
@@ -148,3 +148,21 @@ def end_hint(positions: list[np.ndarray], i: int) -> str:
                 "(negate q where its dot product with the previous sample's is negative)"
             )
     return "; ".join(hints)
+
+
+#: Ratios between units of length a recording may mix up (10, 100, 1000 and inches: 25.4 mm,
+#: 2.54 cm, 0.0254 m), each way.
+UNIT_FACTORS = tuple(f for u in (10.0, 100.0, 1000.0, 25.4, 2.54, 1 / 0.0254) for f in (u, 1 / u))
+
+
+def unit_factor(ratios: Any) -> float | None:
+    """The factor of :data:`UNIT_FACTORS` that every ratio (one per coordinate compared) is
+    within 3 % of, or None: a demonstration (or a data set) that is another's times 1000 is in
+    another unit; one that is merely far is not."""
+    r = np.asarray(ratios, dtype=np.float64).reshape(-1)
+    if r.size == 0 or not np.all(np.isfinite(r)):
+        return None
+    for f in UNIT_FACTORS:
+        if np.all(np.abs(r / f - 1.0) <= 0.03):
+            return f
+    return None

@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from dsmotion.data._checks import unit_factor
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import InvalidInputError
 from dsmotion.rollout.checks import check_model
@@ -70,7 +71,7 @@ def goal_mismatch(model: Any, demos: Demonstrations) -> str | None:
         "metrics compare the model with data it was not fitted in (another frame or unit?)"
     )
     big = np.abs(g) > 0.1 * max(float(np.abs(g).max()), 1e-300)
-    ratio = dg[big] / g[big]
-    if ratio.size and np.ptp(ratio) <= 0.02 * abs(ratio.mean()) and not 0.2 < ratio.mean() < 5:
-        msg += f"; the data's goal is {ratio.mean():.4g}x the model's (mm data, a model in m?)"
+    factor = unit_factor(dg[big] / g[big])
+    if factor is not None:
+        msg += f"; the data's goal is {factor:.4g}x the model's (mm data, a model in m?)"
     return msg
