@@ -196,7 +196,7 @@ def test_an_end_away_from_the_others_names_the_likely_cause() -> None:
     third = np.c_[0.8 * _reach(160), 0.3 * _reach(160)]
     # a time column passed as a position (the demonstrations have different durations)
     timed = [np.c_[t, x] for t, x in zip([*ts, 0.01 * np.arange(160)], [*xs, third], strict=True)]
-    assert "coordinate 0 increases at every sample" in _ends_error(timed)
+    assert "coordinate 0 steps up like a clock" in _ends_error(timed)
     # one demonstration in mm, the others in m
     goal = np.array([0.4, 0.25])
     in_m = [x + goal for x in [*xs, third]]
@@ -226,3 +226,10 @@ def test_a_unit_is_named_only_for_a_unit_factor() -> None:
     xs = [np.c_[0.3 * _reach(150) + 0.02 * k, 0.2 * _reach(150)] for k in range(3)]
     msg = _ends_error(xs)
     assert "another unit" not in msg and "x the other ends" not in msg, msg
+
+
+def test_a_monotone_reach_is_not_taken_for_a_time_column() -> None:
+    # straight reaches along +x, without rests: x rises at every sample, at a bell-shaped speed
+    xs = [np.c_[0.5 - _reach(150) - 0.1 * k, 0.05 * k * _reach(150)] for k in range(3)]
+    xs[2] = xs[2] + [0.2, 0.0]  # one ends far: a real disagreement
+    assert "clock" not in _ends_error(xs)

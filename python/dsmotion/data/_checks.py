@@ -113,21 +113,26 @@ def order_error(where: str, t: np.ndarray) -> DemonstrationError:
     return DemonstrationError(msg)
 
 
+def _clock(c: np.ndarray) -> bool:
+    """Whether the values ``c`` step up like a clock: every step positive, the largest under
+    twice the smallest (a fixed rate with jitter; a reach's steps follow its bell-shaped speed)."""
+    if c.shape[0] < 3:
+        return False
+    step = np.diff(c)
+    return bool(step.min() > 0 and step.max() < 2.0 * step.min())
+
+
 def end_hint(positions: list[np.ndarray], i: int) -> str:
     """A likely cause of demonstration ``i`` ending away from the others (positions (T, d) each):
-    a coordinate that increases at every sample of every demonstration (a time column passed as
-    a position), an end that is a multiple of the others' (another unit), or coordinates whose
+    a coordinate that steps up like a clock in every demonstration (a time column passed as a
+    position), an end that is a multiple of the others' (another unit), or coordinates whose
     sign is flipped against the other ends (a unit quaternion's q and −q, one rotation).
     Empty when none applies."""
     hints = []
-    rising = [
-        j
-        for j in range(positions[0].shape[1])
-        if all(x.shape[0] > 2 and bool((np.diff(x[:, j]) > 0).all()) for x in positions)
-    ]
+    rising = [j for j in range(positions[0].shape[1]) if all(_clock(x[:, j]) for x in positions)]
     if rising:
         hints.append(
-            f"coordinate {rising[0]} increases at every sample of every demonstration: a time "
+            f"coordinate {rising[0]} steps up like a clock in every demonstration: a time "
             "column? pass the times as t (or a Trajectory's times), not as a position"
         )
     others = [x[-1] for k, x in enumerate(positions) if k != i]
