@@ -147,3 +147,30 @@ def test_fit_from_arrays_matches_demonstrations():
     a = Diffeomorphic(n_translations=20, speed=None).fit(demos)
     b = Diffeomorphic(n_translations=20, speed=None).fit(tr.positions, t=tr.times)
     assert np.allclose(a.velocity(tr.positions[5]), b.velocity(tr.positions[5]), rtol=1e-6)
+
+
+def test_many_demonstrations_share_the_speed_gps_points():
+    """100 demonstrations of 30 speed points each (3000) overran the core's GP limit of 2048 and
+    the fit raised about an internal `inputs`; each now gives SPEED_GP_MAX // n."""
+    import warnings
+
+    from dsmotion.learners.diffeo.speed import SPEED_GP_MAX
+
+    rng = np.random.default_rng(3)
+    s = np.linspace(0.0, 1.0, 60)
+    mj = 10 * s**3 - 15 * s**4 + 6 * s**5
+    xs = []
+    for _ in range(100):
+        start = rng.uniform(-1.0, 1.0, 2) + [3.0, 0.0]
+        bend = np.sin(np.pi * mj)[:, None] * rng.normal(0, 0.3, 2)
+        xs.append((1 - mj)[:, None] * start + bend)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # scattered starts: the shape may warn
+        learner = make_learner("diffeo")
+        model = learner.fit(xs, dt=0.02)
+    import json
+
+    gp = json.loads(model.to_json())["model"]["base"]["speed"]["gp"]
+    assert len(gp["inputs"]) == 100 * (SPEED_GP_MAX // 100) == 2000
+    v = model.velocity_batch(np.array([[2.0, 0.5], [-0.5, 1.0]]))
+    assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) > 0)

@@ -20,7 +20,7 @@ from dsmotion.data.demonstrations import Demonstrations
 if TYPE_CHECKING:
     from dsmotion.learners.diffeo.result import DiffeoResult
 
-__all__ = ["BRAKE_FRACTION", "SPEED_FLOOR_FRACTION", "SPEED_OPTIONS", "speed_model"]
+__all__ = ["BRAKE_FRACTION", "SPEED_FLOOR_FRACTION", "SPEED_GP_MAX", "SPEED_OPTIONS", "speed_model"]
 
 #: Values accepted by ``speed``.
 SPEED_OPTIONS = (None, "learned", "constant")
@@ -31,6 +31,10 @@ SPEED_FLOOR_FRACTION = 0.5
 BRAKE_FRACTION = 0.03
 #: ε of f_b/(‖f_b‖ + ε), as a fraction of the data's mean speed.
 _EPS_FRACTION = 1e-6
+#: The most points the speed GP takes in all: the core's limit on a GP (``MAX_GP_POINTS`` of
+#: ``rust/core/src/gp.rs``).  With more demonstrations than it allows ``speed_points`` each
+#: (100 demonstrations of 30), every demonstration gives ``SPEED_GP_MAX // n`` points.
+SPEED_GP_MAX = 2048
 
 
 def speed_model(
@@ -64,8 +68,9 @@ def speed_model(
             diffeo, mean_speed * L, goal=goal, floor=floor, epsilon=eps, brake_radius=brake
         )
     pts, out = [], []
+    per_demo = max(2, min(int(p.speed_points), SPEED_GP_MAX // demos.n_demos))
     for tr in demos:
-        idx = np.unique(np.linspace(0, tr.n_points - 1, p.speed_points).round().astype(int))
+        idx = np.unique(np.linspace(0, tr.n_points - 1, per_demo).round().astype(int))
         pts.append(tr.positions[idx])
         out.append(np.linalg.norm(tr.velocities[idx], axis=1))
     Xg = np.concatenate(pts)
