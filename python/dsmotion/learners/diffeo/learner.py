@@ -104,7 +104,8 @@ class Diffeomorphic(Learner):
     brake_radius : float, optional
         r_b of the braking tanh(‖x − x*‖/r_b). Default: 3 % of the bounding-box diagonal.
     speed_points : int
-        Points per demonstration for the speed GP (default 30).
+        Points per demonstration for the speed GP (default 30; at most 2048 in all, shared
+        evenly when there are more demonstrations: ``speed.SPEED_GP_MAX``).
     speed_length_scale : float
         GP length scale as a fraction of each dimension's extent (default 0.1).
     on_bad_curve : {"warn", "raise"}
