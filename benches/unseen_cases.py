@@ -1200,6 +1200,18 @@ def noise_1khz() -> Case:
     )
 
 
+def many_100() -> Case:
+    """A hundred 3-D reaches from scattered starts with 0.5 mm of noise (a data-collection
+    campaign): more than the diffeo speed GP's 2048 points at 30 each."""
+    rng = np.random.default_rng(5)
+    Ts = tuple(1.2 + 0.01 * k for k in range(100))
+    paths = reach_paths(seed=99, Ts=Ts, d=3)
+    data = [x + rng.normal(0, 5e-4, x.shape) for _, x, _ in paths]
+    return _case(
+        "many_100_3d", "100 noisy 3-D reaches", paths, list(Ts), data=data, kw={"dt": 0.01}
+    )
+
+
 CASES: dict[str, Callable[[], Case]] = {
     "pick_place_3d": pick_place,
     "line_3d": straight_line,
@@ -1289,6 +1301,7 @@ CASES: dict[str, Callable[[], Case]] = {
     "pose_6d": pose_6d,
     "fine_1cm": fine_positioning,
     "noise_1mm_1khz": noise_1khz,
+    "many_100_3d": many_100,
 }
 
 

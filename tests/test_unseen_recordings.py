@@ -134,6 +134,7 @@ FAST = [
     ("pose_6d", "diffeo_refined"),
     ("fine_1cm", "diffeo"),
     ("noise_1mm_1khz", "seds"),
+    ("many_100_3d", "diffeo"),
 ]
 
 #: Cases with a stop on the way, or demonstrations that start together and part: fitted with a
@@ -216,6 +217,9 @@ KNOWN_GAPS: dict[tuple[str, str], str] = {
     ("fine_1cm", "seds"): "judge DTW/pt 10.7 %, fidelity 0.127",
     ("fine_1cm", "lmds"): "judge DTW/pt 12.5 %, fidelity 0.150",
     ("fine_1cm", "lmds_diffeo"): "judge DTW/pt 10.9 %, fidelity 0.137",
+    ("many_100_3d", "lmds_diffeo"): "from one true start it arrives at 2.008x the motion "
+    "duration (the limit 2x; the durations measure 0.984-1.121 of the truth); its own check "
+    "passed",
 }
 
 
