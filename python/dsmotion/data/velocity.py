@@ -342,6 +342,14 @@ def cached(cache: dict, t: FloatArray, x: FloatArray, extra: Any, compute: Any) 
     return hit
 
 
+#: The longest smoothing window of :func:`smoothed_speed_and_noise`, in samples.  The window is
+#: a fraction of the duration, so a 100 s recording at 1 kHz asked for 10 001 samples: the
+#: filter's gains took 1.6 GB and the convolution 10 s (a 1000 s one would not have fitted in
+#: memory).  2401 is above every window the LASA, realistic and unseen sets ask for (at most
+#: 2301, ``long_1khz_20s``), so their speeds are the same floats; a window of 2401 samples
+#: already averages white noise down by a factor of about 30.
+MAX_SPEED_WINDOW = 2401
+
 #: Below this many samples :func:`smoothed_speed_and_noise` estimates no noise (zeros): on a
 #: handful of samples of a motion the median second difference is the motion's own ẍΔt² (six
 #: samples of a 1.5 s reach: a fifth of its extent), and a noise floor made of it hid the whole
@@ -360,7 +368,7 @@ def _speed_and_noise(t: FloatArray, x: FloatArray, window_fraction: float):
         return m * np.linalg.norm(finite_difference_velocity_array(t, x), axis=1), np.zeros(n)
     mean_step = float(t[-1] - t[0]) / (n - 1)
     w = int(round(window_fraction * float(t[-1] - t[0]) / mean_step))
-    w = max(5, min(w, n))
+    w = max(5, min(w, n, MAX_SPEED_WINDOW))
     if w % 2 == 0:
         w = w - 1 if w == n else w + 1
     speed = np.linalg.norm(savgol_velocity_array(t, x, w, 3), axis=1)
