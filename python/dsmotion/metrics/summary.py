@@ -81,25 +81,17 @@ def evaluate(
     -------
     dict[str, float]
         Keys in the order of :data:`METRIC_NAMES`: ``cosine_similarity``
-        (:func:`cosine_similarity`), ``cumulative_error``
-        (:func:`cumulative_error`), ``seds_error`` (:func:`seds_error`),
-        ``swept_error_area`` (:func:`swept_error_area`), ``vrmse``
-        (:func:`velocity_rmse`), ``dtw`` (:func:`dtw_to_demos`),
-        ``endpoint_error`` (:func:`endpoint_error`), ``convergence_rate``
-        (:func:`convergence_rate`), then ``demo_arrival_rate``, ``demo_arrival_time``,
-        ``demo_final_distance`` (:func:`demo_arrivals`).  Pass the result to
-        :func:`disagreement` for a plain statement when convergence and arrival disagree.
-
-    Warns
-    -----
-    DemonstrationWarning
-        The data's goal is far from the model's (:func:`goal_mismatch`: data in another frame
-        or unit than the model was fitted in); the figures are computed all the same.
+        (:func:`cosine_similarity`), ``cumulative_error`` (:func:`cumulative_error`),
+        ``seds_error`` (:func:`seds_error`), ``swept_error_area`` (:func:`swept_error_area`),
+        ``vrmse`` (:func:`velocity_rmse`), ``dtw`` (:func:`dtw_to_demos`), ``endpoint_error``
+        (:func:`endpoint_error`), ``convergence_rate`` (:func:`convergence_rate`), then
+        ``demo_arrival_rate``, ``demo_arrival_time``, ``demo_final_distance``
+        (:func:`demo_arrivals`). Pass the result to :func:`disagreement` for a plain statement when
+        convergence and arrival disagree. A ``DemonstrationWarning`` says when the data's goal is
+        far from the model's (:func:`goal_mismatch`: another frame or unit); the figures are
+        computed all the same.
     """
-    demos = prepare_demos(model, demos)
-    note = goal_mismatch(model, demos)
-    if note is not None:
-        warnings.warn(DemonstrationWarning(note), stacklevel=2)
+    demos = _checked(model, demos)
     wanted = _wanted(metrics)
     if method not in ("rk4", "euler"):
         raise InvalidInputError(f"method must be 'rk4' or 'euler', got {method!r}")
@@ -131,6 +123,15 @@ def evaluate(
         }
         out.update({k: float(v) for k, v in got.items() if k in wanted})
     return out
+
+
+def _checked(model: Any, demos: Any) -> Demonstrations:
+    """:func:`prepare_demos`, warning of a goal mismatch at :func:`evaluate`'s caller."""
+    demos = prepare_demos(model, demos)
+    note = goal_mismatch(model, demos)
+    if note is not None:
+        warnings.warn(DemonstrationWarning(note), stacklevel=3)
+    return demos
 
 
 def _wanted(metrics: Any) -> list[str]:
