@@ -37,3 +37,28 @@ def test_minutes_long_demonstrations_are_fitted() -> None:
     model = make_learner("linear").fit([x for _, x in demos], t=[t for t, _ in demos])
     v = model.velocity(np.array([0.7, 0.08, 0.25]))
     assert np.all(np.isfinite(v)) and np.linalg.norm(v) > 0
+
+
+def test_seds_thins_the_slow_samples_of_long_recordings_only() -> None:
+    from types import SimpleNamespace
+
+    from dsmotion.data import Demonstrations, load_lasa
+    from dsmotion.learners.seds.training import SLOW_CAP, _blocks, training_data
+
+    p = SimpleNamespace(subsample="auto", max_points=1000, slow_fraction=0.2)
+    demos = [_slow_reach(T, 1000.0, 2.0, k) for k, T in enumerate((100.0, 90.0))]
+    d = Demonstrations.from_arrays([x for _, x, _ in demos], [t for t, _, _ in demos])
+    X, _, w, _, step = training_data(d, np.asarray(d.goal), p)
+    assert X.shape[0] <= 1.02 * SLOW_CAP * p.max_points  # 121 157 before the cap
+    # every sample is still represented: the raw weights are the samples' counts
+    for tr in d:
+        speed = np.linalg.norm(tr.velocities, axis=1)
+        ii, wts = _blocks(speed, step, 0.2, int(SLOW_CAP * 1000 * tr.n_points / 194002))
+        assert wts.sum() == tr.n_points and np.all(np.diff(ii) > 0)
+        full_ii, full_w = _blocks(speed, step, 0.2)
+        assert ii.size < full_ii.size and full_w.sum() == tr.n_points
+    # LASA keeps what it kept: the cap does not bind
+    lasa = load_lasa("Angle")
+    Xa = training_data(lasa, np.asarray(lasa.goal), p)[0]
+    q = SimpleNamespace(**{**vars(p), "subsample": 7})  # the auto step, with no cap
+    assert Xa.shape == training_data(lasa, np.asarray(lasa.goal), q)[0].shape

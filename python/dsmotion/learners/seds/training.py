@@ -55,7 +55,9 @@ def training_data(demos: Demonstrations, goal: np.ndarray, p: SimpleNamespace):
     for ``"auto"`` the smallest step that leaves about ``p.max_points`` blocks).  A block holding
     a *slow* sample (speed below ``p.slow_fraction`` × the demonstration's median speed: the
     start from rest, the arrival) is kept whole, each sample with weight 1; any other block
-    is represented by its middle sample with weight equal to the block's length.  The
+    is represented by its middle sample with weight equal to the block's length (a
+    demonstration that would keep more than :data:`SLOW_CAP` × its share of ``max_points`` has
+    its slow blocks thinned).  The
     relative error of ē varies fastest at the slow samples, which is where a plain
     every-``step``-th subsample estimates the full-data objective worst.
 
@@ -69,12 +71,14 @@ def training_data(demos: Demonstrations, goal: np.ndarray, p: SimpleNamespace):
     step : int
     """
     total = sum(tr.n_points for tr in demos)
-    step = max(1, -(-total // p.max_points)) if p.subsample == "auto" else int(p.subsample)
+    auto = p.subsample == "auto"
+    step = max(1, -(-total // p.max_points)) if auto else int(p.subsample)
     xs, vs, ws = [], [], []
     for tr in demos:
         P = np.asarray(tr.positions, dtype=np.float64) - goal
         Vt = np.asarray(tr.velocities, dtype=np.float64)
-        ii, wts = _blocks(np.linalg.norm(Vt, axis=1), step, p.slow_fraction)
+        cap = max(1, int(SLOW_CAP * p.max_points * tr.n_points / total)) if auto else None
+        ii, wts = _blocks(np.linalg.norm(Vt, axis=1), step, p.slow_fraction, cap)
         xs.append(P[ii])
         vs.append(Vt[ii])
         ws.append(wts)
@@ -84,8 +88,19 @@ def training_data(demos: Demonstrations, goal: np.ndarray, p: SimpleNamespace):
     return X, V, w / w.sum(), list(xs), step
 
 
-def _blocks(speed: np.ndarray, step: int, slow_fraction: float):
-    """Indices and weights of one demonstration's kept samples (:func:`training_data`)."""
+#: With ``subsample="auto"`` a demonstration keeps at most this many times its share of
+#: ``max_points`` (its samples over all the samples): past it, its slow blocks are thinned to
+#: every ``s``-th sample (weight ``s``), ``s`` the smallest that brings it under.  Two 100 s
+#: recordings at 1 kHz kept 121 157 points whole (the slow start and arrival of a minimum-jerk
+#: reach last seconds there), and each objective evaluation took 62 ms instead of 0.7 ms.  The
+#: most any LASA, realistic or unseen set keeps is 5.2× its share (``long_1khz_20s``), so they
+#: are unchanged.
+SLOW_CAP = 8.0
+
+
+def _blocks(speed: np.ndarray, step: int, slow_fraction: float, cap: int | None = None):
+    """Indices and weights of one demonstration's kept samples (:func:`training_data`), at most
+    about ``cap`` of them (None: no cap)."""
     T = speed.shape[0]
     if slow_fraction > 0 and step > 1:
         slow = speed < slow_fraction * float(np.median(speed))
@@ -94,10 +109,18 @@ def _blocks(speed: np.ndarray, step: int, slow_fraction: float):
     starts = np.arange(0, T, step)
     ends = np.minimum(starts + step, T)
     has_slow = np.add.reduceat(slow.astype(np.int64), starts) > 0
+    n_slow = int(np.sum((ends - starts)[has_slow]))
+    thin = 1
+    if cap is not None and n_slow + int(np.sum(~has_slow)) > cap:
+        thin = -(-n_slow // max(1, cap - int(np.sum(~has_slow))))
     idx: list[np.ndarray] = []
     wts: list[np.ndarray] = []
     for b0, b1, sl in zip(starts, ends, has_slow):
-        if sl:
+        if sl and thin > 1:
+            sub = np.arange(b0, b1, thin)
+            idx.append(sub)
+            wts.append(np.minimum(thin, b1 - sub).astype(np.float64))
+        elif sl:
             idx.append(np.arange(b0, b1))
             wts.append(np.ones(b1 - b0))
         else:
