@@ -233,3 +233,11 @@ def test_a_monotone_reach_is_not_taken_for_a_time_column() -> None:
     xs = [np.c_[0.5 - _reach(150) - 0.1 * k, 0.05 * k * _reach(150)] for k in range(3)]
     xs[2] = xs[2] + [0.2, 0.0]  # one ends far: a real disagreement
     assert "clock" not in _ends_error(xs)
+
+
+def test_a_mirrored_axis_is_not_called_a_quaternion() -> None:
+    goal = np.array([0.4, 0.25])
+    xs = [np.c_[0.3 * _reach(150), 0.2 * _reach(150)] + goal for _ in range(3)]
+    xs[2] = xs[2] * [-1.0, 1.0]  # x recorded in a mirrored frame
+    msg = _ends_error(xs)
+    assert "mirrored" in msg and "quaternion" not in msg, msg

@@ -147,10 +147,14 @@ def end_hint(positions: list[np.ndarray], i: int) -> str:
                 "cm with m)? convert it before fitting"
             )
         if flipped.size:
-            hints.append(
-                f"its coordinates {flipped.tolist()} end at the other ends' negatives: a "
-                "quaternion's sign flip (q and -q are one rotation)? make the sign continuous "
+            cause = (
+                "a quaternion's sign flip (q and -q are one rotation)? make the sign continuous "
                 "(negate q where its dot product with the previous sample's is negative)"
+                if ref.size >= 4
+                else "an axis mirrored (another frame's convention)?"
+            )
+            hints.append(
+                f"its coordinates {flipped.tolist()} end at the other ends' negatives: {cause}"
             )
     return "; ".join(hints)
 
