@@ -241,3 +241,14 @@ def test_a_mirrored_axis_is_not_called_a_quaternion() -> None:
     xs[2] = xs[2] * [-1.0, 1.0]  # x recorded in a mirrored frame
     msg = _ends_error(xs)
     assert "mirrored" in msg and "quaternion" not in msg, msg
+
+
+def test_a_goal_given_in_another_unit_is_named() -> None:
+    xs, ts = _two_reaches()
+    goal = np.array([0.4, 0.25])
+    in_m = [x + goal for x in xs]
+    with pytest.raises(DemonstrationError, match=r"the goal is 1000x the demonstrations' ends"):
+        Demonstrations.from_arrays(in_m, dt=0.01, goal=1000 * goal)
+    with pytest.raises(DemonstrationError) as info:
+        Demonstrations.from_arrays(in_m, dt=0.01, goal=goal + [0.3, 0.0])
+    assert "another unit" not in str(info.value)

@@ -122,13 +122,21 @@ def _clock(c: np.ndarray) -> bool:
     return bool(step.min() > 0 and step.max() < 2.0 * step.min())
 
 
-def end_hint(positions: list[np.ndarray], i: int) -> str:
+def end_hint(positions: list[np.ndarray], i: int, goal: Any = None) -> str:
     """A likely cause of demonstration ``i`` ending away from the others (positions (T, d) each):
     a coordinate that steps up like a clock in every demonstration (a time column passed as a
     position), an end that is a multiple of the others' (another unit), or coordinates whose
-    sign is flipped against the other ends (a unit quaternion's q and −q, one rotation).
-    Empty when none applies."""
+    sign is flipped against the other ends (a unit quaternion's q and −q, one rotation); with
+    the ``goal`` the user gave, a goal that is a multiple of the ends'.  Empty when none
+    applies."""
     hints = []
+    if goal is not None:
+        ends = np.median([x[-1] for x in positions], axis=0)
+        g = np.asarray(goal, dtype=np.float64)
+        big = np.abs(ends) > 0.1 * max(float(np.abs(ends).max()), 1e-300)
+        factor = unit_factor(g[big] / ends[big])
+        if factor is not None:
+            hints.append(f"the goal is {factor:.4g}x the demonstrations' ends: in another unit?")
     rising = [j for j in range(positions[0].shape[1]) if all(_clock(x[:, j]) for x in positions)]
     if rising:
         hints.append(

@@ -273,7 +273,7 @@ class Demonstrations:
         if far.size:  # a mean goal is pulled by an outlier: name the end farthest from the median
             off = np.linalg.norm(ends - np.median(ends, axis=0), axis=1)
             i = int(far[0] if goal is not None else np.argmax(off))
-            hint = end_hint([tr.positions for tr in fixed], i)
+            hint = end_hint([tr.positions for tr in fixed], i, None if goal is None else g)
             raise DemonstrationError(
                 f"demonstration {i} ({fixed[i].label!r}) ends at {fixed[i].end.tolist()}, "
                 f"{dist[i]:.6g} from the goal {g.tolist()} (tolerance {tol:.6g})"
