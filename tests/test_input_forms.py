@@ -252,3 +252,14 @@ def test_a_goal_given_in_another_unit_is_named() -> None:
     with pytest.raises(DemonstrationError) as info:
         Demonstrations.from_arrays(in_m, dt=0.01, goal=goal + [0.3, 0.0])
     assert "another unit" not in str(info.value)
+
+
+def test_times_as_a_column_or_as_columns() -> None:
+    xs, ts = _two_reaches()
+    ref = to_demonstrations(xs[0], t=ts[0])
+    for shaped in (ts[0][:, None], ts[0][None, :]):  # np.loadtxt's column, a row
+        np.testing.assert_array_equal(to_demonstrations(xs[0], t=shaped)[0].times, ref[0].times)
+    same = [xs[0], 1.1 * xs[0]]
+    with pytest.raises(InvalidInputError, match=r"shape \(150, 2\) for 2 demonstration.*t\.T"):
+        to_demonstrations(same, t=np.c_[ts[0], ts[0]])
+    assert to_demonstrations(same, t=np.c_[ts[0], ts[0]].T).n_demos == 2

@@ -107,6 +107,14 @@ def to_demonstrations(data: Any, *, dt: Any = None, t: Any = None) -> Demonstrat
         )
     times = None
     if t is not None:
+        if isinstance(t, np.ndarray) and t.ndim == 2 and 1 in t.shape and len(positions) == 1:
+            t = t.reshape(-1)  # a column (T, 1) or row (1, T) of one demonstration's times
+        if isinstance(t, np.ndarray) and t.ndim == 2 and t.shape[0] != len(positions):
+            raise InvalidInputError(
+                f"invalid argument `t`: shape {t.shape} for {len(positions)} demonstration(s); "
+                "give one row of times per demonstration"
+                + (" (pass t.T)" if t.shape[1] == len(positions) else "")
+            )
         # One flat time array goes with one demonstration; otherwise one array per demonstration.
         times = [t] if (single or len(positions) == 1) and _flat(t) else list(t)
     return Demonstrations.from_arrays(positions, times_list=times, dt=dt)
