@@ -203,3 +203,31 @@ def test_nanosecond_timestamps_fit_the_reaches_of_seconds(method: str) -> None:
     v_ns = 1e9 * in_ns.velocity_batch(probe)  # per second
     peak = np.max(np.linalg.norm(v_s, axis=1))
     assert np.max(np.linalg.norm(v_ns - v_s, axis=1)) < 0.1 * peak
+
+
+def test_noisy_low_rate_recordings_are_trimmed_with_a_longer_window() -> None:
+    """benches/random_recordings.py sets 2002 (30 Hz, 2 % noise: the 5-sample window's noise floor
+    hid the motion) and 2005 (250 Hz, 2 % noise: a reach cut short of its goal) were refused by
+    the rest trimming; the longer windows of RETRY_SMOOTHING trim them."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    from random_recordings import make_set
+
+    from dsmotion.data.preprocess import trim_rest
+    from dsmotion.errors import DemonstrationError
+    from dsmotion.learners._base import to_demonstrations
+    from dsmotion.learners._prepare import TRIM_DEFAULTS, prepare
+
+    for seed in (2002, 2005):
+        case, _ = make_set(seed)
+        raw = to_demonstrations(case.data, **case.fit_kwargs)
+        with pytest.raises(DemonstrationError):
+            trim_rest(raw, **TRIM_DEFAULTS)  # the default window alone refuses
+        d = prepare(raw)
+        assert d.n_demos == raw.n_demos
+        # the rests cut, the motion kept (less its slow start, as for any recording: 0.59-0.83
+        # of the motion here, 0.67-0.82 on the sets the default window trims)
+        for tr, full, T in zip(d, raw, case.motion, strict=True):
+            assert 0.5 * T <= tr.duration <= 1.2 * T < full.duration

@@ -267,16 +267,33 @@ def prepare(demos: Any, *, trim_rest: bool | dict[str, Any] = True) -> Demonstra
             "dsmotion.data.preprocess.trim_rest options)"
         )
     if opts is not None:
+        d = _trimmed(d, opts)
+    return _onto_goal(d)
+
+
+#: Smoothing windows (fractions of the duration) the rest trimming tries, in turn, when the
+#: default one fails: on a noisy recording at a low rate (2 % of noise at 30 Hz: a window of 5
+#: samples) the smoothed speed's noise floor hid the whole motion ("no sample moves faster than
+#: the threshold"), or cut a reach short of its goal.  Only sets the default refuses get them.
+RETRY_SMOOTHING = (0.2, 0.4, 0.8)
+
+
+def _trimmed(d: Demonstrations, opts: dict[str, Any]) -> Demonstrations:
+    """:func:`~dsmotion.data.preprocess.trim_rest` of ``d`` with ``opts``, then with the longer
+    windows of :data:`RETRY_SMOOTHING` while it refuses; the first refusal if all do."""
+    tries = [opts]
+    if opts.get("smoothing") is not None:
+        tries += [{**opts, "smoothing": f} for f in RETRY_SMOOTHING if f > opts["smoothing"]]
+    first: DemonstrationError | None = None
+    for o in tries:
         try:
-            d = _trim_rest(d, **opts)
+            return _trim_rest(d, **o)
         except TypeError as e:
             raise InvalidInputError(f"invalid parameter `trim_rest`: {e}") from None
         except DemonstrationError as e:
-            # Say that the points named are those left after trimming, and how to avoid it.
-            raise DemonstrationError(
-                f"rest trimming (trim_rest=False keeps every sample): {e}"
-            ) from None
-    return _onto_goal(d)
+            first = first or e
+    # Say that the points named are those left after trimming, and how to avoid it.
+    raise DemonstrationError(f"rest trimming (trim_rest=False keeps every sample): {first}")
 
 
 def _onto_goal(demos: Demonstrations) -> Demonstrations:
