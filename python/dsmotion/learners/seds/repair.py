@@ -99,11 +99,6 @@ def _screen_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_st
     return True, first
 
 
-def _all_arrive_dp(model: Any, starts: np.ndarray, goal, tol: float, dt: float, n_steps: int):
-    """The verdict of :func:`_screen_dp`."""
-    return _screen_dp(model, starts, goal, tol, dt, n_steps)[0]
-
-
 #: A repair round that is not the last, whose screen finds at least this fraction of its first
 #: :data:`SCREEN_FIRST` box starts failing, takes its rate points from the RK4 paths of those
 #: starts only (:func:`_box_reach`).
