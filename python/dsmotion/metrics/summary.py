@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 from dsmotion.data.demonstrations import Demonstrations
-from dsmotion.errors import DemonstrationWarning, InvalidInputError
+from dsmotion.errors import DemonstrationWarning, InvalidInputError, user_stacklevel
 from dsmotion.metrics.common import goal_mismatch, prepare_demos
 from dsmotion.metrics.convergence import convergence_rate, demo_arrivals
 from dsmotion.metrics.field import (
@@ -126,11 +126,11 @@ def evaluate(
 
 
 def _checked(model: Any, demos: Any) -> Demonstrations:
-    """:func:`prepare_demos`, warning of a goal mismatch at :func:`evaluate`'s caller."""
+    """:func:`prepare_demos`, warning of a goal mismatch at the user's call."""
     demos = prepare_demos(model, demos)
     note = goal_mismatch(model, demos)
     if note is not None:
-        warnings.warn(DemonstrationWarning(note), stacklevel=3)
+        warnings.warn(DemonstrationWarning(note), stacklevel=user_stacklevel())
     return demos
 
 
