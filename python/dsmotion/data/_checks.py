@@ -10,7 +10,7 @@ import numpy as np
 
 from dsmotion.errors import DemonstrationError
 
-__all__ = ["check_real", "end_hint", "in_seconds", "order_error", "unit_factor"]
+__all__ = ["check_real", "end_hint", "in_seconds", "multiple_of", "order_error", "unit_factor"]
 
 _CLOCK_TYPES = (datetime.date, datetime.timedelta, np.datetime64, np.timedelta64)
 
@@ -132,9 +132,7 @@ def end_hint(positions: list[np.ndarray], i: int, goal: Any = None) -> str:
     hints = []
     if goal is not None:
         ends = np.median([x[-1] for x in positions], axis=0)
-        g = np.asarray(goal, dtype=np.float64)
-        big = np.abs(ends) > 0.1 * max(float(np.abs(ends).max()), 1e-300)
-        factor = unit_factor(g[big] / ends[big])
+        factor = multiple_of(np.asarray(goal, dtype=np.float64), ends)
         if factor is not None:
             hints.append(f"the goal is {factor:.4g}x the demonstrations' ends: in another unit?")
     rising = [j for j in range(positions[0].shape[1]) if all(_clock(x[:, j]) for x in positions)]
@@ -146,9 +144,9 @@ def end_hint(positions: list[np.ndarray], i: int, goal: Any = None) -> str:
     others = [x[-1] for k, x in enumerate(positions) if k != i]
     if others:
         ref, end = np.median(others, axis=0), positions[i][-1]
-        big = np.abs(ref) > 0.1 * max(float(np.abs(ref).max()), 1e-300)
+        big = _big(ref)
         flipped = np.flatnonzero(big & (np.abs(end + ref) <= 0.05 * np.abs(ref)))
-        factor = unit_factor(end[big] / ref[big])
+        factor = multiple_of(end, ref)
         if factor is not None:
             hints.append(
                 f"it ends at {factor:.4g}x the other ends: in another unit (mm with m, "
@@ -170,6 +168,17 @@ def end_hint(positions: list[np.ndarray], i: int, goal: Any = None) -> str:
 #: Ratios between units of length a recording may mix up (10, 100, 1000 and inches: 25.4 mm,
 #: 2.54 cm, 0.0254 m), each way.
 UNIT_FACTORS = tuple(f for u in (10.0, 100.0, 1000.0, 25.4, 2.54, 1 / 0.0254) for f in (u, 1 / u))
+
+
+def _big(ref: np.ndarray) -> np.ndarray:
+    """The coordinates of ``ref`` over a tenth of its largest (a ratio of the others is noise)."""
+    return np.abs(ref) > 0.1 * max(float(np.abs(ref).max()), 1e-300)
+
+
+def multiple_of(x: np.ndarray, ref: np.ndarray) -> float | None:
+    """The :func:`unit_factor` of ``x`` over ``ref`` on ``ref``'s large coordinates, or None."""
+    big = _big(ref)
+    return unit_factor(x[big] / ref[big])
 
 
 def unit_factor(ratios: Any) -> float | None:

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dsmotion.data._checks import unit_factor
+from dsmotion.data._checks import multiple_of
 from dsmotion.data.demonstrations import Demonstrations, Trajectory
 from dsmotion.errors import InvalidInputError
 from dsmotion.rollout.checks import check_model
@@ -70,8 +70,7 @@ def goal_mismatch(model: Any, demos: Demonstrations) -> str | None:
         f"{np.round(g, 6).tolist()} ({dist / diag:.0%} of the data's extent {diag:.4g}): the "
         "metrics compare the model with data it was not fitted in (another frame or unit?)"
     )
-    big = np.abs(g) > 0.1 * max(float(np.abs(g).max()), 1e-300)
-    factor = unit_factor(dg[big] / g[big])
+    factor = multiple_of(dg, g)
     if factor is not None:
         msg += f"; the data's goal is {factor:.4g}x the model's (mm data, a model in m?)"
     return msg
