@@ -35,6 +35,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from dsmotion.data.motion import motion_span_array, position_noise
+from dsmotion.data.preprocess import equal_arc_points
 from dsmotion.data.velocity import DEFAULT_POLYORDER, DEFAULT_WINDOW, savgol_velocity_array
 
 __all__ = [
@@ -411,14 +412,6 @@ TOGETHER_FRACTION, PARTING_FRACTION = 0.02, 0.25
 PARTING_POINTS = 100
 
 
-def _by_arc_length(x: np.ndarray, n: int) -> np.ndarray:
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
-    if not s[-1] > 0:
-        return x[:1]
-    u = np.linspace(0.0, s[-1], n)
-    return np.column_stack([np.interp(u, s, x[:, k]) for k in range(x.shape[1])])
-
-
 def parting_paths(
     starts: Any, paths: list[Any], extent: float
 ) -> tuple[int, int, float, float] | None:
@@ -435,8 +428,8 @@ def parting_paths(
     gap = np.linalg.norm(S[:, None, :] - S[None, :, :], axis=2)
     best = None
     for a, b in zip(*np.nonzero(np.triu(gap <= TOGETHER_FRACTION * extent, 1)), strict=True):
-        A = _by_arc_length(np.asarray(paths[a], dtype=np.float64), PARTING_POINTS)
-        B = _by_arc_length(np.asarray(paths[b], dtype=np.float64), PARTING_POINTS)
+        A = equal_arc_points(np.asarray(paths[a], dtype=np.float64), PARTING_POINTS)
+        B = equal_arc_points(np.asarray(paths[b], dtype=np.float64), PARTING_POINTS)
         D = np.linalg.norm(A[:, None, :] - B[None, :, :], axis=2)
         h = float(max(D.min(axis=1).max(), D.min(axis=0).max()))
         if h >= PARTING_FRACTION * extent and (best is None or h > best[3]):

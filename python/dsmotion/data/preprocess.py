@@ -63,6 +63,7 @@ __all__ = [
     "SPLIT_TEST",
     "SPLIT_TRAIN",
     "VELOCITY_METHODS",
+    "equal_arc_points",
     "estimate_velocities",
     "estimate_velocity_array",
     "finite_difference_velocity_array",
@@ -239,6 +240,14 @@ def resample(
             v_new = estimate_velocity_array(t_new, x_new, velocity_method)
         trajs.append(Trajectory(t_new, x_new, v_new, tr.label))
     return demos.with_trajectories(trajs)
+
+
+def equal_arc_points(P: FloatArray, n: int) -> FloatArray:
+    """``n`` points equally spaced in arc length along the polyline ``P`` (m, d), by linear
+    interpolation (both ends kept); a polyline of no length gives ``n`` copies of its point."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+    u = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(u, s, P[:, j]) for j in range(P.shape[1])])
 
 
 def resampled_paths(

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dsmotion.data.demonstrations import Demonstrations
-from dsmotion.data.preprocess import resampled_paths
+from dsmotion.data.preprocess import equal_arc_points, resampled_paths
 from dsmotion.errors import DemonstrationError
 from dsmotion.learners._prepare import Frame, time_unit
 
@@ -72,12 +72,6 @@ def coarsen(curve: FloatArray, spacing: float) -> FloatArray:
     return P[keep]
 
 
-def _equal_arc(P: FloatArray, n: int) -> FloatArray:
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
-    u = np.linspace(0.0, s[-1], n)
-    return np.column_stack([np.interp(u, s, P[:, j]) for j in range(P.shape[1])])
-
-
 def curve_problems(
     curve: FloatArray,
     reversal_cos: float = -0.5,
@@ -123,7 +117,7 @@ def curve_problems(
     C = coarsen(P, resolution * ext)
     if C.shape[0] < 3:
         return out
-    P = _equal_arc(C, n)
+    P = equal_arc_points(C, n)
     D = np.diff(P, axis=0)
     L = np.linalg.norm(D, axis=1)
     h = float(np.median(L)) if L.size else 0.0
