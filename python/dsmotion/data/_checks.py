@@ -64,8 +64,7 @@ def _objects_in_seconds(where: str, a: np.ndarray) -> np.ndarray:
     flat = a.reshape(-1)
     try:
         if isinstance(flat[0], (datetime.timedelta, np.timedelta64)):
-            d = [np.timedelta64(v, "ns") if isinstance(v, np.timedelta64) else v for v in flat]
-            secs = [_seconds(v) for v in d]
+            secs = [_seconds(v) for v in flat]
         else:
             first = flat[0]
             secs = [_since(v, first) for v in flat]
