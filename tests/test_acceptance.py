@@ -96,7 +96,8 @@ def test_too_slow_is_flagged(demos):
     assert not rep.accepted
     assert all(t is None for t in rep.arrival_times)
     start_dist = np.linalg.norm(demos.starts(), axis=1)
-    horizon = 2 * np.asarray(rep.demo_durations)
+    horizon = 2 * np.asarray(rep.allowed_durations)
+    assert np.all(horizon < 2 * np.asarray(rep.demo_durations))
     # the exact solution e^{-0.3 t}, to the RK4 step's accuracy
     assert np.asarray(rep.final_distances) == pytest.approx(
         start_dist * np.exp(-0.3 * horizon), rel=1e-3
@@ -199,8 +200,9 @@ def test_finish_fit_warns_with_the_numbers_and_records_the_report(demos):
     with pytest.warns(
         FitWarning,
         match=r"Learner: the fitted model failed the acceptance check: from the start "
-        r"of 'demo_0' the model is still 0\.\d+ from the goal after 3\.0\d+ s = 2x the "
-        r"demonstration's 1\.5\d+ s \(tolerance 0\.005, 1 % of the extent 0\.5\)",
+        r"of 'demo_0' the model is still 0\.\d+ from the goal after 2\.9\d+ s = 2x the "
+        r"demonstration's 1\.5\d+ s less 1\.8 % for the duration's uncertainty "
+        r"\(tolerance 0\.005, 1 % of the extent 0\.5\)",
     ):
         rep = finish_fit(learner, LinearDS(-0.3 * np.eye(2), np.zeros(2)), demos)
     assert learner.result_.accepted is False and learner.result_.acceptance is rep

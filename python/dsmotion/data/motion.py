@@ -71,7 +71,13 @@ from dsmotion.data.velocity import cached, savgol_gains
 if TYPE_CHECKING:
     from dsmotion.typing import FloatArray
 
-__all__ = ["motion_span_array", "position_noise", "remove_spikes", "spike_free_positions"]
+__all__ = [
+    "motion_span_array",
+    "position_noise",
+    "relative_noise",
+    "remove_spikes",
+    "spike_free_positions",
+]
 
 #: Noise multiples of the rest radius (times √d, the norm of d noisy coordinates).
 NOISE_MULTIPLE = 4.0
@@ -150,6 +156,20 @@ def spike_free_positions(times: Any, positions: Any) -> tuple[FloatArray, int]:
         return x, 0
     u, _, _, n, m = cleaned
     return x[0] + m * u, n
+
+
+def relative_noise(times: Any, positions: Any) -> float:
+    """The position noise of one trajectory (:func:`position_noise`, σ of one coordinate) over
+    its extent (the largest side of its bounding box); 0 for fewer than 5 samples or no motion.
+    The figure the spans of :func:`motion_span_array` are uncertain by (their module docstring)."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    cleaned = _cleaned(t, x)
+    if cleaned is None or not cleaned[2] > 0:
+        return 0.0
+    return float(cleaned[1] / cleaned[2])
 
 
 def _cleaned(t: FloatArray, x: FloatArray):

@@ -4,7 +4,9 @@ A learned model ẋ = f(x) is *accepted* when
 
 1. **arrival** — from every demonstration's start it reaches the goal, within
    ``GOAL_FRACTION`` (1 %) of the data's extent (:func:`dsmotion.learners._prepare.data_scale`),
-   within ``DEMO_TIME_FACTOR`` (2×) that demonstration's duration;
+   within ``DEMO_TIME_FACTOR`` (2×) that demonstration's duration less the duration's
+   uncertainty (:func:`dsmotion.learners._arrival.arrival_margins`: a sample period at either
+   end and a part growing with the noise; 0.7 % on LASA);
 2. **convergence** — every one of ``N_BOX`` random starts in the demonstrations' bounding box
    scaled 1.5× about its centre (and ``N_FACES`` on that box's faces, where slow regions hide;
    :func:`dsmotion.learners._convergence.box_starts`) reaches the same tolerance within
@@ -48,7 +50,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -60,9 +62,11 @@ from dsmotion.data.motion import motion_span_array
 from dsmotion.errors import FitWarning, InvalidInputError, user_stacklevel
 
 from . import _prepare
+from ._arrival import arrival_margins
 from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
+from ._report import AcceptanceReport
 from .fidelity import FIDELITY_THRESHOLD, check_threshold, report_fields, shape_message
 
 __all__ = [
@@ -107,84 +111,6 @@ STEP_BUDGET = 4 * MAX_STEPS
 #: Replace the speed sample at the box points by the model's own speed limit where that proves
 #: criterion 3 (:func:`speed_bound`); False: always sample (for tests and side-by-side timings).
 USE_SPEED_BOUND = True
-
-
-@dataclass(frozen=True)
-class AcceptanceReport:
-    """What :func:`check_acceptance` measured (``learner.result_.acceptance``).
-
-    Attributes
-    ----------
-    accepted : bool
-    arrival_times : tuple of (float or None)
-        Per demonstration start, seconds to reach the goal tolerance (None: not within
-        ``DEMO_TIME_FACTOR`` times that demonstration's duration).
-    demo_durations : tuple of float
-        The durations of the demonstrations' motions (rest excluded), seconds.
-    final_distances : tuple of float
-        Per demonstration start, distance to the goal at arrival or at the time limit (data units).
-    goal_tolerance : float
-        ``GOAL_FRACTION`` of the data's extent (data units).
-    convergence_rate : float
-        Fraction of the random starts that reached the goal tolerance.
-    peak_speed_ratio : float
-        Largest model speed met in the speed box over the demonstrations' peak speed (inf if the
-        model gave a non-finite velocity).
-    failures : tuple of str
-        One line per failed criterion, with the numbers.
-    seconds : float
-        Time the check took.
-    labels : tuple of str
-        The demonstrations' labels, in the order of the per-demonstration fields.
-    peak_speed : float
-        The demonstrations' peak speed (data units / s).
-    n_random_starts : int
-    speed_bound : float
-        When the model's own speed limit proves criterion 3 (:func:`speed_bound`): that limit over
-        the demonstrations' peak speed, and the speed sample at the box points was not taken
-        (``peak_speed_ratio`` is then the largest speed met on the rollouts); NaN when sampled.
-    fidelity : tuple of float
-        Per demonstration, DTW per point between its path and the reproduction from its start,
-        over the extent (:mod:`dsmotion.learners.fidelity`; inf: the reproduction is not finite).
-    worst_fidelity, fidelity_threshold : float
-        The largest of them and the threshold it was compared with.
-    faithful : bool
-        ``worst_fidelity <= fidelity_threshold`` (independent of ``accepted``).
-    """
-
-    accepted: bool
-    arrival_times: tuple[float | None, ...]
-    demo_durations: tuple[float, ...]
-    final_distances: tuple[float, ...]
-    goal_tolerance: float
-    convergence_rate: float
-    peak_speed_ratio: float
-    failures: tuple[str, ...]
-    seconds: float
-    labels: tuple[str, ...] = field(default=())
-    peak_speed: float = float("nan")
-    n_random_starts: int = 0
-    speed_bound: float = float("nan")
-    fidelity: tuple[float, ...] = field(default=())
-    worst_fidelity: float = float("nan")
-    fidelity_threshold: float = float("nan")
-    faithful: bool = True
-
-    def message(self) -> str:
-        """The failures on one line (empty when accepted)."""
-        return "; ".join(self.failures)
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-able dict (non-finite numbers become None)."""
-
-        def clean(v: Any) -> Any:
-            if isinstance(v, float) and not math.isfinite(v):
-                return None
-            if isinstance(v, (list, tuple)):
-                return [clean(u) for u in v]
-            return v
-
-        return {k: clean(v) for k, v in asdict(self).items()}
 
 
 def motion_durations(demos: Any) -> np.ndarray:
@@ -329,7 +255,7 @@ def check_acceptance(
         # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
         zdemos, boxed, sbox = _unit_sets(demos, lo, hi, goal, scale)
-        run = _integrate(unit, boxed, durations, rng, sbox)
+        run = _integrate(unit, boxed, durations, rng, sbox, arrival_margins(demos, durations))
         task.advance()
         bound = speed_bound(model, vpeak)
         vmax, vat = run.vmax, run.vmax_at
@@ -343,7 +269,7 @@ def check_acceptance(
     failures = _failures(
         run, durations, demos.labels, goal, scale, vmax * scale, goal + scale * vat, ratio, vpeak
     )
-    rt = run.times[n_demo:]
+    rt = run.random_times()
     return AcceptanceReport(
         accepted=not failures,
         arrival_times=tuple(float(x) if np.isfinite(x) else None for x in run.times[:n_demo]),
@@ -359,6 +285,7 @@ def check_acceptance(
         n_random_starts=int(rt.size),
         speed_bound=math.nan if bound is None else bound,
         **report_fields(unit, zdemos, run.times, run.horizons, threshold, GOAL_FRACTION),
+        allowed_durations=tuple(float(x) for x in run.horizons[:n_demo] / DEMO_TIME_FACTOR),
     )
 
 
@@ -392,16 +319,28 @@ class _Run:
     #: each row ended (units of the data).
     exhausted: np.ndarray
     ends: np.ndarray
+    n_demo: int
+
+    def random_slice(self) -> slice:
+        return slice(self.n_demo, self.times.shape[0])
+
+    def random_times(self) -> np.ndarray:
+        return self.times[self.random_slice()]
 
 
-def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox) -> _Run:
+def _integrate(
+    unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox, margins=None
+) -> _Run:
     """Criteria 1 and 2 (in units of the data): the rollouts from the demonstrations' starts and
-    from the random starts in the convergence box, with the speed met on the way."""
+    from the random starts in the convergence box, with the speed met on the way; criterion 1
+    allows ``DEMO_TIME_FACTOR`` × each duration × (1 − its margin)
+    (:func:`~._arrival.arrival_margins`; None: no margin)."""
+    allowed = durations * (1.0 - (0.0 if margins is None else np.asarray(margins)))
     randoms = box_starts(zdemos, N_BOX, rng, n_faces=N_FACES)
     randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
     horizons = np.concatenate(
         [
-            DEMO_TIME_FACTOR * durations,
+            DEMO_TIME_FACTOR * allowed,
             np.full(randoms.shape[0], CONVERGENCE_TIME_FACTOR * float(durations.max())),
         ]
     )
@@ -422,7 +361,8 @@ def _integrate(unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, 
         max_steps=STEP_BUDGET,
         return_steps=True,
     )
-    return _Run(times, final, horizons, randoms, vmax, vat, exhausted, ends)
+    n_demo = zdemos.n_demos
+    return _Run(times, final, horizons, randoms, vmax, vat, exhausted, ends, n_demo)
 
 
 def speed_bound(model: Any, vpeak: float) -> float | None:
@@ -468,17 +408,18 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
         for i in range(n_demo)
         if not np.isfinite(run.times[i])
     ]
-    rt = run.times[n_demo:]
+    rs = run.random_slice()
+    rt = run.times[rs]
     reached = np.isfinite(rt)
     if not reached.all():
         rate = float(reached.mean())
-        worst = int(np.argmax(np.where(reached, -np.inf, run.final[n_demo:])))
+        worst = int(np.argmax(np.where(reached, -np.inf, run.final[rs])))
         failures.append(
             f"{int((~reached).sum())} of {rt.size} random starts in the {CONVERGENCE_BOX:g}x box "
             f"did not reach the goal within {CONVERGENCE_TIME_FACTOR * durations.max():.4g} s "
             f"(convergence rate {rate:.4f}; e.g. from "
             f"{_fmt_point(goal + scale * run.randoms[worst])}, still "
-            f"{run.final[n_demo + worst]:.4g} away)" + _stiff_randoms(run, n_demo, goal, scale)
+            f"{run.final[rs.start + worst]:.4g} away)" + _stiff_randoms(run, goal, scale)
         )
     if not ratio <= SPEED_FACTOR:
         failures.append(
@@ -500,21 +441,31 @@ def _demo_failure(run, i: int, label: str, duration: float, tol: float, goal, sc
         )
     return (
         f"from the start of {label!r} the model is still {run.final[i]:.4g} from the goal "
-        f"after {run.horizons[i]:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's "
-        f"{duration:.4g} s (tolerance {tol:.4g}, 1 % of the extent {scale:.4g})"
+        f"after {_allowed(run.horizons[i], duration)} (tolerance {tol:.4g}, 1 % of the extent "
+        f"{scale:.4g})"
     )
 
 
-def _stiff_randoms(run, n_demo: int, goal: np.ndarray, scale: float) -> str:
+def _allowed(horizon: float, duration: float) -> str:
+    """The time criterion 1 allowed, with how it is made."""
+    margin = 100.0 * (1.0 - horizon / (DEMO_TIME_FACTOR * duration))
+    return (
+        f"{horizon:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's {duration:.4g} s less "
+        f"{margin:.2g} % for the duration's uncertainty"
+    )
+
+
+def _stiff_randoms(run, goal: np.ndarray, scale: float) -> str:
     """The part of criterion 2's failure about random starts that ran out of steps, or ""."""
-    ex = np.flatnonzero(run.exhausted[n_demo:])
+    rs = run.random_slice()
+    ex = np.flatnonzero(run.exhausted[rs])
     if ex.size == 0:
         return ""
     j = ex[0]
     return (
         f"; {ex.size} of them stopped after {STEP_BUDGET} integration steps, the field too "
         f"stiff to integrate (e.g. from {_fmt_point(goal + scale * run.randoms[j])}, stopped "
-        f"near {_fmt_point(goal + scale * run.ends[n_demo + j])})"
+        f"near {_fmt_point(goal + scale * run.ends[rs.start + j])})"
     )
 
 

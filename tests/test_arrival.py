@@ -1,0 +1,113 @@
+"""Criterion 1 of the acceptance check with what the data cannot resolve (dsmotion.learners._arrival):
+the margin on a measured duration covers its error, and the check rejects a model that arrives
+inside the margin while it passes the same model without it."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dsmotion import LinearDS, SpeedLimitedDS
+from dsmotion.data import Demonstrations
+from dsmotion.data.lasa import lasa_shapes, load_lasa
+from dsmotion.learners import _arrival
+from dsmotion.learners._arrival import (
+    MARGIN_CAP,
+    MARGIN_FLOOR,
+    NOISE_MARGIN,
+    SAMPLE_MARGIN,
+    arrival_margins,
+)
+from dsmotion.learners._prepare import data_scale, peak_speed, rest_starts
+from dsmotion.learners.acceptance import GOAL_FRACTION, check_acceptance, motion_durations
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_durations import reach
+
+
+def one(t, x) -> Demonstrations:
+    return Demonstrations.from_arrays([x], times_list=[t])
+
+
+# ------------------------------------------------------------------ the margin
+def test_the_margin_is_a_floor_two_sample_periods_and_the_noise() -> None:
+    t, x, _ = reach(rate=100.0, T=1.5, noise=0.0, d=2, seed=3)
+    d = one(t, x)
+    D = motion_durations(d)
+    m = arrival_margins(d, D)[0]
+    # noise-free: the relative noise is the motion's own second differences, tiny at 100 Hz
+    assert MARGIN_FLOOR + SAMPLE_MARGIN * 0.01 / D[0] <= m < MARGIN_FLOOR + 0.03
+    t30, x30, _ = reach(rate=30.0, T=1.5, noise=0.0, d=2, seed=3)
+    d30 = one(t30, x30)
+    m30 = arrival_margins(d30, motion_durations(d30))[0]
+    assert m30 - m == pytest.approx(SAMPLE_MARGIN * (1 / 30 - 1 / 100) / 1.5, rel=0.2, abs=0.004)
+    tn, xn, _ = reach(rate=100.0, T=1.5, noise=0.01, d=2, seed=3)
+    dn = one(tn, xn)
+    mn = arrival_margins(dn, motion_durations(dn))[0]
+    assert mn - m == pytest.approx(NOISE_MARGIN * 0.01, rel=0.25)
+    th, xh, _ = reach(rate=100.0, T=1.5, noise=0.06, d=2, seed=3)
+    dh = one(th, xh)
+    assert arrival_margins(dh, motion_durations(dh))[0] == MARGIN_CAP
+
+
+def test_the_margin_covers_the_measured_durations_excess() -> None:
+    """On minimum-jerk reaches through a via point (30 Hz-1 kHz, rests 0-2 s, noise 0-2 % of the
+    extent), the allowed duration D (1 - m) is at most the true one on at least 90 % of them, and
+    never more than 6 % above it (the measured D alone: 83 % and 15 %)."""
+    ratios = []
+    for rate in (30.0, 100.0, 1000.0):
+        for rests in ((0.0, 0.0), (0.5, 0.5), (2.0, 0.0), (0.0, 2.0)):
+            for noise in (0.0, 0.005, 0.01, 0.02):
+                for seed in range(2):
+                    t, x, truth = reach(
+                        rate=rate, T=1.5, rest0=rests[0], rest1=rests[1], noise=noise, seed=seed
+                    )
+                    d = one(t, x)
+                    D = motion_durations(d)
+                    ratios.append(float(D[0] * (1 - arrival_margins(d, D)[0])) / truth)
+    r = np.array(ratios)
+    assert np.mean(r <= 1.0) >= 0.9, np.sort(r)[-10:]
+    assert r.max() <= 1.06, np.sort(r)[-5:]
+
+
+def test_lasa_margins_are_below_one_percent() -> None:
+    worst = 0.0
+    for s in lasa_shapes():
+        d = load_lasa(s)
+        worst = max(worst, float(arrival_margins(d, motion_durations(d)).max()))
+    assert MARGIN_FLOOR < worst <= 0.0075
+
+
+# ------------------------------------------------------------------ the check
+def reach2(hz: float = 100.0, n: int = 2, rest: float = 0.5) -> Demonstrations:
+    """Straight minimum-jerk reaches of 1.5 s from (0.5, 0.0) and (0.45, 0.1) to the origin."""
+    t = np.arange(0.0, 1.5 + 2 * rest + 1e-9, 1.0 / hz)
+    tau = np.clip((t - rest) / 1.5, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    starts = [np.array([0.5, 0.0]), np.array([0.45, 0.1])][:n]
+    return Demonstrations.from_arrays(
+        [np.outer(1 - s, x0) for x0 in starts], times_list=[t] * n, goal=np.zeros(2)
+    )
+
+
+@pytest.mark.parametrize("hz", [30.0, 100.0])
+def test_an_arrival_inside_the_margin_is_rejected(hz: float, monkeypatch) -> None:
+    """ẋ = −k x arriving at 1.99× the measured duration from the farthest start: accepted without
+    the margin, rejected with it (its margin at 30 Hz is 5 %, at 100 Hz 1.8 %)."""
+    demos = reach2(hz=hz)
+    D = motion_durations(demos)
+    L = data_scale(demos)
+    r0 = np.linalg.norm(rest_starts(demos), axis=1)
+    # arrival from r0 at ln(r0/tol)/k
+    k = float(np.max(np.log(r0 / (GOAL_FRACTION * L)) / (1.99 * D)))
+    model = SpeedLimitedDS(LinearDS(-k * np.eye(2), np.zeros(2)), 1.25 * peak_speed(demos))
+    rep = check_acceptance(model, demos)
+    assert not rep.accepted and "for the duration's uncertainty" in rep.message()
+    monkeypatch.setattr(_arrival, "MARGIN_FLOOR", 0.0)
+    monkeypatch.setattr(_arrival, "SAMPLE_MARGIN", 0.0)
+    monkeypatch.setattr(_arrival, "NOISE_MARGIN", 0.0)
+    rep0 = check_acceptance(model, demos)
+    assert rep0.accepted, rep0.message()
