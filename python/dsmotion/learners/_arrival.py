@@ -19,8 +19,9 @@ models silently (``docs/realistic-data.md``, "Random recording sets").  So the t
 (:func:`dsmotion.data.motion.position_noise`) and E the demonstration's extent
 (:func:`dsmotion.data.motion.relative_noise`).  It covers the measured duration's excess over the
 true one on 90 % of those reaches (97.6 % without noise, 92 % at 1 %, 97.6 % at 2 %).  A LASA
-demonstration (1000 samples, σ/E ≤ 1.5·10⁻⁵) gets m ≤ 0.7 %: 1.986× its duration, and the
-slowest fitted LASA model arrives at 1.973×.
+demonstration (1000 samples, σ/E ≤ 1.5·10⁻⁵) gets m ≤ 0.7 %: 1.986× its duration; of the
+LASA bench's 180 fits (seds, diffeo, lmds, both protocols) one LMDS fit arrives inside it and now
+warns.  The learners' own demo-start checks (SEDS's repairs, LMDS's) still allow 2×.
 
 Not done (measured, 17 Dec 2026): integrating also from the ``2 d`` points 1 % of the extent
 about each start, where a model can be slow on one side of a start (an LMDS fit of two noisy
