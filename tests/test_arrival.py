@@ -111,3 +111,32 @@ def test_an_arrival_inside_the_margin_is_rejected(hz: float, monkeypatch) -> Non
     monkeypatch.setattr(_arrival, "NOISE_MARGIN", 0.0)
     rep0 = check_acceptance(model, demos)
     assert rep0.accepted, rep0.message()
+
+
+#: Cells of benches/random_recordings.py that were SILENT at 7051d58 (accepted without a word, the
+#: judge's arrival from a true start 2.00-2.21x the motion duration): the margin makes them keep
+#: the promise, a FitWarning naming the duration's uncertainty or a model the judge passes.
+FORMERLY_SILENT = [
+    (2003, "seds"),
+    (3003, "diffeo"),
+    (3007, "diffeo"),
+    (3007, "diffeo_refined"),
+    (4004, "diffeo"),
+    (4009, "seds"),
+    (4009, "diffeo"),
+    (4011, "seds"),
+]
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize(("seed", "method"), FORMERLY_SILENT)
+def test_random_sets_that_were_silent_keep_the_promise(seed: int, method: str) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    import random_recordings
+    import unseen_suite
+
+    case, _ = random_recordings.make_set(seed)
+    row = unseen_suite.run_cell(method, case, timeout=0)
+    assert row["verdict"] in random_recordings.KEPT, row
+    if not row["judge"]:
+        assert any("for the duration's uncertainty" in w for w in row["fit_warning"]), row
