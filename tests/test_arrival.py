@@ -1,6 +1,6 @@
 """Criterion 1 of the acceptance check with what the data cannot resolve (dsmotion.learners._arrival):
-the margin on a measured duration covers its error, and the check rejects a model that arrives
-inside the margin while it passes the same model without it."""
+the margin on a measured duration covers its error, the probes about each start find a model slow
+on one side of it, and the check rejects both kinds of model while passing them without."""
 
 from __future__ import annotations
 
@@ -19,7 +19,9 @@ from dsmotion.learners._arrival import (
     MARGIN_FLOOR,
     NOISE_MARGIN,
     SAMPLE_MARGIN,
+    START_RADIUS,
     arrival_margins,
+    start_probes,
 )
 from dsmotion.learners._prepare import data_scale, peak_speed, rest_starts
 from dsmotion.learners.acceptance import GOAL_FRACTION, check_acceptance, motion_durations
@@ -81,7 +83,16 @@ def test_lasa_margins_are_below_one_percent() -> None:
     assert MARGIN_FLOOR < worst <= 0.0075
 
 
-# ------------------------------------------------------------------ the check
+# ------------------------------------------------------------------ the probes
+def test_probes_are_two_per_axis_about_each_start() -> None:
+    S = np.array([[1.0, 2.0, 3.0], [-1.0, 0.0, 0.5]])
+    P, owner = start_probes(S, 0.01)
+    assert P.shape == (12, 3) and owner.tolist() == [0] * 6 + [1] * 6
+    off = P - S[owner]
+    assert np.allclose(np.linalg.norm(off, axis=1), 0.01)
+    assert np.allclose(off[:6], np.kron(np.eye(3), [[1.0], [-1.0]]) * 0.01)
+
+
 def reach2(hz: float = 100.0, n: int = 2, rest: float = 0.5) -> Demonstrations:
     """Straight minimum-jerk reaches of 1.5 s from (0.5, 0.0) and (0.45, 0.1) to the origin."""
     t = np.arange(0.0, 1.5 + 2 * rest + 1e-9, 1.0 / hz)
@@ -93,6 +104,38 @@ def reach2(hz: float = 100.0, n: int = 2, rest: float = 0.5) -> Demonstrations:
     )
 
 
+class SlowPatch:
+    """ẋ = −k x at most 0.9 fast, slowed 10⁴× inside a disc (``radius``) about ``centre``."""
+
+    def __init__(self, k: float, centre, radius: float) -> None:
+        self.k, self.centre, self.radius = k, np.asarray(centre, float), radius
+        self.goal = np.zeros(2)
+
+    def velocity_batch(self, X):
+        X = np.asarray(X, float)
+        inside = np.linalg.norm(X - self.centre, axis=1) < self.radius
+        V = -self.k * X / np.maximum(1.0, self.k * np.linalg.norm(X, axis=1) / 0.9)[:, None]
+        return V * np.where(inside, 1e-4, 1.0)[:, None]
+
+
+def test_a_model_slow_on_one_side_of_a_start_is_rejected() -> None:
+    demos = reach2()
+    L = data_scale(demos)
+    s0 = rest_starts(demos)[0]
+    # the disc holds the +y probe of demonstration 0 but neither its start nor its path (the x axis)
+    model = SlowPatch(4.0, s0 + np.array([0.0, START_RADIUS * L]), 0.8 * START_RADIUS * L)
+    rep = check_acceptance(model, demos)
+    assert not rep.accepted, rep.message()
+    assert all(t is not None for t in rep.arrival_times), rep.message()  # from the starts: in time
+    assert rep.probe_arrival_times[0] is None and rep.probe_arrival_times[1] is not None
+    msg = rep.failures[0]  # (a random start may also land in the disc)
+    assert len(rep.failures) == 1 or "random starts" in rep.failures[1], rep.failures
+    assert "1 % of the extent from the start of 'demo_0'" in msg and "slow on that side" in msg
+    # the same field without the patch passes
+    fine = check_acceptance(SlowPatch(4.0, s0, 0.0), demos)
+    assert fine.accepted and all(t is not None for t in fine.probe_arrival_times)
+
+
 @pytest.mark.parametrize("hz", [30.0, 100.0])
 def test_an_arrival_inside_the_margin_is_rejected(hz: float, monkeypatch) -> None:
     """ẋ = −k x arriving at 1.99× the measured duration from the farthest start: accepted without
@@ -101,8 +144,8 @@ def test_an_arrival_inside_the_margin_is_rejected(hz: float, monkeypatch) -> Non
     D = motion_durations(demos)
     L = data_scale(demos)
     r0 = np.linalg.norm(rest_starts(demos), axis=1)
-    # arrival from r0 at ln(r0/tol)/k
-    k = float(np.max(np.log(r0 / (GOAL_FRACTION * L)) / (1.99 * D)))
+    # arrival from r0 at ln(r0/tol)/k; the probes are at most 1 % of L farther
+    k = float(np.max(np.log((r0 + START_RADIUS * L) / (GOAL_FRACTION * L)) / (1.99 * D)))
     model = SpeedLimitedDS(LinearDS(-k * np.eye(2), np.zeros(2)), 1.25 * peak_speed(demos))
     rep = check_acceptance(model, demos)
     assert not rep.accepted and "for the duration's uncertainty" in rep.message()
@@ -114,9 +157,10 @@ def test_an_arrival_inside_the_margin_is_rejected(hz: float, monkeypatch) -> Non
 
 
 #: Cells of benches/random_recordings.py that were SILENT at 7051d58 (accepted without a word, the
-#: judge's arrival from a true start 2.00-2.21x the motion duration): the margin makes them keep
-#: the promise, a FitWarning naming the duration's uncertainty or a model the judge passes.
+#: judge's arrival from a true start 2.00-2.37x the motion duration): the margin and the probes
+#: make them keep the promise, a FitWarning naming the allowed time or a model the judge passes.
 FORMERLY_SILENT = [
+    (1002, "lmds"),  # slow on one side of a start: the probes
     (2003, "seds"),
     (3003, "diffeo"),
     (3007, "diffeo"),
@@ -125,6 +169,7 @@ FORMERLY_SILENT = [
     (4009, "seds"),
     (4009, "diffeo"),
     (4011, "seds"),
+    (3009, "seds"),  # good at 7051d58; SILENT (2.73x) under the margin without the probes
 ]
 
 
@@ -137,6 +182,6 @@ def test_random_sets_that_were_silent_keep_the_promise(seed: int, method: str) -
 
     case, _ = random_recordings.make_set(seed)
     row = unseen_suite.run_cell(method, case, timeout=0)
-    assert row["verdict"] in random_recordings.KEPT, row
+    assert row["verdict"] != "SILENT", row  # (a shape verdict is the fidelity criterion's)
     if not row["judge"]:
         assert any("for the duration's uncertainty" in w for w in row["fit_warning"]), row

@@ -70,8 +70,9 @@ def test_csv_at_rest_fitted_by_seds_reaches_the_goal_and_eval_agrees(capsys, tmp
 
 
 def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path, resting):
-    """Without rest trimming SEDS creeps from a resting start: the FitWarning is printed (always),
-    --strict turns it into exit code 3, and `eval` states the disagreement."""
+    """Without rest trimming SEDS creeps from a resting start (or from a point 1 % about it): the
+    FitWarning is printed (always), --strict turns it into exit code 3, and `eval` states the
+    disagreement when a start itself creeps."""
     out_file = tmp_path / "seds_raw.json"
     code, out, err = run(
         capsys, "fit", resting, "--method", "seds", "--no-trim-rest", "--out", out_file
@@ -79,8 +80,9 @@ def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path,
     assert code == 0
     assert "acceptance check FAILED" in out
     assert re.search(
-        r"warning: FitWarning: SEDS: the fitted model failed the acceptance check: from the start of "
-        r"'demo_\d' the model is still 0\.\d+ from the goal",
+        r"warning: FitWarning: SEDS: the fitted model failed the acceptance check: from (the start "
+        r"of 'demo_\d'|\[[^]]+\], 1 % of the extent from the start of 'demo_\d' \([^)]+\),) the "
+        r"model is still 0\.\d+ from the goal",
         err,
     )
     code, _, err = run(
@@ -97,11 +99,13 @@ def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path,
     assert code == 3 and "FitWarning" in err and "exit code 3" in err
     assert out_file.exists()  # written for inspection
     code, out, _ = run(capsys, "eval", out_file, resting, "--starts", "100")
-    assert (
-        code == 0
-        and "NOTE" in out
-        and "does not reproduce the motion in time" in " ".join(out.split())
-    )
+    assert code == 0
+    first = err.split("failed the acceptance check: ")[1].split("; ")[0]
+    if first.startswith("from the start of"):  # a start itself creeps: eval says so too
+        assert "NOTE" in out and "does not reproduce the motion in time" in " ".join(out.split())
+    else:  # a point 1 % about a start creeps (the check's probes, which eval does not integrate)
+        assert "1 % of the extent from the start of" in first and "slow on that side" in first
+        assert "NOTE" not in out and "arrival from each demonstration's start" in out
 
 
 def test_trim_rest_flag_reaches_the_learner(capsys, tmp_path, resting, monkeypatch):

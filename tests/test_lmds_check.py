@@ -57,9 +57,13 @@ def test_repairable_base_runs_its_own_check(angle):
     learner = LMDS(base="seds", base_options={"n_components": 3, "n_candidates": 1})
     learner.fit(angle)
     check = learner.result_.convergence_check
-    assert check["repaired"] is True and "source" not in check
-    # the own box starts (n_check=100 less those at the goal)
-    assert 75 <= check["n_starts"] <= learner.n_check == 100
+    assert check["repaired"] is True and check["rounds"] >= 1
+    # Its last repair round still fails (a point 1 % about Angle[0]'s start arrives 0.58 mm from
+    # the goal, tolerance 0.49, since the probes of dsmotion.learners._arrival): the record is
+    # then the acceptance check's, updated with the own check's rounds.  (Before the probes the
+    # own check passed and its record counted its own box starts, n_check = 100.)
+    assert check["source"] == "acceptance"
+    assert check["n_starts"] == learner.result_.acceptance.n_random_starts
 
 
 def test_base_check_uses_base_n_check_box_starts(angle):

@@ -675,20 +675,22 @@ def test_reaches_start_crawl_is_repaired_by_dropping_the_acceleration_phase(monk
 def test_cshape_is_accepted_without_dropping_the_acceleration_phase():
     """LASA CShape: the first fit (seed 0) left three demo starts 36-40 mm from the goal after 2x
     their duration; the only repair was the refit with the acceleration phase trimmed, ē 0.379.
-    Further seeds (``n_candidates``) give an accepted fit with the slow starts kept."""
+    With the default jittered copies a further seed (``n_candidates``) gives an accepted fit with
+    the slow starts kept.  Without them (``jitter=0``) every seed's fit was accepted until the
+    check also integrated from the points 1 % about each start (dsmotion.learners._arrival): now
+    none of the 3 seeds passes those, and the refit without the acceleration phase is kept."""
     demos = load_lasa("CShape")
-    learner = SEDS(jitter=0.0)
-    model = learner.fit(demos)
-    r = learner.result_
-    assert r.trim_rest == dict(LEARNER_TRIM) and r.n_candidates == 3 and r.seed != 0
-    _accepted(learner, model, demos)
-    assert seds_error(model, demos) < 0.2
-    # with the default jittered copies the first fit (seed 0) is accepted: one candidate
     default = SEDS()
     model = default.fit(demos)
-    assert default.result_.n_candidates == 1 and default.result_.trim_rest == dict(LEARNER_TRIM)
+    r = default.result_
+    assert r.trim_rest == dict(LEARNER_TRIM) and 1 < r.n_candidates <= 3 and r.seed != 0
     _accepted(default, model, demos)
     assert seds_error(model, demos) < 0.2
+    bare = SEDS(jitter=0.0)
+    model = bare.fit(demos)
+    assert bare.result_.trim_rest is True and bare.result_.n_candidates == 4
+    _accepted(bare, model, demos)
+    assert seds_error(model, demos) < 0.4
 
 
 def test_n_candidates_is_validated():

@@ -153,7 +153,8 @@ SHAPE_WARNED: dict[tuple[str, str], str] = {
     "the extent, arrival 0.5x the motion duration)",
     ("spiral_2d", "diffeo_refined"): "accepted, no warning; DTW/pt 14 % of the extent",
     ("long_60s", "diffeo"): "accepted, no warning; 60 s demos: DTW/pt 16 % of the extent",
-    ("mixed_durations", "lmds"): "accepted, no warning; 0.6/2/6 s demos: DTW/pt 12 % of the extent",
+    # (mixed_durations × lmds, 0.6/2/6 s demos at DTW/pt 12 %, is `good` since the demo-start
+    # checks also integrate from the points 1 % about each start: dsmotion.learners._arrival)
     # Heuristic diffeo on 3-D reaches from starts in different directions (the same reaches
     # without the spike: 11.3 % / 13.6 %; the epoch timestamps give the result of times from 0).
     ("spike_5cm", "diffeo"): "accepted, no warning; DTW/pt 11.8 % of the extent",

@@ -55,6 +55,9 @@ def acceptance_line(report: Any) -> str:
     ratios = [t / d for t, d in zip(report.arrival_times, report.demo_durations) if t is not None]
     arrived = sum(t is not None for t in report.arrival_times)
     worst = f", slowest at {max(ratios):.2f}x its duration" if ratios else ""
+    probes = getattr(report, "probe_arrival_times", ())
+    if probes:
+        worst += f" ({sum(t is not None for t in probes)} with every point 1 % about it)"
     return (
         f"acceptance check {'passed' if report.accepted else 'FAILED'}: {arrived} of "
         f"{len(report.arrival_times)} demonstration starts reach the goal in time{worst}; "

@@ -1,5 +1,5 @@
 """What criterion 1 of the acceptance check (:mod:`dsmotion.learners.acceptance`) allows: the time
-from each demonstration's start.
+from each demonstration's start, and the starts it is integrated from.
 
 **Time.**  The check allows ``DEMO_TIME_FACTOR`` (2×) a demonstration's motion duration, but that
 duration is measured (:func:`dsmotion.data.motion.motion_span_array`), and a measurement is
@@ -19,17 +19,18 @@ models silently (``docs/realistic-data.md``, "Random recording sets").  So the t
 (:func:`dsmotion.data.motion.position_noise`) and E the demonstration's extent
 (:func:`dsmotion.data.motion.relative_noise`).  It covers the measured duration's excess over the
 true one on 90 % of those reaches (97.6 % without noise, 92 % at 1 %, 97.6 % at 2 %).  A LASA
-demonstration (1000 samples, σ/E ≤ 1.5·10⁻⁵) gets m ≤ 0.7 %: 1.986× its duration; of the
-LASA bench's 180 fits (seds, diffeo, lmds, both protocols) one LMDS fit arrives inside it and now
-warns.  The learners' own demo-start checks (SEDS's repairs, LMDS's) still allow 2×.
+demonstration (1000 samples, σ/E ≤ 1.5·10⁻⁵) gets m ≤ 0.7 %: 1.986× its duration.
 
-Not done (measured, 17 Dec 2026): integrating also from the ``2 d`` points 1 % of the extent
-about each start, where a model can be slow on one side of a start (an LMDS fit of two noisy
-3-D reaches arrived at 1.66× from the recorded start and at up to 2.37× from points within 1 %
-of it).  In the check alone it turned 4 more LASA LMDS fits into FitWarnings; in the learners'
-own demo-start checks too (so the repairs answer it) it changed 41 of the 120 LASA SEDS/LMDS
-entries, with 3 warnings fewer and mixed means; it needs its tests on LASA fits redone first
-(``docs/realistic-data.md`` §7.6).
+**Starts.**  The arm is never put down exactly at a demonstration's start, and the recorded start
+is itself off the true one by the noise.  A model can be slow on one side of a start (an LMDS fit
+of two noisy 3-D reaches arrived at 1.66× from the recorded start and at 1.38–2.37× from twelve
+starts within 1 % of the extent of it; from 1 % off LASA DoubleBendedLine[1]'s start an LMDS fit
+was still 27 % of the extent away at 2× its duration).  So criterion 1 also integrates from the
+``2 d`` points ``START_RADIUS`` (1 %, the goal tolerance) of the extent from each start, along ±
+each axis (:func:`start_probes`), with the same allowed time: the model must arrive in time from
+a start's neighbourhood, not from one point of it.  The learners' own demo-start checks
+(:func:`dsmotion.learners.seds.frame._demo_check`: SEDS's repairs, LMDS's) integrate from the
+same points with the same times, so that the repairs answer what the check asks.
 """
 
 from __future__ import annotations
@@ -45,7 +46,9 @@ __all__ = [
     "MARGIN_FLOOR",
     "NOISE_MARGIN",
     "SAMPLE_MARGIN",
+    "START_RADIUS",
     "arrival_margins",
+    "start_probes",
 ]
 
 #: The margin's constant part (the noise-free measurement's own error, minimum-jerk law aside).
@@ -54,6 +57,8 @@ MARGIN_FLOOR = 0.005
 SAMPLE_MARGIN = 2.0
 #: The margin per unit of relative position noise σ/E.
 NOISE_MARGIN = 4.0
+#: Distance of the probe starts from each demonstration's start, over the data's extent.
+START_RADIUS = 0.01
 #: Largest margin: at least 0.8 × the measured duration is always allowed twice.
 MARGIN_CAP = 0.2
 
@@ -68,3 +73,16 @@ def arrival_margins(demos: Any, durations: np.ndarray) -> np.ndarray:
         noise = NOISE_MARGIN * relative_noise(tr.times, tr.positions)
         out[i] = min(MARGIN_CAP, MARGIN_FLOOR + resolution + noise)
     return out
+
+
+def start_probes(starts: np.ndarray, radius: float = START_RADIUS) -> tuple[np.ndarray, np.ndarray]:
+    """``(points, owner)``: the ``2 d`` points ``radius`` from each row of ``starts`` (n, d) along
+    ± each axis, in the order start 0 (+e₀, −e₀, +e₁, …), start 1, …, and the index of the start
+    each belongs to.  ``starts`` and ``radius`` are in the same units."""
+    starts = np.asarray(starts, dtype=np.float64)
+    n, d = starts.shape
+    steps = np.zeros((2 * d, d))
+    steps[0::2][np.arange(d), np.arange(d)] = radius
+    steps[1::2][np.arange(d), np.arange(d)] = -radius
+    points = (starts[:, None, :] + steps[None, :, :]).reshape(n * 2 * d, d)
+    return points, np.repeat(np.arange(n), 2 * d)

@@ -54,6 +54,9 @@ class AcceptanceReport:
     allowed_durations : tuple of float
         Per demonstration, its duration less its margin (:func:`~._arrival.arrival_margins`):
         criterion 1 allows ``DEMO_TIME_FACTOR`` times this, seconds.
+    probe_arrival_times : tuple of (float or None)
+        Per demonstration, the latest arrival from the points about its start
+        (:func:`~._arrival.start_probes`), seconds (None: one of them did not arrive in time).
     """
 
     accepted: bool
@@ -74,6 +77,7 @@ class AcceptanceReport:
     fidelity_threshold: float = float("nan")
     faithful: bool = True
     allowed_durations: tuple[float, ...] = field(default=())
+    probe_arrival_times: tuple[float | None, ...] = field(default=())
 
     def message(self) -> str:
         """The failures on one line (empty when accepted)."""

@@ -2,7 +2,8 @@
 
 A learned model ẋ = f(x) is *accepted* when
 
-1. **arrival** — from every demonstration's start it reaches the goal, within
+1. **arrival** — from every demonstration's start, and from ``2 d`` points 1 % of the extent
+   about it (:func:`dsmotion.learners._arrival.start_probes`), it reaches the goal, within
    ``GOAL_FRACTION`` (1 %) of the data's extent (:func:`dsmotion.learners._prepare.data_scale`),
    within ``DEMO_TIME_FACTOR`` (2×) that demonstration's duration less the duration's
    uncertainty (:func:`dsmotion.learners._arrival.arrival_margins`: a sample period at either
@@ -62,7 +63,7 @@ from dsmotion.data.motion import motion_span_array
 from dsmotion.errors import FitWarning, InvalidInputError, user_stacklevel
 
 from . import _prepare
-from ._arrival import arrival_margins
+from ._arrival import START_RADIUS, arrival_margins, start_probes
 from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
@@ -176,14 +177,17 @@ def _unit_demos(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrat
 
 
 def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
-    """Criterion 1 alone (for :func:`dsmotion.metrics.demo_arrivals`): the reproduction from
-    every demonstration's start (a resting one's mean), up to ``DEMO_TIME_FACTOR`` × its duration."""
+    """Criterion 1 from the demonstrations' starts alone (for :func:`dsmotion.metrics.demo_arrivals`):
+    the reproduction from every demonstration's start (a resting one's mean), up to
+    ``DEMO_TIME_FACTOR`` × its allowed duration (:func:`~._arrival.arrival_margins`); the probes
+    about the starts are the acceptance check's."""
     demos = as_demonstrations(demonstrations)
     goal = np.asarray(getattr(model, "goal", demos.goal), dtype=np.float64).reshape(-1)
     if goal.shape != (demos.dim,):
         goal = np.asarray(demos.goal, dtype=np.float64)
     scale = data_scale(demos)
     durations = motion_durations(demos)
+    allowed = durations * (1.0 - arrival_margins(demos, durations))
     unit = _Unit(model, goal, scale)
     starts = (_prepare.rest_starts(demos) - goal) / scale
     times, final = arrivals(
@@ -191,7 +195,7 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
         starts,
         np.zeros(demos.dim),
         GOAL_FRACTION,
-        DEMO_TIME_FACTOR * durations,
+        DEMO_TIME_FACTOR * allowed,
         float(durations.min()) / STEPS_PER_DURATION,
     )
     ok = np.isfinite(times)
@@ -286,6 +290,7 @@ def check_acceptance(
         speed_bound=math.nan if bound is None else bound,
         **report_fields(unit, zdemos, run.times, run.horizons, threshold, GOAL_FRACTION),
         allowed_durations=tuple(float(x) for x in run.horizons[:n_demo] / DEMO_TIME_FACTOR),
+        probe_arrival_times=tuple(run.probe_worst(n_demo)),
     )
 
 
@@ -307,7 +312,8 @@ def _check_inputs(model: Any, demos: Demonstrations, seed: Any) -> np.ndarray:
 
 @dataclass
 class _Run:
-    """The integration of :func:`check_acceptance`: demonstration starts first, then random ones."""
+    """The integration of :func:`check_acceptance`: demonstration starts first, then the random
+    ones, then the probes about the demonstration starts (``probe_owner``: whose)."""
 
     times: np.ndarray
     final: np.ndarray
@@ -320,12 +326,26 @@ class _Run:
     exhausted: np.ndarray
     ends: np.ndarray
     n_demo: int
+    probes: np.ndarray
+    probe_owner: np.ndarray
 
     def random_slice(self) -> slice:
-        return slice(self.n_demo, self.times.shape[0])
+        return slice(self.n_demo, self.n_demo + self.randoms.shape[0])
 
     def random_times(self) -> np.ndarray:
         return self.times[self.random_slice()]
+
+    def probe_rows(self, i: int) -> np.ndarray:
+        """The rows of the probes about demonstration ``i``'s start."""
+        return self.random_slice().stop + np.flatnonzero(self.probe_owner == i)
+
+    def probe_worst(self, n_demo: int) -> list[float | None]:
+        """Per demonstration, the latest probe arrival (None: a probe did not arrive)."""
+        out: list[float | None] = []
+        for i in range(n_demo):
+            t = self.times[self.probe_rows(i)]
+            out.append(None if not np.all(np.isfinite(t)) else float(t.max(initial=0.0)))
+        return out
 
 
 def _integrate(
@@ -338,17 +358,19 @@ def _integrate(
     allowed = durations * (1.0 - (0.0 if margins is None else np.asarray(margins)))
     randoms = box_starts(zdemos, N_BOX, rng, n_faces=N_FACES)
     randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
+    probes, owner = start_probes(zdemos.starts(), START_RADIUS)
     horizons = np.concatenate(
         [
             DEMO_TIME_FACTOR * allowed,
             np.full(randoms.shape[0], CONVERGENCE_TIME_FACTOR * float(durations.max())),
+            DEMO_TIME_FACTOR * allowed[owner],
         ]
     )
     dt = max(
         float(durations.min()) / STEPS_PER_DURATION,
         CONVERGENCE_TIME_FACTOR * float(durations.max()) / MAX_STEPS,
     )
-    starts = np.vstack([zdemos.starts(), randoms])
+    starts = np.vstack([zdemos.starts(), randoms, probes])
     zgoal = np.zeros(zdemos.dim)
     times, final, vmax, vat, _, exhausted, ends = arrivals(
         unit,
@@ -362,7 +384,7 @@ def _integrate(
         return_steps=True,
     )
     n_demo = zdemos.n_demos
-    return _Run(times, final, horizons, randoms, vmax, vat, exhausted, ends, n_demo)
+    return _Run(times, final, horizons, randoms, vmax, vat, exhausted, ends, n_demo, probes, owner)
 
 
 def speed_bound(model: Any, vpeak: float) -> float | None:
@@ -403,11 +425,12 @@ def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> l
     """One line per failed criterion, with the numbers (data units)."""
     tol = GOAL_FRACTION * scale
     n_demo = len(labels)
-    failures = [
-        _demo_failure(run, i, labels[i], durations[i], tol, goal, scale)
-        for i in range(n_demo)
-        if not np.isfinite(run.times[i])
-    ]
+    failures = []
+    for i, worst in enumerate(run.probe_worst(n_demo)):
+        if not np.isfinite(run.times[i]):
+            failures.append(_demo_failure(run, i, labels[i], durations[i], tol, goal, scale))
+        elif worst is None:
+            failures.append(_probe_failure(run, i, labels[i], durations[i], tol, goal, scale))
     rs = run.random_slice()
     rt = run.times[rs]
     reached = np.isfinite(rt)
@@ -452,6 +475,20 @@ def _allowed(horizon: float, duration: float) -> str:
     return (
         f"{horizon:.4g} s = {DEMO_TIME_FACTOR:g}x the demonstration's {duration:.4g} s less "
         f"{margin:.2g} % for the duration's uncertainty"
+    )
+
+
+def _probe_failure(run, i: int, label: str, duration: float, tol: float, goal, scale) -> str:
+    """The failure of criterion 1 from a point about the start of demonstration ``i``."""
+    rows = run.probe_rows(i)
+    j = rows[int(np.argmax(np.where(np.isfinite(run.times[rows]), -np.inf, run.final[rows])))]
+    k = j - run.random_slice().stop
+    stiff = " (the integration ran out of steps there: the field is stiff)" * bool(run.exhausted[j])
+    return (
+        f"from {_fmt_point(goal + scale * run.probes[k])}, {100 * START_RADIUS:g} % of the "
+        f"extent from the start of {label!r} (which arrives in {run.times[i]:.4g} s), the model "
+        f"is still {run.final[j]:.4g} from the goal after {_allowed(run.horizons[j], duration)}"
+        f"{stiff}: it is slow on that side of the start (tolerance {tol:.4g})"
     )
 
 

@@ -16,8 +16,9 @@ import numpy as np
 from dsmotion.core import SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidParameterError
+from dsmotion.learners._arrival import START_RADIUS, arrival_margins, start_probes
 from dsmotion.learners._convergence import reach_goal
-from dsmotion.learners._prepare import Frame, peak_speed, prepare, rest_starts
+from dsmotion.learners._prepare import Frame, data_scale, peak_speed, prepare, rest_starts
 from dsmotion.learners.acceptance import motion_durations
 
 __all__ = ["LEARNER_TRIM"]
@@ -37,12 +38,20 @@ def _speed_limited(model: Any, max_speed: float | None) -> Any:
 
 
 def _demo_check(frame: Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
-    """Starts (normalised) and time steps of the learners' own demo-start check: the
-    demonstrations' starts as the acceptance check takes them (the mean of a resting start,
-    :func:`~dsmotion.learners._prepare.rest_start`), and 1/400 of each one's
-    motion duration (:func:`~dsmotion.learners.acceptance.motion_durations`); :func:`_demo_reach`
-    integrates 800 steps, the acceptance criterion's 2 × the duration."""
-    return frame.positions(rest_starts(raw)), motion_durations(raw) / 400.0
+    """Starts (normalised) and time steps of the learners' own demo-start check: those of the
+    acceptance check's criterion 1 (:mod:`dsmotion.learners._arrival`), so that the repairs
+    answer what the check asks.  The demonstrations' starts as the check takes them (the mean of
+    a resting start, :func:`~dsmotion.learners._prepare.rest_start`), then the probes about each
+    (:func:`~dsmotion.learners._arrival.start_probes`, 1 % of the data's extent), and 1/400 of
+    each one's allowed duration (its motion duration,
+    :func:`~dsmotion.learners.acceptance.motion_durations`, less its margin,
+    :func:`~dsmotion.learners._arrival.arrival_margins`); :func:`_demo_reach` integrates 800
+    steps, the acceptance criterion's 2 × the allowed duration."""
+    durations = motion_durations(raw)
+    dts = durations * (1.0 - arrival_margins(raw, durations)) / 400.0
+    starts = rest_starts(raw)
+    probes, owner = start_probes(starts, START_RADIUS * data_scale(raw))
+    return frame.positions(np.vstack([starts, probes])), np.concatenate([dts, dts[owner]])
 
 
 def _demo_reach(model: Any, starts: np.ndarray, dts: np.ndarray, goal: np.ndarray, tol: float):

@@ -35,8 +35,9 @@ class CheckSetup:
     """What the check needs besides the fit (normalised units)."""
 
     seed: int  #: the run's seed (check starts)
-    demo_starts: np.ndarray  #: (N, d) the demonstrations' first samples
-    demo_dt: np.ndarray  #: (N,) the time step of each one's reproduction
+    #: (M, d) the demonstrations' starts and the probes about them (frame._demo_check)
+    demo_starts: np.ndarray
+    demo_dt: np.ndarray  #: (M,) the time step of each one's reproduction
     max_speed: float | None  #: the speed limit of the returned model
     #: called once, when the first repair round begins (schedule.run_candidates)
     on_repair: Callable[[], None] | None = None
