@@ -289,8 +289,7 @@ def check_acceptance(
         n_random_starts=int(rt.size),
         speed_bound=math.nan if bound is None else bound,
         **report_fields(unit, zdemos, run.times, run.horizons, threshold, GOAL_FRACTION),
-        allowed_durations=tuple(float(x) for x in run.horizons[:n_demo] / DEMO_TIME_FACTOR),
-        probe_arrival_times=tuple(run.probe_worst(n_demo)),
+        **run.allowance_fields(),
     )
 
 
@@ -338,6 +337,14 @@ class _Run:
     def probe_rows(self, i: int) -> np.ndarray:
         """The rows of the probes about demonstration ``i``'s start."""
         return self.random_slice().stop + np.flatnonzero(self.probe_owner == i)
+
+    def allowance_fields(self) -> dict[str, Any]:
+        """The report's ``allowed_durations`` and ``probe_arrival_times``."""
+        allowed = self.horizons[: self.n_demo] / DEMO_TIME_FACTOR
+        return {
+            "allowed_durations": tuple(float(x) for x in allowed),
+            "probe_arrival_times": tuple(self.probe_worst(self.n_demo)),
+        }
 
     def probe_worst(self, n_demo: int) -> list[float | None]:
         """Per demonstration, the latest probe arrival (None: a probe did not arrive)."""
