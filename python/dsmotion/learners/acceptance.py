@@ -358,10 +358,11 @@ class _Run:
 def _integrate(
     unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox, margins=None
 ) -> _Run:
-    """Criteria 1 and 2 (in units of the data): the rollouts from the demonstrations' starts and
-    from the random starts in the convergence box, with the speed met on the way; criterion 1
-    allows ``DEMO_TIME_FACTOR`` × each duration × (1 − its margin)
-    (:func:`~._arrival.arrival_margins`; None: no margin)."""
+    """Criteria 1 and 2 (in units of the data): the rollouts from the demonstrations' starts,
+    from the random starts in the convergence box and from the probes about the demonstration
+    starts (:func:`~._arrival.start_probes`), with the speed met on the way; criterion 1 allows
+    ``DEMO_TIME_FACTOR`` × each duration × (1 − its margin) (:func:`~._arrival.arrival_margins`;
+    None: no margin), from a start and from its probes alike."""
     allowed = durations * (1.0 - (0.0 if margins is None else np.asarray(margins)))
     randoms = box_starts(zdemos, N_BOX, rng, n_faces=N_FACES)
     randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
