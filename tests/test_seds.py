@@ -676,7 +676,7 @@ def test_cshape_is_accepted_without_dropping_the_acceleration_phase():
     """LASA CShape: the first fit (seed 0) left three demo starts 36-40 mm from the goal after 2x
     their duration; the only repair was the refit with the acceleration phase trimmed, ē 0.379.
     With the default jittered copies a further seed (``n_candidates``) gives an accepted fit with
-    the slow starts kept.  Without them (``jitter=0``) every seed's fit was accepted until the
+    the slow starts kept.  Without them (``jitter=0``) the third seed's fit was accepted until the
     check also integrated from the points 1 % about each start (dsmotion.learners._arrival): now
     none of the 3 seeds passes those, and the refit without the acceleration phase is kept."""
     demos = load_lasa("CShape")
