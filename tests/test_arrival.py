@@ -20,6 +20,7 @@ from dsmotion.learners._arrival import (
     NOISE_MARGIN,
     SAMPLE_MARGIN,
     START_RADIUS,
+    allowed_durations,
     arrival_margins,
     start_probes,
 )
@@ -69,7 +70,7 @@ def test_the_margin_covers_the_measured_durations_excess() -> None:
                     )
                     d = one(t, x)
                     D = motion_durations(d)
-                    ratios.append(float(D[0] * (1 - arrival_margins(d, D)[0])) / truth)
+                    ratios.append(float(allowed_durations(d, D)[0]) / truth)
     r = np.array(ratios)
     assert np.mean(r <= 1.0) >= 0.9, np.sort(r)[-10:]
     assert r.max() <= 1.06, np.sort(r)[-5:]

@@ -55,7 +55,7 @@ def acceptance_line(report: Any) -> str:
     ratios = [t / d for t, d in zip(report.arrival_times, report.demo_durations) if t is not None]
     arrived = sum(t is not None for t in report.arrival_times)
     worst = f", slowest at {max(ratios):.2f}x its duration" if ratios else ""
-    probes = getattr(report, "probe_arrival_times", ())
+    probes = getattr(report, "probe_arrival_times", ())  # (a plugin learner's report: none)
     if probes:
         worst += f" ({sum(t is not None for t in probes)} with every point 1 % about it)"
     return (

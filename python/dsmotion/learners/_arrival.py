@@ -47,6 +47,7 @@ __all__ = [
     "NOISE_MARGIN",
     "SAMPLE_MARGIN",
     "START_RADIUS",
+    "allowed_durations",
     "arrival_margins",
     "start_probes",
 ]
@@ -73,6 +74,12 @@ def arrival_margins(demos: Any, durations: np.ndarray) -> np.ndarray:
         noise = NOISE_MARGIN * relative_noise(tr.times, tr.positions)
         out[i] = min(MARGIN_CAP, MARGIN_FLOOR + resolution + noise)
     return out
+
+
+def allowed_durations(demos: Any, durations: np.ndarray) -> np.ndarray:
+    """The durations criterion 1 allows ``DEMO_TIME_FACTOR`` times: each measured motion
+    duration ``durations[i]`` less its margin, ``D (1 − m)`` (:func:`arrival_margins`)."""
+    return np.asarray(durations, dtype=np.float64) * (1.0 - arrival_margins(demos, durations))
 
 
 def start_probes(starts: np.ndarray, radius: float = START_RADIUS) -> tuple[np.ndarray, np.ndarray]:

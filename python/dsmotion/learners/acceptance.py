@@ -63,7 +63,7 @@ from dsmotion.data.motion import motion_span_array
 from dsmotion.errors import FitWarning, InvalidInputError, user_stacklevel
 
 from . import _prepare
-from ._arrival import START_RADIUS, arrival_margins, start_probes
+from ._arrival import START_RADIUS, allowed_durations, start_probes
 from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
@@ -187,7 +187,7 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
         goal = np.asarray(demos.goal, dtype=np.float64)
     scale = data_scale(demos)
     durations = motion_durations(demos)
-    allowed = durations * (1.0 - arrival_margins(demos, durations))
+    allowed = allowed_durations(demos, durations)
     unit = _Unit(model, goal, scale)
     starts = (_prepare.rest_starts(demos) - goal) / scale
     times, final = arrivals(
@@ -259,7 +259,7 @@ def check_acceptance(
         # planar motion in 3-D) still gets a box of 1 % of the extent
         unit = _Unit(model, goal, scale)
         zdemos, boxed, sbox = _unit_sets(demos, lo, hi, goal, scale)
-        run = _integrate(unit, boxed, durations, rng, sbox, arrival_margins(demos, durations))
+        run = _integrate(unit, boxed, durations, rng, sbox, allowed_durations(demos, durations))
         task.advance()
         bound = speed_bound(model, vpeak)
         vmax, vat = run.vmax, run.vmax_at
@@ -343,27 +343,27 @@ class _Run:
         allowed = self.horizons[: self.n_demo] / DEMO_TIME_FACTOR
         return {
             "allowed_durations": tuple(float(x) for x in allowed),
-            "probe_arrival_times": tuple(self.probe_worst(self.n_demo)),
+            "probe_arrival_times": tuple(self.probe_worst()),
         }
 
-    def probe_worst(self, n_demo: int) -> list[float | None]:
+    def probe_worst(self) -> list[float | None]:
         """Per demonstration, the latest probe arrival (None: a probe did not arrive)."""
         out: list[float | None] = []
-        for i in range(n_demo):
+        for i in range(self.n_demo):
             t = self.times[self.probe_rows(i)]
             out.append(None if not np.all(np.isfinite(t)) else float(t.max(initial=0.0)))
         return out
 
 
 def _integrate(
-    unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox, margins=None
+    unit: _Unit, zdemos: Demonstrations, durations: np.ndarray, rng, sbox, allowed=None
 ) -> _Run:
     """Criteria 1 and 2 (in units of the data): the rollouts from the demonstrations' starts,
     from the random starts in the convergence box and from the probes about the demonstration
     starts (:func:`~._arrival.start_probes`), with the speed met on the way; criterion 1 allows
-    ``DEMO_TIME_FACTOR`` × each duration × (1 − its margin) (:func:`~._arrival.arrival_margins`;
-    None: no margin), from a start and from its probes alike."""
-    allowed = durations * (1.0 - (0.0 if margins is None else np.asarray(margins)))
+    ``DEMO_TIME_FACTOR`` × each ``allowed`` duration (:func:`~._arrival.allowed_durations`;
+    None: ``durations``, no margin), from a start and from its probes alike."""
+    allowed = durations if allowed is None else allowed
     randoms = box_starts(zdemos, N_BOX, rng, n_faces=N_FACES)
     randoms = randoms[np.linalg.norm(randoms, axis=1) > GOAL_FRACTION]
     probes, owner = start_probes(zdemos.starts(), START_RADIUS)
@@ -432,9 +432,8 @@ def _sampled_speed(unit: _Unit, zdemos: Demonstrations, sbox, rng) -> tuple[floa
 def _failures(run, durations, labels, goal, scale, vmax, vat, ratio, vpeak) -> list[str]:
     """One line per failed criterion, with the numbers (data units)."""
     tol = GOAL_FRACTION * scale
-    n_demo = len(labels)
     failures = []
-    for i, worst in enumerate(run.probe_worst(n_demo)):
+    for i, worst in enumerate(run.probe_worst()):
         if not np.isfinite(run.times[i]):
             failures.append(_demo_failure(run, i, labels[i], durations[i], tol, goal, scale))
         elif worst is None:

@@ -16,7 +16,7 @@ import numpy as np
 from dsmotion.core import SpeedLimitedDS
 from dsmotion.data.demonstrations import Demonstrations
 from dsmotion.errors import InvalidParameterError
-from dsmotion.learners._arrival import START_RADIUS, arrival_margins, start_probes
+from dsmotion.learners._arrival import START_RADIUS, allowed_durations, start_probes
 from dsmotion.learners._convergence import reach_goal
 from dsmotion.learners._prepare import Frame, data_scale, peak_speed, prepare, rest_starts
 from dsmotion.learners.acceptance import motion_durations
@@ -47,8 +47,7 @@ def _demo_check(frame: Frame, raw: Demonstrations) -> tuple[np.ndarray, np.ndarr
     :func:`~dsmotion.learners.acceptance.motion_durations`, less its margin,
     :func:`~dsmotion.learners._arrival.arrival_margins`); :func:`_demo_reach` integrates 800
     steps, the acceptance criterion's 2 × the allowed duration."""
-    durations = motion_durations(raw)
-    dts = durations * (1.0 - arrival_margins(raw, durations)) / 400.0
+    dts = allowed_durations(raw, motion_durations(raw)) / 400.0
     starts = rest_starts(raw)
     probes, owner = start_probes(starts, START_RADIUS * data_scale(raw))
     return frame.positions(np.vstack([starts, probes])), np.concatenate([dts, dts[owner]])
