@@ -130,10 +130,7 @@ def motion_span_array(
         Start and end time, ``times[0] <= start < end <= times[-1]``; the whole recording for
         fewer than 5 samples, a trajectory that does not move, or a span that is not positive.
     """
-    t = np.ascontiguousarray(times, dtype=np.float64)
-    x = np.ascontiguousarray(positions, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[:, None]
+    t, x = _arrays(times, positions)
     wf = float(window_fraction)
     return cached(_SPAN_CACHE, t, x, wf, lambda: _motion_span(t, x, wf))
 
@@ -147,10 +144,7 @@ def spike_free_positions(times: Any, positions: Any) -> tuple[FloatArray, int]:
     """``positions`` (T, d) with their spikes replaced (:func:`remove_spikes`, σ from
     :func:`position_noise`, the extent the largest side of their bounding box), and how many
     samples were changed; the array itself (not a copy) when none was."""
-    t = np.ascontiguousarray(times, dtype=np.float64)
-    x = np.ascontiguousarray(positions, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[:, None]
+    t, x = _arrays(times, positions)
     cleaned = _cleaned(t, x)
     if cleaned is None or cleaned[3] == 0:
         return x, 0
@@ -162,14 +156,18 @@ def relative_noise(times: Any, positions: Any) -> float:
     """The position noise of one trajectory (:func:`position_noise`, σ of one coordinate) over
     its extent (the largest side of its bounding box); 0 for fewer than 5 samples or no motion.
     The figure the spans of :func:`motion_span_array` are uncertain by (their module docstring)."""
-    t = np.ascontiguousarray(times, dtype=np.float64)
-    x = np.ascontiguousarray(positions, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[:, None]
+    t, x = _arrays(times, positions)
     cleaned = _cleaned(t, x)
     if cleaned is None or not cleaned[2] > 0:
         return 0.0
     return float(cleaned[1] / cleaned[2])
+
+
+def _arrays(times: Any, positions: Any) -> tuple[FloatArray, FloatArray]:
+    """``times`` (T,) and ``positions`` (T, d) as contiguous float64 arrays (a 1-D path: d = 1)."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    x = np.ascontiguousarray(positions, dtype=np.float64)
+    return t, x[:, None] if x.ndim == 1 else x
 
 
 def _cleaned(t: FloatArray, x: FloatArray):
