@@ -109,20 +109,17 @@ def _blocks(speed: np.ndarray, step: int, slow_fraction: float, cap: int | None 
     starts = np.arange(0, T, step)
     ends = np.minimum(starts + step, T)
     has_slow = np.add.reduceat(slow.astype(np.int64), starts) > 0
-    n_slow = int(np.sum((ends - starts)[has_slow]))
-    thin = 1
-    if cap is not None and n_slow + int(np.sum(~has_slow)) > cap:
-        thin = -(-n_slow // max(1, cap - int(np.sum(~has_slow))))
+    n_slow, n_fast = int(np.sum((ends - starts)[has_slow])), int(np.sum(~has_slow))
+    thin = 1  # a slow block keeps every thin-th sample, each weighing the samples it stands for
+    if cap is not None and n_slow + n_fast > cap:
+        thin = -(-n_slow // max(1, cap - n_fast))
     idx: list[np.ndarray] = []
     wts: list[np.ndarray] = []
     for b0, b1, sl in zip(starts, ends, has_slow):
-        if sl and thin > 1:
+        if sl:
             sub = np.arange(b0, b1, thin)
             idx.append(sub)
             wts.append(np.minimum(thin, b1 - sub).astype(np.float64))
-        elif sl:
-            idx.append(np.arange(b0, b1))
-            wts.append(np.ones(b1 - b0))
         else:
             idx.append(np.array([(b0 + b1 - 1) // 2]))
             wts.append(np.array([float(b1 - b0)]))
