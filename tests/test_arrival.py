@@ -28,6 +28,7 @@ from dsmotion.learners._prepare import data_scale, peak_speed, rest_starts
 from dsmotion.learners.acceptance import GOAL_FRACTION, check_acceptance, motion_durations
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_acceptance import reach_demos
 from test_durations import reach
 
 
@@ -94,17 +95,6 @@ def test_probes_are_two_per_axis_about_each_start() -> None:
     assert np.allclose(off[:6], np.kron(np.eye(3), [[1.0], [-1.0]]) * 0.01)
 
 
-def reach2(hz: float = 100.0, n: int = 2, rest: float = 0.5) -> Demonstrations:
-    """Straight minimum-jerk reaches of 1.5 s from (0.5, 0.0) and (0.45, 0.1) to the origin."""
-    t = np.arange(0.0, 1.5 + 2 * rest + 1e-9, 1.0 / hz)
-    tau = np.clip((t - rest) / 1.5, 0.0, 1.0)
-    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-    starts = [np.array([0.5, 0.0]), np.array([0.45, 0.1])][:n]
-    return Demonstrations.from_arrays(
-        [np.outer(1 - s, x0) for x0 in starts], times_list=[t] * n, goal=np.zeros(2)
-    )
-
-
 class SlowPatch:
     """ẋ = −k x at most 0.9 fast, slowed 10⁴× inside a disc (``radius``) about ``centre``."""
 
@@ -120,10 +110,11 @@ class SlowPatch:
 
 
 def test_a_model_slow_on_one_side_of_a_start_is_rejected() -> None:
-    demos = reach2()
+    demos = reach_demos(n=2)
     L = data_scale(demos)
     s0 = rest_starts(demos)[0]
-    # the disc holds the +y probe of demonstration 0 but neither its start nor its path (the x axis)
+    # the disc holds the +y probe of demonstration 0 but neither its start nor its path (from
+    # (0.4, 0.3) straight to the goal, away from the disc)
     model = SlowPatch(4.0, s0 + np.array([0.0, START_RADIUS * L]), 0.8 * START_RADIUS * L)
     rep = check_acceptance(model, demos)
     assert not rep.accepted, rep.message()
@@ -141,7 +132,7 @@ def test_a_model_slow_on_one_side_of_a_start_is_rejected() -> None:
 def test_an_arrival_inside_the_margin_is_rejected(hz: float, monkeypatch) -> None:
     """ẋ = −k x arriving at 1.99× the measured duration from the farthest start: accepted without
     the margin, rejected with it (its margin at 30 Hz is 5 %, at 100 Hz 1.8 %)."""
-    demos = reach2(hz=hz)
+    demos = reach_demos(hz=hz, n=2)
     D = motion_durations(demos)
     L = data_scale(demos)
     r0 = np.linalg.norm(rest_starts(demos), axis=1)
