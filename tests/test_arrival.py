@@ -108,6 +108,9 @@ class SlowPatch:
         V = -self.k * X / np.maximum(1.0, self.k * np.linalg.norm(X, axis=1) / 0.9)[:, None]
         return V * np.where(inside, 1e-4, 1.0)[:, None]
 
+    def velocity(self, x):
+        return self.velocity_batch(np.asarray(x, float)[None, :])[0]
+
 
 def test_a_model_slow_on_one_side_of_a_start_is_rejected() -> None:
     demos = reach_demos(n=2)
@@ -126,6 +129,36 @@ def test_a_model_slow_on_one_side_of_a_start_is_rejected() -> None:
     # the same field without the patch passes
     fine = check_acceptance(SlowPatch(4.0, s0, 0.0), demos)
     assert fine.accepted and all(t is not None for t in fine.probe_arrival_times)
+
+
+def test_eval_integrates_the_probes_and_says_a_model_is_slow_beside_a_start() -> None:
+    """``dsmotion.metrics.demo_arrivals`` (``dsmotion eval``) integrates the acceptance check's
+    probes: the model that is slow at one probe of demonstration 0 arrives from both starts, and
+    eval says so; without the patch every probe arrives, and at the check's times."""
+    from dsmotion.metrics import demo_arrivals, disagreement, evaluate
+
+    demos = reach_demos(n=2)
+    L = data_scale(demos)
+    s0 = rest_starts(demos)[0]
+    slow = SlowPatch(4.0, s0 + np.array([0.0, START_RADIUS * L]), 0.8 * START_RADIUS * L)
+    arr = demo_arrivals(slow, demos)
+    assert arr["rate"] == 1.0 and all(t is not None for t in arr["arrival_times"])
+    assert arr["probe_arrival_times"][0] is None and arr["probe_arrival_times"][1] is not None
+    assert arr["probe_rate"] == pytest.approx(7 / 8)  # one of the 2 x 2d probes
+    assert arr["worst_probe_time_ratio"] == np.inf
+    assert arr["probe_radius"] == pytest.approx(START_RADIUS * L)
+    res = evaluate(slow, demos, ["demo_arrival_rate", "probe_arrival_time"])
+    assert res == {"demo_arrival_rate": 1.0, "probe_arrival_time": np.inf}
+    msg = disagreement(res)
+    assert msg is not None and "slow on that side of the start" in msg
+    fine = SlowPatch(4.0, s0, 0.0)
+    arr = demo_arrivals(fine, demos)
+    rep = check_acceptance(fine, demos)
+    assert arr["probe_rate"] == 1.0 and np.isfinite(arr["worst_probe_time_ratio"])
+    # the check's latest probe arrivals, to the adaptive integrator's accuracy (its first step
+    # differs: the check's rows share one with the random starts')
+    assert arr["probe_arrival_times"] == pytest.approx(rep.probe_arrival_times, rel=1e-3)
+    assert disagreement(evaluate(fine, demos, ["demo_arrival_rate", "probe_arrival_time"])) is None
 
 
 @pytest.mark.parametrize("hz", [30.0, 100.0])

@@ -67,6 +67,29 @@ def test_csv_at_rest_fitted_by_seds_reaches_the_goal_and_eval_agrees(capsys, tmp
     assert doc["disagreement"] is None
     code, out, _ = run(capsys, "eval", out_file, resting, "--starts", "100")
     assert code == 0 and "arrival from each demonstration's start" in out and "NOTE" not in out
+    assert doc["metrics"]["probe_arrival_time"] < 2.0  # the probes about the starts arrive too
+    assert all(t is not None for t in doc["arrivals"]["probe_arrival_times"])
+
+
+def test_eval_integrates_the_arrivals_once(capsys, tmp_path, resting, monkeypatch):
+    """The metrics' arrival figures and the per-demonstration table come from one integration
+    (``dsmotion eval`` integrated the demonstration starts twice)."""
+    import dsmotion.learners.acceptance as acceptance
+
+    out_file = tmp_path / "linear.json"
+    assert run(capsys, "fit", resting, "--method", "linear", "--out", out_file)[0] == 0
+    calls = []
+    real = acceptance.arrivals_from_starts
+    monkeypatch.setattr(
+        acceptance, "arrivals_from_starts", lambda *a, **k: calls.append(1) or real(*a, **k)
+    )
+    code, out, _ = run(capsys, "eval", out_file, resting, "--json", "--starts", "50")
+    assert code == 0 and len(calls) == 1
+    doc = json.loads(out)
+    assert doc["metrics"]["demo_arrival_rate"] == doc["arrivals"]["rate"] == 1.0
+    assert doc["metrics"]["probe_arrival_time"] == doc["arrivals"]["worst_probe_time_ratio"]
+    code, out, _ = run(capsys, "eval", out_file, resting, "--json", "--metrics", "dtw")
+    assert code == 0 and len(calls) == 1 and json.loads(out)["arrivals"] is None
 
 
 def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path, resting):
@@ -103,9 +126,11 @@ def test_no_trim_rest_fails_the_check_warns_and_strict_exits_3(capsys, tmp_path,
     first = err.split("failed the acceptance check: ")[1].split("; ")[0]
     if first.startswith("from the start of"):  # a start itself creeps: eval says so too
         assert "NOTE" in out and "does not reproduce the motion in time" in " ".join(out.split())
-    else:  # a point 1 % about a start creeps (the check's probes, which eval does not integrate)
+    else:  # a point 1 % about a start creeps (the check's probes): eval integrates them too
         assert "1 % of the extent from the start of" in first and "slow on that side" in first
-        assert "NOTE" not in out and "arrival from each demonstration's start" in out
+        text = " ".join(out.split())
+        assert "NOTE" in text and "slow on that side of the start" in text
+        assert "arrival from each demonstration's start" in out and "probes' arrival" in text
 
 
 def test_trim_rest_flag_reaches_the_learner(capsys, tmp_path, resting, monkeypatch):

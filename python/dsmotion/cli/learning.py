@@ -282,17 +282,27 @@ def _print_eval(args: argparse.Namespace, doc: dict[str, Any], kind: str) -> Non
     print_metric_table(con, title, keys, ["value"], rows, "metric")
     if arrivals is not None:
         cells = [
-            [f"{d:.3f}", "—" if t is None else f"{t:.3f}", f"{f:.4g}"]
-            for d, t, f in zip(
-                arrivals["durations"], arrivals["arrival_times"], arrivals["final_distances"]
+            [
+                f"{d:.3f}",
+                "—" if t is None else f"{t:.3f}",
+                f"{f:.4g}",
+                "—" if p is None else f"{p:.3f}",
+            ]
+            for d, t, f, p in zip(
+                arrivals["durations"],
+                arrivals["arrival_times"],
+                arrivals["final_distances"],
+                arrivals["probe_arrival_times"],
+                strict=True,
             )
         ]
         print_metric_table(
             con,
             f"arrival from each demonstration's start (goal tolerance {arrivals['tolerance']:.4g}, "
-            "time limit 2x the duration)",
+            "time limit 2x the duration; the probes "
+            f"{arrivals['probe_radius']:.4g} about the start: the latest)",
             list(arrivals["labels"]),
-            ["duration (s)", "arrival (s)", "final distance"],
+            ["duration (s)", "arrival (s)", "final distance", "probes' arrival (s)"],
             cells,
             "demonstration",
         )
@@ -307,13 +317,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from dsmotion.bench import measure_query_us
     from dsmotion.bench.common import jsonable
     from dsmotion.errors import DemonstrationWarning
-    from dsmotion.metrics import (
-        ARRIVAL_NAMES,
-        demo_arrivals,
-        disagreement,
-        evaluate,
-        goal_mismatch,
-    )
+    from dsmotion.metrics import disagreement, evaluate, goal_mismatch
 
     model, meta = load_model(args.model)
     demos, source = load_data(args.data, dt=args.dt, demos=indices(args.demos))
@@ -323,14 +327,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise InvalidInputError(f"bad --starts {args.starts}: must be >= 1")
     values: dict[str, Any] = {}
     mismatch = goal_mismatch(model, demos)  # said once, below, instead of as evaluate's warning
+    arrivals: dict[str, Any] = {}  # the per-demonstration arrivals, from evaluate's integration
     with _progress.task(f"evaluating {Path(args.model).name} on {source}"):
         if wanted:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore", DemonstrationWarning)
-                values.update(evaluate(model, demos, wanted, n_starts=args.starts))
+                got = evaluate(model, demos, wanted, n_starts=args.starts, arrivals=arrivals)
+                values.update(got)
         if query:
             values["query_us"] = measure_query_us(model, demos.stacked()[0])
-        arrivals = demo_arrivals(model, demos) if set(ARRIVAL_NAMES) & set(wanted) else None
     doc = {
         "model": str(args.model),
         "method": meta.get("method"),
@@ -338,7 +343,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "n_demos": demos.n_demos,
         "n_starts": args.starts,
         "metrics": values,
-        "arrivals": arrivals,
+        "arrivals": arrivals or None,
         "disagreement": disagreement(values),
         "goal_mismatch": mismatch,
     }

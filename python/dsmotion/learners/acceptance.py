@@ -177,10 +177,14 @@ def _unit_demos(demos: Demonstrations, goal: np.ndarray, L: float) -> Demonstrat
 
 
 def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
-    """Criterion 1 from the demonstrations' starts alone (for :func:`dsmotion.metrics.demo_arrivals`):
-    the reproduction from every demonstration's start (a resting one's mean), up to
-    ``DEMO_TIME_FACTOR`` × its allowed duration (:func:`~._arrival.arrival_margins`); the probes
-    about the starts are the acceptance check's."""
+    """Criterion 1 (for :func:`dsmotion.metrics.demo_arrivals`): the reproduction from every
+    demonstration's start (a resting one's mean) and from the probes about it
+    (:func:`~._arrival.start_probes`, ``START_RADIUS`` of the extent along ± each axis), each up
+    to ``DEMO_TIME_FACTOR`` × the start's allowed duration (:func:`~._arrival.arrival_margins`):
+    the acceptance check's rows for criterion 1, integrated the same way.  The starts' figures
+    (``arrival_times``, ``rate``, ``worst_time_ratio``, …) and the probes' (``probe_arrival_times``:
+    per demonstration the latest probe arrival, None when one does not arrive; ``probe_rate``;
+    ``worst_probe_time_ratio``, inf when one does not arrive; ``probe_radius``, data units)."""
     demos = as_demonstrations(demonstrations)
     goal = np.asarray(getattr(model, "goal", demos.goal), dtype=np.float64).reshape(-1)
     if goal.shape != (demos.dim,):
@@ -190,24 +194,33 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
     allowed = allowed_durations(demos, durations)
     unit = _Unit(model, goal, scale)
     starts = (_prepare.rest_starts(demos) - goal) / scale
+    probes, owner = start_probes(starts, START_RADIUS)
+    n = starts.shape[0]
     times, final = arrivals(
         unit,
-        starts,
+        np.vstack([starts, probes]),
         np.zeros(demos.dim),
         GOAL_FRACTION,
-        DEMO_TIME_FACTOR * allowed,
+        DEMO_TIME_FACTOR * np.concatenate([allowed, allowed[owner]]),
         float(durations.min()) / STEPS_PER_DURATION,
     )
     ok = np.isfinite(times)
+    late = [times[n:][owner == i] for i in range(n)]
+    latest = [float(t.max(initial=0.0)) if np.all(np.isfinite(t)) else None for t in late]
+    ratios = [np.inf if t is None else t / d for t, d in zip(latest, durations, strict=True)]
     return {
         "labels": list(demos.labels),
         "durations": [float(x) for x in durations],
-        "arrival_times": [float(t) if np.isfinite(t) else None for t in times],
-        "final_distances": [float(x) for x in final * scale],
+        "arrival_times": [float(t) if np.isfinite(t) else None for t in times[:n]],
+        "final_distances": [float(x) for x in final[:n] * scale],
         "tolerance": float(GOAL_FRACTION * scale),
-        "rate": float(ok.mean()),
-        "worst_time_ratio": float(np.max(np.where(ok, times / durations, np.inf))),
-        "worst_distance": float(np.max(final) * scale),
+        "rate": float(ok[:n].mean()),
+        "worst_time_ratio": float(np.max(np.where(ok[:n], times[:n] / durations, np.inf))),
+        "worst_distance": float(np.max(final[:n]) * scale),
+        "probe_arrival_times": latest,
+        "probe_rate": float(ok[n:].mean()) if probes.size else 1.0,
+        "worst_probe_time_ratio": float(max(ratios, default=0.0)),
+        "probe_radius": float(START_RADIUS * scale),
     }
 
 

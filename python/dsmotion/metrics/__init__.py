@@ -33,6 +33,8 @@ says so, and :func:`evaluate` warns with it (a ``DemonstrationWarning``).
 ``demo_arrival_rate``      fraction of the demonstrations' starts that arrive in time
 ``demo_arrival_time``      largest arrival time over duration (inf when one does not arrive)
 ``demo_final_distance``    largest distance to the goal at arrival or at 2× the duration
+``probe_arrival_time``     the same as ``demo_arrival_time`` from the 2d points 1 % of the
+                           extent about each start (the acceptance check's probes)
 =========================  ================================================================
 
 References

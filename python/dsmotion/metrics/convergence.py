@@ -191,12 +191,16 @@ def _random_starts(
 # everything at once
 # --------------------------------------------------------------------------
 def demo_arrivals(model: VectorField, demos: Demonstrations) -> dict[str, Any]:
-    """The reproduction from every demonstration's first point, up to 2× its duration.
+    """The reproduction from every demonstration's first point, and from the 2d points 1 % of
+    the data's extent about it, up to 2× its duration.
 
-    Integration, tolerance and durations are those of the acceptance check
-    (:func:`dsmotion.learners.acceptance.check_acceptance`): RK4 in units of the data, goal
-    tolerance 1 % of the data's extent, the duration of each demonstration's motion (rest at
-    either end not counted).
+    Integration, tolerance, durations and probes are those of the acceptance check's first
+    criterion (:func:`dsmotion.learners.acceptance.check_acceptance`): the core's adaptive
+    Dormand–Prince pair in units of the data, goal tolerance 1 % of the data's extent, the
+    duration of each demonstration's motion (rest at either end not counted) less its
+    measurement margin (:mod:`dsmotion.learners._arrival`).  A model can arrive from a recorded
+    start and not from a point beside it (slow on one side of it); the arm is never put down
+    exactly at the recorded start, so the probes are reported too.
 
     Parameters
     ----------
@@ -209,7 +213,10 @@ def demo_arrivals(model: VectorField, demos: Demonstrations) -> dict[str, Any]:
         ``labels`` (list of str), ``durations`` (s), ``arrival_times`` (s, None where the goal is
         not reached within 2× the duration), ``final_distances`` (data units, at arrival or at the
         time limit), ``tolerance`` (data units), ``rate`` (fraction arrived), ``worst_time_ratio``
-        (largest arrival time / duration; inf if one does not arrive), ``worst_distance``.
+        (largest arrival time / duration; inf if one does not arrive), ``worst_distance``;
+        for the probes ``probe_arrival_times`` (per demonstration the latest probe arrival, s;
+        None when one does not arrive), ``probe_rate``, ``worst_probe_time_ratio`` and
+        ``probe_radius`` (data units).
     """
     from dsmotion.learners.acceptance import arrivals_from_starts
 
@@ -220,9 +227,17 @@ def demo_arrivals(model: VectorField, demos: Demonstrations) -> dict[str, Any]:
 def disagreement(values: dict[str, Any]) -> str | None:
     """A sentence when the random-start ``convergence_rate`` and the arrival from the
     demonstrations' starts tell different stories (all random starts converge but a demonstration
-    start does not arrive in time, or the reverse), else None."""
+    start does not arrive in time, or the reverse), or when every start arrives but a probe about
+    one does not (``probe_arrival_time`` inf), else None."""
     conv = values.get("convergence_rate")
     arr = values.get("demo_arrival_rate")
+    probe = values.get("probe_arrival_time")
+    if arr == 1.0 and probe is not None and not np.isfinite(probe):
+        return (
+            "every demonstration start arrives within 2x its duration, but from a point 1 % of "
+            "the extent beside one the model does not: it is slow on that side of the start "
+            "(the acceptance check's probes)"
+        )
     if conv is None or arr is None or not (np.isfinite(conv) and np.isfinite(arr)):
         return None
     if conv >= 0.999 and arr < 1.0:

@@ -40,7 +40,12 @@ METRIC_NAMES = (
 FIELD_NAMES = ("cosine_similarity", "seds_error", "vrmse")
 
 #: Names of :func:`evaluate`'s arrival figures (also computed by default, after METRIC_NAMES).
-ARRIVAL_NAMES = ("demo_arrival_rate", "demo_arrival_time", "demo_final_distance")
+ARRIVAL_NAMES = (
+    "demo_arrival_rate",
+    "demo_arrival_time",
+    "demo_final_distance",
+    "probe_arrival_time",
+)
 
 
 def evaluate(
@@ -53,6 +58,7 @@ def evaluate(
     n_starts: int = 1000,
     seed: int = 0,
     reproductions: list[Any] | None = None,
+    arrivals: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Several metrics at once, under stable names.
 
@@ -76,6 +82,9 @@ def evaluate(
     reproductions : list, optional
         An empty list to receive the reproductions (:func:`reproduce`) when they are computed
         (the caller reuses them, e.g. for a figure).
+    arrivals : dict, optional
+        A dict updated with :func:`demo_arrivals`' whole result when an arrival figure is
+        computed (the per-demonstration times, for a table, without integrating twice).
 
     Returns
     -------
@@ -85,8 +94,8 @@ def evaluate(
         ``seds_error`` (:func:`seds_error`), ``swept_error_area`` (:func:`swept_error_area`),
         ``vrmse`` (:func:`velocity_rmse`), ``dtw`` (:func:`dtw_to_demos`), ``endpoint_error``
         (:func:`endpoint_error`), ``convergence_rate`` (:func:`convergence_rate`), then
-        ``demo_arrival_rate``, ``demo_arrival_time``, ``demo_final_distance``
-        (:func:`demo_arrivals`). Pass the result to :func:`disagreement` for a plain statement when
+        ``demo_arrival_rate``, ``demo_arrival_time``, ``demo_final_distance``,
+        ``probe_arrival_time`` (:func:`demo_arrivals`). Pass the result to :func:`disagreement` for a plain statement when
         convergence and arrival disagree. A ``DemonstrationWarning`` says when the data's goal is
         far from the model's (:func:`goal_mismatch`: another frame or unit); the figures are
         computed all the same.
@@ -115,14 +124,23 @@ def evaluate(
     }
     out: dict[str, float] = {name: compute[name]() for name in METRIC_NAMES if name in wanted}
     if set(ARRIVAL_NAMES) & set(wanted):
-        arr = demo_arrivals(model, demos)
-        got = {
-            "demo_arrival_rate": arr["rate"],
-            "demo_arrival_time": arr["worst_time_ratio"],
-            "demo_final_distance": arr["worst_distance"],
-        }
-        out.update({k: float(v) for k, v in got.items() if k in wanted})
+        out.update(_arrival_figures(model, demos, wanted, arrivals))
     return out
+
+
+def _arrival_figures(model, demos, wanted, arrivals: dict[str, Any] | None) -> dict[str, float]:
+    """The figures of :data:`ARRIVAL_NAMES` in ``wanted`` from one :func:`demo_arrivals`, whose
+    whole result updates ``arrivals`` (when given)."""
+    arr = demo_arrivals(model, demos)
+    if arrivals is not None:
+        arrivals.update(arr)
+    got = {
+        "demo_arrival_rate": arr["rate"],
+        "demo_arrival_time": arr["worst_time_ratio"],
+        "demo_final_distance": arr["worst_distance"],
+        "probe_arrival_time": arr["worst_probe_time_ratio"],
+    }
+    return {k: float(v) for k, v in got.items() if k in wanted}
 
 
 def _checked(model: Any, demos: Any) -> Demonstrations:
