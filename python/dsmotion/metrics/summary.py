@@ -95,8 +95,8 @@ def evaluate(
         ``vrmse`` (:func:`velocity_rmse`), ``dtw`` (:func:`dtw_to_demos`), ``endpoint_error``
         (:func:`endpoint_error`), ``convergence_rate`` (:func:`convergence_rate`), then
         ``demo_arrival_rate``, ``demo_arrival_time``, ``demo_final_distance``,
-        ``probe_arrival_time`` (:func:`demo_arrivals`). Pass the result to :func:`disagreement` for a plain statement when
-        convergence and arrival disagree. A ``DemonstrationWarning`` says when the data's goal is
+        ``probe_arrival_time`` (:func:`demo_arrivals`). Pass the result to :func:`disagreement`
+        for a plain statement when convergence and arrival disagree. A ``DemonstrationWarning`` says when the data's goal is
         far from the model's (:func:`goal_mismatch`: another frame or unit); the figures are
         computed all the same.
     """
