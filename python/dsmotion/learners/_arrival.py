@@ -49,6 +49,7 @@ __all__ = [
     "START_RADIUS",
     "allowed_durations",
     "arrival_margins",
+    "latest_probe_arrivals",
     "start_probes",
 ]
 
@@ -93,3 +94,13 @@ def start_probes(starts: np.ndarray, radius: float = START_RADIUS) -> tuple[np.n
     steps[1::2][np.arange(d), np.arange(d)] = -radius
     points = (starts[:, None, :] + steps[None, :, :]).reshape(n * 2 * d, d)
     return points, np.repeat(np.arange(n), 2 * d)
+
+
+def latest_probe_arrivals(times: np.ndarray, owner: np.ndarray, n: int) -> list[float | None]:
+    """Per start ``i < n``, the latest of the arrival ``times`` of its probes (``owner == i``,
+    :func:`start_probes`), or None when one of them did not arrive (NaN)."""
+    out: list[float | None] = []
+    for i in range(n):
+        t = times[owner == i]
+        out.append(float(t.max(initial=0.0)) if np.all(np.isfinite(t)) else None)
+    return out

@@ -63,7 +63,7 @@ from dsmotion.data.motion import motion_span_array
 from dsmotion.errors import FitWarning, InvalidInputError, user_stacklevel
 
 from . import _prepare
-from ._arrival import START_RADIUS, allowed_durations, start_probes
+from ._arrival import START_RADIUS, allowed_durations, latest_probe_arrivals, start_probes
 from ._box import KnownBox, scaled_box
 from ._convergence import arrivals, box_starts
 from ._prepare import SPEED_WINDOW_FRACTION, as_demonstrations, box_extent, data_scale, peak_speed
@@ -205,8 +205,7 @@ def arrivals_from_starts(model: Any, demonstrations: Any) -> dict[str, Any]:
         float(durations.min()) / STEPS_PER_DURATION,
     )
     ok = np.isfinite(times)
-    late = [times[n:][owner == i] for i in range(n)]
-    latest = [float(t.max(initial=0.0)) if np.all(np.isfinite(t)) else None for t in late]
+    latest = latest_probe_arrivals(times[n:], owner, n)
     ratios = [np.inf if t is None else t / d for t, d in zip(latest, durations, strict=True)]
     return {
         "labels": list(demos.labels),
@@ -361,11 +360,8 @@ class _Run:
 
     def probe_worst(self) -> list[float | None]:
         """Per demonstration, the latest probe arrival (None: a probe did not arrive)."""
-        out: list[float | None] = []
-        for i in range(self.n_demo):
-            t = self.times[self.probe_rows(i)]
-            out.append(None if not np.all(np.isfinite(t)) else float(t.max(initial=0.0)))
-        return out
+        first = self.random_slice().stop
+        return latest_probe_arrivals(self.times[first:], self.probe_owner, self.n_demo)
 
 
 def _integrate(

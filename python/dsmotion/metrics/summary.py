@@ -96,9 +96,9 @@ def evaluate(
         (:func:`endpoint_error`), ``convergence_rate`` (:func:`convergence_rate`), then
         ``demo_arrival_rate``, ``demo_arrival_time``, ``demo_final_distance``,
         ``probe_arrival_time`` (:func:`demo_arrivals`). Pass the result to :func:`disagreement`
-        for a plain statement when convergence and arrival disagree. A ``DemonstrationWarning`` says when the data's goal is
-        far from the model's (:func:`goal_mismatch`: another frame or unit); the figures are
-        computed all the same.
+        for a plain statement when convergence and arrival disagree. A ``DemonstrationWarning``
+        says when the data's goal is far from the model's (:func:`goal_mismatch`: another frame
+        or unit); the figures are computed all the same.
     """
     demos = _checked(model, demos)
     wanted = _wanted(metrics)
